@@ -1,0 +1,1 @@
+"""Problem scripts: one module per published result, each defining ``PROBLEM``."""
