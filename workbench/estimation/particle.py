@@ -1,0 +1,254 @@
+"""Particle filters over filterpy's resampling: bootstrap (SIR) and regularised.
+
+Both filters propagate particles through the model's transition plus
+Gaussian process noise, weight them by Eq. 5.21 in the log domain, and
+resample when the effective sample size ``1 / sum w^2`` drops below
+``ess_threshold * N``, with filterpy's systematic, stratified, residual or
+multinomial scheme. The regularised filter (Musso, Oudjane & Le Gland 2001)
+then roughens the resampled cloud with a Gaussian kernel of the optimal
+bandwidth ``h = A N^(-1/(n+4))``, ``A = (4/(n+2))^(1/(n+4))``, shaped by
+the weighted covariance, which keeps the cloud from collapsing onto a few
+copies when the likelihood is much sharper than the particle spacing. With
+``shrink=True`` (default) the kernel is applied with Liu & West (2001)
+shrinkage, ``x <- mu + a (x - mu) + h L eps`` with ``a = sqrt(1 - h^2)``, so
+the roughening keeps the cloud's mean and covariance instead of inflating
+the covariance by ``1 + h^2`` at every resampling.
+
+Randomness: filterpy's resamplers draw from numpy's legacy global state
+(``numpy.random.random``). To keep ``rng`` the only source of randomness,
+:func:`resample_indices` lends the caller's ``Generator.random`` to
+filterpy's module for the duration of one call, under a lock, and restores
+it; the global state is never read or advanced.
+
+filterpy 2.0's ``residual_resample`` is biased: it forms the residuals as
+``w - floor(N w)`` instead of ``N w - floor(N w)`` (rlabbe/filterpy#290),
+which shrank the posterior variance by ~30% in our linear-Gaussian check.
+The residual scheme is therefore done here: ``floor(N w)`` deterministic
+copies, then ``N - sum floor(N w)`` multinomial draws from the normalised
+residuals ``N w - floor(N w)``.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from filterpy.monte_carlo import resampling as _fp_resampling
+from scipy.special import logsumexp
+
+from ._validation import ParameterError, check_choice, check_int, check_positive, check_range
+from .protocol import DEFAULT_GATE_SIGMA, ScreenedFilter, StateEstimate, gaussian_loglik
+from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
+
+RESAMPLING_SCHEMES = ("systematic", "stratified", "residual", "multinomial")
+
+
+def _residual_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Residual resampling with the correct residuals ``N w - floor(N w)``."""
+    N = len(weights)
+    Nw = N * weights
+    copies = np.floor(Nw).astype(np.int64)
+    idx = np.repeat(np.arange(N), copies)
+    k = N - len(idx)
+    if k > 0:
+        res = Nw - copies
+        cdf = np.cumsum(res / res.sum())
+        cdf[-1] = 1.0
+        idx = np.concatenate([idx, np.searchsorted(cdf, rng.random(k))])
+    return idx
+
+
+_RESAMPLERS = {
+    "systematic": _fp_resampling.systematic_resample,
+    "stratified": _fp_resampling.stratified_resample,
+    "multinomial": _fp_resampling.multinomial_resample,
+}
+_LOCK = threading.Lock()
+
+
+def resample_indices(weights: np.ndarray, scheme: str, rng: np.random.Generator) -> np.ndarray:
+    """Indices of a resample of normalised ``weights`` by filterpy's ``scheme``.
+
+    The weights are renormalised and the last one raised by the round-off
+    deficit, because filterpy's systematic and stratified loops index past
+    the end when ``cumsum(w)[-1] < 1`` by round-off.
+    """
+    check_choice("resampling", scheme, RESAMPLING_SCHEMES, what="particle resampling scheme")
+    w = np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    deficit = 1.0 - np.cumsum(w)[-1]
+    if deficit > 0:
+        w[-1] += 2 * deficit
+    if scheme == "residual":
+        return np.minimum(_residual_resample(w, rng), len(w) - 1)
+    with _LOCK:
+        saved = _fp_resampling.random
+        _fp_resampling.random = rng.random
+        try:
+            idx = _RESAMPLERS[scheme](w)
+        finally:
+            _fp_resampling.random = saved
+    return np.minimum(np.asarray(idx, dtype=np.int64), len(w) - 1)
+
+
+@dataclass(frozen=True)
+class ParticleOptions:
+    """Settings of the particle filters.
+
+    Parameters
+    ----------
+    n_particles : int
+        Number of particles ``N``.
+    resampling : {"systematic", "stratified", "residual", "multinomial"}
+    ess_threshold : float
+        Resample when ``ESS < ess_threshold * N`` (0 < threshold <= 1).
+    regularise : bool
+        Kernel roughening after resampling (regularised particle filter).
+    bandwidth_scale : float
+        Multiplier on the optimal kernel bandwidth (1 = Musso et al.).
+    shrink : bool
+        Liu--West shrinkage of the roughened cloud (keeps mean and covariance).
+    credible_mass : float
+        Mass of the equal-tailed weighted-quantile intervals.
+    """
+
+    n_particles: int = 2000
+    resampling: Literal["systematic", "stratified", "residual", "multinomial"] = "systematic"
+    ess_threshold: float = 0.5
+    regularise: bool = False
+    bandwidth_scale: float = 1.0
+    shrink: bool = True
+    credible_mass: float = 0.95
+
+    def __post_init__(self) -> None:
+        check_int("n_particles", self.n_particles, 2, what="number of particles")
+        check_choice("resampling", self.resampling, RESAMPLING_SCHEMES)
+        check_range("ess_threshold", self.ess_threshold, 0.0, 1.0, lo_open=True,
+                    what="resample when ESS < ess_threshold * N")
+        check_range("bandwidth_scale", self.bandwidth_scale, 0.0, 1.0 / _optimal_bandwidth(1, 2),
+                    lo_open=True, hi_open=True, what="kernel bandwidth multiplier (h must stay < 1)")
+        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_open=True, hi_open=True)
+
+
+def _optimal_bandwidth(n: int, N: int) -> float:
+    """Musso et al.'s optimal Gaussian-kernel bandwidth ``A N^(-1/(n+4))``."""
+    return (4.0 / (n + 2)) ** (1.0 / (n + 4)) * N ** (-1.0 / (n + 4))
+
+
+def uniform_particles(lower: np.ndarray, upper: np.ndarray, n: int,
+                      rng: np.random.Generator) -> np.ndarray:
+    """``n`` particles uniform in the box ``[lower, upper]`` (the uniform prior)."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    return lower + (upper - lower) * rng.random((n, len(lower)))
+
+
+class ParticleFilter(ScreenedFilter):
+    """Bootstrap (SIR) or regularised particle filter.
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+    particles : array (N, n)
+        Initial particles (equal weights), e.g. from :func:`uniform_particles`.
+    rng : numpy.random.Generator
+        The only source of randomness.
+    options : ParticleOptions
+        ``options.n_particles`` must equal ``len(particles)``.
+    """
+
+    def __init__(self, model: StateSpaceModel, particles: np.ndarray, rng: np.random.Generator,
+                 options: ParticleOptions = ParticleOptions(), *,
+                 gate_sigma: float | None = DEFAULT_GATE_SIGMA,
+                 max_consecutive_rejections: int = 10) -> None:
+        super().__init__(model, gate_sigma=gate_sigma,
+                         max_consecutive_rejections=max_consecutive_rejections)
+        if not isinstance(rng, np.random.Generator):
+            raise ParameterError(f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
+        x = np.asarray(particles, dtype=float)
+        if x.ndim != 2 or x.shape[1] != model.n_states or not np.all(np.isfinite(x)):
+            raise ParameterError(
+                f"particles must be a finite (N, {model.n_states}) array (got shape {x.shape})")
+        if x.shape[0] != options.n_particles:
+            raise ParameterError(
+                f"n_particles={options.n_particles} but {x.shape[0]} particles were given")
+        self.options = options
+        self.rng = rng
+        self.x = model.wrap(x)
+        self.log_w = np.full(len(x), -np.log(len(x)))
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised weights."""
+        return np.exp(self.log_w - logsumexp(self.log_w))
+
+    @property
+    def ess(self) -> float:
+        """Effective sample size ``1 / sum w^2``."""
+        w = self.weights
+        return float(1.0 / np.sum(w * w))
+
+    def predict(self, u: Any, dt: float) -> None:
+        """Propagate every particle and add process noise ``N(0, diag(q) dt)``."""
+        dt = self._check_dt(dt)
+        self._u_last = u
+        self.counters.n_predict += 1
+        x = np.asarray(self.model.transition(self.x, u, dt), dtype=float)
+        std = np.sqrt(self.model.diffusion * dt)
+        self.x = self.model.wrap(x + self.rng.standard_normal(x.shape) * std)
+
+    def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
+        w = self.weights
+        h = self.model.measurement(self.x, u)
+        zhat = w @ h
+        return zhat, w @ (h - zhat) ** 2
+
+    def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
+        h = self.model.measurement(self.x, u)[:, used]
+        R = self.model.R[np.ix_(used, used)]
+        self.log_w = self.log_w + gaussian_loglik(z[used] - h, R)
+        self.log_w -= logsumexp(self.log_w)
+        if self.ess < self.options.ess_threshold * len(self.x):
+            self._resample()
+
+    def _resample(self) -> None:
+        w = self.weights
+        if self.options.regularise:
+            mu = weighted_mean(self.x, w, self.model.periods)
+            cov = weighted_cov(self.x, w, mu, self.model.periods)
+        idx = resample_indices(w, self.options.resampling, self.rng)
+        self.x = self.x[idx]
+        self.log_w = np.full(len(self.x), -np.log(len(self.x)))
+        self.counters.n_resampled += 1
+        if self.options.regularise:
+            h = min(self.options.bandwidth_scale * _optimal_bandwidth(self.model.n_states, len(self.x)),
+                    0.99)
+            evals, evecs = np.linalg.eigh(0.5 * (cov + cov.T))
+            D = evecs * np.sqrt(np.clip(evals, 0.0, None))  # a square root of cov, PSD-safe
+            kick = h * self.rng.standard_normal(self.x.shape) @ D.T
+            if self.options.shrink:
+                dev = wrap_periodic(self.x - mu, self.model.periods)
+                self.x = self.model.wrap(mu + np.sqrt(1.0 - h * h) * dev + kick)
+            else:
+                self.x = self.model.wrap(self.x + kick)
+
+    def estimate(self) -> StateEstimate:
+        """Weighted mean (circular), covariance, highest-weight particle, quantile intervals."""
+        w = self.weights
+        mu = weighted_mean(self.x, w, self.model.periods)
+        cov = weighted_cov(self.x, w, mu, self.model.periods)
+        mode = self.x[np.argmax(w)].copy() if np.ptp(w) > 0 else mu.copy()
+        q = 0.5 * (1.0 - self.options.credible_mass)
+        lo, hi = np.empty(len(mu)), np.empty(len(mu))
+        for i, p in enumerate(self.model.periods):
+            xi = self.x[:, i]
+            if p is not None:  # unroll around the circular mean
+                xi = mu[i] + wrap_periodic((xi - mu[i])[:, None], (p,))[:, 0]
+            order = np.argsort(xi)
+            cdf = np.cumsum(w[order])
+            lo[i] = xi[order][np.searchsorted(cdf, q)]
+            hi[i] = xi[order][min(np.searchsorted(cdf, 1.0 - q), len(cdf) - 1)]
+        return StateEstimate(mean=mu, cov=cov, mode=mode,
+                             lower=wrap_periodic(lo, self.model.periods),
+                             upper=wrap_periodic(hi, self.model.periods))
