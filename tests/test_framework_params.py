@@ -1,0 +1,130 @@
+"""Parameter parsing and validation (workbench.params)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from workbench.params import (ParameterError, check_choice, check_int, check_positive,
+                              check_probability, check_range, check_spd, from_mapping, replace,
+                              to_dict)
+
+
+@dataclass(frozen=True)
+class Truth:
+    phi0: float = 0.0  #: initial phase (rad)
+    gamma: float = 0.06  #: vortex strength (m^2/s)
+
+    def __post_init__(self):
+        check_positive("gamma", self.gamma, what="the vortex strength")
+
+
+@dataclass(frozen=True)
+class Demo:
+    sigma: float = 0.5
+    n: int = 10
+    flag: bool = False
+    method: Literal["grid", "ukf"] = "grid"
+    values: tuple[float, ...] = (1.0, 2.0)
+    Sigma: tuple[tuple[float, ...], ...] = ((1.0, 0.0), (0.0, 1.0))
+    truth: Truth = field(default_factory=Truth)
+    horizon: float | None = None
+
+    def __post_init__(self):
+        check_positive("sigma", self.sigma, what="a standard deviation")
+        check_int("n", self.n, minimum=1)
+        check_spd("Sigma", self.Sigma)
+
+
+def test_defaults_and_overrides():
+    d = from_mapping(Demo, {"sigma": 2, "values": [3, 4.5], "truth": {"phi0": 1.0}})
+    assert d.sigma == 2.0 and isinstance(d.sigma, float)
+    assert d.values == (3.0, 4.5)
+    assert d.truth == Truth(phi0=1.0)
+    assert d.horizon is None
+    assert from_mapping(Demo, {"horizon": 5}).horizon == 5.0
+
+
+def test_unknown_key_lists_valid_keys():
+    with pytest.raises(ParameterError, match=r"unknown parameter 'sgma'; valid keys are: "
+                                             r"Sigma, flag, horizon, method, n, sigma, truth, values"):
+        from_mapping(Demo, {"sgma": 1.0})
+
+
+def test_nested_unknown_key_is_dotted():
+    with pytest.raises(ParameterError, match=r"unknown parameter 'truth.phi'") as exc:
+        from_mapping(Demo, {"truth": {"phi": 1.0}})
+    assert exc.value.key == "truth.phi"
+
+
+def test_nested_range_error_is_dotted():
+    with pytest.raises(ParameterError, match=r"truth\.gamma must be > 0 and finite \(got -1.0\)"):
+        from_mapping(Demo, {"truth": {"gamma": -1.0}})
+
+
+@pytest.mark.parametrize("key,value,pattern", [
+    ("sigma", "big", r"sigma must be a number \(got 'big'\)"),
+    ("sigma", True, r"sigma must be a number \(got True\)"),
+    ("sigma", -1.0, r"sigma must be > 0 and finite \(got -1.0\); sigma is a standard deviation"),
+    ("sigma", math.inf, r"sigma must be > 0 and finite \(got inf\)"),
+    ("n", 2.5, r"n must be an integer \(got 2.5\)"),
+    ("n", 0, r"n must be >= 1 \(got 0\)"),
+    ("flag", 1, r"flag must be true or false"),
+    ("method", "pf", r"method must be one of 'grid', 'ukf' \(got 'pf'\)"),
+    ("values", 3.0, r"values must be a list, each entry a number \(got 3.0\)"),
+    ("Sigma", [[1.0, 2.0], [2.0, 1.0]], r"Sigma must be positive definite"),
+    ("Sigma", [[1.0, 0.5], [0.0, 1.0]], r"Sigma must be symmetric"),
+])
+def test_bad_values_name_the_key(key, value, pattern):
+    with pytest.raises(ParameterError, match=pattern) as exc:
+        from_mapping(Demo, {key: value})
+    assert exc.value.key == key
+
+
+def test_nan_rejected():
+    with pytest.raises(ParameterError, match="sigma must be a number, not NaN"):
+        from_mapping(Demo, {"sigma": float("nan")})
+
+
+def test_round_trip_and_replace():
+    d = from_mapping(Demo, {"values": [1, 2, 3], "truth": {"phi0": 0.5}})
+    assert from_mapping(Demo, to_dict(d)) == d
+    assert replace(d, sigma=3.0).sigma == 3.0
+    with pytest.raises(ParameterError):
+        replace(d, sigma=-3.0)
+
+
+def test_check_helpers_messages():
+    with pytest.raises(ParameterError, match=r"p must be in \[0, 1\] and finite \(got 1.5\)"):
+        check_probability("p", 1.5)
+    with pytest.raises(ParameterError, match=r"x must be in \(0, 1\] and finite"):
+        check_range("x", 0.0, 0.0, 1.0, lo_inclusive=False)
+    with pytest.raises(ParameterError, match=r"kind must be one of 'a', 'b'"):
+        check_choice("kind", "c", ["a", "b"])
+
+
+@given(st.floats(min_value=1e-300, max_value=1e300))
+def test_positive_accepts_all_positive_floats(x):
+    check_positive("x", x)
+
+
+@given(st.floats(max_value=0.0) | st.just(math.nan) | st.just(math.inf))
+def test_positive_rejects_the_rest(x):
+    with pytest.raises(ParameterError):
+        check_positive("x", x)
+
+
+@given(st.lists(st.floats(-10, 10), min_size=2, max_size=2))
+def test_spd_matches_eigenvalues(diag):
+    a = np.diag(diag)
+    if min(diag) > 0:
+        check_spd("A", a)
+    else:
+        with pytest.raises(ParameterError, match="positive definite"):
+            check_spd("A", a)

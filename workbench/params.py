@@ -1,0 +1,344 @@
+"""Parameter parsing and validation: one error type, one message style.
+
+Problem and model parameters are frozen dataclasses whose field names are the
+dissertation's symbols. :func:`from_mapping` builds one from a JSON object
+(type-checked, unknown keys rejected) and the ``check_*`` helpers validate
+ranges in ``__post_init__``. Every failure is a :class:`ParameterError`
+naming the key, echoing the value and stating the valid range, e.g.::
+
+    sigma_s must be > 0 (got -1.0); sigma_s is the std of ln s (Table 3.2)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+
+import numpy as np
+
+__all__ = [
+    "ParameterError",
+    "from_mapping",
+    "to_dict",
+    "replace",
+    "check_positive",
+    "check_nonnegative",
+    "check_range",
+    "check_probability",
+    "check_int",
+    "check_finite",
+    "check_spd",
+    "check_choice",
+    "check_increasing",
+]
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, unknown, of the wrong type or out of range.
+
+    Attributes
+    ----------
+    key : str
+        Parameter name (dotted for nested keys, e.g. ``truth.phi0``).
+    value : object
+        The offending value (``None`` when the key itself is the problem).
+    """
+
+    def __init__(self, key: str, message: str, value: Any = None):
+        self.key = key
+        self.value = value
+        super().__init__(message)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, np.ndarray):
+        return np.array2string(value, precision=6, threshold=20)
+    return repr(value)
+
+
+def _msg(name: str, requirement: str, value: Any, what: str) -> str:
+    text = f"{name} must be {requirement} (got {_fmt(value)})"
+    if what:
+        text += f"; {name} is {what}"
+    return text
+
+
+def _as_real(name: str, value: Any, what: str) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterError(name, _msg(name, "a real number", value, what), value)
+    return float(value)
+
+
+def check_finite(name: str, value: Any, *, what: str = "") -> None:
+    """Raise unless ``value`` (scalar or array) is finite everywhere."""
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(name, _msg(name, "finite", value, what), value)
+
+
+def check_positive(name: str, value: Any, *, what: str = "") -> None:
+    """Raise unless ``value`` is a finite real number > 0."""
+    x = _as_real(name, value, what)
+    if not (math.isfinite(x) and x > 0):
+        raise ParameterError(name, _msg(name, "> 0 and finite", value, what), value)
+
+
+def check_nonnegative(name: str, value: Any, *, what: str = "") -> None:
+    """Raise unless ``value`` is a finite real number >= 0."""
+    x = _as_real(name, value, what)
+    if not (math.isfinite(x) and x >= 0):
+        raise ParameterError(name, _msg(name, ">= 0 and finite", value, what), value)
+
+
+def check_range(name: str, value: Any, lo: float | None = None, hi: float | None = None,
+                *, lo_inclusive: bool = True, hi_inclusive: bool = True,
+                what: str = "") -> None:
+    """Raise unless ``lo <= value <= hi`` (bounds optional, inclusivity chosen)."""
+    x = _as_real(name, value, what)
+    ok = math.isfinite(x)
+    if lo is not None:
+        ok = ok and (x >= lo if lo_inclusive else x > lo)
+    if hi is not None:
+        ok = ok and (x <= hi if hi_inclusive else x < hi)
+    if not ok:
+        left = "" if lo is None else ("[" if lo_inclusive else "(") + f"{lo:g}"
+        right = "" if hi is None else f"{hi:g}" + ("]" if hi_inclusive else ")")
+        if lo is None:
+            req = f"{'<=' if hi_inclusive else '<'} {hi:g}"
+        elif hi is None:
+            req = f"{'>=' if lo_inclusive else '>'} {lo:g}"
+        else:
+            req = f"in {left}, {right}"
+        raise ParameterError(name, _msg(name, req + " and finite", value, what), value)
+
+
+def check_probability(name: str, value: Any, *, what: str = "") -> None:
+    """Raise unless ``value`` is in [0, 1]."""
+    check_range(name, value, 0.0, 1.0, what=what)
+
+
+def check_int(name: str, value: Any, *, minimum: int | None = None,
+              maximum: int | None = None, what: str = "") -> None:
+    """Raise unless ``value`` is an integer within ``[minimum, maximum]``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(name, _msg(name, "an integer", value, what), value)
+    if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
+        if maximum is None:
+            req = f">= {minimum}"
+        elif minimum is None:
+            req = f"<= {maximum}"
+        else:
+            req = f"an integer in [{minimum}, {maximum}]"
+        raise ParameterError(name, _msg(name, req, value, what), value)
+
+
+def check_spd(name: str, value: Any, *, what: str = "") -> None:
+    """Raise unless ``value`` is a symmetric positive-definite matrix."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, _msg(name, "a square matrix of numbers", value, what), value) from None
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
+        raise ParameterError(name, _msg(name, "a non-empty square matrix", value, what), value)
+    if not np.all(np.isfinite(a)):
+        raise ParameterError(name, _msg(name, "finite", value, what), value)
+    if not np.allclose(a, a.T, rtol=1e-12, atol=1e-14 * max(1.0, np.abs(a).max())):
+        raise ParameterError(name, _msg(name, "symmetric", value, what), value)
+    lam_min = float(np.linalg.eigvalsh(a).min())
+    if lam_min <= 0:
+        raise ParameterError(
+            name, _msg(name, f"positive definite (smallest eigenvalue {lam_min:.3g} <= 0)",
+                       value, what), value)
+
+
+def check_choice(name: str, value: Any, options: Sequence[Any], *, what: str = "") -> None:
+    """Raise unless ``value`` is one of ``options`` (listed in the message)."""
+    if value not in options:
+        listed = ", ".join(repr(o) for o in options)
+        raise ParameterError(name, _msg(name, f"one of {listed}", value, what), value)
+
+
+def check_increasing(name: str, values: Sequence[float], *, strict: bool = True,
+                     what: str = "") -> None:
+    """Raise unless ``values`` is a (strictly) increasing finite sequence."""
+    arr = np.asarray(values, dtype=float)
+    check_finite(name, arr, what=what)
+    d = np.diff(arr)
+    if np.any(d <= 0 if strict else d < 0):
+        req = "strictly increasing" if strict else "non-decreasing"
+        raise ParameterError(name, _msg(name, req, list(values), what), values)
+
+
+# --------------------------------------------------------------------------
+# Building dataclasses from JSON-like mappings
+# --------------------------------------------------------------------------
+
+def _type_name(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in get_args(tp))
+    if origin in (Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in get_args(tp))
+    if origin is tuple:
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list, each entry {_type_name(args[0])}"
+        return "a list of exactly: " + ", ".join(_type_name(a) for a in args)
+    if dataclasses.is_dataclass(tp):
+        keys = ", ".join(f.name for f in dataclasses.fields(tp))
+        return f"an object with keys {keys}"
+    if tp is type(None):
+        return "null"
+    return {float: "a number", int: "an integer", bool: "true/false",
+            str: "a string"}.get(tp, getattr(tp, "__name__", str(tp)))
+
+
+def _coerce(key: str, value: Any, tp: Any) -> Any:
+    origin = get_origin(tp)
+    if tp is Any:
+        return value
+    if origin in (Union, types.UnionType):
+        args = get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(key, value, arg)
+            except ParameterError as exc:
+                errors.append(exc)
+        raise ParameterError(key, f"{key} must be {_type_name(tp)} (got {_fmt(value)})", value)
+    if origin is Literal:
+        check_choice(key, value, get_args(tp))
+        return value
+    if origin is tuple:
+        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (list, tuple)):
+            raise ParameterError(key, f"{key} must be {_type_name(tp)} (got {_fmt(value)})", value)
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{key}[{i}]", v, args[0]) for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ParameterError(key, f"{key} must have {len(args)} entries (got {len(value)})", value)
+        return tuple(_coerce(f"{key}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, Mapping):
+            raise ParameterError(key, f"{key} must be {_type_name(tp)} (got {_fmt(value)})", value)
+        return from_mapping(tp, value, prefix=key + ".")
+    if tp is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ParameterError(key, f"{key} must be true or false (got {_fmt(value)})", value)
+        return bool(value)
+    if tp is int:
+        if isinstance(value, (bool, np.bool_)):
+            raise ParameterError(key, f"{key} must be an integer (got {_fmt(value)})", value)
+        if isinstance(value, (int, np.integer)):
+            return int(value)
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ParameterError(key, f"{key} must be an integer (got {_fmt(value)})", value)
+    if tp is float:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ParameterError(key, f"{key} must be a number (got {_fmt(value)})", value)
+        x = float(value)
+        if math.isnan(x):
+            raise ParameterError(key, f"{key} must be a number, not NaN", value)
+        return x
+    if tp is str:
+        if not isinstance(value, str):
+            raise ParameterError(key, f"{key} must be a string (got {_fmt(value)})", value)
+        return value
+    if isinstance(value, tp):
+        return value
+    raise ParameterError(key, f"{key} must be {_type_name(tp)} (got {_fmt(value)})", value)
+
+
+def from_mapping(cls: type, mapping: Mapping[str, Any] | None, *, prefix: str = ""):
+    """Build the frozen dataclass ``cls`` from a JSON-like mapping.
+
+    Keys absent from ``mapping`` keep their defaults. Unknown keys, wrong
+    types and (through ``cls.__post_init__``) out-of-range values raise
+    :class:`ParameterError` naming the (dotted) key.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass type.
+    mapping : Mapping or None
+        JSON object; ``None`` means all defaults.
+    prefix : str
+        Dotted prefix for nested keys in messages.
+
+    Returns
+    -------
+    cls instance
+    """
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    mapping = {} if mapping is None else mapping
+    if not isinstance(mapping, Mapping):
+        raise ParameterError(prefix.rstrip(".") or "params",
+                             f"{prefix.rstrip('.') or 'params'} must be a JSON object "
+                             f"(got {_fmt(mapping)})", mapping)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = [k for k in mapping if k not in fields]
+    if unknown:
+        valid = ", ".join(sorted(fields))
+        k = unknown[0]
+        raise ParameterError(prefix + str(k),
+                             f"unknown parameter {prefix + str(k)!r}; valid keys are: {valid}", None)
+    hints = get_type_hints(cls)
+    kwargs = {}
+    for k, v in mapping.items():
+        kwargs[k] = _coerce(prefix + k, v, hints[k])
+    missing = [name for name, f in fields.items()
+               if name not in kwargs and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ParameterError(prefix + missing[0], f"missing required parameter {prefix + missing[0]!r}")
+    try:
+        return cls(**kwargs)
+    except ParameterError as exc:
+        if prefix and not exc.key.startswith(prefix):
+            raise ParameterError(prefix + exc.key, f"{prefix}{exc}", exc.value) from None
+        raise
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    """Plain-data view of a (nested) parameter dataclass."""
+    if not (dataclasses.is_dataclass(obj) and not isinstance(obj, type)):
+        raise TypeError(f"{obj!r} is not a dataclass instance")
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            v = to_dict(v)
+        elif isinstance(v, tuple):
+            v = _tuple_to_list(v)
+        out[f.name] = v
+    return out
+
+
+def _tuple_to_list(v):
+    return [(_tuple_to_list(x) if isinstance(x, tuple) else
+             (to_dict(x) if dataclasses.is_dataclass(x) else x)) for x in v]
+
+
+def replace(obj: Any, **changes: Any):
+    """``dataclasses.replace`` through :func:`from_mapping` (so changes are validated)."""
+    data = to_dict(obj)
+    data.update(changes)
+    return from_mapping(type(obj), data)
+
+
+# Keep typing referenced for get_type_hints on modules using postponed annotations.
+_ = typing
