@@ -6,6 +6,8 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= report
 ARGS   ?=
+# pytest-xdist workers for `make test` (CI has 2 cores).
+TEST_WORKERS ?= 2
 
 .PHONY: reproduce reproduce-quick test test-slow bench venv clean
 
@@ -24,7 +26,7 @@ reproduce-quick: $(STAMP)
 	$(VENV)/bin/workbench reproduce --out $(OUT) --quick $(ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest $(ARGS)
+	$(PY) -m pytest -n $(TEST_WORKERS) $(ARGS)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow $(ARGS)
