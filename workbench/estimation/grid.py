@@ -72,7 +72,7 @@ class GridAxis:
     def __post_init__(self) -> None:
         check_int(f"size of axis {self.name}", self.size, 2, what="grid nodes on this axis")
         if not (np.isfinite(self.lower) and np.isfinite(self.upper) and self.upper > self.lower):
-            raise ParameterError(
+            raise ParameterError("axes", 
                 f"axis {self.name} needs finite lower < upper (got lower={self.lower!r}, "
                 f"upper={self.upper!r})")
 
@@ -171,24 +171,24 @@ class GridBayesFilter(ScreenedFilter):
                          max_consecutive_rejections=max_consecutive_rejections)
         axes = tuple(axes)
         if tuple(a.name for a in axes) != model.state_names:
-            raise ParameterError(
+            raise ParameterError("axes", 
                 f"grid axes must be {model.state_names} in this order "
                 f"(got {tuple(a.name for a in axes)})")
         for a, p in zip(axes, model.periods):
             if a.periodic != (p is not None):
-                raise ParameterError(
+                raise ParameterError("axes", 
                     f"axis {a.name} periodic={a.periodic} but the model's period is {p!r}")
             if a.periodic and not np.isclose(a.upper - a.lower, p, rtol=1e-12):
-                raise ParameterError(
+                raise ParameterError("axes", 
                     f"periodic axis {a.name} must span one period {p} (got {a.upper - a.lower})")
         if options.likelihood == "cell" and np.count_nonzero(model.R - np.diag(np.diag(model.R))):
-            raise ParameterError("likelihood='cell' needs a diagonal R (got off-diagonal terms)")
+            raise ParameterError("likelihood", "likelihood='cell' needs a diagonal R (got off-diagonal terms)")
         self.axes = axes
         self.options = options
         self.shape = tuple(a.size for a in axes)
         need = grid_memory_bytes(self.shape, model.n_measurements, options.likelihood)
         if need > options.max_bytes:
-            raise ParameterError(
+            raise ParameterError("grid", 
                 f"grid {'x'.join(map(str, self.shape))} needs about {need / 2**20:.0f} MiB, "
                 f"above max_bytes={options.max_bytes:.3g} B ({options.max_bytes / 2**20:.0f} MiB); "
                 f"use a coarser grid or raise max_bytes")
@@ -228,7 +228,7 @@ class GridBayesFilter(ScreenedFilter):
         """
         lp = np.asarray(log_density, dtype=float).reshape(self.shape)
         if np.any(np.isnan(lp)) or not np.any(np.isfinite(lp)):
-            raise ParameterError("log_density must be free of NaN with at least one finite value")
+            raise ParameterError("log_density", "log_density must be free of NaN with at least one finite value")
         self.log_p = lp - logsumexp(lp)
         self._h_key = None
 

@@ -47,11 +47,11 @@ class LinearGaussianSystem:
         A = np.atleast_2d(np.asarray(self.A, float))
         n = A.shape[0]
         if A.shape != (n, n):
-            raise ParameterError(f"A must be square (got shape {A.shape})")
+            raise ParameterError("A", f"A must be square (got shape {A.shape})")
         B = np.asarray(self.B, float).reshape(n, -1)
         H = np.atleast_2d(np.asarray(self.H, float))
         if H.shape[1] != n:
-            raise ParameterError(f"H must have {n} columns (got shape {H.shape})")
+            raise ParameterError("H", f"H must have {n} columns (got shape {H.shape})")
         R = check_spd("R", self.R, size=H.shape[0], what="measurement-noise covariance")
         q = np.asarray(self.q, float).reshape(n)
         for name, v in (("A", A), ("B", B), ("H", H), ("R", R)):

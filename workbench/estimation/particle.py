@@ -165,13 +165,13 @@ class ParticleFilter(ScreenedFilter):
         super().__init__(model, gate_sigma=gate_sigma,
                          max_consecutive_rejections=max_consecutive_rejections)
         if not isinstance(rng, np.random.Generator):
-            raise ParameterError(f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
+            raise ParameterError("rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
         x = np.asarray(particles, dtype=float)
         if x.ndim != 2 or x.shape[1] != model.n_states or not np.all(np.isfinite(x)):
-            raise ParameterError(
+            raise ParameterError("particles", 
                 f"particles must be a finite (N, {model.n_states}) array (got shape {x.shape})")
         if x.shape[0] != options.n_particles:
-            raise ParameterError(
+            raise ParameterError("n_particles", 
                 f"n_particles={options.n_particles} but {x.shape[0]} particles were given")
         self.options = options
         self.rng = rng

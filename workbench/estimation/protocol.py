@@ -153,7 +153,7 @@ class ScreenedFilter:
     def __init__(self, model: StateSpaceModel, *, gate_sigma: float | None = DEFAULT_GATE_SIGMA,
                  max_consecutive_rejections: int = DEFAULT_MAX_CONSECUTIVE_REJECTIONS) -> None:
         if not isinstance(model, StateSpaceModel):
-            raise ParameterError(f"model must be a StateSpaceModel (got {type(model).__name__})")
+            raise ParameterError("model", f"model must be a StateSpaceModel (got {type(model).__name__})")
         self.model = model
         self.gate_sigma = None if gate_sigma is None else check_positive(
             "gate_sigma", gate_sigma, what="innovation gate in predictive standard deviations")
@@ -180,7 +180,7 @@ class ScreenedFilter:
         m = self.model.n_measurements
         z = np.asarray(z, dtype=float)
         if z.shape != (m,):
-            raise ParameterError(
+            raise ParameterError("z", 
                 f"z must be a measurement vector of length {m} (got shape {z.shape}); "
                 f"the model has {m} channels")
         u = self._u_last if u is None else u

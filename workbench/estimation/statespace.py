@@ -70,20 +70,20 @@ class StateSpaceModel:
     def __post_init__(self) -> None:
         n = len(self.state_names)
         if n < 1:
-            raise ParameterError("state_names must name at least one state (got ())")
+            raise ParameterError("state_names", "state_names must name at least one state (got ())")
         if len(self.periods) != n:
-            raise ParameterError(
+            raise ParameterError("periods", 
                 f"periods must have one entry per state ({n}: {self.state_names}) "
                 f"(got {len(self.periods)}: {self.periods})")
         for name, p in zip(self.state_names, self.periods):
             if p is not None and not (np.isfinite(p) and p > 0):
-                raise ParameterError(f"period of {name} must be > 0 or None (got {p!r})")
+                raise ParameterError("periods", f"period of {name} must be > 0 or None (got {p!r})")
         R = check_spd("R", self.R, what="measurement-noise covariance, Eq. 5.21")
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "n_measurements", R.shape[0])
         q = np.asarray(self.diffusion, dtype=float).reshape(-1)
         if q.shape != (n,) or not np.all(np.isfinite(q)) or np.any(q < 0):
-            raise ParameterError(
+            raise ParameterError("diffusion", 
                 f"diffusion must be {n} finite rates >= 0, one per state {self.state_names} "
                 f"(got {np.asarray(self.diffusion).tolist()}); it is the process-noise variance per second")
         object.__setattr__(self, "diffusion", q)

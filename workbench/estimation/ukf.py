@@ -86,7 +86,7 @@ class UnscentedFilter(ScreenedFilter):
         n = model.n_states
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (n,) or not np.all(np.isfinite(x0)):
-            raise ParameterError(f"x0 must be {n} finite numbers (got {x0.tolist()})")
+            raise ParameterError("x0", f"x0 must be {n} finite numbers (got {x0.tolist()})")
         P0 = check_spd("P0", P0, size=n, what="initial UKF covariance")
         self.options = options
         periods = model.periods

@@ -1,0 +1,180 @@
+"""Grid Bayesian filter: invariants of the shift, blur, log-domain update and estimates."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.stats import norm
+
+from workbench.estimation.grid import GridAxis, GridBayesFilter, GridFilterOptions, grid_memory_bytes
+from workbench.estimation.metrics import chi2_at
+from workbench.estimation.statespace import StateSpaceModel
+from workbench.params import ParameterError
+
+TWO_PI = 2 * np.pi
+
+
+def _model(shift=(0.0, 0.0), q=(0.0, 0.0), R=1.0, gain=(1.0, 1.0)):
+    """phi periodic, y bounded; z = gain0 (sin phi, cos phi), gain1 y; x' = x + shift u dt."""
+    s = np.asarray(shift, float)
+
+    def h(x, u):
+        return np.stack([gain[0] * np.sin(x[:, 0]), gain[0] * np.cos(x[:, 0]), gain[1] * x[:, 1]],
+                        axis=1)
+
+    return StateSpaceModel(("phi", "y"), (TWO_PI, None), lambda x, u, dt: x + s * u * dt, h,
+                           np.eye(3) * R, q, translation=lambda u, dt: s * u * dt)
+
+
+def _axes(m_phi=32, m_y=20):
+    return [GridAxis("phi", -np.pi, np.pi, m_phi, True), GridAxis("y", -1.0, 1.0, m_y)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-40.0, 40.0), st.integers(0, 2**32 - 1))
+def test_periodic_shift_conserves_mass_and_matches_roll(cells, seed):
+    model = _model(shift=(1.0, 0.0))
+    f = GridBayesFilter(model, _axes(), gate_sigma=None)
+    rng = np.random.default_rng(seed)
+    f.set_log_prior(np.log(rng.random(f.shape) + 1e-3))
+    p0 = f.posterior()
+    f.predict(cells * f.spacing[0], 1.0)  # u * dt = cells * d: a shift of `cells` cells
+    p1 = f.posterior()
+    assert abs(np.exp(f.log_p).sum() - 1.0) < 1e-12
+    assert f.mass_lost < 1e-14
+    k = int(np.floor(cells))
+    frac = cells - k
+    expected = (1 - frac) * np.roll(p0, k, axis=0) + frac * np.roll(p0, k + 1, axis=0)
+    np.testing.assert_allclose(p1, expected, atol=1e-14)
+
+
+def test_moving_grid_leaves_density_and_moves_nodes():
+    model = _model(shift=(1.0, 1.0))
+    f = GridBayesFilter(model, _axes(), GridFilterOptions(forecast="moving"), gate_sigma=None)
+    rng = np.random.default_rng(0)
+    f.set_log_prior(np.log(rng.random(f.shape)))
+    p0 = f.posterior()
+    f.predict(0.37, 1.0)
+    np.testing.assert_array_equal(f.posterior(), p0)
+    np.testing.assert_allclose(f.nodes(1), _axes()[1].nodes + 0.37)
+    wrapped = (_axes()[0].nodes + 0.37 + np.pi) % TWO_PI - np.pi
+    np.testing.assert_allclose(f.nodes(0), wrapped)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_blur_conserves_mass_and_wraps_only_periodic(axis):
+    q = [0.0, 0.0]
+    q[axis] = 1.0
+    f = GridBayesFilter(_model(q=q), _axes(), gate_sigma=None)
+    delta = np.full(f.shape, -np.inf)
+    delta[0, 0] = 0.0
+    f.set_log_prior(delta)
+    d = f.spacing[axis]
+    f.predict(0.0, (1.5 * d) ** 2)  # sigma = 1.5 cells
+    p = f.posterior()
+    assert abs(p.sum() - 1.0) < 1e-13
+    line = p[:, 0] if axis == 0 else p[0, :]
+    if axis == 0:  # periodic: the kernel wraps, symmetric about cell 0
+        np.testing.assert_allclose(line[1:4], line[-1:-4:-1], rtol=1e-12)
+        np.testing.assert_allclose(line[:4] / line[0], np.exp(-0.5 * (np.arange(4) / 1.5) ** 2),
+                                   rtol=0.02)
+    else:  # bounded: reflected at the edge (zero flux), nothing appears at the far end
+        assert line[-1] == 0.0 or line[-1] < 1e-300
+        assert line[0] > line[1] > line[2]
+
+
+def test_log_domain_survives_hundreds_of_sharp_updates():
+    # z in kPa against 1 Pa noise: log-likelihoods reach -1e12 far from the truth
+    model = _model(R=1.0, gain=(5000.0, 5000.0))
+    f = GridBayesFilter(model, _axes(64, 41), gate_sigma=None)
+    x_true = np.array([[f.nodes(0)[20], f.nodes(1)[30]]])
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        f.predict(0.0, 0.05)
+        f.update(model.measurement(x_true, None)[0] + rng.standard_normal(3))
+    assert np.all(np.isfinite(f.log_p[np.isfinite(f.log_p)]))
+    assert abs(np.exp(f.log_p).sum() - 1.0) < 1e-12
+    e = f.estimate()
+    np.testing.assert_allclose(e.mode, x_true[0], atol=1e-12)
+    assert f.counters.n_update == 500 and f.counters.n_skipped_nonfinite == 0
+
+
+def test_circular_mean_and_wrapped_interval_across_the_cut():
+    f = GridBayesFilter(_model(), _axes(360, 4), gate_sigma=None)
+    phi = f.nodes(0)
+    centre, sd = np.pi - 0.1, 0.2  # mass straddles +-pi
+    dphi = (phi - centre + np.pi) % TWO_PI - np.pi
+    f.set_log_prior(np.repeat((-0.5 * (dphi / sd) ** 2)[:, None], 4, axis=1))
+    e = f.estimate()
+    assert abs(((e.mean[0] - centre + np.pi) % TWO_PI) - np.pi) < 1e-3
+    lo, hi = e.lower[0], e.upper[0]
+    assert lo > 0 > hi  # the interval wraps through pi
+    half = norm.ppf(0.975) * sd
+    assert abs(((lo - (centre - half) + np.pi) % TWO_PI) - np.pi) < f.spacing[0]
+    assert abs(((hi - (centre + half) + np.pi) % TWO_PI) - np.pi) < f.spacing[0]
+    assert e.contains(np.array([-np.pi + 0.05, 0.0]), (TWO_PI, None))[0]
+    assert not e.contains(np.array([0.0, 0.0]), (TWO_PI, None))[0]
+
+
+def test_cell_variance_of_a_linear_measurement_is_slope_squared_d2_over_12():
+    f = GridBayesFilter(_model(gain=(1.0, 300.0)), _axes(), GridFilterOptions(likelihood="cell"),
+                        gate_sigma=None)
+    var = f.cell_variance(None)
+    d = f.spacing[1]
+    np.testing.assert_allclose(var[..., 2], (300.0 * d) ** 2 / 12.0, rtol=1e-12)
+
+
+def test_nearest_node_chi2_shows_the_snapping_and_cell_likelihood_removes_it():
+    """A likelihood 30 sigma per cell wide: the nearest node is implausible (chi2 >> 1),
+    the cell-averaged likelihood keeps the truth inside the 95% interval."""
+    model = _model(R=1.0, gain=(1.0, 600.0))
+    axes = _axes(8, 20)  # d = 0.1 in y: h changes by 60 sigma per cell
+    truth = np.array([0.3, 0.05 + 0.5 * axes[1].spacing * 0.9])
+    rng = np.random.default_rng(3)
+    z = [model.measurement(truth[None], None)[0] + rng.standard_normal(3) for _ in range(50)]
+    nodes = axes[1].nodes
+    nearest = np.array([truth[0], nodes[np.argmin(np.abs(nodes - truth[1]))]])
+    chi2_nearest = chi2_at(model, nearest[None], z[0], None)[0]
+    assert chi2_nearest > 100.0
+    covered = {}
+    for lik in ("point", "cell"):
+        f = GridBayesFilter(model, axes, GridFilterOptions(likelihood=lik), gate_sigma=None)
+        for zk in z:
+            f.update(zk)
+        covered[lik] = bool(f.estimate().contains(truth, (TWO_PI, None))[1])
+    assert covered["cell"]
+
+
+def test_memory_estimate_refuses_before_allocating():
+    # 5e8 cells x (4 work + 2*3 channel + 3 coordinate arrays) x 8 B
+    assert grid_memory_bytes((1000, 1000, 500), 3) == 8 * 5 * 10**8 * 13
+    axes = [GridAxis("phi", -np.pi, np.pi, 1000, True), GridAxis("y", -1.0, 1.0, 1000)]
+    with pytest.raises(ParameterError, match=r"grid 1000x1000 needs about .* MiB, above max_bytes"):
+        GridBayesFilter(_model(), axes, GridFilterOptions(max_bytes=1e6))
+
+
+def test_bad_inputs_name_the_parameter():
+    f = GridBayesFilter(_model(), _axes())
+    with pytest.raises(ParameterError, match=r"z must be a measurement vector of length 3 \(got shape \(2,\)\)"):
+        f.update(np.zeros(2))
+    with pytest.raises(ParameterError, match=r"dt must be a finite number > 0 \(got -0.1\)"):
+        f.predict(0.0, -0.1)
+    with pytest.raises(ParameterError, match="R must be positive definite"):
+        _model(R=-49.0)
+    with pytest.raises(ParameterError, match=r"grid axes must be \('phi', 'y'\)"):
+        GridBayesFilter(_model(), _axes()[::-1])
+    with pytest.raises(ParameterError, match="tempering must be in"):
+        GridFilterOptions(tempering=0.5)
+    with pytest.raises(ParameterError, match="size of axis y must be an integer >= 2"):
+        GridAxis("y", 0.0, 1.0, 1)
+
+
+def test_nonfinite_measurement_keeps_the_prior_and_is_counted():
+    f = GridBayesFilter(_model(gain=(3.0, 3.0)), _axes())
+    f.update(np.array([1.0, 0.5, 0.5]))
+    before = f.log_p.copy()
+    out = f.update(np.array([np.nan, np.inf, np.nan]))
+    assert not out.accepted and out.reason == "nonfinite"
+    np.testing.assert_array_equal(f.log_p, before)
+    assert f.counters.n_skipped_nonfinite == 1 and f.counters.n_channels_nonfinite == 3
+    out = f.update(np.array([np.nan, 0.5, 0.5]))  # the good channels are still used
+    assert out.accepted and out.reason == "partial" and out.used.tolist() == [False, True, True]
