@@ -1,0 +1,468 @@
+"""Joukowski foil in an inclined Kármán vortex street: the lateral-line model.
+
+:class:`FoilInStreet` assembles §5.1: the lifting cylinder (Eqs. 5.1-5.2),
+the street inclined by the angle of attack (Eq. 5.3) with the circle inserted
+by the off-origin Milne-Thomson theorem (Eqs. 5.5-5.7), the totals
+(Eqs. 5.8-5.9), the Joukowski map (Eqs. 5.10-5.14), the Kutta circulation
+(Eq. 5.16) and Bernoulli pressures (Eqs. 5.17-5.18).  Conventions (frames,
+signs, sensor layout) are written down in ``docs/flow_conventions.md``.
+
+Frames.  ``z`` and ``zeta`` are foil-fixed (frame B of Fig. 5.2: real axis
+from the leading to the trailing edge); they coincide with frame A at
+``alpha = 0``.  The freestream is ``U exp(j alpha)`` in this frame, i.e. the
+conjugate velocity tends to ``U exp(-j alpha)`` far away.  The street state
+``(phi, y_v)`` is in frame A: the primary vortex sits at
+``zeta_v = (x_v + j y_v) exp(j alpha)``, ``x_v = a phi/(2 pi)``, in the
+circle plane (the street model is defined there, as in §5.1; its image in
+the foil plane is displaced by at most ``r0 - t/2``).
+
+Structure.  The velocity is affine in the vortex strength,
+``W = (A + gamma B) / (dz/dzeta)`` with ``A`` depending on ``alpha`` only and
+``B`` on ``(phi, y_v, alpha)``, so each pressure is quadratic in ``gamma``;
+:meth:`FoilInStreet.pressure_differences_on_grid` exploits this.
+
+CasADi Functions (built once per instance, named inputs/outputs, all
+inputs/outputs dense column vectors; call by keyword, e.g.
+``H(x=[phi, y_v, gamma], alpha=0.0)["dp"]``; a horizontal stack of N inputs
+evaluates N cases at once):
+
+* ``measurement_function()`` -> ``H: (x[3], alpha[1]) -> (dp[n_p])`` with
+  ``x = (phi, y_v, gamma)`` and ``n_p = n_sensors - 1`` (Eq. 5.20).
+* ``measurement_jacobian_function()`` -> ``H_jac: (x[3], alpha[1]) ->
+  (dp[n_p], dp_dx[n_p x 3])``, the exact (AD) Jacobian.
+* ``conjugate_velocity_function()`` -> ``W: (z_re, z_im, phi, y_v, gamma,
+  alpha) -> (u, v)``, all scalars; velocity components in the foil frame at
+  a foil-plane point ``z`` (``W = u - j v``).
+* ``circulation_function()`` -> ``Gamma_C: (x[3], alpha[1]) -> (Gamma_C[1])``.
+
+Numpy methods (vectorised with broadcasting over the state arguments; same
+source formulas as the CasADi graphs): :meth:`conjugate_velocity`,
+:meth:`pressure`, :meth:`pressure_differences`,
+:meth:`pressure_differences_on_grid`, :meth:`circulation`, :meth:`surface`.
+
+Examples
+--------
+>>> from workbench.flow import FoilInStreet
+>>> model = FoilInStreet()
+>>> model.pressure_differences(0.3, -0.05, 0.0605, 0.0).shape
+(3,)
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from workbench.numeric import Complex
+
+from ._errors import ParameterError, VortexCoreWarning, check_positive_finite
+from .circle_theorem import bounded_conjugate_velocity, bounded_stream_function
+from .joukowski import JoukowskiFoil
+from .kutta import kutta_circulation
+from .sensors import default_sensor_angles, sensor_angles_from_positions
+from .street import KarmanStreet
+
+__all__ = ["FoilInStreet"]
+
+
+def _finite_array(name, value, what):
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{name} must be finite (got {value!r}); {name} is {what}")
+    return arr
+
+
+class FoilInStreet:
+    """Potential flow past a Joukowski foil in a Kármán vortex street (§5.1).
+
+    Parameters
+    ----------
+    chord : float
+        Foil chord ``l``, m (default 0.15 m, §5.5.1).
+    thickness : float
+        Maximum thickness ``t_a``, m, ``0 < thickness < chord`` (default 0.02 m, §5.5.1).
+    U : float
+        Freestream speed, m/s (default 0.15 m/s, §5.5.1).
+    spacing : float
+        Street spacing ``a``, m (default 0.6 m, §5.5.1); ``h = a asinh(1)/pi``.
+    rho : float
+        Water density, kg/m^3 (default 1000).
+    sensors : array_like or None
+        Sensor positions on the foil surface in the foil frame (complex, or
+        (n, 2) real pairs), n >= 2, in contour order; ``None`` takes the
+        default four-sensor layout of :mod:`workbench.flow.sensors`.
+    sensor_tol : float
+        Accepted relative off-surface distance of a sensor in the circle
+        plane (default 1e-6); sensors within it are placed on the surface.
+    inside_tol : float
+        A point ``z`` is inside the foil when ``|zeta - zeta0|/r0 < 1 - inside_tol``
+        (default 1e-9, so points from :meth:`surface` are accepted).
+    core_tol : float
+        A point closer than ``core_tol * spacing`` to a street vortex (street
+        frame) is on a vortex core: its velocity is NaN and a
+        :class:`~workbench.flow.VortexCoreWarning` is issued (default 1e-9).
+    trailing_edge_tol : float
+        Points within ``trailing_edge_tol * r0`` of the trailing edge in the
+        circle plane get the finite Kutta limit ``W_T'(c) / z''(c)``
+        instead of the indeterminate ``0/0`` (default 1e-7).
+
+    Raises
+    ------
+    ParameterError
+        For non-positive or non-finite geometry/flow parameters, or sensors
+        off the surface.
+    """
+
+    def __init__(self, chord: float = 0.15, thickness: float = 0.02, U: float = 0.15,
+                 spacing: float = 0.6, rho: float = 1000.0, sensors=None, *,
+                 sensor_tol: float = 1e-6, inside_tol: float = 1e-9, core_tol: float = 1e-9,
+                 trailing_edge_tol: float = 1e-7):
+        self.foil = JoukowskiFoil(chord=chord, thickness=thickness)
+        self.street = KarmanStreet(spacing=spacing)
+        self.U = check_positive_finite("U", U, "the freestream speed in m/s (§5.5.1)")
+        self.rho = check_positive_finite("rho", rho, "the water density in kg/m^3")
+        self.sensor_tol = check_positive_finite("sensor_tol", sensor_tol, "a relative distance")
+        self.inside_tol = check_positive_finite("inside_tol", inside_tol, "a relative distance")
+        self.core_tol = check_positive_finite("core_tol", core_tol, "a relative distance")
+        self.trailing_edge_tol = check_positive_finite("trailing_edge_tol", trailing_edge_tol,
+                                                       "a relative distance")
+        if sensors is None:
+            self.sensor_angles = default_sensor_angles(self.foil)
+        else:
+            self.sensor_angles = sensor_angles_from_positions(self.foil, sensors, self.sensor_tol)
+        self.sensor_angles.setflags(write=False)
+        zs = self.foil.circle_point(self.sensor_angles)
+        self._zeta_sensors = zs.to_numpy()
+        self._dzdzeta_sensors = self.foil.dz_dzeta(zs).to_numpy()
+        self.sensors = self.foil.to_foil_plane(zs).to_numpy()
+        self.sensors.setflags(write=False)
+
+    # ------------------------------------------------------------------ basic data
+    chord = property(lambda self: self.foil.chord)
+    thickness = property(lambda self: self.foil.thickness)
+    spacing = property(lambda self: self.street.spacing)
+    h = property(lambda self: self.street.h, doc="Row separation a asinh(1)/pi, m.")
+
+    @property
+    def n_sensors(self) -> int:
+        return int(self.sensors.size)
+
+    @property
+    def n_measurements(self) -> int:
+        """Independent pressure differences, ``n_sensors - 1`` (Eq. 5.20)."""
+        return self.n_sensors - 1
+
+    def __repr__(self) -> str:
+        return (f"FoilInStreet(chord={self.chord!r}, thickness={self.thickness!r}, U={self.U!r}, "
+                f"spacing={self.spacing!r}, rho={self.rho!r}, n_sensors={self.n_sensors})")
+
+    def surface(self, n: int) -> np.ndarray:
+        """``n`` points on the foil contour, foil frame (see :meth:`JoukowskiFoil.surface`)."""
+        return self.foil.surface(n)
+
+    # ------------------------------------------------------------------ core formulas
+    def _street_unit(self, zeta: Complex, z_v: Complex, alpha) -> Complex:
+        """Circle-bounded street conjugate velocity for gamma = 1 (Eq. 5.7 corrected)."""
+        rot = Complex.polar(1.0, -alpha)  # exp(-j alpha): s = zeta exp(-j alpha)
+
+        def unbounded(q: Complex) -> Complex:
+            return self.street.conjugate_velocity(q * rot, z_v, 1.0) * rot
+
+        return bounded_conjugate_velocity(unbounded, zeta, self.foil.zeta0, self.foil.r0)
+
+    def _primary(self, phi, y_v) -> Complex:
+        return Complex(self.street.x_v(phi), y_v)
+
+    def _circulation_parts(self, phi, y_v, alpha):
+        """``Gamma_C = g0 + gamma g1`` (Eq. 5.16 corrected)."""
+        f = self.foil
+        g0 = 4.0 * math.pi * f.r0 * self.U * _sin(f.theta_te - alpha)
+        z_v = self._primary(phi, y_v)
+        zeta_te = Complex(f.zeta_te + 0.0 * z_v.re, 0.0 * z_v.re)
+        g1 = kutta_circulation(self._street_unit(zeta_te, z_v, alpha), f.r0, f.theta_te)
+        return g0, g1
+
+    def _parts(self, zeta: Complex, phi, y_v, alpha):
+        """``W_T(zeta) = A + gamma B`` in the circle plane (Eq. 5.9)."""
+        f, U = self.foil, self.U
+        g0, g1 = self._circulation_parts(phi, y_v, alpha)
+        rel = zeta - f.zeta0
+        inv_rel = 1.0 / rel
+        rot = Complex.polar(1.0, -alpha)
+        mj_over_2pi = Complex(0.0, -1.0 / (2.0 * math.pi))
+        a_part = U * rot - (U * f.r0 ** 2) * rot.conj() * inv_rel * inv_rel + mj_over_2pi * g0 * inv_rel
+        b_part = self._street_unit(zeta, self._primary(phi, y_v), alpha) + mj_over_2pi * g1 * inv_rel
+        return a_part, b_part
+
+    def _wt(self, zeta: Complex, phi, y_v, gamma, alpha) -> Complex:
+        a_part, b_part = self._parts(zeta, phi, y_v, alpha)
+        return a_part + b_part * gamma
+
+    # ------------------------------------------------------------------ numpy API
+    def _states(self, phi, y_v, gamma, alpha):
+        return (_finite_array("phi", phi, "the street phase in rad (Eq. 5.23)"),
+                _finite_array("y_v", y_v, "the cross-stream street position in m"),
+                _finite_array("gamma", gamma, "the vortex strength in m^2/s"),
+                _finite_array("alpha", alpha, "the angle of attack in rad"))
+
+    def circulation(self, phi, y_v, gamma, alpha):
+        """Kutta circulation ``Gamma_C`` (m^2/s, anticlockwise positive; Eq. 5.16 corrected).
+
+        Broadcasts over the state arguments.
+        """
+        phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        g0, g1 = self._circulation_parts(phi, y_v, alpha)
+        return g0 + gamma * g1
+
+    def to_circle_plane(self, z):
+        """Circle-plane image of foil-plane points ``z`` (complex ndarray), with the
+        inside-the-foil check."""
+        z = np.asarray(z, dtype=complex)
+        if not np.all(np.isfinite(z)):
+            raise ParameterError(f"z must be finite (got {z!r}); z is a point in the foil plane, m")
+        zeta = self.foil.to_circle_plane(Complex.from_complex(z)).to_numpy()
+        ratio = np.abs(zeta - self.foil.zeta0) / self.foil.r0
+        inside = ratio < 1.0 - self.inside_tol
+        if np.any(inside):
+            i = np.unravel_index(int(np.flatnonzero(inside)[0]), inside.shape)
+            raise ParameterError(
+                f"z{list(i)} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
+                f"{float(ratio[i]):.6g}, valid range >= 1); evaluate the flow outside the foil")
+        return zeta
+
+    def conjugate_velocity_circle_plane(self, zeta, phi, y_v, gamma, alpha):
+        """``W_T(zeta) = u - j v`` in the circle plane (Eq. 5.9), complex ndarray."""
+        phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        return self._wt(Complex.from_complex(np.asarray(zeta, dtype=complex)),
+                        phi, y_v, gamma, alpha).to_numpy()
+
+    def conjugate_velocity(self, z, phi, y_v, gamma, alpha):
+        """Conjugate velocity ``u - j v`` at foil-plane points ``z`` (Eq. 5.13), m/s.
+
+        Parameters
+        ----------
+        z : complex array_like
+            Points in the foil plane, foil-fixed frame, m; outside or on the foil.
+        phi, y_v, gamma, alpha : float or array_like
+            Street phase (rad), cross-stream position (m), strength (m^2/s) and
+            angle of attack (rad); broadcast against ``z``.
+
+        Returns
+        -------
+        numpy.ndarray of complex
+            NaN (with a :class:`VortexCoreWarning`) at points on a vortex core.
+
+        Raises
+        ------
+        ParameterError
+            For points inside the foil or non-finite arguments.
+        """
+        phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        zeta = self.to_circle_plane(z)
+        zeta, phi, y_v, gamma, alpha = np.broadcast_arrays(zeta, phi, y_v, gamma, alpha)
+        zc = Complex.from_complex(zeta)
+        wt = self._wt(zc, phi, y_v, gamma, alpha)
+        dz = self.foil.dz_dzeta(zc)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = (wt / dz).to_numpy()
+        at_te = np.abs(zeta - self.foil.zeta_te) < self.trailing_edge_tol * self.foil.r0
+        if np.any(at_te):
+            w = np.array(w, dtype=complex)
+            w[at_te] = self._trailing_edge_limit(phi[at_te], y_v[at_te], gamma[at_te], alpha[at_te])
+        return self._flag_cores(w, zeta, phi, y_v, alpha)
+
+    def _flag_cores(self, w, zeta, phi, y_v, alpha):
+        s = zeta * np.exp(-1j * alpha)
+        z_v = self.street.x_v(phi) + 1j * y_v
+        on_core = self.street.distance_to_nearest_vortex(s, z_v) < self.core_tol * self.spacing
+        bad = on_core | ~np.isfinite(w)
+        if np.any(bad):
+            w = np.array(w, dtype=complex)
+            w[bad] = complex(np.nan, np.nan)
+            warnings.warn(f"{int(np.count_nonzero(bad))} evaluation point(s) lie on a vortex core; "
+                          "their velocity is NaN", VortexCoreWarning, stacklevel=3)
+        return w
+
+    def _trailing_edge_limit(self, phi, y_v, gamma, alpha):
+        """``W(z_TE) = W_T'(c) / z''(c)``, ``z''(c) = 2/c`` (L'Hôpital; Kutta makes W_T(c) = 0)."""
+        out = self._dwt_dzeta_function(zeta_re=self.foil.zeta_te, zeta_im=0.0,
+                                       phi=phi.reshape(1, -1), y_v=y_v.reshape(1, -1),
+                                       gamma=gamma.reshape(1, -1), alpha=alpha.reshape(1, -1))
+        dw = np.asarray(out["dW_re"]).ravel() + 1j * np.asarray(out["dW_im"]).ravel()
+        return dw * self.foil.c / 2.0
+
+    def pressure(self, z, phi, y_v, gamma, alpha):
+        """Static pressure relative to the freestream, ``p - p_inf = rho (U^2 - |W|^2)/2``, Pa."""
+        w = self.conjugate_velocity(z, phi, y_v, gamma, alpha)
+        return 0.5 * self.rho * (self.U ** 2 - np.abs(w) ** 2)
+
+    def sensor_pressures(self, phi, y_v, gamma, alpha):
+        """Gauge pressures at the sensors, shape ``broadcast(states) + (n_sensors,)``, Pa."""
+        c0, c1, c2 = self._sensor_coefficients(*self._states(phi, y_v, gamma, alpha)[:2],
+                                               np.asarray(alpha, dtype=float))
+        g = np.asarray(gamma, dtype=float)[..., None]
+        return 0.5 * self.rho * (self.U ** 2 - (c0 + c1 * g + c2 * g * g))
+
+    def _sensor_coefficients(self, phi, y_v, alpha):
+        """``|W_i|^2 = c0 + c1 gamma + c2 gamma^2`` at the sensors, broadcast + (n_s,)."""
+        phi, y_v, alpha = (np.asarray(x, dtype=float)[..., None] for x in (phi, y_v, alpha))
+        zeta = Complex.from_complex(self._zeta_sensors)
+        a_part, b_part = self._parts(zeta, phi, y_v, alpha)
+        inv_j2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
+        c0 = a_part.abs2() * inv_j2
+        c1 = 2.0 * (a_part.re * b_part.re + a_part.im * b_part.im) * inv_j2
+        c2 = b_part.abs2() * inv_j2
+        return np.broadcast_arrays(c0, c1, c2)
+
+    def pressure_differences(self, phi, y_v, gamma, alpha):
+        """Pressure differences ``dp_k = p(z_k) - p(z_{k+1})`` between consecutive sensors (Eq. 5.18).
+
+        Returns
+        -------
+        numpy.ndarray, shape ``broadcast(phi, y_v, gamma, alpha).shape + (n_sensors - 1,)``, Pa
+        """
+        p = self.sensor_pressures(phi, y_v, gamma, alpha)
+        return p[..., :-1] - p[..., 1:]
+
+    def pressure_differences_on_grid(self, phi, y_v, gamma, alpha):
+        """Pressure differences on the tensor grid ``phi x y_v x gamma`` at one angle of attack.
+
+        The hot path of the grid filter.  Since ``W = (A + gamma B)/z'`` with
+        ``A`` depending on ``alpha`` only, ``|W_i|^2`` is a quadratic in
+        ``gamma`` whose coefficients are computed once per ``(phi, y_v)``;
+        the ``gamma`` axis costs one fused multiply-add per entry.
+
+        Parameters
+        ----------
+        phi, y_v, gamma : 1-D array_like
+            Grid axes (rad, m, m^2/s).
+        alpha : float
+            Angle of attack, rad.
+
+        Returns
+        -------
+        numpy.ndarray, shape ``(len(phi), len(y_v), len(gamma), n_sensors - 1)``, Pa
+        """
+        phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        for name, ax in (("phi", phi), ("y_v", y_v), ("gamma", gamma)):
+            if ax.ndim != 1:
+                raise ParameterError(f"{name} must be a 1-D grid axis (got shape {ax.shape})")
+        if alpha.ndim != 0:
+            raise ParameterError(f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
+        c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha)
+        half_rho = 0.5 * self.rho
+        # dp_k = rho/2 (|W_{k+1}|^2 - |W_k|^2): difference the coefficients, then expand in gamma
+        d0 = half_rho * (c0[..., 1:] - c0[..., :-1])
+        d1 = half_rho * (c1[..., 1:] - c1[..., :-1])
+        d2 = half_rho * (c2[..., 1:] - c2[..., :-1])
+        g = gamma[None, None, :, None]
+        return d0[:, :, None, :] + g * (d1[:, :, None, :] + g * d2[:, :, None, :])
+
+    def stream_function_circle_plane(self, zeta, phi, y_v, gamma, alpha):
+        """Stream function ``Im F_T(zeta)`` (Eq. 5.8), single-valued; 0 on the circle.
+
+        The cylinder's own vortex contributes ``-Gamma_C/(2 pi) log(|zeta - zeta0|/r0)``.
+        """
+        phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        f, U = self.foil, self.U
+        zc = Complex.from_complex(np.asarray(zeta, dtype=complex))
+        rel = zc - f.zeta0
+        rot = Complex.polar(1.0, -alpha)
+        gam_c = self.circulation(phi, y_v, gamma, alpha)
+        z_v = self._primary(phi, y_v)
+        psi_cyl = (U * rel * rot + (U * f.r0 ** 2) * rot.conj() / rel).im \
+            - gam_c / (2.0 * math.pi) * np.log(rel.abs() / f.r0)
+
+        def psi_street(q):
+            return self.street.stream_function(q * rot, z_v, gamma)
+
+        return psi_cyl + bounded_stream_function(psi_street, zc, f.zeta0, f.r0)
+
+    def street_vortices(self, phi, y_v, alpha, n_periods: int = 2):
+        """Circle-plane and foil-plane vortex positions and circulations (units of gamma)."""
+        z_v = complex(self.street.x_v(float(phi)), float(y_v))
+        s, sign = self.street.vortices(z_v, n_periods)
+        zeta = s * np.exp(1j * float(alpha))
+        z = self.foil.to_foil_plane(Complex.from_complex(zeta)).to_numpy()
+        return zeta, z, sign
+
+    # ------------------------------------------------------------------ CasADi
+    @cached_property
+    def _dwt_dzeta_function(self) -> ca.Function:
+        zr, zi, phi, y_v, gamma, alpha = (ca.SX.sym(n) for n in
+                                          ("zeta_re", "zeta_im", "phi", "y_v", "gamma", "alpha"))
+        w = self._wt(Complex(zr, zi), phi, y_v, gamma, alpha)
+        # analytic in zeta: dW/dzeta = dW/d(Re zeta)
+        return ca.Function("dWT_dzeta", [zr, zi, phi, y_v, gamma, alpha],
+                           [ca.jacobian(w.re, zr), ca.jacobian(w.im, zr)],
+                           ["zeta_re", "zeta_im", "phi", "y_v", "gamma", "alpha"], ["dW_re", "dW_im"])
+
+    @cached_property
+    def _measurement(self) -> ca.Function:
+        x = ca.SX.sym("x", 3)
+        alpha = ca.SX.sym("alpha")
+        phi, y_v, gamma = x[0], x[1], x[2]
+        speeds2 = []
+        for zeta_i, dz_i in zip(self._zeta_sensors, self._dzdzeta_sensors):
+            w = self._wt(Complex(float(zeta_i.real), float(zeta_i.imag)), phi, y_v, gamma, alpha)
+            speeds2.append(w.abs2() / abs(dz_i) ** 2)
+        dp = ca.vertcat(*[0.5 * self.rho * (speeds2[k + 1] - speeds2[k])
+                          for k in range(self.n_sensors - 1)])
+        return ca.Function("H", [x, alpha], [dp], ["x", "alpha"], ["dp"])
+
+    def measurement_function(self) -> ca.Function:
+        """CasADi ``H: (x[3], alpha[1]) -> (dp[n_p])``, ``x = (phi, y_v, gamma)`` (Eqs. 5.18-5.20).
+
+        ``dp_k = p(z_k) - p(z_{k+1})``, Pa.  Differentiate with
+        ``casadi.jacobian`` or use :meth:`measurement_jacobian_function`.
+        """
+        return self._measurement
+
+    @cached_property
+    def _measurement_jacobian(self) -> ca.Function:
+        x = ca.SX.sym("x", 3)
+        alpha = ca.SX.sym("alpha")
+        dp = self._measurement(x, alpha)
+        return ca.Function("H_jac", [x, alpha], [dp, ca.jacobian(dp, x)],
+                           ["x", "alpha"], ["dp", "dp_dx"])
+
+    def measurement_jacobian_function(self) -> ca.Function:
+        """CasADi ``H_jac: (x[3], alpha[1]) -> (dp[n_p], dp_dx[n_p x 3])`` (exact, AD)."""
+        return self._measurement_jacobian
+
+    @cached_property
+    def _velocity(self) -> ca.Function:
+        names = ("z_re", "z_im", "phi", "y_v", "gamma", "alpha")
+        zr, zi, phi, y_v, gamma, alpha = (ca.SX.sym(n) for n in names)
+        zeta = self.foil.to_circle_plane(Complex(zr, zi))
+        w = self._wt(zeta, phi, y_v, gamma, alpha) / self.foil.dz_dzeta(zeta)
+        return ca.Function("W", [zr, zi, phi, y_v, gamma, alpha], [w.re, -w.im],
+                           list(names), ["u", "v"])
+
+    def conjugate_velocity_function(self) -> ca.Function:
+        """CasADi ``W: (z_re, z_im, phi, y_v, gamma, alpha) -> (u, v)`` at a foil-plane point.
+
+        No inside-the-foil check (symbolic); use :meth:`conjugate_velocity`
+        for checked numeric evaluation.
+        """
+        return self._velocity
+
+    @cached_property
+    def _circulation_fn(self) -> ca.Function:
+        x = ca.SX.sym("x", 3)
+        alpha = ca.SX.sym("alpha")
+        g0, g1 = self._circulation_parts(x[0], x[1], alpha)
+        return ca.Function("Gamma_C", [x, alpha], [g0 + x[2] * g1], ["x", "alpha"], ["Gamma_C"])
+
+    def circulation_function(self) -> ca.Function:
+        """CasADi ``Gamma_C: (x[3], alpha[1]) -> (Gamma_C[1])`` (Eq. 5.16 corrected)."""
+        return self._circulation_fn
+
+
+def _sin(x):
+    from workbench.numeric import backend
+    return backend.sin(x)
