@@ -4,8 +4,8 @@ Faults a real lateral line shows (§5.5: Millar sensors on a laptop DAQ):
 NaN samples, dropped samples (nothing delivered that step), 10-sigma
 outliers, one dead sensor channel (stuck at a constant), and -- not a
 measurement fault but tested alongside -- a vortex strength outside the
-filter's prior range. :func:`inject_faults` corrupts a clean sequence and
-returns exactly what it did, so a test or report can compare what a filter
+filter's prior range. :func:`plan_faults` draws which steps and channels fail and
+the returned :class:`FaultPlan` records exactly what it does, so a test or report can compare what a filter
 flagged with what was injected.
 """
 
@@ -78,47 +78,79 @@ class FaultSpec:
 
 
 @dataclass(frozen=True, eq=False)
-class InjectedFaults:
-    """A corrupted sequence and the record of what was done to it.
+class FaultPlan:
+    """Which steps and channels are corrupted, drawn once, applied to any measurement.
+
+    A plan is independent of the clean measurements, so the same plan can be
+    applied in open loop (to a precomputed sequence) and in closed loop (to
+    each measurement as it is taken).
 
     Attributes
     ----------
-    z : array (K, m)
-        Measurements as delivered (NaN where corrupted to NaN).
     delivered : array of bool (K,)
-        False where the sample was dropped (no update that step).
-    nan_steps, outlier_steps : array of bool (K,)
+        False where the sample is dropped (no update that step).
+    nan_steps : array of bool (K,)
+        Steps whose measurement is all NaN.
+    outlier_offset : array (K, m)
+        Added to the measurement (non-zero on outlier steps only), Pa.
     dead_steps : array of bool (K,)
-        Steps where the dead channel reads ``dead_value``.
+        Steps where ``dead_channel`` reads ``dead_value``.
+    dead_channel : int or None
+    dead_value : float
     """
 
-    z: np.ndarray
     delivered: np.ndarray
     nan_steps: np.ndarray
-    outlier_steps: np.ndarray
+    outlier_offset: np.ndarray
     dead_steps: np.ndarray
+    dead_channel: int | None
+    dead_value: float
+
+    @property
+    def outlier_steps(self) -> np.ndarray:
+        """Steps carrying an outlier."""
+        return np.any(self.outlier_offset != 0.0, axis=1)
+
+    def apply(self, k: int, z: np.ndarray) -> np.ndarray | None:
+        """The measurement delivered at step ``k`` (``None`` when dropped)."""
+        if not self.delivered[k]:
+            return None
+        z = np.array(z, dtype=float, copy=True) + self.outlier_offset[k]
+        if self.dead_steps[k]:
+            z[self.dead_channel] = self.dead_value
+        if self.nan_steps[k]:
+            z[:] = np.nan
+        return z
+
+    def apply_all(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Corrupt a whole sequence ``z`` (K, m); returns ``(z, delivered)`` (NaN rows where dropped)."""
+        out = np.full(np.shape(z), np.nan)
+        for k in range(len(z)):
+            zk = self.apply(k, z[k])
+            if zk is not None:
+                out[k] = zk
+        return out, self.delivered.copy()
 
 
-def inject_faults(z: np.ndarray, R: np.ndarray, spec: FaultSpec,
-                  rng: np.random.Generator) -> InjectedFaults:
-    """Corrupt the clean measurements ``z`` (K, m) according to ``spec``."""
-    z = np.array(z, dtype=float, copy=True)
-    K, m = z.shape
+def plan_faults(n_steps: int, R: np.ndarray, spec: FaultSpec, rng: np.random.Generator) -> FaultPlan:
+    """Draw the fault plan of ``spec`` over ``n_steps`` for noise covariance ``R``."""
+    R = np.asarray(R, float)
+    K, m = check_int("n_steps", n_steps, 1), R.shape[0]
     if spec.dead_channel is not None and not 0 <= spec.dead_channel < m:
         raise ParameterError("dead_channel", f"dead_channel must be in [0, {m - 1}] (got {spec.dead_channel})",
                              spec.dead_channel)
-    sd = np.sqrt(np.diag(np.asarray(R, float)))
+    sd = np.sqrt(np.diag(R))
     r = rng.random(K)
     nan_steps = r < spec.nan_fraction
     dropped = (r >= spec.nan_fraction) & (r < spec.nan_fraction + spec.drop_fraction)
-    outlier_steps = (rng.random(K) < spec.outlier_fraction) & ~nan_steps & ~dropped
+    outlier = (rng.random(K) < spec.outlier_fraction) & ~nan_steps & ~dropped
     ch = rng.integers(0, m, K)
     sign = rng.choice([-1.0, 1.0], K)
-    z[outlier_steps, ch[outlier_steps]] += sign[outlier_steps] * spec.outlier_sigma * sd[ch[outlier_steps]]
+    offset = np.zeros((K, m))
+    offset[outlier, ch[outlier]] = sign[outlier] * spec.outlier_sigma * sd[ch[outlier]]
     dead_steps = np.zeros(K, bool)
     if spec.dead_channel is not None:
         dead_steps[spec.dead_from:] = True
-        z[dead_steps, spec.dead_channel] = spec.dead_value
-    z[nan_steps] = np.nan
-    return InjectedFaults(z=z, delivered=~dropped, nan_steps=nan_steps,
-                          outlier_steps=outlier_steps, dead_steps=dead_steps)
+    return FaultPlan(delivered=~dropped, nan_steps=nan_steps, outlier_offset=offset,
+                     dead_steps=dead_steps, dead_channel=spec.dead_channel,
+                     dead_value=float(spec.dead_value))

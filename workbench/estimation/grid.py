@@ -354,12 +354,19 @@ class GridBayesFilter(ScreenedFilter):
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
         p = self.posterior().reshape(-1)
         h = self.predicted_measurements(u).reshape(-1, self.model.n_measurements)
+        ok = np.all(np.isfinite(h), axis=1)
+        p, h = p[ok] / p[ok].sum(), h[ok]
         zhat = p @ h
         var = p @ (h - zhat) ** 2
         return zhat, var
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
-        self.log_p = self.log_p + self.log_likelihood(z, u, used)
+        ll = self.log_likelihood(z, u, used)
+        # a node whose prediction is undefined (a sensor on a vortex core) has zero likelihood
+        ll[np.isnan(ll)] = -np.inf
+        if not np.any(np.isfinite(self.log_p + ll)):
+            raise FloatingPointError("grid update left no node with finite posterior")
+        self.log_p = self.log_p + ll
         self.log_p -= logsumexp(self.log_p)
 
     # -- estimates -------------------------------------------------------------

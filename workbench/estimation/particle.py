@@ -201,13 +201,21 @@ class ParticleFilter(ScreenedFilter):
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
         w = self.weights
         h = self.model.measurement(self.x, u)
+        ok = np.all(np.isfinite(h), axis=1)
+        w, h = w[ok] / w[ok].sum(), h[ok]
         zhat = w @ h
         return zhat, w @ (h - zhat) ** 2
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
         h = self.model.measurement(self.x, u)[:, used]
         R = self.model.R[np.ix_(used, used)]
-        self.log_w = self.log_w + gaussian_loglik(z[used] - h, R)
+        ll = gaussian_loglik(z[used] - h, R)
+        ll[np.isnan(ll)] = -np.inf  # prediction undefined (a sensor on a vortex core)
+        if not np.any(np.isfinite(self.log_w + ll)):
+            # every particle is incompatible: keep the prior weights, say so
+            self.counters.n_rejected_gate += 1
+            return
+        self.log_w = self.log_w + ll
         self.log_w -= logsumexp(self.log_w)
         if self.ess < self.options.ess_threshold * len(self.x):
             self._resample()
