@@ -358,6 +358,9 @@ class GridBayesFilter(ScreenedFilter):
         p, h = p[ok] / p[ok].sum(), h[ok]
         zhat = p @ h
         var = p @ (h - zhat) ** 2
+        if self.options.likelihood == "cell":
+            var = var + p @ self.cell_variance(u).reshape(-1, self.model.n_measurements)[ok]
+        var = var * self.options.tempering + np.diag(self.model.R) * (self.options.tempering - 1.0)
         return zhat, var
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:

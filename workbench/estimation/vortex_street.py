@@ -103,3 +103,36 @@ def phase_rate(flow) -> float:
 def initial_phase(phi: np.ndarray, t: np.ndarray, flow) -> np.ndarray:
     """``phi_0 = phi(t) - 2 pi U t / a`` (Eq. 5.31), wrapped to ``[-pi, pi)``."""
     return (np.asarray(phi) - phase_rate(flow) * np.asarray(t) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class FoilPlantAdapter:
+    """The foil dynamics of :mod:`workbench.models.foil` as the loop's ``FoilPlant``.
+
+    Parameters
+    ----------
+    params : workbench.models.foil.FoilDynamicsParams
+        Mass, damping, lift area, gains (Eqs. 5.24-5.27).
+    """
+
+    params: object
+
+    def _ref(self, path: int):
+        from workbench.models import foil
+        return (foil.optimal_observability_reference(self.params.h) if path == 1
+                else foil.karman_gait_reference(self.params.h))
+
+    def cross_stream_step(self, ydot_v: float, alpha: float, dt: float) -> tuple[float, float]:
+        """Exact ``(dy_v, ydot_v_end)`` of Eq. 5.25 with ``alpha`` held over ``dt``."""
+        from workbench.models.foil import _zoh_step
+        dy, v = _zoh_step(0.0, ydot_v, alpha, dt, self.params)
+        return float(dy), float(v)
+
+    def control(self, phi: float, y_v: float, ydot_v: float, path: int) -> float:
+        """Unsaturated Eq. 5.27 for reference ``path``."""
+        from workbench.models.foil import feedback_linearising_alpha
+        return float(feedback_linearising_alpha(phi, y_v, ydot_v, self._ref(path), self.params))
+
+    def reference(self, phi: np.ndarray, path: int) -> np.ndarray:
+        """``y_v,ref(phi)``, Eq. 5.29 (path 1) or 5.30 (path 2)."""
+        return self._ref(path).value(np.asarray(phi, float))
