@@ -103,6 +103,7 @@ class LoopRun:
     marginals: list[np.ndarray] | None = None  # per state, (K, m_i)
     marginal_nodes: list[np.ndarray] | None = None  # per state, (K, m_i)
     step_seconds: np.ndarray | None = None
+    display: dict | None = None  # marginals re-binned on fixed axes for figures (set by problems)
     counters: dict[str, int] = field(default_factory=dict)
     failed: bool = False
     message: str = ""
