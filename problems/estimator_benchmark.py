@@ -1,0 +1,312 @@
+"""Estimator benchmark: grid remedies vs UKF vs particle filters, open and closed loop (§5.2, §5.5).
+
+Over ``n_seeds`` random truths (phase, cross-stream position and strength
+drawn inside the prior box), each estimator runs 700 steps at 20 Hz on the
+flow model of §5.1 with R_p = 49 Pa^2, in open loop (idle foil, alpha = 0)
+and in closed loop (Eq. 5.27 on the estimate, path Eq. 5.29, trackable
+damping). Reported per estimator: RMSE per state over the second half,
+median time to converge, NEES and 95% coverage (consistency), wrong-mode
+rate (settled on a wrong phi or gamma), failure rate and ms per step.
+
+Fault injection in the same report: NaN samples, dropped samples, 10-sigma
+outliers, one dead channel (a pressure difference stuck at 0 Pa), and a
+vortex strength outside the prior range; for each, what the filter flagged
+against what was injected, and whether it recovered.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
+from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, PriorBox, make_estimator
+from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults
+from workbench.estimation.metrics import converge_time, coverage, nees, rmse, wrong_mode
+from workbench.estimation.vortex_street import FoilPlantAdapter, vortex_street_model
+from workbench.params import ParameterError, check_int, check_positive, check_range
+from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+H_ROW = 0.6 * math.asinh(1.0) / math.pi
+GRID_VARIANTS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-cell")
+
+
+@dataclass(frozen=True)
+class EstimatorBenchmarkParams:
+    """Parameters of the estimator benchmark."""
+
+    seed: int = 0                          #: master seed (truths, noise, particles, faults)
+    n_seeds: int = 6                       #: Monte Carlo runs per estimator and loop
+    n_steps: int = 700                     #: steps at 20 Hz (§5.5.1)
+    dt: float = 0.05                       #: s
+    R_p: float = 49.0                      #: Pa^2 (§5.5.1)
+    damping: float = 1.5                   #: kg/s, the trackable damping of vortex-street-tracking
+    mass: float = 0.5                      #: kg
+    alpha_max: float = math.radians(15.0)  #: rad
+    n_particles: tuple[int, ...] = (500, 3000)  #: particle counts compared
+    grid: tuple[int, int, int] = (30, 30, 15)   #: coarse grid (§5.5.1)
+    fine_grid: tuple[int, int, int] = (100, 100, 50)  #: the fine-grid remedy
+    fine_grid_seeds: int = 1               #: seeds for the (slow) fine grid; 0 leaves it out
+    tempering: float = 4.0                 #: R inflation of grid-tempered
+    faults: tuple[str, ...] = ("nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
+    fault_fraction: float = 0.1            #: fraction of steps hit by nan / drop / outlier
+    fault_estimators: tuple[str, ...] = ("grid-moving", "ukf", "particle-regularised")
+    y_v_min: float = -0.25                 #: prior box, m
+    y_v_max: float = 0.15                  #: m
+    gamma_min: float = 0.02                #: m^2/s
+    gamma_max: float = 0.10                #: m^2/s
+    wrong_mode_phi: float = 0.5            #: rad; median |phi error| above this is a wrong mode
+    wrong_mode_gamma: float = 0.015        #: m^2/s
+    converge_tol_phi: float = 0.3          #: rad
+    converge_tol_y_v: float = 0.02         #: m
+    converge_tol_gamma: float = 0.01       #: m^2/s
+
+    def __post_init__(self):
+        check_int("seed", self.seed, minimum=0, what="the random seed")
+        check_int("n_seeds", self.n_seeds, minimum=1, what="Monte Carlo runs per estimator")
+        check_int("n_steps", self.n_steps, minimum=4, what="steps per run")
+        check_positive("dt", self.dt, what="the time step in s")
+        check_positive("R_p", self.R_p, what="the pressure-difference noise variance in Pa^2")
+        check_positive("damping", self.damping, what="the damping in kg/s")
+        check_positive("mass", self.mass, what="the moving mass in kg")
+        check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False, what="rad")
+        if not self.n_particles:
+            raise ParameterError("n_particles", "n_particles must list at least one count (got ())")
+        for n in self.n_particles:
+            check_int("n_particles", n, minimum=2, what="a particle count")
+        for name in ("grid", "fine_grid"):
+            v = getattr(self, name)
+            if len(v) != 3:
+                raise ParameterError(name, f"{name} must be [m_phi, m_y, m_gamma] (got {list(v)})", v)
+            for s in v:
+                check_int(name, s, minimum=2, what="grid nodes per axis")
+        check_int("fine_grid_seeds", self.fine_grid_seeds, minimum=0, what="seeds for the fine grid")
+        check_range("tempering", self.tempering, 1.0, None, what="the R inflation factor")
+        for f in self.faults:
+            if f not in FAULT_KINDS:
+                raise ParameterError("faults", f"faults entries must be in {list(FAULT_KINDS)} (got {f!r})", f)
+        check_range("fault_fraction", self.fault_fraction, 0.0, 1.0, what="fraction of faulty steps")
+        for e in self.fault_estimators:
+            if e not in ESTIMATORS:
+                raise ParameterError("fault_estimators",
+                                     f"fault_estimators entries must be in {list(ESTIMATORS)} (got {e!r})", e)
+        PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
+
+    @property
+    def prior(self) -> PriorBox:
+        return PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
+
+
+@lru_cache(maxsize=4)
+def _setup(params: EstimatorBenchmarkParams):
+    from workbench.flow import FoilInStreet
+    from workbench.models.foil import FoilDynamicsParams
+
+    flow = FoilInStreet()
+    plant = FoilPlantAdapter(FoilDynamicsParams(m=params.mass, b=params.damping, alpha_max=params.alpha_max))
+    model = vortex_street_model(flow, plant.cross_stream_step, R_p=params.R_p,
+                                diffusion=(1e-4, 1e-6, 1e-9))
+    return flow, plant, model
+
+
+def _truth(params, i_seed: int, out_of_prior: bool = False) -> np.ndarray:
+    """Random truth inside the prior box (away from its edges); gamma above it if asked."""
+    rng = np.random.default_rng([params.seed, 1, i_seed])
+    phi0 = rng.uniform(-np.pi, np.pi)
+    y_v0 = rng.uniform(-H_ROW, 0.0)  # between the rows, where the paths run
+    g_lo, g_hi = params.gamma_min, params.gamma_max
+    gamma = 1.3 * g_hi if out_of_prior else rng.uniform(g_lo + 0.2 * (g_hi - g_lo), g_hi - 0.2 * (g_hi - g_lo))
+    return np.array([phi0, y_v0, gamma])
+
+
+def run_worker(item) -> dict:
+    """One run (top-level, picklable): ``(params, estimator, n_particles, i_seed, loop, fault)``."""
+    params, name, n_particles, i_seed, loop, fault = item
+    flow, plant, model = _setup(params)
+    K = params.n_steps
+    closed = loop == "closed"
+    settings = LoopSettings(n_steps=K, dt=params.dt, alpha_max=params.alpha_max, path=1,
+                            control_start=5.0 if closed else K * params.dt + 1.0)
+    truth0 = _truth(params, i_seed, out_of_prior=fault == "gamma_out_of_prior")
+    noise = math.sqrt(params.R_p) * np.random.default_rng([params.seed, 2, i_seed]).standard_normal((K, 3))
+    est = make_estimator(name, model, params.prior,
+                         EstimatorSettings(grid=params.grid, fine_grid=params.fine_grid,
+                                           tempering=params.tempering, n_particles=n_particles),
+                         np.random.default_rng([params.seed, 3, i_seed]))
+    plan = None
+    if fault not in ("none", "gamma_out_of_prior"):
+        spec = FaultSpec.of_kind(fault, fraction=params.fault_fraction, dead_channel=1, dead_from=K // 4)
+        plan = plan_faults(K, model.R, spec, np.random.default_rng([params.seed, 4, i_seed]))
+    run = run_closed_loop(plant, model, flow, truth0, noise, settings, "estimate", est, plan)
+    out = {"estimator": name, "n_particles": n_particles, "seed": i_seed, "loop": loop, "fault": fault,
+           "failed": bool(run.failed), "message": run.message, "counters": run.counters,
+           "ms_per_step": float(1e3 * np.nanmedian(run.step_seconds))}
+    n_done = K if not run.failed else int(np.argmax(run.step_seconds == 0)) or 0
+    if run.failed or n_done < 2:
+        out.update(rmse=[math.nan] * 3, nees_mean=math.nan, coverage95=math.nan,
+                   converge_time=math.inf, wrong_mode=True)
+        return out
+    err_mean = model.residual(run.estimate_mean, run.truth)
+    err_map = model.residual(run.estimate_mode, run.truth)
+    finite = np.all(np.isfinite(err_mean))
+    start = K // 2
+    ne = nees(err_mean[start:], run.estimate_cov[start:])
+    tol = np.array([params.converge_tol_phi, params.converge_tol_y_v, params.converge_tol_gamma])
+    out.update(
+        rmse=rmse(err_mean, start).tolist(),
+        nees_mean=float(np.nanmean(np.where(np.isfinite(ne), ne, np.nan))) if np.any(np.isfinite(ne)) else math.inf,
+        coverage95=coverage(run.truth[start:], run.lower[start:], run.upper[start:], model.periods),
+        converge_time=converge_time(run.t, err_map, tol),
+        wrong_mode=bool(wrong_mode(err_map, (params.wrong_mode_phi, None, params.wrong_mode_gamma), start)),
+        final_error=err_map[-1].tolist(),
+        rms_tracking_error=run.rms_tracking_error(settings.control_start) if closed else math.nan,
+        failed=bool(run.failed or not finite))
+    if plan is not None:
+        out["injected"] = {"nan": int(plan.nan_steps.sum()), "dropped": int((~plan.delivered).sum()),
+                           "outliers": int(plan.outlier_steps.sum()), "dead_steps": int(plan.dead_steps.sum())}
+    return out
+
+
+def _estimator_list(params, quick: bool):
+    names = [(g, params.n_particles[0]) for g in GRID_VARIANTS]
+    if params.fine_grid_seeds > 0 and not quick:
+        names.append(("grid-fine", params.n_particles[0]))
+    names.append(("ukf", params.n_particles[0]))
+    for n in params.n_particles:
+        names += [("particle", n), ("particle-regularised", n)]
+    return names
+
+
+def _label(name: str, n: int) -> str:
+    return f"{name}-{n}" if name.startswith("particle") else name
+
+
+def _aggregate(rows: list[dict]) -> dict:
+    r = np.array([x["rmse"] for x in rows], float)
+    with np.errstate(invalid="ignore"):
+        pooled = np.sqrt(np.nanmean(r * r, axis=0)) if len(r) else np.full(3, np.nan)
+    ct = np.array([x["converge_time"] for x in rows], float)
+    nees_vals = np.array([x["nees_mean"] for x in rows], float)
+    return {"rmse_phi": float(pooled[0]), "rmse_y_v": float(pooled[1]), "rmse_gamma": float(pooled[2]),
+            "coverage95": float(np.nanmean([x["coverage95"] for x in rows])),
+            "nees_mean": float(np.nanmedian(nees_vals)) if np.any(np.isfinite(nees_vals)) else math.inf,
+            "wrong_mode_rate": float(np.mean([x["wrong_mode"] for x in rows])),
+            "failure_rate": float(np.mean([x["failed"] for x in rows])),
+            "converge_time_median": float(np.median(ct)),
+            "ms_per_step": float(np.median([x["ms_per_step"] for x in rows])),
+            "n_runs": len(rows)}
+
+
+def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
+    if ctx.quick:
+        from workbench.params import replace
+        params = replace(params, n_seeds=min(params.n_seeds, 1), n_steps=min(params.n_steps, 160),
+                         n_particles=params.n_particles[:1], fine_grid_seeds=0)
+    flow, plant, model = _setup(params)
+    est_list = _estimator_list(params, ctx.quick)
+    items = []
+    for name, n in est_list:
+        seeds = params.fine_grid_seeds if name == "grid-fine" else params.n_seeds
+        for loop in ("open", "closed"):
+            items += [(params, name, n, i, loop, "none") for i in range(seeds)]
+    for fault in params.faults:
+        for name in params.fault_estimators:
+            items.append((params, name, params.n_particles[-1], 0, "closed", fault))
+    rows = ctx.sweep(run_worker, items, desc="estimator runs")
+    estimators = {}
+    for name, n in est_list:
+        for loop in ("open", "closed"):
+            sel = [r for r in rows if r["estimator"] == name and r["n_particles"] == n
+                   and r["loop"] == loop and r["fault"] == "none"
+                   and (not name.startswith("particle") or r["n_particles"] == n)]
+            estimators[f"{_label(name, n)}/{loop}-loop"] = _aggregate(sel)
+    clean = {r["estimator"]: r for r in rows if r["fault"] == "none" and r["seed"] == 0
+             and r["loop"] == "closed" and r["n_particles"] == params.n_particles[-1]}
+    faults = []
+    for r in rows:
+        if r["fault"] == "none":
+            continue
+        c = r["counters"]
+        ref = clean.get(r["estimator"])
+        recovered = (not r["failed"]) and not r["wrong_mode"]
+        faults.append({
+            "fault": r["fault"], "estimator": r["estimator"], "completed": not r["failed"],
+            "injected": r.get("injected", {}),
+            "flagged_nonfinite_updates": c.get("n_skipped_nonfinite", 0),
+            "flagged_channels_gated": c.get("n_channels_gated", 0),
+            "flagged_updates_gated": c.get("n_rejected_gate", 0),
+            "gate_reopened": c.get("n_gate_reopened", 0),
+            "updates": c.get("n_update", 0),
+            "rmse": r["rmse"], "rmse_clean": ref["rmse"] if ref else None,
+            "final_error": r.get("final_error"), "recovered": bool(recovered),
+            "warning": ("truth gamma outside the prior range: the estimate sits at the boundary"
+                        if r["fault"] == "gamma_out_of_prior" else "")})
+    values = {"estimators": estimators, "faults": faults, "n_seeds": params.n_seeds,
+              "n_steps": params.n_steps}
+    table = benchmark_markdown(estimators, faults)
+    values["table_markdown"] = table
+    comparisons = _comparisons(estimators, faults, params)
+    failed_runs = [r for r in rows if r["failed"] and r["fault"] == "none"]
+    msg = f"{len(rows)} runs; {len(failed_runs)} failed filter runs (reported in failure_rate)"
+    return ProblemResult(values=values, comparisons=comparisons,
+                         data={"estimators": estimators, "faults": faults, "rows": rows}, message=msg)
+
+
+def _comparisons(estimators, faults, params):
+    out = []
+    for f in faults:
+        if f["fault"] in ("nan", "drop", "outlier"):
+            out.append(Comparison(
+                f"filter keeps running under {f['fault']} faults ({f['estimator']})",
+                {"completed": bool(f["completed"]), "expected": True}, reference="expected"))
+        if f["fault"] == "nan":
+            out.append(Comparison(
+                f"NaN samples flagged = injected ({f['estimator']})",
+                {"flagged": float(f["flagged_nonfinite_updates"]), "injected": float(f["injected"]["nan"])},
+                reference="injected", atol=0.0))
+        if f["fault"] == "drop":
+            out.append(Comparison(
+                f"updates = steps - dropped ({f['estimator']})",
+                {"updates": float(f["updates"]), "expected": float(params.n_steps - f["injected"]["dropped"])},
+                reference="expected", atol=0.0))
+    return out
+
+
+def benchmark_markdown(estimators: dict, faults: list[dict]) -> str:
+    """The benchmark and fault tables as Markdown."""
+    cols = ("rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
+            "failure_rate", "converge_time_median", "ms_per_step")
+    lines = ["| estimator | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for name, m in estimators.items():
+        lines.append(f"| {name} | " + " | ".join(f"{m[c]:.4g}" for c in cols) + " |")
+    lines += ["", "| fault | estimator | completed | injected | flagged (nonfinite / gated ch. / gated upd.) "
+              "| rmse (phi, y_v, gamma) | recovered |", "|---|---|---|---|---|---|---|"]
+    for f in faults:
+        rm = ", ".join(f"{x:.3g}" for x in f["rmse"])
+        lines.append(f"| {f['fault']} | {f['estimator']} | {f['completed']} | {f['injected']} | "
+                     f"{f['flagged_nonfinite_updates']} / {f['flagged_channels_gated']} / "
+                     f"{f['flagged_updates_gated']} | {rm} | {f['recovered']} |")
+    return "\n".join(lines)
+
+
+def figures(result: ProblemResult) -> dict:
+    from workbench.reporting import estimation_plots
+
+    est = result.data["estimators"]
+    return {"benchmark_rmse_phi": estimation_plots.benchmark_bars(est, "rmse_phi", log=True),
+            "benchmark_coverage95": estimation_plots.benchmark_bars(est, "coverage95"),
+            "benchmark_ms_per_step": estimation_plots.benchmark_bars(est, "ms_per_step", log=True)}
+
+
+PROBLEM = Problem(
+    name="estimator-benchmark",
+    summary="Grid remedies vs UKF vs particle filters on the vortex street, with fault injection",
+    section="§2.3, §5.2, §5.5",
+    Params=EstimatorBenchmarkParams,
+    solve=solve,
+    figures=figures,
+    numerical_fields=tuple(f for f in EstimatorBenchmarkParams.__dataclass_fields__),
+)
