@@ -178,3 +178,18 @@ def test_nonfinite_measurement_keeps_the_prior_and_is_counted():
     assert f.counters.n_skipped_nonfinite == 1 and f.counters.n_channels_nonfinite == 3
     out = f.update(np.array([np.nan, 0.5, 0.5]))  # the good channels are still used
     assert out.accepted and out.reason == "partial" and out.used.tolist() == [False, True, True]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-25.0, 25.0), st.floats(-25.0, 25.0), st.integers(0, 2**32 - 1))
+def test_shift_matches_scipy_ndimage_linear_shift(c_phi, c_y, seed):
+    """The two-term stencil equals scipy.ndimage.shift(order=1): grid-wrap on the
+    periodic axis, zero fill (grid-constant) on the bounded one."""
+    from scipy import ndimage
+
+    f = GridBayesFilter(_model(), _axes(), gate_sigma=None)
+    p = np.random.default_rng(seed).random(f.shape)
+    got = f._shift(p.copy(), np.array([c_phi, c_y]))
+    ref = ndimage.shift(p, (c_phi, 0.0), order=1, mode="grid-wrap", prefilter=False)
+    ref = ndimage.shift(ref, (0.0, c_y), order=1, mode="grid-constant", cval=0.0, prefilter=False)
+    np.testing.assert_allclose(got, ref, atol=1e-12)

@@ -202,7 +202,7 @@ class ScreenedFilter:
                     if self._rejected_in_a_row + 1 >= self.max_consecutive_rejections:
                         self.counters.n_gate_reopened += 1
                         self._rejected_in_a_row = 0
-                        logger.warning("innovation gate re-opened after %d rejected updates",
+                        logger.info("innovation gate re-opened after %d rejected updates",
                                        self.max_consecutive_rejections)
                         self._assimilate(z, finite, u)
                         return UpdateOutcome(True, finite, "gate-reopened")
