@@ -59,8 +59,14 @@ def test_elementary_functions_match_numpy(x, y):
 
 def test_branch_choices_are_explicit():
     assert complex(Complex(-4.0, 0.0).sqrt().to_numpy()) == 2j
-    assert complex(Complex(-4.0, -0.0).sqrt().to_numpy()) == 2j  # sign(0) := +, unlike numpy
+    # signed zeros select the side of the cut, as in numpy, for sqrt and log alike
+    assert complex(Complex(-4.0, -0.0).sqrt().to_numpy()) == -2j
     assert complex(Complex(-1.0, 0.0).log().to_numpy()) == pytest.approx(np.pi * 1j)
+    assert complex(Complex(-1.0, -0.0).log().to_numpy()) == pytest.approx(-np.pi * 1j)
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    w = Complex(x, y).sqrt()
+    f = ca.Function("f", [x, y], [w.re, w.im])
+    assert [float(v) for v in f(-4.0, -0.0)] == [0.0, -2.0]
     # principal sqrt has Re >= 0 everywhere
     z = Complex(np.linspace(-3, 3, 13), np.linspace(-2, 2, 13))
     assert np.all(z.sqrt().re >= 0)

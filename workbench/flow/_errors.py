@@ -8,11 +8,7 @@ from __future__ import annotations
 
 import math
 
-try:  # the framework's error type (workbench/params.py, lead's branch)
-    from workbench.params import ParameterError
-except ImportError:  # pragma: no cover - only before the framework lands
-    class ParameterError(ValueError):
-        """A bad parameter value: names the parameter, echoes it, gives the range."""
+from workbench.params import ParameterError
 
 __all__ = ["ParameterError", "VortexCoreWarning", "check_positive_finite"]
 
@@ -26,9 +22,9 @@ def check_positive_finite(name: str, value, what: str) -> float:
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be a finite number > 0 (got {value!r}); "
-                             f"{name} is {what}") from None
+        raise ParameterError(name, f"{name} must be a finite number > 0 (got {value!r}); "
+                             f"{name} is {what}", value) from None
     if not (math.isfinite(x) and x > 0):
-        raise ParameterError(f"{name} must be a finite number > 0 (got {value!r}); "
-                             f"{name} is {what}")
+        raise ParameterError(name, f"{name} must be a finite number > 0 (got {value!r}); "
+                             f"{name} is {what}", value)
     return x

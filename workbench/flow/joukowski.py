@@ -18,9 +18,10 @@ The inverse (Eq. 5.14 corrected, see ``docs/errata.md``) is the root of
 
     zeta(z) = (z + sqrt(z - 2c) sqrt(z + 2c)) / 2
 
-with principal square roots; its branch cut is the segment ``[-2c, 2c]``,
-which lies inside the foil, so the inverse is analytic on the whole flow
-domain (no ``sgn(Re z)`` switch, which fails on the imaginary axis).
+with principal square roots, the sign of the product fixed so that
+``|zeta| >= c``; its branch cut is the segment ``[-2c, 2c]``, which lies
+inside the foil, so the inverse is analytic on the whole flow domain (no
+``sgn(Re z)`` switch, which fails on the imaginary axis).
 
 All functions take and return :class:`workbench.numeric.Complex`, so they
 work on floats, numpy arrays and CasADi expressions alike.
@@ -34,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.numeric import Complex
+from workbench.numeric import backend as bk
 
 from ._errors import ParameterError, check_positive_finite
 
@@ -74,7 +76,7 @@ class JoukowskiFoil:
         t = check_positive_finite("thickness", self.thickness,
                                   "the foil maximum thickness in m (Eq. 5.12)")
         if not t < chord:
-            raise ParameterError(f"thickness must be < chord (got thickness={t!r}, chord={chord!r}); "
+            raise ParameterError("thickness", f"thickness must be < chord (got thickness={t!r}, chord={chord!r}); "
                                  "thickness is the maximum foil thickness in m (Eq. 5.12)")
         eps = t / _SQRT27
         object.__setattr__(self, "c", chord / 4.0)
@@ -115,7 +117,13 @@ class JoukowskiFoil:
     def to_circle_plane(self, z: Complex) -> Complex:
         """Inverse map ``zeta(z) = (z + sqrt(z-2c) sqrt(z+2c))/2`` (Eq. 5.14 corrected)."""
         two_c = 2.0 * self.c
-        return 0.5 * (z + (z - two_c).sqrt() * (z + two_c).sqrt())
+        s = (z - two_c).sqrt() * (z + two_c).sqrt()
+        # pick the root with |zeta| >= c explicitly: |z + s|^2 - |z - s|^2 = 4 Re(conj(z) s).
+        # This only matters on the real axis left of -2c, where a negative-zero
+        # imaginary part would otherwise select the interior root.
+        flip = (z.re * s.re + z.im * s.im) < 0
+        s = Complex(bk.where(flip, -s.re, s.re), bk.where(flip, -s.im, s.im))
+        return 0.5 * (z + s)
 
     def circle_point(self, theta) -> Complex:
         """``zeta0 + r0 exp(j theta)``: a point of the circle in the circle plane."""
@@ -138,7 +146,7 @@ class JoukowskiFoil:
         numpy.ndarray of complex, shape (n,)
         """
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
-            raise ParameterError(f"n must be an integer >= 3 (got {n!r}); n is the number "
+            raise ParameterError("n", f"n must be an integer >= 3 (got {n!r}); n is the number "
                                  "of surface points")
         theta = 2.0 * np.pi * np.arange(n) / n
         return self.to_foil_plane(self.circle_point(theta)).to_numpy()
@@ -155,10 +163,10 @@ class JoukowskiFoil:
         from scipy.optimize import brentq
 
         if not 0.0 < float(fraction) < 1.0:
-            raise ParameterError(f"fraction must be in (0, 1) (got {fraction!r}); fraction is "
+            raise ParameterError("fraction", f"fraction must be in (0, 1) (got {fraction!r}); fraction is "
                                  "the chordwise position from the leading edge")
         if side not in ("upper", "lower"):
-            raise ParameterError(f"side must be one of ['upper', 'lower'] (got {side!r})")
+            raise ParameterError("side", f"side must be one of ['upper', 'lower'] (got {side!r})")
         x_target = self.z_le + float(fraction) * (self.z_te - self.z_le)
 
         def x_of(theta):

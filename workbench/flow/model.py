@@ -72,7 +72,7 @@ __all__ = ["FoilInStreet"]
 def _finite_array(name, value, what):
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{name} must be finite (got {value!r}); {name} is {what}")
+        raise ParameterError(name, f"{name} must be finite (got {value!r}); {name} is {what}")
     return arr
 
 
@@ -223,14 +223,14 @@ class FoilInStreet:
         inside-the-foil check."""
         z = np.asarray(z, dtype=complex)
         if not np.all(np.isfinite(z)):
-            raise ParameterError(f"z must be finite (got {z!r}); z is a point in the foil plane, m")
+            raise ParameterError("z", f"z must be finite (got {z!r}); z is a point in the foil plane, m")
         zeta = self.foil.to_circle_plane(Complex.from_complex(z)).to_numpy()
         ratio = np.abs(zeta - self.foil.zeta0) / self.foil.r0
         inside = ratio < 1.0 - self.inside_tol
         if np.any(inside):
             i = np.unravel_index(int(np.flatnonzero(inside)[0]), inside.shape)
             raise ParameterError(
-                f"z{list(i)} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
+                "z", f"z{list(i)} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
                 f"{float(ratio[i]):.6g}, valid range >= 1); evaluate the flow outside the foil")
         return zeta
 
@@ -350,9 +350,9 @@ class FoilInStreet:
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
         for name, ax in (("phi", phi), ("y_v", y_v), ("gamma", gamma)):
             if ax.ndim != 1:
-                raise ParameterError(f"{name} must be a 1-D grid axis (got shape {ax.shape})")
+                raise ParameterError(name, f"{name} must be a 1-D grid axis (got shape {ax.shape})")
         if alpha.ndim != 0:
-            raise ParameterError(f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
+            raise ParameterError("alpha", f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
         c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha)
         half_rho = 0.5 * self.rho
         # dp_k = rho/2 (|W_{k+1}|^2 - |W_k|^2): difference the coefficients, then expand in gamma

@@ -59,7 +59,7 @@ def _check(name, value, what, *, lower=0.0, strict=True):
     ok = math.isfinite(x) and (x > lower if strict else x >= lower)
     if not ok:
         op = ">" if strict else ">="
-        raise ParameterError(f"{name} must be a finite number {op} {lower:g} (got {value!r}); "
+        raise ParameterError(name, f"{name} must be a finite number {op} {lower:g} (got {value!r}); "
                              f"{name} is {what}")
     return x
 
@@ -112,7 +112,7 @@ class FoilDynamicsParams:
         _check("k_d", self.k_d, "the derivative gain in 1/s (Eq. 5.27)")
         x = _check("alpha_max", self.alpha_max, "the angle-of-attack limit in rad")
         if x > math.pi / 2:
-            raise ParameterError(f"alpha_max must be in (0, pi/2] (got {self.alpha_max!r}); "
+            raise ParameterError("alpha_max", f"alpha_max must be in (0, pi/2] (got {self.alpha_max!r}); "
                                  "alpha_max is the angle-of-attack limit in rad")
 
     @property
@@ -141,7 +141,7 @@ class SinusoidalReference:
     def __post_init__(self):
         for nm in ("amplitude", "phase", "offset"):
             if not math.isfinite(float(getattr(self, nm))):
-                raise ParameterError(f"{nm} must be finite (got {getattr(self, nm)!r})")
+                raise ParameterError(nm, f"{nm} must be finite (got {getattr(self, nm)!r})")
 
     def value(self, phi):
         return self.amplitude * np.cos(phi + self.phase) + self.offset
@@ -292,7 +292,7 @@ def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_f
                            strict=False)
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (4,) or not np.all(np.isfinite(x0)):
-        raise ParameterError(f"x0 must be 4 finite numbers (phi, y_v, y_v_dot, gamma) (got {x0!r})")
+        raise ParameterError("x0", f"x0 must be 4 finite numbers (phi, y_v, y_v_dot, gamma) (got {x0!r})")
     if control_period == 0.0:
         return _simulate_continuous(p, ref, t_final, x0, control_start,
                                     _check("output_period", output_period, "a sampling period in s"),

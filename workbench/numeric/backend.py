@@ -27,7 +27,7 @@ import numpy as np
 
 __all__ = [
     "is_symbolic", "sin", "cos", "exp", "log", "sqrt", "sinh", "cosh", "tanh",
-    "fabs", "atan2", "hypot", "where", "sech", "copysign_nonneg",
+    "fabs", "atan2", "hypot", "where", "sech", "copysign",
 ]
 
 _CASADI_TYPES = (ca.SX, ca.MX, ca.DM)
@@ -86,14 +86,12 @@ def where(cond, a, b):
     return np.where(cond, a, b)
 
 
-def copysign_nonneg(magnitude, sign_of):
-    """``|magnitude|`` carrying the sign of ``sign_of``, with sign(0) = +1.
+def copysign(magnitude, sign_of):
+    """``|magnitude|`` with the sign bit of ``sign_of`` (C99 ``copysign``).
 
-    This is the branch choice of the principal square root on its cut:
-    ``sqrt(-4 + 0j) = +2j`` (numpy's convention for a zero imaginary part
-    of either sign is the same for ``+0.0``; we fix it to ``+`` for ``-0.0``
-    too, so symbolic and numeric evaluations agree).
+    Signed zeros are honoured in both backends (``copysign(2, -0.0) = -2``),
+    so branch cuts behave as in numpy: ``sqrt(-4 - 0j) = -2j``.
     """
     if is_symbolic(magnitude, sign_of):
-        return ca.if_else(sign_of >= 0, ca.fabs(magnitude), -ca.fabs(magnitude))
-    return np.where(np.asarray(sign_of) >= 0, np.abs(magnitude), -np.abs(magnitude))
+        return ca.copysign(magnitude, sign_of)
+    return np.copysign(magnitude, sign_of)

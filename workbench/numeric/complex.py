@@ -12,8 +12,9 @@ Branch choices (all explicit, identical for every backend):
   ``arg z`` from ``atan2(im, re)`` in ``(-pi, pi]``; cut on the negative
   real axis.
 * :meth:`Complex.sqrt` -- principal branch, real part ``>= 0``; cut on the
-  negative real axis, where the imaginary part is taken ``>= 0``
-  (``sqrt(-4) = +2j``), also for a negative-zero imaginary part.
+  negative real axis, where the sign of the result's imaginary part is the
+  sign bit of the input's (``sqrt(-4 + 0j) = 2j``, ``sqrt(-4 - 0j) = -2j``),
+  as in C99/numpy and consistent with :meth:`Complex.log` (``atan2``).
 * :meth:`Complex.cot` -- evaluated as
   ``(sin x cos x sech^2 y - j tanh y) / (sin^2 x sech^2 y + tanh^2 y)``,
   which has no cancellation near its poles and no overflow for large
@@ -234,7 +235,7 @@ class Complex:
         return ay + 0.5 * bk.log(sx * sx * e + 0.25 * (1.0 - e) ** 2)
 
     def sqrt(self):
-        """Principal square root (real part >= 0; on the cut, imaginary part >= 0)."""
+        """Principal square root (real part >= 0; on the cut, sign of Im follows the input)."""
         x, y = self.re, self.im
         r = bk.hypot(x, y)
         t = bk.sqrt(0.5 * (r + bk.fabs(x)))
@@ -244,7 +245,7 @@ class Complex:
             with np.errstate(invalid="ignore", divide="ignore"):
                 u = np.where(np.asarray(t) > 0, np.abs(y) / (2.0 * np.where(np.asarray(t) > 0, t, 1.0)), 0.0)
         re = bk.where(x >= 0, t, u)
-        im = bk.copysign_nonneg(bk.where(x >= 0, u, t), y)
+        im = bk.copysign(bk.where(x >= 0, u, t), y)
         if not bk.is_symbolic(re) and np.ndim(re) == 0:
             re, im = float(re), float(im)
         return Complex(re, im)
