@@ -230,7 +230,7 @@ class FoilInStreet:
         if np.any(inside):
             i = np.unravel_index(int(np.flatnonzero(inside)[0]), inside.shape)
             raise ParameterError(
-                "z", f"z{list(i)} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
+                "z", f"z{[int(k) for k in i]} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
                 f"{float(ratio[i]):.6g}, valid range >= 1); evaluate the flow outside the foil")
         return zeta
 

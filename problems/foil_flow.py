@@ -1,0 +1,371 @@
+"""foil-flow: the lateral-line flow model of §5.1 with its invariants, and §5.3 control.
+
+Reproduces Fig. 5.3 (flow in the circle and foil planes, streamlines and
+gauge pressure), a Fig. 1.2-style street, the invariants' residuals (surface
+streamline, Kutta condition, street-vortex circulations, circulation about
+the foil, far field, classical Joukowski circulation), the pressure
+differences at documented states, and closed-loop tracking of Eqs. 5.29-5.30
+on the true state.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.flow import FoilInStreet, VortexCoreWarning
+from workbench.flow.kutta import solve_kutta_numerically
+from workbench.models.foil import (
+    FoilDynamicsParams, karman_gait_reference, max_trackable_damping,
+    optimal_observability_reference, phase_rate, simulate_closed_loop)
+from workbench.numeric import Complex
+from workbench.params import ParameterError, check_int, check_positive, check_range
+from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+#: Documented states (phi rad, y_v m, gamma m^2/s, alpha rad) for the pressure differences:
+#: street centred on the foil; primary vortex upstream-above; downstream-below with
+#: negative incidence; weaker street close to the chord line.
+DOCUMENTED_STATES = (
+    (0.0, -0.0841, 0.0605, 0.0),
+    (math.pi / 2, 0.05, 0.0605, 0.1),
+    (-math.pi / 2, -0.15, 0.0605, -0.1),
+    (math.pi / 4, -0.02, 0.03, 0.05),
+)
+
+
+@dataclass(frozen=True)
+class FoilFlowParams:
+    chord: float = 0.15        #: foil chord l, m (§5.5.1)
+    thickness: float = 0.02    #: maximum thickness t_a, m (§5.5.1)
+    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
+    a: float = 0.6             #: street spacing, m (§5.5.1)
+    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
+    rho: float = 1000.0        #: water density, kg/m^3
+    m: float = 0.5             #: moving mass, kg (not in the dissertation; our estimate)
+    b: float = 15.0            #: damping, kg/s (§5.3.3)
+    S: float = 0.015           #: lifting area chord x wetted span, m^2 (§5.5.1)
+    k_p: float = 5.0           #: tracking gain, 1/s^2 (§5.3.3)
+    k_d: float = 5.0           #: tracking gain, 1/s (§5.3.3)
+    alpha_max: float = math.radians(15.0)  #: angle-of-attack limit, rad (pre-stall)
+    t_final: float = 35.0      #: closed-loop duration, s (700 steps at 20 Hz, §5.5.1)
+    control_period: float = 0.05  #: controller sample-and-hold period, s (20 Hz, §5.3.3)
+    states: tuple[tuple[float, ...], ...] = DOCUMENTED_STATES  #: (phi, y_v, gamma, alpha) rows
+    figure_state: tuple[float, ...] = (0.6, -0.06, 0.0605, 0.1)  #: state of Fig. 5.3
+    seed: int = 2019           #: seed of the random invariant states
+    n_random_states: int = 24  #: random states for the invariants (quick: 6)
+    n_surface: int = 200       #: surface points of the streamline check (issue 4)
+    n_contour: int = 256       #: trapezoid nodes of each circulation contour
+    contour_radius: float = 0.004  #: radius of the contour about each street vortex, m
+    min_clearance: float = 0.03    #: random states keep vortices this far from the foil, m
+    far_radius: float = 100.0  #: distance of the far-field check, m
+    n_grid: int = 161          #: figure grid points per axis (quick: 61)
+
+    def __post_init__(self):
+        for name in ("chord", "thickness", "U", "a", "rho", "m", "S", "k_p", "k_d",
+                     "alpha_max", "t_final", "contour_radius", "min_clearance", "far_radius"):
+            check_positive(name, getattr(self, name))
+        check_range("b", self.b, 0.0, None)
+        check_range("control_period", self.control_period, 0.0, None)
+        check_range("gamma", self.gamma, -10.0, 10.0, what="the vortex strength in m^2/s")
+        check_int("seed", self.seed, minimum=0)
+        check_int("n_random_states", self.n_random_states, minimum=1)
+        check_int("n_surface", self.n_surface, minimum=8)
+        check_int("n_contour", self.n_contour, minimum=16)
+        check_int("n_grid", self.n_grid, minimum=11)
+        for i, row in enumerate(self.states):
+            if len(row) != 4:
+                raise ParameterError(f"states[{i}]", f"states[{i}] must be (phi, y_v, gamma, alpha) "
+                                     f"(got {row!r})", row)
+        if len(self.figure_state) != 4:
+            raise ParameterError("figure_state", "figure_state must be (phi, y_v, gamma, alpha) "
+                                 f"(got {self.figure_state!r})", self.figure_state)
+
+
+NUMERICAL_FIELDS = ("t_final", "control_period", "states", "figure_state", "seed",
+                    "n_random_states", "n_surface", "n_contour", "contour_radius",
+                    "min_clearance", "far_radius", "n_grid")
+
+
+def _model(p: FoilFlowParams) -> FoilInStreet:
+    return FoilInStreet(chord=p.chord, thickness=p.thickness, U=p.U, spacing=p.a, rho=p.rho)
+
+
+def _random_states(model, p: FoilFlowParams, n: int, rng: np.random.Generator):
+    """States (phi, y_v, gamma, alpha) whose vortices keep ``min_clearance`` from the foil."""
+    surf = model.surface(400)
+    out = []
+    while len(out) < n:
+        phi = rng.uniform(-np.pi, np.pi)
+        y_v = rng.uniform(-1.5 * model.h, 0.5 * model.h)
+        gamma = p.gamma * rng.uniform(0.2, 1.5) * rng.choice([-1.0, 1.0])
+        alpha = rng.uniform(-p.alpha_max, p.alpha_max)
+        _, z, _ = model.street_vortices(phi, y_v, alpha)
+        if np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
+            out.append((phi, y_v, gamma, alpha))
+    return out
+
+
+def _contour(model, centre, radius, state, n):
+    t = 2 * np.pi * np.arange(n) / n
+    z = centre + radius * np.exp(1j * t)
+    w = model.conjugate_velocity(z, *state)
+    return complex(np.sum(w * 1j * radius * np.exp(1j * t)) * (2 * np.pi / n))
+
+
+def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
+    f = model.foil
+    theta = 2 * np.pi * np.arange(p.n_surface) / p.n_surface
+    z_surf = model.surface(p.n_surface)
+    zeta = f.zeta0 + f.r0 * np.exp(1j * theta[1:])
+    tangent = (1 - f.c ** 2 / zeta ** 2) * 1j * np.exp(1j * theta[1:])
+    tangent /= np.abs(tangent)
+    normal, kutta, root_dev, circ_err, foil_err = [], [], [], [], []
+    for st in states:
+        w = model.conjugate_velocity(z_surf, *st)
+        normal.append(np.max(np.abs((w[1:] * tangent).imag)) / model.U)
+        w_te = complex(model.conjugate_velocity_circle_plane(f.zeta_te, *st))
+        kutta.append(abs(w_te) / model.U)
+        gam_c = float(model.circulation(*st))
+        w0_te = w_te + 1j * gam_c / (2 * np.pi * (f.zeta_te - f.zeta0))
+
+        def u_theta(g, w0_te=w0_te):
+            return -((w0_te - 1j * g / (2 * np.pi * (f.zeta_te - f.zeta0))) * np.exp(1j * f.theta_te)).imag
+
+        root = solve_kutta_numerically(u_theta, scale=max(abs(gam_c), 1e-3))
+        if not root.success:
+            return None, f"Kutta root solve failed at state {st}: {root.message}"
+        root_dev.append(abs(root.circulation - gam_c) / max(abs(gam_c), 1e-12))
+        zeta_k, z_k, sign = model.street_vortices(st[0], st[1], st[3], n_periods=1)
+        for zk, sk, zetak in zip(z_k, sign, zeta_k):
+            if abs(zetak - f.zeta0) > f.r0 + p.min_clearance:
+                val = _contour(model, zk, p.contour_radius, st, p.n_contour)
+                circ_err.append(abs(val.real - sk * st[2]) / abs(st[2]))
+        # a circle about the foil that encloses no street vortex
+        r_in = 0.6 * f.measured_chord  # encloses the whole foil (half-chord ~ 0.5 l)
+        if np.all(np.abs(z_k) > r_in + 2 * p.contour_radius):
+            val = _contour(model, 0.0, r_in, st, 4 * p.n_contour)
+            foil_err.append(abs(val.real - gam_c) / max(abs(gam_c), 1e-12))
+    return {
+        "max_normal_velocity_ratio": float(np.max(normal)),
+        "kutta_residual": float(np.max(kutta)),
+        "kutta_closed_form_vs_root": float(np.max(root_dev)),
+        "vortex_circulation_error": float(np.max(circ_err)) if circ_err else math.nan,
+        "n_vortex_contours": len(circ_err),
+        "foil_circulation_error": float(np.max(foil_err)) if foil_err else math.nan,
+        "n_foil_contours": len(foil_err),
+    }, ""
+
+
+def _flow_grids(model: FoilInStreet, state, n: int):
+    """Stream function and gauge pressure on circle- and foil-plane grids (Fig. 5.3)."""
+    f = model.foil
+    half = 1.6 * model.spacing / 2
+    xs = np.linspace(-half, half, n)
+    ys = np.linspace(-half * 0.75, half * 0.75, n)
+    X, Y = np.meshgrid(xs, ys)
+    zeta = X + 1j * Y
+    outside = np.abs(zeta - f.zeta0) > f.r0 * (1 + 1e-9)
+    psi_c = np.full(zeta.shape, np.nan)
+    p_c = np.full(zeta.shape, np.nan)
+    psi_c[outside] = model.stream_function_circle_plane(zeta[outside], *state)
+    w = model.conjugate_velocity_circle_plane(zeta[outside], *state)
+    p_c[outside] = 0.5 * model.rho * (model.U ** 2 - np.abs(w) ** 2)
+    z = X + 1j * Y
+    zeta_z = f.to_circle_plane(Complex.from_complex(z)).to_numpy()
+    outside_z = np.abs(zeta_z - f.zeta0) > f.r0 * (1 + 1e-9)
+    psi_z = np.full(z.shape, np.nan)
+    p_z = np.full(z.shape, np.nan)
+    psi_z[outside_z] = model.stream_function_circle_plane(zeta_z[outside_z], *state)
+    with warnings.catch_warnings():  # grid nodes may fall on a core: NaN, shown blank
+        warnings.simplefilter("ignore", VortexCoreWarning)
+        p_z[outside_z] = model.pressure(z[outside_z], *state)
+    zeta_k, z_k, sign = model.street_vortices(state[0], state[1], state[3], n_periods=2)
+    return {"x": xs, "y": ys, "psi_circle": psi_c, "p_circle": p_c, "psi_foil": psi_z,
+            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, 400)),
+            "foil": model.surface(400), "vortices_circle": zeta_k, "vortices_foil": z_k,
+            "vortex_sign": sign, "sensors": model.sensors, "state": state,
+            "dynamic_pressure": 0.5 * model.rho * model.U ** 2}
+
+
+def _street_grids(model: FoilInStreet, gamma: float, n: int):
+    """Fig. 1.2-style street in the frame moving with the vortices (steady, exact Bernoulli)."""
+    a, h = model.spacing, model.h
+    xs = np.linspace(-a, a, n)
+    ys = np.linspace(-1.2 * h, 2.2 * h, n)
+    X, Y = np.meshgrid(xs, ys)
+    s = Complex(X, Y)
+    out = {"x": xs, "y": ys, "h": h, "a": a}
+    for label, g in (("karman", gamma), ("reverse", -gamma)):
+        zv = Complex(0.0, 0.0)
+        psi = model.street.stream_function(s, zv, g)
+        w = model.street.conjugate_velocity(s, zv, g).to_numpy()
+        out[label] = {"psi": psi, "p": -0.5 * model.rho * np.abs(w) ** 2, "gamma": g}
+    pos, sign = model.street.vortices(0j, 2)
+    out["vortices"], out["vortex_sign"] = pos, sign
+    return out
+
+
+def _trace_along_references(model, dyn, n_phase: int):
+    phi = np.linspace(-np.pi, np.pi, n_phase)
+    traces = {}
+    for ref in (optimal_observability_reference(dyn.h), karman_gait_reference(dyn.h)):
+        traces[ref.name] = {"phi": phi, "y_v": ref.value(phi),
+                            "dp": model.pressure_differences(phi, ref.value(phi), 0.0605, 0.0)}
+    return traces
+
+
+def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
+    model = _model(p)
+    rng = np.random.default_rng(p.seed)
+    n_states = min(p.n_random_states, 6) if ctx.quick else p.n_random_states
+    states = _random_states(model, p, n_states, rng)
+    inv, msg = _invariants(model, p, states)
+    if inv is None:
+        return ProblemResult(values={}, success=False, message=msg)
+
+    dp_rows = []
+    for phi, y_v, gamma, alpha in p.states:
+        dp = model.pressure_differences(phi, y_v, gamma, alpha)
+        dp_rows.append({"phi": phi, "y_v": y_v, "gamma": gamma, "alpha": alpha,
+                        "dp": [float(v) for v in dp]})
+    H = model.measurement_function()
+    dp_casadi = np.array([np.asarray(H(x=row[:3], alpha=row[3])["dp"]).ravel() for row in p.states])
+    dp_numpy = np.array([r["dp"] for r in dp_rows])
+
+    # γ = 0: classical Joukowski circulation -4 pi U r0 sin(alpha)
+    alphas = np.linspace(-p.alpha_max, p.alpha_max, 7)
+    gam0 = model.circulation(0.0, 0.0, 0.0, alphas)
+    classical = -4 * np.pi * model.U * model.foil.r0 * np.sin(alphas)
+    classical_err = float(np.max(np.abs(gam0 - classical)) / np.max(np.abs(classical)))
+
+    # far field: W - U e^{-j alpha} -> -j Gamma_C / (2 pi z)
+    st = states[0]
+    z_far = p.far_radius * np.exp(1j * (np.pi / 2 - st[3] + 0.3))
+    w_far = complex(model.conjugate_velocity(z_far, *st))
+    far_dev = abs(w_far - model.U * np.exp(-1j * st[3])) / model.U
+    far_lead = abs(float(model.circulation(*st))) / (2 * np.pi * p.far_radius * model.U)
+
+    # vortex displacement by the map on the foil surface: |z - zeta| = c^2/|zeta| <= c
+    circ = model.foil.circle_point(np.linspace(0, 2 * np.pi, 20001))
+    disp = float(np.max(np.abs(model.foil.to_foil_plane(circ).to_numpy() - circ.to_numpy())))
+
+    # closed loop on the true state, both references
+    dyn = FoilDynamicsParams(m=p.m, b=p.b, U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p,
+                             k_d=p.k_d, alpha_max=p.alpha_max)
+    t_final = min(p.t_final, 10.0) if ctx.quick else p.t_final
+    loops, loop_rows = {}, {}
+    for key, ref in (("ref1", optimal_observability_reference(dyn.h)),
+                     ("ref2", karman_gait_reference(dyn.h))):
+        res = simulate_closed_loop(dyn, ref, t_final=t_final, control_period=p.control_period,
+                                   x0=(0.0, 0.0, 0.0, p.gamma))
+        if not res.success:
+            return ProblemResult(values={}, success=False, message=f"closed loop {key}: {res.message}")
+        loops[key] = res
+        b_max = max_trackable_damping(dyn, ref)
+        loop_rows[key] = {**res.to_dict(), "max_trackable_damping": b_max}
+        loop_rows[key].pop("params")
+    # feedback linearisation certificate: unsaturated continuous loop obeys the linear error ODE
+    lin = FoilDynamicsParams(m=p.m, b=0.5 * max_trackable_damping(dyn, optimal_observability_reference(dyn.h)),
+                             U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p, k_d=p.k_d, alpha_max=p.alpha_max)
+    ref1 = optimal_observability_reference(lin.h)
+    x0 = (0.0, ref1.value(0.0) + 0.01, ref1.rate(0.0, phase_rate(lin)), p.gamma)
+    cont = simulate_closed_loop(lin, ref1, t_final=6.0, control_period=0.0, x0=x0, output_period=0.02)
+    A = np.array([[0.0, 1.0], [-p.k_p, -p.k_d]])
+    lam, V = np.linalg.eig(A)
+    coef = np.linalg.solve(V, np.array([0.01, 0.0]))
+    e_lin = np.real(V[0, 0] * coef[0] * np.exp(lam[0] * cont.t) + V[0, 1] * coef[1] * np.exp(lam[1] * cont.t))
+    lin_dev = float(np.max(np.abs(cont.error - e_lin))) if cont.success else math.nan
+
+    values = {
+        **inv,
+        "pressure_differences": dp_rows,
+        "casadi_vs_numpy_dp": float(np.max(np.abs(dp_casadi - dp_numpy))),
+        "classical_circulation_error": classical_err,
+        "far_field_deviation": far_dev,
+        "far_field_bound_vortex_prediction": far_lead,
+        "h_over_a": model.h / model.spacing,
+        "shedding_frequency": p.U / p.a,
+        "obstacle_diameter": 0.2 * p.a,      # Eq. 5.22, St = 0.2 and f = U/a
+        "cycles_per_run": p.t_final * p.U / p.a,
+        "r0": model.foil.r0, "zeta0": model.foil.zeta0,
+        "mapped_chord": model.foil.measured_chord,
+        "mapped_thickness": model.foil.measured_thickness(),
+        "max_vortex_displacement": disp,
+        "sensors": [[float(z.real), float(z.imag)] for z in model.sensors],
+        "closed_loop": loop_rows,
+        "linear_error_dynamics_deviation": lin_dev,
+        "n_random_states": len(states),
+    }
+    n_grid = 61 if ctx.quick else p.n_grid
+    data = {"flow": _flow_grids(model, p.figure_state, n_grid),
+            "street": _street_grids(model, p.gamma, n_grid),
+            "traces": _trace_along_references(model, dyn, 181),
+            "loops": loops, "states": states}
+    eps = 1e-9
+    comparisons = [
+        Comparison("max normal velocity / U on the foil surface",
+                   {"ours": values["max_normal_velocity_ratio"], "streamline": 0.0},
+                   reference="streamline", atol=eps, note="issue 4: below 1e-9 at 200 points"),
+        Comparison("Kutta residual |W_T(zeta_TE)|/U", {"ours": values["kutta_residual"], "zero": 0.0},
+                   reference="zero", atol=1e-12, note="stagnation point at the trailing edge"),
+        Comparison("Gamma_C closed form vs Brent root of u_theta = 0 (relative)",
+                   {"closed form": values["kutta_closed_form_vs_root"], "zero": 0.0},
+                   reference="zero", atol=1e-10, note="Eq. 5.16 corrected"),
+        Comparison("street vortex circulation error / |gamma|",
+                   {"contour integral": values["vortex_circulation_error"], "zero": 0.0},
+                   reference="zero", atol=1e-9, note="trapezoid, spectrally accurate"),
+        Comparison("circulation about the foil vs Gamma_C (relative)",
+                   {"contour integral": values["foil_circulation_error"], "zero": 0.0},
+                   reference="zero", atol=1e-9, note="images carry no net circulation"),
+        Comparison("gamma = 0: Gamma_C vs -4 pi U r0 sin(alpha) (relative)",
+                   {"ours": classical_err, "zero": 0.0}, reference="zero", atol=1e-12),
+        Comparison("far field |W - U e^{-j alpha}|/U at far_radius",
+                   {"ours": far_dev, "bound vortex |Gamma_C|/(2 pi r U)": far_lead},
+                   reference="bound vortex |Gamma_C|/(2 pi r U)", rtol=0.02,
+                   note="the bound vortex dominates far away; O(1/r) relative remainder"),
+        Comparison("CasADi H vs numpy pressure differences (Pa)",
+                   {"max |difference|": values["casadi_vs_numpy_dp"], "zero": 0.0},
+                   reference="zero", atol=1e-9),
+        Comparison("h/a", {"asinh(1)/pi": values["h_over_a"]}, published="h_over_a"),
+        Comparison("shedding frequency U/a", {"ours": values["shedding_frequency"]},
+                   published="shedding_frequency", unit="Hz"),
+        Comparison("obstacle diameter St a (Eq. 5.22)", {"ours": values["obstacle_diameter"]},
+                   published="obstacle_diameter", unit="m"),
+        Comparison("cycles per 35 s run", {"ours": values["cycles_per_run"]},
+                   published="cycles_per_run"),
+        Comparison("max displacement of a vortex by the map, on the surface",
+                   {"sampled": disp, "c = chord/4": model.foil.c}, reference="c = chord/4",
+                   rtol=1e-9, unit="m", note="text bound r0 - t/2 and '2 cm' are wrong (errata)"),
+        Comparison("unsaturated loop: e1 vs linear error ODE (max |difference|, m)",
+                   {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-7,
+                   note="feedback linearisation, Eq. 5.27"),
+        Comparison("Eq. 5.29 tracking saturates alpha (b > max trackable damping)",
+                   {"simulation: saturated > 50 % of steps": loops["ref1"].saturated_fraction > 0.5,
+                    "steady-state bound: b > b_max": p.b > loop_rows["ref1"]["max_trackable_damping"]},
+                   reference="steady-state bound: b > b_max",
+                   note="with b = 15 kg/s Eq. 5.27 demands |alpha| ~ 1.9 rad (errata)"),
+    ]
+    return ProblemResult(values=values, comparisons=comparisons, data=data,
+                         message=f"{len(states)} random states, {len(p.states)} documented states")
+
+
+def figures(result: ProblemResult) -> dict:
+    from workbench.reporting import flow_plots
+
+    d = result.data
+    return {
+        "fig5_3_flow": flow_plots.flow_planes(d["flow"]),
+        "fig1_2_street": flow_plots.street(d["street"]),
+        "pressure_along_references": flow_plots.pressure_traces(d["traces"]),
+        "closed_loop_tracking": flow_plots.closed_loop(d["loops"]),
+    }
+
+
+PROBLEM = Problem(
+    name="foil-flow",
+    summary="Joukowski foil in a Kármán street: flow, invariants, pressure differences, control",
+    section="§5.1, §5.3, Fig. 5.3, Fig. 1.2",
+    Params=FoilFlowParams, solve=solve, figures=figures, numerical_fields=NUMERICAL_FIELDS)
