@@ -334,7 +334,7 @@ class FoilInStreet:
         The hot path of the grid filter.  Since ``W = (A + gamma B)/z'`` with
         ``A`` depending on ``alpha`` only, ``|W_i|^2`` is a quadratic in
         ``gamma`` whose coefficients are computed once per ``(phi, y_v)``;
-        the ``gamma`` axis costs one fused multiply-add per entry.
+        the ``gamma`` axis is one batched matrix product ``[1, g, g^2] @ D``.
 
         Parameters
         ----------
@@ -354,13 +354,14 @@ class FoilInStreet:
         if alpha.ndim != 0:
             raise ParameterError("alpha", f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
         c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha)
-        half_rho = 0.5 * self.rho
-        # dp_k = rho/2 (|W_{k+1}|^2 - |W_k|^2): difference the coefficients, then expand in gamma
-        d0 = half_rho * (c0[..., 1:] - c0[..., :-1])
-        d1 = half_rho * (c1[..., 1:] - c1[..., :-1])
-        d2 = half_rho * (c2[..., 1:] - c2[..., :-1])
-        g = gamma[None, None, :, None]
-        return d0[:, :, None, :] + g * (d1[:, :, None, :] + g * d2[:, :, None, :])
+        # dp_k = rho/2 (|W_{k+1}|^2 - |W_k|^2): difference the coefficients once per (phi, y_v) ...
+        coef = np.stack([c0, c1, c2], axis=-2)                  # (m_phi, m_y, 3, n_s)
+        diff = (0.5 * self.rho) * (coef[..., 1:] - coef[..., :-1])
+        # ... then expand in gamma with one batched matrix product: [1, g, g^2] @ diff
+        powers = np.stack([np.ones_like(gamma), gamma, gamma * gamma], axis=1)  # (m_g, 3)
+        m_phi, m_y = diff.shape[:2]
+        out = np.matmul(powers, diff.reshape(m_phi * m_y, 3, -1))  # (m_phi m_y, m_g, n_p)
+        return out.reshape(m_phi, m_y, gamma.size, -1)
 
     def stream_function_circle_plane(self, zeta, phi, y_v, gamma, alpha):
         """Stream function ``Im F_T(zeta)`` (Eq. 5.8), single-valued; 0 on the circle.
