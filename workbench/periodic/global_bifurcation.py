@@ -33,7 +33,8 @@ from workbench.models._sleigh_checks import ParameterError, check_positive
 from workbench.models.sleigh import pendulum_function
 from workbench.periodic.flow import FlowMap, IntegratorOptions
 
-__all__ = ["BoundaryOptions", "splitting_function", "spins_from_origin",
+__all__ = ["BoundaryOptions", "splitting_function", "spins_from_origin", "half_return",
+           "cycle_gain", "k1_max_by_cycle_family",
            "k1_max_by_simulation", "k1_max_by_connection", "boundary_by_continuation",
            "a_star", "pendulum_flow"]
 
@@ -65,6 +66,13 @@ class BoundaryOptions:
     bracket_rel : float
         Initial relative half-width of the bracket around a continuation
         prediction (default 0.01; doubled until the sign changes).
+    family_theta_min, family_edge : float
+        The cycle family is searched for its largest gain over amplitudes
+        ``theta_0`` in ``[family_theta_min, pi - family_edge]`` (defaults 1.5
+        and 0.02 rad; next to ``pi`` the half period diverges).
+    family_xatol : float
+        Amplitude tolerance of the bounded maximisation (default 1e-3 rad;
+        ``K1`` is flat there, so its error is of order ``xatol^2``).
     """
 
     k1_tol: float = 1e-5
@@ -75,6 +83,9 @@ class BoundaryOptions:
     sim_growth: float = 3.0
     sim_reltol: float = 1e-8
     bracket_rel: float = 0.01
+    family_theta_min: float = 1.5
+    family_edge: float = 0.02
+    family_xatol: float = 1e-3
 
     def __post_init__(self) -> None:
         for name in ("k1_tol", "manifold_offset", "start_offset", "sim_periods",
@@ -382,3 +393,163 @@ def a_star(K2: float = 1.0, options: BoundaryOptions | None = None,
 
 def _split_a(a, K2, options):
     return splitting_function(a, a, K2, options)
+
+
+# --------------------------------------------------------------------------
+# The family of symmetric librating cycles and its fold (limit point of cycles)
+# --------------------------------------------------------------------------
+# Eq. 4.12 is symmetric under (theta, omega) -> (-theta, -omega), so a symmetric
+# cycle through (theta_0, 0) reaches (-theta_0, 0) after half a period.  With the
+# half-return map H(theta_0) (next omega = 0 crossing), cycles are the zeros of
+# the displacement D(theta_0, K1) = H(theta_0) + theta_0.  Solving D = 0 for K1
+# at each amplitude theta_0 continues the family from the Hopf point (theta_0 ->
+# 0) to the heteroclinic loop (theta_0 -> pi).  Its maximum of K1 is the largest
+# gain with a desired cycle: a fold of cycles (D = dD/dtheta_0 = 0) when the
+# family turns back, otherwise the heteroclinic value.
+
+class NoReturnError(RuntimeError):
+    """The trajectory from ``(theta_0, 0)`` passes the saddle instead of returning."""
+
+
+def half_return(a: float, K1: float, K2: float, theta0: float,
+                options: BoundaryOptions | None = None) -> tuple[float, float, float, float]:
+    """Displacement of the half-return map and its exact derivatives.
+
+    Returns
+    -------
+    (D, dD_dtheta0, dD_dK1, t_half)
+        ``D = theta(t*) + theta_0`` at the first return ``omega(t*) = 0``; the
+        derivatives use the CVODES sensitivities and the event-time correction
+        ``dt*/dq = -(d omega/dq) / omega'``.
+    """
+    options = options or BoundaryOptions()
+    flow = pendulum_flow()
+    p = np.array([a, K1, K2])
+    x0 = np.array([theta0, 0.0])
+    horizon = math.pi / math.sqrt(K2)
+    steps = options.manifold_grid // 4
+    t_base, x = 0.0, x0
+    for _ in range(60):
+        traj = flow.trajectory(x, p, horizon, steps)
+        over = np.nonzero(traj[1:, 0] < -math.pi)[0]
+        back = np.nonzero(traj[1:, 1] >= 0.0)[0] if t_base > 0 else \
+            np.nonzero((traj[1:, 1] >= 0.0) & (np.arange(1, steps + 1) > 1))[0]
+        if over.size and (not back.size or over[0] < back[0]):
+            raise NoReturnError(f"from theta0={theta0:.6g} the orbit passes theta = -pi "
+                                f"(K1={K1:.6g} is beyond this amplitude's cycle)")
+        if back.size:
+            k = back[0]
+            dt = horizon / steps
+            xk = traj[k]
+            # time from xk to the crossing, by safeguarded Newton
+            lo, hi, t = 0.0, dt, 0.5 * dt
+            for _ in range(40):
+                xt = np.asarray(flow.flow(x0=xk, p=p, tau=t)["xf"]).ravel()
+                if abs(xt[1]) < 1e-14:
+                    break
+                if xt[1] < 0:
+                    lo = t
+                else:
+                    hi = t
+                w_dot = flow.f(xt, p)[1]
+                t_new = t - xt[1] / w_dot if w_dot != 0 else 0.5 * (lo + hi)
+                t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
+            t_star = t_base + k * dt + t
+            break
+        t_base += horizon
+        x = traj[-1]
+    else:
+        raise RuntimeError(f"half_return: no return to omega = 0 from theta0={theta0}")
+    out = flow.flow_sens(x0=x0, p=p, tau=t_star)
+    xs = np.asarray(out["xf"]).ravel()
+    jx = np.asarray(out["dxf_dx0"])
+    jp = np.asarray(out["dxf_dp"])
+    fs = flow.f(xs, p)
+    dt_dth = -jx[1, 0] / fs[1]
+    dt_dk = -jp[1, 1] / fs[1]
+    D = xs[0] + theta0
+    return float(D), float(jx[0, 0] + fs[0] * dt_dth + 1.0), float(jp[0, 1] + fs[0] * dt_dk), \
+        float(t_star)
+
+
+def cycle_gain(a: float, K2: float, theta0: float, K1_guess: float,
+               options: BoundaryOptions | None = None, tol: float = 1e-9,
+               max_iter: int = 60) -> tuple[float, float]:
+    """The gain ``K1`` whose symmetric cycle has amplitude ``theta_0`` (Newton on D = 0).
+
+    Returns
+    -------
+    (K1, dD_dtheta0)
+        ``dD_dtheta0 = 0`` marks a fold of the family.
+
+    Raises
+    ------
+    RuntimeError
+        If Newton does not reduce ``|D|`` below ``tol`` (no silent last iterate).
+    """
+    # D > 0 (energy lost over the half cycle) below the cycle's gain, D < 0 or
+    # no return (the orbit spins) above it: a bracketed, safeguarded Newton.
+    K1 = float(K1_guess)
+    lo, hi = 0.0, math.inf
+    D = math.inf
+    for _ in range(max_iter):
+        try:
+            D, D_th, D_k, _ = half_return(a, K1, K2, theta0, options)
+        except NoReturnError:
+            hi = K1
+            K1 = 0.5 * (lo + hi) if lo > 0 else 0.9 * K1
+            continue
+        if abs(D) < tol:
+            return K1, D_th
+        if D > 0:
+            lo = K1
+        else:
+            hi = K1
+        K1_new = K1 - D / D_k
+        if not lo < K1_new < hi:
+            K1_new = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * K1
+        K1 = K1_new
+    raise RuntimeError(f"cycle_gain: Newton on D(theta0={theta0:.6g}, K1) = 0 did not converge "
+                       f"(|D| = {abs(D):.3e} after {max_iter} iterations)")
+
+
+def k1_max_by_cycle_family(a: float, K2: float, options: BoundaryOptions | None = None,
+                           k1_het: float | None = None) -> dict:
+    """Largest ``K1`` with a desired cycle: the maximum of ``K1`` along the family.
+
+    Parameters
+    ----------
+    a, K2 : float
+    options : BoundaryOptions, optional
+    k1_het : float, optional
+        The heteroclinic value (computed by :func:`k1_max_by_connection` if not given).
+
+    Returns
+    -------
+    dict
+        ``K1_max`` (= max of ``K1_fold`` and ``K1_heteroclinic``), ``K1_fold``,
+        ``theta0_fold`` (nan when the family has no interior maximum),
+        ``K1_heteroclinic``.
+    """
+    from scipy.optimize import minimize_scalar
+
+    options = options or BoundaryOptions()
+    if k1_het is None:
+        k1_het = k1_max_by_connection(a, K2, options)
+    state = {"K1": k1_het}
+
+    def neg_k1(theta0):
+        k1, _ = cycle_gain(a, K2, theta0, state["K1"], options)
+        state["K1"] = k1
+        return -k1
+
+    lo, hi = options.family_theta_min, math.pi - options.family_edge
+    res = minimize_scalar(neg_k1, bounds=(lo, hi), method="bounded",
+                          options={"xatol": options.family_xatol})
+    k1_fold, th_fold = -float(res.fun), float(res.x)
+    interior = th_fold < hi - 2 * options.family_xatol and k1_fold > k1_het
+    if not interior:
+        k1_fold, th_fold = math.nan, math.nan
+    k1_max = k1_fold if interior else k1_het
+    return {"K1_max": k1_max, "K1_fold": k1_fold, "theta0_fold": th_fold,
+            "K1_heteroclinic": k1_het}
