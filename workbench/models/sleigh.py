@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.models._sleigh_checks import ParameterError, check_nonnegative, check_positive
+from workbench.params import ParameterError, check_nonnegative, check_positive
 
 __all__ = [
     "SleighParams",
@@ -128,18 +128,18 @@ class SleighParams:
     lateral_drag: bool = False
 
     def __post_init__(self) -> None:
-        check_positive("m", self.m, what="robot mass in kg, Table 4.1")
-        check_positive("J", self.J, what="body moment of inertia in kg m^2, Table 4.1")
-        check_positive("J_d", self.J_d, what="reaction-wheel inertia in kg m^2, Table 4.1")
-        check_positive("l", self.l, what="tail-to-centre-of-mass distance in m, §4.1.1")
-        check_positive("d", self.d, what="drag per unit mass zeta_d/m in 1/s, Eq. 4.4")
-        check_positive("K1", self.K1, what="rate feedback gain in 1/s, Eq. 4.8")
-        check_positive("K2", self.K2, what="heading feedback gain in 1/s^2, Eq. 4.8")
-        check_nonnegative("zeta_r", self.zeta_r, what="rotational drag in N m s, §4.1.1")
-        check_nonnegative("zeta_m", self.zeta_m, what="motor drag in N m s, §4.1.1")
+        check_positive("m", self.m, what="the robot mass in kg, Table 4.1")
+        check_positive("J", self.J, what="the body moment of inertia in kg m^2, Table 4.1")
+        check_positive("J_d", self.J_d, what="the reaction-wheel inertia in kg m^2, Table 4.1")
+        check_positive("l", self.l, what="the tail-to-centre-of-mass distance in m, §4.1.1")
+        check_positive("d", self.d, what="the drag per unit mass zeta_d/m in 1/s, Eq. 4.4")
+        check_positive("K1", self.K1, what="the rate feedback gain in 1/s, Eq. 4.8")
+        check_positive("K2", self.K2, what="the heading feedback gain in 1/s^2, Eq. 4.8")
+        check_nonnegative("zeta_r", self.zeta_r, what="the rotational drag in N m s, §4.1.1")
+        check_nonnegative("zeta_m", self.zeta_m, what="the motor drag in N m s, §4.1.1")
         if not isinstance(self.lateral_drag, bool):
-            raise ParameterError(
-                f"lateral_drag must be true or false (got {self.lateral_drag!r})")
+            raise ParameterError("lateral_drag", f"lateral_drag must be true or false "
+                                 f"(got {self.lateral_drag!r})", self.lateral_drag)
 
     # -- derived quantities -------------------------------------------------
     @property
@@ -200,7 +200,8 @@ class SleighParams:
             return math.acos(1.0 - q) if q <= 2.0 else math.nan
         if form == "sqrt":
             return math.sqrt(2.0 * q)
-        raise ParameterError(f"form must be one of ['arccos', 'sqrt'] (got {form!r})")
+        raise ParameterError("form", f"form must be one of ['arccos', 'sqrt'] (got {form!r})",
+                             form)
 
     def theory_guess(self) -> np.ndarray:
         """A point near the cycle ``(v, gamma, omega) = (v_bar, max eps, 0)``."""

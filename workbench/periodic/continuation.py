@@ -27,7 +27,7 @@ from typing import Literal
 
 import numpy as np
 
-from workbench.models._sleigh_checks import ParameterError, check_positive
+from workbench.params import ParameterError, check_positive
 from workbench.periodic.floquet import floquet_analysis
 from workbench.periodic.flow import FlowMap
 from workbench.periodic.shooting import ShootingResult, ShootingSystem
@@ -73,13 +73,13 @@ class ContinuationOptions:
 
     def __post_init__(self) -> None:
         if self.method not in ("pseudo-arclength", "natural"):
-            raise ParameterError(f"method must be one of ['pseudo-arclength', 'natural'] "
-                                 f"(got {self.method!r})")
+            raise ParameterError("method", f"method must be one of ['pseudo-arclength', 'natural'] "
+                                 f"(got {self.method!r})", self.method)
         for name in ("h0", "h_min", "h_max", "tol"):
             check_positive(name, getattr(self, name), what="continuation setting")
         if not self.h_min <= abs(self.h0) <= self.h_max:
-            raise ParameterError(f"h0 must satisfy h_min <= |h0| <= h_max (got h0={self.h0}, "
-                                 f"h_min={self.h_min}, h_max={self.h_max})")
+            raise ParameterError("h0", f"h0 must satisfy h_min <= |h0| <= h_max (got h0={self.h0}, "
+                                 f"h_min={self.h_min}, h_max={self.h_max})", self.h0)
 
 
 @dataclass(frozen=True)
@@ -151,8 +151,8 @@ def continue_periodic_orbit(flow: FlowMap, p: np.ndarray, index: int, start: Sho
     """
     options = options or ContinuationOptions()
     if not start.success:
-        raise ParameterError(f"start must be a converged orbit (got status {start.status!r}: "
-                             f"{start.message})")
+        raise ParameterError("start", f"start must be a converged orbit (got status "
+                             f"{start.status!r}: {start.message})", start.status)
     p = np.array(p, dtype=float)
     system = ShootingSystem(flow, options.n_segments)
     nodes = system.initial_nodes(start.x0, start.period, p)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.models._sleigh_checks import check_positive
+from workbench.params import check_positive
 
 __all__ = ["IntegratorOptions", "FlowMap"]
 

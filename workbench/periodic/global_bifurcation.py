@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.models._sleigh_checks import ParameterError, check_positive
+from workbench.params import ParameterError, check_positive
 from workbench.models.sleigh import pendulum_function
 from workbench.periodic.flow import FlowMap, IntegratorOptions
 
@@ -92,8 +92,8 @@ class BoundaryOptions:
                      "sim_growth", "sim_reltol", "bracket_rel"):
             check_positive(name, getattr(self, name), what="boundary-method setting")
         if not isinstance(self.manifold_grid, int) or self.manifold_grid < 16:
-            raise ParameterError(f"manifold_grid must be an integer >= 16 "
-                                 f"(got {self.manifold_grid!r})")
+            raise ParameterError("manifold_grid", f"manifold_grid must be an integer >= 16 "
+                                 f"(got {self.manifold_grid!r})", self.manifold_grid)
 
 
 @functools.lru_cache(maxsize=None)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from workbench.models._sleigh_checks import ParameterError, check_positive
+from workbench.params import ParameterError, check_positive
 from workbench.periodic.floquet import FloquetResult, floquet_analysis
 from workbench.periodic.flow import FlowMap
 
@@ -60,11 +60,12 @@ class ShootingOptions:
     def __post_init__(self) -> None:
         if not isinstance(self.n_segments, int) or self.n_segments < 1:
             raise ParameterError(
-                f"n_segments must be an integer >= 1 (got {self.n_segments!r}); "
-                "1 is single shooting, N > 1 multiple shooting")
+                "n_segments", f"n_segments must be an integer >= 1 (got {self.n_segments!r}); "
+                "1 is single shooting, N > 1 multiple shooting", self.n_segments)
         check_positive("tol", self.tol, what="Newton residual tolerance")
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ParameterError(f"max_iter must be an integer >= 1 (got {self.max_iter!r})")
+            raise ParameterError("max_iter", f"max_iter must be an integer >= 1 "
+                                 f"(got {self.max_iter!r})", self.max_iter)
 
 
 @dataclass
@@ -218,8 +219,9 @@ def limit_cycle_by_shooting(flow: FlowMap, p: np.ndarray, x0_guess: np.ndarray,
     x_ref = x0_guess if x_ref is None else np.asarray(x_ref, dtype=float)
     f_ref = flow.f(x_ref, p)
     if not np.linalg.norm(f_ref) > 0:
-        raise ParameterError("x_ref is an equilibrium (f(x_ref) = 0); the phase condition "
-                             f"needs a point where the flow is nonzero (got x_ref={x_ref.tolist()})")
+        raise ParameterError("x_ref", "x_ref is an equilibrium (f(x_ref) = 0); the phase condition "
+                             f"needs a point where the flow is nonzero (got x_ref={x_ref.tolist()})",
+                             x_ref)
     f_ref = f_ref / np.linalg.norm(f_ref)
     system = ShootingSystem(flow, options.n_segments)
     try:
