@@ -1,0 +1,208 @@
+"""Closed-loop pursuit: the Chaplygin fish under Eq. 4.8 against a moving prey.
+
+State ``(x_P, y_P, v, gamma, omega, x2, y2, gamma2, t)``: the pursuer's tail
+point ``P`` (its velocity is exactly ``v`` along the heading, so the range
+dynamics Eqs. 4.1–4.2 hold with ``v1 = v`` and ``delta1 = gamma - theta``), its
+speed, heading and rate, the prey's position and heading, and time.  The
+desired heading is ``gamma_d = theta + delta*`` with ``theta`` the line-of-sight
+angle; ``mu = 0`` (the text's ``mu = theta''`` needs the prey's acceleration and
+is assumed negligible, §4.2.1).  One CasADi Function per (tactic, prey
+behaviour), integrated by CVODES on an output grid.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams, closed_loop_function
+from workbench.params import check_int, check_positive
+from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.pursuit.geometry import wrap_angle
+from workbench.pursuit.tactics import Intercept, ParallelNavigation, Prey, Tactic
+
+__all__ = ["PursuitOptions", "PursuitResult", "simulate_pursuit", "pursuit_flow"]
+
+#: Extra parameters after the sleigh's: (delta_c, v2, omega2, weave_period, evade_width).
+_EXTRA = ("delta_c", "v2", "omega2", "weave_period", "evade_width")
+
+
+@dataclass(frozen=True)
+class PursuitOptions:
+    """Simulation settings.
+
+    Parameters
+    ----------
+    r_capture : float
+        Capture radius [m] (default 0.15 m, half the 317 mm body, Table 4.1).
+    t_max : float
+        Horizon [s] (default 300 s).
+    dt : float
+        Output grid step [s] on which capture is detected (default 0.05 s).
+    reltol : float
+        CVODES tolerance (default 1e-8).
+    evade_width : float
+        Heading error [rad] over which an evading prey's turn rate saturates
+        (``omega2 tanh(err / evade_width)``, default 0.05 rad).
+    """
+
+    r_capture: float = 0.15
+    t_max: float = 300.0
+    dt: float = 0.05
+    reltol: float = 1e-8
+    evade_width: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("r_capture", "t_max", "dt", "reltol", "evade_width"):
+            check_positive(name, getattr(self, name), what="a pursuit-simulation setting")
+        check_int("n_steps", self.n_steps, minimum=1, maximum=10_000_000,
+                  what="t_max / dt, the output grid size")
+
+    @property
+    def n_steps(self) -> int:
+        return int(math.ceil(self.t_max / self.dt))
+
+
+@dataclass
+class PursuitResult:
+    """One pursuit: capture flag and time, trajectories and diagnostics."""
+
+    captured: bool
+    capture_time: float
+    min_range: float
+    t: np.ndarray
+    states: np.ndarray
+    delta1: np.ndarray
+    delta_star: np.ndarray
+    infeasible_fraction: float
+    tactic: str
+    prey: Prey
+
+    @property
+    def range(self) -> np.ndarray:
+        return np.hypot(self.states[:, 5] - self.states[:, 0], self.states[:, 6] - self.states[:, 1])
+
+    def to_dict(self) -> dict:
+        return {"captured": self.captured, "capture_time": self.capture_time,
+                "min_range": self.min_range, "tactic": self.tactic,
+                "infeasible_fraction": self.infeasible_fraction}
+
+
+@functools.lru_cache(maxsize=None)
+def _closed_loop(tactic_kind: str, behaviour: str) -> ca.Function:
+    z = ca.SX.sym("z", 9)
+    p = ca.SX.sym("p", len(CLOSED_LOOP_PARAMS) + len(_EXTRA))
+    q = {n: p[i] for i, n in enumerate(CLOSED_LOOP_PARAMS + _EXTRA)}
+    xP, yP, v, gamma, omega, x2, y2, gamma2, t = (z[i] for i in range(9))
+    theta = ca.atan2(y2 - yP, x2 - xP)
+    b = q["J"] + q["m"] * q["l"] ** 2
+    delta2 = gamma2 - theta
+    if tactic_kind == "parallel_navigation":
+        arg = q["m"] * q["l"] / (b * q["K1"]) * q["v2"] * ca.sin(delta2)
+        delta_star = ca.asin(ca.fmin(ca.fmax(arg, -1.0), 1.0))
+    else:   # pure pursuit (delta_c = 0), deviated pure pursuit, intercept: constant
+        delta_star = q["delta_c"]
+    gamma_d = theta + delta_star
+    xdot = closed_loop_function()(x=ca.vertcat(v, gamma, omega), p=p[:len(CLOSED_LOOP_PARAMS)],
+                                  gamma_d=gamma_d, mu=0)["xdot"]
+    if behaviour == "straight":
+        turn = 0
+    elif behaviour == "circle":
+        turn = q["omega2"]
+    elif behaviour == "weave":
+        turn = q["omega2"] * ca.sin(2 * ca.pi * t / q["weave_period"])
+    elif behaviour == "evade":
+        err = ca.atan2(ca.sin(theta - gamma2), ca.cos(theta - gamma2))
+        turn = q["omega2"] * ca.tanh(err / q["evade_width"])
+    else:
+        raise ValueError(f"unknown behaviour {behaviour!r}")
+    zdot = ca.vertcat(v * ca.cos(gamma), v * ca.sin(gamma), xdot[0], xdot[1], xdot[2],
+                      q["v2"] * ca.cos(gamma2), q["v2"] * ca.sin(gamma2), turn, 1)
+    return ca.Function(f"pursuit_{tactic_kind}_{behaviour}", [z, p], [zdot], ["x", "p"], ["xdot"])
+
+
+@functools.lru_cache(maxsize=None)
+def pursuit_flow(tactic_kind: str, behaviour: str, reltol: float = 1e-8) -> FlowMap:
+    """Flow map of the pursuit closed loop (built once per tactic, behaviour, tolerance)."""
+    return FlowMap(_closed_loop(tactic_kind, behaviour),
+                   IntegratorOptions(reltol=reltol, abstol=reltol * 1e-2))
+
+
+def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
+                     theta0: float = 0.0, options: PursuitOptions | None = None,
+                     predator_state: tuple[float, float, float] | None = None) -> PursuitResult:
+    """Simulate one pursuit until capture or the horizon.
+
+    Parameters
+    ----------
+    prm : SleighParams
+        Pursuer parameters and gains.
+    tactic : Tactic
+        Pursuit tactic (``delta*``).
+    prey : Prey
+        Target speed, turning rate and behaviour.
+    r0 : float
+        Initial range [m], > ``options.r_capture``.
+    theta0 : float
+        Initial line-of-sight angle [rad]; the pursuer starts at the origin.
+    options : PursuitOptions, optional
+    predator_state : (v, gamma, omega), optional
+        Initial pursuer speed, heading and rate (default: mean speed, heading
+        along the line of sight, rate 0).
+
+    Returns
+    -------
+    PursuitResult
+    """
+    options = options or PursuitOptions()
+    check_positive("r0", r0, what="the initial range in m")
+    if r0 <= options.r_capture:
+        from workbench.params import ParameterError
+        raise ParameterError("r0", f"r0 must be > r_capture = {options.r_capture} (got {r0!r})",
+                             r0)
+    ml_bk1 = prm.m * prm.l / (prm.b * prm.K1)
+    delta2_0 = prey.heading - theta0
+    if isinstance(tactic, Intercept):
+        arg = ml_bk1 * prey.v2 * math.sin(delta2_0)
+        delta_c = math.asin(max(min(arg, 1.0), -1.0))
+        infeasible0 = abs(arg) > 1.0
+    elif isinstance(tactic, ParallelNavigation):
+        delta_c, infeasible0 = 0.0, False
+    else:
+        delta_c = float(getattr(tactic, "delta_star", 0.0))
+        infeasible0 = False
+    v0, g0, w0 = predator_state or (prm.mean_speed_theory(), theta0 + delta_c, 0.0)
+    z0 = np.array([0.0, 0.0, v0, g0, w0, r0 * math.cos(theta0), r0 * math.sin(theta0),
+                   prey.heading, 0.0])
+    p = np.concatenate([prm.closed_loop_vector(),
+                        [delta_c, prey.v2, prey.omega2, prey.weave_period, options.evade_width]])
+    flow = pursuit_flow(tactic.kind, prey.behaviour, options.reltol)
+    n = options.n_steps
+    traj = flow.trajectory(z0, p, n * options.dt, n)
+    t = traj[:, 8]
+    rng = np.hypot(traj[:, 5] - traj[:, 0], traj[:, 6] - traj[:, 1])
+    inside = np.nonzero(rng <= options.r_capture)[0]
+    if inside.size:
+        k = inside[0]
+        # linear interpolation of r between the bracketing grid points
+        frac = (rng[k - 1] - options.r_capture) / (rng[k - 1] - rng[k])
+        t_cap = float(t[k - 1] + frac * (t[k] - t[k - 1]))
+        cut = k + 1
+        captured = True
+    else:
+        t_cap, cut, captured = math.inf, len(t), False
+    traj, t, rng = traj[:cut], t[:cut], rng[:cut]
+    theta = np.arctan2(traj[:, 6] - traj[:, 1], traj[:, 5] - traj[:, 0])
+    delta1 = wrap_angle(traj[:, 3] - theta)
+    if isinstance(tactic, ParallelNavigation):
+        arg = ml_bk1 * prey.v2 * np.sin(traj[:, 7] - theta)
+        dstar = np.arcsin(np.clip(arg, -1.0, 1.0))
+        infeasible = float(np.mean(np.abs(arg) > 1.0))
+    else:
+        dstar = np.full_like(t, delta_c)
+        infeasible = 1.0 if infeasible0 else 0.0
+    return PursuitResult(captured, t_cap, float(rng.min()), t, traj, delta1, dstar,
+                         infeasible, tactic.kind, prey)
