@@ -1,1 +1,32 @@
-"""observability subpackage."""
+"""Observability gramians and unobservability indices (Free 2019, §5.4).
+
+Public API (stable)
+-------------------
+``empirical_gramian(dynamics, output, x0, tau, *, eps, ...)``
+    Eq. 5.28 with central differences, 2n simulations.
+``exact_gramian(dynamics, output, x0, tau, ...)``
+    The ε → 0 limit from CasADi forward sensitivities through the integrator.
+``GramianEvaluator(dynamics, output, rule, ...)``
+    Builds the CasADi Functions once for many evaluations (maps, sweeps,
+    optimisation); ``.exact``, ``.empirical``, ``.exact_per_output``.
+``gauss_legendre_rule``, ``sampled_rule``
+    Continuous-time quadrature or sampled-measurement time rules.
+``observability_indices``, ``unobservability_index``
+    ν = 1/σ_min, condition number, weakest direction, unobservable subspace.
+``lti_gramian_van_loan``, ``lti_gramian_lyapunov``
+    Analytic finite-horizon gramians of LTI systems (references).
+"""
+
+from workbench.observability.empirical import empirical_gramian
+from workbench.observability.evaluator import EPS_RANGE, GramianError, GramianEvaluator
+from workbench.observability.exact import exact_gramian
+from workbench.observability.indices import (ObservabilityIndices, observability_indices,
+                                             unobservability_index)
+from workbench.observability.lti import lti_gramian_lyapunov, lti_gramian_van_loan
+from workbench.observability.quadrature import TimeRule, gauss_legendre_rule, sampled_rule
+
+__all__ = [
+    "EPS_RANGE", "GramianError", "GramianEvaluator", "ObservabilityIndices", "TimeRule",
+    "empirical_gramian", "exact_gramian", "gauss_legendre_rule", "lti_gramian_lyapunov",
+    "lti_gramian_van_loan", "observability_indices", "sampled_rule", "unobservability_index",
+]
