@@ -8,12 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # the framework's error type, once ``workbench.params`` has landed
-    from workbench.params import ParameterError
-except ImportError:  # pragma: no cover - transitional, before the framework merge
-
-    class ParameterError(ValueError):
-        """Invalid user input: names the parameter, echoes the value, states the range."""
+from workbench.params import ParameterError
 
 
 __all__ = [
@@ -36,11 +31,11 @@ def check_in_range(name: str, value: float, low: float, high: float, *,
         v = float(value)
     except (TypeError, ValueError):
         raise ParameterError(
-            f"{name} must be a real number in [{low:g}, {high:g}] (got {value!r}){_describe(what)}"
+            name, f"{name} must be a real number in [{low:g}, {high:g}] (got {value!r}){_describe(what)}"
         ) from None
     if not np.isfinite(v) or not (low <= v <= high):
         raise ParameterError(
-            f"{name} must be in [{low:g}, {high:g}] (got {value!r}){_describe(what)}")
+            name, f"{name} must be in [{low:g}, {high:g}] (got {value!r}){_describe(what)}")
     return v
 
 
@@ -49,7 +44,7 @@ def check_positive_int(name: str, value: int, *, minimum: int = 1,
     """Return ``value`` if it is an integer ``>= minimum``, else raise."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ParameterError(
-            f"{name} must be an integer >= {minimum} (got {value!r}){_describe(what)}")
+            name, f"{name} must be an integer >= {minimum} (got {value!r}){_describe(what)}")
     return int(value)
 
 
@@ -58,9 +53,9 @@ def as_vector(name: str, value, size: int, *, what: str | None = None) -> np.nda
     arr = np.asarray(value, dtype=float).reshape(-1) if np.ndim(value) <= 2 else None
     if arr is None or arr.size != size:
         raise ParameterError(
-            f"{name} must be a vector of length {size} (got shape {np.shape(value)}){_describe(what)}")
+            name, f"{name} must be a vector of length {size} (got shape {np.shape(value)}){_describe(what)}")
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{name} must be finite (got {arr.tolist()}){_describe(what)}")
+        raise ParameterError(name, f"{name} must be finite (got {arr.tolist()}){_describe(what)}")
     return arr
 
 
@@ -69,5 +64,5 @@ def check_positive_vector(name: str, value, size: int, *, what: str | None = Non
     arr = as_vector(name, value, size, what=what)
     if np.any(arr <= 0):
         raise ParameterError(
-            f"{name} must have every entry > 0 (got {arr.tolist()}){_describe(what)}")
+            name, f"{name} must have every entry > 0 (got {arr.tolist()}){_describe(what)}")
     return arr

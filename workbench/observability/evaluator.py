@@ -66,20 +66,20 @@ def _function_signature(name: str, fun) -> tuple[int, int]:
     """Return (first-input size, second-input size or 0) of a casadi.Function."""
     if not isinstance(fun, ca.Function):
         raise ParameterError(
-            f"{name} must be a casadi.Function (got {type(fun).__name__}); "
+            name, f"{name} must be a casadi.Function (got {type(fun).__name__}); "
             f"build it as casadi.Function('{name}', [x, u], [expr])")
     if fun.n_in() not in (1, 2) or fun.n_out() < 1:
         raise ParameterError(
-            f"{name} must have inputs (x) or (x, u) and at least one output "
+            name, f"{name} must have inputs (x) or (x, u) and at least one output "
             f"(got {fun.n_in()} inputs {fun.name_in()} and {fun.n_out()} outputs)")
     for k in range(fun.n_in()):
         if fun.size2_in(k) != 1:
             raise ParameterError(
-                f"{name} input {fun.name_in(k)!r} must be a column vector "
+                name, f"{name} input {fun.name_in(k)!r} must be a column vector "
                 f"(got shape {fun.size_in(k)})")
     if fun.size2_out(0) != 1:
         raise ParameterError(
-            f"{name} output {fun.name_out(0)!r} must be a column vector "
+            name, f"{name} output {fun.name_out(0)!r} must be a column vector "
             f"(got shape {fun.size_out(0)})")
     return fun.size1_in(0), (fun.size1_in(1) if fun.n_in() == 2 else 0)
 
@@ -125,21 +125,21 @@ class GramianEvaluator:
                  abstol: float = DEFAULT_ABSTOL, reltol: float = DEFAULT_RELTOL,
                  rk_steps: int = 20):
         if not isinstance(rule, TimeRule):
-            raise ParameterError(f"rule must be a TimeRule (got {type(rule).__name__}); "
+            raise ParameterError("rule", f"rule must be a TimeRule (got {type(rule).__name__}); "
                                  "use gauss_legendre_rule or sampled_rule")
         if integrator not in INTEGRATORS:
-            raise ParameterError(f"integrator must be one of {INTEGRATORS} (got {integrator!r})")
+            raise ParameterError("integrator", f"integrator must be one of {INTEGRATORS} (got {integrator!r})")
         abstol = check_in_range("abstol", abstol, 1e-14, 1e-2, what="integrator absolute tolerance")
         reltol = check_in_range("reltol", reltol, 1e-14, 1e-2, what="integrator relative tolerance")
         n, n_u = _function_signature("dynamics", dynamics)
         n_h, n_uh = _function_signature("output", output)
         if dynamics.size1_out(0) != n:
-            raise ParameterError(f"dynamics must return ẋ of size {n} (got {dynamics.size_out(0)})")
+            raise ParameterError("dynamics", f"dynamics must return ẋ of size {n} (got {dynamics.size_out(0)})")
         if n_h != n:
-            raise ParameterError(f"output must take the state of size {n} (got {n_h})")
+            raise ParameterError("output", f"output must take the state of size {n} (got {n_h})")
         if n_uh and n_uh != n_u:
             raise ParameterError(
-                f"output's input u has size {n_uh} but dynamics' has {n_u}; they must match")
+                "output", f"output's input u has size {n_uh} but dynamics' has {n_u}; they must match")
         self.rule = rule
         self.n_states = n
         self.n_inputs = n_u
@@ -188,11 +188,11 @@ class GramianEvaluator:
         N = self.rule.n_intervals
         if self.n_inputs == 0:
             if u is not None and np.size(u) != 0:
-                raise ParameterError(f"u must be None: the dynamics take no input (got shape {np.shape(u)})")
+                raise ParameterError("u", f"u must be None: the dynamics take no input (got shape {np.shape(u)})")
             return x0, np.zeros((0, N))
         if u is None:
             raise ParameterError(
-                f"u is required: the dynamics take an input of size {self.n_inputs}; "
+                "u", f"u is required: the dynamics take an input of size {self.n_inputs}; "
                 f"pass shape ({self.n_inputs},) for a constant input or "
                 f"({N}, {self.n_inputs}) for one value per hold interval")
         arr = np.asarray(u, dtype=float)
@@ -202,10 +202,10 @@ class GramianEvaluator:
             arr = arr.T
         else:
             raise ParameterError(
-                f"u must have shape ({self.n_inputs},) or ({N}, {self.n_inputs}) "
+                "u", f"u must have shape ({self.n_inputs},) or ({N}, {self.n_inputs}) "
                 f"(one row per hold interval) (got shape {arr.shape})")
         if not np.all(np.isfinite(arr)):
-            raise ParameterError("u must be finite (got non-finite entries)")
+            raise ParameterError("u", "u must be finite (got non-finite entries)")
         return x0, arr
 
     def _scales(self, state_scale, output_scale) -> tuple[np.ndarray, np.ndarray]:

@@ -117,9 +117,9 @@ def observability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> Observa
     """
     W = np.asarray(W, dtype=float)
     if W.ndim != 2 or W.shape[0] != W.shape[1] or W.shape[0] == 0:
-        raise ParameterError(f"W must be a non-empty square matrix (got shape {W.shape})")
+        raise ParameterError("W", f"W must be a non-empty square matrix (got shape {W.shape})")
     if not (np.isfinite(rank_rtol) and 0.0 <= rank_rtol < 1.0):
-        raise ParameterError(f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is the "
+        raise ParameterError("rank_rtol", f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is the "
                              "relative singular-value threshold for 'unobservable'")
     n = W.shape[0]
     if not np.all(np.isfinite(W)):

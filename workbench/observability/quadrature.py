@@ -95,7 +95,7 @@ def _check_tau(tau: float) -> float:
     tau = float(tau) if np.isscalar(tau) else tau
     if not isinstance(tau, float) or not np.isfinite(tau) or tau <= 0 or tau > MAX_HORIZON:
         raise ParameterError(
-            f"tau must be a horizon in (0, {MAX_HORIZON:g}] s (got {tau!r}); "
+            "tau", f"tau must be a horizon in (0, {MAX_HORIZON:g}] s (got {tau!r}); "
             "tau is the length of the gramian integral, Eq. 5.28")
     return tau
 
@@ -132,7 +132,7 @@ def gauss_legendre_rule(tau: float, n_intervals: int = 1, *,
     order = check_positive_int("order", order, what="Gauss-Legendre nodes per panel")
     panels = check_positive_int("panels", panels, what="Gauss-Legendre panels per hold interval")
     if order > 64:
-        raise ParameterError(f"order must be in [1, 64] (got {order}); "
+        raise ParameterError("order", f"order must be in [1, 64] (got {order}); "
                              "order is the number of Gauss-Legendre nodes per interval")
     xi, w = roots_legendre(order)
     hp = tau / n_intervals / panels
@@ -169,7 +169,7 @@ def sampled_rule(tau: float, sample_rate: float, n_intervals: int | None = None)
     n_samples = int(round(n_samples_f))
     if n_samples < 1 or abs(n_samples_f - n_samples) > 1e-9 * max(1.0, n_samples_f):
         raise ParameterError(
-            f"tau * sample_rate must be a positive integer number of samples "
+            "tau", f"tau * sample_rate must be a positive integer number of samples "
             f"(got tau={tau!r} s, sample_rate={sample_rate!r} Hz, product {n_samples_f!r})")
     if n_intervals is None:
         n_intervals = n_samples
@@ -177,7 +177,7 @@ def sampled_rule(tau: float, sample_rate: float, n_intervals: int | None = None)
                                      what="number of input hold intervals on [0, tau]")
     if n_samples % n_intervals:
         raise ParameterError(
-            f"n_intervals must divide the number of samples {n_samples} "
+            "n_intervals", f"n_intervals must divide the number of samples {n_samples} "
             f"(got {n_intervals}); each hold interval must contain whole samples")
     per = n_samples // n_intervals
     dt = 1.0 / fs
