@@ -1,0 +1,122 @@
+"""E-optimal sensor selection: SDP bound ≥ brute force ≥ swap ≥ rounding."""
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from workbench.optimize.sensor_placement import (brute_force, e_optimal_relaxation,
+                                                 lambda_min_of_subsets, place_sensors,
+                                                 round_top_k, swap_search)
+from workbench.params import ParameterError
+
+
+def rank_one_information(rng, N, n, rank=1):
+    V = rng.normal(size=(N, rank, n))
+    return np.einsum("ira,irb->iab", V, V)
+
+
+def test_ordering_of_stages_16_choose_4():
+    """The issue's size: 16 candidates, k = 4, 1820 subsets."""
+    rng = np.random.default_rng(42)
+    M = rank_one_information(rng, 16, 3)
+    r = place_sensors(M, 4)
+    assert r.success and r.relaxation.status == "optimal"
+    assert r.n_subsets == 1820
+    tol = 1e-7 * r.lambda_min_relaxed
+    assert r.lambda_min_relaxed + tol >= r.lambda_min_bruteforce >= r.lambda_min_swapped - 1e-12
+    assert r.lambda_min_swapped >= r.lambda_min_rounded
+    assert 0 <= r.gap_to_bound < 1 and r.gap_to_bruteforce >= 0
+    # relaxation certificate: the weights are feasible and reproduce the value
+    w = r.relaxation.weights
+    assert abs(w.sum() - 4) < 1e-6 and np.all(w >= 0) and np.all(w <= 1)
+    assert r.relaxation.certificate == pytest.approx(r.lambda_min_relaxed, rel=1e-6)
+    # the brute-force value is the exhaustive maximum (independent loop)
+    best = max(np.linalg.eigvalsh(M[list(S)].sum(0))[0] for S in itertools.combinations(range(16), 4))
+    assert r.lambda_min_bruteforce == pytest.approx(best, rel=1e-12)
+    assert lambda_min_of_subsets(M, [r.chosen])[0] == pytest.approx(r.lambda_min_bruteforce)
+
+
+def test_known_optimum_axis_sensors():
+    """Three sensors each see one axis strongly, the rest see weak mixtures:
+    the E-optimal triple is the axis sensors and the relaxation is tight."""
+    rng = np.random.default_rng(3)
+    weak = 0.01 * rank_one_information(rng, 9, 3)
+    strong = np.array([np.diag(v) for v in ([2.0, 0, 0], [0, 3.0, 0], [0, 0, 2.5])])
+    M = np.concatenate([weak[:4], strong, weak[4:]])
+    r = place_sensors(M, 3)
+    assert r.chosen == (4, 5, 6) and r.swapped == (4, 5, 6)
+    assert r.lambda_min_bruteforce == pytest.approx(2.0, abs=0.05)
+    assert r.gap_to_bound < 0.05
+
+
+def test_k_equals_n_is_trivial():
+    rng = np.random.default_rng(0)
+    M = rank_one_information(rng, 5, 2, rank=2)
+    r = place_sensors(M, 5)
+    lam = np.linalg.eigvalsh(M.sum(0))[0]
+    for v in (r.lambda_min_rounded, r.lambda_min_swapped, r.lambda_min_bruteforce):
+        assert v == pytest.approx(lam, rel=1e-12)
+    assert r.lambda_min_relaxed == pytest.approx(lam, rel=1e-6)
+
+
+def test_swap_search_reaches_local_optimum_from_bad_start():
+    rng = np.random.default_rng(7)
+    M = rank_one_information(rng, 10, 3)
+    S, val, n_swaps = swap_search(M, (0, 1, 2))
+    assert n_swaps >= 0 and len(S) == 3
+    # no single exchange improves it
+    for a in S:
+        for j in set(range(10)) - set(S):
+            T = sorted(set(S) - {a} | {j})
+            assert lambda_min_of_subsets(M, [T])[0] <= val * (1 + 1e-12) + 1e-15
+
+
+def test_base_information_added():
+    rng = np.random.default_rng(11)
+    M = rank_one_information(rng, 6, 2)
+    base = np.diag([0.5, 0.0])
+    S, val, _ = brute_force(M, 1, base=base)
+    assert val == pytest.approx(max(np.linalg.eigvalsh(M[i] + base)[0] for i in range(6)))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), N=st.integers(3, 8), n=st.integers(1, 3),
+       data=st.data())
+def test_bound_property(seed, N, n, data):
+    k = data.draw(st.integers(1, N))
+    rng = np.random.default_rng(seed)
+    M = rank_one_information(rng, N, n, rank=2)
+    r = place_sensors(M, k)
+    assert r.success
+    scale = np.max(np.linalg.eigvalsh(M.sum(0)))
+    assert r.lambda_min_bruteforce <= r.lambda_min_relaxed + 1e-6 * scale
+    assert r.lambda_min_swapped <= r.lambda_min_bruteforce + 1e-12 * scale
+    assert r.lambda_min_rounded <= r.lambda_min_swapped + 1e-12 * scale
+
+
+def test_round_top_k():
+    assert round_top_k([0.1, 0.9, 0.5, 0.9], 2) == (1, 3)
+
+
+def test_bad_input():
+    M = np.stack([np.eye(2)] * 4)
+    with pytest.raises(ParameterError, match=r"k must be an integer in \[1, 4\] \(got 5\); k is the number of sensors chosen from N = 4"):
+        place_sensors(M, 5)
+    with pytest.raises(ParameterError, match=r"k must be an integer in \[1, 4\] \(got 0\)"):
+        e_optimal_relaxation(M, 0)
+    bad = M.copy()
+    bad[0] = [[1.0, 0.0], [0.0, -1.0]]
+    with pytest.raises(ParameterError, match="M must be positive semi-definite"):
+        place_sensors(bad, 2)
+    bad = M.copy()
+    bad[1] = [[1.0, 0.5], [0.0, 1.0]]
+    with pytest.raises(ParameterError, match="M must be symmetric"):
+        place_sensors(bad, 2)
+    with pytest.raises(ParameterError, match=r"M must have shape \(N, n, n\)"):
+        place_sensors(np.eye(2), 1)
+    with pytest.raises(ParameterError, match="exceeds max_subsets"):
+        brute_force(np.stack([np.eye(2)] * 30), 15, max_subsets=1000)
+    with pytest.raises(ParameterError, match="solver must be one of the installed cvxpy solvers"):
+        e_optimal_relaxation(M, 2, solver="NOPE")

@@ -1,0 +1,358 @@
+"""E-optimal sensor selection: SDP relaxation, rounding, swap search, brute force.
+
+Choose ``k`` of ``N`` candidate sensors to maximise the smallest eigenvalue
+of the summed information matrix ``M(S) = M₀ + Σ_{i∈S} M_i`` (E-optimal
+design).  Each ``M_i`` (n × n, symmetric PSD) is the information one sensor
+contributes along a reference path — for the lateral line, the exact
+gramian of that port's pressure difference (see
+:meth:`workbench.observability.GramianEvaluator.exact_per_output`).
+
+1. :func:`e_optimal_relaxation` — the convex relaxation (Joshi & Boyd 2009)
+   ``max t  s.t.  M₀ + Σ w_i M_i ⪰ t I,  0 ≤ w ≤ 1,  Σ w = k`` in cvxpy.
+   Its optimum is an upper bound on every k-subset's λ_min.
+2. :func:`round_top_k` — keep the k largest weights.
+3. :func:`swap_search` — best-improvement exchange (one in, one out) until
+   no swap improves λ_min; every neighbour set is scored in one batched
+   ``eigvalsh``.
+4. :func:`brute_force` — all ``C(N, k)`` subsets in batched chunks (16
+   candidates, k = 4: 1820 subsets), the certificate for small N.
+
+:func:`place_sensors` runs all four and reports the optimality gaps.
+
+The matrices are divided by a common scale (their largest mean eigenvalue
+``max_i tr(M_i)/n``) before the SDP, so the solver sees O(1) data whatever the
+physical units; reported values are in the original units.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+
+from workbench.params import ParameterError
+
+__all__ = ["RelaxationResult", "SensorPlacementResult", "brute_force",
+           "e_optimal_relaxation", "lambda_min_of_subsets", "place_sensors", "round_top_k",
+           "swap_search", "DEFAULT_BRUTE_FORCE_LIMIT", "DEFAULT_SDP_SOLVER"]
+
+#: Largest number of subsets :func:`place_sensors` enumerates by brute force.
+DEFAULT_BRUTE_FORCE_LIMIT = 200_000
+#: Subsets scored per batched eigvalsh call in :func:`brute_force`.
+DEFAULT_CHUNK = 20_000
+#: cvxpy solver for the SDP (interior point; SCS is the fallback option).
+DEFAULT_SDP_SOLVER = "CLARABEL"
+#: A swap must improve λ_min by this relative amount to be taken.
+DEFAULT_SWAP_RTOL = 1e-12
+#: Symmetry / PSD tolerance (relative to the largest eigenvalue) for inputs.
+INPUT_RTOL = 1e-9
+
+
+def _check_information(M, base=None) -> tuple[np.ndarray, np.ndarray]:
+    M = np.asarray(M, dtype=float)
+    if M.ndim != 3 or M.shape[1] != M.shape[2] or M.shape[0] < 1:
+        raise ParameterError("M", f"M must have shape (N, n, n), one information matrix per "
+                                  f"candidate sensor (got shape {M.shape})", M.shape)
+    if not np.all(np.isfinite(M)):
+        raise ParameterError("M", "M must be finite (got non-finite entries)")
+    scale = max(np.max(np.abs(M)), np.finfo(float).tiny)
+    asym = np.max(np.abs(M - np.swapaxes(M, 1, 2)))
+    if asym > INPUT_RTOL * scale:
+        raise ParameterError("M", f"M must be symmetric (got max |M - Mᵀ| = {asym:.3g}, "
+                                  f"{asym / scale:.3g} relative)")
+    lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))
+    if np.min(lam) < -INPUT_RTOL * scale:
+        i = int(np.argmin(lam.min(axis=1)))
+        raise ParameterError("M", f"M must be positive semi-definite (got eigenvalue "
+                                  f"{np.min(lam):.3g} for candidate {i})")
+    n = M.shape[1]
+    if base is None:
+        B = np.zeros((n, n))
+    else:
+        B = np.asarray(base, dtype=float)
+        if B.shape != (n, n) or not np.all(np.isfinite(B)):
+            raise ParameterError("base", f"base must be a finite {n}×{n} matrix "
+                                         f"(got shape {B.shape})", B.shape)
+        if np.min(np.linalg.eigvalsh(0.5 * (B + B.T))) < -INPUT_RTOL * max(scale, np.max(np.abs(B))):
+            raise ParameterError("base", "base must be positive semi-definite")
+    return 0.5 * (M + np.swapaxes(M, 1, 2)), 0.5 * (B + B.T)
+
+
+def _check_k(k, N: int) -> int:
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not (1 <= k <= N):
+        raise ParameterError("k", f"k must be an integer in [1, {N}] (got {k!r}); k is the "
+                                  f"number of sensors chosen from N = {N} candidates", k)
+    return int(k)
+
+
+def lambda_min_of_subsets(M, subsets, base=None) -> np.ndarray:
+    """λ_min of ``base + Σ_{i∈S} M_i`` for every row S of ``subsets`` (batched).
+
+    Parameters
+    ----------
+    M : array_like, shape (N, n, n)
+    subsets : array_like of int, shape (C, k)
+    base : array_like, shape (n, n), optional
+
+    Returns
+    -------
+    numpy.ndarray, shape (C,)
+    """
+    M = np.asarray(M, dtype=float)
+    idx = np.asarray(subsets, dtype=int)
+    A = M[idx].sum(axis=1)
+    if base is not None:
+        A = A + np.asarray(base, dtype=float)
+    return np.linalg.eigvalsh(A)[:, 0]
+
+
+@dataclass(frozen=True)
+class RelaxationResult:
+    """Solution of the E-optimal SDP relaxation.
+
+    Attributes
+    ----------
+    weights : numpy.ndarray, shape (N,)
+        Relaxed selection ``w ∈ [0, 1]^N`` with ``Σ w = k``.
+    value : float
+        Optimal ``t`` = λ_min of ``base + Σ w_i M_i`` (an upper bound on the
+        λ_min of every k-subset when the solve succeeded).
+    certificate : float
+        λ_min of ``base + Σ w_i M_i`` recomputed with numpy from the weights.
+    status : str
+        cvxpy status.
+    success : bool
+        ``status`` is ``optimal`` (or ``optimal_inaccurate`` with a
+        certificate within 1e-6 relative of ``value``).
+    solver : str
+    message : str
+    """
+
+    weights: np.ndarray
+    value: float
+    certificate: float
+    status: str
+    success: bool
+    solver: str
+    message: str = ""
+
+
+def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER
+                         ) -> RelaxationResult:
+    """Solve ``max λ_min(base + Σ w_i M_i)`` over ``0 ≤ w ≤ 1, Σ w = k`` (cvxpy SDP).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> M = np.array([np.diag([1.0, 0.0]), np.diag([0.0, 2.0]), np.diag([0.1, 0.1])])
+    >>> r = e_optimal_relaxation(M, 2)      # w = (1, 1/2, 1/2); best 2-subset {0, 1} has 1.0
+    >>> r.success, round(r.value, 4)
+    (True, 1.05)
+    """
+    M, B = _check_information(M, base)
+    N, n, _ = M.shape
+    k = _check_k(k, N)
+    if solver not in cp.installed_solvers():
+        raise ParameterError("solver", f"solver must be one of the installed cvxpy solvers "
+                                       f"{cp.installed_solvers()} (got {solver!r})", solver)
+    s = max(float(np.max(np.trace(M, axis1=1, axis2=2))) / n, np.finfo(float).tiny)
+    w = cp.Variable(N)
+    t = cp.Variable()
+    A = B / s + sum(w[i] * (M[i] / s) for i in range(N))
+    problem = cp.Problem(cp.Maximize(t), [0.5 * (A + A.T) - t * np.eye(n) >> 0,
+                                          w >= 0, w <= 1, cp.sum(w) == k])
+    try:
+        problem.solve(solver=solver)
+    except cp.error.SolverError as err:
+        return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, "solver_error", False,
+                                solver, f"SDP solver failed: {err}")
+    status = problem.status
+    if w.value is None or t.value is None:
+        return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, status, False, solver,
+                                f"SDP relaxation not solved (status {status})")
+    weights = np.clip(np.asarray(w.value, dtype=float), 0.0, 1.0)
+    value = float(t.value) * s
+    certificate = float(np.linalg.eigvalsh(B + np.tensordot(weights, M, axes=1))[0])
+    close = abs(certificate - value) <= 1e-6 * max(abs(value), 1e-300) + 1e-9 * s
+    success = status == cp.OPTIMAL or (status == cp.OPTIMAL_INACCURATE and close)
+    msg = (f"SDP {status}: upper bound {value:.6g}, certificate λ_min(Σ w M) = {certificate:.6g}")
+    return RelaxationResult(weights, value, certificate, status, success, solver, msg)
+
+
+def round_top_k(weights, k: int) -> tuple[int, ...]:
+    """Indices of the k largest weights (ties broken by index), sorted."""
+    weights = np.asarray(weights, dtype=float)
+    k = _check_k(k, weights.size)
+    if not np.all(np.isfinite(weights)):
+        raise ParameterError("weights", "weights must be finite to round them")
+    order = np.lexsort((np.arange(weights.size), -weights))
+    return tuple(sorted(int(i) for i in order[:k]))
+
+
+def swap_search(M, start, *, base=None, max_swaps: int = 1000,
+                rtol: float = DEFAULT_SWAP_RTOL) -> tuple[tuple[int, ...], float, int]:
+    """Best-improvement one-in/one-out exchange from ``start``.
+
+    Returns
+    -------
+    subset : tuple of int
+        A swap-local optimum (no single exchange improves λ_min by more than
+        ``rtol`` relative).
+    value : float
+        Its λ_min.
+    n_swaps : int
+        Exchanges made.
+    """
+    M, B = _check_information(M, base)
+    N = M.shape[0]
+    S = sorted(set(int(i) for i in start))
+    if len(S) != len(start) or not all(0 <= i < N for i in S):
+        raise ParameterError("start", f"start must be distinct indices in [0, {N}) "
+                                      f"(got {list(start)})", start)
+    current = float(lambda_min_of_subsets(M, [S], B)[0])
+    n_swaps = 0
+    while n_swaps < max_swaps:
+        outside = [j for j in range(N) if j not in S]
+        if not outside:
+            break
+        moves = [(a, j) for a in range(len(S)) for j in outside]
+        cand = np.array([S[:a] + S[a + 1:] + [j] for a, j in moves])
+        vals = lambda_min_of_subsets(M, cand, B)
+        best = int(np.argmax(vals))
+        if vals[best] <= current + rtol * max(abs(current), np.finfo(float).tiny):
+            break
+        S = sorted(cand[best].tolist())
+        current = float(vals[best])
+        n_swaps += 1
+    return tuple(S), current, n_swaps
+
+
+def brute_force(M, k: int, *, base=None, chunk: int = DEFAULT_CHUNK,
+                max_subsets: int = DEFAULT_BRUTE_FORCE_LIMIT
+                ) -> tuple[tuple[int, ...], float, int]:
+    """Best k-subset by enumeration of all ``C(N, k)`` subsets.
+
+    Returns
+    -------
+    subset, value, n_subsets
+    """
+    M, B = _check_information(M, base)
+    N = M.shape[0]
+    k = _check_k(k, N)
+    total = math.comb(N, k)
+    if total > max_subsets:
+        raise ParameterError("max_subsets", f"brute force over C({N}, {k}) = {total} subsets "
+                                            f"exceeds max_subsets = {max_subsets}; raise it or "
+                                            "rely on the SDP bound", total)
+    best_val, best_set = -np.inf, None
+    combos = itertools.combinations(range(N), k)
+    while True:
+        block = np.array(list(itertools.islice(combos, chunk)), dtype=int)
+        if block.size == 0:
+            break
+        vals = lambda_min_of_subsets(M, block, B)
+        i = int(np.argmax(vals))
+        if vals[i] > best_val:
+            best_val, best_set = float(vals[i]), tuple(int(v) for v in block[i])
+    return best_set, best_val, total
+
+
+@dataclass(frozen=True)
+class SensorPlacementResult:
+    """All stages of the E-optimal selection, with gaps.
+
+    ``gap_to_bound = (relaxed − swapped) / |relaxed|`` is a certified bound
+    on the suboptimality of the chosen set; ``gap_to_bruteforce`` is the
+    true gap when brute force ran.
+    """
+
+    k: int
+    n_candidates: int
+    relaxation: RelaxationResult
+    rounded: tuple[int, ...]
+    lambda_min_rounded: float
+    swapped: tuple[int, ...]
+    lambda_min_swapped: float
+    n_swaps: int
+    bruteforce: tuple[int, ...] | None
+    lambda_min_bruteforce: float
+    n_subsets: int
+    success: bool
+    message: str = field(default="")
+
+    @property
+    def chosen(self) -> tuple[int, ...]:
+        """The selected sensors: brute-force optimum if enumerated, else swap result."""
+        return self.bruteforce if self.bruteforce is not None else self.swapped
+
+    @property
+    def lambda_min_relaxed(self) -> float:
+        return self.relaxation.value
+
+    @property
+    def gap_to_bound(self) -> float:
+        r = self.relaxation.value
+        return (r - self.lambda_min_swapped) / abs(r) if r else np.nan
+
+    @property
+    def gap_to_bruteforce(self) -> float:
+        b = self.lambda_min_bruteforce
+        return (b - self.lambda_min_swapped) / abs(b) if np.isfinite(b) and b else np.nan
+
+    def to_dict(self) -> dict:
+        return {
+            "k": self.k, "n_candidates": self.n_candidates,
+            "lambda_min_relaxed": self.lambda_min_relaxed,
+            "relaxed_weights": self.relaxation.weights.tolist(),
+            "sdp_status": self.relaxation.status,
+            "lambda_min_rounded": self.lambda_min_rounded, "rounded": list(self.rounded),
+            "lambda_min_swapped": self.lambda_min_swapped, "swapped": list(self.swapped),
+            "n_swaps": self.n_swaps,
+            "lambda_min_bruteforce": self.lambda_min_bruteforce,
+            "bruteforce": None if self.bruteforce is None else list(self.bruteforce),
+            "n_subsets": self.n_subsets, "chosen_sensors": list(self.chosen),
+            "gap_to_bound": self.gap_to_bound, "gap_to_bruteforce": self.gap_to_bruteforce,
+            "success": self.success, "message": self.message,
+        }
+
+
+def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
+                  brute_force_limit: int = DEFAULT_BRUTE_FORCE_LIMIT,
+                  max_swaps: int = 1000) -> SensorPlacementResult:
+    """Relax, round, swap and (when ``C(N, k) ≤ brute_force_limit``) enumerate.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> V = rng.normal(size=(8, 3))
+    >>> r = place_sensors(np.einsum("ia,ib->iab", V, V), 3)
+    >>> r.success, r.lambda_min_swapped <= r.lambda_min_bruteforce <= r.lambda_min_relaxed + 1e-7
+    (True, True)
+    """
+    M, B = _check_information(M, base)
+    N = M.shape[0]
+    k = _check_k(k, N)
+    relax = e_optimal_relaxation(M, k, base=B, solver=solver)
+    if relax.success:
+        rounded = round_top_k(relax.weights, k)
+    else:  # still give a feasible set: the k individually most informative sensors
+        rounded = round_top_k(np.linalg.eigvalsh(M)[:, -1], k)
+    lam_rounded = float(lambda_min_of_subsets(M, [rounded], B)[0])
+    swapped, lam_swapped, n_swaps = swap_search(M, rounded, base=B, max_swaps=max_swaps)
+    total = math.comb(N, k)
+    if total <= brute_force_limit:
+        bf, lam_bf, n_sub = brute_force(M, k, base=B, max_subsets=brute_force_limit)
+    else:
+        bf, lam_bf, n_sub = None, np.nan, 0
+    bound_ok = (not relax.success or not np.isfinite(lam_bf)
+                or lam_bf <= relax.value + 1e-6 * max(abs(relax.value), 1e-300))
+    success = relax.success and bound_ok
+    msg = relax.message
+    if not bound_ok:
+        msg += f"; brute force {lam_bf:.6g} exceeds the SDP bound: solver inaccurate"
+    return SensorPlacementResult(k, N, relax, rounded, lam_rounded, swapped, lam_swapped,
+                                 n_swaps, bf, float(lam_bf), n_sub, success, msg)
