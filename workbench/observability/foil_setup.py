@@ -1,0 +1,151 @@
+"""Gramians of the lateral-line foil in the Kármán street (§5.4 on §5.1–5.3).
+
+The estimated state is ``x = (φ, y_v, γ)`` (§5.2.5) and the measurement is
+the flow model's ``H(x, α)`` (pressure differences, Eq. 5.18–5.20).  The
+angle of attack α is a *known input* to the estimator (§5.2.3), so the
+gramians here perturb the street state only and keep α(t) fixed.
+
+Scaling (documented once, used everywhere): states are divided by
+``state_scale`` (default 1 rad, 0.1 m, 0.05 m²/s) and outputs by the
+pressure-noise standard deviation ``√R_p`` (R_p = 49 Pa², §5.5.1), so the
+gramian is the Fisher information of the scaled state per unit time
+(continuous rule) or per ``1/f_s`` (sampled rule), and ν is in seconds.
+Every reported ν states its horizon, its rule (continuous or sampled at
+f_s) and this scaling.
+
+Short-term index (Fig. 5.5): α = 0 and the foil at rest, so along the
+horizon only the phase advances, ``φ̇ = 2πU/a`` (Eq. 5.26), ``ẏ_v = 0``,
+``γ̇ = 0``; the gramian is taken over ``τ = 0.1 s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from workbench.observability.evaluator import GramianError, GramianEvaluator
+from workbench.observability.indices import observability_indices
+from workbench.observability.quadrature import gauss_legendre_rule, sampled_rule
+from workbench.params import ParameterError, check_positive
+
+__all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
+           "DEFAULT_STATE_SCALE"]
+
+#: Scales of (φ, y_v, γ): 1 rad, 0.1 m, 0.05 m²/s (issue 6).
+DEFAULT_STATE_SCALE = (1.0, 0.1, 0.05)
+
+
+@dataclass(frozen=True)
+class FoilObservabilitySetup:
+    """Everything a gramian of the foil needs; frozen and hashable (cache key).
+
+    Parameters
+    ----------
+    chord, thickness, U, spacing, rho : float
+        Flow model (``FoilInStreet``; §5.5.1 defaults).
+    gamma : float
+        Vortex strength γ [m²/s] of the nominal state (0.0605, §5.5.1).
+    R_p : float
+        Pressure-difference noise variance [Pa²] (49, §5.5.1).
+    state_scale : tuple of 3 floats
+        Scales of (φ, y_v, γ) [rad, m, m²/s].
+    sensors : tuple of complex, optional
+        Sensor positions on the foil (foil frame, m); ``None``: the flow
+        model's default four-sensor layout.
+    """
+
+    chord: float = 0.15
+    thickness: float = 0.02
+    U: float = 0.15
+    spacing: float = 0.6
+    rho: float = 1000.0
+    gamma: float = 0.0605
+    R_p: float = 49.0
+    state_scale: tuple = DEFAULT_STATE_SCALE
+    sensors: tuple | None = None
+
+    def __post_init__(self):
+        check_positive("R_p", self.R_p, what="the pressure-difference noise variance in Pa^2 (§5.5.1)")
+        if not (math.isfinite(self.gamma) and self.gamma != 0.0):
+            raise ParameterError("gamma", f"gamma must be finite and nonzero (got {self.gamma!r}); "
+                                          "gamma is the vortex strength in m^2/s (§5.5.1)",
+                                 self.gamma)
+        if len(self.state_scale) != 3 or any(not (s > 0 and math.isfinite(s)) for s in self.state_scale):
+            raise ParameterError("state_scale", f"state_scale must be 3 positive scales of "
+                                                f"(phi, y_v, gamma) (got {self.state_scale!r})",
+                                 self.state_scale)
+
+    @property
+    def omega(self) -> float:
+        """Phase rate ``φ̇ = 2πU/a`` [rad/s] (Eq. 5.26)."""
+        return 2.0 * math.pi * self.U / self.spacing
+
+    @property
+    def period(self) -> float:
+        """Street period ``a/U`` [s]."""
+        return self.spacing / self.U
+
+    def model(self):
+        """The flow model (``workbench.flow.FoilInStreet``), cached per setup."""
+        return _model(self)
+
+    def output_scale(self, n_outputs: int) -> np.ndarray:
+        return np.full(n_outputs, math.sqrt(self.R_p))
+
+    def scaling_note(self) -> str:
+        s = self.state_scale
+        return (f"states / ({s[0]:g} rad, {s[1]:g} m, {s[2]:g} m^2/s), "
+                f"outputs / sqrt(R_p) = {math.sqrt(self.R_p):g} Pa")
+
+
+@lru_cache(maxsize=8)
+def _model(setup: FoilObservabilitySetup):
+    from workbench.flow import FoilInStreet
+
+    sensors = None if setup.sensors is None else np.array(setup.sensors, dtype=complex)
+    return FoilInStreet(chord=setup.chord, thickness=setup.thickness, U=setup.U,
+                        spacing=setup.spacing, rho=setup.rho, sensors=sensors)
+
+
+@lru_cache(maxsize=8)
+def short_term_evaluator(setup: FoilObservabilitySetup, tau: float = 0.1, *,
+                         sample_rate: float | None = None, quadrature_order: int = 8,
+                         quadrature_panels: int = 1) -> GramianEvaluator:
+    """Evaluator of the short-term gramian (Fig. 5.5): α = 0, foil at rest.
+
+    With ``sample_rate=None`` the continuous integral over ``[0, τ]``
+    (Gauss–Legendre), else the sampled sum.
+    """
+    H = setup.model().measurement_function()
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("alpha", 1)
+    f = ca.Function("street_at_rest", [x, u], [ca.vertcat(setup.omega, 0.0, 0.0)],
+                    ["x", "alpha"], ["xdot"])
+    rule = (gauss_legendre_rule(tau, 1, order=quadrature_order, panels=quadrature_panels)
+            if sample_rate is None else sampled_rule(tau, sample_rate, 1))
+    return GramianEvaluator(f, H, rule)
+
+
+def short_term_nu_rows(setup: FoilObservabilitySetup, phi_row: float, y_v, *, tau: float = 0.1,
+                       sample_rate: float | None = None) -> np.ndarray:
+    """Short-term ν at ``(phi_row, y_v[j])`` for every j (one sweep item).
+
+    Points whose simulation meets a vortex core (non-finite pressure) or
+    fails give NaN; a singular gramian gives ∞.
+    """
+    ev = short_term_evaluator(setup, tau, sample_rate=sample_rate)
+    out = np.empty(len(y_v))
+    S = setup.output_scale(ev.n_outputs)
+    for j, y in enumerate(y_v):
+        try:
+            W = ev.exact([phi_row, y, setup.gamma], [0.0], state_scale=setup.state_scale,
+                         output_scale=S)
+        except GramianError:
+            out[j] = np.nan
+            continue
+        out[j] = observability_indices(W).nu
+    return out
