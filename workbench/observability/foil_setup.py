@@ -33,6 +33,7 @@ from workbench.observability.quadrature import gauss_legendre_rule, sampled_rule
 from workbench.params import ParameterError, check_positive
 
 __all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
+           "long_term_evaluator", "long_term_gramian", "ESTIMATED",
            "DEFAULT_STATE_SCALE"]
 
 #: Scales of (φ, y_v, γ): 1 rad, 0.1 m, 0.05 m²/s (issue 6).
@@ -149,3 +150,79 @@ def short_term_nu_rows(setup: FoilObservabilitySetup, phi_row: float, y_v, *, ta
             continue
         out[j] = observability_indices(W).nu
     return out
+
+
+# --------------------------------------------------------------------- long term
+@lru_cache(maxsize=16)
+def long_term_evaluator(setup: FoilObservabilitySetup, dynamics, tau: float, *,
+                        sample_rate: float = 20.0, control_rate: float = 20.0) -> GramianEvaluator:
+    """Evaluator along a closed-loop run: plant of §5.3 with α known and held.
+
+    The plant is ``workbench.models.foil.dynamics_function(dynamics)``, state
+    ``(φ, y_v, ẏ_v, γ)``; the output is ``H((φ, y_v, γ), α)``.  α is held
+    over ``1/control_rate`` (the controller's sample-and-hold, 20 Hz in
+    §5.3.3) and the pressures are sampled at ``sample_rate``, a multiple of
+    ``control_rate``.  The 4×4 gramian's (φ, y_v, γ) block is the gramian of
+    the estimated state with the foil's own velocity known.
+    """
+    from workbench.models.foil import dynamics_function
+
+    if abs(dynamics.U - setup.U) > 1e-12 or abs(dynamics.a - setup.spacing) > 1e-12:
+        raise ParameterError("dynamics", f"foil dynamics U, a = ({dynamics.U}, {dynamics.a}) must "
+                                         f"equal the flow model's ({setup.U}, {setup.spacing})")
+    f = dynamics_function(dynamics)
+    H = setup.model().measurement_function()
+    x = ca.SX.sym("x", 4)
+    alpha = ca.SX.sym("alpha", 1)
+    h4 = ca.Function("H_of_plant_state", [x, alpha],
+                     [H(x=ca.vertcat(x[0], x[1], x[3]), alpha=alpha)["dp"]], ["x", "alpha"], ["dp"])
+    n_hold = tau * control_rate
+    if abs(n_hold - round(n_hold)) > 1e-9 or round(n_hold) < 1:
+        raise ParameterError("control_rate", f"tau * control_rate must be a positive integer "
+                                             f"(got {tau!r} s x {control_rate!r} Hz)", control_rate)
+    return GramianEvaluator(f, h4, sampled_rule(tau, sample_rate, int(round(n_hold))))
+
+
+#: Indices of (φ, y_v, γ) in the plant state (φ, y_v, ẏ_v, γ).
+ESTIMATED = np.array([0, 1, 3])
+
+
+def long_term_gramian(setup: FoilObservabilitySetup, dynamics, reference, *, n_periods: int = 1,
+                      sample_rate: float = 20.0, control_rate: float = 20.0,
+                      phi_start: float = 0.0) -> dict:
+    """Scaled (φ, y_v, γ) gramian along the closed-loop run tracking ``reference``.
+
+    The run starts on the reference (``y_v = y_ref(φ_start)``, ``ẏ_v = ẏ_ref``)
+    as in §5.4.1, the controller of Eq. 5.27 acting at ``control_rate`` with
+    saturation; its applied α sequence is the known input of the gramian.
+
+    Returns
+    -------
+    dict
+        ``W`` (3×3), ``indices`` (:class:`ObservabilityIndices`), ``closed_loop``
+        (``ClosedLoopResult``), ``success``, ``message``.
+    """
+    from workbench.models.foil import phase_rate, simulate_closed_loop
+
+    tau = n_periods * setup.period
+    w = phase_rate(dynamics)
+    x0 = (phi_start, float(reference.value(phi_start)), float(reference.rate(phi_start, w)),
+          setup.gamma)
+    run = simulate_closed_loop(dynamics, reference, t_final=tau, x0=x0,
+                               control_period=1.0 / control_rate)
+    if not run.success:
+        return {"W": np.full((3, 3), np.nan), "indices": observability_indices(np.full((3, 3), np.nan)),
+                "closed_loop": run, "success": False, "message": run.message}
+    ev = long_term_evaluator(setup, dynamics, tau, sample_rate=sample_rate, control_rate=control_rate)
+    scale4 = np.array([setup.state_scale[0], setup.state_scale[1], 1.0, setup.state_scale[2]])
+    u = run.alpha[:ev.rule.n_intervals, None]
+    try:
+        W4 = ev.exact(np.array(x0), u, state_scale=scale4, output_scale=setup.output_scale(ev.n_outputs))
+    except GramianError as err:
+        W = np.full((3, 3), np.nan)
+        return {"W": W, "indices": observability_indices(W), "closed_loop": run, "success": False,
+                "message": str(err)}
+    W = W4[np.ix_(ESTIMATED, ESTIMATED)]
+    ind = observability_indices(W)
+    return {"W": W, "indices": ind, "closed_loop": run, "success": ind.success,
+            "message": ind.message}
