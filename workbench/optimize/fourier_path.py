@@ -20,7 +20,7 @@ import numpy as np
 
 from workbench.params import ParameterError
 
-__all__ = ["FourierPath", "sinusoid_coefficients"]
+__all__ = ["FourierPath", "FourierReference", "sinusoid_coefficients"]
 
 
 def _backend(c):
@@ -114,3 +114,46 @@ def sinusoid_coefficients(A0: float, phi0: float, *, offset: float, n_harmonics:
     c[1] = A0 * np.cos(phi0)
     c[K + 1] = -A0 * np.sin(phi0)
     return c
+
+
+@dataclass(frozen=True)
+class FourierReference:
+    """A Fourier path with fixed coefficients, in the reference interface of
+    ``workbench.models.foil`` (``value``, ``rate``, ``acceleration``), so the
+    foil's closed-loop simulation and feedback law accept it.
+
+    ``coefficients`` may be a numpy vector or a CasADi symbol (then only
+    scalar phases are accepted and expressions are returned).
+    """
+
+    path: FourierPath
+    coefficients: object
+    name: str = "Fourier path"
+
+    def _numeric(self) -> bool:
+        return not isinstance(self.coefficients, (ca.SX, ca.MX, ca.DM))
+
+    def _eval(self, phi, order):
+        if self._numeric():
+            c = np.asarray(self.coefficients, dtype=float)
+            ph = np.asarray(phi, dtype=float)
+            K = self.path.n_harmonics
+            k = np.arange(1, K + 1, dtype=float)
+            shift = order * np.pi / 2
+            arg = k * ph[..., None] + shift
+            val = (k ** order * np.cos(arg)) @ c[1:K + 1] + (k ** order * np.sin(arg)) @ c[K + 1:]
+            val = val + (c[0] if order == 0 else 0.0)
+            return float(val) if np.ndim(val) == 0 else val
+        return self.path.derivative(self.coefficients, float(phi), order)
+
+    def value(self, phi):
+        """``y_ref(φ)`` [m]."""
+        return self._eval(phi, 0)
+
+    def rate(self, phi, phi_dot):
+        """``dy_ref/dt = y_ref'(φ) φ̇`` [m/s]."""
+        return self._eval(phi, 1) * phi_dot
+
+    def acceleration(self, phi, phi_dot):
+        """``d²y_ref/dt² = y_ref''(φ) φ̇²`` for constant φ̇ [m/s²]."""
+        return self._eval(phi, 2) * phi_dot ** 2
