@@ -1,0 +1,287 @@
+"""Unobservability maps of the foil in the street (Free 2019, §5.4.1, Figs. 5.4–5.5).
+
+* Long-term index (Fig. 5.4): ν of the (φ, y_v, γ) gramian along the 20 Hz
+  closed loop (Eq. 5.27, sample-and-hold α, saturation) tracking each
+  sinusoid ``A0 cos(φ + φ0) − h/2`` for ``n_periods`` street periods,
+  pressures sampled at ``sample_rate``; α is a known input (§5.2.3).
+* Short-term index (Fig. 5.5): ν over ``τ = 0.1 s`` from each (φ, y_v) with
+  α = 0 and the foil at rest (continuous Gauss–Legendre integral).
+* The paths of Eqs. 5.29 (through the vortices) and 5.30 (Kármán gait).
+
+Scaling of every ν: states / (1 rad, 0.1 m, 0.05 m²/s), pressures / √R_p
+(7 Pa); ν is in seconds.  Both maps are swept through the run's executor.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from workbench.params import ParameterError, check_int, check_positive, check_range
+from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+#: Quick-mode grid sizes (long-term A0 x phi0, short-term phi x y_v).
+QUICK_LONG = (5, 8)
+QUICK_SHORT = (24, 24)
+
+
+@dataclass(frozen=True)
+class ObservabilityMapParams:
+    """Parameters of the observability maps (defaults: §5.3, §5.5.1)."""
+
+    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
+    spacing: float = 0.6       #: street spacing a, m (§5.5.1)
+    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
+    chord: float = 0.15        #: foil chord, m (§5.5.1)
+    thickness: float = 0.02    #: foil thickness, m (§5.5.1)
+    rho: float = 1000.0        #: water density, kg/m^3
+    R_p: float = 49.0          #: pressure-difference noise variance, Pa^2 (§5.5.1)
+    m: float = 0.5             #: moving mass, kg (not published; workbench.models.foil)
+    b: float = 0.015           #: damping, kg/s (15 g/s: errata §5.4, "b = 15 kg s^-1")
+    S: float = 0.015           #: lifting area, m^2 (workbench.models.foil)
+    k_p: float = 5.0           #: proportional gain, 1/s^2 (Eq. 5.27)
+    k_d: float = 5.0           #: derivative gain, 1/s (Eq. 5.27)
+    alpha_max: float = math.radians(15.0)  #: angle-of-attack limit, rad
+    sample_rate: float = 20.0  #: pressure sampling rate, Hz (§5.3.3)
+    control_rate: float = 20.0  #: controller sample-and-hold rate, Hz (§5.3.3)
+    n_periods: int = 1         #: long-term horizon in street periods a/U
+    wall_half_width: float = 0.125  #: test-section half width, m (§5.5.1: 25 cm)
+    A0_max: float = 0.12       #: largest sinusoid amplitude of Fig. 5.4, m
+    n_A0: int = 13             #: amplitudes on [0, A0_max]
+    n_phi0: int = 24           #: phase offsets on [-pi, pi)
+    tau_short: float = 0.1     #: short-term horizon, s (§5.4.1)
+    n_phi: int = 100           #: short-term grid in phi on [-pi, pi)
+    n_y_v: int = 100           #: short-term grid in y_v
+    y_v_min: float = -0.25     #: short-term grid lower y_v, m
+    y_v_max: float = 0.08      #: short-term grid upper y_v, m
+    scale_phi: float = 1.0     #: state scale of phi, rad
+    scale_y_v: float = 0.1     #: state scale of y_v, m
+    scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
+    eps: float = 1e-3          #: perturbation of the empirical cross-check (scaled)
+
+    def __post_init__(self):
+        for name, what in (("U", "the freestream speed in m/s"), ("spacing", "the street spacing in m"),
+                           ("R_p", "the noise variance in Pa^2"), ("m", "the moving mass in kg"),
+                           ("S", "the lifting area in m^2"), ("k_p", "a gain in 1/s^2"),
+                           ("k_d", "a gain in 1/s"), ("sample_rate", "a rate in Hz"),
+                           ("control_rate", "a rate in Hz"), ("wall_half_width", "a width in m"),
+                           ("A0_max", "an amplitude in m"), ("tau_short", "a horizon in s"),
+                           ("scale_phi", "a scale in rad"), ("scale_y_v", "a scale in m"),
+                           ("scale_gamma", "a scale in m^2/s")):
+            check_positive(name, getattr(self, name), what=what)
+        check_range("b", self.b, 0.0, None, what="the damping in kg/s (Eq. 5.25)")
+        check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False,
+                    what="the angle-of-attack limit in rad")
+        for name in ("n_periods", "n_A0", "n_phi0", "n_phi", "n_y_v"):
+            check_int(name, getattr(self, name), minimum=1 if name == "n_periods" else 2,
+                      what="a count")
+        if not self.y_v_min < self.y_v_max:
+            raise ParameterError("y_v_max", f"y_v_max must be > y_v_min (got {self.y_v_min!r}, "
+                                            f"{self.y_v_max!r}); they bound the Fig. 5.5 grid in m")
+        r = self.sample_rate / self.control_rate
+        if abs(r - round(r)) > 1e-9 or round(r) < 1:
+            raise ParameterError("sample_rate", f"sample_rate must be an integer multiple of "
+                                                f"control_rate (got {self.sample_rate!r} Hz and "
+                                                f"{self.control_rate!r} Hz)", self.sample_rate)
+        check_range("eps", self.eps, 1e-8, 1.0, what="the empirical-gramian perturbation")
+
+    # -------------------------------------------------------------- builders
+    def setup(self):
+        from workbench.observability.foil_setup import FoilObservabilitySetup
+
+        return FoilObservabilitySetup(chord=self.chord, thickness=self.thickness, U=self.U,
+                                      spacing=self.spacing, rho=self.rho, gamma=self.gamma,
+                                      R_p=self.R_p,
+                                      state_scale=(self.scale_phi, self.scale_y_v, self.scale_gamma))
+
+    def dynamics(self):
+        from workbench.models.foil import FoilDynamicsParams
+
+        return FoilDynamicsParams(m=self.m, b=self.b, U=self.U, rho=self.rho, S=self.S,
+                                  a=self.spacing, k_p=self.k_p, k_d=self.k_d,
+                                  alpha_max=self.alpha_max)
+
+
+# ------------------------------------------------------------------ sweep workers
+def long_term_item(item, *, setup, dynamics, n_periods, sample_rate, control_rate, h,
+                   wall_half_width, thickness):
+    """ν and admissibility of one sinusoid (picklable sweep worker)."""
+    from workbench.models.foil import SinusoidalReference
+    from workbench.observability.foil_setup import long_term_gramian
+
+    A0, phi0 = item
+    ref = SinusoidalReference(A0, phi0, -0.5 * h)
+    r = long_term_gramian(setup, dynamics, ref, n_periods=n_periods, sample_rate=sample_rate,
+                          control_rate=control_rate)
+    cl = r["closed_loop"]
+    inside = bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - 0.5 * thickness)
+    return {"nu": r["indices"].nu, "success": r["success"], "saturated": cl.saturated_fraction,
+            "within_walls": inside, "tracking_rms": cl.tail_rms_error(1.0)}
+
+
+def short_term_item(phi, *, setup, y_v, tau):
+    """One φ-row of the short-term map (picklable sweep worker)."""
+    from workbench.observability.foil_setup import short_term_nu_rows
+
+    return short_term_nu_rows(setup, phi, y_v, tau=tau)
+
+
+def _min_center_vortex_distance(phi, y, a, h):
+    """Street-frame distance from the foil centre (origin) to the nearest vortex."""
+    x_v = a * phi / (2 * math.pi)
+    d = []
+    for dx, dy in ((0.0, 0.0), (0.5 * a, h)):
+        q = -(x_v + dx)
+        xr = q - a * np.round(q / a)
+        d.append(np.hypot(xr, y + dy))
+    return np.minimum(d[0], d[1])
+
+
+def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
+    from workbench.models.foil import karman_gait_reference, optimal_observability_reference
+    from workbench.observability.foil_setup import long_term_evaluator, long_term_gramian
+
+    setup, dyn = params.setup(), params.dynamics()
+    model = setup.model()
+    h = model.h
+    nA, nP = QUICK_LONG if ctx.quick else (params.n_A0, params.n_phi0)
+    nX, nY = QUICK_SHORT if ctx.quick else (params.n_phi, params.n_y_v)
+
+    # ---- long-term map (Fig. 5.4)
+    A0 = np.linspace(0.0, params.A0_max, nA)
+    phi0 = np.linspace(-math.pi, math.pi, nP, endpoint=False)
+    worker = partial(long_term_item, setup=setup, dynamics=dyn, n_periods=params.n_periods,
+                     sample_rate=params.sample_rate, control_rate=params.control_rate, h=h,
+                     wall_half_width=params.wall_half_width, thickness=params.thickness)
+    items = [(a, p) for a in A0 for p in phi0]
+    rows = ctx.sweep(worker, items, desc="Fig. 5.4 sinusoids")
+    nu_long = np.array([r["nu"] for r in rows]).reshape(nA, nP)
+    admissible = np.array([r["within_walls"] and r["saturated"] == 0.0 and r["success"]
+                           for r in rows]).reshape(nA, nP)
+    masked = np.where(admissible & np.isfinite(nu_long), nu_long, np.inf)
+    i, j = np.unravel_index(int(np.argmin(masked)), masked.shape)
+    best = {"A0": float(A0[i]), "phi0": float(phi0[j])}
+    nu_best = float(masked[i, j])
+
+    # ---- the two published paths
+    paths = {}
+    for key, ref in (("eq_5_29", optimal_observability_reference(h)),
+                     ("eq_5_30", karman_gait_reference(h))):
+        r = long_term_gramian(setup, dyn, ref, n_periods=params.n_periods,
+                              sample_rate=params.sample_rate, control_rate=params.control_rate)
+        paths[key] = {"nu": r["indices"].nu, "indices": r["indices"], "run": r["closed_loop"],
+                      "ref": ref, "success": r["success"]}
+    nu529, nu530 = paths["eq_5_29"]["nu"], paths["eq_5_30"]["nu"]
+
+    # ---- empirical cross-check on Eq. 5.29's run (same evaluator, 2n simulations)
+    run = paths["eq_5_29"]["run"]
+    ev = long_term_evaluator(setup, dyn, params.n_periods * setup.period,
+                             sample_rate=params.sample_rate, control_rate=params.control_rate)
+    x0 = np.array([run.phi[0], run.y_v[0], run.y_dot[0], setup.gamma])
+    scale4 = np.array([params.scale_phi, params.scale_y_v, 1.0, params.scale_gamma])
+    S = setup.output_scale(ev.n_outputs)
+    u = run.alpha[:ev.rule.n_intervals, None]
+    est = np.ix_([0, 1, 3], [0, 1, 3])
+    W_exa = ev.exact(x0, u, state_scale=scale4, output_scale=S)[est]
+    W_emp = ev.empirical(x0, u, eps=params.eps, state_scale=scale4, output_scale=S)[est]
+    W_emp2 = ev.empirical(x0, u, eps=0.5 * params.eps, state_scale=scale4, output_scale=S)[est]
+    from workbench.observability import observability_indices
+    nu_emp = observability_indices(W_emp).nu
+    nu_exa = observability_indices(W_exa).nu
+    err1 = np.linalg.norm(W_emp - W_exa) / np.linalg.norm(W_exa)
+    err2 = np.linalg.norm(W_emp2 - W_exa) / np.linalg.norm(W_exa)
+
+    # ---- short-term map (Fig. 5.5)
+    phis = np.linspace(-math.pi, math.pi, nX, endpoint=False)
+    y_v = np.linspace(params.y_v_min, params.y_v_max, nY)
+    short = ctx.sweep(partial(short_term_item, setup=setup, y_v=y_v, tau=params.tau_short),
+                      list(phis), desc="Fig. 5.5 rows")
+    nu_short = np.array(short)
+
+    # ---- findings
+    d_best = float(np.min(_min_center_vortex_distance(
+        np.linspace(-math.pi, math.pi, 721), best["A0"] * np.cos(np.linspace(-math.pi, math.pi, 721)
+                                                                 + best["phi0"]) - 0.5 * h,
+        params.spacing, h))) if np.isfinite(nu_best) else math.inf
+    through_vortices = bool(d_best < 0.5 * params.chord)
+    ratio = nu530 / nu529
+    walls = (-0.5 * h - params.wall_half_width, -0.5 * h + params.wall_half_width)
+    note = setup.scaling_note()
+    rate_note = (f"sampled at {params.sample_rate:g} Hz over {params.n_periods} period(s) "
+                 f"of {setup.period:g} s; {note}")
+    success = bool(paths["eq_5_29"]["success"] and paths["eq_5_30"]["success"]
+                   and np.isfinite(nu_best))
+    values = {
+        "nu_best_sinusoid": nu_best,
+        "best_sinusoid": best,
+        "nu_path_eq_5_29": nu529,
+        "nu_path_eq_5_30": nu530,
+        "nu_ratio_eq_5_30_over_eq_5_29": ratio,
+        "nu_scaling": rate_note,
+        "short_term_scaling": f"continuous integral over {params.tau_short:g} s, alpha = 0; {note}",
+        "best_sinusoid_min_center_vortex_distance": d_best,
+        "weakest_direction_eq_5_29": paths["eq_5_29"]["indices"].weakest_direction.tolist(),
+        "weakest_direction_eq_5_30": paths["eq_5_30"]["indices"].weakest_direction.tolist(),
+        "tracking_rms_eq_5_29": paths["eq_5_29"]["run"].tail_rms_error(1.0),
+        "saturated_fraction_eq_5_29": paths["eq_5_29"]["run"].saturated_fraction,
+        "short_term_nu_min": float(np.nanmin(nu_short)),
+        "short_term_nu_median": float(np.nanmedian(nu_short[np.isfinite(nu_short)])),
+        "n_admissible_sinusoids": int(np.count_nonzero(admissible)),
+        "empirical_gramian_rel_error": err1,
+    }
+    comparisons = [
+        Comparison("Eq. 5.29 path more observable than the Kármán gait (Eq. 5.30)",
+                   {"ours": bool(nu529 < nu530)}, published="eq_5_29_more_observable"),
+        Comparison("Eq. 5.29 far (>= 10x in nu) more observable than Eq. 5.30",
+                   {"ours": bool(ratio >= 10.0)}, published="eq_5_29_far_more_observable"),
+        Comparison("most observable sinusoid passes the foil through a vortex",
+                   {"ours": through_vortices}, published="best_paths_through_vortices"),
+        Comparison("nu of Eq. 5.29: exact vs empirical gramian (eps = %g)" % params.eps,
+                   {"exact": nu_exa, "empirical": nu_emp}, reference="exact", rtol=5e-3,
+                   note="central differences are O(eps^2); the pressure's third derivatives "
+                        "near the vortices make the constant large (~5e-4 at eps = 1e-3)"),
+        Comparison("empirical-gramian error ratio when eps is halved (O(eps^2): 4)",
+                   {"error(eps)/error(eps/2)": err1 / err2, "O(eps^2)": 4.0},
+                   reference="O(eps^2)", rtol=0.1),
+        Comparison("nu of Eq. 5.29: one evaluator vs long_term_gramian", {
+            "long_term_gramian": nu529, "evaluator": nu_exa}, reference="long_term_gramian",
+                   rtol=1e-10, note="same computation, two call paths"),
+    ]
+    data = {"A0": A0, "phi0": phi0, "nu_long": nu_long, "admissible": admissible,
+            "phi": phis, "y_v": y_v, "nu_short": nu_short, "walls": walls, "h": h,
+            "best": best, "scaling_note": note}
+    msg = "" if success else "a path evaluation failed or no sinusoid is admissible"
+    return ProblemResult(values=values, comparisons=comparisons, data=data, success=success,
+                         message=msg)
+
+
+def figures(result: ProblemResult) -> dict:
+    from workbench.reporting import observability_plots as op
+
+    d = result.data
+    h = d["h"]
+    minima = [(d["best"]["A0"], d["best"]["phi0"])]
+    fig4 = op.long_term_map(d["A0"], d["phi0"], np.where(d["admissible"], d["nu_long"], np.nan),
+                            minima=minima, chosen=(0.5 * h, 0.0), scaling_note="s")
+    ph = np.linspace(-math.pi, math.pi, 400)
+    b = d["best"]
+    paths = {"Eq. 5.29": (ph, 0.5 * h * np.cos(ph) - 0.5 * h, "k-"),
+             "Eq. 5.30": (ph, 0.5 * h * np.cos(ph + math.pi) - 0.5 * h, "k--"),
+             "best sinusoid": (ph, b["A0"] * np.cos(ph + b["phi0"]) - 0.5 * h, "w-")}
+    fig5 = op.short_term_map(d["phi"], d["y_v"], d["nu_short"], walls=d["walls"], paths=paths,
+                             scaling_note="s")
+    return {"fig5_4_long_term_index": fig4, "fig5_5_short_term_index": fig5}
+
+
+PROBLEM = Problem(
+    name="observability-map",
+    summary="Long- and short-term unobservability maps of the lateral-line foil (Figs. 5.4-5.5)",
+    section="§5.4.1-5.4.2, Figs. 5.4-5.5, Eqs. 5.28-5.30",
+    Params=ObservabilityMapParams,
+    solve=solve,
+    figures=figures,
+    numerical_fields=("n_A0", "n_phi0", "n_phi", "n_y_v", "y_v_min", "y_v_max", "A0_max", "eps"),
+)
