@@ -84,7 +84,7 @@ def _cmd_list(args) -> int:
     problems = discover_problems()
     width = max((len(n) for n in problems), default=4)
     for name, prob in problems.items():
-        print(f"{name.ljust(width)}  {prob.section:<10}  {prob.summary}")
+        print(f"{name.ljust(width)}  {prob.summary}\n{' ' * width}  reproduces {prob.section}")
     return 0
 
 
