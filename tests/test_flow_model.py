@@ -286,3 +286,26 @@ def test_trailing_edge_limit_is_continuous():
     w = MODEL.conjugate_velocity(z, *state)
     assert abs(w[0] - 0.5 * (w[1] + w[2])) < 1e-5 * abs(w[0])
     assert np.all(np.isfinite(w))
+
+
+def test_eq_5_7_as_printed_breaks_the_streamline():
+    """Erratum evidence: Eq. 5.7 drops the chain-rule factor -r0^2/(zeta - zeta0)^2 of the images."""
+    from workbench.flow.circle_theorem import reflect_in_circle
+    from workbench.numeric import Complex
+
+    f = MODEL.foil
+    phi, y_v, gamma, alpha = 0.4, -0.05, GAMMA, 0.12
+    theta = 2 * np.pi * np.arange(1, 200) / 200
+    zeta = Complex.from_complex(f.zeta0 + f.r0 * np.exp(1j * theta))
+    rot = Complex.polar(1.0, -alpha)
+    z_v = Complex(MODEL.street.x_v(phi), y_v)
+
+    def unbounded(q):
+        return MODEL.street.conjugate_velocity(q * rot, z_v, gamma) * rot
+
+    image = reflect_in_circle(zeta, f.zeta0, f.r0).conj()
+    printed = (unbounded(zeta) - unbounded(image).conj()).to_numpy()
+    u_r = (printed * np.exp(1j * theta)).real
+    assert np.max(np.abs(u_r)) / MODEL.U > 1.0  # O(1) flow through the cylinder wall
+    ours = MODEL.conjugate_velocity_circle_plane(zeta.to_numpy(), phi, y_v, gamma, alpha)
+    assert np.max(np.abs((ours * np.exp(1j * theta)).real)) / MODEL.U < 1e-12
