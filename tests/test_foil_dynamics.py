@@ -8,7 +8,7 @@ import pytest
 
 from workbench.flow import ParameterError
 from workbench.models.foil import (
-    FoilDynamicsParams, SinusoidalReference, _zoh_step, cross_stream_acceleration,
+    FoilDynamicsParams, SinusoidalReference, cross_stream_acceleration, cross_stream_step,
     dynamics_function, feedback_linearising_alpha, karman_gait_reference, lift,
     max_trackable_damping, optimal_observability_reference, phase_rate, simulate_closed_loop)
 
@@ -59,10 +59,10 @@ def test_zoh_step_matches_cvodes():
                       0.0, 0.05, {"abstol": 1e-14, "reltol": 1e-12})
     for y0, v0, a in [(0.01, -0.02, 0.2), (-0.1, 0.1, -0.26), (0.0, 0.0, 0.0)]:
         ref = np.asarray(F(x0=[y0, v0], p=a)["xf"]).ravel()
-        got = _zoh_step(y0, v0, a, 0.05, P)
+        got = cross_stream_step(y0, v0, a, 0.05, P)
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
     free = FoilDynamicsParams(b=0.0)
-    assert _zoh_step(0.0, 1.0, 0.1, 2.0, free) == pytest.approx(
+    assert cross_stream_step(0.0, 1.0, 0.1, 2.0, free) == pytest.approx(
         (2.0 - 0.5 * lift(0.1, free) / free.m * 4.0, 1.0 - lift(0.1, free) / free.m * 2.0))
 
 

@@ -61,8 +61,10 @@ from workbench.numeric import Complex
 
 from ._errors import ParameterError, VortexCoreWarning, check_positive_finite
 from .circle_theorem import bounded_conjugate_velocity, bounded_stream_function
+from .cylinder import bound_vortex, uniform_flow_past_cylinder
 from .joukowski import JoukowskiFoil
 from .kutta import kutta_circulation
+from .pressure import differences_on_gamma_axis, gauge_pressure, speed_squared_coefficients
 from .sensors import default_sensor_angles, sensor_angles_from_positions
 from .street import KarmanStreet
 
@@ -178,24 +180,22 @@ class FoilInStreet:
         return Complex(self.street.x_v(phi), y_v)
 
     def _circulation_parts(self, phi, y_v, alpha):
-        """``Gamma_C = g0 + gamma g1`` (Eq. 5.16 corrected)."""
+        """``Gamma_C = g0 + gamma g1`` (Eq. 5.16 corrected): Kutta for each part of ``W_0``."""
         f = self.foil
-        g0 = 4.0 * math.pi * f.r0 * self.U * _sin(f.theta_te - alpha)
         z_v = self._primary(phi, y_v)
         zeta_te = Complex(f.zeta_te + 0.0 * z_v.re, 0.0 * z_v.re)
+        uniform = uniform_flow_past_cylinder(zeta_te, f.zeta0, f.r0, self.U, alpha)
+        g0 = kutta_circulation(uniform, f.r0, f.theta_te)  # = 4 pi r0 U sin(theta_TE - alpha)
         g1 = kutta_circulation(self._street_unit(zeta_te, z_v, alpha), f.r0, f.theta_te)
         return g0, g1
 
     def _parts(self, zeta: Complex, phi, y_v, alpha):
-        """``W_T(zeta) = A + gamma B`` in the circle plane (Eq. 5.9)."""
-        f, U = self.foil, self.U
+        """``W_T(zeta) = A + gamma B`` in the circle plane (Eqs. 5.2, 5.7, 5.9)."""
+        f = self.foil
         g0, g1 = self._circulation_parts(phi, y_v, alpha)
-        rel = zeta - f.zeta0
-        inv_rel = 1.0 / rel
-        rot = Complex.polar(1.0, -alpha)
-        mj_over_2pi = Complex(0.0, -1.0 / (2.0 * math.pi))
-        a_part = U * rot - (U * f.r0 ** 2) * rot.conj() * inv_rel * inv_rel + mj_over_2pi * g0 * inv_rel
-        b_part = self._street_unit(zeta, self._primary(phi, y_v), alpha) + mj_over_2pi * g1 * inv_rel
+        a_part = uniform_flow_past_cylinder(zeta, f.zeta0, f.r0, self.U, alpha) \
+            + bound_vortex(zeta, f.zeta0, g0)
+        b_part = self._street_unit(zeta, self._primary(phi, y_v), alpha) + bound_vortex(zeta, f.zeta0, g1)
         return a_part, b_part
 
     def _wt(self, zeta: Complex, phi, y_v, gamma, alpha) -> Complex:
@@ -298,25 +298,22 @@ class FoilInStreet:
     def pressure(self, z, phi, y_v, gamma, alpha):
         """Static pressure relative to the freestream, ``p - p_inf = rho (U^2 - |W|^2)/2``, Pa."""
         w = self.conjugate_velocity(z, phi, y_v, gamma, alpha)
-        return 0.5 * self.rho * (self.U ** 2 - np.abs(w) ** 2)
+        return gauge_pressure(np.abs(w) ** 2, self.U, self.rho)
 
     def sensor_pressures(self, phi, y_v, gamma, alpha):
         """Gauge pressures at the sensors, shape ``broadcast(states) + (n_sensors,)``, Pa."""
         c0, c1, c2 = self._sensor_coefficients(*self._states(phi, y_v, gamma, alpha)[:2],
                                                np.asarray(alpha, dtype=float))
         g = np.asarray(gamma, dtype=float)[..., None]
-        return 0.5 * self.rho * (self.U ** 2 - (c0 + c1 * g + c2 * g * g))
+        return gauge_pressure(c0 + c1 * g + c2 * g * g, self.U, self.rho)
 
     def _sensor_coefficients(self, phi, y_v, alpha):
         """``|W_i|^2 = c0 + c1 gamma + c2 gamma^2`` at the sensors, broadcast + (n_s,)."""
         phi, y_v, alpha = (np.asarray(x, dtype=float)[..., None] for x in (phi, y_v, alpha))
         zeta = Complex.from_complex(self._zeta_sensors)
         a_part, b_part = self._parts(zeta, phi, y_v, alpha)
-        inv_j2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
-        c0 = a_part.abs2() * inv_j2
-        c1 = 2.0 * (a_part.re * b_part.re + a_part.im * b_part.im) * inv_j2
-        c2 = b_part.abs2() * inv_j2
-        return np.broadcast_arrays(c0, c1, c2)
+        inv_dz2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
+        return np.broadcast_arrays(*speed_squared_coefficients(a_part, b_part, inv_dz2))
 
     def pressure_differences(self, phi, y_v, gamma, alpha):
         """Pressure differences ``dp_k = p(z_k) - p(z_{k+1})`` between consecutive sensors (Eq. 5.18).
@@ -354,14 +351,7 @@ class FoilInStreet:
         if alpha.ndim != 0:
             raise ParameterError("alpha", f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
         c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha)
-        # dp_k = rho/2 (|W_{k+1}|^2 - |W_k|^2): difference the coefficients once per (phi, y_v) ...
-        coef = np.stack([c0, c1, c2], axis=-2)                  # (m_phi, m_y, 3, n_s)
-        diff = (0.5 * self.rho) * (coef[..., 1:] - coef[..., :-1])
-        # ... then expand in gamma with one batched matrix product: [1, g, g^2] @ diff
-        powers = np.stack([np.ones_like(gamma), gamma, gamma * gamma], axis=1)  # (m_g, 3)
-        m_phi, m_y = diff.shape[:2]
-        out = np.matmul(powers, diff.reshape(m_phi * m_y, 3, -1))  # (m_phi m_y, m_g, n_p)
-        return out.reshape(m_phi, m_y, gamma.size, -1)
+        return differences_on_gamma_axis(c0, c1, c2, gamma, self.rho)
 
     def stream_function_circle_plane(self, zeta, phi, y_v, gamma, alpha):
         """Stream function ``Im F_T(zeta)`` (Eq. 5.8), single-valued; 0 on the circle.
@@ -372,7 +362,7 @@ class FoilInStreet:
         f, U = self.foil, self.U
         zc = Complex.from_complex(np.asarray(zeta, dtype=complex))
         rel = zc - f.zeta0
-        rot = Complex.polar(1.0, -alpha)
+        rot = Complex.polar(1.0, -alpha)  # potential of Eq. 5.1: U rel e^{-j alpha} + U r0^2 e^{j alpha}/rel
         gam_c = self.circulation(phi, y_v, gamma, alpha)
         z_v = self._primary(phi, y_v)
         psi_cyl = (U * rel * rot + (U * f.r0 ** 2) * rot.conj() / rel).im \
@@ -462,8 +452,3 @@ class FoilInStreet:
     def circulation_function(self) -> ca.Function:
         """CasADi ``Gamma_C: (x[3], alpha[1]) -> (Gamma_C[1])`` (Eq. 5.16 corrected)."""
         return self._circulation_fn
-
-
-def _sin(x):
-    from workbench.numeric import backend
-    return backend.sin(x)

@@ -50,7 +50,7 @@ __all__ = [
     "FoilDynamicsParams", "SinusoidalReference", "optimal_observability_reference",
     "karman_gait_reference", "lift", "phase_rate", "cross_stream_acceleration",
     "feedback_linearising_alpha", "dynamics_function", "ClosedLoopResult",
-    "simulate_closed_loop", "max_trackable_damping",
+    "simulate_closed_loop", "max_trackable_damping", "cross_stream_step",
 ]
 
 
@@ -250,8 +250,13 @@ class ClosedLoopResult:
                 "reference": self.reference.name, "params": self.params.to_dict()}
 
 
-def _zoh_step(y, v, alpha, dt, p: FoilDynamicsParams):
-    """Exact solution of Eq. 5.25 over ``dt`` with constant ``alpha``."""
+def cross_stream_step(y, v, alpha, dt, p: FoilDynamicsParams):
+    """Exact solution of Eq. 5.25 over ``dt`` with constant ``alpha``: ``(y_v, y_v')`` after ``dt``.
+
+    ``tau = m/b``, ``v_inf = -L/b``:
+    ``v(dt) = v_inf + (v - v_inf) e^{-dt/tau}``,
+    ``y(dt) = y + v_inf dt + (v - v_inf) tau (1 - e^{-dt/tau})`` (ballistic for ``b = 0``).
+    """
     acc_force = -lift(alpha, p) / p.m
     if p.b == 0.0:
         return y + v * dt + 0.5 * acc_force * dt * dt, v + acc_force * dt
@@ -259,6 +264,10 @@ def _zoh_step(y, v, alpha, dt, p: FoilDynamicsParams):
     v_inf = acc_force * tau
     decay = -math.expm1(-dt / tau)  # 1 - exp(-dt/tau), accurate for small dt
     return y + v_inf * dt + (v - v_inf) * tau * decay, v_inf + (v - v_inf) * (1.0 - decay)
+
+
+#: former private name, kept for callers in workbench.estimation
+_zoh_step = cross_stream_step
 
 
 def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_final: float = 35.0,
@@ -310,7 +319,7 @@ def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_f
             cmd[k] = feedback_linearising_alpha(phi[k], y[k], v[k], ref, p)
         if k < n:
             a_k = min(max(cmd[k], -p.alpha_max), p.alpha_max)
-            y[k + 1], v[k + 1] = _zoh_step(y[k], v[k], a_k, control_period, p)
+            y[k + 1], v[k + 1] = cross_stream_step(y[k], v[k], a_k, control_period, p)
     applied = np.clip(cmd, -p.alpha_max, p.alpha_max)
     return ClosedLoopResult(True, "completed", f"{n} controller steps of {control_period:g} s",
                             t, phi, y, v, np.full(n + 1, x0[3]), applied, cmd, ref.value(phi),
