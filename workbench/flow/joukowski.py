@@ -55,14 +55,14 @@ class JoukowskiFoil:
     thickness : float
         Maximum thickness ``t_a`` in m (Eqs. 5.11-5.12); default 0.02 m (§5.5.1).
         Valid range ``0 < thickness < chord``.  Eq. 5.12 is the thin-foil
-        relation: the mapped foil's true maximum thickness differs from
-        ``thickness`` by ``O((t/l)^2)`` (see :meth:`measured_thickness`).
+        relation: the mapped foil's true maximum thickness has a relative
+        error ``O(t/l)`` (-8.7 % for the defaults; see :meth:`measured_thickness`).
 
     Examples
     --------
     >>> foil = JoukowskiFoil()
     >>> round(foil.r0, 6), round(foil.zeta0, 6)
-    (0.04134, -0.00384)
+    (0.041349, -0.003849)
     """
 
     chord: float = 0.15
