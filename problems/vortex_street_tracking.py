@@ -26,6 +26,7 @@ import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
 from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, PriorBox, make_estimator
+from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time
 from workbench.estimation.vortex_street import FoilPlantAdapter, initial_phase, vortex_street_model
 from workbench.params import ParameterError, check_int, check_positive, check_range
@@ -103,6 +104,7 @@ class VortexStreetTrackingParams:
     converge_tol_phi: float = 0.3     #: rad; |phi error| bound for "converged"
     converge_tol_y_v: float = 0.02    #: m
     converge_tol_gamma: float = 0.01  #: m^2/s
+    max_grid_bytes: float = 1.0e9     #: memory budget of the grid filter, bytes (refused above)
 
     def __post_init__(self):
         check_int("seed", self.seed, minimum=0, what="the random seed")
@@ -122,6 +124,14 @@ class VortexStreetTrackingParams:
             check_range(f"process_noise.{name}", getattr(self.process_noise, name), 0.0, None,
                         what="a process-noise variance rate")
         PriorBox(self.prior.y_v_min, self.prior.y_v_max, self.prior.gamma_min, self.prior.gamma_max)
+        check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
+        if self.estimator.startswith("grid"):
+            sizes = (self.grid.m_phi, self.grid.m_y, self.grid.m_gamma)
+            need = grid_memory_bytes(sizes, 3, "cell" if self.estimator.endswith("cell") else "point")
+            if need > self.max_grid_bytes:
+                raise ParameterError(
+                    "grid", f"grid {sizes[0]}x{sizes[1]}x{sizes[2]} needs about {need / 2**20:.0f} MiB, "
+                    f"above max_grid_bytes={self.max_grid_bytes:.3g} B; use a coarser grid", sizes)
 
 
 @lru_cache(maxsize=8)
@@ -155,7 +165,8 @@ def loop_worker(item):
         p = params.prior
         est = make_estimator(params.estimator, model, PriorBox(p.y_v_min, p.y_v_max, p.gamma_min, p.gamma_max),
                              EstimatorSettings(grid=(params.grid.m_phi, params.grid.m_y, params.grid.m_gamma),
-                                               n_particles=params.n_particles, gate_sigma=params.gate_sigma),
+                                               n_particles=params.n_particles, gate_sigma=params.gate_sigma,
+                                               max_bytes=params.max_grid_bytes),
                              np.random.default_rng([params.seed, path, 7]))
     run = run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
     if run.marginals is not None:
@@ -223,12 +234,14 @@ def solve(params: VortexStreetTrackingParams, ctx: RunContext) -> ProblemResult:
         values[f"converge_time_ref{k}"] = converge_time(est.t, err, tol)
         values[f"counters_ref{k}"] = est.counters
         values[f"ms_per_step_ref{k}"] = float(1e3 * np.median(est.step_seconds))
-        comparisons.append(Comparison(
-            f"RMS tracking error, estimate vs true-state feedback, path {k}",
-            {"estimate feedback": values[f"rms_tracking_error_ref{k}"],
-             "true-state feedback": values[f"rms_tracking_true_state_ref{k}"]},
-            reference="true-state feedback", atol=0.02, unit="m",
-            note="issue 5 criterion: within 2 cm RMS on the trackable default"))
+        trackable = _alpha_required(foil, params.damping, flow) < params.alpha_max
+        if trackable and inside.all():
+            comparisons.append(Comparison(
+                f"RMS tracking error, estimate vs true-state feedback, path {k}",
+                {"estimate feedback": values[f"rms_tracking_error_ref{k}"],
+                 "true-state feedback": values[f"rms_tracking_true_state_ref{k}"]},
+                reference="true-state feedback", atol=0.02, unit="m",
+                note="issue 5 criterion: within 2 cm RMS when the path is trackable"))
         comparisons.append(Comparison(
             f"feedback beats the idle foil, path {k}",
             {"true-state RMS < idle RMS": bool(values[f"rms_tracking_true_state_ref{k}"]
@@ -285,5 +298,6 @@ PROBLEM = Problem(
     solve=solve,
     figures=figures,
     numerical_fields=("seed", "grid", "n_particles", "estimator", "gate_sigma", "process_noise",
-                      "converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma", "damping", "prior"),
+                      "converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma", "prior",
+                      "max_grid_bytes"),
 )

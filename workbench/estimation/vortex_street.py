@@ -124,8 +124,8 @@ class FoilPlantAdapter:
 
     def cross_stream_step(self, ydot_v: float, alpha: float, dt: float) -> tuple[float, float]:
         """Exact ``(dy_v, ydot_v_end)`` of Eq. 5.25 with ``alpha`` held over ``dt``."""
-        from workbench.models.foil import _zoh_step
-        dy, v = _zoh_step(0.0, ydot_v, alpha, dt, self.params)
+        from workbench.models.foil import cross_stream_step
+        dy, v = cross_stream_step(0.0, ydot_v, alpha, dt, self.params)
         return float(dy), float(v)
 
     def control(self, phi: float, y_v: float, ydot_v: float, path: int) -> float:
