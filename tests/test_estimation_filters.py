@@ -1,0 +1,109 @@
+"""UKF and particle-filter specifics: angles, covariance repair, resampling and rng."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from workbench.estimation.particle import ParticleFilter, ParticleOptions, resample_indices
+from workbench.estimation.statespace import StateSpaceModel, weighted_mean, wrap_periodic
+from workbench.estimation.ukf import UnscentedFilter
+from workbench.params import ParameterError
+
+TWO_PI = 2 * np.pi
+
+
+def _angle_model(q=(1e-3, 1e-3)):
+    """phi periodic measured through (cos, sin); y linear; phi' = 1 rad/s."""
+    def h(x, u):
+        return np.stack([np.cos(x[:, 0]), np.sin(x[:, 0]), x[:, 1]], axis=1)
+
+    return StateSpaceModel(("phi", "y"), (TWO_PI, None),
+                           lambda x, u, dt: x + np.array([1.0, 0.0]) * dt, h,
+                           np.diag([0.01, 0.01, 0.01]), q,
+                           translation=lambda u, dt: np.array([dt, 0.0]))
+
+
+def test_circular_mean_across_the_cut():
+    x = np.array([[np.pi - 0.1, 0.0], [-np.pi + 0.1, 1.0]])
+    m = weighted_mean(x, np.array([0.5, 0.5]), (TWO_PI, None))
+    assert abs(abs(m[0]) - np.pi) < 1e-12 and m[1] == 0.5
+    np.testing.assert_allclose(wrap_periodic(np.array([[3 * np.pi, 7.0]]), (TWO_PI, None)),
+                               [[-np.pi, 7.0]])
+
+
+def test_ukf_tracks_a_phase_through_the_wrap():
+    """Start at phi = 3 rad, advance 1 rad/s for 4 s: phi passes +-pi; the
+    estimate follows without a 2 pi jump and stays within 3 sd of the truth."""
+    model = _angle_model()
+    f = UnscentedFilter(model, np.array([3.0, 0.0]), np.diag([0.05, 0.05]))
+    rng = np.random.default_rng(4)
+    x = np.array([3.05, 0.2])
+    for _ in range(80):
+        f.predict(None, 0.05)
+        x = wrap_periodic(x + np.array([0.05, 0.0]), (TWO_PI, None))
+        f.update(model.measurement(x[None], None)[0] + 0.1 * rng.standard_normal(3))
+        e = model.residual(f.x, x)
+        assert np.all(np.abs(e) < 3 * np.sqrt(np.diag(f.P)) + 1e-3)
+        assert -np.pi <= f.x[0] < np.pi
+    assert f.counters.n_covariance_repairs == 0
+
+
+def test_ukf_covariance_repair_is_logged_and_counted(caplog):
+    model = _angle_model()
+    f = UnscentedFilter(model, np.zeros(2), np.eye(2))
+    f._ukf.P = np.array([[1.0, 1.0], [1.0, 1.0 - 1e-9]])  # indefinite by round-off
+    with caplog.at_level(logging.WARNING, logger="workbench.estimation"):
+        f.predict(None, 0.05)
+    assert f.counters.n_covariance_repairs >= 1
+    assert "not positive definite" in caplog.text
+    np.linalg.cholesky(f.P)
+
+
+@pytest.mark.parametrize("scheme", ["systematic", "stratified", "residual", "multinomial"])
+def test_resampling_is_reproducible_unbiased_and_leaves_global_state(scheme):
+    w = np.random.default_rng(0).random(50) ** 3
+    w /= w.sum()
+    state = np.random.get_state()[1].copy()
+    a = resample_indices(w, scheme, np.random.default_rng(11))
+    b = resample_indices(w, scheme, np.random.default_rng(11))
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(np.random.get_state()[1], state)
+    counts = np.zeros(50)
+    reps = 400
+    rng = np.random.default_rng(12)
+    for _ in range(reps):
+        counts += np.bincount(resample_indices(w, scheme, rng), minlength=50)
+    # E[copies] = N w; the multinomial variance N w (1 - w) bounds every scheme's
+    se = np.sqrt(50 * w * (1 - w) / reps)
+    assert np.all(np.abs(counts / reps - 50 * w) < 5 * se + 1e-9)
+
+
+def test_particle_filter_rejects_bad_inputs():
+    model = _angle_model()
+    rng = np.random.default_rng(0)
+    with pytest.raises(ParameterError, match="n_particles=10 but 5 particles were given"):
+        ParticleFilter(model, np.zeros((5, 2)), rng, ParticleOptions(n_particles=10))
+    with pytest.raises(ParameterError, match="rng must be a numpy.random.Generator"):
+        ParticleFilter(model, np.zeros((10, 2)), 0, ParticleOptions(n_particles=10))
+    with pytest.raises(ParameterError, match="resampling must be one of"):
+        ParticleOptions(resampling="wheel")
+    with pytest.raises(ParameterError, match="ess_threshold must be in"):
+        ParticleOptions(ess_threshold=0.0)
+    with pytest.raises(ParameterError, match="diffusion must be 2 finite rates >= 0"):
+        _angle_model(q=(-1.0, 0.0))
+
+
+def test_particle_filters_are_reproducible_from_the_seed():
+    model = _angle_model()
+    out = []
+    for _ in range(2):
+        rng = np.random.default_rng(5)
+        pf = ParticleFilter(model, rng.uniform([-np.pi, -1], [np.pi, 1], (500, 2)), rng,
+                            ParticleOptions(n_particles=500, regularise=True))
+        for k in range(20):
+            pf.predict(None, 0.05)
+            pf.update(np.array([np.cos(0.05 * k), np.sin(0.05 * k), 0.3]))
+        out.append(pf.estimate().mean)
+    np.testing.assert_array_equal(out[0], out[1])
+    assert abs(model.residual(out[0], np.array([0.95, 0.3]))[0]) < 0.1
