@@ -198,6 +198,7 @@ class GridBayesFilter(ScreenedFilter):
         self._p: np.ndarray | None = None  # cached exp(log_p), normalised
         self._h_ok: np.ndarray | None = None
         self._cell_var: np.ndarray | None = None
+        self._h2: np.ndarray | None = None
         self.mass_lost = 0.0  # probability pushed out of bounded axes by forecasts
         self._h_key: tuple | None = None
         self._h: np.ndarray | None = None
@@ -278,7 +279,6 @@ class GridBayesFilter(ScreenedFilter):
         with np.errstate(divide="ignore"):
             self.log_p = np.log(p)
         self._p = p
-        self._h_key = None
 
     def _shift(self, p: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """Shift ``p`` by ``cells`` (fractional) along each axis, order-1, mass-conserving.
@@ -333,7 +333,7 @@ class GridBayesFilter(ScreenedFilter):
     # -- likelihood and update -----------------------------------------------
     def predicted_measurements(self, u: Any) -> np.ndarray:
         """``H(X)`` at every node for input ``u``, shape ``(*self.shape, m)`` (cached)."""
-        key = (repr(u), tuple(self.offset))
+        key = (self.model.measurement_key(u), tuple(self.offset))
         if self._h_key == key and self._h is not None:
             return self._h
         if self.model.measurement_grid is not None:
@@ -344,6 +344,7 @@ class GridBayesFilter(ScreenedFilter):
         self._h_key, self._h = key, h
         self._h_ok = np.all(np.isfinite(h), axis=-1).reshape(-1)
         self._cell_var = None
+        self._h2 = None
         return h
 
     def log_likelihood(self, z: np.ndarray, u: Any, used: np.ndarray | None = None) -> np.ndarray:
@@ -384,15 +385,20 @@ class GridBayesFilter(ScreenedFilter):
         return var
 
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Predictive mean and variance of each channel under the current posterior (no R)."""
+        m = self.model.n_measurements
         p = self.posterior().reshape(-1)
-        h = self.predicted_measurements(u).reshape(-1, self.model.n_measurements)
+        h = self.predicted_measurements(u).reshape(-1, m)
+        if self._h2 is None:
+            self._h2 = h * h
+        h2 = self._h2
         ok = self._h_ok
         if not ok.all():
-            p, h = p[ok] / p[ok].sum(), h[ok]
+            p, h, h2 = p[ok] / p[ok].sum(), h[ok], h2[ok]
         zhat = p @ h
-        var = p @ (h - zhat) ** 2
+        var = np.maximum(p @ h2 - zhat * zhat, 0.0)
         if self.options.likelihood == "cell":
-            cv = self.cell_variance(u).reshape(-1, self.model.n_measurements)
+            cv = self.cell_variance(u).reshape(-1, m)
             var = var + p @ (cv if ok.all() else cv[ok])
         var = var * self.options.tempering + np.diag(self.model.R) * (self.options.tempering - 1.0)
         return zhat, var

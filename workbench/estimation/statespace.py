@@ -55,6 +55,9 @@ class StateSpaceModel:
     measurement_grid : callable ``(nodes, u) -> z[m1, ..., mn, m]``, optional
         A faster evaluation of ``measurement`` on the tensor grid of the 1-D
         node arrays ``nodes`` (e.g. the flow model's grid evaluation).
+    measurement_key : callable ``u -> hashable``, optional
+        The part of ``u`` the measurement depends on (default ``repr(u)``);
+        the grid filter re-evaluates ``H`` on the grid only when it changes.
     """
 
     state_names: tuple[str, ...]
@@ -65,6 +68,7 @@ class StateSpaceModel:
     diffusion: np.ndarray
     translation: Translation | None = None
     measurement_grid: Callable[[Sequence[np.ndarray], Any], np.ndarray] | None = None
+    measurement_key: Callable[[Any], Any] = repr
     n_measurements: int = field(init=False)
 
     def __post_init__(self) -> None:
