@@ -107,3 +107,15 @@ def test_particle_filters_are_reproducible_from_the_seed():
         out.append(pf.estimate().mean)
     np.testing.assert_array_equal(out[0], out[1])
     assert abs(model.residual(out[0], np.array([0.95, 0.3]))[0]) < 0.1
+
+
+def test_likelihood_normaliser_uses_the_measurement_dimension():
+    """Eq. 5.21 with (2 pi)^m, m = number of measurements, integrates to one over z
+    (the text's (2 pi)^n, n = state dimension, would give (2 pi)^((n - m)/2))."""
+    from workbench.estimation.protocol import gaussian_loglik
+
+    R = np.array([[49.0, 10.0], [10.0, 36.0]])
+    g = np.linspace(-60, 60, 601)
+    d = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1)
+    mass = np.exp(gaussian_loglik(d, R)).sum() * (g[1] - g[0]) ** 2
+    assert abs(mass - 1.0) < 1e-6
