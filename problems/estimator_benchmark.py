@@ -63,6 +63,7 @@ class EstimatorBenchmarkParams:
     converge_tol_phi: float = 0.3          #: rad
     converge_tol_y_v: float = 0.02         #: m
     converge_tol_gamma: float = 0.01       #: m^2/s
+    report_dir: str = ""                   #: if set, also write estimator-benchmark.md/.html there
 
     def __post_init__(self):
         check_int("seed", self.seed, minimum=0, what="the random seed")
@@ -246,13 +247,23 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
                         if r["fault"] == "gamma_out_of_prior" else "")})
     values = {"estimators": estimators, "faults": faults, "n_seeds": params.n_seeds,
               "n_steps": params.n_steps}
-    table = benchmark_markdown(estimators, faults)
-    values["table_markdown"] = table
+    from workbench.reporting.estimation_plots import benchmark_tables_markdown
+
+    values["table_markdown"] = benchmark_tables_markdown(estimators, faults)
     comparisons = _comparisons(estimators, faults, params)
     failed_runs = [r for r in rows if r["failed"] and r["fault"] == "none"]
     msg = f"{len(rows)} runs; {len(failed_runs)} failed filter runs (reported in failure_rate)"
-    return ProblemResult(values=values, comparisons=comparisons,
-                         data={"estimators": estimators, "faults": faults, "rows": rows}, message=msg)
+    result = ProblemResult(values=values, comparisons=comparisons,
+                           data={"estimators": estimators, "faults": faults, "rows": rows}, message=msg)
+    if params.report_dir:
+        from workbench.reporting.estimation_plots import write_benchmark_report
+        from workbench.reporting.figures import close
+
+        figs = figures(result)
+        write_benchmark_report(values, figs, params.report_dir)
+        for fig in figs.values():
+            close(fig)
+    return result
 
 
 def _comparisons(estimators, faults, params):
@@ -275,23 +286,6 @@ def _comparisons(estimators, faults, params):
     return out
 
 
-def benchmark_markdown(estimators: dict, faults: list[dict]) -> str:
-    """The benchmark and fault tables as Markdown."""
-    cols = ("rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
-            "failure_rate", "converge_time_median", "ms_per_step")
-    lines = ["| estimator | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
-    for name, m in estimators.items():
-        lines.append(f"| {name} | " + " | ".join(f"{m[c]:.4g}" for c in cols) + " |")
-    lines += ["", "| fault | estimator | completed | injected | flagged (nonfinite / gated ch. / gated upd.) "
-              "| rmse (phi, y_v, gamma) | recovered |", "|---|---|---|---|---|---|---|"]
-    for f in faults:
-        rm = ", ".join(f"{x:.3g}" for x in f["rmse"])
-        lines.append(f"| {f['fault']} | {f['estimator']} | {f['completed']} | {f['injected']} | "
-                     f"{f['flagged_nonfinite_updates']} / {f['flagged_channels_gated']} / "
-                     f"{f['flagged_updates_gated']} | {rm} | {f['recovered']} |")
-    return "\n".join(lines)
-
-
 def figures(result: ProblemResult) -> dict:
     from workbench.reporting import estimation_plots
 
@@ -299,6 +293,22 @@ def figures(result: ProblemResult) -> dict:
     return {"benchmark_rmse_phi": estimation_plots.benchmark_bars(est, "rmse_phi", log=True),
             "benchmark_coverage95": estimation_plots.benchmark_bars(est, "coverage95"),
             "benchmark_ms_per_step": estimation_plots.benchmark_bars(est, "ms_per_step", log=True)}
+
+
+def main(argv=None) -> int:
+    """``python -m problems.estimator_benchmark [--quick] [--out DIR]``: run and print the tables."""
+    import argparse
+
+    from workbench.params import replace
+
+    ap = argparse.ArgumentParser(prog="python -m problems.estimator_benchmark")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default="", help="write estimator-benchmark.md/.html here")
+    args = ap.parse_args(argv)
+    params = replace(EstimatorBenchmarkParams(), report_dir=args.out)
+    res = solve(params, RunContext(quick=args.quick, progress=True))
+    print(res.values["table_markdown"])
+    return 0
 
 
 PROBLEM = Problem(
@@ -310,3 +320,7 @@ PROBLEM = Problem(
     figures=figures,
     numerical_fields=tuple(f for f in EstimatorBenchmarkParams.__dataclass_fields__),
 )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -56,3 +56,63 @@ def benchmark_bars(table: dict, metric: str, *, ax=None, log: bool = False):
         a.set_yscale("log")
     fig.tight_layout()
     return fig
+
+
+_BENCH_COLS = ("rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
+               "failure_rate", "converge_time_median", "ms_per_step")
+
+
+def benchmark_tables_markdown(estimators: dict, faults: list[dict]) -> str:
+    """The estimator table and the fault table as Markdown (formatting only)."""
+    lines = ["| estimator | " + " | ".join(_BENCH_COLS) + " |", "|---" * (len(_BENCH_COLS) + 1) + "|"]
+    for name, m in estimators.items():
+        lines.append(f"| {name} | " + " | ".join(f"{m[c]:.4g}" for c in _BENCH_COLS) + " |")
+    lines += ["", "| fault | estimator | completed | injected | flagged: non-finite updates / gated channels "
+              "/ gated updates | RMSE (phi, y_v, gamma) | clean RMSE | recovered | warning |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for f in faults:
+        rm = ", ".join(f"{x:.3g}" for x in f["rmse"])
+        rc = ", ".join(f"{x:.3g}" for x in f["rmse_clean"]) if f.get("rmse_clean") else "—"
+        inj = ", ".join(f"{k} {v}" for k, v in f["injected"].items() if v) or "—"
+        lines.append(f"| {f['fault']} | {f['estimator']} | {f['completed']} | {inj} | "
+                     f"{f['flagged_nonfinite_updates']} / {f['flagged_channels_gated']} / "
+                     f"{f['flagged_updates_gated']} | {rm} | {rc} | {f['recovered']} | {f['warning']} |")
+    return "\n".join(lines)
+
+
+def write_benchmark_report(values: dict, figures: dict, out_dir, *, title: str = "Estimator benchmark"):
+    """Write ``estimator-benchmark.md`` and ``.html`` (tables and PNG figures) into ``out_dir``.
+
+    Returns the two paths.
+    """
+    import base64
+    import html
+    from pathlib import Path
+
+    from workbench.io import atomic_write_bytes, atomic_write_text
+    from workbench.reporting.figures import png_bytes
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    md_table = benchmark_tables_markdown(values["estimators"], values["faults"])
+    pngs = {name: png_bytes(fig) for name, fig in figures.items()}
+    for name, data in pngs.items():
+        atomic_write_bytes(out / f"estimator-benchmark__{name}.png", data)
+    intro = (f"{values['n_seeds']} seeds x {values['n_steps']} steps per estimator and loop; RMSE over the "
+             "second half; coverage of the 95% credible intervals; NEES (3 for a consistent filter).")
+    md = [f"# {title}", "", intro, "", md_table, ""]
+    md += [f"![{n}](estimator-benchmark__{n}.png)" for n in pngs]
+    md_path = out / "estimator-benchmark.md"
+    atomic_write_text(md_path, "\n".join(md) + "\n")
+    rows = "".join("<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in line.strip("|").split("|"))
+                   + "</tr>" for line in md_table.splitlines() if line.startswith("|") and "---" not in line)
+    imgs = "".join(f"<figure><img src='data:image/png;base64,{base64.b64encode(d).decode()}' "
+                   f"alt='{html.escape(n)}'><figcaption>{html.escape(n)}</figcaption></figure>"
+                   for n, d in pngs.items())
+    page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            "<style>table{border-collapse:collapse;font-size:0.85em}td{border:1px solid #ccc;padding:2px 6px}"
+            "img{max-width:100%}</style></head><body>"
+            f"<h1>{html.escape(title)}</h1><p>{html.escape(intro)}</p><table>{rows}</table>{imgs}</body></html>")
+    html_path = out / "estimator-benchmark.html"
+    atomic_write_text(html_path, page)
+    return md_path, html_path
