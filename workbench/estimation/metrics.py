@@ -12,45 +12,12 @@ tolerance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
 
 from .protocol import StateEstimate
 from .statespace import StateSpaceModel, wrap_periodic
-
-
-@dataclass
-class TrackRecord:
-    """Everything recorded in one filter run (arrays over K steps)."""
-
-    t: np.ndarray
-    truth: np.ndarray
-    mean: np.ndarray
-    mode: np.ndarray
-    cov: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    step_seconds: np.ndarray
-    counters: dict[str, int] = field(default_factory=dict)
-    failed: bool = False
-    message: str = ""
-
-    @classmethod
-    def empty(cls, K: int, n: int) -> "TrackRecord":
-        """Allocate a record of K steps for n states, filled with NaN."""
-        nan = np.full((K, n), np.nan)
-        return cls(t=np.full(K, np.nan), truth=nan.copy(), mean=nan.copy(), mode=nan.copy(),
-                   cov=np.full((K, n, n), np.nan), lower=nan.copy(), upper=nan.copy(),
-                   step_seconds=np.full(K, np.nan))
-
-    def store(self, k: int, t: float, truth: np.ndarray, est: StateEstimate, seconds: float) -> None:
-        """Store step ``k``."""
-        self.t[k], self.truth[k] = t, truth
-        self.mean[k], self.mode[k], self.cov[k] = est.mean, est.mode, est.cov
-        self.lower[k], self.upper[k] = est.lower, est.upper
-        self.step_seconds[k] = seconds
 
 
 def errors(truth: np.ndarray, estimate: np.ndarray, periods: Sequence[float | None]) -> np.ndarray:
@@ -116,21 +83,3 @@ def chi2_at(model: StateSpaceModel, x: np.ndarray, z: np.ndarray, u: Any) -> np.
     L = np.linalg.cholesky(model.R)
     w = np.linalg.solve(L, d.T)
     return np.sum(w * w, axis=0)
-
-
-def summarise(record: TrackRecord, periods: Sequence[float | None], *, tolerance: np.ndarray,
-              wrong_mode_tolerance: Sequence[float | None], second_half: bool = True) -> dict[str, Any]:
-    """Metrics of one run: RMSE per state (second half), NEES, coverage, convergence, wrong mode."""
-    K = len(record.t)
-    start = K // 2 if second_half else 0
-    err = errors(record.truth, record.mean, periods)
-    ne = nees(err[start:], record.cov[start:])
-    return {
-        "rmse": rmse(err, start),
-        "nees_mean": float(np.nanmean(ne)) if np.any(np.isfinite(ne)) else float("inf"),
-        "coverage95": coverage(record.truth[start:], record.lower[start:], record.upper[start:], periods),
-        "converge_time": converge_time(record.t, err, tolerance),
-        "wrong_mode": wrong_mode(err, wrong_mode_tolerance, start),
-        "ms_per_step": float(1e3 * np.nanmedian(record.step_seconds)),
-        "failed": record.failed,
-    }

@@ -38,7 +38,7 @@ import numpy as np
 from filterpy.monte_carlo import resampling as _fp_resampling
 from scipy.special import logsumexp
 
-from ._validation import ParameterError, check_choice, check_int, check_positive, check_range
+from ._validation import ParameterError, check_choice, check_int, check_range
 from .protocol import DEFAULT_GATE_SIGMA, ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
 

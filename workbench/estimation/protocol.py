@@ -22,7 +22,7 @@ the returned :class:`UpdateOutcome`; nothing is dropped silently.
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np

@@ -21,9 +21,9 @@ import scipy.linalg
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.stats import norm
 
-from ._validation import ParameterError, check_nonnegative, check_positive, check_range
+from ._validation import ParameterError, check_nonnegative, check_positive, check_range, check_spd
 from .protocol import DEFAULT_GATE_SIGMA, ScreenedFilter, StateEstimate, logger
-from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
+from .statespace import StateSpaceModel, weighted_mean, wrap_periodic
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,6 @@ class UnscentedFilter(ScreenedFilter):
                  max_consecutive_rejections: int = 10) -> None:
         super().__init__(model, gate_sigma=gate_sigma,
                          max_consecutive_rejections=max_consecutive_rejections)
-        from ._validation import check_spd
         n = model.n_states
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (n,) or not np.all(np.isfinite(x0)):
@@ -197,8 +196,3 @@ class UnscentedFilter(ScreenedFilter):
                 lo_w[i], hi_w[i] = -0.5 * p, 0.5 * p - 1e-12
         return StateEstimate(mean=x, cov=P, mode=x.copy(), lower=lo_w, upper=hi_w)
 
-
-def sigma_statistics(model: StateSpaceModel, sigmas: np.ndarray, w: np.ndarray) -> tuple:
-    """Angle-aware weighted mean and covariance of sigma points (for tests)."""
-    mu = weighted_mean(sigmas, w, model.periods)
-    return mu, weighted_cov(sigmas, w, mu, model.periods)

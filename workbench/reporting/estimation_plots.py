@@ -3,7 +3,6 @@ errors (Fig. 5.9) and the estimator benchmark. Plot functions draw only."""
 
 from __future__ import annotations
 
-import numpy as np
 
 from workbench.reporting.figures import new_axes
 
