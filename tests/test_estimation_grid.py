@@ -156,7 +156,7 @@ def test_bad_inputs_name_the_parameter():
     f = GridBayesFilter(_model(), _axes())
     with pytest.raises(ParameterError, match=r"z must be a measurement vector of length 3 \(got shape \(2,\)\)"):
         f.update(np.zeros(2))
-    with pytest.raises(ParameterError, match=r"dt must be a finite number > 0 \(got -0.1\)"):
+    with pytest.raises(ParameterError, match=r"dt must be > 0 and finite \(got -0.1\)"):
         f.predict(0.0, -0.1)
     with pytest.raises(ParameterError, match="R must be positive definite"):
         _model(R=-49.0)
@@ -164,7 +164,7 @@ def test_bad_inputs_name_the_parameter():
         GridBayesFilter(_model(), _axes()[::-1])
     with pytest.raises(ParameterError, match="tempering must be in"):
         GridFilterOptions(tempering=0.5)
-    with pytest.raises(ParameterError, match="size of axis y must be an integer >= 2"):
+    with pytest.raises(ParameterError, match=r"size of axis y must be >= 2 \(got 1\)"):
         GridAxis("y", 0.0, 1.0, 1)
 
 
