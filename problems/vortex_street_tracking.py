@@ -27,8 +27,8 @@ import numpy as np
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
 from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, PriorBox, make_estimator
 from workbench.estimation.grid import grid_memory_bytes
-from workbench.estimation.metrics import converge_time
-from workbench.estimation.vortex_street import FoilPlantAdapter, initial_phase, vortex_street_model
+from workbench.estimation.metrics import converge_time, snapping_chi2
+from workbench.estimation.vortex_street import FoilInput, FoilPlantAdapter, initial_phase, vortex_street_model
 from workbench.params import ParameterError, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
@@ -247,6 +247,15 @@ def solve(params: VortexStreetTrackingParams, ctx: RunContext) -> ProblemResult:
             {"true-state RMS < idle RMS": bool(values[f"rms_tracking_true_state_ref{k}"]
                                                  < values[f"rms_tracking_idle_ref{k}"]),
              "expected": True}, reference="expected"))
+    # the likelihood against the grid spacing, on path 1's measurements (coarse and 100x100x50)
+    est1 = by[(1, "estimate", params.damping)]
+    inputs = [FoilInput(a, v) for a, v in zip(np.concatenate([[0.0], est1.alpha[:-1]]), est1.ydot_v)]
+    z1 = np.array([model.measurement(est1.truth[k][None], inputs[k])[0] for k in range(len(inputs))]) \
+        + _noise(params, 1)
+    box = PriorBox(pb.y_v_min, pb.y_v_max, pb.gamma_min, pb.gamma_max)
+    values["snapping_coarse_grid"] = snapping_chi2(
+        model, box.axes((params.grid.m_phi, params.grid.m_y, params.grid.m_gamma)), est1.truth, z1, inputs)
+    values["snapping_fine_grid"] = snapping_chi2(model, box.axes((100, 100, 50)), est1.truth, z1, inputs)
     n_cycles = params.n_steps * params.dt * flow.U / flow.spacing
     values["n_cycles"] = n_cycles
     values["alpha_required_published_damping"] = _alpha_required(foil, params.damping_published, flow)

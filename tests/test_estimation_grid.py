@@ -193,3 +193,13 @@ def test_shift_matches_scipy_ndimage_linear_shift(c_phi, c_y, seed):
     ref = ndimage.shift(p, (c_phi, 0.0), order=1, mode="grid-wrap", prefilter=False)
     ref = ndimage.shift(ref, (0.0, c_y), order=1, mode="grid-constant", cval=0.0, prefilter=False)
     np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-10.0, 10.0), st.floats(-0.999, 0.999))
+def test_nearest_node_is_within_half_a_cell(phi, y):
+    ax_phi, ax_y = _axes()
+    n_phi, n_y = ax_phi.nearest(np.array([phi]))[0], ax_y.nearest(np.array([y]))[0]
+    assert abs(((n_phi - phi + np.pi) % TWO_PI) - np.pi) <= 0.5 * ax_phi.spacing + 1e-12
+    assert abs(n_y - y) <= 0.5 * ax_y.spacing + 1e-12
+    assert np.isclose(np.min(np.abs(ax_y.nodes - n_y)), 0.0)

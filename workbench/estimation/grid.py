@@ -80,6 +80,17 @@ class GridAxis:
         """Node spacing ``d``."""
         return (self.upper - self.lower) / self.size
 
+    def nearest(self, x: np.ndarray) -> np.ndarray:
+        """The node nearest to each ``x`` (wrapped on a periodic axis)."""
+        d = self.spacing
+        x = np.asarray(x, float)
+        if self.periodic:
+            period = self.upper - self.lower
+            i = np.round((x - self.lower) / d) % self.size
+            return (self.lower + i * d + 0.5 * period) % period - 0.5 * period
+        i = np.clip(np.floor((x - self.lower) / d), 0, self.size - 1)
+        return self.lower + (i + 0.5) * d
+
     @property
     def nodes(self) -> np.ndarray:
         """Node coordinates (before any moving-grid offset)."""

@@ -83,3 +83,23 @@ def chi2_at(model: StateSpaceModel, x: np.ndarray, z: np.ndarray, u: Any) -> np.
     L = np.linalg.cholesky(model.R)
     w = np.linalg.solve(L, d.T)
     return np.sum(w * w, axis=0)
+
+
+def snapping_chi2(model: StateSpaceModel, axes, truth: np.ndarray, z: np.ndarray, inputs) -> dict:
+    """How much sharper the likelihood is than a grid: chi-square at the truth and at its nearest node.
+
+    For each step ``k`` the measurement chi-square of ``z_k`` is evaluated at the
+    true state and at the grid node nearest to it. A consistent model gives a
+    median near ``m`` (the number of channels) at the truth; a nearest-node value
+    far above that means the node likelihood of the true cell is negligible and
+    the posterior snaps between cells (§5.5.2: "only one grid-division away").
+
+    Returns medians and the fraction of steps whose nearest node has chi2 > 100.
+    """
+    truth = np.atleast_2d(truth)
+    nearest = np.stack([ax.nearest(truth[:, i]) for i, ax in enumerate(axes)], axis=1)
+    c_true = np.array([chi2_at(model, truth[k], z[k], inputs[k])[0] for k in range(len(truth))])
+    c_node = np.array([chi2_at(model, nearest[k], z[k], inputs[k])[0] for k in range(len(truth))])
+    return {"chi2_truth_median": float(np.median(c_true)),
+            "chi2_nearest_node_median": float(np.median(c_node)),
+            "fraction_nearest_node_chi2_above_100": float(np.mean(c_node > 100.0))}
