@@ -17,14 +17,15 @@ against what was injected, and whether it recovered.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
-from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, PriorBox, make_estimator
+from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize, PriorBox, make_estimator
 from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults
+from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, coverage, nees, rmse, wrong_mode
 from workbench.estimation.vortex_street import FoilPlantAdapter, vortex_street_model
 from workbench.params import ParameterError, check_int, check_positive, check_range
@@ -46,12 +47,13 @@ class EstimatorBenchmarkParams:
     damping: float = 1.5                   #: kg/s, the trackable damping of vortex-street-tracking
     mass: float = 0.5                      #: kg
     alpha_max: float = math.radians(15.0)  #: rad
-    n_particles: tuple[int, ...] = (500, 3000)  #: particle counts compared
-    grid: tuple[int, int, int] = (30, 30, 15)   #: coarse grid (§5.5.1)
-    fine_grid: tuple[int, int, int] = (100, 100, 50)  #: the fine-grid remedy
+    n_particles: int | tuple[int, ...] = (500, 3000)  #: particle count(s) compared
+    grid: GridSize = field(default_factory=GridSize)  #: coarse grid {m_phi, m_y, m_gamma} (§5.5.1)
+    fine_grid: GridSize = field(default_factory=lambda: GridSize(100, 100, 50))  #: fine-grid remedy
     fine_grid_seeds: int = 1               #: seeds for the (slow) fine grid; 0 leaves it out
     tempering: float = 4.0                 #: R inflation of grid-tempered
-    faults: tuple[str, ...] = ("nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
+    faults: bool | tuple[str, ...] = ("nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
+    #: fault kinds injected (true: all, false or []: none)
     fault_fraction: float = 0.1            #: fraction of steps hit by nan / drop / outlier
     fault_estimators: tuple[str, ...] = ("grid-moving", "ukf", "particle-regularised")
     y_v_min: float = -0.25                 #: prior box, m
@@ -64,6 +66,7 @@ class EstimatorBenchmarkParams:
     converge_tol_y_v: float = 0.02         #: m
     converge_tol_gamma: float = 0.01       #: m^2/s
     report_dir: str = ""                   #: if set, also write estimator-benchmark.md/.html there
+    max_grid_bytes: float = 1.0e9          #: memory budget of one grid filter, bytes (refused above)
 
     def __post_init__(self):
         check_int("seed", self.seed, minimum=0, what="the random seed")
@@ -74,16 +77,14 @@ class EstimatorBenchmarkParams:
         check_positive("damping", self.damping, what="the damping in kg/s")
         check_positive("mass", self.mass, what="the moving mass in kg")
         check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False, what="rad")
+        if isinstance(self.n_particles, int):
+            object.__setattr__(self, "n_particles", (self.n_particles,))
+        if isinstance(self.faults, bool):
+            object.__setattr__(self, "faults", tuple(k for k in FAULT_KINDS if k != "none") if self.faults else ())
         if not self.n_particles:
             raise ParameterError("n_particles", "n_particles must list at least one count (got ())")
         for n in self.n_particles:
             check_int("n_particles", n, minimum=2, what="a particle count")
-        for name in ("grid", "fine_grid"):
-            v = getattr(self, name)
-            if len(v) != 3:
-                raise ParameterError(name, f"{name} must be [m_phi, m_y, m_gamma] (got {list(v)})", v)
-            for s in v:
-                check_int(name, s, minimum=2, what="grid nodes per axis")
         check_int("fine_grid_seeds", self.fine_grid_seeds, minimum=0, what="seeds for the fine grid")
         check_range("tempering", self.tempering, 1.0, None, what="the R inflation factor")
         for f in self.faults:
@@ -95,6 +96,14 @@ class EstimatorBenchmarkParams:
                 raise ParameterError("fault_estimators",
                                      f"fault_estimators entries must be in {list(ESTIMATORS)} (got {e!r})", e)
         PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
+        check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
+        for name in ("grid", "fine_grid"):
+            sizes = getattr(self, name).sizes
+            need = grid_memory_bytes(sizes, 3, "cell")
+            if need > self.max_grid_bytes and (name == "grid" or self.fine_grid_seeds > 0):
+                raise ParameterError(
+                    name, f"{name} {sizes[0]}x{sizes[1]}x{sizes[2]} needs about {need / 2**20:.0f} MiB, "
+                    f"above max_grid_bytes={self.max_grid_bytes:.3g} B; use a coarser grid", sizes)
 
     @property
     def prior(self) -> PriorBox:
@@ -134,8 +143,9 @@ def run_worker(item) -> dict:
     truth0 = _truth(params, i_seed, out_of_prior=fault == "gamma_out_of_prior")
     noise = math.sqrt(params.R_p) * np.random.default_rng([params.seed, 2, i_seed]).standard_normal((K, 3))
     est = make_estimator(name, model, params.prior,
-                         EstimatorSettings(grid=params.grid, fine_grid=params.fine_grid,
-                                           tempering=params.tempering, n_particles=n_particles),
+                         EstimatorSettings(grid=params.grid.sizes, fine_grid=params.fine_grid.sizes,
+                                           tempering=params.tempering, n_particles=n_particles,
+                                           max_bytes=params.max_grid_bytes),
                          np.random.default_rng([params.seed, 3, i_seed]))
     plan = None
     if fault not in ("none", "gamma_out_of_prior"):

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
-from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, PriorBox, make_estimator
+from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize, PriorBox, make_estimator
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, snapping_chi2
 from workbench.estimation.vortex_street import FoilInput, FoilPlantAdapter, initial_phase, vortex_street_model
@@ -49,17 +49,7 @@ class Truth:
         check_positive("truth.gamma", self.gamma, what="vortex strength in m^2/s")
 
 
-@dataclass(frozen=True)
-class Grid:
-    """Grid sizes of the Bayesian filter (30 x 30 x 15, §5.5.1)."""
-
-    m_phi: int = 30
-    m_y: int = 30
-    m_gamma: int = 15
-
-    def __post_init__(self):
-        for name in ("m_phi", "m_y", "m_gamma"):
-            check_int(f"grid.{name}", getattr(self, name), minimum=2, what="grid nodes on this axis")
+Grid = GridSize  # {m_phi, m_y, m_gamma}
 
 
 @dataclass(frozen=True)

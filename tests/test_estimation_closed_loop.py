@@ -109,7 +109,7 @@ def test_tracking_problem_json_keys_and_bad_input():
 
 
 def test_benchmark_problem_keys_on_a_small_case():
-    p = bench.EstimatorBenchmarkParams(n_steps=40, n_seeds=1, n_particles=(50,), faults=("nan", "drop"),
+    p = bench.EstimatorBenchmarkParams(n_steps=40, n_seeds=1, n_particles=50, faults=("nan", "drop"),
                                        fault_estimators=("grid-moving", "ukf"), fine_grid_seeds=0)
     res = bench.solve(p, RunContext(quick=True, executor="serial", progress=False))
     fields = {"rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
@@ -129,3 +129,23 @@ def test_benchmark_problem_keys_on_a_small_case():
     assert "| estimator |" in res.values["table_markdown"]
     with pytest.raises(ParameterError, match="faults entries must be in"):
         from_mapping(bench.EstimatorBenchmarkParams, {"faults": ["gremlins"]})
+
+
+def test_benchmark_params_accept_scalars_and_refuse_huge_grids(tmp_path):
+    P = bench.EstimatorBenchmarkParams
+    p = from_mapping(P, {"n_particles": 800, "faults": True, "grid": {"m_phi": 20, "m_y": 20, "m_gamma": 10}})
+    assert p.n_particles == (800,) and "dead_sensor" in p.faults and p.grid.sizes == (20, 20, 10)
+    assert from_mapping(P, {"faults": False}).faults == ()
+    with pytest.raises(ParameterError, match=r"fine_grid 1000x1000x500 needs about .* MiB"):
+        from_mapping(P, {"fine_grid": {"m_phi": 1000, "m_y": 1000, "m_gamma": 500}})
+    with pytest.raises(ParameterError, match="n_seeds must be >= 1"):
+        from_mapping(P, {"n_seeds": 0})
+    # the HTML and Markdown report with plots
+    small = from_mapping(P, {"n_steps": 30, "n_seeds": 1, "n_particles": 40, "faults": ["outlier"],
+                             "fault_estimators": ["grid-moving"], "fine_grid_seeds": 0,
+                             "report_dir": str(tmp_path)})
+    bench.solve(small, RunContext(quick=True, executor="serial", progress=False))
+    md = (tmp_path / "estimator-benchmark.md").read_text()
+    html = (tmp_path / "estimator-benchmark.html").read_text()
+    assert "| grid-moving/open-loop |" in md and "outlier" in md and ".png" in md
+    assert "<table>" in html and "data:image/png;base64" in html

@@ -32,6 +32,23 @@ ESTIMATORS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-
 
 
 @dataclass(frozen=True)
+class GridSize:
+    """Grid sizes of the Bayesian filter, ``(m_phi, m_y, m_gamma)`` (30 x 30 x 15, §5.5.1)."""
+
+    m_phi: int = 30    #: nodes on the periodic phase axis
+    m_y: int = 30      #: nodes on the cross-stream axis
+    m_gamma: int = 15  #: nodes on the strength axis
+
+    def __post_init__(self) -> None:
+        for name in ("m_phi", "m_y", "m_gamma"):
+            check_int(f"grid.{name}", getattr(self, name), 2, what="grid nodes on this axis")
+
+    @property
+    def sizes(self) -> tuple[int, int, int]:
+        return (self.m_phi, self.m_y, self.m_gamma)
+
+
+@dataclass(frozen=True)
 class PriorBox:
     """The uniform prior over ``phi in [-pi, pi)``, ``y_v`` and ``gamma`` ranges (§5.2.2)."""
 
