@@ -103,7 +103,9 @@ def _random_states(model, p: FoilFlowParams, n: int, rng: np.random.Generator):
         gamma = p.gamma * rng.uniform(0.2, 1.5) * rng.choice([-1.0, 1.0])
         alpha = rng.uniform(-p.alpha_max, p.alpha_max)
         _, z, _ = model.street_vortices(phi, y_v, alpha)
-        if np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
+        # clear of the circle in the circle plane and of the contour in the foil plane
+        if model.clearance(phi, y_v, alpha) > p.min_clearance and \
+                np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
             out.append((phi, y_v, gamma, alpha))
     return out
 

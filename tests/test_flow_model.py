@@ -27,7 +27,8 @@ def random_states(n, seed=RNG_SEED, min_clearance=0.03):
         alpha = rng.uniform(-0.3, 0.3)
         _, z, _ = MODEL.street_vortices(phi, y_v, alpha)
         surf = MODEL.surface(400)
-        if np.min(np.abs(z[:, None] - surf[None, :])) > min_clearance:
+        if MODEL.clearance(phi, y_v, alpha) > min_clearance and \
+                np.min(np.abs(z[:, None] - surf[None, :])) > min_clearance:
             out.append((phi, y_v, gamma, alpha))
     return out
 
@@ -168,6 +169,21 @@ def test_circulation_around_the_foil_is_gamma_c():
     val = contour_circulation(MODEL, 0.0, 0.12, state, n=512)
     assert val.real == pytest.approx(float(MODEL.circulation(*state)), rel=1e-9)
     assert abs(val.imag) < 1e-12
+
+
+def test_vortex_inside_the_circle_is_reported():
+    """phi ~ pi, y_v ~ -h: a second-row vortex sits inside the circle; the map would send it
+    outside the foil, so its foil-plane image is NaN and the clearance is negative."""
+    phi, y_v, alpha = np.pi - 0.05, -MODEL.h + 0.003, 0.0
+    zeta, z, _ = MODEL.street_vortices(phi, y_v, alpha, n_periods=1)
+    inside = np.abs(zeta - MODEL.foil.zeta0) < MODEL.foil.r0
+    assert inside.sum() == 1 and np.isnan(z[inside]).all()
+    assert MODEL.clearance(phi, y_v, alpha) < 0
+    # the surface is still a streamline, but the bound circulation no longer equals the
+    # circulation about the foil: the inside vortex's image lies in the flow
+    gam_c = float(MODEL.circulation(phi, y_v, GAMMA, alpha))
+    val = contour_circulation(MODEL, 0.0, 0.6 * MODEL.foil.measured_chord, (phi, y_v, GAMMA, alpha), n=1024)
+    assert abs(val.real - gam_c) > 0.5 * GAMMA
 
 
 def test_stagnation_pressure_without_street():

@@ -106,3 +106,16 @@ def test_broadcasting_shapes():
     np.testing.assert_allclose(w[1], model.conjugate_velocity(z, 0.5, -0.05, 0.04, 0.0), rtol=1e-15)
     dp = model.pressure_differences(np.zeros((4, 1)), np.linspace(-0.1, 0, 5), 0.06, 0.02)
     assert dp.shape == (4, 5, 3)
+
+
+def test_pickles_without_casadi_functions_and_rebuilds_them():
+    import pickle
+
+    model = FoilInStreet()
+    H = model.measurement_function()
+    blob = pickle.dumps(model)
+    assert len(blob) < 10_000  # the Functions are not shipped to sweep workers
+    again = pickle.loads(blob)
+    x = [0.1, -0.05, 0.06]
+    np.testing.assert_allclose(np.asarray(again.measurement_function()(x=x, alpha=0.02)["dp"]),
+                               np.asarray(H(x=x, alpha=0.02)["dp"]), rtol=1e-15)

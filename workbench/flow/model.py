@@ -143,6 +143,13 @@ class FoilInStreet:
         self.sensors = self.foil.to_foil_plane(zs).to_numpy()
         self.sensors.setflags(write=False)
 
+    _CASADI_CACHE = ("_measurement", "_measurement_jacobian", "_velocity", "_circulation_fn",
+                     "_dwt_dzeta_function")
+
+    def __getstate__(self):
+        """Pickle without the CasADi Functions (rebuilt on first use; keeps sweeps light)."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._CASADI_CACHE}
+
     # ------------------------------------------------------------------ basic data
     chord = property(lambda self: self.foil.chord)
     thickness = property(lambda self: self.foil.thickness)
@@ -374,12 +381,34 @@ class FoilInStreet:
         return psi_cyl + bounded_stream_function(psi_street, zc, f.zeta0, f.r0)
 
     def street_vortices(self, phi, y_v, alpha, n_periods: int = 2):
-        """Circle-plane and foil-plane vortex positions and circulations (units of gamma)."""
+        """Street vortices with ``|N| <= n_periods``: circle-plane and foil-plane positions, signs.
+
+        Returns
+        -------
+        zeta : numpy.ndarray of complex
+            Circle-plane positions ``(z_v + N a [+ a/2 + j h]) exp(j alpha)``.
+        z : numpy.ndarray of complex
+            Their foil-plane images; NaN for a vortex inside the circle, which
+            has no image in the flow domain (the map sends the inside of the
+            circle onto the outside of the foil a second time).
+        sign : numpy.ndarray
+            Circulation in units of ``gamma`` (+1 first row, -1 second row).
+        """
         z_v = complex(self.street.x_v(float(phi)), float(y_v))
         s, sign = self.street.vortices(z_v, n_periods)
         zeta = s * np.exp(1j * float(alpha))
         z = self.foil.to_foil_plane(Complex.from_complex(zeta)).to_numpy()
+        z = np.where(np.abs(zeta - self.foil.zeta0) < self.foil.r0, complex(np.nan, np.nan), z)
         return zeta, z, sign
+
+    def clearance(self, phi, y_v, alpha, n_periods: int = 2) -> float:
+        """Smallest circle-plane gap between a street vortex and the circle, ``|zeta_k - zeta0| - r0`` (m).
+
+        Negative when a vortex is inside the circle (the model is then not a
+        flow past the foil in that street).
+        """
+        zeta, _, _ = self.street_vortices(phi, y_v, alpha, n_periods)
+        return float(np.min(np.abs(zeta - self.foil.zeta0)) - self.foil.r0)
 
     # ------------------------------------------------------------------ CasADi
     @cached_property
