@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.flow import FoilInStreet
+from workbench.flow import FoilInStreet, VortexCoreWarning
 from workbench.flow.circle_theorem import bounded_conjugate_velocity
 from workbench.flow.cylinder import lifting_cylinder_conjugate_velocity, uniform_flow_past_cylinder
 from workbench.flow.kutta import kutta_circulation
@@ -93,8 +93,12 @@ def test_measurement_function_is_non_finite_on_a_vortex_core():
     phi = 2 * np.pi * zeta_s.real / model.spacing
     dp = np.asarray(H(x=[phi, zeta_s.imag, 0.06], alpha=0.0)["dp"]).ravel()
     assert not np.all(np.isfinite(dp))
-    with np.errstate(all="ignore"):
-        assert not np.all(np.isfinite(model.pressure_differences(phi, zeta_s.imag, 0.06, 0.0)))
+    with pytest.warns(VortexCoreWarning, match="on a vortex core"):
+        dp = model.pressure_differences(phi, zeta_s.imag, 0.06, 0.0)
+    assert np.isnan(dp[0]) and np.isnan(dp[1]) and np.isfinite(dp[2])  # sensor 2 enters dp_1, dp_2
+    with pytest.warns(VortexCoreWarning):
+        grid = model.pressure_differences_on_grid([phi, 0.3], [zeta_s.imag], [0.06], 0.0)
+    assert np.isnan(grid[0, 0, 0, :2]).all() and np.isfinite(grid[1]).all()
 
 
 def test_broadcasting_shapes():

@@ -315,12 +315,24 @@ class FoilInStreet:
         return gauge_pressure(c0 + c1 * g + c2 * g * g, self.U, self.rho)
 
     def _sensor_coefficients(self, phi, y_v, alpha):
-        """``|W_i|^2 = c0 + c1 gamma + c2 gamma^2`` at the sensors, broadcast + (n_s,)."""
+        """``|W_i|^2 = c0 + c1 gamma + c2 gamma^2`` at the sensors, broadcast + (n_s,).
+
+        A street vortex on a sensor (or on the trailing edge, through the
+        Kutta circulation) makes the coefficients non-finite: they are set to
+        NaN and a :class:`VortexCoreWarning` is issued.
+        """
         phi, y_v, alpha = (np.asarray(x, dtype=float)[..., None] for x in (phi, y_v, alpha))
         zeta = Complex.from_complex(self._zeta_sensors)
-        a_part, b_part = self._parts(zeta, phi, y_v, alpha)
-        inv_dz2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
-        return np.broadcast_arrays(*speed_squared_coefficients(a_part, b_part, inv_dz2))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            a_part, b_part = self._parts(zeta, phi, y_v, alpha)
+            inv_dz2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
+            coef = np.broadcast_arrays(*speed_squared_coefficients(a_part, b_part, inv_dz2))
+        finite = np.isfinite(coef[0]) & np.isfinite(coef[1]) & np.isfinite(coef[2])
+        if not np.all(finite):
+            coef = [np.where(finite, c, np.nan) for c in coef]
+            warnings.warn(f"{int(np.count_nonzero(~finite))} sensor evaluation(s) on a vortex core; "
+                          "their pressures are NaN", VortexCoreWarning, stacklevel=3)
+        return coef
 
     def pressure_differences(self, phi, y_v, gamma, alpha):
         """Pressure differences ``dp_k = p(z_k) - p(z_{k+1})`` between consecutive sensors (Eq. 5.18).
