@@ -289,6 +289,9 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         "far_field_deviation": far_dev,
         "far_field_bound_vortex_prediction": far_lead,
         "h_over_a": model.h / model.spacing,
+        # Lamb: the street drifts upstream through the fluid at (gamma/2a) tanh(pi h/a); Eq. 5.26 neglects it
+        "street_self_induced_speed": model.street.self_induced_speed(p.gamma),
+        "street_self_induced_speed_over_U": model.street.self_induced_speed(p.gamma) / p.U,
         "shedding_frequency": p.U / p.a,
         "obstacle_diameter": 0.2 * p.a,      # Eq. 5.22, St = 0.2 and f = U/a
         "cycles_per_run": p.t_final * p.U / p.a,

@@ -325,3 +325,24 @@ def test_eq_5_7_as_printed_breaks_the_streamline():
     assert np.max(np.abs(u_r)) / MODEL.U > 1.0  # O(1) flow through the cylinder wall
     ours = MODEL.conjugate_velocity_circle_plane(zeta.to_numpy(), phi, y_v, gamma, alpha)
     assert np.max(np.abs((ours * np.exp(1j * theta)).real)) / MODEL.U < 1e-12
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.2])
+def test_surface_pressure_force_is_kutta_joukowski_lift(alpha):
+    """Cross-method check (gamma = 0, steady): integrating Bernoulli pressure over the foil
+    gives lift -rho U Gamma_C and zero drag (d'Alembert); trapezoid in theta converges
+    spectrally because p(theta) and dz/dtheta are smooth (Kutta makes the cusp harmless)."""
+    f = MODEL.foil
+    n = 2048
+    theta = 2 * np.pi * np.arange(n) / n
+    zeta = f.zeta0 + f.r0 * np.exp(1j * theta)
+    z = zeta + f.c ** 2 / zeta
+    dz = (1 - f.c ** 2 / zeta ** 2) * 1j * f.r0 * np.exp(1j * theta) * (2 * np.pi / n)
+    p = MODEL.pressure(z, 0.0, 0.0, 0.0, alpha)
+    force = 1j * np.sum(p * dz)  # F = -∮ p n ds with n ds = -j dz (anticlockwise contour)
+    e_flow = np.exp(1j * alpha)  # freestream direction in the foil frame
+    drag = (force * np.conj(e_flow)).real
+    lift = (force * np.conj(1j * e_flow)).real
+    gam_c = float(MODEL.circulation(0.0, 0.0, 0.0, alpha))
+    assert lift == pytest.approx(-MODEL.rho * MODEL.U * gam_c, rel=1e-9)
+    assert abs(drag) < 1e-9 * abs(lift)

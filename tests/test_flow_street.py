@@ -63,3 +63,24 @@ def test_primary_vortex_is_anticlockwise():
 def test_invalid_spacing():
     with pytest.raises(ParameterError, match=r"spacing must be a finite number > 0 \(got 0\)"):
         KarmanStreet(spacing=0)
+
+
+def test_street_self_induced_velocity_is_lambs():
+    """Independent result (Lamb, Hydrodynamics §156): each vortex of the street moves at
+    (gamma / 2a) tanh(pi h / a) against the row direction; = gamma/(2 sqrt 2 a) at von Kármán's h."""
+    gamma, z_v = 0.0605, Complex(0.0, 0.0)
+    eps = 1e-4
+    w = []
+    for e in (eps, -eps, 1j * eps, -1j * eps):  # average out the O(eps) remainder
+        s = Complex.from_complex(complex(e))
+        total = complex(STREET.conjugate_velocity(s, z_v, gamma).to_numpy())
+        self_part = -1j * gamma / (2 * math.pi * complex(e))
+        w.append(total - self_part)
+    w_other = np.mean(w)
+    u, v = w_other.real, -w_other.imag
+    lamb = STREET.self_induced_speed(gamma)
+    assert lamb == pytest.approx(gamma / (2 * STREET.spacing) * math.tanh(math.pi * STREET.h / STREET.spacing),
+                                 rel=1e-15)
+    assert u == pytest.approx(-lamb, rel=1e-7)
+    assert abs(v) < 1e-9 * lamb
+    assert lamb == pytest.approx(gamma / (2 * math.sqrt(2) * STREET.spacing), rel=1e-14)

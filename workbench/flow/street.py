@@ -72,6 +72,15 @@ class KarmanStreet:
         """Downstream position of the primary vortex, ``x_v = a phi / (2 pi)`` (Eq. 5.23)."""
         return self.spacing * phi / (2.0 * math.pi)
 
+    def self_induced_speed(self, gamma):
+        """Speed of every vortex induced by the rest of the street, ``(gamma/2a) tanh(pi h/a)``.
+
+        Directed upstream (``-a1``) for ``gamma > 0`` (Lamb, *Hydrodynamics*,
+        §156); ``gamma / (2 sqrt(2) a)`` at von Kármán's ratio.  Eq. 5.26
+        assumes the street advects at ``U`` and neglects it.
+        """
+        return gamma / (2.0 * self.spacing) * math.tanh(math.pi * self.h / self.spacing)
+
     def conjugate_velocity(self, s: Complex, z_v: Complex, gamma) -> Complex:
         """``dF_A/ds`` at street-frame points ``s`` (see module docstring)."""
         k = math.pi / self.spacing
