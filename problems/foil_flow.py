@@ -84,6 +84,20 @@ class FoilFlowParams:
                                  f"(got {self.figure_state!r})", self.figure_state)
 
 
+#: sampling of the foil contour used to measure vortex clearance and to draw the foil
+CONTOUR_SAMPLES = 400
+#: random invariant states: y_v in [lo, hi] * h, |gamma| in [lo, hi] * gamma (either sign)
+Y_V_RANGE_H = (-1.5, 0.5)
+GAMMA_RANGE = (0.2, 1.5)
+#: radius of the contour about the whole foil, in chords (the mapped half-chord is ~0.5)
+FOIL_CONTOUR_CHORDS = 0.6
+#: direction of the far-field probe above the street, rad from the street-normal
+FAR_FIELD_TILT = 0.3
+#: samples of the pressure traces along the reference paths
+TRACE_SAMPLES = 181
+#: half-width of the Fig. 5.3 window, in street spacings
+FIGURE_HALF_WIDTH_A = 0.8
+
 NUMERICAL_FIELDS = ("t_final", "control_period", "states", "figure_state", "seed",
                     "n_random_states", "n_surface", "n_contour", "contour_radius",
                     "min_clearance", "far_radius", "n_grid")
@@ -95,12 +109,12 @@ def _model(p: FoilFlowParams) -> FoilInStreet:
 
 def _random_states(model, p: FoilFlowParams, n: int, rng: np.random.Generator):
     """States (phi, y_v, gamma, alpha) whose vortices keep ``min_clearance`` from the foil."""
-    surf = model.surface(400)
+    surf = model.surface(CONTOUR_SAMPLES)
     out = []
     while len(out) < n:
         phi = rng.uniform(-np.pi, np.pi)
-        y_v = rng.uniform(-1.5 * model.h, 0.5 * model.h)
-        gamma = p.gamma * rng.uniform(0.2, 1.5) * rng.choice([-1.0, 1.0])
+        y_v = rng.uniform(Y_V_RANGE_H[0] * model.h, Y_V_RANGE_H[1] * model.h)
+        gamma = p.gamma * rng.uniform(*GAMMA_RANGE) * rng.choice([-1.0, 1.0])
         alpha = rng.uniform(-p.alpha_max, p.alpha_max)
         _, z, _ = model.street_vortices(phi, y_v, alpha)
         # clear of the circle in the circle plane and of the contour in the foil plane
@@ -146,7 +160,7 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
                 val = _contour(model, zk, p.contour_radius, st, p.n_contour)
                 circ_err.append(abs(val.real - sk * st[2]) / abs(st[2]))
         # a circle about the foil that encloses no street vortex
-        r_in = 0.6 * f.measured_chord  # encloses the whole foil (half-chord ~ 0.5 l)
+        r_in = FOIL_CONTOUR_CHORDS * f.measured_chord
         if np.all(np.abs(z_k) > r_in + 2 * p.contour_radius):
             val = _contour(model, 0.0, r_in, st, 4 * p.n_contour)
             foil_err.append(abs(val.real - gam_c) / max(abs(gam_c), 1e-12))
@@ -164,7 +178,7 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
 def _flow_grids(model: FoilInStreet, state, n: int):
     """Stream function and gauge pressure on circle- and foil-plane grids (Fig. 5.3)."""
     f = model.foil
-    half = 1.6 * model.spacing / 2
+    half = FIGURE_HALF_WIDTH_A * model.spacing
     xs = np.linspace(-half, half, n)
     ys = np.linspace(-half * 0.75, half * 0.75, n)
     X, Y = np.meshgrid(xs, ys)
@@ -186,8 +200,8 @@ def _flow_grids(model: FoilInStreet, state, n: int):
         p_z[outside_z] = model.pressure(z[outside_z], *state)
     zeta_k, z_k, sign = model.street_vortices(state[0], state[1], state[3], n_periods=2)
     return {"x": xs, "y": ys, "psi_circle": psi_c, "p_circle": p_c, "psi_foil": psi_z,
-            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, 400)),
-            "foil": model.surface(400), "vortices_circle": zeta_k, "vortices_foil": z_k,
+            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, CONTOUR_SAMPLES)),
+            "foil": model.surface(CONTOUR_SAMPLES), "vortices_circle": zeta_k, "vortices_foil": z_k,
             "vortex_sign": sign, "sensors": model.sensors, "state": state,
             "dynamic_pressure": 0.5 * model.rho * model.U ** 2}
 
@@ -210,12 +224,12 @@ def _street_grids(model: FoilInStreet, gamma: float, n: int):
     return out
 
 
-def _trace_along_references(model, dyn, n_phase: int):
+def _trace_along_references(model, dyn, gamma: float, n_phase: int):
     phi = np.linspace(-np.pi, np.pi, n_phase)
     traces = {}
     for ref in (optimal_observability_reference(dyn.h), karman_gait_reference(dyn.h)):
         traces[ref.name] = {"phi": phi, "y_v": ref.value(phi),
-                            "dp": model.pressure_differences(phi, ref.value(phi), 0.0605, 0.0)}
+                            "dp": model.pressure_differences(phi, ref.value(phi), gamma, 0.0)}
     return traces
 
 
@@ -245,7 +259,7 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
 
     # far field: W - U e^{-j alpha} -> -j Gamma_C / (2 pi z)
     st = states[0]
-    z_far = p.far_radius * np.exp(1j * (np.pi / 2 - st[3] + 0.3))
+    z_far = p.far_radius * np.exp(1j * (np.pi / 2 - st[3] + FAR_FIELD_TILT))
     w_far = complex(model.conjugate_velocity(z_far, *st))
     far_dev = abs(w_far - model.U * np.exp(-1j * st[3])) / model.U
     far_lead = abs(float(model.circulation(*st))) / (2 * np.pi * p.far_radius * model.U)
@@ -307,7 +321,7 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     n_grid = 61 if ctx.quick else p.n_grid
     data = {"flow": _flow_grids(model, p.figure_state, n_grid),
             "street": _street_grids(model, p.gamma, n_grid),
-            "traces": _trace_along_references(model, dyn, 181),
+            "traces": _trace_along_references(model, dyn, p.gamma, TRACE_SAMPLES),
             "loops": loops, "states": states}
     eps = 1e-9
     comparisons = [

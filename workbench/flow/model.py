@@ -458,7 +458,7 @@ class FoilInStreet:
     def _measurement_jacobian(self) -> ca.Function:
         x = ca.SX.sym("x", 3)
         alpha = ca.SX.sym("alpha")
-        dp = self._measurement(x, alpha)
+        dp = self._measurement(x=x, alpha=alpha)["dp"]
         return ca.Function("H_jac", [x, alpha], [dp, ca.jacobian(dp, x)],
                            ["x", "alpha"], ["dp", "dp_dx"])
 

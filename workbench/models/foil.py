@@ -348,8 +348,8 @@ def _simulate_continuous(p, ref, t_final, x0, control_start, output_period, rtol
         return ClosedLoopResult(False, "integrator_failed", str(exc), grid, nan, nan, nan, nan,
                                 nan, nan, nan, ref, p)
     xs = np.column_stack([x0, xs])
-    law = ca.Function("law", [x, tt], [cmd])
-    cmd_v = np.asarray(law(xs, grid[None, :])).ravel()
+    law = ca.Function("law", [x, tt], [cmd], ["x", "t"], ["alpha_command"])
+    cmd_v = np.asarray(law(x=xs, t=grid[None, :])["alpha_command"]).ravel()
     return ClosedLoopResult(True, "completed", "CVODES, continuous feedback", grid, xs[0], xs[1],
                             xs[2], xs[3], np.clip(cmd_v, -p.alpha_max, p.alpha_max), cmd_v,
                             ref.value(xs[0]), ref, p)
