@@ -67,6 +67,8 @@ def test_branch_choices_are_explicit():
     w = Complex(x, y).sqrt()
     f = ca.Function("f", [x, y], [w.re, w.im])
     assert [float(v) for v in f(-4.0, -0.0)] == [0.0, -2.0]
+    assert [float(v) for v in f(0.0, 0.0)] == [0.0, 0.0]
+    assert complex(Complex(0.0, 0.0).sqrt().to_numpy()) == 0j
     # principal sqrt has Re >= 0 everywhere
     z = Complex(np.linspace(-3, 3, 13), np.linspace(-2, 2, 13))
     assert np.all(z.sqrt().re >= 0)

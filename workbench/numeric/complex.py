@@ -172,8 +172,11 @@ class Complex:
         return result
 
     def reciprocal(self):
-        """``1 / z`` (scaled to avoid overflow of ``|z|^2`` is not needed for
-        the moderate magnitudes of potential flow; a zero gives ``inf``/``nan``)."""
+        """``1/z = conj(z)/|z|^2``.
+
+        Unscaled: fine for the magnitudes of potential flow (``|z|`` well inside
+        ``1e-150 .. 1e150``); ``1/0`` gives a non-finite value.
+        """
         d = self.abs2()
         return Complex(self.re / d, -self.im / d)
 
@@ -238,12 +241,9 @@ class Complex:
         """Principal square root (real part >= 0; on the cut, sign of Im follows the input)."""
         x, y = self.re, self.im
         r = bk.hypot(x, y)
-        t = bk.sqrt(0.5 * (r + bk.fabs(x)))
-        if bk.is_symbolic(t):
-            u = bk.fabs(y) / (2.0 * t)
-        else:
-            with np.errstate(invalid="ignore", divide="ignore"):
-                u = np.where(np.asarray(t) > 0, np.abs(y) / (2.0 * np.where(np.asarray(t) > 0, t, 1.0)), 0.0)
+        t = bk.sqrt(0.5 * (r + bk.fabs(x)))  # = max(|Re|, |Im|) of the root, no cancellation
+        positive = t > 0
+        u = bk.where(positive, bk.fabs(y) / (2.0 * bk.where(positive, t, 1.0)), 0.0)  # sqrt(0) = 0
         re = bk.where(x >= 0, t, u)
         im = bk.copysign(bk.where(x >= 0, u, t), y)
         if not bk.is_symbolic(re) and np.ndim(re) == 0:
