@@ -346,3 +346,19 @@ def test_surface_pressure_force_is_kutta_joukowski_lift(alpha):
     gam_c = float(MODEL.circulation(0.0, 0.0, 0.0, alpha))
     assert lift == pytest.approx(-MODEL.rho * MODEL.U * gam_c, rel=1e-9)
     assert abs(drag) < 1e-9 * abs(lift)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-0.4, 0.3), st.floats(-0.1, 0.1), st.floats(-0.3, 0.3),
+       st.floats(0.08, 0.3), st.floats(0.03, 0.25), st.floats(0.3, 1.2))
+def test_foil_plane_streamline_for_any_geometry_and_state(phi, y_v, gamma, alpha, chord, t_over_c, a):
+    from hypothesis import assume
+
+    model = FoilInStreet(chord=chord, thickness=t_over_c * chord, U=0.12, spacing=a)
+    assume(model.clearance(phi, y_v, alpha) > 0.05 * chord)
+    n = 200
+    theta = 2 * np.pi * np.arange(1, n) / n
+    w = model.conjugate_velocity(model.surface(n)[1:], phi, y_v, gamma, alpha)
+    normal = (w * unit_tangent(model, theta)).imag
+    # velocities near a close vortex can be large: measure against the local speed scale too
+    assert np.max(np.abs(normal)) < 1e-9 * max(model.U, np.max(np.abs(w)))

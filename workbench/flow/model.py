@@ -409,7 +409,8 @@ class FoilInStreet:
         z_v = complex(self.street.x_v(float(phi)), float(y_v))
         s, sign = self.street.vortices(z_v, n_periods)
         zeta = s * np.exp(1j * float(alpha))
-        z = self.foil.to_foil_plane(Complex.from_complex(zeta)).to_numpy()
+        with np.errstate(divide="ignore", invalid="ignore"):  # a vortex at zeta = 0 is inside anyway
+            z = self.foil.to_foil_plane(Complex.from_complex(zeta)).to_numpy()
         z = np.where(np.abs(zeta - self.foil.zeta0) < self.foil.r0, complex(np.nan, np.nan), z)
         return zeta, z, sign
 
