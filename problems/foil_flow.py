@@ -10,6 +10,7 @@ on the true state.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ class FoilFlowParams:
     rho: float = 1000.0        #: water density, kg/m^3
     m: float = 0.5             #: moving mass, kg (not in the dissertation; our estimate)
     b: float = 15.0            #: damping, kg/s (§5.3.3)
+    b_trackable: float = 1.5   #: damping of the trackable demonstration, kg/s (< max_trackable_damping; errata E5.3-1)
     S: float = 0.015           #: lifting area chord x wetted span, m^2 (§5.5.1)
     k_p: float = 5.0           #: tracking gain, 1/s^2 (§5.3.3)
     k_d: float = 5.0           #: tracking gain, 1/s (§5.3.3)
@@ -68,6 +70,7 @@ class FoilFlowParams:
                      "alpha_max", "t_final", "contour_radius", "min_clearance", "far_radius"):
             check_positive(name, getattr(self, name))
         check_range("b", self.b, 0.0, None)
+        check_range("b_trackable", self.b_trackable, 0.0, None)
         check_range("control_period", self.control_period, 0.0, None)
         check_range("gamma", self.gamma, -10.0, 10.0, what="the vortex strength in m^2/s")
         check_int("seed", self.seed, minimum=0)
@@ -95,6 +98,8 @@ FOIL_CONTOUR_CHORDS = 0.6
 FAR_FIELD_TILT = 0.3
 #: samples of the pressure traces along the reference paths
 TRACE_SAMPLES = 181
+#: accepted tail RMS tracking error of the trackable demonstration (20 Hz hold lag ~1 mm), m
+TRACKING_TOLERANCE = 3e-3
 #: half-width of the Fig. 5.3 window, in street spacings
 FIGURE_HALF_WIDTH_A = 0.8
 
@@ -268,21 +273,25 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     circ = model.foil.circle_point(np.linspace(0, 2 * np.pi, 20001))
     disp = float(np.max(np.abs(model.foil.to_foil_plane(circ).to_numpy() - circ.to_numpy())))
 
-    # closed loop on the true state, both references
+    # closed loop on the true state, both references, published and trackable damping
     dyn = FoilDynamicsParams(m=p.m, b=p.b, U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p,
                              k_d=p.k_d, alpha_max=p.alpha_max)
+    dampings = {"published": dyn, "trackable": dataclasses.replace(dyn, b=p.b_trackable)}
     t_final = min(p.t_final, 10.0) if ctx.quick else p.t_final
     loops, loop_rows = {}, {}
     for key, ref in (("ref1", optimal_observability_reference(dyn.h)),
                      ("ref2", karman_gait_reference(dyn.h))):
-        res = simulate_closed_loop(dyn, ref, t_final=t_final, control_period=p.control_period,
-                                   x0=(0.0, 0.0, 0.0, p.gamma))
-        if not res.success:
-            return ProblemResult(values={}, success=False, message=f"closed loop {key}: {res.message}")
-        loops[key] = res
-        b_max = max_trackable_damping(dyn, ref)
-        loop_rows[key] = {**res.to_dict(), "max_trackable_damping": b_max}
-        loop_rows[key].pop("params")
+        loops[key], loop_rows[key] = {}, {"max_trackable_damping": max_trackable_damping(dyn, ref)}
+        for label, dp_ in dampings.items():
+            res = simulate_closed_loop(dp_, ref, t_final=t_final, control_period=p.control_period,
+                                       x0=(0.0, 0.0, 0.0, p.gamma))
+            if not res.success:
+                return ProblemResult(values={}, success=False,
+                                     message=f"closed loop {key} ({label} b): {res.message}")
+            loops[key][label] = res
+            row = res.to_dict()
+            row.pop("params")
+            loop_rows[key][label] = {**row, "b": dp_.b}
     # feedback linearisation certificate: unsaturated continuous loop obeys the linear error ODE
     lin = FoilDynamicsParams(m=p.m, b=0.5 * max_trackable_damping(dyn, optimal_observability_reference(dyn.h)),
                              U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p, k_d=p.k_d, alpha_max=p.alpha_max)
@@ -362,11 +371,19 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
                    {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-7,
                    note="feedback linearisation, Eq. 5.27"),
         Comparison("Eq. 5.29 tracking saturates alpha (b > max trackable damping)",
-                   {"simulation: saturated > 50 % of steps": loops["ref1"].saturated_fraction > 0.5,
+                   {"simulation: saturated > 50 % of steps":
+                        loops["ref1"]["published"].saturated_fraction > 0.5,
                     "steady-state bound: b > b_max": p.b > loop_rows["ref1"]["max_trackable_damping"]},
                    reference="steady-state bound: b > b_max",
                    note="with b = 15 kg/s Eq. 5.27 demands |alpha| ~ 1.9 rad (errata)"),
     ]
+    if p.b_trackable < loop_rows["ref1"]["max_trackable_damping"]:
+        comparisons += [
+            Comparison(f"tail RMS tracking error, {name}, b = b_trackable",
+                       {"20 Hz sample-and-hold": loops[key]["trackable"].tail_rms_error(), "zero": 0.0},
+                       reference="zero", atol=TRACKING_TOLERANCE, unit="m",
+                       note="true-state feedback; the hold period leaves a ~1 mm lag")
+            for key, name in (("ref1", "Eq. 5.29"), ("ref2", "Eq. 5.30"))]
     return ProblemResult(values=values, comparisons=comparisons, data=data,
                          message=f"{len(states)} random states, {len(p.states)} documented states")
 

@@ -96,20 +96,27 @@ def pressure_traces(traces: dict, ax=None):
 
 
 def closed_loop(loops: dict, ax=None):
-    """Closed-loop tracking on the true state: y_v, y_ref and alpha against time."""
+    """Closed-loop tracking on the true state: y_v, y_ref and alpha against time.
+
+    ``loops[reference][damping_label]`` are :class:`~workbench.models.foil.ClosedLoopResult`.
+    """
     fig, axes = new_axes(ax, nrows=2, ncols=len(loops), figsize=(11.0, 5.5), sharex=True,
                          constrained_layout=True)
     axes = np.asarray(axes).reshape(2, -1)
-    for j, (key, res) in enumerate(loops.items()):
-        axes[0, j].plot(res.t, res.y_ref, "k--", label=r"$y_{v,ref}$")
-        axes[0, j].plot(res.t, res.y_v, label=r"$y_v$")
-        axes[0, j].set_title(res.reference.name)
-        axes[1, j].plot(res.t, res.alpha_command, color="0.6", label="Eq. 5.27 command")
-        axes[1, j].plot(res.t, res.alpha, label="applied (saturated)")
-        axes[1, j].set_ylim(-3 * res.params.alpha_max, 3 * res.params.alpha_max)
+    for j, runs in enumerate(loops.values()):
+        first = next(iter(runs.values()))
+        axes[0, j].plot(first.t, first.y_ref, "k--", label=r"$y_{v,ref}$")
+        for label, res in runs.items():
+            line, = axes[0, j].plot(res.t, res.y_v, label=rf"$y_v$, b = {res.params.b:g} kg/s ({label})")
+            axes[1, j].plot(res.t, res.alpha, color=line.get_color(), label=f"applied, b = {res.params.b:g}")
+            axes[1, j].plot(res.t, res.alpha_command, color=line.get_color(), alpha=0.35, lw=0.8)
+        axes[1, j].axhline(first.params.alpha_max, color="0.5", lw=0.6, ls=":")
+        axes[1, j].axhline(-first.params.alpha_max, color="0.5", lw=0.6, ls=":")
+        axes[1, j].set_ylim(-3 * first.params.alpha_max, 3 * first.params.alpha_max)
+        axes[0, j].set_title(first.reference.name)
         axes[1, j].set_xlabel("t (s)")
     axes[0, 0].set_ylabel(r"$y_v$ (m)")
-    axes[1, 0].set_ylabel(r"$\alpha$ (rad)")
-    axes[0, 0].legend()
-    axes[1, 0].legend()
+    axes[1, 0].set_ylabel(r"$\alpha$ (rad; faint: Eq. 5.27 command)")
+    axes[0, 0].legend(fontsize=8)
+    axes[1, 0].legend(fontsize=8)
     return fig
