@@ -272,6 +272,8 @@ def test_inputs_rejected_with_clear_messages():
         MODEL.conjugate_velocity(0.0 + 0.0j, 0.0, -0.1, GAMMA, 0.0)
     with pytest.raises(ParameterError, match=r"sensors\[1\] = .* is not on the foil surface"):
         FoilInStreet(sensors=[MODEL.sensors[0], MODEL.sensors[1] + 0.01])
+    with pytest.raises(ParameterError, match=r"sensors\[1\] is at the trailing-edge cusp"):
+        FoilInStreet(sensors=[MODEL.sensors[0], MODEL.surface(8)[0]])
     with pytest.raises(ParameterError, match=r"at least 2"):
         FoilInStreet(sensors=[MODEL.sensors[0]])
     with pytest.raises(ParameterError, match=r"U must be a finite number > 0 \(got -0.15\)"):

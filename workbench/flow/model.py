@@ -137,6 +137,12 @@ class FoilInStreet:
         else:
             self.sensor_angles = sensor_angles_from_positions(self.foil, sensors, self.sensor_tol)
         self.sensor_angles.setflags(write=False)
+        gap = np.abs(np.exp(1j * self.sensor_angles) - np.exp(1j * self.foil.theta_te))
+        if np.any(gap < self.trailing_edge_tol):
+            i = int(np.argmin(gap))
+            raise ParameterError("sensors", f"sensors[{i}] is at the trailing-edge cusp (circle-plane "
+                                 f"distance {gap[i] * self.foil.r0:.3g} m < trailing_edge_tol * r0), where "
+                                 "the Joukowski map is singular; move the sensor off the trailing edge")
         zs = self.foil.circle_point(self.sensor_angles)
         self._zeta_sensors = zs.to_numpy()
         self._dzdzeta_sensors = self.foil.dz_dzeta(zs).to_numpy()
