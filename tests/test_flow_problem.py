@@ -46,3 +46,14 @@ def test_bad_parameters():
     with pytest.raises(ParameterError, match=r"thickness must be < chord"):
         run_problem(PROBLEM, from_mapping(FoilFlowParams, {"thickness": 0.2}),
                     RunContext(quick=True, executor="serial", progress=False))
+
+
+def test_full_run_passes():
+    """Default (non-quick) resolution: 24 random states, 35 s loops; about a second."""
+    rec = run_problem(PROBLEM, FoilFlowParams(), RunContext(quick=False, executor="serial",
+                                                             progress=False))
+    assert rec.passed, [(r.quantity, r.value) for r in rec.rows if r.passed is False]
+    assert rec.result.values["n_random_states"] == 24
+    loops = rec.result.values["closed_loop"]
+    assert loops["ref1"]["published"]["saturated_fraction"] > 0.5
+    assert loops["ref1"]["trackable"]["tail_rms_error"] < 3e-3
