@@ -148,3 +148,24 @@ def test_symbolic_evaluation_and_ad_jacobian(name, sym):
         if name != "mixed":  # analytic functions obey Cauchy-Riemann exactly
             assert J[0, 0] == pytest.approx(J[1, 1], rel=1e-12, abs=1e-12)
             assert J[0, 1] == pytest.approx(-J[1, 0], rel=1e-12, abs=1e-12)
+
+
+def test_section_2_1_function_conjugates():
+    """§2.1 worked examples for f(z) = 6z + 3j z^2 at z* = 1 - 2j, evaluated with Complex.
+
+    f(z*) = 18 - 21j, conj f(z*) = 18 + 21j, f(conj z*) = -6 + 3j, fbar(z*) = -6 - 3j,
+    and the identities fbar(z) = conj(f(conj z)), fbar(conj z) = conj(f(z)).
+    """
+    def f(z):
+        return 6.0 * z + Complex(0.0, 3.0) * z * z
+
+    def fbar(z):  # replace j by -j in f
+        return 6.0 * z + Complex(0.0, -3.0) * z * z
+
+    zs = Complex(1.0, -2.0)
+    assert complex(f(zs).to_numpy()) == 18 - 21j
+    assert complex(f(zs).conj().to_numpy()) == 18 + 21j
+    assert complex(f(zs.conj()).to_numpy()) == -6 + 3j   # §2.1 prints "6 z* + 3j z*": z*^2 meant
+    assert complex(fbar(zs).to_numpy()) == -6 - 3j
+    assert complex(fbar(zs).to_numpy()) == complex(f(zs.conj()).conj().to_numpy())
+    assert complex(fbar(zs.conj()).to_numpy()) == complex(f(zs).conj().to_numpy())
