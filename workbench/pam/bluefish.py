@@ -55,7 +55,7 @@ __all__ = [
     "time_to_capture", "captures", "intercept_angle", "simulate_dpp_capture",
     "capture_statistics", "capture_cdf", "tc_median", "monte_carlo_capture",
     "PursuitAngleOptimum", "optimal_pursuit_angle_deterministic", "sample_time_to_capture",
-    "truncated_expectation_function",
+    "truncated_expectation_function", "summarize_capture_times",
     "optimal_mean_pursuit_angle",
 ]
 
@@ -471,7 +471,12 @@ def monte_carlo_capture(model: BluefishModel, t_max: float, n: int,
         m = min(chunk, left)
         tcs.append(sample_time_to_capture(model, m, rng))
         left -= m
-    tc = np.concatenate(tcs)
+    return summarize_capture_times(np.concatenate(tcs), t_max)
+
+
+def summarize_capture_times(tc: np.ndarray, t_max: float) -> MonteCarloCapture:
+    """Monte Carlo statistics of sampled capture times (∞ = no capture)."""
+    n = tc.size
     cap = np.isfinite(tc)
     within = tc <= t_max
     p_cap, p_in = cap.mean(), within.mean()
