@@ -98,9 +98,6 @@ class ZebrafishParams:
         if not (fr[0] > -1.0 and fr[0] < 0.0 < fr[-1]):
             raise ParameterError("perturbation_fractions", "perturbation_fractions must lie "
                                  f"in (-1, inf) and bracket 0 (got {list(fr)!r})", fr)
-        if self.chi * (1.0 + fr[-1]) > 1.0:
-            raise ParameterError("perturbation_fractions", f"chi*(1+{fr[-1]}) exceeds 1 "
-                                 f"(chi={self.chi!r}); lower the largest fraction", fr)
 
     def model(self) -> ZebrafishModel:
         return _model(self)
@@ -142,6 +139,8 @@ def mc_batch_worker(item, *, params: ZebrafishParams) -> np.ndarray:
 def perturbation_worker(item, *, params: ZebrafishParams) -> float:
     """P_SnA(1) = 1 − P_CoA for one (parameter, fraction) (picklable sweep worker)."""
     name, fraction = item
+    if name == "chi" and params.chi * (1.0 + fraction) > 1.0:
+        return math.nan        # chi > 1 lies outside the model (Fig. 3.6): not evaluated
     m = perturbed_model(params.model(), name, fraction)
     return 1.0 - p_capture_analytic(m, ZebrafishQuadrature(params.order_s, params.order_eta))
 
@@ -195,7 +194,7 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
                      desc="Fig. 3.10 perturbation", chunksize=16)
     surv = {n: np.array(vals[i * fr.size:(i + 1) * fr.size]) for i, n in enumerate(names)}
     i0 = int(np.argmin(np.abs(fr)))
-    spread = {n: float(np.max(np.abs(surv[n] - surv[n][i0]))) for n in names}
+    spread = {n: float(np.nanmax(np.abs(surv[n] - surv[n][i0]))) for n in names}
     most = max(BEHAVIOURAL, key=lambda n: spread[n])
     sensing_most = most == "l" and float(surv["l"][0]) == min(float(surv[n][0])
                                                               for n in BEHAVIOURAL)
