@@ -46,7 +46,7 @@ class DPPFitSettings:
         Also fit the initial predator heading γ_p(0) (default True): the
         finite-difference heading at the first sample is the least accurate.
     n_sweep : int
-        Coarse δ* grid on (−π, π] evaluated to seed IPOPT (0: seed with the
+        Coarse δ* grid on (−π, π] evaluated to seed IPOPT (default 24; 0: seed with the
         circular mean of the geometric δ(t)).
     tol : float
         IPOPT tolerance.
@@ -57,7 +57,7 @@ class DPPFitSettings:
     k_bounds: tuple = (0.1, 100.0)
     fit_heading: bool = True
     substeps: int = 4
-    n_sweep: int = 0
+    n_sweep: int = 24
     tol: float = 1e-10
 
     def __post_init__(self):
