@@ -27,7 +27,7 @@ from typing import Literal
 
 import numpy as np
 
-from workbench.params import ParameterError, check_positive
+from workbench.params import ParameterError, check_finite, check_positive
 from workbench.periodic.floquet import floquet_analysis
 from workbench.periodic.flow import FlowMap
 from workbench.periodic.shooting import ShootingResult, ShootingSystem
@@ -75,8 +75,9 @@ class ContinuationOptions:
         if self.method not in ("pseudo-arclength", "natural"):
             raise ParameterError("method", f"method must be one of ['pseudo-arclength', 'natural'] "
                                  f"(got {self.method!r})", self.method)
-        for name in ("h0", "h_min", "h_max", "tol"):
-            check_positive(name, getattr(self, name), what="continuation setting")
+        for name in ("h_min", "h_max", "tol"):
+            check_positive(name, getattr(self, name), what="a continuation setting")
+        check_finite("h0", self.h0, what="the signed initial step")
         if not self.h_min <= abs(self.h0) <= self.h_max:
             raise ParameterError("h0", f"h0 must satisfy h_min <= |h0| <= h_max (got h0={self.h0}, "
                                  f"h_min={self.h_min}, h_max={self.h_max})", self.h0)

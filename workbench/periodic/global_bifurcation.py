@@ -375,7 +375,7 @@ def boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | Non
 
 
 def a_star(K2: float = 1.0, options: BoundaryOptions | None = None,
-           bracket: tuple[float, float] = (0.05, 20.0)) -> float:
+           bracket: tuple[float, float] | None = None) -> float:
     """The global bifurcation ``a*`` of Eq. 4.15 (``K1 = a``), §4.1.3.
 
     Returns
@@ -386,7 +386,7 @@ def a_star(K2: float = 1.0, options: BoundaryOptions | None = None,
     options = options or BoundaryOptions()
     check_positive("K2", K2, what="heading gain in 1/s^2, Eq. 4.15")
     f = functools.partial(_split_a, K2=K2, options=options)
-    lo, hi = bracket
+    lo, hi = bracket or (0.05 * math.sqrt(K2), 20.0 * math.sqrt(K2))
     root, _ = _root_one_sided_secant(f, lo, hi, f(lo), f(hi), options.k1_tol)
     return float(root)
 
@@ -553,3 +553,15 @@ def k1_max_by_cycle_family(a: float, K2: float, options: BoundaryOptions | None 
     k1_max = k1_fold if interior else k1_het
     return {"K1_max": k1_max, "K1_fold": k1_fold, "theta0_fold": th_fold,
             "K1_heteroclinic": k1_het}
+
+
+@functools.lru_cache(maxsize=None)
+def eq_4_15_flow(reltol: float = 1e-10) -> FlowMap:
+    """Flow of Eqs. 4.14–4.15 (``K1 = a``) with ``p = (a, K2)``, for continuation in ``a``."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 2)
+    p = ca.SX.sym("p", 2)
+    xdot = pendulum_function()(x=x, p=ca.vertcat(p[0], p[0], p[1]))["xdot"]
+    f = ca.Function("sleigh_pendulum_eq_4_15", [x, p], [xdot], ["x", "p"], ["xdot"])
+    return FlowMap(f, IntegratorOptions(reltol=reltol, abstol=reltol))

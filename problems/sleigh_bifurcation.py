@@ -1,0 +1,210 @@
+"""sleigh-bifurcation: bifurcations of the reduced pendulum Eqs. 4.12–4.15
+(§4.1.3, Figs. 4.4–4.5): the Hopf point a = 0, the global bifurcation a*,
+continuation of the cycle in K1 through its fold to the heteroclinic loop
+(period -> inf), and the boundary map K1_max(K2) two ways."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.params import ParameterError, check_increasing, check_int, check_positive
+from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
+from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star,
+                                                   boundary_by_continuation, eq_4_15_flow,
+                                                   k1_max_by_cycle_family,
+                                                   k1_max_by_simulation, pendulum_flow)
+from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
+from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+
+@dataclass(frozen=True)
+class Params:
+    """Parameters of the bifurcation study (Eq. 4.12 in a, K1, K2)."""
+
+    a_values: tuple[float, ...] = (0.1, 0.5, 1.0)   #: rows of Fig. 4.5, a = m l^2/(b d) [s]
+    K2_values: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)  #: columns of Fig. 4.5 [1/s^2]
+    K2_star: float = 1.0        #: K2 of the a* computation (K1 = a, Eq. 4.15)
+    a_branch: float = 0.5       #: a of the K1-continuation demonstration
+    K2_branch: float = 0.5      #: K2 of the K1-continuation demonstration
+    k1_tol: float = 1e-5        #: K1 tolerance of bisection and of the connection root [1/s]
+    sim_periods: float = 100.0  #: simulated natural periods in the simulation criterion
+    start_offset: float = 1e-3  #: initial heading of the simulation criterion [rad]
+    branch_period_max: float = 40.0  #: stop the K1 continuation at this period [s]
+
+    def __post_init__(self):
+        for name in ("a_values", "K2_values"):
+            vals = getattr(self, name)
+            if len(vals) == 0:
+                raise ParameterError(name, f"{name} must be a non-empty list (got {vals!r})",
+                                     vals)
+            for v in vals:
+                check_positive(name, v, what="a list of positive values (Eq. 4.12)")
+        check_increasing("K2_values", self.K2_values, what="the map's columns")
+        for name in ("K2_star", "a_branch", "K2_branch", "k1_tol", "sim_periods",
+                     "start_offset", "branch_period_max"):
+            check_positive(name, getattr(self, name), what="a bifurcation-study setting")
+
+    def boundary_options(self) -> BoundaryOptions:
+        return BoundaryOptions(k1_tol=self.k1_tol, sim_periods=self.sim_periods,
+                               start_offset=self.start_offset)
+
+
+def _simulation_worker(item):
+    a, K2, options = item
+    return k1_max_by_simulation(a, K2, options)
+
+
+def _continuation_worker(item):
+    a, K2_values, options = item
+    het = boundary_by_continuation(a, K2_values, options)
+    rows = []
+    for K2, k1h in zip(K2_values, het):
+        try:
+            fam = k1_max_by_cycle_family(a, K2, options, k1_het=float(k1h))
+            note = ("fold of cycles" if math.isfinite(fam["K1_fold"])
+                    else "no interior fold: heteroclinic")
+        except RuntimeError as exc:
+            fam = {"K1_max": float(k1h), "K1_fold": math.nan, "K1_heteroclinic": float(k1h)}
+            note = f"cycle family not resolved ({exc}); heteroclinic value used"
+        rows.append({"K1_max_continuation": fam["K1_max"], "K1_fold": fam["K1_fold"],
+                     "K1_heteroclinic": float(k1h), "note": note})
+    return rows
+
+
+def _hopf_scan(quick: bool):
+    """Continue the cycle of Eqs. 4.14–4.15 in a through 0 (natural continuation)."""
+    flow = eq_4_15_flow()
+    p = np.array([0.97, 1.0])   # off the step grid through a = 0 (a degenerate orbit family)
+    warm = flow.trajectory(np.array([0.5, 0.0]), p, 100.0, 1000)
+    start = limit_cycle_by_shooting(flow, p, warm[-1], 2 * math.pi, ShootingOptions(n_segments=2))
+    if not start.success:
+        return None, start.message
+    branch = continue_periodic_orbit(flow, p, 0, start, ContinuationOptions(
+        method="natural", h0=-0.1, h_max=0.1 if not quick else 0.2, lam_min=-0.5,
+        n_segments=2, max_points=60))
+    return branch, branch.message
+
+
+def _hopf_point(branch) -> float:
+    lam = branch.lam
+    logm = np.log([np.max(np.abs(pt.multipliers[1:])) for pt in branch.points])
+    k = np.nonzero(np.diff(np.sign(logm)) != 0)[0]
+    if not k.size:
+        return math.nan
+    i = k[0]
+    return float(lam[i] - logm[i] * (lam[i + 1] - lam[i]) / (logm[i + 1] - logm[i]))
+
+
+def _k1_branch(params: Params, quick: bool):
+    flow = pendulum_flow()
+    a, K2 = params.a_branch, params.K2_branch
+    p = np.array([a, 0.5 * a * math.sqrt(K2), K2])   # well inside the region
+    warm = flow.trajectory(np.array([0.5, 0.0]), p, 200.0, 2000)
+    start = limit_cycle_by_shooting(flow, p, warm[-1], 2 * math.pi / math.sqrt(K2),
+                                    ShootingOptions(n_segments=4))
+    if not start.success:
+        return None
+    return continue_periodic_orbit(flow, p, 1, start, ContinuationOptions(
+        h0=0.05, h_max=1.0, n_segments=6, tol=1e-9,
+        period_max=params.branch_period_max * (0.8 if quick else 1.0), max_points=300))
+
+
+def solve(params: Params, ctx: RunContext) -> ProblemResult:
+    opts = params.boundary_options()
+    a_vals = params.a_values[:1] if ctx.quick else params.a_values
+    K2_vals = params.K2_values[:3] if ctx.quick else params.K2_values
+    sim = ctx.sweep(_simulation_worker, [(a, K2, opts) for a in a_vals for K2 in K2_vals],
+                    desc="Fig. 4.5 by simulation")
+    cont = ctx.sweep(_continuation_worker, [(a, tuple(K2_vals), opts) for a in a_vals],
+                     desc="Fig. 4.5 by continuation")
+    boundary = []
+    i = 0
+    for a, rows in zip(a_vals, cont):
+        for K2, row in zip(K2_vals, rows):
+            boundary.append({"a": a, "K2": K2, "K1_max_simulation": sim[i], **row})
+            i += 1
+    a_st = a_star(params.K2_star, opts)
+    hopf_branch, hopf_msg = _hopf_scan(ctx.quick)
+    a_hopf = _hopf_point(hopf_branch) if hopf_branch is not None else math.nan
+    k1_branch = _k1_branch(params, ctx.quick)
+    values = {
+        "boundary": boundary,
+        "a_star": a_st,
+        "a_star_over_2sqrtK2": a_st / (2 * math.sqrt(params.K2_star)),
+        "hopf_a": a_hopf,
+        "hopf_branch": hopf_branch.to_dict() if hopf_branch is not None else None,
+        "k1_branch": k1_branch.to_dict() if k1_branch is not None else None,
+    }
+    comparisons = []
+    for row in boundary:
+        comparisons.append(Comparison(
+            f"K1_max (a={row['a']:g}, K2={row['K2']:g})",
+            {"simulation + bisection": row["K1_max_simulation"],
+             "continuation (max over cycle family)": row["K1_max_continuation"]},
+            reference="continuation (max over cycle family)",
+            atol=3 * params.k1_tol, unit="1/s",
+            note="both to k1_tol; where the family is not resolved the heteroclinic value is "
+                 "used, which lies below the fold by < 1e-5 there"))
+        comparisons.append(Comparison(
+            f"heteroclinic vs fold (a={row['a']:g}, K2={row['K2']:g})",
+            {"heteroclinic connection": row["K1_heteroclinic"],
+             "continuation (max over cycle family)": row["K1_max_continuation"]},
+            reference="continuation (max over cycle family)", rtol=1e-3, unit="1/s",
+            note="the cycle meets an unstable cycle (fold) just after the unstable one is born "
+                 "at the heteroclinic loop; gap up to 5e-4 relative at small a"))
+    comparisons.append(Comparison("a* > 2 sqrt(K2) (Fig. 4.4 caption)",
+                                  {"connection root": bool(a_st > 2 * math.sqrt(params.K2_star))},
+                                  published="a_star_exceeds_2sqrtK2"))
+    comparisons.append(Comparison("Hopf bifurcation of Eq. 4.15 at a = 0",
+                                  {"Floquet crossing (continuation in a)": a_hopf},
+                                  published="hopf_a"))
+    ok = math.isfinite(a_hopf) and hopf_branch is not None and k1_branch is not None
+    if k1_branch is not None:
+        lam = k1_branch.lam
+        values["k1_branch_fold"] = float(lam.max())
+        values["k1_branch_final_period"] = float(k1_branch.period[-1])
+        fam = k1_max_by_cycle_family(params.a_branch, params.K2_branch, opts)
+        values["k1_branch_fold_family"] = fam["K1_max"]
+        comparisons.append(Comparison(
+            f"fold of the K1 branch (a={params.a_branch:g}, K2={params.K2_branch:g})",
+            {"pseudo-arclength (max K1 on branch)": float(lam.max()),
+             "cycle family (half-return map)": fam["K1_max"]},
+            reference="cycle family (half-return map)", atol=3 * params.k1_tol, unit="1/s",
+            note="arclength points sample the fold: error ~ step^2 x curvature"))
+        comparisons.append(Comparison(
+            "period at the end of the K1 branch", {"pseudo-arclength": float(k1_branch.period[-1]),
+                                                   "period_max": params.branch_period_max
+                                                   * (0.8 if ctx.quick else 1.0)},
+            reference="period_max", rtol=0.25, unit="s",
+            note="the unstable branch runs into the heteroclinic loop: T grows without bound"))
+    return ProblemResult(values=values, comparisons=comparisons,
+                         data={"hopf_branch": hopf_branch, "k1_branch": k1_branch},
+                         success=ok,
+                         message="" if ok else f"a continuation failed: {hopf_msg}")
+
+
+def figures(result: ProblemResult) -> dict:
+    from workbench.reporting import sleigh_plots
+
+    figs = {"fig4_5_boundary": sleigh_plots.boundary_map(result.values["boundary"])}
+    br = result.data.get("k1_branch")
+    if br is not None:
+        mods = np.array([np.max(np.abs(pt.multipliers[1:])) for pt in br.points])
+        figs["k1_continuation"] = sleigh_plots.continuation_branch(br.lam, br.period, mods,
+                                                                   r"$K_1$ [1/s]")
+    hb = result.data.get("hopf_branch")
+    if hb is not None:
+        mods = np.array([np.max(np.abs(pt.multipliers[1:])) for pt in hb.points])
+        figs["hopf_continuation"] = sleigh_plots.continuation_branch(hb.lam, hb.period, mods,
+                                                                     r"$a = K_1$ [s]")
+    return figs
+
+
+PROBLEM = Problem(
+    name="sleigh-bifurcation",
+    summary="Hopf and global bifurcations of the Chaplygin-fish pendulum; Fig. 4.5 map two ways",
+    section="§4.1.3, Figs. 4.4–4.5",
+    Params=Params, solve=solve, figures=figures,
+    numerical_fields=("k1_tol", "sim_periods", "start_offset", "branch_period_max"))
