@@ -1,0 +1,227 @@
+"""sleigh-pursuit: pursuit with the Chaplygin fish (§4.2–4.3, Figs. 4.6, 4.7, 4.13):
+the four tactics, the capture guarantee Eq. 4.32 validated by simulation, and
+the DC-motor implementation with IMU heading drift."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.models.dc_motor import DCMotorParams
+from workbench.models.sleigh import SleighParams
+from workbench.params import ParameterError, check_int, check_positive
+from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+from workbench.pursuit.capture import capture_guaranteed, simulate_case, validation_cases
+from workbench.pursuit.motor_pursuit import MotorPursuitOptions, simulate_motor_pursuit
+from workbench.pursuit.simulate import PursuitOptions, simulate_pursuit
+from workbench.pursuit.tactics import (DeviatedPurePursuit, Intercept, ParallelNavigation, Prey,
+                                       PurePursuit)
+
+
+@dataclass(frozen=True)
+class Params:
+    """Pursuer (Table 4.1, chosen l, d), engagements, validation sweep and motor (§4.3.1)."""
+
+    m: float = 1.4          #: robot mass [kg] (Table 4.1)
+    J: float = 0.005        #: body inertia [kg m^2] (Table 4.1)
+    J_d: float = 0.0003     #: wheel inertia [kg m^2] (Table 4.1)
+    l: float = 0.05         #: tail-to-centre-of-mass distance [m] (chosen)
+    d: float = 0.5          #: drag per unit mass [1/s] (chosen)
+    K1: float = 1.0         #: rate gain [1/s]
+    K2: float = 10.0        #: heading gain [1/s^2]
+    delta_star_dpp: float = -0.3   #: deviated-pure-pursuit angle [rad] (Fig. 4.7b)
+    r0: float = 2.0         #: initial range [m]
+    theta0: float = 0.3     #: initial line-of-sight angle [rad]
+    v2: float = 0.05        #: prey speed in the Fig. 4.6/4.7 engagements [m/s]
+    prey_heading: float = 1.5   #: prey initial heading [rad]
+    omega2: float = 0.05    #: turning rate of the slowly manoeuvring prey [rad/s]
+    r_capture: float = 0.15     #: capture radius [m]
+    t_max: float = 400.0    #: horizon of the Fig. 4.6/4.7 engagements [s]
+    sweep_speed_ratios: tuple[float, ...] = (0.2, 0.5, 0.8, 0.95, 1.1)  #: v2_max / v_bar
+    sweep_turn_rates: tuple[float, ...] = (0.0, 0.2, 0.6, 1.5)  #: omega2_max [rad/s]
+    sweep_geometries: int = 3   #: random geometries per sweep cell
+    sweep_horizon_factor: float = 3.0  #: horizon = factor r0 / guaranteed closing speed
+    sweep_t_cap: float = 1500.0   #: longest simulated engagement [s]
+    slow_ratio: float = 0.25    #: slow prey: omega2_max <= slow_ratio sqrt(K2)
+    seed: int = 0
+    K_tau: float = 0.01     #: motor torque constant [N m/A] (§4.3.1)
+    K_e: float = 0.01       #: back-EMF constant [V s] (§4.3.1)
+    K_g: float = 20.4       #: gear ratio (§4.3.1)
+    R: float = 4.0          #: winding resistance [ohm] (12 V / 3 A stall, §4.3.1)
+    V_max: float = 11.1     #: supply voltage [V] (LiPo, §4.3.2)
+    control_rate: float = 20.0  #: controller rate [Hz]
+    drift_deg_per_min: tuple[float, ...] = (0.0, 2.0, 10.0)  #: IMU drift cases (§4.3.4)
+
+    def __post_init__(self):
+        self.sleigh()
+        self.motor()
+        DeviatedPurePursuit(self.delta_star_dpp)
+        Prey(self.v2, self.omega2, "weave", self.prey_heading)
+        for name in ("r0", "r_capture", "t_max", "sweep_horizon_factor", "sweep_t_cap",
+                     "slow_ratio", "control_rate"):
+            check_positive(name, getattr(self, name), what="a pursuit setting")
+        if self.r0 <= self.r_capture:
+            raise ParameterError("r0", f"r0 must be > r_capture = {self.r_capture} "
+                                 f"(got {self.r0!r})", self.r0)
+        for v in self.sweep_speed_ratios:
+            check_positive("sweep_speed_ratios", v, what="prey-to-pursuer speed ratios")
+        for w in self.sweep_turn_rates:
+            if not w >= 0:
+                raise ParameterError("sweep_turn_rates", f"sweep_turn_rates must be >= 0 "
+                                     f"(got {w!r})", w)
+        check_int("sweep_geometries", self.sweep_geometries, minimum=1,
+                  what="random geometries per cell")
+        check_int("seed", self.seed, minimum=0, what="the random seed")
+
+    def sleigh(self) -> SleighParams:
+        return SleighParams(m=self.m, J=self.J, J_d=self.J_d, l=self.l, d=self.d,
+                            K1=self.K1, K2=self.K2)
+
+    def motor(self) -> DCMotorParams:
+        return DCMotorParams(K_tau=self.K_tau, K_e=self.K_e, K_g=self.K_g, R=self.R,
+                             V_max=self.V_max)
+
+
+def _tactics(params: Params):
+    return {"pure_pursuit": PurePursuit(),
+            "deviated_pure_pursuit": DeviatedPurePursuit(params.delta_star_dpp),
+            "intercept": Intercept(), "parallel_navigation": ParallelNavigation()}
+
+
+def _horizon(prm: SleighParams, assess, v2: float, params: Params) -> float:
+    v_bar = prm.mean_speed_theory()
+    if assess.guaranteed:
+        closing = v_bar * math.cos(assess.alpha - assess.margin) - v2
+    else:
+        closing = max(v_bar - v2, 0.2 * v_bar)
+    t = params.sweep_horizon_factor * params.r0 / closing
+    return min(params.sweep_t_cap, 50.0 * math.ceil(t / 50.0))
+
+
+def solve(params: Params, ctx: RunContext) -> ProblemResult:
+    prm = params.sleigh()
+    v_bar = prm.mean_speed_theory()
+    tactics = _tactics(params)
+    opts = PursuitOptions(r_capture=params.r_capture, t_max=params.t_max)
+    # Fig. 4.7: (a) PP and (b) DPP against a non-manoeuvring prey, (c) intercept and
+    # (d) parallel navigation against a slowly manoeuvring (weaving) prey.
+    straight = Prey(params.v2, 0.0, "straight", params.prey_heading)
+    weave = Prey(params.v2, params.omega2, "weave", params.prey_heading)
+    engagements = {"pure_pursuit": straight, "deviated_pure_pursuit": straight,
+                   "intercept": weave, "parallel_navigation": weave}
+    runs, values_runs = {}, {}
+    for kind, prey in engagements.items():
+        res = simulate_pursuit(prm, tactics[kind], prey, params.r0, params.theta0, opts)
+        assess = capture_guaranteed(prm, prey.v2, prey.omega2, tactics[kind],
+                                    slow_ratio=params.slow_ratio)
+        runs[kind] = res
+        values_runs[kind] = {**res.to_dict(), "guaranteed": assess.guaranteed,
+                             "margin": assess.margin}
+    # validation sweep of Eq. 4.32
+    rng = np.random.default_rng(params.seed)
+    ratios = params.sweep_speed_ratios
+    turns = params.sweep_turn_rates
+    behaviours = ("straight", "weave", "evade", "circle")
+    sweep_tactics = ("pure_pursuit", "parallel_navigation") if ctx.quick else tuple(tactics)
+    if ctx.quick:
+        ratios, turns, behaviours = ratios[1::2], turns[::2], ("straight", "evade")
+    cases, verdicts = [], []
+    for kind in sweep_tactics:
+        for ratio in ratios:
+            for w2 in turns:
+                v2 = ratio * v_bar
+                assess = capture_guaranteed(prm, v2, w2, tactics[kind],
+                                            slow_ratio=params.slow_ratio)
+                o = PursuitOptions(r_capture=params.r_capture,
+                                   t_max=_horizon(prm, assess, v2, params), dt=0.1)
+                new = validation_cases(prm, tactics[kind], [v2], [w2], behaviours,
+                                       1 if ctx.quick else params.sweep_geometries, rng,
+                                       params.r0, o)
+                cases += new
+                verdicts += [(kind, assess.guaranteed)] * len(new)
+    outcomes = ctx.sweep(simulate_case, cases, desc="Eq. 4.32 validation")
+    n_guar = sum(g for _, g in verdicts)
+    false_g = sum(1 for (_, g), o in zip(verdicts, outcomes) if g and not o["captured"])
+    n_not = len(verdicts) - n_guar
+    captured_anyway = sum(1 for (_, g), o in zip(verdicts, outcomes) if not g and o["captured"])
+    fg_rate = false_g / n_guar if n_guar else 0.0
+    conservative = captured_anyway / n_not if n_not else 0.0
+    # DC motor (§4.3.1) and Fig. 4.13
+    motor = params.motor()
+    motor_runs = {}
+    for drift in params.drift_deg_per_min:
+        mo = MotorPursuitOptions(control_rate=params.control_rate, r_capture=params.r_capture,
+                                 drift_deg_per_min=drift)
+        motor_runs[drift] = simulate_motor_pursuit(prm, motor, mo)
+    values = {
+        "mean_speed_theory": v_bar,
+        "max_heading_deviation_theory": prm.max_heading_deviation_theory(),
+        "engagements": values_runs,
+        "capture_times": {k: r.capture_time for k, r in runs.items()},
+        "validation_cases": len(cases),
+        "validation_guaranteed": n_guar,
+        "false_guarantees": false_g,
+        "false_guarantee_rate": fg_rate,
+        "captured_without_guarantee": captured_anyway,
+        "conservativeness": conservative,
+        "C1": motor.C1,
+        "C2": motor.C2,
+        "motor_capture_time": {f"{k:g}": r.capture_time for k, r in motor_runs.items()},
+        "motor_captured": {f"{k:g}": r.captured for k, r in motor_runs.items()},
+        "motor_saturation_fraction": {f"{k:g}": r.saturation_fraction
+                                      for k, r in motor_runs.items()},
+        "motor_max_abs_pwm": {f"{k:g}": r.max_abs_pwm for k, r in motor_runs.items()},
+    }
+    drift_max = max(params.drift_deg_per_min)
+    comparisons = [
+        Comparison("false-guarantee rate of Eq. 4.32", {"simulation sweep": fg_rate,
+                                                       "required": 0.0},
+                   reference="required", atol=0.0,
+                   note=f"{n_guar} guaranteed of {len(cases)} engagements"),
+        Comparison("C1 (Eq. 4.41)", {"K_tau K_g / R": motor.C1}, published="C1", unit="N m/V"),
+        Comparison("C2 (Eq. 4.41)", {"K_tau K_e K_g^2 / R": motor.C2}, published="C2",
+                   unit="N m s"),
+        Comparison("virtual prey captured with the motor (Fig. 4.13)",
+                   {f"drift {k:g} deg/min": r.captured for k, r in motor_runs.items()},
+                   published="virtual_prey_captured"),
+        Comparison("guaranteed engagements of Fig. 4.7 are captured",
+                   {k: (not v["guaranteed"]) or v["captured"] for k, v in values_runs.items()},
+                   published="virtual_prey_captured"),
+        Comparison("motor capture time, drift vs none",
+                   {f"drift {drift_max:g} deg/min": motor_runs[drift_max].capture_time,
+                    "no drift": motor_runs[params.drift_deg_per_min[0]].capture_time},
+                   reference="no drift", rtol=0.25, unit="s",
+                   note="drift rotates the heading the pursuer aims at; a slower capture, not a miss"),
+    ]
+    return ProblemResult(values=values, comparisons=comparisons,
+                         data={"runs": runs, "motor_runs": motor_runs,
+                               "max_eps": prm.max_heading_deviation_theory()})
+
+
+def figures(result: ProblemResult) -> dict:
+    from workbench.reporting import sleigh_plots
+
+    runs = result.data["runs"]
+    labels = {"pure_pursuit": "(a) pure pursuit", "deviated_pure_pursuit": "(b) deviated PP",
+              "intercept": "(c) intercept", "parallel_navigation": "(d) parallel navigation"}
+    pn = runs["parallel_navigation"]
+    return {
+        "fig4_7_tactics": sleigh_plots.pursuit_trajectories(
+            [{"states": r.states, "label": labels[k]} for k, r in runs.items()]),
+        "fig4_6_deviation": sleigh_plots.deviation_bounds(pn.t, pn.delta1, pn.delta_star,
+                                                          result.data["max_eps"]),
+        "fig4_13_motor": sleigh_plots.motor_pursuit(
+            [{"states": r.states, "prey": r.prey, "label": f"drift {k:g} deg/min"}
+             for k, r in result.data["motor_runs"].items()]),
+    }
+
+
+PROBLEM = Problem(
+    name="sleigh-pursuit",
+    summary="Chaplygin-fish pursuit: tactics, capture guarantee Eq. 4.32 by simulation, DC motor",
+    section="§4.2–4.3, Figs. 4.6, 4.7, 4.13",
+    Params=Params, solve=solve, figures=figures,
+    numerical_fields=("sweep_geometries", "sweep_horizon_factor", "sweep_t_cap", "seed",
+                      "t_max", "control_rate"))
