@@ -1,0 +1,149 @@
+"""Range dynamics, tactics, the capture guarantee Eq. 4.32 and the DC motor."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from workbench.models.dc_motor import DCMotorParams
+from workbench.models.sleigh import SleighParams
+from workbench.params import ParameterError
+from workbench.pursuit.capture import capture_guaranteed, simulate_case, validation_cases
+from workbench.pursuit.geometry import closing_angle, range_rates
+from workbench.pursuit.motor_pursuit import MotorPursuitOptions, simulate_motor_pursuit
+from workbench.pursuit.simulate import PursuitOptions, simulate_pursuit
+from workbench.pursuit.tactics import (DeviatedPurePursuit, Intercept, ParallelNavigation, Prey,
+                                       PurePursuit)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.1, 5), st.floats(-3, 3), st.floats(0, 1), st.floats(-3, 3),
+       st.floats(0, 1), st.floats(-3, 3))
+def test_range_rates_match_cartesian_derivative(r, theta, v1, g1, v2, g2):
+    """Eqs. 4.1-4.2 against d/dt of the relative position."""
+    rel = r * np.array([math.cos(theta), math.sin(theta)])
+    vel = v2 * np.array([math.cos(g2), math.sin(g2)]) - v1 * np.array([math.cos(g1), math.sin(g1)])
+    rdot, thdot = range_rates(r, v1, g1 - theta, v2, g2 - theta)
+    assert rdot == pytest.approx(rel @ vel / r, abs=1e-12)
+    assert thdot == pytest.approx((rel[0] * vel[1] - rel[1] * vel[0]) / r**2, abs=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0, 0.99), st.floats(-3, 3), st.floats(0, 1))
+def test_closing_angle_is_the_rdot_zero_boundary(q, d2, frac):
+    alpha = closing_angle(q, d2)
+    rdot, _ = range_rates(1.0, 1.0, frac * alpha, q, d2)
+    assert rdot <= 1e-12
+    rdot_edge, _ = range_rates(1.0, 1.0, alpha, q, d2)
+    assert rdot_edge == pytest.approx(0.0, abs=1e-12)
+
+
+def test_closing_angle_impossible():
+    assert math.isnan(closing_angle(1.2, 0.0))
+
+
+@pytest.mark.parametrize("tactic", [PurePursuit(), DeviatedPurePursuit(-0.3), Intercept(),
+                                    ParallelNavigation()])
+def test_each_tactic_captures_a_slow_prey(tactic):
+    prm = SleighParams()
+    res = simulate_pursuit(prm, tactic, Prey(0.05, 0.05, "weave", 1.5), 2.0, 0.3)
+    assert res.captured and 5.0 < res.capture_time < 100.0
+    assert res.min_range <= 0.15
+
+
+def test_deviated_pursuit_holds_its_angle():
+    """Averaged over the strokes the heading sits delta* off the line of sight."""
+    prm = SleighParams()
+    res = simulate_pursuit(prm, DeviatedPurePursuit(-0.3), Prey(0.02, 0.0, "straight", 1.5),
+                           3.0, 0.0)
+    late = res.t > 10.0
+    assert np.mean(res.delta1[late]) == pytest.approx(-0.3, abs=0.05)
+
+
+def test_parallel_navigation_keeps_line_of_sight_fixed():
+    """Against a straight-moving prey the LOS angle stays nearly constant (Fig. 4.7d)."""
+    prm = SleighParams()
+    res = simulate_pursuit(prm, ParallelNavigation(), Prey(0.05, 0.0, "straight", 1.5), 3.0, 0.0)
+    s = res.states
+    theta = np.unwrap(np.arctan2(s[:, 6] - s[:, 1], s[:, 5] - s[:, 0]))
+    pp = simulate_pursuit(prm, PurePursuit(), Prey(0.05, 0.0, "straight", 1.5), 3.0, 0.0)
+    sp = pp.states
+    theta_pp = np.unwrap(np.arctan2(sp[:, 6] - sp[:, 1], sp[:, 5] - sp[:, 0]))
+    half = slice(0, len(theta) // 2)
+    assert np.ptp(theta[half]) < 0.3 * np.ptp(theta_pp[: len(theta_pp) // 2])
+    assert res.capture_time < pp.capture_time
+
+
+def test_capture_guarantee_terms():
+    prm = SleighParams()
+    g = capture_guaranteed(prm, 0.05, 0.0, PurePursuit())
+    assert g.alpha == pytest.approx(math.acos(0.05 / prm.mean_speed_theory()))
+    assert g.max_eps == pytest.approx(prm.max_heading_deviation_theory())
+    assert g.guaranteed and g.margin == pytest.approx(g.alpha - g.max_eps)
+    # absolute value of delta* (erratum): +0.3 and -0.3 give the same verdict
+    gp = capture_guaranteed(prm, 0.05, 0.0, DeviatedPurePursuit(0.3))
+    gm = capture_guaranteed(prm, 0.05, 0.0, DeviatedPurePursuit(-0.3))
+    assert gp.margin == gm.margin == pytest.approx(g.margin - 0.3)
+    assert not capture_guaranteed(prm, 1.1 * prm.mean_speed_theory(), 0.0, PurePursuit()).guaranteed
+    assert not capture_guaranteed(prm, 0.05, 2.0, PurePursuit()).guaranteed   # fast turner
+
+
+def test_no_false_guarantees_in_a_small_sweep():
+    """Every engagement Eq. 4.32 calls guaranteed is captured in simulation."""
+    prm = SleighParams()
+    rng = np.random.default_rng(7)
+    v_bar = prm.mean_speed_theory()
+    n_g = 0
+    for tactic in (PurePursuit(), ParallelNavigation()):
+        for ratio in (0.3, 0.7):
+            for w2 in (0.0, 0.5):
+                g = capture_guaranteed(prm, ratio * v_bar, w2, tactic)
+                cases = validation_cases(prm, tactic, [ratio * v_bar], [w2], ["evade", "weave"],
+                                         1, rng, 2.0, PursuitOptions(t_max=200.0, dt=0.1))
+                for c in cases:
+                    out = simulate_case(c)
+                    if g.guaranteed:
+                        n_g += 1
+                        assert out["captured"], (tactic.kind, ratio, w2, out)
+    assert n_g >= 4
+
+
+def test_dc_motor_constants_and_inverse():
+    m = DCMotorParams()
+    assert m.C1 == pytest.approx(0.01 * 20.4 / 4.0)
+    assert m.C2 == pytest.approx(0.01 * 0.01 * 20.4**2 / 4.0)
+    rng = np.random.default_rng(1)
+    u = rng.uniform(-0.05, 0.05, 50)
+    psi = rng.uniform(-40, 40, 50)
+    # Eq. 4.43 inverts Eq. 4.42
+    np.testing.assert_allclose(m.torque_from_pwm(m.pwm_from_torque(u, psi), psi), u, atol=1e-14)
+    pwm, sat = m.pwm_command(np.array([0.0, 10.0, -10.0]), np.zeros(3))
+    assert list(pwm) == [0, 255, -255] and list(sat) == [False, True, True]
+
+
+def test_motor_pursuit_with_and_without_drift():
+    prm = SleighParams()
+    motor = DCMotorParams()
+    base = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0))
+    drift = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0,
+                                                                   drift_deg_per_min=10.0))
+    assert base.captured and drift.captured
+    assert drift.capture_time > base.capture_time
+    assert base.max_abs_pwm <= 255
+    assert np.all(np.abs(base.pwm) <= 255) and np.all(base.pwm == np.rint(base.pwm))
+
+
+def test_bad_input():
+    with pytest.raises(ParameterError, match="v2 must be >= 0"):
+        Prey(v2=-1.0)
+    with pytest.raises(ParameterError, match="behaviour must be one of"):
+        Prey(behaviour="zigzag")
+    with pytest.raises(ParameterError, match=r"\|delta_star\| < pi/2"):
+        DeviatedPurePursuit(2.0)
+    with pytest.raises(ParameterError, match="R must be > 0"):
+        DCMotorParams(R=0.0)
+    with pytest.raises(ParameterError, match="r0 must be > r_capture"):
+        simulate_pursuit(SleighParams(), PurePursuit(), Prey(), 0.1)
