@@ -11,8 +11,8 @@ import numpy as np
 
 from workbench.params import ParameterError, check_increasing, check_int, check_positive
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
-from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star,
-                                                   boundary_by_continuation, eq_4_15_flow,
+from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star, eq_4_15_flow,
+                                                   fold_boundary_by_continuation,
                                                    k1_max_by_cycle_family,
                                                    k1_max_by_simulation, pendulum_flow)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
@@ -58,19 +58,10 @@ def _simulation_worker(item):
 
 def _continuation_worker(item):
     a, K2_values, options = item
-    het = boundary_by_continuation(a, K2_values, options)
-    rows = []
-    for K2, k1h in zip(K2_values, het):
-        try:
-            fam = k1_max_by_cycle_family(a, K2, options, k1_het=float(k1h))
-            note = ("fold of cycles" if math.isfinite(fam["K1_fold"])
-                    else "no interior fold: heteroclinic")
-        except RuntimeError as exc:
-            fam = {"K1_max": float(k1h), "K1_fold": math.nan, "K1_heteroclinic": float(k1h)}
-            note = f"cycle family not resolved ({exc}); heteroclinic value used"
-        rows.append({"K1_max_continuation": fam["K1_max"], "K1_fold": fam["K1_fold"],
-                     "K1_heteroclinic": float(k1h), "note": note})
-    return rows
+    rows = fold_boundary_by_continuation(a, K2_values, options)
+    return [{"K1_max_continuation": float(r["K1_max"]), "K1_fold": float(r["K1_fold"]),
+             "K1_heteroclinic": float(r["K1_heteroclinic"]), "method": r["method"]}
+            for r in rows]
 
 
 def _hopf_scan(quick: bool):

@@ -146,6 +146,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
     false_g = sum(1 for (_, g), o in zip(verdicts, outcomes) if g and not o["captured"])
     n_not = len(verdicts) - n_guar
     captured_anyway = sum(1 for (_, g), o in zip(verdicts, outcomes) if not g and o["captured"])
+    failures = sum(1 for o in outcomes if o["status"] == "integrator")
     fg_rate = false_g / n_guar if n_guar else 0.0
     conservative = captured_anyway / n_not if n_not else 0.0
     # DC motor (§4.3.1) and Fig. 4.13
@@ -164,6 +165,13 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "validation_guaranteed": n_guar,
         "false_guarantees": false_g,
         "false_guarantee_rate": fg_rate,
+        "integrator_failures": failures,
+        "validation_by_tactic": {
+            kind: {"cases": sum(1 for k, _ in verdicts if k == kind),
+                   "guaranteed": sum(1 for k, g in verdicts if k == kind and g),
+                   "captured": sum(1 for (k, _), o in zip(verdicts, outcomes)
+                                   if k == kind and o["captured"])}
+            for kind in sweep_tactics},
         "captured_without_guarantee": captured_anyway,
         "conservativeness": conservative,
         "C1": motor.C1,

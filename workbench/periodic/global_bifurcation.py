@@ -34,7 +34,8 @@ from workbench.models.sleigh import pendulum_function
 from workbench.periodic.flow import FlowMap, IntegratorOptions
 
 __all__ = ["BoundaryOptions", "splitting_function", "spins_from_origin", "half_return",
-           "cycle_gain", "k1_max_by_cycle_family",
+           "cycle_gain", "k1_max_by_cycle_family", "fold_by_newton",
+           "fold_boundary_by_continuation",
            "k1_max_by_simulation", "k1_max_by_connection", "boundary_by_continuation",
            "a_star", "pendulum_flow"]
 
@@ -565,3 +566,100 @@ def eq_4_15_flow(reltol: float = 1e-10) -> FlowMap:
     xdot = pendulum_function()(x=x, p=ca.vertcat(p[0], p[0], p[1]))["xdot"]
     f = ca.Function("sleigh_pendulum_eq_4_15", [x, p], [xdot], ["x", "p"], ["xdot"])
     return FlowMap(f, IntegratorOptions(reltol=reltol, abstol=reltol))
+
+
+def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
+                   options: BoundaryOptions | None = None, tol: float = 1e-9,
+                   fd_step: float = 1e-5, max_iter: int = 20) -> tuple[float, float, int]:
+    """The fold of cycles: Newton on ``(D, dD/dtheta_0) = 0`` in ``(theta_0, K1)``.
+
+    The first row of the Jacobian is exact (sensitivities), the second by
+    central differences of ``dD/dtheta_0`` with step ``fd_step``.
+
+    Returns
+    -------
+    (K1_fold, theta0_fold, iterations)
+
+    Raises
+    ------
+    RuntimeError
+        When Newton does not converge (the caller falls back to the bounded search).
+    """
+    options = options or BoundaryOptions()
+    th, k1 = float(theta0_guess), float(K1_guess)
+    try:
+        D, D_th, D_k, _ = half_return(a, k1, K2, th, options)
+    except NoReturnError as exc:
+        raise RuntimeError(f"fold Newton: the guess is off the family ({exc})") from None
+    for it in range(max_iter):
+        if abs(D) < tol and abs(D_th) < 1e3 * tol:
+            return k1, th, it
+        try:
+            dp = half_return(a, k1, K2, th + fd_step, options)[1]
+            dm = half_return(a, k1, K2, th - fd_step, options)[1]
+            kp = half_return(a, k1 + fd_step, K2, th, options)[1]
+            km = half_return(a, k1 - fd_step, K2, th, options)[1]
+        except NoReturnError as exc:
+            raise RuntimeError(f"fold Newton left the family: {exc}") from None
+        A = np.array([[D_th, D_k], [(dp - dm) / (2 * fd_step), (kp - km) / (2 * fd_step)]])
+        step = np.linalg.solve(A, [-D, -D_th])
+        for _ in range(8):          # backtrack while the step leaves the family
+            th_new, k1_new = th + step[0], k1 + step[1]
+            if 0.0 < th_new < math.pi and k1_new > 0:
+                try:
+                    D, D_th, D_k, _ = half_return(a, k1_new, K2, th_new, options)
+                    th, k1 = th_new, k1_new
+                    break
+                except NoReturnError:
+                    pass
+            step = 0.5 * step
+        else:
+            raise RuntimeError("fold Newton: no admissible step (the family ends)")
+    raise RuntimeError(f"fold Newton did not converge in {max_iter} iterations")
+
+
+def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None
+                                  ) -> list[dict]:
+    """``K1_max(K2; a)`` (fold of cycles, else heteroclinic) traced along ``K2_values``.
+
+    Natural continuation of the fold point ``(theta_0, K1)`` with a secant
+    predictor and the Newton corrector :func:`fold_by_newton`; the first point
+    (and any point where Newton fails) uses the bounded search of
+    :func:`k1_max_by_cycle_family`.  The heteroclinic value is traced alongside
+    by :func:`boundary_by_continuation`.
+
+    Returns
+    -------
+    list of dict
+        Per ``K2``: ``K1_max``, ``K1_fold``, ``theta0_fold``, ``K1_heteroclinic``, ``method``.
+    """
+    options = options or BoundaryOptions()
+    K2_values = [float(k) for k in K2_values]
+    het = boundary_by_continuation(a, K2_values, options)
+    out: list[dict] = []
+    pts: list[tuple[float, float, float]] = []      # (K2, theta0, K1) of found folds
+    for K2, k1h in zip(K2_values, het):
+        row = None
+        if pts:
+            # start below the fold (no cycle exists above it): at the heteroclinic
+            # gain, with the previous fold's amplitude
+            guess = (pts[-1][1], float(k1h))
+            try:
+                k1f, thf, _ = fold_by_newton(a, K2, guess[0], guess[1], options)
+                if k1f >= k1h:
+                    row = {"K1_max": k1f, "K1_fold": k1f, "theta0_fold": thf,
+                           "K1_heteroclinic": float(k1h), "method": "fold Newton"}
+            except RuntimeError:
+                row = None
+        if row is None:
+            try:
+                fam = k1_max_by_cycle_family(a, K2, options, k1_het=float(k1h))
+                row = {**fam, "method": "bounded search"}
+            except RuntimeError as exc:
+                row = {"K1_max": float(k1h), "K1_fold": math.nan, "theta0_fold": math.nan,
+                       "K1_heteroclinic": float(k1h),
+                       "method": f"heteroclinic (cycle family not resolved: {exc})"}
+        if math.isfinite(row["K1_fold"]):
+            pts.append((K2, row["theta0_fold"], row["K1_fold"]))
+        out.append(row)
+    return out

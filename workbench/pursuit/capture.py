@@ -143,4 +143,4 @@ def simulate_case(case: ValidationCase) -> dict:
     res = simulate_pursuit(case.prm, case.tactic, case.prey, case.r0, case.theta0, case.options)
     return {"v2": case.prey.v2, "omega2": case.prey.omega2, "behaviour": case.prey.behaviour,
             "captured": res.captured, "capture_time": res.capture_time,
-            "min_range": res.min_range}
+            "min_range": res.min_range, "status": res.status}

@@ -19,15 +19,15 @@ import casadi as ca
 import numpy as np
 
 from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams, closed_loop_function
-from workbench.params import check_int, check_positive
+from workbench.params import ParameterError, check_int, check_positive
 from workbench.periodic.flow import FlowMap, IntegratorOptions
 from workbench.pursuit.geometry import wrap_angle
 from workbench.pursuit.tactics import Intercept, ParallelNavigation, Prey, Tactic
 
 __all__ = ["PursuitOptions", "PursuitResult", "simulate_pursuit", "pursuit_flow"]
 
-#: Extra parameters after the sleigh's: (delta_c, v2, omega2, weave_period, evade_width).
-_EXTRA = ("delta_c", "v2", "omega2", "weave_period", "evade_width")
+#: Extra parameters after the sleigh's.
+_EXTRA = ("delta_c", "v2", "omega2", "weave_period", "evade_width", "arg_max")
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,13 @@ class PursuitOptions:
     evade_width : float
         Heading error [rad] over which an evading prey's turn rate saturates
         (``omega2 tanh(err / evade_width)``, default 0.05 rad).
+    chunk_steps : int
+        Grid steps per integrator call; capture is checked after each (default 200).
+    arg_max : float
+        Parallel navigation steers at ``asin(arg_max)`` when the intercept
+        argument of Eq. 4.36 exceeds it (no intercept course); keeps the
+        Jacobian finite (default 0.999, i.e. 87.4 deg).  The fraction of time
+        spent there is reported as ``infeasible_fraction``.
     """
 
     r_capture: float = 0.15
@@ -54,12 +61,18 @@ class PursuitOptions:
     dt: float = 0.05
     reltol: float = 1e-8
     evade_width: float = 0.05
+    chunk_steps: int = 200
+    arg_max: float = 0.999
 
     def __post_init__(self) -> None:
         for name in ("r_capture", "t_max", "dt", "reltol", "evade_width"):
             check_positive(name, getattr(self, name), what="a pursuit-simulation setting")
         check_int("n_steps", self.n_steps, minimum=1, maximum=10_000_000,
                   what="t_max / dt, the output grid size")
+        check_int("chunk_steps", self.chunk_steps, minimum=1, what="grid steps per chunk")
+        if not 0.0 < self.arg_max < 1.0:
+            raise ParameterError("arg_max", f"arg_max must be in (0, 1) (got {self.arg_max!r})",
+                                 self.arg_max)
 
     @property
     def n_steps(self) -> int:
@@ -80,6 +93,13 @@ class PursuitResult:
     infeasible_fraction: float
     tactic: str
     prey: Prey
+    status: str = "captured"
+    message: str = ""
+
+    @property
+    def success(self) -> bool:
+        """False only when the integrator failed before capture or the horizon."""
+        return self.status != "integrator"
 
     @property
     def range(self) -> np.ndarray:
@@ -88,7 +108,7 @@ class PursuitResult:
     def to_dict(self) -> dict:
         return {"captured": self.captured, "capture_time": self.capture_time,
                 "min_range": self.min_range, "tactic": self.tactic,
-                "infeasible_fraction": self.infeasible_fraction}
+                "infeasible_fraction": self.infeasible_fraction, "status": self.status}
 
 
 @functools.lru_cache(maxsize=None)
@@ -102,7 +122,8 @@ def _closed_loop(tactic_kind: str, behaviour: str) -> ca.Function:
     delta2 = gamma2 - theta
     if tactic_kind == "parallel_navigation":
         arg = q["m"] * q["l"] / (b * q["K1"]) * q["v2"] * ca.sin(delta2)
-        delta_star = ca.asin(ca.fmin(ca.fmax(arg, -1.0), 1.0))
+        # |arg| > 1: no intercept course; steer at the limit (asin' stays finite)
+        delta_star = ca.asin(ca.fmin(ca.fmax(arg, -q["arg_max"]), q["arg_max"]))
     else:   # pure pursuit (delta_c = 0), deviated pure pursuit, intercept: constant
         delta_star = q["delta_c"]
     gamma_d = theta + delta_star
@@ -160,7 +181,6 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
     options = options or PursuitOptions()
     check_positive("r0", r0, what="the initial range in m")
     if r0 <= options.r_capture:
-        from workbench.params import ParameterError
         raise ParameterError("r0", f"r0 must be > r_capture = {options.r_capture} (got {r0!r})",
                              r0)
     ml_bk1 = prm.m * prm.l / (prm.b * prm.K1)
@@ -178,10 +198,27 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
     z0 = np.array([0.0, 0.0, v0, g0, w0, r0 * math.cos(theta0), r0 * math.sin(theta0),
                    prey.heading, 0.0])
     p = np.concatenate([prm.closed_loop_vector(),
-                        [delta_c, prey.v2, prey.omega2, prey.weave_period, options.evade_width]])
+                        [delta_c, prey.v2, prey.omega2, prey.weave_period, options.evade_width,
+                         options.arg_max]])
     flow = pursuit_flow(tactic.kind, prey.behaviour, options.reltol)
-    n = options.n_steps
-    traj = flow.trajectory(z0, p, n * options.dt, n)
+    # integrate in chunks and stop at capture: past it the line of sight is
+    # meaningless (and singular when the agents' paths cross)
+    chunk = options.chunk_steps
+    n_chunks = int(math.ceil(options.n_steps / chunk))
+    pieces = [z0[None, :]]
+    status, message = "horizon", f"no capture within t_max = {options.t_max:g} s"
+    for _ in range(n_chunks):
+        try:
+            seg = flow.trajectory(pieces[-1][-1], p, chunk * options.dt, chunk)[1:]
+        except RuntimeError as exc:
+            status, message = "integrator", f"CVODES failed: {str(exc).splitlines()[-1]}"
+            break
+        pieces.append(seg)
+        r_seg = np.hypot(seg[:, 5] - seg[:, 0], seg[:, 6] - seg[:, 1])
+        if np.any(r_seg <= options.r_capture):
+            status, message = "captured", "range fell below r_capture"
+            break
+    traj = np.vstack(pieces)
     t = traj[:, 8]
     rng = np.hypot(traj[:, 5] - traj[:, 0], traj[:, 6] - traj[:, 1])
     inside = np.nonzero(rng <= options.r_capture)[0]
@@ -199,10 +236,10 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
     delta1 = wrap_angle(traj[:, 3] - theta)
     if isinstance(tactic, ParallelNavigation):
         arg = ml_bk1 * prey.v2 * np.sin(traj[:, 7] - theta)
-        dstar = np.arcsin(np.clip(arg, -1.0, 1.0))
-        infeasible = float(np.mean(np.abs(arg) > 1.0))
+        dstar = np.arcsin(np.clip(arg, -options.arg_max, options.arg_max))
+        infeasible = float(np.mean(np.abs(arg) > options.arg_max))
     else:
         dstar = np.full_like(t, delta_c)
         infeasible = 1.0 if infeasible0 else 0.0
     return PursuitResult(captured, t_cap, float(rng.min()), t, traj, delta1, dstar,
-                         infeasible, tactic.kind, prey)
+                         infeasible, tactic.kind, prey, status, message)
