@@ -44,7 +44,7 @@ class IntegratorOptions:
 
     def casadi_options(self) -> dict:
         return {"reltol": self.reltol, "abstol": self.abstol,
-                "max_num_steps": int(self.max_num_steps), "fsens_err_con": True}
+                "max_num_steps": int(self.max_num_steps)}
 
 
 class FlowMap:
@@ -63,7 +63,9 @@ class FlowMap:
     flow : casadi.Function
         ``flow(x0, p, tau) -> (xf)``.
     flow_sens : casadi.Function
-        ``flow_sens(x0, p, tau) -> (xf, dxf_dx0, dxf_dtau, dxf_dp)``.
+        ``flow_sens(x0, p, tau) -> (xf, dxf_dx0, dxf_dtau)``.
+    flow_sens_p : casadi.Function
+        ``flow_sens_p(x0, p, tau) -> (xf, dxf_dx0, dxf_dtau, dxf_dp)``.
     vector_field : casadi.Function
         ``rhs`` itself, called by keyword.
 
@@ -92,20 +94,59 @@ class FlowMap:
         x0 = ca.MX.sym("x0", self.n)
         xf = integ(x0=x0, p=ca.vertcat(p, tau))["xf"]
         self.flow = ca.Function("flow", [x0, p, tau], [xf], ["x0", "p", "tau"], ["xf"])
-        self.flow_sens = ca.Function(
-            "flow_sens", [x0, p, tau],
-            [xf, ca.jacobian(xf, x0), ca.jacobian(xf, tau), ca.jacobian(xf, p)],
-            ["x0", "p", "tau"], ["xf", "dxf_dx0", "dxf_dtau", "dxf_dp"])
-        self._sens_map: dict[int, ca.Function] = {}
+        # Exact sensitivities from the variational equations, integrated by CVODES
+        # together with the state in one run (an order of magnitude faster than
+        # differentiating the integrator call, with the same derivatives):
+        #   Phi' = tau J Phi,  psi' = f + tau J psi,  Pi' = tau (J Pi + f_p)
+        # for Phi = dx/dx0, psi = dx/dtau, Pi = dx/dp.
+        self.flow_sens = self._variational(rhs, with_params=False)
+        self.flow_sens_p = self._variational(rhs, with_params=True)
+        self._sens_map: dict[tuple[int, bool], ca.Function] = {}
         self._dae = {"x": x, "p": ca.vertcat(p, tau), "ode": ode}
         # One CVODES run with output on a uniform grid (no re-initialisation per step).
         self._grid: dict[int, ca.Function] = {}
 
-    def sens_map(self, n_segments: int) -> ca.Function:
-        """``flow_sens`` mapped over ``n_segments`` columns (multiple shooting)."""
-        if n_segments not in self._sens_map:
-            self._sens_map[n_segments] = self.flow_sens.map(n_segments)
-        return self._sens_map[n_segments]
+    def _variational(self, rhs: ca.Function, with_params: bool) -> ca.Function:
+        n, n_p = self.n, self.n_p
+        x = ca.SX.sym("x", n)
+        p = ca.SX.sym("p", n_p)
+        tau = ca.SX.sym("tau")
+        Phi = ca.SX.sym("Phi", n, n)
+        psi = ca.SX.sym("psi", n)
+        f = rhs(x=x, p=p)["xdot"]
+        J = ca.jacobian(f, x)
+        states = [x, ca.vec(Phi), psi]
+        odes = [tau * f, ca.vec(tau * (J @ Phi)), f + tau * (J @ psi)]
+        if with_params:
+            Pi = ca.SX.sym("Pi", n, n_p)
+            states.append(ca.vec(Pi))
+            odes.append(ca.vec(tau * (J @ Pi + ca.jacobian(f, p))))
+        name = f"{rhs.name()}_variational{'_p' if with_params else ''}"
+        integ = ca.integrator(name, "cvodes", {"x": ca.vertcat(*states),
+                                               "p": ca.vertcat(p, tau),
+                                               "ode": ca.vertcat(*odes)},
+                              0.0, 1.0, self.options.casadi_options())
+        x0 = ca.MX.sym("x0", n)
+        pm = ca.MX.sym("p", n_p)
+        tm = ca.MX.sym("tau")
+        z0 = ca.vertcat(x0, ca.DM(np.eye(n).ravel(order="F")), ca.DM.zeros(n),
+                        *([ca.DM.zeros(n * n_p)] if with_params else []))
+        zf = integ(x0=z0, p=ca.vertcat(pm, tm))["xf"]
+        outs = [zf[:n], ca.reshape(zf[n:n + n * n], n, n), zf[n + n * n:2 * n + n * n]]
+        names = ["xf", "dxf_dx0", "dxf_dtau"]
+        if with_params:
+            outs.append(ca.reshape(zf[2 * n + n * n:], n, n_p))
+            names.append("dxf_dp")
+        return ca.Function("flow_sens_p" if with_params else "flow_sens", [x0, pm, tm], outs,
+                           ["x0", "p", "tau"], names)
+
+    def sens_map(self, n_segments: int, with_params: bool = False) -> ca.Function:
+        """``flow_sens`` (or ``flow_sens_p``) mapped over ``n_segments`` columns."""
+        key = (n_segments, with_params)
+        if key not in self._sens_map:
+            base = self.flow_sens_p if with_params else self.flow_sens
+            self._sens_map[key] = base.map(n_segments)
+        return self._sens_map[key]
 
     def f(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The vector field at ``x`` as a numpy array."""

@@ -461,7 +461,7 @@ def half_return(a: float, K1: float, K2: float, theta0: float,
         x = traj[-1]
     else:
         raise RuntimeError(f"half_return: no return to omega = 0 from theta0={theta0}")
-    out = flow.flow_sens(x0=x0, p=p, tau=t_star)
+    out = flow.flow_sens_p(x0=x0, p=p, tau=t_star)
     xs = np.asarray(out["xf"]).ravel()
     jx = np.asarray(out["dxf_dx0"])
     jp = np.asarray(out["dxf_dp"])

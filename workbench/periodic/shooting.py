@@ -143,12 +143,11 @@ class ShootingSystem:
         nodes, T = self.unpack(z)
         N, n = self.N, self.n
         tau = T / N
-        out = self.flow.sens_map(N)(x0=nodes.T, p=np.asarray(p), tau=tau)
+        out = self.flow.sens_map(N, with_param_jac)(x0=nodes.T, p=np.asarray(p), tau=tau)
         xf = np.asarray(out["xf"]).T                                   # (N, n)
         jx = np.asarray(out["dxf_dx0"]).reshape(n, N, n).transpose(1, 0, 2)
         jt = np.asarray(out["dxf_dtau"]).T                             # (N, n)
         n_p = self.flow.n_p
-        jp = np.asarray(out["dxf_dp"]).reshape(n, N, n_p).transpose(1, 0, 2)
         nxt = np.roll(np.arange(N), -1)
         R = np.empty(N * n + 1)
         DR = np.zeros((N * n + 1, N * n + 1))
@@ -162,6 +161,7 @@ class ShootingSystem:
         DR[-1, :n] = f_ref
         DRp = None
         if with_param_jac:
+            jp = np.asarray(out["dxf_dp"]).reshape(n, N, n_p).transpose(1, 0, 2)
             DRp = np.zeros((N * n + 1, n_p))
             for i in range(N):
                 DRp[i * n:(i + 1) * n] = jp[i]

@@ -1,0 +1,66 @@
+"""Chaplygin-fish benchmarks (ch. 4), each ratio measured side by side in one run.
+
+1. The forward-swimming cycle to a periodicity error of 1e-8: Newton shooting
+   with CVODES sensitivities vs simulating until the return map settles, for a
+   strongly attracting cycle (defaults) and a weakly attracting one (d = 0.05:
+   the speed relaxes slowly, nontrivial multiplier ~0.9).
+2. The Fig. 4.5 boundary K1_max(K2) for a = 0.5 at k1_tol = 1e-5: continuation
+   vs the dissertation's simulation criterion with bisection (goal >= 10x).
+"""
+from __future__ import annotations
+
+from benchmarks.harness import BenchRow, best_time
+from workbench.models.sleigh import SleighParams
+from workbench.periodic.global_bifurcation import (BoundaryOptions, boundary_by_continuation,
+                                                   fold_boundary_by_continuation,
+                                                   k1_max_by_simulation)
+from workbench.periodic.sleigh_orbit import cycle_by_long_simulation, forward_swimming_cycle
+
+
+def _cycle_rows(quick: bool) -> list[BenchRow]:
+    rows = []
+    cases = {"defaults (multiplier 0.61)": SleighParams(),
+             "weakly attracting, d = 0.05": SleighParams(d=0.05)}
+    for label, prm in cases.items():
+        shoot = forward_swimming_cycle(prm, warmup_periods=5.0)
+        sim = cycle_by_long_simulation(prm, tol=1e-8)
+        if not (shoot.success and sim.success):
+            raise RuntimeError(f"{label}: shooting {shoot.message}; long simulation {sim.message}")
+        rep = 1 if quick else 3
+        t_shoot = best_time(lambda: forward_swimming_cycle(prm, warmup_periods=5.0), repeat=rep)
+        t_sim = best_time(lambda: cycle_by_long_simulation(prm, tol=1e-8), repeat=rep)
+        mult = max(abs(z) for z in shoot.shooting.floquet.nontrivial)
+        rows.append(BenchRow(
+            f"limit cycle to periodicity 1e-8, {label}", "Newton shooting", t_shoot,
+            "long simulation", t_sim,
+            note=(f"shooting residual {shoot.shooting.residual_norm:.1e}, periodicity "
+                  f"{shoot.shooting.periodicity_error:.1e}; simulation "
+                  f"{sim.periods_simulated} periods, |lambda|max = {mult:.3f}")))
+    return rows
+
+
+def _boundary_rows(quick: bool) -> list[BenchRow]:
+    a = 0.5
+    K2s = [0.5, 1.0] if quick else [0.5, 1.0, 2.0, 4.0]
+    opts = BoundaryOptions(k1_tol=1e-5)
+    het = boundary_by_continuation(a, K2s, opts)
+    sim = [k1_max_by_simulation(a, K2, opts) for K2 in K2s]
+    fold = fold_boundary_by_continuation(a, K2s, opts)
+    t_het = best_time(lambda: boundary_by_continuation(a, K2s, opts), repeat=1 if quick else 3)
+    t_sim = best_time(lambda: [k1_max_by_simulation(a, K2, opts) for K2 in K2s], repeat=1)
+    t_fold = best_time(lambda: fold_boundary_by_continuation(a, K2s, opts), repeat=1)
+    dev_het = max(abs(h - s) / s for h, s in zip(het, sim))
+    dev_fold = max(abs(f["K1_max"] - s) / s for f, s in zip(fold, sim))
+    return [
+        BenchRow(f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5",
+                 "heteroclinic continuation", t_het, "simulation + bisection", t_sim, goal=10.0,
+                 note=f"max rel. deviation from simulation {dev_het:.1e} (the loop lies just "
+                      "below the fold)"),
+        BenchRow(f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5",
+                 "fold-of-cycles continuation", t_fold, "simulation + bisection", t_sim,
+                 goal=10.0, note=f"max rel. deviation from simulation {dev_fold:.1e}"),
+    ]
+
+
+def run(quick: bool) -> list[BenchRow]:
+    return _cycle_rows(quick) + _boundary_rows(quick)
