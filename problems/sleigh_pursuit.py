@@ -53,6 +53,7 @@ class Params:
     V_max: float = 11.1     #: supply voltage [V] (LiPo, §4.3.2)
     control_rate: float = 20.0  #: controller rate [Hz]
     drift_deg_per_min: tuple[float, ...] = (0.0, 2.0, 10.0)  #: IMU drift cases (§4.3.4)
+    deviation_window_start: float = 5.0  #: start of the Fig. 4.6 deviation window [s]
 
     def __post_init__(self):
         self.sleigh()
@@ -60,7 +61,7 @@ class Params:
         DeviatedPurePursuit(self.delta_star_dpp)
         Prey(self.v2, self.omega2, "weave", self.prey_heading)
         for name in ("r0", "r_capture", "t_max", "sweep_horizon_factor", "sweep_t_cap",
-                     "slow_ratio", "control_rate"):
+                     "slow_ratio", "control_rate", "deviation_window_start"):
             check_positive(name, getattr(self, name), what="a pursuit setting")
         if self.r0 <= self.r_capture:
             raise ParameterError("r0", f"r0 must be > r_capture = {self.r_capture} "
@@ -119,6 +120,12 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         runs[kind] = res
         values_runs[kind] = {**res.to_dict(), "guaranteed": assess.guaranteed,
                              "margin": assess.margin}
+    # Fig. 4.6: the deviation from delta* stays near the bound max eps (Eq. 4.31)
+    pn = runs["parallel_navigation"]
+    t_end = pn.capture_time if pn.captured else pn.t[-1]
+    window = (pn.t > params.deviation_window_start) & (pn.t < 0.5 * t_end)
+    pn_dev = (float(np.max(np.abs(pn.delta1[window] - pn.delta_star[window])))
+              if np.any(window) else float("nan"))
     # validation sweep of Eq. 4.32
     rng = np.random.default_rng(params.seed)
     ratios = params.sweep_speed_ratios
@@ -160,6 +167,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "mean_speed_theory": v_bar,
         "max_heading_deviation_theory": prm.max_heading_deviation_theory(),
         "engagements": values_runs,
+        "deviation_max_parallel_navigation": pn_dev,
         "capture_times": {k: r.capture_time for k, r in runs.items()},
         "validation_cases": len(cases),
         "validation_guaranteed": n_guar,
@@ -188,6 +196,11 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                                                        "required": 0.0},
                    reference="required", atol=0.0,
                    note=f"{n_guar} guaranteed of {len(cases)} engagements"),
+        Comparison("max |delta1 - delta*| under parallel navigation (Fig. 4.6)",
+                   {"simulation": pn_dev, "Eq. 4.31": prm.max_heading_deviation_theory()},
+                   reference="Eq. 4.31", rtol=0.25, unit="rad",
+                   note="first half of the engagement after the start transient; the line of "
+                        "sight turns, so the quasi-static bound is exceeded slightly"),
         Comparison("C1 (Eq. 4.41)", {"K_tau K_g / R": motor.C1}, published="C1", unit="N m/V"),
         Comparison("C2 (Eq. 4.41)", {"K_tau K_e K_g^2 / R": motor.C2}, published="C2",
                    unit="N m s"),
@@ -232,4 +245,4 @@ PROBLEM = Problem(
     section="§4.2–4.3, Figs. 4.6, 4.7, 4.13",
     Params=Params, solve=solve, figures=figures,
     numerical_fields=("sweep_geometries", "sweep_horizon_factor", "sweep_t_cap", "seed",
-                      "t_max", "control_rate"))
+                      "t_max", "control_rate", "deviation_window_start"))
