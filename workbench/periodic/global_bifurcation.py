@@ -74,6 +74,9 @@ class BoundaryOptions:
     family_xatol : float
         Amplitude tolerance of the bounded maximisation (default 1e-3 rad;
         ``K1`` is flat there, so its error is of order ``xatol^2``).
+    fold_start_gap : float
+        ``pi - theta_0`` of the first fold-Newton guess (default 0.08 rad;
+        the folds found lie 0.06-0.09 rad short of the saddle).
     """
 
     k1_tol: float = 1e-5
@@ -87,10 +90,11 @@ class BoundaryOptions:
     family_theta_min: float = 1.5
     family_edge: float = 0.02
     family_xatol: float = 1e-3
+    fold_start_gap: float = 0.08
 
     def __post_init__(self) -> None:
         for name in ("k1_tol", "manifold_offset", "start_offset", "sim_periods",
-                     "sim_growth", "sim_reltol", "bracket_rel"):
+                     "sim_growth", "sim_reltol", "bracket_rel", "fold_start_gap"):
             check_positive(name, getattr(self, name), what="boundary-method setting")
         if not isinstance(self.manifold_grid, int) or self.manifold_grid < 16:
             raise ParameterError("manifold_grid", f"manifold_grid must be an integer >= 16 "
@@ -573,8 +577,9 @@ def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
                    fd_step: float = 1e-5, max_iter: int = 20) -> tuple[float, float, int]:
     """The fold of cycles: Newton on ``(D, dD/dtheta_0) = 0`` in ``(theta_0, K1)``.
 
-    The first row of the Jacobian is exact (sensitivities), the second by
-    central differences of ``dD/dtheta_0`` with step ``fd_step``.
+    Solved in ``u = log(pi - theta_0)``; the first row of the Jacobian is exact
+    (sensitivities), the second by central differences of ``dD/du`` with step
+    ``fd_step``.
 
     Returns
     -------
@@ -586,29 +591,34 @@ def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
         When Newton does not converge (the caller falls back to the bounded search).
     """
     options = options or BoundaryOptions()
-    th, k1 = float(theta0_guess), float(K1_guess)
-    try:
+    # Near the saddle the return map varies like log(pi - theta_0) (the passage
+    # time), so Newton works in u = log(pi - theta_0), where D is nearly linear.
+    def G(u, k1):
+        th = math.pi - math.exp(u)
         D, D_th, D_k, _ = half_return(a, k1, K2, th, options)
+        return D, -math.exp(u) * D_th, D_k
+
+    u, k1 = math.log(math.pi - float(theta0_guess)), float(K1_guess)
+    try:
+        D, D_u, D_k = G(u, k1)
     except NoReturnError as exc:
         raise RuntimeError(f"fold Newton: the guess is off the family ({exc})") from None
     for it in range(max_iter):
-        if abs(D) < tol and abs(D_th) < 1e3 * tol:
-            return k1, th, it
+        if abs(D) < tol and abs(D_u) < 1e2 * tol:
+            return k1, math.pi - math.exp(u), it
         try:
-            dp = half_return(a, k1, K2, th + fd_step, options)[1]
-            dm = half_return(a, k1, K2, th - fd_step, options)[1]
-            kp = half_return(a, k1 + fd_step, K2, th, options)[1]
-            km = half_return(a, k1 - fd_step, K2, th, options)[1]
+            row2 = [_difference(lambda x: G(x, k1)[1], u, D_u, fd_step),
+                    _difference(lambda x: G(u, x)[1], k1, D_u, fd_step)]
         except NoReturnError as exc:
             raise RuntimeError(f"fold Newton left the family: {exc}") from None
-        A = np.array([[D_th, D_k], [(dp - dm) / (2 * fd_step), (kp - km) / (2 * fd_step)]])
-        step = np.linalg.solve(A, [-D, -D_th])
+        A = np.array([[D_u, D_k], row2])
+        step = np.linalg.solve(A, [-D, -D_u])
         for _ in range(8):          # backtrack while the step leaves the family
-            th_new, k1_new = th + step[0], k1 + step[1]
-            if 0.0 < th_new < math.pi and k1_new > 0:
+            u_new, k1_new = u + step[0], k1 + step[1]
+            if u_new < math.log(math.pi) and k1_new > 0:
                 try:
-                    D, D_th, D_k, _ = half_return(a, k1_new, K2, th_new, options)
-                    th, k1 = th_new, k1_new
+                    D, D_u, D_k = G(u_new, k1_new)
+                    u, k1 = u_new, k1_new
                     break
                 except NoReturnError:
                     pass
@@ -616,6 +626,18 @@ def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
         else:
             raise RuntimeError("fold Newton: no admissible step (the family ends)")
     raise RuntimeError(f"fold Newton did not converge in {max_iter} iterations")
+
+
+def _difference(g, x: float, g_x: float, h: float) -> float:
+    """Central difference of ``g`` at ``x``, one-sided where a probe leaves the family."""
+    try:
+        g_plus = g(x + h)
+    except NoReturnError:
+        return (g_x - g(x - h)) / h
+    try:
+        return (g_plus - g(x - h)) / (2 * h)
+    except NoReturnError:
+        return (g_plus - g_x) / h
 
 
 def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None
@@ -640,17 +662,17 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
     pts: list[tuple[float, float, float]] = []      # (K2, theta0, K1) of found folds
     for K2, k1h in zip(K2_values, het):
         row = None
-        if pts:
-            # start below the fold (no cycle exists above it): at the heteroclinic
-            # gain, with the previous fold's amplitude
-            guess = (pts[-1][1], float(k1h))
-            try:
-                k1f, thf, _ = fold_by_newton(a, K2, guess[0], guess[1], options)
-                if k1f >= k1h:
-                    row = {"K1_max": k1f, "K1_fold": k1f, "theta0_fold": thf,
-                           "K1_heteroclinic": float(k1h), "method": "fold Newton"}
-            except RuntimeError:
-                row = None
+        # start below the fold (no cycle exists above it): at the heteroclinic
+        # gain, with the previous fold's amplitude (or a typical one, 0.08 rad
+        # short of the saddle, for the first point)
+        guess = (pts[-1][1] if pts else math.pi - options.fold_start_gap, float(k1h))
+        try:
+            k1f, thf, _ = fold_by_newton(a, K2, guess[0], guess[1], options)
+            if k1f >= k1h:
+                row = {"K1_max": k1f, "K1_fold": k1f, "theta0_fold": thf,
+                       "K1_heteroclinic": float(k1h), "method": "fold Newton"}
+        except RuntimeError:
+            row = None
         if row is None:
             try:
                 fam = k1_max_by_cycle_family(a, K2, options, k1_het=float(k1h))
