@@ -128,13 +128,18 @@ class PathObservabilityModel:
         W = (G.T @ G) / (rate * self.setup.R_p)
         return ca.Function(f"gramian_{rate:g}Hz", [c], [0.5 * (W + W.T)], ["c"], ["W"])
 
-    def _constraint_expressions(self, c, rate):
+    def _scales(self) -> dict:
+        """Scale of each constraint family (so that every scaled constraint is O(1))."""
         geo = self.geometry
-        scale = {"wall_upper": geo.wall_half_width, "wall_lower": geo.wall_half_width,
+        return {"wall_upper": geo.wall_half_width, "wall_lower": geo.wall_half_width,
                  "alpha_upper": geo.alpha_max, "alpha_lower": geo.alpha_max,
                  "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
                  "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
                  "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2}
+
+    def _constraint_expressions(self, c, rate):
+        geo = self.geometry
+        scale = self._scales()
         exprs, fams = [], []
         for p in self._nodes(rate):
             y, alpha = self._alpha(c, float(p))
@@ -156,6 +161,26 @@ class PathObservabilityModel:
     def violation(self, c) -> float:
         """Largest scaled violation ``max(0, −min g)``."""
         return float(max(0.0, -np.min(self.constraints(c))))
+
+    def violation_at_rate(self, c, rate: float) -> float:
+        """Largest scaled violation on an independent node grid at ``rate`` [Hz], in floats.
+
+        Evaluated without the CasADi graph (numpy path, numeric feedback law),
+        so it checks both the optimum between the NLP's nodes and the graph.
+        """
+        from workbench.models.foil import feedback_linearising_alpha
+
+        geo = self.geometry
+        ref = FourierReference(self.path, np.asarray(c, dtype=float))
+        scale = self._scales()
+        worst = 0.0
+        for p in self._nodes(rate):
+            y = ref.value(float(p))
+            a = feedback_linearising_alpha(float(p), y, ref.rate(float(p), self.omega), ref,
+                                           self.dynamics)
+            for fam, g in node_constraints(geo, float(p), y, a):
+                worst = max(worst, -g / scale[fam])
+        return float(worst)
 
     def active_families(self, c, tol: float = ACTIVE_TOL) -> list[str]:
         g = self.constraints(c)

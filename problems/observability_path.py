@@ -1,0 +1,221 @@
+"""Observability-optimal reference path (issue 6, beyond Free 2019 §5.4.2).
+
+Optimises ``y_ref(φ)`` as a K-harmonic Fourier series with IPOPT (exact
+derivatives through CasADi), maximising λ_min of the scaled (φ, y_v, γ)
+gramian of the 20 Hz pressures along the closed loop of §5.3, under the
+walls, a minimum sensor-to-vortex distance, no vortex through the foil or
+near its trailing edge, and no α saturation.  Warm start: the best
+admissible sinusoid on a grid; further starts perturb it (seeded rng).
+The optimum's ν is also reported at 200 Hz (aliasing check) and checked
+against the CVODES gramian along the 20 Hz sample-and-hold closed loop.
+
+Every ν: states / (1 rad, 0.1 m, 0.05 m²/s), pressures / √R_p, in seconds,
+at the stated sampling rate over ``n_periods`` street periods.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from problems.observability_map import ObservabilityMapParams
+from workbench.params import ParameterError, check_int, check_positive, check_range
+from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+#: Quick mode: harmonics, starts, sinusoid grid, constraint rate [Hz].
+QUICK = {"n_harmonics": 2, "n_starts": 2, "n_A0": 6, "n_phi0": 12, "constraint_rate": 40.0}
+
+
+@dataclass(frozen=True)
+class ObservabilityPathParams:
+    """Parameters of the path optimisation (flow/foil defaults as observability-map)."""
+
+    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
+    spacing: float = 0.6       #: street spacing a, m (§5.5.1)
+    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
+    chord: float = 0.15        #: foil chord, m (§5.5.1)
+    thickness: float = 0.02    #: foil thickness, m (§5.5.1)
+    rho: float = 1000.0        #: water density, kg/m^3
+    R_p: float = 49.0          #: pressure-difference noise variance, Pa^2 (§5.5.1)
+    m: float = 0.5             #: moving mass, kg (workbench.models.foil)
+    b: float = 0.015           #: damping, kg/s (errata §5.4)
+    S: float = 0.015           #: lifting area, m^2 (workbench.models.foil)
+    k_p: float = 5.0           #: gain, 1/s^2 (Eq. 5.27)
+    k_d: float = 5.0           #: gain, 1/s (Eq. 5.27)
+    alpha_max: float = math.radians(15.0)  #: angle-of-attack limit (constraint), rad
+    sample_rate: float = 20.0  #: measurement rate of the objective, Hz (§5.3.3)
+    check_rate: float = 200.0  #: rate at which the optimum is re-evaluated, Hz
+    n_periods: int = 1         #: horizon in street periods a/U
+    n_harmonics: int = 4       #: K, harmonics of y_ref(phi)
+    wall_half_width: float = 0.125        #: test-section half width, m (§5.5.1)
+    wall_margin: float = 0.01             #: clearance kept from the walls, m (foil half thickness)
+    min_sensor_vortex_distance: float = 0.02   #: m (~ the Joukowski displacement r0 - t/2, §5.1.2)
+    min_vortex_body_clearance: float = 0.005   #: m, outside the foil's circle
+    min_vortex_trailing_edge_distance: float = 0.02  #: m, Kutta singularity
+    constraint_rate: float = 100.0   #: constraint nodes per second, Hz
+    n_starts: int = 4          #: IPOPT starts (warm start + perturbations)
+    start_spread: float = 0.01  #: std of the start perturbations, m
+    A0_max: float = 0.12       #: sinusoid grid amplitude bound, m
+    n_A0: int = 12             #: sinusoid grid amplitudes
+    n_phi0: int = 24           #: sinusoid grid phase offsets
+    objective: str = "lambda_min"  #: "lambda_min" (epigraph) or "log_det"
+    ipopt_tol: float = 1e-8    #: IPOPT convergence tolerance
+    ipopt_max_iter: int = 300  #: IPOPT iteration cap
+    scale_phi: float = 1.0     #: state scale of phi, rad
+    scale_y_v: float = 0.1     #: state scale of y_v, m
+    scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
+    seed: int = 2019           #: seed of the start perturbations
+
+    def __post_init__(self):
+        for name in ("check_rate", "constraint_rate", "wall_half_width", "A0_max", "ipopt_tol"):
+            check_positive(name, getattr(self, name), what="see the field's comment")
+        for name in ("wall_margin", "min_sensor_vortex_distance", "min_vortex_body_clearance",
+                     "min_vortex_trailing_edge_distance", "start_spread"):
+            check_range(name, getattr(self, name), 0.0, None, what="a distance in m")
+        if self.wall_margin >= self.wall_half_width:
+            raise ParameterError("wall_margin", f"wall_margin must be < wall_half_width "
+                                                f"(got {self.wall_margin!r} >= {self.wall_half_width!r})")
+        check_int("n_harmonics", self.n_harmonics, minimum=1, maximum=32, what="K")
+        check_int("n_starts", self.n_starts, minimum=1, what="IPOPT starts")
+        check_int("ipopt_max_iter", self.ipopt_max_iter, minimum=1, what="an iteration cap")
+        check_int("n_A0", self.n_A0, minimum=2, what="a grid size")
+        check_int("n_phi0", self.n_phi0, minimum=2, what="a grid size")
+        check_int("seed", self.seed, minimum=0, what="the rng seed")
+        if self.objective not in ("lambda_min", "log_det"):
+            raise ParameterError("objective", f"objective must be one of ['lambda_min', 'log_det'] "
+                                              f"(got {self.objective!r})", self.objective)
+        self.map_params()   # validates the shared flow / foil fields
+
+    def map_params(self) -> ObservabilityMapParams:
+        return ObservabilityMapParams(
+            U=self.U, spacing=self.spacing, gamma=self.gamma, chord=self.chord,
+            thickness=self.thickness, rho=self.rho, R_p=self.R_p, m=self.m, b=self.b, S=self.S,
+            k_p=self.k_p, k_d=self.k_d, alpha_max=self.alpha_max, sample_rate=self.sample_rate,
+            control_rate=self.sample_rate, n_periods=self.n_periods,
+            wall_half_width=self.wall_half_width, scale_phi=self.scale_phi,
+            scale_y_v=self.scale_y_v, scale_gamma=self.scale_gamma)
+
+
+def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
+    from workbench.observability.foil_setup import long_term_gramian
+    from workbench.optimize.fourier_path import FourierReference
+    from workbench.optimize.observability_path import (PathObservabilityModel,
+                                                       best_admissible_sinusoid, optimize_path)
+    from workbench.optimize.path_constraints import PathGeometry
+
+    mp = params.map_params()
+    setup, dyn = mp.setup(), mp.dynamics()
+    K = QUICK["n_harmonics"] if ctx.quick else params.n_harmonics
+    n_starts = min(QUICK["n_starts"], params.n_starts) if ctx.quick else params.n_starts
+    nA, nP = (QUICK["n_A0"], QUICK["n_phi0"]) if ctx.quick else (params.n_A0, params.n_phi0)
+    c_rate = QUICK["constraint_rate"] if ctx.quick else params.constraint_rate
+    geo = PathGeometry.from_model(
+        setup.model(), wall_half_width=params.wall_half_width, wall_margin=params.wall_margin,
+        min_sensor_vortex_distance=params.min_sensor_vortex_distance,
+        min_vortex_body_clearance=params.min_vortex_body_clearance,
+        min_vortex_trailing_edge_distance=params.min_vortex_trailing_edge_distance,
+        alpha_max=params.alpha_max)
+    model = PathObservabilityModel(setup, dyn, geo, n_harmonics=K, n_periods=params.n_periods,
+                                   sample_rate=params.sample_rate, constraint_rate=c_rate)
+    search = best_admissible_sinusoid(model, np.linspace(0.0, params.A0_max, nA),
+                                      np.linspace(-math.pi, math.pi, nP, endpoint=False))
+    if search.best is None:
+        # No admissible sinusoid: start from the least-violating one; IPOPT decides feasibility.
+        i, j = np.unravel_index(int(np.argmin(search.violation)), search.violation.shape)
+        from workbench.optimize.fourier_path import sinusoid_coefficients
+        start = sinusoid_coefficients(search.A0[i], search.phi0[j], offset=-0.5 * geo.h,
+                                      n_harmonics=K)
+    else:
+        start = search.coefficients_best
+    rng = np.random.default_rng(params.seed)
+    res = optimize_path(model, start, n_starts=n_starts, start_spread=params.start_spread, rng=rng,
+                        objective=params.objective,
+                        ipopt_options={"tol": params.ipopt_tol, "max_iter": params.ipopt_max_iter})
+    c = res.coefficients
+    nu_check = model.nu(c, params.check_rate)
+    dense_violation = model.violation_at_rate(c, 4 * c_rate)
+    nu_sin_check = model.nu(start, params.check_rate) if search.best is not None else math.inf
+    # independent check: CVODES gramian along the 20 Hz sample-and-hold closed loop
+    zoh = long_term_gramian(setup, dyn, FourierReference(model.path, c), n_periods=params.n_periods,
+                            sample_rate=params.sample_rate, control_rate=params.sample_rate)
+    nu_zoh = zoh["indices"].nu
+    beats = bool(res.success and search.best is not None and res.nu < search.nu_best)
+    success = bool(res.success and search.best is not None)
+    phi = np.linspace(-math.pi, math.pi, 400)
+    values = {
+        "nu_optimized": res.nu,
+        "nu_best_sinusoid": search.nu_best,
+        "ipopt_status": res.ipopt_status,
+        "constraint_violation": res.constraint_violation,
+        "ipopt_iterations": res.iterations,
+        "ipopt_time_s": res.solve_time,
+        "active_constraints": res.active_constraints,
+        "coefficients": c.tolist(),
+        "n_harmonics": K,
+        "best_sinusoid": None if search.best is None else {"A0": search.best[0], "phi0": search.best[1]},
+        "nu_optimized_check_rate": nu_check,
+        "nu_best_sinusoid_check_rate": nu_sin_check,
+        "check_rate_hz": params.check_rate,
+        "nu_optimized_closed_loop_zoh": nu_zoh,
+        "improvement_factor": search.nu_best / res.nu if res.nu > 0 else math.nan,
+        "starts": [{"nu": s.nu, "ipopt_status": s.ipopt_status, "iterations": s.iterations,
+                    "time_s": s.solve_time} for s in res.solves],
+        "nu_scaling": (f"sampled at {params.sample_rate:g} Hz over {params.n_periods} period(s); "
+                       f"{setup.scaling_note()}"),
+        "constraint_violation_dense_grid": dense_violation,
+        "constraint_violation_units": "scaled: walls / half width, alpha / alpha_max, "
+                                      "squared distances / squared minimum",
+        "message": res.message,
+    }
+    # a tolerance for the dense grid: between NLP nodes a vortex moves by
+    # U / (4 c_rate), which can shave a squared-distance constraint by ~2 U/(c_rate d)
+    dense_tol = 4 * params.U / (c_rate * max(params.min_sensor_vortex_distance, 1e-3))
+    comparisons = [
+        Comparison("constraint violation between NLP nodes (4x denser grid, scaled)",
+                   {"ours": dense_violation, "bound": 0.0}, reference="bound", atol=dense_tol,
+                   note="bounded by the node spacing; refine constraint_rate to tighten"),
+        Comparison("optimised path beats the best admissible sinusoid on nu",
+                   {"ours": beats, "required (issue 6)": True}, reference="required (issue 6)"),
+        Comparison("nu of the optimum: on-reference model vs CVODES along the 20 Hz closed loop",
+                   {"on-reference model": res.nu, "closed loop (CVODES, ZOH)": nu_zoh},
+                   reference="on-reference model", rtol=0.05,
+                   note="the 20 Hz sample-and-hold loop tracks the reference to ~1 mm"),
+        Comparison("constraint violation of the optimum (scaled)",
+                   {"ours": res.constraint_violation, "bound": 0.0}, reference="bound", atol=1e-6),
+    ]
+    data = {"phi": phi, "y_opt": model.path.values(c, phi),
+            "y_sin": model.path.values(start, phi), "h": geo.h,
+            "walls": (-0.5 * geo.h - params.wall_half_width + params.wall_margin,
+                      -0.5 * geo.h + params.wall_half_width - params.wall_margin),
+            "search": search}
+    return ProblemResult(values=values, comparisons=comparisons, data=data, success=success,
+                         message=res.message)
+
+
+def figures(result: ProblemResult) -> dict:
+    from workbench.reporting import observability_plots as op
+
+    d = result.data
+    h = d["h"]
+    paths = {"optimised (Fourier)": (d["y_opt"], "C3-"), "best admissible sinusoid": (d["y_sin"], "k--"),
+             "Eq. 5.29": (0.5 * h * np.cos(d["phi"]) - 0.5 * h, "0.6")}
+    s = d["search"]
+    return {"optimized_path": op.path_comparison(d["phi"], paths, walls=d["walls"]),
+            "sinusoid_search": op.long_term_map(s.A0, s.phi0,
+                                                np.where(s.violation == 0, s.nu, np.nan),
+                                                minima=[] if s.best is None else [s.best],
+                                                scaling_note="s")}
+
+
+PROBLEM = Problem(
+    name="observability-path",
+    summary="Observability-optimal Fourier reference path by IPOPT under walls and vortex-distance constraints",
+    section="§5.4 (extension of Eqs. 5.28-5.30)",
+    Params=ObservabilityPathParams,
+    solve=solve,
+    figures=figures,
+    numerical_fields=("constraint_rate", "n_starts", "start_spread", "n_A0", "n_phi0", "A0_max",
+                      "ipopt_tol", "ipopt_max_iter", "seed", "check_rate", "n_harmonics", "objective"),
+)
