@@ -33,7 +33,8 @@ from workbench.observability.quadrature import gauss_legendre_rule, sampled_rule
 from workbench.params import ParameterError, check_positive
 
 __all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
-           "long_term_evaluator", "long_term_gramian", "ESTIMATED",
+           "long_term_evaluator", "long_term_gramian", "ESTIMATED", "port_positions",
+           "leading_edge", "port_information_evaluator", "port_information",
            "DEFAULT_STATE_SCALE"]
 
 #: Scales of (φ, y_v, γ): 1 rad, 0.1 m, 0.05 m²/s (issue 6).
@@ -226,3 +227,76 @@ def long_term_gramian(setup: FoilObservabilitySetup, dynamics, reference, *, n_p
     ind = observability_indices(W)
     return {"W": W, "indices": ind, "closed_loop": run, "success": ind.success,
             "message": ind.message}
+
+
+# ------------------------------------------------------------------ sensor ports
+def port_positions(setup: FoilObservabilitySetup, fractions, sides) -> np.ndarray:
+    """Foil-plane positions of surface ports at chord ``fractions`` on ``sides``."""
+    from workbench.flow import JoukowskiFoil
+    from workbench.numeric import Complex
+
+    foil = JoukowskiFoil(chord=setup.chord, thickness=setup.thickness)
+    theta = np.array([foil.surface_angle_at_chord_fraction(f, s) for f, s in zip(fractions, sides)])
+    return foil.to_foil_plane(foil.circle_point(theta)).to_numpy()
+
+
+def leading_edge(setup: FoilObservabilitySetup) -> complex:
+    """Foil-plane leading edge (the reference port)."""
+    from workbench.flow import JoukowskiFoil
+
+    return complex(JoukowskiFoil(chord=setup.chord, thickness=setup.thickness).z_le)
+
+
+@lru_cache(maxsize=8)
+def port_information_evaluator(setup: FoilObservabilitySetup, dynamics, tau: float, *,
+                               sample_rate: float = 20.0, control_rate: float = 20.0
+                               ) -> GramianEvaluator:
+    """Evaluator whose outputs are ``p(reference) − p(port_i)`` for every candidate port.
+
+    ``setup.sensors`` must list the reference port first, then the N candidates.
+    The flow model measures consecutive differences ``dp_k = p_k − p_{k+1}``,
+    so ``p_0 − p_i = Σ_{k<i} dp_k``: the outputs are ``L · H`` with L the
+    lower-triangular matrix of ones (telescoping sum).
+    """
+    from workbench.models.foil import dynamics_function
+
+    if setup.sensors is None or len(setup.sensors) < 2:
+        raise ParameterError("sensors", "setup.sensors must list the reference port and at least "
+                                        "one candidate port")
+    H = setup.model().measurement_function()
+    n_p = H.size1_out(0)
+    L = ca.DM(np.tril(np.ones((n_p, n_p))))
+    x = ca.SX.sym("x", 4)
+    alpha = ca.SX.sym("alpha", 1)
+    y = L @ H(x=ca.vertcat(x[0], x[1], x[3]), alpha=alpha)["dp"]
+    out = ca.Function("port_pressures", [x, alpha], [y], ["x", "alpha"], ["dp_ref"])
+    n_hold = int(round(tau * control_rate))
+    return GramianEvaluator(dynamics_function(dynamics), out, sampled_rule(tau, sample_rate, n_hold))
+
+
+def port_information(setup: FoilObservabilitySetup, dynamics, reference, *, n_periods: int = 1,
+                     sample_rate: float = 20.0, control_rate: float = 20.0) -> dict:
+    """Per-port information matrices (N × 3 × 3, scaled) along the closed loop.
+
+    Returns
+    -------
+    dict
+        ``M`` (per-port gramians of (φ, y_v, γ), each port's difference to the
+        reference divided by √R_p), ``closed_loop`` and ``success``.
+    """
+    from workbench.models.foil import phase_rate, simulate_closed_loop
+
+    tau = n_periods * setup.period
+    w = phase_rate(dynamics)
+    x0 = (0.0, float(reference.value(0.0)), float(reference.rate(0.0, w)), setup.gamma)
+    run = simulate_closed_loop(dynamics, reference, t_final=tau, x0=x0,
+                               control_period=1.0 / control_rate)
+    ev = port_information_evaluator(setup, dynamics, tau, sample_rate=sample_rate,
+                                    control_rate=control_rate)
+    scale4 = np.array([setup.state_scale[0], setup.state_scale[1], 1.0, setup.state_scale[2]])
+    u = run.alpha[:ev.rule.n_intervals, None]
+    M4 = ev.exact_per_output(np.array(x0), u, state_scale=scale4,
+                             output_scale=setup.output_scale(ev.n_outputs))
+    M = M4[:, ESTIMATED][:, :, ESTIMATED]
+    return {"M": 0.5 * (M + np.swapaxes(M, 1, 2)), "closed_loop": run,
+            "success": bool(run.success and np.all(np.isfinite(M)))}

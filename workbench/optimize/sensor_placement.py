@@ -19,9 +19,11 @@ gramian of that port's pressure difference (see
 
 :func:`place_sensors` runs all four and reports the optimality gaps.
 
-The matrices are divided by a common scale (their largest mean eigenvalue
-``max_i tr(M_i)/n``) before the SDP, so the solver sees O(1) data whatever the
-physical units; reported values are in the original units.
+The matrices are divided by a common scale before the SDP — the λ_min of
+the uniform feasible point ``w = k/N`` (a lower bound of the optimum), or
+``max_i tr(M_i)/n`` when that is zero — so the solver's tolerances act on an
+optimum of order one whatever the physical units; reported values are in the
+original units.
 """
 
 from __future__ import annotations
@@ -86,6 +88,20 @@ def _check_k(k, N: int) -> int:
         raise ParameterError("k", f"k must be an integer in [1, {N}] (got {k!r}); k is the "
                                   f"number of sensors chosen from N = {N} candidates", k)
     return int(k)
+
+
+def data_scale(M: np.ndarray, k: int, B: np.ndarray) -> float:
+    """Normaliser of the SDP data (see the module docstring)."""
+    N, n, _ = M.shape
+    uniform = float(np.linalg.eigvalsh(B + (k / N) * M.sum(axis=0))[0])
+    trace = float(np.max(np.trace(M, axis1=1, axis2=2))) / n
+    if uniform > 1e-9 * trace:
+        return uniform
+    return max(trace, np.finfo(float).tiny)
+
+
+#: Relative tolerance of the check "brute force ≤ SDP bound" (solver accuracy).
+BOUND_RTOL = 1e-6
 
 
 def lambda_min_of_subsets(M, subsets, base=None) -> np.ndarray:
@@ -158,7 +174,7 @@ def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLV
     if solver not in cp.installed_solvers():
         raise ParameterError("solver", f"solver must be one of the installed cvxpy solvers "
                                        f"{cp.installed_solvers()} (got {solver!r})", solver)
-    s = max(float(np.max(np.trace(M, axis1=1, axis2=2))) / n, np.finfo(float).tiny)
+    s = data_scale(M, k, B)
     w = cp.Variable(N)
     t = cp.Variable()
     A = B / s + sum(w[i] * (M[i] / s) for i in range(N))
@@ -348,8 +364,8 @@ def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
         bf, lam_bf, n_sub = brute_force(M, k, base=B, max_subsets=brute_force_limit)
     else:
         bf, lam_bf, n_sub = None, np.nan, 0
-    bound_ok = (not relax.success or not np.isfinite(lam_bf)
-                or lam_bf <= relax.value + 1e-6 * max(abs(relax.value), 1e-300))
+    bound_tol = BOUND_RTOL * max(abs(relax.value), data_scale(M, k, B)) if relax.success else 0.0
+    bound_ok = (not relax.success or not np.isfinite(lam_bf) or lam_bf <= relax.value + bound_tol)
     success = relax.success and bound_ok
     msg = relax.message
     if not bound_ok:
