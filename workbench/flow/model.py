@@ -72,7 +72,7 @@ __all__ = ["FoilInStreet"]
 def _finite_array(name, value, what):
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{name} must be finite (got {value!r}); {name} is {what}")
+        raise ParameterError(name, f"{name} must be finite (got {value!r}); {name} is {what}")
     return arr
 
 
@@ -223,14 +223,14 @@ class FoilInStreet:
         inside-the-foil check."""
         z = np.asarray(z, dtype=complex)
         if not np.all(np.isfinite(z)):
-            raise ParameterError(f"z must be finite (got {z!r}); z is a point in the foil plane, m")
+            raise ParameterError("z", f"z must be finite (got {z!r}); z is a point in the foil plane, m")
         zeta = self.foil.to_circle_plane(Complex.from_complex(z)).to_numpy()
         ratio = np.abs(zeta - self.foil.zeta0) / self.foil.r0
         inside = ratio < 1.0 - self.inside_tol
         if np.any(inside):
             i = np.unravel_index(int(np.flatnonzero(inside)[0]), inside.shape)
             raise ParameterError(
-                f"z{list(i)} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
+                "z", f"z{[int(k) for k in i]} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
                 f"{float(ratio[i]):.6g}, valid range >= 1); evaluate the flow outside the foil")
         return zeta
 
@@ -334,7 +334,7 @@ class FoilInStreet:
         The hot path of the grid filter.  Since ``W = (A + gamma B)/z'`` with
         ``A`` depending on ``alpha`` only, ``|W_i|^2`` is a quadratic in
         ``gamma`` whose coefficients are computed once per ``(phi, y_v)``;
-        the ``gamma`` axis costs one fused multiply-add per entry.
+        the ``gamma`` axis is one batched matrix product ``[1, g, g^2] @ D``.
 
         Parameters
         ----------
@@ -350,17 +350,18 @@ class FoilInStreet:
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
         for name, ax in (("phi", phi), ("y_v", y_v), ("gamma", gamma)):
             if ax.ndim != 1:
-                raise ParameterError(f"{name} must be a 1-D grid axis (got shape {ax.shape})")
+                raise ParameterError(name, f"{name} must be a 1-D grid axis (got shape {ax.shape})")
         if alpha.ndim != 0:
-            raise ParameterError(f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
+            raise ParameterError("alpha", f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
         c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha)
-        half_rho = 0.5 * self.rho
-        # dp_k = rho/2 (|W_{k+1}|^2 - |W_k|^2): difference the coefficients, then expand in gamma
-        d0 = half_rho * (c0[..., 1:] - c0[..., :-1])
-        d1 = half_rho * (c1[..., 1:] - c1[..., :-1])
-        d2 = half_rho * (c2[..., 1:] - c2[..., :-1])
-        g = gamma[None, None, :, None]
-        return d0[:, :, None, :] + g * (d1[:, :, None, :] + g * d2[:, :, None, :])
+        # dp_k = rho/2 (|W_{k+1}|^2 - |W_k|^2): difference the coefficients once per (phi, y_v) ...
+        coef = np.stack([c0, c1, c2], axis=-2)                  # (m_phi, m_y, 3, n_s)
+        diff = (0.5 * self.rho) * (coef[..., 1:] - coef[..., :-1])
+        # ... then expand in gamma with one batched matrix product: [1, g, g^2] @ diff
+        powers = np.stack([np.ones_like(gamma), gamma, gamma * gamma], axis=1)  # (m_g, 3)
+        m_phi, m_y = diff.shape[:2]
+        out = np.matmul(powers, diff.reshape(m_phi * m_y, 3, -1))  # (m_phi m_y, m_g, n_p)
+        return out.reshape(m_phi, m_y, gamma.size, -1)
 
     def stream_function_circle_plane(self, zeta, phi, y_v, gamma, alpha):
         """Stream function ``Im F_T(zeta)`` (Eq. 5.8), single-valued; 0 on the circle.
