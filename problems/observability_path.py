@@ -167,7 +167,6 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "constraint_violation_dense_grid": dense_violation,
         "constraint_violation_units": "scaled: walls / half width, alpha / alpha_max, "
                                       "squared distances / squared minimum",
-        "message": res.message,
     }
     # a tolerance for the dense grid: between NLP nodes a vortex moves by
     # U / (4 c_rate), which can shave a squared-distance constraint by ~2 U/(c_rate d)
