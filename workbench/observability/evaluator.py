@@ -176,11 +176,53 @@ class GramianEvaluator:
         #: state at the end of every hold interval.
         self.trajectory = ca.Function("trajectory", [xs, us], [y_all, res["xf"]],
                                       ["x0", "u"], ["y", "x_end"])
-        #: ``sensitivity(x0, u) -> (y, dy_dx0)`` with exact forward sensitivities.
-        self.sensitivity = ca.Function("sensitivity", [xs, us],
-                                       [y_all, ca.jacobian(ca.vec(y_all), xs)],
-                                       ["x0", "u"], ["y", "dy_dx0"])
+        #: ``sensitivity(x0, u) -> (y, dy_dx0)``: forward sensitivities from the
+        #: variational equations integrated alongside the state.
+        self.sensitivity = self._variational_sensitivity(dynamics, output, n, n_u, n_uh, tout,
+                                                         integrator, opts)
         self._perturbed = None
+
+    def _variational_sensitivity(self, dynamics, output, n, n_u, n_uh, tout, integrator, opts):
+        """``(x0, u) -> (y, dy_dx0)`` from ``Ṡ = f_x S``, ``S(0) = I``, ``∂y/∂x0 = h_x S``.
+
+        The sensitivity equations are integrated as ordinary states of one
+        augmented ODE (with the integrator's own error control on S), not by
+        differentiating the integrator: CVODES forward-sensitivity derivatives
+        of this CasADi build return wrong Jacobians for ODEs whose right-hand
+        side does not depend on some states (tests/test_observability_foil.py
+        guards the case).
+        """
+        m = self.rule.nodes_per_interval
+        x = ca.MX.sym("x", n)
+        Sv = ca.MX.sym("S", n * n)
+        u = ca.MX.sym("u", n_u)
+        f = dynamics.call([x, u] if n_u else [x])[0]
+        S = ca.reshape(Sv, n, n)
+        aug = ca.vertcat(f, ca.vec(ca.jacobian(f, x) @ S))
+        z = ca.vertcat(x, Sv)
+        step = ca.integrator("hold_interval_sens", integrator, {"x": z, "p": u, "ode": aug},
+                             0.0, tout, opts)
+        xh = ca.MX.sym("x", n)
+        uh = ca.MX.sym("u", n_u)
+        yh = output.call([xh, uh] if n_uh else [xh])[0]
+        h_and_jac = ca.Function("h_and_jac", [xh, uh], [yh, ca.jacobian(yh, xh)])
+        z0 = ca.MX.sym("z0", n + n * n)
+        u0 = ca.MX.sym("u", n_u)
+        Z = step(x0=z0, p=u0)["xf"]
+        Y, Jn = h_and_jac.map(m)(Z[:n, :m], ca.repmat(u0, 1, m))       # n_y × m, n_y × (n m)
+        # J at node j: h_x(x_j) S_j; S_j is column-major in rows n: of Z
+        blocks = [Jn[:, j * n:(j + 1) * n] @ ca.reshape(Z[n:, j], n, n) for j in range(m)]
+        Jall = ca.vertcat(*blocks)                                       # (n_y m) × n
+        interval = ca.Function("interval_sens", [z0, u0], [Z[:, m], ca.vec(Y), ca.vec(Jall)],
+                               ["z0", "u"], ["zf", "y", "J"])
+        acc = interval.mapaccum("sensitivity_acc", self.rule.n_intervals)
+        xs = ca.MX.sym("x0", n)
+        us = ca.MX.sym("u", n_u, self.rule.n_intervals)
+        res = acc(z0=ca.vertcat(xs, ca.vec(ca.DM.eye(n))), u=us)
+        # J columns: interval k holds vec of (n_y m) × n, column-major
+        Jk = [ca.reshape(res["J"][:, k], self.n_outputs * m, n) for k in range(self.rule.n_intervals)]
+        return ca.Function("sensitivity", [xs, us], [res["y"], ca.vertcat(*Jk)],
+                           ["x0", "u"], ["y", "dy_dx0"])
 
     # ------------------------------------------------------------------ inputs
     def _inputs(self, x0, u) -> tuple[np.ndarray, np.ndarray]:
