@@ -166,3 +166,14 @@ def test_setup_errors():
         long_term_evaluator(SETUP, FoilDynamicsParams(U=0.2), 4.0)
     with pytest.raises(ParameterError, match=r"n_harmonics must be an integer in \[1, 64\]"):
         FourierPath(0)
+
+
+def test_printed_damping_saturates_and_untracks_eq_5_29():
+    """Errata E5.4-3: with b = 15 kg/s the 20 Hz loop cannot follow Eq. 5.29."""
+    h = SETUP.model().h
+    printed = long_term_gramian(SETUP, FoilDynamicsParams(b=15.0), optimal_observability_reference(h))
+    ours = long_term_gramian(SETUP, DYN, optimal_observability_reference(h))
+    assert printed["closed_loop"].saturated_fraction > 0.5
+    assert printed["closed_loop"].tail_rms_error(1.0) > 0.05
+    assert ours["closed_loop"].saturated_fraction == 0.0
+    assert ours["closed_loop"].tail_rms_error(1.0) < 1e-3

@@ -71,7 +71,7 @@ def test_infeasible_constraints_are_reported_not_used():
     res = optimize_path(m, c0, n_starts=1, rng=np.random.default_rng(0),
                         ipopt_options={"max_iter": 100})
     assert not res.success
-    assert res.ipopt_status != "Solve_Succeeded"
+    assert res.ipopt_status == "Infeasible_Problem_Detected"
     assert res.constraint_violation > 1e-3
     assert "must not be used" in res.message
 
