@@ -54,7 +54,7 @@ class ObservabilityPathParams:
     min_sensor_vortex_distance: float = 0.02   #: m (~ the Joukowski displacement r0 - t/2, §5.1.2)
     min_vortex_body_clearance: float = 0.005   #: m, outside the foil's circle
     min_vortex_trailing_edge_distance: float = 0.02  #: m, Kutta singularity
-    constraint_rate: float = 100.0   #: constraint nodes per second, Hz
+    constraint_rate: float = 80.0    #: constraint nodes per second, Hz
     n_starts: int = 4          #: IPOPT starts (warm start + perturbations)
     start_spread: float = 0.01  #: std of the start perturbations, m
     A0_max: float = 0.12       #: sinusoid grid amplitude bound, m
@@ -137,10 +137,16 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     nu_check = model.nu(c, params.check_rate)
     dense_violation = model.violation_at_rate(c, 4 * c_rate)
     nu_sin_check = model.nu(start, params.check_rate) if search.best is not None else math.inf
-    # independent check: CVODES gramian along the 20 Hz sample-and-hold closed loop
-    zoh = long_term_gramian(setup, dyn, FourierReference(model.path, c), n_periods=params.n_periods,
+    # independent checks: CVODES gramians along the sample-and-hold closed loop, at the
+    # experiment's 20 Hz (what the real loop achieves) and at check_rate (where the hold
+    # error, first order in the period, is small enough to validate the on-reference model)
+    ref_c = FourierReference(model.path, c)
+    zoh = long_term_gramian(setup, dyn, ref_c, n_periods=params.n_periods,
                             sample_rate=params.sample_rate, control_rate=params.sample_rate)
     nu_zoh = zoh["indices"].nu
+    zoh_fast = long_term_gramian(setup, dyn, ref_c, n_periods=params.n_periods,
+                                 sample_rate=params.check_rate, control_rate=params.check_rate)
+    nu_zoh_fast = zoh_fast["indices"].nu
     beats = bool(res.success and search.best is not None and res.nu < search.nu_best)
     success = bool(res.success and search.best is not None)
     phi = np.linspace(-math.pi, math.pi, 400)
@@ -159,6 +165,9 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "nu_best_sinusoid_check_rate": nu_sin_check,
         "check_rate_hz": params.check_rate,
         "nu_optimized_closed_loop_zoh": nu_zoh,
+        "nu_optimized_closed_loop_check_rate": nu_zoh_fast,
+        "closed_loop_saturated_fraction": zoh["closed_loop"].saturated_fraction,
+        "closed_loop_tracking_rms_m": zoh["closed_loop"].tail_rms_error(1.0),
         "improvement_factor": search.nu_best / res.nu if res.nu > 0 else math.nan,
         "starts": [{"nu": s.nu, "ipopt_status": s.ipopt_status, "iterations": s.iterations,
                     "time_s": s.solve_time} for s in res.solves],
@@ -177,10 +186,12 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
                    note="bounded by the node spacing; refine constraint_rate to tighten"),
         Comparison("optimised path beats the best admissible sinusoid on nu",
                    {"ours": beats, "required (issue 6)": True}, reference="required (issue 6)"),
-        Comparison("nu of the optimum: on-reference model vs CVODES along the 20 Hz closed loop",
-                   {"on-reference model": res.nu, "closed loop (CVODES, ZOH)": nu_zoh},
-                   reference="on-reference model", rtol=0.05,
-                   note="the 20 Hz sample-and-hold loop tracks the reference to ~1 mm"),
+        Comparison(f"nu of the optimum at {params.check_rate:g} Hz: on-reference model vs CVODES "
+                   f"along the {params.check_rate:g} Hz sample-and-hold closed loop",
+                   {"on-reference model": nu_check, "closed loop (CVODES, ZOH)": nu_zoh_fast},
+                   reference="on-reference model", rtol=0.03,
+                   note="hold error is first order in the period; at 20 Hz the loop's nu is "
+                        "reported as nu_optimized_closed_loop_zoh"),
         Comparison("constraint violation of the optimum (scaled)",
                    {"ours": res.constraint_violation, "bound": 0.0}, reference="bound", atol=1e-6),
     ]
