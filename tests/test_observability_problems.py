@@ -1,0 +1,74 @@
+"""The three observability problems in --quick mode: the issue's JSON keys, their types,
+the findings, and bad parameters."""
+
+import json
+import math
+
+import pytest
+
+from workbench.io import to_jsonable
+from workbench.params import ParameterError, from_mapping
+from workbench.problem import RunContext, get_problem
+from workbench.runner import run_problem
+
+CTX = RunContext(quick=True, executor="serial", progress=False)
+
+
+@pytest.fixture(scope="module")
+def records():
+    out = {}
+    for name in ("observability-map", "observability-path", "sensor-placement"):
+        p = get_problem(name)
+        out[name] = run_problem(p, p.Params(), CTX, make_figures=False)
+    return out
+
+
+def test_map_keys_and_findings(records):
+    rec = records["observability-map"]
+    v = rec.result.values
+    assert rec.result.success and all(r.passed is not False for r in rec.rows)
+    assert set(v["best_sinusoid"]) == {"A0", "phi0"}
+    for key in ("nu_best_sinusoid", "nu_path_eq_5_29", "nu_path_eq_5_30"):
+        assert isinstance(v[key], float) and 0 < v[key] < math.inf
+    assert v["nu_path_eq_5_30"] / v["nu_path_eq_5_29"] > 100
+    assert v["nu_best_sinusoid"] < v["nu_path_eq_5_30"]
+    json.dumps(to_jsonable(rec.to_dict()), allow_nan=False)
+
+
+def test_path_keys_and_certificates(records):
+    rec = records["observability-path"]
+    v = rec.result.values
+    assert rec.result.success and all(r.passed is not False for r in rec.rows)
+    assert v["ipopt_status"] == "Solve_Succeeded"
+    assert v["constraint_violation"] < 1e-6
+    assert v["nu_optimized"] < v["nu_best_sinusoid"]
+    # the optimum is not an artefact of 20 Hz sampling: 200 Hz agrees within 10 %
+    assert v["nu_optimized_check_rate"] == pytest.approx(v["nu_optimized"], rel=0.1)
+    assert isinstance(v["active_constraints"], list)
+
+
+def test_sensor_placement_keys_and_ordering(records):
+    rec = records["sensor-placement"]
+    v = rec.result.values
+    assert rec.result.success and all(r.passed is not False for r in rec.rows)
+    tol = 1e-6 * v["lambda_min_relaxed"]
+    assert v["lambda_min_relaxed"] + tol >= v["lambda_min_bruteforce"] >= v["lambda_min_swapped"]
+    assert v["lambda_min_swapped"] >= v["lambda_min_rounded"]
+    assert v["lambda_min_bruteforce"] >= v["lambda_min_dissertation_layout"]
+    assert len(v["chosen_sensors"]) == 4 and v["n_subsets"] == 1820
+
+
+def test_bad_parameters():
+    P = get_problem("sensor-placement").Params
+    with pytest.raises(ParameterError, match=r"k must be an integer in \[1, 16\] \(got 17\)"):
+        from_mapping(P, {"k": 17})
+    M = get_problem("observability-map").Params
+    with pytest.raises(ParameterError, match=r"eps must be in \[1e-08, 1\]"):
+        from_mapping(M, {"eps": 5.0})
+    with pytest.raises(ParameterError, match=r"sample_rate must be an integer multiple of control_rate"):
+        from_mapping(M, {"sample_rate": 30.0})
+    Q = get_problem("observability-path").Params
+    with pytest.raises(ParameterError, match=r"wall_margin must be < wall_half_width"):
+        from_mapping(Q, {"wall_margin": 0.2})
+    with pytest.raises(ParameterError, match=r"objective must be one of"):
+        from_mapping(Q, {"objective": "trace"})
