@@ -10,6 +10,7 @@ on the true state.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ class FoilFlowParams:
     rho: float = 1000.0        #: water density, kg/m^3
     m: float = 0.5             #: moving mass, kg (not in the dissertation; our estimate)
     b: float = 15.0            #: damping, kg/s (§5.3.3)
+    b_trackable: float = 1.5   #: damping of the trackable demonstration, kg/s (< max_trackable_damping; errata E5.3-1)
     S: float = 0.015           #: lifting area chord x wetted span, m^2 (§5.5.1)
     k_p: float = 5.0           #: tracking gain, 1/s^2 (§5.3.3)
     k_d: float = 5.0           #: tracking gain, 1/s (§5.3.3)
@@ -68,6 +70,7 @@ class FoilFlowParams:
                      "alpha_max", "t_final", "contour_radius", "min_clearance", "far_radius"):
             check_positive(name, getattr(self, name))
         check_range("b", self.b, 0.0, None)
+        check_range("b_trackable", self.b_trackable, 0.0, None)
         check_range("control_period", self.control_period, 0.0, None)
         check_range("gamma", self.gamma, -10.0, 10.0, what="the vortex strength in m^2/s")
         check_int("seed", self.seed, minimum=0)
@@ -84,6 +87,22 @@ class FoilFlowParams:
                                  f"(got {self.figure_state!r})", self.figure_state)
 
 
+#: sampling of the foil contour used to measure vortex clearance and to draw the foil
+CONTOUR_SAMPLES = 400
+#: random invariant states: y_v in [lo, hi] * h, |gamma| in [lo, hi] * gamma (either sign)
+Y_V_RANGE_H = (-1.5, 0.5)
+GAMMA_RANGE = (0.2, 1.5)
+#: radius of the contour about the whole foil, in chords (the mapped half-chord is ~0.5)
+FOIL_CONTOUR_CHORDS = 0.6
+#: direction of the far-field probe above the street, rad from the street-normal
+FAR_FIELD_TILT = 0.3
+#: samples of the pressure traces along the reference paths
+TRACE_SAMPLES = 181
+#: accepted tail RMS tracking error of the trackable demonstration (20 Hz hold lag ~1 mm), m
+TRACKING_TOLERANCE = 3e-3
+#: half-width of the Fig. 5.3 window, in street spacings
+FIGURE_HALF_WIDTH_A = 0.8
+
 NUMERICAL_FIELDS = ("t_final", "control_period", "states", "figure_state", "seed",
                     "n_random_states", "n_surface", "n_contour", "contour_radius",
                     "min_clearance", "far_radius", "n_grid")
@@ -95,15 +114,17 @@ def _model(p: FoilFlowParams) -> FoilInStreet:
 
 def _random_states(model, p: FoilFlowParams, n: int, rng: np.random.Generator):
     """States (phi, y_v, gamma, alpha) whose vortices keep ``min_clearance`` from the foil."""
-    surf = model.surface(400)
+    surf = model.surface(CONTOUR_SAMPLES)
     out = []
     while len(out) < n:
         phi = rng.uniform(-np.pi, np.pi)
-        y_v = rng.uniform(-1.5 * model.h, 0.5 * model.h)
-        gamma = p.gamma * rng.uniform(0.2, 1.5) * rng.choice([-1.0, 1.0])
+        y_v = rng.uniform(Y_V_RANGE_H[0] * model.h, Y_V_RANGE_H[1] * model.h)
+        gamma = p.gamma * rng.uniform(*GAMMA_RANGE) * rng.choice([-1.0, 1.0])
         alpha = rng.uniform(-p.alpha_max, p.alpha_max)
         _, z, _ = model.street_vortices(phi, y_v, alpha)
-        if np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
+        # clear of the circle in the circle plane and of the contour in the foil plane
+        if model.clearance(phi, y_v, alpha) > p.min_clearance and \
+                np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
             out.append((phi, y_v, gamma, alpha))
     return out
 
@@ -144,7 +165,7 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
                 val = _contour(model, zk, p.contour_radius, st, p.n_contour)
                 circ_err.append(abs(val.real - sk * st[2]) / abs(st[2]))
         # a circle about the foil that encloses no street vortex
-        r_in = 0.6 * f.measured_chord  # encloses the whole foil (half-chord ~ 0.5 l)
+        r_in = FOIL_CONTOUR_CHORDS * f.measured_chord
         if np.all(np.abs(z_k) > r_in + 2 * p.contour_radius):
             val = _contour(model, 0.0, r_in, st, 4 * p.n_contour)
             foil_err.append(abs(val.real - gam_c) / max(abs(gam_c), 1e-12))
@@ -162,7 +183,7 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
 def _flow_grids(model: FoilInStreet, state, n: int):
     """Stream function and gauge pressure on circle- and foil-plane grids (Fig. 5.3)."""
     f = model.foil
-    half = 1.6 * model.spacing / 2
+    half = FIGURE_HALF_WIDTH_A * model.spacing
     xs = np.linspace(-half, half, n)
     ys = np.linspace(-half * 0.75, half * 0.75, n)
     X, Y = np.meshgrid(xs, ys)
@@ -184,8 +205,8 @@ def _flow_grids(model: FoilInStreet, state, n: int):
         p_z[outside_z] = model.pressure(z[outside_z], *state)
     zeta_k, z_k, sign = model.street_vortices(state[0], state[1], state[3], n_periods=2)
     return {"x": xs, "y": ys, "psi_circle": psi_c, "p_circle": p_c, "psi_foil": psi_z,
-            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, 400)),
-            "foil": model.surface(400), "vortices_circle": zeta_k, "vortices_foil": z_k,
+            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, CONTOUR_SAMPLES)),
+            "foil": model.surface(CONTOUR_SAMPLES), "vortices_circle": zeta_k, "vortices_foil": z_k,
             "vortex_sign": sign, "sensors": model.sensors, "state": state,
             "dynamic_pressure": 0.5 * model.rho * model.U ** 2}
 
@@ -208,12 +229,12 @@ def _street_grids(model: FoilInStreet, gamma: float, n: int):
     return out
 
 
-def _trace_along_references(model, dyn, n_phase: int):
+def _trace_along_references(model, dyn, gamma: float, n_phase: int):
     phi = np.linspace(-np.pi, np.pi, n_phase)
     traces = {}
     for ref in (optimal_observability_reference(dyn.h), karman_gait_reference(dyn.h)):
         traces[ref.name] = {"phi": phi, "y_v": ref.value(phi),
-                            "dp": model.pressure_differences(phi, ref.value(phi), 0.0605, 0.0)}
+                            "dp": model.pressure_differences(phi, ref.value(phi), gamma, 0.0)}
     return traces
 
 
@@ -243,7 +264,7 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
 
     # far field: W - U e^{-j alpha} -> -j Gamma_C / (2 pi z)
     st = states[0]
-    z_far = p.far_radius * np.exp(1j * (np.pi / 2 - st[3] + 0.3))
+    z_far = p.far_radius * np.exp(1j * (np.pi / 2 - st[3] + FAR_FIELD_TILT))
     w_far = complex(model.conjugate_velocity(z_far, *st))
     far_dev = abs(w_far - model.U * np.exp(-1j * st[3])) / model.U
     far_lead = abs(float(model.circulation(*st))) / (2 * np.pi * p.far_radius * model.U)
@@ -252,21 +273,25 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     circ = model.foil.circle_point(np.linspace(0, 2 * np.pi, 20001))
     disp = float(np.max(np.abs(model.foil.to_foil_plane(circ).to_numpy() - circ.to_numpy())))
 
-    # closed loop on the true state, both references
+    # closed loop on the true state, both references, published and trackable damping
     dyn = FoilDynamicsParams(m=p.m, b=p.b, U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p,
                              k_d=p.k_d, alpha_max=p.alpha_max)
+    dampings = {"published": dyn, "trackable": dataclasses.replace(dyn, b=p.b_trackable)}
     t_final = min(p.t_final, 10.0) if ctx.quick else p.t_final
     loops, loop_rows = {}, {}
     for key, ref in (("ref1", optimal_observability_reference(dyn.h)),
                      ("ref2", karman_gait_reference(dyn.h))):
-        res = simulate_closed_loop(dyn, ref, t_final=t_final, control_period=p.control_period,
-                                   x0=(0.0, 0.0, 0.0, p.gamma))
-        if not res.success:
-            return ProblemResult(values={}, success=False, message=f"closed loop {key}: {res.message}")
-        loops[key] = res
-        b_max = max_trackable_damping(dyn, ref)
-        loop_rows[key] = {**res.to_dict(), "max_trackable_damping": b_max}
-        loop_rows[key].pop("params")
+        loops[key], loop_rows[key] = {}, {"max_trackable_damping": max_trackable_damping(dyn, ref)}
+        for label, dp_ in dampings.items():
+            res = simulate_closed_loop(dp_, ref, t_final=t_final, control_period=p.control_period,
+                                       x0=(0.0, 0.0, 0.0, p.gamma))
+            if not res.success:
+                return ProblemResult(values={}, success=False,
+                                     message=f"closed loop {key} ({label} b): {res.message}")
+            loops[key][label] = res
+            row = res.to_dict()
+            row.pop("params")
+            loop_rows[key][label] = {**row, "b": dp_.b}
     # feedback linearisation certificate: unsaturated continuous loop obeys the linear error ODE
     lin = FoilDynamicsParams(m=p.m, b=0.5 * max_trackable_damping(dyn, optimal_observability_reference(dyn.h)),
                              U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p, k_d=p.k_d, alpha_max=p.alpha_max)
@@ -287,6 +312,9 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         "far_field_deviation": far_dev,
         "far_field_bound_vortex_prediction": far_lead,
         "h_over_a": model.h / model.spacing,
+        # Lamb: the street drifts upstream through the fluid at (gamma/2a) tanh(pi h/a); Eq. 5.26 neglects it
+        "street_self_induced_speed": model.street.self_induced_speed(p.gamma),
+        "street_self_induced_speed_over_U": model.street.self_induced_speed(p.gamma) / p.U,
         "shedding_frequency": p.U / p.a,
         "obstacle_diameter": 0.2 * p.a,      # Eq. 5.22, St = 0.2 and f = U/a
         "cycles_per_run": p.t_final * p.U / p.a,
@@ -302,7 +330,7 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     n_grid = 61 if ctx.quick else p.n_grid
     data = {"flow": _flow_grids(model, p.figure_state, n_grid),
             "street": _street_grids(model, p.gamma, n_grid),
-            "traces": _trace_along_references(model, dyn, 181),
+            "traces": _trace_along_references(model, dyn, p.gamma, TRACE_SAMPLES),
             "loops": loops, "states": states}
     eps = 1e-9
     comparisons = [
@@ -343,11 +371,19 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
                    {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-7,
                    note="feedback linearisation, Eq. 5.27"),
         Comparison("Eq. 5.29 tracking saturates alpha (b > max trackable damping)",
-                   {"simulation: saturated > 50 % of steps": loops["ref1"].saturated_fraction > 0.5,
+                   {"simulation: saturated > 50 % of steps":
+                        loops["ref1"]["published"].saturated_fraction > 0.5,
                     "steady-state bound: b > b_max": p.b > loop_rows["ref1"]["max_trackable_damping"]},
                    reference="steady-state bound: b > b_max",
                    note="with b = 15 kg/s Eq. 5.27 demands |alpha| ~ 1.9 rad (errata)"),
     ]
+    if p.b_trackable < loop_rows["ref1"]["max_trackable_damping"]:
+        comparisons += [
+            Comparison(f"tail RMS tracking error, {name}, b = b_trackable",
+                       {"20 Hz sample-and-hold": loops[key]["trackable"].tail_rms_error(), "zero": 0.0},
+                       reference="zero", atol=TRACKING_TOLERANCE, unit="m",
+                       note="true-state feedback; the hold period leaves a ~1 mm lag")
+            for key, name in (("ref1", "Eq. 5.29"), ("ref2", "Eq. 5.30"))]
     return ProblemResult(values=values, comparisons=comparisons, data=data,
                          message=f"{len(states)} random states, {len(p.states)} documented states")
 
