@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.flow import FoilInStreet
+from workbench.flow import FoilInStreet, VortexCoreWarning
 from workbench.flow.circle_theorem import bounded_conjugate_velocity
 from workbench.flow.cylinder import lifting_cylinder_conjugate_velocity, uniform_flow_past_cylinder
 from workbench.flow.kutta import kutta_circulation
@@ -93,8 +93,12 @@ def test_measurement_function_is_non_finite_on_a_vortex_core():
     phi = 2 * np.pi * zeta_s.real / model.spacing
     dp = np.asarray(H(x=[phi, zeta_s.imag, 0.06], alpha=0.0)["dp"]).ravel()
     assert not np.all(np.isfinite(dp))
-    with np.errstate(all="ignore"):
-        assert not np.all(np.isfinite(model.pressure_differences(phi, zeta_s.imag, 0.06, 0.0)))
+    with pytest.warns(VortexCoreWarning, match="on a vortex core"):
+        dp = model.pressure_differences(phi, zeta_s.imag, 0.06, 0.0)
+    assert np.isnan(dp[0]) and np.isnan(dp[1]) and np.isfinite(dp[2])  # sensor 2 enters dp_1, dp_2
+    with pytest.warns(VortexCoreWarning):
+        grid = model.pressure_differences_on_grid([phi, 0.3], [zeta_s.imag], [0.06], 0.0)
+    assert np.isnan(grid[0, 0, 0, :2]).all() and np.isfinite(grid[1]).all()
 
 
 def test_broadcasting_shapes():
@@ -106,3 +110,16 @@ def test_broadcasting_shapes():
     np.testing.assert_allclose(w[1], model.conjugate_velocity(z, 0.5, -0.05, 0.04, 0.0), rtol=1e-15)
     dp = model.pressure_differences(np.zeros((4, 1)), np.linspace(-0.1, 0, 5), 0.06, 0.02)
     assert dp.shape == (4, 5, 3)
+
+
+def test_pickles_without_casadi_functions_and_rebuilds_them():
+    import pickle
+
+    model = FoilInStreet()
+    H = model.measurement_function()
+    blob = pickle.dumps(model)
+    assert len(blob) < 10_000  # the Functions are not shipped to sweep workers
+    again = pickle.loads(blob)
+    x = [0.1, -0.05, 0.06]
+    np.testing.assert_allclose(np.asarray(again.measurement_function()(x=x, alpha=0.02)["dp"]),
+                               np.asarray(H(x=x, alpha=0.02)["dp"]), rtol=1e-15)

@@ -137,11 +137,24 @@ class FoilInStreet:
         else:
             self.sensor_angles = sensor_angles_from_positions(self.foil, sensors, self.sensor_tol)
         self.sensor_angles.setflags(write=False)
+        gap = np.abs(np.exp(1j * self.sensor_angles) - np.exp(1j * self.foil.theta_te))
+        if np.any(gap < self.trailing_edge_tol):
+            i = int(np.argmin(gap))
+            raise ParameterError("sensors", f"sensors[{i}] is at the trailing-edge cusp (circle-plane "
+                                 f"distance {gap[i] * self.foil.r0:.3g} m < trailing_edge_tol * r0), where "
+                                 "the Joukowski map is singular; move the sensor off the trailing edge")
         zs = self.foil.circle_point(self.sensor_angles)
         self._zeta_sensors = zs.to_numpy()
         self._dzdzeta_sensors = self.foil.dz_dzeta(zs).to_numpy()
         self.sensors = self.foil.to_foil_plane(zs).to_numpy()
         self.sensors.setflags(write=False)
+
+    _CASADI_CACHE = ("_measurement", "_measurement_jacobian", "_velocity", "_circulation_fn",
+                     "_dwt_dzeta_function")
+
+    def __getstate__(self):
+        """Pickle without the CasADi Functions (rebuilt on first use; keeps sweeps light)."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._CASADI_CACHE}
 
     # ------------------------------------------------------------------ basic data
     chord = property(lambda self: self.foil.chord)
@@ -308,12 +321,24 @@ class FoilInStreet:
         return gauge_pressure(c0 + c1 * g + c2 * g * g, self.U, self.rho)
 
     def _sensor_coefficients(self, phi, y_v, alpha):
-        """``|W_i|^2 = c0 + c1 gamma + c2 gamma^2`` at the sensors, broadcast + (n_s,)."""
+        """``|W_i|^2 = c0 + c1 gamma + c2 gamma^2`` at the sensors, broadcast + (n_s,).
+
+        A street vortex on a sensor (or on the trailing edge, through the
+        Kutta circulation) makes the coefficients non-finite: they are set to
+        NaN and a :class:`VortexCoreWarning` is issued.
+        """
         phi, y_v, alpha = (np.asarray(x, dtype=float)[..., None] for x in (phi, y_v, alpha))
         zeta = Complex.from_complex(self._zeta_sensors)
-        a_part, b_part = self._parts(zeta, phi, y_v, alpha)
-        inv_dz2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
-        return np.broadcast_arrays(*speed_squared_coefficients(a_part, b_part, inv_dz2))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            a_part, b_part = self._parts(zeta, phi, y_v, alpha)
+            inv_dz2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
+            coef = np.broadcast_arrays(*speed_squared_coefficients(a_part, b_part, inv_dz2))
+        finite = np.isfinite(coef[0]) & np.isfinite(coef[1]) & np.isfinite(coef[2])
+        if not np.all(finite):
+            coef = [np.where(finite, c, np.nan) for c in coef]
+            warnings.warn(f"{int(np.count_nonzero(~finite))} sensor evaluation(s) on a vortex core; "
+                          "their pressures are NaN", VortexCoreWarning, stacklevel=3)
+        return coef
 
     def pressure_differences(self, phi, y_v, gamma, alpha):
         """Pressure differences ``dp_k = p(z_k) - p(z_{k+1})`` between consecutive sensors (Eq. 5.18).
@@ -374,12 +399,35 @@ class FoilInStreet:
         return psi_cyl + bounded_stream_function(psi_street, zc, f.zeta0, f.r0)
 
     def street_vortices(self, phi, y_v, alpha, n_periods: int = 2):
-        """Circle-plane and foil-plane vortex positions and circulations (units of gamma)."""
+        """Street vortices with ``|N| <= n_periods``: circle-plane and foil-plane positions, signs.
+
+        Returns
+        -------
+        zeta : numpy.ndarray of complex
+            Circle-plane positions ``(z_v + N a [+ a/2 + j h]) exp(j alpha)``.
+        z : numpy.ndarray of complex
+            Their foil-plane images; NaN for a vortex inside the circle, which
+            has no image in the flow domain (the map sends the inside of the
+            circle onto the outside of the foil a second time).
+        sign : numpy.ndarray
+            Circulation in units of ``gamma`` (+1 first row, -1 second row).
+        """
         z_v = complex(self.street.x_v(float(phi)), float(y_v))
         s, sign = self.street.vortices(z_v, n_periods)
         zeta = s * np.exp(1j * float(alpha))
-        z = self.foil.to_foil_plane(Complex.from_complex(zeta)).to_numpy()
+        with np.errstate(divide="ignore", invalid="ignore"):  # a vortex at zeta = 0 is inside anyway
+            z = self.foil.to_foil_plane(Complex.from_complex(zeta)).to_numpy()
+        z = np.where(np.abs(zeta - self.foil.zeta0) < self.foil.r0, complex(np.nan, np.nan), z)
         return zeta, z, sign
+
+    def clearance(self, phi, y_v, alpha, n_periods: int = 2) -> float:
+        """Smallest circle-plane gap between a street vortex and the circle, ``|zeta_k - zeta0| - r0`` (m).
+
+        Negative when a vortex is inside the circle (the model is then not a
+        flow past the foil in that street).
+        """
+        zeta, _, _ = self.street_vortices(phi, y_v, alpha, n_periods)
+        return float(np.min(np.abs(zeta - self.foil.zeta0)) - self.foil.r0)
 
     # ------------------------------------------------------------------ CasADi
     @cached_property
@@ -417,7 +465,7 @@ class FoilInStreet:
     def _measurement_jacobian(self) -> ca.Function:
         x = ca.SX.sym("x", 3)
         alpha = ca.SX.sym("alpha")
-        dp = self._measurement(x, alpha)
+        dp = self._measurement(x=x, alpha=alpha)["dp"]
         return ca.Function("H_jac", [x, alpha], [dp, ca.jacobian(dp, x)],
                            ["x", "alpha"], ["dp", "dp_dx"])
 

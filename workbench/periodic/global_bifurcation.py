@@ -34,7 +34,8 @@ from workbench.models.sleigh import pendulum_function
 from workbench.periodic.flow import FlowMap, IntegratorOptions
 
 __all__ = ["BoundaryOptions", "splitting_function", "spins_from_origin", "half_return",
-           "cycle_gain", "k1_max_by_cycle_family",
+           "cycle_gain", "k1_max_by_cycle_family", "fold_by_newton",
+           "fold_boundary_by_continuation",
            "k1_max_by_simulation", "k1_max_by_connection", "boundary_by_continuation",
            "a_star", "pendulum_flow"]
 
@@ -73,6 +74,9 @@ class BoundaryOptions:
     family_xatol : float
         Amplitude tolerance of the bounded maximisation (default 1e-3 rad;
         ``K1`` is flat there, so its error is of order ``xatol^2``).
+    fold_start_gap : float
+        ``pi - theta_0`` of the first fold-Newton guess (default 0.08 rad;
+        the folds found lie 0.06-0.09 rad short of the saddle).
     """
 
     k1_tol: float = 1e-5
@@ -86,10 +90,11 @@ class BoundaryOptions:
     family_theta_min: float = 1.5
     family_edge: float = 0.02
     family_xatol: float = 1e-3
+    fold_start_gap: float = 0.08
 
     def __post_init__(self) -> None:
         for name in ("k1_tol", "manifold_offset", "start_offset", "sim_periods",
-                     "sim_growth", "sim_reltol", "bracket_rel"):
+                     "sim_growth", "sim_reltol", "bracket_rel", "fold_start_gap"):
             check_positive(name, getattr(self, name), what="boundary-method setting")
         if not isinstance(self.manifold_grid, int) or self.manifold_grid < 16:
             raise ParameterError("manifold_grid", f"manifold_grid must be an integer >= 16 "
@@ -375,7 +380,7 @@ def boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | Non
 
 
 def a_star(K2: float = 1.0, options: BoundaryOptions | None = None,
-           bracket: tuple[float, float] = (0.05, 20.0)) -> float:
+           bracket: tuple[float, float] | None = None) -> float:
     """The global bifurcation ``a*`` of Eq. 4.15 (``K1 = a``), §4.1.3.
 
     Returns
@@ -386,7 +391,7 @@ def a_star(K2: float = 1.0, options: BoundaryOptions | None = None,
     options = options or BoundaryOptions()
     check_positive("K2", K2, what="heading gain in 1/s^2, Eq. 4.15")
     f = functools.partial(_split_a, K2=K2, options=options)
-    lo, hi = bracket
+    lo, hi = bracket or (0.05 * math.sqrt(K2), 20.0 * math.sqrt(K2))
     root, _ = _root_one_sided_secant(f, lo, hi, f(lo), f(hi), options.k1_tol)
     return float(root)
 
@@ -460,7 +465,7 @@ def half_return(a: float, K1: float, K2: float, theta0: float,
         x = traj[-1]
     else:
         raise RuntimeError(f"half_return: no return to omega = 0 from theta0={theta0}")
-    out = flow.flow_sens(x0=x0, p=p, tau=t_star)
+    out = flow.flow_sens_p(x0=x0, p=p, tau=t_star)
     xs = np.asarray(out["xf"]).ravel()
     jx = np.asarray(out["dxf_dx0"])
     jp = np.asarray(out["dxf_dp"])
@@ -553,3 +558,130 @@ def k1_max_by_cycle_family(a: float, K2: float, options: BoundaryOptions | None 
     k1_max = k1_fold if interior else k1_het
     return {"K1_max": k1_max, "K1_fold": k1_fold, "theta0_fold": th_fold,
             "K1_heteroclinic": k1_het}
+
+
+@functools.lru_cache(maxsize=None)
+def eq_4_15_flow(reltol: float = 1e-10) -> FlowMap:
+    """Flow of Eqs. 4.14–4.15 (``K1 = a``) with ``p = (a, K2)``, for continuation in ``a``."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 2)
+    p = ca.SX.sym("p", 2)
+    xdot = pendulum_function()(x=x, p=ca.vertcat(p[0], p[0], p[1]))["xdot"]
+    f = ca.Function("sleigh_pendulum_eq_4_15", [x, p], [xdot], ["x", "p"], ["xdot"])
+    return FlowMap(f, IntegratorOptions(reltol=reltol, abstol=reltol))
+
+
+def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
+                   options: BoundaryOptions | None = None, tol: float = 1e-9,
+                   fd_step: float = 1e-5, max_iter: int = 20) -> tuple[float, float, int]:
+    """The fold of cycles: Newton on ``(D, dD/dtheta_0) = 0`` in ``(theta_0, K1)``.
+
+    Solved in ``u = log(pi - theta_0)``; the first row of the Jacobian is exact
+    (sensitivities), the second by central differences of ``dD/du`` with step
+    ``fd_step``.
+
+    Returns
+    -------
+    (K1_fold, theta0_fold, iterations)
+
+    Raises
+    ------
+    RuntimeError
+        When Newton does not converge (the caller falls back to the bounded search).
+    """
+    options = options or BoundaryOptions()
+    # Near the saddle the return map varies like log(pi - theta_0) (the passage
+    # time), so Newton works in u = log(pi - theta_0), where D is nearly linear.
+    def G(u, k1):
+        th = math.pi - math.exp(u)
+        D, D_th, D_k, _ = half_return(a, k1, K2, th, options)
+        return D, -math.exp(u) * D_th, D_k
+
+    u, k1 = math.log(math.pi - float(theta0_guess)), float(K1_guess)
+    try:
+        D, D_u, D_k = G(u, k1)
+    except NoReturnError as exc:
+        raise RuntimeError(f"fold Newton: the guess is off the family ({exc})") from None
+    for it in range(max_iter):
+        if abs(D) < tol and abs(D_u) < 1e2 * tol:
+            return k1, math.pi - math.exp(u), it
+        try:
+            row2 = [_difference(lambda x: G(x, k1)[1], u, D_u, fd_step),
+                    _difference(lambda x: G(u, x)[1], k1, D_u, fd_step)]
+        except NoReturnError as exc:
+            raise RuntimeError(f"fold Newton left the family: {exc}") from None
+        A = np.array([[D_u, D_k], row2])
+        step = np.linalg.solve(A, [-D, -D_u])
+        for _ in range(8):          # backtrack while the step leaves the family
+            u_new, k1_new = u + step[0], k1 + step[1]
+            if u_new < math.log(math.pi) and k1_new > 0:
+                try:
+                    D, D_u, D_k = G(u_new, k1_new)
+                    u, k1 = u_new, k1_new
+                    break
+                except NoReturnError:
+                    pass
+            step = 0.5 * step
+        else:
+            raise RuntimeError("fold Newton: no admissible step (the family ends)")
+    raise RuntimeError(f"fold Newton did not converge in {max_iter} iterations")
+
+
+def _difference(g, x: float, g_x: float, h: float) -> float:
+    """Central difference of ``g`` at ``x``, one-sided where a probe leaves the family."""
+    try:
+        g_plus = g(x + h)
+    except NoReturnError:
+        return (g_x - g(x - h)) / h
+    try:
+        return (g_plus - g(x - h)) / (2 * h)
+    except NoReturnError:
+        return (g_plus - g_x) / h
+
+
+def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None
+                                  ) -> list[dict]:
+    """``K1_max(K2; a)`` (fold of cycles, else heteroclinic) traced along ``K2_values``.
+
+    Natural continuation of the fold point ``(theta_0, K1)`` with a secant
+    predictor and the Newton corrector :func:`fold_by_newton`; the first point
+    (and any point where Newton fails) uses the bounded search of
+    :func:`k1_max_by_cycle_family`.  The heteroclinic value is traced alongside
+    by :func:`boundary_by_continuation`.
+
+    Returns
+    -------
+    list of dict
+        Per ``K2``: ``K1_max``, ``K1_fold``, ``theta0_fold``, ``K1_heteroclinic``, ``method``.
+    """
+    options = options or BoundaryOptions()
+    K2_values = [float(k) for k in K2_values]
+    het = boundary_by_continuation(a, K2_values, options)
+    out: list[dict] = []
+    pts: list[tuple[float, float, float]] = []      # (K2, theta0, K1) of found folds
+    for K2, k1h in zip(K2_values, het):
+        row = None
+        # start below the fold (no cycle exists above it): at the heteroclinic
+        # gain, with the previous fold's amplitude (or a typical one, 0.08 rad
+        # short of the saddle, for the first point)
+        guess = (pts[-1][1] if pts else math.pi - options.fold_start_gap, float(k1h))
+        try:
+            k1f, thf, _ = fold_by_newton(a, K2, guess[0], guess[1], options)
+            if k1f >= k1h:
+                row = {"K1_max": k1f, "K1_fold": k1f, "theta0_fold": thf,
+                       "K1_heteroclinic": float(k1h), "method": "fold Newton"}
+        except RuntimeError:
+            row = None
+        if row is None:
+            try:
+                fam = k1_max_by_cycle_family(a, K2, options, k1_het=float(k1h))
+                row = {**fam, "method": "bounded search"}
+            except RuntimeError as exc:
+                row = {"K1_max": float(k1h), "K1_fold": math.nan, "theta0_fold": math.nan,
+                       "K1_heteroclinic": float(k1h),
+                       "method": f"heteroclinic (cycle family not resolved: {exc})"}
+        if math.isfinite(row["K1_fold"]):
+            pts.append((K2, row["theta0_fold"], row["K1_fold"]))
+        out.append(row)
+    return out
