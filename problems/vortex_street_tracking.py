@@ -89,6 +89,7 @@ class VortexStreetTrackingParams:
     alpha_max: float = math.radians(15.0)  #: angle-of-attack saturation, rad
     control_start: float = 5.0        #: s (§5.5.2)
     estimator: Literal[ESTIMATORS] = "grid-moving"  #: filter in the loop (see factory)
+    feedback: Literal["map", "mean"] = "map"  #: posterior point fed to Eq. 5.27 (MAP: §5.3.3)
     n_particles: int = 1000           #: particle count of the particle estimators
     gate_sigma: float = 5.0           #: innovation gate, predictive sd
     converge_tol_phi: float = 0.3     #: rad; |phi error| bound for "converged"
@@ -148,7 +149,8 @@ def loop_worker(item):
     params, path, mode, damping = item
     flow, foil, plant, model = _setup(params, damping)
     settings = LoopSettings(n_steps=params.n_steps, dt=params.dt, control_start=params.control_start,
-                            alpha_max=params.alpha_max, path=path, record_marginals=True)
+                            alpha_max=params.alpha_max, path=path, record_marginals=True,
+                            feedback=params.feedback)
     truth0 = np.array([params.truth.phi0, params.truth.y_v0, params.truth.gamma])
     est = None
     if mode == "estimate":
@@ -159,9 +161,12 @@ def loop_worker(item):
                                                max_bytes=params.max_grid_bytes),
                              np.random.default_rng([params.seed, path, 7]))
     run = run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
-    if run.marginals is not None:
-        run.display = display_marginals(run, flow)
+    if mode == "estimate":
+        run.display = display_marginals(run, flow) if run.marginals is not None else {}
         run.marginals = run.marginal_nodes = None  # keep the pickled result small
+        err = model.residual(run.estimate_mode, run.truth)
+        run.display["x_v_error"] = err[:, 0] * flow.spacing / (2 * np.pi)  # x_v = a phi / (2 pi), Eq. 5.23
+        run.display["y_v_error"] = err[:, 1]
     return run
 
 
@@ -296,7 +301,8 @@ PROBLEM = Problem(
     Params=VortexStreetTrackingParams,
     solve=solve,
     figures=figures,
-    numerical_fields=("seed", "grid", "n_particles", "estimator", "gate_sigma", "process_noise",
+    numerical_fields=("seed", "grid", "n_particles", "estimator", "feedback", "gate_sigma",
+                      "process_noise",
                       "converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma", "prior",
                       "max_grid_bytes"),
 )

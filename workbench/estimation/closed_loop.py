@@ -65,6 +65,10 @@ class LoopSettings:
         Reference path 1 (Eq. 5.29) or 2 (Eq. 5.30).
     record_marginals : bool
         Store the grid filter's marginals at every step (for Fig. 5.8).
+    feedback : {"map", "mean"}
+        Which point of the posterior the controller uses: the maximum
+        (§5.3.3, the default) or the mean (circular in phi), which resolves
+        below one grid cell when the posterior spans several cells.
     """
 
     n_steps: int = 700
@@ -73,6 +77,7 @@ class LoopSettings:
     alpha_max: float = 0.5
     path: int = 1
     record_marginals: bool = False
+    feedback: Literal["map", "mean"] = "map"
 
     def __post_init__(self) -> None:
         check_int("n_steps", self.n_steps, 2, what="closed-loop steps")
@@ -82,6 +87,7 @@ class LoopSettings:
                                  self.control_start)
         check_positive("alpha_max", self.alpha_max, what="angle-of-attack saturation in rad")
         check_choice("path", self.path, (1, 2), what="reference path, Eq. 5.29 or 5.30")
+        check_choice("feedback", self.feedback, ("map", "mean"), what="posterior point fed back")
 
 
 @dataclass
@@ -194,7 +200,8 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
             except (FloatingPointError, np.linalg.LinAlgError) as exc:
                 run.failed, run.message = True, f"estimator failed at step {k}: {exc}"
                 break
-            phi_c, y_c = est.mode[0], est.mode[1]
+            point = est.mode if settings.feedback == "map" else est.mean
+            phi_c, y_c = point[0], point[1]
             run.estimate_mode[k], run.estimate_mean[k], run.estimate_cov[k] = est.mode, est.mean, est.cov
             run.lower[k], run.upper[k] = est.lower, est.upper
             if run.marginals is not None:

@@ -14,7 +14,7 @@ def marginals_over_time(run, *, path: int, ax=None):
     its maximum) over time, with the ground truth in white."""
     fig, axes = new_axes(ax, nrows=3, ncols=1, figsize=(7.0, 7.5), sharex=True)
     d = run.display
-    if d is None:
+    if not d or "marginals" not in d:
         axes[0].text(0.5, 0.5, "no grid marginals for this estimator", ha="center",
                      transform=axes[0].transAxes)
         return fig
@@ -30,16 +30,26 @@ def marginals_over_time(run, *, path: int, ax=None):
 
 
 def tracking_errors(est_run, true_run, idle_run, *, path: int, ax=None):
-    """Fig. 5.9: tracking error y_v - y_ref for estimate, true-state and idle feedback."""
-    fig, a = new_axes(ax, figsize=(7.0, 3.6))
+    """Fig. 5.9: (a) tracking error y_v - y_ref with estimate, true-state and idle feedback;
+    (b) the MAP estimate's errors in x_v (= a phi / 2 pi) and y_v."""
+    fig, axes = new_axes(ax, nrows=2, ncols=1, figsize=(7.0, 5.6), sharex=True)
+    a = axes[0]
     for run, label in ((est_run, "estimate feedback"), (true_run, "true-state feedback"),
                        (idle_run, "idle foil")):
         a.plot(run.t, run.tracking_error(), label=label, lw=1.0)
-    a.axvline(5.0, color="k", ls="--", lw=0.8)
-    a.set_xlabel("t (s)")
     a.set_ylabel(r"$y_v - y_{v,\mathrm{ref}}$ (m)")
-    a.set_title(f"Tracking error, path {path}")
+    a.set_title(f"Tracking and estimation errors, path {path}")
     a.legend(fontsize=8)
+    b = axes[1]
+    d = est_run.display or {}
+    if "x_v_error" in d:
+        b.plot(est_run.t, d["x_v_error"], label=r"$\hat x_v - x_v$", lw=1.0)
+        b.plot(est_run.t, d["y_v_error"], label=r"$\hat y_v - y_v$", lw=1.0)
+        b.legend(fontsize=8)
+    b.set_ylabel("estimate error (m)")
+    b.set_xlabel("t (s)")
+    for x in axes:
+        x.axvline(5.0, color="k", ls="--", lw=0.8)
     return fig
 
 
