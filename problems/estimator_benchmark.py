@@ -146,7 +146,7 @@ def run_worker(item) -> dict:
                          EstimatorSettings(grid=params.grid.sizes, fine_grid=params.fine_grid.sizes,
                                            tempering=params.tempering, n_particles=n_particles,
                                            max_bytes=params.max_grid_bytes),
-                         np.random.default_rng([params.seed, 3, i_seed]))
+                         np.random.default_rng([params.seed, 3, i_seed]), truth=truth0)
     plan = None
     if fault not in ("none", "gamma_out_of_prior"):
         spec = FaultSpec.of_kind(fault, fraction=params.fault_fraction, dead_channel=1, dead_from=K // 4)
@@ -185,7 +185,7 @@ def _estimator_list(params, quick: bool):
     names = [(g, params.n_particles[0]) for g in GRID_VARIANTS]
     if params.fine_grid_seeds > 0 and not quick:
         names.append(("grid-fine", params.n_particles[0]))
-    names.append(("ukf", params.n_particles[0]))
+    names += [("ukf", params.n_particles[0]), ("ukf-local", params.n_particles[0])]
     for n in params.n_particles:
         names += [("particle", n), ("particle-regularised", n)]
     return names

@@ -159,7 +159,7 @@ def loop_worker(item):
                              EstimatorSettings(grid=(params.grid.m_phi, params.grid.m_y, params.grid.m_gamma),
                                                n_particles=params.n_particles, gate_sigma=params.gate_sigma,
                                                max_bytes=params.max_grid_bytes),
-                             np.random.default_rng([params.seed, path, 7]))
+                             np.random.default_rng([params.seed, path, 7]), truth=truth0)
     run = run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
     if mode == "estimate":
         run.display = display_marginals(run, flow) if run.marginals is not None else {}

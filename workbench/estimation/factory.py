@@ -10,6 +10,9 @@ or test can loop over them and demand comparable answers:
 ``grid-moving-cell``  moving grid and cell-averaged likelihood
 ``grid-fine``         moving grid on the fine grid (default 100 x 100 x 50)
 ``ukf``               filterpy UKF from the prior box's mean and covariance
+``ukf-local``         the same UKF started near the truth (an informative prior: mean drawn
+                      from ``N(truth, diag(local_prior_sd^2))``, covariance ``diag(local_prior_sd^2)``)
+                      -- the UKF's local performance, not a fair global competitor
 ``particle``          bootstrap (SIR) filter, systematic resampling
 ``particle-regularised``  regularised filter (Liu--West-shrunk kernel roughening)
 """
@@ -28,7 +31,7 @@ from .statespace import StateSpaceModel
 from .ukf import UKFOptions, UnscentedFilter
 
 ESTIMATORS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-cell",
-              "grid-fine", "ukf", "particle", "particle-regularised")
+              "grid-fine", "ukf", "ukf-local", "particle", "particle-regularised")
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,8 @@ class EstimatorSettings:
         Innovation gate, predictive standard deviations.
     max_bytes : float
         Memory budget of a grid.
+    local_prior_sd : (phi, y_v, gamma)
+        Prior standard deviations of ``ukf-local`` (rad, m, m^2/s).
     """
 
     grid: tuple[int, int, int] = (30, 30, 15)
@@ -110,6 +115,7 @@ class EstimatorSettings:
     n_particles: int = 1000
     gate_sigma: float | None = DEFAULT_GATE_SIGMA
     max_bytes: float = 1.0e9
+    local_prior_sd: tuple[float, float, float] = (0.3, 0.02, 0.01)
 
     def __post_init__(self) -> None:
         for name in ("grid", "fine_grid"):
@@ -123,8 +129,9 @@ class EstimatorSettings:
 
 
 def make_estimator(name: str, model: StateSpaceModel, prior: PriorBox,
-                   settings: EstimatorSettings, rng: np.random.Generator):
-    """Build the estimator called ``name`` (one of ``ESTIMATORS``)."""
+                   settings: EstimatorSettings, rng: np.random.Generator,
+                   truth: np.ndarray | None = None):
+    """Build the estimator called ``name`` (one of ``ESTIMATORS``); ``ukf-local`` needs ``truth``."""
     check_choice("estimator", name, ESTIMATORS, what="which filter runs in the loop")
     gate = dict(gate_sigma=settings.gate_sigma)
     if name.startswith("grid"):
@@ -135,6 +142,12 @@ def make_estimator(name: str, model: StateSpaceModel, prior: PriorBox,
             tempering=settings.tempering if name == "grid-tempered" else 1.0,
             max_bytes=settings.max_bytes)
         return GridBayesFilter(model, prior.axes(sizes), opts, **gate)
+    if name == "ukf-local":
+        if truth is None:
+            raise ParameterError("estimator", "estimator 'ukf-local' needs the truth to centre its prior")
+        sd = np.asarray(settings.local_prior_sd, float)
+        mean = model.wrap(np.asarray(truth, float) + sd * rng.standard_normal(3))
+        return UnscentedFilter(model, mean, np.diag(sd ** 2), UKFOptions(), **gate)
     if name == "ukf":
         mean = 0.5 * (prior.lower + prior.upper)
         var = (prior.upper - prior.lower) ** 2 / 12.0  # variance of the uniform prior box
