@@ -235,7 +235,8 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
                    and (not name.startswith("particle") or r["n_particles"] == n)]
             estimators[f"{_label(name, n)}/{loop}-loop"] = _aggregate(sel)
     clean = {r["estimator"]: r for r in rows if r["fault"] == "none" and r["seed"] == 0
-             and r["loop"] == "closed" and r["n_particles"] == params.n_particles[-1]}
+             and r["loop"] == "closed"
+             and (r["n_particles"] == params.n_particles[-1] or not r["estimator"].startswith("particle"))}
     faults = []
     for r in rows:
         if r["fault"] == "none":

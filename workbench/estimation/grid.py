@@ -396,7 +396,8 @@ class GridBayesFilter(ScreenedFilter):
         return var
 
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Predictive mean and variance of each channel under the current posterior (no R)."""
+        """Predictive mean and variance of each channel under the current posterior (no R),
+        including the in-cell variance of the measurement (used by the innovation gate)."""
         m = self.model.n_measurements
         p = self.posterior().reshape(-1)
         h = self.predicted_measurements(u).reshape(-1, m)
@@ -408,9 +409,11 @@ class GridBayesFilter(ScreenedFilter):
             p, h, h2 = p[ok] / p[ok].sum(), h[ok], h2[ok]
         zhat = p @ h
         var = np.maximum(p @ h2 - zhat * zhat, 0.0)
-        if self.options.likelihood == "cell":
-            cv = self.cell_variance(u).reshape(-1, m)
-            var = var + p @ (cv if ok.all() else cv[ok])
+        # the state is continuous within each cell: whatever the likelihood option, the
+        # predictive spread of z includes the in-cell variance of h (else a posterior
+        # snapped onto one node gates out good data)
+        cv = self.cell_variance(u).reshape(-1, m)
+        var = var + p @ (cv if ok.all() else cv[ok])
         var = var * self.options.tempering + np.diag(self.model.R) * (self.options.tempering - 1.0)
         return zhat, var
 
