@@ -182,7 +182,8 @@ def run_worker(item) -> dict:
 
 
 def _estimator_list(params, quick: bool):
-    names = [(g, params.n_particles[0]) for g in GRID_VARIANTS]
+    grids = ("grid", "grid-cell", "grid-moving") if quick else GRID_VARIANTS
+    names = [(g, params.n_particles[0]) for g in grids]
     if params.fine_grid_seeds > 0 and not quick:
         names.append(("grid-fine", params.n_particles[0]))
     names += [("ukf", params.n_particles[0]), ("ukf-local", params.n_particles[0])]
@@ -214,8 +215,10 @@ def _aggregate(rows: list[dict]) -> dict:
 def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
     if ctx.quick:
         from workbench.params import replace
-        params = replace(params, n_seeds=min(params.n_seeds, 1), n_steps=min(params.n_steps, 160),
-                         n_particles=params.n_particles[:1], fine_grid_seeds=0)
+        # smoke size: one seed, 140 steps (control on for the last 2 s), faults on one filter
+        params = replace(params, n_seeds=min(params.n_seeds, 1), n_steps=min(params.n_steps, 140),
+                         n_particles=params.n_particles[:1], fine_grid_seeds=0,
+                         fault_estimators=params.fault_estimators[:1])
     flow, plant, model = _setup(params)
     est_list = _estimator_list(params, ctx.quick)
     items = []

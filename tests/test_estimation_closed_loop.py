@@ -111,11 +111,12 @@ def test_tracking_problem_json_keys_and_bad_input():
 def test_benchmark_problem_keys_on_a_small_case():
     p = bench.EstimatorBenchmarkParams(n_steps=40, n_seeds=1, n_particles=50, faults=("nan", "drop"),
                                        fault_estimators=("grid-moving", "ukf"), fine_grid_seeds=0)
-    res = bench.solve(p, RunContext(quick=True, executor="serial", progress=False))
+    res = bench.solve(p, RunContext(quick=False, executor="serial", progress=False))
     fields = {"rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
               "failure_rate", "converge_time_median", "ms_per_step"}
     names = res.values["estimators"]
-    assert any("grid" in n for n in names) and any("ukf" in n for n in names)
+    assert {f"{g}/{loop}-loop" for g in bench.GRID_VARIANTS + ("ukf", "ukf-local", "particle-50")
+            for loop in ("open", "closed")} <= set(names)
     assert any("particle" in n for n in names)
     for n, m in names.items():
         assert fields <= set(m), n
