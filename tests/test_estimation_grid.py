@@ -203,3 +203,34 @@ def test_nearest_node_is_within_half_a_cell(phi, y):
     assert abs(((n_phi - phi + np.pi) % TWO_PI) - np.pi) <= 0.5 * ax_phi.spacing + 1e-12
     assert abs(n_y - y) <= 0.5 * ax_y.spacing + 1e-12
     assert np.isclose(np.min(np.abs(ax_y.nodes - n_y)), 0.0)
+
+
+def test_predictive_moments_on_the_support_match_the_full_grid():
+    """The gate's predictive mean and variance (support only, with the in-cell
+    variance at those cells) equal the same moments over the whole grid."""
+    f = GridBayesFilter(_model(gain=(40.0, 300.0)), _axes(32, 21), gate_sigma=None)
+    rng = np.random.default_rng(8)
+    f.set_log_prior(-0.5 * rng.random(f.shape) * 30.0)
+    zhat, var = f._predictive(None)
+    p = f.posterior().reshape(-1)
+    h = f.predicted_measurements(None).reshape(-1, 3)
+    full_mean = p @ h
+    full_var = p @ (h - full_mean) ** 2 + p @ f.cell_variance(None).reshape(-1, 3)
+    np.testing.assert_allclose(zhat, full_mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(var, full_var, rtol=1e-9, atol=1e-9)
+
+
+def test_predictive_moments_on_a_concentrated_posterior():
+    """The support path (posterior on a few cells) agrees with the whole-grid moments."""
+    f = GridBayesFilter(_model(gain=(40.0, 300.0)), _axes(32, 21), gate_sigma=None)
+    lp = np.full(f.shape, -np.inf)
+    lp[5:7, 3:5] = [[0.0, -1.0], [-2.0, -0.5]]
+    lp[31, 20] = -1.5  # a corner cell: wrap on phi, one-sided difference on y
+    f.set_log_prior(lp)
+    zhat, var = f._predictive(None)
+    p = f.posterior().reshape(-1)
+    h = f.predicted_measurements(None).reshape(-1, 3)
+    full_mean = p @ h
+    full_var = p @ (h - full_mean) ** 2 + p @ f.cell_variance(None).reshape(-1, 3)
+    np.testing.assert_allclose(zhat, full_mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(var, full_var, rtol=1e-9, atol=1e-9)

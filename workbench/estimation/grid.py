@@ -42,6 +42,9 @@ from .statespace import StateSpaceModel
 DEFAULT_MAX_BYTES = 1.0e9
 #: Gaussian blur kernels are truncated at this many standard deviations.
 DEFAULT_BLUR_TRUNCATE = 4.0
+#: Cells below this fraction of the posterior maximum are left out of the
+#: predictive moments of the innovation gate.
+PREDICTIVE_SUPPORT = 1e-15
 
 
 @dataclass(frozen=True)
@@ -209,7 +212,6 @@ class GridBayesFilter(ScreenedFilter):
         self._p: np.ndarray | None = None  # cached exp(log_p), normalised
         self._h_ok: np.ndarray | None = None
         self._cell_var: np.ndarray | None = None
-        self._h2: np.ndarray | None = None
         self.mass_lost = 0.0  # probability pushed out of bounded axes by forecasts
         self._h_key: tuple | None = None
         self._h: np.ndarray | None = None
@@ -355,7 +357,6 @@ class GridBayesFilter(ScreenedFilter):
         self._h_key, self._h = key, h
         self._h_ok = np.all(np.isfinite(h), axis=-1).reshape(-1)
         self._cell_var = None
-        self._h2 = None
         return h
 
     def log_likelihood(self, z: np.ndarray, u: Any, used: np.ndarray | None = None) -> np.ndarray:
@@ -397,25 +398,51 @@ class GridBayesFilter(ScreenedFilter):
 
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
         """Predictive mean and variance of each channel under the current posterior (no R),
-        including the in-cell variance of the measurement (used by the innovation gate)."""
+        including the in-cell variance of the measurement (used by the innovation gate).
+
+        Only the support of the posterior (cells above ``PREDICTIVE_SUPPORT`` times
+        the maximum; the rest holds less than ``N * PREDICTIVE_SUPPORT`` of the mass)
+        enters, so the gate costs little once the posterior has concentrated.
+        """
         m = self.model.n_measurements
         p = self.posterior().reshape(-1)
         h = self.predicted_measurements(u).reshape(-1, m)
-        if self._h2 is None:
-            self._h2 = h * h
-        h2 = self._h2
-        ok = self._h_ok
-        if not ok.all():
-            p, h, h2 = p[ok] / p[ok].sum(), h[ok], h2[ok]
-        zhat = p @ h
-        var = np.maximum(p @ h2 - zhat * zhat, 0.0)
+        keep = (p > PREDICTIVE_SUPPORT * p.max()) & self._h_ok
         # the state is continuous within each cell: whatever the likelihood option, the
         # predictive spread of z includes the in-cell variance of h (else a posterior
         # snapped onto one node gates out good data)
-        cv = self.cell_variance(u).reshape(-1, m)
-        var = var + p @ (cv if ok.all() else cv[ok])
+        if np.count_nonzero(keep) > 0.05 * p.size:  # broad posterior: whole-grid arrays
+            w = np.where(keep, p, 0.0)
+            w /= w.sum()
+            hs = np.where(keep[:, None], h, 0.0)
+            zhat = w @ hs
+            var = w @ (hs - zhat) ** 2 + w @ self.cell_variance(u).reshape(-1, m)
+        else:
+            idx = np.flatnonzero(keep)
+            w = p[idx] / p[idx].sum()
+            hs = h[idx]
+            zhat = w @ hs
+            var = w @ (hs - zhat) ** 2 + w @ self._cell_variance_at(idx, h)
         var = var * self.options.tempering + np.diag(self.model.R) * (self.options.tempering - 1.0)
         return zhat, var
+
+    def _cell_variance_at(self, idx: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """:meth:`cell_variance` at the flat indices ``idx`` only (same differences)."""
+        ii = np.array(np.unravel_index(idx, self.shape))
+        var = np.zeros((len(idx), h.shape[1]))
+        for k, a in enumerate(self.axes):
+            n = a.size
+            if a.periodic:
+                hi, lo, span = (ii[k] + 1) % n, (ii[k] - 1) % n, 2.0
+            else:
+                hi, lo = np.minimum(ii[k] + 1, n - 1), np.maximum(ii[k] - 1, 0)
+                span = (hi - lo).astype(float)
+            jp, jm = ii.copy(), ii.copy()
+            jp[k], jm[k] = hi, lo
+            dh = (h[np.ravel_multi_index(jp, self.shape)] - h[np.ravel_multi_index(jm, self.shape)])
+            dh = dh / np.reshape(span, (-1, 1)) if np.ndim(span) else dh / span
+            var += dh * dh / 12.0
+        return var
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
         ll = self.log_likelihood(z, u, used)
