@@ -88,7 +88,8 @@ class VortexStreetTrackingParams:
     mass: float = 0.5                 #: moving mass, kg (not published; models.foil default)
     alpha_max: float = math.radians(15.0)  #: angle-of-attack saturation, rad
     control_start: float = 5.0        #: s (§5.5.2)
-    estimator: Literal[ESTIMATORS] = "grid-moving"  #: filter in the loop (see factory)
+    estimator: Literal[ESTIMATORS] = "grid-moving-cell"  #: filter in the loop (see factory; the
+    #: benchmark's most robust coarse-grid remedy: moving grid, cell-averaged likelihood)
     feedback: Literal["map", "mean"] = "map"  #: posterior point fed to Eq. 5.27 (MAP: §5.3.3)
     n_particles: int = 1000           #: particle count of the particle estimators
     gate_sigma: float = 5.0           #: innovation gate, predictive sd
