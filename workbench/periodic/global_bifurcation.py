@@ -346,8 +346,24 @@ def _bracket_around(fun, guess, rel, max_expand=30):
     raise RuntimeError(f"no sign change of the splitting function near K1 = {guess:.6g}")
 
 
+def _linearised_split(a: float, K1: float, K2: float, options: BoundaryOptions) -> float:
+    """The splitting function made linear at its root.
+
+    The manifold enters the saddle's neighbourhood a distance ``delta`` (linear in
+    the parameter) from the stable manifold and leaves it where ``xi_u ~ xi_s``, so
+    the measured miss scales like ``|delta|^nu`` with ``nu = |lam_s| / (lam_u +
+    |lam_s|)`` (about 1/2): a square-root root that the secant resolves slowly.
+    ``sign(S) |S|^(1/nu)`` is linear in ``delta``.
+    """
+    disc = math.sqrt(0.25 * K1**2 + K2)
+    lam_u, lam_s = 0.5 * K1 + disc, 0.5 * K1 - disc
+    nu = -lam_s / (lam_u - lam_s)
+    S = splitting_function(a, K1, K2, options)
+    return math.copysign(abs(S) ** (1.0 / nu), S)
+
+
 def _split_k1(K1, a, K2, options):
-    return splitting_function(a, K1, K2, options)
+    return _linearised_split(a, K1, K2, options)
 
 
 def boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None
@@ -397,7 +413,7 @@ def a_star(K2: float = 1.0, options: BoundaryOptions | None = None,
 
 
 def _split_a(a, K2, options):
-    return splitting_function(a, a, K2, options)
+    return _linearised_split(a, a, K2, options)
 
 
 # --------------------------------------------------------------------------
@@ -579,7 +595,7 @@ def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
 
     Solved in ``u = log(pi - theta_0)``; the first row of the Jacobian is exact
     (sensitivities), the second by central differences of ``dD/du`` with step
-    ``fd_step``.
+    ``fd_step`` at the first iterate and Broyden updates after.
 
     Returns
     -------
@@ -603,16 +619,19 @@ def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
         D, D_u, D_k = G(u, k1)
     except NoReturnError as exc:
         raise RuntimeError(f"fold Newton: the guess is off the family ({exc})") from None
+    row2 = None
     for it in range(max_iter):
         if abs(D) < tol and abs(D_u) < 1e2 * tol:
             return k1, math.pi - math.exp(u), it
-        try:
-            row2 = [_difference(lambda x: G(x, k1)[1], u, D_u, fd_step),
-                    _difference(lambda x: G(u, x)[1], k1, D_u, fd_step)]
-        except NoReturnError as exc:
-            raise RuntimeError(f"fold Newton left the family: {exc}") from None
+        if row2 is None:
+            try:
+                row2 = np.array([_difference(lambda x: G(x, k1)[1], u, D_u, fd_step),
+                                 _difference(lambda x: G(u, x)[1], k1, D_u, fd_step)])
+            except NoReturnError as exc:
+                raise RuntimeError(f"fold Newton left the family: {exc}") from None
         A = np.array([[D_u, D_k], row2])
         step = np.linalg.solve(A, [-D, -D_u])
+        D_u_old = D_u
         for _ in range(8):          # backtrack while the step leaves the family
             u_new, k1_new = u + step[0], k1 + step[1]
             if u_new < math.log(math.pi) and k1_new > 0:
@@ -625,6 +644,8 @@ def fold_by_newton(a: float, K2: float, theta0_guess: float, K1_guess: float,
             step = 0.5 * step
         else:
             raise RuntimeError("fold Newton: no admissible step (the family ends)")
+        # Broyden update of the differenced row (the first row is exact each step)
+        row2 = row2 + ((D_u - D_u_old) - row2 @ step) * step / (step @ step)
     raise RuntimeError(f"fold Newton did not converge in {max_iter} iterations")
 
 
@@ -665,10 +686,14 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
         # start below the fold (no cycle exists above it): at the heteroclinic
         # gain, with the previous fold's amplitude (or a typical one, 0.08 rad
         # short of the saddle, for the first point)
-        guess = (pts[-1][1] if pts else math.pi - options.fold_start_gap, float(k1h))
+        # (the heteroclinic root is known to k1_tol only: step 1e-4 below it)
+        guess = (pts[-1][1] if pts else math.pi - options.fold_start_gap,
+                 float(k1h) * (1.0 - 1e-4))
         try:
             k1f, thf, _ = fold_by_newton(a, K2, guess[0], guess[1], options)
-            if k1f >= k1h:
+            # the heteroclinic root is only known to k1_tol: a fold within that of
+            # it (or above it) is the family's maximum
+            if k1f >= k1h - options.k1_tol:
                 row = {"K1_max": k1f, "K1_fold": k1f, "theta0_fold": thf,
                        "K1_heteroclinic": float(k1h), "method": "fold Newton"}
         except RuntimeError:
