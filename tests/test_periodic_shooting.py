@@ -151,3 +151,24 @@ def test_bad_options():
     with pytest.raises(ParameterError, match="period_guess must be > 0"):
         limit_cycle_by_shooting(sleigh_flow(), SleighParams().closed_loop_vector(),
                                 [0.1, 0.1, 0.1], -1.0)
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(l=st.floats(0.02, 0.1), d=st.floats(0.1, 2.0), K2=st.floats(2.0, 30.0),
+       q=st.floats(0.05, 0.6))
+def test_cycle_invariants_for_random_fish(l, d, K2, q):
+    """Any fish inside the region (K1 = q a K2, swing ~ sqrt(2q) < 1.1 rad):
+    converged, trivial multiplier 1, the exact averaging identities."""
+    base = SleighParams(l=l, d=d, K2=K2)
+    prm = SleighParams(l=l, d=d, K2=K2, K1=q * base.a * K2)
+    c = forward_swimming_cycle(prm)
+    assert c.success, c.message
+    assert c.shooting.residual_norm < 1e-10
+    assert c.shooting.floquet.trivial_error < 1e-8
+    assert c.stats.mean_omega_sq == pytest.approx(prm.d / prm.l * c.stats.mean_speed, rel=1e-7)
+    assert c.stats.weighted_mean_speed == pytest.approx(prm.mean_speed_theory(), rel=1e-7)
+    assert c.stats.mean_speed <= prm.mean_speed_theory() * (1 + 1e-9)   # E4.5
