@@ -154,6 +154,16 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
     n_not = len(verdicts) - n_guar
     captured_anyway = sum(1 for (_, g), o in zip(verdicts, outcomes) if not g and o["captured"])
     failures = sum(1 for o in outcomes if o["status"] == "integrator")
+    # how conservative: per (tactic, speed ratio, turning rate) cell
+    cells: dict[tuple, dict] = {}
+    for (kind, g), o in zip(verdicts, outcomes):
+        key = (kind, round(o["v2"] / v_bar, 6), o["omega2"])
+        c = cells.setdefault(key, {"tactic": kind, "v2_ratio": key[1], "omega2": o["omega2"],
+                                   "guaranteed": g, "cases": 0, "captured": 0})
+        c["cases"] += 1
+        c["captured"] += int(o["captured"])
+    validation_table = [{**c, "captured_fraction": c["captured"] / c["cases"]}
+                        for c in cells.values()]
     fg_rate = false_g / n_guar if n_guar else 0.0
     conservative = captured_anyway / n_not if n_not else 0.0
     # DC motor (§4.3.1) and Fig. 4.13
@@ -174,6 +184,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "false_guarantees": false_g,
         "false_guarantee_rate": fg_rate,
         "integrator_failures": failures,
+        "validation_table": validation_table,
         "validation_by_tactic": {
             kind: {"cases": sum(1 for k, _ in verdicts if k == kind),
                    "guaranteed": sum(1 for k, g in verdicts if k == kind and g),
