@@ -92,7 +92,8 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
 
     return StateSpaceModel(STATE_NAMES, (2 * np.pi, None, None), transition, measurement,
                            R_p * np.eye(flow.n_measurements), np.array(q),
-                           translation=translation, measurement_grid=measurement_grid)
+                           translation=translation, measurement_grid=measurement_grid,
+                           measurement_key=lambda u: float(u.alpha))
 
 
 def phase_rate(flow) -> float:
@@ -124,8 +125,8 @@ class FoilPlantAdapter:
 
     def cross_stream_step(self, ydot_v: float, alpha: float, dt: float) -> tuple[float, float]:
         """Exact ``(dy_v, ydot_v_end)`` of Eq. 5.25 with ``alpha`` held over ``dt``."""
-        from workbench.models.foil import _zoh_step
-        dy, v = _zoh_step(0.0, ydot_v, alpha, dt, self.params)
+        from workbench.models.foil import cross_stream_step
+        dy, v = cross_stream_step(0.0, ydot_v, alpha, dt, self.params)
         return float(dy), float(v)
 
     def control(self, phi: float, y_v: float, ydot_v: float, path: int) -> float:
