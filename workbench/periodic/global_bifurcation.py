@@ -666,9 +666,11 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
     """``K1_max(K2; a)`` (fold of cycles, else heteroclinic) traced along ``K2_values``.
 
     Natural continuation of the fold point ``(theta_0, K1)`` with a secant
-    predictor and the Newton corrector :func:`fold_by_newton`; the first point
-    (and any point where Newton fails) uses the bounded search of
-    :func:`k1_max_by_cycle_family`.  The heteroclinic value is traced alongside
+    predictor and the Newton corrector :func:`fold_by_newton`.  Where Newton
+    fails the bounded search of :func:`k1_max_by_cycle_family` is used, unless
+    the fold was already within ``k1_tol`` of the heteroclinic value at the
+    previous ``K2`` (the gap shrinks with ``K2``), when the heteroclinic value is
+    the boundary to that tolerance.  The heteroclinic value is traced alongside
     by :func:`boundary_by_continuation`.
 
     Returns
@@ -681,6 +683,7 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
     het = boundary_by_continuation(a, K2_values, options)
     out: list[dict] = []
     pts: list[tuple[float, float, float]] = []      # (K2, theta0, K1) of found folds
+    merged = False          # fold within k1_tol of the loop at a previous K2
     for K2, k1h in zip(K2_values, het):
         row = None
         # start below the fold (no cycle exists above it): at the heteroclinic
@@ -698,6 +701,14 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
                        "K1_heteroclinic": float(k1h), "method": "fold Newton"}
         except RuntimeError:
             row = None
+        if out and math.isfinite(out[-1]["K1_fold"]):
+            merged = out[-1]["K1_fold"] - out[-1]["K1_heteroclinic"] < options.k1_tol
+        if row is None and merged:
+            # the fold has merged with the heteroclinic loop to within k1_tol at the
+            # previous K2 (the gap shrinks as K2 grows): the loop value is the boundary
+            row = {"K1_max": float(k1h), "K1_fold": math.nan, "theta0_fold": math.nan,
+                   "K1_heteroclinic": float(k1h),
+                   "method": "heteroclinic (fold within k1_tol of it at a smaller K2)"}
         if row is None:
             try:
                 fam = k1_max_by_cycle_family(a, K2, options, k1_het=float(k1h))
