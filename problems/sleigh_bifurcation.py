@@ -32,6 +32,10 @@ class Params:
     sim_periods: float = 100.0  #: simulated natural periods in the simulation criterion
     start_offset: float = 1e-3  #: initial heading of the simulation criterion [rad]
     branch_period_max: float = 40.0  #: stop the K1 continuation at this period [s]
+    branch_h0: float = 0.05     #: initial arclength step of the K1 continuation
+    branch_segments: int = 6    #: multiple-shooting segments along the K1 branch
+    hopf_step: float = 0.1      #: step in a of the natural continuation through a = 0
+    hopf_a_start: float = 0.97  #: start of that continuation (off the step grid through 0)
 
     def __post_init__(self):
         for name in ("a_values", "K2_values"):
@@ -43,8 +47,11 @@ class Params:
                 check_positive(name, v, what="a list of positive values (Eq. 4.12)")
         check_increasing("K2_values", self.K2_values, what="the map's columns")
         for name in ("K2_star", "a_branch", "K2_branch", "k1_tol", "sim_periods",
-                     "start_offset", "branch_period_max"):
+                     "start_offset", "branch_period_max", "branch_h0", "hopf_step",
+                     "hopf_a_start"):
             check_positive(name, getattr(self, name), what="a bifurcation-study setting")
+        check_int("branch_segments", self.branch_segments, minimum=1,
+                  what="the shooting segments along the K1 branch")
 
     def boundary_options(self) -> BoundaryOptions:
         return BoundaryOptions(k1_tol=self.k1_tol, sim_periods=self.sim_periods,
@@ -64,17 +71,21 @@ def _continuation_worker(item):
             for r in rows]
 
 
-def _hopf_scan(quick: bool):
-    """Continue the cycle of Eqs. 4.14–4.15 in a through 0 (natural continuation)."""
+def _hopf_scan(params: Params, quick: bool):
+    """Continue the cycle of Eqs. 4.14–4.15 in a through 0 (natural continuation).
+
+    The start ``hopf_a_start`` keeps the steps off ``a = 0`` itself, where the
+    orbits form a continuum (the conservative pendulum) and Newton is singular.
+    """
     flow = eq_4_15_flow()
-    p = np.array([0.97, 1.0])   # off the step grid through a = 0 (a degenerate orbit family)
+    p = np.array([params.hopf_a_start, 1.0])
     warm = flow.trajectory(np.array([0.5, 0.0]), p, 100.0, 1000)
     start = limit_cycle_by_shooting(flow, p, warm[-1], 2 * math.pi, ShootingOptions(n_segments=2))
     if not start.success:
         return None, start.message
+    step = params.hopf_step * (2.0 if quick else 1.0)
     branch = continue_periodic_orbit(flow, p, 0, start, ContinuationOptions(
-        method="natural", h0=-0.1, h_max=0.1 if not quick else 0.2, lam_min=-0.5,
-        n_segments=2, max_points=60))
+        method="natural", h0=-step, h_max=step, lam_min=-0.5, n_segments=2, max_points=60))
     return branch, branch.message
 
 
@@ -98,7 +109,7 @@ def _k1_branch(params: Params, quick: bool):
     if not start.success:
         return None
     return continue_periodic_orbit(flow, p, 1, start, ContinuationOptions(
-        h0=0.05, h_max=1.0, n_segments=6, tol=1e-9,
+        h0=params.branch_h0, h_max=1.0, n_segments=params.branch_segments, tol=1e-9,
         period_max=params.branch_period_max * (0.8 if quick else 1.0), max_points=300))
 
 
@@ -117,7 +128,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
             boundary.append({"a": a, "K2": K2, "K1_max_simulation": sim[i], **row})
             i += 1
     a_st = a_star(params.K2_star, opts)
-    hopf_branch, hopf_msg = _hopf_scan(ctx.quick)
+    hopf_branch, hopf_msg = _hopf_scan(params, ctx.quick)
     a_hopf = _hopf_point(hopf_branch) if hopf_branch is not None else math.nan
     k1_branch = _k1_branch(params, ctx.quick)
     values = {
@@ -198,4 +209,5 @@ PROBLEM = Problem(
     summary="Hopf and global bifurcations of the Chaplygin-fish pendulum; Fig. 4.5 map two ways",
     section="§4.1.3, Figs. 4.4–4.5",
     Params=Params, solve=solve, figures=figures,
-    numerical_fields=("k1_tol", "sim_periods", "start_offset", "branch_period_max"))
+    numerical_fields=("k1_tol", "sim_periods", "start_offset", "branch_period_max",
+                      "branch_h0", "branch_segments", "hopf_step", "hopf_a_start"))

@@ -24,6 +24,7 @@ import numpy as np
 from workbench.models.sleigh import SleighParams, autonomous_function
 from workbench.params import ParameterError, check_int, check_positive
 from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.periodic.global_bifurcation import k1_max_by_connection
 from workbench.periodic.shooting import (ShootingOptions, ShootingResult,
                                          limit_cycle_by_shooting)
 
@@ -86,7 +87,8 @@ class SleighCycle:
 
 def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = None,
                            warmup_periods: float = 20.0, n_grid: int = 2048,
-                           reltol: float = 1e-12) -> SleighCycle:
+                           reltol: float = 1e-12, warmup_steps_per_period: int = 16
+                           ) -> SleighCycle:
     """The forward-swimming limit cycle by Newton shooting.
 
     The guess is the averaging prediction ``(v_bar, max eps, 0)`` carried
@@ -104,6 +106,9 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
         Samples per period for the averages (default 2048).
     reltol : float
         CVODES tolerance (default 1e-12).
+    warmup_steps_per_period : int
+        Output points per period of the warm-up, on which ``|gamma| > pi``
+        (spinning) is detected (default 16).
 
     Returns
     -------
@@ -120,7 +125,9 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
     flow = sleigh_flow(reltol)
     p = prm.closed_loop_vector()
     T0 = prm.natural_period()
-    n_warm = max(int(16 * warmup_periods), 16)
+    check_int("warmup_steps_per_period", warmup_steps_per_period, minimum=4,
+              what="the warm-up output points per period")
+    n_warm = max(int(warmup_steps_per_period * warmup_periods), warmup_steps_per_period)
     warm = flow.trajectory(prm.theory_guess(), p, warmup_periods * T0, n_warm)
     if np.max(np.abs(warm[:, 1])) > math.pi:
         raise _spinning_error(prm)
@@ -134,8 +141,6 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
 
 
 def _spinning_error(prm: SleighParams) -> ParameterError:
-    from workbench.periodic.global_bifurcation import k1_max_by_connection
-
     try:
         k1_max = k1_max_by_connection(prm.a, prm.K2)
         bound = (f"the reduced pendulum Eq. 4.12 (a = {prm.a:.4g}) has its boundary at "
