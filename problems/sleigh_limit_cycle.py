@@ -8,8 +8,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.models.sleigh import SleighParams
+from workbench.models.sleigh import SleighParams, full_closed_loop_function
 from workbench.params import check_int, check_positive
+from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.periodic.global_bifurcation import k1_max_by_connection
 from workbench.periodic.shooting import ShootingOptions
 from workbench.periodic.sleigh_orbit import (cycle_by_long_simulation, forward_swimming_cycle,
                                              sleigh_flow)
@@ -32,6 +34,7 @@ class Params:
     reltol: float = 1e-12   #: CVODES relative and absolute tolerance
     long_sim_tol: float = 1e-8  #: periodicity error that ends the brute-force simulation
     n_grid: int = 2048      #: samples per period for the orbit averages
+    fig_4_3_periods: float = 15.0  #: natural periods drawn in Fig. 4.3
 
     def __post_init__(self):
         self.sleigh()   # validates the physics and gains
@@ -40,6 +43,7 @@ class Params:
         check_positive("reltol", self.reltol, what="the CVODES tolerance")
         check_positive("long_sim_tol", self.long_sim_tol, what="the brute-force tolerance")
         check_int("n_grid", self.n_grid, minimum=16, what="the samples per period")
+        check_positive("fig_4_3_periods", self.fig_4_3_periods, what="the Fig. 4.3 length")
 
     def sleigh(self) -> SleighParams:
         return SleighParams(m=self.m, J=self.J, J_d=self.J_d, l=self.l, d=self.d,
@@ -132,25 +136,40 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
     flow = sleigh_flow(params.reltol)
     transient = flow.trajectory(prm.theory_guess() * np.array([0.3, 0.2, 1.0]),
                                 prm.closed_loop_vector(), 6 * s.period, 1200)
+    paths = _fig_4_3_paths(prm, params)
     return ProblemResult(values=values, comparisons=comparisons,
-                         data={"orbit": single.orbit, "transient": transient},
+                         data={"orbit": single.orbit, "transient": transient, **paths},
                          message=f"{s.message}; {multi.shooting.message}; {sim.message}")
+
+
+def _fig_4_3_paths(prm: SleighParams, params: Params) -> dict:
+    """Fig. 4.3: paths of the wheel model (§4.1.1) under Eq. 4.8 for the given gains
+    and for K1 = 1.5 K1_max (the pendulum boundary at this K2): spinning."""
+    flow = FlowMap(full_closed_loop_function(), IntegratorOptions(reltol=1e-9, abstol=1e-11))
+    k1_spin = 1.5 * k1_max_by_connection(prm.a, prm.K2)
+    spin = dataclasses.replace(prm, K1=k1_spin)
+    T = params.fig_4_3_periods * prm.natural_period()
+    x0 = np.array([0.0, 0.0, 0.2, prm.mean_speed_theory(), 0.0, 0.0])
+    return {"path_forward": flow.trajectory(x0, prm.full_closed_loop_vector(), T, 4000),
+            "path_spinning": flow.trajectory(x0, spin.full_closed_loop_vector(), T, 4000),
+            "K1_spinning": k1_spin}
 
 
 def figures(result: ProblemResult) -> dict:
     from workbench.reporting import sleigh_plots
 
-    v = result.values
+    v, d = result.values, result.data
     return {"fig4_2_limit_cycle": sleigh_plots.limit_cycle_plane(
-        result.data["orbit"], v["mean_speed"], v["mean_speed_theory"],
-        result.data["transient"])}
+        d["orbit"], v["mean_speed"], v["mean_speed_theory"], d["transient"]),
+            "fig4_3_paths": sleigh_plots.sleigh_paths(d["path_forward"], d["path_spinning"],
+                                                      d["K1_spinning"])}
 
 
 PROBLEM = Problem(
     name="sleigh-limit-cycle",
     summary="Chaplygin-fish forward-swimming limit cycle: shooting, Floquet, averaging checks",
-    section="§4.1.2–4.1.4, Fig. 4.2",
+    section="§4.1.1–4.1.4, Figs. 4.2–4.3",
     Params=Params, solve=solve, figures=figures,
     numerical_fields=tuple(f.name for f in dataclasses.fields(Params)
                            if f.name in ("n_segments", "newton_tol", "reltol", "long_sim_tol",
-                                         "n_grid")))
+                                         "n_grid", "fig_4_3_periods")))

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from workbench.models.sleigh import (SleighParams, autonomous_function, closed_loop_function,
+                                     full_closed_loop_function,
                                      control_torque_function, full_model_function,
                                      pendulum_function)
 from workbench.params import ParameterError
@@ -137,3 +138,26 @@ def test_functions_are_built_once():
 def test_bad_input_names_the_parameter(name, value, match):
     with pytest.raises(ParameterError, match=match):
         SleighParams(**{name: value})
+
+
+def test_full_closed_loop_reproduces_reduced_cycle():
+    """The wheel model under Eq. 4.8 follows the reduced cycle in (v, gamma, omega);
+    the wheel rate returns to its value after one period (mean torque is zero)."""
+    from workbench.periodic.flow import FlowMap
+    from workbench.periodic.sleigh_orbit import forward_swimming_cycle
+
+    prm = SleighParams()
+    c = forward_swimming_cycle(prm)
+    v0, g0, w0 = c.shooting.x0
+    fm = FlowMap(full_closed_loop_function())
+    x_end = np.asarray(fm.flow(x0=[0, 0, g0, v0, w0, 0.0], p=prm.full_closed_loop_vector(),
+                               tau=c.shooting.period)["xf"]).ravel()
+    np.testing.assert_allclose(x_end[[3, 2, 4]], c.shooting.x0, atol=1e-8)
+    assert abs(x_end[5]) < 1e-6
+    # net displacement per stroke = integral of v cos(gamma) (the centre of mass and the
+    # tail point differ by l e1, periodic): the "forward-swimming" of Fig. 4.3a
+    orb = c.orbit[:-1]
+    advance = np.mean(orb[:, 0] * np.cos(orb[:, 1])) * c.shooting.period
+    lateral = np.mean(orb[:, 0] * np.sin(orb[:, 1])) * c.shooting.period
+    disp = np.hypot(x_end[0], x_end[1])
+    assert disp == pytest.approx(np.hypot(advance, lateral), rel=1e-6)

@@ -66,12 +66,16 @@ __all__ = [
     "full_model_function",
     "control_torque_function",
     "pendulum_function",
+    "full_closed_loop_function",
+    "FULL_CLOSED_LOOP_PARAMS",
 ]
 
 #: Order of the numeric parameter vector ``p`` of the closed-loop Functions.
 CLOSED_LOOP_PARAMS = ("m", "J", "l", "d", "K1", "K2", "zeta_r", "zeta_lat")
 #: Order of ``p`` for the full sleigh-with-wheel Function (torque is an input).
 FULL_PARAMS = ("m", "J", "J_d", "l", "d", "zeta_r", "zeta_m", "zeta_lat")
+#: Order of ``p`` for the full model under the control law (gamma_d = mu = 0).
+FULL_CLOSED_LOOP_PARAMS = FULL_PARAMS + ("K1", "K2")
 #: Order of ``p`` for the reduced pendulum Eq. 4.12.
 PENDULUM_PARAMS = ("a", "K1", "K2")
 
@@ -166,6 +170,10 @@ class SleighParams:
         """Parameter vector ``p`` in the order :data:`FULL_PARAMS`."""
         return np.array([self.m, self.J, self.J_d, self.l, self.d, self.zeta_r,
                          self.zeta_m, self.zeta_lat])
+
+    def full_closed_loop_vector(self) -> np.ndarray:
+        """Parameter vector in the order :data:`FULL_CLOSED_LOOP_PARAMS`."""
+        return np.concatenate([self.full_vector(), [self.K1, self.K2]])
 
     def pendulum_vector(self) -> np.ndarray:
         """Parameter vector ``(a, K1, K2)`` of the reduced pendulum Eq. 4.12."""
@@ -312,3 +320,21 @@ def pendulum_function() -> ca.Function:
     omegadot = -a * omega**3 + K1 * omega - K2 * ca.sin(theta)
     return ca.Function("sleigh_pendulum", [x, p], [ca.vertcat(omega, omegadot)],
                        ["x", "p"], ["xdot"])
+
+
+@functools.lru_cache(maxsize=None)
+def full_closed_loop_function() -> ca.Function:
+    """The sleigh with wheel of §4.1.1 under Eq. 4.8 (``gamma_d = mu = 0``).
+
+    ``sleigh_full_closed_loop(x, p) -> (xdot)`` with the state of
+    :func:`full_model_function` and ``p`` ordered as :data:`FULL_CLOSED_LOOP_PARAMS`;
+    for drawing the paths of Fig. 4.3 and checking the reduction to Eq. 4.9.
+    """
+    s = ca.SX.sym("x", 6)
+    p = ca.SX.sym("p", len(FULL_CLOSED_LOOP_PARAMS))
+    q = _unpack(p, FULL_CLOSED_LOOP_PARAMS)
+    b = q["J"] + q["m"] * q["l"] ** 2
+    u = control_torque_function()(omega=s[4], gamma=s[2], gamma_d=0, mu=0, b=b,
+                                  K1=q["K1"], K2=q["K2"])["u"]
+    xdot = full_model_function()(x=s, p=p[:len(FULL_PARAMS)], tau=u)["xdot"]
+    return ca.Function("sleigh_full_closed_loop", [s, p], [xdot], ["x", "p"], ["xdot"])

@@ -6,7 +6,7 @@ import numpy as np
 
 from workbench.reporting.figures import new_axes
 
-__all__ = ["limit_cycle_plane", "boundary_map", "continuation_branch", "pursuit_trajectories",
+__all__ = ["sleigh_paths", "limit_cycle_plane", "boundary_map", "continuation_branch", "pursuit_trajectories",
            "deviation_bounds", "motor_pursuit"]
 
 
@@ -100,4 +100,17 @@ def motor_pursuit(runs: list[dict], ax=None):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.legend(fontsize=8)
+    return fig
+
+
+def sleigh_paths(forward: np.ndarray, spinning: np.ndarray, K1_spinning: float, ax=None):
+    """Fig. 4.3: (a) forward swimming and (b) spinning paths of the centre of mass."""
+    fig, axes = new_axes(ax, nrows=1, ncols=2, figsize=(9.0, 3.8))
+    for a, path, title in ((axes[0], forward, "(a) forward swimming"),
+                           (axes[1], spinning, f"(b) spinning, K1 = {K1_spinning:.3g}")):
+        a.plot(path[:, 0], path[:, 1], color="C0")
+        a.set_title(title, fontsize=9)
+        a.set_aspect("equal", adjustable="datalim")
+        a.set_xlabel("x [m]")
+    axes[0].set_ylabel("y [m]")
     return fig
