@@ -12,6 +12,7 @@ import numpy as np
 from workbench.models.dc_motor import DCMotorParams
 from workbench.models.sleigh import SleighParams
 from workbench.params import ParameterError, check_int, check_positive
+from workbench.periodic.sleigh_orbit import forward_swimming_cycle
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 from workbench.pursuit.capture import capture_guaranteed, simulate_case, validation_cases
 from workbench.pursuit.motor_pursuit import MotorPursuitOptions, simulate_motor_pursuit
@@ -103,6 +104,12 @@ def _horizon(prm: SleighParams, assess, v2: float, params: Params) -> float:
 
 def solve(params: Params, ctx: RunContext) -> ProblemResult:
     prm = params.sleigh()
+    # the tactics and Eq. 4.32 need the forward-swimming cycle: ParameterError
+    # (with the boundary K1_max) if the gains make the fish spin
+    cycle = forward_swimming_cycle(prm)
+    if not cycle.success:
+        return ProblemResult(values={"status": cycle.shooting.status}, success=False,
+                             message=f"forward-swimming cycle not found: {cycle.message}")
     v_bar = prm.mean_speed_theory()
     tactics = _tactics(params)
     opts = PursuitOptions(r_capture=params.r_capture, t_max=params.t_max)
@@ -175,6 +182,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         motor_runs[drift] = simulate_motor_pursuit(prm, motor, mo)
     values = {
         "mean_speed_theory": v_bar,
+        "mean_speed_cycle": cycle.stats.mean_speed,
+        "max_heading_deviation_cycle": cycle.stats.max_heading_deviation,
         "max_heading_deviation_theory": prm.max_heading_deviation_theory(),
         "engagements": values_runs,
         "deviation_max_parallel_navigation": pn_dev,

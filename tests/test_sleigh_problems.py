@@ -49,6 +49,13 @@ def test_limit_cycle_rejects_spinning_gains():
         prob.solve(params, RunContext(quick=True, executor="serial", progress=False))
 
 
+def test_pursuit_rejects_spinning_gains():
+    prob = get_problem("sleigh-pursuit")
+    params = from_mapping(prob.Params, {"K1": 10.0, "K2": 1.0})
+    with pytest.raises(ParameterError, match=r"outside the forward-swimming region.*K1_max"):
+        prob.solve(params, RunContext(quick=True, executor="serial", progress=False))
+
+
 @pytest.mark.parametrize("name,mapping,match", [
     ("sleigh-limit-cycle", {"m": -1.0}, r"m must be > 0"),
     ("sleigh-limit-cycle", {"K2": 0}, r"K2 must be > 0"),
