@@ -141,13 +141,15 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
     sweep_tactics = ("pure_pursuit", "parallel_navigation") if ctx.quick else tuple(tactics)
     if ctx.quick:
         ratios, turns, behaviours = ratios[1::2], turns[::2], ("straight", "evade")
-    cases, verdicts = [], []
+    cases, verdicts, verdicts_cycle = [], [], []
     for kind in sweep_tactics:
         for ratio in ratios:
             for w2 in turns:
                 v2 = ratio * v_bar
                 assess = capture_guaranteed(prm, v2, w2, tactics[kind],
                                             slow_ratio=params.slow_ratio)
+                assess_cycle = capture_guaranteed(prm, v2, w2, tactics[kind],
+                                                  slow_ratio=params.slow_ratio, cycle=cycle)
                 o = PursuitOptions(r_capture=params.r_capture,
                                    t_max=_horizon(prm, assess, v2, params), dt=0.1)
                 new = validation_cases(prm, tactics[kind], [v2], [w2], behaviours,
@@ -155,12 +157,15 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                                        params.r0, o)
                 cases += new
                 verdicts += [(kind, assess.guaranteed)] * len(new)
+                verdicts_cycle += [assess_cycle.guaranteed] * len(new)
     outcomes = ctx.sweep(simulate_case, cases, desc="Eq. 4.32 validation")
     n_guar = sum(g for _, g in verdicts)
     false_g = sum(1 for (_, g), o in zip(verdicts, outcomes) if g and not o["captured"])
     n_not = len(verdicts) - n_guar
     captured_anyway = sum(1 for (_, g), o in zip(verdicts, outcomes) if not g and o["captured"])
     failures = sum(1 for o in outcomes if o["status"] == "integrator")
+    n_guar_cycle = sum(verdicts_cycle)
+    false_cycle = sum(1 for g, o in zip(verdicts_cycle, outcomes) if g and not o["captured"])
     # how conservative: per (tactic, speed ratio, turning rate) cell
     cells: dict[tuple, dict] = {}
     for (kind, g), o in zip(verdicts, outcomes):
@@ -193,6 +198,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "false_guarantees": false_g,
         "false_guarantee_rate": fg_rate,
         "integrator_failures": failures,
+        "validation_guaranteed_cycle": n_guar_cycle,
+        "false_guarantees_cycle": false_cycle,
         "validation_table": validation_table,
         "validation_by_tactic": {
             kind: {"cases": sum(1 for k, _ in verdicts if k == kind),
@@ -216,6 +223,10 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                                                        "required": 0.0},
                    reference="required", atol=0.0,
                    note=f"{n_guar} guaranteed of {len(cases)} engagements"),
+        Comparison("false-guarantee rate, Eq. 4.32 with the shooting orbit's v_bar, max eps",
+                   {"simulation sweep": false_cycle / n_guar_cycle if n_guar_cycle else 0.0,
+                    "required": 0.0}, reference="required", atol=0.0,
+                   note=f"{n_guar_cycle} guaranteed of {len(cases)} engagements"),
         Comparison("max |delta1 - delta*| under parallel navigation (Fig. 4.6)",
                    {"simulation": pn_dev, "Eq. 4.31": prm.max_heading_deviation_theory()},
                    reference="Eq. 4.31", rtol=0.25, unit="rad",

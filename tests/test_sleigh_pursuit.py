@@ -147,3 +147,16 @@ def test_bad_input():
         DCMotorParams(R=0.0)
     with pytest.raises(ParameterError, match="r0 must be > r_capture"):
         simulate_pursuit(SleighParams(), PurePursuit(), Prey(), 0.1)
+
+
+def test_cycle_based_guarantee_is_no_less_conservative_in_speed():
+    """With the shooting orbit the speed term uses mean(v) <= b K1/(m l) (E4.5)."""
+    from workbench.periodic.sleigh_orbit import forward_swimming_cycle
+
+    prm = SleighParams(d=2.0, K1=0.5, K2=40.0)
+    c = forward_swimming_cycle(prm)
+    g_th = capture_guaranteed(prm, 0.02, 0.0, PurePursuit())
+    g_cy = capture_guaranteed(prm, 0.02, 0.0, PurePursuit(), cycle=c)
+    assert c.stats.mean_speed < prm.mean_speed_theory()
+    assert g_cy.alpha < g_th.alpha
+    assert g_cy.max_eps == pytest.approx(c.stats.max_heading_deviation)

@@ -50,7 +50,7 @@ class CaptureAssessment:
 
 
 def capture_guaranteed(prm: SleighParams, v2_max: float, omega2_max: float, tactic: Tactic,
-                       *, slow_ratio: float = 0.25) -> CaptureAssessment:
+                       *, slow_ratio: float = 0.25, cycle=None) -> CaptureAssessment:
     """Is capture guaranteed?  Eq. 4.32 from gains, physics and the prey's limits.
 
     Parameters
@@ -66,6 +66,11 @@ def capture_guaranteed(prm: SleighParams, v2_max: float, omega2_max: float, tact
     slow_ratio : float
         The prey counts as slowly manoeuvring when ``omega2_max <= slow_ratio
         sqrt(K2)`` (default 0.25).
+    cycle : SleighCycle, optional
+        A converged forward-swimming cycle (:func:`forward_swimming_cycle`): its
+        orbit-averaged speed and measured heading swing replace Eqs. 4.20 and
+        4.31.  The orbit mean speed never exceeds Eq. 4.20 (errata E4.5), so
+        this is the sharper, safer verdict away from ``d << sqrt(K2)``.
 
     Returns
     -------
@@ -82,9 +87,15 @@ def capture_guaranteed(prm: SleighParams, v2_max: float, omega2_max: float, tact
     check_nonnegative("v2_max", v2_max, what="the prey's maximum speed in m/s")
     check_nonnegative("omega2_max", omega2_max, what="the prey's maximum turning rate in rad/s")
     check_positive("slow_ratio", slow_ratio, what="the slow-manoeuvre threshold")
-    v_bar = prm.mean_speed_theory()
+    if cycle is not None:
+        if not cycle.success:
+            raise ValueError(f"cycle must be a converged orbit ({cycle.message})")
+        v_bar = cycle.stats.mean_speed
+        max_eps = cycle.stats.max_heading_deviation
+    else:
+        v_bar = prm.mean_speed_theory()
+        max_eps = prm.max_heading_deviation_theory()
     alpha = closing_angle(v2_max / v_bar)
-    max_eps = prm.max_heading_deviation_theory()
     dstar = tactic.delta_star_bound(prm, v2_max)
     turn = omega2_max / math.sqrt(prm.K2)
     slow = omega2_max <= slow_ratio * math.sqrt(prm.K2)
