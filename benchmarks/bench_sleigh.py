@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from benchmarks.harness import BenchRow, best_time
 from workbench.models.sleigh import SleighParams
+from workbench.periodic.cycle_fold import fold_boundary_by_continuation
 from workbench.periodic.global_bifurcation import (BoundaryOptions, boundary_by_continuation,
-                                                   fold_boundary_by_continuation,
                                                    k1_max_by_simulation)
 from workbench.periodic.sleigh_orbit import cycle_by_long_simulation, forward_swimming_cycle
 

@@ -11,9 +11,8 @@ import numpy as np
 
 from workbench.params import ParameterError, check_increasing, check_int, check_positive
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
+from workbench.periodic.cycle_fold import fold_boundary_by_continuation, k1_max_by_cycle_family
 from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star, eq_4_15_flow,
-                                                   fold_boundary_by_continuation,
-                                                   k1_max_by_cycle_family,
                                                    k1_max_by_simulation, pendulum_flow)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext

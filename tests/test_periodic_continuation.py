@@ -8,10 +8,11 @@ import pytest
 
 from workbench.params import ParameterError
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
+from workbench.periodic.cycle_fold import (fold_boundary_by_continuation, half_return,
+                                           k1_max_by_cycle_family)
 from workbench.periodic.global_bifurcation import (BoundaryOptions, _root_one_sided_secant,
                                                    a_star, boundary_by_continuation,
-                                                   eq_4_15_flow, half_return,
-                                                   k1_max_by_connection, k1_max_by_cycle_family,
+                                                   eq_4_15_flow, k1_max_by_connection,
                                                    k1_max_by_simulation, pendulum_flow,
                                                    spins_from_origin, splitting_function)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
@@ -133,3 +134,14 @@ def test_bad_input():
         spins_from_origin(0.5, 1.0, 0.0)
     with pytest.raises(ParameterError, match="method must be one of"):
         ContinuationOptions(method="shooting")
+
+
+def test_fold_continuation_along_K2():
+    """The fold traced along K2 by Newton (secant-free: previous amplitude, loop gain)
+    agrees with the bounded search and lies above the loop by the E4.8 gap."""
+    rows = fold_boundary_by_continuation(0.1, [0.5, 1.0])
+    assert [r["method"] for r in rows] == ["fold Newton", "fold Newton"]
+    ref = k1_max_by_cycle_family(0.1, 1.0)
+    assert rows[1]["K1_max"] == pytest.approx(ref["K1_max"], abs=1e-7)
+    for r in rows:
+        assert 0 < (r["K1_fold"] - r["K1_heteroclinic"]) / r["K1_fold"] < 1e-3
