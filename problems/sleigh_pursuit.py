@@ -265,7 +265,8 @@ def figures(result: ProblemResult) -> dict:
         "fig4_6_deviation": sleigh_plots.deviation_bounds(pn.t, pn.delta1, pn.delta_star,
                                                           result.data["max_eps"]),
         "fig4_13_motor": sleigh_plots.motor_pursuit(
-            [{"states": r.states, "prey": r.prey, "label": f"drift {k:g} deg/min"}
+            [{"states": r.states, "prey": r.prey, "label": f"drift {k:g} deg/min", "t": r.t,
+              "desired_heading": r.desired_heading, "heading_estimate": r.heading_estimate}
              for k, r in result.data["motor_runs"].items()]),
     }
 

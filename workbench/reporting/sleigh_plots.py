@@ -90,18 +90,25 @@ def deviation_bounds(t: np.ndarray, delta1: np.ndarray, delta_star: np.ndarray,
 
 
 def motor_pursuit(runs: list[dict], ax=None):
-    """Fig. 4.13: motor-in-the-loop pursuit paths with and without IMU drift."""
-    fig, ax = new_axes(ax)
+    """Fig. 4.13: motor-in-the-loop pursuit paths (left) and, for the first run, the
+    desired heading (line of sight) against the IMU heading estimate (right)."""
+    fig, axes = new_axes(ax, nrows=1, ncols=2, figsize=(10.0, 4.0))
     for i, run in enumerate(runs):
         s, prey = run["states"], run["prey"]
-        ax.plot(s[:, 0], s[:, 1], color=f"C{i}", label=run["label"])
-        ax.plot(prey[:, 0], prey[:, 1], "--", color=f"C{i}", lw=0.8)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.legend(fontsize=8)
+        axes[0].plot(s[:, 0], s[:, 1], color=f"C{i}", label=run["label"])
+        axes[0].plot(prey[:, 0], prey[:, 1], "--", color=f"C{i}", lw=0.8)
+    axes[0].set_aspect("equal", adjustable="datalim")
+    axes[0].set_xlabel("x [m]")
+    axes[0].set_ylabel("y [m]")
+    axes[0].legend(fontsize=8)
+    first = runs[0]
+    t = first["t"][: len(first["desired_heading"])]
+    axes[1].plot(t, np.degrees(np.unwrap(first["desired_heading"])), label="desired (LOS)")
+    axes[1].plot(t, np.degrees(first["heading_estimate"]), lw=0.8, label="IMU heading")
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel("heading [deg]")
+    axes[1].legend(fontsize=8)
     return fig
-
 
 def sleigh_paths(forward: np.ndarray, spinning: np.ndarray, K1_spinning: float, ax=None):
     """Fig. 4.3: (a) forward swimming and (b) spinning paths of the centre of mass."""
