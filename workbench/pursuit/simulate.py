@@ -219,6 +219,7 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
             status, message = "captured", "range fell below r_capture"
             break
     traj = np.vstack(pieces)
+    traj = traj[traj[:, 8] <= options.n_steps * options.dt * (1 + 1e-12)]  # last chunk's excess
     t = traj[:, 8]
     rng = np.hypot(traj[:, 5] - traj[:, 0], traj[:, 6] - traj[:, 1])
     inside = np.nonzero(rng <= options.r_capture)[0]
