@@ -232,6 +232,8 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
         captured = True
     else:
         t_cap, cut, captured = math.inf, len(t), False
+        if status == "captured":     # the capture fell in the last chunk's excess
+            status, message = "horizon", f"no capture within t_max = {options.t_max:g} s"
     traj, t, rng = traj[:cut], t[:cut], rng[:cut]
     theta = np.arctan2(traj[:, 6] - traj[:, 1], traj[:, 5] - traj[:, 0])
     delta1 = wrap_angle(traj[:, 3] - theta)
