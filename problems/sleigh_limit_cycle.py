@@ -77,6 +77,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "floquet_multipliers": [float(abs(z)) for z in fl.multipliers],
         "floquet_multipliers_complex": _complex_pairs(fl.multipliers),
         "trivial_multiplier_error": fl.trivial_error,
+        "monodromy": s.monodromy.tolist(),
+        "x0": s.x0.tolist(),
         "stable": fl.stable,
         "newton_residual": s.residual_norm,
         "newton_iterations": s.iterations,
