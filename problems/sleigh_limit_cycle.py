@@ -4,6 +4,7 @@ averaging predictions Eqs. 4.20, 4.21, 4.31 and a brute-force long simulation.""
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,6 +112,12 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                                                       abs(multi.shooting.floquet.trivial),
                                                   "exact": 1.0},
                    reference="exact", atol=1e-8, note="autonomous orbit: M f = f"),
+        Comparison("det M (Liouville)",
+                   {"monodromy": float(np.linalg.det(s.monodromy)),
+                    "exp(T (K1 - d - m l mean(v) / b))": math.exp(
+                        s.period * (prm.K1 - prm.d - prm.m * prm.l / prm.b * st.mean_speed))},
+                   reference="exp(T (K1 - d - m l mean(v) / b))", rtol=1e-6,
+                   note="product of the multipliers = exp of the divergence integral"),
         Comparison("stable forward-swimming cycle", {"max nontrivial |multiplier| < 1": fl.stable},
                    published="stable_limit_cycle"),
         Comparison("mean speed v_bar", {"orbit average": st.mean_speed,

@@ -172,3 +172,12 @@ def test_cycle_invariants_for_random_fish(l, d, K2, q):
     assert c.stats.mean_omega_sq == pytest.approx(prm.d / prm.l * c.stats.mean_speed, rel=1e-7)
     assert c.stats.weighted_mean_speed == pytest.approx(prm.mean_speed_theory(), rel=1e-7)
     assert c.stats.mean_speed <= prm.mean_speed_theory() * (1 + 1e-9)   # E4.5
+
+
+def test_liouville_formula_for_the_monodromy(cycle):
+    """det M = exp(integral of div f over a period) (Liouville); for Eqs. 4.4, 4.5, 4.9
+    div f = -d + K1 - (m l / b) v, so det M = exp(T (K1 - d - (m l / b) mean v))."""
+    prm, s = cycle.params, cycle.shooting
+    expected = math.exp(s.period * (prm.K1 - prm.d - prm.m * prm.l / prm.b * cycle.stats.mean_speed))
+    assert np.linalg.det(s.monodromy) == pytest.approx(expected, rel=1e-7)
+    assert np.prod(s.floquet.multipliers).real == pytest.approx(expected, rel=1e-7)
