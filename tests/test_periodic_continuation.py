@@ -145,3 +145,32 @@ def test_fold_continuation_along_K2():
     assert rows[1]["K1_max"] == pytest.approx(ref["K1_max"], abs=1e-7)
     for r in rows:
         assert 0 < (r["K1_fold"] - r["K1_heteroclinic"]) / r["K1_fold"] < 1e-3
+
+
+def _melnikov_amplitude(K2: float = 1.0) -> float:
+    """Amplitude of the pendulum orbit with zero net work of a (omega - omega^3):
+    integral of (omega - omega^3) d theta over the orbit = 0 (independent derivation)."""
+    from scipy.integrate import quad
+    from scipy.optimize import brentq
+
+    def work(th0):
+        w = lambda th: math.sqrt(max(2 * K2 * (math.cos(th) - math.cos(th0)), 0.0))
+        return quad(lambda th: w(th) - w(th) ** 3, -th0, th0)[0]
+    return brentq(work, 0.5, 3.0)
+
+
+def test_degenerate_hopf_amplitude_and_time_reversal():
+    """Eq. 4.15 near a = 0: the cycle tends to the Melnikov orbit (amplitude 1.243 rad,
+    not 0), and a -> -a is time reversal, so the multipliers are reciprocal."""
+    flow = eq_4_15_flow()
+    amp_theory = _melnikov_amplitude()
+    mods = {}
+    for a in (0.01, -0.01):
+        p = np.array([a, 1.0])
+        res = limit_cycle_by_shooting(flow, p, np.array([1.2, 0.0]), 7.0,
+                                      ShootingOptions(n_segments=2))
+        assert res.success
+        orbit = flow.trajectory(res.x0, p, res.period, 2000)
+        assert np.abs(orbit[:, 0]).max() == pytest.approx(amp_theory, abs=1e-4)
+        mods[a] = abs(res.floquet.nontrivial[0])
+    assert mods[0.01] * mods[-0.01] == pytest.approx(1.0, abs=1e-6)
