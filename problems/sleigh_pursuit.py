@@ -3,7 +3,6 @@ the four tactics, the capture guarantee Eq. 4.32 validated by simulation, and
 the DC-motor implementation with IMU heading drift."""
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
