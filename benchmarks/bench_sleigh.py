@@ -62,5 +62,38 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
     ]
 
 
+def _sensitivity_row(quick: bool) -> BenchRow:
+    """Monodromy over one period: variational equations in one CVODES run (ours) vs
+    CasADi's derivative of the integrator call (forward sensitivities)."""
+    import casadi as ca
+    import numpy as np
+
+    from workbench.models.sleigh import autonomous_function
+    from workbench.periodic.flow import FlowMap, IntegratorOptions
+
+    prm = SleighParams()
+    p, x0, T = prm.closed_loop_vector(), prm.theory_guess(), prm.natural_period()
+    opts = IntegratorOptions()
+    fm = FlowMap(autonomous_function(), opts)
+    x = ca.MX.sym("x", 3)
+    P = ca.MX.sym("p", len(p))
+    tau = ca.MX.sym("tau")
+    integ = ca.integrator("bench_cvodes", "cvodes",
+                          {"x": x, "p": ca.vertcat(P, tau),
+                           "ode": tau * autonomous_function()(x=x, p=P)["xdot"]},
+                          0.0, 1.0, opts.casadi_options())
+    X0 = ca.MX.sym("x0", 3)
+    xf = integ(x0=X0, p=ca.vertcat(P, tau))["xf"]
+    jac = ca.Function("integrator_jacobian", [X0, P, tau], [ca.jacobian(xf, X0)])
+    M_var = np.asarray(fm.flow_sens(x0=x0, p=p, tau=T)["dxf_dx0"])
+    M_ad = np.asarray(jac(x0, p, T))
+    rep = 3 if quick else 10
+    t_var = best_time(lambda: fm.flow_sens(x0=x0, p=p, tau=T), repeat=rep)
+    t_ad = best_time(lambda: jac(x0, p, T), repeat=rep)
+    return BenchRow("monodromy over one period (tol 1e-12)", "variational eqs., one CVODES run",
+                    t_var, "derivative of the CasADi integrator", t_ad,
+                    note=f"max |difference| {np.max(np.abs(M_var - M_ad)):.1e}")
+
+
 def run(quick: bool) -> list[BenchRow]:
-    return _cycle_rows(quick) + _boundary_rows(quick)
+    return [_sensitivity_row(quick)] + _cycle_rows(quick) + _boundary_rows(quick)
