@@ -14,7 +14,8 @@ from workbench.params import ParameterError, check_int, check_positive
 from workbench.periodic.sleigh_orbit import forward_swimming_cycle
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 from workbench.pursuit.capture import capture_guaranteed, simulate_case, validation_cases
-from workbench.pursuit.motor_pursuit import MotorPursuitOptions, simulate_motor_pursuit
+from workbench.pursuit.motor_pursuit import (MotorPursuitOptions, simulate_motor_pursuit,
+                                             simulate_motor_step)
 from workbench.pursuit.simulate import PursuitOptions, simulate_pursuit
 from workbench.pursuit.tactics import (DeviatedPurePursuit, Intercept, ParallelNavigation, Prey,
                                        PurePursuit)
@@ -51,8 +52,14 @@ class Params:
     K_g: float = 20.4       #: gear ratio (§4.3.1)
     R: float = 4.0          #: winding resistance [ohm] (12 V / 3 A stall, §4.3.1)
     V_max: float = 11.1     #: supply voltage [V] (LiPo, §4.3.2)
-    control_rate: float = 20.0  #: controller rate [Hz]
+    control_rate: float = 100.0  #: controller rate [Hz] (>> 1 / (J_d / C2) = 35 Hz)
     drift_deg_per_min: tuple[float, ...] = (0.0, 2.0, 10.0)  #: IMU drift cases (§4.3.4)
+    K1_motor: float = 0.35  #: rate gain of the motor runs [1/s] (keeps the wheel below back-EMF)
+    K2_motor: float = 10.0  #: heading gain of the motor runs [1/s^2]
+    v2_motor_ratio: float = 0.3  #: virtual prey speed / mean speed (Eq. 4.20) in Fig. 4.13
+    r0_motor: float = 3.0   #: initial range to the virtual prey [m]
+    t_max_motor: float = 400.0  #: horizon of the motor pursuits [s]
+    step_deg: float = 20.0  #: heading step of Fig. 4.12 [deg]
     deviation_window_start: float = 5.0  #: start of the Fig. 4.6 deviation window [s]
 
     def __post_init__(self):
@@ -61,7 +68,8 @@ class Params:
         DeviatedPurePursuit(self.delta_star_dpp)
         Prey(self.v2, self.omega2, "weave", self.prey_heading)
         for name in ("r0", "r_capture", "t_max", "sweep_horizon_factor", "sweep_t_cap",
-                     "slow_ratio", "control_rate", "deviation_window_start"):
+                     "slow_ratio", "control_rate", "deviation_window_start", "K1_motor",
+                     "K2_motor", "v2_motor_ratio", "r0_motor", "t_max_motor"):
             check_positive(name, getattr(self, name), what="a pursuit setting")
         if self.r0 <= self.r_capture:
             raise ParameterError("r0", f"r0 must be > r_capture = {self.r_capture} "
@@ -179,11 +187,26 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
     conservative = captured_anyway / n_not if n_not else 0.0
     # DC motor (§4.3.1) and Fig. 4.13
     motor = params.motor()
+    motor_prm = SleighParams(m=params.m, J=params.J, J_d=params.J_d, l=params.l, d=params.d,
+                             K1=params.K1_motor, K2=params.K2_motor)
+    drifts = params.drift_deg_per_min
+    if ctx.quick:
+        drifts = (drifts[0], drifts[-1])
     motor_runs = {}
-    for drift in params.drift_deg_per_min:
+    for drift in drifts:
         mo = MotorPursuitOptions(control_rate=params.control_rate, r_capture=params.r_capture,
+                                 r0=params.r0_motor, t_max=params.t_max_motor,
+                                 v2=params.v2_motor_ratio * motor_prm.mean_speed_theory(),
                                  drift_deg_per_min=drift)
-        motor_runs[drift] = simulate_motor_pursuit(prm, motor, mo)
+        motor_runs[drift] = simulate_motor_pursuit(motor_prm, motor, mo)
+    # the main gains through the same motor: the wheel outruns the back-EMF limit
+    strong = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(
+        control_rate=params.control_rate, r_capture=params.r_capture, r0=params.r0_motor,
+        t_max=min(params.t_max_motor, 150.0), v2=params.v2_motor_ratio * v_bar))
+    steps = {drift: simulate_motor_step(motor_prm, motor, step_deg=params.step_deg,
+                                        control_rate=params.control_rate,
+                                        drift_deg_per_min=drift)
+             for drift in (drifts if not ctx.quick else drifts[:1])}
     values = {
         "mean_speed_theory": v_bar,
         "mean_speed_cycle": cycle.stats.mean_speed,
@@ -215,8 +238,10 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "motor_saturation_fraction": {f"{k:g}": r.saturation_fraction
                                       for k, r in motor_runs.items()},
         "motor_max_abs_pwm": {f"{k:g}": r.max_abs_pwm for k, r in motor_runs.items()},
+        "motor_main_gains": {**strong.to_dict(), "K1": params.K1, "K2": params.K2},
+        "step_response": {f"{k:g}": r.to_dict() for k, r in steps.items()},
     }
-    drift_max = max(params.drift_deg_per_min)
+    drift_max = max(drifts)
     comparisons = [
         Comparison("false-guarantee rate of Eq. 4.32", {"simulation sweep": fg_rate,
                                                        "required": 0.0},
@@ -242,12 +267,17 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                    published="virtual_prey_captured"),
         Comparison("motor capture time, drift vs none",
                    {f"drift {drift_max:g} deg/min": motor_runs[drift_max].capture_time,
-                    "no drift": motor_runs[params.drift_deg_per_min[0]].capture_time},
+                    "no drift": motor_runs[drifts[0]].capture_time},
                    reference="no drift", rtol=0.25, unit="s",
                    note="drift rotates the heading the pursuer aims at; a slower capture, not a miss"),
+        Comparison("stroke-averaged heading after the Fig. 4.12 step (no drift)",
+                   {"motor-in-the-loop": math.degrees(steps[drifts[0]].final_error),
+                    "command": 0.0},
+                   reference="command", atol=2.0, unit="deg",
+                   note="offset of the stroke mean from the 20 deg command at the end"),
     ]
     return ProblemResult(values=values, comparisons=comparisons,
-                         data={"runs": runs, "motor_runs": motor_runs,
+                         data={"runs": runs, "motor_runs": motor_runs, "steps": steps,
                                "max_eps": prm.max_heading_deviation_theory()})
 
 
@@ -263,6 +293,10 @@ def figures(result: ProblemResult) -> dict:
             [{"states": r.states, "label": labels[k]} for k, r in runs.items()]),
         "fig4_6_deviation": sleigh_plots.deviation_bounds(pn.t, pn.delta1, pn.delta_star,
                                                           result.data["max_eps"]),
+        "fig4_12_step": sleigh_plots.step_response(
+            [{"t": r.t, "heading": r.heading, "heading_estimate": r.heading_estimate,
+              "mean_heading": r.mean_heading, "label": f"drift {k:g} deg/min"}
+             for k, r in result.data["steps"].items()]),
         "fig4_13_motor": sleigh_plots.motor_pursuit(
             [{"states": r.states, "prey": r.prey, "label": f"drift {k:g} deg/min", "t": r.t,
               "desired_heading": r.desired_heading, "heading_estimate": r.heading_estimate}
@@ -273,7 +307,7 @@ def figures(result: ProblemResult) -> dict:
 PROBLEM = Problem(
     name="sleigh-pursuit",
     summary="Chaplygin-fish pursuit: tactics, capture guarantee Eq. 4.32 by simulation, DC motor",
-    section="§4.2–4.3, Figs. 4.6, 4.7, 4.13",
+    section="§4.2–4.3, Figs. 4.6, 4.7, 4.12, 4.13",
     Params=Params, solve=solve, figures=figures,
     numerical_fields=("sweep_geometries", "sweep_horizon_factor", "sweep_t_cap", "seed",
                       "t_max", "control_rate", "deviation_window_start"))

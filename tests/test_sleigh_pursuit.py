@@ -125,15 +125,42 @@ def test_dc_motor_constants_and_inverse():
 
 
 def test_motor_pursuit_with_and_without_drift():
-    prm = SleighParams()
+    """Fig. 4.13 with motor-feasible gains: captured with and without IMU drift,
+    drift slows the capture; integer PWM within +-255."""
+    prm = SleighParams(K1=0.35, K2=10.0)
     motor = DCMotorParams()
-    base = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0))
-    drift = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0,
+    v2 = 0.3 * prm.mean_speed_theory()
+    base = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0, v2=v2))
+    drift = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0, v2=v2,
                                                                    drift_deg_per_min=10.0))
     assert base.captured and drift.captured
     assert drift.capture_time > base.capture_time
-    assert base.max_abs_pwm <= 255
+    assert base.saturation_fraction == 0.0
     assert np.all(np.abs(base.pwm) <= 255) and np.all(base.pwm == np.rint(base.pwm))
+
+
+def test_strong_gains_saturate_the_driver():
+    """K1 = 1: the stroke needs wheel rates beyond the back-EMF limit V_max/(K_e K_g);
+    the PWM saturates a fifth of the time (a physical limit, reported)."""
+    prm = SleighParams()
+    res = simulate_motor_pursuit(prm, DCMotorParams(), MotorPursuitOptions(
+        t_max=60.0, v2=0.3 * prm.mean_speed_theory()))
+    assert res.saturation_fraction > 0.1 and res.max_abs_pwm == 255
+
+
+def test_step_response_through_the_motor():
+    """Fig. 4.12: the stroke-averaged heading settles on the 20 deg step; with IMU drift
+    the true heading walks away at the drift rate (the controller tracks the IMU)."""
+    from workbench.pursuit.motor_pursuit import simulate_motor_step
+
+    prm = SleighParams(K1=0.35, K2=10.0)
+    clean = simulate_motor_step(prm, DCMotorParams(), control_rate=200.0, t_max=50.0)
+    assert clean.settling_time < 5.0 and abs(clean.final_error) < math.radians(1.0)
+    drift = simulate_motor_step(prm, DCMotorParams(), control_rate=200.0, t_max=50.0,
+                                drift_deg_per_min=10.0)
+    # by the end (t ~ 49 s) the IMU is ~8 deg ahead: the true mean heading lags by that
+    expected = -math.radians(10.0 / 60.0) * (drift.t[-1] - 1.0)
+    assert drift.final_error == pytest.approx(expected, abs=math.radians(1.5))
 
 
 def test_bad_input():

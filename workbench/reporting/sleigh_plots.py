@@ -6,7 +6,7 @@ import numpy as np
 
 from workbench.reporting.figures import new_axes
 
-__all__ = ["sleigh_paths", "limit_cycle_plane", "boundary_map", "continuation_branch", "pursuit_trajectories",
+__all__ = ["step_response", "sleigh_paths", "limit_cycle_plane", "boundary_map", "continuation_branch", "pursuit_trajectories",
            "deviation_bounds", "motor_pursuit"]
 
 
@@ -120,4 +120,20 @@ def sleigh_paths(forward: np.ndarray, spinning: np.ndarray, K1_spinning: float, 
         a.set_aspect("equal", adjustable="datalim")
         a.set_xlabel("x [m]")
     axes[0].set_ylabel("y [m]")
+    return fig
+
+
+def step_response(runs: list[dict], ax=None):
+    """Fig. 4.12: heading step through the motor; true heading (motion capture),
+    IMU estimate and the stroke-averaged true heading."""
+    fig, ax = new_axes(ax)
+    for i, run in enumerate(runs):
+        ax.plot(run["t"], np.degrees(run["heading"]), color=f"C{i}", lw=0.7,
+                label=f"true heading, {run['label']}")
+        ax.plot(run["t"], np.degrees(run["mean_heading"]), color=f"C{i}", lw=2)
+        ax.plot(run["t"], np.degrees(run["heading_estimate"]), "--", color=f"C{i}", lw=0.7,
+                label=f"IMU heading, {run['label']}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("heading [deg]")
+    ax.legend(fontsize=7)
     return fig
