@@ -17,11 +17,17 @@ from workbench.numeric import Complex
 __all__ = ["uniform_flow_past_cylinder", "bound_vortex", "lifting_cylinder_conjugate_velocity"]
 
 
-def uniform_flow_past_cylinder(zeta: Complex, zeta0: complex, r0: float, U: float, alpha) -> Complex:
-    """``U e^{-j alpha} - U (r0/(zeta - zeta0))^2 e^{j alpha}`` (Eq. 5.2 without circulation)."""
-    rot = Complex.polar(1.0, -alpha)
+def uniform_flow_past_cylinder(zeta: Complex, zeta0: complex, r0: float, U: float, alpha,
+                               cross=0.0) -> Complex:
+    """``w e^{-j alpha} - conj(w e^{-j alpha}) (r0/(zeta - zeta0))^2``, ``w = U - j cross``.
+
+    Eq. 5.2 without circulation for ``cross = 0``.  ``cross`` is a cross-stream
+    component of the oncoming flow in the street frame (m/s; the relative
+    flow ``U + j cross`` seen by a heaving foil, ``cross = y_v'``).
+    """
+    w_inf = Complex(U, -cross) * Complex.polar(1.0, -alpha)
     inv = 1.0 / (zeta - zeta0)
-    return U * rot - (U * r0 * r0) * rot.conj() * inv * inv
+    return w_inf - (r0 * r0) * w_inf.conj() * inv * inv
 
 
 def bound_vortex(zeta: Complex, zeta0: complex, circulation) -> Complex:
@@ -30,6 +36,7 @@ def bound_vortex(zeta: Complex, zeta0: complex, circulation) -> Complex:
 
 
 def lifting_cylinder_conjugate_velocity(zeta: Complex, zeta0: complex, r0: float, U: float,
-                                        alpha, circulation) -> Complex:
+                                        alpha, circulation, cross=0.0) -> Complex:
     """Conjugate velocity of the lifting cylinder, Eq. 5.2."""
-    return uniform_flow_past_cylinder(zeta, zeta0, r0, U, alpha) + bound_vortex(zeta, zeta0, circulation)
+    return uniform_flow_past_cylinder(zeta, zeta0, r0, U, alpha, cross) \
+        + bound_vortex(zeta, zeta0, circulation)

@@ -30,6 +30,11 @@ evaluates N cases at once):
   ``x = (phi, y_v, gamma)`` and ``n_p = n_sensors - 1`` (Eq. 5.20).
 * ``measurement_jacobian_function()`` -> ``H_jac: (x[3], alpha[1]) ->
   (dp[n_p], dp_dx[n_p x 3])``, the exact (AD) Jacobian.
+* ``measurement_function(heave=True)`` -> ``H_heave: (x[3], alpha[1],
+  y_v_dot[1]) -> (dp[n_p])`` and ``measurement_jacobian_function(heave=True)``
+  -> ``H_heave_jac: (x, alpha, y_v_dot) -> (dp, dp_dx)``: the oncoming flow
+  relative to a heaving foil, ``U + j y_v_dot`` in frame A (an extension; the
+  dissertation's model is ``y_v_dot = 0``).
 * ``conjugate_velocity_function()`` -> ``W: (z_re, z_im, phi, y_v, gamma,
   alpha) -> (u, v)``, all scalars; velocity components in the foil frame at
   a foil-plane point ``z`` (``W = u - j v``).
@@ -149,7 +154,8 @@ class FoilInStreet:
         self.sensors = self.foil.to_foil_plane(zs).to_numpy()
         self.sensors.setflags(write=False)
 
-    _CASADI_CACHE = ("_measurement", "_measurement_jacobian", "_velocity", "_circulation_fn",
+    _CASADI_CACHE = ("_measurement", "_measurement_heave", "_measurement_jacobian",
+                     "_measurement_heave_jacobian", "_velocity", "_circulation_fn",
                      "_dwt_dzeta_function")
 
     def __getstate__(self):
@@ -192,28 +198,32 @@ class FoilInStreet:
     def _primary(self, phi, y_v) -> Complex:
         return Complex(self.street.x_v(phi), y_v)
 
-    def _circulation_parts(self, phi, y_v, alpha):
+    def _circulation_parts(self, phi, y_v, alpha, y_v_dot=0.0):
         """``Gamma_C = g0 + gamma g1`` (Eq. 5.16 corrected): Kutta for each part of ``W_0``."""
         f = self.foil
         z_v = self._primary(phi, y_v)
         zeta_te = Complex(f.zeta_te + 0.0 * z_v.re, 0.0 * z_v.re)
-        uniform = uniform_flow_past_cylinder(zeta_te, f.zeta0, f.r0, self.U, alpha)
-        g0 = kutta_circulation(uniform, f.r0, f.theta_te)  # = 4 pi r0 U sin(theta_TE - alpha)
+        uniform = uniform_flow_past_cylinder(zeta_te, f.zeta0, f.r0, self.U, alpha, y_v_dot)
+        g0 = kutta_circulation(uniform, f.r0, f.theta_te)  # = 4 pi r0 U sin(theta_TE - alpha) at rest
         g1 = kutta_circulation(self._street_unit(zeta_te, z_v, alpha), f.r0, f.theta_te)
         return g0, g1
 
-    def _parts(self, zeta: Complex, phi, y_v, alpha):
+    def _parts(self, zeta: Complex, phi, y_v, alpha, y_v_dot=0.0):
         """``W_T(zeta) = A + gamma B`` in the circle plane (Eqs. 5.2, 5.7, 5.9)."""
         f = self.foil
-        g0, g1 = self._circulation_parts(phi, y_v, alpha)
-        a_part = uniform_flow_past_cylinder(zeta, f.zeta0, f.r0, self.U, alpha) \
+        g0, g1 = self._circulation_parts(phi, y_v, alpha, y_v_dot)
+        a_part = uniform_flow_past_cylinder(zeta, f.zeta0, f.r0, self.U, alpha, y_v_dot) \
             + bound_vortex(zeta, f.zeta0, g0)
         b_part = self._street_unit(zeta, self._primary(phi, y_v), alpha) + bound_vortex(zeta, f.zeta0, g1)
         return a_part, b_part
 
-    def _wt(self, zeta: Complex, phi, y_v, gamma, alpha) -> Complex:
-        a_part, b_part = self._parts(zeta, phi, y_v, alpha)
+    def _wt(self, zeta: Complex, phi, y_v, gamma, alpha, y_v_dot=0.0) -> Complex:
+        a_part, b_part = self._parts(zeta, phi, y_v, alpha, y_v_dot)
         return a_part + b_part * gamma
+
+    def _speed_inf2(self, y_v_dot):
+        """Squared speed of the oncoming flow relative to the foil, ``U^2 + y_v'^2``."""
+        return self.U ** 2 + np.asarray(y_v_dot, dtype=float) ** 2
 
     # ------------------------------------------------------------------ numpy API
     def _states(self, phi, y_v, gamma, alpha):
@@ -222,14 +232,21 @@ class FoilInStreet:
                 _finite_array("gamma", gamma, "the vortex strength in m^2/s"),
                 _finite_array("alpha", alpha, "the angle of attack in rad"))
 
-    def circulation(self, phi, y_v, gamma, alpha):
+    def circulation(self, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Kutta circulation ``Gamma_C`` (m^2/s, anticlockwise positive; Eq. 5.16 corrected).
 
-        Broadcasts over the state arguments.
+        Broadcasts over the state arguments.  ``y_v_dot`` (m/s, keyword): see
+        :meth:`conjugate_velocity`.
         """
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
-        g0, g1 = self._circulation_parts(phi, y_v, alpha)
+        y_v_dot = self._heave(y_v_dot)
+        g0, g1 = self._circulation_parts(phi, y_v, alpha, y_v_dot)
         return g0 + gamma * g1
+
+    @staticmethod
+    def _heave(y_v_dot):
+        return _finite_array("y_v_dot", y_v_dot, "the cross-stream rate of the street relative "
+                             "to the foil in m/s (minus the foil's heave velocity)")
 
     def to_circle_plane(self, z):
         """Circle-plane image of foil-plane points ``z`` (complex ndarray), with the
@@ -247,13 +264,13 @@ class FoilInStreet:
                 f"{float(ratio[i]):.6g}, valid range >= 1); evaluate the flow outside the foil")
         return zeta
 
-    def conjugate_velocity_circle_plane(self, zeta, phi, y_v, gamma, alpha):
+    def conjugate_velocity_circle_plane(self, zeta, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """``W_T(zeta) = u - j v`` in the circle plane (Eq. 5.9), complex ndarray."""
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
         return self._wt(Complex.from_complex(np.asarray(zeta, dtype=complex)),
-                        phi, y_v, gamma, alpha).to_numpy()
+                        phi, y_v, gamma, alpha, self._heave(y_v_dot)).to_numpy()
 
-    def conjugate_velocity(self, z, phi, y_v, gamma, alpha):
+    def conjugate_velocity(self, z, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Conjugate velocity ``u - j v`` at foil-plane points ``z`` (Eq. 5.13), m/s.
 
         Parameters
@@ -263,6 +280,12 @@ class FoilInStreet:
         phi, y_v, gamma, alpha : float or array_like
             Street phase (rad), cross-stream position (m), strength (m^2/s) and
             angle of attack (rad); broadcast against ``z``.
+        y_v_dot : float or array_like, keyword
+            Rate of ``y_v`` (m/s), i.e. minus the foil's heave velocity.  The
+            oncoming flow relative to the foil is then ``U + j y_v_dot`` in
+            frame A (speed ``sqrt(U^2 + y_v_dot^2)``, incidence
+            ``alpha + atan(y_v_dot/U)``).  0 (default) is the dissertation's
+            model, which ignores the heave in the flow (docs/flow_conventions.md).
 
         Returns
         -------
@@ -275,17 +298,19 @@ class FoilInStreet:
             For points inside the foil or non-finite arguments.
         """
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        y_v_dot = self._heave(y_v_dot)
         zeta = self.to_circle_plane(z)
-        zeta, phi, y_v, gamma, alpha = np.broadcast_arrays(zeta, phi, y_v, gamma, alpha)
+        zeta, phi, y_v, gamma, alpha, y_v_dot = np.broadcast_arrays(zeta, phi, y_v, gamma, alpha, y_v_dot)
         zc = Complex.from_complex(zeta)
-        wt = self._wt(zc, phi, y_v, gamma, alpha)
+        wt = self._wt(zc, phi, y_v, gamma, alpha, y_v_dot)
         dz = self.foil.dz_dzeta(zc)
         with np.errstate(invalid="ignore", divide="ignore"):
             w = (wt / dz).to_numpy()
         at_te = np.abs(zeta - self.foil.zeta_te) < self.trailing_edge_tol * self.foil.r0
         if np.any(at_te):
             w = np.array(w, dtype=complex)
-            w[at_te] = self._trailing_edge_limit(phi[at_te], y_v[at_te], gamma[at_te], alpha[at_te])
+            w[at_te] = self._trailing_edge_limit(phi[at_te], y_v[at_te], gamma[at_te], alpha[at_te],
+                                                 y_v_dot[at_te])
         return self._flag_cores(w, zeta, phi, y_v, alpha)
 
     def _flag_cores(self, w, zeta, phi, y_v, alpha):
@@ -300,37 +325,44 @@ class FoilInStreet:
                           "their velocity is NaN", VortexCoreWarning, stacklevel=3)
         return w
 
-    def _trailing_edge_limit(self, phi, y_v, gamma, alpha):
+    def _trailing_edge_limit(self, phi, y_v, gamma, alpha, y_v_dot):
         """``W(z_TE) = W_T'(c) / z''(c)``, ``z''(c) = 2/c`` (L'Hôpital; Kutta makes W_T(c) = 0)."""
         out = self._dwt_dzeta_function(zeta_re=self.foil.zeta_te, zeta_im=0.0,
                                        phi=phi.reshape(1, -1), y_v=y_v.reshape(1, -1),
-                                       gamma=gamma.reshape(1, -1), alpha=alpha.reshape(1, -1))
+                                       gamma=gamma.reshape(1, -1), alpha=alpha.reshape(1, -1),
+                                       y_v_dot=y_v_dot.reshape(1, -1))
         dw = np.asarray(out["dW_re"]).ravel() + 1j * np.asarray(out["dW_im"]).ravel()
         return dw * self.foil.c / 2.0
 
-    def pressure(self, z, phi, y_v, gamma, alpha):
-        """Static pressure relative to the freestream, ``p - p_inf = rho (U^2 - |W|^2)/2``, Pa."""
-        w = self.conjugate_velocity(z, phi, y_v, gamma, alpha)
-        return gauge_pressure(np.abs(w) ** 2, self.U, self.rho)
+    def pressure(self, z, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
+        """Static pressure relative to the oncoming flow, ``p - p_inf = rho (U^2 - |W|^2)/2``, Pa.
 
-    def sensor_pressures(self, phi, y_v, gamma, alpha):
+        With ``y_v_dot`` (see :meth:`conjugate_velocity`) ``U^2`` becomes ``U^2 + y_v_dot^2``.
+        """
+        w = self.conjugate_velocity(z, phi, y_v, gamma, alpha, y_v_dot=y_v_dot)
+        return gauge_pressure(np.abs(w) ** 2, np.sqrt(self._speed_inf2(y_v_dot)), self.rho)
+
+    def sensor_pressures(self, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Gauge pressures at the sensors, shape ``broadcast(states) + (n_sensors,)``, Pa."""
-        c0, c1, c2 = self._sensor_coefficients(*self._states(phi, y_v, gamma, alpha)[:2],
-                                               np.asarray(alpha, dtype=float))
-        g = np.asarray(gamma, dtype=float)[..., None]
-        return gauge_pressure(c0 + c1 * g + c2 * g * g, self.U, self.rho)
+        phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        y_v_dot = self._heave(y_v_dot)
+        c0, c1, c2 = self._sensor_coefficients(phi, y_v, alpha, y_v_dot)
+        g = gamma[..., None]
+        u_inf = np.sqrt(self._speed_inf2(y_v_dot))[..., None]
+        return gauge_pressure(c0 + c1 * g + c2 * g * g, u_inf, self.rho)
 
-    def _sensor_coefficients(self, phi, y_v, alpha):
+    def _sensor_coefficients(self, phi, y_v, alpha, y_v_dot=0.0):
         """``|W_i|^2 = c0 + c1 gamma + c2 gamma^2`` at the sensors, broadcast + (n_s,).
 
         A street vortex on a sensor (or on the trailing edge, through the
         Kutta circulation) makes the coefficients non-finite: they are set to
         NaN and a :class:`VortexCoreWarning` is issued.
         """
-        phi, y_v, alpha = (np.asarray(x, dtype=float)[..., None] for x in (phi, y_v, alpha))
+        phi, y_v, alpha, y_v_dot = (np.asarray(x, dtype=float)[..., None]
+                                    for x in (phi, y_v, alpha, y_v_dot))
         zeta = Complex.from_complex(self._zeta_sensors)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            a_part, b_part = self._parts(zeta, phi, y_v, alpha)
+            a_part, b_part = self._parts(zeta, phi, y_v, alpha, y_v_dot)
             inv_dz2 = 1.0 / np.abs(self._dzdzeta_sensors) ** 2
             coef = np.broadcast_arrays(*speed_squared_coefficients(a_part, b_part, inv_dz2))
         finite = np.isfinite(coef[0]) & np.isfinite(coef[1]) & np.isfinite(coef[2])
@@ -340,17 +372,17 @@ class FoilInStreet:
                           "their pressures are NaN", VortexCoreWarning, stacklevel=3)
         return coef
 
-    def pressure_differences(self, phi, y_v, gamma, alpha):
+    def pressure_differences(self, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Pressure differences ``dp_k = p(z_k) - p(z_{k+1})`` between consecutive sensors (Eq. 5.18).
 
         Returns
         -------
         numpy.ndarray, shape ``broadcast(phi, y_v, gamma, alpha).shape + (n_sensors - 1,)``, Pa
         """
-        p = self.sensor_pressures(phi, y_v, gamma, alpha)
+        p = self.sensor_pressures(phi, y_v, gamma, alpha, y_v_dot=y_v_dot)
         return p[..., :-1] - p[..., 1:]
 
-    def pressure_differences_on_grid(self, phi, y_v, gamma, alpha):
+    def pressure_differences_on_grid(self, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Pressure differences on the tensor grid ``phi x y_v x gamma`` at one angle of attack.
 
         The hot path of the grid filter.  Since ``W = (A + gamma B)/z'`` with
@@ -364,33 +396,42 @@ class FoilInStreet:
             Grid axes (rad, m, m^2/s).
         alpha : float
             Angle of attack, rad.
+        y_v_dot : float, keyword
+            Rate of ``y_v``, m/s (see :meth:`conjugate_velocity`; default 0).
 
         Returns
         -------
         numpy.ndarray, shape ``(len(phi), len(y_v), len(gamma), n_sensors - 1)``, Pa
         """
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
+        y_v_dot = self._heave(y_v_dot)
+        if y_v_dot.ndim != 0:
+            raise ParameterError("y_v_dot", f"y_v_dot must be a scalar for a grid evaluation "
+                                 f"(got shape {y_v_dot.shape})", y_v_dot)
         for name, ax in (("phi", phi), ("y_v", y_v), ("gamma", gamma)):
             if ax.ndim != 1:
                 raise ParameterError(name, f"{name} must be a 1-D grid axis (got shape {ax.shape})")
         if alpha.ndim != 0:
             raise ParameterError("alpha", f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
-        c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha)
+        c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha, y_v_dot)
         return differences_on_gamma_axis(c0, c1, c2, gamma, self.rho)
 
-    def stream_function_circle_plane(self, zeta, phi, y_v, gamma, alpha):
+    def stream_function_circle_plane(self, zeta, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Stream function ``Im F_T(zeta)`` (Eq. 5.8), single-valued; 0 on the circle.
 
         The cylinder's own vortex contributes ``-Gamma_C/(2 pi) log(|zeta - zeta0|/r0)``.
         """
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
-        f, U = self.foil, self.U
+        y_v_dot = self._heave(y_v_dot)
+        f = self.foil
         zc = Complex.from_complex(np.asarray(zeta, dtype=complex))
         rel = zc - f.zeta0
-        rot = Complex.polar(1.0, -alpha)  # potential of Eq. 5.1: U rel e^{-j alpha} + U r0^2 e^{j alpha}/rel
-        gam_c = self.circulation(phi, y_v, gamma, alpha)
+        rot = Complex.polar(1.0, -alpha)
+        # potential of Eq. 5.1 with oncoming conjugate velocity w: w rel + conj(w) r0^2 / rel
+        w_inf = Complex(self.U, -y_v_dot) * rot
+        gam_c = self.circulation(phi, y_v, gamma, alpha, y_v_dot=y_v_dot)
         z_v = self._primary(phi, y_v)
-        psi_cyl = (U * rel * rot + (U * f.r0 ** 2) * rot.conj() / rel).im \
+        psi_cyl = (w_inf * rel + (f.r0 ** 2) * w_inf.conj() / rel).im \
             - gam_c / (2.0 * math.pi) * np.log(rel.abs() / f.r0)
 
         def psi_street(q):
@@ -432,46 +473,73 @@ class FoilInStreet:
     # ------------------------------------------------------------------ CasADi
     @cached_property
     def _dwt_dzeta_function(self) -> ca.Function:
-        zr, zi, phi, y_v, gamma, alpha = (ca.SX.sym(n) for n in
-                                          ("zeta_re", "zeta_im", "phi", "y_v", "gamma", "alpha"))
-        w = self._wt(Complex(zr, zi), phi, y_v, gamma, alpha)
+        names = ("zeta_re", "zeta_im", "phi", "y_v", "gamma", "alpha", "y_v_dot")
+        zr, zi, phi, y_v, gamma, alpha, y_dot = (ca.SX.sym(n) for n in names)
+        w = self._wt(Complex(zr, zi), phi, y_v, gamma, alpha, y_dot)
         # analytic in zeta: dW/dzeta = dW/d(Re zeta)
-        return ca.Function("dWT_dzeta", [zr, zi, phi, y_v, gamma, alpha],
-                           [ca.jacobian(w.re, zr), ca.jacobian(w.im, zr)],
-                           ["zeta_re", "zeta_im", "phi", "y_v", "gamma", "alpha"], ["dW_re", "dW_im"])
+        return ca.Function("dWT_dzeta", [zr, zi, phi, y_v, gamma, alpha, y_dot],
+                           [ca.jacobian(w.re, zr), ca.jacobian(w.im, zr)], list(names),
+                           ["dW_re", "dW_im"])
 
-    @cached_property
-    def _measurement(self) -> ca.Function:
+    def _build_measurement(self, heave: bool) -> ca.Function:
         x = ca.SX.sym("x", 3)
         alpha = ca.SX.sym("alpha")
+        y_dot = ca.SX.sym("y_v_dot") if heave else 0.0
         phi, y_v, gamma = x[0], x[1], x[2]
         speeds2 = []
         for zeta_i, dz_i in zip(self._zeta_sensors, self._dzdzeta_sensors):
-            w = self._wt(Complex(float(zeta_i.real), float(zeta_i.imag)), phi, y_v, gamma, alpha)
+            w = self._wt(Complex(float(zeta_i.real), float(zeta_i.imag)), phi, y_v, gamma, alpha, y_dot)
             speeds2.append(w.abs2() / abs(dz_i) ** 2)
         dp = ca.vertcat(*[0.5 * self.rho * (speeds2[k + 1] - speeds2[k])
                           for k in range(self.n_sensors - 1)])
+        if heave:
+            return ca.Function("H_heave", [x, alpha, y_dot], [dp], ["x", "alpha", "y_v_dot"], ["dp"])
         return ca.Function("H", [x, alpha], [dp], ["x", "alpha"], ["dp"])
 
-    def measurement_function(self) -> ca.Function:
+    @cached_property
+    def _measurement(self) -> ca.Function:
+        return self._build_measurement(heave=False)
+
+    @cached_property
+    def _measurement_heave(self) -> ca.Function:
+        return self._build_measurement(heave=True)
+
+    def measurement_function(self, heave: bool = False) -> ca.Function:
         """CasADi ``H: (x[3], alpha[1]) -> (dp[n_p])``, ``x = (phi, y_v, gamma)`` (Eqs. 5.18-5.20).
 
         ``dp_k = p(z_k) - p(z_{k+1})``, Pa.  Differentiate with
         ``casadi.jacobian`` or use :meth:`measurement_jacobian_function`.
+        ``heave=True`` gives ``H_heave: (x[3], alpha[1], y_v_dot[1]) -> (dp[n_p])``
+        with the foil's heave in the oncoming flow (see :meth:`conjugate_velocity`).
         """
-        return self._measurement
+        return self._measurement_heave if heave else self._measurement
 
-    @cached_property
-    def _measurement_jacobian(self) -> ca.Function:
+    def _build_measurement_jacobian(self, heave: bool) -> ca.Function:
         x = ca.SX.sym("x", 3)
         alpha = ca.SX.sym("alpha")
+        if heave:
+            y_dot = ca.SX.sym("y_v_dot")
+            dp = self._measurement_heave(x=x, alpha=alpha, y_v_dot=y_dot)["dp"]
+            return ca.Function("H_heave_jac", [x, alpha, y_dot], [dp, ca.jacobian(dp, x)],
+                               ["x", "alpha", "y_v_dot"], ["dp", "dp_dx"])
         dp = self._measurement(x=x, alpha=alpha)["dp"]
         return ca.Function("H_jac", [x, alpha], [dp, ca.jacobian(dp, x)],
                            ["x", "alpha"], ["dp", "dp_dx"])
 
-    def measurement_jacobian_function(self) -> ca.Function:
-        """CasADi ``H_jac: (x[3], alpha[1]) -> (dp[n_p], dp_dx[n_p x 3])`` (exact, AD)."""
-        return self._measurement_jacobian
+    @cached_property
+    def _measurement_jacobian(self) -> ca.Function:
+        return self._build_measurement_jacobian(heave=False)
+
+    @cached_property
+    def _measurement_heave_jacobian(self) -> ca.Function:
+        return self._build_measurement_jacobian(heave=True)
+
+    def measurement_jacobian_function(self, heave: bool = False) -> ca.Function:
+        """CasADi ``H_jac: (x[3], alpha[1]) -> (dp[n_p], dp_dx[n_p x 3])`` (exact, AD).
+
+        ``heave=True``: ``H_heave_jac: (x[3], alpha[1], y_v_dot[1]) -> (dp, dp_dx)``.
+        """
+        return self._measurement_heave_jacobian if heave else self._measurement_jacobian
 
     @cached_property
     def _velocity(self) -> ca.Function:
