@@ -230,12 +230,26 @@ def _street_grids(model: FoilInStreet, gamma: float, n: int):
 
 
 def _trace_along_references(model, dyn, gamma: float, n_phase: int):
+    """Pressure differences along Eqs. 5.29-5.30 at alpha = 0, without and with the foil's heave."""
     phi = np.linspace(-np.pi, np.pi, n_phase)
     traces = {}
     for ref in (optimal_observability_reference(dyn.h), karman_gait_reference(dyn.h)):
-        traces[ref.name] = {"phi": phi, "y_v": ref.value(phi),
-                            "dp": model.pressure_differences(phi, ref.value(phi), gamma, 0.0)}
+        y_v, y_dot = ref.value(phi), ref.rate(phi, phase_rate(dyn))
+        clear = np.array([model.clearance(f, y, 0.0) > 0.0 for f, y in zip(phi, y_v)])
+        traces[ref.name] = {"phi": phi, "y_v": y_v, "clear": clear,
+                            "dp": model.pressure_differences(phi, y_v, gamma, 0.0),
+                            "dp_heave": model.pressure_differences(phi, y_v, gamma, 0.0, y_v_dot=y_dot)}
     return traces
+
+
+def _heave_effect(traces: dict) -> dict:
+    """RMS of the signal and of the change the ignored heave makes (vortices outside the circle)."""
+    out = {}
+    for name, tr in traces.items():
+        base, heave = tr["dp"][tr["clear"]], tr["dp_heave"][tr["clear"]]
+        out[name] = {"rms_dp": float(np.sqrt(np.mean(base ** 2))),
+                     "rms_heave_change": float(np.sqrt(np.mean((heave - base) ** 2)))}
+    return out
 
 
 def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
@@ -327,10 +341,12 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         "linear_error_dynamics_deviation": lin_dev,
         "n_random_states": len(states),
     }
+    traces = _trace_along_references(model, dyn, p.gamma, TRACE_SAMPLES)
+    values["heave_effect_along_references"] = _heave_effect(traces)
     n_grid = 61 if ctx.quick else p.n_grid
     data = {"flow": _flow_grids(model, p.figure_state, n_grid),
             "street": _street_grids(model, p.gamma, n_grid),
-            "traces": _trace_along_references(model, dyn, p.gamma, TRACE_SAMPLES),
+            "traces": traces,
             "loops": loops, "states": states}
     eps = 1e-9
     comparisons = [

@@ -82,12 +82,18 @@ def street(d: dict, ax=None):
 
 
 def pressure_traces(traces: dict, ax=None):
-    """Pressure differences along the reference paths of Eqs. 5.29-5.30 (alpha = 0)."""
-    fig, axes = new_axes(ax, ncols=len(traces), figsize=(11.0, 3.8), sharey=True,
+    """Pressure differences along the reference paths of Eqs. 5.29-5.30 (alpha = 0).
+
+    Dotted: with the foil's heave in the oncoming flow (``y_v_dot`` of the path).
+    """
+    fig, axes = new_axes(ax, ncols=len(traces), figsize=(11.0, 3.8), sharey=False,
                          constrained_layout=True)
     for axi, (name, tr) in zip(np.atleast_1d(axes), traces.items()):
         for k in range(tr["dp"].shape[-1]):
-            axi.plot(tr["phi"], tr["dp"][:, k], label=rf"$\Delta p_{k + 1}$")
+            line, = axi.plot(tr["phi"], tr["dp"][:, k], label=rf"$\Delta p_{k + 1}$")
+            if "dp_heave" in tr:
+                axi.plot(tr["phi"], tr["dp_heave"][:, k], color=line.get_color(), ls=":", lw=0.9,
+                         label=rf"$\Delta p_{k + 1}$ with heave" if k == 0 else None)
         axi.set_title(name)
         axi.set_xlabel(r"$\phi$ (rad)")
     np.atleast_1d(axes)[0].set_ylabel("pressure difference (Pa)")
