@@ -14,7 +14,7 @@ conjugate velocity tends to ``U exp(-j alpha)`` far away.  The street state
 ``(phi, y_v)`` is in frame A: the primary vortex sits at
 ``zeta_v = (x_v + j y_v) exp(j alpha)``, ``x_v = a phi/(2 pi)``, in the
 circle plane (the street model is defined there, as in §5.1; its image in
-the foil plane is displaced by at most ``r0 - t/2``).
+the foil plane is displaced by ``c^2/|zeta_v| <= c = chord/4``, errata E5.1-5).
 
 Structure.  The velocity is affine in the vortex strength,
 ``W = (A + gamma B) / (dz/dzeta)`` with ``A`` depending on ``alpha`` only and
