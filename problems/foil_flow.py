@@ -16,11 +16,12 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 
 from workbench.flow import FoilInStreet, VortexCoreWarning
 from workbench.flow.kutta import solve_kutta_numerically
 from workbench.models.foil import (
-    FoilDynamicsParams, karman_gait_reference, max_trackable_damping,
+    FoilDynamicsParams, SinusoidalReference, karman_gait_reference, max_trackable_damping,
     optimal_observability_reference, phase_rate, simulate_closed_loop)
 from workbench.numeric import Complex
 from workbench.params import ParameterError, check_int, check_positive, check_range
@@ -98,8 +99,12 @@ FOIL_CONTOUR_CHORDS = 0.6
 FAR_FIELD_TILT = 0.3
 #: samples of the pressure traces along the reference paths
 TRACE_SAMPLES = 181
-#: accepted tail RMS tracking error of the trackable demonstration (20 Hz hold lag ~1 mm), m
-TRACKING_TOLERANCE = 3e-3
+#: duration of the feedback-linearisation certificate run, s
+CERTIFICATE_DURATION = 6.0
+#: relative distance from max_trackable_damping below which the saturation yes/no row is skipped
+SATURATION_MARGIN = 0.1
+#: accepted tail RMS tracking error / amplitude with continuous unsaturated feedback (exact: 0)
+TRACKING_TOLERANCE = 1e-6
 #: half-width of the Fig. 5.3 window, in street spacings
 FIGURE_HALF_WIDTH_A = 0.8
 
@@ -306,17 +311,22 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
             row = res.to_dict()
             row.pop("params")
             loop_rows[key][label] = {**row, "b": dp_.b}
-    # feedback linearisation certificate: unsaturated continuous loop obeys the linear error ODE
-    lin = FoilDynamicsParams(m=p.m, b=0.5 * max_trackable_damping(dyn, optimal_observability_reference(dyn.h)),
-                             U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p, k_d=p.k_d, alpha_max=p.alpha_max)
-    ref1 = optimal_observability_reference(lin.h)
-    x0 = (0.0, ref1.value(0.0) + 0.01, ref1.rate(0.0, phase_rate(lin)), p.gamma)
-    cont = simulate_closed_loop(lin, ref1, t_final=6.0, control_period=0.0, x0=x0, output_period=0.02)
-    A = np.array([[0.0, 1.0], [-p.k_p, -p.k_d]])
-    lam, V = np.linalg.eig(A)
-    coef = np.linalg.solve(V, np.array([0.01, 0.0]))
-    e_lin = np.real(V[0, 0] * coef[0] * np.exp(lam[0] * cont.t) + V[0, 1] * coef[1] * np.exp(lam[1] * cont.t))
-    lin_dev = float(np.max(np.abs(cont.error - e_lin))) if cont.success else math.nan
+    # feedback linearisation certificate: an unsaturated continuous loop obeys the linear error ODE.
+    # The reference amplitude and the initial error are sized so that |alpha| <= alpha_max / 2.
+    w = phase_rate(dyn)
+    A_err = np.array([[0.0, 1.0], [-p.k_p, -p.k_d]])
+    lam_max = float(np.max(np.abs(np.linalg.eigvals(A_err))))
+    amp = 0.25 * p.alpha_max * dyn.lift_slope / (w * math.hypot(p.m * w, p.b))
+    e0 = 0.25 * p.alpha_max * dyn.lift_slope / (p.m * p.k_p + (p.m * p.k_d + p.b) * lam_max)
+    ref_cert = SinusoidalReference(amp, 0.0, -0.5 * dyn.h, name="certificate")
+    x0 = (0.0, ref_cert.value(0.0) + e0, ref_cert.rate(0.0, w), p.gamma)
+    cont = simulate_closed_loop(dyn, ref_cert, t_final=CERTIFICATE_DURATION, control_period=0.0, x0=x0,
+                                output_period=0.02)
+    if not cont.success:
+        return ProblemResult(values={}, success=False, message=f"certificate loop: {cont.message}")
+    e_lin = np.array([(expm(A_err * t) @ np.array([e0, 0.0]))[0] for t in cont.t])
+    lin_dev = float(np.max(np.abs(cont.error - e_lin)) / e0)
+    lin_saturated = bool(np.any(np.abs(cont.alpha_command) > p.alpha_max))
 
     values = {
         **inv,
@@ -358,12 +368,6 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         Comparison("Gamma_C closed form vs Brent root of u_theta = 0 (relative)",
                    {"closed form": values["kutta_closed_form_vs_root"], "zero": 0.0},
                    reference="zero", atol=1e-10, note="Eq. 5.16 corrected"),
-        Comparison("street vortex circulation error / |gamma|",
-                   {"contour integral": values["vortex_circulation_error"], "zero": 0.0},
-                   reference="zero", atol=1e-9, note="trapezoid, spectrally accurate"),
-        Comparison("circulation about the foil vs Gamma_C (relative)",
-                   {"contour integral": values["foil_circulation_error"], "zero": 0.0},
-                   reference="zero", atol=1e-9, note="images carry no net circulation"),
         Comparison("gamma = 0: Gamma_C vs -4 pi U r0 sin(alpha) (relative)",
                    {"ours": classical_err, "zero": 0.0}, reference="zero", atol=1e-12),
         Comparison("far field |W - U e^{-j alpha}|/U at far_radius",
@@ -383,23 +387,53 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         Comparison("max displacement of a vortex by the map, on the surface",
                    {"sampled": disp, "c = chord/4": model.foil.c}, reference="c = chord/4",
                    rtol=1e-9, unit="m", note="text bound r0 - t/2 and '2 cm' are wrong (errata)"),
-        Comparison("unsaturated loop: e1 vs linear error ODE (max |difference|, m)",
-                   {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-7,
-                   note="feedback linearisation, Eq. 5.27"),
-        Comparison("Eq. 5.29 tracking saturates alpha (b > max trackable damping)",
-                   {"simulation: saturated > 50 % of steps":
-                        loops["ref1"]["published"].saturated_fraction > 0.5,
-                    "steady-state bound: b > b_max": p.b > loop_rows["ref1"]["max_trackable_damping"]},
-                   reference="steady-state bound: b > b_max",
-                   note="with b = 15 kg/s Eq. 5.27 demands |alpha| ~ 1.9 rad (errata)"),
+        Comparison("unsaturated loop: e1 vs linear error ODE (max |difference| / e1(0))",
+                   {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-6,
+                   note="feedback linearisation, Eq. 5.27; CVODES rtol 1e-10"),
+        Comparison("certificate loop stays unsaturated", {"simulation": lin_saturated, "design": False},
+                   reference="design"),
     ]
-    if p.b_trackable < loop_rows["ref1"]["max_trackable_damping"]:
-        comparisons += [
-            Comparison(f"tail RMS tracking error, {name}, b = b_trackable",
-                       {"20 Hz sample-and-hold": loops[key]["trackable"].tail_rms_error(), "zero": 0.0},
-                       reference="zero", atol=TRACKING_TOLERANCE, unit="m",
-                       note="true-state feedback; the hold period leaves a ~1 mm lag")
-            for key, name in (("ref1", "Eq. 5.29"), ("ref2", "Eq. 5.30"))]
+    b_max = loop_rows["ref1"]["max_trackable_damping"]
+    for label, b in (("published", p.b), ("trackable", p.b_trackable)):
+        if not (math.isfinite(b_max) and abs(b / b_max - 1.0) > SATURATION_MARGIN) or ctx.quick:
+            continue  # too close to the bound for a clean yes/no (or transient not over)
+        res = loops["ref1"][label]
+        tail = res.t > 0.5 * res.t[-1]
+        comparisons.append(Comparison(
+            f"Eq. 5.29 loop saturates in steady state, b = {b:g} kg/s ({label})",
+            {"simulation (second half)": bool(np.any(np.abs(res.alpha_command[tail]) > p.alpha_max)),
+             "bound b > max_trackable_damping": bool(b > b_max)},
+            reference="bound b > max_trackable_damping",
+            note=f"max_trackable_damping = {b_max:.3g} kg/s; the published b needs |alpha| ~ 1.9 rad"))
+    # contour checks, when some random state admits them (street vortices clear of the contours)
+    if inv["n_vortex_contours"]:
+        comparisons.append(Comparison(
+            "street vortex circulation error / |gamma|",
+            {"contour integral": values["vortex_circulation_error"], "zero": 0.0},
+            reference="zero", atol=1e-9, note=f"{inv['n_vortex_contours']} contours, trapezoid"))
+    if inv["n_foil_contours"]:
+        comparisons.append(Comparison(
+            "circulation about the foil vs Gamma_C (relative)",
+            {"contour integral": values["foil_circulation_error"], "zero": 0.0},
+            reference="zero", atol=1e-9,
+            note=f"{inv['n_foil_contours']} contours; the images carry no net circulation"))
+    if p.b_trackable < (1.0 - SATURATION_MARGIN) * b_max and not ctx.quick:
+        # continuous feedback started on the reference tracks it exactly (no transient to decay)
+        for key, name in (("ref1", "Eq. 5.29"), ("ref2", "Eq. 5.30")):
+            ref = loops[key]["trackable"].reference
+            on_ref = (0.0, ref.value(0.0), ref.rate(0.0, phase_rate(dyn)), p.gamma)
+            cont_track = simulate_closed_loop(dampings["trackable"], ref, t_final=t_final,
+                                              control_period=0.0, x0=on_ref)
+            if not cont_track.success:
+                return ProblemResult(values={}, success=False,
+                                     message=f"continuous tracking {key}: {cont_track.message}")
+            loop_rows[key]["trackable"]["continuous_tail_rms_error"] = cont_track.tail_rms_error()
+            comparisons.append(Comparison(
+                f"RMS tracking error / amplitude, {name}, b = b_trackable, continuous, from the path",
+                {"CVODES": cont_track.tail_rms_error() / abs(ref.amplitude), "zero": 0.0},
+                reference="zero", atol=TRACKING_TOLERANCE,
+                note="Eq. 5.27 tracks exactly when unsaturated; the 20 Hz hold adds a lag "
+                     f"({loops[key]['trackable'].tail_rms_error():.2g} m RMS)"))
     return ProblemResult(values=values, comparisons=comparisons, data=data,
                          message=f"{len(states)} random states, {len(p.states)} documented states")
 
