@@ -324,7 +324,11 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
                                 output_period=0.02)
     if not cont.success:
         return ProblemResult(values={}, success=False, message=f"certificate loop: {cont.message}")
-    e_lin = np.array([(expm(A_err * t) @ np.array([e0, 0.0]))[0] for t in cont.t])
+    step = expm(A_err * (cont.t[1] - cont.t[0]))  # uniform output grid: propagate one step at a time
+    e_state, e_lin = np.array([e0, 0.0]), np.empty(cont.t.size)
+    for k in range(cont.t.size):
+        e_lin[k] = e_state[0]
+        e_state = step @ e_state
     lin_dev = float(np.max(np.abs(cont.error - e_lin)) / e0)
     lin_saturated = bool(np.any(np.abs(cont.alpha_command) > p.alpha_max))
 
