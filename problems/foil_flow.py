@@ -19,6 +19,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from workbench.flow import FoilInStreet, VortexCoreWarning
+from workbench.flow.unsteady import unsteady_pressure_differences
 from workbench.flow.kutta import solve_kutta_numerically
 from workbench.models.foil import (
     FoilDynamicsParams, SinusoidalReference, karman_gait_reference, max_trackable_damping,
@@ -234,21 +235,37 @@ def _street_grids(model: FoilInStreet, gamma: float, n: int):
     return out
 
 
-def _trace_along_references(model, dyn, gamma: float, n_phase: int):
+def _trace_along_references(model, dyn, gamma: float, n_phase: int, min_clearance: float):
     """Pressure differences along Eqs. 5.29-5.30 at alpha = 0, without and with the foil's heave."""
     phi = np.linspace(-np.pi, np.pi, n_phase)
     traces = {}
     for ref in (optimal_observability_reference(dyn.h), karman_gait_reference(dyn.h)):
         y_v, y_dot = ref.value(phi), ref.rate(phi, phase_rate(dyn))
-        clear = np.array([model.clearance(f, y, 0.0) > 0.0 for f, y in zip(phi, y_v)])
-        traces[ref.name] = {"phi": phi, "y_v": y_v, "clear": clear,
+        clear = np.array([model.clearance(f, y, 0.0) > min_clearance for f, y in zip(phi, y_v)])
+        traces[ref.name] = {"phi": phi, "y_v": y_v, "clear": clear, "gamma": gamma,
                             "dp": model.pressure_differences(phi, y_v, gamma, 0.0),
                             "dp_heave": model.pressure_differences(phi, y_v, gamma, 0.0, y_v_dot=y_dot)}
     return traces
 
 
+def _unsteady_effect(model, dyn, traces: dict) -> dict:
+    """RMS of the neglected unsteady Bernoulli term along the paths (errata E5.1-7)."""
+    out = {}
+    for name, tr in traces.items():
+        clear = tr["clear"]
+        ref = (optimal_observability_reference(dyn.h) if name.startswith("Eq. 5.29")
+               else karman_gait_reference(dyn.h))
+        phi = tr["phi"][clear]
+        unsteady = unsteady_pressure_differences(model, phi, tr["y_v"][clear], tr["gamma"], 0.0,
+                                                 phi_dot=phase_rate(dyn),
+                                                 y_v_dot=ref.rate(phi, phase_rate(dyn)))
+        out[name] = {"rms_dp": float(np.sqrt(np.mean(tr["dp"][clear] ** 2))),
+                     "rms_unsteady_neglected": float(np.sqrt(np.mean(unsteady ** 2)))}
+    return out
+
+
 def _heave_effect(traces: dict) -> dict:
-    """RMS of the signal and of the change the ignored heave makes (vortices outside the circle)."""
+    """RMS of the signal and of the change the ignored heave makes (vortices min_clearance outside)."""
     out = {}
     for name, tr in traces.items():
         base, heave = tr["dp"][tr["clear"]], tr["dp_heave"][tr["clear"]]
@@ -355,8 +372,12 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         "linear_error_dynamics_deviation": lin_dev,
         "n_random_states": len(states),
     }
-    traces = _trace_along_references(model, dyn, p.gamma, TRACE_SAMPLES)
+    traces = _trace_along_references(model, dyn, p.gamma, TRACE_SAMPLES, p.min_clearance)
     values["heave_effect_along_references"] = _heave_effect(traces)
+    values["unsteady_term_along_references"] = _unsteady_effect(model, dyn, traces)
+    for row in dp_rows:  # the neglected rho dPhi/dt at the documented states (street advecting)
+        row["dp_unsteady_neglected"] = [float(v) for v in unsteady_pressure_differences(
+            model, row["phi"], row["y_v"], row["gamma"], row["alpha"], phi_dot=phase_rate(dyn))]
     n_grid = 61 if ctx.quick else p.n_grid
     data = {"flow": _flow_grids(model, p.figure_state, n_grid),
             "street": _street_grids(model, p.gamma, n_grid),
