@@ -100,10 +100,10 @@ def test_surface_and_landmarks():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"chord": -0.1}, r"chord must be a finite number > 0 \(got -0.1\)"),
-    ({"thickness": 0.0}, r"thickness must be a finite number > 0 \(got 0.0\)"),
+    ({"chord": -0.1}, r"chord must be > 0 and finite \(got -0.1\)"),
+    ({"thickness": 0.0}, r"thickness must be > 0 and finite \(got 0.0\)"),
     ({"thickness": 0.2}, r"thickness must be < chord \(got thickness=0.2, chord=0.15\)"),
-    ({"chord": float("nan")}, r"chord must be a finite number > 0"),
+    ({"chord": float("nan")}, r"chord must be > 0 and finite \(got nan\)"),
 ])
 def test_invalid_geometry(kwargs, match):
     with pytest.raises(ParameterError, match=match):

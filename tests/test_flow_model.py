@@ -1,7 +1,6 @@
 """FoilInStreet invariants (§5.1): streamline, Kutta, far field, circulations, pressures."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -276,9 +275,11 @@ def test_inputs_rejected_with_clear_messages():
         FoilInStreet(sensors=[MODEL.sensors[0], MODEL.surface(8)[0]])
     with pytest.raises(ParameterError, match=r"at least 2"):
         FoilInStreet(sensors=[MODEL.sensors[0]])
-    with pytest.raises(ParameterError, match=r"U must be a finite number > 0 \(got -0.15\)"):
+    with pytest.raises(ParameterError, match=r"U must be > 0 and finite \(got -0.15\); U is the freestream speed"):
         FoilInStreet(U=-0.15)
-    with pytest.raises(ParameterError, match=r"rho must be a finite number > 0"):
+    with pytest.raises(ParameterError, match=r"U must be a real number \(got '0.15'\)"):
+        FoilInStreet(U="0.15")
+    with pytest.raises(ParameterError, match=r"rho must be > 0 and finite \(got 0.0\)"):
         FoilInStreet(rho=0.0)
     with pytest.raises(ParameterError, match=r"gamma must be finite \(got nan\)"):
         MODEL.pressure_differences(0.0, 0.0, float("nan"), 0.0)

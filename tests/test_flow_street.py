@@ -61,7 +61,7 @@ def test_primary_vortex_is_anticlockwise():
 
 
 def test_invalid_spacing():
-    with pytest.raises(ParameterError, match=r"spacing must be a finite number > 0 \(got 0\)"):
+    with pytest.raises(ParameterError, match=r"spacing must be > 0 and finite \(got 0\)"):
         KarmanStreet(spacing=0)
 
 

@@ -117,9 +117,9 @@ def test_saturation_and_the_trackable_damping_bound():
 
 
 def test_parameter_errors():
-    with pytest.raises(ParameterError, match=r"m must be a finite number > 0 \(got 0.0\)"):
+    with pytest.raises(ParameterError, match=r"m must be > 0 and finite \(got 0.0\)"):
         FoilDynamicsParams(m=0.0)
-    with pytest.raises(ParameterError, match=r"b must be a finite number >= 0 \(got -1.0\)"):
+    with pytest.raises(ParameterError, match=r"b must be >= 0 and finite \(got -1.0\)"):
         FoilDynamicsParams(b=-1.0)
     with pytest.raises(ParameterError, match=r"alpha_max must be in \(0, pi/2\]"):
         FoilDynamicsParams(alpha_max=2.0)

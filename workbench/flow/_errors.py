@@ -6,9 +6,7 @@ raises it for bad geometry, bad sensor layouts and points inside the foil.
 
 from __future__ import annotations
 
-import math
-
-from workbench.params import ParameterError
+from workbench.params import ParameterError, check_positive
 
 __all__ = ["ParameterError", "VortexCoreWarning", "check_positive_finite"]
 
@@ -18,13 +16,10 @@ class VortexCoreWarning(RuntimeWarning):
 
 
 def check_positive_finite(name: str, value, what: str) -> float:
-    """Return ``float(value)`` or raise :class:`ParameterError` if not finite and > 0."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, f"{name} must be a finite number > 0 (got {value!r}); "
-                             f"{name} is {what}", value) from None
-    if not (math.isfinite(x) and x > 0):
-        raise ParameterError(name, f"{name} must be a finite number > 0 (got {value!r}); "
-                             f"{name} is {what}", value)
-    return x
+    """Return ``float(value)``; raise :class:`ParameterError` unless it is a finite real > 0.
+
+    Uses the framework's :func:`workbench.params.check_positive` (so strings and
+    booleans are rejected, and the message style is the project's).
+    """
+    check_positive(name, value, what=what)
+    return float(value)

@@ -43,7 +43,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.flow._errors import ParameterError
+from workbench.params import ParameterError, check_nonnegative, check_positive
 from workbench.flow.street import VON_KARMAN_RATIO
 
 __all__ = [
@@ -54,14 +54,10 @@ __all__ = [
 ]
 
 
-def _check(name, value, what, *, lower=0.0, strict=True):
-    x = float(value)
-    ok = math.isfinite(x) and (x > lower if strict else x >= lower)
-    if not ok:
-        op = ">" if strict else ">="
-        raise ParameterError(name, f"{name} must be a finite number {op} {lower:g} (got {value!r}); "
-                             f"{name} is {what}")
-    return x
+def _check(name, value, what, *, strict=True):
+    """``float(value)`` after the framework's positivity (or non-negativity) check."""
+    (check_positive if strict else check_nonnegative)(name, value, what=what)
+    return float(value)
 
 
 @dataclass(frozen=True)
