@@ -365,3 +365,23 @@ def test_foil_plane_streamline_for_any_geometry_and_state(phi, y_v, gamma, alpha
     normal = (w * unit_tangent(model, theta)).imag
     # velocities near a close vortex can be large: measure against the local speed scale too
     assert np.max(np.abs(normal)) < 1e-9 * max(model.U, np.max(np.abs(w)))
+
+
+@pytest.mark.slow
+def test_streamline_kutta_and_vortex_circulation_dense():
+    """Slow: 300 random states, all invariants at once (the default run uses a handful)."""
+    f = MODEL.foil
+    z = MODEL.surface(200)
+    theta = 2 * np.pi * np.arange(200) / 200
+    t = unit_tangent(MODEL, theta[1:])
+    worst = [0.0, 0.0, 0.0]
+    for state in random_states(300, seed=99):
+        w = MODEL.conjugate_velocity(z, *state)
+        worst[0] = max(worst[0], np.max(np.abs((w[1:] * t).imag)) / MODEL.U)
+        worst[1] = max(worst[1], abs(complex(MODEL.conjugate_velocity_circle_plane(f.zeta_te, *state))) / MODEL.U)
+        zeta_k, z_k, sign = MODEL.street_vortices(state[0], state[1], state[3], n_periods=0)
+        for zk, sk, zetak in zip(z_k, sign, zeta_k):
+            if abs(zetak - f.zeta0) > f.r0 + 0.03:
+                val = contour_circulation(MODEL, zk, 0.004, state)
+                worst[2] = max(worst[2], abs(val.real - sk * state[2]) / abs(state[2]))
+    assert worst[0] < 1e-9 and worst[1] < 1e-12 and worst[2] < 1e-9
