@@ -10,9 +10,13 @@ output Function ``h(x[, u]) -> y`` into two CasADi Functions, built once:
     ``j·n_y + i``);
 ``sensitivity(x0, u) -> (y, dy_dx0[(n_y·m·N) × n])``
     the same outputs and their exact Jacobian with respect to the initial
-    state, obtained from the integrator's forward sensitivities (CasADi
-    differentiates through the integrator; for CVODES this integrates the
-    variational equations with error control).
+    state: the forward sensitivities ``S = ∂x/∂x0`` are integrated by the same
+    integrator as extra states of the variational equations ``Ṡ = f_x S``
+    (error-controlled like the state), and ``∂y/∂x0 = h_x S`` at every node,
+    with ``f_x``, ``h_x`` from CasADi's AD.  (Differentiating the CVODES
+    Function itself is avoided: in this CasADi build its forward-sensitivity
+    derivatives are wrong when the right-hand side does not depend on some
+    states — e.g. the street phase — see ``_variational_sensitivity``.)
 
 One integrator over a single hold interval ``[0, Δ]`` (input held constant,
 passed as the integrator parameter) is chained with ``mapaccum`` over the

@@ -1,9 +1,10 @@
 """Exact local observability gramian from forward sensitivities (§5.4).
 
 ``W_o = ∫₀^τ Φ(t)ᵀ H_x(t)ᵀ H_x(t) Φ(t) dt`` with ``Φ = ∂x(t)/∂x0`` — the limit
-ε → 0 of the empirical gramian of Eq. 5.28.  The Jacobian ``∂y(t)/∂x0`` comes
-from CasADi's forward sensitivities through the integrator (the variational
-equations, integrated with error control), the time integral from a
+ε → 0 of the empirical gramian of Eq. 5.28.  The forward sensitivities Φ are
+integrated through the CasADi integrator (CVODES by default) as the
+variational equations ``Φ̇ = f_x Φ`` alongside the state, with error control;
+``∂y(t)/∂x0 = H_x Φ`` uses CasADi's AD Jacobians; the time integral is a
 composite Gauss–Legendre rule (or the sampled-measurement sum).
 """
 

@@ -49,6 +49,8 @@ DEFAULT_CHUNK = 20_000
 DEFAULT_SDP_SOLVER = "CLARABEL"
 #: A swap must improve λ_min by this relative amount to be taken.
 DEFAULT_SWAP_RTOL = 1e-12
+#: Largest solver round-off outside [0, 1] accepted in the relaxed weights.
+WEIGHT_TOL = 1e-6
 #: Symmetry / PSD tolerance (relative to the largest eigenvalue) for inputs.
 INPUT_RTOL = 1e-9
 
@@ -189,7 +191,13 @@ def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLV
     if w.value is None or t.value is None:
         return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, status, False, solver,
                                 f"SDP relaxation not solved (status {status})")
-    weights = np.clip(np.asarray(w.value, dtype=float), 0.0, 1.0)
+    raw = np.asarray(w.value, dtype=float)
+    out_of_box = float(max(np.max(-raw), np.max(raw - 1.0), 0.0))
+    if out_of_box > WEIGHT_TOL:
+        return RelaxationResult(raw, float(t.value) * s, np.nan, status, False, solver,
+                                f"SDP weights leave [0, 1] by {out_of_box:.3g} (> {WEIGHT_TOL:g}): "
+                                "solution rejected")
+    weights = np.clip(raw, 0.0, 1.0)   # only solver round-off (<= WEIGHT_TOL) is removed
     value = float(t.value) * s
     certificate = float(np.linalg.eigvalsh(B + np.tensordot(weights, M, axes=1))[0])
     close = abs(certificate - value) <= 1e-6 * max(abs(value), 1e-300) + 1e-9 * s
