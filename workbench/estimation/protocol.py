@@ -22,7 +22,7 @@ the returned :class:`UpdateOutcome`; nothing is dropped silently.
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -202,7 +202,7 @@ class ScreenedFilter:
                     if self._rejected_in_a_row + 1 >= self.max_consecutive_rejections:
                         self.counters.n_gate_reopened += 1
                         self._rejected_in_a_row = 0
-                        logger.warning("innovation gate re-opened after %d rejected updates",
+                        logger.info("innovation gate re-opened after %d rejected updates",
                                        self.max_consecutive_rejections)
                         self._assimilate(z, finite, u)
                         return UpdateOutcome(True, finite, "gate-reopened")
