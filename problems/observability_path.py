@@ -55,14 +55,14 @@ class ObservabilityPathParams:
     min_vortex_body_clearance: float = 0.005   #: m, outside the foil's circle
     min_vortex_trailing_edge_distance: float = 0.02  #: m, Kutta singularity
     constraint_rate: float = 80.0    #: constraint nodes per second, Hz
-    n_starts: int = 4          #: IPOPT starts (warm start + perturbations)
+    n_starts: int = 3          #: IPOPT starts (warm start + perturbations)
     start_spread: float = 0.01  #: std of the start perturbations, m
     A0_max: float = 0.12       #: sinusoid grid amplitude bound, m
     n_A0: int = 12             #: sinusoid grid amplitudes
     n_phi0: int = 24           #: sinusoid grid phase offsets
     objective: str = "lambda_min"  #: "lambda_min" (epigraph) or "log_det"
     ipopt_tol: float = 1e-8    #: IPOPT convergence tolerance
-    ipopt_max_iter: int = 300  #: IPOPT iteration cap
+    ipopt_max_iter: int = 150  #: IPOPT iteration cap (the warm start converges in ~40)
     scale_phi: float = 1.0     #: state scale of phi, rad
     scale_y_v: float = 0.1     #: state scale of y_v, m
     scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
