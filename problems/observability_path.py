@@ -62,6 +62,10 @@ class ObservabilityPathParams:
     n_phi0: int = 24           #: sinusoid grid phase offsets
     objective: str = "lambda_min"  #: "lambda_min" (epigraph) or "log_det"
     ipopt_tol: float = 1e-8    #: IPOPT convergence tolerance
+    #: IPOPT Hessian: "limited-memory" (L-BFGS on exact CasADi gradients and Jacobians) or
+    #: "exact" (CasADi's exact Lagrangian Hessian; quick case: 99 vs 37 iterations, 30 s vs 6 s;
+    #: the problem is non-convex and the two may stop at different local optima)
+    ipopt_hessian: str = "limited-memory"
     ipopt_max_iter: int = 150  #: IPOPT iteration cap (the warm start converges in ~40)
     scale_phi: float = 1.0     #: state scale of phi, rad
     scale_y_v: float = 0.1     #: state scale of y_v, m
@@ -83,6 +87,10 @@ class ObservabilityPathParams:
         check_int("n_A0", self.n_A0, minimum=2, what="a grid size")
         check_int("n_phi0", self.n_phi0, minimum=2, what="a grid size")
         check_int("seed", self.seed, minimum=0, what="the rng seed")
+        if self.ipopt_hessian not in ("limited-memory", "exact"):
+            raise ParameterError("ipopt_hessian", f"ipopt_hessian must be one of ['limited-memory', "
+                                                  f"'exact'] (got {self.ipopt_hessian!r})",
+                                 self.ipopt_hessian)
         if self.objective not in ("lambda_min", "log_det"):
             raise ParameterError("objective", f"objective must be one of ['lambda_min', 'log_det'] "
                                               f"(got {self.objective!r})", self.objective)
@@ -132,7 +140,8 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     rng = np.random.default_rng(params.seed)
     res = optimize_path(model, start, n_starts=n_starts, start_spread=params.start_spread, rng=rng,
                         objective=params.objective,
-                        ipopt_options={"tol": params.ipopt_tol, "max_iter": params.ipopt_max_iter})
+                        ipopt_options={"tol": params.ipopt_tol, "max_iter": params.ipopt_max_iter,
+                                       "hessian_approximation": params.ipopt_hessian})
     c = res.coefficients
     nu_check = model.nu(c, params.check_rate)
     dense_violation = model.violation_at_rate(c, 4 * c_rate)
@@ -227,5 +236,5 @@ PROBLEM = Problem(
     solve=solve,
     figures=figures,
     numerical_fields=("constraint_rate", "n_starts", "start_spread", "n_A0", "n_phi0", "A0_max",
-                      "ipopt_tol", "ipopt_max_iter", "seed", "check_rate", "n_harmonics", "objective"),
+                      "ipopt_tol", "ipopt_max_iter", "ipopt_hessian", "seed", "check_rate", "n_harmonics", "objective"),
 )

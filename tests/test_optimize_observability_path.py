@@ -86,3 +86,16 @@ def test_bad_input(model):
         optimize_path(model, c - 0.08, rng=np.random.default_rng(0), objective="trace")
     with pytest.raises(ParameterError, match=r"min_sensor_vortex_distance must be >= 0"):
         PathGeometry.from_model(SETUP.model(), **dict(LIMITS, min_sensor_vortex_distance=-1.0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("objective,hessian", [("log_det", "limited-memory"),
+                                               ("lambda_min", "exact")])
+def test_other_objective_and_exact_hessian_converge(model, search, objective, hessian):
+    """log det (D-optimal surrogate) and the exact-Hessian epigraph also converge to
+    feasible KKT points that improve on the start (the NLP is non-convex: with the exact
+    Hessian IPOPT may stop at another local optimum, hence multi-start)."""
+    res = optimize_path(model, search.coefficients_best, n_starts=1, rng=np.random.default_rng(0),
+                        objective=objective, ipopt_options={"hessian_approximation": hessian})
+    assert res.success and res.constraint_violation < 1e-7
+    assert res.nu < search.nu_best
