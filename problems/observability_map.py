@@ -140,6 +140,23 @@ def _min_center_vortex_distance(phi, y, a, h):
     return np.minimum(d[0], d[1])
 
 
+def grid_local_minima(nu: np.ndarray, admissible: np.ndarray) -> list[tuple[int, int]]:
+    """Admissible cells lower than all 8 neighbours (periodic in φ0, axis 1), as Fig. 5.4's
+    white circles mark the minima of the test grid."""
+    val = np.where(admissible & np.isfinite(nu), nu, np.inf)
+    out = []
+    nA, nP = val.shape
+    for i in range(nA):
+        for j in range(nP):
+            if not np.isfinite(val[i, j]):
+                continue
+            nb = [val[a, (j + dj) % nP] for a in range(max(0, i - 1), min(nA, i + 2))
+                  for dj in (-1, 0, 1) if (a, (j + dj) % nP) != (i, j)]
+            if all(val[i, j] < v for v in nb):
+                out.append((i, j))
+    return out
+
+
 def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     from workbench.models.foil import karman_gait_reference, optimal_observability_reference
     from workbench.observability.foil_setup import long_term_evaluator, long_term_gramian
@@ -165,6 +182,8 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     i, j = np.unravel_index(int(np.argmin(masked)), masked.shape)
     best = {"A0": float(A0[i]), "phi0": float(phi0[j])}
     nu_best = float(masked[i, j])
+    minima = [{"A0": float(A0[a]), "phi0": float(phi0[b]), "nu": float(nu_long[a, b])}
+              for a, b in grid_local_minima(nu_long, admissible)]
 
     # ---- the two published paths
     paths = {}
@@ -230,6 +249,7 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
         "short_term_nu_min": float(np.nanmin(nu_short)),
         "short_term_nu_median": float(np.nanmedian(nu_short[np.isfinite(nu_short)])),
         "n_admissible_sinusoids": int(np.count_nonzero(admissible)),
+        "grid_local_minima": minima,
         "empirical_gramian_rel_error": err1,
     }
     comparisons = [
@@ -252,7 +272,7 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     ]
     data = {"A0": A0, "phi0": phi0, "nu_long": nu_long, "admissible": admissible,
             "phi": phis, "y_v": y_v, "nu_short": nu_short, "walls": walls, "h": h,
-            "best": best, "scaling_note": note}
+            "best": best, "minima": minima, "scaling_note": note}
     msg = "" if success else "a path evaluation failed or no sinusoid is admissible"
     return ProblemResult(values=values, comparisons=comparisons, data=data, success=success,
                          message=msg)
@@ -263,7 +283,7 @@ def figures(result: ProblemResult) -> dict:
 
     d = result.data
     h = d["h"]
-    minima = [(d["best"]["A0"], d["best"]["phi0"])]
+    minima = [(m["A0"], m["phi0"]) for m in d["minima"]] or [(d["best"]["A0"], d["best"]["phi0"])]
     fig4 = op.long_term_map(d["A0"], d["phi0"], np.where(d["admissible"], d["nu_long"], np.nan),
                             minima=minima, chosen=(0.5 * h, 0.0), scaling_note="s")
     ph = np.linspace(-math.pi, math.pi, 400)
