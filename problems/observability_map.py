@@ -8,6 +8,11 @@
   α = 0 and the foil at rest (continuous Gauss–Legendre integral).
 * The paths of Eqs. 5.29 (through the vortices) and 5.30 (Kármán gait).
 
+A sinusoid is admissible in Fig. 5.4 when the closed loop stays ``wall_margin``
+inside the walls (the street is centred in the tank, so the foil sits at
+``−(y_v + h/2)``) and never saturates α; the best sinusoid is the best
+admissible one (the vortex-distance constraints belong to ``observability-path``).
+
 Scaling of every ν: states / (1 rad, 0.1 m, 0.05 m²/s), pressures / √R_p
 (7 Pa); ν is in seconds.  Both maps are swept through the run's executor.
 """
@@ -49,6 +54,7 @@ class ObservabilityMapParams:
     control_rate: float = 20.0  #: controller sample-and-hold rate, Hz (§5.3.3)
     n_periods: int = 1         #: long-term horizon in street periods a/U
     wall_half_width: float = 0.125  #: test-section half width, m (§5.5.1: 25 cm)
+    wall_margin: float = 0.01  #: clearance kept from the walls, m (foil half thickness)
     A0_max: float = 0.12       #: largest sinusoid amplitude of Fig. 5.4, m
     n_A0: int = 13             #: amplitudes on [0, A0_max]
     n_phi0: int = 24           #: phase offsets on [-pi, pi)
@@ -73,6 +79,8 @@ class ObservabilityMapParams:
                            ("scale_gamma", "a scale in m^2/s")):
             check_positive(name, getattr(self, name), what=what)
         check_range("b", self.b, 0.0, None, what="the damping in kg/s (Eq. 5.25)")
+        check_range("wall_margin", self.wall_margin, 0.0, self.wall_half_width, hi_inclusive=False,
+                    what="the clearance kept from the walls in m")
         check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False,
                     what="the angle-of-attack limit in rad")
         for name in ("n_periods", "n_A0", "n_phi0", "n_phi", "n_y_v"):
@@ -107,7 +115,7 @@ class ObservabilityMapParams:
 
 # ------------------------------------------------------------------ sweep workers
 def long_term_item(item, *, setup, dynamics, n_periods, sample_rate, control_rate, h,
-                   wall_half_width, thickness):
+                   wall_half_width, wall_margin):
     """ν and admissibility of one sinusoid (picklable sweep worker)."""
     from workbench.models.foil import SinusoidalReference
     from workbench.observability.foil_setup import long_term_gramian
@@ -117,7 +125,7 @@ def long_term_item(item, *, setup, dynamics, n_periods, sample_rate, control_rat
     r = long_term_gramian(setup, dynamics, ref, n_periods=n_periods, sample_rate=sample_rate,
                           control_rate=control_rate)
     cl = r["closed_loop"]
-    inside = bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - 0.5 * thickness)
+    inside = bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - wall_margin)
     return {"nu": r["indices"].nu, "success": r["success"], "saturated": cl.saturated_fraction,
             "within_walls": inside, "tracking_rms": cl.tail_rms_error(1.0)}
 
@@ -172,7 +180,7 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     phi0 = np.linspace(-math.pi, math.pi, nP, endpoint=False)
     worker = partial(long_term_item, setup=setup, dynamics=dyn, n_periods=params.n_periods,
                      sample_rate=params.sample_rate, control_rate=params.control_rate, h=h,
-                     wall_half_width=params.wall_half_width, thickness=params.thickness)
+                     wall_half_width=params.wall_half_width, wall_margin=params.wall_margin)
     items = [(a, p) for a in A0 for p in phi0]
     rows = ctx.sweep(worker, items, desc="Fig. 5.4 sinusoids")
     nu_long = np.array([r["nu"] for r in rows]).reshape(nA, nP)

@@ -102,7 +102,8 @@ class ObservabilityPathParams:
             thickness=self.thickness, rho=self.rho, R_p=self.R_p, m=self.m, b=self.b, S=self.S,
             k_p=self.k_p, k_d=self.k_d, alpha_max=self.alpha_max, sample_rate=self.sample_rate,
             control_rate=self.sample_rate, n_periods=self.n_periods,
-            wall_half_width=self.wall_half_width, scale_phi=self.scale_phi,
+            wall_half_width=self.wall_half_width, wall_margin=self.wall_margin,
+            scale_phi=self.scale_phi,
             scale_y_v=self.scale_y_v, scale_gamma=self.scale_gamma)
 
 
