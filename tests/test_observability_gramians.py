@@ -230,3 +230,15 @@ def test_bad_arguments_rejected(lti):
         exact_gramian(fu, hu, np.zeros(3), tau, n_intervals=4, u=np.zeros((3, 1)))
     with pytest.raises(ParameterError, match=r"n_intervals must divide the number of samples 40"):
         sampled_rule(2.0, 20.0, 3)
+
+
+def test_input_to_output_only(lti):
+    """Autonomous dynamics with an output h(x, u): u enters the output only; for
+    y = Cx + Du the gramian is still the LTI one."""
+    A, C, tau = lti
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("u", 1)
+    f = ca.Function("f", [x], [ca.DM(A) @ x], ["x"], ["xdot"])
+    h = ca.Function("h", [x, u], [ca.DM(C) @ x + ca.vertcat(u, u ** 2)], ["x", "u"], ["y"])
+    W = exact_gramian(f, h, np.zeros(3), tau, u=np.linspace(0, 1, 4)[:, None], n_intervals=4)
+    assert rel_err(W, lti_gramian_van_loan(A, C, tau)) < 1e-8

@@ -135,15 +135,17 @@ class GramianEvaluator:
             raise ParameterError("integrator", f"integrator must be one of {INTEGRATORS} (got {integrator!r})")
         abstol = check_in_range("abstol", abstol, 1e-14, 1e-2, what="integrator absolute tolerance")
         reltol = check_in_range("reltol", reltol, 1e-14, 1e-2, what="integrator relative tolerance")
-        n, n_u = _function_signature("dynamics", dynamics)
+        n, n_uf = _function_signature("dynamics", dynamics)
         n_h, n_uh = _function_signature("output", output)
         if dynamics.size1_out(0) != n:
             raise ParameterError("dynamics", f"dynamics must return ẋ of size {n} (got {dynamics.size_out(0)})")
         if n_h != n:
             raise ParameterError("output", f"output must take the state of size {n} (got {n_h})")
-        if n_uh and n_uh != n_u:
+        if n_uh and n_uf and n_uh != n_uf:
             raise ParameterError(
-                "output", f"output's input u has size {n_uh} but dynamics' has {n_u}; they must match")
+                "output", f"output's input u has size {n_uh} but dynamics' has {n_uf}; they must match")
+        # The known input u feeds whichever of the two Functions takes it.
+        n_u = n_uf or n_uh
         self.rule = rule
         self.n_states = n
         self.n_inputs = n_u
@@ -153,7 +155,7 @@ class GramianEvaluator:
 
         x = ca.MX.sym("x", n)
         u = ca.MX.sym("u", n_u)
-        ode = dynamics.call([x, u] if n_u else [x])[0]
+        ode = dynamics.call([x, u] if n_uf else [x])[0]
         # Output times inside one hold interval: the nodes, then its end.
         tout = [float(t) for t in rule.offsets] + [rule.interval]
         opts: dict = {}
@@ -182,11 +184,12 @@ class GramianEvaluator:
                                       ["x0", "u"], ["y", "x_end"])
         #: ``sensitivity(x0, u) -> (y, dy_dx0)``: forward sensitivities from the
         #: variational equations integrated alongside the state.
-        self.sensitivity = self._variational_sensitivity(dynamics, output, n, n_u, n_uh, tout,
-                                                         integrator, opts)
+        self.sensitivity = self._variational_sensitivity(dynamics, output, n, n_u, n_uf, n_uh,
+                                                         tout, integrator, opts)
         self._perturbed = None
 
-    def _variational_sensitivity(self, dynamics, output, n, n_u, n_uh, tout, integrator, opts):
+    def _variational_sensitivity(self, dynamics, output, n, n_u, n_uf, n_uh, tout, integrator,
+                                 opts):
         """``(x0, u) -> (y, dy_dx0)`` from ``Ṡ = f_x S``, ``S(0) = I``, ``∂y/∂x0 = h_x S``.
 
         The sensitivity equations are integrated as ordinary states of one
@@ -200,7 +203,7 @@ class GramianEvaluator:
         x = ca.MX.sym("x", n)
         Sv = ca.MX.sym("S", n * n)
         u = ca.MX.sym("u", n_u)
-        f = dynamics.call([x, u] if n_u else [x])[0]
+        f = dynamics.call([x, u] if n_uf else [x])[0]
         S = ca.reshape(Sv, n, n)
         aug = ca.vertcat(f, ca.vec(ca.jacobian(f, x) @ S))
         z = ca.vertcat(x, Sv)
