@@ -242,3 +242,12 @@ def test_input_to_output_only(lti):
     h = ca.Function("h", [x, u], [ca.DM(C) @ x + ca.vertcat(u, u ** 2)], ["x", "u"], ["y"])
     W = exact_gramian(f, h, np.zeros(3), tau, u=np.linspace(0, 1, 4)[:, None], n_intervals=4)
     assert rel_err(W, lti_gramian_van_loan(A, C, tau)) < 1e-8
+
+
+def test_hold_intervals_inferred_from_u(lti):
+    A, C, tau = lti
+    rng = np.random.default_rng(8)
+    f, h = lti_functions(A, C, rng.normal(size=(3, 1)), rng.normal(size=(2, 1)))
+    u = rng.normal(size=(6, 1))
+    W = empirical_gramian(f, h, np.zeros(3), tau, u=u, eps=0.01)
+    assert rel_err(W, lti_gramian_van_loan(A, C, tau)) < 1e-7

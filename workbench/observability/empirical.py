@@ -57,6 +57,8 @@ def empirical_gramian(dynamics, output, x0, tau, *, eps, u=None,
     array([[1.570796, 0.      ],
            [0.      , 1.570796]])
     """
+    if n_intervals is None and u is not None and np.ndim(u) == 2:
+        n_intervals = int(np.shape(u)[0])        # one hold interval per row of u
     ev = build_evaluator(dynamics, output, tau, n_intervals=n_intervals,
                          quadrature_order=quadrature_order,
                          quadrature_panels=quadrature_panels, sample_rate=sample_rate,

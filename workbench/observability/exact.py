@@ -39,8 +39,8 @@ def exact_gramian(dynamics, output, x0, tau, *, u=None, n_intervals=DEFAULTS["n_
         Known input: shape ``(n_u,)`` (constant) or ``(n_intervals, n_u)``,
         held constant on each of ``n_intervals`` equal intervals of ``[0, τ]``.
     n_intervals : int, optional
-        Number of hold intervals (default: 1, or one per sample when
-        ``sample_rate`` is given).  Also the number of quadrature panels.
+        Number of hold intervals (default: the rows of a 2-D ``u``, else 1,
+        or one per sample when ``sample_rate`` is given).
     quadrature_order : int, optional
         Gauss–Legendre nodes per panel (default 8).
     quadrature_panels : int, optional
@@ -83,6 +83,8 @@ def exact_gramian(dynamics, output, x0, tau, *, u=None, n_intervals=DEFAULTS["n_
     array([[1.570796, 0.      ],
            [0.      , 1.570796]])
     """
+    if n_intervals is None and u is not None and np.ndim(u) == 2:
+        n_intervals = int(np.shape(u)[0])        # one hold interval per row of u
     ev = build_evaluator(dynamics, output, tau, n_intervals=n_intervals,
                          quadrature_order=quadrature_order,
                          quadrature_panels=quadrature_panels, sample_rate=sample_rate,
