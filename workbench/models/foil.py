@@ -50,7 +50,7 @@ __all__ = [
     "FoilDynamicsParams", "SinusoidalReference", "optimal_observability_reference",
     "karman_gait_reference", "lift", "phase_rate", "cross_stream_acceleration",
     "feedback_linearising_alpha", "dynamics_function", "ClosedLoopResult",
-    "simulate_closed_loop", "max_trackable_damping", "cross_stream_step",
+    "simulate_closed_loop", "max_trackable_damping", "TRACKABLE_DAMPING", "cross_stream_step",
 ]
 
 
@@ -58,6 +58,15 @@ def _check(name, value, what, *, strict=True):
     """``float(value)`` after the framework's positivity (or non-negativity) check."""
     (check_positive if strict else check_nonnegative)(name, value, what=what)
     return float(value)
+
+
+#: Damping b used by every problem that needs the references of Eqs. 5.29-5.30
+#: to be trackable, kg/s. The published b = 15 kg/s (§5.3.3) needs |alpha|
+#: near 1.9 rad with thin-airfoil lift (errata E5.3-1); 1.5 kg/s keeps the
+#: steady-state command near 0.2 rad, inside the 15 deg saturation. One value,
+#: one place: tracking, estimator benchmark and observability problems all
+#: default to it, and report the published value beside it.
+TRACKABLE_DAMPING = 1.5
 
 
 @dataclass(frozen=True)
