@@ -248,11 +248,11 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
     """``K1_max(K2; a)`` (fold of cycles, else heteroclinic) traced along ``K2_values``.
 
     Natural continuation of the fold point ``(theta_0, K1)`` with a secant
-    predictor and the Newton corrector :func:`fold_by_newton`.  Where Newton
-    fails the bounded search of :func:`k1_max_by_cycle_family` is used, unless
-    the fold was already within ``k1_tol`` of the heteroclinic value at the
-    previous ``K2`` (the gap shrinks with ``K2``), when the heteroclinic value is
-    the boundary to that tolerance.  The heteroclinic value is traced alongside
+    predictor and the Newton corrector :func:`fold_by_newton`; where Newton
+    fails, the bounded search of :func:`k1_max_by_cycle_family`.  Once the fold
+    lies within ``k1_tol`` of the heteroclinic value (the gap shrinks as ``K2``
+    grows), the heteroclinic value is the boundary to that tolerance for the
+    larger ``K2`` and no fold is sought.  The heteroclinic value is traced alongside
     by :func:`boundary_by_continuation`.
 
     Returns
@@ -268,29 +268,28 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
     merged = False          # fold within k1_tol of the loop at a previous K2
     for K2, k1h in zip(K2_values, het):
         row = None
-        # start below the fold (no cycle exists above it): at the heteroclinic
-        # gain, with the previous fold's amplitude (or a typical one, 0.08 rad
-        # short of the saddle, for the first point)
-        # (the heteroclinic root is known to k1_tol only: step 1e-4 below it)
-        guess = (pts[-1][1] if pts else math.pi - options.fold_start_gap,
-                 float(k1h) * (1.0 - 1e-4))
-        try:
-            k1f, thf, _ = fold_by_newton(a, K2, guess[0], guess[1], options)
-            # the heteroclinic root is only known to k1_tol: a fold within that of
-            # it (or above it) is the family's maximum
-            if k1f >= k1h - options.k1_tol:
-                row = {"K1_max": k1f, "K1_fold": k1f, "theta0_fold": thf,
-                       "K1_heteroclinic": float(k1h), "method": "fold Newton"}
-        except RuntimeError:
-            row = None
         if out and math.isfinite(out[-1]["K1_fold"]):
             merged = out[-1]["K1_fold"] - out[-1]["K1_heteroclinic"] < options.k1_tol
-        if row is None and merged:
-            # the fold has merged with the heteroclinic loop to within k1_tol at the
-            # previous K2 (the gap shrinks as K2 grows): the loop value is the boundary
+        if merged:
+            # the fold has merged with the heteroclinic loop to within k1_tol at a
+            # smaller K2 (the gap shrinks as K2 grows): the loop value is the boundary
             row = {"K1_max": float(k1h), "K1_fold": math.nan, "theta0_fold": math.nan,
                    "K1_heteroclinic": float(k1h),
                    "method": "heteroclinic (fold within k1_tol of it at a smaller K2)"}
+        else:
+            # start below the fold (no cycle exists above it): just under the
+            # heteroclinic gain (known to k1_tol only), with the previous fold's
+            # amplitude (or a typical one, 0.08 rad short of the saddle, at first)
+            guess = (pts[-1][1] if pts else math.pi - options.fold_start_gap,
+                     float(k1h) * (1.0 - 1e-4))
+            try:
+                k1f, thf, _ = fold_by_newton(a, K2, guess[0], guess[1], options)
+                # a fold within k1_tol of the loop value (or above it) is the maximum
+                if k1f >= k1h - options.k1_tol:
+                    row = {"K1_max": k1f, "K1_fold": k1f, "theta0_fold": thf,
+                           "K1_heteroclinic": float(k1h), "method": "fold Newton"}
+            except RuntimeError:
+                row = None
         if row is None:
             try:
                 fam = k1_max_by_cycle_family(a, K2, options, k1_het=float(k1h))
