@@ -187,3 +187,16 @@ def test_cycle_based_guarantee_is_no_less_conservative_in_speed():
     assert c.stats.mean_speed < prm.mean_speed_theory()
     assert g_cy.alpha < g_th.alpha
     assert g_cy.max_eps == pytest.approx(c.stats.max_heading_deviation)
+
+
+def test_motor_constants_match_the_published_values():
+    """C1 = 0.05 N m/V and C2 = 0.01 N m s (§4.3.1), printed to one digit; R = 4 ohm
+    from the stated 3 A stall at 12 V (validation/sleigh-pursuit.toml)."""
+    from workbench.catalogue import published
+
+    m = DCMotorParams()
+    assert published("sleigh-pursuit", "C1").within(m.C1)
+    assert published("sleigh-pursuit", "C2").within(m.C2)
+    # the stall test itself: 12 V / R = 3 A and K_tau K_g * 3 A ~ 0.595 N m (to 3 %)
+    assert 12.0 / m.R == pytest.approx(3.0)
+    assert m.K_tau * m.K_g * 3.0 == pytest.approx(0.595, rel=0.03)
