@@ -181,3 +181,16 @@ def test_liouville_formula_for_the_monodromy(cycle):
     expected = math.exp(s.period * (prm.K1 - prm.d - prm.m * prm.l / prm.b * cycle.stats.mean_speed))
     assert np.linalg.det(s.monodromy) == pytest.approx(expected, rel=1e-7)
     assert np.prod(s.floquet.multipliers).real == pytest.approx(expected, rel=1e-7)
+
+
+def test_full_loop_swims_beyond_the_pendulum_boundary():
+    """E4.12: with slow speed dynamics the 3-state loop keeps a stable cycle above the
+    fast-speed (pendulum) boundary of Fig. 4.5."""
+    from workbench.periodic.global_bifurcation import k1_max_by_connection
+
+    prm = SleighParams(K1=10.0)
+    assert k1_max_by_connection(prm.a, prm.K2) < 7.3
+    c = forward_swimming_cycle(prm)
+    assert c.success and c.shooting.floquet.stable
+    assert c.shooting.floquet.trivial_error < 1e-8
+    assert c.stats.max_heading_deviation < math.pi

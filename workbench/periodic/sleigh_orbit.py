@@ -117,8 +117,10 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
     Raises
     ------
     ParameterError
-        If the orbit found is not a forward-swimming cycle (``|gamma|``
-        exceeds ``pi``: the gains are outside the region of Fig. 4.5).
+        If the warm-up from the averaging guess or the orbit found has
+        ``|gamma| > pi`` (the fish spins); the message quotes the Fig. 4.5
+        boundary of the reduced pendulum, which is exact only in the
+        fast-speed limit (errata E4.12).
     """
     check_positive("warmup_periods", warmup_periods, what="the warm-up length in periods")
     check_int("n_grid", n_grid, minimum=16, what="the samples per period")
@@ -143,8 +145,9 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
 def _spinning_error(prm: SleighParams) -> ParameterError:
     try:
         k1_max = k1_max_by_connection(prm.a, prm.K2)
-        bound = (f"the reduced pendulum Eq. 4.12 (a = {prm.a:.4g}) has its boundary at "
-                 f"K1_max = {k1_max:.6g} for K2 = {prm.K2:g}")
+        bound = (f"the reduced pendulum Eq. 4.12 (fast-speed limit, Fig. 4.5; a = "
+                 f"{prm.a:.4g}) has its boundary at K1_max = {k1_max:.6g} for K2 = "
+                 f"{prm.K2:g} (the full closed loop can exceed it when d < sqrt(K2))")
     except RuntimeError as exc:
         bound = f"the boundary could not be computed ({exc})"
     return ParameterError(
