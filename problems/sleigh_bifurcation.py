@@ -9,12 +9,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams
 from workbench.params import ParameterError, check_increasing, check_int, check_positive
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
 from workbench.periodic.cycle_fold import fold_boundary_by_continuation, k1_max_by_cycle_family
 from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star, eq_4_15_flow,
-                                                   k1_max_by_simulation, pendulum_flow)
+                                                   k1_max_by_connection, k1_max_by_simulation,
+                                                   pendulum_flow)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
+from workbench.periodic.sleigh_orbit import forward_swimming_cycle, sleigh_flow
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 
@@ -112,6 +115,23 @@ def _k1_branch(params: Params, quick: bool):
         period_max=params.branch_period_max * (0.8 if quick else 1.0), max_points=300))
 
 
+def _full_loop_branch(quick: bool):
+    """The default fish's own cycle (Eqs. 4.4-4.9, 3 states) continued in K1 up to twice
+    the pendulum boundary at its a and K2 (errata E4.12)."""
+    prm = SleighParams()
+    k1_pend = k1_max_by_connection(prm.a, prm.K2)
+    start = forward_swimming_cycle(prm)
+    if not start.success:
+        return None, k1_pend
+    step = 2.0 if quick else 1.0
+    branch = continue_periodic_orbit(sleigh_flow(1e-10), prm.closed_loop_vector(),
+                                     CLOSED_LOOP_PARAMS.index("K1"), start.shooting,
+                                     ContinuationOptions(method="natural", h0=step, h_max=step,
+                                                         n_segments=4, tol=1e-8,
+                                                         lam_max=2.0 * k1_pend, max_points=60))
+    return branch, k1_pend
+
+
 def solve(params: Params, ctx: RunContext) -> ProblemResult:
     opts = params.boundary_options()
     a_vals = params.a_values[:1] if ctx.quick else params.a_values
@@ -130,6 +150,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
     hopf_branch, hopf_msg = _hopf_scan(params, ctx.quick)
     a_hopf = _hopf_point(hopf_branch) if hopf_branch is not None else math.nan
     k1_branch = _k1_branch(params, ctx.quick)
+    full_branch, k1_pend = _full_loop_branch(ctx.quick)
     values = {
         "boundary": boundary,
         "a_star": a_st,
@@ -137,6 +158,11 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "hopf_a": a_hopf,
         "hopf_branch": hopf_branch.to_dict() if hopf_branch is not None else None,
         "k1_branch": k1_branch.to_dict() if k1_branch is not None else None,
+        "full_loop_branch": full_branch.to_dict() if full_branch is not None else None,
+        "full_loop_pendulum_K1_max": k1_pend,
+        "full_loop_stable_beyond_pendulum": bool(
+            full_branch is not None and any(pt.stable and pt.lam > k1_pend
+                                            for pt in full_branch.points)),
     }
     comparisons = []
     for row in boundary:
