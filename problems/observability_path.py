@@ -55,14 +55,18 @@ class ObservabilityPathParams:
     min_vortex_body_clearance: float = 0.005   #: m, outside the foil's circle
     min_vortex_trailing_edge_distance: float = 0.02  #: m, Kutta singularity
     constraint_rate: float = 80.0    #: constraint nodes per second, Hz
-    n_starts: int = 4          #: IPOPT starts (warm start + perturbations)
+    n_starts: int = 3          #: IPOPT starts (warm start + perturbations)
     start_spread: float = 0.01  #: std of the start perturbations, m
     A0_max: float = 0.12       #: sinusoid grid amplitude bound, m
     n_A0: int = 12             #: sinusoid grid amplitudes
     n_phi0: int = 24           #: sinusoid grid phase offsets
     objective: str = "lambda_min"  #: "lambda_min" (epigraph) or "log_det"
     ipopt_tol: float = 1e-8    #: IPOPT convergence tolerance
-    ipopt_max_iter: int = 300  #: IPOPT iteration cap
+    #: IPOPT Hessian: "limited-memory" (L-BFGS on exact CasADi gradients and Jacobians) or
+    #: "exact" (CasADi's exact Lagrangian Hessian; quick case: 99 vs 37 iterations, 30 s vs 6 s;
+    #: the problem is non-convex and the two may stop at different local optima)
+    ipopt_hessian: str = "limited-memory"
+    ipopt_max_iter: int = 150  #: IPOPT iteration cap (the warm start converges in ~40)
     scale_phi: float = 1.0     #: state scale of phi, rad
     scale_y_v: float = 0.1     #: state scale of y_v, m
     scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
@@ -83,6 +87,10 @@ class ObservabilityPathParams:
         check_int("n_A0", self.n_A0, minimum=2, what="a grid size")
         check_int("n_phi0", self.n_phi0, minimum=2, what="a grid size")
         check_int("seed", self.seed, minimum=0, what="the rng seed")
+        if self.ipopt_hessian not in ("limited-memory", "exact"):
+            raise ParameterError("ipopt_hessian", f"ipopt_hessian must be one of ['limited-memory', "
+                                                  f"'exact'] (got {self.ipopt_hessian!r})",
+                                 self.ipopt_hessian)
         if self.objective not in ("lambda_min", "log_det"):
             raise ParameterError("objective", f"objective must be one of ['lambda_min', 'log_det'] "
                                               f"(got {self.objective!r})", self.objective)
@@ -94,7 +102,8 @@ class ObservabilityPathParams:
             thickness=self.thickness, rho=self.rho, R_p=self.R_p, m=self.m, b=self.b, S=self.S,
             k_p=self.k_p, k_d=self.k_d, alpha_max=self.alpha_max, sample_rate=self.sample_rate,
             control_rate=self.sample_rate, n_periods=self.n_periods,
-            wall_half_width=self.wall_half_width, scale_phi=self.scale_phi,
+            wall_half_width=self.wall_half_width, wall_margin=self.wall_margin,
+            scale_phi=self.scale_phi,
             scale_y_v=self.scale_y_v, scale_gamma=self.scale_gamma)
 
 
@@ -132,7 +141,8 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     rng = np.random.default_rng(params.seed)
     res = optimize_path(model, start, n_starts=n_starts, start_spread=params.start_spread, rng=rng,
                         objective=params.objective,
-                        ipopt_options={"tol": params.ipopt_tol, "max_iter": params.ipopt_max_iter})
+                        ipopt_options={"tol": params.ipopt_tol, "max_iter": params.ipopt_max_iter,
+                                       "hessian_approximation": params.ipopt_hessian})
     c = res.coefficients
     nu_check = model.nu(c, params.check_rate)
     dense_violation = model.violation_at_rate(c, 4 * c_rate)
@@ -227,5 +237,5 @@ PROBLEM = Problem(
     solve=solve,
     figures=figures,
     numerical_fields=("constraint_rate", "n_starts", "start_spread", "n_A0", "n_phi0", "A0_max",
-                      "ipopt_tol", "ipopt_max_iter", "seed", "check_rate", "n_harmonics", "objective"),
+                      "ipopt_tol", "ipopt_max_iter", "ipopt_hessian", "seed", "check_rate", "n_harmonics", "objective"),
 )

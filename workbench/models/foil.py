@@ -43,25 +43,30 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.flow._errors import ParameterError
+from workbench.params import ParameterError, check_nonnegative, check_positive
 from workbench.flow.street import VON_KARMAN_RATIO
 
 __all__ = [
     "FoilDynamicsParams", "SinusoidalReference", "optimal_observability_reference",
     "karman_gait_reference", "lift", "phase_rate", "cross_stream_acceleration",
     "feedback_linearising_alpha", "dynamics_function", "ClosedLoopResult",
-    "simulate_closed_loop", "max_trackable_damping", "cross_stream_step",
+    "simulate_closed_loop", "max_trackable_damping", "TRACKABLE_DAMPING", "cross_stream_step",
 ]
 
 
-def _check(name, value, what, *, lower=0.0, strict=True):
-    x = float(value)
-    ok = math.isfinite(x) and (x > lower if strict else x >= lower)
-    if not ok:
-        op = ">" if strict else ">="
-        raise ParameterError(name, f"{name} must be a finite number {op} {lower:g} (got {value!r}); "
-                             f"{name} is {what}")
-    return x
+def _check(name, value, what, *, strict=True):
+    """``float(value)`` after the framework's positivity (or non-negativity) check."""
+    (check_positive if strict else check_nonnegative)(name, value, what=what)
+    return float(value)
+
+
+#: Damping b used by every problem that needs the references of Eqs. 5.29-5.30
+#: to be trackable, kg/s. The published b = 15 kg/s (§5.3.3) needs |alpha|
+#: near 1.9 rad with thin-airfoil lift (errata E5.3-1); 1.5 kg/s keeps the
+#: steady-state command near 0.2 rad, inside the 15 deg saturation. One value,
+#: one place: tracking, estimator benchmark and observability problems all
+#: default to it, and report the published value beside it.
+TRACKABLE_DAMPING = 1.5
 
 
 @dataclass(frozen=True)

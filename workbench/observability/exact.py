@@ -1,9 +1,10 @@
 """Exact local observability gramian from forward sensitivities (§5.4).
 
 ``W_o = ∫₀^τ Φ(t)ᵀ H_x(t)ᵀ H_x(t) Φ(t) dt`` with ``Φ = ∂x(t)/∂x0`` — the limit
-ε → 0 of the empirical gramian of Eq. 5.28.  The Jacobian ``∂y(t)/∂x0`` comes
-from CasADi's forward sensitivities through the integrator (the variational
-equations, integrated with error control), the time integral from a
+ε → 0 of the empirical gramian of Eq. 5.28.  The forward sensitivities Φ are
+integrated through the CasADi integrator (CVODES by default) as the
+variational equations ``Φ̇ = f_x Φ`` alongside the state, with error control;
+``∂y(t)/∂x0 = H_x Φ`` uses CasADi's AD Jacobians; the time integral is a
 composite Gauss–Legendre rule (or the sampled-measurement sum).
 """
 
@@ -38,8 +39,8 @@ def exact_gramian(dynamics, output, x0, tau, *, u=None, n_intervals=DEFAULTS["n_
         Known input: shape ``(n_u,)`` (constant) or ``(n_intervals, n_u)``,
         held constant on each of ``n_intervals`` equal intervals of ``[0, τ]``.
     n_intervals : int, optional
-        Number of hold intervals (default: 1, or one per sample when
-        ``sample_rate`` is given).  Also the number of quadrature panels.
+        Number of hold intervals (default: the rows of a 2-D ``u``, else 1,
+        or one per sample when ``sample_rate`` is given).
     quadrature_order : int, optional
         Gauss–Legendre nodes per panel (default 8).
     quadrature_panels : int, optional
@@ -82,6 +83,8 @@ def exact_gramian(dynamics, output, x0, tau, *, u=None, n_intervals=DEFAULTS["n_
     array([[1.570796, 0.      ],
            [0.      , 1.570796]])
     """
+    if n_intervals is None and u is not None and np.ndim(u) == 2:
+        n_intervals = int(np.shape(u)[0])        # one hold interval per row of u
     ev = build_evaluator(dynamics, output, tau, n_intervals=n_intervals,
                          quadrature_order=quadrature_order,
                          quadrature_panels=quadrature_panels, sample_rate=sample_rate,
