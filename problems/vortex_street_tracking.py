@@ -231,6 +231,13 @@ def solve(params: VortexStreetTrackingParams, ctx: RunContext) -> ProblemResult:
         values[f"counters_ref{k}"] = est.counters
         values[f"ms_per_step_ref{k}"] = float(1e3 * np.median(est.step_seconds))
         trackable = _alpha_required(foil, params.damping, flow) < params.alpha_max
+        controlled = bool(np.any(est.controlled(cs)))
+        if not controlled:
+            if k == 1:
+                warnings_.append(f"the controller never switches on (n_steps * dt = "
+                                 f"{params.n_steps * params.dt:g} s <= control_start = {cs:g} s): "
+                                 "no tracking comparison")
+            continue
         if trackable and inside.all():
             comparisons.append(Comparison(
                 f"RMS tracking error, estimate vs true-state feedback, path {k}",
