@@ -264,7 +264,10 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
     from workbench.reporting.estimation_plots import benchmark_tables_markdown
 
     values["table_markdown"] = benchmark_tables_markdown(estimators, faults)
-    comparisons = _comparisons(estimators, faults, params)
+    comparisons = [Comparison("runs reported = runs scheduled",
+                              {"reported": float(len(rows)), "scheduled": float(len(items))},
+                              reference="scheduled", atol=0.0, note="every run accounted for")]
+    comparisons += _comparisons(estimators, faults, params)
     failed_runs = [r for r in rows if r["failed"] and r["fault"] == "none"]
     msg = f"{len(rows)} runs; {len(failed_runs)} failed filter runs (reported in failure_rate)"
     result = ProblemResult(values=values, comparisons=comparisons,
