@@ -150,3 +150,20 @@ def test_benchmark_params_accept_scalars_and_refuse_huge_grids(tmp_path):
     html = (tmp_path / "estimator-benchmark.html").read_text()
     assert "| grid-moving/open-loop |" in md and "outlier" in md and ".png" in md
     assert "<table>" in html and "data:image/png;base64" in html
+
+
+@pytest.mark.slow
+def test_benchmark_findings_over_seeds():
+    """The benchmark's findings on 3 seeds x 700 steps (slow): the cell-averaged moving grid
+    is consistent and never settles on a wrong mode; the fine grid is the most accurate grid;
+    the UKF from the uniform prior box settles on wrong modes; the UKF started near the truth
+    is accurate and consistent."""
+    p = bench.EstimatorBenchmarkParams(n_seeds=3, faults=(), fine_grid_seeds=1, n_particles=3000)
+    res = bench.solve(p, RunContext(quick=False, executor="serial", progress=False))
+    e = res.values["estimators"]
+    cell = e["grid-moving-cell/open-loop"]
+    assert cell["wrong_mode_rate"] == 0.0 and 0.7 <= cell["coverage95"] <= 1.0
+    assert e["grid-fine/open-loop"]["rmse_phi"] < 0.1 * cell["rmse_phi"]
+    assert e["ukf/open-loop"]["wrong_mode_rate"] > 0.0
+    local = e["ukf-local/open-loop"]
+    assert local["wrong_mode_rate"] == 0.0 and local["coverage95"] > 0.9 and local["nees_mean"] < 6.0
