@@ -189,6 +189,8 @@ def _estimator_list(params, quick: bool):
     names += [("ukf", params.n_particles[0]), ("ukf-local", params.n_particles[0])]
     for n in params.n_particles:
         names += [("particle", n), ("particle-regularised", n)]
+    if not quick:
+        names.append(("particle-progressive", params.n_particles[-1]))
     return names
 
 

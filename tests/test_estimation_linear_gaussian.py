@@ -117,3 +117,24 @@ def test_particle_filters_agree_with_kalman_within_mc_error(translating, regular
         # (the regularised filter's Liu-West shrinkage keeps the covariance unbiased)
         np.testing.assert_allclose(np.diag(e.cov), np.diag(Pk[k]), rtol=0.12)
     assert pf.counters.n_resampled > 0
+
+
+def test_progressive_particle_filter_agrees_with_kalman_on_a_sharp_likelihood():
+    """Measurement noise 100x below the prior spread: the bootstrap update collapses the
+    cloud; progressive correction keeps the Kalman mean within Monte Carlo error."""
+    system = LinearGaussianSystem(A=np.zeros((2, 2)), B=np.eye(2), H=np.eye(2),
+                                  R=np.diag([1e-4, 1e-4]), q=[1e-3, 1e-3])
+    rng = np.random.default_rng(21)
+    u = np.zeros((10, 2))
+    _, z = system.simulate(X0, u, DT, rng)
+    mk, Pk = kalman_reference(system, X0, P0, u, z, DT)
+    n = 2000
+    opts = ParticleOptions(n_particles=n, regularise=True, progressive=True)
+    pf = ParticleFilter(system.model(), rng.multivariate_normal(X0, P0, n), rng, opts, gate_sigma=None)
+    for k in range(10):
+        pf.predict(u[k], DT)
+        pf.update(z[k])
+        e = pf.estimate()
+        sd = np.sqrt(np.diag(Pk[k]))
+        assert np.all(np.abs(e.mean - mk[k]) < 0.25 * sd), (k, e.mean, mk[k], sd)
+        np.testing.assert_allclose(np.diag(e.cov), np.diag(Pk[k]), rtol=0.25)

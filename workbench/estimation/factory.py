@@ -15,6 +15,7 @@ or test can loop over them and demand comparable answers:
                       -- the UKF's local performance, not a fair global competitor
 ``particle``          bootstrap (SIR) filter, systematic resampling
 ``particle-regularised``  regularised filter (Liu--West-shrunk kernel roughening)
+``particle-progressive``  regularised filter with progressive correction of sharp likelihoods
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from .statespace import StateSpaceModel
 from .ukf import UKFOptions, UnscentedFilter
 
 ESTIMATORS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-cell",
-              "grid-fine", "ukf", "ukf-local", "particle", "particle-regularised")
+              "grid-fine", "ukf", "ukf-local", "particle", "particle-regularised",
+              "particle-progressive")
 
 
 @dataclass(frozen=True)
@@ -152,6 +154,7 @@ def make_estimator(name: str, model: StateSpaceModel, prior: PriorBox,
         mean = 0.5 * (prior.lower + prior.upper)
         var = (prior.upper - prior.lower) ** 2 / 12.0  # variance of the uniform prior box
         return UnscentedFilter(model, mean, np.diag(var), UKFOptions(), **gate)
-    opts = ParticleOptions(n_particles=settings.n_particles, regularise=name == "particle-regularised")
+    opts = ParticleOptions(n_particles=settings.n_particles, regularise=name != "particle",
+                           progressive=name == "particle-progressive")
     x0 = uniform_particles(prior.lower, prior.upper, settings.n_particles, rng)
     return ParticleFilter(model, x0, rng, opts, **gate)

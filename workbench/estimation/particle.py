@@ -110,6 +110,14 @@ class ParticleOptions:
         Multiplier on the optimal kernel bandwidth (1 = Musso et al.).
     shrink : bool
         Liu--West shrinkage of the roughened cloud (keeps mean and covariance).
+    progressive : bool
+        Progressive correction (Oudjane & Musso 2000): apply the likelihood in
+        stages ``pi(Y|X)^lambda_j`` (``sum lambda_j = 1``), each as large as keeps
+        the ESS above ``ess_threshold * N``, resampling (and roughening, if
+        ``regularise``) between stages, so a likelihood far sharper than the
+        cloud does not collapse it onto one particle.
+    max_stages : int
+        Most stages of one progressive update; the last takes what remains.
     credible_mass : float
         Mass of the equal-tailed weighted-quantile intervals.
     """
@@ -120,6 +128,8 @@ class ParticleOptions:
     regularise: bool = False
     bandwidth_scale: float = 1.0
     shrink: bool = True
+    progressive: bool = False
+    max_stages: int = 20
     credible_mass: float = 0.95
 
     def __post_init__(self) -> None:
@@ -130,6 +140,13 @@ class ParticleOptions:
         check_range("bandwidth_scale", self.bandwidth_scale, 0.0, 1.0 / _optimal_bandwidth(1, 2),
                     lo_open=True, hi_open=True, what="kernel bandwidth multiplier (h must stay < 1)")
         check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_int("max_stages", self.max_stages, 1, what="stages of a progressive update")
+
+
+def _ess_of(log_w: np.ndarray) -> float:
+    """Effective sample size of unnormalised log-weights."""
+    w = np.exp(log_w - log_w.max())
+    return float(w.sum() ** 2 / np.sum(w * w))
 
 
 def _optimal_bandwidth(n: int, N: int) -> float:
@@ -215,10 +232,34 @@ class ParticleFilter(ScreenedFilter):
             # every particle is incompatible: keep the prior weights, say so
             self.counters.n_rejected_gate += 1
             return
-        self.log_w = self.log_w + ll
-        self.log_w -= logsumexp(self.log_w)
-        if self.ess < self.options.ess_threshold * len(self.x):
+        if not self.options.progressive:
+            self.log_w = self.log_w + ll
+            self.log_w -= logsumexp(self.log_w)
+            if self.ess < self.options.ess_threshold * len(self.x):
+                self._resample()
+            return
+        target = self.options.ess_threshold * len(self.x)
+        remaining = 1.0
+        for stage in range(self.options.max_stages):
+            lam = remaining
+            if stage < self.options.max_stages - 1 and _ess_of(self.log_w + lam * ll) < target:
+                lo, hi = 0.0, remaining  # bisection for the largest admissible exponent
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if _ess_of(self.log_w + mid * ll) >= target else (lo, mid)
+                lam = max(lo, 1e-6 * remaining)
+            self.log_w = self.log_w + lam * ll
+            self.log_w -= logsumexp(self.log_w)
+            remaining -= lam
+            if remaining <= 1e-12:
+                if self.ess < target:
+                    self._resample()
+                break
+            # the next stage needs the likelihood at the resampled (roughened) particles
             self._resample()
+            h = self.model.measurement(self.x, u)[:, used]
+            ll = gaussian_loglik(z[used] - h, R)
+            ll[np.isnan(ll)] = -np.inf
 
     def _resample(self) -> None:
         w = self.weights
