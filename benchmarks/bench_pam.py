@@ -27,16 +27,16 @@ def run(quick: bool) -> list[BenchRow]:
     rows = []
     zm = ZebrafishParams().model()
     p = p_capture_analytic(zm)
-    ref = p_capture_analytic(zm, ZebrafishQuadrature(256, 256))
+    ref = p_capture_analytic(zm, ZebrafishQuadrature().refined(4))
     n_z = int(math.ceil(p * (1 - p) / TARGET_SE**2))
     n_z_run = n_z // 10 if quick else n_z
     rng = np.random.default_rng(0)
     t_mc = best_time(lambda: monte_carlo_p_capture(zm, n_z_run, rng), repeat=1)
     t_an = best_time(lambda: p_capture_analytic(zm), repeat=20, number=5)
     scale = n_z / n_z_run
-    rows.append(BenchRow("zebrafish P_CoA", "reduced Eq. 3.11 (48x48 GH)", t_an,
+    rows.append(BenchRow("zebrafish P_CoA", "reduced Eq. 3.11 (graded GL x 48 GH)", t_an,
                          f"Monte Carlo, SE 1e-4 (n={n_z:.2e})", t_mc * scale, goal=1000.0,
-                         note=f"|analytic - 256x256 reference| = {abs(p - ref):.1e} (goal 1e-6)"
+                         note=f"|analytic - 4x refined rule| = {abs(p - ref):.1e} (goal 1e-6)"
                          + ("; MC timed at n/10 and scaled (quick)" if quick else "")))
 
     bm = BluefishParams().model()

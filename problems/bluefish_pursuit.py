@@ -25,9 +25,10 @@ import numpy as np
 from workbench.params import (ParameterError, check_finite, check_increasing, check_int,
                               check_nonnegative, check_positive, check_spd)
 from workbench.pam.bluefish import (BluefishModel, CaptureQuadrature, capture_statistics,
-                                    intercept_angle, optimal_mean_pursuit_angle,
-                                    optimal_pursuit_angle_deterministic, sample_time_to_capture,
+                                    intercept_angle, sample_time_to_capture,
                                     summarize_capture_times, tc_median, time_to_capture)
+from workbench.pam.pursuit_angle import (optimal_mean_pursuit_angle,
+                                         optimal_pursuit_angle_deterministic)
 from workbench.pam.densities import BivariateLognormal, VonMises, fit_von_mises
 from workbench.pam.quadrature import CompositeRule
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext

@@ -63,7 +63,8 @@ class ZebrafishParams:
     n_prey: int = 200_000      #: simulated prey for the repeated-approach check
     perturbation_fractions: tuple[float, ...] = tuple(np.round(np.linspace(-0.4, 0.4, 17), 3))
     #: relative changes of the parameter means for Fig. 3.10
-    order_s: int = 48          #: Gauss-Hermite nodes in ln s (agrees with 256 to < 1e-9)
+    quad_panel_width: float = 0.5  #: coarse Gauss-Legendre panel width in (ln s - mu_s)/sigma_s
+    quad_order: int = 8        #: Gauss-Legendre nodes per s-panel
     order_eta: int = 48        #: Gauss-Hermite nodes in ln eta
 
     def __post_init__(self):
@@ -88,7 +89,8 @@ class ZebrafishParams:
         check_int("mc_batch", self.mc_batch, minimum=1000, what="approaches per batch")
         check_int("n_approaches", self.n_approaches, minimum=1, maximum=1000)
         check_int("n_prey", self.n_prey, minimum=100, what="simulated prey")
-        check_int("order_s", self.order_s, minimum=2, maximum=400)
+        check_positive("quad_panel_width", self.quad_panel_width, what="panel width in z_s")
+        check_int("quad_order", self.quad_order, minimum=1, maximum=100)
         check_int("order_eta", self.order_eta, minimum=2, maximum=400)
         fr = self.perturbation_fractions
         if len(fr) < 3:
@@ -101,6 +103,10 @@ class ZebrafishParams:
 
     def model(self) -> ZebrafishModel:
         return _model(self)
+
+    def quadrature(self) -> ZebrafishQuadrature:
+        return ZebrafishQuadrature(panel_width=self.quad_panel_width, order=self.quad_order,
+                                   order_eta=self.order_eta)
 
 
 @lru_cache(maxsize=32)
@@ -142,7 +148,7 @@ def perturbation_worker(item, *, params: ZebrafishParams) -> float:
     if name == "chi" and params.chi * (1.0 + fraction) > 1.0:
         return math.nan        # chi > 1 lies outside the model (Fig. 3.6): not evaluated
     m = perturbed_model(params.model(), name, fraction)
-    return 1.0 - p_capture_analytic(m, ZebrafishQuadrature(params.order_s, params.order_eta))
+    return 1.0 - p_capture_analytic(m, params.quadrature())
 
 
 def monte_carlo(params: ZebrafishParams, n: int, ctx: RunContext):
@@ -173,10 +179,10 @@ def _reverses(fr, surv) -> bool:
 
 def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
     model = params.model()
-    quad = ZebrafishQuadrature(params.order_s, params.order_eta)
+    quad = params.quadrature()
     p = p_capture_analytic(model, quad)
-    p_ref = p_capture_analytic(model, ZebrafishQuadrature(256, 256))
-    eq311 = p_capture_eq311(model)
+    p_ref = p_capture_analytic(model, quad.refined(4))
+    eq311 = p_capture_eq311(model, quad)
     n_mc = min(params.n_monte_carlo, QUICK_MC) if ctx.quick else params.n_monte_carlo
     p_mc, se, curve_n, curve_p, curve_se = monte_carlo(params, n_mc, ctx)
 
@@ -235,9 +241,8 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         Comparison("P_CoA analytic vs Monte Carlo", {"analytic": p, "Monte Carlo": p_mc},
                    reference="analytic", atol=4 * se,
                    note=f"4 standard errors of {n_mc} approaches"),
-        Comparison("P_CoA quadrature convergence", {"48x48 (default)" if
-                   (params.order_s, params.order_eta) == (48, 48) else "chosen": p,
-                   "256x256 reference": p_ref}, reference="256x256 reference", atol=1e-8),
+        Comparison("P_CoA quadrature convergence", {"chosen rule": p,
+                   "4x refined rule": p_ref}, reference="4x refined rule", atol=1e-8),
         Comparison("P_SnA(n_max) simulated vs Eq. 3.12",
                    {"Eq. 3.12": float(surv_eq[-1]), "simulated": float(sim.survival[-1])},
                    reference="Eq. 3.12", atol=4 * se_sim + 1e-12,
@@ -274,4 +279,5 @@ PROBLEM = Problem(
     section="§3.4 (Eqs. 3.7-3.12, Figs. 3.9-3.10, Table 3.2)",
     Params=ZebrafishParams, solve=solve, figures=figures,
     numerical_fields=("n_monte_carlo", "seed", "mc_batch", "n_approaches", "n_prey",
-                      "perturbation_fractions", "order_s", "order_eta"))
+                      "perturbation_fractions", "quad_panel_width", "quad_order",
+                      "order_eta"))

@@ -11,9 +11,10 @@ from scipy import stats
 
 from workbench.params import ParameterError, from_mapping
 from workbench.pam.bluefish import (capture_statistics, intercept_angle, monte_carlo_capture,
-                                    optimal_mean_pursuit_angle,
-                                    optimal_pursuit_angle_deterministic, simulate_dpp_capture,
-                                    tc_median, time_to_capture, truncated_expectation_function)
+                                    simulate_dpp_capture, tc_median, time_to_capture)
+from workbench.pam.pursuit_angle import (optimal_mean_pursuit_angle,
+                                         optimal_pursuit_angle_deterministic,
+                                         truncated_expectation_function)
 from problems.bluefish_pursuit import BluefishParams
 
 MODEL = BluefishParams().model()
@@ -109,3 +110,28 @@ def test_probabilistic_optimum_is_a_stationary_minimum():
 def test_bad_parameters_are_rejected(d, match):
     with pytest.raises(ParameterError, match=match):
         from_mapping(BluefishParams, d)
+
+
+bluefish_strategy = st.fixed_dictionaries({
+    "mu_delta": st.floats(-1.2, 1.2), "kappa_delta": st.floats(0.0, 500.0),
+    "m1": st.floats(-0.5, 0.8), "m2": st.floats(-1.0, 0.5),
+    "s1": st.floats(0.02, 1.0), "s2": st.floats(0.02, 1.0), "corr": st.floats(-0.95, 0.95),
+    "r0": st.floats(0.2, 3.0), "theta0": st.floats(-math.pi, math.pi),
+    "t_max": st.floats(2.0, 50.0)})
+
+
+@settings(max_examples=25, derandomize=True, deadline=None)
+@given(bluefish_strategy)
+def test_quadrature_matches_monte_carlo_for_random_parameters(d):
+    c = d["corr"] * math.sqrt(d["s1"] * d["s2"])
+    p = from_mapping(BluefishParams, {
+        "mu_delta": d["mu_delta"], "kappa_delta": d["kappa_delta"], "mu_v": [d["m1"], d["m2"]],
+        "Sigma_v": [[d["s1"], c], [c, d["s2"]]], "r0": d["r0"], "theta0": d["theta0"],
+        "t_max": d["t_max"]})
+    m = p.model()
+    st_ = capture_statistics(m, p.t_max)
+    mc = monte_carlo_capture(m, p.t_max, 300_000, np.random.default_rng(6))
+    assert abs(mc.p_capture - st_.p_capture) <= 4 * mc.p_capture_se + 1e-12
+    assert abs(mc.p_within - st_.p_within) <= 4 * mc.p_within_se + 1e-12
+    if mc.p_within * mc.n > 1000:
+        assert abs(mc.expected - st_.expected) <= 4 * mc.expected_se

@@ -41,7 +41,7 @@ def test_eq_3_11_route_agrees_with_reduced_quadrature():
     assert r.applicable and r.det < 0        # ad - bc < 0: Eq. 3.9 needs |ad - bc|
     assert r.value == pytest.approx(p_capture_analytic(m), abs=1e-9)
     assert p_capture_analytic(m) == pytest.approx(
-        p_capture_analytic(m, ZebrafishQuadrature(256, 256)), abs=1e-9)
+        p_capture_analytic(m, ZebrafishQuadrature().refined(4)), abs=1e-9)
 
 
 def test_eq_3_11_route_not_applicable_when_predator_faster():
@@ -107,13 +107,13 @@ params_strategy = st.fixed_dictionaries({
     "theta_escape": st.floats(0.0, 2 * np.pi)})
 
 
-@settings(max_examples=25, derandomize=True, deadline=None)
+@settings(max_examples=60, derandomize=True, deadline=None)
 @given(params_strategy)
 def test_analytic_matches_monte_carlo_for_random_parameters(d):
     # "Done when": analytic and Monte Carlo agree within 4 standard errors
     m = from_mapping(ZebrafishParams, d).model()
     p = p_capture_analytic(m)
-    mc = monte_carlo_p_capture(m, 200_000, np.random.default_rng(4))
+    mc = monte_carlo_p_capture(m, 400_000, np.random.default_rng(4))
     assert 0.0 <= p <= 1.0
     assert abs(mc.p - p) <= 4 * mc.stderr + 1e-4 * (mc.stderr == 0)
 

@@ -40,23 +40,20 @@ nodes give exact derivatives with respect to μ_δ).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import casadi as ca
 import numpy as np
 from scipy import optimize, special, stats
 
 from workbench.params import ParameterError, check_finite, check_int, check_positive
-from workbench.pam.densities import BivariateLognormal, VonMises
-from workbench.pam.quadrature import CompositeRule
+from workbench.pam.densities import BivariateLognormal, VonMises, wrap_angle
+from workbench.pam.quadrature import CompositeRule, legendre_nodes
 
 __all__ = [
     "BluefishModel", "CaptureQuadrature", "CaptureStatistics", "MonteCarloCapture",
     "time_to_capture", "captures", "intercept_angle", "simulate_dpp_capture",
     "capture_statistics", "capture_cdf", "tc_median", "monte_carlo_capture",
-    "PursuitAngleOptimum", "optimal_pursuit_angle_deterministic", "sample_time_to_capture",
-    "truncated_expectation_function", "summarize_capture_times",
-    "optimal_mean_pursuit_angle",
+    "sample_time_to_capture", "summarize_capture_times",
 ]
 
 
@@ -209,44 +206,108 @@ class CaptureQuadrature:
     w_rule : CompositeRule
         Gauss–Legendre rule in ln w, w = ln v_p − ln v_t (default 24 × 8).
     delta_rule : CompositeRule
-        Gauss–Legendre rule in u = δ − μ_δ (default 16 × 8).
+        Gauss–Legendre rule in δ: ``panels`` panels per π of the capture
+        interval, ``order`` nodes each (default 16 × 8).
     n_sigma : float
         Half-width of the integration windows in standard deviations: w up to
-        μ_w + n_sigma σ_w, |u| ≤ min(π, n_sigma/√κ_δ) (default 10; the
-        neglected Gaussian tail is below 1e-20).
+        μ_w + n_sigma σ_w, |δ − μ_δ| ≤ n_sigma/√κ_δ when that is < π
+        (default 10; the neglected tail is below 1e-20).
     w_decades : float
         ln w spans ``w_decades`` decades below the upper end (default 12).
+    delta_panel_sigma : float
+        Largest δ-panel width in units of 1/√κ_δ (default 0.5).
+    boundary_levels : int
+        Geometrically graded panels toward each capture boundary |δ| = π/2,
+        where the truncation at t_max cuts the integrand off sharply (default 14).
+    boundary_ratio : float
+        Ratio of successive graded panel widths (default 0.3).
     """
 
     w_rule: CompositeRule = field(default_factory=lambda: CompositeRule(24, 8))
     delta_rule: CompositeRule = field(default_factory=lambda: CompositeRule(16, 8))
     n_sigma: float = 10.0
     w_decades: float = 12.0
+    delta_panel_sigma: float = 0.5
+    boundary_levels: int = 14
+    boundary_ratio: float = 0.3
 
     def __post_init__(self):
         check_positive("n_sigma", self.n_sigma, what="quadrature window in std")
         check_positive("w_decades", self.w_decades, what="decades of ln w covered")
+        check_positive("delta_panel_sigma", self.delta_panel_sigma)
+        check_int("boundary_levels", self.boundary_levels, minimum=0)
+        if not 0 < self.boundary_ratio < 1:
+            raise ParameterError("boundary_ratio", f"boundary_ratio must be in (0, 1) (got "
+                                 f"{self.boundary_ratio!r})", self.boundary_ratio)
 
     def refined(self, factor: int = 2) -> "CaptureQuadrature":
         """The same windows with ``factor`` times as many panels."""
         return CaptureQuadrature(CompositeRule(self.w_rule.panels * factor, self.w_rule.order),
                                  CompositeRule(self.delta_rule.panels * factor,
                                                self.delta_rule.order),
-                                 self.n_sigma, self.w_decades)
+                                 self.n_sigma, self.w_decades,
+                                 self.delta_panel_sigma / factor,
+                                 self.boundary_levels + 4 * factor, self.boundary_ratio)
 
 
-def _nodes(model: BluefishModel, quad: CaptureQuadrature):
-    """Product nodes (w, u) with weights including the densities of w and u."""
+def _w_nodes(model: BluefishModel, quad: CaptureQuadrature):
+    """Nodes in w = ln v_p − ln v_t > 0 with weights including the density of w."""
     mu_w, sig_w, *_ = model.conditional_log_speed()
     w_hi = max(mu_w + quad.n_sigma * sig_w, sig_w)
     lw, ww = quad.w_rule.nodes(np.log(w_hi) - quad.w_decades * np.log(10.0), np.log(w_hi))
     w = np.exp(lw)
-    ww = ww * w * stats.norm.pdf(w, mu_w, sig_w)          # dw = w d(ln w)
-    kappa = model.delta.kappa
+    return w[:, None], (ww * w * stats.norm.pdf(w, mu_w, sig_w))[:, None]   # dw = w d(ln w)
+
+
+def _delta_nodes(kappa: float, quad: CaptureQuadrature, window):
+    """Gauss–Legendre nodes in δ over the capture set |δ| < π/2 (mod 2π) ∩ window.
+
+    ``window`` = (lo, hi) with hi − lo ≤ 2π, or None for the whole capture
+    interval (−π/2, π/2). Panels are at most ``delta_panel_sigma``/√κ wide
+    and graded geometrically toward the capture boundaries, where the
+    truncation at t_max cuts the integrand off over a width ~ r0/(v_p t_max).
+    """
+    x0, w0 = legendre_nodes(quad.delta_rule.order)
+    width = np.pi / quad.delta_rule.panels
+    if kappa > 0:
+        width = min(width, quad.delta_panel_sigma / np.sqrt(kappa))
+    pieces = []
+    for j in ((0,) if window is None else (-1, 0, 1)):
+        b_lo, b_hi = -np.pi / 2 + 2 * np.pi * j, np.pi / 2 + 2 * np.pi * j
+        lo, hi = (b_lo, b_hi) if window is None else (max(window[0], b_lo),
+                                                      min(window[1], b_hi))
+        if hi > lo:
+            pieces.append((lo, hi, lo == b_lo, hi == b_hi))
+    xs, ws = [], []
+    q = quad.boundary_ratio ** np.arange(1, quad.boundary_levels + 1)
+    for lo, hi, grade_lo, grade_hi in pieces:
+        e = np.linspace(lo, hi, max(1, int(np.ceil((hi - lo) / width))) + 1)
+        extra = []
+        if grade_lo:
+            extra.append(lo + (e[1] - e[0]) * q)
+        if grade_hi:
+            extra.append(hi - (e[-1] - e[-2]) * q)
+        e = np.unique(np.concatenate([e] + extra))
+        half, mid = 0.5 * np.diff(e), 0.5 * (e[1:] + e[:-1])
+        xs.append((mid[:, None] + half[:, None] * x0).ravel())
+        ws.append((half[:, None] * w0).ravel())
+    if not xs:
+        return np.zeros((1, 0)), np.zeros((1, 0))
+    return np.concatenate(xs)[None, :], np.concatenate(ws)[None, :]
+
+
+def _von_mises_weight(ops, delta, mu, kappa):
+    """Von Mises density at δ − μ, overflow-free (i0e)."""
+    return ops.exp(kappa * (ops.cos(delta - mu) - 1.0)) / (2 * np.pi * special.i0e(kappa))
+
+
+def _nodes(model: BluefishModel, quad: CaptureQuadrature):
+    """Product nodes (w, δ) with weights including both densities (numpy path)."""
+    w, ww = _w_nodes(model, quad)
+    kappa, mu = model.delta.kappa, float(wrap_angle(model.delta.mu))
     half = np.pi if kappa == 0 else min(np.pi, quad.n_sigma / np.sqrt(kappa))
-    u, wu = quad.delta_rule.nodes(-half, half)
-    wu = wu * np.exp(kappa * (np.cos(u) - 1.0)) / (2 * np.pi * special.i0e(kappa))
-    return w[:, None], ww[:, None], u[None, :], wu[None, :]
+    d, wd = _delta_nodes(kappa, quad, (mu - half, mu + half))
+    return w, ww, d, wd * _von_mises_weight(_NumpyOps, d, mu, kappa)
 
 
 class _NumpyOps:
@@ -270,11 +331,9 @@ class _CasadiOps:
         return ca.if_else(c, a, b)
 
 
-def _integrands(ops, mu_delta, w, u, *, r0, theta0, t_max, cond):
-    """Per-node (t_c-moment, probability) integrands given (w, u)."""
-    _mu_w, _sig_w, beta, mu_x, s = cond
-    mu_w = cond[0]
-    delta = mu_delta + u
+def _integrands(ops, delta, w, *, r0, theta0, t_max, cond):
+    """Per-node (t_c-moment, probability) integrands given (w, δ)."""
+    mu_w, _sig_w, beta, mu_x, s = cond
     c0 = ops.cos(delta)
     c1 = ops.cos(theta0 + delta)
     feasible = c0 > 0
@@ -364,7 +423,7 @@ def capture_statistics(model: BluefishModel, t_max: float,
     """
     check_positive("t_max", t_max, what="capture-time horizon in s")
     w, ww, u, wu = _nodes(model, quad)
-    moment, prob = _integrands(_NumpyOps, model.delta.mu, w, u, r0=model.r0,
+    moment, prob = _integrands(_NumpyOps, u, w, r0=model.r0,
                                theta0=model.theta0, t_max=t_max,
                                cond=model.conditional_log_speed())
     W = ww * wu
@@ -380,7 +439,7 @@ def capture_cdf(model: BluefishModel, t, quad: CaptureQuadrature = CaptureQuadra
     cond = model.conditional_log_speed()
     out = np.empty_like(t)
     for i, ti in enumerate(t):
-        _, prob = _integrands(_NumpyOps, model.delta.mu, w, u, r0=model.r0,
+        _, prob = _integrands(_NumpyOps, u, w, r0=model.r0,
                               theta0=model.theta0, t_max=ti, cond=cond)
         out[i] = (ww * wu * prob).sum()
     return out
@@ -488,119 +547,3 @@ def summarize_capture_times(tc: np.ndarray, t_max: float) -> MonteCarloCapture:
         p_within=float(p_in), p_within_se=float(np.sqrt(p_in * (1 - p_in) / n)),
         expected=mean, expected_se=se, median=float(np.median(tc)),
         median_given_capture=float(np.median(tc[cap])) if cap.any() else np.inf)
-
-
-# --------------------------------------------------------------------------
-# optimal pursuit angle (Fig. 3.5b)
-# --------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class PursuitAngleOptimum:
-    """Result of a pursuit-angle minimisation (scipy OptimizeResult-like).
-
-    Attributes
-    ----------
-    x : float
-        Optimal angle in rad.
-    fun : float
-        Objective at the optimum (s).
-    success : bool
-        IPOPT reported ``Solve_Succeeded`` (or an acceptable level).
-    status : str
-        IPOPT return status.
-    message : str
-    iterations : int
-    grad : float
-        Objective derivative at the optimum (the stationarity certificate).
-    """
-
-    x: float
-    fun: float
-    success: bool
-    status: str
-    message: str
-    iterations: int
-    grad: float
-
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
-
-
-_IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-
-
-def _ipopt_1d(f_expr, x, x0, lb, ub, tol) -> PursuitAngleOptimum:
-    solver = ca.nlpsol("pursuit_angle", "ipopt", {"x": x, "f": f_expr},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                        "ipopt.tol": tol})
-    sol = solver(x0=x0, lbx=lb, ubx=ub)
-    stats_ = solver.stats()
-    grad = ca.Function("grad_f", [x], [ca.gradient(f_expr, x)])
-    xs = float(sol["x"])
-    status = stats_["return_status"]
-    return PursuitAngleOptimum(xs, float(sol["f"]), status in _IPOPT_OK, status,
-                               f"IPOPT: {status}", int(stats_["iter_count"]),
-                               float(grad(xs)))
-
-
-def optimal_pursuit_angle_deterministic(r0: float, theta0: float, v_p: float, v_t: float,
-                                        *, tol: float = 1e-12) -> PursuitAngleOptimum:
-    """Minimise Eq. (3.4) over δ ∈ (−π/2, π/2) with CasADi/IPOPT.
-
-    The closed-form answer is :func:`intercept_angle`; this solve is the
-    independent numerical check of it.
-    """
-    if v_p <= v_t:
-        raise ParameterError("v_p", f"v_p must be > v_t for capture to be possible (got "
-                             f"v_p={v_p!r}, v_t={v_t!r})", v_p)
-    d = ca.SX.sym("delta")
-    tc = r0 * (v_p + v_t * ca.cos(theta0 + d)) / ((v_p**2 - v_t**2) * ca.cos(d))
-    edge = 1e-6
-    return _ipopt_1d(tc, d, 0.0, -np.pi / 2 + edge, np.pi / 2 - edge, tol)
-
-
-def truncated_expectation_function(model: BluefishModel, t_max: float,
-                                   quad: CaptureQuadrature = CaptureQuadrature()) -> ca.Function:
-    """CasADi Function ``E(mu_delta) -> (expected, p_within)`` on fixed quadrature nodes.
-
-    The nodes in (w, u = δ − μ_δ) do not move with μ_δ, so the Function and
-    its AD derivatives are those of the quadrature itself (exact derivatives).
-    """
-    w, ww, u, wu = _nodes(model, quad)
-    n_w, n_u = w.shape[0], u.shape[1]
-    mu = ca.SX.sym("mu_delta")
-    wn, un = ca.SX.sym("w"), ca.SX.sym("u")
-    mom, prob = _integrands(_CasadiOps, mu, wn, un, r0=model.r0, theta0=model.theta0,
-                            t_max=t_max, cond=model.conditional_log_speed())
-    node = ca.Function("capture_node", [mu, wn, un], [mom, prob],
-                       ["mu_delta", "w", "u"], ["moment", "prob"])
-    W = np.repeat(w[:, 0], n_u)
-    U = np.tile(u[0, :], n_w)
-    weights = (ww * wu).ravel()
-    mapped = node.map(n_w * n_u)
-    mu_mx = ca.MX.sym("mu_delta")
-    out = mapped(mu_delta=ca.repmat(mu_mx, 1, n_w * n_u), w=W[None, :], u=U[None, :])
-    num = ca.mtimes(out["moment"], ca.DM(weights))
-    den = ca.mtimes(out["prob"], ca.DM(weights))
-    return ca.Function("truncated_expectation", [mu_mx], [num / den, den],
-                       ["mu_delta"], ["expected", "p_within"])
-
-
-def optimal_mean_pursuit_angle(model: BluefishModel, t_max: float,
-                               quad: CaptureQuadrature = CaptureQuadrature(), *,
-                               x0: float | None = None, tol: float = 1e-10
-                               ) -> PursuitAngleOptimum:
-    """Minimise E[T_c | capture, T_c ≤ t_max] over μ_δ with CasADi/IPOPT.
-
-    Exact first and second derivatives of the quadrature (AD through
-    :func:`truncated_expectation_function`). Starts from the intercept
-    angle of the mean speeds unless ``x0`` is given.
-    """
-    F = truncated_expectation_function(model, t_max, quad)
-    mu = ca.MX.sym("mu")
-    f = F(mu_delta=mu)["expected"]
-    if x0 is None:
-        vbar = model.speeds.mean()
-        x0 = float(np.arcsin(np.clip(vbar[1] * np.sin(model.theta0) / vbar[0], -1, 1))) \
-            if vbar[0] > vbar[1] else 0.0
-    return _ipopt_1d(f, mu, x0, -np.pi / 2, np.pi / 2, tol)

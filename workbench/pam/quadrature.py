@@ -15,11 +15,11 @@ from scipy import special
 
 from workbench.params import check_int
 
-__all__ = ["composite_legendre", "gauss_hermite_normal", "CompositeRule"]
+__all__ = ["composite_legendre", "gauss_hermite_normal", "legendre_nodes", "CompositeRule"]
 
 
 @lru_cache(maxsize=64)
-def _legendre(order: int) -> tuple[np.ndarray, np.ndarray]:
+def legendre_nodes(order: int) -> tuple[np.ndarray, np.ndarray]:
     x, w = special.roots_legendre(order)
     return x, w
 
@@ -69,7 +69,7 @@ def composite_legendre(a: float, b: float, panels: int, order: int
     x, w : numpy.ndarray
         ``sum(w * f(x))`` approximates ``∫_a^b f``.
     """
-    x0, w0 = _legendre(int(order))
+    x0, w0 = legendre_nodes(int(order))
     edges = np.linspace(a, b, int(panels) + 1)
     half = 0.5 * np.diff(edges)
     mid = 0.5 * (edges[1:] + edges[:-1])

@@ -36,11 +36,11 @@ from scipy import integrate, special
 
 from workbench.params import check_finite, check_int, check_positive, check_range
 from workbench.pam.densities import Lognormal
-from workbench.pam.quadrature import gauss_hermite_normal
+from workbench.pam.quadrature import gauss_hermite_normal, legendre_nodes
 
 __all__ = [
     "StrikeSuccess", "ZebrafishModel", "ZebrafishQuadrature",
-    "p_capture_analytic", "p_capture_eq311", "Eq311Result",
+    "p_capture_analytic", "p_capture_eq311", "Eq311Result", "strike_distance_nodes",
     "range_after_detection", "min_range_kinematic",
     "MonteCarloPCoA", "monte_carlo_p_capture",
     "survival_analytic", "SurvivalSimulation", "simulate_repeated_approaches",
@@ -131,22 +131,77 @@ class ZebrafishModel:
 
 @dataclass(frozen=True)
 class ZebrafishQuadrature:
-    """Gauss–Hermite orders in ln s and ln η for :func:`p_capture_analytic`.
+    """Quadrature of P_CoA: composite Gauss–Legendre in z_s = (ln s − μ_s)/σ_s,
+    Gauss–Hermite in ln η.
 
-    Defaults (48, 48) agree with a 256 × 256 reference to < 1e-9 on Table 3.2.
+    The s-rule is graded: panels of width ``panel_width`` on
+    [−z_max, z_max], refined to ``sigmoid_panels`` panels across
+    ±``sigmoid_halfwidth`` logistic widths around the midpoint of C(s) (a
+    steep C(s) is otherwise under-resolved by any fixed rule in ln s).
+
+    Parameters
+    ----------
+    z_max : float
+        Half-width of the s-window in standard deviations of ln s (default 9;
+        the neglected normal mass is 2e-19).
+    panel_width : float
+        Width of the coarse s-panels in z_s (default 0.5).
+    order : int
+        Gauss–Legendre nodes per s-panel (default 8).
+    sigmoid_halfwidth : float
+        Refined window around the midpoint of C, in logistic widths 1/|ρ| (default 10).
+    sigmoid_panels : int
+        Panels in the refined window (default 32).
+    order_eta : int
+        Gauss–Hermite nodes in ln η (default 48).
     """
 
-    order_s: int = 48
+    z_max: float = 9.0
+    panel_width: float = 0.5
+    order: int = 8
+    sigmoid_halfwidth: float = 10.0
+    sigmoid_panels: int = 32
     order_eta: int = 48
 
     def __post_init__(self):
-        check_int("order_s", self.order_s, minimum=2, maximum=400)
+        check_positive("z_max", self.z_max)
+        check_positive("panel_width", self.panel_width)
+        check_int("order", self.order, minimum=1, maximum=100)
+        check_positive("sigmoid_halfwidth", self.sigmoid_halfwidth)
+        check_int("sigmoid_panels", self.sigmoid_panels, minimum=1)
         check_int("order_eta", self.order_eta, minimum=2, maximum=400)
+
+    def refined(self, factor: int = 2) -> "ZebrafishQuadrature":
+        """A finer rule (reference for convergence checks)."""
+        return ZebrafishQuadrature(self.z_max + 1.0, self.panel_width / factor, self.order,
+                                   self.sigmoid_halfwidth * 1.5, self.sigmoid_panels * factor,
+                                   self.order_eta * factor)
+
+
+def strike_distance_nodes(model: ZebrafishModel, quad: ZebrafishQuadrature
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes s (m) and weights w with Σ w g(s) ≈ E[g(S)] (graded composite Gauss–Legendre)."""
+    Z = quad.z_max
+    edges = [np.linspace(-Z, Z, int(np.ceil(2 * Z / quad.panel_width)) + 1)]
+    c = model.strike
+    s_c = c.rho0 * c.length_unit
+    if s_c > 0 and c.rho != 0:
+        z_c = (np.log(s_c) - model.s.mu) / model.s.sigma
+        width = 1.0 / (abs(c.rho) * c.rho0 * model.s.sigma)   # logistic width in z_s
+        h = quad.sigmoid_halfwidth * width
+        if z_c + h > -Z and z_c - h < Z:
+            edges.append(np.linspace(z_c - h, z_c + h, quad.sigmoid_panels + 1))
+    e = np.unique(np.clip(np.concatenate(edges), -Z, Z))
+    x0, w0 = legendre_nodes(quad.order)
+    half, mid = 0.5 * np.diff(e), 0.5 * (e[1:] + e[:-1])
+    z = (mid[:, None] + half[:, None] * x0).ravel()
+    w = (half[:, None] * w0).ravel() * np.exp(-0.5 * z**2) / np.sqrt(2 * np.pi)
+    return np.exp(model.s.mu + model.s.sigma * z), w
 
 
 def p_capture_analytic(model: ZebrafishModel,
                        quad: ZebrafishQuadrature = ZebrafishQuadrature()) -> float:
-    """P_CoA = E_{s,η}[C(s) F_L(s + κη)] by a tensor Gauss–Hermite rule.
+    """P_CoA = E_{s,η}[C(s) F_L(s + κη)] by a tensor quadrature.
 
     Parameters
     ----------
@@ -159,9 +214,9 @@ def p_capture_analytic(model: ZebrafishModel,
         Probability of capture on one approach (Eq. 3.11, reduced exactly
         with r_min = l − κη).
     """
-    zs, ws = gauss_hermite_normal(quad.order_s)
+    s, ws = strike_distance_nodes(model, quad)
     ze, we = gauss_hermite_normal(quad.order_eta)
-    s = np.exp(model.s.mu + model.s.sigma * zs)[:, None]
+    s = s[:, None]
     eta = np.exp(model.eta.mu + model.eta.sigma * ze)[None, :]
     x = s + model.kappa * eta
     pos = x > 0
@@ -196,7 +251,8 @@ class Eq311Result:
     message: str
 
 
-def p_capture_eq311(model: ZebrafishModel, *, order_s: int = 64, order_panel: int = 16,
+def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = ZebrafishQuadrature(),
+                    *, order_panel: int = 16,
                     tail_decades: float = 14.0, epsabs: float = 1e-14, epsrel: float = 1e-10
                     ) -> Eq311Result:
     """P_CoA through the joint density of (r1, r2), Eqs. (3.9)–(3.11).
@@ -207,7 +263,7 @@ def p_capture_eq311(model: ZebrafishModel, *, order_s: int = 64, order_panel: in
     f_{R1R2}(w, r) dw (Eq. 3.10, the density of min(r1, r2), Eq. 2.15);
     F_R(s) = ∫_{-∞}^s f_R; P_CoA = E[C(s) F_R(s)] (Eq. 3.11).
 
-    Numerics: the s-expectation uses ``order_s`` Gauss–Hermite nodes in ln s;
+    Numerics: the s-expectation uses the s-nodes of :func:`strike_distance_nodes`;
     F_R at the sorted nodes is accumulated from Gauss–Legendre panels of
     ``order_panel`` nodes between consecutive nodes plus a lower tail in
     log-distance spanning ``tail_decades`` decades; f_R at all those points
@@ -229,8 +285,7 @@ def p_capture_eq311(model: ZebrafishModel, *, order_s: int = 64, order_panel: in
     def f12(r1, r2):                                   # Eq. (3.9) with |ad - bc|
         return fH((d * r1 - b * r2) / D) * fL((-c * r1 + a * r2) / D) / abs(D)
 
-    zs, ws = gauss_hermite_normal(order_s)
-    s = np.exp(model.s.mu + model.s.sigma * zs)         # increasing
+    s, ws = strike_distance_nodes(model, quad)          # increasing
     xg, wg = special.roots_legendre(order_panel)
     lo, hi = s[:-1], s[1:]
     r_pan = (0.5 * (lo + hi))[:, None] + (0.5 * (hi - lo))[:, None] * xg[None, :]
