@@ -10,16 +10,19 @@ on the true state.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 
 from workbench.flow import FoilInStreet, VortexCoreWarning
+from workbench.flow.unsteady import unsteady_pressure_differences
 from workbench.flow.kutta import solve_kutta_numerically
 from workbench.models.foil import (
-    FoilDynamicsParams, karman_gait_reference, max_trackable_damping,
+    FoilDynamicsParams, SinusoidalReference, karman_gait_reference, max_trackable_damping,
     optimal_observability_reference, phase_rate, simulate_closed_loop)
 from workbench.numeric import Complex
 from workbench.params import ParameterError, check_int, check_positive, check_range
@@ -46,6 +49,7 @@ class FoilFlowParams:
     rho: float = 1000.0        #: water density, kg/m^3
     m: float = 0.5             #: moving mass, kg (not in the dissertation; our estimate)
     b: float = 15.0            #: damping, kg/s (§5.3.3)
+    b_trackable: float = 1.5   #: damping of the trackable demonstration, kg/s (< max_trackable_damping; errata E5.3-1)
     S: float = 0.015           #: lifting area chord x wetted span, m^2 (§5.5.1)
     k_p: float = 5.0           #: tracking gain, 1/s^2 (§5.3.3)
     k_d: float = 5.0           #: tracking gain, 1/s (§5.3.3)
@@ -68,6 +72,7 @@ class FoilFlowParams:
                      "alpha_max", "t_final", "contour_radius", "min_clearance", "far_radius"):
             check_positive(name, getattr(self, name))
         check_range("b", self.b, 0.0, None)
+        check_range("b_trackable", self.b_trackable, 0.0, None)
         check_range("control_period", self.control_period, 0.0, None)
         check_range("gamma", self.gamma, -10.0, 10.0, what="the vortex strength in m^2/s")
         check_int("seed", self.seed, minimum=0)
@@ -84,6 +89,26 @@ class FoilFlowParams:
                                  f"(got {self.figure_state!r})", self.figure_state)
 
 
+#: sampling of the foil contour used to measure vortex clearance and to draw the foil
+CONTOUR_SAMPLES = 400
+#: random invariant states: y_v in [lo, hi] * h, |gamma| in [lo, hi] * gamma (either sign)
+Y_V_RANGE_H = (-1.5, 0.5)
+GAMMA_RANGE = (0.2, 1.5)
+#: radius of the contour about the whole foil, in chords (the mapped half-chord is ~0.5)
+FOIL_CONTOUR_CHORDS = 0.6
+#: direction of the far-field probe above the street, rad from the street-normal
+FAR_FIELD_TILT = 0.3
+#: samples of the pressure traces along the reference paths
+TRACE_SAMPLES = 181
+#: duration of the feedback-linearisation certificate run, s
+CERTIFICATE_DURATION = 6.0
+#: relative distance from max_trackable_damping below which the saturation yes/no row is skipped
+SATURATION_MARGIN = 0.1
+#: accepted tail RMS tracking error / amplitude with continuous unsaturated feedback (exact: 0)
+TRACKING_TOLERANCE = 1e-6
+#: half-width of the Fig. 5.3 window, in street spacings
+FIGURE_HALF_WIDTH_A = 0.8
+
 NUMERICAL_FIELDS = ("t_final", "control_period", "states", "figure_state", "seed",
                     "n_random_states", "n_surface", "n_contour", "contour_radius",
                     "min_clearance", "far_radius", "n_grid")
@@ -95,15 +120,17 @@ def _model(p: FoilFlowParams) -> FoilInStreet:
 
 def _random_states(model, p: FoilFlowParams, n: int, rng: np.random.Generator):
     """States (phi, y_v, gamma, alpha) whose vortices keep ``min_clearance`` from the foil."""
-    surf = model.surface(400)
+    surf = model.surface(CONTOUR_SAMPLES)
     out = []
     while len(out) < n:
         phi = rng.uniform(-np.pi, np.pi)
-        y_v = rng.uniform(-1.5 * model.h, 0.5 * model.h)
-        gamma = p.gamma * rng.uniform(0.2, 1.5) * rng.choice([-1.0, 1.0])
+        y_v = rng.uniform(Y_V_RANGE_H[0] * model.h, Y_V_RANGE_H[1] * model.h)
+        gamma = p.gamma * rng.uniform(*GAMMA_RANGE) * rng.choice([-1.0, 1.0])
         alpha = rng.uniform(-p.alpha_max, p.alpha_max)
         _, z, _ = model.street_vortices(phi, y_v, alpha)
-        if np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
+        # clear of the circle in the circle plane and of the contour in the foil plane
+        if model.clearance(phi, y_v, alpha) > p.min_clearance and \
+                np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
             out.append((phi, y_v, gamma, alpha))
     return out
 
@@ -144,7 +171,7 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
                 val = _contour(model, zk, p.contour_radius, st, p.n_contour)
                 circ_err.append(abs(val.real - sk * st[2]) / abs(st[2]))
         # a circle about the foil that encloses no street vortex
-        r_in = 0.6 * f.measured_chord  # encloses the whole foil (half-chord ~ 0.5 l)
+        r_in = FOIL_CONTOUR_CHORDS * f.measured_chord
         if np.all(np.abs(z_k) > r_in + 2 * p.contour_radius):
             val = _contour(model, 0.0, r_in, st, 4 * p.n_contour)
             foil_err.append(abs(val.real - gam_c) / max(abs(gam_c), 1e-12))
@@ -162,7 +189,7 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
 def _flow_grids(model: FoilInStreet, state, n: int):
     """Stream function and gauge pressure on circle- and foil-plane grids (Fig. 5.3)."""
     f = model.foil
-    half = 1.6 * model.spacing / 2
+    half = FIGURE_HALF_WIDTH_A * model.spacing
     xs = np.linspace(-half, half, n)
     ys = np.linspace(-half * 0.75, half * 0.75, n)
     X, Y = np.meshgrid(xs, ys)
@@ -184,8 +211,8 @@ def _flow_grids(model: FoilInStreet, state, n: int):
         p_z[outside_z] = model.pressure(z[outside_z], *state)
     zeta_k, z_k, sign = model.street_vortices(state[0], state[1], state[3], n_periods=2)
     return {"x": xs, "y": ys, "psi_circle": psi_c, "p_circle": p_c, "psi_foil": psi_z,
-            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, 400)),
-            "foil": model.surface(400), "vortices_circle": zeta_k, "vortices_foil": z_k,
+            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, CONTOUR_SAMPLES)),
+            "foil": model.surface(CONTOUR_SAMPLES), "vortices_circle": zeta_k, "vortices_foil": z_k,
             "vortex_sign": sign, "sensors": model.sensors, "state": state,
             "dynamic_pressure": 0.5 * model.rho * model.U ** 2}
 
@@ -208,13 +235,43 @@ def _street_grids(model: FoilInStreet, gamma: float, n: int):
     return out
 
 
-def _trace_along_references(model, dyn, n_phase: int):
+def _trace_along_references(model, dyn, gamma: float, n_phase: int, min_clearance: float):
+    """Pressure differences along Eqs. 5.29-5.30 at alpha = 0, without and with the foil's heave."""
     phi = np.linspace(-np.pi, np.pi, n_phase)
     traces = {}
     for ref in (optimal_observability_reference(dyn.h), karman_gait_reference(dyn.h)):
-        traces[ref.name] = {"phi": phi, "y_v": ref.value(phi),
-                            "dp": model.pressure_differences(phi, ref.value(phi), 0.0605, 0.0)}
+        y_v, y_dot = ref.value(phi), ref.rate(phi, phase_rate(dyn))
+        clear = np.array([model.clearance(f, y, 0.0) > min_clearance for f, y in zip(phi, y_v)])
+        traces[ref.name] = {"phi": phi, "y_v": y_v, "clear": clear, "gamma": gamma,
+                            "dp": model.pressure_differences(phi, y_v, gamma, 0.0),
+                            "dp_heave": model.pressure_differences(phi, y_v, gamma, 0.0, y_v_dot=y_dot)}
     return traces
+
+
+def _unsteady_effect(model, dyn, traces: dict) -> dict:
+    """RMS of the neglected unsteady Bernoulli term along the paths (errata E5.1-7)."""
+    out = {}
+    for name, tr in traces.items():
+        clear = tr["clear"]
+        ref = (optimal_observability_reference(dyn.h) if name.startswith("Eq. 5.29")
+               else karman_gait_reference(dyn.h))
+        phi = tr["phi"][clear]
+        unsteady = unsteady_pressure_differences(model, phi, tr["y_v"][clear], tr["gamma"], 0.0,
+                                                 phi_dot=phase_rate(dyn),
+                                                 y_v_dot=ref.rate(phi, phase_rate(dyn)))
+        out[name] = {"rms_dp": float(np.sqrt(np.mean(tr["dp"][clear] ** 2))),
+                     "rms_unsteady_neglected": float(np.sqrt(np.mean(unsteady ** 2)))}
+    return out
+
+
+def _heave_effect(traces: dict) -> dict:
+    """RMS of the signal and of the change the ignored heave makes (vortices min_clearance outside)."""
+    out = {}
+    for name, tr in traces.items():
+        base, heave = tr["dp"][tr["clear"]], tr["dp_heave"][tr["clear"]]
+        out[name] = {"rms_dp": float(np.sqrt(np.mean(base ** 2))),
+                     "rms_heave_change": float(np.sqrt(np.mean((heave - base) ** 2)))}
+    return out
 
 
 def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
@@ -243,7 +300,7 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
 
     # far field: W - U e^{-j alpha} -> -j Gamma_C / (2 pi z)
     st = states[0]
-    z_far = p.far_radius * np.exp(1j * (np.pi / 2 - st[3] + 0.3))
+    z_far = p.far_radius * np.exp(1j * (np.pi / 2 - st[3] + FAR_FIELD_TILT))
     w_far = complex(model.conjugate_velocity(z_far, *st))
     far_dev = abs(w_far - model.U * np.exp(-1j * st[3])) / model.U
     far_lead = abs(float(model.circulation(*st))) / (2 * np.pi * p.far_radius * model.U)
@@ -252,32 +309,45 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     circ = model.foil.circle_point(np.linspace(0, 2 * np.pi, 20001))
     disp = float(np.max(np.abs(model.foil.to_foil_plane(circ).to_numpy() - circ.to_numpy())))
 
-    # closed loop on the true state, both references
+    # closed loop on the true state, both references, published and trackable damping
     dyn = FoilDynamicsParams(m=p.m, b=p.b, U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p,
                              k_d=p.k_d, alpha_max=p.alpha_max)
+    dampings = {"published": dyn, "trackable": dataclasses.replace(dyn, b=p.b_trackable)}
     t_final = min(p.t_final, 10.0) if ctx.quick else p.t_final
     loops, loop_rows = {}, {}
     for key, ref in (("ref1", optimal_observability_reference(dyn.h)),
                      ("ref2", karman_gait_reference(dyn.h))):
-        res = simulate_closed_loop(dyn, ref, t_final=t_final, control_period=p.control_period,
-                                   x0=(0.0, 0.0, 0.0, p.gamma))
-        if not res.success:
-            return ProblemResult(values={}, success=False, message=f"closed loop {key}: {res.message}")
-        loops[key] = res
-        b_max = max_trackable_damping(dyn, ref)
-        loop_rows[key] = {**res.to_dict(), "max_trackable_damping": b_max}
-        loop_rows[key].pop("params")
-    # feedback linearisation certificate: unsaturated continuous loop obeys the linear error ODE
-    lin = FoilDynamicsParams(m=p.m, b=0.5 * max_trackable_damping(dyn, optimal_observability_reference(dyn.h)),
-                             U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p, k_d=p.k_d, alpha_max=p.alpha_max)
-    ref1 = optimal_observability_reference(lin.h)
-    x0 = (0.0, ref1.value(0.0) + 0.01, ref1.rate(0.0, phase_rate(lin)), p.gamma)
-    cont = simulate_closed_loop(lin, ref1, t_final=6.0, control_period=0.0, x0=x0, output_period=0.02)
-    A = np.array([[0.0, 1.0], [-p.k_p, -p.k_d]])
-    lam, V = np.linalg.eig(A)
-    coef = np.linalg.solve(V, np.array([0.01, 0.0]))
-    e_lin = np.real(V[0, 0] * coef[0] * np.exp(lam[0] * cont.t) + V[0, 1] * coef[1] * np.exp(lam[1] * cont.t))
-    lin_dev = float(np.max(np.abs(cont.error - e_lin))) if cont.success else math.nan
+        loops[key], loop_rows[key] = {}, {"max_trackable_damping": max_trackable_damping(dyn, ref)}
+        for label, dp_ in dampings.items():
+            res = simulate_closed_loop(dp_, ref, t_final=t_final, control_period=p.control_period,
+                                       x0=(0.0, 0.0, 0.0, p.gamma))
+            if not res.success:
+                return ProblemResult(values={}, success=False,
+                                     message=f"closed loop {key} ({label} b): {res.message}")
+            loops[key][label] = res
+            row = res.to_dict()
+            row.pop("params")
+            loop_rows[key][label] = {**row, "b": dp_.b}
+    # feedback linearisation certificate: an unsaturated continuous loop obeys the linear error ODE.
+    # The reference amplitude and the initial error are sized so that |alpha| <= alpha_max / 2.
+    w = phase_rate(dyn)
+    A_err = np.array([[0.0, 1.0], [-p.k_p, -p.k_d]])
+    lam_max = float(np.max(np.abs(np.linalg.eigvals(A_err))))
+    amp = 0.25 * p.alpha_max * dyn.lift_slope / (w * math.hypot(p.m * w, p.b))
+    e0 = 0.25 * p.alpha_max * dyn.lift_slope / (p.m * p.k_p + (p.m * p.k_d + p.b) * lam_max)
+    ref_cert = SinusoidalReference(amp, 0.0, -0.5 * dyn.h, name="certificate")
+    x0 = (0.0, ref_cert.value(0.0) + e0, ref_cert.rate(0.0, w), p.gamma)
+    cont = simulate_closed_loop(dyn, ref_cert, t_final=CERTIFICATE_DURATION, control_period=0.0, x0=x0,
+                                output_period=0.02)
+    if not cont.success:
+        return ProblemResult(values={}, success=False, message=f"certificate loop: {cont.message}")
+    step = expm(A_err * (cont.t[1] - cont.t[0]))  # uniform output grid: propagate one step at a time
+    e_state, e_lin = np.array([e0, 0.0]), np.empty(cont.t.size)
+    for k in range(cont.t.size):
+        e_lin[k] = e_state[0]
+        e_state = step @ e_state
+    lin_dev = float(np.max(np.abs(cont.error - e_lin)) / e0)
+    lin_saturated = bool(np.any(np.abs(cont.alpha_command) > p.alpha_max))
 
     values = {
         **inv,
@@ -287,6 +357,9 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         "far_field_deviation": far_dev,
         "far_field_bound_vortex_prediction": far_lead,
         "h_over_a": model.h / model.spacing,
+        # Lamb: the street drifts upstream through the fluid at (gamma/2a) tanh(pi h/a); Eq. 5.26 neglects it
+        "street_self_induced_speed": model.street.self_induced_speed(p.gamma),
+        "street_self_induced_speed_over_U": model.street.self_induced_speed(p.gamma) / p.U,
         "shedding_frequency": p.U / p.a,
         "obstacle_diameter": 0.2 * p.a,      # Eq. 5.22, St = 0.2 and f = U/a
         "cycles_per_run": p.t_final * p.U / p.a,
@@ -299,10 +372,16 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         "linear_error_dynamics_deviation": lin_dev,
         "n_random_states": len(states),
     }
+    traces = _trace_along_references(model, dyn, p.gamma, TRACE_SAMPLES, p.min_clearance)
+    values["heave_effect_along_references"] = _heave_effect(traces)
+    values["unsteady_term_along_references"] = _unsteady_effect(model, dyn, traces)
+    for row in dp_rows:  # the neglected rho dPhi/dt at the documented states (street advecting)
+        row["dp_unsteady_neglected"] = [float(v) for v in unsteady_pressure_differences(
+            model, row["phi"], row["y_v"], row["gamma"], row["alpha"], phi_dot=phase_rate(dyn))]
     n_grid = 61 if ctx.quick else p.n_grid
     data = {"flow": _flow_grids(model, p.figure_state, n_grid),
             "street": _street_grids(model, p.gamma, n_grid),
-            "traces": _trace_along_references(model, dyn, 181),
+            "traces": traces,
             "loops": loops, "states": states}
     eps = 1e-9
     comparisons = [
@@ -314,12 +393,6 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         Comparison("Gamma_C closed form vs Brent root of u_theta = 0 (relative)",
                    {"closed form": values["kutta_closed_form_vs_root"], "zero": 0.0},
                    reference="zero", atol=1e-10, note="Eq. 5.16 corrected"),
-        Comparison("street vortex circulation error / |gamma|",
-                   {"contour integral": values["vortex_circulation_error"], "zero": 0.0},
-                   reference="zero", atol=1e-9, note="trapezoid, spectrally accurate"),
-        Comparison("circulation about the foil vs Gamma_C (relative)",
-                   {"contour integral": values["foil_circulation_error"], "zero": 0.0},
-                   reference="zero", atol=1e-9, note="images carry no net circulation"),
         Comparison("gamma = 0: Gamma_C vs -4 pi U r0 sin(alpha) (relative)",
                    {"ours": classical_err, "zero": 0.0}, reference="zero", atol=1e-12),
         Comparison("far field |W - U e^{-j alpha}|/U at far_radius",
@@ -339,15 +412,53 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         Comparison("max displacement of a vortex by the map, on the surface",
                    {"sampled": disp, "c = chord/4": model.foil.c}, reference="c = chord/4",
                    rtol=1e-9, unit="m", note="text bound r0 - t/2 and '2 cm' are wrong (errata)"),
-        Comparison("unsaturated loop: e1 vs linear error ODE (max |difference|, m)",
-                   {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-7,
-                   note="feedback linearisation, Eq. 5.27"),
-        Comparison("Eq. 5.29 tracking saturates alpha (b > max trackable damping)",
-                   {"simulation: saturated > 50 % of steps": loops["ref1"].saturated_fraction > 0.5,
-                    "steady-state bound: b > b_max": p.b > loop_rows["ref1"]["max_trackable_damping"]},
-                   reference="steady-state bound: b > b_max",
-                   note="with b = 15 kg/s Eq. 5.27 demands |alpha| ~ 1.9 rad (errata)"),
+        Comparison("unsaturated loop: e1 vs linear error ODE (max |difference| / e1(0))",
+                   {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-6,
+                   note="feedback linearisation, Eq. 5.27; CVODES rtol 1e-10"),
+        Comparison("certificate loop stays unsaturated", {"simulation": lin_saturated, "design": False},
+                   reference="design"),
     ]
+    b_max = loop_rows["ref1"]["max_trackable_damping"]
+    for label, b in (("published", p.b), ("trackable", p.b_trackable)):
+        if not (math.isfinite(b_max) and abs(b / b_max - 1.0) > SATURATION_MARGIN) or ctx.quick:
+            continue  # too close to the bound for a clean yes/no (or transient not over)
+        res = loops["ref1"][label]
+        tail = res.t > 0.5 * res.t[-1]
+        comparisons.append(Comparison(
+            f"Eq. 5.29 loop saturates in steady state, b = {b:g} kg/s ({label})",
+            {"simulation (second half)": bool(np.any(np.abs(res.alpha_command[tail]) > p.alpha_max)),
+             "bound b > max_trackable_damping": bool(b > b_max)},
+            reference="bound b > max_trackable_damping",
+            note=f"max_trackable_damping = {b_max:.3g} kg/s; the published b needs |alpha| ~ 1.9 rad"))
+    # contour checks, when some random state admits them (street vortices clear of the contours)
+    if inv["n_vortex_contours"]:
+        comparisons.append(Comparison(
+            "street vortex circulation error / |gamma|",
+            {"contour integral": values["vortex_circulation_error"], "zero": 0.0},
+            reference="zero", atol=1e-9, note=f"{inv['n_vortex_contours']} contours, trapezoid"))
+    if inv["n_foil_contours"]:
+        comparisons.append(Comparison(
+            "circulation about the foil vs Gamma_C (relative)",
+            {"contour integral": values["foil_circulation_error"], "zero": 0.0},
+            reference="zero", atol=1e-9,
+            note=f"{inv['n_foil_contours']} contours; the images carry no net circulation"))
+    if p.b_trackable < (1.0 - SATURATION_MARGIN) * b_max and not ctx.quick:
+        # continuous feedback started on the reference tracks it exactly (no transient to decay)
+        for key, name in (("ref1", "Eq. 5.29"), ("ref2", "Eq. 5.30")):
+            ref = loops[key]["trackable"].reference
+            on_ref = (0.0, ref.value(0.0), ref.rate(0.0, phase_rate(dyn)), p.gamma)
+            cont_track = simulate_closed_loop(dampings["trackable"], ref, t_final=t_final,
+                                              control_period=0.0, x0=on_ref)
+            if not cont_track.success:
+                return ProblemResult(values={}, success=False,
+                                     message=f"continuous tracking {key}: {cont_track.message}")
+            loop_rows[key]["trackable"]["continuous_tail_rms_error"] = cont_track.tail_rms_error()
+            comparisons.append(Comparison(
+                f"RMS tracking error / amplitude, {name}, b = b_trackable, continuous, from the path",
+                {"CVODES": cont_track.tail_rms_error() / abs(ref.amplitude), "zero": 0.0},
+                reference="zero", atol=TRACKING_TOLERANCE,
+                note="Eq. 5.27 tracks exactly when unsaturated; the 20 Hz hold adds a lag "
+                     f"({loops[key]['trackable'].tail_rms_error():.2g} m RMS)"))
     return ProblemResult(values=values, comparisons=comparisons, data=data,
                          message=f"{len(states)} random states, {len(p.states)} documented states")
 

@@ -8,6 +8,11 @@
   α = 0 and the foil at rest (continuous Gauss–Legendre integral).
 * The paths of Eqs. 5.29 (through the vortices) and 5.30 (Kármán gait).
 
+A sinusoid is admissible in Fig. 5.4 when the closed loop stays ``wall_margin``
+inside the walls (the street is centred in the tank, so the foil sits at
+``−(y_v + h/2)``) and never saturates α; the best sinusoid is the best
+admissible one (the vortex-distance constraints belong to ``observability-path``).
+
 Scaling of every ν: states / (1 rad, 0.1 m, 0.05 m²/s), pressures / √R_p
 (7 Pa); ν is in seconds.  Both maps are swept through the run's executor.
 """
@@ -49,6 +54,7 @@ class ObservabilityMapParams:
     control_rate: float = 20.0  #: controller sample-and-hold rate, Hz (§5.3.3)
     n_periods: int = 1         #: long-term horizon in street periods a/U
     wall_half_width: float = 0.125  #: test-section half width, m (§5.5.1: 25 cm)
+    wall_margin: float = 0.01  #: clearance kept from the walls, m (foil half thickness)
     A0_max: float = 0.12       #: largest sinusoid amplitude of Fig. 5.4, m
     n_A0: int = 13             #: amplitudes on [0, A0_max]
     n_phi0: int = 24           #: phase offsets on [-pi, pi)
@@ -73,6 +79,8 @@ class ObservabilityMapParams:
                            ("scale_gamma", "a scale in m^2/s")):
             check_positive(name, getattr(self, name), what=what)
         check_range("b", self.b, 0.0, None, what="the damping in kg/s (Eq. 5.25)")
+        check_range("wall_margin", self.wall_margin, 0.0, self.wall_half_width, hi_inclusive=False,
+                    what="the clearance kept from the walls in m")
         check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False,
                     what="the angle-of-attack limit in rad")
         for name in ("n_periods", "n_A0", "n_phi0", "n_phi", "n_y_v"):
@@ -107,7 +115,7 @@ class ObservabilityMapParams:
 
 # ------------------------------------------------------------------ sweep workers
 def long_term_item(item, *, setup, dynamics, n_periods, sample_rate, control_rate, h,
-                   wall_half_width, thickness):
+                   wall_half_width, wall_margin):
     """ν and admissibility of one sinusoid (picklable sweep worker)."""
     from workbench.models.foil import SinusoidalReference
     from workbench.observability.foil_setup import long_term_gramian
@@ -117,7 +125,7 @@ def long_term_item(item, *, setup, dynamics, n_periods, sample_rate, control_rat
     r = long_term_gramian(setup, dynamics, ref, n_periods=n_periods, sample_rate=sample_rate,
                           control_rate=control_rate)
     cl = r["closed_loop"]
-    inside = bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - 0.5 * thickness)
+    inside = bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - wall_margin)
     return {"nu": r["indices"].nu, "success": r["success"], "saturated": cl.saturated_fraction,
             "within_walls": inside, "tracking_rms": cl.tail_rms_error(1.0)}
 
@@ -140,6 +148,23 @@ def _min_center_vortex_distance(phi, y, a, h):
     return np.minimum(d[0], d[1])
 
 
+def grid_local_minima(nu: np.ndarray, admissible: np.ndarray) -> list[tuple[int, int]]:
+    """Admissible cells lower than all 8 neighbours (periodic in φ0, axis 1), as Fig. 5.4's
+    white circles mark the minima of the test grid."""
+    val = np.where(admissible & np.isfinite(nu), nu, np.inf)
+    out = []
+    nA, nP = val.shape
+    for i in range(nA):
+        for j in range(nP):
+            if not np.isfinite(val[i, j]):
+                continue
+            nb = [val[a, (j + dj) % nP] for a in range(max(0, i - 1), min(nA, i + 2))
+                  for dj in (-1, 0, 1) if (a, (j + dj) % nP) != (i, j)]
+            if all(val[i, j] < v for v in nb):
+                out.append((i, j))
+    return out
+
+
 def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     from workbench.models.foil import karman_gait_reference, optimal_observability_reference
     from workbench.observability.foil_setup import long_term_evaluator, long_term_gramian
@@ -155,7 +180,7 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     phi0 = np.linspace(-math.pi, math.pi, nP, endpoint=False)
     worker = partial(long_term_item, setup=setup, dynamics=dyn, n_periods=params.n_periods,
                      sample_rate=params.sample_rate, control_rate=params.control_rate, h=h,
-                     wall_half_width=params.wall_half_width, thickness=params.thickness)
+                     wall_half_width=params.wall_half_width, wall_margin=params.wall_margin)
     items = [(a, p) for a in A0 for p in phi0]
     rows = ctx.sweep(worker, items, desc="Fig. 5.4 sinusoids")
     nu_long = np.array([r["nu"] for r in rows]).reshape(nA, nP)
@@ -165,6 +190,8 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     i, j = np.unravel_index(int(np.argmin(masked)), masked.shape)
     best = {"A0": float(A0[i]), "phi0": float(phi0[j])}
     nu_best = float(masked[i, j])
+    minima = [{"A0": float(A0[a]), "phi0": float(phi0[b]), "nu": float(nu_long[a, b])}
+              for a, b in grid_local_minima(nu_long, admissible)]
 
     # ---- the two published paths
     paths = {}
@@ -230,6 +257,7 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
         "short_term_nu_min": float(np.nanmin(nu_short)),
         "short_term_nu_median": float(np.nanmedian(nu_short[np.isfinite(nu_short)])),
         "n_admissible_sinusoids": int(np.count_nonzero(admissible)),
+        "grid_local_minima": minima,
         "empirical_gramian_rel_error": err1,
     }
     comparisons = [
@@ -252,7 +280,7 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     ]
     data = {"A0": A0, "phi0": phi0, "nu_long": nu_long, "admissible": admissible,
             "phi": phis, "y_v": y_v, "nu_short": nu_short, "walls": walls, "h": h,
-            "best": best, "scaling_note": note}
+            "best": best, "minima": minima, "scaling_note": note}
     msg = "" if success else "a path evaluation failed or no sinusoid is admissible"
     return ProblemResult(values=values, comparisons=comparisons, data=data, success=success,
                          message=msg)
@@ -263,7 +291,7 @@ def figures(result: ProblemResult) -> dict:
 
     d = result.data
     h = d["h"]
-    minima = [(d["best"]["A0"], d["best"]["phi0"])]
+    minima = [(m["A0"], m["phi0"]) for m in d["minima"]] or [(d["best"]["A0"], d["best"]["phi0"])]
     fig4 = op.long_term_map(d["A0"], d["phi0"], np.where(d["admissible"], d["nu_long"], np.nan),
                             minima=minima, chosen=(0.5 * h, 0.0), scaling_note="s")
     ph = np.linspace(-math.pi, math.pi, 400)

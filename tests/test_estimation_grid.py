@@ -156,7 +156,7 @@ def test_bad_inputs_name_the_parameter():
     f = GridBayesFilter(_model(), _axes())
     with pytest.raises(ParameterError, match=r"z must be a measurement vector of length 3 \(got shape \(2,\)\)"):
         f.update(np.zeros(2))
-    with pytest.raises(ParameterError, match=r"dt must be a finite number > 0 \(got -0.1\)"):
+    with pytest.raises(ParameterError, match=r"dt must be > 0 and finite \(got -0.1\)"):
         f.predict(0.0, -0.1)
     with pytest.raises(ParameterError, match="R must be positive definite"):
         _model(R=-49.0)
@@ -164,7 +164,7 @@ def test_bad_inputs_name_the_parameter():
         GridBayesFilter(_model(), _axes()[::-1])
     with pytest.raises(ParameterError, match="tempering must be in"):
         GridFilterOptions(tempering=0.5)
-    with pytest.raises(ParameterError, match="size of axis y must be an integer >= 2"):
+    with pytest.raises(ParameterError, match=r"size of axis y must be >= 2 \(got 1\)"):
         GridAxis("y", 0.0, 1.0, 1)
 
 
@@ -178,3 +178,28 @@ def test_nonfinite_measurement_keeps_the_prior_and_is_counted():
     assert f.counters.n_skipped_nonfinite == 1 and f.counters.n_channels_nonfinite == 3
     out = f.update(np.array([np.nan, 0.5, 0.5]))  # the good channels are still used
     assert out.accepted and out.reason == "partial" and out.used.tolist() == [False, True, True]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-25.0, 25.0), st.floats(-25.0, 25.0), st.integers(0, 2**32 - 1))
+def test_shift_matches_scipy_ndimage_linear_shift(c_phi, c_y, seed):
+    """The two-term stencil equals scipy.ndimage.shift(order=1): grid-wrap on the
+    periodic axis, zero fill (grid-constant) on the bounded one."""
+    from scipy import ndimage
+
+    f = GridBayesFilter(_model(), _axes(), gate_sigma=None)
+    p = np.random.default_rng(seed).random(f.shape)
+    got = f._shift(p.copy(), np.array([c_phi, c_y]))
+    ref = ndimage.shift(p, (c_phi, 0.0), order=1, mode="grid-wrap", prefilter=False)
+    ref = ndimage.shift(ref, (0.0, c_y), order=1, mode="grid-constant", cval=0.0, prefilter=False)
+    np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-10.0, 10.0), st.floats(-0.999, 0.999))
+def test_nearest_node_is_within_half_a_cell(phi, y):
+    ax_phi, ax_y = _axes()
+    n_phi, n_y = ax_phi.nearest(np.array([phi]))[0], ax_y.nearest(np.array([y]))[0]
+    assert abs(((n_phi - phi + np.pi) % TWO_PI) - np.pi) <= 0.5 * ax_phi.spacing + 1e-12
+    assert abs(n_y - y) <= 0.5 * ax_y.spacing + 1e-12
+    assert np.isclose(np.min(np.abs(ax_y.nodes - n_y)), 0.0)

@@ -1,7 +1,6 @@
 """FoilInStreet invariants (§5.1): streamline, Kutta, far field, circulations, pressures."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -27,7 +26,8 @@ def random_states(n, seed=RNG_SEED, min_clearance=0.03):
         alpha = rng.uniform(-0.3, 0.3)
         _, z, _ = MODEL.street_vortices(phi, y_v, alpha)
         surf = MODEL.surface(400)
-        if np.min(np.abs(z[:, None] - surf[None, :])) > min_clearance:
+        if MODEL.clearance(phi, y_v, alpha) > min_clearance and \
+                np.min(np.abs(z[:, None] - surf[None, :])) > min_clearance:
             out.append((phi, y_v, gamma, alpha))
     return out
 
@@ -170,6 +170,21 @@ def test_circulation_around_the_foil_is_gamma_c():
     assert abs(val.imag) < 1e-12
 
 
+def test_vortex_inside_the_circle_is_reported():
+    """phi ~ pi, y_v ~ -h: a second-row vortex sits inside the circle; the map would send it
+    outside the foil, so its foil-plane image is NaN and the clearance is negative."""
+    phi, y_v, alpha = np.pi - 0.05, -MODEL.h + 0.003, 0.0
+    zeta, z, _ = MODEL.street_vortices(phi, y_v, alpha, n_periods=1)
+    inside = np.abs(zeta - MODEL.foil.zeta0) < MODEL.foil.r0
+    assert inside.sum() == 1 and np.isnan(z[inside]).all()
+    assert MODEL.clearance(phi, y_v, alpha) < 0
+    # the surface is still a streamline, but the bound circulation no longer equals the
+    # circulation about the foil: the inside vortex's image lies in the flow
+    gam_c = float(MODEL.circulation(phi, y_v, GAMMA, alpha))
+    val = contour_circulation(MODEL, 0.0, 0.6 * MODEL.foil.measured_chord, (phi, y_v, GAMMA, alpha), n=1024)
+    assert abs(val.real - gam_c) > 0.5 * GAMMA
+
+
 def test_stagnation_pressure_without_street():
     z = MODEL.surface(4000)
     p = MODEL.pressure(z, 0.0, 0.0, 0.0, 0.0)
@@ -256,11 +271,15 @@ def test_inputs_rejected_with_clear_messages():
         MODEL.conjugate_velocity(0.0 + 0.0j, 0.0, -0.1, GAMMA, 0.0)
     with pytest.raises(ParameterError, match=r"sensors\[1\] = .* is not on the foil surface"):
         FoilInStreet(sensors=[MODEL.sensors[0], MODEL.sensors[1] + 0.01])
+    with pytest.raises(ParameterError, match=r"sensors\[1\] is at the trailing-edge cusp"):
+        FoilInStreet(sensors=[MODEL.sensors[0], MODEL.surface(8)[0]])
     with pytest.raises(ParameterError, match=r"at least 2"):
         FoilInStreet(sensors=[MODEL.sensors[0]])
-    with pytest.raises(ParameterError, match=r"U must be a finite number > 0 \(got -0.15\)"):
+    with pytest.raises(ParameterError, match=r"U must be > 0 and finite \(got -0.15\); U is the freestream speed"):
         FoilInStreet(U=-0.15)
-    with pytest.raises(ParameterError, match=r"rho must be a finite number > 0"):
+    with pytest.raises(ParameterError, match=r"U must be a real number \(got '0.15'\)"):
+        FoilInStreet(U="0.15")
+    with pytest.raises(ParameterError, match=r"rho must be > 0 and finite \(got 0.0\)"):
         FoilInStreet(rho=0.0)
     with pytest.raises(ParameterError, match=r"gamma must be finite \(got nan\)"):
         MODEL.pressure_differences(0.0, 0.0, float("nan"), 0.0)
@@ -286,3 +305,83 @@ def test_trailing_edge_limit_is_continuous():
     w = MODEL.conjugate_velocity(z, *state)
     assert abs(w[0] - 0.5 * (w[1] + w[2])) < 1e-5 * abs(w[0])
     assert np.all(np.isfinite(w))
+
+
+def test_eq_5_7_as_printed_breaks_the_streamline():
+    """Erratum evidence: Eq. 5.7 drops the chain-rule factor -r0^2/(zeta - zeta0)^2 of the images."""
+    from workbench.flow.circle_theorem import reflect_in_circle
+    from workbench.numeric import Complex
+
+    f = MODEL.foil
+    phi, y_v, gamma, alpha = 0.4, -0.05, GAMMA, 0.12
+    theta = 2 * np.pi * np.arange(1, 200) / 200
+    zeta = Complex.from_complex(f.zeta0 + f.r0 * np.exp(1j * theta))
+    rot = Complex.polar(1.0, -alpha)
+    z_v = Complex(MODEL.street.x_v(phi), y_v)
+
+    def unbounded(q):
+        return MODEL.street.conjugate_velocity(q * rot, z_v, gamma) * rot
+
+    image = reflect_in_circle(zeta, f.zeta0, f.r0).conj()
+    printed = (unbounded(zeta) - unbounded(image).conj()).to_numpy()
+    u_r = (printed * np.exp(1j * theta)).real
+    assert np.max(np.abs(u_r)) / MODEL.U > 1.0  # O(1) flow through the cylinder wall
+    ours = MODEL.conjugate_velocity_circle_plane(zeta.to_numpy(), phi, y_v, gamma, alpha)
+    assert np.max(np.abs((ours * np.exp(1j * theta)).real)) / MODEL.U < 1e-12
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.2])
+def test_surface_pressure_force_is_kutta_joukowski_lift(alpha):
+    """Cross-method check (gamma = 0, steady): integrating Bernoulli pressure over the foil
+    gives lift -rho U Gamma_C and zero drag (d'Alembert); trapezoid in theta converges
+    spectrally because p(theta) and dz/dtheta are smooth (Kutta makes the cusp harmless)."""
+    f = MODEL.foil
+    n = 2048
+    theta = 2 * np.pi * np.arange(n) / n
+    zeta = f.zeta0 + f.r0 * np.exp(1j * theta)
+    z = zeta + f.c ** 2 / zeta
+    dz = (1 - f.c ** 2 / zeta ** 2) * 1j * f.r0 * np.exp(1j * theta) * (2 * np.pi / n)
+    p = MODEL.pressure(z, 0.0, 0.0, 0.0, alpha)
+    force = 1j * np.sum(p * dz)  # F = -∮ p n ds with n ds = -j dz (anticlockwise contour)
+    e_flow = np.exp(1j * alpha)  # freestream direction in the foil frame
+    drag = (force * np.conj(e_flow)).real
+    lift = (force * np.conj(1j * e_flow)).real
+    gam_c = float(MODEL.circulation(0.0, 0.0, 0.0, alpha))
+    assert lift == pytest.approx(-MODEL.rho * MODEL.U * gam_c, rel=1e-9)
+    assert abs(drag) < 1e-9 * abs(lift)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-0.4, 0.3), st.floats(-0.1, 0.1), st.floats(-0.3, 0.3),
+       st.floats(0.08, 0.3), st.floats(0.03, 0.25), st.floats(0.3, 1.2))
+def test_foil_plane_streamline_for_any_geometry_and_state(phi, y_v, gamma, alpha, chord, t_over_c, a):
+    from hypothesis import assume
+
+    model = FoilInStreet(chord=chord, thickness=t_over_c * chord, U=0.12, spacing=a)
+    assume(model.clearance(phi, y_v, alpha) > 0.05 * chord)
+    n = 200
+    theta = 2 * np.pi * np.arange(1, n) / n
+    w = model.conjugate_velocity(model.surface(n)[1:], phi, y_v, gamma, alpha)
+    normal = (w * unit_tangent(model, theta)).imag
+    # velocities near a close vortex can be large: measure against the local speed scale too
+    assert np.max(np.abs(normal)) < 1e-9 * max(model.U, np.max(np.abs(w)))
+
+
+@pytest.mark.slow
+def test_streamline_kutta_and_vortex_circulation_dense():
+    """Slow: 300 random states, all invariants at once (the default run uses a handful)."""
+    f = MODEL.foil
+    z = MODEL.surface(200)
+    theta = 2 * np.pi * np.arange(200) / 200
+    t = unit_tangent(MODEL, theta[1:])
+    worst = [0.0, 0.0, 0.0]
+    for state in random_states(300, seed=99):
+        w = MODEL.conjugate_velocity(z, *state)
+        worst[0] = max(worst[0], np.max(np.abs((w[1:] * t).imag)) / MODEL.U)
+        worst[1] = max(worst[1], abs(complex(MODEL.conjugate_velocity_circle_plane(f.zeta_te, *state))) / MODEL.U)
+        zeta_k, z_k, sign = MODEL.street_vortices(state[0], state[1], state[3], n_periods=0)
+        for zk, sk, zetak in zip(z_k, sign, zeta_k):
+            if abs(zetak - f.zeta0) > f.r0 + 0.03:
+                val = contour_circulation(MODEL, zk, 0.004, state)
+                worst[2] = max(worst[2], abs(val.real - sk * state[2]) / abs(state[2]))
+    assert worst[0] < 1e-9 and worst[1] < 1e-12 and worst[2] < 1e-9

@@ -43,25 +43,30 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.flow._errors import ParameterError
+from workbench.params import ParameterError, check_nonnegative, check_positive
 from workbench.flow.street import VON_KARMAN_RATIO
 
 __all__ = [
     "FoilDynamicsParams", "SinusoidalReference", "optimal_observability_reference",
     "karman_gait_reference", "lift", "phase_rate", "cross_stream_acceleration",
     "feedback_linearising_alpha", "dynamics_function", "ClosedLoopResult",
-    "simulate_closed_loop", "max_trackable_damping",
+    "simulate_closed_loop", "max_trackable_damping", "TRACKABLE_DAMPING", "cross_stream_step",
 ]
 
 
-def _check(name, value, what, *, lower=0.0, strict=True):
-    x = float(value)
-    ok = math.isfinite(x) and (x > lower if strict else x >= lower)
-    if not ok:
-        op = ">" if strict else ">="
-        raise ParameterError(name, f"{name} must be a finite number {op} {lower:g} (got {value!r}); "
-                             f"{name} is {what}")
-    return x
+def _check(name, value, what, *, strict=True):
+    """``float(value)`` after the framework's positivity (or non-negativity) check."""
+    (check_positive if strict else check_nonnegative)(name, value, what=what)
+    return float(value)
+
+
+#: Damping b used by every problem that needs the references of Eqs. 5.29-5.30
+#: to be trackable, kg/s. The published b = 15 kg/s (§5.3.3) needs |alpha|
+#: near 1.9 rad with thin-airfoil lift (errata E5.3-1); 1.5 kg/s keeps the
+#: steady-state command near 0.2 rad, inside the 15 deg saturation. One value,
+#: one place: tracking, estimator benchmark and observability problems all
+#: default to it, and report the published value beside it.
+TRACKABLE_DAMPING = 1.5
 
 
 @dataclass(frozen=True)
@@ -250,8 +255,13 @@ class ClosedLoopResult:
                 "reference": self.reference.name, "params": self.params.to_dict()}
 
 
-def _zoh_step(y, v, alpha, dt, p: FoilDynamicsParams):
-    """Exact solution of Eq. 5.25 over ``dt`` with constant ``alpha``."""
+def cross_stream_step(y, v, alpha, dt, p: FoilDynamicsParams):
+    """Exact solution of Eq. 5.25 over ``dt`` with constant ``alpha``: ``(y_v, y_v')`` after ``dt``.
+
+    ``tau = m/b``, ``v_inf = -L/b``:
+    ``v(dt) = v_inf + (v - v_inf) e^{-dt/tau}``,
+    ``y(dt) = y + v_inf dt + (v - v_inf) tau (1 - e^{-dt/tau})`` (ballistic for ``b = 0``).
+    """
     acc_force = -lift(alpha, p) / p.m
     if p.b == 0.0:
         return y + v * dt + 0.5 * acc_force * dt * dt, v + acc_force * dt
@@ -259,6 +269,10 @@ def _zoh_step(y, v, alpha, dt, p: FoilDynamicsParams):
     v_inf = acc_force * tau
     decay = -math.expm1(-dt / tau)  # 1 - exp(-dt/tau), accurate for small dt
     return y + v_inf * dt + (v - v_inf) * tau * decay, v_inf + (v - v_inf) * (1.0 - decay)
+
+
+#: former private name, kept for callers in workbench.estimation
+_zoh_step = cross_stream_step
 
 
 def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_final: float = 35.0,
@@ -310,7 +324,7 @@ def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_f
             cmd[k] = feedback_linearising_alpha(phi[k], y[k], v[k], ref, p)
         if k < n:
             a_k = min(max(cmd[k], -p.alpha_max), p.alpha_max)
-            y[k + 1], v[k + 1] = _zoh_step(y[k], v[k], a_k, control_period, p)
+            y[k + 1], v[k + 1] = cross_stream_step(y[k], v[k], a_k, control_period, p)
     applied = np.clip(cmd, -p.alpha_max, p.alpha_max)
     return ClosedLoopResult(True, "completed", f"{n} controller steps of {control_period:g} s",
                             t, phi, y, v, np.full(n + 1, x0[3]), applied, cmd, ref.value(phi),
@@ -339,8 +353,8 @@ def _simulate_continuous(p, ref, t_final, x0, control_start, output_period, rtol
         return ClosedLoopResult(False, "integrator_failed", str(exc), grid, nan, nan, nan, nan,
                                 nan, nan, nan, ref, p)
     xs = np.column_stack([x0, xs])
-    law = ca.Function("law", [x, tt], [cmd])
-    cmd_v = np.asarray(law(xs, grid[None, :])).ravel()
+    law = ca.Function("law", [x, tt], [cmd], ["x", "t"], ["alpha_command"])
+    cmd_v = np.asarray(law(x=xs, t=grid[None, :])["alpha_command"]).ravel()
     return ClosedLoopResult(True, "completed", "CVODES, continuous feedback", grid, xs[0], xs[1],
                             xs[2], xs[3], np.clip(cmd_v, -p.alpha_max, p.alpha_max), cmd_v,
                             ref.value(xs[0]), ref, p)
