@@ -27,8 +27,8 @@ from workbench.params import (ParameterError, check_finite, check_increasing, ch
 from workbench.pam.densities import Lognormal
 from workbench.pam.zebrafish import (StrikeSuccess, ZebrafishModel, ZebrafishQuadrature,
                                      min_range_kinematic, p_capture_analytic,
-                                     p_capture_eq311, simulate_repeated_approaches,
-                                     survival_analytic)
+                                     p_capture_eq311, simulate_hybrid_trajectory,
+                                     simulate_repeated_approaches, survival_analytic)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Quick-mode sizes: Monte Carlo approaches, simulated prey.
@@ -259,7 +259,13 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         comparisons.insert(2, Comparison(
             "P_CoA: Eqs. 3.9-3.11 route vs reduced", {"reduced": p, "Eqs. 3.9-3.11": eq311.value},
             reference="reduced", atol=1e-8, note="adaptive inner integrals, tolerance 1e-10"))
-    return ProblemResult(values=values, comparisons=comparisons, data={
+    traj = simulate_hybrid_trajectory(
+        model, np.random.default_rng(np.random.SeedSequence([params.seed, 3])),
+        n_max=params.n_approaches)
+    values["sample_trajectory"] = {"captured": traj.captured,
+                                   "escapes": int(traj.escape_times.size),
+                                   "strikes": [list(x) for x in traj.strikes]}
+    return ProblemResult(values=values, comparisons=comparisons, data={"trajectory": traj,
         "curve": (curve_n, curve_p, curve_se, p), "survival": (sim, sim_carry, surv_eq),
         "perturbation": (fr, surv)})
 
@@ -270,7 +276,8 @@ def figures(result: ProblemResult) -> dict:
     d = result.data
     return {"fig3_9_convergence": pam_plots.mc_convergence(*d["curve"]),
             "fig3_10_perturbation": pam_plots.zebrafish_perturbation(*d["perturbation"]),
-            "eq3_12_survival": pam_plots.survival(*d["survival"])}
+            "eq3_12_survival": pam_plots.survival(*d["survival"]),
+            "fig3_8_trajectory": pam_plots.hybrid_trajectory(d["trajectory"])}
 
 
 PROBLEM = Problem(

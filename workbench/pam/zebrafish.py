@@ -44,6 +44,7 @@ __all__ = [
     "range_after_detection", "min_range_kinematic",
     "MonteCarloPCoA", "monte_carlo_p_capture",
     "survival_analytic", "SurvivalSimulation", "simulate_repeated_approaches",
+    "HybridTrajectory", "simulate_hybrid_trajectory",
 ]
 
 
@@ -478,3 +479,133 @@ def simulate_repeated_approaches(model: ZebrafishModel, n_prey: int, n_max: int,
         surv[k] = alive.mean()
     return SurvivalSimulation(np.arange(1, n_max + 1), surv,
                               np.sqrt(surv * (1 - surv) / n_prey), n_prey, carry_range)
+
+
+# --------------------------------------------------------------------------
+# one prey through repeated approaches, in time (Fig. 3.8)
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class HybridTrajectory:
+    """A time history of the hybrid system of Fig. 3.7 for one prey.
+
+    Attributes
+    ----------
+    t, r, prey_speed : numpy.ndarray
+        Sample times (s), range (m) and prey speed along the line of sight (m/s).
+    approach : numpy.ndarray
+        Approach number a_n of each sample.
+    escape_times : numpy.ndarray
+        Times at which an escape begins (a_n increments).
+    strikes : list of (float, float, bool)
+        (time, range, success) of each strike.
+    captured : bool
+    """
+
+    t: np.ndarray = field(repr=False)
+    r: np.ndarray = field(repr=False)
+    prey_speed: np.ndarray = field(repr=False)
+    approach: np.ndarray = field(repr=False)
+    escape_times: np.ndarray
+    strikes: list
+    captured: bool
+
+
+def _prey_speed(model: ZebrafishModel, eta, tau):
+    t1, t2 = model.chi * eta, (1.0 - model.chi) * eta
+    rise = model.v_eff * tau / t1 if t1 > 0 else model.v_eff
+    fall = model.v_eff * (1.0 - (tau - t1) / t2) if t2 > 0 else 0.0
+    return np.where(tau <= t1, rise, np.where(tau <= eta, fall, 0.0))
+
+
+def _first_crossing(model: ZebrafishModel, r_e: float, eta: float, s: float,
+                    n_scan: int) -> float | None:
+    """First τ in [0, η] with r(τ) ≤ s (bracketed on a scan, refined by Brent)."""
+    from scipy.optimize import brentq
+
+    if r_e <= s:
+        return 0.0
+    tau = np.linspace(0.0, eta, n_scan + 1)
+    # the local minimum of phase 1 is a candidate a coarse scan could step over
+    if model.v_eff > 0:
+        tau = np.union1d(tau, [min(model.v_p * model.chi * eta / model.v_eff, eta)])
+    g = range_after_detection(model, r_e, eta, tau) - s
+    idx = np.flatnonzero(g <= 0)
+    if idx.size == 0:
+        return None
+    k = idx[0]
+    return float(brentq(lambda x: float(range_after_detection(model, r_e, eta, x)) - s,
+                        tau[k - 1], tau[k], xtol=1e-15))
+
+
+def simulate_hybrid_trajectory(model: ZebrafishModel, rng: np.random.Generator, *,
+                               r_start: float = 0.05, n_max: int = 20, dt: float = 1e-3,
+                               n_scan: int = 2000) -> HybridTrajectory:
+    """Simulate one prey through up to ``n_max`` approaches (Figs. 3.7–3.8).
+
+    Each approach redraws s, l, η. The predator closes at v_p from the
+    current range; the prey stays frozen until r ≤ l, then escapes with the
+    sawtooth profile; the predator strikes the first time r ≤ s (also while
+    the prey is frozen, if s > l) and succeeds with probability C(s). After a
+    failed strike or a completed escape the next approach starts from the
+    range reached at the end of the escape. Between events the range is the
+    closed-form piecewise quadratic (no time stepping); ``dt`` only sets the
+    output sampling.
+
+    Parameters
+    ----------
+    model : ZebrafishModel
+    rng : numpy.random.Generator
+    r_start : float
+        Initial range in m (> 0).
+    n_max : int
+        Maximum number of approaches.
+    dt : float
+        Output sample spacing in s.
+    n_scan : int
+        Scan points per escape used to bracket the strike time before Brent's method.
+    """
+    check_positive("r_start", r_start, what="initial range in m")
+    check_int("n_max", n_max, minimum=1)
+    check_positive("dt", dt, what="output sample spacing in s")
+    check_int("n_scan", n_scan, minimum=10)
+    ts, rs, vs, ns, esc, strikes = [], [], [], [], [], []
+    t0, r_a, captured = 0.0, float(r_start), False
+    for n in range(1, n_max + 1):
+        s, l, eta = (float(d.sample(rng, 1)[0]) for d in (model.s, model.l, model.eta))
+        trigger = max(l, s)
+        if r_a > trigger:                                   # frozen approach
+            T = (r_a - trigger) / model.v_p
+            tt = np.arange(0.0, T, dt)
+            ts.append(t0 + tt); rs.append(r_a - model.v_p * tt)
+            vs.append(np.zeros_like(tt)); ns.append(np.full(tt.size, n))
+            t0, r_a = t0 + T, trigger
+        struck = False                                      # one strike per approach
+        if s >= r_a and s > l:                              # strike before detection
+            ok = bool(rng.random() < model.strike(s))
+            strikes.append((t0, r_a, ok))
+            struck = True
+            if ok:
+                captured = True
+                break
+        esc.append(t0)                                      # escape from r_e = r_a
+        r_e = r_a
+        tau_s = None if struck else _first_crossing(model, r_e, eta, s, n_scan)
+        tt = np.arange(0.0, eta, dt)
+        if tau_s is not None:
+            ok = bool(rng.random() < model.strike(s))
+            strikes.append((t0 + tau_s, float(range_after_detection(model, r_e, eta, tau_s)),
+                            ok))
+            if ok:
+                tt = tt[tt < tau_s]
+                ts.append(t0 + tt); rs.append(range_after_detection(model, r_e, eta, tt))
+                vs.append(_prey_speed(model, eta, tt)); ns.append(np.full(tt.size, n))
+                t0 += tau_s
+                captured = True
+                break
+        ts.append(t0 + tt); rs.append(range_after_detection(model, r_e, eta, tt))
+        vs.append(_prey_speed(model, eta, tt)); ns.append(np.full(tt.size, n))
+        t0, r_a = t0 + eta, float(range_after_detection(model, r_e, eta, eta))
+    cat = (lambda xs: np.concatenate(xs) if xs else np.zeros(0))
+    return HybridTrajectory(cat(ts), cat(rs), cat(vs), cat(ns).astype(int), np.array(esc),
+                            strikes, captured)

@@ -10,7 +10,7 @@ import numpy as np
 
 from workbench.reporting.figures import new_axes
 
-__all__ = ["mc_convergence", "zebrafish_perturbation", "survival",
+__all__ = ["mc_convergence", "zebrafish_perturbation", "survival", "hybrid_trajectory",
            "bluefish_perturbation", "pursuit_angle_sweep"]
 
 _LABELS = {"s": "strike distance s", "l": "sensing range l", "eta": r"escape duration $\eta$",
@@ -80,4 +80,21 @@ def pursuit_angle_sweep(mu_delta, expected, deterministic, optimum, intercept, a
     ax.set_xlabel(r"(mean) pursuit angle $\mu_\delta$ (deg)")
     ax.set_ylabel("time to capture (s)")
     ax.legend(fontsize="small")
+    return fig
+
+
+def hybrid_trajectory(traj, ax=None):
+    """Fig. 3.8: range and prey speed of one simulated prey, escapes and strikes marked."""
+    fig, axes = new_axes(ax, nrows=2, figsize=(6.4, 5.0), sharex=True)
+    a0, a1 = axes[0], axes[1]
+    a0.plot(traj.t, 1e3 * traj.r, color="C0")
+    for te in traj.escape_times:
+        a0.axvline(te, color="0.7", lw=0.6)
+    for t, r, ok in traj.strikes:
+        a0.plot(t, 1e3 * r, "kx" if ok else "k.", ms=8 if ok else 5)
+    a0.set_ylabel("range r (mm)")
+    a0.set_title("x: successful strike, dot: failed strike, grey: escape onsets", fontsize="small")
+    a1.plot(traj.t, traj.prey_speed, color="C1")
+    a1.set_xlabel("time t (s)")
+    a1.set_ylabel("prey speed (m/s)")
     return fig
