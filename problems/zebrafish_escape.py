@@ -66,6 +66,7 @@ class ZebrafishParams:
     quad_panel_width: float = 0.5  #: coarse Gauss-Legendre panel width in (ln s - mu_s)/sigma_s
     quad_order: int = 8        #: Gauss-Legendre nodes per s-panel
     order_eta: int = 48        #: Gauss-Hermite nodes in ln eta
+    n_strike_samples: int = 2000  #: synthetic (s, success) strikes for the C(s) refit check
 
     def __post_init__(self):
         for name, what in (("mu_s", "mean of ln s (s in m), Table 3.2"),
@@ -89,6 +90,8 @@ class ZebrafishParams:
         check_int("mc_batch", self.mc_batch, minimum=1000, what="approaches per batch")
         check_int("n_approaches", self.n_approaches, minimum=1, maximum=1000)
         check_int("n_prey", self.n_prey, minimum=100, what="simulated prey")
+        check_int("n_strike_samples", self.n_strike_samples, minimum=50,
+                  what="synthetic strikes for the C(s) refit")
         check_positive("quad_panel_width", self.quad_panel_width, what="panel width in z_s")
         check_int("quad_order", self.quad_order, minimum=1, maximum=100)
         check_int("order_eta", self.order_eta, minimum=2, maximum=400)
@@ -259,6 +262,25 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         comparisons.insert(2, Comparison(
             "P_CoA: Eqs. 3.9-3.11 route vs reduced", {"reduced": p, "Eqs. 3.9-3.11": eq311.value},
             reference="reduced", atol=1e-8, note="adaptive inner integrals, tolerance 1e-10"))
+    # C(s) from (distance, success) samples by convex logistic regression (§3.4.2)
+    from workbench.pam.strike import fit_strike_success
+    rng_c = np.random.default_rng(np.random.SeedSequence([params.seed, 4]))
+    s_mm = model.s.sample(rng_c, params.n_strike_samples) / params.C_length_unit
+    hits = rng_c.random(s_mm.size) < model.strike(s_mm * params.C_length_unit)
+    cfit = fit_strike_success(s_mm, hits)
+    values["strike_fit"] = {"rho": cfit.rho, "rho0": cfit.rho0, "rho_se": cfit.rho_se,
+                            "rho0_se": cfit.rho0_se, "status": cfit.status,
+                            "n": params.n_strike_samples}
+    if cfit.success:
+        comparisons += [
+            Comparison("C(s) slope refit from synthetic strikes (cvxpy)",
+                       {"Table 3.2": params.rho, "logistic regression": cfit.rho},
+                       reference="Table 3.2", atol=4 * cfit.rho_se, unit="1/mm",
+                       note="4 asymptotic standard errors (Fisher information)"),
+            Comparison("C(s) midpoint refit from synthetic strikes (cvxpy)",
+                       {"Table 3.2": params.rho0, "logistic regression": cfit.rho0},
+                       reference="Table 3.2", atol=4 * cfit.rho0_se, unit="mm",
+                       note="4 asymptotic standard errors (delta method)")]
     traj = simulate_hybrid_trajectory(
         model, np.random.default_rng(np.random.SeedSequence([params.seed, 3])),
         n_max=params.n_approaches)
@@ -287,4 +309,4 @@ PROBLEM = Problem(
     Params=ZebrafishParams, solve=solve, figures=figures,
     numerical_fields=("n_monte_carlo", "seed", "mc_batch", "n_approaches", "n_prey",
                       "perturbation_fractions", "quad_panel_width", "quad_order",
-                      "order_eta"))
+                      "order_eta", "n_strike_samples"))

@@ -79,7 +79,8 @@ def test_strike_fit_recovers_sigmoid_and_matches_scipy():
     b = optimize.minimize(nll, [0.0, 0.0], method="BFGS", options={"gtol": 1e-8}).x
     assert fit.rho == pytest.approx(b[1], rel=1e-4)
     assert fit.rho0 == pytest.approx(-b[0] / b[1], rel=1e-4)
-    assert abs(fit.rho + 0.573) < 0.15 and abs(fit.rho0 - 5.2) < 0.3   # ~4 SE at n = 5000
+    assert abs(fit.rho + 0.573) < 4 * fit.rho_se and abs(fit.rho0 - 5.2) < 4 * fit.rho0_se
+    assert 0.005 < fit.rho_se < 0.1 and 0.01 < fit.rho0_se < 0.5
 
 
 def test_strike_fit_reports_separable_data_as_failed():

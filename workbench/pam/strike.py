@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
+from scipy import special
 
 from workbench.params import ParameterError, check_finite, check_nonnegative, check_positive
 
@@ -37,6 +38,9 @@ class StrikeFit:
     message : str
     log_likelihood : float
         Bernoulli log-likelihood at the fit.
+    rho_se, rho0_se : float
+        Asymptotic standard errors from the observed Fisher information
+        (delta method for ρ0; nan with a penalty or on failure).
     """
 
     rho: float
@@ -45,6 +49,8 @@ class StrikeFit:
     status: str
     message: str
     log_likelihood: float
+    rho_se: float = np.nan
+    rho0_se: float = np.nan
 
 
 def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | None = None,
@@ -123,4 +129,14 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
     rho0 = xm - b0 * sc / b1
     eta = b0 + b1 * z
     llv = float(np.sum(y * eta - np.logaddexp(0.0, eta)))
-    return StrikeFit(rho, rho0, status == cp.OPTIMAL, status, f"cvxpy: {status}", llv)
+    rho_se = rho0_se = np.nan
+    if l2_penalty == 0:
+        pr = special.expit(eta)
+        X = np.stack([np.ones_like(x), x], axis=1)
+        info = X.T @ (X * (pr * (1 - pr))[:, None])
+        cov = np.linalg.inv(info)                     # of (β0, β1) in the units of s
+        g = np.array([-1.0 / rho, -rho0 / rho])      # ∂ρ0/∂(β0, β1), ρ0 = −β0/β1
+        rho_se = float(np.sqrt(cov[1, 1]))
+        rho0_se = float(np.sqrt(g @ cov @ g))
+    return StrikeFit(rho, rho0, status == cp.OPTIMAL, status, f"cvxpy: {status}", llv,
+                     rho_se, rho0_se)
