@@ -58,8 +58,9 @@ def bluefish_perturbation(fractions, probabilistic, deterministic, ax=None):
     """Fig. 3.5a: truncated E[T_c] (solid) and deterministic t_c (dashed) vs parameter change."""
     fig, ax = new_axes(ax)
     x = 100 * np.asarray(fractions)
+    labels = {**_LABELS, "v_t": r"prey speed $v_t$"}
     for i, name in enumerate(probabilistic):
-        ax.plot(x, probabilistic[name], color=f"C{i}", label=_LABELS.get(name, name))
+        ax.plot(x, probabilistic[name], color=f"C{i}", label=labels.get(name, name))
         ax.plot(x, deterministic[name], color=f"C{i}", ls="--")
     ax.set_xlabel("change of the parameter mean (%)")
     ax.set_ylabel(r"time to capture (s)")
