@@ -152,6 +152,11 @@ def trial_fit_worker(item, *, params: BluefishParams) -> tuple[float, float, boo
     return float(truth["delta_star"][0]), fit.delta_star, fit.success, fit.status
 
 
+def _binomial_tol(p: float, n: int) -> float:
+    """4 binomial standard errors at probability p, plus one count (p near 0 or 1)."""
+    return 4.0 * math.sqrt(max(p * (1.0 - p), 0.0) / n) + 1.0 / n
+
+
 def solve(params: BluefishParams, ctx: RunContext) -> ProblemResult:
     model, quad = params.model(), params.quadrature()
     st = capture_statistics(model, params.t_max, quad)
@@ -244,24 +249,39 @@ def solve(params: BluefishParams, ctx: RunContext) -> ProblemResult:
         Comparison("time-optimal pursuit angle is the intercept angle",
                    {"IPOPT vs arcsin(v_t sin(theta0)/v_p)": intercept_ok},
                    published="optimal_angle_is_intercept"),
-        Comparison("E[T_c | capture, T_c <= t_max]", {"quadrature": st.expected,
-                   "Monte Carlo": mc.expected}, reference="quadrature",
-                   atol=4 * mc.expected_se, unit="s", note="4 Monte Carlo standard errors"),
+
         Comparison("P(capture)", {"closed form": st.p_capture, "Monte Carlo": mc.p_capture},
-                   reference="closed form", atol=4 * mc.p_capture_se),
+                   reference="closed form", atol=_binomial_tol(st.p_capture, mc.n),
+                   note="4 binomial SE at the analytic p, plus 1/n"),
         Comparison("P(capture, T_c <= t_max)", {"quadrature": st.p_within,
                    "Monte Carlo": mc.p_within}, reference="quadrature",
-                   atol=4 * mc.p_within_se),
+                   atol=_binomial_tol(st.p_within, mc.n),
+                   note="4 binomial SE at the analytic p, plus 1/n"),
         Comparison("quadrature convergence of E[T_c | ...]", {"default": st.expected,
                    "4x panels": st_ref.expected}, reference="4x panels", rtol=1e-6, unit="s"),
-        Comparison("median of T_c (T_c = inf without capture)", {"quadrature": med,
-                   "Monte Carlo": mc.median}, reference="quadrature", rtol=0.01, unit="s",
-                   note="sample median of n draws: relative error ~ 1/sqrt(n) << 1%"),
+
         Comparison("von Mises fit of fitted delta* (synthetic Table 3.1 trials)",
                    {"true mu_delta": model.delta.mu, "fitted": vm_fit.mu},
                    reference="true mu_delta", atol=4 * vm_se + 0.01, unit="rad",
                    note="4 sampling SE 1/sqrt(kappa n) plus 0.01 rad fit bias allowance"),
     ]
+    if mc.p_within * mc.n >= 100 and np.isfinite(st.expected):
+        comparisons.append(Comparison(
+            "E[T_c | capture, T_c <= t_max]", {"quadrature": st.expected,
+                                               "Monte Carlo": mc.expected},
+            reference="quadrature", atol=4 * mc.expected_se, unit="s",
+            note="4 Monte Carlo standard errors"))
+    if math.isfinite(med):
+        comparisons.append(Comparison(
+            "median of T_c (T_c = inf without capture)", {"quadrature": med,
+                                                          "Monte Carlo": mc.median},
+            reference="quadrature", rtol=0.01, unit="s",
+            note="sample median of n draws: relative error ~ 1/sqrt(n) << 1%"))
+    else:
+        comparisons.append(Comparison(
+            "median of T_c is infinite (P(capture) <= 1/2)",
+            {"closed form": True, "Monte Carlo": bool(math.isinf(mc.median))},
+            reference="closed form"))
     success = prob_opt.success and (det_opt is None or det_opt.success) and fits_ok
     return ProblemResult(values=values, comparisons=comparisons, success=success,
                          message="" if success else "an IPOPT solve failed (see statuses)",

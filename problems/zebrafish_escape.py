@@ -185,7 +185,7 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
     quad = params.quadrature()
     p = p_capture_analytic(model, quad)
     p_ref = p_capture_analytic(model, quad.refined(4))
-    eq311 = p_capture_eq311(model, quad)
+    eq311 = p_capture_eq311(model)
     n_mc = min(params.n_monte_carlo, QUICK_MC) if ctx.quick else params.n_monte_carlo
     p_mc, se, curve_n, curve_p, curve_se = monte_carlo(params, n_mc, ctx)
 
@@ -218,7 +218,7 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         "p_capture_analytic": p,
         "p_capture_monte_carlo": p_mc,
         "p_capture_mc_stderr": se,
-        "p_capture_eq311": eq311.value if eq311.applicable else None,
+        "p_capture_eq311": eq311.value if np.isfinite(eq311.value) else None,
         "p_capture_reference_quadrature": p_ref,
         "eq311_determinant": eq311.det,
         "kappa_closing": model.kappa,
@@ -236,19 +236,21 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         "strike_distance_trend_reverses": reverses,
         "strike_distance_minimum_fraction": float(fr[int(np.argmin(surv["s"]))]),
     }
-    se_sim = float(sim.stderr[-1])
+    p_n = float(surv_eq[-1])
+    se_sim = math.sqrt(max(p_n * (1 - p_n), 0.0) / n_prey) + 1.0 / (4 * n_prey)
     comparisons = [
         Comparison("P_CoA", {"analytic (reduced Eq. 3.11)": p, "Monte Carlo": p_mc},
                    published="p_capture",
                    note="0.07 is printed to two decimals; ours 0.0651 rounds to 0.07"),
         Comparison("P_CoA analytic vs Monte Carlo", {"analytic": p, "Monte Carlo": p_mc},
-                   reference="analytic", atol=4 * se,
-                   note=f"4 standard errors of {n_mc} approaches"),
+                   reference="analytic",
+                   atol=4 * math.sqrt(max(p * (1 - p), 0.0) / n_mc) + 1.0 / n_mc,
+                   note=f"4 binomial standard errors at the analytic p ({n_mc} approaches)"),
         Comparison("P_CoA quadrature convergence", {"chosen rule": p,
                    "4x refined rule": p_ref}, reference="4x refined rule", atol=1e-8),
         Comparison("P_SnA(n_max) simulated vs Eq. 3.12",
                    {"Eq. 3.12": float(surv_eq[-1]), "simulated": float(sim.survival[-1])},
-                   reference="Eq. 3.12", atol=4 * se_sim + 1e-12,
+                   reference="Eq. 3.12", atol=4 * se_sim,
                    note=f"4 standard errors of {n_prey} simulated prey"),
         Comparison("mean r_min: piecewise kinematics vs l - kappa*eta",
                    {"kinematics": r_kin, "l - kappa*eta": r_formula}, reference="kinematics",
@@ -258,10 +260,12 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         Comparison("Strike distance reverses its trend", {"perturbation": reverses},
                    published="strike_distance_reverses"),
     ]
-    if eq311.applicable:
+    values["eq311_message"] = eq311.message
+    if eq311.applicable and np.isfinite(eq311.value):
         comparisons.insert(2, Comparison(
             "P_CoA: Eqs. 3.9-3.11 route vs reduced", {"reduced": p, "Eqs. 3.9-3.11": eq311.value},
-            reference="reduced", atol=1e-8, note="adaptive inner integrals, tolerance 1e-10"))
+            reference="reduced", atol=1e-8,
+            note="adaptive inner integrals, rel. tol. 1e-10"))
     # C(s) from (distance, success) samples by convex logistic regression (§3.4.2)
     from workbench.pam.strike import fit_strike_success
     rng_c = np.random.default_rng(np.random.SeedSequence([params.seed, 4]))

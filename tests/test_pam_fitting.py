@@ -151,3 +151,13 @@ def test_fit_pipeline_recovers_table_3_1_density_from_synthetic_trials():
     assert np.max(np.abs(est - truth["delta_star"])) < 0.02
     f = fit_von_mises(est)
     assert abs(f.mu - vm.mu) < 4 / math.sqrt(vm.kappa * 12) + 0.02
+
+
+@settings(max_examples=20, derandomize=True, deadline=None)
+@given(mu=st.floats(-6.0, 2.0), sigma=st.floats(0.05, 2.0),
+       x=st.lists(st.floats(-1.0, 50.0), min_size=1, max_size=5))
+def test_lognormal_pdf_cdf_match_scipy(mu, sigma, x):
+    d = Lognormal(mu, sigma, "x")
+    ref = stats.lognorm(s=sigma, scale=math.exp(mu))
+    assert np.allclose(d.pdf(x), ref.pdf(x), rtol=1e-12, atol=1e-300)
+    assert np.allclose(d.cdf(x), ref.cdf(x), rtol=1e-12, atol=1e-15)

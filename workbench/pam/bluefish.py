@@ -214,8 +214,14 @@ class CaptureQuadrature:
         (default 10; the neglected tail is below 1e-20).
     w_decades : float
         ln w spans ``w_decades`` decades below the upper end (default 12).
-    delta_panel_sigma : float
-        Largest δ-panel width in units of 1/√κ_δ (default 0.5).
+    panel_sigma : float
+        Largest panel width in units of the local scale: σ_w and the
+        conditional std s of ln v_p for w-panels, 1/√κ_δ for δ-panels (default 0.5).
+    log_panel_sigma : float
+        Width of the log-spaced w-panels near w = 0 in units of s (default 2:
+        the cut-off there is a normal CDF of width s in ln w).
+    min_log_panel : float
+        Smallest width of the log-spaced w-panels near w = 0 (default 0.05).
     boundary_levels : int
         Geometrically graded panels toward each capture boundary |δ| = π/2,
         where the truncation at t_max cuts the integrand off sharply (default 14).
@@ -227,14 +233,18 @@ class CaptureQuadrature:
     delta_rule: CompositeRule = field(default_factory=lambda: CompositeRule(16, 8))
     n_sigma: float = 10.0
     w_decades: float = 12.0
-    delta_panel_sigma: float = 0.5
+    panel_sigma: float = 0.5
+    log_panel_sigma: float = 2.0
+    min_log_panel: float = 0.05
     boundary_levels: int = 14
     boundary_ratio: float = 0.3
 
     def __post_init__(self):
         check_positive("n_sigma", self.n_sigma, what="quadrature window in std")
         check_positive("w_decades", self.w_decades, what="decades of ln w covered")
-        check_positive("delta_panel_sigma", self.delta_panel_sigma)
+        check_positive("panel_sigma", self.panel_sigma)
+        check_positive("log_panel_sigma", self.log_panel_sigma)
+        check_positive("min_log_panel", self.min_log_panel)
         check_int("boundary_levels", self.boundary_levels, minimum=0)
         if not 0 < self.boundary_ratio < 1:
             raise ParameterError("boundary_ratio", f"boundary_ratio must be in (0, 1) (got "
@@ -246,31 +256,54 @@ class CaptureQuadrature:
                                  CompositeRule(self.delta_rule.panels * factor,
                                                self.delta_rule.order),
                                  self.n_sigma, self.w_decades,
-                                 self.delta_panel_sigma / factor,
+                                 self.panel_sigma / factor, self.log_panel_sigma / factor,
+                                 self.min_log_panel / factor,
                                  self.boundary_levels + 4 * factor, self.boundary_ratio)
 
 
 def _w_nodes(model: BluefishModel, quad: CaptureQuadrature):
-    """Nodes in w = ln v_p − ln v_t > 0 with weights including the density of w."""
-    mu_w, sig_w, *_ = model.conditional_log_speed()
-    w_hi = max(mu_w + quad.n_sigma * sig_w, sig_w)
-    lw, ww = quad.w_rule.nodes(np.log(w_hi) - quad.w_decades * np.log(10.0), np.log(w_hi))
-    w = np.exp(lw)
-    return w[:, None], (ww * w * stats.norm.pdf(w, mu_w, sig_w))[:, None]   # dw = w d(ln w)
+    """Nodes in w = ln v_p − ln v_t > 0 with weights including the density of w.
+
+    Linear Gauss–Legendre panels over the bulk μ_w ± n_sigma σ_w (at most
+    ``panel_sigma`` · min(σ_w, s) wide, s the conditional std of ln v_p), and,
+    when the bulk reaches w = 0, log-spaced panels over ``w_decades`` decades
+    below it, where the truncation T_c ≤ t_max switches the integrand off.
+    """
+    mu_w, sig_w, _beta, _mx, s = model.conditional_log_speed()
+    x0, w0 = legendre_nodes(quad.w_rule.order)
+    hi = mu_w + quad.n_sigma * sig_w
+    if hi <= 0:                         # P(v_p > v_t) < Φ(−n_sigma): nothing to integrate
+        return np.zeros((0, 1)), np.zeros((0, 1))
+    lo = max(mu_w - quad.n_sigma * sig_w, 0.0)
+    width = min((hi - lo) / quad.w_rule.panels, quad.panel_sigma * min(sig_w, max(s, 1e-3)))
+    edges = [np.linspace(lo, hi, int(np.ceil((hi - lo) / width)) + 1)]
+    if lo == 0.0:
+        w_sep = edges[0][1]
+        ln_hi = np.log(w_sep)
+        ln_lo = ln_hi - quad.w_decades * np.log(10.0)
+        lw = max(quad.log_panel_sigma * s, quad.min_log_panel)
+        n_log = max(quad.w_rule.panels, int(np.ceil((ln_hi - ln_lo) / lw)))
+        edges[0] = edges[0][1:]
+        edges.insert(0, np.exp(np.linspace(ln_lo, ln_hi, n_log + 1)))
+    e = np.unique(np.concatenate(edges))
+    half, mid = 0.5 * np.diff(e), 0.5 * (e[1:] + e[:-1])
+    w = (mid[:, None] + half[:, None] * x0).ravel()
+    ww = (half[:, None] * w0).ravel() * stats.norm.pdf(w, mu_w, sig_w)
+    return w[:, None], ww[:, None]
 
 
 def _delta_nodes(kappa: float, quad: CaptureQuadrature, window):
     """Gauss–Legendre nodes in δ over the capture set |δ| < π/2 (mod 2π) ∩ window.
 
     ``window`` = (lo, hi) with hi − lo ≤ 2π, or None for the whole capture
-    interval (−π/2, π/2). Panels are at most ``delta_panel_sigma``/√κ wide
+    interval (−π/2, π/2). Panels are at most ``panel_sigma``/√κ wide
     and graded geometrically toward the capture boundaries, where the
     truncation at t_max cuts the integrand off over a width ~ r0/(v_p t_max).
     """
     x0, w0 = legendre_nodes(quad.delta_rule.order)
     width = np.pi / quad.delta_rule.panels
     if kappa > 0:
-        width = min(width, quad.delta_panel_sigma / np.sqrt(kappa))
+        width = min(width, quad.panel_sigma / np.sqrt(kappa))
     pieces = []
     for j in ((0,) if window is None else (-1, 0, 1)):
         b_lo, b_hi = -np.pi / 2 + 2 * np.pi * j, np.pi / 2 + 2 * np.pi * j

@@ -143,12 +143,19 @@ class Lognormal:
         return stats.lognorm(s=self.sigma, scale=np.exp(self.mu))
 
     def pdf(self, x):
-        """Density f_X(x) (zero for x ≤ 0)."""
-        return self.frozen.pdf(x)
+        """Density f_X(x) (zero for x ≤ 0); equals :attr:`frozen` ``.pdf``, without its overhead."""
+        x = np.asarray(x, dtype=float)
+        pos = x > 0
+        xs = np.where(pos, x, 1.0)
+        z = (np.log(xs) - self.mu) / self.sigma
+        return np.where(pos, np.exp(-0.5 * z * z) / (xs * self.sigma * np.sqrt(2 * np.pi)), 0.0)
 
     def cdf(self, x):
         """Distribution function F_X(x) (zero for x ≤ 0)."""
-        return self.frozen.cdf(x)
+        x = np.asarray(x, dtype=float)
+        pos = x > 0
+        return np.where(pos, special.ndtr((np.log(np.where(pos, x, 1.0)) - self.mu)
+                                          / self.sigma), 0.0)
 
     def mean(self) -> float:
         """E[X] = exp(μ + σ²/2)."""

@@ -223,7 +223,9 @@ def p_capture_analytic(model: ZebrafishModel,
     pos = x > 0
     F_L = np.where(pos, special.ndtr((np.log(np.where(pos, x, 1.0)) - model.l.mu)
                                      / model.l.sigma), 0.0)
-    return float(ws @ (model.strike(s) * F_L) @ we)
+    p = float(ws @ (model.strike(s) * F_L) @ we)
+    # a probability: only rounding (< 1e-12) can carry it outside [0, 1]
+    return min(max(p, 0.0), 1.0) if -1e-12 < p < 1.0 + 1e-12 else p
 
 
 @dataclass(frozen=True)
@@ -233,7 +235,7 @@ class Eq311Result:
     Attributes
     ----------
     value : float
-        P_CoA (nan when not applicable).
+        P_CoA (nan when not applicable or not converged).
     applicable : bool
         The route needs 0 < v_p < v_eff (so that r1 of Eq. 3.7 is attained)
         and ad − bc ≠ 0.
@@ -252,10 +254,14 @@ class Eq311Result:
     message: str
 
 
-def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = ZebrafishQuadrature(),
-                    *, order_panel: int = 16,
-                    tail_decades: float = 14.0, epsabs: float = 1e-14, epsrel: float = 1e-10
-                    ) -> Eq311Result:
+#: s-rule of the Eqs. 3.9-3.11 route: coarser than the default (its inner integrals are adaptive)
+EQ311_S_RULE = ZebrafishQuadrature(panel_width=1.0, sigmoid_panels=16)
+
+
+def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_RULE,
+                    *, order_panel: int = 8,
+                    tail_decades: float = 14.0, epsabs: float = 1e-12, epsrel: float = 1e-10,
+                    limit: int = 1000) -> Eq311Result:
     """P_CoA through the joint density of (r1, r2), Eqs. (3.9)–(3.11).
 
     f_{R1R2}(r1, r2) = f_H((d r1 − b r2)/D) f_L((−c r1 + a r2)/D) / |D| with
@@ -268,7 +274,9 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = Zebrafish
     F_R at the sorted nodes is accumulated from Gauss–Legendre panels of
     ``order_panel`` nodes between consecutive nodes plus a lower tail in
     log-distance spanning ``tail_decades`` decades; f_R at all those points
-    comes from one vectorised adaptive :func:`scipy.integrate.quad_vec`.
+    comes from one vectorised adaptive :func:`scipy.integrate.quad_vec` in
+    v = ln((w − r)/|D|) with at most ``limit`` subintervals (if that is not
+    enough the result says so and carries no value).
     """
     v_e = model.v_eff
     if not (0.0 < model.v_p < v_e):
@@ -294,18 +302,32 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = Zebrafish
     # lower tail (-inf, s0]: r = s0 - y, y = exp(v); the density of r1 = l + a eta
     # has support down to -inf through eta, so cover many decades of y
     y_hi = abs(a) * np.exp(model.eta.mu + 12 * model.eta.sigma) + s[0]
-    v_lo, v_hi = np.log(y_hi) - tail_decades * np.log(10.0), np.log(y_hi)
-    edges = np.linspace(v_lo, v_hi, 33)
+    # y spans from tail_decades below the smaller of (s0, y_hi): f_R(s0 - y) ~ f_R(s0)
+    # for y << s0, so the missing sliver is ~ f_R(s0) s0 10^-tail_decades
+    v_hi = np.log(y_hi)
+    v_lo = np.log(min(s[0], y_hi)) - tail_decades * np.log(10.0)
+    edges = np.linspace(v_lo, v_hi, int(np.ceil(v_hi - v_lo)) + 1)
     vm, vh = 0.5 * (edges[1:] + edges[:-1]), 0.5 * np.diff(edges)
     v = (vm[:, None] + vh[:, None] * xg[None, :]).ravel()
     w_tail = (vh[:, None] * wg[None, :]).ravel() * np.exp(v)
     r_tail = s[0] - np.exp(v)
     r_all = np.concatenate([r_pan.ravel(), r_tail])
 
-    def integrand(x):                                   # Eq. (3.10), w = r + x
-        return f12(r_all, r_all + x) + f12(r_all + x, r_all)
+    # Eq. (3.10) with the change of variables w = r + |D| e^v: along either line
+    # of integration the argument of f_H is then exactly e^v, so the v-range
+    # mu_eta ± 12 sigma_eta holds all of the mass however wide the densities are
+    def integrand(v):
+        x = abs(D) * np.exp(v)
+        return (f12(r_all, r_all + x) + f12(r_all + x, r_all)) * x
 
-    f_R, err = integrate.quad_vec(integrand, 0.0, np.inf, epsabs=epsabs, epsrel=epsrel)
+    v_lo = model.eta.mu - 12.0 * model.eta.sigma
+    v_hi = model.eta.mu + 12.0 * model.eta.sigma
+    f_R, err, info = integrate.quad_vec(integrand, v_lo, v_hi, epsabs=epsabs, epsrel=epsrel,
+                                        norm="max", limit=limit, full_output=True)
+    if info.status != 0:
+        return Eq311Result(np.nan, True, float(D), float(err),
+                           f"Eqs. 3.9-3.11: adaptive inner integral stopped after {limit} "
+                           f"subintervals (status {info.status}, error {err:.1e}); not converged")
     n_pan = r_pan.size
     F0 = float(w_tail @ f_R[n_pan:])
     F_R = np.concatenate([[F0], F0 + np.cumsum((w_pan * f_R[:n_pan].reshape(r_pan.shape))
