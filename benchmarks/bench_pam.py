@@ -49,7 +49,7 @@ def run(quick: bool) -> list[BenchRow]:
                                                    np.random.default_rng(2)), repeat=1)
     t_an_b = best_time(lambda: capture_statistics(bm, 10.0), repeat=10, number=3)
     rows.append(BenchRow("bluefish E[T_c | capture, T_c <= 10 s]",
-                         "composite Gauss-Legendre (192x128)", t_an_b,
+                         "graded composite Gauss-Legendre (ln w, delta)", t_an_b,
                          f"Monte Carlo, SE 1e-4 (n={n_b:.2e})", t_mc_b * n_b / n_b_run,
                          goal=1000.0,
                          note=f"rel. error vs 4x panels = "

@@ -158,7 +158,10 @@ def test_cli_solve_with_params_file(tmp_path):
     res = json.loads(out.read_text())
     assert abs(res["p_capture_analytic"] - res["p_capture_monte_carlo"]) \
         <= 4 * res["p_capture_mc_stderr"]
-    assert len(res["survival"]["eq_3_12"]) == 20
+    assert len(res["survival"]) == 20
+    assert res["survival"][0] == pytest.approx(1 - res["p_capture_analytic"], rel=1e-12)
+    assert np.all(np.abs(np.array(res["survival_simulated"]["survival"]) - res["survival"])
+                  <= 4 * np.array(res["survival_simulated"]["stderr"]) + 1e-3)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"sigma_s": -1}))
     r = subprocess.run([sys.executable, "-m", "workbench.cli", "solve", "zebrafish-escape",
