@@ -48,7 +48,7 @@ class BluefishParams:
     #: covariance of (ln v_p, ln v_t) (Table 3.1)
     r0: float = 1.0                   #: initial range, m (Table 3.1)
     theta0: float = math.pi / 2       #: initial prey bearing, rad (Table 3.1)
-    t_max: float = 10.0               #: horizon of the truncated expectation, s (ours; see docs)
+    t_max: float = 10.0               #: horizon of the truncated expectation, s (ours: errata ch3-4)
     n_monte_carlo: int = 2_000_000    #: Monte Carlo engagements
     seed: int = 20190304              #: seed of every random draw
     mc_batch: int = 500_000           #: engagements per Monte Carlo batch (one sweep item)

@@ -353,15 +353,7 @@ class _NumpyOps:
 
 
 class _CasadiOps:
-    exp, log, cos = staticmethod(ca.exp), staticmethod(ca.log), staticmethod(ca.cos)
-
-    @staticmethod
-    def Phi(z):
-        return 0.5 * (1.0 + ca.erf(z / np.sqrt(2.0)))
-
-    @staticmethod
-    def where(c, a, b):
-        return ca.if_else(c, a, b)
+    exp, cos = staticmethod(ca.exp), staticmethod(ca.cos)
 
 
 def _integrands(ops, delta, w, *, r0, theta0, t_max, cond):
