@@ -29,7 +29,8 @@ from workbench.pam.bluefish import (BluefishModel, CaptureQuadrature, capture_st
                                     summarize_capture_times, tc_median, time_to_capture)
 from workbench.pam.pursuit_angle import (optimal_mean_pursuit_angle,
                                          optimal_pursuit_angle_deterministic)
-from workbench.pam.densities import BivariateLognormal, VonMises, fit_von_mises
+from workbench.pam.densities import (BivariateLognormal, VonMises, fit_bivariate_lognormal,
+                                     fit_von_mises)
 from workbench.pam.quadrature import CompositeRule
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
@@ -56,7 +57,9 @@ class BluefishParams:
     #: relative changes of E[V_p], E[V_t], mu_delta for Fig. 3.5a
     n_delta_sweep: int = 33           #: mean pursuit angles on [-80, 80] deg for Fig. 3.5b
     n_trials: int = 70                #: synthetic trials for the fitting pipeline (§3.1.1: 70)
-    k_gain: float = 5.0               #: DPP gain of the synthetic trials, 1/s (not published)
+    k_gain: float = 5.0               #: DPP gain k, 1/s (not published): synthetic trials, fixed in fits
+    fit_gain: bool = False            #: also fit k per trial when fitting trials_csv
+    trials_csv: str | None = None     #: CSV of measured trials (docs/pam_csv_format.md) to fit instead
     trial_noise: float = 0.001        #: position noise of the synthetic trials, m
     w_panels: int = 24                #: Gauss-Legendre panels in ln(ln v_p - ln v_t)
     delta_panels: int = 16            #: Gauss-Legendre panels in delta - mu_delta
@@ -139,7 +142,16 @@ def perturbation_worker(item, *, params: BluefishParams) -> tuple[float, float]:
     return st.expected, float(det)
 
 
-def trial_fit_worker(item, *, params: BluefishParams) -> tuple[float, float, bool, str]:
+def _fit_record(trial, fit) -> dict:
+    from workbench.pam.trials import kinematics
+
+    kin = kinematics(trial)
+    return {"trial_id": trial.trial_id, "delta_star": fit.delta_star, "k": fit.k,
+            "rms": fit.rms, "success": fit.success, "status": fit.status,
+            "v_p": kin.v_p, "v_t": kin.v_t, "delta": kin.delta}
+
+
+def trial_fit_worker(item, *, params: BluefishParams) -> dict:
     """Draw one synthetic trial from Table 3.1 and fit δ* (picklable sweep worker)."""
     from workbench.pam.dpp_fit import DPPFitSettings, fit_dpp_trial
     from workbench.pam.trials import synthetic_trials
@@ -148,8 +160,39 @@ def trial_fit_worker(item, *, params: BluefishParams) -> tuple[float, float, boo
     trials, truth = synthetic_trials(1, delta=m.delta, speeds=m.speeds, k=params.k_gain,
                                      rng=np.random.default_rng(item), r0=m.r0,
                                      theta0=m.theta0, noise=params.trial_noise)
-    fit = fit_dpp_trial(trials[0], DPPFitSettings(k=params.k_gain))
-    return float(truth["delta_star"][0]), fit.delta_star, fit.success, fit.status
+    rec = _fit_record(trials[0], fit_dpp_trial(trials[0], DPPFitSettings(k=params.k_gain)))
+    rec["true_delta_star"] = float(truth["delta_star"][0])
+    return rec
+
+
+def csv_trial_fit_worker(trial, *, params: BluefishParams) -> dict:
+    """Fit δ* of Eq. (3.1) to one measured trial (picklable sweep worker)."""
+    from workbench.pam.dpp_fit import DPPFitSettings, fit_dpp_trial
+
+    return _fit_record(trial, fit_dpp_trial(trial, DPPFitSettings(k=params.k_gain,
+                                                                  fit_gain=params.fit_gain)))
+
+
+def fitted_densities(records: list[dict]) -> dict:
+    """The densities of Table 3.1 from per-trial fits (§3.3.2).
+
+    δ*: von Mises of the per-trial fits; δ(t): von Mises of the geometric
+    angle at every sample; (v_p, v_t): bivariate lognormal of the pairs at
+    every sample across all trials.
+    """
+    ok = [r for r in records if r["success"]]
+    out = {"n_trials": len(records), "n_converged": len(ok)}
+    if len(ok) >= 2:
+        vm = fit_von_mises([r["delta_star"] for r in ok])
+        out["delta_star"] = {"mu_delta": vm.mu, "kappa_delta": vm.kappa}
+    geo = fit_von_mises(np.concatenate([r["delta"] for r in records]))
+    out["delta_geometric"] = {"mu_delta": geo.mu, "kappa_delta": geo.kappa}
+    sp = fit_bivariate_lognormal(np.concatenate([r["v_p"] for r in records]),
+                                 np.concatenate([r["v_t"] for r in records]))
+    out["speeds"] = {"mu_v": list(sp.mu), "Sigma_v": [list(row) for row in sp.Sigma]}
+    out["fits"] = [{k: r[k] for k in ("trial_id", "delta_star", "k", "rms", "status")}
+                   for r in records]
+    return out
 
 
 def _binomial_tol(p: float, n: int) -> float:
@@ -192,15 +235,22 @@ def solve(params: BluefishParams, ctx: RunContext) -> ProblemResult:
     sweep_e = [o[0] for o in out[3 * k:]]
     sweep_d = [o[1] for o in out[3 * k:]]
 
-    n_trials = min(params.n_trials, QUICK_TRIALS) if ctx.quick else params.n_trials
-    trial_seeds = np.random.SeedSequence([params.seed, 7]).spawn(n_trials)
-    fits = ctx.sweep(partial(trial_fit_worker, params=params), trial_seeds,
-                     desc="delta* fits (Eq. 3.1)")
-    true_d = np.array([f[0] for f in fits])
-    fit_d = np.array([f[1] for f in fits])
-    fits_ok = all(f[2] for f in fits)
-    vm_fit = fit_von_mises(fit_d)
-    vm_se = 1.0 / math.sqrt(max(model.delta.kappa, 1e-12) * n_trials)
+    if params.trials_csv is not None:
+        from workbench.pam.trials import read_trials_csv
+
+        trials = read_trials_csv(params.trials_csv)       # InputFileError names line/column
+        records = ctx.sweep(partial(csv_trial_fit_worker, params=params), trials,
+                            desc="delta* fits (Eq. 3.1)")
+    else:
+        n_trials = min(params.n_trials, QUICK_TRIALS) if ctx.quick else params.n_trials
+        trial_seeds = np.random.SeedSequence([params.seed, 7]).spawn(n_trials)
+        records = ctx.sweep(partial(trial_fit_worker, params=params), trial_seeds,
+                            desc="delta* fits (Eq. 3.1)")
+    dens = fitted_densities(records)
+    fits_ok = dens["n_converged"] == dens["n_trials"]
+    fit_d = np.array([r["delta_star"] for r in records])
+    true_d = np.array([r.get("true_delta_star", np.nan) for r in records])
+    dens["source"] = params.trials_csv or "synthetic trials drawn from the parameters"
 
     values = {
         "p_capture_feasible": st.p_capture,
@@ -231,9 +281,7 @@ def solve(params: BluefishParams, ctx: RunContext) -> ProblemResult:
                          "deterministic": det,
                          "delta_sweep": {"mu_delta": mus.tolist(), "expected": sweep_e,
                                          "deterministic": sweep_d}},
-        "fitted_mu_delta_synthetic": vm_fit.mu,
-        "fitted_kappa_delta_synthetic": vm_fit.kappa,
-        "n_trials_fitted": n_trials,
+        "fitted_densities": dens,
     }
     intercept_ok = bool(det_opt is not None and det_opt.success
                         and abs(det_opt.x - d_int) < 1e-6)
@@ -260,11 +308,19 @@ def solve(params: BluefishParams, ctx: RunContext) -> ProblemResult:
         Comparison("quadrature convergence of E[T_c | ...]", {"default": st.expected,
                    "4x panels": st_ref.expected}, reference="4x panels", rtol=1e-6, unit="s"),
 
-        Comparison("von Mises fit of fitted delta* (synthetic Table 3.1 trials)",
-                   {"true mu_delta": model.delta.mu, "fitted": vm_fit.mu},
-                   reference="true mu_delta", atol=4 * vm_se + 0.01, unit="rad",
-                   note="4 sampling SE 1/sqrt(kappa n) plus 0.01 rad fit bias allowance"),
     ]
+    if params.trials_csv is None and "delta_star" in dens:
+        vm_se = 1.0 / math.sqrt(max(model.delta.kappa, 1e-12) * dens["n_trials"])
+        comparisons.append(Comparison(
+            "von Mises fit of fitted delta* (synthetic trials)",
+            {"true mu_delta": model.delta.mu, "fitted": dens["delta_star"]["mu_delta"]},
+            reference="true mu_delta", atol=4 * vm_se + 0.01, unit="rad",
+            note="4 sampling SE 1/sqrt(kappa n) plus 0.01 rad fit bias allowance"))
+        comparisons.append(Comparison(
+            "delta* recovered per synthetic trial (max error)",
+            {"truth": 0.0, "IPOPT fit": float(np.max(np.abs(fit_d - true_d)))},
+            reference="truth", atol=0.05, unit="rad",
+            note=f"position noise {params.trial_noise} m; IPOPT seeded by a 24-point sweep"))
     if mc.p_within * mc.n >= 100 and np.isfinite(st.expected):
         comparisons.append(Comparison(
             "E[T_c | capture, T_c <= t_max]", {"quadrature": st.expected,
@@ -311,4 +367,4 @@ PROBLEM = Problem(
     Params=BluefishParams, solve=solve, figures=figures,
     numerical_fields=("n_monte_carlo", "seed", "mc_batch", "perturbation_fractions",
                       "n_delta_sweep", "n_trials", "k_gain", "trial_noise", "w_panels",
-                      "delta_panels", "quad_order", "t_max"))
+                      "delta_panels", "quad_order", "t_max", "fit_gain"))
