@@ -25,6 +25,7 @@ from functools import partial
 
 import numpy as np
 
+from problems._lateral_line import PUBLISHED_DAMPING, LateralLineParams
 from workbench.params import ParameterError, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
@@ -34,25 +35,10 @@ QUICK_SHORT = (24, 24)
 
 
 @dataclass(frozen=True)
-class ObservabilityMapParams:
-    """Parameters of the observability maps (defaults: §5.3, §5.5.1)."""
+class ObservabilityMapParams(LateralLineParams):
+    """Parameters of the observability maps (shared fields: :class:`LateralLineParams`)."""
 
-    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
-    spacing: float = 0.6       #: street spacing a, m (§5.5.1)
-    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
-    chord: float = 0.15        #: foil chord, m (§5.5.1)
-    thickness: float = 0.02    #: foil thickness, m (§5.5.1)
-    rho: float = 1000.0        #: water density, kg/m^3
-    R_p: float = 49.0          #: pressure-difference noise variance, Pa^2 (§5.5.1)
-    m: float = 0.5             #: moving mass, kg (not published; workbench.models.foil)
-    b: float = 0.015           #: damping, kg/s (15 g/s: errata §5.4, "b = 15 kg s^-1")
-    S: float = 0.015           #: lifting area, m^2 (workbench.models.foil)
-    k_p: float = 5.0           #: proportional gain, 1/s^2 (Eq. 5.27)
-    k_d: float = 5.0           #: derivative gain, 1/s (Eq. 5.27)
-    alpha_max: float = math.radians(15.0)  #: angle-of-attack limit, rad
-    sample_rate: float = 20.0  #: pressure sampling rate, Hz (§5.3.3)
     control_rate: float = 20.0  #: controller sample-and-hold rate, Hz (§5.3.3)
-    n_periods: int = 1         #: long-term horizon in street periods a/U
     wall_half_width: float = 0.125  #: test-section half width, m (§5.5.1: 25 cm)
     wall_margin: float = 0.01  #: clearance kept from the walls, m (foil half thickness)
     A0_max: float = 0.12       #: largest sinusoid amplitude of Fig. 5.4, m
@@ -63,29 +49,22 @@ class ObservabilityMapParams:
     n_y_v: int = 100           #: short-term grid in y_v
     y_v_min: float = -0.25     #: short-term grid lower y_v, m
     y_v_max: float = 0.08      #: short-term grid upper y_v, m
-    scale_phi: float = 1.0     #: state scale of phi, rad
-    scale_y_v: float = 0.1     #: state scale of y_v, m
-    scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
-    eps: float = 1e-3          #: perturbation of the empirical cross-check (scaled)
+    #: largest perturbation of the empirical cross-check (scaled, dimensionless)
+    eps: float = 1e-3
+    #: the cross-check's y_v perturbation eps * scale_y_v is at most this fraction of the
+    #: closest vortex approach to the trailing edge along Eq. 5.29 (the Kutta singularity
+    #: sets the O(eps^2) remainder, ~3.5 (eps scale_y_v / d_TE)^2, errata E5.4-1)
+    eps_te_fraction: float = 0.02
 
     def __post_init__(self):
-        for name, what in (("U", "the freestream speed in m/s"), ("spacing", "the street spacing in m"),
-                           ("R_p", "the noise variance in Pa^2"), ("m", "the moving mass in kg"),
-                           ("S", "the lifting area in m^2"), ("k_p", "a gain in 1/s^2"),
-                           ("k_d", "a gain in 1/s"), ("sample_rate", "a rate in Hz"),
-                           ("control_rate", "a rate in Hz"), ("wall_half_width", "a width in m"),
-                           ("A0_max", "an amplitude in m"), ("tau_short", "a horizon in s"),
-                           ("scale_phi", "a scale in rad"), ("scale_y_v", "a scale in m"),
-                           ("scale_gamma", "a scale in m^2/s")):
+        super().__post_init__()
+        for name, what in (("control_rate", "a rate in Hz"), ("wall_half_width", "a width in m"),
+                           ("A0_max", "an amplitude in m"), ("tau_short", "a horizon in s")):
             check_positive(name, getattr(self, name), what=what)
-        check_range("b", self.b, 0.0, None, what="the damping in kg/s (Eq. 5.25)")
         check_range("wall_margin", self.wall_margin, 0.0, self.wall_half_width, hi_inclusive=False,
                     what="the clearance kept from the walls in m")
-        check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False,
-                    what="the angle-of-attack limit in rad")
-        for name in ("n_periods", "n_A0", "n_phi0", "n_phi", "n_y_v"):
-            check_int(name, getattr(self, name), minimum=1 if name == "n_periods" else 2,
-                      what="a count")
+        for name in ("n_A0", "n_phi0", "n_phi", "n_y_v"):
+            check_int(name, getattr(self, name), minimum=2, what="a count")
         if not self.y_v_min < self.y_v_max:
             raise ParameterError("y_v_max", f"y_v_max must be > y_v_min (got {self.y_v_min!r}, "
                                             f"{self.y_v_max!r}); they bound the Fig. 5.5 grid in m")
@@ -95,22 +74,8 @@ class ObservabilityMapParams:
                                                 f"control_rate (got {self.sample_rate!r} Hz and "
                                                 f"{self.control_rate!r} Hz)", self.sample_rate)
         check_range("eps", self.eps, 1e-8, 1.0, what="the empirical-gramian perturbation")
-
-    # -------------------------------------------------------------- builders
-    def setup(self):
-        from workbench.observability.foil_setup import FoilObservabilitySetup
-
-        return FoilObservabilitySetup(chord=self.chord, thickness=self.thickness, U=self.U,
-                                      spacing=self.spacing, rho=self.rho, gamma=self.gamma,
-                                      R_p=self.R_p,
-                                      state_scale=(self.scale_phi, self.scale_y_v, self.scale_gamma))
-
-    def dynamics(self):
-        from workbench.models.foil import FoilDynamicsParams
-
-        return FoilDynamicsParams(m=self.m, b=self.b, U=self.U, rho=self.rho, S=self.S,
-                                  a=self.spacing, k_p=self.k_p, k_d=self.k_d,
-                                  alpha_max=self.alpha_max)
+        check_range("eps_te_fraction", self.eps_te_fraction, 0.0, 0.5, lo_inclusive=False,
+                    what="the largest y_v perturbation as a fraction of the trailing-edge approach")
 
 
 # ------------------------------------------------------------------ sweep workers
@@ -167,7 +132,8 @@ def grid_local_minima(nu: np.ndarray, admissible: np.ndarray) -> list[tuple[int,
 
 def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     from workbench.models.foil import karman_gait_reference, optimal_observability_reference
-    from workbench.observability.foil_setup import long_term_evaluator, long_term_gramian
+    from workbench.observability.foil_setup import (closest_trailing_edge_approach,
+                                                    long_term_evaluator, long_term_gramian)
 
     setup, dyn = params.setup(), params.dynamics()
     model = setup.model()
@@ -203,8 +169,21 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
                       "ref": ref, "success": r["success"]}
     nu529, nu530 = paths["eq_5_29"]["nu"], paths["eq_5_30"]["nu"]
 
-    # ---- empirical cross-check on Eq. 5.29's run (same evaluator, 2n simulations)
+    # ---- the printed damping b = 15 kg/s beside ours (errata E5.3-1, E5.4-3)
+    dyn_pub = params.dynamics(b=PUBLISHED_DAMPING)
+    published_b = {key: long_term_gramian(setup, dyn_pub, paths[key]["ref"],
+                                          n_periods=params.n_periods,
+                                          sample_rate=params.sample_rate,
+                                          control_rate=params.control_rate)
+                   for key in ("eq_5_29", "eq_5_30")}
+
+    # ---- empirical cross-check on Eq. 5.29's run (same evaluator, 2n simulations).
+    # The central-difference remainder is ~3.5 (eps D_y / d_TE)^2 with d_TE the closest
+    # vortex approach to the trailing edge (Kutta singularity, errata E5.4-1), so eps is
+    # capped at eps_te_fraction d_TE / D_y.
     run = paths["eq_5_29"]["run"]
+    d_te = closest_trailing_edge_approach(setup, run)
+    eps = min(params.eps, params.eps_te_fraction * d_te / params.scale_y_v)
     ev = long_term_evaluator(setup, dyn, params.n_periods * setup.period,
                              sample_rate=params.sample_rate, control_rate=params.control_rate)
     x0 = np.array([run.phi[0], run.y_v[0], run.y_dot[0], setup.gamma])
@@ -213,8 +192,8 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     u = run.alpha[:ev.rule.n_intervals, None]
     est = np.ix_([0, 1, 3], [0, 1, 3])
     W_exa = ev.exact(x0, u, state_scale=scale4, output_scale=S)[est]
-    W_emp = ev.empirical(x0, u, eps=params.eps, state_scale=scale4, output_scale=S)[est]
-    W_emp2 = ev.empirical(x0, u, eps=0.5 * params.eps, state_scale=scale4, output_scale=S)[est]
+    W_emp = ev.empirical(x0, u, eps=eps, state_scale=scale4, output_scale=S)[est]
+    W_emp2 = ev.empirical(x0, u, eps=0.5 * eps, state_scale=scale4, output_scale=S)[est]
     from workbench.observability import observability_indices
     nu_emp = observability_indices(W_emp).nu
     nu_exa = observability_indices(W_exa).nu
@@ -259,6 +238,15 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
         "n_admissible_sinusoids": int(np.count_nonzero(admissible)),
         "grid_local_minima": minima,
         "empirical_gramian_rel_error": err1,
+        "empirical_eps": eps,
+        "closest_trailing_edge_approach_eq_5_29": d_te,
+        "b": params.b,
+        "b_published": PUBLISHED_DAMPING,
+        "nu_path_eq_5_29_published_b": published_b["eq_5_29"]["indices"].nu,
+        "nu_path_eq_5_30_published_b": published_b["eq_5_30"]["indices"].nu,
+        "saturated_fraction_eq_5_29_published_b":
+            published_b["eq_5_29"]["closed_loop"].saturated_fraction,
+        "tracking_rms_eq_5_29_published_b": published_b["eq_5_29"]["closed_loop"].tail_rms_error(1.0),
     }
     comparisons = [
         Comparison("Eq. 5.29 path more observable than the Kármán gait (Eq. 5.30)",
@@ -267,10 +255,11 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
                    {"ours": bool(ratio >= 10.0)}, published="eq_5_29_far_more_observable"),
         Comparison("most observable sinusoid passes the foil through a vortex",
                    {"ours": through_vortices}, published="best_paths_through_vortices"),
-        Comparison("nu of Eq. 5.29: exact vs empirical gramian (eps = %g)" % params.eps,
+        Comparison("nu of Eq. 5.29: exact vs empirical gramian (eps = %.3g)" % eps,
                    {"exact": nu_exa, "empirical": nu_emp}, reference="exact", rtol=5e-3,
-                   note="central differences are O(eps^2); the pressure's third derivatives "
-                        "near the vortices make the constant large (~5e-4 at eps = 1e-3)"),
+                   note="central differences are O(eps^2) with remainder ~3.5 (eps D_y/d_TE)^2, "
+                        "d_TE = %.3g mm the closest vortex approach to the trailing edge; eps "
+                        "is capped at eps_te_fraction d_TE / D_y" % (1e3 * d_te)),
         Comparison("empirical-gramian error ratio when eps is halved (O(eps^2): 4)",
                    {"error(eps)/error(eps/2)": err1 / err2, "O(eps^2)": 4.0},
                    reference="O(eps^2)", rtol=0.1),
@@ -311,5 +300,6 @@ PROBLEM = Problem(
     Params=ObservabilityMapParams,
     solve=solve,
     figures=figures,
-    numerical_fields=("n_A0", "n_phi0", "n_phi", "n_y_v", "y_v_min", "y_v_max", "A0_max", "eps"),
+    numerical_fields=("n_A0", "n_phi0", "n_phi", "n_y_v", "y_v_min", "y_v_max", "A0_max", "eps",
+                      "eps_te_fraction"),
 )

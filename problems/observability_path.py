@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from problems.observability_map import ObservabilityMapParams
+from problems._lateral_line import LateralLineParams
 from workbench.params import ParameterError, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
@@ -29,25 +29,11 @@ QUICK = {"n_harmonics": 2, "n_starts": 2, "n_A0": 6, "n_phi0": 12, "constraint_r
 
 
 @dataclass(frozen=True)
-class ObservabilityPathParams:
-    """Parameters of the path optimisation (flow/foil defaults as observability-map)."""
+class ObservabilityPathParams(LateralLineParams):
+    """Parameters of the path optimisation (shared fields: :class:`LateralLineParams`;
+    ``sample_rate`` is also the controller's rate)."""
 
-    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
-    spacing: float = 0.6       #: street spacing a, m (§5.5.1)
-    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
-    chord: float = 0.15        #: foil chord, m (§5.5.1)
-    thickness: float = 0.02    #: foil thickness, m (§5.5.1)
-    rho: float = 1000.0        #: water density, kg/m^3
-    R_p: float = 49.0          #: pressure-difference noise variance, Pa^2 (§5.5.1)
-    m: float = 0.5             #: moving mass, kg (workbench.models.foil)
-    b: float = 0.015           #: damping, kg/s (errata §5.4)
-    S: float = 0.015           #: lifting area, m^2 (workbench.models.foil)
-    k_p: float = 5.0           #: gain, 1/s^2 (Eq. 5.27)
-    k_d: float = 5.0           #: gain, 1/s (Eq. 5.27)
-    alpha_max: float = math.radians(15.0)  #: angle-of-attack limit (constraint), rad
-    sample_rate: float = 20.0  #: measurement rate of the objective, Hz (§5.3.3)
     check_rate: float = 200.0  #: rate at which the optimum is re-evaluated, Hz
-    n_periods: int = 1         #: horizon in street periods a/U
     n_harmonics: int = 4       #: K, harmonics of y_ref(phi)
     wall_half_width: float = 0.125        #: test-section half width, m (§5.5.1)
     wall_margin: float = 0.01             #: clearance kept from the walls, m (foil half thickness)
@@ -67,12 +53,10 @@ class ObservabilityPathParams:
     #: the problem is non-convex and the two may stop at different local optima)
     ipopt_hessian: str = "limited-memory"
     ipopt_max_iter: int = 150  #: IPOPT iteration cap (the warm start converges in ~40)
-    scale_phi: float = 1.0     #: state scale of phi, rad
-    scale_y_v: float = 0.1     #: state scale of y_v, m
-    scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
     seed: int = 2019           #: seed of the start perturbations
 
     def __post_init__(self):
+        super().__post_init__()
         for name in ("check_rate", "constraint_rate", "wall_half_width", "A0_max", "ipopt_tol"):
             check_positive(name, getattr(self, name), what="see the field's comment")
         for name in ("wall_margin", "min_sensor_vortex_distance", "min_vortex_body_clearance",
@@ -94,17 +78,6 @@ class ObservabilityPathParams:
         if self.objective not in ("lambda_min", "log_det"):
             raise ParameterError("objective", f"objective must be one of ['lambda_min', 'log_det'] "
                                               f"(got {self.objective!r})", self.objective)
-        self.map_params()   # validates the shared flow / foil fields
-
-    def map_params(self) -> ObservabilityMapParams:
-        return ObservabilityMapParams(
-            U=self.U, spacing=self.spacing, gamma=self.gamma, chord=self.chord,
-            thickness=self.thickness, rho=self.rho, R_p=self.R_p, m=self.m, b=self.b, S=self.S,
-            k_p=self.k_p, k_d=self.k_d, alpha_max=self.alpha_max, sample_rate=self.sample_rate,
-            control_rate=self.sample_rate, n_periods=self.n_periods,
-            wall_half_width=self.wall_half_width, wall_margin=self.wall_margin,
-            scale_phi=self.scale_phi,
-            scale_y_v=self.scale_y_v, scale_gamma=self.scale_gamma)
 
 
 def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
@@ -114,8 +87,7 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
                                                        best_admissible_sinusoid, optimize_path)
     from workbench.optimize.path_constraints import PathGeometry
 
-    mp = params.map_params()
-    setup, dyn = mp.setup(), mp.dynamics()
+    setup, dyn = params.setup(), params.dynamics()
     K = QUICK["n_harmonics"] if ctx.quick else params.n_harmonics
     n_starts = min(QUICK["n_starts"], params.n_starts) if ctx.quick else params.n_starts
     nA, nP = (QUICK["n_A0"], QUICK["n_phi0"]) if ctx.quick else (params.n_A0, params.n_phi0)

@@ -20,8 +20,8 @@ from typing import Literal
 
 import numpy as np
 
-from problems.observability_map import ObservabilityMapParams
-from workbench.params import ParameterError, check_int
+from problems._lateral_line import LateralLineParams
+from workbench.params import ParameterError, check_int, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Chord fractions of the dissertation's layout (workbench.flow.sensors.DEFAULT_LAYOUT).
@@ -29,36 +29,23 @@ DISSERTATION_FRACTIONS = (0.07, 0.20)
 
 
 @dataclass(frozen=True)
-class SensorPlacementParams:
-    """Candidate ports, the path along which they are scored, and k."""
+class SensorPlacementParams(LateralLineParams):
+    """Candidate ports, the path along which they are scored, and k (shared fields:
+    :class:`LateralLineParams`; ``sample_rate`` is also the controller's rate)."""
 
-    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
-    spacing: float = 0.6       #: street spacing a, m (§5.5.1)
-    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
-    chord: float = 0.15        #: foil chord, m (§5.5.1)
-    thickness: float = 0.02    #: foil thickness, m (§5.5.1)
-    rho: float = 1000.0        #: water density, kg/m^3
-    R_p: float = 49.0          #: noise variance of each port difference, Pa^2 (§5.5.1)
-    m: float = 0.5             #: moving mass, kg (workbench.models.foil)
-    b: float = 0.015           #: damping, kg/s (errata §5.4)
-    S: float = 0.015           #: lifting area, m^2
-    k_p: float = 5.0           #: gain, 1/s^2 (Eq. 5.27)
-    k_d: float = 5.0           #: gain, 1/s (Eq. 5.27)
-    alpha_max: float = math.radians(15.0)  #: angle-of-attack limit, rad
-    sample_rate: float = 20.0  #: sampling rate, Hz (§5.3.3)
-    n_periods: int = 1         #: horizon in street periods
     path: Literal["eq_5_29", "eq_5_30"] = "eq_5_29"  #: reference path scored along
     k: int = 4                 #: ports chosen (four in Fig. 5.2)
     #: chord fractions of the candidate ports, on each side (2 x 8 = 16 candidates);
     #: includes the dissertation's 0.07 and 0.20
     candidate_fractions: tuple[float, ...] = (0.03, 0.07, 0.12, 0.20, 0.28, 0.36, 0.45, 0.55)
     brute_force_limit: int = 200_000  #: largest C(N, k) enumerated
-    sdp_solver: str = "CLARABEL"  #: cvxpy solver of the relaxation
-    scale_phi: float = 1.0     #: state scale of phi, rad
-    scale_y_v: float = 0.1     #: state scale of y_v, m
-    scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
+    sdp_solver: str = "CLARABEL"  #: cvxpy solver of the relaxation (interior point)
+    sdp_fallback_solver: str = "SCS"  #: cvxpy solver tried when sdp_solver fails
+    #: largest relative duality gap (numpy dual bound vs lambda_min at the weights) accepted
+    sdp_gap_rtol: float = 1e-6
 
     def __post_init__(self):
+        super().__post_init__()
         fr = self.candidate_fractions
         if len(fr) < 1 or any(not (0.0 < f < 1.0) for f in fr) or len(set(fr)) != len(fr):
             raise ParameterError("candidate_fractions", f"candidate_fractions must be distinct "
@@ -69,17 +56,17 @@ class SensorPlacementParams:
             raise ParameterError("k", f"k must be an integer in [1, {N}] (got {self.k}); k is the "
                                       f"number of ports chosen from N = {N} candidates", self.k)
         check_int("brute_force_limit", self.brute_force_limit, minimum=1, what="a subset count")
+        import cvxpy as cp
+
+        for name in ("sdp_solver", "sdp_fallback_solver"):
+            value = getattr(self, name)
+            if value not in cp.installed_solvers():
+                raise ParameterError(name, f"{name} must be one of the installed cvxpy solvers "
+                                           f"{cp.installed_solvers()} (got {value!r})", value)
+        check_range("sdp_gap_rtol", self.sdp_gap_rtol, 0.0, 1.0, lo_inclusive=False,
+                    hi_inclusive=False, what="the largest accepted relative duality gap")
         if self.path not in ("eq_5_29", "eq_5_30"):
             raise ParameterError("path", f"path must be one of ['eq_5_29', 'eq_5_30'] (got {self.path!r})")
-        self.map_params()
-
-    def map_params(self) -> ObservabilityMapParams:
-        return ObservabilityMapParams(
-            U=self.U, spacing=self.spacing, gamma=self.gamma, chord=self.chord,
-            thickness=self.thickness, rho=self.rho, R_p=self.R_p, m=self.m, b=self.b, S=self.S,
-            k_p=self.k_p, k_d=self.k_d, alpha_max=self.alpha_max, sample_rate=self.sample_rate,
-            control_rate=self.sample_rate, n_periods=self.n_periods, scale_phi=self.scale_phi,
-            scale_y_v=self.scale_y_v, scale_gamma=self.scale_gamma)
 
 
 def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
@@ -89,8 +76,7 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
     from workbench.observability.foil_setup import leading_edge, port_information, port_positions
     from workbench.optimize.sensor_placement import lambda_min_of_subsets, place_sensors
 
-    mp = params.map_params()
-    base, dyn = mp.setup(), mp.dynamics()
+    base, dyn = params.setup(), params.dynamics()
     fr = tuple(params.candidate_fractions)
     sides = ["upper"] * len(fr) + ["lower"] * len(fr)
     fractions = list(fr) * 2
@@ -104,7 +90,8 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
                             sample_rate=params.sample_rate, control_rate=params.sample_rate)
     M = info["M"]
     res = place_sensors(M, params.k, solver=params.sdp_solver,
-                        brute_force_limit=params.brute_force_limit)
+                        fallback_solvers=(params.sdp_fallback_solver,),
+                        gap_rtol=params.sdp_gap_rtol, brute_force_limit=params.brute_force_limit)
     # the dissertation's layout as a subset of the candidates (if they are candidates)
     diss = [i for i, (f, s) in enumerate(zip(fractions, sides))
             if any(abs(f - d) < 1e-12 for d in DISSERTATION_FRACTIONS)]
@@ -126,6 +113,11 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
         "gap_to_bound": res.gap_to_bound,
         "gap_to_bruteforce": res.gap_to_bruteforce,
         "sdp_status": res.relaxation.status,
+        "sdp_solver_used": res.relaxation.solver,
+        "sdp_duality_gap": res.relaxation.duality_gap,
+        "sdp_attempts": [{"solver": a.solver, "status": a.status, "success": a.success,
+                          "message": a.message} for a in res.relaxation.attempts],
+        "b": params.b,
         "relaxed_weights": res.relaxation.weights.tolist(),
         "n_subsets": res.n_subsets,
         "n_swaps": res.n_swaps,
@@ -177,5 +169,5 @@ PROBLEM = Problem(
     Params=SensorPlacementParams,
     solve=solve,
     figures=figures,
-    numerical_fields=("brute_force_limit", "sdp_solver"),
+    numerical_fields=("brute_force_limit", "sdp_solver", "sdp_fallback_solver", "sdp_gap_rtol"),
 )

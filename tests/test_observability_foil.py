@@ -9,10 +9,12 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.integrate import quad_vec
 
-from workbench.models.foil import (FoilDynamicsParams, SinusoidalReference,
-                                   karman_gait_reference, optimal_observability_reference)
+from workbench.models.foil import (TRACKABLE_DAMPING, FoilDynamicsParams, SinusoidalReference,
+                                   karman_gait_reference, optimal_observability_reference,
+                                   phase_rate, simulate_closed_loop)
 from workbench.observability import observability_indices
-from workbench.observability.foil_setup import (FoilObservabilitySetup, leading_edge,
+from workbench.observability.foil_setup import (FoilObservabilitySetup, closest_trailing_edge_approach,
+                                                leading_edge,
                                                 long_term_evaluator, long_term_gramian,
                                                 port_information, port_information_evaluator,
                                                 port_positions, short_term_evaluator)
@@ -21,7 +23,21 @@ from workbench.optimize.path_constraints import PathGeometry
 from workbench.params import ParameterError
 
 SETUP = FoilObservabilitySetup()
-DYN = FoilDynamicsParams(b=0.015)     # trackable damping (errata §5.4)
+DYN = FoilDynamicsParams(b=TRACKABLE_DAMPING)   # errata E5.3-1, E5.4-3
+
+
+def zoh_tracking_error_amplitude(p: FoilDynamicsParams, amplitude: float, hold: float) -> float:
+    """Steady tracking-error amplitude of the sample-and-hold loop on a sinusoid, m.
+
+    Over a hold ``[t_k, t_k + Δt]`` α is frozen at its Eq. 5.27 value of ``t_k``, so
+    the error obeys ``ë + k_d ė + k_p e = d`` with ``d(t) ≈ −(t − t_k)(y⃛_ref + (b/m) ÿ_ref)``,
+    on average ``−(Δt/2)(y⃛_ref + (b/m) ÿ_ref)``: amplitude ``(Δt/2) A w² √(w² + (b/m)²)``
+    for ``y_ref = A cos(wt + ψ)``, filtered by ``1/|k_p − w² + i k_d w|``.  First order in
+    Δt and growing with b: the reason every closed-loop number here depends on b.
+    """
+    w = phase_rate(p)
+    d = 0.5 * hold * amplitude * w ** 2 * math.hypot(p.b / p.m, w)
+    return d / abs(complex(p.k_p - w ** 2, p.k_d * w))
 
 
 def test_short_term_gramian_matches_independent_quadrature():
@@ -45,9 +61,16 @@ def test_short_term_gramian_matches_independent_quadrature():
 @pytest.mark.parametrize("A0,phi0", [(0.072, math.pi / 2), (0.04, 2.0)])
 def test_closed_loop_gramian_converges_to_on_reference_model(A0, phi0):
     """CVODES gramian along the sample-and-hold loop vs the explicit on-reference
-    expression of the path NLP (transition matrix = identity): within 5 % at the
-    experiment's 20 Hz, and the gap shrinks ~10x with a 10x faster loop (first
-    order in the hold period)."""
+    expression of the path NLP (transition matrix = identity).
+
+    The two differ only by the loop's tracking error e (first order in the hold
+    period Δt, see :func:`zoh_tracking_error_amplitude`), so to first order
+    ``‖ΔW‖/‖W‖ ≈ ‖∇_c W‖/‖W‖ · max|e|`` with ∇_c the gradient with respect to
+    the path's Fourier coefficients (e is, in steady state, a first harmonic).
+    At b = 1.5 kg/s, A0 = 7.2 cm: 28 % at 20 Hz (predicted 28 %), 2.5 % at 200 Hz.
+    Asserted: the gap is first order (10x faster loop: 10x smaller, ±40 %), and it
+    is the predicted one within a factor 2 (the transient from the on-reference
+    start is not a pure harmonic: measured ratios 0.77–1.03)."""
     from workbench.optimize.observability_path import PathObservabilityModel
 
     geo = PathGeometry.from_model(SETUP.model(), wall_half_width=0.125, wall_margin=0.01,
@@ -56,14 +79,20 @@ def test_closed_loop_gramian_converges_to_on_reference_model(A0, phi0):
     model = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=10.0)
     c = sinusoid_coefficients(A0, phi0, offset=-0.5 * geo.h, n_harmonics=1)
     ref = FourierReference(model.path, c)
-    gaps = []
+    gaps, predicted = [], []
     for rate in (20.0, 200.0):
         r = long_term_gramian(SETUP, DYN, ref, sample_rate=rate, control_rate=rate)
         assert r["success"] and r["closed_loop"].saturated_fraction == 0.0
         W_model = model.gramian(c, rate)
         gaps.append(np.linalg.norm(W_model - r["W"]) / np.linalg.norm(W_model))
-    assert gaps[0] < 0.05
-    assert gaps[1] < gaps[0] / 5
+        d = 1e-5       # coefficient step, m: central differences, O(d²) ~ 1e-8 relative
+        grad = [np.linalg.norm(model.gramian(c + d * e, rate) - model.gramian(c - d * e, rate))
+                / (2 * d * np.linalg.norm(W_model)) for e in np.eye(c.size)]
+        predicted.append(np.linalg.norm(grad) * np.max(np.abs(r["closed_loop"].error)))
+    assert 0.06 < gaps[1] / gaps[0] < 0.14
+    for g, pr in zip(gaps, predicted):
+        assert 0.5 < g / pr < 2.0
+    assert gaps[1] < 0.05
 
 
 def test_eq_5_29_far_more_observable_than_karman_gait():
@@ -74,6 +103,14 @@ def test_eq_5_29_far_more_observable_than_karman_gait():
 
 
 def test_empirical_matches_exact_along_closed_loop():
+    """Empirical (Eq. 5.28 corrected) vs exact gramian along the Eq. 5.29 loop, O(ε²).
+
+    Eq. 5.29 takes a vortex past the trailing edge (0.5 mm at a sample at 1.5 kg/s,
+    2.2 mm at 0.015 kg/s), where the Kutta pressure is singular, so the central
+    difference's remainder is ``≈ C (ε D_y / d_TE)²`` (measured C ≈ 3–4 at both
+    dampings).  ε is therefore set from the geometry, ``ε D_y = 2 % of d_TE``: the
+    remainder is then ≈ 1.6e-3, asserted < 5e-3 at ε/2 and below 10 (ε D_y/d_TE)²
+    at ε; halving ε divides it by 4 (±12 %)."""
     h = SETUP.model().h
     ref = optimal_observability_reference(h)
     r = long_term_gramian(SETUP, DYN, ref)
@@ -84,10 +121,13 @@ def test_empirical_matches_exact_along_closed_loop():
     # the foil-velocity scale 0.01 m/s keeps its perturbation local (1 m/s·ε would move
     # the foil by mm over the run and cross a vortex core along Eq. 5.29)
     sc = [1.0, 0.1, 0.01, 0.05]
+    d_te = closest_trailing_edge_approach(SETUP, run)
+    eps = 0.02 * d_te / sc[1]
     S = SETUP.output_scale(ev.n_outputs)
     W = ev.exact(x0, u, state_scale=sc, output_scale=S)
     errs = [np.linalg.norm(ev.empirical(x0, u, eps=e, state_scale=sc, output_scale=S) - W)
-            / np.linalg.norm(W) for e in (1e-3, 5e-4)]
+            / np.linalg.norm(W) for e in (eps, 0.5 * eps)]
+    assert errs[0] < 10 * (eps * sc[1] / d_te) ** 2
     assert errs[1] < 5e-3
     assert 3.5 < errs[0] / errs[1] < 4.5            # O(ε²)
 
@@ -169,11 +209,23 @@ def test_setup_errors():
 
 
 def test_printed_damping_saturates_and_untracks_eq_5_29():
-    """Errata E5.4-3: with b = 15 kg/s the 20 Hz loop cannot follow Eq. 5.29."""
+    """Errata E5.3-1/E5.4-3: with b = 15 kg/s the 20 Hz loop cannot follow Eq. 5.29; with
+    TRACKABLE_DAMPING it tracks with the sample-and-hold error predicted from Δt alone:
+    steady amplitude within 5 % of :func:`zoh_tracking_error_amplitude` (2.13 mm at 20 Hz,
+    measured 2.13 mm), and the run's RMS from an on-reference start below its steady
+    value E/√2 (the error builds up from zero)."""
     h = SETUP.model().h
-    printed = long_term_gramian(SETUP, FoilDynamicsParams(b=15.0), optimal_observability_reference(h))
-    ours = long_term_gramian(SETUP, DYN, optimal_observability_reference(h))
+    ref = optimal_observability_reference(h)
+    printed = long_term_gramian(SETUP, FoilDynamicsParams(b=15.0), ref)
+    ours = long_term_gramian(SETUP, DYN, ref)
     assert printed["closed_loop"].saturated_fraction > 0.5
     assert printed["closed_loop"].tail_rms_error(1.0) > 0.05
     assert ours["closed_loop"].saturated_fraction == 0.0
-    assert ours["closed_loop"].tail_rms_error(1.0) < 1e-3
+    E = zoh_tracking_error_amplitude(DYN, ref.amplitude, 0.05)
+    assert ours["closed_loop"].tail_rms_error(1.0) < E / math.sqrt(2)
+    w = phase_rate(DYN)
+    long = simulate_closed_loop(DYN, ref, t_final=6 * SETUP.period, control_period=0.05,
+                                x0=(0.0, ref.value(0.0), ref.rate(0.0, w), SETUP.gamma))
+    steady = np.max(np.abs(long.error[long.t > 3 * SETUP.period]))
+    assert steady == pytest.approx(E, rel=0.05)
+    assert steady < 0.05 * ref.amplitude      # tracked: error 2.5 % of the amplitude

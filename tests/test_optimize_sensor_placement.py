@@ -120,3 +120,76 @@ def test_bad_input():
         brute_force(np.stack([np.eye(2)] * 30), 15, max_subsets=1000)
     with pytest.raises(ParameterError, match="solver must be one of the installed cvxpy solvers"):
         e_optimal_relaxation(M, 2, solver="NOPE")
+
+
+@pytest.mark.parametrize("scale", [1e8, 1e-6])
+def test_badly_scaled_information_keeps_the_ordering(scale):
+    """Uniform scales 1e8 and 1e-6 on top of a 1e6 anisotropy (eigenvalues spanning ~1e8
+    within each matrix, as the lateral-line ports' 6e6..6e15): the congruence-preconditioned
+    SDP still certifies bound ≥ brute force ≥ swapped ≥ rounded, with the bound from the
+    dual matrix recomputed in numpy, and the result is scale-equivariant (λ ∝ scale)."""
+    rng = np.random.default_rng(11)
+    M0 = rank_one_information(rng, 12, 3) + 0.05 * np.eye(3)
+    D = np.diag([1e3, 1.0, 1e-1])
+    M = scale * np.einsum("ab,ibc,cd->iad", D, M0, D)
+    r = place_sensors(M, 3)
+    assert r.success, r.message
+    assert r.relaxation.solver == "CLARABEL" and r.relaxation.duality_gap < 1e-6
+    # the bound is rigorous up to eigvalsh round-off: relative 1e-9 on these conditions
+    assert r.lambda_min_relaxed * (1 + 1e-9) >= r.lambda_min_bruteforce
+    assert r.lambda_min_bruteforce >= r.lambda_min_swapped >= r.lambda_min_rounded
+    ref = place_sensors(np.einsum("ab,ibc,cd->iad", D, M0, D), 3)
+    assert r.lambda_min_bruteforce == pytest.approx(scale * ref.lambda_min_bruteforce, rel=1e-10)
+    assert r.lambda_min_relaxed == pytest.approx(scale * ref.lambda_min_relaxed, rel=1e-6)
+
+
+def test_fallback_solver_is_used_and_reported(monkeypatch):
+    """The primary solver failing hands over to SCS; both attempts are reported, and
+    SCS (tightened to 1e-9) still certifies the bound."""
+    import workbench.optimize.sensor_placement as sp
+
+    real = sp._solve_once
+
+    def primary_fails(M, k, B, T, s, solver):
+        if solver == "CLARABEL":
+            return None, sp.SolverAttempt(solver, "solver_error", False, "CLARABEL failed: forced")
+        return real(M, k, B, T, s, solver)
+
+    monkeypatch.setattr(sp, "_solve_once", primary_fails)
+    M = rank_one_information(np.random.default_rng(5), 10, 3)
+    r = place_sensors(M, 3)
+    assert r.success and r.relaxation.solver == "SCS"
+    assert [(a.solver, a.success) for a in r.relaxation.attempts] == [("CLARABEL", False), ("SCS", True)]
+    assert r.lambda_min_relaxed * (1 + 1e-9) >= r.lambda_min_bruteforce >= r.lambda_min_swapped
+
+
+def test_all_solvers_failing_is_reported_as_failed(monkeypatch):
+    import workbench.optimize.sensor_placement as sp
+
+    monkeypatch.setattr(sp, "_solve_once", lambda M, k, B, T, s, solver: (
+        None, sp.SolverAttempt(solver, "infeasible_inaccurate", False, f"{solver}: forced")))
+    M = rank_one_information(np.random.default_rng(5), 8, 3)
+    r = place_sensors(M, 3)
+    assert not r.success and not r.relaxation.success
+    assert r.relaxation.status == "infeasible_inaccurate"
+    assert np.isnan(r.lambda_min_relaxed) and np.all(np.isnan(r.relaxation.weights))
+    assert "CLARABEL: forced" in r.message and "SCS: forced" in r.message
+    # the combinatorial stages still run, and brute force is still exact
+    assert r.lambda_min_bruteforce >= r.lambda_min_swapped >= r.lambda_min_rounded
+
+
+def test_large_duality_gap_is_a_failure(monkeypatch):
+    """A solve whose dual bound and primal λ_min disagree beyond gap_rtol is not used as
+    converged: success=False and the gap is in the message."""
+    M = rank_one_information(np.random.default_rng(8), 8, 3)
+    r = e_optimal_relaxation(M, 3, gap_rtol=1e-15, fallback_solvers=())
+    assert not r.success and "gap_rtol 1e-15" in r.message
+    assert r.value >= r.certificate - 1e-12 * abs(r.value)
+
+
+def test_bad_solver_names():
+    M = rank_one_information(np.random.default_rng(0), 4, 2)
+    with pytest.raises(ParameterError, match=r"fallback_solvers must be one of the installed cvxpy solvers"):
+        e_optimal_relaxation(M, 2, fallback_solvers=("NO_SUCH",))
+    with pytest.raises(ParameterError, match=r"gap_rtol must be in \(0, 1\) \(got 0.0\)"):
+        e_optimal_relaxation(M, 2, gap_rtol=0.0)

@@ -35,7 +35,7 @@ from workbench.params import ParameterError, check_positive
 __all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
            "long_term_evaluator", "long_term_gramian", "ESTIMATED", "port_positions",
            "leading_edge", "port_information_evaluator", "port_information",
-           "DEFAULT_STATE_SCALE"]
+           "DEFAULT_STATE_SCALE", "closest_trailing_edge_approach"]
 
 #: Scales of (φ, y_v, γ): 1 rad, 0.1 m, 0.05 m²/s (issue 6).
 DEFAULT_STATE_SCALE = (1.0, 0.1, 0.05)
@@ -227,6 +227,22 @@ def long_term_gramian(setup: FoilObservabilitySetup, dynamics, reference, *, n_p
     ind = observability_indices(W)
     return {"W": W, "indices": ind, "closed_loop": run, "success": ind.success,
             "message": ind.message}
+
+
+def closest_trailing_edge_approach(setup: FoilObservabilitySetup, run) -> float:
+    """Smallest circle-plane distance of a street vortex to the trailing edge, m.
+
+    Taken at the closed-loop run's samples (``run.phi``, ``run.y_v``, ``run.alpha``,
+    the instants at which the gramians sample the pressures when ``sample_rate``
+    equals the control rate).  The Kutta circulation, and every pressure, is
+    singular at the trailing edge, so this distance sets the size of the
+    central-difference remainder of the empirical gramian, ``≈ C (ε D_y / d)²``
+    (errata E5.4-1).
+    """
+    model = setup.model()
+    z_te = complex(model.foil.zeta_te)
+    return min(float(np.min(np.abs(model.street_vortices(ph, y, al, n_periods=2)[0] - z_te)))
+               for ph, y, al in zip(run.phi, run.y_v, run.alpha))
 
 
 # ------------------------------------------------------------------ sensor ports

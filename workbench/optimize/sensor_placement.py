@@ -19,11 +19,15 @@ gramian of that port's pressure difference (see
 
 :func:`place_sensors` runs all four and reports the optimality gaps.
 
-The matrices are divided by a common scale before the SDP — the λ_min of
-the uniform feasible point ``w = k/N`` (a lower bound of the optimum), or
-``max_i tr(M_i)/n`` when that is zero — so the solver's tolerances act on an
-optimum of order one whatever the physical units; reported values are in the
-original units.
+Conditioning: the LMI is solved in congruent form ``T A(w) T − τ s T² ⪰ 0``
+with ``T = P^{-1/2}`` (P the uniform feasible point ``w = k/N``) and ``s`` the
+λ_min of P (a lower bound of the optimum; ``max_i tr(M_i)/n`` when that is
+zero), so the solver sees O(1) data in every direction whatever the physical
+units and anisotropy.  The solver's answer is never trusted as a bound: the
+reported bound is the dual bound of its dual matrix recomputed with numpy,
+checked against λ_min at its weights (the duality gap); a failed or
+inaccurate solver is followed by the fallbacks (SCS), and all attempts are
+reported.
 """
 
 from __future__ import annotations
@@ -37,9 +41,10 @@ import numpy as np
 
 from workbench.params import ParameterError
 
-__all__ = ["RelaxationResult", "SensorPlacementResult", "brute_force",
+__all__ = ["RelaxationResult", "SensorPlacementResult", "SolverAttempt", "brute_force", "dual_bound",
            "e_optimal_relaxation", "lambda_min_of_subsets", "place_sensors", "round_top_k",
-           "swap_search", "DEFAULT_BRUTE_FORCE_LIMIT", "DEFAULT_SDP_SOLVER"]
+           "swap_search", "DEFAULT_BRUTE_FORCE_LIMIT", "DEFAULT_SDP_SOLVER",
+           "DEFAULT_FALLBACK_SOLVERS", "DEFAULT_GAP_RTOL"]
 
 #: Largest number of subsets :func:`place_sensors` enumerates by brute force.
 DEFAULT_BRUTE_FORCE_LIMIT = 200_000
@@ -128,6 +133,16 @@ def lambda_min_of_subsets(M, subsets, base=None) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class SolverAttempt:
+    """One cvxpy solve of the relaxation: solver, cvxpy status, outcome message."""
+
+    solver: str
+    status: str
+    success: bool
+    message: str
+
+
+@dataclass(frozen=True)
 class RelaxationResult:
     """Solution of the E-optimal SDP relaxation.
 
@@ -136,16 +151,26 @@ class RelaxationResult:
     weights : numpy.ndarray, shape (N,)
         Relaxed selection ``w ∈ [0, 1]^N`` with ``Σ w = k``.
     value : float
-        Optimal ``t`` = λ_min of ``base + Σ w_i M_i`` (an upper bound on the
-        λ_min of every k-subset when the solve succeeded).
+        Certified upper bound on the λ_min of every k-subset (and on the
+        relaxation's optimum): the dual bound ``tr(Z B) + (sum of the k largest
+        tr(Z M_i))`` of the solver's dual matrix Z (``Z ⪰ 0``, ``tr Z = 1``),
+        recomputed with numpy, so it holds whatever the solver's accuracy.
     certificate : float
-        λ_min of ``base + Σ w_i M_i`` recomputed with numpy from the weights.
+        λ_min of ``base + Σ w_i M_i`` recomputed with numpy from the weights
+        (a lower bound of the relaxation's optimum: ``w`` is feasible).
+    solver_value : float
+        The solver's own optimum ``t`` in the original units.
+    duality_gap : float
+        ``(value − certificate) / |value|``.
     status : str
-        cvxpy status.
+        cvxpy status of the accepted (or last) solve.
     success : bool
-        ``status`` is ``optimal`` (or ``optimal_inaccurate`` with a
-        certificate within 1e-6 relative of ``value``).
+        A solver reached ``optimal`` / ``optimal_inaccurate`` and the duality gap
+        is ≤ ``gap_rtol``.
     solver : str
+        The solver whose solution is reported.
+    attempts : tuple of SolverAttempt
+        Every solver tried, in order (primary, then fallbacks).
     message : str
     """
 
@@ -156,11 +181,87 @@ class RelaxationResult:
     success: bool
     solver: str
     message: str = ""
+    solver_value: float = math.nan
+    duality_gap: float = math.nan
+    attempts: tuple = ()
 
 
-def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER
-                         ) -> RelaxationResult:
+#: Solvers tried, in order, after the requested one fails (SCS: first-order, robust).
+DEFAULT_FALLBACK_SOLVERS = ("SCS",)
+#: Solver options: SCS's default accuracy (1e-4) is too loose for a bound certificate.
+SOLVER_OPTIONS = {"SCS": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}}
+#: Largest relative duality gap (dual bound vs λ_min at the weights) of a successful solve.
+DEFAULT_GAP_RTOL = 1e-6
+#: Eigenvalue floor of the preconditioner, relative to its largest eigenvalue (keeps
+#: ``P^{-1/2}`` finite when the uniform point is singular; double precision resolves no less).
+PRECONDITIONER_FLOOR = 1e-15
+
+
+def _preconditioner(M: np.ndarray, k: int, B: np.ndarray) -> np.ndarray:
+    """``T = P^{-1/2}`` with ``P`` the uniform point ``B + (k/N) Σ M_i`` (eigenvalues floored).
+
+    The LMI ``A(w) − t I ⪰ 0`` is solved as the congruent ``T A(w) T − t T² ⪰ 0``
+    (same feasible set, T invertible), whose data are O(1) in every direction
+    even when the information matrices' eigenvalues span many decades
+    (6e6 to 6e15 for the lateral-line ports).
+    """
+    N = M.shape[0]
+    P = B + (k / N) * M.sum(axis=0)
+    lam, V = np.linalg.eigh(0.5 * (P + P.T))
+    lam = np.maximum(lam, PRECONDITIONER_FLOOR * max(float(lam[-1]), np.finfo(float).tiny))
+    return (V / np.sqrt(lam)) @ V.T
+
+
+def dual_bound(M: np.ndarray, k: int, B: np.ndarray, Z: np.ndarray) -> float:
+    """Upper bound ``tr(Z B) + Σ_{top k} tr(Z M_i)`` from any ``Z ⪰ 0`` with ``tr Z = 1``.
+
+    For every feasible w, ``λ_min(A(w)) ≤ tr(Z A(w)) = tr(Z B) + Σ w_i tr(Z M_i)``,
+    and the right side is at most the sum of the k largest ``tr(Z M_i)`` over
+    ``0 ≤ w ≤ 1, Σ w = k``.  Z is projected onto the PSD cone and normalised first.
+    """
+    lam, V = np.linalg.eigh(0.5 * (Z + Z.T))
+    lam = np.maximum(lam, 0.0)
+    if not lam.sum() > 0.0:
+        return math.inf
+    Z = (V * (lam / lam.sum())) @ V.T
+    scores = np.einsum("ab,iab->i", Z, M)
+    return float(np.sum(Z * B) + np.sort(scores)[::-1][:k].sum())
+
+
+def _solve_once(M, k, B, T, s, solver):
+    N, n, _ = M.shape
+    w = cp.Variable(N)
+    tau = cp.Variable()
+    TMT = np.einsum("ab,ibc,cd->iad", T, M, T)
+    A = T @ B @ T + sum(w[i] * TMT[i] for i in range(N))
+    TT = s * (T @ T)
+    lmi = 0.5 * (A + A.T) - tau * 0.5 * (TT + TT.T) >> 0
+    problem = cp.Problem(cp.Maximize(tau), [lmi, w >= 0, w <= 1, cp.sum(w) == k])
+    try:
+        problem.solve(solver=solver, **SOLVER_OPTIONS.get(solver, {}))
+    except cp.error.SolverError as err:
+        return None, SolverAttempt(solver, "solver_error", False, f"{solver} failed: {err}")
+    status = problem.status
+    if w.value is None or tau.value is None or lmi.dual_value is None:
+        return None, SolverAttempt(solver, status, False, f"{solver}: no solution (status {status})")
+    if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        return None, SolverAttempt(solver, status, False, f"{solver}: status {status}")
+    Z = T @ np.asarray(lmi.dual_value, dtype=float) @ T    # dual of A(w) - t I >= 0
+    return (np.asarray(w.value, dtype=float), float(tau.value) * s, Z, status), None
+
+
+def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
+                         fallback_solvers=DEFAULT_FALLBACK_SOLVERS,
+                         gap_rtol: float = DEFAULT_GAP_RTOL) -> RelaxationResult:
     """Solve ``max λ_min(base + Σ w_i M_i)`` over ``0 ≤ w ≤ 1, Σ w = k`` (cvxpy SDP).
+
+    The LMI is preconditioned by congruence with ``T = P^{-1/2}`` (P the uniform
+    point) and ``t = s τ`` with ``s`` = :func:`data_scale`, so the solver sees
+    O(1) data whatever the scale and anisotropy of the matrices.  ``solver`` is
+    tried first, then ``fallback_solvers`` in order until one gives weights in
+    [0, 1] and a relative duality gap ≤ ``gap_rtol``; every attempt is recorded.
+    The reported ``value`` is the numpy-recomputed dual bound (see
+    :class:`RelaxationResult`), a valid upper bound even for an inaccurate solve.
 
     Examples
     --------
@@ -173,37 +274,49 @@ def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLV
     M, B = _check_information(M, base)
     N, n, _ = M.shape
     k = _check_k(k, N)
-    if solver not in cp.installed_solvers():
-        raise ParameterError("solver", f"solver must be one of the installed cvxpy solvers "
-                                       f"{cp.installed_solvers()} (got {solver!r})", solver)
+    installed = cp.installed_solvers()
+    order = [solver] + [f for f in fallback_solvers if f != solver]
+    for name in order:
+        if name not in installed:
+            label = "solver" if name == solver else "fallback_solvers"
+            raise ParameterError(label, f"{label} must be one of the installed cvxpy solvers "
+                                        f"{installed} (got {name!r})", name)
+    if not (0.0 < gap_rtol < 1.0):
+        raise ParameterError("gap_rtol", f"gap_rtol must be in (0, 1) (got {gap_rtol!r}); it is "
+                                         "the largest accepted relative duality gap", gap_rtol)
     s = data_scale(M, k, B)
-    w = cp.Variable(N)
-    t = cp.Variable()
-    A = B / s + sum(w[i] * (M[i] / s) for i in range(N))
-    problem = cp.Problem(cp.Maximize(t), [0.5 * (A + A.T) - t * np.eye(n) >> 0,
-                                          w >= 0, w <= 1, cp.sum(w) == k])
-    try:
-        problem.solve(solver=solver)
-    except cp.error.SolverError as err:
-        return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, "solver_error", False,
-                                solver, f"SDP solver failed: {err}")
-    status = problem.status
-    if w.value is None or t.value is None:
-        return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, status, False, solver,
-                                f"SDP relaxation not solved (status {status})")
-    raw = np.asarray(w.value, dtype=float)
-    out_of_box = float(max(np.max(-raw), np.max(raw - 1.0), 0.0))
-    if out_of_box > WEIGHT_TOL:
-        return RelaxationResult(raw, float(t.value) * s, np.nan, status, False, solver,
-                                f"SDP weights leave [0, 1] by {out_of_box:.3g} (> {WEIGHT_TOL:g}): "
-                                "solution rejected")
-    weights = np.clip(raw, 0.0, 1.0)   # only solver round-off (<= WEIGHT_TOL) is removed
-    value = float(t.value) * s
-    certificate = float(np.linalg.eigvalsh(B + np.tensordot(weights, M, axes=1))[0])
-    close = abs(certificate - value) <= 1e-6 * max(abs(value), 1e-300) + 1e-9 * s
-    success = status == cp.OPTIMAL or (status == cp.OPTIMAL_INACCURATE and close)
-    msg = (f"SDP {status}: upper bound {value:.6g}, certificate λ_min(Σ w M) = {certificate:.6g}")
-    return RelaxationResult(weights, value, certificate, status, success, solver, msg)
+    T = _preconditioner(M, k, B)
+    attempts, last = [], None
+    for name in order:
+        sol, failure = _solve_once(M, k, B, T, s, name)
+        if failure is not None:
+            attempts.append(failure)
+            continue
+        raw, t_value, Z, status = sol
+        out_of_box = float(max(np.max(-raw), np.max(raw - 1.0), 0.0))
+        if out_of_box > WEIGHT_TOL:
+            attempts.append(SolverAttempt(name, status, False, f"{name}: weights leave [0, 1] by "
+                                          f"{out_of_box:.3g} (> {WEIGHT_TOL:g}): rejected"))
+            continue
+        weights = np.clip(raw, 0.0, 1.0)   # only solver round-off (<= WEIGHT_TOL) is removed
+        certificate = float(np.linalg.eigvalsh(B + np.tensordot(weights, M, axes=1))[0])
+        bound = dual_bound(M, k, B, Z)
+        gap = (bound - certificate) / max(abs(bound), np.finfo(float).tiny)
+        ok = bool(np.isfinite(bound) and gap <= gap_rtol)
+        msg = (f"{name} {status}: dual bound {bound:.9g}, λ_min at the weights {certificate:.9g}, "
+               f"relative gap {gap:.2e} ({'<=' if ok else '>'} gap_rtol {gap_rtol:g})")
+        attempts.append(SolverAttempt(name, status, ok, msg))
+        last = RelaxationResult(weights, bound, certificate, status, ok, name, msg, t_value, gap,
+                                tuple(attempts))
+        if ok:
+            return last
+    if last is not None:   # a solution with too large a gap: reported, marked failed
+        return RelaxationResult(last.weights, last.value, last.certificate, last.status, False,
+                                last.solver, "; ".join(a.message for a in attempts),
+                                last.solver_value, last.duality_gap, tuple(attempts))
+    return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, attempts[-1].status, False,
+                            attempts[-1].solver, "SDP relaxation failed: "
+                            + "; ".join(a.message for a in attempts), attempts=tuple(attempts))
 
 
 def round_top_k(weights, k: int) -> tuple[int, ...]:
@@ -331,7 +444,9 @@ class SensorPlacementResult:
             "k": self.k, "n_candidates": self.n_candidates,
             "lambda_min_relaxed": self.lambda_min_relaxed,
             "relaxed_weights": self.relaxation.weights.tolist(),
-            "sdp_status": self.relaxation.status,
+            "sdp_status": self.relaxation.status, "sdp_solver": self.relaxation.solver,
+            "sdp_duality_gap": self.relaxation.duality_gap,
+            "sdp_attempts": [vars(a) for a in self.relaxation.attempts],
             "lambda_min_rounded": self.lambda_min_rounded, "rounded": list(self.rounded),
             "lambda_min_swapped": self.lambda_min_swapped, "swapped": list(self.swapped),
             "n_swaps": self.n_swaps,
@@ -344,6 +459,7 @@ class SensorPlacementResult:
 
 
 def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
+                  fallback_solvers=DEFAULT_FALLBACK_SOLVERS, gap_rtol: float = DEFAULT_GAP_RTOL,
                   brute_force_limit: int = DEFAULT_BRUTE_FORCE_LIMIT,
                   max_swaps: int = 1000) -> SensorPlacementResult:
     """Relax, round, swap and (when ``C(N, k) ≤ brute_force_limit``) enumerate.
@@ -360,7 +476,8 @@ def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
     M, B = _check_information(M, base)
     N = M.shape[0]
     k = _check_k(k, N)
-    relax = e_optimal_relaxation(M, k, base=B, solver=solver)
+    relax = e_optimal_relaxation(M, k, base=B, solver=solver, fallback_solvers=fallback_solvers,
+                                 gap_rtol=gap_rtol)
     if relax.success:
         rounded = round_top_k(relax.weights, k)
     else:  # still give a feasible set: the k individually most informative sensors
