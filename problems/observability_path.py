@@ -11,6 +11,13 @@ against the CVODES gramian along the 20 Hz sample-and-hold closed loop.
 
 Every ν: states / (1 rad, 0.1 m, 0.05 m²/s), pressures / √R_p, in seconds,
 at the stated sampling rate over ``n_periods`` street periods.
+
+Validation (``validation/observability-path.toml``): the dissertation optimises
+no path beyond the sinusoids of Fig. 5.4 and prints no ν, so the optimum has no
+published value; the catalogue holds §5.4.1's finding that observability-optimal
+paths bring the vortices close to the sensors, checked as "a vortex-proximity
+constraint is active at the optimum".  The foil damping defaults to
+``TRACKABLE_DAMPING`` (errata E5.4-3).
 """
 
 from __future__ import annotations
@@ -23,6 +30,9 @@ import numpy as np
 from problems._lateral_line import LateralLineParams
 from workbench.params import ParameterError, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+#: Constraint families that keep the vortices away from the sensors and the foil.
+VORTEX_PROXIMITY = frozenset({"sensor_vortex", "vortex_body", "vortex_trailing_edge"})
 
 #: Quick mode: harmonics, starts, sinusoid grid, constraint rate [Hz].
 QUICK = {"n_harmonics": 2, "n_starts": 2, "n_A0": 6, "n_phi0": 12, "constraint_rate": 40.0}
@@ -132,6 +142,7 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     beats = bool(res.success and search.best is not None and res.nu < search.nu_best)
     success = bool(res.success and search.best is not None)
     phi = np.linspace(-math.pi, math.pi, 400)
+    proximity = sorted(set(res.active_constraints) & VORTEX_PROXIMITY)
     values = {
         "nu_optimized": res.nu,
         "nu_best_sinusoid": search.nu_best,
@@ -156,6 +167,8 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "nu_scaling": (f"sampled at {params.sample_rate:g} Hz over {params.n_periods} period(s); "
                        f"{setup.scaling_note()}"),
         "constraint_violation_dense_grid": dense_violation,
+        "active_vortex_proximity_constraints": proximity,
+        "b": params.b,
         "constraint_violation_units": "scaled: walls / half width, alpha / alpha_max, "
                                       "squared distances / squared minimum",
     }
@@ -163,6 +176,10 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     # U / (4 c_rate), which can shave a squared-distance constraint by ~2 U/(c_rate d)
     dense_tol = 4 * params.U / (c_rate * max(params.min_sensor_vortex_distance, 1e-3))
     comparisons = [
+        Comparison("optimum limited by a vortex-proximity constraint (active: %s)"
+                   % (", ".join(proximity) or "none"),
+                   {"ours": bool(res.success and proximity)},
+                   published="optimal_paths_bring_vortices_to_sensors"),
         Comparison("constraint violation between NLP nodes (4x denser grid, scaled)",
                    {"ours": dense_violation, "bound": 0.0}, reference="bound", atol=dense_tol,
                    note="bounded by the node spacing; refine constraint_rate to tighten"),

@@ -9,7 +9,23 @@ with the dissertation's four-sensor layout (ports at 7 % and 20 % of the
 chord on each side, Fig. 5.2 as documented by the flow model).
 
 Information matrices: per-port exact gramians of ``(p_LE − p_i)/√R_p`` for
-states / (1 rad, 0.1 m, 0.05 m²/s), sampled at ``sample_rate``.
+states / (1 rad, 0.1 m, 0.05 m²/s), sampled at ``sample_rate``.  Their
+eigenvalues span ~9 decades (6e6 to 6e15 along Eq. 5.29), so the SDP is
+solved in congruence-preconditioned form with a numpy-recomputed dual bound
+and an SCS fallback (``workbench.optimize.sensor_placement``).
+
+No validation catalogue: the dissertation publishes no port coordinates (Fig.
+5.2 shows four sensors "distributed on the forefront of the body"; the 7 % /
+20 % chord layout is the flow model's documented reading of it) and no
+information measure of any layout, so there is no published number to compare
+with.  The dissertation's layout is the reference instead: its λ_min as a
+subset of the candidates (``lambda_min_dissertation_layout``) and with its own
+consecutive differences.  The text's remark (§5.2, citing [126]) that the most
+effective placement is near the leading edge is *not* reproduced by this
+criterion: along both Eq. 5.29 and Eq. 5.30 (1 and 2 periods) the E-optimal
+four ports are the aftmost candidates, 45 % and 55 % of the chord on each side
+(``chosen_mean_chord_fraction``), because a longer baseline to the leading-edge
+reference port sees larger pressure differences.
 """
 
 from __future__ import annotations
@@ -123,6 +139,7 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
         "n_swaps": res.n_swaps,
         "chosen_positions_m": [[float(ports[i].real), float(ports[i].imag)] for i in res.chosen],
         "chosen_chord_fractions": [[fractions[i], sides[i]] for i in res.chosen],
+        "chosen_mean_chord_fraction": float(np.mean([fractions[i] for i in res.chosen])),
         "dissertation_layout_indices": diss,
         "candidate_positions_m": [[float(z.real), float(z.imag)] for z in ports],
         "reference_port_m": [ref_port.real, ref_port.imag],

@@ -1,13 +1,16 @@
 """The three observability problems in --quick mode: the issue's JSON keys, their types,
 the findings, and bad parameters."""
 
+import dataclasses
 import json
 import math
 
 import pytest
 
 from workbench.io import to_jsonable
-from workbench.params import ParameterError, from_mapping
+from problems._lateral_line import LateralLineParams
+from workbench.models.foil import TRACKABLE_DAMPING
+from workbench.params import ParameterError, from_mapping, to_dict
 from workbench.problem import RunContext, get_problem
 from workbench.runner import run_problem
 
@@ -32,6 +35,13 @@ def test_map_keys_and_findings(records):
         assert isinstance(v[key], float) and 0 < v[key] < math.inf
     assert v["nu_path_eq_5_30"] / v["nu_path_eq_5_29"] > 100
     assert v["nu_best_sinusoid"] < v["nu_path_eq_5_30"]
+    # the trackable damping, with the printed one reported beside it (errata E5.4-3)
+    assert v["b"] == TRACKABLE_DAMPING and v["b_published"] == 15.0
+    assert v["saturated_fraction_eq_5_29"] == 0.0
+    assert v["saturated_fraction_eq_5_29_published_b"] > 0.5
+    assert v["tracking_rms_eq_5_29_published_b"] > 20 * v["tracking_rms_eq_5_29"]
+    # the cross-check's eps respects the trailing-edge approach (errata E5.4-4)
+    assert v["empirical_eps"] * 0.1 <= 0.02 * v["closest_trailing_edge_approach_eq_5_29"] * (1 + 1e-12)
     json.dumps(to_jsonable(rec.to_dict()), allow_nan=False)
 
 
@@ -45,6 +55,8 @@ def test_path_keys_and_certificates(records):
     # the optimum is not an artefact of 20 Hz sampling: 200 Hz agrees within 10 %
     assert v["nu_optimized_check_rate"] == pytest.approx(v["nu_optimized"], rel=0.1)
     assert isinstance(v["active_constraints"], list)
+    assert v["active_vortex_proximity_constraints"]        # §5.4.1 finding (catalogue)
+    assert v["b"] == TRACKABLE_DAMPING
 
 
 def test_sensor_placement_keys_and_ordering(records):
@@ -56,6 +68,25 @@ def test_sensor_placement_keys_and_ordering(records):
     assert v["lambda_min_swapped"] >= v["lambda_min_rounded"]
     assert v["lambda_min_bruteforce"] >= v["lambda_min_dissertation_layout"]
     assert len(v["chosen_sensors"]) == 4 and v["n_subsets"] == 1820
+    # the SDP at 1.5 kg/s (eigenvalues 6e6..6e15): solved, certified, solver reported
+    assert v["sdp_status"] == "optimal" and v["sdp_solver_used"] == "CLARABEL"
+    assert 0 <= v["sdp_duality_gap"] < 1e-6
+    assert [a["solver"] for a in v["sdp_attempts"]] == ["CLARABEL"]
+
+
+def test_shared_parameters_are_one_base_with_the_same_keys():
+    names = {"U", "spacing", "gamma", "chord", "thickness", "rho", "R_p", "m", "b", "S", "k_p",
+             "k_d", "alpha_max", "sample_rate", "n_periods", "scale_phi", "scale_y_v", "scale_gamma"}
+    assert {f.name for f in dataclasses.fields(LateralLineParams)} == names
+    for problem in ("observability-map", "observability-path", "sensor-placement"):
+        P = get_problem(problem).Params
+        assert issubclass(P, LateralLineParams)
+        assert P().b == TRACKABLE_DAMPING
+        assert names <= set(to_dict(P()))
+        with pytest.raises(ParameterError, match=r"b must be >= 0 and finite \(got -1.0\)"):
+            from_mapping(P, {"b": -1.0})
+        with pytest.raises(ParameterError, match=r"scale_y_v must be > 0"):
+            from_mapping(P, {"scale_y_v": 0.0})
 
 
 def test_bad_parameters():
@@ -72,3 +103,5 @@ def test_bad_parameters():
         from_mapping(Q, {"wall_margin": 0.2})
     with pytest.raises(ParameterError, match=r"objective must be one of"):
         from_mapping(Q, {"objective": "trace"})
+    with pytest.raises(ParameterError, match=r"sdp_fallback_solver must be one of the installed"):
+        from_mapping(P, {"sdp_fallback_solver": "NOPE"})
