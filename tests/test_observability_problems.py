@@ -72,6 +72,8 @@ def test_sensor_placement_keys_and_ordering(records):
     assert v["sdp_status"] == "optimal" and v["sdp_solver_used"] == "CLARABEL"
     assert 0 <= v["sdp_duality_gap"] < 1e-6
     assert [a["solver"] for a in v["sdp_attempts"]] == ["CLARABEL"]
+    # finding (errata note on §5.2/[126]): the E-optimal ports lie aft of the 7 %/20 % layout
+    assert v["chosen_mean_chord_fraction"] > 0.20
 
 
 def test_shared_parameters_are_one_base_with_the_same_keys():
