@@ -74,13 +74,15 @@ def lti_rows(quick: bool) -> list[BenchRow]:
 
 def foil_gramian_row(quick: bool) -> BenchRow:
     """Exact (variational) vs empirical (2n simulations) gramian along Eq. 5.29, 20 Hz loop."""
-    from workbench.models.foil import FoilDynamicsParams, optimal_observability_reference
+    from workbench.models.foil import (TRACKABLE_DAMPING, FoilDynamicsParams,
+                                       optimal_observability_reference)
     from workbench.observability import GramianEvaluator, sampled_rule
-    from workbench.observability.foil_setup import (FoilObservabilitySetup, long_term_evaluator,
-                                                    long_term_gramian)
+    from workbench.observability.foil_setup import (FoilObservabilitySetup,
+                                                    closest_trailing_edge_approach,
+                                                    long_term_evaluator, long_term_gramian)
 
     setup = FoilObservabilitySetup()
-    dyn = FoilDynamicsParams(b=0.015)
+    dyn = FoilDynamicsParams(b=TRACKABLE_DAMPING)
     run = long_term_gramian(setup, dyn, optimal_observability_reference(setup.model().h))["closed_loop"]
     ev = long_term_evaluator(setup, dyn, setup.period)
     x0 = [run.phi[0], run.y_v[0], run.y_dot[0], setup.gamma]
@@ -92,7 +94,8 @@ def foil_gramian_row(quick: bool) -> BenchRow:
                               abstol=1e-13, reltol=1e-13)
     W_ref = ref_ev.exact(x0, u, **kw)[blk]
     fast = GramianEvaluator(f, h, ev.rule, abstol=1e-10, reltol=1e-10)
-    eps = 3e-4
+    # eps D_y at 2 % of the vortex's closest approach to the trailing edge (errata E5.4-4)
+    eps = 0.02 * closest_trailing_edge_approach(setup, run) / 0.1
     err_ex = np.linalg.norm(fast.exact(x0, u, **kw)[blk] - W_ref) / np.linalg.norm(W_ref)
     err_em = np.linalg.norm(ev.empirical(x0, u, eps=eps, **kw)[blk] - W_ref) / np.linalg.norm(W_ref)
     rep = 2 if quick else 5
@@ -100,7 +103,7 @@ def foil_gramian_row(quick: bool) -> BenchRow:
     t_em = best_time(lambda: ev.empirical(x0, u, eps=eps, **kw), repeat=rep)
     return BenchRow(name="foil gramian along Eq. 5.29 (80 holds, n=4)",
                     ours_label="exact, variational eqs (tol 1e-10)", ours_s=t_ex,
-                    baseline_label=f"empirical 2n sims (eps={eps:g}, tol 1e-10)", baseline_s=t_em,
+                    baseline_label=f"empirical 2n sims (eps={eps:.2g}, tol 1e-10)", baseline_s=t_em,
                     note=f"rel. err vs tol-1e-13 exact: ours {err_ex:.1e}, empirical {err_em:.1e}")
 
 

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from workbench.models.foil import FoilDynamicsParams
+from workbench.models.foil import TRACKABLE_DAMPING, FoilDynamicsParams
 from workbench.observability import observability_indices
 from workbench.observability.foil_setup import FoilObservabilitySetup
 from workbench.optimize.fourier_path import sinusoid_coefficients
@@ -16,7 +16,7 @@ from workbench.optimize.path_constraints import PathGeometry
 from workbench.params import ParameterError
 
 SETUP = FoilObservabilitySetup()
-DYN = FoilDynamicsParams(b=0.015)
+DYN = FoilDynamicsParams(b=TRACKABLE_DAMPING)   # errata E5.4-3
 LIMITS = dict(wall_half_width=0.125, wall_margin=0.01, min_sensor_vortex_distance=0.02,
               min_vortex_body_clearance=0.005, min_vortex_trailing_edge_distance=0.02,
               alpha_max=DYN.alpha_max)
@@ -94,8 +94,14 @@ def test_bad_input(model):
 def test_other_objective_and_exact_hessian_converge(model, search, objective, hessian):
     """log det (D-optimal surrogate) and the exact-Hessian epigraph also converge to
     feasible KKT points that improve on the start (the NLP is non-convex: with the exact
-    Hessian IPOPT may stop at another local optimum, hence multi-start)."""
-    res = optimize_path(model, search.coefficients_best, n_starts=1, rng=np.random.default_rng(0),
+    Hessian IPOPT may stop at another local optimum, hence multi-start).
+
+    At b = 1.5 kg/s the exact-Hessian solve from the warm start itself ends in
+    restoration failure ('Infeasible_Problem_Detected' after 258 iterations) while the
+    two perturbed starts converge: the failed start is reported and never used."""
+    res = optimize_path(model, search.coefficients_best, n_starts=3, rng=np.random.default_rng(0),
                         objective=objective, ipopt_options={"hessian_approximation": hessian})
     assert res.success and res.constraint_violation < 1e-7
     assert res.nu < search.nu_best
+    converged = [s.nu for s in res.solves if s.ipopt_status == "Solve_Succeeded"]
+    assert converged and res.nu == pytest.approx(min(converged), rel=1e-12)
