@@ -9,13 +9,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams
 from workbench.params import ParameterError, check_increasing, check_int, check_positive
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
+from workbench.periodic.cycle_fold import fold_boundary_by_continuation, k1_max_by_cycle_family
 from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star, eq_4_15_flow,
-                                                   fold_boundary_by_continuation,
-                                                   k1_max_by_cycle_family,
-                                                   k1_max_by_simulation, pendulum_flow)
+                                                   k1_max_by_connection, k1_max_by_simulation,
+                                                   pendulum_flow)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
+from workbench.periodic.sleigh_orbit import forward_swimming_cycle, sleigh_flow
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 
@@ -32,6 +34,10 @@ class Params:
     sim_periods: float = 100.0  #: simulated natural periods in the simulation criterion
     start_offset: float = 1e-3  #: initial heading of the simulation criterion [rad]
     branch_period_max: float = 40.0  #: stop the K1 continuation at this period [s]
+    branch_h0: float = 0.05     #: initial arclength step of the K1 continuation
+    branch_segments: int = 6    #: multiple-shooting segments along the K1 branch
+    hopf_step: float = 0.1      #: step in a of the natural continuation through a = 0
+    hopf_a_start: float = 0.97  #: start of that continuation (off the step grid through 0)
 
     def __post_init__(self):
         for name in ("a_values", "K2_values"):
@@ -43,8 +49,11 @@ class Params:
                 check_positive(name, v, what="a list of positive values (Eq. 4.12)")
         check_increasing("K2_values", self.K2_values, what="the map's columns")
         for name in ("K2_star", "a_branch", "K2_branch", "k1_tol", "sim_periods",
-                     "start_offset", "branch_period_max"):
+                     "start_offset", "branch_period_max", "branch_h0", "hopf_step",
+                     "hopf_a_start"):
             check_positive(name, getattr(self, name), what="a bifurcation-study setting")
+        check_int("branch_segments", self.branch_segments, minimum=1,
+                  what="the shooting segments along the K1 branch")
 
     def boundary_options(self) -> BoundaryOptions:
         return BoundaryOptions(k1_tol=self.k1_tol, sim_periods=self.sim_periods,
@@ -64,17 +73,21 @@ def _continuation_worker(item):
             for r in rows]
 
 
-def _hopf_scan(quick: bool):
-    """Continue the cycle of Eqs. 4.14–4.15 in a through 0 (natural continuation)."""
+def _hopf_scan(params: Params, quick: bool):
+    """Continue the cycle of Eqs. 4.14–4.15 in a through 0 (natural continuation).
+
+    The start ``hopf_a_start`` keeps the steps off ``a = 0`` itself, where the
+    orbits form a continuum (the conservative pendulum) and Newton is singular.
+    """
     flow = eq_4_15_flow()
-    p = np.array([0.97, 1.0])   # off the step grid through a = 0 (a degenerate orbit family)
+    p = np.array([params.hopf_a_start, 1.0])
     warm = flow.trajectory(np.array([0.5, 0.0]), p, 100.0, 1000)
     start = limit_cycle_by_shooting(flow, p, warm[-1], 2 * math.pi, ShootingOptions(n_segments=2))
     if not start.success:
         return None, start.message
+    step = params.hopf_step * (2.0 if quick else 1.0)
     branch = continue_periodic_orbit(flow, p, 0, start, ContinuationOptions(
-        method="natural", h0=-0.1, h_max=0.1 if not quick else 0.2, lam_min=-0.5,
-        n_segments=2, max_points=60))
+        method="natural", h0=-step, h_max=step, lam_min=-0.5, n_segments=2, max_points=60))
     return branch, branch.message
 
 
@@ -98,8 +111,25 @@ def _k1_branch(params: Params, quick: bool):
     if not start.success:
         return None
     return continue_periodic_orbit(flow, p, 1, start, ContinuationOptions(
-        h0=0.05, h_max=1.0, n_segments=6, tol=1e-9,
+        h0=params.branch_h0, h_max=1.0, n_segments=params.branch_segments, tol=1e-9,
         period_max=params.branch_period_max * (0.8 if quick else 1.0), max_points=300))
+
+
+def _full_loop_branch(quick: bool):
+    """The default fish's own cycle (Eqs. 4.4-4.9, 3 states) continued in K1 up to twice
+    the pendulum boundary at its a and K2 (errata E4.12)."""
+    prm = SleighParams()
+    k1_pend = k1_max_by_connection(prm.a, prm.K2)
+    start = forward_swimming_cycle(prm)
+    if not start.success:
+        return None, k1_pend
+    step = 2.0 if quick else 1.0
+    branch = continue_periodic_orbit(sleigh_flow(1e-10), prm.closed_loop_vector(),
+                                     CLOSED_LOOP_PARAMS.index("K1"), start.shooting,
+                                     ContinuationOptions(method="natural", h0=step, h_max=step,
+                                                         n_segments=4, tol=1e-8,
+                                                         lam_max=2.0 * k1_pend, max_points=60))
+    return branch, k1_pend
 
 
 def solve(params: Params, ctx: RunContext) -> ProblemResult:
@@ -117,9 +147,10 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
             boundary.append({"a": a, "K2": K2, "K1_max_simulation": sim[i], **row})
             i += 1
     a_st = a_star(params.K2_star, opts)
-    hopf_branch, hopf_msg = _hopf_scan(ctx.quick)
+    hopf_branch, hopf_msg = _hopf_scan(params, ctx.quick)
     a_hopf = _hopf_point(hopf_branch) if hopf_branch is not None else math.nan
     k1_branch = _k1_branch(params, ctx.quick)
+    full_branch, k1_pend = _full_loop_branch(ctx.quick)
     values = {
         "boundary": boundary,
         "a_star": a_st,
@@ -127,6 +158,11 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "hopf_a": a_hopf,
         "hopf_branch": hopf_branch.to_dict() if hopf_branch is not None else None,
         "k1_branch": k1_branch.to_dict() if k1_branch is not None else None,
+        "full_loop_branch": full_branch.to_dict() if full_branch is not None else None,
+        "full_loop_pendulum_K1_max": k1_pend,
+        "full_loop_stable_beyond_pendulum": bool(
+            full_branch is not None and any(pt.stable and pt.lam > k1_pend
+                                            for pt in full_branch.points)),
     }
     comparisons = []
     for row in boundary:
@@ -198,4 +234,5 @@ PROBLEM = Problem(
     summary="Hopf and global bifurcations of the Chaplygin-fish pendulum; Fig. 4.5 map two ways",
     section="§4.1.3, Figs. 4.4–4.5",
     Params=Params, solve=solve, figures=figures,
-    numerical_fields=("k1_tol", "sim_periods", "start_offset", "branch_period_max"))
+    numerical_fields=("k1_tol", "sim_periods", "start_offset", "branch_period_max",
+                      "branch_h0", "branch_segments", "hopf_step", "hopf_a_start"))

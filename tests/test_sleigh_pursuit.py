@@ -125,15 +125,42 @@ def test_dc_motor_constants_and_inverse():
 
 
 def test_motor_pursuit_with_and_without_drift():
-    prm = SleighParams()
+    """Fig. 4.13 with motor-feasible gains: captured with and without IMU drift,
+    drift slows the capture; integer PWM within +-255."""
+    prm = SleighParams(K1=0.35, K2=10.0)
     motor = DCMotorParams()
-    base = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0))
-    drift = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0,
+    v2 = 0.3 * prm.mean_speed_theory()
+    base = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0, v2=v2))
+    drift = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0, v2=v2,
                                                                    drift_deg_per_min=10.0))
     assert base.captured and drift.captured
     assert drift.capture_time > base.capture_time
-    assert base.max_abs_pwm <= 255
+    assert base.saturation_fraction == 0.0
     assert np.all(np.abs(base.pwm) <= 255) and np.all(base.pwm == np.rint(base.pwm))
+
+
+def test_strong_gains_saturate_the_driver():
+    """K1 = 1: the stroke needs wheel rates beyond the back-EMF limit V_max/(K_e K_g);
+    the PWM saturates a fifth of the time (a physical limit, reported)."""
+    prm = SleighParams()
+    res = simulate_motor_pursuit(prm, DCMotorParams(), MotorPursuitOptions(
+        t_max=60.0, v2=0.3 * prm.mean_speed_theory()))
+    assert res.saturation_fraction > 0.1 and res.max_abs_pwm == 255
+
+
+def test_step_response_through_the_motor():
+    """Fig. 4.12: the stroke-averaged heading settles on the 20 deg step; with IMU drift
+    the true heading walks away at the drift rate (the controller tracks the IMU)."""
+    from workbench.pursuit.motor_pursuit import simulate_motor_step
+
+    prm = SleighParams(K1=0.35, K2=10.0)
+    clean = simulate_motor_step(prm, DCMotorParams(), control_rate=200.0, t_max=50.0)
+    assert clean.settling_time < 5.0 and abs(clean.final_error) < math.radians(1.0)
+    drift = simulate_motor_step(prm, DCMotorParams(), control_rate=200.0, t_max=50.0,
+                                drift_deg_per_min=10.0)
+    # by the end (t ~ 49 s) the IMU is ~8 deg ahead: the true mean heading lags by that
+    expected = -math.radians(10.0 / 60.0) * (drift.t[-1] - 1.0)
+    assert drift.final_error == pytest.approx(expected, abs=math.radians(1.5))
 
 
 def test_bad_input():
@@ -147,3 +174,29 @@ def test_bad_input():
         DCMotorParams(R=0.0)
     with pytest.raises(ParameterError, match="r0 must be > r_capture"):
         simulate_pursuit(SleighParams(), PurePursuit(), Prey(), 0.1)
+
+
+def test_cycle_based_guarantee_is_no_less_conservative_in_speed():
+    """With the shooting orbit the speed term uses mean(v) <= b K1/(m l) (E4.5)."""
+    from workbench.periodic.sleigh_orbit import forward_swimming_cycle
+
+    prm = SleighParams(d=2.0, K1=0.5, K2=40.0)
+    c = forward_swimming_cycle(prm)
+    g_th = capture_guaranteed(prm, 0.02, 0.0, PurePursuit())
+    g_cy = capture_guaranteed(prm, 0.02, 0.0, PurePursuit(), cycle=c)
+    assert c.stats.mean_speed < prm.mean_speed_theory()
+    assert g_cy.alpha < g_th.alpha
+    assert g_cy.max_eps == pytest.approx(c.stats.max_heading_deviation)
+
+
+def test_motor_constants_match_the_published_values():
+    """C1 = 0.05 N m/V and C2 = 0.01 N m s (§4.3.1), printed to one digit; R = 4 ohm
+    from the stated 3 A stall at 12 V (validation/sleigh-pursuit.toml)."""
+    from workbench.catalogue import published
+
+    m = DCMotorParams()
+    assert published("sleigh-pursuit", "C1").within(m.C1)
+    assert published("sleigh-pursuit", "C2").within(m.C2)
+    # the stall test itself: 12 V / R = 3 A and K_tau K_g * 3 A ~ 0.595 N m (to 3 %)
+    assert 12.0 / m.R == pytest.approx(3.0)
+    assert m.K_tau * m.K_g * 3.0 == pytest.approx(0.595, rel=0.03)
