@@ -183,7 +183,10 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     # capped at eps_te_fraction d_TE / D_y.
     run = paths["eq_5_29"]["run"]
     d_te = closest_trailing_edge_approach(setup, run)
-    eps = min(params.eps, params.eps_te_fraction * d_te / params.scale_y_v)
+    from workbench.observability.evaluator import EPS_RANGE
+    # never below the evaluator's range: a vortex (almost) on the edge then shows up as a
+    # failed cross-check row, not as an error
+    eps = max(min(params.eps, params.eps_te_fraction * d_te / params.scale_y_v), 2 * EPS_RANGE[0])
     ev = long_term_evaluator(setup, dyn, params.n_periods * setup.period,
                              sample_rate=params.sample_rate, control_rate=params.control_rate)
     x0 = np.array([run.phi[0], run.y_v[0], run.y_dot[0], setup.gamma])
