@@ -193,3 +193,36 @@ def test_bad_solver_names():
         e_optimal_relaxation(M, 2, fallback_solvers=("NO_SUCH",))
     with pytest.raises(ParameterError, match=r"gap_rtol must be in \(0, 1\) \(got 0.0\)"):
         e_optimal_relaxation(M, 2, gap_rtol=0.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), N=st.integers(3, 7), n=st.integers(1, 3), data=st.data())
+def test_dual_bound_is_an_upper_bound_for_any_dual_matrix(seed, N, n, data):
+    """For any Z ⪰ 0 (even a random one) the numpy dual bound is ≥ every k-subset's λ_min,
+    and with the solver's Z it is tight to the relaxation (weak duality)."""
+    from workbench.optimize.sensor_placement import dual_bound
+
+    k = data.draw(st.integers(1, N))
+    rng = np.random.default_rng(seed)
+    M = rank_one_information(rng, N, n, rank=2)
+    G = rng.normal(size=(n, n))
+    best = brute_force(M, k)[1]
+    assert dual_bound(M, k, np.zeros((n, n)), G @ G.T) >= best - 1e-12 * max(1.0, abs(best))
+    r = e_optimal_relaxation(M, k)
+    assert r.success and r.value >= best - 1e-9 * max(1.0, abs(best))
+    assert r.value >= r.certificate - 1e-12 * max(1.0, abs(r.value))
+
+
+def test_preconditioning_does_not_change_the_relaxation():
+    """On well-scaled data the congruence-preconditioned SDP equals the plain LMI
+    ``Σ w_i M_i − t I ⪰ 0`` solved directly in cvxpy (independent formulation)."""
+    import cvxpy as cp
+
+    rng = np.random.default_rng(21)
+    M = rank_one_information(rng, 9, 3)
+    w, t = cp.Variable(9), cp.Variable()
+    A = sum(w[i] * M[i] for i in range(9))
+    cp.Problem(cp.Maximize(t), [0.5 * (A + A.T) - t * np.eye(3) >> 0, w >= 0, w <= 1,
+                                cp.sum(w) == 4]).solve(solver="CLARABEL")
+    r = e_optimal_relaxation(M, 4)
+    assert r.success and r.value == pytest.approx(float(t.value), rel=1e-6)

@@ -402,8 +402,10 @@ class SensorPlacementResult:
     """All stages of the E-optimal selection, with gaps.
 
     ``gap_to_bound = (relaxed − swapped) / |relaxed|`` is a certified bound
-    on the suboptimality of the chosen set; ``gap_to_bruteforce`` is the
-    true gap when brute force ran.
+    on the suboptimality of the chosen set (when the relaxation is tight it
+    can be negative at the round-off level of ``eigvalsh``, ~1e-10 relative
+    for condition numbers ~1e9); ``gap_to_bruteforce`` is the true gap when
+    brute force ran.
     """
 
     k: int
