@@ -15,6 +15,12 @@ admissible one (the vortex-distance constraints belong to ``observability-path``
 
 Scaling of every ν: states / (1 rad, 0.1 m, 0.05 m²/s), pressures / √R_p
 (7 Pa); ν is in seconds.  Both maps are swept through the run's executor.
+
+The damping defaults to ``workbench.models.foil.TRACKABLE_DAMPING`` (1.5 kg/s);
+the printed 15 kg/s cannot track Eqs. 5.29–5.30 and is evaluated beside it
+(``*_published_b`` keys; errata E5.3-1, E5.4-3).  The exact-vs-empirical
+cross-check caps ε by the vortex's closest approach to the trailing edge
+(errata E5.4-4).
 """
 
 from __future__ import annotations

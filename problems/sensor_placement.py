@@ -89,7 +89,8 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
     import dataclasses
 
     from workbench.models.foil import karman_gait_reference, optimal_observability_reference
-    from workbench.observability.foil_setup import leading_edge, port_information, port_positions
+    from workbench.observability.foil_setup import (closest_trailing_edge_approach, leading_edge,
+                                                    port_information, port_positions)
     from workbench.optimize.sensor_placement import lambda_min_of_subsets, place_sensors
 
     base, dyn = params.setup(), params.dynamics()
@@ -140,6 +141,8 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
         "chosen_positions_m": [[float(ports[i].real), float(ports[i].imag)] for i in res.chosen],
         "chosen_chord_fractions": [[fractions[i], sides[i]] for i in res.chosen],
         "chosen_mean_chord_fraction": float(np.mean([fractions[i] for i in res.chosen])),
+        # context for the size of lambda: the Kutta singularity (errata E5.4-4)
+        "closest_trailing_edge_approach_m": closest_trailing_edge_approach(base, info["closed_loop"]),
         "dissertation_layout_indices": diss,
         "candidate_positions_m": [[float(z.real), float(z.imag)] for z in ports],
         "reference_port_m": [ref_port.real, ref_port.imag],
