@@ -34,6 +34,15 @@ from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 #: Constraint families that keep the vortices away from the sensors and the foil.
 VORTEX_PROXIMITY = frozenset({"sensor_vortex", "vortex_body", "vortex_trailing_edge"})
 
+#: Coefficient step [m] of the central differences of nu in the hold-error estimate
+#: (truncation ~step^2 relative, far below the 1e-3-level effects it estimates).
+HOLD_GRADIENT_STEP = 1e-5
+#: The hold-error cross-check's tolerance: at least this relative difference ...
+HOLD_RTOL_FLOOR = 0.03
+#: ... or this multiple of the first-order prediction |grad_c ln nu| max|e| (the error is a
+#: first harmonic only after the start-up transient; measured ratio 0.77-1.03, errata E5.4-3).
+HOLD_PREDICTION_FACTOR = 2.0
+
 #: Quick mode: harmonics, starts, sinusoid grid, constraint rate [Hz].
 QUICK = {"n_harmonics": 2, "n_starts": 2, "n_A0": 6, "n_phi0": 12, "constraint_rate": 40.0}
 
@@ -139,6 +148,14 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     zoh_fast = long_term_gramian(setup, dyn, ref_c, n_periods=params.n_periods,
                                  sample_rate=params.check_rate, control_rate=params.check_rate)
     nu_zoh_fast = zoh_fast["indices"].nu
+    # first-order effect of the loop's hold tracking error e on nu (errata E5.4-3):
+    # |grad_c ln nu| * max|e|, central differences in the Fourier coefficients
+    grad = [(model.nu(c + HOLD_GRADIENT_STEP * e, params.check_rate)
+             - model.nu(c - HOLD_GRADIENT_STEP * e, params.check_rate))
+            / (2 * HOLD_GRADIENT_STEP * nu_check) for e in np.eye(c.size)]
+    e_max = float(np.max(np.abs(zoh_fast["closed_loop"].error)))
+    hold_effect = float(np.linalg.norm(grad) * e_max)
+    hold_rtol = max(HOLD_RTOL_FLOOR, HOLD_PREDICTION_FACTOR * hold_effect)
     beats = bool(res.success and search.best is not None and res.nu < search.nu_best)
     success = bool(res.success and search.best is not None)
     phi = np.linspace(-math.pi, math.pi, 400)
@@ -159,6 +176,8 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "check_rate_hz": params.check_rate,
         "nu_optimized_closed_loop_zoh": nu_zoh,
         "nu_optimized_closed_loop_check_rate": nu_zoh_fast,
+        "hold_error_max_check_rate_m": e_max,
+        "hold_error_nu_effect_predicted": hold_effect,
         "closed_loop_saturated_fraction": zoh["closed_loop"].saturated_fraction,
         "closed_loop_tracking_rms_m": zoh["closed_loop"].tail_rms_error(1.0),
         "improvement_factor": search.nu_best / res.nu if res.nu > 0 else math.nan,
@@ -188,9 +207,11 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         Comparison(f"nu of the optimum at {params.check_rate:g} Hz: on-reference model vs CVODES "
                    f"along the {params.check_rate:g} Hz sample-and-hold closed loop",
                    {"on-reference model": nu_check, "closed loop (CVODES, ZOH)": nu_zoh_fast},
-                   reference="on-reference model", rtol=0.03,
-                   note="hold error is first order in the period; at 20 Hz the loop's nu is "
-                        "reported as nu_optimized_closed_loop_zoh"),
+                   reference="on-reference model", rtol=hold_rtol,
+                   note="the two differ by the hold tracking error (first order in the period, "
+                        "max %.2g mm); tolerance max(%g, %g x |grad ln nu| max|e| = %.2g); at "
+                        "20 Hz the loop's nu is nu_optimized_closed_loop_zoh"
+                        % (1e3 * e_max, HOLD_RTOL_FLOOR, HOLD_PREDICTION_FACTOR, hold_effect)),
         Comparison("constraint violation of the optimum (scaled)",
                    {"ours": res.constraint_violation, "bound": 0.0}, reference="bound", atol=1e-6),
     ]

@@ -95,6 +95,8 @@ class PathObservabilityModel:
         nc = self.path.n_coefficients
         self._c = ca.MX.sym("c", nc)
         self.gramian_fn = self._gramian_function(self.sample_rate)
+        #: gramian Functions of other rates (check_rate, ...), each built once
+        self._rate_fns = {self.sample_rate: self.gramian_fn}
         g, fam = self._constraint_expressions(self._c, self.constraint_rate)
         self.constraint_families = fam
         self.constraint_fn = ca.Function("path_constraints", [self._c], [g], ["c"], ["g"])
@@ -151,7 +153,10 @@ class PathObservabilityModel:
     # ------------------------------------------------------------ evaluation
     def gramian(self, c, rate: float | None = None) -> np.ndarray:
         """Scaled gramian of path ``c`` sampled at ``rate`` (default: the objective's)."""
-        fn = self.gramian_fn if rate is None or rate == self.sample_rate else self._gramian_function(rate)
+        rate = self.sample_rate if rate is None else float(rate)
+        fn = self._rate_fns.get(rate)
+        if fn is None:
+            fn = self._rate_fns[rate] = self._gramian_function(rate)
         return np.asarray(fn(np.asarray(c, dtype=float)))
 
     def constraints(self, c) -> np.ndarray:
