@@ -56,6 +56,10 @@ def test_path_keys_and_certificates(records):
     assert v["nu_optimized_check_rate"] == pytest.approx(v["nu_optimized"], rel=0.1)
     assert isinstance(v["active_constraints"], list)
     assert v["active_vortex_proximity_constraints"]        # §5.4.1 finding (catalogue)
+    # the closed loop's nu at check_rate differs from the on-reference model by the hold
+    # error's first-order effect (measured/predicted 0.90 at 1.5 kg/s; errata E5.4-3)
+    gap = abs(v["nu_optimized_closed_loop_check_rate"] / v["nu_optimized_check_rate"] - 1)
+    assert 0.3 < gap / v["hold_error_nu_effect_predicted"] < 2.0
     assert v["b"] == TRACKABLE_DAMPING
 
 
