@@ -11,6 +11,13 @@ against the CVODES gramian along the 20 Hz sample-and-hold closed loop.
 
 Every ν: states / (1 rad, 0.1 m, 0.05 m²/s), pressures / √R_p, in seconds,
 at the stated sampling rate over ``n_periods`` street periods.
+
+Validation (``validation/observability-path.toml``): the dissertation optimises
+no path beyond the sinusoids of Fig. 5.4 and prints no ν, so the optimum has no
+published value; the catalogue holds §5.4.1's finding that observability-optimal
+paths bring the vortices close to the sensors, checked as "a vortex-proximity
+constraint is active at the optimum".  The foil damping defaults to
+``TRACKABLE_DAMPING`` (errata E5.4-3).
 """
 
 from __future__ import annotations
@@ -20,34 +27,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from problems.observability_map import ObservabilityMapParams
+from problems._lateral_line import LateralLineParams
 from workbench.params import ParameterError, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+#: Constraint families that keep the vortices away from the sensors and the foil.
+VORTEX_PROXIMITY = frozenset({"sensor_vortex", "vortex_body", "vortex_trailing_edge"})
+
+#: Coefficient step [m] of the central differences of nu in the hold-error estimate
+#: (truncation ~step^2 relative, far below the 1e-3-level effects it estimates).
+HOLD_GRADIENT_STEP = 1e-5
+#: The hold-error cross-check's tolerance: at least this relative difference ...
+HOLD_RTOL_FLOOR = 0.03
+#: ... or this multiple of the first-order prediction |grad_c ln nu| max|e| (the error is a
+#: first harmonic only after the start-up transient; measured ratio 0.77-1.03, errata E5.4-3).
+HOLD_PREDICTION_FACTOR = 2.0
 
 #: Quick mode: harmonics, starts, sinusoid grid, constraint rate [Hz].
 QUICK = {"n_harmonics": 2, "n_starts": 2, "n_A0": 6, "n_phi0": 12, "constraint_rate": 40.0}
 
 
 @dataclass(frozen=True)
-class ObservabilityPathParams:
-    """Parameters of the path optimisation (flow/foil defaults as observability-map)."""
+class ObservabilityPathParams(LateralLineParams):
+    """Parameters of the path optimisation (shared fields: :class:`LateralLineParams`;
+    ``sample_rate`` is also the controller's rate)."""
 
-    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
-    spacing: float = 0.6       #: street spacing a, m (§5.5.1)
-    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
-    chord: float = 0.15        #: foil chord, m (§5.5.1)
-    thickness: float = 0.02    #: foil thickness, m (§5.5.1)
-    rho: float = 1000.0        #: water density, kg/m^3
-    R_p: float = 49.0          #: pressure-difference noise variance, Pa^2 (§5.5.1)
-    m: float = 0.5             #: moving mass, kg (workbench.models.foil)
-    b: float = 0.015           #: damping, kg/s (errata §5.4)
-    S: float = 0.015           #: lifting area, m^2 (workbench.models.foil)
-    k_p: float = 5.0           #: gain, 1/s^2 (Eq. 5.27)
-    k_d: float = 5.0           #: gain, 1/s (Eq. 5.27)
-    alpha_max: float = math.radians(15.0)  #: angle-of-attack limit (constraint), rad
-    sample_rate: float = 20.0  #: measurement rate of the objective, Hz (§5.3.3)
     check_rate: float = 200.0  #: rate at which the optimum is re-evaluated, Hz
-    n_periods: int = 1         #: horizon in street periods a/U
     n_harmonics: int = 4       #: K, harmonics of y_ref(phi)
     wall_half_width: float = 0.125        #: test-section half width, m (§5.5.1)
     wall_margin: float = 0.01             #: clearance kept from the walls, m (foil half thickness)
@@ -67,12 +72,10 @@ class ObservabilityPathParams:
     #: the problem is non-convex and the two may stop at different local optima)
     ipopt_hessian: str = "limited-memory"
     ipopt_max_iter: int = 150  #: IPOPT iteration cap (the warm start converges in ~40)
-    scale_phi: float = 1.0     #: state scale of phi, rad
-    scale_y_v: float = 0.1     #: state scale of y_v, m
-    scale_gamma: float = 0.05  #: state scale of gamma, m^2/s
     seed: int = 2019           #: seed of the start perturbations
 
     def __post_init__(self):
+        super().__post_init__()
         for name in ("check_rate", "constraint_rate", "wall_half_width", "A0_max", "ipopt_tol"):
             check_positive(name, getattr(self, name), what="see the field's comment")
         for name in ("wall_margin", "min_sensor_vortex_distance", "min_vortex_body_clearance",
@@ -94,17 +97,6 @@ class ObservabilityPathParams:
         if self.objective not in ("lambda_min", "log_det"):
             raise ParameterError("objective", f"objective must be one of ['lambda_min', 'log_det'] "
                                               f"(got {self.objective!r})", self.objective)
-        self.map_params()   # validates the shared flow / foil fields
-
-    def map_params(self) -> ObservabilityMapParams:
-        return ObservabilityMapParams(
-            U=self.U, spacing=self.spacing, gamma=self.gamma, chord=self.chord,
-            thickness=self.thickness, rho=self.rho, R_p=self.R_p, m=self.m, b=self.b, S=self.S,
-            k_p=self.k_p, k_d=self.k_d, alpha_max=self.alpha_max, sample_rate=self.sample_rate,
-            control_rate=self.sample_rate, n_periods=self.n_periods,
-            wall_half_width=self.wall_half_width, wall_margin=self.wall_margin,
-            scale_phi=self.scale_phi,
-            scale_y_v=self.scale_y_v, scale_gamma=self.scale_gamma)
 
 
 def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
@@ -114,8 +106,7 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
                                                        best_admissible_sinusoid, optimize_path)
     from workbench.optimize.path_constraints import PathGeometry
 
-    mp = params.map_params()
-    setup, dyn = mp.setup(), mp.dynamics()
+    setup, dyn = params.setup(), params.dynamics()
     K = QUICK["n_harmonics"] if ctx.quick else params.n_harmonics
     n_starts = min(QUICK["n_starts"], params.n_starts) if ctx.quick else params.n_starts
     nA, nP = (QUICK["n_A0"], QUICK["n_phi0"]) if ctx.quick else (params.n_A0, params.n_phi0)
@@ -157,9 +148,18 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     zoh_fast = long_term_gramian(setup, dyn, ref_c, n_periods=params.n_periods,
                                  sample_rate=params.check_rate, control_rate=params.check_rate)
     nu_zoh_fast = zoh_fast["indices"].nu
+    # first-order effect of the loop's hold tracking error e on nu (errata E5.4-3):
+    # |grad_c ln nu| * max|e|, central differences in the Fourier coefficients
+    grad = [(model.nu(c + HOLD_GRADIENT_STEP * e, params.check_rate)
+             - model.nu(c - HOLD_GRADIENT_STEP * e, params.check_rate))
+            / (2 * HOLD_GRADIENT_STEP * nu_check) for e in np.eye(c.size)]
+    e_max = float(np.max(np.abs(zoh_fast["closed_loop"].error)))
+    hold_effect = float(np.linalg.norm(grad) * e_max)
+    hold_rtol = max(HOLD_RTOL_FLOOR, HOLD_PREDICTION_FACTOR * hold_effect)
     beats = bool(res.success and search.best is not None and res.nu < search.nu_best)
     success = bool(res.success and search.best is not None)
     phi = np.linspace(-math.pi, math.pi, 400)
+    proximity = sorted(set(res.active_constraints) & VORTEX_PROXIMITY)
     values = {
         "nu_optimized": res.nu,
         "nu_best_sinusoid": search.nu_best,
@@ -176,6 +176,8 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "check_rate_hz": params.check_rate,
         "nu_optimized_closed_loop_zoh": nu_zoh,
         "nu_optimized_closed_loop_check_rate": nu_zoh_fast,
+        "hold_error_max_check_rate_m": e_max,
+        "hold_error_nu_effect_predicted": hold_effect,
         "closed_loop_saturated_fraction": zoh["closed_loop"].saturated_fraction,
         "closed_loop_tracking_rms_m": zoh["closed_loop"].tail_rms_error(1.0),
         "improvement_factor": search.nu_best / res.nu if res.nu > 0 else math.nan,
@@ -184,6 +186,8 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "nu_scaling": (f"sampled at {params.sample_rate:g} Hz over {params.n_periods} period(s); "
                        f"{setup.scaling_note()}"),
         "constraint_violation_dense_grid": dense_violation,
+        "active_vortex_proximity_constraints": proximity,
+        "b": params.b,
         "constraint_violation_units": "scaled: walls / half width, alpha / alpha_max, "
                                       "squared distances / squared minimum",
     }
@@ -191,6 +195,10 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     # U / (4 c_rate), which can shave a squared-distance constraint by ~2 U/(c_rate d)
     dense_tol = 4 * params.U / (c_rate * max(params.min_sensor_vortex_distance, 1e-3))
     comparisons = [
+        Comparison("optimum limited by a vortex-proximity constraint (active: %s)"
+                   % (", ".join(proximity) or "none"),
+                   {"ours": bool(res.success and proximity)},
+                   published="optimal_paths_bring_vortices_to_sensors"),
         Comparison("constraint violation between NLP nodes (4x denser grid, scaled)",
                    {"ours": dense_violation, "bound": 0.0}, reference="bound", atol=dense_tol,
                    note="bounded by the node spacing; refine constraint_rate to tighten"),
@@ -199,9 +207,11 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         Comparison(f"nu of the optimum at {params.check_rate:g} Hz: on-reference model vs CVODES "
                    f"along the {params.check_rate:g} Hz sample-and-hold closed loop",
                    {"on-reference model": nu_check, "closed loop (CVODES, ZOH)": nu_zoh_fast},
-                   reference="on-reference model", rtol=0.03,
-                   note="hold error is first order in the period; at 20 Hz the loop's nu is "
-                        "reported as nu_optimized_closed_loop_zoh"),
+                   reference="on-reference model", rtol=hold_rtol,
+                   note="the two differ by the hold tracking error (first order in the period, "
+                        "max %.2g mm); tolerance max(%g, %g x |grad ln nu| max|e| = %.2g); at "
+                        "20 Hz the loop's nu is nu_optimized_closed_loop_zoh"
+                        % (1e3 * e_max, HOLD_RTOL_FLOOR, HOLD_PREDICTION_FACTOR, hold_effect)),
         Comparison("constraint violation of the optimum (scaled)",
                    {"ours": res.constraint_violation, "bound": 0.0}, reference="bound", atol=1e-6),
     ]
