@@ -17,6 +17,7 @@ import math
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from workbench.periodic.fold_newton import FoldOptions, FoldPoint, fold_point
 from workbench.periodic.global_bifurcation import (BoundaryOptions, boundary_by_continuation,
                                                    k1_max_by_connection, pendulum_flow)
 
@@ -243,16 +244,19 @@ def _difference(g, x: float, g_x: float, h: float) -> float:
         return (g_plus - g_x) / h
 
 
-def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None
-                                  ) -> list[dict]:
+def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None,
+                                  fold_options: FoldOptions | None = None) -> list[dict]:
     """``K1_max(K2; a)`` (fold of cycles, else heteroclinic) traced along ``K2_values``.
 
     Natural continuation of the fold point ``(theta_0, K1)`` with a secant
     predictor and the Newton corrector :func:`fold_by_newton`; where Newton
     fails, the bounded search of :func:`k1_max_by_cycle_family`.  Once the fold
     lies within ``k1_tol`` of the heteroclinic value (the gap shrinks as ``K2``
-    grows), the heteroclinic value is the boundary to that tolerance for the
-    larger ``K2`` and no fold is sought.  The heteroclinic value is traced alongside
+    grows), the half-return Newton is ill-conditioned; the fold at the larger
+    ``K2`` is then solved as the 3x3 system of
+    :mod:`workbench.periodic.fold_newton` (half period an unknown, exact
+    Jacobians) from the previous fold's amplitude.  Only when every method
+    fails is the heteroclinic value used, and ``method`` says so.  The heteroclinic value is traced alongside
     by :func:`boundary_by_continuation`.
 
     Returns
@@ -261,6 +265,7 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
         Per ``K2``: ``K1_max``, ``K1_fold``, ``theta0_fold``, ``K1_heteroclinic``, ``method``.
     """
     options = options or BoundaryOptions()
+    fold_options = fold_options or FoldOptions()
     K2_values = [float(k) for k in K2_values]
     het = boundary_by_continuation(a, K2_values, options)
     out: list[dict] = []
@@ -269,13 +274,18 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
     for K2, k1h in zip(K2_values, het):
         row = None
         if out and math.isfinite(out[-1]["K1_fold"]):
-            merged = out[-1]["K1_fold"] - out[-1]["K1_heteroclinic"] < options.k1_tol
+            merged = merged or (out[-1]["K1_fold"] - out[-1]["K1_heteroclinic"]
+                                < options.k1_tol)
         if merged:
-            # the fold has merged with the heteroclinic loop to within k1_tol at a
-            # smaller K2 (the gap shrinks as K2 grows): the loop value is the boundary
-            row = {"K1_max": float(k1h), "K1_fold": math.nan, "theta0_fold": math.nan,
-                   "K1_heteroclinic": float(k1h),
-                   "method": "heteroclinic (fold within k1_tol of it at a smaller K2)"}
+            # the fold is within k1_tol of the loop (the gap shrinks as K2 grows) and the
+            # half-return Newton loses conditioning there: solve the fold system with the
+            # half period as an unknown (fold_newton), from the previous fold's amplitude
+            th = pts[-1][1] if pts else math.pi - options.fold_start_gap
+            fp = _fresh_fold(a, K2, th, float(k1h), options, fold_options)
+            if fp.success:
+                row = {"K1_max": fp.K1, "K1_fold": fp.K1, "theta0_fold": fp.theta0,
+                       "K1_heteroclinic": float(k1h),
+                       "method": "fold Newton (3x3 system, half period unknown)"}
         else:
             # start below the fold (no cycle exists above it): just under the
             # heteroclinic gain (known to k1_tol only), with the previous fold's
@@ -302,3 +312,16 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
             pts.append((K2, row["theta0_fold"], row["K1_fold"]))
         out.append(row)
     return out
+
+
+def _fresh_fold(a: float, K2: float, theta0: float, K1_guess: float,
+                options: BoundaryOptions, fold_options: FoldOptions) -> FoldPoint:
+    """Fold Newton (:func:`~workbench.periodic.fold_newton.fold_point`) started from the
+    cycle of amplitude ``theta0`` found by the bracketed Newton :func:`cycle_gain`."""
+    try:
+        k1, _ = cycle_gain(a, K2, theta0, K1_guess, options, tol=1e-8)
+        t_half = half_return(a, k1, K2, theta0, options)[3]
+    except (RuntimeError, NoReturnError) as exc:
+        return FoldPoint(False, "no_cycle", f"no cycle of amplitude {theta0:.6g}: {exc}",
+                         math.nan, math.nan, math.nan, math.inf, 0)
+    return fold_point(a, K2, theta0, k1, t_half, fold_options)
