@@ -1,6 +1,18 @@
 """sleigh-limit-cycle: the forward-swimming limit cycle of the Chaplygin fish
 (§4.1.2–4.1.4, Fig. 4.2) by Newton shooting, with Floquet multipliers, the
-averaging predictions Eqs. 4.20, 4.21, 4.31 and a brute-force long simulation."""
+averaging predictions Eqs. 4.20, 4.21, 4.31 and a brute-force long simulation.
+
+Floquet multipliers in the JSON
+-------------------------------
+``floquet_multipliers`` holds the multipliers themselves (eigenvalues of the
+monodromy matrix of the 3-state loop Eqs. 4.4, 4.5, 4.9), the trivial one
+first, the others by decreasing modulus.  A real multiplier is a plain signed
+number (a negative one means the perturbation flips sign every period, which a
+modulus would hide); a complex pair is written by ``workbench.io`` as
+``{"re": ..., "im": ...}`` objects.  ``floquet_multiplier_moduli`` gives
+``|lambda|`` in the same order (stability: every nontrivial modulus < 1) and
+``floquet_multipliers_complex`` the same values uniformly as ``[re, im]`` pairs.
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -55,6 +67,11 @@ def _complex_pairs(z) -> list[list[float]]:
     return [[float(np.real(x)), float(np.imag(x))] for x in z]
 
 
+def _multipliers(z) -> list:
+    """Real multipliers as floats (exactly real eigenvalues of a real matrix), others complex."""
+    return [float(x.real) if x.imag == 0.0 else complex(x) for x in np.asarray(z, complex)]
+
+
 def solve(params: Params, ctx: RunContext) -> ProblemResult:
     prm = params.sleigh()
     single = forward_swimming_cycle(prm, ShootingOptions(n_segments=1, tol=params.newton_tol),
@@ -75,7 +92,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "period": s.period,
         "period_multiple_shooting": multi.shooting.period,
         "period_long_simulation": sim.period if sim.success else float("nan"),
-        "floquet_multipliers": [float(abs(z)) for z in fl.multipliers],
+        "floquet_multipliers": _multipliers(fl.multipliers),
+        "floquet_multiplier_moduli": [float(abs(z)) for z in fl.multipliers],
         "floquet_multipliers_complex": _complex_pairs(fl.multipliers),
         "trivial_multiplier_error": fl.trivial_error,
         "monodromy": s.monodromy.tolist(),

@@ -24,7 +24,19 @@ def test_limit_cycle_keys_and_certificates(limit_cycle_result):
     v = limit_cycle_result.values
     assert limit_cycle_result.success
     assert LIMIT_CYCLE_KEYS <= set(v)
-    assert min(abs(m - 1.0) for m in v["floquet_multipliers"]) < 1e-8
+    mults = v["floquet_multipliers"]
+    assert abs(mults[0] - 1.0) < 1e-8          # trivial first, the multiplier itself
+    assert v["floquet_multiplier_moduli"] == pytest.approx([abs(m) for m in mults], rel=1e-15)
+    assert all(abs(m) < 1 for m in mults[1:])  # stable forward swimming (defaults)
+    # complex multipliers reach the JSON as {"re", "im"}, real ones as signed numbers
+    enc = to_jsonable(mults)
+    for m, e in zip(mults, enc):
+        if isinstance(m, complex):
+            assert e == {"re": m.real, "im": m.imag}
+        else:
+            assert isinstance(e, float) and e == m
+    assert [complex(*p) for p in v["floquet_multipliers_complex"]] == pytest.approx(
+        [complex(m) for m in mults], abs=0)
     assert v["newton_residual"] < 1e-10 and v["periodicity_error"] < 1e-8
     assert v["newton_iterations"] >= 1
     json.dumps(to_jsonable(v), allow_nan=False)
