@@ -200,3 +200,43 @@ def test_motor_constants_match_the_published_values():
     # the stall test itself: 12 V / R = 3 A and K_tau K_g * 3 A ~ 0.595 N m (to 3 %)
     assert 12.0 / m.R == pytest.approx(3.0)
     assert m.K_tau * m.K_g * 3.0 == pytest.approx(0.595, rel=0.03)
+
+
+def _heading_error_residual(prm, res):
+    """delta'' - (-(m l/b) v omega + K1 omega - K2 sin(delta - delta*)) on the output grid
+    (delta = gamma - theta; second differences, error O(dt^2))."""
+    t, z = res.t, res.states
+    theta = np.unwrap(np.arctan2(z[:, 6] - z[:, 1], z[:, 5] - z[:, 0]))
+    delta = z[:, 3] - theta
+    dd = np.gradient(np.gradient(delta, t), t)
+    v, w = z[:, 2], z[:, 4]
+    rhs = (-(prm.m * prm.l / prm.b) * v * w + prm.K1 * w
+           - prm.K2 * np.sin(delta - res.delta_star))
+    theta_dd = np.gradient(np.gradient(theta, t), t)
+    sl = slice(5, -5)
+    return np.max(np.abs((dd - rhs)[sl])), np.max(np.abs(theta_dd[sl]))
+
+
+def test_mu_feedforward_cancels_the_line_of_sight_acceleration():
+    """§4.2.1: with mu = theta'' (the default) the heading error obeys Eq. 4.24 exactly,
+    delta'' = -(m l/b) v omega + K1 omega - K2 sin(delta - delta*); with mu = 0 the
+    residual is the line-of-sight acceleration -theta''. Close circling prey (large theta'')."""
+    prm = SleighParams()
+    prey = Prey(v2=0.06, omega2=0.3, behaviour="circle", heading=1.5)
+    out = {}
+    for ff in ("theta_ddot", "none"):
+        opts = PursuitOptions(t_max=8.0, dt=0.002, chunk_steps=4000, reltol=1e-10,
+                              r_capture=0.05, mu_feedforward=ff)
+        res = simulate_pursuit(prm, PurePursuit(), prey, r0=1.0, options=opts)
+        assert res.success
+        out[ff] = _heading_error_residual(prm, res)
+    resid_ff, th_dd = out["theta_ddot"]
+    resid_none, th_dd_none = out["none"]
+    assert th_dd_none > 0.05                     # the forcing the feed-forward removes
+    assert resid_ff < 2e-3 * th_dd_none          # only the O(dt^2) differencing error left
+    assert resid_none == pytest.approx(th_dd_none, rel=0.05)
+
+
+def test_mu_feedforward_option_is_validated():
+    with pytest.raises(ParameterError, match=r"mu_feedforward must be one of \['theta_ddot'"):
+        PursuitOptions(mu_feedforward="prey_acceleration")

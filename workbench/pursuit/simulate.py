@@ -5,9 +5,16 @@ point ``P`` (its velocity is exactly ``v`` along the heading, so the range
 dynamics Eqs. 4.1–4.2 hold with ``v1 = v`` and ``delta1 = gamma - theta``), its
 speed, heading and rate, the prey's position and heading, and time.  The
 desired heading is ``gamma_d = theta + delta*`` with ``theta`` the line-of-sight
-angle; ``mu = 0`` (the text's ``mu = theta''`` needs the prey's acceleration and
-is assumed negligible, §4.2.1).  One CasADi Function per (tactic, prey
-behaviour), integrated by CVODES on an output grid.
+angle.  The feed-forward ``mu`` of Eq. 4.8 (additive, errata E4.3) is by
+default the dissertation's choice ``mu = theta''`` (§4.2.1, before Eq. 4.23),
+the line-of-sight acceleration, which cancels the ``theta''`` of
+``delta'' = omega' - theta''`` so that the heading error obeys Eq. 4.24 with no
+line-of-sight forcing; ``theta''`` is the exact derivative of the geometric
+``theta'`` along the closed-loop vector field (it needs the prey's
+acceleration, which the simulation knows; ``v'`` does not depend on ``omega'``,
+so there is no algebraic loop).  ``mu_feedforward="none"`` gives ``mu = 0``.
+One CasADi Function per (tactic, prey behaviour, feed-forward), integrated by
+CVODES on an output grid.
 """
 from __future__ import annotations
 
@@ -26,8 +33,10 @@ from workbench.pursuit.tactics import Intercept, ParallelNavigation, Prey, Tacti
 
 __all__ = ["PursuitOptions", "PursuitResult", "simulate_pursuit", "pursuit_flow"]
 
+#: Feed-forward choices for ``mu`` in Eq. 4.8.
+MU_FEEDFORWARD = ("theta_ddot", "none")
 #: Extra parameters after the sleigh's.
-_EXTRA = ("delta_c", "v2", "omega2", "weave_period", "evade_width", "arg_max")
+_EXTRA = ("delta_c", "v2", "omega2", "weave_period", "evade_width", "arg_max", "r_capture")
 
 
 @dataclass(frozen=True)
@@ -54,6 +63,9 @@ class PursuitOptions:
         argument of Eq. 4.36 exceeds it (no intercept course); keeps the
         Jacobian finite (default 0.999, i.e. 87.4 deg).  The fraction of time
         spent there is reported as ``infeasible_fraction``.
+    mu_feedforward : {"theta_ddot", "none"}
+        The feed-forward ``mu`` of Eq. 4.8: the line-of-sight acceleration
+        ``theta''`` (default, the dissertation's choice, §4.2.1) or ``0``.
     """
 
     r_capture: float = 0.15
@@ -63,8 +75,13 @@ class PursuitOptions:
     evade_width: float = 0.05
     chunk_steps: int = 200
     arg_max: float = 0.999
+    mu_feedforward: str = "theta_ddot"
 
     def __post_init__(self) -> None:
+        if self.mu_feedforward not in MU_FEEDFORWARD:
+            raise ParameterError("mu_feedforward", f"mu_feedforward must be one of "
+                                 f"{list(MU_FEEDFORWARD)} (got {self.mu_feedforward!r})",
+                                 self.mu_feedforward)
         for name in ("r_capture", "t_max", "dt", "reltol", "evade_width"):
             check_positive(name, getattr(self, name), what="a pursuit-simulation setting")
         check_int("n_steps", self.n_steps, minimum=1, maximum=10_000_000,
@@ -112,7 +129,8 @@ class PursuitResult:
 
 
 @functools.lru_cache(maxsize=None)
-def _closed_loop(tactic_kind: str, behaviour: str) -> ca.Function:
+def _closed_loop(tactic_kind: str, behaviour: str, mu_feedforward: str = "theta_ddot"
+                 ) -> ca.Function:
     z = ca.SX.sym("z", 9)
     p = ca.SX.sym("p", len(CLOSED_LOOP_PARAMS) + len(_EXTRA))
     q = {n: p[i] for i, n in enumerate(CLOSED_LOOP_PARAMS + _EXTRA)}
@@ -127,8 +145,6 @@ def _closed_loop(tactic_kind: str, behaviour: str) -> ca.Function:
     else:   # pure pursuit (delta_c = 0), deviated pure pursuit, intercept: constant
         delta_star = q["delta_c"]
     gamma_d = theta + delta_star
-    xdot = closed_loop_function()(x=ca.vertcat(v, gamma, omega), p=p[:len(CLOSED_LOOP_PARAMS)],
-                                  gamma_d=gamma_d, mu=0)["xdot"]
     if behaviour == "straight":
         turn = 0
     elif behaviour == "circle":
@@ -140,15 +156,35 @@ def _closed_loop(tactic_kind: str, behaviour: str) -> ca.Function:
         turn = q["omega2"] * ca.tanh(err / q["evade_width"])
     else:
         raise ValueError(f"unknown behaviour {behaviour!r}")
-    zdot = ca.vertcat(v * ca.cos(gamma), v * ca.sin(gamma), xdot[0], xdot[1], xdot[2],
-                      q["v2"] * ca.cos(gamma2), q["v2"] * ca.sin(gamma2), turn, 1)
-    return ca.Function(f"pursuit_{tactic_kind}_{behaviour}", [z, p], [zdot], ["x", "p"], ["xdot"])
+    sleigh_p = p[:len(CLOSED_LOOP_PARAMS)]
+    x3 = ca.vertcat(v, gamma, omega)
+    xdot0 = closed_loop_function()(x=x3, p=sleigh_p, gamma_d=gamma_d, mu=0)["xdot"]
+    zdot0 = ca.vertcat(v * ca.cos(gamma), v * ca.sin(gamma), xdot0[0], xdot0[1], xdot0[2],
+                       q["v2"] * ca.cos(gamma2), q["v2"] * ca.sin(gamma2), turn, 1)
+    if mu_feedforward == "theta_ddot":
+        # theta' from the relative velocity; theta'' = grad(theta') . z', where theta'
+        # does not depend on omega (the tail point moves along the heading), so the
+        # omega' component (the only one mu changes) drops out: no algebraic loop
+        rx, ry = x2 - xP, y2 - yP
+        theta_dot = (rx * (zdot0[6] - zdot0[1]) - ry * (zdot0[5] - zdot0[0])) / (rx**2 + ry**2)
+        # inside the capture radius the run is over (it is cut there); the 1/r^2 terms
+        # of theta'' would make the post-capture pass through r = 0 stiff for CVODES
+        mu = ca.if_else(rx**2 + ry**2 > q["r_capture"] ** 2, ca.jtimes(theta_dot, z, zdot0), 0)
+    elif mu_feedforward == "none":
+        mu = 0
+    else:
+        raise ValueError(f"unknown mu_feedforward {mu_feedforward!r}")
+    xdot = closed_loop_function()(x=x3, p=sleigh_p, gamma_d=gamma_d, mu=mu)["xdot"]
+    zdot = ca.vertcat(zdot0[:4], xdot[2], zdot0[5:])
+    return ca.Function(f"pursuit_{tactic_kind}_{behaviour}_{mu_feedforward}", [z, p], [zdot], ["x", "p"], ["xdot"])
 
 
 @functools.lru_cache(maxsize=None)
-def pursuit_flow(tactic_kind: str, behaviour: str, reltol: float = 1e-8) -> FlowMap:
-    """Flow map of the pursuit closed loop (built once per tactic, behaviour, tolerance)."""
-    return FlowMap(_closed_loop(tactic_kind, behaviour),
+def pursuit_flow(tactic_kind: str, behaviour: str, reltol: float = 1e-8,
+                 mu_feedforward: str = "theta_ddot") -> FlowMap:
+    """Flow map of the pursuit closed loop (built once per tactic, behaviour, tolerance,
+    feed-forward)."""
+    return FlowMap(_closed_loop(tactic_kind, behaviour, mu_feedforward),
                    IntegratorOptions(reltol=reltol, abstol=reltol * 1e-2))
 
 
@@ -199,8 +235,8 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
                    prey.heading, 0.0])
     p = np.concatenate([prm.closed_loop_vector(),
                         [delta_c, prey.v2, prey.omega2, prey.weave_period, options.evade_width,
-                         options.arg_max]])
-    flow = pursuit_flow(tactic.kind, prey.behaviour, options.reltol)
+                         options.arg_max, options.r_capture]])
+    flow = pursuit_flow(tactic.kind, prey.behaviour, options.reltol, options.mu_feedforward)
     # integrate in chunks and stop at capture: past it the line of sight is
     # meaningless (and singular when the agents' paths cross)
     chunk = options.chunk_steps
