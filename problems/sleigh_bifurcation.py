@@ -172,8 +172,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
              "continuation (max over cycle family)": row["K1_max_continuation"]},
             reference="continuation (max over cycle family)",
             atol=3 * params.k1_tol, unit="1/s",
-            note="both to k1_tol; where the family is not resolved the heteroclinic value is "
-                 "used, which lies below the fold by < 1e-5 there"))
+            note=f"continuation cell by: {row['method']}; simulation bisection to k1_tol"))
         comparisons.append(Comparison(
             f"heteroclinic vs fold (a={row['a']:g}, K2={row['K2']:g})",
             {"heteroclinic connection": row["K1_heteroclinic"],

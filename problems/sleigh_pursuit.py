@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -61,6 +62,9 @@ class Params:
     t_max_motor: float = 400.0  #: horizon of the motor pursuits [s]
     step_deg: float = 20.0  #: heading step of Fig. 4.12 [deg]
     deviation_window_start: float = 5.0  #: start of the Fig. 4.6 deviation window [s]
+    #: feed-forward mu of Eq. 4.8 in the simulated pursuits: "theta_ddot" (mu = theta'',
+    #: the dissertation's choice, §4.2.1) or "none" (mu = 0)
+    mu_feedforward: Literal["theta_ddot", "none"] = "theta_ddot"
 
     def __post_init__(self):
         self.sleigh()
@@ -83,6 +87,7 @@ class Params:
         check_int("sweep_geometries", self.sweep_geometries, minimum=1,
                   what="random geometries per cell")
         check_int("seed", self.seed, minimum=0, what="the random seed")
+        PursuitOptions(mu_feedforward=self.mu_feedforward)
 
     def sleigh(self) -> SleighParams:
         return SleighParams(m=self.m, J=self.J, J_d=self.J_d, l=self.l, d=self.d,
@@ -119,7 +124,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                              message=f"forward-swimming cycle not found: {cycle.message}")
     v_bar = prm.mean_speed_theory()
     tactics = _tactics(params)
-    opts = PursuitOptions(r_capture=params.r_capture, t_max=params.t_max)
+    opts = PursuitOptions(r_capture=params.r_capture, t_max=params.t_max,
+                          mu_feedforward=params.mu_feedforward)
     # Fig. 4.7: (a) PP and (b) DPP against a non-manoeuvring prey, (c) intercept and
     # (d) parallel navigation against a slowly manoeuvring (weaving) prey.
     straight = Prey(params.v2, 0.0, "straight", params.prey_heading)
@@ -158,7 +164,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                 assess_cycle = capture_guaranteed(prm, v2, w2, tactics[kind],
                                                   slow_ratio=params.slow_ratio, cycle=cycle)
                 o = PursuitOptions(r_capture=params.r_capture,
-                                   t_max=_horizon(prm, assess, v2, params), dt=0.1)
+                                   t_max=_horizon(prm, assess, v2, params), dt=0.1,
+                                   mu_feedforward=params.mu_feedforward)
                 new = validation_cases(prm, tactics[kind], [v2], [w2], behaviours,
                                        1 if ctx.quick else params.sweep_geometries, rng,
                                        params.r0, o)

@@ -56,3 +56,19 @@ def test_bad_fold_options():
         FoldOptions(newton_tol=0.0)
     with pytest.raises(ValueError, match=r"theta0_guess must be in \(0, pi\)"):
         fold_point(0.5, 0.5, 4.0, 0.5, 10.0)
+
+
+def test_fold_is_computed_next_to_theta_pi_and_matches_simulation():
+    """a = 1: the fold lies within k1_tol of the heteroclinic loop from K2 = 1 on (the old
+    code used the loop value there). Now the fold is solved as the 3x3 system and agrees with
+    the dissertation's simulation criterion (bisection to k1_tol = 1e-5)."""
+    from workbench.periodic.cycle_fold import fold_boundary_by_continuation
+    from workbench.periodic.global_bifurcation import BoundaryOptions, k1_max_by_simulation
+
+    opts = BoundaryOptions(k1_tol=1e-5)
+    rows = fold_boundary_by_continuation(1.0, [0.5, 1.0], opts)
+    assert all(r["method"].startswith("fold Newton") for r in rows), rows
+    assert rows[1]["method"] == "fold Newton (3x3 system, half period unknown)"
+    sim = k1_max_by_simulation(1.0, 1.0, opts)
+    assert rows[1]["K1_max"] == pytest.approx(sim, abs=1e-5)
+    assert abs(rows[1]["K1_fold"] - rows[1]["K1_heteroclinic"]) < 2 * opts.k1_tol

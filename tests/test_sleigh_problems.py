@@ -79,6 +79,7 @@ def test_pursuit_rejects_spinning_gains():
     ("sleigh-pursuit", {"R": 0.0}, r"R must be > 0"),
     ("sleigh-pursuit", {"delta_star_dpp": 2.0}, r"delta_star"),
     ("sleigh-pursuit", {"d": 0.0}, r"d must be > 0"),
+    ("sleigh-pursuit", {"mu_feedforward": "prey"}, r"mu_feedforward must be one of"),
 ])
 def test_bad_parameters(name, mapping, match):
     with pytest.raises(ParameterError, match=match):
