@@ -40,6 +40,13 @@ def _cycle_rows(quick: bool) -> list[BenchRow]:
 
 
 def _boundary_rows(quick: bool) -> list[BenchRow]:
+    """Fig. 4.5 row a = 0.5 at k1_tol = 1e-5, three ways, side by side.
+
+    Accuracy is judged against the fold gain itself (the boundary the simulation
+    criterion measures, errata E4.8), which the fold Newton resolves to ~1e-9:
+    the simulation + bisection meets k1_tol against it, the fold method exceeds
+    it, the heteroclinic continuation misses it by the fold-loop gap.
+    """
     a = 0.5
     K2s = [0.5, 1.0] if quick else [0.5, 1.0, 2.0, 4.0]
     opts = BoundaryOptions(k1_tol=1e-5)
@@ -48,17 +55,22 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
     fold = fold_boundary_by_continuation(a, K2s, opts)
     t_het = best_time(lambda: boundary_by_continuation(a, K2s, opts), repeat=1 if quick else 3)
     t_sim = best_time(lambda: [k1_max_by_simulation(a, K2, opts) for K2 in K2s], repeat=1)
-    t_fold = best_time(lambda: fold_boundary_by_continuation(a, K2s, opts), repeat=1)
-    dev_het = max(abs(h - s) / s for h, s in zip(het, sim))
-    dev_fold = max(abs(f["K1_max"] - s) / s for f, s in zip(fold, sim))
+    t_fold = best_time(lambda: fold_boundary_by_continuation(a, K2s, opts),
+                       repeat=1 if quick else 3)
+    ref = [f["K1_fold"] for f in fold]
+    err_sim = max(abs(s_ - r) for s_, r in zip(sim, ref))
+    err_het = max(abs(h - r) for h, r in zip(het, ref))
+    methods = sorted({f["method"] for f in fold})
+    label = f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5"
     return [
-        BenchRow(f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5",
-                 "heteroclinic continuation", t_het, "simulation + bisection", t_sim, goal=10.0,
-                 note=f"max rel. deviation from simulation {dev_het:.1e} (the loop lies just "
-                      "below the fold)"),
-        BenchRow(f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5",
-                 "fold-of-cycles continuation", t_fold, "simulation + bisection", t_sim,
-                 goal=10.0, note=f"max rel. deviation from simulation {dev_fold:.1e}"),
+        BenchRow(label, "heteroclinic continuation", t_het, "simulation + bisection", t_sim,
+                 goal=10.0,
+                 note=f"NOT equal accuracy: max |K1 - fold| {err_het:.1e} (> k1_tol where the "
+                      f"loop lies below the fold); simulation {err_sim:.1e}"),
+        BenchRow(label, "fold-of-cycles continuation", t_fold, "simulation + bisection", t_sim,
+                 goal=10.0,
+                 note=f"equal accuracy: simulation within {err_sim:.1e} of the fold (k1_tol "
+                      f"1e-5), fold Newton residual <= 1e-7; cells by {'; '.join(methods)}"),
     ]
 
 
