@@ -140,6 +140,17 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         runs[kind] = res
         values_runs[kind] = {**res.to_dict(), "guaranteed": assess.guaranteed,
                              "margin": assess.margin}
+    # every tactic against both prey of §4.2.2: non-manoeuvring and slowly manoeuvring
+    by_prey = {}
+    for kind in engagements:
+        by_prey[kind] = {}
+        for label, prey in (("non_manoeuvring", straight), ("slowly_manoeuvring", weave)):
+            res = (runs[kind] if engagements[kind] is prey else
+                   simulate_pursuit(prm, tactics[kind], prey, params.r0, params.theta0, opts))
+            g = capture_guaranteed(prm, prey.v2, prey.omega2, tactics[kind],
+                                   slow_ratio=params.slow_ratio).guaranteed
+            by_prey[kind][label] = {"captured": res.captured, "capture_time": res.capture_time,
+                                    "status": res.status, "guaranteed": g}
     # Fig. 4.6: the deviation from delta* stays near the bound max eps (Eq. 4.31)
     pn = runs["parallel_navigation"]
     t_end = pn.capture_time if pn.captured else pn.t[-1]
@@ -222,6 +233,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "engagements": values_runs,
         "deviation_max_parallel_navigation": pn_dev,
         "capture_times": {k: r.capture_time for k, r in runs.items()},
+        "capture_times_by_prey": by_prey,
         "validation_cases": len(cases),
         "validation_guaranteed": n_guar,
         "false_guarantees": false_g,
@@ -271,6 +283,10 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                    published="virtual_prey_captured"),
         Comparison("guaranteed engagements of Fig. 4.7 are captured",
                    {k: (not v["guaranteed"]) or v["captured"] for k, v in values_runs.items()},
+                   published="virtual_prey_captured"),
+        Comparison("guaranteed engagements are captured, both prey of §4.2.2",
+                   {f"{k}, {lab}": (not c["guaranteed"]) or c["captured"]
+                    for k, row in by_prey.items() for lab, c in row.items()},
                    published="virtual_prey_captured"),
         Comparison("motor capture time, drift vs none",
                    {f"drift {drift_max:g} deg/min": motor_runs[drift_max].capture_time,

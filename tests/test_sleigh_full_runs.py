@@ -22,6 +22,9 @@ def test_full_run_passes(name):
         v = record.result.values
         assert v["false_guarantees"] == 0 and v["validation_guaranteed"] > 100
         assert v["integrator_failures"] == 0
+        cells = [c for row in v["capture_times_by_prey"].values() for c in row.values()]
+        assert len(cells) == 8 and all(c["captured"] for c in cells if c["guaranteed"])
     if name == "sleigh-bifurcation":
         rows = record.result.values["boundary"]
         assert len(rows) == 12
+        assert all(r["method"].startswith("fold Newton") for r in rows), rows
