@@ -92,8 +92,22 @@ def half_return(a: float, K1: float, K2: float, theta0: float,
 
 def cycle_gain(a: float, K2: float, theta0: float, K1_guess: float,
                options: BoundaryOptions | None = None, tol: float = 1e-9,
-               max_iter: int = 60) -> tuple[float, float]:
+               max_iter: int = 60, down_step: float = 1e-4) -> tuple[float, float]:
     """The gain ``K1`` whose symmetric cycle has amplitude ``theta_0`` (Newton on D = 0).
+
+    Parameters
+    ----------
+    a, K2, theta0 : float
+    K1_guess : float
+        Start; typically the heteroclinic or a fold value, just above the gain.
+    options : BoundaryOptions, optional
+    tol : float
+        Tolerance on ``|D|`` [rad] (default 1e-9).
+    max_iter : int
+        Iterations (default 60).
+    down_step : float
+        First relative step down from a guess whose orbit spins (default 1e-4,
+        quadrupled at each further spin, at most 0.5).
 
     Returns
     -------
@@ -115,7 +129,13 @@ def cycle_gain(a: float, K2: float, theta0: float, K1_guess: float,
             D, D_th, D_k, _ = half_return(a, K1, K2, theta0, options)
         except NoReturnError:
             hi = K1
-            K1 = 0.5 * (lo + hi) if lo > 0 else 0.9 * K1
+            if lo > 0:
+                K1 = 0.5 * (lo + hi)
+            else:
+                # above the cycle's gain: the guess is usually a loop or fold value just
+                # above it, so step down geometrically from a small relative step
+                K1 = hi * (1.0 - down_step)
+                down_step = min(4.0 * down_step, 0.5)
             continue
         if abs(D) < tol:
             return K1, D_th
