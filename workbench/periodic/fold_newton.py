@@ -28,7 +28,6 @@ that spun over the saddle).
 """
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -235,28 +234,9 @@ def fold_point(a: float, K2: float, theta0_guess: float, K1_guess: float,
     return FoldPoint(ok, status, msg, K1, th0, T, res, iters)
 
 
-@functools.lru_cache(maxsize=None)
-def _fold_jacobian(reltol: float) -> ca.Function:
-    f = fold_system_function(reltol)
-    z = ca.MX.sym("z", 3)
-    p = ca.MX.sym("p", 2)
-    r = f(z=z, p=p)["r"]
-    return ca.Function("fold_jacobian", [z, p], [r, ca.jacobian(r, z), ca.jacobian(r, p)],
-                       ["z", "p"], ["r", "dr_dz", "dr_dp"])
-
-
-def _z_of(fp: FoldPoint) -> np.ndarray:
-    return np.array([math.log(math.pi - fp.theta0), fp.K1, math.log(fp.t_half)])
-
-
-def _fold_from_z(a: float, K2: float, z: np.ndarray, options: FoldOptions) -> FoldPoint:
-    u = min(float(z[0]), math.log(math.pi) - 1e-9)
-    return fold_point(a, K2, math.pi - math.exp(u), float(z[1]), math.exp(float(z[2])), options)
-
-
 def fold_curve_along_K2(a: float, K2_values,
                         first_guess: tuple[float, float, float] | None = None,
-                        options: FoldOptions | None = None, max_halvings: int = 1,
+                        options: FoldOptions | None = None, max_halvings: int = 4,
                         start: tuple[float, FoldPoint] | None = None) -> list[FoldPoint]:
     """The fold traced along ``K2_values`` (continuation on the boundary curve itself).
 
@@ -281,14 +261,21 @@ def fold_curve_along_K2(a: float, K2_values,
         ``K2_values`` are then continuation steps).
     max_halvings : int
         Halvings of the ``log K2`` step when the cycle predictor-corrector fails
-        (default 1; a failed column is
-        cheaper to restart fresh, see :func:`~workbench.periodic.cycle_fold.fold_boundary_by_continuation`).
+        (default 4).
 
     Returns
     -------
     list of FoldPoint
         One per ``K2``; after a failed column the next one is approached from
         the last converged fold.
+
+    Notes
+    -----
+    Measured on the Fig. 4.5 grid (``K2`` doubling): converges in 3-4 Newton
+    iterations per column for ``a = 0.1``, but the fixed-amplitude cycle
+    predictor fails once ``a sqrt(K2) >= 1`` (the cycle Newton leaves its basin
+    near the saddle), so :func:`~workbench.periodic.cycle_fold.fold_boundary_by_continuation`
+    does not rely on it; it restarts those cells from a bracketed cycle instead.
     """
     options = options or FoldOptions()
     solver, jac = _cycle_tools(options.reltol, options.newton_tol, min(options.max_iter, 8))
