@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -61,6 +62,9 @@ class Params:
     t_max_motor: float = 400.0  #: horizon of the motor pursuits [s]
     step_deg: float = 20.0  #: heading step of Fig. 4.12 [deg]
     deviation_window_start: float = 5.0  #: start of the Fig. 4.6 deviation window [s]
+    #: feed-forward mu of Eq. 4.8 in the simulated pursuits: "theta_ddot" (mu = theta'',
+    #: the dissertation's choice, §4.2.1) or "none" (mu = 0)
+    mu_feedforward: Literal["theta_ddot", "none"] = "theta_ddot"
 
     def __post_init__(self):
         self.sleigh()
@@ -83,6 +87,7 @@ class Params:
         check_int("sweep_geometries", self.sweep_geometries, minimum=1,
                   what="random geometries per cell")
         check_int("seed", self.seed, minimum=0, what="the random seed")
+        PursuitOptions(mu_feedforward=self.mu_feedforward)
 
     def sleigh(self) -> SleighParams:
         return SleighParams(m=self.m, J=self.J, J_d=self.J_d, l=self.l, d=self.d,
@@ -119,7 +124,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                              message=f"forward-swimming cycle not found: {cycle.message}")
     v_bar = prm.mean_speed_theory()
     tactics = _tactics(params)
-    opts = PursuitOptions(r_capture=params.r_capture, t_max=params.t_max)
+    opts = PursuitOptions(r_capture=params.r_capture, t_max=params.t_max,
+                          mu_feedforward=params.mu_feedforward)
     # Fig. 4.7: (a) PP and (b) DPP against a non-manoeuvring prey, (c) intercept and
     # (d) parallel navigation against a slowly manoeuvring (weaving) prey.
     straight = Prey(params.v2, 0.0, "straight", params.prey_heading)
@@ -134,6 +140,17 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         runs[kind] = res
         values_runs[kind] = {**res.to_dict(), "guaranteed": assess.guaranteed,
                              "margin": assess.margin}
+    # every tactic against both prey of §4.2.2: non-manoeuvring and slowly manoeuvring
+    by_prey = {}
+    for kind in engagements:
+        by_prey[kind] = {}
+        for label, prey in (("non_manoeuvring", straight), ("slowly_manoeuvring", weave)):
+            res = (runs[kind] if engagements[kind] is prey else
+                   simulate_pursuit(prm, tactics[kind], prey, params.r0, params.theta0, opts))
+            g = capture_guaranteed(prm, prey.v2, prey.omega2, tactics[kind],
+                                   slow_ratio=params.slow_ratio).guaranteed
+            by_prey[kind][label] = {"captured": res.captured, "capture_time": res.capture_time,
+                                    "status": res.status, "guaranteed": g}
     # Fig. 4.6: the deviation from delta* stays near the bound max eps (Eq. 4.31)
     pn = runs["parallel_navigation"]
     t_end = pn.capture_time if pn.captured else pn.t[-1]
@@ -158,7 +175,8 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                 assess_cycle = capture_guaranteed(prm, v2, w2, tactics[kind],
                                                   slow_ratio=params.slow_ratio, cycle=cycle)
                 o = PursuitOptions(r_capture=params.r_capture,
-                                   t_max=_horizon(prm, assess, v2, params), dt=0.1)
+                                   t_max=_horizon(prm, assess, v2, params), dt=0.1,
+                                   mu_feedforward=params.mu_feedforward)
                 new = validation_cases(prm, tactics[kind], [v2], [w2], behaviours,
                                        1 if ctx.quick else params.sweep_geometries, rng,
                                        params.r0, o)
@@ -215,6 +233,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "engagements": values_runs,
         "deviation_max_parallel_navigation": pn_dev,
         "capture_times": {k: r.capture_time for k, r in runs.items()},
+        "capture_times_by_prey": by_prey,
         "validation_cases": len(cases),
         "validation_guaranteed": n_guar,
         "false_guarantees": false_g,
@@ -264,6 +283,10 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                    published="virtual_prey_captured"),
         Comparison("guaranteed engagements of Fig. 4.7 are captured",
                    {k: (not v["guaranteed"]) or v["captured"] for k, v in values_runs.items()},
+                   published="virtual_prey_captured"),
+        Comparison("guaranteed engagements are captured, both prey of §4.2.2",
+                   {f"{k}, {lab}": (not c["guaranteed"]) or c["captured"]
+                    for k, row in by_prey.items() for lab, c in row.items()},
                    published="virtual_prey_captured"),
         Comparison("motor capture time, drift vs none",
                    {f"drift {drift_max:g} deg/min": motor_runs[drift_max].capture_time,
