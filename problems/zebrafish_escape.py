@@ -27,8 +27,8 @@ from workbench.params import (ParameterError, check_finite, check_increasing, ch
 from workbench.pam.densities import Lognormal
 from workbench.pam.zebrafish import (StrikeSuccess, ZebrafishModel, ZebrafishQuadrature,
                                      min_range_kinematic, p_capture_analytic,
-                                     p_capture_eq311, simulate_repeated_approaches,
-                                     survival_analytic)
+                                     p_capture_eq311, simulate_hybrid_trajectory,
+                                     simulate_repeated_approaches, survival_analytic)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Quick-mode sizes: Monte Carlo approaches, simulated prey.
@@ -63,8 +63,10 @@ class ZebrafishParams:
     n_prey: int = 200_000      #: simulated prey for the repeated-approach check
     perturbation_fractions: tuple[float, ...] = tuple(np.round(np.linspace(-0.4, 0.4, 17), 3))
     #: relative changes of the parameter means for Fig. 3.10
-    order_s: int = 48          #: Gauss-Hermite nodes in ln s (agrees with 256 to < 1e-9)
+    quad_panel_width: float = 0.5  #: coarse Gauss-Legendre panel width in (ln s - mu_s)/sigma_s
+    quad_order: int = 8        #: Gauss-Legendre nodes per s-panel
     order_eta: int = 48        #: Gauss-Hermite nodes in ln eta
+    n_strike_samples: int = 2000  #: synthetic (s, success) strikes for the C(s) refit check
 
     def __post_init__(self):
         for name, what in (("mu_s", "mean of ln s (s in m), Table 3.2"),
@@ -88,7 +90,10 @@ class ZebrafishParams:
         check_int("mc_batch", self.mc_batch, minimum=1000, what="approaches per batch")
         check_int("n_approaches", self.n_approaches, minimum=1, maximum=1000)
         check_int("n_prey", self.n_prey, minimum=100, what="simulated prey")
-        check_int("order_s", self.order_s, minimum=2, maximum=400)
+        check_int("n_strike_samples", self.n_strike_samples, minimum=50,
+                  what="synthetic strikes for the C(s) refit")
+        check_positive("quad_panel_width", self.quad_panel_width, what="panel width in z_s")
+        check_int("quad_order", self.quad_order, minimum=1, maximum=100)
         check_int("order_eta", self.order_eta, minimum=2, maximum=400)
         fr = self.perturbation_fractions
         if len(fr) < 3:
@@ -101,6 +106,10 @@ class ZebrafishParams:
 
     def model(self) -> ZebrafishModel:
         return _model(self)
+
+    def quadrature(self) -> ZebrafishQuadrature:
+        return ZebrafishQuadrature(panel_width=self.quad_panel_width, order=self.quad_order,
+                                   order_eta=self.order_eta)
 
 
 @lru_cache(maxsize=32)
@@ -142,7 +151,7 @@ def perturbation_worker(item, *, params: ZebrafishParams) -> float:
     if name == "chi" and params.chi * (1.0 + fraction) > 1.0:
         return math.nan        # chi > 1 lies outside the model (Fig. 3.6): not evaluated
     m = perturbed_model(params.model(), name, fraction)
-    return 1.0 - p_capture_analytic(m, ZebrafishQuadrature(params.order_s, params.order_eta))
+    return 1.0 - p_capture_analytic(m, params.quadrature())
 
 
 def monte_carlo(params: ZebrafishParams, n: int, ctx: RunContext):
@@ -173,9 +182,9 @@ def _reverses(fr, surv) -> bool:
 
 def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
     model = params.model()
-    quad = ZebrafishQuadrature(params.order_s, params.order_eta)
+    quad = params.quadrature()
     p = p_capture_analytic(model, quad)
-    p_ref = p_capture_analytic(model, ZebrafishQuadrature(256, 256))
+    p_ref = p_capture_analytic(model, quad.refined(4))
     eq311 = p_capture_eq311(model)
     n_mc = min(params.n_monte_carlo, QUICK_MC) if ctx.quick else params.n_monte_carlo
     p_mc, se, curve_n, curve_p, curve_se = monte_carlo(params, n_mc, ctx)
@@ -209,17 +218,18 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         "p_capture_analytic": p,
         "p_capture_monte_carlo": p_mc,
         "p_capture_mc_stderr": se,
-        "p_capture_eq311": eq311.value if eq311.applicable else None,
+        "p_capture_eq311": eq311.value if np.isfinite(eq311.value) else None,
         "p_capture_reference_quadrature": p_ref,
         "eq311_determinant": eq311.det,
         "kappa_closing": model.kappa,
         "v_eff": model.v_eff,
         "n_monte_carlo": n_mc,
-        "survival": {"n": list(range(1, params.n_approaches + 1)),
-                     "eq_3_12": surv_eq.tolist(), "simulated": sim.survival.tolist(),
-                     "simulated_stderr": sim.stderr.tolist(),
-                     "simulated_carry_range": sim_carry.survival.tolist(),
-                     "n_prey": n_prey},
+        "survival": surv_eq.tolist(),          # P_SnA(n), n = 1..n_approaches, Eq. 3.12
+        "survival_simulated": {"n": list(range(1, params.n_approaches + 1)),
+                               "survival": sim.survival.tolist(),
+                               "stderr": sim.stderr.tolist(),
+                               "carry_range": sim_carry.survival.tolist(),
+                               "n_prey": n_prey},
         "perturbation": {"fractions": fr.tolist(),
                          "survival_one_approach": {n: surv[n].tolist() for n in names},
                          "max_abs_change": spread, "most_important_behavioural": most},
@@ -227,20 +237,21 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         "strike_distance_trend_reverses": reverses,
         "strike_distance_minimum_fraction": float(fr[int(np.argmin(surv["s"]))]),
     }
-    se_sim = float(sim.stderr[-1])
+    p_n = float(surv_eq[-1])
+    se_sim = math.sqrt(max(p_n * (1 - p_n), 0.0) / n_prey) + 1.0 / (4 * n_prey)
     comparisons = [
         Comparison("P_CoA", {"analytic (reduced Eq. 3.11)": p, "Monte Carlo": p_mc},
                    published="p_capture",
                    note="0.07 is printed to two decimals; ours 0.0651 rounds to 0.07"),
         Comparison("P_CoA analytic vs Monte Carlo", {"analytic": p, "Monte Carlo": p_mc},
-                   reference="analytic", atol=4 * se,
-                   note=f"4 standard errors of {n_mc} approaches"),
-        Comparison("P_CoA quadrature convergence", {"48x48 (default)" if
-                   (params.order_s, params.order_eta) == (48, 48) else "chosen": p,
-                   "256x256 reference": p_ref}, reference="256x256 reference", atol=1e-8),
+                   reference="analytic",
+                   atol=4 * math.sqrt(max(p * (1 - p), 0.0) / n_mc) + 1.0 / n_mc,
+                   note=f"4 binomial standard errors at the analytic p ({n_mc} approaches)"),
+        Comparison("P_CoA quadrature convergence", {"chosen rule": p,
+                   "4x refined rule": p_ref}, reference="4x refined rule", atol=1e-8),
         Comparison("P_SnA(n_max) simulated vs Eq. 3.12",
                    {"Eq. 3.12": float(surv_eq[-1]), "simulated": float(sim.survival[-1])},
-                   reference="Eq. 3.12", atol=4 * se_sim + 1e-12,
+                   reference="Eq. 3.12", atol=4 * se_sim,
                    note=f"4 standard errors of {n_prey} simulated prey"),
         Comparison("mean r_min: piecewise kinematics vs l - kappa*eta",
                    {"kinematics": r_kin, "l - kappa*eta": r_formula}, reference="kinematics",
@@ -250,11 +261,38 @@ def solve(params: ZebrafishParams, ctx: RunContext) -> ProblemResult:
         Comparison("Strike distance reverses its trend", {"perturbation": reverses},
                    published="strike_distance_reverses"),
     ]
-    if eq311.applicable:
+    values["eq311_message"] = eq311.message
+    if eq311.applicable and np.isfinite(eq311.value):
         comparisons.insert(2, Comparison(
             "P_CoA: Eqs. 3.9-3.11 route vs reduced", {"reduced": p, "Eqs. 3.9-3.11": eq311.value},
-            reference="reduced", atol=1e-8, note="adaptive inner integrals, tolerance 1e-10"))
-    return ProblemResult(values=values, comparisons=comparisons, data={
+            reference="reduced", atol=1e-8,
+            note="adaptive inner integrals, rel. tol. 1e-10"))
+    # C(s) from (distance, success) samples by convex logistic regression (§3.4.2)
+    from workbench.pam.strike import fit_strike_success
+    rng_c = np.random.default_rng(np.random.SeedSequence([params.seed, 4]))
+    s_mm = model.s.sample(rng_c, params.n_strike_samples) / params.C_length_unit
+    hits = rng_c.random(s_mm.size) < model.strike(s_mm * params.C_length_unit)
+    cfit = fit_strike_success(s_mm, hits)
+    values["strike_fit"] = {"rho": cfit.rho, "rho0": cfit.rho0, "rho_se": cfit.rho_se,
+                            "rho0_se": cfit.rho0_se, "status": cfit.status,
+                            "n": params.n_strike_samples}
+    if cfit.success:
+        comparisons += [
+            Comparison("C(s) slope refit from synthetic strikes (cvxpy)",
+                       {"Table 3.2": params.rho, "logistic regression": cfit.rho},
+                       reference="Table 3.2", atol=4 * cfit.rho_se, unit="1/mm",
+                       note="4 asymptotic standard errors (Fisher information)"),
+            Comparison("C(s) midpoint refit from synthetic strikes (cvxpy)",
+                       {"Table 3.2": params.rho0, "logistic regression": cfit.rho0},
+                       reference="Table 3.2", atol=4 * cfit.rho0_se, unit="mm",
+                       note="4 asymptotic standard errors (delta method)")]
+    traj = simulate_hybrid_trajectory(
+        model, np.random.default_rng(np.random.SeedSequence([params.seed, 3])),
+        n_max=params.n_approaches)
+    values["sample_trajectory"] = {"captured": traj.captured,
+                                   "escapes": int(traj.escape_times.size),
+                                   "strikes": [list(x) for x in traj.strikes]}
+    return ProblemResult(values=values, comparisons=comparisons, data={"trajectory": traj,
         "curve": (curve_n, curve_p, curve_se, p), "survival": (sim, sim_carry, surv_eq),
         "perturbation": (fr, surv)})
 
@@ -265,7 +303,8 @@ def figures(result: ProblemResult) -> dict:
     d = result.data
     return {"fig3_9_convergence": pam_plots.mc_convergence(*d["curve"]),
             "fig3_10_perturbation": pam_plots.zebrafish_perturbation(*d["perturbation"]),
-            "eq3_12_survival": pam_plots.survival(*d["survival"])}
+            "eq3_12_survival": pam_plots.survival(*d["survival"]),
+            "fig3_8_trajectory": pam_plots.hybrid_trajectory(d["trajectory"])}
 
 
 PROBLEM = Problem(
@@ -274,4 +313,5 @@ PROBLEM = Problem(
     section="§3.4 (Eqs. 3.7-3.12, Figs. 3.9-3.10, Table 3.2)",
     Params=ZebrafishParams, solve=solve, figures=figures,
     numerical_fields=("n_monte_carlo", "seed", "mc_batch", "n_approaches", "n_prey",
-                      "perturbation_fractions", "order_s", "order_eta"))
+                      "perturbation_fractions", "quad_panel_width", "quad_order",
+                      "order_eta", "n_strike_samples"))

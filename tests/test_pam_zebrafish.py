@@ -41,7 +41,7 @@ def test_eq_3_11_route_agrees_with_reduced_quadrature():
     assert r.applicable and r.det < 0        # ad - bc < 0: Eq. 3.9 needs |ad - bc|
     assert r.value == pytest.approx(p_capture_analytic(m), abs=1e-9)
     assert p_capture_analytic(m) == pytest.approx(
-        p_capture_analytic(m, ZebrafishQuadrature(256, 256)), abs=1e-9)
+        p_capture_analytic(m, ZebrafishQuadrature().refined(4)), abs=1e-9)
 
 
 def test_eq_3_11_route_not_applicable_when_predator_faster():
@@ -107,13 +107,13 @@ params_strategy = st.fixed_dictionaries({
     "theta_escape": st.floats(0.0, 2 * np.pi)})
 
 
-@settings(max_examples=25, derandomize=True, deadline=None)
+@settings(max_examples=60, derandomize=True, deadline=None)
 @given(params_strategy)
 def test_analytic_matches_monte_carlo_for_random_parameters(d):
     # "Done when": analytic and Monte Carlo agree within 4 standard errors
     m = from_mapping(ZebrafishParams, d).model()
     p = p_capture_analytic(m)
-    mc = monte_carlo_p_capture(m, 200_000, np.random.default_rng(4))
+    mc = monte_carlo_p_capture(m, 400_000, np.random.default_rng(4))
     assert 0.0 <= p <= 1.0
     assert abs(mc.p - p) <= 4 * mc.stderr + 1e-4 * (mc.stderr == 0)
 
@@ -158,9 +158,28 @@ def test_cli_solve_with_params_file(tmp_path):
     res = json.loads(out.read_text())
     assert abs(res["p_capture_analytic"] - res["p_capture_monte_carlo"]) \
         <= 4 * res["p_capture_mc_stderr"]
-    assert len(res["survival"]["eq_3_12"]) == 20
+    assert len(res["survival"]) == 20
+    assert res["survival"][0] == pytest.approx(1 - res["p_capture_analytic"], rel=1e-12)
+    assert np.all(np.abs(np.array(res["survival_simulated"]["survival"]) - res["survival"])
+                  <= 4 * np.array(res["survival_simulated"]["stderr"]) + 1e-3)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"sigma_s": -1}))
     r = subprocess.run([sys.executable, "-m", "workbench.cli", "solve", "zebrafish-escape",
                         "--params", str(bad)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "sigma_s" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_hybrid_trajectory_is_continuous_and_strikes_at_first_crossing():
+    from workbench.pam.zebrafish import _first_crossing, simulate_hybrid_trajectory
+    m = table_3_2()
+    for seed in range(5):
+        tr = simulate_hybrid_trajectory(m, np.random.default_rng(seed), dt=1e-4)
+        assert np.all(np.diff(tr.t) > 0)
+        jumps = np.abs(np.diff(tr.r)) / np.diff(tr.t)
+        assert jumps.max() <= m.v_p + m.v_t + 1e-9        # closing speed bound: no jumps
+        assert len(tr.escape_times) <= 20 and (tr.captured == bool(tr.strikes and tr.strikes[-1][2]))
+    # the bracketed Brent crossing equals a dense-grid first crossing
+    tau = _first_crossing(m, 0.012, 0.3, 0.0108, 2000)   # r_min = 0.0107325 < s
+    grid = np.linspace(0, 0.3, 3_000_001)
+    dense = grid[np.argmax(range_after_detection(m, 0.012, 0.3, grid) <= 0.0108)]
+    assert tau == pytest.approx(dense, abs=2e-7)

@@ -36,14 +36,15 @@ from scipy import integrate, special
 
 from workbench.params import check_finite, check_int, check_positive, check_range
 from workbench.pam.densities import Lognormal
-from workbench.pam.quadrature import gauss_hermite_normal
+from workbench.pam.quadrature import gauss_hermite_normal, legendre_nodes
 
 __all__ = [
     "StrikeSuccess", "ZebrafishModel", "ZebrafishQuadrature",
-    "p_capture_analytic", "p_capture_eq311", "Eq311Result",
+    "p_capture_analytic", "p_capture_eq311", "Eq311Result", "strike_distance_nodes",
     "range_after_detection", "min_range_kinematic",
     "MonteCarloPCoA", "monte_carlo_p_capture",
     "survival_analytic", "SurvivalSimulation", "simulate_repeated_approaches",
+    "HybridTrajectory", "simulate_hybrid_trajectory",
 ]
 
 
@@ -131,22 +132,77 @@ class ZebrafishModel:
 
 @dataclass(frozen=True)
 class ZebrafishQuadrature:
-    """Gauss–Hermite orders in ln s and ln η for :func:`p_capture_analytic`.
+    """Quadrature of P_CoA: composite Gauss–Legendre in z_s = (ln s − μ_s)/σ_s,
+    Gauss–Hermite in ln η.
 
-    Defaults (48, 48) agree with a 256 × 256 reference to < 1e-9 on Table 3.2.
+    The s-rule is graded: panels of width ``panel_width`` on
+    [−z_max, z_max], refined to ``sigmoid_panels`` panels across
+    ±``sigmoid_halfwidth`` logistic widths around the midpoint of C(s) (a
+    steep C(s) is otherwise under-resolved by any fixed rule in ln s).
+
+    Parameters
+    ----------
+    z_max : float
+        Half-width of the s-window in standard deviations of ln s (default 9;
+        the neglected normal mass is 2e-19).
+    panel_width : float
+        Width of the coarse s-panels in z_s (default 0.5).
+    order : int
+        Gauss–Legendre nodes per s-panel (default 8).
+    sigmoid_halfwidth : float
+        Refined window around the midpoint of C, in logistic widths 1/|ρ| (default 10).
+    sigmoid_panels : int
+        Panels in the refined window (default 32).
+    order_eta : int
+        Gauss–Hermite nodes in ln η (default 48).
     """
 
-    order_s: int = 48
+    z_max: float = 9.0
+    panel_width: float = 0.5
+    order: int = 8
+    sigmoid_halfwidth: float = 10.0
+    sigmoid_panels: int = 32
     order_eta: int = 48
 
     def __post_init__(self):
-        check_int("order_s", self.order_s, minimum=2, maximum=400)
+        check_positive("z_max", self.z_max)
+        check_positive("panel_width", self.panel_width)
+        check_int("order", self.order, minimum=1, maximum=100)
+        check_positive("sigmoid_halfwidth", self.sigmoid_halfwidth)
+        check_int("sigmoid_panels", self.sigmoid_panels, minimum=1)
         check_int("order_eta", self.order_eta, minimum=2, maximum=400)
+
+    def refined(self, factor: int = 2) -> "ZebrafishQuadrature":
+        """A finer rule (reference for convergence checks)."""
+        return ZebrafishQuadrature(self.z_max + 1.0, self.panel_width / factor, self.order,
+                                   self.sigmoid_halfwidth * 1.5, self.sigmoid_panels * factor,
+                                   self.order_eta * factor)
+
+
+def strike_distance_nodes(model: ZebrafishModel, quad: ZebrafishQuadrature
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes s (m) and weights w with Σ w g(s) ≈ E[g(S)] (graded composite Gauss–Legendre)."""
+    Z = quad.z_max
+    edges = [np.linspace(-Z, Z, int(np.ceil(2 * Z / quad.panel_width)) + 1)]
+    c = model.strike
+    s_c = c.rho0 * c.length_unit
+    if s_c > 0 and c.rho != 0:
+        z_c = (np.log(s_c) - model.s.mu) / model.s.sigma
+        width = 1.0 / (abs(c.rho) * c.rho0 * model.s.sigma)   # logistic width in z_s
+        h = quad.sigmoid_halfwidth * width
+        if z_c + h > -Z and z_c - h < Z:
+            edges.append(np.linspace(z_c - h, z_c + h, quad.sigmoid_panels + 1))
+    e = np.unique(np.clip(np.concatenate(edges), -Z, Z))
+    x0, w0 = legendre_nodes(quad.order)
+    half, mid = 0.5 * np.diff(e), 0.5 * (e[1:] + e[:-1])
+    z = (mid[:, None] + half[:, None] * x0).ravel()
+    w = (half[:, None] * w0).ravel() * np.exp(-0.5 * z**2) / np.sqrt(2 * np.pi)
+    return np.exp(model.s.mu + model.s.sigma * z), w
 
 
 def p_capture_analytic(model: ZebrafishModel,
                        quad: ZebrafishQuadrature = ZebrafishQuadrature()) -> float:
-    """P_CoA = E_{s,η}[C(s) F_L(s + κη)] by a tensor Gauss–Hermite rule.
+    """P_CoA = E_{s,η}[C(s) F_L(s + κη)] by a tensor quadrature.
 
     Parameters
     ----------
@@ -159,15 +215,17 @@ def p_capture_analytic(model: ZebrafishModel,
         Probability of capture on one approach (Eq. 3.11, reduced exactly
         with r_min = l − κη).
     """
-    zs, ws = gauss_hermite_normal(quad.order_s)
+    s, ws = strike_distance_nodes(model, quad)
     ze, we = gauss_hermite_normal(quad.order_eta)
-    s = np.exp(model.s.mu + model.s.sigma * zs)[:, None]
+    s = s[:, None]
     eta = np.exp(model.eta.mu + model.eta.sigma * ze)[None, :]
     x = s + model.kappa * eta
     pos = x > 0
     F_L = np.where(pos, special.ndtr((np.log(np.where(pos, x, 1.0)) - model.l.mu)
                                      / model.l.sigma), 0.0)
-    return float(ws @ (model.strike(s) * F_L) @ we)
+    p = float(ws @ (model.strike(s) * F_L) @ we)
+    # a probability: only rounding (< 1e-12) can carry it outside [0, 1]
+    return min(max(p, 0.0), 1.0) if -1e-12 < p < 1.0 + 1e-12 else p
 
 
 @dataclass(frozen=True)
@@ -177,7 +235,7 @@ class Eq311Result:
     Attributes
     ----------
     value : float
-        P_CoA (nan when not applicable).
+        P_CoA (nan when not applicable or not converged).
     applicable : bool
         The route needs 0 < v_p < v_eff (so that r1 of Eq. 3.7 is attained)
         and ad − bc ≠ 0.
@@ -196,9 +254,14 @@ class Eq311Result:
     message: str
 
 
-def p_capture_eq311(model: ZebrafishModel, *, order_s: int = 64, order_panel: int = 16,
-                    tail_decades: float = 14.0, epsabs: float = 1e-14, epsrel: float = 1e-10
-                    ) -> Eq311Result:
+#: s-rule of the Eqs. 3.9-3.11 route: coarser than the default (its inner integrals are adaptive)
+EQ311_S_RULE = ZebrafishQuadrature(panel_width=1.0, sigmoid_panels=16)
+
+
+def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_RULE,
+                    *, order_panel: int = 8,
+                    tail_decades: float = 14.0, epsabs: float = 1e-12, epsrel: float = 1e-10,
+                    limit: int = 1000) -> Eq311Result:
     """P_CoA through the joint density of (r1, r2), Eqs. (3.9)–(3.11).
 
     f_{R1R2}(r1, r2) = f_H((d r1 − b r2)/D) f_L((−c r1 + a r2)/D) / |D| with
@@ -207,11 +270,13 @@ def p_capture_eq311(model: ZebrafishModel, *, order_s: int = 64, order_panel: in
     f_{R1R2}(w, r) dw (Eq. 3.10, the density of min(r1, r2), Eq. 2.15);
     F_R(s) = ∫_{-∞}^s f_R; P_CoA = E[C(s) F_R(s)] (Eq. 3.11).
 
-    Numerics: the s-expectation uses ``order_s`` Gauss–Hermite nodes in ln s;
+    Numerics: the s-expectation uses the s-nodes of :func:`strike_distance_nodes`;
     F_R at the sorted nodes is accumulated from Gauss–Legendre panels of
     ``order_panel`` nodes between consecutive nodes plus a lower tail in
     log-distance spanning ``tail_decades`` decades; f_R at all those points
-    comes from one vectorised adaptive :func:`scipy.integrate.quad_vec`.
+    comes from one vectorised adaptive :func:`scipy.integrate.quad_vec` in
+    v = ln((w − r)/|D|) with at most ``limit`` subintervals (if that is not
+    enough the result says so and carries no value).
     """
     v_e = model.v_eff
     if not (0.0 < model.v_p < v_e):
@@ -229,8 +294,7 @@ def p_capture_eq311(model: ZebrafishModel, *, order_s: int = 64, order_panel: in
     def f12(r1, r2):                                   # Eq. (3.9) with |ad - bc|
         return fH((d * r1 - b * r2) / D) * fL((-c * r1 + a * r2) / D) / abs(D)
 
-    zs, ws = gauss_hermite_normal(order_s)
-    s = np.exp(model.s.mu + model.s.sigma * zs)         # increasing
+    s, ws = strike_distance_nodes(model, quad)          # increasing
     xg, wg = special.roots_legendre(order_panel)
     lo, hi = s[:-1], s[1:]
     r_pan = (0.5 * (lo + hi))[:, None] + (0.5 * (hi - lo))[:, None] * xg[None, :]
@@ -238,18 +302,32 @@ def p_capture_eq311(model: ZebrafishModel, *, order_s: int = 64, order_panel: in
     # lower tail (-inf, s0]: r = s0 - y, y = exp(v); the density of r1 = l + a eta
     # has support down to -inf through eta, so cover many decades of y
     y_hi = abs(a) * np.exp(model.eta.mu + 12 * model.eta.sigma) + s[0]
-    v_lo, v_hi = np.log(y_hi) - tail_decades * np.log(10.0), np.log(y_hi)
-    edges = np.linspace(v_lo, v_hi, 33)
+    # y spans from tail_decades below the smaller of (s0, y_hi): f_R(s0 - y) ~ f_R(s0)
+    # for y << s0, so the missing sliver is ~ f_R(s0) s0 10^-tail_decades
+    v_hi = np.log(y_hi)
+    v_lo = np.log(min(s[0], y_hi)) - tail_decades * np.log(10.0)
+    edges = np.linspace(v_lo, v_hi, int(np.ceil(v_hi - v_lo)) + 1)
     vm, vh = 0.5 * (edges[1:] + edges[:-1]), 0.5 * np.diff(edges)
     v = (vm[:, None] + vh[:, None] * xg[None, :]).ravel()
     w_tail = (vh[:, None] * wg[None, :]).ravel() * np.exp(v)
     r_tail = s[0] - np.exp(v)
     r_all = np.concatenate([r_pan.ravel(), r_tail])
 
-    def integrand(x):                                   # Eq. (3.10), w = r + x
-        return f12(r_all, r_all + x) + f12(r_all + x, r_all)
+    # Eq. (3.10) with the change of variables w = r + |D| e^v: along either line
+    # of integration the argument of f_H is then exactly e^v, so the v-range
+    # mu_eta ± 12 sigma_eta holds all of the mass however wide the densities are
+    def integrand(v):
+        x = abs(D) * np.exp(v)
+        return (f12(r_all, r_all + x) + f12(r_all + x, r_all)) * x
 
-    f_R, err = integrate.quad_vec(integrand, 0.0, np.inf, epsabs=epsabs, epsrel=epsrel)
+    v_lo = model.eta.mu - 12.0 * model.eta.sigma
+    v_hi = model.eta.mu + 12.0 * model.eta.sigma
+    f_R, err, info = integrate.quad_vec(integrand, v_lo, v_hi, epsabs=epsabs, epsrel=epsrel,
+                                        norm="max", limit=limit, full_output=True)
+    if info.status != 0:
+        return Eq311Result(np.nan, True, float(D), float(err),
+                           f"Eqs. 3.9-3.11: adaptive inner integral stopped after {limit} "
+                           f"subintervals (status {info.status}, error {err:.1e}); not converged")
     n_pan = r_pan.size
     F0 = float(w_tail @ f_R[n_pan:])
     F_R = np.concatenate([[F0], F0 + np.cumsum((w_pan * f_R[:n_pan].reshape(r_pan.shape))
@@ -423,3 +501,133 @@ def simulate_repeated_approaches(model: ZebrafishModel, n_prey: int, n_max: int,
         surv[k] = alive.mean()
     return SurvivalSimulation(np.arange(1, n_max + 1), surv,
                               np.sqrt(surv * (1 - surv) / n_prey), n_prey, carry_range)
+
+
+# --------------------------------------------------------------------------
+# one prey through repeated approaches, in time (Fig. 3.8)
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class HybridTrajectory:
+    """A time history of the hybrid system of Fig. 3.7 for one prey.
+
+    Attributes
+    ----------
+    t, r, prey_speed : numpy.ndarray
+        Sample times (s), range (m) and prey speed along the line of sight (m/s).
+    approach : numpy.ndarray
+        Approach number a_n of each sample.
+    escape_times : numpy.ndarray
+        Times at which an escape begins (a_n increments).
+    strikes : list of (float, float, bool)
+        (time, range, success) of each strike.
+    captured : bool
+    """
+
+    t: np.ndarray = field(repr=False)
+    r: np.ndarray = field(repr=False)
+    prey_speed: np.ndarray = field(repr=False)
+    approach: np.ndarray = field(repr=False)
+    escape_times: np.ndarray
+    strikes: list
+    captured: bool
+
+
+def _prey_speed(model: ZebrafishModel, eta, tau):
+    t1, t2 = model.chi * eta, (1.0 - model.chi) * eta
+    rise = model.v_eff * tau / t1 if t1 > 0 else model.v_eff
+    fall = model.v_eff * (1.0 - (tau - t1) / t2) if t2 > 0 else 0.0
+    return np.where(tau <= t1, rise, np.where(tau <= eta, fall, 0.0))
+
+
+def _first_crossing(model: ZebrafishModel, r_e: float, eta: float, s: float,
+                    n_scan: int) -> float | None:
+    """First τ in [0, η] with r(τ) ≤ s (bracketed on a scan, refined by Brent)."""
+    from scipy.optimize import brentq
+
+    if r_e <= s:
+        return 0.0
+    tau = np.linspace(0.0, eta, n_scan + 1)
+    # the local minimum of phase 1 is a candidate a coarse scan could step over
+    if model.v_eff > 0:
+        tau = np.union1d(tau, [min(model.v_p * model.chi * eta / model.v_eff, eta)])
+    g = range_after_detection(model, r_e, eta, tau) - s
+    idx = np.flatnonzero(g <= 0)
+    if idx.size == 0:
+        return None
+    k = idx[0]
+    return float(brentq(lambda x: float(range_after_detection(model, r_e, eta, x)) - s,
+                        tau[k - 1], tau[k], xtol=1e-15))
+
+
+def simulate_hybrid_trajectory(model: ZebrafishModel, rng: np.random.Generator, *,
+                               r_start: float = 0.05, n_max: int = 20, dt: float = 1e-3,
+                               n_scan: int = 2000) -> HybridTrajectory:
+    """Simulate one prey through up to ``n_max`` approaches (Figs. 3.7–3.8).
+
+    Each approach redraws s, l, η. The predator closes at v_p from the
+    current range; the prey stays frozen until r ≤ l, then escapes with the
+    sawtooth profile; the predator strikes the first time r ≤ s (also while
+    the prey is frozen, if s > l) and succeeds with probability C(s). After a
+    failed strike or a completed escape the next approach starts from the
+    range reached at the end of the escape. Between events the range is the
+    closed-form piecewise quadratic (no time stepping); ``dt`` only sets the
+    output sampling.
+
+    Parameters
+    ----------
+    model : ZebrafishModel
+    rng : numpy.random.Generator
+    r_start : float
+        Initial range in m (> 0).
+    n_max : int
+        Maximum number of approaches.
+    dt : float
+        Output sample spacing in s.
+    n_scan : int
+        Scan points per escape used to bracket the strike time before Brent's method.
+    """
+    check_positive("r_start", r_start, what="initial range in m")
+    check_int("n_max", n_max, minimum=1)
+    check_positive("dt", dt, what="output sample spacing in s")
+    check_int("n_scan", n_scan, minimum=10)
+    ts, rs, vs, ns, esc, strikes = [], [], [], [], [], []
+    t0, r_a, captured = 0.0, float(r_start), False
+    for n in range(1, n_max + 1):
+        s, l, eta = (float(d.sample(rng, 1)[0]) for d in (model.s, model.l, model.eta))
+        trigger = max(l, s)
+        if r_a > trigger:                                   # frozen approach
+            T = (r_a - trigger) / model.v_p
+            tt = np.arange(0.0, T, dt)
+            ts.append(t0 + tt); rs.append(r_a - model.v_p * tt)
+            vs.append(np.zeros_like(tt)); ns.append(np.full(tt.size, n))
+            t0, r_a = t0 + T, trigger
+        struck = False                                      # one strike per approach
+        if s >= r_a and s > l:                              # strike before detection
+            ok = bool(rng.random() < model.strike(s))
+            strikes.append((t0, r_a, ok))
+            struck = True
+            if ok:
+                captured = True
+                break
+        esc.append(t0)                                      # escape from r_e = r_a
+        r_e = r_a
+        tau_s = None if struck else _first_crossing(model, r_e, eta, s, n_scan)
+        tt = np.arange(0.0, eta, dt)
+        if tau_s is not None:
+            ok = bool(rng.random() < model.strike(s))
+            strikes.append((t0 + tau_s, float(range_after_detection(model, r_e, eta, tau_s)),
+                            ok))
+            if ok:
+                tt = tt[tt < tau_s]
+                ts.append(t0 + tt); rs.append(range_after_detection(model, r_e, eta, tt))
+                vs.append(_prey_speed(model, eta, tt)); ns.append(np.full(tt.size, n))
+                t0 += tau_s
+                captured = True
+                break
+        ts.append(t0 + tt); rs.append(range_after_detection(model, r_e, eta, tt))
+        vs.append(_prey_speed(model, eta, tt)); ns.append(np.full(tt.size, n))
+        t0, r_a = t0 + eta, float(range_after_detection(model, r_e, eta, eta))
+    cat = (lambda xs: np.concatenate(xs) if xs else np.zeros(0))
+    return HybridTrajectory(cat(ts), cat(rs), cat(vs), cat(ns).astype(int), np.array(esc),
+                            strikes, captured)
