@@ -55,7 +55,7 @@ class EstimatorBenchmarkParams:
     faults: bool | tuple[str, ...] = ("nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
     #: fault kinds injected (true: all, false or []: none)
     fault_fraction: float = 0.1            #: fraction of steps hit by nan / drop / outlier
-    fault_estimators: tuple[str, ...] = ("grid-moving", "ukf", "particle-regularised")
+    fault_estimators: tuple[str, ...] = ("grid-moving-cell", "ukf-local", "particle-regularised")
     y_v_min: float = -0.25                 #: prior box, m
     y_v_max: float = 0.15                  #: m
     gamma_min: float = 0.02                #: m^2/s
