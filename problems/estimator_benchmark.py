@@ -273,7 +273,8 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
     failed_runs = [r for r in rows if r["failed"] and r["fault"] == "none"]
     msg = f"{len(rows)} runs; {len(failed_runs)} failed filter runs (reported in failure_rate)"
     result = ProblemResult(values=values, comparisons=comparisons,
-                           data={"estimators": estimators, "faults": faults, "rows": rows}, message=msg)
+                           data={"estimators": estimators, "faults": faults, "rows": rows}, message=msg,
+                           tables={"estimator benchmark": values["table_markdown"]})
     if params.report_dir:
         from workbench.reporting.estimation_plots import write_benchmark_report
         from workbench.reporting.figures import close

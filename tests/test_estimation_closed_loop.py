@@ -128,6 +128,7 @@ def test_benchmark_problem_keys_on_a_small_case():
         if f["fault"] == "nan":
             assert f["flagged_nonfinite_updates"] == f["injected"]["nan"]
     assert "| estimator |" in res.values["table_markdown"]
+    assert res.tables["estimator benchmark"] == res.values["table_markdown"]
     with pytest.raises(ParameterError, match="faults entries must be in"):
         from_mapping(bench.EstimatorBenchmarkParams, {"faults": ["gremlins"]})
 

@@ -168,3 +168,23 @@ def test_reproduce_writes_report(registry, tmp_path, capsys):
     md = (out / "report.md").read_text()
     assert "| ∫exp | trapezoid |" in md and "closed form" in md
     assert list((out / "figures").glob("*.png"))
+
+
+def test_extra_tables_are_printed_and_reported(registry, tmp_path, capsys, monkeypatch):
+    def solve_with_table(p, ctx):
+        res = _solve(p, ctx)
+        res.tables["panel counts"] = "| n | error |\n|---|---|\n| 20 | 3.6e-4 |\n\n| a | b |\n|---|---|\n| 1 | 2 |"
+        return res
+
+    import dataclasses
+
+    prob = dataclasses.replace(PROBLEM, solve=solve_with_table)
+    monkeypatch.setattr(cli, "discover_problems", lambda: {"quad-demo": prob})
+    assert cli.main(["solve", "quad-demo", "--no-progress"]) == 0
+    assert "panel counts\n| n | error |" in capsys.readouterr().out
+    out = tmp_path / "rep"
+    assert cli.main(["reproduce", "--out", str(out), "--no-progress"]) == 0
+    html = (out / "index.html").read_text()
+    assert "<h3>panel counts</h3><table><tr><th>n</th><th>error</th></tr><tr><td>20</td>" in html
+    assert "<th>a</th><th>b</th>" in html
+    assert "### panel counts" in (out / "report.md").read_text()

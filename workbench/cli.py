@@ -98,6 +98,8 @@ def _cmd_solve(args) -> int:
     record = run_problem(problem, params, ctx, make_figures=bool(args.plots))
     title = f"{problem.name} ({problem.section}){' [quick]' if args.quick else ''}"
     print(comparison_table(record.rows, title=title))
+    for name, table in record.result.tables.items():
+        print(f"\n{name}\n{table}")
     if not problem.is_published_case(params):
         print("note: parameters differ from the published case; published rows are n/a")
     n_fail = sum(r.passed is False for r in record.rows)

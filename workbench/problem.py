@@ -96,6 +96,10 @@ class ProblemResult:
         False when any solve inside failed; ``message`` says which and why.
     message : str
         Human-readable status.
+    tables : dict[str, str]
+        Named Markdown tables beyond the comparison rows (e.g. an estimator
+        benchmark's results); printed by ``workbench solve`` and laid out in
+        the report.
     """
 
     values: dict[str, Any]
@@ -103,6 +107,7 @@ class ProblemResult:
     data: dict[str, Any] = field(default_factory=dict)
     success: bool = True
     message: str = ""
+    tables: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

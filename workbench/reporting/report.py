@@ -74,6 +74,8 @@ def _markdown(records, failures, figures, meta) -> str:
         if not rec.result.success:
             lines += [f"**Solve reported failure:** {rec.result.message}", ""]
         lines += [markdown_table(rec.rows), ""]
+        for name, table in rec.result.tables.items():
+            lines += [f"### {name}", "", table, ""]
         for name, rel, _ in figures.get(rec.problem.name, []):
             lines += [f"![{name}]({rel})", ""]
     for f in failures:
@@ -127,6 +129,8 @@ def _html(records, failures, figures, meta) -> str:
                 f"<td>{e(format_deviation(r.deviation, r.deviation_kind))}</td>"
                 f"<td class='{status}'>{status.upper()}</td><td>{e(extra)}</td></tr>")
         parts.append("</table>")
+        for name, table in rec.result.tables.items():
+            parts.append(f"<h3>{e(name)}</h3>{_markdown_table_html(table)}")
         for name, _, data in figures.get(rec.problem.name, []):
             b64 = base64.b64encode(data).decode("ascii")
             parts.append(f"<figure><img alt='{e(name)}' src='data:image/png;base64,{b64}'>"
@@ -138,6 +142,25 @@ def _html(records, failures, figures, meta) -> str:
     parts += [f"<li>{e(k)}: {e(str(v))}</li>" for k, v in meta["versions"].items()]
     parts.append("</ul></body></html>")
     return "\n".join(parts)
+
+
+def _markdown_table_html(text: str) -> str:
+    """Render Markdown pipe tables (blocks separated by blank lines) as HTML.
+
+    A block that is not a pipe table is shown as preformatted text.
+    """
+    out = []
+    for block in re.split(r"\n\s*\n", text.strip()):
+        rows = [ln.strip() for ln in block.strip().splitlines()]
+        if len(rows) < 2 or not all(r.startswith("|") for r in rows):
+            out.append(f"<pre>{html.escape(block)}</pre>")
+            continue
+        cells = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
+        out.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in cells[0]) + "</tr>")
+        out += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
+                for row in cells[2:]]
+        out.append("</table>")
+    return "".join(out)
 
 
 def write_report(records, failures, out: str | Path, *, quick: bool,
