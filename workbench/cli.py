@@ -126,7 +126,7 @@ def _cmd_solve(args) -> int:
 def _cmd_reproduce(args) -> int:
     from tqdm.auto import tqdm
 
-    from workbench.reporting.report import ProblemFailure, write_report
+    from workbench.reporting.report import ProblemFailure, render_figures, write_report
     from workbench.runner import run_problem, versions
 
     problems = discover_problems()
@@ -137,7 +137,9 @@ def _cmd_reproduce(args) -> int:
     for name, problem in tqdm(problems.items(), desc="problems", disable=args.no_progress,
                               dynamic_ncols=True):
         try:
-            records.append(run_problem(problem, problem.Params(), ctx, make_figures=True))
+            record = run_problem(problem, problem.Params(), ctx, make_figures=True)
+            render_figures(record)
+            records.append(record)
         except Exception as exc:  # one broken problem must not lose the others' report
             failures.append(ProblemFailure(name, problem.section, f"{type(exc).__name__}: {exc}",
                                            traceback.format_exc()))

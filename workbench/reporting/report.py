@@ -14,11 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from workbench.io import atomic_write_json, atomic_write_text
-from workbench.reporting.figures import close, save_png
+from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from workbench.reporting.figures import close, png_bytes, save_png
 from workbench.reporting.tables import format_deviation, format_value, markdown_table
 
-__all__ = ["ProblemFailure", "write_report"]
+__all__ = ["ProblemFailure", "render_figures", "write_report"]
 
 
 @dataclass(frozen=True)
@@ -35,13 +35,31 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")
 
 
+def render_figures(record) -> None:
+    """Replace ``record.figures`` by their PNG bytes and free the figures.
+
+    ``reproduce`` calls this after each problem so that memory holds PNG
+    bytes, not every open matplotlib figure of the whole run.
+    """
+    rendered = {}
+    for name, fig in record.figures.items():
+        rendered[name] = fig if isinstance(fig, bytes) else png_bytes(fig)
+        if not isinstance(fig, bytes):
+            close(fig)
+    record.figures = rendered
+
+
 def _write_figures(record, out: Path) -> list[tuple[str, str, bytes]]:
-    """Save each figure as PNG; return (name, relative path, bytes)."""
+    """Save each figure (a Figure or PNG bytes) as PNG; return (name, relative path, bytes)."""
     saved = []
     for name, fig in record.figures.items():
         rel = f"figures/{_slug(record.problem.name)}__{_slug(name)}.png"
-        data = save_png(fig, out / rel)
-        close(fig)
+        if isinstance(fig, bytes):
+            atomic_write_bytes(out / rel, fig)
+            data = fig
+        else:
+            data = save_png(fig, out / rel)
+            close(fig)
         saved.append((name, rel, data))
     return saved
 
