@@ -118,7 +118,7 @@ def _setup(params: EstimatorBenchmarkParams):
     flow = FoilInStreet()
     plant = FoilPlantAdapter(FoilDynamicsParams(m=params.mass, b=params.damping, alpha_max=params.alpha_max))
     model = vortex_street_model(flow, plant.cross_stream_step, R_p=params.R_p,
-                                diffusion=(1e-4, 1e-6, 1e-9))
+                                diffusion=(1e-4, 1e-6, 1e-9), alpha_max=params.alpha_max)
     return flow, plant, model
 
 

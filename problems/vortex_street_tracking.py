@@ -136,7 +136,7 @@ def _setup(params: VortexStreetTrackingParams, damping: float):
     plant = FoilPlantAdapter(foil)
     q = params.process_noise
     model = vortex_street_model(flow, plant.cross_stream_step, R_p=params.R_p,
-                                diffusion=(q.q_phi, q.q_y_v, q.q_gamma))
+                                diffusion=(q.q_phi, q.q_y_v, q.q_gamma), alpha_max=params.alpha_max)
     return flow, foil, plant, model
 
 

@@ -123,6 +123,11 @@ class GridFilterOptions:
         Gaussian kernel truncation in standard deviations.
     credible_mass : float
         Mass of the equal-tailed credible intervals (0.95).
+    tabulate : bool
+        On a fixed grid (``forecast="interpolate"``), use the model's
+        ``measurement_table`` (built once at construction) instead of
+        re-evaluating ``H`` on the grid whenever the input changes. Ignored
+        on a moving grid, whose nodes are not on a fixed lattice.
     """
 
     forecast: Literal["interpolate", "moving"] = "interpolate"
@@ -131,6 +136,7 @@ class GridFilterOptions:
     max_bytes: float = DEFAULT_MAX_BYTES
     blur_truncate: float = DEFAULT_BLUR_TRUNCATE
     credible_mass: float = 0.95
+    tabulate: bool = True
 
     def __post_init__(self) -> None:
         check_choice("forecast", self.forecast, ("interpolate", "moving"),
@@ -207,6 +213,9 @@ class GridBayesFilter(ScreenedFilter):
                 f"use a coarser grid or raise max_bytes")
         self.spacing = np.array([a.spacing for a in axes])
         self.offset = np.zeros(len(axes))  # displacement of the moving grid
+        self.h_table = None
+        if options.tabulate and options.forecast == "interpolate" and model.measurement_table is not None:
+            self.h_table = model.measurement_table([a.nodes for a in axes], options.max_bytes)
         n_cells = int(np.prod(self.shape))
         self.log_p = np.full(self.shape, -np.log(n_cells))  # uniform prior (§5.2.2)
         self._p: np.ndarray | None = None  # cached exp(log_p), normalised
@@ -349,7 +358,9 @@ class GridBayesFilter(ScreenedFilter):
         key = (self.model.measurement_key(u), tuple(self.offset))
         if self._h_key == key and self._h is not None:
             return self._h
-        if self.model.measurement_grid is not None:
+        if self.h_table is not None:
+            h = self.h_table(u)
+        elif self.model.measurement_grid is not None:
             h = self.model.measurement_grid([self.nodes(i) for i in range(len(self.axes))], u)
         else:
             h = self.model.measurement(self.points(), u)

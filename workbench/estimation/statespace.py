@@ -58,6 +58,11 @@ class StateSpaceModel:
     measurement_key : callable ``u -> hashable``, optional
         The part of ``u`` the measurement depends on (default ``repr(u)``);
         the grid filter re-evaluates ``H`` on the grid only when it changes.
+    measurement_table : callable ``(nodes, max_bytes) -> (u -> z[m1, ..., mn, m])``, optional
+        Builds, once, a tabulated ``H`` on the fixed tensor grid ``nodes``
+        (e.g. :class:`~workbench.estimation.alpha_table.AlphaTable` over the
+        angle of attack); the fixed-grid filter then calls it instead of
+        ``measurement_grid`` every step.
     """
 
     state_names: tuple[str, ...]
@@ -69,6 +74,7 @@ class StateSpaceModel:
     translation: Translation | None = None
     measurement_grid: Callable[[Sequence[np.ndarray], Any], np.ndarray] | None = None
     measurement_key: Callable[[Any], Any] = repr
+    measurement_table: Callable[[Sequence[np.ndarray], float], Callable[[Any], np.ndarray]] | None = None
     n_measurements: int = field(init=False)
 
     def __post_init__(self) -> None:

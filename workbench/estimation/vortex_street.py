@@ -23,14 +23,18 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable
 
 import numpy as np
 
 from ._validation import check_nonnegative, check_positive
+from .alpha_table import DEFAULT_N_ALPHA, AlphaTable, QuadraticAxisExpansion
 from .statespace import StateSpaceModel
 
 STATE_NAMES = ("phi", "y_v", "gamma")
+#: Default accepted error of the H table, in units of sqrt(R_p) (0.07 Pa at 49 Pa^2).
+DEFAULT_TABLE_ATOL_SIGMA = 0.01
 CrossStreamStep = Callable[[float, float, float], tuple[float, float]]
 
 
@@ -51,7 +55,9 @@ class FoilInput:
 
 
 def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
-                        diffusion: tuple[float, float, float]) -> StateSpaceModel:
+                        diffusion: tuple[float, float, float], alpha_max: float | None = None,
+                        n_alpha: int = DEFAULT_N_ALPHA,
+                        table_atol_sigma: float = DEFAULT_TABLE_ATOL_SIGMA) -> StateSpaceModel:
     """Build the §5.2 model on a flow model and the foil's cross-stream step.
 
     Parameters
@@ -66,6 +72,16 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
         ``R = R_p I`` (the text's ``R = diag(R_p ... R_p)``).
     diffusion : (q_phi, q_y_v, q_gamma)
         Process-noise variance rates (rad^2/s, m^2/s, m^4/s^3), the blur of §5.2.4.
+    alpha_max : float, optional
+        Saturation limit of the angle of attack (rad). Given, the model offers
+        a ``measurement_table``: ``H`` tabulated on a fixed grid at ``n_alpha``
+        angles over ``[-alpha_max, alpha_max]`` and three ``gamma`` values
+        (exact: ``H`` is quadratic in ``gamma``), interpolated cubically in ``alpha``.
+    n_alpha : int
+        Tabulated angles (default ``DEFAULT_N_ALPHA``).
+    table_atol_sigma : float
+        Accepted table error in units of ``sqrt(R_p)`` (default 0.01, i.e.
+        0.07 Pa at R_p = 49 Pa^2); nodes above it are evaluated directly.
     """
     R_p = check_positive("R_p", R_p, what="pressure-difference noise variance in Pa^2 (49, §5.5.1)")
     q = tuple(check_nonnegative(f"diffusion[{i}]", v, what="process-noise variance rate")
@@ -90,10 +106,72 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
             warnings.simplefilter("ignore")
             return flow.pressure_differences_on_grid(nodes[0], nodes[1], nodes[2], u.alpha)
 
+    table = None
+    if alpha_max is not None:
+        alpha_max = check_positive("alpha_max", alpha_max, what="angle-of-attack limit of the H table, rad")
+        table_atol_sigma = check_positive("table_atol_sigma", table_atol_sigma,
+                                          what="accepted H-table error in units of sqrt(R_p)")
+        table = _CachedTables(partial(_alpha_table, flow, alpha_max=alpha_max, n_alpha=n_alpha,
+                                      atol=table_atol_sigma * np.sqrt(R_p)))
+
     return StateSpaceModel(STATE_NAMES, (2 * np.pi, None, None), transition, measurement,
                            R_p * np.eye(flow.n_measurements), np.array(q),
                            translation=translation, measurement_grid=measurement_grid,
-                           measurement_key=lambda u: float(u.alpha))
+                           measurement_key=lambda u: float(u.alpha), measurement_table=table)
+
+
+def _alpha_table(flow, nodes, max_bytes: float, *, alpha_max: float, n_alpha: int, atol: float):
+    """``u -> H`` on the fixed grid ``nodes`` from an :class:`AlphaTable` at three ``gamma`` values."""
+    phi, y_v, gamma = (np.asarray(x, float) for x in nodes)
+    g3 = np.array([gamma[0], 0.5 * (gamma[0] + gamma[-1]), gamma[-1]])  # spans the axis: well conditioned
+
+    def evaluate(alpha):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return flow.pressure_differences_on_grid(phi, y_v, g3, alpha)
+
+    H = flow.measurement_function()  # CasADi, built once by the flow model
+    maps: dict[int, object] = {}       # one map per subset size (at most two sizes)
+
+    def evaluate_subset(alpha, index):
+        # a few (phi, y_v) nodes: the CasADi H mapped over points (~5 us a point) is far
+        # cheaper than the flow's numpy grid path, whose fixed cost is ~0.5 ms a call
+        i, j = index
+        n = i.size * g3.size
+        if n not in maps:
+            maps[n] = H.map(n)
+        x = np.vstack([np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)])
+        dp = np.asarray(maps[n](x=x, alpha=float(alpha))["dp"], float)  # (m, n)
+        return dp.T.reshape(i.size, g3.size, -1)
+
+    tab = AlphaTable(evaluate, alpha_max, n_alpha, max_bytes, atol=atol, n_lead=2,
+                     evaluate_subset=evaluate_subset, expand=QuadraticAxisExpansion(g3, gamma, axis=2))
+    return TabulatedMeasurement(tab)
+
+
+class _CachedTables:
+    """Build each grid's table once per model: filters on the same grid (seeds of a
+    benchmark, the runs of a sweep worker) share it (it is read-only)."""
+
+    def __init__(self, build) -> None:
+        self._build = build
+        self._tables: dict = {}
+
+    def __call__(self, nodes, max_bytes: float):
+        key = (tuple(np.asarray(x, float).tobytes() for x in nodes), float(max_bytes))
+        if key not in self._tables:
+            self._tables[key] = self._build(nodes, max_bytes)
+        return self._tables[key]
+
+
+@dataclass(frozen=True, eq=False)
+class TabulatedMeasurement:
+    """``u -> H`` on a fixed grid from an angle-of-attack table (``u.alpha``)."""
+
+    table: AlphaTable
+
+    def __call__(self, u: FoilInput) -> np.ndarray:
+        return self.table(u.alpha)
 
 
 def phase_rate(flow) -> float:
