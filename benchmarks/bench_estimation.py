@@ -8,9 +8,12 @@
   ``scipy.special.logsumexp``, ``scipy.ndimage.shift`` order 1, an n-D
   ``gaussian_filter``). The predicted measurements ``H(X)`` are evaluated
   once (fixed angle of attack, fixed grid), as in open loop.
-* The same step with ``H(X)`` re-evaluated at a new angle of attack (the
-  closed loop), ours through ``FoilInStreet.pressure_differences_on_grid``,
-  the plain one through ``pressure_differences`` broadcast over the grid.
+* The same step at a new angle of attack every step (the closed loop): ours
+  with ``H`` from the angle-of-attack table
+  (:mod:`workbench.estimation.alpha_table`, built once, its build time a row
+  of its own) and, for comparison, with ``H`` re-evaluated directly through
+  ``FoilInStreet.pressure_differences_on_grid``; the plain step re-evaluates
+  ``H`` through ``pressure_differences`` broadcast over the grid.
 * UKF (filterpy) and particle-filter (1000, 3000) steps, against the plain
   grid step, so every estimator's cost is in one table.
 
@@ -27,6 +30,12 @@ from scipy.special import logsumexp
 from benchmarks.harness import BenchRow, best_time
 
 DT = 0.05
+ALPHA_MAX = np.radians(15.0)
+
+
+def _alpha(k: int) -> float:
+    """A new angle of attack every step, inside the table's range."""
+    return float(0.9 * ALPHA_MAX * np.sin(0.37 * k))
 
 
 def _setup():
@@ -37,7 +46,8 @@ def _setup():
 
     flow = FoilInStreet()
     plant = FoilPlantAdapter(FoilDynamicsParams(b=1.5))
-    model = vortex_street_model(flow, plant.cross_stream_step, R_p=49.0, diffusion=(1e-4, 1e-6, 1e-9))
+    model = vortex_street_model(flow, plant.cross_stream_step, R_p=49.0, diffusion=(1e-4, 1e-6, 1e-9),
+                                alpha_max=ALPHA_MAX)
     return flow, model, PriorBox(-0.25, 0.15, 0.02, 0.10)
 
 
@@ -54,11 +64,16 @@ def _plain_step(log_p, H, z, Rinv, cells, sigma):
         return np.log(p / p.sum())
 
 
-def _grid_rows(flow, model, prior, sizes, repeat, with_h: bool):
-    from workbench.estimation.grid import GridBayesFilter
+def _grid_rows(flow, model, prior, sizes, repeat, with_h: bool, tabulate: bool = True):
+    import time
+
+    from workbench.estimation.grid import GridBayesFilter, GridFilterOptions
     from workbench.estimation.vortex_street import FoilInput
 
-    f = GridBayesFilter(model, prior.axes(sizes), gate_sigma=None)
+    t0 = time.perf_counter()
+    f = GridBayesFilter(model, prior.axes(sizes), GridFilterOptions(tabulate=tabulate and with_h),
+                        gate_sigma=None)
+    t_build = time.perf_counter() - t0
     u = FoilInput(0.05, 0.01)
     z = model.measurement(np.array([[0.5, -0.08, 0.0605]]), u)[0]
     f.update(z, u)
@@ -74,7 +89,7 @@ def _grid_rows(flow, model, prior, sizes, repeat, with_h: bool):
     def ours():
         if with_h:
             state["k"] += 1
-            uk = FoilInput(0.05 + 1e-4 * state["k"], 0.01)  # a new alpha: H re-evaluated
+            uk = FoilInput(_alpha(state["k"]), 0.01)  # a new alpha every step
         else:
             uk = u
         f.update(z, uk)
@@ -83,7 +98,7 @@ def _grid_rows(flow, model, prior, sizes, repeat, with_h: bool):
     def plain():
         if with_h:
             state["k"] += 1
-            Hk = flow.pressure_differences(mesh[0], mesh[1], mesh[2], 0.05 + 1e-4 * state["k"])
+            Hk = flow.pressure_differences(mesh[0], mesh[1], mesh[2], _alpha(state["k"]))
         else:
             Hk = H
         state["lp"] = _plain_step(state["lp"], Hk, z, Rinv, cells, sigma)
@@ -94,10 +109,26 @@ def _grid_rows(flow, model, prior, sizes, repeat, with_h: bool):
     label = "x".join(map(str, sizes))
     goal_s = 1e-3 if sizes[0] <= 30 else 50e-3
     met = "met" if t_ours <= goal_s else "NOT met"
-    what = "incl. H(X) at a new alpha" if with_h else "H(X) cached"
-    return BenchRow(f"grid step {label} ({what})", "GridBayesFilter", t_ours, "plain numpy step",
-                    t_plain, note=f"absolute goal <= {goal_s * 1e3:g} ms/step ({1 / goal_s:g} steps/s): "
-                                  f"{met} ({1 / t_ours:.0f} steps/s)")
+    what = ("new alpha each step, H from the alpha table" if with_h and tabulate else
+            "new alpha each step, H re-evaluated directly" if with_h else "fixed alpha, H cached")
+    note = f"absolute goal <= {goal_s * 1e3:g} ms/step ({1 / goal_s:g} steps/s): {met} ({1 / t_ours:.0f} steps/s)"
+    rows = []
+    if f.h_table is not None:
+        tab = f.h_table.table
+        rows.append(BenchRow(f"alpha table build {label} (once per grid)", "AlphaTable", t_build,
+                             "one direct H evaluation", _time_direct_h(flow, f, repeat),
+                             note=f"n_alpha={tab.n_alpha}, {tab.nbytes / 1e6:.1f} MB + finer table for "
+                                  f"{100 * tab.flagged_fraction:.1f} % of (phi, y_v) nodes, "
+                                  f"{100 * tab.direct_fraction:.2f} % evaluated directly each step; "
+                                  "ratio < 1: the build costs this many direct evaluations"))
+    rows.append(BenchRow(f"grid step {label} ({what})", "GridBayesFilter", t_ours, "plain numpy step",
+                         t_plain, note=note))
+    return rows
+
+
+def _time_direct_h(flow, f, repeat):
+    nodes = [f.nodes(i) for i in range(3)]
+    return best_time(lambda: flow.pressure_differences_on_grid(*nodes, 0.1), repeat=repeat)
 
 
 def run(quick: bool) -> list[BenchRow]:
@@ -106,12 +137,14 @@ def run(quick: bool) -> list[BenchRow]:
 
     flow, model, prior = _setup()
     repeat = 3 if quick else 15
-    rows = [_grid_rows(flow, model, prior, (30, 30, 15), repeat, False),
-            _grid_rows(flow, model, prior, (30, 30, 15), repeat, True),
-            _grid_rows(flow, model, prior, (100, 100, 50), 2 if quick else 5, False)]
+    rows = _grid_rows(flow, model, prior, (30, 30, 15), repeat, False)
+    rows += _grid_rows(flow, model, prior, (30, 30, 15), repeat, True)
+    base = rows[-1]  # the plain grid step with H re-evaluated: what every filter must beat
+    rows += _grid_rows(flow, model, prior, (30, 30, 15), repeat, True, tabulate=False)
+    rows += _grid_rows(flow, model, prior, (100, 100, 50), 2 if quick else 5, False)
+    rows += _grid_rows(flow, model, prior, (100, 100, 50), 2 if quick else 3, True)
     if not quick:
-        rows.append(_grid_rows(flow, model, prior, (100, 100, 50), 3, True))
-    base = rows[1]  # the plain grid step with H re-evaluated: what every filter must beat
+        rows += _grid_rows(flow, model, prior, (100, 100, 50), 3, True, tabulate=False)
     u = FoilInput(0.05, 0.01)
     z = model.measurement(np.array([[0.5, -0.08, 0.0605]]), u)[0]
     for name, n in (("ukf", 0), ("particle", 1000), ("particle-regularised", 3000)):

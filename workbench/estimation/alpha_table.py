@@ -16,8 +16,8 @@ error is measured at every mid-point between tabulated angles, where the
 cubic's error peaks, and the leading-axis entries (the ``(phi, y_v)`` nodes)
 whose error exceeds ``atol`` (about 2 % of the 30 x 30 nodes at the
 defaults) get a ``refine`` times finer table of their own (error down by
-``refine^4``); entries that still fail (a vortex core crossed) are evaluated
-directly every step.
+``refine^4``), and so on for up to ``max_levels`` levels; entries that still
+fail (a vortex core crossed) are evaluated directly every step.
 
 The table holds whatever array the evaluator returns; for the vortex street
 (:func:`workbench.estimation.vortex_street.vortex_street_model`) it is ``H``
@@ -42,8 +42,11 @@ from ._validation import ParameterError, check_int, check_positive
 #: H on the 30 x 30 x 15 default box is far below 1 % of sqrt(R_p) = 7 Pa
 #: (tests/test_estimation_alpha_table.py; docs/errata.md ch5-estimation).
 DEFAULT_N_ALPHA = 81
-#: Spacing ratio of the finer table of flagged entries.
-DEFAULT_REFINE = 8
+#: Spacing ratio between refinement levels of the flagged entries' tables.
+DEFAULT_REFINE = 4
+#: Refinement levels: at the defaults three levels leave no direct evaluation on
+#: the 30 x 30 x 15 and 100 x 100 x 50 default boxes (benchmarks/bench_estimation.py).
+DEFAULT_MAX_LEVELS = 3
 
 
 def cubic_lagrange_weights(t: float) -> np.ndarray:
@@ -114,7 +117,9 @@ class AlphaTable:
     n_lead : int
         Number of leading axes whose entries are flagged individually.
     refine : int
-        Spacing ratio of the flagged entries' finer table (>= 2).
+        Spacing ratio between successive refinement levels (>= 2).
+    max_levels : int
+        Refinement levels beyond the base table (>= 0).
     evaluate_subset : callable ``(alpha, index) -> ndarray``
         Direct evaluation at the flagged entries ``index`` (a tuple of
         ``n_lead`` integer arrays), shape ``(n_flagged,) + trailing shape``.
@@ -130,6 +135,7 @@ class AlphaTable:
     def __init__(self, evaluate: Callable[[float], np.ndarray], alpha_max: float, n_alpha: int,
                  max_bytes: float, *, atol: float, n_lead: int,
                  evaluate_subset: Callable[[float, tuple], np.ndarray], refine: int = DEFAULT_REFINE,
+                 max_levels: int = DEFAULT_MAX_LEVELS,
                  expand: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.alpha_max = check_positive("alpha_max", alpha_max, what="table half-range of alpha, rad")
         self.n_alpha = check_int("n_alpha", n_alpha, 4, what="tabulated angles of attack")
@@ -155,18 +161,24 @@ class AlphaTable:
         self.refine = check_int("refine", refine, 2, what="spacing ratio of the finer table")
         self.midpoint_error = self._midpoint_error(self.table, self.h, evaluate)
         self.flagged = tuple(np.nonzero(~(self.midpoint_error <= self.atol)))
-        self.fine_h = self.h / self.refine
-        self.fine_table = None
-        self.direct = self.flagged
-        if self.flagged[0].size:
-            fine_alphas = -self.alpha_max + self.fine_h * np.arange(-1, (self.n_alpha - 1) * self.refine + 2)
-            fine = np.stack([np.asarray(evaluate_subset(float(a), self.flagged), float) for a in fine_alphas])
-            self.fine_table = fine
-            err = self._midpoint_error(fine, self.fine_h,
-                                       lambda a: evaluate_subset(float(a), self.flagged), lead_axes=1)
-            bad = ~(err <= self.atol)
-            self.fine_error = err
-            self.direct = tuple(ix[bad] for ix in self.flagged)
+        self.max_levels = check_int("max_levels", max_levels, 0, what="refinement levels")
+        #: per level: (indices into the leading axes, its h, its table (n + 2, n_entries, ...))
+        self.levels: list[tuple[tuple, float, np.ndarray]] = []
+        todo = self.flagged
+        h = self.h
+        for _ in range(self.max_levels):
+            if not todo[0].size:
+                break
+            h = h / self.refine
+            n = int(round(2.0 * self.alpha_max / h)) + 1
+            idx = todo
+            fine = np.stack([np.asarray(evaluate_subset(float(a), idx), float)
+                             for a in -self.alpha_max + h * np.arange(-1, n + 1)])
+            err = self._midpoint_error(fine, h, lambda a, idx=idx: evaluate_subset(float(a), idx),
+                                       lead_axes=1)
+            self.levels.append((idx, h, fine))
+            todo = tuple(ix[~(err <= self.atol)] for ix in idx)
+        self.direct = todo
 
     def _midpoint_error(self, table, h, evaluate, lead_axes=None) -> np.ndarray:
         """Largest |table - direct| at the mid-points between angles, per leading entry."""
@@ -185,7 +197,7 @@ class AlphaTable:
 
     @property
     def flagged_fraction(self) -> float:
-        """Fraction of leading entries on the finer table."""
+        """Fraction of leading entries on finer tables."""
         return float(self.flagged[0].size / self.midpoint_error.size)
 
     @property
@@ -195,7 +207,8 @@ class AlphaTable:
 
     @property
     def nbytes(self) -> int:
-        return int(self.table.nbytes)
+        """Bytes of the base table and the refinement levels."""
+        return int(self.table.nbytes + sum(f.nbytes for _, _, f in self.levels))
 
     def raw(self, alpha: float) -> np.ndarray:
         """Interpolated value before ``expand``."""
@@ -204,9 +217,8 @@ class AlphaTable:
             raise ParameterError("alpha", f"alpha = {a!r} is outside the tabulated range "
                                  f"[-{self.alpha_max:.6g}, {self.alpha_max:.6g}] rad (alpha_max)", a)
         v = _interpolate(self.table, self.alphas[0], self.h, self.n_alpha, a)
-        if self.fine_table is not None:
-            v[self.flagged] = _interpolate(self.fine_table, -self.alpha_max - self.fine_h, self.fine_h,
-                                           self.fine_table.shape[0] - 2, a)
+        for idx, h, fine in self.levels:
+            v[idx] = _interpolate(fine, -self.alpha_max - h, h, fine.shape[0] - 2, a)
         if self.direct[0].size:
             v[self.direct] = self.evaluate_subset(a, self.direct)
         return v

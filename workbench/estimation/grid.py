@@ -366,7 +366,7 @@ class GridBayesFilter(ScreenedFilter):
             h = self.model.measurement(self.points(), u)
         h = np.asarray(h, dtype=float).reshape(self.shape + (self.model.n_measurements,))
         self._h_key, self._h = key, h
-        self._h_ok = np.all(np.isfinite(h), axis=-1).reshape(-1)
+        self._h_ok = None  # finite-prediction mask, computed when the gate first needs it
         self._cell_var = None
         return h
 
@@ -418,6 +418,8 @@ class GridBayesFilter(ScreenedFilter):
         m = self.model.n_measurements
         p = self.posterior().reshape(-1)
         h = self.predicted_measurements(u).reshape(-1, m)
+        if self._h_ok is None:
+            self._h_ok = np.all(np.isfinite(h), axis=-1)
         keep = (p > PREDICTIVE_SUPPORT * p.max()) & self._h_ok
         # the state is continuous within each cell: whatever the likelihood option, the
         # predictive spread of z includes the in-cell variance of h (else a posterior

@@ -141,7 +141,7 @@ def _alpha_table(flow, nodes, max_bytes: float, *, alpha_max: float, n_alpha: in
         if n not in maps:
             maps[n] = H.map(n)
         x = np.vstack([np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)])
-        dp = np.asarray(maps[n](x=x, alpha=float(alpha))["dp"], float)  # (m, n)
+        dp = np.asarray(maps[n](x, float(alpha)), float)  # positional (x, alpha) -> dp, (m, n)
         return dp.T.reshape(i.size, g3.size, -1)
 
     tab = AlphaTable(evaluate, alpha_max, n_alpha, max_bytes, atol=atol, n_lead=2,
