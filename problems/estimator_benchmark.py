@@ -9,7 +9,8 @@ median time to converge, NEES and 95% coverage (consistency), wrong-mode
 rate (settled on a wrong phi or gamma), failure rate and ms per step.
 
 Fault injection in the same report: NaN samples, dropped samples, 10-sigma
-outliers, one dead channel (a pressure difference stuck at 0 Pa), and a
+outliers, one dead sensor (a port stuck at the reference pressure, which
+corrupts both pressure differences it feeds), and a
 vortex strength outside the prior range; for each, what the filter flagged
 against what was injected, and whether it recovered.
 """
@@ -24,14 +25,17 @@ import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
 from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize, PriorBox, make_estimator
-from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults
+from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults, suspect_sensors
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, coverage, nees, rmse, wrong_mode
 from workbench.estimation.vortex_street import FoilPlantAdapter, vortex_street_model
-from workbench.params import ParameterError, check_int, check_positive, check_range
+from workbench.params import ParameterError, check_finite, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 H_ROW = 0.6 * math.asinh(1.0) / math.pi
+#: A sensor is reported suspect when every channel it feeds was gated in at
+#: least this fraction of the steps after it died.
+DEAD_GATE_FRACTION = 0.5
 GRID_VARIANTS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-cell")
 
 
@@ -56,6 +60,8 @@ class EstimatorBenchmarkParams:
     #: fault kinds injected (true: all, false or []: none)
     fault_fraction: float = 0.1            #: fraction of steps hit by nan / drop / outlier
     fault_estimators: tuple[str, ...] = ("grid-moving-cell", "ukf-local", "particle-regularised")
+    dead_sensor: int = 1                   #: sensor stuck from n_steps/4 on (1: interior, feeds channels 0 and 1)
+    dead_reading: float = 0.0              #: its stuck gauge reading, Pa (0: the reference pressure)
     y_v_min: float = -0.25                 #: prior box, m
     y_v_max: float = 0.15                  #: m
     gamma_min: float = 0.02                #: m^2/s
@@ -91,6 +97,8 @@ class EstimatorBenchmarkParams:
             if f not in FAULT_KINDS:
                 raise ParameterError("faults", f"faults entries must be in {list(FAULT_KINDS)} (got {f!r})", f)
         check_range("fault_fraction", self.fault_fraction, 0.0, 1.0, what="fraction of faulty steps")
+        check_int("dead_sensor", self.dead_sensor, minimum=0, what="index of the dead pressure sensor")
+        check_finite("dead_reading", self.dead_reading, what="the stuck gauge reading in Pa")
         for e in self.fault_estimators:
             if e not in ESTIMATORS:
                 raise ParameterError("fault_estimators",
@@ -149,7 +157,8 @@ def run_worker(item) -> dict:
                          np.random.default_rng([params.seed, 3, i_seed]), truth=truth0)
     plan = None
     if fault not in ("none", "gamma_out_of_prior"):
-        spec = FaultSpec.of_kind(fault, fraction=params.fault_fraction, dead_channel=1, dead_from=K // 4)
+        spec = FaultSpec.of_kind(fault, fraction=params.fault_fraction, dead_sensor=params.dead_sensor,
+                                 dead_from=K // 4, dead_reading=params.dead_reading)
         plan = plan_faults(K, model.R, spec, np.random.default_rng([params.seed, 4, i_seed]))
     run = run_closed_loop(plant, model, flow, truth0, noise, settings, "estimate", est, plan)
     out = {"estimator": name, "n_particles": n_particles, "seed": i_seed, "loop": loop, "fault": fault,
@@ -177,7 +186,12 @@ def run_worker(item) -> dict:
         failed=bool(run.failed or not finite))
     if plan is not None:
         out["injected"] = {"nan": int(plan.nan_steps.sum()), "dropped": int((~plan.delivered).sum()),
-                           "outliers": int(plan.outlier_steps.sum()), "dead_steps": int(plan.dead_steps.sum())}
+                           "outliers": int(plan.outlier_steps.sum()), "dead_steps": int(plan.dead_steps.sum()),
+                           "dead_sensor": plan.dead_sensor, "dead_channels": list(plan.dead_channels)}
+        if plan.dead_sensor is not None:
+            # which sensor the filter's persistent gating points at, over the dead steps' updates
+            out["suspect_sensors"] = suspect_sensors(run.counters["channel_gated"],
+                                                     int(plan.dead_steps.sum()), DEAD_GATE_FRACTION)
     return out
 
 
@@ -222,6 +236,9 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
                          n_particles=params.n_particles[:1], fine_grid_seeds=0,
                          fault_estimators=params.fault_estimators[:1])
     flow, plant, model = _setup(params)
+    if "dead_sensor" in params.faults and params.dead_sensor > flow.n_sensors - 1:
+        raise ParameterError("dead_sensor", f"dead_sensor must be in [0, {flow.n_sensors - 1}] "
+                             f"(got {params.dead_sensor}); the foil has {flow.n_sensors} sensors", params.dead_sensor)
     est_list = _estimator_list(params, ctx.quick)
     items = []
     for name, n in est_list:
@@ -254,6 +271,8 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
             "injected": r.get("injected", {}),
             "flagged_nonfinite_updates": c.get("n_skipped_nonfinite", 0),
             "flagged_channels_gated": c.get("n_channels_gated", 0),
+            "gated_per_channel": c.get("channel_gated", []),
+            "suspect_sensors": r.get("suspect_sensors", []),
             "flagged_updates_gated": c.get("n_rejected_gate", 0),
             "gate_reopened": c.get("n_gate_reopened", 0),
             "updates": c.get("n_update", 0),

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from workbench.estimation.faults import FaultSpec, plan_faults
+from workbench.estimation.faults import FaultSpec, plan_faults, suspect_sensors
 from workbench.estimation.grid import GridAxis, GridBayesFilter
 from workbench.estimation.particle import ParticleFilter, ParticleOptions
 from workbench.estimation.statespace import StateSpaceModel
@@ -11,13 +11,22 @@ from workbench.estimation.ukf import UnscentedFilter
 from workbench.params import ParameterError
 
 K = 200
-R = np.diag([0.04, 0.04, 0.04])
+R = np.diag([0.04, 0.04, 0.04, 0.04])
+
+
+def _sensors(x):
+    """Five 'sensor pressures' linear in the two states (rows of x); the channels are
+    their adjacent differences, as in Eq. 5.18."""
+    x = np.atleast_2d(x)
+    a, b = x[:, 0], x[:, 1]
+    return np.stack([a + b, 0.5 * b, -2.0 * a + 0.2 * b, 0.3 * a - b, 0.0 * a + 0.4], axis=1)
 
 
 def _model():
-    """Two states, three linear-ish channels; the truth is static."""
+    """Two states, four difference channels of five sensors; the truth is static."""
     def h(x, u):
-        return np.stack([x[:, 0] + 0.5 * x[:, 1], x[:, 1], x[:, 0] - x[:, 1]], axis=1)
+        p = _sensors(x)
+        return p[:, :-1] - p[:, 1:]
 
     return StateSpaceModel(("a", "b"), (None, None), lambda x, u, dt: x, h, R, [1e-4, 1e-4],
                            translation=lambda u, dt: np.zeros(2))
@@ -38,8 +47,8 @@ def _filters(model):
 
 def _run(f, model, plan, seed=2):
     rng = np.random.default_rng(seed)
-    z_clean = model.measurement(TRUTH[None], None)[0] + rng.standard_normal((K, 3)) * 0.2
-    z, delivered = plan.apply_all(z_clean)
+    z_clean = model.measurement(TRUTH[None], None)[0] + rng.standard_normal((K, 4)) * 0.2
+    z, delivered = plan.apply_all(z_clean, np.repeat(_sensors(TRUTH), K, axis=0))
     for k in range(K):
         f.predict(None, 0.05)
         if delivered[k]:
@@ -55,8 +64,34 @@ def test_fault_plan_accounting():
     offs = plan.outlier_offset[plan.outlier_steps]
     np.testing.assert_allclose(np.abs(offs).sum(axis=1), 10 * 0.2)  # one channel, 10 sd
     assert 60 < plan.nan_steps.sum() < 140 and 20 < (~plan.delivered).sum() < 80
-    with pytest.raises(ParameterError, match=r"dead_channel must be in \[0, 2\]"):
-        plan_faults(10, R, FaultSpec(dead_channel=5), np.random.default_rng(0))
+    with pytest.raises(ParameterError, match=r"dead_sensor must be in \[0, 4\] for 4 difference channels"):
+        plan_faults(10, R, FaultSpec(dead_sensor=5), np.random.default_rng(0))
+    with pytest.raises(ParameterError, match="needs the 5 true sensor pressures of step 3"):
+        plan_faults(10, R, FaultSpec(dead_sensor=2, dead_from=3), np.random.default_rng(0)).apply(3, np.zeros(4))
+
+
+@pytest.mark.parametrize("sensor", [0, 2, 4])
+def test_dead_sensor_corrupts_exactly_the_channels_it_feeds(sensor):
+    """The corrupted differences equal those of the sensor vector with p_s replaced by the
+    stuck reading (independent construction), for an end and an interior sensor."""
+    plan = plan_faults(6, R, FaultSpec(dead_sensor=sensor, dead_from=2, dead_reading=-0.3),
+                       np.random.default_rng(0))
+    p = _sensors(np.array([0.8, -0.9]))[0]
+    z = p[:-1] - p[1:]
+    p_dead = p.copy()
+    p_dead[sensor] = -0.3
+    np.testing.assert_allclose(plan.apply(1, z, p), z)  # before it dies
+    np.testing.assert_allclose(plan.apply(4, z, p), p_dead[:-1] - p_dead[1:], atol=1e-14)
+    changed = np.flatnonzero(np.abs(plan.apply(4, z, p) - z) > 1e-12)
+    assert tuple(changed) == plan.dead_channels == {0: (0,), 2: (1, 2), 4: (3,)}[sensor]
+
+
+def test_suspect_sensors_from_gating():
+    assert suspect_sensors([0, 90, 95, 1], 100) == [2]  # channels 1 and 2: the sensor between them
+    assert suspect_sensors([0, 0, 0, 80], 100) == [4]   # last channel alone: the end sensor
+    assert suspect_sensors([3, 0, 0, 1], 100) == []
+    with pytest.raises(ParameterError, match="threshold"):
+        suspect_sensors([0, 0], 10, threshold=1.5)
     with pytest.raises(ParameterError, match="fault kind must be one of"):
         FaultSpec.of_kind("gremlins")
 
@@ -66,7 +101,7 @@ def test_fault_plan_accounting():
 def test_filters_survive_flag_and_recover(name, kind):
     model = _model()
     f = _filters(model)[name]
-    spec = FaultSpec.of_kind(kind, fraction=0.15, dead_channel=2, dead_from=K // 2)
+    spec = FaultSpec.of_kind(kind, fraction=0.15, dead_sensor=2, dead_from=K // 2)
     plan = plan_faults(K, R, spec, np.random.default_rng(3))
     est = _run(f, model, plan)
     c = f.counters
@@ -81,8 +116,13 @@ def test_filters_survive_flag_and_recover(name, kind):
         late[:20] = False
         assert c.n_channels_gated >= late.sum() > 0
     if kind == "dead_sensor":
-        # channel 2 reads 0 instead of a - b = 1.7 (8.5 sigma): gated from then on
-        assert c.n_channels_gated >= 0.9 * (K - K // 2)
+        # sensor 2 reads 0 instead of -2 a + 0.2 b = -1.78: channels 1 and 2 are off by
+        # -/+1.78 (8.9 sd of a channel, beyond the 5-sigma gate once converged);
+        # both are gated from then on, channels 0 and 3 carry the estimate
+        n_dead = K - K // 2
+        assert c.channel_gated[1] >= 0.9 * n_dead and c.channel_gated[2] >= 0.9 * n_dead
+        assert c.channel_gated[0] + c.channel_gated[3] <= 0.05 * K
+        assert suspect_sensors(c.channel_gated, n_dead) == [2]
     # recovered: the estimate is as good as without faults (within 4 posterior sd)
     sd = np.sqrt(np.diag(est.cov))
     assert np.all(np.abs(est.mean - TRUTH) < 4 * sd + 0.01), (est.mean, sd)

@@ -21,6 +21,7 @@ compared on the same data and the estimator's cost is their difference.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -159,8 +160,8 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
         Feedback on the filter's MAP estimate, on the true state, or none.
     estimator : Estimator, required for ``mode="estimate"``
     faults : FaultPlan, optional
-        Applied to each measurement as it is taken (NaN, outliers, dead
-        channel); undelivered samples skip the update.
+        Applied to each measurement as it is taken (NaN, outliers, a dead
+        sensor, which corrupts both channels it feeds); undelivered samples skip the update.
     """
     check_choice("mode", mode, ("estimate", "true", "idle"), what="what the controller feeds back")
     if mode == "estimate" and estimator is None:
@@ -192,7 +193,12 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
             u_meas = FoilInput(alpha, ydot)
             z = model.measurement(x[None], u_meas)[0] + noise[k]
             if faults is not None:
-                z = faults.apply(k, z)
+                p_s = None
+                if faults.dead_steps[k]:  # a dead sensor replaces its true pressure: needs all of them
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        p_s = flow.sensor_pressures(x[0], x[1], x[2], alpha)
+                z = faults.apply(k, z, p_s)
             try:
                 if z is not None:
                     estimator.update(z, u=u_meas)

@@ -22,7 +22,7 @@ the returned :class:`UpdateOutcome`; nothing is dropped silently.
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -91,6 +91,7 @@ class FilterCounters:
     n_gate_reopened: int = 0
     n_covariance_repairs: int = 0
     n_resampled: int = 0
+    channel_gated: list[int] = field(default_factory=list)  #: updates in which each channel was gated
 
     def to_dict(self) -> dict[str, int]:
         """Plain-dict copy (JSON-able)."""
@@ -160,7 +161,7 @@ class ScreenedFilter:
         self.max_consecutive_rejections = check_int(
             "max_consecutive_rejections", max_consecutive_rejections, 1,
             what="fully rejected updates before the gate re-opens")
-        self.counters = FilterCounters()
+        self.counters = FilterCounters(channel_gated=[0] * model.n_measurements)
         self._u_last: Any = None
         self._rejected_in_a_row = 0
 
@@ -208,14 +209,20 @@ class ScreenedFilter:
                         return UpdateOutcome(True, finite, "gate-reopened")
                     self._rejected_in_a_row += 1
                     self.counters.n_rejected_gate += 1
-                    self.counters.n_channels_gated += int(bad.sum())
+                    self._count_gated(bad)
                     return UpdateOutcome(False, np.zeros(m, bool), "gated")
-                self.counters.n_channels_gated += int(bad.sum())
+                self._count_gated(bad)
                 used = finite & ~bad
                 reason = "partial"
         self._rejected_in_a_row = 0
         self._assimilate(z, used, u)
         return UpdateOutcome(True, used, reason)
+
+
+    def _count_gated(self, bad: np.ndarray) -> None:
+        self.counters.n_channels_gated += int(bad.sum())
+        for k in np.flatnonzero(bad):
+            self.counters.channel_gated[k] += 1
 
 
 def gaussian_loglik(residual: np.ndarray, R: np.ndarray) -> np.ndarray:
