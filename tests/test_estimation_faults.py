@@ -126,3 +126,40 @@ def test_filters_survive_flag_and_recover(name, kind):
     # recovered: the estimate is as good as without faults (within 4 posterior sd)
     sd = np.sqrt(np.diag(est.cov))
     assert np.all(np.abs(est.mean - TRUTH) < 4 * sd + 0.01), (est.mean, sd)
+
+
+@pytest.mark.parametrize("name", ["grid", "ukf", "particle"])
+def test_bad_measurements_are_refused_or_counted(name):
+    """Wrong length: a clear error naming z (every filter); non-finite: update skipped,
+    prior kept, counted."""
+    model = _model()
+    f = _filters(model)[name]
+    with pytest.raises(ParameterError, match=r"z must be a measurement vector of length 4 \(got shape \(3,\)\)"):
+        f.update(np.zeros(3))
+    before = f.estimate().mean.copy()
+    out = f.update(np.full(4, np.nan))
+    assert not out.accepted and out.reason == "nonfinite"
+    assert f.counters.n_skipped_nonfinite == 1
+    np.testing.assert_array_equal(f.estimate().mean, before)
+    # one non-finite channel: the others are used, the bad one counted
+    out = f.update(np.array([np.inf, 0.0, 0.0, 0.0]))
+    assert out.accepted and not out.used[0] and f.counters.n_channels_nonfinite == 5
+
+
+def test_problem_bad_inputs_name_the_parameter():
+    from workbench.params import from_mapping
+    from problems import estimator_benchmark as bench
+    from problems import vortex_street_tracking as vst
+
+    for P in (bench.EstimatorBenchmarkParams, vst.VortexStreetTrackingParams):
+        for bad in (0.0, -49.0):
+            with pytest.raises(ParameterError, match=rf"R_p must be > 0 and finite \(got {bad}\)"):
+                from_mapping(P, {"R_p": bad})
+    with pytest.raises(ParameterError, match="dead_reading must be a number, not NaN"):
+        from_mapping(bench.EstimatorBenchmarkParams, {"dead_reading": float("nan")})
+    with pytest.raises(ParameterError, match="dead_reading"):
+        from_mapping(bench.EstimatorBenchmarkParams, {"dead_reading": float("inf")})
+    with pytest.raises(ParameterError, match="dead_sensor must be >= 0"):
+        from_mapping(bench.EstimatorBenchmarkParams, {"dead_sensor": -1})
+    with pytest.raises(ParameterError, match="process_noise.q_phi"):
+        from_mapping(vst.VortexStreetTrackingParams, {"process_noise": {"q_phi": -1.0}})
