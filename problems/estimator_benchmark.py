@@ -34,8 +34,10 @@ from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 H_ROW = 0.6 * math.asinh(1.0) / math.pi
 #: A sensor is reported suspect when every channel it feeds was gated in at
-#: least this fraction of the steps after it died.
-DEAD_GATE_FRACTION = 0.5
+#: least this fraction of the steps after it died (a port stuck at the reference
+#: pressure is off by its own gauge pressure, which is within the gate part of the
+#: time: the grid gated ~45 % of the dead steps on both channels, 10 % on the healthy one).
+DEAD_GATE_FRACTION = 0.3
 GRID_VARIANTS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-cell")
 
 

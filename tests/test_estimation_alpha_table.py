@@ -122,3 +122,20 @@ def test_filter_posterior_with_table_equals_direct():
 def test_moving_grid_does_not_tabulate():
     f = GridBayesFilter(_model(), PRIOR.axes((8, 8, 4)), GridFilterOptions(forecast="moving"))
     assert f.h_table is None
+
+
+def test_small_batch_measurement_through_casadi_equals_numpy_path():
+    """The CasADi path (<= casadi_batch_max states) and the numpy flow path agree to 1e-9
+    relative at random states and angles (same expressions, different evaluation order)."""
+    fast = _model()
+    slow = vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P,
+                               diffusion=(1e-4, 1e-6, 1e-9), casadi_batch_max=0)
+    rng = np.random.default_rng(11)
+    x = np.column_stack([rng.uniform(-np.pi, np.pi, 7), rng.uniform(-0.25, 0.15, 7), rng.uniform(0.02, 0.1, 7)])
+    for a in (-0.2, 0.0, 0.13):
+        za, zb = fast.measurement(x, FoilInput(a)), slow.measurement(x, FoilInput(a))
+        assert za.shape == zb.shape == (7, 3)
+        np.testing.assert_allclose(za, zb, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ParameterError, match="casadi_batch_max"):
+        vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P, diffusion=(0, 0, 0),
+                            casadi_batch_max=-1)

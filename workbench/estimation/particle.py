@@ -215,16 +215,26 @@ class ParticleFilter(ScreenedFilter):
         std = np.sqrt(self.model.diffusion * dt)
         self.x = self.model.wrap(x + self.rng.standard_normal(x.shape) * std)
 
+    def _measure(self, u: Any) -> np.ndarray:
+        """``H`` at the particles, computed once per particle set and input (the gate's
+        predictive moments and the update share it; ``self.x`` is only ever rebound)."""
+        key = self.model.measurement_key(u)
+        c = getattr(self, "_h_cache", None)
+        if c is None or c[0] is not self.x or c[1] != key:
+            c = (self.x, key, np.asarray(self.model.measurement(self.x, u), dtype=float))
+            self._h_cache = c
+        return c[2]
+
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
         w = self.weights
-        h = self.model.measurement(self.x, u)
+        h = self._measure(u)
         ok = np.all(np.isfinite(h), axis=1)
         w, h = w[ok] / w[ok].sum(), h[ok]
         zhat = w @ h
         return zhat, w @ (h - zhat) ** 2
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
-        h = self.model.measurement(self.x, u)[:, used]
+        h = self._measure(u)[:, used]
         R = self.model.R[np.ix_(used, used)]
         ll = gaussian_loglik(z[used] - h, R)
         ll[np.isnan(ll)] = -np.inf  # prediction undefined (a sensor on a vortex core)
@@ -257,7 +267,7 @@ class ParticleFilter(ScreenedFilter):
                 break
             # the next stage needs the likelihood at the resampled (roughened) particles
             self._resample()
-            h = self.model.measurement(self.x, u)[:, used]
+            h = self._measure(u)[:, used]
             ll = gaussian_loglik(z[used] - h, R)
             ll[np.isnan(ll)] = -np.inf
 

@@ -28,13 +28,16 @@ from typing import Callable
 
 import numpy as np
 
-from ._validation import check_nonnegative, check_positive
+from ._validation import check_int, check_nonnegative, check_positive
 from .alpha_table import DEFAULT_N_ALPHA, AlphaTable, QuadraticAxisExpansion
 from .statespace import StateSpaceModel
 
 STATE_NAMES = ("phi", "y_v", "gamma")
 #: Default accepted error of the H table, in units of sqrt(R_p) (0.07 Pa at 49 Pa^2).
 DEFAULT_TABLE_ATOL_SIGMA = 0.01
+#: States per call up to which ``measurement`` uses the mapped CasADi H (measured:
+#: ~5 us a state, against ~1 ms fixed + ~0.1 us a state for the numpy flow path).
+DEFAULT_CASADI_BATCH_MAX = 64
 CrossStreamStep = Callable[[float, float, float], tuple[float, float]]
 
 
@@ -57,7 +60,8 @@ class FoilInput:
 def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
                         diffusion: tuple[float, float, float], alpha_max: float | None = None,
                         n_alpha: int = DEFAULT_N_ALPHA,
-                        table_atol_sigma: float = DEFAULT_TABLE_ATOL_SIGMA) -> StateSpaceModel:
+                        table_atol_sigma: float = DEFAULT_TABLE_ATOL_SIGMA,
+                        casadi_batch_max: int = DEFAULT_CASADI_BATCH_MAX) -> StateSpaceModel:
     """Build the §5.2 model on a flow model and the foil's cross-stream step.
 
     Parameters
@@ -82,7 +86,14 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
     table_atol_sigma : float
         Accepted table error in units of ``sqrt(R_p)`` (default 0.01, i.e.
         0.07 Pa at R_p = 49 Pa^2); nodes above it are evaluated directly.
+    casadi_batch_max : int
+        Up to this many states per call, ``measurement`` evaluates the flow's
+        CasADi ``H`` mapped over the states (the same expression as the numpy
+        path, tested to 1e-9); larger batches (particle clouds) use the
+        vectorised numpy path.
     """
+    casadi_batch_max = check_int("casadi_batch_max", casadi_batch_max, 0,
+                                 what="largest batch evaluated through the CasADi H")
     R_p = check_positive("R_p", R_p, what="pressure-difference noise variance in Pa^2 (49, §5.5.1)")
     q = tuple(check_nonnegative(f"diffusion[{i}]", v, what="process-noise variance rate")
               for i, v in enumerate(diffusion))
@@ -95,8 +106,19 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
     def transition(x: np.ndarray, u: FoilInput, dt: float) -> np.ndarray:
         return x + translation(u, dt)
 
+    H = flow.measurement_function()  # CasADi H(x, alpha), built once by the flow model
+    maps: dict[int, object] = {}
+
     def measurement(x: np.ndarray, u: FoilInput) -> np.ndarray:
         x = np.atleast_2d(x)
+        if x.shape[0] <= casadi_batch_max:
+            # a few states (the truth, the UKF's sigma points): the CasADi H mapped over the
+            # rows costs ~5 us a state against ~1 ms of fixed cost of the numpy flow path
+            n = x.shape[0]
+            if n not in maps:
+                maps[n] = H.map(n)
+            dp = np.asarray(maps[n](np.asarray(x, float).T, float(u.alpha)), float).T
+            return np.where(np.isfinite(dp), dp, np.nan)  # a sensor on a vortex core: NaN
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # vortex-core states are NaN by design
             return flow.pressure_differences(x[:, 0], x[:, 1], x[:, 2], u.alpha)
