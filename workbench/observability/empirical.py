@@ -21,7 +21,7 @@ __all__ = ["empirical_gramian"]
 def empirical_gramian(dynamics, output, x0, tau, *, eps, u=None,
                       n_intervals=DEFAULTS["n_intervals"],
                       quadrature_order=DEFAULTS["quadrature_order"],
-                  quadrature_panels=DEFAULTS["quadrature_panels"],
+                      quadrature_panels=DEFAULTS["quadrature_panels"],
                       sample_rate=DEFAULTS["sample_rate"], state_scale=None, output_scale=None,
                       integrator=DEFAULTS["integrator"], abstol=DEFAULTS["abstol"],
                       reltol=DEFAULTS["reltol"]) -> np.ndarray:
