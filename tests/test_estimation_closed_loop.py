@@ -143,10 +143,16 @@ def test_benchmark_params_accept_scalars_and_refuse_huge_grids(tmp_path):
     with pytest.raises(ParameterError, match="n_seeds must be >= 1"):
         from_mapping(P, {"n_seeds": 0})
     # the HTML and Markdown report with plots
-    small = from_mapping(P, {"n_steps": 30, "n_seeds": 1, "n_particles": 40, "faults": ["outlier"],
+    small = from_mapping(P, {"n_steps": 30, "n_seeds": 1, "n_particles": 40, "faults": ["outlier", "dead_sensor"],
                              "fault_estimators": ["grid-moving"], "fine_grid_seeds": 0,
                              "report_dir": str(tmp_path)})
-    bench.solve(small, RunContext(quick=True, executor="serial", progress=False))
+    res = bench.solve(small, RunContext(quick=True, executor="serial", progress=False))
+    dead = [f for f in res.values["faults"] if f["fault"] == "dead_sensor"]
+    assert dead and dead[0]["injected"]["dead_channels"] == [0, 1]  # sensor 1 feeds channels 0 and 1
+    assert len(dead[0]["gated_per_channel"]) == 3 and dead[0]["completed"]
+    with pytest.raises(ParameterError, match=r"dead_sensor must be in \[0, 3\] \(got 4\)"):
+        bench.solve(from_mapping(P, {"dead_sensor": 4, "n_steps": 8}),
+                    RunContext(quick=True, executor="serial", progress=False))
     md = (tmp_path / "estimator-benchmark.md").read_text()
     html = (tmp_path / "estimator-benchmark.html").read_text()
     assert "| grid-moving/open-loop |" in md and "outlier" in md and ".png" in md

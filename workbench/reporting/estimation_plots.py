@@ -77,15 +77,17 @@ def benchmark_tables_markdown(estimators: dict, faults: list[dict]) -> str:
     for name, m in estimators.items():
         lines.append(f"| {name} | " + " | ".join(f"{m[c]:.4g}" for c in _BENCH_COLS) + " |")
     lines += ["", "| fault | estimator | completed | injected | flagged: non-finite updates / gated channels "
-              "/ gated updates | RMSE (phi, y_v, gamma) | clean RMSE | recovered | warning |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "/ gated updates | gated per channel | suspect sensors | RMSE (phi, y_v, gamma) | clean RMSE | "
+              "recovered | warning |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for f in faults:
         rm = ", ".join(f"{x:.3g}" for x in f["rmse"])
         rc = ", ".join(f"{x:.3g}" for x in f["rmse_clean"]) if f.get("rmse_clean") else "—"
         inj = ", ".join(f"{k} {v}" for k, v in f["injected"].items() if v) or "—"
         lines.append(f"| {f['fault']} | {f['estimator']} | {f['completed']} | {inj} | "
                      f"{f['flagged_nonfinite_updates']} / {f['flagged_channels_gated']} / "
-                     f"{f['flagged_updates_gated']} | {rm} | {rc} | {f['recovered']} | {f['warning']} |")
+                     f"{f['flagged_updates_gated']} | {f.get('gated_per_channel', '—')} | "
+                     f"{f.get('suspect_sensors') or '—'} | {rm} | {rc} | {f['recovered']} | {f['warning']} |")
     return "\n".join(lines)
 
 
