@@ -17,6 +17,15 @@ shifts exactly. Measurements are the pressure differences of
 :class:`workbench.flow.FoilInStreet` (Eqs. 5.18-5.20), with the tensor-grid
 fast path ``pressure_differences_on_grid`` for the grid filter; a state that
 puts a sensor on a vortex core predicts NaN and gets zero likelihood.
+
+Given ``alpha_max``, the model also offers a ``measurement_table``: on a
+fixed grid ``H`` is tabulated once over ``|alpha| <= alpha_max``
+(:mod:`workbench.estimation.alpha_table`), so the closed loop, whose angle
+of attack changes every step, does not re-evaluate the flow on the grid.
+A moving grid (point-mass remedy) cannot use it: its nodes move by
+``2 pi U dt / a`` in ``phi`` and by the foil's displacement in ``y_v``, real
+numbers that put them on no fixed lattice, and a table over ``(phi, y_v)``
+would reintroduce the interpolation error the moving grid exists to avoid.
 """
 
 from __future__ import annotations
