@@ -118,6 +118,9 @@ class AlphaTable:
         Number of leading axes whose entries are flagged individually.
     refine : int
         Spacing ratio between successive refinement levels (>= 2).
+    evaluate_subset_batch : callable ``(alphas, index) -> ndarray``, optional
+        ``evaluate_subset`` at many angles at once, shape ``(len(alphas), n_flagged, ...)``;
+        used to build the refinement levels (one call per level instead of one per angle).
     max_levels : int
         Refinement levels beyond the base table (>= 0).
     evaluate_subset : callable ``(alpha, index) -> ndarray``
@@ -136,6 +139,7 @@ class AlphaTable:
                  max_bytes: float, *, atol: float, n_lead: int,
                  evaluate_subset: Callable[[float, tuple], np.ndarray], refine: int = DEFAULT_REFINE,
                  max_levels: int = DEFAULT_MAX_LEVELS,
+                 evaluate_subset_batch: Callable[[np.ndarray, tuple], np.ndarray] | None = None,
                  expand: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.alpha_max = check_positive("alpha_max", alpha_max, what="table half-range of alpha, rad")
         self.n_alpha = check_int("n_alpha", n_alpha, 4, what="tabulated angles of attack")
@@ -172,10 +176,16 @@ class AlphaTable:
             h = h / self.refine
             n = int(round(2.0 * self.alpha_max / h)) + 1
             idx = todo
-            fine = np.stack([np.asarray(evaluate_subset(float(a), idx), float)
-                             for a in -self.alpha_max + h * np.arange(-1, n + 1)])
-            err = self._midpoint_error(fine, h, lambda a, idx=idx: evaluate_subset(float(a), idx),
-                                       lead_axes=1)
+            nodes = -self.alpha_max + h * np.arange(-1, n + 1)
+            mids = -self.alpha_max + h * (np.arange(n - 1) + 0.5)
+            if evaluate_subset_batch is not None:  # all angles of the level in one call
+                fine = np.asarray(evaluate_subset_batch(nodes, idx), float)
+                at_mid = np.asarray(evaluate_subset_batch(mids, idx), float)
+                direct = lambda a, at_mid=at_mid, mids=mids: at_mid[int(np.argmin(np.abs(mids - a)))]
+            else:
+                fine = np.stack([np.asarray(evaluate_subset(float(a), idx), float) for a in nodes])
+                direct = lambda a, idx=idx: evaluate_subset(float(a), idx)
+            err = self._midpoint_error(fine, h, direct, lead_axes=1)
             self.levels.append((idx, h, fine))
             todo = tuple(ix[~(err <= self.atol)] for ix in idx)
         self.direct = todo

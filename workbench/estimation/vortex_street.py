@@ -175,8 +175,19 @@ def _alpha_table(flow, nodes, max_bytes: float, *, alpha_max: float, n_alpha: in
         dp = np.asarray(maps[n](x, float(alpha)), float)  # positional (x, alpha) -> dp, (m, n)
         return dp.T.reshape(i.size, g3.size, -1)
 
+    def evaluate_subset_batch(alphas, index):
+        i, j = index
+        alphas = np.asarray(alphas, float)
+        n_pts = i.size * g3.size
+        n = n_pts * alphas.size
+        if n not in maps:
+            maps[n] = H.map(n)
+        x = np.vstack([np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)])
+        dp = np.asarray(maps[n](np.tile(x, alphas.size), np.repeat(alphas, n_pts)[None, :]), float)
+        return dp.T.reshape(alphas.size, i.size, g3.size, -1)
+
     tab = AlphaTable(evaluate, alpha_max, n_alpha, max_bytes, atol=atol, n_lead=2,
-                     evaluate_subset=evaluate_subset, expand=QuadraticAxisExpansion(g3, gamma, axis=2))
+                     evaluate_subset=evaluate_subset, evaluate_subset_batch=evaluate_subset_batch, expand=QuadraticAxisExpansion(g3, gamma, axis=2))
     return TabulatedMeasurement(tab)
 
 
