@@ -37,10 +37,12 @@ import numpy as np
 
 from ._validation import ParameterError, check_int, check_positive
 
-#: Default number of tabulated angles over ``[-alpha_max, alpha_max]``. With
-#: alpha_max = 15 deg (h = 0.39 deg) the measured worst interpolation error of
-#: H on the 30 x 30 x 15 default box is far below 1 % of sqrt(R_p) = 7 Pa
-#: (tests/test_estimation_alpha_table.py; docs/errata.md ch5-estimation).
+#: Default number of tabulated angles over ``[-alpha_max, alpha_max]``. Measured on the
+#: 30 x 30 x 15 default box, alpha_max = 15 deg (h = 0.375 deg): the base table is within
+#: 0.017 Pa (0.25 % of sqrt(R_p) = 7 Pa) on the 98.2 % of (phi, y_v) nodes that pass the
+#: 0.07 Pa mid-point check (41 angles: 0.035 Pa on 97.4 %; 161: 98.9 %, at twice the
+#: memory); the near-singular rest (errors up to kPa) goes to the refinement levels. With
+#: them the worst error at 30 random angles is 0.033 Pa (tests/test_estimation_alpha_table.py).
 DEFAULT_N_ALPHA = 81
 #: Spacing ratio between refinement levels of the flagged entries' tables.
 DEFAULT_REFINE = 4
