@@ -12,7 +12,7 @@ function: ``K1_max(a, K2) = sqrt(K2) g(a sqrt(K2))``, with the amplitude
 ``theta_0`` unchanged and the half period ``t* = tau* / sqrt(K2)``.  The map is
 therefore computed as points of the single curve ``g(s)`` (the fold of the
 symmetric cycles, errata E4.8) by natural continuation in ``log s`` with a
-secant predictor and an adaptive step; cells sharing ``s`` are free.
+tangent predictor and an adaptive step; cells sharing ``s`` are free.
 
 Corrector: the 3x3 fold system of :mod:`workbench.periodic.fold_newton`
 (``omega(t*) = 0``, ``theta(t*) + theta_0 = 0``, ``xi_theta(t*) + 1 = 0`` in
@@ -74,6 +74,10 @@ class FoldCurveOptions:
         The predicted gain is lowered by this relative margin before the
         fixed-amplitude corrector (default 1e-3): from below the cycle's gain the
         orbit returns short of ``-theta_0`` instead of spinning over the saddle.
+    return_horizon : float
+        The fixed-amplitude corrector starts from the first return time of the
+        orbit at the start gain, searched over this multiple of the guessed half
+        period (default 1.5).
     """
 
     reltol: float = 1e-11
@@ -89,10 +93,11 @@ class FoldCurveOptions:
     check_grid: int = 400
     seed_gap: float = 0.08
     gain_margin: float = 1e-3
+    return_horizon: float = 1.5
 
     def __post_init__(self) -> None:
         for name in ("reltol", "coarse_reltol", "coarse_switch", "newton_tol", "h0", "h_max",
-                     "h_min", "seed_gap", "gain_margin"):
+                     "h_min", "seed_gap", "gain_margin", "return_horizon"):
             check_positive(name, getattr(self, name), what="a fold-curve setting")
         for name in ("max_iter", "max_backtracks"):
             check_int(name, getattr(self, name), minimum=1, what="a fold-curve setting")
@@ -125,6 +130,18 @@ def _eval(fun: ca.Function, z: np.ndarray, p: np.ndarray):
     if not np.all(np.isfinite(r)):
         return None, None
     return r, np.asarray(out["J"])
+
+
+@functools.lru_cache(maxsize=None)
+def _tangent_function(reltol: float) -> ca.Function:
+    """``fold_tangent(z, p) -> (dz_dlogs)``: the tangent of the fold curve in ``log s``,
+    ``J_z dz = -s dr/ds`` (implicit function theorem on the fold system)."""
+    f = fold_system_function(reltol)
+    z = ca.MX.sym("z", 3)
+    p = ca.MX.sym("p", 2)
+    r = f(z=z, p=p)["r"]
+    t = -ca.solve(ca.jacobian(r, z), p[0] * ca.jacobian(r, p)[:, 0])
+    return ca.Function("fold_tangent", [z, p], [t], ["z", "p"], ["dz_dlogs"])
 
 
 @functools.lru_cache(maxsize=None)
@@ -192,6 +209,26 @@ def _damped_newton(coarse, fine, evaluate, z, p, options):
     return z, r, it, status
 
 
+def _first_return_time(s: float, K2: float, z: np.ndarray, options: FoldCurveOptions):
+    """First ``omega = 0`` return of the orbit from ``(theta_0, 0)`` at the start gain,
+    sampled on ``check_grid`` points of ``return_horizon`` times the guessed half period
+    (coarse tolerance) and interpolated linearly; None if it does not return."""
+    th0, K1, T = math.pi - math.exp(z[0]), float(z[1]), options.return_horizon * math.exp(z[2])
+    try:
+        traj = np.asarray(_half_period_grid(options.coarse_reltol, options.check_grid)(
+            x0=[th0, 0, 1, 0], p=[s, K1, K2, T])["xf"])
+    except RuntimeError:
+        return None
+    w = traj[1]
+    up = np.nonzero((w >= 0.0) | (np.abs(traj[0]) > math.pi))[0]
+    if not up.size or abs(traj[0, up[0]]) > math.pi or up[0] == 0:
+        return None
+    k = up[0]
+    dt = T / options.check_grid
+    t_k = (k + 1) * dt           # the grid excludes t = 0
+    return float(t_k - dt * w[k] / (w[k] - w[k - 1]))
+
+
 def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
                        K2: float = 1.0, fixed_amplitude_first: bool = False) -> FoldPoint:
     """Fold of the symmetric cycles of Eq. 4.12 at ``(a = s, K2)`` by damped Newton.
@@ -224,6 +261,9 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
     it0 = 0
     if fixed_amplitude_first:
         pc = np.array([s, K2, z[0]])
+        t_ret = _first_return_time(s, K2, z, options)
+        if t_ret is not None:
+            z[2] = math.log(t_ret)
         w, rc, it0, st = _damped_newton(_cycle_rj(options.coarse_reltol), _cycle_rj(options.reltol),
                                         _eval_cycle, z[1:], pc, options)
         if st != "converged":
@@ -257,6 +297,23 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
 
 def _z(fp: FoldPoint) -> np.ndarray:
     return np.array([math.log(math.pi - fp.theta0), fp.K1, math.log(fp.t_half)])
+
+
+def _predict(z0: np.ndarray, t0, step: float) -> np.ndarray:
+    """Linear tangent predictor in ``log s``.  ``g`` is concave in ``log s`` here, so the
+    predicted gain lies below the fold's (the safe side: a log-log predictor overshoots
+    the cycle's gain at the predicted amplitude and the corrector fails, measured)."""
+    return z0.copy() if t0 is None else z0 + step * t0
+
+
+def _tangent(s: float, fp: FoldPoint, options: FoldCurveOptions):
+    """Tangent ``dz/d log s`` at a converged fold (None if the solve fails)."""
+    try:
+        t = np.asarray(_tangent_function(options.coarse_reltol)(z=_z(fp), p=[s, 1.0])[
+            "dz_dlogs"]).ravel()
+    except RuntimeError:
+        return None
+    return t if np.all(np.isfinite(t)) else None
 
 
 def _seed(s: float, options: FoldCurveOptions) -> FoldPoint:
@@ -295,10 +352,11 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
 
     Notes
     -----
-    Continuation from the smallest ``s`` upward in ``log s``: secant predictor
-    through the last two points (zeroth order after the seed), damped Newton
-    corrector, the step halved on failure and grown by ``grow`` after a point
-    that took at most 4 iterations.
+    Continuation from the smallest ``s`` upward in ``log s``: tangent predictor
+    (implicit function theorem on the fold system), damped Newton corrector started at the predicted amplitude (:func:`fold_newton_damped` with
+    ``fixed_amplitude_first``).  When the first prediction of a target fails the
+    target is seeded afresh (:func:`_seed`); only then is the step halved.  The
+    step grows by ``grow`` after a point that took at most 4 iterations.
     """
     options = options or FoldCurveOptions()
     targets = sorted({float(s) for s in s_values})
@@ -314,30 +372,36 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
             out[s] = FoldPoint(False, "no_seed", f"seed failed: {first.message}",
                                math.nan, math.nan, math.nan, math.inf, 0)
         return out
-    hist = [(math.log(targets[0]), _z(first))]
+    hist = [(math.log(targets[0]), _z(first), _tangent(targets[0], first, options))]
     h = options.h0
     for k, s_t in enumerate(targets[1:], start=1):
         sig_t = math.log(s_t)
         fp = None
+        reseeded = False
         while True:
-            sig0, z0 = hist[-1]
+            sig0, z0, t0 = hist[-1]
             step = min(h, sig_t - sig0)
-            if len(hist) >= 2:
-                sig1, z1 = hist[-2]
-                zp = z0 + (z0 - z1) * step / (sig0 - sig1)
-            else:
-                zp = z0
+            zp = _predict(z0, t0, step)
             zp = np.array([zp[0], zp[1] * (1.0 - options.gain_margin), zp[2]])
             trial = fold_newton_damped(math.exp(sig0 + step), zp, options,
                                        fixed_amplitude_first=True)
             if trial.success:
-                hist.append((sig0 + step, _z(trial)))
+                hist.append((sig0 + step, _z(trial), _tangent(math.exp(sig0 + step), trial, options)))
                 if trial.iterations <= 4:
                     h = min(options.h_max, h * options.grow)
                 if step == sig_t - sig0:
                     fp = trial
                     break
                 continue
+            if not reseeded:
+                # a fresh start at the target (bracketed cycle, then the fold) before
+                # shrinking the step
+                reseeded = True
+                trial = _seed(s_t, options)
+                if trial.success:
+                    hist.append((sig_t, _z(trial), _tangent(s_t, trial, options)))
+                    fp = trial
+                    break
             h *= 0.5
             if h < options.h_min:
                 fp = FoldPoint(False, "continuation_failed",
