@@ -4,14 +4,17 @@
    with CVODES sensitivities vs simulating until the return map settles, for a
    strongly attracting cycle (defaults) and a weakly attracting one (d = 0.05:
    the speed relaxes slowly, nontrivial multiplier ~0.9).
-2. The Fig. 4.5 boundary K1_max(K2) for a = 0.5 at k1_tol = 1e-5: continuation
-   vs the dissertation's simulation criterion with bisection (goal >= 10x).
+2. The Fig. 4.5 boundary K1_max(K2) at k1_tol = 1e-5: continuation (per-cell
+   fold Newton, heteroclinic, and the single fold curve g(a sqrt(K2))) vs the
+   dissertation's simulation criterion with bisection (goal >= 10x), all against
+   one tight reference.
 """
 from __future__ import annotations
 
 from benchmarks.harness import BenchRow, best_time
 from workbench.models.sleigh import SleighParams
 from workbench.periodic.cycle_fold import fold_boundary_by_continuation
+from workbench.periodic.fold_curve import FoldCurveOptions, boundary_from_fold_curve
 from workbench.periodic.global_bifurcation import (BoundaryOptions, boundary_by_continuation,
                                                    k1_max_by_simulation)
 from workbench.periodic.sleigh_orbit import cycle_by_long_simulation, forward_swimming_cycle
@@ -39,39 +42,81 @@ def _cycle_rows(quick: bool) -> list[BenchRow]:
     return rows
 
 
-def _boundary_rows(quick: bool) -> list[BenchRow]:
-    """Fig. 4.5 row a = 0.5 at k1_tol = 1e-5, three ways, side by side.
+#: fold-curve settings for the equal-accuracy rows: the gain is the well-conditioned unknown,
+#: so CVODES 1e-10 still gives K1 to ~1e-9 (measured against the 1e-12 reference below),
+#: far inside k1_tol = 1e-5.
+FAST_CURVE = FoldCurveOptions(reltol=1e-10, coarse_reltol=1e-7, newton_tol=1e-6)
+REF_CURVE = FoldCurveOptions(reltol=1e-12, coarse_reltol=1e-9)
 
-    Accuracy is judged against the fold gain itself (the boundary the simulation
-    criterion measures, errata E4.8), which the fold Newton resolves to ~1e-9:
-    the simulation + bisection meets k1_tol against it, the fold method exceeds
-    it, the heteroclinic continuation misses it by the fold-loop gap.
+
+def _boundary_rows(quick: bool) -> list[BenchRow]:
+    """Fig. 4.5 at k1_tol = 1e-5, side by side, every method judged against one tight
+    reference: the fold curve at CVODES 1e-12 (the boundary the simulation criterion
+    measures is the fold, errata E4.8).
+
+    * row a = 0.5 (4 K2 values): simulation + bisection (the dissertation's criterion,
+      per cell) vs the per-cell fold Newton (cycle_fold), vs the heteroclinic continuation
+      (not equal accuracy), vs the fold curve g(s) at s = a sqrt(K2) (scaling invariant);
+    * the whole 3 x 4 map (full run only): simulation + bisection per cell vs one fold curve.
     """
     a = 0.5
     K2s = [0.5, 1.0] if quick else [0.5, 1.0, 2.0, 4.0]
     opts = BoundaryOptions(k1_tol=1e-5)
+    rep = 1 if quick else 3
+    ref_rows = boundary_from_fold_curve([a], K2s, REF_CURVE)
+    ref = [r["K1_fold"] for r in ref_rows]
     het = boundary_by_continuation(a, K2s, opts)
     sim = [k1_max_by_simulation(a, K2, opts) for K2 in K2s]
     fold = fold_boundary_by_continuation(a, K2s, opts)
-    t_het = best_time(lambda: boundary_by_continuation(a, K2s, opts), repeat=1 if quick else 3)
+    curve = boundary_from_fold_curve([a], K2s, FAST_CURVE)
+    t_het = best_time(lambda: boundary_by_continuation(a, K2s, opts), repeat=rep)
     t_sim = best_time(lambda: [k1_max_by_simulation(a, K2, opts) for K2 in K2s], repeat=1)
-    t_fold = best_time(lambda: fold_boundary_by_continuation(a, K2s, opts),
-                       repeat=1 if quick else 3)
-    ref = [f["K1_fold"] for f in fold]
-    err_sim = max(abs(s_ - r) for s_, r in zip(sim, ref))
-    err_het = max(abs(h - r) for h, r in zip(het, ref))
+    t_fold = best_time(lambda: fold_boundary_by_continuation(a, K2s, opts), repeat=rep)
+    t_curve = best_time(lambda: boundary_from_fold_curve([a], K2s, FAST_CURVE), repeat=rep)
+
+    def err(vals):
+        return max(abs(v - r) for v, r in zip(vals, ref))
+
+    err_sim, err_het = err(sim), err(het)
+    err_fold = err([f["K1_fold"] for f in fold])
+    err_curve = err([c["K1_fold"] for c in curve])
+    ok_curve = all(c["success"] for c in curve)
     methods = sorted({f["method"] for f in fold})
     label = f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5"
-    return [
+    rows = [
         BenchRow(label, "heteroclinic continuation", t_het, "simulation + bisection", t_sim,
                  goal=10.0,
-                 note=f"NOT equal accuracy: max |K1 - fold| {err_het:.1e} (> k1_tol where the "
-                      f"loop lies below the fold); simulation {err_sim:.1e}"),
-        BenchRow(label, "fold-of-cycles continuation", t_fold, "simulation + bisection", t_sim,
-                 goal=10.0,
-                 note=f"equal accuracy: simulation within {err_sim:.1e} of the fold (k1_tol "
-                      f"1e-5), fold Newton residual <= 1e-7; cells by {'; '.join(methods)}"),
+                 note=f"NOT equal accuracy: max |K1 - ref| {err_het:.1e} (the loop lies below "
+                      f"the fold); simulation {err_sim:.1e}"),
+        BenchRow(label, "fold Newton per cell (cycle_fold)", t_fold, "simulation + bisection",
+                 t_sim, goal=10.0,
+                 note=f"max |K1 - ref|: fold {err_fold:.1e}, simulation {err_sim:.1e} "
+                      f"(k1_tol 1e-5); cells by {'; '.join(methods)}"),
+        BenchRow(label, "fold curve g(a sqrt(K2)) (fold_curve)", t_curve,
+                 "simulation + bisection", t_sim, goal=10.0,
+                 note=f"max |K1 - ref|: curve {err_curve:.1e} (CVODES 1e-10), simulation "
+                      f"{err_sim:.1e}; all certified: {ok_curve}; iterations per point "
+                      f"{[c['iterations'] for c in curve]}"),
     ]
+    if not quick:
+        a_vals, K2_all = [0.1, 0.5, 1.0], [0.5, 1.0, 2.0, 4.0]
+        ref_map = [r["K1_fold"] for r in boundary_from_fold_curve(a_vals, K2_all, REF_CURVE)]
+        cells = [(aa, kk) for aa in a_vals for kk in K2_all]
+        sim_map = [k1_max_by_simulation(aa, kk, opts) for aa, kk in cells]
+        t_sim_map = best_time(lambda: [k1_max_by_simulation(aa, kk, opts) for aa, kk in cells],
+                              repeat=1)
+        curve_map = boundary_from_fold_curve(a_vals, K2_all, FAST_CURVE)
+        t_curve_map = best_time(lambda: boundary_from_fold_curve(a_vals, K2_all, FAST_CURVE),
+                                repeat=1)
+        e_s = max(abs(x - r) for x, r in zip(sim_map, ref_map))
+        e_c = max(abs(c["K1_fold"] - r) for c, r in zip(curve_map, ref_map))
+        rows.append(BenchRow(
+            "Fig. 4.5 map, 3 a x 4 K2 (12 cells, 11 distinct s), k1_tol 1e-5",
+            "fold curve g(s) (fold_curve)", t_curve_map, "simulation + bisection",
+            t_sim_map, goal=10.0,
+            note=f"max |K1 - ref|: curve {e_c:.1e}, simulation {e_s:.1e}; all certified: "
+                 f"{all(c['success'] for c in curve_map)}"))
+    return rows
 
 
 def _sensitivity_row(quick: bool) -> BenchRow:

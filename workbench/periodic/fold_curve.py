@@ -72,12 +72,25 @@ class FoldCurveOptions:
         ``pi - theta_0`` of the seed's first guess (default 0.08 rad).
     gain_margin : float
         The predicted gain is lowered by this relative margin before the
-        fixed-amplitude corrector (default 1e-3): from below the cycle's gain the
+        fixed-amplitude corrector (default 1e-5): from below the cycle's gain the
         orbit returns short of ``-theta_0`` instead of spinning over the saddle.
     return_horizon : float
         The fixed-amplitude corrector starts from the first return time of the
         orbit at the start gain, searched over this multiple of the guessed half
         period (default 1.5).
+    tangent_max : float
+        A tangent ``dz/d log s`` with a larger component is not used as a
+        predictor (default 20; the measured tangents are O(1)).
+    cycle_tol : float
+        Residual tolerance of the fixed-amplitude (2x2) starter, integrated at
+        ``coarse_reltol`` (default 1e-6: it only has to land in the fold Newton's basin).
+    heteroclinic_start : bool
+        Start each continuation step's gain at the heteroclinic value of the target
+        (Brent on the splitting function, ~20 ms): it lies just *below* the fold
+        (errata E4.8), the side from which the corrector cannot spin (default True).
+    multistep : {"adams", "bdf"}
+        CVODES method (default ``"adams"`` with functional iteration: Eq. 4.12 is
+        not stiff, and the residual + Jacobian call is ~3x cheaper than BDF at 1e-11).
     """
 
     reltol: float = 1e-11
@@ -92,16 +105,24 @@ class FoldCurveOptions:
     grow: float = 1.5
     check_grid: int = 400
     seed_gap: float = 0.08
-    gain_margin: float = 1e-3
+    gain_margin: float = 1e-5
     return_horizon: float = 1.5
+    tangent_max: float = 20.0
+    multistep: str = "adams"
+    cycle_tol: float = 1e-6
+    heteroclinic_start: bool = True
 
     def __post_init__(self) -> None:
         for name in ("reltol", "coarse_reltol", "coarse_switch", "newton_tol", "h0", "h_max",
-                     "h_min", "seed_gap", "gain_margin", "return_horizon"):
+                     "h_min", "seed_gap", "gain_margin", "return_horizon",
+                     "tangent_max", "cycle_tol"):
             check_positive(name, getattr(self, name), what="a fold-curve setting")
         for name in ("max_iter", "max_backtracks"):
             check_int(name, getattr(self, name), minimum=1, what="a fold-curve setting")
         check_int("check_grid", self.check_grid, minimum=16, what="the half-period check grid")
+        if self.multistep not in ("adams", "bdf"):
+            raise ParameterError("multistep", f"multistep must be 'adams' or 'bdf' (got "
+                                 f"{self.multistep!r})", self.multistep)
         if not self.grow >= 1.0:
             raise ParameterError("grow", f"grow must be >= 1 (got {self.grow!r})", self.grow)
         if not self.h_min <= self.h0 <= self.h_max:
@@ -110,9 +131,9 @@ class FoldCurveOptions:
 
 
 @functools.lru_cache(maxsize=None)
-def _residual_and_jacobian(reltol: float) -> ca.Function:
+def _residual_and_jacobian(reltol: float, multistep: str) -> ca.Function:
     """``fold_rj(z, p) -> (r, J)`` from one CVODES run with forward sensitivities."""
-    f = fold_system_function(reltol)
+    f = fold_system_function(reltol, multistep)
     z = ca.MX.sym("z", 3)
     p = ca.MX.sym("p", 2)
     r = f(z=z, p=p)["r"]
@@ -133,10 +154,10 @@ def _eval(fun: ca.Function, z: np.ndarray, p: np.ndarray):
 
 
 @functools.lru_cache(maxsize=None)
-def _tangent_function(reltol: float) -> ca.Function:
+def _tangent_function(reltol: float, multistep: str) -> ca.Function:
     """``fold_tangent(z, p) -> (dz_dlogs)``: the tangent of the fold curve in ``log s``,
     ``J_z dz = -s dr/ds`` (implicit function theorem on the fold system)."""
-    f = fold_system_function(reltol)
+    f = fold_system_function(reltol, multistep)
     z = ca.MX.sym("z", 3)
     p = ca.MX.sym("p", 2)
     r = f(z=z, p=p)["r"]
@@ -145,10 +166,10 @@ def _tangent_function(reltol: float) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=None)
-def _cycle_rj(reltol: float) -> ca.Function:
+def _cycle_rj(reltol: float, multistep: str) -> ca.Function:
     """``cycle_rj(w, p) -> (r, J)``: the cycle of fixed amplitude, ``w = (K1, log t*)``,
     ``p = (a, K2, u)``; rows 1-2 of the fold system and their 2x2 Jacobian."""
-    f = fold_system_function(reltol)
+    f = fold_system_function(reltol, multistep)
     w = ca.MX.sym("w", 2)
     p = ca.MX.sym("p", 3)
     r = f(z=ca.vertcat(p[2], w), p=p[:2])["r"][:2]
@@ -168,8 +189,9 @@ def _eval_cycle(fun, w, p):
     return r, np.asarray(out["J"])
 
 
-def _damped_newton(coarse, fine, evaluate, z, p, options):
+def _damped_newton(coarse, fine, evaluate, z, p, options, tol=None):
     """Damped Newton, residual and Jacobian from one call; coarse then fine tolerance."""
+    tol = options.newton_tol if tol is None else tol
     fun = coarse
     r, J = evaluate(fun, z, p)
     if r is None:
@@ -184,7 +206,7 @@ def _damped_newton(coarse, fine, evaluate, z, p, options):
             if r is None:
                 return z, None, it, "integrator_failure"
             res = float(np.max(np.abs(r)))
-        if fun is fine and res <= options.newton_tol:
+        if res <= tol and (fun is fine or coarse is fine):
             return z, r, it, "converged"
         try:
             dz = -np.linalg.solve(J, r)
@@ -215,7 +237,8 @@ def _first_return_time(s: float, K2: float, z: np.ndarray, options: FoldCurveOpt
     (coarse tolerance) and interpolated linearly; None if it does not return."""
     th0, K1, T = math.pi - math.exp(z[0]), float(z[1]), options.return_horizon * math.exp(z[2])
     try:
-        traj = np.asarray(_half_period_grid(options.coarse_reltol, options.check_grid)(
+        grid = _half_period_grid(options.coarse_reltol, options.check_grid, options.multistep)
+        traj = np.asarray(grid(
             x0=[th0, 0, 1, 0], p=[s, K1, K2, T])["xf"])
     except RuntimeError:
         return None
@@ -258,14 +281,20 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
     check_positive("a", s, what="cubic damping (a sqrt(K2) in the scaled problem)")
     check_positive("K2", K2, what="heading gain in 1/s^2, Eq. 4.12")
     z = np.asarray(z0, dtype=float).copy()
+    if not (z.shape == (3,) and np.all(np.isfinite(z)) and z[0] < math.log(math.pi)
+            and z[1] > 0 and z[2] < 8.0):
+        return FoldPoint(False, "bad_start", f"the start z0={z.tolist()} is not admissible "
+                         "(need log(pi - theta_0) < log(pi), K1 > 0, log t* < 8)",
+                         math.nan, math.nan, math.nan, math.inf, 0)
     it0 = 0
     if fixed_amplitude_first:
         pc = np.array([s, K2, z[0]])
         t_ret = _first_return_time(s, K2, z, options)
         if t_ret is not None:
             z[2] = math.log(t_ret)
-        w, rc, it0, st = _damped_newton(_cycle_rj(options.coarse_reltol), _cycle_rj(options.reltol),
-                                        _eval_cycle, z[1:], pc, options)
+        cyc = _cycle_rj(options.coarse_reltol, options.multistep)
+        w, rc, it0, st = _damped_newton(cyc, cyc, _eval_cycle, z[1:], pc, options,
+                                        tol=options.cycle_tol)
         if st != "converged":
             res = float(np.max(np.abs(rc))) if rc is not None else math.inf
             return FoldPoint(False, st, f"no cycle of amplitude {math.pi - math.exp(z[0]):.6g}: "
@@ -273,9 +302,9 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
                              math.nan, math.nan, math.nan, res, it0)
         z[1:] = w
     p = np.array([s, K2])
-    z, r, it, status = _damped_newton(_residual_and_jacobian(options.coarse_reltol),
-                                      _residual_and_jacobian(options.reltol), _eval, z, p,
-                                      options)
+    z, r, it, status = _damped_newton(
+        _residual_and_jacobian(options.coarse_reltol, options.multistep),
+        _residual_and_jacobian(options.reltol, options.multistep), _eval, z, p, options)
     it += it0
     res = float(np.max(np.abs(r))) if r is not None else math.inf
     th0, K1, T = math.pi - math.exp(z[0]), float(z[1]), math.exp(z[2])
@@ -284,7 +313,8 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
         why.append(f"residual {res:.2e} > newton_tol {options.newton_tol:.1e} ({status} after "
                    f"{it} iterations)")
     else:
-        traj = np.asarray(_half_period_grid(options.reltol, options.check_grid)(
+        grid = _half_period_grid(options.reltol, options.check_grid, options.multistep)
+        traj = np.asarray(grid(
             x0=[th0, 0, 1, 0], p=[s, K1, K2, T])["xf"])
         if np.any(traj[1] >= 0.0) or np.any(np.abs(traj[0]) > math.pi):
             why.append("not a first half return (omega changes sign or |theta| > pi "
@@ -309,11 +339,23 @@ def _predict(z0: np.ndarray, t0, step: float) -> np.ndarray:
 def _tangent(s: float, fp: FoldPoint, options: FoldCurveOptions):
     """Tangent ``dz/d log s`` at a converged fold (None if the solve fails)."""
     try:
-        t = np.asarray(_tangent_function(options.coarse_reltol)(z=_z(fp), p=[s, 1.0])[
-            "dz_dlogs"]).ravel()
+        tan = _tangent_function(options.coarse_reltol, options.multistep)
+        t = np.asarray(tan(z=_z(fp), p=[s, 1.0])["dz_dlogs"]).ravel()
     except RuntimeError:
         return None
-    return t if np.all(np.isfinite(t)) else None
+    # a tangent this steep means the fold system is nearly singular there: no prediction
+    return t if np.all(np.isfinite(t)) and np.max(np.abs(t)) < options.tangent_max else None
+
+
+def _heteroclinic(s: float, guess: float) -> float:
+    """Heteroclinic gain of the scaled Eq. 4.12 at ``s`` (nan if not found)."""
+    from workbench.periodic.global_bifurcation import BoundaryOptions, k1_max_by_connection
+
+    try:
+        return k1_max_by_connection(s, 1.0, BoundaryOptions(k1_tol=1e-7),
+                                    k1_guess=guess if guess > 0 else None)
+    except (RuntimeError, ValueError):
+        return guess
 
 
 def _seed(s: float, options: FoldCurveOptions) -> FoldPoint:
@@ -382,7 +424,10 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
             sig0, z0, t0 = hist[-1]
             step = min(h, sig_t - sig0)
             zp = _predict(z0, t0, step)
-            zp = np.array([zp[0], zp[1] * (1.0 - options.gain_margin), zp[2]])
+            k_start = zp[1]
+            if options.heteroclinic_start:
+                k_start = _heteroclinic(math.exp(sig0 + step), zp[1])
+            zp = np.array([zp[0], k_start * (1.0 - options.gain_margin), zp[2]])
             trial = fold_newton_damped(math.exp(sig0 + step), zp, options,
                                        fixed_amplitude_first=True)
             if trial.success:

@@ -120,11 +120,28 @@ def _augmented_ode():
     return y, q, T * rhs
 
 
+MULTISTEP_METHODS = ("bdf", "adams")
+
+
+def _cvodes_options(reltol: float, multistep: str) -> dict:
+    """CVODES options: BDF with Newton iteration, or Adams with functional iteration (the
+    pendulum is not stiff: Adams is ~3x cheaper per residual + Jacobian at 1e-11, measured
+    in benchmarks/bench_sleigh.py)."""
+    if multistep not in MULTISTEP_METHODS:
+        raise ValueError(f"multistep must be one of {MULTISTEP_METHODS} (got {multistep!r})")
+    return {"reltol": reltol, "abstol": reltol, "max_num_steps": 20_000,
+            "linear_multistep_method": multistep,
+            "nonlinear_solver_iteration": "newton" if multistep == "bdf" else "functional"}
+
+
 @functools.lru_cache(maxsize=None)
-def fold_system_function(reltol: float = 1e-11) -> ca.Function:
-    """The residual ``fold_residual(z, p) -> (r)`` with ``z = (u, K1, log t*)``, ``p = (a, K2)``."""
+def fold_system_function(reltol: float = 1e-11, multistep: str = "bdf") -> ca.Function:
+    """The residual ``fold_residual(z, p) -> (r)`` with ``z = (u, K1, log t*)``, ``p = (a, K2)``.
+
+    ``multistep`` is the CVODES method, ``"bdf"`` or ``"adams"``.
+    """
     y, q, ode = _augmented_ode()
-    opts = {"reltol": reltol, "abstol": reltol, "max_num_steps": 20_000}
+    opts = _cvodes_options(reltol, multistep)
     integ = ca.integrator("fold_cvodes", "cvodes", {"x": y, "p": q, "ode": ode}, 0.0, 1.0,
                           opts)
     z = ca.MX.sym("z", 3)
@@ -173,9 +190,9 @@ def _fold_solver(reltol: float, newton_tol: float, max_iter: int) -> ca.Function
 
 
 @functools.lru_cache(maxsize=None)
-def _half_period_grid(reltol: float, n: int) -> ca.Function:
+def _half_period_grid(reltol: float, n: int, multistep: str = "bdf") -> ca.Function:
     y, q, ode = _augmented_ode()
-    opts = {"reltol": reltol, "abstol": reltol, "max_num_steps": 20_000}
+    opts = _cvodes_options(reltol, multistep)
     grid = list(np.linspace(0.0, 1.0, n + 1)[1:-1])
     return ca.integrator("fold_check", "cvodes", {"x": y, "p": q, "ode": ode}, 0.0, grid, opts)
 
