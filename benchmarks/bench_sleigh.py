@@ -42,10 +42,11 @@ def _cycle_rows(quick: bool) -> list[BenchRow]:
     return rows
 
 
-#: fold-curve settings for the equal-accuracy rows: the gain is the well-conditioned unknown,
-#: so CVODES 1e-10 still gives K1 to ~1e-9 (measured against the 1e-12 reference below),
-#: far inside k1_tol = 1e-5.
-FAST_CURVE = FoldCurveOptions(reltol=1e-10, coarse_reltol=1e-7, newton_tol=1e-6)
+#: fold-curve settings of the timed rows: the defaults (BDF 1e-11 for the certificate, Adams
+#: 1e-8 for the early iterations).  Looser settings (1e-10 / 1e-7) are ~25 % faster on the
+#: a = 0.5 row but fail the certificate at s = a sqrt(K2) = 2 (the noise of the fold row
+#: grows next to the saddle), so the map is timed at the defaults.
+FAST_CURVE = FoldCurveOptions()
 REF_CURVE = FoldCurveOptions(reltol=1e-12, coarse_reltol=1e-9)
 
 
@@ -94,7 +95,7 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
                       f"(k1_tol 1e-5); cells by {'; '.join(methods)}"),
         BenchRow(label, "fold curve g(a sqrt(K2)) (fold_curve)", t_curve,
                  "simulation + bisection", t_sim, goal=10.0,
-                 note=f"max |K1 - ref|: curve {err_curve:.1e} (CVODES 1e-10), simulation "
+                 note=f"max |K1 - ref|: curve {err_curve:.1e} (CVODES 1e-11), simulation "
                       f"{err_sim:.1e}; all certified: {ok_curve}; iterations per point "
                       f"{[c['iterations'] for c in curve]}"),
     ]

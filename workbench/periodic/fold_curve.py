@@ -88,9 +88,17 @@ class FoldCurveOptions:
         Start each continuation step's gain at the heteroclinic value of the target
         (Brent on the splitting function, ~20 ms): it lies just *below* the fold
         (errata E4.8), the side from which the corrector cannot spin (default True).
-    multistep : {"adams", "bdf"}
-        CVODES method (default ``"adams"`` with functional iteration: Eq. 4.12 is
-        not stiff, and the residual + Jacobian call is ~3x cheaper than BDF at 1e-11).
+    multistep, coarse_multistep : {"adams", "bdf"}
+        CVODES method of the fine and of the coarse iterations (defaults ``"bdf"``
+        and ``"adams"``).  Adams with functional iteration makes the residual +
+        Jacobian call ~3x cheaper (Eq. 4.12 is not stiff), but its noise on the fold
+        row ``xi_theta + 1`` grows near the saddle: at ``s = 2`` it stalls at 1e-4
+        (1e-12) where BDF reaches 9e-8 (measured); so the certificate uses BDF
+        from ``s >= adams_below_s`` on.
+    adams_below_s : float
+        Below this ``s = a sqrt(K2)`` the fine iterations use ``coarse_multistep``
+        too (default 1.2: Adams certifies every fold of the Fig. 4.5 grid up to
+        ``s = 1``, measured, and fails at ``s = 2``).
     """
 
     reltol: float = 1e-11
@@ -108,21 +116,24 @@ class FoldCurveOptions:
     gain_margin: float = 1e-5
     return_horizon: float = 1.5
     tangent_max: float = 20.0
-    multistep: str = "adams"
+    multistep: str = "bdf"
+    coarse_multistep: str = "adams"
+    adams_below_s: float = 1.2
     cycle_tol: float = 1e-6
     heteroclinic_start: bool = True
 
     def __post_init__(self) -> None:
         for name in ("reltol", "coarse_reltol", "coarse_switch", "newton_tol", "h0", "h_max",
                      "h_min", "seed_gap", "gain_margin", "return_horizon",
-                     "tangent_max", "cycle_tol"):
+                     "tangent_max", "cycle_tol", "adams_below_s"):
             check_positive(name, getattr(self, name), what="a fold-curve setting")
         for name in ("max_iter", "max_backtracks"):
             check_int(name, getattr(self, name), minimum=1, what="a fold-curve setting")
         check_int("check_grid", self.check_grid, minimum=16, what="the half-period check grid")
-        if self.multistep not in ("adams", "bdf"):
-            raise ParameterError("multistep", f"multistep must be 'adams' or 'bdf' (got "
-                                 f"{self.multistep!r})", self.multistep)
+        for name in ("multistep", "coarse_multistep"):
+            if getattr(self, name) not in ("adams", "bdf"):
+                raise ParameterError(name, f"{name} must be 'adams' or 'bdf' (got "
+                                     f"{getattr(self, name)!r})", getattr(self, name))
         if not self.grow >= 1.0:
             raise ParameterError("grow", f"grow must be >= 1 (got {self.grow!r})", self.grow)
         if not self.h_min <= self.h0 <= self.h_max:
@@ -237,7 +248,8 @@ def _first_return_time(s: float, K2: float, z: np.ndarray, options: FoldCurveOpt
     (coarse tolerance) and interpolated linearly; None if it does not return."""
     th0, K1, T = math.pi - math.exp(z[0]), float(z[1]), options.return_horizon * math.exp(z[2])
     try:
-        grid = _half_period_grid(options.coarse_reltol, options.check_grid, options.multistep)
+        grid = _half_period_grid(options.coarse_reltol, options.check_grid,
+                                  options.coarse_multistep)
         traj = np.asarray(grid(
             x0=[th0, 0, 1, 0], p=[s, K1, K2, T])["xf"])
     except RuntimeError:
@@ -250,6 +262,10 @@ def _first_return_time(s: float, K2: float, z: np.ndarray, options: FoldCurveOpt
     dt = T / options.check_grid
     t_k = (k + 1) * dt           # the grid excludes t = 0
     return float(t_k - dt * w[k] / (w[k] - w[k - 1]))
+
+
+def _fine_multistep(s: float, options: FoldCurveOptions) -> str:
+    return options.multistep if s >= options.adams_below_s else options.coarse_multistep
 
 
 def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
@@ -292,7 +308,7 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
         t_ret = _first_return_time(s, K2, z, options)
         if t_ret is not None:
             z[2] = math.log(t_ret)
-        cyc = _cycle_rj(options.coarse_reltol, options.multistep)
+        cyc = _cycle_rj(options.coarse_reltol, options.coarse_multistep)
         w, rc, it0, st = _damped_newton(cyc, cyc, _eval_cycle, z[1:], pc, options,
                                         tol=options.cycle_tol)
         if st != "converged":
@@ -302,9 +318,10 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
                              math.nan, math.nan, math.nan, res, it0)
         z[1:] = w
     p = np.array([s, K2])
+    fine_method = _fine_multistep(s * math.sqrt(K2), options)
     z, r, it, status = _damped_newton(
-        _residual_and_jacobian(options.coarse_reltol, options.multistep),
-        _residual_and_jacobian(options.reltol, options.multistep), _eval, z, p, options)
+        _residual_and_jacobian(options.coarse_reltol, options.coarse_multistep),
+        _residual_and_jacobian(options.reltol, fine_method), _eval, z, p, options)
     it += it0
     res = float(np.max(np.abs(r))) if r is not None else math.inf
     th0, K1, T = math.pi - math.exp(z[0]), float(z[1]), math.exp(z[2])
@@ -313,7 +330,9 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
         why.append(f"residual {res:.2e} > newton_tol {options.newton_tol:.1e} ({status} after "
                    f"{it} iterations)")
     else:
-        grid = _half_period_grid(options.reltol, options.check_grid, options.multistep)
+        # at the fine tolerance: next to the saddle (s = 2) the coarse Adams orbit errs
+        # enough to flip the sign of omega at the grid points next to t* (measured)
+        grid = _half_period_grid(options.reltol, options.check_grid, fine_method)
         traj = np.asarray(grid(
             x0=[th0, 0, 1, 0], p=[s, K1, K2, T])["xf"])
         if np.any(traj[1] >= 0.0) or np.any(np.abs(traj[0]) > math.pi):
@@ -339,7 +358,7 @@ def _predict(z0: np.ndarray, t0, step: float) -> np.ndarray:
 def _tangent(s: float, fp: FoldPoint, options: FoldCurveOptions):
     """Tangent ``dz/d log s`` at a converged fold (None if the solve fails)."""
     try:
-        tan = _tangent_function(options.coarse_reltol, options.multistep)
+        tan = _tangent_function(options.reltol, _fine_multistep(s, options))
         t = np.asarray(tan(z=_z(fp), p=[s, 1.0])["dz_dlogs"]).ravel()
     except RuntimeError:
         return None
