@@ -95,6 +95,10 @@ class FoldCurveOptions:
         row ``xi_theta + 1`` grows near the saddle: at ``s = 2`` it stalls at 1e-4
         (1e-12) where BDF reaches 9e-8 (measured); so the certificate uses BDF
         from ``s >= adams_below_s`` on.
+    seed_half_period : float
+        Guessed scaled half period of the seed cycle (default 20; the first return
+        is searched over ``return_horizon`` times it; the folds of Fig. 4.5 have
+        8-15).
     adams_below_s : float
         Below this ``s = a sqrt(K2)`` the fine iterations use ``coarse_multistep``
         too (default 1.2: Adams certifies every fold of the Fig. 4.5 grid up to
@@ -119,13 +123,14 @@ class FoldCurveOptions:
     multistep: str = "bdf"
     coarse_multistep: str = "adams"
     adams_below_s: float = 1.2
+    seed_half_period: float = 20.0
     cycle_tol: float = 1e-6
     heteroclinic_start: bool = True
 
     def __post_init__(self) -> None:
         for name in ("reltol", "coarse_reltol", "coarse_switch", "newton_tol", "h0", "h_max",
                      "h_min", "seed_gap", "gain_margin", "return_horizon",
-                     "tangent_max", "cycle_tol", "adams_below_s"):
+                     "tangent_max", "cycle_tol", "adams_below_s", "seed_half_period"):
             check_positive(name, getattr(self, name), what="a fold-curve setting")
         for name in ("max_iter", "max_backtracks"):
             check_int(name, getattr(self, name), minimum=1, what="a fold-curve setting")
@@ -366,32 +371,50 @@ def _tangent(s: float, fp: FoldPoint, options: FoldCurveOptions):
     return t if np.all(np.isfinite(t)) and np.max(np.abs(t)) < options.tangent_max else None
 
 
-def _heteroclinic(s: float, guess: float) -> float:
-    """Heteroclinic gain of the scaled Eq. 4.12 at ``s`` (nan if not found)."""
+def _heteroclinic(s: float, guess: float, options: FoldCurveOptions) -> float:
+    """Heteroclinic gain of the scaled Eq. 4.12 at ``s`` to ``gain_margin / 2`` relative
+    (the start then lies below it after the margin is taken off); the guess itself if
+    the connection is not found."""
     from workbench.periodic.global_bifurcation import BoundaryOptions, k1_max_by_connection
 
+    tol = 0.5 * options.gain_margin * guess
     try:
-        return k1_max_by_connection(s, 1.0, BoundaryOptions(k1_tol=1e-7),
+        return k1_max_by_connection(s, 1.0, BoundaryOptions(k1_tol=tol, bracket_rel=0.02),
                                     k1_guess=guess if guess > 0 else None)
     except (RuntimeError, ValueError):
         return guess
 
 
 def _seed(s: float, options: FoldCurveOptions) -> FoldPoint:
-    """First point: the cycle of amplitude ``pi - seed_gap`` just below the heteroclinic
-    gain (bracketed Newton on the half-return map), then the damped fold Newton."""
+    """A fold at ``s`` from scratch.
+
+    Fast path: the heteroclinic gain (just below the fold, errata E4.8) at the
+    amplitude ``pi - seed_gap``, the first return found on a grid of
+    ``return_horizon * seed_half_period``, then the 2x2 starter and the fold Newton.
+    Fallback: the cycle of that amplitude by the bracketed half-return Newton
+    (:func:`~workbench.periodic.cycle_fold.cycle_gain`), then the fold Newton.
+    """
     from workbench.periodic.cycle_fold import NoReturnError, cycle_gain, half_return
     from workbench.periodic.global_bifurcation import BoundaryOptions, k1_max_by_connection
 
     bopts = BoundaryOptions()
     th = math.pi - options.seed_gap
     try:
-        k_het = k1_max_by_connection(s, 1.0, bopts)
+        k_het = k1_max_by_connection(s, 1.0, BoundaryOptions(k1_tol=1e-7))
+    except RuntimeError as exc:
+        return FoldPoint(False, "no_seed", f"no heteroclinic gain at s={s:g}: {exc}",
+                         math.nan, math.nan, math.nan, math.inf, 0)
+    fast = fold_newton_damped(s, [math.log(options.seed_gap), k_het * (1 - options.gain_margin),
+                                  math.log(options.seed_half_period)], options,
+                              fixed_amplitude_first=True)
+    if fast.success:
+        return fast
+    try:
         k1, _ = cycle_gain(s, 1.0, th, k_het, bopts, tol=1e-8)
         t_half = half_return(s, k1, 1.0, th, bopts)[3]
     except (RuntimeError, NoReturnError) as exc:
-        return FoldPoint(False, "no_seed", f"no seed cycle at s={s:g}: {exc}",
-                         math.nan, math.nan, math.nan, math.inf, 0)
+        return FoldPoint(False, "no_seed", f"no seed cycle at s={s:g}: {exc} (fast path: "
+                         f"{fast.message})", math.nan, math.nan, math.nan, math.inf, 0)
     return fold_newton_damped(s, [math.log(options.seed_gap), k1, math.log(t_half)], options)
 
 
@@ -445,7 +468,7 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
             zp = _predict(z0, t0, step)
             k_start = zp[1]
             if options.heteroclinic_start:
-                k_start = _heteroclinic(math.exp(sig0 + step), zp[1])
+                k_start = _heteroclinic(math.exp(sig0 + step), zp[1], options)
             zp = np.array([zp[0], k_start * (1.0 - options.gain_margin), zp[2]])
             trial = fold_newton_damped(math.exp(sig0 + step), zp, options,
                                        fixed_amplitude_first=True)
