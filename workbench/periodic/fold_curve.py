@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from workbench.params import ParameterError, check_int, check_positive
-from workbench.periodic.fold_newton import (FoldPoint, _half_period_grid,
+from workbench.periodic.fold_newton import (FoldPoint, _cvodes_options, _half_period_grid,
                                             fold_system_function)
 
 __all__ = ["FoldCurveOptions", "fold_newton_damped", "fold_curve", "boundary_from_fold_curve"]
@@ -184,11 +184,18 @@ def _tangent_function(reltol: float, multistep: str) -> ca.Function:
 @functools.lru_cache(maxsize=None)
 def _cycle_rj(reltol: float, multistep: str) -> ca.Function:
     """``cycle_rj(w, p) -> (r, J)``: the cycle of fixed amplitude, ``w = (K1, log t*)``,
-    ``p = (a, K2, u)``; rows 1-2 of the fold system and their 2x2 Jacobian."""
-    f = fold_system_function(reltol, multistep)
+    ``p = (a, K2, u)``; rows 1-2 of the fold system and their 2x2 Jacobian, from the
+    2-state flow alone (no variational states: half the cost of the fold system)."""
+    x = ca.SX.sym("x", 2)
+    q = ca.SX.sym("q", 4)          # a, K1, K2, t_half
+    rhs = ca.vertcat(x[1], -q[0] * x[1]**3 + q[1] * x[1] - q[2] * ca.sin(x[0]))
+    integ = ca.integrator("cycle_cvodes", "cvodes", {"x": x, "p": q, "ode": q[3] * rhs},
+                          0.0, 1.0, _cvodes_options(reltol, multistep))
     w = ca.MX.sym("w", 2)
     p = ca.MX.sym("p", 3)
-    r = f(z=ca.vertcat(p[2], w), p=p[:2])["r"][:2]
+    th0 = ca.pi - ca.exp(p[2])
+    xf = integ(x0=ca.vertcat(th0, 0), p=ca.vertcat(p[0], w[0], p[1], ca.exp(w[1])))["xf"]
+    r = ca.vertcat(xf[1], xf[0] + th0)
     return ca.Function("cycle_rj", [w, p], [r, ca.jacobian(r, w)], ["w", "p"], ["r", "J"])
 
 
