@@ -57,3 +57,30 @@ def test_bad_fold_curve_options():
         FoldCurveOptions(h0=5.0)
     with pytest.raises(ParameterError, match="s_values"):
         fold_curve([-1.0])
+
+
+def test_whole_fig_4_5_map_is_one_certified_curve():
+    """3 a x 4 K2 (s from 0.07 to 2): every cell certified, cells sharing s = a sqrt(K2)
+    (a = 0.5, K2 = 4 and a = 1, K2 = 1) scale exactly, and the a = 1 row equals the folds of
+    the E4.8 map (1.4577022 at K2 = 1, next to theta = pi)."""
+    rows = boundary_from_fold_curve([0.1, 0.5, 1.0], [0.5, 1.0, 2.0, 4.0])
+    assert all(r["success"] for r in rows), [r["message"] for r in rows if not r["success"]]
+    cell = {(r["a"], r["K2"]): r for r in rows}
+    assert cell[(0.5, 4.0)]["K1_fold"] / 2.0 == pytest.approx(cell[(1.0, 1.0)]["K1_fold"],
+                                                              rel=1e-12)
+    assert cell[(1.0, 1.0)]["K1_fold"] == pytest.approx(1.4577022, abs=1e-7)
+    assert cell[(0.1, 0.5)]["K1_fold"] == pytest.approx(0.1317507891, abs=1e-8)
+    # K1_max / sqrt(K2) increases with s along the curve (one function of s)
+    g = sorted((r["s"], r["K1_fold"] / math.sqrt(r["K2"])) for r in rows)
+    assert all(b[1] > a[1] for a, b in zip(g, g[1:]) if b[0] > a[0] * (1 + 1e-12))
+
+
+def test_adams_and_bdf_give_the_same_fold():
+    """The CVODES method is a cost choice, not an accuracy one: at s = 0.5 the fold gain from
+    Adams (functional iteration) and BDF (Newton iteration), both at 1e-11, agree to 1e-9."""
+    s = 0.5
+    fa = fold_curve([s], FoldCurveOptions(multistep="adams", adams_below_s=10.0))[s]
+    fb = fold_curve([s], FoldCurveOptions(multistep="bdf", coarse_multistep="bdf",
+                                          adams_below_s=0.01))[s]
+    assert fa.success and fb.success, (fa.message, fb.message)
+    assert fa.K1 == pytest.approx(fb.K1, abs=1e-9)

@@ -84,6 +84,9 @@ class FoldCurveOptions:
     cycle_tol : float
         Residual tolerance of the fixed-amplitude (2x2) starter, integrated at
         ``coarse_reltol`` (default 1e-6: it only has to land in the fold Newton's basin).
+    cycle_max_iter : int
+        Iterations of that starter (default 12; it converges in 4-9 when it can,
+        measured on the Fig. 4.5 grid).
     heteroclinic_start : bool
         Start each continuation step's gain at the heteroclinic value of the target
         (Brent on the splitting function, ~20 ms): it lies just *below* the fold
@@ -125,6 +128,7 @@ class FoldCurveOptions:
     adams_below_s: float = 1.2
     seed_half_period: float = 20.0
     cycle_tol: float = 1e-6
+    cycle_max_iter: int = 12
     heteroclinic_start: bool = True
 
     def __post_init__(self) -> None:
@@ -132,7 +136,7 @@ class FoldCurveOptions:
                      "h_min", "seed_gap", "gain_margin", "return_horizon",
                      "tangent_max", "cycle_tol", "adams_below_s", "seed_half_period"):
             check_positive(name, getattr(self, name), what="a fold-curve setting")
-        for name in ("max_iter", "max_backtracks"):
+        for name in ("max_iter", "max_backtracks", "cycle_max_iter"):
             check_int(name, getattr(self, name), minimum=1, what="a fold-curve setting")
         check_int("check_grid", self.check_grid, minimum=16, what="the half-period check grid")
         for name in ("multistep", "coarse_multistep"):
@@ -212,25 +216,27 @@ def _eval_cycle(fun, w, p):
     return r, np.asarray(out["J"])
 
 
-def _damped_newton(coarse, fine, evaluate, z, p, options, tol=None):
+def _damped_newton(coarse, fine, evaluate, z, p, options, tol=None, max_iter=None):
     """Damped Newton, residual and Jacobian from one call; coarse then fine tolerance."""
     tol = options.newton_tol if tol is None else tol
+    max_iter = options.max_iter if max_iter is None else max_iter
     fun = coarse
     r, J = evaluate(fun, z, p)
     if r is None:
         return z, None, 0, "bad_start"
     it = 0
-    status = "max_iteration_reached"
-    while it < options.max_iter:
+    while True:
         res = float(np.max(np.abs(r)))
-        if fun is coarse and res < options.coarse_switch:
+        if fun is not fine and res < options.coarse_switch:
             fun = fine
             r, J = evaluate(fun, z, p)
             if r is None:
                 return z, None, it, "integrator_failure"
             res = float(np.max(np.abs(r)))
-        if res <= tol and (fun is fine or coarse is fine):
+        if res <= tol and fun is fine:
             return z, r, it, "converged"
+        if it >= max_iter:
+            return z, r, it, "max_iteration_reached"
         try:
             dz = -np.linalg.solve(J, r)
         except np.linalg.LinAlgError:
@@ -244,14 +250,13 @@ def _damped_newton(coarse, fine, evaluate, z, p, options, tol=None):
                 break
             lam *= 0.5
         else:
-            if fun is coarse:       # stalled on the coarse tolerance's noise floor
+            if fun is not fine:     # stalled on the coarse tolerance's noise floor
                 fun = fine
                 r, J = evaluate(fun, z, p)
                 if r is None:
                     return z, None, it, "integrator_failure"
                 continue
             return z, r, it, "line_search_failed"
-    return z, r, it, status
 
 
 def _first_return_time(s: float, K2: float, z: np.ndarray, options: FoldCurveOptions):
@@ -322,7 +327,7 @@ def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
             z[2] = math.log(t_ret)
         cyc = _cycle_rj(options.coarse_reltol, options.coarse_multistep)
         w, rc, it0, st = _damped_newton(cyc, cyc, _eval_cycle, z[1:], pc, options,
-                                        tol=options.cycle_tol)
+                                        tol=options.cycle_tol, max_iter=options.cycle_max_iter)
         if st != "converged":
             res = float(np.max(np.abs(rc))) if rc is not None else math.inf
             return FoldPoint(False, st, f"no cycle of amplitude {math.pi - math.exp(z[0]):.6g}: "
