@@ -13,7 +13,9 @@ from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams
 from workbench.params import ParameterError, check_increasing, check_int, check_positive
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
 from workbench.periodic.cycle_fold import fold_boundary_by_continuation, k1_max_by_cycle_family
-from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star, eq_4_15_flow,
+from workbench.periodic.fold_curve import boundary_from_fold_curve
+from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star,
+                                                   boundary_by_continuation, eq_4_15_flow,
                                                    k1_max_by_connection, k1_max_by_simulation,
                                                    pendulum_flow)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
@@ -66,7 +68,18 @@ def _simulation_worker(item):
 
 
 def _continuation_worker(item):
+    """One row of the map: the fold curve g(s) at s = a sqrt(K2) (errata E4.8), the
+    heteroclinic continuation alongside; a row with an uncertified fold-curve cell is
+    recomputed cell by cell (:func:`fold_boundary_by_continuation`)."""
     a, K2_values, options = item
+    curve = boundary_from_fold_curve([a], K2_values)
+    if all(c["success"] for c in curve):
+        het = boundary_by_continuation(a, K2_values, options)
+        return [{"K1_max_continuation": float(c["K1_fold"]), "K1_fold": float(c["K1_fold"]),
+                 "K1_heteroclinic": float(h),
+                 "method": f"fold curve g(a sqrt(K2)) (residual {c['residual']:.1e}, "
+                           f"{c['iterations']} Newton iterations)"}
+                for c, h in zip(curve, het)]
     rows = fold_boundary_by_continuation(a, K2_values, options)
     return [{"K1_max_continuation": float(r["K1_max"]), "K1_fold": float(r["K1_fold"]),
              "K1_heteroclinic": float(r["K1_heteroclinic"]), "method": r["method"]}
