@@ -47,7 +47,7 @@ def test_scaling_invariant_is_exact_for_the_fold():
 def test_failed_fold_is_reported():
     fp = fold_newton_damped(0.5, [math.log(1.5), 0.05, 0.0], FoldCurveOptions(max_iter=3))
     assert not fp.success
-    assert "residual" in fp.message or "does not integrate" in fp.message or "half return" in fp.message
+    assert any(w in fp.message for w in ("residual", "not admissible", "half return"))
 
 
 def test_bad_fold_curve_options():

@@ -1,4 +1,4 @@
-"""The whole Fig. 4.5 map as one curve: the fold of cycles of Eq. 4.12 continued in ``s = a sqrt(K2)``.
+"""The whole Fig. 4.5 map as one curve: the fold of cycles of Eq. 4.12 in ``s = a sqrt(K2)``.
 
 Scaling invariant (exact).  With ``tau = sqrt(K2) t`` and ``' = d/dtau``,
 ``omega = dtheta/dt = sqrt(K2) theta'`` and Eq. 4.12
@@ -62,8 +62,8 @@ class FoldCurveOptions:
         Step halvings of the line search per iteration (default 10).
     h0, h_max, h_min : float
         First, largest and smallest continuation step in ``log s`` (defaults
-        1, 2, 1e-3: the fixed-amplitude corrector converges from
-        the previous point's amplitude over the whole Fig. 4.5 range).
+        1, 2, 1e-3: on the Fig. 4.5 grid every step up to ``s = 1.4`` converges
+        in one go; ``s = 1.4 -> 2`` is seeded afresh, measured).
     grow : float
         Step growth factor after an easy point (<= 4 iterations; default 1.5).
     check_grid : int
@@ -449,7 +449,8 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
     Notes
     -----
     Continuation from the smallest ``s`` upward in ``log s``: tangent predictor
-    (implicit function theorem on the fold system), damped Newton corrector started at the predicted amplitude (:func:`fold_newton_damped` with
+    (implicit function theorem on the fold system), damped Newton corrector
+    started at the predicted amplitude (:func:`fold_newton_damped` with
     ``fixed_amplitude_first``).  When the first prediction of a target fails the
     target is seeded afresh (:func:`_seed`); only then is the step halved.  The
     step grows by ``grow`` after a point that took at most 4 iterations.
@@ -485,7 +486,9 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
             trial = fold_newton_damped(math.exp(sig0 + step), zp, options,
                                        fixed_amplitude_first=True)
             if trial.success:
-                hist.append((sig0 + step, _z(trial), _tangent(math.exp(sig0 + step), trial, options)))
+                last = step == sig_t - sig0 and s_t == targets[-1]   # no step follows
+                tan = None if last else _tangent(math.exp(sig0 + step), trial, options)
+                hist.append((sig0 + step, _z(trial), tan))
                 if trial.iterations <= 4:
                     h = min(options.h_max, h * options.grow)
                 if step == sig_t - sig0:
@@ -498,7 +501,8 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
                 reseeded = True
                 trial = _seed(s_t, options)
                 if trial.success:
-                    hist.append((sig_t, _z(trial), _tangent(s_t, trial, options)))
+                    tan = None if s_t == targets[-1] else _tangent(s_t, trial, options)
+                    hist.append((sig_t, _z(trial), tan))
                     fp = trial
                     break
             h *= 0.5
