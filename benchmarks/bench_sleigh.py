@@ -71,7 +71,8 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
     fold = fold_boundary_by_continuation(a, K2s, opts)
     curve = boundary_from_fold_curve([a], K2s, FAST_CURVE)
     t_het = best_time(lambda: boundary_by_continuation(a, K2s, opts), repeat=rep)
-    t_sim = best_time(lambda: [k1_max_by_simulation(a, K2, opts) for K2 in K2s], repeat=1)
+    # the same best-of-n for every method (a best-of-3 against one run would flatter ours)
+    t_sim = best_time(lambda: [k1_max_by_simulation(a, K2, opts) for K2 in K2s], repeat=rep)
     t_fold = best_time(lambda: fold_boundary_by_continuation(a, K2s, opts), repeat=rep)
     t_curve = best_time(lambda: boundary_from_fold_curve([a], K2s, FAST_CURVE), repeat=rep)
 
