@@ -17,14 +17,15 @@ against what was injected, and whether it recovered.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
-from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, PriorBox, make_estimator
+from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize, PriorBox, make_estimator
 from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults
+from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, coverage, nees, rmse, wrong_mode
 from workbench.estimation.vortex_street import FoilPlantAdapter, vortex_street_model
 from workbench.params import ParameterError, check_int, check_positive, check_range
@@ -46,14 +47,15 @@ class EstimatorBenchmarkParams:
     damping: float = 1.5                   #: kg/s, the trackable damping of vortex-street-tracking
     mass: float = 0.5                      #: kg
     alpha_max: float = math.radians(15.0)  #: rad
-    n_particles: tuple[int, ...] = (500, 3000)  #: particle counts compared
-    grid: tuple[int, int, int] = (30, 30, 15)   #: coarse grid (§5.5.1)
-    fine_grid: tuple[int, int, int] = (100, 100, 50)  #: the fine-grid remedy
+    n_particles: int | tuple[int, ...] = (500, 3000)  #: particle count(s) compared
+    grid: GridSize = field(default_factory=GridSize)  #: coarse grid {m_phi, m_y, m_gamma} (§5.5.1)
+    fine_grid: GridSize = field(default_factory=lambda: GridSize(100, 100, 50))  #: fine-grid remedy
     fine_grid_seeds: int = 1               #: seeds for the (slow) fine grid; 0 leaves it out
     tempering: float = 4.0                 #: R inflation of grid-tempered
-    faults: tuple[str, ...] = ("nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
+    faults: bool | tuple[str, ...] = ("nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
+    #: fault kinds injected (true: all, false or []: none)
     fault_fraction: float = 0.1            #: fraction of steps hit by nan / drop / outlier
-    fault_estimators: tuple[str, ...] = ("grid-moving", "ukf", "particle-regularised")
+    fault_estimators: tuple[str, ...] = ("grid-moving-cell", "ukf-local", "particle-regularised")
     y_v_min: float = -0.25                 #: prior box, m
     y_v_max: float = 0.15                  #: m
     gamma_min: float = 0.02                #: m^2/s
@@ -64,6 +66,7 @@ class EstimatorBenchmarkParams:
     converge_tol_y_v: float = 0.02         #: m
     converge_tol_gamma: float = 0.01       #: m^2/s
     report_dir: str = ""                   #: if set, also write estimator-benchmark.md/.html there
+    max_grid_bytes: float = 1.0e9          #: memory budget of one grid filter, bytes (refused above)
 
     def __post_init__(self):
         check_int("seed", self.seed, minimum=0, what="the random seed")
@@ -74,16 +77,14 @@ class EstimatorBenchmarkParams:
         check_positive("damping", self.damping, what="the damping in kg/s")
         check_positive("mass", self.mass, what="the moving mass in kg")
         check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False, what="rad")
+        if isinstance(self.n_particles, int):
+            object.__setattr__(self, "n_particles", (self.n_particles,))
+        if isinstance(self.faults, bool):
+            object.__setattr__(self, "faults", tuple(k for k in FAULT_KINDS if k != "none") if self.faults else ())
         if not self.n_particles:
             raise ParameterError("n_particles", "n_particles must list at least one count (got ())")
         for n in self.n_particles:
             check_int("n_particles", n, minimum=2, what="a particle count")
-        for name in ("grid", "fine_grid"):
-            v = getattr(self, name)
-            if len(v) != 3:
-                raise ParameterError(name, f"{name} must be [m_phi, m_y, m_gamma] (got {list(v)})", v)
-            for s in v:
-                check_int(name, s, minimum=2, what="grid nodes per axis")
         check_int("fine_grid_seeds", self.fine_grid_seeds, minimum=0, what="seeds for the fine grid")
         check_range("tempering", self.tempering, 1.0, None, what="the R inflation factor")
         for f in self.faults:
@@ -95,6 +96,14 @@ class EstimatorBenchmarkParams:
                 raise ParameterError("fault_estimators",
                                      f"fault_estimators entries must be in {list(ESTIMATORS)} (got {e!r})", e)
         PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
+        check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
+        for name in ("grid", "fine_grid"):
+            sizes = getattr(self, name).sizes
+            need = grid_memory_bytes(sizes, 3, "cell")
+            if need > self.max_grid_bytes and (name == "grid" or self.fine_grid_seeds > 0):
+                raise ParameterError(
+                    name, f"{name} {sizes[0]}x{sizes[1]}x{sizes[2]} needs about {need / 2**20:.0f} MiB, "
+                    f"above max_grid_bytes={self.max_grid_bytes:.3g} B; use a coarser grid", sizes)
 
     @property
     def prior(self) -> PriorBox:
@@ -134,9 +143,10 @@ def run_worker(item) -> dict:
     truth0 = _truth(params, i_seed, out_of_prior=fault == "gamma_out_of_prior")
     noise = math.sqrt(params.R_p) * np.random.default_rng([params.seed, 2, i_seed]).standard_normal((K, 3))
     est = make_estimator(name, model, params.prior,
-                         EstimatorSettings(grid=params.grid, fine_grid=params.fine_grid,
-                                           tempering=params.tempering, n_particles=n_particles),
-                         np.random.default_rng([params.seed, 3, i_seed]))
+                         EstimatorSettings(grid=params.grid.sizes, fine_grid=params.fine_grid.sizes,
+                                           tempering=params.tempering, n_particles=n_particles,
+                                           max_bytes=params.max_grid_bytes),
+                         np.random.default_rng([params.seed, 3, i_seed]), truth=truth0)
     plan = None
     if fault not in ("none", "gamma_out_of_prior"):
         spec = FaultSpec.of_kind(fault, fraction=params.fault_fraction, dead_channel=1, dead_from=K // 4)
@@ -172,12 +182,15 @@ def run_worker(item) -> dict:
 
 
 def _estimator_list(params, quick: bool):
-    names = [(g, params.n_particles[0]) for g in GRID_VARIANTS]
+    grids = ("grid", "grid-cell", "grid-moving") if quick else GRID_VARIANTS
+    names = [(g, params.n_particles[0]) for g in grids]
     if params.fine_grid_seeds > 0 and not quick:
         names.append(("grid-fine", params.n_particles[0]))
-    names.append(("ukf", params.n_particles[0]))
+    names += [("ukf", params.n_particles[0]), ("ukf-local", params.n_particles[0])]
     for n in params.n_particles:
         names += [("particle", n), ("particle-regularised", n)]
+    if not quick:
+        names.append(("particle-progressive", params.n_particles[-1]))
     return names
 
 
@@ -204,8 +217,10 @@ def _aggregate(rows: list[dict]) -> dict:
 def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
     if ctx.quick:
         from workbench.params import replace
-        params = replace(params, n_seeds=min(params.n_seeds, 1), n_steps=min(params.n_steps, 160),
-                         n_particles=params.n_particles[:1], fine_grid_seeds=0)
+        # smoke size: one seed, 140 steps (control on for the last 2 s), faults on one filter
+        params = replace(params, n_seeds=min(params.n_seeds, 1), n_steps=min(params.n_steps, 140),
+                         n_particles=params.n_particles[:1], fine_grid_seeds=0,
+                         fault_estimators=params.fault_estimators[:1])
     flow, plant, model = _setup(params)
     est_list = _estimator_list(params, ctx.quick)
     items = []
@@ -225,7 +240,8 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
                    and (not name.startswith("particle") or r["n_particles"] == n)]
             estimators[f"{_label(name, n)}/{loop}-loop"] = _aggregate(sel)
     clean = {r["estimator"]: r for r in rows if r["fault"] == "none" and r["seed"] == 0
-             and r["loop"] == "closed" and r["n_particles"] == params.n_particles[-1]}
+             and r["loop"] == "closed"
+             and (r["n_particles"] == params.n_particles[-1] or not r["estimator"].startswith("particle"))}
     faults = []
     for r in rows:
         if r["fault"] == "none":
@@ -250,11 +266,15 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
     from workbench.reporting.estimation_plots import benchmark_tables_markdown
 
     values["table_markdown"] = benchmark_tables_markdown(estimators, faults)
-    comparisons = _comparisons(estimators, faults, params)
+    comparisons = [Comparison("runs reported = runs scheduled",
+                              {"reported": float(len(rows)), "scheduled": float(len(items))},
+                              reference="scheduled", atol=0.0, note="every run accounted for")]
+    comparisons += _comparisons(estimators, faults, params)
     failed_runs = [r for r in rows if r["failed"] and r["fault"] == "none"]
     msg = f"{len(rows)} runs; {len(failed_runs)} failed filter runs (reported in failure_rate)"
     result = ProblemResult(values=values, comparisons=comparisons,
-                           data={"estimators": estimators, "faults": faults, "rows": rows}, message=msg)
+                           data={"estimators": estimators, "faults": faults, "rows": rows}, message=msg,
+                           tables={"estimator benchmark": values["table_markdown"]})
     if params.report_dir:
         from workbench.reporting.estimation_plots import write_benchmark_report
         from workbench.reporting.figures import close

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
-from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, PriorBox, make_estimator
+from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize, PriorBox, make_estimator
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, snapping_chi2
 from workbench.estimation.vortex_street import FoilInput, FoilPlantAdapter, initial_phase, vortex_street_model
@@ -49,17 +49,7 @@ class Truth:
         check_positive("truth.gamma", self.gamma, what="vortex strength in m^2/s")
 
 
-@dataclass(frozen=True)
-class Grid:
-    """Grid sizes of the Bayesian filter (30 x 30 x 15, §5.5.1)."""
-
-    m_phi: int = 30
-    m_y: int = 30
-    m_gamma: int = 15
-
-    def __post_init__(self):
-        for name in ("m_phi", "m_y", "m_gamma"):
-            check_int(f"grid.{name}", getattr(self, name), minimum=2, what="grid nodes on this axis")
+Grid = GridSize  # {m_phi, m_y, m_gamma}
 
 
 @dataclass(frozen=True)
@@ -98,7 +88,9 @@ class VortexStreetTrackingParams:
     mass: float = 0.5                 #: moving mass, kg (not published; models.foil default)
     alpha_max: float = math.radians(15.0)  #: angle-of-attack saturation, rad
     control_start: float = 5.0        #: s (§5.5.2)
-    estimator: Literal[ESTIMATORS] = "grid-moving"  #: filter in the loop (see factory)
+    estimator: Literal[ESTIMATORS] = "grid-moving-cell"  #: filter in the loop (see factory; the
+    #: benchmark's most robust coarse-grid remedy: moving grid, cell-averaged likelihood)
+    feedback: Literal["map", "mean"] = "map"  #: posterior point fed to Eq. 5.27 (MAP: §5.3.3)
     n_particles: int = 1000           #: particle count of the particle estimators
     gate_sigma: float = 5.0           #: innovation gate, predictive sd
     converge_tol_phi: float = 0.3     #: rad; |phi error| bound for "converged"
@@ -158,7 +150,8 @@ def loop_worker(item):
     params, path, mode, damping = item
     flow, foil, plant, model = _setup(params, damping)
     settings = LoopSettings(n_steps=params.n_steps, dt=params.dt, control_start=params.control_start,
-                            alpha_max=params.alpha_max, path=path, record_marginals=True)
+                            alpha_max=params.alpha_max, path=path, record_marginals=True,
+                            feedback=params.feedback)
     truth0 = np.array([params.truth.phi0, params.truth.y_v0, params.truth.gamma])
     est = None
     if mode == "estimate":
@@ -167,11 +160,14 @@ def loop_worker(item):
                              EstimatorSettings(grid=(params.grid.m_phi, params.grid.m_y, params.grid.m_gamma),
                                                n_particles=params.n_particles, gate_sigma=params.gate_sigma,
                                                max_bytes=params.max_grid_bytes),
-                             np.random.default_rng([params.seed, path, 7]))
+                             np.random.default_rng([params.seed, path, 7]), truth=truth0)
     run = run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
-    if run.marginals is not None:
-        run.display = display_marginals(run, flow)
+    if mode == "estimate":
+        run.display = display_marginals(run, flow) if run.marginals is not None else {}
         run.marginals = run.marginal_nodes = None  # keep the pickled result small
+        err = model.residual(run.estimate_mode, run.truth)
+        run.display["x_v_error"] = err[:, 0] * flow.spacing / (2 * np.pi)  # x_v = a phi / (2 pi), Eq. 5.23
+        run.display["y_v_error"] = err[:, 1]
     return run
 
 
@@ -235,6 +231,13 @@ def solve(params: VortexStreetTrackingParams, ctx: RunContext) -> ProblemResult:
         values[f"counters_ref{k}"] = est.counters
         values[f"ms_per_step_ref{k}"] = float(1e3 * np.median(est.step_seconds))
         trackable = _alpha_required(foil, params.damping, flow) < params.alpha_max
+        controlled = bool(np.any(est.controlled(cs)))
+        if not controlled:
+            if k == 1:
+                warnings_.append(f"the controller never switches on (n_steps * dt = "
+                                 f"{params.n_steps * params.dt:g} s <= control_start = {cs:g} s): "
+                                 "no tracking comparison")
+            continue
         if trackable and inside.all():
             comparisons.append(Comparison(
                 f"RMS tracking error, estimate vs true-state feedback, path {k}",
@@ -306,7 +309,8 @@ PROBLEM = Problem(
     Params=VortexStreetTrackingParams,
     solve=solve,
     figures=figures,
-    numerical_fields=("seed", "grid", "n_particles", "estimator", "gate_sigma", "process_noise",
+    numerical_fields=("seed", "grid", "n_particles", "estimator", "feedback", "gate_sigma",
+                      "process_noise",
                       "converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma", "prior",
                       "max_grid_bytes"),
 )

@@ -10,8 +10,12 @@ or test can loop over them and demand comparable answers:
 ``grid-moving-cell``  moving grid and cell-averaged likelihood
 ``grid-fine``         moving grid on the fine grid (default 100 x 100 x 50)
 ``ukf``               filterpy UKF from the prior box's mean and covariance
+``ukf-local``         the same UKF started near the truth (an informative prior: mean drawn
+                      from ``N(truth, diag(local_prior_sd^2))``, covariance ``diag(local_prior_sd^2)``)
+                      -- the UKF's local performance, not a fair global competitor
 ``particle``          bootstrap (SIR) filter, systematic resampling
 ``particle-regularised``  regularised filter (Liu--West-shrunk kernel roughening)
+``particle-progressive``  regularised filter with progressive correction of sharp likelihoods
 """
 
 from __future__ import annotations
@@ -28,7 +32,25 @@ from .statespace import StateSpaceModel
 from .ukf import UKFOptions, UnscentedFilter
 
 ESTIMATORS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-cell",
-              "grid-fine", "ukf", "particle", "particle-regularised")
+              "grid-fine", "ukf", "ukf-local", "particle", "particle-regularised",
+              "particle-progressive")
+
+
+@dataclass(frozen=True)
+class GridSize:
+    """Grid sizes of the Bayesian filter, ``(m_phi, m_y, m_gamma)`` (30 x 30 x 15, §5.5.1)."""
+
+    m_phi: int = 30    #: nodes on the periodic phase axis
+    m_y: int = 30      #: nodes on the cross-stream axis
+    m_gamma: int = 15  #: nodes on the strength axis
+
+    def __post_init__(self) -> None:
+        for name in ("m_phi", "m_y", "m_gamma"):
+            check_int(f"grid.{name}", getattr(self, name), 2, what="grid nodes on this axis")
+
+    @property
+    def sizes(self) -> tuple[int, int, int]:
+        return (self.m_phi, self.m_y, self.m_gamma)
 
 
 @dataclass(frozen=True)
@@ -85,6 +107,8 @@ class EstimatorSettings:
         Innovation gate, predictive standard deviations.
     max_bytes : float
         Memory budget of a grid.
+    local_prior_sd : (phi, y_v, gamma)
+        Prior standard deviations of ``ukf-local`` (rad, m, m^2/s).
     """
 
     grid: tuple[int, int, int] = (30, 30, 15)
@@ -93,6 +117,7 @@ class EstimatorSettings:
     n_particles: int = 1000
     gate_sigma: float | None = DEFAULT_GATE_SIGMA
     max_bytes: float = 1.0e9
+    local_prior_sd: tuple[float, float, float] = (0.3, 0.02, 0.01)
 
     def __post_init__(self) -> None:
         for name in ("grid", "fine_grid"):
@@ -106,8 +131,9 @@ class EstimatorSettings:
 
 
 def make_estimator(name: str, model: StateSpaceModel, prior: PriorBox,
-                   settings: EstimatorSettings, rng: np.random.Generator):
-    """Build the estimator called ``name`` (one of ``ESTIMATORS``)."""
+                   settings: EstimatorSettings, rng: np.random.Generator,
+                   truth: np.ndarray | None = None):
+    """Build the estimator called ``name`` (one of ``ESTIMATORS``); ``ukf-local`` needs ``truth``."""
     check_choice("estimator", name, ESTIMATORS, what="which filter runs in the loop")
     gate = dict(gate_sigma=settings.gate_sigma)
     if name.startswith("grid"):
@@ -118,10 +144,17 @@ def make_estimator(name: str, model: StateSpaceModel, prior: PriorBox,
             tempering=settings.tempering if name == "grid-tempered" else 1.0,
             max_bytes=settings.max_bytes)
         return GridBayesFilter(model, prior.axes(sizes), opts, **gate)
+    if name == "ukf-local":
+        if truth is None:
+            raise ParameterError("estimator", "estimator 'ukf-local' needs the truth to centre its prior")
+        sd = np.asarray(settings.local_prior_sd, float)
+        mean = model.wrap(np.asarray(truth, float) + sd * rng.standard_normal(3))
+        return UnscentedFilter(model, mean, np.diag(sd ** 2), UKFOptions(), **gate)
     if name == "ukf":
         mean = 0.5 * (prior.lower + prior.upper)
         var = (prior.upper - prior.lower) ** 2 / 12.0  # variance of the uniform prior box
         return UnscentedFilter(model, mean, np.diag(var), UKFOptions(), **gate)
-    opts = ParticleOptions(n_particles=settings.n_particles, regularise=name == "particle-regularised")
+    opts = ParticleOptions(n_particles=settings.n_particles, regularise=name != "particle",
+                           progressive=name == "particle-progressive")
     x0 = uniform_particles(prior.lower, prior.upper, settings.n_particles, rng)
     return ParticleFilter(model, x0, rng, opts, **gate)

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from workbench.io import atomic_write_json, atomic_write_text
-from workbench.reporting.figures import close, save_png
+from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from workbench.reporting.figures import close, png_bytes, save_png
 from workbench.reporting.tables import format_deviation, format_value, markdown_table
 
-__all__ = ["ProblemFailure", "write_report"]
+__all__ = ["ProblemFailure", "render_figures", "write_report"]
 
 
 @dataclass(frozen=True)
@@ -35,13 +35,31 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")
 
 
+def render_figures(record) -> None:
+    """Replace ``record.figures`` by their PNG bytes and free the figures.
+
+    ``reproduce`` calls this after each problem so that memory holds PNG
+    bytes, not every open matplotlib figure of the whole run.
+    """
+    rendered = {}
+    for name, fig in record.figures.items():
+        rendered[name] = fig if isinstance(fig, bytes) else png_bytes(fig)
+        if not isinstance(fig, bytes):
+            close(fig)
+    record.figures = rendered
+
+
 def _write_figures(record, out: Path) -> list[tuple[str, str, bytes]]:
-    """Save each figure as PNG; return (name, relative path, bytes)."""
+    """Save each figure (a Figure or PNG bytes) as PNG; return (name, relative path, bytes)."""
     saved = []
     for name, fig in record.figures.items():
         rel = f"figures/{_slug(record.problem.name)}__{_slug(name)}.png"
-        data = save_png(fig, out / rel)
-        close(fig)
+        if isinstance(fig, bytes):
+            atomic_write_bytes(out / rel, fig)
+            data = fig
+        else:
+            data = save_png(fig, out / rel)
+            close(fig)
         saved.append((name, rel, data))
     return saved
 
@@ -74,6 +92,8 @@ def _markdown(records, failures, figures, meta) -> str:
         if not rec.result.success:
             lines += [f"**Solve reported failure:** {rec.result.message}", ""]
         lines += [markdown_table(rec.rows), ""]
+        for name, table in rec.result.tables.items():
+            lines += [f"### {name}", "", table, ""]
         for name, rel, _ in figures.get(rec.problem.name, []):
             lines += [f"![{name}]({rel})", ""]
     for f in failures:
@@ -127,6 +147,8 @@ def _html(records, failures, figures, meta) -> str:
                 f"<td>{e(format_deviation(r.deviation, r.deviation_kind))}</td>"
                 f"<td class='{status}'>{status.upper()}</td><td>{e(extra)}</td></tr>")
         parts.append("</table>")
+        for name, table in rec.result.tables.items():
+            parts.append(f"<h3>{e(name)}</h3>{_markdown_table_html(table)}")
         for name, _, data in figures.get(rec.problem.name, []):
             b64 = base64.b64encode(data).decode("ascii")
             parts.append(f"<figure><img alt='{e(name)}' src='data:image/png;base64,{b64}'>"
@@ -138,6 +160,25 @@ def _html(records, failures, figures, meta) -> str:
     parts += [f"<li>{e(k)}: {e(str(v))}</li>" for k, v in meta["versions"].items()]
     parts.append("</ul></body></html>")
     return "\n".join(parts)
+
+
+def _markdown_table_html(text: str) -> str:
+    """Render Markdown pipe tables (blocks separated by blank lines) as HTML.
+
+    A block that is not a pipe table is shown as preformatted text.
+    """
+    out = []
+    for block in re.split(r"\n\s*\n", text.strip()):
+        rows = [ln.strip() for ln in block.strip().splitlines()]
+        if len(rows) < 2 or not all(r.startswith("|") for r in rows):
+            out.append(f"<pre>{html.escape(block)}</pre>")
+            continue
+        cells = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
+        out.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in cells[0]) + "</tr>")
+        out += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
+                for row in cells[2:]]
+        out.append("</table>")
+    return "".join(out)
 
 
 def write_report(records, failures, out: str | Path, *, quick: bool,
