@@ -72,22 +72,3 @@ def test_fold_is_computed_next_to_theta_pi_and_matches_simulation():
     sim = k1_max_by_simulation(1.0, 1.0, opts)
     assert rows[1]["K1_max"] == pytest.approx(sim, abs=1e-5)
     assert abs(rows[1]["K1_fold"] - rows[1]["K1_heteroclinic"]) < 2 * opts.k1_tol
-
-
-def test_fold_curve_along_K2_continues_the_fold():
-    """Continuation on the boundary curve itself (a = 0.1, the K2 columns of Fig. 4.5):
-    each column from the previous fold, a few Newton iterations each, and the gains equal
-    the pointwise half-return folds."""
-    from workbench.periodic.fold_newton import fold_curve_along_K2
-
-    th = math.pi - 0.06
-    k1 = 0.13175
-    pts = fold_curve_along_K2(0.1, [0.5, 1.0, 2.0], first_guess=(th, k1, _start(0.1, 0.5, th, k1)))
-    assert all(p.success for p in pts), [p.message for p in pts]
-    assert all(p.iterations <= 6 for p in pts[1:])
-    for K2, p in zip([0.5, 1.0, 2.0], pts):
-        D, D_th, _, _ = half_return(0.1, p.K1, K2, p.theta0)
-        assert abs(D) < 1e-7 and abs(D_th) < 1e-3
-    # the folds found by the half-return Broyden Newton (fold_by_newton), E4.8 map
-    assert [p.K1 for p in pts] == pytest.approx([0.1317507891, 0.2604119489, 0.5095444352],
-                                                abs=1e-8)

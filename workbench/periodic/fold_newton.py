@@ -37,8 +37,7 @@ import numpy as np
 
 from workbench.params import check_int, check_positive
 
-__all__ = ["FoldOptions", "FoldPoint", "fold_system_function", "fold_point",
-           "fold_curve_along_K2"]
+__all__ = ["FoldOptions", "FoldPoint", "fold_system_function", "fold_point"]
 
 
 @dataclass(frozen=True)
@@ -154,35 +153,6 @@ def fold_system_function(reltol: float = 1e-11, multistep: str = "bdf") -> ca.Fu
 
 
 @functools.lru_cache(maxsize=None)
-def cycle_system_function(reltol: float = 1e-11) -> ca.Function:
-    """``cycle_residual(w, p) -> (r)``: the symmetric cycle of amplitude ``theta_0``.
-
-    ``w = (K1, log t*)``, ``p = (a, K2, u)`` with ``u = log(pi - theta_0)``; the
-    first two rows of the fold system (well conditioned: the gain of the cycle
-    through a given amplitude).
-    """
-    f = fold_system_function(reltol)
-    w = ca.MX.sym("w", 2)
-    p = ca.MX.sym("p", 3)
-    r = f(z=ca.vertcat(p[2], w), p=p[:2])["r"]
-    return ca.Function("cycle_residual", [w, p], [r[:2]], ["w", "p"], ["r"])
-
-
-@functools.lru_cache(maxsize=None)
-def _cycle_tools(reltol: float, newton_tol: float, max_iter: int):
-    f = cycle_system_function(reltol)
-    solver = ca.rootfinder("cycle_newton", "newton", f,
-                           {"abstol": newton_tol, "max_iter": int(max_iter),
-                            "error_on_fail": False})
-    w = ca.MX.sym("w", 2)
-    p = ca.MX.sym("p", 3)
-    r = f(w=w, p=p)["r"]
-    jac = ca.Function("cycle_jacobian", [w, p], [ca.jacobian(r, w), ca.jacobian(r, p)],
-                      ["w", "p"], ["dr_dw", "dr_dp"])
-    return solver, jac
-
-
-@functools.lru_cache(maxsize=None)
 def _fold_solver(reltol: float, newton_tol: float, max_iter: int) -> ca.Function:
     return ca.rootfinder("fold_newton", "newton", fold_system_function(reltol),
                          {"abstol": newton_tol, "max_iter": int(max_iter),
@@ -249,100 +219,3 @@ def fold_point(a: float, K2: float, theta0_guess: float, K1_guess: float,
     msg = (f"fold K1={K1:.10g} at theta0={th0:.8g}, t*={T:.6g} s; residual {res:.1e} "
            f"after {iters} Newton iterations") if ok else "; ".join(why)
     return FoldPoint(ok, status, msg, K1, th0, T, res, iters)
-
-
-def fold_curve_along_K2(a: float, K2_values,
-                        first_guess: tuple[float, float, float] | None = None,
-                        options: FoldOptions | None = None, max_halvings: int = 4,
-                        start: tuple[float, FoldPoint] | None = None) -> list[FoldPoint]:
-    """The fold traced along ``K2_values`` (continuation on the boundary curve itself).
-
-    The fold system is ill-conditioned in the amplitude (``K1`` is flat along
-    the family there) but well conditioned in ``(K1, t*)``.  So each column is
-    predicted at the previous fold's amplitude: the tangent
-    ``d(log K1, log t*)/d log K2`` of the cycle subsystem (exact Jacobians), then
-    the cycle of that amplitude is solved at the new ``K2`` (2x2 Newton), and
-    the full fold Newton starts from it (on the family, within ``~K1'' du^2`` of
-    the fold gain).
-
-    Parameters
-    ----------
-    a : float
-    K2_values : sequence of float
-        Increasing heading gains.
-    first_guess : (theta0, K1, t_half), optional
-        Guess for the first column (e.g. from the cycle family at one amplitude).
-    options : FoldOptions, optional
-    start : (K2, FoldPoint), optional
-        A converged fold to continue from instead of ``first_guess`` (all of
-        ``K2_values`` are then continuation steps).
-    max_halvings : int
-        Halvings of the ``log K2`` step when the cycle predictor-corrector fails
-        (default 4).
-
-    Returns
-    -------
-    list of FoldPoint
-        One per ``K2``; after a failed column the next one is approached from
-        the last converged fold.
-
-    Notes
-    -----
-    Measured on the Fig. 4.5 grid (``K2`` doubling): converges in 3-4 Newton
-    iterations per column for ``a = 0.1``, but the fixed-amplitude cycle
-    predictor fails once ``a sqrt(K2) >= 1`` (the cycle Newton leaves its basin
-    near the saddle), so :func:`~workbench.periodic.cycle_fold.fold_boundary_by_continuation`
-    does not rely on it; it restarts those cells from a bracketed cycle instead.
-    """
-    options = options or FoldOptions()
-    solver, jac = _cycle_tools(options.reltol, options.newton_tol, min(options.max_iter, 8))
-    if (first_guess is None) == (start is None):
-        raise ValueError("give exactly one of first_guess and start")
-    out: list[FoldPoint] = []
-    last: tuple[float, FoldPoint] | None = start
-    for K2 in [float(k) for k in K2_values]:
-        if last is None:
-            fp = fold_point(a, K2, *first_guess, options)
-        else:
-            fp = _next_fold(a, K2, last, solver, jac, options, max_halvings)
-        if fp.success:
-            last = (K2, fp)
-        out.append(fp)
-    return out
-
-
-def _next_fold(a, K2, last, solver, jac, options, max_halvings):
-    """Fold at ``K2`` from the converged fold ``last = (K2_0, FoldPoint)``."""
-    K2_0, f0 = last
-    u = math.log(math.pi - f0.theta0)
-    w0 = np.array([f0.K1, math.log(f0.t_half)])
-    s0, s_target = math.log(K2_0), math.log(K2)
-    step = s_target - s0
-    halvings = 0
-    while True:
-        s_try = s0 + step if abs(step) < abs(s_target - s0) else s_target
-        K2_try = math.exp(s_try)
-        J = jac(w=w0, p=[a, math.exp(s0), u])
-        dw = -np.linalg.solve(np.asarray(J["dr_dw"]), np.asarray(J["dr_dp"])[:, 1])
-        dw = dw * math.exp(s0)                       # d/d log K2
-        # log-log predictor for the gain, linear for log t*
-        w_pred = np.array([w0[0] * math.exp(dw[0] / w0[0] * (s_try - s0)),
-                           w0[1] + dw[1] * (s_try - s0)])
-        try:
-            w = np.asarray(solver(w_pred, [a, K2_try, u])).ravel()
-            ok = bool(solver.stats().get("success", False)) and np.all(np.isfinite(w))
-        except RuntimeError:
-            ok = False
-        if ok:
-            s0, w0 = s_try, w
-            if s_try == s_target:
-                break
-            continue
-        halvings += 1
-        if halvings > max_halvings:
-            return FoldPoint(False, "predictor_failed",
-                             f"K2={K2:g}: the cycle of amplitude {f0.theta0:.6g} was not found "
-                             f"after {max_halvings} halvings of the log K2 step",
-                             math.nan, math.nan, math.nan, math.inf, 0)
-        step *= 0.5
-    return fold_point(a, K2, f0.theta0, float(w0[0]), math.exp(float(w0[1])), options)
