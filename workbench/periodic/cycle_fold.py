@@ -59,19 +59,7 @@ def half_return(a: float, K1: float, K2: float, theta0: float,
             k = back[0]
             dt = horizon / steps
             xk = traj[k]
-            # time from xk to the crossing, by safeguarded Newton
-            lo, hi, t = 0.0, dt, 0.5 * dt
-            for _ in range(40):
-                xt = np.asarray(flow.flow(x0=xk, p=p, tau=t)["xf"]).ravel()
-                if abs(xt[1]) < 1e-14:
-                    break
-                if xt[1] < 0:
-                    lo = t
-                else:
-                    hi = t
-                w_dot = flow.f(xt, p)[1]
-                t_new = t - xt[1] / w_dot if w_dot != 0 else 0.5 * (lo + hi)
-                t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
+            _, t = flow.section_crossing(xk, p, dt, index=1, tol=1e-14, max_iter=40)
             t_star = t_base + k * dt + t
             break
         t_base += horizon

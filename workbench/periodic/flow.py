@@ -152,6 +152,34 @@ class FlowMap:
         """The vector field at ``x`` as a numpy array."""
         return np.asarray(self.vector_field(x=x, p=p)["xdot"]).ravel()
 
+    def section_crossing(self, x_k: np.ndarray, p: np.ndarray, dt: float, *, index: int,
+                         tol: float = 1e-15, max_iter: int = 50) -> tuple[np.ndarray, float]:
+        """Time in ``[0, dt]`` at which ``x[index]`` crosses zero upwards from ``x_k``.
+
+        Safeguarded Newton in time: Newton steps on ``x[index](t)`` with the
+        vector field as derivative, replaced by bisection of the bracket
+        ``[0, dt]`` whenever a step would leave it. ``x_k`` must have
+        ``x[index] < 0`` and the state after ``dt`` ``>= 0``.
+
+        Returns
+        -------
+        (x, t) : the state at the crossing and the time from ``x_k``.
+        """
+        lo, hi, t = 0.0, dt, 0.5 * dt
+        xt = np.asarray(x_k, dtype=float)
+        for _ in range(max_iter):
+            xt = np.asarray(self.flow(x0=x_k, p=p, tau=t)["xf"]).ravel()
+            if abs(xt[index]) < tol:
+                break
+            if xt[index] < 0:
+                lo = t
+            else:
+                hi = t
+            rate = self.f(xt, p)[index]
+            t_new = t - xt[index] / rate if rate != 0 else 0.5 * (lo + hi)
+            t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
+        return xt, t
+
     def trajectory(self, x0: np.ndarray, p: np.ndarray, duration: float,
                    n_steps: int) -> np.ndarray:
         """States at ``n_steps + 1`` uniformly spaced times over ``duration``.

@@ -197,7 +197,7 @@ def cycle_by_long_simulation(prm: SleighParams, tol: float = 1e-8,
         up = np.nonzero((g[:-1] < 0.0) & (g[1:] >= 0.0))[0]
         if up.size:
             i = up[0]
-            xc, tc = _refine_section(flow, p, traj[i], T0 / steps_per_period)
+            xc, tc = flow.section_crossing(traj[i], p, T0 / steps_per_period, index=1)
             t_cross = t + i * T0 / steps_per_period + tc
             if prev_x is not None:
                 err = float(np.max(np.abs(xc - prev_x)))
@@ -211,21 +211,3 @@ def cycle_by_long_simulation(prm: SleighParams, tol: float = 1e-8,
                                 f"{max_periods} periods (last change {err:.3e})",
                                 prev_x if prev_x is not None else x, math.nan, err, t,
                                 max_periods)
-
-
-def _refine_section(flow: FlowMap, p: np.ndarray, x_k: np.ndarray, dt: float):
-    """Crossing of ``gamma = 0`` within one grid step (safeguarded Newton in time)."""
-    lo, hi, t = 0.0, dt, 0.5 * dt
-    xt = x_k
-    for _ in range(50):
-        xt = np.asarray(flow.flow(x0=x_k, p=p, tau=t)["xf"]).ravel()
-        if abs(xt[1]) < 1e-15:
-            break
-        if xt[1] < 0:
-            lo = t
-        else:
-            hi = t
-        gdot = xt[2]
-        t_new = t - xt[1] / gdot if gdot != 0 else 0.5 * (lo + hi)
-        t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
-    return xt, t
