@@ -10,19 +10,42 @@ So the phase portrait in ``(theta, theta')`` depends on ``s = a sqrt(K2)`` and
 ``k = K1 / sqrt(K2)`` only, and every boundary of the ``(a, K2)`` map is one
 function: ``K1_max(a, K2) = sqrt(K2) g(a sqrt(K2))``, with the amplitude
 ``theta_0`` unchanged and the half period ``t* = tau* / sqrt(K2)``.  The map is
-therefore computed as points of the single curve ``g(s)`` (the fold of the
-symmetric cycles, errata E4.8) by natural continuation in ``log s`` with a
-tangent predictor and an adaptive step; cells sharing ``s`` are free.
+computed as points of the single curve ``g(s)`` (the fold of the symmetric
+cycles, errata E4.8) by natural continuation in ``log s``.
 
-Corrector: the 3x3 fold system of :mod:`workbench.periodic.fold_newton`
-(``omega(t*) = 0``, ``theta(t*) + theta_0 = 0``, ``xi_theta(t*) + 1 = 0`` in
-``z = (log(pi - theta_0), k, log t*)``), solved by a damped Newton whose residual
-and Jacobian come from one CasADi call (one CVODES run with forward
-sensitivities).  Early iterations integrate at ``coarse_reltol``, the last ones
-at ``reltol``; a trial step is halved while it does not decrease the residual
-(an iterate above the fold gain spins over the saddle and its residual blows up;
-the line search keeps Newton on the librating side).  Every point carries the
-certificate of :func:`~workbench.periodic.fold_newton.fold_point`.
+Fold system (quarter orbits).  A symmetric cycle with turning point
+``(theta_0, 0)`` is made of two quarter orbits that start there: forward in time
+to the crossing ``theta = 0`` (``omega = omega_f < 0``) and backward in time to
+the crossing ``theta = 0`` (``omega = omega_b > 0``); by the symmetry
+``(theta, omega) -> (-theta, -omega)`` the cycle closes iff ``omega_f + omega_b = 0``.
+Eq. 4.12 is planar, so the nontrivial Floquet multiplier of a cycle is
+``exp(oint div f dt)`` with ``div f = K1 - 3 a omega^2``, and the fold of cycles
+(multiplier 1) is ``oint div f dt = 0`` -- on the symmetric cycle, twice the sum
+of the two quarter integrals.  With the unknowns
+``z = (log(pi - theta_0), K1, log T_f, log T_b)`` the fold is the regular zero of
+
+    theta_f(T_f) = 0,  theta_b(T_b) = 0,  omega_f + omega_b = 0,
+    (q_f + q_b) / K1 = 0,     q = integral of div f over each quarter,
+
+four smooth equations whose Jacobian needs first-order sensitivities only
+(variational equations integrated as states, docs/numerics.md).  Both quarter
+orbits *leave* the saddle's neighbourhood and end at a transversal crossing, so
+the system is well conditioned in ``log(pi - theta_0)`` (the half-return
+formulation of :mod:`~workbench.periodic.fold_newton` ends next to the opposite
+saddle and needs second-order sensitivities).  In reverse time the cubic damping
+is a cubic anti-damping whose solutions blow up in finite time past the crossing,
+so the backward quarter runs in the time ``sigma`` with ``dtau/dsigma =
+1/(1 + a omega^2)`` (same orbit, bounded growth); its physical duration is
+integrated alongside.
+
+Seed: for ``s -> 0`` the fold tends to the separatrix of the pendulum and the
+Melnikov balance ``K1 oint omega^2 dt = a oint omega^4 dt`` on it gives
+``g(s) ~ 8 s / 3``; the curve is seeded there, at ``min(s, seed_s)``, with the
+quarter period of the conservative pendulum (``K(sin^2(theta_0/2))``) as the
+durations, and continued upward with the tangent predictor of the implicit
+function theorem (``J_z dz = -s dr/ds``, from the same call as the residual).
+Every point carries a certificate (residual, both quarters monotone with a first
+crossing, ``0 < theta < theta_0 < pi``).
 """
 from __future__ import annotations
 
@@ -32,12 +55,17 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.special import ellipk
 
 from workbench.params import ParameterError, check_int, check_positive
-from workbench.periodic.fold_newton import (FoldPoint, _cvodes_options, _half_period_grid,
-                                            fold_system_function)
+from workbench.periodic.fold_newton import MULTISTEP_METHODS, FoldPoint, _cvodes_options
 
-__all__ = ["FoldCurveOptions", "fold_newton_damped", "fold_curve", "boundary_from_fold_curve"]
+__all__ = ["FoldCurveOptions", "quarter_fold_function", "fold_by_quarter_orbits",
+           "fold_curve", "boundary_from_fold_curve", "MELNIKOV_SLOPE"]
+
+#: ``g(s) / s`` as ``s -> 0``: ``oint omega^4 dt / oint omega^2 dt`` on the separatrix
+#: ``omega = 2 cos(theta/2)`` of the scaled pendulum, ``(64/3) / 8``.
+MELNIKOV_SLOPE = 8.0 / 3.0
 
 
 @dataclass(frozen=True)
@@ -47,387 +75,299 @@ class FoldCurveOptions:
     Parameters
     ----------
     reltol : float
-        CVODES tolerance of the final Newton iterations and of the certificate
-        (default 1e-11; the fold gain is then accurate to ~1e-9).
-    coarse_reltol : float
-        CVODES tolerance while the residual is above ``coarse_switch`` (default 1e-8).
-    coarse_switch : float
-        Residual infinity norm below which the fine tolerance is used (default 1e-4).
+        CVODES relative and absolute tolerance (default 1e-10; the fold gain is
+        then accurate to ~1e-10 over the Fig. 4.5 grid, measured against 1e-12).
+    multistep : {"adams", "bdf"}
+        CVODES method (default ``"adams"`` with functional iteration: Eq. 4.12 is
+        not stiff and Adams is ~1.3x cheaper per call here, measured).
+    max_num_steps : int
+        CVODES step limit per call (default 5000; a trial point whose quarter
+        orbit would need more is rejected by the line search).
     newton_tol : float
-        Residual tolerance of the certificate (default 1e-7, see
-        :class:`~workbench.periodic.fold_newton.FoldOptions`).
+        Infinity-norm tolerance on the four residuals (default 1e-9).
     max_iter : int
-        Newton iterations per point (default 20).
+        Newton iterations per point (default 15; 2-5 are used on the grid).
     max_backtracks : int
         Step halvings of the line search per iteration (default 10).
-    h0, h_max, h_min : float
-        First, largest and smallest continuation step in ``log s`` (defaults
-        1, 2, 1e-3: on the Fig. 4.5 grid every step up to ``s = 1.4`` converges
-        in one go; ``s = 1.4 -> 2`` is seeded afresh, measured).
+    log_time_max : float
+        Largest admissible ``log T`` of a quarter orbit (default 6: ``T < 403``
+        scaled time units; the folds of Fig. 4.5 have ``T`` of 4-10).
+    h_max, h_min : float
+        Largest and smallest continuation step in ``log s`` (defaults 2 and 1e-3).
     grow : float
-        Step growth factor after an easy point (<= 4 iterations; default 1.5).
-    check_grid : int
-        Samples of the half period for the first-return certificate (default 400).
+        Step growth factor after a successful step (default 2).
+    seed_s : float
+        The curve is seeded at ``min(s_min, seed_s)`` from ``g ~ 8 s / 3`` (default
+        0.1, where that estimate is 2.4 % above the fold, inside Newton's basin).
     seed_gap : float
-        ``pi - theta_0`` of the seed's first guess (default 0.08 rad).
-    gain_margin : float
-        The predicted gain is lowered by this relative margin before the
-        fixed-amplitude corrector (default 1e-5): from below the cycle's gain the
-        orbit returns short of ``-theta_0`` instead of spinning over the saddle.
-    return_horizon : float
-        The fixed-amplitude corrector starts from the first return time of the
-        orbit at the start gain, searched over this multiple of the guessed half
-        period (default 1.5).
-    tangent_max : float
-        A tangent ``dz/d log s`` with a larger component is not used as a
-        predictor (default 20; the measured tangents are O(1)).
-    cycle_tol : float
-        Residual tolerance of the fixed-amplitude (2x2) starter, integrated at
-        ``coarse_reltol`` (default 1e-6: it only has to land in the fold Newton's basin).
-    cycle_max_iter : int
-        Iterations of that starter (default 12; it converges in 4-9 when it can,
-        measured on the Fig. 4.5 grid).
-    heteroclinic_start : bool
-        Start each continuation step's gain at the heteroclinic value of the target
-        (Brent on the splitting function, ~20 ms): it lies just *below* the fold
-        (errata E4.8), the side from which the corrector cannot spin (default True).
-    multistep, coarse_multistep : {"adams", "bdf"}
-        CVODES method of the fine and of the coarse iterations (defaults ``"bdf"``
-        and ``"adams"``).  Adams with functional iteration makes the residual +
-        Jacobian call ~3x cheaper (Eq. 4.12 is not stiff), but its noise on the fold
-        row ``xi_theta + 1`` grows near the saddle: at ``s = 2`` it stalls at 1e-4
-        (1e-12) where BDF reaches 9e-8 (measured); so the certificate uses BDF
-        from ``s >= adams_below_s`` on.
-    seed_half_period : float
-        Guessed scaled half period of the seed cycle (default 20; the first return
-        is searched over ``return_horizon`` times it; the folds of Fig. 4.5 have
-        8-15).
-    adams_below_s : float
-        Below this ``s = a sqrt(K2)`` the fine iterations use ``coarse_multistep``
-        too (default 1.2: Adams certifies every fold of the Fig. 4.5 grid up to
-        ``s = 1``, measured, and fails at ``s = 2``).
+        ``pi - theta_0`` of the seed (default 0.08 rad; the folds lie 0.05-0.09 rad
+        short of the saddle for ``s <= 2``).
+    seed_retries : int
+        Halvings of the seed's ``s`` when its Newton fails (default 4).
+    check_grid : int
+        Samples per quarter orbit of the certificate (default 200).
     """
 
-    reltol: float = 1e-11
-    coarse_reltol: float = 1e-8
-    coarse_switch: float = 1e-4
-    newton_tol: float = 1e-7
-    max_iter: int = 20
+    reltol: float = 1e-10
+    multistep: str = "adams"
+    max_num_steps: int = 5000
+    newton_tol: float = 1e-9
+    max_iter: int = 15
     max_backtracks: int = 10
-    h0: float = 1.0
+    log_time_max: float = 6.0
     h_max: float = 2.0
     h_min: float = 1e-3
-    grow: float = 1.5
-    check_grid: int = 400
+    grow: float = 2.0
+    seed_s: float = 0.1
     seed_gap: float = 0.08
-    gain_margin: float = 1e-5
-    return_horizon: float = 1.5
-    tangent_max: float = 20.0
-    multistep: str = "bdf"
-    coarse_multistep: str = "adams"
-    adams_below_s: float = 1.2
-    seed_half_period: float = 20.0
-    cycle_tol: float = 1e-6
-    cycle_max_iter: int = 12
-    heteroclinic_start: bool = True
+    seed_retries: int = 4
+    check_grid: int = 200
 
     def __post_init__(self) -> None:
-        for name in ("reltol", "coarse_reltol", "coarse_switch", "newton_tol", "h0", "h_max",
-                     "h_min", "seed_gap", "gain_margin", "return_horizon",
-                     "tangent_max", "cycle_tol", "adams_below_s", "seed_half_period"):
+        for name in ("reltol", "newton_tol", "log_time_max", "h_max", "h_min", "seed_s",
+                     "seed_gap"):
             check_positive(name, getattr(self, name), what="a fold-curve setting")
-        for name in ("max_iter", "max_backtracks", "cycle_max_iter"):
+        for name in ("max_num_steps", "max_iter", "max_backtracks"):
             check_int(name, getattr(self, name), minimum=1, what="a fold-curve setting")
-        check_int("check_grid", self.check_grid, minimum=16, what="the half-period check grid")
-        for name in ("multistep", "coarse_multistep"):
-            if getattr(self, name) not in ("adams", "bdf"):
-                raise ParameterError(name, f"{name} must be 'adams' or 'bdf' (got "
-                                     f"{getattr(self, name)!r})", getattr(self, name))
+        check_int("seed_retries", self.seed_retries, minimum=0, what="a fold-curve setting")
+        check_int("check_grid", self.check_grid, minimum=16, what="the certificate grid")
+        if self.multistep not in MULTISTEP_METHODS:
+            raise ParameterError("multistep", f"multistep must be one of {MULTISTEP_METHODS} "
+                                 f"(got {self.multistep!r})", self.multistep)
         if not self.grow >= 1.0:
             raise ParameterError("grow", f"grow must be >= 1 (got {self.grow!r})", self.grow)
-        if not self.h_min <= self.h0 <= self.h_max:
-            raise ParameterError("h0", f"need h_min <= h0 <= h_max (got h_min={self.h_min!r}, "
-                                 f"h0={self.h0!r}, h_max={self.h_max!r})", self.h0)
+        if not self.h_min <= self.h_max:
+            raise ParameterError("h_min", f"need h_min <= h_max (got h_min={self.h_min!r}, "
+                                 f"h_max={self.h_max!r})", self.h_min)
+        if not self.seed_gap < math.pi:
+            raise ParameterError("seed_gap", f"seed_gap must be in (0, pi) (got "
+                                 f"{self.seed_gap!r})", self.seed_gap)
+
+
+def _quarter_odes():
+    """Symbolic right-hand sides of the two quarter orbits in normalised time ``[0, 1]``.
+
+    State of each quarter: ``(theta, omega, q)`` with ``q`` the integral of
+    ``div f``; the backward quarter also carries its physical duration.
+    """
+    a, K1, K2 = ca.SX.sym("a"), ca.SX.sym("K1"), ca.SX.sym("K2")
+    T_f, T_b = ca.SX.sym("T_f"), ca.SX.sym("T_b")
+    x_f, x_b = ca.SX.sym("x_f", 3), ca.SX.sym("x_b", 4)
+
+    def field(x):
+        th, w = x[0], x[1]
+        return ca.vertcat(w, -a * w**3 + K1 * w - K2 * ca.sin(th)), K1 - 3 * a * w**2
+
+    f, div = field(x_f)
+    rhs_f = T_f * ca.vertcat(f, div)
+    f, div = field(x_b)
+    c = T_b / (1 + a * x_b[1]**2)          # dtau/dsigma: no finite-time blow-up in reverse
+    rhs_b = ca.vertcat(-c * f, c * div, c)
+    return (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b)
 
 
 @functools.lru_cache(maxsize=None)
-def _residual_and_jacobian(reltol: float, multistep: str) -> ca.Function:
-    """``fold_rj(z, p) -> (r, J)`` from one CVODES run with forward sensitivities."""
-    f = fold_system_function(reltol, multistep)
-    z = ca.MX.sym("z", 3)
-    p = ca.MX.sym("p", 2)
-    r = f(z=z, p=p)["r"]
-    return ca.Function("fold_rj", [z, p], [r, ca.jacobian(r, z)], ["z", "p"], ["r", "J"])
+def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
+                          max_num_steps: int = 5000) -> ca.Function:
+    """``quarter_fold(z, p) -> (r, J, dr_da, t_half)``, built once per setting.
+
+    ``z = (log(pi - theta_0), K1, log T_f, log T_b)``, ``p = (a, K2)``; ``r`` the four
+    residuals of the module docstring, ``J = dr/dz`` and ``dr_da`` exact (variational
+    equations of both quarters integrated as states in one CVODES run), ``t_half``
+    the physical half period ``T_f + tau_b``.
+    """
+    (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b) = _quarter_odes()
+    theta = ca.vertcat(K1, a)
+    P_f, P_b = ca.SX.sym("P_f", 3, 3), ca.SX.sym("P_b", 3, 3)   # d(x)/d(theta_0, K1, a)
+    rb3 = rhs_b[:3]
+
+    def variational(rhs, x, P):
+        A = ca.jacobian(rhs, x)
+        return ca.horzcat(A @ P[:, 0], A @ P[:, 1:] + ca.jacobian(rhs, theta))
+
+    X = ca.vertcat(x_f, ca.vec(P_f), x_b, ca.vec(P_b))
+    ode = ca.vertcat(rhs_f, ca.vec(variational(rhs_f, x_f, P_f)), rhs_b,
+                     ca.vec(variational(rb3, x_b[:3], P_b)))
+    opts = _cvodes_options(reltol, multistep)
+    opts.update(max_num_steps=int(max_num_steps), disable_internal_warnings=True,
+                show_eval_warnings=False)
+    integ = ca.integrator("quarter_fold_cvodes", "cvodes",
+                          {"x": X, "p": ca.vertcat(a, K1, K2, T_f, T_b), "ode": ode},
+                          0.0, 1.0, opts)
+    speed_f = ca.Function("rhs_f", [x_f, a, K1, K2, T_f], [rhs_f])
+    speed_b = ca.Function("rhs_b", [x_b, a, K1, K2, T_b], [rb3])
+
+    z, p = ca.MX.sym("z", 4), ca.MX.sym("p", 2)
+    gap = ca.exp(z[0])
+    th0, k1, tf, tb = ca.pi - gap, z[1], ca.exp(z[2]), ca.exp(z[3])
+    P0 = ca.vec(ca.horzcat(ca.vertcat(1, 0, 0), ca.DM.zeros(3, 2)))
+    X0 = ca.vertcat(th0, 0, 0, P0, th0, 0, 0, 0, P0)
+    out = integ(x0=X0, p=ca.vertcat(p[0], k1, p[1], tf, tb))["xf"]
+    e_f, Ph_f = out[0:3], ca.reshape(out[3:12], 3, 3)
+    e_b, tau_b, Ph_b = out[12:15], out[15], ca.reshape(out[16:25], 3, 3)
+    # d(end state)/d(log T) is the scaled field at the end (autonomous flow)
+    d_tf = speed_f(e_f, p[0], k1, p[1], tf)
+    d_tb = speed_b(ca.vertcat(e_b, tau_b), p[0], k1, p[1], tb)
+    zero = ca.DM.zeros(3, 1)
+    D_f = ca.horzcat(-gap * Ph_f[:, 0], Ph_f[:, 1], d_tf, zero)
+    D_b = ca.horzcat(-gap * Ph_b[:, 0], Ph_b[:, 1], zero, d_tb)
+    q = e_f[2] + e_b[2]
+    r = ca.vertcat(e_f[0], e_b[0], e_f[1] + e_b[1], q / k1)
+    dq = D_f[2, :] + D_b[2, :]
+    J = ca.vertcat(D_f[0, :], D_b[0, :], D_f[1, :] + D_b[1, :],
+                   dq / k1 - ca.horzcat(0, q / k1**2, 0, 0))
+    dr_da = ca.vertcat(Ph_f[0, 2], Ph_b[0, 2], Ph_f[1, 2] + Ph_b[1, 2],
+                       (Ph_f[2, 2] + Ph_b[2, 2]) / k1)
+    return ca.Function("quarter_fold", [z, p], [r, J, dr_da, tf + tau_b],
+                       ["z", "p"], ["r", "J", "dr_da", "t_half"])
 
 
-def _eval(fun: ca.Function, z: np.ndarray, p: np.ndarray):
-    if not (z[0] < math.log(math.pi) and z[1] > 0 and z[2] < 8.0):
-        return None, None
+@functools.lru_cache(maxsize=None)
+def _quarter_grid(reltol: float, multistep: str, n: int, max_num_steps: int) -> ca.Function:
+    """Both quarter orbits (without sensitivities) on ``n - 1`` interior grid points."""
+    (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b) = _quarter_odes()
+    opts = _cvodes_options(reltol, multistep)
+    opts.update(max_num_steps=int(max_num_steps), disable_internal_warnings=True,
+                show_eval_warnings=False)
+    grid = list(np.linspace(0.0, 1.0, n + 1)[1:-1])
+    return ca.integrator("quarter_check", "cvodes",
+                         {"x": ca.vertcat(x_f, x_b), "p": ca.vertcat(a, K1, K2, T_f, T_b),
+                          "ode": ca.vertcat(rhs_f, rhs_b)}, 0.0, grid, opts)
+
+
+def _admissible(z: np.ndarray, options: FoldCurveOptions) -> bool:
+    return bool(np.all(np.isfinite(z)) and z[0] < math.log(math.pi) and z[1] > 0
+                and z[2] < options.log_time_max and z[3] < options.log_time_max)
+
+
+def _evaluate(z, p, options):
+    """``(r, J, dr_da, t_half)`` at ``z``, or None (inadmissible, CVODES failure, non-finite)."""
+    if not _admissible(z, options):
+        return None
+    fun = quarter_fold_function(options.reltol, options.multistep, options.max_num_steps)
     try:
         out = fun(z=z, p=p)
-    except RuntimeError:            # CVODES failure (e.g. an orbit far off the cycle)
-        return None, None
+    except RuntimeError:            # CVODES failure (a trial far off the cycle)
+        return None
     r = np.asarray(out["r"]).ravel()
-    if not np.all(np.isfinite(r)):
-        return None, None
-    return r, np.asarray(out["J"])
+    J = np.asarray(out["J"])
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+        return None
+    return r, J, np.asarray(out["dr_da"]).ravel(), float(out["t_half"])
 
 
-@functools.lru_cache(maxsize=None)
-def _tangent_function(reltol: float, multistep: str) -> ca.Function:
-    """``fold_tangent(z, p) -> (dz_dlogs)``: the tangent of the fold curve in ``log s``,
-    ``J_z dz = -s dr/ds`` (implicit function theorem on the fold system)."""
-    f = fold_system_function(reltol, multistep)
-    z = ca.MX.sym("z", 3)
-    p = ca.MX.sym("p", 2)
-    r = f(z=z, p=p)["r"]
-    t = -ca.solve(ca.jacobian(r, z), p[0] * ca.jacobian(r, p)[:, 0])
-    return ca.Function("fold_tangent", [z, p], [t], ["z", "p"], ["dz_dlogs"])
-
-
-@functools.lru_cache(maxsize=None)
-def _cycle_rj(reltol: float, multistep: str) -> ca.Function:
-    """``cycle_rj(w, p) -> (r, J)``: the cycle of fixed amplitude, ``w = (K1, log t*)``,
-    ``p = (a, K2, u)``; rows 1-2 of the fold system and their 2x2 Jacobian, from the
-    2-state flow alone (no variational states: half the cost of the fold system)."""
-    x = ca.SX.sym("x", 2)
-    q = ca.SX.sym("q", 4)          # a, K1, K2, t_half
-    rhs = ca.vertcat(x[1], -q[0] * x[1]**3 + q[1] * x[1] - q[2] * ca.sin(x[0]))
-    integ = ca.integrator("cycle_cvodes", "cvodes", {"x": x, "p": q, "ode": q[3] * rhs},
-                          0.0, 1.0, _cvodes_options(reltol, multistep))
-    w = ca.MX.sym("w", 2)
-    p = ca.MX.sym("p", 3)
-    th0 = ca.pi - ca.exp(p[2])
-    xf = integ(x0=ca.vertcat(th0, 0), p=ca.vertcat(p[0], w[0], p[1], ca.exp(w[1])))["xf"]
-    r = ca.vertcat(xf[1], xf[0] + th0)
-    return ca.Function("cycle_rj", [w, p], [r, ca.jacobian(r, w)], ["w", "p"], ["r", "J"])
-
-
-def _eval_cycle(fun, w, p):
-    if not (w[0] > 0 and w[1] < 8.0):
-        return None, None
+def _certify(z, p, options) -> str | None:
+    """None if both quarters are first crossings of a librating cycle, else the reason."""
+    th0 = math.pi - math.exp(z[0])
+    grid = _quarter_grid(options.reltol, options.multistep, options.check_grid,
+                         options.max_num_steps)
     try:
-        out = fun(w=w, p=p)
-    except RuntimeError:
-        return None, None
-    r = np.asarray(out["r"]).ravel()
-    if not np.all(np.isfinite(r)):
-        return None, None
-    return r, np.asarray(out["J"])
+        traj = np.asarray(grid(x0=[th0, 0, 0, th0, 0, 0, 0],
+                               p=[p[0], z[1], p[1], math.exp(z[2]), math.exp(z[3])])["xf"])
+    except RuntimeError as exc:
+        return f"certificate integration failed ({str(exc).splitlines()[-1][:120]})"
+    fwd_ok = np.all(traj[0] > 0) and np.all(traj[1] < 0)
+    bwd_ok = np.all(traj[3] > 0) and np.all(traj[4] > 0)
+    if not (fwd_ok and bwd_ok):
+        return ("not a first crossing (a quarter orbit reaches theta = 0 or turns before "
+                "its end: the zero belongs to another orbit)")
+    return None
 
 
-def _damped_newton(coarse, fine, evaluate, z, p, options, tol=None, max_iter=None):
-    """Damped Newton, residual and Jacobian from one call; coarse then fine tolerance."""
-    tol = options.newton_tol if tol is None else tol
-    max_iter = options.max_iter if max_iter is None else max_iter
-    fun = coarse
-    r, J = evaluate(fun, z, p)
-    if r is None:
+def _newton(z, p, options):
+    """Damped Newton from ``z``: ``(z, evaluation, iterations, status)``."""
+    ev = _evaluate(z, p, options)
+    if ev is None:
         return z, None, 0, "bad_start"
-    it = 0
-    while True:
-        res = float(np.max(np.abs(r)))
-        if fun is not fine and res < options.coarse_switch:
-            fun = fine
-            r, J = evaluate(fun, z, p)
-            if r is None:
-                return z, None, it, "integrator_failure"
-            res = float(np.max(np.abs(r)))
-        if res <= tol and fun is fine:
-            return z, r, it, "converged"
-        if it >= max_iter:
-            return z, r, it, "max_iteration_reached"
+    for it in range(options.max_iter + 1):
+        res = float(np.max(np.abs(ev[0])))
+        if res <= options.newton_tol:
+            return z, ev, it, "converged"
+        if it == options.max_iter:
+            break
         try:
-            dz = -np.linalg.solve(J, r)
+            dz = -np.linalg.solve(ev[1], ev[0])
         except np.linalg.LinAlgError:
-            return z, r, it, "singular_jacobian"
-        it += 1
+            return z, ev, it, "singular_jacobian"
         lam = 1.0
         for _ in range(options.max_backtracks):
-            r_t, J_t = evaluate(fun, z + lam * dz, p)
-            if r_t is not None and np.max(np.abs(r_t)) < (1.0 - 1e-4 * lam) * res:
-                z, r, J = z + lam * dz, r_t, J_t
+            trial = _evaluate(z + lam * dz, p, options)
+            if trial is not None and np.max(np.abs(trial[0])) < (1.0 - 1e-4 * lam) * res:
+                z, ev = z + lam * dz, trial
                 break
             lam *= 0.5
         else:
-            if fun is not fine:     # stalled on the coarse tolerance's noise floor
-                fun = fine
-                r, J = evaluate(fun, z, p)
-                if r is None:
-                    return z, None, it, "integrator_failure"
-                continue
-            return z, r, it, "line_search_failed"
+            return z, ev, it, "line_search_failed"
+    return z, ev, options.max_iter, "max_iteration_reached"
 
 
-def _first_return_time(s: float, K2: float, z: np.ndarray, options: FoldCurveOptions):
-    """First ``omega = 0`` return of the orbit from ``(theta_0, 0)`` at the start gain,
-    sampled on ``check_grid`` points of ``return_horizon`` times the guessed half period
-    (coarse tolerance) and interpolated linearly; None if it does not return."""
-    th0, K1, T = math.pi - math.exp(z[0]), float(z[1]), options.return_horizon * math.exp(z[2])
-    try:
-        grid = _half_period_grid(options.coarse_reltol, options.check_grid,
-                                  options.coarse_multistep)
-        traj = np.asarray(grid(
-            x0=[th0, 0, 1, 0], p=[s, K1, K2, T])["xf"])
-    except RuntimeError:
-        return None
-    w = traj[1]
-    up = np.nonzero((w >= 0.0) | (np.abs(traj[0]) > math.pi))[0]
-    if not up.size or abs(traj[0, up[0]]) > math.pi or up[0] == 0:
-        return None
-    k = up[0]
-    dt = T / options.check_grid
-    t_k = (k + 1) * dt           # the grid excludes t = 0
-    return float(t_k - dt * w[k] / (w[k] - w[k - 1]))
-
-
-def _fine_multistep(s: float, options: FoldCurveOptions) -> str:
-    return options.multistep if s >= options.adams_below_s else options.coarse_multistep
-
-
-def fold_newton_damped(s: float, z0, options: FoldCurveOptions | None = None,
-                       K2: float = 1.0, fixed_amplitude_first: bool = False) -> FoldPoint:
-    """Fold of the symmetric cycles of Eq. 4.12 at ``(a = s, K2)`` by damped Newton.
+def fold_by_quarter_orbits(a: float, K2: float, z0,
+                           options: FoldCurveOptions | None = None
+                           ) -> tuple[FoldPoint, np.ndarray, tuple | None]:
+    """The fold of the symmetric cycles of Eq. 4.12 at ``(a, K2)`` from the start ``z0``.
 
     Parameters
     ----------
-    s : float
-        Cubic damping ``a`` [s] (the scaled ``a sqrt(K2)`` when ``K2 = 1``).
-    z0 : array_like, shape (3,)
-        Start ``(log(pi - theta_0), K1, log t*)``.
+    a, K2 : float
+        Cubic damping [s] and heading gain [1/s^2] of Eq. 4.12 (the scaled problem is
+        ``a = s``, ``K2 = 1``).
+    z0 : array_like, shape (4,)
+        Start ``(log(pi - theta_0), K1, log T_f, log T_b)`` (quarter durations, the
+        backward one in the reparametrised time).
     options : FoldCurveOptions, optional
-    K2 : float
-        Heading gain [1/s^2] (default 1, the scaled problem).
-    fixed_amplitude_first : bool
-        First solve the 2x2 cycle system at the amplitude of ``z0`` (well
-        conditioned; a gain start below the cycle's gain returns short of
-        ``-theta_0`` instead of spinning), then the 3x3 fold system from that
-        cycle (default False).
 
     Returns
     -------
-    FoldPoint
-        ``success`` only with the certificate (fine-tolerance residual below
-        ``newton_tol``, a first half return of a librating cycle).
+    (FoldPoint, z, evaluation)
+        ``FoldPoint.success`` only with the certificate; ``z`` the last iterate;
+        ``evaluation`` ``(r, J, dr_da, t_half)`` there (None if it failed).
     """
     options = options or FoldCurveOptions()
-    check_positive("a", s, what="cubic damping (a sqrt(K2) in the scaled problem)")
+    check_positive("a", a, what="cubic damping m l^2/(b d) in s, Eq. 4.12")
     check_positive("K2", K2, what="heading gain in 1/s^2, Eq. 4.12")
     z = np.asarray(z0, dtype=float).copy()
-    if not (z.shape == (3,) and np.all(np.isfinite(z)) and z[0] < math.log(math.pi)
-            and z[1] > 0 and z[2] < 8.0):
-        return FoldPoint(False, "bad_start", f"the start z0={z.tolist()} is not admissible "
-                         "(need log(pi - theta_0) < log(pi), K1 > 0, log t* < 8)",
-                         math.nan, math.nan, math.nan, math.inf, 0)
-    it0 = 0
-    if fixed_amplitude_first:
-        pc = np.array([s, K2, z[0]])
-        t_ret = _first_return_time(s, K2, z, options)
-        if t_ret is not None:
-            z[2] = math.log(t_ret)
-        cyc = _cycle_rj(options.coarse_reltol, options.coarse_multistep)
-        w, rc, it0, st = _damped_newton(cyc, cyc, _eval_cycle, z[1:], pc, options,
-                                        tol=options.cycle_tol, max_iter=options.cycle_max_iter)
-        if st != "converged":
-            res = float(np.max(np.abs(rc))) if rc is not None else math.inf
-            return FoldPoint(False, st, f"no cycle of amplitude {math.pi - math.exp(z[0]):.6g}: "
-                             f"residual {res:.2e} ({st} after {it0} iterations)",
-                             math.nan, math.nan, math.nan, res, it0)
-        z[1:] = w
-    p = np.array([s, K2])
-    fine_method = _fine_multistep(s * math.sqrt(K2), options)
-    z, r, it, status = _damped_newton(
-        _residual_and_jacobian(options.coarse_reltol, options.coarse_multistep),
-        _residual_and_jacobian(options.reltol, fine_method), _eval, z, p, options)
-    it += it0
-    res = float(np.max(np.abs(r))) if r is not None else math.inf
-    th0, K1, T = math.pi - math.exp(z[0]), float(z[1]), math.exp(z[2])
-    why = []
+    if z.shape != (4,) or not _admissible(z, options):
+        return (FoldPoint(False, "bad_start", f"the start z0={np.ravel(z).tolist()} is not "
+                          "admissible (need shape (4,), log(pi - theta_0) < log(pi), K1 > 0, "
+                          f"log T < log_time_max={options.log_time_max:g})",
+                          math.nan, math.nan, math.nan, math.inf, 0), z, None)
+    p = np.array([a, K2], dtype=float)
+    z, ev, it, status = _newton(z, p, options)
+    res = float(np.max(np.abs(ev[0]))) if ev is not None else math.inf
+    why = None
     if status != "converged":
-        why.append(f"residual {res:.2e} > newton_tol {options.newton_tol:.1e} ({status} after "
-                   f"{it} iterations)")
+        why = (f"residual {res:.2e} > newton_tol {options.newton_tol:.1e} ({status} after "
+               f"{it} damped Newton iterations)")
     else:
-        # at the fine tolerance: next to the saddle (s = 2) the coarse Adams orbit errs
-        # enough to flip the sign of omega at the grid points next to t* (measured)
-        grid = _half_period_grid(options.reltol, options.check_grid, fine_method)
-        traj = np.asarray(grid(
-            x0=[th0, 0, 1, 0], p=[s, K1, K2, T])["xf"])
-        if np.any(traj[1] >= 0.0) or np.any(np.abs(traj[0]) > math.pi):
-            why.append("not a first half return (omega changes sign or |theta| > pi "
-                       "before t*: the zero belongs to a spinning or multi-turn orbit)")
-    ok = not why
-    msg = (f"fold K1={K1:.10g} at theta0={th0:.8g}, t*={T:.6g} s; residual {res:.1e} "
-           f"after {it} damped Newton iterations") if ok else "; ".join(why)
-    return FoldPoint(ok, status, msg, K1, th0, T, res, it)
+        why = _certify(z, p, options)
+    th0, K1 = math.pi - math.exp(z[0]), float(z[1])
+    t_half = ev[3] if ev is not None else math.nan
+    if why is None:
+        msg = (f"fold K1={K1:.10g} at theta0={th0:.8g}, t*={t_half:.6g} s; residual "
+               f"{res:.1e} after {it} damped Newton iterations")
+        return FoldPoint(True, status, msg, K1, th0, t_half, res, it), z, ev
+    return FoldPoint(False, status, why, K1, th0, t_half, res, it), z, ev
 
 
-def _z(fp: FoldPoint) -> np.ndarray:
-    return np.array([math.log(math.pi - fp.theta0), fp.K1, math.log(fp.t_half)])
+def _seed_start(s: float, options: FoldCurveOptions) -> np.ndarray:
+    gap = options.seed_gap
+    t_quarter = float(ellipk(math.sin(0.5 * (math.pi - gap)) ** 2))
+    return np.array([math.log(gap), MELNIKOV_SLOPE * s, math.log(t_quarter),
+                     math.log(t_quarter)])
 
 
-def _predict(z0: np.ndarray, t0, step: float) -> np.ndarray:
-    """Linear tangent predictor in ``log s``.  ``g`` is concave in ``log s`` here, so the
-    predicted gain lies below the fold's (the safe side: a log-log predictor overshoots
-    the cycle's gain at the predicted amplitude and the corrector fails, measured)."""
-    return z0.copy() if t0 is None else z0 + step * t0
-
-
-def _tangent(s: float, fp: FoldPoint, options: FoldCurveOptions):
-    """Tangent ``dz/d log s`` at a converged fold (None if the solve fails)."""
+def _tangent(s: float, ev) -> np.ndarray | None:
+    """``dz/d log s = -J^-1 s dr/da`` at a converged point (scaled problem, ``a = s``)."""
     try:
-        tan = _tangent_function(options.reltol, _fine_multistep(s, options))
-        t = np.asarray(tan(z=_z(fp), p=[s, 1.0])["dz_dlogs"]).ravel()
-    except RuntimeError:
+        t = -np.linalg.solve(ev[1], s * ev[2])
+    except np.linalg.LinAlgError:
         return None
-    # a tangent this steep means the fold system is nearly singular there: no prediction
-    return t if np.all(np.isfinite(t)) and np.max(np.abs(t)) < options.tangent_max else None
+    return t if np.all(np.isfinite(t)) else None
 
 
-def _heteroclinic(s: float, guess: float, options: FoldCurveOptions) -> float:
-    """Heteroclinic gain of the scaled Eq. 4.12 at ``s`` to ``gain_margin / 2`` relative
-    (the start then lies below it after the margin is taken off); the guess itself if
-    the connection is not found."""
-    from workbench.periodic.global_bifurcation import BoundaryOptions, k1_max_by_connection
-
-    tol = 0.5 * options.gain_margin * guess
-    try:
-        return k1_max_by_connection(s, 1.0, BoundaryOptions(k1_tol=tol, bracket_rel=0.02),
-                                    k1_guess=guess if guess > 0 else None)
-    except (RuntimeError, ValueError):
-        return guess
-
-
-def _seed(s: float, options: FoldCurveOptions) -> FoldPoint:
-    """A fold at ``s`` from scratch.
-
-    Fast path: the heteroclinic gain (just below the fold, errata E4.8) at the
-    amplitude ``pi - seed_gap``, the first return found on a grid of
-    ``return_horizon * seed_half_period``, then the 2x2 starter and the fold Newton.
-    Fallback: the cycle of that amplitude by the bracketed half-return Newton
-    (:func:`~workbench.periodic.cycle_fold.cycle_gain`), then the fold Newton.
-    """
-    from workbench.periodic.cycle_fold import NoReturnError, cycle_gain, half_return
-    from workbench.periodic.global_bifurcation import BoundaryOptions, k1_max_by_connection
-
-    bopts = BoundaryOptions()
-    th = math.pi - options.seed_gap
-    try:
-        k_het = k1_max_by_connection(s, 1.0, BoundaryOptions(k1_tol=1e-7))
-    except RuntimeError as exc:
-        return FoldPoint(False, "no_seed", f"no heteroclinic gain at s={s:g}: {exc}",
-                         math.nan, math.nan, math.nan, math.inf, 0)
-    fast = fold_newton_damped(s, [math.log(options.seed_gap), k_het * (1 - options.gain_margin),
-                                  math.log(options.seed_half_period)], options,
-                              fixed_amplitude_first=True)
-    if fast.success:
-        return fast
-    try:
-        k1, _ = cycle_gain(s, 1.0, th, k_het, bopts, tol=1e-8)
-        t_half = half_return(s, k1, 1.0, th, bopts)[3]
-    except (RuntimeError, NoReturnError) as exc:
-        return FoldPoint(False, "no_seed", f"no seed cycle at s={s:g}: {exc} (fast path: "
-                         f"{fast.message})", math.nan, math.nan, math.nan, math.inf, 0)
-    return fold_newton_damped(s, [math.log(options.seed_gap), k1, math.log(t_half)], options)
+def _failed(msg: str) -> FoldPoint:
+    return FoldPoint(False, "continuation_failed", msg, math.nan, math.nan, math.nan,
+                     math.inf, 0)
 
 
 def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float, FoldPoint]:
@@ -442,81 +382,61 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
     Returns
     -------
     dict
-        ``{s: FoldPoint}`` for each distinct ``s``.  After a failed step the
-        remaining targets are reported as failed with the reason (never
-        extrapolated).
+        ``{s: FoldPoint}`` for each distinct ``s``.  After a failed step the remaining
+        targets are reported as failed with the reason (never extrapolated).
 
     Notes
     -----
-    Continuation from the smallest ``s`` upward in ``log s``: tangent predictor
-    (implicit function theorem on the fold system), damped Newton corrector
-    started at the predicted amplitude (:func:`fold_newton_damped` with
-    ``fixed_amplitude_first``).  When the first prediction of a target fails the
-    target is seeded afresh (:func:`_seed`); only then is the step halved.  The
-    step grows by ``grow`` after a point that took at most 4 iterations.
+    Seeded at ``min(s_min, seed_s)`` (module docstring), then natural continuation
+    upward in ``log s``: tangent predictor, damped Newton corrector, the step halved
+    after a failed corrector (down to ``h_min``) and grown by ``grow`` after a success.
     """
     options = options or FoldCurveOptions()
     targets = sorted({float(s) for s in s_values})
     for s in targets:
         check_positive("s_values", s, what="a sqrt(K2), the scaled damping")
+        if not math.isfinite(s):
+            raise ParameterError("s_values", f"s_values must be finite (got {s!r})", s)
     out: dict[float, FoldPoint] = {}
     if not targets:
         return out
-    first = _seed(targets[0], options)
-    out[targets[0]] = first
-    if not first.success:
-        for s in targets[1:]:
-            out[s] = FoldPoint(False, "no_seed", f"seed failed: {first.message}",
-                               math.nan, math.nan, math.nan, math.inf, 0)
+    s0 = min(targets[0], options.seed_s)
+    for _ in range(options.seed_retries + 1):
+        fp, z, ev = fold_by_quarter_orbits(s0, 1.0, _seed_start(s0, options), options)
+        if fp.success:
+            break
+        s0 *= 0.5
+    if not fp.success:
+        for s in targets:
+            out[s] = _failed(f"no seed down to s={s0:g}: {fp.message}")
         return out
-    hist = [(math.log(targets[0]), _z(first), _tangent(targets[0], first, options))]
-    h = options.h0
-    for k, s_t in enumerate(targets[1:], start=1):
+    sig, tan = math.log(s0), _tangent(s0, ev)
+    if s0 == targets[0]:
+        out[s0] = fp
+    h = options.h_max
+    for k, s_t in enumerate(targets):
+        if s_t in out:
+            continue
         sig_t = math.log(s_t)
-        fp = None
-        reseeded = False
-        while True:
-            sig0, z0, t0 = hist[-1]
-            step = min(h, sig_t - sig0)
-            zp = _predict(z0, t0, step)
-            k_start = zp[1]
-            if options.heteroclinic_start:
-                k_start = _heteroclinic(math.exp(sig0 + step), zp[1], options)
-            zp = np.array([zp[0], k_start * (1.0 - options.gain_margin), zp[2]])
-            trial = fold_newton_damped(math.exp(sig0 + step), zp, options,
-                                       fixed_amplitude_first=True)
+        while sig < sig_t:
+            step = min(h, sig_t - sig)
+            s_new = s_t if step == sig_t - sig else math.exp(sig + step)
+            zp = z + step * tan if tan is not None else z
+            trial, z_new, ev_new = fold_by_quarter_orbits(s_new, 1.0, zp, options)
             if trial.success:
-                last = step == sig_t - sig0 and s_t == targets[-1]   # no step follows
-                tan = None if last else _tangent(math.exp(sig0 + step), trial, options)
-                hist.append((sig0 + step, _z(trial), tan))
-                if trial.iterations <= 4:
-                    h = min(options.h_max, h * options.grow)
-                if step == sig_t - sig0:
-                    fp = trial
-                    break
+                sig, z, ev, fp = (sig_t if s_new == s_t else sig + step), z_new, ev_new, trial
+                tan = _tangent(s_new, ev)
+                h = min(options.h_max, step * options.grow)
                 continue
-            if not reseeded:
-                # a fresh start at the target (bracketed cycle, then the fold) before
-                # shrinking the step
-                reseeded = True
-                trial = _seed(s_t, options)
-                if trial.success:
-                    tan = None if s_t == targets[-1] else _tangent(s_t, trial, options)
-                    hist.append((sig_t, _z(trial), tan))
-                    fp = trial
-                    break
-            h *= 0.5
+            h = 0.5 * step
             if h < options.h_min:
-                fp = FoldPoint(False, "continuation_failed",
-                               f"s={s_t:g}: step in log s fell below h_min={options.h_min:g} "
-                               f"from s={math.exp(sig0):g} ({trial.message})",
-                               math.nan, math.nan, math.nan, math.inf, 0)
+                fp = _failed(f"s={s_t:g}: step in log s fell below h_min={options.h_min:g} "
+                             f"from s={math.exp(sig):g} ({trial.message})")
                 break
         out[s_t] = fp
         if not fp.success:
             for s in targets[k + 1:]:
-                out[s] = FoldPoint(False, "continuation_failed", fp.message,
-                                   math.nan, math.nan, math.nan, math.inf, 0)
+                out[s] = _failed(fp.message)
             break
     return out
 
