@@ -76,11 +76,11 @@ def test_monodromy_of_the_fold_cycle_has_a_double_multiplier_one():
 
 def test_quarter_orbit_fold_equals_half_return_fold_newton():
     """Cross-method: the 3x3 half-return fold system (second-order sensitivities, CasADi
-    rootfinder, workbench.periodic.fold_newton) at (a, K2) = (0.1, 0.5), (1, 4) agrees with
+    rootfinder, workbench.periodic.fold_newton) at (a, K2) = (0.1, 0.5), (0.5, 2) agrees with
     the quarter-orbit fold curve to 1e-9 in K1."""
-    rows = boundary_from_fold_curve([0.1, 1.0], [0.5, 4.0])
+    rows = boundary_from_fold_curve([0.1, 0.5], [0.5, 2.0])
     cell = {(r["a"], r["K2"]): r for r in rows}
-    for key in ((0.1, 0.5), (1.0, 4.0)):
+    for key in ((0.1, 0.5), (0.5, 2.0)):
         r = cell[key]
         assert r["success"], r["message"]
         other = fold_point(key[0], key[1], r["theta0_fold"], r["K1_fold"] * (1 - 1e-7),
