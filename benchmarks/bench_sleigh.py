@@ -5,9 +5,9 @@
    strongly attracting cycle (defaults) and a weakly attracting one (d = 0.05:
    the speed relaxes slowly, nontrivial multiplier ~0.9).
 2. The Fig. 4.5 boundary K1_max(K2) at k1_tol = 1e-5: continuation (per-cell
-   fold Newton, heteroclinic, and the single fold curve g(a sqrt(K2))) vs the
-   dissertation's simulation criterion with bisection (goal >= 10x), all against
-   one tight reference.
+   fold Newton, heteroclinic, and the single fold curve g(a sqrt(K2)) by quarter
+   orbits) vs the dissertation's simulation criterion with bisection (goal >= 10x),
+   all against one tight reference.
 """
 from __future__ import annotations
 
@@ -42,30 +42,31 @@ def _cycle_rows(quick: bool) -> list[BenchRow]:
     return rows
 
 
-#: fold-curve settings of the timed rows: the defaults (BDF 1e-11 for the certificate, Adams
-#: 1e-8 for the early iterations).  Looser settings (1e-10 / 1e-7) are ~25 % faster on the
-#: a = 0.5 row but fail the certificate at s = a sqrt(K2) = 2 (the noise of the fold row
-#: grows next to the saddle), so the map is timed at the defaults.
+#: the timed fold curve runs at its defaults (Adams 1e-10, Newton 1e-9); the reference is the
+#: same quarter-orbit system at BDF 1e-12 / Newton 1e-11, and the per-cell half-return fold
+#: Newton (second-order sensitivities, an independent formulation) is timed and judged too.
 FAST_CURVE = FoldCurveOptions()
-REF_CURVE = FoldCurveOptions(reltol=1e-12, coarse_reltol=1e-9)
+REF_CURVE = FoldCurveOptions(reltol=1e-12, multistep="bdf", newton_tol=1e-11)
 
 
 def _boundary_rows(quick: bool) -> list[BenchRow]:
     """Fig. 4.5 at k1_tol = 1e-5, side by side, every method judged against one tight
-    reference: the fold curve at CVODES 1e-12 (the boundary the simulation criterion
-    measures is the fold, errata E4.8).
+    reference (the boundary the simulation criterion measures is the fold, errata E4.8).
 
     * row a = 0.5 (4 K2 values): simulation + bisection (the dissertation's criterion,
       per cell) vs the per-cell fold Newton (cycle_fold), vs the heteroclinic continuation
-      (not equal accuracy), vs the fold curve g(s) at s = a sqrt(K2) (scaling invariant);
+      (not equal accuracy), vs the fold curve g(s) at s = a sqrt(K2) (quarter orbits);
     * the whole 3 x 4 map (full run only): simulation + bisection per cell vs one fold curve.
+
+    "Equal accuracy": the simulation criterion's error (~3e-6 at k1_tol 1e-5, bounded below
+    by the slow passage near the fold over a finite horizon) is far above the fold curve's
+    (~1e-10), so the comparison favours the baseline.
     """
     a = 0.5
     K2s = [0.5, 1.0] if quick else [0.5, 1.0, 2.0, 4.0]
     opts = BoundaryOptions(k1_tol=1e-5)
     rep = 1 if quick else 3
-    ref_rows = boundary_from_fold_curve([a], K2s, REF_CURVE)
-    ref = [r["K1_fold"] for r in ref_rows]
+    ref = [r["K1_fold"] for r in boundary_from_fold_curve([a], K2s, REF_CURVE)]
     het = boundary_by_continuation(a, K2s, opts)
     sim = [k1_max_by_simulation(a, K2, opts) for K2 in K2s]
     fold = fold_boundary_by_continuation(a, K2s, opts)
@@ -86,18 +87,19 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
     methods = sorted({f["method"] for f in fold})
     label = f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5"
     rows = [
+        # context rows (no goal): the loop is not the boundary; the per-cell fold Newton is
+        # the independent formulation the curve is checked against
         BenchRow(label, "heteroclinic continuation", t_het, "simulation + bisection", t_sim,
-                 goal=10.0,
                  note=f"NOT equal accuracy: max |K1 - ref| {err_het:.1e} (the loop lies below "
                       f"the fold); simulation {err_sim:.1e}"),
         BenchRow(label, "fold Newton per cell (cycle_fold)", t_fold, "simulation + bisection",
-                 t_sim, goal=10.0,
+                 t_sim,
                  note=f"max |K1 - ref|: fold {err_fold:.1e}, simulation {err_sim:.1e} "
                       f"(k1_tol 1e-5); cells by {'; '.join(methods)}"),
-        BenchRow(label, "fold curve g(a sqrt(K2)) (fold_curve)", t_curve,
+        BenchRow(label, "fold curve g(a sqrt(K2)), quarter orbits", t_curve,
                  "simulation + bisection", t_sim, goal=10.0,
-                 note=f"max |K1 - ref|: curve {err_curve:.1e} (CVODES 1e-11), simulation "
-                      f"{err_sim:.1e}; all certified: {ok_curve}; iterations per point "
+                 note=f"max |K1 - ref|: curve {err_curve:.1e}, simulation {err_sim:.1e}; "
+                      f"all certified: {ok_curve}; Newton iterations per point "
                       f"{[c['iterations'] for c in curve]}"),
     ]
     if not quick:
@@ -109,15 +111,16 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
                               repeat=1)
         curve_map = boundary_from_fold_curve(a_vals, K2_all, FAST_CURVE)
         t_curve_map = best_time(lambda: boundary_from_fold_curve(a_vals, K2_all, FAST_CURVE),
-                                repeat=1)
+                                repeat=3)
         e_s = max(abs(x - r) for x, r in zip(sim_map, ref_map))
         e_c = max(abs(c["K1_fold"] - r) for c, r in zip(curve_map, ref_map))
         rows.append(BenchRow(
-            "Fig. 4.5 map, 3 a x 4 K2 (12 cells, 11 distinct s), k1_tol 1e-5",
-            "fold curve g(s) (fold_curve)", t_curve_map, "simulation + bisection",
+            "Fig. 4.5 map, 3 a x 4 K2 (12 cells, 10 distinct s), k1_tol 1e-5",
+            "fold curve g(s), quarter orbits", t_curve_map, "simulation + bisection",
             t_sim_map, goal=10.0,
             note=f"max |K1 - ref|: curve {e_c:.1e}, simulation {e_s:.1e}; all certified: "
-                 f"{all(c['success'] for c in curve_map)}"))
+                 f"{all(c['success'] for c in curve_map)} (curve best of 3, simulation one "
+                 f"run: its cells take seconds each)"))
     return rows
 
 

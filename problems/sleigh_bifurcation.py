@@ -77,8 +77,8 @@ def _continuation_worker(item):
         het = boundary_by_continuation(a, K2_values, options)
         return [{"K1_max_continuation": float(c["K1_fold"]), "K1_fold": float(c["K1_fold"]),
                  "K1_heteroclinic": float(h),
-                 "method": f"fold curve g(a sqrt(K2)) (residual {c['residual']:.1e}, "
-                           f"{c['iterations']} Newton iterations)"}
+                 "method": f"fold curve g(a sqrt(K2)), quarter orbits (residual "
+                           f"{c['residual']:.1e}, {c['iterations']} Newton iterations)"}
                 for c, h in zip(curve, het)]
     rows = fold_boundary_by_continuation(a, K2_values, options)
     return [{"K1_max_continuation": float(r["K1_max"]), "K1_fold": float(r["K1_fold"]),
