@@ -46,6 +46,11 @@ durations, and continued upward with the tangent predictor of the implicit
 function theorem (``J_z dz = -s dr/ds``, from the same call as the residual).
 Every point carries a certificate (residual, both quarters monotone with a first
 crossing, ``0 < theta < theta_0 < pi``).
+
+Range (measured): every point from ``s = 1e-3`` to ``s = 17`` is certified; the
+Jacobian's condition number grows from ~1e2 (``s = 0.5``) to ~5e6 (``s = 16``, fold
+0.032 rad short of the saddle) and beyond ``s ~ 19`` the corrector fails, which is
+reported as a failed point (the Fig. 4.5 grid has ``s <= 2``).
 """
 from __future__ import annotations
 
