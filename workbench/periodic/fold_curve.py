@@ -48,7 +48,7 @@ Every point carries a certificate (residual, both quarters monotone with a first
 crossing, ``0 < theta < theta_0 < pi``).
 
 Range (measured): every point from ``s = 1e-3`` to ``s = 17`` is certified; the
-Jacobian's condition number grows from ~1e2 (``s = 0.5``) to ~5e6 (``s = 16``, fold
+Jacobian's condition number grows from 40-200 (``s <= 2``) to ~2e6 (``s = 16``, fold
 0.032 rad short of the saddle) and beyond ``s ~ 19`` the corrector fails, which is
 reported as a failed point (the Fig. 4.5 grid has ``s <= 2``).
 """
