@@ -119,8 +119,10 @@ def test_small_s_limit_is_the_melnikov_slope():
 def test_failed_fold_is_reported():
     fp, _, _ = fold_by_quarter_orbits(0.5, 1.0, [math.log(1.5), 0.05, 0.0, 0.0],
                                       FoldCurveOptions(max_iter=1))
-    assert not fp.success
-    assert "residual" in fp.message and math.isinf(fp.residual) is False
+    # one iteration from a start far off the fold: reported as not converged, with the
+    # (finite) residual of the last iterate and the reason, not returned as a fold
+    assert not fp.success and fp.status == "max_iteration_reached"
+    assert "residual" in fp.message and 1e-9 < fp.residual < math.inf
     bad, _, _ = fold_by_quarter_orbits(0.5, 1.0, [2.0, 1.0, 1.0, 1.0])
     assert not bad.success and "not admissible" in bad.message
 

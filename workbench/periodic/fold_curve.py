@@ -84,7 +84,7 @@ class FoldCurveOptions:
         then accurate to ~1e-10 over the Fig. 4.5 grid, measured against 1e-12).
     multistep : {"adams", "bdf"}
         CVODES method (default ``"adams"`` with functional iteration: Eq. 4.12 is
-        not stiff and Adams is ~1.3x cheaper per call here, measured).
+        not stiff and Adams is ~1.2x cheaper per call than BDF at 1e-10, measured).
     max_num_steps : int
         CVODES step limit per call (default 5000; a trial point whose quarter
         orbit would need more is rejected by the line search).
@@ -171,6 +171,15 @@ def _quarter_odes():
     return (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b)
 
 
+def _quarter_cvodes_options(reltol: float, multistep: str, max_num_steps: int) -> dict:
+    """CVODES options of both quarter-orbit integrators: a rejected Newton trial may fail
+    to integrate, so the step limit is low and CVODES' own warnings are off."""
+    opts = _cvodes_options(reltol, multistep)
+    opts.update(max_num_steps=int(max_num_steps), disable_internal_warnings=True,
+                show_eval_warnings=False)
+    return opts
+
+
 @functools.lru_cache(maxsize=None)
 def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
                           max_num_steps: int = 5000) -> ca.Function:
@@ -193,12 +202,9 @@ def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
     X = ca.vertcat(x_f, ca.vec(P_f), x_b, ca.vec(P_b))
     ode = ca.vertcat(rhs_f, ca.vec(variational(rhs_f, x_f, P_f)), rhs_b,
                      ca.vec(variational(rb3, x_b[:3], P_b)))
-    opts = _cvodes_options(reltol, multistep)
-    opts.update(max_num_steps=int(max_num_steps), disable_internal_warnings=True,
-                show_eval_warnings=False)
     integ = ca.integrator("quarter_fold_cvodes", "cvodes",
                           {"x": X, "p": ca.vertcat(a, K1, K2, T_f, T_b), "ode": ode},
-                          0.0, 1.0, opts)
+                          0.0, 1.0, _quarter_cvodes_options(reltol, multistep, max_num_steps))
     speed_f = ca.Function("rhs_f", [x_f, a, K1, K2, T_f], [rhs_f])
     speed_b = ca.Function("rhs_b", [x_b, a, K1, K2, T_b], [rb3])
 
@@ -231,13 +237,11 @@ def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
 def _quarter_grid(reltol: float, multistep: str, n: int, max_num_steps: int) -> ca.Function:
     """Both quarter orbits (without sensitivities) on ``n - 1`` interior grid points."""
     (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b) = _quarter_odes()
-    opts = _cvodes_options(reltol, multistep)
-    opts.update(max_num_steps=int(max_num_steps), disable_internal_warnings=True,
-                show_eval_warnings=False)
     grid = list(np.linspace(0.0, 1.0, n + 1)[1:-1])
     return ca.integrator("quarter_check", "cvodes",
                          {"x": ca.vertcat(x_f, x_b), "p": ca.vertcat(a, K1, K2, T_f, T_b),
-                          "ode": ca.vertcat(rhs_f, rhs_b)}, 0.0, grid, opts)
+                          "ode": ca.vertcat(rhs_f, rhs_b)}, 0.0, grid,
+                         _quarter_cvodes_options(reltol, multistep, max_num_steps))
 
 
 def _admissible(z: np.ndarray, options: FoldCurveOptions) -> bool:
