@@ -11,8 +11,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from workbench.params import (ParameterError, check_choice, check_int, check_positive,
-                              check_probability, check_range, check_spd, from_mapping, replace,
+from workbench.params import (ParameterError, check_choice, check_finite, check_increasing,
+                              check_int, check_nonnegative, check_positive, check_probability,
+                              check_range, check_spd, check_vector, from_mapping, replace,
                               to_dict)
 
 
@@ -128,3 +129,42 @@ def test_spd_matches_eigenvalues(diag):
     else:
         with pytest.raises(ParameterError, match="positive definite"):
             check_spd("A", a)
+
+
+def test_every_check_returns_the_checked_value():
+    """One validation layer: constructors write ``self.x = check_*(...)``."""
+    assert check_positive("x", 2) == 2.0 and isinstance(check_positive("x", 2), float)
+    assert check_nonnegative("x", np.float32(0.0)) == 0.0
+    assert check_range("x", 3, 0, 5) == 3.0
+    assert check_probability("p", 1) == 1.0
+    n = check_int("n", np.int64(7), minimum=1)
+    assert n == 7 and type(n) is int
+    assert check_choice("m", "ukf", ("grid", "ukf")) == "ukf"
+    assert check_finite("x", 1) == 1.0 and isinstance(check_finite("x", 1), float)
+    np.testing.assert_array_equal(check_finite("x", [1, 2]), [1.0, 2.0])
+    np.testing.assert_array_equal(check_increasing("t", (0, 1, 3)), [0.0, 1.0, 3.0])
+    np.testing.assert_array_equal(check_vector("v", [[1], [2]], size=2), [1.0, 2.0])
+    a = np.array([[2.0, 1.0 + 1e-15], [1.0, 2.0]])
+    s = check_spd("A", a)
+    assert np.array_equal(s, s.T) and abs(s[0, 1] - 1.0) < 1e-14
+    np.testing.assert_array_equal(check_spd("R", 0.5, diagonal=True), [[0.5]])
+    np.testing.assert_array_equal(check_spd("R", [1.0, 2.0], diagonal=True, size=2),
+                                  np.diag([1.0, 2.0]))
+
+
+@pytest.mark.parametrize("call,pattern", [
+    (lambda: check_spd("R", [1.0, 2.0], diagonal=True, size=3), r"R must be 3x3 \(got 2x2\)"),
+    (lambda: check_spd("R", [1.0, 2.0]), r"R must be a non-empty square matrix"),
+    (lambda: check_vector("v", [1.0, 2.0], size=3),
+     r"v must be a vector of length 3 \(got length 2\)"),
+    (lambda: check_vector("v", np.ones((2, 2))),
+     r"v must be a vector \(got shape \(2, 2\)\)"),
+    (lambda: check_vector("v", [1.0, math.nan]),
+     r"v must be finite \(got \[1.0, nan\]\)"),
+    (lambda: check_vector("v", [1.0, -1.0], positive=True, what="a weight vector"),
+     r"v must have every entry > 0 \(got \[1.0, -1.0\]\); v is a weight vector"),
+    (lambda: check_range("x", math.nan), r"x must be a real number and finite"),
+])
+def test_check_shape_messages(call, pattern):
+    with pytest.raises(ParameterError, match=pattern):
+        call()

@@ -34,6 +34,7 @@ __all__ = [
     "check_spd",
     "check_choice",
     "check_increasing",
+    "check_vector",
 ]
 
 
@@ -62,8 +63,9 @@ def _fmt(value: Any) -> str:
     return repr(value)
 
 
-def _msg(name: str, requirement: str, value: Any, what: str) -> str:
-    text = f"{name} must be {requirement} (got {_fmt(value)})"
+def _msg(name: str, requirement: str, value: Any, what: str, *, got: str | None = None,
+         verb: str = "be") -> str:
+    text = f"{name} must {verb} {requirement} (got {_fmt(value) if got is None else got})"
     if what:
         text += f"; {name} is {what}"
     return text
@@ -75,31 +77,68 @@ def _as_real(name: str, value: Any, what: str) -> float:
     return float(value)
 
 
-def check_finite(name: str, value: Any, *, what: str = "") -> None:
-    """Raise unless ``value`` (scalar or array) is finite everywhere."""
-    arr = np.asarray(value, dtype=float)
+def check_finite(name: str, value: Any, *, what: str = "") -> Any:
+    """Return ``value`` as float (scalar) or float array; raise unless finite everywhere.
+
+    Examples
+    --------
+    >>> check_finite("x", [1, 2.5])
+    array([1. , 2.5])
+    >>> check_finite("x", float("nan"))
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: x must be finite (got nan)
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, _msg(name, "a number or an array of numbers", value, what),
+                             value) from None
     if not np.all(np.isfinite(arr)):
         raise ParameterError(name, _msg(name, "finite", value, what), value)
+    return float(arr) if arr.ndim == 0 and not isinstance(value, np.ndarray) else arr
 
 
-def check_positive(name: str, value: Any, *, what: str = "") -> None:
-    """Raise unless ``value`` is a finite real number > 0."""
+def check_positive(name: str, value: Any, *, what: str = "") -> float:
+    """Return ``float(value)``; raise unless it is a finite real number > 0.
+
+    Examples
+    --------
+    >>> check_positive("K2", 2)
+    2.0
+    >>> check_positive("K2", -1.0, what="the square of the heading natural frequency")
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: K2 must be > 0 and finite (got -1.0); K2 is the square of the heading natural frequency
+    """
     x = _as_real(name, value, what)
     if not (math.isfinite(x) and x > 0):
         raise ParameterError(name, _msg(name, "> 0 and finite", value, what), value)
+    return x
 
 
-def check_nonnegative(name: str, value: Any, *, what: str = "") -> None:
-    """Raise unless ``value`` is a finite real number >= 0."""
+def check_nonnegative(name: str, value: Any, *, what: str = "") -> float:
+    """Return ``float(value)``; raise unless it is a finite real number >= 0."""
     x = _as_real(name, value, what)
     if not (math.isfinite(x) and x >= 0):
         raise ParameterError(name, _msg(name, ">= 0 and finite", value, what), value)
+    return x
 
 
 def check_range(name: str, value: Any, lo: float | None = None, hi: float | None = None,
                 *, lo_inclusive: bool = True, hi_inclusive: bool = True,
-                what: str = "") -> None:
-    """Raise unless ``lo <= value <= hi`` (bounds optional, inclusivity chosen)."""
+                what: str = "") -> float:
+    """Return ``float(value)``; raise unless ``lo <= value <= hi`` (bounds optional).
+
+    Examples
+    --------
+    >>> check_range("alpha", 0.25, -0.5, 0.5)
+    0.25
+    >>> check_range("dt", 0.0, 0.0, None, lo_inclusive=False)
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: dt must be > 0 and finite (got 0.0)
+    """
     x = _as_real(name, value, what)
     ok = math.isfinite(x)
     if lo is not None:
@@ -109,23 +148,38 @@ def check_range(name: str, value: Any, lo: float | None = None, hi: float | None
     if not ok:
         left = "" if lo is None else ("[" if lo_inclusive else "(") + f"{lo:g}"
         right = "" if hi is None else f"{hi:g}" + ("]" if hi_inclusive else ")")
-        if lo is None:
+        if lo is None and hi is None:
+            req = "a real number"
+        elif lo is None:
             req = f"{'<=' if hi_inclusive else '<'} {hi:g}"
         elif hi is None:
             req = f"{'>=' if lo_inclusive else '>'} {lo:g}"
         else:
             req = f"in {left}, {right}"
         raise ParameterError(name, _msg(name, req + " and finite", value, what), value)
+    return x
 
 
-def check_probability(name: str, value: Any, *, what: str = "") -> None:
-    """Raise unless ``value`` is in [0, 1]."""
-    check_range(name, value, 0.0, 1.0, what=what)
+def check_probability(name: str, value: Any, *, what: str = "") -> float:
+    """Return ``float(value)``; raise unless it is in [0, 1]."""
+    return check_range(name, value, 0.0, 1.0, what=what)
 
 
 def check_int(name: str, value: Any, *, minimum: int | None = None,
-              maximum: int | None = None, what: str = "") -> None:
-    """Raise unless ``value`` is an integer within ``[minimum, maximum]``."""
+              maximum: int | None = None, what: str = "") -> int:
+    """Return ``int(value)``; raise unless it is an integer within ``[minimum, maximum]``.
+
+    Booleans and floats are refused (``2.0`` is not an integer count).
+
+    Examples
+    --------
+    >>> check_int("n_particles", 500, minimum=1)
+    500
+    >>> check_int("n_particles", 0, minimum=1)
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: n_particles must be >= 1 (got 0)
+    """
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise ParameterError(name, _msg(name, "an integer", value, what), value)
     if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
@@ -136,16 +190,101 @@ def check_int(name: str, value: Any, *, minimum: int | None = None,
         else:
             req = f"an integer in [{minimum}, {maximum}]"
         raise ParameterError(name, _msg(name, req, value, what), value)
+    return int(value)
 
 
-def check_spd(name: str, value: Any, *, what: str = "") -> None:
-    """Raise unless ``value`` is a symmetric positive-definite matrix."""
+def check_vector(name: str, value: Any, *, size: int | None = None, positive: bool = False,
+                 what: str = "") -> np.ndarray:
+    """Return ``value`` as a finite 1-D float array; raise on a wrong length or entry.
+
+    Parameters
+    ----------
+    name, value : str, array_like
+        The argument's name (for the message) and value; a scalar is a vector
+        of length 1, a column or row matrix is flattened.
+    size : int, optional
+        Required length.
+    positive : bool
+        Require every entry > 0.
+    what : str
+        What the argument is, appended to the message.
+
+    Examples
+    --------
+    >>> check_vector("x0", [[0.1], [0.2]], size=2)
+    array([0.1, 0.2])
+    >>> check_vector("weights", [1.0, 0.0], positive=True)
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: weights must have every entry > 0 (got [1.0, 0.0])
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, _msg(name, "a vector of numbers", value, what), value) from None
+    if arr.ndim > 2 or (arr.ndim == 2 and min(arr.shape) > 1):
+        raise ParameterError(
+            name, _msg(name, "a vector", value, what, got=f"shape {arr.shape}"), value)
+    arr = arr.reshape(-1)
+    if size is not None and arr.size != size:
+        raise ParameterError(
+            name, _msg(name, f"a vector of length {size}", value, what, got=f"length {arr.size}"),
+            value)
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(name, _msg(name, "finite", arr.tolist(), what), value)
+    if positive and np.any(arr <= 0):
+        raise ParameterError(
+            name, _msg(name, "every entry > 0", arr.tolist(), what, verb="have"), value)
+    return arr
+
+
+def check_spd(name: str, value: Any, *, size: int | None = None, diagonal: bool = False,
+              what: str = "") -> np.ndarray:
+    """Return ``value`` as a symmetric positive-definite float matrix; raise otherwise.
+
+    Parameters
+    ----------
+    name, value : str, array_like
+        The argument's name and value.
+    size : int, optional
+        Required dimension ``size x size``.
+    diagonal : bool
+        Also accept a scalar or a 1-D array, read as a diagonal matrix
+        (``R = R_p`` or ``R = diag(R_1 ... R_m)``).
+    what : str
+        What the matrix is, appended to the message.
+
+    Returns
+    -------
+    numpy.ndarray
+        The matrix, symmetrised as ``(A + A^T) / 2`` (it passed a symmetry
+        test to round-off).
+
+    Examples
+    --------
+    >>> check_spd("R", [2.0, 3.0], diagonal=True)
+    array([[2., 0.],
+           [0., 3.]])
+    >>> check_spd("P0", [[1.0, 2.0], [2.0, 1.0]])
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: P0 must be positive definite (smallest eigenvalue -1 <= 0) (got [[1.0, 2.0], [2.0, 1.0]])
+    """
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(name, _msg(name, "a square matrix of numbers", value, what), value) from None
+        raise ParameterError(name, _msg(name, "a square matrix of numbers", value, what),
+                             value) from None
+    if diagonal and a.ndim == 0:
+        a = a.reshape(1, 1)
+    elif diagonal and a.ndim == 1:
+        a = np.diag(a)
     if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
         raise ParameterError(name, _msg(name, "a non-empty square matrix", value, what), value)
+    if size is not None and a.shape[0] != size:
+        raise ParameterError(
+            name, _msg(name, f"{size}x{size}", value, what, got=f"{a.shape[0]}x{a.shape[1]}"),
+            value)
     if not np.all(np.isfinite(a)):
         raise ParameterError(name, _msg(name, "finite", value, what), value)
     if not np.allclose(a, a.T, rtol=1e-12, atol=1e-14 * max(1.0, np.abs(a).max())):
@@ -155,24 +294,40 @@ def check_spd(name: str, value: Any, *, what: str = "") -> None:
         raise ParameterError(
             name, _msg(name, f"positive definite (smallest eigenvalue {lam_min:.3g} <= 0)",
                        value, what), value)
+    return 0.5 * (a + a.T)
 
 
-def check_choice(name: str, value: Any, options: Sequence[Any], *, what: str = "") -> None:
-    """Raise unless ``value`` is one of ``options`` (listed in the message)."""
-    if value not in options:
+def check_choice(name: str, value: Any, options: Sequence[Any], *, what: str = "") -> Any:
+    """Return ``value``; raise unless it is one of ``options`` (listed in the message).
+
+    Examples
+    --------
+    >>> check_choice("method", "ukf", ("grid", "ukf"))
+    'ukf'
+    >>> check_choice("method", "pf", ("grid", "ukf"))
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: method must be one of 'grid', 'ukf' (got 'pf')
+    """
+    try:
+        ok = value in options
+    except TypeError:  # unhashable value against a set/dict of options
+        ok = False
+    if not ok:
         listed = ", ".join(repr(o) for o in options)
         raise ParameterError(name, _msg(name, f"one of {listed}", value, what), value)
+    return value
 
 
 def check_increasing(name: str, values: Sequence[float], *, strict: bool = True,
-                     what: str = "") -> None:
-    """Raise unless ``values`` is a (strictly) increasing finite sequence."""
-    arr = np.asarray(values, dtype=float)
-    check_finite(name, arr, what=what)
+                     what: str = "") -> np.ndarray:
+    """Return ``values`` as a float array; raise unless (strictly) increasing and finite."""
+    arr = np.asarray(check_finite(name, values, what=what), dtype=float)
     d = np.diff(arr)
     if np.any(d <= 0 if strict else d < 0):
         req = "strictly increasing" if strict else "non-decreasing"
         raise ParameterError(name, _msg(name, req, list(values), what), values)
+    return arr
 
 
 # --------------------------------------------------------------------------

@@ -17,9 +17,10 @@ See :mod:`workbench.flow.model` for the CasADi Function signatures and
 ``docs/flow_conventions.md`` for frames, signs and the sensor layout.
 """
 
-from ._errors import ParameterError, VortexCoreWarning
+from workbench.params import ParameterError
+
 from .joukowski import JoukowskiFoil
-from .model import FoilInStreet
+from .model import FoilInStreet, VortexCoreWarning
 from .street import VON_KARMAN_RATIO, KarmanStreet
 
 __all__ = ["FoilInStreet", "JoukowskiFoil", "KarmanStreet", "VON_KARMAN_RATIO",

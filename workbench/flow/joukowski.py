@@ -37,7 +37,7 @@ import numpy as np
 from workbench.numeric import Complex
 from workbench.numeric import backend as bk
 
-from ._errors import ParameterError, check_positive_finite
+from workbench.params import ParameterError, check_positive
 
 __all__ = ["JoukowskiFoil"]
 
@@ -72,9 +72,9 @@ class JoukowskiFoil:
     r0: float = field(init=False)
 
     def __post_init__(self):
-        chord = check_positive_finite("chord", self.chord, "the foil chord length in m (Eq. 5.10)")
-        t = check_positive_finite("thickness", self.thickness,
-                                  "the foil maximum thickness in m (Eq. 5.12)")
+        chord = check_positive("chord", self.chord, what="the foil chord length in m (Eq. 5.10)")
+        t = check_positive("thickness", self.thickness,
+                           what="the foil maximum thickness in m (Eq. 5.12)")
         if not t < chord:
             raise ParameterError("thickness", f"thickness must be < chord (got thickness={t!r}, chord={chord!r}); "
                                  "thickness is the maximum foil thickness in m (Eq. 5.12)")

@@ -64,7 +64,8 @@ import numpy as np
 
 from workbench.numeric import Complex
 
-from ._errors import ParameterError, VortexCoreWarning, check_positive_finite
+from workbench.params import ParameterError, check_finite, check_positive
+
 from .circle_theorem import bounded_conjugate_velocity, bounded_stream_function
 from .cylinder import bound_vortex, uniform_flow_past_cylinder
 from .joukowski import JoukowskiFoil
@@ -73,14 +74,16 @@ from .pressure import differences_on_gamma_axis, gauge_pressure, speed_squared_c
 from .sensors import default_sensor_angles, sensor_angles_from_positions
 from .street import KarmanStreet
 
-__all__ = ["FoilInStreet"]
+__all__ = ["FoilInStreet", "VortexCoreWarning"]
+
+
+class VortexCoreWarning(RuntimeWarning):
+    """An evaluation point lies on a point-vortex core; the value is set to NaN."""
 
 
 def _finite_array(name, value, what):
-    arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(name, f"{name} must be finite (got {value!r}); {name} is {what}")
-    return arr
+    # A 0-d array for a scalar, so the evaluators broadcast one way.
+    return np.asarray(check_finite(name, value, what=what))
 
 
 class FoilInStreet:
@@ -130,13 +133,13 @@ class FoilInStreet:
                  trailing_edge_tol: float = 1e-7):
         self.foil = JoukowskiFoil(chord=chord, thickness=thickness)
         self.street = KarmanStreet(spacing=spacing)
-        self.U = check_positive_finite("U", U, "the freestream speed in m/s (§5.5.1)")
-        self.rho = check_positive_finite("rho", rho, "the water density in kg/m^3")
-        self.sensor_tol = check_positive_finite("sensor_tol", sensor_tol, "a relative distance")
-        self.inside_tol = check_positive_finite("inside_tol", inside_tol, "a relative distance")
-        self.core_tol = check_positive_finite("core_tol", core_tol, "a relative distance")
-        self.trailing_edge_tol = check_positive_finite("trailing_edge_tol", trailing_edge_tol,
-                                                       "a relative distance")
+        self.U = check_positive("U", U, what="the freestream speed in m/s (§5.5.1)")
+        self.rho = check_positive("rho", rho, what="the water density in kg/m^3")
+        self.sensor_tol = check_positive("sensor_tol", sensor_tol, what="a relative distance")
+        self.inside_tol = check_positive("inside_tol", inside_tol, what="a relative distance")
+        self.core_tol = check_positive("core_tol", core_tol, what="a relative distance")
+        self.trailing_edge_tol = check_positive("trailing_edge_tol", trailing_edge_tol,
+                                                what="a relative distance")
         if sensors is None:
             self.sensor_angles = default_sensor_angles(self.foil)
         else:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._errors import ParameterError
+from workbench.params import ParameterError
 from .joukowski import JoukowskiFoil
 
 __all__ = ["DEFAULT_LAYOUT", "default_sensor_angles", "sensor_angles_from_positions"]

@@ -32,7 +32,7 @@ import numpy as np
 
 from workbench.numeric import Complex
 
-from ._errors import check_positive_finite
+from workbench.params import check_positive
 
 __all__ = ["KarmanStreet", "VON_KARMAN_RATIO"]
 
@@ -59,8 +59,7 @@ class KarmanStreet:
     h: float = field(init=False)
 
     def __post_init__(self):
-        a = check_positive_finite("spacing", self.spacing,
-                                  "the vortex spacing a in m (§5.2.5)")
+        a = check_positive("spacing", self.spacing, what="the vortex spacing a in m (§5.2.5)")
         object.__setattr__(self, "h", a * VON_KARMAN_RATIO)
 
     @property
