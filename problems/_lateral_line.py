@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from workbench.flow import StreetSetup
 from workbench.models.foil import TRACKABLE_DAMPING
 from workbench.params import check_int, check_positive, check_range
 
@@ -28,13 +29,13 @@ PUBLISHED_DAMPING = 15.0
 class LateralLineParams:
     """Flow, foil, closed-loop and gramian-scaling parameters (defaults: §5.3, §5.5.1)."""
 
-    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
-    spacing: float = 0.6       #: street spacing a, m (§5.5.1)
-    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
-    chord: float = 0.15        #: foil chord, m (§5.5.1)
-    thickness: float = 0.02    #: foil thickness, m (§5.5.1)
-    rho: float = 1000.0        #: water density, kg/m^3
-    R_p: float = 49.0          #: pressure-difference noise variance, Pa^2 (§5.5.1)
+    U: float = StreetSetup.U                  #: freestream speed, m/s (§5.5.1)
+    spacing: float = StreetSetup.spacing      #: street spacing a, m (§5.5.1)
+    gamma: float = StreetSetup.gamma          #: vortex strength, m^2/s (§5.5.1)
+    chord: float = StreetSetup.chord          #: foil chord, m (§5.5.1)
+    thickness: float = StreetSetup.thickness  #: foil thickness, m (§5.5.1)
+    rho: float = StreetSetup.rho              #: water density, kg/m^3
+    R_p: float = StreetSetup.R_p              #: pressure-difference noise variance, Pa^2 (§5.5.1)
     m: float = 0.5             #: moving mass, kg (not published; workbench.models.foil)
     #: damping, kg/s: workbench.models.foil.TRACKABLE_DAMPING (1.5); the printed 15 kg/s
     #: (§5.3.3) cannot track Eqs. 5.29-5.30 under |alpha| <= 15 deg (errata E5.3-1, E5.4-3)
@@ -71,6 +72,11 @@ class LateralLineParams:
                   what="the gramian horizon in street periods")
 
     # -------------------------------------------------------------- builders
+    def street(self) -> StreetSetup:
+        """The §5.5.1 set-up (foil, flow, street, noise) of these parameters."""
+        return StreetSetup(chord=self.chord, thickness=self.thickness, U=self.U,
+                           spacing=self.spacing, rho=self.rho, gamma=self.gamma, R_p=self.R_p)
+
     def setup(self):
         """The gramian setup (flow model, noise, state scales) of these parameters."""
         from workbench.observability.foil_setup import FoilObservabilitySetup

@@ -29,10 +29,10 @@ from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults, sus
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, coverage, nees, rmse, wrong_mode
 from workbench.estimation.vortex_street import FoilPlantAdapter, vortex_street_model
+from workbench.flow import H_ROW
 from workbench.params import ParameterError, check_finite, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
-H_ROW = 0.6 * math.asinh(1.0) / math.pi
 #: A sensor is reported suspect when every channel it feeds was gated in at
 #: least this fraction of the steps after it died (a port stuck at the reference
 #: pressure is off by its own gauge pressure, which is within the gate part of the

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from workbench.flow import FoilInStreet, VortexCoreWarning
+from workbench.flow import FoilInStreet, StreetSetup, VortexCoreWarning
 from workbench.flow.unsteady import unsteady_pressure_differences
 from workbench.flow.kutta import solve_kutta_numerically
 from workbench.models.foil import (
@@ -41,12 +41,12 @@ DOCUMENTED_STATES = (
 
 @dataclass(frozen=True)
 class FoilFlowParams:
-    chord: float = 0.15        #: foil chord l, m (§5.5.1)
-    thickness: float = 0.02    #: maximum thickness t_a, m (§5.5.1)
-    U: float = 0.15            #: freestream speed, m/s (§5.5.1)
-    a: float = 0.6             #: street spacing, m (§5.5.1)
-    gamma: float = 0.0605      #: vortex strength, m^2/s (§5.5.1)
-    rho: float = 1000.0        #: water density, kg/m^3
+    chord: float = StreetSetup.chord          #: foil chord l, m (§5.5.1)
+    thickness: float = StreetSetup.thickness  #: maximum thickness t_a, m (§5.5.1)
+    U: float = StreetSetup.U                  #: freestream speed, m/s (§5.5.1)
+    a: float = StreetSetup.spacing            #: street spacing, m (§5.5.1)
+    gamma: float = StreetSetup.gamma          #: vortex strength, m^2/s (§5.5.1)
+    rho: float = StreetSetup.rho              #: water density, kg/m^3
     m: float = 0.5             #: moving mass, kg (not in the dissertation; our estimate)
     b: float = 15.0            #: damping, kg/s (§5.3.3)
     b_trackable: float = 1.5   #: damping of the trackable demonstration, kg/s (< max_trackable_damping; errata E5.3-1)
@@ -115,7 +115,7 @@ NUMERICAL_FIELDS = ("t_final", "control_period", "states", "figure_state", "seed
 
 
 def _model(p: FoilFlowParams) -> FoilInStreet:
-    return FoilInStreet(chord=p.chord, thickness=p.thickness, U=p.U, spacing=p.a, rho=p.rho)
+    return StreetSetup(chord=p.chord, thickness=p.thickness, U=p.U, spacing=p.a, rho=p.rho).model()
 
 
 def _random_states(model, p: FoilFlowParams, n: int, rng: np.random.Generator):

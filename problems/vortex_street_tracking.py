@@ -29,10 +29,10 @@ from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, snapping_chi2
 from workbench.estimation.vortex_street import FoilInput, FoilPlantAdapter, initial_phase, vortex_street_model
+from workbench.flow import H_ROW
 from workbench.params import ParameterError, check_int, check_positive, check_range
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
-H_ROW = 0.6 * math.asinh(1.0) / math.pi  # h = a asinh(1)/pi for a = 0.6 m (§5.2.5)
 
 
 @dataclass(frozen=True)

@@ -170,7 +170,7 @@ def test_cli_solve_with_params_file(tmp_path):
 
 
 def test_hybrid_trajectory_is_continuous_and_strikes_at_first_crossing():
-    from workbench.pam.zebrafish import _first_crossing, simulate_hybrid_trajectory
+    from workbench.pam.zebrafish import first_crossing, simulate_hybrid_trajectory
     m = table_3_2()
     for seed in range(5):
         tr = simulate_hybrid_trajectory(m, np.random.default_rng(seed), dt=1e-4)
@@ -179,7 +179,7 @@ def test_hybrid_trajectory_is_continuous_and_strikes_at_first_crossing():
         assert jumps.max() <= m.v_p + m.v_t + 1e-9        # closing speed bound: no jumps
         assert len(tr.escape_times) <= 20 and (tr.captured == bool(tr.strikes and tr.strikes[-1][2]))
     # the bracketed Brent crossing equals a dense-grid first crossing
-    tau = _first_crossing(m, 0.012, 0.3, 0.0108, 2000)   # r_min = 0.0107325 < s
+    tau = first_crossing(m, 0.012, 0.3, 0.0108, 2000)   # r_min = 0.0107325 < s
     grid = np.linspace(0, 0.3, 3_000_001)
     dense = grid[np.argmax(range_after_detection(m, 0.012, 0.3, grid) <= 0.0108)]
     assert tau == pytest.approx(dense, abs=2e-7)

@@ -15,6 +15,8 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from workbench.results import Result, data_field
+
 __all__ = [
     "Comparison",
     "ProblemResult",
@@ -79,9 +81,9 @@ class Comparison:
                 raise ValueError(f"comparison {self.quantity!r} needs rtol or atol")
 
 
-@dataclass
-class ProblemResult:
-    """What a problem's ``solve`` returns.
+@dataclass(frozen=True)
+class ProblemResult(Result):
+    """What a problem's ``solve`` returns (a :class:`~workbench.results.Result`).
 
     Attributes
     ----------
@@ -93,9 +95,8 @@ class ProblemResult:
     data : dict
         Arrays and objects the figures need (not written to JSON).
     success : bool
-        False when any solve inside failed; ``message`` says which and why.
-    message : str
-        Human-readable status.
+        False when any solve inside failed; ``message`` says which and why
+        (keyword-only, from the results base, like ``status`` and ``message``).
     tables : dict[str, str]
         Named Markdown tables beyond the comparison rows (e.g. an estimator
         benchmark's results); printed by ``workbench solve`` and laid out in
@@ -104,9 +105,7 @@ class ProblemResult:
 
     values: dict[str, Any]
     comparisons: list[Comparison] = field(default_factory=list)
-    data: dict[str, Any] = field(default_factory=dict)
-    success: bool = True
-    message: str = ""
+    data: dict[str, Any] = data_field(default_factory=dict)
     tables: dict[str, str] = field(default_factory=dict)
 
 

@@ -2,9 +2,10 @@
 
 Public API (stable)::
 
-    from workbench.flow import FoilInStreet
-    model = FoilInStreet(chord=0.15, thickness=0.02, U=0.15, spacing=0.6,
-                         rho=1000.0, sensors=None)
+    from workbench.flow import FoilInStreet, StreetSetup
+    setup = StreetSetup()            # the §5.5.1 testbed, declared once (H_ROW = setup.h)
+    model = setup.model()            # = FoilInStreet(chord=0.15, thickness=0.02, U=0.15,
+                                     #                spacing=0.6, rho=1000.0, sensors=None)
     model.conjugate_velocity(z, phi, y_v, gamma, alpha)   # u - j v, complex ndarray
     model.pressure(z, phi, y_v, gamma, alpha)             # p - p_inf, Pa
     model.pressure_differences(phi, y_v, gamma, alpha)    # (..., n_sensors - 1), Pa
@@ -21,7 +22,8 @@ from workbench.params import ParameterError
 
 from .joukowski import JoukowskiFoil
 from .model import FoilInStreet, VortexCoreWarning
+from .setup import H_ROW, StreetSetup
 from .street import VON_KARMAN_RATIO, KarmanStreet
 
-__all__ = ["FoilInStreet", "JoukowskiFoil", "KarmanStreet", "VON_KARMAN_RATIO",
-           "ParameterError", "VortexCoreWarning"]
+__all__ = ["FoilInStreet", "H_ROW", "JoukowskiFoil", "KarmanStreet", "ParameterError",
+           "StreetSetup", "VON_KARMAN_RATIO", "VortexCoreWarning"]

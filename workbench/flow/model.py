@@ -72,9 +72,13 @@ from .joukowski import JoukowskiFoil
 from .kutta import kutta_circulation
 from .pressure import differences_on_gamma_axis, gauge_pressure, speed_squared_coefficients
 from .sensors import default_sensor_angles, sensor_angles_from_positions
+from .setup import StreetSetup
 from .street import KarmanStreet
 
 __all__ = ["FoilInStreet", "VortexCoreWarning"]
+
+#: Defaults of the constructor: the §5.5.1 set-up, declared in :mod:`workbench.flow.setup`.
+_SETUP = StreetSetup()
 
 
 class VortexCoreWarning(RuntimeWarning):
@@ -88,6 +92,9 @@ def _finite_array(name, value, what):
 
 class FoilInStreet:
     """Potential flow past a Joukowski foil in a Kármán vortex street (§5.1).
+
+    The defaults are the §5.5.1 testbed, :class:`~workbench.flow.StreetSetup`
+    (whose :meth:`~workbench.flow.StreetSetup.model` builds this model).
 
     Parameters
     ----------
@@ -127,8 +134,9 @@ class FoilInStreet:
         off the surface.
     """
 
-    def __init__(self, chord: float = 0.15, thickness: float = 0.02, U: float = 0.15,
-                 spacing: float = 0.6, rho: float = 1000.0, sensors=None, *,
+    def __init__(self, chord: float = _SETUP.chord, thickness: float = _SETUP.thickness,
+                 U: float = _SETUP.U, spacing: float = _SETUP.spacing, rho: float = _SETUP.rho,
+                 sensors=None, *,
                  sensor_tol: float = 1e-6, inside_tol: float = 1e-9, core_tol: float = 1e-9,
                  trailing_edge_tol: float = 1e-7):
         self.foil = JoukowskiFoil(chord=chord, thickness=thickness)

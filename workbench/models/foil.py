@@ -37,13 +37,15 @@ True
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from workbench.params import ParameterError, check_nonnegative, check_positive
+from workbench.params import ParameterError, check_nonnegative, check_positive, to_dict
+from workbench.results import Result, data_field
+from workbench.flow.setup import StreetSetup
 from workbench.flow.street import VON_KARMAN_RATIO
 
 __all__ = [
@@ -98,10 +100,10 @@ class FoilDynamicsParams:
 
     m: float = 0.5
     b: float = 15.0
-    U: float = 0.15
-    rho: float = 1000.0
+    U: float = StreetSetup.U
+    rho: float = StreetSetup.rho
     S: float = 0.015
-    a: float = 0.6
+    a: float = StreetSetup.spacing
     k_p: float = 5.0
     k_d: float = 5.0
     alpha_max: float = math.radians(15.0)
@@ -131,7 +133,7 @@ class FoilDynamicsParams:
         return self.rho * math.pi * self.U ** 2 * self.S
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return to_dict(self)
 
 
 @dataclass(frozen=True)
@@ -216,22 +218,34 @@ def max_trackable_damping(p: FoilDynamicsParams, ref: SinusoidalReference) -> fl
 
 
 @dataclass(frozen=True)
-class ClosedLoopResult:
-    """Closed-loop run on the true state (arrays sampled at the control instants)."""
+class ClosedLoopResult(Result):
+    """Closed-loop run on the true state (arrays sampled at the control instants).
 
-    success: bool
-    status: str
-    message: str
-    t: np.ndarray
-    phi: np.ndarray          # unwrapped phase, rad
-    y_v: np.ndarray
-    y_dot: np.ndarray
-    gamma: np.ndarray
-    alpha: np.ndarray        # applied (saturated) angle of attack, rad
-    alpha_command: np.ndarray  # Eq. 5.27 before saturation, rad
-    y_ref: np.ndarray
-    reference: SinusoidalReference
-    params: FoilDynamicsParams
+    ``status`` is ``"completed"`` or ``"integrator_failed"`` (arrays NaN).
+    """
+
+    t: np.ndarray = data_field()
+    phi: np.ndarray = data_field()          # unwrapped phase, rad
+    y_v: np.ndarray = data_field()
+    y_dot: np.ndarray = data_field()
+    gamma: np.ndarray = data_field()
+    alpha: np.ndarray = data_field()        # applied (saturated) angle of attack, rad
+    alpha_command: np.ndarray = data_field()  # Eq. 5.27 before saturation, rad
+    y_ref: np.ndarray = data_field()
+    reference: SinusoidalReference = data_field()
+    params: FoilDynamicsParams = data_field()
+
+    derived = ("t_final", "max_abs_alpha", "saturated_fraction")
+
+    @property
+    def t_final(self) -> float:
+        """End of the run, s."""
+        return float(self.t[-1])
+
+    @property
+    def max_abs_alpha(self) -> float:
+        """Largest applied ``|alpha|``, rad."""
+        return float(np.max(np.abs(self.alpha)))
 
     @property
     def error(self) -> np.ndarray:
@@ -248,10 +262,8 @@ class ClosedLoopResult:
         return float(np.sqrt(np.mean(self.error[-n:] ** 2)))
 
     def to_dict(self) -> dict:
-        return {"success": self.success, "status": self.status, "message": self.message,
-                "t_final": float(self.t[-1]), "tail_rms_error": self.tail_rms_error(),
-                "max_abs_alpha": float(np.max(np.abs(self.alpha))),
-                "saturated_fraction": self.saturated_fraction,
+        """The base summary plus the tail error, the reference's name and the parameters."""
+        return {**super().to_dict(), "tail_rms_error": self.tail_rms_error(),
                 "reference": self.reference.name, "params": self.params.to_dict()}
 
 
@@ -326,9 +338,9 @@ def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_f
             a_k = min(max(cmd[k], -p.alpha_max), p.alpha_max)
             y[k + 1], v[k + 1] = cross_stream_step(y[k], v[k], a_k, control_period, p)
     applied = np.clip(cmd, -p.alpha_max, p.alpha_max)
-    return ClosedLoopResult(True, "completed", f"{n} controller steps of {control_period:g} s",
-                            t, phi, y, v, np.full(n + 1, x0[3]), applied, cmd, ref.value(phi),
-                            ref, p)
+    return ClosedLoopResult(t, phi, y, v, np.full(n + 1, x0[3]), applied, cmd, ref.value(phi),
+                            ref, p, status="completed",
+                            message=f"{n} controller steps of {control_period:g} s")
 
 
 def _simulate_continuous(p, ref, t_final, x0, control_start, output_period, rtol, atol):
@@ -350,11 +362,11 @@ def _simulate_continuous(p, ref, t_final, x0, control_start, output_period, rtol
         xs = np.asarray(F(x0=x0)["xf"])
     except RuntimeError as exc:  # CVODES failure: report, do not return numbers
         nan = np.full(n + 1, np.nan)
-        return ClosedLoopResult(False, "integrator_failed", str(exc), grid, nan, nan, nan, nan,
-                                nan, nan, nan, ref, p)
+        return ClosedLoopResult(grid, nan, nan, nan, nan, nan, nan, nan, ref, p, success=False,
+                                status="integrator_failed", message=str(exc))
     xs = np.column_stack([x0, xs])
     law = ca.Function("law", [x, tt], [cmd], ["x", "t"], ["alpha_command"])
     cmd_v = np.asarray(law(x=xs, t=grid[None, :])["alpha_command"]).ravel()
-    return ClosedLoopResult(True, "completed", "CVODES, continuous feedback", grid, xs[0], xs[1],
-                            xs[2], xs[3], np.clip(cmd_v, -p.alpha_max, p.alpha_max), cmd_v,
-                            ref.value(xs[0]), ref, p)
+    return ClosedLoopResult(grid, xs[0], xs[1], xs[2], xs[3],
+                            np.clip(cmd_v, -p.alpha_max, p.alpha_max), cmd_v, ref.value(xs[0]),
+                            ref, p, status="completed", message="CVODES, continuous feedback")

@@ -48,6 +48,7 @@ from scipy import optimize, special, stats
 from workbench.params import ParameterError, check_finite, check_int, check_positive
 from workbench.pam.densities import BivariateLognormal, VonMises, wrap_angle
 from workbench.pam.quadrature import CompositeRule, legendre_nodes
+from workbench.results import Result
 
 __all__ = [
     "BluefishModel", "CaptureQuadrature", "CaptureStatistics", "MonteCarloCapture",
@@ -372,7 +373,7 @@ def _integrands(ops, delta, w, *, r0, theta0, t_max, cond):
 
 
 @dataclass(frozen=True)
-class CaptureStatistics:
+class CaptureStatistics(Result):
     """Capture-time statistics of a :class:`BluefishModel` (quadrature).
 
     Attributes
@@ -395,9 +396,6 @@ class CaptureStatistics:
     expected: float
     t_max: float
 
-    def to_dict(self) -> dict[str, float]:
-        return dict(p_capture=self.p_capture, p_speed=self.p_speed,
-                    p_within=self.p_within, expected=self.expected, t_max=self.t_max)
 
 
 def _circular_probability(kappa: float, a: float, b: float) -> float:
@@ -491,7 +489,7 @@ def tc_median(model: BluefishModel, *, given_capture: bool = False,
 
 
 @dataclass(frozen=True)
-class MonteCarloCapture:
+class MonteCarloCapture(Result):
     """Monte Carlo estimates of the capture-time statistics.
 
     Attributes
@@ -519,8 +517,6 @@ class MonteCarloCapture:
     median: float
     median_given_capture: float
 
-    def to_dict(self) -> dict[str, float]:
-        return dict(self.__dict__)
 
 
 def sample_time_to_capture(model: BluefishModel, n: int, rng: np.random.Generator):

@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from workbench.params import check_int, check_positive
+from workbench.results import Result
 from workbench.pam.densities import wrap_angle
 from workbench.pam.trials import Trial, kinematics
 
@@ -72,16 +73,13 @@ class DPPFitSettings:
 
 
 @dataclass(frozen=True)
-class DPPFit:
+class DPPFit(Result):
     """Result of one trial's fit (scipy OptimizeResult-like)."""
 
     trial_id: str
     delta_star: float
     k: float
     rms: float
-    success: bool
-    status: str
-    message: str
     iterations: int
 
 
@@ -163,8 +161,8 @@ def fit_dpp_trial(trial: Trial, settings: DPPFitSettings = DPPFitSettings()) -> 
     ok = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
     return DPPFit(trial.trial_id, float(wrap_angle(xs[0])),
                   float(xs[1]) if settings.fit_gain else settings.k,
-                  float(np.sqrt(float(sol["f"]))), ok, status, f"IPOPT: {status}",
-                  int(st["iter_count"]))
+                  float(np.sqrt(float(sol["f"]))), int(st["iter_count"]),
+                  success=ok, status=status, message=f"IPOPT: {status}")
 
 
 def fit_dpp_trials(trials: list[Trial], settings: DPPFitSettings = DPPFitSettings()

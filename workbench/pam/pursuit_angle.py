@@ -10,12 +10,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from workbench.params import ParameterError
+from workbench.results import Result
 from workbench.pam.bluefish import (BluefishModel, CaptureQuadrature, _CasadiOps, _NumpyOps,
                                     _delta_nodes, _integrands, _von_mises_weight, _w_nodes)
 
@@ -26,7 +26,7 @@ __all__ = ["PursuitAngleOptimum", "optimal_pursuit_angle_deterministic",
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class PursuitAngleOptimum:
+class PursuitAngleOptimum(Result):
     """Result of a pursuit-angle minimisation (scipy OptimizeResult-like).
 
     Attributes
@@ -47,14 +47,8 @@ class PursuitAngleOptimum:
 
     x: float
     fun: float
-    success: bool
-    status: str
-    message: str
     iterations: int
     grad: float
-
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
 
 
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -69,9 +63,9 @@ def _ipopt_1d(f_expr, x, x0, lb, ub, tol) -> PursuitAngleOptimum:
     grad = ca.Function("grad_f", [x], [ca.gradient(f_expr, x)])
     xs = float(sol["x"])
     status = stats_["return_status"]
-    return PursuitAngleOptimum(xs, float(sol["f"]), status in _IPOPT_OK, status,
-                               f"IPOPT: {status}", int(stats_["iter_count"]),
-                               float(grad(xs)))
+    return PursuitAngleOptimum(xs, float(sol["f"]), int(stats_["iter_count"]), float(grad(xs)),
+                               success=status in _IPOPT_OK, status=status,
+                               message=f"IPOPT: {status}")
 
 
 def optimal_pursuit_angle_deterministic(r0: float, theta0: float, v_p: float, v_t: float,

@@ -20,12 +20,13 @@ import numpy as np
 from scipy import special
 
 from workbench.params import ParameterError, check_finite, check_nonnegative, check_positive
+from workbench.results import Result
 
 __all__ = ["StrikeFit", "fit_strike_success"]
 
 
 @dataclass(frozen=True)
-class StrikeFit:
+class StrikeFit(Result):
     """Result of :func:`fit_strike_success`.
 
     Attributes
@@ -45,9 +46,6 @@ class StrikeFit:
 
     rho: float
     rho0: float
-    success: bool
-    status: str
-    message: str
     log_likelihood: float
     rho_se: float = np.nan
     rho0_se: float = np.nan
@@ -97,10 +95,10 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
     y = y.astype(float)
     if l2_penalty == 0 and (y.min() == y.max() or x[y == 0].max() < x[y == 1].min()
                             or x[y == 1].max() < x[y == 0].min()):
-        return StrikeFit(np.nan, np.nan, False, "separable",
-                         "successes and failures are separated by distance (or one class is "
-                         "empty): the maximum-likelihood C(s) does not exist; set "
-                         "l2_penalty > 0 or add samples", np.nan)
+        return StrikeFit(np.nan, np.nan, np.nan, success=False, status="separable",
+                         message="successes and failures are separated by distance (or one "
+                         "class is empty): the maximum-likelihood C(s) does not exist; set "
+                         "l2_penalty > 0 or add samples")
     sc = float(np.std(x)) if scale is None else float(scale)
     check_positive("scale", sc, what="distance scale (the distances must not all be equal)")
     xm = float(np.mean(x))
@@ -113,18 +111,20 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
     try:
         prob.solve(solver=solver)
     except cp.error.SolverError as exc:
-        return StrikeFit(np.nan, np.nan, False, "solver_error", str(exc), np.nan)
+        return StrikeFit(np.nan, np.nan, np.nan, success=False, status="solver_error",
+                         message=str(exc))
     status = prob.status
     if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or b.value is None:
-        return StrikeFit(np.nan, np.nan, False, status, f"cvxpy status {status}", np.nan)
+        return StrikeFit(np.nan, np.nan, np.nan, success=False, status=status,
+                         message=f"cvxpy status {status}")
     b0, b1 = (float(v) for v in b.value)
     if max(abs(b0), abs(b1)) >= 0.999 * slope_bound:
-        return StrikeFit(np.nan, np.nan, False, "unbounded",
-                         "the samples are (nearly) separable: the maximum-likelihood "
-                         "C(s) does not exist without a penalty (set l2_penalty > 0)", np.nan)
+        return StrikeFit(np.nan, np.nan, np.nan, success=False, status="unbounded",
+                         message="the samples are (nearly) separable: the maximum-likelihood "
+                         "C(s) does not exist without a penalty (set l2_penalty > 0)")
     if b1 == 0.0:
-        return StrikeFit(0.0, np.nan, False, "flat", "fitted slope is zero: rho0 undefined",
-                         float(ll.value))
+        return StrikeFit(0.0, np.nan, float(ll.value), success=False, status="flat",
+                         message="fitted slope is zero: rho0 undefined")
     rho = b1 / sc
     rho0 = xm - b0 * sc / b1
     eta = b0 + b1 * z
@@ -138,5 +138,5 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
         g = np.array([-1.0 / rho, -rho0 / rho])      # ∂ρ0/∂(β0, β1), ρ0 = −β0/β1
         rho_se = float(np.sqrt(cov[1, 1]))
         rho0_se = float(np.sqrt(g @ cov @ g))
-    return StrikeFit(rho, rho0, status == cp.OPTIMAL, status, f"cvxpy: {status}", llv,
-                     rho_se, rho0_se)
+    return StrikeFit(rho, rho0, llv, rho_se, rho0_se, success=status == cp.OPTIMAL,
+                     status=status, message=f"cvxpy: {status}")

@@ -29,12 +29,13 @@ quadrature), and :func:`monte_carlo_p_capture` samples the kinematics.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import integrate, special
 
 from workbench.params import check_finite, check_int, check_positive, check_range
+from workbench.results import Result, data_field
 from workbench.pam.densities import Lognormal
 from workbench.pam.quadrature import gauss_hermite_normal, legendre_nodes
 
@@ -44,7 +45,7 @@ __all__ = [
     "range_after_detection", "min_range_kinematic",
     "MonteCarloPCoA", "monte_carlo_p_capture",
     "survival_analytic", "SurvivalSimulation", "simulate_repeated_approaches",
-    "HybridTrajectory", "simulate_hybrid_trajectory",
+    "HybridTrajectory", "simulate_hybrid_trajectory", "first_crossing",
 ]
 
 
@@ -229,7 +230,7 @@ def p_capture_analytic(model: ZebrafishModel,
 
 
 @dataclass(frozen=True)
-class Eq311Result:
+class Eq311Result(Result):
     """P_CoA by the text's route, Eqs. (3.9)–(3.11).
 
     Attributes
@@ -244,14 +245,15 @@ class Eq311Result:
         required).
     abserr : float
         Error estimate of the outer adaptive quadrature.
-    message : str
+    success : bool
+        Applicable and converged (``status`` ``"converged"``,
+        ``"not-applicable"`` or ``"not-converged"``).
     """
 
     value: float
     applicable: bool
     det: float
     abserr: float
-    message: str
 
 
 #: s-rule of the Eqs. 3.9-3.11 route: coarser than the default (its inner integrals are adaptive)
@@ -280,15 +282,15 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_R
     """
     v_e = model.v_eff
     if not (0.0 < model.v_p < v_e):
-        return Eq311Result(np.nan, False, np.nan, np.nan,
-                           "Eqs. 3.9-3.11 need 0 < v_p < v_eff (r1 of Eq. 3.7 is attained "
+        return Eq311Result(np.nan, False, np.nan, np.nan, success=False, status="not-applicable",
+                           message="Eqs. 3.9-3.11 need 0 < v_p < v_eff (r1 of Eq. 3.7 is attained "
                            "only then); use p_capture_analytic")
     a, b = -model.v_p**2 * model.chi / (2.0 * v_e), 1.0
     c, d = 0.5 * v_e - model.v_p, 1.0
     D = a * d - b * c
     if D == 0:
-        return Eq311Result(np.nan, False, 0.0, np.nan,
-                           "ad - bc = 0: r1 and r2 coincide; use p_capture_analytic")
+        return Eq311Result(np.nan, False, 0.0, np.nan, success=False, status="not-applicable",
+                           message="ad - bc = 0: r1 and r2 coincide; use p_capture_analytic")
     fH, fL = model.eta.pdf, model.l.pdf
 
     def f12(r1, r2):                                   # Eq. (3.9) with |ad - bc|
@@ -325,15 +327,16 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_R
     f_R, err, info = integrate.quad_vec(integrand, v_lo, v_hi, epsabs=epsabs, epsrel=epsrel,
                                         norm="max", limit=limit, full_output=True)
     if info.status != 0:
-        return Eq311Result(np.nan, True, float(D), float(err),
-                           f"Eqs. 3.9-3.11: adaptive inner integral stopped after {limit} "
+        return Eq311Result(np.nan, True, float(D), float(err), success=False,
+                           status="not-converged", message=f"Eqs. 3.9-3.11: adaptive inner integral stopped after {limit} "
                            f"subintervals (status {info.status}, error {err:.1e}); not converged")
     n_pan = r_pan.size
     F0 = float(w_tail @ f_R[n_pan:])
     F_R = np.concatenate([[F0], F0 + np.cumsum((w_pan * f_R[:n_pan].reshape(r_pan.shape))
                                                .sum(axis=1))])
     value = float(ws @ (model.strike(s) * F_R))
-    return Eq311Result(value, True, float(D), float(err), "Eqs. 3.9-3.11 with |ad - bc|")
+    return Eq311Result(value, True, float(D), float(err), status="converged",
+                       message="Eqs. 3.9-3.11 with |ad - bc|")
 
 
 # --------------------------------------------------------------------------
@@ -376,7 +379,7 @@ def min_range_kinematic(model: ZebrafishModel, r_e, eta):
 
 
 @dataclass(frozen=True)
-class MonteCarloPCoA:
+class MonteCarloPCoA(Result):
     """Monte Carlo estimate of P_CoA with its convergence curve (Fig. 3.9).
 
     Attributes
@@ -391,9 +394,9 @@ class MonteCarloPCoA:
     p: float
     stderr: float
     n: int
-    curve_n: np.ndarray = field(repr=False)
-    curve_p: np.ndarray = field(repr=False)
-    curve_se: np.ndarray = field(repr=False)
+    curve_n: np.ndarray = data_field(repr=False)
+    curve_p: np.ndarray = data_field(repr=False)
+    curve_se: np.ndarray = data_field(repr=False)
 
 
 def sample_captures(model: ZebrafishModel, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -451,7 +454,7 @@ def survival_analytic(p_coa: float, n_max: int = 20) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class SurvivalSimulation:
+class SurvivalSimulation(Result):
     """Survival after repeated simulated approaches.
 
     Attributes
@@ -508,7 +511,7 @@ def simulate_repeated_approaches(model: ZebrafishModel, n_prey: int, n_max: int,
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class HybridTrajectory:
+class HybridTrajectory(Result):
     """A time history of the hybrid system of Fig. 3.7 for one prey.
 
     Attributes
@@ -524,10 +527,10 @@ class HybridTrajectory:
     captured : bool
     """
 
-    t: np.ndarray = field(repr=False)
-    r: np.ndarray = field(repr=False)
-    prey_speed: np.ndarray = field(repr=False)
-    approach: np.ndarray = field(repr=False)
+    t: np.ndarray = data_field(repr=False)
+    r: np.ndarray = data_field(repr=False)
+    prey_speed: np.ndarray = data_field(repr=False)
+    approach: np.ndarray = data_field(repr=False)
     escape_times: np.ndarray
     strikes: list
     captured: bool
@@ -540,9 +543,14 @@ def _prey_speed(model: ZebrafishModel, eta, tau):
     return np.where(tau <= t1, rise, np.where(tau <= eta, fall, 0.0))
 
 
-def _first_crossing(model: ZebrafishModel, r_e: float, eta: float, s: float,
+def first_crossing(model: ZebrafishModel, r_e: float, eta: float, s: float,
                     n_scan: int) -> float | None:
-    """First τ in [0, η] with r(τ) ≤ s (bracketed on a scan, refined by Brent)."""
+    """First τ in [0, η] with r(τ) ≤ s (bracketed on a scan, refined by Brent).
+
+    ``r_e`` is the range at detection, m; ``eta`` the pursuit duration, s;
+    ``s`` the strike distance, m; ``n_scan`` the number of scan intervals.
+    Returns ``None`` when the range stays above ``s``.
+    """
     from scipy.optimize import brentq
 
     if r_e <= s:
@@ -612,7 +620,7 @@ def simulate_hybrid_trajectory(model: ZebrafishModel, rng: np.random.Generator, 
                 break
         esc.append(t0)                                      # escape from r_e = r_a
         r_e = r_a
-        tau_s = None if struck else _first_crossing(model, r_e, eta, s, n_scan)
+        tau_s = None if struck else first_crossing(model, r_e, eta, s, n_scan)
         tt = np.arange(0.0, eta, dt)
         if tau_s is not None:
             ok = bool(rng.random() < model.strike(s))

@@ -27,14 +27,15 @@ from workbench.params import check_nonnegative, check_positive
 from workbench.pursuit.geometry import closing_angle
 from workbench.pursuit.simulate import PursuitOptions, simulate_pursuit
 from workbench.pursuit.tactics import Prey, Tactic
+from workbench.results import Result
 
 __all__ = ["CaptureAssessment", "capture_guaranteed", "ValidationCase", "validation_cases",
            "simulate_case"]
 
 
 @dataclass(frozen=True)
-class CaptureAssessment:
-    """Terms of Eq. 4.32 and the verdict."""
+class CaptureAssessment(Result):
+    """Terms of Eq. 4.32 and the verdict (``reason`` says which term decides)."""
 
     guaranteed: bool
     margin: float
@@ -44,9 +45,6 @@ class CaptureAssessment:
     turn_term: float
     slow_prey: bool
     reason: str
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 def capture_guaranteed(prm: SleighParams, v2_max: float, omega2_max: float, tactic: Tactic,

@@ -32,6 +32,7 @@ from workbench.models.dc_motor import PWM_MAX, DCMotorParams, motor_torque_funct
 from workbench.models.sleigh import FULL_PARAMS, SleighParams, full_model_function
 from workbench.params import ParameterError, check_finite, check_int, check_positive
 from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.results import Result, data_field
 
 __all__ = ["MotorPursuitOptions", "MotorPursuitResult", "simulate_motor_pursuit",
            "StepResponseResult", "simulate_motor_step"]
@@ -89,25 +90,20 @@ class MotorPursuitOptions:
         check_int("chunk_steps", self.chunk_steps, minimum=1, what="samples per chunk")
 
 
-@dataclass
-class MotorPursuitResult:
+@dataclass(frozen=True)
+class MotorPursuitResult(Result):
     """One motor-in-the-loop pursuit."""
 
     captured: bool
     capture_time: float
     saturation_fraction: float
     max_abs_pwm: float
-    t: np.ndarray
-    states: np.ndarray
-    prey: np.ndarray
-    pwm: np.ndarray
-    heading_estimate: np.ndarray
-    desired_heading: np.ndarray
-
-    def to_dict(self) -> dict:
-        return {"captured": self.captured, "capture_time": self.capture_time,
-                "saturation_fraction": self.saturation_fraction,
-                "max_abs_pwm": self.max_abs_pwm}
+    t: np.ndarray = data_field()
+    states: np.ndarray = data_field()
+    prey: np.ndarray = data_field()
+    pwm: np.ndarray = data_field()
+    heading_estimate: np.ndarray = data_field()
+    desired_heading: np.ndarray = data_field()
 
 
 @functools.lru_cache(maxsize=None)
@@ -240,21 +236,17 @@ def simulate_motor_pursuit(prm: SleighParams, motor: DCMotorParams,
                               zs[:, 6], zs[:, :6], prey, pwm, gh, gd)
 
 
-@dataclass
-class StepResponseResult:
+@dataclass(frozen=True)
+class StepResponseResult(Result):
     """Heading step through the DC motor (Fig. 4.12)."""
 
-    t: np.ndarray
-    heading: np.ndarray
-    heading_estimate: np.ndarray
-    mean_heading: np.ndarray
+    t: np.ndarray = data_field()
+    heading: np.ndarray = data_field()
+    heading_estimate: np.ndarray = data_field()
+    mean_heading: np.ndarray = data_field()
     settling_time: float
     final_error: float
     saturation_fraction: float
-
-    def to_dict(self) -> dict:
-        return {"settling_time": self.settling_time, "final_error": self.final_error,
-                "saturation_fraction": self.saturation_fraction}
 
 
 def simulate_motor_step(prm: SleighParams, motor: DCMotorParams, step_deg: float = 20.0,

@@ -30,6 +30,7 @@ from workbench.params import ParameterError, check_int, check_positive
 from workbench.periodic.flow import FlowMap, IntegratorOptions
 from workbench.pursuit.geometry import wrap_angle
 from workbench.pursuit.tactics import Intercept, ParallelNavigation, Prey, Tactic
+from workbench.results import Result, data_field
 
 __all__ = ["PursuitOptions", "PursuitResult", "simulate_pursuit", "pursuit_flow"]
 
@@ -96,36 +97,29 @@ class PursuitOptions:
         return int(math.ceil(self.t_max / self.dt))
 
 
-@dataclass
-class PursuitResult:
-    """One pursuit: capture flag and time, trajectories and diagnostics."""
+@dataclass(frozen=True)
+class PursuitResult(Result):
+    """One pursuit: capture flag and time, trajectories and diagnostics.
+
+    ``status`` is ``"captured"``, ``"horizon"`` (no capture within ``t_max``)
+    or ``"integrator"`` (the integrator failed first; ``success`` is False
+    only then).
+    """
 
     captured: bool
     capture_time: float
     min_range: float
-    t: np.ndarray
-    states: np.ndarray
-    delta1: np.ndarray
-    delta_star: np.ndarray
+    t: np.ndarray = data_field()
+    states: np.ndarray = data_field()
+    delta1: np.ndarray = data_field()
+    delta_star: np.ndarray = data_field()
     infeasible_fraction: float
     tactic: str
-    prey: Prey
-    status: str = "captured"
-    message: str = ""
-
-    @property
-    def success(self) -> bool:
-        """False only when the integrator failed before capture or the horizon."""
-        return self.status != "integrator"
+    prey: Prey = data_field()
 
     @property
     def range(self) -> np.ndarray:
         return np.hypot(self.states[:, 5] - self.states[:, 0], self.states[:, 6] - self.states[:, 1])
-
-    def to_dict(self) -> dict:
-        return {"captured": self.captured, "capture_time": self.capture_time,
-                "min_range": self.min_range, "tactic": self.tactic,
-                "infeasible_fraction": self.infeasible_fraction, "status": self.status}
 
 
 @functools.lru_cache(maxsize=None)
@@ -281,4 +275,5 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
         dstar = np.full_like(t, delta_c)
         infeasible = 1.0 if infeasible0 else 0.0
     return PursuitResult(captured, t_cap, float(rng.min()), t, traj, delta1, dstar,
-                         infeasible, tactic.kind, prey, status, message)
+                         infeasible, tactic.kind, prey, success=status != "integrator",
+                         status=status, message=message)
