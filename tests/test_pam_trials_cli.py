@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from workbench.pam.densities import BivariateLognormal, VonMises
 from workbench.pam.trials import synthetic_trials, write_trials_csv

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from workbench.catalogue import published
 from workbench.params import ParameterError, from_mapping
 from workbench.pam.densities import Lognormal
-from workbench.pam.zebrafish import (StrikeSuccess, ZebrafishModel, ZebrafishQuadrature,
+from workbench.pam.zebrafish import (StrikeSuccess, ZebrafishQuadrature,
                                      min_range_kinematic, monte_carlo_p_capture,
                                      p_capture_analytic, p_capture_eq311,
                                      range_after_detection, simulate_repeated_approaches,

@@ -178,8 +178,19 @@ class GridBayesFilter(ScreenedFilter):
 
     Examples
     --------
-    >>> f = GridBayesFilter(model, [GridAxis("phi", -np.pi, np.pi, 30, True), ...])
-    >>> f.predict(u, 0.05); f.update(z); f.estimate().mode
+    A random walk ``x' = x + w`` measured directly, ``z = x + v``: after one
+    measurement the posterior is the Kalman one (mean ``z P/(P + R)`` for the
+    prior ``N(0, P)``), to grid accuracy.
+
+    >>> from workbench.estimation import StateSpaceModel
+    >>> model = StateSpaceModel(("x",), (None,), lambda x, u, dt: x, lambda x, u: x,
+    ...                         R=[[0.5]], diffusion=[0.0])
+    >>> f = GridBayesFilter(model, [GridAxis("x", -10.0, 10.0, 2000)], gate_sigma=None)
+    >>> f.set_log_prior(-0.5 * f.nodes(0) ** 2 / 2.0)       # prior N(0, P = 2)
+    >>> outcome = f.update([1.0])
+    >>> est = f.estimate()
+    >>> round(float(est.mean[0]), 4), round(float(est.cov[0, 0]), 4)   # Kalman: 0.8, 0.4
+    (0.8, 0.4)
     """
 
     def __init__(self, model: StateSpaceModel, axes: Sequence[GridAxis],

@@ -61,7 +61,7 @@ fabs = _unary(np.abs, ca.fabs)
 
 
 def sech(x):
-    """Hyperbolic secant ``1/cosh(x)``; returns 0 (not an overflow) for large |x|."""
+    """Hyperbolic secant ``1/cosh(x)``; returns 0 (not an overflow) for large ``|x|``."""
     return 1.0 / cosh(x)
 
 

@@ -48,7 +48,7 @@ CONSTRAINT_FAMILIES = ("wall_upper", "wall_lower", "alpha_upper", "alpha_lower",
                        "sensor_vortex", "vortex_body", "vortex_trailing_edge")
 #: Vortices farther than this downstream (street frame) from the circle
 #: centre cannot violate any distance constraint: > r0 + every minimum distance
-#: + the rotation shift |y| sin α_max for |y| ≤ 0.5 m, α ≤ 30°.
+#: + the rotation shift ``|y|`` sin α_max for ``|y|`` ≤ 0.5 m, α ≤ 30°.
 RELEVANCE_WINDOW = 0.45
 
 

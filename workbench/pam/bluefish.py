@@ -105,7 +105,7 @@ def intercept_angle(v_p: float, v_t: float, theta0: float) -> float:
     """The intercept (collision-course) angle: sin δ = (v_t / v_p) sin θ0.
 
     It is the stationary point of Eq. (3.4) in δ: dt_c/dδ ∝ v_p sin δ − v_t sin θ0.
-    Needs v_p > v_t (then |v_t sin θ0 / v_p| < 1).
+    Needs v_p > v_t (then ``|v_t sin θ0 / v_p|`` < 1).
     """
     check_positive("v_p", v_p, what="predator speed in m/s")
     check_positive("v_t", v_t, what="prey speed in m/s")
@@ -211,7 +211,7 @@ class CaptureQuadrature:
         interval, ``order`` nodes each (default 16 × 8).
     n_sigma : float
         Half-width of the integration windows in standard deviations: w up to
-        μ_w + n_sigma σ_w, |δ − μ_δ| ≤ n_sigma/√κ_δ when that is < π
+        μ_w + n_sigma σ_w, ``|δ − μ_δ|`` ≤ n_sigma/√κ_δ when that is < π
         (default 10; the neglected tail is below 1e-20).
     w_decades : float
         ln w spans ``w_decades`` decades below the upper end (default 12).
@@ -224,7 +224,7 @@ class CaptureQuadrature:
     min_log_panel : float
         Smallest width of the log-spaced w-panels near w = 0 (default 0.05).
     boundary_levels : int
-        Geometrically graded panels toward each capture boundary |δ| = π/2,
+        Geometrically graded panels toward each capture boundary ``|δ|`` = π/2,
         where the truncation at t_max cuts the integrand off sharply (default 14).
     boundary_ratio : float
         Ratio of successive graded panel widths (default 0.3).

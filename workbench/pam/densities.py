@@ -80,8 +80,8 @@ class VonMises:
     Examples
     --------
     >>> d = VonMises(0.0720, 73.8049)        # Table 3.1
-    >>> round(float(d.pdf(0.0720)), 3)
-    3.426
+    >>> round(float(d.pdf(0.0720)), 3)     # exp(kappa) / (2 pi I0(kappa)) at the mode
+    3.421
     """
 
     mu: float

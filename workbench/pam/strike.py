@@ -69,7 +69,7 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
     solver : str
         cvxpy solver name (default CLARABEL).
     slope_bound : float
-        Bound on |β0| and |β1| in standardised units (default 1e3: a sigmoid
+        Bound on ``|β0|`` and ``|β1|`` in standardised units (default 1e3: a sigmoid
         whose width is 1/1000 of the spread of the distances). A fit on the
         bound is declared non-existent (separable data: the likelihood has no
         maximiser).

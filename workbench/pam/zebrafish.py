@@ -151,7 +151,7 @@ class ZebrafishQuadrature:
     order : int
         Gauss–Legendre nodes per s-panel (default 8).
     sigmoid_halfwidth : float
-        Refined window around the midpoint of C, in logistic widths 1/|ρ| (default 10).
+        Refined window around the midpoint of C, in logistic widths 1/``|ρ|`` (default 10).
     sigmoid_panels : int
         Panels in the refined window (default 32).
     order_eta : int
@@ -266,7 +266,7 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_R
                     limit: int = 1000) -> Eq311Result:
     """P_CoA through the joint density of (r1, r2), Eqs. (3.9)–(3.11).
 
-    f_{R1R2}(r1, r2) = f_H((d r1 − b r2)/D) f_L((−c r1 + a r2)/D) / |D| with
+    f_{R1R2}(r1, r2) = f_H((d r1 − b r2)/D) f_L((−c r1 + a r2)/D) / ``|D|`` with
     a = −v_p²χ/(2v_eff), b = 1, c = v_eff/2 − v_p, d = 1, D = ad − bc
     (Eq. 3.9 with the absolute value); f_R(r) = ∫_r^∞ f_{R1R2}(r, w) +
     f_{R1R2}(w, r) dw (Eq. 3.10, the density of min(r1, r2), Eq. 2.15);
@@ -277,7 +277,7 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_R
     ``order_panel`` nodes between consecutive nodes plus a lower tail in
     log-distance spanning ``tail_decades`` decades; f_R at all those points
     comes from one vectorised adaptive :func:`scipy.integrate.quad_vec` in
-    v = ln((w − r)/|D|) with at most ``limit`` subintervals (if that is not
+    v = ln((w − r)/``|D|``) with at most ``limit`` subintervals (if that is not
     enough the result says so and carries no value).
     """
     v_e = model.v_eff
