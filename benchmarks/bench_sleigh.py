@@ -131,7 +131,7 @@ def _sensitivity_row(quick: bool) -> BenchRow:
     import numpy as np
 
     from workbench.models.sleigh import autonomous_function
-    from workbench.periodic.flow import FlowMap, IntegratorOptions
+    from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 
     prm = SleighParams()
     p, x0, T = prm.closed_loop_vector(), prm.theory_guess(), prm.natural_period()

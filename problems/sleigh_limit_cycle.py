@@ -23,7 +23,7 @@ import numpy as np
 
 from workbench.models.sleigh import SleighParams, full_closed_loop_function
 from workbench.params import check_int, check_positive
-from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 from workbench.periodic.global_bifurcation import k1_max_by_connection
 from workbench.periodic.shooting import ShootingOptions
 from workbench.periodic.sleigh_orbit import (cycle_by_long_simulation, forward_swimming_cycle,

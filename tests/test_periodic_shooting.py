@@ -9,7 +9,7 @@ import pytest
 
 from workbench.models.sleigh import SleighParams
 from workbench.params import ParameterError
-from workbench.periodic.flow import FlowMap
+from workbench.numeric import FlowMap
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
 from workbench.periodic.sleigh_orbit import (cycle_by_long_simulation, forward_swimming_cycle,
                                              sleigh_flow)

@@ -29,7 +29,7 @@ import numpy as np
 
 from workbench.params import ParameterError, check_finite, check_positive
 from workbench.periodic.floquet import floquet_analysis
-from workbench.periodic.flow import FlowMap
+from workbench.numeric.flow_map import FlowMap
 from workbench.periodic.shooting import ShootingResult, ShootingSystem
 
 __all__ = ["ContinuationOptions", "BranchPoint", "Branch", "continue_periodic_orbit"]

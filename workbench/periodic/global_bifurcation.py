@@ -19,7 +19,7 @@ Two independent ways to find ``K1_max(K2; a)``:
   root is traced along ``K2`` by natural continuation (secant predictor,
   bracketed Brent corrector).
 
-Both integrate with CVODES through :class:`~workbench.periodic.flow.FlowMap`.
+Both integrate with CVODES through :class:`~workbench.numeric.flow_map.FlowMap`.
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ import numpy as np
 
 from workbench.params import ParameterError, check_positive
 from workbench.models.sleigh import pendulum_function
-from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 
 __all__ = ["BoundaryOptions", "splitting_function", "spins_from_origin", "eq_4_15_flow",
            "k1_max_by_simulation", "k1_max_by_connection", "boundary_by_continuation",

@@ -30,7 +30,7 @@ import numpy as np
 
 from workbench.params import ParameterError, check_positive
 from workbench.periodic.floquet import FloquetResult, floquet_analysis
-from workbench.periodic.flow import FlowMap
+from workbench.numeric.flow_map import FlowMap
 
 __all__ = ["ShootingOptions", "ShootingResult", "ShootingSystem", "limit_cycle_by_shooting"]
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from workbench.models.sleigh import SleighParams, autonomous_function
 from workbench.params import ParameterError, check_int, check_positive
-from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 from workbench.periodic.global_bifurcation import k1_max_by_connection
 from workbench.periodic.shooting import (ShootingOptions, ShootingResult,
                                          limit_cycle_by_shooting)

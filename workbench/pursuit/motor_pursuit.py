@@ -31,7 +31,7 @@ import numpy as np
 from workbench.models.dc_motor import PWM_MAX, DCMotorParams, motor_torque_function
 from workbench.models.sleigh import FULL_PARAMS, SleighParams, full_model_function
 from workbench.params import ParameterError, check_finite, check_int, check_positive
-from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 
 __all__ = ["MotorPursuitOptions", "MotorPursuitResult", "simulate_motor_pursuit",
            "StepResponseResult", "simulate_motor_step"]

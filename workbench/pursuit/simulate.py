@@ -27,7 +27,7 @@ import numpy as np
 
 from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams, closed_loop_function
 from workbench.params import ParameterError, check_int, check_positive
-from workbench.periodic.flow import FlowMap, IntegratorOptions
+from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 from workbench.pursuit.geometry import wrap_angle
 from workbench.pursuit.tactics import Intercept, ParallelNavigation, Prey, Tactic
 
