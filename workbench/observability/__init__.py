@@ -9,6 +9,14 @@ Public API (stable)
 ``GramianEvaluator(dynamics, output, rule, ...)``
     Builds the CasADi Functions once for many evaluations (maps, sweeps,
     optimisation); ``.exact``, ``.empirical``, ``.exact_per_output``.
+``HorizonGramian(dynamics, output, rule, *, path=None, states=None, ...)``
+    The gramian along a parametrised input path as one CasADi graph
+    (fixed-step RK4 of the state and its variational equations), its exact
+    Jacobian ``∂W/∂p``, scalar objectives with gradients, and batches of
+    initial states in one mapped call (maps).
+``foil_horizon_gramian(setup, dynamics, tau=0.1, ...)``
+    The lateral-line foil's short-horizon (φ, y_v, γ) gramian along held α or
+    a tracked reference path (:mod:`workbench.observability.foil_horizon`).
 ``gauss_legendre_rule``, ``sampled_rule``
     Continuous-time quadrature or sampled-measurement time rules.
 ``observability_indices``, ``unobservability_index``
@@ -20,13 +28,16 @@ Public API (stable)
 from workbench.observability.empirical import empirical_gramian
 from workbench.observability.evaluator import EPS_RANGE, GramianError, GramianEvaluator
 from workbench.observability.exact import exact_gramian
+from workbench.observability.foil_horizon import foil_horizon_gramian
+from workbench.observability.horizon import OBJECTIVES, HorizonGramian, objective_and_gradient
 from workbench.observability.indices import (ObservabilityIndices, observability_indices,
                                              unobservability_index)
 from workbench.observability.lti import lti_gramian_lyapunov, lti_gramian_van_loan
 from workbench.observability.quadrature import TimeRule, gauss_legendre_rule, sampled_rule
 
 __all__ = [
-    "EPS_RANGE", "GramianError", "GramianEvaluator", "ObservabilityIndices", "TimeRule",
-    "empirical_gramian", "exact_gramian", "gauss_legendre_rule", "lti_gramian_lyapunov",
+    "EPS_RANGE", "GramianError", "GramianEvaluator", "HorizonGramian", "OBJECTIVES",
+    "ObservabilityIndices", "TimeRule", "empirical_gramian", "exact_gramian",
+    "foil_horizon_gramian", "gauss_legendre_rule", "objective_and_gradient", "lti_gramian_lyapunov",
     "lti_gramian_van_loan", "observability_indices", "sampled_rule", "unobservability_index",
 ]

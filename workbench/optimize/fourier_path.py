@@ -65,16 +65,23 @@ class FourierPath:
         return c[0], c[1:K + 1], c[K + 1:2 * K + 1]
 
     def derivative(self, c, phi, order: int = 0):
-        """``dᵒʳᵈᵉʳ y_ref / dφᵒʳᵈᵉʳ`` at phase ``phi`` (scalar phase; c numpy or CasADi)."""
+        """``dᵒʳᵈᵉʳ y_ref / dφᵒʳᵈᵉʳ`` at phase ``phi`` (scalar phase; c and phi numpy or CasADi)."""
         K = self.n_harmonics
         c0, a, b = self._split(c)
         k = np.arange(1, K + 1, dtype=float)
         # d^n/dφ^n cos(kφ) = k^n cos(kφ + nπ/2), likewise for sin
         shift = order * np.pi / 2
+        if _backend(phi) is ca:             # symbolic phase: CasADi trigonometry
+            arg = ca.DM(k) * phi + shift
+            cos_t = ca.DM(k ** order) * ca.cos(arg)
+            sin_t = ca.DM(k ** order) * ca.sin(arg)
+            if _backend(c) is np:
+                a, b = ca.DM(np.asarray(a, dtype=float)), ca.DM(np.asarray(b, dtype=float))
+            val = ca.dot(cos_t, a) + ca.dot(sin_t, b)
+            return val + c0 if order == 0 else val
         cos_t = (k ** order) * np.cos(k * phi + shift)
         sin_t = (k ** order) * np.sin(k * phi + shift)
-        bk = _backend(c)
-        if bk is ca:
+        if _backend(c) is ca:
             val = ca.dot(ca.DM(cos_t), a) + ca.dot(ca.DM(sin_t), b)
         else:
             val = float(np.dot(cos_t, a) + np.dot(sin_t, b))
@@ -122,8 +129,9 @@ class FourierReference:
     ``workbench.models.foil`` (``value``, ``rate``, ``acceleration``), so the
     foil's closed-loop simulation and feedback law accept it.
 
-    ``coefficients`` may be a numpy vector or a CasADi symbol (then only
-    scalar phases are accepted and expressions are returned).
+    ``coefficients`` may be a numpy vector or a CasADi symbol, and a phase a
+    number, a numpy array (numeric coefficients) or a scalar CasADi symbol;
+    symbolic inputs give expressions.
     """
 
     path: FourierPath
@@ -134,6 +142,8 @@ class FourierReference:
         return not isinstance(self.coefficients, (ca.SX, ca.MX, ca.DM))
 
     def _eval(self, phi, order):
+        if _backend(phi) is ca:
+            return self.path.derivative(self.coefficients, phi, order)
         if self._numeric():
             c = np.asarray(self.coefficients, dtype=float)
             ph = np.asarray(phi, dtype=float)
