@@ -10,7 +10,8 @@ ARGS   ?=
 # pytest-xdist workers for `make test` (CI has 2 cores).
 TEST_WORKERS ?= 2
 
-.PHONY: reproduce reproduce-quick test test-slow lint format bench docs venv clean
+.PHONY: reproduce reproduce-quick check-report test test-slow lint format format-check bench docs \
+        venv clean
 
 venv: $(STAMP)
 
@@ -24,11 +25,19 @@ $(DOCS_STAMP): $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,cluster,docs]'
 	touch $(DOCS_STAMP)
 
+# Every problem, the report in $(OUT)/, then where the time went.
 reproduce: $(STAMP)
 	$(VENV)/bin/workbench reproduce --out $(OUT) $(ARGS)
+	@$(PY) -m workbench.reporting.timings $(OUT)
 
 reproduce-quick: $(STAMP)
 	$(VENV)/bin/workbench reproduce --out $(OUT) --quick $(ARGS)
+	@$(PY) -m workbench.reporting.timings $(OUT)
+
+# Render $(OUT)/index.html in headless Chromium (Debian: apt-get install chromium); fails on a
+# broken image or a console error, and leaves a screenshot in $(OUT)/screenshot.png.
+check-report: $(STAMP)
+	$(PY) -m workbench.reporting.browser_check $(OUT)/index.html --screenshot $(OUT)/screenshot.png
 
 # Lint first (seconds), then the tests, the docstring examples and the gallery.
 test: $(STAMP) lint
@@ -40,10 +49,15 @@ test-slow: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-# One-time whole-tree formatting: only after the coordination board says FORMAT: go.
+# One-time whole-tree formatting: only after the coordination board says FORMAT: go.  Then
+# commit the result, add `format-check` to `lint`, add "I" to ruff's select and take the
+# ruff-format pre-commit hook out of the manual stage.
 format: $(STAMP)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --select I --fix .
+
+format-check: $(STAMP)
+	$(VENV)/bin/ruff format --check .
 
 bench: $(STAMP)
 	$(PY) -m benchmarks $(ARGS)

@@ -15,12 +15,91 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import importlib  # noqa: E402
+
 import workbench  # noqa: E402
 
 project = "Pursuit workbench"
 author = "The pursuit workbench developers"
 copyright = "2026, the pursuit workbench developers"  # noqa: A001
 version = release = workbench.__version__
+
+# ---------------------------------------------------------------- API pages
+#: One page per public subpackage: (module, title, extra submodules documented whole).
+#: A package is documented through its ``__all__``; a name it re-exports from another
+#: documented package is left to that package's page (no duplicate descriptions).
+API_PAGES = {
+    "params": ("workbench.params", "Parameters and validation", ()),
+    "results": ("workbench.results", "Result types", ()),
+    "numeric": ("workbench.numeric", "Numeric helpers", ("workbench.numeric.backend",)),
+    "models": ("workbench.models", "Models", ()),
+    "flow": ("workbench.flow", "Potential flow", ()),
+    "pam": ("workbench.pam", "Probabilistic analytical modeling", ()),
+    "periodic": ("workbench.periodic", "Periodic orbits", ()),
+    "pursuit": ("workbench.pursuit", "Pursuit with the Chaplygin fish", ()),
+    "observability": ("workbench.observability", "Observability", ()),
+    "estimation": ("workbench.estimation", "Estimation", ()),
+    "optimize": ("workbench.optimize", "Optimisation",
+                 ("workbench.optimize.fourier_path", "workbench.optimize.path_constraints",
+                  "workbench.optimize.observability_path", "workbench.optimize.sensor_placement")),
+    "sweeps": ("workbench.sweeps", "Sweeps", ()),
+    "problems": ("workbench.problem", "Problems, runs and the catalogue",
+                 ("workbench.catalogue", "workbench.runner", "workbench.io")),
+    "reporting": ("workbench.reporting", "Reporting",
+                  ("workbench.reporting.report", "workbench.reporting.tables",
+                   "workbench.reporting.figures", "workbench.reporting.timings",
+                   "workbench.reporting.browser_check")),
+}
+
+
+def _home(obj) -> str | None:
+    """The documented package an object is defined in (longest match), if any."""
+    mod = getattr(obj, "__module__", None) or getattr(obj, "__name__", "")
+    homes = [m for m, _, _ in API_PAGES.values() if mod == m or mod.startswith(m + ".")]
+    return max(homes, key=len) if homes else None
+
+
+def api_pages() -> dict[str, str]:
+    """The reST source of ``api/index.rst`` and of one page per public subpackage."""
+    pages = {}
+    index = ["API reference", "=============", "",
+             "One page per public subpackage.  Import from the package",
+             "(``from workbench.flow import StreetSetup``); submodules are implementation "
+             "detail.", "", ".. toctree::", "   :maxdepth: 1", ""]
+    for page, (name, title, extra) in API_PAGES.items():
+        index.append(f"   {page}")
+        heading = f"``{name}`` — {title}"
+        lines = [heading, "=" * len(heading), "", f".. automodule:: {name}"]
+        mod = importlib.import_module(name)
+        public = getattr(mod, "__all__", None)
+        if public is None:
+            lines.append("   :no-members:")
+        else:
+            skip = sorted(n for n in public
+                          if isinstance(getattr(mod, n), type(mod))  # submodules
+                          or _home(getattr(mod, n)) not in (None, name)
+                          and not _home(getattr(mod, n)).startswith(name + "."))
+            if skip:
+                lines.append("   :exclude-members: " + ", ".join(skip))
+        lines.append("")
+        for sub in extra:
+            lines += [f".. automodule:: {sub}", ""]
+            if sub == "workbench.reporting.figures":
+                lines[-1:] = ["   :exclude-members: Figure", ""]
+        pages[f"{page}.rst"] = "\n".join(lines)
+    pages["index.rst"] = "\n".join(index) + "\n"
+    return pages
+
+
+def _write_api_pages(folder: Path) -> None:
+    folder.mkdir(exist_ok=True)
+    for fname, text in api_pages().items():
+        path = folder / fname
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            path.write_text(text, encoding="utf-8")  # only on change: keeps rebuilds incremental
+
+
+_write_api_pages(Path(__file__).resolve().parent / "api")
 
 extensions = [
     "sphinx.ext.autodoc",
@@ -52,6 +131,7 @@ sphinx_gallery_conf = {
     "remove_config_comments": True,
     "matplotlib_animations": False,
     "show_memory": False,
+    "within_subsection_order": "FileNameSortKey",  # plot_01 ... plot_06, as the issue lists them
 }
 
 html_theme = "alabaster"

@@ -15,8 +15,9 @@ Heading straight at the beacon, the range never shows in the bearings (the
 gramian is singular); the vehicle has to manoeuvre.  As for the foil of
 §5.4, the state transition is the identity (the dynamics does not depend on
 the state), so the gramian of the bearings sampled at :math:`f_s` is an
-explicit CasADi expression of the heading profile,
-:math:`W = f_s^{-1} \\sum_k H_x(x_k)^T H_x(x_k) / \\sigma^2`, and IPOPT
+CasADi function of the heading profile,
+:math:`W = f_s^{-1} \\sum_k H_x(x_k)^T H_x(x_k) / \\sigma^2`
+(:class:`~workbench.observability.HorizonGramian`), and IPOPT
 maximises its smallest eigenvalue (the epigraph form of §5.4) under a turn
 rate limit and a stand-off distance.  The optimum is checked with the
 workbench's CVODES gramian of the same model and against every path of a
@@ -29,7 +30,8 @@ import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
 
-from workbench.observability import exact_gramian, observability_indices
+from workbench.observability import (HorizonGramian, exact_gramian, observability_indices,
+                                     sampled_rule)
 
 v, sigma, fs, tau = 1.0, 0.01, 4.0, 10.0  # m/s, rad, Hz, s
 N = int(fs * tau)  # samples = heading hold intervals
@@ -46,20 +48,23 @@ psi = ca.SX.sym("psi", 1)
 dynamics = ca.Function("vehicle", [x, psi], [v * ca.vertcat(ca.cos(psi), ca.sin(psi))],
                        ["x", "u"], ["xdot"])
 bearing = ca.Function("bearing", [x, psi], [ca.atan2(-x[1], -x[0])], ["x", "u"], ["y"])
-H_x = ca.Function("H_x", [x], [ca.jacobian(bearing(x, 0.0), x)])
 
 # %%
-# The sampled gramian as an explicit function of the headings
+# The sampled gramian as a symbolic function of the headings
 # -----------------------------------------------------------
+# :class:`~workbench.observability.HorizonGramian` builds ``W(x0, p)`` once for
+# any ``f(x, u)``, ``h(x, u)``; with no ``path`` the parameters ``p`` are the
+# held inputs themselves (one heading per sample interval), and
+# ``gramian_function`` is differentiable, so it goes straight into the NLP.
+horizon = HorizonGramian(dynamics, bearing, sampled_rule(tau, fs), output_scale=[sigma])
 headings = ca.MX.sym("psi", N)
 t_lam = ca.MX.sym("t")
-pos, W, g_dist = ca.MX(start), ca.MX.zeros(2, 2), []
-for k in range(N):
-    J = H_x(pos)
-    W += dt * (J.T @ J) / sigma ** 2
+W = horizon.gramian_function(start, headings)
+gramian = ca.Function("gramian", [headings], [W])
+pos, g_dist = ca.MX(start), []
+for k in range(N):  # positions at the samples, for the stand-off constraint
     g_dist.append(ca.sumsqr(pos))
     pos = pos + dt * v * ca.vertcat(ca.cos(headings[k]), ca.sin(headings[k]))
-gramian = ca.Function("gramian", [headings], [W])
 scale = 1e-3  # W / scale is O(1) at the start
 # maximise t subject to W/scale - t I positive semidefinite (2 x 2: trace and determinant)
 M = W / scale - t_lam * ca.DM.eye(2)
@@ -104,7 +109,7 @@ straight = lam_min(np.zeros(N))  # straight away from the beacon
 checks = [
     ("IPOPT converged", status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"), status),
     ("optimal path feasible (turn rate, stand-off)", feasible(psi_opt), ""),
-    ("symbolic gramian = workbench CVODES gramian (relative)",
+    ("HorizonGramian (RK4, symbolic) = CVODES exact_gramian (relative)",
      np.abs(W_opt - W_cvodes).max() / np.abs(W_cvodes).max() < 1e-8,
      f"{np.abs(W_opt - W_cvodes).max() / np.abs(W_cvodes).max():.2e}"),
     ("epigraph t = lambda_min(W)", abs(float(sol["x"][N]) * scale - lam_opt) < 1e-6 * lam_opt,

@@ -331,9 +331,8 @@ def figures(result: ProblemResult) -> dict:
     from workbench.reporting import estimation_plots
 
     est = result.data["estimators"]
-    return {"benchmark_rmse_phi": estimation_plots.benchmark_bars(est, "rmse_phi", log=True),
-            "benchmark_coverage95": estimation_plots.benchmark_bars(est, "coverage95"),
-            "benchmark_ms_per_step": estimation_plots.benchmark_bars(est, "ms_per_step", log=True)}
+    return {"benchmark_accuracy_vs_cost": estimation_plots.benchmark_accuracy_cost(est),
+            "benchmark_coverage95": estimation_plots.benchmark_bars(est, "coverage95")}
 
 
 def main(argv=None) -> int:

@@ -17,6 +17,7 @@ almost the idle foil's tracking error. The problem runs by default with
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -161,14 +162,26 @@ def loop_worker(item):
                                                n_particles=params.n_particles, gate_sigma=params.gate_sigma,
                                                max_bytes=params.max_grid_bytes),
                              np.random.default_rng([params.seed, path, 7]), truth=truth0)
-    run = run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
-    if mode == "estimate":
-        run.display = display_marginals(run, flow) if run.marginals is not None else {}
-        run.marginals = run.marginal_nodes = None  # keep the pickled result small
-        err = model.residual(run.estimate_mode, run.truth)
-        run.display["x_v_error"] = err[:, 0] * flow.spacing / (2 * np.pi)  # x_v = a phi / (2 pi), Eq. 5.23
-        run.display["y_v_error"] = err[:, 1]
-    return run
+    return run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
+
+
+def display_worker(item):
+    """``loop_worker`` plus the figures' display data, returned apart: ``(run, display)``.
+
+    The run comes back without its raw marginals (a copy, the small pickle the sweep
+    sends home); ``display`` holds them re-binned on fixed axes for Fig. 5.8 and the
+    estimate's errors in x_v, y_v for Fig. 5.9 (``None`` for the true/idle runs).
+    """
+    params, path, mode, damping = item
+    run = loop_worker(item)
+    if mode != "estimate":
+        return run, None
+    flow, _, _, model = _setup(params, damping)
+    display = display_marginals(run, flow) if run.marginals is not None else {}
+    err = model.residual(run.estimate_mode, run.truth)
+    display["x_v_error"] = err[:, 0] * flow.spacing / (2 * np.pi)  # x_v = a phi / (2 pi), Eq. 5.23
+    display["y_v_error"] = err[:, 1]
+    return dataclasses.replace(run, marginals=None, marginal_nodes=None), display
 
 
 def display_marginals(run, flow, n_y: int = 80) -> dict:
@@ -197,8 +210,9 @@ def solve(params: VortexStreetTrackingParams, ctx: RunContext) -> ProblemResult:
     flow, foil, plant, model = _setup(params, params.damping)
     items = [(params, path, mode, params.damping) for path in (1, 2) for mode in ("estimate", "true", "idle")]
     items += [(params, path, mode, params.damping_published) for path in (1, 2) for mode in ("true", "idle")]
-    runs = ctx.sweep(loop_worker, items, desc="closed loops")
-    by = {(it[1], it[2], it[3]): r for it, r in zip(items, runs)}
+    outs = ctx.sweep(display_worker, items, desc="closed loops")
+    by = {(it[1], it[2], it[3]): run for it, (run, _) in zip(items, outs)}
+    displays = {(it[1], it[2], it[3]): d for it, (_, d) in zip(items, outs) if d is not None}
     values, comparisons, warnings_ = {}, [], []
     pb = params.prior
     truth0 = np.array([params.truth.phi0, params.truth.y_v0, params.truth.gamma])
@@ -278,7 +292,7 @@ def solve(params: VortexStreetTrackingParams, ctx: RunContext) -> ProblemResult:
         "final gamma estimate within one grid division, path 1",
         {"ours": bool(gamma_cells <= 1.0 + 1e-9)}, published="gamma_within_one_cell_ref1",
         note="§5.5.2: 'only one grid-division away from ground truth'"))
-    data = {"runs": by, "params": params, "damping": params.damping}
+    data = {"runs": by, "displays": displays, "params": params, "damping": params.damping}
     msg = "; ".join(messages + warnings_) or "closed loops completed"
     return ProblemResult(values=values, comparisons=comparisons, data=data, success=success, message=msg)
 
@@ -292,13 +306,15 @@ def _alpha_required(foil, b: float, flow) -> float:
 def figures(result: ProblemResult) -> dict:
     from workbench.reporting import estimation_plots
 
-    runs = result.data["runs"]
+    runs, displays = result.data["runs"], result.data["displays"]
     b = result.data["damping"]
     figs = {}
     for k in (1, 2):
-        figs[f"fig5_8_marginals_ref{k}"] = estimation_plots.marginals_over_time(runs[(k, "estimate", b)], path=k)
+        shown = displays.get((k, "estimate", b), {})
+        figs[f"fig5_8_marginals_ref{k}"] = estimation_plots.marginals_over_time(shown, path=k)
         figs[f"fig5_9_tracking_ref{k}"] = estimation_plots.tracking_errors(
-            runs[(k, "estimate", b)], runs[(k, "true", b)], runs[(k, "idle", b)], path=k)
+            runs[(k, "estimate", b)], runs[(k, "true", b)], runs[(k, "idle", b)], path=k,
+            display=shown)
     return figs
 
 

@@ -134,3 +134,20 @@ def test_no_private_workbench_names_imported(folder):
         pytest.skip("no examples/ yet")
     bad = [hit for f in files for hit in _private_imports(f) if hit not in KNOWN_PRIVATE_IMPORTS]
     assert not bad, bad
+
+
+def test_tracking_problem_returns_display_data_apart_from_the_run():
+    """Problems keep their figures' display data beside the library's result, not in it."""
+    import problems.vortex_street_tracking as vst
+
+    p = vst.VortexStreetTrackingParams(n_steps=20)
+    item = (p, 1, "estimate", p.damping)
+    run, display = vst.display_worker(item)
+    full = vst.loop_worker(item)
+    assert run.marginals is None and full.marginals is not None  # the copy is stripped ...
+    assert run.display is None and full.display is None  # ... and nothing is written into it
+    np.testing.assert_array_equal(run.truth, full.truth)
+    np.testing.assert_array_equal(run.estimate_mode, full.estimate_mode)
+    assert {"t", "nodes", "marginals", "truth", "x_v_error", "y_v_error"} <= set(display)
+    assert display["y_v_error"].shape == run.t.shape
+    assert vst.display_worker((p, 1, "true", p.damping))[1] is None

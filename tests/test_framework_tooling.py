@@ -30,10 +30,16 @@ def test_ruff_is_configured_at_100_columns_and_run_by_make_test():
     assert "ruff check" in makefile
 
 
-def test_every_public_subpackage_has_an_api_page():
-    pages = {p.stem for p in (ROOT / "docs" / "api").glob("*.rst")}
+def test_every_public_subpackage_has_an_api_page_and_each_name_one_home():
+    import runpy
+
+    conf = runpy.run_path(str(ROOT / "docs" / "conf.py"))
+    pages = conf["api_pages"]()
     for pkg in ("flow", "models", "pam", "periodic", "pursuit", "observability", "estimation",
                 "optimize", "numeric", "sweeps", "reporting", "params", "results"):
-        assert pkg in pages, pkg
+        assert f"{pkg}.rst" in pages, pkg
+    # a re-exported name is documented once, on the page of the package that defines it
+    assert ":exclude-members: FlowMap, IntegratorOptions" in pages["periodic.rst"]
+    assert "ParameterError" in pages["flow.rst"].split("exclude-members:")[1]
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     assert ci.index("make test") < ci.index("make docs")

@@ -56,12 +56,6 @@ __all__ = [
 ]
 
 
-def _check(name, value, what, *, strict=True):
-    """``float(value)`` after the framework's positivity (or non-negativity) check."""
-    (check_positive if strict else check_nonnegative)(name, value, what=what)
-    return float(value)
-
-
 #: Damping b used by every problem that needs the references of Eqs. 5.29-5.30
 #: to be trackable, kg/s. The published b = 15 kg/s (§5.3.3) needs |alpha|
 #: near 1.9 rad with thin-airfoil lift (errata E5.3-1); 1.5 kg/s keeps the
@@ -109,15 +103,15 @@ class FoilDynamicsParams:
     alpha_max: float = math.radians(15.0)
 
     def __post_init__(self):
-        _check("m", self.m, "the moving mass in kg (Eq. 5.25)")
-        _check("b", self.b, "the damping in kg/s (Eq. 5.25)", strict=False)
-        _check("U", self.U, "the freestream speed in m/s")
-        _check("rho", self.rho, "the water density in kg/m^3")
-        _check("S", self.S, "the foil lifting area in m^2 (Eq. 5.24)")
-        _check("a", self.a, "the street spacing in m")
-        _check("k_p", self.k_p, "the proportional gain in 1/s^2 (Eq. 5.27)")
-        _check("k_d", self.k_d, "the derivative gain in 1/s (Eq. 5.27)")
-        x = _check("alpha_max", self.alpha_max, "the angle-of-attack limit in rad")
+        check_positive("m", self.m, what="the moving mass in kg (Eq. 5.25)")
+        check_nonnegative("b", self.b, what="the damping in kg/s (Eq. 5.25)")
+        check_positive("U", self.U, what="the freestream speed in m/s")
+        check_positive("rho", self.rho, what="the water density in kg/m^3")
+        check_positive("S", self.S, what="the foil lifting area in m^2 (Eq. 5.24)")
+        check_positive("a", self.a, what="the street spacing in m")
+        check_positive("k_p", self.k_p, what="the proportional gain in 1/s^2 (Eq. 5.27)")
+        check_positive("k_d", self.k_d, what="the derivative gain in 1/s (Eq. 5.27)")
+        x = check_positive("alpha_max", self.alpha_max, what="the angle-of-attack limit in rad")
         if x > math.pi / 2:
             raise ParameterError("alpha_max", f"alpha_max must be in (0, pi/2] (got {self.alpha_max!r}); "
                                  "alpha_max is the angle-of-attack limit in rad")
@@ -311,17 +305,18 @@ def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_f
     rtol, atol : float
         CVODES tolerances (continuous feedback only).
     """
-    t_final = _check("t_final", t_final, "the simulated duration in s")
-    control_period = _check("control_period", control_period, "the controller period in s",
-                            strict=False)
-    control_start = _check("control_start", control_start, "the controller start time in s",
-                           strict=False)
+    t_final = check_positive("t_final", t_final, what="the simulated duration in s")
+    control_period = check_nonnegative("control_period", control_period,
+                                       what="the controller period in s")
+    control_start = check_nonnegative("control_start", control_start,
+                                      what="the controller start time in s")
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (4,) or not np.all(np.isfinite(x0)):
         raise ParameterError("x0", f"x0 must be 4 finite numbers (phi, y_v, y_v_dot, gamma) (got {x0!r})")
     if control_period == 0.0:
         return _simulate_continuous(p, ref, t_final, x0, control_start,
-                                    _check("output_period", output_period, "a sampling period in s"),
+                                    check_positive("output_period", output_period,
+                                                   what="a sampling period in s"),
                                     rtol, atol)
     n = int(math.ceil(t_final / control_period - 1e-12))
     t = control_period * np.arange(n + 1)

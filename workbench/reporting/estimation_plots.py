@@ -3,17 +3,23 @@ errors (Fig. 5.9) and the estimator benchmark. Plot functions draw only."""
 
 from __future__ import annotations
 
+import numpy as np
+from matplotlib.ticker import ScalarFormatter
 
 from workbench.reporting.figures import new_axes
 
 _LABELS = (r"$\phi_0$ (rad)", r"$y_v$ (m)", r"$\gamma$ (m$^2$/s)")
 
 
-def marginals_over_time(run, *, path: int, ax=None):
+def marginals_over_time(display: dict, *, path: int, ax=None):
     """Fig. 5.8: marginal posteriors (phi_0 by Eq. 5.31, y_v, gamma; each step scaled to
-    its maximum) over time, with the ground truth in white."""
+    its maximum) over time, with the ground truth in white.
+
+    ``display`` is the problem's display data (``t``, ``nodes``, ``marginals``,
+    ``truth``; empty when the estimator has no grid).
+    """
     fig, axes = new_axes(ax, nrows=3, ncols=1, figsize=(7.0, 7.5), sharex=True)
-    d = run.display
+    d = display
     if not d or "marginals" not in d:
         axes[0].text(0.5, 0.5, "no grid marginals for this estimator", ha="center",
                      transform=axes[0].transAxes)
@@ -29,9 +35,10 @@ def marginals_over_time(run, *, path: int, ax=None):
     return fig
 
 
-def tracking_errors(est_run, true_run, idle_run, *, path: int, ax=None):
+def tracking_errors(est_run, true_run, idle_run, *, path: int, display: dict | None = None,
+                    ax=None):
     """Fig. 5.9: (a) tracking error y_v - y_ref with estimate, true-state and idle feedback;
-    (b) the MAP estimate's errors in x_v (= a phi / 2 pi) and y_v."""
+    (b) the MAP estimate's errors in x_v (= a phi / 2 pi) and y_v (``display``)."""
     fig, axes = new_axes(ax, nrows=2, ncols=1, figsize=(7.0, 5.6), sharex=True)
     a = axes[0]
     for run, label in ((est_run, "estimate feedback"), (true_run, "true-state feedback"),
@@ -41,7 +48,7 @@ def tracking_errors(est_run, true_run, idle_run, *, path: int, ax=None):
     a.set_title(f"Tracking and estimation errors, path {path}")
     a.legend(fontsize=8)
     b = axes[1]
-    d = est_run.display or {}
+    d = display or {}
     if "x_v_error" in d:
         b.plot(est_run.t, d["x_v_error"], label=r"$\hat x_v - x_v$", lw=1.0)
         b.plot(est_run.t, d["y_v_error"], label=r"$\hat y_v - y_v$", lw=1.0)
@@ -63,6 +70,82 @@ def benchmark_bars(table: dict, metric: str, *, ax=None, log: bool = False):
     a.set_ylabel(metric)
     if log:
         a.set_yscale("log")
+    fig.tight_layout()
+    return fig
+
+
+def _pareto(cost: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """Indices of the points no other point beats in both cost and error, by cost."""
+    order = np.lexsort((error, cost))
+    front, best = [], np.inf
+    for i in order:
+        if np.isfinite(error[i]) and error[i] < best:
+            front.append(i)
+            best = error[i]
+    return np.array(front, dtype=int)
+
+
+def benchmark_accuracy_cost(table: dict, *, ax=None):
+    """Accuracy vs cost of every estimator, with failure and wrong-mode rates beside it.
+
+    Left: RMSE of φ against the median time per filter step (log-log), open
+    loop (circles) and closed loop (squares) marked, the Pareto front of each
+    loop drawn (no estimator is both cheaper and more accurate than a point
+    on it).  Right: failure and wrong-mode rates of the same estimators.
+
+    Parameters
+    ----------
+    table : dict
+        ``table["<estimator>/<open|closed>-loop"]`` with ``rmse_phi``,
+        ``ms_per_step``, ``failure_rate`` and ``wrong_mode_rate`` (the
+        estimator benchmark's ``estimators``).
+    ax : pair of Axes, optional
+    """
+    fig, axes = new_axes(ax, ncols=2, figsize=(11.0, 4.6),
+                         gridspec_kw={"width_ratios": [1.6, 1.0]})
+    a, b = axes[0], axes[1]
+    names = list(table)
+    loops = sorted({n.rsplit("/", 1)[-1] for n in names})
+    markers = {"open-loop": "o", "closed-loop": "s"}
+    base_names = sorted({n.rsplit("/", 1)[0] for n in names})
+    colors = {bn: f"C{i % 10}" for i, bn in enumerate(base_names)}
+    labelled = set()
+    for loop in loops:
+        sel = [n for n in names if n.endswith("/" + loop)]
+        cost = np.array([float(table[n]["ms_per_step"]) for n in sel])
+        err = np.array([float(table[n]["rmse_phi"]) for n in sel])
+        for n, c, r in zip(sel, cost, err):
+            bn = n.rsplit("/", 1)[0]
+            a.scatter(c, r, marker=markers.get(loop, "^"), s=46, color=colors[bn],
+                      edgecolor="k", linewidth=0.5, zorder=3)
+            if bn not in labelled:  # one label per estimator; colour pairs its two loops
+                a.annotate(bn, (c, r), textcoords="offset points", xytext=(4, 3), fontsize=7,
+                           color=colors[bn])
+                labelled.add(bn)
+        front = _pareto(cost, err)
+        if front.size:
+            a.plot(cost[front], err[front], "--" if loop == "open-loop" else "-", color="0.4",
+                   drawstyle="steps-post", zorder=2, label=f"Pareto front, {loop}")
+        a.scatter([], [], marker=markers.get(loop, "^"), color="w", edgecolor="k", label=loop)
+    a.set_xscale("log")
+    a.set_yscale("log")
+    a.xaxis.set_major_formatter(ScalarFormatter())
+    a.xaxis.set_minor_formatter(ScalarFormatter())
+    a.tick_params(axis="x", which="minor", labelsize=7)
+    a.set_xlabel("cost: median time per filter step [ms]")
+    a.set_ylabel("accuracy: RMSE of φ [rad]")
+    a.legend(fontsize=8, loc="best")
+    a.grid(True, which="both", alpha=0.25)
+    y = np.arange(len(names))
+    fail = [float(table[n]["failure_rate"]) for n in names]
+    wrong = [float(table[n]["wrong_mode_rate"]) for n in names]
+    b.barh(y - 0.2, fail, height=0.4, color="C3", label="failure rate")
+    b.barh(y + 0.2, wrong, height=0.4, color="C1", label="wrong-mode rate")
+    b.set_yticks(y, names, fontsize=7)
+    b.invert_yaxis()
+    b.set_xlim(0, 1)
+    b.set_xlabel("fraction of runs")
+    b.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     return fig
 

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from workbench.io import atomic_write_bytes  # noqa: E402
 
-__all__ = ["Figure", "new_axes", "png_bytes", "save_png", "close"]
+__all__ = ["Figure", "new_axes", "png_bytes", "save_png", "thumbnail_png", "close"]
 
 #: Resolution of every saved figure (dots per inch).
 DPI = 120
@@ -52,3 +52,23 @@ def save_png(fig: Figure, path: str | Path, *, dpi: int = DPI) -> bytes:
 def close(fig: Figure) -> None:
     """Release a figure's memory."""
     plt.close(fig)
+
+
+#: Width of the report's figure thumbnails, pixels.
+THUMBNAIL_WIDTH = 240
+
+
+def thumbnail_png(data: bytes, *, width: int = THUMBNAIL_WIDTH) -> bytes:
+    """A downscaled copy (``width`` pixels wide, aspect kept) of the PNG ``data``."""
+    import matplotlib.image as mpimg
+
+    image = mpimg.imread(io.BytesIO(data), format="png")
+    h, w = image.shape[:2]
+    height = max(1, round(width * h / w))
+    fig = Figure(figsize=(width / 100, height / 100), dpi=100)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.imshow(image, interpolation="antialiased", aspect="auto")
+    ax.set_axis_off()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()

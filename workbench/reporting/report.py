@@ -15,10 +15,11 @@ from pathlib import Path
 from typing import Any
 
 from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text
-from workbench.reporting.figures import close, png_bytes, save_png
+from workbench.reporting.figures import close, png_bytes, save_png, thumbnail_png
 from workbench.reporting.tables import format_deviation, format_value, markdown_table
 
-__all__ = ["ProblemFailure", "render_figures", "write_report"]
+__all__ = ["ProblemFailure", "figure_caption", "render_figures", "write_report",
+           "EXTENSION_CAPTIONS"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,56 @@ def _write_figures(record, out: Path) -> list[tuple[str, str, bytes]]:
     return saved
 
 
+#: Comparison tables with more rows than this are collapsed (a ``<details>`` block).
+COLLAPSE_ROWS = 12
+#: Significant digits of the report's numbers (the JSON keeps full precision).
+REPORT_DIGITS = 5
+
+_FIGURE_REF = re.compile(r"^(fig|eq)(\d+)_(\d+)([a-z]?)(?:_|$)")
+#: Captions of figures whose names do not start with ``figX_Y`` / ``eqX_Y``.
+EXTENSION_CAPTIONS = {
+    "k1_continuation": "Extension: continuation of the cycle in K1 towards the fold of Fig. 4.5",
+    "hopf_continuation": "Extension: continuation of the cycle from the Hopf point (§4.1.3)",
+    "benchmark_accuracy_vs_cost": "Extension: estimator accuracy vs cost (§2.3, §5.2; "
+                                  "the dissertation compares the grid filter only)",
+    "benchmark_coverage95": "Extension: 95 % credible-interval coverage per estimator",
+    "pressure_along_references": "Extension: pressure differences along the references of "
+                                 "Eqs. 5.29-5.30",
+    "closed_loop_tracking": "Extension: closed-loop tracking of Eq. 5.27 on the true state",
+    "optimized_path": "Extension: IPOPT observability-optimal path (cf. Fig. 5.6a, Eq. 5.29)",
+    "sinusoid_search": "Extension: the best admissible sinusoid of the Fig. 5.4 family",
+    "sensor_placement": "Extension: E-optimal sensor placement on the foil (cf. Fig. 5.2)",
+}
+
+
+def figure_caption(name: str, section: str = "") -> str:
+    """What a figure reproduces: ``fig5_9_tracking_ref1`` -> ``Fig. 5.9 — tracking ref1``.
+
+    Names start with ``figX_Y`` (dissertation Fig. X.Y, an optional panel
+    letter) or ``eqX_Y`` (Eq. X.Y); other names are extensions, captioned from
+    :data:`EXTENSION_CAPTIONS` or marked as such with the problem's section.
+
+    Examples
+    --------
+    >>> figure_caption("fig3_5a_perturbation")
+    'Fig. 3.5(a) — perturbation'
+    >>> figure_caption("eq3_12_survival")
+    'Eq. 3.12 — survival'
+    >>> figure_caption("speed_map", "§5.4")
+    'Extension (§5.4) — speed map'
+    """
+    m = _FIGURE_REF.match(name)
+    if m:
+        kind, major, minor, panel = m.groups()
+        ref = f"{'Fig.' if kind == 'fig' else 'Eq.'} {major}.{minor}" + (f"({panel})" if panel else "")
+        rest = name[m.end():].replace("_", " ").strip()
+        return f"{ref} — {rest}" if rest else ref
+    if name in EXTENSION_CAPTIONS:
+        return EXTENSION_CAPTIONS[name]
+    where = f" ({section})" if section else ""
+    return f"Extension{where} — {name.replace('_', ' ')}"
+
+
 def _summary_rows(records, failures):
     rows = []
     for rec in records:
@@ -95,7 +146,8 @@ def _markdown(records, failures, figures, meta) -> str:
         for name, table in rec.result.tables.items():
             lines += [f"### {name}", "", table, ""]
         for name, rel, _ in figures.get(rec.problem.name, []):
-            lines += [f"![{name}]({rel})", ""]
+            caption = figure_caption(name, rec.problem.section)
+            lines += [f"![{caption}]({rel})", "", f"*{caption}*", ""]
     for f in failures:
         lines += [f"## {f.name} ({f.section}) — error", "", "```", f.traceback.strip(), "```", ""]
     lines += ["## Versions", ""] + [f"- {k}: {v}" for k, v in meta["versions"].items()] + [""]
@@ -103,62 +155,147 @@ def _markdown(records, failures, figures, meta) -> str:
 
 
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;max-width:1100px;margin:2em auto;
-padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:1em 0;font-size:0.9em}
+body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;max-width:1150px;margin:2em auto;
+padding:0 1em;color:#222;line-height:1.4}
+table{border-collapse:collapse;margin:0.6em 0;font-size:0.88em}
 th,td{border:1px solid #ccc;padding:3px 8px;text-align:left;vertical-align:top}
+td.num{text-align:right;font-variant-numeric:tabular-nums}
 th{background:#f0f0f0}.pass{color:#11702a;font-weight:600}.fail,.error{color:#b00020;font-weight:600}
-img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}figure{margin:1em 0}
+.na{color:#777}
+img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}figure img{max-width:min(100%,920px)}figure{margin:1.2em 0}
+figcaption{font-size:0.9em;color:#444}
 pre{background:#f7f7f7;padding:0.8em;overflow:auto}
+nav.toc{columns:2;font-size:0.9em;background:#fafafa;border:1px solid #e4e4e4;padding:0.5em 1.5em}
+nav.toc ol{margin:0.2em 0}nav.toc li{break-inside:avoid}
+.thumbs{display:grid;grid-template-columns:repeat(auto-fill,minmax(170px,1fr));gap:10px;margin:1em 0}
+.thumbs a{display:block;text-decoration:none;color:#333;font-size:0.75em;border:1px solid #e4e4e4;
+padding:4px;background:#fff}
+.thumbs img{border:0;margin:0;width:100%;height:110px;object-fit:contain}
+details{margin:0.6em 0}summary{cursor:pointer;color:#1a4f8b}
+.badge{font-size:0.7em;vertical-align:middle;padding:1px 6px;border-radius:3px;color:#fff}
+.badge.pass{background:#11702a}.badge.fail,.badge.error{background:#b00020}
 """
+
+#: Runs when the page loads: counts images that failed to decode (the headless
+#: Chromium check of ``tests/test_report_browser.py`` reads the attribute).
+_SELF_CHECK = """<script>
+window.addEventListener('load', function () {
+  var broken = 0;
+  document.querySelectorAll('img').forEach(function (im) {
+    if (!im.complete || im.naturalWidth === 0) { broken += 1; }
+  });
+  document.body.setAttribute('data-broken-images', String(broken));
+});
+</script>"""
+
+
+def _fig_id(problem: str, name: str) -> str:
+    return f"fig-{_slug(problem)}-{_slug(name)}"
+
+
+def _rows_html(rec, e) -> str:
+    out = ["<table><tr><th>quantity</th><th>method</th><th>ours</th><th>reference</th>"
+           "<th>value</th><th>deviation</th><th>status</th><th>source / why</th></tr>"]
+    for r in rec.rows:
+        status = {None: "n/a", True: "pass", False: "fail"}[r.passed]
+        css = {"n/a": "na"}.get(status, status)
+        unit = f" {e(r.unit)}" if r.unit else ""
+        extra = "; ".join(x for x in (r.source, r.why) if x)
+        out.append(
+            f"<tr><td>{e(r.quantity)}</td><td>{e(r.method)}</td>"
+            f"<td class='num'>{e(format_value(r.value, REPORT_DIGITS))}{unit}</td>"
+            f"<td>{e(r.reference_label)}</td>"
+            f"<td class='num'>{e(format_value(r.reference_value, REPORT_DIGITS))}</td>"
+            f"<td class='num'>{e(format_deviation(r.deviation, r.deviation_kind))}</td>"
+            f"<td class='{css}'>{status.upper()}</td><td>{e(extra)}</td></tr>")
+    out.append("</table>")
+    table = "".join(out)
+    if len(rec.rows) <= COLLAPSE_ROWS:
+        return table
+    n_pass = sum(r.passed is True for r in rec.rows)
+    n_fail = sum(r.passed is False for r in rec.rows)
+    return (f"<details{' open' if n_fail else ''}><summary>{len(rec.rows)} comparison rows: "
+            f"{n_pass} pass, {n_fail} fail — show / hide</summary>{table}</details>")
 
 
 def _html(records, failures, figures, meta) -> str:
     e = html.escape
+    total = sum(rec.timings.get("solve_s", 0.0) + rec.timings.get("figures_s", 0.0)
+                for rec in records)
+    n_ok = sum(rec.passed for rec in records)
     parts = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+             "<meta name='viewport' content='width=device-width, initial-scale=1'>",
              "<title>Pursuit workbench — reproduction report</title>",
              f"<style>{_CSS}</style></head><body>",
              "<h1>Reproduction report</h1>",
-             f"<p>Generated {e(meta['generated'])} — mode: {'quick' if meta['quick'] else 'full'}."
-             " Every published number stands beside ours with its deviation and status.</p>",
+             f"<p>Generated {e(meta['generated'])} — mode: {'quick' if meta['quick'] else 'full'}"
+             f" — <b>{n_ok}/{len(records) + len(failures)} problems pass</b>, "
+             f"{total:.0f} s of solving and plotting. Every published number stands beside ours "
+             "with its deviation and status; cross-method rows compare our own independent "
+             "methods.</p>",
+             "<h2 id='summary'>Summary</h2>",
              "<table><tr><th>problem</th><th>section</th><th>status</th><th>rows passed</th>"
              "<th>solve time (s)</th><th>message</th></tr>"]
     for row in _summary_rows(records, failures):
         name, section, status, npass, t, msg = row
         parts.append(f"<tr><td><a href='#{e(_slug(name))}'>{e(name)}</a></td><td>{e(section)}</td>"
-                     f"<td class='{status}'>{status}</td><td>{npass}</td><td>{t}</td>"
-                     f"<td>{e(str(msg))}</td></tr>")
+                     f"<td class='{status}'>{status}</td><td class='num'>{npass}</td>"
+                     f"<td class='num'>{t}</td><td>{e(str(msg))}</td></tr>")
     parts.append("</table>")
+    thumbs = []
     for rec in records:
+        for name, _, data in figures.get(rec.problem.name, []):
+            b64 = base64.b64encode(thumbnail_png(data)).decode("ascii")
+            caption = figure_caption(name, rec.problem.section)
+            thumbs.append(f"<a href='#{_fig_id(rec.problem.name, name)}' title='{e(caption)}'>"
+                          f"<img alt='{e(caption)}' src='data:image/png;base64,{b64}'>"
+                          f"{e(caption)}</a>")
+    if thumbs:
+        parts.append("<h2 id='figures'>Figures</h2><div class='thumbs'>" + "".join(thumbs)
+                     + "</div>")
+    toc = ["<h2 id='contents'>Contents</h2><nav class='toc'><ol>"]
+    for rec in records:
+        sub = [f"<li><a href='#{_fig_id(rec.problem.name, n)}'>"
+               f"{e(figure_caption(n, rec.problem.section))}</a></li>"
+               for n, _, _ in figures.get(rec.problem.name, [])]
+        sub += [f"<li><a href='#{e(_slug(rec.problem.name))}-{e(_slug(t))}'>{e(t)}</a></li>"
+                for t in rec.result.tables]
+        toc.append(f"<li><a href='#{e(_slug(rec.problem.name))}'>{e(rec.problem.name)}</a> "
+                   f"({e(rec.problem.section)})" + (f"<ol>{''.join(sub)}</ol>" if sub else "")
+                   + "</li>")
+    toc += [f"<li><a href='#{e(_slug(f.name))}'>{e(f.name)}</a> — error</li>" for f in failures]
+    toc.append("<li><a href='#versions'>Versions</a></li></ol></nav>")
+    parts += toc
+    for rec in records:
+        status = "pass" if rec.passed else "fail"
         parts.append(f"<h2 id='{e(_slug(rec.problem.name))}'>{e(rec.problem.name)} "
-                     f"<small>({e(rec.problem.section)})</small></h2><p>{e(rec.problem.summary)}</p>")
+                     f"<small>({e(rec.problem.section)})</small> "
+                     f"<span class='badge {status}'>{status}</span></h2>"
+                     f"<p>{e(rec.problem.summary)}</p>")
         if not rec.result.success:
             parts.append(f"<p class='fail'>Solve reported failure: {e(rec.result.message)}</p>")
-        parts.append("<table><tr><th>quantity</th><th>method</th><th>ours</th><th>reference</th>"
-                     "<th>value</th><th>deviation</th><th>status</th><th>source / why</th></tr>")
-        for r in rec.rows:
-            status = {None: "n/a", True: "pass", False: "fail"}[r.passed]
-            unit = f" {e(r.unit)}" if r.unit else ""
-            extra = "; ".join(x for x in (r.source, r.why) if x)
-            parts.append(
-                f"<tr><td>{e(r.quantity)}</td><td>{e(r.method)}</td>"
-                f"<td>{e(format_value(r.value))}{unit}</td><td>{e(r.reference_label)}</td>"
-                f"<td>{e(format_value(r.reference_value))}</td>"
-                f"<td>{e(format_deviation(r.deviation, r.deviation_kind))}</td>"
-                f"<td class='{status}'>{status.upper()}</td><td>{e(extra)}</td></tr>")
-        parts.append("</table>")
+        parts.append(_rows_html(rec, e))
         for name, table in rec.result.tables.items():
-            parts.append(f"<h3>{e(name)}</h3>{_markdown_table_html(table)}")
+            body = _markdown_table_html(table)
+            n_lines = table.count("\n") + 1
+            if n_lines > COLLAPSE_ROWS + 2:
+                body = f"<details><summary>{n_lines - 2} rows — show / hide</summary>{body}</details>"
+            parts.append(f"<a id='{e(_slug(rec.problem.name))}-{e(_slug(name))}'></a>"
+                         f"<h3>{e(name)}</h3>{body}")
         for name, _, data in figures.get(rec.problem.name, []):
             b64 = base64.b64encode(data).decode("ascii")
-            parts.append(f"<figure><img alt='{e(name)}' src='data:image/png;base64,{b64}'>"
-                         f"<figcaption>{e(name)}</figcaption></figure>")
+            caption = figure_caption(name, rec.problem.section)
+            parts.append(f"<figure id='{_fig_id(rec.problem.name, name)}'>"
+                         f"<img alt='{e(caption)}' src='data:image/png;base64,{b64}'>"
+                         f"<figcaption>{e(caption)} <small>({e(rec.problem.name)}, "
+                         f"{e(rec.problem.section)}; file {e(name)}.png)</small></figcaption>"
+                         "</figure>")
     for f in failures:
         parts.append(f"<h2 id='{e(_slug(f.name))}' class='error'>{e(f.name)} — error</h2>"
                      f"<pre>{e(f.traceback)}</pre>")
-    parts.append("<h2>Versions</h2><ul>")
+    parts.append("<h2 id='versions'>Versions</h2><ul>")
     parts += [f"<li>{e(k)}: {e(str(v))}</li>" for k, v in meta["versions"].items()]
-    parts.append("</ul></body></html>")
+    parts.append(f"</ul>{_SELF_CHECK}</body></html>")
     return "\n".join(parts)
 
 
@@ -206,7 +343,7 @@ def write_report(records, failures, out: str | Path, *, quick: bool,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figures = {rec.problem.name: _write_figures(rec, out) for rec in records}
-    meta = {"generated": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+    meta = {"generated": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
             "quick": quick, "versions": versions}
     results = {rec.problem.name: rec.to_dict() for rec in records}
     for f in failures:
