@@ -52,6 +52,23 @@ API_PAGES = {
 }
 
 
+
+def _discover_subpackages() -> None:
+    """Give every public subpackage of ``workbench`` a page, listed or not (e.g. a new one)."""
+    import pkgutil
+
+    listed = {m for m, _, _ in API_PAGES.values()}
+    for info in pkgutil.iter_modules(workbench.__path__):
+        name = f"workbench.{info.name}"
+        if info.ispkg and not info.name.startswith("_") and name not in listed:
+            mod = importlib.import_module(name)
+            title = (mod.__doc__ or info.name).strip().splitlines()[0].rstrip(".")
+            API_PAGES[info.name] = (name, title, ())
+
+
+_discover_subpackages()
+
+
 def _home(obj) -> str | None:
     """The documented package an object is defined in (longest match), if any."""
     mod = getattr(obj, "__module__", None) or getattr(obj, "__name__", "")

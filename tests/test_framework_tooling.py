@@ -38,6 +38,11 @@ def test_every_public_subpackage_has_an_api_page_and_each_name_one_home():
     for pkg in ("flow", "models", "pam", "periodic", "pursuit", "observability", "estimation",
                 "optimize", "numeric", "sweeps", "reporting", "params", "results"):
         assert f"{pkg}.rst" in pages, pkg
+    import pkgutil
+
+    for info in pkgutil.iter_modules(workbench.__path__):  # new subpackages get a page too
+        if info.ispkg and not info.name.startswith("_"):
+            assert f"{info.name}.rst" in pages, info.name
     # a re-exported name is documented once, on the page of the package that defines it
     assert ":exclude-members: FlowMap, IntegratorOptions" in pages["periodic.rst"]
     assert "ParameterError" in pages["flow.rst"].split("exclude-members:")[1]
