@@ -39,18 +39,34 @@ API_PAGES = {
     "pursuit": ("workbench.pursuit", "Pursuit with the Chaplygin fish", ()),
     "observability": ("workbench.observability", "Observability", ()),
     "estimation": ("workbench.estimation", "Estimation", ()),
-    "optimize": ("workbench.optimize", "Optimisation",
-                 ("workbench.optimize.fourier_path", "workbench.optimize.path_constraints",
-                  "workbench.optimize.observability_path", "workbench.optimize.sensor_placement")),
+    "optimize": (
+        "workbench.optimize",
+        "Optimisation",
+        (
+            "workbench.optimize.fourier_path",
+            "workbench.optimize.path_constraints",
+            "workbench.optimize.observability_path",
+            "workbench.optimize.sensor_placement",
+        ),
+    ),
     "sweeps": ("workbench.sweeps", "Sweeps", ()),
-    "problems": ("workbench.problem", "Problems, runs and the catalogue",
-                 ("workbench.catalogue", "workbench.runner", "workbench.io")),
-    "reporting": ("workbench.reporting", "Reporting",
-                  ("workbench.reporting.report", "workbench.reporting.tables",
-                   "workbench.reporting.figures", "workbench.reporting.timings",
-                   "workbench.reporting.browser_check")),
+    "problems": (
+        "workbench.problem",
+        "Problems, runs and the catalogue",
+        ("workbench.catalogue", "workbench.runner", "workbench.io"),
+    ),
+    "reporting": (
+        "workbench.reporting",
+        "Reporting",
+        (
+            "workbench.reporting.report",
+            "workbench.reporting.tables",
+            "workbench.reporting.figures",
+            "workbench.reporting.timings",
+            "workbench.reporting.browser_check",
+        ),
+    ),
 }
-
 
 
 def _discover_subpackages() -> None:
@@ -79,10 +95,17 @@ def _home(obj) -> str | None:
 def api_pages() -> dict[str, str]:
     """The reST source of ``api/index.rst`` and of one page per public subpackage."""
     pages = {}
-    index = ["API reference", "=============", "",
-             "One page per public subpackage.  Import from the package",
-             "(``from workbench.flow import StreetSetup``); submodules are implementation "
-             "detail.", "", ".. toctree::", "   :maxdepth: 1", ""]
+    index = [
+        "API reference",
+        "=============",
+        "",
+        "One page per public subpackage.  Import from the package",
+        "(``from workbench.flow import StreetSetup``); submodules are implementation detail.",
+        "",
+        ".. toctree::",
+        "   :maxdepth: 1",
+        "",
+    ]
     for page, (name, title, extra) in API_PAGES.items():
         index.append(f"   {page}")
         heading = f"``{name}`` — {title}"
@@ -92,10 +115,13 @@ def api_pages() -> dict[str, str]:
         if public is None:
             lines.append("   :no-members:")
         else:
-            skip = sorted(n for n in public
-                          if isinstance(getattr(mod, n), type(mod))  # submodules
-                          or _home(getattr(mod, n)) not in (None, name)
-                          and not _home(getattr(mod, n)).startswith(name + "."))
+            skip = sorted(
+                n
+                for n in public
+                if isinstance(getattr(mod, n), type(mod))  # submodules
+                or _home(getattr(mod, n)) not in (None, name)
+                and not _home(getattr(mod, n)).startswith(name + ".")
+            )
             if skip:
                 lines.append("   :exclude-members: " + ", ".join(skip))
         lines.append("")
@@ -126,9 +152,16 @@ extensions = [
     "sphinx_gallery.gen_gallery",
 ]
 source_suffix = {".rst": "restructuredtext"}
-exclude_patterns = ["_build", "*.md", "auto_examples/*.ipynb", "auto_examples/*.py",
-                    "auto_examples/*.zip", "auto_examples/*.md5", "auto_examples/*.json",
-                    "sg_execution_times.rst"]
+exclude_patterns = [
+    "_build",
+    "*.md",
+    "auto_examples/*.ipynb",
+    "auto_examples/*.py",
+    "auto_examples/*.zip",
+    "auto_examples/*.md5",
+    "auto_examples/*.json",
+    "sg_execution_times.rst",
+]
 templates_path: list[str] = []
 
 autodoc_default_options = {"members": True, "show-inheritance": True}

@@ -24,9 +24,14 @@ import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
 
-from workbench.periodic import (ContinuationOptions, FlowMap, IntegratorOptions,
-                                ShootingOptions, continue_periodic_orbit,
-                                limit_cycle_by_shooting)
+from workbench.periodic import (
+    ContinuationOptions,
+    FlowMap,
+    IntegratorOptions,
+    ShootingOptions,
+    continue_periodic_orbit,
+    limit_cycle_by_shooting,
+)
 
 # %%
 # The model: a CasADi Function ``f(x, p) -> xdot`` with named inputs
@@ -35,8 +40,10 @@ x = ca.SX.sym("x", 2)
 p = ca.SX.sym("p", 3)  # (mu, omega, b)
 mu, omega, b = p[0], p[1], p[2]
 r2 = x[0] ** 2 + x[1] ** 2
-xdot = ca.vertcat(mu * x[0] - omega * x[1] - r2 * (x[0] - b * x[1]),
-                  omega * x[0] + mu * x[1] - r2 * (x[1] + b * x[0]))
+xdot = ca.vertcat(
+    mu * x[0] - omega * x[1] - r2 * (x[0] - b * x[1]),
+    omega * x[0] + mu * x[1] - r2 * (x[1] + b * x[0]),
+)
 rhs = ca.Function("stuart_landau", [x, p], [xdot], ["x", "p"], ["xdot"])
 flow = FlowMap(rhs, IntegratorOptions(reltol=1e-11, abstol=1e-13))
 
@@ -63,8 +70,9 @@ def check(label, value, reference, rtol):
 # Newton shooting from a rough guess
 # ----------------------------------
 # The guess is off the cycle (radius 1.3) and the period guess is 10 % off.
-orbit = limit_cycle_by_shooting(flow, params, x0_guess=[1.3, 0.0], period_guess=3.6,
-                                options=ShootingOptions(tol=1e-10))
+orbit = limit_cycle_by_shooting(
+    flow, params, x0_guess=[1.3, 0.0], period_guess=3.6, options=ShootingOptions(tol=1e-10)
+)
 print(orbit.status, "-", orbit.message)
 if not orbit.success:
     sys.exit(f"shooting failed: {orbit.message}")
@@ -81,9 +89,14 @@ check("non-trivial multiplier", float(abs(fl.nontrivial[0])), multiplier, 1e-6)
 # Natural-parameter continuation with multiple shooting, stepping mu down
 # from 1 to 0.1; every accepted point is a converged orbit.
 branch = continue_periodic_orbit(
-    flow, params, 0, orbit,
-    ContinuationOptions(method="natural", h0=-0.1, h_max=0.1, lam_min=0.1, max_points=12,
-                        n_segments=2))
+    flow,
+    params,
+    0,
+    orbit,
+    ContinuationOptions(
+        method="natural", h0=-0.1, h_max=0.1, lam_min=0.1, max_points=12, n_segments=2
+    ),
+)
 print(f"branch: {len(branch.points)} points, status {branch.status!r}")
 for point in branch.points:
     r_ref, t_ref, m_ref = closed_form(point.lam)

@@ -25,8 +25,14 @@ import sys
 import matplotlib.pyplot as plt
 import numpy as np
 
-from workbench.estimation import (GridAxis, GridBayesFilter, ParticleFilter, ParticleOptions,
-                                  StateSpaceModel, UnscentedFilter)
+from workbench.estimation import (
+    GridAxis,
+    GridBayesFilter,
+    ParticleFilter,
+    ParticleOptions,
+    StateSpaceModel,
+    UnscentedFilter,
+)
 
 Q, R, K = 10.0, 1.0, 60  # process and measurement noise variances, steps
 P0 = 5.0  # prior x_0 ~ N(0, 5)
@@ -40,10 +46,13 @@ def drift(x, k):
 # The model, vectorised over rows; the input ``u`` is the step index k
 # ---------------------------------------------------------------------
 model = StateSpaceModel(
-    state_names=("x",), periods=(None,),
+    state_names=("x",),
+    periods=(None,),
     transition=lambda x, u, dt: drift(x, u),
     measurement=lambda x, u: x * x / 20.0,
-    R=np.array([[R]]), diffusion=np.array([Q]))  # Q = diffusion * dt with dt = 1
+    R=np.array([[R]]),
+    diffusion=np.array([Q]),
+)  # Q = diffusion * dt with dt = 1
 
 rng = np.random.default_rng(7)
 x_true = np.empty(K)
@@ -51,20 +60,20 @@ x = rng.normal(0.0, np.sqrt(P0))
 for k in range(K):
     x = drift(x, k) + rng.normal(0.0, np.sqrt(Q))
     x_true[k] = x
-z = x_true ** 2 / 20.0 + rng.normal(0.0, np.sqrt(R), K)
+z = x_true**2 / 20.0 + rng.normal(0.0, np.sqrt(R), K)
 
 # %%
 # Independent reference: a fine point-mass filter
 # -----------------------------------------------
 nodes = np.linspace(-40.0, 40.0, 2001)
 dx = nodes[1] - nodes[0]
-p_ref = np.exp(-0.5 * nodes ** 2 / P0)
+p_ref = np.exp(-0.5 * nodes**2 / P0)
 p_ref /= p_ref.sum()
 ref_mean, ref_sd, ref_density = np.empty(K), np.empty(K), []
 for k in range(K):
     kernel = np.exp(-0.5 * (nodes[:, None] - drift(nodes, k)[None, :]) ** 2 / Q)
     p_ref = kernel @ p_ref
-    p_ref *= np.exp(-0.5 * (z[k] - nodes ** 2 / 20.0) ** 2 / R)
+    p_ref *= np.exp(-0.5 * (z[k] - nodes**2 / 20.0) ** 2 / R)
     p_ref /= p_ref.sum()
     ref_mean[k] = nodes @ p_ref
     ref_sd[k] = np.sqrt((nodes - ref_mean[k]) ** 2 @ p_ref)
@@ -99,8 +108,11 @@ checks = [
     ("grid mean error < 0.05 sd", score["grid"], score["grid"] < 0.05),
     ("particle mean error < 0.15 sd (Monte Carlo)", score["particle"], score["particle"] < 0.15),
     ("grid final density TV distance < 0.05", tv, tv < 0.05),
-    ("UKF misses the second mode: error > 5x the grid's", score["UKF"],
-     score["UKF"] > 5 * score["grid"]),
+    (
+        "UKF misses the second mode: error > 5x the grid's",
+        score["UKF"],
+        score["UKF"] > 5 * score["grid"],
+    ),
 ]
 for label, value, ok in checks:
     print(f"{'ok  ' if ok else 'FAIL'} {label}: {value:.4f}")
@@ -117,8 +129,9 @@ ax1.set(xlabel="step k", ylabel="posterior mean of x")
 ax1.legend(fontsize=8)
 ax2.plot(nodes, ref_density[-1], "k-", lw=2, label="reference")
 ax2.plot(grid.nodes(0), grid_density, "C0--", label="grid filter")
-ax2.hist(pf.x[:, 0], bins=80, density=True, weights=pf.weights, alpha=0.4,
-         color="C1", label="particles")
+ax2.hist(
+    pf.x[:, 0], bins=80, density=True, weights=pf.weights, alpha=0.4, color="C1", label="particles"
+)
 ax2.axvline(x_true[-1], color="k", ls=":", label="truth")
 ax2.set(xlabel="x", ylabel=f"posterior density at k = {K - 1}", xlim=(-30, 30))
 ax2.legend(fontsize=8)

@@ -28,12 +28,18 @@ import matplotlib.pyplot as plt
 import numpy as np
 import scipy.linalg
 
-from workbench.estimation import (GridAxis, GridBayesFilter, LinearGaussianSystem,
-                                  ParticleFilter, ParticleOptions, UnscentedFilter,
-                                  kalman_reference)
+from workbench.estimation import (
+    GridAxis,
+    GridBayesFilter,
+    LinearGaussianSystem,
+    ParticleFilter,
+    ParticleOptions,
+    UnscentedFilter,
+    kalman_reference,
+)
 
 omega, zeta, dt, K = 1.2, 0.15, 0.1, 120
-A = np.array([[0.0, 1.0], [-omega ** 2, -2 * zeta * omega]])
+A = np.array([[0.0, 1.0], [-(omega**2), -2 * zeta * omega]])
 H = np.array([[1.0, 0.0]])
 Qc = np.array([[0.02, 0.03], [0.03, 0.08]])  # correlation 0.75
 R = np.array([[0.05]])
@@ -80,13 +86,19 @@ for k in range(K):
 xi0, Pxi0 = Linv @ m0, Linv @ P0 @ Linv.T
 box = 5.0 * np.sqrt(np.diag(Linv @ scipy.linalg.solve_continuous_lyapunov(A, -Qc) @ Linv.T))
 lo, hi = np.minimum(xi0, 0) - box, np.maximum(xi0, 0) + box
-grid = GridBayesFilter(model, [GridAxis("x0", lo[0], hi[0], 150),
-                               GridAxis("x1", lo[1], hi[1], 150)], gate_sigma=None)
+grid = GridBayesFilter(
+    model, [GridAxis("x0", lo[0], hi[0], 150), GridAxis("x1", lo[1], hi[1], 150)], gate_sigma=None
+)
 pts = grid.points() - xi0
 grid.set_log_prior((-0.5 * np.sum(pts @ np.linalg.inv(Pxi0) * pts, axis=1)).reshape(grid.shape))
 ukf = UnscentedFilter(model, xi0, Pxi0, gate_sigma=None)
-pf = ParticleFilter(model, xi0 + rng.standard_normal((4000, 2)) @ np.linalg.cholesky(Pxi0).T,
-                    rng, ParticleOptions(n_particles=4000), gate_sigma=None)
+pf = ParticleFilter(
+    model,
+    xi0 + rng.standard_normal((4000, 2)) @ np.linalg.cholesky(Pxi0).T,
+    rng,
+    ParticleOptions(n_particles=4000),
+    gate_sigma=None,
+)
 filters = {"UKF": ukf, "grid": grid, "particle": pf}
 est = {name: np.empty((K, 2)) for name in filters}
 est_cov = {name: np.empty((K, 2, 2)) for name in filters}
@@ -113,12 +125,22 @@ def worst(mean):
 checks = [
     ("whitened workbench Kalman == correlated-Q Kalman", worst(wb_mean @ L.T), 1e-8),
     ("UKF (exact on a linear model)", worst(est["UKF"]), 1e-6),
-    ("UKF covariance, relative", float(np.max(np.abs(est_cov["UKF"] - kf_cov)
-                                              / np.abs(kf_cov).max())), 1e-6),
-    ("grid filter (150 x 150 nodes), mean over the run", float(np.mean(np.abs(est["grid"] - kf_mean) / sd)), 0.05),
+    (
+        "UKF covariance, relative",
+        float(np.max(np.abs(est_cov["UKF"] - kf_cov) / np.abs(kf_cov).max())),
+        1e-6,
+    ),
+    (
+        "grid filter (150 x 150 nodes), mean over the run",
+        float(np.mean(np.abs(est["grid"] - kf_mean) / sd)),
+        0.05,
+    ),
     ("grid filter, worst step", worst(est["grid"]), 0.15),
-    ("particle filter, mean over the run", float(np.mean(np.abs(est["particle"] - kf_mean)
-                                                         / sd)), 0.1),
+    (
+        "particle filter, mean over the run",
+        float(np.mean(np.abs(est["particle"] - kf_mean) / sd)),
+        0.1,
+    ),
 ]
 for label, value, tol in checks:
     print(f"{'ok  ' if value <= tol else 'FAIL'} {label}: {value:.3g} (tolerance {tol:g})")
@@ -129,8 +151,13 @@ for label, value, tol in checks:
 t = dt * np.arange(1, K + 1)
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), layout="constrained")
 for i, (ax, label) in enumerate(zip(axes, ("position p", "velocity v"))):
-    ax.fill_between(t, kf_mean[:, i] - 2 * sd[:, i], kf_mean[:, i] + 2 * sd[:, i],
-                    color="0.85", label="Kalman ±2σ")
+    ax.fill_between(
+        t,
+        kf_mean[:, i] - 2 * sd[:, i],
+        kf_mean[:, i] + 2 * sd[:, i],
+        color="0.85",
+        label="Kalman ±2σ",
+    )
     ax.plot(t, truth[:, i], "k.", ms=3, label="truth")
     ax.plot(t, kf_mean[:, i], "k-", label="Kalman")
     for name, style in (("UKF", "C0--"), ("grid", "C1:"), ("particle", "C2-.")):

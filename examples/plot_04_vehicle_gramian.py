@@ -35,8 +35,13 @@ tau = 3.0
 
 s = ca.SX.sym("s", 3)
 a = ca.SX.sym("u", 2)
-f = ca.Function("unicycle", [s, a], [ca.vertcat(a[0] * ca.cos(s[2]), a[0] * ca.sin(s[2]), a[1])],
-                ["x", "u"], ["xdot"])
+f = ca.Function(
+    "unicycle",
+    [s, a],
+    [ca.vertcat(a[0] * ca.cos(s[2]), a[0] * ca.sin(s[2]), a[1])],
+    ["x", "u"],
+    ["xdot"],
+)
 h = ca.Function("range", [s, a], [ca.sqrt(s[0] ** 2 + s[1] ** 2)], ["x", "u"], ["y"])
 
 # %%
@@ -50,27 +55,45 @@ W_emp = empirical_gramian(f, h, x0, tau, u=u, eps=1e-3)
 # Independent reference: scipy's integrator and central differences
 # ------------------------------------------------------------------
 def range_history(start, t):
-    sol = solve_ivp(lambda _, z: [u[0] * np.cos(z[2]), u[0] * np.sin(z[2]), u[1]],
-                    (0.0, tau), start, t_eval=t, rtol=1e-12, atol=1e-12)
+    sol = solve_ivp(
+        lambda _, z: [u[0] * np.cos(z[2]), u[0] * np.sin(z[2]), u[1]],
+        (0.0, tau),
+        start,
+        t_eval=t,
+        rtol=1e-12,
+        atol=1e-12,
+    )
     return np.hypot(sol.y[0], sol.y[1])
 
 
 t = np.linspace(0.0, tau, 3001)
 eps = 1e-5
-dy = np.stack([(range_history(x0 + eps * e, t) - range_history(x0 - eps * e, t)) / (2 * eps)
-               for e in np.eye(3)])
+dy = np.stack(
+    [
+        (range_history(x0 + eps * e, t) - range_history(x0 - eps * e, t)) / (2 * eps)
+        for e in np.eye(3)
+    ]
+)
 W_ref = np.trapezoid(dy[:, None, :] * dy[None, :, :], t, axis=2)
 
 # %%
 # The unobservable direction
 # --------------------------
 ind = observability_indices(W_exact)
-null = ind.unobservable_directions[:, 0] if ind.unobservable_directions.size else ind.weakest_direction
+null = (
+    ind.unobservable_directions[:, 0] if ind.unobservable_directions.size else ind.weakest_direction
+)
 rotation = np.array([-x0[1], x0[0], 1.0]) / np.linalg.norm([-x0[1], x0[0], 1.0])
 alignment = abs(float(null @ rotation))
 print("singular values:", np.array2string(ind.singular_values, precision=4))
-print("status:", ind.status, "| rank", ind.rank, "| weakest direction",
-      np.array2string(ind.weakest_direction, precision=4))
+print(
+    "status:",
+    ind.status,
+    "| rank",
+    ind.rank,
+    "| weakest direction",
+    np.array2string(ind.weakest_direction, precision=4),
+)
 
 scale = np.abs(W_ref).max()
 checks = [
@@ -92,8 +115,14 @@ c, s_ = np.cos(0.3), np.sin(0.3)
 rotated = np.array([c * x0[0] - s_ * x0[1], s_ * x0[0] + c * x0[1], x0[2] + 0.3])
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6), layout="constrained")
 for start, label in ((x0, "initial state"), (rotated, "rotated about the beacon")):
-    sol = solve_ivp(lambda _, z: [u[0] * np.cos(z[2]), u[0] * np.sin(z[2]), u[1]],
-                    (0.0, tau), start, t_eval=t, rtol=1e-10, atol=1e-10)
+    sol = solve_ivp(
+        lambda _, z: [u[0] * np.cos(z[2]), u[0] * np.sin(z[2]), u[1]],
+        (0.0, tau),
+        start,
+        t_eval=t,
+        rtol=1e-10,
+        atol=1e-10,
+    )
     ax1.plot(sol.y[0], sol.y[1], label=label)
     ax2.plot(t, np.hypot(sol.y[0], sol.y[1]), label=label, lw=3 if start is x0 else 1)
 ax1.plot(0, 0, "k*", ms=12, label="beacon")

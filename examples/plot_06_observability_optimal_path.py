@@ -30,8 +30,12 @@ import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
 
-from workbench.observability import (HorizonGramian, exact_gramian, observability_indices,
-                                     sampled_rule)
+from workbench.observability import (
+    HorizonGramian,
+    exact_gramian,
+    observability_indices,
+    sampled_rule,
+)
 
 v, sigma, fs, tau = 1.0, 0.01, 4.0, 10.0  # m/s, rad, Hz, s
 N = int(fs * tau)  # samples = heading hold intervals
@@ -45,8 +49,9 @@ r_min = 3.0  # stand-off, m
 # ---------------------------------------------------------------------
 x = ca.SX.sym("x", 2)
 psi = ca.SX.sym("psi", 1)
-dynamics = ca.Function("vehicle", [x, psi], [v * ca.vertcat(ca.cos(psi), ca.sin(psi))],
-                       ["x", "u"], ["xdot"])
+dynamics = ca.Function(
+    "vehicle", [x, psi], [v * ca.vertcat(ca.cos(psi), ca.sin(psi))], ["x", "u"], ["xdot"]
+)
 bearing = ca.Function("bearing", [x, psi], [ca.atan2(-x[1], -x[0])], ["x", "u"], ["y"])
 
 # %%
@@ -68,12 +73,15 @@ for k in range(N):  # positions at the samples, for the stand-off constraint
 scale = 1e-3  # W / scale is O(1) at the start
 # maximise t subject to W/scale - t I positive semidefinite (2 x 2: trace and determinant)
 M = W / scale - t_lam * ca.DM.eye(2)
-g = ca.vertcat(M[0, 0] + M[1, 1], M[0, 0] * M[1, 1] - M[0, 1] ** 2,
-               ca.diff(headings), *g_dist)
+g = ca.vertcat(M[0, 0] + M[1, 1], M[0, 0] * M[1, 1] - M[0, 1] ** 2, ca.diff(headings), *g_dist)
 nlp = {"x": ca.vertcat(headings, t_lam), "f": -t_lam, "g": g}
-solver = ca.nlpsol("path", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False,
-                                          "ipopt.sb": "yes", "ipopt.tol": 1e-9})
-lbg = np.concatenate([[0.0, 0.0], -max_turn * np.ones(N - 1), r_min ** 2 * np.ones(N)])
+solver = ca.nlpsol(
+    "path",
+    "ipopt",
+    nlp,
+    {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9},
+)
+lbg = np.concatenate([[0.0, 0.0], -max_turn * np.ones(N - 1), r_min**2 * np.ones(N)])
 ubg = np.concatenate([[np.inf, np.inf], max_turn * np.ones(N - 1), np.inf * np.ones(N)])
 guess = np.pi + 0.5 * np.sin(np.linspace(0, np.pi, N))  # a gentle weave towards the beacon
 sol = solver(x0=np.concatenate([guess, [0.0]]), lbg=lbg, ubg=ubg)
@@ -84,8 +92,9 @@ psi_opt = np.array(sol["x"][:N]).ravel()
 # Checks
 # ------
 W_opt = np.array(gramian(psi_opt))
-W_cvodes = exact_gramian(dynamics, bearing, start, tau, u=psi_opt[:, None], sample_rate=fs,
-                         output_scale=[sigma])
+W_cvodes = exact_gramian(
+    dynamics, bearing, start, tau, u=psi_opt[:, None], sample_rate=fs, output_scale=[sigma]
+)
 lam_opt = observability_indices(W_opt).singular_values.min()
 
 
@@ -94,29 +103,49 @@ def lam_min(headings_):
 
 
 def feasible(headings_):
-    p = start + np.vstack([[0, 0], np.cumsum(dt * v * np.c_[np.cos(headings_),
-                                                              np.sin(headings_)], 0)])[:-1]
-    return (np.all(np.abs(np.diff(headings_)) <= max_turn + 1e-6)
-            and np.all(np.hypot(*p.T) >= r_min - 1e-6))
+    p = (
+        start
+        + np.vstack([[0, 0], np.cumsum(dt * v * np.c_[np.cos(headings_), np.sin(headings_)], 0)])[
+            :-1
+        ]
+    )
+    return np.all(np.abs(np.diff(headings_)) <= max_turn + 1e-6) and np.all(
+        np.hypot(*p.T) >= r_min - 1e-6
+    )
 
 
 family = [np.full(N, np.pi + a) for a in np.linspace(-1.2, 1.2, 25)]  # straight lines
-family += [np.pi + a + w * np.arange(N) for a in np.linspace(-1.0, 1.0, 11)
-           for w in np.linspace(-max_turn, max_turn, 11)]  # arcs
+family += [
+    np.pi + a + w * np.arange(N)
+    for a in np.linspace(-1.0, 1.0, 11)
+    for w in np.linspace(-max_turn, max_turn, 11)
+]  # arcs
 best_family = max(lam_min(h) for h in family if feasible(h))
 straight = lam_min(np.zeros(N))  # straight away from the beacon
 
 checks = [
     ("IPOPT converged", status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"), status),
     ("optimal path feasible (turn rate, stand-off)", feasible(psi_opt), ""),
-    ("HorizonGramian (RK4, symbolic) = CVODES exact_gramian (relative)",
-     np.abs(W_opt - W_cvodes).max() / np.abs(W_cvodes).max() < 1e-8,
-     f"{np.abs(W_opt - W_cvodes).max() / np.abs(W_cvodes).max():.2e}"),
-    ("epigraph t = lambda_min(W)", abs(float(sol["x"][N]) * scale - lam_opt) < 1e-6 * lam_opt,
-     f"{float(sol['x'][N]) * scale:.6g} vs {lam_opt:.6g}"),
-    ("optimum beats every line and arc", lam_opt > best_family,
-     f"{lam_opt:.4g} vs best of family {best_family:.4g}"),
-    ("straight along the line of sight: range unobservable", straight < 1e-9 * lam_opt, f"{straight:.2e}"),
+    (
+        "HorizonGramian (RK4, symbolic) = CVODES exact_gramian (relative)",
+        np.abs(W_opt - W_cvodes).max() / np.abs(W_cvodes).max() < 1e-8,
+        f"{np.abs(W_opt - W_cvodes).max() / np.abs(W_cvodes).max():.2e}",
+    ),
+    (
+        "epigraph t = lambda_min(W)",
+        abs(float(sol["x"][N]) * scale - lam_opt) < 1e-6 * lam_opt,
+        f"{float(sol['x'][N]) * scale:.6g} vs {lam_opt:.6g}",
+    ),
+    (
+        "optimum beats every line and arc",
+        lam_opt > best_family,
+        f"{lam_opt:.4g} vs best of family {best_family:.4g}",
+    ),
+    (
+        "straight along the line of sight: range unobservable",
+        straight < 1e-9 * lam_opt,
+        f"{straight:.2e}",
+    ),
 ]
 for label, ok, detail in checks:
     print(f"{'ok  ' if ok else 'FAIL'} {label}: {detail}")
@@ -124,11 +153,10 @@ for label, ok, detail in checks:
 # %%
 # The path and its information
 # ----------------------------
-p_opt = start + np.vstack([[0, 0], np.cumsum(dt * v * np.c_[np.cos(psi_opt),
-                                                             np.sin(psi_opt)], 0)])
+p_opt = start + np.vstack([[0, 0], np.cumsum(dt * v * np.c_[np.cos(psi_opt), np.sin(psi_opt)], 0)])
 fig, ax = plt.subplots(figsize=(6, 4.5), layout="constrained")
 ax.add_patch(plt.Circle((0, 0), r_min, color="0.9", label="stand-off"))
-ax.plot(*p_opt.T, "C0.-", label=fr"optimal: $\lambda_{{min}}$ = {lam_opt:.3g}")
+ax.plot(*p_opt.T, "C0.-", label=rf"optimal: $\lambda_{{min}}$ = {lam_opt:.3g}")
 ax.plot([start[0], start[0] + v * tau], [0, 0], "k--", label="along the line of sight: singular")
 ax.plot(0, 0, "k*", ms=12, label="beacon")
 ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal")

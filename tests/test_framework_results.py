@@ -33,8 +33,13 @@ class _Demo(Result):
 def test_result_to_dict_encodes_fields_and_skips_data_fields():
     r = _Demo(math.inf, trace=np.arange(3.0), success=False, status="diverged", message="why")
     d = r.to_dict()
-    assert d == {"success": False, "status": "diverged", "message": "why", "x": "inf",
-                 "twice": "inf"}
+    assert d == {
+        "success": False,
+        "status": "diverged",
+        "message": "why",
+        "x": "inf",
+        "twice": "inf",
+    }
     json.dumps(d, allow_nan=False)
     with pytest.raises(dataclasses.FrozenInstanceError):
         r.x = 1.0  # results are frozen: problems keep display data apart
@@ -55,8 +60,13 @@ def _result_types():
         mod = importlib.import_module(pkg)
         for name in mod.__all__:
             obj = getattr(mod, name)
-            if isinstance(obj, type) and dataclasses.is_dataclass(obj) and name.endswith(
-                    ("Result", "Fit", "Optimum", "Assessment", "Statistics", "Capture")):
+            if (
+                isinstance(obj, type)
+                and dataclasses.is_dataclass(obj)
+                and name.endswith(
+                    ("Result", "Fit", "Optimum", "Assessment", "Statistics", "Capture")
+                )
+            ):
                 out.append(obj)
     return out
 
@@ -71,8 +81,14 @@ def test_converted_result_types_derive_from_the_base():
 
 def test_street_setup_is_the_5_5_1_testbed():
     s = StreetSetup()
-    assert (s.chord, s.thickness, s.U, s.spacing, s.gamma, s.R_p) == (0.15, 0.02, 0.15, 0.6,
-                                                                       0.0605, 49.0)
+    assert (s.chord, s.thickness, s.U, s.spacing, s.gamma, s.R_p) == (
+        0.15,
+        0.02,
+        0.15,
+        0.6,
+        0.0605,
+        49.0,
+    )
     # h = a asinh(1)/pi (von Karman's stable street, §5.2.5), written out independently
     assert H_ROW == s.h == pytest.approx(0.6 * math.log(1 + math.sqrt(2)) / math.pi, rel=1e-15)
     assert StreetSetup.ratio == VON_KARMAN_RATIO
@@ -81,9 +97,18 @@ def test_street_setup_is_the_5_5_1_testbed():
     assert m is s.model()  # built once
     d = FoilInStreet()
     assert (d.foil.chord, d.foil.thickness, d.U, d.street.spacing, d.rho) == (
-        s.chord, s.thickness, s.U, s.spacing, s.rho)
-    np.testing.assert_allclose(m.pressure_differences(0.3, -0.05, 0.06, 0.1),
-                               d.pressure_differences(0.3, -0.05, 0.06, 0.1), rtol=0, atol=0)
+        s.chord,
+        s.thickness,
+        s.U,
+        s.spacing,
+        s.rho,
+    )
+    np.testing.assert_allclose(
+        m.pressure_differences(0.3, -0.05, 0.06, 0.1),
+        d.pressure_differences(0.3, -0.05, 0.06, 0.1),
+        rtol=0,
+        atol=0,
+    )
 
 
 def test_street_setup_sensors_and_errors():
@@ -97,9 +122,18 @@ def test_street_setup_sensors_and_errors():
         StreetSetup(gamma=0.0)
 
 
-@pytest.mark.parametrize("pkg", ["workbench.flow", "workbench.periodic", "workbench.pam",
-                                 "workbench.models", "workbench.pursuit",
-                                 "workbench.estimation", "workbench.observability"])
+@pytest.mark.parametrize(
+    "pkg",
+    [
+        "workbench.flow",
+        "workbench.periodic",
+        "workbench.pam",
+        "workbench.models",
+        "workbench.pursuit",
+        "workbench.estimation",
+        "workbench.observability",
+    ],
+)
 def test_package_init_lists_its_public_names(pkg):
     mod = importlib.import_module(pkg)
     assert mod.__all__ and len(set(mod.__all__)) == len(mod.__all__)

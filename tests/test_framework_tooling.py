@@ -35,8 +35,21 @@ def test_every_public_subpackage_has_an_api_page_and_each_name_one_home():
 
     conf = runpy.run_path(str(ROOT / "docs" / "conf.py"))
     pages = conf["api_pages"]()
-    for pkg in ("flow", "models", "pam", "periodic", "pursuit", "observability", "estimation",
-                "optimize", "numeric", "sweeps", "reporting", "params", "results"):
+    for pkg in (
+        "flow",
+        "models",
+        "pam",
+        "periodic",
+        "pursuit",
+        "observability",
+        "estimation",
+        "optimize",
+        "numeric",
+        "sweeps",
+        "reporting",
+        "params",
+        "results",
+    ):
         assert f"{pkg}.rst" in pages, pkg
     import pkgutil
 

@@ -26,11 +26,15 @@ class DemoParams:
 
 def _solve(p: DemoParams, ctx: RunContext) -> ProblemResult:
     vals = {f"m{i}": 1.0 + 1e-9 * i + 0.123456789 for i in range(p.n)}
-    return ProblemResult(values={"x": 1.0},
-                         comparisons=[Comparison("x", vals, reference="m0", rtol=1e-6)],
-                         tables={"long table": "| i | v |\n|---|---|\n"
-                                 + "\n".join(f"| {i} | {i * i} |" for i in range(20))},
-                         data={})
+    return ProblemResult(
+        values={"x": 1.0},
+        comparisons=[Comparison("x", vals, reference="m0", rtol=1e-6)],
+        tables={
+            "long table": "| i | v |\n|---|---|\n"
+            + "\n".join(f"| {i} | {i * i} |" for i in range(20))
+        },
+        data={},
+    )
 
 
 def _figures(result):
@@ -44,14 +48,16 @@ def _figures(result):
     return out
 
 
-PROBLEM = Problem("demo-report", "A demo for the report layout", "§5.5", DemoParams, _solve,
-                  _figures)
+PROBLEM = Problem(
+    "demo-report", "A demo for the report layout", "§5.5", DemoParams, _solve, _figures
+)
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    rec = run_problem(PROBLEM, DemoParams(), RunContext(quick=True, progress=False),
-                      make_figures=True)
+    rec = run_problem(
+        PROBLEM, DemoParams(), RunContext(quick=True, progress=False), make_figures=True
+    )
     out = tmp_path_factory.mktemp("rep")
     report.write_report([rec], [], out, quick=True, versions={"python": "3"})
     return out, (out / "index.html").read_text(encoding="utf-8")
@@ -64,13 +70,18 @@ def test_summary_thumbnails_and_contents_come_first(built):
     assert i_summary < i_thumbs < i_toc < i_section
     assert "1/1 problems pass" in html
     thumbs = re.findall(r"<a href='#(fig-demo-report-[^']+)'[^>]*><img", html)
-    assert thumbs == ["fig-demo-report-fig5_9_tracking_ref1",
-                      "fig-demo-report-closed_loop_tracking"]
+    assert thumbs == [
+        "fig-demo-report-fig5_9_tracking_ref1",
+        "fig-demo-report-closed_loop_tracking",
+    ]
     for anchor in thumbs:
         assert f"<figure id='{anchor}'>" in html
     # thumbnails are real, smaller PNGs
-    first = re.search(r"class='thumbs'><a[^>]*><img alt='[^']*' src='data:image/png;base64,"
-                      r"([^']+)'", html).group(1)
+    first = re.search(
+        r"class='thumbs'><a[^>]*><img alt='[^']*' src='data:image/png;base64,"
+        r"([^']+)'",
+        html,
+    ).group(1)
     assert base64.b64decode(first)[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -105,8 +116,9 @@ def test_time_table_prints_where_the_time_went(built, capsys):
     assert timings_main([str(out / "missing.json")]) == 2
 
 
-chromium = pytest.mark.skipif(find_chromium() is None,
-                              reason="no Chromium (apt-get install chromium) for the render check")
+chromium = pytest.mark.skipif(
+    find_chromium() is None, reason="no Chromium (apt-get install chromium) for the render check"
+)
 
 
 @chromium
@@ -121,9 +133,12 @@ def test_report_renders_without_broken_images_or_console_errors(built, tmp_path)
 def test_the_render_check_fails_on_a_broken_image_and_a_console_error(built, tmp_path):
     _, html = built
     bad = tmp_path / "bad.html"
-    bad.write_text(html.replace("data:image/png;base64,", "data:image/png;base64,AAAA", 1)
-                   .replace("</body>", "<script>console.error('boom')</script></body>"),
-                   encoding="utf-8")
+    bad.write_text(
+        html.replace("data:image/png;base64,", "data:image/png;base64,AAAA", 1).replace(
+            "</body>", "<script>console.error('boom')</script></body>"
+        ),
+        encoding="utf-8",
+    )
     problems = browser_problems(bad)
     assert any("1 image(s) failed" in p for p in problems), problems
     assert any("boom" in p for p in problems), problems

@@ -63,8 +63,9 @@ def _fmt(value: Any) -> str:
     return repr(value)
 
 
-def _msg(name: str, requirement: str, value: Any, what: str, *, got: str | None = None,
-         verb: str = "be") -> str:
+def _msg(
+    name: str, requirement: str, value: Any, what: str, *, got: str | None = None, verb: str = "be"
+) -> str:
     text = f"{name} must {verb} {requirement} (got {_fmt(value) if got is None else got})"
     if what:
         text += f"; {name} is {what}"
@@ -72,7 +73,9 @@ def _msg(name: str, requirement: str, value: Any, what: str, *, got: str | None 
 
 
 def _as_real(name: str, value: Any, what: str) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
         raise ParameterError(name, _msg(name, "a real number", value, what), value)
     return float(value)
 
@@ -92,8 +95,9 @@ def check_finite(name: str, value: Any, *, what: str = "") -> Any:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(name, _msg(name, "a number or an array of numbers", value, what),
-                             value) from None
+        raise ParameterError(
+            name, _msg(name, "a number or an array of numbers", value, what), value
+        ) from None
     if not np.all(np.isfinite(arr)):
         raise ParameterError(name, _msg(name, "finite", value, what), value)
     return float(arr) if arr.ndim == 0 and not isinstance(value, np.ndarray) else arr
@@ -125,9 +129,16 @@ def check_nonnegative(name: str, value: Any, *, what: str = "") -> float:
     return x
 
 
-def check_range(name: str, value: Any, lo: float | None = None, hi: float | None = None,
-                *, lo_inclusive: bool = True, hi_inclusive: bool = True,
-                what: str = "") -> float:
+def check_range(
+    name: str,
+    value: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_inclusive: bool = True,
+    hi_inclusive: bool = True,
+    what: str = "",
+) -> float:
     """Return ``float(value)``; raise unless ``lo <= value <= hi`` (bounds optional).
 
     Examples
@@ -165,8 +176,9 @@ def check_probability(name: str, value: Any, *, what: str = "") -> float:
     return check_range(name, value, 0.0, 1.0, what=what)
 
 
-def check_int(name: str, value: Any, *, minimum: int | None = None,
-              maximum: int | None = None, what: str = "") -> int:
+def check_int(
+    name: str, value: Any, *, minimum: int | None = None, maximum: int | None = None, what: str = ""
+) -> int:
     """Return ``int(value)``; raise unless it is an integer within ``[minimum, maximum]``.
 
     Booleans and floats are refused (``2.0`` is not an integer count).
@@ -193,8 +205,9 @@ def check_int(name: str, value: Any, *, minimum: int | None = None,
     return int(value)
 
 
-def check_vector(name: str, value: Any, *, size: int | None = None, positive: bool = False,
-                 what: str = "") -> np.ndarray:
+def check_vector(
+    name: str, value: Any, *, size: int | None = None, positive: bool = False, what: str = ""
+) -> np.ndarray:
     """Return ``value`` as a finite 1-D float array; raise on a wrong length or entry.
 
     Parameters
@@ -224,22 +237,27 @@ def check_vector(name: str, value: Any, *, size: int | None = None, positive: bo
         raise ParameterError(name, _msg(name, "a vector of numbers", value, what), value) from None
     if arr.ndim > 2 or (arr.ndim == 2 and min(arr.shape) > 1):
         raise ParameterError(
-            name, _msg(name, "a vector", value, what, got=f"shape {arr.shape}"), value)
+            name, _msg(name, "a vector", value, what, got=f"shape {arr.shape}"), value
+        )
     arr = arr.reshape(-1)
     if size is not None and arr.size != size:
         raise ParameterError(
-            name, _msg(name, f"a vector of length {size}", value, what, got=f"length {arr.size}"),
-            value)
+            name,
+            _msg(name, f"a vector of length {size}", value, what, got=f"length {arr.size}"),
+            value,
+        )
     if not np.all(np.isfinite(arr)):
         raise ParameterError(name, _msg(name, "finite", arr.tolist(), what), value)
     if positive and np.any(arr <= 0):
         raise ParameterError(
-            name, _msg(name, "every entry > 0", arr.tolist(), what, verb="have"), value)
+            name, _msg(name, "every entry > 0", arr.tolist(), what, verb="have"), value
+        )
     return arr
 
 
-def check_spd(name: str, value: Any, *, size: int | None = None, diagonal: bool = False,
-              what: str = "") -> np.ndarray:
+def check_spd(
+    name: str, value: Any, *, size: int | None = None, diagonal: bool = False, what: str = ""
+) -> np.ndarray:
     """Return ``value`` as a symmetric positive-definite float matrix; raise otherwise.
 
     Parameters
@@ -273,8 +291,9 @@ def check_spd(name: str, value: Any, *, size: int | None = None, diagonal: bool 
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(name, _msg(name, "a square matrix of numbers", value, what),
-                             value) from None
+        raise ParameterError(
+            name, _msg(name, "a square matrix of numbers", value, what), value
+        ) from None
     if diagonal and a.ndim == 0:
         a = a.reshape(1, 1)
     elif diagonal and a.ndim == 1:
@@ -283,8 +302,8 @@ def check_spd(name: str, value: Any, *, size: int | None = None, diagonal: bool 
         raise ParameterError(name, _msg(name, "a non-empty square matrix", value, what), value)
     if size is not None and a.shape[0] != size:
         raise ParameterError(
-            name, _msg(name, f"{size}x{size}", value, what, got=f"{a.shape[0]}x{a.shape[1]}"),
-            value)
+            name, _msg(name, f"{size}x{size}", value, what, got=f"{a.shape[0]}x{a.shape[1]}"), value
+        )
     if not np.all(np.isfinite(a)):
         raise ParameterError(name, _msg(name, "finite", value, what), value)
     if not np.allclose(a, a.T, rtol=1e-12, atol=1e-14 * max(1.0, np.abs(a).max())):
@@ -292,8 +311,10 @@ def check_spd(name: str, value: Any, *, size: int | None = None, diagonal: bool 
     lam_min = float(np.linalg.eigvalsh(a).min())
     if lam_min <= 0:
         raise ParameterError(
-            name, _msg(name, f"positive definite (smallest eigenvalue {lam_min:.3g} <= 0)",
-                       value, what), value)
+            name,
+            _msg(name, f"positive definite (smallest eigenvalue {lam_min:.3g} <= 0)", value, what),
+            value,
+        )
     return 0.5 * (a + a.T)
 
 
@@ -319,8 +340,9 @@ def check_choice(name: str, value: Any, options: Sequence[Any], *, what: str = "
     return value
 
 
-def check_increasing(name: str, values: Sequence[float], *, strict: bool = True,
-                     what: str = "") -> np.ndarray:
+def check_increasing(
+    name: str, values: Sequence[float], *, strict: bool = True, what: str = ""
+) -> np.ndarray:
     """Return ``values`` as a float array; raise unless (strictly) increasing and finite."""
     arr = np.asarray(check_finite(name, values, what=what), dtype=float)
     d = np.diff(arr)
@@ -333,6 +355,7 @@ def check_increasing(name: str, values: Sequence[float], *, strict: bool = True,
 # --------------------------------------------------------------------------
 # Building dataclasses from JSON-like mappings
 # --------------------------------------------------------------------------
+
 
 def _type_name(tp: Any) -> str:
     origin = get_origin(tp)
@@ -350,8 +373,9 @@ def _type_name(tp: Any) -> str:
         return f"an object with keys {keys}"
     if tp is type(None):
         return "null"
-    return {float: "a number", int: "an integer", bool: "true/false",
-            str: "a string"}.get(tp, getattr(tp, "__name__", str(tp)))
+    return {float: "a number", int: "an integer", bool: "true/false", str: "a string"}.get(
+        tp, getattr(tp, "__name__", str(tp))
+    )
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:
@@ -381,7 +405,9 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(f"{key}[{i}]", v, args[0]) for i, v in enumerate(value))
         if len(args) != len(value):
-            raise ParameterError(key, f"{key} must have {len(args)} entries (got {len(value)})", value)
+            raise ParameterError(
+                key, f"{key} must have {len(args)} entries (got {len(value)})", value
+            )
         return tuple(_coerce(f"{key}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
@@ -402,7 +428,9 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
             return int(value)
         raise ParameterError(key, f"{key} must be an integer (got {_fmt(value)})", value)
     if tp is float:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(
+            value, (int, float, np.integer, np.floating)
+        ):
             raise ParameterError(key, f"{key} must be a number (got {_fmt(value)})", value)
         x = float(value)
         if math.isnan(x):
@@ -441,25 +469,34 @@ def from_mapping(cls: type, mapping: Mapping[str, Any] | None, *, prefix: str = 
         raise TypeError(f"{cls!r} is not a dataclass")
     mapping = {} if mapping is None else mapping
     if not isinstance(mapping, Mapping):
-        raise ParameterError(prefix.rstrip(".") or "params",
-                             f"{prefix.rstrip('.') or 'params'} must be a JSON object "
-                             f"(got {_fmt(mapping)})", mapping)
+        raise ParameterError(
+            prefix.rstrip(".") or "params",
+            f"{prefix.rstrip('.') or 'params'} must be a JSON object (got {_fmt(mapping)})",
+            mapping,
+        )
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = [k for k in mapping if k not in fields]
     if unknown:
         valid = ", ".join(sorted(fields))
         k = unknown[0]
-        raise ParameterError(prefix + str(k),
-                             f"unknown parameter {prefix + str(k)!r}; valid keys are: {valid}", None)
+        raise ParameterError(
+            prefix + str(k), f"unknown parameter {prefix + str(k)!r}; valid keys are: {valid}", None
+        )
     hints = get_type_hints(cls)
     kwargs = {}
     for k, v in mapping.items():
         kwargs[k] = _coerce(prefix + k, v, hints[k])
-    missing = [name for name, f in fields.items()
-               if name not in kwargs and f.default is dataclasses.MISSING
-               and f.default_factory is dataclasses.MISSING]
+    missing = [
+        name
+        for name, f in fields.items()
+        if name not in kwargs
+        and f.default is dataclasses.MISSING
+        and f.default_factory is dataclasses.MISSING
+    ]
     if missing:
-        raise ParameterError(prefix + missing[0], f"missing required parameter {prefix + missing[0]!r}")
+        raise ParameterError(
+            prefix + missing[0], f"missing required parameter {prefix + missing[0]!r}"
+        )
     try:
         return cls(**kwargs)
     except ParameterError as exc:
@@ -484,8 +521,14 @@ def to_dict(obj: Any) -> dict[str, Any]:
 
 
 def _tuple_to_list(v):
-    return [(_tuple_to_list(x) if isinstance(x, tuple) else
-             (to_dict(x) if dataclasses.is_dataclass(x) else x)) for x in v]
+    return [
+        (
+            _tuple_to_list(x)
+            if isinstance(x, tuple)
+            else (to_dict(x) if dataclasses.is_dataclass(x) else x)
+        )
+        for x in v
+    ]
 
 
 def replace(obj: Any, **changes: Any):

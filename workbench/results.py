@@ -92,8 +92,11 @@ class Result:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data: the fields (less :func:`data_field` ones) and ``derived``."""
-        out = {f.name: to_jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)
-               if f.metadata.get(_IN_DICT, True)}
+        out = {
+            f.name: to_jsonable(getattr(self, f.name))
+            for f in dataclasses.fields(self)
+            if f.metadata.get(_IN_DICT, True)
+        }
         for name in self.derived:
             out[name] = to_jsonable(getattr(self, name))
         return out

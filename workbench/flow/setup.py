@@ -84,15 +84,22 @@ class StreetSetup:
         check_positive("U", self.U, what="the freestream speed in m/s (§5.5.1)")
         check_positive("spacing", self.spacing, what="the street spacing a in m (§5.5.1)")
         check_positive("rho", self.rho, what="the water density in kg/m^3")
-        check_positive("R_p", self.R_p,
-                       what="the pressure-difference noise variance in Pa^2 (§5.5.1)")
-        if not (isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma)
-                and self.gamma != 0.0):
-            raise ParameterError("gamma", f"gamma must be finite and nonzero (got {self.gamma!r}); "
-                                 "gamma is the vortex strength in m^2/s (§5.5.1)", self.gamma)
+        check_positive(
+            "R_p", self.R_p, what="the pressure-difference noise variance in Pa^2 (§5.5.1)"
+        )
+        if not (
+            isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma) and self.gamma != 0.0
+        ):
+            raise ParameterError(
+                "gamma",
+                f"gamma must be finite and nonzero (got {self.gamma!r}); "
+                "gamma is the vortex strength in m^2/s (§5.5.1)",
+                self.gamma,
+            )
         if self.sensors is not None:
-            object.__setattr__(self, "sensors",
-                               tuple(complex(z) for z in np.asarray(self.sensors).ravel()))
+            object.__setattr__(
+                self, "sensors", tuple(complex(z) for z in np.asarray(self.sensors).ravel())
+            )
 
     @property
     def h(self) -> float:
@@ -119,8 +126,14 @@ def _model(setup: StreetSetup) -> FoilInStreet:
     from .model import FoilInStreet
 
     sensors = None if setup.sensors is None else np.array(setup.sensors, dtype=complex)
-    return FoilInStreet(chord=setup.chord, thickness=setup.thickness, U=setup.U,
-                        spacing=setup.spacing, rho=setup.rho, sensors=sensors)
+    return FoilInStreet(
+        chord=setup.chord,
+        thickness=setup.thickness,
+        U=setup.U,
+        spacing=setup.spacing,
+        rho=setup.rho,
+        sensors=sensors,
+    )
 
 
 #: Row separation of the §5.5.1 street, ``0.6 asinh(1)/π`` ≈ 0.1683 m.

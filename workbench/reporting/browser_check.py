@@ -26,9 +26,17 @@ VIRTUAL_TIME_BUDGET_MS = 10_000
 #: Wall-clock limit of one Chromium run, s.
 TIMEOUT_S = 120
 
-_FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-          "--no-first-run", "--disable-extensions", "--enable-logging=stderr", "--v=0",
-          f"--virtual-time-budget={VIRTUAL_TIME_BUDGET_MS}")
+_FLAGS = (
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-dev-shm-usage",
+    "--no-first-run",
+    "--disable-extensions",
+    "--enable-logging=stderr",
+    "--v=0",
+    f"--virtual-time-budget={VIRTUAL_TIME_BUDGET_MS}",
+)
 #: Chromium's log line of a console message (the report itself logs nothing, so any
 #: message -- an uncaught exception, a failed load, console.error -- is a problem).
 _CONSOLE = re.compile(r":CONSOLE[:(]\d+")
@@ -45,13 +53,22 @@ def find_chromium() -> str | None:
 
 def _run(chromium: str, url: str, *extra: str) -> subprocess.CompletedProcess:
     with tempfile.TemporaryDirectory() as profile:
-        return subprocess.run([chromium, *_FLAGS, f"--user-data-dir={profile}", *extra, url],
-                              capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
+        return subprocess.run(
+            [chromium, *_FLAGS, f"--user-data-dir={profile}", *extra, url],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+            check=False,
+        )
 
 
-def browser_problems(index_html: str | Path, *, chromium: str | None = None,
-                     screenshot: str | Path | None = None,
-                     window: tuple[int, int] = (1280, 2400)) -> list[str]:
+def browser_problems(
+    index_html: str | Path,
+    *,
+    chromium: str | None = None,
+    screenshot: str | Path | None = None,
+    window: tuple[int, int] = (1280, 2400),
+) -> list[str]:
     """What is broken when ``index_html`` is rendered: one line per problem (empty: none).
 
     Parameters
@@ -80,16 +97,24 @@ def browser_problems(index_html: str | Path, *, chromium: str | None = None,
     problems = []
     m = re.search(r'data-broken-images="(\d+)"', proc.stdout)
     if m is None:
-        problems.append("the page's load handler did not run (no data-broken-images on <body>); "
-                        f"chromium exit status {proc.returncode}")
+        problems.append(
+            "the page's load handler did not run (no data-broken-images on <body>); "
+            f"chromium exit status {proc.returncode}"
+        )
     elif int(m.group(1)):
         problems.append(f"{m.group(1)} image(s) failed to load or decode")
-    problems += [f"console: {line.strip()}" for line in proc.stderr.splitlines()
-                 if _CONSOLE.search(line)]
+    problems += [
+        f"console: {line.strip()}" for line in proc.stderr.splitlines() if _CONSOLE.search(line)
+    ]
     if screenshot is not None:
         shot = Path(screenshot).resolve()
-        _run(chromium, page.as_uri(), f"--screenshot={shot}",
-             f"--window-size={window[0]},{window[1]}", "--hide-scrollbars")
+        _run(
+            chromium,
+            page.as_uri(),
+            f"--screenshot={shot}",
+            f"--window-size={window[0]},{window[1]}",
+            "--hide-scrollbars",
+        )
         if not shot.is_file():
             problems.append(f"no screenshot written to {shot}")
     return problems
@@ -101,10 +126,12 @@ def main(argv: list[str] | None = None) -> int:
     if "--screenshot" in args:
         i = args.index("--screenshot")
         shot = args[i + 1] if i + 1 < len(args) else None
-        del args[i:i + 2]
+        del args[i : i + 2]
     if len(args) != 1 or (shot is None and "--screenshot" in (argv or [])):
-        print("usage: python -m workbench.reporting.browser_check INDEX_HTML "
-              "[--screenshot OUT.png]", file=sys.stderr)
+        print(
+            "usage: python -m workbench.reporting.browser_check INDEX_HTML [--screenshot OUT.png]",
+            file=sys.stderr,
+        )
         return 2
     try:
         problems = browser_problems(args[0], screenshot=shot)

@@ -18,8 +18,13 @@ from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_tex
 from workbench.reporting.figures import close, png_bytes, save_png, thumbnail_png
 from workbench.reporting.tables import format_deviation, format_value, markdown_table
 
-__all__ = ["ProblemFailure", "figure_caption", "render_figures", "write_report",
-           "EXTENSION_CAPTIONS"]
+__all__ = [
+    "ProblemFailure",
+    "figure_caption",
+    "render_figures",
+    "write_report",
+    "EXTENSION_CAPTIONS",
+]
 
 
 @dataclass(frozen=True)
@@ -76,10 +81,10 @@ EXTENSION_CAPTIONS = {
     "k1_continuation": "Extension: continuation of the cycle in K1 towards the fold of Fig. 4.5",
     "hopf_continuation": "Extension: continuation of the cycle from the Hopf point (§4.1.3)",
     "benchmark_accuracy_vs_cost": "Extension: estimator accuracy vs cost (§2.3, §5.2; "
-                                  "the dissertation compares the grid filter only)",
+    "the dissertation compares the grid filter only)",
     "benchmark_coverage95": "Extension: 95 % credible-interval coverage per estimator",
     "pressure_along_references": "Extension: pressure differences along the references of "
-                                 "Eqs. 5.29-5.30",
+    "Eqs. 5.29-5.30",
     "closed_loop_tracking": "Extension: closed-loop tracking of Eq. 5.27 on the true state",
     "optimized_path": "Extension: IPOPT observability-optimal path (cf. Fig. 5.6a, Eq. 5.29)",
     "sinusoid_search": "Extension: the best admissible sinusoid of the Fig. 5.4 family",
@@ -106,8 +111,10 @@ def figure_caption(name: str, section: str = "") -> str:
     m = _FIGURE_REF.match(name)
     if m:
         kind, major, minor, panel = m.groups()
-        ref = f"{'Fig.' if kind == 'fig' else 'Eq.'} {major}.{minor}" + (f"({panel})" if panel else "")
-        rest = name[m.end():].replace("_", " ").strip()
+        ref = f"{'Fig.' if kind == 'fig' else 'Eq.'} {major}.{minor}" + (
+            f"({panel})" if panel else ""
+        )
+        rest = name[m.end() :].replace("_", " ").strip()
         return f"{ref} — {rest}" if rest else ref
     if name in EXTENSION_CAPTIONS:
         return EXTENSION_CAPTIONS[name]
@@ -120,21 +127,33 @@ def _summary_rows(records, failures):
     for rec in records:
         n_pass = sum(r.passed is True for r in rec.rows)
         n_judged = sum(r.passed is not None for r in rec.rows)
-        rows.append((rec.problem.name, rec.problem.section, "pass" if rec.passed else "fail",
-                     f"{n_pass}/{n_judged}", f"{rec.timings.get('solve_s', float('nan')):.1f}",
-                     rec.result.message))
+        rows.append(
+            (
+                rec.problem.name,
+                rec.problem.section,
+                "pass" if rec.passed else "fail",
+                f"{n_pass}/{n_judged}",
+                f"{rec.timings.get('solve_s', float('nan')):.1f}",
+                rec.result.message,
+            )
+        )
     for f in failures:
         rows.append((f.name, f.section, "error", "—", "—", f.error))
     return rows
 
 
 def _markdown(records, failures, figures, meta) -> str:
-    lines = ["# Reproduction report", "",
-             f"Generated {meta['generated']} — mode: {'quick' if meta['quick'] else 'full'}.", "",
-             "Every published number stands beside ours with its deviation and status; "
-             "cross-method rows compare our own independent methods.", "",
-             "| problem | section | status | rows passed | solve time (s) | message |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "# Reproduction report",
+        "",
+        f"Generated {meta['generated']} — mode: {'quick' if meta['quick'] else 'full'}.",
+        "",
+        "Every published number stands beside ours with its deviation and status; "
+        "cross-method rows compare our own independent methods.",
+        "",
+        "| problem | section | status | rows passed | solve time (s) | message |",
+        "|---|---|---|---|---|---|",
+    ]
     for row in _summary_rows(records, failures):
         lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |")
     lines.append("")
@@ -194,8 +213,10 @@ def _fig_id(problem: str, name: str) -> str:
 
 
 def _rows_html(rec, e) -> str:
-    out = ["<table><tr><th>quantity</th><th>method</th><th>ours</th><th>reference</th>"
-           "<th>value</th><th>deviation</th><th>status</th><th>source / why</th></tr>"]
+    out = [
+        "<table><tr><th>quantity</th><th>method</th><th>ours</th><th>reference</th>"
+        "<th>value</th><th>deviation</th><th>status</th><th>source / why</th></tr>"
+    ]
     for r in rec.rows:
         status = {None: "n/a", True: "pass", False: "fail"}[r.passed]
         css = {"n/a": "na"}.get(status, status)
@@ -207,71 +228,89 @@ def _rows_html(rec, e) -> str:
             f"<td>{e(r.reference_label)}</td>"
             f"<td class='num'>{e(format_value(r.reference_value, REPORT_DIGITS))}</td>"
             f"<td class='num'>{e(format_deviation(r.deviation, r.deviation_kind))}</td>"
-            f"<td class='{css}'>{status.upper()}</td><td>{e(extra)}</td></tr>")
+            f"<td class='{css}'>{status.upper()}</td><td>{e(extra)}</td></tr>"
+        )
     out.append("</table>")
     table = "".join(out)
     if len(rec.rows) <= COLLAPSE_ROWS:
         return table
     n_pass = sum(r.passed is True for r in rec.rows)
     n_fail = sum(r.passed is False for r in rec.rows)
-    return (f"<details{' open' if n_fail else ''}><summary>{len(rec.rows)} comparison rows: "
-            f"{n_pass} pass, {n_fail} fail — show / hide</summary>{table}</details>")
+    return (
+        f"<details{' open' if n_fail else ''}><summary>{len(rec.rows)} comparison rows: "
+        f"{n_pass} pass, {n_fail} fail — show / hide</summary>{table}</details>"
+    )
 
 
 def _html(records, failures, figures, meta) -> str:
     e = html.escape
-    total = sum(rec.timings.get("solve_s", 0.0) + rec.timings.get("figures_s", 0.0)
-                for rec in records)
+    total = sum(
+        rec.timings.get("solve_s", 0.0) + rec.timings.get("figures_s", 0.0) for rec in records
+    )
     n_ok = sum(rec.passed for rec in records)
-    parts = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
-             "<meta name='viewport' content='width=device-width, initial-scale=1'>",
-             "<title>Pursuit workbench — reproduction report</title>",
-             f"<style>{_CSS}</style></head><body>",
-             "<h1>Reproduction report</h1>",
-             f"<p>Generated {e(meta['generated'])} — mode: {'quick' if meta['quick'] else 'full'}"
-             f" — <b>{n_ok}/{len(records) + len(failures)} problems pass</b>, "
-             f"{total:.0f} s of solving and plotting. Every published number stands beside ours "
-             "with its deviation and status; cross-method rows compare our own independent "
-             "methods.</p>",
-             "<h2 id='summary'>Summary</h2>",
-             "<table><tr><th>problem</th><th>section</th><th>status</th><th>rows passed</th>"
-             "<th>solve time (s)</th><th>message</th></tr>"]
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>",
+        "<title>Pursuit workbench — reproduction report</title>",
+        f"<style>{_CSS}</style></head><body>",
+        "<h1>Reproduction report</h1>",
+        f"<p>Generated {e(meta['generated'])} — mode: {'quick' if meta['quick'] else 'full'}"
+        f" — <b>{n_ok}/{len(records) + len(failures)} problems pass</b>, "
+        f"{total:.0f} s of solving and plotting. Every published number stands beside ours "
+        "with its deviation and status; cross-method rows compare our own independent "
+        "methods.</p>",
+        "<h2 id='summary'>Summary</h2>",
+        "<table><tr><th>problem</th><th>section</th><th>status</th><th>rows passed</th>"
+        "<th>solve time (s)</th><th>message</th></tr>",
+    ]
     for row in _summary_rows(records, failures):
         name, section, status, npass, t, msg = row
-        parts.append(f"<tr><td><a href='#{e(_slug(name))}'>{e(name)}</a></td><td>{e(section)}</td>"
-                     f"<td class='{status}'>{status}</td><td class='num'>{npass}</td>"
-                     f"<td class='num'>{t}</td><td>{e(str(msg))}</td></tr>")
+        parts.append(
+            f"<tr><td><a href='#{e(_slug(name))}'>{e(name)}</a></td><td>{e(section)}</td>"
+            f"<td class='{status}'>{status}</td><td class='num'>{npass}</td>"
+            f"<td class='num'>{t}</td><td>{e(str(msg))}</td></tr>"
+        )
     parts.append("</table>")
     thumbs = []
     for rec in records:
         for name, _, data in figures.get(rec.problem.name, []):
             b64 = base64.b64encode(thumbnail_png(data)).decode("ascii")
             caption = figure_caption(name, rec.problem.section)
-            thumbs.append(f"<a href='#{_fig_id(rec.problem.name, name)}' title='{e(caption)}'>"
-                          f"<img alt='{e(caption)}' src='data:image/png;base64,{b64}'>"
-                          f"{e(caption)}</a>")
+            thumbs.append(
+                f"<a href='#{_fig_id(rec.problem.name, name)}' title='{e(caption)}'>"
+                f"<img alt='{e(caption)}' src='data:image/png;base64,{b64}'>"
+                f"{e(caption)}</a>"
+            )
     if thumbs:
-        parts.append("<h2 id='figures'>Figures</h2><div class='thumbs'>" + "".join(thumbs)
-                     + "</div>")
+        parts.append(
+            "<h2 id='figures'>Figures</h2><div class='thumbs'>" + "".join(thumbs) + "</div>"
+        )
     toc = ["<h2 id='contents'>Contents</h2><nav class='toc'><ol>"]
     for rec in records:
-        sub = [f"<li><a href='#{_fig_id(rec.problem.name, n)}'>"
-               f"{e(figure_caption(n, rec.problem.section))}</a></li>"
-               for n, _, _ in figures.get(rec.problem.name, [])]
-        sub += [f"<li><a href='#{e(_slug(rec.problem.name))}-{e(_slug(t))}'>{e(t)}</a></li>"
-                for t in rec.result.tables]
-        toc.append(f"<li><a href='#{e(_slug(rec.problem.name))}'>{e(rec.problem.name)}</a> "
-                   f"({e(rec.problem.section)})" + (f"<ol>{''.join(sub)}</ol>" if sub else "")
-                   + "</li>")
+        sub = [
+            f"<li><a href='#{_fig_id(rec.problem.name, n)}'>"
+            f"{e(figure_caption(n, rec.problem.section))}</a></li>"
+            for n, _, _ in figures.get(rec.problem.name, [])
+        ]
+        sub += [
+            f"<li><a href='#{e(_slug(rec.problem.name))}-{e(_slug(t))}'>{e(t)}</a></li>"
+            for t in rec.result.tables
+        ]
+        toc.append(
+            f"<li><a href='#{e(_slug(rec.problem.name))}'>{e(rec.problem.name)}</a> "
+            f"({e(rec.problem.section)})" + (f"<ol>{''.join(sub)}</ol>" if sub else "") + "</li>"
+        )
     toc += [f"<li><a href='#{e(_slug(f.name))}'>{e(f.name)}</a> — error</li>" for f in failures]
     toc.append("<li><a href='#versions'>Versions</a></li></ol></nav>")
     parts += toc
     for rec in records:
         status = "pass" if rec.passed else "fail"
-        parts.append(f"<h2 id='{e(_slug(rec.problem.name))}'>{e(rec.problem.name)} "
-                     f"<small>({e(rec.problem.section)})</small> "
-                     f"<span class='badge {status}'>{status}</span></h2>"
-                     f"<p>{e(rec.problem.summary)}</p>")
+        parts.append(
+            f"<h2 id='{e(_slug(rec.problem.name))}'>{e(rec.problem.name)} "
+            f"<small>({e(rec.problem.section)})</small> "
+            f"<span class='badge {status}'>{status}</span></h2>"
+            f"<p>{e(rec.problem.summary)}</p>"
+        )
         if not rec.result.success:
             parts.append(f"<p class='fail'>Solve reported failure: {e(rec.result.message)}</p>")
         parts.append(_rows_html(rec, e))
@@ -279,20 +318,28 @@ def _html(records, failures, figures, meta) -> str:
             body = _markdown_table_html(table)
             n_lines = table.count("\n") + 1
             if n_lines > COLLAPSE_ROWS + 2:
-                body = f"<details><summary>{n_lines - 2} rows — show / hide</summary>{body}</details>"
-            parts.append(f"<a id='{e(_slug(rec.problem.name))}-{e(_slug(name))}'></a>"
-                         f"<h3>{e(name)}</h3>{body}")
+                body = (
+                    f"<details><summary>{n_lines - 2} rows — show / hide</summary>{body}</details>"
+                )
+            parts.append(
+                f"<a id='{e(_slug(rec.problem.name))}-{e(_slug(name))}'></a>"
+                f"<h3>{e(name)}</h3>{body}"
+            )
         for name, _, data in figures.get(rec.problem.name, []):
             b64 = base64.b64encode(data).decode("ascii")
             caption = figure_caption(name, rec.problem.section)
-            parts.append(f"<figure id='{_fig_id(rec.problem.name, name)}'>"
-                         f"<img alt='{e(caption)}' src='data:image/png;base64,{b64}'>"
-                         f"<figcaption>{e(caption)} <small>({e(rec.problem.name)}, "
-                         f"{e(rec.problem.section)}; file {e(name)}.png)</small></figcaption>"
-                         "</figure>")
+            parts.append(
+                f"<figure id='{_fig_id(rec.problem.name, name)}'>"
+                f"<img alt='{e(caption)}' src='data:image/png;base64,{b64}'>"
+                f"<figcaption>{e(caption)} <small>({e(rec.problem.name)}, "
+                f"{e(rec.problem.section)}; file {e(name)}.png)</small></figcaption>"
+                "</figure>"
+            )
     for f in failures:
-        parts.append(f"<h2 id='{e(_slug(f.name))}' class='error'>{e(f.name)} — error</h2>"
-                     f"<pre>{e(f.traceback)}</pre>")
+        parts.append(
+            f"<h2 id='{e(_slug(f.name))}' class='error'>{e(f.name)} — error</h2>"
+            f"<pre>{e(f.traceback)}</pre>"
+        )
     parts.append("<h2 id='versions'>Versions</h2><ul>")
     parts += [f"<li>{e(k)}: {e(str(v))}</li>" for k, v in meta["versions"].items()]
     parts.append(f"</ul>{_SELF_CHECK}</body></html>")
@@ -311,15 +358,20 @@ def _markdown_table_html(text: str) -> str:
             out.append(f"<pre>{html.escape(block)}</pre>")
             continue
         cells = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
-        out.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in cells[0]) + "</tr>")
-        out += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
-                for row in cells[2:]]
+        out.append(
+            "<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in cells[0]) + "</tr>"
+        )
+        out += [
+            "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
+            for row in cells[2:]
+        ]
         out.append("</table>")
     return "".join(out)
 
 
-def write_report(records, failures, out: str | Path, *, quick: bool,
-                 versions: dict[str, Any]) -> dict[str, Path]:
+def write_report(
+    records, failures, out: str | Path, *, quick: bool, versions: dict[str, Any]
+) -> dict[str, Path]:
     """Write the whole report into ``out``.
 
     Parameters
@@ -343,14 +395,21 @@ def write_report(records, failures, out: str | Path, *, quick: bool,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figures = {rec.problem.name: _write_figures(rec, out) for rec in records}
-    meta = {"generated": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-            "quick": quick, "versions": versions}
+    meta = {
+        "generated": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "quick": quick,
+        "versions": versions,
+    }
     results = {rec.problem.name: rec.to_dict() for rec in records}
     for f in failures:
         results[f.name] = {"problem": f.name, "status": "error", "error": f.error}
     paths = {
         "results.json": atomic_write_json(out / "results.json", results),
-        "report.md": atomic_write_text(out / "report.md", _markdown(records, failures, figures, meta)),
-        "index.html": atomic_write_text(out / "index.html", _html(records, failures, figures, meta)),
+        "report.md": atomic_write_text(
+            out / "report.md", _markdown(records, failures, figures, meta)
+        ),
+        "index.html": atomic_write_text(
+            out / "index.html", _html(records, failures, figures, meta)
+        ),
     }
     return paths

@@ -38,8 +38,9 @@ def time_table(results: dict) -> str:
     for name, solve, figs, tot in rows:
         lines.append(f"{name:<{width}}  {solve:7.1f}  {figs:9.1f}  {tot:7.1f}  {tot / total:5.0%}")
     s_solve, s_figs = sum(r[1] for r in rows), sum(r[2] for r in rows)
-    lines.append(f"{'total':<{width}}  {s_solve:7.1f}  {s_figs:9.1f}  {s_solve + s_figs:7.1f}  "
-                 f"{1:5.0%}")
+    lines.append(
+        f"{'total':<{width}}  {s_solve:7.1f}  {s_figs:9.1f}  {s_solve + s_figs:7.1f}  {1:5.0%}"
+    )
     return "\n".join(lines)
 
 
@@ -47,8 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m workbench.reporting.timings REPORT_DIR_OR_RESULTS_JSON``."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
-        print("usage: python -m workbench.reporting.timings REPORT_DIR_OR_RESULTS_JSON",
-              file=sys.stderr)
+        print(
+            "usage: python -m workbench.reporting.timings REPORT_DIR_OR_RESULTS_JSON",
+            file=sys.stderr,
+        )
         return 2
     path = Path(args[0])
     if path.is_dir():
