@@ -83,7 +83,7 @@ def _grid_rows(flow, model, prior, sizes, repeat, with_h: bool, tabulate: bool =
     H = f.predicted_measurements(u).copy()
     Rinv = np.linalg.inv(model.R)
     cells = model.translation(u, DT) / f.spacing
-    sigma = np.sqrt(model.diffusion * DT) / f.spacing
+    sigma = np.sqrt(np.diag(model.process_cov(DT))) / f.spacing
     state = {"lp": f.log_p.copy(), "k": 0}
     mesh = np.meshgrid(*nodes, indexing="ij")
 
@@ -134,7 +134,7 @@ def _time_direct_h(flow, f, repeat):
 
 
 def run(quick: bool) -> list[BenchRow]:
-    from workbench.estimation.factory import EstimatorSettings, make_estimator
+    from workbench.estimation.factory import make_estimator
     from workbench.estimation.vortex_street import FoilInput
 
     flow, model, prior = _setup()
@@ -150,8 +150,7 @@ def run(quick: bool) -> list[BenchRow]:
     u = FoilInput(0.05, 0.01)
     z = model.measurement(np.array([[0.5, -0.08, 0.0605]]), u)[0]
     for name, n in (("ukf", 0), ("particle", 1000), ("particle-regularised", 3000)):
-        est = make_estimator(name, model, prior, EstimatorSettings(n_particles=max(n, 2), gate_sigma=None),
-                             np.random.default_rng(0))
+        est = make_estimator(name, model, prior, rng=np.random.default_rng(0), n_particles=max(n, 2))
 
         def step(est=est):
             est.update(z, u)

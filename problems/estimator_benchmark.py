@@ -24,7 +24,9 @@ from functools import lru_cache
 import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
-from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize, PriorBox, make_estimator
+from workbench.estimation.factory import EstimatorSettings, GridSize, PriorBox, make_estimator
+from workbench.estimation.protocol import DEFAULT_GATE_SIGMA
+from workbench.estimation.registry import estimator_names, estimator_spec
 from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults, suspect_sensors
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, coverage, nees, rmse, wrong_mode
@@ -101,10 +103,11 @@ class EstimatorBenchmarkParams:
         check_range("fault_fraction", self.fault_fraction, 0.0, 1.0, what="fraction of faulty steps")
         check_int("dead_sensor", self.dead_sensor, minimum=0, what="index of the dead pressure sensor")
         check_finite("dead_reading", self.dead_reading, what="the stuck gauge reading in Pa")
+        names = estimator_names(include_special=True)
         for e in self.fault_estimators:
-            if e not in ESTIMATORS:
+            if e not in names:
                 raise ParameterError("fault_estimators",
-                                     f"fault_estimators entries must be in {list(ESTIMATORS)} (got {e!r})", e)
+                                     f"fault_estimators entries must be in {list(names)} (got {e!r})", e)
         PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
         check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
         for name in ("grid", "fine_grid"):
@@ -152,11 +155,12 @@ def run_worker(item) -> dict:
                             control_start=5.0 if closed else K * params.dt + 1.0)
     truth0 = _truth(params, i_seed, out_of_prior=fault == "gamma_out_of_prior")
     noise = math.sqrt(params.R_p) * np.random.default_rng([params.seed, 2, i_seed]).standard_normal((K, 3))
-    est = make_estimator(name, model, params.prior,
-                         EstimatorSettings(grid=params.grid.sizes, fine_grid=params.fine_grid.sizes,
-                                           tempering=params.tempering, n_particles=n_particles,
-                                           max_bytes=params.max_grid_bytes),
-                         np.random.default_rng([params.seed, 3, i_seed]), truth=truth0)
+    extra = {"truth": truth0} if "truth" in estimator_spec(name).options else {}
+    est = make_estimator(name, model, params.prior, rng=np.random.default_rng([params.seed, 3, i_seed]),
+                         settings=EstimatorSettings(grid=params.grid.sizes, fine_grid=params.fine_grid.sizes,
+                                                    tempering=params.tempering, n_particles=n_particles,
+                                                    max_bytes=params.max_grid_bytes,
+                                                    gate_sigma=DEFAULT_GATE_SIGMA), **extra)
     plan = None
     if fault not in ("none", "gamma_out_of_prior"):
         spec = FaultSpec.of_kind(fault, fraction=params.fault_fraction, dead_sensor=params.dead_sensor,
@@ -210,8 +214,12 @@ def _estimator_list(params, quick: bool):
     return names
 
 
+def _is_particle(name: str) -> bool:
+    return estimator_spec(name).family == "particle"
+
+
 def _label(name: str, n: int) -> str:
-    return f"{name}-{n}" if name.startswith("particle") else name
+    return f"{name}-{n}" if _is_particle(name) else name
 
 
 def _aggregate(rows: list[dict]) -> dict:
@@ -256,11 +264,11 @@ def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
         for loop in ("open", "closed"):
             sel = [r for r in rows if r["estimator"] == name and r["n_particles"] == n
                    and r["loop"] == loop and r["fault"] == "none"
-                   and (not name.startswith("particle") or r["n_particles"] == n)]
+                   and (not _is_particle(name) or r["n_particles"] == n)]
             estimators[f"{_label(name, n)}/{loop}-loop"] = _aggregate(sel)
     clean = {r["estimator"]: r for r in rows if r["fault"] == "none" and r["seed"] == 0
              and r["loop"] == "closed"
-             and (r["n_particles"] == params.n_particles[-1] or not r["estimator"].startswith("particle"))}
+             and (r["n_particles"] == params.n_particles[-1] or not _is_particle(r["estimator"]))}
     faults = []
     for r in rows:
         if r["fault"] == "none":

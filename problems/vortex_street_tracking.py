@@ -25,7 +25,8 @@ from typing import Literal
 import numpy as np
 
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
-from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize, PriorBox, make_estimator
+from workbench.estimation.factory import EstimatorSettings, GridSize, PriorBox, make_estimator
+from workbench.estimation.registry import estimator_names, estimator_spec
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, snapping_chi2
 from workbench.estimation.vortex_street import FoilInput, FoilPlantAdapter, initial_phase, vortex_street_model
@@ -88,7 +89,7 @@ class VortexStreetTrackingParams:
     mass: float = 0.5                 #: moving mass, kg (not published; models.foil default)
     alpha_max: float = math.radians(15.0)  #: angle-of-attack saturation, rad
     control_start: float = 5.0        #: s (§5.5.2)
-    estimator: Literal[ESTIMATORS] = "grid-moving-cell"  #: filter in the loop (see factory; the
+    estimator: str = "grid-moving-cell"  #: filter in the loop (a registered name, see factory; the
     #: benchmark's most robust coarse-grid remedy: moving grid, cell-averaged likelihood)
     feedback: Literal["map", "mean"] = "map"  #: posterior point fed to Eq. 5.27 (MAP: §5.3.3)
     n_particles: int = 1000           #: particle count of the particle estimators
@@ -117,9 +118,13 @@ class VortexStreetTrackingParams:
                         what="a process-noise variance rate")
         PriorBox(self.prior.y_v_min, self.prior.y_v_max, self.prior.gamma_min, self.prior.gamma_max)
         check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
-        if self.estimator.startswith("grid"):
+        names = estimator_names(include_special=True)
+        if self.estimator not in names:
+            raise ParameterError("estimator", f"estimator must be one of {list(names)} "
+                                 f"(got {self.estimator!r})", self.estimator)
+        if estimator_spec(self.estimator).family == "grid":
             sizes = (self.grid.m_phi, self.grid.m_y, self.grid.m_gamma)
-            need = grid_memory_bytes(sizes, 3, "cell" if self.estimator.endswith("cell") else "point")
+            need = grid_memory_bytes(sizes, 3, "cell")  # the larger of the two likelihoods' needs
             if need > self.max_grid_bytes:
                 raise ParameterError(
                     "grid", f"grid {sizes[0]}x{sizes[1]}x{sizes[2]} needs about {need / 2**20:.0f} MiB, "
@@ -156,11 +161,12 @@ def loop_worker(item):
     est = None
     if mode == "estimate":
         p = params.prior
+        extra = {"truth": truth0} if "truth" in estimator_spec(params.estimator).options else {}
         est = make_estimator(params.estimator, model, PriorBox(p.y_v_min, p.y_v_max, p.gamma_min, p.gamma_max),
-                             EstimatorSettings(grid=(params.grid.m_phi, params.grid.m_y, params.grid.m_gamma),
-                                               n_particles=params.n_particles, gate_sigma=params.gate_sigma,
-                                               max_bytes=params.max_grid_bytes),
-                             np.random.default_rng([params.seed, path, 7]), truth=truth0)
+                             rng=np.random.default_rng([params.seed, path, 7]),
+                             settings=EstimatorSettings(grid=(params.grid.m_phi, params.grid.m_y, params.grid.m_gamma),
+                                                        n_particles=params.n_particles, gate_sigma=params.gate_sigma,
+                                                        max_bytes=params.max_grid_bytes), **extra)
     run = run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
     if mode == "estimate":
         run.display = display_marginals(run, flow) if run.marginals is not None else {}

@@ -35,13 +35,17 @@ def _model():
 TRUTH = np.array([0.8, -0.9])
 
 
+GATE = 5.0  # the vortex-street problems' gate; generic filters have none by default
+
+
 def _filters(model):
     rng = np.random.default_rng(1)
     return {
-        "grid": GridBayesFilter(model, [GridAxis("a", -2, 2, 161), GridAxis("b", -2, 2, 161)]),
-        "ukf": UnscentedFilter(model, np.zeros(2), np.eye(2)),
+        "grid": GridBayesFilter(model, [GridAxis("a", -2, 2, 161), GridAxis("b", -2, 2, 161)],
+                                gate_sigma=GATE),
+        "ukf": UnscentedFilter(model, np.zeros(2), np.eye(2), gate_sigma=GATE),
         "particle": ParticleFilter(model, rng.uniform(-2, 2, (2000, 2)), rng,
-                                   ParticleOptions(n_particles=2000, regularise=True)),
+                                   ParticleOptions(regularise=True), gate_sigma=GATE),
     }
 
 

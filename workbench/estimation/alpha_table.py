@@ -133,8 +133,11 @@ class AlphaTable:
 
     Examples
     --------
-    >>> tab = AlphaTable(lambda a: np.sin(a) * np.ones(3), 0.3, 41, 1e6)
-    >>> tab(0.1)  # doctest: +SKIP
+    >>> f = lambda a: np.sin(a) * np.ones((2, 3))
+    >>> tab = AlphaTable(f, 0.3, 41, 1e6, atol=1e-9, n_lead=1,
+    ...                  evaluate_subset=lambda a, idx: f(a)[idx])
+    >>> bool(np.allclose(tab(0.1), np.sin(0.1), atol=1e-9)), tab.direct_fraction
+    (True, 0.0)
     """
 
     def __init__(self, evaluate: Callable[[float], np.ndarray], alpha_max: float, n_alpha: int,

@@ -34,7 +34,7 @@ import numpy as np
 from scipy import ndimage
 
 from ._validation import ParameterError, check_choice, check_int, check_positive, check_range
-from .protocol import DEFAULT_GATE_SIGMA, ScreenedFilter, StateEstimate, gaussian_loglik
+from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
 
 #: Default memory budget for one grid filter (bytes); a grid needing more
@@ -176,15 +176,28 @@ class GridBayesFilter(ScreenedFilter):
     gate_sigma, max_consecutive_rejections
         Measurement screening (see :class:`~workbench.estimation.protocol.ScreenedFilter`).
 
+    prior : Prior, optional
+        Initial density (:class:`~workbench.estimation.priors.BoxPrior`,
+        :class:`~workbench.estimation.priors.GaussianPrior`, ...); default uniform
+        over the grid. :meth:`set_prior` and :meth:`set_log_prior` replace it later.
+
     Examples
     --------
-    >>> f = GridBayesFilter(model, [GridAxis("phi", -np.pi, np.pi, 30, True), ...])
-    >>> f.predict(u, 0.05); f.update(z); f.estimate().mode
+    A scalar random walk measured directly, from the prior N(0, 1):
+
+    >>> import numpy as np
+    >>> from workbench.estimation import GaussianPrior, StateSpaceModel
+    >>> model = StateSpaceModel(("x",), (None,), lambda x, u, dt: x, lambda x, u: x, R=1.0,
+    ...                         process_noise=0.1)
+    >>> f = GridBayesFilter(model, [GridAxis("x", -8.0, 8.0, 401)], prior=GaussianPrior([0.0], [[1.0]]))
+    >>> f.predict(None, 1.0); _ = f.update(np.array([1.0]))
+    >>> round(float(f.estimate().mean[0]), 3)  # Kalman: 1.1 / 2.1 = 0.524
+    0.524
     """
 
     def __init__(self, model: StateSpaceModel, axes: Sequence[GridAxis],
-                 options: GridFilterOptions = GridFilterOptions(), *,
-                 gate_sigma: float | None = DEFAULT_GATE_SIGMA,
+                 options: GridFilterOptions = GridFilterOptions(), *, prior=None,
+                 gate_sigma: float | None = None,
                  max_consecutive_rejections: int = 10) -> None:
         super().__init__(model, gate_sigma=gate_sigma,
                          max_consecutive_rejections=max_consecutive_rejections)
@@ -225,6 +238,21 @@ class GridBayesFilter(ScreenedFilter):
         self._h_key: tuple | None = None
         self._h: np.ndarray | None = None
         self._modes = [("wrap" if a.periodic else "reflect") for a in axes]
+        if prior is not None:
+            self.set_prior(prior)
+
+    def set_prior(self, prior) -> None:
+        """Start from ``prior`` (a :class:`~workbench.estimation.priors.Prior`): its log-density at the nodes."""
+        from .priors import as_prior
+
+        p = as_prior(prior)
+        if p.periods is None:
+            p = p.resolve(self.model)
+        lp = p.log_density(self.points()).reshape(self.shape)
+        if not np.any(np.isfinite(lp)):
+            raise ParameterError("prior", "the prior has no mass on the grid's nodes: the grid box "
+                                 f"{[(a.lower, a.upper) for a in self.axes]} misses its support")
+        self.set_log_prior(lp)
 
     # -- grid geometry -------------------------------------------------------
     def nodes(self, i: int) -> np.ndarray:
@@ -291,7 +319,10 @@ class GridBayesFilter(ScreenedFilter):
                 p = self._shift(p, s / self.spacing)
         else:
             p = self._deposit(p, u, dt)
-        sigma = np.sqrt(self.model.diffusion * dt) / self.spacing
+        Q = self.model.process_cov(dt)
+        if np.count_nonzero(Q - np.diag(np.diag(Q))):
+            raise ParameterError("process_noise", "the grid filter does not yet take a correlated Q")
+        sigma = np.sqrt(np.diag(Q)) / self.spacing
         if np.any(sigma > 0):
             p = ndimage.gaussian_filter(p, sigma, mode=self._modes, truncate=self.options.blur_truncate)
         total = p.sum()
@@ -355,7 +386,7 @@ class GridBayesFilter(ScreenedFilter):
     # -- likelihood and update -----------------------------------------------
     def predicted_measurements(self, u: Any) -> np.ndarray:
         """``H(X)`` at every node for input ``u``, shape ``(*self.shape, m)`` (cached)."""
-        key = (self.model.measurement_key(u), tuple(self.offset))
+        key = (self.model.input_key(u), tuple(self.offset))
         if self._h_key == key and self._h is not None:
             return self._h
         if self.h_table is not None:

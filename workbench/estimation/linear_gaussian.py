@@ -6,8 +6,12 @@ exact, so the grid, unscented and particle filters can be checked against
 it (the cross-method tests of STYLE.md, after filterpy's
 ``test_ukf_ekf_comparison``). The dynamics is ``dx/dt = A x + B u`` held
 over a step: ``F = expm(A dt)``, ``G = int_0^dt expm(A s) ds B``; the process
-noise is ``w ~ N(0, diag(q) dt)`` added after the step, as every filter here
-does.
+noise added after the step is ``w ~ N(0, Q)`` with either ``Q = diag(q) dt``
+(diffusion rates ``q``, as the dissertation's blur) or the exact
+discretisation of a continuous white-noise intensity ``Qc``,
+``Q = int_0^dt expm(A s) Qc expm(A s)^T ds`` (Van Loan 1978), which is
+correlated in general (the white-noise-acceleration tracker:
+``q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
-from ._validation import ParameterError, check_spd
+from ._validation import ParameterError, check_covariance, check_spd
 from .statespace import StateSpaceModel
 
 
@@ -33,15 +37,19 @@ class LinearGaussianSystem:
     H : array (m, n)
     R : array (m, m)
         Measurement-noise covariance.
-    q : array (n,)
+    q : array (n,), optional
         Process-noise variance rates; ``Q = diag(q) dt``.
+    Qc : array (n, n), optional
+        Continuous white-noise intensity (symmetric positive semi-definite);
+        ``Q`` is its exact discretisation. Exactly one of ``q`` and ``Qc``.
     """
 
     A: np.ndarray
     B: np.ndarray
     H: np.ndarray
     R: np.ndarray
-    q: np.ndarray
+    q: np.ndarray | None = None
+    Qc: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         A = np.atleast_2d(np.asarray(self.A, float))
@@ -53,10 +61,20 @@ class LinearGaussianSystem:
         if H.shape[1] != n:
             raise ParameterError("H", f"H must have {n} columns (got shape {H.shape})")
         R = check_spd("R", self.R, size=H.shape[0], what="measurement-noise covariance")
-        q = np.asarray(self.q, float).reshape(n)
         for name, v in (("A", A), ("B", B), ("H", H), ("R", R)):
             object.__setattr__(self, name, v)
-        object.__setattr__(self, "q", q)
+        if (self.q is None) == (self.Qc is None):
+            raise ParameterError("q", "give exactly one of q (diffusion rates) and Qc (continuous "
+                                 "white-noise intensity)")
+        if self.q is not None:
+            q = np.asarray(self.q, float).reshape(-1)
+            if q.shape != (n,) or not np.all(np.isfinite(q)) or np.any(q < 0):
+                raise ParameterError("q", f"q must be {n} finite rates >= 0 (got {np.asarray(self.q).tolist()})")
+            object.__setattr__(self, "q", q)
+        else:
+            object.__setattr__(self, "Qc", check_covariance("Qc", self.Qc, n,
+                                                            what="continuous white-noise intensity"))
+        object.__setattr__(self, "_cache", {})
 
     @property
     def n(self) -> int:
@@ -64,12 +82,30 @@ class LinearGaussianSystem:
         return self.A.shape[0]
 
     def discretise(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(F, G)`` of the step ``dt`` by the augmented matrix exponential (Van Loan)."""
-        n, k = self.B.shape
-        M = np.zeros((n + k, n + k))
-        M[:n, :n], M[:n, n:] = self.A, self.B
-        E = scipy.linalg.expm(M * dt)
-        return E[:n, :n], E[:n, n:]
+        """``(F, G)`` of the step ``dt`` by the augmented matrix exponential (Van Loan), cached per ``dt``."""
+        key = ("FG", float(dt))
+        if key not in self._cache:
+            n, k = self.B.shape
+            M = np.zeros((n + k, n + k))
+            M[:n, :n], M[:n, n:] = self.A, self.B
+            E = scipy.linalg.expm(M * dt)
+            self._cache[key] = (E[:n, :n], E[:n, n:])
+        return self._cache[key]
+
+    def process_cov(self, dt: float) -> np.ndarray:
+        """``Q`` of the step ``dt``: ``diag(q) dt``, or Van Loan's exact discretisation of ``Qc``."""
+        if self.q is not None:
+            return np.diag(self.q * dt)
+        key = ("Q", float(dt))
+        if key not in self._cache:
+            n = self.n
+            M = np.zeros((2 * n, 2 * n))
+            M[:n, :n], M[:n, n:], M[n:, n:] = -self.A, self.Qc, self.A.T
+            E = scipy.linalg.expm(M * dt)
+            F = E[n:, n:].T
+            Q = F @ E[:n, n:]
+            self._cache[key] = 0.5 * (Q + Q.T)
+        return self._cache[key]
 
     def is_translation(self) -> bool:
         """True when ``A == 0``: the step is a uniform translation ``x + B u dt``."""
@@ -79,9 +115,13 @@ class LinearGaussianSystem:
         """The system as a :class:`StateSpaceModel` (non-periodic states)."""
         names = tuple(f"x{i}" for i in range(self.n))
 
-        def transition(x, u, dt):
+        def affine(u, dt):
             F, G = self.discretise(dt)
-            return x @ F.T + G @ np.atleast_1d(u)
+            return F, G @ np.atleast_1d(np.asarray(u, float))
+
+        def transition(x, u, dt):
+            F, b = affine(u, dt)
+            return x @ F.T + b
 
         def measurement(x, u):
             return x @ self.H.T
@@ -90,8 +130,10 @@ class LinearGaussianSystem:
         if self.is_translation():
             def translation(u, dt):
                 return self.B @ np.atleast_1d(u) * dt
-        return StateSpaceModel(names, (None,) * self.n, transition, measurement, self.R,
-                               self.q, translation=translation)
+        noise = dict(diffusion=self.q) if self.q is not None else dict(process_noise=self.process_cov)
+        return StateSpaceModel(names, (None,) * self.n, transition, measurement, self.R, **noise,
+                               translation=translation, affine_transition=affine,
+                               measurement_key=lambda u: None)
 
     def simulate(self, x0: np.ndarray, inputs: np.ndarray, dt: float,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -103,8 +145,10 @@ class LinearGaussianSystem:
         x = np.asarray(x0, float).copy()
         xs, zs = [], []
         Lr = np.linalg.cholesky(self.R)
+        lam, V = np.linalg.eigh(self.process_cov(dt))
+        Lq = V * np.sqrt(np.clip(lam, 0.0, None))
         for u in np.atleast_2d(inputs):
-            x = F @ x + G @ u + rng.standard_normal(self.n) * np.sqrt(self.q * dt)
+            x = F @ x + G @ u + Lq @ rng.standard_normal(self.n)
             xs.append(x.copy())
             zs.append(self.H @ x + Lr @ rng.standard_normal(self.H.shape[0]))
         return np.array(xs), np.array(zs)
@@ -118,7 +162,7 @@ def kalman_reference(system: LinearGaussianSystem, x0: np.ndarray, P0: np.ndarra
     kf = KalmanFilter(dim_x=system.n, dim_z=system.H.shape[0], dim_u=system.B.shape[1])
     kf.x, kf.P = np.asarray(x0, float).copy(), np.asarray(P0, float).copy()
     kf.F, kf.B, kf.H, kf.R = F, G, system.H, system.R
-    kf.Q = np.diag(system.q * dt)
+    kf.Q = system.process_cov(dt)
     means, covs = [], []
     for u, z in zip(np.atleast_2d(inputs), measurements):
         kf.predict(u=u)

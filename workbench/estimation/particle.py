@@ -39,7 +39,7 @@ from filterpy.monte_carlo import resampling as _fp_resampling
 from scipy.special import logsumexp
 
 from ._validation import ParameterError, check_choice, check_int, check_range
-from .protocol import DEFAULT_GATE_SIGMA, ScreenedFilter, StateEstimate, gaussian_loglik
+from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
 
 RESAMPLING_SCHEMES = ("systematic", "stratified", "residual", "multinomial")
@@ -99,8 +99,9 @@ class ParticleOptions:
 
     Parameters
     ----------
-    n_particles : int
-        Number of particles ``N``.
+    n_particles : int, optional
+        Number of particles ``N``, only as a consistency check: the filter
+        takes its count from the particles it is given.
     resampling : {"systematic", "stratified", "residual", "multinomial"}
     ess_threshold : float
         Resample when ``ESS < ess_threshold * N`` (0 < threshold <= 1).
@@ -122,7 +123,7 @@ class ParticleOptions:
         Mass of the equal-tailed weighted-quantile intervals.
     """
 
-    n_particles: int = 2000
+    n_particles: int | None = None
     resampling: Literal["systematic", "stratified", "residual", "multinomial"] = "systematic"
     ess_threshold: float = 0.5
     regularise: bool = False
@@ -133,7 +134,8 @@ class ParticleOptions:
     credible_mass: float = 0.95
 
     def __post_init__(self) -> None:
-        check_int("n_particles", self.n_particles, 2, what="number of particles")
+        if self.n_particles is not None:
+            check_int("n_particles", self.n_particles, 2, what="number of particles")
         check_choice("resampling", self.resampling, RESAMPLING_SCHEMES)
         check_range("ess_threshold", self.ess_threshold, 0.0, 1.0, lo_open=True,
                     what="resample when ESS < ess_threshold * N")
@@ -172,12 +174,15 @@ class ParticleFilter(ScreenedFilter):
     rng : numpy.random.Generator
         The only source of randomness.
     options : ParticleOptions
-        ``options.n_particles`` must equal ``len(particles)``.
+    log_weights : array (N,), optional
+        Initial log-weights (default equal), e.g. importance weights of a prior.
+
+    See :meth:`from_prior` to draw the particles from a prior.
     """
 
     def __init__(self, model: StateSpaceModel, particles: np.ndarray, rng: np.random.Generator,
-                 options: ParticleOptions = ParticleOptions(), *,
-                 gate_sigma: float | None = DEFAULT_GATE_SIGMA,
+                 options: ParticleOptions = ParticleOptions(), *, log_weights: np.ndarray | None = None,
+                 gate_sigma: float | None = None,
                  max_consecutive_rejections: int = 10) -> None:
         super().__init__(model, gate_sigma=gate_sigma,
                          max_consecutive_rejections=max_consecutive_rejections)
@@ -187,13 +192,53 @@ class ParticleFilter(ScreenedFilter):
         if x.ndim != 2 or x.shape[1] != model.n_states or not np.all(np.isfinite(x)):
             raise ParameterError("particles", 
                 f"particles must be a finite (N, {model.n_states}) array (got shape {x.shape})")
-        if x.shape[0] != options.n_particles:
-            raise ParameterError("n_particles", 
-                f"n_particles={options.n_particles} but {x.shape[0]} particles were given")
+        if options.n_particles is not None and x.shape[0] != options.n_particles:
+            raise ParameterError("n_particles",
+                f"n_particles={options.n_particles} but {x.shape[0]} particles were given "
+                "(leave ParticleOptions.n_particles unset: the count is len(particles))")
+        if x.shape[0] < 2:
+            raise ParameterError("particles", f"particles must hold at least 2 rows (got {x.shape[0]})")
         self.options = options
         self.rng = rng
         self.x = model.wrap(x)
-        self.log_w = np.full(len(x), -np.log(len(x)))
+        if log_weights is None:
+            self.log_w = np.full(len(x), -np.log(len(x)))
+        else:
+            lw = np.asarray(log_weights, float).reshape(-1)
+            if lw.shape != (len(x),) or np.any(np.isnan(lw)) or not np.any(np.isfinite(lw)):
+                raise ParameterError("log_weights", f"log_weights must be {len(x)} numbers (no NaN, at "
+                                     "least one finite)")
+            self.log_w = lw - logsumexp(lw)
+        self._noise_cache: tuple | None = None
+
+    @classmethod
+    def from_prior(cls, model: StateSpaceModel, prior, n_particles: int, rng: np.random.Generator,
+                   options: ParticleOptions = ParticleOptions(), **kwargs) -> "ParticleFilter":
+        """``n_particles`` drawn from ``prior`` (with its importance weights, if any)."""
+        from .priors import as_prior
+
+        n = check_int("n_particles", n_particles, 2, what="number of particles")
+        if not isinstance(rng, np.random.Generator):
+            raise ParameterError("rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
+        p = as_prior(prior)
+        if p.periods is None:
+            p = p.resolve(model)
+        x, lw = p.sample(n, rng)
+        return cls(model, x, rng, options, log_weights=lw, **kwargs)
+
+    def _noise_factor(self, dt: float) -> np.ndarray:
+        """A square root ``L`` of ``Q(dt)`` (``L L^T = Q``; semi-definite Q allowed), cached per ``dt``."""
+        c = self._noise_cache
+        if c is not None and c[0] == dt:
+            return c[1]
+        Q = self.model.process_cov(dt)
+        try:
+            L = np.linalg.cholesky(Q)
+        except np.linalg.LinAlgError:
+            lam, V = np.linalg.eigh(Q)
+            L = V * np.sqrt(np.clip(lam, 0.0, None))
+        self._noise_cache = (dt, L)
+        return L
 
     @property
     def weights(self) -> np.ndarray:
@@ -207,18 +252,18 @@ class ParticleFilter(ScreenedFilter):
         return float(1.0 / np.sum(w * w))
 
     def predict(self, u: Any, dt: float) -> None:
-        """Propagate every particle and add process noise ``N(0, diag(q) dt)``."""
+        """Propagate every particle and add process noise ``N(0, Q(dt))``."""
         dt = self._check_dt(dt)
         self._u_last = u
         self.counters.n_predict += 1
         x = np.asarray(self.model.transition(self.x, u, dt), dtype=float)
-        std = np.sqrt(self.model.diffusion * dt)
-        self.x = self.model.wrap(x + self.rng.standard_normal(x.shape) * std)
+        L = self._noise_factor(dt)
+        self.x = self.model.wrap(x + self.rng.standard_normal(x.shape) @ L.T)
 
     def _measure(self, u: Any) -> np.ndarray:
         """``H`` at the particles, computed once per particle set and input (the gate's
         predictive moments and the update share it; ``self.x`` is only ever rebound)."""
-        key = self.model.measurement_key(u)
+        key = self.model.input_key(u)
         c = getattr(self, "_h_cache", None)
         if c is None or c[0] is not self.x or c[1] != key:
             c = (self.x, key, np.asarray(self.model.measurement(self.x, u), dtype=float))

@@ -32,9 +32,10 @@ from .statespace import StateSpaceModel
 
 logger = logging.getLogger("workbench.estimation")
 
-#: Default innovation gate in predictive standard deviations: a Gaussian
-#: channel exceeds 5 sigma with probability 5.7e-7, so over 700 steps x 3
-#: channels a consistent filter rejects a good sample with probability 1e-3.
+#: The vortex-street problems' innovation gate in predictive standard deviations: a
+#: Gaussian channel exceeds 5 sigma with probability 5.7e-7, so over 700 steps x 3
+#: channels a consistent filter rejects a good sample with probability 1e-3. Filters
+#: built for a generic model have no gate unless one is asked for (``gate_sigma=None``).
 DEFAULT_GATE_SIGMA = 5.0
 #: Fully rejected updates in a row after which the gate re-opens once.
 DEFAULT_MAX_CONSECUTIVE_REJECTIONS = 10
@@ -145,13 +146,13 @@ class ScreenedFilter:
     ----------
     model : StateSpaceModel
     gate_sigma : float or None
-        Innovation gate in predictive standard deviations; ``None`` disables
-        gating (non-finite channels are still left out).
+        Innovation gate in predictive standard deviations; ``None`` (the
+        default) disables gating (non-finite channels are still left out).
     max_consecutive_rejections : int
         Fully rejected updates in a row before the gate re-opens once.
     """
 
-    def __init__(self, model: StateSpaceModel, *, gate_sigma: float | None = DEFAULT_GATE_SIGMA,
+    def __init__(self, model: StateSpaceModel, *, gate_sigma: float | None = None,
                  max_consecutive_rejections: int = DEFAULT_MAX_CONSECUTIVE_REJECTIONS) -> None:
         if not isinstance(model, StateSpaceModel):
             raise ParameterError("model", f"model must be a StateSpaceModel (got {type(model).__name__})")

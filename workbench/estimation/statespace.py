@@ -1,13 +1,30 @@
-"""The discrete-time state-space model shared by every estimator.
+"""The state-space model shared by every estimator.
 
 A model states what a filter needs and nothing else: the state names and
 which components are angles (periodic), the transition ``x' = f(x, u, dt)``
 (vectorised over rows), the measurement ``z = h(x, u) + eta`` with
-``eta ~ N(0, R)``, and the process noise as a diagonal diffusion rate
-(``Q = diag(q) dt``, the Fokker--Planck diffusion of §2.3.4). A model whose
-transition is a uniform translation ``x' = x + s(u, dt)`` (the vortex street:
-phase advance Eq. 5.26 plus the foil's known cross-stream motion) also
-provides ``translation`` so the grid filter can shift exactly.
+``eta ~ N(0, R)``, and the process noise ``w ~ N(0, Q(dt))`` added after the
+step, given either as a diagonal diffusion rate (``Q = diag(q) dt``, the
+Fokker--Planck diffusion of §2.3.4) or as a full covariance: a matrix per
+step or a callable ``dt -> Q``. Optional structure lets the grid filter move
+its density without interpolation error: ``translation`` (the step is a
+uniform shift ``x + s(u, dt)``, as for the vortex street), ``affine_transition``
+(the step is ``F x + b``) or ``inverse_transition`` (the pre-image of a point).
+
+Discrete-time models
+--------------------
+A model given as ``x_{k+1} = f_k(x_k) + w_k`` is written with ``dt = 1``:
+the transition ignores ``dt`` (or checks it), the input ``u`` carries the
+step index ``k`` (``predict(u=k, dt=1.0)``), ``process_noise`` is the
+per-step covariance matrix, and, when ``h`` does not depend on ``u``,
+``measurement_key=lambda u: None`` tells the grid filter that its
+predicted-measurement cache stays valid when ``k`` changes::
+
+    model = StateSpaceModel(("x",), (None,),
+                            transition=lambda x, k, dt: 0.5 * x + 25 * x / (1 + x**2)
+                                                        + 8 * np.cos(1.2 * k),
+                            measurement=lambda x, k: x**2 / 20, R=1.0,
+                            process_noise=10.0, measurement_key=lambda k: None)
 
 Circular statistics for the periodic components live here too, so every
 filter wraps, subtracts and averages angles the same way.
@@ -16,15 +33,16 @@ filter wraps, subtracts and averages angles the same way.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Hashable, Sequence
 
 import numpy as np
 
-from ._validation import ParameterError, check_spd
+from ._validation import ParameterError, check_covariance, check_spd
 
 Transition = Callable[[np.ndarray, Any, float], np.ndarray]
 Measurement = Callable[[np.ndarray, Any], np.ndarray]
 Translation = Callable[[Any, float], np.ndarray]
+AffineTransition = Callable[[Any, float], tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,32 +55,65 @@ class StateSpaceModel:
         One name per state component, e.g. ``("phi", "y_v", "gamma")``.
     periods : tuple of (float or None)
         The period of each component (``2*pi`` for the phase ``phi`` of
-        Eq. 5.23), ``None`` for a non-periodic component.
+        Eq. 5.23), ``None`` for a non-periodic component. Periodic
+        components live in ``[-P/2, P/2)``.
     transition : callable ``(x[N, n], u, dt) -> x'[N, n]``
         The deterministic part of the dynamics over one step ``dt`` with
         the input ``u`` held constant (§5.2.3).
     measurement : callable ``(x[N, n], u) -> z[N, m]``
         The measurement function ``H(X)`` of Eq. 5.19, for the input in
         effect when the measurement is taken.
-    R : array (m, m)
-        Measurement-noise covariance (Eq. 5.21), SPD.
-    diffusion : array (n,)
+    R : array (m, m), (m,) or scalar
+        Measurement-noise covariance (Eq. 5.21), SPD; a vector or scalar is
+        read as a diagonal.
+    diffusion : array (n,), optional
         Process-noise variance rate of each component (units^2 / s); the
-        covariance added over a step ``dt`` is ``diag(diffusion) * dt``.
+        covariance added over a step is ``Q = diag(diffusion) * dt``.
+    process_noise : array (n, n) or callable ``dt -> (n, n)``, optional
+        The process-noise covariance added over one step: a symmetric
+        positive semi-definite matrix (the same for every step; a vector or
+        scalar is read as a diagonal), or a callable returning it for the
+        step ``dt`` (e.g. the white-noise-acceleration
+        ``q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``). Exactly one of
+        ``diffusion`` and ``process_noise`` is given.
     translation : callable ``(u, dt) -> s[n]``, optional
         Given only when ``transition(x, u, dt) == x + s(u, dt)`` for all
         ``x``; lets the grid filter shift the density exactly.
+    affine_transition : callable ``(u, dt) -> (F[n, n], b[n])``, optional
+        Given only when ``transition(x, u, dt) == x @ F.T + b`` for all
+        ``x`` (``F`` invertible); the grid filter then finds pre-images
+        exactly (semi-Lagrangian forecast) instead of depositing mass.
+    inverse_transition : callable ``(x[N, n], u, dt) -> x_prev[N, n]``, optional
+        The pre-image of each row under ``transition`` (for an invertible
+        nonlinear step, e.g. an ODE integrated backwards); used like
+        ``affine_transition``.
     measurement_grid : callable ``(nodes, u) -> z[m1, ..., mn, m]``, optional
         A faster evaluation of ``measurement`` on the tensor grid of the 1-D
         node arrays ``nodes`` (e.g. the flow model's grid evaluation).
     measurement_key : callable ``u -> hashable``, optional
-        The part of ``u`` the measurement depends on (default ``repr(u)``);
-        the grid filter re-evaluates ``H`` on the grid only when it changes.
+        The part of ``u`` the measurement depends on; the grid filter
+        re-evaluates ``H`` on its nodes only when the key changes. Default:
+        the whole input, compared by value (arrays element by element);
+        ``lambda u: None`` declares that ``h`` does not depend on ``u``.
     measurement_table : callable ``(nodes, max_bytes) -> (u -> z[m1, ..., mn, m])``, optional
         Builds, once, a tabulated ``H`` on the fixed tensor grid ``nodes``
         (e.g. :class:`~workbench.estimation.alpha_table.AlphaTable` over the
         angle of attack); the fixed-grid filter then calls it instead of
         ``measurement_grid`` every step.
+
+    Examples
+    --------
+    The white-noise-acceleration tracker (position, velocity; position measured):
+
+    >>> import numpy as np
+    >>> q = 0.5
+    >>> model = StateSpaceModel(
+    ...     ("p", "v"), (None, None),
+    ...     transition=lambda x, u, dt: x @ np.array([[1.0, dt], [0.0, 1.0]]).T,
+    ...     measurement=lambda x, u: x[:, :1], R=0.04,
+    ...     process_noise=lambda dt: q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]))
+    >>> model.process_cov(0.1).round(6).tolist()
+    [[0.000167, 0.0025], [0.0025, 0.05]]
     """
 
     state_names: tuple[str, ...]
@@ -70,33 +121,58 @@ class StateSpaceModel:
     transition: Transition
     measurement: Measurement
     R: np.ndarray
-    diffusion: np.ndarray
+    diffusion: np.ndarray | None = None
+    process_noise: np.ndarray | Callable[[float], np.ndarray] | None = None
     translation: Translation | None = None
+    affine_transition: AffineTransition | None = None
+    inverse_transition: Transition | None = None
     measurement_grid: Callable[[Sequence[np.ndarray], Any], np.ndarray] | None = None
-    measurement_key: Callable[[Any], Any] = repr
+    measurement_key: Callable[[Any], Hashable] | None = None
     measurement_table: Callable[[Sequence[np.ndarray], float], Callable[[Any], np.ndarray]] | None = None
     n_measurements: int = field(init=False)
 
     def __post_init__(self) -> None:
-        n = len(self.state_names)
+        names = tuple(self.state_names) if not isinstance(self.state_names, str) else (self.state_names,)
+        object.__setattr__(self, "state_names", names)
+        n = len(names)
         if n < 1:
             raise ParameterError("state_names", "state_names must name at least one state (got ())")
-        if len(self.periods) != n:
-            raise ParameterError("periods", 
-                f"periods must have one entry per state ({n}: {self.state_names}) "
-                f"(got {len(self.periods)}: {self.periods})")
-        for name, p in zip(self.state_names, self.periods):
-            if p is not None and not (np.isfinite(p) and p > 0):
+        periods = tuple(self.periods) if isinstance(self.periods, (tuple, list)) else None
+        if periods is None or len(periods) != n:
+            raise ParameterError("periods",
+                f"periods must have one entry per state ({n}: {names}) (got {self.periods!r})")
+        for name, p in zip(names, periods):
+            if p is not None and not (isinstance(p, (int, float, np.number)) and np.isfinite(p) and p > 0):
                 raise ParameterError("periods", f"period of {name} must be > 0 or None (got {p!r})")
+        object.__setattr__(self, "periods", tuple(None if p is None else float(p) for p in periods))
+        for fname in ("transition", "measurement"):
+            if not callable(getattr(self, fname)):
+                raise ParameterError(fname, f"{fname} must be callable (got {getattr(self, fname)!r})")
+        for fname in ("translation", "affine_transition", "inverse_transition", "measurement_grid",
+                      "measurement_key", "measurement_table"):
+            v = getattr(self, fname)
+            if v is not None and not callable(v):
+                raise ParameterError(fname, f"{fname} must be callable or None (got {v!r})")
         R = check_spd("R", self.R, what="measurement-noise covariance, Eq. 5.21")
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "n_measurements", R.shape[0])
-        q = np.asarray(self.diffusion, dtype=float).reshape(-1)
-        if q.shape != (n,) or not np.all(np.isfinite(q)) or np.any(q < 0):
-            raise ParameterError("diffusion", 
-                f"diffusion must be {n} finite rates >= 0, one per state {self.state_names} "
-                f"(got {np.asarray(self.diffusion).tolist()}); it is the process-noise variance per second")
-        object.__setattr__(self, "diffusion", q)
+        if (self.diffusion is None) == (self.process_noise is None):
+            raise ParameterError(
+                "process_noise", "give exactly one of diffusion (n variance rates, Q = diag(diffusion) dt) "
+                f"and process_noise (an (n, n) covariance per step, or a callable dt -> (n, n)); got "
+                f"diffusion={self.diffusion!r}, process_noise={self.process_noise!r}")
+        if self.diffusion is not None:
+            q = np.asarray(self.diffusion, dtype=float).reshape(-1)
+            if q.shape != (n,) or not np.all(np.isfinite(q)) or np.any(q < 0):
+                raise ParameterError("diffusion",
+                    f"diffusion must be {n} finite rates >= 0, one per state {names} "
+                    f"(got {np.asarray(self.diffusion).tolist()}); it is the process-noise variance per second")
+            object.__setattr__(self, "diffusion", q)
+        elif not callable(self.process_noise):
+            Q = check_covariance("process_noise", self.process_noise, n,
+                                 what="the process-noise covariance added over one step")
+            object.__setattr__(self, "process_noise", Q)
+        object.__setattr__(self, "_q_cache", [None, None])
 
     @property
     def n_states(self) -> int:
@@ -108,9 +184,40 @@ class StateSpaceModel:
         """Boolean mask of the periodic components."""
         return np.array([p is not None for p in self.periods])
 
-    def process_noise(self, dt: float) -> np.ndarray:
-        """Process-noise covariance ``Q = diag(diffusion) dt`` over one step."""
-        return np.diag(self.diffusion * dt)
+    @property
+    def noise_is_diagonal(self) -> bool:
+        """True when ``Q`` is diagonal for every step (given as ``diffusion`` or a diagonal matrix)."""
+        if self.diffusion is not None:
+            return True
+        if callable(self.process_noise):
+            return False
+        Q = self.process_noise
+        return not np.count_nonzero(Q - np.diag(np.diag(Q)))
+
+    def process_cov(self, dt: float) -> np.ndarray:
+        """Process-noise covariance ``Q`` added over one step of length ``dt`` (n, n).
+
+        ``diag(diffusion) dt``, the constant ``process_noise`` matrix, or
+        ``process_noise(dt)``, checked (symmetric, positive semi-definite,
+        finite, n x n) and cached for the last ``dt``.
+        """
+        if self.diffusion is not None:
+            return np.diag(self.diffusion * dt)
+        if not callable(self.process_noise):
+            return self.process_noise
+        cache = self._q_cache
+        if cache[0] == dt:
+            return cache[1]
+        Q = check_covariance("process_noise", self.process_noise(dt), self.n_states,
+                             what=f"the process-noise covariance returned for dt = {dt!r}")
+        cache[0], cache[1] = dt, Q
+        return Q
+
+    def input_key(self, u: Any) -> Hashable:
+        """Cache key of the measurement's dependence on ``u`` (see ``measurement_key``)."""
+        if self.measurement_key is not None:
+            return self.measurement_key(u)
+        return value_key(u)
 
     def wrap(self, x: np.ndarray) -> np.ndarray:
         """Wrap the periodic components of ``x`` (..., n) into ``[-P/2, P/2)``."""
@@ -123,6 +230,35 @@ class StateSpaceModel:
     def mean(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Weighted mean of rows ``x`` (N, n); circular on periodic components."""
         return weighted_mean(x, weights, self.periods)
+
+
+class _Uncacheable:
+    """A key equal to nothing (not even itself): an input that cannot be compared by value."""
+
+    def __eq__(self, other):  # pragma: no cover - trivial
+        return False
+
+    def __hash__(self):
+        return id(self)
+
+
+def value_key(u: Any) -> Hashable:
+    """A hashable key equal for equal inputs: arrays by dtype, shape and bytes, sequences by items.
+
+    Objects that are neither hashable nor arrays/sequences get a key equal to
+    nothing, so a cache keyed by it is always refreshed (never stale).
+    """
+    if isinstance(u, np.ndarray):
+        return ("ndarray", u.dtype.str, u.shape, np.ascontiguousarray(u).tobytes())
+    if isinstance(u, (list, tuple)):
+        return (type(u).__name__,) + tuple(value_key(v) for v in u)
+    if isinstance(u, np.generic):
+        return ("scalar", u.dtype.str, u.tobytes())
+    try:
+        hash(u)
+    except TypeError:
+        return _Uncacheable()
+    return (type(u).__name__, u)
 
 
 def wrap_periodic(x: np.ndarray, periods: Sequence[float | None]) -> np.ndarray:

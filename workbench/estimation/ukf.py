@@ -22,7 +22,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.stats import norm
 
 from ._validation import ParameterError, check_nonnegative, check_positive, check_range, check_spd
-from .protocol import DEFAULT_GATE_SIGMA, ScreenedFilter, StateEstimate, logger
+from .protocol import ScreenedFilter, StateEstimate, logger
 from .statespace import StateSpaceModel, weighted_mean, wrap_periodic
 
 
@@ -78,7 +78,7 @@ class UnscentedFilter(ScreenedFilter):
 
     def __init__(self, model: StateSpaceModel, x0: np.ndarray, P0: np.ndarray,
                  options: UKFOptions = UKFOptions(), *,
-                 gate_sigma: float | None = DEFAULT_GATE_SIGMA,
+                 gate_sigma: float | None = None,
                  max_consecutive_rejections: int = 10) -> None:
         super().__init__(model, gate_sigma=gate_sigma,
                          max_consecutive_rejections=max_consecutive_rejections)
@@ -160,11 +160,11 @@ class UnscentedFilter(ScreenedFilter):
         return self._ukf.P.copy()
 
     def predict(self, u: Any, dt: float) -> None:
-        """Unscented prediction over ``dt`` with input ``u`` and ``Q = diag(q) dt``."""
+        """Unscented prediction over ``dt`` with input ``u`` and the model's ``Q(dt)``."""
         dt = self._check_dt(dt)
         self._u_last = u
         self.counters.n_predict += 1
-        self._ukf.Q = self.model.process_noise(dt)
+        self._ukf.Q = self.model.process_cov(dt)
         self._ukf.predict(dt=dt, u=u)
         self._ukf.x = self.model.wrap(self._ukf.x)
         self._repair()
