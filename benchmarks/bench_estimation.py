@@ -1,27 +1,37 @@
-"""Estimator step costs (issue 5), measured side by side in one run.
+"""Estimator step costs (issues 5 and 10), measured side by side in one run.
 
-* One full grid-filter step (likelihood + Bayes update + forecast shift +
-  Gaussian blur) on 30 x 30 x 15 and on 100 x 100 x 50, ours
-  (:class:`~workbench.estimation.GridBayesFilter`: one exponential per
-  update, cached posterior, two-term shift stencil, separable blur) against
-  a plain vectorised numpy step (general quadratic form with ``R^-1``,
-  ``scipy.special.logsumexp``, ``scipy.ndimage.shift`` order 1, an n-D
-  ``gaussian_filter``). The predicted measurements ``H(X)`` are evaluated
-  once (fixed angle of attack, fixed grid), as in open loop.
-* The same step at a new angle of attack every step (the closed loop): ours
-  with ``H`` from the angle-of-attack table
-  (:mod:`workbench.estimation.alpha_table`, built once, its build time a row
-  of its own) and, for comparison, with ``H`` re-evaluated directly through
-  ``FoilInStreet.pressure_differences_on_grid``; the plain step re-evaluates
-  ``H`` through ``pressure_differences`` broadcast over the grid.
-* UKF (filterpy) and particle-filter (1000, 3000) steps, against the plain
-  grid step, so every estimator's cost is in one table.
+Rows (ratio = baseline time / our time, both timed in this run):
 
-Goals (issue 5): 30 x 30 x 15 at >= 1000 steps/s on one core (<= 1 ms) and
-100 x 100 x 50 at >= 20 steps/s (<= 50 ms); absolute goals are in the notes.
+* grid steps on the vortex street (update + predict) at 30 x 30 x 15 with a
+  new angle of attack every step (the tracking setting: ``H`` from the
+  angle-of-attack table), the same with the posterior summary
+  (``estimate``) included, on the moving grid (``H`` evaluated on the moving
+  nodes every step) and at 100 x 100 x 50, each against a plain vectorised
+  numpy step (general quadratic form, ``scipy.special.logsumexp``,
+  ``scipy.ndimage.shift`` order 1, ``gaussian_filter``, ``H`` re-evaluated);
+* the UKF step against filterpy's ``UnscentedKalmanFilter`` on the same model
+  (the reference our vectorised filter reproduces to 1e-10);
+* the particle-filter step (N = 1000) against the plain grid step;
+* the forecast of a non-translating model (the white-noise-acceleration
+  tracker, 1600 x 560): semi-Lagrangian against the cloud-in-cell deposit +
+  Gaussian blur it replaces;
+* ``ms_per_step`` of the closed loop (the estimator's own time) against the
+  isolated step, and the loop's own overhead.
+
+Absolute goals (issue 10) are in the notes with the measured rate; quote them
+with the machine's load (``uptime``), printed in the first row's note.
+
+Floor: a 30 x 30 x 15 update with 3 measurements is ~0.1 Mflop of residuals
+and quadratic forms plus 13,500 exponentials (~10 us at ~1 ns each) and the
+forecast a few passes over 108 kB: tens of microseconds. The measured step is
+above that by the Python dispatch of the ~20 remaining numpy/compiled calls
+(~2-5 us each) -- see the notes.
 """
 
 from __future__ import annotations
+
+import os
+import time
 
 import numpy as np
 from scipy import ndimage
@@ -32,6 +42,13 @@ from benchmarks.harness import BenchRow, best_time
 DT = 0.05
 RUN_STEPS = 700  # one closed-loop run (§5.5.1)
 ALPHA_MAX = np.radians(15.0)
+
+
+def _load() -> str:
+    try:
+        return "load %.2f %.2f %.2f" % os.getloadavg()
+    except OSError:  # pragma: no cover
+        return "load n/a"
 
 
 def _alpha(k: int) -> float:
@@ -49,7 +66,7 @@ def _setup():
     plant = FoilPlantAdapter(FoilDynamicsParams(b=1.5))
     model = vortex_street_model(flow, plant.cross_stream_step, R_p=49.0, diffusion=(1e-4, 1e-6, 1e-9),
                                 alpha_max=ALPHA_MAX)
-    return flow, model, PriorBox(-0.25, 0.15, 0.02, 0.10)
+    return flow, model, plant, PriorBox(-0.25, 0.15, 0.02, 0.10)
 
 
 def _plain_step(log_p, H, z, Rinv, cells, sigma):
@@ -65,99 +82,203 @@ def _plain_step(log_p, H, z, Rinv, cells, sigma):
         return np.log(p / p.sum())
 
 
-def _grid_rows(flow, model, prior, sizes, repeat, with_h: bool, tabulate: bool = True):
-    import time
-
-    from workbench.estimation.grid import GridBayesFilter, GridFilterOptions
+def _grid_rows(flow, model, prior, sizes, repeat, *, forecast="interpolate", with_estimate=False,
+               goal_steps=None, note_extra=""):
+    from workbench.estimation.factory import make_estimator
     from workbench.estimation.vortex_street import FoilInput
 
     t0 = time.perf_counter()
-    f = GridBayesFilter(model, prior.axes(sizes), GridFilterOptions(tabulate=tabulate and with_h),
-                        gate_sigma=None)
+    f = make_estimator("grid" if forecast == "interpolate" else "grid-moving", model, prior,
+                       grid_size=sizes)
     t_build = time.perf_counter() - t0
     u = FoilInput(0.05, 0.01)
     z = model.measurement(np.array([[0.5, -0.08, 0.0605]]), u)[0]
     f.update(z, u)
     f.predict(u, DT)
+    f.estimate()
     nodes = [f.nodes(i) for i in range(3)]
-    H = f.predicted_measurements(u).copy()
+    mesh = np.meshgrid(*nodes, indexing="ij")
     Rinv = np.linalg.inv(model.R)
     cells = model.translation(u, DT) / f.spacing
     sigma = np.sqrt(np.diag(model.process_cov(DT))) / f.spacing
     state = {"lp": f.log_p.copy(), "k": 0}
-    mesh = np.meshgrid(*nodes, indexing="ij")
 
     def ours():
-        if with_h:
-            state["k"] += 1
-            uk = FoilInput(_alpha(state["k"]), 0.01)  # a new alpha every step
-        else:
-            uk = u
+        state["k"] += 1
+        uk = FoilInput(_alpha(state["k"]), 0.01)  # a new alpha every step
         f.update(z, uk)
         f.predict(uk, DT)
+        if with_estimate:
+            f.estimate()
 
     def plain():
-        if with_h:
-            state["k"] += 1
-            Hk = flow.pressure_differences(mesh[0], mesh[1], mesh[2], _alpha(state["k"]))
-        else:
-            Hk = H
+        state["k"] += 1
+        Hk = flow.pressure_differences(mesh[0], mesh[1], mesh[2], _alpha(state["k"]))
         state["lp"] = _plain_step(state["lp"], Hk, z, Rinv, cells, sigma)
 
-    number = 5 if sizes[0] <= 30 else 1
+    number = 10 if sizes[0] <= 30 else 1
     t_ours = best_time(ours, repeat=repeat, number=number)
     t_plain = best_time(plain, repeat=repeat, number=number)
     label = "x".join(map(str, sizes))
-    goal_s = 1e-3 if sizes[0] <= 30 else 50e-3
-    met = "met" if t_ours <= goal_s else "NOT met"
-    what = ("new alpha each step, H from the alpha table" if with_h and tabulate else
-            "new alpha each step, H re-evaluated directly" if with_h else "fixed alpha, H cached")
-    note = f"absolute goal <= {goal_s * 1e3:g} ms/step ({1 / goal_s:g} steps/s): {met} ({1 / t_ours:.0f} steps/s)"
+    what = {"interpolate": "fixed grid, new alpha each step (H from the alpha table)",
+            "moving": "moving grid, H on the moving nodes each step"}[forecast]
+    if with_estimate:
+        what += ", + estimate"
+    note = f"{1 / t_ours:.0f} steps/s"
+    if goal_steps:
+        note += f"; goal >= {goal_steps} steps/s: {'met' if 1 / t_ours >= goal_steps else 'NOT met'}"
     rows = []
-    if f.h_table is not None:
+    if forecast == "interpolate" and f.h_table is not None and not with_estimate:
         tab = f.h_table.table
         rows.append(BenchRow(f"alpha table build {label} (once per grid)", "AlphaTable", t_build,
                              f"{RUN_STEPS} direct H evaluations (one closed-loop run)",
-                             RUN_STEPS * _time_direct_h(flow, f, repeat),
-                             note=f"n_alpha={tab.n_alpha}, {tab.nbytes / 1e6:.1f} MB incl. finer tables for "
-                                  f"{100 * tab.flagged_fraction:.1f} % of (phi, y_v) nodes, "
-                                  f"{100 * tab.direct_fraction:.2f} % evaluated directly each step; "
-                                  "ratio > 1: the table pays for itself within one run"))
-    rows.append(BenchRow(f"grid step {label} ({what})", "GridBayesFilter", t_ours, "plain numpy step",
-                         t_plain, note=note))
+                             RUN_STEPS * best_time(lambda: flow.pressure_differences_on_grid(*nodes, 0.1),
+                                                   repeat=repeat),
+                             note=f"n_alpha={tab.n_alpha}, {tab.nbytes / 1e6:.1f} MB, "
+                                  f"{100 * tab.direct_fraction:.2f} % evaluated directly each step"))
+    rows.append(BenchRow(f"grid step {label} ({what})", "GridBayesFilter", t_ours,
+                         "plain numpy step, H re-evaluated", t_plain, note=note + note_extra))
     return rows
 
 
-def _time_direct_h(flow, f, repeat):
-    nodes = [f.nodes(i) for i in range(3)]
-    return best_time(lambda: flow.pressure_differences_on_grid(*nodes, 0.1), repeat=repeat)
+def _ukf_rows(model, prior, repeat):
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    from workbench.estimation.factory import make_estimator
+    from workbench.estimation.statespace import weighted_mean, wrap_periodic
+    from workbench.estimation.vortex_street import FoilInput
+
+    u = FoilInput(0.05, 0.01)
+    z = model.measurement(np.array([[0.5, -0.08, 0.0605]]), u)[0]
+    ours = make_estimator("ukf-local", model, prior, truth=[0.5, -0.08, 0.0605])
+    periods = model.periods
+    sub = lambda a, b: wrap_periodic(np.asarray(a) - np.asarray(b), periods)  # noqa: E731
+    pts = MerweScaledSigmaPoints(3, alpha=0.5, beta=2.0, kappa=0.0, subtract=sub)
+    ref = UnscentedKalmanFilter(dim_x=3, dim_z=3, dt=DT, points=pts,
+                                hx=lambda x, u=None: model.measurement(np.atleast_2d(x), u)[0],
+                                fx=lambda x, dt, u=None: model.transition(np.atleast_2d(x), u, dt)[0],
+                                x_mean_fn=lambda s, w: weighted_mean(s, w, periods), residual_x=sub,
+                                state_add=lambda a, b: wrap_periodic(np.asarray(a) + np.asarray(b), periods))
+    ref.x, ref.P, ref.R, ref.Q = ours.x, ours.P, model.R, model.process_cov(DT)
+
+    def step_ours():
+        ours.update(z, u)
+        ours.predict(u, DT)
+        ours.estimate()
+
+    def step_ref():
+        ref.update(z, u=u)
+        ref.predict(u=u)
+
+    t_o = best_time(step_ours, repeat=repeat, number=20)
+    t_r = best_time(step_ref, repeat=repeat, number=20)
+    return [BenchRow("UKF step on the vortex street (update + predict + estimate)", "UnscentedFilter", t_o,
+                     "filterpy UnscentedKalmanFilter (update + predict)", t_r,
+                     note=f"{t_o * 1e3:.3f} ms; goal <= 0.5 ms: {'met' if t_o <= 0.5e-3 else 'NOT met'}")]
 
 
-def run(quick: bool) -> list[BenchRow]:
+def _particle_rows(model, prior, repeat, baseline_s):
     from workbench.estimation.factory import make_estimator
     from workbench.estimation.vortex_street import FoilInput
 
-    flow, model, prior = _setup()
-    repeat = 3 if quick else 15
-    rows = _grid_rows(flow, model, prior, (30, 30, 15), repeat, False)
-    rows += _grid_rows(flow, model, prior, (30, 30, 15), repeat, True)
-    base = rows[-1]  # the plain grid step with H re-evaluated: what every filter must beat
-    rows += _grid_rows(flow, model, prior, (30, 30, 15), repeat, True, tabulate=False)
-    rows += _grid_rows(flow, model, prior, (100, 100, 50), 2 if quick else 5, False)
-    rows += _grid_rows(flow, model, prior, (100, 100, 50), 2 if quick else 3, True)
-    if not quick:
-        rows += _grid_rows(flow, model, prior, (100, 100, 50), 3, True, tabulate=False)
     u = FoilInput(0.05, 0.01)
     z = model.measurement(np.array([[0.5, -0.08, 0.0605]]), u)[0]
-    for name, n in (("ukf", 0), ("particle", 1000), ("particle-regularised", 3000)):
-        est = make_estimator(name, model, prior, rng=np.random.default_rng(0), n_particles=max(n, 2))
+    rows = []
+    for name, n in (("particle", 1000), ("particle-regularised", 3000)):
+        est = make_estimator(name, model, prior, rng=np.random.default_rng(0), n_particles=n)
 
         def step(est=est):
             est.update(z, u)
             est.predict(u, DT)
+            est.estimate()
 
         t = best_time(step, repeat=repeat, number=3)
-        label = name if n == 0 else f"{name} (N={n})"
-        rows.append(BenchRow(f"{label} step (filterpy-based)", label, t, "plain numpy grid step 30x30x15",
-                             base.baseline_s, note="same model, measurement and input"))
+        note = f"{t * 1e3:.2f} ms"
+        if n == 1000:
+            h = best_time(lambda: model.measurement(est.x, u), repeat=repeat, number=3)
+            note += (f"; goal <= 1.5 ms: {'met' if t <= 1.5e-3 else 'NOT met'}; of which H at the "
+                     f"particles (the flow model) {h * 1e3:.2f} ms")
+        rows.append(BenchRow(f"{name} (N={n}) step, update + predict + estimate", name, t,
+                             "plain numpy grid step 30x30x15", baseline_s, note=note))
+    return rows
+
+
+def _forecast_rows(repeat):
+    """Semi-Lagrangian vs cloud-in-cell + Gaussian blur on the tracker at 1600 x 560."""
+    from workbench.estimation import GaussianPrior, LinearGaussianSystem, make_estimator
+    from workbench.estimation.forecast import deposit
+
+    system = LinearGaussianSystem(A=[[0.0, 1.0], [0.0, 0.0]], B=np.zeros((2, 1)), H=[[1.0, 0.0]],
+                                  R=[[0.01]], Qc=np.diag([0.0, 0.5]))
+    model = system.model()
+    f = make_estimator("grid", model, GaussianPrior([0.0, 0.0], np.diag([0.04, 0.25])),
+                       grid_size=(1600, 560), grid_bounds=([-1.0, -3.5], [1.0, 3.5]))
+    u = np.zeros(1)
+    f.predict(u, 0.1)
+    p = f.posterior().copy()
+    pts = f.points()
+    sigma = np.sqrt(np.diag(system.process_cov(0.1))) / f.spacing
+
+    def old():
+        x_new = model.transition(pts, u, 0.1)
+        idx = (x_new - pts[0]) / f.spacing
+        q, _, _ = deposit(p, idx, [False, False])
+        ndimage.gaussian_filter(q, sigma, mode="reflect")
+
+    t_o = best_time(lambda: f.predict(u, 0.1), repeat=repeat)
+    t_b = best_time(old, repeat=repeat)
+    return [BenchRow("forecast 1600x560, tracker (correlated Q)", "semi-Lagrangian + lattice blur", t_o,
+                     "cloud-in-cell deposit + gaussian_filter (before)", t_b, goal=10.0,
+                     note="exact mean and covariance (tests); the baseline adds f(1-f)d^2 per step")]
+
+
+def _loop_rows(model, plant, prior, flow):
+    from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
+    from workbench.estimation.factory import make_estimator
+
+    truth0 = np.array([0.5, -0.08, 0.0605])
+    K = 200
+    noise = 7.0 * np.random.default_rng(0).standard_normal((K, 3))
+    settings = LoopSettings(n_steps=K, dt=DT, alpha_max=ALPHA_MAX, control_start=1.0)
+    rows = []
+    for name in ("ukf-local", "grid"):
+        opts = {"truth": truth0} if name == "ukf-local" else {"grid_size": (30, 30, 15)}
+        est = make_estimator(name, model, prior, **opts)
+        run = run_closed_loop(plant, model, flow, truth0, noise, settings, "estimate", est)
+        in_loop = float(np.median(run.step_seconds))
+        overhead = float(np.median(run.loop_seconds - run.step_seconds))
+        from workbench.estimation.vortex_street import FoilInput
+        u = FoilInput(0.05, 0.01)
+        z = model.measurement(truth0[None], u)[0]
+        iso = make_estimator(name, model, prior, **opts)
+
+        def step(iso=iso):
+            iso.update(z, u)
+            iso.estimate()
+            iso.predict(u, DT)
+
+        alone = best_time(step, repeat=5, number=20)
+        ratio = in_loop / alone
+        rows.append(BenchRow(f"ms_per_step in the closed loop vs isolated ({name})", "isolated step", alone,
+                             "median estimator time in run_closed_loop", in_loop,
+                             note=f"in-loop / isolated = {ratio:.2f} (goal <= 1.5: "
+                                  f"{'met' if ratio <= 1.5 else 'NOT met'}); loop overhead apart: "
+                                  f"{overhead * 1e3:.2f} ms/step (truth, H at the truth, control)"))
+    return rows
+
+
+def run(quick: bool) -> list[BenchRow]:
+    flow, model, plant, prior = _setup()
+    repeat = 3 if quick else 15
+    load = f"; {_load()} on {os.cpu_count()} cores at the start"
+    rows = _grid_rows(flow, model, prior, (30, 30, 15), repeat, goal_steps=3000, note_extra=load)
+    base = rows[-1]
+    rows += _grid_rows(flow, model, prior, (30, 30, 15), repeat, with_estimate=True)
+    rows += _grid_rows(flow, model, prior, (30, 30, 15), repeat, forecast="moving", goal_steps=1000)
+    rows += _grid_rows(flow, model, prior, (100, 100, 50), 2 if quick else 5, goal_steps=60)
+    rows += _ukf_rows(model, prior, repeat)
+    rows += _particle_rows(model, prior, repeat, base.baseline_s)
+    rows += _forecast_rows(2 if quick else 5)
+    rows += _loop_rows(model, plant, prior, flow)
+    rows[-1] = BenchRow(**{**rows[-1].__dict__, "note": rows[-1].note + f"; {_load()} at the end"})
     return rows

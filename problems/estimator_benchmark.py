@@ -169,7 +169,8 @@ def run_worker(item) -> dict:
     run = run_closed_loop(plant, model, flow, truth0, noise, settings, "estimate", est, plan)
     out = {"estimator": name, "n_particles": n_particles, "seed": i_seed, "loop": loop, "fault": fault,
            "failed": bool(run.failed), "message": run.message, "counters": run.counters,
-           "ms_per_step": float(1e3 * np.nanmedian(run.step_seconds))}
+           "ms_per_step": float(1e3 * np.nanmedian(run.step_seconds)),
+           "loop_overhead_ms_per_step": float(1e3 * np.nanmedian(run.loop_seconds - run.step_seconds))}
     n_done = K if not run.failed else int(np.argmax(run.step_seconds == 0)) or 0
     if run.failed or n_done < 2:
         out.update(rmse=[math.nan] * 3, nees_mean=math.nan, coverage95=math.nan,
@@ -235,6 +236,7 @@ def _aggregate(rows: list[dict]) -> dict:
             "failure_rate": float(np.mean([x["failed"] for x in rows])),
             "converge_time_median": float(np.median(ct)),
             "ms_per_step": float(np.median([x["ms_per_step"] for x in rows])),
+            "loop_overhead_ms_per_step": float(np.median([x["loop_overhead_ms_per_step"] for x in rows])),
             "n_runs": len(rows)}
 
 

@@ -52,7 +52,7 @@ def test_ukf_tracks_a_phase_through_the_wrap():
 def test_ukf_covariance_repair_is_logged_and_counted(caplog):
     model = _angle_model()
     f = UnscentedFilter(model, np.zeros(2), np.eye(2))
-    f._ukf.P = np.array([[1.0, 1.0], [1.0, 1.0 - 1e-9]])  # indefinite by round-off
+    f._P = np.array([[1.0, 1.0], [1.0, 1.0 - 1e-9]])  # indefinite by round-off
     with caplog.at_level(logging.WARNING, logger="workbench.estimation"):
         f.predict(None, 0.05)
     assert f.counters.n_covariance_repairs >= 1
@@ -77,6 +77,71 @@ def test_resampling_is_reproducible_unbiased_and_leaves_global_state(scheme):
     # E[copies] = N w; the multinomial variance N w (1 - w) bounds every scheme's
     se = np.sqrt(50 * w * (1 - w) / reps)
     assert np.all(np.abs(counts / reps - 50 * w) < 5 * se + 1e-9)
+
+
+def _filterpy_ukf(model, x0, P0, opts):
+    """filterpy's UKF made angle-aware as our filter was before it was vectorised (the reference)."""
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    periods = model.periods
+    sub = lambda a, b: wrap_periodic(np.asarray(a) - np.asarray(b), periods)  # noqa: E731
+    add = lambda a, b: wrap_periodic(np.asarray(a) + np.asarray(b), periods)  # noqa: E731
+    pts = MerweScaledSigmaPoints(len(x0), alpha=opts.alpha, beta=opts.beta, kappa=opts.kappa,
+                                 subtract=sub)
+    ukf = UnscentedKalmanFilter(dim_x=len(x0), dim_z=model.n_measurements, dt=1.0,
+                                hx=lambda x, u=None: model.measurement(np.atleast_2d(x), u)[0],
+                                fx=lambda x, dt, u=None: model.transition(np.atleast_2d(x), u, dt)[0],
+                                points=pts, x_mean_fn=lambda s, w: weighted_mean(s, w, periods),
+                                residual_x=sub, state_add=add)
+    ukf.x, ukf.P, ukf.R = x0.copy(), P0.copy(), model.R.copy()
+    return ukf, pts
+
+
+def test_vectorised_ukf_equals_filterpy_on_a_nonlinear_angle_model():
+    """Same sigma points, weights, circular mean and wrapped residuals: the same numbers as
+    filterpy's UKF (to 1e-10) over 60 steps through the phase cut, with a correlated Q."""
+    from workbench.estimation.ukf import UKFOptions
+
+    base = _angle_model()
+    Q = np.array([[2e-3, 5e-4], [5e-4, 1e-3]])
+    model = StateSpaceModel(("phi", "y"), (TWO_PI, None),
+                            lambda x, u, dt: x + np.stack([np.ones(len(x)), 0.3 * np.sin(x[:, 0])], 1) * dt,
+                            base.measurement, base.R, process_noise=Q)
+    x0, P0 = np.array([3.0, 0.1]), np.diag([0.05, 0.05])
+    opts = UKFOptions()
+    ours = UnscentedFilter(model, x0, P0, opts)
+    ref, pts = _filterpy_ukf(model, x0, P0, opts)
+    rng = np.random.default_rng(9)
+    x = np.array([3.05, 0.2])
+    for _ in range(60):
+        ours.predict(None, 0.05)
+        ref.Q = Q
+        ref.predict(dt=0.05)
+        ref.x = wrap_periodic(ref.x, model.periods)
+        x = model.wrap(model.transition(x[None], None, 0.05)[0])
+        z = model.measurement(x[None], None)[0] + 0.1 * rng.standard_normal(3)
+        ours.update(z)
+        ref.sigmas_f = pts.sigma_points(ref.x, ref.P)
+        ref.update(z)
+        ref.x = wrap_periodic(ref.x, model.periods)
+        np.testing.assert_allclose(ours.x, ref.x, atol=1e-10)
+        np.testing.assert_allclose(ours.P, ref.P, atol=1e-10)
+
+
+@pytest.mark.parametrize("scheme", ["systematic", "stratified"])
+def test_vectorised_resampling_equals_filterpy_index_for_index(scheme):
+    from filterpy.monte_carlo import resampling as fp
+
+    w = np.random.default_rng(1).random(1000) ** 4
+    w /= w.sum()
+    ours = resample_indices(w, scheme, np.random.default_rng(3))
+    saved = fp.random
+    fp.random = np.random.default_rng(3).random
+    try:
+        ref = {"systematic": fp.systematic_resample, "stratified": fp.stratified_resample}[scheme](w)
+    finally:
+        fp.random = saved
+    np.testing.assert_array_equal(ours, ref)
 
 
 def test_particle_filter_rejects_bad_inputs():

@@ -187,9 +187,11 @@ def test_shift_matches_scipy_ndimage_linear_shift(c_phi, c_y, seed):
     periodic axis, zero fill (grid-constant) on the bounded one."""
     from scipy import ndimage
 
+    from workbench.estimation.forecast import shift_density
+
     f = GridBayesFilter(_model(), _axes(), gate_sigma=None)
     p = np.random.default_rng(seed).random(f.shape)
-    got = f._shift(p.copy(), np.array([c_phi, c_y]))
+    got, _ = shift_density(p.copy(), np.array([c_phi, c_y]), [a.periodic for a in f.axes])
     ref = ndimage.shift(p, (c_phi, 0.0), order=1, mode="grid-wrap", prefilter=False)
     ref = ndimage.shift(ref, (0.0, c_y), order=1, mode="grid-constant", cval=0.0, prefilter=False)
     np.testing.assert_allclose(got, ref, atol=1e-12)

@@ -35,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._validation import ParameterError, check_int, check_positive
+from workbench.params import ParameterError, check_int, check_positive
 
 #: Default number of tabulated angles over ``[-alpha_max, alpha_max]``. Measured on the
 #: 30 x 30 x 15 default box, alpha_max = 15 deg (h = 0.375 deg): the base table is within
@@ -147,7 +147,7 @@ class AlphaTable:
                  evaluate_subset_batch: Callable[[np.ndarray, tuple], np.ndarray] | None = None,
                  expand: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.alpha_max = check_positive("alpha_max", alpha_max, what="table half-range of alpha, rad")
-        self.n_alpha = check_int("n_alpha", n_alpha, 4, what="tabulated angles of attack")
+        self.n_alpha = check_int("n_alpha", n_alpha, minimum=4, what="tabulated angles of attack")
         check_positive("max_bytes", max_bytes, what="memory budget of the alpha table")
         self.h = 2.0 * self.alpha_max / (self.n_alpha - 1)
         first = np.asarray(evaluate(-self.alpha_max - self.h), dtype=float)
@@ -165,12 +165,12 @@ class AlphaTable:
         self.table = table
         self.expand = expand
         self.atol = check_positive("atol", atol, what="accepted interpolation error of the alpha table")
-        self.n_lead = check_int("n_lead", n_lead, 1, what="leading axes flagged individually")
+        self.n_lead = check_int("n_lead", n_lead, minimum=1, what="leading axes flagged individually")
         self.evaluate_subset = evaluate_subset
-        self.refine = check_int("refine", refine, 2, what="spacing ratio of the finer table")
+        self.refine = check_int("refine", refine, minimum=2, what="spacing ratio of the finer table")
         self.midpoint_error = self._midpoint_error(self.table, self.h, evaluate)
         self.flagged = tuple(np.nonzero(~(self.midpoint_error <= self.atol)))
-        self.max_levels = check_int("max_levels", max_levels, 0, what="refinement levels")
+        self.max_levels = check_int("max_levels", max_levels, minimum=0, what="refinement levels")
         #: per level: (indices into the leading axes, its h, its table (n + 2, n_entries, ...))
         self.levels: list[tuple[tuple, float, np.ndarray]] = []
         todo = self.flagged

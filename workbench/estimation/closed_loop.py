@@ -27,7 +27,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from ._validation import ParameterError, check_choice, check_int, check_positive
+from workbench.params import ParameterError, check_choice, check_int, check_positive
 from .faults import FaultPlan
 from .grid import GridBayesFilter
 from .protocol import Estimator
@@ -81,7 +81,7 @@ class LoopSettings:
     feedback: Literal["map", "mean"] = "map"
 
     def __post_init__(self) -> None:
-        check_int("n_steps", self.n_steps, 2, what="closed-loop steps")
+        check_int("n_steps", self.n_steps, minimum=2, what="closed-loop steps")
         check_positive("dt", self.dt, what="time step in s")
         if not (np.isfinite(self.control_start) and self.control_start >= 0):
             raise ParameterError("control_start", f"control_start must be >= 0 s (got {self.control_start!r})",
@@ -109,7 +109,8 @@ class LoopRun:
     upper: np.ndarray | None = None
     marginals: list[np.ndarray] | None = None  # per state, (K, m_i)
     marginal_nodes: list[np.ndarray] | None = None  # per state, (K, m_i)
-    step_seconds: np.ndarray | None = None
+    step_seconds: np.ndarray | None = None  #: the estimator's own time per step (update + estimate + predict)
+    loop_seconds: np.ndarray | None = None  #: the whole loop step (truth, H at the truth, faults, control too)
     display: dict | None = None  # marginals re-binned on fixed axes for figures (set by problems)
     counters: dict[str, int] = field(default_factory=dict)
     failed: bool = False
@@ -180,6 +181,7 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
         run.estimate_mode, run.estimate_mean = np.zeros((K, 3)), np.zeros((K, 3))
         run.estimate_cov, run.lower, run.upper = np.zeros((K, 3, 3)), np.zeros((K, 3)), np.zeros((K, 3))
         run.step_seconds = np.zeros(K)
+        run.loop_seconds = np.zeros(K)
         grid = isinstance(estimator, GridBayesFilter)
         if settings.record_marginals and grid:
             run.marginals = [np.zeros((K, a.size)) for a in estimator.axes]
@@ -189,7 +191,7 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
         run.truth[k], run.ydot_v[k] = x, ydot
         run.y_ref[k] = float(plant.reference(np.array([x[0]]), settings.path)[0])
         if with_est:
-            tic = time.perf_counter()
+            tic_loop = time.perf_counter()
             u_meas = FoilInput(alpha, ydot)
             z = model.measurement(x[None], u_meas)[0] + noise[k]
             if faults is not None:
@@ -199,6 +201,7 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
                         warnings.simplefilter("ignore")
                         p_s = flow.sensor_pressures(x[0], x[1], x[2], alpha)
                 z = faults.apply(k, z, p_s)
+            tic = time.perf_counter()
             try:
                 if z is not None:
                     estimator.update(z, u=u_meas)
@@ -206,6 +209,7 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
             except (FloatingPointError, np.linalg.LinAlgError) as exc:
                 run.failed, run.message = True, f"estimator failed at step {k}: {exc}"
                 break
+            t_est = time.perf_counter() - tic
             point = est.mode if settings.feedback == "map" else est.mean
             phi_c, y_c = point[0], point[1]
             run.estimate_mode[k], run.estimate_mean[k], run.estimate_cov[k] = est.mode, est.mean, est.cov
@@ -224,12 +228,15 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
         run.alpha[k], run.alpha_unsaturated[k] = alpha_new, a_cmd
         dy, ydot_new = plant.cross_stream_step(ydot, alpha_new, dt)
         if with_est:
+            tic = time.perf_counter()
             try:
                 estimator.predict(FoilInput(alpha_new, ydot), dt)
             except (FloatingPointError, np.linalg.LinAlgError) as exc:
                 run.failed, run.message = True, f"estimator forecast failed at step {k}: {exc}"
                 break
-            run.step_seconds[k] = time.perf_counter() - tic
+            toc = time.perf_counter()
+            run.step_seconds[k] = t_est + (toc - tic)
+            run.loop_seconds[k] = toc - tic_loop
         x = wrap_periodic(x + np.array([rate * dt, dy, 0.0]), model.periods)
         ydot, alpha = ydot_new, alpha_new
     if with_est:

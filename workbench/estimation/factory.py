@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import ParameterError, check_int, check_positive
+from workbench.params import ParameterError, check_int, check_positive
 from .grid import DEFAULT_MAX_BYTES, GridAxis, GridBayesFilter, GridFilterOptions
 from .particle import ParticleFilter, ParticleOptions
 from .priors import BoxPrior, as_prior
@@ -68,7 +68,7 @@ class GridSize:
 
     def __post_init__(self) -> None:
         for name in ("m_phi", "m_y", "m_gamma"):
-            check_int(f"grid.{name}", getattr(self, name), 2, what="grid nodes on this axis")
+            check_int(f"grid.{name}", getattr(self, name), minimum=2, what="grid nodes on this axis")
 
     @property
     def sizes(self) -> tuple[int, int, int]:
@@ -152,9 +152,9 @@ class EstimatorSettings:
     def __post_init__(self) -> None:
         for name in ("grid", "fine_grid"):
             for s in getattr(self, name):
-                check_int(f"{name} size", s, 2, what="grid nodes per axis")
+                check_int(f"{name} size", s, minimum=2, what="grid nodes per axis")
         check_positive("tempering", self.tempering, what="R inflation of grid-tempered")
-        check_int("n_particles", self.n_particles, 2, what="number of particles")
+        check_int("n_particles", self.n_particles, minimum=2, what="number of particles")
 
 
 # --------------------------------------------------------------------------- the factory
@@ -286,10 +286,10 @@ def make_estimator(name: str, model: StateSpaceModel, prior: Any, *, rng=None, g
             raise ParameterError("grid_size", f"grid_size must have {model.n_states} entries, one per state "
                                  f"{model.state_names} (got {list(gs)})", grid_size)
         for s in gs:
-            check_int("grid_size", s, 2, what="grid nodes per axis")
+            check_int("grid_size", s, minimum=2, what="grid nodes per axis")
         grid_size = tuple(int(s) for s in gs)
     if n_particles is not None:
-        n_particles = check_int("n_particles", n_particles, 2, what="number of particles")
+        n_particles = check_int("n_particles", n_particles, minimum=2, what="number of particles")
     req = EstimatorRequest(name=name, model=model, prior=p, rng=rng, grid_size=grid_size,
                            grid_bounds=_check_bounds(model, grid_bounds), n_particles=n_particles,
                            options=dict(options))

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import ParameterError, check_int, check_nonnegative, check_range
+from workbench.params import ParameterError, check_int, check_nonnegative, check_range
 
 FAULT_KINDS = ("none", "nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
 
@@ -66,9 +66,9 @@ class FaultSpec:
             raise ParameterError("nan_fraction", "nan_fraction + drop_fraction must be <= 1 "
                                  f"(got {self.nan_fraction} + {self.drop_fraction})")
         check_nonnegative("outlier_sigma", self.outlier_sigma, what="outlier size in sigma")
-        check_int("dead_from", self.dead_from, 0, what="first step of the dead sensor")
+        check_int("dead_from", self.dead_from, minimum=0, what="first step of the dead sensor")
         if self.dead_sensor is not None:
-            check_int("dead_sensor", self.dead_sensor, 0, what="index of the dead pressure sensor")
+            check_int("dead_sensor", self.dead_sensor, minimum=0, what="index of the dead pressure sensor")
         if not np.isfinite(self.dead_reading):
             raise ParameterError("dead_reading", f"dead_reading must be finite (got {self.dead_reading!r}); "
                                  "it is the stuck gauge reading in Pa", self.dead_reading)
@@ -176,7 +176,7 @@ class FaultPlan:
 def plan_faults(n_steps: int, R: np.ndarray, spec: FaultSpec, rng: np.random.Generator) -> FaultPlan:
     """Draw the fault plan of ``spec`` over ``n_steps`` for noise covariance ``R``."""
     R = np.asarray(R, float)
-    K, m = check_int("n_steps", n_steps, 1), R.shape[0]
+    K, m = check_int("n_steps", n_steps, minimum=1), R.shape[0]
     if spec.dead_sensor is not None and not 0 <= spec.dead_sensor <= m:
         raise ParameterError("dead_sensor", f"dead_sensor must be in [0, {m}] for {m} difference channels "
                              f"({m + 1} sensors) (got {spec.dead_sensor})", spec.dead_sensor)

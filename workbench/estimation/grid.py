@@ -1,22 +1,25 @@
 """The n-dimensional grid-based Bayesian filter (dissertation §2.3, §5.2).
 
-The posterior ``pi(X | Y)`` is held as cell probabilities on a tensor grid,
-in the log domain, so hundreds of sharp likelihoods (kilopascal signals
-against 7 Pa of noise) never underflow. One step is
+The posterior ``pi(X | Y)`` is held as cell probabilities on a tensor grid.
+One step is
 
-* update (Bayes, §5.2.2): ``log p += log pi(Y | X)`` (Eq. 5.21, in the log
-  domain), then normalise (log-sum-exp: subtract the maximum before exponentiating);
-* forecast (§5.2.3): move the density along the dynamics. For a model whose
-  transition is a uniform translation (phase advance Eq. 5.26, the foil's
-  known cross-stream motion) the density is shifted with linear
-  interpolation (``scipy.ndimage.shift``, order 1: exactly mass-conserving,
-  wrapping on periodic axes), or -- the ``"moving"`` remedy -- the grid
-  nodes themselves move with the dynamics and no interpolation error is
-  made (point-mass filter). A general transition is pushed forward by
-  cloud-in-cell deposition, also mass-conserving;
-* process noise (§5.2.4): a Gaussian blur (``scipy.ndimage.gaussian_filter``)
-  of standard deviation ``sqrt(q dt)``, ``wrap`` on periodic axes and
-  ``reflect`` (zero flux, mass-conserving) on bounded ones.
+* update (Bayes, §5.2.2): multiply by the likelihood (Eq. 5.21) scaled by its
+  largest value on the support, ``p exp(ll - max ll)``, and normalise, so
+  hundreds of sharp likelihoods (kilopascal signals against 7 Pa of noise)
+  never underflow; should the support move beyond float range the update is
+  redone in the log domain (log-sum-exp). A diagonal ``R`` goes through a
+  compiled kernel (:mod:`._grid_kernels`);
+* forecast (§5.2.3): move the density along the dynamics, by what the model
+  declares (:mod:`~workbench.estimation.forecast`): a translation is shifted
+  (order 1, mass-conserving, wrapping on periodic axes) or -- the ``"moving"``
+  remedy -- the grid itself moves (point-mass filter, no interpolation); an
+  affine or invertible step is semi-Lagrangian (cubic, no numerical
+  diffusion); any other step is deposited by cloud-in-cell with its added
+  variance taken off the process noise. On a model without a translation the
+  ``"moving"`` grid follows the posterior mean through each step;
+* process noise (§5.2.4): convolution with ``N(0, Q)`` for any ``Q``, diagonal
+  or correlated (:mod:`~workbench.estimation.kernels`: positive lattice passes
+  of exactly that covariance, or an FFT multiplier for wide blurs).
 
 The likelihood remedies for a grid far coarser than the likelihood's width
 (:class:`GridFilterOptions`): tempering (inflate ``R`` by a factor) and the
@@ -31,9 +34,11 @@ from dataclasses import dataclass
 from typing import Any, Literal, Sequence
 
 import numpy as np
-from scipy import ndimage
 
-from ._validation import ParameterError, check_choice, check_int, check_positive, check_range
+from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
+from .forecast import deposit, semi_lagrangian, semi_lagrangian_affine
+from ._grid_kernels import blur3_axis, likelihood_product, likelihood_product_expanded, shift_axis
+from .kernels import FFT_MIN_EIGENVALUE, RHO_FLOOR, LatticeBlur, fft_gaussian_blur
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
 
@@ -72,7 +77,7 @@ class GridAxis:
     periodic: bool = False
 
     def __post_init__(self) -> None:
-        check_int(f"size of axis {self.name}", self.size, 2, what="grid nodes on this axis")
+        check_int(f"size of axis {self.name}", self.size, minimum=2, what="grid nodes on this axis")
         if not (np.isfinite(self.lower) and np.isfinite(self.upper) and self.upper > self.lower):
             raise ParameterError("axes", 
                 f"axis {self.name} needs finite lower < upper (got lower={self.lower!r}, "
@@ -108,10 +113,9 @@ class GridFilterOptions:
     Parameters
     ----------
     forecast : {"interpolate", "moving"}
-        ``"interpolate"`` shifts the density on a fixed grid (order-1,
-        mass-conserving); ``"moving"`` moves the grid with a translating
-        dynamics instead (no interpolation error). Models without a
-        ``translation`` always use cloud-in-cell deposition.
+        ``"interpolate"`` keeps the grid fixed and moves the density;
+        ``"moving"`` moves the grid with a translating dynamics instead (no
+        interpolation error) and, for any other model, with the posterior mean.
     likelihood : {"point", "cell"}
         ``"point"`` evaluates Eq. 5.21 at the nodes; ``"cell"`` adds the
         in-cell variance of the measurement to ``R`` (requires diagonal R).
@@ -120,7 +124,7 @@ class GridFilterOptions:
     max_bytes : float
         Memory budget; larger grids are refused before allocation.
     blur_truncate : float
-        Gaussian kernel truncation in standard deviations.
+        Process-noise kernel truncation in standard deviations.
     credible_mass : float
         Mass of the equal-tailed credible intervals (0.95).
     tabulate : bool
@@ -146,7 +150,7 @@ class GridFilterOptions:
         check_range("tempering", self.tempering, 1.0, 1e12, what="factor inflating R")
         check_positive("max_bytes", self.max_bytes, what="memory budget of the grid filter")
         check_positive("blur_truncate", self.blur_truncate, what="kernel truncation in std")
-        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
 
 
 def grid_memory_bytes(sizes: Sequence[int], n_measurements: int, likelihood: str = "point") -> int:
@@ -230,14 +234,15 @@ class GridBayesFilter(ScreenedFilter):
         if options.tabulate and options.forecast == "interpolate" and model.measurement_table is not None:
             self.h_table = model.measurement_table([a.nodes for a in axes], options.max_bytes)
         n_cells = int(np.prod(self.shape))
-        self.log_p = np.full(self.shape, -np.log(n_cells))  # uniform prior (§5.2.2)
-        self._p: np.ndarray | None = None  # cached exp(log_p), normalised
+        self._p = np.full(self.shape, 1.0 / n_cells)  # uniform prior (§5.2.2); cell probabilities
         self._h_ok: np.ndarray | None = None
         self._cell_var: np.ndarray | None = None
         self.mass_lost = 0.0  # probability pushed out of bounded axes by forecasts
         self._h_key: tuple | None = None
         self._h: np.ndarray | None = None
-        self._modes = [("wrap" if a.periodic else "reflect") for a in axes]
+        self._lattice_blur = LatticeBlur(self.shape, [a.periodic for a in axes], options.blur_truncate)
+        self.deposit_excess_variance = np.zeros(len(axes))  # cells^2 a deposit added beyond Q (last step)
+        self._r_diagonal = not np.count_nonzero(model.R - np.diag(np.diag(model.R)))
         if prior is not None:
             self.set_prior(prior)
 
@@ -268,10 +273,13 @@ class GridBayesFilter(ScreenedFilter):
 
     def posterior(self) -> np.ndarray:
         """Normalised cell probabilities (sum 1), shape ``self.shape``."""
-        if self._p is None:
-            p = np.exp(self.log_p - self.log_p.max())
-            self._p = p / p.sum()
         return self._p
+
+    @property
+    def log_p(self) -> np.ndarray:
+        """Log of the normalised cell probabilities (``-inf`` where a cell holds nothing)."""
+        with np.errstate(divide="ignore"):
+            return np.log(self._p)
 
     def _set_log(self, lp: np.ndarray) -> None:
         """Normalise the unnormalised log density ``lp`` (log-sum-exp) and cache its exponential."""
@@ -280,7 +288,6 @@ class GridBayesFilter(ScreenedFilter):
             raise FloatingPointError("grid posterior has no node with finite log density")
         e = np.exp(lp - m)
         total = e.sum()
-        self.log_p = lp - (m + np.log(total))
         self._p = e / total
 
     def set_log_prior(self, log_density: np.ndarray) -> None:
@@ -299,89 +306,168 @@ class GridBayesFilter(ScreenedFilter):
 
     def reset(self) -> None:
         """Return to the uniform prior."""
-        self.log_p.fill(-np.log(self.log_p.size))
-        self._p = None
+        self._p = np.full(self.shape, 1.0 / self._p.size)
         self.offset[:] = 0.0
         self._h_key = None
 
     # -- forecast --------------------------------------------------------------
     def predict(self, u: Any, dt: float) -> None:
-        """Forecast over ``dt``: move the density along the dynamics, then blur."""
+        """Forecast over ``dt``: move the density along the dynamics, then add ``Q(dt)``.
+
+        The push-forward is chosen by what the model declares (see
+        :mod:`workbench.estimation.forecast`): a translation shifts (or moves
+        the grid), an affine or invertible step is semi-Lagrangian, any other
+        step deposits by cloud-in-cell. The process noise is then a positive
+        lattice blur of covariance exactly ``Q`` (:mod:`~workbench.estimation.kernels`);
+        after a deposit the variance the deposit added is taken off ``Q``.
+        """
         dt = self._check_dt(dt)
         self._u_last = u
         self.counters.n_predict += 1
         p = self.posterior()
-        if self.model.translation is not None:
-            s = np.asarray(self.model.translation(u, dt), dtype=float).reshape(-1)
+        model = self.model
+        periodic = [a.periodic for a in self.axes]
+        added = None
+        if model.translation is not None:
+            s = np.asarray(model.translation(u, dt), dtype=float).reshape(-1)
             if self.options.forecast == "moving":
                 self.offset += s
             else:
-                p = self._shift(p, s / self.spacing)
+                p, lost = self._shift(p, s / self.spacing, periodic)
+                self.mass_lost += lost
         else:
-            p = self._deposit(p, u, dt)
-        Q = self.model.process_cov(dt)
-        if np.count_nonzero(Q - np.diag(np.diag(Q))):
-            raise ParameterError("process_noise", "the grid filter does not yet take a correlated Q")
-        sigma = np.sqrt(np.diag(Q)) / self.spacing
-        if np.any(sigma > 0):
-            p = ndimage.gaussian_filter(p, sigma, mode=self._modes, truncate=self.options.blur_truncate)
+            old_origin = self._origin()
+            if self.options.forecast == "moving":
+                # the window follows the posterior mean through the step
+                m = self.estimate_mean()
+                x1 = np.asarray(model.transition(m[None, :], u, dt), float)[0]
+                self.offset = self.offset + model.residual(x1, m)
+            if model.affine_transition is not None:
+                F, b = model.affine_transition(u, dt)
+                F, b = np.asarray(F, float), np.asarray(b, float).reshape(-1)
+                Fi = np.linalg.inv(F)
+                # pre-image of node i (index space): S^-1 F^-1 S i + S^-1 (F^-1 (o_new - b) - o_old)
+                S = self.spacing
+                M = (Fi * S[None, :]) / S[:, None]
+                c = (Fi @ (self._origin() - b) - old_origin) / S
+                p, lost = semi_lagrangian_affine(p, M, c, periodic, 1.0 / abs(np.linalg.det(F)))
+            elif model.inverse_transition is not None:
+                targets = self.points()
+                pre = np.asarray(model.inverse_transition(targets, u, dt), float)
+                jac = np.abs(self._inverse_jacobian_det(targets, u, dt))
+                p, lost = semi_lagrangian(p, self._index(pre, old_origin), periodic, jac)
+            else:
+                src = self._points_at(old_origin)
+                images = np.asarray(model.transition(src, u, dt), dtype=float)
+                p, lost, added = deposit(p, self._index(images, self._origin()), periodic)
+            self.mass_lost += lost
+        Q = model.process_cov(dt)
+        D = Q / np.outer(self.spacing, self.spacing)
+        if added is not None:
+            D = self._compensated(D, added)
+        if np.any(D):
+            p = self._blur(p, D)
         total = p.sum()
         if not total > 0:
             raise FloatingPointError("grid forecast lost all probability mass")
-        p = p / total
-        with np.errstate(divide="ignore"):
-            self.log_p = np.log(p)
-        self._p = p
+        self._p = p / total
 
-    def _shift(self, p: np.ndarray, cells: np.ndarray) -> np.ndarray:
-        """Shift ``p`` by ``cells`` (fractional) along each axis, order-1, mass-conserving.
+    def _origin(self) -> np.ndarray:
+        """Coordinates of node 0 on every axis (unwrapped, moving-grid offset included)."""
+        return np.array([a.nodes[0] for a in self.axes]) + self.offset
 
-        Along an axis a shift by ``k + f`` cells (integer ``k``, ``0 <= f < 1``)
-        is ``(1 - f) p[i - k] + f p[i - k - 1]``: linear interpolation, the
-        same result as ``scipy.ndimage.shift(order=1, mode="grid-wrap")`` on
-        a periodic axis (tested), but a two-term stencil instead of the
-        general spline machinery (30x faster on 30 x 30 x 15 when profiled).
-        On a bounded axis mass shifted past the edge leaves the window.
+    def _points_at(self, origin: np.ndarray) -> np.ndarray:
+        """Node coordinates (N, n) of the grid whose node 0 is at ``origin``."""
+        nodes = [origin[i] + self.spacing[i] * np.arange(a.size) for i, a in enumerate(self.axes)]
+        mesh = np.meshgrid(*nodes, indexing="ij")
+        return self.model.wrap(np.stack([g.ravel() for g in mesh], axis=1))
+
+    def _index(self, x: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """Fractional node indices of points ``x`` (N, n) on the grid with node 0 at ``origin``."""
+        idx = (x - origin) / self.spacing
+        for i, a in enumerate(self.axes):
+            if a.periodic:
+                idx[:, i] %= a.size
+        return idx
+
+    def _inverse_jacobian_det(self, y: np.ndarray, u: Any, dt: float) -> np.ndarray:
+        """``det D f^-1`` at ``y`` by central differences of ``inverse_transition`` (steps of 1e-4 cell)."""
+        n = len(self.axes)
+        J = np.empty((y.shape[0], n, n))
+        for k in range(n):
+            h = 1e-4 * self.spacing[k]
+            e = np.zeros(n)
+            e[k] = h
+            fp = np.asarray(self.model.inverse_transition(y + e, u, dt), float)
+            fm = np.asarray(self.model.inverse_transition(y - e, u, dt), float)
+            J[:, :, k] = self.model.residual(fp, fm) / (2 * h)
+        return np.linalg.det(J)
+
+    def _compensated(self, D: np.ndarray, added: np.ndarray) -> np.ndarray:
+        """``D`` less the deposit's added variance ``diag(added)``, as far as ``D`` stays PSD.
+
+        The part that cannot be taken off (``Q`` narrower than the deposit's
+        spread) is kept in ``deposit_excess_variance`` (cells^2 per axis).
         """
+        A = np.diag(added)
+        if np.count_nonzero(D - np.diag(np.diag(D))) == 0:
+            take = np.minimum(added, np.diag(D))
+            self.deposit_excess_variance = added - take
+            return D - np.diag(take)
+        lo, hi = 0.0, 1.0
+        if np.linalg.eigvalsh(D - A).min() >= -1e-12 * np.abs(D).max():
+            lo = 1.0
+        else:
+            for _ in range(50):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if np.linalg.eigvalsh(D - mid * A).min() >= 0 else (lo, mid)
+        self.deposit_excess_variance = (1.0 - lo) * added
+        return D - lo * A
+
+    def _blur(self, p: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """Blur by the cell-unit covariance ``D``: compiled axis passes for a diagonal ``D`` narrower
+        than half a cell (the 3-point kernel, the vortex street's case), else the lattice blur."""
+        d = np.diag(D)
+        if np.count_nonzero(D - np.diag(d)) == 0 and np.all(d <= 0.25):
+            for i, rho in enumerate(d):
+                if rho > RHO_FLOOR:
+                    p = blur3_axis(self._axis_view(p, i), 0.5 * rho, self.axes[i].periodic).reshape(self.shape)
+            return p
+        if np.linalg.eigvalsh(D).min() >= FFT_MIN_EIGENVALUE:
+            before = p.sum()
+            p = fft_gaussian_blur(p, D, [a.periodic for a in self.axes], self.options.blur_truncate)
+            self.mass_lost += float(max(before - p.sum(), 0.0) / before)
+            return p
+        return self._lattice_blur(p, D)
+
+    def _axis_view(self, p: np.ndarray, i: int) -> np.ndarray:
+        """``p`` as the contiguous ``(pre, m_i, post)`` array the compiled axis kernels take."""
+        pre = int(np.prod(self.shape[:i], dtype=np.int64))
+        return np.ascontiguousarray(p).reshape(pre, self.shape[i], -1)
+
+    def _shift(self, p: np.ndarray, cells: np.ndarray, periodic) -> tuple[np.ndarray, float]:
+        """:func:`~workbench.estimation.forecast.shift_density` by the compiled axis kernel."""
         before = p.sum()
         for i, c in enumerate(cells):
             if c == 0.0:
                 continue
             k = int(np.floor(c))
-            f = c - k
-            if self.axes[i].periodic:
-                p = (1.0 - f) * np.roll(p, k, axis=i) + f * np.roll(p, k + 1, axis=i)
-            else:
-                p = (1.0 - f) * _shift_zero(p, k, i) + f * _shift_zero(p, k + 1, i)
-        after = p.sum()
-        self.mass_lost += float(max(before - after, 0.0) / before)
-        return p
+            p = shift_axis(self._axis_view(p, i), k, float(c - k), bool(periodic[i])).reshape(self.shape)
+        return p, float(max(before - p.sum(), 0.0) / before)
 
-    def _deposit(self, p: np.ndarray, u: Any, dt: float) -> np.ndarray:
-        """Push ``p`` forward through ``model.transition`` by cloud-in-cell deposition."""
-        x_new = np.asarray(self.model.transition(self.points(), u, dt), dtype=float)
-        origin = np.array([self.nodes(i)[0] for i in range(len(self.axes))])
-        idx = (x_new - origin) / self.spacing
-        i0 = np.floor(idx).astype(np.int64)
-        frac = idx - i0
-        w_src = p.ravel()
-        out = np.zeros(p.size)
+    def estimate_mean(self) -> np.ndarray:
+        """Posterior mean (circular on periodic axes) without the rest of :meth:`estimate`."""
         n = len(self.axes)
-        sizes = np.array(self.shape)
-        for corner in range(2 ** n):
-            bits = np.array([(corner >> k) & 1 for k in range(n)])
-            ii = i0 + bits
-            w = np.prod(np.where(bits, frac, 1.0 - frac), axis=1) * w_src
-            ok = np.ones(len(w), bool)
-            for k, a in enumerate(self.axes):
-                if a.periodic:
-                    ii[:, k] %= sizes[k]
-                else:
-                    ok &= (ii[:, k] >= 0) & (ii[:, k] < sizes[k])
-            flat = np.ravel_multi_index(tuple(ii[ok].T), self.shape)
-            out += np.bincount(flat, weights=w[ok], minlength=p.size)
-        self.mass_lost += float(max(w_src.sum() - out.sum(), 0.0) / w_src.sum())
-        return out.reshape(self.shape)
+        mean = np.empty(n)
+        for i in range(n):
+            w = self.marginal(i)
+            x, per = self.nodes(i), self.model.periods[i]
+            if per is None:
+                mean[i] = w @ x
+            else:
+                ang = x * (2 * np.pi / per)
+                mean[i] = np.arctan2(w @ np.sin(ang), w @ np.cos(ang)) * per / (2 * np.pi)
+        return mean
 
     # -- likelihood and update -----------------------------------------------
     def predicted_measurements(self, u: Any) -> np.ndarray:
@@ -438,13 +524,14 @@ class GridBayesFilter(ScreenedFilter):
         self._cell_var = var
         return var
 
-    def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Predictive mean and variance of each channel under the current posterior (no R),
-        including the in-cell variance of the measurement (used by the innovation gate).
+    def _predictive_mixture(self, u: Any):
+        """The posterior predictive of each channel as a mixture over the support cells.
 
-        Only the support of the posterior (cells above ``PREDICTIVE_SUPPORT`` times
-        the maximum; the rest holds less than ``N * PREDICTIVE_SUPPORT`` of the mass)
-        enters, so the gate costs little once the posterior has concentrated.
+        Components: the cells above ``PREDICTIVE_SUPPORT`` times the maximum (the rest
+        holds less than ``N * PREDICTIVE_SUPPORT`` of the mass), each with mean ``h`` at
+        the node and variance ``tempering R + in-cell variance of h`` (the state is
+        continuous within a cell: without it a posterior snapped onto one node gates
+        out good data).
         """
         m = self.model.n_measurements
         p = self.posterior().reshape(-1)
@@ -452,22 +539,20 @@ class GridBayesFilter(ScreenedFilter):
         if self._h_ok is None:
             self._h_ok = np.all(np.isfinite(h), axis=-1)
         keep = (p > PREDICTIVE_SUPPORT * p.max()) & self._h_ok
-        # the state is continuous within each cell: whatever the likelihood option, the
-        # predictive spread of z includes the in-cell variance of h (else a posterior
-        # snapped onto one node gates out good data)
-        if np.count_nonzero(keep) > 0.05 * p.size:  # broad posterior: whole-grid arrays
-            w = np.where(keep, p, 0.0)
-            w /= w.sum()
-            hs = np.where(keep[:, None], h, 0.0)
-            zhat = w @ hs
-            var = w @ (hs - zhat) ** 2 + w @ self.cell_variance(u).reshape(-1, m)
+        idx = np.flatnonzero(keep)
+        w = p[idx] / p[idx].sum()
+        if idx.size > 0.05 * p.size:
+            cv = self.cell_variance(u).reshape(-1, m)[idx]
         else:
-            idx = np.flatnonzero(keep)
-            w = p[idx] / p[idx].sum()
-            hs = h[idx]
-            zhat = w @ hs
-            var = w @ (hs - zhat) ** 2 + w @ self._cell_variance_at(idx, h)
-        var = var * self.options.tempering + np.diag(self.model.R) * (self.options.tempering - 1.0)
+            cv = self._cell_variance_at(idx, h)
+        S = np.diag(self.model.R) * self.options.tempering + cv
+        return w, h[idx], S
+
+    def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Predictive mean and variance of each channel (no R): the mixture's moments."""
+        w, h, S = self._predictive_mixture(u)
+        zhat = w @ h
+        var = w @ (h - zhat) ** 2 + w @ S - np.diag(self.model.R)
         return zhat, var
 
     def _cell_variance_at(self, idx: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -489,10 +574,37 @@ class GridBayesFilter(ScreenedFilter):
         return var
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
+        if self._assimilate_fast(z, used, u):
+            return
         ll = self.log_likelihood(z, u, used)
         # a node whose prediction is undefined (a sensor on a vortex core) has zero likelihood
         ll[np.isnan(ll)] = -np.inf
         self._set_log(self.log_p + ll)
+
+    def _assimilate_fast(self, z: np.ndarray, used: np.ndarray, u: Any) -> bool:
+        """The Bayes update with a diagonal ``R`` and the node likelihood in one compiled pass,
+        in the linear domain (``p exp(ll - max ll)``); False when it does not apply or underflows."""
+        if self.options.likelihood != "point" or not self._r_diagonal:
+            return False
+        m = self.model.n_measurements
+        inv_r = 1.0 / (np.diag(self.model.R) * self.options.tempering)
+        z, used = np.asarray(z, float), np.asarray(used, np.bool_)
+        factored = getattr(self.h_table, "factored", None)
+        key = (self.model.input_key(u), tuple(self.offset))
+        if factored is not None and not (self._h_key == key and self._h is not None):
+            # H is never formed: the table's three gamma slices are expanded inside the kernel
+            v, L = factored(u)
+            v = np.ascontiguousarray(np.asarray(v, float).reshape(-1, L.shape[0], m))
+            q, total, _, _ = likelihood_product_expanded(self._p.reshape(-1), v,
+                                                         np.ascontiguousarray(L), z, inv_r, used)
+        else:
+            h = self.predicted_measurements(u).reshape(-1, m)
+            q, total, _, _ = likelihood_product(self._p.reshape(-1), np.ascontiguousarray(h), z, inv_r,
+                                                used)
+        if not total > 1e-250:  # the support moved beyond float range: redo in the log domain
+            return False
+        self._p = (q / total).reshape(self.shape)
+        return True
 
     # -- estimates -------------------------------------------------------------
     def marginal(self, i: int) -> np.ndarray:
@@ -537,22 +649,6 @@ class GridBayesFilter(ScreenedFilter):
             for j in range(i + 1, n):
                 cov[i, j] = cov[j, i] = dev[i] @ pairs[(i, j)] @ dev[j]
         return StateEstimate(mean=mean, cov=cov, mode=mode, lower=lower, upper=upper)
-
-
-def _shift_zero(p: np.ndarray, k: int, axis: int) -> np.ndarray:
-    """``p`` shifted by ``k`` cells along ``axis`` with zeros shifted in."""
-    out = np.zeros_like(p)
-    n = p.shape[axis]
-    if abs(k) >= n:
-        return out
-    src = [slice(None)] * p.ndim
-    dst = [slice(None)] * p.ndim
-    if k >= 0:
-        src[axis], dst[axis] = slice(0, n - k), slice(k, n)
-    else:
-        src[axis], dst[axis] = slice(-k, n), slice(0, n + k)
-    out[tuple(dst)] = p[tuple(src)]
-    return out
 
 
 def _equal_tailed(nodes: np.ndarray, w: np.ndarray, d: float, period: float | None,

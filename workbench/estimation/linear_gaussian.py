@@ -22,7 +22,8 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
-from ._validation import ParameterError, check_covariance, check_spd
+from workbench.params import ParameterError, check_spd
+from .statespace import check_covariance
 from .statespace import StateSpaceModel
 
 
@@ -60,7 +61,7 @@ class LinearGaussianSystem:
         H = np.atleast_2d(np.asarray(self.H, float))
         if H.shape[1] != n:
             raise ParameterError("H", f"H must have {n} columns (got shape {H.shape})")
-        R = check_spd("R", self.R, size=H.shape[0], what="measurement-noise covariance")
+        R = check_spd("R", self.R, size=H.shape[0], diagonal=True, what="measurement-noise covariance")
         for name, v in (("A", A), ("B", B), ("H", H), ("R", R)):
             object.__setattr__(self, name, v)
         if (self.q is None) == (self.Qc is None):

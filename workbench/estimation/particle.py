@@ -17,8 +17,11 @@ the covariance by ``1 + h^2`` at every resampling.
 Randomness: filterpy's resamplers draw from numpy's legacy global state
 (``numpy.random.random``). To keep ``rng`` the only source of randomness,
 :func:`resample_indices` lends the caller's ``Generator.random`` to
-filterpy's module for the duration of one call, under a lock, and restores
-it; the global state is never read or advanced.
+filterpy's multinomial scheme for the duration of one call, under a lock, and
+restores it; the global state is never read or advanced. The systematic and
+stratified schemes are filterpy's algorithms with the same draws, vectorised
+(``searchsorted`` instead of filterpy's Python loop over the particles, 100x
+faster at N = 1000; tested index for index against filterpy).
 
 filterpy 2.0's ``residual_resample`` is biased: it forms the residuals as
 ``w - floor(N w)`` instead of ``N w - floor(N w)`` (rlabbe/filterpy#290),
@@ -36,13 +39,20 @@ from typing import Any, Literal
 
 import numpy as np
 from filterpy.monte_carlo import resampling as _fp_resampling
-from scipy.special import logsumexp
 
-from ._validation import ParameterError, check_choice, check_int, check_range
+from workbench.params import ParameterError, check_choice, check_int, check_range
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
 
 RESAMPLING_SCHEMES = ("systematic", "stratified", "residual", "multinomial")
+
+
+def logsumexp(a: np.ndarray) -> float:
+    """``log(sum(exp(a)))`` of a 1-D array, stably (scipy's general version costs ~20x more here)."""
+    m = float(np.max(a))
+    if not np.isfinite(m):
+        return m
+    return m + float(np.log(np.sum(np.exp(a - m))))
 
 
 def _residual_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -60,11 +70,11 @@ def _residual_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndar
     return idx
 
 
-_RESAMPLERS = {
-    "systematic": _fp_resampling.systematic_resample,
-    "stratified": _fp_resampling.stratified_resample,
-    "multinomial": _fp_resampling.multinomial_resample,
-}
+def _positions_resample(w: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """filterpy's systematic/stratified loop, vectorised: the first ``j`` with ``pos < cumsum(w)[j]``."""
+    return np.searchsorted(np.cumsum(w), positions, side="right")
+
+
 _LOCK = threading.Lock()
 
 
@@ -81,16 +91,21 @@ def resample_indices(weights: np.ndarray, scheme: str, rng: np.random.Generator)
     deficit = 1.0 - np.cumsum(w)[-1]
     if deficit > 0:
         w[-1] += 2 * deficit
+    N = len(w)
     if scheme == "residual":
-        return np.minimum(_residual_resample(w, rng), len(w) - 1)
+        return np.minimum(_residual_resample(w, rng), N - 1)
+    if scheme == "systematic":  # filterpy's draws and loop, vectorised (tested equal)
+        return np.minimum(_positions_resample(w, (rng.random() + np.arange(N)) / N), N - 1)
+    if scheme == "stratified":
+        return np.minimum(_positions_resample(w, (rng.random(N) + np.arange(N)) / N), N - 1)
     with _LOCK:
         saved = _fp_resampling.random
         _fp_resampling.random = rng.random
         try:
-            idx = _RESAMPLERS[scheme](w)
+            idx = _fp_resampling.multinomial_resample(w)
         finally:
             _fp_resampling.random = saved
-    return np.minimum(np.asarray(idx, dtype=np.int64), len(w) - 1)
+    return np.minimum(np.asarray(idx, dtype=np.int64), N - 1)
 
 
 @dataclass(frozen=True)
@@ -135,14 +150,14 @@ class ParticleOptions:
 
     def __post_init__(self) -> None:
         if self.n_particles is not None:
-            check_int("n_particles", self.n_particles, 2, what="number of particles")
+            check_int("n_particles", self.n_particles, minimum=2, what="number of particles")
         check_choice("resampling", self.resampling, RESAMPLING_SCHEMES)
-        check_range("ess_threshold", self.ess_threshold, 0.0, 1.0, lo_open=True,
+        check_range("ess_threshold", self.ess_threshold, 0.0, 1.0, lo_inclusive=False,
                     what="resample when ESS < ess_threshold * N")
         check_range("bandwidth_scale", self.bandwidth_scale, 0.0, 1.0 / _optimal_bandwidth(1, 2),
-                    lo_open=True, hi_open=True, what="kernel bandwidth multiplier (h must stay < 1)")
-        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_open=True, hi_open=True)
-        check_int("max_stages", self.max_stages, 1, what="stages of a progressive update")
+                    lo_inclusive=False, hi_inclusive=False, what="kernel bandwidth multiplier (h must stay < 1)")
+        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+        check_int("max_stages", self.max_stages, minimum=1, what="stages of a progressive update")
 
 
 def _ess_of(log_w: np.ndarray) -> float:
@@ -217,7 +232,7 @@ class ParticleFilter(ScreenedFilter):
         """``n_particles`` drawn from ``prior`` (with its importance weights, if any)."""
         from .priors import as_prior
 
-        n = check_int("n_particles", n_particles, 2, what="number of particles")
+        n = check_int("n_particles", n_particles, minimum=2, what="number of particles")
         if not isinstance(rng, np.random.Generator):
             raise ParameterError("rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
         p = as_prior(prior)
@@ -270,13 +285,12 @@ class ParticleFilter(ScreenedFilter):
             self._h_cache = c
         return c[2]
 
-    def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
+    def _predictive_mixture(self, u: Any):
         w = self.weights
         h = self._measure(u)
         ok = np.all(np.isfinite(h), axis=1)
-        w, h = w[ok] / w[ok].sum(), h[ok]
-        zhat = w @ h
-        return zhat, w @ (h - zhat) ** 2
+        w, h = w[ok] / max(w[ok].sum(), 1e-300), h[ok]
+        return w, h, np.broadcast_to(np.diag(self.model.R), h.shape)
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
         h = self._measure(u)[:, used]

@@ -27,7 +27,8 @@ from typing import Any, Callable
 import numpy as np
 from scipy.stats import qmc
 
-from ._validation import ParameterError, check_covariance, check_int
+from workbench.params import ParameterError, check_int
+from .statespace import check_covariance
 from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
 
 __all__ = ["BoxPrior", "GaussianPrior", "LogDensityPrior", "Prior", "as_prior"]

@@ -9,8 +9,16 @@ The shared base class screens each measurement before it is used:
   raises ``ParameterError``;
 * non-finite channels (NaN, inf: dropped or corrupted samples) are left out;
   if none is finite the update is skipped and the prior kept;
-* channels whose innovation exceeds ``gate_sigma`` predictive standard
-  deviations (outliers, a dead sensor) are rejected;
+* when a gate is asked for (``gate_sigma``; none by default), a channel is
+  rejected only when the filter's own posterior predictive finds it
+  implausible: its posterior predictive p-value
+  ``p_k = E_x[P(|Z_k - h_k(x)| >= |z_k - h_k(x)|)] = sum_i w_i erfc(|z_k - h_k(x_i)| / sqrt(2 S_k(x_i)))``
+  (Gelman, Meng & Stern 1996; the expectation over the posterior mixture:
+  grid cells, particles, or the UKF's Gaussian) is below
+  ``erfc(gate_sigma / sqrt 2)`` (5.7e-7 at 5 sigma). For a Gaussian predictive this is the
+  classical ``|innovation| > gate_sigma sd`` gate; for a multimodal posterior a
+  measurement near any mode of non-negligible weight is kept (a moment-matched
+  Gaussian gate would reject one from a minor mode);
 * after ``max_consecutive_rejections`` fully rejected updates the gate is
   re-opened for one update, so an overconfident filter cannot lock itself
   out of the data (recovery rather than silent divergence).
@@ -26,8 +34,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from scipy.special import erfc
 
-from ._validation import ParameterError, check_int, check_positive
+from workbench.params import ParameterError, check_int, check_positive
 from .statespace import StateSpaceModel
 
 logger = logging.getLogger("workbench.estimation")
@@ -138,8 +147,9 @@ class Estimator(Protocol):
 class ScreenedFilter:
     """Base class: input checks and measurement screening shared by all filters.
 
-    Subclasses implement ``_predictive(u) -> (zhat, var)`` (predictive mean
-    and variance of each channel, *excluding* R), ``_assimilate(z, used, u)``,
+    Subclasses implement ``_predictive_mixture(u) -> (w[K], h[K, m], S[K, m])``
+    (the posterior predictive of each channel as a mixture: component weights,
+    means and variances *including* R), ``_assimilate(z, used, u)``,
     ``predict`` and ``estimate``.
 
     Parameters
@@ -159,16 +169,25 @@ class ScreenedFilter:
         self.model = model
         self.gate_sigma = None if gate_sigma is None else check_positive(
             "gate_sigma", gate_sigma, what="innovation gate in predictive standard deviations")
+        self._gate_level = None if gate_sigma is None else float(erfc(self.gate_sigma / np.sqrt(2.0)))
         self.max_consecutive_rejections = check_int(
-            "max_consecutive_rejections", max_consecutive_rejections, 1,
+            "max_consecutive_rejections", max_consecutive_rejections, minimum=1,
             what="fully rejected updates before the gate re-opens")
         self.counters = FilterCounters(channel_gated=[0] * model.n_measurements)
         self._u_last: Any = None
         self._rejected_in_a_row = 0
 
     # -- to be provided by subclasses -------------------------------------
-    def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    def _predictive_mixture(self, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
+
+    def predictive_pvalue(self, z: np.ndarray, u: Any = None) -> np.ndarray:
+        """Posterior predictive p-value of each channel of ``z`` (see the module docstring)."""
+        w, h, S = self._predictive_mixture(self._u_last if u is None else u)
+        with np.errstate(invalid="ignore"):
+            t = erfc(np.abs(np.asarray(z, float) - h) / np.sqrt(2.0 * S))
+        t = np.where(np.isfinite(t), t, 0.0)
+        return w @ t
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:  # pragma: no cover
         raise NotImplementedError
@@ -195,10 +214,8 @@ class ScreenedFilter:
         used = finite.copy()
         reason = "ok" if finite.all() else "partial"
         if self.gate_sigma is not None:
-            zhat, var = self._predictive(u)
-            s = np.sqrt(var + np.diag(self.model.R))
-            with np.errstate(invalid="ignore"):
-                bad = finite & (np.abs(z - zhat) > self.gate_sigma * s)
+            pval = self.predictive_pvalue(np.where(finite, z, 0.0), u)
+            bad = finite & (pval < self._gate_level)
             if bad.any():
                 if bad.sum() == finite.sum():
                     if self._rejected_in_a_row + 1 >= self.max_consecutive_rejections:

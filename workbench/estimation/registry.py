@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 
-from ._validation import ParameterError
+from workbench.params import ParameterError
 
 __all__ = ["ESTIMATORS", "EstimatorRequest", "EstimatorSpec", "PROVIDER_MODULES", "estimator_names",
            "estimator_spec", "register_estimator"]

@@ -37,12 +37,52 @@ from typing import Any, Callable, Hashable, Sequence
 
 import numpy as np
 
-from ._validation import ParameterError, check_covariance, check_spd
+from workbench.params import ParameterError, check_spd
 
 Transition = Callable[[np.ndarray, Any, float], np.ndarray]
 Measurement = Callable[[np.ndarray, Any], np.ndarray]
 Translation = Callable[[Any, float], np.ndarray]
 AffineTransition = Callable[[Any, float], tuple[np.ndarray, np.ndarray]]
+
+
+def check_covariance(name: str, matrix: Any, size: int, what: str = "", *,
+                     semidefinite: bool = True) -> np.ndarray:
+    """Return ``matrix`` as a symmetric positive (semi-)definite ``size x size`` array, or raise.
+
+    A scalar or 1-D array is read as a diagonal. With ``semidefinite=True`` (process
+    noise: a state without noise is legitimate) eigenvalues down to
+    ``-1e-12 * max|matrix|`` are accepted; a clearly negative one is refused.
+    """
+    try:
+        a = np.asarray(matrix, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, f"{name} must be a {size}x{size} matrix of numbers (got {matrix!r})"
+                             + (f"; {name} is {what}" if what else ""), matrix) from None
+    if a.ndim == 0:
+        a = np.full(size, float(a)) if size == 1 else a
+    if a.ndim == 0:
+        raise ParameterError(name, f"{name} must be a {size}x{size} matrix (got the scalar {float(a)!r})"
+                             + (f"; {name} is {what}" if what else ""), matrix)
+    if a.ndim == 1:
+        a = np.diag(a)
+    if a.shape != (size, size):
+        raise ParameterError(name, f"{name} must be {size}x{size}, one row and column per state "
+                             f"(got shape {a.shape})" + (f"; {name} is {what}" if what else ""), matrix)
+    if not np.all(np.isfinite(a)):
+        raise ParameterError(name, f"{name} must be finite (got {a.tolist()})"
+                             + (f"; {name} is {what}" if what else ""), matrix)
+    scale = max(float(np.abs(a).max()), 1e-300)
+    if not np.allclose(a, a.T, rtol=1e-10, atol=1e-12 * scale):
+        raise ParameterError(name, f"{name} must be symmetric (got {a.tolist()})"
+                             + (f"; {name} is {what}" if what else ""), matrix)
+    a = 0.5 * (a + a.T)
+    lam = float(np.linalg.eigvalsh(a).min())
+    floor = -1e-12 * scale if semidefinite else 0.0
+    if lam < floor or (not semidefinite and lam <= 0):
+        kind = "positive semi-definite" if semidefinite else "positive definite"
+        raise ParameterError(name, f"{name} must be {kind} (smallest eigenvalue {lam:.3g}; got "
+                             f"{a.tolist()})" + (f"; {name} is {what}" if what else ""), matrix)
+    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,7 +193,7 @@ class StateSpaceModel:
             v = getattr(self, fname)
             if v is not None and not callable(v):
                 raise ParameterError(fname, f"{fname} must be callable or None (got {v!r})")
-        R = check_spd("R", self.R, what="measurement-noise covariance, Eq. 5.21")
+        R = check_spd("R", self.R, diagonal=True, what="measurement-noise covariance, Eq. 5.21")
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "n_measurements", R.shape[0])
         if (self.diffusion is None) == (self.process_noise is None):

@@ -1,14 +1,21 @@
-"""Unscented Kalman filter on the shared model, built on filterpy.
+"""Unscented Kalman filter on the shared model, vectorised over the sigma points.
 
-filterpy's :class:`~filterpy.kalman.UnscentedKalmanFilter` with
-:class:`~filterpy.kalman.MerweScaledSigmaPoints`, made angle-aware for the
+The scaled unscented transform of Julier (2002) / van der Merwe (2004) with
+filterpy's conventions (:class:`filterpy.kalman.MerweScaledSigmaPoints`,
+:class:`~filterpy.kalman.UnscentedKalmanFilter`), made angle-aware for the
 periodic components (the phase ``phi`` of Eq. 5.23): the sigma points are
-formed with a wrapped ``subtract``, the mean is circular (``x_mean_fn``),
-residuals are wrapped (``residual_x``) and the correction is applied with a
-wrapping ``state_add``. The covariance is symmetrised after every step and,
-if it is not numerically positive definite, repaired by adding a diagonal
-jitter that grows until a Cholesky factorisation succeeds; each repair is
-logged and counted (``counters.n_covariance_repairs``), never silent.
+formed with a wrapped difference, the mean is circular, residuals are
+wrapped and the correction is applied with a wrapping addition. The same
+numbers as filterpy's UKF (tested to 1e-10 on a nonlinear model with an
+angle), but each step evaluates the model once on all ``2n + 1`` sigma points
+(filterpy calls ``fx`` and ``hx`` one point at a time) and does the
+covariance algebra in a few array operations, so a step costs tens of
+microseconds plus the model's own evaluations.
+
+The covariance is symmetrised after every step and, if it is not numerically
+positive definite, repaired by adding a diagonal jitter that grows until a
+Cholesky factorisation succeeds; each repair is logged and counted
+(``counters.n_covariance_repairs``), never silent.
 """
 
 from __future__ import annotations
@@ -18,10 +25,9 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.stats import norm
 
-from ._validation import ParameterError, check_nonnegative, check_positive, check_range, check_spd
+from workbench.params import ParameterError, check_nonnegative, check_positive, check_range, check_spd
 from .protocol import ScreenedFilter, StateEstimate, logger
 from .statespace import StateSpaceModel, weighted_mean, wrap_periodic
 
@@ -54,15 +60,26 @@ class UKFOptions:
     credible_mass: float = 0.95
 
     def __post_init__(self) -> None:
-        check_range("alpha", self.alpha, 0.0, 1.0, lo_open=True, what="sigma-point spread")
+        check_range("alpha", self.alpha, 0.0, 1.0, lo_inclusive=False, what="sigma-point spread")
         check_nonnegative("beta", self.beta, what="prior-distribution term of the UT")
         check_range("kappa", self.kappa, -2.0, 100.0, what="secondary sigma-point scaling")
         check_positive("jitter", self.jitter, what="relative diagonal jitter")
-        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+
+
+def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(lambda, Wm, Wc)`` of the scaled sigma points (filterpy's ``MerweScaledSigmaPoints``)."""
+    lam = alpha ** 2 * (n + kappa) - n
+    c = 0.5 / (n + lam)
+    Wm = np.full(2 * n + 1, c)
+    Wc = np.full(2 * n + 1, c)
+    Wm[0] = lam / (n + lam)
+    Wc[0] = lam / (n + lam) + (1.0 - alpha ** 2 + beta)
+    return lam, Wm, Wc
 
 
 class UnscentedFilter(ScreenedFilter):
-    """filterpy UKF with angle-aware mean, residual and state addition.
+    """Unscented Kalman filter with angle-aware mean, residual and state addition.
 
     Parameters
     ----------
@@ -86,35 +103,21 @@ class UnscentedFilter(ScreenedFilter):
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (n,) or not np.all(np.isfinite(x0)):
             raise ParameterError("x0", f"x0 must be {n} finite numbers (got {x0.tolist()})")
-        P0 = check_spd("P0", P0, size=n, what="initial UKF covariance")
+        P0 = check_spd("P0", P0, size=n, diagonal=True, what="initial UKF covariance")
         self.options = options
-        periods = model.periods
+        self._lam, self.Wm, self.Wc = merwe_weights(n, options.alpha, options.beta, options.kappa)
+        self._periodic = any(p is not None for p in model.periods)
+        self._x = self._wrap(x0)
+        self._P = P0.copy()
+        self._k_cred = float(norm.ppf(0.5 + 0.5 * options.credible_mass))
+        self._sig_cache: tuple | None = None  # (x, P, sigma points), for update after predict
 
-        def subtract(a, b):
-            return wrap_periodic(np.asarray(a) - np.asarray(b), periods)
+    # -- small helpers (no-ops without periodic components) --------------------
+    def _wrap(self, x: np.ndarray) -> np.ndarray:
+        return wrap_periodic(x, self.model.periods) if self._periodic else x
 
-        def add(a, b):
-            return wrap_periodic(np.asarray(a) + np.asarray(b), periods)
-
-        self._points = MerweScaledSigmaPoints(n, alpha=options.alpha, beta=options.beta,
-                                              kappa=options.kappa, sqrt_method=self._sqrt,
-                                              subtract=subtract)
-        self._ukf = UnscentedKalmanFilter(
-            dim_x=n, dim_z=model.n_measurements, dt=1.0, hx=self._hx, fx=self._fx,
-            points=self._points, sqrt_fn=self._sqrt,
-            x_mean_fn=lambda s, w: weighted_mean(s, w, periods),
-            residual_x=subtract, state_add=add)
-        self._ukf.x = wrap_periodic(x0, periods)
-        self._ukf.P = P0.copy()
-        self._ukf.R = model.R.copy()
-
-    # filterpy calls fx/hx one sigma point at a time; the model is vectorised
-    def _fx(self, x, dt, u=None):
-        return self.model.transition(np.atleast_2d(x), u, dt)[0]
-
-    def _hx(self, x, u=None, used=None):
-        z = self.model.measurement(np.atleast_2d(x), u)[0]
-        return z if used is None else z[used]
+    def _mean(self, s: np.ndarray) -> np.ndarray:
+        return weighted_mean(s, self.Wm, self.model.periods) if self._periodic else self.Wm @ s
 
     def _make_pd(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Symmetrise ``A``; add growing diagonal jitter until Cholesky succeeds.
@@ -124,7 +127,7 @@ class UnscentedFilter(ScreenedFilter):
         """
         A = 0.5 * (A + A.T)
         try:
-            return A, scipy.linalg.cholesky(A)
+            return A, scipy.linalg.cholesky(A, check_finite=False)
         except np.linalg.LinAlgError:
             pass
         scale = max(1.0, float(np.mean(np.abs(np.diag(A)))))
@@ -132,7 +135,7 @@ class UnscentedFilter(ScreenedFilter):
         for _ in range(self.options.max_jitter_tries):
             Aj = A + eps * np.eye(len(A))
             try:
-                U = scipy.linalg.cholesky(Aj)
+                U = scipy.linalg.cholesky(Aj, check_finite=False)
             except np.linalg.LinAlgError:
                 eps *= 10.0
                 continue
@@ -143,51 +146,73 @@ class UnscentedFilter(ScreenedFilter):
             f"UKF covariance could not be repaired with jitter up to {eps:.3g}; "
             f"eigenvalues {np.linalg.eigvalsh(A).tolist()}")
 
-    def _sqrt(self, A: np.ndarray) -> np.ndarray:
-        return self._make_pd(A)[1]
-
-    def _repair(self) -> None:
-        self._ukf.P = self._make_pd(self._ukf.P)[0]
+    def _sigma_points(self) -> np.ndarray:
+        """The ``2n + 1`` sigma points of the current mean and covariance (rows; wrapped)."""
+        c = self._sig_cache
+        if c is not None and c[0] is self._x and c[1] is self._P:
+            return c[2]
+        n = self.model.n_states
+        U = self._make_pd((n + self._lam) * self._P)[1]
+        s = np.empty((2 * n + 1, n))
+        s[0] = self._x
+        s[1:n + 1] = self._x + U
+        s[n + 1:] = self._x - U
+        s = self._wrap(s)
+        self._sig_cache = (self._x, self._P, s)
+        return s
 
     @property
     def x(self) -> np.ndarray:
         """Current mean."""
-        return self._ukf.x.copy()
+        return self._x.copy()
 
     @property
     def P(self) -> np.ndarray:
         """Current covariance."""
-        return self._ukf.P.copy()
+        return self._P.copy()
 
     def predict(self, u: Any, dt: float) -> None:
         """Unscented prediction over ``dt`` with input ``u`` and the model's ``Q(dt)``."""
         dt = self._check_dt(dt)
         self._u_last = u
         self.counters.n_predict += 1
-        self._ukf.Q = self.model.process_cov(dt)
-        self._ukf.predict(dt=dt, u=u)
-        self._ukf.x = self.model.wrap(self._ukf.x)
-        self._repair()
+        sf = np.asarray(self.model.transition(self._sigma_points(), u, dt), dtype=float)
+        x = self._mean(sf)
+        d = self._wrap(sf - x) if self._periodic else sf - x
+        P = (d.T * self.Wc) @ d + self.model.process_cov(dt)
+        self._x = self._wrap(x)
+        self._P = self._make_pd(P)[0]
 
-    def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
-        sig = self._points.sigma_points(self._ukf.x, self._ukf.P)
-        zs = self.model.measurement(sig, u)
-        zhat = self._points.Wm @ zs
-        d = zs - zhat
-        return zhat, self._points.Wc @ (d * d)
+    def _predicted(self, u: Any):
+        """Sigma points, their measurements, and the predicted measurement mean and covariance."""
+        sig = self._sigma_points()
+        zs = np.asarray(self.model.measurement(sig, u), dtype=float)
+        zhat = self.Wm @ zs
+        dz = zs - zhat
+        return sig, zs, zhat, dz
+
+    def _predictive_mixture(self, u: Any):
+        _, _, zhat, dz = self._predicted(u)
+        S = self.Wc @ (dz * dz) + np.diag(self.model.R)
+        return np.ones(1), zhat[None, :], S[None, :]
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
-        # refresh sigma points from the current (predicted) mean and covariance
-        self._ukf.sigmas_f = self._points.sigma_points(self._ukf.x, self._ukf.P)
+        sig, _, zhat, dz = self._predicted(u)
+        dz, zhat = dz[:, used], zhat[used]
         R = self.model.R[np.ix_(used, used)]
-        self._ukf.update(z[used], R=R, u=u, used=used)
-        self._ukf.x = self.model.wrap(self._ukf.x)
-        self._repair()
+        S = (dz.T * self.Wc) @ dz + R
+        dx = self._wrap(sig - self._x) if self._periodic else sig - self._x
+        Pxz = (dx.T * self.Wc) @ dz
+        K = scipy.linalg.solve(S, Pxz.T, assume_a="pos", check_finite=False).T
+        x = self._x + K @ (z[used] - zhat)
+        P = self._P - K @ S @ K.T
+        self._x = self._wrap(x)
+        self._P = self._make_pd(P)[0]
 
     def estimate(self) -> StateEstimate:
         """Mean (= mode), covariance and Gaussian credible intervals."""
-        x, P = self.model.wrap(self._ukf.x), 0.5 * (self._ukf.P + self._ukf.P.T)
-        k = norm.ppf(0.5 + 0.5 * self.options.credible_mass)
+        x, P = self._x.copy(), 0.5 * (self._P + self._P.T)
+        k = self._k_cred
         s = np.sqrt(np.clip(np.diag(P), 0.0, None))
         lo, hi = x - k * s, x + k * s
         lo_w, hi_w = wrap_periodic(lo, self.model.periods), wrap_periodic(hi, self.model.periods)
@@ -195,4 +220,3 @@ class UnscentedFilter(ScreenedFilter):
             if p is not None and 2 * k * s[i] >= p:  # interval covers the whole circle
                 lo_w[i], hi_w[i] = -0.5 * p, 0.5 * p - 1e-12
         return StateEstimate(mean=x, cov=P, mode=x.copy(), lower=lo_w, upper=hi_w)
-

@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._validation import check_int, check_nonnegative, check_positive
+from workbench.params import check_int, check_nonnegative, check_positive
 from .alpha_table import DEFAULT_N_ALPHA, AlphaTable, QuadraticAxisExpansion
 from .statespace import StateSpaceModel
 
@@ -101,7 +101,7 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
         path, tested to 1e-9); larger batches (particle clouds) use the
         vectorised numpy path.
     """
-    casadi_batch_max = check_int("casadi_batch_max", casadi_batch_max, 0,
+    casadi_batch_max = check_int("casadi_batch_max", casadi_batch_max, minimum=0,
                                  what="largest batch evaluated through the CasADi H")
     R_p = check_positive("R_p", R_p, what="pressure-difference noise variance in Pa^2 (49, §5.5.1)")
     q = tuple(check_nonnegative(f"diffusion[{i}]", v, what="process-noise variance rate")
@@ -214,6 +214,12 @@ class TabulatedMeasurement:
 
     def __call__(self, u: FoilInput) -> np.ndarray:
         return self.table(u.alpha)
+
+    def factored(self, u: FoilInput) -> tuple[np.ndarray, np.ndarray]:
+        """``(v, L)`` with ``H[..., g, c] = sum_t L[t, g] v[..., t, c]``: the table's values at the
+        three tabulated ``gamma`` and the quadratic Lagrange basis onto the full ``gamma`` axis
+        (the last grid axis), so the grid filter can fuse the expansion into its update."""
+        return self.table.raw(u.alpha), self.table.expand.basis
 
 
 def phase_rate(flow) -> float:
