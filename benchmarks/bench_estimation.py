@@ -204,9 +204,9 @@ def _particle_rows(model, prior, repeat, baseline_s):
 
 
 def _forecast_rows(repeat):
-    """Semi-Lagrangian vs cloud-in-cell + Gaussian blur on the tracker at 1600 x 560."""
+    """Push-forward and forecast of a non-translating model (the tracker) at 1600 x 560."""
     from workbench.estimation import GaussianPrior, LinearGaussianSystem, make_estimator
-    from workbench.estimation.forecast import deposit
+    from workbench.estimation.forecast import deposit, semi_lagrangian_affine
 
     system = LinearGaussianSystem(A=[[0.0, 1.0], [0.0, 0.0]], B=np.zeros((2, 1)), H=[[1.0, 0.0]],
                                   R=[[0.01]], Qc=np.diag([0.0, 0.5]))
@@ -217,19 +217,31 @@ def _forecast_rows(repeat):
     f.predict(u, 0.1)
     p = f.posterior().copy()
     pts = f.points()
-    sigma = np.sqrt(np.diag(system.process_cov(0.1))) / f.spacing
+    S = f.spacing
+    F, b = model.affine_transition(u, 0.1)
+    Fi = np.linalg.inv(F)
+    M, c = (Fi * S[None, :]) / S[:, None], (Fi @ (pts[0] - b) - pts[0]) / S
+    sigma = np.sqrt(np.diag(system.process_cov(0.1))) / S
+
+    def cic():
+        idx = (model.transition(pts, u, 0.1) - pts[0]) / S
+        return deposit(p, idx, [False, False])
+
+    t_sl = best_time(lambda: semi_lagrangian_affine(p, M, c, [False, False], 1.0), repeat=repeat)
+    t_cic = best_time(cic, repeat=repeat)
+    t_o = best_time(lambda: f.predict(u, 0.1), repeat=repeat)
 
     def old():
-        x_new = model.transition(pts, u, 0.1)
-        idx = (x_new - pts[0]) / f.spacing
-        q, _, _ = deposit(p, idx, [False, False])
+        q, _, _ = cic()
         ndimage.gaussian_filter(q, sigma, mode="reflect")
 
-    t_o = best_time(lambda: f.predict(u, 0.1), repeat=repeat)
     t_b = best_time(old, repeat=repeat)
-    return [BenchRow("forecast 1600x560, tracker (correlated Q)", "semi-Lagrangian + lattice blur", t_o,
-                     "cloud-in-cell deposit + gaussian_filter (before)", t_b, goal=10.0,
-                     note="exact mean and covariance (tests); the baseline adds f(1-f)d^2 per step")]
+    return [BenchRow("push-forward 1600x560, tracker", "semi-Lagrangian (cubic, compiled)", t_sl,
+                     "cloud-in-cell deposit (before)", t_cic, goal=10.0,
+                     note="no numerical diffusion (the deposit adds f(1-f)d^2 per step and axis)"),
+            BenchRow("forecast 1600x560, tracker (correlated Q)", "semi-Lagrangian + exact-Q blur (FFT)", t_o,
+                     "deposit + diagonal gaussian_filter (before: ignored the correlation)", t_b,
+                     note="mean and covariance exact (tests: 1e-5 sd against Kalman at 400x140)")]
 
 
 def _loop_rows(model, plant, prior, flow):
@@ -248,14 +260,18 @@ def _loop_rows(model, plant, prior, flow):
         in_loop = float(np.median(run.step_seconds))
         overhead = float(np.median(run.loop_seconds - run.step_seconds))
         from workbench.estimation.vortex_street import FoilInput
-        u = FoilInput(0.05, 0.01)
-        z = model.measurement(truth0[None], u)[0]
         iso = make_estimator(name, model, prior, **opts)
+        # the isolated step replays the loop's own inputs and measurements (a new alpha each step)
+        inputs = [FoilInput(a, v) for a, v in zip(np.concatenate([[0.0], run.alpha[:-1]]), run.ydot_v)]
+        zs = [model.measurement(run.truth[k][None], inputs[k])[0] + noise[k] for k in range(K)]
+        state = {"k": 0}
 
         def step(iso=iso):
-            iso.update(z, u)
+            k = state["k"] % K
+            state["k"] += 1
+            iso.update(zs[k], inputs[k])
             iso.estimate()
-            iso.predict(u, DT)
+            iso.predict(FoilInput(run.alpha[k], run.ydot_v[k]), DT)
 
         alone = best_time(step, repeat=5, number=20)
         ratio = in_loop / alone

@@ -17,6 +17,7 @@ almost the idle foil's tracking error. The problem runs by default with
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -169,11 +170,12 @@ def loop_worker(item):
                                                         max_bytes=params.max_grid_bytes), **extra)
     run = run_closed_loop(plant, model, flow, truth0, _noise(params, path), settings, mode, est)
     if mode == "estimate":
-        run.display = display_marginals(run, flow) if run.marginals is not None else {}
-        run.marginals = run.marginal_nodes = None  # keep the pickled result small
+        display = display_marginals(run, flow) if run.marginals is not None else {}
         err = model.residual(run.estimate_mode, run.truth)
-        run.display["x_v_error"] = err[:, 0] * flow.spacing / (2 * np.pi)  # x_v = a phi / (2 pi), Eq. 5.23
-        run.display["y_v_error"] = err[:, 1]
+        display["x_v_error"] = err[:, 0] * flow.spacing / (2 * np.pi)  # x_v = a phi / (2 pi), Eq. 5.23
+        display["y_v_error"] = err[:, 1]
+        # keep the pickled result small: the re-binned display replaces the raw marginals
+        run = dataclasses.replace(run, display=display, marginals=None, marginal_nodes=None)
     return run
 
 

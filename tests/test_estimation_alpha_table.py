@@ -139,3 +139,17 @@ def test_small_batch_measurement_through_casadi_equals_numpy_path():
     with pytest.raises(ParameterError, match="casadi_batch_max"):
         vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P, diffusion=(0, 0, 0),
                             casadi_batch_max=-1)
+
+
+def test_casadi_measurement_of_the_vortex_street_is_the_measurement():
+    """The (Function, u -> p) pair offered to optimisation-based estimators gives the same
+    pressure differences as ``measurement`` (numpy flow path) at random states."""
+    model = vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P,
+                                diffusion=(1e-4, 1e-6, 1e-9), casadi_batch_max=0)
+    H, params = model.casadi_measurement
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-0.25, 0.15), rng.uniform(0.02, 0.1)])
+        u = FoilInput(float(rng.uniform(-0.2, 0.2)))
+        np.testing.assert_allclose(np.asarray(H(x, params(u)), float).ravel(),
+                                   model.measurement(x[None], u)[0], rtol=1e-9, atol=1e-9)

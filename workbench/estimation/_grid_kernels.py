@@ -25,6 +25,8 @@ __all__ = ["blur3_axis", "likelihood_product", "semi_lagrangian_affine_2d", "sem
            "shift_axis"]
 
 _JIT = dict(cache=True, nogil=True)
+#: Below this, ``exp`` underflows to exactly 0 in float64 (``exp(-745.2) = 0``).
+EXP_UNDERFLOW = -745.2
 
 
 @numba.njit(**_JIT)
@@ -58,8 +60,9 @@ def likelihood_product(p, h, z, inv_r, used):  # pragma: no cover - compiled
     q = np.empty(n)
     total = 0.0
     for i in range(n):
-        if p[i] > 0.0 and ll[i] > -np.inf:
-            x = p[i] * math.exp(ll[i] - c)
+        e = ll[i] - c
+        if p[i] > 0.0 and e > EXP_UNDERFLOW:  # exp(e) is exactly 0 below: skip the exponential
+            x = p[i] * math.exp(e)
         else:
             x = 0.0
         q[i] = x
@@ -253,8 +256,9 @@ def likelihood_product_expanded(p, v, L, z, inv_r, used):  # pragma: no cover - 
     q = np.empty(N)
     total = 0.0
     for i in range(N):
-        if p[i] > 0.0 and ll[i] > -np.inf:
-            x = p[i] * math.exp(ll[i] - c)
+        e = ll[i] - c
+        if p[i] > 0.0 and e > EXP_UNDERFLOW:  # exp(e) is exactly 0 below: skip the exponential
+            x = p[i] * math.exp(e)
         else:
             x = 0.0
         q[i] = x

@@ -248,4 +248,5 @@ def _interpolate(table: np.ndarray, a0: float, h: float, n: int, a: float) -> np
     s = (a - a0) / h                         # in [1, n]
     k = min(max(int(np.floor(s)), 1), n - 1)  # stencil k-1..k+2 inside the table
     w = cubic_lagrange_weights(s - k)
-    return np.tensordot(w, table[k - 1:k + 3], axes=1)
+    block = table[k - 1:k + 3]  # contiguous: the 4 x (entries) product is one BLAS call
+    return (w @ block.reshape(4, -1)).reshape(block.shape[1:])

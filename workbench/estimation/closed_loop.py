@@ -23,11 +23,14 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Literal, Protocol
 
 import numpy as np
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive
+from workbench.results import Result, data_field
+
 from .faults import FaultPlan
 from .grid import GridBayesFilter
 from .protocol import Estimator
@@ -91,30 +94,39 @@ class LoopSettings:
         check_choice("feedback", self.feedback, ("map", "mean"), what="posterior point fed back")
 
 
-@dataclass
-class LoopRun:
-    """Time histories of one closed-loop run (K steps)."""
+@dataclass(frozen=True)
+class LoopRun(Result):
+    """Time histories of one closed-loop run (K steps); ``success`` is False when the estimator failed.
+
+    The arrays are kept out of :meth:`to_dict` (``data_field``); the JSON summary is the
+    outcome, the mode and the filter's counters.
+    """
 
     mode: str
-    t: np.ndarray
-    truth: np.ndarray            # (K, 3) at the measurement times
-    ydot_v: np.ndarray           # (K,)
-    alpha: np.ndarray            # (K,) commanded and applied (saturated)
-    alpha_unsaturated: np.ndarray
-    y_ref: np.ndarray            # (K,) reference at the true phase
-    estimate_mode: np.ndarray | None = None   # (K, 3)
-    estimate_mean: np.ndarray | None = None
-    estimate_cov: np.ndarray | None = None
-    lower: np.ndarray | None = None
-    upper: np.ndarray | None = None
-    marginals: list[np.ndarray] | None = None  # per state, (K, m_i)
-    marginal_nodes: list[np.ndarray] | None = None  # per state, (K, m_i)
-    step_seconds: np.ndarray | None = None  #: the estimator's own time per step (update + estimate + predict)
-    loop_seconds: np.ndarray | None = None  #: the whole loop step (truth, H at the truth, faults, control too)
-    display: dict | None = None  # marginals re-binned on fixed axes for figures (set by problems)
+    t: np.ndarray = data_field()
+    truth: np.ndarray = data_field()            # (K, 3) at the measurement times
+    ydot_v: np.ndarray = data_field()           # (K,)
+    alpha: np.ndarray = data_field()            # (K,) commanded and applied (saturated)
+    alpha_unsaturated: np.ndarray = data_field()
+    y_ref: np.ndarray = data_field()            # (K,) reference at the true phase
+    estimate_mode: np.ndarray | None = data_field(default=None)   # (K, 3)
+    estimate_mean: np.ndarray | None = data_field(default=None)
+    estimate_cov: np.ndarray | None = data_field(default=None)
+    lower: np.ndarray | None = data_field(default=None)
+    upper: np.ndarray | None = data_field(default=None)
+    marginals: list[np.ndarray] | None = data_field(default=None)  # per state, (K, m_i)
+    marginal_nodes: list[np.ndarray] | None = data_field(default=None)  # per state, (K, m_i)
+    #: the estimator's own time per step (update + estimate + predict), s
+    step_seconds: np.ndarray | None = data_field(default=None)
+    #: the whole loop step (truth, H at the truth, faults, control too), s
+    loop_seconds: np.ndarray | None = data_field(default=None)
+    display: dict | None = data_field(default=None)  # marginals re-binned on fixed axes (set by problems)
     counters: dict[str, int] = field(default_factory=dict)
-    failed: bool = False
-    message: str = ""
+
+    @property
+    def failed(self) -> bool:
+        """The estimator failed during the run (``not success``)."""
+        return not self.success
 
     def tracking_error(self) -> np.ndarray:
         """``y_v - y_v,ref(phi)`` along the true trajectory, m."""
@@ -174,8 +186,12 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
     rate = phase_rate(flow)
     x = wrap_periodic(np.asarray(truth0, float), model.periods)
     ydot, alpha = 0.0, 0.0
-    run = LoopRun(mode=mode, t=np.arange(K) * dt, truth=np.zeros((K, 3)), ydot_v=np.zeros(K),
-                  alpha=np.zeros(K), alpha_unsaturated=np.zeros(K), y_ref=np.zeros(K))
+    # the histories are filled in place, then frozen into a LoopRun at the end
+    run = SimpleNamespace(mode=mode, t=np.arange(K) * dt, truth=np.zeros((K, 3)), ydot_v=np.zeros(K),
+                          alpha=np.zeros(K), alpha_unsaturated=np.zeros(K), y_ref=np.zeros(K),
+                          estimate_mode=None, estimate_mean=None, estimate_cov=None, lower=None, upper=None,
+                          marginals=None, marginal_nodes=None, step_seconds=None, loop_seconds=None,
+                          counters={}, failed=False, message="")
     with_est = mode == "estimate"
     if with_est:
         run.estimate_mode, run.estimate_mean = np.zeros((K, 3)), np.zeros((K, 3))
@@ -241,4 +257,7 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
         ydot, alpha = ydot_new, alpha_new
     if with_est:
         run.counters = estimator.counters.to_dict()
-    return run
+    fields = vars(run)
+    failed, message = fields.pop("failed"), fields.pop("message")
+    return LoopRun(**fields, success=not failed, status="estimator-failed" if failed else "ok",
+                   message=message or ("closed loop completed" if not failed else ""))

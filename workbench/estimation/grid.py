@@ -242,6 +242,7 @@ class GridBayesFilter(ScreenedFilter):
         self._h: np.ndarray | None = None
         self._lattice_blur = LatticeBlur(self.shape, [a.periodic for a in axes], options.blur_truncate)
         self.deposit_excess_variance = np.zeros(len(axes))  # cells^2 a deposit added beyond Q (last step)
+        self._fft_cache: dict = {}
         self._r_diagonal = not np.count_nonzero(model.R - np.diag(np.diag(model.R)))
         if prior is not None:
             self.set_prior(prior)
@@ -435,7 +436,8 @@ class GridBayesFilter(ScreenedFilter):
             return p
         if np.linalg.eigvalsh(D).min() >= FFT_MIN_EIGENVALUE:
             before = p.sum()
-            p = fft_gaussian_blur(p, D, [a.periodic for a in self.axes], self.options.blur_truncate)
+            p = fft_gaussian_blur(p, D, [a.periodic for a in self.axes], self.options.blur_truncate,
+                                  self._fft_cache)
             self.mass_lost += float(max(before - p.sum(), 0.0) / before)
             return p
         return self._lattice_blur(p, D)
@@ -656,14 +658,18 @@ def _equal_tailed(nodes: np.ndarray, w: np.ndarray, d: float, period: float | No
     """Equal-tailed interval of a piecewise-constant density on cells of width ``d``.
 
     On a periodic axis the circle is cut opposite ``centre`` (the circular
-    mean) and unrolled first; the returned bounds are wrapped back.
+    mean) and unrolled first (a rotation of the node order, no sort); the
+    returned bounds are wrapped back.
     """
     x = np.asarray(nodes, float)
     w = np.asarray(w, float)
     if period is not None:
         x = centre + ((x - centre + 0.5 * period) % period) - 0.5 * period
-    order = np.argsort(x)
-    x, w = x[order], w[order]
+        k = int(np.argmin(x))  # the unrolled nodes are the node ring rotated to start here
+        x, w = np.roll(x, -k), np.roll(w, -k)
+    elif np.any(np.diff(x) < 0):  # pragma: no cover - axes are increasing
+        order = np.argsort(x)
+        x, w = x[order], w[order]
     edges = np.concatenate([x - 0.5 * d, [x[-1] + 0.5 * d]])
     cdf = np.concatenate([[0.0], np.cumsum(w)])
     cdf /= cdf[-1]

@@ -45,6 +45,7 @@ import itertools
 from functools import lru_cache
 
 import numpy as np
+from scipy import fft as sp_fft
 
 from workbench.params import ParameterError
 
@@ -241,22 +242,41 @@ class LatticeBlur:
         return out
 
 
-def fft_gaussian_blur(p: np.ndarray, D: np.ndarray, periodic, truncate: float = 4.0) -> np.ndarray:
+def fft_gaussian_blur(p: np.ndarray, D: np.ndarray, periodic, truncate: float = 4.0,
+                      cache: dict | None = None) -> np.ndarray:
     """Convolution with the Gaussian of cell-unit covariance ``D`` by FFT (wide blurs).
 
-    Periodic axes wrap; bounded axes are zero-padded by ``ceil(truncate sqrt(D_kk))`` cells on
-    each side and cropped back (mass blurred beyond them is lost). Tiny negative round-off is
-    set to zero.
+    Periodic axes wrap; bounded axes are zero-padded by at least ``ceil(truncate sqrt(D_kk))``
+    cells on each side (to a size with small prime factors, ``scipy.fft.next_fast_len``) and
+    cropped back (mass blurred beyond them is lost). Tiny negative round-off is set to zero.
+    ``cache`` (a dict owned by the caller) keeps the last Fourier multiplier: a filter whose
+    ``Q`` and step do not change builds it once.
     """
     D = np.asarray(D, float)
-    pads = [0 if per else int(np.ceil(truncate * np.sqrt(max(D[k, k], 0.0)))) + 1
-            for k, per in enumerate(periodic)]
-    q = np.pad(p, [(w, w) for w in pads]) if any(pads) else p
-    shape = q.shape
-    freqs = [2 * np.pi * np.fft.fftfreq(m) for m in shape[:-1]] + [2 * np.pi * np.fft.rfftfreq(shape[-1])]
-    grids = np.meshgrid(*freqs, indexing="ij", sparse=True)
-    quad = sum(D[k, l] * grids[k] * grids[l] for k in range(len(shape)) for l in range(len(shape)))
+    shape, lead = [], []
+    for k, (m, per) in enumerate(zip(p.shape, periodic)):
+        if per:
+            shape.append(m)
+            lead.append(0)
+            continue
+        w = int(np.ceil(truncate * np.sqrt(max(D[k, k], 0.0)))) + 1
+        shape.append(sp_fft.next_fast_len(m + 2 * w, real=True))
+        lead.append(w)
+    q = np.zeros(shape)
+    crop = tuple(slice(w, w + m) for w, m in zip(lead, p.shape))
+    q[crop] = p
+    key = (D.tobytes(), tuple(shape))
+    if cache is not None and cache.get("key") == key:
+        mult = cache["multiplier"]
+    else:
+        freqs = [2 * np.pi * np.fft.fftfreq(m) for m in shape[:-1]] + [2 * np.pi * np.fft.rfftfreq(shape[-1])]
+        grids = np.meshgrid(*freqs, indexing="ij", sparse=True)
+        quad = sum(D[k, l] * grids[k] * grids[l] for k in range(len(shape)) for l in range(len(shape)))
+        mult = np.exp(-0.5 * quad)
+        if cache is not None:
+            cache.update(key=key, multiplier=mult)
     axes = tuple(range(len(shape)))
-    out = np.fft.irfftn(np.fft.rfftn(q, axes=axes) * np.exp(-0.5 * quad), s=shape, axes=axes)
-    crop = tuple(slice(w, w + m) for w, m in zip(pads, p.shape))
+    spec = sp_fft.rfftn(q, axes=axes)
+    spec *= mult
+    out = sp_fft.irfftn(spec, s=shape, axes=axes)
     return np.maximum(out[crop], 0.0)

@@ -140,6 +140,11 @@ class StateSpaceModel:
         (e.g. :class:`~workbench.estimation.alpha_table.AlphaTable` over the
         angle of attack); the fixed-grid filter then calls it instead of
         ``measurement_grid`` every step.
+    casadi_measurement : (casadi.Function, callable ``u -> p[k]``), optional
+        The measurement as a CasADi Function ``(x[n], p[k]) -> z[m]`` and the map
+        from the input ``u`` to its numeric parameter vector ``p`` (for
+        optimisation-based estimators such as moving-horizon estimation); the
+        same function as ``measurement``.
 
     Examples
     --------
@@ -169,6 +174,7 @@ class StateSpaceModel:
     measurement_grid: Callable[[Sequence[np.ndarray], Any], np.ndarray] | None = None
     measurement_key: Callable[[Any], Hashable] | None = None
     measurement_table: Callable[[Sequence[np.ndarray], float], Callable[[Any], np.ndarray]] | None = None
+    casadi_measurement: tuple[Any, Callable[[Any], Any]] | None = None
     n_measurements: int = field(init=False)
 
     def __post_init__(self) -> None:
@@ -193,6 +199,11 @@ class StateSpaceModel:
             v = getattr(self, fname)
             if v is not None and not callable(v):
                 raise ParameterError(fname, f"{fname} must be callable or None (got {v!r})")
+        if self.casadi_measurement is not None:
+            cm = self.casadi_measurement
+            if not (isinstance(cm, tuple) and len(cm) == 2 and callable(cm[0]) and callable(cm[1])):
+                raise ParameterError("casadi_measurement", "casadi_measurement must be a pair "
+                                     f"(casadi.Function (x, p) -> z, callable u -> p) (got {cm!r})")
         R = check_spd("R", self.R, diagonal=True, what="measurement-noise covariance, Eq. 5.21")
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "n_measurements", R.shape[0])

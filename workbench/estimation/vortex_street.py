@@ -148,7 +148,8 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
     return StateSpaceModel(STATE_NAMES, (2 * np.pi, None, None), transition, measurement,
                            R_p * np.eye(flow.n_measurements), np.array(q),
                            translation=translation, measurement_grid=measurement_grid,
-                           measurement_key=lambda u: float(u.alpha), measurement_table=table)
+                           measurement_key=lambda u: float(u.alpha), measurement_table=table,
+                           casadi_measurement=(H, lambda u: [float(u.alpha)]))
 
 
 def _alpha_table(flow, nodes, max_bytes: float, *, alpha_max: float, n_alpha: int, atol: float):
