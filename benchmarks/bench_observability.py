@@ -7,8 +7,14 @@ Rows, each measured side by side in one run:
   widely used toolbox computes (2n scipy ``solve_ivp`` simulations sampled on
   a uniform grid, left Riemann sum).  Absolute goal: relative error ≤ 1e-8 in
   under 5 ms; both errors are reported against Van Loan's analytic gramian.
-* foil rows: exact vs 2n-simulation empirical at equal accuracy, and the
-  100×100 short-term map (Fig. 5.5).
+* foil rows: exact vs 2n-simulation empirical at equal accuracy along Eq. 5.29;
+  the Fig. 5.5 short-term map as one batched evaluation against per-point
+  empirical gramians (goal ≥ 10×); a 400×400 map in tiles on 2 processes
+  (goal < 60 s, identical to serial); the controller's short-horizon
+  objective + exact gradient (goal ≤ 5 ms) against central differences of
+  CVODES gramians; and the whole ``observability-path`` solve against the
+  pre-issue-15 formulation (``benchmarks/_baseline_observability_path.py``,
+  goal ≥ 5×).
 """
 
 from __future__ import annotations
@@ -121,36 +127,156 @@ def ev_functions(setup, dyn):
 
 
 def short_term_map_row(quick: bool) -> BenchRow:
-    """Fig. 5.5 at 100 x 100: exact gramians (one built evaluator) vs per-point empirical."""
+    """Fig. 5.5: one batched evaluation of the whole grid vs per-point empirical gramians.
+
+    Equal accuracy: both use the map's rule (Gauss–Legendre, 8 nodes on 0.1 s), so the
+    batched exact gramian's error is the rule's alone while the empirical one adds its
+    O(ε²) + O(tol/ε) remainder; both errors are measured against a 64-node rule.
+    """
+    from workbench.observability import observability_indices, unobservability_indices
     from workbench.observability.foil_setup import (FoilObservabilitySetup, short_term_evaluator,
-                                                    short_term_nu_rows)
-    from workbench.observability import observability_indices
+                                                    short_term_gramian, short_term_nu_map)
 
     setup = FoilObservabilitySetup()
-    n = 30 if quick else 100
+    n = 40 if quick else 100
     phis = np.linspace(-np.pi, np.pi, n, endpoint=False)
     y_v = np.linspace(-0.25, 0.08, n)
-    short_term_nu_rows(setup, 0.0, y_v[:2])        # build outside the timing
+    short_term_nu_map(setup, phis[:1], y_v)              # build outside the timing
     t0 = time.perf_counter()
-    for p in phis:
-        short_term_nu_rows(setup, p, y_v)
-    t_ours = (time.perf_counter() - t0)
+    short_term_nu_map(setup, phis, y_v)
+    t_ours = time.perf_counter() - t0
     ev = short_term_evaluator(setup, 0.1)
     S = setup.output_scale(ev.n_outputs)
-    sub = 3
+    sub = 2 if quick else 3
+    pts = [(p, y) for p in phis[:sub] for y in y_v]
     t0 = time.perf_counter()
-    for p in phis[:sub]:
-        for y in y_v:
-            W = ev.empirical([p, y, setup.gamma], [0.0], eps=1e-4, state_scale=setup.state_scale,
-                             output_scale=S)
-            observability_indices(W)
+    W_emp = []
+    for p, y in pts:
+        W_emp.append(ev.empirical([p, y, setup.gamma], [0.0], eps=1e-4,
+                                  state_scale=setup.state_scale, output_scale=S))
+        observability_indices(W_emp[-1])
     t_base = (time.perf_counter() - t0) * n / sub
+    X0 = np.array([[p, y, setup.gamma] for p, y in pts])
+    W_ours = short_term_gramian(setup, 0.1).batch(X0, [0.0])
+    W_ref = short_term_gramian(setup, 0.1, quadrature_order=16, quadrature_panels=4).batch(X0, [0.0])
+
+    def med_err(W):
+        e = np.linalg.norm(W - W_ref, axis=(1, 2)) / np.linalg.norm(W_ref, axis=(1, 2))
+        return float(np.nanmedian(e))
+
+    nu_ok = np.allclose(unobservability_indices(W_ours), unobservability_indices(np.array(W_emp)),
+                        rtol=1e-4, equal_nan=True)
     return BenchRow(name=f"Fig. 5.5 short-term map {n}x{n} (serial, one core)",
-                    ours_label="exact gramian per point", ours_s=t_ours,
+                    ours_label="exact, one batched RK4 graph", ours_s=t_ours,
                     baseline_label=f"empirical 2n sims per point ({sub} rows timed, scaled)",
-                    baseline_s=t_base, note="both from one built evaluator; sweeps run it per row")
+                    baseline_s=t_base, goal=10.0,
+                    note=(f"median rel. err vs 64-node rule: ours {med_err(W_ours):.1e}, "
+                          f"empirical {med_err(np.array(W_emp)):.1e}; nu agree 1e-4: {nu_ok}"))
+
+
+def large_map_row(quick: bool) -> BenchRow:
+    """A 400x400 short-term map in tiles on 2 processes (run_sweep), absolute time + load."""
+    import os
+    from functools import partial
+
+    from workbench.observability.foil_setup import (FoilObservabilitySetup, map_tiles,
+                                                    short_term_nu_tile)
+    from workbench.sweeps import run_sweep
+
+    setup = FoilObservabilitySetup()
+    n = 100 if quick else 400
+    phis = np.linspace(-np.pi, np.pi, n, endpoint=False)
+    y_v = np.linspace(-0.25, 0.08, n)
+    tiles = map_tiles(phis, n, 4000)
+    worker = partial(short_term_nu_tile, setup=setup, y_v=y_v)
+    t0 = time.perf_counter()
+    parallel = np.vstack(run_sweep(worker, tiles, executor="processes:2", progress=False))
+    t_par = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    serial = np.vstack(run_sweep(worker, tiles[:2], executor="serial", progress=False))
+    t_ser = (time.perf_counter() - t0) * len(tiles) / 2
+    same = bool(np.array_equal(parallel[:serial.shape[0]], serial, equal_nan=True))
+    load = os.getloadavg()[0]
+    return BenchRow(name=f"short-term map {n}x{n} in {len(tiles)} tiles",
+                    ours_label="run_sweep processes:2", ours_s=t_par,
+                    baseline_label="serial (2 tiles timed, scaled)", baseline_s=t_ser,
+                    note=(f"{t_par:.1f} s on 2 cores at load {load:.1f} (goal < 60 s for 400x400); "
+                          f"tiles identical to serial: {same}"))
+
+
+def short_horizon_row(quick: bool) -> BenchRow:
+    """The controller's call: log det of the 0.1 s gramian and its gradient in the held α."""
+    from workbench.models.foil import TRACKABLE_DAMPING, FoilDynamicsParams, dynamics_function
+    from workbench.observability import GramianEvaluator, foil_horizon_gramian, gauss_legendre_rule
+    from workbench.observability.foil_horizon import ESTIMATED, plant_output, plant_state_scale
+    from workbench.observability.foil_setup import FoilObservabilitySetup
+
+    setup, dyn = FoilObservabilitySetup(), FoilDynamicsParams(b=TRACKABLE_DAMPING)
+    g = foil_horizon_gramian(setup, dyn, 0.1)
+    x0, p = np.array([0.4, -0.03, 0.01, setup.gamma]), np.array([0.05, -0.02])
+    g.objective(x0, p)
+    t_ours = best_time(lambda: g.objective(x0, p, "log_det"), repeat=3 if quick else 10, number=5)
+    ev = GramianEvaluator(dynamics_function(dyn), plant_output(setup),
+                          gauss_legendre_rule(0.1, 2, order=8, panels=1))
+    blk = np.ix_(ESTIMATED, ESTIMATED)
+    kw = dict(state_scale=plant_state_scale(setup), output_scale=setup.output_scale(3))
+
+    def logdet(q):
+        return np.linalg.slogdet(ev.exact(x0, q[:, None], **kw)[blk])[1]
+
+    def central():
+        return logdet(p), [(logdet(p + 1e-6 * e) - logdet(p - 1e-6 * e)) / 2e-6 for e in np.eye(2)]
+
+    t_base = best_time(central, repeat=2 if quick else 5)
+    J, grad = g.objective(x0, p, "log_det")
+    err = float(np.max(np.abs(grad - np.array(central()[1]))) / np.max(np.abs(grad)))
+    return BenchRow(name="short-horizon gramian tau=0.1 s + gradient (2 holds of alpha)",
+                    ours_label="HorizonGramian.objective (exact dW/dp)", ours_s=t_ours,
+                    baseline_label="CVODES gramian, central differences (5 calls)",
+                    baseline_s=t_base,
+                    note=f"gradients agree to {err:.1e}; absolute goal <= 5 ms: "
+                         f"{'met' if t_ours <= 5e-3 else 'NOT met'}")
+
+
+def path_solve_row(quick: bool) -> BenchRow:
+    """observability-path: the whole solve (build, sinusoid search, IPOPT starts), new vs old."""
+    import math
+
+    from benchmarks import _baseline_observability_path as old
+    from workbench.models.foil import TRACKABLE_DAMPING, FoilDynamicsParams
+    from workbench.observability.foil_setup import FoilObservabilitySetup
+    from workbench.optimize import observability_path as new
+    from workbench.optimize.path_constraints import PathGeometry
+
+    setup, dyn = FoilObservabilitySetup(), FoilDynamicsParams(b=TRACKABLE_DAMPING)
+    geo = PathGeometry.from_model(setup.model(), wall_half_width=0.125, wall_margin=0.01,
+                                  min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
+                                  min_vortex_trailing_edge_distance=0.02, alpha_max=dyn.alpha_max)
+    K, starts, c_rate, nA, nP = (2, 2, 40.0, 6, 12) if quick else (4, 3, 80.0, 12, 24)
+
+    def run(module):
+        t0 = time.perf_counter()
+        model = module.PathObservabilityModel(setup, dyn, geo, n_harmonics=K, constraint_rate=c_rate)
+        s = module.best_admissible_sinusoid(model, np.linspace(0.0, 0.12, nA),
+                                            np.linspace(-math.pi, math.pi, nP, endpoint=False))
+        res = module.optimize_path(model, s.coefficients_best, n_starts=starts,
+                                   rng=np.random.default_rng(2019),
+                                   ipopt_options={"max_iter": 150})
+        return time.perf_counter() - t0, res
+
+    t_new, r_new = run(new)
+    t_old, r_old = run(old)
+    conv = lambda r: sum(s.success for s in r.solves)     # noqa: E731
+    return BenchRow(name=f"observability-path solve (K={K}, {starts} starts, {c_rate:g} Hz nodes)",
+                    ours_label="closed loop in the graph (RK4 + variational eqs, SX)", ours_s=t_new,
+                    baseline_label="pre-issue-15 on-reference MX formulation", baseline_s=t_old,
+                    goal=5.0,
+                    note=(f"converged starts {conv(r_new)}/{starts} vs {conv(r_old)}/{starts}; "
+                          f"nu {r_new.nu:.4g} (20 Hz loop) vs {r_old.nu:.4g} (on-reference)"))
 
 
 def run(quick: bool) -> list[BenchRow]:
     """All observability benchmark rows."""
-    return lti_rows(quick) + [foil_gramian_row(quick), short_term_map_row(quick)]
+    return lti_rows(quick) + [foil_gramian_row(quick), short_term_map_row(quick),
+                              large_map_row(quick), short_horizon_row(quick),
+                              path_solve_row(quick)]

@@ -61,6 +61,12 @@ class ObservabilityMapParams(LateralLineParams):
     #: closest vortex approach to the trailing edge along Eq. 5.29 (the Kutta singularity
     #: sets the O(eps^2) remainder, ~3.5 (eps scale_y_v / d_TE)^2, errata E5.4-1)
     eps_te_fraction: float = 0.02
+    #: short-term map points per sweep item (tile): each tile is one batched CasADi
+    #: evaluation; tiles run on the run's executor and do not change the values
+    tile_points: int = 2500
+    #: short-term map points re-evaluated one by one by the adaptive CVODES evaluator
+    #: (cross-check of the batched graph)
+    n_check_points: int = 8
 
     def __post_init__(self):
         super().__post_init__()
@@ -71,6 +77,10 @@ class ObservabilityMapParams(LateralLineParams):
                     what="the clearance kept from the walls in m")
         for name in ("n_A0", "n_phi0", "n_phi", "n_y_v"):
             check_int(name, getattr(self, name), minimum=2, what="a count")
+        check_int("tile_points", self.tile_points, minimum=1, maximum=10_000_000,
+                  what="short-term map points per sweep item")
+        check_int("n_check_points", self.n_check_points, minimum=1, maximum=10_000,
+                  what="short-term map points cross-checked by CVODES")
         if not self.y_v_min < self.y_v_max:
             raise ParameterError("y_v_max", f"y_v_max must be > y_v_min (got {self.y_v_min!r}, "
                                             f"{self.y_v_max!r}); they bound the Fig. 5.5 grid in m")
@@ -99,13 +109,6 @@ def long_term_item(item, *, setup, dynamics, n_periods, sample_rate, control_rat
     inside = bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - wall_margin)
     return {"nu": r["indices"].nu, "success": r["success"], "saturated": cl.saturated_fraction,
             "within_walls": inside, "tracking_rms": cl.tail_rms_error(1.0)}
-
-
-def short_term_item(phi, *, setup, y_v, tau):
-    """One φ-row of the short-term map (picklable sweep worker)."""
-    from workbench.observability.foil_setup import short_term_nu_rows
-
-    return short_term_nu_rows(setup, phi, y_v, tau=tau)
 
 
 def _min_center_vortex_distance(phi, y, a, h):
@@ -138,8 +141,11 @@ def grid_local_minima(nu: np.ndarray, admissible: np.ndarray) -> list[tuple[int,
 
 def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     from workbench.models.foil import karman_gait_reference, optimal_observability_reference
+    from workbench.observability.evaluator import GramianError
     from workbench.observability.foil_setup import (closest_trailing_edge_approach,
-                                                    long_term_evaluator, long_term_gramian)
+                                                    long_term_evaluator, long_term_gramian,
+                                                    map_tiles, short_term_evaluator,
+                                                    short_term_nu_tile)
 
     setup, dyn = params.setup(), params.dynamics()
     model = setup.model()
@@ -212,9 +218,28 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     # ---- short-term map (Fig. 5.5)
     phis = np.linspace(-math.pi, math.pi, nX, endpoint=False)
     y_v = np.linspace(params.y_v_min, params.y_v_max, nY)
-    short = ctx.sweep(partial(short_term_item, setup=setup, y_v=y_v, tau=params.tau_short),
-                      list(phis), desc="Fig. 5.5 rows")
-    nu_short = np.array(short)
+    tiles = map_tiles(phis, nY, params.tile_points)
+    short = ctx.sweep(partial(short_term_nu_tile, setup=setup, y_v=y_v, tau=params.tau_short),
+                      tiles, desc="Fig. 5.5 tiles")
+    nu_short = np.vstack(short)
+    # cross-check: points of the batched map against the adaptive CVODES evaluator, one by one
+    check_rng = np.random.default_rng(2019)
+    picks = [(int(i), int(j)) for i, j in zip(check_rng.integers(0, nX, params.n_check_points),
+                                            check_rng.integers(0, nY, params.n_check_points))]
+    ev_short = short_term_evaluator(setup, params.tau_short)
+    S_short = setup.output_scale(ev_short.n_outputs)
+    nu_cvodes, nu_batched = [], []
+    for i, j in picks:
+        try:
+            W_pt = ev_short.exact([phis[i], y_v[j], setup.gamma], [0.0],
+                                  state_scale=setup.state_scale, output_scale=S_short)
+            nu_cvodes.append(observability_indices(W_pt).nu)
+        except GramianError:
+            nu_cvodes.append(math.nan)
+        nu_batched.append(float(nu_short[i, j]))
+    finite = np.isfinite(nu_cvodes) & np.isfinite(nu_batched)
+    short_dev = (float(np.max(np.abs(np.array(nu_batched)[finite] / np.array(nu_cvodes)[finite] - 1)))
+                 if np.any(finite) else math.nan)
 
     # ---- findings
     d_best = float(np.min(_min_center_vortex_distance(
@@ -243,6 +268,8 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
         "tracking_rms_eq_5_29": paths["eq_5_29"]["run"].tail_rms_error(1.0),
         "saturated_fraction_eq_5_29": paths["eq_5_29"]["run"].saturated_fraction,
         "short_term_nu_min": float(np.nanmin(nu_short)),
+        "short_term_tiles": len(tiles),
+        "short_term_cvodes_max_rel_dev": short_dev,
         "short_term_nu_median": float(np.nanmedian(nu_short[np.isfinite(nu_short)])),
         "n_admissible_sinusoids": int(np.count_nonzero(admissible)),
         "grid_local_minima": minima,
@@ -272,6 +299,11 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
         Comparison("empirical-gramian error ratio when eps is halved (O(eps^2): 4)",
                    {"error(eps)/error(eps/2)": err1 / err2, "O(eps^2)": 4.0},
                    reference="O(eps^2)", rtol=0.1),
+        Comparison("short-term map: batched RK4 graph vs per-point CVODES at %d sampled points "
+                   "(max relative deviation of nu)" % len(picks),
+                   {"deviation": short_dev, "bound": 0.0}, reference="bound", atol=1e-8,
+                   note="same Gauss-Legendre rule; CVODES tolerance 1e-10, RK4 exact for the "
+                        "street's constant phase rate"),
         Comparison("nu of Eq. 5.29: one evaluator vs long_term_gramian", {
             "long_term_gramian": nu529, "evaluator": nu_exa}, reference="long_term_gramian",
                    rtol=1e-10, note="same computation, two call paths"),
@@ -310,5 +342,5 @@ PROBLEM = Problem(
     solve=solve,
     figures=figures,
     numerical_fields=("n_A0", "n_phi0", "n_phi", "n_y_v", "y_v_min", "y_v_max", "A0_max", "eps",
-                      "eps_te_fraction"),
+                      "eps_te_fraction", "tile_points", "n_check_points"),
 )

@@ -87,6 +87,13 @@ class ObservabilityPathParams(LateralLineParams):
         check_int("n_harmonics", self.n_harmonics, minimum=1, maximum=32, what="K")
         check_int("n_starts", self.n_starts, minimum=1, what="IPOPT starts")
         check_int("ipopt_max_iter", self.ipopt_max_iter, minimum=1, what="an iteration cap")
+        sub = self.constraint_rate / self.sample_rate
+        if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+            raise ParameterError("constraint_rate", f"constraint_rate must be an integer multiple of "
+                                                    f"sample_rate (got {self.constraint_rate!r} Hz and "
+                                                    f"{self.sample_rate!r} Hz): the constraint nodes "
+                                                    "subdivide the controller's holds",
+                                 self.constraint_rate)
         check_int("n_A0", self.n_A0, minimum=2, what="a grid size")
         check_int("n_phi0", self.n_phi0, minimum=2, what="a grid size")
         check_int("seed", self.seed, minimum=0, what="the rng seed")
@@ -100,6 +107,7 @@ class ObservabilityPathParams(LateralLineParams):
 
 
 def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
+    from workbench.observability import observability_indices
     from workbench.observability.foil_setup import long_term_gramian
     from workbench.optimize.fourier_path import FourierReference
     from workbench.optimize.observability_path import (PathObservabilityModel,
@@ -110,7 +118,9 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     K = QUICK["n_harmonics"] if ctx.quick else params.n_harmonics
     n_starts = min(QUICK["n_starts"], params.n_starts) if ctx.quick else params.n_starts
     nA, nP = (QUICK["n_A0"], QUICK["n_phi0"]) if ctx.quick else (params.n_A0, params.n_phi0)
-    c_rate = QUICK["constraint_rate"] if ctx.quick else params.constraint_rate
+    quick_rate = QUICK["constraint_rate"] / params.sample_rate
+    c_rate = (QUICK["constraint_rate"] if ctx.quick and abs(quick_rate - round(quick_rate)) < 1e-9
+              and quick_rate >= 1 else params.constraint_rate)
     geo = PathGeometry.from_model(
         setup.model(), wall_half_width=params.wall_half_width, wall_margin=params.wall_margin,
         min_sensor_vortex_distance=params.min_sensor_vortex_distance,
@@ -135,12 +145,14 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
                         ipopt_options={"tol": params.ipopt_tol, "max_iter": params.ipopt_max_iter,
                                        "hessian_approximation": params.ipopt_hessian})
     c = res.coefficients
+    # the objective's loop (20 Hz holds) with the pressures sampled at check_rate: aliasing check
     nu_check = model.nu(c, params.check_rate)
     dense_violation = model.violation_at_rate(c, 4 * c_rate)
     nu_sin_check = model.nu(start, params.check_rate) if search.best is not None else math.inf
-    # independent checks: CVODES gramians along the sample-and-hold closed loop, at the
-    # experiment's 20 Hz (what the real loop achieves) and at check_rate (where the hold
-    # error, first order in the period, is small enough to validate the on-reference model)
+    # independent checks: CVODES gramians along the sample-and-hold closed loop simulated
+    # without the NLP's graph, at the experiment's 20 Hz (the NLP's objective: must agree to
+    # the RK4 error) and at check_rate (where the hold error, first order in the period, is
+    # small enough to validate the ideal-tracking on-reference model, errata E5.4-3)
     ref_c = FourierReference(model.path, c)
     zoh = long_term_gramian(setup, dyn, ref_c, n_periods=params.n_periods,
                             sample_rate=params.sample_rate, control_rate=params.sample_rate)
@@ -148,14 +160,19 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     zoh_fast = long_term_gramian(setup, dyn, ref_c, n_periods=params.n_periods,
                                  sample_rate=params.check_rate, control_rate=params.check_rate)
     nu_zoh_fast = zoh_fast["indices"].nu
+
+    def nu_on_reference(coef):
+        return observability_indices(model.on_reference_gramian(coef, params.check_rate)).nu
+
+    nu_on_ref = nu_on_reference(c)
     # first-order effect of the loop's hold tracking error e on nu (errata E5.4-3):
-    # |grad_c ln nu| * max|e|, central differences in the Fourier coefficients
-    grad = [(model.nu(c + HOLD_GRADIENT_STEP * e, params.check_rate)
-             - model.nu(c - HOLD_GRADIENT_STEP * e, params.check_rate))
-            / (2 * HOLD_GRADIENT_STEP * nu_check) for e in np.eye(c.size)]
+    # |grad_c ln nu| * max|e|, central differences of the explicit on-reference nu
+    grad = [(nu_on_reference(c + HOLD_GRADIENT_STEP * e) - nu_on_reference(c - HOLD_GRADIENT_STEP * e))
+            / (2 * HOLD_GRADIENT_STEP * nu_on_ref) for e in np.eye(c.size)]
     e_max = float(np.max(np.abs(zoh_fast["closed_loop"].error)))
     hold_effect = float(np.linalg.norm(grad) * e_max)
     hold_rtol = max(HOLD_RTOL_FLOOR, HOLD_PREDICTION_FACTOR * hold_effect)
+    nlp_vs_cvodes = abs(res.nu / nu_zoh - 1.0) if np.isfinite(nu_zoh) and nu_zoh > 0 else math.inf
     beats = bool(res.success and search.best is not None and res.nu < search.nu_best)
     success = bool(res.success and search.best is not None)
     phi = np.linspace(-math.pi, math.pi, 400)
@@ -172,6 +189,10 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "n_harmonics": K,
         "best_sinusoid": None if search.best is None else {"A0": search.best[0], "phi0": search.best[1]},
         "nu_optimized_check_rate": nu_check,
+        "nu_optimized_on_reference_check_rate": nu_on_ref,
+        "nlp_vs_cvodes_rel_dev": nlp_vs_cvodes,
+        "n_starts_converged": res.n_starts_converged,
+        "n_starts": len(res.solves),
         "nu_best_sinusoid_check_rate": nu_sin_check,
         "check_rate_hz": params.check_rate,
         "nu_optimized_closed_loop_zoh": nu_zoh,
@@ -204,9 +225,15 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
                    note="bounded by the node spacing; refine constraint_rate to tighten"),
         Comparison("optimised path beats the best admissible sinusoid on nu",
                    {"ours": beats, "required (issue 6)": True}, reference="required (issue 6)"),
+        Comparison(f"nu of the optimum: NLP objective (RK4 + variational eqs in the graph) vs "
+                   f"CVODES along the {params.sample_rate:g} Hz sample-and-hold closed loop",
+                   {"NLP (in-graph)": res.nu, "closed loop (CVODES, ZOH)": nu_zoh},
+                   reference="closed loop (CVODES, ZOH)", rtol=1e-6,
+                   note="the same loop and gramian, two integrators: fixed-step RK4 "
+                        f"({model.rk4_steps} steps per hold) vs CVODES at tolerance 1e-10"),
         Comparison(f"nu of the optimum at {params.check_rate:g} Hz: on-reference model vs CVODES "
                    f"along the {params.check_rate:g} Hz sample-and-hold closed loop",
-                   {"on-reference model": nu_check, "closed loop (CVODES, ZOH)": nu_zoh_fast},
+                   {"on-reference model": nu_on_ref, "closed loop (CVODES, ZOH)": nu_zoh_fast},
                    reference="on-reference model", rtol=hold_rtol,
                    note="the two differ by the hold tracking error (first order in the period, "
                         "max %.2g mm); tolerance max(%g, %g x |grad ln nu| max|e| = %.2g); at "

@@ -76,17 +76,18 @@ def test_closed_loop_gramian_converges_to_on_reference_model(A0, phi0):
     geo = PathGeometry.from_model(SETUP.model(), wall_half_width=0.125, wall_margin=0.01,
                                   min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
                                   min_vortex_trailing_edge_distance=0.02, alpha_max=DYN.alpha_max)
-    model = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=10.0)
+    model = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=20.0)
     c = sinusoid_coefficients(A0, phi0, offset=-0.5 * geo.h, n_harmonics=1)
     ref = FourierReference(model.path, c)
     gaps, predicted = [], []
     for rate in (20.0, 200.0):
         r = long_term_gramian(SETUP, DYN, ref, sample_rate=rate, control_rate=rate)
         assert r["success"] and r["closed_loop"].saturated_fraction == 0.0
-        W_model = model.gramian(c, rate)
+        W_model = model.on_reference_gramian(c, rate)
         gaps.append(np.linalg.norm(W_model - r["W"]) / np.linalg.norm(W_model))
         d = 1e-5       # coefficient step, m: central differences, O(d²) ~ 1e-8 relative
-        grad = [np.linalg.norm(model.gramian(c + d * e, rate) - model.gramian(c - d * e, rate))
+        grad = [np.linalg.norm(model.on_reference_gramian(c + d * e, rate)
+                               - model.on_reference_gramian(c - d * e, rate))
                 / (2 * d * np.linalg.norm(W_model)) for e in np.eye(c.size)]
         predicted.append(np.linalg.norm(grad) * np.max(np.abs(r["closed_loop"].error)))
     assert 0.06 < gaps[1] / gaps[0] < 0.14

@@ -42,6 +42,8 @@ def test_map_keys_and_findings(records):
     assert v["tracking_rms_eq_5_29_published_b"] > 20 * v["tracking_rms_eq_5_29"]
     # the cross-check's eps respects the trailing-edge approach (errata E5.4-4)
     assert v["empirical_eps"] * 0.1 <= 0.02 * v["closest_trailing_edge_approach_eq_5_29"] * (1 + 1e-12)
+    # the batched short-term map equals the per-point CVODES evaluator at its sampled points
+    assert v["short_term_cvodes_max_rel_dev"] < 1e-8 and v["short_term_tiles"] >= 1
     json.dumps(to_jsonable(rec.to_dict()), allow_nan=False)
 
 
@@ -58,9 +60,14 @@ def test_path_keys_and_certificates(records):
     assert v["active_vortex_proximity_constraints"]        # §5.4.1 finding (catalogue)
     # the closed loop's nu at check_rate differs from the on-reference model by the hold
     # error's first-order effect (measured/predicted 0.90 at 1.5 kg/s; errata E5.4-3)
-    gap = abs(v["nu_optimized_closed_loop_check_rate"] / v["nu_optimized_check_rate"] - 1)
+    gap = abs(v["nu_optimized_closed_loop_check_rate"] / v["nu_optimized_on_reference_check_rate"] - 1)
     assert 0.3 < gap / v["hold_error_nu_effect_predicted"] < 2.0
     assert v["b"] == TRACKABLE_DAMPING
+    # the NLP's objective is the 20 Hz loop itself: CVODES along it agrees to the RK4 error
+    assert v["nlp_vs_cvodes_rel_dev"] < 1e-6
+    assert v["nu_optimized_closed_loop_zoh"] == pytest.approx(v["nu_optimized"], rel=1e-6)
+    assert v["n_starts_converged"] == sum(s["ipopt_status"] == "Solve_Succeeded"
+                                          for s in v["starts"]) >= 1
 
 
 def test_sensor_placement_keys_and_ordering(records):

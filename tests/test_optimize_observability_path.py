@@ -34,16 +34,50 @@ def search(model):
                                     np.linspace(-math.pi, math.pi, 8, endpoint=False))
 
 
-def test_gramian_gradient_matches_finite_differences(model):
-    """The NLP's exact derivative of λ_min(W̃(c)) vs central differences."""
+def test_nlp_derivatives_match_finite_differences(model):
+    """The NLP's exact Jacobians (through the loop's commands and the RK4 variational
+    equations in the graph) of every gramian entry and every constraint vs central
+    differences of the same Functions."""
     c = sinusoid_coefficients(0.05, 1.5, offset=-0.5 * model.geometry.h, n_harmonics=2)
-    cs = ca.MX.sym("c", c.size)
-    W = model.gramian_fn(cs)
-    tr = ca.Function("tr", [cs], [ca.trace(W), ca.jacobian(ca.trace(W), cs)])
-    val, grad = tr(c)
+    cs = ca.SX.sym("c", c.size)
+    W = ca.vec(model.gramian_fn(cs))
+    g = model.constraint_fn(cs)
+    jac = ca.Function("nlp_jacobians", [cs], [ca.jacobian(W, cs), ca.jacobian(g, cs)])
+    JW, Jg = (np.asarray(a) for a in jac(c))
     d = 1e-6
-    fd = [(float(tr(c + d * e)[0]) - float(tr(c - d * e)[0])) / (2 * d) for e in np.eye(c.size)]
-    assert np.allclose(np.asarray(grad).ravel(), fd, rtol=1e-5, atol=1e-6 * abs(float(val)))
+    fdW = np.column_stack([(model.gramian(c + d * e) - model.gramian(c - d * e)).ravel(order="F")
+                           / (2 * d) for e in np.eye(c.size)])
+    fdg = np.column_stack([(model.constraints(c + d * e) - model.constraints(c - d * e)) / (2 * d)
+                           for e in np.eye(c.size)])
+    assert np.max(np.abs(JW - fdW)) < 1e-6 * np.max(np.abs(JW))
+    assert np.max(np.abs(Jg - fdg)) < 1e-6 * np.max(np.abs(Jg))
+    # λ_min's gradient vᵀ (∂W/∂c) v vs central differences of λ_min itself
+    lam = lambda q: np.linalg.eigvalsh(model.gramian(q))[0]        # noqa: E731
+    v = np.linalg.eigh(model.gramian(c))[1][:, 0]
+    grad = np.array([v @ JW[:, k].reshape(3, 3, order="F") @ v for k in range(c.size)])
+    fd = np.array([(lam(c + d * e) - lam(c - d * e)) / (2 * d) for e in np.eye(c.size)])
+    assert np.allclose(grad, fd, rtol=1e-5, atol=1e-7 * np.max(np.abs(fd)))
+
+
+def test_nlp_gramian_matches_cvodes_along_the_loop(model):
+    """The objective's in-graph loop (RK4, 4 steps per hold) vs CVODES along the loop that
+    workbench.models.foil.simulate_closed_loop simulates without the graph."""
+    from workbench.observability.foil_setup import long_term_gramian
+    from workbench.optimize.fourier_path import FourierReference
+
+    for A0, phi0 in ((0.05, 1.5), (0.072, math.pi / 2)):
+        c = sinusoid_coefficients(A0, phi0, offset=-0.5 * model.geometry.h, n_harmonics=2)
+        r = long_term_gramian(SETUP, DYN, FourierReference(model.path, c))
+        assert r["success"] and r["closed_loop"].saturated_fraction == 0.0
+        W = model.gramian(c)
+        # measured 2.0e-7 and 1.6e-8: RK4 with 4 steps per 0.05 s hold vs CVODES at 1e-10
+        assert np.linalg.norm(W - r["W"]) / np.linalg.norm(r["W"]) < 1e-6
+        # the loop's constraint trajectory: the α limit sees the commands the loop applies
+        g = model.constraints(c)
+        fams = np.array(model.constraint_families)
+        alpha_slack = g[fams == "alpha_upper"] * DYN.alpha_max
+        assert np.max(r["closed_loop"].alpha_command[:model.n_holds]) == pytest.approx(
+            DYN.alpha_max - np.min(alpha_slack), abs=1e-12)
 
 
 def test_optimum_beats_best_admissible_sinusoid_with_certificates(model, search):
@@ -56,6 +90,7 @@ def test_optimum_beats_best_admissible_sinusoid_with_certificates(model, search)
     assert res.nu == pytest.approx(observability_indices(model.gramian(res.coefficients)).nu,
                                    rel=1e-12)
     assert res.iterations > 0 and res.solve_time > 0
+    assert res.n_starts_converged == 1
     assert set(res.active_constraints) <= set(model.constraint_families)
 
 
@@ -64,7 +99,7 @@ def test_infeasible_constraints_are_reported_not_used():
     no path exists; IPOPT must say so and the result must be marked failed."""
     limits = dict(LIMITS, wall_half_width=0.02, wall_margin=0.01, min_sensor_vortex_distance=0.25)
     geo = PathGeometry.from_model(SETUP.model(), **limits)
-    m = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=10.0)
+    m = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=20.0)
     s = best_admissible_sinusoid(m, [0.0, 0.005], [0.0, math.pi])
     assert s.best is None and s.nu_best == math.inf and np.all(s.violation > 0)
     c0 = sinusoid_coefficients(0.0, 0.0, offset=-0.5 * geo.h, n_harmonics=1)

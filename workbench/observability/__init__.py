@@ -19,8 +19,9 @@ Public API (stable)
     a tracked reference path (:mod:`workbench.observability.foil_horizon`).
 ``gauss_legendre_rule``, ``sampled_rule``
     Continuous-time quadrature or sampled-measurement time rules.
-``observability_indices``, ``unobservability_index``
-    ν = 1/σ_min, condition number, weakest direction, unobservable subspace.
+``observability_indices``, ``unobservability_index``, ``unobservability_indices``
+    ν = 1/σ_min, condition number, weakest direction, unobservable subspace;
+    ν of a stack of gramians in one batched SVD (maps).
 ``lti_gramian_van_loan``, ``lti_gramian_lyapunov``
     Analytic finite-horizon gramians of LTI systems (references).
 """
@@ -31,7 +32,7 @@ from workbench.observability.exact import exact_gramian
 from workbench.observability.foil_horizon import foil_horizon_gramian
 from workbench.observability.horizon import OBJECTIVES, HorizonGramian, objective_and_gradient
 from workbench.observability.indices import (ObservabilityIndices, observability_indices,
-                                             unobservability_index)
+                                             unobservability_index, unobservability_indices)
 from workbench.observability.lti import lti_gramian_lyapunov, lti_gramian_van_loan
 from workbench.observability.quadrature import TimeRule, gauss_legendre_rule, sampled_rule
 
@@ -40,4 +41,5 @@ __all__ = [
     "ObservabilityIndices", "TimeRule", "empirical_gramian", "exact_gramian",
     "foil_horizon_gramian", "gauss_legendre_rule", "objective_and_gradient", "lti_gramian_lyapunov",
     "lti_gramian_van_loan", "observability_indices", "sampled_rule", "unobservability_index",
+    "unobservability_indices",
 ]

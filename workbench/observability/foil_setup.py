@@ -28,11 +28,13 @@ import casadi as ca
 import numpy as np
 
 from workbench.observability.evaluator import GramianError, GramianEvaluator
-from workbench.observability.indices import observability_indices
+from workbench.observability.horizon import HorizonGramian
+from workbench.observability.indices import observability_indices, unobservability_indices
 from workbench.observability.quadrature import gauss_legendre_rule, sampled_rule
 from workbench.params import ParameterError, check_positive
 
 __all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
+           "short_term_gramian", "short_term_nu_map", "short_term_nu_tile", "map_tiles",
            "long_term_evaluator", "long_term_gramian", "ESTIMATED", "port_positions",
            "leading_edge", "port_information_evaluator", "port_information",
            "DEFAULT_STATE_SCALE", "closest_trailing_edge_approach"]
@@ -132,25 +134,70 @@ def short_term_evaluator(setup: FoilObservabilitySetup, tau: float = 0.1, *,
     return GramianEvaluator(f, H, rule)
 
 
+@lru_cache(maxsize=8)
+def short_term_gramian(setup: FoilObservabilitySetup, tau: float = 0.1, *,
+                       sample_rate: float | None = None, quadrature_order: int = 8,
+                       quadrature_panels: int = 1) -> HorizonGramian:
+    """Batched evaluator of the short-term gramian (Fig. 5.5): α = 0 held, foil at rest.
+
+    A :class:`~workbench.observability.HorizonGramian` of ``(φ, y_v, γ)``
+    under ``φ̇ = 2πU/a``, ``ẏ_v = γ̇ = 0`` (scaled like every foil gramian), on
+    the same rule as :func:`short_term_evaluator`; its one path parameter is
+    the held α (0 for the map).  RK4 integrates this constant-rate flow
+    exactly, so both evaluators give the same gramian to the quadrature's
+    round-off (tests/test_observability_maps.py).
+    """
+    H = setup.model().measurement_function()
+    rule = (gauss_legendre_rule(tau, 1, order=quadrature_order, panels=quadrature_panels)
+            if sample_rate is None else sampled_rule(tau, sample_rate, 1))
+    return HorizonGramian(_street_at_rest(setup), H, rule, state_scale=setup.state_scale,
+                          output_scale=setup.output_scale(H.size1_out(0)))
+
+
+def _street_at_rest(setup: FoilObservabilitySetup) -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("alpha", 1)
+    return ca.Function("street_at_rest", [x, u], [ca.vertcat(setup.omega, 0.0, 0.0)],
+                       ["x", "alpha"], ["xdot"])
+
+
+def short_term_nu_map(setup: FoilObservabilitySetup, phi, y_v, *, tau: float = 0.1,
+                      sample_rate: float | None = None) -> np.ndarray:
+    """Short-term ν on the grid ``phi × y_v`` in one batched evaluation, shape (len(phi), len(y_v)).
+
+    Every gramian of the block is one mapped call of :func:`short_term_gramian`
+    and every ν one batched SVD; a point whose pressures are not finite (a
+    vortex on a sensor) gives NaN, a singular gramian ∞.  Large maps: split
+    the rows into tiles and run :func:`short_term_nu_tile` through
+    :func:`workbench.sweeps.run_sweep` (the values do not depend on the tiling).
+    """
+    phi = np.atleast_1d(np.asarray(phi, dtype=float))
+    y_v = np.atleast_1d(np.asarray(y_v, dtype=float))
+    g = short_term_gramian(setup, tau, sample_rate=sample_rate)
+    P, Y = np.meshgrid(phi, y_v, indexing="ij")
+    X0 = np.column_stack([P.ravel(), Y.ravel(), np.full(P.size, setup.gamma)])
+    with np.errstate(invalid="ignore"):
+        W = g.batch(X0, [0.0])
+    return unobservability_indices(W).reshape(P.shape)
+
+
+def short_term_nu_tile(phi_rows, *, setup: FoilObservabilitySetup, y_v, tau: float = 0.1,
+                       sample_rate: float | None = None) -> np.ndarray:
+    """One tile of rows of the short-term map (picklable sweep worker)."""
+    return short_term_nu_map(setup, phi_rows, y_v, tau=tau, sample_rate=sample_rate)
+
+
+def map_tiles(values, n_columns: int, tile_points: int) -> list[np.ndarray]:
+    """Split the rows ``values`` into tiles of about ``tile_points`` grid points each."""
+    rows = max(1, int(tile_points) // max(1, int(n_columns)))
+    values = np.asarray(values, dtype=float)
+    return [values[i:i + rows] for i in range(0, values.size, rows)]
+
+
 def short_term_nu_rows(setup: FoilObservabilitySetup, phi_row: float, y_v, *, tau: float = 0.1,
                        sample_rate: float | None = None) -> np.ndarray:
-    """Short-term ν at ``(phi_row, y_v[j])`` for every j (one sweep item).
-
-    Points whose simulation meets a vortex core (non-finite pressure) or
-    fails give NaN; a singular gramian gives ∞.
-    """
-    ev = short_term_evaluator(setup, tau, sample_rate=sample_rate)
-    out = np.empty(len(y_v))
-    S = setup.output_scale(ev.n_outputs)
-    for j, y in enumerate(y_v):
-        try:
-            W = ev.exact([phi_row, y, setup.gamma], [0.0], state_scale=setup.state_scale,
-                         output_scale=S)
-        except GramianError:
-            out[j] = np.nan
-            continue
-        out[j] = observability_indices(W).nu
-    return out
+    """Short-term ν at ``(phi_row, y_v[j])`` for every j: one row of :func:`short_term_nu_map`."""
+    return short_term_nu_map(setup, [phi_row], y_v, tau=tau, sample_rate=sample_rate)[0]
 
 
 # --------------------------------------------------------------------- long term

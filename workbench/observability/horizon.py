@@ -277,15 +277,22 @@ class HorizonGramian:
             W = acc(x0, Phi0, ca.DM.zeros(r, r), U)[2][:, (N - 1) * r:]
         W = 0.5 * (W + W.T)
         gram = ca.Function("horizon_gramian", [x0, p], [W], ["x0", "p"], ["W"])
-        jac = ca.Function("horizon_gramian_jacobian", [x0, p], [W, ca.jacobian(ca.vec(W), p)],
-                          ["x0", "p"], ["W", "dW_dp"])
         # One SX graph evaluates ~2x faster than the MX graph of mapaccum calls; models
         # whose Functions cannot be expanded (e.g. MX-only look-up tables) keep the MX one.
         try:
-            gram, jac = gram.expand(), jac.expand()
+            gram = gram.expand()
         except RuntimeError:
             pass
-        self.gramian_function, self.jacobian_function = gram, jac
+        self.gramian_function = gram
+
+    @cached_property
+    def jacobian_function(self) -> ca.Function:
+        """``(x0, p) -> (W, dW_dp[r² × n_p])``, built on first use."""
+        g = self.gramian_function
+        x0, p = (g.sx_in() if g.is_a("SXFunction") else g.mx_in())
+        W = g(x0, p)
+        return ca.Function("horizon_gramian_jacobian", [x0, p], [W, ca.jacobian(ca.vec(W), p)],
+                           ["x0", "p"], ["W", "dW_dp"])
 
     # ------------------------------------------------------------------ calls
     @property

@@ -19,8 +19,8 @@ import numpy as np
 
 from workbench.observability._validation import ParameterError
 
-__all__ = ["ObservabilityIndices", "observability_indices", "unobservability_index",
-           "DEFAULT_RANK_RTOL"]
+__all__ = ["unobservability_indices", "ObservabilityIndices", "observability_indices",
+           "unobservability_index", "DEFAULT_RANK_RTOL"]
 
 #: Singular values below ``rank_rtol · σ_max`` count as zero (unobservable).
 #: Gramians from integrators carry relative errors ~1e-10, so directions
@@ -158,3 +158,43 @@ def unobservability_index(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> float:
     4.0
     """
     return observability_indices(W, rank_rtol=rank_rtol).nu
+
+
+def unobservability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> np.ndarray:
+    """ν = 1/σ_min of every gramian of a stack, by the rules of :func:`observability_indices`.
+
+    Parameters
+    ----------
+    W : array_like, shape (K, n, n)
+        Gramians (e.g. a map's, from :meth:`HorizonGramian.batch`).
+    rank_rtol : float, optional
+        As for :func:`observability_indices`.
+
+    Returns
+    -------
+    numpy.ndarray, shape (K,)
+        ν of each; ``inf`` when singular (σ_min ≤ rank_rtol·σ_max, or zero),
+        ``nan`` when the gramian has non-finite entries — one batched SVD,
+        equal to ``observability_indices(W[k]).nu`` for every k.
+
+    Examples
+    --------
+    >>> unobservability_indices([[[2.0, 0.0], [0.0, 0.25]], [[1.0, 0.0], [0.0, 0.0]]]).tolist()
+    [4.0, inf]
+    """
+    W = np.asarray(W, dtype=float)
+    if W.ndim != 3 or W.shape[1] != W.shape[2] or W.shape[1] == 0:
+        raise ParameterError("W", f"W must be a stack of square matrices, shape (K, n, n) "
+                             f"(got shape {W.shape})")
+    if not (np.isfinite(rank_rtol) and 0.0 <= rank_rtol < 1.0):
+        raise ParameterError("rank_rtol", f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is "
+                             "the relative singular-value threshold for 'unobservable'")
+    finite = np.all(np.isfinite(W), axis=(1, 2))
+    nu = np.full(W.shape[0], np.nan)
+    if np.any(finite):
+        s = np.linalg.svd(W[finite], compute_uv=False)
+        s_max, s_min = s[:, 0], s[:, -1]
+        full = (s_max > 0) & (s_min > rank_rtol * s_max)
+        with np.errstate(divide="ignore"):
+            nu[finite] = np.where(full, 1.0 / np.where(full, s_min, 1.0), np.inf)
+    return nu

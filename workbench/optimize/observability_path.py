@@ -1,21 +1,26 @@
 """Observability-optimal reference paths through the Kármán street (IPOPT).
 
 Decision: the coefficients ``c`` of a K-harmonic Fourier path ``y_ref(φ; c)``
-(:mod:`workbench.optimize.fourier_path`).  Model: the closed loop of §5.3
-started on the reference tracks it exactly while unsaturated (Eq. 5.27 makes
-``e = 0`` invariant), so along the horizon ``φ(t) = φ_s + ωt``,
-``y_v(t) = y_ref(φ(t))`` and the applied angle of attack is Eq. 5.27 on the
-reference (``workbench.models.foil.feedback_linearising_alpha``), linear in c.
-With α a known input the street state only translates, the transition matrix
-of (φ, y_v, γ) is the identity, and the gramian of the pressures sampled at
-``f_s`` is
+(:mod:`workbench.optimize.fourier_path`).  Model: the closed loop of §5.3 as
+it runs — Eq. 5.27 sampled and held at ``sample_rate`` (20 Hz, §5.3.3),
+started on the reference — written into the NLP's graph: the commands
+``α_k(c)`` by the exact hold solution of Eq. 5.25
+(:func:`workbench.observability.foil_horizon.sample_and_hold`), and the
+gramian of the pressures sampled at ``f_s`` along it,
 
-    W̃(c) = (1/f_s) Σ_k D H_x(x_k, α_k)ᵀ H_x(x_k, α_k) D / R_p,
+    W̃(c) = (1/f_s) Σ_k G_kᵀ G_k,   G_k = H_x(x_k, α_k) Φ_k D / √R_p,
 
-an explicit CasADi expression of c with exact derivatives (the same quantity
-:func:`workbench.observability.foil_setup.long_term_gramian` integrates
-through CVODES along the 20 Hz sample-and-hold loop; the problem checks both
-agree).
+by :class:`workbench.observability.HorizonGramian`: fixed-step RK4 of the
+plant and its variational equations between samples, in one CasADi graph,
+so the NLP's first derivatives ``∂W̃/∂c`` are exact (for the discrete
+scheme) — no finite differences and no AD through CVODES (casadi#4383).
+The problem checks the optimum against the CVODES gramian of the same loop
+(:func:`workbench.observability.foil_setup.long_term_gramian`).
+
+The ideal-tracking limit (Δt → 0: the foil exactly on ``y_ref``, Φ = I) is
+:meth:`PathObservabilityModel.on_reference_gramian`; it differs from the loop
+by the hold error, first order in Δt (errata E5.4-3), and serves the
+physics check of that error.
 
 Objective (``objective="lambda_min"``, default): maximise t subject to
 ``W̃(c)/s − t I = L Lᵀ`` with L lower triangular, ``diag L ≥ 0`` — the
@@ -23,9 +28,11 @@ epigraph of λ_min written as a smooth NLP (s normalises by the start's λ_min).
 ``"log_det"`` maximises ``log det W̃(c)/s`` instead.  Either way the result
 is reported as ν = 1/λ_min(W̃).
 
-Constraints: :mod:`workbench.optimize.path_constraints` at ``constraint_rate``
-nodes, each family scaled to O(1) (walls by the half width, α by α_max,
-squared distances by the squared minimum distance).
+Constraints: :mod:`workbench.optimize.path_constraints` on the loop's actual
+trajectory (exact hold solution) at ``constraint_rate`` nodes, a multiple of
+``sample_rate``, each family scaled to O(1) (walls by the half width, α by
+α_max, squared distances by the squared minimum distance).  The tracking law
+is the unsaturated Eq. 5.27, so ``|α| ≤ α_max`` is a constraint.
 """
 
 from __future__ import annotations
@@ -45,6 +52,9 @@ from workbench.params import ParameterError
 __all__ = ["PathObservabilityModel", "PathSolve", "PathOptimizationResult", "optimize_path",
            "SinusoidSearch", "best_admissible_sinusoid", "ACTIVE_TOL", "DEFAULT_IPOPT"]
 
+#: RK4 steps per 20 Hz hold of the objective's variational equations: the NLP's ν then
+#: equals the CVODES gramian of the same loop to ~3e-8 relative (4e-7 with 2 steps).
+PATH_RK4_STEPS = 4
 #: A scaled constraint with slack below this is reported as active.
 ACTIVE_TOL = 1e-4
 #: IPOPT options (named, documented): tolerance, iteration cap, quiet output.
@@ -53,7 +63,7 @@ DEFAULT_IPOPT = {"tol": 1e-8, "max_iter": 300, "print_level": 0, "sb": "yes",
 
 
 class PathObservabilityModel:
-    """CasADi Functions of the path coefficients, built once.
+    """CasADi Functions of the path coefficients, built once (SX graphs).
 
     Parameters
     ----------
@@ -68,17 +78,21 @@ class PathObservabilityModel:
     n_periods : int
         Horizon in street periods ``a/U``.
     sample_rate : float
-        Measurement rate of the objective [Hz] (20 Hz, §5.3.3).
+        Controller (sample-and-hold) and measurement rate of the objective
+        [Hz] (20 Hz, §5.3.3).
     constraint_rate : float
-        Rate of the constraint nodes [Hz] (denser than the samples so the
-        path cannot slip a vortex between two samples).
+        Rate of the constraint nodes [Hz], an integer multiple of
+        ``sample_rate`` (denser than the samples so the path cannot slip a
+        vortex between two samples).
     phi_start : float
         Street phase at t = 0 [rad].
+    rk4_steps : int
+        RK4 steps per sample interval of the gramian's variational equations.
     """
 
     def __init__(self, setup, dynamics, geometry: PathGeometry, *, n_harmonics: int,
                  n_periods: int = 1, sample_rate: float = 20.0, constraint_rate: float = 100.0,
-                 phi_start: float = 0.0):
+                 phi_start: float = 0.0, rk4_steps: int = PATH_RK4_STEPS):
         from workbench.models.foil import phase_rate
 
         self.setup, self.dynamics, self.geometry = setup, dynamics, geometry
@@ -91,73 +105,121 @@ class PathObservabilityModel:
         self.omega = phase_rate(dynamics)
         self.phi_start = float(phi_start)
         self.sample_rate = float(sample_rate)
+        self.n_holds = self._count(self.sample_rate, "sample_rate")
         self.constraint_rate = float(constraint_rate)
+        sub = self.constraint_rate / self.sample_rate
+        if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+            raise ParameterError("constraint_rate", f"constraint_rate must be an integer multiple "
+                                                    f"of sample_rate (got {constraint_rate!r} Hz and "
+                                                    f"{sample_rate!r} Hz)", constraint_rate)
+        self.substeps = int(round(sub))
+        self.rk4_steps = rk4_steps
         nc = self.path.n_coefficients
-        self._c = ca.MX.sym("c", nc)
+        self._c = ca.SX.sym("c", nc)
+        #: gramian Functions of other measurement rates (check_rate, ...), each built once
+        self._rate_fns: dict = {}
+        self._holds = None
         self.gramian_fn = self._gramian_function(self.sample_rate)
-        #: gramian Functions of other rates (check_rate, ...), each built once
-        self._rate_fns = {self.sample_rate: self.gramian_fn}
-        g, fam = self._constraint_expressions(self._c, self.constraint_rate)
+        g, fam = self._constraint_expressions(self._c)
         self.constraint_families = fam
         self.constraint_fn = ca.Function("path_constraints", [self._c], [g], ["c"], ["g"])
 
     # ------------------------------------------------------------ building
-    def _nodes(self, rate: float) -> np.ndarray:
+    def _count(self, rate: float, name: str) -> int:
         n = self.tau * rate
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
-            raise ParameterError("sample_rate", f"tau * rate must be a positive integer "
-                                                f"(got {self.tau!r} s x {rate!r} Hz)", rate)
-        return self.phi_start + self.omega * np.arange(int(round(n))) / rate
+            raise ParameterError(name, f"tau * rate must be a positive integer "
+                                       f"(got {self.tau!r} s x {rate!r} Hz)", rate)
+        return int(round(n))
 
-    def _alpha(self, c, phi):
-        from workbench.models.foil import feedback_linearising_alpha
-
+    def start_state(self, c):
+        """``(φ_s, y_ref(φ_s), ẏ_ref(φ_s), γ)``: the loop starts on the reference (§5.4.1)."""
         ref = FourierReference(self.path, c)
-        y = ref.value(phi)
-        return y, feedback_linearising_alpha(phi, y, ref.rate(phi, self.omega), ref, self.dynamics)
+        return [self.phi_start, ref.value(self.phi_start), ref.rate(self.phi_start, self.omega),
+                self.setup.gamma]
+
+    def _loop(self, c, substeps: int = 1) -> dict:
+        """The sample-and-hold loop along ``y_ref(·; c)`` from the reference (symbols or numbers)."""
+        from workbench.observability.foil_horizon import sample_and_hold
+
+        return sample_and_hold(self.dynamics, FourierReference(self.path, c), self.start_state(c),
+                               self.n_holds, 1.0 / self.sample_rate, substeps=substeps)
 
     def _gramian_function(self, rate: float) -> ca.Function:
-        """``W(c) -> W̃`` (3×3, scaled) for pressures sampled at ``rate``."""
-        phis = self._nodes(rate)
-        c = self._c
-        ys, alphas = zip(*(self._alpha(c, float(p)) for p in phis))
-        X = ca.vertcat(ca.DM(phis).T, ca.horzcat(*ys), ca.DM.ones(1, len(phis)) * self.setup.gamma)
-        A = ca.horzcat(*alphas)
-        Hj = self.setup.model().measurement_jacobian_function().map(len(phis))
-        J = Hj(x=X, alpha=A)["dp_dx"]                      # n_p × 3N
-        D = ca.DM(np.diag(self.setup.state_scale))
-        G = ca.vertcat(*ca.horzsplit(J, 3)) @ D             # (n_p N) × 3
-        W = (G.T @ G) / (rate * self.setup.R_p)
-        return ca.Function(f"gramian_{rate:g}Hz", [c], [0.5 * (W + W.T)], ["c"], ["W"])
+        """``W(c) -> W̃`` (3×3, scaled) of pressures sampled at ``rate`` along the loop.
+
+        The loop's commands ``α_k(c)`` are the held inputs of a
+        :func:`~workbench.observability.foil_horizon.foil_horizon_gramian`, which
+        integrates the plant and its variational equations between samples (RK4).
+        """
+        from workbench.observability.foil_horizon import foil_horizon_gramian
+
+        fn = self._rate_fns.get(rate)
+        if fn is None:
+            self._count(rate, "rate")
+            horizon = foil_horizon_gramian(self.setup, self.dynamics, self.tau,
+                                           control_rate=self.sample_rate, sample_rate=rate,
+                                           rk4_steps=self.rk4_steps)
+            c = self._c
+            if self._holds is None:
+                self._holds = ca.vertcat(*self._loop(c)["alpha_holds"])
+            W = horizon.gramian_function(ca.vertcat(*self.start_state(c)), self._holds)
+            fn = self._rate_fns[rate] = ca.Function(f"gramian_{rate:g}Hz", [c], [W], ["c"], ["W"])
+        return fn
 
     def _scales(self) -> dict:
         """Scale of each constraint family (so that every scaled constraint is O(1))."""
         geo = self.geometry
         return {"wall_upper": geo.wall_half_width, "wall_lower": geo.wall_half_width,
-                 "alpha_upper": geo.alpha_max, "alpha_lower": geo.alpha_max,
-                 "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
-                 "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
-                 "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2}
+                "alpha_upper": geo.alpha_max, "alpha_lower": geo.alpha_max,
+                "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
+                "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
+                "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2}
 
-    def _constraint_expressions(self, c, rate):
-        geo = self.geometry
+    def _node_values(self, run):
+        """(φ, y_v, α in force) at the constraint nodes ``t_j = j / constraint_rate``."""
+        n = self.n_holds * self.substeps
+        return zip(run["phi"][:n], run["y"][:n], run["alpha"][:n])
+
+    def _constraint_expressions(self, c):
+        run = self._loop(c, self.substeps)
         scale = self._scales()
         exprs, fams = [], []
-        for p in self._nodes(rate):
-            y, alpha = self._alpha(c, float(p))
-            for fam, g in node_constraints(geo, float(p), y, alpha):
+        for p, y, alpha in self._node_values(run):
+            for fam, g in node_constraints(self.geometry, float(p), y, alpha):
                 exprs.append(g / scale[fam])
                 fams.append(fam)
         return ca.vertcat(*exprs), tuple(fams)
 
     # ------------------------------------------------------------ evaluation
     def gramian(self, c, rate: float | None = None) -> np.ndarray:
-        """Scaled gramian of path ``c`` sampled at ``rate`` (default: the objective's)."""
+        """Scaled gramian of path ``c`` along the loop, sampled at ``rate`` (default: the objective's)."""
         rate = self.sample_rate if rate is None else float(rate)
-        fn = self._rate_fns.get(rate)
-        if fn is None:
-            fn = self._rate_fns[rate] = self._gramian_function(rate)
-        return np.asarray(fn(np.asarray(c, dtype=float)))
+        return np.asarray(self._gramian_function(rate)(np.asarray(c, dtype=float)))
+
+    def on_reference_gramian(self, c, rate: float) -> np.ndarray:
+        """The ideal-tracking gramian at ``rate`` (the foil exactly on ``y_ref``, α of Eq. 5.27 on it).
+
+        With the foil on the reference the transition matrix of (φ, y_v, γ)
+        is the identity, so ``W̃ = (1/f) Σ_k D H_xᵀ H_x D / R_p`` at
+        ``φ_k = φ_s + ωk/f``: the Δt → 0 limit of the sample-and-hold loop
+        (its difference from :meth:`gramian` is the hold error, errata E5.4-3).
+        """
+        from workbench.models.foil import feedback_linearising_alpha
+
+        c = np.asarray(c, dtype=float)
+        ref = FourierReference(self.path, c)
+        phis = self.phi_start + self.omega * np.arange(self._count(float(rate), "rate")) / rate
+        ys = ref.value(phis)
+        alphas = np.array([feedback_linearising_alpha(p, y, ref.rate(p, self.omega), ref,
+                                                      self.dynamics) for p, y in zip(phis, ys)])
+        X = np.vstack([phis, ys, np.full(phis.size, self.setup.gamma)])
+        J = np.asarray(self.setup.model().measurement_jacobian_function().map(phis.size)(
+            X, alphas[None, :])[1])                                  # n_p × 3K
+        D = np.diag(self.setup.state_scale)
+        G = np.vstack(np.hsplit(J, phis.size)) @ D
+        W = (G.T @ G) / (rate * self.setup.R_p)
+        return 0.5 * (W + W.T)
 
     def constraints(self, c) -> np.ndarray:
         """Scaled constraint values (≥ 0 when admissible)."""
@@ -170,29 +232,43 @@ class PathObservabilityModel:
     def violation_at_rate(self, c, rate: float) -> float:
         """Largest scaled violation on an independent node grid at ``rate`` [Hz], in floats.
 
-        Evaluated without the CasADi graph (numpy path, numeric feedback law),
-        so it checks both the optimum between the NLP's nodes and the graph.
+        The loop is simulated without the CasADi graph
+        (``workbench.models.foil.simulate_closed_loop``, with saturation) and
+        the state between its samples from the exact hold solution, so this
+        checks both the optimum between the NLP's nodes and the graph.
         """
-        from workbench.models.foil import feedback_linearising_alpha
+        from workbench.models.foil import cross_stream_step, simulate_closed_loop
 
-        geo = self.geometry
-        ref = FourierReference(self.path, np.asarray(c, dtype=float))
-        scale = self._scales()
+        sub = rate / self.sample_rate
+        if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+            raise ParameterError("rate", f"rate must be an integer multiple of sample_rate "
+                                         f"(got {rate!r} Hz)", rate)
+        sub = int(round(sub))
+        c = np.asarray(c, dtype=float)
+        x0 = [float(v) for v in self.start_state(c)]
+        hold = 1.0 / self.sample_rate
+        run = simulate_closed_loop(self.dynamics, FourierReference(self.path, c), t_final=self.tau,
+                                   x0=x0, control_period=hold)
+        geo, scale = self.geometry, self._scales()
         worst = 0.0
-        for p in self._nodes(rate):
-            y = ref.value(float(p))
-            a = feedback_linearising_alpha(float(p), y, ref.rate(float(p), self.omega), ref,
-                                           self.dynamics)
-            for fam, g in node_constraints(geo, float(p), y, a):
-                worst = max(worst, -g / scale[fam])
+        for k in range(self.n_holds):
+            for j in range(sub):
+                y, _ = cross_stream_step(run.y_v[k], run.y_dot[k], run.alpha[k], j * hold / sub,
+                                         self.dynamics)
+                phi = run.phi[k] + self.omega * j * hold / sub
+                # the motion follows the applied (saturated) α; the α limit judges the command
+                for fam, g in node_constraints(geo, float(phi), y, float(run.alpha_command[k])):
+                    worst = max(worst, -g / scale[fam])
         return float(worst)
 
     def active_families(self, c, tol: float = ACTIVE_TOL) -> list[str]:
+        """Constraint families with a scaled slack below ``tol`` at ``c``."""
         g = self.constraints(c)
         fams = np.array(self.constraint_families)
         return sorted(set(fams[g < tol].tolist()))
 
     def nu(self, c, rate: float | None = None) -> float:
+        """ν = 1/λ_min of :meth:`gramian`."""
         return observability_indices(self.gramian(c, rate)).nu
 
 
@@ -257,6 +333,11 @@ class PathOptimizationResult:
     active_constraints: list[str]
     solves: list[PathSolve] = field(default_factory=list)
     message: str = ""
+
+    @property
+    def n_starts_converged(self) -> int:
+        """Number of starts whose IPOPT run succeeded."""
+        return sum(1 for s in self.solves if s.success)
 
 
 def _solve_once(model, nlp_fns, c0, objective, ipopt_options) -> PathSolve:
@@ -364,6 +445,10 @@ def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
     if good:
         best = min(good, key=lambda s: s.nu)
         msg = f"{len(good)}/{len(solves)} starts converged; best nu = {best.nu:.6g}"
+        failed = [f"start {i}: {s.ipopt_status} after {s.iterations} iterations"
+                  for i, s in enumerate(solves) if not s.success]
+        if failed:
+            msg += " (" + "; ".join(failed) + ")"
     else:
         best = solves[0]
         msg = (f"no start converged (statuses {[s.ipopt_status for s in solves]}); "
