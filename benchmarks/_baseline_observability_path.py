@@ -20,7 +20,7 @@ import numpy as np
 
 from workbench.observability.indices import observability_indices
 from workbench.optimize.fourier_path import FourierPath, FourierReference, sinusoid_coefficients
-from workbench.optimize.path_constraints import PathGeometry, node_constraints
+from workbench.optimize.path_constraints import RELEVANCE_WINDOW, PathGeometry, node_constraints
 from workbench.params import ParameterError
 
 __all__ = ["PathObservabilityModel", "best_admissible_sinusoid", "optimize_path"]
@@ -125,7 +125,7 @@ class PathObservabilityModel:
         exprs, fams = [], []
         for p in self._nodes(rate):
             y, alpha = self._alpha(c, float(p))
-            for fam, g in node_constraints(geo, float(p), y, alpha):
+            for fam, g in node_constraints(geo, float(p), y, alpha, window=RELEVANCE_WINDOW):
                 exprs.append(g / scale[fam])
                 fams.append(fam)
         return ca.vertcat(*exprs), tuple(fams)
@@ -163,7 +163,7 @@ class PathObservabilityModel:
             y = ref.value(float(p))
             a = feedback_linearising_alpha(float(p), y, ref.rate(float(p), self.omega), ref,
                                            self.dynamics)
-            for fam, g in node_constraints(geo, float(p), y, a):
+            for fam, g in node_constraints(geo, float(p), y, a, window=RELEVANCE_WINDOW):
                 worst = max(worst, -g / scale[fam])
         return float(worst)
 

@@ -121,8 +121,6 @@ def _private_imports(path: Path):
 #: Private imports still in tests owned by other issues (each owner removes its own; the
 #: list only shrinks).  A new private import anywhere fails this test.
 KNOWN_PRIVATE_IMPORTS = {
-    "test_observability_gramians.py: from workbench.observability._validation",  # issue 15
-    "test_observability_indices.py: from workbench.observability._validation",  # issue 15
     "test_periodic_continuation.py: _root_one_sided_secant from workbench.periodic.global_bifurcation",  # noqa: E501  issue 11
 }
 

@@ -160,18 +160,30 @@ def test_port_information_sums_to_joint_gramian():
 
 
 def test_path_geometry_matches_flow_model_vortices():
+    """The relevant set = the model's vortices within the window, and the pruning is
+    exact: every vortex outside it satisfies every distance constraint (any y_v, α)."""
     model = SETUP.model()
     geo = PathGeometry.from_model(model, wall_half_width=0.125, wall_margin=0.01,
                                   min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
                                   min_vortex_trailing_edge_distance=0.02, alpha_max=0.26)
     rng = np.random.default_rng(4)
-    for phi, y, al in rng.uniform([-7, -0.2, -0.25], [7, 0.1, 0.25], size=(20, 3)):
-        zeta, _, _ = model.street_vortices(phi, y, al, n_periods=4)
-        mine = [(x + 1j * (y + dy)) * np.exp(1j * al) for x, dy in geo.relevant_vortices(phi)]
-        assert max(np.min(np.abs(zeta - q)) for q in mine) < 1e-12
-        # every model vortex near the foil is in the relevant set
-        near = zeta[np.abs((zeta * np.exp(-1j * al)).real - geo.zeta0.real) < 0.4]
-        assert all(np.min(np.abs(np.array(mine) - q)) < 1e-12 for q in near)
+    sensors = np.array(geo.zeta_sensors)
+    for window in (None, 0.4):
+        w = geo.relevance_window if window is None else window
+        n_seen = 0
+        for phi, y, al in rng.uniform([-7, -0.2, -0.25], [7, 0.1, 0.25], size=(40, 3)):
+            zeta, _, _ = model.street_vortices(phi, y, al, n_periods=4)
+            mine = [(x + 1j * (y + dy)) * np.exp(1j * al) for x, dy in geo.relevant_vortices(phi, window)]
+            n_seen += len(mine)
+            assert all(np.min(np.abs(zeta - q)) < 1e-12 for q in mine)
+            x_street = (zeta * np.exp(-1j * al)).real
+            near, far = zeta[np.abs(x_street) <= w], zeta[np.abs(x_street) > w]
+            assert all(np.min(np.abs(np.array(mine) - q)) < 1e-12 for q in near)
+            assert np.all(np.abs(far[:, None] - sensors[None, :]) > geo.min_sensor_vortex_distance)
+            assert np.all(np.abs(far - geo.zeta0) > geo.r0 + geo.min_vortex_body_clearance)
+            assert np.all(np.abs(far - geo.zeta_te) > geo.min_vortex_trailing_edge_distance)
+        assert n_seen > 0
+    assert 0.05 < geo.relevance_window < 0.1       # |zeta0| + r0 + 2 cm + 1 mm = 0.066 m
 
 
 @settings(max_examples=25, deadline=None)

@@ -14,7 +14,7 @@ from hypothesis import given, settings, strategies as st
 from workbench.observability import (EPS_RANGE, GramianEvaluator, empirical_gramian,
                                      exact_gramian, gauss_legendre_rule, lti_gramian_lyapunov,
                                      lti_gramian_van_loan, sampled_rule)
-from workbench.observability._validation import ParameterError
+from workbench.params import ParameterError
 
 
 def lti_functions(A, C, B=None, D=None):
@@ -200,7 +200,7 @@ def test_unobservable_state_gives_zero_rows():
 def test_eps_outside_range_rejected(lti, eps):
     A, C, tau = lti
     f, h = lti_functions(A, C)
-    with pytest.raises(ParameterError, match=r"eps must be in \[1e-08, 1\] \(got"):
+    with pytest.raises(ParameterError, match=r"eps must be in \[1e-08, 1\] and finite \(got"):
         empirical_gramian(f, h, np.zeros(3), tau, eps=eps)
     assert EPS_RANGE == (1e-8, 1.0)
 
@@ -210,7 +210,7 @@ def test_bad_arguments_rejected(lti):
     f, h = lti_functions(A, C)
     with pytest.raises(ParameterError, match=r"tau must be a horizon in \(0, 10000\] s \(got -1"):
         exact_gramian(f, h, np.zeros(3), -1.0)
-    with pytest.raises(ParameterError, match=r"x0 must be a vector of length 3 \(got shape \(2,\)\)"):
+    with pytest.raises(ParameterError, match=r"x0 must be a vector of length 3 \(got length 2\)"):
         exact_gramian(f, h, np.zeros(2), tau)
     with pytest.raises(ParameterError, match="dynamics must be a casadi.Function"):
         exact_gramian(lambda x: x, h, np.zeros(3), tau)

@@ -223,7 +223,7 @@ def test_bad_input():
     with pytest.raises(ParameterError, match=r"path must return n_u·N = 2·2 = 4 held inputs"):
         q = ca.SX.sym("q", 2)
         HorizonGramian(f, h, rule, path=ca.Function("p", [q], [2 * q]))
-    with pytest.raises(ParameterError, match=r"rk4_steps must be an integer >= 1"):
+    with pytest.raises(ParameterError, match=r"rk4_steps must be >= 1"):
         HorizonGramian(f, h, rule, rk4_steps=0)
     g = HorizonGramian(f, h, rule)
     with pytest.raises(ParameterError, match=r"p must be a vector of length 4"):

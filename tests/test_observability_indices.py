@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.stats import ortho_group
 
 from workbench.observability import observability_indices, unobservability_index
-from workbench.observability._validation import ParameterError
+from workbench.params import ParameterError
 
 
 def test_diagonal_values():

@@ -46,9 +46,9 @@ def test_sampled_rule_times_and_weights():
 def test_bad_rules():
     with pytest.raises(ParameterError, match=r"order must be in \[1, 64\] \(got 65\)"):
         gauss_legendre_rule(1.0, 1, order=65)
-    with pytest.raises(ParameterError, match=r"panels must be an integer >= 1 \(got 0\)"):
+    with pytest.raises(ParameterError, match=r"panels must be >= 1 \(got 0\)"):
         gauss_legendre_rule(1.0, 1, panels=0)
-    with pytest.raises(ParameterError, match=r"n_intervals must be an integer >= 1 \(got 0\)"):
+    with pytest.raises(ParameterError, match=r"n_intervals must be >= 1 \(got 0\)"):
         gauss_legendre_rule(1.0, 0)
     with pytest.raises(ParameterError, match=r"tau must be a horizon in \(0, 10000\] s \(got 0.0\)"):
         gauss_legendre_rule(0.0)

@@ -152,7 +152,8 @@ def test_fallback_solver_is_used_and_reported(monkeypatch):
 
     def primary_fails(M, k, B, T, s, solver):
         if solver == "CLARABEL":
-            return None, sp.SolverAttempt(solver, "solver_error", False, "CLARABEL failed: forced")
+            return None, sp.SolverAttempt(solver, status="solver_error", success=False,
+                                          message="CLARABEL failed: forced")
         return real(M, k, B, T, s, solver)
 
     monkeypatch.setattr(sp, "_solve_once", primary_fails)
@@ -167,7 +168,8 @@ def test_all_solvers_failing_is_reported_as_failed(monkeypatch):
     import workbench.optimize.sensor_placement as sp
 
     monkeypatch.setattr(sp, "_solve_once", lambda M, k, B, T, s, solver: (
-        None, sp.SolverAttempt(solver, "infeasible_inaccurate", False, f"{solver}: forced")))
+        None, sp.SolverAttempt(solver, status="infeasible_inaccurate", success=False,
+                                   message=f"{solver}: forced")))
     M = rank_one_information(np.random.default_rng(5), 8, 3)
     r = place_sensors(M, 3)
     assert not r.success and not r.relaxation.success

@@ -12,6 +12,7 @@ output Function ``h(x[, u]) -> y`` into two CasADi Functions, built once:
     the same outputs and their exact Jacobian with respect to the initial
     state: the forward sensitivities ``S = ∂x/∂x0`` are integrated by the same
     integrator as extra states of the variational equations ``Ṡ = f_x S``
+    (:func:`workbench.numeric.sensitivity.with_sensitivities`)
     (error-controlled like the state), and ``∂y/∂x0 = h_x S`` at every node,
     with ``f_x``, ``h_x`` from CasADi's AD.  (Differentiating the CVODES
     Function itself is avoided: in this CasADi build its forward-sensitivity
@@ -43,8 +44,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from workbench.observability._validation import (ParameterError, as_vector,
-                                                 check_in_range, check_positive_vector)
+from workbench.params import ParameterError, check_range, check_vector
 from workbench.observability.quadrature import TimeRule
 
 __all__ = ["GramianEvaluator", "GramianError", "EPS_RANGE", "DEFAULT_ABSTOL",
@@ -60,6 +60,17 @@ DEFAULT_RELTOL = 1e-10
 #: Integrator plugins accepted (CasADi names): adaptive BDF/Adams (CVODES),
 #: adaptive explicit RK45 with dense output ("erk"), fixed-step collocation ("rk").
 INTEGRATORS = ("cvodes", "erk", "rk")
+
+
+def variational_system(dynamics, n: int, n_u: int, n_uf: int, *, n_directions: int):
+    """The dynamics as ``f(x, u)`` (u = the held input, whether f uses it or not) with its
+    variational equations (:func:`workbench.numeric.sensitivity.with_sensitivities`)."""
+    from workbench.numeric.sensitivity import with_sensitivities
+
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", n_u)
+    xdot = dynamics.call([x, u] if n_uf else [x])[0]
+    return with_sensitivities(ca.Function("f", [x, u], [xdot]), n_directions=n_directions)
 
 
 class GramianError(RuntimeError):
@@ -133,8 +144,8 @@ class GramianEvaluator:
                                  "use gauss_legendre_rule or sampled_rule")
         if integrator not in INTEGRATORS:
             raise ParameterError("integrator", f"integrator must be one of {INTEGRATORS} (got {integrator!r})")
-        abstol = check_in_range("abstol", abstol, 1e-14, 1e-2, what="integrator absolute tolerance")
-        reltol = check_in_range("reltol", reltol, 1e-14, 1e-2, what="integrator relative tolerance")
+        abstol = check_range("abstol", abstol, 1e-14, 1e-2, what="integrator absolute tolerance")
+        reltol = check_range("reltol", reltol, 1e-14, 1e-2, what="integrator relative tolerance")
         n, n_uf = _function_signature("dynamics", dynamics)
         n_h, n_uh = _function_signature("output", output)
         if dynamics.size1_out(0) != n:
@@ -200,15 +211,8 @@ class GramianEvaluator:
         guards the case).
         """
         m = self.rule.nodes_per_interval
-        x = ca.MX.sym("x", n)
-        Sv = ca.MX.sym("S", n * n)
-        u = ca.MX.sym("u", n_u)
-        f = dynamics.call([x, u] if n_uf else [x])[0]
-        S = ca.reshape(Sv, n, n)
-        aug = ca.vertcat(f, ca.vec(ca.jacobian(f, x) @ S))
-        z = ca.vertcat(x, Sv)
-        step = ca.integrator("hold_interval_sens", integrator, {"x": z, "p": u, "ode": aug},
-                             0.0, tout, opts)
+        sens = variational_system(dynamics, n, n_u, n_uf, n_directions=n)
+        step = ca.integrator("hold_interval_sens", integrator, sens.dae(), 0.0, tout, opts)
         xh = ca.MX.sym("x", n)
         uh = ca.MX.sym("u", n_u)
         yh = output.call([xh, uh] if n_uh else [xh])[0]
@@ -225,7 +229,7 @@ class GramianEvaluator:
         acc = interval.mapaccum("sensitivity_acc", self.rule.n_intervals)
         xs = ca.MX.sym("x0", n)
         us = ca.MX.sym("u", n_u, self.rule.n_intervals)
-        res = acc(z0=ca.vertcat(xs, ca.vec(ca.DM.eye(n))), u=us)
+        res = acc(z0=sens.initial(xs), u=us)
         # J columns: interval k holds vec of (n_y m) × n, column-major
         Jk = [ca.reshape(res["J"][:, k], self.n_outputs * m, n) for k in range(self.rule.n_intervals)]
         return ca.Function("sensitivity", [xs, us], [res["y"], ca.vertcat(*Jk)],
@@ -233,7 +237,7 @@ class GramianEvaluator:
 
     # ------------------------------------------------------------------ inputs
     def _inputs(self, x0, u) -> tuple[np.ndarray, np.ndarray]:
-        x0 = as_vector("x0", x0, self.n_states, what="initial state of the gramian")
+        x0 = check_vector("x0", x0, size=self.n_states, what="initial state of the gramian")
         N = self.rule.n_intervals
         if self.n_inputs == 0:
             if u is not None and np.size(u) != 0:
@@ -259,10 +263,10 @@ class GramianEvaluator:
 
     def _scales(self, state_scale, output_scale) -> tuple[np.ndarray, np.ndarray]:
         D = (np.ones(self.n_states) if state_scale is None else
-             check_positive_vector("state_scale", state_scale, self.n_states,
+             check_vector("state_scale", state_scale, size=self.n_states, positive=True,
                                    what="per-state scale, gramian of x / state_scale"))
         S = (np.ones(self.n_outputs) if output_scale is None else
-             check_positive_vector("output_scale", output_scale, self.n_outputs,
+             check_vector("output_scale", output_scale, size=self.n_outputs, positive=True,
                                    what="per-output scale, e.g. the noise standard deviation"))
         return D, S
 
@@ -318,7 +322,7 @@ class GramianEvaluator:
         ``W̃_ij = 1/(4ε²) ∫₀^τ (Y⁺ⁱ − Y⁻ⁱ)ᵀ(Y⁺ʲ − Y⁻ʲ) dt`` with ``Y^{±i}`` the
         output from ``x0 ± ε·D_i·e_i``.
         """
-        eps = check_in_range("eps", eps, *EPS_RANGE,
+        eps = check_range("eps", eps, *EPS_RANGE,
                              what="dimensionless perturbation of the empirical gramian "
                                   "(in units of state_scale)")
         D, S = self._scales(state_scale, output_scale)

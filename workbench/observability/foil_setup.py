@@ -31,7 +31,8 @@ from workbench.observability.evaluator import GramianError, GramianEvaluator
 from workbench.observability.horizon import HorizonGramian
 from workbench.observability.indices import observability_indices, unobservability_indices
 from workbench.observability.quadrature import gauss_legendre_rule, sampled_rule
-from workbench.params import ParameterError, check_positive
+from workbench.flow import StreetSetup
+from workbench.params import ParameterError
 
 __all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
            "short_term_gramian", "short_term_nu_map", "short_term_nu_tile", "map_tiles",
@@ -44,75 +45,41 @@ DEFAULT_STATE_SCALE = (1.0, 0.1, 0.05)
 
 
 @dataclass(frozen=True)
-class FoilObservabilitySetup:
-    """Everything a gramian of the foil needs; frozen and hashable (cache key).
+class FoilObservabilitySetup(StreetSetup):
+    """The §5.5.1 set-up (:class:`workbench.flow.StreetSetup`) plus the gramians' state scales.
+
+    Frozen and hashable (a cache key of the evaluators below).
 
     Parameters
     ----------
-    chord, thickness, U, spacing, rho : float
-        Flow model (``FoilInStreet``; §5.5.1 defaults).
-    gamma : float
-        Vortex strength γ [m²/s] of the nominal state (0.0605, §5.5.1).
-    R_p : float
-        Pressure-difference noise variance [Pa²] (49, §5.5.1).
+    chord, thickness, U, spacing, rho, gamma, R_p, sensors
+        As for :class:`workbench.flow.StreetSetup` (§5.5.1 defaults): flow
+        model, nominal vortex strength γ [m²/s] of the linearisation point,
+        pressure-difference noise variance R_p [Pa²], sensor positions.
     state_scale : tuple of 3 floats
-        Scales of (φ, y_v, γ) [rad, m, m²/s].
-    sensors : tuple of complex, optional
-        Sensor positions on the foil (foil frame, m); ``None``: the flow
-        model's default four-sensor layout.
+        Scales of (φ, y_v, γ) [rad, m, m²/s] (default
+        :data:`DEFAULT_STATE_SCALE`).
     """
 
-    chord: float = 0.15
-    thickness: float = 0.02
-    U: float = 0.15
-    spacing: float = 0.6
-    rho: float = 1000.0
-    gamma: float = 0.0605
-    R_p: float = 49.0
     state_scale: tuple = DEFAULT_STATE_SCALE
-    sensors: tuple | None = None
 
     def __post_init__(self):
-        check_positive("R_p", self.R_p, what="the pressure-difference noise variance in Pa^2 (§5.5.1)")
-        if not (math.isfinite(self.gamma) and self.gamma != 0.0):
-            raise ParameterError("gamma", f"gamma must be finite and nonzero (got {self.gamma!r}); "
-                                          "gamma is the vortex strength in m^2/s (§5.5.1)",
-                                 self.gamma)
+        super().__post_init__()
         if len(self.state_scale) != 3 or any(not (s > 0 and math.isfinite(s)) for s in self.state_scale):
             raise ParameterError("state_scale", f"state_scale must be 3 positive scales of "
                                                 f"(phi, y_v, gamma) (got {self.state_scale!r})",
                                  self.state_scale)
-
-    @property
-    def omega(self) -> float:
-        """Phase rate ``φ̇ = 2πU/a`` [rad/s] (Eq. 5.26)."""
-        return 2.0 * math.pi * self.U / self.spacing
-
-    @property
-    def period(self) -> float:
-        """Street period ``a/U`` [s]."""
-        return self.spacing / self.U
-
-    def model(self):
-        """The flow model (``workbench.flow.FoilInStreet``), cached per setup."""
-        return _model(self)
+        object.__setattr__(self, "state_scale", tuple(float(v) for v in self.state_scale))
 
     def output_scale(self, n_outputs: int) -> np.ndarray:
+        """``√R_p`` for each of ``n_outputs`` pressure differences [Pa]."""
         return np.full(n_outputs, math.sqrt(self.R_p))
 
     def scaling_note(self) -> str:
+        """One line stating the scaling of every reported ν."""
         s = self.state_scale
         return (f"states / ({s[0]:g} rad, {s[1]:g} m, {s[2]:g} m^2/s), "
                 f"outputs / sqrt(R_p) = {math.sqrt(self.R_p):g} Pa")
-
-
-@lru_cache(maxsize=8)
-def _model(setup: FoilObservabilitySetup):
-    from workbench.flow import FoilInStreet
-
-    sensors = None if setup.sensors is None else np.array(setup.sensors, dtype=complex)
-    return FoilInStreet(chord=setup.chord, thickness=setup.thickness, U=setup.U,
-                        spacing=setup.spacing, rho=setup.rho, sensors=sensors)
 
 
 @lru_cache(maxsize=8)

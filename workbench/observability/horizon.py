@@ -7,7 +7,8 @@ one gramian many times and need its derivative: receding-horizon
 millions of points.  The whole computation is one CasADi graph:
 
 * the state ``x`` and the initial-state sensitivities ``Φ = ∂x/∂x0``
-  (variational equations ``Φ̇ = f_x Φ``) are integrated by fixed-step
+  (variational equations ``Φ̇ = f_x Φ``, from
+  :func:`workbench.numeric.sensitivity.with_sensitivities`) are integrated by fixed-step
   classical RK4 between consecutive output nodes of a
   :class:`~workbench.observability.quadrature.TimeRule` (``rk4_steps``
   steps per gap), the input held on each of its ``N`` intervals;
@@ -51,9 +52,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from workbench.observability._validation import (ParameterError, as_vector, check_positive_int,
-                                                 check_positive_vector)
-from workbench.observability.evaluator import _function_signature
+from workbench.params import ParameterError, check_int, check_vector
+from workbench.observability.evaluator import _function_signature, variational_system
 from workbench.observability.quadrature import TimeRule
 
 __all__ = ["HorizonGramian", "OBJECTIVES", "DEFAULT_RK4_STEPS", "objective_and_gradient"]
@@ -182,7 +182,7 @@ class HorizonGramian:
         self.n_states = n
         self.n_inputs = n_u = n_uf or n_uh
         self.n_outputs = n_y = output.size1_out(0)
-        self.rk4_steps = check_positive_int("rk4_steps", rk4_steps,
+        self.rk4_steps = check_int("rk4_steps", rk4_steps, minimum=1,
                                             what="RK4 steps between consecutive output nodes")
         if states is None:
             states = tuple(range(n))
@@ -191,10 +191,11 @@ class HorizonGramian:
             raise ParameterError("states", f"states must be distinct indices in [0, {n}) "
                                            f"(got {list(states)})")
         self.states = states
-        self.state_scale = (np.ones(n) if state_scale is None else check_positive_vector(
-            "state_scale", state_scale, n, what="per-state scale, gramian of x / state_scale"))
-        self.output_scale = (np.ones(n_y) if output_scale is None else check_positive_vector(
-            "output_scale", output_scale, n_y,
+        self.state_scale = (np.ones(n) if state_scale is None else check_vector(
+            "state_scale", state_scale, size=n, positive=True,
+            what="per-state scale, gramian of x / state_scale"))
+        self.output_scale = (np.ones(n_y) if output_scale is None else check_vector(
+            "output_scale", output_scale, size=n_y, positive=True,
             what="per-output scale, e.g. the noise standard deviation"))
         N = rule.n_intervals
         self._path_takes_x0 = False
@@ -219,22 +220,20 @@ class HorizonGramian:
 
     # ------------------------------------------------------------------ build
     def _interval_function(self, dynamics, output, n_uf, n_uh) -> ca.Function:
-        """One hold interval, unrolled RK4 in SX: (x, Φ, W, u) -> (x_end, Φ_end, W + ΔW)."""
+        """One hold interval, unrolled RK4 in SX: (z, W, u) -> (z_end, W + ΔW), z = (x, vec Φ)."""
         n, n_u, r = self.n_states, self.n_inputs, len(self.states)
+        sens = variational_system(dynamics, n, n_u, n_uf, n_directions=r)
         x = ca.SX.sym("x", n)
         u = ca.SX.sym("u", n_u)
         Phi = ca.SX.sym("Phi", n, r)
-        f = dynamics.call([x, u] if n_uf else [x])[0]
-        rhs = ca.Function("variational_rhs", [x, Phi, u], [f, ca.jacobian(f, x) @ Phi])
         y = output.call([x, u] if n_uh else [x])[0]
         Dsub = ca.DM(np.diag(self.state_scale[list(self.states)]))
         Sinv = ca.DM(np.diag(1.0 / self.output_scale))
         out_sens = ca.Function("scaled_output_sensitivity", [x, Phi, u],
                                [Sinv @ ca.jacobian(y, x) @ Phi @ Dsub])
 
-        xs, Ps = ca.SX.sym("x0", n), ca.SX.sym("Phi0", n, r)
-        Ws, us = ca.SX.sym("W0", r, r), ca.SX.sym("u", n_u)
-        xk, Pk, Wk = xs, Ps, Ws
+        zs, Ws, us = ca.SX.sym("z0", sens.n_z), ca.SX.sym("W0", r, r), ca.SX.sym("u", n_u)
+        zk, Wk = zs, Ws
         t_prev = 0.0
         times = [float(t) for t in self.rule.offsets] + [self.rule.interval]
         weights = [float(w) for w in self.rule.weights] + [None]
@@ -243,21 +242,22 @@ class HorizonGramian:
             if gap > 0.0:
                 h = gap / self.rk4_steps
                 for _ in range(self.rk4_steps):
-                    k1x, k1P = rhs(xk, Pk, us)
-                    k2x, k2P = rhs(xk + 0.5 * h * k1x, Pk + 0.5 * h * k1P, us)
-                    k3x, k3P = rhs(xk + 0.5 * h * k2x, Pk + 0.5 * h * k2P, us)
-                    k4x, k4P = rhs(xk + h * k3x, Pk + h * k3P, us)
-                    xk = xk + (h / 6.0) * (k1x + 2 * k2x + 2 * k3x + k4x)
-                    Pk = Pk + (h / 6.0) * (k1P + 2 * k2P + 2 * k3P + k4P)
+                    k1 = sens.ode(zk, us)
+                    k2 = sens.ode(zk + 0.5 * h * k1, us)
+                    k3 = sens.ode(zk + 0.5 * h * k2, us)
+                    k4 = sens.ode(zk + h * k3, us)
+                    zk = zk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
             t_prev = t_next
             if w is not None:
+                xk, Pk, _ = sens.split(zk)
                 G = out_sens(xk, Pk, us)
                 Wk = Wk + w * (G.T @ G)
         # common-subexpression elimination: the AD Jacobian of a flow model repeats
         # much of the model (foil pressures: 2717 -> 1232 operations per node)
-        xk, Pk, Wk = (ca.cse(e) for e in (xk, Pk, Wk))
-        return ca.Function("hold_interval", [xs, Ps, Ws, us], [xk, Pk, Wk],
-                           ["x0", "Phi0", "W0", "u"], ["x_end", "Phi_end", "W"])
+        zk, Wk = ca.cse(zk), ca.cse(Wk)
+        self._sensitivity_ode = sens
+        return ca.Function("hold_interval", [zs, Ws, us], [zk, Wk], ["z0", "W0", "u"],
+                           ["z_end", "W"])
 
     def _build(self, dynamics, output, n_uf, n_uh) -> None:
         n, n_u, r, N = self.n_states, self.n_inputs, len(self.states), self.rule.n_intervals
@@ -269,12 +269,12 @@ class HorizonGramian:
         else:
             U = self._path.call([x0, p] if self._path_takes_x0 else [p])[0]
             U = ca.reshape(ca.vec(U), n_u, N)
-        Phi0 = ca.DM(np.eye(n)[:, list(self.states)])
+        z0 = self._sensitivity_ode.initial(x0, ca.DM(np.eye(n)[:, list(self.states)]))
         if N == 1:
-            W = interval(x0, Phi0, ca.DM.zeros(r, r), U)[2]
+            W = interval(z0, ca.DM.zeros(r, r), U)[1]
         else:
-            acc = interval.mapaccum("horizon", N, 3)
-            W = acc(x0, Phi0, ca.DM.zeros(r, r), U)[2][:, (N - 1) * r:]
+            acc = interval.mapaccum("horizon", N, 2)
+            W = acc(z0, ca.DM.zeros(r, r), U)[1][:, (N - 1) * r:]
         W = 0.5 * (W + W.T)
         gram = ca.Function("horizon_gramian", [x0, p], [W], ["x0", "p"], ["W"])
         # One SX graph evaluates ~2x faster than the MX graph of mapaccum calls; models
@@ -301,10 +301,10 @@ class HorizonGramian:
         return len(self.states)
 
     def _args(self, x0, p) -> tuple[np.ndarray, np.ndarray]:
-        x0 = as_vector("x0", x0, self.n_states, what="initial state of the gramian")
+        x0 = check_vector("x0", x0, size=self.n_states, what="initial state of the gramian")
         if p is None and self.n_parameters == 0:
             return x0, np.zeros(0)
-        p = as_vector("p", p, self.n_parameters,
+        p = check_vector("p", p, size=self.n_parameters,
                       what="path parameters (the held inputs unless a path Function is given)")
         return x0, p
 

@@ -13,11 +13,12 @@ and report it with its scaling (``GramianEvaluator`` documents both).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.observability._validation import ParameterError
+from workbench.params import ParameterError
+from workbench.results import Result
 
 __all__ = ["unobservability_indices", "ObservabilityIndices", "observability_indices",
            "unobservability_index", "DEFAULT_RANK_RTOL"]
@@ -29,7 +30,7 @@ DEFAULT_RANK_RTOL = 1e-12
 
 
 @dataclass(frozen=True)
-class ObservabilityIndices:
+class ObservabilityIndices(Result):
     """Scalar measures of one gramian.
 
     Attributes
@@ -48,6 +49,8 @@ class ObservabilityIndices:
         Orthonormal basis of the numerically unobservable subspace.
     rank : int
         Number of singular values above ``rank_rtol · σ_max``.
+    success : bool
+        True when the gramian is finite (ν itself may be ∞).
     status : str
         ``"observable"``, ``"singular"``, ``"zero"`` or ``"non-finite"``.
     message : str
@@ -60,13 +63,6 @@ class ObservabilityIndices:
     weakest_direction: np.ndarray
     unobservable_directions: np.ndarray
     rank: int
-    status: str
-    message: str = field(default="")
-
-    @property
-    def success(self) -> bool:
-        """True when the gramian is finite (ν itself may be ∞)."""
-        return self.status != "non-finite"
 
     @property
     def observable(self) -> bool:
@@ -125,9 +121,9 @@ def observability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> Observa
     if not np.all(np.isfinite(W)):
         nan_vec = np.full(n, np.nan)
         return ObservabilityIndices(np.full(n, np.nan), np.nan, np.nan, nan_vec,
-                                    np.zeros((n, 0)), 0, "non-finite",
-                                    "gramian has non-finite entries (a simulation hit a "
-                                    "singularity, e.g. a vortex core); nothing is reported")
+                                    np.zeros((n, 0)), 0, success=False, status="non-finite",
+                                    message="gramian has non-finite entries (a simulation hit a "
+                                            "singularity, e.g. a vortex core); nothing is reported")
     _, s, Vt = np.linalg.svd(W)
     s_max = s[0]
     threshold = rank_rtol * s_max
@@ -146,7 +142,8 @@ def observability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> Observa
         status = "singular"
         msg = (f"rank {rank} < {n}: {n - rank} unobservable direction(s) (nu = inf); "
                f"weakest direction {np.round(weakest, 6).tolist()}")
-    return ObservabilityIndices(s, float(nu), float(cond), weakest, null, rank, status, msg)
+    return ObservabilityIndices(s, float(nu), float(cond), weakest, null, rank, status=status,
+                                message=msg)
 
 
 def unobservability_index(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> float:

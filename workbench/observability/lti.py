@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm, solve_continuous_lyapunov
 
-from workbench.observability._validation import ParameterError
+from workbench.params import ParameterError
 
 __all__ = ["lti_gramian_van_loan", "lti_gramian_lyapunov"]
 

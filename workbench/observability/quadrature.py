@@ -30,8 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import roots_legendre
 
-from workbench.observability._validation import (ParameterError, check_in_range,
-                                                 check_positive_int)
+from workbench.params import ParameterError, check_int, check_range
 
 __all__ = ["TimeRule", "gauss_legendre_rule", "sampled_rule",
            "DEFAULT_QUADRATURE_ORDER", "DEFAULT_PANELS", "MAX_HORIZON"]
@@ -127,10 +126,10 @@ def gauss_legendre_rule(tau: float, n_intervals: int = 1, *,
     2.0
     """
     tau = _check_tau(tau)
-    n_intervals = check_positive_int("n_intervals", n_intervals,
+    n_intervals = check_int("n_intervals", n_intervals, minimum=1,
                                      what="number of input hold intervals on [0, tau]")
-    order = check_positive_int("order", order, what="Gauss-Legendre nodes per panel")
-    panels = check_positive_int("panels", panels, what="Gauss-Legendre panels per hold interval")
+    order = check_int("order", order, minimum=1, what="Gauss-Legendre nodes per panel")
+    panels = check_int("panels", panels, minimum=1, what="Gauss-Legendre panels per hold interval")
     if order > 64:
         raise ParameterError("order", f"order must be in [1, 64] (got {order}); "
                              "order is the number of Gauss-Legendre nodes per interval")
@@ -163,7 +162,7 @@ def sampled_rule(tau: float, sample_rate: float, n_intervals: int | None = None)
     TimeRule
     """
     tau = _check_tau(tau)
-    fs = check_in_range("sample_rate", sample_rate, 1e-9, 1e6,
+    fs = check_range("sample_rate", sample_rate, 1e-9, 1e6,
                         what="measurement sampling rate in Hz (the experiment used 20 Hz)")
     n_samples_f = tau * fs
     n_samples = int(round(n_samples_f))
@@ -173,7 +172,7 @@ def sampled_rule(tau: float, sample_rate: float, n_intervals: int | None = None)
             f"(got tau={tau!r} s, sample_rate={sample_rate!r} Hz, product {n_samples_f!r})")
     if n_intervals is None:
         n_intervals = n_samples
-    n_intervals = check_positive_int("n_intervals", n_intervals,
+    n_intervals = check_int("n_intervals", n_intervals, minimum=1,
                                      what="number of input hold intervals on [0, tau]")
     if n_samples % n_intervals:
         raise ParameterError(

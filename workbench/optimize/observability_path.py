@@ -48,6 +48,7 @@ from workbench.observability.indices import observability_indices
 from workbench.optimize.fourier_path import FourierPath, FourierReference, sinusoid_coefficients
 from workbench.optimize.path_constraints import PathGeometry, node_constraints
 from workbench.params import ParameterError
+from workbench.results import Result
 
 __all__ = ["PathObservabilityModel", "PathSolve", "PathOptimizationResult", "optimize_path",
            "SinusoidSearch", "best_admissible_sinusoid", "ACTIVE_TOL", "DEFAULT_IPOPT"]
@@ -185,8 +186,10 @@ class PathObservabilityModel:
         run = self._loop(c, self.substeps)
         scale = self._scales()
         exprs, fams = [], []
-        for p, y, alpha in self._node_values(run):
-            for fam, g in node_constraints(self.geometry, float(p), y, alpha):
+        for j, (p, y, alpha) in enumerate(self._node_values(run)):
+            # α is held over the hold: its limits once per hold
+            for fam, g in node_constraints(self.geometry, float(p), y, alpha,
+                                           alpha_limits=j % self.substeps == 0):
                 exprs.append(g / scale[fam])
                 fams.append(fam)
         return ca.vertcat(*exprs), tuple(fams)
@@ -273,8 +276,12 @@ class PathObservabilityModel:
 
 
 @dataclass(frozen=True)
-class SinusoidSearch:
-    """Grid search over sinusoids ``A0 cos(φ + φ0) − h/2`` under the constraints."""
+class SinusoidSearch(Result):
+    """Grid search over sinusoids ``A0 cos(φ + φ0) − h/2`` under the constraints.
+
+    ``success`` is False (status ``"none-admissible"``) when no grid sinusoid
+    satisfies the constraints; ``best`` is then None and ``nu_best`` infinite.
+    """
 
     A0: np.ndarray
     phi0: np.ndarray
@@ -300,39 +307,47 @@ def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) 
     nu = np.array([observability_indices(w).nu for w in W]).reshape(viol.shape)
     ok = (viol == 0.0) & np.isfinite(nu)
     if not np.any(ok):
-        return SinusoidSearch(A0_grid, phi0_grid, nu, viol, None, math.inf, None)
+        return SinusoidSearch(A0_grid, phi0_grid, nu, viol, None, math.inf, None, success=False,
+                              status="none-admissible",
+                              message=f"no admissible sinusoid among {nu.size} grid points")
     i, j = np.unravel_index(np.argmin(np.where(ok, nu, np.inf)), nu.shape)
     return SinusoidSearch(A0_grid, phi0_grid, nu, viol, (float(A0_grid[i]), float(phi0_grid[j])),
-                          float(nu[i, j]), C.reshape(A0_grid.size, phi0_grid.size, -1)[i, j])
+                          float(nu[i, j]), C.reshape(A0_grid.size, phi0_grid.size, -1)[i, j],
+                          status="found", message=f"{int(np.count_nonzero(ok))} admissible of "
+                                                  f"{nu.size}; best nu = {float(nu[i, j]):.6g}")
 
 
 @dataclass(frozen=True)
-class PathSolve:
-    """One IPOPT run."""
+class PathSolve(Result):
+    """One IPOPT run (``status`` = ``ipopt_status``, ``success`` = IPOPT's)."""
 
     coefficients: np.ndarray
     nu: float
     ipopt_status: str
-    success: bool
     iterations: int
     solve_time: float
     constraint_violation: float
 
 
 @dataclass(frozen=True)
-class PathOptimizationResult:
-    """Best of several IPOPT starts, with its certificates."""
+class PathOptimizationResult(Result):
+    """Best of several IPOPT starts, with its certificates.
+
+    ``success``: at least one start converged (the coefficients are then
+    the best converged start's); ``status`` is that start's IPOPT status;
+    ``n_starts_converged`` counts the converged starts and ``message`` names
+    every start that did not converge with its IPOPT status.
+    """
 
     coefficients: np.ndarray
     nu: float
     ipopt_status: str
-    success: bool
     iterations: int
     solve_time: float
     constraint_violation: float
     active_constraints: list[str]
     solves: list[PathSolve] = field(default_factory=list)
-    message: str = ""
+    derived = ("n_starts_converged",)
 
     @property
     def n_starts_converged(self) -> int:
@@ -358,8 +373,10 @@ def _solve_once(model, nlp_fns, c0, objective, ipopt_options) -> PathSolve:
     stats = solver.stats()
     c = np.asarray(sol["x"]).ravel()[:n_c]
     status = stats.get("return_status", "unknown")
-    return PathSolve(c, model.nu(c), status, bool(stats.get("success", False)),
-                     int(stats.get("iter_count", -1)), elapsed, model.violation(c))
+    iterations = int(stats.get("iter_count", -1))
+    return PathSolve(c, model.nu(c), status, iterations, elapsed, model.violation(c),
+                     success=bool(stats.get("success", False)), status=status,
+                     message=f"IPOPT {status} after {iterations} iterations")
 
 
 def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float, ipopt_options):
@@ -453,6 +470,7 @@ def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
         best = solves[0]
         msg = (f"no start converged (statuses {[s.ipopt_status for s in solves]}); "
                "the coefficients are the last iterate of the warm start and must not be used")
-    return PathOptimizationResult(best.coefficients, best.nu, best.ipopt_status, bool(good),
-                                  best.iterations, best.solve_time, best.constraint_violation,
-                                  model.active_families(best.coefficients), solves, msg)
+    return PathOptimizationResult(best.coefficients, best.nu, best.ipopt_status, best.iterations,
+                                  best.solve_time, best.constraint_violation,
+                                  model.active_families(best.coefficients), solves,
+                                  success=bool(good), status=best.ipopt_status, message=msg)

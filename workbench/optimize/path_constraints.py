@@ -26,9 +26,16 @@ its singularities sit (§5.1: the street vortices are at
 ``x_v = a φ / 2π``); sensors are their circle-plane images.  Distances are
 compared squared, so every constraint is smooth.
 
-Vortices that cannot come near the foil at a node (street-frame downstream
-distance above :data:`RELEVANCE_WINDOW`) are dropped from that node: the
-phase of every node is fixed, only y_v is a decision, so the set is exact.
+Vortices that cannot violate any distance constraint at a node are dropped
+from it.  The phase of every node is fixed and only ``y_v`` and α are
+decisions, and ``|ζ_j − ζ₀| ≥ |ζ_j| − |ζ₀| ≥ |x_j| − |ζ₀|`` for a vortex at
+street-frame ``x_j`` (the rotation by α keeps ``|ζ_j|``), so a vortex with
+``|x_j| > |ζ₀| + R`` — R the largest of ``r₀ + min_vortex_body_clearance``,
+``max_s |ζ_s − ζ₀| + min_sensor_vortex_distance`` and
+``|ζ_te − ζ₀| + min_vortex_trailing_edge_distance`` — satisfies all of them
+for every ``y_v`` and α (:attr:`PathGeometry.relevance_window`): the pruned
+set is exact.  (Before issue 15 a fixed window of 0.45 m was used,
+:data:`RELEVANCE_WINDOW`, which kept about four times as many constraints.)
 """
 
 from __future__ import annotations
@@ -106,19 +113,35 @@ class PathGeometry:
                    zeta_sensors=tuple(complex(z) for z in model.to_circle_plane(model.sensors)),
                    zeta0=complex(f.zeta0), r0=float(f.r0), zeta_te=float(f.zeta_te), **limits)
 
-    def relevant_vortices(self, phi: float) -> list[tuple[float, float]]:
+    @property
+    def relevance_window(self) -> float:
+        """Street-frame ``|x_j|`` beyond which a vortex satisfies every distance constraint [m].
+
+        ``|ζ₀| + R`` with R the largest required clearance from the circle centre
+        (module docstring), plus 1 mm so that round-off never drops a binding one.
+        """
+        z0 = complex(self.zeta0)
+        need = [self.r0 + self.min_vortex_body_clearance,
+                abs(self.zeta_te - z0) + self.min_vortex_trailing_edge_distance]
+        need += [abs(zs - z0) + self.min_sensor_vortex_distance for zs in self.zeta_sensors]
+        return abs(z0) + max(need) + 1e-3
+
+    def relevant_vortices(self, phi: float, window: float | None = None
+                          ) -> list[tuple[float, float]]:
         """Street-frame (x, y-offset) of the vortices near the foil at phase φ.
 
         Returns pairs ``(x_j, dy_j)``: the vortex is at ``x_j + j (y_v + dy_j)``.
+        ``window`` (default :attr:`relevance_window`, exact) bounds ``|x_j|``.
         """
         a = self.spacing
+        window = self.relevance_window if window is None else float(window)
         x_v = a * phi / (2 * math.pi)
         out = []
         for dx, dy in ((0.0, 0.0), (0.5 * a, self.h)):
             n0 = math.floor(-(x_v + dx) / a)
-            for n in range(n0 - 1, n0 + 3):
+            for n in range(n0 - math.ceil(window / a) - 1, n0 + math.ceil(window / a) + 2):
                 x = x_v + dx + n * a
-                if abs(x - self.zeta0.real) <= RELEVANCE_WINDOW:
+                if abs(x) <= window:
                     out.append((x, dy))
         return out
 
@@ -131,7 +154,8 @@ def _sin(x):
     return ca.sin(x) if isinstance(x, (ca.SX, ca.MX)) else math.sin(x)
 
 
-def node_constraints(geom: PathGeometry, phi: float, y_v, alpha) -> list[tuple[str, object]]:
+def node_constraints(geom: PathGeometry, phi: float, y_v, alpha, *, window: float | None = None,
+                     alpha_limits: bool = True) -> list[tuple[str, object]]:
     """All ``g ≥ 0`` constraints at one node, as ``(family, expression)`` pairs.
 
     Parameters
@@ -141,16 +165,23 @@ def node_constraints(geom: PathGeometry, phi: float, y_v, alpha) -> list[tuple[s
         Street phase at the node (fixed) [rad].
     y_v, alpha : float or casadi.SX/MX
         Path value [m] and applied angle of attack [rad].
+    window : float, optional
+        Street-frame relevance window [m] (default the exact
+        :attr:`PathGeometry.relevance_window`).
+    alpha_limits : bool
+        Emit the two α limits (a caller whose α is held over several nodes
+        emits them once per hold).
     """
     W = geom.wall_half_width - geom.wall_margin
     centre = y_v + 0.5 * geom.h
-    out = [("wall_upper", W - centre), ("wall_lower", W + centre),
-           ("alpha_upper", geom.alpha_max - alpha), ("alpha_lower", geom.alpha_max + alpha)]
+    out = [("wall_upper", W - centre), ("wall_lower", W + centre)]
+    if alpha_limits:
+        out += [("alpha_upper", geom.alpha_max - alpha), ("alpha_lower", geom.alpha_max + alpha)]
     ca_, sa = _cos(alpha), _sin(alpha)
     d_sv2 = geom.min_sensor_vortex_distance ** 2
     body2 = (geom.r0 + geom.min_vortex_body_clearance) ** 2
     te2 = geom.min_vortex_trailing_edge_distance ** 2
-    for x_j, dy in geom.relevant_vortices(phi):
+    for x_j, dy in geom.relevant_vortices(phi, window):
         yj = y_v + dy
         # ζ_j = (x_j + i y_j) e^{iα}
         re = x_j * ca_ - yj * sa

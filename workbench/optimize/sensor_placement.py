@@ -34,12 +34,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
 
 from workbench.params import ParameterError
+from workbench.results import Result
 
 __all__ = ["RelaxationResult", "SensorPlacementResult", "SolverAttempt", "brute_force", "dual_bound",
            "e_optimal_relaxation", "lambda_min_of_subsets", "place_sensors", "round_top_k",
@@ -133,17 +134,14 @@ def lambda_min_of_subsets(M, subsets, base=None) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class SolverAttempt:
+class SolverAttempt(Result):
     """One cvxpy solve of the relaxation: solver, cvxpy status, outcome message."""
 
     solver: str
-    status: str
-    success: bool
-    message: str
 
 
 @dataclass(frozen=True)
-class RelaxationResult:
+class RelaxationResult(Result):
     """Solution of the E-optimal SDP relaxation.
 
     Attributes
@@ -177,10 +175,7 @@ class RelaxationResult:
     weights: np.ndarray
     value: float
     certificate: float
-    status: str
-    success: bool
     solver: str
-    message: str = ""
     solver_value: float = math.nan
     duality_gap: float = math.nan
     attempts: tuple = ()
@@ -240,12 +235,15 @@ def _solve_once(M, k, B, T, s, solver):
     try:
         problem.solve(solver=solver, **SOLVER_OPTIONS.get(solver, {}))
     except cp.error.SolverError as err:
-        return None, SolverAttempt(solver, "solver_error", False, f"{solver} failed: {err}")
+        return None, SolverAttempt(solver, status="solver_error", success=False,
+                                   message=f"{solver} failed: {err}")
     status = problem.status
     if w.value is None or tau.value is None or lmi.dual_value is None:
-        return None, SolverAttempt(solver, status, False, f"{solver}: no solution (status {status})")
+        return None, SolverAttempt(solver, status=status, success=False,
+                                   message=f"{solver}: no solution (status {status})")
     if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-        return None, SolverAttempt(solver, status, False, f"{solver}: status {status}")
+        return None, SolverAttempt(solver, status=status, success=False,
+                                   message=f"{solver}: status {status}")
     Z = T @ np.asarray(lmi.dual_value, dtype=float) @ T    # dual of A(w) - t I >= 0
     return (np.asarray(w.value, dtype=float), float(tau.value) * s, Z, status), None
 
@@ -295,8 +293,9 @@ def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLV
         raw, t_value, Z, status = sol
         out_of_box = float(max(np.max(-raw), np.max(raw - 1.0), 0.0))
         if out_of_box > WEIGHT_TOL:
-            attempts.append(SolverAttempt(name, status, False, f"{name}: weights leave [0, 1] by "
-                                          f"{out_of_box:.3g} (> {WEIGHT_TOL:g}): rejected"))
+            attempts.append(SolverAttempt(name, status=status, success=False,
+                                          message=f"{name}: weights leave [0, 1] by "
+                                                  f"{out_of_box:.3g} (> {WEIGHT_TOL:g}): rejected"))
             continue
         weights = np.clip(raw, 0.0, 1.0)   # only solver round-off (<= WEIGHT_TOL) is removed
         certificate = float(np.linalg.eigvalsh(B + np.tensordot(weights, M, axes=1))[0])
@@ -305,18 +304,20 @@ def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLV
         ok = bool(np.isfinite(bound) and gap <= gap_rtol)
         msg = (f"{name} {status}: dual bound {bound:.9g}, λ_min at the weights {certificate:.9g}, "
                f"relative gap {gap:.2e} ({'<=' if ok else '>'} gap_rtol {gap_rtol:g})")
-        attempts.append(SolverAttempt(name, status, ok, msg))
-        last = RelaxationResult(weights, bound, certificate, status, ok, name, msg, t_value, gap,
-                                tuple(attempts))
+        attempts.append(SolverAttempt(name, status=status, success=ok, message=msg))
+        last = RelaxationResult(weights, bound, certificate, name, t_value, gap, tuple(attempts),
+                                success=ok, status=status, message=msg)
         if ok:
             return last
     if last is not None:   # a solution with too large a gap: reported, marked failed
-        return RelaxationResult(last.weights, last.value, last.certificate, last.status, False,
-                                last.solver, "; ".join(a.message for a in attempts),
-                                last.solver_value, last.duality_gap, tuple(attempts))
-    return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, attempts[-1].status, False,
-                            attempts[-1].solver, "SDP relaxation failed: "
-                            + "; ".join(a.message for a in attempts), attempts=tuple(attempts))
+        return RelaxationResult(last.weights, last.value, last.certificate, last.solver,
+                                last.solver_value, last.duality_gap, tuple(attempts),
+                                success=False, status=last.status,
+                                message="; ".join(a.message for a in attempts))
+    return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, attempts[-1].solver,
+                            attempts=tuple(attempts), success=False, status=attempts[-1].status,
+                            message="SDP relaxation failed: "
+                                    + "; ".join(a.message for a in attempts))
 
 
 def round_top_k(weights, k: int) -> tuple[int, ...]:
@@ -398,7 +399,7 @@ def brute_force(M, k: int, *, base=None, chunk: int = DEFAULT_CHUNK,
 
 
 @dataclass(frozen=True)
-class SensorPlacementResult:
+class SensorPlacementResult(Result):
     """All stages of the E-optimal selection, with gaps.
 
     ``gap_to_bound = (relaxed − swapped) / |relaxed|`` is a certified bound
@@ -419,8 +420,6 @@ class SensorPlacementResult:
     bruteforce: tuple[int, ...] | None
     lambda_min_bruteforce: float
     n_subsets: int
-    success: bool
-    message: str = field(default="")
 
     @property
     def chosen(self) -> tuple[int, ...]:
@@ -448,7 +447,7 @@ class SensorPlacementResult:
             "relaxed_weights": self.relaxation.weights.tolist(),
             "sdp_status": self.relaxation.status, "sdp_solver": self.relaxation.solver,
             "sdp_duality_gap": self.relaxation.duality_gap,
-            "sdp_attempts": [vars(a) for a in self.relaxation.attempts],
+            "sdp_attempts": [a.to_dict() for a in self.relaxation.attempts],
             "lambda_min_rounded": self.lambda_min_rounded, "rounded": list(self.rounded),
             "lambda_min_swapped": self.lambda_min_swapped, "swapped": list(self.swapped),
             "n_swaps": self.n_swaps,
@@ -456,7 +455,7 @@ class SensorPlacementResult:
             "bruteforce": None if self.bruteforce is None else list(self.bruteforce),
             "n_subsets": self.n_subsets, "chosen_sensors": list(self.chosen),
             "gap_to_bound": self.gap_to_bound, "gap_to_bruteforce": self.gap_to_bruteforce,
-            "success": self.success, "message": self.message,
+            "success": self.success, "status": self.status, "message": self.message,
         }
 
 
@@ -498,4 +497,5 @@ def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
     if not bound_ok:
         msg += f"; brute force {lam_bf:.6g} exceeds the SDP bound: solver inaccurate"
     return SensorPlacementResult(k, N, relax, rounded, lam_rounded, swapped, lam_swapped,
-                                 n_swaps, bf, float(lam_bf), n_sub, success, msg)
+                                 n_swaps, bf, float(lam_bf), n_sub, success=success,
+                                 status="certified" if success else "not-certified", message=msg)
