@@ -33,6 +33,14 @@ def rel_err(W, W_ref):
     return np.linalg.norm(W - W_ref) / np.linalg.norm(W_ref)
 
 
+def assert_batch_equals_per_point(g, X0, P):
+    """One mapped call over the rows of X0 (and P) = one call per point, to 1e-10."""
+    Wb = g.batch(X0, P)
+    for k in range(X0.shape[0]):
+        Wk = g.gramian(X0[k], P[k])
+        assert np.max(np.abs(Wb[k] - Wk)) <= 1e-10 * np.max(np.abs(Wk))
+
+
 def central_gradient(fun, p, step):
     return np.array([(fun(p + step * e) - fun(p - step * e)) / (2 * step) for e in np.eye(p.size)])
 
@@ -110,12 +118,7 @@ def test_unicycle_batch_equals_per_point():
     f, h = unicycle()
     g = HorizonGramian(f, h, gauss_legendre_rule(1.0, 2, order=5, panels=1))
     rng = np.random.default_rng(11)
-    X0 = rng.normal(size=(17, 3))
-    P = rng.uniform(0.2, 1.0, size=(17, 4))
-    Wb = g.batch(X0, P)
-    for k in range(17):
-        Wk = g.gramian(X0[k], P[k])
-        assert np.max(np.abs(Wb[k] - Wk)) <= 1e-10 * np.max(np.abs(Wk))
+    assert_batch_equals_per_point(g, rng.normal(size=(17, 3)), rng.uniform(0.2, 1.0, size=(17, 4)))
 
 
 # ------------------------------------------------------------------ LTI
@@ -189,11 +192,7 @@ def test_foil_batch_equals_per_point_on_random_points(foil_alpha):
     rng = np.random.default_rng(2019)
     X0 = np.column_stack([rng.uniform(-math.pi, math.pi, 25), rng.uniform(-0.2, 0.05, 25),
                           rng.uniform(-0.02, 0.02, 25), np.full(25, SETUP.gamma)])
-    P = rng.uniform(-0.2, 0.2, size=(25, 2))
-    Wb = foil_alpha.batch(X0, P)
-    for k in range(25):
-        Wk = foil_alpha.gramian(X0[k], P[k])
-        assert np.max(np.abs(Wb[k] - Wk)) <= 1e-10 * np.max(np.abs(Wk))
+    assert_batch_equals_per_point(foil_alpha, X0, rng.uniform(-0.2, 0.2, size=(25, 2)))
 
 
 # ------------------------------------------------------------------ objective helper, bad input
