@@ -13,7 +13,8 @@ Kitagawa 1996), the classic test of nonlinear filters,
 with :math:`w_k \\sim N(0, 10)` and :math:`v_k \\sim N(0, 1)`.  Measuring
 :math:`x^2` cannot tell :math:`x` from :math:`-x`, so the posterior is often
 bimodal.  The workbench's grid Bayesian filter, particle filter and UKF
-run on one :class:`~workbench.estimation.StateSpaceModel`; the reference is
+run on one :class:`~workbench.estimation.StateSpaceModel` from one prior,
+each built by :func:`~workbench.estimation.make_estimator`; the reference is
 a point-mass filter on a 2001-node grid written out below with numpy only
 (the Chapman–Kolmogorov integral as a dense matrix).  The grid and particle
 filters must track the reference posterior; the Gaussian UKF cannot
@@ -25,14 +26,7 @@ import sys
 import matplotlib.pyplot as plt
 import numpy as np
 
-from workbench.estimation import (
-    GridAxis,
-    GridBayesFilter,
-    ParticleFilter,
-    ParticleOptions,
-    StateSpaceModel,
-    UnscentedFilter,
-)
+from workbench.estimation import GaussianPrior, StateSpaceModel, make_estimator
 
 Q, R, K = 10.0, 1.0, 60  # process and measurement noise variances, steps
 P0 = 5.0  # prior x_0 ~ N(0, 5)
@@ -80,13 +74,13 @@ for k in range(K):
     ref_density.append(p_ref / dx)
 
 # %%
-# The three workbench filters, same model, same prior, no innovation gate
-# -----------------------------------------------------------------------
-grid = GridBayesFilter(model, [GridAxis("x", -40.0, 40.0, 400)], gate_sigma=None)
-grid.set_log_prior(-0.5 * grid.nodes(0) ** 2 / P0)
-particles = rng.normal(0.0, np.sqrt(P0), (5000, 1))
-pf = ParticleFilter(model, particles, rng, ParticleOptions(n_particles=5000), gate_sigma=None)
-ukf = UnscentedFilter(model, np.zeros(1), np.array([[P0]]), gate_sigma=None)
+# The three workbench filters: one factory, one model, one prior
+# --------------------------------------------------------------
+prior = GaussianPrior([0.0], [[P0]])
+common = dict(rng=rng, grid_size=(400,), grid_bounds=([-40.0], [40.0]), n_particles=5000)
+grid = make_estimator("grid", model, prior, **common)
+pf = make_estimator("particle", model, prior, **common)
+ukf = make_estimator("ukf", model, prior, **common)
 filters = {"grid": grid, "particle": pf, "UKF": ukf}
 means = {name: np.empty(K) for name in filters}
 for k in range(K):

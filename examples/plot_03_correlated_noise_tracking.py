@@ -15,11 +15,11 @@ between the two states,
 
 On a linear-Gaussian problem the Kalman filter is exact, so every
 estimator must reproduce it: here a Kalman filter written out with numpy is
-the reference.  The workbench's state-space models take the process noise
-as a diagonal diffusion rate, so the correlated noise enters through the
-whitening :math:`x = L\\xi` with :math:`Q_c = L D L^T` (:math:`L` unit lower
-triangular, :math:`D` diagonal): the filters run on :math:`\\xi`, whose
-noise is :math:`N(0, D\\,dt)`, and their estimates map back exactly.
+the reference.  The correlated noise goes into the model as it is:
+:class:`~workbench.estimation.LinearGaussianSystem` takes the continuous
+intensity :math:`Q_c` and discretises it exactly (Van Loan), and every
+estimator is built by :func:`~workbench.estimation.make_estimator` from one
+Gaussian prior.
 """
 
 import sys
@@ -29,13 +29,10 @@ import numpy as np
 import scipy.linalg
 
 from workbench.estimation import (
-    GridAxis,
-    GridBayesFilter,
+    GaussianPrior,
     LinearGaussianSystem,
-    ParticleFilter,
-    ParticleOptions,
-    UnscentedFilter,
     kalman_reference,
+    make_estimator,
 )
 
 omega, zeta, dt, K = 1.2, 0.15, 0.1, 120
@@ -45,22 +42,21 @@ Qc = np.array([[0.02, 0.03], [0.03, 0.08]])  # correlation 0.75
 R = np.array([[0.05]])
 m0, P0 = np.array([1.0, 0.0]), np.diag([0.1, 0.1])
 
-# %%
-# Whitening the process noise: Q_c = L D L^T
-# ------------------------------------------
-lu, d, perm = scipy.linalg.ldl(Qc, lower=True)
-L, D = lu[perm], np.diag(d)[perm]  # unit lower triangular L, diagonal D
-Linv = np.linalg.inv(L)
-assert np.allclose(L @ np.diag(D) @ L.T, Qc)
-system = LinearGaussianSystem(A=Linv @ A @ L, B=np.zeros((2, 1)), H=H @ L, R=R, q=D)
+system = LinearGaussianSystem(A=A, B=np.zeros((2, 1)), H=H, R=R, Qc=Qc)
 model = system.model()
 
 # %%
-# Truth and measurements, simulated in the original coordinates
-# -------------------------------------------------------------
-rng = np.random.default_rng(3)
+# Exact discretisation of the correlated noise (Van Loan 1978, numpy only)
+# ------------------------------------------------------------------------
 F = scipy.linalg.expm(A * dt)
-Lq = np.linalg.cholesky(Qc * dt)
+E = scipy.linalg.expm(np.block([[-A, Qc], [np.zeros((2, 2)), A.T]]) * dt)
+Qd = F @ E[:2, 2:]  # = int_0^dt expm(A s) Qc expm(A s)^T ds
+
+# %%
+# Truth and measurements
+# ----------------------
+rng = np.random.default_rng(3)
+Lq = np.linalg.cholesky(Qd)
 x = m0 + np.linalg.cholesky(P0) @ rng.standard_normal(2)
 truth, z = np.empty((K, 2)), np.empty((K, 1))
 for k in range(K):
@@ -74,32 +70,22 @@ for k in range(K):
 kf_mean, kf_cov = np.empty((K, 2)), np.empty((K, 2, 2))
 m, P = m0.copy(), P0.copy()
 for k in range(K):
-    m, P = F @ m, F @ P @ F.T + Qc * dt
+    m, P = F @ m, F @ P @ F.T + Qd
     S = H @ P @ H.T + R
     gain = P @ H.T @ np.linalg.inv(S)
     m, P = m + gain @ (z[k] - H @ m), (np.eye(2) - gain @ H) @ P
     kf_mean[k], kf_cov[k] = m, P
 
 # %%
-# The workbench's estimators on the whitened model
-# ------------------------------------------------
-xi0, Pxi0 = Linv @ m0, Linv @ P0 @ Linv.T
-box = 5.0 * np.sqrt(np.diag(Linv @ scipy.linalg.solve_continuous_lyapunov(A, -Qc) @ Linv.T))
-lo, hi = np.minimum(xi0, 0) - box, np.maximum(xi0, 0) + box
-grid = GridBayesFilter(
-    model, [GridAxis("x0", lo[0], hi[0], 150), GridAxis("x1", lo[1], hi[1], 150)], gate_sigma=None
-)
-pts = grid.points() - xi0
-grid.set_log_prior((-0.5 * np.sum(pts @ np.linalg.inv(Pxi0) * pts, axis=1)).reshape(grid.shape))
-ukf = UnscentedFilter(model, xi0, Pxi0, gate_sigma=None)
-pf = ParticleFilter(
-    model,
-    xi0 + rng.standard_normal((4000, 2)) @ np.linalg.cholesky(Pxi0).T,
-    rng,
-    ParticleOptions(n_particles=4000),
-    gate_sigma=None,
-)
-filters = {"UKF": ukf, "grid": grid, "particle": pf}
+# The workbench's estimators: one factory, one model, one prior
+# -------------------------------------------------------------
+prior = GaussianPrior(m0, P0)
+box = 5.0 * np.sqrt(np.diag(scipy.linalg.solve_continuous_lyapunov(A, -Qc)))  # stationary sd
+bounds = (np.minimum(m0, 0) - box, np.maximum(m0, 0) + box)
+common = dict(rng=rng, grid_size=(150, 150), grid_bounds=bounds, n_particles=4000)
+filters = {
+    name: make_estimator(name, model, prior, **common) for name in ("ukf", "grid", "particle")
+}
 est = {name: np.empty((K, 2)) for name in filters}
 est_cov = {name: np.empty((K, 2, 2)) for name in filters}
 for k in range(K):
@@ -107,8 +93,8 @@ for k in range(K):
         f.predict(np.zeros(1), dt)
         f.update(z[k])
         e = f.estimate()
-        est[name][k], est_cov[name][k] = L @ e.mean, L @ e.cov @ L.T
-wb_mean, _ = kalman_reference(system, xi0, Pxi0, np.zeros((K, 1)), z, dt)
+        est[name][k], est_cov[name][k] = e.mean, e.cov
+wb_mean, _ = kalman_reference(system, m0, P0, np.zeros((K, 1)), z, dt)
 
 # %%
 # Checks: every estimator against the exact Kalman posterior
@@ -123,19 +109,19 @@ def worst(mean):
 
 
 checks = [
-    ("whitened workbench Kalman == correlated-Q Kalman", worst(wb_mean @ L.T), 1e-8),
-    ("UKF (exact on a linear model)", worst(est["UKF"]), 1e-6),
+    ("workbench kalman_reference (Qc) == numpy Kalman (Van Loan Q)", worst(wb_mean), 1e-8),
+    ("UKF (exact on a linear model)", worst(est["ukf"]), 1e-6),
     (
         "UKF covariance, relative",
-        float(np.max(np.abs(est_cov["UKF"] - kf_cov) / np.abs(kf_cov).max())),
+        float(np.max(np.abs(est_cov["ukf"] - kf_cov) / np.abs(kf_cov).max())),
         1e-6,
     ),
     (
         "grid filter (150 x 150 nodes), mean over the run",
         float(np.mean(np.abs(est["grid"] - kf_mean) / sd)),
-        0.05,
+        0.005,
     ),
-    ("grid filter, worst step", worst(est["grid"]), 0.15),
+    ("grid filter, worst step", worst(est["grid"]), 0.02),
     (
         "particle filter, mean over the run",
         float(np.mean(np.abs(est["particle"] - kf_mean) / sd)),
@@ -160,7 +146,7 @@ for i, (ax, label) in enumerate(zip(axes, ("position p", "velocity v"))):
     )
     ax.plot(t, truth[:, i], "k.", ms=3, label="truth")
     ax.plot(t, kf_mean[:, i], "k-", label="Kalman")
-    for name, style in (("UKF", "C0--"), ("grid", "C1:"), ("particle", "C2-.")):
+    for name, style in (("ukf", "C0--"), ("grid", "C1:"), ("particle", "C2-.")):
         ax.plot(t, est[name][:, i], style, label=name)
     ax.set(xlabel="t [s]", ylabel=label)
 axes[0].legend(fontsize=8, ncol=2)

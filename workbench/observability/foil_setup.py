@@ -28,11 +28,14 @@ import casadi as ca
 import numpy as np
 
 from workbench.observability.evaluator import GramianError, GramianEvaluator
-from workbench.observability.indices import observability_indices
+from workbench.observability.horizon import HorizonGramian
+from workbench.observability.indices import observability_indices, unobservability_indices
 from workbench.observability.quadrature import gauss_legendre_rule, sampled_rule
-from workbench.params import ParameterError, check_positive
+from workbench.flow import StreetSetup
+from workbench.params import ParameterError
 
 __all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
+           "short_term_gramian", "short_term_nu_map", "short_term_nu_tile", "map_tiles",
            "long_term_evaluator", "long_term_gramian", "ESTIMATED", "port_positions",
            "leading_edge", "port_information_evaluator", "port_information",
            "DEFAULT_STATE_SCALE", "closest_trailing_edge_approach"]
@@ -42,75 +45,41 @@ DEFAULT_STATE_SCALE = (1.0, 0.1, 0.05)
 
 
 @dataclass(frozen=True)
-class FoilObservabilitySetup:
-    """Everything a gramian of the foil needs; frozen and hashable (cache key).
+class FoilObservabilitySetup(StreetSetup):
+    """The §5.5.1 set-up (:class:`workbench.flow.StreetSetup`) plus the gramians' state scales.
+
+    Frozen and hashable (a cache key of the evaluators below).
 
     Parameters
     ----------
-    chord, thickness, U, spacing, rho : float
-        Flow model (``FoilInStreet``; §5.5.1 defaults).
-    gamma : float
-        Vortex strength γ [m²/s] of the nominal state (0.0605, §5.5.1).
-    R_p : float
-        Pressure-difference noise variance [Pa²] (49, §5.5.1).
+    chord, thickness, U, spacing, rho, gamma, R_p, sensors
+        As for :class:`workbench.flow.StreetSetup` (§5.5.1 defaults): flow
+        model, nominal vortex strength γ [m²/s] of the linearisation point,
+        pressure-difference noise variance R_p [Pa²], sensor positions.
     state_scale : tuple of 3 floats
-        Scales of (φ, y_v, γ) [rad, m, m²/s].
-    sensors : tuple of complex, optional
-        Sensor positions on the foil (foil frame, m); ``None``: the flow
-        model's default four-sensor layout.
+        Scales of (φ, y_v, γ) [rad, m, m²/s] (default
+        :data:`DEFAULT_STATE_SCALE`).
     """
 
-    chord: float = 0.15
-    thickness: float = 0.02
-    U: float = 0.15
-    spacing: float = 0.6
-    rho: float = 1000.0
-    gamma: float = 0.0605
-    R_p: float = 49.0
     state_scale: tuple = DEFAULT_STATE_SCALE
-    sensors: tuple | None = None
 
     def __post_init__(self):
-        check_positive("R_p", self.R_p, what="the pressure-difference noise variance in Pa^2 (§5.5.1)")
-        if not (math.isfinite(self.gamma) and self.gamma != 0.0):
-            raise ParameterError("gamma", f"gamma must be finite and nonzero (got {self.gamma!r}); "
-                                          "gamma is the vortex strength in m^2/s (§5.5.1)",
-                                 self.gamma)
+        super().__post_init__()
         if len(self.state_scale) != 3 or any(not (s > 0 and math.isfinite(s)) for s in self.state_scale):
             raise ParameterError("state_scale", f"state_scale must be 3 positive scales of "
                                                 f"(phi, y_v, gamma) (got {self.state_scale!r})",
                                  self.state_scale)
-
-    @property
-    def omega(self) -> float:
-        """Phase rate ``φ̇ = 2πU/a`` [rad/s] (Eq. 5.26)."""
-        return 2.0 * math.pi * self.U / self.spacing
-
-    @property
-    def period(self) -> float:
-        """Street period ``a/U`` [s]."""
-        return self.spacing / self.U
-
-    def model(self):
-        """The flow model (``workbench.flow.FoilInStreet``), cached per setup."""
-        return _model(self)
+        object.__setattr__(self, "state_scale", tuple(float(v) for v in self.state_scale))
 
     def output_scale(self, n_outputs: int) -> np.ndarray:
+        """``√R_p`` for each of ``n_outputs`` pressure differences [Pa]."""
         return np.full(n_outputs, math.sqrt(self.R_p))
 
     def scaling_note(self) -> str:
+        """One line stating the scaling of every reported ν."""
         s = self.state_scale
         return (f"states / ({s[0]:g} rad, {s[1]:g} m, {s[2]:g} m^2/s), "
                 f"outputs / sqrt(R_p) = {math.sqrt(self.R_p):g} Pa")
-
-
-@lru_cache(maxsize=8)
-def _model(setup: FoilObservabilitySetup):
-    from workbench.flow import FoilInStreet
-
-    sensors = None if setup.sensors is None else np.array(setup.sensors, dtype=complex)
-    return FoilInStreet(chord=setup.chord, thickness=setup.thickness, U=setup.U,
-                        spacing=setup.spacing, rho=setup.rho, sensors=sensors)
 
 
 @lru_cache(maxsize=8)
@@ -132,25 +101,70 @@ def short_term_evaluator(setup: FoilObservabilitySetup, tau: float = 0.1, *,
     return GramianEvaluator(f, H, rule)
 
 
+@lru_cache(maxsize=8)
+def short_term_gramian(setup: FoilObservabilitySetup, tau: float = 0.1, *,
+                       sample_rate: float | None = None, quadrature_order: int = 8,
+                       quadrature_panels: int = 1) -> HorizonGramian:
+    """Batched evaluator of the short-term gramian (Fig. 5.5): α = 0 held, foil at rest.
+
+    A :class:`~workbench.observability.HorizonGramian` of ``(φ, y_v, γ)``
+    under ``φ̇ = 2πU/a``, ``ẏ_v = γ̇ = 0`` (scaled like every foil gramian), on
+    the same rule as :func:`short_term_evaluator`; its one path parameter is
+    the held α (0 for the map).  RK4 integrates this constant-rate flow
+    exactly, so both evaluators give the same gramian to the quadrature's
+    round-off (tests/test_observability_maps.py).
+    """
+    H = setup.model().measurement_function()
+    rule = (gauss_legendre_rule(tau, 1, order=quadrature_order, panels=quadrature_panels)
+            if sample_rate is None else sampled_rule(tau, sample_rate, 1))
+    return HorizonGramian(_street_at_rest(setup), H, rule, state_scale=setup.state_scale,
+                          output_scale=setup.output_scale(H.size1_out(0)))
+
+
+def _street_at_rest(setup: FoilObservabilitySetup) -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("alpha", 1)
+    return ca.Function("street_at_rest", [x, u], [ca.vertcat(setup.omega, 0.0, 0.0)],
+                       ["x", "alpha"], ["xdot"])
+
+
+def short_term_nu_map(setup: FoilObservabilitySetup, phi, y_v, *, tau: float = 0.1,
+                      sample_rate: float | None = None) -> np.ndarray:
+    """Short-term ν on the grid ``phi × y_v`` in one batched evaluation, shape (len(phi), len(y_v)).
+
+    Every gramian of the block is one mapped call of :func:`short_term_gramian`
+    and every ν one batched SVD; a point whose pressures are not finite (a
+    vortex on a sensor) gives NaN, a singular gramian ∞.  Large maps: split
+    the rows into tiles and run :func:`short_term_nu_tile` through
+    :func:`workbench.sweeps.run_sweep` (the values do not depend on the tiling).
+    """
+    phi = np.atleast_1d(np.asarray(phi, dtype=float))
+    y_v = np.atleast_1d(np.asarray(y_v, dtype=float))
+    g = short_term_gramian(setup, tau, sample_rate=sample_rate)
+    P, Y = np.meshgrid(phi, y_v, indexing="ij")
+    X0 = np.column_stack([P.ravel(), Y.ravel(), np.full(P.size, setup.gamma)])
+    with np.errstate(invalid="ignore"):
+        W = g.batch(X0, [0.0])
+    return unobservability_indices(W).reshape(P.shape)
+
+
+def short_term_nu_tile(phi_rows, *, setup: FoilObservabilitySetup, y_v, tau: float = 0.1,
+                       sample_rate: float | None = None) -> np.ndarray:
+    """One tile of rows of the short-term map (picklable sweep worker)."""
+    return short_term_nu_map(setup, phi_rows, y_v, tau=tau, sample_rate=sample_rate)
+
+
+def map_tiles(values, n_columns: int, tile_points: int) -> list[np.ndarray]:
+    """Split the rows ``values`` into tiles of about ``tile_points`` grid points each."""
+    rows = max(1, int(tile_points) // max(1, int(n_columns)))
+    values = np.asarray(values, dtype=float)
+    return [values[i:i + rows] for i in range(0, values.size, rows)]
+
+
 def short_term_nu_rows(setup: FoilObservabilitySetup, phi_row: float, y_v, *, tau: float = 0.1,
                        sample_rate: float | None = None) -> np.ndarray:
-    """Short-term ν at ``(phi_row, y_v[j])`` for every j (one sweep item).
-
-    Points whose simulation meets a vortex core (non-finite pressure) or
-    fails give NaN; a singular gramian gives ∞.
-    """
-    ev = short_term_evaluator(setup, tau, sample_rate=sample_rate)
-    out = np.empty(len(y_v))
-    S = setup.output_scale(ev.n_outputs)
-    for j, y in enumerate(y_v):
-        try:
-            W = ev.exact([phi_row, y, setup.gamma], [0.0], state_scale=setup.state_scale,
-                         output_scale=S)
-        except GramianError:
-            out[j] = np.nan
-            continue
-        out[j] = observability_indices(W).nu
-    return out
+    """Short-term ν at ``(phi_row, y_v[j])`` for every j: one row of :func:`short_term_nu_map`."""
+    return short_term_nu_map(setup, [phi_row], y_v, tau=tau, sample_rate=sample_rate)[0]
 
 
 # --------------------------------------------------------------------- long term
