@@ -4,19 +4,21 @@
    with CVODES sensitivities vs simulating until the return map settles, for a
    strongly attracting cycle (defaults) and a weakly attracting one (d = 0.05:
    the speed relaxes slowly, nontrivial multiplier ~0.9).
-2. The Fig. 4.5 boundary K1_max(K2) at k1_tol = 1e-5: continuation (per-cell
-   fold Newton, heteroclinic, and the single fold curve g(a sqrt(K2)) by quarter
-   orbits) vs the dissertation's simulation criterion with bisection (goal >= 10x),
-   all against one tight reference.
+2. The Fig. 4.5 boundary K1_max(K2) at k1_tol = 1e-5: the solver (the fold curve
+   g(a sqrt(K2)) by quarter orbits, ``k1_max_map``) vs the dissertation's simulation
+   criterion with bisection (goal >= 100x at equal or better accuracy), the
+   heteroclinic cross-check as context, all against one tight reference.
+3. The monodromy over one period: the variational equations of
+   ``workbench.numeric.with_sensitivities`` in one CVODES run vs CasADi's derivative
+   of the integrator call.
 """
 from __future__ import annotations
 
 from benchmarks.harness import BenchRow, best_time
 from workbench.models.sleigh import SleighParams
-from workbench.periodic.cycle_fold import fold_boundary_by_continuation
-from workbench.periodic.fold_curve import FoldCurveOptions, boundary_from_fold_curve
-from workbench.periodic.global_bifurcation import (BoundaryOptions, boundary_by_continuation,
-                                                   k1_max_by_simulation)
+from workbench.periodic.boundary import k1_max_map
+from workbench.periodic.fold_curve import FoldCurveOptions
+from workbench.periodic.global_bifurcation import BoundaryOptions
 from workbench.periodic.sleigh_orbit import cycle_by_long_simulation, forward_swimming_cycle
 
 
@@ -43,19 +45,25 @@ def _cycle_rows(quick: bool) -> list[BenchRow]:
 
 
 #: the timed fold curve runs at its defaults (Adams 1e-10, Newton 1e-9); the reference is the
-#: same quarter-orbit system at BDF 1e-12 / Newton 1e-11, and the per-cell half-return fold
-#: Newton (second-order sensitivities, an independent formulation) is timed and judged too.
+#: same quarter-orbit system at BDF 1e-12 / Newton 1e-11 (the independent formulations -- the
+#: half-return map and the 3x3 fold system -- agree with it to 1e-9 in the tests).
 FAST_CURVE = FoldCurveOptions()
 REF_CURVE = FoldCurveOptions(reltol=1e-12, multistep="bdf", newton_tol=1e-11)
+
+
+def _values(cells) -> list[float]:
+    if not all(c.success for c in cells):
+        raise RuntimeError("; ".join(c.message for c in cells if not c.success))
+    return [c.K1_max for c in cells]
 
 
 def _boundary_rows(quick: bool) -> list[BenchRow]:
     """Fig. 4.5 at k1_tol = 1e-5, side by side, every method judged against one tight
     reference (the boundary the simulation criterion measures is the fold, errata E4.8).
 
-    * row a = 0.5 (4 K2 values): simulation + bisection (the dissertation's criterion,
-      per cell) vs the per-cell fold Newton (cycle_fold), vs the heteroclinic continuation
-      (not equal accuracy), vs the fold curve g(s) at s = a sqrt(K2) (quarter orbits);
+    * row a = 0.5 (4 K2 values; 2 in quick mode): simulation + bisection (the
+      dissertation's criterion, per cell) vs the fold curve; the heteroclinic continuation
+      as context (faster than simulation but not the fold: not equal accuracy);
     * the whole 3 x 4 map (full run only): simulation + bisection per cell vs one fold curve.
 
     "Equal accuracy": the simulation criterion's error (~3e-6 at k1_tol 1e-5, bounded below
@@ -66,67 +74,55 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
     K2s = [0.5, 1.0] if quick else [0.5, 1.0, 2.0, 4.0]
     opts = BoundaryOptions(k1_tol=1e-5)
     rep = 1 if quick else 3
-    ref = [r["K1_fold"] for r in boundary_from_fold_curve([a], K2s, REF_CURVE)]
-    het = boundary_by_continuation(a, K2s, opts)
-    sim = [k1_max_by_simulation(a, K2, opts) for K2 in K2s]
-    fold = fold_boundary_by_continuation(a, K2s, opts)
-    curve = boundary_from_fold_curve([a], K2s, FAST_CURVE)
-    t_het = best_time(lambda: boundary_by_continuation(a, K2s, opts), repeat=rep)
+    ref = _values(k1_max_map([a], K2s, options=REF_CURVE))
+
+    def run(method, options, a_values=(a,), K2_values=K2s):
+        return _values(k1_max_map(list(a_values), K2_values, method, options))
+
+    het, sim, curve = run("heteroclinic", opts), run("simulation", opts), run("fold_curve",
+                                                                               FAST_CURVE)
     # the same best-of-n for every method (a best-of-3 against one run would flatter ours)
-    t_sim = best_time(lambda: [k1_max_by_simulation(a, K2, opts) for K2 in K2s], repeat=rep)
-    t_fold = best_time(lambda: fold_boundary_by_continuation(a, K2s, opts), repeat=rep)
-    t_curve = best_time(lambda: boundary_from_fold_curve([a], K2s, FAST_CURVE), repeat=rep)
+    t_het = best_time(lambda: run("heteroclinic", opts), repeat=rep)
+    t_sim = best_time(lambda: run("simulation", opts), repeat=rep)
+    t_curve = best_time(lambda: run("fold_curve", FAST_CURVE), repeat=rep)
 
-    def err(vals):
-        return max(abs(v - r) for v, r in zip(vals, ref))
+    def err(vals, reference):
+        return max(abs(v - r) for v, r in zip(vals, reference))
 
-    err_sim, err_het = err(sim), err(het)
-    err_fold = err([f["K1_fold"] for f in fold])
-    err_curve = err([c["K1_fold"] for c in curve])
-    ok_curve = all(c["success"] for c in curve)
-    methods = sorted({f["method"] for f in fold})
+    cells = k1_max_map([a], K2s, options=FAST_CURVE)
     label = f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5"
     rows = [
-        # context rows (no goal): the loop is not the boundary; the per-cell fold Newton is
-        # the independent formulation the curve is checked against
-        BenchRow(label, "heteroclinic continuation", t_het, "simulation + bisection", t_sim,
-                 note=f"NOT equal accuracy: max |K1 - ref| {err_het:.1e} (the loop lies below "
-                      f"the fold); simulation {err_sim:.1e}"),
-        BenchRow(label, "fold Newton per cell (cycle_fold)", t_fold, "simulation + bisection",
-                 t_sim,
-                 note=f"max |K1 - ref|: fold {err_fold:.1e}, simulation {err_sim:.1e} "
-                      f"(k1_tol 1e-5); cells by {'; '.join(methods)}"),
+        BenchRow(label, "heteroclinic continuation (cross-check)", t_het,
+                 "simulation + bisection", t_sim,
+                 note=f"NOT equal accuracy: max |K1 - ref| {err(het, ref):.1e} (the loop lies "
+                      f"below the fold); simulation {err(sim, ref):.1e}"),
         BenchRow(label, "fold curve g(a sqrt(K2)), quarter orbits", t_curve,
                  "simulation + bisection", t_sim, goal=10.0,
-                 note=f"max |K1 - ref|: curve {err_curve:.1e}, simulation {err_sim:.1e}; "
-                      f"all certified: {ok_curve}; Newton iterations per point "
-                      f"{[c['iterations'] for c in curve]}"),
+                 note=f"max |K1 - ref|: curve {err(curve, ref):.1e}, simulation "
+                      f"{err(sim, ref):.1e}; Newton iterations per point "
+                      f"{[c.iterations for c in cells]}"),
     ]
     if not quick:
         a_vals, K2_all = [0.1, 0.5, 1.0], [0.5, 1.0, 2.0, 4.0]
-        ref_map = [r["K1_fold"] for r in boundary_from_fold_curve(a_vals, K2_all, REF_CURVE)]
-        cells = [(aa, kk) for aa in a_vals for kk in K2_all]
-        sim_map = [k1_max_by_simulation(aa, kk, opts) for aa, kk in cells]
-        t_sim_map = best_time(lambda: [k1_max_by_simulation(aa, kk, opts) for aa, kk in cells],
-                              repeat=1)
-        curve_map = boundary_from_fold_curve(a_vals, K2_all, FAST_CURVE)
-        t_curve_map = best_time(lambda: boundary_from_fold_curve(a_vals, K2_all, FAST_CURVE),
+        ref_map = run("fold_curve", REF_CURVE, a_vals, K2_all)
+        sim_map = run("simulation", opts, a_vals, K2_all)
+        t_sim_map = best_time(lambda: run("simulation", opts, a_vals, K2_all), repeat=1)
+        curve_map = run("fold_curve", FAST_CURVE, a_vals, K2_all)
+        t_curve_map = best_time(lambda: run("fold_curve", FAST_CURVE, a_vals, K2_all),
                                 repeat=3)
-        e_s = max(abs(x - r) for x, r in zip(sim_map, ref_map))
-        e_c = max(abs(c["K1_fold"] - r) for c, r in zip(curve_map, ref_map))
         rows.append(BenchRow(
             "Fig. 4.5 map, 3 a x 4 K2 (12 cells, 10 distinct s), k1_tol 1e-5",
             "fold curve g(s), quarter orbits", t_curve_map, "simulation + bisection",
-            t_sim_map, goal=10.0,
-            note=f"max |K1 - ref|: curve {e_c:.1e}, simulation {e_s:.1e}; all certified: "
-                 f"{all(c['success'] for c in curve_map)} (curve best of 3, simulation one "
-                 f"run: its cells take seconds each)"))
+            t_sim_map, goal=100.0,
+            note=f"max |K1 - ref|: curve {err(curve_map, ref_map):.1e}, simulation "
+                 f"{err(sim_map, ref_map):.1e}; all certified (curve best of 3, simulation "
+                 f"one run: its cells take seconds each)"))
     return rows
 
 
 def _sensitivity_row(quick: bool) -> BenchRow:
-    """Monodromy over one period: variational equations in one CVODES run (ours) vs
-    CasADi's derivative of the integrator call (forward sensitivities)."""
+    """Monodromy over one period: variational equations in one CVODES run (ours, through
+    ``with_sensitivities``) vs CasADi's derivative of the integrator call."""
     import casadi as ca
     import numpy as np
 

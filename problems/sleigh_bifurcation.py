@@ -11,13 +11,11 @@ import numpy as np
 
 from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams
 from workbench.params import ParameterError, check_increasing, check_int, check_positive
+from workbench.periodic.boundary import k1_max, k1_max_map
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
-from workbench.periodic.cycle_fold import fold_boundary_by_continuation, k1_max_by_cycle_family
-from workbench.periodic.fold_curve import boundary_from_fold_curve
 from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star,
                                                    boundary_by_continuation, eq_4_15_flow,
-                                                   k1_max_by_connection, k1_max_by_simulation,
-                                                   pendulum_flow)
+                                                   k1_max_by_connection, pendulum_flow)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
 from workbench.periodic.sleigh_orbit import forward_swimming_cycle, sleigh_flow
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
@@ -63,27 +61,23 @@ class Params:
 
 
 def _simulation_worker(item):
+    """One cell by the dissertation's criterion (simulation + bisection), a cross-check."""
     a, K2, options = item
-    return k1_max_by_simulation(a, K2, options)
+    return k1_max(a, K2, method="simulation", options=options).K1_max
 
 
 def _continuation_worker(item):
     """One row of the map: the fold curve g(s) at s = a sqrt(K2) (errata E4.8), the
-    heteroclinic continuation alongside; a row with an uncertified fold-curve cell is
-    recomputed cell by cell (:func:`fold_boundary_by_continuation`)."""
+    heteroclinic continuation alongside.  A cell where the fold curve fails is reported
+    as failed (nan, the reason in ``method``); nothing falls back to another method."""
     a, K2_values, options = item
-    curve = boundary_from_fold_curve([a], K2_values)
-    if all(c["success"] for c in curve):
-        het = boundary_by_continuation(a, K2_values, options)
-        return [{"K1_max_continuation": float(c["K1_fold"]), "K1_fold": float(c["K1_fold"]),
-                 "K1_heteroclinic": float(h),
-                 "method": f"fold curve g(a sqrt(K2)), quarter orbits (residual "
-                           f"{c['residual']:.1e}, {c['iterations']} Newton iterations)"}
-                for c, h in zip(curve, het)]
-    rows = fold_boundary_by_continuation(a, K2_values, options)
-    return [{"K1_max_continuation": float(r["K1_max"]), "K1_fold": float(r["K1_fold"]),
-             "K1_heteroclinic": float(r["K1_heteroclinic"]), "method": r["method"]}
-            for r in rows]
+    curve = k1_max_map([a], K2_values)
+    het = boundary_by_continuation(a, K2_values, options)
+    return [{"K1_max_continuation": c.K1_max, "K1_fold": c.K1_max, "K1_heteroclinic": float(h),
+             "method": (f"fold curve g(a sqrt(K2)), quarter orbits (residual {c.residual:.1e}, "
+                        f"{c.iterations} Newton iterations)") if c.success
+             else f"fold curve FAILED: {c.message}"}
+            for c, h in zip(curve, het)]
 
 
 def _hopf_scan(params: Params, quick: bool):
@@ -106,7 +100,7 @@ def _hopf_scan(params: Params, quick: bool):
 
 def _hopf_point(branch) -> float:
     lam = branch.lam
-    logm = np.log([np.max(np.abs(pt.multipliers[1:])) for pt in branch.points])
+    logm = np.log(branch.max_nontrivial_modulus)
     k = np.nonzero(np.diff(np.sign(logm)) != 0)[0]
     if not k.size:
         return math.nan
@@ -199,19 +193,23 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
     comparisons.append(Comparison("Hopf bifurcation of Eq. 4.15 at a = 0",
                                   {"Floquet crossing (continuation in a)": a_hopf},
                                   published="hopf_a"))
-    ok = math.isfinite(a_hopf) and hopf_branch is not None and k1_branch is not None
+    ok = (math.isfinite(a_hopf) and hopf_branch is not None and k1_branch is not None
+          and all(math.isfinite(r["K1_max_continuation"]) for r in boundary))
     if k1_branch is not None:
         lam = k1_branch.lam
-        values["k1_branch_fold"] = float(lam.max())
+        folds = [b for b in k1_branch.bifurcations if b.kind == "fold" and b.success]
+        values["k1_branch_fold"] = folds[0].lam if folds else float(lam.max())
         values["k1_branch_final_period"] = float(k1_branch.period[-1])
-        fam = k1_max_by_cycle_family(params.a_branch, params.K2_branch, opts)
-        values["k1_branch_fold_family"] = fam["K1_max"]
+        fam = k1_max(params.a_branch, params.K2_branch)
+        values["k1_branch_fold_family"] = fam.K1_max
         comparisons.append(Comparison(
             f"fold of the K1 branch (a={params.a_branch:g}, K2={params.K2_branch:g})",
-            {"pseudo-arclength (max K1 on branch)": float(lam.max()),
-             "cycle family (half-return map)": fam["K1_max"]},
-            reference="cycle family (half-return map)", atol=3 * params.k1_tol, unit="1/s",
-            note="arclength points sample the fold: error ~ step^2 x curvature"))
+            {"pseudo-arclength (fold located on the branch)": values["k1_branch_fold"],
+             "max K1 among the branch points": float(lam.max()),
+             "fold curve (quarter orbits)": fam.K1_max},
+            reference="fold curve (quarter orbits)", atol=3 * params.k1_tol, unit="1/s",
+            note="the fold is located on the branch by a secant on the test function "
+                 "(tangent's K1 component); the points sample it to ~step^2 x curvature"))
         comparisons.append(Comparison(
             "period at the end of the K1 branch", {"pseudo-arclength": float(k1_branch.period[-1]),
                                                    "period_max": params.branch_period_max
@@ -220,8 +218,13 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
             note="the unstable branch runs into the heteroclinic loop: T grows without bound"))
     return ProblemResult(values=values, comparisons=comparisons,
                          data={"hopf_branch": hopf_branch, "k1_branch": k1_branch},
-                         success=ok,
-                         message="" if ok else f"a continuation failed: {hopf_msg}")
+                         success=ok, message="" if ok else _failure(boundary, hopf_msg))
+
+
+def _failure(boundary: list[dict], hopf_msg: str) -> str:
+    bad = [f"a={r['a']:g}, K2={r['K2']:g}: {r['method']}" for r in boundary
+           if not math.isfinite(r["K1_max_continuation"])]
+    return "; ".join(bad) if bad else f"a continuation failed: {hopf_msg}"
 
 
 def figures(result: ProblemResult) -> dict:
@@ -230,12 +233,12 @@ def figures(result: ProblemResult) -> dict:
     figs = {"fig4_5_boundary": sleigh_plots.boundary_map(result.values["boundary"])}
     br = result.data.get("k1_branch")
     if br is not None:
-        mods = np.array([np.max(np.abs(pt.multipliers[1:])) for pt in br.points])
+        mods = np.array(br.max_nontrivial_modulus)
         figs["k1_continuation"] = sleigh_plots.continuation_branch(br.lam, br.period, mods,
                                                                    r"$K_1$ [1/s]")
     hb = result.data.get("hopf_branch")
     if hb is not None:
-        mods = np.array([np.max(np.abs(pt.multipliers[1:])) for pt in hb.points])
+        mods = np.array(hb.max_nontrivial_modulus)
         figs["hopf_continuation"] = sleigh_plots.continuation_branch(hb.lam, hb.period, mods,
                                                                      r"$a = K_1$ [s]")
     return figs

@@ -12,6 +12,11 @@ modulus would hide); a complex pair is written by ``workbench.io`` as
 ``{"re": ..., "im": ...}`` objects.  ``floquet_multiplier_moduli`` gives
 ``|lambda|`` in the same order (stability: every nontrivial modulus < 1) and
 ``floquet_multipliers_complex`` the same values uniformly as ``[re, im]`` pairs.
+A multiplier below the monodromy's resolution (``floquet_resolved`` false; error
+bounds in ``floquet_error_bounds``, from the monodromy error estimate
+``floquet_monodromy_error``) appears in all three lists as its bound
+``{"modulus_at_most": ...}``, never as a number.  ``floquet_log_product`` is
+``oint tr f_x dt`` integrated alongside (``log det M``, Liouville).
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ from workbench.models.sleigh import SleighParams, full_closed_loop_function
 from workbench.params import check_int, check_positive
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 from workbench.periodic.global_bifurcation import k1_max_by_connection
+from workbench.periodic.floquet import multiplier_entries
 from workbench.periodic.shooting import ShootingOptions
 from workbench.periodic.sleigh_orbit import (cycle_by_long_simulation, forward_swimming_cycle,
                                              sleigh_flow)
@@ -63,13 +69,10 @@ class Params:
                             K1=self.K1, K2=self.K2)
 
 
-def _complex_pairs(z) -> list[list[float]]:
-    return [[float(np.real(x)), float(np.imag(x))] for x in z]
-
-
-def _multipliers(z) -> list:
-    """Real multipliers as floats (exactly real eigenvalues of a real matrix), others complex."""
-    return [float(x.real) if x.imag == 0.0 else complex(x) for x in np.asarray(z, complex)]
+def _moduli(fl) -> list:
+    """``|lambda|`` per multiplier; an unresolved one as its bound ``{"modulus_at_most": b}``."""
+    return [float(abs(z)) if ok else {"modulus_at_most": float(b)}
+            for z, ok, b in zip(fl.multipliers, fl.resolved, fl.modulus_bounds)]
 
 
 def solve(params: Params, ctx: RunContext) -> ProblemResult:
@@ -92,9 +95,13 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
         "period": s.period,
         "period_multiple_shooting": multi.shooting.period,
         "period_long_simulation": sim.period if sim.success else float("nan"),
-        "floquet_multipliers": _multipliers(fl.multipliers),
-        "floquet_multiplier_moduli": [float(abs(z)) for z in fl.multipliers],
-        "floquet_multipliers_complex": _complex_pairs(fl.multipliers),
+        "floquet_multipliers": multiplier_entries(fl),
+        "floquet_multiplier_moduli": _moduli(fl),
+        "floquet_multipliers_complex": multiplier_entries(fl, pairs=True),
+        "floquet_resolved": [bool(r) for r in fl.resolved],
+        "floquet_error_bounds": [float(e) for e in fl.error_bounds],
+        "floquet_monodromy_error": fl.monodromy_error,
+        "floquet_log_product": fl.log_product,
         "trivial_multiplier_error": fl.trivial_error,
         "monodromy": s.monodromy.tolist(),
         "x0": s.x0.tolist(),
@@ -132,6 +139,7 @@ def solve(params: Params, ctx: RunContext) -> ProblemResult:
                    reference="exact", atol=1e-8, note="autonomous orbit: M f = f"),
         Comparison("det M (Liouville)",
                    {"monodromy": float(np.linalg.det(s.monodromy)),
+                    "exp(oint tr f_x dt), integrated alongside": math.exp(fl.log_product),
                     "exp(T (K1 - d - m l mean(v) / b))": math.exp(
                         s.period * (prm.K1 - prm.d - prm.m * prm.l / prm.b * st.mean_speed))},
                    reference="exp(T (K1 - d - m l mean(v) / b))", rtol=1e-6,

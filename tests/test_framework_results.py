@@ -123,7 +123,6 @@ def _private_imports(path: Path):
 KNOWN_PRIVATE_IMPORTS = {
     "test_observability_gramians.py: from workbench.observability._validation",  # issue 15
     "test_observability_indices.py: from workbench.observability._validation",  # issue 15
-    "test_periodic_continuation.py: _root_one_sided_secant from workbench.periodic.global_bifurcation",  # noqa: E501  issue 11
 }
 
 

@@ -31,12 +31,12 @@ def test_state_transition_matrix_and_liouville_of_a_linear_system():
     x, p, rhs = _linear_system()
     sens = with_sensitivities(rhs, x, p, log_det=True)
     pv, t = np.array([0.3, 2.0]), 1.7
-    out = sens.integrator("lin", t, TIGHT)(x0=sens.initial([1.0, -0.5]), p=pv)
-    xf, S, P = sens.split(out["xf"])
+    zf = sens.integrator("lin", t, TIGHT)(x0=sens.initial([1.0, -0.5]), p=pv)["xf"]
+    xf, S, P = sens.split(zf)
     np.testing.assert_allclose(S, expm(_A(pv) * t), atol=1e-10)
     np.testing.assert_allclose(xf, expm(_A(pv) * t) @ [1.0, -0.5], atol=1e-10)
     assert P.shape == (2, 0)
-    assert float(out["qf"]) == pytest.approx(np.trace(_A(pv)) * t, abs=1e-10)
+    assert float(sens.integrals(zf)[0]) == pytest.approx(np.trace(_A(pv)) * t, abs=1e-10)
 
 
 def test_parameter_sensitivities_match_an_independent_scipy_integration():

@@ -7,16 +7,15 @@ import numpy as np
 import pytest
 
 from workbench.params import ParameterError
+from workbench.periodic.boundary import fold_boundary_by_continuation, k1_max
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
-from workbench.periodic.cycle_fold import (fold_boundary_by_continuation, half_return,
-                                           k1_max_by_cycle_family)
-from workbench.periodic.global_bifurcation import (BoundaryOptions, _root_one_sided_secant,
-                                                   a_star, boundary_by_continuation,
+from workbench.periodic.global_bifurcation import (a_star, boundary_by_continuation,
                                                    eq_4_15_flow, k1_max_by_connection,
-                                                   k1_max_by_simulation, pendulum_flow,
-                                                   spins_from_origin, splitting_function)
+                                                   pendulum_flow, spins_from_origin,
+                                                   splitting_function)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
 
+from tests.periodic_references import half_return
 from tests.test_periodic_shooting import _hopf_normal_form
 
 
@@ -63,13 +62,6 @@ def test_splitting_function_sign_matches_simulation():
         assert spins_from_origin(0.5, K1, 1.0) == spins
 
 
-def test_one_sided_secant_on_kinked_function():
-    f = lambda x: 3.0 * (x - 0.3) if x < 0.3 else 0.2 * (x - 0.3)
-    root, n = _root_one_sided_secant(f, 0.0, 1.0, f(0.0), f(1.0), 1e-10)
-    assert root == pytest.approx(0.3, abs=1e-10)
-    assert n < 15
-
-
 def test_half_return_derivatives_match_finite_differences():
     a, K1, K2, th = 0.5, 0.4, 0.5, 2.0
     D, D_th, D_k, _ = half_return(a, K1, K2, th)
@@ -78,19 +70,6 @@ def test_half_return_derivatives_match_finite_differences():
     fd_k = (half_return(a, K1 + h, K2, th)[0] - half_return(a, K1 - h, K2, th)[0]) / (2 * h)
     assert D_th == pytest.approx(fd_th, rel=1e-5, abs=1e-7)
     assert D_k == pytest.approx(fd_k, rel=1e-5, abs=1e-7)
-
-
-@pytest.mark.parametrize("a,K2", [(0.1, 0.5), (0.5, 1.0)])
-def test_boundary_two_ways_agree(a, K2):
-    """The Fig. 4.5 boundary: simulation criterion with bisection vs the maximum
-    gain of the cycle family (fold of cycles), both to k1_tol = 1e-5."""
-    opts = BoundaryOptions()
-    sim = k1_max_by_simulation(a, K2, opts)
-    fam = k1_max_by_cycle_family(a, K2, opts)
-    assert sim == pytest.approx(fam["K1_max"], abs=3 * opts.k1_tol)
-    # the heteroclinic loop (unstable cycle's end) lies just below the fold
-    assert fam["K1_heteroclinic"] < fam["K1_max"]
-    assert fam["K1_heteroclinic"] == pytest.approx(fam["K1_max"], rel=1e-3)
 
 
 def test_arclength_branch_passes_fold_to_heteroclinic():
@@ -102,14 +81,18 @@ def test_arclength_branch_passes_fold_to_heteroclinic():
     start = limit_cycle_by_shooting(flow, p, warm[-1], 8.9, ShootingOptions(n_segments=4))
     br = continue_periodic_orbit(flow, p, 1, start, ContinuationOptions(
         h0=0.05, h_max=1.0, n_segments=6, tol=1e-9, period_max=32.0))
-    assert br.status == "period_bound"
+    assert br.status == "period_bound" and br.success
     assert br.max_residual < 1e-9
-    fold = br.lam.max()
-    assert fold == pytest.approx(0.5453457, abs=3e-6)
+    assert br.lam.max() == pytest.approx(0.5453457, abs=3e-6)
     stable = np.array([pt.stable for pt in br.points])
     k = int(np.argmax(br.lam))
     assert stable[:k].all() and not stable[k + 2:].any()
-    assert br.lam[-1] < fold   # the branch turned back
+    assert br.lam[-1] < br.lam.max()   # the branch turned back
+    # the fold located on the branch equals the fold curve (an independent formulation)
+    (fold,) = [b for b in br.bifurcations if b.kind == "fold"]
+    assert fold.success
+    assert fold.lam == pytest.approx(k1_max(0.5, 0.5).K1_max, abs=1e-8)
+    assert fold.multiplier.real == pytest.approx(1.0, abs=1e-4)
 
 
 def test_connection_continuation_along_K2_matches_pointwise():
@@ -136,14 +119,14 @@ def test_bad_input():
         ContinuationOptions(method="shooting")
 
 
-def test_fold_continuation_along_K2():
-    """The fold traced along K2 by Newton (secant-free: previous amplitude, loop gain)
-    agrees with the bounded search and lies above the loop by the E4.8 gap."""
+def test_fold_rows_along_K2_keep_their_keys():
+    """fold_boundary_by_continuation (kept for callers) is the fold curve, with the loop
+    alongside: the fold lies above the loop by the E4.8 gap."""
     rows = fold_boundary_by_continuation(0.1, [0.5, 1.0])
-    assert [r["method"] for r in rows] == ["fold Newton", "fold Newton"]
-    ref = k1_max_by_cycle_family(0.1, 1.0)
-    assert rows[1]["K1_max"] == pytest.approx(ref["K1_max"], abs=1e-7)
+    assert all(r["method"].startswith("fold curve") for r in rows)
+    assert rows[1]["K1_max"] == pytest.approx(0.2604119, abs=1e-7)
     for r in rows:
+        assert set(r) == {"K1_max", "K1_fold", "theta0_fold", "K1_heteroclinic", "method"}
         assert 0 < (r["K1_fold"] - r["K1_heteroclinic"]) / r["K1_fold"] < 1e-3
 
 

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from workbench.params import ParameterError
-from workbench.periodic.cycle_fold import half_return
 from workbench.periodic.fold_curve import (MELNIKOV_SLOPE, FoldCurveOptions,
                                            boundary_from_fold_curve, fold_by_quarter_orbits,
                                            fold_curve, quarter_fold_function)
-from workbench.periodic.fold_newton import fold_point
 from workbench.periodic.global_bifurcation import pendulum_flow
+
+from tests.periodic_references import fold_point, half_return
 
 
 def _z(fp_s: float, opts=None):
@@ -75,20 +75,21 @@ def test_monodromy_of_the_fold_cycle_has_a_double_multiplier_one():
 
 
 def test_quarter_orbit_fold_equals_half_return_fold_newton():
-    """Cross-method: the 3x3 half-return fold system (second-order sensitivities, CasADi
-    rootfinder, workbench.periodic.fold_newton) at (a, K2) = (0.1, 0.5), (0.5, 2) agrees with
-    the quarter-orbit fold curve to 1e-9 in K1."""
+    """Cross-method: the 3x3 half-return fold system (Eq. 4.12 and its variational equation
+    written out in tests/periodic_references.py, second-order sensitivities, CasADi
+    rootfinder) at (a, K2) = (0.1, 0.5), (0.5, 2) agrees with the quarter-orbit fold curve
+    to 1e-9 in K1."""
     rows = boundary_from_fold_curve([0.1, 0.5], [0.5, 2.0])
     cell = {(r["a"], r["K2"]): r for r in rows}
     for key in ((0.1, 0.5), (0.5, 2.0)):
         r = cell[key]
         assert r["success"], r["message"]
-        other = fold_point(key[0], key[1], r["theta0_fold"], r["K1_fold"] * (1 - 1e-7),
-                           r["t_half"])
-        assert other.success, other.message
-        assert other.K1 == pytest.approx(r["K1_fold"], abs=1e-9)
+        K1, _, t_half, residual = fold_point(key[0], key[1], r["theta0_fold"],
+                                             r["K1_fold"] * (1 - 1e-7), r["t_half"])
+        assert residual < 1e-7
+        assert K1 == pytest.approx(r["K1_fold"], abs=1e-9)
         # the half period is the soft unknown of the half-return system (ends by a saddle)
-        assert other.t_half == pytest.approx(r["t_half"], rel=1e-6)
+        assert t_half == pytest.approx(r["t_half"], rel=1e-6)
 
 
 def test_scaling_invariant_is_exact_for_the_fold():
@@ -168,6 +169,7 @@ def test_adams_and_bdf_give_the_same_fold():
         assert fa[s].K1 == pytest.approx(fb[s].K1, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_large_s_far_beyond_the_figure():
     """s up to 10 (a = 5, K2 = 4): the continuation still certifies every point, and g is
     increasing and concave in s there (the fold creeps towards the saddle)."""

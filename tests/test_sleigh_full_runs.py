@@ -27,4 +27,4 @@ def test_full_run_passes(name):
     if name == "sleigh-bifurcation":
         rows = record.result.values["boundary"]
         assert len(rows) == 12
-        assert all(r["method"].startswith("fold Newton") for r in rows), rows
+        assert all(r["method"].startswith("fold curve") for r in rows), rows

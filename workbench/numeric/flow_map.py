@@ -117,6 +117,8 @@ class FlowMap:
         self.n_p = self.vector_field.size1_in(1)
         self._sens_map: dict[tuple[int, bool], ca.Function] = {}
         self._grid: dict[int, ca.Function] = {}
+        self._grid_map: dict[tuple[int, int], ca.Function] = {}
+        self._f_map: dict[int, ca.Function] = {}
         self._siblings: dict[IntegratorOptions, FlowMap] = {}
 
     @functools.cached_property
@@ -157,9 +159,9 @@ class FlowMap:
         name = f"{self.vector_field.name()}_variational{'_p' if with_params else ''}"
         integ = sens.integrator(name, 1.0, self.options.casadi_options())
         x0, p, tau = ca.MX.sym("x0", self.n), ca.MX.sym("p", self.n_p), ca.MX.sym("tau")
-        out = integ(x0=sens.initial(x0), p=ca.vertcat(p, tau))
-        xf, S, P = sens.split(out["xf"])
-        outs = [xf, S, P[:, 0], out["qf"]]
+        zf = integ(x0=sens.initial(x0), p=ca.vertcat(p, tau))["xf"]
+        xf, S, P = sens.split(zf)
+        outs = [xf, S, P[:, 0], sens.integrals(zf)[0]]
         names = ["xf", "dxf_dx0", "dxf_dtau", "log_det"]
         if with_params:
             outs.append(P[:, 1:])
@@ -198,32 +200,43 @@ class FlowMap:
         """The vector field at ``x`` as a numpy array."""
         return np.asarray(self.vector_field(x=x, p=p)["xdot"]).ravel()
 
-    def section_crossing(self, x_k: np.ndarray, p: np.ndarray, dt: float, *, index: int,
-                         tol: float = 1e-15, max_iter: int = 50) -> tuple[np.ndarray, float]:
-        """Time in ``[0, dt]`` at which ``x[index]`` crosses zero upwards from ``x_k``.
+    def f_many(self, X, p) -> np.ndarray:
+        """The vector field at the rows of ``X`` (shape ``(m, n)``), one mapped call."""
+        X = np.asarray(X, dtype=float).reshape(-1, self.n)
+        m = X.shape[0]
+        if m not in self._f_map:
+            self._f_map[m] = self.vector_field.map(m)
+        P = np.repeat(np.asarray(p, dtype=float).reshape(-1, 1), m, axis=1)
+        return np.asarray(self._f_map[m](X.T, P)).T
 
-        Safeguarded Newton in time: Newton steps on ``x[index](t)`` with the
-        vector field as derivative, replaced by bisection of the bracket
-        ``[0, dt]`` whenever a step would leave it. ``x_k`` must have
-        ``x[index] < 0`` and the state after ``dt`` ``>= 0``.
+    def section_crossing(self, x_k, p, dt: float, *, index: int, level: float = 0.0,
+                         tol: float = 1e-15, max_iter: int = 50) -> tuple[np.ndarray, float]:
+        """Time in ``[0, dt]`` at which ``x[index]`` crosses ``level`` from ``x_k``.
+
+        Safeguarded Newton in time: Newton steps on ``x[index](t) - level`` with
+        the vector field as derivative, replaced by bisection of the bracket
+        ``[0, dt]`` whenever a step would leave it.  ``x[index] - level`` must
+        change sign over the step (either direction).
 
         Returns
         -------
         (x, t) : the state at the crossing and the time from ``x_k``.
         """
         check_int("index", index, minimum=0, maximum=self.n - 1, what="a state index")
-        lo, hi, t = 0.0, dt, 0.5 * dt
+        lo, hi, t = 0.0, float(dt), 0.5 * float(dt)
         xt = np.asarray(x_k, dtype=float)
+        g0 = xt[index] - level
         for _ in range(max_iter):
             xt = np.asarray(self.flow(x0=x_k, p=p, tau=t)["xf"]).ravel()
-            if abs(xt[index]) < tol:
+            g = xt[index] - level
+            if abs(g) < tol:
                 break
-            if xt[index] < 0:
+            if (g < 0) == (g0 < 0):
                 lo = t
             else:
                 hi = t
             rate = self.f(xt, p)[index]
-            t_new = t - xt[index] / rate if rate != 0 else 0.5 * (lo + hi)
+            t_new = t - g / rate if rate != 0 else 0.5 * (lo + hi)
             t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
         return xt, t
 
@@ -238,14 +251,38 @@ class FlowMap:
         check_int("n_steps", n_steps, minimum=1, what="the output steps of a trajectory")
         x0, p = self.state(x0), self.params(p)
         n_steps = int(n_steps)
-        if n_steps not in self._grid:
-            grid = np.linspace(0.0, 1.0, n_steps + 1)[1:]
-            self._grid[n_steps] = ca.integrator(
-                f"{self.vector_field.name()}_grid{n_steps}", "cvodes", self._dae(), 0.0,
-                grid, self.options.casadi_options())
-        integ = self._grid[n_steps]
+        integ = _grid_integrator(self, n_steps)
         xs = np.asarray(integ(x0=x0, p=np.concatenate([p, [float(duration)]]))["xf"])
         return np.vstack([x0.reshape(1, -1), xs.reshape(self.n, n_steps).T])
+
+    def trajectories(self, X0, p, duration: float, n_steps: int) -> np.ndarray:
+        """:meth:`trajectory` from each row of ``X0`` (shape ``(m, n)``), one mapped call.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(m, n_steps + 1, n)``.
+        """
+        check_int("n_steps", n_steps, minimum=1, what="the output steps of a trajectory")
+        X0 = np.asarray(X0, dtype=float).reshape(-1, self.n)
+        p = self.params(p)
+        m, n_steps = X0.shape[0], int(n_steps)
+        key = (m, n_steps)
+        if key not in self._grid_map:
+            self._grid_map[key] = _grid_integrator(self, n_steps).map(m)
+        q = np.repeat(np.concatenate([p, [float(duration)]]).reshape(-1, 1), m, axis=1)
+        xs = np.asarray(self._grid_map[key](x0=X0.T, p=q)["xf"])     # n x (n_steps m)
+        xs = xs.reshape(self.n, m, n_steps).transpose(1, 2, 0)
+        return np.concatenate([X0[:, None, :], xs], axis=1)
+
+
+def _grid_integrator(fm: FlowMap, n_steps: int) -> ca.Function:
+    if n_steps not in fm._grid:
+        grid = np.linspace(0.0, 1.0, n_steps + 1)[1:]
+        fm._grid[n_steps] = ca.integrator(
+            f"{fm.vector_field.name()}_grid{n_steps}", "cvodes", fm._dae(), 0.0, grid,
+            fm.options.casadi_options())
+    return fm._grid[n_steps]
 
 
 def _vector(name: str, value, size: int, what: str) -> np.ndarray:

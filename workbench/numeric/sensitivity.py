@@ -32,9 +32,12 @@ Uses
   later intervals with their ``S``);
 * the fold system of Eq. 4.12 (one state direction, two parameters).
 
-Liouville: with ``log_det=True`` the quadrature ``integral of tr f_x dt`` is
-integrated alongside (output ``qf`` of the integrator); it equals
-``log det S(t)`` when ``S(0) = I``, exactly, however small ``det S`` is.
+Integrals: with ``log_det=True`` the integral of ``tr f_x`` is carried as a
+further state (Liouville: it equals ``log det S(t)`` when ``S(0) = I``, exactly,
+however small ``det S`` is), followed by any ``quadrature`` integrands; they
+sit at the end of ``z`` (:meth:`SensitivityODE.integrals`).  They are states,
+not CVODES quadratures: CasADi's separate quadrature callbacks cost ~40 % more
+per step on the fold system (measured), and the error control on them is wanted.
 
 :func:`cvodes_options` is the one place CVODES settings are spelled out.
 """
@@ -211,9 +214,13 @@ class SensitivityODE:
     wrt_p : tuple of int
         Parameter indices of the columns of ``P``.
     log_det : bool
-        Whether the integrator carries the quadrature of ``tr f_x``.
+        Whether ``z`` carries the integral of ``tr f_x`` (first integral state).
     divergence : casadi.Function
         ``tr f_x``: ``<name>_divergence(x, p) -> (div)``.
+    quadrature : casadi.Function or None
+        Further integrands ``q(x, p)`` (integral states after ``log det``).
+    n_integrals : int
+        Number of integral states at the end of ``z``.
     """
 
     rhs: ca.Function
@@ -224,20 +231,19 @@ class SensitivityODE:
     wrt_p: tuple[int, ...]
     log_det: bool
     divergence: ca.Function
+    quadrature: ca.Function | None = None
+    n_integrals: int = 0
 
     @property
     def n_z(self) -> int:
         """Size of the augmented state."""
-        return self.n * (1 + self.n_directions + len(self.wrt_p))
+        return self.n * (1 + self.n_directions + len(self.wrt_p)) + self.n_integrals
 
     def dae(self) -> dict:
-        """Symbolic DAE dict ``{"x", "p", "ode"[, "quad"]}`` of the augmented system."""
+        """Symbolic DAE dict ``{"x", "p", "ode"}`` of the augmented system."""
         sym = ca.SX if self.ode.is_a("SXFunction") else ca.MX
         z, p = sym.sym("z", self.n_z), sym.sym("p", self.n_p)
-        out = {"x": z, "p": p, "ode": self.ode(z, p)}
-        if self.log_det:
-            out["quad"] = self.divergence(z[:self.n], p)
-        return out
+        return {"x": z, "p": p, "ode": self.ode(z, p)}
 
     def integrator(self, name: str, grid, options: dict) -> ca.Function:
         """A CVODES integrator of the augmented system from ``t = 0``.
@@ -267,7 +273,8 @@ class SensitivityODE:
             S0 = ca.DM.eye(n)
         parts = [x0, S0, ca.DM.zeros(n, m) if P0 is None else P0]
         if any(isinstance(v, ca.MX) for v in parts):
-            return ca.vertcat(ca.vec(parts[0]), ca.vec(parts[1]), ca.vec(parts[2]))
+            return ca.vertcat(ca.vec(parts[0]), ca.vec(parts[1]), ca.vec(parts[2]),
+                              ca.DM.zeros(self.n_integrals))
         arrs = [np.asarray(v, dtype=float) for v in parts]
         shapes = [(n,), (n, k), (n, m)]
         for label, a, shp in zip(("x0", "S0", "P0"), arrs, shapes):
@@ -275,33 +282,45 @@ class SensitivityODE:
                 raise ParameterError(label, f"{label} must have shape {shp} (got {a.shape})",
                                      a.shape)
         return np.concatenate([arrs[0].ravel(), arrs[1].reshape(n, k).ravel(order="F"),
-                               arrs[2].reshape(n, m).ravel(order="F")])
+                               arrs[2].reshape(n, m).ravel(order="F"), np.zeros(self.n_integrals)])
 
     def split(self, z):
         """``(x, S, P)`` from an augmented state (numpy array, ``DM`` or ``MX``).
 
         For a numpy array ``z`` of shape ``(n_z, N)`` (``N`` columns, e.g. an output
         grid or a mapped call) returns arrays of shapes ``(n, N)``, ``(N, n, k)``,
-        ``(N, n, m)``; for a vector ``(n,)``, ``(n, k)``, ``(n, m)``.
+        ``(N, n, m)``; for a vector ``(n,)``, ``(n, k)``, ``(n, m)``.  The integral
+        states are left out (:meth:`integrals`).
         """
         n, k, m = self.n, self.n_directions, len(self.wrt_p)
+        e = n * (1 + k + m)
         if isinstance(z, (ca.MX, ca.SX)):
             return (z[:n], ca.reshape(z[n:n + n * k], n, k),
-                    ca.reshape(z[n + n * k:], n, m))
+                    ca.reshape(z[n + n * k:e], n, m))
         a = np.asarray(z, dtype=float)
         if a.ndim == 2 and a.shape[1] == 1:
             a = a[:, 0]
         if a.ndim == 1:
             return (a[:n], a[n:n + n * k].reshape(k, n).T,
-                    a[n + n * k:].reshape(m, n).T)
+                    a[n + n * k:e].reshape(m, n).T)
         N = a.shape[1]
         S = a[n:n + n * k].reshape(k, n, N).transpose(2, 1, 0)
-        P = a[n + n * k:].reshape(m, n, N).transpose(2, 1, 0)
+        P = a[n + n * k:e].reshape(m, n, N).transpose(2, 1, 0)
         return a[:n], S, P
+
+    def integrals(self, z):
+        """The integral states (``log det`` first if carried, then the quadratures)."""
+        if isinstance(z, (ca.MX, ca.SX)):
+            return z[self.n_z - self.n_integrals:]
+        a = np.asarray(z, dtype=float)
+        if a.ndim == 2 and a.shape[1] == 1:
+            a = a[:, 0]
+        return a[self.n_z - self.n_integrals:]
 
 
 def with_sensitivities(rhs, x=None, p=None, *, n_directions: int | None = None,
                        wrt_p: Sequence[int] | str = (), log_det: bool = False,
+                       quadrature: ca.Function | None = None,
                        name: str | None = None) -> SensitivityODE:
     """Add first-order state and parameter sensitivities to an ODE right-hand side.
 
@@ -321,7 +340,10 @@ def with_sensitivities(rhs, x=None, p=None, *, n_directions: int | None = None,
         Parameter indices whose sensitivities ``P`` are carried, in this column
         order (default none).
     log_det : bool
-        Also integrate ``tr f_x`` as a quadrature (Liouville's ``log det S``).
+        Also integrate ``tr f_x`` (Liouville's ``log det S``) as an integral state.
+    quadrature : casadi.Function, optional
+        Further integrands ``q(x, p)`` (positional, column output) integrated
+        alongside without sensitivities, after ``log det``.
     name : str, optional
         Base name of the Functions.
 
@@ -344,11 +366,11 @@ def with_sensitivities(rhs, x=None, p=None, *, n_directions: int | None = None,
     >>> x = ca.SX.sym("x"); k = ca.SX.sym("k")
     >>> sens = with_sensitivities(-k * x, x, k, wrt_p="all", log_det=True)
     >>> integ = sens.integrator("decay", 2.0, cvodes_options(reltol=1e-12))
-    >>> out = integ(x0=sens.initial([3.0]), p=0.5)
-    >>> xf, S, P = sens.split(out["xf"])
+    >>> zf = integ(x0=sens.initial([3.0]), p=0.5)["xf"]
+    >>> xf, S, P = sens.split(zf)
     >>> bool(np.allclose([S[0, 0], P[0, 0]], [np.exp(-1.0), -6 * np.exp(-1.0)]))
     True
-    >>> float(out["qf"])          # log det S = integral of tr f_x = -k t
+    >>> float(sens.integrals(zf)[0])          # log det S = integral of tr f_x = -k t
     -1.0
     """
     f = vector_field(rhs, x, p, name=name)
@@ -383,9 +405,22 @@ def with_sensitivities(rhs, x=None, p=None, *, n_directions: int | None = None,
     if m:
         Jp = ca.jacobian(fx, ps)
         parts.append(ca.vec(J @ P + ca.horzcat(*[Jp[:, i] for i in idx])))
-    z = ca.vertcat(xs, ca.vec(S), ca.vec(P))
     base = f.name()
-    ode = ca.Function(f"{base}_variational", [z, ps], [ca.vertcat(*parts)], ["z", "p"],
-                      ["zdot"])
     div = ca.Function(f"{base}_divergence", [xs, ps], [ca.trace(J)], ["x", "p"], ["div"])
-    return SensitivityODE(f, ode, n, n_p, k, idx, bool(log_det), div)
+    quad = None
+    integrands = [ca.trace(J)] if log_det else []
+    if quadrature is not None:
+        if not isinstance(quadrature, ca.Function) or quadrature.n_in() != 2 \
+                or quadrature.size_in(0) != (n, 1) or quadrature.size_in(1) != (n_p, 1) \
+                or quadrature.size2_out(0) != 1:
+            raise ParameterError("quadrature", f"quadrature must be a casadi.Function q(x[{n}], "
+                                 f"p[{n_p}]) -> column vector (got {quadrature!r})", quadrature)
+        quad = ca.Function(f"{base}_quadrature", [xs, ps], [quadrature(xs, ps)], ["x", "p"],
+                           ["q"])
+        integrands.append(quad(xs, ps))
+    Q = ca.vertcat(*integrands) if integrands else sym(0, 1)
+    Qs = sym.sym("Q", Q.numel())
+    z = ca.vertcat(xs, ca.vec(S), ca.vec(P), Qs)
+    ode = ca.Function(f"{base}_variational", [z, ps], [ca.vertcat(*parts, Q)], ["z", "p"],
+                      ["zdot"])
+    return SensitivityODE(f, ode, n, n_p, k, idx, bool(log_det), div, quad, int(Q.numel()))

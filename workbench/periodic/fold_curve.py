@@ -28,11 +28,13 @@ of the two quarter integrals.  With the unknowns
     (q_f + q_b) / K1 = 0,     q = integral of div f over each quarter,
 
 four smooth equations whose Jacobian needs first-order sensitivities only
-(variational equations integrated as states, docs/numerics.md).  Both quarter
-orbits *leave* the saddle's neighbourhood and end at a transversal crossing, so
-the system is well conditioned in ``log(pi - theta_0)`` (the half-return
-formulation of :mod:`~workbench.periodic.fold_newton` ends next to the opposite
-saddle and needs second-order sensitivities).  In reverse time the cubic damping
+(variational equations integrated as states by
+:func:`~workbench.numeric.sensitivity.with_sensitivities`, docs/numerics.md; Eq.
+4.12 itself is the sleigh model's ``pendulum_function``).  Both quarter orbits
+*leave* the saddle's neighbourhood and end at a transversal crossing, so the
+system is well conditioned in ``log(pi - theta_0)`` (the half-return
+formulation, kept as a reference method in ``tests/periodic_references.py``,
+ends next to the opposite saddle and needs second-order sensitivities).  In reverse time the cubic damping
 is a cubic anti-damping whose solutions blow up in finite time past the crossing,
 so the backward quarter runs in the time ``sigma`` with ``dtau/dsigma =
 1/(1 + a omega^2)`` (same orbit, bounded growth); its physical duration is
@@ -62,10 +64,12 @@ import casadi as ca
 import numpy as np
 from scipy.special import ellipk
 
+from workbench.models.sleigh import pendulum_function
+from workbench.numeric.sensitivity import MULTISTEP_METHODS, cvodes_options, with_sensitivities
 from workbench.params import ParameterError, check_int, check_positive
-from workbench.periodic.fold_newton import MULTISTEP_METHODS, FoldPoint, _cvodes_options
+from workbench.results import Result
 
-__all__ = ["FoldCurveOptions", "quarter_fold_function", "fold_by_quarter_orbits",
+__all__ = ["FoldCurveOptions", "FoldPoint", "quarter_fold_function", "fold_by_quarter_orbits",
            "fold_curve", "boundary_from_fold_curve", "MELNIKOV_SLOPE"]
 
 #: ``g(s) / s`` as ``s -> 0``: ``oint omega^4 dt / oint omega^2 dt`` on the separatrix
@@ -137,7 +141,7 @@ class FoldCurveOptions:
         check_int("seed_retries", self.seed_retries, minimum=0, what="a fold-curve setting")
         check_int("check_grid", self.check_grid, minimum=16, what="the certificate grid")
         if self.multistep not in MULTISTEP_METHODS:
-            raise ParameterError("multistep", f"multistep must be one of {MULTISTEP_METHODS} "
+            raise ParameterError("multistep", f"multistep must be one of {list(MULTISTEP_METHODS)} "
                                  f"(got {self.multistep!r})", self.multistep)
         if not self.grow >= 1.0:
             raise ParameterError("grow", f"grow must be >= 1 (got {self.grow!r})", self.grow)
@@ -149,35 +153,68 @@ class FoldCurveOptions:
                                  f"{self.seed_gap!r})", self.seed_gap)
 
 
-def _quarter_odes():
-    """Symbolic right-hand sides of the two quarter orbits in normalised time ``[0, 1]``.
+@dataclass(frozen=True)
+class FoldPoint(Result):
+    """One point of the fold curve (:func:`fold_by_quarter_orbits`, :func:`fold_curve`).
 
-    State of each quarter: ``(theta, omega, q)`` with ``q`` the integral of
-    ``div f``; the backward quarter also carries its physical duration.
+    Attributes
+    ----------
+    success : bool
+        Converged and certified (module docstring).
+    status, message : str
+        Newton's outcome and a human-readable account.
+    K1, theta0, t_half : float
+        Fold gain [1/s], amplitude [rad] and half period [s].
+    residual : float
+        Infinity norm of the four residuals at the returned point.
+    iterations : int
+        Damped Newton iterations.
     """
-    a, K1, K2 = ca.SX.sym("a"), ca.SX.sym("K1"), ca.SX.sym("K2")
-    T_f, T_b = ca.SX.sym("T_f"), ca.SX.sym("T_b")
-    x_f, x_b = ca.SX.sym("x_f", 3), ca.SX.sym("x_b", 4)
 
-    def field(x):
-        th, w = x[0], x[1]
-        return ca.vertcat(w, -a * w**3 + K1 * w - K2 * ca.sin(th)), K1 - 3 * a * w**2
+    K1: float
+    theta0: float
+    t_half: float
+    residual: float
+    iterations: int
 
-    f, div = field(x_f)
-    rhs_f = T_f * ca.vertcat(f, div)
-    f, div = field(x_b)
-    c = T_b / (1 + a * x_b[1]**2)          # dtau/dsigma: no finite-time blow-up in reverse
-    rhs_b = ca.vertcat(-c * f, c * div, c)
-    return (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b)
+
+def _quarter_field() -> ca.Function:
+    """Both quarter orbits as one vector field ``quarters(y, q) -> ydot`` on ``s in [0, 1]``.
+
+    ``y = (theta_f, omega_f, q_f, theta_b, omega_b, q_b)``, ``q = (a, K1, K2, T_f, T_b)``;
+    Eq. 4.12 is the sleigh model's :func:`~workbench.models.sleigh.pendulum_function` and
+    ``div f`` its Jacobian's trace (CasADi AD).  The forward quarter runs in
+    ``tau = T_f s``; the backward one in ``sigma = T_b s`` with ``dtau/dsigma =
+    -1/(1 + a omega^2)`` (no finite-time blow-up in reverse time).
+    """
+    pend = pendulum_function()
+    x2 = ca.SX.sym("x", 2)
+    prm = ca.SX.sym("prm", 3)
+    f2 = pend(x2, prm)
+    div = ca.Function("pendulum_divergence", [x2, prm], [ca.trace(ca.jacobian(f2, x2))])
+    y, q = ca.SX.sym("y", 6), ca.SX.sym("q", 5)
+    a, T_f, T_b = q[0], q[3], q[4]
+    xf, xb, pq = y[0:2], y[3:5], q[0:3]
+    c = T_b / (1 + a * xb[1] ** 2)
+    ydot = ca.vertcat(T_f * pend(xf, pq), T_f * div(xf, pq), -c * pend(xb, pq), c * div(xb, pq))
+    return ca.Function("quarters", [y, q], [ydot], ["x", "p"], ["xdot"])
+
+
+@functools.lru_cache(maxsize=None)
+def _quarter_sensitivities():
+    """The two quarters with d/d theta_0 (one seeded direction), d/dK1 and d/da, and the
+    backward quarter's physical duration as a quadrature."""
+    field = _quarter_field()
+    y, q = ca.SX.sym("y", 6), ca.SX.sym("q", 5)
+    duration = ca.Function("backward_duration", [y, q], [q[4] / (1 + q[0] * y[4] ** 2)])
+    return with_sensitivities(field, n_directions=1, wrt_p=[1, 0], quadrature=duration)
 
 
 def _quarter_cvodes_options(reltol: float, multistep: str, max_num_steps: int) -> dict:
     """CVODES options of both quarter-orbit integrators: a rejected Newton trial may fail
     to integrate, so the step limit is low and CVODES' own warnings are off."""
-    opts = _cvodes_options(reltol, multistep)
-    opts.update(max_num_steps=int(max_num_steps), disable_internal_warnings=True,
-                show_eval_warnings=False)
-    return opts
+    return cvodes_options(reltol=reltol, multistep=multistep, max_num_steps=max_num_steps,
+                          quiet=True)
 
 
 @functools.lru_cache(maxsize=None)
@@ -187,48 +224,32 @@ def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
 
     ``z = (log(pi - theta_0), K1, log T_f, log T_b)``, ``p = (a, K2)``; ``r`` the four
     residuals of the module docstring, ``J = dr/dz`` and ``dr_da`` exact (variational
-    equations of both quarters integrated as states in one CVODES run), ``t_half``
-    the physical half period ``T_f + tau_b``.
+    equations of both quarters, :func:`~workbench.numeric.sensitivity.with_sensitivities`,
+    integrated in one CVODES run), ``t_half`` the physical half period ``T_f + tau_b``.
     """
-    (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b) = _quarter_odes()
-    theta = ca.vertcat(K1, a)
-    P_f, P_b = ca.SX.sym("P_f", 3, 3), ca.SX.sym("P_b", 3, 3)   # d(x)/d(theta_0, K1, a)
-    rb3 = rhs_b[:3]
-
-    def variational(rhs, x, P):
-        A = ca.jacobian(rhs, x)
-        return ca.horzcat(A @ P[:, 0], A @ P[:, 1:] + ca.jacobian(rhs, theta))
-
-    X = ca.vertcat(x_f, ca.vec(P_f), x_b, ca.vec(P_b))
-    ode = ca.vertcat(rhs_f, ca.vec(variational(rhs_f, x_f, P_f)), rhs_b,
-                     ca.vec(variational(rb3, x_b[:3], P_b)))
-    integ = ca.integrator("quarter_fold_cvodes", "cvodes",
-                          {"x": X, "p": ca.vertcat(a, K1, K2, T_f, T_b), "ode": ode},
-                          0.0, 1.0, _quarter_cvodes_options(reltol, multistep, max_num_steps))
-    speed_f = ca.Function("rhs_f", [x_f, a, K1, K2, T_f], [rhs_f])
-    speed_b = ca.Function("rhs_b", [x_b, a, K1, K2, T_b], [rb3])
-
+    sens = _quarter_sensitivities()
+    integ = sens.integrator("quarter_fold_cvodes", 1.0,
+                            _quarter_cvodes_options(reltol, multistep, max_num_steps))
     z, p = ca.MX.sym("z", 4), ca.MX.sym("p", 2)
     gap = ca.exp(z[0])
     th0, k1, tf, tb = ca.pi - gap, z[1], ca.exp(z[2]), ca.exp(z[3])
-    P0 = ca.vec(ca.horzcat(ca.vertcat(1, 0, 0), ca.DM.zeros(3, 2)))
-    X0 = ca.vertcat(th0, 0, 0, P0, th0, 0, 0, 0, P0)
-    out = integ(x0=X0, p=ca.vertcat(p[0], k1, p[1], tf, tb))["xf"]
-    e_f, Ph_f = out[0:3], ca.reshape(out[3:12], 3, 3)
-    e_b, tau_b, Ph_b = out[12:15], out[15], ca.reshape(out[16:25], 3, 3)
-    # d(end state)/d(log T) is the scaled field at the end (autonomous flow)
-    d_tf = speed_f(e_f, p[0], k1, p[1], tf)
-    d_tb = speed_b(ca.vertcat(e_b, tau_b), p[0], k1, p[1], tb)
-    zero = ca.DM.zeros(3, 1)
-    D_f = ca.horzcat(-gap * Ph_f[:, 0], Ph_f[:, 1], d_tf, zero)
-    D_b = ca.horzcat(-gap * Ph_b[:, 0], Ph_b[:, 1], zero, d_tb)
-    q = e_f[2] + e_b[2]
-    r = ca.vertcat(e_f[0], e_b[0], e_f[1] + e_b[1], q / k1)
+    q = ca.vertcat(p[0], k1, p[1], tf, tb)
+    seed = ca.DM([1, 0, 0, 1, 0, 0])
+    zf = integ(x0=sens.initial(ca.vertcat(th0, 0, 0, th0, 0, 0), seed), p=q)["xf"]
+    y, S, P = sens.split(zf)                        # S: d/dtheta_0; P: d/dK1, d/da
+    tau_b = sens.integrals(zf)[0]
+    # d(end state)/d(log T) is the normalised field at the end (autonomous flow)
+    d_logT = sens.rhs(y, q)
+    D = ca.horzcat(-gap * S, P[:, 0])               # d y / d(log gap, K1)
+    D_f = ca.horzcat(D[0:3, :], d_logT[0:3], ca.DM.zeros(3, 1))
+    D_b = ca.horzcat(D[3:6, :], ca.DM.zeros(3, 1), d_logT[3:6])
+    qsum = y[2] + y[5]
+    r = ca.vertcat(y[0], y[3], y[1] + y[4], qsum / k1)
     dq = D_f[2, :] + D_b[2, :]
     J = ca.vertcat(D_f[0, :], D_b[0, :], D_f[1, :] + D_b[1, :],
-                   dq / k1 - ca.horzcat(0, q / k1**2, 0, 0))
-    dr_da = ca.vertcat(Ph_f[0, 2], Ph_b[0, 2], Ph_f[1, 2] + Ph_b[1, 2],
-                       (Ph_f[2, 2] + Ph_b[2, 2]) / k1)
+                   dq / k1 - ca.horzcat(0, qsum / k1**2, 0, 0))
+    da = P[:, 1]
+    dr_da = ca.vertcat(da[0], da[3], da[1] + da[4], (da[2] + da[5]) / k1)
     return ca.Function("quarter_fold", [z, p], [r, J, dr_da, tf + tau_b],
                        ["z", "p"], ["r", "J", "dr_da", "t_half"])
 
@@ -236,12 +257,11 @@ def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
 @functools.lru_cache(maxsize=None)
 def _quarter_grid(reltol: float, multistep: str, n: int, max_num_steps: int) -> ca.Function:
     """Both quarter orbits (without sensitivities) on ``n - 1`` interior grid points."""
-    (a, K1, K2, T_f, T_b), (x_f, rhs_f), (x_b, rhs_b) = _quarter_odes()
+    field = _quarter_field()
+    y, q = ca.SX.sym("y", 6), ca.SX.sym("q", 5)
     grid = list(np.linspace(0.0, 1.0, n + 1)[1:-1])
-    return ca.integrator("quarter_check", "cvodes",
-                         {"x": ca.vertcat(x_f, x_b), "p": ca.vertcat(a, K1, K2, T_f, T_b),
-                          "ode": ca.vertcat(rhs_f, rhs_b)}, 0.0, grid,
-                         _quarter_cvodes_options(reltol, multistep, max_num_steps))
+    return ca.integrator("quarter_check", "cvodes", {"x": y, "p": q, "ode": field(y, q)}, 0.0,
+                         grid, _quarter_cvodes_options(reltol, multistep, max_num_steps))
 
 
 def _admissible(z: np.ndarray, options: FoldCurveOptions) -> bool:
@@ -271,7 +291,7 @@ def _certify(z, p, options) -> str | None:
     grid = _quarter_grid(options.reltol, options.multistep, options.check_grid,
                          options.max_num_steps)
     try:
-        traj = np.asarray(grid(x0=[th0, 0, 0, th0, 0, 0, 0],
+        traj = np.asarray(grid(x0=[th0, 0, 0, th0, 0, 0],
                                p=[p[0], z[1], p[1], math.exp(z[2]), math.exp(z[3])])["xf"])
     except RuntimeError as exc:
         return f"certificate integration failed ({str(exc).splitlines()[-1][:120]})"
@@ -336,10 +356,11 @@ def fold_by_quarter_orbits(a: float, K2: float, z0,
     check_positive("K2", K2, what="heading gain in 1/s^2, Eq. 4.12")
     z = np.asarray(z0, dtype=float).copy()
     if z.shape != (4,) or not _admissible(z, options):
-        return (FoldPoint(False, "bad_start", f"the start z0={np.ravel(z).tolist()} is not "
-                          "admissible (need shape (4,), log(pi - theta_0) < log(pi), K1 > 0, "
-                          f"log T < log_time_max={options.log_time_max:g})",
-                          math.nan, math.nan, math.nan, math.inf, 0), z, None)
+        return (FoldPoint(math.nan, math.nan, math.nan, math.inf, 0, success=False,
+                          status="bad_start",
+                          message=f"the start z0={np.ravel(z).tolist()} is not admissible "
+                          "(need shape (4,), log(pi - theta_0) < log(pi), K1 > 0, "
+                          f"log T < log_time_max={options.log_time_max:g})"), z, None)
     p = np.array([a, K2], dtype=float)
     z, ev, it, status = _newton(z, p, options)
     res = float(np.max(np.abs(ev[0]))) if ev is not None else math.inf
@@ -354,8 +375,8 @@ def fold_by_quarter_orbits(a: float, K2: float, z0,
     if why is None:
         msg = (f"fold K1={K1:.10g} at theta0={th0:.8g}, t*={t_half:.6g} s; residual "
                f"{res:.1e} after {it} damped Newton iterations")
-        return FoldPoint(True, status, msg, K1, th0, t_half, res, it), z, ev
-    return FoldPoint(False, status, why, K1, th0, t_half, res, it), z, ev
+        return FoldPoint(K1, th0, t_half, res, it, status=status, message=msg), z, ev
+    return FoldPoint(K1, th0, t_half, res, it, success=False, status=status, message=why), z, ev
 
 
 def _seed_start(s: float, options: FoldCurveOptions) -> np.ndarray:
@@ -375,8 +396,8 @@ def _tangent(s: float, ev) -> np.ndarray | None:
 
 
 def _failed(msg: str) -> FoldPoint:
-    return FoldPoint(False, "continuation_failed", msg, math.nan, math.nan, math.nan,
-                     math.inf, 0)
+    return FoldPoint(math.nan, math.nan, math.nan, math.inf, 0, success=False,
+                     status="continuation_failed", message=msg)
 
 
 def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float, FoldPoint]:

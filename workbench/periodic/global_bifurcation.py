@@ -65,16 +65,6 @@ class BoundaryOptions:
     bracket_rel : float
         Initial relative half-width of the bracket around a continuation
         prediction (default 0.01; doubled until the sign changes).
-    family_theta_min, family_edge : float
-        The cycle family is searched for its largest gain over amplitudes
-        ``theta_0`` in ``[family_theta_min, pi - family_edge]`` (defaults 1.5
-        and 0.02 rad; next to ``pi`` the half period diverges).
-    family_xatol : float
-        Amplitude tolerance of the bounded maximisation (default 1e-3 rad;
-        ``K1`` is flat there, so its error is of order ``xatol^2``).
-    fold_start_gap : float
-        ``pi - theta_0`` of the first fold-Newton guess (default 0.08 rad;
-        the folds found lie 0.06-0.09 rad short of the saddle).
     """
 
     k1_tol: float = 1e-5
@@ -85,14 +75,10 @@ class BoundaryOptions:
     sim_growth: float = 3.0
     sim_reltol: float = 1e-8
     bracket_rel: float = 0.01
-    family_theta_min: float = 1.5
-    family_edge: float = 0.02
-    family_xatol: float = 1e-3
-    fold_start_gap: float = 0.08
 
     def __post_init__(self) -> None:
         for name in ("k1_tol", "manifold_offset", "start_offset", "sim_periods",
-                     "sim_growth", "sim_reltol", "bracket_rel", "fold_start_gap"):
+                     "sim_growth", "sim_reltol", "bracket_rel"):
             check_positive(name, getattr(self, name), what="boundary-method setting")
         if not isinstance(self.manifold_grid, int) or self.manifold_grid < 16:
             raise ParameterError("manifold_grid", f"manifold_grid must be an integer >= 16 "
@@ -148,10 +134,12 @@ def splitting_function(a: float, K1: float, K2: float,
         if k_turn < steps or k_pass < steps:
             dt = horizon / steps
             if k_turn <= k_pass:   # omega crosses 0 in (t_k, t_k+1)
-                xc = _refine_crossing(flow, p, traj[k_turn], dt, component=1, level=0.0)
+                xc, _ = flow.section_crossing(traj[k_turn], p, dt, index=1, tol=1e-13,
+                                              max_iter=30)
                 if xc[0] < math.pi:
                     return float(xc[0] - math.pi)
-            xc = _refine_crossing(flow, p, traj[k_pass], dt, component=0, level=math.pi)
+            xc, _ = flow.section_crossing(traj[k_pass], p, dt, index=0, level=math.pi,
+                                          tol=1e-13, max_iter=30)
             return float(xc[1])
         x = traj[-1]       # still near the saddle: continue from the end point
     raise RuntimeError("splitting function: no event; the manifold stays near the saddle")
@@ -218,32 +206,6 @@ def _root_one_sided_secant(fun, lo: float, hi: float, f_lo: float, f_hi: float,
                 hi, f_hi = mid, f_mid
                 pos.append((mid, f_mid))
     return 0.5 * (lo + hi), n_eval
-
-
-def _refine_crossing(flow: FlowMap, p: np.ndarray, x_k: np.ndarray, dt: float,
-                     component: int, level: float, n_newton: int = 30) -> np.ndarray:
-    """State where ``x[component] = level`` within one grid step (safeguarded Newton in time).
-
-    ``dt`` may be negative (backward integration).
-    """
-    lo, hi = 0.0, dt
-    t = 0.5 * dt
-    g0 = x_k[component] - level
-    xt = np.asarray(x_k, dtype=float)
-    for _ in range(n_newton):
-        xt = np.asarray(flow.flow(x0=x_k, p=p, tau=t)["xf"]).ravel()
-        g = xt[component] - level
-        if abs(g) < 1e-13:
-            break
-        if g * g0 > 0:
-            lo = t
-        else:
-            hi = t
-        dg = flow.f(xt, p)[component] * np.sign(dt)
-        t_new = t - g / dg * np.sign(dt) if dg != 0 else 0.5 * (lo + hi)
-        inside = min(lo, hi) < t_new < max(lo, hi)
-        t = t_new if inside else 0.5 * (lo + hi)
-    return xt
 
 
 def spins_from_origin(a: float, K1: float, K2: float,

@@ -1,4 +1,4 @@
-"""Periodic orbits of autonomous ODEs by Newton shooting.
+"""Periodic orbits of autonomous ODEs by Newton shooting, with a certificate.
 
 Unknowns are the state(s) on the orbit and the period ``T``.  The phase of an
 autonomous orbit is free, so one scalar phase condition closes the system:
@@ -14,8 +14,36 @@ and multiple shooting with ``N`` segments of duration ``T / N`` solves
 
     phi_{T/N}(x_i) - x_{i+1} = 0 (i = 0..N-1, x_N := x_0),    phase(x_0) = 0.
 
-Jacobians are exact: CVODES forward sensitivities (``FlowMap.flow_sens``).
-The monodromy matrix is the product of the segment Jacobians.
+Jacobians are exact (variational equations, :class:`~workbench.numeric.FlowMap`);
+the monodromy matrix is the product of the segment Jacobians.
+
+Multiple shooting starts from a simulation of the guess (the nodes on the
+simulated trajectory).  On one trajectory its Newton step in ``(x_0, T)`` is the
+single-shooting step, but after a step the nodes sit at their linear
+predictions, which for strongly nonlinear orbits (relaxation oscillations) can
+be far off: from a period guess 5 % off, plain multiple shooting failed where
+single shooting converged.  So the iteration is globalised on one trajectory:
+until a full multiple-shooting step contracts the residual fourfold, the
+line-search trials have their nodes re-simulated from the trial ``x_0`` (each
+step is then the single-shooting step); after that, plain multiple-shooting
+steps converge quadratically with the conditioning of short segments, and a
+failed step returns to the globalised phase.  N > 1 is thereby as robust as
+N = 1 from the same guess (tested on the Van der Pol oscillator).
+
+Certificate.  A zero of the shooting equations is not yet an orbit: an
+equilibrium solves them for every ``T`` and so does any point as ``T -> 0``.
+``success`` requires, besides the Newton residual,
+
+* the trivial multiplier 1 with the flow direction as eigenvector:
+  ``|M f - f| / |f|`` within ``trivial_tol`` (relative to ``max(1, ||M||)``);
+* an orbit, not an equilibrium: its diameter (sampled) at least
+  ``equilibrium_tol`` times the reference scale (the distance the Newton
+  iteration travelled from the guess, or the diameter itself), and the speed
+  ``|f|`` along it at least ``stall_tol`` times its mean;
+* the periodicity residual: every segment re-integrated by the plain flow
+  closes to within its expected integration error (``periodicity_factor``).
+
+Otherwise ``status`` says which test failed and why.
 
 References
 ----------
@@ -24,41 +52,95 @@ Free (2019), §4.1.2–4.1.3 for the orbit this is applied to.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
-from workbench.params import ParameterError, check_positive
-from workbench.periodic.floquet import FloquetResult, floquet_analysis
-from workbench.numeric.flow_map import FlowMap
+from workbench.numeric.flow_map import FlowMap, IntegratorOptions
+from workbench.params import ParameterError, check_int, check_positive
+from workbench.periodic.floquet import DEFAULT_RESOLUTION_RTOL, FloquetResult, floquet_analysis
+from workbench.results import Result, data_field
 
-__all__ = ["ShootingOptions", "ShootingResult", "ShootingSystem", "limit_cycle_by_shooting"]
+#: A full multiple-shooting step that divides the residual by this factor (or more) ends the
+#: globalised phase of :func:`_newton` (the iteration is then in Newton's quadratic regime).
+LOCAL_CONTRACTION = 0.25
+
+__all__ = ["ShootingOptions", "ShootingResult", "ShootingSystem", "OrbitCertificate",
+           "limit_cycle_by_shooting", "as_flow_map", "certify_orbit"]
 
 
 @dataclass(frozen=True)
 class ShootingOptions:
-    """Newton-shooting settings.
+    """Newton-shooting and certificate settings.
 
     Parameters
     ----------
     n_segments : int
         1 for single shooting, ``N > 1`` for multiple shooting.
     tol : float
-        Convergence when the infinity norm of the residual (periodicity and
-        phase) is below ``tol`` (default 1e-10).
+        Newton convergence when the infinity norm of the residual (periodicity
+        and phase) is below ``tol`` times ``min(1, diameter)`` of the orbit
+        (default 1e-10: absolute for orbits of unit size or more, relative for
+        smaller ones, so a small orbit is resolved as well as a unit one and a
+        slow spiral near a focus is not mistaken for an orbit).
     max_iter : int
         Maximum Newton iterations (default 30).
     max_halvings : int
         Backtracking steps of the damped Newton line search (default 8).
+    trivial_tol : float
+        Certificate: the flow direction is an eigenvector of ``M`` with
+        multiplier 1, ``|M f - f| / |f|`` at most this times ``max(1, ||M||_2)``
+        (default 1e-6; ``M`` carries an error proportional to ``||M||``, large on
+        unstable orbits).  The residual, not the eigenvalue, is tested: at a fold
+        the multiplier 1 is double (a Jordan block) and its computed eigenvalues
+        split by ``sqrt(error)``, while ``M f = f`` stays accurate.
+    periodicity_factor : float
+        Certificate: each segment, re-integrated without sensitivities, closes
+        to ``tol`` plus this times the CVODES ``reltol`` times the segment's
+        growth ``max(1, ||d phi / d x_0||)`` times ``max(1, max |x|)`` (default
+        1e3: the global error of an integration is a modest multiple of the local
+        tolerance, amplified by the segment's growth).
+    equilibrium_tol : float
+        Certificate: the orbit's diameter must exceed this times its reference
+        scale (default 1e-6; module docstring).
+    stall_tol : float
+        Certificate: ``min |f| / mean |f|`` along the orbit at least this
+        (default 1e-10).
+    isolation_tol : float
+        Certificate of :func:`limit_cycle_by_shooting`: no nontrivial multiplier
+        within this of 1 (default 1e-8; otherwise the orbit is not isolated --
+        a fold of cycles or a centre -- and Newton's answer is not unique).
+    check_points : int
+        Samples per segment of the certificate and of the orbit's diameter
+        (default 64).
+    error_tol_ratio : float
+        The monodromy's error is estimated by a second integration at CVODES
+        tolerances this many times looser (default 100; the difference, a
+        conservative bound on the tight solution's error, is ``E`` of
+        :func:`~workbench.periodic.floquet.floquet_analysis`).
+    resolution_rtol : float
+        Multipliers whose error bound exceeds this fraction of their modulus are
+        reported as unresolved bounds (default 0.1).
     """
 
     n_segments: int = 1
     tol: float = 1e-10
     max_iter: int = 30
     max_halvings: int = 8
+    trivial_tol: float = 1e-6
+    periodicity_factor: float = 1e3
+    equilibrium_tol: float = 1e-6
+    stall_tol: float = 1e-10
+    isolation_tol: float = 1e-8
+    check_points: int = 64
+    error_tol_ratio: float = 100.0
+    resolution_rtol: float = DEFAULT_RESOLUTION_RTOL
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n_segments, int) or self.n_segments < 1:
+        if not isinstance(self.n_segments, (int, np.integer)) or isinstance(self.n_segments, bool) \
+                or self.n_segments < 1:
             raise ParameterError(
                 "n_segments", f"n_segments must be an integer >= 1 (got {self.n_segments!r}); "
                 "1 is single shooting, N > 1 multiple shooting", self.n_segments)
@@ -66,35 +148,91 @@ class ShootingOptions:
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise ParameterError("max_iter", f"max_iter must be an integer >= 1 "
                                  f"(got {self.max_iter!r})", self.max_iter)
+        check_int("max_halvings", self.max_halvings, minimum=0, what="line-search halvings")
+        for name in ("trivial_tol", "periodicity_factor", "equilibrium_tol", "stall_tol",
+                     "isolation_tol", "resolution_rtol"):
+            check_positive(name, getattr(self, name), what="a shooting certificate tolerance")
+        check_int("check_points", self.check_points, minimum=4,
+                  what="the certificate samples per segment")
+        check_positive("error_tol_ratio", self.error_tol_ratio,
+                       what="the tolerance ratio of the monodromy error estimate")
+        if not self.error_tol_ratio > 1.0:
+            raise ParameterError("error_tol_ratio", f"error_tol_ratio must be > 1 (got "
+                                 f"{self.error_tol_ratio!r})", self.error_tol_ratio)
 
 
-@dataclass
-class ShootingResult:
-    """Outcome of a shooting solve (``success`` False means: do not use the orbit)."""
+@dataclass(frozen=True)
+class OrbitCertificate(Result):
+    """Why an orbit is (or is not) trusted.
 
-    success: bool
-    status: str
-    message: str
+    Attributes
+    ----------
+    trivial_error : float
+        ``|trivial multiplier - 1|``.
+    diameter : float
+        Size of the orbit: the diagonal of the sampled points' bounding box
+        (between the diameter and ``sqrt(n)`` times it).
+    scale : float
+        The reference scale the diameter is compared with.
+    min_speed_ratio : float
+        ``min |f| / mean |f|`` over the samples.
+    periodicity_error : float
+        Largest gap of a segment re-integrated by the plain flow.
+    """
+
+    trivial_error: float
+    diameter: float
+    scale: float
+    min_speed_ratio: float
+    periodicity_error: float
+
+
+@dataclass(frozen=True)
+class ShootingResult(Result):
+    """Outcome of a shooting solve (``success`` False means: do not use the orbit).
+
+    Attributes
+    ----------
+    x0 : ndarray
+        The orbit's point on the phase section (last iterate on failure).
+    period : float
+    iterations : int
+    residual_norm : float
+        Infinity norm of the shooting residual.
+    periodicity_error : float
+        Largest segment gap re-integrated by the plain flow (``inf`` if the
+        Newton iteration failed).
+    nodes : ndarray (N, n)
+    monodromy : ndarray or None
+        Filled when Newton converged (also when the certificate failed).
+    floquet : FloquetResult or None
+        Filled when Newton converged.
+    certificate : OrbitCertificate or None
+        Filled when Newton converged.
+    residual_history : list of float
+    """
+
     x0: np.ndarray
     period: float
     iterations: int
     residual_norm: float
     periodicity_error: float
-    nodes: np.ndarray
+    nodes: np.ndarray = data_field()
     monodromy: np.ndarray | None = None
     floquet: FloquetResult | None = None
+    certificate: OrbitCertificate | None = None
     residual_history: list[float] = field(default_factory=list)
 
-    def to_dict(self) -> dict:
-        out = {
-            "success": self.success, "status": self.status, "message": self.message,
-            "x0": self.x0.tolist(), "period": self.period, "iterations": self.iterations,
-            "residual_norm": self.residual_norm, "periodicity_error": self.periodicity_error,
-            "residual_history": list(self.residual_history),
-        }
-        if self.floquet is not None:
-            out["floquet"] = self.floquet.to_dict()
-        return out
+
+def as_flow_map(flow) -> FlowMap:
+    """A :class:`FlowMap` from a FlowMap (returned as is) or a vector-field Function."""
+    if isinstance(flow, FlowMap):
+        return flow
+    if isinstance(flow, ca.Function):
+        return FlowMap(flow)
+    raise ParameterError("flow", f"flow must be a FlowMap or a casadi.Function f(x, p) -> xdot "
+                         f"(got {type(flow).__name__}); for SX/MX expressions build "
+                         "FlowMap(xdot, x=x, p=p)", flow)
 
 
 class ShootingSystem:
@@ -122,11 +260,16 @@ class ShootingSystem:
         return z[:-1].reshape(self.N, self.n), float(z[-1])
 
     def initial_nodes(self, x0: np.ndarray, period: float, p: np.ndarray) -> np.ndarray:
-        """Nodes along the trajectory from ``x0`` (the initial multiple-shooting guess)."""
+        """Nodes on the simulated trajectory from ``x0`` over ``period``."""
         if self.N == 1:
             return np.asarray(x0, dtype=float).reshape(1, -1)
         traj = self.flow.trajectory(np.asarray(x0, float), p, period, self.N)
         return traj[:-1]
+
+    def project(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``z`` with the nodes re-simulated from ``x_0`` over ``T`` (on one trajectory)."""
+        nodes, T = self.unpack(z)
+        return self.pack(self.initial_nodes(nodes[0], T, p), T)
 
     def evaluate(self, z: np.ndarray, p: np.ndarray, x_ref: np.ndarray,
                  f_ref: np.ndarray, with_param_jac: bool = False):
@@ -140,14 +283,17 @@ class ShootingSystem:
         DRp : (N n + 1, n_p) array or None
             ``dR/dp`` when ``with_param_jac`` (for continuation).
         """
+        R, DR, jx, DRp, _ = self._evaluate(z, p, x_ref, f_ref, with_param_jac)
+        return R, DR, jx, DRp
+
+    def _evaluate(self, z, p, x_ref, f_ref, with_param_jac=False):
         nodes, T = self.unpack(z)
         N, n = self.N, self.n
-        tau = T / N
-        out = self.flow.sens_map(N, with_param_jac)(x0=nodes.T, p=np.asarray(p), tau=tau)
+        out = self.flow.sens_map(N, with_param_jac)(x0=nodes.T, p=np.asarray(p), tau=T / N)
         xf = np.asarray(out["xf"]).T                                   # (N, n)
         jx = np.asarray(out["dxf_dx0"]).reshape(n, N, n).transpose(1, 0, 2)
         jt = np.asarray(out["dxf_dtau"]).T                             # (N, n)
-        n_p = self.flow.n_p
+        log_det = float(np.sum(np.asarray(out["log_det"])))
         nxt = np.roll(np.arange(N), -1)
         R = np.empty(N * n + 1)
         DR = np.zeros((N * n + 1, N * n + 1))
@@ -161,11 +307,12 @@ class ShootingSystem:
         DR[-1, :n] = f_ref
         DRp = None
         if with_param_jac:
+            n_p = self.flow.n_p
             jp = np.asarray(out["dxf_dp"]).reshape(n, N, n_p).transpose(1, 0, 2)
             DRp = np.zeros((N * n + 1, n_p))
             for i in range(N):
                 DRp[i * n:(i + 1) * n] = jp[i]
-        return R, DR, jx, DRp
+        return R, DR, jx, DRp, log_det
 
     def monodromy(self, seg_jac: np.ndarray) -> np.ndarray:
         """``M = J_{N-1} ... J_1 J_0`` from the segment Jacobians."""
@@ -174,34 +321,172 @@ class ShootingSystem:
             M = Ji @ M
         return M
 
+    def floquet(self, z: np.ndarray, p: np.ndarray, seg_jac: np.ndarray, log_det: float,
+                options: ShootingOptions, estimate_error: bool = True) -> FloquetResult:
+        """Multipliers at a converged ``z`` with the monodromy's error estimate.
 
-def limit_cycle_by_shooting(flow: FlowMap, p: np.ndarray, x0_guess: np.ndarray,
-                            period_guess: float, options: ShootingOptions | None = None,
-                            x_ref: np.ndarray | None = None) -> ShootingResult:
-    """Find a periodic orbit of ``x' = f(x, p)`` by damped Newton shooting.
+        ``estimate_error`` re-integrates the segments at ``error_tol_ratio`` looser
+        CVODES tolerances; otherwise the trivial residual is the estimate.
+        """
+        nodes, T = self.unpack(z)
+        M = self.monodromy(seg_jac)
+        E, log_err = None, 0.0
+        if estimate_error:
+            o = self.flow.options
+            r = options.error_tol_ratio
+            loose = self.flow.with_options(IntegratorOptions(
+                reltol=o.reltol * r, abstol=o.abstol * r, max_num_steps=o.max_num_steps,
+                multistep=o.multistep))
+            out = loose.sens_map(self.N)(x0=nodes.T, p=np.asarray(p), tau=T / self.N)
+            jl = np.asarray(out["dxf_dx0"]).reshape(self.n, self.N, self.n).transpose(1, 0, 2)
+            E = float(np.linalg.norm(M - self.monodromy(jl), 2))
+            log_err = abs(float(np.sum(np.asarray(out["log_det"]))) - log_det)
+        return floquet_analysis(M, self.flow.f(nodes[0], p), monodromy_error=E,
+                                log_product=log_det, log_product_error=log_err,
+                                resolution_rtol=options.resolution_rtol)
+
+
+def _sample_orbit(system: ShootingSystem, z: np.ndarray, p: np.ndarray, m: int):
+    """Segments sampled at ``m + 1`` points each, all samples, and the orbit's size."""
+    nodes, T = system.unpack(z)
+    segs = system.flow.trajectories(nodes, p, T / system.N, m)
+    samples = segs[:, :-1].reshape(-1, system.n)
+    # the bounding box's diagonal: within sqrt(n) of the diameter, linear in the samples
+    diameter = float(np.linalg.norm(np.ptp(samples, axis=0)))
+    return segs, samples, diameter
+
+
+def certify_orbit(system: ShootingSystem, z: np.ndarray, p: np.ndarray, fl: FloquetResult,
+                  seg_jac: np.ndarray, scale: float, options: ShootingOptions,
+                  period_scale: float | None = None,
+                  check_isolation: bool = False) -> OrbitCertificate:
+    """The certificate of a converged shooting solution (module docstring).
 
     Parameters
     ----------
-    flow : FlowMap
-        Flow map of the vector field.
+    system : ShootingSystem
+    z : array
+        Converged unknowns.
+    p : array
+    fl : FloquetResult
+        Its multipliers.
+    seg_jac : (N, n, n) array
+        Segment state Jacobians (their norms scale the periodicity test).
+    scale : float
+        Reference scale for the equilibrium test (e.g. the distance from the guess).
+    options : ShootingOptions
+    period_scale : float, optional
+        A typical period (the guess): a collapse of ``T`` below ``equilibrium_tol``
+        times it is reported as such.
+    check_isolation : bool
+        Also require no nontrivial multiplier within ``isolation_tol`` of 1 (a
+        lone shooting solve; continuation passes folds on purpose).
+    """
+    nodes, T = system.unpack(z)
+    flow, N = system.flow, system.N
+    try:
+        segs, samples, diameter = _sample_orbit(system, z, p, options.check_points)
+    except RuntimeError as exc:
+        return OrbitCertificate(fl.trivial_error, math.nan, scale, math.nan, math.inf,
+                                success=False, status="integrator",
+                                message=f"certificate integration failed: {exc}")
+    samples = np.vstack([s[:-1] for s in segs])
+    size = max(1.0, float(np.max(np.abs(samples))))
+    gaps = np.array([np.max(np.abs(segs[i][-1] - nodes[(i + 1) % N])) for i in range(N)])
+    per_err = float(np.max(gaps))
+    growth = np.array([max(1.0, float(np.linalg.norm(J, 2))) for J in seg_jac])
+    allowed = options.tol + options.periodicity_factor * flow.options.reltol * growth * size
+    worst = int(np.argmax(gaps / allowed))
+    m_norm = max(1.0, float(np.linalg.norm(system.monodromy(seg_jac), 2)))
+    ref = max(scale, diameter)
+    speeds = np.linalg.norm(flow.f_many(samples, p), axis=1)
+    mean_speed = float(np.mean(speeds))
+    ratio = float(np.min(speeds) / mean_speed) if mean_speed > 0 else 0.0
+    status, msg = "certified", ""
+    if not diameter > options.equilibrium_tol * ref:
+        status = "equilibrium"
+        what = ("the period collapsed to 0" if period_scale is not None
+                and T < options.equilibrium_tol * period_scale else "converged to an equilibrium")
+        msg = (f"{what}: the orbit's diameter {diameter:.2e} is below equilibrium_tol = "
+               f"{options.equilibrium_tol:g} times its scale {ref:.2e} (x0 = "
+               f"{np.array2string(nodes[0], precision=6)}, T = {T:.6g}, |f| <= "
+               f"{float(np.max(speeds)):.1e})")
+    elif not fl.eigvec_residual <= options.trivial_tol * m_norm:
+        status = "trivial_multiplier"
+        msg = (f"trivial multiplier {fl.trivial:.6g}, not 1 (|M f - f|/|f| = "
+               f"{fl.eigvec_residual:.1e} > trivial_tol {options.trivial_tol:g} x max(1, ||M||)"
+               f" = {options.trivial_tol * m_norm:.1e}): the monodromy is not that of an orbit "
+               "through x0, or is inaccurate (tighten the CVODES tolerances)")
+    elif not ratio >= options.stall_tol:
+        status = "stalls"
+        msg = (f"the speed |f| falls to {ratio:.1e} of its mean along the orbit (stall_tol "
+               f"{options.stall_tol:g}): it passes (through) an equilibrium")
+    elif check_isolation and _near_one(fl) is not None and \
+            abs(_near_one(fl) - 1.0) <= options.isolation_tol:
+        status = "not_isolated"
+        msg = (f"a nontrivial multiplier {_near_one(fl):.10g} equals 1 within isolation_tol "
+               f"{options.isolation_tol:g}: the orbit is not isolated (a fold of cycles or a "
+               "centre), so this zero of the shooting equations is not unique")
+    elif not np.all(gaps <= allowed):
+        status = "periodicity"
+        msg = (f"segment {worst} re-integrated without sensitivities misses the next node by "
+               f"{gaps[worst]:.1e} > {allowed[worst]:.1e} (tol + periodicity_factor x reltol x "
+               f"growth {growth[worst]:.3g} x size {size:.3g}): the Newton solution is not "
+               "an orbit of the plain flow")
+    ok = status == "certified"
+    if ok:
+        msg = (f"trivial multiplier error {fl.trivial_error:.1e}, diameter {diameter:.3g}, "
+               f"min/mean speed {ratio:.1e}, periodicity {per_err:.1e}")
+    return OrbitCertificate(fl.trivial_error, diameter, ref, ratio, per_err, success=ok,
+                            status=status, message=msg)
+
+
+def _near_one(fl: FloquetResult) -> complex | None:
+    """The nontrivial multiplier closest to 1 (resolved value, else raw eigenvalue)."""
+    lam = np.where(fl.resolved[1:], fl.multipliers[1:], fl.eigenvalues[1:])
+    if lam.size == 0:
+        return None
+    return complex(lam[np.argmin(np.abs(lam - 1.0))])
+
+
+def limit_cycle_by_shooting(flow, p, x0_guess, period_guess: float,
+                            options: ShootingOptions | None = None,
+                            x_ref=None) -> ShootingResult:
+    """Find and certify a periodic orbit of ``x' = f(x, p)`` by damped Newton shooting.
+
+    Parameters
+    ----------
+    flow : FlowMap or casadi.Function
+        Flow map of the vector field, or the vector field itself (a Function
+        ``f(x, p) -> xdot`` taken by position; a FlowMap is then built, so pass
+        the FlowMap when solving repeatedly).
     p : array_like
-        Numeric parameter vector.
+        Numeric parameter vector (``[]`` for a field without parameters).
     x0_guess : array_like
         A point near the orbit.
     period_guess : float
         Guess of the period [s], > 0.
     options : ShootingOptions, optional
-        Segments, tolerance, iteration limits.
+        Segments, tolerances, iteration limits, certificate.
     x_ref : array_like, optional
         Reference point of the phase condition (default ``x0_guess``).
 
     Returns
     -------
     ShootingResult
-        ``success`` only when the residual is below ``options.tol``; then
-        ``monodromy`` and ``floquet`` are filled.  On failure, ``status`` is
-        ``"max_iter"``, ``"line_search"``, ``"singular"``, ``"integrator"`` or
-        ``"nonpositive_period"`` and the last iterate is reported, not an orbit.
+        ``success`` only when Newton converged and the certificate holds (module
+        docstring).  ``status``: ``"converged"``; Newton failures ``"max_iter"``,
+        ``"line_search"``, ``"singular"``, ``"integrator"``,
+        ``"nonpositive_period"`` (last iterate reported, not an orbit); certificate
+        failures ``"equilibrium"``, ``"trivial_multiplier"``, ``"stalls"``,
+        ``"periodicity"`` (``monodromy``, ``floquet`` and ``certificate`` filled
+        so the reason can be inspected).
+
+    Raises
+    ------
+    ParameterError
+        For inputs of the wrong shape, a non-positive period guess, or a
+        reference point where the field vanishes.
 
     Examples
     --------
@@ -209,14 +494,15 @@ def limit_cycle_by_shooting(flow: FlowMap, p: np.ndarray, x0_guess: np.ndarray,
     >>> prm = SleighParams()
     >>> res = limit_cycle_by_shooting(FlowMap(autonomous_function()),
     ...     prm.closed_loop_vector(), prm.theory_guess(), prm.natural_period())
-    >>> res.success
-    True
+    >>> res.success, res.status
+    (True, 'converged')
     """
     options = options or ShootingOptions()
+    flow = as_flow_map(flow)
     check_positive("period_guess", period_guess, what="initial period guess in s")
-    p = np.asarray(p, dtype=float)
-    x0_guess = np.asarray(x0_guess, dtype=float)
-    x_ref = x0_guess if x_ref is None else np.asarray(x_ref, dtype=float)
+    p = flow.params(p)
+    x0_guess = flow.state(x0_guess, "x0_guess")
+    x_ref = x0_guess if x_ref is None else flow.state(x_ref, "x_ref")
     f_ref = flow.f(x_ref, p)
     if not np.linalg.norm(f_ref) > 0:
         raise ParameterError("x_ref", "x_ref is an equilibrium (f(x_ref) = 0); the phase condition "
@@ -226,59 +512,131 @@ def limit_cycle_by_shooting(flow: FlowMap, p: np.ndarray, x0_guess: np.ndarray,
     system = ShootingSystem(flow, options.n_segments)
     try:
         z = system.pack(system.initial_nodes(x0_guess, period_guess, p), period_guess)
-        return _newton(system, z, p, x_ref, f_ref, options)
     except RuntimeError as exc:   # CVODES failure inside CasADi
-        nodes = np.atleast_2d(x0_guess)
-        return ShootingResult(False, "integrator", f"CVODES failed: {exc}", x0_guess,
-                              float(period_guess), 0, np.inf, np.inf, nodes)
+        return ShootingResult(x0_guess, float(period_guess), 0, math.inf, math.inf,
+                              nodes=np.atleast_2d(x0_guess), success=False, status="integrator",
+                              message=f"CVODES failed simulating the guess: {exc}")
+    newton = _newton(system, z, p, x_ref, f_ref, options, x0_guess)
+    if not newton.success:
+        return newton
+    z = system.pack(newton.nodes, newton.period)
+    scale = float(np.max(np.abs(newton.x0 - x0_guess)))
+    return _certified(system, z, p, newton, scale, options, float(period_guess))
+
+
+def _certified(system, z, p, newton: ShootingResult, scale: float,
+               options: ShootingOptions, period_scale: float | None) -> ShootingResult:
+    R, DR, jx, _, log_det = system._evaluate(z, p, newton.x0, system.flow.f(newton.x0, p))
+    fl = system.floquet(z, p, jx, log_det, options)
+    cert = certify_orbit(system, z, p, fl, jx, scale, options, period_scale,
+                         check_isolation=True)
+    ok = cert.success
+    msg = (f"{newton.message}; certified: {cert.message}" if ok
+           else f"Newton converged but the result is not an orbit: {cert.message}")
+    return ShootingResult(newton.x0, newton.period, newton.iterations, newton.residual_norm,
+                          cert.periodicity_error, nodes=newton.nodes,
+                          monodromy=system.monodromy(jx), floquet=fl, certificate=cert,
+                          residual_history=newton.residual_history, success=ok,
+                          status="converged" if ok else cert.status, message=msg)
 
 
 def _newton(system: ShootingSystem, z: np.ndarray, p: np.ndarray, x_ref: np.ndarray,
-            f_ref: np.ndarray, options: ShootingOptions) -> ShootingResult:
+            f_ref: np.ndarray, options: ShootingOptions, x0_guess: np.ndarray) -> ShootingResult:
+    """Damped Newton, globalised on one trajectory (module docstring); ``success`` = converged.
+
+    Global phase (nodes on one simulated trajectory): the trial points of the line
+    search are projected (nodes re-simulated from the trial ``x_0`` over the trial
+    ``T``), which makes every step the single-shooting step.  Once a full
+    multiple-shooting step contracts the residual by ``LOCAL_CONTRACTION``, the
+    local phase takes plain multiple-shooting steps (quadratic convergence, the
+    conditioning of short segments); a failed local line search projects the
+    current iterate and returns to the global phase.
+    """
     history: list[float] = []
+    local = system.N == 1       # single shooting has nothing to project
+    it = 0
 
-    def fail(status: str, message: str, it: int, rnorm: float) -> ShootingResult:
+    def result(ok: bool, status: str, message: str, rnorm: float) -> ShootingResult:
         nodes, T = system.unpack(z)
-        return ShootingResult(False, status, message, nodes[0].copy(), T, it, rnorm,
-                              np.inf, nodes.copy(), residual_history=history)
+        return ShootingResult(nodes[0].copy(), T, it, rnorm, math.inf, nodes=nodes.copy(),
+                              residual_history=list(history), success=ok, status=status,
+                              message=message)
 
-    R, DR, jx, _ = system.evaluate(z, p, x_ref, f_ref)
+    def merit(trial, project: bool):
+        if trial[-1] <= 0:
+            return None
+        try:
+            if project:
+                trial = system.project(trial, p)
+            R_t, DR_t, _, _ = system.evaluate(trial, p, x_ref, f_ref)
+        except RuntimeError:        # CVODES failure at a wild trial
+            return None
+        r_t = float(np.max(np.abs(R_t)))
+        return (trial, r_t, R_t, DR_t) if np.isfinite(r_t) else None
+
+    try:
+        R, DR, _, _ = system.evaluate(z, p, x_ref, f_ref)
+    except RuntimeError as exc:
+        return result(False, "integrator", f"CVODES failed at the guess: {exc}", math.inf)
     rnorm = float(np.max(np.abs(R)))
     history.append(rnorm)
-    for it in range(options.max_iter + 1):
-        if rnorm < options.tol:
-            break
+    saw_positive = False
+
+    def converged() -> bool:
+        if not rnorm < options.tol:
+            return False
+        try:
+            D = _sample_orbit(system, z, p, options.check_points)[2]
+        except RuntimeError:
+            return False
+        scale = float(np.max(np.abs(system.unpack(z)[0][0] - x0_guess)))
+        if D <= options.equilibrium_tol * max(scale, D):
+            return True             # collapsed: the certificate says so
+        return rnorm < options.tol * min(1.0, D)
+
+    while not converged():
         if it == options.max_iter:
-            return fail("max_iter", f"no convergence in {options.max_iter} Newton iterations "
-                        f"(residual {rnorm:.3e} > tol {options.tol:.1e})", it, rnorm)
+            return result(False, "max_iter", f"no convergence in {options.max_iter} Newton "
+                          f"iterations (residual {rnorm:.3e} > tol {options.tol:.1e})", rnorm)
         try:
             step = np.linalg.solve(DR, -R)
         except np.linalg.LinAlgError:
-            return fail("singular", "singular shooting Jacobian (orbit not isolated or "
-                        f"phase condition degenerate); residual {rnorm:.3e}", it, rnorm)
-        lam = 1.0
-        for _ in range(options.max_halvings + 1):
-            z_try = z + lam * step
-            if z_try[-1] > 0:
-                R_try, DR_try, jx_try, _ = system.evaluate(z_try, p, x_ref, f_ref)
-                r_try = float(np.max(np.abs(R_try)))
-                if np.isfinite(r_try) and r_try < rnorm:
+            return result(False, "singular", "singular shooting Jacobian (orbit not isolated "
+                          f"or phase condition degenerate); residual {rnorm:.3e}", rnorm)
+        if not np.all(np.isfinite(step)):
+            return result(False, "singular", f"non-finite Newton step; residual {rnorm:.3e}",
+                          rnorm)
+        accepted = None
+        if not local:
+            full = merit(z + step, project=False)
+            if full is not None and full[1] < LOCAL_CONTRACTION * rnorm:
+                accepted, local = full, True
+        if accepted is None:
+            lam = 1.0
+            for _ in range(options.max_halvings + 1):
+                trial = z + lam * step
+                saw_positive = saw_positive or trial[-1] > 0
+                m = merit(trial, project=not local)
+                if m is not None and m[1] < rnorm:
+                    accepted = m
                     break
-            lam *= 0.5
-        else:
-            if z_try[-1] <= 0:
-                return fail("nonpositive_period", "Newton steps drive the period to <= 0; "
-                            f"residual {rnorm:.3e}", it, rnorm)
-            return fail("line_search", "damped Newton could not reduce the residual "
-                        f"{rnorm:.3e}; the guess is outside the basin", it, rnorm)
-        z, R, DR, jx, rnorm = z_try, R_try, DR_try, jx_try, r_try
+                lam *= 0.5
+        if accepted is None and local and system.N > 1:
+            back = merit(z, project=True)     # leave the local phase from the projected iterate
+            if back is not None:
+                z, rnorm, R, DR = back
+                local = False
+                it += 1
+                history.append(rnorm)
+                continue
+        if accepted is None:
+            if not saw_positive:
+                return result(False, "nonpositive_period", "Newton steps drive the period to "
+                              f"<= 0; residual {rnorm:.3e}", rnorm)
+            return result(False, "line_search", "damped Newton could not reduce the residual "
+                          f"{rnorm:.3e}; the guess is outside the basin", rnorm)
+        z, rnorm, R, DR = accepted
+        it += 1
         history.append(rnorm)
-    nodes, T = system.unpack(z)
-    M = system.monodromy(jx)
-    x_end = np.asarray(system.flow.flow(x0=nodes[0], p=p, tau=T)["xf"]).ravel()
-    per_err = float(np.max(np.abs(x_end - nodes[0])))
-    fl = floquet_analysis(M, system.flow.f(nodes[0], p))
-    return ShootingResult(True, "converged",
-                          f"converged in {len(history) - 1} Newton iterations "
-                          f"(residual {rnorm:.2e})", nodes[0].copy(), T, len(history) - 1,
-                          rnorm, per_err, nodes.copy(), M, fl, history)
+    return result(True, "newton_converged", f"converged in {it} Newton iterations "
+                  f"(residual {rnorm:.2e})", rnorm)

@@ -23,6 +23,7 @@ import numpy as np
 
 from workbench.models.sleigh import SleighParams, autonomous_function
 from workbench.params import ParameterError, check_int, check_positive
+from workbench.results import Result, data_field
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 from workbench.periodic.global_bifurcation import k1_max_by_connection
 from workbench.periodic.shooting import (ShootingOptions, ShootingResult,
@@ -67,22 +68,19 @@ def orbit_statistics(flow: FlowMap, p: np.ndarray, x0: np.ndarray, period: float
     return stats, traj
 
 
-@dataclass
-class SleighCycle:
-    """The forward-swimming orbit and its averages (``shooting.success`` gates use)."""
+@dataclass(frozen=True)
+class SleighCycle(Result):
+    """The forward-swimming orbit and its averages (``success`` gates use).
+
+    ``success``, ``status`` and ``message`` are those of the shooting solve
+    (``success`` also needs the averages, which are computed only for a
+    certified orbit).
+    """
 
     shooting: ShootingResult
     stats: OrbitStatistics | None
-    orbit: np.ndarray | None
-    params: SleighParams
-
-    @property
-    def success(self) -> bool:
-        return self.shooting.success and self.stats is not None
-
-    @property
-    def message(self) -> str:
-        return self.shooting.message
+    orbit: np.ndarray | None = data_field()
+    params: SleighParams | None = None
 
 
 def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = None,
@@ -135,11 +133,13 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
         raise _spinning_error(prm)
     res = limit_cycle_by_shooting(flow, p, warm[-1], T0, options)
     if not res.success:
-        return SleighCycle(res, None, None, prm)
+        return SleighCycle(res, None, orbit=None, params=prm, success=False, status=res.status,
+                           message=res.message)
     stats, orbit = orbit_statistics(flow, p, res.x0, res.period, n_grid)
     if stats.max_heading_deviation > math.pi:
         raise _spinning_error(prm)
-    return SleighCycle(res, stats, orbit, prm)
+    return SleighCycle(res, stats, orbit=orbit, params=prm, success=True, status=res.status,
+                       message=res.message)
 
 
 def _spinning_error(prm: SleighParams) -> ParameterError:
@@ -156,11 +156,9 @@ def _spinning_error(prm: SleighParams) -> ParameterError:
 
 
 @dataclass(frozen=True)
-class LongSimulationResult:
-    """The cycle found by simulating until transients decay."""
+class LongSimulationResult(Result):
+    """The cycle found by simulating until transients decay (``success``: settled)."""
 
-    success: bool
-    message: str
     x0: np.ndarray
     period: float
     periodicity_error: float
@@ -202,12 +200,13 @@ def cycle_by_long_simulation(prm: SleighParams, tol: float = 1e-8,
             if prev_x is not None:
                 err = float(np.max(np.abs(xc - prev_x)))
                 if err < tol:
-                    return LongSimulationResult(True, f"settled after {k + 1} periods", xc,
-                                                t_cross - prev_t, err, t_cross, k + 1)
+                    return LongSimulationResult(xc, t_cross - prev_t, err, t_cross, k + 1,
+                                                status="settled",
+                                                message=f"settled after {k + 1} periods")
             prev_x, prev_t = xc, t_cross
         x = traj[-1]
         t += T0
-    return LongSimulationResult(False, f"return map did not settle below tol={tol:g} in "
-                                f"{max_periods} periods (last change {err:.3e})",
-                                prev_x if prev_x is not None else x, math.nan, err, t,
-                                max_periods)
+    return LongSimulationResult(prev_x if prev_x is not None else x, math.nan, err, t,
+                                max_periods, success=False, status="not_settled",
+                                message=f"return map did not settle below tol={tol:g} in "
+                                        f"{max_periods} periods (last change {err:.3e})")
