@@ -76,17 +76,18 @@ def test_closed_loop_gramian_converges_to_on_reference_model(A0, phi0):
     geo = PathGeometry.from_model(SETUP.model(), wall_half_width=0.125, wall_margin=0.01,
                                   min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
                                   min_vortex_trailing_edge_distance=0.02, alpha_max=DYN.alpha_max)
-    model = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=10.0)
+    model = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=20.0)
     c = sinusoid_coefficients(A0, phi0, offset=-0.5 * geo.h, n_harmonics=1)
     ref = FourierReference(model.path, c)
     gaps, predicted = [], []
     for rate in (20.0, 200.0):
         r = long_term_gramian(SETUP, DYN, ref, sample_rate=rate, control_rate=rate)
         assert r["success"] and r["closed_loop"].saturated_fraction == 0.0
-        W_model = model.gramian(c, rate)
+        W_model = model.on_reference_gramian(c, rate)
         gaps.append(np.linalg.norm(W_model - r["W"]) / np.linalg.norm(W_model))
         d = 1e-5       # coefficient step, m: central differences, O(d²) ~ 1e-8 relative
-        grad = [np.linalg.norm(model.gramian(c + d * e, rate) - model.gramian(c - d * e, rate))
+        grad = [np.linalg.norm(model.on_reference_gramian(c + d * e, rate)
+                               - model.on_reference_gramian(c - d * e, rate))
                 / (2 * d * np.linalg.norm(W_model)) for e in np.eye(c.size)]
         predicted.append(np.linalg.norm(grad) * np.max(np.abs(r["closed_loop"].error)))
     assert 0.06 < gaps[1] / gaps[0] < 0.14
@@ -159,18 +160,30 @@ def test_port_information_sums_to_joint_gramian():
 
 
 def test_path_geometry_matches_flow_model_vortices():
+    """The relevant set = the model's vortices within the window, and the pruning is
+    exact: every vortex outside it satisfies every distance constraint (any y_v, α)."""
     model = SETUP.model()
     geo = PathGeometry.from_model(model, wall_half_width=0.125, wall_margin=0.01,
                                   min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
                                   min_vortex_trailing_edge_distance=0.02, alpha_max=0.26)
     rng = np.random.default_rng(4)
-    for phi, y, al in rng.uniform([-7, -0.2, -0.25], [7, 0.1, 0.25], size=(20, 3)):
-        zeta, _, _ = model.street_vortices(phi, y, al, n_periods=4)
-        mine = [(x + 1j * (y + dy)) * np.exp(1j * al) for x, dy in geo.relevant_vortices(phi)]
-        assert max(np.min(np.abs(zeta - q)) for q in mine) < 1e-12
-        # every model vortex near the foil is in the relevant set
-        near = zeta[np.abs((zeta * np.exp(-1j * al)).real - geo.zeta0.real) < 0.4]
-        assert all(np.min(np.abs(np.array(mine) - q)) < 1e-12 for q in near)
+    sensors = np.array(geo.zeta_sensors)
+    for window in (None, 0.4):
+        w = geo.relevance_window if window is None else window
+        n_seen = 0
+        for phi, y, al in rng.uniform([-7, -0.2, -0.25], [7, 0.1, 0.25], size=(40, 3)):
+            zeta, _, _ = model.street_vortices(phi, y, al, n_periods=4)
+            mine = [(x + 1j * (y + dy)) * np.exp(1j * al) for x, dy in geo.relevant_vortices(phi, window)]
+            n_seen += len(mine)
+            assert all(np.min(np.abs(zeta - q)) < 1e-12 for q in mine)
+            x_street = (zeta * np.exp(-1j * al)).real
+            near, far = zeta[np.abs(x_street) <= w], zeta[np.abs(x_street) > w]
+            assert all(np.min(np.abs(np.array(mine) - q)) < 1e-12 for q in near)
+            assert np.all(np.abs(far[:, None] - sensors[None, :]) > geo.min_sensor_vortex_distance)
+            assert np.all(np.abs(far - geo.zeta0) > geo.r0 + geo.min_vortex_body_clearance)
+            assert np.all(np.abs(far - geo.zeta_te) > geo.min_vortex_trailing_edge_distance)
+        assert n_seen > 0
+    assert 0.05 < geo.relevance_window < 0.1       # |zeta0| + r0 + 2 cm + 1 mm = 0.066 m
 
 
 @settings(max_examples=25, deadline=None)

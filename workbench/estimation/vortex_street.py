@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._validation import check_int, check_nonnegative, check_positive
+from workbench.params import check_int, check_nonnegative, check_positive
 from .alpha_table import DEFAULT_N_ALPHA, AlphaTable, QuadraticAxisExpansion
 from .statespace import StateSpaceModel
 
@@ -101,7 +101,7 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
         path, tested to 1e-9); larger batches (particle clouds) use the
         vectorised numpy path.
     """
-    casadi_batch_max = check_int("casadi_batch_max", casadi_batch_max, 0,
+    casadi_batch_max = check_int("casadi_batch_max", casadi_batch_max, minimum=0,
                                  what="largest batch evaluated through the CasADi H")
     R_p = check_positive("R_p", R_p, what="pressure-difference noise variance in Pa^2 (49, §5.5.1)")
     q = tuple(check_nonnegative(f"diffusion[{i}]", v, what="process-noise variance rate")
@@ -148,7 +148,8 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
     return StateSpaceModel(STATE_NAMES, (2 * np.pi, None, None), transition, measurement,
                            R_p * np.eye(flow.n_measurements), np.array(q),
                            translation=translation, measurement_grid=measurement_grid,
-                           measurement_key=lambda u: float(u.alpha), measurement_table=table)
+                           measurement_key=lambda u: float(u.alpha), measurement_table=table,
+                           casadi_measurement=(H, lambda u: [float(u.alpha)]))
 
 
 def _alpha_table(flow, nodes, max_bytes: float, *, alpha_max: float, n_alpha: int, atol: float):
@@ -214,6 +215,12 @@ class TabulatedMeasurement:
 
     def __call__(self, u: FoilInput) -> np.ndarray:
         return self.table(u.alpha)
+
+    def factored(self, u: FoilInput) -> tuple[np.ndarray, np.ndarray]:
+        """``(v, L)`` with ``H[..., g, c] = sum_t L[t, g] v[..., t, c]``: the table's values at the
+        three tabulated ``gamma`` and the quadratic Lagrange basis onto the full ``gamma`` axis
+        (the last grid axis), so the grid filter can fuse the expansion into its update."""
+        return self.table.raw(u.alpha), self.table.expand.basis
 
 
 def phase_rate(flow) -> float:
