@@ -10,7 +10,8 @@ Rows, each measured side by side in one run:
 * foil rows: exact vs 2n-simulation empirical at equal accuracy along Eq. 5.29;
   the Fig. 5.5 short-term map as one batched evaluation against per-point
   empirical gramians (goal ≥ 10×); a 400×400 map in tiles on 2 processes
-  (goal < 60 s, identical to serial); the controller's short-horizon
+  (goal < 60 s, identical to serial); the Fig. 5.4 closed-loop gramians
+  batched against CVODES per path; the controller's short-horizon
   objective + exact gradient (goal ≤ 5 ms) against central differences of
   CVODES gramians; and the whole ``observability-path`` solve against the
   pre-issue-15 formulation (``benchmarks/_baseline_observability_path.py``,
@@ -174,6 +175,34 @@ def short_term_map_row(quick: bool) -> BenchRow:
                           f"empirical {med_err(np.array(W_emp)):.1e}; nu agree 1e-4: {nu_ok}"))
 
 
+def long_term_map_row(quick: bool) -> BenchRow:
+    """Fig. 5.4: the sinusoids' closed-loop gramians in one batched evaluation vs CVODES per path."""
+    import math
+
+    from workbench.models.foil import TRACKABLE_DAMPING, FoilDynamicsParams, SinusoidalReference
+    from workbench.observability.foil_setup import (FoilObservabilitySetup, long_term_gramian,
+                                                    long_term_nu_batch)
+
+    setup, dyn = FoilObservabilitySetup(), FoilDynamicsParams(b=TRACKABLE_DAMPING)
+    nA, nP = (5, 8) if quick else (13, 24)
+    refs = [SinusoidalReference(a, p, -0.5 * setup.h) for a in np.linspace(0.0, 0.12, nA)
+            for p in np.linspace(-math.pi, math.pi, nP, endpoint=False)]
+    long_term_nu_batch(setup, dyn, refs[:2])                 # build outside the timing
+    t0 = time.perf_counter()
+    nu, _ = long_term_nu_batch(setup, dyn, refs)
+    t_ours = time.perf_counter() - t0
+    sub = refs[:: max(1, len(refs) // 12)]
+    t0 = time.perf_counter()
+    ref_nu = [long_term_gramian(setup, dyn, r)["indices"].nu for r in sub]
+    t_base = (time.perf_counter() - t0) * len(refs) / len(sub)
+    dev = np.nanmax(np.abs(nu[:: max(1, len(refs) // 12)] / np.array(ref_nu) - 1))
+    return BenchRow(name=f"Fig. 5.4 long-term map {nA}x{nP} (serial, one core)",
+                    ours_label="one batched RK4 graph (16 steps/hold)", ours_s=t_ours,
+                    baseline_label=f"CVODES per path ({len(sub)} timed, scaled)", baseline_s=t_base,
+                    note=f"max rel. nu deviation {dev:.1e} (CVODES 1e-10 itself errs 1.6e-5 on "
+                         "the path through the vortices)")
+
+
 def large_map_row(quick: bool) -> BenchRow:
     """A 400x400 short-term map in tiles on 2 processes (run_sweep), absolute time + load."""
     import os
@@ -268,7 +297,7 @@ def path_solve_row(quick: bool) -> BenchRow:
     t_old, r_old = run(old)
     conv = lambda r: sum(s.success for s in r.solves)     # noqa: E731
     return BenchRow(name=f"observability-path solve (K={K}, {starts} starts, {c_rate:g} Hz nodes)",
-                    ours_label="closed loop in the graph (RK4 + variational eqs, SX)", ours_s=t_new,
+                    ours_label="closed loop in the graph (RK4 + variational eqs)", ours_s=t_new,
                     baseline_label="pre-issue-15 on-reference MX formulation", baseline_s=t_old,
                     goal=5.0,
                     note=(f"converged starts {conv(r_new)}/{starts} vs {conv(r_old)}/{starts}; "
@@ -278,5 +307,5 @@ def path_solve_row(quick: bool) -> BenchRow:
 def run(quick: bool) -> list[BenchRow]:
     """All observability benchmark rows."""
     return lti_rows(quick) + [foil_gramian_row(quick), short_term_map_row(quick),
-                              large_map_row(quick), short_horizon_row(quick),
-                              path_solve_row(quick)]
+                              large_map_row(quick), long_term_map_row(quick),
+                              short_horizon_row(quick), path_solve_row(quick)]

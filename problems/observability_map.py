@@ -95,20 +95,26 @@ class ObservabilityMapParams(LateralLineParams):
 
 
 # ------------------------------------------------------------------ sweep workers
-def long_term_item(item, *, setup, dynamics, n_periods, sample_rate, control_rate, h,
-                   wall_half_width, wall_margin):
-    """ν and admissibility of one sinusoid (picklable sweep worker)."""
-    from workbench.models.foil import SinusoidalReference
-    from workbench.observability.foil_setup import long_term_gramian
+#: Sinusoids per sweep item of the long-term map (one batched gramian evaluation each).
+LONG_TERM_TILE = 64
 
-    A0, phi0 = item
-    ref = SinusoidalReference(A0, phi0, -0.5 * h)
-    r = long_term_gramian(setup, dynamics, ref, n_periods=n_periods, sample_rate=sample_rate,
-                          control_rate=control_rate)
-    cl = r["closed_loop"]
-    inside = bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - wall_margin)
-    return {"nu": r["indices"].nu, "success": r["success"], "saturated": cl.saturated_fraction,
-            "within_walls": inside, "tracking_rms": cl.tail_rms_error(1.0)}
+
+def long_term_tile(items, *, setup, dynamics, n_periods, sample_rate, control_rate, h,
+                   wall_half_width, wall_margin):
+    """ν and admissibility of a tile of sinusoids (picklable sweep worker).
+
+    The closed loops run in numpy; their gramians are one batched evaluation
+    (:func:`workbench.observability.foil_setup.long_term_nu_batch`)."""
+    from workbench.models.foil import SinusoidalReference
+    from workbench.observability.foil_setup import long_term_nu_batch
+
+    refs = [SinusoidalReference(A0, phi0, -0.5 * h) for A0, phi0 in items]
+    nu, runs = long_term_nu_batch(setup, dynamics, refs, n_periods=n_periods,
+                                  sample_rate=sample_rate, control_rate=control_rate)
+    return [{"nu": float(v), "success": bool(cl.success and not math.isnan(v)),
+             "saturated": cl.saturated_fraction,
+             "within_walls": bool(np.max(np.abs(cl.y_v + 0.5 * h)) <= wall_half_width - wall_margin),
+             "tracking_rms": cl.tail_rms_error(1.0)} for v, cl in zip(nu, runs)]
 
 
 def _min_center_vortex_distance(phi, y, a, h):
@@ -156,11 +162,12 @@ def solve(params: ObservabilityMapParams, ctx: RunContext) -> ProblemResult:
     # ---- long-term map (Fig. 5.4)
     A0 = np.linspace(0.0, params.A0_max, nA)
     phi0 = np.linspace(-math.pi, math.pi, nP, endpoint=False)
-    worker = partial(long_term_item, setup=setup, dynamics=dyn, n_periods=params.n_periods,
+    worker = partial(long_term_tile, setup=setup, dynamics=dyn, n_periods=params.n_periods,
                      sample_rate=params.sample_rate, control_rate=params.control_rate, h=h,
                      wall_half_width=params.wall_half_width, wall_margin=params.wall_margin)
     items = [(a, p) for a in A0 for p in phi0]
-    rows = ctx.sweep(worker, items, desc="Fig. 5.4 sinusoids")
+    tiles = [items[k:k + LONG_TERM_TILE] for k in range(0, len(items), LONG_TERM_TILE)]
+    rows = [r for tile in ctx.sweep(worker, tiles, desc="Fig. 5.4 tiles") for r in tile]
     nu_long = np.array([r["nu"] for r in rows]).reshape(nA, nP)
     admissible = np.array([r["within_walls"] and r["saturated"] == 0.0 and r["success"]
                            for r in rows]).reshape(nA, nP)

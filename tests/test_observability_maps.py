@@ -77,3 +77,29 @@ def test_tiled_map_on_processes_equals_serial():
     assert np.array_equal(parallel, serial, equal_nan=True)
     assert np.array_equal(whole, serial, equal_nan=True)
     assert np.array_equal(short_term_nu_rows(SETUP, phis[4], y_v), whole[4], equal_nan=True)
+
+
+def test_long_term_batch_equals_per_path_cvodes():
+    """Fig. 5.4: the batched RK4 gramians of several closed loops vs CVODES along each.
+
+    The path through the vortices (A0 = 9 cm, nu ~ 4e-8 s) is the sensitive one:
+    there CVODES at its default tolerance 1e-10 is itself off by 1.6e-5, so the
+    reference is CVODES at 1e-13."""
+    from workbench.models.foil import FoilDynamicsParams, SinusoidalReference, dynamics_function
+    from workbench.observability import GramianEvaluator, sampled_rule
+    from workbench.observability.foil_horizon import ESTIMATED, plant_output, plant_state_scale
+    from workbench.observability.foil_setup import long_term_gramian, long_term_nu_batch
+
+    dyn = FoilDynamicsParams(b=1.5)
+    refs = [SinusoidalReference(A0, p0, -0.5 * SETUP.h)
+            for A0, p0 in ((0.09, math.pi / 2), (0.04, 2.0), (0.0, 0.0), (0.11, -0.8))]
+    nu, runs = long_term_nu_batch(SETUP, dyn, refs)
+    ev = GramianEvaluator(dynamics_function(dyn), plant_output(SETUP),
+                          sampled_rule(SETUP.period, 20.0, 80), abstol=1e-13, reltol=1e-13)
+    blk = np.ix_(ESTIMATED, ESTIMATED)
+    for k, (ref, run) in enumerate(zip(refs, runs)):
+        x0 = [run.phi[0], run.y_v[0], run.y_dot[0], SETUP.gamma]
+        W = ev.exact(x0, run.alpha[:80, None], state_scale=plant_state_scale(SETUP),
+                     output_scale=SETUP.output_scale(3))[blk]
+        assert nu[k] == pytest.approx(observability_indices(W).nu, rel=1e-6)
+        assert nu[k] == pytest.approx(long_term_gramian(SETUP, dyn, ref)["indices"].nu, rel=1e-4)

@@ -133,7 +133,7 @@ def tracking_alpha_function(dynamics, path, n_holds: int, *, control_rate: float
 def foil_horizon_gramian(setup, dynamics, tau: float = 0.1, *, control_rate: float = 20.0,
                          sample_rate: float | None = None, quadrature_order: int = 8,
                          quadrature_panels: int = 1, path=None,
-                         rk4_steps: int = DEFAULT_RK4_STEPS) -> HorizonGramian:
+                         rk4_steps: int = DEFAULT_RK4_STEPS, expand: bool = True) -> HorizonGramian:
     """The scaled (φ, y_v, γ) gramian of the foil over ``[0, τ]`` with exact ``∂W/∂p``.
 
     Parameters
@@ -157,6 +157,8 @@ def foil_horizon_gramian(setup, dynamics, tau: float = 0.1, *, control_rate: flo
         from ``x0`` (start on the reference for the §5.4.1 convention).
     rk4_steps : int
         RK4 steps between output nodes.
+    expand : bool
+        Expand the graph to SX (see :class:`~workbench.observability.HorizonGramian`).
 
     Returns
     -------
@@ -187,4 +189,5 @@ def foil_horizon_gramian(setup, dynamics, tau: float = 0.1, *, control_rate: flo
     out = plant_output(setup)
     return HorizonGramian(dynamics_function(dynamics), out, rule, path=fn, states=ESTIMATED,
                           state_scale=plant_state_scale(setup),
-                          output_scale=setup.output_scale(out.size1_out(0)), rk4_steps=rk4_steps)
+                          output_scale=setup.output_scale(out.size1_out(0)), rk4_steps=rk4_steps,
+                          expand=expand)

@@ -36,6 +36,7 @@ from workbench.params import ParameterError
 
 __all__ = ["FoilObservabilitySetup", "short_term_evaluator", "short_term_nu_rows",
            "short_term_gramian", "short_term_nu_map", "short_term_nu_tile", "map_tiles",
+           "long_term_horizon", "long_term_nu_batch", "LONG_TERM_RK4_STEPS",
            "long_term_evaluator", "long_term_gramian", "ESTIMATED", "port_positions",
            "leading_edge", "port_information_evaluator", "port_information",
            "DEFAULT_STATE_SCALE", "closest_trailing_edge_approach"]
@@ -196,6 +197,60 @@ def long_term_evaluator(setup: FoilObservabilitySetup, dynamics, tau: float, *,
         raise ParameterError("control_rate", f"tau * control_rate must be a positive integer "
                                              f"(got {tau!r} s x {control_rate!r} Hz)", control_rate)
     return GramianEvaluator(f, h4, sampled_rule(tau, sample_rate, int(round(n_hold))))
+
+
+#: RK4 steps per controller hold of the batched long-term gramian.  Paths through the
+#: vortices (ν ~ 4e-8 s) amplify state errors: 16 steps agree with CVODES at tolerance 1e-13
+#: to 1e-8 in ν there (4 steps: 7e-6; CVODES at its default 1e-10: 1.6e-5).
+LONG_TERM_RK4_STEPS = 16
+
+
+@lru_cache(maxsize=16)
+def long_term_horizon(setup: FoilObservabilitySetup, dynamics, tau: float, *,
+                      sample_rate: float = 20.0, control_rate: float = 20.0) -> HorizonGramian:
+    """Batched evaluator of the long-term gramian: the rule of :func:`long_term_evaluator`
+    (α held at ``control_rate``, pressures sampled at ``sample_rate``), the scaled
+    (φ, y_v, γ) block, RK4 in one graph; its path parameters are the held α."""
+    from workbench.observability.foil_horizon import foil_horizon_gramian
+
+    return foil_horizon_gramian(setup, dynamics, tau, control_rate=control_rate,
+                                sample_rate=sample_rate, rk4_steps=LONG_TERM_RK4_STEPS)
+
+
+def long_term_nu_batch(setup: FoilObservabilitySetup, dynamics, references, *,
+                       n_periods: int = 1, sample_rate: float = 20.0, control_rate: float = 20.0,
+                       phi_start: float = 0.0) -> tuple[np.ndarray, list]:
+    """ν along the closed loop of each reference, all gramians in one mapped call.
+
+    The loops are those of :func:`long_term_gramian` (started on the reference,
+    Eq. 5.27 at ``control_rate`` with saturation); their applied α sequences
+    are the known inputs of one :meth:`HorizonGramian.batch` call.
+
+    Returns
+    -------
+    nu : numpy.ndarray, shape (K,)
+        ν of each loop (NaN where the loop failed or a pressure is not finite).
+    runs : list of ClosedLoopResult
+    """
+    from workbench.models.foil import phase_rate, simulate_closed_loop
+
+    tau = n_periods * setup.period
+    w = phase_rate(dynamics)
+    g = long_term_horizon(setup, dynamics, tau, sample_rate=sample_rate,
+                          control_rate=control_rate)
+    n_holds = g.n_parameters
+    runs, X0, P = [], [], []
+    for ref in references:
+        x0 = (phi_start, float(ref.value(phi_start)), float(ref.rate(phi_start, w)), setup.gamma)
+        run = simulate_closed_loop(dynamics, ref, t_final=tau, x0=x0,
+                                   control_period=1.0 / control_rate)
+        runs.append(run)
+        X0.append(x0)
+        P.append(run.alpha[:n_holds])
+    with np.errstate(invalid="ignore"):
+        nu = unobservability_indices(g.batch(np.array(X0), np.array(P)))
+    ok = np.array([r.success for r in runs])
+    return np.where(ok, nu, np.nan), runs
 
 
 #: Indices of (φ, y_v, γ) in the plant state (φ, y_v, ẏ_v, γ).

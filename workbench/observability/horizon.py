@@ -139,6 +139,10 @@ class HorizonGramian:
     rk4_steps : int, optional
         RK4 steps between consecutive output nodes (default
         :data:`DEFAULT_RK4_STEPS`).
+    expand : bool, optional
+        Expand the graph into one SX Function (default True: ~2× faster
+        evaluation, at a build cost growing with the horizon; models whose
+        Functions cannot be expanded keep the MX graph either way).
     Attributes
     ----------
     gramian_function : casadi.Function
@@ -164,7 +168,11 @@ class HorizonGramian:
     """
 
     def __init__(self, dynamics, output, rule: TimeRule, *, path=None, states=None,
-                 state_scale=None, output_scale=None, rk4_steps: int = DEFAULT_RK4_STEPS):
+                 state_scale=None, output_scale=None, rk4_steps: int = DEFAULT_RK4_STEPS,
+                 expand: bool = True):
+        if not isinstance(expand, bool):
+            raise ParameterError("expand", f"expand must be True or False (got {expand!r})")
+        self._expand = expand
         if not isinstance(rule, TimeRule):
             raise ParameterError("rule", f"rule must be a TimeRule (got {type(rule).__name__}); "
                                  "use gauss_legendre_rule or sampled_rule")
@@ -279,10 +287,11 @@ class HorizonGramian:
         gram = ca.Function("horizon_gramian", [x0, p], [W], ["x0", "p"], ["W"])
         # One SX graph evaluates ~2x faster than the MX graph of mapaccum calls; models
         # whose Functions cannot be expanded (e.g. MX-only look-up tables) keep the MX one.
-        try:
-            gram = gram.expand()
-        except RuntimeError:
-            pass
+        if self._expand:
+            try:
+                gram = gram.expand()
+            except RuntimeError:
+                pass
         self.gramian_function = gram
 
     @cached_property

@@ -64,7 +64,13 @@ DEFAULT_IPOPT = {"tol": 1e-8, "max_iter": 300, "print_level": 0, "sb": "yes",
 
 
 class PathObservabilityModel:
-    """CasADi Functions of the path coefficients, built once (SX graphs).
+    """CasADi Functions of the path coefficients, built once.
+
+    ``gramian_fn`` is an MX graph over SX pieces (the loop's start and
+    commands, and the horizon's ``mapaccum`` of one SX hold interval), so the
+    NLP's Jacobians are built from the small interval's derivatives (0.9 s)
+    rather than by differentiating one inlined 114 000-operation SX graph
+    (6.6 s); ``constraint_fn`` is SX.
 
     Parameters
     ----------
@@ -117,9 +123,11 @@ class PathObservabilityModel:
         self.rk4_steps = rk4_steps
         nc = self.path.n_coefficients
         self._c = ca.SX.sym("c", nc)
-        #: gramian Functions of other measurement rates (check_rate, ...), each built once
+        #: gramian evaluators of other measurement rates (check_rate, ...), each built once
         self._rate_fns: dict = {}
-        self._holds = None
+        # the loop along y_ref(·; c) in symbols, once: its commands feed the gramian and its
+        # trajectory at the constraint nodes the constraints
+        self._run = self._loop(self._c, self.substeps)
         self.gramian_fn = self._gramian_function(self.sample_rate)
         g, fam = self._constraint_expressions(self._c)
         self.constraint_families = fam
@@ -147,7 +155,7 @@ class PathObservabilityModel:
                                self.n_holds, 1.0 / self.sample_rate, substeps=substeps)
 
     def _gramian_function(self, rate: float) -> ca.Function:
-        """``W(c) -> W̃`` (3×3, scaled) of pressures sampled at ``rate`` along the loop.
+        """``W(c) -> W̃`` (3×3, scaled, MX) of the objective: pressures sampled at ``rate`` along the loop.
 
         The loop's commands ``α_k(c)`` are the held inputs of a
         :func:`~workbench.observability.foil_horizon.foil_horizon_gramian`, which
@@ -155,18 +163,29 @@ class PathObservabilityModel:
         """
         from workbench.observability.foil_horizon import foil_horizon_gramian
 
-        fn = self._rate_fns.get(rate)
-        if fn is None:
+        self._count(rate, "rate")
+        horizon = foil_horizon_gramian(self.setup, self.dynamics, self.tau,
+                                       control_rate=self.sample_rate, sample_rate=rate,
+                                       rk4_steps=self.rk4_steps, expand=False)
+        c = self._c
+        start = ca.Function("start_state", [c], [ca.vertcat(*self.start_state(c))])
+        holds = ca.Function("alpha_holds", [c], [ca.vertcat(*self._run["alpha_holds"])])
+        cm = ca.MX.sym("c", c.numel())
+        W = horizon.gramian_function(start(cm), holds(cm))
+        return ca.Function(f"gramian_{rate:g}Hz", [cm], [W], ["c"], ["W"])
+
+    def _check_horizon(self, rate: float):
+        """The loop's gramian at another measurement rate, evaluated numerically (MX graph:
+        a check rate is evaluated a few times, its larger graph is not worth expanding)."""
+        from workbench.observability.foil_horizon import foil_horizon_gramian
+
+        g = self._rate_fns.get(rate)
+        if g is None:
             self._count(rate, "rate")
-            horizon = foil_horizon_gramian(self.setup, self.dynamics, self.tau,
-                                           control_rate=self.sample_rate, sample_rate=rate,
-                                           rk4_steps=self.rk4_steps)
-            c = self._c
-            if self._holds is None:
-                self._holds = ca.vertcat(*self._loop(c)["alpha_holds"])
-            W = horizon.gramian_function(ca.vertcat(*self.start_state(c)), self._holds)
-            fn = self._rate_fns[rate] = ca.Function(f"gramian_{rate:g}Hz", [c], [W], ["c"], ["W"])
-        return fn
+            g = self._rate_fns[rate] = foil_horizon_gramian(
+                self.setup, self.dynamics, self.tau, control_rate=self.sample_rate,
+                sample_rate=rate, rk4_steps=self.rk4_steps, expand=False)
+        return g
 
     def _scales(self) -> dict:
         """Scale of each constraint family (so that every scaled constraint is O(1))."""
@@ -183,7 +202,7 @@ class PathObservabilityModel:
         return zip(run["phi"][:n], run["y"][:n], run["alpha"][:n])
 
     def _constraint_expressions(self, c):
-        run = self._loop(c, self.substeps)
+        run = self._run
         scale = self._scales()
         exprs, fams = [], []
         for j, (p, y, alpha) in enumerate(self._node_values(run)):
@@ -198,7 +217,12 @@ class PathObservabilityModel:
     def gramian(self, c, rate: float | None = None) -> np.ndarray:
         """Scaled gramian of path ``c`` along the loop, sampled at ``rate`` (default: the objective's)."""
         rate = self.sample_rate if rate is None else float(rate)
-        return np.asarray(self._gramian_function(rate)(np.asarray(c, dtype=float)))
+        c = np.asarray(c, dtype=float)
+        if rate == self.sample_rate:
+            return np.asarray(self.gramian_fn(c))
+        run = self._loop(c)
+        return self._check_horizon(rate).gramian([float(v) for v in self.start_state(c)],
+                                                 np.array(run["alpha_holds"], dtype=float))
 
     def on_reference_gramian(self, c, rate: float) -> np.ndarray:
         """The ideal-tracking gramian at ``rate`` (the foil exactly on ``y_ref``, α of Eq. 5.27 on it).
@@ -214,8 +238,9 @@ class PathObservabilityModel:
         ref = FourierReference(self.path, c)
         phis = self.phi_start + self.omega * np.arange(self._count(float(rate), "rate")) / rate
         ys = ref.value(phis)
-        alphas = np.array([feedback_linearising_alpha(p, y, ref.rate(p, self.omega), ref,
-                                                      self.dynamics) for p, y in zip(phis, ys)])
+        # Eq. 5.27 is arithmetic: one vectorised evaluation over all nodes
+        alphas = np.asarray(feedback_linearising_alpha(phis, ys, ref.rate(phis, self.omega), ref,
+                                                       self.dynamics), dtype=float)
         X = np.vstack([phis, ys, np.full(phis.size, self.setup.gamma)])
         J = np.asarray(self.setup.model().measurement_jacobian_function().map(phis.size)(
             X, alphas[None, :])[1])                                  # n_p × 3K
