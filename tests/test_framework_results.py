@@ -144,7 +144,11 @@ def test_package_init_lists_its_public_names(pkg):
 def _private_imports(path: Path):
     tree = ast.parse(path.read_text(encoding="utf-8"))
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("workbench"):
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.startswith(("workbench", "problems"))
+        ):
             if any(part.startswith("_") for part in node.module.split(".")):
                 yield f"{path.name}: from {node.module}"
             for alias in node.names:
@@ -152,8 +156,8 @@ def _private_imports(path: Path):
                     yield f"{path.name}: {alias.name} from {node.module}"
 
 
-#: Private imports still in tests owned by other issues (each owner removes its own; the
-#: list only shrinks).  A new private import anywhere fails this test.
+#: Private imports still tolerated (none left; the list only shrinks).  A private import
+#: (``from workbench.x._y`` / ``from problems._y`` / ``import _name``) fails this test.
 KNOWN_PRIVATE_IMPORTS: set[str] = set()
 
 

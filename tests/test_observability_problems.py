@@ -8,7 +8,7 @@ import math
 import pytest
 
 from workbench.io import to_jsonable
-from problems._lateral_line import LateralLineParams
+from problems import LateralLineParams
 from workbench.models.foil import TRACKABLE_DAMPING
 from workbench.params import ParameterError, from_mapping, to_dict
 from workbench.problem import RunContext, get_problem
