@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 from workbench.numeric import Complex
+from workbench.results import Result
 
 __all__ = ["kutta_circulation", "KuttaSolveResult", "solve_kutta_numerically"]
 
@@ -28,15 +29,15 @@ def kutta_circulation(w0_at_te: Complex, r0: float, theta_te: float):
 
 
 @dataclass(frozen=True)
-class KuttaSolveResult:
-    """Numerical solution of ``u_theta(Gamma) = 0`` at the trailing edge."""
+class KuttaSolveResult(Result):
+    """Numerical solution of ``u_theta(Gamma) = 0`` at the trailing edge.
+
+    ``status`` is ``"converged"``, ``"not_converged"`` or ``"no_bracket"``.
+    """
 
     circulation: float
     residual: float
     iterations: int
-    success: bool
-    status: str
-    message: str
 
 
 def solve_kutta_numerically(tangential_velocity, scale: float, xtol: float = 1e-14,
@@ -65,10 +66,12 @@ def solve_kutta_numerically(tangential_velocity, scale: float, xtol: float = 1e-
             break
         lo, hi = 2.0 * lo, 2.0 * hi
     else:
-        return KuttaSolveResult(math.nan, math.nan, 0, False, "no_bracket",
-                                f"u_theta has no sign change in [{lo:g}, {hi:g}]")
+        return KuttaSolveResult(math.nan, math.nan, 0, success=False, status="no_bracket",
+                                message=f"u_theta has no sign change in [{lo:g}, {hi:g}]")
     root, info = brentq(tangential_velocity, lo, hi, xtol=xtol, rtol=rtol,
                         full_output=True)
     res = abs(tangential_velocity(root))
-    return KuttaSolveResult(float(root), float(res), int(info.iterations), bool(info.converged),
-                            "converged" if info.converged else "not_converged", info.flag)
+    return KuttaSolveResult(float(root), float(res), int(info.iterations),
+                            success=bool(info.converged),
+                            status="converged" if info.converged else "not_converged",
+                            message=info.flag)
