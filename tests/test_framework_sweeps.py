@@ -49,7 +49,7 @@ def test_empty_and_bad_specs():
     assert run_sweep(_mc_mean, [], executor="serial") == []
     with pytest.raises(ExecutorSpecError, match="unknown executor 'gpu'"):
         run_sweep(_mc_mean, ITEMS, executor="gpu", progress=False)
-    with pytest.raises(ExecutorSpecError, match="N must be >= 1"):
+    with pytest.raises(ExecutorSpecError, match=r"N of .processes:N. must be an integer in \[1, "):
         run_sweep(_mc_mean, ITEMS, executor="processes:0", progress=False)
     with pytest.raises(ValueError, match="chunksize must be an integer >= 1"):
         run_sweep(_mc_mean, ITEMS, executor="serial", chunksize=0)

@@ -22,6 +22,7 @@ from workbench.catalogue import PublishedValue, load_catalogue
 from workbench.io import atomic_write_json
 from workbench.params import to_dict
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+from workbench.sweeps import interrupts
 
 __all__ = ["EvaluatedRow", "RunRecord", "evaluate", "run_problem", "versions", "write_record"]
 
@@ -195,9 +196,13 @@ def run_problem(problem: Problem, params: Any, ctx: RunContext, *,
     """
     if not isinstance(params, problem.Params):
         raise TypeError(f"params must be {problem.Params.__name__}, got {type(params).__name__}")
+    interrupts.check()
     t0 = time.perf_counter()
     result = problem.solve(params, ctx)
     t1 = time.perf_counter()
+    # An interrupt that the solve turned into an ordinary failure (CasADi reports a
+    # KeyboardInterrupt inside an integrator as a failed step) still ends the run here.
+    interrupts.check()
     catalogue = load_catalogue(problem.name)
     applies = problem.is_published_case(params)
     rows = [row for c in result.comparisons
@@ -207,6 +212,7 @@ def run_problem(problem: Problem, params: Any, ctx: RunContext, *,
     if make_figures and problem.figures is not None:
         figures = problem.figures(result)
         timings["figures_s"] = time.perf_counter() - t1
+        interrupts.check()
     return RunRecord(problem, params, ctx, result, rows, timings, figures)
 
 

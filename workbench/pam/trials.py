@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from workbench.io import InputFileError, atomic_write_text
+from workbench.io import InputFileError, atomic_write_text, read_text_file
 from workbench.params import (ParameterError, check_finite, check_int, check_nonnegative,
                               check_positive)
 from workbench.pam.densities import BivariateLognormal, VonMises, wrap_angle
@@ -127,10 +127,7 @@ def read_trials_csv(path: str | Path) -> list[Trial]:
         trial with fewer than 3 samples; an empty file.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read the file ({exc.strerror})") from None
+    text = read_text_file(path, what="trials CSV")
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
     if header is None:

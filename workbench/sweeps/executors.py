@@ -1,0 +1,297 @@
+"""Where sweeps run: one strict spec syntax, local pools that stop at once, dask clusters.
+
+Executor specs (``--executor``, ``WORKBENCH_CLUSTER``, ``RunContext.executor``):
+
+* ``"serial"`` -- in this process;
+* ``"processes"`` or ``"processes:N"`` -- a local pool of ``N`` worker
+  processes (default: the number of cores; ``1 <= N <=`` :data:`MAX_WORKERS`);
+* ``"SCHEME://HOST[:PORT]"`` with a dask.distributed scheme (:data:`DASK_SCHEMES`),
+  e.g. ``"tcp://127.0.0.1:8786"`` -- a dask scheduler, which must answer
+  within :data:`CONNECT_TIMEOUT_S` seconds.
+
+Anything else is an :class:`ExecutorSpecError` listing these forms; a
+scheduler that does not answer is a :class:`ClusterUnreachableError`.  Both
+are user errors (the CLI exits with status 2).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import socket
+import threading
+import weakref
+from collections.abc import Iterator
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Literal
+
+from workbench.sweeps import interrupts
+from workbench.sweeps.workers import init_worker
+
+__all__ = ["ENV_CLUSTER", "DASK_SCHEMES", "CONNECT_TIMEOUT_S", "MAX_WORKERS", "VALID_FORMS",
+           "ExecutorSpecError", "ClusterUnreachableError", "ExecutorSpec", "SerialExecutor",
+           "WorkerPool", "parse_executor_spec", "make_executor"]
+
+#: Environment variable naming the default executor (usually a dask scheduler address).
+ENV_CLUSTER = "WORKBENCH_CLUSTER"
+
+#: URL schemes of dask.distributed communication backends.
+DASK_SCHEMES = ("tcp", "tls", "ucx", "inproc", "ws", "wss")
+
+#: Seconds a dask scheduler gets to answer before the run is refused.
+CONNECT_TIMEOUT_S = 1.5
+
+#: Largest local pool (``processes:N``).
+MAX_WORKERS = max(64, 4 * (os.cpu_count() or 1))
+
+#: The accepted forms, quoted in every spec error.
+VALID_FORMS = ("'serial', 'processes', 'processes:N' (1 <= N <= {max_workers}) or a dask "
+               "scheduler address 'SCHEME://HOST:PORT' (SCHEME one of {schemes}), e.g. "
+               "'tcp://127.0.0.1:8786'").format(max_workers=MAX_WORKERS,
+                                                 schemes=", ".join(DASK_SCHEMES))
+
+#: Seconds a killed local worker gets to be reaped.
+KILL_JOIN_S = 1.0
+
+
+class ExecutorSpecError(ValueError):
+    """An executor specification is not one of the accepted forms."""
+
+
+class ClusterUnreachableError(ConnectionError):
+    """No dask scheduler answered at the given address in time."""
+
+
+@dataclass(frozen=True)
+class ExecutorSpec:
+    """A parsed executor spec.
+
+    Attributes
+    ----------
+    kind : {"serial", "processes", "dask"}
+    workers : int or None
+        Pool size of ``processes`` (``None``: the number of cores).
+    address : str or None
+        Scheduler address of ``dask``.
+    source : str
+        Where the spec came from (``--executor``, ``WORKBENCH_CLUSTER``), for messages.
+    """
+
+    kind: Literal["serial", "processes", "dask"]
+    workers: int | None = None
+    address: str | None = None
+    source: str = "executor"
+
+    @property
+    def text(self) -> str:
+        if self.kind == "dask":
+            return self.address
+        return self.kind if self.workers is None else f"{self.kind}:{self.workers}"
+
+
+_HOST_PORT = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]+)(?::(\d+))?$")
+
+
+def parse_executor_spec(spec: str | ExecutorSpec, *, source: str = "executor") -> ExecutorSpec:
+    """Parse an executor spec strictly (see the module docstring).
+
+    Raises
+    ------
+    ExecutorSpecError
+        Not one of the accepted forms; the message lists them.
+    """
+    if isinstance(spec, ExecutorSpec):
+        return spec
+    if not isinstance(spec, str):
+        raise ExecutorSpecError(f"{source} must be a string or an Executor (got {spec!r}); "
+                                f"valid forms: {VALID_FORMS}")
+    if spec == "serial":
+        return ExecutorSpec("serial", source=source)
+    if spec == "processes":
+        return ExecutorSpec("processes", source=source)
+    if spec.startswith("processes:"):
+        n = spec.partition(":")[2]
+        if not re.fullmatch(r"[0-9]+", n) or not 1 <= int(n) <= MAX_WORKERS:
+            raise ExecutorSpecError(f"{source} {spec!r}: N of 'processes:N' must be an integer in "
+                                    f"[1, {MAX_WORKERS}]")
+        return ExecutorSpec("processes", workers=int(n), source=source)
+    scheme, sep, rest = spec.partition("://")
+    if sep:
+        if scheme not in DASK_SCHEMES:
+            raise ExecutorSpecError(f"{source} {spec!r}: unknown scheme {scheme!r}; "
+                                    f"valid forms: {VALID_FORMS}")
+        m = _HOST_PORT.match(rest)
+        if scheme != "inproc" and (m is None or (m.group(2) is not None
+                                                 and not 1 <= int(m.group(2)) <= 65535)):
+            raise ExecutorSpecError(f"{source} {spec!r}: expected {scheme}://HOST:PORT with a "
+                                    f"port in [1, 65535]")
+        return ExecutorSpec("dask", address=spec, source=source)
+    hint = ""
+    if _HOST_PORT.match(spec) and ":" in spec:
+        hint = f" (a dask scheduler address needs its scheme: 'tcp://{spec}')"
+    raise ExecutorSpecError(f"unknown {source} {spec!r}{hint}; valid forms: {VALID_FORMS}")
+
+
+class SerialExecutor(Executor):
+    """Runs each submitted call immediately in the calling process."""
+
+    def submit(self, fn, /, *args, **kwargs):  # noqa: D102 - Executor API
+        fut: Future = Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # the future carries it to the caller
+            fut.set_exception(exc)
+        return fut
+
+
+_LIVE_POOLS: weakref.WeakSet = weakref.WeakSet()
+
+
+class WorkerPool(ProcessPoolExecutor):
+    """A local process pool whose workers never outlive the run.
+
+    Workers start with :func:`workbench.sweeps.workers.init_worker` (SIGINT
+    ignored, parent-death watch); :meth:`kill` stops them at once instead of
+    waiting for running tasks, which is what leaving :func:`make_executor`
+    on an exception does.
+    """
+
+    def __init__(self, max_workers: int | None = None):
+        super().__init__(max_workers=max_workers, initializer=init_worker,
+                         initargs=(os.getpid(),))
+        _LIVE_POOLS.add(self)
+
+    def kill(self) -> None:
+        """Cancel pending work, SIGKILL every worker and reap it."""
+        procs = list((getattr(self, "_processes", None) or {}).values())
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.kill()
+        self.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.join(KILL_JOIN_S)
+        _LIVE_POOLS.discard(self)
+
+
+def _kill_live_pools() -> None:
+    for pool in list(_LIVE_POOLS):
+        pool.kill()
+
+
+interrupts.add_cleanup(_kill_live_pools)
+
+
+#: Port of a dask scheduler address given without one.
+DEFAULT_SCHEDULER_PORT = 8786
+
+
+def _probe(spec: ExecutorSpec) -> None:
+    """Fail fast, before importing distributed, when no scheduler can be there.
+
+    Nothing listening is refused at once; for ``tcp://`` a dask scheduler also
+    sends its handshake as soon as it accepts, so a server that accepts and
+    stays silent is refused after :data:`CONNECT_TIMEOUT_S`.
+    """
+    scheme, _, rest = spec.address.partition("://")
+    if scheme not in ("tcp", "tls", "ws", "wss"):
+        return
+    m = _HOST_PORT.match(rest)
+    host = m.group(1).strip("[]")
+    port = int(m.group(2) or DEFAULT_SCHEDULER_PORT)
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
+            if scheme == "tcp" and not sock.recv(1):
+                raise ConnectionResetError(0, "closed without a handshake")
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        if isinstance(exc, TimeoutError) or "timed out" in str(exc):
+            raise ClusterUnreachableError(
+                f"{spec.source} {spec.address}: no dask scheduler answered within "
+                f"{CONNECT_TIMEOUT_S:g} s; start one (dask scheduler) or run locally with "
+                "--executor processes") from None
+        raise ClusterUnreachableError(
+            f"{spec.source} {spec.address}: cannot reach a dask scheduler ({reason}); start "
+            "one (dask scheduler) or run locally with --executor processes") from None
+
+
+def _connect(spec: ExecutorSpec):
+    """A connected ``distributed.Client``, or :class:`ClusterUnreachableError` within seconds.
+
+    ``Client(timeout=...)`` bounds the TCP connect but not the handshake: a server
+    that accepts and never speaks hangs it.  So the client is built in a helper
+    thread that gets :data:`CONNECT_TIMEOUT_S`; one that answers later is closed.
+    """
+    _probe(spec)
+    try:
+        from distributed import Client
+    except ImportError:  # pragma: no cover - depends on the install
+        raise ExecutorSpecError(f"{spec.source} {spec.address!r} needs dask.distributed: "
+                                "pip install '.[cluster]'") from None
+    outcome: dict = {}
+    abandoned = threading.Event()
+
+    def build():
+        try:
+            client = Client(spec.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except BaseException as exc:  # OSError/TimeoutError, or whatever a bad address gives
+            outcome["error"] = exc
+            return
+        outcome["client"] = client
+        if abandoned.is_set():
+            with contextlib.suppress(Exception):
+                client.close(timeout=KILL_JOIN_S)
+
+    helper = threading.Thread(target=build, name="workbench-dask-connect", daemon=True)
+    helper.start()
+    helper.join(CONNECT_TIMEOUT_S)
+    if "client" in outcome:
+        return outcome["client"]
+    abandoned.set()
+    if "client" in outcome:  # it answered just now
+        return outcome["client"]
+    exc = outcome.get("error")
+    reason = (f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}" if exc is not None
+              else "the handshake did not complete")
+    raise ClusterUnreachableError(
+        f"{spec.source} {spec.address}: no dask scheduler answered within "
+        f"{CONNECT_TIMEOUT_S:g} s ({reason}); start one (dask scheduler) or run locally "
+        "with --executor processes")
+
+
+@contextlib.contextmanager
+def make_executor(spec: str | ExecutorSpec | Executor | None = None) -> Iterator[Executor]:
+    """Context manager yielding an executor for ``spec`` (see the module docstring).
+
+    ``None`` reads ``WORKBENCH_CLUSTER``, else local processes.  An
+    ``Executor`` passed in is yielded as is and not shut down.  Leaving on an
+    exception (an interrupt, a worker error) kills a local pool's workers and
+    cancels a cluster's pending tasks instead of waiting for them.
+    """
+    if isinstance(spec, Executor):
+        yield spec
+        return
+    if spec is None:
+        env = os.environ.get(ENV_CLUSTER)
+        spec = parse_executor_spec(env, source=ENV_CLUSTER) if env else ExecutorSpec("processes")
+    spec = parse_executor_spec(spec)
+    if spec.kind == "serial":
+        yield SerialExecutor()
+    elif spec.kind == "processes":
+        pool = WorkerPool(max_workers=spec.workers)
+        try:
+            yield pool
+        except BaseException:
+            pool.kill()
+            raise
+        pool.shutdown(wait=True)
+        _LIVE_POOLS.discard(pool)
+    else:
+        client = _connect(spec)
+        try:
+            yield client.get_executor()
+        finally:
+            with contextlib.suppress(Exception):
+                client.close(timeout=KILL_JOIN_S)
