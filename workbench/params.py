@@ -25,6 +25,7 @@ __all__ = [
     "from_mapping",
     "to_dict",
     "replace",
+    "check_size",
     "check_positive",
     "check_nonnegative",
     "check_range",
@@ -55,10 +56,14 @@ class ParameterError(ValueError):
 
 
 def _fmt(value: Any) -> str:
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
+        digits = len(str(abs(value))) if abs(value) < 10**4000 else None  # str() has a cap
+        size = f"{digits} digits" if digits else "more than 4000 digits"
+        return f"{'-' if value < 0 else ''}10**{(digits or 4001) - 1}-ish (an integer of {size})"
     if isinstance(value, float):
         return repr(value)
-    if isinstance(value, np.ndarray):
-        return np.array2string(value, precision=6, threshold=20)
+    if isinstance(value, np.ndarray):  # one line, whatever its length
+        return " ".join(np.array2string(value, precision=6, threshold=20).split())
     return repr(value)
 
 
@@ -72,7 +77,10 @@ def _msg(name: str, requirement: str, value: Any, what: str) -> str:
 def _as_real(name: str, value: Any, what: str) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ParameterError(name, _msg(name, "a real number", value, what), value)
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # an int beyond the float range, e.g. 10**400
+        raise ParameterError(name, _msg(name, "a finite real number", value, what), value) from None
 
 
 def check_finite(name: str, value: Any, *, what: str = "") -> None:
@@ -175,6 +183,60 @@ def check_increasing(name: str, values: Sequence[float], *, strict: bool = True,
         raise ParameterError(name, _msg(name, req, list(values), what), values)
 
 
+def _amount(x: float, unit: str) -> str:
+    try:
+        x = float(x)
+    except OverflowError:  # an exact integer estimate beyond the float range
+        return f">1e+308{' ' + unit if unit else ''}"
+    if unit == "B":
+        for k, u in ((2**40, "TiB"), (2**30, "GiB"), (2**20, "MiB"), (2**10, "KiB")):
+            if x >= k:
+                return f"{x:.3g} B ({x / k:.3g} {u})"
+        return f"{x:.3g} B"
+    return f"{x:.3g}{' ' + unit if unit else ''}"
+
+
+def check_size(name: str, need: float, limit: float, *, limit_name: str = "", unit: str = "",
+               what: str = "") -> float:
+    """Raise unless an estimated work or memory size ``need`` is at most ``limit``.
+
+    Compute ``need`` with Python integers or floats (``math.prod`` of ints
+    never overflows), never with fixed-width numpy integers, and check it
+    *before* allocating.  The message states the estimate and the budget.
+
+    Parameters
+    ----------
+    name : str
+        The parameter(s) the estimate comes from, as the user wrote them
+        (``"n_phi x n_y_v"``); the error's key is the first of them.
+    need, limit : float
+        Estimate and budget.
+    limit_name : str
+        The parameter or constant holding the budget (``max_memory_bytes``).
+    unit : str
+        ``"B"`` (bytes, shown in KiB ... TiB) or a plain unit (``"cells"``).
+    what : str
+        What the estimate counts and how to fix it.
+
+    Examples
+    --------
+    >>> check_size("n", 10, 100, unit="cells")
+    10
+    >>> check_size("n_phi x n_y_v", 10**10 * 8, 2e9, limit_name="max_memory_bytes", unit="B")
+    Traceback (most recent call last):
+        ...
+    workbench.params.ParameterError: n_phi x n_y_v needs about 8e+10 B (74.5 GiB), above max_memory_bytes = 2e+09 B (1.86 GiB)
+    """
+    if not need <= limit:
+        key = name.split(" ")[0]
+        text = (f"{name} needs about {_amount(need, unit)}, above "
+                f"{limit_name + ' = ' if limit_name else 'the limit '}{_amount(limit, unit)}")
+        if what:
+            text += f"; {what}"
+        raise ParameterError(key, text, need)
+    return need
+
+
 # --------------------------------------------------------------------------
 # Building dataclasses from JSON-like mappings
 # --------------------------------------------------------------------------
@@ -249,7 +311,11 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
     if tp is float:
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
             raise ParameterError(key, f"{key} must be a number (got {_fmt(value)})", value)
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # an int beyond the float range, e.g. 10**400
+            raise ParameterError(key, f"{key} must be a finite number (got {_fmt(value)})",
+                                 value) from None
         if math.isnan(x):
             raise ParameterError(key, f"{key} must be a number, not NaN", value)
         return x
