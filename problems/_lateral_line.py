@@ -16,12 +16,17 @@ import math
 from dataclasses import dataclass
 
 from workbench.models.foil import TRACKABLE_DAMPING
-from workbench.params import check_int, check_positive, check_range
+from workbench.params import check_finite, check_int, check_positive, check_range, check_size
 
-__all__ = ["LateralLineParams", "PUBLISHED_DAMPING"]
+__all__ = ["LateralLineParams", "PUBLISHED_DAMPING", "MAX_PERIODS", "MAX_SAMPLES"]
 
 #: The damping printed in §5.3.3, kg/s; untrackable (errata E5.3-1, E5.4-3), reported beside b.
 PUBLISHED_DAMPING = 15.0
+
+#: Size limits of a gramian horizon: street periods, and pressure samples in it (the
+#: published horizon has 80: one period a/U = 4 s at 20 Hz).
+MAX_PERIODS = 1000
+MAX_SAMPLES = 10**6
 
 
 @dataclass(frozen=True)
@@ -64,11 +69,16 @@ class LateralLineParams:
                            ("scale_y_v", "the state scale of y_v in m"),
                            ("scale_gamma", "the state scale of gamma in m^2/s")):
             check_positive(name, getattr(self, name), what=what)
+        check_finite("gamma", self.gamma, what="the vortex strength in m^2/s (either sign)")
         check_range("b", self.b, 0.0, None, what="the damping in kg/s (Eq. 5.25)")
         check_range("alpha_max", self.alpha_max, 0.0, math.pi / 2, lo_inclusive=False,
                     what="the angle-of-attack limit in rad")
-        check_int("n_periods", self.n_periods, minimum=1,
+        check_int("n_periods", self.n_periods, minimum=1, maximum=MAX_PERIODS,
                   what="the gramian horizon in street periods")
+        check_size("n_periods x sample_rate", self.n_periods * self.spacing / self.U
+                   * self.sample_rate, MAX_SAMPLES, limit_name="MAX_SAMPLES", unit="samples",
+                   what="the pressure samples of one gramian horizon; lower n_periods or "
+                        "sample_rate")
 
     # -------------------------------------------------------------- builders
     def setup(self):

@@ -23,7 +23,7 @@ from functools import lru_cache, partial
 import numpy as np
 
 from workbench.params import (ParameterError, check_finite, check_increasing, check_int,
-                              check_nonnegative, check_positive, check_spd)
+                              check_nonnegative, check_positive, check_size, check_spd)
 from workbench.pam.bluefish import (BluefishModel, CaptureQuadrature, capture_statistics,
                                     intercept_angle, sample_time_to_capture,
                                     summarize_capture_times, tc_median, time_to_capture)
@@ -36,6 +36,19 @@ from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 QUICK_MC = 400_000
 QUICK_TRIALS = 8
+
+#: Work limits (1000x the published sizes): engagements, swept mean angles, fitted trials
+#: (one IPOPT solve each) and perturbation fractions.
+MAX_MONTE_CARLO = 2 * 10**9
+MAX_DELTA_SWEEP = 10**4
+MAX_TRIALS = 10**5
+MAX_PERTURBATIONS = 1000
+MAX_PANELS = 10**4
+#: Upper estimates of the float64 arrays alive at once per Monte Carlo engagement of a batch
+#: and per node of the (w, delta) capture quadrature; with ``max_memory_bytes`` they bound
+#: every allocation.
+BYTES_PER_ENGAGEMENT = 8 * 24
+BYTES_PER_QUAD_NODE = 8 * 16
 
 
 @dataclass(frozen=True)
@@ -64,6 +77,7 @@ class BluefishParams:
     w_panels: int = 24                #: Gauss-Legendre panels in ln(ln v_p - ln v_t)
     delta_panels: int = 16            #: Gauss-Legendre panels in delta - mu_delta
     quad_order: int = 8               #: nodes per panel
+    max_memory_bytes: float = 2e9     #: memory budget of the largest arrays of one process, bytes
 
     def __post_init__(self):
         check_finite("mu_delta", self.mu_delta, what="mean pursuit angle in rad, Table 3.1")
@@ -73,31 +87,43 @@ class BluefishParams:
             raise ParameterError("mu_v", f"mu_v must have 2 entries (got {list(self.mu_v)!r}); "
                                  "mean of (ln v_p, ln v_t), Table 3.1", self.mu_v)
         check_finite("mu_v", self.mu_v, what="mean of (ln v_p, ln v_t), Table 3.1")
-        if np.shape(self.Sigma_v) != (2, 2):
+        if len(self.Sigma_v) != 2 or any(len(row) != 2 for row in self.Sigma_v):
             raise ParameterError("Sigma_v", f"Sigma_v must be 2x2 (got {self.Sigma_v!r}); "
                                  "Table 3.1", self.Sigma_v)
         check_spd("Sigma_v", self.Sigma_v, what="covariance of (ln v_p, ln v_t), Table 3.1")
         check_positive("r0", self.r0, what="initial range in m, Table 3.1")
         check_finite("theta0", self.theta0, what="initial prey bearing in rad, Table 3.1")
         check_positive("t_max", self.t_max, what="capture-time horizon in s")
-        check_int("n_monte_carlo", self.n_monte_carlo, minimum=1000)
+        check_int("n_monte_carlo", self.n_monte_carlo, minimum=1000, maximum=MAX_MONTE_CARLO)
         check_int("seed", self.seed, minimum=0)
-        check_int("mc_batch", self.mc_batch, minimum=1000)
+        check_int("mc_batch", self.mc_batch, minimum=1000, maximum=MAX_MONTE_CARLO)
         fr = self.perturbation_fractions
-        if len(fr) < 3:
-            raise ParameterError("perturbation_fractions", "perturbation_fractions needs at "
-                                 f"least 3 values (got {list(fr)!r})", fr)
+        if not 3 <= len(fr) <= MAX_PERTURBATIONS:
+            raise ParameterError("perturbation_fractions", "perturbation_fractions needs 3 to "
+                                 f"{MAX_PERTURBATIONS} values (got {len(fr)})", fr)
         check_increasing("perturbation_fractions", fr)
         if not (-1.0 < fr[0] < 0.0 < fr[-1]):
             raise ParameterError("perturbation_fractions", "perturbation_fractions must lie "
                                  f"in (-1, inf) and bracket 0 (got {list(fr)!r})", fr)
-        check_int("n_delta_sweep", self.n_delta_sweep, minimum=3)
-        check_int("n_trials", self.n_trials, minimum=2)
+        check_int("n_delta_sweep", self.n_delta_sweep, minimum=3, maximum=MAX_DELTA_SWEEP)
+        check_int("n_trials", self.n_trials, minimum=2, maximum=MAX_TRIALS)
         check_positive("k_gain", self.k_gain, what="DPP gain in 1/s, Eq. (3.1)")
         check_nonnegative("trial_noise", self.trial_noise, what="position noise in m")
         for name in ("w_panels", "delta_panels"):
-            check_int(name, getattr(self, name), minimum=1)
+            check_int(name, getattr(self, name), minimum=1, maximum=MAX_PANELS)
         check_int("quad_order", self.quad_order, minimum=2, maximum=64)
+        check_positive("max_memory_bytes", self.max_memory_bytes, what="the memory budget in bytes")
+        budget = dict(limit=self.max_memory_bytes, limit_name="max_memory_bytes", unit="B")
+        check_size("mc_batch", min(self.mc_batch, self.n_monte_carlo) * BYTES_PER_ENGAGEMENT,
+                   what="a Monte Carlo batch; lower it or raise max_memory_bytes", **budget)
+        nodes = self.w_panels * self.delta_panels * self.quad_order ** 2
+        check_size("w_panels x delta_panels", nodes * BYTES_PER_QUAD_NODE,
+                   what=f"the capture quadrature of {nodes} nodes; use fewer panels or raise "
+                        "max_memory_bytes", **budget)
+        if self.trials_csv is not None:  # an input file is read before any work
+            from workbench.pam.trials import read_trials_csv
+
+            read_trials_csv(self.trials_csv)
 
     def model(self) -> BluefishModel:
         return _model(self)
@@ -376,5 +402,6 @@ PROBLEM = Problem(
     section="§3.3 (Eqs. 3.1-3.5, Table 3.1, Fig. 3.5)",
     Params=BluefishParams, solve=solve, figures=figures,
     numerical_fields=("n_monte_carlo", "seed", "mc_batch", "perturbation_fractions",
+                      "max_memory_bytes",
                       "n_delta_sweep", "n_trials", "k_gain", "trial_noise", "w_panels",
                       "delta_panels", "quad_order", "t_max", "fit_gain"))

@@ -29,7 +29,8 @@ from workbench.estimation.faults import FAULT_KINDS, FaultSpec, plan_faults, sus
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, coverage, nees, rmse, wrong_mode
 from workbench.estimation.vortex_street import FoilPlantAdapter, vortex_street_model
-from workbench.params import ParameterError, check_finite, check_int, check_positive, check_range
+from workbench.params import (ParameterError, check_finite, check_int, check_positive,
+                              check_range, check_size)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 H_ROW = 0.6 * math.asinh(1.0) / math.pi
@@ -39,6 +40,16 @@ H_ROW = 0.6 * math.asinh(1.0) / math.pi
 #: time: the grid gated ~45 % of the dead steps on both channels, 10 % on the healthy one).
 DEAD_GATE_FRACTION = 0.3
 GRID_VARIANTS = ("grid", "grid-tempered", "grid-cell", "grid-moving", "grid-moving-cell")
+
+
+#: Size limits: seeds, steps per run, particle counts compared, particles per filter
+#: (~16 float64 words each: 10^7 take ~1.3 GB), and seed-steps per estimator (the
+#: published benchmark runs 6 x 700).
+MAX_SEEDS = 10_000
+MAX_STEPS = 10**6
+MAX_PARTICLE_COUNTS = 100
+MAX_PARTICLES = 10**7
+MAX_SEED_STEPS = 10**7
 
 
 @dataclass(frozen=True)
@@ -78,8 +89,9 @@ class EstimatorBenchmarkParams:
 
     def __post_init__(self):
         check_int("seed", self.seed, minimum=0, what="the random seed")
-        check_int("n_seeds", self.n_seeds, minimum=1, what="Monte Carlo runs per estimator")
-        check_int("n_steps", self.n_steps, minimum=4, what="steps per run")
+        check_int("n_seeds", self.n_seeds, minimum=1, maximum=MAX_SEEDS,
+                  what="Monte Carlo runs per estimator")
+        check_int("n_steps", self.n_steps, minimum=4, maximum=MAX_STEPS, what="steps per run")
         check_positive("dt", self.dt, what="the time step in s")
         check_positive("R_p", self.R_p, what="the pressure-difference noise variance in Pa^2")
         check_positive("damping", self.damping, what="the damping in kg/s")
@@ -91,29 +103,56 @@ class EstimatorBenchmarkParams:
             object.__setattr__(self, "faults", tuple(k for k in FAULT_KINDS if k != "none") if self.faults else ())
         if not self.n_particles:
             raise ParameterError("n_particles", "n_particles must list at least one count (got ())")
-        for n in self.n_particles:
-            check_int("n_particles", n, minimum=2, what="a particle count")
-        check_int("fine_grid_seeds", self.fine_grid_seeds, minimum=0, what="seeds for the fine grid")
+        if len(self.n_particles) > MAX_PARTICLE_COUNTS:
+            raise ParameterError("n_particles", f"n_particles must list at most "
+                                 f"{MAX_PARTICLE_COUNTS} counts (got {len(self.n_particles)})")
+        for i, n in enumerate(self.n_particles):
+            check_int(f"n_particles[{i}]" if len(self.n_particles) > 1 else "n_particles", n,
+                      minimum=2, maximum=MAX_PARTICLES, what="a particle count")
+        check_int("fine_grid_seeds", self.fine_grid_seeds, minimum=0, maximum=MAX_SEEDS,
+                  what="seeds for the fine grid")
+        check_size("n_seeds x n_steps", self.n_seeds * self.n_steps, MAX_SEED_STEPS,
+                   limit_name="MAX_SEED_STEPS", unit="filter steps per estimator",
+                   what="the benchmark's runs; use fewer seeds or steps")
+        for name in ("y_v_min", "y_v_max", "gamma_min", "gamma_max", "wrong_mode_phi",
+                     "wrong_mode_gamma", "converge_tol_phi", "converge_tol_y_v",
+                     "converge_tol_gamma"):
+            check_finite(name, getattr(self, name), what="a prior bound or a tolerance")
         check_range("tempering", self.tempering, 1.0, None, what="the R inflation factor")
         for f in self.faults:
             if f not in FAULT_KINDS:
                 raise ParameterError("faults", f"faults entries must be in {list(FAULT_KINDS)} (got {f!r})", f)
         check_range("fault_fraction", self.fault_fraction, 0.0, 1.0, what="fraction of faulty steps")
-        check_int("dead_sensor", self.dead_sensor, minimum=0, what="index of the dead pressure sensor")
+        from workbench.flow.sensors import DEFAULT_LAYOUT
+
+        check_int("dead_sensor", self.dead_sensor, minimum=0, maximum=len(DEFAULT_LAYOUT) - 1,
+                  what="index of the dead pressure sensor")
         check_finite("dead_reading", self.dead_reading, what="the stuck gauge reading in Pa")
         for e in self.fault_estimators:
             if e not in ESTIMATORS:
                 raise ParameterError("fault_estimators",
                                      f"fault_estimators entries must be in {list(ESTIMATORS)} (got {e!r})", e)
-        PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
+        try:
+            PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
+        except ParameterError as exc:  # its keys are prior.*; here the box is top-level
+            raise ParameterError(exc.key.removeprefix("prior."),
+                                 str(exc).replace("prior.", ""), exc.value) from None
+        if self.report_dir:  # an output location is checked before any work
+            from workbench.io import OutputPathError, check_output_dir
+
+            try:
+                check_output_dir(self.report_dir, name="report_dir")
+            except OutputPathError as exc:
+                raise ParameterError("report_dir", str(exc), self.report_dir) from None
         check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
         for name in ("grid", "fine_grid"):
             sizes = getattr(self, name).sizes
-            need = grid_memory_bytes(sizes, 3, "cell")
-            if need > self.max_grid_bytes and (name == "grid" or self.fine_grid_seeds > 0):
-                raise ParameterError(
-                    name, f"{name} {sizes[0]}x{sizes[1]}x{sizes[2]} needs about {need / 2**20:.0f} MiB, "
-                    f"above max_grid_bytes={self.max_grid_bytes:.3g} B; use a coarser grid", sizes)
+            if name == "grid" or self.fine_grid_seeds > 0:
+                check_size(f"{name} ({name}.m_phi x {name}.m_y x {name}.m_gamma)",
+                           grid_memory_bytes(sizes, 3, "cell"), self.max_grid_bytes,
+                           limit_name="max_grid_bytes", unit="B",
+                           what=f"the {sizes[0]}x{sizes[1]}x{sizes[2]} grid filter; use a "
+                                "coarser grid")
 
     @property
     def prior(self) -> PriorBox:

@@ -25,7 +25,8 @@ from workbench.models.foil import (
     FoilDynamicsParams, SinusoidalReference, karman_gait_reference, max_trackable_damping,
     optimal_observability_reference, phase_rate, simulate_closed_loop)
 from workbench.numeric import Complex
-from workbench.params import ParameterError, check_int, check_positive, check_range
+from workbench.params import (ParameterError, check_finite, check_int, check_positive,
+                              check_range, check_size)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Documented states (phi rad, y_v m, gamma m^2/s, alpha rad) for the pressure differences:
@@ -66,6 +67,7 @@ class FoilFlowParams:
     min_clearance: float = 0.03    #: random states keep vortices this far from the foil, m
     far_radius: float = 100.0  #: distance of the far-field check, m
     n_grid: int = 161          #: figure grid points per axis (quick: 61)
+    max_memory_bytes: float = 2e9  #: memory budget of the figure grids, bytes (refused above)
 
     def __post_init__(self):
         for name in ("chord", "thickness", "U", "a", "rho", "m", "S", "k_p", "k_d",
@@ -76,17 +78,47 @@ class FoilFlowParams:
         check_range("control_period", self.control_period, 0.0, None)
         check_range("gamma", self.gamma, -10.0, 10.0, what="the vortex strength in m^2/s")
         check_int("seed", self.seed, minimum=0)
-        check_int("n_random_states", self.n_random_states, minimum=1)
-        check_int("n_surface", self.n_surface, minimum=8)
-        check_int("n_contour", self.n_contour, minimum=16)
-        check_int("n_grid", self.n_grid, minimum=11)
+        check_int("n_random_states", self.n_random_states, minimum=1, maximum=MAX_STATES)
+        check_int("n_surface", self.n_surface, minimum=8, maximum=MAX_POINTS)
+        check_int("n_contour", self.n_contour, minimum=16, maximum=MAX_POINTS)
+        check_int("n_grid", self.n_grid, minimum=11, maximum=MAX_POINTS)
+        check_positive("max_memory_bytes", self.max_memory_bytes, what="the memory budget in bytes")
+        check_size("n_grid", self.n_grid ** 2 * BYTES_PER_GRID_POINT, self.max_memory_bytes,
+                   limit_name="max_memory_bytes", unit="B",
+                   what=f"the {self.n_grid} x {self.n_grid} figure grids; use fewer points or "
+                        "raise max_memory_bytes")
+        if self.control_period > 0:
+            check_size("t_final / control_period", self.t_final / self.control_period, MAX_STEPS,
+                       limit_name="MAX_STEPS", unit="controller steps",
+                       what="shorten t_final or lengthen control_period")
+        check_size("t_final", self.t_final * self.U / self.a, MAX_CYCLES, limit_name="MAX_CYCLES",
+                   unit="street periods", what="the closed-loop runs' length; shorten t_final")
+        if not 1 <= len(self.states) <= MAX_STATES:
+            raise ParameterError("states", f"states must list 1 to {MAX_STATES} rows (phi, y_v, "
+                                 f"gamma, alpha) (got {len(self.states)})", self.states)
         for i, row in enumerate(self.states):
-            if len(row) != 4:
-                raise ParameterError(f"states[{i}]", f"states[{i}] must be (phi, y_v, gamma, alpha) "
-                                     f"(got {row!r})", row)
-        if len(self.figure_state) != 4:
-            raise ParameterError("figure_state", "figure_state must be (phi, y_v, gamma, alpha) "
-                                 f"(got {self.figure_state!r})", self.figure_state)
+            _check_state(f"states[{i}]", row)
+        _check_state("figure_state", self.figure_state)
+
+
+#: Size limits: random states, points of a contour / surface / grid axis, controller steps
+#: of a closed-loop run, and its length in street periods a/U.
+MAX_STATES = 10_000
+MAX_POINTS = 100_000
+MAX_STEPS = 10**7
+MAX_CYCLES = 10**5
+#: Upper estimate of the float64 words per point of the figure grids (circle- and
+#: foil-plane stream function and pressure, masks, complex coordinates, street grids).
+BYTES_PER_GRID_POINT = 8 * 24
+STATE_FIELDS = ("phi", "y_v", "gamma", "alpha")
+
+
+def _check_state(key: str, row) -> None:
+    """A (phi, y_v, gamma, alpha) row: four finite numbers, each named by its dotted key."""
+    if len(row) != len(STATE_FIELDS):
+        raise ParameterError(key, f"{key} must be (phi, y_v, gamma, alpha) (got {row!r})", row)
+    for name, value in zip(STATE_FIELDS, row):
+        check_finite(f"{key}.{name}", value, what=f"entry {name} of the (phi, y_v, gamma, alpha) state")
 
 
 #: sampling of the foil contour used to measure vortex clearance and to draw the foil
@@ -111,7 +143,7 @@ FIGURE_HALF_WIDTH_A = 0.8
 
 NUMERICAL_FIELDS = ("t_final", "control_period", "states", "figure_state", "seed",
                     "n_random_states", "n_surface", "n_contour", "contour_radius",
-                    "min_clearance", "far_radius", "n_grid")
+                    "min_clearance", "far_radius", "n_grid", "max_memory_bytes")
 
 
 def _model(p: FoilFlowParams) -> FoilInStreet:

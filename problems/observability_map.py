@@ -31,13 +31,18 @@ from functools import partial
 
 import numpy as np
 
-from problems._lateral_line import PUBLISHED_DAMPING, LateralLineParams
-from workbench.params import ParameterError, check_int, check_positive, check_range
+from problems._lateral_line import MAX_SAMPLES, PUBLISHED_DAMPING, LateralLineParams
+from workbench.params import (ParameterError, check_finite, check_int, check_positive,
+                              check_range, check_size)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Quick-mode grid sizes (long-term A0 x phi0, short-term phi x y_v).
 QUICK_LONG = (5, 8)
 QUICK_SHORT = (24, 24)
+#: Work limits of the maps, in gramians: 32x the published long-term map (312 closed
+#: loops, each ~0.1-1 s) and 100x the published short-term map (10^4 cells).
+MAX_LONG_CELLS = 10_000
+MAX_SHORT_CELLS = 10**6
 
 
 @dataclass(frozen=True)
@@ -70,7 +75,18 @@ class ObservabilityMapParams(LateralLineParams):
         check_range("wall_margin", self.wall_margin, 0.0, self.wall_half_width, hi_inclusive=False,
                     what="the clearance kept from the walls in m")
         for name in ("n_A0", "n_phi0", "n_phi", "n_y_v"):
-            check_int(name, getattr(self, name), minimum=2, what="a count")
+            check_int(name, getattr(self, name), minimum=2, maximum=MAX_SHORT_CELLS,
+                      what="a count")
+        check_size("n_A0 x n_phi0", self.n_A0 * self.n_phi0, MAX_LONG_CELLS,
+                   limit_name="MAX_LONG_CELLS", unit="long-term gramians",
+                   what="each is a closed-loop run; use a coarser map")
+        check_size("n_phi x n_y_v", self.n_phi * self.n_y_v, MAX_SHORT_CELLS,
+                   limit_name="MAX_SHORT_CELLS", unit="short-term gramians",
+                   what="use a coarser map")
+        check_size("tau_short", self.tau_short * self.sample_rate, MAX_SAMPLES,
+                   limit_name="MAX_SAMPLES", unit="samples", what="the short-term horizon")
+        check_finite("y_v_min", self.y_v_min, what="the lower y_v of the Fig. 5.5 grid in m")
+        check_finite("y_v_max", self.y_v_max, what="the upper y_v of the Fig. 5.5 grid in m")
         if not self.y_v_min < self.y_v_max:
             raise ParameterError("y_v_max", f"y_v_max must be > y_v_min (got {self.y_v_min!r}, "
                                             f"{self.y_v_max!r}); they bound the Fig. 5.5 grid in m")

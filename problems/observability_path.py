@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from problems._lateral_line import LateralLineParams
-from workbench.params import ParameterError, check_int, check_positive, check_range
+from problems._lateral_line import MAX_SAMPLES, LateralLineParams
+from workbench.params import ParameterError, check_int, check_positive, check_range, check_size
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Constraint families that keep the vortices away from the sensors and the foil.
@@ -45,6 +45,12 @@ HOLD_PREDICTION_FACTOR = 2.0
 
 #: Quick mode: harmonics, starts, sinusoid grid, constraint rate [Hz].
 QUICK = {"n_harmonics": 2, "n_starts": 2, "n_A0": 6, "n_phi0": 12, "constraint_rate": 40.0}
+#: Size limits: IPOPT starts and iterations, gramians of the sinusoid grid, constraint
+#: nodes of the NLP and samples of the check-rate gramian over the optimisation horizon.
+MAX_STARTS = 1000
+MAX_ITER = 100_000
+MAX_GRID_CELLS = 10_000
+MAX_CONSTRAINT_NODES = 100_000
 
 
 @dataclass(frozen=True)
@@ -85,10 +91,20 @@ class ObservabilityPathParams(LateralLineParams):
             raise ParameterError("wall_margin", f"wall_margin must be < wall_half_width "
                                                 f"(got {self.wall_margin!r} >= {self.wall_half_width!r})")
         check_int("n_harmonics", self.n_harmonics, minimum=1, maximum=32, what="K")
-        check_int("n_starts", self.n_starts, minimum=1, what="IPOPT starts")
-        check_int("ipopt_max_iter", self.ipopt_max_iter, minimum=1, what="an iteration cap")
-        check_int("n_A0", self.n_A0, minimum=2, what="a grid size")
-        check_int("n_phi0", self.n_phi0, minimum=2, what="a grid size")
+        check_int("n_starts", self.n_starts, minimum=1, maximum=MAX_STARTS, what="IPOPT starts")
+        check_int("ipopt_max_iter", self.ipopt_max_iter, minimum=1, maximum=MAX_ITER,
+                  what="an iteration cap")
+        check_int("n_A0", self.n_A0, minimum=2, maximum=MAX_GRID_CELLS, what="a grid size")
+        check_int("n_phi0", self.n_phi0, minimum=2, maximum=MAX_GRID_CELLS, what="a grid size")
+        check_size("n_A0 x n_phi0", self.n_A0 * self.n_phi0, MAX_GRID_CELLS,
+                   limit_name="MAX_GRID_CELLS", unit="gramians", what="use a coarser grid")
+        horizon = self.n_periods * self.spacing / self.U
+        check_size("constraint_rate", self.constraint_rate * horizon, MAX_CONSTRAINT_NODES,
+                   limit_name="MAX_CONSTRAINT_NODES", unit="constraint nodes",
+                   what="the NLP's path constraints over the horizon; lower constraint_rate")
+        check_size("check_rate", self.check_rate * horizon, MAX_SAMPLES,
+                   limit_name="MAX_SAMPLES", unit="samples",
+                   what="the check-rate gramian over the horizon; lower check_rate")
         check_int("seed", self.seed, minimum=0, what="the rng seed")
         if self.ipopt_hessian not in ("limited-memory", "exact"):
             raise ParameterError("ipopt_hessian", f"ipopt_hessian must be one of ['limited-memory', "

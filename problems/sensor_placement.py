@@ -42,6 +42,10 @@ from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Chord fractions of the dissertation's layout (workbench.flow.sensors.DEFAULT_LAYOUT).
 DISSERTATION_FRACTIONS = (0.07, 0.20)
+#: Size limits: candidate fractions per side (the SDP has 2x as many weights) and
+#: subsets enumerated by the exact check (~10^5 per second).
+MAX_CANDIDATES_PER_SIDE = 256
+MAX_BRUTE_FORCE = 10**8
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,10 @@ class SensorPlacementParams(LateralLineParams):
     def __post_init__(self):
         super().__post_init__()
         fr = self.candidate_fractions
+        if len(fr) > MAX_CANDIDATES_PER_SIDE:
+            raise ParameterError("candidate_fractions", f"candidate_fractions must list at most "
+                                 f"{MAX_CANDIDATES_PER_SIDE} chord fractions (got {len(fr)}); "
+                                 "each adds two ports to the SDP relaxation", fr)
         if len(fr) < 1 or any(not (0.0 < f < 1.0) for f in fr) or len(set(fr)) != len(fr):
             raise ParameterError("candidate_fractions", f"candidate_fractions must be distinct "
                                  f"chord fractions in (0, 1) (got {fr!r})", fr)
@@ -71,7 +79,8 @@ class SensorPlacementParams(LateralLineParams):
         if self.k > N:
             raise ParameterError("k", f"k must be an integer in [1, {N}] (got {self.k}); k is the "
                                       f"number of ports chosen from N = {N} candidates", self.k)
-        check_int("brute_force_limit", self.brute_force_limit, minimum=1, what="a subset count")
+        check_int("brute_force_limit", self.brute_force_limit, minimum=1,
+                  maximum=MAX_BRUTE_FORCE, what="a subset count")
         import cvxpy as cp
 
         for name in ("sdp_solver", "sdp_fallback_solver"):

@@ -10,7 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams
-from workbench.params import ParameterError, check_increasing, check_int, check_positive
+from workbench.params import (ParameterError, check_increasing, check_int, check_positive,
+                              check_size)
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
 from workbench.periodic.cycle_fold import fold_boundary_by_continuation, k1_max_by_cycle_family
 from workbench.periodic.fold_curve import boundary_from_fold_curve
@@ -21,6 +22,17 @@ from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star,
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
 from workbench.periodic.sleigh_orbit import forward_swimming_cycle, sleigh_flow
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+
+#: Size limits: values per map axis and cells of the Fig. 4.5 map (12 published),
+#: shooting segments, simulated natural periods of the simulation criterion, the K1
+#: continuation's period cap, and natural-continuation steps through the Hopf point.
+MAX_MAP_AXIS = 1000
+MAX_MAP_CELLS = 10_000
+MAX_SEGMENTS = 1000
+MAX_SIM_PERIODS = 1.0e5
+MAX_BRANCH_PERIOD = 1.0e4
+MAX_STEPS = 10**5
 
 
 @dataclass(frozen=True)
@@ -44,18 +56,28 @@ class Params:
     def __post_init__(self):
         for name in ("a_values", "K2_values"):
             vals = getattr(self, name)
-            if len(vals) == 0:
-                raise ParameterError(name, f"{name} must be a non-empty list (got {vals!r})",
-                                     vals)
-            for v in vals:
-                check_positive(name, v, what="a list of positive values (Eq. 4.12)")
+            if not 1 <= len(vals) <= MAX_MAP_AXIS:
+                raise ParameterError(name, f"{name} must list 1 to {MAX_MAP_AXIS} values "
+                                     f"(got {len(vals)})", vals)
+            for i, v in enumerate(vals):
+                check_positive(f"{name}[{i}]", v, what="a positive value (Eq. 4.12)")
         check_increasing("K2_values", self.K2_values, what="the map's columns")
+        check_size("a_values x K2_values", len(self.a_values) * len(self.K2_values),
+                   MAX_MAP_CELLS, limit_name="MAX_MAP_CELLS", unit="boundary cells",
+                   what="each is a bisection of long simulations; map fewer cells")
         for name in ("K2_star", "a_branch", "K2_branch", "k1_tol", "sim_periods",
                      "start_offset", "branch_period_max", "branch_h0", "hopf_step",
                      "hopf_a_start"):
             check_positive(name, getattr(self, name), what="a bifurcation-study setting")
-        check_int("branch_segments", self.branch_segments, minimum=1,
+        check_int("branch_segments", self.branch_segments, minimum=1, maximum=MAX_SEGMENTS,
                   what="the shooting segments along the K1 branch")
+        check_size("sim_periods", self.sim_periods, MAX_SIM_PERIODS, limit_name="MAX_SIM_PERIODS",
+                   unit="periods", what="the simulation criterion's length")
+        check_size("branch_period_max", self.branch_period_max, MAX_BRANCH_PERIOD,
+                   limit_name="MAX_BRANCH_PERIOD", unit="s", what="where the K1 continuation stops")
+        check_size("hopf_step (hopf_a_start / hopf_step)", self.hopf_a_start / self.hopf_step,
+                   MAX_STEPS, limit_name="MAX_STEPS", unit="continuation steps",
+                   what="the natural continuation through a = 0; take larger steps")
 
     def boundary_options(self) -> BoundaryOptions:
         return BoundaryOptions(k1_tol=self.k1_tol, sim_periods=self.sim_periods,

@@ -22,13 +22,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench.models.sleigh import SleighParams, full_closed_loop_function
-from workbench.params import check_int, check_positive
+from workbench.params import check_int, check_positive, check_size
 from workbench.periodic.flow import FlowMap, IntegratorOptions
 from workbench.periodic.global_bifurcation import k1_max_by_connection
 from workbench.periodic.shooting import ShootingOptions
 from workbench.periodic.sleigh_orbit import (cycle_by_long_simulation, forward_swimming_cycle,
                                              sleigh_flow)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+
+
+#: Size limits: shooting segments, samples per period of the orbit averages (float64
+#: state samples: 10^7 x 6 x 8 B = 480 MB), and natural periods drawn in Fig. 4.3.
+MAX_SEGMENTS = 1000
+MAX_GRID = 10**7
+MAX_FIGURE_PERIODS = 1.0e4
 
 
 @dataclass(frozen=True)
@@ -51,12 +58,16 @@ class Params:
 
     def __post_init__(self):
         self.sleigh()   # validates the physics and gains
-        check_int("n_segments", self.n_segments, minimum=2, what="the multiple-shooting segments")
+        check_int("n_segments", self.n_segments, minimum=2, maximum=MAX_SEGMENTS,
+                  what="the multiple-shooting segments")
         check_positive("newton_tol", self.newton_tol, what="the Newton tolerance")
         check_positive("reltol", self.reltol, what="the CVODES tolerance")
         check_positive("long_sim_tol", self.long_sim_tol, what="the brute-force tolerance")
-        check_int("n_grid", self.n_grid, minimum=16, what="the samples per period")
+        check_int("n_grid", self.n_grid, minimum=16, maximum=MAX_GRID,
+                  what="the samples per period")
         check_positive("fig_4_3_periods", self.fig_4_3_periods, what="the Fig. 4.3 length")
+        check_size("fig_4_3_periods", self.fig_4_3_periods, MAX_FIGURE_PERIODS,
+                   limit_name="MAX_FIGURE_PERIODS", unit="periods", what="the Fig. 4.3 length")
 
     def sleigh(self) -> SleighParams:
         return SleighParams(m=self.m, J=self.J, J_d=self.J_d, l=self.l, d=self.d,

@@ -11,7 +11,8 @@ import numpy as np
 
 from workbench.models.dc_motor import DCMotorParams
 from workbench.models.sleigh import SleighParams
-from workbench.params import ParameterError, check_int, check_positive
+from workbench.params import (ParameterError, check_finite, check_int, check_nonnegative,
+                              check_positive, check_range, check_size)
 from workbench.periodic.sleigh_orbit import forward_swimming_cycle
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 from workbench.pursuit.capture import capture_guaranteed, simulate_case, validation_cases
@@ -20,6 +21,14 @@ from workbench.pursuit.motor_pursuit import (MotorPursuitOptions, simulate_motor
 from workbench.pursuit.simulate import PursuitOptions, simulate_pursuit
 from workbench.pursuit.tactics import (DeviatedPurePursuit, Intercept, ParallelNavigation, Prey,
                                        PurePursuit)
+
+
+#: Size limits: values per sweep list, engagements of the validation sweep (60 published),
+#: simulated horizon of one engagement, and controller steps of one motor pursuit.
+MAX_SWEEP_VALUES = 1000
+MAX_SWEEP_ENGAGEMENTS = 100_000
+MAX_HORIZON = 1.0e5
+MAX_MOTOR_STEPS = 10**7
 
 
 @dataclass(frozen=True)
@@ -69,6 +78,12 @@ class Params:
     def __post_init__(self):
         self.sleigh()
         self.motor()
+        # The sub-objects name their own fields (delta_star, heading, ...): check the keys
+        # the user wrote first.
+        for name in ("delta_star_dpp", "theta0", "prey_heading"):
+            check_finite(name, getattr(self, name), what="an angle in rad")
+        check_positive("v2", self.v2, what="the prey speed in m/s")
+        check_nonnegative("omega2", self.omega2, what="the prey turning rate in rad/s")
         DeviatedPurePursuit(self.delta_star_dpp)
         Prey(self.v2, self.omega2, "weave", self.prey_heading)
         for name in ("r0", "r_capture", "t_max", "sweep_horizon_factor", "sweep_t_cap",
@@ -78,14 +93,33 @@ class Params:
         if self.r0 <= self.r_capture:
             raise ParameterError("r0", f"r0 must be > r_capture = {self.r_capture} "
                                  f"(got {self.r0!r})", self.r0)
-        for v in self.sweep_speed_ratios:
-            check_positive("sweep_speed_ratios", v, what="prey-to-pursuer speed ratios")
-        for w in self.sweep_turn_rates:
-            if not w >= 0:
-                raise ParameterError("sweep_turn_rates", f"sweep_turn_rates must be >= 0 "
-                                     f"(got {w!r})", w)
+        for name in ("sweep_speed_ratios", "sweep_turn_rates", "drift_deg_per_min"):
+            values = getattr(self, name)
+            if not 1 <= len(values) <= MAX_SWEEP_VALUES:
+                raise ParameterError(name, f"{name} must list 1 to {MAX_SWEEP_VALUES} values "
+                                     f"(got {len(values)}); an empty sweep validates nothing",
+                                     values)
+        for i, v in enumerate(self.sweep_speed_ratios):
+            check_positive(f"sweep_speed_ratios[{i}]", v, what="a prey-to-pursuer speed ratio")
+        for i, w in enumerate(self.sweep_turn_rates):
+            check_nonnegative(f"sweep_turn_rates[{i}]", w,
+                              what="a prey turning-rate bound omega2_max in rad/s")
+        for i, w in enumerate(self.drift_deg_per_min):
+            check_finite(f"drift_deg_per_min[{i}]", w, what="an IMU drift rate in deg/min")
         check_int("sweep_geometries", self.sweep_geometries, minimum=1,
-                  what="random geometries per cell")
+                  maximum=MAX_SWEEP_ENGAGEMENTS, what="random geometries per cell")
+        cells = len(self.sweep_speed_ratios) * len(self.sweep_turn_rates) * self.sweep_geometries
+        check_size("sweep_geometries", cells, MAX_SWEEP_ENGAGEMENTS,
+                   limit_name="MAX_SWEEP_ENGAGEMENTS", unit="engagements",
+                   what="the Eq. 4.32 validation sweep (speed ratios x turn rates x "
+                        "geometries); sweep fewer cells")
+        for name in ("t_max", "sweep_t_cap", "t_max_motor"):
+            check_size(name, getattr(self, name), MAX_HORIZON, limit_name="MAX_HORIZON",
+                       unit="s", what="a simulated engagement's horizon")
+        check_size("control_rate", self.control_rate * self.t_max_motor, MAX_MOTOR_STEPS,
+                   limit_name="MAX_MOTOR_STEPS", unit="controller steps",
+                   what="a motor pursuit at control_rate over t_max_motor")
+        check_range("step_deg", self.step_deg, -360.0, 360.0, what="the Fig. 4.12 heading step")
         check_int("seed", self.seed, minimum=0, what="the random seed")
         PursuitOptions(mu_feedforward=self.mu_feedforward)
 

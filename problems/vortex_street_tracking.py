@@ -29,10 +29,18 @@ from workbench.estimation.factory import ESTIMATORS, EstimatorSettings, GridSize
 from workbench.estimation.grid import grid_memory_bytes
 from workbench.estimation.metrics import converge_time, snapping_chi2
 from workbench.estimation.vortex_street import FoilInput, FoilPlantAdapter, initial_phase, vortex_street_model
-from workbench.params import ParameterError, check_int, check_positive, check_range
+from workbench.params import (ParameterError, check_finite, check_int, check_positive,
+                              check_range, check_size)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 H_ROW = 0.6 * math.asinh(1.0) / math.pi  # h = a asinh(1)/pi for a = 0.6 m (§5.2.5)
+
+
+#: Size limits: closed-loop steps (35 s at 20 Hz published: 700) and particles (a
+#: particle holds ~16 float64 words -- state, weight, predicted pressures, resampling
+#: work -- so 10^7 of them take ~1.3 GB).
+MAX_STEPS = 10**6
+MAX_PARTICLES = 10**7
 
 
 @dataclass(frozen=True)
@@ -44,9 +52,10 @@ class Truth:
     gamma: float = 0.0605       #: vortex strength, m^2/s (§5.5.1)
 
     def __post_init__(self):
-        check_range("truth.phi0", self.phi0, -math.pi, math.pi, what="initial phase in rad")
-        check_range("truth.y_v0", self.y_v0, -1.0, 1.0, what="initial cross-stream position in m")
-        check_positive("truth.gamma", self.gamma, what="vortex strength in m^2/s")
+        # Local names: from_mapping prefixes them with the key the user wrote ("truth.").
+        check_range("phi0", self.phi0, -math.pi, math.pi, what="initial phase in rad")
+        check_range("y_v0", self.y_v0, -1.0, 1.0, what="initial cross-stream position in m")
+        check_positive("gamma", self.gamma, what="vortex strength in m^2/s")
 
 
 Grid = GridSize  # {m_phi, m_y, m_gamma}
@@ -61,6 +70,10 @@ class Prior:
     gamma_min: float = 0.02     #: m^2/s
     gamma_max: float = 0.10     #: m^2/s
 
+    def __post_init__(self):
+        for name in ("y_v_min", "y_v_max", "gamma_min", "gamma_max"):
+            check_finite(name, getattr(self, name), what="a bound of the prior box")
+
 
 @dataclass(frozen=True)
 class ProcessNoise:
@@ -69,6 +82,10 @@ class ProcessNoise:
     q_phi: float = 1e-4         #: rad^2/s
     q_y_v: float = 1e-6         #: m^2/s
     q_gamma: float = 1e-9       #: m^4/s^3
+
+    def __post_init__(self):
+        for name in ("q_phi", "q_y_v", "q_gamma"):
+            check_range(name, getattr(self, name), 0.0, None, what="a process-noise variance rate")
 
 
 @dataclass(frozen=True)
@@ -100,7 +117,7 @@ class VortexStreetTrackingParams:
 
     def __post_init__(self):
         check_int("seed", self.seed, minimum=0, what="the random seed")
-        check_int("n_steps", self.n_steps, minimum=2, what="closed-loop steps")
+        check_int("n_steps", self.n_steps, minimum=2, maximum=MAX_STEPS, what="closed-loop steps")
         check_positive("dt", self.dt, what="the time step in s")
         check_positive("R_p", self.R_p, what="the pressure-difference noise variance in Pa^2 (§5.5.1)")
         check_positive("damping", self.damping, what="the damping b of Eq. 5.25 in kg/s")
@@ -110,20 +127,19 @@ class VortexStreetTrackingParams:
         if self.alpha_max <= 0:
             raise ParameterError("alpha_max", f"alpha_max must be > 0 (got {self.alpha_max!r})", self.alpha_max)
         check_range("control_start", self.control_start, 0.0, None, what="controller start time in s")
-        check_int("n_particles", self.n_particles, minimum=2, what="number of particles")
+        check_int("n_particles", self.n_particles, minimum=2, maximum=MAX_PARTICLES,
+                  what="number of particles")
         check_positive("gate_sigma", self.gate_sigma, what="the innovation gate in sd")
-        for name in ("q_phi", "q_y_v", "q_gamma"):
-            check_range(f"process_noise.{name}", getattr(self.process_noise, name), 0.0, None,
-                        what="a process-noise variance rate")
+        for name in ("converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma"):
+            check_positive(name, getattr(self, name), what="a convergence tolerance")
         PriorBox(self.prior.y_v_min, self.prior.y_v_max, self.prior.gamma_min, self.prior.gamma_max)
         check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
         if self.estimator.startswith("grid"):
             sizes = (self.grid.m_phi, self.grid.m_y, self.grid.m_gamma)
             need = grid_memory_bytes(sizes, 3, "cell" if self.estimator.endswith("cell") else "point")
-            if need > self.max_grid_bytes:
-                raise ParameterError(
-                    "grid", f"grid {sizes[0]}x{sizes[1]}x{sizes[2]} needs about {need / 2**20:.0f} MiB, "
-                    f"above max_grid_bytes={self.max_grid_bytes:.3g} B; use a coarser grid", sizes)
+            check_size("grid (grid.m_phi x grid.m_y x grid.m_gamma)", need, self.max_grid_bytes,
+                       limit_name="max_grid_bytes", unit="B",
+                       what=f"the {sizes[0]}x{sizes[1]}x{sizes[2]} grid filter; use a coarser grid")
 
 
 @lru_cache(maxsize=8)

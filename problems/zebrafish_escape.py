@@ -23,7 +23,7 @@ from functools import lru_cache, partial
 import numpy as np
 
 from workbench.params import (ParameterError, check_finite, check_increasing, check_int,
-                              check_positive, check_range)
+                              check_positive, check_range, check_size)
 from workbench.pam.densities import Lognormal
 from workbench.pam.zebrafish import (StrikeSuccess, ZebrafishModel, ZebrafishQuadrature,
                                      min_range_kinematic, p_capture_analytic,
@@ -37,6 +37,22 @@ QUICK_PREY = 20_000
 
 #: The five behavioural parameters compared for "sensing range matters most" (§3.4.4).
 BEHAVIOURAL = ("s", "l", "eta", "v_t", "chi")
+
+#: Work limits (1000x the published sizes): Monte Carlo approaches and simulated prey
+#: run at ~10^6-10^7 per core-second, so the limits are hours, not years.
+MAX_MONTE_CARLO = 2 * 10**9
+MAX_PREY = 2 * 10**8
+MAX_STRIKE_SAMPLES = 10**8
+MAX_PERTURBATIONS = 1000
+#: Upper estimates of the float64 arrays alive at once, per Monte Carlo approach of a batch
+#: (draws, kinematics, masks), per simulated prey, per strike sample and per node of the
+#: (s, ln eta) quadrature grid; with ``max_memory_bytes`` they bound every allocation.
+BYTES_PER_APPROACH = 8 * 32
+BYTES_PER_PREY = 8 * 16
+BYTES_PER_STRIKE = 8 * 8
+BYTES_PER_QUAD_NODE = 8 * 8
+#: z_s half-window and refined panels of the s-rule (workbench.pam.zebrafish.ZebrafishQuadrature).
+QUAD_Z_MAX, QUAD_SIGMOID_PANELS = 9.0, 32
 
 
 @dataclass(frozen=True)
@@ -67,6 +83,7 @@ class ZebrafishParams:
     quad_order: int = 8        #: Gauss-Legendre nodes per s-panel
     order_eta: int = 48        #: Gauss-Hermite nodes in ln eta
     n_strike_samples: int = 2000  #: synthetic (s, success) strikes for the C(s) refit check
+    max_memory_bytes: float = 2e9  #: memory budget of the largest arrays of one process, bytes
 
     def __post_init__(self):
         for name, what in (("mu_s", "mean of ln s (s in m), Table 3.2"),
@@ -84,21 +101,36 @@ class ZebrafishParams:
                            ("C_length_unit", "metres per unit of the argument of C(s)")):
             check_positive(name, getattr(self, name), what=what)
         check_range("chi", self.chi, 0.0, 1.0, what="fraction of eta at which v_t is reached")
-        check_int("n_monte_carlo", self.n_monte_carlo, minimum=1000,
+        check_int("n_monte_carlo", self.n_monte_carlo, minimum=1000, maximum=MAX_MONTE_CARLO,
                   what="number of Monte Carlo approaches")
         check_int("seed", self.seed, minimum=0, what="random seed")
-        check_int("mc_batch", self.mc_batch, minimum=1000, what="approaches per batch")
+        check_int("mc_batch", self.mc_batch, minimum=1000, maximum=MAX_MONTE_CARLO,
+                  what="approaches per batch")
         check_int("n_approaches", self.n_approaches, minimum=1, maximum=1000)
-        check_int("n_prey", self.n_prey, minimum=100, what="simulated prey")
+        check_int("n_prey", self.n_prey, minimum=100, maximum=MAX_PREY, what="simulated prey")
         check_int("n_strike_samples", self.n_strike_samples, minimum=50,
-                  what="synthetic strikes for the C(s) refit")
+                  maximum=MAX_STRIKE_SAMPLES, what="synthetic strikes for the C(s) refit")
         check_positive("quad_panel_width", self.quad_panel_width, what="panel width in z_s")
         check_int("quad_order", self.quad_order, minimum=1, maximum=100)
         check_int("order_eta", self.order_eta, minimum=2, maximum=400)
+        check_positive("max_memory_bytes", self.max_memory_bytes, what="the memory budget in bytes")
+        fix = "lower it or raise max_memory_bytes"
+        budget = dict(limit=self.max_memory_bytes, limit_name="max_memory_bytes", unit="B")
+        check_size("mc_batch", min(self.mc_batch, self.n_monte_carlo) * BYTES_PER_APPROACH,
+                   what=f"a Monte Carlo batch; {fix}", **budget)
+        check_size("n_prey", self.n_prey * BYTES_PER_PREY, what=f"the simulated prey; {fix}",
+                   **budget)
+        check_size("n_strike_samples", self.n_strike_samples * BYTES_PER_STRIKE,
+                   what=f"the strike samples; {fix}", **budget)
+        s_nodes = (math.ceil(2 * QUAD_Z_MAX / self.quad_panel_width) + QUAD_SIGMOID_PANELS
+                   ) * self.quad_order
+        check_size("quad_panel_width", s_nodes * self.order_eta * BYTES_PER_QUAD_NODE,
+                   what=f"the (s, ln eta) quadrature grid of {s_nodes} x {self.order_eta} "
+                        f"nodes; widen the panels or raise max_memory_bytes", **budget)
         fr = self.perturbation_fractions
-        if len(fr) < 3:
-            raise ParameterError("perturbation_fractions", "perturbation_fractions needs at "
-                                 f"least 3 values (got {list(fr)!r})", fr)
+        if not 3 <= len(fr) <= MAX_PERTURBATIONS:
+            raise ParameterError("perturbation_fractions", "perturbation_fractions needs 3 to "
+                                 f"{MAX_PERTURBATIONS} values (got {len(fr)})", fr)
         check_increasing("perturbation_fractions", fr)
         if not (fr[0] > -1.0 and fr[0] < 0.0 < fr[-1]):
             raise ParameterError("perturbation_fractions", "perturbation_fractions must lie "
@@ -313,5 +345,6 @@ PROBLEM = Problem(
     section="§3.4 (Eqs. 3.7-3.12, Figs. 3.9-3.10, Table 3.2)",
     Params=ZebrafishParams, solve=solve, figures=figures,
     numerical_fields=("n_monte_carlo", "seed", "mc_batch", "n_approaches", "n_prey",
+                      "max_memory_bytes",
                       "perturbation_fractions", "quad_panel_width", "quad_order",
                       "order_eta", "n_strike_samples"))

@@ -46,7 +46,7 @@ class GridSize:
 
     def __post_init__(self) -> None:
         for name in ("m_phi", "m_y", "m_gamma"):
-            check_int(f"grid.{name}", getattr(self, name), 2, what="grid nodes on this axis")
+            check_int(name, getattr(self, name), 2, what="grid nodes on this axis")
 
     @property
     def sizes(self) -> tuple[int, int, int]:

@@ -27,6 +27,8 @@ of a uniform distribution over the cell), so a coarse grid no longer snaps.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Any, Literal, Sequence
 
@@ -157,7 +159,7 @@ def grid_memory_bytes(sizes: Sequence[int], n_measurements: int, likelihood: str
     cell (n columns) and, for the ``"cell"`` likelihood, the in-cell
     variance and one gradient per channel.
     """
-    n_cells = int(np.prod(np.asarray(sizes, dtype=np.int64), dtype=np.int64))
+    n_cells = math.prod(int(s) for s in sizes)  # Python ints: no int64 overflow
     n = len(sizes)
     per_cell = 4 + 2 * n_measurements + n + (2 * n_measurements if likelihood == "cell" else 0)
     return 8 * n_cells * per_cell
