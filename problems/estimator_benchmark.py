@@ -89,8 +89,8 @@ class EstimatorBenchmarkParams:
 
     def __post_init__(self):
         check_int("seed", self.seed, minimum=0, what="the random seed")
-        check_int("n_seeds", self.n_seeds, minimum=1, maximum=MAX_SEEDS,
-                  what="Monte Carlo runs per estimator")
+        check_int("n_seeds", self.n_seeds, minimum=1, what="Monte Carlo runs per estimator")
+        check_int("n_seeds", self.n_seeds, maximum=MAX_SEEDS, what="Monte Carlo runs per estimator")
         check_int("n_steps", self.n_steps, minimum=4, maximum=MAX_STEPS, what="steps per run")
         check_positive("dt", self.dt, what="the time step in s")
         check_positive("R_p", self.R_p, what="the pressure-difference noise variance in Pa^2")
@@ -125,8 +125,12 @@ class EstimatorBenchmarkParams:
         check_range("fault_fraction", self.fault_fraction, 0.0, 1.0, what="fraction of faulty steps")
         from workbench.flow.sensors import DEFAULT_LAYOUT
 
-        check_int("dead_sensor", self.dead_sensor, minimum=0, maximum=len(DEFAULT_LAYOUT) - 1,
-                  what="index of the dead pressure sensor")
+        check_int("dead_sensor", self.dead_sensor, minimum=0, what="index of the dead pressure sensor")
+        n_sensors = len(DEFAULT_LAYOUT)  # the benchmark's foil (solve checks it against the flow)
+        if "dead_sensor" in self.faults and self.dead_sensor > n_sensors - 1:
+            raise ParameterError("dead_sensor", f"dead_sensor must be in [0, {n_sensors - 1}] "
+                                 f"(got {self.dead_sensor}); the foil has {n_sensors} sensors",
+                                 self.dead_sensor)
         check_finite("dead_reading", self.dead_reading, what="the stuck gauge reading in Pa")
         for e in self.fault_estimators:
             if e not in ESTIMATORS:
@@ -148,11 +152,11 @@ class EstimatorBenchmarkParams:
         for name in ("grid", "fine_grid"):
             sizes = getattr(self, name).sizes
             if name == "grid" or self.fine_grid_seeds > 0:
-                check_size(f"{name} ({name}.m_phi x {name}.m_y x {name}.m_gamma)",
+                check_size(f"{name} {sizes[0]}x{sizes[1]}x{sizes[2]}",
                            grid_memory_bytes(sizes, 3, "cell"), self.max_grid_bytes,
                            limit_name="max_grid_bytes", unit="B",
-                           what=f"the {sizes[0]}x{sizes[1]}x{sizes[2]} grid filter; use a "
-                                "coarser grid")
+                           what=f"the grid filter ({name}.m_phi x {name}.m_y x "
+                                f"{name}.m_gamma); use a coarser grid")
 
     @property
     def prior(self) -> PriorBox:

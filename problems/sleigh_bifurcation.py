@@ -56,8 +56,11 @@ class Params:
     def __post_init__(self):
         for name in ("a_values", "K2_values"):
             vals = getattr(self, name)
-            if not 1 <= len(vals) <= MAX_MAP_AXIS:
-                raise ParameterError(name, f"{name} must list 1 to {MAX_MAP_AXIS} values "
+            if len(vals) == 0:
+                raise ParameterError(name, f"{name} must be a non-empty list (got {vals!r})",
+                                     vals)
+            if len(vals) > MAX_MAP_AXIS:
+                raise ParameterError(name, f"{name} must list at most {MAX_MAP_AXIS} values "
                                      f"(got {len(vals)})", vals)
             for i, v in enumerate(vals):
                 check_positive(f"{name}[{i}]", v, what="a positive value (Eq. 4.12)")

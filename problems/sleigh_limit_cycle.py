@@ -58,7 +58,8 @@ class Params:
 
     def __post_init__(self):
         self.sleigh()   # validates the physics and gains
-        check_int("n_segments", self.n_segments, minimum=2, maximum=MAX_SEGMENTS,
+        check_int("n_segments", self.n_segments, minimum=2, what="the multiple-shooting segments")
+        check_int("n_segments", self.n_segments, maximum=MAX_SEGMENTS,
                   what="the multiple-shooting segments")
         check_positive("newton_tol", self.newton_tol, what="the Newton tolerance")
         check_positive("reltol", self.reltol, what="the CVODES tolerance")

@@ -82,8 +82,6 @@ class Params:
         # the user wrote first.
         for name in ("delta_star_dpp", "theta0", "prey_heading"):
             check_finite(name, getattr(self, name), what="an angle in rad")
-        check_positive("v2", self.v2, what="the prey speed in m/s")
-        check_nonnegative("omega2", self.omega2, what="the prey turning rate in rad/s")
         DeviatedPurePursuit(self.delta_star_dpp)
         Prey(self.v2, self.omega2, "weave", self.prey_heading)
         for name in ("r0", "r_capture", "t_max", "sweep_horizon_factor", "sweep_t_cap",

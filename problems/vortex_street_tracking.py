@@ -137,9 +137,10 @@ class VortexStreetTrackingParams:
         if self.estimator.startswith("grid"):
             sizes = (self.grid.m_phi, self.grid.m_y, self.grid.m_gamma)
             need = grid_memory_bytes(sizes, 3, "cell" if self.estimator.endswith("cell") else "point")
-            check_size("grid (grid.m_phi x grid.m_y x grid.m_gamma)", need, self.max_grid_bytes,
+            check_size(f"grid {sizes[0]}x{sizes[1]}x{sizes[2]}", need, self.max_grid_bytes,
                        limit_name="max_grid_bytes", unit="B",
-                       what=f"the {sizes[0]}x{sizes[1]}x{sizes[2]} grid filter; use a coarser grid")
+                       what="the grid filter (grid.m_phi x grid.m_y x grid.m_gamma); use a "
+                            "coarser grid")
 
 
 @lru_cache(maxsize=8)

@@ -77,8 +77,8 @@ ROWS = [
         r"n_phi x n_y_v needs about 1e\+10 short-term gramians, above MAX_SHORT_CELLS = 1e\+06"),
     Row("grid-2^21-overflow", "vortex-street-tracking",
         {"grid": {"m_phi": 2**21, "m_y": 2**21, "m_gamma": 2**21}}, "grid",
-        r"grid \(grid\.m_phi x grid\.m_y x grid\.m_gamma\) needs about 1\.4e\+21 B .*above "
-        r"max_grid_bytes = 1e\+09 B"),
+        r"grid 2097152x2097152x2097152 needs about 1\.4e\+21 B .*above max_grid_bytes = "
+        r"1e\+09 B .*\(grid\.m_phi x grid\.m_y x grid\.m_gamma\)"),
     Row("grid-2^21-overflow-benchmark", "estimator-benchmark",
         {"grid": {"m_phi": 2**21, "m_y": 2**21, "m_gamma": 2**21}}, "grid",
         r"needs about .* B .*above max_grid_bytes"),

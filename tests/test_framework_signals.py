@@ -37,6 +37,12 @@ SLOW_MOMENTS = [(s, ph) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
                 for ph in ("startup", "workers", "workers")]
 
 
+def _default_sigint() -> None:
+    """The child starts with SIGINT's default disposition, as from an interactive shell
+    (an xdist worker ignores SIGINT, and a run keeps an inherited ``SIG_IGN``)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _session_members(sid: int) -> list[psutil.Process]:
     out = []
     for p in psutil.process_iter(["pid", "status"]):
@@ -48,16 +54,18 @@ def _session_members(sid: int) -> list[psutil.Process]:
     return out
 
 
-def _interrupt_once(tmp_path: Path, sig: int, phase: str, rng: np.random.Generator) -> None:
+def _interrupt_once(tmp_path: Path, sig: int, phase: str, rng: np.random.Generator,
+                    scale: float = 1.0) -> bool:
+    """One interrupted run; False if it finished before the moment drawn (nothing checked)."""
     out = tmp_path / f"run-{sig}-{phase}-{rng.integers(1 << 30)}.json"
     cmd = [sys.executable, "-c", "from workbench.cli import console_main; console_main()",
            *RUN, "--json", str(out)]
     t_launch = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True, cwd=tmp_path)
+                            start_new_session=True, cwd=tmp_path, preexec_fn=_default_sigint)
     try:
         if phase == "startup":
-            time.sleep(rng.uniform(0.2, 2.5))
+            time.sleep(rng.uniform(0.2, 0.2 + 2.3 * scale))
         else:
             while not _session_members(proc.pid):
                 if proc.poll() is not None:
@@ -65,10 +73,10 @@ def _interrupt_once(tmp_path: Path, sig: int, phase: str, rng: np.random.Generat
                 if time.monotonic() - t_launch > 120:
                     pytest.fail("no worker started within 120 s")
                 time.sleep(0.05)
-            time.sleep(rng.uniform(0.0, 1.5))
-        if proc.poll() is not None:
-            pytest.fail(f"the run finished before the signal (moment drawn too late): "
-                        f"{proc.returncode}")
+            time.sleep(rng.uniform(0.0, 1.5 * scale))
+        if proc.poll() is not None:  # the moment was drawn after the end of the run
+            assert proc.returncode == 0 and json.loads(out.read_text())["problem"]
+            return False
         members = _session_members(proc.pid)
         t_sig = time.monotonic()
         os.kill(proc.pid, sig)
@@ -102,6 +110,7 @@ def _interrupt_once(tmp_path: Path, sig: int, phase: str, rng: np.random.Generat
         if out.exists():
             data = json.loads(out.read_text())
             assert data["problem"] == "zebrafish-escape" and data["quick"] is True
+        return True
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -110,74 +119,60 @@ def _interrupt_once(tmp_path: Path, sig: int, phase: str, rng: np.random.Generat
             p.kill()
 
 
+def _interrupt_at(tmp_path: Path, moments, rng: np.random.Generator) -> None:
+    for sig, phase in moments:
+        # A moment drawn after the run's end (a fast machine) is drawn again, earlier.
+        assert any(_interrupt_once(tmp_path, sig, phase, rng, scale=0.5 ** k)
+                   for k in range(4)), (sig, phase)
+
+
 def test_interrupts_at_random_moments(tmp_path):
-    rng = np.random.default_rng(20261217)
-    for sig, phase in DEFAULT_MOMENTS:
-        _interrupt_once(tmp_path, sig, phase, rng)
+    _interrupt_at(tmp_path, DEFAULT_MOMENTS, np.random.default_rng(20261217))
 
 
 @pytest.mark.slow
 def test_interrupts_at_many_random_moments(tmp_path):
-    rng = np.random.default_rng(12)
-    for sig, phase in SLOW_MOMENTS:
-        _interrupt_once(tmp_path, sig, phase, rng)
+    _interrupt_at(tmp_path, SLOW_MOMENTS, np.random.default_rng(12))
 
 
-def test_worker_dies_with_its_parent(tmp_path):
+#: A sweep of long sleeps on local workers; ``{patch}`` runs before it.
+SLEEPING_SWEEP = ("import os, sys, time\n{patch}"
+                  "from workbench.sweeps import run_sweep\n"
+                  "print(os.getpid(), flush=True)\n"
+                  "run_sweep(time.sleep, [60] * {n}, executor='processes:{n}', progress=False)\n")
+
+
+def _kill_parent_of_busy_workers(n: int, patch: str = "") -> None:
+    """SIGKILL a process whose ``n`` pool workers are busy; none may be alive 2 s later."""
+    proc = subprocess.Popen([sys.executable, "-c", SLEEPING_SWEEP.format(n=n, patch=patch)],
+                            stdout=subprocess.PIPE, start_new_session=True)
+    try:
+        proc.stdout.readline()
+        t0 = time.monotonic()
+        while len(_session_members(proc.pid)) < n and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        assert len(_session_members(proc.pid)) >= n
+        time.sleep(0.3)  # every worker is inside time.sleep(60) now
+        proc.kill()
+        t_kill = time.monotonic()
+        proc.wait()
+        while time.monotonic() - t_kill < STOP_S and _session_members(proc.pid):
+            time.sleep(0.05)
+        assert not _session_members(proc.pid)
+    finally:
+        for p in _session_members(proc.pid):
+            p.kill()
+
+
+def test_worker_dies_with_its_parent():
     """A pool worker of a SIGKILLed parent is gone within 2 s, even while busy in a task."""
-    script = (
-        "import os, sys, time\n"
-        "from workbench.sweeps import run_sweep\n"
-        "print(os.getpid(), flush=True)\n"
-        "run_sweep(time.sleep, [60, 60], executor='processes:2', progress=False)\n")
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
-                            start_new_session=True)
-    try:
-        proc.stdout.readline()
-        t0 = time.monotonic()
-        while len(_session_members(proc.pid)) < 2 and time.monotonic() - t0 < 60:
-            time.sleep(0.05)
-        workers = _session_members(proc.pid)
-        assert len(workers) >= 2
-        time.sleep(0.3)  # both are inside time.sleep(60) now
-        proc.kill()
-        t_kill = time.monotonic()
-        proc.wait()
-        while time.monotonic() - t_kill < STOP_S and _session_members(proc.pid):
-            time.sleep(0.05)
-        assert not _session_members(proc.pid)
-    finally:
-        for p in _session_members(proc.pid):
-            p.kill()
+    _kill_parent_of_busy_workers(2)
 
 
-def test_watchdog_alone_stops_an_orphan(tmp_path):
+def test_watchdog_alone_stops_an_orphan():
     """Without prctl (other platforms), the watchdog thread notices the parent's death."""
-    script = (
-        "import os, sys, time\n"
-        "import workbench.sweeps.workers as w\n"
-        "w.set_parent_death_signal = lambda signum=9: False\n"
-        "from workbench.sweeps import run_sweep\n"
-        "print(os.getpid(), flush=True)\n"
-        "run_sweep(time.sleep, [60], executor='processes:1', progress=False)\n")
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
-                            start_new_session=True)
-    try:
-        proc.stdout.readline()
-        t0 = time.monotonic()
-        while not _session_members(proc.pid) and time.monotonic() - t0 < 60:
-            time.sleep(0.05)
-        assert _session_members(proc.pid)
-        time.sleep(0.3)
-        proc.kill()
-        t_kill = time.monotonic()
-        proc.wait()
-        while time.monotonic() - t_kill < STOP_S and _session_members(proc.pid):
-            time.sleep(0.05)
-        assert not _session_members(proc.pid)
-    finally:
-        for p in _session_members(proc.pid):
-            p.kill()
+    _kill_parent_of_busy_workers(1, patch="import workbench.sweeps.workers as w\n"
+                                          "w.set_parent_death_signal = lambda signum=9: False\n")
 
 
 def test_interrupt_swallowed_by_library_still_ends_the_run():
@@ -200,7 +195,7 @@ def test_interrupt_swallowed_by_library_still_ends_the_run():
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60)
     assert res.returncode == 143
     assert b"finished" not in res.stdout
-    assert b"interrupted (SIGTERM); stopped" in res.stderr
+    assert b"interrupted by SIGTERM; stopped" in res.stderr
     assert time.monotonic() - t0 < 0.5 + STOP_S + 3.0  # start-up + the deadline
 
 
@@ -209,3 +204,16 @@ def test_interrupts_check_is_a_noop_outside_a_run():
 
     interrupts.check()  # nothing installed, nothing received: no error
     assert interrupts.received() is None
+
+
+def test_an_inherited_ignored_sigint_stays_ignored():
+    """A shell's background job ignores SIGINT; the run does not take that back."""
+    from workbench.sweeps import interrupts
+
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with interrupts.signals_handled():
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGINT, old)

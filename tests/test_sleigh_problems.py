@@ -73,7 +73,7 @@ def test_pursuit_rejects_spinning_gains():
     ("sleigh-limit-cycle", {"K2": 0}, r"K2 must be > 0"),
     ("sleigh-limit-cycle", {"n_segments": 1}, r"n_segments must be >= 2"),
     ("sleigh-bifurcation", {"a_values": []}, r"a_values must be a non-empty list"),
-    ("sleigh-bifurcation", {"K2_values": [1.0, -2.0]}, r"K2_values must be > 0"),
+    ("sleigh-bifurcation", {"K2_values": [1.0, -2.0]}, r"K2_values\[1\] must be > 0"),
     ("sleigh-bifurcation", {"K2_values": [2.0, 1.0]}, r"K2_values"),
     ("sleigh-pursuit", {"r0": 0.1}, r"r0 must be > r_capture"),
     ("sleigh-pursuit", {"R": 0.0}, r"R must be > 0"),

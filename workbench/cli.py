@@ -25,9 +25,8 @@ import sys
 import traceback
 from pathlib import Path
 
-# Only light modules here: the signal handlers are installed as the first thing
-# `main` does, and numpy, CasADi and matplotlib are imported after that.
-from workbench.problem import RunContext, UnknownProblemError, discover_problems, get_problem
+# Only light modules here (no numpy): the console script installs the signal
+# handlers first, and everything heavy is imported after that.
 from workbench.sweeps import (ENV_CLUSTER, ClusterUnreachableError, ExecutorSpecError,
                               make_executor, parse_executor_spec)
 from workbench.sweeps import interrupts
@@ -35,10 +34,18 @@ from workbench.sweeps import interrupts
 __all__ = ["main", "console_main", "load_params_file", "user_errors"]
 
 
+def discover_problems():
+    """Every registered problem (:func:`workbench.problem.discover_problems`), imported late."""
+    from workbench.problem import discover_problems as discover
+
+    return discover()
+
+
 def user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions reported as user errors: one line, exit status 2."""
     from workbench.io import InputFileError, OutputPathError
     from workbench.params import ParameterError
+    from workbench.problem import UnknownProblemError
 
     return (ParameterError, UnknownProblemError, InputFileError, OutputPathError,
             ExecutorSpecError, ClusterUnreachableError)
@@ -143,6 +150,7 @@ def _cmd_list(args) -> int:
 def _cmd_solve(args) -> int:
     from workbench.io import (atomic_write_bytes, atomic_write_text, check_output_dir,
                               check_output_file, to_json_text)
+    from workbench.problem import RunContext, get_problem
 
     # Everything the user gave is checked before any work (the cluster first: it is
     # the slowest check and must answer within seconds).
@@ -194,6 +202,7 @@ def _cmd_solve(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from workbench.io import check_output_dir
+    from workbench.problem import RunContext, get_problem
 
     check_output_dir(args.out, name="--out")
     records, failures = [], []

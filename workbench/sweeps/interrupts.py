@@ -122,7 +122,7 @@ def _hard_exit(signum: int) -> None:
         with contextlib.suppress(BaseException):
             fn()
     with contextlib.suppress(BaseException):
-        sys.stderr.write(f"interrupted ({signal.Signals(signum).name}); stopped\n")
+        sys.stderr.write(f"interrupted by {signal.Signals(signum).name}; stopped\n")
         sys.stderr.flush()
     os._exit(128 + signum)
 
@@ -138,7 +138,10 @@ def _handler(signum, frame):  # noqa: ARG001 - signal API
 
 @contextlib.contextmanager
 def signals_handled() -> Iterator[None]:
-    """Install the SIGINT/SIGTERM handlers for the duration of a run (main thread only)."""
+    """Install the SIGINT/SIGTERM handlers for the duration of a run (main thread only).
+
+    A SIGINT that is ignored when the run starts (inherited ``SIG_IGN``) stays ignored.
+    """
     if _state.active or threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -146,7 +149,10 @@ def signals_handled() -> Iterator[None]:
     _state.active, _state.received, _state.deferring = True, None, 0
     try:
         for s in _SIGNALS:
-            signal.signal(s, _handler)
+            # A SIGINT ignored by whoever started us (a shell's background job) stays
+            # ignored, as Python itself does at start-up.
+            if not (s == signal.SIGINT and previous[s] == signal.SIG_IGN):
+                signal.signal(s, _handler)
         yield
     finally:
         for s, h in previous.items():
