@@ -35,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._validation import ParameterError, check_int, check_positive
+from workbench.params import ParameterError, check_int, check_positive
 
 #: Default number of tabulated angles over ``[-alpha_max, alpha_max]``. Measured on the
 #: 30 x 30 x 15 default box, alpha_max = 15 deg (h = 0.375 deg): the base table is within
@@ -133,8 +133,11 @@ class AlphaTable:
 
     Examples
     --------
-    >>> tab = AlphaTable(lambda a: np.sin(a) * np.ones(3), 0.3, 41, 1e6)
-    >>> tab(0.1)  # doctest: +SKIP
+    >>> f = lambda a: np.sin(a) * np.ones((2, 3))
+    >>> tab = AlphaTable(f, 0.3, 41, 1e6, atol=1e-9, n_lead=1,
+    ...                  evaluate_subset=lambda a, idx: f(a)[idx])
+    >>> bool(np.allclose(tab(0.1), np.sin(0.1), atol=1e-9)), tab.direct_fraction
+    (True, 0.0)
     """
 
     def __init__(self, evaluate: Callable[[float], np.ndarray], alpha_max: float, n_alpha: int,
@@ -144,7 +147,7 @@ class AlphaTable:
                  evaluate_subset_batch: Callable[[np.ndarray, tuple], np.ndarray] | None = None,
                  expand: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.alpha_max = check_positive("alpha_max", alpha_max, what="table half-range of alpha, rad")
-        self.n_alpha = check_int("n_alpha", n_alpha, 4, what="tabulated angles of attack")
+        self.n_alpha = check_int("n_alpha", n_alpha, minimum=4, what="tabulated angles of attack")
         check_positive("max_bytes", max_bytes, what="memory budget of the alpha table")
         self.h = 2.0 * self.alpha_max / (self.n_alpha - 1)
         first = np.asarray(evaluate(-self.alpha_max - self.h), dtype=float)
@@ -162,12 +165,12 @@ class AlphaTable:
         self.table = table
         self.expand = expand
         self.atol = check_positive("atol", atol, what="accepted interpolation error of the alpha table")
-        self.n_lead = check_int("n_lead", n_lead, 1, what="leading axes flagged individually")
+        self.n_lead = check_int("n_lead", n_lead, minimum=1, what="leading axes flagged individually")
         self.evaluate_subset = evaluate_subset
-        self.refine = check_int("refine", refine, 2, what="spacing ratio of the finer table")
+        self.refine = check_int("refine", refine, minimum=2, what="spacing ratio of the finer table")
         self.midpoint_error = self._midpoint_error(self.table, self.h, evaluate)
         self.flagged = tuple(np.nonzero(~(self.midpoint_error <= self.atol)))
-        self.max_levels = check_int("max_levels", max_levels, 0, what="refinement levels")
+        self.max_levels = check_int("max_levels", max_levels, minimum=0, what="refinement levels")
         #: per level: (indices into the leading axes, its h, its table (n + 2, n_entries, ...))
         self.levels: list[tuple[tuple, float, np.ndarray]] = []
         todo = self.flagged
@@ -245,4 +248,5 @@ def _interpolate(table: np.ndarray, a0: float, h: float, n: int, a: float) -> np
     s = (a - a0) / h                         # in [1, n]
     k = min(max(int(np.floor(s)), 1), n - 1)  # stencil k-1..k+2 inside the table
     w = cubic_lagrange_weights(s - k)
-    return np.tensordot(w, table[k - 1:k + 3], axes=1)
+    block = table[k - 1:k + 3]  # contiguous: the 4 x (entries) product is one BLAS call
+    return (w @ block.reshape(4, -1)).reshape(block.shape[1:])

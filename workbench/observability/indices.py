@@ -13,14 +13,15 @@ and report it with its scaling (``GramianEvaluator`` documents both).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.observability._validation import ParameterError
+from workbench.params import ParameterError
+from workbench.results import Result
 
-__all__ = ["ObservabilityIndices", "observability_indices", "unobservability_index",
-           "DEFAULT_RANK_RTOL"]
+__all__ = ["unobservability_indices", "ObservabilityIndices", "observability_indices",
+           "unobservability_index", "DEFAULT_RANK_RTOL"]
 
 #: Singular values below ``rank_rtol · σ_max`` count as zero (unobservable).
 #: Gramians from integrators carry relative errors ~1e-10, so directions
@@ -29,7 +30,7 @@ DEFAULT_RANK_RTOL = 1e-12
 
 
 @dataclass(frozen=True)
-class ObservabilityIndices:
+class ObservabilityIndices(Result):
     """Scalar measures of one gramian.
 
     Attributes
@@ -48,6 +49,8 @@ class ObservabilityIndices:
         Orthonormal basis of the numerically unobservable subspace.
     rank : int
         Number of singular values above ``rank_rtol · σ_max``.
+    success : bool
+        True when the gramian is finite (ν itself may be ∞).
     status : str
         ``"observable"``, ``"singular"``, ``"zero"`` or ``"non-finite"``.
     message : str
@@ -60,13 +63,6 @@ class ObservabilityIndices:
     weakest_direction: np.ndarray
     unobservable_directions: np.ndarray
     rank: int
-    status: str
-    message: str = field(default="")
-
-    @property
-    def success(self) -> bool:
-        """True when the gramian is finite (ν itself may be ∞)."""
-        return self.status != "non-finite"
 
     @property
     def observable(self) -> bool:
@@ -125,9 +121,9 @@ def observability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> Observa
     if not np.all(np.isfinite(W)):
         nan_vec = np.full(n, np.nan)
         return ObservabilityIndices(np.full(n, np.nan), np.nan, np.nan, nan_vec,
-                                    np.zeros((n, 0)), 0, "non-finite",
-                                    "gramian has non-finite entries (a simulation hit a "
-                                    "singularity, e.g. a vortex core); nothing is reported")
+                                    np.zeros((n, 0)), 0, success=False, status="non-finite",
+                                    message="gramian has non-finite entries (a simulation hit a "
+                                            "singularity, e.g. a vortex core); nothing is reported")
     _, s, Vt = np.linalg.svd(W)
     s_max = s[0]
     threshold = rank_rtol * s_max
@@ -146,7 +142,8 @@ def observability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> Observa
         status = "singular"
         msg = (f"rank {rank} < {n}: {n - rank} unobservable direction(s) (nu = inf); "
                f"weakest direction {np.round(weakest, 6).tolist()}")
-    return ObservabilityIndices(s, float(nu), float(cond), weakest, null, rank, status, msg)
+    return ObservabilityIndices(s, float(nu), float(cond), weakest, null, rank, status=status,
+                                message=msg)
 
 
 def unobservability_index(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> float:
@@ -158,3 +155,43 @@ def unobservability_index(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> float:
     4.0
     """
     return observability_indices(W, rank_rtol=rank_rtol).nu
+
+
+def unobservability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> np.ndarray:
+    """ν = 1/σ_min of every gramian of a stack, by the rules of :func:`observability_indices`.
+
+    Parameters
+    ----------
+    W : array_like, shape (K, n, n)
+        Gramians (e.g. a map's, from :meth:`HorizonGramian.batch`).
+    rank_rtol : float, optional
+        As for :func:`observability_indices`.
+
+    Returns
+    -------
+    numpy.ndarray, shape (K,)
+        ν of each; ``inf`` when singular (σ_min ≤ rank_rtol·σ_max, or zero),
+        ``nan`` when the gramian has non-finite entries — one batched SVD,
+        equal to ``observability_indices(W[k]).nu`` for every k.
+
+    Examples
+    --------
+    >>> unobservability_indices([[[2.0, 0.0], [0.0, 0.25]], [[1.0, 0.0], [0.0, 0.0]]]).tolist()
+    [4.0, inf]
+    """
+    W = np.asarray(W, dtype=float)
+    if W.ndim != 3 or W.shape[1] != W.shape[2] or W.shape[1] == 0:
+        raise ParameterError("W", f"W must be a stack of square matrices, shape (K, n, n) "
+                             f"(got shape {W.shape})")
+    if not (np.isfinite(rank_rtol) and 0.0 <= rank_rtol < 1.0):
+        raise ParameterError("rank_rtol", f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is "
+                             "the relative singular-value threshold for 'unobservable'")
+    finite = np.all(np.isfinite(W), axis=(1, 2))
+    nu = np.full(W.shape[0], np.nan)
+    if np.any(finite):
+        s = np.linalg.svd(W[finite], compute_uv=False)
+        s_max, s_min = s[:, 0], s[:, -1]
+        full = (s_max > 0) & (s_min > rank_rtol * s_max)
+        with np.errstate(divide="ignore"):
+            nu[finite] = np.where(full, 1.0 / np.where(full, s_min, 1.0), np.inf)
+    return nu
