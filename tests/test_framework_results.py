@@ -120,9 +120,7 @@ def _private_imports(path: Path):
 
 #: Private imports still in tests owned by other issues (each owner removes its own; the
 #: list only shrinks).  A new private import anywhere fails this test.
-KNOWN_PRIVATE_IMPORTS = {
-    "test_periodic_continuation.py: _root_one_sided_secant from workbench.periodic.global_bifurcation",  # noqa: E501  issue 11
-}
+KNOWN_PRIVATE_IMPORTS: set[str] = set()
 
 
 @pytest.mark.parametrize("folder", ["tests", "examples"])
