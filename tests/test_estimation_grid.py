@@ -236,3 +236,34 @@ def test_predictive_moments_on_a_concentrated_posterior():
     full_var = p @ (h - full_mean) ** 2 + p @ f.cell_variance(None).reshape(-1, 3)
     np.testing.assert_allclose(zhat, full_mean, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(var, full_var, rtol=1e-9, atol=1e-9)
+
+
+def test_compiled_kernels_equal_their_numpy_references():
+    """The fused update equals the log-domain update through ``log_likelihood``; the compiled
+    shift equals ``forecast.shift_density``; the compiled 3-point blur equals the lattice blur."""
+    from workbench.estimation._grid_kernels import blur3_axis, shift_axis
+    from workbench.estimation.forecast import shift_density
+    from workbench.estimation.kernels import LatticeBlur
+
+    model = _model(R=0.3, gain=(2.0, 5.0))
+    f = GridBayesFilter(model, _axes(32, 21), gate_sigma=None)
+    rng = np.random.default_rng(2)
+    f.set_log_prior(np.log(rng.random(f.shape)))
+    z = np.array([0.4, -0.3, 1.1])
+    expected = f.log_p + f.log_likelihood(z, None)
+    expected = np.exp(expected - expected.max())
+    f.update(z)
+    np.testing.assert_allclose(f.posterior(), expected / expected.sum(), rtol=1e-12, atol=1e-300)
+    p = rng.random(f.shape)
+    for axis, periodic in ((0, True), (1, False)):
+        cells = np.zeros(2)
+        cells[axis] = 3.37 if periodic else -2.6
+        ref, _ = shift_density(p, cells, [True, False])
+        k = int(np.floor(cells[axis]))
+        got = shift_axis(f._axis_view(p, axis), k, float(cells[axis] - k), periodic).reshape(f.shape)
+        np.testing.assert_allclose(got, ref, atol=1e-15)
+        D = np.zeros((2, 2))
+        D[axis, axis] = 0.2
+        ref = LatticeBlur(f.shape, (True, False))(p, D)
+        got = blur3_axis(f._axis_view(p, axis), 0.1, periodic).reshape(f.shape)
+        np.testing.assert_allclose(got, ref, atol=1e-15)

@@ -30,6 +30,23 @@ EXP_UNDERFLOW = -745.2
 
 
 @numba.njit(**_JIT)
+def _scaled_product(p, ll, c):  # pragma: no cover - compiled
+    """``q = p exp(ll - c)`` (0 where it underflows or ``p = 0``) and its sum."""
+    n = p.shape[0]
+    q = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        e = ll[i] - c
+        if p[i] > 0.0 and e > EXP_UNDERFLOW:  # exp(e) is exactly 0 below: skip the exponential
+            x = p[i] * math.exp(e)
+        else:
+            x = 0.0
+        q[i] = x
+        total += x
+    return q, total
+
+
+@numba.njit(**_JIT)
 def likelihood_product(p, h, z, inv_r, used):  # pragma: no cover - compiled
     """``q = p * exp(ll - c)`` with ``ll = -1/2 sum_c used_c inv_r_c (z_c - h_c)^2`` (diagonal R).
 
@@ -57,16 +74,7 @@ def likelihood_product(p, h, z, inv_r, used):  # pragma: no cover - compiled
         ll[i] = v
         if p[i] > 0.0 and v > c:
             c = v
-    q = np.empty(n)
-    total = 0.0
-    for i in range(n):
-        e = ll[i] - c
-        if p[i] > 0.0 and e > EXP_UNDERFLOW:  # exp(e) is exactly 0 below: skip the exponential
-            x = p[i] * math.exp(e)
-        else:
-            x = 0.0
-        q[i] = x
-        total += x
+    q, total = _scaled_product(p, ll, c)
     return q, total, c, n_finite
 
 
@@ -253,14 +261,5 @@ def likelihood_product_expanded(p, v, L, z, inv_r, used):  # pragma: no cover - 
             ll[i] = val
             if p[i] > 0.0 and val > c:
                 c = val
-    q = np.empty(N)
-    total = 0.0
-    for i in range(N):
-        e = ll[i] - c
-        if p[i] > 0.0 and e > EXP_UNDERFLOW:  # exp(e) is exactly 0 below: skip the exponential
-            x = p[i] * math.exp(e)
-        else:
-            x = 0.0
-        q[i] = x
-        total += x
+    q, total = _scaled_product(p, ll, c)
     return q, total, c, n_finite
