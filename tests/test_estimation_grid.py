@@ -241,7 +241,7 @@ def test_predictive_moments_on_a_concentrated_posterior():
 def test_compiled_kernels_equal_their_numpy_references():
     """The fused update equals the log-domain update through ``log_likelihood``; the compiled
     shift equals ``forecast.shift_density``; the compiled 3-point blur equals the lattice blur."""
-    from workbench.estimation._grid_kernels import blur3_axis, shift_axis
+    from workbench.estimation.grid_kernels import blur3_axis, shift_axis
     from workbench.estimation.forecast import shift_density
     from workbench.estimation.kernels import LatticeBlur
 

@@ -11,7 +11,7 @@ Three push-forwards, chosen by what the model declares (never by its name):
   ``|det D f^-1|``, interpolated by the tensor 4-point cubic Lagrange
   stencil (exact for cubic polynomials, so the mean and covariance of a
   smooth density are carried without the ``f (1 - f) d^2`` per-step
-  diffusion of linear interpolation; compiled, see ``_grid_kernels``);
+  diffusion of linear interpolation; compiled, see ``grid_kernels``);
 * anything else (any map, even a non-invertible one such as the 1-D growth
   model): cloud-in-cell deposition of each cell's mass at its image
   (:func:`deposit`), which keeps the mean exactly and adds, per axis, the
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._grid_kernels import semi_lagrangian_affine_2d, semi_lagrangian_points
+from .grid_kernels import semi_lagrangian_affine_2d, semi_lagrangian_points
 
 __all__ = ["deposit", "semi_lagrangian", "semi_lagrangian_affine", "shift_density"]
 

@@ -8,7 +8,7 @@ One step is
   hundreds of sharp likelihoods (kilopascal signals against 7 Pa of noise)
   never underflow; should the support move beyond float range the update is
   redone in the log domain (log-sum-exp). A diagonal ``R`` goes through a
-  compiled kernel (:mod:`._grid_kernels`);
+  compiled kernel (:mod:`.grid_kernels`);
 * forecast (§5.2.3): move the density along the dynamics, by what the model
   declares (:mod:`~workbench.estimation.forecast`): a translation is shifted
   (order 1, mass-conserving, wrapping on periodic axes) or -- the ``"moving"``
@@ -37,7 +37,7 @@ import numpy as np
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
 from .forecast import deposit, semi_lagrangian, semi_lagrangian_affine
-from ._grid_kernels import blur3_axis, likelihood_product, likelihood_product_expanded, shift_axis
+from .grid_kernels import blur3_axis, likelihood_product, likelihood_product_expanded, shift_axis
 from .kernels import FFT_MIN_EIGENVALUE, RHO_FLOOR, LatticeBlur, fft_gaussian_blur
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
