@@ -50,7 +50,8 @@ def test_parameter_sensitivities_match_an_independent_scipy_integration():
     xf, S, P = sens.split(sens.integrator("vdp", t, TIGHT)(x0=sens.initial(x0), p=m)["xf"])
 
     def scipy_end(mu_, x0_):
-        f = lambda _, y: [y[1], mu_ * (1 - y[0] ** 2) * y[1] - y[0]]
+        def f(_, y):
+            return [y[1], mu_ * (1 - y[0] ** 2) * y[1] - y[0]]
         return solve_ivp(f, (0, t), x0_, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
 
     h = 1e-5
@@ -90,7 +91,8 @@ def test_held_inputs_chained_over_intervals():
     for uk in (0.2, 0.7):
         z = np.asarray(step(x0=z, p=uk)["xf"]).ravel()
     _, S, _ = sens.split(z)
-    A = lambda uk: np.array([[0.0, 1.0], [-1.0, -uk]])
+    def A(uk):
+        return np.array([[0.0, 1.0], [-1.0, -uk]])
     np.testing.assert_allclose(S, expm(A(0.7) * 0.5) @ expm(A(0.2) * 0.5), atol=1e-10)
 
 

@@ -126,7 +126,8 @@ def multiplier_entries(fl: FloquetResult, pairs: bool = False) -> list:
 
 def floquet_analysis(monodromy: np.ndarray, f0: np.ndarray, *,
                      monodromy_error: float | None = None, log_product: float | None = None,
-                     log_product_error: float = 0.0, resolution_rtol: float = DEFAULT_RESOLUTION_RTOL) -> FloquetResult:
+                     log_product_error: float = 0.0,
+                     resolution_rtol: float = DEFAULT_RESOLUTION_RTOL) -> FloquetResult:
     """Multipliers of ``monodromy`` with the trivial one identified and their resolution.
 
     Parameters

@@ -34,11 +34,11 @@ four smooth equations whose Jacobian needs first-order sensitivities only
 *leave* the saddle's neighbourhood and end at a transversal crossing, so the
 system is well conditioned in ``log(pi - theta_0)`` (the half-return
 formulation, kept as a reference method in ``tests/periodic_references.py``,
-ends next to the opposite saddle and needs second-order sensitivities).  In reverse time the cubic damping
-is a cubic anti-damping whose solutions blow up in finite time past the crossing,
-so the backward quarter runs in the time ``sigma`` with ``dtau/dsigma =
-1/(1 + a omega^2)`` (same orbit, bounded growth); its physical duration is
-integrated alongside.
+ends next to the opposite saddle and needs second-order sensitivities).  In
+reverse time the cubic damping is a cubic anti-damping whose solutions blow up
+in finite time past the crossing, so the backward quarter runs in the time
+``sigma`` with ``dtau/dsigma = 1/(1 + a omega^2)`` (same orbit, bounded growth);
+its physical duration is integrated alongside.
 
 Seed: for ``s -> 0`` the fold tends to the separatrix of the pendulum and the
 Melnikov balance ``K1 oint omega^2 dt = a oint omega^4 dt`` on it gives

@@ -61,7 +61,7 @@ def orbit_statistics(flow: FlowMap, p: np.ndarray, x0: np.ndarray, period: float
         last rows coincide up to the periodicity error).
     """
     traj = flow.trajectory(x0, p, period, n_grid)
-    v, gamma, omega = traj[:-1, 0], traj[:-1, 1], traj[:-1, 2]
+    v, omega = traj[:-1, 0], traj[:-1, 2]
     w2 = float(np.mean(omega**2))
     stats = OrbitStatistics(float(np.mean(v)), w2, float(np.mean(v * omega**2)) / w2,
                             float(np.max(np.abs(traj[:, 1]))), (float(v.min()), float(v.max())))
