@@ -8,7 +8,7 @@ One step is
   hundreds of sharp likelihoods (kilopascal signals against 7 Pa of noise)
   never underflow; should the support move beyond float range the update is
   redone in the log domain (log-sum-exp). A diagonal ``R`` goes through a
-  compiled kernel (:mod:`._grid_kernels`);
+  compiled kernel (:mod:`.grid_kernels`);
 * forecast (§5.2.3): move the density along the dynamics, by what the model
   declares (:mod:`~workbench.estimation.forecast`): a translation is shifted
   (order 1, mass-conserving, wrapping on periodic axes) or -- the ``"moving"``
@@ -30,6 +30,8 @@ of a uniform distribution over the cell), so a coarse grid no longer snaps.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Any, Literal, Sequence
 
@@ -37,7 +39,7 @@ import numpy as np
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
 from .forecast import deposit, semi_lagrangian, semi_lagrangian_affine
-from ._grid_kernels import blur3_axis, likelihood_product, likelihood_product_expanded, shift_axis
+from .grid_kernels import blur3_axis, likelihood_product, likelihood_product_expanded, shift_axis
 from .kernels import FFT_MIN_EIGENVALUE, RHO_FLOOR, LatticeBlur, fft_gaussian_blur
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
@@ -161,7 +163,7 @@ def grid_memory_bytes(sizes: Sequence[int], n_measurements: int, likelihood: str
     cell (n columns) and, for the ``"cell"`` likelihood, the in-cell
     variance and one gradient per channel.
     """
-    n_cells = int(np.prod(np.asarray(sizes, dtype=np.int64), dtype=np.int64))
+    n_cells = math.prod(int(s) for s in sizes)  # Python ints: no int64 overflow
     n = len(sizes)
     per_cell = 4 + 2 * n_measurements + n + (2 * n_measurements if likelihood == "cell" else 0)
     return 8 * n_cells * per_cell
