@@ -15,7 +15,7 @@ from workbench.periodic.boundary import k1_max, k1_max_map
 from workbench.periodic.continuation import ContinuationOptions, continue_periodic_orbit
 from workbench.periodic.global_bifurcation import (BoundaryOptions, a_star,
                                                    boundary_by_continuation, eq_4_15_flow,
-                                                   k1_max_by_connection, pendulum_flow)
+                                                   pendulum_flow)
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
 from workbench.periodic.sleigh_orbit import forward_swimming_cycle, sleigh_flow
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
@@ -126,7 +126,7 @@ def _full_loop_branch(quick: bool):
     """The default fish's own cycle (Eqs. 4.4-4.9, 3 states) continued in K1 up to twice
     the pendulum boundary at its a and K2 (errata E4.12)."""
     prm = SleighParams()
-    k1_pend = k1_max_by_connection(prm.a, prm.K2)
+    k1_pend = k1_max(prm.a, prm.K2).K1_max      # nan (no branch bound) if the curve failed
     start = forward_swimming_cycle(prm)
     if not start.success:
         return None, k1_pend

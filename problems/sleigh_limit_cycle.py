@@ -29,7 +29,7 @@ import numpy as np
 from workbench.models.sleigh import SleighParams, full_closed_loop_function
 from workbench.params import check_int, check_positive
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
-from workbench.periodic.global_bifurcation import k1_max_by_connection
+from workbench.periodic.boundary import k1_max
 from workbench.periodic.floquet import multiplier_entries
 from workbench.periodic.shooting import ShootingOptions
 from workbench.periodic.sleigh_orbit import (cycle_by_long_simulation, forward_swimming_cycle,
@@ -181,7 +181,7 @@ def _fig_4_3_paths(prm: SleighParams, params: Params) -> dict:
     """Fig. 4.3: paths of the wheel model (§4.1.1) under Eq. 4.8 for the given gains
     and for K1 = 1.5 K1_max (the pendulum boundary at this K2): spinning."""
     flow = FlowMap(full_closed_loop_function(), IntegratorOptions(reltol=1e-9, abstol=1e-11))
-    k1_spin = 1.5 * k1_max_by_connection(prm.a, prm.K2)
+    k1_spin = 1.5 * k1_max(prm.a, prm.K2).K1_max
     spin = dataclasses.replace(prm, K1=k1_spin)
     T = params.fig_4_3_periods * prm.natural_period()
     x0 = np.array([0.0, 0.0, 0.2, prm.mean_speed_theory(), 0.0, 0.0])

@@ -300,3 +300,19 @@ def test_period_doubling_detected_and_located():
     d = br.to_dict()
     assert d["bifurcations"][0]["kind"] == "period_doubling"
     assert len(d["lam"]) == len(br.points)
+
+
+def test_liouville_recovers_a_single_unresolved_multiplier_in_three_dimensions():
+    """M = V diag(1, -0.5, -1e-30) V^-1: the tiny multiplier is noise to the eigenvalue
+    solver; with log det M it is recovered with its sign from the resolved ones."""
+    rng = np.random.default_rng(3)
+    V = rng.normal(size=(3, 3)) + 3 * np.eye(3)
+    M = V @ np.diag([1.0, -0.5, -1e-30]) @ np.linalg.inv(V)
+    plain = floquet_analysis(M, V[:, 0], monodromy_error=1e-14)
+    assert plain.resolved.tolist() == [True, True, False]
+    assert plain.multipliers[1].real == pytest.approx(-0.5, rel=1e-10)
+    assert plain.modulus_bounds[2] >= 1e-30 and plain.modulus_bounds[2] < 1e-12
+    full = floquet_analysis(M, V[:, 0], monodromy_error=1e-14, log_product=math.log(0.5e-30))
+    assert full.resolved.all() and full.log_nontrivial is None
+    assert full.multipliers[2].real == pytest.approx(-1e-30, rel=1e-8)
+    assert full.stable and full.max_nontrivial_modulus == pytest.approx(0.5, rel=1e-10)

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import json
+import math
 
+import numpy as np
 import pytest
 
 from workbench.io import to_jsonable
@@ -37,6 +39,12 @@ def test_limit_cycle_keys_and_certificates(limit_cycle_result):
             assert isinstance(e, float) and e == m
     assert [complex(*p) for p in v["floquet_multipliers_complex"]] == pytest.approx(
         [complex(m) for m in mults], abs=0)
+    # resolution fields: every multiplier of the default fish is resolved, and Liouville's
+    # integral (integrated alongside) is log det M = log of the multipliers' product
+    assert v["floquet_resolved"] == [True, True, True]
+    assert len(v["floquet_error_bounds"]) == 3 and max(v["floquet_error_bounds"]) < 1e-6
+    prod = abs(np.prod([complex(*z) for z in v["floquet_multipliers_complex"]]))
+    assert v["floquet_log_product"] == pytest.approx(math.log(prod), abs=1e-8)
     assert v["newton_residual"] < 1e-10 and v["periodicity_error"] < 1e-8
     assert v["newton_iterations"] >= 1
     json.dumps(to_jsonable(v), allow_nan=False)

@@ -25,7 +25,7 @@ from workbench.models.sleigh import SleighParams, autonomous_function
 from workbench.params import ParameterError, check_int, check_positive
 from workbench.results import Result, data_field
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
-from workbench.periodic.global_bifurcation import k1_max_by_connection
+from workbench.periodic.boundary import k1_max
 from workbench.periodic.shooting import (ShootingOptions, ShootingResult,
                                          limit_cycle_by_shooting)
 
@@ -143,13 +143,13 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
 
 
 def _spinning_error(prm: SleighParams) -> ParameterError:
-    try:
-        k1_max = k1_max_by_connection(prm.a, prm.K2)
+    r = k1_max(prm.a, prm.K2)
+    if r.success:
         bound = (f"the reduced pendulum Eq. 4.12 (fast-speed limit, Fig. 4.5; a = "
-                 f"{prm.a:.4g}) has its boundary at K1_max = {k1_max:.6g} for K2 = "
+                 f"{prm.a:.4g}) has its boundary at K1_max = {r.K1_max:.6g} for K2 = "
                  f"{prm.K2:g} (the full closed loop can exceed it when d < sqrt(K2))")
-    except RuntimeError as exc:
-        bound = f"the boundary could not be computed ({exc})"
+    else:
+        bound = f"the Fig. 4.5 boundary could not be computed ({r.message})"
     return ParameterError(
         "K1", f"K1 = {prm.K1!r}, K2 = {prm.K2!r} are outside the forward-swimming region: "
         f"the closed loop spins (|gamma| > pi); {bound}; lower K1 or raise K2", prm.K1)
