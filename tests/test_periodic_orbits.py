@@ -316,3 +316,15 @@ def test_liouville_recovers_a_single_unresolved_multiplier_in_three_dimensions()
     assert full.resolved.all() and full.log_nontrivial is None
     assert full.multipliers[2].real == pytest.approx(-1e-30, rel=1e-8)
     assert full.stable and full.max_nontrivial_modulus == pytest.approx(0.5, rel=1e-10)
+
+
+def test_natural_continuation_stops_before_a_fold_and_says_so():
+    flow = _strogatz_flow()
+    r0 = math.sqrt((1 + math.sqrt(1 - 0.4)) / 2)
+    start = limit_cycle_by_shooting(flow, [-0.1], [r0, 0.0], 6.3)
+    br = continue_periodic_orbit(flow, [-0.1], 0, start, ContinuationOptions(
+        method="natural", h0=-0.04, h_max=0.04, h_min=1e-4, n_segments=1))
+    assert not br.success and br.status == "step_too_small"
+    assert -0.25 < br.lam[-1] < -0.24 and "likely a fold" in br.message
+    ahead = float(br.message.split("lam ~ ")[1].split(":")[0])
+    assert ahead == pytest.approx(-0.25, abs=2e-3)

@@ -74,6 +74,9 @@ __all__ = ["ContinuationOptions", "BranchPoint", "Bifurcation", "Branch",
 
 #: Kinds of detected bifurcations (module docstring).
 BIFURCATION_KINDS = ("fold", "branch_point", "period_doubling", "torus")
+#: A failed branch says "likely a fold" when the multiplier nearest 1 extrapolates to 1 within
+#: this many of its last parameter steps ahead.
+FOLD_HINT_STEPS = 3.0
 
 
 @dataclass(frozen=True)
@@ -338,6 +341,11 @@ def continue_periodic_orbit(flow, p, index: int, start: ShootingResult,
                 status = "step_too_small"
                 message = (f"corrector failed with step below h_min={options.h_min:g} at "
                            f"lam={lam:.10g}: {ctx.last_failure}")
+                ahead = _fold_ahead(points)
+                if ahead is not None:
+                    message += (f"; the multiplier nearest 1 extrapolates to 1 at lam ~ "
+                                f"{ahead:.6g}: likely a fold of cycles (pseudo-arclength "
+                                "continuation passes it)")
                 break
             continue
         if options.method != "natural":
@@ -359,6 +367,23 @@ def continue_periodic_orbit(flow, p, index: int, start: ShootingResult,
     if bifurcations:
         message += "; " + ", ".join(f"{b.kind} at lam={b.lam:.8g}" for b in bifurcations)
     return Branch(points, bifurcations, success=ok, status=status, message=message)
+
+
+def _fold_ahead(points: list[BranchPoint]) -> float | None:
+    """Where ``(1 - lambda)^2`` of the real multiplier nearest 1 (linear in the parameter
+    next to a fold) extrapolates to zero, if that is just ahead of the last point."""
+    if len(points) < 2:
+        return None
+    (a, b) = points[-2:]
+    la, lb = _critical("fold", a), _critical("fold", b)
+    if abs(la.imag) > 0 or abs(lb.imag) > 0:
+        return None
+    ya, yb = (1.0 - la.real) ** 2, (1.0 - lb.real) ** 2
+    step = b.lam - a.lam
+    if not (step != 0 and yb < ya):
+        return None
+    root = b.lam - yb * step / (yb - ya)
+    return float(root) if 0 <= (root - b.lam) / step <= FOLD_HINT_STEPS else None
 
 
 def _phase_ref(system: ShootingSystem, z: np.ndarray, p: np.ndarray):
