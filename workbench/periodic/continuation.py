@@ -12,8 +12,11 @@ Two predictor–corrector schemes over the shooting equations of
 The phase condition's reference is the previous point on the branch.  Every
 accepted point is certified like a shooting solution (trivial multiplier 1,
 not an equilibrium, periodicity re-integrated; see
-:func:`~workbench.periodic.shooting.certify_orbit`) and carries its Floquet
-multipliers.  The run stops at a parameter bound, a period bound (the approach
+:func:`~workbench.periodic.certificate.certify_orbit`; a fold is passed on
+purpose, so no isolation test) and carries its Floquet multipliers, with
+Liouville's ``log_product``; their resolution is judged against the trivial
+residual ``|M f - f| / |f|`` (no second integration per point, unlike
+:func:`~workbench.periodic.shooting.limit_cycle_by_shooting`).  The run stops at a parameter bound, a period bound (the approach
 of a homoclinic or heteroclinic orbit, where ``T -> inf``), ``max_points``, or
 when the step size falls below ``h_min`` (reported as such, with the last
 failure's reason, never silently).
