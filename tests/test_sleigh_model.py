@@ -20,7 +20,7 @@ def _lagrange_dalembert_rhs(prm: SleighParams, state, tau):
     """Independent derivation: solve the Newton–Euler equations with the
     constraint force as an unknown (a 4x4 linear system), instead of the
     eliminated closed form used by the model."""
-    gamma, v, omega, psi_dot = state[2], state[3], state[4], state[5]
+    v, omega, psi_dot = state[3], state[4], state[5]      # body-frame: gamma does not enter
     m, J, Jd, l = prm.m, prm.J, prm.J_d, prm.l
     zd = prm.m * prm.d
     zl = prm.zeta_lat
