@@ -89,7 +89,7 @@ def within_se(label, estimate, reference, se, unit=""):
 
 # %%
 # Recordings (stand-ins for yours): zebrafish approaches, strikes, bluefish pursuits
-# ---------------------------------------------------------------------------------
+# ----------------------------------------------------------------------------------
 # Table 3.2 (s, l in metres; C(s) takes s in millimetres, docs/errata.md).
 zf_true = ZebrafishModel(
     s=Lognormal(-4.980, 0.448, "s"),
