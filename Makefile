@@ -10,7 +10,7 @@ ARGS   ?=
 # pytest-xdist workers for `make test` (CI has 2 cores).
 TEST_WORKERS ?= 2
 
-.PHONY: reproduce reproduce-quick check-report test test-slow lint format format-check bench docs \
+.PHONY: reproduce reproduce-quick check-report check-docs test test-slow lint format format-check bench docs \
         venv clean
 
 venv: $(STAMP)
@@ -62,10 +62,15 @@ format-check: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m benchmarks $(ARGS)
 
-# API reference + gallery (Sphinx, numpydoc, sphinx-gallery), warnings are errors.
+# API reference + gallery (Sphinx, numpydoc, sphinx-gallery), warnings are errors.  The build
+# also fails when a page it wrote needs the network or (with Chromium) shows a formula untypeset.
 docs: $(DOCS_STAMP)
 	$(VENV)/bin/sphinx-build -W --keep-going -q -b html docs docs/_build/html
 	@echo "docs: docs/_build/html/index.html"
+
+# The same render check over every page in docs/_build/html (Chromium needed).
+check-docs: $(DOCS_STAMP)
+	$(PY) -m workbench.reporting.browser_check --docs docs/_build/html
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .hypothesis docs/_build docs/auto_examples docs/api/generated

@@ -147,6 +147,7 @@ _write_api_pages(Path(__file__).resolve().parent / "api")
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax shipped in the package, copied into _static/: no CDN
     "sphinx.ext.viewcode",
     "numpydoc",
     "sphinx_gallery.gen_gallery",
@@ -161,6 +162,7 @@ exclude_patterns = [
     "auto_examples/*.md5",
     "auto_examples/*.json",
     "sg_execution_times.rst",
+    "auto_examples/sg_execution_times.rst",  # left by builds before write_computation_times
 ]
 templates_path: list[str] = []
 
@@ -182,9 +184,44 @@ sphinx_gallery_conf = {
     "matplotlib_animations": False,
     "show_memory": False,
     "within_subsection_order": "FileNameSortKey",  # plot_01 ... plot_06, as the issue lists them
+    # Its sg_execution_times page loads jQuery/DataTables from a CDN; each example page
+    # states its own running time.
+    "write_computation_times": False,
 }
 
 html_theme = "alabaster"
 html_title = f"Pursuit workbench {release}"
 html_static_path: list[str] = []
 suppress_warnings = ["config.cache"]
+
+
+# ------------------------------------------------------- the pages, offline
+def _check_built_pages(app, exc) -> None:
+    """Fail the build when a page it wrote needs the network, misses a file or shows raw TeX.
+
+    Every page must be readable offline: no resource from a host, every local file
+    there; with Chromium installed, every formula typeset by the bundled MathJax with
+    the network cut off and no console message
+    (:func:`workbench.reporting.browser_check.docs_problems`).
+    """
+    if exc is not None or app.builder.format != "html":
+        return
+    from sphinx.util import logging
+
+    from workbench.reporting import browser_check
+
+    log = logging.getLogger("workbench.docs")
+    outdir = Path(app.outdir)
+    pages = [Path(app.builder.get_outfilename(doc)) for doc in sorted(app.env.found_docs)]
+    if browser_check.find_chromium() is None:
+        problems = browser_check.offline_problems(pages, root=outdir)
+        log.info("docs: no Chromium, formulas not render-checked (apt-get install chromium)")
+    else:
+        problems = browser_check.docs_problems(pages, root=outdir)
+    for line in problems:
+        log.warning("docs page broken offline: %s", line)
+
+
+def setup(app):
+    # After sphinx-mathjax-offline has copied MathJax into _static/ (default priority 500).
+    app.connect("build-finished", _check_built_pages, priority=900)

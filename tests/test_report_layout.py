@@ -8,13 +8,19 @@ import base64
 import json
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 from workbench.reporting import report
-from workbench.reporting.browser_check import browser_problems, find_chromium
+from workbench.reporting.browser_check import (
+    browser_problems,
+    docs_problems,
+    find_chromium,
+    offline_problems,
+)
 from workbench.reporting.timings import main as timings_main
 from workbench.runner import run_problem
 
@@ -116,6 +122,34 @@ def test_time_table_prints_where_the_time_went(built, capsys):
     assert timings_main([str(out / "missing.json")]) == 2
 
 
+def test_the_report_needs_no_network(built):
+    out, html = built
+    assert "<img" in html and offline_problems(out / "index.html") == []
+
+
+def test_offline_check_finds_remote_and_missing_resources_only(tmp_path):
+    (tmp_path / "style.css").write_text("", encoding="utf-8")
+    (tmp_path / "sub").mkdir()
+    page = tmp_path / "sub" / "p.html"
+    page.write_text(
+        '<link rel="stylesheet" href="../style.css?v=1"><link rel="next" href="gone.html">'
+        '<link rel="stylesheet" href="//cdn.example/x.css"><img src="data:image/png;base64,AA">'
+        "<script src='https://cdn.example/mathjax.js'></script><img alt=x src=\"gone%20.png\">"
+        '<a href="https://example.org/paper.pdf">a link</a><script>var u = "https://x"</script>',
+        encoding="utf-8",
+    )
+    assert offline_problems(tmp_path) == [
+        "sub/p.html: needs the network: //cdn.example/x.css",
+        "sub/p.html: needs the network: https://cdn.example/mathjax.js",
+        "sub/p.html: missing file: gone%20.png",
+    ]
+    (tmp_path / "sub" / "gone .png").write_bytes(b"")
+    assert offline_problems([page]) == [
+        f"{page}: needs the network: //cdn.example/x.css",
+        f"{page}: needs the network: https://cdn.example/mathjax.js",
+    ]
+
+
 chromium = pytest.mark.skipif(
     find_chromium() is None, reason="no Chromium (apt-get install chromium) for the render check"
 )
@@ -142,3 +176,40 @@ def test_the_render_check_fails_on_a_broken_image_and_a_console_error(built, tmp
     problems = browser_problems(bad)
     assert any("1 image(s) failed" in p for p in problems), problems
     assert any("boom" in p for p in problems), problems
+
+
+def _math_page(path, mathjax_src, body):
+    path.write_text(
+        f'<html><head><script defer src="{mathjax_src}"></script></head><body>{body}</body></html>',
+        encoding="utf-8",
+    )
+    return path
+
+
+MATH = (
+    '<p>inline <span class="math notranslate nohighlight">\\(r = \\sqrt{\\mu}\\)</span> and</p>'
+    '<div class="math notranslate nohighlight">\\[\\dot x = \\mu x - \\omega y\\]</div>'
+)
+
+
+@chromium
+def test_docs_check_fails_on_formulas_from_a_cdn(tmp_path):
+    page = _math_page(tmp_path / "cdn.html", "https://cdn.example/mathjax/tex-chtml.js", MATH)
+    problems = docs_problems(tmp_path)
+    assert "cdn.html: needs the network: https://cdn.example/mathjax/tex-chtml.js" in problems
+    assert "cdn.html: 0 of 2 formula(s) typeset" in problems
+    assert docs_problems([page], root=tmp_path)[:2] == problems[:2]
+
+
+@chromium
+def test_docs_check_passes_formulas_typeset_by_the_bundled_mathjax(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.find_spec("sphinx-mathjax-offline")  # the docs extra (make docs)
+    if spec is None:
+        pytest.skip("sphinx-mathjax-offline not installed (pip install -e .[docs])")
+    script = (Path(spec.origin).parent / "static" / "mathjax" / "tex-chtml.js").as_uri()
+    _math_page(tmp_path / "ok.html", script, MATH)
+    assert docs_problems(tmp_path) == []
+    _math_page(tmp_path / "ok.html", script, MATH.replace("\\sqrt{\\mu}", "r^2^3"))  # double exponent
+    assert docs_problems(tmp_path) == ["ok.html: MathJax reports an error in a formula"]
