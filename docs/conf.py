@@ -218,6 +218,7 @@ def _check_built_pages(app, exc) -> None:
         log.info("docs: no Chromium, formulas not render-checked (apt-get install chromium)")
     else:
         problems = browser_check.docs_problems(pages, root=outdir)
+        log.info("docs: %d pages offline, their formulas typeset in Chromium", len(pages))
     for line in problems:
         log.warning("docs page broken offline: %s", line)
 
