@@ -4,6 +4,7 @@ errors (Fig. 5.9) and the estimator benchmark. Plot functions draw only."""
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.lines import Line2D
 from matplotlib.ticker import ScalarFormatter
 
 from workbench.reporting.figures import new_axes
@@ -101,7 +102,7 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
         estimator benchmark's ``estimators``).
     ax : pair of Axes, optional
     """
-    fig, axes = new_axes(ax, ncols=2, figsize=(11.0, 4.6),
+    fig, axes = new_axes(ax, ncols=2, figsize=(11.0, 5.4),
                          gridspec_kw={"width_ratios": [1.6, 1.0]})
     a, b = axes[0], axes[1]
     names = list(table)
@@ -109,19 +110,13 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
     markers = {"open-loop": "o", "closed-loop": "s"}
     base_names = sorted({n.rsplit("/", 1)[0] for n in names})
     colors = {bn: f"C{i % 10}" for i, bn in enumerate(base_names)}
-    labelled = set()
     for loop in loops:
         sel = [n for n in names if n.endswith("/" + loop)]
         cost = np.array([float(table[n]["ms_per_step"]) for n in sel])
         err = np.array([float(table[n]["rmse_phi"]) for n in sel])
         for n, c, r in zip(sel, cost, err):
-            bn = n.rsplit("/", 1)[0]
-            a.scatter(c, r, marker=markers.get(loop, "^"), s=46, color=colors[bn],
+            a.scatter(c, r, marker=markers.get(loop, "^"), s=46, color=colors[n.rsplit("/", 1)[0]],
                       edgecolor="k", linewidth=0.5, zorder=3)
-            if bn not in labelled:  # one label per estimator; colour pairs its two loops
-                a.annotate(bn, (c, r), textcoords="offset points", xytext=(4, 3), fontsize=7,
-                           color=colors[bn])
-                labelled.add(bn)
         front = _pareto(cost, err)
         if front.size:
             a.plot(cost[front], err[front], "--" if loop == "open-loop" else "-", color="0.4",
@@ -134,6 +129,13 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
     a.tick_params(axis="x", which="minor", labelsize=7)
     a.set_xlabel("cost: median time per filter step [ms]")
     a.set_ylabel("accuracy: RMSE of φ [rad]")
+    # Colour names the estimator (one legend below both panels, no labels to collide on
+    # the points); marker and line style name the loop.
+    fig.legend(
+        handles=[Line2D([], [], ls="", marker="o", markersize=7, color=colors[bn],
+                        markeredgecolor="k", markeredgewidth=0.5, label=bn) for bn in base_names],
+        fontsize=8, loc="lower center", ncol=min(6, len(base_names)), frameon=False,
+        title="estimator (colour of its points)", title_fontsize=8)
     a.legend(fontsize=8, loc="best")
     a.grid(True, which="both", alpha=0.25)
     y = np.arange(len(names))
@@ -146,7 +148,7 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
     b.set_xlim(0, 1)
     b.set_xlabel("fraction of runs")
     b.legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.06 + 0.045 * ((len(base_names) + 5) // 6), 1.0, 1.0))
     return fig
 
 
