@@ -385,7 +385,9 @@ def figures(result: ProblemResult) -> dict:
 
     est = result.data["estimators"]
     return {"benchmark_accuracy_vs_cost": estimation_plots.benchmark_accuracy_cost(est),
-            "benchmark_coverage95": estimation_plots.benchmark_bars(est, "coverage95")}
+            "benchmark_coverage95": estimation_plots.benchmark_bars(
+                est, "coverage95", reference=0.95, reference_label="nominal 95 %",
+                ylabel="95 % interval coverage")}
 
 
 def main(argv=None) -> int:

@@ -61,16 +61,43 @@ def tracking_errors(est_run, true_run, idle_run, *, path: int, display: dict | N
     return fig
 
 
-def benchmark_bars(table: dict, metric: str, *, ax=None, log: bool = False):
-    """Bar chart of one metric across estimators (``table[name][metric]``)."""
+def benchmark_bars(table: dict, metric: str, *, ax=None, log: bool = False,
+                   reference: float | None = None, reference_label: str = "",
+                   ylabel: str | None = None):
+    """Bar chart of one metric across estimators (``table[name][metric]``), values on the bars.
+
+    Parameters
+    ----------
+    table : dict
+        ``table[name][metric]`` per estimator.
+    metric : str
+    ax : Axes, optional
+    log : bool
+        Logarithmic value axis.
+    reference : float, optional
+        Draw this value as a dashed line (e.g. the nominal 0.95 of a coverage).
+    reference_label : str
+        Its legend entry.
+    ylabel : str, optional
+        Axis label (default: ``metric``).
+    """
     fig, a = new_axes(ax, figsize=(7.0, 3.6))
     names = list(table)
     vals = [float(table[n][metric]) for n in names]
-    a.bar(range(len(names)), vals)
+    bars = a.bar(range(len(names)), vals)
+    # A zero or missing bar is invisible: its number says which it is.
+    a.bar_label(bars, labels=[f"{v:.2g}" for v in vals], fontsize=7, padding=1)
     a.set_xticks(range(len(names)), names, rotation=40, ha="right", fontsize=8)
-    a.set_ylabel(metric)
+    a.set_ylabel(ylabel or metric)
+    if reference is not None:
+        a.axhline(reference, color="k", ls="--", lw=1, label=reference_label or None)
+        if reference_label:
+            a.legend(fontsize=8, loc="upper right", framealpha=0.9)
     if log:
         a.set_yscale("log")
+    else:
+        finite = [v for v in vals + [reference or 0.0] if np.isfinite(v)]
+        a.set_ylim(0, 1.15 * max(finite + [1e-12]))
     fig.tight_layout()
     return fig
 
