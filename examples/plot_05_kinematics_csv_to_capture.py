@@ -4,7 +4,7 @@ Your kinematics CSV → fitted densities → P_CoA and the optimal pursuit angle
 
 The probabilistic analytical model of ch. 3 from a researcher's own
 recordings.  Both case studies start from kinematics in the CSV format of
-``docs/pam_csv_format.md`` (one row per video frame,
+:doc:`docs/pam_csv_format.rst </pam_csv_format>` (one row per video frame,
 ``trial_id,t,x_p,y_p,x_t,y_t``), read and checked by
 :func:`workbench.pam.read_trials_csv`:
 

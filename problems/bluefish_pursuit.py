@@ -72,7 +72,7 @@ class BluefishParams:
     n_trials: int = 70                #: synthetic trials for the fitting pipeline (§3.1.1: 70)
     k_gain: float = 5.0               #: DPP gain k, 1/s (not published): synthetic trials, fixed in fits
     fit_gain: bool = False            #: also fit k per trial when fitting trials_csv
-    trials_csv: str | None = None     #: CSV of measured trials (docs/pam_csv_format.md) to fit instead
+    trials_csv: str | None = None     #: CSV of measured trials (docs/pam_csv_format.rst) to fit instead
     trial_noise: float = 0.001        #: position noise of the synthetic trials, m
     w_panels: int = 24                #: Gauss-Legendre panels in ln(ln v_p - ln v_t)
     delta_panels: int = 16            #: Gauss-Legendre panels in delta - mu_delta

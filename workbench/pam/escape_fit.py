@@ -1,6 +1,6 @@
 """The zebrafish escape of one recorded approach, fitted to its kinematics (§3.4.1, Fig. 3.6).
 
-A trial in the CSV format of ``docs/pam_csv_format.md`` that records one
+A trial in the CSV format of ``docs/pam_csv_format.rst`` that records one
 approach of the hybrid model: the prey rests until it detects the predator at
 time t0 (range l), escapes along a straight line with the sawtooth speed
 profile of Fig. 3.6 (linear rise to its maximum speed v_t at χη, linear fall

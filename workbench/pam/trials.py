@@ -1,6 +1,6 @@
 """Pursuit-trial time series: the CSV format, derived kinematics, synthetic trials.
 
-The format (see ``docs/pam_csv_format.md``): a header line with exactly the
+The format (see ``docs/pam_csv_format.rst``): a header line with exactly the
 columns ``trial_id,t,x_p,y_p,x_t,y_t`` (any order), one row per sample;
 ``t`` in s, positions in m; rows of a trial may be interleaved with other
 trials but their times must be strictly increasing in file order; every
