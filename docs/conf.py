@@ -135,8 +135,17 @@ def api_pages() -> dict[str, str]:
 
 
 def _write_api_pages(folder: Path) -> None:
+    """Write the generated pages (untracked) and delete any other ``*.rst`` left in ``folder``.
+
+    A page of a subpackage that is gone (or exists only on another branch that
+    built in this checkout) would otherwise break the build.
+    """
     folder.mkdir(exist_ok=True)
-    for fname, text in api_pages().items():
+    pages = api_pages()
+    for stale in folder.glob("*.rst"):
+        if stale.name not in pages:
+            stale.unlink()
+    for fname, text in pages.items():
         path = folder / fname
         if not path.exists() or path.read_text(encoding="utf-8") != text:
             path.write_text(text, encoding="utf-8")  # only on change: keeps rebuilds incremental
