@@ -124,28 +124,27 @@ def test_moving_grid_does_not_tabulate():
     assert f.h_table is None
 
 
-def test_small_batch_measurement_through_casadi_equals_numpy_path():
-    """The CasADi path (<= casadi_batch_max states) and the numpy flow path agree to 1e-9
-    relative at random states and angles (same expressions, different evaluation order)."""
-    fast = _model()
-    slow = vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P,
-                               diffusion=(1e-4, 1e-6, 1e-9), casadi_batch_max=0)
+def test_model_measurement_is_the_flow_models_pressure_differences():
+    """The model's ``measurement`` (the compiled batched H) and ``measurement_grid`` equal the
+    flow model's numpy path at random states and angles (independent evaluation)."""
+    model, flow = _model(), _flow()
     rng = np.random.default_rng(11)
     x = np.column_stack([rng.uniform(-np.pi, np.pi, 7), rng.uniform(-0.25, 0.15, 7), rng.uniform(0.02, 0.1, 7)])
+    axes = [np.linspace(-3, 3, 5), np.linspace(-0.2, 0.1, 4), np.linspace(0.03, 0.09, 3)]
     for a in (-0.2, 0.0, 0.13):
-        za, zb = fast.measurement(x, FoilInput(a)), slow.measurement(x, FoilInput(a))
-        assert za.shape == zb.shape == (7, 3)
-        np.testing.assert_allclose(za, zb, rtol=1e-9, atol=1e-9)
-    with pytest.raises(ParameterError, match="casadi_batch_max"):
-        vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P, diffusion=(0, 0, 0),
-                            casadi_batch_max=-1)
+        za = model.measurement(x, FoilInput(a))
+        zb = flow.pressure_differences(x[:, 0], x[:, 1], x[:, 2], a)
+        assert za.shape == (7, 3)
+        np.testing.assert_allclose(za, zb, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(model.measurement_grid(axes, FoilInput(a)),
+                                   flow.pressure_differences_on_grid(*axes, a), rtol=1e-10, atol=1e-10)
 
 
 def test_casadi_measurement_of_the_vortex_street_is_the_measurement():
     """The (Function, u -> p) pair offered to optimisation-based estimators gives the same
-    pressure differences as ``measurement`` (numpy flow path) at random states."""
+    pressure differences as ``measurement`` (the compiled batched H) at random states."""
     model = vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P,
-                                diffusion=(1e-4, 1e-6, 1e-9), casadi_batch_max=0)
+                                diffusion=(1e-4, 1e-6, 1e-9))
     H, params = model.casadi_measurement
     rng = np.random.default_rng(5)
     for _ in range(5):

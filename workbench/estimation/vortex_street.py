@@ -14,9 +14,11 @@ supplied by ``cross_stream_step(ydot_v, alpha, dt) -> (dy_v, ydot_v_end)``
 (the foil dynamics Eqs. 5.24-5.25 of :mod:`workbench.models.foil`). The
 transition is therefore a uniform translation, which the grid filter
 shifts exactly. Measurements are the pressure differences of
-:class:`workbench.flow.FoilInStreet` (Eqs. 5.18-5.20), with the tensor-grid
-fast path ``pressure_differences_on_grid`` for the grid filter; a state that
-puts a sensor on a vortex core predicts NaN and gets zero likelihood.
+:class:`workbench.flow.FoilInStreet` (Eqs. 5.18-5.20), evaluated at any
+batch of states (and on a tensor grid) by the compiled
+:class:`workbench.flow.batched.BatchedMeasurement` of the flow's CasADi ``H``;
+a state that puts a sensor on a vortex core predicts NaN and gets zero
+likelihood.
 
 Given ``alpha_max``, the model also offers a ``measurement_table``: on a
 fixed grid ``H`` is tabulated once over ``|alpha| <= alpha_max``
@@ -30,23 +32,20 @@ would reintroduce the interpolation error the moving grid exists to avoid.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from functools import partial
 from typing import Callable
 
 import numpy as np
 
-from workbench.params import check_int, check_nonnegative, check_positive
+from workbench.flow.batched import BatchedMeasurement
+from workbench.params import check_nonnegative, check_positive
 from .alpha_table import DEFAULT_N_ALPHA, AlphaTable, QuadraticAxisExpansion
 from .statespace import StateSpaceModel
 
 STATE_NAMES = ("phi", "y_v", "gamma")
 #: Default accepted error of the H table, in units of sqrt(R_p) (0.07 Pa at 49 Pa^2).
 DEFAULT_TABLE_ATOL_SIGMA = 0.01
-#: States per call up to which ``measurement`` uses the mapped CasADi H (measured:
-#: ~5 us a state, against ~1 ms fixed + ~0.1 us a state for the numpy flow path).
-DEFAULT_CASADI_BATCH_MAX = 64
 CrossStreamStep = Callable[[float, float, float], tuple[float, float]]
 
 
@@ -69,8 +68,7 @@ class FoilInput:
 def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
                         diffusion: tuple[float, float, float], alpha_max: float | None = None,
                         n_alpha: int = DEFAULT_N_ALPHA,
-                        table_atol_sigma: float = DEFAULT_TABLE_ATOL_SIGMA,
-                        casadi_batch_max: int = DEFAULT_CASADI_BATCH_MAX) -> StateSpaceModel:
+                        table_atol_sigma: float = DEFAULT_TABLE_ATOL_SIGMA) -> StateSpaceModel:
     """Build the §5.2 model on a flow model and the foil's cross-stream step.
 
     Parameters
@@ -95,14 +93,11 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
     table_atol_sigma : float
         Accepted table error in units of ``sqrt(R_p)`` (default 0.01, i.e.
         0.07 Pa at R_p = 49 Pa^2); nodes above it are evaluated directly.
-    casadi_batch_max : int
-        Up to this many states per call, ``measurement`` evaluates the flow's
-        CasADi ``H`` mapped over the states (the same expression as the numpy
-        path, tested to 1e-9); larger batches (particle clouds) use the
-        vectorised numpy path.
+
+    Every evaluation of ``H`` (the truth, sigma points, particles, moving grid
+    nodes, the table) goes through one compiled kernel of the flow's CasADi
+    ``H`` (:class:`~workbench.flow.batched.BatchedMeasurement`).
     """
-    casadi_batch_max = check_int("casadi_batch_max", casadi_batch_max, minimum=0,
-                                 what="largest batch evaluated through the CasADi H")
     R_p = check_positive("R_p", R_p, what="pressure-difference noise variance in Pa^2 (49, §5.5.1)")
     q = tuple(check_nonnegative(f"diffusion[{i}]", v, what="process-noise variance rate")
               for i, v in enumerate(diffusion))
@@ -116,33 +111,20 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
         return x + translation(u, dt)
 
     H = flow.measurement_function()  # CasADi H(x, alpha), built once by the flow model
-    maps: dict[int, object] = {}
+    batched = BatchedMeasurement(flow)  # that H compiled for batches (on first use)
 
     def measurement(x: np.ndarray, u: FoilInput) -> np.ndarray:
-        x = np.atleast_2d(x)
-        if x.shape[0] <= casadi_batch_max:
-            # a few states (the truth, the UKF's sigma points): the CasADi H mapped over the
-            # rows costs ~5 us a state against ~1 ms of fixed cost of the numpy flow path
-            n = x.shape[0]
-            if n not in maps:
-                maps[n] = H.map(n)
-            dp = np.asarray(maps[n](np.asarray(x, float).T, float(u.alpha)), float).T
-            return np.where(np.isfinite(dp), dp, np.nan)  # a sensor on a vortex core: NaN
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # vortex-core states are NaN by design
-            return flow.pressure_differences(x[:, 0], x[:, 1], x[:, 2], u.alpha)
+        return batched(np.atleast_2d(x), u.alpha)  # a sensor on a vortex core: NaN
 
     def measurement_grid(nodes, u: FoilInput) -> np.ndarray:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return flow.pressure_differences_on_grid(nodes[0], nodes[1], nodes[2], u.alpha)
+        return batched.on_grid(nodes[0], nodes[1], nodes[2], u.alpha)
 
     table = None
     if alpha_max is not None:
         alpha_max = check_positive("alpha_max", alpha_max, what="angle-of-attack limit of the H table, rad")
         table_atol_sigma = check_positive("table_atol_sigma", table_atol_sigma,
                                           what="accepted H-table error in units of sqrt(R_p)")
-        table = _CachedTables(partial(_alpha_table, flow, alpha_max=alpha_max, n_alpha=n_alpha,
+        table = _CachedTables(partial(_alpha_table, batched, alpha_max=alpha_max, n_alpha=n_alpha,
                                       atol=table_atol_sigma * np.sqrt(R_p)))
 
     return StateSpaceModel(STATE_NAMES, (2 * np.pi, None, None), transition, measurement,
@@ -152,40 +134,22 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
                            casadi_measurement=(H, lambda u: [float(u.alpha)]))
 
 
-def _alpha_table(flow, nodes, max_bytes: float, *, alpha_max: float, n_alpha: int, atol: float):
+def _alpha_table(batched: BatchedMeasurement, nodes, max_bytes: float, *, alpha_max: float,
+                 n_alpha: int, atol: float):
     """``u -> H`` on the fixed grid ``nodes`` from an :class:`AlphaTable` at three ``gamma`` values."""
     phi, y_v, gamma = (np.asarray(x, float) for x in nodes)
     g3 = np.array([gamma[0], 0.5 * (gamma[0] + gamma[-1]), gamma[-1]])  # spans the axis: well conditioned
 
     def evaluate(alpha):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return flow.pressure_differences_on_grid(phi, y_v, g3, alpha)
-
-    H = flow.measurement_function()  # CasADi, built once by the flow model
-    maps: dict[int, object] = {}       # one map per subset size (at most two sizes)
+        return batched.on_grid(phi, y_v, g3, alpha)
 
     def evaluate_subset(alpha, index):
-        # a few (phi, y_v) nodes: the CasADi H mapped over points (~5 us a point) is far
-        # cheaper than the flow's numpy grid path, whose fixed cost is ~0.5 ms a call
         i, j = index
-        n = i.size * g3.size
-        if n not in maps:
-            maps[n] = H.map(n)
-        x = np.vstack([np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)])
-        dp = np.asarray(maps[n](x, float(alpha)), float)  # positional (x, alpha) -> dp, (m, n)
-        return dp.T.reshape(i.size, g3.size, -1)
+        x = np.column_stack([np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)])
+        return batched(x, alpha).reshape(i.size, g3.size, -1)
 
     def evaluate_subset_batch(alphas, index):
-        i, j = index
-        alphas = np.asarray(alphas, float)
-        n_pts = i.size * g3.size
-        n = n_pts * alphas.size
-        if n not in maps:
-            maps[n] = H.map(n)
-        x = np.vstack([np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)])
-        dp = np.asarray(maps[n](np.tile(x, alphas.size), np.repeat(alphas, n_pts)[None, :]), float)
-        return dp.T.reshape(alphas.size, i.size, g3.size, -1)
+        return np.stack([evaluate_subset(float(a), index) for a in np.asarray(alphas, float)])
 
     tab = AlphaTable(evaluate, alpha_max, n_alpha, max_bytes, atol=atol, n_lead=2,
                      evaluate_subset=evaluate_subset, evaluate_subset_batch=evaluate_subset_batch, expand=QuadraticAxisExpansion(g3, gamma, axis=2))

@@ -1,0 +1,111 @@
+"""The lateral-line measurement ``H(x, alpha)`` evaluated at many states at once, compiled.
+
+A filter evaluates the pressure differences (Eqs. 5.18-5.20) at hundreds or
+thousands of states per step, all at one angle of attack: the particles of a
+particle filter, the moving nodes of a point-mass grid, the sigma points of a
+UKF.  :class:`BatchedMeasurement` compiles
+:meth:`FoilInStreet.measurement_function` -- the one formula, the same
+CasADi graph the optimisers differentiate -- with
+:func:`workbench.numeric.batch_kernel.batch_kernel`: the angle of attack is a
+shared input (everything that depends on it only is computed once per call),
+``(phi, y_v)`` are per point and ``gamma`` is the innermost loop (so a tensor
+grid evaluates its ``gamma`` axis without repeating the rest), and the
+street's complex cotangents are split by their addition theorems so that one
+sine/cosine of the phase and one exponential of ``y_v`` per point replace the
+48 transcendental functions CasADi evaluates per state (156 with its repeated
+subgraphs).  Measured (benchmarks/bench_estimation.py): ~0.2 us per state,
+18x the vectorised numpy path and 50x CasADi's own evaluation; agreement with
+the CasADi Function ~1e-13 relative (tests/test_flow_batched.py).
+
+A state that puts a sensor on a vortex core gives a non-finite value, set to
+NaN (as :meth:`FoilInStreet.pressure_differences` does).
+
+Examples
+--------
+>>> import numpy as np
+>>> from workbench.flow import FoilInStreet
+>>> flow = FoilInStreet()
+>>> H = BatchedMeasurement(flow)
+>>> x = np.array([[0.3, -0.05, 0.0605], [1.2, -0.1, 0.05]])
+>>> ref = flow.pressure_differences(x[:, 0], x[:, 1], x[:, 2], 0.1)
+>>> bool(np.allclose(H(x, 0.1), ref, rtol=1e-11, atol=1e-11))
+True
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench.numeric.batch_kernel import batch_kernel
+from workbench.params import ParameterError, check_finite
+
+from .model import FoilInStreet
+
+__all__ = ["BatchedMeasurement"]
+
+
+class BatchedMeasurement:
+    """Compiled batched ``H`` of a :class:`FoilInStreet` (Eqs. 5.18-5.20), Pa.
+
+    Parameters
+    ----------
+    flow : FoilInStreet
+    heave : bool
+        Use ``measurement_function(heave=True)`` (the oncoming flow of a heaving foil,
+        ``y_v_dot`` a shared input beside ``alpha``).
+
+    The kernel is compiled on first use (seconds, once per machine: the generated
+    source and Numba's cache are kept, see :func:`~workbench.numeric.batch_kernel.kernel_cache_dir`).
+    """
+
+    def __init__(self, flow: FoilInStreet, heave: bool = False) -> None:
+        if not isinstance(flow, FoilInStreet):
+            raise ParameterError("flow", f"flow must be a FoilInStreet (got {type(flow).__name__})")
+        self.flow = flow
+        self.heave = bool(heave)
+        self._kernel = None
+
+    @property
+    def kernel(self):
+        """The :class:`~workbench.numeric.batch_kernel.BatchKernel` (built on first use)."""
+        if self._kernel is None:
+            levels = {"x": ("point", "point", "inner"), "alpha": "shared"}
+            if self.heave:
+                levels["y_v_dot"] = "shared"
+            self._kernel = batch_kernel(self.flow.measurement_function(heave=self.heave), levels)
+        return self._kernel
+
+    def __getstate__(self):
+        return {"flow": self.flow, "heave": self.heave, "_kernel": None}  # recompiled (cached) on use
+
+    def _shared(self, alpha, y_v_dot):
+        a = float(check_finite("alpha", alpha, what="the angle of attack in rad"))
+        if not self.heave:
+            return [a]
+        return [a, float(check_finite("y_v_dot", y_v_dot, what="the cross-stream rate in m/s"))]
+
+    def __call__(self, x, alpha: float, *, y_v_dot: float = 0.0) -> np.ndarray:
+        """``H`` at the states ``x`` (N, 3) = ``(phi, y_v, gamma)`` rows, one ``alpha``: (N, n_p)."""
+        x = np.asarray(x, float)
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise ParameterError("x", f"x must be an (N, 3) array of (phi, y_v, gamma) rows (got shape {x.shape})")
+        out = self.kernel(self._shared(alpha, y_v_dot), x[:, :2], x[:, 2:3, None])[:, 0, :]
+        return _nan_where_nonfinite(out)
+
+    def on_grid(self, phi, y_v, gamma, alpha: float, *, y_v_dot: float = 0.0) -> np.ndarray:
+        """``H`` on the tensor grid ``phi x y_v x gamma``: (m_phi, m_y, m_gamma, n_p), as
+        :meth:`FoilInStreet.pressure_differences_on_grid`."""
+        axes = [np.asarray(a, float) for a in (phi, y_v, gamma)]
+        for name, a in zip(("phi", "y_v", "gamma"), axes):
+            if a.ndim != 1:
+                raise ParameterError(name, f"{name} must be a 1-D grid axis (got shape {a.shape})")
+        P = np.stack(np.meshgrid(axes[0], axes[1], indexing="ij"), axis=-1).reshape(-1, 2)
+        out = self.kernel(self._shared(alpha, y_v_dot), P, axes[2][:, None])
+        return _nan_where_nonfinite(out).reshape(axes[0].size, axes[1].size, axes[2].size, -1)
+
+
+def _nan_where_nonfinite(a: np.ndarray) -> np.ndarray:
+    bad = ~np.isfinite(a)
+    if bad.any():
+        a[bad] = np.nan
+    return a
