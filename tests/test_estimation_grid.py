@@ -239,10 +239,11 @@ def test_predictive_moments_on_a_concentrated_posterior():
 
 
 def test_compiled_kernels_equal_their_numpy_references():
-    """The fused update equals the log-domain update through ``log_likelihood``; the compiled
-    shift equals ``forecast.shift_density``; the compiled 3-point blur equals the lattice blur."""
-    from workbench.estimation.grid_kernels import blur3_axis, shift_axis
+    """The fused update equals the log-domain update through ``log_likelihood``; the fused
+    forecast (shift + 3-point blur of every axis) equals ``forecast.shift_density`` followed by
+    the lattice blur, on a periodic and a bounded axis."""
     from workbench.estimation.forecast import shift_density
+    from workbench.estimation.grid_kernels import translate_and_blur
     from workbench.estimation.kernels import LatticeBlur
 
     model = _model(R=0.3, gain=(2.0, 5.0))
@@ -255,15 +256,88 @@ def test_compiled_kernels_equal_their_numpy_references():
     f.update(z)
     np.testing.assert_allclose(f.posterior(), expected / expected.sum(), rtol=1e-12, atol=1e-300)
     p = rng.random(f.shape)
-    for axis, periodic in ((0, True), (1, False)):
-        cells = np.zeros(2)
-        cells[axis] = 3.37 if periodic else -2.6
-        ref, _ = shift_density(p, cells, [True, False])
-        k = int(np.floor(cells[axis]))
-        got = shift_axis(f._axis_view(p, axis), k, float(cells[axis] - k), periodic).reshape(f.shape)
-        np.testing.assert_allclose(got, ref, atol=1e-15)
-        D = np.zeros((2, 2))
-        D[axis, axis] = 0.2
-        ref = LatticeBlur(f.shape, (True, False))(p, D)
-        got = blur3_axis(f._axis_view(p, axis), 0.1, periodic).reshape(f.shape)
-        np.testing.assert_allclose(got, ref, atol=1e-15)
+    for cells in ((3.37, -2.6), (-0.25, 0.8), (0.0, 0.0)):
+        cells = np.array(cells)
+        w = np.array([0.1, 0.07])
+        shifted, _ = shift_density(p, cells, [True, False])
+        ref = LatticeBlur(f.shape, (True, False))(shifted, np.diag(2 * w))
+        k = np.floor(cells)
+        got, before, after = translate_and_blur(p.reshape(-1), np.array(f.shape), k.astype(np.int64),
+                                                cells - k, w, np.array([True, False]))
+        np.testing.assert_allclose(got.reshape(f.shape) * after, ref, atol=1e-14)
+        assert before == pytest.approx(p.sum(), rel=1e-14) and after == pytest.approx(ref.sum(), rel=1e-14)
+
+
+def _equal_tailed(nodes: np.ndarray, w: np.ndarray, d: float, period: float | None,
+                  centre: float, mass: float) -> tuple[float, float]:
+    """Equal-tailed interval of a piecewise-constant density on cells of width ``d``.
+
+    On a periodic axis the circle is cut opposite ``centre`` (the circular
+    mean) and unrolled first (a rotation of the node order, no sort); the
+    returned bounds are wrapped back.
+    """
+    x = np.asarray(nodes, float)
+    w = np.asarray(w, float)
+    if period is not None:
+        x = centre + ((x - centre + 0.5 * period) % period) - 0.5 * period
+        k = int(np.argmin(x))  # the unrolled nodes are the node ring rotated to start here
+        x, w = np.roll(x, -k), np.roll(w, -k)
+    edges = np.concatenate([x - 0.5 * d, [x[-1] + 0.5 * d]])
+    cdf = np.concatenate([[0.0], np.cumsum(w)])
+    cdf /= cdf[-1]
+    q = 0.5 * (1.0 - mass)
+    lo, hi = np.interp([q, 1.0 - q], cdf, edges)
+    if period is not None:
+        lo = (lo + 0.5 * period) % period - 0.5 * period
+        hi = (hi + 0.5 * period) % period - 0.5 * period
+    return float(lo), float(hi)
+
+
+def _reference_estimate(f):
+    """The grid summary in numpy (pairwise marginals, circular means, equal-tailed intervals)."""
+    p, n = f.posterior(), len(f.axes)
+    nodes = [f.nodes(i) for i in range(n)]
+    mode = np.array([nodes[i][j] for i, j in enumerate(np.unravel_index(np.argmax(p), f.shape))])
+    pairs = {(i, j): p.sum(axis=tuple(k for k in range(n) if k not in (i, j)))
+             for i in range(n) for j in range(i + 1, n)}
+    marg = [p.sum(axis=tuple(k for k in range(n) if k != i)) for i in range(n)]
+    mean, lower, upper, dev = np.empty(n), np.empty(n), np.empty(n), []
+    for i in range(n):
+        w, per = marg[i], f.model.periods[i]
+        if per is None:
+            mean[i] = w @ nodes[i]
+            dev.append(nodes[i] - mean[i])
+        else:
+            ang = nodes[i] * (2 * np.pi / per)
+            mean[i] = np.arctan2(w @ np.sin(ang), w @ np.cos(ang)) * per / (2 * np.pi)
+            dev.append((nodes[i] - mean[i] + 0.5 * per) % per - 0.5 * per)
+        lower[i], upper[i] = _equal_tailed(nodes[i], w, f.spacing[i], per, mean[i], f.options.credible_mass)
+    cov = np.empty((n, n))
+    for i in range(n):
+        cov[i, i] = marg[i] @ dev[i] ** 2 + f.spacing[i] ** 2 / 12.0
+        for j in range(i + 1, n):
+            cov[i, j] = cov[j, i] = dev[i] @ pairs[(i, j)] @ dev[j]
+    return mode, mean, cov, lower, upper
+
+
+@pytest.mark.parametrize("dims", [1, 2, 3])
+def test_compiled_summary_equals_the_numpy_summary(dims):
+    """``estimate`` (one compiled pass) against the numpy summary on random posteriors of 1-3
+    axes, periodic and bounded, a moving-grid offset and a mode across the periodic cut."""
+    names = ("phi", "y", "g")[:dims]
+    periods = (TWO_PI, None, None)[:dims]
+    axes = [GridAxis("phi", -np.pi, np.pi, 24, True), GridAxis("y", -1.0, 1.0, 17),
+            GridAxis("g", 0.0, 2.0, 9)][:dims]
+    model = StateSpaceModel(names, periods, lambda x, u, dt: x, lambda x, u: x[:, :1], np.eye(1),
+                            np.zeros(dims), translation=lambda u, dt: np.full(dims, 0.3))
+    f = GridBayesFilter(model, axes, GridFilterOptions(forecast="moving"))
+    rng = np.random.default_rng(dims)
+    for trial in range(3):
+        lp = 3 * rng.standard_normal(f.shape)
+        if trial == 2:
+            lp[(0,) * dims] += 40.0  # concentrated at the first node (the periodic cut)
+        f.set_log_prior(lp)
+        f.predict(None, 1.0)  # moves the nodes by 0.3
+        est = f.estimate()
+        for got, ref in zip((est.mode, est.mean, est.cov, est.lower, est.upper), _reference_estimate(f)):
+            np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-12)

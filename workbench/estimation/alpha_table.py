@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 
 from workbench.params import ParameterError, check_int, check_positive
+from .grid_kernels import cubic_rows
 
 #: Default number of tabulated angles over ``[-alpha_max, alpha_max]``. Measured on the
 #: 30 x 30 x 15 default box, alpha_max = 15 deg (h = 0.375 deg): the base table is within
@@ -194,6 +195,14 @@ class AlphaTable:
             self.levels.append((idx, h, fine))
             todo = tuple(ix[~(err <= self.atol)] for ix in idx)
         self.direct = todo
+        # per level: the flat positions in the interpolated value of its entries (for cubic_rows)
+        trail = int(np.prod(table.shape[1 + self.n_lead:], dtype=np.int64))
+        lead_shape = table.shape[1:1 + self.n_lead]
+        self._level_rows = []
+        for idx, h, fine in self.levels:
+            lead = np.ravel_multi_index(idx, lead_shape)
+            flat = (lead[:, None] * trail + np.arange(trail)[None, :]).reshape(-1).astype(np.int64)
+            self._level_rows.append((fine.reshape(fine.shape[0], -1), h, flat))
 
     def _midpoint_error(self, table, h, evaluate, lead_axes=None) -> np.ndarray:
         """Largest |table - direct| at the mid-points between angles, per leading entry."""
@@ -232,8 +241,9 @@ class AlphaTable:
             raise ParameterError("alpha", f"alpha = {a!r} is outside the tabulated range "
                                  f"[-{self.alpha_max:.6g}, {self.alpha_max:.6g}] rad (alpha_max)", a)
         v = _interpolate(self.table, self.alphas[0], self.h, self.n_alpha, a)
-        for idx, h, fine in self.levels:
-            v[idx] = _interpolate(fine, -self.alpha_max - h, h, fine.shape[0] - 2, a)
+        flat = v.reshape(-1)
+        for fine, h, rows in self._level_rows:  # one compiled call per refinement level
+            cubic_rows(fine, -self.alpha_max - h, h, fine.shape[0] - 2, a, flat, rows)
         if self.direct[0].size:
             v[self.direct] = self.evaluate_subset(a, self.direct)
         return v
@@ -245,8 +255,10 @@ class AlphaTable:
 
 def _interpolate(table: np.ndarray, a0: float, h: float, n: int, a: float) -> np.ndarray:
     """Cubic Lagrange interpolation of ``table`` (nodes ``a0 + h k``, ``k = 0..n+1``) at ``a``."""
-    s = (a - a0) / h                         # in [1, n]
-    k = min(max(int(np.floor(s)), 1), n - 1)  # stencil k-1..k+2 inside the table
-    w = cubic_lagrange_weights(s - k)
-    block = table[k - 1:k + 3]  # contiguous: the 4 x (entries) product is one BLAS call
-    return (w @ block.reshape(4, -1)).reshape(block.shape[1:])
+    out = np.empty(table.shape[1:])  # stencil k-1..k+2 kept inside the table (compiled)
+    cubic_rows(table.reshape(table.shape[0], -1), float(a0), float(h), int(n), float(a), out.reshape(-1),
+               _ALL_ROWS)
+    return out
+
+
+_ALL_ROWS = np.zeros(0, np.int64)

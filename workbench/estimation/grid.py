@@ -37,7 +37,7 @@ import numpy as np
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
 from .forecast import deposit, semi_lagrangian, semi_lagrangian_affine
-from .grid_kernels import blur3_axis, likelihood_product, likelihood_product_expanded, shift_axis
+from .grid_kernels import bayes_update, bayes_update_expanded, grid_summary, translate_and_blur
 from .kernels import FFT_MIN_EIGENVALUE, RHO_FLOOR, LatticeBlur, fft_gaussian_blur
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
@@ -244,6 +244,13 @@ class GridBayesFilter(ScreenedFilter):
         self.deposit_excess_variance = np.zeros(len(axes))  # cells^2 a deposit added beyond Q (last step)
         self._fft_cache: dict = {}
         self._r_diagonal = not np.count_nonzero(model.R - np.diag(np.diag(model.R)))
+        self._inv_r = 1.0 / (np.diag(model.R) * options.tempering)
+        self._shape_arr = np.array(self.shape, np.int64)
+        self._periodic_arr = np.array([a.periodic for a in axes], np.bool_)
+        self._periods_arr = np.array([-1.0 if p is None else float(p) for p in model.periods])
+        self._channels: dict[bytes, np.ndarray] = {}
+        self._noise_plans: dict[float, tuple] = {}
+        self._summary_nodes: tuple | None = None
         if prior is not None:
             self.set_prior(prior)
 
@@ -329,13 +336,20 @@ class GridBayesFilter(ScreenedFilter):
         model = self.model
         periodic = [a.periodic for a in self.axes]
         added = None
+        D, narrow = self._noise_plan(dt)
         if model.translation is not None:
             s = np.asarray(model.translation(u, dt), dtype=float).reshape(-1)
             if self.options.forecast == "moving":
                 self.offset += s
+                if narrow is not None:  # the blur alone, one compiled call
+                    if narrow.any():
+                        self._p = self._translate(p, np.zeros(len(s)), narrow).reshape(self.shape)
+                    return
             else:
-                p, lost = self._shift(p, s / self.spacing, periodic)
-                self.mass_lost += lost
+                if narrow is not None:  # shift and blur of every axis, one compiled call
+                    self._p = self._translate(p, s / self.spacing, narrow).reshape(self.shape)
+                    return
+                p = self._translate(p, s / self.spacing, np.zeros(len(s))).reshape(self.shape)
         else:
             old_origin = self._origin()
             if self.options.forecast == "moving":
@@ -362,8 +376,6 @@ class GridBayesFilter(ScreenedFilter):
                 images = np.asarray(model.transition(src, u, dt), dtype=float)
                 p, lost, added = deposit(p, self._index(images, self._origin()), periodic)
             self.mass_lost += lost
-        Q = model.process_cov(dt)
-        D = Q / np.outer(self.spacing, self.spacing)
         if added is not None:
             D = self._compensated(D, added)
         if np.any(D):
@@ -372,6 +384,32 @@ class GridBayesFilter(ScreenedFilter):
         if not total > 0:
             raise FloatingPointError("grid forecast lost all probability mass")
         self._p = p / total
+
+    def _noise_plan(self, dt: float) -> tuple[np.ndarray, np.ndarray | None]:
+        """``D = Q(dt)`` in cell units and, when ``D`` is diagonal and at most 1/4 cell^2 per
+        axis (the 3-point exact-variance kernel), its per-axis weights ``D_ii / 2``; cached per ``dt``."""
+        plan = self._noise_plans.get(dt)
+        if plan is None:
+            D = self.model.process_cov(dt) / np.outer(self.spacing, self.spacing)
+            d = np.diag(D)
+            narrow = None
+            if np.count_nonzero(D - np.diag(d)) == 0 and np.all(d <= 0.25):
+                narrow = np.where(d > RHO_FLOOR, 0.5 * d, 0.0)
+            plan = self._noise_plans[dt] = (D, narrow)
+            if len(self._noise_plans) > 64:  # a model stepped at ever-new dt: keep the cache small
+                self._noise_plans.pop(next(iter(self._noise_plans)))
+        return plan
+
+    def _translate(self, p: np.ndarray, cells: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """:func:`~workbench.estimation.grid_kernels.translate_and_blur`: shift by ``cells`` and
+        blur with the 3-point weights ``w``, normalised; the mass shifted off bounded axes is counted."""
+        k = np.floor(cells)
+        out, before, after = translate_and_blur(np.ascontiguousarray(p).reshape(-1), self._shape_arr,
+                                                k.astype(np.int64), cells - k, w, self._periodic_arr)
+        if not after > 0:
+            raise FloatingPointError("grid forecast lost all probability mass")
+        self.mass_lost += float(max(before - after, 0.0) / before)
+        return out
 
     def _origin(self) -> np.ndarray:
         """Coordinates of node 0 on every axis (unwrapped, moving-grid offset included)."""
@@ -430,10 +468,9 @@ class GridBayesFilter(ScreenedFilter):
         than half a cell (the 3-point kernel, the vortex street's case), else the lattice blur."""
         d = np.diag(D)
         if np.count_nonzero(D - np.diag(d)) == 0 and np.all(d <= 0.25):
-            for i, rho in enumerate(d):
-                if rho > RHO_FLOOR:
-                    p = blur3_axis(self._axis_view(p, i), 0.5 * rho, self.axes[i].periodic).reshape(self.shape)
-            return p
+            total = p.sum()
+            w = np.where(d > RHO_FLOOR, 0.5 * d, 0.0)
+            return total * self._translate(p, np.zeros(len(d)), w).reshape(self.shape)
         if np.linalg.eigvalsh(D).min() >= FFT_MIN_EIGENVALUE:
             before = p.sum()
             p = fft_gaussian_blur(p, D, [a.periodic for a in self.axes], self.options.blur_truncate,
@@ -441,21 +478,6 @@ class GridBayesFilter(ScreenedFilter):
             self.mass_lost += float(max(before - p.sum(), 0.0) / before)
             return p
         return self._lattice_blur(p, D)
-
-    def _axis_view(self, p: np.ndarray, i: int) -> np.ndarray:
-        """``p`` as the contiguous ``(pre, m_i, post)`` array the compiled axis kernels take."""
-        pre = int(np.prod(self.shape[:i], dtype=np.int64))
-        return np.ascontiguousarray(p).reshape(pre, self.shape[i], -1)
-
-    def _shift(self, p: np.ndarray, cells: np.ndarray, periodic) -> tuple[np.ndarray, float]:
-        """:func:`~workbench.estimation.forecast.shift_density` by the compiled axis kernel."""
-        before = p.sum()
-        for i, c in enumerate(cells):
-            if c == 0.0:
-                continue
-            k = int(np.floor(c))
-            p = shift_axis(self._axis_view(p, i), k, float(c - k), bool(periodic[i])).reshape(self.shape)
-        return p, float(max(before - p.sum(), 0.0) / before)
 
     def estimate_mean(self) -> np.ndarray:
         """Posterior mean (circular on periodic axes) without the rest of :meth:`estimate`."""
@@ -584,28 +606,28 @@ class GridBayesFilter(ScreenedFilter):
         self._set_log(self.log_p + ll)
 
     def _assimilate_fast(self, z: np.ndarray, used: np.ndarray, u: Any) -> bool:
-        """The Bayes update with a diagonal ``R`` and the node likelihood in one compiled pass,
+        """The Bayes update with a diagonal ``R`` and the node likelihood in one compiled call,
         in the linear domain (``p exp(ll - max ll)``); False when it does not apply or underflows."""
         if self.options.likelihood != "point" or not self._r_diagonal:
             return False
-        m = self.model.n_measurements
-        inv_r = 1.0 / (np.diag(self.model.R) * self.options.tempering)
-        z, used = np.asarray(z, float), np.asarray(used, np.bool_)
+        used = np.asarray(used, np.bool_)
+        channels = self._channels.get(used.tobytes())
+        if channels is None:
+            channels = self._channels[used.tobytes()] = np.flatnonzero(used).astype(np.int64)
         factored = getattr(self.h_table, "factored", None)
-        key = (self.model.input_key(u), tuple(self.offset))
-        if factored is not None and not (self._h_key == key and self._h is not None):
+        p = self._p.reshape(-1)
+        if factored is not None and not (self._h_key == (self.model.input_key(u), tuple(self.offset))
+                                         and self._h is not None):
             # H is never formed: the table's three gamma slices are expanded inside the kernel
             v, L = factored(u)
-            v = np.ascontiguousarray(np.asarray(v, float).reshape(-1, L.shape[0], m))
-            q, total, _, _ = likelihood_product_expanded(self._p.reshape(-1), v,
-                                                         np.ascontiguousarray(L), z, inv_r, used)
+            q, total, _ = bayes_update_expanded(p, v.reshape(-1, L.shape[0], v.shape[-1]), L, z,
+                                                self._inv_r, channels)
         else:
-            h = self.predicted_measurements(u).reshape(-1, m)
-            q, total, _, _ = likelihood_product(self._p.reshape(-1), np.ascontiguousarray(h), z, inv_r,
-                                                used)
+            h = self.predicted_measurements(u).reshape(-1, self.model.n_measurements)
+            q, total, _ = bayes_update(p, np.ascontiguousarray(h), z, self._inv_r, channels)
         if not total > 1e-250:  # the support moved beyond float range: redo in the log domain
             return False
-        self._p = (q / total).reshape(self.shape)
+        self._p = q.reshape(self.shape)
         return True
 
     # -- estimates -------------------------------------------------------------
@@ -619,63 +641,16 @@ class GridBayesFilter(ScreenedFilter):
 
         The covariance is that of the piecewise-constant density: the node
         covariance plus ``d_i^2 / 12`` on the diagonal (the resolution floor:
-        a grid cannot locate a state better than its cell).
+        a grid cannot locate a state better than its cell). The intervals are
+        equal-tailed (the circle cut opposite the circular mean). One compiled pass
+        (:func:`~workbench.estimation.grid_kernels.grid_summary`).
         """
-        p = self.posterior()
-        n = len(self.axes)
-        nodes = [self.nodes(i) for i in range(n)]
-        mode = np.array([nodes[i][j] for i, j in enumerate(np.unravel_index(np.argmax(p), self.shape))])
-        if n == 1:
-            pairs, marg = {}, [p]
-        else:
-            # each pairwise marginal once; the 1-D marginals follow from them
-            pairs = {(i, j): p.sum(axis=tuple(k for k in range(n) if k not in (i, j)))
-                     for i in range(n) for j in range(i + 1, n)}
-            marg = [pairs[(0, 1)].sum(axis=1), pairs[(0, 1)].sum(axis=0)] + \
-                [pairs[(0, i)].sum(axis=0) for i in range(2, n)]
-        mean, lower, upper, dev = np.empty(n), np.empty(n), np.empty(n), []
-        for i in range(n):
-            w, per = marg[i], self.model.periods[i]
-            if per is None:
-                mean[i] = w @ nodes[i]
-                dev.append(nodes[i] - mean[i])
-            else:
-                ang = nodes[i] * (2 * np.pi / per)
-                mean[i] = np.arctan2(w @ np.sin(ang), w @ np.cos(ang)) * per / (2 * np.pi)
-                dev.append((nodes[i] - mean[i] + 0.5 * per) % per - 0.5 * per)
-            lower[i], upper[i] = _equal_tailed(nodes[i], w, self.spacing[i], per, mean[i],
-                                               self.options.credible_mass)
-        cov = np.empty((n, n))
-        for i in range(n):
-            cov[i, i] = marg[i] @ dev[i] ** 2 + self.spacing[i] ** 2 / 12.0
-            for j in range(i + 1, n):
-                cov[i, j] = cov[j, i] = dev[i] @ pairs[(i, j)] @ dev[j]
+        key = tuple(self.offset)
+        if self._summary_nodes is None or self._summary_nodes[0] != key:
+            self._summary_nodes = (key, np.concatenate([self.nodes(i) for i in range(len(self.axes))]))
+        nodes = self._summary_nodes[1]
+        mode, mean, cov, lower, upper = grid_summary(self._p.reshape(-1), self._shape_arr, nodes,
+                                                     self._periods_arr, self.spacing,
+                                                     float(self.options.credible_mass))
         return StateEstimate(mean=mean, cov=cov, mode=mode, lower=lower, upper=upper)
 
-
-def _equal_tailed(nodes: np.ndarray, w: np.ndarray, d: float, period: float | None,
-                  centre: float, mass: float) -> tuple[float, float]:
-    """Equal-tailed interval of a piecewise-constant density on cells of width ``d``.
-
-    On a periodic axis the circle is cut opposite ``centre`` (the circular
-    mean) and unrolled first (a rotation of the node order, no sort); the
-    returned bounds are wrapped back.
-    """
-    x = np.asarray(nodes, float)
-    w = np.asarray(w, float)
-    if period is not None:
-        x = centre + ((x - centre + 0.5 * period) % period) - 0.5 * period
-        k = int(np.argmin(x))  # the unrolled nodes are the node ring rotated to start here
-        x, w = np.roll(x, -k), np.roll(w, -k)
-    elif np.any(np.diff(x) < 0):  # pragma: no cover - axes are increasing
-        order = np.argsort(x)
-        x, w = x[order], w[order]
-    edges = np.concatenate([x - 0.5 * d, [x[-1] + 0.5 * d]])
-    cdf = np.concatenate([[0.0], np.cumsum(w)])
-    cdf /= cdf[-1]
-    q = 0.5 * (1.0 - mass)
-    lo, hi = np.interp([q, 1.0 - q], cdf, edges)
-    if period is not None:
-        lo = (lo + 0.5 * period) % period - 0.5 * period
-        hi = (hi + 0.5 * period) % period - 0.5 * period
-    return float(lo), float(hi)

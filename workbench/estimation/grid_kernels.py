@@ -1,17 +1,26 @@
-"""Compiled (Numba) inner loops of the grid filter's hot path.
+"""Compiled (Numba) inner loops of the grid filter: one call per stage of a step.
 
-Each kernel does in one pass over the grid what the numpy formulation does
-in several (a fresh temporary per operation): the Bayes update with a
-diagonal ``R`` (residual, quadratic form, exponential, product and sum
-fused), the fractional shift along one axis and the 3-point exact-variance
-blur along one axis. On a 30 x 30 x 15 grid every numpy operation costs a
-few microseconds of dispatch and a pass through memory; fused, the whole
-filter step is a handful of passes (see ``benchmarks/bench_estimation.py``
-for the measured ratio and docs/numerics.md for why Numba earns its place).
-The numpy formulations stay the reference in the tests.
+A 30 x 30 x 15 step is a few passes over 13,500 cells -- tens of
+microseconds of arithmetic -- but formulated in numpy it is ~40 array
+operations, each a few microseconds of dispatch and a temporary. Here each
+stage of the step is one compiled call:
 
-All kernels take and return float64 C-contiguous arrays; an axis operation
-works on the ``(pre, m, post)`` view of the grid.
+* :func:`bayes_update` / :func:`bayes_update_expanded`: residual, quadratic
+  form with a diagonal ``R``, exponential scaled by the largest log-likelihood
+  on the support, product and normalisation (the expanded variant forms the
+  predicted measurements from the tabulated ``gamma`` slices on the fly);
+* :func:`cubic_rows`: the angle-of-attack table's cubic interpolation;
+* :func:`translate_and_blur`: the whole forecast of a translating model with
+  a narrow diagonal blur, every axis's shift and exact-variance blur fused
+  into one pass per axis, then normalisation;
+* :func:`grid_summary`: MAP, mean, covariance and credible intervals from
+  one pass (marginals and pairwise marginals) plus small loops;
+* the semi-Lagrangian push-forwards of non-translating models.
+
+The numpy formulations stay the reference in the tests
+(tests/test_estimation_grid.py); docs/numerics.md says why Numba earns its
+place. All kernels take float64 C-contiguous arrays (the grid flat in C
+order, or its ``(pre, m, post)`` view for an axis).
 """
 
 from __future__ import annotations
@@ -21,114 +30,12 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["blur3_axis", "likelihood_product", "semi_lagrangian_affine_2d", "semi_lagrangian_points",
-           "shift_axis"]
+__all__ = ["bayes_update", "bayes_update_expanded", "cubic_rows", "grid_summary",
+           "semi_lagrangian_affine_2d", "semi_lagrangian_points", "translate_and_blur"]
 
-_JIT = dict(cache=True, nogil=True)
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
 #: Below this, ``exp`` underflows to exactly 0 in float64 (``exp(-745.2) = 0``).
 EXP_UNDERFLOW = -745.2
-
-
-@numba.njit(**_JIT)
-def _scaled_product(p, ll, c):  # pragma: no cover - compiled
-    """``q = p exp(ll - c)`` (0 where it underflows or ``p = 0``) and its sum."""
-    n = p.shape[0]
-    q = np.empty(n)
-    total = 0.0
-    for i in range(n):
-        e = ll[i] - c
-        if p[i] > 0.0 and e > EXP_UNDERFLOW:  # exp(e) is exactly 0 below: skip the exponential
-            x = p[i] * math.exp(e)
-        else:
-            x = 0.0
-        q[i] = x
-        total += x
-    return q, total
-
-
-@numba.njit(**_JIT)
-def likelihood_product(p, h, z, inv_r, used):  # pragma: no cover - compiled
-    """``q = p * exp(ll - c)`` with ``ll = -1/2 sum_c used_c inv_r_c (z_c - h_c)^2`` (diagonal R).
-
-    ``c`` is the largest ``ll`` over the cells with ``p > 0``, so the largest
-    factor is one. A cell whose prediction is NaN gets ``q = 0``. Returns
-    ``(q, total, c, n_finite)``: ``total = sum q`` (the caller falls back to the
-    log domain when it underflows), ``c`` the offset, ``n_finite`` the cells
-    with a finite ``ll``.
-    """
-    n, m = h.shape
-    ll = np.empty(n)
-    c = -np.inf
-    n_finite = 0
-    for i in range(n):
-        s = 0.0
-        for k in range(m):
-            if used[k]:
-                d = z[k] - h[i, k]
-                s += d * d * inv_r[k]
-        v = -0.5 * s
-        if math.isnan(v):
-            v = -np.inf
-        else:
-            n_finite += 1
-        ll[i] = v
-        if p[i] > 0.0 and v > c:
-            c = v
-    q, total = _scaled_product(p, ll, c)
-    return q, total, c, n_finite
-
-
-@numba.njit(**_JIT)
-def shift_axis(p3, k, f, periodic):  # pragma: no cover - compiled
-    """``out[:, i, :] = (1 - f) p[:, i - k, :] + f p[:, i - k - 1, :]`` (wrapped, or zero outside)."""
-    pre, m, post = p3.shape
-    out = np.zeros_like(p3)
-    g = 1.0 - f
-    for a in range(pre):
-        for i in range(m):
-            j0 = i - k
-            j1 = i - k - 1
-            if periodic:
-                j0 %= m
-                j1 %= m
-                for b in range(post):
-                    out[a, i, b] = g * p3[a, j0, b] + f * p3[a, j1, b]
-            else:
-                ok0 = 0 <= j0 < m
-                ok1 = 0 <= j1 < m
-                for b in range(post):
-                    s = 0.0
-                    if ok0:
-                        s += g * p3[a, j0, b]
-                    if ok1:
-                        s += f * p3[a, j1, b]
-                    out[a, i, b] = s
-    return out
-
-
-@numba.njit(**_JIT)
-def blur3_axis(p3, w, periodic):  # pragma: no cover - compiled
-    """The kernel ``[w, 1 - 2w, w]`` along the middle axis; on a bounded axis a move that would
-    leave the grid is not made (the mass stays), as :class:`~workbench.estimation.kernels.LatticeBlur`."""
-    pre, m, post = p3.shape
-    out = np.empty_like(p3)
-    c = 1.0 - 2.0 * w
-    for a in range(pre):
-        for i in range(m):
-            im = i - 1
-            ip = i + 1
-            if periodic:
-                im %= m
-                ip %= m
-                for b in range(post):
-                    out[a, i, b] = c * p3[a, i, b] + w * (p3[a, im, b] + p3[a, ip, b])
-            else:
-                for b in range(post):
-                    s = c * p3[a, i, b]
-                    s += w * (p3[a, im, b] if im >= 0 else p3[a, i, b])
-                    s += w * (p3[a, ip, b] if ip < m else p3[a, i, b])
-                    out[a, i, b] = s
-    return out
 
 
 @numba.njit(**_JIT)
@@ -230,36 +137,377 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
     return out
 
 
+
+
+# -- the fused step (update, forecast, summary): one call each ------------------------------
+
+
 @numba.njit(**_JIT)
-def likelihood_product_expanded(p, v, L, z, inv_r, used):  # pragma: no cover - compiled
-    """:func:`likelihood_product` with ``h`` expanded on the fly along the last grid axis:
-    ``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` (``p`` flat in C order over ``(a, g)``; the
-    vortex street's exact quadratic in ``gamma``, :class:`~workbench.estimation.alpha_table.
-    QuadraticAxisExpansion`), so the full ``H`` grid is never formed."""
+def _scale_into(p, ll, c, q):  # pragma: no cover - compiled
+    """``q = p exp(ll - c)`` on the support (``p > 0``), normalised in place when the sum is
+    representable; returns the sum before normalisation."""
+    n = p.shape[0]
+    total = 0.0
+    for i in range(n):
+        x = 0.0
+        if p[i] > 0.0:
+            e = ll[i] - c
+            if e > EXP_UNDERFLOW:
+                x = p[i] * math.exp(e)
+        q[i] = x
+        total += x
+    if total > 1e-250:
+        inv = 1.0 / total
+        for i in range(n):
+            q[i] *= inv
+    return total
+
+
+@numba.njit(**_JIT)
+def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
+    """Bayes update with a diagonal ``R`` in one call: ``q = p exp(ll - c) / sum``.
+
+    ``ll = -1/2 sum_{c in channels} inv_r_c (z_c - h_c)^2`` is formed only on the support
+    (``p > 0``: a cell without mass stays without), ``c`` its largest value there, so the
+    largest factor is one and hundreds of sharp likelihoods never underflow. A NaN
+    prediction (a sensor on a vortex core) has zero likelihood. Returns ``(q, total, c)``:
+    ``total`` is the sum before normalising (``<= 1e-250``: the support moved beyond float
+    range; ``q`` is then unnormalised and the caller redoes the update in the log domain).
+    """
+    n = p.shape[0]
+    q = np.empty(n)
+    ll = np.empty(n)
+    c = -np.inf
+    for i in range(n):
+        if p[i] > 0.0:
+            s = 0.0
+            for t in range(channels.shape[0]):
+                k = channels[t]
+                d = z[k] - h[i, k]
+                s += d * d * inv_r[k]
+            v = -0.5 * s
+            if math.isnan(v):
+                v = -np.inf
+            ll[i] = v
+            if v > c:
+                c = v
+    return q, _scale_into(p, ll, c, q), c
+
+
+@numba.njit(**_JIT)
+def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - compiled
+    """:func:`bayes_update` with ``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` formed on the fly
+    (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``)."""
     n_a, n_t, m = v.shape
     n_g = L.shape[1]
-    N = n_a * n_g
+    N = p.shape[0]
+    q = np.empty(N)
     ll = np.empty(N)
+    acc = np.empty(n_g)
+    h = np.empty(n_g)
     c = -np.inf
-    n_finite = 0
     for a in range(n_a):
         for g in range(n_g):
-            s = 0.0
-            for k in range(m):
-                if used[k]:
-                    h = 0.0
-                    for t in range(n_t):
-                        h += L[t, g] * v[a, t, k]
-                    d = z[k] - h
-                    s += d * d * inv_r[k]
-            val = -0.5 * s
+            acc[g] = 0.0
+        for t in range(channels.shape[0]):  # the gamma loop innermost: contiguous, vectorised
+            k = channels[t]
+            zk, rk = z[k], inv_r[k]
+            for g in range(n_g):
+                h[g] = 0.0
+            for r in range(n_t):
+                vr = v[a, r, k]
+                for g in range(n_g):
+                    h[g] += L[r, g] * vr
+            for g in range(n_g):
+                d = zk - h[g]
+                acc[g] += d * d * rk
+        for g in range(n_g):
             i = a * n_g + g
+            val = -0.5 * acc[g]
             if math.isnan(val):
                 val = -np.inf
-            else:
-                n_finite += 1
             ll[i] = val
             if p[i] > 0.0 and val > c:
                 c = val
-    q, total = _scaled_product(p, ll, c)
-    return q, total, c, n_finite
+    return q, _scale_into(p, ll, c, q), c
+
+
+@numba.njit(**_JIT)
+def cubic_rows(table, a0, h, n, alpha, out, index):  # pragma: no cover - compiled
+    """Cubic Lagrange interpolation in ``alpha`` of the rows of ``table`` (nodes ``a0 + h k``,
+    ``k = 0..n+1``, ``(n + 2, K)``): ``out[index[j]] = interp(table[:, j])`` (``index`` empty:
+    ``out[j]``). The stencil is kept inside the table (as :func:`alpha_table._interpolate`)."""
+    s = (alpha - a0) / h
+    k = int(math.floor(s))
+    if k < 1:
+        k = 1
+    if k > n - 1:
+        k = n - 1
+    w = np.empty(4)
+    _cubic_weights(s - k, w)
+    K = table.shape[1]
+    direct = index.shape[0] == 0
+    for j in range(K):
+        val = (w[0] * table[k - 1, j] + w[1] * table[k, j] + w[2] * table[k + 1, j]
+               + w[3] * table[k + 2, j])
+        if direct:
+            out[j] = val
+        else:
+            out[index[j]] = val
+
+
+@numba.njit(**_JIT)
+def _axis_operator(m, k, f, w, periodic):  # pragma: no cover - compiled
+    """One axis of the forecast, blur(shift(.)), as 4 taps per output node on the consecutive
+    sources ``i - k - 2 .. i - k + 1`` (wrapped on a periodic axis; a tap off a bounded axis has
+    weight 0): the shift ``s[j] = (1 - f) p[j - k] + f p[j - k - 1]`` (zero outside a bounded
+    axis: that mass is lost), then ``out[i] = (1 - 2w) s[i] + w (s[i - 1] + s[i + 1])`` where on
+    a bounded axis ``s[i -+ 1]`` past the edge is ``s[i]`` (a blocked move stays)."""
+    idx = np.zeros((m, 4), np.int64)
+    wt = np.zeros((m, 4))
+    g = 1.0 - f
+    for i in range(m):
+        for t in range(4):
+            jj = i - k - 2 + t
+            idx[i, t] = jj % m if periodic else min(max(jj, 0), m - 1)
+        for t in range(3):
+            j = i - 1 + t
+            if not periodic and (j < 0 or j >= m):
+                j = i  # the blocked move stays
+            beta = (1.0 - 2.0 * w) if t == 1 else w
+            for r in range(2):
+                jj = j - k - r  # source of this term; its tap is jj - (i - k - 2)
+                if periodic or 0 <= jj < m:
+                    wt[i, jj - (i - k - 2)] += beta * (g if r == 0 else f)
+    return idx, wt
+
+
+@numba.njit(**_JIT)
+def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no cover - compiled
+    """One axis of the forecast (:func:`_axis_operator`) over the ``(pre, m, post)`` view."""
+    idx, wt = _axis_operator(m, k, f, w, periodic)
+    if post > 1:
+        s3 = src.reshape((pre, m, post))
+        d3 = dst.reshape((pre, m, post))
+        for a in range(pre):
+            for i in range(m):
+                j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
+                w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
+                for b in range(post):
+                    d3[a, i, b] = w0 * s3[a, j0, b] + w1 * s3[a, j1, b] + w2 * s3[a, j2, b] + w3 * s3[a, j3, b]
+    else:  # the contiguous last axis: taps loaded once per node, fibres inner
+        s2 = src.reshape((pre, m))
+        d2 = dst.reshape((pre, m))
+        for i in range(m):
+            j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
+            w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
+            for a in range(pre):
+                d2[a, i] = w0 * s2[a, j0] + w1 * s2[a, j1] + w2 * s2[a, j2] + w3 * s2[a, j3]
+
+
+@numba.njit(**_JIT)
+def translate_and_blur(p, shape, k, f, w, periodic):  # pragma: no cover - compiled
+    """The forecast of a translating model with a diagonal blur narrower than half a cell,
+    every axis in one call: per axis ``i`` a shift by ``k_i + f_i`` cells and the blur
+    ``[w_i, 1 - 2 w_i, w_i]`` (on a bounded axis the shift loses the mass moved past the edge,
+    and a blur move that would leave the grid is not made; a periodic axis wraps), then
+    normalisation. Returns ``(result, before, after)``: the normalised density and the sums
+    before and after the axis passes."""
+    n = shape.shape[0]
+    N = p.shape[0]
+    buf_a = np.empty(N)
+    buf_b = np.empty(N)
+    before = 0.0
+    for i in range(N):
+        before += p[i]
+    passes = 0
+    for ax in range(n):
+        if k[ax] == 0 and f[ax] == 0.0 and w[ax] == 0.0:
+            continue
+        pre = 1
+        for t in range(ax):
+            pre *= shape[t]
+        post = 1
+        for t in range(ax + 1, n):
+            post *= shape[t]
+        if passes == 0:
+            _shift_blur_pass(p, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+        elif passes % 2 == 1:
+            _shift_blur_pass(buf_a, buf_b, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+        else:
+            _shift_blur_pass(buf_b, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+        passes += 1
+    if passes == 0:
+        for i in range(N):
+            buf_a[i] = p[i]
+    src = buf_b if passes > 0 and passes % 2 == 0 else buf_a
+    after = 0.0
+    for i in range(N):
+        after += src[i]
+    if after > 0.0:
+        inv = 1.0 / after
+        for i in range(N):
+            src[i] *= inv
+    return src, before, after
+
+
+@numba.njit(**_JIT)
+def _equal_tailed_interval(x, w, d, period, centre, mass):  # pragma: no cover - compiled
+    """Equal-tailed interval of a piecewise-constant density on cells of width ``d``.
+
+    On a periodic axis (``period > 0``) the circle is cut opposite ``centre`` (the circular
+    mean) and unrolled first (a rotation of the node order); the bounds are wrapped back.
+    """
+    m = x.shape[0]
+    xs = x.copy()
+    ws = w.copy()
+    if period > 0.0:
+        for i in range(m):
+            xs[i] = centre + ((x[i] - centre + 0.5 * period) % period) - 0.5 * period
+        k = 0
+        for i in range(1, m):
+            if xs[i] < xs[k]:
+                k = i
+        xr = np.empty(m)
+        wr = np.empty(m)
+        for i in range(m):
+            xr[i] = xs[(i + k) % m]
+            wr[i] = ws[(i + k) % m]
+        xs, ws = xr, wr
+    edges = np.empty(m + 1)
+    cdf = np.empty(m + 1)
+    cdf[0] = 0.0
+    for i in range(m):
+        edges[i] = xs[i] - 0.5 * d
+        cdf[i + 1] = cdf[i] + ws[i]
+    edges[m] = xs[m - 1] + 0.5 * d
+    last = cdf[m]
+    for i in range(m + 1):
+        cdf[i] /= last
+    q = 0.5 * (1.0 - mass)
+    lo = np.interp(q, cdf, edges)
+    hi = np.interp(1.0 - q, cdf, edges)
+    if period > 0.0:
+        lo = (lo + 0.5 * period) % period - 0.5 * period
+        hi = (hi + 0.5 * period) % period - 0.5 * period
+    return lo, hi
+
+
+@numba.njit(**_JIT)
+def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover - compiled
+    """MAP node, mean (circular on periodic axes), covariance (plus ``d^2/12``) and equal-tailed
+    intervals of the cell probabilities ``p`` (flat, C order, sum 1) in one pass over the grid:
+    :meth:`GridBayesFilter.estimate`, compiled. ``nodes`` holds the axes' node coordinates
+    concatenated; ``periods[i] <= 0`` marks a bounded axis."""
+    n = shape.shape[0]
+    off = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        off[i + 1] = off[i] + shape[i]
+    n_pairs = n * (n - 1) // 2
+    poff = np.zeros(n_pairs + 1, np.int64)
+    t = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            poff[t + 1] = poff[t] + shape[i] * shape[j]
+            t += 1
+    marg = np.zeros(off[n])
+    pairs = np.zeros(poff[n_pairs])
+    best = -1.0
+    best_flat = 0
+    N = p.shape[0]
+    for flat in range(N):
+        if p[flat] > best:
+            best = p[flat]
+            best_flat = flat
+    if n == 1:
+        for a in range(N):
+            marg[a] = p[a]
+    t = 0
+    for i in range(n):  # pairwise marginal (i, j) of the (pre, m_i, mid, m_j, post) view
+        for j in range(i + 1, n):
+            pre = 1
+            for r in range(i):
+                pre *= shape[r]
+            mid = 1
+            for r in range(i + 1, j):
+                mid *= shape[r]
+            post = 1
+            for r in range(j + 1, n):
+                post *= shape[r]
+            mi, mj = shape[i], shape[j]
+            blk = pairs[poff[t]:poff[t + 1]]
+            for x in range(pre):
+                for a in range(mi):
+                    for y in range(mid):
+                        base = (((x * mi + a) * mid + y) * mj) * post
+                        ob = a * mj
+                        if post == 1:  # contiguous in b: vectorised
+                            for b in range(mj):
+                                blk[ob + b] += p[base + b]
+                        else:
+                            for b in range(mj):
+                                sb = 0.0
+                                o = base + b * post
+                                for z in range(post):
+                                    sb += p[o + z]
+                                blk[ob + b] += sb
+            if t == 0:  # the 1-D marginals from the first pair and the first row of pairs
+                for a in range(mi):
+                    for b in range(mj):
+                        marg[off[i] + a] += blk[a * mj + b]
+                        marg[off[j] + b] += blk[a * mj + b]
+            elif i == 0:
+                for a in range(mi):
+                    for b in range(mj):
+                        marg[off[j] + b] += blk[a * mj + b]
+            t += 1
+    mode = np.empty(n)
+    rem = best_flat
+    for i in range(n - 1, -1, -1):
+        mode[i] = nodes[off[i] + rem % shape[i]]
+        rem //= shape[i]
+    mean = np.empty(n)
+    lower = np.empty(n)
+    upper = np.empty(n)
+    dev = np.empty(off[n])
+    for i in range(n):
+        x = nodes[off[i]:off[i + 1]]
+        w = marg[off[i]:off[i + 1]]
+        per = periods[i]
+        if per <= 0.0:
+            mu = 0.0
+            for a in range(shape[i]):
+                mu += w[a] * x[a]
+            for a in range(shape[i]):
+                dev[off[i] + a] = x[a] - mu
+        else:
+            sn = 0.0
+            cs = 0.0
+            for a in range(shape[i]):
+                ang = x[a] * (2 * np.pi / per)
+                sn += w[a] * math.sin(ang)
+                cs += w[a] * math.cos(ang)
+            mu = math.atan2(sn, cs) * per / (2 * np.pi)
+            for a in range(shape[i]):
+                dev[off[i] + a] = (x[a] - mu + 0.5 * per) % per - 0.5 * per
+        mean[i] = mu
+        lower[i], upper[i] = _equal_tailed_interval(x, w, spacing[i], per, mu, mass)
+    cov = np.empty((n, n))
+    for i in range(n):
+        s = 0.0
+        for a in range(shape[i]):
+            s += marg[off[i] + a] * dev[off[i] + a] ** 2
+        cov[i, i] = s + spacing[i] ** 2 / 12.0
+    t = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            s = 0.0
+            for a in range(shape[i]):
+                row = 0.0
+                for b in range(shape[j]):
+                    row += pairs[poff[t] + a * shape[j] + b] * dev[off[j] + b]
+                s += dev[off[i] + a] * row
+            cov[i, j] = s
+            cov[j, i] = s
+            t += 1
+    return mode, mean, cov, lower, upper
