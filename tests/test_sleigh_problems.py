@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import json
+import math
 
+import numpy as np
 import pytest
 
 from workbench.io import to_jsonable
@@ -37,6 +39,12 @@ def test_limit_cycle_keys_and_certificates(limit_cycle_result):
             assert isinstance(e, float) and e == m
     assert [complex(*p) for p in v["floquet_multipliers_complex"]] == pytest.approx(
         [complex(m) for m in mults], abs=0)
+    # resolution fields: every multiplier of the default fish is resolved, and Liouville's
+    # integral (integrated alongside) is log det M = log of the multipliers' product
+    assert v["floquet_resolved"] == [True, True, True]
+    assert len(v["floquet_error_bounds"]) == 3 and max(v["floquet_error_bounds"]) < 1e-6
+    prod = abs(np.prod([complex(*z) for z in v["floquet_multipliers_complex"]]))
+    assert v["floquet_log_product"] == pytest.approx(math.log(prod), abs=1e-8)
     assert v["newton_residual"] < 1e-10 and v["periodicity_error"] < 1e-8
     assert v["newton_iterations"] >= 1
     json.dumps(to_jsonable(v), allow_nan=False)
@@ -73,7 +81,7 @@ def test_pursuit_rejects_spinning_gains():
     ("sleigh-limit-cycle", {"K2": 0}, r"K2 must be > 0"),
     ("sleigh-limit-cycle", {"n_segments": 1}, r"n_segments must be >= 2"),
     ("sleigh-bifurcation", {"a_values": []}, r"a_values must be a non-empty list"),
-    ("sleigh-bifurcation", {"K2_values": [1.0, -2.0]}, r"K2_values must be > 0"),
+    ("sleigh-bifurcation", {"K2_values": [1.0, -2.0]}, r"K2_values\[1\] must be > 0"),
     ("sleigh-bifurcation", {"K2_values": [2.0, 1.0]}, r"K2_values"),
     ("sleigh-pursuit", {"r0": 0.1}, r"r0 must be > r_capture"),
     ("sleigh-pursuit", {"R": 0.0}, r"R must be > 0"),

@@ -68,7 +68,8 @@ class GridSize:
 
     def __post_init__(self) -> None:
         for name in ("m_phi", "m_y", "m_gamma"):
-            check_int(f"grid.{name}", getattr(self, name), minimum=2, what="grid nodes on this axis")
+            # Local names: from_mapping prefixes the key the user wrote (grid., fine_grid.).
+            check_int(name, getattr(self, name), minimum=2, what="grid nodes on this axis")
 
     @property
     def sizes(self) -> tuple[int, int, int]:
