@@ -341,3 +341,34 @@ def test_compiled_summary_equals_the_numpy_summary(dims):
         est = f.estimate()
         for got, ref in zip((est.mode, est.mean, est.cov, est.lower, est.upper), _reference_estimate(f)):
             np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-12)
+
+
+@pytest.mark.parametrize("concentration", [0.0, 6.0])
+def test_compiled_gate_pvalue_equals_the_numpy_mixture(concentration):
+    """The grid's compiled posterior predictive p-value equals the protocol's numpy sum over
+    ``_predictive_mixture`` (support cells, in-cell variance from the neighbours), on a 3-D grid
+    with a periodic and two bounded axes, a region where ``h`` is undefined (NaN: those cells
+    and the terms next to them drop out), a diffuse posterior (the full-grid cell variance) and
+    a concentrated one (the variance at the support cells only)."""
+    from workbench.estimation.protocol import ScreenedFilter
+
+    def h(x, u):
+        out = np.stack([np.sin(x[:, 0]) + x[:, 1] * x[:, 2], 3.0 * x[:, 1] ** 2, np.cos(2 * x[:, 0]) * x[:, 2]],
+                       axis=1)
+        out[(x[:, 1] > 0.6) & (x[:, 2] > 1.5)] = np.nan
+        return out
+
+    model = StateSpaceModel(("phi", "y", "g"), (TWO_PI, None, None), lambda x, u, dt: x, h,
+                            np.diag([0.3, 0.5, 0.2]), np.zeros(3), translation=lambda u, dt: np.zeros(3))
+    axes = [GridAxis("phi", -np.pi, np.pi, 16, True), GridAxis("y", -1.0, 1.0, 11), GridAxis("g", 0.0, 2.0, 7)]
+    f = GridBayesFilter(model, axes, GridFilterOptions(tempering=2.0))
+    rng = np.random.default_rng(3)
+    lp = rng.standard_normal(f.shape)
+    if concentration:
+        lp -= concentration * ((f.points()[:, 0] - 0.4) ** 2 + (f.points()[:, 1] - 0.5) ** 2).reshape(f.shape) * 200
+    f.set_log_prior(lp)
+    w, _, _ = f._predictive_mixture(None)
+    assert (w.size > 0.05 * f.posterior().size) == (not concentration)  # both branches of the reference
+    for z in (np.array([0.3, 0.2, -0.4]), np.array([5.0, -2.0, 0.1])):
+        np.testing.assert_allclose(f.predictive_pvalue(z, None), ScreenedFilter.predictive_pvalue(f, z, None),
+                                   rtol=1e-12, atol=1e-300)

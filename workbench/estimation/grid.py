@@ -39,7 +39,8 @@ import numpy as np
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
 from .forecast import deposit, semi_lagrangian, semi_lagrangian_affine
-from .grid_kernels import bayes_update, bayes_update_expanded, grid_summary, translate_and_blur
+from .grid_kernels import (bayes_update, bayes_update_expanded, grid_summary, predictive_pvalue,
+                           translate_and_blur)
 from .kernels import FFT_MIN_EIGENVALUE, RHO_FLOOR, LatticeBlur, fft_gaussian_blur
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
@@ -573,6 +574,17 @@ class GridBayesFilter(ScreenedFilter):
             cv = self._cell_variance_at(idx, h)
         S = np.diag(self.model.R) * self.options.tempering + cv
         return w, h[idx], S
+
+    def predictive_pvalue(self, z: np.ndarray, u: Any = None) -> np.ndarray:
+        """Posterior predictive p-value of each channel of ``z`` (the gate, see
+        :mod:`~workbench.estimation.protocol`): the mixture of :meth:`_predictive_mixture`
+        summed in one compiled pass (:func:`~workbench.estimation.grid_kernels.predictive_pvalue`)."""
+        u = self._u_last if u is None else u
+        m = self.model.n_measurements
+        h = np.ascontiguousarray(self.predicted_measurements(u).reshape(-1, m))
+        return predictive_pvalue(self._p.reshape(-1), h, self._shape_arr, self._periodic_arr,
+                                 np.diag(self.model.R) * self.options.tempering, np.asarray(z, float),
+                                 PREDICTIVE_SUPPORT)
 
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
         """Predictive mean and variance of each channel (no R): the mixture's moments."""

@@ -15,6 +15,9 @@ stage of the step is one compiled call:
   into one pass per axis, then normalisation;
 * :func:`grid_summary`: MAP, mean, covariance and credible intervals from
   one pass (marginals and pairwise marginals) plus small loops;
+* :func:`predictive_pvalue`: the innovation gate's posterior predictive
+  p-values over the support cells, the in-cell variance of ``h`` from the
+  neighbouring nodes on the fly;
 * the semi-Lagrangian push-forwards of non-translating models.
 
 The numpy formulations stay the reference in the tests
@@ -30,7 +33,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["bayes_update", "bayes_update_expanded", "cubic_rows", "grid_summary",
+__all__ = ["bayes_update", "bayes_update_expanded", "cubic_rows", "grid_summary", "predictive_pvalue",
            "semi_lagrangian_affine_2d", "semi_lagrangian_points", "translate_and_blur"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -511,3 +514,71 @@ def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover -
             cov[j, i] = s
             t += 1
     return mode, mean, cov, lower, upper
+
+
+@numba.njit(**_JIT)
+def predictive_pvalue(p, h, shape, periodic, r_var, z, support):  # pragma: no cover - compiled
+    """Posterior predictive p-value of each channel of ``z`` over the grid's support cells.
+
+    ``pv_k = sum_i w_i erfc(|z_k - h_ik| / sqrt(2 S_ik))`` over the cells with
+    ``p_i > support * max p`` and a finite prediction, ``w_i = p_i / sum``, and
+    ``S_ik = r_var_k + sum_axes (dh_k / 2)^2 / 3`` -- ``r_var`` the (tempered) channel
+    variance plus the in-cell variance of a linearised ``h``, its slope the central
+    difference between the neighbouring nodes (wrapped on a periodic axis, one-sided at a
+    bounded edge; :meth:`GridBayesFilter.cell_variance`). A term that is not finite (a
+    neighbour on a vortex core) counts zero. ``p`` and ``h`` flat in C order, ``(N,)`` and
+    ``(N, m)``.
+    """
+    N, m = h.shape
+    n = shape.shape[0]
+    strides = np.empty(n, np.int64)
+    s = 1
+    for k in range(n - 1, -1, -1):
+        strides[k] = s
+        s *= shape[k]
+    pmax = 0.0
+    for i in range(N):
+        if p[i] > pmax:
+            pmax = p[i]
+    level = support * pmax
+    pv = np.zeros(m)
+    var = np.empty(m)
+    wsum = 0.0
+    for i in range(N):
+        if not p[i] > level:
+            continue
+        ok = True
+        for c in range(m):
+            if not math.isfinite(h[i, c]):
+                ok = False
+        if not ok:
+            continue
+        for c in range(m):
+            var[c] = 0.0
+        for k in range(n):
+            mk = shape[k]
+            ik = (i // strides[k]) % mk
+            if periodic[k]:
+                hi = (ik + 1) % mk
+                lo = (ik - 1) % mk
+                span = 2.0
+            else:
+                hi = min(ik + 1, mk - 1)
+                lo = max(ik - 1, 0)
+                span = float(hi - lo)
+            if hi == lo:  # a one-node axis: no slope across it
+                continue
+            jp = i + (hi - ik) * strides[k]
+            jm = i + (lo - ik) * strides[k]
+            for c in range(m):
+                dh = (h[jp, c] - h[jm, c]) / span
+                var[c] += dh * dh / 12.0
+        wsum += p[i]
+        for c in range(m):
+            t = math.erfc(abs(z[c] - h[i, c]) / math.sqrt(2.0 * (r_var[c] + var[c])))
+            if math.isfinite(t):
+                pv[c] += p[i] * t
+    if wsum > 0.0:
+        for c in range(m):
+            pv[c] /= wsum
+    return pv

@@ -251,6 +251,9 @@ def gaussian_loglik(residual: np.ndarray, R: np.ndarray) -> np.ndarray:
     constant here but matters when channels are dropped).
     """
     m = R.shape[0]
+    if not np.count_nonzero(R - np.diag(np.diag(R))):  # diagonal R (the usual case): no solve
+        r = np.diag(R)
+        return -0.5 * ((residual * residual) @ (1.0 / r) + np.sum(np.log(r)) + m * np.log(2 * np.pi))
     L = np.linalg.cholesky(R)
     w = np.linalg.solve(L, np.moveaxis(residual, -1, 0).reshape(m, -1)).reshape(
         (m,) + residual.shape[:-1])

@@ -110,6 +110,7 @@ class UnscentedFilter(ScreenedFilter):
         self._P = P0.copy()
         self._k_cred = float(norm.ppf(0.5 + 0.5 * options.credible_mass))
         self._sig_cache: tuple | None = None  # (x, P, sigma points), for update after predict
+        self._chol: tuple | None = None  # (P, its upper Cholesky factor) from the last repair check
 
     # -- small helpers (no-ops without periodic components) --------------------
     def _wrap(self, x: np.ndarray) -> np.ndarray:
@@ -151,7 +152,11 @@ class UnscentedFilter(ScreenedFilter):
         if c is not None and c[0] is self._x and c[1] is self._P:
             return c[2]
         n = self.model.n_states
-        U = self._make_pd((n + self._lam) * self._P)[1]
+        c = self._chol
+        if c is not None and c[0] is self._P and n + self._lam > 0:
+            U = np.sqrt(n + self._lam) * c[1]  # chol((n + lam) P), P's factor already at hand
+        else:
+            U = self._make_pd((n + self._lam) * self._P)[1]
         s = np.empty((2 * n + 1, n))
         s[0] = self._x
         s[1:n + 1] = self._x + U
@@ -180,7 +185,8 @@ class UnscentedFilter(ScreenedFilter):
         d = self._wrap(sf - x) if self._periodic else sf - x
         P = (d.T * self.Wc) @ d + self.model.process_cov(dt)
         self._x = self._wrap(x)
-        self._P = self._make_pd(P)[0]
+        self._P, U = self._make_pd(P)
+        self._chol = (self._P, U)
 
     def _predicted(self, u: Any):
         """Sigma points, their measurements, and the predicted measurement mean and covariance."""
@@ -206,7 +212,8 @@ class UnscentedFilter(ScreenedFilter):
         x = self._x + K @ (z[used] - zhat)
         P = self._P - K @ S @ K.T
         self._x = self._wrap(x)
-        self._P = self._make_pd(P)[0]
+        self._P, U = self._make_pd(P)
+        self._chol = (self._P, U)
 
     def estimate(self) -> StateEstimate:
         """Mean (= mode), covariance and Gaussian credible intervals."""
