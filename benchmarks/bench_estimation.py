@@ -51,6 +51,21 @@ def _load() -> str:
         return "load n/a"
 
 
+def _cpu_time(fn, *, repeat: int, number: int) -> float:
+    """Best of ``repeat`` CPU times (``time.process_time``) of ``number`` calls, s per call.
+
+    On a shared machine the wall time of a single-threaded step grows with the load (the
+    process waits for a core); its CPU time much less, so the goal notes quote both.
+    """
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.process_time()
+        for _ in range(number):
+            fn()
+        best = min(best, (time.process_time() - t0) / number)
+    return best
+
+
 def _alpha(k: int) -> float:
     """A new angle of attack every step, inside the table's range."""
     return float(0.9 * ALPHA_MAX * np.sin(0.37 * k))
@@ -124,9 +139,11 @@ def _grid_rows(flow, model, prior, sizes, repeat, *, forecast="interpolate", wit
             "moving": "moving grid, H on the moving nodes each step"}[forecast]
     if with_estimate:
         what += ", + estimate"
-    note = f"{1 / t_ours:.0f} steps/s"
+    cpu = _cpu_time(ours, repeat=repeat, number=number)
+    note = f"{1 / t_ours:.0f} steps/s wall, {1 / cpu:.0f} by CPU time ({cpu * 1e6:.0f} us/step)"
     if goal_steps:
-        note += f"; goal >= {goal_steps} steps/s: {'met' if 1 / t_ours >= goal_steps else 'NOT met'}"
+        note += (f"; goal >= {goal_steps} steps/s: wall {'met' if 1 / t_ours >= goal_steps else 'NOT met'}, "
+                 f"CPU {'met' if 1 / cpu >= goal_steps else 'NOT met'}")
     rows = []
     if forecast == "interpolate" and f.h_table is not None and not with_estimate:
         tab = f.h_table.table
@@ -172,9 +189,11 @@ def _ukf_rows(model, prior, repeat):
 
     t_o = best_time(step_ours, repeat=repeat, number=20)
     t_r = best_time(step_ref, repeat=repeat, number=20)
+    cpu = _cpu_time(step_ours, repeat=repeat, number=20)
     return [BenchRow("UKF step on the vortex street (update + predict + estimate)", "UnscentedFilter", t_o,
                      "filterpy UnscentedKalmanFilter (update + predict)", t_r,
-                     note=f"{t_o * 1e3:.3f} ms; goal <= 0.5 ms: {'met' if t_o <= 0.5e-3 else 'NOT met'}")]
+                     note=f"{t_o * 1e3:.3f} ms wall, {cpu * 1e3:.3f} ms CPU; goal <= 0.5 ms: wall "
+                          f"{'met' if t_o <= 0.5e-3 else 'NOT met'}, CPU {'met' if cpu <= 0.5e-3 else 'NOT met'}")]
 
 
 def _particle_rows(model, prior, repeat, baseline_s):
@@ -195,9 +214,11 @@ def _particle_rows(model, prior, repeat, baseline_s):
         t = best_time(step, repeat=repeat, number=3)
         note = f"{t * 1e3:.2f} ms"
         if n == 1000:
+            cpu = _cpu_time(step, repeat=repeat, number=10)
             h = best_time(lambda: model.measurement(est.x, u), repeat=repeat, number=3)
-            note += (f"; goal <= 1.5 ms: {'met' if t <= 1.5e-3 else 'NOT met'}; of which H at the "
-                     f"particles (the flow model) {h * 1e3:.2f} ms")
+            note += (f" wall, {cpu * 1e3:.2f} ms CPU; goal <= 1.5 ms: wall "
+                     f"{'met' if t <= 1.5e-3 else 'NOT met'}, CPU {'met' if cpu <= 1.5e-3 else 'NOT met'}; "
+                     f"of which H at the particles (the flow model) {h * 1e3:.2f} ms")
         rows.append(BenchRow(f"{name} (N={n}) step, update + predict + estimate", name, t,
                              "plain numpy grid step 30x30x15", baseline_s, note=note))
     return rows
@@ -247,6 +268,7 @@ def _forecast_rows(repeat):
 def _loop_rows(model, plant, prior, flow):
     from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
     from workbench.estimation.factory import make_estimator
+    from workbench.estimation.protocol import DEFAULT_GATE_SIGMA
 
     truth0 = np.array([0.5, -0.08, 0.0605])
     K = 200
@@ -254,7 +276,9 @@ def _loop_rows(model, plant, prior, flow):
     settings = LoopSettings(n_steps=K, dt=DT, alpha_max=ALPHA_MAX, control_start=1.0)
     rows = []
     for name in ("ukf-local", "grid"):
+        # the estimator-benchmark's setting: the 5-sigma posterior predictive gate on
         opts = {"truth": truth0} if name == "ukf-local" else {"grid_size": (30, 30, 15)}
+        opts["gate_sigma"] = DEFAULT_GATE_SIGMA
         est = make_estimator(name, model, prior, **opts)
         run = run_closed_loop(plant, model, flow, truth0, noise, settings, "estimate", est)
         in_loop = float(np.median(run.step_seconds))
@@ -275,7 +299,7 @@ def _loop_rows(model, plant, prior, flow):
 
         alone = best_time(step, repeat=5, number=20)
         ratio = in_loop / alone
-        rows.append(BenchRow(f"ms_per_step in the closed loop vs isolated ({name})", "isolated step", alone,
+        rows.append(BenchRow(f"ms_per_step in the closed loop vs isolated ({name}, 5-sigma gate)", "isolated step", alone,
                              "median estimator time in run_closed_loop", in_loop,
                              note=f"in-loop / isolated = {ratio:.2f} (goal <= 1.5: "
                                   f"{'met' if ratio <= 1.5 else 'NOT met'}); loop overhead apart: "

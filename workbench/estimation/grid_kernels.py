@@ -148,7 +148,7 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
 @numba.njit(**_JIT)
 def _scale_into(p, ll, c, q):  # pragma: no cover - compiled
     """``q = p exp(ll - c)`` on the support (``p > 0``), normalised in place when the sum is
-    representable; returns the sum before normalisation."""
+    representable; returns the sum before normalisation. ``ll`` may be ``q`` itself."""
     n = p.shape[0]
     total = 0.0
     for i in range(n):
@@ -179,7 +179,7 @@ def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
     """
     n = p.shape[0]
     q = np.empty(n)
-    ll = np.empty(n)
+    ll = q  # the log-likelihood is held in the output, each cell read before it is written
     c = -np.inf
     for i in range(n):
         if p[i] > 0.0:
@@ -200,16 +200,24 @@ def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
 @numba.njit(**_JIT)
 def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - compiled
     """:func:`bayes_update` with ``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` formed on the fly
-    (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``)."""
+    (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``),
+    only for the rows ``a`` that hold mass (a concentrated posterior costs its support)."""
     n_a, n_t, m = v.shape
     n_g = L.shape[1]
     N = p.shape[0]
     q = np.empty(N)
-    ll = np.empty(N)
+    ll = q  # as in bayes_update: the output holds the log-likelihood first
     acc = np.empty(n_g)
     h = np.empty(n_g)
     c = -np.inf
     for a in range(n_a):
+        alive = False  # a row without mass stays without: its predictions are not needed
+        for g in range(n_g):
+            if p[a * n_g + g] > 0.0:
+                alive = True
+                break
+        if not alive:
+            continue
         for g in range(n_g):
             acc[g] = 0.0
         for t in range(channels.shape[0]):  # the gamma loop innermost: contiguous, vectorised
@@ -287,8 +295,10 @@ def _axis_operator(m, k, f, w, periodic):  # pragma: no cover - compiled
 
 @numba.njit(**_JIT)
 def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no cover - compiled
-    """One axis of the forecast (:func:`_axis_operator`) over the ``(pre, m, post)`` view."""
+    """One axis of the forecast (:func:`_axis_operator`) over the ``(pre, m, post)`` view;
+    returns the sum of ``dst`` (the last pass's sum is the normalisation, no extra pass)."""
     idx, wt = _axis_operator(m, k, f, w, periodic)
+    total = 0.0
     if post > 1:
         s3 = src.reshape((pre, m, post))
         d3 = dst.reshape((pre, m, post))
@@ -297,7 +307,9 @@ def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no c
                 j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
                 w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
                 for b in range(post):
-                    d3[a, i, b] = w0 * s3[a, j0, b] + w1 * s3[a, j1, b] + w2 * s3[a, j2, b] + w3 * s3[a, j3, b]
+                    v = w0 * s3[a, j0, b] + w1 * s3[a, j1, b] + w2 * s3[a, j2, b] + w3 * s3[a, j3, b]
+                    d3[a, i, b] = v
+                    total += v
     else:  # the contiguous last axis: taps loaded once per node, fibres inner
         s2 = src.reshape((pre, m))
         d2 = dst.reshape((pre, m))
@@ -305,7 +317,10 @@ def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no c
             j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
             w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
             for a in range(pre):
-                d2[a, i] = w0 * s2[a, j0] + w1 * s2[a, j1] + w2 * s2[a, j2] + w3 * s2[a, j3]
+                v = w0 * s2[a, j0] + w1 * s2[a, j1] + w2 * s2[a, j2] + w3 * s2[a, j3]
+                d2[a, i] = v
+                total += v
+    return total
 
 
 @numba.njit(**_JIT)
@@ -323,6 +338,7 @@ def translate_and_blur(p, shape, k, f, w, periodic):  # pragma: no cover - compi
     before = 0.0
     for i in range(N):
         before += p[i]
+    after = before
     passes = 0
     for ax in range(n):
         if k[ax] == 0 and f[ax] == 0.0 and w[ax] == 0.0:
@@ -334,19 +350,17 @@ def translate_and_blur(p, shape, k, f, w, periodic):  # pragma: no cover - compi
         for t in range(ax + 1, n):
             post *= shape[t]
         if passes == 0:
-            _shift_blur_pass(p, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(p, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
         elif passes % 2 == 1:
-            _shift_blur_pass(buf_a, buf_b, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(buf_a, buf_b, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
         else:
-            _shift_blur_pass(buf_b, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(buf_b, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
         passes += 1
     if passes == 0:
         for i in range(N):
             buf_a[i] = p[i]
+        after = before
     src = buf_b if passes > 0 and passes % 2 == 0 else buf_a
-    after = 0.0
-    for i in range(N):
-        after += src[i]
     if after > 0.0:
         inv = 1.0 / after
         for i in range(N):

@@ -90,7 +90,14 @@ class StateEstimate:
 
 @dataclass
 class FilterCounters:
-    """What a filter did with its inputs, for fault reports."""
+    """What a filter did with its inputs, for fault reports.
+
+    Not a :class:`workbench.results.Result`: it is the filter's live tally, incremented in
+    place on every step (and extended by subclasses such as the moving-horizon estimator's
+    counters); ``success``/``status``/``message`` would mean nothing here. The result that
+    carries it is the closed loop's :class:`~workbench.estimation.closed_loop.LoopRun`
+    (``counters`` = :meth:`to_dict`, the JSON keys below).
+    """
 
     n_predict: int = 0
     n_update: int = 0

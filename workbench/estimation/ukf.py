@@ -111,6 +111,8 @@ class UnscentedFilter(ScreenedFilter):
         self._k_cred = float(norm.ppf(0.5 + 0.5 * options.credible_mass))
         self._sig_cache: tuple | None = None  # (x, P, sigma points), for update after predict
         self._chol: tuple | None = None  # (P, its upper Cholesky factor) from the last repair check
+        self._q_cache: tuple | None = None  # (dt, Q(dt))
+        self._z_cache: tuple | None = None  # (sigma points, input key, their predicted measurements)
 
     # -- small helpers (no-ops without periodic components) --------------------
     def _wrap(self, x: np.ndarray) -> np.ndarray:
@@ -183,7 +185,9 @@ class UnscentedFilter(ScreenedFilter):
         sf = np.asarray(self.model.transition(self._sigma_points(), u, dt), dtype=float)
         x = self._mean(sf)
         d = self._wrap(sf - x) if self._periodic else sf - x
-        P = (d.T * self.Wc) @ d + self.model.process_cov(dt)
+        if self._q_cache is None or self._q_cache[0] != dt:
+            self._q_cache = (dt, self.model.process_cov(dt))
+        P = (d.T * self.Wc) @ d + self._q_cache[1]
         self._x = self._wrap(x)
         self._P, U = self._make_pd(P)
         self._chol = (self._P, U)
@@ -191,9 +195,14 @@ class UnscentedFilter(ScreenedFilter):
     def _predicted(self, u: Any):
         """Sigma points, their measurements, and the predicted measurement mean and covariance."""
         sig = self._sigma_points()
+        key = self.model.input_key(u)
+        c = self._z_cache  # the gate and the update share one evaluation of H
+        if c is not None and c[0] is sig and c[1] == key:
+            return c[2]
         zs = np.asarray(self.model.measurement(sig, u), dtype=float)
         zhat = self.Wm @ zs
         dz = zs - zhat
+        self._z_cache = (sig, key, (sig, zs, zhat, dz))
         return sig, zs, zhat, dz
 
     def _predictive_mixture(self, u: Any):
@@ -203,13 +212,16 @@ class UnscentedFilter(ScreenedFilter):
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
         sig, _, zhat, dz = self._predicted(u)
-        dz, zhat = dz[:, used], zhat[used]
-        R = self.model.R[np.ix_(used, used)]
+        if used.all():
+            R = self.model.R
+        else:
+            dz, zhat = dz[:, used], zhat[used]
+            R = self.model.R[np.ix_(used, used)]
         S = (dz.T * self.Wc) @ dz + R
         dx = self._wrap(sig - self._x) if self._periodic else sig - self._x
         Pxz = (dx.T * self.Wc) @ dz
         K = np.linalg.solve(S, Pxz.T).T
-        x = self._x + K @ (z[used] - zhat)
+        x = self._x + K @ ((z if used.all() else z[used]) - zhat)
         P = self._P - K @ S @ K.T
         self._x = self._wrap(x)
         self._P, U = self._make_pd(P)
@@ -221,7 +233,7 @@ class UnscentedFilter(ScreenedFilter):
         k = self._k_cred
         s = np.sqrt(np.clip(np.diag(P), 0.0, None))
         lo, hi = x - k * s, x + k * s
-        lo_w, hi_w = wrap_periodic(lo, self.model.periods), wrap_periodic(hi, self.model.periods)
+        lo_w, hi_w = wrap_periodic(np.stack([lo, hi]), self.model.periods)
         for i, p in enumerate(self.model.periods):
             if p is not None and 2 * k * s[i] >= p:  # interval covers the whole circle
                 lo_w[i], hi_w[i] = -0.5 * p, 0.5 * p - 1e-12
