@@ -52,18 +52,10 @@ def _load() -> str:
 
 
 def _cpu_time(fn, *, repeat: int, number: int) -> float:
-    """Best of ``repeat`` CPU times (``time.process_time``) of ``number`` calls, s per call.
-
-    On a shared machine the wall time of a single-threaded step grows with the load (the
-    process waits for a core); its CPU time much less, so the goal notes quote both.
-    """
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.process_time()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.process_time() - t0) / number)
-    return best
+    """CPU time per call (``time.process_time``): on a shared machine the wall time of a
+    single-threaded step grows with the load (the process waits for a core), its CPU time much
+    less, so the goal notes quote both."""
+    return best_time(fn, repeat=repeat, number=number, clock=time.process_time)
 
 
 def _alpha(k: int) -> float:

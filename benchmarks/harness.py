@@ -45,14 +45,16 @@ class BenchRow:
         return None if self.goal is None else self.ratio >= self.goal
 
 
-def best_time(fn: Callable[[], object], *, repeat: int = 5, number: int = 1) -> float:
-    """Best of ``repeat`` runs of ``number`` calls, in seconds per call."""
+def best_time(fn: Callable[[], object], *, repeat: int = 5, number: int = 1,
+              clock: Callable[[], float] = time.perf_counter) -> float:
+    """Best of ``repeat`` runs of ``number`` calls, in seconds per call (``clock``: wall time by
+    default; ``time.process_time`` for the CPU time, which a shared machine's load inflates less)."""
     best = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(number):
             fn()
-        best = min(best, (time.perf_counter() - t0) / number)
+        best = min(best, (clock() - t0) / number)
     return best
 
 

@@ -372,3 +372,28 @@ def test_compiled_gate_pvalue_equals_the_numpy_mixture(concentration):
     for z in (np.array([0.3, 0.2, -0.4]), np.array([5.0, -2.0, 0.1])):
         np.testing.assert_allclose(f.predictive_pvalue(z, None), ScreenedFilter.predictive_pvalue(f, z, None),
                                    rtol=1e-12, atol=1e-300)
+
+
+@pytest.mark.parametrize("tempering", [1.0, 3.0])
+def test_compiled_cell_likelihood_update_equals_the_log_domain_update(tempering):
+    """The compiled update with ``likelihood="cell"`` equals the log-domain update through the
+    numpy ``log_likelihood`` (``R`` plus the in-cell variance of ``h`` by ``np.gradient`` /
+    wrapped differences), with a dropped channel and a NaN prediction region."""
+    def h(x, u):
+        out = np.stack([2.0 * np.sin(x[:, 0]) * x[:, 1], np.cos(x[:, 0]) + x[:, 1] ** 2, 3.0 * x[:, 1]], axis=1)
+        out[(x[:, 1] > 0.7) & (x[:, 0] > 2.0)] = np.nan
+        return out
+
+    model = StateSpaceModel(("phi", "y"), (TWO_PI, None), lambda x, u, dt: x, h, np.diag([0.2, 0.4, 0.3]),
+                            np.zeros(2), translation=lambda u, dt: np.zeros(2))
+    f = GridBayesFilter(model, _axes(24, 15), GridFilterOptions(likelihood="cell", tempering=tempering))
+    rng = np.random.default_rng(5)
+    f.set_log_prior(np.log(rng.random(f.shape)))
+    for z in (np.array([0.4, -0.3, 1.1]), np.array([0.1, np.nan, -0.5])):
+        used = np.isfinite(z)
+        ll = f.log_likelihood(np.where(used, z, 0.0), None, used)
+        expected = f.log_p + np.where(np.isnan(ll), -np.inf, ll)
+        expected = np.exp(expected - expected.max())
+        f.update(z)
+        np.testing.assert_allclose(f.posterior(), expected / expected.sum(), rtol=1e-11, atol=1e-300)
+

@@ -39,8 +39,8 @@ import numpy as np
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
 from .forecast import deposit, semi_lagrangian, semi_lagrangian_affine
-from .grid_kernels import (bayes_update, bayes_update_expanded, grid_summary, predictive_pvalue,
-                           translate_and_blur)
+from .grid_kernels import (bayes_update, bayes_update_cell, bayes_update_expanded, grid_summary,
+                           predictive_pvalue, translate_and_blur)
 from .kernels import FFT_MIN_EIGENVALUE, RHO_FLOOR, LatticeBlur, fft_gaussian_blur
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
@@ -247,7 +247,8 @@ class GridBayesFilter(ScreenedFilter):
         self.deposit_excess_variance = np.zeros(len(axes))  # cells^2 a deposit added beyond Q (last step)
         self._fft_cache: dict = {}
         self._r_diagonal = not np.count_nonzero(model.R - np.diag(np.diag(model.R)))
-        self._inv_r = 1.0 / (np.diag(model.R) * options.tempering)
+        self._r_var = np.diag(model.R) * options.tempering  # the (tempered) channel variances
+        self._inv_r = 1.0 / self._r_var
         self._shape_arr = np.array(self.shape, np.int64)
         self._periodic_arr = np.array([a.periodic for a in axes], np.bool_)
         self._periods_arr = np.array([-1.0 if p is None else float(p) for p in model.periods])
@@ -583,7 +584,7 @@ class GridBayesFilter(ScreenedFilter):
         m = self.model.n_measurements
         h = np.ascontiguousarray(self.predicted_measurements(u).reshape(-1, m))
         return predictive_pvalue(self._p.reshape(-1), h, self._shape_arr, self._periodic_arr,
-                                 np.diag(self.model.R) * self.options.tempering, np.asarray(z, float),
+                                 self._r_var, np.asarray(z, float),
                                  PREDICTIVE_SUPPORT)
 
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -620,9 +621,9 @@ class GridBayesFilter(ScreenedFilter):
         self._set_log(self.log_p + ll)
 
     def _assimilate_fast(self, z: np.ndarray, used: np.ndarray, u: Any) -> bool:
-        """The Bayes update with a diagonal ``R`` and the node likelihood in one compiled call,
-        in the linear domain (``p exp(ll - max ll)``); False when it does not apply or underflows."""
-        if self.options.likelihood != "point" or not self._r_diagonal:
+        """The Bayes update with a diagonal ``R`` (the node or the cell likelihood) in one compiled
+        call, in the linear domain (``p exp(ll - max ll)``); False when it does not apply or underflows."""
+        if not self._r_diagonal:
             return False
         used = np.asarray(used, np.bool_)
         channels = self._channels.get(used.tobytes())
@@ -630,7 +631,11 @@ class GridBayesFilter(ScreenedFilter):
             channels = self._channels[used.tobytes()] = np.flatnonzero(used).astype(np.int64)
         factored = getattr(self.h_table, "factored", None)
         p = self._p.reshape(-1)
-        if factored is not None and not (self._h_key == (self.model.input_key(u), tuple(self.offset))
+        if self.options.likelihood == "cell":
+            h = self.predicted_measurements(u).reshape(-1, self.model.n_measurements)
+            q, total, _ = bayes_update_cell(p, np.ascontiguousarray(h), self._shape_arr, self._periodic_arr,
+                                            z, self._r_var, channels)
+        elif factored is not None and not (self._h_key == (self.model.input_key(u), tuple(self.offset))
                                          and self._h is not None):
             # H is never formed: the table's three gamma slices are expanded inside the kernel
             v, L = factored(u)

@@ -9,6 +9,8 @@ stage of the step is one compiled call:
   form with a diagonal ``R``, exponential scaled by the largest log-likelihood
   on the support, product and normalisation (the expanded variant forms the
   predicted measurements from the tabulated ``gamma`` slices on the fly);
+* :func:`bayes_update_cell`: the same with the cell likelihood (``R`` plus the
+  in-cell variance of ``h`` from the neighbouring nodes, formed on the fly);
 * :func:`cubic_rows`: the angle-of-attack table's cubic interpolation;
 * :func:`translate_and_blur`: the whole forecast of a translating model with
   a narrow diagonal blur, every axis's shift and exact-variance blur fused
@@ -33,7 +35,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["bayes_update", "bayes_update_expanded", "cubic_rows", "grid_summary", "predictive_pvalue",
+__all__ = ["bayes_update", "bayes_update_cell", "bayes_update_expanded", "cubic_rows", "grid_summary",
+           "predictive_pvalue",
            "semi_lagrangian_affine_2d", "semi_lagrangian_points", "translate_and_blur"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -240,6 +243,76 @@ def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - co
             ll[i] = val
             if p[i] > 0.0 and val > c:
                 c = val
+    return q, _scale_into(p, ll, c, q), c
+
+
+@numba.njit(**_JIT)
+def _strides(shape):  # pragma: no cover - compiled
+    """C-order strides (in elements) of a grid of ``shape``."""
+    n = shape.shape[0]
+    strides = np.empty(n, np.int64)
+    s = 1
+    for k in range(n - 1, -1, -1):
+        strides[k] = s
+        s *= shape[k]
+    return strides
+
+
+@numba.njit(**_JIT)
+def _add_cell_variance(h, i, shape, strides, periodic, channels, var):  # pragma: no cover - compiled
+    """``var[c] += sum_axes (dh_c)^2 / 12`` at flat node ``i``: the slope of ``h`` along each axis
+    the central difference of the neighbouring nodes (wrapped on a periodic axis, one-sided at a
+    bounded edge, none across a one-node axis), as :meth:`GridBayesFilter.cell_variance`."""
+    for k in range(shape.shape[0]):
+        mk = shape[k]
+        ik = (i // strides[k]) % mk
+        if periodic[k]:
+            hi = (ik + 1) % mk
+            lo = (ik - 1) % mk
+            span = 2.0
+        else:
+            hi = min(ik + 1, mk - 1)
+            lo = max(ik - 1, 0)
+            span = float(hi - lo)
+        if hi == lo:
+            continue
+        jp = i + (hi - ik) * strides[k]
+        jm = i + (lo - ik) * strides[k]
+        for t in range(channels.shape[0]):
+            c = channels[t]
+            dh = (h[jp, c] - h[jm, c]) / span
+            var[c] += dh * dh / 12.0
+
+
+@numba.njit(**_JIT)
+def bayes_update_cell(p, h, shape, periodic, z, r_var, channels):  # pragma: no cover - compiled
+    """:func:`bayes_update` with the cell likelihood: channel ``c`` of node ``i`` has variance
+    ``S_ic = r_var_c + in-cell variance of h_c`` (:func:`_add_cell_variance`) and
+    ``ll_i = -1/2 sum_c ((z_c - h_ic)^2 / S_ic + log(2 pi S_ic))`` (NaN, e.g. a neighbour on a
+    vortex core: zero likelihood). ``p``, ``h`` flat in C order over the grid of ``shape``."""
+    N = p.shape[0]
+    m = h.shape[1]
+    strides = _strides(shape)
+    q = np.empty(N)
+    ll = q
+    var = np.empty(m)
+    c = -np.inf
+    for i in range(N):
+        if p[i] > 0.0:
+            for t in range(channels.shape[0]):
+                var[channels[t]] = r_var[channels[t]]
+            _add_cell_variance(h, i, shape, strides, periodic, channels, var)
+            s = 0.0
+            for t in range(channels.shape[0]):
+                k = channels[t]
+                d = z[k] - h[i, k]
+                s += d * d / var[k] + math.log(2.0 * math.pi * var[k])
+            v = -0.5 * s
+            if math.isnan(v):
+                v = -np.inf
+            ll[i] = v
+            if v > c:
+                c = v
     return q, _scale_into(p, ll, c, q), c
 
 
@@ -544,12 +617,8 @@ def predictive_pvalue(p, h, shape, periodic, r_var, z, support):  # pragma: no c
     ``(N, m)``.
     """
     N, m = h.shape
-    n = shape.shape[0]
-    strides = np.empty(n, np.int64)
-    s = 1
-    for k in range(n - 1, -1, -1):
-        strides[k] = s
-        s *= shape[k]
+    strides = _strides(shape)
+    everyone = np.arange(m)
     pmax = 0.0
     for i in range(N):
         if p[i] > pmax:
@@ -569,24 +638,7 @@ def predictive_pvalue(p, h, shape, periodic, r_var, z, support):  # pragma: no c
             continue
         for c in range(m):
             var[c] = 0.0
-        for k in range(n):
-            mk = shape[k]
-            ik = (i // strides[k]) % mk
-            if periodic[k]:
-                hi = (ik + 1) % mk
-                lo = (ik - 1) % mk
-                span = 2.0
-            else:
-                hi = min(ik + 1, mk - 1)
-                lo = max(ik - 1, 0)
-                span = float(hi - lo)
-            if hi == lo:  # a one-node axis: no slope across it
-                continue
-            jp = i + (hi - ik) * strides[k]
-            jm = i + (lo - ik) * strides[k]
-            for c in range(m):
-                dh = (h[jp, c] - h[jm, c]) / span
-                var[c] += dh * dh / 12.0
+        _add_cell_variance(h, i, shape, strides, periodic, everyone, var)
         wsum += p[i]
         for c in range(m):
             t = math.erfc(abs(z[c] - h[i, c]) / math.sqrt(2.0 * (r_var[c] + var[c])))
