@@ -259,28 +259,62 @@ def _strides(shape):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
-def _add_cell_variance(h, i, shape, strides, periodic, channels, var):  # pragma: no cover - compiled
-    """``var[c] += sum_axes (dh_c)^2 / 12`` at flat node ``i``: the slope of ``h`` along each axis
-    the central difference of the neighbouring nodes (wrapped on a periodic axis, one-sided at a
-    bounded edge, none across a one-node axis), as :meth:`GridBayesFilter.cell_variance`."""
-    for k in range(shape.shape[0]):
+def _neighbour_tables(shape, periodic):  # pragma: no cover - compiled
+    """Per axis ``k`` and node index ``i_k``: the flat offsets of the upper and lower neighbours
+    used for the slope of ``h`` (wrapped on a periodic axis, one-sided at a bounded edge) and
+    ``1 / span`` (0 across a one-node axis: no slope), as :meth:`GridBayesFilter.cell_variance`."""
+    n = shape.shape[0]
+    strides = _strides(shape)
+    width = 1
+    for k in range(n):
+        width = max(width, shape[k])
+    up = np.zeros((n, width), np.int64)
+    down = np.zeros((n, width), np.int64)
+    inv_span = np.zeros((n, width))
+    for k in range(n):
         mk = shape[k]
-        ik = (i // strides[k]) % mk
-        if periodic[k]:
-            hi = (ik + 1) % mk
-            lo = (ik - 1) % mk
-            span = 2.0
-        else:
-            hi = min(ik + 1, mk - 1)
-            lo = max(ik - 1, 0)
-            span = float(hi - lo)
-        if hi == lo:
+        for ik in range(mk):
+            if periodic[k]:
+                hi = (ik + 1) % mk
+                lo = (ik - 1) % mk
+                span = 2.0
+            else:
+                hi = min(ik + 1, mk - 1)
+                lo = max(ik - 1, 0)
+                span = float(hi - lo)
+            if hi != lo:
+                up[k, ik] = (hi - ik) * strides[k]
+                down[k, ik] = (lo - ik) * strides[k]
+                inv_span[k, ik] = 1.0 / span
+    return up, down, inv_span
+
+
+@numba.njit(**_JIT)
+def _advance(idx, shape):  # pragma: no cover - compiled
+    """The next node's multi-index in C order (an odometer: no division per node)."""
+    k = idx.shape[0] - 1
+    while k >= 0:
+        idx[k] += 1
+        if idx[k] < shape[k]:
+            return
+        idx[k] = 0
+        k -= 1
+
+
+@numba.njit(**_JIT)
+def _add_cell_variance(h, i, idx, up, down, inv_span, channels, var):  # pragma: no cover - compiled
+    """``var[c] += sum_axes (dh_c)^2 / 12`` at flat node ``i`` (multi-index ``idx``), the slope
+    along each axis from :func:`_neighbour_tables`."""
+    for k in range(idx.shape[0]):
+        ik = idx[k]
+        w = inv_span[k, ik]
+        if w == 0.0:
             continue
-        jp = i + (hi - ik) * strides[k]
-        jm = i + (lo - ik) * strides[k]
+        jp = i + up[k, ik]
+        jm = i + down[k, ik]
         for t in range(channels.shape[0]):
             c = channels[t]
-            dh = (h[jp, c] - h[jm, c]) / span
+            dh = (h[jp, c] - h[jm, c]) * w
             var[c] += dh * dh / 12.0
 
 
@@ -292,22 +326,30 @@ def bayes_update_cell(p, h, shape, periodic, z, r_var, channels):  # pragma: no 
     vortex core: zero likelihood). ``p``, ``h`` flat in C order over the grid of ``shape``."""
     N = p.shape[0]
     m = h.shape[1]
-    strides = _strides(shape)
+    up, down, inv_span = _neighbour_tables(shape, periodic)
+    idx = np.zeros(shape.shape[0], np.int64)
     q = np.empty(N)
     ll = q
     var = np.empty(m)
     c = -np.inf
     for i in range(N):
+        if i > 0:
+            _advance(idx, shape)
         if p[i] > 0.0:
             for t in range(channels.shape[0]):
                 var[channels[t]] = r_var[channels[t]]
-            _add_cell_variance(h, i, shape, strides, periodic, channels, var)
+            _add_cell_variance(h, i, idx, up, down, inv_span, channels, var)
             s = 0.0
+            prod = 1.0  # one logarithm per node for the log-determinant
             for t in range(channels.shape[0]):
                 k = channels[t]
                 d = z[k] - h[i, k]
-                s += d * d / var[k] + math.log(2.0 * math.pi * var[k])
-            v = -0.5 * s
+                s += d * d / var[k]
+                prod *= 2.0 * math.pi * var[k]
+                if not 1e-250 < prod < 1e250:  # keep the product representable (many channels)
+                    s += math.log(prod)
+                    prod = 1.0
+            v = -0.5 * (s + math.log(prod))
             if math.isnan(v):
                 v = -np.inf
             ll[i] = v
@@ -617,7 +659,8 @@ def predictive_pvalue(p, h, shape, periodic, r_var, z, support):  # pragma: no c
     ``(N, m)``.
     """
     N, m = h.shape
-    strides = _strides(shape)
+    up, down, inv_span = _neighbour_tables(shape, periodic)
+    idx = np.zeros(shape.shape[0], np.int64)
     everyone = np.arange(m)
     pmax = 0.0
     for i in range(N):
@@ -628,6 +671,8 @@ def predictive_pvalue(p, h, shape, periodic, r_var, z, support):  # pragma: no c
     var = np.empty(m)
     wsum = 0.0
     for i in range(N):
+        if i > 0:
+            _advance(idx, shape)
         if not p[i] > level:
             continue
         ok = True
@@ -638,7 +683,7 @@ def predictive_pvalue(p, h, shape, periodic, r_var, z, support):  # pragma: no c
             continue
         for c in range(m):
             var[c] = 0.0
-        _add_cell_variance(h, i, shape, strides, periodic, everyone, var)
+        _add_cell_variance(h, i, idx, up, down, inv_span, everyone, var)
         wsum += p[i]
         for c in range(m):
             t = math.erfc(abs(z[c] - h[i, c]) / math.sqrt(2.0 * (r_var[c] + var[c])))
