@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import json
 import math
 
 import casadi as ca
@@ -20,6 +21,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from workbench.io import to_jsonable
 from workbench.numeric import FlowMap, IntegratorOptions
 from workbench.params import ParameterError
 from workbench.periodic import (ContinuationOptions, ShootingOptions, continue_periodic_orbit,
@@ -97,6 +99,56 @@ def test_tiny_multiplier_without_liouville_is_a_bound_never_a_number():
     # in the shooting result itself the same multiplier is resolved by Liouville
     assert res.floquet.to_dict()["multipliers"][1][0] == pytest.approx(math.exp(log_ref),
                                                                       rel=1e-7)
+
+
+#: The JSON keys of a FloquetResult, in order (a contract: problems and users read them).
+FLOQUET_KEYS = ["success", "status", "message", "multipliers", "trivial", "trivial_error",
+                "eigvec_residual", "max_nontrivial_modulus", "stable", "resolved",
+                "error_bounds", "modulus_bounds", "monodromy_error", "log_product",
+                "log_nontrivial"]
+
+
+def _floquet_json_reference(fl) -> dict:
+    """The JSON FloquetResult had before it moved onto the results base (its hand-written
+    ``to_dict``, written out here): every attribute encoded plainly except the multipliers
+    (``[re, im]``, an unresolved one ``{"modulus_at_most": bound}``) and the trivial one
+    (``[re, im]``); ``nontrivial`` and ``eigenvalues`` left out."""
+    entries = [{"modulus_at_most": float(b)} if not ok else [float(z.real), float(z.imag)]
+               for z, ok, b in zip(fl.multipliers, fl.resolved, fl.modulus_bounds)]
+    plain = {k: to_jsonable(getattr(fl, k)) for k in FLOQUET_KEYS}
+    return to_jsonable({**plain, "multipliers": entries,
+                        "trivial": [fl.trivial.real, fl.trivial.imag]})
+
+
+def test_floquet_json_keeps_its_keys_and_values():
+    """Van der Pol mu = 1: the JSON of the certified orbit's FloquetResult has exactly the
+    keys (and order) and values of the former hand-written encoder, the numbers are the
+    scipy reference's, and it is the same inside the ShootingResult's JSON (strict JSON);
+    an unresolved multiplier stays a bound."""
+    T_ref, x_ref, log_ref = _vdp_scipy(1.0)
+    res = limit_cycle_by_shooting(_vdp_flow(), [1.0], x_ref, T_ref)
+    assert res.success, res.message
+    fl = res.floquet
+    d = fl.to_dict()
+    assert list(d) == FLOQUET_KEYS
+    assert d == _floquet_json_reference(fl)
+    assert d["multipliers"][0] == [fl.trivial.real, 0.0] == d["trivial"]
+    assert d["multipliers"][0][0] == pytest.approx(1.0, abs=1e-6)
+    assert d["multipliers"][1][0] == pytest.approx(math.exp(log_ref), rel=1e-7)  # 8.6e-4
+    assert d["multipliers"][1][1] == 0.0
+    assert d["resolved"] == [True, True] and d["stable"] is True
+    assert d["status"] == "resolved"
+    assert d["log_product"] == d["log_nontrivial"] == pytest.approx(log_ref, rel=1e-8)
+    whole = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    assert whole["floquet"] == d and whole["period"] == pytest.approx(T_ref, rel=1e-9)
+    # the doctest's matrix without Liouville: multiplier 1e-30 unresolved, a bound in JSON
+    fl = floquet_analysis(np.array([[1.0, 0.3], [0.0, 1e-30]]), [1.0, 0.0],
+                          monodromy_error=1e-14)
+    d = fl.to_dict()
+    assert list(d) == FLOQUET_KEYS and d == _floquet_json_reference(fl)
+    assert d["multipliers"][1] == {"modulus_at_most": fl.modulus_bounds[1]}
+    assert 1e-30 < d["multipliers"][1]["modulus_at_most"] < 1e-13
+    assert d["log_product"] == "nan" and d["log_nontrivial"] is None
 
 
 def _mobius(kind=ca.SX) -> FlowMap:

@@ -9,7 +9,9 @@ the workbench is a frozen dataclass deriving from :class:`Result`, so
 :func:`workbench.io.to_jsonable` (numpy to lists, non-finite floats to
 ``"inf"``/``"nan"``), less the fields declared with :func:`data_field`
 (trajectories and objects kept for figures), plus the properties a type
-names in ``derived``.
+names in ``derived``.  A field whose JSON form is not its plain encoding
+(e.g. a value reported as a bound where it is not resolved) is declared with
+:func:`encoded_field`: same key, same place, its own encoder.
 
 Examples
 --------
@@ -38,13 +40,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 from workbench.io import to_jsonable
 
-__all__ = ["Result", "data_field"]
+__all__ = ["Result", "data_field", "encoded_field"]
 
 _IN_DICT = "workbench.results.in_dict"
+_ENCODE = "workbench.results.encode"
 
 
 def data_field(**kwargs: Any) -> Any:
@@ -57,6 +60,36 @@ def data_field(**kwargs: Any) -> Any:
     """
     metadata = dict(kwargs.pop("metadata", None) or {})
     metadata[_IN_DICT] = False
+    return dataclasses.field(metadata=metadata, **kwargs)
+
+
+def encoded_field(encode: Callable[[Any], Any], **kwargs: Any) -> Any:
+    """A dataclass field that :meth:`Result.to_dict` writes as ``encode(result)``.
+
+    For a field whose JSON form depends on the result as a whole or differs
+    from the plain encoding (the attribute keeps its Python value; only the
+    summary changes).  The encoder's output still goes through
+    :func:`workbench.io.to_jsonable`.  Keyword arguments go to
+    :func:`dataclasses.field`.
+
+    Parameters
+    ----------
+    encode : callable
+        ``encode(result) -> JSON-able value`` for this field's key.
+
+    Examples
+    --------
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class Roots(Result):
+    ...     roots: tuple = encoded_field(lambda r: [[z.real, z.imag] for z in r.roots])
+    >>> Roots((2 + 1j, 2 - 1j)).to_dict()["roots"]
+    [[2.0, 1.0], [2.0, -1.0]]
+    """
+    if not callable(encode):
+        raise TypeError(f"encode must be callable (got {type(encode).__name__})")
+    metadata = dict(kwargs.pop("metadata", None) or {})
+    metadata[_ENCODE] = encode
     return dataclasses.field(metadata=metadata, **kwargs)
 
 
@@ -91,12 +124,14 @@ class Result:
     derived: ClassVar[tuple[str, ...]] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able data: the fields (less :func:`data_field` ones) and ``derived``."""
-        out = {
-            f.name: to_jsonable(getattr(self, f.name))
-            for f in dataclasses.fields(self)
-            if f.metadata.get(_IN_DICT, True)
-        }
+        """Plain JSON-able data: the fields (less :func:`data_field` ones, :func:`encoded_field`
+        ones by their encoder) and ``derived``."""
+        out = {}
+        for f in dataclasses.fields(self):
+            if not f.metadata.get(_IN_DICT, True):
+                continue
+            encode = f.metadata.get(_ENCODE)
+            out[f.name] = to_jsonable(getattr(self, f.name) if encode is None else encode(self))
         for name in self.derived:
             out[name] = to_jsonable(getattr(self, name))
         return out

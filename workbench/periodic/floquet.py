@@ -35,7 +35,7 @@ import numpy as np
 import scipy.linalg
 
 from workbench.params import ParameterError, check_positive
-from workbench.results import Result, data_field
+from workbench.results import Result, data_field, encoded_field
 
 __all__ = ["FloquetResult", "floquet_analysis", "DEFAULT_RESOLUTION_RTOL"]
 
@@ -51,15 +51,19 @@ class FloquetResult(Result):
     Attributes
     ----------
     multipliers : ndarray (complex)
-        The multipliers; ``nan`` where not resolved (see ``modulus_bounds``).
+        The multipliers; ``nan`` where not resolved (see ``modulus_bounds``).  In
+        :meth:`to_dict`: resolved ones as ``[re, im]``, unresolved ones as
+        ``{"modulus_at_most": bound}`` (the problems' JSON convention,
+        :func:`multiplier_entries`).
     trivial : complex
-        The multiplier whose eigenvector is the flow direction (raw eigenvalue).
+        The multiplier whose eigenvector is the flow direction (raw eigenvalue;
+        ``[re, im]`` in :meth:`to_dict`).
     trivial_error : float
         ``|trivial - 1|``.
     eigvec_residual : float
         ``|M f - f| / |f|`` at the orbit's first point.
     nontrivial : ndarray (complex)
-        ``multipliers[1:]``.
+        ``multipliers[1:]`` (kept out of :meth:`to_dict`: ``multipliers`` has them).
     max_nontrivial_modulus : float
         Largest nontrivial modulus, an unresolved one counted at its bound.
     stable : bool
@@ -84,11 +88,11 @@ class FloquetResult(Result):
         where unresolved; kept out of :meth:`to_dict`).
     """
 
-    multipliers: np.ndarray
-    trivial: complex
+    multipliers: np.ndarray = encoded_field(lambda fl: multiplier_entries(fl, pairs=True))
+    trivial: complex = encoded_field(lambda fl: [fl.trivial.real, fl.trivial.imag])
     trivial_error: float
     eigvec_residual: float
-    nontrivial: np.ndarray
+    nontrivial: np.ndarray = data_field()
     max_nontrivial_modulus: float
     stable: bool
     resolved: np.ndarray
@@ -98,15 +102,6 @@ class FloquetResult(Result):
     log_product: float
     log_nontrivial: float | None
     eigenvalues: np.ndarray = data_field()
-
-    def to_dict(self) -> dict:
-        """JSON summary: resolved multipliers as ``[re, im]``, unresolved ones as
-        ``{"modulus_at_most": bound}`` (the same convention as the problems' JSON)."""
-        out = super().to_dict()
-        out["multipliers"] = multiplier_entries(self, pairs=True)
-        out.pop("nontrivial")
-        out["trivial"] = [self.trivial.real, self.trivial.imag]
-        return out
 
 
 def multiplier_entries(fl: FloquetResult, pairs: bool = False) -> list:
