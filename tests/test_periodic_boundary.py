@@ -7,7 +7,7 @@ import pytest
 
 from workbench.params import ParameterError
 from workbench.periodic import (K1_MAX_METHODS, BoundaryOptions, FoldCurveOptions, k1_max,
-                                k1_max_map)
+                                k1_max_map, splitting_function)
 
 from tests.periodic_references import half_return
 
@@ -68,3 +68,21 @@ def test_bad_method_and_options():
         k1_max(0.5, 1.0, method="simulation", options=FoldCurveOptions())
     with pytest.raises(ParameterError, match="K2_values must be > 0"):
         k1_max(0.5, -1.0)
+
+
+def test_heteroclinic_crossing_settings_are_named_checked_and_used():
+    """The manifold's event refinement takes its tolerance and step count from
+    BoundaryOptions (no literals): one step leaves the passage over theta = pi unrefined
+    (omega off by ~1e-2 at a = 0.5, K1 = K2 = 1), a looser tolerance stays within it."""
+    ref = splitting_function(0.5, 1.0, 1.0)
+    assert ref > 0                          # passes over the saddle: spinning
+    one_step = splitting_function(0.5, 1.0, 1.0, BoundaryOptions(crossing_max_iter=1))
+    assert abs(one_step - ref) > 1e-3
+    loose = splitting_function(0.5, 1.0, 1.0, BoundaryOptions(crossing_tol=1e-6))
+    assert abs(loose - ref) < 1e-5
+    with pytest.raises(ParameterError, match="crossing_tol must be > 0"):
+        BoundaryOptions(crossing_tol=0.0)
+    with pytest.raises(ParameterError, match="crossing_max_iter must be an integer"):
+        BoundaryOptions(crossing_max_iter=2.5)
+    with pytest.raises(ParameterError, match="manifold_restarts must be >= 1"):
+        BoundaryOptions(manifold_restarts=0)

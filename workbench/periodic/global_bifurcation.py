@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.params import ParameterError, check_positive
+from workbench.params import ParameterError, check_int, check_positive
 from workbench.models.sleigh import pendulum_function
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 
@@ -65,6 +65,14 @@ class BoundaryOptions:
     bracket_rel : float
         Initial relative half-width of the bracket around a continuation
         prediction (default 0.01; doubled until the sign changes).
+    crossing_tol : float
+        Tolerance on ``|omega|`` (turn) or ``|theta - pi|`` (pass) at the
+        refined first event of the manifold (default 1e-13).
+    crossing_max_iter : int
+        Newton/bisection steps of that refinement (default 30).
+    manifold_restarts : int
+        Horizons the manifold is continued from its end point while it still
+        lingers near the saddle before the splitting function fails (default 40).
     """
 
     k1_tol: float = 1e-5
@@ -75,11 +83,16 @@ class BoundaryOptions:
     sim_growth: float = 3.0
     sim_reltol: float = 1e-8
     bracket_rel: float = 0.01
+    crossing_tol: float = 1e-13
+    crossing_max_iter: int = 30
+    manifold_restarts: int = 40
 
     def __post_init__(self) -> None:
         for name in ("k1_tol", "manifold_offset", "start_offset", "sim_periods",
-                     "sim_growth", "sim_reltol", "bracket_rel"):
+                     "sim_growth", "sim_reltol", "bracket_rel", "crossing_tol"):
             check_positive(name, getattr(self, name), what="boundary-method setting")
+        for name in ("crossing_max_iter", "manifold_restarts"):
+            check_int(name, getattr(self, name), minimum=1, what="boundary-method setting")
         if not isinstance(self.manifold_grid, int) or self.manifold_grid < 16:
             raise ParameterError("manifold_grid", f"manifold_grid must be an integer >= 16 "
                                  f"(got {self.manifold_grid!r})", self.manifold_grid)
@@ -125,7 +138,7 @@ def splitting_function(a: float, K1: float, K2: float,
     # escape from the saddle takes ~ln(1/offset)/lam_u, then about half a period
     horizon = math.log(1.0 / options.manifold_offset) / lam_u + period
     steps = options.manifold_grid
-    for _ in range(40):
+    for _ in range(options.manifold_restarts):
         traj = flow.trajectory(x, p, horizon, steps)
         turned = np.nonzero(traj[1:, 1] <= 0.0)[0]
         passed = np.nonzero(traj[1:, 0] >= math.pi)[0]
@@ -134,15 +147,19 @@ def splitting_function(a: float, K1: float, K2: float,
         if k_turn < steps or k_pass < steps:
             dt = horizon / steps
             if k_turn <= k_pass:   # omega crosses 0 in (t_k, t_k+1)
-                xc, _ = flow.section_crossing(traj[k_turn], p, dt, index=1, tol=1e-13,
-                                              max_iter=30)
+                xc, _ = flow.section_crossing(traj[k_turn], p, dt, index=1,
+                                              tol=options.crossing_tol,
+                                              max_iter=options.crossing_max_iter)
                 if xc[0] < math.pi:
                     return float(xc[0] - math.pi)
             xc, _ = flow.section_crossing(traj[k_pass], p, dt, index=0, level=math.pi,
-                                          tol=1e-13, max_iter=30)
+                                          tol=options.crossing_tol,
+                                          max_iter=options.crossing_max_iter)
             return float(xc[1])
         x = traj[-1]       # still near the saddle: continue from the end point
-    raise RuntimeError("splitting function: no event; the manifold stays near the saddle")
+    raise RuntimeError(f"splitting function: no event after {options.manifold_restarts} "
+                       "horizons (BoundaryOptions.manifold_restarts); the manifold stays near "
+                       "the saddle")
 
 
 def _root_one_sided_secant(fun, lo: float, hi: float, f_lo: float, f_hi: float,
