@@ -136,7 +136,11 @@ def api_pages() -> dict[str, str]:
 
 def _write_api_pages(folder: Path) -> None:
     folder.mkdir(exist_ok=True)
-    for fname, text in api_pages().items():
+    pages = api_pages()
+    for stale in folder.glob("*.rst"):
+        if stale.name not in pages:  # the folder is generated: a page whose package is gone
+            stale.unlink()  # (e.g. left by a build of another branch) would fail the build
+    for fname, text in pages.items():
         path = folder / fname
         if not path.exists() or path.read_text(encoding="utf-8") != text:
             path.write_text(text, encoding="utf-8")  # only on change: keeps rebuilds incremental
