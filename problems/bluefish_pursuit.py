@@ -123,6 +123,11 @@ class BluefishParams:
         if self.trials_csv is not None:  # an input file is read before any work
             from workbench.pam.trials import read_trials_csv
 
+            if not self.trials_csv.strip():
+                raise ParameterError("trials_csv", "trials_csv must name a CSV file of measured "
+                                     f"trials (got {self.trials_csv!r}); leave it out (null) to "
+                                     "fit synthetic trials", self.trials_csv)
+
             read_trials_csv(self.trials_csv)
 
     def model(self) -> BluefishModel:

@@ -116,10 +116,13 @@ class EstimatorBenchmarkParams:
         check_size("n_seeds x n_steps", self.n_seeds * self.n_steps, MAX_SEED_STEPS,
                    limit_name="MAX_SEED_STEPS", unit="filter steps per estimator",
                    what="the benchmark's runs; use fewer seeds or steps")
-        for name in ("y_v_min", "y_v_max", "gamma_min", "gamma_max", "wrong_mode_phi",
-                     "wrong_mode_gamma", "converge_tol_phi", "converge_tol_y_v",
-                     "converge_tol_gamma"):
-            check_finite(name, getattr(self, name), what="a prior bound or a tolerance")
+        for name in ("y_v_min", "y_v_max", "gamma_min", "gamma_max"):
+            check_finite(name, getattr(self, name), what="a bound of the prior box")
+        for name in ("wrong_mode_phi", "wrong_mode_gamma"):
+            check_positive(name, getattr(self, name), what="a wrong-mode threshold on the median "
+                                                           "|error| of the second half")
+        for name in ("converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma"):
+            check_positive(name, getattr(self, name), what="a convergence tolerance")
         check_range("tempering", self.tempering, 1.0, None, what="the R inflation factor")
         for f in self.faults:
             if f not in FAULT_KINDS:
@@ -139,11 +142,7 @@ class EstimatorBenchmarkParams:
             if e not in names:
                 raise ParameterError("fault_estimators",
                                      f"fault_estimators entries must be in {list(names)} (got {e!r})", e)
-        try:
-            PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)
-        except ParameterError as exc:  # its keys are prior.*; here the box is top-level
-            raise ParameterError(exc.key.removeprefix("prior."),
-                                 str(exc).replace("prior.", ""), exc.value) from None
+        PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)  # its ordering
         if self.report_dir:  # an output location is checked before any work
             from workbench.io import OutputPathError, check_output_dir
 

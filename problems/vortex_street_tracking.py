@@ -75,6 +75,7 @@ class Prior:
     def __post_init__(self):
         for name in ("y_v_min", "y_v_max", "gamma_min", "gamma_max"):
             check_finite(name, getattr(self, name), what="a bound of the prior box")
+        PriorBox(self.y_v_min, self.y_v_max, self.gamma_min, self.gamma_max)  # its ordering
 
 
 @dataclass(frozen=True)
@@ -134,7 +135,6 @@ class VortexStreetTrackingParams:
         check_positive("gate_sigma", self.gate_sigma, what="the innovation gate in sd")
         for name in ("converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma"):
             check_positive(name, getattr(self, name), what="a convergence tolerance")
-        PriorBox(self.prior.y_v_min, self.prior.y_v_max, self.prior.gamma_min, self.prior.gamma_max)
         check_positive("max_grid_bytes", self.max_grid_bytes, what="the grid filter's memory budget in bytes")
         names = estimator_names(include_special=True)
         if self.estimator not in names:

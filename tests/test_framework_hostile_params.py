@@ -10,7 +10,14 @@ Two layers:
   each kind for good rather than case by case: an infinite number anywhere
   (top level, nested objects, tuple entries, matrix rows), an integer beyond
   any size (``10**12``, ``10**400``), an empty list, a ragged matrix -- each is
-  refused with a :class:`ParameterError` naming the dotted key the user wrote.
+  refused with a :class:`ParameterError` naming the dotted key the user wrote;
+* a second sweep over every field with negative numbers, zero, strings where
+  numbers belong (``"abc"``, ``"1.5"``, ``""``, ``true``), numbers where
+  strings belong, unknown and empty ``Literal`` choices, and the same inside
+  tuples and matrix rows: each is refused with a ``ParameterError`` naming the
+  dotted key, or -- for a sign or a zero -- accepted where the table
+  ``NONPOSITIVE_OK`` says why that is a valid value.  Never a traceback or
+  another exception.
 """
 
 from __future__ import annotations
@@ -236,10 +243,15 @@ def _refusal_problem(Params, path, bad) -> str | None:
     else:
         return "accepted"
     # The key is the field, an entry of it ([i], .component), or -- for a size estimate
-    # over several fields of one object -- that object, with the field named in the text.
+    # over several fields of one object -- that object, with the field named in the text,
+    # or -- for an ordering of two fields (y_v_min < y_v_max) -- the other field of the
+    # same object, with this one named in the text.
     names_field = key == dotted or key.startswith((dotted + "[", dotted + "."))
     names_object = dotted.startswith(key + ".") and dotted in text
-    if not (names_field or names_object):
+    parent, _, leaf = dotted.rpartition(".")
+    names_relation = (key.rpartition(".")[0] == parent
+                      and re.search(rf"\b{re.escape(leaf)}\b", text) is not None)
+    if not (names_field or names_object or names_relation):
         return f"names {key!r}: {text}"
     if not text.startswith(key):
         return f"message does not start with its key {key!r}: {text}"
@@ -261,3 +273,170 @@ def test_every_field_refuses_hostile_values_naming_its_key(name):
 def test_allowed_empty_lists_are_really_accepted():
     for (name, field), _why in EMPTY_ALLOWED.items():
         assert getattr(from_mapping(PROBLEMS[name].Params, {field: []}), field) == ()
+
+
+# ------------------------------------------------- every field: signs, zeros, wrong types
+
+SIGNED, ZERO = "signed", "zero"
+
+#: Fields where a negative number (SIGNED: and zero) or zero alone (ZERO) is a valid value,
+#: and why.  Every other numeric field must refuse them (any ``seed`` may be 0).
+NONPOSITIVE_OK = {
+    "bluefish-pursuit": {
+        "mu_delta": SIGNED,      # mean pursuit angle, rad: either side of the line of sight
+        "theta0": SIGNED,        # initial prey bearing, rad
+        "mu_v": SIGNED,          # means of (ln v_p, ln v_t): speeds below 1 m/s have ln v < 0
+        "kappa_delta": ZERO,     # von Mises concentration 0 is the uniform density
+        "trial_noise": ZERO,     # noise-free synthetic trials
+    },
+    "estimator-benchmark": {
+        "y_v_min": SIGNED, "y_v_max": SIGNED,  # prior bounds on a signed lateral position, m
+        "dead_reading": SIGNED,  # a stuck gauge's pressure difference, Pa (signed)
+        "dead_sensor": ZERO,     # index of the dead sensor
+        "fine_grid_seeds": ZERO,  # no fine-grid runs
+        "fault_fraction": ZERO,  # no faulty steps
+    },
+    "foil-flow": {
+        "gamma": SIGNED,         # circulation of a street vortex: its sign is its sense
+        "states": SIGNED, "figure_state": SIGNED,  # (phi, y_v, gamma, ...) are signed
+        "b": ZERO, "b_trackable": ZERO,  # an undamped foil is a valid model
+        "control_period": ZERO,  # 0 = continuous feedback (documented)
+    },
+    "observability-map": {
+        "gamma": SIGNED, "y_v_min": SIGNED, "y_v_max": SIGNED,  # signed circulation, position
+        "b": ZERO, "wall_margin": ZERO,  # undamped foil; no clearance kept
+    },
+    "observability-path": {
+        "gamma": SIGNED,
+        "b": ZERO, "wall_margin": ZERO, "start_spread": ZERO,  # no clearance; no perturbation
+        "min_sensor_vortex_distance": ZERO, "min_vortex_body_clearance": ZERO,
+        "min_vortex_trailing_edge_distance": ZERO,  # 0 = that constraint is off
+    },
+    "sensor-placement": {"gamma": SIGNED, "b": ZERO},
+    "sleigh-pursuit": {
+        "delta_star_dpp": SIGNED, "theta0": SIGNED, "prey_heading": SIGNED,  # angles, rad
+        "drift_deg_per_min": SIGNED,  # an IMU drift rate has a sense
+        "step_deg": SIGNED,      # a heading step either way (0: the hold response)
+        "v2": ZERO, "omega2": ZERO, "sweep_turn_rates": ZERO,  # a resting or straight prey
+    },
+    "vortex-street-tracking": {
+        "truth.phi0": SIGNED, "truth.y_v0": SIGNED,  # a signed phase and position
+        "prior.y_v_min": SIGNED, "prior.y_v_max": SIGNED,
+        "process_noise.q_phi": ZERO, "process_noise.q_y_v": ZERO,  # a deterministic
+        "process_noise.q_gamma": ZERO,  # component of the state
+        "control_start": ZERO,   # feedback from the first step
+    },
+    "zebrafish-escape": {
+        "mu_s": SIGNED, "mu_l": SIGNED, "mu_eta": SIGNED,  # means of logs of lengths, times
+        "rho": SIGNED, "rho0": SIGNED,  # correlation coefficients
+        "theta_escape": SIGNED,  # escape direction, rad
+        "chi": ZERO,             # v_t reached at once
+    },
+}
+
+#: String fields where the empty string is a valid value, and what it means.
+EMPTY_STRING_OK = {("estimator-benchmark", "report_dir"): "no benchmark report is written"}
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _fuzz_values(tp, default):
+    """(label, value, kind) for every sign / zero / type fuzz that fits the field.
+
+    ``kind`` is "sign" (may be accepted where SIGNED), "zero" (where SIGNED or ZERO) or
+    "type" (never accepted, but for EMPTY_STRING_OK).
+    """
+    kinds = _kinds(tp)
+    out = []
+    if kinds & {"float", "int"}:
+        integer = "float" not in kinds
+        out += [("negative", -1 if integer else -1.0, "sign"), ("zero", 0 if integer else 0.0, "zero"),
+                ("string", "abc", "type"), ("number-as-string", "1.5", "type"),
+                ("empty-string", "", "type"), ("bool", True, "type")]
+        if not integer:
+            out.append(("tiny-negative", -1e-9, "sign"))
+    if "str" in kinds:
+        out += [("empty-string", "", "type"), ("number", 3, "type"), ("list", ["a"], "type")]
+    if "literal" in kinds:
+        out += [("unknown-choice", "no-such-choice", "type"), ("empty-string", "", "type"),
+                ("number", 3, "type")]
+    if "bool" in kinds:
+        out += [("string", "yes", "type"), ("number", 1, "type")]
+    if "tuple" in kinds and isinstance(default, list):
+        out += [("string", "abc", "type"), ("empty-string", "", "type")]
+        if default and all(_is_number(x) for x in default):
+            neg = -1.0 if any(isinstance(x, float) for x in default) else -1
+            out += [("negative-entry", default[:-1] + [neg], "sign"),
+                    ("zero-entry", default[:-1] + [0 * neg], "zero"),
+                    ("string-entry", default[:-1] + ["abc"], "type")]
+        if default and all(isinstance(x, str) for x in default):
+            out += [("empty-string-entry", default[:-1] + [""], "type"),
+                    ("unknown-entry", default[:-1] + ["no-such-choice"], "type"),
+                    ("number-entry", default[:-1] + [3], "type")]
+        if default and all(isinstance(x, list) and x and all(map(_is_number, x)) for x in default):
+            out += [("negative-in-row", [default[0][:-1] + [-1.0]] + default[1:], "sign"),
+                    ("zero-in-row", [default[0][:-1] + [0.0]] + default[1:], "zero"),
+                    ("string-in-row", [default[0][:-1] + ["abc"]] + default[1:], "type")]
+        if default and all(isinstance(x, dict) for x in default):
+            out.append(("string-entry", ["abc"] + default[1:], "type"))
+    return out
+
+
+def _fuzz_cases(name):
+    problem = PROBLEMS[name]
+    default = to_dict(problem.Params())
+    for path, tp in _leaves(problem.Params):
+        value = default
+        for k in path:
+            value = value[k]
+        for label, bad, kind in _fuzz_values(tp, value):
+            yield path, label, bad, kind
+
+
+def _acceptable(name: str, dotted: str, label: str, kind: str) -> bool:
+    """May ``from_mapping`` accept this fuzz value (see NONPOSITIVE_OK, EMPTY_STRING_OK)?"""
+    allowed = NONPOSITIVE_OK.get(name, {}).get(dotted)
+    if kind == "sign":
+        return allowed == SIGNED
+    if kind == "zero":
+        return allowed in (SIGNED, ZERO) or dotted.rpartition(".")[2] in NOT_SIZES
+    return label == "empty-string" and (name, dotted) in EMPTY_STRING_OK
+
+
+@pytest.mark.parametrize("name", list(PROBLEMS))
+def test_every_field_refuses_signs_zeros_and_wrong_types_naming_its_key(name):
+    Params = PROBLEMS[name].Params
+    cases = list(_fuzz_cases(name))
+    assert len(cases) >= 40
+    defects = []
+    for path, label, bad, kind in cases:
+        dotted = ".".join(path)
+        problem = _refusal_problem(Params, path, bad)
+        if problem is None or (problem == "accepted" and _acceptable(name, dotted, label, kind)):
+            continue
+        defects.append((dotted, label, bad, problem))
+    assert not defects, defects
+
+
+def test_nonpositive_table_lists_only_fields_that_accept():
+    """Every NONPOSITIVE_OK entry is a real field that takes what the table says."""
+    for name, fields in NONPOSITIVE_OK.items():
+        Params = PROBLEMS[name].Params
+        leaves = {".".join(path): tp for path, tp in _leaves(Params)}
+        default = to_dict(Params())
+        for dotted, allowed in fields.items():
+            assert dotted in leaves, (name, dotted)
+            value = default
+            for k in dotted.split("."):
+                value = value[k]
+            fuzz = {label: bad for label, bad, _ in _fuzz_values(leaves[dotted], value)}
+            probe = [fuzz[k] for k in ("zero", "zero-entry", "zero-in-row") if k in fuzz]
+            if allowed == SIGNED:
+                probe = [fuzz[k] for k in ("negative", "tiny-negative", "negative-entry",
+                                           "negative-in-row") if k in fuzz]
+            assert probe, (name, dotted)
+            accepted = [b for b in probe
+                        if _refusal_problem(Params, tuple(dotted.split(".")), b) == "accepted"]
+            assert accepted, (name, dotted, allowed, probe)

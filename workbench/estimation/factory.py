@@ -90,12 +90,16 @@ class PriorBox:
     gamma_max: float
 
     def __post_init__(self) -> None:
+        # Keys are the local field names (from_mapping prefixes a nested box's, "prior.").
         if not (self.y_v_min < self.y_v_max):
-            raise ParameterError("prior.y_v_min", f"prior.y_v_min must be < prior.y_v_max "
+            raise ParameterError("y_v_min", f"y_v_min must be < y_v_max "
                                  f"(got {self.y_v_min!r} >= {self.y_v_max!r})", self.y_v_min)
-        if not (0.0 < self.gamma_min < self.gamma_max):
-            raise ParameterError("prior.gamma_min", f"prior needs 0 < gamma_min < gamma_max "
-                                 f"(got {self.gamma_min!r}, {self.gamma_max!r})", self.gamma_min)
+        if not (self.gamma_min > 0.0):
+            raise ParameterError("gamma_min", f"gamma_min must be > 0 (got {self.gamma_min!r}); "
+                                 "the vortex strength gamma is positive (§5.2.2)", self.gamma_min)
+        if not (self.gamma_max > self.gamma_min):
+            raise ParameterError("gamma_max", f"gamma_max must be > gamma_min (got "
+                                 f"{self.gamma_max!r} <= {self.gamma_min!r})", self.gamma_max)
 
     @property
     def lower(self) -> np.ndarray:
