@@ -12,7 +12,8 @@ bifurcation maps, observability maps, estimator benchmarks) calls
   them (:mod:`workbench.sweeps.workers`);
 * a dask scheduler address such as ``"tcp://127.0.0.1:8786"`` — a
   ``dask.distributed`` cluster (``pip install '.[cluster]'``), which must
-  answer within ``CONNECT_TIMEOUT_S``;
+  answer within ``CONNECT_TIMEOUT_S``; a stopped sweep cancels its queued
+  tasks there (:class:`ClusterExecutor`);
 * ``None`` — the ``WORKBENCH_CLUSTER`` environment variable if set, else
   local processes;
 * or an ``Executor`` instance you manage yourself.
@@ -22,23 +23,44 @@ same numbers locally and on a cluster (workers must seed their own
 ``numpy.random.Generator`` from the item, never from global state).  Inside
 :func:`workbench.sweeps.interrupts.signals_handled` (every CLI run) a
 SIGINT/SIGTERM stops the sweep between two results at the latest.
+
+Importing this package is cheap (the console script imports
+:mod:`workbench.sweeps.interrupts` before its signal handlers exist): the
+executor machinery (:mod:`concurrent.futures`, :mod:`multiprocessing`,
+sockets) is loaded on first use of one of its names.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Iterable
-from concurrent.futures import Executor, as_completed
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from workbench.sweeps import interrupts
-from workbench.sweeps.executors import (CONNECT_TIMEOUT_S, DASK_SCHEMES, ENV_CLUSTER,
-                                        ClusterUnreachableError, ExecutorSpec,
-                                        ExecutorSpecError, SerialExecutor, WorkerPool,
-                                        make_executor, parse_executor_spec)
 
-__all__ = ["ENV_CLUSTER", "DASK_SCHEMES", "CONNECT_TIMEOUT_S", "ClusterUnreachableError",
-           "ExecutorSpec", "ExecutorSpecError", "SerialExecutor", "WorkerPool",
-           "make_executor", "parse_executor_spec", "run_sweep"]
+if TYPE_CHECKING:  # pragma: no cover
+    from concurrent.futures import Executor
+
+    from workbench.sweeps.executors import ExecutorSpec
+
+#: Names re-exported from :mod:`workbench.sweeps.executors`, imported on first access.
+_EXECUTOR_NAMES = ("ENV_CLUSTER", "DASK_SCHEMES", "CONNECT_TIMEOUT_S", "ClusterUnreachableError",
+                   "ExecutorSpec", "ExecutorSpecError", "SerialExecutor", "WorkerPool",
+                   "ClusterExecutor", "make_executor", "parse_executor_spec")
+
+__all__ = [*_EXECUTOR_NAMES, "run_sweep"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXECUTOR_NAMES:
+        value = getattr(importlib.import_module("workbench.sweeps.executors"), name)
+        globals()[name] = value  # later look-ups are plain attribute reads
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
 
 
 def run_sweep(fn: Callable[[Any], Any], items: Iterable[Any], *,
@@ -66,10 +88,16 @@ def run_sweep(fn: Callable[[Any], Any], items: Iterable[Any], *,
     -------
     list
         ``[fn(item) for item in items]``, computed on the executor. The first
-        exception raised by a worker is re-raised here (and the other tasks
-        are cancelled; a local pool's workers are killed).
+        exception raised by a worker is re-raised here, and so is an
+        interrupt; either way the sweep's other tasks are cancelled first (a
+        local pool's workers are killed; a cluster's queued tasks are
+        cancelled there in one message, see :class:`ClusterExecutor`).
     """
+    from concurrent.futures import as_completed
+
     from tqdm.auto import tqdm
+
+    from workbench.sweeps.executors import cancel_futures, make_executor
 
     if isinstance(chunksize, bool) or not isinstance(chunksize, int) or chunksize < 1:
         raise ValueError(f"chunksize must be an integer >= 1 (got {chunksize!r})")
@@ -92,8 +120,7 @@ def run_sweep(fn: Callable[[Any], Any], items: Iterable[Any], *,
                     results[k] = fut.result()
                     bar.update(len(chunks[k]))
         except BaseException:
-            for fut in futures:
-                fut.cancel()
+            cancel_futures(ex, list(futures))
             raise
     interrupts.check()
     return [r for chunk in results for r in chunk]

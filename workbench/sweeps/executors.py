@@ -7,7 +7,9 @@ Executor specs (``--executor``, ``WORKBENCH_CLUSTER``, ``RunContext.executor``):
   processes (default: the number of cores; ``1 <= N <=`` :data:`MAX_WORKERS`);
 * ``"SCHEME://HOST[:PORT]"`` with a dask.distributed scheme (:data:`DASK_SCHEMES`),
   e.g. ``"tcp://127.0.0.1:8786"`` -- a dask scheduler, which must answer
-  within :data:`CONNECT_TIMEOUT_S` seconds.
+  within :data:`CONNECT_TIMEOUT_S` seconds; sweeps run there through a
+  :class:`ClusterExecutor`, whose queued tasks are cancelled on the cluster
+  when a sweep stops early.
 
 Anything else is an :class:`ExecutorSpecError` listing these forms; a
 scheduler that does not answer is a :class:`ClusterUnreachableError`.  Both
@@ -17,6 +19,7 @@ are user errors (the CLI exits with status 2).
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import re
 import socket
@@ -24,15 +27,17 @@ import threading
 import weakref
 from collections.abc import Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import wait as wait_for
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from workbench.sweeps import interrupts
 from workbench.sweeps.workers import init_worker
 
 __all__ = ["ENV_CLUSTER", "DASK_SCHEMES", "CONNECT_TIMEOUT_S", "MAX_WORKERS", "VALID_FORMS",
            "ExecutorSpecError", "ClusterUnreachableError", "ExecutorSpec", "SerialExecutor",
-           "WorkerPool", "parse_executor_spec", "make_executor"]
+           "WorkerPool", "ClusterExecutor", "parse_executor_spec", "make_executor",
+           "cancel_futures"]
 
 #: Environment variable naming the default executor (usually a dask scheduler address).
 ENV_CLUSTER = "WORKBENCH_CLUSTER"
@@ -184,6 +189,130 @@ def _kill_live_pools() -> None:
 interrupts.add_cleanup(_kill_live_pools)
 
 
+_LIVE_CLUSTER_EXECUTORS: weakref.WeakSet = weakref.WeakSet()
+
+
+class ClusterExecutor(Executor):
+    """Sweep tasks on a connected ``distributed.Client``, cancellable on the cluster.
+
+    :meth:`submit` returns a :class:`concurrent.futures.Future` (what
+    :func:`~workbench.sweeps.run_sweep` and ``as_completed`` wait on) for a
+    task submitted with ``pure=False``: its key is its own, shared with no
+    other client, so cancelling it touches nobody else's work.
+    :meth:`cancel` cancels a sweep's unfinished tasks on the cluster in one
+    ``client.cancel`` message, so its queued tasks never start, also when
+    the client outlives the sweep (an executor you hold yourself).
+
+    What no client can do: stop a task that is already *executing* on a
+    worker.  dask runs it in a worker thread to its end (there is no safe way
+    to interrupt a thread, and killing the worker would also kill other
+    clients' tasks); its result is then dropped.  A stopped sweep therefore
+    costs the cluster at most one task duration per busy worker thread.
+
+    Parameters
+    ----------
+    client : distributed.Client
+        A connected client; the executor never closes it.
+    """
+
+    def __init__(self, client):
+        self.client = client
+        self._tasks: dict[Future, Any] = {}  # unfinished: our future -> its dask future
+        self._lock = threading.Lock()
+        _LIVE_CLUSTER_EXECUTORS.add(self)
+
+    def submit(self, fn, /, *args, **kwargs):  # noqa: D102 - Executor API
+        fut: Future = Future()
+        task = self.client.submit(fn, *args, pure=False, **kwargs)
+        with self._lock:
+            self._tasks[fut] = task
+        fut.add_done_callback(self._cancelled_by_caller)
+        task.add_done_callback(functools.partial(self._settle, fut))
+        return fut
+
+    @property
+    def n_pending(self) -> int:
+        """Tasks submitted and neither finished nor cancelled."""
+        with self._lock:
+            return len(self._tasks)
+
+    def _settle(self, fut: Future, task) -> None:
+        """Carry a finished dask task's outcome to its future (dask's callback thread)."""
+        with self._lock:
+            if self._tasks.pop(fut, None) is None:
+                return  # cancelled by us meanwhile
+        with contextlib.suppress(Exception):  # the future may have been cancelled just now
+            if task.status == "finished":
+                try:
+                    value = task.result()
+                except BaseException as exc:  # the data was lost (a worker died)
+                    fut.set_exception(exc)
+                else:
+                    fut.set_result(value)
+            elif task.status == "error":
+                fut.set_exception(task.exception().with_traceback(task.traceback()))
+            else:  # cancelled on the cluster (another client, a scheduler restart)
+                fut.cancel()
+                fut.set_running_or_notify_cancel()  # wakes wait() / as_completed()
+
+    def _cancelled_by_caller(self, fut: Future) -> None:
+        if fut.cancelled():
+            self.cancel([fut])
+
+    def cancel(self, futures) -> int:
+        """Cancel ``futures`` (from :meth:`submit`) and their unfinished tasks on the cluster.
+
+        One ``client.cancel`` message for all of them.
+
+        Returns
+        -------
+        int
+            How many tasks were still unfinished and are now cancelled.
+        """
+        futures = list(futures)
+        with self._lock:
+            tasks = [self._tasks.pop(f) for f in futures if f in self._tasks]
+        for f in futures:
+            f.cancel()
+        if tasks:
+            with contextlib.suppress(Exception):  # a closing client takes its tasks with it
+                self.client.cancel(tasks)
+        return len(tasks)
+
+    def cancel_pending(self) -> int:
+        """Cancel every unfinished task of this executor (see :meth:`cancel`)."""
+        with self._lock:
+            futures = list(self._tasks)
+        return self.cancel(futures)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Cancel (``cancel_futures``) or wait for (``wait``) the unfinished tasks."""
+        if cancel_futures:
+            self.cancel_pending()
+        if wait:
+            with self._lock:
+                futures = list(self._tasks)
+            wait_for(futures)
+        _LIVE_CLUSTER_EXECUTORS.discard(self)
+
+
+def cancel_futures(executor: Executor, futures) -> None:
+    """Cancel a stopped sweep's futures: on a :class:`ClusterExecutor` in one message, else each."""
+    if isinstance(executor, ClusterExecutor):
+        executor.cancel(futures)
+    else:
+        for fut in futures:
+            fut.cancel()
+
+
+def _cancel_cluster_tasks() -> None:
+    for ex in list(_LIVE_CLUSTER_EXECUTORS):
+        ex.cancel_pending()
+
+
+interrupts.add_cleanup(_cancel_cluster_tasks)
+
+
 #: Port of a dask scheduler address given without one.
 DEFAULT_SCHEDULER_PORT = 8786
 
@@ -268,7 +397,8 @@ def make_executor(spec: str | ExecutorSpec | Executor | None = None) -> Iterator
     ``None`` reads ``WORKBENCH_CLUSTER``, else local processes.  An
     ``Executor`` passed in is yielded as is and not shut down.  Leaving on an
     exception (an interrupt, a worker error) kills a local pool's workers and
-    cancels a cluster's pending tasks instead of waiting for them.
+    cancels a cluster's queued tasks (:class:`ClusterExecutor`) instead of
+    waiting for them.
     """
     if isinstance(spec, Executor):
         yield spec
@@ -290,8 +420,13 @@ def make_executor(spec: str | ExecutorSpec | Executor | None = None) -> Iterator
         _LIVE_POOLS.discard(pool)
     else:
         client = _connect(spec)
+        executor = ClusterExecutor(client)
         try:
-            yield client.get_executor()
+            yield executor
+        except BaseException:
+            executor.cancel_pending()
+            raise
         finally:
+            executor.shutdown(wait=False)
             with contextlib.suppress(Exception):
                 client.close(timeout=KILL_JOIN_S)
