@@ -9,29 +9,38 @@ Exit status:
   invalid parameter, unreadable / non-UTF-8 / malformed parameter file, an
   output location that cannot be written, an executor spec that is not one of
   the accepted forms, a dask scheduler that does not answer;
-* 130 / 143 -- SIGINT / SIGTERM: the run and its workers stop within 2 s
-  and nothing is written (a signal arriving while the results are being
-  committed is honoured right after the commit, so files are whole).
+* 130 / 143 -- SIGINT / SIGTERM at any moment: the run and its workers stop
+  within 2 s and nothing is written (a signal arriving while the results are
+  being committed is honoured right after the commit, so files are whole).
 
 Every user error is one line on stderr, no traceback.
+
+The files a run was asked to write (``--json``, the figures of ``--plots``,
+the report set :data:`REPORT_ENTRIES` of ``reproduce --out``) are, after the
+run, this run's -- whole -- or absent: a run that ends without writing them
+(interrupted, or failed once its work began) removes what an earlier run
+left there and says so on stderr (``removed ...``), so that an old result is
+never taken for this run's.  A run refused by the up-front checks (exit 2)
+touches nothing.  The report is written into a scratch folder inside
+``--out`` and renamed into place entry by entry with signals held, so it is
+never a mix of two runs.  See :class:`workbench.io.RunOutputs`.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import os
 import sys
-import traceback
-from pathlib import Path
 
-# Only light modules here (no numpy): the console script installs the signal
-# handlers first, and everything heavy is imported after that.
-from workbench.sweeps import (ENV_CLUSTER, ClusterUnreachableError, ExecutorSpecError,
-                              make_executor, parse_executor_spec)
+# Only light modules here: the console script (workbench.__main__) records signals from
+# its first line, and the CLI installs its handlers before importing anything heavy.
 from workbench.sweeps import interrupts
 
-__all__ = ["main", "console_main", "load_params_file", "user_errors"]
+__all__ = ["main", "console_main", "load_params_file", "user_errors", "REPORT_ENTRIES"]
+
+#: The entries of a ``reproduce --out`` folder that make one report, replaced together
+#: (in this order: the figures first, the page that shows them last).
+REPORT_ENTRIES = ("figures", "results.json", "report.md", "index.html")
 
 
 def discover_problems():
@@ -46,12 +55,13 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from workbench.io import InputFileError, OutputPathError
     from workbench.params import ParameterError
     from workbench.problem import UnknownProblemError
+    from workbench.sweeps import ClusterUnreachableError, ExecutorSpecError
 
     return (ParameterError, UnknownProblemError, InputFileError, OutputPathError,
             ExecutorSpecError, ClusterUnreachableError)
 
 
-def load_params_file(path: str | Path, Params: type):
+def load_params_file(path, Params: type):
     """Read a ``--params`` JSON object and build ``Params`` from it.
 
     Raises
@@ -80,6 +90,8 @@ def _one_line(exc: BaseException) -> str:
 @contextlib.contextmanager
 def _run_executor(args):
     """The run's executor, checked before any work: a parsed spec, or a connected cluster."""
+    from workbench.sweeps import ENV_CLUSTER, ExecutorSpecError, make_executor, parse_executor_spec
+
     if args.cluster and args.executor:
         raise ExecutorSpecError("give --cluster or --executor, not both")
     if args.cluster:
@@ -99,11 +111,13 @@ def _run_executor(args):
         yield spec
 
 
-def _add_run_options(p: argparse.ArgumentParser) -> None:
+def _add_run_options(p) -> None:
+    import argparse
+
     p.add_argument("--quick", action="store_true", help="smoke-sized run (< ~30 s per problem)")
     p.add_argument("--cluster", metavar="ADDRESS",
-                   help=f"run sweeps on a dask.distributed scheduler, e.g. tcp://HOST:8786 "
-                        f"(default: ${ENV_CLUSTER})")
+                   help="run sweeps on a dask.distributed scheduler, e.g. tcp://HOST:8786 "
+                        "(default: $WORKBENCH_CLUSTER)")
     p.add_argument("--executor", metavar="SPEC",
                    help="'serial', 'processes', 'processes:N' or a dask address "
                         "'tcp://HOST:PORT' (default: local processes)")
@@ -112,7 +126,10 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="show the traceback of an unexpected error")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    """The ``argparse`` parser of the ``workbench`` command line."""
+    import argparse
+
     parser = argparse.ArgumentParser(
         prog="workbench",
         description="Bioinspired underwater pursuit workbench (Free 2019): "
@@ -139,7 +156,60 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _cmd_list(args) -> int:
+def _figure_source(name: str) -> str:
+    """The PNG text that marks the figures ``solve NAME --plots`` writes (io.PNG_SOURCE_KEY)."""
+    return f"workbench solve {name}"
+
+
+def _outputs_of(args):
+    """The result files the command line asks for (a :class:`workbench.io.RunOutputs`)."""
+    from workbench.io import RunOutputs
+
+    outputs = RunOutputs()
+    if args.command == "solve":
+        if args.json:
+            outputs.claim_file(args.json)
+        if args.plots:
+            outputs.claim_figures(args.plots, _figure_source(args.name))
+    elif args.command == "reproduce" and args.out:
+        outputs.claim_set(args.out, REPORT_ENTRIES)
+    return outputs
+
+
+def _say_removed(paths, why: str) -> None:
+    if paths:
+        listed = ", ".join(f"{p}/" if p.is_dir() else str(p) for p in paths)
+        print(f"removed {listed} ({why})", file=sys.stderr, flush=True)
+
+
+#: Why an earlier run's files were removed, as said on stderr.
+_STALE = "left by an earlier run; this run ended without writing its own"
+
+
+@contextlib.contextmanager
+def _stale_outputs_removed(outputs):
+    """Leave the claimed paths holding this run's results or nothing (see the module doc).
+
+    On the way out -- an interrupt at any moment, a failure once the work began
+    (``outputs.armed``), or an end that did not commit a claimed path -- whatever
+    an earlier run left at them is removed; a refusal of the up-front checks
+    touches nothing.  The interrupt deadline does the same if the main thread
+    cannot unwind in time.
+    """
+    unregister = interrupts.add_cleanup(lambda: _say_removed(outputs.discard(), _STALE))
+    try:
+        yield
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt) or interrupts.received() is not None or outputs.armed:
+            _say_removed(outputs.discard(), _STALE)
+        raise
+    else:
+        _say_removed(outputs.discard(), _STALE)
+    finally:
+        unregister()
+
+
+def _cmd_list(args, outputs) -> int:
     problems = discover_problems()
     width = max((len(n) for n in problems), default=4)
     for name, prob in problems.items():
@@ -147,9 +217,8 @@ def _cmd_list(args) -> int:
     return 0
 
 
-def _cmd_solve(args) -> int:
-    from workbench.io import (atomic_write_bytes, atomic_write_text, check_output_dir,
-                              check_output_file, to_json_text)
+def _cmd_solve(args, outputs) -> int:
+    from workbench.io import check_output_dir, check_output_file, to_json_text
     from workbench.problem import RunContext, get_problem
 
     # Everything the user gave is checked before any work (the cluster first: it is
@@ -164,6 +233,7 @@ def _cmd_solve(args) -> int:
 
         problem = get_problem(args.name, discover_problems())
         params = load_params_file(args.params, problem.Params) if args.params else problem.Params()
+        outputs.armed = True  # the checks passed: from here on the run owns its outputs
         ctx = RunContext(quick=args.quick, executor=executor, progress=not args.no_progress)
         record = run_problem(problem, params, ctx, make_figures=args.plots is not None)
     # Render every output in memory; then commit them together.
@@ -173,7 +243,7 @@ def _cmd_solve(args) -> int:
         from workbench.reporting.figures import close, png_bytes
 
         for name, fig in record.figures.items():
-            pngs[Path(args.plots) / f"{name}.png"] = png_bytes(fig)
+            pngs[name] = png_bytes(fig)
             close(fig)
     title = f"{problem.name} ({problem.section}){' [quick]' if args.quick else ''}"
     print(comparison_table(record.rows, title=title))
@@ -186,21 +256,24 @@ def _cmd_solve(args) -> int:
           f"({n_fail} failing rows; solve {record.timings['solve_s']:.2f} s)")
     if not record.result.success:
         print(f"solve failed: {_one_line(record.result.message)}", file=sys.stderr)
+    written, removed = [], []
     with interrupts.deferred():
         if json_text is not None:
-            atomic_write_text(args.json, json_text)
-        for path, data in pngs.items():
-            atomic_write_bytes(path, data)
-    if json_text is not None:
-        print(f"wrote {args.json}")
-    for path in pngs:
+            written.append(outputs.write_file(args.json, json_text))
+        if args.plots is not None:
+            figs, removed = outputs.write_figures(args.plots, pngs, _figure_source(args.name))
+            written += figs
+    for path in written:
         print(f"wrote {path}")
+    _say_removed(removed, "an earlier run's figure of this problem that this run does not make")
     if not record.result.success:
         return 1
     return 1 if (args.strict and n_fail) else 0
 
 
-def _cmd_reproduce(args) -> int:
+def _cmd_reproduce(args, outputs) -> int:
+    from pathlib import Path
+
     from workbench.io import check_output_dir
     from workbench.problem import RunContext, get_problem
 
@@ -215,6 +288,7 @@ def _cmd_reproduce(args) -> int:
         problems = discover_problems()
         if args.only:
             problems = {n: get_problem(n, problems) for n in args.only}
+        outputs.armed = True  # the checks passed: from here on the run owns its report
         ctx = RunContext(quick=args.quick, executor=executor, progress=not args.no_progress)
         for name, problem in tqdm(problems.items(), desc="problems", disable=args.no_progress,
                                   dynamic_ncols=True):
@@ -226,9 +300,14 @@ def _cmd_reproduce(args) -> int:
                 interrupts.check()  # ... but an interrupt it was turned into ends the run
                 failures.append(ProblemFailure(name, problem.section,
                                                f"{type(exc).__name__}: {_one_line(exc)}",
-                                               traceback.format_exc()))
+                                               _traceback_text()))
+    # The whole report is written aside, then renamed into place with signals held.
+    staging = outputs.staging(args.out)
+    staged = write_report(records, failures, staging, quick=args.quick, versions=versions())
     with interrupts.deferred():
-        paths = write_report(records, failures, args.out, quick=args.quick, versions=versions())
+        removed = outputs.swap_in(staging, args.out, REPORT_ENTRIES)
+    paths = {key: Path(args.out) / path.relative_to(staging) for key, path in staged.items()}
+    _say_removed(removed, "an earlier run's report entry that this report does not have")
     for rec in records:
         n_fail = sum(r.passed is False for r in rec.rows)
         print(f"{rec.problem.name:<28} {'pass' if rec.passed else 'FAIL'}  "
@@ -239,32 +318,63 @@ def _cmd_reproduce(args) -> int:
     return 1 if failures or any(not r.result.success for r in records) else 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``workbench`` console script (see the module docstring)."""
+def _traceback_text() -> str:
+    """The traceback of the exception being handled, as text."""
+    import traceback
+
+    return traceback.format_exc()
+
+
+def main(argv: list[str] | None = None, *, early_signal: int | None = None) -> int:
+    """Entry point of the ``workbench`` command line (see the module docstring).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+    early_signal : int, optional
+        A signal received before the handlers were installed (the console
+        entry records them): honoured like one received now.
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv
     commands = {"list": _cmd_list, "solve": _cmd_solve, "reproduce": _cmd_reproduce}
-    try:
-        with interrupts.signals_handled():
-            args = build_parser().parse_args(argv)
-            return commands[args.command](args)
-    except BaseException as exc:
-        return _report(exc, debug)
+    with interrupts.signals_handled():
+        try:
+            # Signals are only recorded until the run knows which files it owns ...
+            with interrupts.held():
+                interrupts.adopt(early_signal)
+                args = build_parser().parse_args(argv)
+                outputs = _outputs_of(args)
+            with _stale_outputs_removed(outputs):
+                interrupts.check()  # ... and honoured from here on
+                return commands[args.command](args, outputs)
+        except BaseException as exc:
+            return _report(exc, debug)
 
 
 def _report(exc: BaseException, debug: bool) -> int:
     """The top-level handler: the exit status of ``exc`` and its one line on stderr."""
     if isinstance(exc, SystemExit):  # argparse: usage errors (2) and --help (0)
         raise exc
-    if isinstance(exc, interrupts.Interrupted):
-        print(f"{exc}; stopped", file=sys.stderr)
-        return exc.exit_code
-    if isinstance(exc, KeyboardInterrupt):
-        print("interrupted; stopped", file=sys.stderr)
-        return 130
+    if isinstance(exc, KeyboardInterrupt) or interrupts.received() is not None:
+        # Also whatever a library made of the interrupt (numpy's import reports one raised
+        # in its initialisation as "ImportError: initialization failed").
+        import signal
+
+        interrupted = interrupts.Interrupted(interrupts.received() or signal.SIGINT)
+        print(f"{interrupted}; stopped", file=sys.stderr)
+        return interrupted.exit_code
     if not isinstance(exc, Exception):
         raise exc
     if debug:
+        import traceback
+
         traceback.print_exception(exc)
     if isinstance(exc, user_errors()):
         print(f"error: {_one_line(exc)}", file=sys.stderr)
@@ -278,7 +388,7 @@ def _report(exc: BaseException, debug: bool) -> int:
     return 1
 
 
-def console_main() -> None:
+def console_main(early: list[int] | None = None) -> None:
     """The console script: :func:`main`, then an immediate exit with its status.
 
     The handlers stay installed until the process ends, and it ends by
@@ -286,11 +396,18 @@ def console_main() -> None:
     the loaded libraries (about a second after a large solve) is skipped, so a
     signal can neither arrive unhandled in it nor make the stop take longer than
     2 s.  A signal received at any moment of the run gives 128 + its number.
+
+    Parameters
+    ----------
+    early : list of int, optional
+        Signals recorded before this was called (:mod:`workbench.__main__`
+        records them from the interpreter's first line of workbench code);
+        the first is honoured.
     """
     code = 1
     with interrupts.signals_handled():
         try:
-            code = main()
+            code = main(early_signal=early[0] if early else None)
         except KeyboardInterrupt as exc:  # a signal between main's return and here
             code = getattr(exc, "exit_code", 130)
         except SystemExit as exc:  # argparse: --help (0) and usage errors (2)

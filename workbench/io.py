@@ -6,6 +6,12 @@ destination folder, flushed to disk, given the mode the user's umask asks
 for, and moved over the destination with :func:`os.replace`, so an
 interrupted run never leaves a half-written file.
 
+A run's result files are owned by a :class:`RunOutputs`: afterwards each is
+this run's, whole, or absent -- a run that ends without writing its results
+(interrupted, failed) removes an earlier run's files at those paths instead
+of leaving them to be mistaken for its own (make's ``.DELETE_ON_ERROR``),
+and a set of files read together (a report) is replaced whole.
+
 Every output location is checked before any work with
 :func:`check_output_file` / :func:`check_output_dir` (a folder where a file
 is wanted, a path below a file, a folder nobody may write to:
@@ -29,12 +35,14 @@ import dataclasses
 import json
 import math
 import os
+import shutil
+import struct
 import tempfile
+import threading
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 __all__ = [
     "InputFileError",
@@ -51,6 +59,10 @@ __all__ = [
     "to_json_text",
     "to_jsonable",
     "from_jsonable_float",
+    "PNG_SOURCE_KEY",
+    "png_with_text",
+    "png_text",
+    "RunOutputs",
 ]
 
 
@@ -358,6 +370,7 @@ def to_jsonable(obj: Any) -> Any:
     Non-finite floats become ``"inf"``, ``"-inf"`` or ``"nan"``; complex
     numbers become ``{"re": ..., "im": ...}``.
     """
+    import numpy as np  # here, not at the top: the CLI imports this module before numpy
     if obj is None or isinstance(obj, (bool, str)):
         return obj
     if isinstance(obj, (np.bool_,)):
@@ -394,3 +407,232 @@ def from_jsonable_float(x: Any) -> float:
             return table[x]
         raise ValueError(f"not an encoded float: {x!r}")
     return float(x)
+
+
+# --------------------------------------------------------------------------
+# PNG text chunks: which run wrote a figure
+# --------------------------------------------------------------------------
+
+#: PNG ``tEXt`` keyword naming what wrote a figure (``workbench solve NAME``), so that
+#: the figures of an earlier run can be told from a user's own files in the same folder.
+PNG_SOURCE_KEY = "workbench-source"
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return (struct.pack(">I", len(data)) + kind + data
+            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+
+def png_with_text(data: bytes, key: str, value: str) -> bytes:
+    """``data`` (a PNG) with a ``tEXt`` chunk ``key: value`` right after its header.
+
+    Raises
+    ------
+    ValueError
+        ``data`` is not a PNG, or ``key`` / ``value`` are not Latin-1 (``key``:
+        1 to 79 characters, no NUL).
+    """
+    if not data.startswith(_PNG_SIGNATURE) or data[12:16] != b"IHDR":
+        raise ValueError("not a PNG image")
+    k, v = key.encode("latin-1"), value.encode("latin-1")
+    if not 1 <= len(k) <= 79 or b"\0" in k + v:
+        raise ValueError(f"invalid PNG text keyword {key!r}")
+    end_of_header = 8 + 12 + struct.unpack(">I", data[8:12])[0]
+    return data[:end_of_header] + _png_chunk(b"tEXt", k + b"\0" + v) + data[end_of_header:]
+
+
+def png_text(path: str | os.PathLike) -> dict[str, str]:
+    """The ``tEXt`` entries before the image data of the PNG at ``path``.
+
+    Only chunk headers are read up to the first ``IDAT``; a file that is not a
+    PNG (or cannot be read) gives ``{}``.
+    """
+    out: dict[str, str] = {}
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(8) != _PNG_SIGNATURE:
+                return out
+            while True:
+                head = fh.read(8)
+                if len(head) < 8:
+                    return out
+                length, kind = struct.unpack(">I", head[:4])[0], head[4:]
+                if kind in (b"IDAT", b"IEND"):
+                    return out
+                if kind == b"tEXt" and length <= 1 << 16:
+                    key, _, value = fh.read(length).partition(b"\0")
+                    out[key.decode("latin-1")] = value.decode("latin-1")
+                    fh.seek(4, os.SEEK_CUR)
+                else:
+                    fh.seek(length + 4, os.SEEK_CUR)
+    except OSError:
+        return out
+
+
+# --------------------------------------------------------------------------
+# The result files of one run
+# --------------------------------------------------------------------------
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        try:
+            os.unlink(path)
+        except FileNotFoundError:
+            pass
+
+
+class RunOutputs:
+    """The result files one run was asked to write: afterwards this run's (whole), or absent.
+
+    A run declares what it owns before any work -- a file (:meth:`claim_file`,
+    ``--json``), the figures of one source in a folder (:meth:`claim_figures`,
+    ``--plots``; told apart from a user's own files by their PNG text
+    :data:`PNG_SOURCE_KEY`), or a set of entries of a folder that are read
+    together (:meth:`claim_set`, a report) -- and commits them with
+    :meth:`write_file`, :meth:`write_figures` or :meth:`swap_in` (written
+    into :meth:`staging` first, then renamed into place).  A run that ends
+    without committing calls :meth:`discard`: whatever an earlier run left at
+    the claimed paths is removed (and named), so nobody mistakes it for this
+    run's result.  Committed paths are never removed.  Thread-safe (the
+    interrupt deadline may discard while the main thread unwinds).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (d / "out.json").write_text('{"old": true}')
+    >>> outputs = RunOutputs()
+    >>> outputs.claim_file(d / "out.json")
+    >>> [p.name for p in outputs.discard()]  # the run ended without a result
+    ['out.json']
+    >>> (d / "out.json").exists()
+    False
+    """
+
+    def __init__(self) -> None:
+        self._files: list[Path] = []
+        self._figures: list[tuple[Path, str]] = []
+        self._sets: list[tuple[Path, tuple[str, ...]]] = []
+        self._committed: set[Path] = set()
+        self._scratch: list[Path] = []
+        self._lock = threading.RLock()
+        #: Set once the up-front checks passed: from then on any failure discards.
+        self.armed = False
+
+    def claim_file(self, path: str | os.PathLike) -> None:
+        """Own the result file ``path``."""
+        self._files.append(Path(path))
+
+    def claim_figures(self, folder: str | os.PathLike, source: str) -> None:
+        """Own the PNGs in ``folder`` whose :data:`PNG_SOURCE_KEY` text is ``source``."""
+        self._figures.append((Path(folder), source))
+
+    def claim_set(self, folder: str | os.PathLike, names: tuple[str, ...]) -> None:
+        """Own the entries ``names`` (files or folders) of ``folder``, replaced together."""
+        self._sets.append((Path(folder), tuple(names)))
+
+    def _figures_of(self, folder: Path, source: str) -> list[Path]:
+        if not folder.is_dir():
+            return []
+        return sorted(p for p in folder.glob("*.png")
+                      if png_text(p).get(PNG_SOURCE_KEY) == source)
+
+    def stale(self) -> list[Path]:
+        """Claimed paths that exist now and were not written by this run."""
+        with self._lock:
+            found = [p for p in self._files if os.path.lexists(p)]
+            for folder, source in self._figures:
+                found += self._figures_of(folder, source)
+            for folder, names in self._sets:
+                found += [folder / n for n in names if os.path.lexists(folder / n)]
+            return [p for p in found if p not in self._committed]
+
+    def discard(self) -> list[Path]:
+        """Remove every stale claimed path and this run's scratch folders; return the former."""
+        with self._lock:
+            removed = self.stale()
+            for path in removed:
+                _remove(path)
+            for path in self._scratch:
+                _remove(path)
+            self._scratch.clear()
+            return removed
+
+    def write_file(self, path: str | os.PathLike, data: bytes | str) -> Path:
+        """Commit the claimed file ``path`` (atomically, see :func:`atomic_write_bytes`)."""
+        with self._lock:
+            path = atomic_write_bytes(path, data.encode("utf-8") if isinstance(data, str) else data)
+            self._committed.add(path)
+            return path
+
+    def write_figures(self, folder: str | os.PathLike, pngs: dict[str, bytes],
+                      source: str) -> tuple[list[Path], list[Path]]:
+        """Commit ``folder/NAME.png`` for each of ``pngs``, tagged with ``source``.
+
+        Figures of ``source`` that an earlier run left in ``folder`` and this run
+        does not make are removed, so the folder holds this run's figures only.
+
+        Returns
+        -------
+        written, removed : list of Path
+        """
+        folder = Path(folder)
+        with self._lock:
+            written = []
+            for name, data in pngs.items():
+                written.append(atomic_write_bytes(folder / f"{name}.png",
+                                                  png_with_text(data, PNG_SOURCE_KEY, source)))
+                self._committed.add(written[-1])
+            removed = [p for p in self._figures_of(folder, source) if p not in self._committed]
+            for path in removed:
+                _remove(path)
+            return written, removed
+
+    def staging(self, folder: str | os.PathLike) -> Path:
+        """A new empty scratch folder inside ``folder`` (created) to write a set into."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        with self._lock:
+            path = Path(tempfile.mkdtemp(prefix=".workbench-new-", dir=folder))
+            self._scratch.append(path)
+            return path
+
+    def swap_in(self, staging: str | os.PathLike, folder: str | os.PathLike,
+                names: tuple[str, ...]) -> list[Path]:
+        """Move the set ``names`` from ``staging`` into ``folder``, replacing the old set.
+
+        Each entry is one rename (a folder such as ``figures/`` moves whole), done
+        in the order given: call it with signals held
+        (:func:`workbench.sweeps.interrupts.deferred`) and the old and the new set
+        are never mixed.  An entry of the old set that the new one lacks is
+        removed.  ``staging`` is removed afterwards.
+
+        Returns
+        -------
+        list of Path
+            Entries of the old set removed because the new set has no such entry.
+        """
+        staging, folder = Path(staging), Path(folder)
+        removed = []
+        with self._lock:
+            for i, name in enumerate(names):
+                new, dest = staging / name, folder / name
+                old = staging / f".old-{i}"  # removed with the staging folder
+                existed = os.path.lexists(dest)
+                if os.path.lexists(new):
+                    if existed and (new.is_dir() or (dest.is_dir() and not dest.is_symlink())):
+                        os.rename(dest, old)  # rename cannot replace a folder: move it away
+                    os.replace(new, dest)
+                elif existed:
+                    os.rename(dest, old)
+                    removed.append(dest)
+                self._committed.add(dest)
+            _remove(staging)
+            if staging in self._scratch:
+                self._scratch.remove(staging)
+            return removed

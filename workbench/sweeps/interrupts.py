@@ -16,6 +16,11 @@ interrupt stick whatever the running code does with the exception:
 * :func:`deferred` wraps the commit of results (the atomic writes): a signal
   arriving there is honoured right after the commit, so files are whole.
 
+:func:`held` only records signals for a moment (the CLI parses its command
+line and learns which result files it owns under it), and :func:`adopt`
+takes over a signal that arrived before the handlers existed (the console
+entry, :mod:`workbench.__main__`, records them from its first line).
+
 Outside :func:`signals_handled` nothing is installed (library use keeps the
 interpreter's own handlers); :func:`check` is then a no-op.
 """
@@ -30,8 +35,8 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 
-__all__ = ["GRACE_S", "Interrupted", "signals_handled", "check", "deferred", "hold",
-           "received", "add_cleanup"]
+__all__ = ["GRACE_S", "Interrupted", "signals_handled", "check", "deferred", "held", "hold",
+           "adopt", "received", "add_cleanup"]
 
 #: Seconds a run gets to unwind after the first SIGINT/SIGTERM before it is ended hard
 #: (workers killed, ``os._exit``); the whole stop stays within 2 s.
@@ -67,7 +72,8 @@ class _State:
     def __init__(self):
         self.active = False
         self.received: int | None = None
-        self.deferring = 0
+        self.deferring = 0  # inside deferred(): the deadline waits for the commit
+        self.holding = 0  # inside held(): signals are only recorded
         self.cleanups: list[Callable[[], None]] = []
 
 
@@ -91,8 +97,22 @@ def add_cleanup(fn: Callable[[], None]) -> Callable[[], None]:
 
 def check() -> None:
     """Raise :class:`Interrupted` if a signal was received (outside a commit)."""
-    if _state.received is not None and not _state.deferring:
+    if _state.received is not None and not (_state.deferring or _state.holding):
         raise Interrupted(_state.received)
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """Only record signals inside the block (no :class:`Interrupted` is raised there).
+
+    Whoever leaves the block honours a recorded signal at its next :func:`check`.
+    Unlike :func:`deferred` it does not hold the deadline back: keep it short.
+    """
+    _state.holding += 1
+    try:
+        yield
+    finally:
+        _state.holding -= 1
 
 
 @contextlib.contextmanager
@@ -127,13 +147,27 @@ def _hard_exit(signum: int) -> None:
     os._exit(128 + signum)
 
 
-def _handler(signum, frame):  # noqa: ARG001 - signal API
+def _record(signum: int) -> None:
     if _state.received is None:
         _state.received = signum
         threading.Thread(target=_hard_exit, args=(signum,), name="workbench-deadline",
                          daemon=True).start()
-    if not _state.deferring:
+
+
+def _handler(signum, frame):  # noqa: ARG001 - signal API
+    _record(signum)
+    if not (_state.deferring or _state.holding):
         raise Interrupted(signum)
+
+
+def adopt(signum: int | None) -> None:
+    """Take ``signum``, received before the handlers were installed, as received now.
+
+    Inside :func:`signals_handled` only (elsewhere a no-op); the next
+    :func:`check` raises it, and the deadline runs from now.
+    """
+    if signum is not None and _state.active:
+        _record(int(signum))
 
 
 @contextlib.contextmanager
@@ -146,8 +180,17 @@ def signals_handled() -> Iterator[None]:
         yield
         return
     previous = {s: signal.getsignal(s) for s in _SIGNALS}
-    _state.active, _state.received, _state.deferring = True, None, 0
+    previous_hook = sys.unraisablehook
+    _state.active, _state.received, _state.deferring, _state.holding = True, None, 0, 0
+
+    def unraisable(info):
+        # Raised where Python cannot propagate it (an at-fork callback of a starting
+        # worker, a __del__): already recorded, so not worth a traceback on stderr.
+        if not isinstance(info.exc_value, Interrupted):
+            previous_hook(info)
+
     try:
+        sys.unraisablehook = unraisable
         for s in _SIGNALS:
             # A SIGINT ignored by whoever started us (a shell's background job) stays
             # ignored, as Python itself does at start-up.
@@ -157,5 +200,6 @@ def signals_handled() -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        sys.unraisablehook = previous_hook
         _state.active = False
         _state.received = None
