@@ -64,27 +64,37 @@ import numpy as np
 
 from workbench.numeric import Complex
 
-from ._errors import ParameterError, VortexCoreWarning, check_positive_finite
+from workbench.params import ParameterError, check_finite, check_positive
+
 from .circle_theorem import bounded_conjugate_velocity, bounded_stream_function
 from .cylinder import bound_vortex, uniform_flow_past_cylinder
 from .joukowski import JoukowskiFoil
 from .kutta import kutta_circulation
 from .pressure import differences_on_gamma_axis, gauge_pressure, speed_squared_coefficients
 from .sensors import default_sensor_angles, sensor_angles_from_positions
+from .setup import StreetSetup
 from .street import KarmanStreet
 
-__all__ = ["FoilInStreet"]
+__all__ = ["FoilInStreet", "VortexCoreWarning"]
+
+#: Defaults of the constructor: the §5.5.1 set-up, declared in :mod:`workbench.flow.setup`.
+_SETUP = StreetSetup()
+
+
+class VortexCoreWarning(RuntimeWarning):
+    """An evaluation point lies on a point-vortex core; the value is set to NaN."""
 
 
 def _finite_array(name, value, what):
-    arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(name, f"{name} must be finite (got {value!r}); {name} is {what}")
-    return arr
+    # A 0-d array for a scalar, so the evaluators broadcast one way.
+    return np.asarray(check_finite(name, value, what=what))
 
 
 class FoilInStreet:
     """Potential flow past a Joukowski foil in a Kármán vortex street (§5.1).
+
+    The defaults are the §5.5.1 testbed, :class:`~workbench.flow.StreetSetup`
+    (whose :meth:`~workbench.flow.StreetSetup.model` builds this model).
 
     Parameters
     ----------
@@ -124,19 +134,20 @@ class FoilInStreet:
         off the surface.
     """
 
-    def __init__(self, chord: float = 0.15, thickness: float = 0.02, U: float = 0.15,
-                 spacing: float = 0.6, rho: float = 1000.0, sensors=None, *,
+    def __init__(self, chord: float = _SETUP.chord, thickness: float = _SETUP.thickness,
+                 U: float = _SETUP.U, spacing: float = _SETUP.spacing, rho: float = _SETUP.rho,
+                 sensors=None, *,
                  sensor_tol: float = 1e-6, inside_tol: float = 1e-9, core_tol: float = 1e-9,
                  trailing_edge_tol: float = 1e-7):
         self.foil = JoukowskiFoil(chord=chord, thickness=thickness)
         self.street = KarmanStreet(spacing=spacing)
-        self.U = check_positive_finite("U", U, "the freestream speed in m/s (§5.5.1)")
-        self.rho = check_positive_finite("rho", rho, "the water density in kg/m^3")
-        self.sensor_tol = check_positive_finite("sensor_tol", sensor_tol, "a relative distance")
-        self.inside_tol = check_positive_finite("inside_tol", inside_tol, "a relative distance")
-        self.core_tol = check_positive_finite("core_tol", core_tol, "a relative distance")
-        self.trailing_edge_tol = check_positive_finite("trailing_edge_tol", trailing_edge_tol,
-                                                       "a relative distance")
+        self.U = check_positive("U", U, what="the freestream speed in m/s (§5.5.1)")
+        self.rho = check_positive("rho", rho, what="the water density in kg/m^3")
+        self.sensor_tol = check_positive("sensor_tol", sensor_tol, what="a relative distance")
+        self.inside_tol = check_positive("inside_tol", inside_tol, what="a relative distance")
+        self.core_tol = check_positive("core_tol", core_tol, what="a relative distance")
+        self.trailing_edge_tol = check_positive("trailing_edge_tol", trailing_edge_tol,
+                                                what="a relative distance")
         if sensors is None:
             self.sensor_angles = default_sensor_angles(self.foil)
         else:
