@@ -108,9 +108,11 @@ class MHEOptions:
     max_iter : int
         Iteration cap of one solve (warm-started solves need 2-6).
     tol : float
-        Stationarity tolerance: the infinity norm of the Lagrangian gradient
-        of the cost in scaled variables (the cost is one half of a sum of
-        squares of unit-variance residuals, so 1e-6 is far below noise).
+        Stationarity tolerance of the solver: the infinity norm of the
+        Lagrangian gradient in variables scaled by the predicted posterior
+        standard deviation (the cost is one half of a sum of squares of
+        unit-variance residuals, so 1e-4 is a hundredth of a percent of a
+        standard deviation along a well-determined direction).
     decrement_tol : float
         Convergence certificate of a solve: the Gauss--Newton decrement
         ``g_F^T (J^T J)_FF^-1 g_F`` over the variables off their bounds (twice
@@ -118,7 +120,9 @@ class MHEOptions:
         unit-variance residuals' half sum of squares), which does not depend
         on the scaling.  A solve is used only when it holds, whatever the
         solver's own status (a status other than success that passes it is
-        counted as the ``"certified"`` fallback).
+        counted as the ``"certified"`` fallback).  ``sqrt(decrement)`` is the
+        distance to the window's optimum in posterior standard deviations:
+        1e-4 keeps it within 1% of one.
     max_consecutive_failures : int
         Failed solves in a row after which the window is re-initialised from
         the arrival mean (``"restart"`` fallback).
@@ -129,8 +133,8 @@ class MHEOptions:
     horizon: int = DEFAULT_HORIZON
     solver: str = "sqpmethod"
     max_iter: int = 30
-    tol: float = 1e-6
-    decrement_tol: float = 1e-6
+    tol: float = 1e-4
+    decrement_tol: float = 1e-4
     max_consecutive_failures: int = 3
     credible_mass: float = 0.95
 

@@ -1,0 +1,238 @@
+"""The moving-horizon estimator: exact on linear-Gaussian models, warm starts, failures.
+
+On a linear-Gaussian model the window problem is a linear least-squares
+problem and the arrival cost carried by the Kalman recursion is exact, so
+the MHE's last node must equal the Kalman filter (filterpy) to round-off for
+*every* horizon, and the full-information estimator (horizon >= the run) is
+the same thing with the prior as its arrival cost.  The nonlinear tests check
+what the protocol promises: a warm start is the previous solution shifted, a
+failed solve is never used and is counted with the fallback it took.
+"""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from workbench.estimation import LinearGaussianSystem, StateSpaceModel, kalman_reference
+from workbench.estimation.mhe import (GridStartedMHE, MHEOptions, MovingHorizonEstimator,
+                                      SymbolicModel)
+from workbench.params import ParameterError
+
+DT = 0.1
+K = 30
+X0 = np.zeros(2)
+P0 = np.diag([0.25, 0.25])
+
+
+def _linear_h(system):
+    x = ca.SX.sym("x", system.n)
+    return ca.Function("h", [x], [ca.DM(system.H) @ x])
+
+
+def _run_kalman(system, seed=1):
+    rng = np.random.default_rng(seed)
+    u = np.tile([0.3, -0.2], (K, 1))
+    _, z = system.simulate(X0, u, DT, rng)
+    mk, Pk = kalman_reference(system, X0, P0, u, z, DT)
+    return u, z, mk, Pk
+
+
+@pytest.fixture(scope="module")
+def translating():
+    """Random walk with known drift, correlated measurement: a translation model."""
+    return LinearGaussianSystem(A=np.zeros((2, 2)), B=np.eye(2), H=[[1.0, 0.5], [0.0, 1.0]],
+                                R=np.diag([0.04, 0.09]), q=[0.02, 0.01])
+
+
+@pytest.mark.parametrize("horizon,solver", [(1, "sqpmethod"), (4, "sqpmethod"), (4, "ipopt"),
+                                            (K + 5, "sqpmethod")])
+def test_mhe_equals_kalman_filter(translating, horizon, solver):
+    """Every horizon: the EKF-carried arrival cost is the Kalman recursion on a linear model;
+    horizon > K is the full-information estimator with the exact (prior) arrival cost."""
+    u, z, mk, Pk = _run_kalman(translating)
+    f = MovingHorizonEstimator(translating.model(), X0, P0, SymbolicModel(_linear_h(translating)),
+                               options=MHEOptions(horizon=horizon, solver=solver), gate_sigma=None)
+    for k in range(K):
+        f.predict(u[k], DT)
+        assert f.update(z[k]).accepted
+        e = f.estimate()
+        np.testing.assert_allclose(e.mean, mk[k], atol=1e-9)
+        np.testing.assert_allclose(e.cov, Pk[k], atol=1e-9)
+        assert f.window_length == min(k + 2, horizon)
+    c = f.counters
+    assert c.n_solves == K and c.fallbacks == {} and sum(c.solver_status.values()) == K
+    # 95% interval of the Gaussian marginal
+    sd = np.sqrt(np.diag(Pk[-1]))
+    np.testing.assert_allclose(f.estimate().upper - f.estimate().lower, 2 * 1.959964 * sd, rtol=1e-6)
+
+
+def test_mhe_with_a_casadi_transition_equals_kalman_filter():
+    """A rotating, damped system (no translation): the MHE uses the CasADi transition
+    ``x' = F(dt) x + G(dt) u`` and its Jacobian in the arrival update."""
+    system = LinearGaussianSystem(A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2), H=[[1.0, 0.0]],
+                                  R=[[0.05]], q=[0.02, 0.02])
+    u, z, mk, Pk = _run_kalman(system, seed=3)
+    x = ca.SX.sym("x", 2)
+    q = ca.SX.sym("q", 6)
+    f = ca.Function("f", [x, q], [ca.reshape(q[:4], 2, 2) @ x + q[4:]])
+
+    def params(uk, dt):
+        F, G = system.discretise(dt)
+        return np.concatenate([F.ravel(order="F"), G @ np.atleast_1d(uk)])
+
+    sym = SymbolicModel(_linear_h(system), transition=f, transition_parameters=params)
+    mhe = MovingHorizonEstimator(system.model(), X0, P0, sym, options=MHEOptions(horizon=5),
+                                 gate_sigma=None)
+    for k in range(K):
+        mhe.predict(u[k], DT)
+        mhe.update(z[k])
+        np.testing.assert_allclose(mhe.estimate().mean, mk[k], atol=1e-9)
+        np.testing.assert_allclose(mhe.estimate().cov, Pk[k], atol=1e-9)
+
+
+def _cubic_model():
+    """1-D random walk observed through z = x + 0.5 x^3 (nonlinear, monotone)."""
+    def transition(x, u, dt):
+        return x
+
+    def measurement(x, u):
+        return x + 0.5 * x ** 3
+
+    model = StateSpaceModel(("x",), (None,), transition, measurement, [[0.01]], [1e-4],
+                            translation=lambda u, dt: np.zeros(1))
+    xs = ca.SX.sym("x")
+    return model, SymbolicModel(ca.Function("h", [xs], [xs + 0.5 * xs ** 3]))
+
+
+def test_warm_start_is_the_previous_solution_shifted():
+    """After a solve and a predict, the window's guess is the solution, the oldest node
+    dropped once the window is full, plus the new node carried by the translation."""
+    x = ca.SX.sym("x", 2)
+    sym = SymbolicModel(ca.Function("h", [x], [ca.vertcat(ca.sin(x[0]) + x[1], x[0] * x[1])]))
+    model = StateSpaceModel(("a", "b"), (2 * np.pi, None), lambda x, u, dt: x + np.array(u) * dt,
+                            lambda x, u: np.column_stack([np.sin(x[:, 0]) + x[:, 1], x[:, 0] * x[:, 1]]),
+                            np.diag([1e-2, 1e-2]), [1e-3, 1e-3],
+                            translation=lambda u, dt: np.asarray(u, float) * dt)
+    mhe = MovingHorizonEstimator(model, [0.3, 0.5], np.diag([0.2, 0.2]), sym,
+                                 options=MHEOptions(horizon=4), gate_sigma=None)
+    rng = np.random.default_rng(0)
+    truth = np.array([0.4, 0.6])
+    u = np.array([1.0, -0.2])
+    iters = []
+    for k in range(8):
+        mhe.predict(u, DT)
+        truth = truth + u * DT
+        before = mhe.trajectory()
+        n0 = mhe.counters.n_iterations
+        mhe.update(model.measurement(truth[None], None)[0] + 0.1 * rng.standard_normal(2))
+        iters.append(mhe.counters.n_iterations - n0)
+        after = mhe.trajectory()
+        mhe.predict(u, DT)
+        truth = truth + u * DT
+        guess = mhe.trajectory()
+        expect = np.vstack([after, after[-1] + u * DT])[-4:]
+        np.testing.assert_allclose(guess, expect, atol=1e-14)
+        mhe.update(model.measurement(truth[None], None)[0] + 0.1 * rng.standard_normal(2))
+        assert before.shape[0] <= 4
+    assert mhe.counters.fallbacks == {} and mhe.counters.n_solver_success == mhe.counters.n_solves
+    # warm-started solves of a slowly sliding window converge in a few iterations
+    assert max(iters[2:]) <= 6, iters
+
+
+def test_failed_solve_is_not_used_and_counted_with_its_fallback():
+    """One iteration allowed and a first guess far off: the solve fails, the estimate stays
+    the prediction ("prediction" fallback); after max_consecutive_failures the window is
+    re-initialised from the arrival mean ("restart")."""
+    model, sym = _cubic_model()
+    opts = MHEOptions(horizon=5, max_iter=1, max_consecutive_failures=3)
+    mhe = MovingHorizonEstimator(model, [-1.5], [[4.0]], sym, options=opts, gate_sigma=None)
+    z = np.array([1.0 + 0.5])           # x = 1 exactly
+    for k in range(3):
+        mhe.predict(0.0, DT)
+        before = mhe.estimate().mean.copy()
+        mhe.update(z)
+        if k < 2:
+            np.testing.assert_array_equal(mhe.estimate().mean, before)  # the failed iterate is not used
+    c = mhe.counters
+    assert c.n_solves == 3 and c.n_solver_success == 0
+    assert sum(v for s, v in c.solver_status.items() if s != "Solve_Succeeded") == 3
+    assert c.fallbacks == {"prediction": 2, "restart": 1}
+    assert mhe.last_decrement > opts.decrement_tol
+    # the same data with a normal iteration cap: converged and certified
+    good = MovingHorizonEstimator(model, [-1.5], [[4.0]], sym, options=MHEOptions(horizon=5),
+                                  gate_sigma=None)
+    for _ in range(3):
+        good.predict(0.0, DT)
+        good.update(z)
+    assert good.counters.fallbacks == {} and abs(good.estimate().mean[0] - 1.0) < 0.05
+
+
+def test_nan_measurement_model_is_a_counted_failure():
+    """A measurement function that is NaN at the guess (like a sensor on a vortex core)
+    makes the solve fail; the estimator keeps running on its prediction."""
+    xs = ca.SX.sym("x")
+    sym = SymbolicModel(ca.Function("h", [xs], [ca.sqrt(xs)]))
+    model = StateSpaceModel(("x",), (None,), lambda x, u, dt: x, lambda x, u: np.sqrt(x),
+                            [[0.01]], [1e-4], translation=lambda u, dt: np.zeros(1))
+    mhe = MovingHorizonEstimator(model, [-1.0], [[0.01]], sym, gate_sigma=None)
+    mhe.predict(0.0, DT)
+    mhe.update(np.array([1.0]))
+    assert mhe.counters.n_solver_success == 0 and mhe.counters.fallbacks == {"prediction": 1}
+    assert np.isfinite(mhe.estimate().mean).all()
+
+
+def test_box_bounds_hold_and_channels_can_be_missing():
+    """The prior box bounds the states; a NaN channel is left out of the window."""
+    model, sym = _cubic_model()
+    mhe = MovingHorizonEstimator(model, [0.0], [[1.0]], sym, lower=[-0.5], upper=[0.8],
+                                 gate_sigma=None)
+    for _ in range(4):
+        mhe.predict(0.0, DT)
+        mhe.update(np.array([1.5]))      # x = 1 is outside the box: the estimate sits on it
+    assert mhe.estimate().mean[0] == pytest.approx(0.8, abs=1e-9)
+    mhe.predict(0.0, DT)
+    assert not mhe.update(np.array([np.nan])).accepted
+    assert mhe.counters.n_skipped_nonfinite == 1
+
+
+def test_grid_started_mhe_hands_over_when_the_initialiser_is_concentrated(translating):
+    """The initialiser runs until its sd is below handover_sd; the MHE then starts from
+    its mode and covariance (here the initialiser is a Kalman-exact MHE itself)."""
+    u, z, mk, Pk = _run_kalman(translating)
+    model, h = translating.model(), _linear_h(translating)
+    init = MovingHorizonEstimator(model, X0, np.diag([4.0, 4.0]), SymbolicModel(h), gate_sigma=None)
+    made = []
+
+    def make(x0, P0):
+        made.append((x0.copy(), P0.copy()))
+        return MovingHorizonEstimator(model, x0, P0, SymbolicModel(h), gate_sigma=None)
+
+    f = GridStartedMHE(init, make, handover_sd=[0.2, 0.2])
+    for k in range(K):
+        f.predict(u[k], DT)
+        f.update(z[k])
+    assert f.handover_step is not None and len(made) == 1
+    assert np.all(np.sqrt(np.diag(made[0][1])) <= 0.2)
+    assert f.counters.n_update == K and f.counters.n_predict == K
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(P0=[[1.0, 2.0], [2.0, 1.0]]), "P0"),
+    (dict(x0=[0.0, np.nan]), "x0"),
+    (dict(lower=[0.0, 0.0], upper=[0.0, 1.0]), "lower"),
+])
+def test_bad_inputs_name_the_argument(translating, kwargs, match):
+    args = dict(x0=X0, P0=P0)
+    args.update(kwargs)
+    x0, P0_ = args.pop("x0"), args.pop("P0")
+    with pytest.raises(ParameterError, match=match):
+        MovingHorizonEstimator(translating.model(), x0, P0_, SymbolicModel(_linear_h(translating)),
+                               **args)
+
+
+@pytest.mark.parametrize("kwargs,match", [(dict(horizon=0), "horizon"),
+                                          (dict(solver="newton"), "solver"),
+                                          (dict(decrement_tol=0.0), "decrement_tol")])
+def test_bad_options(kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        MHEOptions(**kwargs)
