@@ -79,13 +79,6 @@ __all__ = ["MHEOptions", "SymbolicModel", "MHECounters", "MovingHorizonEstimator
 DEFAULT_HORIZON = 20
 #: Nonlinear-programming solvers of the window problem.
 SOLVERS = ("sqpmethod", "ipopt")
-import os
-_QPSOL = os.environ.get("MHE_QPSOL", "qrqp")
-_QPSOL_OPTIONS = {"qrqp": {"print_iter": False, "print_header": False, "error_on_fail": False},
-                  "qpoases": {"printLevel": "none", "error_on_fail": False},
-                  "daqp": {"error_on_fail": False}, "proxqp": {"error_on_fail": False},
-                  "osqp": {"error_on_fail": False, "osqp": {"verbose": False}},
-                  "hpipm": {"error_on_fail": False}}[_QPSOL]
 #: Smallest variance used to scale a state in the window NLP (units of the state squared).
 _SCALE_FLOOR = 1e-24
 #: A scaled variable this close to its bound counts as active in the certificate.
@@ -248,11 +241,10 @@ class MHECounters(FilterCounters):
 # --------------------------------------------------------------------------- the window NLP
 @dataclass(frozen=True, eq=False)
 class _WindowProblem:
-    """The NLP of one window length, built once per (model parts, length, options)."""
+    """The window NLP, built once per (model parts, horizon, options)."""
 
     solver: ca.Function
     gn: ca.Function          # (xi, p) -> (J^T J, J^T r)  (scaled variables)
-    residual: ca.Function    # (xi, p) -> r
     n_params: int
 
 
@@ -263,39 +255,58 @@ def _wrap_residual(d, periods):
     return ca.vertcat(*parts)
 
 
-@lru_cache(maxsize=256)
-def _window_problem(sym: SymbolicModel, periods: tuple, m: int, L: int, translation: bool,
+@lru_cache(maxsize=64)
+def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translation: bool,
                     options: MHEOptions) -> _WindowProblem:
+    """The window NLP for up to ``N`` nodes, built once.
+
+    A window of ``L < N`` nodes (while it fills) occupies the last ``L`` slots;
+    the first ``N - L`` slots are inactive: each is pinned to a given value by
+    a unit residual and linked to nothing, and the arrival cost sits on the
+    first active slot (one-hot ``a``).  The active and inactive variables are
+    then decoupled, so the solution and the covariance of the active nodes
+    are those of an ``L``-node problem, with one build.
+    """
     n = len(periods)
     kh, kf = sym.n_measurement_parameters, sym.n_transition_parameters
-    xi = ca.SX.sym("xi", n, L)
+    xi = ca.SX.sym("xi", n, N)
     scale = ca.SX.sym("scale", n)
     xbar = ca.SX.sym("xbar", n)
     LPi = ca.SX.sym("LPi", n, n)
-    Z = ca.SX.sym("z", m, L)
-    M = ca.SX.sym("M", m, m * L)
-    Ph = ca.SX.sym("ph", kh, L)
-    Wm = ca.SX.sym("w", L)   # 1 at nodes with a measurement: h is not evaluated elsewhere (NaN-safe)
+    Z = ca.SX.sym("z", m, N)
+    M = ca.SX.sym("M", m, m * N)
+    Ph = ca.SX.sym("ph", kh, N)
+    Wm = ca.SX.sym("w", N)          # 1 at nodes with a measurement (h is not evaluated elsewhere)
+    arrival = ca.SX.sym("a", N)     # one-hot: the first active slot
+    pin = ca.SX.sym("pin", N)       # 1 at inactive slots
+    xi_pin = ca.SX.sym("xi_pin", n, N)
+    link = ca.SX.sym("link", N - 1) if N > 1 else ca.SX.sym("link", 0)
     X = ca.diag(scale) @ xi
-    h = sym.measurement.map(L)
+    h = sym.measurement.map(N)
     H = h(X, Ph) if kh else h(X)
-    res = [LPi @ _wrap_residual(X[:, 0] - xbar, periods)]
-    params = [scale, xbar, ca.vec(LPi), ca.vec(Z), ca.vec(M), ca.vec(Ph), Wm]
-    if L > 1:
-        LQi = ca.SX.sym("LQi", n, n * (L - 1))
+    res = []
+    for j in range(N):
+        res.append(ca.if_else(arrival[j], LPi @ _wrap_residual(X[:, j] - xbar, periods),
+                              ca.SX.zeros(n)))
+        res.append(pin[j] * (xi[:, j] - xi_pin[:, j]))
+    params = [scale, xbar, ca.vec(LPi), ca.vec(Z), ca.vec(M), ca.vec(Ph), Wm, arrival, pin,
+              ca.vec(xi_pin), link]
+    if N > 1:
+        LQi = ca.SX.sym("LQi", n, n * (N - 1))
         if translation:
-            S = ca.SX.sym("s", n, L - 1)
+            S = ca.SX.sym("s", n, N - 1)
             pred = X[:, :-1] + S
             params += [ca.vec(S)]
         else:
-            Pf = ca.SX.sym("pf", kf, L - 1)
-            f = sym.transition.map(L - 1)
+            Pf = ca.SX.sym("pf", kf, N - 1)
+            f = sym.transition.map(N - 1)
             pred = f(X[:, :-1], Pf) if kf else f(X[:, :-1])
             params += [ca.vec(Pf)]
         params += [ca.vec(LQi)]
-        for j in range(L - 1):
-            res.append(LQi[:, j * n:(j + 1) * n] @ _wrap_residual(X[:, j + 1] - pred[:, j], periods))
-    for j in range(L):
+        for j in range(N - 1):
+            r_w = LQi[:, j * n:(j + 1) * n] @ _wrap_residual(X[:, j + 1] - pred[:, j], periods)
+            res.append(ca.if_else(link[j], r_w, ca.SX.zeros(n)))
+    for j in range(N):
         res.append(ca.if_else(Wm[j], M[:, j * m:(j + 1) * m] @ (Z[:, j] - H[:, j]), ca.SX.zeros(m)))
     r = ca.vertcat(*res)
     x = ca.vec(xi)
@@ -309,12 +320,13 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, L: int, translat
     if options.solver == "sqpmethod":
         hess_fn = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
                               ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-        opts = {"expand": True, "hess_lag": hess_fn, "qpsol": _QPSOL,
-                "qpsol_options": dict(_QPSOL_OPTIONS),
+        opts = {"expand": True, "hess_lag": hess_fn, "qpsol": "qrqp",
+                "qpsol_options": {"print_iter": False, "print_header": False,
+                                  "error_on_fail": False},
                 "print_header": False, "print_iteration": False, "print_status": False,
                 "print_time": False, "max_iter": options.max_iter,
                 "tol_du": options.tol, "tol_pr": options.tol, "error_on_fail": False}
-        solver = ca.nlpsol(f"mhe_{L}", "sqpmethod", nlp, opts)
+        solver = ca.nlpsol(f"mhe_{N}", "sqpmethod", nlp, opts)
     else:
         hess_fn = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess)],
                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
@@ -322,10 +334,9 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, L: int, translat
                 "ipopt": {"print_level": 0, "sb": "yes", "tol": options.tol,
                           "max_iter": options.max_iter, "warm_start_init_point": "yes",
                           "mu_init": 1e-4}}
-        solver = ca.nlpsol(f"mhe_{L}", "ipopt", nlp, opts)
+        solver = ca.nlpsol(f"mhe_{N}", "ipopt", nlp, opts)
     gn = ca.Function("gauss_newton", [x, p], [JtJ, J.T @ r], ["xi", "p"], ["JtJ", "g"])
-    rf = ca.Function("residual", [x, p], [r], ["xi", "p"], ["r"])
-    return _WindowProblem(solver, gn, rf, int(p.numel()))
+    return _WindowProblem(solver, gn, int(p.numel()))
 
 
 def _inv_chol(A: np.ndarray) -> np.ndarray:
@@ -527,44 +538,55 @@ class MovingHorizonEstimator(ScreenedFilter):
 
     # -- the window solve ----------------------------------------------------
     def _parameters(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """NLP parameters, start and bounds: the L nodes in the last L of N slots."""
         n, m = self.model.n_states, self.model.n_measurements
         nodes = self._nodes
-        L = len(nodes)
+        N, L = self.options.horizon, len(nodes)
+        off = N - L
         # keep the arrival mean on the branch of phi of the window's first node
         xbar = nodes[0].x + self.model.residual(self._xbar, nodes[0].x)
-        Z = np.zeros((m, L))
-        M = np.zeros((m, m * L))
+        Z = np.zeros((m, N))
+        M = np.zeros((m, m * N))
         kh = self.symbolic.n_measurement_parameters
-        Ph = np.zeros((kh, L))
-        W = np.zeros(L)
-        for j, nd in enumerate(nodes):
+        Ph = np.zeros((kh, N))
+        W = np.zeros(N)
+        for i, nd in enumerate(nodes):
+            j = off + i
             if nd.z is not None and nd.used.any():
                 W[j] = 1.0
                 Z[:, j] = nd.z
                 M[:, j * m:(j + 1) * m] = nd.M
                 Ph[:, j] = nd.ph
-            elif kh and nd.ph is not None:
-                Ph[:, j] = nd.ph
+        arrival, pin = np.zeros(N), np.zeros(N)
+        arrival[off] = 1.0
+        pin[:off] = 1.0
+        X0 = np.vstack([np.tile(nodes[0].x, (off, 1)), [nd.x for nd in nodes]]) / self._scale
+        link = np.zeros(max(N - 1, 0))
+        link[off:] = 1.0
         parts = [self._scale, xbar, _inv_chol(self._Pbar).ravel(order="F"), Z.ravel(order="F"),
-                 M.ravel(order="F"), Ph.ravel(order="F"), W]
-        if L > 1:
-            links = nodes[:-1]
+                 M.ravel(order="F"), Ph.ravel(order="F"), W, arrival, pin, X0.T.ravel(order="F"),
+                 link]
+        if N > 1:
+            links = [None] * off + nodes[:-1]
             if self._translation:
-                parts.append(np.column_stack([nd.s for nd in links]).ravel(order="F"))
+                parts.append(np.column_stack([np.zeros(n) if nd is None else nd.s
+                                              for nd in links]).ravel(order="F"))
             else:
                 kf = self.symbolic.n_transition_parameters
-                parts.append(np.column_stack([nd.pf for nd in links]).ravel(order="F")
+                parts.append(np.column_stack([np.zeros(kf) if nd is None else nd.pf
+                                              for nd in links]).ravel(order="F")
                              if kf else np.zeros(0))
-            parts.append(np.hstack([nd.LQi for nd in links]).ravel(order="F"))
+            parts.append(np.hstack([np.zeros((n, n)) if nd is None else nd.LQi
+                                    for nd in links]).ravel(order="F"))
         p = np.concatenate(parts)
-        x0 = np.concatenate([nd.x / self._scale for nd in nodes])
-        lb = np.tile(self.lower / self._scale, L)
-        ub = np.tile(self.upper / self._scale, L)
+        x0 = X0.ravel()
+        lb = np.tile(self.lower / self._scale, N)
+        ub = np.tile(self.upper / self._scale, N)
         return p, x0, lb, ub
 
     def _solve(self) -> None:
-        L = len(self._nodes)
-        prob = _window_problem(self.symbolic, self._periods, self.model.n_measurements, L,
+        L, N = len(self._nodes), self.options.horizon
+        prob = _window_problem(self.symbolic, self._periods, self.model.n_measurements, N,
                                self._translation, self.options)
         # scaled variables in units of the predicted posterior sd: the Gauss-Newton
         # Hessian is then near unit diagonal and the solver's tolerances mean the same
@@ -600,7 +622,7 @@ class MovingHorizonEstimator(ScreenedFilter):
             self._count("fallbacks", "certified")
         self.counters.n_solver_success += status == "Solve_Succeeded"
         self._failures_in_a_row = 0
-        X = xi.reshape(L, -1) * self._scale
+        X = xi.reshape(N, -1)[N - L:] * self._scale
         for nd, x in zip(self._nodes, X):
             nd.x = x
         self._cov_last = cov

@@ -131,7 +131,8 @@ def _sin(x):
     return ca.sin(x) if isinstance(x, (ca.SX, ca.MX)) else math.sin(x)
 
 
-def node_constraints(geom: PathGeometry, phi: float, y_v, alpha) -> list[tuple[str, object]]:
+def node_constraints(geom: PathGeometry, phi: float, y_v, alpha, *,
+                     vortices=None) -> list[tuple[str, object]]:
     """All ``g ≥ 0`` constraints at one node, as ``(family, expression)`` pairs.
 
     Parameters
@@ -141,6 +142,11 @@ def node_constraints(geom: PathGeometry, phi: float, y_v, alpha) -> list[tuple[s
         Street phase at the node (fixed) [rad].
     y_v, alpha : float or casadi.SX/MX
         Path value [m] and applied angle of attack [rad].
+    vortices : sequence of (x_j, dy_j), optional
+        The vortices to keep away from, as :meth:`PathGeometry.relevant_vortices`
+        returns them (default: ``geom.relevant_vortices(phi)``); ``x_j`` may be
+        a CasADi symbol (a controller whose phase is an NLP parameter passes
+        the street-frame positions as parameters; ``phi`` is then unused).
     """
     W = geom.wall_half_width - geom.wall_margin
     centre = y_v + 0.5 * geom.h
@@ -150,7 +156,7 @@ def node_constraints(geom: PathGeometry, phi: float, y_v, alpha) -> list[tuple[s
     d_sv2 = geom.min_sensor_vortex_distance ** 2
     body2 = (geom.r0 + geom.min_vortex_body_clearance) ** 2
     te2 = geom.min_vortex_trailing_edge_distance ** 2
-    for x_j, dy in geom.relevant_vortices(phi):
+    for x_j, dy in (geom.relevant_vortices(phi) if vortices is None else vortices):
         yj = y_v + dy
         # ζ_j = (x_j + i y_j) e^{iα}
         re = x_j * ca_ - yj * sa
