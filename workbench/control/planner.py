@@ -262,7 +262,8 @@ class ObservabilityPlanner:
         self.omega = phase_rate(dynamics)
         self.scales = constraint_scales(geometry)
         self.n_coefficients = settings.n_harmonics + 2
-        self._slots = int((2 * _relevance_window()) // geometry.spacing) + 1  # per row
+        # a window of width 2w holds at most floor(2w/a) + 1 vortices of a row
+        self._slots = int((2 * geometry.relevance_window) // geometry.spacing) + 1  # per row
         self._node_taus = [k * settings.hold + j * settings.hold / settings.substeps
                            for k in range(settings.n_holds) for j in range(settings.substeps)]
         self._build()
@@ -403,7 +404,7 @@ class ObservabilityPlanner:
     def vortex_positions(self, phi0: float) -> np.ndarray:
         """Street-frame x of the vortices near the foil at every node, (2 slots x rows, nodes)."""
         geo = self.geometry
-        far = geo.zeta0.real + _relevance_window() + _DUMMY_SPACINGS * geo.spacing
+        far = geo.relevance_window + _DUMMY_SPACINGS * geo.spacing
         out = np.full((2 * self._slots, len(self._node_taus)), far)
         for i, tau in enumerate(self._node_taus):
             rows = {0.0: [], geo.h: []}
@@ -492,9 +493,3 @@ class ObservabilityPlanner:
                     worst = max(worst, -g / self.scales[fam])
             y, v = cross_stream_step(y, v, a, st.hold, dyn)
         return float(worst)
-
-
-def _relevance_window() -> float:
-    from workbench.optimize.path_constraints import RELEVANCE_WINDOW
-
-    return RELEVANCE_WINDOW
