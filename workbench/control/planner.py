@@ -313,8 +313,7 @@ class ObservabilityPlanner:
         phis = [phi0 + self.omega * k * st.hold for k in range(1, N + 1)]
         X = ca.vertcat(ca.horzcat(*phis), ca.horzcat(*ys[1:]), ca.repmat(gamma, 1, N))
         A = ca.horzcat(*alphas)
-        Hj = self.setup.model().measurement_jacobian_function().map(N)
-        J = Hj(x=X, alpha=A)["dp_dx"]                          # n_p x 3N
+        J = self._node_jacobian().map(N)(X, A)                # n_p x 3N
         D = ca.DM(np.diag(self.setup.state_scale))
         G = ca.vertcat(*ca.horzsplit(J, 3)) @ D
         Wg = (G.T @ G) / (st.control_rate * self.setup.R_p)
@@ -364,6 +363,14 @@ class ObservabilityPlanner:
                                    [log_det, Wg, g_all, A, ca.horzcat(*ys), dev],
                                    ["c", "p"], ["log_det", "W", "g", "alpha", "y", "dev"])
 
+    def _node_jacobian(self) -> ca.Function:
+        """``(x, alpha) -> H_x`` of the flow model, common subexpressions eliminated (the AD
+        Jacobian repeats much of the model: about half the operations go)."""
+        x = ca.SX.sym("x", 3)
+        a = ca.SX.sym("alpha")
+        Hx = self.setup.model().measurement_jacobian_function()(x=x, alpha=a)["dp_dx"]
+        return ca.Function("H_x", [x, a], [ca.cse(Hx)], ["x", "alpha"], ["dp_dx"])
+
     def _gauss_newton_hessian(self, xi, p, X, A, ys, alphas, quadratic, weight,
                               constraints) -> ca.Function:
         """``triu(lam_f (w H_GN + H_q))``: the exact Hessian of the tracking and effort terms
@@ -376,8 +383,8 @@ class ObservabilityPlanner:
         N = st.n_holds
         x = ca.SX.sym("x", 3)
         a = ca.SX.sym("a")
-        Hx = self.setup.model().measurement_jacobian_function()(x=x, alpha=a)["dp_dx"]
-        dHx = ca.jacobian(ca.vec(Hx), ca.vertcat(x[1], a))
+        Hx = self._node_jacobian()(x, a)
+        dHx = ca.cse(ca.jacobian(ca.vec(Hx), ca.vertcat(x[1], a)))
         node = ca.Function("node_information", [x, a], [Hx, dHx]).map(N)
         Hx_all, dH_all = node(X, A)
         n_p = Hx.shape[0]

@@ -282,7 +282,7 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translat
     xi_pin = ca.SX.sym("xi_pin", n, N)
     link = ca.SX.sym("link", N - 1) if N > 1 else ca.SX.sym("link", 0)
     X = ca.diag(scale) @ xi
-    h = sym.measurement.map(N)
+    h = _cse_measurement(sym).map(N)
     H = h(X, Ph) if kh else h(X)
     res = []
     for j in range(N):
@@ -311,8 +311,8 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translat
     r = ca.vertcat(*res)
     x = ca.vec(xi)
     p = ca.vertcat(*params)
-    J = ca.jacobian(r, x)
-    JtJ = J.T @ J
+    J = ca.cse(ca.jacobian(r, x))
+    JtJ = ca.cse(J.T @ J)
     lam_f = ca.SX.sym("lam_f")
     lam_g = ca.SX.sym("lam_g", 0)
     hess = lam_f * JtJ
@@ -337,6 +337,16 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translat
         solver = ca.nlpsol(f"mhe_{N}", "ipopt", nlp, opts)
     gn = ca.Function("gauss_newton", [x, p], [JtJ, J.T @ r], ["xi", "p"], ["JtJ", "g"])
     return _WindowProblem(solver, gn, int(p.numel()))
+
+
+def _cse_measurement(sym: SymbolicModel) -> ca.Function:
+    """The measurement with common subexpressions eliminated (``casadi.cse``)."""
+    h = sym.measurement
+    x = ca.SX.sym("x", sym.n_states)
+    if sym.n_measurement_parameters:
+        p = ca.SX.sym("p", sym.n_measurement_parameters)
+        return ca.Function("h_cse", [x, p], [ca.cse(h(x, p))])
+    return ca.Function("h_cse", [x], [ca.cse(h(x))])
 
 
 def _inv_chol(A: np.ndarray) -> np.ndarray:
