@@ -12,7 +12,9 @@
 * One re-plan of :class:`workbench.control.ObservabilityPlanner` (horizon
   2 s, weight 3) over a set of street phases: IPOPT with the Gauss--Newton
   model of the information term (ours) against IPOPT's L-BFGS on the same
-  NLP.  Absolute goal: <= 200 ms per re-plan.
+  NLP, and the planner's explicit gramian against issue 15's
+  ``foil_horizon_gramian`` inside the same NLP.  Absolute goal: <= 200 ms
+  per re-plan.
 
 Each row's note quotes the load average of the run (2 shared cores).
 """
@@ -132,18 +134,23 @@ def _replan_rows(quick: bool) -> list[BenchRow]:
     task = karman_gait_reference(dyn.h)
     phases = np.linspace(-math.pi, math.pi, 3 if quick else 8, endpoint=False)
     out = {}
-    for label, hess in (("gn", "gauss-newton"), ("lbfgs", "limited-memory")):
+    for label, hess, gram in (("gn", "gauss-newton", "explicit"), ("lbfgs", "limited-memory", "explicit"),
+                              ("horizon", "gauss-newton", "horizon")):
         pl = ObservabilityPlanner(setup, dyn, geo, task, PlannerSettings(
-            horizon=2.0, ipopt=(("hessian_approximation", hess),)))
+            horizon=2.0, gramian=gram, ipopt=(("hessian_approximation", hess),)))
         plans = [pl.plan(p, task.value(p) + 0.01, 0.0, 0.06, 3.0) for p in phases]
         out[label] = (float(np.median([r.solve_time for r in plans])),
                       sum(r.success for r in plans), len(plans),
                       float(np.median([r.iterations for r in plans])))
-    g, b = out["gn"], out["lbfgs"]
+    g, b, hz = out["gn"], out["lbfgs"], out["horizon"]
     note = (f"median over {g[2]} phases; converged {g[1]}/{g[2]} (GN) vs {b[1]}/{b[2]} (L-BFGS), "
             f"median iterations {g[3]:g} vs {b[3]:g}; goal <= 200 ms; {_load()}")
+    note_h = (f"same NLP, W from foil_horizon_gramian (RK4 variational equations); converged "
+              f"{hz[1]}/{hz[2]}, median iterations {hz[3]:g}; {_load()}")
     return [BenchRow("re-plan, horizon 2 s, weight 3", "IPOPT + Gauss-Newton information Hessian",
-                     g[0], "IPOPT + L-BFGS", b[0], note=note)]
+                     g[0], "IPOPT + L-BFGS", b[0], note=note),
+            BenchRow("re-plan gramian", "explicit sum of H_x^T H_x (cse)", g[0],
+                     "HorizonGramian (issue 15)", hz[0], note=note_h)]
 
 
 def run(quick: bool = False) -> list[BenchRow]:

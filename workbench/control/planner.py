@@ -54,7 +54,7 @@ import numpy as np
 from workbench.models.foil import (FoilDynamicsParams, SinusoidalReference, cross_stream_step,
                                    feedback_linearising_alpha, phase_rate)
 from workbench.optimize.path_constraints import PathGeometry, node_constraints
-from workbench.params import ParameterError, check_int, check_nonnegative, check_positive
+from workbench.params import ParameterError, check_choice, check_int, check_nonnegative, check_positive
 from workbench.results import Result, data_field
 
 __all__ = ["PlannerSettings", "ObservabilityPlanner", "Plan", "PlannedReference",
@@ -88,6 +88,14 @@ class PlannerSettings:
         ``sigma_y`` [m]: a deviation of ``sigma_y`` from the task path costs 1.
     effort_weight : float
         ``w_e``, weight of the mean squared ``alpha / alpha_max``.
+    gramian : {"explicit", "horizon"}
+        ``"explicit"``: the sum of ``D H_x^T H_x D / R_p`` over the samples ``t_1 .. t_N``
+        with the angle of attack in effect there (the loop's ``alpha_{k-1}``) and the
+        flow's exact AD Jacobian (the transition of the estimated state is the
+        identity, so this is the exact sampled gramian).  ``"horizon"``: issue 15's
+        :func:`workbench.observability.foil_horizon_gramian` (RK4 variational
+        equations of the plant; samples ``t_0 .. t_{N-1}`` with the hold's own
+        alpha, its sampled rule's convention) -- kept to measure it against.
     ks_sharpness : float
         ``rho`` of the Kreisselmeier--Steinhauser envelope that merges each
         vortex-distance family over the horizon into one smooth constraint
@@ -109,6 +117,7 @@ class PlannerSettings:
     substeps: int = 1
     tracking_scale: float = 0.01
     effort_weight: float = 0.1
+    gramian: str = "explicit"
     ks_sharpness: float = 20.0
     information_floor: float = 1e-6
     ipopt: tuple = ()
@@ -125,6 +134,8 @@ class PlannerSettings:
         check_int("substeps", self.substeps, minimum=1, maximum=8, what="constraint points per hold")
         check_positive("tracking_scale", self.tracking_scale, what="the tracking deviation scale in m")
         check_nonnegative("effort_weight", self.effort_weight, what="the weight of the effort term")
+        check_choice("gramian", self.gramian, ("explicit", "horizon"),
+                     what="how the planner evaluates the horizon gramian")
         check_positive("ks_sharpness", self.ks_sharpness,
                        what="the sharpness of the constraint envelope (scaled units)")
         check_positive("information_floor", self.information_floor,
@@ -313,10 +324,18 @@ class ObservabilityPlanner:
         phis = [phi0 + self.omega * k * st.hold for k in range(1, N + 1)]
         X = ca.vertcat(ca.horzcat(*phis), ca.horzcat(*ys[1:]), ca.repmat(gamma, 1, N))
         A = ca.horzcat(*alphas)
-        J = self._node_jacobian().map(N)(X, A)                # n_p x 3N
-        D = ca.DM(np.diag(self.setup.state_scale))
-        G = ca.vertcat(*ca.horzsplit(J, 3)) @ D
-        Wg = (G.T @ G) / (st.control_rate * self.setup.R_p)
+        if st.gramian == "explicit":
+            J = self._node_jacobian().map(N)(X, A)                # n_p x 3N
+            D = ca.DM(np.diag(self.setup.state_scale))
+            G = ca.vertcat(*ca.horzsplit(J, 3)) @ D
+            Wg = (G.T @ G) / (st.control_rate * self.setup.R_p)
+        else:  # issue 15's HorizonGramian: RK4 variational equations of the plant, samples at
+            # the holds' starts with the hold's own alpha (its sampled rule's convention)
+            from workbench.observability import foil_horizon_gramian
+
+            hg = foil_horizon_gramian(self.setup, self.dynamics, st.horizon,
+                                      control_rate=st.control_rate, sample_rate=st.control_rate)
+            Wg = hg.gramian_function(ca.vertcat(phi0, y0, v0, gamma), A.T)
         Wg = 0.5 * (Wg + Wg.T)
         log_det = ca.log(ca.det(Wg + st.information_floor * ca.DM.eye(3)))
         dev = ca.horzcat(*[ys[k] - _task_value(self.task, phi0 + self.omega * k * st.hold, 0)
@@ -351,7 +370,11 @@ class ObservabilityPlanner:
         p = ca.vertcat(phi0, y0, v0, gamma, weight, ca.vec(vx))
         opts = {"ipopt": {**DEFAULT_IPOPT, **dict(st.ipopt)}, "print_time": False,
                 "error_on_fail": False}
-        if opts["ipopt"]["hessian_approximation"] == "gauss-newton":
+        if opts["ipopt"]["hessian_approximation"] == "gauss-newton" and st.gramian == "horizon":
+            opts["ipopt"]["hessian_approximation"] = "exact"
+            opts["hess_lag"] = self._gauss_newton_hessian_ad(xi, p, Wg, track + st.effort_weight * effort,
+                                                             weight, ca.vertcat(*ks))
+        elif opts["ipopt"]["hessian_approximation"] == "gauss-newton":
             opts["ipopt"]["hessian_approximation"] = "exact"
             opts["hess_lag"] = self._gauss_newton_hessian(xi, p, X, A, ys, alphas,
                                                           track + st.effort_weight * effort, weight,
@@ -362,6 +385,19 @@ class ObservabilityPlanner:
         self._report = ca.Function("plan_report", [xi, p],
                                    [log_det, Wg, g_all, A, ca.horzcat(*ys), dev],
                                    ["c", "p"], ["log_det", "W", "g", "alpha", "y", "dev"])
+
+    def _gauss_newton_hessian_ad(self, xi, p, Wg, quadratic, weight, constraints) -> ca.Function:
+        """The same Gauss--Newton model as :meth:`_gauss_newton_hessian`, with ``d vec(W) / d xi``
+        by CasADi's AD through the gramian expression (for ``gramian="horizon"``)."""
+        M = Wg + self.settings.information_floor * ca.DM.eye(3)
+        J9 = ca.jacobian(ca.vec(M), xi)
+        Minv = ca.inv(0.5 * (M + M.T))
+        H = weight * (J9.T @ ca.kron(Minv, Minv) @ J9) + ca.hessian(quadratic, xi)[0]
+        lam_f = ca.SX.sym("lam_f")
+        lam_g = ca.SX.sym("lam_g", self.n_nlp_constraints)
+        Hg = ca.hessian(ca.dot(lam_g, constraints), xi)[0]
+        return ca.Function("nlp_hess_l", [xi, p, lam_f, lam_g], [ca.triu(lam_f * H + Hg)],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
 
     def _node_jacobian(self) -> ca.Function:
         """``(x, alpha) -> H_x`` of the flow model, common subexpressions eliminated (the AD
