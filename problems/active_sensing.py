@@ -49,6 +49,8 @@ from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 STRATEGIES = ("eq_5_29", "eq_5_30", "best_sinusoid", "active")
 ESTIMATOR_CHOICES = ("grid-moving-cell", "mhe")
+#: The coarse grid of §5.5.1 (30 x 30 x 15), of the grid filter and of the MHE's initialiser.
+GRID_SIZE = (30, 30, 15)
 #: Quick mode: seeds, steps, control start [s], observability-map grid for the best sinusoid.
 QUICK = {"n_seeds": 1, "n_steps": 140, "control_start": 2.0, "map_grid": (5, 8)}
 
@@ -71,6 +73,7 @@ class ActiveSensingParams(LateralLineParams):
     estimators: tuple[str, ...] = ESTIMATOR_CHOICES  #: estimators in the loop
     mhe_horizon: int = 20             #: MHE window, samples (1 s at 20 Hz)
     handover_sd: tuple[float, float, float] = (0.15, 0.01, 0.005)  #: grid sd (rad, m, m^2/s) at the MHE handover
+    gate_sigma: float | None = 5.0    #: innovation gate of both estimators, predictive sd (estimator-benchmark's)
     y_v_min: float = -0.25            #: prior box, m (estimator-benchmark's)
     y_v_max: float = 0.15             #: m
     gamma_min: float = 0.02           #: m^2/s
@@ -119,6 +122,8 @@ class ActiveSensingParams(LateralLineParams):
         for e in self.estimators:
             check_choice("estimators", e, ESTIMATOR_CHOICES, what="an estimator in the loop")
         check_int("mhe_horizon", self.mhe_horizon, minimum=1, what="the MHE window in samples")
+        if self.gate_sigma is not None:
+            check_positive("gate_sigma", self.gate_sigma, what="the innovation gate in predictive sd")
         for i, s in enumerate(self.handover_sd):
             check_positive(f"handover_sd[{i}]", s, what="a standard deviation at the MHE handover")
         if not self.y_v_min < self.y_v_max:
@@ -212,24 +217,16 @@ def truth_and_noise(params: ActiveSensingParams, i_seed: int, n_steps: int):
 
 
 def _estimator(params: ActiveSensingParams, name: str, i_seed: int):
-    from workbench.estimation.factory import EstimatorSettings, make_estimator
-    from workbench.estimation.mhe import (GridStartedMHE, MHEOptions, MovingHorizonEstimator,
-                                          vortex_street_symbolic)
+    """``grid-moving-cell`` on the coarse grid of §5.5.1, or ``mhe`` started from it."""
+    from workbench.estimation import make_estimator
 
-    _, _, flow, model = _model(params)
-    prior = params.prior
-    grid = make_estimator("grid-moving-cell", model, prior, EstimatorSettings(),
-                          np.random.default_rng([params.seed, 3, i_seed]))
+    _, _, _, model = _model(params)
+    common = {"rng": np.random.default_rng([params.seed, 3, i_seed]), "grid_size": GRID_SIZE,
+              "gate_sigma": params.gate_sigma}
     if name == "grid-moving-cell":
-        return grid
-    sym = vortex_street_symbolic(flow)
-    opts = MHEOptions(horizon=params.mhe_horizon)
-
-    def make_mhe(x0, P0):
-        return MovingHorizonEstimator(model, x0, P0, sym, lower=prior.lower, upper=prior.upper,
-                                      options=opts)
-
-    return GridStartedMHE(grid, make_mhe, params.handover_sd)
+        return make_estimator(name, model, params.prior, **common)
+    return make_estimator("mhe", model, params.prior, horizon=params.mhe_horizon,
+                          handover_sd=params.handover_sd, **common)
 
 
 def run_item(item) -> dict:
@@ -529,7 +526,7 @@ PROBLEM = Problem(
     figures=figures,
     numerical_fields=("n_seeds", "seed", "weights", "replan_period", "horizon", "n_steps",
                       "plan_harmonics", "tracking_scale", "effort_weight", "estimators",
-                      "mhe_horizon", "handover_sd", "best_sinusoid_A0", "best_sinusoid_phi0",
+                      "mhe_horizon", "handover_sd", "gate_sigma", "best_sinusoid_A0", "best_sinusoid_phi0",
                       "converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma",
                       "wrong_mode_phi", "wrong_mode_gamma"),
 )

@@ -44,11 +44,10 @@ def test_quick_run_through_the_cli(tmp_path):
         for s in STRATEGY_KEYS:
             for sfx in ("", "_mhe"):
                 v = d[f"{m}{s}{sfx}"]
+                if m == "converge_time_median_" and v == "inf":
+                    continue  # never converged: reported as infinite (JSON "inf")
                 assert isinstance(v, (int, float)), (m, s, v)
-                if m == "wrong_mode_rate_":
-                    assert 0.0 <= v <= 1.0
-                elif m != "converge_time_median_" or v != "inf":
-                    assert v >= 0.0
+                assert 0.0 <= v <= (1.0 if m == "wrong_mode_rate_" else math.inf), (m, s, v)
     assert d["weights"] == [1.0, 3.0, 10.0]
     assert d["best_weight"] in d["weights"] and d["best_weight_mhe"] in d["weights"]
     assert isinstance(d["ipopt_failures"], int) and d["ipopt_failures"] >= 0

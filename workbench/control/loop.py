@@ -85,7 +85,8 @@ def run_control_loop(dynamics: FoilDynamicsParams, model: StateSpaceModel, flow,
     LoopRun
         ``y_ref`` is the controller's task path at the true phase (its tracking
         error is ``truth[:, 1] - y_ref``); ``step_seconds`` is the estimator's
-        time per step and ``display["control_seconds"]`` the controller's.
+        time per step, ``loop_seconds`` the whole step's and
+        ``display["control_seconds"]`` the controller's.
     """
     K, dt = settings.n_steps, settings.dt
     noise = np.asarray(noise, float)
@@ -97,18 +98,20 @@ def run_control_loop(dynamics: FoilDynamicsParams, model: StateSpaceModel, flow,
         raise ParameterError("truth0", f"truth0 must be (phi, y_v, gamma) (got {truth0!r})", truth0)
     rate = phase_rate(dynamics)
     controller.reset()
-    run = LoopRun(mode="estimate", t=np.arange(K) * dt, truth=np.zeros((K, 3)), ydot_v=np.zeros(K),
-                  alpha=np.zeros(K), alpha_unsaturated=np.zeros(K), y_ref=np.zeros(K),
-                  estimate_mode=np.zeros((K, 3)), estimate_mean=np.zeros((K, 3)),
-                  estimate_cov=np.zeros((K, 3, 3)), lower=np.zeros((K, 3)), upper=np.zeros((K, 3)),
-                  step_seconds=np.zeros(K))
-    control_seconds = np.zeros(K)
+    zeros = np.zeros
+    arr = {"t": np.arange(K) * dt, "truth": zeros((K, 3)), "ydot_v": zeros(K), "alpha": zeros(K),
+           "alpha_unsaturated": zeros(K), "y_ref": zeros(K), "estimate_mode": zeros((K, 3)),
+           "estimate_mean": zeros((K, 3)), "estimate_cov": zeros((K, 3, 3)),
+           "lower": zeros((K, 3)), "upper": zeros((K, 3)), "step_seconds": zeros(K),
+           "loop_seconds": zeros(K)}
+    control_seconds = zeros(K)
+    failed, message = False, ""
     ydot, alpha = 0.0, 0.0
     for k in range(K):
         t = k * dt
-        run.truth[k], run.ydot_v[k] = x, ydot
-        run.y_ref[k] = float(controller.task.value(x[0]))
-        tic = time.perf_counter()
+        t_loop = time.perf_counter()
+        arr["truth"][k], arr["ydot_v"][k] = x, ydot
+        arr["y_ref"][k] = float(controller.task.value(x[0]))
         u_meas = FoilInput(alpha, ydot)
         z = model.measurement(x[None], u_meas)[0] + noise[k]
         if faults is not None:
@@ -118,32 +121,35 @@ def run_control_loop(dynamics: FoilDynamicsParams, model: StateSpaceModel, flow,
                     warnings.simplefilter("ignore")
                     p_s = flow.sensor_pressures(x[0], x[1], x[2], alpha)
             z = faults.apply(k, z, p_s)
+        tic = time.perf_counter()
         try:
             if z is not None:
                 estimator.update(z, u=u_meas)
             est = estimator.estimate()
         except (FloatingPointError, np.linalg.LinAlgError) as exc:
-            run.failed, run.message = True, f"estimator failed at step {k}: {exc}"
+            failed, message = True, f"estimator failed at step {k}: {exc}"
             break
-        run.step_seconds[k] = time.perf_counter() - tic
-        run.estimate_mode[k], run.estimate_mean[k], run.estimate_cov[k] = est.mode, est.mean, est.cov
-        run.lower[k], run.upper[k] = est.lower, est.upper
+        arr["step_seconds"][k] = time.perf_counter() - tic
+        arr["estimate_mode"][k], arr["estimate_mean"][k] = est.mode, est.mean
+        arr["estimate_cov"][k], arr["lower"][k], arr["upper"][k] = est.cov, est.lower, est.upper
         point = est.mode if settings.feedback == "map" else est.mean
         tic = time.perf_counter()
         a_cmd = 0.0 if t < settings.control_start - 1e-12 else controller.command(t, point, ydot)
         control_seconds[k] = time.perf_counter() - tic
         alpha_new = float(np.clip(a_cmd, -dynamics.alpha_max, dynamics.alpha_max))
-        run.alpha[k], run.alpha_unsaturated[k] = alpha_new, a_cmd
+        arr["alpha"][k], arr["alpha_unsaturated"][k] = alpha_new, a_cmd
         dy, ydot_new = cross_stream_step(0.0, ydot, alpha_new, dt, dynamics)
         tic = time.perf_counter()
         try:
             estimator.predict(FoilInput(alpha_new, ydot), dt)
         except (FloatingPointError, np.linalg.LinAlgError) as exc:
-            run.failed, run.message = True, f"estimator forecast failed at step {k}: {exc}"
+            failed, message = True, f"estimator forecast failed at step {k}: {exc}"
             break
-        run.step_seconds[k] += time.perf_counter() - tic
+        arr["step_seconds"][k] += time.perf_counter() - tic
         x = wrap_periodic(x + np.array([rate * dt, dy, 0.0]), model.periods)
         ydot, alpha = float(ydot_new), alpha_new
-    run.counters = estimator.counters.to_dict()
-    run.display = {"control_seconds": control_seconds}
-    return run
+        arr["loop_seconds"][k] = time.perf_counter() - t_loop
+    return LoopRun(mode="estimate", **arr, display={"control_seconds": control_seconds},
+                   counters=estimator.counters.to_dict(), success=not failed,
+                   status="estimator-failed" if failed else "ok",
+                   message=message or "closed loop completed")

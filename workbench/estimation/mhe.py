@@ -69,7 +69,7 @@ from scipy.stats import norm
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive, check_spd
 
-from .protocol import DEFAULT_GATE_SIGMA, FilterCounters, ScreenedFilter, StateEstimate
+from .protocol import FilterCounters, ScreenedFilter, StateEstimate
 from .statespace import StateSpaceModel, wrap_periodic
 
 __all__ = ["MHEOptions", "SymbolicModel", "MHECounters", "MovingHorizonEstimator",
@@ -187,6 +187,15 @@ class SymbolicModel:
                 raise ParameterError("transition_parameters", "transition takes a parameter q; "
                                      "give transition_parameters: (u, dt) -> q")
 
+    @classmethod
+    def of_model(cls, model: StateSpaceModel) -> "SymbolicModel":
+        """From the model's ``casadi_measurement`` ``(Function (x, p) -> z, u -> p)``."""
+        cm = getattr(model, "casadi_measurement", None)
+        if cm is None:
+            raise ParameterError("symbolic", "the model has no casadi_measurement; give the MHE a "
+                                 "SymbolicModel (the CasADi measurement Function h(x[, p]) -> z)")
+        return _symbolic_of(cm[0], cm[1])
+
     @property
     def n_states(self) -> int:
         return self.measurement.size1_in(0)
@@ -224,6 +233,12 @@ def vortex_street_symbolic(flow) -> SymbolicModel:
 
 def _alpha_of(u) -> np.ndarray:
     return np.array([float(u.alpha)])
+
+
+@lru_cache(maxsize=32)
+def _symbolic_of(h, parameters) -> SymbolicModel:
+    """One SymbolicModel per (Function, parameter map): the window NLPs are cached on it."""
+    return SymbolicModel(h, parameters if h.n_in() == 2 else None)
 
 
 @dataclass
@@ -384,8 +399,9 @@ class MovingHorizonEstimator(ScreenedFilter):
         Mean of the Gaussian prior of the first node (the arrival cost).
     P0 : array (n, n)
         Its covariance (SPD).
-    symbolic : SymbolicModel
-        The CasADi measurement (and transition) of ``model``.
+    symbolic : SymbolicModel, optional
+        The CasADi measurement (and transition) of ``model``; default
+        :meth:`SymbolicModel.of_model` (the model's ``casadi_measurement``).
     lower, upper : array (n,), optional
         Box bounds of the states (the prior box); ignored on periodic
         components, ``+-inf`` for none.
@@ -408,12 +424,13 @@ class MovingHorizonEstimator(ScreenedFilter):
     0.454955
     """
 
-    def __init__(self, model: StateSpaceModel, x0, P0, symbolic: SymbolicModel, *,
+    def __init__(self, model: StateSpaceModel, x0, P0, symbolic: SymbolicModel | None = None, *,
                  lower=None, upper=None, options: MHEOptions = MHEOptions(),
-                 gate_sigma: float | None = DEFAULT_GATE_SIGMA,
-                 max_consecutive_rejections: int = 10) -> None:
+                 gate_sigma: float | None = None, max_consecutive_rejections: int = 10) -> None:
         super().__init__(model, gate_sigma=gate_sigma,
                          max_consecutive_rejections=max_consecutive_rejections)
+        if symbolic is None:
+            symbolic = SymbolicModel.of_model(model)
         if not isinstance(symbolic, SymbolicModel):
             raise ParameterError("symbolic", f"symbolic must be a SymbolicModel "
                                  f"(got {type(symbolic).__name__})")
@@ -496,7 +513,7 @@ class MovingHorizonEstimator(ScreenedFilter):
             last.s = np.asarray(self.model.translation(u, dt), float).reshape(-1)
         else:
             last.pf = self.symbolic.f_parameters(u, dt)
-        last.Q = np.asarray(self.model.process_noise(dt), float)
+        last.Q = np.asarray(self.model.process_cov(dt), float)
         last.LQi = _inv_chol(last.Q)
         F = self._step_jacobian(last.x, last)
         self._nodes.append(_Node(self._step(last.x, last)))
@@ -529,10 +546,11 @@ class MovingHorizonEstimator(ScreenedFilter):
         return np.asarray(out[0], float).reshape(-1), np.asarray(out[1], float)
 
     # -- measurement screening hooks -----------------------------------------
-    def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
+    def _predictive_mixture(self, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One Gaussian: ``h`` at the predicted node and ``diag(H_x P H_x^T) + diag(R)``."""
         zhat, Hx = self._h_and_jacobian(self._nodes[-1].x, self.symbolic.h_parameters(u))
-        var = np.einsum("ij,jk,ik->i", Hx, self._cov_last, Hx)
-        return zhat, var
+        var = np.einsum("ij,jk,ik->i", Hx, self._cov_last, Hx) + np.diag(self.model.R)
+        return np.ones(1), zhat[None], var[None]
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
         node = self._nodes[-1]
@@ -798,3 +816,71 @@ class _Finished:
 
     def __init__(self, est) -> None:
         self.model, self.counters, self._u_last = est.model, est.counters, est._u_last
+
+
+# --------------------------------------------------------------------------- registry
+#: Options of the two registered specs besides the screening ones (``gate_sigma``, ...).
+_MHE_OPTIONS = ("horizon", "solver", "max_iter", "tol", "decrement_tol", "max_consecutive_failures",
+                "symbolic")
+#: ``mhe`` hands over when every posterior sd is below this fraction of the prior's.
+DEFAULT_HANDOVER_FRACTION = 0.2
+
+
+def _mhe_options(req) -> tuple[MHEOptions, SymbolicModel, dict]:
+    o = req.options
+    opts = MHEOptions(**{k: o[k] for k in _MHE_OPTIONS if k in o and k != "symbolic"})
+    sym = o.get("symbolic") or SymbolicModel.of_model(req.model)
+    screen = {k: o[k] for k in ("gate_sigma", "max_consecutive_rejections") if k in o}
+    return opts, sym, screen
+
+
+def _build_cold(req) -> MovingHorizonEstimator:
+    """``mhe-cold``: the MHE alone, its arrival cost the prior's mean and covariance."""
+    opts, sym, screen = _mhe_options(req)
+    mean, cov = req.prior.moments()
+    box = req.prior.bounds()
+    lower, upper = (None, None) if box is None else box
+    return MovingHorizonEstimator(req.model, mean, cov, sym, lower=lower, upper=upper,
+                                  options=opts, **screen)
+
+
+def _build_grid_started(req) -> GridStartedMHE:
+    """``mhe``: the initialiser (``grid-moving-cell`` by default) until concentrated, then the MHE."""
+    from .factory import make_estimator
+
+    opts, sym, screen = _mhe_options(req)
+    o = req.options
+    init = make_estimator(o.get("initialiser", "grid-moving-cell"), req.model, req.prior, rng=req.rng,
+                          grid_size=req.grid_size, grid_bounds=req.grid_bounds,
+                          n_particles=req.n_particles, **screen, **dict(o.get("initialiser_options", {})))
+    _, cov = req.prior.moments()
+    sd = o.get("handover_sd")
+    if sd is None:
+        sd = o.get("handover_fraction", DEFAULT_HANDOVER_FRACTION) * np.sqrt(np.diag(cov))
+    box = req.prior.bounds()
+    lower, upper = (None, None) if box is None else box
+
+    def make(x0, P0):
+        return MovingHorizonEstimator(req.model, x0, P0, sym, lower=lower, upper=upper,
+                                      options=opts, **screen)
+
+    return GridStartedMHE(init, make, sd)
+
+
+def _register() -> None:
+    from .registry import EstimatorSpec, register_estimator
+
+    register_estimator(EstimatorSpec(
+        "mhe", _build_grid_started, family="optimisation",
+        summary="moving-horizon estimation (CasADi SQP, Gauss-Newton) started from a grid filter's "
+                "mode and covariance once its posterior is concentrated",
+        options=_MHE_OPTIONS + ("initialiser", "initialiser_options", "handover_sd",
+                                "handover_fraction")), replace=True)
+    register_estimator(EstimatorSpec(
+        "mhe-cold", _build_cold, family="optimisation",
+        summary="moving-horizon estimation from the prior's centre and covariance (local: may "
+                "settle on a wrong mode of a multimodal posterior)",
+        options=_MHE_OPTIONS), replace=True)
+
+
+_register()
