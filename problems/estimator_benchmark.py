@@ -63,7 +63,7 @@ class EstimatorBenchmarkParams:
     faults: bool | tuple[str, ...] = ("nan", "drop", "outlier", "dead_sensor", "gamma_out_of_prior")
     #: fault kinds injected (true: all, false or []: none)
     fault_fraction: float = 0.1            #: fraction of steps hit by nan / drop / outlier
-    fault_estimators: tuple[str, ...] = ("grid-moving-cell", "ukf-local", "particle-regularised")
+    fault_estimators: tuple[str, ...] = ("grid-moving-cell", "ukf-local", "particle-regularised", "mhe")
     dead_sensor: int = 1                   #: sensor stuck from n_steps/4 on (1: interior, feeds channels 0 and 1)
     dead_reading: float = 0.0              #: its stuck gauge reading, Pa (0: the reference pressure)
     y_v_min: float = -0.25                 #: prior box, m
@@ -212,6 +212,11 @@ def _estimator_list(params, quick: bool):
         names += [("particle", n), ("particle-regularised", n)]
     if not quick:
         names.append(("particle-progressive", params.n_particles[-1]))
+    # moving-horizon estimation (issue 14): started from the grid's mode, and cold from the
+    # prior's centre (its own row, to show whether a local method finds the mode alone)
+    names.append(("mhe", params.n_particles[0]))
+    if not quick:
+        names.append(("mhe-cold", params.n_particles[0]))
     return names
 
 
@@ -237,7 +242,24 @@ def _aggregate(rows: list[dict]) -> dict:
             "converge_time_median": float(np.median(ct)),
             "ms_per_step": float(np.median([x["ms_per_step"] for x in rows])),
             "loop_overhead_ms_per_step": float(np.median([x["loop_overhead_ms_per_step"] for x in rows])),
-            "n_runs": len(rows)}
+            "n_runs": len(rows), **_solver_counts(rows)}
+
+
+def _solver_counts(rows: list[dict]) -> dict:
+    """Optimisation-based estimators (the MHE): every solver status and the fallback each
+    non-success took, summed over the runs (empty for the filters)."""
+    status: dict[str, int] = {}
+    fallbacks: dict[str, int] = {}
+    for x in rows:
+        c = x.get("counters", {})
+        for k, v in c.get("solver_status", {}).items():
+            status[k] = status.get(k, 0) + v
+        for k, v in c.get("fallbacks", {}).items():
+            fallbacks[k] = fallbacks.get(k, 0) + v
+    if not status:
+        return {}
+    return {"solver_status": status, "solver_fallbacks": fallbacks,
+            "solves_not_succeeded": int(sum(v for k, v in status.items() if k != "Solve_Succeeded"))}
 
 
 def solve(params: EstimatorBenchmarkParams, ctx: RunContext) -> ProblemResult:
