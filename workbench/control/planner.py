@@ -390,7 +390,11 @@ class ObservabilityPlanner:
         """The same Gauss--Newton model as :meth:`_gauss_newton_hessian`, with ``d vec(W) / d xi``
         by CasADi's AD through the gramian expression (for ``gramian="horizon"``)."""
         M = Wg + self.settings.information_floor * ca.DM.eye(3)
-        J9 = ca.jacobian(ca.vec(M), xi)
+        return self._hessian_function(xi, p, M, ca.jacobian(ca.vec(M), xi), quadratic, weight,
+                                      constraints)
+
+    def _hessian_function(self, xi, p, M, J9, quadratic, weight, constraints) -> ca.Function:
+        """IPOPT's ``hess_lag``: ``triu(lam_f (w J^T (M^-1 kron M^-1) J + H_q) + H_g)``."""
         Minv = ca.inv(0.5 * (M + M.T))
         H = weight * (J9.T @ ca.kron(Minv, Minv) @ J9) + ca.hessian(quadratic, xi)[0]
         lam_f = ca.SX.sym("lam_f")
@@ -435,13 +439,7 @@ class ObservabilityPlanner:
                 dG = ca.reshape(dH_all[:, 2 * k + col], n_p, 3) @ D
                 dM = scale * (dG.T @ Gk + Gk.T @ dG)
                 J9 = J9 + ca.vec(dM) @ ca.jacobian(expr, xi)
-        Minv = ca.inv(0.5 * (M + M.T))
-        H = weight * (J9.T @ ca.kron(Minv, Minv) @ J9) + ca.hessian(quadratic, xi)[0]
-        lam_f = ca.SX.sym("lam_f")
-        lam_g = ca.SX.sym("lam_g", self.n_nlp_constraints)
-        Hg = ca.hessian(ca.dot(lam_g, constraints), xi)[0]
-        return ca.Function("nlp_hess_l", [xi, p, lam_f, lam_g], [ca.triu(lam_f * H + Hg)],
-                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        return self._hessian_function(xi, p, M, J9, quadratic, weight, constraints)
 
     # ------------------------------------------------------------------ parameters
     def vortex_positions(self, phi0: float) -> np.ndarray:

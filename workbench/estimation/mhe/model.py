@@ -122,24 +122,21 @@ def _cse_measurement(sym: SymbolicModel) -> ca.Function:
     return ca.Function("h_cse", [x], [ca.cse(h(x))])
 
 
+def _with_jacobian(fn: ca.Function, n: int, k: int, name: str, value: bool) -> ca.Function:
+    """``(x[, p]) -> ([fn,] d fn / d x)`` for a Function of ``x[n]`` and an optional ``p[k]``."""
+    x = ca.SX.sym("x", n)
+    args = [x, ca.SX.sym("p", k)] if k else [x]
+    y = fn(*args)
+    return ca.Function(name, args, ([y] if value else []) + [ca.jacobian(y, x)])
+
+
 @lru_cache(maxsize=8)
 def _h_jacobian(sym: SymbolicModel) -> ca.Function:
-    h = sym.measurement
-    x = ca.SX.sym("x", sym.n_states)
-    if sym.n_measurement_parameters:
-        p = ca.SX.sym("p", sym.n_measurement_parameters)
-        z = h(x, p)
-        return ca.Function("h_jac", [x, p], [z, ca.jacobian(z, x)])
-    z = h(x)
-    return ca.Function("h_jac", [x], [z, ca.jacobian(z, x)])
+    """``(x[, p]) -> (h, d h / d x)`` of the CasADi measurement."""
+    return _with_jacobian(sym.measurement, sym.n_states, sym.n_measurement_parameters, "h_jac", True)
 
 
 @lru_cache(maxsize=8)
 def _f_jacobian(sym: SymbolicModel) -> ca.Function:
     """``(x[, q]) -> d f / d x`` of the CasADi transition."""
-    f = sym.transition
-    x = ca.SX.sym("x", sym.n_states)
-    if sym.n_transition_parameters:
-        q = ca.SX.sym("q", sym.n_transition_parameters)
-        return ca.Function("f_jac", [x, q], [ca.jacobian(f(x, q), x)])
-    return ca.Function("f_jac", [x], [ca.jacobian(f(x), x)])
+    return _with_jacobian(sym.transition, sym.n_states, sym.n_transition_parameters, "f_jac", False)
