@@ -492,19 +492,23 @@ def solve(params: ActiveSensingParams, ctx: RunContext) -> ProblemResult:
 
 
 def _finding(values: dict, tables: dict, params) -> str:
-    """The honest one-paragraph answer, from the numbers."""
+    """The answer, from the numbers: does seeking observability shorten convergence or lower
+    the error against the task path (Eq. 5.30 by default), and at what tracking cost."""
+    dt = 1.0 / params.sample_rate
     parts = []
     for e, tab in tables.items():
-        sfx = _suffix(e, params.estimators[0])
-        bw = values[f"best_weight{sfx}"]
-        act = tab[_label("active", bw)]
-        b = tab["eq_5_30"]
+        bw = values[f"best_weight{_suffix(e, params.estimators[0])}"]
+        act, task = tab[_label("active", bw)], tab[params.task_path]
+        faster = act["converge_time_median"] < task["converge_time_median"] - dt
+        lower = act["rmse_phi"] < 0.95 * task["rmse_phi"]
         parts.append(
-            f"{e}: median convergence {b['converge_time_median']:.2f} s on Eq. 5.30 vs "
-            f"{act['converge_time_median']:.2f} s active (w={bw:g}); RMSE phi {b['rmse_phi']:.3g} vs "
-            f"{act['rmse_phi']:.3g} rad (Eq. 5.29: {tab['eq_5_29']['rmse_phi']:.3g}); "
-            f"RMS distance from the task path {b['rms_from_task']:.3g} vs {act['rms_from_task']:.3g} m")
-    return "; ".join(parts)
+            f"{e}: convergence {'shortened' if faster else 'not shortened'} "
+            f"({task['converge_time_median']:.2f} s on {params.task_path}, "
+            f"{act['converge_time_median']:.2f} s active at w={bw:g}); RMSE phi "
+            f"{'lowered' if lower else 'not lowered'} ({task['rmse_phi']:.3g} -> {act['rmse_phi']:.3g} rad; "
+            f"Eq. 5.29 {tab['eq_5_29']['rmse_phi']:.3g}) at an RMS distance from the task path of "
+            f"{act['rms_from_task']:.3g} m (task path {task['rms_from_task']:.3g} m)")
+    return "; ".join(parts) + " (why: docs/errata.md, issue-14 finding)"
 
 
 def figures(result: ProblemResult) -> dict:
