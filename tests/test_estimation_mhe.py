@@ -236,3 +236,29 @@ def test_bad_inputs_name_the_argument(translating, kwargs, match):
 def test_bad_options(kwargs, match):
     with pytest.raises(ParameterError, match=match):
         MHEOptions(**kwargs)
+
+
+def test_factory_builds_both_registered_variants(translating):
+    """``make_estimator("mhe-cold", ...)`` from a Gaussian prior is the Kalman filter;
+    ``make_estimator("mhe", ...)`` runs the grid until it is concentrated, then the MHE."""
+    from workbench.estimation import ESTIMATORS, GaussianPrior, make_estimator
+
+    assert "mhe" in ESTIMATORS and "mhe-cold" in ESTIMATORS
+    u, z, mk, Pk = _run_kalman(translating)
+    sym = SymbolicModel(_linear_h(translating))
+    prior = GaussianPrior(X0, P0)
+    cold = make_estimator("mhe-cold", translating.model(), prior, symbolic=sym, horizon=4)
+    started = make_estimator("mhe", translating.model(), prior, symbolic=sym, horizon=4,
+                             grid_size=(61, 61), grid_bounds=([-3.0, -3.0], [3.0, 3.0]),
+                             handover_sd=[0.3, 0.3])
+    for k in range(K):
+        for f in (cold, started):
+            f.predict(u[k], DT)
+            f.update(z[k])
+        np.testing.assert_allclose(cold.estimate().mean, mk[k], atol=1e-9)
+    assert isinstance(started, GridStartedMHE) and started.handover_step is not None
+    # after the hand-over the MHE carries the grid's (discretised) posterior: within 0.1 sd
+    sd = np.sqrt(np.diag(Pk[-1]))
+    assert np.all(np.abs(started.estimate().mean - mk[-1]) < 0.1 * sd)
+    with pytest.raises(ParameterError, match="casadi_measurement"):
+        make_estimator("mhe-cold", translating.model(), prior)

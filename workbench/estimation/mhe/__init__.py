@@ -96,7 +96,7 @@ def _build_cold(req) -> MovingHorizonEstimator:
 
 def _build_grid_started(req) -> GridStartedMHE:
     """``mhe``: the initialiser (``grid-moving-cell`` by default) until concentrated, then the MHE."""
-    from .factory import make_estimator
+    from ..factory import make_estimator
 
     opts, sym, screen = _mhe_options(req)
     o = req.options
