@@ -84,7 +84,7 @@ def _per_step(make, data, n_warm: int, repeat: int) -> tuple[float, object, np.n
 
 def _mhe_rows(quick: bool) -> list[BenchRow]:
     from workbench.estimation import UKFOptions, UnscentedFilter
-    from workbench.estimation.factory import EstimatorSettings, make_estimator
+    from workbench.estimation import make_estimator
     from workbench.estimation.mhe import MHEOptions, MovingHorizonEstimator, vortex_street_symbolic
 
     n_steps, N = (80, 20) if quick else (220, 20)
@@ -103,9 +103,8 @@ def _mhe_rows(quick: bool) -> list[BenchRow]:
     c = est.counters
     it = c.n_iterations / max(1, c.n_solves)
     t_ipopt, _, _ = _per_step(mhe("ipopt"), data, N, repeat)
-    t_grid, _, e_grid = _per_step(lambda: make_estimator("grid-moving-cell", model, prior,
-                                                         EstimatorSettings(), np.random.default_rng(0)),
-                                  data, N, repeat)
+    t_grid, _, e_grid = _per_step(lambda: make_estimator("grid-moving-cell", model, prior, rng=0,
+                                                         grid_size=(30, 30, 15)), data, N, repeat)
     t_ukf, _, e_ukf = _per_step(lambda: UnscentedFilter(model, truth[0], P0, UKFOptions()), data, N,
                                 repeat)
     rms = {k: float(np.sqrt(np.mean(e[:, 0] ** 2))) for k, e in
