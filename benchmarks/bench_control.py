@@ -110,7 +110,8 @@ def _mhe_rows(quick: bool) -> list[BenchRow]:
     rms = {k: float(np.sqrt(np.mean(e[:, 0] ** 2))) for k, e in
            (("mhe", e_mhe), ("grid", e_grid), ("ukf", e_ukf))}
     note = (f"{it:.1f} SQP iterations a step, statuses {c.solver_status}, fallbacks {c.fallbacks}; "
-            f"RMS phi error MHE {rms['mhe']:.2g}, grid {rms['grid']:.2g}, UKF {rms['ukf']:.2g} rad; "
+            f"RMS phi error on this one truth MHE {rms['mhe']:.2g}, grid {rms['grid']:.2g}, "
+            f"UKF {rms['ukf']:.2g} rad (accuracy over seeds: estimator-benchmark, active-sensing); "
             f"goal <= 10 ms/step; {_load()}")
     return [BenchRow("MHE step, N = 20 (vortex street, closed loop)", "MHE (SQP, GN)", t_sqp,
                      "grid-moving-cell 30x30x15", t_grid, note=note),
