@@ -31,12 +31,12 @@ def test_state_transition_matrix_and_liouville_of_a_linear_system():
     x, p, rhs = _linear_system()
     sens = with_sensitivities(rhs, x, p, log_det=True)
     pv, t = np.array([0.3, 2.0]), 1.7
-    out = sens.integrator("lin", t, TIGHT)(x0=sens.initial([1.0, -0.5]), p=pv)
-    xf, S, P = sens.split(out["xf"])
+    zf = sens.integrator("lin", t, TIGHT)(x0=sens.initial([1.0, -0.5]), p=pv)["xf"]
+    xf, S, P = sens.split(zf)
     np.testing.assert_allclose(S, expm(_A(pv) * t), atol=1e-10)
     np.testing.assert_allclose(xf, expm(_A(pv) * t) @ [1.0, -0.5], atol=1e-10)
     assert P.shape == (2, 0)
-    assert float(out["qf"]) == pytest.approx(np.trace(_A(pv)) * t, abs=1e-10)
+    assert float(sens.integrals(zf)[0]) == pytest.approx(np.trace(_A(pv)) * t, abs=1e-10)
 
 
 def test_parameter_sensitivities_match_an_independent_scipy_integration():
@@ -50,7 +50,8 @@ def test_parameter_sensitivities_match_an_independent_scipy_integration():
     xf, S, P = sens.split(sens.integrator("vdp", t, TIGHT)(x0=sens.initial(x0), p=m)["xf"])
 
     def scipy_end(mu_, x0_):
-        f = lambda _, y: [y[1], mu_ * (1 - y[0] ** 2) * y[1] - y[0]]
+        def f(_, y):
+            return [y[1], mu_ * (1 - y[0] ** 2) * y[1] - y[0]]
         return solve_ivp(f, (0, t), x0_, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
 
     h = 1e-5
@@ -90,7 +91,8 @@ def test_held_inputs_chained_over_intervals():
     for uk in (0.2, 0.7):
         z = np.asarray(step(x0=z, p=uk)["xf"]).ravel()
     _, S, _ = sens.split(z)
-    A = lambda uk: np.array([[0.0, 1.0], [-1.0, -uk]])
+    def A(uk):
+        return np.array([[0.0, 1.0], [-1.0, -uk]])
     np.testing.assert_allclose(S, expm(A(0.7) * 0.5) @ expm(A(0.2) * 0.5), atol=1e-10)
 
 
