@@ -287,7 +287,7 @@ def best_sinusoid(params: ActiveSensingParams, ctx: RunContext, grid: tuple[int,
     """``(A0, phi0)`` of the most observable admissible sinusoid on observability-map's grid
     (its Fig. 5.4 rule: the closed loop stays ``wall_margin`` inside the walls and never
     saturates; smallest long-term nu over ``n_periods``)."""
-    from problems.observability_map import ObservabilityMapParams, long_term_item
+    from problems.observability_map import LONG_TERM_TILE, ObservabilityMapParams, long_term_tile
 
     shared = {f: getattr(params, f) for f in LateralLineParams.__dataclass_fields__}
     mp = ObservabilityMapParams(**shared, wall_half_width=params.wall_half_width,
@@ -295,10 +295,12 @@ def best_sinusoid(params: ActiveSensingParams, ctx: RunContext, grid: tuple[int,
     setup, dyn = mp.setup(), mp.dynamics()
     A0 = np.linspace(0.0, mp.A0_max, grid[0])
     phi0 = np.linspace(-math.pi, math.pi, grid[1], endpoint=False)
-    worker = partial(long_term_item, setup=setup, dynamics=dyn, n_periods=mp.n_periods,
+    worker = partial(long_term_tile, setup=setup, dynamics=dyn, n_periods=mp.n_periods,
                      sample_rate=mp.sample_rate, control_rate=mp.control_rate, h=dyn.h,
                      wall_half_width=mp.wall_half_width, wall_margin=mp.wall_margin)
-    rows = ctx.sweep(worker, [(a, p) for a in A0 for p in phi0], desc="best sinusoid (Fig. 5.4 grid)")
+    items = [(a, p) for a in A0 for p in phi0]
+    tiles = [items[k:k + LONG_TERM_TILE] for k in range(0, len(items), LONG_TERM_TILE)]
+    rows = [r for tile in ctx.sweep(worker, tiles, desc="best sinusoid (Fig. 5.4 grid)") for r in tile]
     nu = np.array([r["nu"] if (r["within_walls"] and r["saturated"] == 0.0 and r["success"]
                                and np.isfinite(r["nu"])) else np.inf for r in rows])
     if not np.isfinite(nu.min()):
