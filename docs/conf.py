@@ -38,7 +38,7 @@ API_PAGES = {
     "periodic": ("workbench.periodic", "Periodic orbits", ()),
     "pursuit": ("workbench.pursuit", "Pursuit with the Chaplygin fish", ()),
     "observability": ("workbench.observability", "Observability", ()),
-    "estimation": ("workbench.estimation", "Estimation", ()),
+    "estimation": ("workbench.estimation", "Estimation", ("workbench.estimation.mhe",)),
     "optimize": (
         "workbench.optimize",
         "Optimisation",

@@ -119,7 +119,7 @@ def test_warm_start_is_the_previous_solution_shifted():
     truth = np.array([0.4, 0.6])
     u = np.array([1.0, -0.2])
     iters = []
-    for k in range(8):
+    for _ in range(8):
         mhe.predict(u, DT)
         truth = truth + u * DT
         before = mhe.trajectory()
