@@ -44,7 +44,8 @@ from functools import lru_cache, partial
 import numpy as np
 
 from problems._lateral_line import LateralLineParams
-from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
+from workbench.params import (ParameterError, check_choice, check_finite, check_int, check_positive,
+                              check_range, check_size)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 STRATEGIES = ("eq_5_29", "eq_5_30", "best_sinusoid", "active")
@@ -53,6 +54,11 @@ ESTIMATOR_CHOICES = ("grid-moving-cell", "mhe")
 GRID_SIZE = (30, 30, 15)
 #: Quick mode: seeds, steps, control start [s], observability-map grid for the best sinusoid.
 QUICK = {"n_seeds": 1, "n_steps": 140, "control_start": 2.0, "map_grid": (5, 8)}
+#: Size bounds: seeds, loop steps per run, MHE window (samples), loop steps over all runs.
+MAX_SEEDS = 10_000
+MAX_STEPS = 10**6
+MAX_MHE_HORIZON = 10_000
+MAX_SEED_STEPS = 10**7
 
 
 @dataclass(frozen=True)
@@ -94,7 +100,8 @@ class ActiveSensingParams(LateralLineParams):
 
     def __post_init__(self):
         super().__post_init__()
-        check_int("n_seeds", self.n_seeds, minimum=1, what="street states drawn from the prior")
+        check_int("n_seeds", self.n_seeds, minimum=1, maximum=MAX_SEEDS,
+                  what="street states drawn from the prior")
         check_int("seed", self.seed, minimum=0, what="the master seed")
         if not self.weights:
             raise ParameterError("weights", "weights must list at least one weight (got ())", self.weights)
@@ -109,7 +116,10 @@ class ActiveSensingParams(LateralLineParams):
         if abs(n - round(n)) > 1e-9:
             raise ParameterError("horizon", f"horizon x sample_rate must be an integer number of "
                                  f"holds (got {self.horizon!r} s x {self.sample_rate!r} Hz)", self.horizon)
-        check_int("n_steps", self.n_steps, minimum=4, what="loop steps")
+        check_int("n_steps", self.n_steps, minimum=4, maximum=MAX_STEPS, what="loop steps")
+        check_size("n_seeds x n_steps", self.n_seeds * self.n_steps, MAX_SEED_STEPS,
+                   limit_name="MAX_SEED_STEPS", unit="loop steps per strategy and estimator",
+                   what="the comparison's runs; use fewer seeds or steps")
         check_range("control_start", self.control_start, 0.0, None, what="the controller start in s")
         check_choice("task_path", self.task_path, ("eq_5_30", "eq_5_29"), what="the task path of (d)")
         check_int("plan_harmonics", self.plan_harmonics, minimum=0, maximum=16,
@@ -121,17 +131,19 @@ class ActiveSensingParams(LateralLineParams):
                                  f"{list(ESTIMATOR_CHOICES)} (got ())", self.estimators)
         for e in self.estimators:
             check_choice("estimators", e, ESTIMATOR_CHOICES, what="an estimator in the loop")
-        check_int("mhe_horizon", self.mhe_horizon, minimum=1, what="the MHE window in samples")
+        check_int("mhe_horizon", self.mhe_horizon, minimum=1, maximum=MAX_MHE_HORIZON,
+                  what="the MHE window in samples")
         if self.gate_sigma is not None:
             check_positive("gate_sigma", self.gate_sigma, what="the innovation gate in predictive sd")
         for i, s in enumerate(self.handover_sd):
             check_positive(f"handover_sd[{i}]", s, what="a standard deviation at the MHE handover")
+        for name in ("y_v_min", "y_v_max", "gamma_min", "gamma_max"):
+            check_finite(name, getattr(self, name), what="a bound of the prior box")
         if not self.y_v_min < self.y_v_max:
             raise ParameterError("y_v_min", f"y_v_min must be < y_v_max (got {self.y_v_min!r}, "
                                  f"{self.y_v_max!r})", self.y_v_min)
-        if not 0 < self.gamma_min < self.gamma_max:
-            raise ParameterError("gamma_min", f"need 0 < gamma_min < gamma_max (got "
-                                 f"{self.gamma_min!r}, {self.gamma_max!r})", self.gamma_min)
+        check_range("gamma_min", self.gamma_min, 0.0, self.gamma_max, lo_inclusive=False,
+                    hi_inclusive=False, what="the lower circulation bound in m^2/s (< gamma_max)")
         for i, q in enumerate(self.diffusion):
             check_range(f"diffusion[{i}]", q, 0.0, None, what="a process-noise rate")
         check_positive("wall_half_width", self.wall_half_width, what="the half width in m")
@@ -140,9 +152,12 @@ class ActiveSensingParams(LateralLineParams):
         for name in ("min_sensor_vortex_distance", "min_vortex_body_clearance",
                      "min_vortex_trailing_edge_distance"):
             check_range(name, getattr(self, name), 0.0, None, what="a distance in m")
+        for name in ("best_sinusoid_A0", "best_sinusoid_phi0"):
+            if getattr(self, name) is not None:
+                check_finite(name, getattr(self, name), what="a parameter of the best sinusoid")
         if (self.best_sinusoid_A0 is None) != (self.best_sinusoid_phi0 is None):
-            raise ParameterError("best_sinusoid_A0", "give both best_sinusoid_A0 and "
-                                 "best_sinusoid_phi0, or neither", self.best_sinusoid_A0)
+            raise ParameterError("best_sinusoid_A0", "best_sinusoid_A0 and best_sinusoid_phi0 "
+                                 "must be given together, or neither", self.best_sinusoid_A0)
         for name in ("converge_tol_phi", "converge_tol_y_v", "converge_tol_gamma",
                      "wrong_mode_phi", "wrong_mode_gamma"):
             check_positive(name, getattr(self, name), what="a tolerance of the metrics")

@@ -41,9 +41,12 @@ def test_every_estimator_builds_for_a_1d_model_and_agrees_with_kalman_on_one_ste
     e = f.estimate()
     k = 1.1 / 2.1
     family = estimator_spec(name).family
+    if name == "mhe":  # the grid-started MHE is its grid initialiser until the posterior concentrates
+        family = estimator_spec("grid-moving-cell").family
     # grid: discretisation (d = 0.02 -> d^2/12 on the variance); particles: MC error
-    # (sd / sqrt(ESS), ESS >= N/2 -> 0.01 sd, 6 of them); tempered/cell change the likelihood
-    tol = {"grid": 2e-3, "gaussian": 1e-12, "particle": 0.06}[family]
+    # (sd / sqrt(ESS), ESS >= N/2 -> 0.01 sd, 6 of them); tempered/cell change the likelihood;
+    # optimisation (the MHE, its measurement and transition traced): linear least squares, exact
+    tol = {"grid": 2e-3, "gaussian": 1e-12, "particle": 0.06, "optimisation": 1e-9}[family]
     if name == "grid-tempered":
         k_t = 1.1 / (1.1 + 4.0)  # R inflated 4x
         np.testing.assert_allclose(e.mean, [k_t], atol=tol)

@@ -260,5 +260,56 @@ def test_factory_builds_both_registered_variants(translating):
     # after the hand-over the MHE carries the grid's (discretised) posterior: within 0.1 sd
     sd = np.sqrt(np.diag(Pk[-1]))
     assert np.all(np.abs(started.estimate().mean - mk[-1]) < 0.1 * sd)
-    with pytest.raises(ParameterError, match="casadi_measurement"):
-        make_estimator("mhe-cold", translating.model(), prior)
+    # without symbolic=: the model's own callables are traced (its measurement x @ H.T)
+    traced = make_estimator("mhe-cold", translating.model(), prior, horizon=4)
+    assert traced.symbolic.traced == ("measurement",)
+
+
+def test_model_without_casadi_parts_equals_kalman_filter():
+    """Any StateSpaceModel: the measurement traced from its callable, the transition from its
+    ``affine_transition`` (exact, no translation here) -- the Kalman filter to round-off."""
+    system = LinearGaussianSystem(A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2), H=[[1.0, 0.5]],
+                                  R=[[0.05]], q=[0.02, 0.02])
+    u, z, mk, Pk = _run_kalman(system, seed=4)
+    sym = SymbolicModel.of_model(system.model())
+    assert sym.traced == ("measurement",) and sym.n_transition_parameters == 6
+    mhe = MovingHorizonEstimator(system.model(), X0, P0, options=MHEOptions(horizon=5),
+                                 gate_sigma=None)
+    for k in range(K):
+        mhe.predict(u[k], DT)
+        mhe.update(z[k])
+        np.testing.assert_allclose(mhe.estimate().mean, mk[k], atol=1e-9)
+        np.testing.assert_allclose(mhe.estimate().cov, Pk[k], atol=1e-9)
+
+
+def test_traced_transition_is_checked_and_untraceable_callables_are_refused():
+    """A transition traced with ``u = None`` equals the written one on the cubic model (its
+    window solve agrees with the explicit SymbolicModel's); one that depends on ``u`` is
+    refused at the first step that shows it; one CasADi cannot trace is refused up front."""
+    model, sym = _cubic_model()
+    plain = StateSpaceModel(("x",), (None,), model.transition, model.measurement, [[0.01]], [1e-4])
+    traced = MovingHorizonEstimator(plain, [0.2], [[0.5]], gate_sigma=None)
+    assert traced.symbolic.traced == ("measurement", "transition")
+    given = MovingHorizonEstimator(model, [0.2], [[0.5]], sym, gate_sigma=None)
+    for zk in (0.9, 1.1, 0.7, 1.0):
+        for f in (traced, given):
+            f.predict(None, DT)
+            f.update(np.array([zk]))
+        np.testing.assert_allclose(traced.estimate().mean, given.estimate().mean, atol=1e-8)
+        np.testing.assert_allclose(traced.estimate().cov, given.estimate().cov, rtol=1e-6)
+
+    def drifting(x, u, dt):
+        return x + (0.0 if u is None else u) * dt
+
+    mhe = MovingHorizonEstimator(StateSpaceModel(("x",), (None,), drifting, model.measurement,
+                                                 [[0.01]], [1e-4]), [0.0], [[1.0]])
+    mhe.predict(0.0, DT)  # u = 0 reads like u = None
+    with pytest.raises(ParameterError, match=r"transition at this input differs .* depends on u"):
+        mhe.predict(2.0, DT)
+
+    def opaque(x, u):
+        return np.array([[float(x[0, 0])]])
+
+    with pytest.raises(ParameterError, match="measurement cannot be traced"):
+        MovingHorizonEstimator(StateSpaceModel(("x",), (None,), drifting, opaque, [[0.01]],
+                                               [1e-4]), [0.0], [[1.0]])

@@ -23,6 +23,8 @@ __all__ = ["MHECounters", "MovingHorizonEstimator", "GridStartedMHE"]
 _SCALE_FLOOR = 1e-24
 #: A scaled variable this close to its bound counts as active in the certificate.
 _BOUND_MARGIN = 1e-9
+#: Relative (and absolute) tolerance of the run-time check of a part traced with ``u = None``.
+TRACE_RTOL = 1e-9
 #: Two-sided normal quantile of the reported 95% intervals.
 _Z95 = 1.959963984540054
 
@@ -69,7 +71,8 @@ class MovingHorizonEstimator(ScreenedFilter):
         Its covariance (SPD).
     symbolic : SymbolicModel, optional
         The CasADi measurement (and transition) of ``model``; default
-        :meth:`SymbolicModel.of_model` (the model's ``casadi_measurement``).
+        :meth:`SymbolicModel.of_model` (the model's ``casadi_measurement``,
+        else its callables traced).
     lower, upper : array (n,), optional
         Box bounds of the states (the prior box); ignored on periodic
         components, ``+-inf`` for none.
@@ -183,7 +186,10 @@ class MovingHorizonEstimator(ScreenedFilter):
         last.Q = np.asarray(self.model.process_cov(dt), float)
         last.LQi = _inv_chol(last.Q)
         F = self._step_jacobian(last.x, last)
-        self._nodes.append(_Node(self._step(last.x, last)))
+        x_next = self._step(last.x, last)
+        if "transition" in self.symbolic.traced:
+            self._check_traced("transition", x_next, self.model.transition(last.x[None], u, dt))
+        self._nodes.append(_Node(x_next))
         self._cov_last = F @ self._cov_last @ F.T + last.Q
         while len(self._nodes) > self.options.horizon:
             self._drop_first()
@@ -207,6 +213,15 @@ class MovingHorizonEstimator(ScreenedFilter):
         self._xbar = self._step(node.x + self.model.residual(xbar, node.x), node)
         self._Pbar = 0.5 * ((F @ P @ F.T + node.Q) + (F @ P @ F.T + node.Q).T)
 
+    def _check_traced(self, what: str, traced: np.ndarray, direct) -> None:
+        """Refuse a model whose traced part (``u = None``) differs from its callable at ``u``."""
+        direct = np.asarray(direct, float).reshape(-1)
+        if not np.allclose(traced, direct, rtol=TRACE_RTOL, atol=TRACE_RTOL):
+            raise ParameterError("symbolic", f"the model's {what} at this input differs from its "
+                                 f"trace with u=None (max difference "
+                                 f"{np.max(np.abs(traced - direct)):.3g}): it depends on u; give "
+                                 f"the MHE symbolic=SymbolicModel(...) with the parameter of u")
+
     def _h_and_jacobian(self, x: np.ndarray, ph) -> tuple[np.ndarray, np.ndarray]:
         fn = _h_jacobian(self.symbolic)
         out = fn(x, ph) if self.symbolic.n_measurement_parameters else fn(x)
@@ -221,6 +236,9 @@ class MovingHorizonEstimator(ScreenedFilter):
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
         node = self._nodes[-1]
+        if "measurement" in self.symbolic.traced:
+            self._check_traced("measurement", self._h_and_jacobian(node.x, None)[0],
+                               self.model.measurement(node.x[None], u))
         node.z = np.where(used, z, 0.0)
         node.used = used.copy()
         node.ph = self.symbolic.h_parameters(u)

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Any, Callable
 
 import casadi as ca
@@ -34,12 +35,18 @@ class SymbolicModel:
         MHE then uses it instead of the exact translation.
     transition_parameters : callable ``(u, dt) -> q[l]``, optional
         Its numeric parameter for the step ``(u, dt)``.
+    traced : tuple of str
+        The parts (``"measurement"``, ``"transition"``) that
+        :meth:`of_model` traced from the model's Python callables with the
+        input ``u = None``; the MHE checks them against those callables at
+        every node it adds and refuses a model whose parts depend on ``u``.
     """
 
     measurement: ca.Function
     measurement_parameters: Callable[[Any], np.ndarray] | None = None
     transition: ca.Function | None = None
     transition_parameters: Callable[[Any, float], np.ndarray] | None = None
+    traced: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         h = self.measurement
@@ -57,15 +64,46 @@ class SymbolicModel:
             if f.n_in() == 2 and self.transition_parameters is None:
                 raise ParameterError("transition_parameters", "transition takes a parameter q; "
                                      "give transition_parameters: (u, dt) -> q")
+        object.__setattr__(self, "traced", tuple(self.traced))
+        unknown = [t for t in self.traced if t not in ("measurement", "transition")]
+        if unknown:
+            raise ParameterError("traced", f"traced entries must be 'measurement' or 'transition' "
+                                 f"(got {unknown})")
 
     @classmethod
     def of_model(cls, model: StateSpaceModel) -> "SymbolicModel":
-        """From the model's ``casadi_measurement`` ``(Function (x, p) -> z, u -> p)``."""
+        """The CasADi parts of any :class:`StateSpaceModel`, exact where the model says so.
+
+        * measurement: the model's ``casadi_measurement`` ``(Function (x, p) -> z,
+          u -> p)`` when set; else ``model.measurement`` traced with a CasADi
+          symbol for ``x`` and ``u = None`` (a callable written with
+          arithmetic, indexing and numpy ufuncs traces);
+        * transition (only without ``translation``, which the MHE uses
+          exactly): ``affine_transition`` ``x -> F x + b`` with ``(F, b)`` its
+          per-step parameter; else ``model.transition`` traced with
+          ``u = None`` and ``dt`` the parameter.
+
+        Traced parts are listed in ``traced`` and checked at run time.  A
+        callable that cannot be traced is refused with the fix (pass
+        ``symbolic=SymbolicModel(...)``).
+        """
         cm = getattr(model, "casadi_measurement", None)
-        if cm is None:
-            raise ParameterError("symbolic", "the model has no casadi_measurement; give the MHE a "
-                                 "SymbolicModel (the CasADi measurement Function h(x[, p]) -> z)")
-        return _symbolic_of(cm[0], cm[1])
+        traced = []
+        if cm is not None:
+            h, hp = cm[0], (cm[1] if cm[0].n_in() == 2 else None)
+        else:
+            h, hp = _traced_measurement(model), None
+            traced.append("measurement")
+        f = fp = None
+        if model.translation is None:
+            if model.affine_transition is not None:
+                f, fp = _affine_function(model.n_states), partial(_affine_parameters, model)
+            else:
+                f, fp = _traced_transition(model), _dt_parameter
+                traced.append("transition")
+        if not traced and f is None:
+            return _symbolic_of(h, hp)
+        return cls(h, hp, f, fp, tuple(traced))
 
     @property
     def n_states(self) -> int:
@@ -104,6 +142,81 @@ def vortex_street_symbolic(flow) -> SymbolicModel:
 
 def _alpha_of(u) -> np.ndarray:
     return np.array([float(u.alpha)])
+
+
+#: Probe point of the trace check: ``x_i = TRACE_PROBE * i`` (and ``dt = TRACE_PROBE``).
+TRACE_PROBE = 0.1
+_TRACE_ERRORS = (TypeError, ValueError, IndexError, AttributeError, NotImplementedError,
+                 RuntimeError)
+
+
+def _as_column(out, size: int, what: str) -> ca.SX:
+    """The traced output of a model callable as an SX column of ``size`` entries."""
+    if isinstance(out, np.ndarray) and out.dtype == object:
+        out = ca.vertcat(*[ca.SX(e) for e in out.ravel()])
+    out = ca.SX(out) if not isinstance(out, ca.SX) else out
+    if out.numel() != size:
+        raise ParameterError("symbolic", f"the model's {what} traced to {out.numel()} outputs, "
+                             f"expected {size}")
+    return ca.reshape(out, size, 1)
+
+
+def _trace(fn, symbols: list, extra: tuple, size: int, what: str, name: str) -> ca.Function:
+    """``fn(x row, *extra)`` traced over the CasADi ``symbols`` (``x`` first, then ``dt``).
+
+    The trace is checked against the callable at a probe point: an operation
+    that reads a symbol as a number (``float(x)`` gives NaN) is refused here.
+    """
+    x, rest = symbols[0], symbols[1:]
+    args = [x.T, *extra[:1], *rest]
+    try:
+        with warnings.catch_warnings():  # casadi's notice on numpy functions of SX (checked below)
+            warnings.simplefilter("ignore", FutureWarning)
+            out = _as_column(fn(*args), size, what)
+        traced = ca.Function(name, symbols, [out])
+        probe = [TRACE_PROBE * np.arange(1.0, s.numel() + 1.0) for s in symbols]
+        direct = np.asarray(fn(probe[0][None], *extra[:1], *probe[1:]), float).reshape(-1)
+        value = np.asarray(traced(*probe), float).reshape(-1)
+    except _TRACE_ERRORS as exc:
+        raise ParameterError("symbolic", f"the model's {what} cannot be traced with CasADi "
+                             f"symbols ({type(exc).__name__}: {exc}); give the MHE "
+                             f"symbolic=SymbolicModel(...) with CasADi Functions") from None
+    if not (np.all(np.isfinite(value)) and np.allclose(value, direct, rtol=1e-9, atol=1e-12)):
+        raise ParameterError("symbolic", f"the model's {what} cannot be traced with CasADi "
+                             f"symbols (the trace gives {value.tolist()} at the probe point, the "
+                             f"callable {direct.tolist()}); give the MHE "
+                             f"symbolic=SymbolicModel(...) with CasADi Functions")
+    return traced
+
+
+def _traced_measurement(model: StateSpaceModel) -> ca.Function:
+    x = ca.SX.sym("x", model.n_states)
+    return _trace(model.measurement, [x], (None,), model.n_measurements, "measurement", "h_traced")
+
+
+def _traced_transition(model: StateSpaceModel) -> ca.Function:
+    x = ca.SX.sym("x", model.n_states)
+    dt = ca.SX.sym("dt")
+    return _trace(model.transition, [x, dt], (None,), model.n_states, "transition", "f_traced")
+
+
+def _dt_parameter(u, dt: float) -> np.ndarray:
+    return np.array([float(dt)])
+
+
+def _affine_function(n: int) -> ca.Function:
+    """``f(x, q) = F x + b`` with ``q = (vec F column-major, b)``."""
+    x = ca.SX.sym("x", n)
+    q = ca.SX.sym("q", n * n + n)
+    F = ca.reshape(q[: n * n], n, n)
+    return ca.Function("f_affine", [x, q], [F @ x + q[n * n:]], ["x", "q"], ["x_next"])
+
+
+def _affine_parameters(model: StateSpaceModel, u, dt: float) -> np.ndarray:
+    F, b = model.affine_transition(u, dt)
+    n = model.n_states
+    F = np.asarray(F, float).reshape(n, n)
+    return np.concatenate([F.ravel(order="F"), np.asarray(b, float).reshape(n)])
 
 
 @lru_cache(maxsize=32)
