@@ -37,6 +37,15 @@ def _run_kalman(system, seed=1):
     return u, z, mk, Pk
 
 
+def _assert_kalman(mhe, u, z, mk, Pk):
+    """Run ``mhe`` on the inputs and measurements; each estimate is the Kalman filter's."""
+    for k in range(K):
+        mhe.predict(u[k], DT)
+        mhe.update(z[k])
+        np.testing.assert_allclose(mhe.estimate().mean, mk[k], atol=1e-9)
+        np.testing.assert_allclose(mhe.estimate().cov, Pk[k], atol=1e-9)
+
+
 @pytest.fixture(scope="module")
 def translating():
     """Random walk with known drift, correlated measurement: a translation model."""
@@ -83,11 +92,7 @@ def test_mhe_with_a_casadi_transition_equals_kalman_filter():
     sym = SymbolicModel(_linear_h(system), transition=f, transition_parameters=params)
     mhe = MovingHorizonEstimator(system.model(), X0, P0, sym, options=MHEOptions(horizon=5),
                                  gate_sigma=None)
-    for k in range(K):
-        mhe.predict(u[k], DT)
-        mhe.update(z[k])
-        np.testing.assert_allclose(mhe.estimate().mean, mk[k], atol=1e-9)
-        np.testing.assert_allclose(mhe.estimate().cov, Pk[k], atol=1e-9)
+    _assert_kalman(mhe, u, z, mk, Pk)
 
 
 def _cubic_model():
@@ -275,11 +280,7 @@ def test_model_without_casadi_parts_equals_kalman_filter():
     assert sym.traced == ("measurement",) and sym.n_transition_parameters == 6
     mhe = MovingHorizonEstimator(system.model(), X0, P0, options=MHEOptions(horizon=5),
                                  gate_sigma=None)
-    for k in range(K):
-        mhe.predict(u[k], DT)
-        mhe.update(z[k])
-        np.testing.assert_allclose(mhe.estimate().mean, mk[k], atol=1e-9)
-        np.testing.assert_allclose(mhe.estimate().cov, Pk[k], atol=1e-9)
+    _assert_kalman(mhe, u, z, mk, Pk)
 
 
 def test_traced_transition_is_checked_and_untraceable_callables_are_refused():
