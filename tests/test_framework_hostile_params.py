@@ -282,6 +282,17 @@ SIGNED, ZERO = "signed", "zero"
 #: Fields where a negative number (SIGNED: and zero) or zero alone (ZERO) is a valid value,
 #: and why.  Every other numeric field must refuse them (any ``seed`` may be 0).
 NONPOSITIVE_OK = {
+    "active-sensing": {
+        "gamma": SIGNED, "y_v_min": SIGNED, "y_v_max": SIGNED,  # signed circulation, position
+        "b": ZERO, "wall_margin": ZERO,  # undamped foil; no clearance kept
+        "min_sensor_vortex_distance": ZERO, "min_vortex_body_clearance": ZERO,
+        "min_vortex_trailing_edge_distance": ZERO,  # 0 = that constraint is off
+        "weights": ZERO,         # w = 0: the controller only tracks (the task path's baseline)
+        "effort_weight": ZERO,   # no effort penalty
+        "plan_harmonics": ZERO,  # the planned deviation is its two Hermite terms only
+        "diffusion": ZERO,       # a deterministic component of the state
+        "control_start": ZERO,   # the controller from the first step
+    },
     "bluefish-pursuit": {
         "mu_delta": SIGNED,      # mean pursuit angle, rad: either side of the line of sight
         "theta0": SIGNED,        # initial prey bearing, rad
