@@ -155,7 +155,7 @@ def _sin(x):
 
 
 def node_constraints(geom: PathGeometry, phi: float, y_v, alpha, *, window: float | None = None,
-                     alpha_limits: bool = True) -> list[tuple[str, object]]:
+                     alpha_limits: bool = True, vortices=None) -> list[tuple[str, object]]:
     """All ``g ≥ 0`` constraints at one node, as ``(family, expression)`` pairs.
 
     Parameters
@@ -171,6 +171,11 @@ def node_constraints(geom: PathGeometry, phi: float, y_v, alpha, *, window: floa
     alpha_limits : bool
         Emit the two α limits (a caller whose α is held over several nodes
         emits them once per hold).
+    vortices : sequence of (x_j, dy_j), optional
+        The vortices to keep away from, as :meth:`PathGeometry.relevant_vortices`
+        returns them (default: ``geom.relevant_vortices(phi, window)``); ``x_j``
+        may be a CasADi symbol (a controller whose phase is an NLP parameter
+        passes the street-frame positions as parameters; ``phi`` is then unused).
     """
     W = geom.wall_half_width - geom.wall_margin
     centre = y_v + 0.5 * geom.h
@@ -181,7 +186,7 @@ def node_constraints(geom: PathGeometry, phi: float, y_v, alpha, *, window: floa
     d_sv2 = geom.min_sensor_vortex_distance ** 2
     body2 = (geom.r0 + geom.min_vortex_body_clearance) ** 2
     te2 = geom.min_vortex_trailing_edge_distance ** 2
-    for x_j, dy in geom.relevant_vortices(phi, window):
+    for x_j, dy in (geom.relevant_vortices(phi, window) if vortices is None else vortices):
         yj = y_v + dy
         # ζ_j = (x_j + i y_j) e^{iα}
         re = x_j * ca_ - yj * sa
