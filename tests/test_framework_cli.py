@@ -92,6 +92,45 @@ def test_run_problem_judges_rows(registry):
     assert [r.passed for r in quick.rows if r.method == "trapezoid"][0] is False
 
 
+#: The top-level keys of a ``--json`` document after the problem's own values, in order
+#: (the JSON contract; written out here, independently of runner.RESERVED_KEYS).
+JSON_RUN_KEYS = ["problem", "section", "params", "quick", "success", "message", "status",
+                 "comparisons", "timings", "versions"]
+ROW_KEYS = ["quantity", "method", "value", "reference_label", "reference_value", "deviation",
+            "deviation_kind", "tolerance", "passed", "source", "why", "unit"]
+
+
+def test_run_record_is_a_result_with_the_json_keys_kept(registry):
+    import dataclasses
+
+    from workbench.results import Result
+    from workbench.runner import RunRecord
+
+    rec = run_problem(PROBLEM, QuadParams(), RunContext(progress=False))
+    quick = run_problem(PROBLEM, QuadParams(), RunContext(quick=True, progress=False))
+    failed = run_problem(PROBLEM, QuadParams(x=60.0), RunContext(progress=False))
+    assert isinstance(rec, RunRecord) and isinstance(rec, Result)
+    assert (rec.success, rec.status) == (True, "pass")
+    assert (quick.success, quick.status) == (True, "fail")  # a failing row, the solve fine
+    assert (failed.success, failed.status) == (False, "fail")
+    assert failed.message == "x too large for this toy quadrature"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        rec.rows = []
+    d = rec.to_dict()
+    assert list(d) == ["integral_trapezoid", "integral_gauss", "n_used", *JSON_RUN_KEYS]
+    assert (d["success"], d["status"], d["message"]) == (True, "pass", "")
+    assert d["params"] == {"x": 1.0, "n": 200} and d["quick"] is False
+    assert [list(r) for r in d["comparisons"]] == [ROW_KEYS] * 3
+    q = quick.to_dict()
+    assert (q["status"], q["n_used"]) == ("fail", 20)
+    assert [r["passed"] for r in q["comparisons"]] == [False, True, True]  # trapezoid: 3.6e-4
+    from workbench.io import to_json_text
+
+    f = json.loads(to_json_text(failed.to_dict()))
+    assert f["integral"] == "inf" and f["comparisons"] == []
+    assert (f["success"], f["status"]) == (False, "fail")
+
+
 def test_published_rows_not_applicable_off_the_published_case(registry):
     rec = run_problem(PROBLEM, QuadParams(x=2.0), RunContext(progress=False))
     published_rows = [r for r in rec.rows if r.reference_label == "published"]

@@ -14,7 +14,7 @@ import math
 import platform
 import subprocess
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from workbench.catalogue import PublishedValue, load_catalogue
 from workbench.io import atomic_write_json
 from workbench.params import to_dict
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
+from workbench.results import Result, data_field
 from workbench.sweeps import interrupts
 
 __all__ = ["EvaluatedRow", "RunRecord", "evaluate", "run_problem", "versions", "write_record"]
@@ -144,17 +145,37 @@ def versions() -> dict[str, str]:
     return out
 
 
-@dataclass
-class RunRecord:
-    """Everything one problem run produced."""
+@dataclass(frozen=True)
+class RunRecord(Result):
+    """Everything one problem run produced: a :class:`~workbench.results.Result`.
 
-    problem: Problem
-    params: Any
-    ctx: RunContext
-    result: ProblemResult
-    rows: list[EvaluatedRow]
-    timings: dict[str, float] = field(default_factory=dict)
-    figures: dict[str, Any] = field(default_factory=dict)
+    ``success`` and ``message`` are the solve's (``result``); ``status`` is
+    ``"pass"`` when the solve succeeded and no applicable row failed
+    (:attr:`passed`), else ``"fail"``.  Build it with :meth:`judged` (what
+    :func:`run_problem` does), which derives the three from the result and
+    the rows.  :meth:`to_dict` is the JSON written with ``--json``: the
+    problem's ``values`` at the top level, then the run's own keys
+    (:data:`RESERVED_KEYS`).
+    """
+
+    problem: Problem = data_field()
+    params: Any = data_field()
+    ctx: RunContext = data_field()
+    result: ProblemResult = data_field()
+    rows: list[EvaluatedRow] = data_field()
+    timings: dict[str, float] = data_field(default_factory=dict)
+    #: name -> matplotlib Figure, or its PNG bytes once rendered (updated in place).
+    figures: dict[str, Any] = data_field(default_factory=dict)
+
+    @classmethod
+    def judged(cls, problem: Problem, params: Any, ctx: RunContext, result: ProblemResult,
+               rows: list[EvaluatedRow], timings: dict[str, float] | None = None,
+               figures: dict[str, Any] | None = None) -> RunRecord:
+        """A run's record; success, status and message derived from ``result`` and ``rows``."""
+        passed = bool(result.success) and all(r.passed is not False for r in rows)
+        return cls(problem, params, ctx, result, list(rows), dict(timings or {}),
+                   dict(figures or {}), success=bool(result.success),
+                   status="pass" if passed else "fail", message=result.message)
 
     @property
     def passed(self) -> bool:
@@ -162,18 +183,20 @@ class RunRecord:
         return self.result.success and all(r.passed is not False for r in self.rows)
 
     def to_dict(self) -> dict[str, Any]:
+        """The ``--json`` document (keys: the problem's values, then :data:`RESERVED_KEYS`)."""
         clash = [k for k in self.result.values if k in RESERVED_KEYS]
         if clash:
             raise KeyError(f"problem {self.problem.name!r} uses reserved result keys {clash}")
+        base = super().to_dict()  # success, status, message: every other field is data
         out: dict[str, Any] = dict(self.result.values)
         out.update({
             "problem": self.problem.name,
             "section": self.problem.section,
             "params": to_dict(self.params),
             "quick": self.ctx.quick,
-            "success": self.result.success,
-            "message": self.result.message,
-            "status": "pass" if self.passed else "fail",
+            "success": base["success"],
+            "message": base["message"],
+            "status": base["status"],
             "comparisons": [r.to_dict() for r in self.rows],
             "timings": self.timings,
             "versions": versions(),
@@ -213,7 +236,7 @@ def run_problem(problem: Problem, params: Any, ctx: RunContext, *,
         figures = problem.figures(result)
         timings["figures_s"] = time.perf_counter() - t1
         interrupts.check()
-    return RunRecord(problem, params, ctx, result, rows, timings, figures)
+    return RunRecord.judged(problem, params, ctx, result, rows, timings, figures)
 
 
 def write_record(record: RunRecord, path: str | Path) -> Path:

@@ -52,7 +52,8 @@ def render_figures(record) -> None:
         rendered[name] = fig if isinstance(fig, bytes) else png_bytes(fig)
         if not isinstance(fig, bytes):
             close(fig)
-    record.figures = rendered
+    record.figures.clear()  # a RunRecord is frozen: its figures dict is updated in place
+    record.figures.update(rendered)
 
 
 def _write_figures(record, out: Path) -> list[tuple[str, str, bytes]]:
