@@ -218,13 +218,18 @@ def _hostile_values(path, tp, default):
     return out
 
 
-def _hostile_cases(name):
-    problem = PROBLEMS[name]
-    default = to_dict(problem.Params())
-    for path, tp in _leaves(problem.Params):
+def _leaves_with_defaults(name):
+    """(path, type, default value as JSON data) of every leaf field of a problem's Params."""
+    default = to_dict(PROBLEMS[name].Params())
+    for path, tp in _leaves(PROBLEMS[name].Params):
         value = default
         for k in path:
             value = value[k]
+        yield path, tp, value
+
+
+def _hostile_cases(name):
+    for path, tp, value in _leaves_with_defaults(name):
         for label, bad in _hostile_values(path, tp, value):
             if label == "empty" and (name, ".".join(path)) in EMPTY_ALLOWED:
                 continue
@@ -385,12 +390,7 @@ def _fuzz_values(tp, default):
 
 
 def _fuzz_cases(name):
-    problem = PROBLEMS[name]
-    default = to_dict(problem.Params())
-    for path, tp in _leaves(problem.Params):
-        value = default
-        for k in path:
-            value = value[k]
+    for path, tp, value in _leaves_with_defaults(name):
         for label, bad, kind in _fuzz_values(tp, value):
             yield path, label, bad, kind
 
@@ -424,14 +424,10 @@ def test_nonpositive_table_lists_only_fields_that_accept():
     """Every NONPOSITIVE_OK entry is a real field that takes what the table says."""
     for name, fields in NONPOSITIVE_OK.items():
         Params = PROBLEMS[name].Params
-        leaves = {".".join(path): tp for path, tp in _leaves(Params)}
-        default = to_dict(Params())
+        leaves = {".".join(path): (tp, value) for path, tp, value in _leaves_with_defaults(name)}
         for dotted, allowed in fields.items():
             assert dotted in leaves, (name, dotted)
-            value = default
-            for k in dotted.split("."):
-                value = value[k]
-            fuzz = {label: bad for label, bad, _ in _fuzz_values(leaves[dotted], value)}
+            fuzz = {label: bad for label, bad, _ in _fuzz_values(*leaves[dotted])}
             probe = [fuzz[k] for k in ("zero", "zero-entry", "zero-in-row") if k in fuzz]
             if allowed == SIGNED:
                 probe = [fuzz[k] for k in ("negative", "tiny-negative", "negative-entry",
