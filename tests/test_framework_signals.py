@@ -360,3 +360,33 @@ def test_an_inherited_ignored_sigint_stays_ignored():
             assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
     finally:
         signal.signal(signal.SIGINT, old)
+
+
+def test_interrupt_inside_an_at_fork_callback_is_not_printed():
+    """A signal landing in an at-fork callback (logging's _releaseLock while a pool starts a
+    worker) raises where Python can only report it as "Exception ignored": inside a run it
+    is recorded and honoured at the next check, without that traceback on stderr."""
+    script = (
+        "import os, signal, sys\n"
+        "from workbench.sweeps import interrupts\n"
+        "def at_fork():\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    interrupts.check()  # the handler has run: raises here, in the callback\n"
+        "os.register_at_fork(after_in_parent=at_fork)\n"
+        "try:\n"
+        "    with interrupts.signals_handled():\n"
+        "        pid = os.fork()\n"
+        "        if pid == 0:\n"
+        "            os._exit(0)\n"
+        "        os.waitpid(pid, 0)\n"
+        "        print('forked', interrupts.received(), flush=True)\n"
+        "        interrupts.check()\n"
+        "        print('not stopped', flush=True)\n"
+        "except interrupts.Interrupted as exc:\n"
+        "    print(f'{exc}; stopped', file=sys.stderr, flush=True)\n"
+        "    os._exit(exc.exit_code)\n")
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60,
+                         preexec_fn=_default_sigint)
+    assert res.returncode == 130, res
+    assert res.stdout.decode().split() == ["forked", str(int(signal.SIGINT))]
+    assert res.stderr.decode().strip() == "interrupted by SIGINT; stopped", res.stderr
