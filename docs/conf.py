@@ -136,7 +136,11 @@ def api_pages() -> dict[str, str]:
 
 def _write_api_pages(folder: Path) -> None:
     folder.mkdir(exist_ok=True)
-    for fname, text in api_pages().items():
+    pages = api_pages()
+    for stale in folder.glob("*.rst"):  # a page of a package this tree does not have
+        if stale.name not in pages:  # (left by a build of another branch) breaks -W
+            stale.unlink()
+    for fname, text in pages.items():
         path = folder / fname
         if not path.exists() or path.read_text(encoding="utf-8") != text:
             path.write_text(text, encoding="utf-8")  # only on change: keeps rebuilds incremental
