@@ -38,7 +38,7 @@ API_PAGES = {
     "periodic": ("workbench.periodic", "Periodic orbits", ()),
     "pursuit": ("workbench.pursuit", "Pursuit with the Chaplygin fish", ()),
     "observability": ("workbench.observability", "Observability", ()),
-    "estimation": ("workbench.estimation", "Estimation", ()),
+    "estimation": ("workbench.estimation", "Estimation", ("workbench.estimation.mhe",)),
     "optimize": (
         "workbench.optimize",
         "Optimisation",
@@ -137,9 +137,9 @@ def api_pages() -> dict[str, str]:
 def _write_api_pages(folder: Path) -> None:
     folder.mkdir(exist_ok=True)
     pages = api_pages()
-    for stale in folder.glob("*.rst"):  # a page of a package this tree does not have
-        if stale.name not in pages:  # (left by a build of another branch) breaks -W
-            stale.unlink()
+    for stale in folder.glob("*.rst"):
+        if stale.name not in pages:  # the folder is generated: a page whose package is gone
+            stale.unlink()  # (e.g. left by a build of another branch) would fail the build
     for fname, text in pages.items():
         path = folder / fname
         if not path.exists() or path.read_text(encoding="utf-8") != text:

@@ -9,12 +9,17 @@ stage of the step is one compiled call:
   form with a diagonal ``R``, exponential scaled by the largest log-likelihood
   on the support, product and normalisation (the expanded variant forms the
   predicted measurements from the tabulated ``gamma`` slices on the fly);
+* :func:`bayes_update_cell`: the same with the cell likelihood (``R`` plus the
+  in-cell variance of ``h`` from the neighbouring nodes, formed on the fly);
 * :func:`cubic_rows`: the angle-of-attack table's cubic interpolation;
 * :func:`translate_and_blur`: the whole forecast of a translating model with
   a narrow diagonal blur, every axis's shift and exact-variance blur fused
   into one pass per axis, then normalisation;
 * :func:`grid_summary`: MAP, mean, covariance and credible intervals from
   one pass (marginals and pairwise marginals) plus small loops;
+* :func:`predictive_pvalue`: the innovation gate's posterior predictive
+  p-values over the support cells, the in-cell variance of ``h`` from the
+  neighbouring nodes on the fly;
 * the semi-Lagrangian push-forwards of non-translating models.
 
 The numpy formulations stay the reference in the tests
@@ -30,7 +35,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["bayes_update", "bayes_update_expanded", "cubic_rows", "grid_summary",
+__all__ = ["bayes_update", "bayes_update_cell", "bayes_update_expanded", "cubic_rows", "grid_summary",
+           "predictive_pvalue",
            "semi_lagrangian_affine_2d", "semi_lagrangian_points", "translate_and_blur"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -145,7 +151,7 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
 @numba.njit(**_JIT)
 def _scale_into(p, ll, c, q):  # pragma: no cover - compiled
     """``q = p exp(ll - c)`` on the support (``p > 0``), normalised in place when the sum is
-    representable; returns the sum before normalisation."""
+    representable; returns the sum before normalisation. ``ll`` may be ``q`` itself."""
     n = p.shape[0]
     total = 0.0
     for i in range(n):
@@ -176,7 +182,7 @@ def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
     """
     n = p.shape[0]
     q = np.empty(n)
-    ll = np.empty(n)
+    ll = q  # the log-likelihood is held in the output, each cell read before it is written
     c = -np.inf
     for i in range(n):
         if p[i] > 0.0:
@@ -197,16 +203,24 @@ def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
 @numba.njit(**_JIT)
 def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - compiled
     """:func:`bayes_update` with ``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` formed on the fly
-    (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``)."""
+    (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``),
+    only for the rows ``a`` that hold mass (a concentrated posterior costs its support)."""
     n_a, n_t, m = v.shape
     n_g = L.shape[1]
     N = p.shape[0]
     q = np.empty(N)
-    ll = np.empty(N)
+    ll = q  # as in bayes_update: the output holds the log-likelihood first
     acc = np.empty(n_g)
     h = np.empty(n_g)
     c = -np.inf
     for a in range(n_a):
+        alive = False  # a row without mass stays without: its predictions are not needed
+        for g in range(n_g):
+            if p[a * n_g + g] > 0.0:
+                alive = True
+                break
+        if not alive:
+            continue
         for g in range(n_g):
             acc[g] = 0.0
         for t in range(channels.shape[0]):  # the gamma loop innermost: contiguous, vectorised
@@ -229,6 +243,118 @@ def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - co
             ll[i] = val
             if p[i] > 0.0 and val > c:
                 c = val
+    return q, _scale_into(p, ll, c, q), c
+
+
+@numba.njit(**_JIT)
+def _strides(shape):  # pragma: no cover - compiled
+    """C-order strides (in elements) of a grid of ``shape``."""
+    n = shape.shape[0]
+    strides = np.empty(n, np.int64)
+    s = 1
+    for k in range(n - 1, -1, -1):
+        strides[k] = s
+        s *= shape[k]
+    return strides
+
+
+@numba.njit(**_JIT)
+def _neighbour_tables(shape, periodic):  # pragma: no cover - compiled
+    """Per axis ``k`` and node index ``i_k``: the flat offsets of the upper and lower neighbours
+    used for the slope of ``h`` (wrapped on a periodic axis, one-sided at a bounded edge) and
+    ``1 / span`` (0 across a one-node axis: no slope), as :meth:`GridBayesFilter.cell_variance`."""
+    n = shape.shape[0]
+    strides = _strides(shape)
+    width = 1
+    for k in range(n):
+        width = max(width, shape[k])
+    up = np.zeros((n, width), np.int64)
+    down = np.zeros((n, width), np.int64)
+    inv_span = np.zeros((n, width))
+    for k in range(n):
+        mk = shape[k]
+        for ik in range(mk):
+            if periodic[k]:
+                hi = (ik + 1) % mk
+                lo = (ik - 1) % mk
+                span = 2.0
+            else:
+                hi = min(ik + 1, mk - 1)
+                lo = max(ik - 1, 0)
+                span = float(hi - lo)
+            if hi != lo:
+                up[k, ik] = (hi - ik) * strides[k]
+                down[k, ik] = (lo - ik) * strides[k]
+                inv_span[k, ik] = 1.0 / span
+    return up, down, inv_span
+
+
+@numba.njit(**_JIT)
+def _advance(idx, shape):  # pragma: no cover - compiled
+    """The next node's multi-index in C order (an odometer: no division per node)."""
+    k = idx.shape[0] - 1
+    while k >= 0:
+        idx[k] += 1
+        if idx[k] < shape[k]:
+            return
+        idx[k] = 0
+        k -= 1
+
+
+@numba.njit(**_JIT)
+def _add_cell_variance(h, i, idx, up, down, inv_span, channels, var):  # pragma: no cover - compiled
+    """``var[c] += sum_axes (dh_c)^2 / 12`` at flat node ``i`` (multi-index ``idx``), the slope
+    along each axis from :func:`_neighbour_tables`."""
+    for k in range(idx.shape[0]):
+        ik = idx[k]
+        w = inv_span[k, ik]
+        if w == 0.0:
+            continue
+        jp = i + up[k, ik]
+        jm = i + down[k, ik]
+        for t in range(channels.shape[0]):
+            c = channels[t]
+            dh = (h[jp, c] - h[jm, c]) * w
+            var[c] += dh * dh / 12.0
+
+
+@numba.njit(**_JIT)
+def bayes_update_cell(p, h, shape, periodic, z, r_var, channels):  # pragma: no cover - compiled
+    """:func:`bayes_update` with the cell likelihood: channel ``c`` of node ``i`` has variance
+    ``S_ic = r_var_c + in-cell variance of h_c`` (:func:`_add_cell_variance`) and
+    ``ll_i = -1/2 sum_c ((z_c - h_ic)^2 / S_ic + log(2 pi S_ic))`` (NaN, e.g. a neighbour on a
+    vortex core: zero likelihood). ``p``, ``h`` flat in C order over the grid of ``shape``."""
+    N = p.shape[0]
+    m = h.shape[1]
+    up, down, inv_span = _neighbour_tables(shape, periodic)
+    idx = np.zeros(shape.shape[0], np.int64)
+    q = np.empty(N)
+    ll = q
+    var = np.empty(m)
+    c = -np.inf
+    for i in range(N):
+        if i > 0:
+            _advance(idx, shape)
+        if p[i] > 0.0:
+            for t in range(channels.shape[0]):
+                var[channels[t]] = r_var[channels[t]]
+            _add_cell_variance(h, i, idx, up, down, inv_span, channels, var)
+            s = 0.0
+            prod = 1.0  # one logarithm per node for the log-determinant
+            for t in range(channels.shape[0]):
+                k = channels[t]
+                d = z[k] - h[i, k]
+                s += d * d / var[k]
+                prod *= 2.0 * math.pi * var[k]
+                if not 1e-250 < prod < 1e250:  # keep the product representable (many channels)
+                    s += math.log(prod)
+                    prod = 1.0
+            v = -0.5 * (s + math.log(prod))
+            if math.isnan(v):
+                v = -np.inf
+            ll[i] = v
+            if v > c:
+                c = v
     return q, _scale_into(p, ll, c, q), c
 
 
@@ -284,8 +410,10 @@ def _axis_operator(m, k, f, w, periodic):  # pragma: no cover - compiled
 
 @numba.njit(**_JIT)
 def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no cover - compiled
-    """One axis of the forecast (:func:`_axis_operator`) over the ``(pre, m, post)`` view."""
+    """One axis of the forecast (:func:`_axis_operator`) over the ``(pre, m, post)`` view;
+    returns the sum of ``dst`` (the last pass's sum is the normalisation, no extra pass)."""
     idx, wt = _axis_operator(m, k, f, w, periodic)
+    total = 0.0
     if post > 1:
         s3 = src.reshape((pre, m, post))
         d3 = dst.reshape((pre, m, post))
@@ -294,7 +422,9 @@ def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no c
                 j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
                 w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
                 for b in range(post):
-                    d3[a, i, b] = w0 * s3[a, j0, b] + w1 * s3[a, j1, b] + w2 * s3[a, j2, b] + w3 * s3[a, j3, b]
+                    v = w0 * s3[a, j0, b] + w1 * s3[a, j1, b] + w2 * s3[a, j2, b] + w3 * s3[a, j3, b]
+                    d3[a, i, b] = v
+                    total += v
     else:  # the contiguous last axis: taps loaded once per node, fibres inner
         s2 = src.reshape((pre, m))
         d2 = dst.reshape((pre, m))
@@ -302,7 +432,10 @@ def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no c
             j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
             w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
             for a in range(pre):
-                d2[a, i] = w0 * s2[a, j0] + w1 * s2[a, j1] + w2 * s2[a, j2] + w3 * s2[a, j3]
+                v = w0 * s2[a, j0] + w1 * s2[a, j1] + w2 * s2[a, j2] + w3 * s2[a, j3]
+                d2[a, i] = v
+                total += v
+    return total
 
 
 @numba.njit(**_JIT)
@@ -320,6 +453,7 @@ def translate_and_blur(p, shape, k, f, w, periodic):  # pragma: no cover - compi
     before = 0.0
     for i in range(N):
         before += p[i]
+    after = before
     passes = 0
     for ax in range(n):
         if k[ax] == 0 and f[ax] == 0.0 and w[ax] == 0.0:
@@ -331,19 +465,17 @@ def translate_and_blur(p, shape, k, f, w, periodic):  # pragma: no cover - compi
         for t in range(ax + 1, n):
             post *= shape[t]
         if passes == 0:
-            _shift_blur_pass(p, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(p, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
         elif passes % 2 == 1:
-            _shift_blur_pass(buf_a, buf_b, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(buf_a, buf_b, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
         else:
-            _shift_blur_pass(buf_b, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(buf_b, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
         passes += 1
     if passes == 0:
         for i in range(N):
             buf_a[i] = p[i]
+        after = before
     src = buf_b if passes > 0 and passes % 2 == 0 else buf_a
-    after = 0.0
-    for i in range(N):
-        after += src[i]
     if after > 0.0:
         inv = 1.0 / after
         for i in range(N):
@@ -511,3 +643,53 @@ def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover -
             cov[j, i] = s
             t += 1
     return mode, mean, cov, lower, upper
+
+
+@numba.njit(**_JIT)
+def predictive_pvalue(p, h, shape, periodic, r_var, z, support):  # pragma: no cover - compiled
+    """Posterior predictive p-value of each channel of ``z`` over the grid's support cells.
+
+    ``pv_k = sum_i w_i erfc(|z_k - h_ik| / sqrt(2 S_ik))`` over the cells with
+    ``p_i > support * max p`` and a finite prediction, ``w_i = p_i / sum``, and
+    ``S_ik = r_var_k + sum_axes (dh_k / 2)^2 / 3`` -- ``r_var`` the (tempered) channel
+    variance plus the in-cell variance of a linearised ``h``, its slope the central
+    difference between the neighbouring nodes (wrapped on a periodic axis, one-sided at a
+    bounded edge; :meth:`GridBayesFilter.cell_variance`). A term that is not finite (a
+    neighbour on a vortex core) counts zero. ``p`` and ``h`` flat in C order, ``(N,)`` and
+    ``(N, m)``.
+    """
+    N, m = h.shape
+    up, down, inv_span = _neighbour_tables(shape, periodic)
+    idx = np.zeros(shape.shape[0], np.int64)
+    everyone = np.arange(m)
+    pmax = 0.0
+    for i in range(N):
+        if p[i] > pmax:
+            pmax = p[i]
+    level = support * pmax
+    pv = np.zeros(m)
+    var = np.empty(m)
+    wsum = 0.0
+    for i in range(N):
+        if i > 0:
+            _advance(idx, shape)
+        if not p[i] > level:
+            continue
+        ok = True
+        for c in range(m):
+            if not math.isfinite(h[i, c]):
+                ok = False
+        if not ok:
+            continue
+        for c in range(m):
+            var[c] = 0.0
+        _add_cell_variance(h, i, idx, up, down, inv_span, everyone, var)
+        wsum += p[i]
+        for c in range(m):
+            t = math.erfc(abs(z[c] - h[i, c]) / math.sqrt(2.0 * (r_var[c] + var[c])))
+            if math.isfinite(t):
+                pv[c] += p[i] * t
+    if wsum > 0.0:
+        for c in range(m):
+            pv[c] /= wsum
+    return pv
