@@ -3,31 +3,32 @@
 Frozen copy of the pre-issue-15 ``workbench.optimize.observability_path``
 formulation, kept only so that ``make bench`` measures the new one against it
 in the same run (issue 15: "ratio in one run against the current formulation
-kept as the baseline").  Only the model is kept: the objective is the
-explicit on-reference gramian (the foil exactly on ``y_ref``), the
-constraints on-reference at ``constraint_rate`` nodes within the old fixed
-0.45 m relevance window, every expression built on MX symbols node by node.
-The sinusoid search and the IPOPT driver are the library's (they take any
-model with this interface), so the benchmark compares formulations.
+kept as the baseline").  The model: the objective is the explicit
+on-reference gramian (the foil exactly on ``y_ref``), the constraints
+on-reference at ``constraint_rate`` nodes within the old fixed 0.45 m
+relevance window, every expression built on MX symbols node by node,
+evaluated by CasADi's virtual machine.  The sinusoid search and the IPOPT
+driver are frozen as they were too (every start from IPOPT's default
+initialisation); only the result types are the library's.
 Not part of the library; do not import it elsewhere.
 """
 
 from __future__ import annotations
 
+import math
+import time
+
 import casadi as ca
 import numpy as np
 
 from workbench.observability.indices import observability_indices
-from workbench.optimize import observability_path as _library
-from workbench.optimize.fourier_path import FourierPath, FourierReference
+from workbench.optimize.fourier_path import FourierPath, FourierReference, sinusoid_coefficients
+from workbench.optimize.observability_path import (DEFAULT_IPOPT, PathOptimizationResult,
+                                                   PathSolve, SinusoidSearch)
 from workbench.optimize.path_constraints import RELEVANCE_WINDOW, PathGeometry, node_constraints
 from workbench.params import ParameterError
 
 __all__ = ["PathObservabilityModel", "best_admissible_sinusoid", "optimize_path"]
-
-# the library's driver and grid search, re-exported for the benchmark's symmetric calls
-best_admissible_sinusoid = _library.best_admissible_sinusoid
-optimize_path = _library.optimize_path
 
 #: A scaled constraint with slack below this is reported as active.
 ACTIVE_TOL = 1e-4
@@ -175,3 +176,98 @@ class PathObservabilityModel:
 
     def nu(self, c, rate: float | None = None) -> float:
         return observability_indices(self.gramian(c, rate)).nu
+
+
+def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) -> SinusoidSearch:
+    """Best ν among admissible sinusoids on the grid (``best=None`` if none is)."""
+    A0_grid, phi0_grid = np.asarray(A0_grid, float), np.asarray(phi0_grid, float)
+    K = model.path.n_harmonics
+    C = np.array([[sinusoid_coefficients(a, p, offset=-0.5 * model.geometry.h, n_harmonics=K)
+                   for p in phi0_grid] for a in A0_grid]).reshape(-1, 2 * K + 1)
+    Wm = model.gramian_fn.map(C.shape[0])
+    Gm = model.constraint_fn.map(C.shape[0])
+    W = np.asarray(Wm(C.T)).reshape(3, 3, C.shape[0], order="F").transpose(2, 0, 1)
+    g = np.asarray(Gm(C.T))
+    viol = np.maximum(0.0, -g.min(axis=0)).reshape(A0_grid.size, phi0_grid.size)
+    nu = np.array([observability_indices(w).nu for w in W]).reshape(viol.shape)
+    ok = (viol == 0.0) & np.isfinite(nu)
+    if not np.any(ok):
+        return SinusoidSearch(A0_grid, phi0_grid, nu, viol, None, math.inf, None, success=False,
+                              status="none-admissible")
+    i, j = np.unravel_index(np.argmin(np.where(ok, nu, np.inf)), nu.shape)
+    return SinusoidSearch(A0_grid, phi0_grid, nu, viol, (float(A0_grid[i]), float(phi0_grid[j])),
+                          float(nu[i, j]), C.reshape(A0_grid.size, phi0_grid.size, -1)[i, j],
+                          status="found")
+
+
+def _solve_once(model, nlp_fns, c0, objective) -> PathSolve:
+    solver, lbx_fn, n_c, lam_ref = nlp_fns
+    W0 = model.gramian(c0) / lam_ref
+    if objective == "lambda_min":
+        lam0 = float(np.linalg.eigvalsh(W0)[0])
+        t0 = 0.5 * lam0
+        M = W0 - t0 * np.eye(3)
+        L0 = np.linalg.cholesky(M + 1e-12 * np.eye(3)) if lam0 > 0 else np.eye(3) * 1e-3
+        z0 = np.concatenate([c0, [t0], L0[np.tril_indices(3)]])
+    else:
+        z0 = np.asarray(c0, dtype=float)
+    lbx, ubx, lbg, ubg = lbx_fn
+    t_start = time.perf_counter()
+    sol = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    elapsed = time.perf_counter() - t_start
+    stats = solver.stats()
+    c = np.asarray(sol["x"]).ravel()[:n_c]
+    status = stats.get("return_status", "unknown")
+    iterations = int(stats.get("iter_count", -1))
+    return PathSolve(c, model.nu(c), status, iterations, elapsed, model.violation(c),
+                     success=bool(stats.get("success", False)), status=status)
+
+
+def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float, ipopt_options):
+    nc = model.path.n_coefficients
+    c = ca.MX.sym("c", nc)
+    W = model.gramian_fn(c) / lam_ref
+    g_path = model.constraint_fn(c)
+    n_g = g_path.shape[0]
+    if objective != "lambda_min":
+        raise ParameterError("objective", "the baseline keeps only objective='lambda_min'")
+    t = ca.MX.sym("t")
+    Lv = ca.MX.sym("L", 6)
+    idx = list(zip(*np.tril_indices(3)))
+    L = ca.vertcat(*[ca.horzcat(*[Lv[idx.index((i, j))] if j <= i else 0 for j in range(3)])
+                     for i in range(3)])
+    E = W - t * ca.MX.eye(3) - L @ L.T
+    eq = ca.vertcat(*[E[i, j] for i, j in idx])
+    z = ca.vertcat(c, t, Lv)
+    g = ca.vertcat(g_path, eq)
+    lbg = np.concatenate([np.zeros(n_g), np.zeros(6)])
+    ubg = np.concatenate([np.full(n_g, np.inf), np.zeros(6)])
+    lbx = np.full(nc + 7, -np.inf)
+    for k, (i, j) in enumerate(idx):
+        if i == j:
+            lbx[nc + 1 + k] = 0.0
+    ubx = np.full(nc + 7, np.inf)
+    opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
+    solver = ca.nlpsol("observability_path", "ipopt", {"x": z, "f": -t, "g": g}, opts)
+    return solver, (lbx, ubx, lbg, ubg), nc, lam_ref
+
+
+def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
+                  start_spread: float = 0.01, rng: np.random.Generator,
+                  objective: str = "lambda_min", ipopt_options=None) -> PathOptimizationResult:
+    """Maximise λ_min from ``start`` and ``n_starts − 1`` perturbations, each start cold."""
+    start = np.asarray(start, dtype=float)
+    opts = dict(DEFAULT_IPOPT, **(ipopt_options or {}))
+    lam_ref = float(np.linalg.eigvalsh(model.gramian(start))[0])
+    if not (math.isfinite(lam_ref) and lam_ref > 0):
+        lam_ref = float(np.linalg.eigvalsh(model.gramian(start))[-1]) or 1.0
+    fns = _build_solver(model, objective, lam_ref, opts)
+    starts = [start] + [start + rng.normal(0.0, start_spread, size=start.size)
+                        for _ in range(n_starts - 1)]
+    solves = [_solve_once(model, fns, s, objective) for s in starts]
+    good = [s for s in solves if s.success]
+    best = min(good, key=lambda s: s.nu) if good else solves[0]
+    return PathOptimizationResult(best.coefficients, best.nu, best.ipopt_status, best.iterations,
+                                  best.solve_time, best.constraint_violation,
+                                  model.active_families(best.coefficients), solves,
+                                  success=bool(good), status=best.ipopt_status)

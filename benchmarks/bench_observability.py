@@ -268,8 +268,15 @@ def short_horizon_row(quick: bool) -> BenchRow:
 
 
 def path_solve_row(quick: bool) -> BenchRow:
-    """observability-path: the whole solve (build, sinusoid search, IPOPT starts), new vs old."""
+    """observability-path: the whole solve (build, sinusoid search, IPOPT starts), new vs old.
+
+    The new formulation runs first with an empty compile cache (the C compilation of the
+    gramian and its Jacobian counted in its time), then again with the library found in the
+    cache, and once on CasADi's virtual machine (a machine without a C compiler); the
+    baseline is the frozen pre-issue-15 code (model, search and driver).
+    """
     import math
+    import tempfile
 
     from benchmarks import _baseline_observability_path as old
     from workbench.models.foil import TRACKABLE_DAMPING, FoilDynamicsParams
@@ -283,25 +290,35 @@ def path_solve_row(quick: bool) -> BenchRow:
                                   min_vortex_trailing_edge_distance=0.02, alpha_max=dyn.alpha_max)
     K, starts, c_rate, nA, nP = (2, 2, 40.0, 6, 12) if quick else (4, 3, 80.0, 12, 24)
 
-    def run(module):
+    def run(module, **model_options):
         t0 = time.perf_counter()
-        model = module.PathObservabilityModel(setup, dyn, geo, n_harmonics=K, constraint_rate=c_rate)
+        model = module.PathObservabilityModel(setup, dyn, geo, n_harmonics=K, constraint_rate=c_rate,
+                                              **model_options)
         s = module.best_admissible_sinusoid(model, np.linspace(0.0, 0.12, nA),
                                             np.linspace(-math.pi, math.pi, nP, endpoint=False))
         res = module.optimize_path(model, s.coefficients_best, n_starts=starts,
                                    rng=np.random.default_rng(2019),
                                    ipopt_options={"max_iter": 150})
-        return time.perf_counter() - t0, res
+        return time.perf_counter() - t0, res, model
 
-    t_new, r_new = run(new)
-    t_old, r_old = run(old)
+    with tempfile.TemporaryDirectory(prefix="bench-compile-") as cache:
+        t_cold, r_new, m_cold = run(new, cache_dir=cache)
+        t_warm, r_warm, _ = run(new, cache_dir=cache)
+    t_vm, r_vm, _ = run(new, evaluation="virtual-machine")
+    t_old, r_old, _ = run(old)
     conv = lambda r: sum(s.success for s in r.solves)     # noqa: E731
+    iters = lambda r: "+".join(str(s.iterations) for s in r.solves)     # noqa: E731
+    same = r_warm.nu == r_new.nu and r_vm.nu == r_new.nu
     return BenchRow(name=f"observability-path solve (K={K}, {starts} starts, {c_rate:g} Hz nodes)",
-                    ours_label="closed loop in the graph (RK4 + variational eqs)", ours_s=t_new,
-                    baseline_label="pre-issue-15 on-reference MX formulation", baseline_s=t_old,
-                    goal=5.0,
-                    note=(f"converged starts {conv(r_new)}/{starts} vs {conv(r_old)}/{starts}; "
-                          f"nu {r_new.nu:.4g} (20 Hz loop) vs {r_old.nu:.4g} (on-reference)"))
+                    ours_label="loop in the graph, compiled C (cold cache: compile counted)",
+                    ours_s=t_cold, baseline_label="pre-issue-15 on-reference MX formulation",
+                    baseline_s=t_old, goal=5.0,
+                    note=(f"compile {m_cold.compiled.compile_s:.1f} s of it; cached library "
+                          f"{t_warm:.1f} s ({t_old / t_warm:.1f}x), virtual machine {t_vm:.1f} s "
+                          f"({t_old / t_vm:.1f}x), same nu: {same}; iterations {iters(r_new)} vs "
+                          f"{iters(r_old)}; converged starts {conv(r_new)}/{starts} vs "
+                          f"{conv(r_old)}/{starts}; nu {r_new.nu:.4g} (20 Hz loop) vs "
+                          f"{r_old.nu:.4g} (on-reference)"))
 
 
 def run(quick: bool) -> list[BenchRow]:

@@ -72,6 +72,11 @@ class ObservabilityPathParams(LateralLineParams):
     #: the problem is non-convex and the two may stop at different local optima)
     ipopt_hessian: str = "limited-memory"
     ipopt_max_iter: int = 150  #: IPOPT iteration cap (the warm start converges in ~40)
+    #: later starts from the first converged start's multipliers (IPOPT warm_start_init_point)
+    warm_start_multipliers: bool = True
+    #: how the NLP evaluates the gramian and its Jacobian: "auto" (compiled C when a C compiler
+    #: exists, cached on disk), "compiled" or "virtual-machine"; the numbers are the same
+    gramian_evaluation: str = "auto"
     seed: int = 2019           #: seed of the start perturbations
 
     def __post_init__(self):
@@ -101,6 +106,16 @@ class ObservabilityPathParams(LateralLineParams):
             raise ParameterError("ipopt_hessian", f"ipopt_hessian must be one of ['limited-memory', "
                                                   f"'exact'] (got {self.ipopt_hessian!r})",
                                  self.ipopt_hessian)
+        if not isinstance(self.warm_start_multipliers, bool):
+            raise ParameterError("warm_start_multipliers", f"warm_start_multipliers must be true or "
+                                                           f"false (got {self.warm_start_multipliers!r})",
+                                 self.warm_start_multipliers)
+        from workbench.observability.compiled import EVALUATIONS
+        if self.gramian_evaluation not in EVALUATIONS:
+            raise ParameterError("gramian_evaluation", f"gramian_evaluation must be one of "
+                                                       f"{list(EVALUATIONS)} (got "
+                                                       f"{self.gramian_evaluation!r})",
+                                 self.gramian_evaluation)
         if self.objective not in ("lambda_min", "log_det"):
             raise ParameterError("objective", f"objective must be one of ['lambda_min', 'log_det'] "
                                               f"(got {self.objective!r})", self.objective)
@@ -128,7 +143,8 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         min_vortex_trailing_edge_distance=params.min_vortex_trailing_edge_distance,
         alpha_max=params.alpha_max)
     model = PathObservabilityModel(setup, dyn, geo, n_harmonics=K, n_periods=params.n_periods,
-                                   sample_rate=params.sample_rate, constraint_rate=c_rate)
+                                   sample_rate=params.sample_rate, constraint_rate=c_rate,
+                                   evaluation=params.gramian_evaluation)
     search = best_admissible_sinusoid(model, np.linspace(0.0, params.A0_max, nA),
                                       np.linspace(-math.pi, math.pi, nP, endpoint=False))
     if search.best is None:
@@ -142,6 +158,7 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
     rng = np.random.default_rng(params.seed)
     res = optimize_path(model, start, n_starts=n_starts, start_spread=params.start_spread, rng=rng,
                         objective=params.objective,
+                        warm_start_multipliers=params.warm_start_multipliers,
                         ipopt_options={"tol": params.ipopt_tol, "max_iter": params.ipopt_max_iter,
                                        "hessian_approximation": params.ipopt_hessian})
     c = res.coefficients
@@ -203,7 +220,10 @@ def solve(params: ObservabilityPathParams, ctx: RunContext) -> ProblemResult:
         "closed_loop_tracking_rms_m": zoh["closed_loop"].tail_rms_error(1.0),
         "improvement_factor": search.nu_best / res.nu if res.nu > 0 else math.nan,
         "starts": [{"nu": s.nu, "ipopt_status": s.ipopt_status, "iterations": s.iterations,
-                    "time_s": s.solve_time} for s in res.solves],
+                    "time_s": s.solve_time, "warm_start": s.warm_start} for s in res.solves],
+        "gramian_evaluation": model.compiled.evaluation,
+        "gramian_evaluation_note": model.compiled.message,
+        "gramian_compile_s": model.compiled.compile_s,
         "nu_scaling": (f"sampled at {params.sample_rate:g} Hz over {params.n_periods} period(s); "
                        f"{setup.scaling_note()}"),
         "constraint_violation_dense_grid": dense_violation,
@@ -274,5 +294,6 @@ PROBLEM = Problem(
     solve=solve,
     figures=figures,
     numerical_fields=("constraint_rate", "n_starts", "start_spread", "n_A0", "n_phi0", "A0_max",
-                      "ipopt_tol", "ipopt_max_iter", "ipopt_hessian", "seed", "check_rate", "n_harmonics", "objective"),
+                      "ipopt_tol", "ipopt_max_iter", "ipopt_hessian", "seed", "check_rate", "n_harmonics", "objective",
+                      "warm_start_multipliers", "gramian_evaluation"),
 )

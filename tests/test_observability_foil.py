@@ -242,3 +242,19 @@ def test_printed_damping_saturates_and_untracks_eq_5_29():
     steady = np.max(np.abs(long.error[long.t > 3 * SETUP.period]))
     assert steady == pytest.approx(E, rel=0.05)
     assert steady < 0.05 * ref.amplitude      # tracked: error 2.5 % of the amplitude
+
+
+def test_saturated_fraction_ignores_commands_within_the_optimiser_tolerance():
+    """A command on the limit up to an NLP's constraint tolerance (1e-9 alpha_max) is not
+    saturated; one 1 % beyond is (workbench.models.foil.SATURATION_RTOL = 1e-6)."""
+    from workbench.models.foil import SATURATION_RTOL
+
+    ref = optimal_observability_reference(SETUP.h)
+    run = simulate_closed_loop(DYN, ref, t_final=1.0, x0=(0.0, ref.value(0.0), 0.0, SETUP.gamma))
+    a = DYN.alpha_max
+    cmd = np.zeros(run.t.size)
+    cmd[:4] = [a * (1 + 1e-9), -a * (1 + 1e-9), a * (1 + 0.5 * SATURATION_RTOL), a]
+    cmd[4:6] = [a * 1.01, -a * 1.01]
+    from dataclasses import replace
+    r = replace(run, alpha_command=cmd, alpha=np.clip(cmd, -a, a))
+    assert r.saturated_fraction == pytest.approx(2 / run.t.size, rel=1e-12)

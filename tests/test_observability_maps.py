@@ -79,6 +79,29 @@ def test_tiled_map_on_processes_equals_serial():
     assert np.array_equal(short_term_nu_rows(SETUP, phis[4], y_v), whole[4], equal_nan=True)
 
 
+def test_tiled_map_on_a_dask_cluster_equals_serial():
+    """The same tiles on a real dask.distributed.LocalCluster (two worker processes on
+    127.0.0.1) through run_sweep's scheduler-address executor: bit-for-bit the serial map."""
+    distributed = pytest.importorskip("distributed")
+    phis = np.linspace(-math.pi, math.pi, 10, endpoint=False)
+    y_v = np.linspace(-0.25, 0.08, 9)
+    tiles = map_tiles(phis, y_v.size, 27)           # 3 rows per tile: 4 tiles, the last short
+    assert [t.size for t in tiles] == [3, 3, 3, 1]
+    worker = partial(short_term_nu_tile, setup=SETUP, y_v=y_v)
+    serial = np.vstack(run_sweep(worker, tiles, executor="serial", progress=False))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            # the work really is spread over both worker processes
+            pids = set(client.run(lambda: __import__("os").getpid()).values())
+        remote = run_sweep(worker, tiles, executor=cluster.scheduler_address, progress=False)
+    assert len(pids) == 2
+    cluster_map = np.vstack(remote)
+    assert cluster_map.shape == (10, 9) and np.isfinite(cluster_map).sum() > 60
+    assert np.array_equal(cluster_map, serial, equal_nan=True)
+    assert np.array_equal(short_term_nu_map(SETUP, phis, y_v), serial, equal_nan=True)
+
+
 def test_long_term_batch_equals_per_path_cvodes():
     """Fig. 5.4: the batched RK4 gramians of several closed loops vs CVODES along each.
 

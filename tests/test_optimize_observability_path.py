@@ -51,6 +51,13 @@ def test_nlp_derivatives_match_finite_differences(model):
                            for e in np.eye(c.size)])
     assert np.max(np.abs(JW - fdW)) < 1e-6 * np.max(np.abs(JW))
     assert np.max(np.abs(Jg - fdg)) < 1e-6 * np.max(np.abs(Jg))
+    # the function the NLP calls (compiled C with its generated Jacobian where a compiler
+    # exists) is the same map with the same exact Jacobian
+    cm = ca.MX.sym("c", c.size)
+    J_nlp = ca.Function("J_nlp", [cm], [ca.jacobian(ca.vec(model.nlp_gramian_fn(cm)), cm)])
+    assert np.allclose(np.asarray(J_nlp(c)), JW, rtol=1e-13, atol=1e-14 * np.max(np.abs(JW)))
+    assert np.allclose(np.asarray(model.nlp_gramian_fn(c)), np.asarray(model.gramian_fn(c)),
+                       rtol=1e-14, atol=0)
     # λ_min's gradient vᵀ (∂W/∂c) v vs central differences of λ_min itself
     lam = lambda q: np.linalg.eigvalsh(model.gramian(q))[0]        # noqa: E731
     v = np.linalg.eigh(model.gramian(c))[1][:, 0]
@@ -92,6 +99,25 @@ def test_optimum_beats_best_admissible_sinusoid_with_certificates(model, search)
     assert res.iterations > 0 and res.solve_time > 0
     assert res.n_starts_converged == 1
     assert set(res.active_constraints) <= set(model.constraint_families)
+
+
+def test_later_starts_warm_start_the_multipliers(model, search):
+    """Starts after the first converged one begin at their own coefficients with its
+    multipliers; both drivers converge to feasible KKT points that beat the sinusoid."""
+    runs = {warm: optimize_path(model, search.coefficients_best, n_starts=2,
+                                rng=np.random.default_rng(3), warm_start_multipliers=warm)
+            for warm in (True, False)}
+    for warm, res in runs.items():
+        assert [s.warm_start for s in res.solves] == [False, warm]
+        assert res.n_starts_converged == 2 and res.constraint_violation < 1e-7
+        assert res.nu < search.nu_best
+        assert all(s.to_dict()["warm_start"] == s.warm_start for s in res.solves)
+    # the first run does not depend on the option; the later one starts from the same point
+    assert runs[True].solves[0].nu == runs[False].solves[0].nu
+    assert "multipliers warm-started" in runs[True].solves[1].message
+    with pytest.raises(ParameterError, match="warm_start_multipliers must be True or False"):
+        optimize_path(model, search.coefficients_best, rng=np.random.default_rng(0),
+                      warm_start_multipliers="yes")
 
 
 def test_infeasible_constraints_are_reported_not_used():

@@ -53,6 +53,7 @@ __all__ = [
     "karman_gait_reference", "lift", "phase_rate", "cross_stream_acceleration",
     "feedback_linearising_alpha", "dynamics_function", "ClosedLoopResult",
     "simulate_closed_loop", "max_trackable_damping", "TRACKABLE_DAMPING", "cross_stream_step",
+    "SATURATION_RTOL",
 ]
 
 
@@ -63,6 +64,12 @@ __all__ = [
 #: one place: tracking, estimator benchmark and observability problems all
 #: default to it, and report the published value beside it.
 TRACKABLE_DAMPING = 1.5
+
+#: Relative margin above alpha_max before a command counts as saturated.  A command of a
+#: path optimised under |alpha| <= alpha_max sits on the limit up to the optimiser's
+#: constraint tolerance (observability-path: ~1e-8 alpha_max, which counted 6 % of its
+#: samples as "saturated"); clipping such a command changes alpha by less than this fraction.
+SATURATION_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -248,7 +255,9 @@ class ClosedLoopResult(Result):
 
     @property
     def saturated_fraction(self) -> float:
-        return float(np.mean(np.abs(self.alpha_command) > self.params.alpha_max))
+        """Fraction of samples whose command exceeds ``alpha_max (1 + SATURATION_RTOL)``."""
+        limit = self.params.alpha_max * (1.0 + SATURATION_RTOL)
+        return float(np.mean(np.abs(self.alpha_command) > limit))
 
     def tail_rms_error(self, fraction: float = 0.5) -> float:
         """RMS tracking error over the last ``fraction`` of the run, m."""

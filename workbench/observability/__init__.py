@@ -17,6 +17,10 @@ Public API (stable)
 ``foil_horizon_gramian(setup, dynamics, tau=0.1, ...)``
     The lateral-line foil's short-horizon (φ, y_v, γ) gramian along held α or
     a tracked reference path (:mod:`workbench.observability.foil_horizon`).
+``compile_function(fn, *, evaluation="auto", cache_dir=None, ...)``
+    A Function and its exact Jacobian compiled to C once, cached on disk by
+    content (:mod:`workbench.observability.compiled`); ``CompiledFunction``
+    says how it was obtained.
 ``gauss_legendre_rule``, ``sampled_rule``
     Continuous-time quadrature or sampled-measurement time rules.
 ``observability_indices``, ``unobservability_index``, ``unobservability_indices``
@@ -26,6 +30,7 @@ Public API (stable)
     Analytic finite-horizon gramians of LTI systems (references).
 """
 
+from workbench.observability.compiled import CompiledFunction, compile_function
 from workbench.observability.empirical import empirical_gramian
 from workbench.observability.evaluator import EPS_RANGE, GramianError, GramianEvaluator
 from workbench.observability.exact import exact_gramian
@@ -37,8 +42,8 @@ from workbench.observability.lti import lti_gramian_lyapunov, lti_gramian_van_lo
 from workbench.observability.quadrature import TimeRule, gauss_legendre_rule, sampled_rule
 
 __all__ = [
-    "EPS_RANGE", "GramianError", "GramianEvaluator", "HorizonGramian", "OBJECTIVES",
-    "ObservabilityIndices", "TimeRule", "empirical_gramian", "exact_gramian",
+    "CompiledFunction", "EPS_RANGE", "GramianError", "GramianEvaluator", "HorizonGramian", "OBJECTIVES",
+    "ObservabilityIndices", "TimeRule", "compile_function", "empirical_gramian", "exact_gramian",
     "foil_horizon_gramian", "gauss_legendre_rule", "objective_and_gradient", "lti_gramian_lyapunov",
     "lti_gramian_van_loan", "observability_indices", "sampled_rule", "unobservability_index",
     "unobservability_indices",

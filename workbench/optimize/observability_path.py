@@ -23,10 +23,23 @@ by the hold error, first order in Δt (errata E5.4-3), and serves the
 physics check of that error.
 
 Objective (``objective="lambda_min"``, default): maximise t subject to
-``W̃(c)/s − t I = L Lᵀ`` with L lower triangular, ``diag L ≥ 0`` — the
-epigraph of λ_min written as a smooth NLP (s normalises by the start's λ_min).
+``W̃(c)/s − t I = L Lᵀ`` with L lower triangular, ``diag L ≥ 0`` and
+``t ≥ 0`` (exact: W̃ is positive semi-definite) — the epigraph of λ_min
+written as a smooth NLP (s normalises by the start's λ_min).
 ``"log_det"`` maximises ``log det W̃(c)/s`` instead.  Either way the result
 is reported as ν = 1/λ_min(W̃).
+
+Evaluation: the NLP calls ``W̃(c)`` and its exact Jacobian compiled to C
+(:func:`workbench.observability.compiled.compile_function`, cached on disk
+by content; the same numbers as CasADi's virtual machine, 4–13× faster) when
+a C compiler exists (``evaluation="auto"``), else the virtual machine.
+
+Starts: the warm start (the best admissible sinusoid) from IPOPT's default
+initialisation; every further start from its own perturbed coefficients with
+the multipliers of the first converged run (``warm_start_multipliers``:
+IPOPT's ``warm_start_init_point``), which roughly halves their iterations
+(§5.5.1 case, K = 4, 3 starts, four seeds: 105–168 iterations in all instead
+of 188–320 from cold duals; every start converged either way).
 
 Constraints: :mod:`workbench.optimize.path_constraints` on the loop's actual
 trajectory (exact hold solution) at ``constraint_rate`` nodes, a multiple of
@@ -44,6 +57,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from workbench.observability.compiled import compile_function
 from workbench.observability.indices import observability_indices
 from workbench.optimize.fourier_path import FourierPath, FourierReference, sinusoid_coefficients
 from workbench.optimize.path_constraints import PathGeometry, node_constraints
@@ -56,6 +70,10 @@ __all__ = ["PathObservabilityModel", "PathSolve", "PathOptimizationResult", "opt
 #: RK4 steps per 20 Hz hold of the objective's variational equations: the NLP's ν then
 #: equals the CVODES gramian of the same loop to ~3e-8 relative (4e-7 with 2 steps).
 PATH_RK4_STEPS = 4
+#: Lower bound of the epigraph variable t: a gramian is PSD, so λ_min >= 0 and the bound cuts
+#: no optimum; it keeps IPOPT's first steps from an infeasible start out of t < 0 (measured:
+#: 21 instead of 37 iterations from the quick case's warm start, 31 instead of 42 for K = 4).
+EPIGRAPH_T_LOWER = 0.0
 #: A scaled constraint with slack below this is reported as active.
 ACTIVE_TOL = 1e-4
 #: IPOPT options (named, documented): tolerance, iteration cap, quiet output.
@@ -95,11 +113,29 @@ class PathObservabilityModel:
         Street phase at t = 0 [rad].
     rk4_steps : int
         RK4 steps per sample interval of the gramian's variational equations.
+    evaluation : {"auto", "compiled", "virtual-machine"}
+        How the NLP evaluates the gramian and its Jacobian
+        (:func:`~workbench.observability.compiled.compile_function`; the
+        numbers are the same either way).
+    cache_dir : path-like, optional
+        Folder of the compiled libraries (default: the user cache).
+
+    Attributes
+    ----------
+    gramian_fn : casadi.Function
+        ``c -> W̃`` (MX over SX pieces): symbolic-callable (SX or MX) and
+        differentiable, for derivations and tests.
+    nlp_gramian_fn : casadi.Function
+        The same map as the NLP and every numeric evaluation call it: compiled
+        with its exact Jacobian, or ``gramian_fn`` itself (MX arguments only).
+    compiled : CompiledFunction
+        How ``nlp_gramian_fn`` was obtained (evaluation, cache hit, compile time).
     """
 
     def __init__(self, setup, dynamics, geometry: PathGeometry, *, n_harmonics: int,
                  n_periods: int = 1, sample_rate: float = 20.0, constraint_rate: float = 100.0,
-                 phi_start: float = 0.0, rk4_steps: int = PATH_RK4_STEPS):
+                 phi_start: float = 0.0, rk4_steps: int = PATH_RK4_STEPS,
+                 evaluation: str = "auto", cache_dir=None):
         from workbench.models.foil import phase_rate
 
         self.setup, self.dynamics, self.geometry = setup, dynamics, geometry
@@ -129,6 +165,9 @@ class PathObservabilityModel:
         # trajectory at the constraint nodes the constraints
         self._run = self._loop(self._c, self.substeps)
         self.gramian_fn = self._gramian_function(self.sample_rate)
+        self.compiled = compile_function(self.gramian_fn, evaluation=evaluation,
+                                         cache_dir=cache_dir)
+        self.nlp_gramian_fn = self.compiled.function
         g, fam = self._constraint_expressions(self._c)
         self.constraint_families = fam
         self.constraint_fn = ca.Function("path_constraints", [self._c], [g], ["c"], ["g"])
@@ -168,8 +207,8 @@ class PathObservabilityModel:
                                        control_rate=self.sample_rate, sample_rate=rate,
                                        rk4_steps=self.rk4_steps, expand=False)
         c = self._c
-        start = ca.Function("start_state", [c], [ca.vertcat(*self.start_state(c))])
-        holds = ca.Function("alpha_holds", [c], [ca.vertcat(*self._run["alpha_holds"])])
+        start = _affine_function("start_state", c, ca.vertcat(*self.start_state(c)))
+        holds = _affine_function("alpha_holds", c, ca.vertcat(*self._run["alpha_holds"]))
         cm = ca.MX.sym("c", c.numel())
         W = horizon.gramian_function(start(cm), holds(cm))
         return ca.Function(f"gramian_{rate:g}Hz", [cm], [W], ["c"], ["W"])
@@ -219,7 +258,7 @@ class PathObservabilityModel:
         rate = self.sample_rate if rate is None else float(rate)
         c = np.asarray(c, dtype=float)
         if rate == self.sample_rate:
-            return np.asarray(self.gramian_fn(c))
+            return np.asarray(self.nlp_gramian_fn(c))
         run = self._loop(c)
         return self._check_horizon(rate).gramian([float(v) for v in self.start_state(c)],
                                                  np.array(run["alpha_holds"], dtype=float))
@@ -300,6 +339,24 @@ class PathObservabilityModel:
         return observability_indices(self.gramian(c, rate)).nu
 
 
+def _affine_function(name: str, c: ca.SX, expr: ca.SX) -> ca.Function:
+    """``c -> expr`` as ``A c + b`` when ``expr`` is affine in ``c``, else as the expression.
+
+    The loop's start and commands are affine in the Fourier coefficients (the
+    reference is linear in them at fixed phases, Eq. 5.27 and the hold
+    solution of Eq. 5.25 are linear in the state and the reference): the
+    80 commands of the §5.5.1 horizon are then one 80 × 9 product instead of
+    a 7 000-operation recursion, in the graph and in its derivatives (the
+    generated Jacobian's C shrinks by half).
+    """
+    J = ca.jacobian(expr, c)
+    if ca.depends_on(J, c):
+        return ca.Function(name, [c], [expr])
+    A = ca.evalf(J)
+    b = ca.evalf(ca.substitute(expr, c, ca.SX.zeros(c.sparsity())))
+    return ca.Function(name, [c], [ca.mtimes(A, c) + b])
+
+
 @dataclass(frozen=True)
 class SinusoidSearch(Result):
     """Grid search over sinusoids ``A0 cos(φ + φ0) − h/2`` under the constraints.
@@ -323,7 +380,7 @@ def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) 
     K = model.path.n_harmonics
     C = np.array([[sinusoid_coefficients(a, p, offset=-0.5 * model.geometry.h, n_harmonics=K)
                    for p in phi0_grid] for a in A0_grid]).reshape(-1, 2 * K + 1)
-    Wm = model.gramian_fn.map(C.shape[0])
+    Wm = model.nlp_gramian_fn.map(C.shape[0])
     Gm = model.constraint_fn.map(C.shape[0])
     # column block n of the mapped output is W of grid point n
     W = np.asarray(Wm(C.T)).reshape(3, 3, C.shape[0], order="F").transpose(2, 0, 1)
@@ -344,7 +401,11 @@ def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) 
 
 @dataclass(frozen=True)
 class PathSolve(Result):
-    """One IPOPT run (``status`` = ``ipopt_status``, ``success`` = IPOPT's)."""
+    """One IPOPT run (``status`` = ``ipopt_status``, ``success`` = IPOPT's).
+
+    ``warm_start``: the run started from the multipliers of an earlier
+    converged run (its coefficients are still its own start's).
+    """
 
     coefficients: np.ndarray
     nu: float
@@ -352,6 +413,7 @@ class PathSolve(Result):
     iterations: int
     solve_time: float
     constraint_violation: float
+    warm_start: bool = False
 
 
 @dataclass(frozen=True)
@@ -380,40 +442,74 @@ class PathOptimizationResult(Result):
         return sum(1 for s in self.solves if s.success)
 
 
-def _solve_once(model, nlp_fns, c0, objective, ipopt_options) -> PathSolve:
-    solver, lbx_fn, n_c, lam_ref = nlp_fns
-    W0 = model.gramian(c0) / lam_ref
-    if objective == "lambda_min":
-        lam0 = float(np.linalg.eigvalsh(W0)[0])
-        t0 = 0.5 * lam0
-        M = W0 - t0 * np.eye(3)
-        L0 = np.linalg.cholesky(M + 1e-12 * np.eye(3)) if lam0 > 0 else np.eye(3) * 1e-3
-        z0 = np.concatenate([c0, [t0], L0[np.tril_indices(3)]])
-    else:
-        z0 = np.asarray(c0, dtype=float)
-    lbx, ubx, lbg, ubg = lbx_fn
+@dataclass
+class _PathNLP:
+    """The NLP of one objective, its bounds, and its IPOPT solvers (cold, warm: built once)."""
+
+    problem: dict
+    bounds: tuple
+    n_c: int
+    lam_ref: float
+    ipopt_options: dict
+    solvers: dict = field(default_factory=dict)
+
+    def solver(self, warm: bool) -> ca.Function:
+        s = self.solvers.get(warm)
+        if s is None:
+            ipopt = dict(self.ipopt_options, **({"warm_start_init_point": "yes"} if warm else {}))
+            s = self.solvers[warm] = ca.nlpsol(
+                "observability_path", "ipopt", self.problem,
+                {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+        return s
+
+
+def _initial_point(model, nlp: _PathNLP, c0, objective) -> np.ndarray:
+    """``z0`` of a start: its coefficients and, for the epigraph, ``t0 = λ_min/2`` and
+    the Cholesky factor of ``W̃/s − t0 I`` (strictly feasible)."""
+    if objective != "lambda_min":
+        return np.asarray(c0, dtype=float)
+    W0 = model.gramian(c0) / nlp.lam_ref
+    lam0 = float(np.linalg.eigvalsh(W0)[0])
+    t0 = 0.5 * lam0
+    M = W0 - t0 * np.eye(3)
+    L0 = np.linalg.cholesky(M + 1e-12 * np.eye(3)) if lam0 > 0 else np.eye(3) * 1e-3
+    return np.concatenate([c0, [t0], L0[np.tril_indices(3)]])
+
+
+def _solve_once(model, nlp: _PathNLP, c0, objective, multipliers=None):
+    """One IPOPT run from ``c0`` (with ``multipliers`` = (lam_x, lam_g) of a converged run:
+    a warm start of the duals); returns the PathSolve and this run's multipliers."""
+    z0 = _initial_point(model, nlp, c0, objective)
+    lbx, ubx, lbg, ubg = nlp.bounds
+    solver = nlp.solver(multipliers is not None)
+    args = dict(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    if multipliers is not None:
+        args.update(lam_x0=multipliers[0], lam_g0=multipliers[1])
     t_start = time.perf_counter()
-    sol = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    sol = solver(**args)
     elapsed = time.perf_counter() - t_start
     stats = solver.stats()
-    c = np.asarray(sol["x"]).ravel()[:n_c]
+    c = np.asarray(sol["x"]).ravel()[:nlp.n_c]
     status = stats.get("return_status", "unknown")
     iterations = int(stats.get("iter_count", -1))
-    return PathSolve(c, model.nu(c), status, iterations, elapsed, model.violation(c),
-                     success=bool(stats.get("success", False)), status=status,
-                     message=f"IPOPT {status} after {iterations} iterations")
+    warm = multipliers is not None
+    run = PathSolve(c, model.nu(c), status, iterations, elapsed, model.violation(c), warm,
+                    success=bool(stats.get("success", False)), status=status,
+                    message=f"IPOPT {status} after {iterations} iterations"
+                            + (" (multipliers warm-started)" if warm else ""))
+    return run, (np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
 
 
-def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float, ipopt_options):
+def _build_nlp(model: PathObservabilityModel, objective: str, lam_ref: float,
+               ipopt_options) -> _PathNLP:
     nc = model.path.n_coefficients
     c = ca.MX.sym("c", nc)
-    W = model.gramian_fn(c) / lam_ref
+    W = model.nlp_gramian_fn(c) / lam_ref
     g_path = model.constraint_fn(c)
     n_g = g_path.shape[0]
     if objective == "lambda_min":
         t = ca.MX.sym("t")
         Lv = ca.MX.sym("L", 6)
-        L = ca.tril(ca.MX(3, 3))
         idx = list(zip(*np.tril_indices(3)))
         L = ca.vertcat(*[ca.horzcat(*[Lv[idx.index((i, j))] if j <= i else 0 for j in range(3)])
                          for i in range(3)])
@@ -425,6 +521,7 @@ def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float,
         lbg = np.concatenate([np.zeros(n_g), np.zeros(6)])
         ubg = np.concatenate([np.full(n_g, np.inf), np.zeros(6)])
         lbx = np.full(nc + 7, -np.inf)
+        lbx[nc] = EPIGRAPH_T_LOWER
         for k, (i, j) in enumerate(idx):
             if i == j:
                 lbx[nc + 1 + k] = 0.0
@@ -436,14 +533,14 @@ def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float,
     else:
         raise ParameterError("objective", f"objective must be one of ('lambda_min', 'log_det') "
                                           f"(got {objective!r})", objective)
-    opts = {"ipopt": dict(ipopt_options), "print_time": False, "error_on_fail": False}
-    solver = ca.nlpsol("observability_path", "ipopt", {"x": z, "f": f, "g": g}, opts)
-    return solver, (lbx, ubx, lbg, ubg), nc, lam_ref
+    return _PathNLP({"x": z, "f": f, "g": g}, (lbx, ubx, lbg, ubg), nc, lam_ref,
+                    dict(ipopt_options))
 
 
 def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
                   start_spread: float = 0.01, rng: np.random.Generator,
-                  objective: str = "lambda_min", ipopt_options=None) -> PathOptimizationResult:
+                  objective: str = "lambda_min", ipopt_options=None,
+                  warm_start_multipliers: bool = True) -> PathOptimizationResult:
     """Maximise λ_min of the path gramian from ``start`` and ``n_starts − 1`` perturbations.
 
     Parameters
@@ -460,6 +557,11 @@ def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
     objective : {"lambda_min", "log_det"}
     ipopt_options : dict, optional
         Overrides of :data:`DEFAULT_IPOPT`.
+    warm_start_multipliers : bool
+        Start every run after the first converged one from that run's
+        multipliers (IPOPT ``warm_start_init_point``; the primal start is
+        still the run's own).  False: every run from IPOPT's default
+        initialisation.
 
     Returns
     -------
@@ -474,15 +576,23 @@ def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
     if not (math.isfinite(start_spread) and start_spread >= 0):
         raise ParameterError("start_spread", f"start_spread must be >= 0 (got {start_spread!r}) m",
                              start_spread)
+    if not isinstance(warm_start_multipliers, bool):
+        raise ParameterError("warm_start_multipliers", f"warm_start_multipliers must be True or "
+                                                       f"False (got {warm_start_multipliers!r})")
     start = np.asarray(start, dtype=float)
     opts = dict(DEFAULT_IPOPT, **(ipopt_options or {}))
     lam_ref = float(np.linalg.eigvalsh(model.gramian(start))[0])
     if not (math.isfinite(lam_ref) and lam_ref > 0):
         lam_ref = float(np.linalg.eigvalsh(model.gramian(start))[-1]) or 1.0
-    fns = _build_solver(model, objective, lam_ref, opts)
+    nlp = _build_nlp(model, objective, lam_ref, opts)
     starts = [start] + [start + rng.normal(0.0, start_spread, size=start.size)
                         for _ in range(n_starts - 1)]
-    solves = [_solve_once(model, fns, s, objective, opts) for s in starts]
+    solves, duals = [], None
+    for s in starts:
+        run, mult = _solve_once(model, nlp, s, objective, duals)
+        solves.append(run)
+        if warm_start_multipliers and duals is None and run.success:
+            duals = mult
     good = [s for s in solves if s.success]
     if good:
         best = min(good, key=lambda s: s.nu)

@@ -1,0 +1,85 @@
+"""Compiled CasADi Functions: same numbers as the virtual machine, exact Jacobian, disk cache."""
+
+import os
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from workbench.observability.compiled import compile_function, find_compiler
+from workbench.params import ParameterError
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+
+
+def _example(name="compiled_example", k=1.0):
+    """A small nonlinear map R^3 -> R^{2x2} (Jacobian 4 x 3, not constant)."""
+    x = ca.SX.sym("x", 3)
+    y = ca.vertcat(ca.horzcat(ca.sin(x[0]) * x[1], ca.exp(k * x[2]) / (1 + x[0] ** 2)),
+                   ca.horzcat(x[0] * x[1] * x[2], ca.atan2(x[1], 1 + x[2] ** 2)))
+    return ca.Function(name, [x], [y], ["x"], ["y"])
+
+
+@needs_cc
+def test_compiled_equals_virtual_machine_with_exact_jacobian(tmp_path):
+    f = _example()
+    cf = compile_function(f, cache_dir=tmp_path, jacobian_directions=2)
+    assert cf.evaluation == "compiled" and not cf.cache_hit and cf.compile_s > 0
+    assert os.path.dirname(cf.library) == str(tmp_path)
+    xm = ca.MX.sym("x", 3)
+    J_vm = ca.Function("J_vm", [xm], [ca.jacobian(f(xm), xm)])
+    J_c = ca.Function("J_c", [xm], [ca.jacobian(cf.function(xm), xm)])
+    rng = np.random.default_rng(7)
+    for x in rng.normal(size=(5, 3)):
+        # the same operations in the same order: equal to round-off (bit-equal with gcc -O1
+        # on x86-64, where no FMA contraction happens without -march)
+        y, yc = np.asarray(f(x)), np.asarray(cf.function(x))
+        assert np.allclose(yc, y, rtol=1e-14, atol=0)
+        Jv, Jc = np.asarray(J_vm(x)), np.asarray(J_c(x))
+        assert np.allclose(Jc, Jv, rtol=1e-13, atol=1e-15 * np.max(np.abs(Jv)))
+        # and the Jacobian is the derivative: central differences
+        d = 1e-6
+        fd = np.column_stack([(np.asarray(f(x + d * e)) - np.asarray(f(x - d * e))).ravel("F")
+                              / (2 * d) for e in np.eye(3)])
+        assert np.allclose(Jc, fd, rtol=1e-6, atol=1e-8)
+    # every temporary file is gone: only the library is left in the cache
+    assert os.listdir(tmp_path) == [os.path.basename(cf.library)]
+
+
+@needs_cc
+def test_cache_hit_and_content_key(tmp_path):
+    first = compile_function(_example(), cache_dir=tmp_path)
+    again = compile_function(_example(), cache_dir=tmp_path)
+    assert again.cache_hit and again.compile_s == 0.0 and again.library == first.library
+    assert "cache hit" in again.message
+    other = compile_function(_example(k=2.0), cache_dir=tmp_path)       # another graph
+    assert not other.cache_hit and other.library != first.library
+    flags = compile_function(_example(), cache_dir=tmp_path, flags=("-O0",))
+    assert not flags.cache_hit and flags.library != first.library
+    x = np.array([0.3, -0.2, 0.1])
+    assert not np.allclose(np.asarray(other.function(x)), np.asarray(first.function(x)))
+
+
+def test_virtual_machine_and_bad_input(tmp_path, monkeypatch):
+    f = _example()
+    vm = compile_function(f, evaluation="virtual-machine", cache_dir=tmp_path)
+    assert vm.evaluation == "virtual-machine" and vm.function is f and vm.library is None
+    assert os.listdir(tmp_path) == []
+    with pytest.raises(ParameterError, match="evaluation must be one of"):
+        compile_function(f, evaluation="jit")
+    with pytest.raises(ParameterError, match=r"jacobian_directions must be"):
+        compile_function(f, jacobian_directions=0)
+    with pytest.raises(ParameterError, match="fn must be a casadi.Function"):
+        compile_function(lambda x: x)
+    monkeypatch.setenv("CC", "no-such-compiler-xyz")
+    with pytest.raises(ParameterError, match="evaluation='compiled' needs a C compiler"):
+        compile_function(f, evaluation="compiled", cache_dir=tmp_path)
+    auto = compile_function(f, evaluation="auto", cache_dir=tmp_path)
+    assert auto.evaluation == "virtual-machine" and "no C compiler" in auto.message
+
+
+@needs_cc
+def test_compiler_failure_is_an_error_and_leaves_no_files(tmp_path):
+    with pytest.raises(RuntimeError, match="failed to compile"):
+        compile_function(_example(), cache_dir=tmp_path, flags=("-fno-such-flag-xyz",))
+    assert os.listdir(tmp_path) == []

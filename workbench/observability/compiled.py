@@ -1,0 +1,214 @@
+"""CasADi Functions compiled to C with their exact Jacobian, cached on disk by content.
+
+A CasADi Function evaluated by its virtual machine costs ~20–50 ns per
+operation; the same graph compiled by a C compiler runs 4–13× faster (the
+observability-path gramian: 2.2 ms → 0.4 ms, its Jacobian 32 ms → 2.5 ms on
+this machine).  :func:`compile_function` generates C for a Function *and*
+its Jacobian (``jac_<name>``, so the loaded Function has exact derivatives
+inside an NLP), compiles it once into a shared library named by the SHA-256
+of the source, the compiler and its flags, and loads it with
+``casadi.external``.  A later run with the same graph finds the library and
+pays only the code generation (~0.1 s); a changed graph has another hash and
+is compiled anew.  The compiled code performs the virtual machine's
+operations in the same order (no ``-ffast-math``), so its numbers equal the
+virtual machine's — bit for bit on this machine (tested).
+
+Compile cost grows faster than linearly with the size of the largest
+generated function, so the Jacobian is generated with ``jacobian_directions``
+forward directions per derivative call (3 by default: one ~20 000-line C
+function compiled in ~5 s at ``-O1``, against ~20 s for all 9 directions of
+the path NLP in one function, for the same evaluation time within 10 %).
+
+Where to cache: ``cache_dir``, else ``$WORKBENCH_CACHE_DIR``, else
+``$XDG_CACHE_HOME/pursuit-workbench/casadi`` (``~/.cache/...``).  The C
+compiler: ``$CC``, else ``gcc``, else ``cc``.  ``evaluation="auto"`` compiles
+when a compiler is found and evaluates the Function itself otherwise (the
+numbers are the same; only the speed differs, and the result says which).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from workbench.params import ParameterError, check_choice, check_int
+
+__all__ = ["CompiledFunction", "compile_function", "EVALUATIONS", "DEFAULT_FLAGS",
+           "DEFAULT_JACOBIAN_DIRECTIONS", "default_cache_dir", "find_compiler"]
+
+#: How a Function is evaluated: compiled C when a compiler exists ("auto"), always compiled
+#: ("compiled": no compiler is an error), or CasADi's virtual machine ("virtual-machine").
+EVALUATIONS = ("auto", "compiled", "virtual-machine")
+#: C compiler flags: -O1 is 2.5x faster than -O0 at runtime for 2.7x the compile time, and
+#: -O2/-O3 add compile time for no measured gain on straight-line generated code.
+DEFAULT_FLAGS = ("-O1",)
+#: Forward directions per call of the generated Jacobian (compile time vs calls).
+DEFAULT_JACOBIAN_DIRECTIONS = 3
+#: Seconds a compilation may take before it is stopped (a runaway compiler is an error).
+COMPILE_TIMEOUT = 600.0
+
+
+@dataclass(frozen=True)
+class CompiledFunction:
+    """A Function ready to evaluate, and how it was obtained.
+
+    Attributes
+    ----------
+    function : casadi.Function
+        Same inputs and outputs as the source Function; its Jacobian is exact
+        (the generated ``jac_<name>`` when compiled, CasADi's AD otherwise).
+    evaluation : str
+        ``"compiled"`` or ``"virtual-machine"``.
+    library : str or None
+        Path of the shared library (compiled only).
+    cache_hit : bool
+        The library was found in the cache (nothing was compiled).
+    codegen_s, compile_s : float
+        Wall time of the C generation and of the compiler [s] (0 on a cache hit).
+    message : str
+        One line for reports: compiler, flags, cache, or why not compiled.
+    """
+
+    function: ca.Function
+    evaluation: str
+    library: str | None
+    cache_hit: bool
+    codegen_s: float
+    compile_s: float
+    message: str
+
+
+def default_cache_dir() -> Path:
+    """``$WORKBENCH_CACHE_DIR``, else ``$XDG_CACHE_HOME/pursuit-workbench/casadi``."""
+    env = os.environ.get("WORKBENCH_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pursuit-workbench" / "casadi"
+
+
+def find_compiler() -> str | None:
+    """Path of ``$CC`` if set, else of ``gcc`` or ``cc`` on the PATH; None if not found."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+def _with_directions(fn: ca.Function, directions: int) -> tuple[ca.Function, ca.Function]:
+    """``fn`` re-wrapped (MX) so that its Jacobian uses ``directions`` seeds per call."""
+    ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+    wrapped = ca.Function(fn.name(), ins, fn.call(ins), fn.name_in(), fn.name_out(),
+                          {"max_num_dir": directions})
+    jac = wrapped.jacobian()
+    jin = jac.mx_in()
+    jac = ca.Function("jac_" + fn.name(), jin, jac.call(jin), jac.name_in(), jac.name_out())
+    return wrapped, jac
+
+
+def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=None,
+                     flags=DEFAULT_FLAGS,
+                     jacobian_directions: int = DEFAULT_JACOBIAN_DIRECTIONS) -> CompiledFunction:
+    """``fn`` and its Jacobian compiled to C (cached by content), or ``fn`` itself.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Any numeric-evaluable Function (SX, or MX over SX pieces); its name
+        must be a valid C identifier.
+    evaluation : {"auto", "compiled", "virtual-machine"}
+        See :data:`EVALUATIONS`.
+    cache_dir : path-like, optional
+        Folder of the compiled libraries (default :func:`default_cache_dir`).
+    flags : sequence of str
+        C compiler flags (default :data:`DEFAULT_FLAGS`).
+    jacobian_directions : int
+        Forward directions per call of the generated Jacobian.
+
+    Returns
+    -------
+    CompiledFunction
+
+    Raises
+    ------
+    ParameterError
+        Unknown ``evaluation``; ``evaluation="compiled"`` without a C compiler.
+    RuntimeError
+        The compiler failed (its message is included): a bug, not a fallback.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x", 2)
+    >>> f = ca.Function("f_example", [x], [ca.sin(x[0]) * x[1]], ["x"], ["y"])
+    >>> cf = compile_function(f, evaluation="virtual-machine")
+    >>> cf.evaluation, float(cf.function([0.5, 2.0]))
+    ('virtual-machine', 0.958851077208406)
+    """
+    check_choice("evaluation", evaluation, EVALUATIONS)
+    directions = check_int("jacobian_directions", jacobian_directions, minimum=1,
+                           what="forward directions per call of the generated Jacobian")
+    if not isinstance(fn, ca.Function):
+        raise ParameterError("fn", f"fn must be a casadi.Function (got {type(fn).__name__})")
+    if evaluation == "virtual-machine":
+        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
+                                "CasADi virtual machine (evaluation='virtual-machine')")
+    cc = find_compiler()
+    if cc is None:
+        if evaluation == "compiled":
+            raise ParameterError("evaluation", "evaluation='compiled' needs a C compiler: none "
+                                               f"found (CC={os.environ.get('CC')!r}; set CC or "
+                                               "install gcc), or pass evaluation='auto' or "
+                                               "'virtual-machine'", evaluation)
+        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
+                                "CasADi virtual machine (no C compiler found; set CC)")
+    flags = tuple(str(f) for f in flags)
+    t0 = time.perf_counter()
+    wrapped, jac = _with_directions(fn, directions)
+    name = fn.name()
+    cg = ca.CodeGenerator(f"{name}.c")
+    cg.add(wrapped)
+    cg.add(jac)
+    source = cg.dump()
+    key = hashlib.sha256("\0".join([source, cc, *flags, ca.__version__]).encode()).hexdigest()
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    library = folder / f"{name}-{key[:20]}.so"
+    codegen_s = time.perf_counter() - t0
+    compile_s, hit = 0.0, library.exists()
+    if not hit:
+        t1 = time.perf_counter()
+        _compile(cc, flags, source, library)
+        compile_s = time.perf_counter() - t1
+    loaded = ca.external(name, str(library))
+    how = "cache hit" if hit else f"compiled in {compile_s:.1f} s"
+    return CompiledFunction(loaded, "compiled", str(library), hit, codegen_s, compile_s,
+                            f"C ({os.path.basename(cc)} {' '.join(flags)}; {how}; "
+                            f"{directions} Jacobian directions per call)")
+
+
+def _compile(cc: str, flags: tuple[str, ...], source: str, library: Path) -> None:
+    """Write ``source`` and compile it to ``library`` atomically (temp files, then rename)."""
+    fd, c_path = tempfile.mkstemp(suffix=".c", prefix=library.stem + "-", dir=library.parent)
+    so_path = c_path[:-2] + ".so"
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(source)
+        proc = subprocess.run([cc, *flags, "-fPIC", "-shared", c_path, "-o", so_path, "-lm"],
+                              capture_output=True, text=True, timeout=COMPILE_TIMEOUT)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{cc} failed to compile the generated code of "
+                               f"{library.stem} (exit {proc.returncode}): {proc.stderr[-2000:]}")
+        os.replace(so_path, library)
+    finally:
+        for path in (c_path, so_path):
+            if os.path.exists(path):
+                os.unlink(path)
