@@ -301,6 +301,9 @@ def path_solve_row(quick: bool) -> BenchRow:
                                    ipopt_options={"max_iter": 150})
         return time.perf_counter() - t0, res, model
 
+    # one-off flow-model Functions both formulations use, built before either is timed
+    setup.model().measurement_function()
+    setup.model().measurement_jacobian_function()
     with tempfile.TemporaryDirectory(prefix="bench-compile-") as cache:
         t_cold, r_new, m_cold = run(new, cache_dir=cache)
         t_warm, r_warm, _ = run(new, cache_dir=cache)

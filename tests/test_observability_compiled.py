@@ -83,3 +83,13 @@ def test_compiler_failure_is_an_error_and_leaves_no_files(tmp_path):
     with pytest.raises(RuntimeError, match="failed to compile"):
         compile_function(_example(), cache_dir=tmp_path, flags=("-fno-such-flag-xyz",))
     assert os.listdir(tmp_path) == []
+
+
+@needs_cc
+def test_unwritable_cache_folder(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    with pytest.raises(ParameterError, match="cache_dir .* cannot be created or written"):
+        compile_function(_example(), evaluation="compiled", cache_dir=blocker / "cache")
+    auto = compile_function(_example(), cache_dir=blocker / "cache")
+    assert auto.evaluation == "virtual-machine" and "not writable" in auto.message

@@ -180,7 +180,18 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
     source = cg.dump()
     key = hashlib.sha256("\0".join([source, cc, *flags, ca.__version__]).encode()).hexdigest()
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        writable = os.access(folder, os.W_OK)
+    except OSError:
+        writable = False
+    if not writable:
+        if evaluation == "compiled":
+            raise ParameterError("cache_dir", f"cache_dir {str(folder)!r} cannot be created or "
+                                              "written; pass a writable folder (or set "
+                                              "WORKBENCH_CACHE_DIR)", str(folder))
+        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
+                                f"CasADi virtual machine (cache folder {folder} not writable)")
     library = folder / f"{name}-{key[:20]}.so"
     codegen_s = time.perf_counter() - t0
     compile_s, hit = 0.0, library.exists()
