@@ -6,7 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from workbench.observability.compiled import compile_function, find_compiler
+from workbench.observability.compiled import (CompilationWarning, compile_function,
+                                              default_cache_dir, find_compiler)
 from workbench.params import ParameterError
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
@@ -81,8 +82,57 @@ def test_virtual_machine_and_bad_input(tmp_path, monkeypatch):
 @needs_cc
 def test_compiler_failure_is_an_error_and_leaves_no_files(tmp_path):
     with pytest.raises(RuntimeError, match="failed to compile"):
-        compile_function(_example(), cache_dir=tmp_path, flags=("-fno-such-flag-xyz",))
+        compile_function(_example(), evaluation="compiled", cache_dir=tmp_path,
+                         flags=("-fno-such-flag-xyz",))
     assert os.listdir(tmp_path) == []
+    # 'auto' falls back to the virtual machine, warns and says why (the compiler's error line)
+    with pytest.warns(CompilationWarning, match="virtual machine.*failed to compile"):
+        auto = compile_function(_example(), cache_dir=tmp_path, flags=("-fno-such-flag-xyz",))
+    assert auto.evaluation == "virtual-machine" and auto.library is None
+    assert "compilation failed" in auto.message and "no-such-flag-xyz" in auto.message
+    assert float(auto.function([0.1, 0.2, 0.3])[0, 0]) == pytest.approx(np.sin(0.1) * 0.2)
+    assert os.listdir(tmp_path) == []
+
+
+@needs_cc
+def test_library_that_does_not_load(tmp_path, monkeypatch):
+    """A library that cannot be loaded (a noexec folder, a foreign file under the name):
+    an error for 'compiled', the virtual machine with a warning for 'auto'."""
+    def refuse(name, path):
+        raise RuntimeError(f".../external.cpp: Cannot load shared library '{path}': "
+                           "failed to map segment from shared object")
+
+    monkeypatch.setattr(ca, "external", refuse)
+    with pytest.raises(RuntimeError, match="did not load: .*failed to map segment"):
+        compile_function(_example(), evaluation="compiled", cache_dir=tmp_path)
+    with pytest.warns(CompilationWarning, match="did not load"):
+        auto = compile_function(_example(), cache_dir=tmp_path)
+    assert auto.evaluation == "virtual-machine" and "did not load" in auto.message
+
+
+@needs_cc
+def test_cc_with_arguments(tmp_path, monkeypatch):
+    """``$CC`` is a command: its first word is found on the PATH, the rest passed on."""
+    gcc = find_compiler()
+    monkeypatch.setenv("CC", f"{gcc} -DWORKBENCH_UNUSED_MACRO=1")
+    assert find_compiler().endswith("-DWORKBENCH_UNUSED_MACRO=1")
+    cf = compile_function(_example(), evaluation="compiled", cache_dir=tmp_path)
+    assert cf.evaluation == "compiled"
+    x = np.array([0.4, -0.3, 0.2])
+    assert np.allclose(np.asarray(cf.function(x)), np.asarray(_example()(x)), rtol=1e-14)
+    monkeypatch.setenv("CC", "'unbalanced")
+    assert find_compiler() is None
+
+
+def test_default_cache_dir_is_the_user_cache_and_respects_settings(monkeypatch, tmp_path):
+    monkeypatch.delenv("WORKBENCH_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert default_cache_dir() == tmp_path / "xdg" / "pursuit-workbench" / "casadi"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert default_cache_dir() == tmp_path / "home" / ".cache" / "pursuit-workbench" / "casadi"
+    monkeypatch.setenv("WORKBENCH_CACHE_DIR", str(tmp_path / "mine"))
+    assert default_cache_dir() == tmp_path / "mine"
 
 
 @needs_cc
@@ -91,5 +141,6 @@ def test_unwritable_cache_folder(tmp_path):
     blocker.write_text("not a folder")
     with pytest.raises(ParameterError, match="cache_dir .* cannot be created or written"):
         compile_function(_example(), evaluation="compiled", cache_dir=blocker / "cache")
-    auto = compile_function(_example(), cache_dir=blocker / "cache")
+    with pytest.warns(CompilationWarning, match="cannot be written"):
+        auto = compile_function(_example(), cache_dir=blocker / "cache")
     assert auto.evaluation == "virtual-machine" and "not writable" in auto.message

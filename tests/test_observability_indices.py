@@ -1,5 +1,6 @@
 """Unobservability index ν, condition number, weakest direction; singular cases."""
 
+import json
 import warnings
 
 import numpy as np
@@ -61,7 +62,27 @@ def test_zero_gramian():
     assert r.rank == 0 and r.unobservable_directions.shape == (3, 3)
     assert unobservability_index(np.zeros((2, 2))) == np.inf
     d = r.to_dict()
-    assert d["nu"] == np.inf and d["status"] == "zero"
+    assert d["nu"] == "inf" and d["condition_number"] == "inf" and d["status"] == "zero"
+    json.dumps(d, allow_nan=False)                     # strict JSON: inf encoded
+
+
+def test_to_dict_keys_and_directions_as_rows():
+    """The JSON keeps every key of the hand-written ``to_dict`` it replaced; the
+    unobservable basis is a list of direction vectors (rows), not the matrix columns."""
+    v = np.array([1.0, 2.0, 2.0]) / 3.0
+    r = observability_indices(5.0 * np.outer(v, v))
+    d = r.to_dict()
+    assert set(d) == {"singular_values", "nu", "condition_number", "weakest_direction",
+                      "unobservable_directions", "rank", "status", "message", "success"}
+    assert len(d["unobservable_directions"]) == 2
+    for row in d["unobservable_directions"]:                 # each row: a unit null vector
+        assert len(row) == 3 and abs(np.linalg.norm(row) - 1) < 1e-12
+        assert abs(np.dot(row, v)) < 1e-12
+    assert d["singular_values"] == pytest.approx([5.0, 0.0, 0.0], abs=1e-12)
+    assert d["weakest_direction"] == r.weakest_direction.tolist() and d["rank"] == 1
+    obs = observability_indices(np.diag([4.0, 0.5, 2.0])).to_dict()
+    assert obs["unobservable_directions"] == [] and obs["nu"] == pytest.approx(2.0)
+    json.dumps(d, allow_nan=False)
 
 
 def test_non_finite_gramian_is_flagged_not_ranked():

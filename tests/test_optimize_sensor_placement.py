@@ -228,3 +228,48 @@ def test_preconditioning_does_not_change_the_relaxation():
                                 cp.sum(w) == 4]).solve(solver="CLARABEL")
     r = e_optimal_relaxation(M, 4)
     assert r.success and r.value == pytest.approx(float(t.value), rel=1e-6)
+
+
+def test_to_dict_keeps_every_json_key_strict_json(monkeypatch):
+    """The results-base ``to_dict`` carries the same keys as the hand-written one it
+    replaced, with the relaxation's entries flattened and strict-JSON values."""
+    import json
+
+    import workbench.optimize.sensor_placement as sp
+
+    real = sp._solve_once
+
+    def primary_fails(M, k, B, T, s, solver):
+        if solver == "CLARABEL":
+            return None, sp.SolverAttempt(solver, status="solver_error", success=False,
+                                          message="CLARABEL failed: forced")
+        return real(M, k, B, T, s, solver)
+
+    monkeypatch.setattr(sp, "_solve_once", primary_fails)
+    r = place_sensors(rank_one_information(np.random.default_rng(5), 10, 3), 3,
+                      brute_force_limit=10)       # C(10, 3) = 120 > 10: no enumeration
+    d = r.to_dict()
+    assert set(d) == {
+        "k", "n_candidates", "lambda_min_relaxed", "relaxed_weights", "sdp_status",
+        "sdp_solver", "sdp_duality_gap", "sdp_attempts", "lambda_min_rounded", "rounded",
+        "lambda_min_swapped", "swapped", "n_swaps", "lambda_min_bruteforce", "bruteforce",
+        "n_subsets", "chosen_sensors", "gap_to_bound", "gap_to_bruteforce", "success",
+        "status", "message"}
+    json.dumps(d, allow_nan=False)
+    assert d["k"] == 3 and d["n_candidates"] == 10 and d["n_subsets"] == 0
+    assert d["bruteforce"] is None and d["lambda_min_bruteforce"] == "nan"
+    assert d["gap_to_bruteforce"] == "nan"
+    assert d["chosen_sensors"] == list(r.swapped) == d["swapped"]
+    assert d["rounded"] == list(r.rounded) and d["lambda_min_swapped"] == r.lambda_min_swapped
+    assert d["relaxed_weights"] == r.relaxation.weights.tolist()
+    assert d["lambda_min_relaxed"] == r.relaxation.value
+    assert d["sdp_solver"] == "SCS" and d["sdp_status"] == r.relaxation.status
+    assert d["sdp_duality_gap"] == r.relaxation.duality_gap
+    assert d["sdp_attempts"] == [
+        {"success": False, "status": "solver_error", "message": "CLARABEL failed: forced",
+         "solver": "CLARABEL"},
+        {"success": True, "status": r.relaxation.attempts[1].status,
+         "message": r.relaxation.attempts[1].message, "solver": "SCS"}]
+    assert d["gap_to_bound"] == pytest.approx(
+        (r.relaxation.value - r.lambda_min_swapped) / abs(r.relaxation.value))
+    assert d["success"] is True and d["status"] == "certified"

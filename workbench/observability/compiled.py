@@ -20,20 +20,31 @@ function compiled in ~5 s at ``-O1``, against ~20 s for all 9 directions of
 the path NLP in one function, for the same evaluation time within 10 %).
 
 Where to cache: ``cache_dir``, else ``$WORKBENCH_CACHE_DIR``, else
-``$XDG_CACHE_HOME/pursuit-workbench/casadi`` (``~/.cache/...``).  The C
-compiler: ``$CC``, else ``gcc``, else ``cc``.  ``evaluation="auto"`` compiles
-when a compiler is found and evaluates the Function itself otherwise (the
-numbers are the same; only the speed differs, and the result says which).
+``$XDG_CACHE_HOME/pursuit-workbench/casadi`` (``~/.cache/...``) — never the
+source tree.  The key also holds the CasADi version and the platform, so a
+cache shared between machines or CasADi versions never loads a foreign
+library.  The C compiler: ``$CC`` (a command, e.g. ``"ccache gcc"``), else
+``gcc``, else ``cc``.  ``evaluation="auto"`` compiles when it can and
+evaluates the Function on CasADi's virtual machine otherwise — no compiler,
+an unwritable cache folder, a compiler that fails (say, no C library
+headers) or a library that does not load (say, a ``noexec`` cache folder) —
+with a :class:`CompilationWarning` for a failure, and the result's
+``message`` says which and why.  The numbers are the same either way; only
+the speed differs.  ``evaluation="compiled"`` makes each of these an error.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import platform
+import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,8 +52,8 @@ import casadi as ca
 
 from workbench.params import ParameterError, check_choice, check_int
 
-__all__ = ["CompiledFunction", "compile_function", "EVALUATIONS", "DEFAULT_FLAGS",
-           "DEFAULT_JACOBIAN_DIRECTIONS", "default_cache_dir", "find_compiler"]
+__all__ = ["CompiledFunction", "CompilationWarning", "compile_function", "EVALUATIONS",
+           "DEFAULT_FLAGS", "DEFAULT_JACOBIAN_DIRECTIONS", "default_cache_dir", "find_compiler"]
 
 #: How a Function is evaluated: compiled C when a compiler exists ("auto"), always compiled
 #: ("compiled": no compiler is an error), or CasADi's virtual machine ("virtual-machine").
@@ -54,6 +65,11 @@ DEFAULT_FLAGS = ("-O1",)
 DEFAULT_JACOBIAN_DIRECTIONS = 3
 #: Seconds a compilation may take before it is stopped (a runaway compiler is an error).
 COMPILE_TIMEOUT = 600.0
+
+
+class CompilationWarning(RuntimeWarning):
+    """``evaluation="auto"`` could not compile or load a Function: it runs on the virtual
+    machine instead (same numbers, slower)."""
 
 
 @dataclass(frozen=True)
@@ -96,10 +112,19 @@ def default_cache_dir() -> Path:
 
 
 def find_compiler() -> str | None:
-    """Path of ``$CC`` if set, else of ``gcc`` or ``cc`` on the PATH; None if not found."""
-    cc = os.environ.get("CC")
+    """Path of ``$CC`` if set, else of ``gcc`` or ``cc`` on the PATH; None if not found.
+
+    ``$CC`` may be a command with arguments (``"ccache gcc"``): its first word is
+    looked up on the PATH and the rest is kept (the result is then a command line).
+    """
+    cc = os.environ.get("CC", "").strip()
     if cc:
-        return shutil.which(cc)
+        try:
+            words = shlex.split(cc)
+        except ValueError:
+            return None
+        path = shutil.which(words[0]) if words else None
+        return None if path is None else shlex.join([path, *words[1:]])
     return shutil.which("gcc") or shutil.which("cc")
 
 
@@ -140,9 +165,19 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
     Raises
     ------
     ParameterError
-        Unknown ``evaluation``; ``evaluation="compiled"`` without a C compiler.
+        Unknown ``evaluation``; ``evaluation="compiled"`` without a C compiler or
+        with a cache folder that cannot be written.
     RuntimeError
-        The compiler failed (its message is included): a bug, not a fallback.
+        ``evaluation="compiled"`` and the compiler failed (its message is
+        included) or the library did not load.
+
+    Warns
+    -----
+    CompilationWarning
+        ``evaluation="auto"`` and the cache folder cannot be written, the
+        compiler failed or the library did not load: the virtual machine is
+        used (the message says why).  No compiler at all is no warning (the
+        message says so).
 
     Examples
     --------
@@ -178,7 +213,8 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
     cg.add(wrapped)
     cg.add(jac)
     source = cg.dump()
-    key = hashlib.sha256("\0".join([source, cc, *flags, ca.__version__]).encode()).hexdigest()
+    key = hashlib.sha256("\0".join([source, cc, *flags, ca.__version__, sys.platform,
+                                    platform.machine()]).encode()).hexdigest()
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -190,20 +226,37 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
             raise ParameterError("cache_dir", f"cache_dir {str(folder)!r} cannot be created or "
                                               "written; pass a writable folder (or set "
                                               "WORKBENCH_CACHE_DIR)", str(folder))
+        warnings.warn(f"{fn.name()}: evaluated on CasADi's virtual machine (same numbers, "
+                      f"slower): cache folder {folder} cannot be written (set "
+                      "WORKBENCH_CACHE_DIR)", CompilationWarning, stacklevel=2)
         return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
                                 f"CasADi virtual machine (cache folder {folder} not writable)")
     library = folder / f"{name}-{key[:20]}.so"
     codegen_s = time.perf_counter() - t0
     compile_s, hit = 0.0, library.exists()
-    if not hit:
-        t1 = time.perf_counter()
-        _compile(cc, flags, source, library)
-        compile_s = time.perf_counter() - t1
-    loaded = ca.external(name, str(library))
+    try:
+        if not hit:
+            t1 = time.perf_counter()
+            _compile(cc, flags, source, library)
+            compile_s = time.perf_counter() - t1
+        try:
+            loaded = ca.external(name, str(library))
+        except RuntimeError as exc:
+            lines = str(exc).strip().splitlines() or [type(exc).__name__]
+            raise RuntimeError(f"the compiled library {library} of {name} did not load: "
+                               f"{lines[-1]}") from exc
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        if evaluation == "compiled":
+            raise
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        warnings.warn(f"{name}: evaluated on CasADi's virtual machine (same numbers, slower): "
+                      f"{why}", CompilationWarning, stacklevel=2)
+        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
+                                f"CasADi virtual machine (compilation failed: {why})")
     how = "cache hit" if hit else f"compiled in {compile_s:.1f} s"
     return CompiledFunction(loaded, "compiled", str(library), hit, codegen_s, compile_s,
-                            f"C ({os.path.basename(cc)} {' '.join(flags)}; {how}; "
-                            f"{directions} Jacobian directions per call)")
+                            f"C ({os.path.basename(shlex.split(cc)[0])} {' '.join(flags)}; "
+                            f"{how}; {directions} Jacobian directions per call)")
 
 
 def _compile(cc: str, flags: tuple[str, ...], source: str, library: Path) -> None:
@@ -213,11 +266,15 @@ def _compile(cc: str, flags: tuple[str, ...], source: str, library: Path) -> Non
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(source)
-        proc = subprocess.run([cc, *flags, "-fPIC", "-shared", c_path, "-o", so_path, "-lm"],
+        proc = subprocess.run([*shlex.split(cc), *flags, "-fPIC", "-shared", c_path, "-o",
+                               so_path, "-lm"],
                               capture_output=True, text=True, timeout=COMPILE_TIMEOUT)
         if proc.returncode != 0:
+            first = next((ln for ln in proc.stderr.splitlines() if "error" in ln.lower()),
+                         proc.stderr.strip().splitlines()[0] if proc.stderr.strip() else "")
             raise RuntimeError(f"{cc} failed to compile the generated code of "
-                               f"{library.stem} (exit {proc.returncode}): {proc.stderr[-2000:]}")
+                               f"{library.stem} (exit {proc.returncode}): {first}\n"
+                               f"{proc.stderr[-2000:]}")
         os.replace(so_path, library)
     finally:
         for path in (c_path, so_path):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workbench.io import to_jsonable
 from workbench.params import ParameterError
 from workbench.results import Result
 
@@ -70,17 +71,10 @@ class ObservabilityIndices(Result):
         return self.status == "observable"
 
     def to_dict(self) -> dict:
-        """Plain JSON-able data."""
-        return {
-            "singular_values": self.singular_values.tolist(),
-            "nu": self.nu,
-            "condition_number": self.condition_number,
-            "weakest_direction": self.weakest_direction.tolist(),
-            "unobservable_directions": self.unobservable_directions.T.tolist(),
-            "rank": self.rank,
-            "status": self.status,
-            "message": self.message,
-        }
+        """The fields as JSON data (:meth:`Result.to_dict`), the unobservable basis as a
+        list of its direction vectors (one row per direction, not the matrix's columns)."""
+        return {**super().to_dict(),
+                "unobservable_directions": to_jsonable(self.unobservable_directions.T)}
 
 
 def _normalise_sign(v: np.ndarray) -> np.ndarray:

@@ -40,7 +40,7 @@ import cvxpy as cp
 import numpy as np
 
 from workbench.params import ParameterError
-from workbench.results import Result
+from workbench.results import Result, data_field
 
 __all__ = ["RelaxationResult", "SensorPlacementResult", "SolverAttempt", "brute_force", "dual_bound",
            "e_optimal_relaxation", "lambda_min_of_subsets", "place_sensors", "round_top_k",
@@ -411,7 +411,7 @@ class SensorPlacementResult(Result):
 
     k: int
     n_candidates: int
-    relaxation: RelaxationResult
+    relaxation: RelaxationResult = data_field()
     rounded: tuple[int, ...]
     lambda_min_rounded: float
     swapped: tuple[int, ...]
@@ -420,6 +420,10 @@ class SensorPlacementResult(Result):
     bruteforce: tuple[int, ...] | None
     lambda_min_bruteforce: float
     n_subsets: int
+
+    derived = ("lambda_min_relaxed", "relaxed_weights", "sdp_status", "sdp_solver",
+               "sdp_duality_gap", "sdp_attempts", "chosen_sensors", "gap_to_bound",
+               "gap_to_bruteforce")
 
     @property
     def chosen(self) -> tuple[int, ...]:
@@ -440,23 +444,35 @@ class SensorPlacementResult(Result):
         b = self.lambda_min_bruteforce
         return (b - self.lambda_min_swapped) / abs(b) if np.isfinite(b) and b else np.nan
 
-    def to_dict(self) -> dict:
-        return {
-            "k": self.k, "n_candidates": self.n_candidates,
-            "lambda_min_relaxed": self.lambda_min_relaxed,
-            "relaxed_weights": self.relaxation.weights.tolist(),
-            "sdp_status": self.relaxation.status, "sdp_solver": self.relaxation.solver,
-            "sdp_duality_gap": self.relaxation.duality_gap,
-            "sdp_attempts": [a.to_dict() for a in self.relaxation.attempts],
-            "lambda_min_rounded": self.lambda_min_rounded, "rounded": list(self.rounded),
-            "lambda_min_swapped": self.lambda_min_swapped, "swapped": list(self.swapped),
-            "n_swaps": self.n_swaps,
-            "lambda_min_bruteforce": self.lambda_min_bruteforce,
-            "bruteforce": None if self.bruteforce is None else list(self.bruteforce),
-            "n_subsets": self.n_subsets, "chosen_sensors": list(self.chosen),
-            "gap_to_bound": self.gap_to_bound, "gap_to_bruteforce": self.gap_to_bruteforce,
-            "success": self.success, "status": self.status, "message": self.message,
-        }
+    @property
+    def relaxed_weights(self) -> np.ndarray:
+        """The relaxation's weights ``w``."""
+        return self.relaxation.weights
+
+    @property
+    def sdp_status(self) -> str:
+        """cvxpy status of the relaxation's accepted (or last) solve."""
+        return self.relaxation.status
+
+    @property
+    def sdp_solver(self) -> str:
+        """The solver whose relaxation is reported."""
+        return self.relaxation.solver
+
+    @property
+    def sdp_duality_gap(self) -> float:
+        """The relaxation's certified relative duality gap."""
+        return self.relaxation.duality_gap
+
+    @property
+    def sdp_attempts(self) -> tuple[SolverAttempt, ...]:
+        """Every cvxpy solve of the relaxation, in order."""
+        return self.relaxation.attempts
+
+    @property
+    def chosen_sensors(self) -> tuple[int, ...]:
+        """Same as :attr:`chosen` (its JSON name)."""
+        return self.chosen
 
 
 def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
