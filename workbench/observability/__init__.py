@@ -20,7 +20,8 @@ Public API (stable)
 ``compile_function(fn, *, evaluation="auto", cache_dir=None, ...)``
     A Function and its exact Jacobian compiled to C once, cached on disk by
     content (:mod:`workbench.observability.compiled`); ``CompiledFunction``
-    says how it was obtained.
+    says how it was obtained, ``CompilationWarning`` when ``"auto"`` had to
+    fall back to CasADi's virtual machine.
 ``gauss_legendre_rule``, ``sampled_rule``
     Continuous-time quadrature or sampled-measurement time rules.
 ``observability_indices``, ``unobservability_index``, ``unobservability_indices``
@@ -30,7 +31,7 @@ Public API (stable)
     Analytic finite-horizon gramians of LTI systems (references).
 """
 
-from workbench.observability.compiled import CompiledFunction, compile_function
+from workbench.observability.compiled import CompilationWarning, CompiledFunction, compile_function
 from workbench.observability.empirical import empirical_gramian
 from workbench.observability.evaluator import EPS_RANGE, GramianError, GramianEvaluator
 from workbench.observability.exact import exact_gramian
@@ -42,9 +43,9 @@ from workbench.observability.lti import lti_gramian_lyapunov, lti_gramian_van_lo
 from workbench.observability.quadrature import TimeRule, gauss_legendre_rule, sampled_rule
 
 __all__ = [
-    "CompiledFunction", "EPS_RANGE", "GramianError", "GramianEvaluator", "HorizonGramian", "OBJECTIVES",
-    "ObservabilityIndices", "TimeRule", "compile_function", "empirical_gramian", "exact_gramian",
-    "foil_horizon_gramian", "gauss_legendre_rule", "objective_and_gradient", "lti_gramian_lyapunov",
-    "lti_gramian_van_loan", "observability_indices", "sampled_rule", "unobservability_index",
-    "unobservability_indices",
+    "CompilationWarning", "CompiledFunction", "EPS_RANGE", "GramianError", "GramianEvaluator",
+    "HorizonGramian", "OBJECTIVES", "ObservabilityIndices", "TimeRule", "compile_function",
+    "empirical_gramian", "exact_gramian", "foil_horizon_gramian", "gauss_legendre_rule",
+    "objective_and_gradient", "lti_gramian_lyapunov", "lti_gramian_van_loan",
+    "observability_indices", "sampled_rule", "unobservability_index", "unobservability_indices",
 ]
