@@ -90,7 +90,14 @@ class StateEstimate:
 
 @dataclass
 class FilterCounters:
-    """What a filter did with its inputs, for fault reports."""
+    """What a filter did with its inputs, for fault reports.
+
+    Not a :class:`workbench.results.Result`: it is the filter's live tally, incremented in
+    place on every step (and extended by subclasses such as the moving-horizon estimator's
+    counters); ``success``/``status``/``message`` would mean nothing here. The result that
+    carries it is the closed loop's :class:`~workbench.estimation.closed_loop.LoopRun`
+    (``counters`` = :meth:`to_dict`, the JSON keys below).
+    """
 
     n_predict: int = 0
     n_update: int = 0
@@ -251,6 +258,9 @@ def gaussian_loglik(residual: np.ndarray, R: np.ndarray) -> np.ndarray:
     constant here but matters when channels are dropped).
     """
     m = R.shape[0]
+    if not np.count_nonzero(R - np.diag(np.diag(R))):  # diagonal R (the usual case): no solve
+        r = np.diag(R)
+        return -0.5 * ((residual * residual) @ (1.0 / r) + np.sum(np.log(r)) + m * np.log(2 * np.pi))
     L = np.linalg.cholesky(R)
     w = np.linalg.solve(L, np.moveaxis(residual, -1, 0).reshape(m, -1)).reshape(
         (m,) + residual.shape[:-1])
