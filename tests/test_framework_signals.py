@@ -390,3 +390,19 @@ def test_interrupt_inside_an_at_fork_callback_is_not_printed():
     assert res.returncode == 130, res
     assert res.stdout.decode().split() == ["forked", str(int(signal.SIGINT))]
     assert res.stderr.decode().strip() == "interrupted by SIGINT; stopped", res.stderr
+
+
+def test_a_reader_that_went_away_ends_the_run_quietly():
+    """``workbench list | head -1``: once standard output's reader has closed the pipe, the
+    command stops with the shell's 128 + SIGPIPE and prints nothing (no "unexpected
+    BrokenPipeError").  The reader is closed before the command starts, so every write
+    fails deterministically."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.Popen([*ENTRY, "list"], stdout=write_end, stderr=subprocess.PIPE)
+    finally:
+        os.close(write_end)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGPIPE, (proc.returncode, err)
+    assert err.decode() == ""

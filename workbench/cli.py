@@ -11,7 +11,9 @@ Exit status:
   the accepted forms, a dask scheduler that does not answer;
 * 130 / 143 -- SIGINT / SIGTERM at any moment: the run and its workers stop
   within 2 s and nothing is written (a signal arriving while the results are
-  being committed is honoured right after the commit, so files are whole).
+  being committed is honoured right after the commit, so files are whole);
+* 141 -- standard output's reader went away (``workbench list | head -1``):
+  the run stops quietly, as a shell reports a writer stopped by SIGPIPE.
 
 Every user error is one line on stderr, no traceback.
 
@@ -358,6 +360,18 @@ def main(argv: list[str] | None = None, *, early_signal: int | None = None) -> i
             return _report(exc, debug)
 
 
+#: Exit status when standard output's reader has gone (128 + SIGPIPE, as a shell reports it).
+BROKEN_PIPE_EXIT = 141
+
+
+def _silence_stdout() -> None:
+    """Point standard output at the null device, so the final flush cannot fail again."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
 def _report(exc: BaseException, debug: bool) -> int:
     """The top-level handler: the exit status of ``exc`` and its one line on stderr."""
     if isinstance(exc, SystemExit):  # argparse: usage errors (2) and --help (0)
@@ -372,6 +386,11 @@ def _report(exc: BaseException, debug: bool) -> int:
         return interrupted.exit_code
     if not isinstance(exc, Exception):
         raise exc
+    if isinstance(exc, BrokenPipeError):
+        # The reader went away (``workbench list | head``): nothing is left to tell it, and
+        # the shell convention for a writer stopped by a closed pipe is 128 + SIGPIPE.
+        _silence_stdout()
+        return BROKEN_PIPE_EXIT
     if debug:
         import traceback
 
