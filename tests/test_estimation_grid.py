@@ -397,3 +397,31 @@ def test_compiled_cell_likelihood_update_equals_the_log_domain_update(tempering)
         f.update(z)
         np.testing.assert_allclose(f.posterior(), expected / expected.sum(), rtol=1e-11, atol=1e-300)
 
+
+
+def test_vectorised_exponential_is_within_one_ulp_of_libm():
+    """``grid_kernels.exp_into`` (Cody-Waite reduction, Taylor to r^13, exponent bits) against
+    numpy's ``exp`` on [EXP_NORMAL, 0]: random points, the reduction's break points
+    ``(k + 1/2) ln 2`` and the ends; and the update's scaling keeps the subnormal tail
+    (``ll - c`` below EXP_NORMAL, computed by ``math.exp``) and drops what underflows."""
+    from workbench.estimation.grid_kernels import EXP_NORMAL, EXP_UNDERFLOW, bayes_update, exp_into
+
+    rng = np.random.default_rng(11)
+    half = (np.arange(0, 1021) + 0.5) * np.log(2.0)
+    x = np.concatenate([-rng.random(20000) * -EXP_NORMAL, -rng.random(2000) * 2.0, -half[half < -EXP_NORMAL],
+                        -np.nextafter(half[half < -EXP_NORMAL], 0.0), [0.0, -0.0, -1e-300, EXP_NORMAL]])
+    out = np.empty_like(x)
+    exp_into(x, out, np.empty(x.size, np.int64))
+    ref = np.exp(x)
+    ulp = np.spacing(ref)
+    assert np.max(np.abs(out - ref) / ulp) <= 1.0
+    # a point-likelihood update whose log-likelihoods span the normal, subnormal and zero ranges
+    ll = np.array([0.0, -3.0, -700.0, -709.5, -740.0, -746.0, -800.0])
+    h = np.sqrt(-2.0 * ll)[:, None]  # z = 0, inv_r = 1: ll = -h^2 / 2
+    p = np.full(ll.size, 1.0 / ll.size)
+    q, total, c = bayes_update(p, h, np.zeros(1), np.ones(1), np.zeros(1, np.int64))
+    ll = -0.5 * h[:, 0] ** 2  # as the kernel forms it (h^2 rounds)
+    expected = np.where(ll > EXP_UNDERFLOW, p * np.exp(ll), 0.0)
+    assert c == 0.0 and total == pytest.approx(expected.sum(), rel=1e-15)
+    np.testing.assert_allclose(q, expected / expected.sum(), rtol=1e-15, atol=0.0)
+    assert q[4] > 0.0 and q[5] == 0.0 and q[6] == 0.0

@@ -35,7 +35,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["bayes_update", "bayes_update_cell", "bayes_update_expanded", "cubic_rows", "grid_summary",
+__all__ = ["bayes_update", "bayes_update_cell", "bayes_update_expanded", "cubic_rows", "exp_into",
+           "grid_summary",
            "predictive_pvalue",
            "semi_lagrangian_affine_2d", "semi_lagrangian_points", "translate_and_blur"]
 
@@ -148,18 +149,70 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
 # -- the fused step (update, forecast, summary): one call each ------------------------------
 
 
+#: :func:`_exp_into` is exact to 1 ulp down to here; below it (to :data:`EXP_UNDERFLOW`) the
+#: result is subnormal and :func:`_scale_into` calls ``math.exp`` for those few cells.
+EXP_NORMAL = -708.0
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 in two parts for the Cody-Waite reduction (fdlibm)
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e+00
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def exp_into(x, out, bits):  # pragma: no cover - compiled
+    """``out = exp(max(x, EXP_NORMAL))`` for ``x <= 0`` in loops the compiler vectorises.
+
+    A scalar ``math.exp`` is a libm call per cell (~10 ns: 13,500 of them were a third of a
+    30 x 30 x 15 update); here ``x = k ln 2 + r`` with ``|r| <= ln 2 / 2`` (Cody-Waite, ln 2 in
+    two parts), ``exp(r)`` is its Taylor series to ``r^13`` (remainder < 1e-17 relative, Horner
+    with fused multiply-adds) and ``2^k`` is written into the exponent bits of ``bits`` (an int64
+    work array of ``x``'s length). Within 1 ulp of ``math.exp`` on ``[EXP_NORMAL, 0]``
+    (tests/test_estimation_grid.py); ``x`` must not be NaN."""
+    n = x.shape[0]
+    for i in range(n):
+        xi = max(x[i], EXP_NORMAL)
+        kf = math.floor(xi * _INV_LN2 + 0.5)
+        r = (xi - kf * _LN2_HI) - kf * _LN2_LO
+        e = 1.0 / 6227020800.0
+        e = e * r + 1.0 / 479001600.0
+        e = e * r + 1.0 / 39916800.0
+        e = e * r + 1.0 / 3628800.0
+        e = e * r + 1.0 / 362880.0
+        e = e * r + 1.0 / 40320.0
+        e = e * r + 1.0 / 5040.0
+        e = e * r + 1.0 / 720.0
+        e = e * r + 1.0 / 120.0
+        e = e * r + 1.0 / 24.0
+        e = e * r + 1.0 / 6.0
+        e = e * r + 0.5
+        e = e * r + 1.0
+        out[i] = e * r + 1.0
+        bits[i] = (np.int64(kf) + 1023) << 52
+    scale = bits.view(np.float64)
+    for i in range(n):
+        out[i] *= scale[i]
+
+
 @numba.njit(**_JIT)
 def _scale_into(p, ll, c, q):  # pragma: no cover - compiled
     """``q = p exp(ll - c)`` on the support (``p > 0``), normalised in place when the sum is
-    representable; returns the sum before normalisation. ``ll`` may be ``q`` itself."""
+    representable; returns the sum before normalisation. ``ll`` may be ``q`` itself. The
+    exponentials are one vectorised pass (:func:`exp_into`); the rare subnormal results
+    (``ll - c`` in ``(EXP_UNDERFLOW, EXP_NORMAL)``) are redone by ``math.exp``."""
     n = p.shape[0]
+    e = np.empty(n)
+    bits = np.empty(n, np.int64)
+    for i in range(n):  # off the support (or no finite value anywhere): -inf, nothing
+        d = ll[i] - c
+        e[i] = d if (p[i] > 0.0 and d > EXP_UNDERFLOW) else -np.inf
+    exp_into(e, q, bits)  # ll is read in full above: q may be overwritten now
     total = 0.0
     for i in range(n):
         x = 0.0
-        if p[i] > 0.0:
-            e = ll[i] - c
-            if e > EXP_UNDERFLOW:
-                x = p[i] * math.exp(e)
+        d = e[i]
+        if d >= EXP_NORMAL:
+            x = p[i] * q[i]
+        elif d > EXP_UNDERFLOW:
+            x = p[i] * math.exp(d)
         q[i] = x
         total += x
     if total > 1e-250:
@@ -408,7 +461,7 @@ def _axis_operator(m, k, f, w, periodic):  # pragma: no cover - compiled
     return idx, wt
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract"})
 def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no cover - compiled
     """One axis of the forecast (:func:`_axis_operator`) over the ``(pre, m, post)`` view;
     returns the sum of ``dst`` (the last pass's sum is the normalisation, no extra pass)."""
