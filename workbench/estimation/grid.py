@@ -338,7 +338,6 @@ class GridBayesFilter(ScreenedFilter):
         self.counters.n_predict += 1
         p = self.posterior()
         model = self.model
-        periodic = [a.periodic for a in self.axes]
         added = None
         D, narrow = self._noise_plan(dt)
         if model.translation is not None:
@@ -355,6 +354,7 @@ class GridBayesFilter(ScreenedFilter):
                     return
                 p = self._translate(p, s / self.spacing, np.zeros(len(s))).reshape(self.shape)
         else:
+            periodic = [a.periodic for a in self.axes]
             old_origin = self._origin()
             if self.options.forecast == "moving":
                 # the window follows the posterior mean through the step
@@ -626,17 +626,18 @@ class GridBayesFilter(ScreenedFilter):
         if not self._r_diagonal:
             return False
         used = np.asarray(used, np.bool_)
-        channels = self._channels.get(used.tobytes())
+        key = used.tobytes()
+        channels = self._channels.get(key)
         if channels is None:
-            channels = self._channels[used.tobytes()] = np.flatnonzero(used).astype(np.int64)
+            channels = self._channels[key] = np.flatnonzero(used).astype(np.int64)
         factored = getattr(self.h_table, "factored", None)
         p = self._p.reshape(-1)
         if self.options.likelihood == "cell":
             h = self.predicted_measurements(u).reshape(-1, self.model.n_measurements)
             q, total, _ = bayes_update_cell(p, np.ascontiguousarray(h), self._shape_arr, self._periodic_arr,
                                             z, self._r_var, channels)
-        elif factored is not None and not (self._h_key == (self.model.input_key(u), tuple(self.offset))
-                                         and self._h is not None):
+        elif factored is not None and not (self._h is not None and  # H formed (gate, estimate) for u
+                                         self._h_key == (self.model.input_key(u), tuple(self.offset))):
             # H is never formed: the table's three gamma slices are expanded inside the kernel
             v, L = factored(u)
             q, total, _ = bayes_update_expanded(p, v.reshape(-1, L.shape[0], v.shape[-1]), L, z,
