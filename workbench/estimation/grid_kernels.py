@@ -11,6 +11,8 @@ stage of the step is one compiled call:
   predicted measurements from the tabulated ``gamma`` slices on the fly);
 * :func:`bayes_update_cell`: the same with the cell likelihood (``R`` plus the
   in-cell variance of ``h`` from the neighbouring nodes, formed on the fly);
+  all three exponentiate in one vectorised pass (:func:`exp_into`, within 1 ulp
+  of libm: a scalar libm ``exp`` per cell was a third of the update);
 * :func:`cubic_rows`: the angle-of-attack table's cubic interpolation;
 * :func:`translate_and_blur`: the whole forecast of a translating model with
   a narrow diagonal blur, every axis's shift and exact-variance blur fused
