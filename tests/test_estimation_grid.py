@@ -425,3 +425,33 @@ def test_vectorised_exponential_is_within_one_ulp_of_libm():
     assert c == 0.0 and total == pytest.approx(expected.sum(), rel=1e-15)
     np.testing.assert_allclose(q, expected / expected.sum(), rtol=1e-15, atol=0.0)
     assert q[4] > 0.0 and q[5] == 0.0 and q[6] == 0.0
+
+
+def test_expanded_update_equals_the_numpy_update_with_h_formed():
+    """``bayes_update_expanded`` (``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` formed inside the
+    kernel, rows without mass skipped) equals ``p exp(ll - max ll)`` normalised with ``h`` formed
+    by numpy, on a posterior with empty rows, a dropped channel and a NaN prediction."""
+    from workbench.estimation.grid_kernels import bayes_update_expanded
+
+    rng = np.random.default_rng(8)
+    n_a, n_t, n_g, m = 40, 3, 15, 3
+    v = rng.normal(size=(n_a, n_t, m))
+    v[7, 1, 0] = np.nan  # row 7's channel 0 is undefined: zero likelihood while channel 0 is used
+    L = rng.random((n_t, n_g))
+    p = rng.random((n_a, n_g)) ** 8
+    p[[3, 4, 20]] = 0.0  # rows without mass
+    p[11, :5] = 0.0
+    p /= p.sum()
+    z, inv_r = rng.normal(size=m), 1.0 / np.array([0.02, 0.5, 0.1])
+    for channels in (np.arange(m), np.array([0, 2]), np.array([1])):
+        h = np.einsum("tg,atc->agc", L, v)
+        d = (z - h)[..., channels]
+        ll = -0.5 * np.sum(d * d * inv_r[channels], axis=-1)
+        ll = np.where(np.isnan(ll) | (p == 0.0), -np.inf, ll)
+        expected = p * np.exp(ll - ll.max())
+        q, total, c = bayes_update_expanded(p.reshape(-1), v, L, z, inv_r, channels.astype(np.int64))
+        assert c == pytest.approx(ll.max(), rel=1e-13) and total == pytest.approx(expected.sum(), rel=1e-12)
+        np.testing.assert_allclose(q.reshape(n_a, n_g), expected / expected.sum(), rtol=1e-11, atol=1e-300)
+        assert np.all(q.reshape(n_a, n_g)[p == 0.0] == 0.0)
+        if 0 in channels:
+            assert np.all(q.reshape(n_a, n_g)[7] == 0.0)
