@@ -112,7 +112,7 @@ def test_tracking_problem_json_keys_and_bad_input():
 
 def test_benchmark_problem_keys_on_a_small_case():
     p = bench.EstimatorBenchmarkParams(n_steps=40, n_seeds=1, n_particles=50, faults=("nan", "drop"),
-                                       fault_estimators=("grid-moving", "ukf"), fine_grid_seeds=0)
+                                       fault_estimators=("grid-moving", "ukf", "mhe"), fine_grid_seeds=0)
     res = bench.solve(p, RunContext(quick=False, executor="serial", progress=False))
     fields = {"rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
               "failure_rate", "converge_time_median", "ms_per_step"}
@@ -123,8 +123,17 @@ def test_benchmark_problem_keys_on_a_small_case():
     for n, m in names.items():
         assert fields <= set(m), n
         assert 0.0 <= m["failure_rate"] <= 1.0 and 0.0 <= m["wrong_mode_rate"] <= 1.0
+    # the MHE rows (issue 14): every window solve's status counted, each non-success with the
+    # fallback it took ("certified" = used anyway, its Gauss-Newton certificate passed)
+    for loop in ("open", "closed"):
+        cold, started = names[f"mhe-cold/{loop}-loop"], names[f"mhe/{loop}-loop"]
+        assert sum(cold["solver_status"].values()) == 40  # a solve per measurement, from step 1
+        assert 0 < sum(started["solver_status"].values()) < 40  # after the grid's hand-over
+        for m in (cold, started):
+            bad = sum(v for k, v in m["solver_status"].items() if k != "Solve_Succeeded")
+            assert m["solves_not_succeeded"] == bad == sum(m["solver_fallbacks"].values())
     kinds = {(f["fault"], f["estimator"]) for f in res.values["faults"]}
-    assert kinds == {("nan", "grid-moving"), ("nan", "ukf"), ("drop", "grid-moving"), ("drop", "ukf")}
+    assert kinds == {(f, e) for f in ("nan", "drop") for e in ("grid-moving", "ukf", "mhe")}
     for f in res.values["faults"]:
         assert f["completed"]
         if f["fault"] == "nan":
