@@ -143,9 +143,8 @@ def test_badly_scaled_information_keeps_the_ordering(scale):
     assert r.lambda_min_relaxed == pytest.approx(scale * ref.lambda_min_relaxed, rel=1e-6)
 
 
-def test_fallback_solver_is_used_and_reported(monkeypatch):
-    """The primary solver failing hands over to SCS; both attempts are reported, and
-    SCS (tightened to 1e-9) still certifies the bound."""
+def _primary_solver_fails(monkeypatch):
+    """CLARABEL's solve fails (reported as such); the fallbacks run for real."""
     import workbench.optimize.sensor_placement as sp
 
     real = sp._solve_once
@@ -157,6 +156,12 @@ def test_fallback_solver_is_used_and_reported(monkeypatch):
         return real(M, k, B, T, s, solver)
 
     monkeypatch.setattr(sp, "_solve_once", primary_fails)
+
+
+def test_fallback_solver_is_used_and_reported(monkeypatch):
+    """The primary solver failing hands over to SCS; both attempts are reported, and
+    SCS (tightened to 1e-9) still certifies the bound."""
+    _primary_solver_fails(monkeypatch)
     M = rank_one_information(np.random.default_rng(5), 10, 3)
     r = place_sensors(M, 3)
     assert r.success and r.relaxation.solver == "SCS"
@@ -235,17 +240,7 @@ def test_to_dict_keeps_every_json_key_strict_json(monkeypatch):
     replaced, with the relaxation's entries flattened and strict-JSON values."""
     import json
 
-    import workbench.optimize.sensor_placement as sp
-
-    real = sp._solve_once
-
-    def primary_fails(M, k, B, T, s, solver):
-        if solver == "CLARABEL":
-            return None, sp.SolverAttempt(solver, status="solver_error", success=False,
-                                          message="CLARABEL failed: forced")
-        return real(M, k, B, T, s, solver)
-
-    monkeypatch.setattr(sp, "_solve_once", primary_fails)
+    _primary_solver_fails(monkeypatch)
     r = place_sensors(rank_one_information(np.random.default_rng(5), 10, 3), 3,
                       brute_force_limit=10)       # C(10, 3) = 120 > 10: no enumeration
     d = r.to_dict()
