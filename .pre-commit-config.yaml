@@ -9,10 +9,8 @@ repos:
         entry: .venv/bin/ruff check --force-exclude
         language: system
         types: [python]
-      # Enabled once the whole tree is formatted (board: FORMAT: go):
       - id: ruff-format
         name: ruff format --check
         entry: .venv/bin/ruff format --check --force-exclude
         language: system
         types: [python]
-        stages: [manual]

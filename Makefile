@@ -48,10 +48,9 @@ test-slow: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
-# One-time whole-tree formatting: only after the coordination board says FORMAT: go.  Then
-# commit the result, add `format-check` to `lint`, add "I" to ruff's select and take the
-# ruff-format pre-commit hook out of the manual stage.
+# Format the tree the way `make lint` checks it (code, then import order).
 format: $(STAMP)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --select I --fix .

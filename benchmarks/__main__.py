@@ -20,8 +20,9 @@ def main(argv=None) -> int:
     p.add_argument("--only", action="append", metavar="AREA", help="bench_AREA modules only")
     p.add_argument("--json", metavar="OUT", help="also write the rows as JSON")
     args = p.parse_args(argv)
-    names = sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__)
-                   if m.name.startswith("bench_"))
+    names = sorted(
+        m.name for m in pkgutil.iter_modules(benchmarks.__path__) if m.name.startswith("bench_")
+    )
     if args.only:
         names = [n for n in names if n.removeprefix("bench_") in args.only]
     all_rows, errors = [], []
@@ -40,8 +41,13 @@ def main(argv=None) -> int:
     for name, tb in errors:
         print(f"\n{name} FAILED:\n{tb}", file=sys.stderr)
     if args.json:
-        atomic_write_json(args.json, {"versions": versions(), "rows": [
-            {**r.__dict__, "ratio": r.ratio, "met": r.met} for r in all_rows]})
+        atomic_write_json(
+            args.json,
+            {
+                "versions": versions(),
+                "rows": [{**r.__dict__, "ratio": r.ratio, "met": r.met} for r in all_rows],
+            },
+        )
     return 1 if errors else 0
 
 

@@ -23,8 +23,12 @@ import numpy as np
 
 from workbench.observability.indices import observability_indices
 from workbench.optimize.fourier_path import FourierPath, FourierReference, sinusoid_coefficients
-from workbench.optimize.observability_path import (DEFAULT_IPOPT, PathOptimizationResult,
-                                                   PathSolve, SinusoidSearch)
+from workbench.optimize.observability_path import (
+    DEFAULT_IPOPT,
+    PathOptimizationResult,
+    PathSolve,
+    SinusoidSearch,
+)
 from workbench.optimize.path_constraints import RELEVANCE_WINDOW, PathGeometry, node_constraints
 from workbench.params import ParameterError
 
@@ -58,16 +62,26 @@ class PathObservabilityModel:
         Street phase at t = 0 [rad].
     """
 
-    def __init__(self, setup, dynamics, geometry: PathGeometry, *, n_harmonics: int,
-                 n_periods: int = 1, sample_rate: float = 20.0, constraint_rate: float = 100.0,
-                 phi_start: float = 0.0):
+    def __init__(
+        self,
+        setup,
+        dynamics,
+        geometry: PathGeometry,
+        *,
+        n_harmonics: int,
+        n_periods: int = 1,
+        sample_rate: float = 20.0,
+        constraint_rate: float = 100.0,
+        phi_start: float = 0.0,
+    ):
         from workbench.models.foil import phase_rate
 
         self.setup, self.dynamics, self.geometry = setup, dynamics, geometry
         self.path = FourierPath(n_harmonics)
         if isinstance(n_periods, bool) or not isinstance(n_periods, int) or n_periods < 1:
-            raise ParameterError("n_periods", f"n_periods must be an integer >= 1 (got {n_periods!r})",
-                                 n_periods)
+            raise ParameterError(
+                "n_periods", f"n_periods must be an integer >= 1 (got {n_periods!r})", n_periods
+            )
         self.n_periods = n_periods
         self.tau = n_periods * setup.period
         self.omega = phase_rate(dynamics)
@@ -87,8 +101,11 @@ class PathObservabilityModel:
     def _nodes(self, rate: float) -> np.ndarray:
         n = self.tau * rate
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
-            raise ParameterError("sample_rate", f"tau * rate must be a positive integer "
-                                                f"(got {self.tau!r} s x {rate!r} Hz)", rate)
+            raise ParameterError(
+                "sample_rate",
+                f"tau * rate must be a positive integer (got {self.tau!r} s x {rate!r} Hz)",
+                rate,
+            )
         return self.phi_start + self.omega * np.arange(int(round(n))) / rate
 
     def _alpha(self, c, phi):
@@ -106,20 +123,24 @@ class PathObservabilityModel:
         X = ca.vertcat(ca.DM(phis).T, ca.horzcat(*ys), ca.DM.ones(1, len(phis)) * self.setup.gamma)
         A = ca.horzcat(*alphas)
         Hj = self.setup.model().measurement_jacobian_function().map(len(phis))
-        J = Hj(x=X, alpha=A)["dp_dx"]                      # n_p × 3N
+        J = Hj(x=X, alpha=A)["dp_dx"]  # n_p × 3N
         D = ca.DM(np.diag(self.setup.state_scale))
-        G = ca.vertcat(*ca.horzsplit(J, 3)) @ D             # (n_p N) × 3
+        G = ca.vertcat(*ca.horzsplit(J, 3)) @ D  # (n_p N) × 3
         W = (G.T @ G) / (rate * self.setup.R_p)
         return ca.Function(f"gramian_{rate:g}Hz", [c], [0.5 * (W + W.T)], ["c"], ["W"])
 
     def _scales(self) -> dict:
         """Scale of each constraint family (so that every scaled constraint is O(1))."""
         geo = self.geometry
-        return {"wall_upper": geo.wall_half_width, "wall_lower": geo.wall_half_width,
-                 "alpha_upper": geo.alpha_max, "alpha_lower": geo.alpha_max,
-                 "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
-                 "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
-                 "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2}
+        return {
+            "wall_upper": geo.wall_half_width,
+            "wall_lower": geo.wall_half_width,
+            "alpha_upper": geo.alpha_max,
+            "alpha_lower": geo.alpha_max,
+            "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
+            "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
+            "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2,
+        }
 
     def _constraint_expressions(self, c, rate):
         geo = self.geometry
@@ -163,8 +184,9 @@ class PathObservabilityModel:
         worst = 0.0
         for p in self._nodes(rate):
             y = ref.value(float(p))
-            a = feedback_linearising_alpha(float(p), y, ref.rate(float(p), self.omega), ref,
-                                           self.dynamics)
+            a = feedback_linearising_alpha(
+                float(p), y, ref.rate(float(p), self.omega), ref, self.dynamics
+            )
             for fam, g in node_constraints(geo, float(p), y, a, window=RELEVANCE_WINDOW):
                 worst = max(worst, -g / scale[fam])
         return float(worst)
@@ -182,8 +204,15 @@ def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) 
     """Best ν among admissible sinusoids on the grid (``best=None`` if none is)."""
     A0_grid, phi0_grid = np.asarray(A0_grid, float), np.asarray(phi0_grid, float)
     K = model.path.n_harmonics
-    C = np.array([[sinusoid_coefficients(a, p, offset=-0.5 * model.geometry.h, n_harmonics=K)
-                   for p in phi0_grid] for a in A0_grid]).reshape(-1, 2 * K + 1)
+    C = np.array(
+        [
+            [
+                sinusoid_coefficients(a, p, offset=-0.5 * model.geometry.h, n_harmonics=K)
+                for p in phi0_grid
+            ]
+            for a in A0_grid
+        ]
+    ).reshape(-1, 2 * K + 1)
     Wm = model.gramian_fn.map(C.shape[0])
     Gm = model.constraint_fn.map(C.shape[0])
     W = np.asarray(Wm(C.T)).reshape(3, 3, C.shape[0], order="F").transpose(2, 0, 1)
@@ -192,12 +221,28 @@ def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) 
     nu = np.array([observability_indices(w).nu for w in W]).reshape(viol.shape)
     ok = (viol == 0.0) & np.isfinite(nu)
     if not np.any(ok):
-        return SinusoidSearch(A0_grid, phi0_grid, nu, viol, None, math.inf, None, success=False,
-                              status="none-admissible")
+        return SinusoidSearch(
+            A0_grid,
+            phi0_grid,
+            nu,
+            viol,
+            None,
+            math.inf,
+            None,
+            success=False,
+            status="none-admissible",
+        )
     i, j = np.unravel_index(np.argmin(np.where(ok, nu, np.inf)), nu.shape)
-    return SinusoidSearch(A0_grid, phi0_grid, nu, viol, (float(A0_grid[i]), float(phi0_grid[j])),
-                          float(nu[i, j]), C.reshape(A0_grid.size, phi0_grid.size, -1)[i, j],
-                          status="found")
+    return SinusoidSearch(
+        A0_grid,
+        phi0_grid,
+        nu,
+        viol,
+        (float(A0_grid[i]), float(phi0_grid[j])),
+        float(nu[i, j]),
+        C.reshape(A0_grid.size, phi0_grid.size, -1)[i, j],
+        status="found",
+    )
 
 
 def _solve_once(model, nlp_fns, c0, objective) -> PathSolve:
@@ -219,8 +264,16 @@ def _solve_once(model, nlp_fns, c0, objective) -> PathSolve:
     c = np.asarray(sol["x"]).ravel()[:n_c]
     status = stats.get("return_status", "unknown")
     iterations = int(stats.get("iter_count", -1))
-    return PathSolve(c, model.nu(c), status, iterations, elapsed, model.violation(c),
-                     success=bool(stats.get("success", False)), status=status)
+    return PathSolve(
+        c,
+        model.nu(c),
+        status,
+        iterations,
+        elapsed,
+        model.violation(c),
+        success=bool(stats.get("success", False)),
+        status=status,
+    )
 
 
 def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float, ipopt_options):
@@ -234,8 +287,9 @@ def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float,
     t = ca.MX.sym("t")
     Lv = ca.MX.sym("L", 6)
     idx = list(zip(*np.tril_indices(3)))
-    L = ca.vertcat(*[ca.horzcat(*[Lv[idx.index((i, j))] if j <= i else 0 for j in range(3)])
-                     for i in range(3)])
+    L = ca.vertcat(
+        *[ca.horzcat(*[Lv[idx.index((i, j))] if j <= i else 0 for j in range(3)]) for i in range(3)]
+    )
     E = W - t * ca.MX.eye(3) - L @ L.T
     eq = ca.vertcat(*[E[i, j] for i, j in idx])
     z = ca.vertcat(c, t, Lv)
@@ -252,9 +306,16 @@ def _build_solver(model: PathObservabilityModel, objective: str, lam_ref: float,
     return solver, (lbx, ubx, lbg, ubg), nc, lam_ref
 
 
-def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
-                  start_spread: float = 0.01, rng: np.random.Generator,
-                  objective: str = "lambda_min", ipopt_options=None) -> PathOptimizationResult:
+def optimize_path(
+    model: PathObservabilityModel,
+    start,
+    *,
+    n_starts: int = 4,
+    start_spread: float = 0.01,
+    rng: np.random.Generator,
+    objective: str = "lambda_min",
+    ipopt_options=None,
+) -> PathOptimizationResult:
     """Maximise λ_min from ``start`` and ``n_starts − 1`` perturbations, each start cold."""
     start = np.asarray(start, dtype=float)
     opts = dict(DEFAULT_IPOPT, **(ipopt_options or {}))
@@ -262,12 +323,21 @@ def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
     if not (math.isfinite(lam_ref) and lam_ref > 0):
         lam_ref = float(np.linalg.eigvalsh(model.gramian(start))[-1]) or 1.0
     fns = _build_solver(model, objective, lam_ref, opts)
-    starts = [start] + [start + rng.normal(0.0, start_spread, size=start.size)
-                        for _ in range(n_starts - 1)]
+    starts = [start] + [
+        start + rng.normal(0.0, start_spread, size=start.size) for _ in range(n_starts - 1)
+    ]
     solves = [_solve_once(model, fns, s, objective) for s in starts]
     good = [s for s in solves if s.success]
     best = min(good, key=lambda s: s.nu) if good else solves[0]
-    return PathOptimizationResult(best.coefficients, best.nu, best.ipopt_status, best.iterations,
-                                  best.solve_time, best.constraint_violation,
-                                  model.active_families(best.coefficients), solves,
-                                  success=bool(good), status=best.ipopt_status)
+    return PathOptimizationResult(
+        best.coefficients,
+        best.nu,
+        best.ipopt_status,
+        best.iterations,
+        best.solve_time,
+        best.constraint_violation,
+        model.active_families(best.coefficients),
+        solves,
+        success=bool(good),
+        status=best.ipopt_status,
+    )

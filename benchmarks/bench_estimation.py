@@ -71,8 +71,9 @@ def _setup():
 
     flow = FoilInStreet()
     plant = FoilPlantAdapter(FoilDynamicsParams(b=1.5))
-    model = vortex_street_model(flow, plant.cross_stream_step, R_p=49.0, diffusion=(1e-4, 1e-6, 1e-9),
-                                alpha_max=ALPHA_MAX)
+    model = vortex_street_model(
+        flow, plant.cross_stream_step, R_p=49.0, diffusion=(1e-4, 1e-6, 1e-9), alpha_max=ALPHA_MAX
+    )
     return flow, model, plant, PriorBox(-0.25, 0.15, 0.02, 0.10)
 
 
@@ -89,14 +90,25 @@ def _plain_step(log_p, H, z, Rinv, cells, sigma):
         return np.log(p / p.sum())
 
 
-def _grid_rows(flow, model, prior, sizes, repeat, *, forecast="interpolate", with_estimate=False,
-               goal_steps=None, note_extra=""):
+def _grid_rows(
+    flow,
+    model,
+    prior,
+    sizes,
+    repeat,
+    *,
+    forecast="interpolate",
+    with_estimate=False,
+    goal_steps=None,
+    note_extra="",
+):
     from workbench.estimation.factory import make_estimator
     from workbench.estimation.vortex_street import FoilInput
 
     t0 = time.perf_counter()
-    f = make_estimator("grid" if forecast == "interpolate" else "grid-moving", model, prior,
-                       grid_size=sizes)
+    f = make_estimator(
+        "grid" if forecast == "interpolate" else "grid-moving", model, prior, grid_size=sizes
+    )
     t_build = time.perf_counter() - t0
     u = FoilInput(0.05, 0.01)
     z = model.measurement(np.array([[0.5, -0.08, 0.0605]]), u)[0]
@@ -127,26 +139,44 @@ def _grid_rows(flow, model, prior, sizes, repeat, *, forecast="interpolate", wit
     t_ours = best_time(ours, repeat=repeat, number=number)
     t_plain = best_time(plain, repeat=repeat, number=number)
     label = "x".join(map(str, sizes))
-    what = {"interpolate": "fixed grid, new alpha each step (H from the alpha table)",
-            "moving": "moving grid, H on the moving nodes each step"}[forecast]
+    what = {
+        "interpolate": "fixed grid, new alpha each step (H from the alpha table)",
+        "moving": "moving grid, H on the moving nodes each step",
+    }[forecast]
     if with_estimate:
         what += ", + estimate"
     cpu = _cpu_time(ours, repeat=repeat, number=number)
     note = f"{1 / t_ours:.0f} steps/s wall, {1 / cpu:.0f} by CPU time ({cpu * 1e6:.0f} us/step)"
     if goal_steps:
-        note += (f"; goal >= {goal_steps} steps/s: wall {'met' if 1 / t_ours >= goal_steps else 'NOT met'}, "
-                 f"CPU {'met' if 1 / cpu >= goal_steps else 'NOT met'}")
+        note += (
+            f"; goal >= {goal_steps} steps/s: wall {'met' if 1 / t_ours >= goal_steps else 'NOT met'}, "
+            f"CPU {'met' if 1 / cpu >= goal_steps else 'NOT met'}"
+        )
     rows = []
     if forecast == "interpolate" and f.h_table is not None and not with_estimate:
         tab = f.h_table.table
-        rows.append(BenchRow(f"alpha table build {label} (once per grid)", "AlphaTable", t_build,
-                             f"{RUN_STEPS} direct H evaluations (one closed-loop run)",
-                             RUN_STEPS * best_time(lambda: flow.pressure_differences_on_grid(*nodes, 0.1),
-                                                   repeat=repeat),
-                             note=f"n_alpha={tab.n_alpha}, {tab.nbytes / 1e6:.1f} MB, "
-                                  f"{100 * tab.direct_fraction:.2f} % evaluated directly each step"))
-    rows.append(BenchRow(f"grid step {label} ({what})", "GridBayesFilter", t_ours,
-                         "plain numpy step, H re-evaluated", t_plain, note=note + note_extra))
+        rows.append(
+            BenchRow(
+                f"alpha table build {label} (once per grid)",
+                "AlphaTable",
+                t_build,
+                f"{RUN_STEPS} direct H evaluations (one closed-loop run)",
+                RUN_STEPS
+                * best_time(lambda: flow.pressure_differences_on_grid(*nodes, 0.1), repeat=repeat),
+                note=f"n_alpha={tab.n_alpha}, {tab.nbytes / 1e6:.1f} MB, "
+                f"{100 * tab.direct_fraction:.2f} % evaluated directly each step",
+            )
+        )
+    rows.append(
+        BenchRow(
+            f"grid step {label} ({what})",
+            "GridBayesFilter",
+            t_ours,
+            "plain numpy step, H re-evaluated",
+            t_plain,
+            note=note + note_extra,
+        )
+    )
     return rows
 
 
@@ -163,11 +193,17 @@ def _ukf_rows(model, prior, repeat):
     periods = model.periods
     sub = lambda a, b: wrap_periodic(np.asarray(a) - np.asarray(b), periods)  # noqa: E731
     pts = MerweScaledSigmaPoints(3, alpha=0.5, beta=2.0, kappa=0.0, subtract=sub)
-    ref = UnscentedKalmanFilter(dim_x=3, dim_z=3, dt=DT, points=pts,
-                                hx=lambda x, u=None: model.measurement(np.atleast_2d(x), u)[0],
-                                fx=lambda x, dt, u=None: model.transition(np.atleast_2d(x), u, dt)[0],
-                                x_mean_fn=lambda s, w: weighted_mean(s, w, periods), residual_x=sub,
-                                state_add=lambda a, b: wrap_periodic(np.asarray(a) + np.asarray(b), periods))
+    ref = UnscentedKalmanFilter(
+        dim_x=3,
+        dim_z=3,
+        dt=DT,
+        points=pts,
+        hx=lambda x, u=None: model.measurement(np.atleast_2d(x), u)[0],
+        fx=lambda x, dt, u=None: model.transition(np.atleast_2d(x), u, dt)[0],
+        x_mean_fn=lambda s, w: weighted_mean(s, w, periods),
+        residual_x=sub,
+        state_add=lambda a, b: wrap_periodic(np.asarray(a) + np.asarray(b), periods),
+    )
     ref.x, ref.P, ref.R, ref.Q = ours.x, ours.P, model.R, model.process_cov(DT)
 
     def step_ours():
@@ -182,10 +218,17 @@ def _ukf_rows(model, prior, repeat):
     t_o = best_time(step_ours, repeat=repeat, number=20)
     t_r = best_time(step_ref, repeat=repeat, number=20)
     cpu = _cpu_time(step_ours, repeat=repeat, number=20)
-    return [BenchRow("UKF step on the vortex street (update + predict + estimate)", "UnscentedFilter", t_o,
-                     "filterpy UnscentedKalmanFilter (update + predict)", t_r,
-                     note=f"{t_o * 1e3:.3f} ms wall, {cpu * 1e3:.3f} ms CPU; goal <= 0.5 ms: wall "
-                          f"{'met' if t_o <= 0.5e-3 else 'NOT met'}, CPU {'met' if cpu <= 0.5e-3 else 'NOT met'}")]
+    return [
+        BenchRow(
+            "UKF step on the vortex street (update + predict + estimate)",
+            "UnscentedFilter",
+            t_o,
+            "filterpy UnscentedKalmanFilter (update + predict)",
+            t_r,
+            note=f"{t_o * 1e3:.3f} ms wall, {cpu * 1e3:.3f} ms CPU; goal <= 0.5 ms: wall "
+            f"{'met' if t_o <= 0.5e-3 else 'NOT met'}, CPU {'met' if cpu <= 0.5e-3 else 'NOT met'}",
+        )
+    ]
 
 
 def _particle_rows(model, prior, repeat, baseline_s):
@@ -208,11 +251,21 @@ def _particle_rows(model, prior, repeat, baseline_s):
         if n == 1000:
             cpu = _cpu_time(step, repeat=repeat, number=10)
             h = best_time(lambda: model.measurement(est.x, u), repeat=repeat, number=3)
-            note += (f" wall, {cpu * 1e3:.2f} ms CPU; goal <= 1.5 ms: wall "
-                     f"{'met' if t <= 1.5e-3 else 'NOT met'}, CPU {'met' if cpu <= 1.5e-3 else 'NOT met'}; "
-                     f"of which H at the particles (the flow model) {h * 1e3:.2f} ms")
-        rows.append(BenchRow(f"{name} (N={n}) step, update + predict + estimate", name, t,
-                             "plain numpy grid step 30x30x15", baseline_s, note=note))
+            note += (
+                f" wall, {cpu * 1e3:.2f} ms CPU; goal <= 1.5 ms: wall "
+                f"{'met' if t <= 1.5e-3 else 'NOT met'}, CPU {'met' if cpu <= 1.5e-3 else 'NOT met'}; "
+                f"of which H at the particles (the flow model) {h * 1e3:.2f} ms"
+            )
+        rows.append(
+            BenchRow(
+                f"{name} (N={n}) step, update + predict + estimate",
+                name,
+                t,
+                "plain numpy grid step 30x30x15",
+                baseline_s,
+                note=note,
+            )
+        )
     return rows
 
 
@@ -221,11 +274,21 @@ def _forecast_rows(repeat):
     from workbench.estimation import GaussianPrior, LinearGaussianSystem, make_estimator
     from workbench.estimation.forecast import deposit, semi_lagrangian_affine
 
-    system = LinearGaussianSystem(A=[[0.0, 1.0], [0.0, 0.0]], B=np.zeros((2, 1)), H=[[1.0, 0.0]],
-                                  R=[[0.01]], Qc=np.diag([0.0, 0.5]))
+    system = LinearGaussianSystem(
+        A=[[0.0, 1.0], [0.0, 0.0]],
+        B=np.zeros((2, 1)),
+        H=[[1.0, 0.0]],
+        R=[[0.01]],
+        Qc=np.diag([0.0, 0.5]),
+    )
     model = system.model()
-    f = make_estimator("grid", model, GaussianPrior([0.0, 0.0], np.diag([0.04, 0.25])),
-                       grid_size=(1600, 560), grid_bounds=([-1.0, -3.5], [1.0, 3.5]))
+    f = make_estimator(
+        "grid",
+        model,
+        GaussianPrior([0.0, 0.0], np.diag([0.04, 0.25])),
+        grid_size=(1600, 560),
+        grid_bounds=([-1.0, -3.5], [1.0, 3.5]),
+    )
     u = np.zeros(1)
     f.predict(u, 0.1)
     p = f.posterior().copy()
@@ -249,12 +312,25 @@ def _forecast_rows(repeat):
         ndimage.gaussian_filter(q, sigma, mode="reflect")
 
     t_b = best_time(old, repeat=repeat)
-    return [BenchRow("push-forward 1600x560, tracker", "semi-Lagrangian (cubic, compiled)", t_sl,
-                     "cloud-in-cell deposit (before)", t_cic, goal=10.0,
-                     note="no numerical diffusion (the deposit adds f(1-f)d^2 per step and axis)"),
-            BenchRow("forecast 1600x560, tracker (correlated Q)", "semi-Lagrangian + exact-Q blur (FFT)", t_o,
-                     "deposit + diagonal gaussian_filter (before: ignored the correlation)", t_b,
-                     note="mean and covariance exact (tests: 1e-5 sd against Kalman at 400x140)")]
+    return [
+        BenchRow(
+            "push-forward 1600x560, tracker",
+            "semi-Lagrangian (cubic, compiled)",
+            t_sl,
+            "cloud-in-cell deposit (before)",
+            t_cic,
+            goal=10.0,
+            note="no numerical diffusion (the deposit adds f(1-f)d^2 per step and axis)",
+        ),
+        BenchRow(
+            "forecast 1600x560, tracker (correlated Q)",
+            "semi-Lagrangian + exact-Q blur (FFT)",
+            t_o,
+            "deposit + diagonal gaussian_filter (before: ignored the correlation)",
+            t_b,
+            note="mean and covariance exact (tests: 1e-5 sd against Kalman at 400x140)",
+        ),
+    ]
 
 
 def _loop_rows(model, plant, prior, flow):
@@ -276,9 +352,12 @@ def _loop_rows(model, plant, prior, flow):
         in_loop = float(np.median(run.step_seconds))
         overhead = float(np.median(run.loop_seconds - run.step_seconds))
         from workbench.estimation.vortex_street import FoilInput
+
         iso = make_estimator(name, model, prior, **opts)
         # the isolated step replays the loop's own inputs and measurements (a new alpha each step)
-        inputs = [FoilInput(a, v) for a, v in zip(np.concatenate([[0.0], run.alpha[:-1]]), run.ydot_v)]
+        inputs = [
+            FoilInput(a, v) for a, v in zip(np.concatenate([[0.0], run.alpha[:-1]]), run.ydot_v)
+        ]
         zs = [model.measurement(run.truth[k][None], inputs[k])[0] + noise[k] for k in range(K)]
         state = {"k": 0}
 
@@ -291,11 +370,18 @@ def _loop_rows(model, plant, prior, flow):
 
         alone = best_time(step, repeat=5, number=20)
         ratio = in_loop / alone
-        rows.append(BenchRow(f"ms_per_step in the closed loop vs isolated ({name}, 5-sigma gate)", "isolated step", alone,
-                             "median estimator time in run_closed_loop", in_loop,
-                             note=f"in-loop / isolated = {ratio:.2f} (goal <= 1.5: "
-                                  f"{'met' if ratio <= 1.5 else 'NOT met'}); loop overhead apart: "
-                                  f"{overhead * 1e3:.2f} ms/step (truth, H at the truth, control)"))
+        rows.append(
+            BenchRow(
+                f"ms_per_step in the closed loop vs isolated ({name}, 5-sigma gate)",
+                "isolated step",
+                alone,
+                "median estimator time in run_closed_loop",
+                in_loop,
+                note=f"in-loop / isolated = {ratio:.2f} (goal <= 1.5: "
+                f"{'met' if ratio <= 1.5 else 'NOT met'}); loop overhead apart: "
+                f"{overhead * 1e3:.2f} ms/step (truth, H at the truth, control)",
+            )
+        )
     return rows
 
 

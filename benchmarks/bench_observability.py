@@ -50,11 +50,13 @@ def first_order_empirical_gramian(A, C, tau, dt=BASELINE_DT, eps=BASELINE_EPS):
     for i in range(n):
         e = np.zeros(n)
         e[i] = eps
-        ys = [C @ solve_ivp(lambda _t, x: A @ x, (0.0, tau), s * e, t_eval=t,
-                            rtol=1e-8, atol=1e-10).y for s in (1.0, -1.0)]
+        ys = [
+            C @ solve_ivp(lambda _t, x: A @ x, (0.0, tau), s * e, t_eval=t, rtol=1e-8, atol=1e-10).y
+            for s in (1.0, -1.0)
+        ]
         dY.append(ys[0] - ys[1])
-    dY = np.array(dY)                                  # (n, p, T)
-    return np.einsum("ipt,jpt->ij", dY, dY) * dt / (4 * eps ** 2)
+    dY = np.array(dY)  # (n, p, T)
+    return np.einsum("ipt,jpt->ij", dY, dY) * dt / (4 * eps**2)
 
 
 def lti_rows(quick: bool) -> list[BenchRow]:
@@ -69,36 +71,54 @@ def lti_rows(quick: bool) -> list[BenchRow]:
     err_b = np.linalg.norm(first_order_empirical_gramian(A, C, LTI_TAU) - ref) / np.linalg.norm(ref)
     repeat = 3 if quick else 10
     t_ours = best_time(lambda: ev.exact(x0), repeat=repeat, number=5)
-    t_base = best_time(lambda: first_order_empirical_gramian(A, C, LTI_TAU), repeat=2 if quick else 3)
+    t_base = best_time(
+        lambda: first_order_empirical_gramian(A, C, LTI_TAU), repeat=2 if quick else 3
+    )
     ok = err <= 1e-8 and t_ours < 5e-3
-    return [BenchRow(
-        name=f"LTI gramian n={LTI_N}, tau={LTI_TAU:g} s",
-        ours_label="exact (variational eqs, CVODES + GL16x2)", ours_s=t_ours,
-        baseline_label=f"1st-order empirical (solve_ivp, dt={BASELINE_DT:g})", baseline_s=t_base,
-        note=(f"rel. err ours {err:.1e}, baseline {err_b:.1e}; absolute goal <=1e-8 in <5 ms: "
-              f"{'met' if ok else 'NOT met'}"))]
+    return [
+        BenchRow(
+            name=f"LTI gramian n={LTI_N}, tau={LTI_TAU:g} s",
+            ours_label="exact (variational eqs, CVODES + GL16x2)",
+            ours_s=t_ours,
+            baseline_label=f"1st-order empirical (solve_ivp, dt={BASELINE_DT:g})",
+            baseline_s=t_base,
+            note=(
+                f"rel. err ours {err:.1e}, baseline {err_b:.1e}; absolute goal <=1e-8 in <5 ms: "
+                f"{'met' if ok else 'NOT met'}"
+            ),
+        )
+    ]
 
 
 def foil_gramian_row(quick: bool) -> BenchRow:
     """Exact (variational) vs empirical (2n simulations) gramian along Eq. 5.29, 20 Hz loop."""
-    from workbench.models.foil import (TRACKABLE_DAMPING, FoilDynamicsParams,
-                                       optimal_observability_reference)
+    from workbench.models.foil import (
+        TRACKABLE_DAMPING,
+        FoilDynamicsParams,
+        optimal_observability_reference,
+    )
     from workbench.observability import GramianEvaluator, sampled_rule
-    from workbench.observability.foil_setup import (FoilObservabilitySetup,
-                                                    closest_trailing_edge_approach,
-                                                    long_term_evaluator, long_term_gramian)
+    from workbench.observability.foil_setup import (
+        FoilObservabilitySetup,
+        closest_trailing_edge_approach,
+        long_term_evaluator,
+        long_term_gramian,
+    )
 
     setup = FoilObservabilitySetup()
     dyn = FoilDynamicsParams(b=TRACKABLE_DAMPING)
-    run = long_term_gramian(setup, dyn, optimal_observability_reference(setup.model().h))["closed_loop"]
+    run = long_term_gramian(setup, dyn, optimal_observability_reference(setup.model().h))[
+        "closed_loop"
+    ]
     ev = long_term_evaluator(setup, dyn, setup.period)
     x0 = [run.phi[0], run.y_v[0], run.y_dot[0], setup.gamma]
-    u = run.alpha[:ev.rule.n_intervals, None]
+    u = run.alpha[: ev.rule.n_intervals, None]
     kw = dict(state_scale=[1.0, 0.1, 0.01, 0.05], output_scale=setup.output_scale(ev.n_outputs))
     blk = np.ix_([0, 1, 3], [0, 1, 3])
     f, h = ev_functions(setup, dyn)
-    ref_ev = GramianEvaluator(f, h, sampled_rule(setup.period, 20.0, ev.rule.n_intervals),
-                              abstol=1e-13, reltol=1e-13)
+    ref_ev = GramianEvaluator(
+        f, h, sampled_rule(setup.period, 20.0, ev.rule.n_intervals), abstol=1e-13, reltol=1e-13
+    )
     W_ref = ref_ev.exact(x0, u, **kw)[blk]
     fast = GramianEvaluator(f, h, ev.rule, abstol=1e-10, reltol=1e-10)
     # eps D_y at 2 % of the vortex's closest approach to the trailing edge (errata E5.4-4)
@@ -108,10 +128,14 @@ def foil_gramian_row(quick: bool) -> BenchRow:
     rep = 2 if quick else 5
     t_ex = best_time(lambda: fast.exact(x0, u, **kw), repeat=rep)
     t_em = best_time(lambda: ev.empirical(x0, u, eps=eps, **kw), repeat=rep)
-    return BenchRow(name="foil gramian along Eq. 5.29 (80 holds, n=4)",
-                    ours_label="exact, variational eqs (tol 1e-10)", ours_s=t_ex,
-                    baseline_label=f"empirical 2n sims (eps={eps:.2g}, tol 1e-10)", baseline_s=t_em,
-                    note=f"rel. err vs tol-1e-13 exact: ours {err_ex:.1e}, empirical {err_em:.1e}")
+    return BenchRow(
+        name="foil gramian along Eq. 5.29 (80 holds, n=4)",
+        ours_label="exact, variational eqs (tol 1e-10)",
+        ours_s=t_ex,
+        baseline_label=f"empirical 2n sims (eps={eps:.2g}, tol 1e-10)",
+        baseline_s=t_em,
+        note=f"rel. err vs tol-1e-13 exact: ours {err_ex:.1e}, empirical {err_em:.1e}",
+    )
 
 
 def ev_functions(setup, dyn):
@@ -123,7 +147,9 @@ def ev_functions(setup, dyn):
     H = setup.model().measurement_function()
     x = ca.SX.sym("x", 4)
     a = ca.SX.sym("alpha", 1)
-    h = ca.Function("h", [x, a], [H(x=ca.vertcat(x[0], x[1], x[3]), alpha=a)["dp"]], ["x", "alpha"], ["dp"])
+    h = ca.Function(
+        "h", [x, a], [H(x=ca.vertcat(x[0], x[1], x[3]), alpha=a)["dp"]], ["x", "alpha"], ["dp"]
+    )
     return dynamics_function(dyn), h
 
 
@@ -135,14 +161,18 @@ def short_term_map_row(quick: bool) -> BenchRow:
     O(ε²) + O(tol/ε) remainder; both errors are measured against a 64-node rule.
     """
     from workbench.observability import observability_indices, unobservability_indices
-    from workbench.observability.foil_setup import (FoilObservabilitySetup, short_term_evaluator,
-                                                    short_term_gramian, short_term_nu_map)
+    from workbench.observability.foil_setup import (
+        FoilObservabilitySetup,
+        short_term_evaluator,
+        short_term_gramian,
+        short_term_nu_map,
+    )
 
     setup = FoilObservabilitySetup()
     n = 40 if quick else 100
     phis = np.linspace(-np.pi, np.pi, n, endpoint=False)
     y_v = np.linspace(-0.25, 0.08, n)
-    short_term_nu_map(setup, phis[:1], y_v)              # build outside the timing
+    short_term_nu_map(setup, phis[:1], y_v)  # build outside the timing
     t0 = time.perf_counter()
     short_term_nu_map(setup, phis, y_v)
     t_ours = time.perf_counter() - t0
@@ -153,26 +183,41 @@ def short_term_map_row(quick: bool) -> BenchRow:
     t0 = time.perf_counter()
     W_emp = []
     for p, y in pts:
-        W_emp.append(ev.empirical([p, y, setup.gamma], [0.0], eps=1e-4,
-                                  state_scale=setup.state_scale, output_scale=S))
+        W_emp.append(
+            ev.empirical(
+                [p, y, setup.gamma], [0.0], eps=1e-4, state_scale=setup.state_scale, output_scale=S
+            )
+        )
         observability_indices(W_emp[-1])
     t_base = (time.perf_counter() - t0) * n / sub
     X0 = np.array([[p, y, setup.gamma] for p, y in pts])
     W_ours = short_term_gramian(setup, 0.1).batch(X0, [0.0])
-    W_ref = short_term_gramian(setup, 0.1, quadrature_order=16, quadrature_panels=4).batch(X0, [0.0])
+    W_ref = short_term_gramian(setup, 0.1, quadrature_order=16, quadrature_panels=4).batch(
+        X0, [0.0]
+    )
 
     def med_err(W):
         e = np.linalg.norm(W - W_ref, axis=(1, 2)) / np.linalg.norm(W_ref, axis=(1, 2))
         return float(np.nanmedian(e))
 
-    nu_ok = np.allclose(unobservability_indices(W_ours), unobservability_indices(np.array(W_emp)),
-                        rtol=1e-4, equal_nan=True)
-    return BenchRow(name=f"Fig. 5.5 short-term map {n}x{n} (serial, one core)",
-                    ours_label="exact, one batched RK4 graph", ours_s=t_ours,
-                    baseline_label=f"empirical 2n sims per point ({sub} rows timed, scaled)",
-                    baseline_s=t_base, goal=10.0,
-                    note=(f"median rel. err vs 64-node rule: ours {med_err(W_ours):.1e}, "
-                          f"empirical {med_err(np.array(W_emp)):.1e}; nu agree 1e-4: {nu_ok}"))
+    nu_ok = np.allclose(
+        unobservability_indices(W_ours),
+        unobservability_indices(np.array(W_emp)),
+        rtol=1e-4,
+        equal_nan=True,
+    )
+    return BenchRow(
+        name=f"Fig. 5.5 short-term map {n}x{n} (serial, one core)",
+        ours_label="exact, one batched RK4 graph",
+        ours_s=t_ours,
+        baseline_label=f"empirical 2n sims per point ({sub} rows timed, scaled)",
+        baseline_s=t_base,
+        goal=10.0,
+        note=(
+            f"median rel. err vs 64-node rule: ours {med_err(W_ours):.1e}, "
+            f"empirical {med_err(np.array(W_emp)):.1e}; nu agree 1e-4: {nu_ok}"
+        ),
+    )
 
 
 def long_term_map_row(quick: bool) -> BenchRow:
@@ -180,14 +225,20 @@ def long_term_map_row(quick: bool) -> BenchRow:
     import math
 
     from workbench.models.foil import TRACKABLE_DAMPING, FoilDynamicsParams, SinusoidalReference
-    from workbench.observability.foil_setup import (FoilObservabilitySetup, long_term_gramian,
-                                                    long_term_nu_batch)
+    from workbench.observability.foil_setup import (
+        FoilObservabilitySetup,
+        long_term_gramian,
+        long_term_nu_batch,
+    )
 
     setup, dyn = FoilObservabilitySetup(), FoilDynamicsParams(b=TRACKABLE_DAMPING)
     nA, nP = (5, 8) if quick else (13, 24)
-    refs = [SinusoidalReference(a, p, -0.5 * setup.h) for a in np.linspace(0.0, 0.12, nA)
-            for p in np.linspace(-math.pi, math.pi, nP, endpoint=False)]
-    long_term_nu_batch(setup, dyn, refs[:2])                 # build outside the timing
+    refs = [
+        SinusoidalReference(a, p, -0.5 * setup.h)
+        for a in np.linspace(0.0, 0.12, nA)
+        for p in np.linspace(-math.pi, math.pi, nP, endpoint=False)
+    ]
+    long_term_nu_batch(setup, dyn, refs[:2])  # build outside the timing
     t0 = time.perf_counter()
     nu, _ = long_term_nu_batch(setup, dyn, refs)
     t_ours = time.perf_counter() - t0
@@ -196,11 +247,15 @@ def long_term_map_row(quick: bool) -> BenchRow:
     ref_nu = [long_term_gramian(setup, dyn, r)["indices"].nu for r in sub]
     t_base = (time.perf_counter() - t0) * len(refs) / len(sub)
     dev = np.nanmax(np.abs(nu[:: max(1, len(refs) // 12)] / np.array(ref_nu) - 1))
-    return BenchRow(name=f"Fig. 5.4 long-term map {nA}x{nP} (serial, one core)",
-                    ours_label="one batched RK4 graph (16 steps/hold)", ours_s=t_ours,
-                    baseline_label=f"CVODES per path ({len(sub)} timed, scaled)", baseline_s=t_base,
-                    note=f"max rel. nu deviation {dev:.1e} (CVODES 1e-10 itself errs 1.6e-5 on "
-                         "the path through the vortices)")
+    return BenchRow(
+        name=f"Fig. 5.4 long-term map {nA}x{nP} (serial, one core)",
+        ours_label="one batched RK4 graph (16 steps/hold)",
+        ours_s=t_ours,
+        baseline_label=f"CVODES per path ({len(sub)} timed, scaled)",
+        baseline_s=t_base,
+        note=f"max rel. nu deviation {dev:.1e} (CVODES 1e-10 itself errs 1.6e-5 on "
+        "the path through the vortices)",
+    )
 
 
 def large_map_row(quick: bool) -> BenchRow:
@@ -208,8 +263,11 @@ def large_map_row(quick: bool) -> BenchRow:
     import os
     from functools import partial
 
-    from workbench.observability.foil_setup import (FoilObservabilitySetup, map_tiles,
-                                                    short_term_nu_tile)
+    from workbench.observability.foil_setup import (
+        FoilObservabilitySetup,
+        map_tiles,
+        short_term_nu_tile,
+    )
     from workbench.sweeps import run_sweep
 
     setup = FoilObservabilitySetup()
@@ -224,13 +282,19 @@ def large_map_row(quick: bool) -> BenchRow:
     t0 = time.perf_counter()
     serial = np.vstack(run_sweep(worker, tiles[:2], executor="serial", progress=False))
     t_ser = (time.perf_counter() - t0) * len(tiles) / 2
-    same = bool(np.array_equal(parallel[:serial.shape[0]], serial, equal_nan=True))
+    same = bool(np.array_equal(parallel[: serial.shape[0]], serial, equal_nan=True))
     load = os.getloadavg()[0]
-    return BenchRow(name=f"short-term map {n}x{n} in {len(tiles)} tiles",
-                    ours_label="run_sweep processes:2", ours_s=t_par,
-                    baseline_label="serial (2 tiles timed, scaled)", baseline_s=t_ser,
-                    note=(f"{t_par:.1f} s on 2 cores at load {load:.1f} (goal < 60 s for 400x400); "
-                          f"tiles identical to serial: {same}"))
+    return BenchRow(
+        name=f"short-term map {n}x{n} in {len(tiles)} tiles",
+        ours_label="run_sweep processes:2",
+        ours_s=t_par,
+        baseline_label="serial (2 tiles timed, scaled)",
+        baseline_s=t_ser,
+        note=(
+            f"{t_par:.1f} s on 2 cores at load {load:.1f} (goal < 60 s for 400x400); "
+            f"tiles identical to serial: {same}"
+        ),
+    )
 
 
 def short_horizon_row(quick: bool) -> BenchRow:
@@ -245,8 +309,9 @@ def short_horizon_row(quick: bool) -> BenchRow:
     x0, p = np.array([0.4, -0.03, 0.01, setup.gamma]), np.array([0.05, -0.02])
     g.objective(x0, p)
     t_ours = best_time(lambda: g.objective(x0, p, "log_det"), repeat=3 if quick else 10, number=5)
-    ev = GramianEvaluator(dynamics_function(dyn), plant_output(setup),
-                          gauss_legendre_rule(0.1, 2, order=8, panels=1))
+    ev = GramianEvaluator(
+        dynamics_function(dyn), plant_output(setup), gauss_legendre_rule(0.1, 2, order=8, panels=1)
+    )
     blk = np.ix_(ESTIMATED, ESTIMATED)
     kw = dict(state_scale=plant_state_scale(setup), output_scale=setup.output_scale(3))
 
@@ -259,12 +324,15 @@ def short_horizon_row(quick: bool) -> BenchRow:
     t_base = best_time(central, repeat=2 if quick else 5)
     J, grad = g.objective(x0, p, "log_det")
     err = float(np.max(np.abs(grad - np.array(central()[1]))) / np.max(np.abs(grad)))
-    return BenchRow(name="short-horizon gramian tau=0.1 s + gradient (2 holds of alpha)",
-                    ours_label="HorizonGramian.objective (exact dW/dp)", ours_s=t_ours,
-                    baseline_label="CVODES gramian, central differences (5 calls)",
-                    baseline_s=t_base,
-                    note=f"gradients agree to {err:.1e}; absolute goal <= 5 ms: "
-                         f"{'met' if t_ours <= 5e-3 else 'NOT met'}")
+    return BenchRow(
+        name="short-horizon gramian tau=0.1 s + gradient (2 holds of alpha)",
+        ours_label="HorizonGramian.objective (exact dW/dp)",
+        ours_s=t_ours,
+        baseline_label="CVODES gramian, central differences (5 calls)",
+        baseline_s=t_base,
+        note=f"gradients agree to {err:.1e}; absolute goal <= 5 ms: "
+        f"{'met' if t_ours <= 5e-3 else 'NOT met'}",
+    )
 
 
 def path_solve_row(quick: bool) -> BenchRow:
@@ -285,20 +353,32 @@ def path_solve_row(quick: bool) -> BenchRow:
     from workbench.optimize.path_constraints import PathGeometry
 
     setup, dyn = FoilObservabilitySetup(), FoilDynamicsParams(b=TRACKABLE_DAMPING)
-    geo = PathGeometry.from_model(setup.model(), wall_half_width=0.125, wall_margin=0.01,
-                                  min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
-                                  min_vortex_trailing_edge_distance=0.02, alpha_max=dyn.alpha_max)
+    geo = PathGeometry.from_model(
+        setup.model(),
+        wall_half_width=0.125,
+        wall_margin=0.01,
+        min_sensor_vortex_distance=0.02,
+        min_vortex_body_clearance=0.005,
+        min_vortex_trailing_edge_distance=0.02,
+        alpha_max=dyn.alpha_max,
+    )
     K, starts, c_rate, nA, nP = (2, 2, 40.0, 6, 12) if quick else (4, 3, 80.0, 12, 24)
 
     def run(module, **model_options):
         t0 = time.perf_counter()
-        model = module.PathObservabilityModel(setup, dyn, geo, n_harmonics=K, constraint_rate=c_rate,
-                                              **model_options)
-        s = module.best_admissible_sinusoid(model, np.linspace(0.0, 0.12, nA),
-                                            np.linspace(-math.pi, math.pi, nP, endpoint=False))
-        res = module.optimize_path(model, s.coefficients_best, n_starts=starts,
-                                   rng=np.random.default_rng(2019),
-                                   ipopt_options={"max_iter": 150})
+        model = module.PathObservabilityModel(
+            setup, dyn, geo, n_harmonics=K, constraint_rate=c_rate, **model_options
+        )
+        s = module.best_admissible_sinusoid(
+            model, np.linspace(0.0, 0.12, nA), np.linspace(-math.pi, math.pi, nP, endpoint=False)
+        )
+        res = module.optimize_path(
+            model,
+            s.coefficients_best,
+            n_starts=starts,
+            rng=np.random.default_rng(2019),
+            ipopt_options={"max_iter": 150},
+        )
         return time.perf_counter() - t0, res, model
 
     # one-off flow-model Functions both formulations use, built before either is timed
@@ -309,23 +389,34 @@ def path_solve_row(quick: bool) -> BenchRow:
         t_warm, r_warm, _ = run(new, cache_dir=cache)
     t_vm, r_vm, _ = run(new, evaluation="virtual-machine")
     t_old, r_old, _ = run(old)
-    conv = lambda r: sum(s.success for s in r.solves)     # noqa: E731
-    iters = lambda r: "+".join(str(s.iterations) for s in r.solves)     # noqa: E731
+    conv = lambda r: sum(s.success for s in r.solves)  # noqa: E731
+    iters = lambda r: "+".join(str(s.iterations) for s in r.solves)  # noqa: E731
     same = r_warm.nu == r_new.nu and r_vm.nu == r_new.nu
-    return BenchRow(name=f"observability-path solve (K={K}, {starts} starts, {c_rate:g} Hz nodes)",
-                    ours_label="loop in the graph, compiled C (cold cache: compile counted)",
-                    ours_s=t_cold, baseline_label="pre-issue-15 on-reference MX formulation",
-                    baseline_s=t_old, goal=5.0,
-                    note=(f"compile {m_cold.compiled.compile_s:.1f} s of it; cached library "
-                          f"{t_warm:.1f} s ({t_old / t_warm:.1f}x), virtual machine {t_vm:.1f} s "
-                          f"({t_old / t_vm:.1f}x), same nu: {same}; iterations {iters(r_new)} vs "
-                          f"{iters(r_old)}; converged starts {conv(r_new)}/{starts} vs "
-                          f"{conv(r_old)}/{starts}; nu {r_new.nu:.4g} (20 Hz loop) vs "
-                          f"{r_old.nu:.4g} (on-reference)"))
+    return BenchRow(
+        name=f"observability-path solve (K={K}, {starts} starts, {c_rate:g} Hz nodes)",
+        ours_label="loop in the graph, compiled C (cold cache: compile counted)",
+        ours_s=t_cold,
+        baseline_label="pre-issue-15 on-reference MX formulation",
+        baseline_s=t_old,
+        goal=5.0,
+        note=(
+            f"compile {m_cold.compiled.compile_s:.1f} s of it; cached library "
+            f"{t_warm:.1f} s ({t_old / t_warm:.1f}x), virtual machine {t_vm:.1f} s "
+            f"({t_old / t_vm:.1f}x), same nu: {same}; iterations {iters(r_new)} vs "
+            f"{iters(r_old)}; converged starts {conv(r_new)}/{starts} vs "
+            f"{conv(r_old)}/{starts}; nu {r_new.nu:.4g} (20 Hz loop) vs "
+            f"{r_old.nu:.4g} (on-reference)"
+        ),
+    )
 
 
 def run(quick: bool) -> list[BenchRow]:
     """All observability benchmark rows."""
-    return lti_rows(quick) + [foil_gramian_row(quick), short_term_map_row(quick),
-                              large_map_row(quick), long_term_map_row(quick),
-                              short_horizon_row(quick), path_solve_row(quick)]
+    return lti_rows(quick) + [
+        foil_gramian_row(quick),
+        short_term_map_row(quick),
+        large_map_row(quick),
+        long_term_map_row(quick),
+        short_horizon_row(quick),
+        path_solve_row(quick),
+    ]

@@ -12,6 +12,7 @@
    ``workbench.numeric.with_sensitivities`` in one CVODES run vs CasADi's derivative
    of the integrator call.
 """
+
 from __future__ import annotations
 
 from benchmarks.harness import BenchRow, best_time
@@ -24,8 +25,10 @@ from workbench.periodic.sleigh_orbit import cycle_by_long_simulation, forward_sw
 
 def _cycle_rows(quick: bool) -> list[BenchRow]:
     rows = []
-    cases = {"defaults (multiplier 0.61)": SleighParams(),
-             "weakly attracting, d = 0.05": SleighParams(d=0.05)}
+    cases = {
+        "defaults (multiplier 0.61)": SleighParams(),
+        "weakly attracting, d = 0.05": SleighParams(d=0.05),
+    }
     for label, prm in cases.items():
         shoot = forward_swimming_cycle(prm, warmup_periods=5.0)
         sim = cycle_by_long_simulation(prm, tol=1e-8)
@@ -35,12 +38,20 @@ def _cycle_rows(quick: bool) -> list[BenchRow]:
         t_shoot = best_time(lambda: forward_swimming_cycle(prm, warmup_periods=5.0), repeat=rep)
         t_sim = best_time(lambda: cycle_by_long_simulation(prm, tol=1e-8), repeat=rep)
         mult = max(abs(z) for z in shoot.shooting.floquet.nontrivial)
-        rows.append(BenchRow(
-            f"limit cycle to periodicity 1e-8, {label}", "Newton shooting", t_shoot,
-            "long simulation", t_sim,
-            note=(f"shooting residual {shoot.shooting.residual_norm:.1e}, periodicity "
-                  f"{shoot.shooting.periodicity_error:.1e}; simulation "
-                  f"{sim.periods_simulated} periods, |lambda|max = {mult:.3f}")))
+        rows.append(
+            BenchRow(
+                f"limit cycle to periodicity 1e-8, {label}",
+                "Newton shooting",
+                t_shoot,
+                "long simulation",
+                t_sim,
+                note=(
+                    f"shooting residual {shoot.shooting.residual_norm:.1e}, periodicity "
+                    f"{shoot.shooting.periodicity_error:.1e}; simulation "
+                    f"{sim.periods_simulated} periods, |lambda|max = {mult:.3f}"
+                ),
+            )
+        )
     return rows
 
 
@@ -79,8 +90,11 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
     def run(method, options, a_values=(a,), K2_values=K2s):
         return _values(k1_max_map(list(a_values), K2_values, method, options))
 
-    het, sim, curve = run("heteroclinic", opts), run("simulation", opts), run("fold_curve",
-                                                                               FAST_CURVE)
+    het, sim, curve = (
+        run("heteroclinic", opts),
+        run("simulation", opts),
+        run("fold_curve", FAST_CURVE),
+    )
     # the same best-of-n for every method (a best-of-3 against one run would flatter ours)
     t_het = best_time(lambda: run("heteroclinic", opts), repeat=rep)
     t_sim = best_time(lambda: run("simulation", opts), repeat=rep)
@@ -92,15 +106,26 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
     cells = k1_max_map([a], K2s, options=FAST_CURVE)
     label = f"Fig. 4.5 boundary, a = {a}, {len(K2s)} K2 values, k1_tol 1e-5"
     rows = [
-        BenchRow(label, "heteroclinic continuation (cross-check)", t_het,
-                 "simulation + bisection", t_sim,
-                 note=f"NOT equal accuracy: max |K1 - ref| {err(het, ref):.1e} (the loop lies "
-                      f"below the fold); simulation {err(sim, ref):.1e}"),
-        BenchRow(label, "fold curve g(a sqrt(K2)), quarter orbits", t_curve,
-                 "simulation + bisection", t_sim, goal=10.0,
-                 note=f"max |K1 - ref|: curve {err(curve, ref):.1e}, simulation "
-                      f"{err(sim, ref):.1e}; Newton iterations per point "
-                      f"{[c.iterations for c in cells]}"),
+        BenchRow(
+            label,
+            "heteroclinic continuation (cross-check)",
+            t_het,
+            "simulation + bisection",
+            t_sim,
+            note=f"NOT equal accuracy: max |K1 - ref| {err(het, ref):.1e} (the loop lies "
+            f"below the fold); simulation {err(sim, ref):.1e}",
+        ),
+        BenchRow(
+            label,
+            "fold curve g(a sqrt(K2)), quarter orbits",
+            t_curve,
+            "simulation + bisection",
+            t_sim,
+            goal=10.0,
+            note=f"max |K1 - ref|: curve {err(curve, ref):.1e}, simulation "
+            f"{err(sim, ref):.1e}; Newton iterations per point "
+            f"{[c.iterations for c in cells]}",
+        ),
     ]
     if not quick:
         a_vals, K2_all = [0.1, 0.5, 1.0], [0.5, 1.0, 2.0, 4.0]
@@ -108,15 +133,20 @@ def _boundary_rows(quick: bool) -> list[BenchRow]:
         sim_map = run("simulation", opts, a_vals, K2_all)
         t_sim_map = best_time(lambda: run("simulation", opts, a_vals, K2_all), repeat=1)
         curve_map = run("fold_curve", FAST_CURVE, a_vals, K2_all)
-        t_curve_map = best_time(lambda: run("fold_curve", FAST_CURVE, a_vals, K2_all),
-                                repeat=3)
-        rows.append(BenchRow(
-            "Fig. 4.5 map, 3 a x 4 K2 (12 cells, 10 distinct s), k1_tol 1e-5",
-            "fold curve g(s), quarter orbits", t_curve_map, "simulation + bisection",
-            t_sim_map, goal=100.0,
-            note=f"max |K1 - ref|: curve {err(curve_map, ref_map):.1e}, simulation "
-                 f"{err(sim_map, ref_map):.1e}; all certified (curve best of 3, simulation "
-                 f"one run: its cells take seconds each)"))
+        t_curve_map = best_time(lambda: run("fold_curve", FAST_CURVE, a_vals, K2_all), repeat=3)
+        rows.append(
+            BenchRow(
+                "Fig. 4.5 map, 3 a x 4 K2 (12 cells, 10 distinct s), k1_tol 1e-5",
+                "fold curve g(s), quarter orbits",
+                t_curve_map,
+                "simulation + bisection",
+                t_sim_map,
+                goal=100.0,
+                note=f"max |K1 - ref|: curve {err(curve_map, ref_map):.1e}, simulation "
+                f"{err(sim_map, ref_map):.1e}; all certified (curve best of 3, simulation "
+                f"one run: its cells take seconds each)",
+            )
+        )
     return rows
 
 
@@ -136,10 +166,14 @@ def _sensitivity_row(quick: bool) -> BenchRow:
     x = ca.MX.sym("x", 3)
     P = ca.MX.sym("p", len(p))
     tau = ca.MX.sym("tau")
-    integ = ca.integrator("bench_cvodes", "cvodes",
-                          {"x": x, "p": ca.vertcat(P, tau),
-                           "ode": tau * autonomous_function()(x=x, p=P)["xdot"]},
-                          0.0, 1.0, opts.casadi_options())
+    integ = ca.integrator(
+        "bench_cvodes",
+        "cvodes",
+        {"x": x, "p": ca.vertcat(P, tau), "ode": tau * autonomous_function()(x=x, p=P)["xdot"]},
+        0.0,
+        1.0,
+        opts.casadi_options(),
+    )
     X0 = ca.MX.sym("x0", 3)
     xf = integ(x0=X0, p=ca.vertcat(P, tau))["xf"]
     jac = ca.Function("integrator_jacobian", [X0, P, tau], [ca.jacobian(xf, X0)])
@@ -148,9 +182,14 @@ def _sensitivity_row(quick: bool) -> BenchRow:
     rep = 3 if quick else 10
     t_var = best_time(lambda: fm.flow_sens(x0=x0, p=p, tau=T), repeat=rep)
     t_ad = best_time(lambda: jac(x0, p, T), repeat=rep)
-    return BenchRow("monodromy over one period (tol 1e-12)", "variational eqs., one CVODES run",
-                    t_var, "derivative of the CasADi integrator", t_ad,
-                    note=f"max |difference| {np.max(np.abs(M_var - M_ad)):.1e}")
+    return BenchRow(
+        "monodromy over one period (tol 1e-12)",
+        "variational eqs., one CVODES run",
+        t_var,
+        "derivative of the CasADi integrator",
+        t_ad,
+        note=f"max |difference| {np.max(np.abs(M_var - M_ad)):.1e}",
+    )
 
 
 def run(quick: bool) -> list[BenchRow]:

@@ -45,8 +45,13 @@ class BenchRow:
         return None if self.goal is None else self.ratio >= self.goal
 
 
-def best_time(fn: Callable[[], object], *, repeat: int = 5, number: int = 1,
-              clock: Callable[[], float] = time.perf_counter) -> float:
+def best_time(
+    fn: Callable[[], object],
+    *,
+    repeat: int = 5,
+    number: int = 1,
+    clock: Callable[[], float] = time.perf_counter,
+) -> float:
     """Best of ``repeat`` runs of ``number`` calls, in seconds per call (``clock``: wall time by
     default; ``time.process_time`` for the CPU time, which a shared machine's load inflates less)."""
     best = math.inf
@@ -69,11 +74,26 @@ def _fmt_s(s: float) -> str:
 def format_rows(rows: list[BenchRow]) -> str:
     """Fixed-width table of benchmark rows."""
     head = ("benchmark", "ours", "time", "baseline", "time", "ratio", "goal", "met", "note")
-    body = [(r.name, r.ours_label, _fmt_s(r.ours_s), r.baseline_label, _fmt_s(r.baseline_s),
-             f"{r.ratio:.3g}×", "—" if r.goal is None else f"≥{r.goal:g}×",
-             {None: "—", True: "yes", False: "NO"}[r.met], r.note) for r in rows]
-    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths)),
-             "  ".join("-" * w for w in widths)]
+    body = [
+        (
+            r.name,
+            r.ours_label,
+            _fmt_s(r.ours_s),
+            r.baseline_label,
+            _fmt_s(r.baseline_s),
+            f"{r.ratio:.3g}×",
+            "—" if r.goal is None else f"≥{r.goal:g}×",
+            {None: "—", True: "yes", False: "NO"}[r.met],
+            r.note,
+        )
+        for r in rows
+    ]
+    widths = [
+        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)
+    ]
+    lines = [
+        "  ".join(h.ljust(w) for h, w in zip(head, widths)),
+        "  ".join("-" * w for w in widths),
+    ]
     lines += ["  ".join(c.ljust(w) for c, w in zip(b, widths)) for b in body]
     return "\n".join(lines)

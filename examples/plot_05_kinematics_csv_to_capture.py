@@ -121,8 +121,14 @@ pursuits, bf_truth = synthetic_trials(12, delta=bf_delta, speeds=bf_speeds, k=5.
 folder = Path(tempfile.mkdtemp())
 approaches_csv = write_trials_csv(folder / "my_approaches.csv", approaches)
 strikes_csv = folder / "my_strikes.csv"
-np.savetxt(strikes_csv, np.column_stack([s_strike, caught]), fmt=["%.17g", "%d"],
-           delimiter=",", header="s,success", comments="")
+np.savetxt(
+    strikes_csv,
+    np.column_stack([s_strike, caught]),
+    fmt=["%.17g", "%d"],
+    delimiter=",",
+    header="s,success",
+    comments="",
+)
 pursuits_csv = write_trials_csv(folder / "my_pursuits.csv", pursuits)
 
 # %%
@@ -190,10 +196,16 @@ recorded = read_trials_csv(pursuits_csv)
 fits = [fit_dpp_trial(tr, DPPFitSettings(k=5.0)) for tr in recorded]
 converged = [f for f in fits if f.success]
 err = np.abs(np.array([f.delta_star for f in fits]) - bf_truth["delta_star"])
-check("every delta* fit converged (IPOPT)", len(converged) == len(fits),
-      f"{len(converged)}/{len(fits)}")
-check("fitted delta* = drawn delta* (noise-free trials)", err.max() < 1e-3,
-      f"max error {err.max():.2e} rad")
+check(
+    "every delta* fit converged (IPOPT)",
+    len(converged) == len(fits),
+    f"{len(converged)}/{len(fits)}",
+)
+check(
+    "fitted delta* = drawn delta* (noise-free trials)",
+    err.max() < 1e-3,
+    f"max error {err.max():.2e} rad",
+)
 kin = [kinematics(tr) for tr in recorded]
 delta = fit_von_mises([f.delta_star for f in converged])
 speeds = fit_bivariate_lognormal(
@@ -201,8 +213,10 @@ speeds = fit_bivariate_lognormal(
 )
 bluefish = BluefishModel(delta, speeds, r0=1.0, theta0=np.pi / 2)
 v_p, v_t = speeds.mean()
-print(f"fitted: mu_delta = {delta.mu:.4f} rad, kappa = {delta.kappa:.1f}; "
-      f"E[v_p, v_t] = ({v_p:.3f}, {v_t:.3f}) m/s")
+print(
+    f"fitted: mu_delta = {delta.mu:.4f} rad, kappa = {delta.kappa:.1f}; "
+    f"E[v_p, v_t] = ({v_p:.3f}, {v_t:.3f}) m/s"
+)
 
 
 def scan_minimum(x, y):
@@ -229,8 +243,11 @@ check(
     abs(det.x - intercept_angle(v_p, v_t, bluefish.theta0)) < 1e-8,
     f"{det.x:.9f} vs {intercept_angle(v_p, v_t, bluefish.theta0):.9f} rad",
 )
-check("no scanned angle beats it", t_det.min() >= det.fun - 1e-12,
-      f"min scanned {t_det.min():.9f} s >= {det.fun:.9f} s")
+check(
+    "no scanned angle beats it",
+    t_det.min() >= det.fun - 1e-12,
+    f"min scanned {t_det.min():.9f} s >= {det.fun:.9f} s",
+)
 
 # %%
 # Optimal pursuit angle, probabilistic: the mean angle minimising E[T_c | T_c <= t_max]
@@ -238,20 +255,24 @@ check("no scanned angle beats it", t_det.min() >= det.fun - 1e-12,
 t_max = 3.0
 opt = optimal_mean_pursuit_angle(bluefish, t_max)
 scan = np.linspace(opt.x - 0.4, opt.x + 0.4, 61)
-expected = np.array(
-    [capture_statistics(bluefish.with_mu_delta(m), t_max).expected for m in scan]
+expected = np.array([capture_statistics(bluefish.with_mu_delta(m), t_max).expected for m in scan])
+check(
+    "IPOPT converged (probabilistic)", opt.success, f"{opt.status}, |dE/dmu| = {abs(opt.grad):.1e}"
 )
-check("IPOPT converged (probabilistic)", opt.success, f"{opt.status}, |dE/dmu| = "
-      f"{abs(opt.grad):.1e}")
 check(
     "IPOPT optimum = scan minimum (parabola through 5 points)",
     abs(opt.x - scan_minimum(scan, expected)) < 1e-3,
     f"{opt.x:.5f} vs {scan_minimum(scan, expected):.5f} rad",
 )
-check("no scanned angle beats it", expected.min() >= opt.fun - 1e-9,
-      f"min scanned {expected.min():.6f} s >= {opt.fun:.6f} s")
-print(f"observed mean angle {delta.mu:.3f} rad; time-optimal: {opt.x:.3f} rad (probabilistic), "
-      f"{det.x:.3f} rad (deterministic intercept)")
+check(
+    "no scanned angle beats it",
+    expected.min() >= opt.fun - 1e-9,
+    f"min scanned {expected.min():.6f} s >= {opt.fun:.6f} s",
+)
+print(
+    f"observed mean angle {delta.mu:.3f} rad; time-optimal: {opt.x:.3f} rad (probabilistic), "
+    f"{det.x:.3f} rad (deterministic intercept)"
+)
 
 # %%
 # The fitted densities, P_CoA converging, and the two pursuit-angle optima
@@ -265,12 +286,23 @@ ax.plot(grid, zf_true.l.pdf(grid), "k--", label="Table 3.2 (drawn from)")
 ax.set(xlabel="sensing distance l [m]", ylabel="density", title="zebrafish: sensing distance")
 ax.legend(fontsize=8)
 ax = axes[0, 1]
-ax.fill_between(mc.curve_n, mc.curve_p - 2 * mc.curve_se, mc.curve_p + 2 * mc.curve_se,
-                color="C0", alpha=0.25, label="Monte Carlo ± 2 SE")
+ax.fill_between(
+    mc.curve_n,
+    mc.curve_p - 2 * mc.curve_se,
+    mc.curve_p + 2 * mc.curve_se,
+    color="C0",
+    alpha=0.25,
+    label="Monte Carlo ± 2 SE",
+)
 ax.plot(mc.curve_n, mc.curve_p, "C0-")
 ax.axhline(p_coa, color="k", ls="--", label="quadrature (Eq. 3.11)")
-ax.set(xscale="log", xlabel="simulated approaches", ylabel="P_CoA",
-       title="zebrafish: probability of capture on approach", ylim=(0, 3 * p_coa))
+ax.set(
+    xscale="log",
+    xlabel="simulated approaches",
+    ylabel="P_CoA",
+    title="zebrafish: probability of capture on approach",
+    ylim=(0, 3 * p_coa),
+)
 ax.legend(fontsize=8)
 ax = axes[1, 0]
 dgrid = np.linspace(-0.4, 0.5, 300)
@@ -285,9 +317,13 @@ ax.plot(det.x, det.fun, "C1o", label="deterministic optimum")
 ax.plot(scan, expected, "k-", label=f"E[T_c | T_c ≤ {t_max:g} s] vs μ_δ")
 ax.plot(opt.x, opt.fun, "C3o", label="probabilistic optimum")
 ax.axvline(delta.mu, color="0.5", ls=":", label="observed μ_δ")
-ax.set(xlabel="pursuit angle [rad]", ylabel="time to capture [s]", xlim=(-0.5, 1.3),
-       ylim=(0.9 * min(det.fun, opt.fun), 1.1 * expected.max()),
-       title="bluefish: time-optimal pursuit angle")
+ax.set(
+    xlabel="pursuit angle [rad]",
+    ylabel="time to capture [s]",
+    xlim=(-0.5, 1.3),
+    ylim=(0.9 * min(det.fun, opt.fun), 1.1 * expected.max()),
+    title="bluefish: time-optimal pursuit angle",
+)
 ax.legend(fontsize=8, loc="lower left")
 
 if failures:

@@ -19,14 +19,26 @@ import numpy as np
 from scipy.linalg import expm
 
 from workbench.flow import FoilInStreet, StreetSetup, VortexCoreWarning
-from workbench.flow.unsteady import unsteady_pressure_differences
 from workbench.flow.kutta import solve_kutta_numerically
+from workbench.flow.unsteady import unsteady_pressure_differences
 from workbench.models.foil import (
-    FoilDynamicsParams, SinusoidalReference, karman_gait_reference, max_trackable_damping,
-    optimal_observability_reference, phase_rate, simulate_closed_loop)
+    FoilDynamicsParams,
+    SinusoidalReference,
+    karman_gait_reference,
+    max_trackable_damping,
+    optimal_observability_reference,
+    phase_rate,
+    simulate_closed_loop,
+)
 from workbench.numeric import Complex
-from workbench.params import (ParameterError, check_finite, check_int, check_positive,
-                              check_range, check_size)
+from workbench.params import (
+    ParameterError,
+    check_finite,
+    check_int,
+    check_positive,
+    check_range,
+    check_size,
+)
 from workbench.problem import Comparison, Problem, ProblemResult, RunContext
 
 #: Documented states (phi rad, y_v m, gamma m^2/s, alpha rad) for the pressure differences:
@@ -42,36 +54,50 @@ DOCUMENTED_STATES = (
 
 @dataclass(frozen=True)
 class FoilFlowParams:
-    chord: float = StreetSetup.chord          #: foil chord l, m (§5.5.1)
+    chord: float = StreetSetup.chord  #: foil chord l, m (§5.5.1)
     thickness: float = StreetSetup.thickness  #: maximum thickness t_a, m (§5.5.1)
-    U: float = StreetSetup.U                  #: freestream speed, m/s (§5.5.1)
-    a: float = StreetSetup.spacing            #: street spacing, m (§5.5.1)
-    gamma: float = StreetSetup.gamma          #: vortex strength, m^2/s (§5.5.1)
-    rho: float = StreetSetup.rho              #: water density, kg/m^3
-    m: float = 0.5             #: moving mass, kg (not in the dissertation; our estimate)
-    b: float = 15.0            #: damping, kg/s (§5.3.3)
-    b_trackable: float = 1.5   #: damping of the trackable demonstration, kg/s (< max_trackable_damping; errata E5.3-1)
-    S: float = 0.015           #: lifting area chord x wetted span, m^2 (§5.5.1)
-    k_p: float = 5.0           #: tracking gain, 1/s^2 (§5.3.3)
-    k_d: float = 5.0           #: tracking gain, 1/s (§5.3.3)
+    U: float = StreetSetup.U  #: freestream speed, m/s (§5.5.1)
+    a: float = StreetSetup.spacing  #: street spacing, m (§5.5.1)
+    gamma: float = StreetSetup.gamma  #: vortex strength, m^2/s (§5.5.1)
+    rho: float = StreetSetup.rho  #: water density, kg/m^3
+    m: float = 0.5  #: moving mass, kg (not in the dissertation; our estimate)
+    b: float = 15.0  #: damping, kg/s (§5.3.3)
+    b_trackable: float = 1.5  #: damping of the trackable demonstration, kg/s (< max_trackable_damping; errata E5.3-1)
+    S: float = 0.015  #: lifting area chord x wetted span, m^2 (§5.5.1)
+    k_p: float = 5.0  #: tracking gain, 1/s^2 (§5.3.3)
+    k_d: float = 5.0  #: tracking gain, 1/s (§5.3.3)
     alpha_max: float = math.radians(15.0)  #: angle-of-attack limit, rad (pre-stall)
-    t_final: float = 35.0      #: closed-loop duration, s (700 steps at 20 Hz, §5.5.1)
+    t_final: float = 35.0  #: closed-loop duration, s (700 steps at 20 Hz, §5.5.1)
     control_period: float = 0.05  #: controller sample-and-hold period, s (20 Hz, §5.3.3)
     states: tuple[tuple[float, ...], ...] = DOCUMENTED_STATES  #: (phi, y_v, gamma, alpha) rows
     figure_state: tuple[float, ...] = (0.6, -0.06, 0.0605, 0.1)  #: state of Fig. 5.3
-    seed: int = 2019           #: seed of the random invariant states
+    seed: int = 2019  #: seed of the random invariant states
     n_random_states: int = 24  #: random states for the invariants (quick: 6)
-    n_surface: int = 200       #: surface points of the streamline check (issue 4)
-    n_contour: int = 256       #: trapezoid nodes of each circulation contour
+    n_surface: int = 200  #: surface points of the streamline check (issue 4)
+    n_contour: int = 256  #: trapezoid nodes of each circulation contour
     contour_radius: float = 0.004  #: radius of the contour about each street vortex, m
-    min_clearance: float = 0.03    #: random states keep vortices this far from the foil, m
+    min_clearance: float = 0.03  #: random states keep vortices this far from the foil, m
     far_radius: float = 100.0  #: distance of the far-field check, m
-    n_grid: int = 161          #: figure grid points per axis (quick: 61)
+    n_grid: int = 161  #: figure grid points per axis (quick: 61)
     max_memory_bytes: float = 2e9  #: memory budget of the figure grids, bytes (refused above)
 
     def __post_init__(self):
-        for name in ("chord", "thickness", "U", "a", "rho", "m", "S", "k_p", "k_d",
-                     "alpha_max", "t_final", "contour_radius", "min_clearance", "far_radius"):
+        for name in (
+            "chord",
+            "thickness",
+            "U",
+            "a",
+            "rho",
+            "m",
+            "S",
+            "k_p",
+            "k_d",
+            "alpha_max",
+            "t_final",
+            "contour_radius",
+            "min_clearance",
+            "far_radius",
+        ):
             check_positive(name, getattr(self, name))
         check_range("b", self.b, 0.0, None)
         check_range("b_trackable", self.b_trackable, 0.0, None)
@@ -83,19 +109,39 @@ class FoilFlowParams:
         check_int("n_contour", self.n_contour, minimum=16, maximum=MAX_POINTS)
         check_int("n_grid", self.n_grid, minimum=11, maximum=MAX_POINTS)
         check_positive("max_memory_bytes", self.max_memory_bytes, what="the memory budget in bytes")
-        check_size("n_grid", self.n_grid ** 2 * BYTES_PER_GRID_POINT, self.max_memory_bytes,
-                   limit_name="max_memory_bytes", unit="B",
-                   what=f"the {self.n_grid} x {self.n_grid} figure grids; use fewer points or "
-                        "raise max_memory_bytes")
+        check_size(
+            "n_grid",
+            self.n_grid**2 * BYTES_PER_GRID_POINT,
+            self.max_memory_bytes,
+            limit_name="max_memory_bytes",
+            unit="B",
+            what=f"the {self.n_grid} x {self.n_grid} figure grids; use fewer points or "
+            "raise max_memory_bytes",
+        )
         if self.control_period > 0:
-            check_size("t_final / control_period", self.t_final / self.control_period, MAX_STEPS,
-                       limit_name="MAX_STEPS", unit="controller steps",
-                       what="shorten t_final or lengthen control_period")
-        check_size("t_final", self.t_final * self.U / self.a, MAX_CYCLES, limit_name="MAX_CYCLES",
-                   unit="street periods", what="the closed-loop runs' length; shorten t_final")
+            check_size(
+                "t_final / control_period",
+                self.t_final / self.control_period,
+                MAX_STEPS,
+                limit_name="MAX_STEPS",
+                unit="controller steps",
+                what="shorten t_final or lengthen control_period",
+            )
+        check_size(
+            "t_final",
+            self.t_final * self.U / self.a,
+            MAX_CYCLES,
+            limit_name="MAX_CYCLES",
+            unit="street periods",
+            what="the closed-loop runs' length; shorten t_final",
+        )
         if not 1 <= len(self.states) <= MAX_STATES:
-            raise ParameterError("states", f"states must list 1 to {MAX_STATES} rows (phi, y_v, "
-                                 f"gamma, alpha) (got {len(self.states)})", self.states)
+            raise ParameterError(
+                "states",
+                f"states must list 1 to {MAX_STATES} rows (phi, y_v, "
+                f"gamma, alpha) (got {len(self.states)})",
+                self.states,
+            )
         for i, row in enumerate(self.states):
             _check_state(f"states[{i}]", row)
         _check_state("figure_state", self.figure_state)
@@ -118,7 +164,9 @@ def _check_state(key: str, row) -> None:
     if len(row) != len(STATE_FIELDS):
         raise ParameterError(key, f"{key} must be (phi, y_v, gamma, alpha) (got {row!r})", row)
     for name, value in zip(STATE_FIELDS, row):
-        check_finite(f"{key}.{name}", value, what=f"entry {name} of the (phi, y_v, gamma, alpha) state")
+        check_finite(
+            f"{key}.{name}", value, what=f"entry {name} of the (phi, y_v, gamma, alpha) state"
+        )
 
 
 #: sampling of the foil contour used to measure vortex clearance and to draw the foil
@@ -141,9 +189,21 @@ TRACKING_TOLERANCE = 1e-6
 #: half-width of the Fig. 5.3 window, in street spacings
 FIGURE_HALF_WIDTH_A = 0.8
 
-NUMERICAL_FIELDS = ("t_final", "control_period", "states", "figure_state", "seed",
-                    "n_random_states", "n_surface", "n_contour", "contour_radius",
-                    "min_clearance", "far_radius", "n_grid", "max_memory_bytes")
+NUMERICAL_FIELDS = (
+    "t_final",
+    "control_period",
+    "states",
+    "figure_state",
+    "seed",
+    "n_random_states",
+    "n_surface",
+    "n_contour",
+    "contour_radius",
+    "min_clearance",
+    "far_radius",
+    "n_grid",
+    "max_memory_bytes",
+)
 
 
 def _model(p: FoilFlowParams) -> FoilInStreet:
@@ -161,8 +221,10 @@ def _random_states(model, p: FoilFlowParams, n: int, rng: np.random.Generator):
         alpha = rng.uniform(-p.alpha_max, p.alpha_max)
         _, z, _ = model.street_vortices(phi, y_v, alpha)
         # clear of the circle in the circle plane and of the contour in the foil plane
-        if model.clearance(phi, y_v, alpha) > p.min_clearance and \
-                np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance:
+        if (
+            model.clearance(phi, y_v, alpha) > p.min_clearance
+            and np.min(np.abs(z[:, None] - surf[None, :])) > p.min_clearance
+        ):
             out.append((phi, y_v, gamma, alpha))
     return out
 
@@ -179,7 +241,7 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
     theta = 2 * np.pi * np.arange(p.n_surface) / p.n_surface
     z_surf = model.surface(p.n_surface)
     zeta = f.zeta0 + f.r0 * np.exp(1j * theta[1:])
-    tangent = (1 - f.c ** 2 / zeta ** 2) * 1j * np.exp(1j * theta[1:])
+    tangent = (1 - f.c**2 / zeta**2) * 1j * np.exp(1j * theta[1:])
     tangent /= np.abs(tangent)
     normal, kutta, root_dev, circ_err, foil_err = [], [], [], [], []
     for st in states:
@@ -191,7 +253,9 @@ def _invariants(model: FoilInStreet, p: FoilFlowParams, states):
         w0_te = w_te + 1j * gam_c / (2 * np.pi * (f.zeta_te - f.zeta0))
 
         def u_theta(g, w0_te=w0_te):
-            return -((w0_te - 1j * g / (2 * np.pi * (f.zeta_te - f.zeta0))) * np.exp(1j * f.theta_te)).imag
+            return -(
+                (w0_te - 1j * g / (2 * np.pi * (f.zeta_te - f.zeta0))) * np.exp(1j * f.theta_te)
+            ).imag
 
         root = solve_kutta_numerically(u_theta, scale=max(abs(gam_c), 1e-3))
         if not root.success:
@@ -231,7 +295,7 @@ def _flow_grids(model: FoilInStreet, state, n: int):
     p_c = np.full(zeta.shape, np.nan)
     psi_c[outside] = model.stream_function_circle_plane(zeta[outside], *state)
     w = model.conjugate_velocity_circle_plane(zeta[outside], *state)
-    p_c[outside] = 0.5 * model.rho * (model.U ** 2 - np.abs(w) ** 2)
+    p_c[outside] = 0.5 * model.rho * (model.U**2 - np.abs(w) ** 2)
     z = X + 1j * Y
     zeta_z = f.to_circle_plane(Complex.from_complex(z)).to_numpy()
     outside_z = np.abs(zeta_z - f.zeta0) > f.r0 * (1 + 1e-9)
@@ -242,11 +306,22 @@ def _flow_grids(model: FoilInStreet, state, n: int):
         warnings.simplefilter("ignore", VortexCoreWarning)
         p_z[outside_z] = model.pressure(z[outside_z], *state)
     zeta_k, z_k, sign = model.street_vortices(state[0], state[1], state[3], n_periods=2)
-    return {"x": xs, "y": ys, "psi_circle": psi_c, "p_circle": p_c, "psi_foil": psi_z,
-            "p_foil": p_z, "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, CONTOUR_SAMPLES)),
-            "foil": model.surface(CONTOUR_SAMPLES), "vortices_circle": zeta_k, "vortices_foil": z_k,
-            "vortex_sign": sign, "sensors": model.sensors, "state": state,
-            "dynamic_pressure": 0.5 * model.rho * model.U ** 2}
+    return {
+        "x": xs,
+        "y": ys,
+        "psi_circle": psi_c,
+        "p_circle": p_c,
+        "psi_foil": psi_z,
+        "p_foil": p_z,
+        "circle": f.zeta0 + f.r0 * np.exp(1j * np.linspace(0, 2 * np.pi, CONTOUR_SAMPLES)),
+        "foil": model.surface(CONTOUR_SAMPLES),
+        "vortices_circle": zeta_k,
+        "vortices_foil": z_k,
+        "vortex_sign": sign,
+        "sensors": model.sensors,
+        "state": state,
+        "dynamic_pressure": 0.5 * model.rho * model.U**2,
+    }
 
 
 def _street_grids(model: FoilInStreet, gamma: float, n: int):
@@ -274,9 +349,14 @@ def _trace_along_references(model, dyn, gamma: float, n_phase: int, min_clearanc
     for ref in (optimal_observability_reference(dyn.h), karman_gait_reference(dyn.h)):
         y_v, y_dot = ref.value(phi), ref.rate(phi, phase_rate(dyn))
         clear = np.array([model.clearance(f, y, 0.0) > min_clearance for f, y in zip(phi, y_v)])
-        traces[ref.name] = {"phi": phi, "y_v": y_v, "clear": clear, "gamma": gamma,
-                            "dp": model.pressure_differences(phi, y_v, gamma, 0.0),
-                            "dp_heave": model.pressure_differences(phi, y_v, gamma, 0.0, y_v_dot=y_dot)}
+        traces[ref.name] = {
+            "phi": phi,
+            "y_v": y_v,
+            "clear": clear,
+            "gamma": gamma,
+            "dp": model.pressure_differences(phi, y_v, gamma, 0.0),
+            "dp_heave": model.pressure_differences(phi, y_v, gamma, 0.0, y_v_dot=y_dot),
+        }
     return traces
 
 
@@ -285,14 +365,25 @@ def _unsteady_effect(model, dyn, traces: dict) -> dict:
     out = {}
     for name, tr in traces.items():
         clear = tr["clear"]
-        ref = (optimal_observability_reference(dyn.h) if name.startswith("Eq. 5.29")
-               else karman_gait_reference(dyn.h))
+        ref = (
+            optimal_observability_reference(dyn.h)
+            if name.startswith("Eq. 5.29")
+            else karman_gait_reference(dyn.h)
+        )
         phi = tr["phi"][clear]
-        unsteady = unsteady_pressure_differences(model, phi, tr["y_v"][clear], tr["gamma"], 0.0,
-                                                 phi_dot=phase_rate(dyn),
-                                                 y_v_dot=ref.rate(phi, phase_rate(dyn)))
-        out[name] = {"rms_dp": float(np.sqrt(np.mean(tr["dp"][clear] ** 2))),
-                     "rms_unsteady_neglected": float(np.sqrt(np.mean(unsteady ** 2)))}
+        unsteady = unsteady_pressure_differences(
+            model,
+            phi,
+            tr["y_v"][clear],
+            tr["gamma"],
+            0.0,
+            phi_dot=phase_rate(dyn),
+            y_v_dot=ref.rate(phi, phase_rate(dyn)),
+        )
+        out[name] = {
+            "rms_dp": float(np.sqrt(np.mean(tr["dp"][clear] ** 2))),
+            "rms_unsteady_neglected": float(np.sqrt(np.mean(unsteady**2))),
+        }
     return out
 
 
@@ -301,8 +392,10 @@ def _heave_effect(traces: dict) -> dict:
     out = {}
     for name, tr in traces.items():
         base, heave = tr["dp"][tr["clear"]], tr["dp_heave"][tr["clear"]]
-        out[name] = {"rms_dp": float(np.sqrt(np.mean(base ** 2))),
-                     "rms_heave_change": float(np.sqrt(np.mean((heave - base) ** 2)))}
+        out[name] = {
+            "rms_dp": float(np.sqrt(np.mean(base**2))),
+            "rms_heave_change": float(np.sqrt(np.mean((heave - base) ** 2))),
+        }
     return out
 
 
@@ -318,8 +411,9 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     dp_rows = []
     for phi, y_v, gamma, alpha in p.states:
         dp = model.pressure_differences(phi, y_v, gamma, alpha)
-        dp_rows.append({"phi": phi, "y_v": y_v, "gamma": gamma, "alpha": alpha,
-                        "dp": [float(v) for v in dp]})
+        dp_rows.append(
+            {"phi": phi, "y_v": y_v, "gamma": gamma, "alpha": alpha, "dp": [float(v) for v in dp]}
+        )
     H = model.measurement_function()
     dp_casadi = np.array([np.asarray(H(x=row[:3], alpha=row[3])["dp"]).ravel() for row in p.states])
     dp_numpy = np.array([r["dp"] for r in dp_rows])
@@ -342,20 +436,31 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     disp = float(np.max(np.abs(model.foil.to_foil_plane(circ).to_numpy() - circ.to_numpy())))
 
     # closed loop on the true state, both references, published and trackable damping
-    dyn = FoilDynamicsParams(m=p.m, b=p.b, U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p,
-                             k_d=p.k_d, alpha_max=p.alpha_max)
+    dyn = FoilDynamicsParams(
+        m=p.m, b=p.b, U=p.U, rho=p.rho, S=p.S, a=p.a, k_p=p.k_p, k_d=p.k_d, alpha_max=p.alpha_max
+    )
     dampings = {"published": dyn, "trackable": dataclasses.replace(dyn, b=p.b_trackable)}
     t_final = min(p.t_final, 10.0) if ctx.quick else p.t_final
     loops, loop_rows = {}, {}
-    for key, ref in (("ref1", optimal_observability_reference(dyn.h)),
-                     ("ref2", karman_gait_reference(dyn.h))):
+    for key, ref in (
+        ("ref1", optimal_observability_reference(dyn.h)),
+        ("ref2", karman_gait_reference(dyn.h)),
+    ):
         loops[key], loop_rows[key] = {}, {"max_trackable_damping": max_trackable_damping(dyn, ref)}
         for label, dp_ in dampings.items():
-            res = simulate_closed_loop(dp_, ref, t_final=t_final, control_period=p.control_period,
-                                       x0=(0.0, 0.0, 0.0, p.gamma))
+            res = simulate_closed_loop(
+                dp_,
+                ref,
+                t_final=t_final,
+                control_period=p.control_period,
+                x0=(0.0, 0.0, 0.0, p.gamma),
+            )
             if not res.success:
-                return ProblemResult(values={}, success=False,
-                                     message=f"closed loop {key} ({label} b): {res.message}")
+                return ProblemResult(
+                    values={},
+                    success=False,
+                    message=f"closed loop {key} ({label} b): {res.message}",
+                )
             loops[key][label] = res
             row = res.to_dict()
             row.pop("params")
@@ -369,11 +474,14 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     e0 = 0.25 * p.alpha_max * dyn.lift_slope / (p.m * p.k_p + (p.m * p.k_d + p.b) * lam_max)
     ref_cert = SinusoidalReference(amp, 0.0, -0.5 * dyn.h, name="certificate")
     x0 = (0.0, ref_cert.value(0.0) + e0, ref_cert.rate(0.0, w), p.gamma)
-    cont = simulate_closed_loop(dyn, ref_cert, t_final=CERTIFICATE_DURATION, control_period=0.0, x0=x0,
-                                output_period=0.02)
+    cont = simulate_closed_loop(
+        dyn, ref_cert, t_final=CERTIFICATE_DURATION, control_period=0.0, x0=x0, output_period=0.02
+    )
     if not cont.success:
         return ProblemResult(values={}, success=False, message=f"certificate loop: {cont.message}")
-    step = expm(A_err * (cont.t[1] - cont.t[0]))  # uniform output grid: propagate one step at a time
+    step = expm(
+        A_err * (cont.t[1] - cont.t[0])
+    )  # uniform output grid: propagate one step at a time
     e_state, e_lin = np.array([e0, 0.0]), np.empty(cont.t.size)
     for k in range(cont.t.size):
         e_lin[k] = e_state[0]
@@ -393,9 +501,10 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
         "street_self_induced_speed": model.street.self_induced_speed(p.gamma),
         "street_self_induced_speed_over_U": model.street.self_induced_speed(p.gamma) / p.U,
         "shedding_frequency": p.U / p.a,
-        "obstacle_diameter": 0.2 * p.a,      # Eq. 5.22, St = 0.2 and f = U/a
+        "obstacle_diameter": 0.2 * p.a,  # Eq. 5.22, St = 0.2 and f = U/a
         "cycles_per_run": p.t_final * p.U / p.a,
-        "r0": model.foil.r0, "zeta0": model.foil.zeta0,
+        "r0": model.foil.r0,
+        "zeta0": model.foil.zeta0,
         "mapped_chord": model.foil.measured_chord,
         "mapped_thickness": model.foil.measured_thickness(),
         "max_vortex_displacement": disp,
@@ -408,47 +517,98 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
     values["heave_effect_along_references"] = _heave_effect(traces)
     values["unsteady_term_along_references"] = _unsteady_effect(model, dyn, traces)
     for row in dp_rows:  # the neglected rho dPhi/dt at the documented states (street advecting)
-        row["dp_unsteady_neglected"] = [float(v) for v in unsteady_pressure_differences(
-            model, row["phi"], row["y_v"], row["gamma"], row["alpha"], phi_dot=phase_rate(dyn))]
+        row["dp_unsteady_neglected"] = [
+            float(v)
+            for v in unsteady_pressure_differences(
+                model, row["phi"], row["y_v"], row["gamma"], row["alpha"], phi_dot=phase_rate(dyn)
+            )
+        ]
     n_grid = 61 if ctx.quick else p.n_grid
-    data = {"flow": _flow_grids(model, p.figure_state, n_grid),
-            "street": _street_grids(model, p.gamma, n_grid),
-            "traces": traces,
-            "loops": loops, "states": states}
+    data = {
+        "flow": _flow_grids(model, p.figure_state, n_grid),
+        "street": _street_grids(model, p.gamma, n_grid),
+        "traces": traces,
+        "loops": loops,
+        "states": states,
+    }
     eps = 1e-9
     comparisons = [
-        Comparison("max normal velocity / U on the foil surface",
-                   {"ours": values["max_normal_velocity_ratio"], "streamline": 0.0},
-                   reference="streamline", atol=eps, note="issue 4: below 1e-9 at 200 points"),
-        Comparison("Kutta residual |W_T(zeta_TE)|/U", {"ours": values["kutta_residual"], "zero": 0.0},
-                   reference="zero", atol=1e-12, note="stagnation point at the trailing edge"),
-        Comparison("Gamma_C closed form vs Brent root of u_theta = 0 (relative)",
-                   {"closed form": values["kutta_closed_form_vs_root"], "zero": 0.0},
-                   reference="zero", atol=1e-10, note="Eq. 5.16 corrected"),
-        Comparison("gamma = 0: Gamma_C vs -4 pi U r0 sin(alpha) (relative)",
-                   {"ours": classical_err, "zero": 0.0}, reference="zero", atol=1e-12),
-        Comparison("far field |W - U e^{-j alpha}|/U at far_radius",
-                   {"ours": far_dev, "bound vortex |Gamma_C|/(2 pi r U)": far_lead},
-                   reference="bound vortex |Gamma_C|/(2 pi r U)", rtol=0.02,
-                   note="the bound vortex dominates far away; O(1/r) relative remainder"),
-        Comparison("CasADi H vs numpy pressure differences (Pa)",
-                   {"max |difference|": values["casadi_vs_numpy_dp"], "zero": 0.0},
-                   reference="zero", atol=1e-9),
+        Comparison(
+            "max normal velocity / U on the foil surface",
+            {"ours": values["max_normal_velocity_ratio"], "streamline": 0.0},
+            reference="streamline",
+            atol=eps,
+            note="issue 4: below 1e-9 at 200 points",
+        ),
+        Comparison(
+            "Kutta residual |W_T(zeta_TE)|/U",
+            {"ours": values["kutta_residual"], "zero": 0.0},
+            reference="zero",
+            atol=1e-12,
+            note="stagnation point at the trailing edge",
+        ),
+        Comparison(
+            "Gamma_C closed form vs Brent root of u_theta = 0 (relative)",
+            {"closed form": values["kutta_closed_form_vs_root"], "zero": 0.0},
+            reference="zero",
+            atol=1e-10,
+            note="Eq. 5.16 corrected",
+        ),
+        Comparison(
+            "gamma = 0: Gamma_C vs -4 pi U r0 sin(alpha) (relative)",
+            {"ours": classical_err, "zero": 0.0},
+            reference="zero",
+            atol=1e-12,
+        ),
+        Comparison(
+            "far field |W - U e^{-j alpha}|/U at far_radius",
+            {"ours": far_dev, "bound vortex |Gamma_C|/(2 pi r U)": far_lead},
+            reference="bound vortex |Gamma_C|/(2 pi r U)",
+            rtol=0.02,
+            note="the bound vortex dominates far away; O(1/r) relative remainder",
+        ),
+        Comparison(
+            "CasADi H vs numpy pressure differences (Pa)",
+            {"max |difference|": values["casadi_vs_numpy_dp"], "zero": 0.0},
+            reference="zero",
+            atol=1e-9,
+        ),
         Comparison("h/a", {"asinh(1)/pi": values["h_over_a"]}, published="h_over_a"),
-        Comparison("shedding frequency U/a", {"ours": values["shedding_frequency"]},
-                   published="shedding_frequency", unit="Hz"),
-        Comparison("obstacle diameter St a (Eq. 5.22)", {"ours": values["obstacle_diameter"]},
-                   published="obstacle_diameter", unit="m"),
-        Comparison("cycles per 35 s run", {"ours": values["cycles_per_run"]},
-                   published="cycles_per_run"),
-        Comparison("max displacement of a vortex by the map, on the surface",
-                   {"sampled": disp, "c = chord/4": model.foil.c}, reference="c = chord/4",
-                   rtol=1e-9, unit="m", note="text bound r0 - t/2 and '2 cm' are wrong (errata)"),
-        Comparison("unsaturated loop: e1 vs linear error ODE (max |difference| / e1(0))",
-                   {"CVODES": lin_dev, "zero": 0.0}, reference="zero", atol=1e-6,
-                   note="feedback linearisation, Eq. 5.27; CVODES rtol 1e-10"),
-        Comparison("certificate loop stays unsaturated", {"simulation": lin_saturated, "design": False},
-                   reference="design"),
+        Comparison(
+            "shedding frequency U/a",
+            {"ours": values["shedding_frequency"]},
+            published="shedding_frequency",
+            unit="Hz",
+        ),
+        Comparison(
+            "obstacle diameter St a (Eq. 5.22)",
+            {"ours": values["obstacle_diameter"]},
+            published="obstacle_diameter",
+            unit="m",
+        ),
+        Comparison(
+            "cycles per 35 s run", {"ours": values["cycles_per_run"]}, published="cycles_per_run"
+        ),
+        Comparison(
+            "max displacement of a vortex by the map, on the surface",
+            {"sampled": disp, "c = chord/4": model.foil.c},
+            reference="c = chord/4",
+            rtol=1e-9,
+            unit="m",
+            note="text bound r0 - t/2 and '2 cm' are wrong (errata)",
+        ),
+        Comparison(
+            "unsaturated loop: e1 vs linear error ODE (max |difference| / e1(0))",
+            {"CVODES": lin_dev, "zero": 0.0},
+            reference="zero",
+            atol=1e-6,
+            note="feedback linearisation, Eq. 5.27; CVODES rtol 1e-10",
+        ),
+        Comparison(
+            "certificate loop stays unsaturated",
+            {"simulation": lin_saturated, "design": False},
+            reference="design",
+        ),
     ]
     b_max = loop_rows["ref1"]["max_trackable_damping"]
     for label, b in (("published", p.b), ("trackable", p.b_trackable)):
@@ -456,43 +616,71 @@ def solve(p: FoilFlowParams, ctx: RunContext) -> ProblemResult:
             continue  # too close to the bound for a clean yes/no (or transient not over)
         res = loops["ref1"][label]
         tail = res.t > 0.5 * res.t[-1]
-        comparisons.append(Comparison(
-            f"Eq. 5.29 loop saturates in steady state, b = {b:g} kg/s ({label})",
-            {"simulation (second half)": bool(np.any(np.abs(res.alpha_command[tail]) > p.alpha_max)),
-             "bound b > max_trackable_damping": bool(b > b_max)},
-            reference="bound b > max_trackable_damping",
-            note=f"max_trackable_damping = {b_max:.3g} kg/s; the published b needs |alpha| ~ 1.9 rad"))
+        comparisons.append(
+            Comparison(
+                f"Eq. 5.29 loop saturates in steady state, b = {b:g} kg/s ({label})",
+                {
+                    "simulation (second half)": bool(
+                        np.any(np.abs(res.alpha_command[tail]) > p.alpha_max)
+                    ),
+                    "bound b > max_trackable_damping": bool(b > b_max),
+                },
+                reference="bound b > max_trackable_damping",
+                note=f"max_trackable_damping = {b_max:.3g} kg/s; the published b needs |alpha| ~ 1.9 rad",
+            )
+        )
     # contour checks, when some random state admits them (street vortices clear of the contours)
     if inv["n_vortex_contours"]:
-        comparisons.append(Comparison(
-            "street vortex circulation error / |gamma|",
-            {"contour integral": values["vortex_circulation_error"], "zero": 0.0},
-            reference="zero", atol=1e-9, note=f"{inv['n_vortex_contours']} contours, trapezoid"))
+        comparisons.append(
+            Comparison(
+                "street vortex circulation error / |gamma|",
+                {"contour integral": values["vortex_circulation_error"], "zero": 0.0},
+                reference="zero",
+                atol=1e-9,
+                note=f"{inv['n_vortex_contours']} contours, trapezoid",
+            )
+        )
     if inv["n_foil_contours"]:
-        comparisons.append(Comparison(
-            "circulation about the foil vs Gamma_C (relative)",
-            {"contour integral": values["foil_circulation_error"], "zero": 0.0},
-            reference="zero", atol=1e-9,
-            note=f"{inv['n_foil_contours']} contours; the images carry no net circulation"))
+        comparisons.append(
+            Comparison(
+                "circulation about the foil vs Gamma_C (relative)",
+                {"contour integral": values["foil_circulation_error"], "zero": 0.0},
+                reference="zero",
+                atol=1e-9,
+                note=f"{inv['n_foil_contours']} contours; the images carry no net circulation",
+            )
+        )
     if p.b_trackable < (1.0 - SATURATION_MARGIN) * b_max and not ctx.quick:
         # continuous feedback started on the reference tracks it exactly (no transient to decay)
         for key, name in (("ref1", "Eq. 5.29"), ("ref2", "Eq. 5.30")):
             ref = loops[key]["trackable"].reference
             on_ref = (0.0, ref.value(0.0), ref.rate(0.0, phase_rate(dyn)), p.gamma)
-            cont_track = simulate_closed_loop(dampings["trackable"], ref, t_final=t_final,
-                                              control_period=0.0, x0=on_ref)
+            cont_track = simulate_closed_loop(
+                dampings["trackable"], ref, t_final=t_final, control_period=0.0, x0=on_ref
+            )
             if not cont_track.success:
-                return ProblemResult(values={}, success=False,
-                                     message=f"continuous tracking {key}: {cont_track.message}")
+                return ProblemResult(
+                    values={},
+                    success=False,
+                    message=f"continuous tracking {key}: {cont_track.message}",
+                )
             loop_rows[key]["trackable"]["continuous_tail_rms_error"] = cont_track.tail_rms_error()
-            comparisons.append(Comparison(
-                f"RMS tracking error / amplitude, {name}, b = b_trackable, continuous, from the path",
-                {"CVODES": cont_track.tail_rms_error() / abs(ref.amplitude), "zero": 0.0},
-                reference="zero", atol=TRACKING_TOLERANCE,
-                note="Eq. 5.27 tracks exactly when unsaturated; the 20 Hz hold adds a lag "
-                     f"({loops[key]['trackable'].tail_rms_error():.2g} m RMS)"))
-    return ProblemResult(values=values, comparisons=comparisons, data=data,
-                         message=f"{len(states)} random states, {len(p.states)} documented states")
+            comparisons.append(
+                Comparison(
+                    f"RMS tracking error / amplitude, {name}, b = b_trackable, continuous, from the path",
+                    {"CVODES": cont_track.tail_rms_error() / abs(ref.amplitude), "zero": 0.0},
+                    reference="zero",
+                    atol=TRACKING_TOLERANCE,
+                    note="Eq. 5.27 tracks exactly when unsaturated; the 20 Hz hold adds a lag "
+                    f"({loops[key]['trackable'].tail_rms_error():.2g} m RMS)",
+                )
+            )
+    return ProblemResult(
+        values=values,
+        comparisons=comparisons,
+        data=data,
+        message=f"{len(states)} random states, {len(p.states)} documented states",
+    )
 
 
 def figures(result: ProblemResult) -> dict:
@@ -511,4 +699,8 @@ PROBLEM = Problem(
     name="foil-flow",
     summary="Joukowski foil in a Kármán street: flow, invariants, pressure differences, control",
     section="§5.1, §5.3, Fig. 5.3, Fig. 1.2",
-    Params=FoilFlowParams, solve=solve, figures=figures, numerical_fields=NUMERICAL_FIELDS)
+    Params=FoilFlowParams,
+    solve=solve,
+    figures=figures,
+    numerical_fields=NUMERICAL_FIELDS,
+)

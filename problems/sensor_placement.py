@@ -54,7 +54,7 @@ class SensorPlacementParams(LateralLineParams):
     :class:`LateralLineParams`; ``sample_rate`` is also the controller's rate)."""
 
     path: Literal["eq_5_29", "eq_5_30"] = "eq_5_29"  #: reference path scored along
-    k: int = 4                 #: ports chosen (four in Fig. 5.2)
+    k: int = 4  #: ports chosen (four in Fig. 5.2)
     #: chord fractions of the candidate ports, on each side (2 x 8 = 16 candidates);
     #: includes the dissertation's 0.07 and 0.20
     candidate_fractions: tuple[float, ...] = (0.03, 0.07, 0.12, 0.20, 0.28, 0.36, 0.45, 0.55)
@@ -68,38 +68,71 @@ class SensorPlacementParams(LateralLineParams):
         super().__post_init__()
         fr = self.candidate_fractions
         if len(fr) > MAX_CANDIDATES_PER_SIDE:
-            raise ParameterError("candidate_fractions", f"candidate_fractions must list at most "
-                                 f"{MAX_CANDIDATES_PER_SIDE} chord fractions (got {len(fr)}); "
-                                 "each adds two ports to the SDP relaxation", fr)
+            raise ParameterError(
+                "candidate_fractions",
+                f"candidate_fractions must list at most "
+                f"{MAX_CANDIDATES_PER_SIDE} chord fractions (got {len(fr)}); "
+                "each adds two ports to the SDP relaxation",
+                fr,
+            )
         if len(fr) < 1 or any(not (0.0 < f < 1.0) for f in fr) or len(set(fr)) != len(fr):
-            raise ParameterError("candidate_fractions", f"candidate_fractions must be distinct "
-                                 f"chord fractions in (0, 1) (got {fr!r})", fr)
+            raise ParameterError(
+                "candidate_fractions",
+                f"candidate_fractions must be distinct chord fractions in (0, 1) (got {fr!r})",
+                fr,
+            )
         N = 2 * len(fr)
         check_int("k", self.k, minimum=1, what="the number of ports to choose")
         if self.k > N:
-            raise ParameterError("k", f"k must be an integer in [1, {N}] (got {self.k}); k is the "
-                                      f"number of ports chosen from N = {N} candidates", self.k)
-        check_int("brute_force_limit", self.brute_force_limit, minimum=1,
-                  maximum=MAX_BRUTE_FORCE, what="a subset count")
+            raise ParameterError(
+                "k",
+                f"k must be an integer in [1, {N}] (got {self.k}); k is the "
+                f"number of ports chosen from N = {N} candidates",
+                self.k,
+            )
+        check_int(
+            "brute_force_limit",
+            self.brute_force_limit,
+            minimum=1,
+            maximum=MAX_BRUTE_FORCE,
+            what="a subset count",
+        )
         import cvxpy as cp
 
         for name in ("sdp_solver", "sdp_fallback_solver"):
             value = getattr(self, name)
             if value not in cp.installed_solvers():
-                raise ParameterError(name, f"{name} must be one of the installed cvxpy solvers "
-                                           f"{cp.installed_solvers()} (got {value!r})", value)
-        check_range("sdp_gap_rtol", self.sdp_gap_rtol, 0.0, 1.0, lo_inclusive=False,
-                    hi_inclusive=False, what="the largest accepted relative duality gap")
+                raise ParameterError(
+                    name,
+                    f"{name} must be one of the installed cvxpy solvers "
+                    f"{cp.installed_solvers()} (got {value!r})",
+                    value,
+                )
+        check_range(
+            "sdp_gap_rtol",
+            self.sdp_gap_rtol,
+            0.0,
+            1.0,
+            lo_inclusive=False,
+            hi_inclusive=False,
+            what="the largest accepted relative duality gap",
+        )
         if self.path not in ("eq_5_29", "eq_5_30"):
-            raise ParameterError("path", f"path must be one of ['eq_5_29', 'eq_5_30'] (got {self.path!r})")
+            raise ParameterError(
+                "path", f"path must be one of ['eq_5_29', 'eq_5_30'] (got {self.path!r})"
+            )
 
 
 def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
     import dataclasses
 
     from workbench.models.foil import karman_gait_reference, optimal_observability_reference
-    from workbench.observability.foil_setup import (closest_trailing_edge_approach, leading_edge,
-                                                    port_information, port_positions)
+    from workbench.observability.foil_setup import (
+        closest_trailing_edge_approach,
+        leading_edge,
+        port_information,
+        port_positions,
+    )
     from workbench.optimize.sensor_placement import lambda_min_of_subsets, place_sensors
 
     base, dyn = params.setup(), params.dynamics()
@@ -110,23 +143,46 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
     ref_port = leading_edge(base)
     setup = dataclasses.replace(base, sensors=tuple([ref_port] + [complex(z) for z in ports]))
     h = base.model().h
-    ref = (optimal_observability_reference(h) if params.path == "eq_5_29"
-           else karman_gait_reference(h))
-    info = port_information(setup, dyn, ref, n_periods=params.n_periods,
-                            sample_rate=params.sample_rate, control_rate=params.sample_rate)
+    ref = (
+        optimal_observability_reference(h) if params.path == "eq_5_29" else karman_gait_reference(h)
+    )
+    info = port_information(
+        setup,
+        dyn,
+        ref,
+        n_periods=params.n_periods,
+        sample_rate=params.sample_rate,
+        control_rate=params.sample_rate,
+    )
     M = info["M"]
-    res = place_sensors(M, params.k, solver=params.sdp_solver,
-                        fallback_solvers=(params.sdp_fallback_solver,),
-                        gap_rtol=params.sdp_gap_rtol, brute_force_limit=params.brute_force_limit)
+    res = place_sensors(
+        M,
+        params.k,
+        solver=params.sdp_solver,
+        fallback_solvers=(params.sdp_fallback_solver,),
+        gap_rtol=params.sdp_gap_rtol,
+        brute_force_limit=params.brute_force_limit,
+    )
     # the dissertation's layout as a subset of the candidates (if they are candidates)
-    diss = [i for i, (f, s) in enumerate(zip(fractions, sides))
-            if any(abs(f - d) < 1e-12 for d in DISSERTATION_FRACTIONS)]
-    lam_diss = (float(lambda_min_of_subsets(M, [diss])[0]) if len(diss) == 4 and params.k == 4
-                else math.nan)
+    diss = [
+        i
+        for i, (f, s) in enumerate(zip(fractions, sides))
+        if any(abs(f - d) < 1e-12 for d in DISSERTATION_FRACTIONS)
+    ]
+    lam_diss = (
+        float(lambda_min_of_subsets(M, [diss])[0]) if len(diss) == 4 and params.k == 4 else math.nan
+    )
     # the dissertation's own measurement: 3 consecutive differences of its 4 sensors
     from workbench.observability.foil_setup import long_term_gramian
-    lt = long_term_gramian(base, dyn, ref, n_periods=params.n_periods,
-                           sample_rate=params.sample_rate, control_rate=params.sample_rate)
+
+    lt = long_term_gramian(
+        base,
+        dyn,
+        ref,
+        n_periods=params.n_periods,
+        sample_rate=params.sample_rate,
+        control_rate=params.sample_rate,
+    )
     lam_diss_consecutive = float(np.linalg.eigvalsh(lt["W"])[0])
     values = {
         "lambda_min_relaxed": res.lambda_min_relaxed,
@@ -141,8 +197,10 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
         "sdp_status": res.relaxation.status,
         "sdp_solver_used": res.relaxation.solver,
         "sdp_duality_gap": res.relaxation.duality_gap,
-        "sdp_attempts": [{"solver": a.solver, "status": a.status, "success": a.success,
-                          "message": a.message} for a in res.relaxation.attempts],
+        "sdp_attempts": [
+            {"solver": a.solver, "status": a.status, "success": a.success, "message": a.message}
+            for a in res.relaxation.attempts
+        ],
         "b": params.b,
         "relaxed_weights": res.relaxation.weights.tolist(),
         "n_subsets": res.n_subsets,
@@ -151,44 +209,80 @@ def solve(params: SensorPlacementParams, ctx: RunContext) -> ProblemResult:
         "chosen_chord_fractions": [[fractions[i], sides[i]] for i in res.chosen],
         "chosen_mean_chord_fraction": float(np.mean([fractions[i] for i in res.chosen])),
         # context for the size of lambda: the Kutta singularity (errata E5.4-4)
-        "closest_trailing_edge_approach_m": closest_trailing_edge_approach(base, info["closed_loop"]),
+        "closest_trailing_edge_approach_m": closest_trailing_edge_approach(
+            base, info["closed_loop"]
+        ),
         "dissertation_layout_indices": diss,
         "candidate_positions_m": [[float(z.real), float(z.imag)] for z in ports],
         "reference_port_m": [ref_port.real, ref_port.imag],
-        "lambda_scaling": (f"per-port differences to the leading edge / sqrt(R_p), sampled at "
-                           f"{params.sample_rate:g} Hz over {params.n_periods} period(s) along "
-                           f"{params.path}; {base.scaling_note()}; lambda in 1/s"),
+        "lambda_scaling": (
+            f"per-port differences to the leading edge / sqrt(R_p), sampled at "
+            f"{params.sample_rate:g} Hz over {params.n_periods} period(s) along "
+            f"{params.path}; {base.scaling_note()}; lambda in 1/s"
+        ),
     }
     tol_bound = 1e-6 * abs(res.lambda_min_relaxed)
     comparisons = [
-        Comparison("SDP bound >= brute-force optimum (bound certificate)",
-                   {"bound holds": bool(res.lambda_min_bruteforce <= res.lambda_min_relaxed + tol_bound)
-                    if np.isfinite(res.lambda_min_bruteforce) else True, "required": True},
-                   reference="required"),
-        Comparison("swap search reaches the brute-force optimum", {
-            "swap search": res.lambda_min_swapped,
-            "brute force": res.lambda_min_bruteforce if np.isfinite(res.lambda_min_bruteforce)
-            else res.lambda_min_swapped}, reference="brute force", rtol=1e-9),
-        Comparison("chosen ports at least as informative as the dissertation layout", {
-            "ours >= dissertation": bool(not np.isfinite(lam_diss) or res.lambda_min_swapped >= lam_diss),
-            "required": True}, reference="required"),
+        Comparison(
+            "SDP bound >= brute-force optimum (bound certificate)",
+            {
+                "bound holds": bool(res.lambda_min_bruteforce <= res.lambda_min_relaxed + tol_bound)
+                if np.isfinite(res.lambda_min_bruteforce)
+                else True,
+                "required": True,
+            },
+            reference="required",
+        ),
+        Comparison(
+            "swap search reaches the brute-force optimum",
+            {
+                "swap search": res.lambda_min_swapped,
+                "brute force": res.lambda_min_bruteforce
+                if np.isfinite(res.lambda_min_bruteforce)
+                else res.lambda_min_swapped,
+            },
+            reference="brute force",
+            rtol=1e-9,
+        ),
+        Comparison(
+            "chosen ports at least as informative as the dissertation layout",
+            {
+                "ours >= dissertation": bool(
+                    not np.isfinite(lam_diss) or res.lambda_min_swapped >= lam_diss
+                ),
+                "required": True,
+            },
+            reference="required",
+        ),
     ]
-    data = {"surface": base.model().surface(400), "ports": ports, "chosen": res.chosen,
-            "reference": ref_port, "weights": res.relaxation.weights,
-            "dissertation": base.model().sensors}
+    data = {
+        "surface": base.model().surface(400),
+        "ports": ports,
+        "chosen": res.chosen,
+        "reference": ref_port,
+        "weights": res.relaxation.weights,
+        "dissertation": base.model().sensors,
+    }
     success = bool(res.success and info["success"])
-    return ProblemResult(values=values, comparisons=comparisons, data=data, success=success,
-                         message=res.message)
+    return ProblemResult(
+        values=values, comparisons=comparisons, data=data, success=success, message=res.message
+    )
 
 
 def figures(result: ProblemResult) -> dict:
     from workbench.reporting import observability_plots as op
 
     d = result.data
-    return {"sensor_placement": op.sensor_layout(d["surface"], d["ports"], d["chosen"],
-                                                 reference=d["reference"],
-                                                 dissertation=d["dissertation"],
-                                                 weights=d["weights"])}
+    return {
+        "sensor_placement": op.sensor_layout(
+            d["surface"],
+            d["ports"],
+            d["chosen"],
+            reference=d["reference"],
+            dissertation=d["dissertation"],
+            weights=d["weights"],
+        )
+    }
 
 
 PROBLEM = Problem(

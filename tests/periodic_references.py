@@ -13,6 +13,7 @@ kept as independent cross-checks:
   and its variational equation written out by hand here, solved by CasADi's
   Newton rootfinder (second-order sensitivities of one CVODES run).
 """
+
 from __future__ import annotations
 
 import functools
@@ -28,8 +29,9 @@ class NoReturnError(RuntimeError):
     """The trajectory from ``(theta_0, 0)`` passes the saddle instead of returning."""
 
 
-def half_return(a: float, K1: float, K2: float, theta0: float,
-                steps: int = 64) -> tuple[float, float, float, float]:
+def half_return(
+    a: float, K1: float, K2: float, theta0: float, steps: int = 64
+) -> tuple[float, float, float, float]:
     """``(D, dD/dtheta0, dD/dK1, t*)`` of the half-return map (module docstring)."""
     flow = pendulum_flow()
     p = np.array([a, K1, K2])
@@ -39,8 +41,11 @@ def half_return(a: float, K1: float, K2: float, theta0: float,
     for _ in range(60):
         traj = flow.trajectory(x, p, horizon, steps)
         over = np.nonzero(traj[1:, 0] < -math.pi)[0]
-        back = np.nonzero(traj[1:, 1] >= 0.0)[0] if t_base > 0 else \
-            np.nonzero((traj[1:, 1] >= 0.0) & (np.arange(1, steps + 1) > 1))[0]
+        back = (
+            np.nonzero(traj[1:, 1] >= 0.0)[0]
+            if t_base > 0
+            else np.nonzero((traj[1:, 1] >= 0.0) & (np.arange(1, steps + 1) > 1))[0]
+        )
         if over.size and (not back.size or over[0] < back[0]):
             raise NoReturnError(f"from theta0={theta0:.6g} the orbit passes theta = -pi")
         if back.size:
@@ -58,32 +63,57 @@ def half_return(a: float, K1: float, K2: float, theta0: float,
     jx, jp = np.asarray(out["dxf_dx0"]), np.asarray(out["dxf_dp"])
     fs = flow.f(xs, p)
     dt_dth, dt_dk = -jx[1, 0] / fs[1], -jp[1, 1] / fs[1]
-    return (float(xs[0] + theta0), float(jx[0, 0] + fs[0] * dt_dth + 1.0),
-            float(jp[0, 1] + fs[0] * dt_dk), float(t_star))
+    return (
+        float(xs[0] + theta0),
+        float(jx[0, 0] + fs[0] * dt_dth + 1.0),
+        float(jp[0, 1] + fs[0] * dt_dk),
+        float(t_star),
+    )
 
 
 @functools.lru_cache(maxsize=None)
 def _fold_solver(reltol: float, newton_tol: float, max_iter: int):
-    y = ca.SX.sym("y", 4)          # theta, omega, xi_theta, xi_omega
-    q = ca.SX.sym("q", 4)          # a, K1, K2, t_half
+    y = ca.SX.sym("y", 4)  # theta, omega, xi_theta, xi_omega
+    q = ca.SX.sym("q", 4)  # a, K1, K2, t_half
     th, w, xt, xw = y[0], y[1], y[2], y[3]
     a, K1, K2, T = q[0], q[1], q[2], q[3]
-    rhs = ca.vertcat(w, -a * w**3 + K1 * w - K2 * ca.sin(th),
-                     xw, (-3 * a * w**2 + K1) * xw - K2 * ca.cos(th) * xt)
-    integ = ca.integrator("ref_fold_cvodes", "cvodes", {"x": y, "p": q, "ode": T * rhs}, 0.0,
-                          1.0, {"reltol": reltol, "abstol": reltol, "max_num_steps": 20000})
+    rhs = ca.vertcat(
+        w,
+        -a * w**3 + K1 * w - K2 * ca.sin(th),
+        xw,
+        (-3 * a * w**2 + K1) * xw - K2 * ca.cos(th) * xt,
+    )
+    integ = ca.integrator(
+        "ref_fold_cvodes",
+        "cvodes",
+        {"x": y, "p": q, "ode": T * rhs},
+        0.0,
+        1.0,
+        {"reltol": reltol, "abstol": reltol, "max_num_steps": 20000},
+    )
     z, p = ca.MX.sym("z", 3), ca.MX.sym("p", 2)
     th0 = ca.pi - ca.exp(z[0])
     yf = integ(x0=ca.vertcat(th0, 0, 1, 0), p=ca.vertcat(p[0], z[1], p[1], ca.exp(z[2])))["xf"]
-    residual = ca.Function("ref_fold_residual", [z, p], [ca.vertcat(yf[1], yf[0] + th0,
-                                                                    yf[2] + 1)])
-    solver = ca.rootfinder("ref_fold_newton", "newton", residual,
-                           {"abstol": newton_tol, "max_iter": max_iter, "error_on_fail": False})
+    residual = ca.Function("ref_fold_residual", [z, p], [ca.vertcat(yf[1], yf[0] + th0, yf[2] + 1)])
+    solver = ca.rootfinder(
+        "ref_fold_newton",
+        "newton",
+        residual,
+        {"abstol": newton_tol, "max_iter": max_iter, "error_on_fail": False},
+    )
     return solver, residual
 
 
-def fold_point(a: float, K2: float, theta0_guess: float, K1_guess: float, t_half_guess: float,
-               reltol: float = 1e-11, newton_tol: float = 1e-7, max_iter: int = 15):
+def fold_point(
+    a: float,
+    K2: float,
+    theta0_guess: float,
+    K1_guess: float,
+    t_half_guess: float,
+    reltol: float = 1e-11,
+    newton_tol: float = 1e-7,
+    max_iter: int = 15,
+):
     """``(K1, theta0, t_half, residual)`` of the 3x3 fold system from the guess."""
     solver, residual = _fold_solver(reltol, newton_tol, max_iter)
     z0 = [math.log(math.pi - theta0_guess), K1_guess, math.log(t_half_guess)]

@@ -27,9 +27,22 @@ def test_quick_run_through_the_cli(tmp_path):
     out = tmp_path / "active.json"
     cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "workbench.cli", "solve", "active-sensing",
-                           "--quick", "--no-progress", "--json", str(out)],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "workbench.cli",
+            "solve",
+            "active-sensing",
+            "--quick",
+            "--no-progress",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     wall = time.perf_counter() - t0
     cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -59,16 +72,19 @@ def test_quick_run_through_the_cli(tmp_path):
     assert d["finding"] and "mhe" in d["finding"]
 
 
-@pytest.mark.parametrize("mapping,match", [
-    ({"replan_period": 3.0, "horizon": 2.0}, "replan_period"),
-    ({"weights": [1.0, -2.0]}, "weights"),
-    ({"weights": []}, "weights"),
-    ({"estimators": ["grid", "mhe"]}, "estimators"),
-    ({"n_seeds": 0}, "n_seeds"),
-    ({"horizon": 0.025}, "horizon"),
-    ({"best_sinusoid_A0": 0.05}, "best_sinusoid_A0"),
-    ({"task_path": "eq_5_31"}, "task_path"),
-])
+@pytest.mark.parametrize(
+    "mapping,match",
+    [
+        ({"replan_period": 3.0, "horizon": 2.0}, "replan_period"),
+        ({"weights": [1.0, -2.0]}, "weights"),
+        ({"weights": []}, "weights"),
+        ({"estimators": ["grid", "mhe"]}, "estimators"),
+        ({"n_seeds": 0}, "n_seeds"),
+        ({"horizon": 0.025}, "horizon"),
+        ({"best_sinusoid_A0": 0.05}, "best_sinusoid_A0"),
+        ({"task_path": "eq_5_31"}, "task_path"),
+    ],
+)
 def test_bad_parameters_are_refused(mapping, match):
     from problems.active_sensing import ActiveSensingParams
 

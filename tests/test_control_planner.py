@@ -14,11 +14,22 @@ import math
 import numpy as np
 import pytest
 
-from workbench.control import (ActiveSensingController, ControlLoopSettings, ObservabilityPlanner,
-                               PathController, PlannedReference, PlannerSettings, run_control_loop)
+from workbench.control import (
+    ActiveSensingController,
+    ControlLoopSettings,
+    ObservabilityPlanner,
+    PathController,
+    PlannedReference,
+    PlannerSettings,
+    run_control_loop,
+)
 from workbench.estimation import FoilPlantAdapter, StateEstimate, vortex_street_model
-from workbench.models.foil import (FoilDynamicsParams, cross_stream_step, feedback_linearising_alpha,
-                                   karman_gait_reference)
+from workbench.models.foil import (
+    FoilDynamicsParams,
+    cross_stream_step,
+    feedback_linearising_alpha,
+    karman_gait_reference,
+)
 from workbench.observability.foil_setup import FoilObservabilitySetup
 from workbench.optimize.path_constraints import PathGeometry
 from workbench.params import ParameterError
@@ -30,9 +41,15 @@ TASK = karman_gait_reference(DYN.h)
 
 @pytest.fixture(scope="module")
 def planner():
-    geo = PathGeometry.from_model(SETUP.model(), wall_half_width=0.125, wall_margin=0.01,
-                                  min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
-                                  min_vortex_trailing_edge_distance=0.02, alpha_max=DYN.alpha_max)
+    geo = PathGeometry.from_model(
+        SETUP.model(),
+        wall_half_width=0.125,
+        wall_margin=0.01,
+        min_sensor_vortex_distance=0.02,
+        min_vortex_body_clearance=0.005,
+        min_vortex_trailing_edge_distance=0.02,
+        alpha_max=DYN.alpha_max,
+    )
     return ObservabilityPlanner(SETUP, DYN, geo, TASK, PlannerSettings(horizon=1.0))
 
 
@@ -51,10 +68,14 @@ def test_planned_reference_starts_at_the_foil_and_rejoins_the_task(planner):
         assert r.rate(phi, w) == pytest.approx(TASK.rate(phi, w), abs=1e-15)
     # derivatives of the deviation against central differences
     eps, tau = 1e-6, 0.37
-    for order, f in ((1, lambda t: PlannedReference(TASK, c, T, t)._delta(0)),
-                     (2, lambda t: PlannedReference(TASK, c, T, t)._delta(1))):
+    for order, f in (
+        (1, lambda t: PlannedReference(TASK, c, T, t)._delta(0)),
+        (2, lambda t: PlannedReference(TASK, c, T, t)._delta(1)),
+    ):
         fd = (f(tau + eps) - f(tau - eps)) / (2 * eps)
-        assert PlannedReference(TASK, c, T, tau)._delta(order) == pytest.approx(fd, rel=1e-6, abs=1e-9)
+        assert PlannedReference(TASK, c, T, tau)._delta(order) == pytest.approx(
+            fd, rel=1e-6, abs=1e-9
+        )
 
 
 def test_plan_is_the_sample_and_hold_loop(planner):
@@ -88,7 +109,7 @@ def test_plan_gramian_equals_cvodes(planner):
     h = ca.Function("h", [x, u], [H(ca.vertcat(x[0], x[1], x[3]), u[1])])
     ev = GramianEvaluator(f, h, sampled_rule((N + 1) / fs, fs))
     a = np.concatenate([plan.alpha, [0.0]])
-    U = np.column_stack([a, np.concatenate([[0.0], a[:-1]])])   # (drive, in effect at the sample)
+    U = np.column_stack([a, np.concatenate([[0.0], a[:-1]])])  # (drive, in effect at the sample)
     J = ev.output_sensitivities([plan.phi0, plan.y0, plan.ydot0, plan.gamma], U)[1:]
     G = J[:, :, [0, 1, 3]] * np.array(SETUP.state_scale) / math.sqrt(SETUP.R_p)
     W = np.einsum("kia,kib->ab", G, G) / fs
@@ -116,8 +137,13 @@ class _TruthEstimator:
         return None
 
     def predict(self, u, dt):
-        self.x = self.x + np.array([2 * math.pi * DYN.U / DYN.a * dt,
-                                    cross_stream_step(0.0, u.ydot_v, u.alpha, dt, DYN)[0], 0.0])
+        self.x = self.x + np.array(
+            [
+                2 * math.pi * DYN.U / DYN.a * dt,
+                cross_stream_step(0.0, u.ydot_v, u.alpha, dt, DYN)[0],
+                0.0,
+            ]
+        )
 
     def estimate(self):
         x = self.model.wrap(self.x)
@@ -126,15 +152,24 @@ class _TruthEstimator:
 
 def test_every_executed_replan_respects_the_constraints(planner):
     flow = SETUP.model()
-    model = vortex_street_model(flow, FoilPlantAdapter(DYN).cross_stream_step, R_p=49.0,
-                                diffusion=(1e-4, 1e-6, 1e-9))
+    model = vortex_street_model(
+        flow, FoilPlantAdapter(DYN).cross_stream_step, R_p=49.0, diffusion=(1e-4, 1e-6, 1e-9)
+    )
     truth = np.array([1.1, -0.07, 0.07])
     est = _TruthEstimator(model)
     est.x = truth.copy()
     ctrl = ActiveSensingController(planner, weight=10.0, replan_period=0.5)
     K = 100
-    run = run_control_loop(DYN, model, flow, truth, np.zeros((K, 3)),
-                           ControlLoopSettings(n_steps=K, control_start=0.0), est, ctrl)
+    run = run_control_loop(
+        DYN,
+        model,
+        flow,
+        truth,
+        np.zeros((K, 3)),
+        ControlLoopSettings(n_steps=K, control_start=0.0),
+        est,
+        ctrl,
+    )
     assert not run.failed
     recs = ctrl.records
     assert len(recs) == 10
@@ -144,8 +179,11 @@ def test_every_executed_replan_respects_the_constraints(planner):
     # between the 20 Hz nodes a vortex moves U / 80 Hz: the scaled squared distance may dip
     # by about 2 U / (f d_min) (the observability-path problem's bound)
     assert max(ctrl.dense_violations) <= 4 * DYN.U / (20.0 * 0.02)
-    assert ctrl.failures() == {r.status: sum(1 for q in recs if q.status == r.status and not q.success)
-                               for r in recs if not r.success}
+    assert ctrl.failures() == {
+        r.status: sum(1 for q in recs if q.status == r.status and not q.success)
+        for r in recs
+        if not r.success
+    }
     # the loop stayed inside the walls
     assert np.max(np.abs(run.truth[:, 1] + 0.5 * DYN.h)) <= 0.125 - 0.01 + 1e-3
 

@@ -5,9 +5,14 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from workbench.estimation.alpha_table import AlphaTable, QuadraticAxisExpansion, cubic_lagrange_weights
+from workbench.estimation.alpha_table import (
+    AlphaTable,
+    QuadraticAxisExpansion,
+    cubic_lagrange_weights,
+)
 from workbench.estimation.factory import PriorBox
 from workbench.estimation.grid import GridBayesFilter, GridFilterOptions
 from workbench.estimation.vortex_street import FoilInput, vortex_street_model
@@ -21,12 +26,18 @@ PRIOR = PriorBox(-0.25, 0.15, 0.02, 0.10)
 @lru_cache(maxsize=1)
 def _flow():
     from workbench.flow import FoilInStreet
+
     return FoilInStreet()
 
 
 def _model(alpha_max=ALPHA_MAX):
-    return vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P,
-                               diffusion=(1e-4, 1e-6, 1e-9), alpha_max=alpha_max)
+    return vortex_street_model(
+        _flow(),
+        lambda v, a, dt: (v * dt, v),
+        R_p=R_P,
+        diffusion=(1e-4, 1e-6, 1e-9),
+        alpha_max=alpha_max,
+    )
 
 
 @settings(max_examples=50, deadline=None)
@@ -58,7 +69,7 @@ def test_table_matches_analytic_function_to_h4_bound():
     tab = AlphaTable(f, 0.5, 21, 1e6, atol=1e-3, n_lead=1, evaluate_subset=lambda a, i: f(a)[i])
     a = np.linspace(-0.5, 0.5, 301)
     err = max(np.abs(tab(x) - f(x)).max() for x in a)
-    bound = tab.h ** 4 * 81.0 / 24.0  # |f''''| <= 3^4; |prod (t - t_j)| <= 1 on the stencil
+    bound = tab.h**4 * 81.0 / 24.0  # |f''''| <= 3^4; |prod (t - t_j)| <= 1 on the stencil
     assert err <= bound
     assert tab.flagged[0].size == 0
 
@@ -129,26 +140,37 @@ def test_model_measurement_is_the_flow_models_pressure_differences():
     flow model's numpy path at random states and angles (independent evaluation)."""
     model, flow = _model(), _flow()
     rng = np.random.default_rng(11)
-    x = np.column_stack([rng.uniform(-np.pi, np.pi, 7), rng.uniform(-0.25, 0.15, 7), rng.uniform(0.02, 0.1, 7)])
+    x = np.column_stack(
+        [rng.uniform(-np.pi, np.pi, 7), rng.uniform(-0.25, 0.15, 7), rng.uniform(0.02, 0.1, 7)]
+    )
     axes = [np.linspace(-3, 3, 5), np.linspace(-0.2, 0.1, 4), np.linspace(0.03, 0.09, 3)]
     for a in (-0.2, 0.0, 0.13):
         za = model.measurement(x, FoilInput(a))
         zb = flow.pressure_differences(x[:, 0], x[:, 1], x[:, 2], a)
         assert za.shape == (7, 3)
         np.testing.assert_allclose(za, zb, rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(model.measurement_grid(axes, FoilInput(a)),
-                                   flow.pressure_differences_on_grid(*axes, a), rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(
+            model.measurement_grid(axes, FoilInput(a)),
+            flow.pressure_differences_on_grid(*axes, a),
+            rtol=1e-10,
+            atol=1e-10,
+        )
 
 
 def test_casadi_measurement_of_the_vortex_street_is_the_measurement():
     """The (Function, u -> p) pair offered to optimisation-based estimators gives the same
     pressure differences as ``measurement`` (the compiled batched H) at random states."""
-    model = vortex_street_model(_flow(), lambda v, a, dt: (v * dt, v), R_p=R_P,
-                                diffusion=(1e-4, 1e-6, 1e-9))
+    model = vortex_street_model(
+        _flow(), lambda v, a, dt: (v * dt, v), R_p=R_P, diffusion=(1e-4, 1e-6, 1e-9)
+    )
     H, params = model.casadi_measurement
     rng = np.random.default_rng(5)
     for _ in range(5):
         x = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-0.25, 0.15), rng.uniform(0.02, 0.1)])
         u = FoilInput(float(rng.uniform(-0.2, 0.2)))
-        np.testing.assert_allclose(np.asarray(H(x, params(u)), float).ravel(),
-                                   model.measurement(x[None], u)[0], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(
+            np.asarray(H(x, params(u)), float).ravel(),
+            model.measurement(x[None], u)[0],
+            rtol=1e-9,
+            atol=1e-9,
+        )

@@ -5,9 +5,18 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from workbench.estimation import (ESTIMATORS, BoxPrior, EstimatorSpec, GaussianPrior, LogDensityPrior,
-                                  PriorBox, StateSpaceModel, estimator_names, make_estimator,
-                                  register_estimator)
+from workbench.estimation import (
+    ESTIMATORS,
+    BoxPrior,
+    EstimatorSpec,
+    GaussianPrior,
+    LogDensityPrior,
+    PriorBox,
+    StateSpaceModel,
+    estimator_names,
+    make_estimator,
+    register_estimator,
+)
 from workbench.estimation.registry import estimator_spec
 from workbench.estimation.statespace import value_key
 from workbench.params import ParameterError
@@ -21,8 +30,18 @@ def _scalar_walk(**noise):
 
 
 def test_the_contract_names_are_registered():
-    for name in ("grid", "grid-moving", "ukf", "particle", "particle-regularised", "grid-tempered",
-                 "grid-cell", "grid-moving-cell", "grid-fine", "particle-progressive"):
+    for name in (
+        "grid",
+        "grid-moving",
+        "ukf",
+        "particle",
+        "particle-regularised",
+        "grid-tempered",
+        "grid-cell",
+        "grid-moving-cell",
+        "grid-fine",
+        "particle-progressive",
+    ):
         assert name in ESTIMATORS
     assert "ukf-local" not in ESTIMATORS  # needs the truth: special
     assert "ukf-local" in estimator_names(include_special=True)
@@ -33,15 +52,24 @@ def test_the_contract_names_are_registered():
 def test_every_estimator_builds_for_a_1d_model_and_agrees_with_kalman_on_one_step(name):
     """Prior N(0, 1), Q = 0.1, R = 1, z = 1: the Kalman posterior is N(1.1/2.1, 1.1/2.1)."""
     model = _scalar_walk()
-    f = make_estimator(name, model, GaussianPrior([0.0], [[1.0]]), rng=np.random.default_rng(3),
-                       grid_size=(801,), grid_bounds=([-8.0], [8.0]), n_particles=20000)
+    f = make_estimator(
+        name,
+        model,
+        GaussianPrior([0.0], [[1.0]]),
+        rng=np.random.default_rng(3),
+        grid_size=(801,),
+        grid_bounds=([-8.0], [8.0]),
+        n_particles=20000,
+    )
     f.predict(None, 1.0)
     out = f.update(np.array([1.0]))
     assert out.accepted
     e = f.estimate()
     k = 1.1 / 2.1
     family = estimator_spec(name).family
-    if name == "mhe":  # the grid-started MHE is its grid initialiser until the posterior concentrates
+    if (
+        name == "mhe"
+    ):  # the grid-started MHE is its grid initialiser until the posterior concentrates
         family = estimator_spec("grid-moving-cell").family
     # grid: discretisation (d = 0.02 -> d^2/12 on the variance); particles: MC error
     # (sd / sqrt(ESS), ESS >= N/2 -> 0.01 sd, 6 of them); tempered/cell change the likelihood;
@@ -59,14 +87,21 @@ def test_ukf_local_needs_the_truth_and_uses_it():
     model = _scalar_walk()
     with pytest.raises(ParameterError, match=r"estimator 'ukf-local' needs \['truth'\]"):
         make_estimator("ukf-local", model, GaussianPrior([0.0], [[1.0]]))
-    f = make_estimator("ukf-local", model, GaussianPrior([0.0], [[1.0]]), truth=[2.0],
-                       local_prior_sd=[1e-6])
+    f = make_estimator(
+        "ukf-local", model, GaussianPrior([0.0], [[1.0]]), truth=[2.0], local_prior_sd=[1e-6]
+    )
     np.testing.assert_allclose(f.estimate().mean, [2.0], atol=1e-4)
 
 
 def test_box_prior_periodic_components_come_from_the_model():
-    model = StateSpaceModel(("phi", "y"), (TWO_PI, None), lambda x, u, dt: x,
-                            lambda x, u: x, R=np.eye(2), diffusion=[0.0, 0.0])
+    model = StateSpaceModel(
+        ("phi", "y"),
+        (TWO_PI, None),
+        lambda x, u, dt: x,
+        lambda x, u: x,
+        R=np.eye(2),
+        diffusion=[0.0, 0.0],
+    )
     box = BoxPrior([None, -1.0], [None, 3.0]).resolve(model)
     lo, hi = box.bounds()
     np.testing.assert_allclose(lo, [-np.pi, -1.0])
@@ -75,7 +110,7 @@ def test_box_prior_periodic_components_come_from_the_model():
     assert np.all((x[:, 0] >= -np.pi) & (x[:, 0] < np.pi) & (x[:, 1] >= -1) & (x[:, 1] <= 3))
     np.testing.assert_allclose(np.exp(lw).sum(), 1.0)
     mean, cov = box.moments()
-    np.testing.assert_allclose(np.diag(cov), [TWO_PI ** 2 / 12, 16 / 12])
+    np.testing.assert_allclose(np.diag(cov), [TWO_PI**2 / 12, 16 / 12])
     np.testing.assert_allclose(mean[1], 1.0)
     # the density integrates to one over the box
     assert np.isclose(np.exp(box.log_density(np.array([[0.0, 0.0]])))[0], 1 / (TWO_PI * 4))
@@ -93,8 +128,14 @@ def test_box_prior_periodic_components_come_from_the_model():
 def test_gaussian_and_log_density_priors_start_every_family_at_the_same_density():
     """A correlated 2-D Gaussian prior, given as GaussianPrior and as a log-density on a box:
     the grid's node density, the particles' moments and the UKF's start agree with it."""
-    model = StateSpaceModel(("a", "b"), (None, None), lambda x, u, dt: x, lambda x, u: x,
-                            R=np.eye(2), process_noise=np.zeros((2, 2)))
+    model = StateSpaceModel(
+        ("a", "b"),
+        (None, None),
+        lambda x, u, dt: x,
+        lambda x, u: x,
+        R=np.eye(2),
+        process_noise=np.zeros((2, 2)),
+    )
     mean, cov = np.array([0.3, -0.2]), np.array([[0.5, 0.3], [0.3, 0.4]])
     ref = multivariate_normal(mean, cov)
     box = ([-5.0, -5.0], [5.0, 5.0])
@@ -103,7 +144,7 @@ def test_gaussian_and_log_density_priors_start_every_family_at_the_same_density(
         e = g.estimate()
         d = 10.0 / 101  # cell width: 101 cells over [-5, 5]
         np.testing.assert_allclose(e.mean, mean, atol=1e-6)
-        np.testing.assert_allclose(e.cov, cov + np.eye(2) * d ** 2 / 12, atol=1e-6)
+        np.testing.assert_allclose(e.cov, cov + np.eye(2) * d**2 / 12, atol=1e-6)
         u = make_estimator("ukf", model, prior)
         np.testing.assert_allclose(u.estimate().mean, mean, atol=2e-3)
         np.testing.assert_allclose(u.estimate().cov, cov, atol=5e-3)
@@ -119,8 +160,9 @@ def test_registration_hook():
         calls.append(req)
         return make_estimator("ukf", req.model, req.prior)
 
-    spec = EstimatorSpec("test-custom", build, summary="a test spec", family="gaussian",
-                         options=("horizon",))
+    spec = EstimatorSpec(
+        "test-custom", build, summary="a test spec", family="gaussian", options=("horizon",)
+    )
     register_estimator(spec, replace=True)
     try:
         assert "test-custom" in ESTIMATORS
@@ -129,10 +171,13 @@ def test_registration_hook():
         f.predict(None, 1.0)
         with pytest.raises(ParameterError, match="already registered"):
             register_estimator(EstimatorSpec("test-custom", build))
-        with pytest.raises(ParameterError, match=r"unknown option\(s\) \['horizn'\] for estimator 'test-custom'"):
+        with pytest.raises(
+            ParameterError, match=r"unknown option\(s\) \['horizn'\] for estimator 'test-custom'"
+        ):
             make_estimator("test-custom", _scalar_walk(), GaussianPrior([0.0], [[1.0]]), horizn=5)
     finally:
         from workbench.estimation import registry
+
         registry._SPECS.pop("test-custom", None)
     assert "test-custom" not in ESTIMATORS
 
@@ -155,22 +200,41 @@ def test_process_noise_is_exactly_one_and_checked():
         StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2))
     assert e.value.key == "process_noise"
     with pytest.raises(ParameterError, match="give exactly one of diffusion"):
-        StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2), diffusion=[1, 1],
-                        process_noise=np.eye(2))
-    with pytest.raises(ParameterError, match=r"process_noise must be 2x2, one row and column per state"):
+        StateSpaceModel(
+            ("a", "b"), (None, None), f, h, np.eye(2), diffusion=[1, 1], process_noise=np.eye(2)
+        )
+    with pytest.raises(
+        ParameterError, match=r"process_noise must be 2x2, one row and column per state"
+    ):
         StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2), process_noise=np.eye(3))
     with pytest.raises(ParameterError, match="process_noise must be positive semi-definite"):
-        StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[1.0, 2.0], [2.0, 1.0]])
+        StateSpaceModel(
+            ("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[1.0, 2.0], [2.0, 1.0]]
+        )
     with pytest.raises(ParameterError, match="process_noise must be symmetric"):
-        StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[1.0, 0.5], [0.0, 1.0]])
+        StateSpaceModel(
+            ("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[1.0, 0.5], [0.0, 1.0]]
+        )
     with pytest.raises(ParameterError, match="process_noise must be finite"):
-        StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[np.nan, 0], [0, 1.0]])
-    m = StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2),
-                        process_noise=lambda dt: np.array([[1.0, 2.0], [2.0, 1.0]]) * dt)
-    with pytest.raises(ParameterError, match=r"process_noise must be positive semi-definite .*dt = 0.5"):
+        StateSpaceModel(
+            ("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[np.nan, 0], [0, 1.0]]
+        )
+    m = StateSpaceModel(
+        ("a", "b"),
+        (None, None),
+        f,
+        h,
+        np.eye(2),
+        process_noise=lambda dt: np.array([[1.0, 2.0], [2.0, 1.0]]) * dt,
+    )
+    with pytest.raises(
+        ParameterError, match=r"process_noise must be positive semi-definite .*dt = 0.5"
+    ):
         m.process_cov(0.5)
     # a singular (semi-definite) Q is a legitimate noise-free direction
-    m = StateSpaceModel(("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[1.0, 1.0], [1.0, 1.0]])
+    m = StateSpaceModel(
+        ("a", "b"), (None, None), f, h, np.eye(2), process_noise=[[1.0, 1.0], [1.0, 1.0]]
+    )
     np.testing.assert_allclose(m.process_cov(0.3), [[1.0, 1.0], [1.0, 1.0]])
 
 
@@ -178,17 +242,29 @@ def test_factory_bad_inputs_name_the_argument():
     model = _scalar_walk()
     g = GaussianPrior([0.0], [[1.0]])
     cases = [
-        (dict(prior=GaussianPrior([0.0, 0.0], np.eye(2))), "prior", r"prior has 2 components but the model has 1"),
+        (
+            dict(prior=GaussianPrior([0.0, 0.0], np.eye(2))),
+            "prior",
+            r"prior has 2 components but the model has 1",
+        ),
         (dict(name="grid"), "grid_bounds", r"needs a box: give grid_bounds"),
         (dict(grid_bounds=([-np.inf], [1.0])), "grid_bounds", r"grid_bounds on x must be finite"),
         (dict(grid_bounds=([2.0], [1.0])), "grid_bounds", r"lower < upper"),
-        (dict(grid_bounds=([0.0, 1.0], [1.0, 2.0])), "grid_bounds", r"grid_bounds must give 1 lower"),
+        (
+            dict(grid_bounds=([0.0, 1.0], [1.0, 2.0])),
+            "grid_bounds",
+            r"grid_bounds must give 1 lower",
+        ),
         (dict(grid_size=(10, 10)), "grid_size", r"grid_size must have 1 entries"),
         (dict(grid_size=(1,)), "grid_size", r"grid_size must be >= 2"),
         (dict(n_particles=1, name="particle"), "n_particles", r"n_particles must be >= 2"),
         (dict(rng="seed"), "rng", r"rng must be a numpy.random.Generator"),
         (dict(name="kalman"), "name", r"estimator must be one of 'grid'"),
-        (dict(tempering=2.0), "tempering", r"unknown option\(s\) \['tempering'\] for estimator 'ukf'"),
+        (
+            dict(tempering=2.0),
+            "tempering",
+            r"unknown option\(s\) \['tempering'\] for estimator 'ukf'",
+        ),
     ]
     for kw, key, pattern in cases:
         args = {"name": "ukf", "prior": g, **kw}

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from problems import estimator_benchmark as bench
+from problems import vortex_street_tracking as vst
 from workbench.estimation.closed_loop import LoopSettings, run_closed_loop
 from workbench.estimation.protocol import FilterCounters, StateEstimate, UpdateOutcome
 from workbench.estimation.vortex_street import FoilInput
 from workbench.params import ParameterError, from_mapping
 from workbench.problem import RunContext
-from problems import estimator_benchmark as bench
-from problems import vortex_street_tracking as vst
 
 
 @pytest.fixture(scope="module")
@@ -41,12 +41,15 @@ def test_measurements_use_the_angle_of_attack_in_effect(setup):
     K = 160
     noise = np.zeros((K, 3))
     settings = LoopSettings(n_steps=K, alpha_max=params.alpha_max, path=1)
-    true_run = run_closed_loop(plant, model, flow, np.array([0.5, -0.08, 0.0605]), noise, settings, "true")
+    true_run = run_closed_loop(
+        plant, model, flow, np.array([0.5, -0.08, 0.0605]), noise, settings, "true"
+    )
     # the recorder reports the truth of the current step, so its loop is true-state feedback
     rec = _Recorder(model, None)
     rec.truth = lambda: true_run.truth[sum(e[0] == "update" for e in rec.log) - 1]
-    run = run_closed_loop(plant, model, flow, np.array([0.5, -0.08, 0.0605]), noise, settings,
-                          "estimate", rec)
+    run = run_closed_loop(
+        plant, model, flow, np.array([0.5, -0.08, 0.0605]), noise, settings, "estimate", rec
+    )
     np.testing.assert_allclose(run.alpha, true_run.alpha, atol=1e-12)
     updates = [e for e in rec.log if e[0] == "update"]
     predicts = [e for e in rec.log if e[0] == "predict"]
@@ -54,7 +57,9 @@ def test_measurements_use_the_angle_of_attack_in_effect(setup):
     for k, (_, z, u) in enumerate(updates):
         alpha_in_effect = 0.0 if k == 0 else run.alpha[k - 1]
         assert u.alpha == alpha_in_effect and u.ydot_v == run.ydot_v[k]
-        np.testing.assert_allclose(z, model.measurement(run.truth[k][None], FoilInput(alpha_in_effect))[0])
+        np.testing.assert_allclose(
+            z, model.measurement(run.truth[k][None], FoilInput(alpha_in_effect))[0]
+        )
     assert np.any(run.alpha[100:] != 0.0) and np.all(run.alpha[:100] == 0.0)  # control from 5 s
 
 
@@ -85,17 +90,25 @@ def test_published_damping_saturates_and_barely_beats_idle(setup):
     assert true.saturation_fraction(5.0, params.alpha_max) > 0.5
     assert true.rms_tracking_error(5.0) > 0.75 * idle.rms_tracking_error(5.0)
     from workbench.models.foil import FoilDynamicsParams
+
     req = vst._alpha_required(FoilDynamicsParams(m=0.5, b=15.0), 15.0, setup[1])
     assert 1.8 < req < 2.0  # "|alpha| near 1.9 rad"
 
 
 def test_tracking_problem_json_keys_and_bad_input():
-    res = vst.solve(vst.VortexStreetTrackingParams(n_steps=160), RunContext(quick=True, executor="serial",
-                                                                            progress=False))
+    res = vst.solve(
+        vst.VortexStreetTrackingParams(n_steps=160),
+        RunContext(quick=True, executor="serial", progress=False),
+    )
     assert res.success, res.message
     for k in (1, 2):
-        for key in ("rms_tracking_error", "rms_tracking_true_state", "rms_tracking_idle",
-                    "saturation_fraction", "converge_time"):
+        for key in (
+            "rms_tracking_error",
+            "rms_tracking_true_state",
+            "rms_tracking_idle",
+            "saturation_fraction",
+            "converge_time",
+        ):
             assert isinstance(res.values[f"{key}_ref{k}"], float)
         assert set(res.values[f"final_estimate_error_ref{k}"]) == {"phi", "y_v", "gamma"}
     P = vst.VortexStreetTrackingParams
@@ -111,14 +124,32 @@ def test_tracking_problem_json_keys_and_bad_input():
 
 
 def test_benchmark_problem_keys_on_a_small_case():
-    p = bench.EstimatorBenchmarkParams(n_steps=40, n_seeds=1, n_particles=50, faults=("nan", "drop"),
-                                       fault_estimators=("grid-moving", "ukf", "mhe"), fine_grid_seeds=0)
+    p = bench.EstimatorBenchmarkParams(
+        n_steps=40,
+        n_seeds=1,
+        n_particles=50,
+        faults=("nan", "drop"),
+        fault_estimators=("grid-moving", "ukf", "mhe"),
+        fine_grid_seeds=0,
+    )
     res = bench.solve(p, RunContext(quick=False, executor="serial", progress=False))
-    fields = {"rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
-              "failure_rate", "converge_time_median", "ms_per_step"}
+    fields = {
+        "rmse_phi",
+        "rmse_y_v",
+        "rmse_gamma",
+        "coverage95",
+        "nees_mean",
+        "wrong_mode_rate",
+        "failure_rate",
+        "converge_time_median",
+        "ms_per_step",
+    }
     names = res.values["estimators"]
-    assert {f"{g}/{loop}-loop" for g in bench.GRID_VARIANTS + ("ukf", "ukf-local", "particle-50")
-            for loop in ("open", "closed")} <= set(names)
+    assert {
+        f"{g}/{loop}-loop"
+        for g in bench.GRID_VARIANTS + ("ukf", "ukf-local", "particle-50")
+        for loop in ("open", "closed")
+    } <= set(names)
     assert any("particle" in n for n in names)
     for n, m in names.items():
         assert fields <= set(m), n
@@ -146,7 +177,9 @@ def test_benchmark_problem_keys_on_a_small_case():
 
 def test_benchmark_params_accept_scalars_and_refuse_huge_grids(tmp_path):
     P = bench.EstimatorBenchmarkParams
-    p = from_mapping(P, {"n_particles": 800, "faults": True, "grid": {"m_phi": 20, "m_y": 20, "m_gamma": 10}})
+    p = from_mapping(
+        P, {"n_particles": 800, "faults": True, "grid": {"m_phi": 20, "m_y": 20, "m_gamma": 10}}
+    )
     assert p.n_particles == (800,) and "dead_sensor" in p.faults and p.grid.sizes == (20, 20, 10)
     assert from_mapping(P, {"faults": False}).faults == ()
     with pytest.raises(ParameterError, match=r"fine_grid 1000x1000x500 needs about .* MiB"):
@@ -154,16 +187,30 @@ def test_benchmark_params_accept_scalars_and_refuse_huge_grids(tmp_path):
     with pytest.raises(ParameterError, match="n_seeds must be >= 1"):
         from_mapping(P, {"n_seeds": 0})
     # the HTML and Markdown report with plots
-    small = from_mapping(P, {"n_steps": 30, "n_seeds": 1, "n_particles": 40, "faults": ["outlier", "dead_sensor"],
-                             "fault_estimators": ["grid-moving"], "fine_grid_seeds": 0,
-                             "report_dir": str(tmp_path)})
+    small = from_mapping(
+        P,
+        {
+            "n_steps": 30,
+            "n_seeds": 1,
+            "n_particles": 40,
+            "faults": ["outlier", "dead_sensor"],
+            "fault_estimators": ["grid-moving"],
+            "fine_grid_seeds": 0,
+            "report_dir": str(tmp_path),
+        },
+    )
     res = bench.solve(small, RunContext(quick=True, executor="serial", progress=False))
     dead = [f for f in res.values["faults"] if f["fault"] == "dead_sensor"]
-    assert dead and dead[0]["injected"]["dead_channels"] == [0, 1]  # sensor 1 feeds channels 0 and 1
+    assert dead and dead[0]["injected"]["dead_channels"] == [
+        0,
+        1,
+    ]  # sensor 1 feeds channels 0 and 1
     assert len(dead[0]["gated_per_channel"]) == 3 and dead[0]["completed"]
     with pytest.raises(ParameterError, match=r"dead_sensor must be in \[0, 3\] \(got 4\)"):
-        bench.solve(from_mapping(P, {"dead_sensor": 4, "n_steps": 8}),
-                    RunContext(quick=True, executor="serial", progress=False))
+        bench.solve(
+            from_mapping(P, {"dead_sensor": 4, "n_steps": 8}),
+            RunContext(quick=True, executor="serial", progress=False),
+        )
     md = (tmp_path / "estimator-benchmark.md").read_text()
     html = (tmp_path / "estimator-benchmark.html").read_text()
     assert "| grid-moving/open-loop |" in md and "outlier" in md and ".png" in md
@@ -184,4 +231,6 @@ def test_benchmark_findings_over_seeds():
     assert e["grid-fine/open-loop"]["rmse_phi"] < 0.1 * cell["rmse_phi"]
     assert e["ukf/open-loop"]["wrong_mode_rate"] > 0.0
     local = e["ukf-local/open-loop"]
-    assert local["wrong_mode_rate"] == 0.0 and local["coverage95"] > 0.9 and local["nees_mean"] < 6.0
+    assert (
+        local["wrong_mode_rate"] == 0.0 and local["coverage95"] > 0.9 and local["nees_mean"] < 6.0
+    )

@@ -24,12 +24,20 @@ def _sensors(x):
 
 def _model():
     """Two states, four difference channels of five sensors; the truth is static."""
+
     def h(x, u):
         p = _sensors(x)
         return p[:, :-1] - p[:, 1:]
 
-    return StateSpaceModel(("a", "b"), (None, None), lambda x, u, dt: x, h, R, [1e-4, 1e-4],
-                           translation=lambda u, dt: np.zeros(2))
+    return StateSpaceModel(
+        ("a", "b"),
+        (None, None),
+        lambda x, u, dt: x,
+        h,
+        R,
+        [1e-4, 1e-4],
+        translation=lambda u, dt: np.zeros(2),
+    )
 
 
 TRUTH = np.array([0.8, -0.9])
@@ -41,11 +49,17 @@ GATE = 5.0  # the vortex-street problems' gate; generic filters have none by def
 def _filters(model):
     rng = np.random.default_rng(1)
     return {
-        "grid": GridBayesFilter(model, [GridAxis("a", -2, 2, 161), GridAxis("b", -2, 2, 161)],
-                                gate_sigma=GATE),
+        "grid": GridBayesFilter(
+            model, [GridAxis("a", -2, 2, 161), GridAxis("b", -2, 2, 161)], gate_sigma=GATE
+        ),
         "ukf": UnscentedFilter(model, np.zeros(2), np.eye(2), gate_sigma=GATE),
-        "particle": ParticleFilter(model, rng.uniform(-2, 2, (2000, 2)), rng,
-                                   ParticleOptions(regularise=True), gate_sigma=GATE),
+        "particle": ParticleFilter(
+            model,
+            rng.uniform(-2, 2, (2000, 2)),
+            rng,
+            ParticleOptions(regularise=True),
+            gate_sigma=GATE,
+        ),
     }
 
 
@@ -61,25 +75,37 @@ def _run(f, model, plan, seed=2):
 
 
 def test_fault_plan_accounting():
-    plan = plan_faults(1000, R, FaultSpec(nan_fraction=0.1, drop_fraction=0.05, outlier_fraction=0.1),
-                       np.random.default_rng(0))
+    plan = plan_faults(
+        1000,
+        R,
+        FaultSpec(nan_fraction=0.1, drop_fraction=0.05, outlier_fraction=0.1),
+        np.random.default_rng(0),
+    )
     assert not np.any(plan.nan_steps & ~plan.delivered)
     assert not np.any(plan.outlier_steps & (plan.nan_steps | ~plan.delivered))
     offs = plan.outlier_offset[plan.outlier_steps]
     np.testing.assert_allclose(np.abs(offs).sum(axis=1), 10 * 0.2)  # one channel, 10 sd
     assert 60 < plan.nan_steps.sum() < 140 and 20 < (~plan.delivered).sum() < 80
-    with pytest.raises(ParameterError, match=r"dead_sensor must be in \[0, 4\] for 4 difference channels"):
+    with pytest.raises(
+        ParameterError, match=r"dead_sensor must be in \[0, 4\] for 4 difference channels"
+    ):
         plan_faults(10, R, FaultSpec(dead_sensor=5), np.random.default_rng(0))
     with pytest.raises(ParameterError, match="needs the 5 true sensor pressures of step 3"):
-        plan_faults(10, R, FaultSpec(dead_sensor=2, dead_from=3), np.random.default_rng(0)).apply(3, np.zeros(4))
+        plan_faults(10, R, FaultSpec(dead_sensor=2, dead_from=3), np.random.default_rng(0)).apply(
+            3, np.zeros(4)
+        )
 
 
 @pytest.mark.parametrize("sensor", [0, 2, 4])
 def test_dead_sensor_corrupts_exactly_the_channels_it_feeds(sensor):
     """The corrupted differences equal those of the sensor vector with p_s replaced by the
     stuck reading (independent construction), for an end and an interior sensor."""
-    plan = plan_faults(6, R, FaultSpec(dead_sensor=sensor, dead_from=2, dead_reading=-0.3),
-                       np.random.default_rng(0))
+    plan = plan_faults(
+        6,
+        R,
+        FaultSpec(dead_sensor=sensor, dead_from=2, dead_reading=-0.3),
+        np.random.default_rng(0),
+    )
     p = _sensors(np.array([0.8, -0.9]))[0]
     z = p[:-1] - p[1:]
     p_dead = p.copy()
@@ -92,7 +118,7 @@ def test_dead_sensor_corrupts_exactly_the_channels_it_feeds(sensor):
 
 def test_suspect_sensors_from_gating():
     assert suspect_sensors([0, 90, 95, 1], 100) == [2]  # channels 1 and 2: the sensor between them
-    assert suspect_sensors([0, 0, 0, 80], 100) == [4]   # last channel alone: the end sensor
+    assert suspect_sensors([0, 0, 0, 80], 100) == [4]  # last channel alone: the end sensor
     assert suspect_sensors([3, 0, 0, 1], 100) == []
     with pytest.raises(ParameterError, match="threshold"):
         suspect_sensors([0, 0], 10, threshold=1.5)
@@ -138,7 +164,9 @@ def test_bad_measurements_are_refused_or_counted(name):
     prior kept, counted."""
     model = _model()
     f = _filters(model)[name]
-    with pytest.raises(ParameterError, match=r"z must be a measurement vector of length 4 \(got shape \(3,\)\)"):
+    with pytest.raises(
+        ParameterError, match=r"z must be a measurement vector of length 4 \(got shape \(3,\)\)"
+    ):
         f.update(np.zeros(3))
     before = f.estimate().mean.copy()
     out = f.update(np.full(4, np.nan))
@@ -151,9 +179,9 @@ def test_bad_measurements_are_refused_or_counted(name):
 
 
 def test_problem_bad_inputs_name_the_parameter():
-    from workbench.params import from_mapping
     from problems import estimator_benchmark as bench
     from problems import vortex_street_tracking as vst
+    from workbench.params import from_mapping
 
     for P in (bench.EstimatorBenchmarkParams, vst.VortexStreetTrackingParams):
         for bad in (0.0, -49.0):

@@ -15,21 +15,28 @@ TWO_PI = 2 * np.pi
 
 def _angle_model(q=(1e-3, 1e-3)):
     """phi periodic measured through (cos, sin); y linear; phi' = 1 rad/s."""
+
     def h(x, u):
         return np.stack([np.cos(x[:, 0]), np.sin(x[:, 0]), x[:, 1]], axis=1)
 
-    return StateSpaceModel(("phi", "y"), (TWO_PI, None),
-                           lambda x, u, dt: x + np.array([1.0, 0.0]) * dt, h,
-                           np.diag([0.01, 0.01, 0.01]), q,
-                           translation=lambda u, dt: np.array([dt, 0.0]))
+    return StateSpaceModel(
+        ("phi", "y"),
+        (TWO_PI, None),
+        lambda x, u, dt: x + np.array([1.0, 0.0]) * dt,
+        h,
+        np.diag([0.01, 0.01, 0.01]),
+        q,
+        translation=lambda u, dt: np.array([dt, 0.0]),
+    )
 
 
 def test_circular_mean_across_the_cut():
     x = np.array([[np.pi - 0.1, 0.0], [-np.pi + 0.1, 1.0]])
     m = weighted_mean(x, np.array([0.5, 0.5]), (TWO_PI, None))
     assert abs(abs(m[0]) - np.pi) < 1e-12 and m[1] == 0.5
-    np.testing.assert_allclose(wrap_periodic(np.array([[3 * np.pi, 7.0]]), (TWO_PI, None)),
-                               [[-np.pi, 7.0]])
+    np.testing.assert_allclose(
+        wrap_periodic(np.array([[3 * np.pi, 7.0]]), (TWO_PI, None)), [[-np.pi, 7.0]]
+    )
 
 
 def test_ukf_tracks_a_phase_through_the_wrap():
@@ -86,13 +93,20 @@ def _filterpy_ukf(model, x0, P0, opts):
     periods = model.periods
     sub = lambda a, b: wrap_periodic(np.asarray(a) - np.asarray(b), periods)  # noqa: E731
     add = lambda a, b: wrap_periodic(np.asarray(a) + np.asarray(b), periods)  # noqa: E731
-    pts = MerweScaledSigmaPoints(len(x0), alpha=opts.alpha, beta=opts.beta, kappa=opts.kappa,
-                                 subtract=sub)
-    ukf = UnscentedKalmanFilter(dim_x=len(x0), dim_z=model.n_measurements, dt=1.0,
-                                hx=lambda x, u=None: model.measurement(np.atleast_2d(x), u)[0],
-                                fx=lambda x, dt, u=None: model.transition(np.atleast_2d(x), u, dt)[0],
-                                points=pts, x_mean_fn=lambda s, w: weighted_mean(s, w, periods),
-                                residual_x=sub, state_add=add)
+    pts = MerweScaledSigmaPoints(
+        len(x0), alpha=opts.alpha, beta=opts.beta, kappa=opts.kappa, subtract=sub
+    )
+    ukf = UnscentedKalmanFilter(
+        dim_x=len(x0),
+        dim_z=model.n_measurements,
+        dt=1.0,
+        hx=lambda x, u=None: model.measurement(np.atleast_2d(x), u)[0],
+        fx=lambda x, dt, u=None: model.transition(np.atleast_2d(x), u, dt)[0],
+        points=pts,
+        x_mean_fn=lambda s, w: weighted_mean(s, w, periods),
+        residual_x=sub,
+        state_add=add,
+    )
     ukf.x, ukf.P, ukf.R = x0.copy(), P0.copy(), model.R.copy()
     return ukf, pts
 
@@ -104,9 +118,14 @@ def test_vectorised_ukf_equals_filterpy_on_a_nonlinear_angle_model():
 
     base = _angle_model()
     Q = np.array([[2e-3, 5e-4], [5e-4, 1e-3]])
-    model = StateSpaceModel(("phi", "y"), (TWO_PI, None),
-                            lambda x, u, dt: x + np.stack([np.ones(len(x)), 0.3 * np.sin(x[:, 0])], 1) * dt,
-                            base.measurement, base.R, process_noise=Q)
+    model = StateSpaceModel(
+        ("phi", "y"),
+        (TWO_PI, None),
+        lambda x, u, dt: x + np.stack([np.ones(len(x)), 0.3 * np.sin(x[:, 0])], 1) * dt,
+        base.measurement,
+        base.R,
+        process_noise=Q,
+    )
     x0, P0 = np.array([3.0, 0.1]), np.diag([0.05, 0.05])
     opts = UKFOptions()
     ours = UnscentedFilter(model, x0, P0, opts)
@@ -138,7 +157,9 @@ def test_vectorised_resampling_equals_filterpy_index_for_index(scheme):
     saved = fp.random
     fp.random = np.random.default_rng(3).random
     try:
-        ref = {"systematic": fp.systematic_resample, "stratified": fp.stratified_resample}[scheme](w)
+        ref = {"systematic": fp.systematic_resample, "stratified": fp.stratified_resample}[scheme](
+            w
+        )
     finally:
         fp.random = saved
     np.testing.assert_array_equal(ours, ref)
@@ -164,8 +185,12 @@ def test_particle_filters_are_reproducible_from_the_seed():
     out = []
     for _ in range(2):
         rng = np.random.default_rng(5)
-        pf = ParticleFilter(model, rng.uniform([-np.pi, -1], [np.pi, 1], (500, 2)), rng,
-                            ParticleOptions(n_particles=500, regularise=True))
+        pf = ParticleFilter(
+            model,
+            rng.uniform([-np.pi, -1], [np.pi, 1], (500, 2)),
+            rng,
+            ParticleOptions(n_particles=500, regularise=True),
+        )
         for k in range(20):
             pf.predict(None, 0.05)
             pf.update(np.array([np.cos(0.05 * k), np.sin(0.05 * k), 0.3]))

@@ -2,10 +2,16 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.stats import norm
 
-from workbench.estimation.grid import GridAxis, GridBayesFilter, GridFilterOptions, grid_memory_bytes
+from workbench.estimation.grid import (
+    GridAxis,
+    GridBayesFilter,
+    GridFilterOptions,
+    grid_memory_bytes,
+)
 from workbench.estimation.metrics import chi2_at
 from workbench.estimation.statespace import StateSpaceModel
 from workbench.params import ParameterError
@@ -18,11 +24,19 @@ def _model(shift=(0.0, 0.0), q=(0.0, 0.0), R=1.0, gain=(1.0, 1.0)):
     s = np.asarray(shift, float)
 
     def h(x, u):
-        return np.stack([gain[0] * np.sin(x[:, 0]), gain[0] * np.cos(x[:, 0]), gain[1] * x[:, 1]],
-                        axis=1)
+        return np.stack(
+            [gain[0] * np.sin(x[:, 0]), gain[0] * np.cos(x[:, 0]), gain[1] * x[:, 1]], axis=1
+        )
 
-    return StateSpaceModel(("phi", "y"), (TWO_PI, None), lambda x, u, dt: x + s * u * dt, h,
-                           np.eye(3) * R, q, translation=lambda u, dt: s * u * dt)
+    return StateSpaceModel(
+        ("phi", "y"),
+        (TWO_PI, None),
+        lambda x, u, dt: x + s * u * dt,
+        h,
+        np.eye(3) * R,
+        q,
+        translation=lambda u, dt: s * u * dt,
+    )
 
 
 def _axes(m_phi=32, m_y=20):
@@ -75,8 +89,9 @@ def test_blur_conserves_mass_and_wraps_only_periodic(axis):
     line = p[:, 0] if axis == 0 else p[0, :]
     if axis == 0:  # periodic: the kernel wraps, symmetric about cell 0
         np.testing.assert_allclose(line[1:4], line[-1:-4:-1], rtol=1e-12)
-        np.testing.assert_allclose(line[:4] / line[0], np.exp(-0.5 * (np.arange(4) / 1.5) ** 2),
-                                   rtol=0.02)
+        np.testing.assert_allclose(
+            line[:4] / line[0], np.exp(-0.5 * (np.arange(4) / 1.5) ** 2), rtol=0.02
+        )
     else:  # bounded: reflected at the edge (zero flux), nothing appears at the far end
         assert line[-1] == 0.0 or line[-1] < 1e-300
         assert line[0] > line[1] > line[2]
@@ -116,8 +131,9 @@ def test_circular_mean_and_wrapped_interval_across_the_cut():
 
 
 def test_cell_variance_of_a_linear_measurement_is_slope_squared_d2_over_12():
-    f = GridBayesFilter(_model(gain=(1.0, 300.0)), _axes(), GridFilterOptions(likelihood="cell"),
-                        gate_sigma=None)
+    f = GridBayesFilter(
+        _model(gain=(1.0, 300.0)), _axes(), GridFilterOptions(likelihood="cell"), gate_sigma=None
+    )
     var = f.cell_variance(None)
     d = f.spacing[1]
     np.testing.assert_allclose(var[..., 2], (300.0 * d) ** 2 / 12.0, rtol=1e-12)
@@ -154,7 +170,9 @@ def test_memory_estimate_refuses_before_allocating():
 
 def test_bad_inputs_name_the_parameter():
     f = GridBayesFilter(_model(), _axes())
-    with pytest.raises(ParameterError, match=r"z must be a measurement vector of length 3 \(got shape \(2,\)\)"):
+    with pytest.raises(
+        ParameterError, match=r"z must be a measurement vector of length 3 \(got shape \(2,\)\)"
+    ):
         f.update(np.zeros(2))
     with pytest.raises(ParameterError, match=r"dt must be > 0 and finite \(got -0.1\)"):
         f.predict(0.0, -0.1)
@@ -262,14 +280,23 @@ def test_compiled_kernels_equal_their_numpy_references():
         shifted, _ = shift_density(p, cells, [True, False])
         ref = LatticeBlur(f.shape, (True, False))(shifted, np.diag(2 * w))
         k = np.floor(cells)
-        got, before, after = translate_and_blur(p.reshape(-1), np.array(f.shape), k.astype(np.int64),
-                                                cells - k, w, np.array([True, False]))
+        got, before, after = translate_and_blur(
+            p.reshape(-1),
+            np.array(f.shape),
+            k.astype(np.int64),
+            cells - k,
+            w,
+            np.array([True, False]),
+        )
         np.testing.assert_allclose(got.reshape(f.shape) * after, ref, atol=1e-14)
-        assert before == pytest.approx(p.sum(), rel=1e-14) and after == pytest.approx(ref.sum(), rel=1e-14)
+        assert before == pytest.approx(p.sum(), rel=1e-14) and after == pytest.approx(
+            ref.sum(), rel=1e-14
+        )
 
 
-def _equal_tailed(nodes: np.ndarray, w: np.ndarray, d: float, period: float | None,
-                  centre: float, mass: float) -> tuple[float, float]:
+def _equal_tailed(
+    nodes: np.ndarray, w: np.ndarray, d: float, period: float | None, centre: float, mass: float
+) -> tuple[float, float]:
     """Equal-tailed interval of a piecewise-constant density on cells of width ``d``.
 
     On a periodic axis the circle is cut opposite ``centre`` (the circular
@@ -298,8 +325,11 @@ def _reference_estimate(f):
     p, n = f.posterior(), len(f.axes)
     nodes = [f.nodes(i) for i in range(n)]
     mode = np.array([nodes[i][j] for i, j in enumerate(np.unravel_index(np.argmax(p), f.shape))])
-    pairs = {(i, j): p.sum(axis=tuple(k for k in range(n) if k not in (i, j)))
-             for i in range(n) for j in range(i + 1, n)}
+    pairs = {
+        (i, j): p.sum(axis=tuple(k for k in range(n) if k not in (i, j)))
+        for i in range(n)
+        for j in range(i + 1, n)
+    }
     marg = [p.sum(axis=tuple(k for k in range(n) if k != i)) for i in range(n)]
     mean, lower, upper, dev = np.empty(n), np.empty(n), np.empty(n), []
     for i in range(n):
@@ -311,7 +341,9 @@ def _reference_estimate(f):
             ang = nodes[i] * (2 * np.pi / per)
             mean[i] = np.arctan2(w @ np.sin(ang), w @ np.cos(ang)) * per / (2 * np.pi)
             dev.append((nodes[i] - mean[i] + 0.5 * per) % per - 0.5 * per)
-        lower[i], upper[i] = _equal_tailed(nodes[i], w, f.spacing[i], per, mean[i], f.options.credible_mass)
+        lower[i], upper[i] = _equal_tailed(
+            nodes[i], w, f.spacing[i], per, mean[i], f.options.credible_mass
+        )
     cov = np.empty((n, n))
     for i in range(n):
         cov[i, i] = marg[i] @ dev[i] ** 2 + f.spacing[i] ** 2 / 12.0
@@ -326,10 +358,20 @@ def test_compiled_summary_equals_the_numpy_summary(dims):
     axes, periodic and bounded, a moving-grid offset and a mode across the periodic cut."""
     names = ("phi", "y", "g")[:dims]
     periods = (TWO_PI, None, None)[:dims]
-    axes = [GridAxis("phi", -np.pi, np.pi, 24, True), GridAxis("y", -1.0, 1.0, 17),
-            GridAxis("g", 0.0, 2.0, 9)][:dims]
-    model = StateSpaceModel(names, periods, lambda x, u, dt: x, lambda x, u: x[:, :1], np.eye(1),
-                            np.zeros(dims), translation=lambda u, dt: np.full(dims, 0.3))
+    axes = [
+        GridAxis("phi", -np.pi, np.pi, 24, True),
+        GridAxis("y", -1.0, 1.0, 17),
+        GridAxis("g", 0.0, 2.0, 9),
+    ][:dims]
+    model = StateSpaceModel(
+        names,
+        periods,
+        lambda x, u, dt: x,
+        lambda x, u: x[:, :1],
+        np.eye(1),
+        np.zeros(dims),
+        translation=lambda u, dt: np.full(dims, 0.3),
+    )
     f = GridBayesFilter(model, axes, GridFilterOptions(forecast="moving"))
     rng = np.random.default_rng(dims)
     for trial in range(3):
@@ -339,7 +381,9 @@ def test_compiled_summary_equals_the_numpy_summary(dims):
         f.set_log_prior(lp)
         f.predict(None, 1.0)  # moves the nodes by 0.3
         est = f.estimate()
-        for got, ref in zip((est.mode, est.mean, est.cov, est.lower, est.upper), _reference_estimate(f)):
+        for got, ref in zip(
+            (est.mode, est.mean, est.cov, est.lower, est.upper), _reference_estimate(f)
+        ):
             np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-12)
 
 
@@ -353,25 +397,52 @@ def test_compiled_gate_pvalue_equals_the_numpy_mixture(concentration):
     from workbench.estimation.protocol import ScreenedFilter
 
     def h(x, u):
-        out = np.stack([np.sin(x[:, 0]) + x[:, 1] * x[:, 2], 3.0 * x[:, 1] ** 2, np.cos(2 * x[:, 0]) * x[:, 2]],
-                       axis=1)
+        out = np.stack(
+            [
+                np.sin(x[:, 0]) + x[:, 1] * x[:, 2],
+                3.0 * x[:, 1] ** 2,
+                np.cos(2 * x[:, 0]) * x[:, 2],
+            ],
+            axis=1,
+        )
         out[(x[:, 1] > 0.6) & (x[:, 2] > 1.5)] = np.nan
         return out
 
-    model = StateSpaceModel(("phi", "y", "g"), (TWO_PI, None, None), lambda x, u, dt: x, h,
-                            np.diag([0.3, 0.5, 0.2]), np.zeros(3), translation=lambda u, dt: np.zeros(3))
-    axes = [GridAxis("phi", -np.pi, np.pi, 16, True), GridAxis("y", -1.0, 1.0, 11), GridAxis("g", 0.0, 2.0, 7)]
+    model = StateSpaceModel(
+        ("phi", "y", "g"),
+        (TWO_PI, None, None),
+        lambda x, u, dt: x,
+        h,
+        np.diag([0.3, 0.5, 0.2]),
+        np.zeros(3),
+        translation=lambda u, dt: np.zeros(3),
+    )
+    axes = [
+        GridAxis("phi", -np.pi, np.pi, 16, True),
+        GridAxis("y", -1.0, 1.0, 11),
+        GridAxis("g", 0.0, 2.0, 7),
+    ]
     f = GridBayesFilter(model, axes, GridFilterOptions(tempering=2.0))
     rng = np.random.default_rng(3)
     lp = rng.standard_normal(f.shape)
     if concentration:
-        lp -= concentration * ((f.points()[:, 0] - 0.4) ** 2 + (f.points()[:, 1] - 0.5) ** 2).reshape(f.shape) * 200
+        lp -= (
+            concentration
+            * ((f.points()[:, 0] - 0.4) ** 2 + (f.points()[:, 1] - 0.5) ** 2).reshape(f.shape)
+            * 200
+        )
     f.set_log_prior(lp)
     w, _, _ = f._predictive_mixture(None)
-    assert (w.size > 0.05 * f.posterior().size) == (not concentration)  # both branches of the reference
+    assert (w.size > 0.05 * f.posterior().size) == (
+        not concentration
+    )  # both branches of the reference
     for z in (np.array([0.3, 0.2, -0.4]), np.array([5.0, -2.0, 0.1])):
-        np.testing.assert_allclose(f.predictive_pvalue(z, None), ScreenedFilter.predictive_pvalue(f, z, None),
-                                   rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(
+            f.predictive_pvalue(z, None),
+            ScreenedFilter.predictive_pvalue(f, z, None),
+            rtol=1e-12,
+            atol=1e-300,
+        )
 
 
 @pytest.mark.parametrize("tempering", [1.0, 3.0])
@@ -379,14 +450,26 @@ def test_compiled_cell_likelihood_update_equals_the_log_domain_update(tempering)
     """The compiled update with ``likelihood="cell"`` equals the log-domain update through the
     numpy ``log_likelihood`` (``R`` plus the in-cell variance of ``h`` by ``np.gradient`` /
     wrapped differences), with a dropped channel and a NaN prediction region."""
+
     def h(x, u):
-        out = np.stack([2.0 * np.sin(x[:, 0]) * x[:, 1], np.cos(x[:, 0]) + x[:, 1] ** 2, 3.0 * x[:, 1]], axis=1)
+        out = np.stack(
+            [2.0 * np.sin(x[:, 0]) * x[:, 1], np.cos(x[:, 0]) + x[:, 1] ** 2, 3.0 * x[:, 1]], axis=1
+        )
         out[(x[:, 1] > 0.7) & (x[:, 0] > 2.0)] = np.nan
         return out
 
-    model = StateSpaceModel(("phi", "y"), (TWO_PI, None), lambda x, u, dt: x, h, np.diag([0.2, 0.4, 0.3]),
-                            np.zeros(2), translation=lambda u, dt: np.zeros(2))
-    f = GridBayesFilter(model, _axes(24, 15), GridFilterOptions(likelihood="cell", tempering=tempering))
+    model = StateSpaceModel(
+        ("phi", "y"),
+        (TWO_PI, None),
+        lambda x, u, dt: x,
+        h,
+        np.diag([0.2, 0.4, 0.3]),
+        np.zeros(2),
+        translation=lambda u, dt: np.zeros(2),
+    )
+    f = GridBayesFilter(
+        model, _axes(24, 15), GridFilterOptions(likelihood="cell", tempering=tempering)
+    )
     rng = np.random.default_rng(5)
     f.set_log_prior(np.log(rng.random(f.shape)))
     for z in (np.array([0.4, -0.3, 1.1]), np.array([0.1, np.nan, -0.5])):
@@ -395,8 +478,9 @@ def test_compiled_cell_likelihood_update_equals_the_log_domain_update(tempering)
         expected = f.log_p + np.where(np.isnan(ll), -np.inf, ll)
         expected = np.exp(expected - expected.max())
         f.update(z)
-        np.testing.assert_allclose(f.posterior(), expected / expected.sum(), rtol=1e-11, atol=1e-300)
-
+        np.testing.assert_allclose(
+            f.posterior(), expected / expected.sum(), rtol=1e-11, atol=1e-300
+        )
 
 
 def test_vectorised_exponential_is_within_one_ulp_of_libm():
@@ -408,8 +492,15 @@ def test_vectorised_exponential_is_within_one_ulp_of_libm():
 
     rng = np.random.default_rng(11)
     half = (np.arange(0, 1021) + 0.5) * np.log(2.0)
-    x = np.concatenate([-rng.random(20000) * -EXP_NORMAL, -rng.random(2000) * 2.0, -half[half < -EXP_NORMAL],
-                        -np.nextafter(half[half < -EXP_NORMAL], 0.0), [0.0, -0.0, -1e-300, EXP_NORMAL]])
+    x = np.concatenate(
+        [
+            -rng.random(20000) * -EXP_NORMAL,
+            -rng.random(2000) * 2.0,
+            -half[half < -EXP_NORMAL],
+            -np.nextafter(half[half < -EXP_NORMAL], 0.0),
+            [0.0, -0.0, -1e-300, EXP_NORMAL],
+        ]
+    )
     out = np.empty_like(x)
     exp_into(x, out, np.empty(x.size, np.int64))
     ref = np.exp(x)
@@ -449,9 +540,15 @@ def test_expanded_update_equals_the_numpy_update_with_h_formed():
         ll = -0.5 * np.sum(d * d * inv_r[channels], axis=-1)
         ll = np.where(np.isnan(ll) | (p == 0.0), -np.inf, ll)
         expected = p * np.exp(ll - ll.max())
-        q, total, c = bayes_update_expanded(p.reshape(-1), v, L, z, inv_r, channels.astype(np.int64))
-        assert c == pytest.approx(ll.max(), rel=1e-13) and total == pytest.approx(expected.sum(), rel=1e-12)
-        np.testing.assert_allclose(q.reshape(n_a, n_g), expected / expected.sum(), rtol=1e-11, atol=1e-300)
+        q, total, c = bayes_update_expanded(
+            p.reshape(-1), v, L, z, inv_r, channels.astype(np.int64)
+        )
+        assert c == pytest.approx(ll.max(), rel=1e-13) and total == pytest.approx(
+            expected.sum(), rel=1e-12
+        )
+        np.testing.assert_allclose(
+            q.reshape(n_a, n_g), expected / expected.sum(), rtol=1e-11, atol=1e-300
+        )
         assert np.all(q.reshape(n_a, n_g)[p == 0.0] == 0.0)
         if 0 in channels:
             assert np.all(q.reshape(n_a, n_g)[7] == 0.0)

@@ -33,8 +33,13 @@ def _run(system, seed=1):
 @pytest.fixture(scope="module")
 def translating():
     """Random walk with known drift, correlated measurement (A = 0: a translation)."""
-    return LinearGaussianSystem(A=np.zeros((2, 2)), B=np.eye(2), H=[[1.0, 0.5], [0.0, 1.0]],
-                                R=np.diag([0.04, 0.09]), q=[0.02, 0.01])
+    return LinearGaussianSystem(
+        A=np.zeros((2, 2)),
+        B=np.eye(2),
+        H=[[1.0, 0.5], [0.0, 1.0]],
+        R=np.diag([0.04, 0.09]),
+        q=[0.02, 0.01],
+    )
 
 
 def test_ukf_equals_kalman_to_roundoff(translating):
@@ -54,8 +59,9 @@ def test_grid_agrees_with_kalman_within_discretisation(translating, forecast):
     u, z, mk, Pk = _run(translating)
     axes = [GridAxis("x0", -3, 3, 241), GridAxis("x1", -3, 3, 241)]
     d = axes[0].spacing
-    g = GridBayesFilter(translating.model(), axes, GridFilterOptions(forecast=forecast),
-                        gate_sigma=None)
+    g = GridBayesFilter(
+        translating.model(), axes, GridFilterOptions(forecast=forecast), gate_sigma=None
+    )
     g.set_log_prior(multivariate_normal(X0, P0).logpdf(g.points()))
     for k in range(K):
         g.predict(u[k], DT)
@@ -65,7 +71,9 @@ def test_grid_agrees_with_kalman_within_discretisation(translating, forecast):
         if forecast == "moving":
             # no interpolation: only the cell-width floor d^2/12 on the variance
             np.testing.assert_allclose(e.mean, mk[k], atol=0.01 * sd.min())
-            np.testing.assert_allclose(e.cov, Pk[k] + np.eye(2) * d**2 / 12, atol=0.02 * Pk[k].max())
+            np.testing.assert_allclose(
+                e.cov, Pk[k] + np.eye(2) * d**2 / 12, atol=0.02 * Pk[k].max()
+            )
         else:
             # order-1 shifts diffuse by at most d^2/4 per step and axis, which the
             # measurements keep pulling back: mean within 0.1 sd, covariance within 10%
@@ -80,11 +88,13 @@ def test_grid_agrees_with_kalman_within_discretisation(translating, forecast):
 
 def test_grid_deposit_forecast_on_rotating_damped_system():
     """A != 0: no translation, the grid pushes mass forward by cloud-in-cell."""
-    system = LinearGaussianSystem(A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2),
-                                  H=[[1.0, 0.0]], R=[[0.05]], q=[0.02, 0.02])
+    system = LinearGaussianSystem(
+        A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2), H=[[1.0, 0.0]], R=[[0.05]], q=[0.02, 0.02]
+    )
     u, z, mk, Pk = _run(system, seed=3)
-    g = GridBayesFilter(system.model(), [GridAxis("x0", -3, 3, 201), GridAxis("x1", -3, 3, 201)],
-                        gate_sigma=None)
+    g = GridBayesFilter(
+        system.model(), [GridAxis("x0", -3, 3, 201), GridAxis("x1", -3, 3, 201)], gate_sigma=None
+    )
     g.set_log_prior(multivariate_normal(X0, P0).logpdf(g.points()))
     for k in range(K):
         g.predict(u[k], DT)
@@ -102,8 +112,9 @@ def test_particle_filters_agree_with_kalman_within_mc_error(translating, regular
     n = 4000
     opts = ParticleOptions(n_particles=n, resampling=scheme, regularise=regularise)
     rng = np.random.default_rng(7)
-    pf = ParticleFilter(translating.model(), rng.multivariate_normal(X0, P0, n), rng, opts,
-                        gate_sigma=None)
+    pf = ParticleFilter(
+        translating.model(), rng.multivariate_normal(X0, P0, n), rng, opts, gate_sigma=None
+    )
     # Monte Carlo standard error of a weighted mean is sd / sqrt(ESS), ESS >= N/2
     # between resamplings; 6 standard errors keeps the seeded run far from the edge.
     tol = 6.0 / np.sqrt(opts.ess_threshold * n)
@@ -122,15 +133,18 @@ def test_particle_filters_agree_with_kalman_within_mc_error(translating, regular
 def test_progressive_particle_filter_agrees_with_kalman_on_a_sharp_likelihood():
     """Measurement noise 100x below the prior spread: the bootstrap update collapses the
     cloud; progressive correction keeps the Kalman mean within Monte Carlo error."""
-    system = LinearGaussianSystem(A=np.zeros((2, 2)), B=np.eye(2), H=np.eye(2),
-                                  R=np.diag([1e-4, 1e-4]), q=[1e-3, 1e-3])
+    system = LinearGaussianSystem(
+        A=np.zeros((2, 2)), B=np.eye(2), H=np.eye(2), R=np.diag([1e-4, 1e-4]), q=[1e-3, 1e-3]
+    )
     rng = np.random.default_rng(21)
     u = np.zeros((10, 2))
     _, z = system.simulate(X0, u, DT, rng)
     mk, Pk = kalman_reference(system, X0, P0, u, z, DT)
     n = 2000
     opts = ParticleOptions(n_particles=n, regularise=True, progressive=True)
-    pf = ParticleFilter(system.model(), rng.multivariate_normal(X0, P0, n), rng, opts, gate_sigma=None)
+    pf = ParticleFilter(
+        system.model(), rng.multivariate_normal(X0, P0, n), rng, opts, gate_sigma=None
+    )
     for k in range(10):
         pf.predict(u[k], DT)
         pf.update(z[k])

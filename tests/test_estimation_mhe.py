@@ -14,8 +14,12 @@ import numpy as np
 import pytest
 
 from workbench.estimation import LinearGaussianSystem, StateSpaceModel, kalman_reference
-from workbench.estimation.mhe import (GridStartedMHE, MHEOptions, MovingHorizonEstimator,
-                                      SymbolicModel)
+from workbench.estimation.mhe import (
+    GridStartedMHE,
+    MHEOptions,
+    MovingHorizonEstimator,
+    SymbolicModel,
+)
 from workbench.params import ParameterError
 
 DT = 0.1
@@ -49,18 +53,30 @@ def _assert_kalman(mhe, u, z, mk, Pk):
 @pytest.fixture(scope="module")
 def translating():
     """Random walk with known drift, correlated measurement: a translation model."""
-    return LinearGaussianSystem(A=np.zeros((2, 2)), B=np.eye(2), H=[[1.0, 0.5], [0.0, 1.0]],
-                                R=np.diag([0.04, 0.09]), q=[0.02, 0.01])
+    return LinearGaussianSystem(
+        A=np.zeros((2, 2)),
+        B=np.eye(2),
+        H=[[1.0, 0.5], [0.0, 1.0]],
+        R=np.diag([0.04, 0.09]),
+        q=[0.02, 0.01],
+    )
 
 
-@pytest.mark.parametrize("horizon,solver", [(1, "sqpmethod"), (4, "sqpmethod"), (4, "ipopt"),
-                                            (K + 5, "sqpmethod")])
+@pytest.mark.parametrize(
+    "horizon,solver", [(1, "sqpmethod"), (4, "sqpmethod"), (4, "ipopt"), (K + 5, "sqpmethod")]
+)
 def test_mhe_equals_kalman_filter(translating, horizon, solver):
     """Every horizon: the EKF-carried arrival cost is the Kalman recursion on a linear model;
     horizon > K is the full-information estimator with the exact (prior) arrival cost."""
     u, z, mk, Pk = _run_kalman(translating)
-    f = MovingHorizonEstimator(translating.model(), X0, P0, SymbolicModel(_linear_h(translating)),
-                               options=MHEOptions(horizon=horizon, solver=solver), gate_sigma=None)
+    f = MovingHorizonEstimator(
+        translating.model(),
+        X0,
+        P0,
+        SymbolicModel(_linear_h(translating)),
+        options=MHEOptions(horizon=horizon, solver=solver),
+        gate_sigma=None,
+    )
     for k in range(K):
         f.predict(u[k], DT)
         assert f.update(z[k]).accepted
@@ -72,14 +88,17 @@ def test_mhe_equals_kalman_filter(translating, horizon, solver):
     assert c.n_solves == K and c.fallbacks == {} and sum(c.solver_status.values()) == K
     # 95% interval of the Gaussian marginal
     sd = np.sqrt(np.diag(Pk[-1]))
-    np.testing.assert_allclose(f.estimate().upper - f.estimate().lower, 2 * 1.959964 * sd, rtol=1e-6)
+    np.testing.assert_allclose(
+        f.estimate().upper - f.estimate().lower, 2 * 1.959964 * sd, rtol=1e-6
+    )
 
 
 def test_mhe_with_a_casadi_transition_equals_kalman_filter():
     """A rotating, damped system (no translation): the MHE uses the CasADi transition
     ``x' = F(dt) x + G(dt) u`` and its Jacobian in the arrival update."""
-    system = LinearGaussianSystem(A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2), H=[[1.0, 0.0]],
-                                  R=[[0.05]], q=[0.02, 0.02])
+    system = LinearGaussianSystem(
+        A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2), H=[[1.0, 0.0]], R=[[0.05]], q=[0.02, 0.02]
+    )
     u, z, mk, Pk = _run_kalman(system, seed=3)
     x = ca.SX.sym("x", 2)
     q = ca.SX.sym("q", 6)
@@ -90,23 +109,32 @@ def test_mhe_with_a_casadi_transition_equals_kalman_filter():
         return np.concatenate([F.ravel(order="F"), G @ np.atleast_1d(uk)])
 
     sym = SymbolicModel(_linear_h(system), transition=f, transition_parameters=params)
-    mhe = MovingHorizonEstimator(system.model(), X0, P0, sym, options=MHEOptions(horizon=5),
-                                 gate_sigma=None)
+    mhe = MovingHorizonEstimator(
+        system.model(), X0, P0, sym, options=MHEOptions(horizon=5), gate_sigma=None
+    )
     _assert_kalman(mhe, u, z, mk, Pk)
 
 
 def _cubic_model():
     """1-D random walk observed through z = x + 0.5 x^3 (nonlinear, monotone)."""
+
     def transition(x, u, dt):
         return x
 
     def measurement(x, u):
-        return x + 0.5 * x ** 3
+        return x + 0.5 * x**3
 
-    model = StateSpaceModel(("x",), (None,), transition, measurement, [[0.01]], [1e-4],
-                            translation=lambda u, dt: np.zeros(1))
+    model = StateSpaceModel(
+        ("x",),
+        (None,),
+        transition,
+        measurement,
+        [[0.01]],
+        [1e-4],
+        translation=lambda u, dt: np.zeros(1),
+    )
     xs = ca.SX.sym("x")
-    return model, SymbolicModel(ca.Function("h", [xs], [xs + 0.5 * xs ** 3]))
+    return model, SymbolicModel(ca.Function("h", [xs], [xs + 0.5 * xs**3]))
 
 
 def test_warm_start_is_the_previous_solution_shifted():
@@ -114,12 +142,18 @@ def test_warm_start_is_the_previous_solution_shifted():
     dropped once the window is full, plus the new node carried by the translation."""
     x = ca.SX.sym("x", 2)
     sym = SymbolicModel(ca.Function("h", [x], [ca.vertcat(ca.sin(x[0]) + x[1], x[0] * x[1])]))
-    model = StateSpaceModel(("a", "b"), (2 * np.pi, None), lambda x, u, dt: x + np.array(u) * dt,
-                            lambda x, u: np.column_stack([np.sin(x[:, 0]) + x[:, 1], x[:, 0] * x[:, 1]]),
-                            np.diag([1e-2, 1e-2]), [1e-3, 1e-3],
-                            translation=lambda u, dt: np.asarray(u, float) * dt)
-    mhe = MovingHorizonEstimator(model, [0.3, 0.5], np.diag([0.2, 0.2]), sym,
-                                 options=MHEOptions(horizon=4), gate_sigma=None)
+    model = StateSpaceModel(
+        ("a", "b"),
+        (2 * np.pi, None),
+        lambda x, u, dt: x + np.array(u) * dt,
+        lambda x, u: np.column_stack([np.sin(x[:, 0]) + x[:, 1], x[:, 0] * x[:, 1]]),
+        np.diag([1e-2, 1e-2]),
+        [1e-3, 1e-3],
+        translation=lambda u, dt: np.asarray(u, float) * dt,
+    )
+    mhe = MovingHorizonEstimator(
+        model, [0.3, 0.5], np.diag([0.2, 0.2]), sym, options=MHEOptions(horizon=4), gate_sigma=None
+    )
     rng = np.random.default_rng(0)
     truth = np.array([0.4, 0.6])
     u = np.array([1.0, -0.2])
@@ -151,21 +185,24 @@ def test_failed_solve_is_not_used_and_counted_with_its_fallback():
     model, sym = _cubic_model()
     opts = MHEOptions(horizon=5, max_iter=1, max_consecutive_failures=3)
     mhe = MovingHorizonEstimator(model, [-1.5], [[4.0]], sym, options=opts, gate_sigma=None)
-    z = np.array([1.0 + 0.5])           # x = 1 exactly
+    z = np.array([1.0 + 0.5])  # x = 1 exactly
     for k in range(3):
         mhe.predict(0.0, DT)
         before = mhe.estimate().mean.copy()
         mhe.update(z)
         if k < 2:
-            np.testing.assert_array_equal(mhe.estimate().mean, before)  # the failed iterate is not used
+            np.testing.assert_array_equal(
+                mhe.estimate().mean, before
+            )  # the failed iterate is not used
     c = mhe.counters
     assert c.n_solves == 3 and c.n_solver_success == 0
     assert sum(v for s, v in c.solver_status.items() if s != "Solve_Succeeded") == 3
     assert c.fallbacks == {"prediction": 2, "restart": 1}
     assert mhe.last_decrement > opts.decrement_tol
     # the same data with a normal iteration cap: converged and certified
-    good = MovingHorizonEstimator(model, [-1.5], [[4.0]], sym, options=MHEOptions(horizon=5),
-                                  gate_sigma=None)
+    good = MovingHorizonEstimator(
+        model, [-1.5], [[4.0]], sym, options=MHEOptions(horizon=5), gate_sigma=None
+    )
     for _ in range(3):
         good.predict(0.0, DT)
         good.update(z)
@@ -177,8 +214,15 @@ def test_nan_measurement_model_is_a_counted_failure():
     makes the solve fail; the estimator keeps running on its prediction."""
     xs = ca.SX.sym("x")
     sym = SymbolicModel(ca.Function("h", [xs], [ca.sqrt(xs)]))
-    model = StateSpaceModel(("x",), (None,), lambda x, u, dt: x, lambda x, u: np.sqrt(x),
-                            [[0.01]], [1e-4], translation=lambda u, dt: np.zeros(1))
+    model = StateSpaceModel(
+        ("x",),
+        (None,),
+        lambda x, u, dt: x,
+        lambda x, u: np.sqrt(x),
+        [[0.01]],
+        [1e-4],
+        translation=lambda u, dt: np.zeros(1),
+    )
     mhe = MovingHorizonEstimator(model, [-1.0], [[0.01]], sym, gate_sigma=None)
     mhe.predict(0.0, DT)
     mhe.update(np.array([1.0]))
@@ -189,11 +233,12 @@ def test_nan_measurement_model_is_a_counted_failure():
 def test_box_bounds_hold_and_channels_can_be_missing():
     """The prior box bounds the states; a NaN channel is left out of the window."""
     model, sym = _cubic_model()
-    mhe = MovingHorizonEstimator(model, [0.0], [[1.0]], sym, lower=[-0.5], upper=[0.8],
-                                 gate_sigma=None)
+    mhe = MovingHorizonEstimator(
+        model, [0.0], [[1.0]], sym, lower=[-0.5], upper=[0.8], gate_sigma=None
+    )
     for _ in range(4):
         mhe.predict(0.0, DT)
-        mhe.update(np.array([1.5]))      # x = 1 is outside the box: the estimate sits on it
+        mhe.update(np.array([1.5]))  # x = 1 is outside the box: the estimate sits on it
     assert mhe.estimate().mean[0] == pytest.approx(0.8, abs=1e-9)
     mhe.predict(0.0, DT)
     assert not mhe.update(np.array([np.nan])).accepted
@@ -221,23 +266,32 @@ def test_grid_started_mhe_hands_over_when_the_initialiser_is_concentrated(transl
     assert f.counters.n_update == K and f.counters.n_predict == K
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    (dict(P0=[[1.0, 2.0], [2.0, 1.0]]), "P0"),
-    (dict(x0=[0.0, np.nan]), "x0"),
-    (dict(lower=[0.0, 0.0], upper=[0.0, 1.0]), "lower"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(P0=[[1.0, 2.0], [2.0, 1.0]]), "P0"),
+        (dict(x0=[0.0, np.nan]), "x0"),
+        (dict(lower=[0.0, 0.0], upper=[0.0, 1.0]), "lower"),
+    ],
+)
 def test_bad_inputs_name_the_argument(translating, kwargs, match):
     args = dict(x0=X0, P0=P0)
     args.update(kwargs)
     x0, P0_ = args.pop("x0"), args.pop("P0")
     with pytest.raises(ParameterError, match=match):
-        MovingHorizonEstimator(translating.model(), x0, P0_, SymbolicModel(_linear_h(translating)),
-                               **args)
+        MovingHorizonEstimator(
+            translating.model(), x0, P0_, SymbolicModel(_linear_h(translating)), **args
+        )
 
 
-@pytest.mark.parametrize("kwargs,match", [(dict(horizon=0), "horizon"),
-                                          (dict(solver="newton"), "solver"),
-                                          (dict(decrement_tol=0.0), "decrement_tol")])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(horizon=0), "horizon"),
+        (dict(solver="newton"), "solver"),
+        (dict(decrement_tol=0.0), "decrement_tol"),
+    ],
+)
 def test_bad_options(kwargs, match):
     with pytest.raises(ParameterError, match=match):
         MHEOptions(**kwargs)
@@ -253,9 +307,16 @@ def test_factory_builds_both_registered_variants(translating):
     sym = SymbolicModel(_linear_h(translating))
     prior = GaussianPrior(X0, P0)
     cold = make_estimator("mhe-cold", translating.model(), prior, symbolic=sym, horizon=4)
-    started = make_estimator("mhe", translating.model(), prior, symbolic=sym, horizon=4,
-                             grid_size=(61, 61), grid_bounds=([-3.0, -3.0], [3.0, 3.0]),
-                             handover_sd=[0.3, 0.3])
+    started = make_estimator(
+        "mhe",
+        translating.model(),
+        prior,
+        symbolic=sym,
+        horizon=4,
+        grid_size=(61, 61),
+        grid_bounds=([-3.0, -3.0], [3.0, 3.0]),
+        handover_sd=[0.3, 0.3],
+    )
     for k in range(K):
         for f in (cold, started):
             f.predict(u[k], DT)
@@ -273,13 +334,15 @@ def test_factory_builds_both_registered_variants(translating):
 def test_model_without_casadi_parts_equals_kalman_filter():
     """Any StateSpaceModel: the measurement traced from its callable, the transition from its
     ``affine_transition`` (exact, no translation here) -- the Kalman filter to round-off."""
-    system = LinearGaussianSystem(A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2), H=[[1.0, 0.5]],
-                                  R=[[0.05]], q=[0.02, 0.02])
+    system = LinearGaussianSystem(
+        A=[[-0.2, 1.0], [-1.0, -0.2]], B=np.eye(2), H=[[1.0, 0.5]], R=[[0.05]], q=[0.02, 0.02]
+    )
     u, z, mk, Pk = _run_kalman(system, seed=4)
     sym = SymbolicModel.of_model(system.model())
     assert sym.traced == ("measurement",) and sym.n_transition_parameters == 6
-    mhe = MovingHorizonEstimator(system.model(), X0, P0, options=MHEOptions(horizon=5),
-                                 gate_sigma=None)
+    mhe = MovingHorizonEstimator(
+        system.model(), X0, P0, options=MHEOptions(horizon=5), gate_sigma=None
+    )
     _assert_kalman(mhe, u, z, mk, Pk)
 
 
@@ -302,8 +365,11 @@ def test_traced_transition_is_checked_and_untraceable_callables_are_refused():
     def drifting(x, u, dt):
         return x + (0.0 if u is None else u) * dt
 
-    mhe = MovingHorizonEstimator(StateSpaceModel(("x",), (None,), drifting, model.measurement,
-                                                 [[0.01]], [1e-4]), [0.0], [[1.0]])
+    mhe = MovingHorizonEstimator(
+        StateSpaceModel(("x",), (None,), drifting, model.measurement, [[0.01]], [1e-4]),
+        [0.0],
+        [[1.0]],
+    )
     mhe.predict(0.0, DT)  # u = 0 reads like u = None
     with pytest.raises(ParameterError, match=r"transition at this input differs .* depends on u"):
         mhe.predict(2.0, DT)
@@ -312,5 +378,6 @@ def test_traced_transition_is_checked_and_untraceable_callables_are_refused():
         return np.array([[float(x[0, 0])]])
 
     with pytest.raises(ParameterError, match="measurement cannot be traced"):
-        MovingHorizonEstimator(StateSpaceModel(("x",), (None,), drifting, opaque, [[0.01]],
-                                               [1e-4]), [0.0], [[1.0]])
+        MovingHorizonEstimator(
+            StateSpaceModel(("x",), (None,), drifting, opaque, [[0.01]], [1e-4]), [0.0], [[1.0]]
+        )

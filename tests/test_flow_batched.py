@@ -23,7 +23,9 @@ def batched(flow):
 
 
 def _states(rng, n, y_range=(-0.25, 0.15), phi_range=(-np.pi, np.pi), g_range=(0.02, 0.1)):
-    return np.column_stack([rng.uniform(*phi_range, n), rng.uniform(*y_range, n), rng.uniform(*g_range, n)])
+    return np.column_stack(
+        [rng.uniform(*phi_range, n), rng.uniform(*y_range, n), rng.uniform(*g_range, n)]
+    )
 
 
 def _row_relative(a, b):
@@ -56,7 +58,11 @@ def test_batched_h_equals_the_numpy_flow_path(flow, batched):
 
 
 def test_batched_h_on_a_grid_equals_the_flow_grid_path(flow, batched):
-    phi, y_v, gamma = np.linspace(-3.1, 3.0, 7), np.linspace(-0.24, 0.14, 5), np.linspace(0.02, 0.1, 4)
+    phi, y_v, gamma = (
+        np.linspace(-3.1, 3.0, 7),
+        np.linspace(-0.24, 0.14, 5),
+        np.linspace(0.02, 0.1, 4),
+    )
     ref = flow.pressure_differences_on_grid(phi, y_v, gamma, 0.07)
     got = batched.on_grid(phi, y_v, gamma, 0.07)
     assert got.shape == ref.shape == (7, 5, 4, 3)
@@ -74,8 +80,10 @@ def test_heave_variant_equals_casadi(flow):
 def test_a_sensor_on_a_vortex_core_is_nan(flow, batched):
     """A street vortex placed exactly on a sensor makes its differences non-finite: NaN."""
     zeta, _, _ = flow.street_vortices(0.0, 0.0, 0.0)
-    s = complex(flow._zeta_sensors[1])  # circle-plane sensor; street frame = circle plane at alpha = 0
-    x_v, y_v = s.real, s.imag            # primary vortex on sensor 1
+    s = complex(
+        flow._zeta_sensors[1]
+    )  # circle-plane sensor; street frame = circle plane at alpha = 0
+    x_v, y_v = s.real, s.imag  # primary vortex on sensor 1
     phi = 2 * np.pi * x_v / flow.spacing
     out = batched(np.array([[phi, y_v, 0.06], [0.3, -0.05, 0.06]]), 0.0)
     assert np.isnan(out[0]).any() and np.all(np.isfinite(out[1]))
@@ -93,9 +101,14 @@ def test_kernel_of_a_generic_function_matches_casadi_with_every_level():
     and outputs at every level, against CasADi's evaluation."""
     a, x, g = ca.SX.sym("a"), ca.SX.sym("x", 2), ca.SX.sym("g")
     arg = 0.7 * a - 1.3 * x[0] + 2.0
-    y = ca.vertcat(ca.sin(arg) * ca.cos(arg + 0.5 * x[1]), ca.tanh(a - x[1]) / ca.cosh(3 * x[1] + a),
-                   ca.exp(a + x[0]) - ca.sinh(x[0] - a), ca.if_else(x[0] > a, g * g, ca.fmin(g, x[1])),
-                   ca.atan2(x[1], g + 2.0) + ca.sqrt(a * a + 1.0), a * 3.0)
+    y = ca.vertcat(
+        ca.sin(arg) * ca.cos(arg + 0.5 * x[1]),
+        ca.tanh(a - x[1]) / ca.cosh(3 * x[1] + a),
+        ca.exp(a + x[0]) - ca.sinh(x[0] - a),
+        ca.if_else(x[0] > a, g * g, ca.fmin(g, x[1])),
+        ca.atan2(x[1], g + 2.0) + ca.sqrt(a * a + 1.0),
+        a * 3.0,
+    )
     f = ca.Function("f", [a, x, g], [y], ["a", "x", "g"], ["y"])
     k = batch_kernel(f, {"a": "shared", "x": ("point", "point"), "g": "inner"})
     rng = np.random.default_rng(6)

@@ -16,8 +16,9 @@ STATE = (0.7, -0.06, 0.0605, 0.08)
 
 
 def test_zero_heave_is_the_dissertation_model():
-    np.testing.assert_array_equal(MODEL.pressure_differences(*STATE, y_v_dot=0.0),
-                                  MODEL.pressure_differences(*STATE))
+    np.testing.assert_array_equal(
+        MODEL.pressure_differences(*STATE, y_v_dot=0.0), MODEL.pressure_differences(*STATE)
+    )
 
 
 @pytest.mark.parametrize("y_dot", [-0.13, 0.05, 0.13])
@@ -27,10 +28,14 @@ def test_without_street_heave_is_a_rotated_faster_stream(y_dot):
     u_rel = math.hypot(MODEL.U, y_dot)
     other = FoilInStreet(U=u_rel)
     alpha_eff = alpha + math.atan2(y_dot, MODEL.U)
-    np.testing.assert_allclose(MODEL.sensor_pressures(0.3, -0.1, 0.0, alpha, y_v_dot=y_dot),
-                               other.sensor_pressures(0.3, -0.1, 0.0, alpha_eff), rtol=1e-12)
+    np.testing.assert_allclose(
+        MODEL.sensor_pressures(0.3, -0.1, 0.0, alpha, y_v_dot=y_dot),
+        other.sensor_pressures(0.3, -0.1, 0.0, alpha_eff),
+        rtol=1e-12,
+    )
     assert float(MODEL.circulation(0.3, -0.1, 0.0, alpha, y_v_dot=y_dot)) == pytest.approx(
-        -4 * math.pi * u_rel * MODEL.foil.r0 * math.sin(alpha_eff), rel=1e-12)
+        -4 * math.pi * u_rel * MODEL.foil.r0 * math.sin(alpha_eff), rel=1e-12
+    )
 
 
 @pytest.mark.parametrize("y_dot", [-0.1, 0.12])
@@ -40,7 +45,10 @@ def test_heave_keeps_the_streamline_and_the_kutta_condition(y_dot):
     zeta = f.zeta0 + f.r0 * np.exp(1j * theta)
     w = MODEL.conjugate_velocity_circle_plane(zeta, *STATE, y_v_dot=y_dot)
     assert np.max(np.abs((w * np.exp(1j * theta)).real)) / MODEL.U < 1e-12
-    assert abs(complex(MODEL.conjugate_velocity_circle_plane(f.zeta_te, *STATE, y_v_dot=y_dot))) < 1e-15
+    assert (
+        abs(complex(MODEL.conjugate_velocity_circle_plane(f.zeta_te, *STATE, y_v_dot=y_dot)))
+        < 1e-15
+    )
 
 
 def test_heave_measurement_function_and_jacobian():
@@ -50,14 +58,18 @@ def test_heave_measurement_function_and_jacobian():
     x = np.array(STATE[:3])
     for y_dot in (0.0, 0.1):
         dp = np.asarray(H(x=x, alpha=STATE[3], y_v_dot=y_dot)["dp"]).ravel()
-        np.testing.assert_allclose(dp, MODEL.pressure_differences(*STATE, y_v_dot=y_dot), rtol=1e-12)
+        np.testing.assert_allclose(
+            dp, MODEL.pressure_differences(*STATE, y_v_dot=y_dot), rtol=1e-12
+        )
     jac = np.asarray(J(x=x, alpha=STATE[3], y_v_dot=0.1)["dp_dx"])
     fd = np.empty_like(jac)
     for k, hk in enumerate((1e-6, 1e-7, 1e-7)):
         e = np.zeros(3)
         e[k] = hk
-        fd[:, k] = (MODEL.pressure_differences(*(x + e), STATE[3], y_v_dot=0.1)
-                    - MODEL.pressure_differences(*(x - e), STATE[3], y_v_dot=0.1)) / (2 * hk)
+        fd[:, k] = (
+            MODEL.pressure_differences(*(x + e), STATE[3], y_v_dot=0.1)
+            - MODEL.pressure_differences(*(x - e), STATE[3], y_v_dot=0.1)
+        ) / (2 * hk)
     np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(jac)))
 
 
@@ -66,12 +78,14 @@ def test_heave_grid_and_foil_plane_paths_agree():
     y_v = np.linspace(-0.2, 0.05, 4)
     gamma = np.array([0.03, 0.06])
     grid = MODEL.pressure_differences_on_grid(phi, y_v, gamma, 0.05, y_v_dot=-0.08)
-    full = MODEL.pressure_differences(phi[:, None, None], y_v[None, :, None], gamma[None, None, :],
-                                      0.05, y_v_dot=-0.08)
+    full = MODEL.pressure_differences(
+        phi[:, None, None], y_v[None, :, None], gamma[None, None, :], 0.05, y_v_dot=-0.08
+    )
     np.testing.assert_allclose(grid, full, rtol=1e-10, atol=1e-10)
     p = MODEL.pressure(MODEL.sensors, *STATE, y_v_dot=0.09)
-    np.testing.assert_allclose(MODEL.pressure_differences(*STATE, y_v_dot=0.09), p[:-1] - p[1:],
-                               rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(
+        MODEL.pressure_differences(*STATE, y_v_dot=0.09), p[:-1] - p[1:], rtol=1e-9, atol=1e-10
+    )
 
 
 def test_heave_effect_is_large_during_tracking():

@@ -42,7 +42,11 @@ exterior = st.tuples(st.floats(1.0 + 1e-6, 30.0), st.floats(-math.pi, math.pi))
 @given(exterior)
 def test_inverse_of_forward_is_identity_outside_the_circle(p):
     ratio, theta = p
-    zeta = FOIL.circle_point(theta) if ratio == 1.0 else FOIL.zeta0 + Complex.polar(ratio * FOIL.r0, theta)
+    zeta = (
+        FOIL.circle_point(theta)
+        if ratio == 1.0
+        else FOIL.zeta0 + Complex.polar(ratio * FOIL.r0, theta)
+    )
     z = FOIL.to_foil_plane(zeta)
     back = FOIL.to_circle_plane(z)
     err = abs(complex(back.to_numpy()) - complex(zeta.to_numpy()))
@@ -56,7 +60,10 @@ def test_inverse_of_forward_is_identity_outside_the_circle(p):
 def test_forward_of_inverse_is_identity_and_exterior_root(x, y):
     z = Complex(x, y)
     zeta = FOIL.to_circle_plane(z)
-    assert abs(complex(FOIL.to_foil_plane(zeta).to_numpy()) - complex(x, y)) < 1e-14 * (1 + math.hypot(x, y)) + 1e-16
+    assert (
+        abs(complex(FOIL.to_foil_plane(zeta).to_numpy()) - complex(x, y))
+        < 1e-14 * (1 + math.hypot(x, y)) + 1e-16
+    )
     assert float(zeta.abs()) >= FOIL.c * (1 - 1e-12)
 
 
@@ -65,14 +72,14 @@ def test_eq_5_14_as_printed_is_wrong():
     z = np.array([0.3 + 0.1j, -0.2 + 0.05j, 0.0 + 0.2j])
 
     def printed(z):
-        return 0.5 * (z + np.sign(z.real) * np.sqrt(z * z - 4 * FOIL.r0 ** 2))
+        return 0.5 * (z + np.sign(z.real) * np.sqrt(z * z - 4 * FOIL.r0**2))
 
     zeta_printed = printed(z)
-    resid_printed = np.abs(zeta_printed + FOIL.c ** 2 / zeta_printed - z)
-    assert np.all(resid_printed[:2] > 1e-4)           # wrong constant: not an inverse at all
+    resid_printed = np.abs(zeta_printed + FOIL.c**2 / zeta_printed - z)
+    assert np.all(resid_printed[:2] > 1e-4)  # wrong constant: not an inverse at all
     assert zeta_printed[2] == pytest.approx(z[2] / 2)  # sgn(0) = 0 returns z/2
     ours = FOIL.to_circle_plane(Complex.from_complex(z)).to_numpy()
-    assert np.max(np.abs(ours + FOIL.c ** 2 / ours - z)) < 1e-15
+    assert np.max(np.abs(ours + FOIL.c**2 / ours - z)) < 1e-15
 
 
 def test_map_derivative_matches_ad():
@@ -88,7 +95,7 @@ def test_map_derivative_matches_ad():
 def test_surface_and_landmarks():
     z = FOIL.surface(400)
     assert z.shape == (400,)
-    assert z[0] == pytest.approx(2 * FOIL.c)           # trailing edge first
+    assert z[0] == pytest.approx(2 * FOIL.c)  # trailing edge first
     assert np.max(z.real) == pytest.approx(2 * FOIL.c, rel=1e-12)
     assert np.min(z.real) == pytest.approx(FOIL.z_le, rel=1e-5)
     np.testing.assert_allclose(np.sort(z.imag[1:200]), np.sort(-z.imag[201:][::-1]), atol=1e-15)
@@ -99,12 +106,15 @@ def test_surface_and_landmarks():
     assert zz.imag > 0
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"chord": -0.1}, r"chord must be > 0 and finite \(got -0.1\)"),
-    ({"thickness": 0.0}, r"thickness must be > 0 and finite \(got 0.0\)"),
-    ({"thickness": 0.2}, r"thickness must be < chord \(got thickness=0.2, chord=0.15\)"),
-    ({"chord": float("nan")}, r"chord must be > 0 and finite \(got nan\)"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"chord": -0.1}, r"chord must be > 0 and finite \(got -0.1\)"),
+        ({"thickness": 0.0}, r"thickness must be > 0 and finite \(got 0.0\)"),
+        ({"thickness": 0.2}, r"thickness must be < chord \(got thickness=0.2, chord=0.15\)"),
+        ({"chord": float("nan")}, r"chord must be > 0 and finite \(got nan\)"),
+    ],
+)
 def test_invalid_geometry(kwargs, match):
     with pytest.raises(ParameterError, match=match):
         JoukowskiFoil(**kwargs)

@@ -26,8 +26,10 @@ def random_states(n, seed=RNG_SEED, min_clearance=0.03):
         alpha = rng.uniform(-0.3, 0.3)
         _, z, _ = MODEL.street_vortices(phi, y_v, alpha)
         surf = MODEL.surface(400)
-        if MODEL.clearance(phi, y_v, alpha) > min_clearance and \
-                np.min(np.abs(z[:, None] - surf[None, :])) > min_clearance:
+        if (
+            MODEL.clearance(phi, y_v, alpha) > min_clearance
+            and np.min(np.abs(z[:, None] - surf[None, :])) > min_clearance
+        ):
             out.append((phi, y_v, gamma, alpha))
     return out
 
@@ -35,7 +37,7 @@ def random_states(n, seed=RNG_SEED, min_clearance=0.03):
 def unit_tangent(model, theta):
     f = model.foil
     zeta = f.zeta0 + f.r0 * np.exp(1j * theta)
-    dz = (1 - f.c ** 2 / zeta ** 2) * 1j * f.r0 * np.exp(1j * theta)
+    dz = (1 - f.c**2 / zeta**2) * 1j * f.r0 * np.exp(1j * theta)
     return dz / np.abs(dz)
 
 
@@ -52,8 +54,14 @@ def test_foil_surface_is_a_streamline(state):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.floats(-np.pi, np.pi), st.floats(0.12, 0.5), st.floats(-0.1, 0.1), st.floats(-0.3, 0.3),
-       st.floats(0.05, 0.3), st.floats(0.005, 0.04))
+@given(
+    st.floats(-np.pi, np.pi),
+    st.floats(0.12, 0.5),
+    st.floats(-0.1, 0.1),
+    st.floats(-0.3, 0.3),
+    st.floats(0.05, 0.3),
+    st.floats(0.005, 0.04),
+)
 def test_streamline_for_any_geometry(phi, y_v, gamma, alpha, chord, t_frac_chord):
     model = FoilInStreet(chord=chord, thickness=t_frac_chord * chord * 4, U=0.2, spacing=0.8)
     theta = np.linspace(0.05, 2 * np.pi - 0.05, 50)
@@ -72,8 +80,9 @@ def test_kutta_condition_and_closed_form_vs_numerical_root(state):
     phi, y_v, gamma, alpha = state
     gamma_c = MODEL.circulation(*state)
     gamma_c0 = float(MODEL.circulation(phi, y_v, gamma, alpha))
-    wt_without = MODEL.conjugate_velocity_circle_plane(f.zeta_te, *state) \
-        + 1j * gamma_c0 / (2 * math.pi * (f.zeta_te - f.zeta0))
+    wt_without = MODEL.conjugate_velocity_circle_plane(f.zeta_te, *state) + 1j * gamma_c0 / (
+        2 * math.pi * (f.zeta_te - f.zeta0)
+    )
 
     def u_theta(gam):  # Eq. 5.15 at the trailing edge, theta_TE = 0
         w = wt_without - 1j * gam / (2 * math.pi * (f.zeta_te - f.zeta0))
@@ -93,11 +102,25 @@ def eq_5_16_as_printed(model, phi, y_v, gamma, alpha):
     z0, r0, e = f.zeta0, f.r0, np.exp
     cot = lambda x: np.cos(x) / np.sin(x)
     k = np.pi / a
-    A1 = e(1j * (alpha - 2 * th0)) * cot(k * e(1j * alpha) * (np.conj(z0) - np.conj(zeta_v) + r0 * e(-1j * th0)))
-    A2 = e(-1j * alpha) * cot(k * (a / 2 + 1j * h - e(-1j * alpha) * (z0 - zeta_v + r0 * e(1j * th0))))
+    A1 = e(1j * (alpha - 2 * th0)) * cot(
+        k * e(1j * alpha) * (np.conj(z0) - np.conj(zeta_v) + r0 * e(-1j * th0))
+    )
+    A2 = e(-1j * alpha) * cot(
+        k * (a / 2 + 1j * h - e(-1j * alpha) * (z0 - zeta_v + r0 * e(1j * th0)))
+    )
     A3 = e(-1j * alpha) * cot(k * e(-1j * alpha) * (z0 - zeta_v + r0 * e(1j * th0)))
-    A4 = e(1j * (alpha - 2 * th0)) * cot(k * (-a / 2 + 1j * h + e(1j * alpha) * (np.conj(z0) - np.conj(zeta_v) + r0 * e(-1j * th0))))
-    return 2 * r0 * np.pi * ((1j * gamma * e(1j * th0) / (2 * a) * (A1 + A2 + A3 - A4)).imag + 2 * model.U * np.sin(th0))
+    A4 = e(1j * (alpha - 2 * th0)) * cot(
+        k * (-a / 2 + 1j * h + e(1j * alpha) * (np.conj(z0) - np.conj(zeta_v) + r0 * e(-1j * th0)))
+    )
+    return (
+        2
+        * r0
+        * np.pi
+        * (
+            (1j * gamma * e(1j * th0) / (2 * a) * (A1 + A2 + A3 - A4)).imag
+            + 2 * model.U * np.sin(th0)
+        )
+    )
 
 
 def test_eq_5_16_as_printed_vs_corrected():
@@ -106,10 +129,12 @@ def test_eq_5_16_as_printed_vs_corrected():
     for alpha in (0.0, 0.15):
         # gamma = 0: printed and corrected agree (classical Joukowski value)
         assert eq_5_16_as_printed(MODEL, phi, y_v, 0.0, alpha) == pytest.approx(
-            float(MODEL.circulation(phi, y_v, 0.0, alpha)), rel=1e-12, abs=1e-18)
+            float(MODEL.circulation(phi, y_v, 0.0, alpha)), rel=1e-12, abs=1e-18
+        )
     # alpha = 0 with the printed street sign: ours with -gamma equals the printed form
     assert eq_5_16_as_printed(MODEL, phi, y_v, GAMMA, 0.0) == pytest.approx(
-        float(MODEL.circulation(phi, y_v, -GAMMA, 0.0)), rel=1e-12)
+        float(MODEL.circulation(phi, y_v, -GAMMA, 0.0)), rel=1e-12
+    )
     # alpha != 0: the printed street terms are evaluated off the trailing edge
     printed = eq_5_16_as_printed(MODEL, phi, y_v, GAMMA, 0.15)
     ours = float(MODEL.circulation(phi, y_v, -GAMMA, 0.15))
@@ -119,7 +144,9 @@ def test_eq_5_16_as_printed_vs_corrected():
 @pytest.mark.parametrize("alpha", [-0.2, 0.0, 0.05, 0.3])
 def test_zero_street_gives_classical_joukowski_circulation(alpha):
     gam = float(MODEL.circulation(1.0, -0.1, 0.0, alpha))
-    assert gam == pytest.approx(-4 * math.pi * MODEL.U * MODEL.foil.r0 * math.sin(alpha), rel=1e-13, abs=1e-18)
+    assert gam == pytest.approx(
+        -4 * math.pi * MODEL.U * MODEL.foil.r0 * math.sin(alpha), rel=1e-13, abs=1e-18
+    )
 
 
 def test_far_field_tends_to_freestream_with_bound_vortex_decay():
@@ -136,7 +163,7 @@ def test_far_field_tends_to_freestream_with_bound_vortex_decay():
         z = r * np.exp(1j * (np.pi / 2 - alpha + 0.3))  # far above the street
         w = complex(MODEL.conjugate_velocity(z, phi, y_v, gamma, alpha))
         errs.append(abs(w - w_inf) / MODEL.U)
-        second.append(abs(w - w_inf + 1j * gam_c / (2 * np.pi * z)) * r ** 2)
+        second.append(abs(w - w_inf + 1j * gam_c / (2 * np.pi * z)) * r**2)
     assert errs[-1] < 2e-4 and all(e1 > e2 for e1, e2 in zip(errs, errs[1:]))
     # the remainder is O(1/r^2): r^2 * remainder settles to a constant
     np.testing.assert_allclose(second[2:], second[-1], rtol=0.05)
@@ -181,14 +208,16 @@ def test_vortex_inside_the_circle_is_reported():
     # the surface is still a streamline, but the bound circulation no longer equals the
     # circulation about the foil: the inside vortex's image lies in the flow
     gam_c = float(MODEL.circulation(phi, y_v, GAMMA, alpha))
-    val = contour_circulation(MODEL, 0.0, 0.6 * MODEL.foil.measured_chord, (phi, y_v, GAMMA, alpha), n=1024)
+    val = contour_circulation(
+        MODEL, 0.0, 0.6 * MODEL.foil.measured_chord, (phi, y_v, GAMMA, alpha), n=1024
+    )
     assert abs(val.real - gam_c) > 0.5 * GAMMA
 
 
 def test_stagnation_pressure_without_street():
     z = MODEL.surface(4000)
     p = MODEL.pressure(z, 0.0, 0.0, 0.0, 0.0)
-    assert np.max(p) == pytest.approx(0.5 * MODEL.rho * MODEL.U ** 2, rel=1e-5)
+    assert np.max(p) == pytest.approx(0.5 * MODEL.rho * MODEL.U**2, rel=1e-5)
     assert float(MODEL.pressure(1e3 + 1e3j, 0.0, 0.0, 0.0, 0.0)) == pytest.approx(0.0, abs=1e-6)
 
 
@@ -220,14 +249,20 @@ def test_casadi_measurement_and_jacobian():
     for phi, y_v, gamma, alpha in random_states(4, seed=5):
         x = np.array([phi, y_v, gamma])
         dp = np.asarray(H(x=x, alpha=alpha)["dp"]).ravel()
-        np.testing.assert_allclose(dp, MODEL.pressure_differences(phi, y_v, gamma, alpha), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            dp, MODEL.pressure_differences(phi, y_v, gamma, alpha), rtol=1e-12, atol=1e-12
+        )
         jac = np.asarray(J(x=x, alpha=alpha)["dp_dx"])
         fd = np.empty_like(jac)
-        for k, hk in enumerate((1e-6, 1e-7, 1e-7)):  # central differences, steps ~ 1e-5 of the scales
+        for k, hk in enumerate(
+            (1e-6, 1e-7, 1e-7)
+        ):  # central differences, steps ~ 1e-5 of the scales
             e = np.zeros(3)
             e[k] = hk
-            fd[:, k] = (MODEL.pressure_differences(*(x + e), alpha)
-                        - MODEL.pressure_differences(*(x - e), alpha)) / (2 * hk)
+            fd[:, k] = (
+                MODEL.pressure_differences(*(x + e), alpha)
+                - MODEL.pressure_differences(*(x - e), alpha)
+            ) / (2 * hk)
         np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(jac)))
 
 
@@ -240,7 +275,9 @@ def test_casadi_velocity_function_matches_numpy():
     assert float(out["u"]) == pytest.approx(w.real, rel=1e-13)
     assert float(out["v"]) == pytest.approx(-w.imag, rel=1e-13)
     G = MODEL.circulation_function()
-    assert float(G(x=state[:3], alpha=state[3])["Gamma_C"]) == pytest.approx(float(MODEL.circulation(*state)), rel=1e-13)
+    assert float(G(x=state[:3], alpha=state[3])["Gamma_C"]) == pytest.approx(
+        float(MODEL.circulation(*state)), rel=1e-13
+    )
 
 
 def test_grid_equals_pointwise():
@@ -253,7 +290,9 @@ def test_grid_equals_pointwise():
     for i, j, k in [(0, 0, 0), (3, 2, 1), (6, 4, 3), (2, 1, 2)]:
         ref = np.asarray(H(x=[phi[i], y_v[j], gamma[k]], alpha=0.07)["dp"]).ravel()
         np.testing.assert_allclose(grid[i, j, k], ref, rtol=1e-10, atol=1e-10)
-    full = MODEL.pressure_differences(phi[:, None, None], y_v[None, :, None], gamma[None, None, :], 0.07)
+    full = MODEL.pressure_differences(
+        phi[:, None, None], y_v[None, :, None], gamma[None, None, :], 0.07
+    )
     np.testing.assert_allclose(grid, full, rtol=1e-10, atol=1e-10)
 
 
@@ -275,7 +314,9 @@ def test_inputs_rejected_with_clear_messages():
         FoilInStreet(sensors=[MODEL.sensors[0], MODEL.surface(8)[0]])
     with pytest.raises(ParameterError, match=r"at least 2"):
         FoilInStreet(sensors=[MODEL.sensors[0]])
-    with pytest.raises(ParameterError, match=r"U must be > 0 and finite \(got -0.15\); U is the freestream speed"):
+    with pytest.raises(
+        ParameterError, match=r"U must be > 0 and finite \(got -0.15\); U is the freestream speed"
+    ):
         FoilInStreet(U=-0.15)
     with pytest.raises(ParameterError, match=r"U must be a real number \(got '0.15'\)"):
         FoilInStreet(U="0.15")
@@ -301,7 +342,7 @@ def test_trailing_edge_limit_is_continuous():
     theta = np.array([0.0, 1e-3, -1e-3])
     f = MODEL.foil
     zeta = f.zeta0 + f.r0 * np.exp(1j * theta)
-    z = zeta + f.c ** 2 / zeta
+    z = zeta + f.c**2 / zeta
     w = MODEL.conjugate_velocity(z, *state)
     assert abs(w[0] - 0.5 * (w[1] + w[2])) < 1e-5 * abs(w[0])
     assert np.all(np.isfinite(w))
@@ -339,8 +380,8 @@ def test_surface_pressure_force_is_kutta_joukowski_lift(alpha):
     n = 2048
     theta = 2 * np.pi * np.arange(n) / n
     zeta = f.zeta0 + f.r0 * np.exp(1j * theta)
-    z = zeta + f.c ** 2 / zeta
-    dz = (1 - f.c ** 2 / zeta ** 2) * 1j * f.r0 * np.exp(1j * theta) * (2 * np.pi / n)
+    z = zeta + f.c**2 / zeta
+    dz = (1 - f.c**2 / zeta**2) * 1j * f.r0 * np.exp(1j * theta) * (2 * np.pi / n)
     p = MODEL.pressure(z, 0.0, 0.0, 0.0, alpha)
     force = 1j * np.sum(p * dz)  # F = -∮ p n ds with n ds = -j dz (anticlockwise contour)
     e_flow = np.exp(1j * alpha)  # freestream direction in the foil frame
@@ -352,9 +393,18 @@ def test_surface_pressure_force_is_kutta_joukowski_lift(alpha):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.floats(-np.pi, np.pi), st.floats(-0.4, 0.3), st.floats(-0.1, 0.1), st.floats(-0.3, 0.3),
-       st.floats(0.08, 0.3), st.floats(0.03, 0.25), st.floats(0.3, 1.2))
-def test_foil_plane_streamline_for_any_geometry_and_state(phi, y_v, gamma, alpha, chord, t_over_c, a):
+@given(
+    st.floats(-np.pi, np.pi),
+    st.floats(-0.4, 0.3),
+    st.floats(-0.1, 0.1),
+    st.floats(-0.3, 0.3),
+    st.floats(0.08, 0.3),
+    st.floats(0.03, 0.25),
+    st.floats(0.3, 1.2),
+)
+def test_foil_plane_streamline_for_any_geometry_and_state(
+    phi, y_v, gamma, alpha, chord, t_over_c, a
+):
     from hypothesis import assume
 
     model = FoilInStreet(chord=chord, thickness=t_over_c * chord, U=0.12, spacing=a)
@@ -378,7 +428,10 @@ def test_streamline_kutta_and_vortex_circulation_dense():
     for state in random_states(300, seed=99):
         w = MODEL.conjugate_velocity(z, *state)
         worst[0] = max(worst[0], np.max(np.abs((w[1:] * t).imag)) / MODEL.U)
-        worst[1] = max(worst[1], abs(complex(MODEL.conjugate_velocity_circle_plane(f.zeta_te, *state))) / MODEL.U)
+        worst[1] = max(
+            worst[1],
+            abs(complex(MODEL.conjugate_velocity_circle_plane(f.zeta_te, *state))) / MODEL.U,
+        )
         zeta_k, z_k, sign = MODEL.street_vortices(state[0], state[1], state[3], n_periods=0)
         for zk, sk, zetak in zip(z_k, sign, zeta_k):
             if abs(zetak - f.zeta0) > f.r0 + 0.03:

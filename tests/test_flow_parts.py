@@ -22,7 +22,7 @@ def test_eq_2_3_is_eq_5_2_at_the_origin():
     U, r0, gam = 0.15, 0.05, -0.02
     ours = lifting_cylinder_conjugate_velocity(zeta, 0.0, r0, U, 0.0, gam).to_numpy()
     z = zeta.to_numpy()
-    eq_2_3 = U - U * r0 ** 2 / z ** 2 - 1j * gam / (2 * math.pi * z)
+    eq_2_3 = U - U * r0**2 / z**2 - 1j * gam / (2 * math.pi * z)
     np.testing.assert_allclose(ours, eq_2_3, rtol=1e-14)
 
 
@@ -33,8 +33,9 @@ def test_uniform_flow_is_the_circle_theorem_of_the_stream(alpha, re0, im0, r0):
     zeta = Complex.from_complex(zeta0 + r0 * np.array([1.5 + 0.3j, -2.0 + 1.0j, 0.1 - 3.0j]))
     stream = Complex.polar(0.15, -alpha)
     via_theorem = bounded_conjugate_velocity(lambda q: stream + 0.0 * q, zeta, zeta0, r0).to_numpy()
-    np.testing.assert_allclose(uniform_flow_past_cylinder(zeta, zeta0, r0, 0.15, alpha).to_numpy(),
-                               via_theorem, rtol=1e-13)
+    np.testing.assert_allclose(
+        uniform_flow_past_cylinder(zeta, zeta0, r0, 0.15, alpha).to_numpy(), via_theorem, rtol=1e-13
+    )
 
 
 @settings(max_examples=60, deadline=None)
@@ -59,7 +60,7 @@ def test_speed_coefficients_reproduce_the_squared_speed(v, gamma):
     dz = complex(v[4], v[5]) + 3.0
     c0, c1, c2 = speed_squared_coefficients(a, b, 1.0 / abs(dz) ** 2)
     direct = abs((complex(v[0], v[1]) + gamma * complex(v[2], v[3])) / dz) ** 2
-    assert c0 + c1 * gamma + c2 * gamma ** 2 == pytest.approx(direct, rel=1e-12, abs=1e-15)
+    assert c0 + c1 * gamma + c2 * gamma**2 == pytest.approx(direct, rel=1e-12, abs=1e-15)
 
 
 def test_gamma_axis_expansion_matches_direct_differences():
@@ -68,7 +69,11 @@ def test_gamma_axis_expansion_matches_direct_differences():
     gamma = np.linspace(-0.1, 0.1, 6)
     out = differences_on_gamma_axis(c0, c1, c2, gamma, 1000.0)
     assert out.shape == (5, 7, 6, 3)
-    speed2 = c0[..., None, :] + c1[..., None, :] * gamma[:, None] + c2[..., None, :] * gamma[:, None] ** 2
+    speed2 = (
+        c0[..., None, :]
+        + c1[..., None, :] * gamma[:, None]
+        + c2[..., None, :] * gamma[:, None] ** 2
+    )
     p = -0.5 * 1000.0 * speed2
     np.testing.assert_allclose(out, p[..., :-1] - p[..., 1:], rtol=1e-12, atol=1e-12)
 
@@ -79,7 +84,9 @@ def test_model_velocity_is_affine_and_pressure_quadratic_in_gamma():
     st_ = (0.8, -0.07, 0.1)
     w = [model.conjugate_velocity(z, st_[0], st_[1], g, st_[2]) for g in (0.0, 0.03, 0.06, 0.09)]
     np.testing.assert_allclose(w[2] - 2 * w[1] + w[0], 0.0, atol=1e-15)
-    p = np.array([model.sensor_pressures(st_[0], st_[1], g, st_[2]) for g in (0.0, 0.03, 0.06, 0.09)])
+    p = np.array(
+        [model.sensor_pressures(st_[0], st_[1], g, st_[2]) for g in (0.0, 0.03, 0.06, 0.09)]
+    )
     third = p[3] - 3 * p[2] + 3 * p[1] - p[0]
     assert np.max(np.abs(third)) < 1e-11 * np.max(np.abs(p))
     assert np.max(np.abs(p[2] - 2 * p[1] + p[0])) > 1e-3  # genuinely quadratic
@@ -121,5 +128,8 @@ def test_pickles_without_casadi_functions_and_rebuilds_them():
     assert len(blob) < 10_000  # the Functions are not shipped to sweep workers
     again = pickle.loads(blob)
     x = [0.1, -0.05, 0.06]
-    np.testing.assert_allclose(np.asarray(again.measurement_function()(x=x, alpha=0.02)["dp"]),
-                               np.asarray(H(x=x, alpha=0.02)["dp"]), rtol=1e-15)
+    np.testing.assert_allclose(
+        np.asarray(again.measurement_function()(x=x, alpha=0.02)["dp"]),
+        np.asarray(H(x=x, alpha=0.02)["dp"]),
+        rtol=1e-15,
+    )

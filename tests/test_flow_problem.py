@@ -13,15 +13,20 @@ from workbench.runner import run_problem
 
 @pytest.fixture(scope="module")
 def record():
-    return run_problem(PROBLEM, FoilFlowParams(), RunContext(quick=True, executor="serial",
-                                                              progress=False))
+    return run_problem(
+        PROBLEM, FoilFlowParams(), RunContext(quick=True, executor="serial", progress=False)
+    )
 
 
 def test_quick_run_passes_and_has_the_issue_keys(record):
     assert record.passed, [(r.quantity, r.value) for r in record.rows if r.passed is False]
     out = json.loads(json.dumps(to_jsonable(record.to_dict()), allow_nan=False))
-    for key in ("max_normal_velocity_ratio", "kutta_residual", "vortex_circulation_error",
-                "pressure_differences"):
+    for key in (
+        "max_normal_velocity_ratio",
+        "kutta_residual",
+        "vortex_circulation_error",
+        "pressure_differences",
+    ):
         assert key in out
     assert out["max_normal_velocity_ratio"] < 1e-9
     assert out["kutta_residual"] < 1e-12
@@ -44,14 +49,18 @@ def test_bad_parameters():
     with pytest.raises(ParameterError, match=r"states\[0\] must be \(phi, y_v, gamma, alpha\)"):
         from_mapping(FoilFlowParams, {"states": [[0.0, 0.1]]})
     with pytest.raises(ParameterError, match=r"thickness must be < chord"):
-        run_problem(PROBLEM, from_mapping(FoilFlowParams, {"thickness": 0.2}),
-                    RunContext(quick=True, executor="serial", progress=False))
+        run_problem(
+            PROBLEM,
+            from_mapping(FoilFlowParams, {"thickness": 0.2}),
+            RunContext(quick=True, executor="serial", progress=False),
+        )
 
 
 def test_full_run_passes():
     """Default (non-quick) resolution: 24 random states, 35 s loops; about a second."""
-    rec = run_problem(PROBLEM, FoilFlowParams(), RunContext(quick=False, executor="serial",
-                                                             progress=False))
+    rec = run_problem(
+        PROBLEM, FoilFlowParams(), RunContext(quick=False, executor="serial", progress=False)
+    )
     assert rec.passed, [(r.quantity, r.value) for r in rec.rows if r.passed is False]
     assert rec.result.values["n_random_states"] == 24
     loops = rec.result.values["closed_loop"]

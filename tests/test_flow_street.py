@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import polygamma
 
-from workbench.flow import KarmanStreet, ParameterError, VON_KARMAN_RATIO
+from workbench.flow import VON_KARMAN_RATIO, KarmanStreet, ParameterError
 from workbench.numeric import Complex
 
 STREET = KarmanStreet(spacing=0.6)
@@ -22,7 +22,9 @@ def test_cot_street_equals_direct_sum_of_point_vortices():
     """Independent method: symmetric partial sums of -j g/(2 pi (s - s_k)) over both rows."""
     z_v = complex(0.1, -0.05)
     s = np.array([0.02 + 0.01j, -0.3 + 0.2j, 0.45 - 0.3j])
-    ours = STREET.conjugate_velocity(Complex.from_complex(s), Complex(z_v.real, z_v.imag), 0.0605).to_numpy()
+    ours = STREET.conjugate_velocity(
+        Complex.from_complex(s), Complex(z_v.real, z_v.imag), 0.0605
+    ).to_numpy()
     N, a = 2000, 0.6
     n = np.arange(-N, N + 1)[:, None]
     pref = -1j * 0.0605 / (2 * math.pi)
@@ -31,8 +33,9 @@ def test_cot_street_equals_direct_sum_of_point_vortices():
         q = s - first
         # symmetric partial sum; pairs ±n sum to -2q/(n a)^2 + O(n^-4), so the tail is
         # -2q/a^2 * polygamma(1, N + 1) up to O(N^-3) (~1e-11 relative here)
-        direct = direct + sign * pref * (np.sum(1.0 / (q - n * a), axis=0)
-                                         - 2 * q / a ** 2 * polygamma(1, N + 1))
+        direct = direct + sign * pref * (
+            np.sum(1.0 / (q - n * a), axis=0) - 2 * q / a**2 * polygamma(1, N + 1)
+        )
     np.testing.assert_allclose(ours, direct, rtol=1e-9)
 
 
@@ -79,8 +82,9 @@ def test_street_self_induced_velocity_is_lambs():
     w_other = np.mean(w)
     u, v = w_other.real, -w_other.imag
     lamb = STREET.self_induced_speed(gamma)
-    assert lamb == pytest.approx(gamma / (2 * STREET.spacing) * math.tanh(math.pi * STREET.h / STREET.spacing),
-                                 rel=1e-15)
+    assert lamb == pytest.approx(
+        gamma / (2 * STREET.spacing) * math.tanh(math.pi * STREET.h / STREET.spacing), rel=1e-15
+    )
     assert u == pytest.approx(-lamb, rel=1e-7)
     assert abs(v) < 1e-9 * lamb
     assert lamb == pytest.approx(gamma / (2 * math.sqrt(2) * STREET.spacing), rel=1e-14)

@@ -20,7 +20,9 @@ def test_potential_differences_match_the_lifting_cylinder_potential(alpha):
     th = MODEL.sensor_angles
     rel = f.r0 * np.exp(1j * th)
     rot = np.exp(-1j * alpha)
-    phi_exact = (MODEL.U * rel * rot + MODEL.U * f.r0 ** 2 * np.conj(rot) / rel).real + gam * th / (2 * math.pi)
+    phi_exact = (MODEL.U * rel * rot + MODEL.U * f.r0**2 * np.conj(rot) / rel).real + gam * th / (
+        2 * math.pi
+    )
     np.testing.assert_allclose(dphi, phi_exact[:-1] - phi_exact[1:], rtol=1e-12, atol=1e-15)
 
 
@@ -64,11 +66,22 @@ def test_unsteady_bernoulli_sign_by_galilean_invariance():
 
     def speed2(p, phi):
         z_v = Complex(street.x_v(phi), -0.03)
-        return abs(U + complex(street.conjugate_velocity(Complex.from_complex(p), z_v, 0.0605).to_numpy())) ** 2
+        return (
+            abs(
+                U
+                + complex(
+                    street.conjugate_velocity(Complex.from_complex(p), z_v, 0.0605).to_numpy()
+                )
+            )
+            ** 2
+        )
 
     def street_speed2(p, phi):
         z_v = Complex(street.x_v(phi), -0.03)
-        return abs(complex(street.conjugate_velocity(Complex.from_complex(p), z_v, 0.0605).to_numpy())) ** 2
+        return (
+            abs(complex(street.conjugate_velocity(Complex.from_complex(p), z_v, 0.0605).to_numpy()))
+            ** 2
+        )
 
     phi, h, rho = 0.4, 1e-5, 1000.0
     dphi_dt = w_rate * (potential_difference(phi + h) - potential_difference(phi - h)) / (2 * h)

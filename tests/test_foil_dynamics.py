@@ -8,9 +8,19 @@ import pytest
 
 from workbench.flow import ParameterError
 from workbench.models.foil import (
-    FoilDynamicsParams, SinusoidalReference, cross_stream_acceleration, cross_stream_step,
-    dynamics_function, feedback_linearising_alpha, karman_gait_reference, lift,
-    max_trackable_damping, optimal_observability_reference, phase_rate, simulate_closed_loop)
+    FoilDynamicsParams,
+    SinusoidalReference,
+    cross_stream_acceleration,
+    cross_stream_step,
+    dynamics_function,
+    feedback_linearising_alpha,
+    karman_gait_reference,
+    lift,
+    max_trackable_damping,
+    optimal_observability_reference,
+    phase_rate,
+    simulate_closed_loop,
+)
 
 P = FoilDynamicsParams()
 
@@ -18,7 +28,9 @@ P = FoilDynamicsParams()
 def test_lift_and_phase_rate():
     # Eq. 5.24: c_l = 2 pi alpha, q = rho U^2 / 2
     alpha = 0.1
-    assert lift(alpha, P) == pytest.approx(2 * math.pi * alpha * 0.5 * P.rho * P.U ** 2 * P.S, rel=1e-15)
+    assert lift(alpha, P) == pytest.approx(
+        2 * math.pi * alpha * 0.5 * P.rho * P.U**2 * P.S, rel=1e-15
+    )
     # Eq. 5.26 with §5.5.1 values: 2 pi 0.15 / 0.6 = pi/2 rad/s, i.e. 0.25 Hz shedding
     assert phase_rate(P) == pytest.approx(math.pi / 2, rel=1e-15)
     assert P.h == pytest.approx(0.6 * math.asinh(1) / math.pi, rel=1e-15)
@@ -28,16 +40,17 @@ def test_casadi_dynamics_matches_numpy():
     f = dynamics_function(P)
     assert f.name_in() == ["x", "alpha"] and f.name_out() == ["xdot"]
     xdot = np.asarray(f(x=[0.3, -0.02, 0.05, 0.06], alpha=0.1)["xdot"]).ravel()
-    np.testing.assert_allclose(xdot, [phase_rate(P), 0.05, cross_stream_acceleration(0.1, 0.05, P), 0.0],
-                               rtol=1e-15)
+    np.testing.assert_allclose(
+        xdot, [phase_rate(P), 0.05, cross_stream_acceleration(0.1, 0.05, P), 0.0], rtol=1e-15
+    )
     assert dynamics_function(P) is f  # built once per parameter set
 
 
 def test_reference_paths_eqs_5_29_5_30():
     h = P.h
     r1, r2 = optimal_observability_reference(h), karman_gait_reference(h)
-    assert r1.value(0.0) == pytest.approx(0.0, abs=1e-17)      # centre through the primary vortex
-    assert r1.value(math.pi) == pytest.approx(-h, rel=1e-15)   # ... and through the upper-row image
+    assert r1.value(0.0) == pytest.approx(0.0, abs=1e-17)  # centre through the primary vortex
+    assert r1.value(math.pi) == pytest.approx(-h, rel=1e-15)  # ... and through the upper-row image
     assert r2.value(0.0) == pytest.approx(-h, rel=1e-15)
     phi = np.linspace(-3, 3, 7)
     np.testing.assert_allclose(r2.value(phi), r1.value(phi + math.pi), atol=1e-16)
@@ -46,7 +59,7 @@ def test_reference_paths_eqs_5_29_5_30():
     fd = (r1.value(phi + d) - r1.value(phi - d)) / (2 * d) * w
     np.testing.assert_allclose(r1.rate(phi, w), fd, rtol=1e-8, atol=1e-12)
     d2 = 1e-4  # second difference: truncation ~d2^2, roundoff ~eps/d2^2, both ~1e-8
-    fd2 = (r1.value(phi + d2) - 2 * r1.value(phi) + r1.value(phi - d2)) / d2 ** 2 * w ** 2
+    fd2 = (r1.value(phi + d2) - 2 * r1.value(phi) + r1.value(phi - d2)) / d2**2 * w**2
     np.testing.assert_allclose(r1.acceleration(phi, w), fd2, rtol=1e-6, atol=1e-9)
 
 
@@ -54,16 +67,22 @@ def test_zoh_step_matches_cvodes():
     """Exact discretisation of Eq. 5.25 vs CVODES with the same held alpha."""
     x = ca.SX.sym("x", 2)
     al = ca.SX.sym("alpha")
-    F = ca.integrator("F", "cvodes", {"x": x, "p": al,
-                                      "ode": ca.vertcat(x[1], cross_stream_acceleration(al, x[1], P))},
-                      0.0, 0.05, {"abstol": 1e-14, "reltol": 1e-12})
+    F = ca.integrator(
+        "F",
+        "cvodes",
+        {"x": x, "p": al, "ode": ca.vertcat(x[1], cross_stream_acceleration(al, x[1], P))},
+        0.0,
+        0.05,
+        {"abstol": 1e-14, "reltol": 1e-12},
+    )
     for y0, v0, a in [(0.01, -0.02, 0.2), (-0.1, 0.1, -0.26), (0.0, 0.0, 0.0)]:
         ref = np.asarray(F(x0=[y0, v0], p=a)["xf"]).ravel()
         got = cross_stream_step(y0, v0, a, 0.05, P)
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
     free = FoilDynamicsParams(b=0.0)
     assert cross_stream_step(0.0, 1.0, 0.1, 2.0, free) == pytest.approx(
-        (2.0 - 0.5 * lift(0.1, free) / free.m * 4.0, 1.0 - lift(0.1, free) / free.m * 2.0))
+        (2.0 - 0.5 * lift(0.1, free) / free.m * 4.0, 1.0 - lift(0.1, free) / free.m * 2.0)
+    )
 
 
 def test_feedback_linearisation_gives_linear_error_dynamics():
@@ -78,10 +97,14 @@ def test_feedback_linearisation_gives_linear_error_dynamics():
     A = np.array([[0.0, 1.0], [-p.k_p, -p.k_d]])
     lam, V = np.linalg.eig(A)
     # eigenvalues of the closed-loop error dynamics, text after Eq. 5.27
-    np.testing.assert_allclose(np.sort(lam.real),
-                               np.sort(-p.k_d / 2 + np.array([-1, 1]) * math.sqrt(p.k_d ** 2 - 4 * p.k_p) / 2))
+    np.testing.assert_allclose(
+        np.sort(lam.real),
+        np.sort(-p.k_d / 2 + np.array([-1, 1]) * math.sqrt(p.k_d**2 - 4 * p.k_p) / 2),
+    )
     coef = np.linalg.solve(V, e0)
-    e_exact = np.real(V[0, 0] * coef[0] * np.exp(lam[0] * res.t) + V[0, 1] * coef[1] * np.exp(lam[1] * res.t))
+    e_exact = np.real(
+        V[0, 0] * coef[0] * np.exp(lam[0] * res.t) + V[0, 1] * coef[1] * np.exp(lam[1] * res.t)
+    )
     np.testing.assert_allclose(res.error, e_exact, atol=1e-8)
 
 
@@ -106,13 +129,19 @@ def test_saturation_and_the_trackable_damping_bound():
         assert res.saturated_fraction > 0.5
         b_max = max_trackable_damping(P, ref)
         assert 1.0 < b_max < 3.0
-        tracked = simulate_closed_loop(FoilDynamicsParams(b=0.9 * b_max), ref, t_final=30.0,
-                                       control_period=0.0, x0=(0.0, ref.value(0.0), ref.rate(0.0, phase_rate(P)), 0.06))
+        tracked = simulate_closed_loop(
+            FoilDynamicsParams(b=0.9 * b_max),
+            ref,
+            t_final=30.0,
+            control_period=0.0,
+            x0=(0.0, ref.value(0.0), ref.rate(0.0, phase_rate(P)), 0.06),
+        )
         tail = tracked.t > 10.0
         assert np.all(np.abs(tracked.alpha_command[tail]) < P.alpha_max)
         assert np.max(np.abs(tracked.error[tail])) < 1e-6
-        over = simulate_closed_loop(FoilDynamicsParams(b=1.1 * b_max), ref, t_final=30.0,
-                                    control_period=0.0)
+        over = simulate_closed_loop(
+            FoilDynamicsParams(b=1.1 * b_max), ref, t_final=30.0, control_period=0.0
+        )
         assert np.any(np.abs(over.alpha_command[over.t > 10.0]) > P.alpha_max)
 
 

@@ -37,16 +37,22 @@ def _solve(p: QuadParams, ctx: RunContext) -> ProblemResult:
     nodes, weights = np.polynomial.legendre.leggauss(12)
     gauss = float(0.5 * p.x * np.sum(weights * np.exp(0.5 * p.x * (nodes + 1))))
     if p.x > 50:
-        return ProblemResult({"integral": math.inf}, [], success=False,
-                             message="x too large for this toy quadrature")
+        return ProblemResult(
+            {"integral": math.inf}, [], success=False, message="x too large for this toy quadrature"
+        )
     return ProblemResult(
         values={"integral_trapezoid": trap, "integral_gauss": gauss, "n_used": n},
         comparisons=[
             Comparison("∫exp", {"trapezoid": trap, "Gauss-Legendre": gauss}, published="e_minus_1"),
-            Comparison("trapezoid vs Gauss", {"Gauss-Legendre": gauss, "trapezoid": trap},
-                       reference="Gauss-Legendre", rtol=p.x ** 2 / (4 * n ** 2)),
+            Comparison(
+                "trapezoid vs Gauss",
+                {"Gauss-Legendre": gauss, "trapezoid": trap},
+                reference="Gauss-Legendre",
+                rtol=p.x**2 / (4 * n**2),
+            ),
         ],
-        data={"t": t})
+        data={"t": t},
+    )
 
 
 def _figures(result):
@@ -57,8 +63,15 @@ def _figures(result):
     return {"integrand": fig}
 
 
-PROBLEM = Problem("quad-demo", "Quadrature of exp two ways", "§0.0", QuadParams, _solve, _figures,
-                  numerical_fields=("n",))
+PROBLEM = Problem(
+    "quad-demo",
+    "Quadrature of exp two ways",
+    "§0.0",
+    QuadParams,
+    _solve,
+    _figures,
+    numerical_fields=("n",),
+)
 
 CATALOGUE = """
 [[value]]
@@ -94,10 +107,32 @@ def test_run_problem_judges_rows(registry):
 
 #: The top-level keys of a ``--json`` document after the problem's own values, in order
 #: (the JSON contract; written out here, independently of runner.RESERVED_KEYS).
-JSON_RUN_KEYS = ["problem", "section", "params", "quick", "success", "message", "status",
-                 "comparisons", "timings", "versions"]
-ROW_KEYS = ["quantity", "method", "value", "reference_label", "reference_value", "deviation",
-            "deviation_kind", "tolerance", "passed", "source", "why", "unit"]
+JSON_RUN_KEYS = [
+    "problem",
+    "section",
+    "params",
+    "quick",
+    "success",
+    "message",
+    "status",
+    "comparisons",
+    "timings",
+    "versions",
+]
+ROW_KEYS = [
+    "quantity",
+    "method",
+    "value",
+    "reference_label",
+    "reference_value",
+    "deviation",
+    "deviation_kind",
+    "tolerance",
+    "passed",
+    "source",
+    "why",
+    "unit",
+]
 
 
 def test_run_record_is_a_result_with_the_json_keys_kept(registry):
@@ -143,8 +178,19 @@ def test_cli_solve_writes_json(registry, tmp_path, capsys):
     params.write_text(json.dumps({"x": 1.0, "n": 400}))
     out = tmp_path / "out.json"
     plots = tmp_path / "plots"
-    code = cli.main(["solve", "quad-demo", "--params", str(params), "--json", str(out),
-                     "--plots", str(plots), "--no-progress"])
+    code = cli.main(
+        [
+            "solve",
+            "quad-demo",
+            "--params",
+            str(params),
+            "--json",
+            str(out),
+            "--plots",
+            str(plots),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     text = capsys.readouterr().out
     assert "quad-demo" in text and "PASS" in text and "published" in text
@@ -156,13 +202,19 @@ def test_cli_solve_writes_json(registry, tmp_path, capsys):
     assert (plots / "integrand.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("content,pattern", [
-    ('{"nn": 3}', r"error: unknown parameter 'nn'; valid keys are: n, x"),
-    ('{"x": -1}', r"error: x must be > 0 and finite \(got -1.0\); x is the upper integration limit"),
-    ('{"n": "many"}', r"error: n must be an integer \(got 'many'\)"),
-    ('[1, 2]', r"must hold a JSON object"),
-    ('{"x": 1,,}', r"not valid JSON"),
-])
+@pytest.mark.parametrize(
+    "content,pattern",
+    [
+        ('{"nn": 3}', r"error: unknown parameter 'nn'; valid keys are: n, x"),
+        (
+            '{"x": -1}',
+            r"error: x must be > 0 and finite \(got -1.0\); x is the upper integration limit",
+        ),
+        ('{"n": "many"}', r"error: n must be an integer \(got 'many'\)"),
+        ("[1, 2]", r"must hold a JSON object"),
+        ('{"x": 1,,}', r"not valid JSON"),
+    ],
+)
 def test_cli_user_errors_exit_2_without_traceback(registry, tmp_path, capsys, content, pattern):
     params = tmp_path / "p.json"
     params.write_text(content)
@@ -212,7 +264,9 @@ def test_reproduce_writes_report(registry, tmp_path, capsys):
 def test_extra_tables_are_printed_and_reported(registry, tmp_path, capsys, monkeypatch):
     def solve_with_table(p, ctx):
         res = _solve(p, ctx)
-        res.tables["panel counts"] = "| n | error |\n|---|---|\n| 20 | 3.6e-4 |\n\n| a | b |\n|---|---|\n| 1 | 2 |"
+        res.tables["panel counts"] = (
+            "| n | error |\n|---|---|\n| 20 | 3.6e-4 |\n\n| a | b |\n|---|---|\n| 1 | 2 |"
+        )
         return res
 
     import dataclasses

@@ -48,9 +48,17 @@ def _solve(p: DemoParams, ctx: RunContext) -> ProblemResult:
         raise MemoryError("Unable to allocate 7.28 TiB for an array")
     t = np.linspace(0.0, p.x, p.n + 1)
     trap = float(np.trapezoid(np.exp(t), t))
-    return ProblemResult({"integral": trap}, [Comparison(
-        "∫exp", {"closed form": float(np.expm1(p.x)), "trapezoid": trap},
-        reference="closed form", rtol=p.x ** 2 / p.n ** 2)])
+    return ProblemResult(
+        {"integral": trap},
+        [
+            Comparison(
+                "∫exp",
+                {"closed form": float(np.expm1(p.x)), "trapezoid": trap},
+                reference="closed form",
+                rtol=p.x**2 / p.n**2,
+            )
+        ],
+    )
 
 
 def _figures(result):
@@ -99,6 +107,7 @@ def silent_port():
                 held.append(s.accept()[0])
             except OSError:
                 pass
+
     t = threading.Thread(target=accept, daemon=True)
     t.start()
     yield s.getsockname()[1]
@@ -117,11 +126,11 @@ class Row:
     argv: list
     code: int
     match: str
-    files: dict = field(default_factory=dict)   # name -> bytes
+    files: dict = field(default_factory=dict)  # name -> bytes
     env: dict = field(default_factory=dict)
-    solved: bool = False          # did the solve run?
-    max_s: float | None = None    # the refusal's time limit
-    traceback: bool = False       # is a traceback expected on stderr (--debug)?
+    solved: bool = False  # did the solve run?
+    max_s: float | None = None  # the refusal's time limit
+    traceback: bool = False  # is a traceback expected on stderr (--debug)?
 
 
 NOT_UTF8 = b'{"x": 1.0, "note": "caf\xe9"}'
@@ -129,76 +138,198 @@ DEEP = b"[" * 100_000 + b"]" * 100_000
 
 ROWS = [
     # Input files: one line, exit 2, nothing solved.
-    Row("params-not-utf8", ["solve", "demo", "--params", "{p}"], 2,
+    Row(
+        "params-not-utf8",
+        ["solve", "demo", "--params", "{p}"],
+        2,
         r"p\.json, line 1: the parameter file is not UTF-8 text \(byte 0xe9 at column 24\)",
-        files={"p.json": NOT_UTF8}),
-    Row("params-deeply-nested", ["solve", "demo", "--params", "{p}"], 2,
-        r"p\.json: nested deeper than 32 levels", files={"p.json": DEEP}),
-    Row("params-repeated-key", ["solve", "demo", "--params", "{p}"], 2,
-        r"the key 'x' appears more than once", files={"p.json": b'{"x": 1, "x": 2}'}),
-    Row("params-missing", ["solve", "demo", "--params", "{tmp}/absent.json"], 2,
-        r"absent\.json: cannot read the parameter file \(No such file or directory\)"),
-    Row("params-is-a-folder", ["solve", "demo", "--params", "{tmp}"], 2,
-        r"cannot read the parameter file \(Is a directory\)"),
+        files={"p.json": NOT_UTF8},
+    ),
+    Row(
+        "params-deeply-nested",
+        ["solve", "demo", "--params", "{p}"],
+        2,
+        r"p\.json: nested deeper than 32 levels",
+        files={"p.json": DEEP},
+    ),
+    Row(
+        "params-repeated-key",
+        ["solve", "demo", "--params", "{p}"],
+        2,
+        r"the key 'x' appears more than once",
+        files={"p.json": b'{"x": 1, "x": 2}'},
+    ),
+    Row(
+        "params-missing",
+        ["solve", "demo", "--params", "{tmp}/absent.json"],
+        2,
+        r"absent\.json: cannot read the parameter file \(No such file or directory\)",
+    ),
+    Row(
+        "params-is-a-folder",
+        ["solve", "demo", "--params", "{tmp}"],
+        2,
+        r"cannot read the parameter file \(Is a directory\)",
+    ),
     # Output locations: checked before any work.
-    Row("json-is-a-folder", ["solve", "demo", "--json", "{tmp}"], 2,
-        r"--json .*: is a folder; give a file name inside it"),
-    Row("json-below-a-file", ["solve", "demo", "--json", "{f}/out.json"], 2,
-        r"--json .*/f/out\.json: .*/f is a file, not a folder", files={"f": b"x"}),
-    Row("json-in-read-only-system-folder", ["solve", "demo", "--json", "/proc/out.json"], 2,
-        r"--json /proc/out\.json: cannot create files in /proc"),
+    Row(
+        "json-is-a-folder",
+        ["solve", "demo", "--json", "{tmp}"],
+        2,
+        r"--json .*: is a folder; give a file name inside it",
+    ),
+    Row(
+        "json-below-a-file",
+        ["solve", "demo", "--json", "{f}/out.json"],
+        2,
+        r"--json .*/f/out\.json: .*/f is a file, not a folder",
+        files={"f": b"x"},
+    ),
+    Row(
+        "json-in-read-only-system-folder",
+        ["solve", "demo", "--json", "/proc/out.json"],
+        2,
+        r"--json /proc/out\.json: cannot create files in /proc",
+    ),
     Row("json-empty-path", ["solve", "demo", "--json", ""], 2, r"--json '': an empty path"),
-    Row("plots-below-a-file", ["solve", "demo", "--plots", "{f}/plots"], 2,
-        r"--plots .*/f/plots: .*/f is a file, not a folder", files={"f": b"x"}),
-    Row("plots-is-a-file", ["solve", "demo", "--plots", "{f}"], 2,
-        r"--plots .*/f: is a file, not a folder", files={"f": b"x"}),
-    Row("out-below-a-file", ["reproduce", "--out", "{f}/report"], 2,
-        r"--out .*/f/report: .*/f is a file, not a folder", files={"f": b"x"}),
-    Row("out-in-read-only-system-folder", ["reproduce", "--out", "/proc/report"], 2,
-        r"--out /proc/report: cannot create files in /proc"),
+    Row(
+        "plots-below-a-file",
+        ["solve", "demo", "--plots", "{f}/plots"],
+        2,
+        r"--plots .*/f/plots: .*/f is a file, not a folder",
+        files={"f": b"x"},
+    ),
+    Row(
+        "plots-is-a-file",
+        ["solve", "demo", "--plots", "{f}"],
+        2,
+        r"--plots .*/f: is a file, not a folder",
+        files={"f": b"x"},
+    ),
+    Row(
+        "out-below-a-file",
+        ["reproduce", "--out", "{f}/report"],
+        2,
+        r"--out .*/f/report: .*/f is a file, not a folder",
+        files={"f": b"x"},
+    ),
+    Row(
+        "out-in-read-only-system-folder",
+        ["reproduce", "--out", "/proc/report"],
+        2,
+        r"--out /proc/report: cannot create files in /proc",
+    ),
     # Executors: strict forms, fast refusal of a cluster that does not answer.
-    Row("executor-threads", ["solve", "demo", "--executor", "threads:3"], 2,
+    Row(
+        "executor-threads",
+        ["solve", "demo", "--executor", "threads:3"],
+        2,
         r"unknown --executor 'threads:3' \(a dask scheduler address needs its scheme: "
-        r"'tcp://threads:3'\); valid forms: 'serial', 'processes', 'processes:N'"),
-    Row("executor-processes-0", ["solve", "demo", "--executor", "processes:0"], 2,
-        r"--executor 'processes:0': N of 'processes:N' must be an integer in \[1, \d+\]"),
-    Row("executor-processes-huge", ["solve", "demo", "--executor", "processes:100000"], 2,
-        r"must be an integer in \[1, \d+\]"),
-    Row("executor-unknown-scheme", ["solve", "demo", "--executor", "http://127.0.0.1:8786"], 2,
-        r"unknown scheme 'http'; valid forms"),
-    Row("executor-bad-port", ["solve", "demo", "--executor", "tcp://127.0.0.1:99999"], 2,
-        r"expected tcp://HOST:PORT with a port in \[1, 65535\]"),
-    Row("cluster-and-executor", ["solve", "demo", "--cluster", "127.0.0.1:1", "--executor",
-                                 "serial"], 2, r"give --cluster or --executor, not both"),
-    Row("cluster-refused", ["solve", "demo", "--cluster", "127.0.0.1:{refused}"], 2,
+        r"'tcp://threads:3'\); valid forms: 'serial', 'processes', 'processes:N'",
+    ),
+    Row(
+        "executor-processes-0",
+        ["solve", "demo", "--executor", "processes:0"],
+        2,
+        r"--executor 'processes:0': N of 'processes:N' must be an integer in \[1, \d+\]",
+    ),
+    Row(
+        "executor-processes-huge",
+        ["solve", "demo", "--executor", "processes:100000"],
+        2,
+        r"must be an integer in \[1, \d+\]",
+    ),
+    Row(
+        "executor-unknown-scheme",
+        ["solve", "demo", "--executor", "http://127.0.0.1:8786"],
+        2,
+        r"unknown scheme 'http'; valid forms",
+    ),
+    Row(
+        "executor-bad-port",
+        ["solve", "demo", "--executor", "tcp://127.0.0.1:99999"],
+        2,
+        r"expected tcp://HOST:PORT with a port in \[1, 65535\]",
+    ),
+    Row(
+        "cluster-and-executor",
+        ["solve", "demo", "--cluster", "127.0.0.1:1", "--executor", "serial"],
+        2,
+        r"give --cluster or --executor, not both",
+    ),
+    Row(
+        "cluster-refused",
+        ["solve", "demo", "--cluster", "127.0.0.1:{refused}"],
+        2,
         r"--cluster tcp://127\.0\.0\.1:\d+: cannot reach a dask scheduler \(Connection refused\)",
-        max_s=5.0),
-    Row("cluster-silent", ["solve", "demo", "--cluster", "tcp://127.0.0.1:{silent}"], 2,
+        max_s=5.0,
+    ),
+    Row(
+        "cluster-silent",
+        ["solve", "demo", "--cluster", "tcp://127.0.0.1:{silent}"],
+        2,
         r"--cluster tcp://127\.0\.0\.1:\d+: no dask scheduler answered within 1\.5 s",
-        max_s=5.0),
-    Row("env-cluster-refused", ["solve", "demo"], 2,
+        max_s=5.0,
+    ),
+    Row(
+        "env-cluster-refused",
+        ["solve", "demo"],
+        2,
         r"WORKBENCH_CLUSTER tcp://127\.0\.0\.1:\d+: cannot reach a dask scheduler",
-        env={"WORKBENCH_CLUSTER": "tcp://127.0.0.1:{refused}"}, max_s=5.0),
-    Row("env-cluster-silent", ["reproduce", "--out", "{tmp}/rep"], 2,
+        env={"WORKBENCH_CLUSTER": "tcp://127.0.0.1:{refused}"},
+        max_s=5.0,
+    ),
+    Row(
+        "env-cluster-silent",
+        ["reproduce", "--out", "{tmp}/rep"],
+        2,
         r"WORKBENCH_CLUSTER tcp://127\.0\.0\.1:\d+: no dask scheduler answered within 1\.5 s",
-        env={"WORKBENCH_CLUSTER": "tcp://127.0.0.1:{silent}"}, max_s=5.0),
-    Row("env-cluster-bare-host-port", ["solve", "demo"], 2,
+        env={"WORKBENCH_CLUSTER": "tcp://127.0.0.1:{silent}"},
+        max_s=5.0,
+    ),
+    Row(
+        "env-cluster-bare-host-port",
+        ["solve", "demo"],
+        2,
         r"unknown WORKBENCH_CLUSTER '127\.0\.0\.1:8786' \(a dask scheduler address needs its "
-        r"scheme: 'tcp://127\.0\.0\.1:8786'\)", env={"WORKBENCH_CLUSTER": "127.0.0.1:8786"}),
+        r"scheme: 'tcp://127\.0\.0\.1:8786'\)",
+        env={"WORKBENCH_CLUSTER": "127.0.0.1:8786"},
+    ),
     # The top-level handler: an unexpected error is one line and exit 1.
-    Row("unexpected-error", ["solve", "demo", "--params", "{p}"], 1,
+    Row(
+        "unexpected-error",
+        ["solve", "demo", "--params", "{p}"],
+        1,
         r"^error: unexpected RuntimeError: Error in Function::call for 'F' CVode returned "
         r"CV_RHSFUNC_FAIL \(run with --debug for the traceback\)$",
-        files={"p.json": b'{"fail": "runtime"}'}, solved=True),
-    Row("unexpected-error-debug", ["solve", "demo", "--params", "{p}", "--debug"], 1,
+        files={"p.json": b'{"fail": "runtime"}'},
+        solved=True,
+    ),
+    Row(
+        "unexpected-error-debug",
+        ["solve", "demo", "--params", "{p}", "--debug"],
+        1,
         r"error: unexpected RuntimeError: Error in Function::call",
-        files={"p.json": b'{"fail": "runtime"}'}, solved=True, traceback=True),
-    Row("memory-error", ["solve", "demo", "--params", "{p}"], 1,
+        files={"p.json": b'{"fail": "runtime"}'},
+        solved=True,
+        traceback=True,
+    ),
+    Row(
+        "memory-error",
+        ["solve", "demo", "--params", "{p}"],
+        1,
         r"^error: out of memory \(Unable to allocate 7\.28 TiB for an array\); lower the work "
-        r"sizes", files={"p.json": b'{"fail": "memory"}'}, solved=True),
-    Row("user-error-one-line", ["solve", "demo", "--params", "{p}"], 2,
+        r"sizes",
+        files={"p.json": b'{"fail": "memory"}'},
+        solved=True,
+    ),
+    Row(
+        "user-error-one-line",
+        ["solve", "demo", "--params", "{p}"],
+        2,
         r"^error: n must be an integer in \[1, 1000000\] \(got 10000000\)",
-        files={"p.json": b'{"n": 10000000}'}),
+        files={"p.json": b'{"n": 10000000}'},
+    ),
 ]
 
 
@@ -240,8 +371,12 @@ def test_output_files_honour_the_umask(demo, tmp_path, capsys):
     for mask, mode in ((0o022, 0o644), (0o027, 0o640), (0o002, 0o664)):
         old = os.umask(mask)
         try:
-            assert cli.main(["solve", "demo", "--json", str(out), "--plots", str(plots),
-                             "--no-progress"]) == 0
+            assert (
+                cli.main(
+                    ["solve", "demo", "--json", str(out), "--plots", str(plots), "--no-progress"]
+                )
+                == 0
+            )
             assert cli.main(["reproduce", "--out", str(tmp_path / "rep"), "--no-progress"]) == 0
         finally:
             os.umask(old)
@@ -255,14 +390,19 @@ def test_output_files_honour_the_umask(demo, tmp_path, capsys):
 def test_api_refuses_bad_executors(refused_port):
     from workbench.sweeps import ClusterUnreachableError, ExecutorSpecError, run_sweep
 
-    for spec, pattern in [("threads:3", r"unknown executor 'threads:3'"),
-                          ("processes:x", r"N of 'processes:N' must be an integer"),
-                          ("processes: 2", r"N of 'processes:N' must be an integer"),
-                          (3, r"executor must be a string or an Executor \(got 3\)")]:
+    for spec, pattern in [
+        ("threads:3", r"unknown executor 'threads:3'"),
+        ("processes:x", r"N of 'processes:N' must be an integer"),
+        ("processes: 2", r"N of 'processes:N' must be an integer"),
+        (3, r"executor must be a string or an Executor \(got 3\)"),
+    ]:
         with pytest.raises(ExecutorSpecError, match=pattern):
             run_sweep(abs, [1], executor=spec, progress=False)
     t0 = time.perf_counter()
-    with pytest.raises(ClusterUnreachableError, match=r"executor tcp://127\.0\.0\.1:\d+: cannot "
-                                                      r"reach a dask scheduler"):
+    with pytest.raises(
+        ClusterUnreachableError,
+        match=r"executor tcp://127\.0\.0\.1:\d+: cannot "
+        r"reach a dask scheduler",
+    ):
         run_sweep(abs, [1], executor=f"tcp://127.0.0.1:{refused_port}", progress=False)
     assert time.perf_counter() - t0 < 5.0

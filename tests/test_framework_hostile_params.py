@@ -52,8 +52,8 @@ class Row:
     id: str
     problem: str
     params: dict
-    key: str          # ParameterError.key (or InputFileError for files)
-    match: str        # the one-line message
+    key: str  # ParameterError.key (or InputFileError for files)
+    match: str  # the one-line message
 
 
 def _bad_csv(tmp_path):
@@ -63,64 +63,186 @@ def _bad_csv(tmp_path):
 
 
 ROWS = [
-    Row("ragged-Sigma_v", "bluefish-pursuit", {"Sigma_v": [[0.2849, 0.107], [0.107]]},
-        "Sigma_v", r"Sigma_v must be 2x2"),
-    Row("trials_csv-not-utf8", "bluefish-pursuit", {"trials_csv": "{csv}"}, "",
-        r"trials\.csv, line 2: the trials CSV is not UTF-8 text \(byte 0xff at column 1\)"),
-    Row("n_monte_carlo-1e12-bluefish", "bluefish-pursuit", {"n_monte_carlo": 10**12},
-        "n_monte_carlo", r"n_monte_carlo must be an integer in \[1000, 2000000000\] "
-                         r"\(got 1000000000000\)"),
-    Row("n_monte_carlo-1e12-zebrafish", "zebrafish-escape", {"n_monte_carlo": 10**12},
-        "n_monte_carlo", r"n_monte_carlo must be an integer in \[1000, 2000000000\]"),
-    Row("n_prey-1e400", "zebrafish-escape", {"n_prey": 10**400}, "n_prey",
+    Row(
+        "ragged-Sigma_v",
+        "bluefish-pursuit",
+        {"Sigma_v": [[0.2849, 0.107], [0.107]]},
+        "Sigma_v",
+        r"Sigma_v must be 2x2",
+    ),
+    Row(
+        "trials_csv-not-utf8",
+        "bluefish-pursuit",
+        {"trials_csv": "{csv}"},
+        "",
+        r"trials\.csv, line 2: the trials CSV is not UTF-8 text \(byte 0xff at column 1\)",
+    ),
+    Row(
+        "n_monte_carlo-1e12-bluefish",
+        "bluefish-pursuit",
+        {"n_monte_carlo": 10**12},
+        "n_monte_carlo",
+        r"n_monte_carlo must be an integer in \[1000, 2000000000\] "
+        r"\(got 1000000000000\)",
+    ),
+    Row(
+        "n_monte_carlo-1e12-zebrafish",
+        "zebrafish-escape",
+        {"n_monte_carlo": 10**12},
+        "n_monte_carlo",
+        r"n_monte_carlo must be an integer in \[1000, 2000000000\]",
+    ),
+    Row(
+        "n_prey-1e400",
+        "zebrafish-escape",
+        {"n_prey": 10**400},
+        "n_prey",
         r"n_prey must be an integer in \[100, 200000000\] \(got 10\*\*400-ish \(an integer "
-        r"of 401 digits\)\)"),
-    Row("mc_batch-memory", "zebrafish-escape", {"mc_batch": 10**8, "n_monte_carlo": 10**8},
-        "mc_batch", r"mc_batch needs about 2\.56e\+10 B \(23\.8 GiB\), above max_memory_bytes "
-                    r"= 2e\+09 B"),
-    Row("quad-panels-memory", "zebrafish-escape", {"quad_panel_width": 1e-9},
-        "quad_panel_width", r"quad_panel_width needs about .* TiB\), above max_memory_bytes"),
-    Row("short-term-map", "observability-map", {"n_phi": 100000, "n_y_v": 100000}, "n_phi",
-        r"n_phi x n_y_v needs about 1e\+10 short-term gramians, above MAX_SHORT_CELLS = 1e\+06"),
-    Row("grid-2^21-overflow", "vortex-street-tracking",
-        {"grid": {"m_phi": 2**21, "m_y": 2**21, "m_gamma": 2**21}}, "grid",
+        r"of 401 digits\)\)",
+    ),
+    Row(
+        "mc_batch-memory",
+        "zebrafish-escape",
+        {"mc_batch": 10**8, "n_monte_carlo": 10**8},
+        "mc_batch",
+        r"mc_batch needs about 2\.56e\+10 B \(23\.8 GiB\), above max_memory_bytes "
+        r"= 2e\+09 B",
+    ),
+    Row(
+        "quad-panels-memory",
+        "zebrafish-escape",
+        {"quad_panel_width": 1e-9},
+        "quad_panel_width",
+        r"quad_panel_width needs about .* TiB\), above max_memory_bytes",
+    ),
+    Row(
+        "short-term-map",
+        "observability-map",
+        {"n_phi": 100000, "n_y_v": 100000},
+        "n_phi",
+        r"n_phi x n_y_v needs about 1e\+10 short-term gramians, above MAX_SHORT_CELLS = 1e\+06",
+    ),
+    Row(
+        "grid-2^21-overflow",
+        "vortex-street-tracking",
+        {"grid": {"m_phi": 2**21, "m_y": 2**21, "m_gamma": 2**21}},
+        "grid",
         r"grid 2097152x2097152x2097152 needs about 1\.4e\+21 B .*above max_grid_bytes = "
-        r"1e\+09 B .*\(grid\.m_phi x grid\.m_y x grid\.m_gamma\)"),
-    Row("grid-2^21-overflow-benchmark", "estimator-benchmark",
-        {"grid": {"m_phi": 2**21, "m_y": 2**21, "m_gamma": 2**21}}, "grid",
-        r"needs about .* B .*above max_grid_bytes"),
-    Row("n_particles-1e10", "vortex-street-tracking", {"n_particles": 10**10}, "n_particles",
-        r"n_particles must be an integer in \[2, 10000000\]"),
-    Row("n_particles-1e10-benchmark", "estimator-benchmark", {"n_particles": [500, 10**10]},
-        "n_particles[1]", r"n_particles\[1\] must be an integer in \[2, 10000000\]"),
-    Row("n_grid-1e6", "foil-flow", {"n_grid": 10**6}, "n_grid",
-        r"n_grid must be an integer in \[11, 100000\]"),
-    Row("n_grid-memory", "foil-flow", {"n_grid": 90_000}, "n_grid",
-        r"n_grid needs about 1\.56e\+12 B \(1\.41 TiB\), above max_memory_bytes = 2e\+09 B"),
-    Row("closed-loop-steps", "foil-flow", {"t_final": 1e9}, "t_final",
-        r"t_final / control_period needs about 2e\+10 controller steps, above MAX_STEPS"),
-    Row("figure_state-infinity", "foil-flow", {"figure_state": [math.inf, -0.06, 0.0605, 0.1]},
-        "figure_state.phi", r"figure_state\.phi must be finite \(got inf\)"),
-    Row("states-infinity", "foil-flow", {"states": [[0.0, -0.08, 0.06, 0.0],
-                                                    [0.0, -0.08, math.inf, 0.0]]},
-        "states[1].gamma", r"states\[1\]\.gamma must be finite \(got inf\)"),
-    Row("sweep_turn_rates-infinity", "sleigh-pursuit", {"sweep_turn_rates": [0.0, math.inf]},
-        "sweep_turn_rates[1]", r"sweep_turn_rates\[1\] must be >= 0 and finite \(got inf\)"),
-    Row("truth-nested", "vortex-street-tracking", {"truth": {"phi0": math.inf}}, "truth.phi0",
-        r"truth\.phi0 must be in \[-3\.14159, 3\.14159\] and finite \(got inf\)"),
-    Row("fine_grid-nested", "estimator-benchmark", {"fine_grid": {"m_phi": 1}},
-        "fine_grid.m_phi", r"fine_grid\.m_phi must be >= 2 \(got 1\)"),
-    Row("prior-top-level-keys", "estimator-benchmark", {"y_v_min": 1.0}, "y_v_min",
-        r"^y_v_min must be < y_v_max"),
-    Row("empty-sweep_speed_ratios", "sleigh-pursuit", {"sweep_speed_ratios": []},
-        "sweep_speed_ratios", r"sweep_speed_ratios must list 1 to 1000 values \(got 0\); an "
-                              r"empty sweep validates nothing"),
-    Row("empty-sweep_turn_rates", "sleigh-pursuit", {"sweep_turn_rates": []},
-        "sweep_turn_rates", r"sweep_turn_rates must list 1 to 1000 values \(got 0\)"),
-    Row("report_dir-below-a-file", "estimator-benchmark", {"report_dir": "{file}/r"},
-        "report_dir", r"report_dir .*/f/r: .*/f is a file, not a folder"),
-    Row("float-1e400", "foil-flow", {"chord": 10**400}, "chord",
-        r"chord must be a finite number \(got 10\*\*400-ish"),
+        r"1e\+09 B .*\(grid\.m_phi x grid\.m_y x grid\.m_gamma\)",
+    ),
+    Row(
+        "grid-2^21-overflow-benchmark",
+        "estimator-benchmark",
+        {"grid": {"m_phi": 2**21, "m_y": 2**21, "m_gamma": 2**21}},
+        "grid",
+        r"needs about .* B .*above max_grid_bytes",
+    ),
+    Row(
+        "n_particles-1e10",
+        "vortex-street-tracking",
+        {"n_particles": 10**10},
+        "n_particles",
+        r"n_particles must be an integer in \[2, 10000000\]",
+    ),
+    Row(
+        "n_particles-1e10-benchmark",
+        "estimator-benchmark",
+        {"n_particles": [500, 10**10]},
+        "n_particles[1]",
+        r"n_particles\[1\] must be an integer in \[2, 10000000\]",
+    ),
+    Row(
+        "n_grid-1e6",
+        "foil-flow",
+        {"n_grid": 10**6},
+        "n_grid",
+        r"n_grid must be an integer in \[11, 100000\]",
+    ),
+    Row(
+        "n_grid-memory",
+        "foil-flow",
+        {"n_grid": 90_000},
+        "n_grid",
+        r"n_grid needs about 1\.56e\+12 B \(1\.41 TiB\), above max_memory_bytes = 2e\+09 B",
+    ),
+    Row(
+        "closed-loop-steps",
+        "foil-flow",
+        {"t_final": 1e9},
+        "t_final",
+        r"t_final / control_period needs about 2e\+10 controller steps, above MAX_STEPS",
+    ),
+    Row(
+        "figure_state-infinity",
+        "foil-flow",
+        {"figure_state": [math.inf, -0.06, 0.0605, 0.1]},
+        "figure_state.phi",
+        r"figure_state\.phi must be finite \(got inf\)",
+    ),
+    Row(
+        "states-infinity",
+        "foil-flow",
+        {"states": [[0.0, -0.08, 0.06, 0.0], [0.0, -0.08, math.inf, 0.0]]},
+        "states[1].gamma",
+        r"states\[1\]\.gamma must be finite \(got inf\)",
+    ),
+    Row(
+        "sweep_turn_rates-infinity",
+        "sleigh-pursuit",
+        {"sweep_turn_rates": [0.0, math.inf]},
+        "sweep_turn_rates[1]",
+        r"sweep_turn_rates\[1\] must be >= 0 and finite \(got inf\)",
+    ),
+    Row(
+        "truth-nested",
+        "vortex-street-tracking",
+        {"truth": {"phi0": math.inf}},
+        "truth.phi0",
+        r"truth\.phi0 must be in \[-3\.14159, 3\.14159\] and finite \(got inf\)",
+    ),
+    Row(
+        "fine_grid-nested",
+        "estimator-benchmark",
+        {"fine_grid": {"m_phi": 1}},
+        "fine_grid.m_phi",
+        r"fine_grid\.m_phi must be >= 2 \(got 1\)",
+    ),
+    Row(
+        "prior-top-level-keys",
+        "estimator-benchmark",
+        {"y_v_min": 1.0},
+        "y_v_min",
+        r"^y_v_min must be < y_v_max",
+    ),
+    Row(
+        "empty-sweep_speed_ratios",
+        "sleigh-pursuit",
+        {"sweep_speed_ratios": []},
+        "sweep_speed_ratios",
+        r"sweep_speed_ratios must list 1 to 1000 values \(got 0\); an "
+        r"empty sweep validates nothing",
+    ),
+    Row(
+        "empty-sweep_turn_rates",
+        "sleigh-pursuit",
+        {"sweep_turn_rates": []},
+        "sweep_turn_rates",
+        r"sweep_turn_rates must list 1 to 1000 values \(got 0\)",
+    ),
+    Row(
+        "report_dir-below-a-file",
+        "estimator-benchmark",
+        {"report_dir": "{file}/r"},
+        "report_dir",
+        r"report_dir .*/f/r: .*/f is a file, not a folder",
+    ),
+    Row(
+        "float-1e400",
+        "foil-flow",
+        {"chord": 10**400},
+        "chord",
+        r"chord must be a finite number \(got 10\*\*400-ish",
+    ),
 ]
 
 
@@ -155,8 +277,7 @@ def test_cli_refuses(row, afile, capsys, monkeypatch):
     import json
 
     solved = []
-    problem = dataclasses.replace(PROBLEMS[row.problem],
-                                  solve=lambda p, ctx: solved.append(p))
+    problem = dataclasses.replace(PROBLEMS[row.problem], solve=lambda p, ctx: solved.append(p))
     monkeypatch.setattr(cli, "discover_problems", lambda: {row.problem: problem})
     path = afile / "p.json"
     path.write_text(json.dumps(_subs(row.params, afile)))
@@ -170,6 +291,7 @@ def test_cli_refuses(row, afile, capsys, monkeypatch):
 
 
 # ---------------------------------------------------------------- every field, by kind
+
 
 def _leaves(cls, prefix=()):
     hints = get_type_hints(cls)
@@ -208,8 +330,9 @@ def _hostile_values(path, tp, default):
         out += [("1e12", 10**12), ("1e400", 10**400)]
     if "tuple" in kinds and isinstance(default, list):
         out.append(("empty", []))
-        numbers = default and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                  for x in default)
+        numbers = default and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in default
+        )
         if numbers and any(isinstance(x, float) for x in default):
             out.append(("inf-entry", default[:-1] + [math.inf]))
         if default and all(isinstance(x, list) and x for x in default):
@@ -254,8 +377,9 @@ def _refusal_problem(Params, path, bad) -> str | None:
     names_field = key == dotted or key.startswith((dotted + "[", dotted + "."))
     names_object = dotted.startswith(key + ".") and dotted in text
     parent, _, leaf = dotted.rpartition(".")
-    names_relation = (key.rpartition(".")[0] == parent
-                      and re.search(rf"\b{re.escape(leaf)}\b", text) is not None)
+    names_relation = (
+        key.rpartition(".")[0] == parent and re.search(rf"\b{re.escape(leaf)}\b", text) is not None
+    )
     if not (names_field or names_object or names_relation):
         return f"names {key!r}: {text}"
     if not text.startswith(key):
@@ -270,8 +394,11 @@ def test_every_field_refuses_hostile_values_naming_its_key(name):
     Params = PROBLEMS[name].Params
     cases = list(_hostile_cases(name))
     assert len(cases) >= 10  # every problem has that many numeric fields at least
-    defects = [(".".join(path), label, problem) for path, label, bad in cases
-               if (problem := _refusal_problem(Params, path, bad)) is not None]
+    defects = [
+        (".".join(path), label, problem)
+        for path, label, bad in cases
+        if (problem := _refusal_problem(Params, path, bad)) is not None
+    ]
     assert not defects, defects
 
 
@@ -288,65 +415,88 @@ SIGNED, ZERO = "signed", "zero"
 #: and why.  Every other numeric field must refuse them (any ``seed`` may be 0).
 NONPOSITIVE_OK = {
     "active-sensing": {
-        "gamma": SIGNED, "y_v_min": SIGNED, "y_v_max": SIGNED,  # signed circulation, position
-        "b": ZERO, "wall_margin": ZERO,  # undamped foil; no clearance kept
-        "min_sensor_vortex_distance": ZERO, "min_vortex_body_clearance": ZERO,
+        "gamma": SIGNED,
+        "y_v_min": SIGNED,
+        "y_v_max": SIGNED,  # signed circulation, position
+        "b": ZERO,
+        "wall_margin": ZERO,  # undamped foil; no clearance kept
+        "min_sensor_vortex_distance": ZERO,
+        "min_vortex_body_clearance": ZERO,
         "min_vortex_trailing_edge_distance": ZERO,  # 0 = that constraint is off
-        "weights": ZERO,         # w = 0: the controller only tracks (the task path's baseline)
-        "effort_weight": ZERO,   # no effort penalty
+        "weights": ZERO,  # w = 0: the controller only tracks (the task path's baseline)
+        "effort_weight": ZERO,  # no effort penalty
         "plan_harmonics": ZERO,  # the planned deviation is its two Hermite terms only
-        "diffusion": ZERO,       # a deterministic component of the state
-        "control_start": ZERO,   # the controller from the first step
+        "diffusion": ZERO,  # a deterministic component of the state
+        "control_start": ZERO,  # the controller from the first step
     },
     "bluefish-pursuit": {
-        "mu_delta": SIGNED,      # mean pursuit angle, rad: either side of the line of sight
-        "theta0": SIGNED,        # initial prey bearing, rad
-        "mu_v": SIGNED,          # means of (ln v_p, ln v_t): speeds below 1 m/s have ln v < 0
-        "kappa_delta": ZERO,     # von Mises concentration 0 is the uniform density
-        "trial_noise": ZERO,     # noise-free synthetic trials
+        "mu_delta": SIGNED,  # mean pursuit angle, rad: either side of the line of sight
+        "theta0": SIGNED,  # initial prey bearing, rad
+        "mu_v": SIGNED,  # means of (ln v_p, ln v_t): speeds below 1 m/s have ln v < 0
+        "kappa_delta": ZERO,  # von Mises concentration 0 is the uniform density
+        "trial_noise": ZERO,  # noise-free synthetic trials
     },
     "estimator-benchmark": {
-        "y_v_min": SIGNED, "y_v_max": SIGNED,  # prior bounds on a signed lateral position, m
+        "y_v_min": SIGNED,
+        "y_v_max": SIGNED,  # prior bounds on a signed lateral position, m
         "dead_reading": SIGNED,  # a stuck gauge's pressure difference, Pa (signed)
-        "dead_sensor": ZERO,     # index of the dead sensor
+        "dead_sensor": ZERO,  # index of the dead sensor
         "fine_grid_seeds": ZERO,  # no fine-grid runs
         "fault_fraction": ZERO,  # no faulty steps
     },
     "foil-flow": {
-        "gamma": SIGNED,         # circulation of a street vortex: its sign is its sense
-        "states": SIGNED, "figure_state": SIGNED,  # (phi, y_v, gamma, ...) are signed
-        "b": ZERO, "b_trackable": ZERO,  # an undamped foil is a valid model
+        "gamma": SIGNED,  # circulation of a street vortex: its sign is its sense
+        "states": SIGNED,
+        "figure_state": SIGNED,  # (phi, y_v, gamma, ...) are signed
+        "b": ZERO,
+        "b_trackable": ZERO,  # an undamped foil is a valid model
         "control_period": ZERO,  # 0 = continuous feedback (documented)
     },
     "observability-map": {
-        "gamma": SIGNED, "y_v_min": SIGNED, "y_v_max": SIGNED,  # signed circulation, position
-        "b": ZERO, "wall_margin": ZERO,  # undamped foil; no clearance kept
+        "gamma": SIGNED,
+        "y_v_min": SIGNED,
+        "y_v_max": SIGNED,  # signed circulation, position
+        "b": ZERO,
+        "wall_margin": ZERO,  # undamped foil; no clearance kept
     },
     "observability-path": {
         "gamma": SIGNED,
-        "b": ZERO, "wall_margin": ZERO, "start_spread": ZERO,  # no clearance; no perturbation
-        "min_sensor_vortex_distance": ZERO, "min_vortex_body_clearance": ZERO,
+        "b": ZERO,
+        "wall_margin": ZERO,
+        "start_spread": ZERO,  # no clearance; no perturbation
+        "min_sensor_vortex_distance": ZERO,
+        "min_vortex_body_clearance": ZERO,
         "min_vortex_trailing_edge_distance": ZERO,  # 0 = that constraint is off
     },
     "sensor-placement": {"gamma": SIGNED, "b": ZERO},
     "sleigh-pursuit": {
-        "delta_star_dpp": SIGNED, "theta0": SIGNED, "prey_heading": SIGNED,  # angles, rad
+        "delta_star_dpp": SIGNED,
+        "theta0": SIGNED,
+        "prey_heading": SIGNED,  # angles, rad
         "drift_deg_per_min": SIGNED,  # an IMU drift rate has a sense
-        "step_deg": SIGNED,      # a heading step either way (0: the hold response)
-        "v2": ZERO, "omega2": ZERO, "sweep_turn_rates": ZERO,  # a resting or straight prey
+        "step_deg": SIGNED,  # a heading step either way (0: the hold response)
+        "v2": ZERO,
+        "omega2": ZERO,
+        "sweep_turn_rates": ZERO,  # a resting or straight prey
     },
     "vortex-street-tracking": {
-        "truth.phi0": SIGNED, "truth.y_v0": SIGNED,  # a signed phase and position
-        "prior.y_v_min": SIGNED, "prior.y_v_max": SIGNED,
-        "process_noise.q_phi": ZERO, "process_noise.q_y_v": ZERO,  # a deterministic
+        "truth.phi0": SIGNED,
+        "truth.y_v0": SIGNED,  # a signed phase and position
+        "prior.y_v_min": SIGNED,
+        "prior.y_v_max": SIGNED,
+        "process_noise.q_phi": ZERO,
+        "process_noise.q_y_v": ZERO,  # a deterministic
         "process_noise.q_gamma": ZERO,  # component of the state
-        "control_start": ZERO,   # feedback from the first step
+        "control_start": ZERO,  # feedback from the first step
     },
     "zebrafish-escape": {
-        "mu_s": SIGNED, "mu_l": SIGNED, "mu_eta": SIGNED,  # means of logs of lengths, times
-        "rho": SIGNED, "rho0": SIGNED,  # correlation coefficients
+        "mu_s": SIGNED,
+        "mu_l": SIGNED,
+        "mu_eta": SIGNED,  # means of logs of lengths, times
+        "rho": SIGNED,
+        "rho0": SIGNED,  # correlation coefficients
         "theta_escape": SIGNED,  # escape direction, rad
-        "chi": ZERO,             # v_t reached at once
+        "chi": ZERO,  # v_t reached at once
     },
 }
 
@@ -368,33 +518,47 @@ def _fuzz_values(tp, default):
     out = []
     if kinds & {"float", "int"}:
         integer = "float" not in kinds
-        out += [("negative", -1 if integer else -1.0, "sign"), ("zero", 0 if integer else 0.0, "zero"),
-                ("string", "abc", "type"), ("number-as-string", "1.5", "type"),
-                ("empty-string", "", "type"), ("bool", True, "type")]
+        out += [
+            ("negative", -1 if integer else -1.0, "sign"),
+            ("zero", 0 if integer else 0.0, "zero"),
+            ("string", "abc", "type"),
+            ("number-as-string", "1.5", "type"),
+            ("empty-string", "", "type"),
+            ("bool", True, "type"),
+        ]
         if not integer:
             out.append(("tiny-negative", -1e-9, "sign"))
     if "str" in kinds:
         out += [("empty-string", "", "type"), ("number", 3, "type"), ("list", ["a"], "type")]
     if "literal" in kinds:
-        out += [("unknown-choice", "no-such-choice", "type"), ("empty-string", "", "type"),
-                ("number", 3, "type")]
+        out += [
+            ("unknown-choice", "no-such-choice", "type"),
+            ("empty-string", "", "type"),
+            ("number", 3, "type"),
+        ]
     if "bool" in kinds:
         out += [("string", "yes", "type"), ("number", 1, "type")]
     if "tuple" in kinds and isinstance(default, list):
         out += [("string", "abc", "type"), ("empty-string", "", "type")]
         if default and all(_is_number(x) for x in default):
             neg = -1.0 if any(isinstance(x, float) for x in default) else -1
-            out += [("negative-entry", default[:-1] + [neg], "sign"),
-                    ("zero-entry", default[:-1] + [0 * neg], "zero"),
-                    ("string-entry", default[:-1] + ["abc"], "type")]
+            out += [
+                ("negative-entry", default[:-1] + [neg], "sign"),
+                ("zero-entry", default[:-1] + [0 * neg], "zero"),
+                ("string-entry", default[:-1] + ["abc"], "type"),
+            ]
         if default and all(isinstance(x, str) for x in default):
-            out += [("empty-string-entry", default[:-1] + [""], "type"),
-                    ("unknown-entry", default[:-1] + ["no-such-choice"], "type"),
-                    ("number-entry", default[:-1] + [3], "type")]
+            out += [
+                ("empty-string-entry", default[:-1] + [""], "type"),
+                ("unknown-entry", default[:-1] + ["no-such-choice"], "type"),
+                ("number-entry", default[:-1] + [3], "type"),
+            ]
         if default and all(isinstance(x, list) and x and all(map(_is_number, x)) for x in default):
-            out += [("negative-in-row", [default[0][:-1] + [-1.0]] + default[1:], "sign"),
-                    ("zero-in-row", [default[0][:-1] + [0.0]] + default[1:], "zero"),
-                    ("string-in-row", [default[0][:-1] + ["abc"]] + default[1:], "type")]
+            out += [
+                ("negative-in-row", [default[0][:-1] + [-1.0]] + default[1:], "sign"),
+                ("zero-in-row", [default[0][:-1] + [0.0]] + default[1:], "zero"),
+                ("string-in-row", [default[0][:-1] + ["abc"]] + default[1:], "type"),
+            ]
         if default and all(isinstance(x, dict) for x in default):
             out.append(("string-entry", ["abc"] + default[1:], "type"))
     return out
@@ -441,9 +605,15 @@ def test_nonpositive_table_lists_only_fields_that_accept():
             fuzz = {label: bad for label, bad, _ in _fuzz_values(*leaves[dotted])}
             probe = [fuzz[k] for k in ("zero", "zero-entry", "zero-in-row") if k in fuzz]
             if allowed == SIGNED:
-                probe = [fuzz[k] for k in ("negative", "tiny-negative", "negative-entry",
-                                           "negative-in-row") if k in fuzz]
+                probe = [
+                    fuzz[k]
+                    for k in ("negative", "tiny-negative", "negative-entry", "negative-in-row")
+                    if k in fuzz
+                ]
             assert probe, (name, dotted)
-            accepted = [b for b in probe
-                        if _refusal_problem(Params, tuple(dotted.split(".")), b) == "accepted"]
+            accepted = [
+                b
+                for b in probe
+                if _refusal_problem(Params, tuple(dotted.split(".")), b) == "accepted"
+            ]
             assert accepted, (name, dotted, allowed, probe)

@@ -12,8 +12,13 @@ import pytest
 
 from workbench import catalogue
 from workbench.catalogue import CatalogueError, load_catalogue, published
-from workbench.io import (InputFileError, atomic_write_json, atomic_write_text,
-                          from_jsonable_float, to_jsonable)
+from workbench.io import (
+    InputFileError,
+    atomic_write_json,
+    atomic_write_text,
+    from_jsonable_float,
+    to_jsonable,
+)
 
 
 def test_atomic_write_replaces_and_leaves_no_temp(tmp_path):
@@ -52,12 +57,28 @@ class _Row:
 
 
 def test_jsonable_conventions():
-    data = to_jsonable({"inf": math.inf, "ninf": -np.inf, "nan": np.float64("nan"),
-                        "arr": np.arange(3.0), "i": np.int64(4), "b": np.bool_(True),
-                        "c": 1 + 2j, "row": _Row(1.5, (1, 2))})
-    assert data == {"inf": "inf", "ninf": "-inf", "nan": "nan", "arr": [0.0, 1.0, 2.0],
-                    "i": 4, "b": True, "c": {"re": 1.0, "im": 2.0},
-                    "row": {"x": 1.5, "y": [1, 2]}}
+    data = to_jsonable(
+        {
+            "inf": math.inf,
+            "ninf": -np.inf,
+            "nan": np.float64("nan"),
+            "arr": np.arange(3.0),
+            "i": np.int64(4),
+            "b": np.bool_(True),
+            "c": 1 + 2j,
+            "row": _Row(1.5, (1, 2)),
+        }
+    )
+    assert data == {
+        "inf": "inf",
+        "ninf": "-inf",
+        "nan": "nan",
+        "arr": [0.0, 1.0, 2.0],
+        "i": 4,
+        "b": True,
+        "c": {"re": 1.0, "im": 2.0},
+        "row": {"x": 1.5, "y": [1, 2]},
+    }
     json.dumps(data, allow_nan=False)
     assert from_jsonable_float("inf") == math.inf and math.isnan(from_jsonable_float("nan"))
 

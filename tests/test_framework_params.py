@@ -11,10 +11,22 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from workbench.params import (ParameterError, check_choice, check_finite, check_increasing,
-                              check_int, check_nonnegative, check_positive, check_probability,
-                              check_range, check_spd, check_vector, from_mapping, replace,
-                              to_dict)
+from workbench.params import (
+    ParameterError,
+    check_choice,
+    check_finite,
+    check_increasing,
+    check_int,
+    check_nonnegative,
+    check_positive,
+    check_probability,
+    check_range,
+    check_spd,
+    check_vector,
+    from_mapping,
+    replace,
+    to_dict,
+)
 
 
 @dataclass(frozen=True)
@@ -53,8 +65,11 @@ def test_defaults_and_overrides():
 
 
 def test_unknown_key_lists_valid_keys():
-    with pytest.raises(ParameterError, match=r"unknown parameter 'sgma'; valid keys are: "
-                                             r"Sigma, flag, horizon, method, n, sigma, truth, values"):
+    with pytest.raises(
+        ParameterError,
+        match=r"unknown parameter 'sgma'; valid keys are: "
+        r"Sigma, flag, horizon, method, n, sigma, truth, values",
+    ):
         from_mapping(Demo, {"sgma": 1.0})
 
 
@@ -69,19 +84,26 @@ def test_nested_range_error_is_dotted():
         from_mapping(Demo, {"truth": {"gamma": -1.0}})
 
 
-@pytest.mark.parametrize("key,value,pattern", [
-    ("sigma", "big", r"sigma must be a number \(got 'big'\)"),
-    ("sigma", True, r"sigma must be a number \(got True\)"),
-    ("sigma", -1.0, r"sigma must be > 0 and finite \(got -1.0\); sigma is a standard deviation"),
-    ("sigma", math.inf, r"sigma must be > 0 and finite \(got inf\)"),
-    ("n", 2.5, r"n must be an integer \(got 2.5\)"),
-    ("n", 0, r"n must be >= 1 \(got 0\)"),
-    ("flag", 1, r"flag must be true or false"),
-    ("method", "pf", r"method must be one of 'grid', 'ukf' \(got 'pf'\)"),
-    ("values", 3.0, r"values must be a list, each entry a number \(got 3.0\)"),
-    ("Sigma", [[1.0, 2.0], [2.0, 1.0]], r"Sigma must be positive definite"),
-    ("Sigma", [[1.0, 0.5], [0.0, 1.0]], r"Sigma must be symmetric"),
-])
+@pytest.mark.parametrize(
+    "key,value,pattern",
+    [
+        ("sigma", "big", r"sigma must be a number \(got 'big'\)"),
+        ("sigma", True, r"sigma must be a number \(got True\)"),
+        (
+            "sigma",
+            -1.0,
+            r"sigma must be > 0 and finite \(got -1.0\); sigma is a standard deviation",
+        ),
+        ("sigma", math.inf, r"sigma must be > 0 and finite \(got inf\)"),
+        ("n", 2.5, r"n must be an integer \(got 2.5\)"),
+        ("n", 0, r"n must be >= 1 \(got 0\)"),
+        ("flag", 1, r"flag must be true or false"),
+        ("method", "pf", r"method must be one of 'grid', 'ukf' \(got 'pf'\)"),
+        ("values", 3.0, r"values must be a list, each entry a number \(got 3.0\)"),
+        ("Sigma", [[1.0, 2.0], [2.0, 1.0]], r"Sigma must be positive definite"),
+        ("Sigma", [[1.0, 0.5], [0.0, 1.0]], r"Sigma must be symmetric"),
+    ],
+)
 def test_bad_values_name_the_key(key, value, pattern):
     with pytest.raises(ParameterError, match=pattern) as exc:
         from_mapping(Demo, {key: value})
@@ -148,23 +170,29 @@ def test_every_check_returns_the_checked_value():
     s = check_spd("A", a)
     assert np.array_equal(s, s.T) and abs(s[0, 1] - 1.0) < 1e-14
     np.testing.assert_array_equal(check_spd("R", 0.5, diagonal=True), [[0.5]])
-    np.testing.assert_array_equal(check_spd("R", [1.0, 2.0], diagonal=True, size=2),
-                                  np.diag([1.0, 2.0]))
+    np.testing.assert_array_equal(
+        check_spd("R", [1.0, 2.0], diagonal=True, size=2), np.diag([1.0, 2.0])
+    )
 
 
-@pytest.mark.parametrize("call,pattern", [
-    (lambda: check_spd("R", [1.0, 2.0], diagonal=True, size=3), r"R must be 3x3 \(got 2x2\)"),
-    (lambda: check_spd("R", [1.0, 2.0]), r"R must be a non-empty square matrix"),
-    (lambda: check_vector("v", [1.0, 2.0], size=3),
-     r"v must be a vector of length 3 \(got length 2\)"),
-    (lambda: check_vector("v", np.ones((2, 2))),
-     r"v must be a vector \(got shape \(2, 2\)\)"),
-    (lambda: check_vector("v", [1.0, math.nan]),
-     r"v must be finite \(got \[1.0, nan\]\)"),
-    (lambda: check_vector("v", [1.0, -1.0], positive=True, what="a weight vector"),
-     r"v must have every entry > 0 \(got \[1.0, -1.0\]\); v is a weight vector"),
-    (lambda: check_range("x", math.nan), r"x must be a real number and finite"),
-])
+@pytest.mark.parametrize(
+    "call,pattern",
+    [
+        (lambda: check_spd("R", [1.0, 2.0], diagonal=True, size=3), r"R must be 3x3 \(got 2x2\)"),
+        (lambda: check_spd("R", [1.0, 2.0]), r"R must be a non-empty square matrix"),
+        (
+            lambda: check_vector("v", [1.0, 2.0], size=3),
+            r"v must be a vector of length 3 \(got length 2\)",
+        ),
+        (lambda: check_vector("v", np.ones((2, 2))), r"v must be a vector \(got shape \(2, 2\)\)"),
+        (lambda: check_vector("v", [1.0, math.nan]), r"v must be finite \(got \[1.0, nan\]\)"),
+        (
+            lambda: check_vector("v", [1.0, -1.0], positive=True, what="a weight vector"),
+            r"v must have every entry > 0 \(got \[1.0, -1.0\]\); v is a weight vector",
+        ),
+        (lambda: check_range("x", math.nan), r"x must be a real number and finite"),
+    ],
+)
 def test_check_shape_messages(call, pattern):
     with pytest.raises(ParameterError, match=pattern):
         call()

@@ -56,13 +56,21 @@ POOL = ["--quick", "--executor", "processes:2", "--no-progress"]
 #: (signal, phase, command) of each test.  Phases: seconds after launch ("start",
 #: "startup") or after the sweep workers appeared ("workers").
 PHASES = {"start": (0.0, 0.3), "startup": (0.3, 2.5), "workers": (0.0, 1.5)}
-DEFAULT_MOMENTS = [(signal.SIGINT, "workers", "solve"), (signal.SIGTERM, "workers", "reproduce"),
-                   (signal.SIGKILL, "workers", "solve"), (signal.SIGINT, "startup", "solve"),
-                   (signal.SIGINT, "start", "solve"), (signal.SIGTERM, "start", "reproduce"),
-                   (signal.SIGINT, "start", "reproduce")]
-SLOW_MOMENTS = [(s, ph, cmd) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
-                for ph in ("start", "start", "startup", "workers", "workers")
-                for cmd in ("solve", "reproduce")]
+DEFAULT_MOMENTS = [
+    (signal.SIGINT, "workers", "solve"),
+    (signal.SIGTERM, "workers", "reproduce"),
+    (signal.SIGKILL, "workers", "solve"),
+    (signal.SIGINT, "startup", "solve"),
+    (signal.SIGINT, "start", "solve"),
+    (signal.SIGTERM, "start", "reproduce"),
+    (signal.SIGINT, "start", "reproduce"),
+]
+SLOW_MOMENTS = [
+    (s, ph, cmd)
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
+    for ph in ("start", "start", "startup", "workers", "workers")
+    for cmd in ("solve", "reproduce")
+]
 
 
 def _default_sigint() -> None:
@@ -84,11 +92,18 @@ def _session_members(sid: int) -> list[psutil.Process]:
 
 def _png() -> bytes:
     """A valid 1x1 grey PNG."""
+
     def chunk(kind, data):
-        return (len(data).to_bytes(4, "big") + kind + data
-                + zlib.crc32(kind + data).to_bytes(4, "big"))
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", bytes([0, 0, 0, 1, 0, 0, 0, 1, 8, 0, 0, 0, 0]))
-            + chunk(b"IDAT", zlib.compress(b"\x00\x80")) + chunk(b"IEND", b""))
+        return (
+            len(data).to_bytes(4, "big") + kind + data + zlib.crc32(kind + data).to_bytes(4, "big")
+        )
+
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", bytes([0, 0, 0, 1, 0, 0, 0, 1, 8, 0, 0, 0, 0]))
+        + chunk(b"IDAT", zlib.compress(b"\x00\x80"))
+        + chunk(b"IEND", b"")
+    )
 
 
 SOURCE = "workbench solve zebrafish-escape"
@@ -130,14 +145,18 @@ def _users_files_intact(files: dict[Path, bytes]) -> None:
 def _check_results(root: Path, command: str, err: str, files: dict[Path, bytes]) -> None:
     """Each requested path holds nothing or this run's whole result, never the planted one."""
     _users_files_intact(files)
-    leftovers = [p for p in root.rglob(".*") if p.name.endswith(".tmp")
-                 or p.name.startswith(".workbench-new-")]
+    leftovers = [
+        p
+        for p in root.rglob(".*")
+        if p.name.endswith(".tmp") or p.name.startswith(".workbench-new-")
+    ]
     assert not leftovers, leftovers
     if command == "solve":
         out, plots = root / "out.json", root / "plots"
         assert not (plots / "old_figure.png").exists()  # this run never makes that figure
-        ours = sorted(p.name for p in plots.glob("*.png") if png_text(p).get(PNG_SOURCE_KEY)
-                      == SOURCE)
+        ours = sorted(
+            p.name for p in plots.glob("*.png") if png_text(p).get(PNG_SOURCE_KEY) == SOURCE
+        )
         if out.exists():  # committed (JSON and figures together): whole and this run's
             data = json.loads(out.read_text())
             assert data["problem"] == "zebrafish-escape" and data["quick"] is True
@@ -175,8 +194,11 @@ def _before_workbench_code(sig: int, code: int, err: str) -> bool:
     if sig != signal.SIGINT or "Traceback" not in err or code not in (1, -sig):
         return False
     frames = [Path(f) for f in re.findall(r'File "([^"]+)"', err)]
-    return not [f for f in frames if f.is_absolute() and f.resolve().is_relative_to(PACKAGE_DIR)
-                and f.name != "__init__.py"]
+    return not [
+        f
+        for f in frames
+        if f.is_absolute() and f.resolve().is_relative_to(PACKAGE_DIR) and f.name != "__init__.py"
+    ]
 
 
 def _interrupt_once(root: Path, sig: int, phase: str, command: str, moment: float) -> str:
@@ -184,8 +206,14 @@ def _interrupt_once(root: Path, sig: int, phase: str, command: str, moment: floa
     (the signal ended the interpreter before any workbench code ran; nothing to check)."""
     root.mkdir()
     args, files = _plant(root, command)
-    proc = subprocess.Popen([*ENTRY, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True, cwd=root, preexec_fn=_default_sigint)
+    proc = subprocess.Popen(
+        [*ENTRY, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        cwd=root,
+        preexec_fn=_default_sigint,
+    )
     t_launch = time.monotonic()
     try:
         if phase == "workers":
@@ -279,16 +307,21 @@ def test_report_entries_are_what_the_report_writes(tmp_path):
 
 
 #: A sweep of long sleeps on local workers; ``{patch}`` runs before it.
-SLEEPING_SWEEP = ("import os, sys, time\n{patch}"
-                  "from workbench.sweeps import run_sweep\n"
-                  "print(os.getpid(), flush=True)\n"
-                  "run_sweep(time.sleep, [60] * {n}, executor='processes:{n}', progress=False)\n")
+SLEEPING_SWEEP = (
+    "import os, sys, time\n{patch}"
+    "from workbench.sweeps import run_sweep\n"
+    "print(os.getpid(), flush=True)\n"
+    "run_sweep(time.sleep, [60] * {n}, executor='processes:{n}', progress=False)\n"
+)
 
 
 def _kill_parent_of_busy_workers(n: int, patch: str = "") -> None:
     """SIGKILL a process whose ``n`` pool workers are busy; none may be alive 2 s later."""
-    proc = subprocess.Popen([sys.executable, "-c", SLEEPING_SWEEP.format(n=n, patch=patch)],
-                            stdout=subprocess.PIPE, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLEEPING_SWEEP.format(n=n, patch=patch)],
+        stdout=subprocess.PIPE,
+        start_new_session=True,
+    )
     try:
         proc.stdout.readline()
         t0 = time.monotonic()
@@ -314,8 +347,11 @@ def test_worker_dies_with_its_parent():
 
 def test_watchdog_alone_stops_an_orphan():
     """Without prctl (other platforms), the watchdog thread notices the parent's death."""
-    _kill_parent_of_busy_workers(1, patch="import workbench.sweeps.workers as w\n"
-                                          "w.set_parent_death_signal = lambda signum=9: False\n")
+    _kill_parent_of_busy_workers(
+        1,
+        patch="import workbench.sweeps.workers as w\n"
+        "w.set_parent_death_signal = lambda signum=9: False\n",
+    )
 
 
 def test_interrupt_swallowed_by_library_still_ends_the_run():
@@ -333,7 +369,8 @@ def test_interrupt_swallowed_by_library_still_ends_the_run():
         "    print('finished', flush=True)\n"
         "threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGTERM)).start()\n"
         "with interrupts.signals_handled():\n"
-        "    work()\n")
+        "    work()\n"
+    )
     t0 = time.monotonic()
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60)
     assert res.returncode == 143
@@ -384,9 +421,11 @@ def test_interrupt_inside_an_at_fork_callback_is_not_printed():
         "        print('not stopped', flush=True)\n"
         "except interrupts.Interrupted as exc:\n"
         "    print(f'{exc}; stopped', file=sys.stderr, flush=True)\n"
-        "    os._exit(exc.exit_code)\n")
-    res = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60,
-                         preexec_fn=_default_sigint)
+        "    os._exit(exc.exit_code)\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, timeout=60, preexec_fn=_default_sigint
+    )
     assert res.returncode == 130, res
     assert res.stdout.decode().split() == ["forked", str(int(signal.SIGINT))]
     assert res.stderr.decode().strip() == "interrupted by SIGINT; stopped", res.stderr

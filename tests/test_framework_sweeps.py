@@ -81,8 +81,13 @@ CLUSTER_SLOTS = 2
 @pytest.fixture(scope="module")
 def cluster():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=CLUSTER_SLOTS, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as c:
+    with distributed.LocalCluster(
+        n_workers=CLUSTER_SLOTS,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as c:
         yield c
 
 
@@ -98,9 +103,14 @@ def observer(cluster):
 def _scheduled_tasks(client, wait_s: float = 5.0) -> dict:
     """The scheduler's tasks that are not done (waiting, queued, processing), after
     giving released ones up to ``wait_s`` to be forgotten."""
+
     def live(dask_scheduler):
-        return {str(k): ts.state for k, ts in dask_scheduler.tasks.items()
-                if ts.state not in ("memory", "erred", "released", "forgotten")}
+        return {
+            str(k): ts.state
+            for k, ts in dask_scheduler.tasks.items()
+            if ts.state not in ("memory", "erred", "released", "forgotten")
+        }
+
     t0 = time.monotonic()
     while (tasks := client.run_on_scheduler(live)) and time.monotonic() - t0 < wait_s:
         time.sleep(0.1)
@@ -123,8 +133,9 @@ def _started(folder: Path) -> set[str]:
 
 def test_dask_local_cluster_matches_local_run(cluster):
     local = run_sweep(_mc_mean, ITEMS, executor="serial", progress=False)
-    remote = run_sweep(_mc_mean, ITEMS, executor=cluster.scheduler_address,
-                       progress=False, chunksize=3)
+    remote = run_sweep(
+        _mc_mean, ITEMS, executor=cluster.scheduler_address, progress=False, chunksize=3
+    )
     assert remote == local
 
 
@@ -150,8 +161,9 @@ def test_failed_sweep_cancels_its_queued_tasks_on_the_cluster(cluster, observer,
         assert after == at_cancel, (at_cancel, after)
         assert len(after) <= 1 + 2 * CLUSTER_SLOTS, after  # of 16 (a full run: all 16)
         # The executor still works for the next sweep.
-        assert run_sweep(_mc_mean, ITEMS[:3], executor=ex, progress=False) == \
-            [_mc_mean(i) for i in ITEMS[:3]]
+        assert run_sweep(_mc_mean, ITEMS[:3], executor=ex, progress=False) == [
+            _mc_mean(i) for i in ITEMS[:3]
+        ]
 
 
 SWEEP_ON_CLUSTER = """
@@ -178,9 +190,11 @@ except interrupts.Interrupted as exc:  # what the CLI does (workbench.cli.consol
 def test_interrupted_sweep_leaves_no_queued_task_on_the_cluster(cluster, observer, tmp_path):
     """SIGINT of a process running a sweep on the cluster: exit 130 within 2 s, and of the
     queued tasks none starts afterwards; only the ones executing at the signal finish."""
-    proc = subprocess.Popen([sys.executable, "-c", SWEEP_ON_CLUSTER, cluster.scheduler_address,
-                             str(tmp_path)], stderr=subprocess.PIPE,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SWEEP_ON_CLUSTER, cluster.scheduler_address, str(tmp_path)],
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         t0 = time.monotonic()
         while not _started(tmp_path) and time.monotonic() - t0 < 60:

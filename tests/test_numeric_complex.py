@@ -97,8 +97,8 @@ def test_arrays_broadcast_and_numpy_defers():
     assert w.shape == (5, 5)
     np.testing.assert_allclose(w, 1 + x[:, None] + 1j * x[None, :], rtol=0, atol=1e-15)
     zz = Complex.from_complex(np.array([1 + 1j, 2 - 1j]))
-    np.testing.assert_allclose((zz ** 3).to_numpy(), np.array([1 + 1j, 2 - 1j]) ** 3, rtol=1e-14)
-    np.testing.assert_allclose((zz ** -2).to_numpy(), np.array([1 + 1j, 2 - 1j]) ** -2.0, rtol=1e-14)
+    np.testing.assert_allclose((zz**3).to_numpy(), np.array([1 + 1j, 2 - 1j]) ** 3, rtol=1e-14)
+    np.testing.assert_allclose((zz**-2).to_numpy(), np.array([1 + 1j, 2 - 1j]) ** -2.0, rtol=1e-14)
 
 
 def test_immutable_and_bad_power():
@@ -106,18 +106,30 @@ def test_immutable_and_bad_power():
     with pytest.raises(AttributeError, match="immutable"):
         z.re = 3.0
     with pytest.raises(TypeError, match="integer n"):
-        z ** 0.5
+        z**0.5
 
 
 OPS = {
-    "exp": Complex.exp, "log": Complex.log, "sin": Complex.sin, "cos": Complex.cos,
-    "cot": Complex.cot, "sqrt": Complex.sqrt, "recip": Complex.reciprocal,
-    "square": lambda z: z * z, "mixed": lambda z: (z.sin() * z.conj() + 2.0) / (z + 3.0),
+    "exp": Complex.exp,
+    "log": Complex.log,
+    "sin": Complex.sin,
+    "cos": Complex.cos,
+    "cot": Complex.cot,
+    "sqrt": Complex.sqrt,
+    "recip": Complex.reciprocal,
+    "square": lambda z: z * z,
+    "mixed": lambda z: (z.sin() * z.conj() + 2.0) / (z + 3.0),
 }
 NP = {
-    "exp": np.exp, "log": np.log, "sin": np.sin, "cos": np.cos,
-    "cot": lambda a: np.cos(a) / np.sin(a), "sqrt": np.sqrt, "recip": lambda a: 1 / a,
-    "square": lambda a: a * a, "mixed": lambda a: (np.sin(a) * np.conj(a) + 2.0) / (a + 3.0),
+    "exp": np.exp,
+    "log": np.log,
+    "sin": np.sin,
+    "cos": np.cos,
+    "cot": lambda a: np.cos(a) / np.sin(a),
+    "sqrt": np.sqrt,
+    "recip": lambda a: 1 / a,
+    "square": lambda a: a * a,
+    "mixed": lambda a: (np.sin(a) * np.conj(a) + 2.0) / (a + 3.0),
 }
 
 
@@ -127,8 +139,9 @@ def test_symbolic_evaluation_and_ad_jacobian(name, sym):
     x, y = sym.sym("x"), sym.sym("y")
     w = OPS[name](Complex(x, y))
     f = ca.Function("f", [x, y], [w.re, w.im], ["x", "y"], ["re", "im"])
-    jac = ca.Function("J", [x, y], [ca.jacobian(ca.vertcat(w.re, w.im), ca.vertcat(x, y))],
-                      ["x", "y"], ["J"])
+    jac = ca.Function(
+        "J", [x, y], [ca.jacobian(ca.vertcat(w.re, w.im), ca.vertcat(x, y))], ["x", "y"], ["J"]
+    )
     rng = np.random.default_rng(7)
     for x0, y0 in rng.uniform(-1.5, 1.5, size=(5, 2)) + np.array([0.1, 0.2]):
         out = f(x=x0, y=y0)
@@ -156,6 +169,7 @@ def test_section_2_1_function_conjugates():
     f(z*) = 18 - 21j, conj f(z*) = 18 + 21j, f(conj z*) = -6 + 3j, fbar(z*) = -6 - 3j,
     and the identities fbar(z) = conj(f(conj z)), fbar(conj z) = conj(f(z)).
     """
+
     def f(z):
         return 6.0 * z + Complex(0.0, 3.0) * z * z
 
@@ -165,7 +179,7 @@ def test_section_2_1_function_conjugates():
     zs = Complex(1.0, -2.0)
     assert complex(f(zs).to_numpy()) == 18 - 21j
     assert complex(f(zs).conj().to_numpy()) == 18 + 21j
-    assert complex(f(zs.conj()).to_numpy()) == -6 + 3j   # §2.1 prints "6 z* + 3j z*": z*^2 meant
+    assert complex(f(zs.conj()).to_numpy()) == -6 + 3j  # §2.1 prints "6 z* + 3j z*": z*^2 meant
     assert complex(fbar(zs).to_numpy()) == -6 - 3j
     assert complex(fbar(zs).to_numpy()) == complex(f(zs.conj()).conj().to_numpy())
     assert complex(fbar(zs.conj()).to_numpy()) == complex(f(zs).conj().to_numpy())

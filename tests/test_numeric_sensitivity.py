@@ -1,4 +1,5 @@
 """The variational-equation helper and the FlowMap built on it (workbench.numeric)."""
+
 from __future__ import annotations
 
 import math
@@ -52,12 +53,14 @@ def test_parameter_sensitivities_match_an_independent_scipy_integration():
     def scipy_end(mu_, x0_):
         def f(_, y):
             return [y[1], mu_ * (1 - y[0] ** 2) * y[1] - y[0]]
+
         return solve_ivp(f, (0, t), x0_, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
 
     h = 1e-5
     dmu = (scipy_end(m + h, x0) - scipy_end(m - h, x0)) / (2 * h)
-    dx0 = np.column_stack([(scipy_end(m, x0 + h * e) - scipy_end(m, x0 - h * e)) / (2 * h)
-                           for e in np.eye(2)])
+    dx0 = np.column_stack(
+        [(scipy_end(m, x0 + h * e) - scipy_end(m, x0 - h * e)) / (2 * h) for e in np.eye(2)]
+    )
     np.testing.assert_allclose(xf, scipy_end(m, x0), atol=1e-9)
     np.testing.assert_allclose(P[:, 0], dmu, atol=1e-6)
     np.testing.assert_allclose(S, dx0, atol=1e-6)
@@ -69,8 +72,7 @@ def test_seed_directions_and_parameter_subset_in_the_given_order():
     assert sens.n_z == 2 * (1 + 1 + 2)
     pv, t, x0 = np.array([0.3, 2.0]), 1.1, np.array([0.4, 0.9])
     seed = np.array([[0.6], [0.8]])
-    xf, S, P = sens.split(sens.integrator("lin1", t, TIGHT)(
-        x0=sens.initial(x0, seed), p=pv)["xf"])
+    xf, S, P = sens.split(sens.integrator("lin1", t, TIGHT)(x0=sens.initial(x0, seed), p=pv)["xf"])
     np.testing.assert_allclose(S, expm(_A(pv) * t) @ seed, atol=1e-10)
     full = with_sensitivities(rhs, x, p, wrt_p="all")
     _, _, Pf = full.split(full.integrator("linf", t, TIGHT)(x0=full.initial(x0), p=pv)["xf"])
@@ -84,15 +86,17 @@ def test_held_inputs_chained_over_intervals():
     interval 1 starts interval 2 and carries S; equals expm products (exact)."""
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u")
-    rhs = ca.vertcat(x[1], -x[0] - u * x[1])          # linear in x for held u
+    rhs = ca.vertcat(x[1], -x[0] - u * x[1])  # linear in x for held u
     sens = with_sensitivities(rhs, x, u)
     step = sens.integrator("hold", 0.5, TIGHT)
     z = sens.initial([1.0, 0.0])
     for uk in (0.2, 0.7):
         z = np.asarray(step(x0=z, p=uk)["xf"]).ravel()
     _, S, _ = sens.split(z)
+
     def A(uk):
         return np.array([[0.0, 1.0], [-1.0, -uk]])
+
     np.testing.assert_allclose(S, expm(A(0.7) * 0.5) @ expm(A(0.2) * 0.5), atol=1e-10)
 
 
@@ -100,8 +104,9 @@ def test_output_grid_split_gives_one_matrix_per_time():
     x, p, rhs = _linear_system()
     sens = with_sensitivities(rhs, x, p)
     grid = [0.5, 1.0, 1.5]
-    Z = np.asarray(sens.integrator("grid", grid, TIGHT)(x0=sens.initial([1.0, 0.0]),
-                                                        p=[0.1, 1.0])["xf"])
+    Z = np.asarray(
+        sens.integrator("grid", grid, TIGHT)(x0=sens.initial([1.0, 0.0]), p=[0.1, 1.0])["xf"]
+    )
     X, S, _ = sens.split(Z)
     assert X.shape == (2, 3) and S.shape == (3, 2, 2)
     for k, t in enumerate(grid):
@@ -114,16 +119,19 @@ def test_any_io_names_and_symbol_types_give_the_same_flow(form):
     parameter-free fields all give the flow of the harmonic oscillator."""
     if form == "sx_function":
         s, q = ca.SX.sym("s", 2), ca.SX.sym("omega")
-        fm = FlowMap(ca.Function("osc", [s, q], [ca.vertcat(s[1], -q**2 * s[0])],
-                                 ["state", "omega"], ["rate"]))
+        fm = FlowMap(
+            ca.Function(
+                "osc", [s, q], [ca.vertcat(s[1], -(q**2) * s[0])], ["state", "omega"], ["rate"]
+            )
+        )
         p = [1.0]
     elif form == "mx_function":
         s, q = ca.MX.sym("s", 2), ca.MX.sym("w")
-        fm = FlowMap(ca.Function("osc", [s, q], [ca.vertcat(s[1], -q**2 * s[0])]))
+        fm = FlowMap(ca.Function("osc", [s, q], [ca.vertcat(s[1], -(q**2) * s[0])]))
         p = [1.0]
     elif form == "mx_expression":
         s, q = ca.MX.sym("s", 2), ca.MX.sym("w")
-        fm = FlowMap(ca.vertcat(s[1], -q**2 * s[0]), x=s, p=q)
+        fm = FlowMap(ca.vertcat(s[1], -(q**2) * s[0]), x=s, p=q)
         p = [1.0]
     else:
         s = ca.SX.sym("s", 2)
@@ -131,8 +139,9 @@ def test_any_io_names_and_symbol_types_give_the_same_flow(form):
         p = []
     assert (fm.n, fm.n_p) == (2, len(p))
     out = fm.flow_sens_p(x0=[1.0, 0.0], p=p, tau=1.0)
-    np.testing.assert_allclose(np.asarray(out["xf"]).ravel(), [math.cos(1), -math.sin(1)],
-                               atol=1e-10)
+    np.testing.assert_allclose(
+        np.asarray(out["xf"]).ravel(), [math.cos(1), -math.sin(1)], atol=1e-10
+    )
     R = np.array([[math.cos(1), math.sin(1)], [-math.sin(1), math.cos(1)]])
     np.testing.assert_allclose(np.asarray(out["dxf_dx0"]), R, atol=1e-10)
     assert float(out["log_det"]) == pytest.approx(0.0, abs=1e-12)
@@ -149,8 +158,12 @@ def test_flow_sensitivities_to_duration_and_parameters():
     xf = np.asarray(out["xf"]).ravel()
     np.testing.assert_allclose(np.asarray(out["dxf_dtau"]).ravel(), _A(pv) @ xf, atol=1e-10)
     h = 1e-6
-    fd = np.column_stack([(expm(_A(pv + h * e) * tau) - expm(_A(pv - h * e) * tau)) @ x0
-                          / (2 * h) for e in np.eye(2)])
+    fd = np.column_stack(
+        [
+            (expm(_A(pv + h * e) * tau) - expm(_A(pv - h * e) * tau)) @ x0 / (2 * h)
+            for e in np.eye(2)
+        ]
+    )
     np.testing.assert_allclose(np.asarray(out["dxf_dp"]), fd, atol=1e-7)
     loose = fm.with_options(IntegratorOptions(reltol=1e-8, abstol=1e-8))
     assert loose is fm.with_options(IntegratorOptions(reltol=1e-8, abstol=1e-8))

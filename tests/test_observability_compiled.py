@@ -6,8 +6,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from workbench.observability.compiled import (CompilationWarning, compile_function,
-                                              default_cache_dir, find_compiler)
+from workbench.observability.compiled import (
+    CompilationWarning,
+    compile_function,
+    default_cache_dir,
+    find_compiler,
+)
 from workbench.params import ParameterError
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
@@ -16,8 +20,10 @@ needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler on 
 def _example(name="compiled_example", k=1.0):
     """A small nonlinear map R^3 -> R^{2x2} (Jacobian 4 x 3, not constant)."""
     x = ca.SX.sym("x", 3)
-    y = ca.vertcat(ca.horzcat(ca.sin(x[0]) * x[1], ca.exp(k * x[2]) / (1 + x[0] ** 2)),
-                   ca.horzcat(x[0] * x[1] * x[2], ca.atan2(x[1], 1 + x[2] ** 2)))
+    y = ca.vertcat(
+        ca.horzcat(ca.sin(x[0]) * x[1], ca.exp(k * x[2]) / (1 + x[0] ** 2)),
+        ca.horzcat(x[0] * x[1] * x[2], ca.atan2(x[1], 1 + x[2] ** 2)),
+    )
     return ca.Function(name, [x], [y], ["x"], ["y"])
 
 
@@ -40,8 +46,12 @@ def test_compiled_equals_virtual_machine_with_exact_jacobian(tmp_path):
         assert np.allclose(Jc, Jv, rtol=1e-13, atol=1e-15 * np.max(np.abs(Jv)))
         # and the Jacobian is the derivative: central differences
         d = 1e-6
-        fd = np.column_stack([(np.asarray(f(x + d * e)) - np.asarray(f(x - d * e))).ravel("F")
-                              / (2 * d) for e in np.eye(3)])
+        fd = np.column_stack(
+            [
+                (np.asarray(f(x + d * e)) - np.asarray(f(x - d * e))).ravel("F") / (2 * d)
+                for e in np.eye(3)
+            ]
+        )
         assert np.allclose(Jc, fd, rtol=1e-6, atol=1e-8)
     # every temporary file is gone: only the library is left in the cache
     assert os.listdir(tmp_path) == [os.path.basename(cf.library)]
@@ -53,7 +63,7 @@ def test_cache_hit_and_content_key(tmp_path):
     again = compile_function(_example(), cache_dir=tmp_path)
     assert again.cache_hit and again.compile_s == 0.0 and again.library == first.library
     assert "cache hit" in again.message
-    other = compile_function(_example(k=2.0), cache_dir=tmp_path)       # another graph
+    other = compile_function(_example(k=2.0), cache_dir=tmp_path)  # another graph
     assert not other.cache_hit and other.library != first.library
     flags = compile_function(_example(), cache_dir=tmp_path, flags=("-O0",))
     assert not flags.cache_hit and flags.library != first.library
@@ -82,8 +92,9 @@ def test_virtual_machine_and_bad_input(tmp_path, monkeypatch):
 @needs_cc
 def test_compiler_failure_is_an_error_and_leaves_no_files(tmp_path):
     with pytest.raises(RuntimeError, match="failed to compile"):
-        compile_function(_example(), evaluation="compiled", cache_dir=tmp_path,
-                         flags=("-fno-such-flag-xyz",))
+        compile_function(
+            _example(), evaluation="compiled", cache_dir=tmp_path, flags=("-fno-such-flag-xyz",)
+        )
     assert os.listdir(tmp_path) == []
     # 'auto' falls back to the virtual machine, warns and says why (the compiler's error line)
     with pytest.warns(CompilationWarning, match="virtual machine.*failed to compile"):
@@ -98,9 +109,12 @@ def test_compiler_failure_is_an_error_and_leaves_no_files(tmp_path):
 def test_library_that_does_not_load(tmp_path, monkeypatch):
     """A library that cannot be loaded (a noexec folder, a foreign file under the name):
     an error for 'compiled', the virtual machine with a warning for 'auto'."""
+
     def refuse(name, path):
-        raise RuntimeError(f".../external.cpp: Cannot load shared library '{path}': "
-                           "failed to map segment from shared object")
+        raise RuntimeError(
+            f".../external.cpp: Cannot load shared library '{path}': "
+            "failed to map segment from shared object"
+        )
 
     monkeypatch.setattr(ca, "external", refuse)
     with pytest.raises(RuntimeError, match="did not load: .*failed to map segment"):

@@ -6,24 +6,37 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import quad_vec
 
-from workbench.models.foil import (TRACKABLE_DAMPING, FoilDynamicsParams, SinusoidalReference,
-                                   karman_gait_reference, optimal_observability_reference,
-                                   phase_rate, simulate_closed_loop)
+from workbench.models.foil import (
+    TRACKABLE_DAMPING,
+    FoilDynamicsParams,
+    SinusoidalReference,
+    karman_gait_reference,
+    optimal_observability_reference,
+    phase_rate,
+    simulate_closed_loop,
+)
 from workbench.observability import observability_indices
-from workbench.observability.foil_setup import (FoilObservabilitySetup, closest_trailing_edge_approach,
-                                                leading_edge,
-                                                long_term_evaluator, long_term_gramian,
-                                                port_information, port_information_evaluator,
-                                                port_positions, short_term_evaluator)
+from workbench.observability.foil_setup import (
+    FoilObservabilitySetup,
+    closest_trailing_edge_approach,
+    leading_edge,
+    long_term_evaluator,
+    long_term_gramian,
+    port_information,
+    port_information_evaluator,
+    port_positions,
+    short_term_evaluator,
+)
 from workbench.optimize.fourier_path import FourierPath, FourierReference, sinusoid_coefficients
 from workbench.optimize.path_constraints import PathGeometry
 from workbench.params import ParameterError
 
 SETUP = FoilObservabilitySetup()
-DYN = FoilDynamicsParams(b=TRACKABLE_DAMPING)   # errata E5.3-1, E5.4-3
+DYN = FoilDynamicsParams(b=TRACKABLE_DAMPING)  # errata E5.3-1, E5.4-3
 
 
 def zoh_tracking_error_amplitude(p: FoilDynamicsParams, amplitude: float, hold: float) -> float:
@@ -36,8 +49,8 @@ def zoh_tracking_error_amplitude(p: FoilDynamicsParams, amplitude: float, hold: 
     Δt and growing with b: the reason every closed-loop number here depends on b.
     """
     w = phase_rate(p)
-    d = 0.5 * hold * amplitude * w ** 2 * math.hypot(p.b / p.m, w)
-    return d / abs(complex(p.k_p - w ** 2, p.k_d * w))
+    d = 0.5 * hold * amplitude * w**2 * math.hypot(p.b / p.m, w)
+    return d / abs(complex(p.k_p - w**2, p.k_d * w))
 
 
 def test_short_term_gramian_matches_independent_quadrature():
@@ -53,8 +66,9 @@ def test_short_term_gramian_matches_independent_quadrature():
         return J.T @ J / SETUP.R_p
 
     ref, _ = quad_vec(integrand, 0.0, 0.1, epsabs=0, epsrel=1e-12)
-    W = ev.exact(x0, [0.0], state_scale=SETUP.state_scale,
-                 output_scale=SETUP.output_scale(ev.n_outputs))
+    W = ev.exact(
+        x0, [0.0], state_scale=SETUP.state_scale, output_scale=SETUP.output_scale(ev.n_outputs)
+    )
     assert np.linalg.norm(W - ref) / np.linalg.norm(ref) < 1e-8
 
 
@@ -73,9 +87,15 @@ def test_closed_loop_gramian_converges_to_on_reference_model(A0, phi0):
     start is not a pure harmonic: measured ratios 0.77–1.03)."""
     from workbench.optimize.observability_path import PathObservabilityModel
 
-    geo = PathGeometry.from_model(SETUP.model(), wall_half_width=0.125, wall_margin=0.01,
-                                  min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
-                                  min_vortex_trailing_edge_distance=0.02, alpha_max=DYN.alpha_max)
+    geo = PathGeometry.from_model(
+        SETUP.model(),
+        wall_half_width=0.125,
+        wall_margin=0.01,
+        min_sensor_vortex_distance=0.02,
+        min_vortex_body_clearance=0.005,
+        min_vortex_trailing_edge_distance=0.02,
+        alpha_max=DYN.alpha_max,
+    )
     model = PathObservabilityModel(SETUP, DYN, geo, n_harmonics=1, constraint_rate=20.0)
     c = sinusoid_coefficients(A0, phi0, offset=-0.5 * geo.h, n_harmonics=1)
     ref = FourierReference(model.path, c)
@@ -85,10 +105,15 @@ def test_closed_loop_gramian_converges_to_on_reference_model(A0, phi0):
         assert r["success"] and r["closed_loop"].saturated_fraction == 0.0
         W_model = model.on_reference_gramian(c, rate)
         gaps.append(np.linalg.norm(W_model - r["W"]) / np.linalg.norm(W_model))
-        d = 1e-5       # coefficient step, m: central differences, O(d²) ~ 1e-8 relative
-        grad = [np.linalg.norm(model.on_reference_gramian(c + d * e, rate)
-                               - model.on_reference_gramian(c - d * e, rate))
-                / (2 * d * np.linalg.norm(W_model)) for e in np.eye(c.size)]
+        d = 1e-5  # coefficient step, m: central differences, O(d²) ~ 1e-8 relative
+        grad = [
+            np.linalg.norm(
+                model.on_reference_gramian(c + d * e, rate)
+                - model.on_reference_gramian(c - d * e, rate)
+            )
+            / (2 * d * np.linalg.norm(W_model))
+            for e in np.eye(c.size)
+        ]
         predicted.append(np.linalg.norm(grad) * np.max(np.abs(r["closed_loop"].error)))
     assert 0.06 < gaps[1] / gaps[0] < 0.14
     for g, pr in zip(gaps, predicted):
@@ -98,8 +123,10 @@ def test_closed_loop_gramian_converges_to_on_reference_model(A0, phi0):
 
 def test_eq_5_29_far_more_observable_than_karman_gait():
     h = SETUP.model().h
-    nu = [long_term_gramian(SETUP, DYN, ref)["indices"].nu
-          for ref in (optimal_observability_reference(h), karman_gait_reference(h))]
+    nu = [
+        long_term_gramian(SETUP, DYN, ref)["indices"].nu
+        for ref in (optimal_observability_reference(h), karman_gait_reference(h))
+    ]
     assert nu[1] / nu[0] > 100.0
 
 
@@ -118,7 +145,7 @@ def test_empirical_matches_exact_along_closed_loop():
     run = r["closed_loop"]
     ev = long_term_evaluator(SETUP, DYN, SETUP.period)
     x0 = [run.phi[0], run.y_v[0], run.y_dot[0], SETUP.gamma]
-    u = run.alpha[:ev.rule.n_intervals, None]
+    u = run.alpha[: ev.rule.n_intervals, None]
     # the foil-velocity scale 0.01 m/s keeps its perturbation local (1 m/s·ε would move
     # the foil by mm over the run and cross a vortex core along Eq. 5.29)
     sc = [1.0, 0.1, 0.01, 0.05]
@@ -126,11 +153,14 @@ def test_empirical_matches_exact_along_closed_loop():
     eps = 0.02 * d_te / sc[1]
     S = SETUP.output_scale(ev.n_outputs)
     W = ev.exact(x0, u, state_scale=sc, output_scale=S)
-    errs = [np.linalg.norm(ev.empirical(x0, u, eps=e, state_scale=sc, output_scale=S) - W)
-            / np.linalg.norm(W) for e in (eps, 0.5 * eps)]
+    errs = [
+        np.linalg.norm(ev.empirical(x0, u, eps=e, state_scale=sc, output_scale=S) - W)
+        / np.linalg.norm(W)
+        for e in (eps, 0.5 * eps)
+    ]
     assert errs[0] < 10 * (eps * sc[1] / d_te) ** 2
     assert errs[1] < 5e-3
-    assert 3.5 < errs[0] / errs[1] < 4.5            # O(ε²)
+    assert 3.5 < errs[0] / errs[1] < 4.5  # O(ε²)
 
 
 def test_port_outputs_are_differences_to_the_reference_port():
@@ -154,8 +184,12 @@ def test_port_information_sums_to_joint_gramian():
     ev = port_information_evaluator(s, DYN, SETUP.period)
     run = r["closed_loop"]
     x0 = [run.phi[0], run.y_v[0], run.y_dot[0], SETUP.gamma]
-    W = ev.exact(x0, run.alpha[:ev.rule.n_intervals, None], state_scale=[1, 0.1, 1, 0.05],
-                 output_scale=s.output_scale(3))[np.ix_([0, 1, 3], [0, 1, 3])]
+    W = ev.exact(
+        x0,
+        run.alpha[: ev.rule.n_intervals, None],
+        state_scale=[1, 0.1, 1, 0.05],
+        output_scale=s.output_scale(3),
+    )[np.ix_([0, 1, 3], [0, 1, 3])]
     assert np.allclose(M.sum(0), W, rtol=1e-10, atol=0)
 
 
@@ -163,9 +197,15 @@ def test_path_geometry_matches_flow_model_vortices():
     """The relevant set = the model's vortices within the window, and the pruning is
     exact: every vortex outside it satisfies every distance constraint (any y_v, α)."""
     model = SETUP.model()
-    geo = PathGeometry.from_model(model, wall_half_width=0.125, wall_margin=0.01,
-                                  min_sensor_vortex_distance=0.02, min_vortex_body_clearance=0.005,
-                                  min_vortex_trailing_edge_distance=0.02, alpha_max=0.26)
+    geo = PathGeometry.from_model(
+        model,
+        wall_half_width=0.125,
+        wall_margin=0.01,
+        min_sensor_vortex_distance=0.02,
+        min_vortex_body_clearance=0.005,
+        min_vortex_trailing_edge_distance=0.02,
+        alpha_max=0.26,
+    )
     rng = np.random.default_rng(4)
     sensors = np.array(geo.zeta_sensors)
     for window in (None, 0.4):
@@ -173,7 +213,10 @@ def test_path_geometry_matches_flow_model_vortices():
         n_seen = 0
         for phi, y, al in rng.uniform([-7, -0.2, -0.25], [7, 0.1, 0.25], size=(40, 3)):
             zeta, _, _ = model.street_vortices(phi, y, al, n_periods=4)
-            mine = [(x + 1j * (y + dy)) * np.exp(1j * al) for x, dy in geo.relevant_vortices(phi, window)]
+            mine = [
+                (x + 1j * (y + dy)) * np.exp(1j * al)
+                for x, dy in geo.relevant_vortices(phi, window)
+            ]
             n_seen += len(mine)
             assert all(np.min(np.abs(zeta - q)) < 1e-12 for q in mine)
             x_street = (zeta * np.exp(-1j * al)).real
@@ -183,15 +226,22 @@ def test_path_geometry_matches_flow_model_vortices():
             assert np.all(np.abs(far - geo.zeta0) > geo.r0 + geo.min_vortex_body_clearance)
             assert np.all(np.abs(far - geo.zeta_te) > geo.min_vortex_trailing_edge_distance)
         assert n_seen > 0
-    assert 0.05 < geo.relevance_window < 0.1       # |zeta0| + r0 + 2 cm + 1 mm = 0.066 m
+    assert 0.05 < geo.relevance_window < 0.1  # |zeta0| + r0 + 2 cm + 1 mm = 0.066 m
 
 
 @settings(max_examples=25, deadline=None)
-@given(A0=st.floats(0.0, 0.15), phi0=st.floats(-4, 4), off=st.floats(-0.2, 0.1),
-       phi=st.floats(-10, 10), K=st.integers(1, 4))
+@given(
+    A0=st.floats(0.0, 0.15),
+    phi0=st.floats(-4, 4),
+    off=st.floats(-0.2, 0.1),
+    phi=st.floats(-10, 10),
+    K=st.integers(1, 4),
+)
 def test_fourier_reference_matches_sinusoidal_reference(A0, phi0, off, phi, K):
     ref = SinusoidalReference(A0, phi0, off)
-    fr = FourierReference(FourierPath(K), sinusoid_coefficients(A0, phi0, offset=off, n_harmonics=K))
+    fr = FourierReference(
+        FourierPath(K), sinusoid_coefficients(A0, phi0, offset=off, n_harmonics=K)
+    )
     w = 1.3
     assert fr.value(phi) == pytest.approx(ref.value(phi), abs=1e-14)
     assert fr.rate(phi, w) == pytest.approx(ref.rate(phi, w), abs=1e-14)
@@ -237,11 +287,16 @@ def test_printed_damping_saturates_and_untracks_eq_5_29():
     E = zoh_tracking_error_amplitude(DYN, ref.amplitude, 0.05)
     assert ours["closed_loop"].tail_rms_error(1.0) < E / math.sqrt(2)
     w = phase_rate(DYN)
-    long = simulate_closed_loop(DYN, ref, t_final=6 * SETUP.period, control_period=0.05,
-                                x0=(0.0, ref.value(0.0), ref.rate(0.0, w), SETUP.gamma))
+    long = simulate_closed_loop(
+        DYN,
+        ref,
+        t_final=6 * SETUP.period,
+        control_period=0.05,
+        x0=(0.0, ref.value(0.0), ref.rate(0.0, w), SETUP.gamma),
+    )
     steady = np.max(np.abs(long.error[long.t > 3 * SETUP.period]))
     assert steady == pytest.approx(E, rel=0.05)
-    assert steady < 0.05 * ref.amplitude      # tracked: error 2.5 % of the amplitude
+    assert steady < 0.05 * ref.amplitude  # tracked: error 2.5 % of the amplitude
 
 
 def test_saturated_fraction_ignores_commands_within_the_optimiser_tolerance():
@@ -256,5 +311,6 @@ def test_saturated_fraction_ignores_commands_within_the_optimiser_tolerance():
     cmd[:4] = [a * (1 + 1e-9), -a * (1 + 1e-9), a * (1 + 0.5 * SATURATION_RTOL), a]
     cmd[4:6] = [a * 1.01, -a * 1.01]
     from dataclasses import replace
+
     r = replace(run, alpha_command=cmd, alpha=np.clip(cmd, -a, a))
     assert r.saturated_fraction == pytest.approx(2 / run.t.size, rel=1e-12)

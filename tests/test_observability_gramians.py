@@ -9,11 +9,19 @@ the scaling and sampling rules.
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from workbench.observability import (EPS_RANGE, GramianEvaluator, empirical_gramian,
-                                     exact_gramian, gauss_legendre_rule, lti_gramian_lyapunov,
-                                     lti_gramian_van_loan, sampled_rule)
+from workbench.observability import (
+    EPS_RANGE,
+    GramianEvaluator,
+    empirical_gramian,
+    exact_gramian,
+    gauss_legendre_rule,
+    lti_gramian_lyapunov,
+    lti_gramian_van_loan,
+    sampled_rule,
+)
 from workbench.params import ParameterError
 
 
@@ -51,7 +59,9 @@ def lti():
 def test_references_agree(lti):
     """Van Loan's expm and the Lyapunov closed form: two independent references."""
     A, C, tau = lti
-    assert rel_err(lti_gramian_van_loan(A, C, tau), lti_gramian_lyapunov(A, C, tau)) < 1e-10  # both ~cond·1e-16
+    assert (
+        rel_err(lti_gramian_van_loan(A, C, tau), lti_gramian_lyapunov(A, C, tau)) < 1e-10
+    )  # both ~cond·1e-16
 
 
 def test_exact_gramian_matches_analytic_lti(lti):
@@ -98,8 +108,12 @@ def test_integrator_plugins_agree(lti, integrator, tol):
 
 
 @settings(max_examples=12, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 4), p=st.integers(1, 3),
-       tau=st.floats(0.2, 3.0))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(1, 4),
+    p=st.integers(1, 3),
+    tau=st.floats(0.2, 3.0),
+)
 def test_exact_gramian_property_lti(seed, n, p, tau):
     """Any (not necessarily stable) LTI system: exact gramian = Van Loan."""
     rng = np.random.default_rng(seed)
@@ -128,7 +142,7 @@ def test_empirical_converges_to_exact_at_rate_two():
     err = np.array([np.linalg.norm(ev.empirical(x0, eps=e) - W) / np.linalg.norm(W) for e in eps])
     slope = np.polyfit(np.log(eps), np.log(err), 1)[0]
     assert 1.9 < slope < 2.1, (err, slope)
-    assert np.all(err[1:] / err[:-1] < 0.3)       # each halving gains ~4x
+    assert np.all(err[1:] / err[:-1] < 0.3)  # each halving gains ~4x
     assert err[-1] < 1e-3
 
 
@@ -139,8 +153,9 @@ def test_exact_sensitivities_match_finite_differences():
     x0 = np.array([0.4, 0.2])
     J = ev.output_sensitivities(x0)
     d = 1e-5
-    fd = np.stack([(ev.outputs(x0 + d * e) - ev.outputs(x0 - d * e)) / (2 * d)
-                   for e in np.eye(2)], axis=-1)
+    fd = np.stack(
+        [(ev.outputs(x0 + d * e) - ev.outputs(x0 - d * e)) / (2 * d) for e in np.eye(2)], axis=-1
+    )
     assert np.max(np.abs(J - fd)) < 1e-6
 
 
@@ -152,8 +167,9 @@ def test_scaling_rules(lti):
     D = np.array([1.0, 0.1, 0.05])
     S = np.array([2.0, 7.0])
     W = ev.exact(np.zeros(3))
-    assert np.allclose(ev.exact(np.zeros(3), state_scale=D), np.diag(D) @ W @ np.diag(D),
-                       rtol=1e-12, atol=0)
+    assert np.allclose(
+        ev.exact(np.zeros(3), state_scale=D), np.diag(D) @ W @ np.diag(D), rtol=1e-12, atol=0
+    )
     W_S = lti_gramian_van_loan(A, np.diag(1 / S) @ C, tau)
     assert rel_err(ev.exact(np.zeros(3), output_scale=S), W_S) < 1e-8
     W_emp = ev.empirical(np.zeros(3), eps=0.01, state_scale=D)
@@ -167,7 +183,7 @@ def test_per_output_gramians_sum(lti):
     Wi = ev.exact_per_output(np.zeros(3))
     assert Wi.shape == (2, 3, 3)
     for i in range(2):
-        assert rel_err(Wi[i], lti_gramian_van_loan(A, C[i:i + 1], tau)) < 1e-8
+        assert rel_err(Wi[i], lti_gramian_van_loan(A, C[i : i + 1], tau)) < 1e-8
     assert np.allclose(Wi.sum(0), ev.exact(np.zeros(3)), rtol=1e-13)
 
 
@@ -176,10 +192,13 @@ def test_sampled_gramian_is_first_order_riemann_sum(lti):
     A, C, tau = lti
     f, h = lti_functions(A, C)
     ref = lti_gramian_van_loan(A, C, tau)
-    e = [rel_err(exact_gramian(f, h, np.zeros(3), tau, sample_rate=fs), ref) for fs in (50, 100, 200)]
+    e = [
+        rel_err(exact_gramian(f, h, np.zeros(3), tau, sample_rate=fs), ref) for fs in (50, 100, 200)
+    ]
     assert 1.8 < e[0] / e[1] < 2.2 and 1.8 < e[1] / e[2] < 2.2
     # the sampled sum itself is exact: compare with the explicit matrix-exponential sum
     from scipy.linalg import expm
+
     fs = 20.0
     Ws = sum(expm(A.T * k / fs) @ C.T @ C @ expm(A * k / fs) for k in range(int(tau * fs))) / fs
     assert rel_err(exact_gramian(f, h, np.zeros(3), tau, sample_rate=fs), Ws) < 1e-8
@@ -239,7 +258,7 @@ def test_input_to_output_only(lti):
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u", 1)
     f = ca.Function("f", [x], [ca.DM(A) @ x], ["x"], ["xdot"])
-    h = ca.Function("h", [x, u], [ca.DM(C) @ x + ca.vertcat(u, u ** 2)], ["x", "u"], ["y"])
+    h = ca.Function("h", [x, u], [ca.DM(C) @ x + ca.vertcat(u, u**2)], ["x", "u"], ["y"])
     W = exact_gramian(f, h, np.zeros(3), tau, u=np.linspace(0, 1, 4)[:, None], n_intervals=4)
     assert rel_err(W, lti_gramian_van_loan(A, C, tau)) < 1e-8
 

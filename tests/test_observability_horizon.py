@@ -16,9 +16,15 @@ import pytest
 from scipy.integrate import quad_vec
 
 from workbench.models.foil import TRACKABLE_DAMPING, FoilDynamicsParams
-from workbench.observability import (OBJECTIVES, GramianEvaluator, HorizonGramian,
-                                     foil_horizon_gramian, gauss_legendre_rule,
-                                     lti_gramian_van_loan, objective_and_gradient)
+from workbench.observability import (
+    OBJECTIVES,
+    GramianEvaluator,
+    HorizonGramian,
+    foil_horizon_gramian,
+    gauss_legendre_rule,
+    lti_gramian_van_loan,
+    objective_and_gradient,
+)
 from workbench.observability.foil_horizon import ESTIMATED, plant_output, plant_state_scale
 from workbench.observability.foil_setup import FoilObservabilitySetup
 from workbench.optimize.fourier_path import FourierPath, FourierReference, sinusoid_coefficients
@@ -51,10 +57,15 @@ def unicycle(compass: bool = False):
     (and the heading itself with ``compass``)."""
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u", 2)
-    f = ca.Function("unicycle", [x, u], [ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])],
-                    ["x", "u"], ["xdot"])
+    f = ca.Function(
+        "unicycle",
+        [x, u],
+        [ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])],
+        ["x", "u"],
+        ["xdot"],
+    )
     dx, dy = BEACON[0] - x[0], BEACON[1] - x[1]
-    y = [ca.sqrt(dx ** 2 + dy ** 2), ca.atan2(dy, dx) - x[2]] + ([x[2]] if compass else [])
+    y = [ca.sqrt(dx**2 + dy**2), ca.atan2(dy, dx) - x[2]] + ([x[2]] if compass else [])
     h = ca.Function("range_bearing", [x], [ca.vertcat(*y)], ["x"], ["y"])
     return f, h
 
@@ -67,14 +78,22 @@ def unicycle_gramian_reference(x0, v, w, tau):
         th = th0 + w * t
         px = px0 + v / w * (math.sin(th) - math.sin(th0))
         py = py0 - v / w * (math.cos(th) - math.cos(th0))
-        Phi = np.array([[1.0, 0.0, v / w * (math.cos(th) - math.cos(th0))],
-                        [0.0, 1.0, v / w * (math.sin(th) - math.sin(th0))],
-                        [0.0, 0.0, 1.0]])
+        Phi = np.array(
+            [
+                [1.0, 0.0, v / w * (math.cos(th) - math.cos(th0))],
+                [0.0, 1.0, v / w * (math.sin(th) - math.sin(th0))],
+                [0.0, 0.0, 1.0],
+            ]
+        )
         ddx, ddy = BEACON[0] - px, BEACON[1] - py
-        r2 = ddx ** 2 + ddy ** 2
+        r2 = ddx**2 + ddy**2
         r = math.sqrt(r2)
-        Hx = np.array([[-ddx / r, -ddy / r, 0.0],          # range
-                       [ddy / r2, -ddx / r2, -1.0]])        # bearing atan2(dy, dx) - theta
+        Hx = np.array(
+            [
+                [-ddx / r, -ddy / r, 0.0],  # range
+                [ddy / r2, -ddx / r2, -1.0],
+            ]
+        )  # bearing atan2(dy, dx) - theta
         G = Hx @ Phi
         return G.T @ G
 
@@ -133,11 +152,18 @@ def test_lti_matches_van_loan_for_any_held_input():
     g = HorizonGramian(f, h, gauss_legendre_rule(1.5, 4, order=8, panels=2), rk4_steps=4)
     W, dW = g.jacobian(rng.normal(size=3), rng.normal(size=4))
     assert rel_err(W, lti_gramian_van_loan(A, C, 1.5)) < 1e-9
-    assert np.max(np.abs(dW)) < 1e-9 * np.max(np.abs(W))      # inputs do not change it
+    assert np.max(np.abs(dW)) < 1e-9 * np.max(np.abs(W))  # inputs do not change it
     # scales: the gramian of x / D with outputs / S
     D, S = np.array([1.0, 0.2, 3.0]), np.array([2.0, 0.5])
-    gs = HorizonGramian(f, h, gauss_legendre_rule(1.5, 4, order=8, panels=2), rk4_steps=4,
-                        state_scale=D, output_scale=S, states=[2, 0])
+    gs = HorizonGramian(
+        f,
+        h,
+        gauss_legendre_rule(1.5, 4, order=8, panels=2),
+        rk4_steps=4,
+        state_scale=D,
+        output_scale=S,
+        states=[2, 0],
+    )
     ref = np.diag(D) @ lti_gramian_van_loan(A, np.diag(1 / S) @ C, 1.5) @ np.diag(D)
     assert rel_err(gs.gramian(np.zeros(3), np.zeros(4)), ref[np.ix_([2, 0], [2, 0])]) < 1e-9
 
@@ -159,8 +185,12 @@ def test_foil_short_horizon_matches_cvodes_evaluator(foil_alpha):
     rule = gauss_legendre_rule(0.1, 2, order=8, panels=1)
     ev = GramianEvaluator(dynamics_function(DYN), plant_output(SETUP), rule)
     x0, p = np.array([0.4, -0.03, 0.01, SETUP.gamma]), np.array([0.05, -0.02])
-    We = ev.exact(x0, p[:, None], state_scale=plant_state_scale(SETUP),
-                  output_scale=SETUP.output_scale(ev.n_outputs))[np.ix_(ESTIMATED, ESTIMATED)]
+    We = ev.exact(
+        x0,
+        p[:, None],
+        state_scale=plant_state_scale(SETUP),
+        output_scale=SETUP.output_scale(ev.n_outputs),
+    )[np.ix_(ESTIMATED, ESTIMATED)]
     assert foil_alpha.size == 3 and foil_alpha.n_parameters == 2
     assert rel_err(foil_alpha.gramian(x0, p), We) < 1e-8
 
@@ -190,8 +220,14 @@ def test_foil_gradient_wrt_tracked_fourier_path():
 
 def test_foil_batch_equals_per_point_on_random_points(foil_alpha):
     rng = np.random.default_rng(2019)
-    X0 = np.column_stack([rng.uniform(-math.pi, math.pi, 25), rng.uniform(-0.2, 0.05, 25),
-                          rng.uniform(-0.02, 0.02, 25), np.full(25, SETUP.gamma)])
+    X0 = np.column_stack(
+        [
+            rng.uniform(-math.pi, math.pi, 25),
+            rng.uniform(-0.2, 0.05, 25),
+            rng.uniform(-0.02, 0.02, 25),
+            np.full(25, SETUP.gamma),
+        ]
+    )
     assert_batch_equals_per_point(foil_alpha, X0, rng.uniform(-0.2, 0.2, size=(25, 2)))
 
 
@@ -210,7 +246,9 @@ def test_objective_and_gradient_closed_forms():
     assert J == pytest.approx(lam[0]) and np.allclose(g, V[:, 0] @ dW.transpose(2, 0, 1) @ V[:, 0])
     J, g = objective_and_gradient(np.diag([1.0, 0.0, 2.0]), dW, "log_det")
     assert J == -math.inf and np.all(np.isnan(g))
-    with pytest.raises(ParameterError, match=r"kind must be one of \('log_det', 'lambda_min', 'trace'\)"):
+    with pytest.raises(
+        ParameterError, match=r"kind must be one of \('log_det', 'lambda_min', 'trace'\)"
+    ):
         objective_and_gradient(W, dW, "det")
 
 

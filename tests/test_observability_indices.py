@@ -5,7 +5,8 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.stats import ortho_group
 
 from workbench.observability import observability_indices, unobservability_index
@@ -35,14 +36,14 @@ def test_spd_invariants(seed, n):
     v = r.weakest_direction
     assert np.linalg.norm(W @ v - lam[0] * v) < 1e-10 * lam[-1]
     assert abs(abs(v @ Q[:, 0]) - 1) < 1e-9
-    assert np.max(np.abs(v)) == pytest.approx(v[np.argmax(np.abs(v))])   # sign convention
+    assert np.max(np.abs(v)) == pytest.approx(v[np.argmax(np.abs(v))])  # sign convention
 
 
 def test_singular_gramian_reports_inf_and_null_space():
     v = np.array([1.0, 2.0, 2.0]) / 3.0
     W = 5.0 * np.outer(v, v)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")       # no division warnings
+        warnings.simplefilter("error")  # no division warnings
         r = observability_indices(W)
     assert r.nu == np.inf and r.condition_number == np.inf
     assert r.status == "singular" and not r.observable and r.rank == 1
@@ -63,7 +64,7 @@ def test_zero_gramian():
     assert unobservability_index(np.zeros((2, 2))) == np.inf
     d = r.to_dict()
     assert d["nu"] == "inf" and d["condition_number"] == "inf" and d["status"] == "zero"
-    json.dumps(d, allow_nan=False)                     # strict JSON: inf encoded
+    json.dumps(d, allow_nan=False)  # strict JSON: inf encoded
 
 
 def test_to_dict_keys_and_directions_as_rows():
@@ -72,10 +73,19 @@ def test_to_dict_keys_and_directions_as_rows():
     v = np.array([1.0, 2.0, 2.0]) / 3.0
     r = observability_indices(5.0 * np.outer(v, v))
     d = r.to_dict()
-    assert set(d) == {"singular_values", "nu", "condition_number", "weakest_direction",
-                      "unobservable_directions", "rank", "status", "message", "success"}
+    assert set(d) == {
+        "singular_values",
+        "nu",
+        "condition_number",
+        "weakest_direction",
+        "unobservable_directions",
+        "rank",
+        "status",
+        "message",
+        "success",
+    }
     assert len(d["unobservable_directions"]) == 2
-    for row in d["unobservable_directions"]:                 # each row: a unit null vector
+    for row in d["unobservable_directions"]:  # each row: a unit null vector
         assert len(row) == 3 and abs(np.linalg.norm(row) - 1) < 1e-12
         assert abs(np.dot(row, v)) < 1e-12
     assert d["singular_values"] == pytest.approx([5.0, 0.0, 0.0], abs=1e-12)
@@ -94,12 +104,14 @@ def test_non_finite_gramian_is_flagged_not_ranked():
 
 def test_rank_tolerance():
     W = np.diag([1.0, 1e-14])
-    assert observability_indices(W).nu == np.inf          # below default 1e-12
+    assert observability_indices(W).nu == np.inf  # below default 1e-12
     assert observability_indices(W, rank_rtol=0.0).nu == pytest.approx(1e14)
 
 
 def test_bad_input():
-    with pytest.raises(ParameterError, match=r"W must be a non-empty square matrix \(got shape \(2, 3\)\)"):
+    with pytest.raises(
+        ParameterError, match=r"W must be a non-empty square matrix \(got shape \(2, 3\)\)"
+    ):
         observability_indices(np.zeros((2, 3)))
     with pytest.raises(ParameterError, match=r"rank_rtol must be in \[0, 1\) \(got 2"):
         observability_indices(np.eye(2), rank_rtol=2)

@@ -9,10 +9,15 @@ import pytest
 
 from workbench.observability import observability_indices, unobservability_indices
 from workbench.observability.evaluator import GramianError
-from workbench.observability.foil_setup import (FoilObservabilitySetup, map_tiles,
-                                                short_term_evaluator, short_term_gramian,
-                                                short_term_nu_map, short_term_nu_rows,
-                                                short_term_nu_tile)
+from workbench.observability.foil_setup import (
+    FoilObservabilitySetup,
+    map_tiles,
+    short_term_evaluator,
+    short_term_gramian,
+    short_term_nu_map,
+    short_term_nu_rows,
+    short_term_nu_tile,
+)
 from workbench.params import ParameterError
 from workbench.sweeps import run_sweep
 
@@ -20,8 +25,9 @@ SETUP = FoilObservabilitySetup()
 
 
 def random_points(rng, k):
-    return np.column_stack([rng.uniform(-math.pi, math.pi, k), rng.uniform(-0.25, 0.08, k),
-                            np.full(k, SETUP.gamma)])
+    return np.column_stack(
+        [rng.uniform(-math.pi, math.pi, k), rng.uniform(-0.25, 0.08, k), np.full(k, SETUP.gamma)]
+    )
 
 
 def test_batched_gramians_equal_per_point_on_random_points():
@@ -52,11 +58,12 @@ def test_batched_graph_equals_per_point_cvodes_evaluator():
 def test_batched_indices_equal_per_point_indices():
     rng = np.random.default_rng(3)
     W = short_term_gramian(SETUP, 0.1).batch(random_points(rng, 30), [0.0])
-    W = np.concatenate([W, [np.diag([1.0, 0.0, 2.0]), np.zeros((3, 3)),
-                            np.full((3, 3), np.nan)]])
+    W = np.concatenate([W, [np.diag([1.0, 0.0, 2.0]), np.zeros((3, 3)), np.full((3, 3), np.nan)]])
     nu = unobservability_indices(W)
     ref = np.array([observability_indices(w).nu for w in W])
-    assert np.array_equal(np.isnan(nu), np.isnan(ref)) and np.array_equal(np.isinf(nu), np.isinf(ref))
+    assert np.array_equal(np.isnan(nu), np.isnan(ref)) and np.array_equal(
+        np.isinf(nu), np.isinf(ref)
+    )
     ok = np.isfinite(ref)
     assert np.allclose(nu[ok], ref[ok], rtol=1e-12, atol=0)
     assert np.isinf(nu[-3]) and np.isinf(nu[-2]) and np.isnan(nu[-1])
@@ -67,7 +74,7 @@ def test_batched_indices_equal_per_point_indices():
 def test_tiled_map_on_processes_equals_serial():
     phis = np.linspace(-math.pi, math.pi, 14, endpoint=False)
     y_v = np.linspace(-0.25, 0.08, 11)
-    tiles = map_tiles(phis, y_v.size, 40)           # 3 rows per tile: 5 tiles, the last short
+    tiles = map_tiles(phis, y_v.size, 40)  # 3 rows per tile: 5 tiles, the last short
     assert [t.size for t in tiles] == [3, 3, 3, 3, 2]
     worker = partial(short_term_nu_tile, setup=SETUP, y_v=y_v)
     parallel = np.vstack(run_sweep(worker, tiles, executor="processes:2", progress=False))
@@ -85,12 +92,13 @@ def test_tiled_map_on_a_dask_cluster_equals_serial():
     distributed = pytest.importorskip("distributed")
     phis = np.linspace(-math.pi, math.pi, 10, endpoint=False)
     y_v = np.linspace(-0.25, 0.08, 9)
-    tiles = map_tiles(phis, y_v.size, 27)           # 3 rows per tile: 4 tiles, the last short
+    tiles = map_tiles(phis, y_v.size, 27)  # 3 rows per tile: 4 tiles, the last short
     assert [t.size for t in tiles] == [3, 3, 3, 1]
     worker = partial(short_term_nu_tile, setup=SETUP, y_v=y_v)
     serial = np.vstack(run_sweep(worker, tiles, executor="serial", progress=False))
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         with distributed.Client(cluster) as client:
             # the work really is spread over both worker processes
             pids = set(client.run(lambda: __import__("os").getpid()).values())
@@ -114,15 +122,26 @@ def test_long_term_batch_equals_per_path_cvodes():
     from workbench.observability.foil_setup import long_term_gramian, long_term_nu_batch
 
     dyn = FoilDynamicsParams(b=1.5)
-    refs = [SinusoidalReference(A0, p0, -0.5 * SETUP.h)
-            for A0, p0 in ((0.09, math.pi / 2), (0.04, 2.0), (0.0, 0.0), (0.11, -0.8))]
+    refs = [
+        SinusoidalReference(A0, p0, -0.5 * SETUP.h)
+        for A0, p0 in ((0.09, math.pi / 2), (0.04, 2.0), (0.0, 0.0), (0.11, -0.8))
+    ]
     nu, runs = long_term_nu_batch(SETUP, dyn, refs)
-    ev = GramianEvaluator(dynamics_function(dyn), plant_output(SETUP),
-                          sampled_rule(SETUP.period, 20.0, 80), abstol=1e-13, reltol=1e-13)
+    ev = GramianEvaluator(
+        dynamics_function(dyn),
+        plant_output(SETUP),
+        sampled_rule(SETUP.period, 20.0, 80),
+        abstol=1e-13,
+        reltol=1e-13,
+    )
     blk = np.ix_(ESTIMATED, ESTIMATED)
     for k, (ref, run) in enumerate(zip(refs, runs)):
         x0 = [run.phi[0], run.y_v[0], run.y_dot[0], SETUP.gamma]
-        W = ev.exact(x0, run.alpha[:80, None], state_scale=plant_state_scale(SETUP),
-                     output_scale=SETUP.output_scale(3))[blk]
+        W = ev.exact(
+            x0,
+            run.alpha[:80, None],
+            state_scale=plant_state_scale(SETUP),
+            output_scale=SETUP.output_scale(3),
+        )[blk]
         assert nu[k] == pytest.approx(observability_indices(W).nu, rel=1e-6)
         assert nu[k] == pytest.approx(long_term_gramian(SETUP, dyn, ref)["indices"].nu, rel=1e-4)

@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from workbench.io import to_jsonable
 from problems import LateralLineParams
+from workbench.io import to_jsonable
 from workbench.models.foil import TRACKABLE_DAMPING
 from workbench.params import ParameterError, from_mapping, to_dict
 from workbench.problem import RunContext, get_problem
@@ -41,7 +41,9 @@ def test_map_keys_and_findings(records):
     assert v["saturated_fraction_eq_5_29_published_b"] > 0.5
     assert v["tracking_rms_eq_5_29_published_b"] > 20 * v["tracking_rms_eq_5_29"]
     # the cross-check's eps respects the trailing-edge approach (errata E5.4-4)
-    assert v["empirical_eps"] * 0.1 <= 0.02 * v["closest_trailing_edge_approach_eq_5_29"] * (1 + 1e-12)
+    assert v["empirical_eps"] * 0.1 <= 0.02 * v["closest_trailing_edge_approach_eq_5_29"] * (
+        1 + 1e-12
+    )
     # the batched short-term map equals the per-point CVODES evaluator at its sampled points
     assert v["short_term_cvodes_max_rel_dev"] < 1e-8 and v["short_term_tiles"] >= 1
     json.dumps(to_jsonable(rec.to_dict()), allow_nan=False)
@@ -57,17 +59,22 @@ def test_path_keys_and_certificates(records):
     # the optimum is not an artefact of 20 Hz sampling: 200 Hz agrees within 10 %
     assert v["nu_optimized_check_rate"] == pytest.approx(v["nu_optimized"], rel=0.1)
     assert isinstance(v["active_constraints"], list)
-    assert v["active_vortex_proximity_constraints"]        # §5.4.1 finding (catalogue)
+    assert v["active_vortex_proximity_constraints"]  # §5.4.1 finding (catalogue)
     # the closed loop's nu at check_rate differs from the on-reference model by the hold
     # error's first-order effect (measured/predicted 0.90 at 1.5 kg/s; errata E5.4-3)
-    gap = abs(v["nu_optimized_closed_loop_check_rate"] / v["nu_optimized_on_reference_check_rate"] - 1)
+    gap = abs(
+        v["nu_optimized_closed_loop_check_rate"] / v["nu_optimized_on_reference_check_rate"] - 1
+    )
     assert 0.3 < gap / v["hold_error_nu_effect_predicted"] < 2.0
     assert v["b"] == TRACKABLE_DAMPING
     # the NLP's objective is the 20 Hz loop itself: CVODES along it agrees to the RK4 error
     assert v["nlp_vs_cvodes_rel_dev"] < 1e-6
     assert v["nu_optimized_closed_loop_zoh"] == pytest.approx(v["nu_optimized"], rel=1e-6)
-    assert v["n_starts_converged"] == sum(s["ipopt_status"] == "Solve_Succeeded"
-                                          for s in v["starts"]) >= 1
+    assert (
+        v["n_starts_converged"]
+        == sum(s["ipopt_status"] == "Solve_Succeeded" for s in v["starts"])
+        >= 1
+    )
 
 
 def test_sensor_placement_keys_and_ordering(records):
@@ -88,8 +95,26 @@ def test_sensor_placement_keys_and_ordering(records):
 
 
 def test_shared_parameters_are_one_base_with_the_same_keys():
-    names = {"U", "spacing", "gamma", "chord", "thickness", "rho", "R_p", "m", "b", "S", "k_p",
-             "k_d", "alpha_max", "sample_rate", "n_periods", "scale_phi", "scale_y_v", "scale_gamma"}
+    names = {
+        "U",
+        "spacing",
+        "gamma",
+        "chord",
+        "thickness",
+        "rho",
+        "R_p",
+        "m",
+        "b",
+        "S",
+        "k_p",
+        "k_d",
+        "alpha_max",
+        "sample_rate",
+        "n_periods",
+        "scale_phi",
+        "scale_y_v",
+        "scale_gamma",
+    }
     assert {f.name for f in dataclasses.fields(LateralLineParams)} == names
     for problem in ("observability-map", "observability-path", "sensor-placement"):
         P = get_problem(problem).Params
@@ -109,7 +134,9 @@ def test_bad_parameters():
     M = get_problem("observability-map").Params
     with pytest.raises(ParameterError, match=r"eps must be in \[1e-08, 1\]"):
         from_mapping(M, {"eps": 5.0})
-    with pytest.raises(ParameterError, match=r"sample_rate must be an integer multiple of control_rate"):
+    with pytest.raises(
+        ParameterError, match=r"sample_rate must be an integer multiple of control_rate"
+    ):
         from_mapping(M, {"sample_rate": 30.0})
     Q = get_problem("observability-path").Params
     with pytest.raises(ParameterError, match=r"wall_margin must be < wall_half_width"):

@@ -4,11 +4,17 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from workbench.optimize.sensor_placement import (brute_force, e_optimal_relaxation,
-                                                 lambda_min_of_subsets, place_sensors,
-                                                 round_top_k, swap_search)
+from workbench.optimize.sensor_placement import (
+    brute_force,
+    e_optimal_relaxation,
+    lambda_min_of_subsets,
+    place_sensors,
+    round_top_k,
+    swap_search,
+)
 from workbench.params import ParameterError
 
 
@@ -33,7 +39,9 @@ def test_ordering_of_stages_16_choose_4():
     assert abs(w.sum() - 4) < 1e-6 and np.all(w >= 0) and np.all(w <= 1)
     assert r.relaxation.certificate == pytest.approx(r.lambda_min_relaxed, rel=1e-6)
     # the brute-force value is the exhaustive maximum (independent loop)
-    best = max(np.linalg.eigvalsh(M[list(S)].sum(0))[0] for S in itertools.combinations(range(16), 4))
+    best = max(
+        np.linalg.eigvalsh(M[list(S)].sum(0))[0] for S in itertools.combinations(range(16), 4)
+    )
     assert r.lambda_min_bruteforce == pytest.approx(best, rel=1e-12)
     assert lambda_min_of_subsets(M, [r.chosen])[0] == pytest.approx(r.lambda_min_bruteforce)
 
@@ -82,8 +90,7 @@ def test_base_information_added():
 
 
 @settings(max_examples=15, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), N=st.integers(3, 8), n=st.integers(1, 3),
-       data=st.data())
+@given(seed=st.integers(0, 2**31 - 1), N=st.integers(3, 8), n=st.integers(1, 3), data=st.data())
 def test_bound_property(seed, N, n, data):
     k = data.draw(st.integers(1, N))
     rng = np.random.default_rng(seed)
@@ -102,7 +109,10 @@ def test_round_top_k():
 
 def test_bad_input():
     M = np.stack([np.eye(2)] * 4)
-    with pytest.raises(ParameterError, match=r"k must be an integer in \[1, 4\] \(got 5\); k is the number of sensors chosen from N = 4"):
+    with pytest.raises(
+        ParameterError,
+        match=r"k must be an integer in \[1, 4\] \(got 5\); k is the number of sensors chosen from N = 4",
+    ):
         place_sensors(M, 5)
     with pytest.raises(ParameterError, match=r"k must be an integer in \[1, 4\] \(got 0\)"):
         e_optimal_relaxation(M, 0)
@@ -151,8 +161,9 @@ def _primary_solver_fails(monkeypatch):
 
     def primary_fails(M, k, B, T, s, solver):
         if solver == "CLARABEL":
-            return None, sp.SolverAttempt(solver, status="solver_error", success=False,
-                                          message="CLARABEL failed: forced")
+            return None, sp.SolverAttempt(
+                solver, status="solver_error", success=False, message="CLARABEL failed: forced"
+            )
         return real(M, k, B, T, s, solver)
 
     monkeypatch.setattr(sp, "_solve_once", primary_fails)
@@ -165,16 +176,26 @@ def test_fallback_solver_is_used_and_reported(monkeypatch):
     M = rank_one_information(np.random.default_rng(5), 10, 3)
     r = place_sensors(M, 3)
     assert r.success and r.relaxation.solver == "SCS"
-    assert [(a.solver, a.success) for a in r.relaxation.attempts] == [("CLARABEL", False), ("SCS", True)]
+    assert [(a.solver, a.success) for a in r.relaxation.attempts] == [
+        ("CLARABEL", False),
+        ("SCS", True),
+    ]
     assert r.lambda_min_relaxed * (1 + 1e-9) >= r.lambda_min_bruteforce >= r.lambda_min_swapped
 
 
 def test_all_solvers_failing_is_reported_as_failed(monkeypatch):
     import workbench.optimize.sensor_placement as sp
 
-    monkeypatch.setattr(sp, "_solve_once", lambda M, k, B, T, s, solver: (
-        None, sp.SolverAttempt(solver, status="infeasible_inaccurate", success=False,
-                                   message=f"{solver}: forced")))
+    monkeypatch.setattr(
+        sp,
+        "_solve_once",
+        lambda M, k, B, T, s, solver: (
+            None,
+            sp.SolverAttempt(
+                solver, status="infeasible_inaccurate", success=False, message=f"{solver}: forced"
+            ),
+        ),
+    )
     M = rank_one_information(np.random.default_rng(5), 8, 3)
     r = place_sensors(M, 3)
     assert not r.success and not r.relaxation.success
@@ -196,7 +217,9 @@ def test_large_duality_gap_is_a_failure(monkeypatch):
 
 def test_bad_solver_names():
     M = rank_one_information(np.random.default_rng(0), 4, 2)
-    with pytest.raises(ParameterError, match=r"fallback_solvers must be one of the installed cvxpy solvers"):
+    with pytest.raises(
+        ParameterError, match=r"fallback_solvers must be one of the installed cvxpy solvers"
+    ):
         e_optimal_relaxation(M, 2, fallback_solvers=("NO_SUCH",))
     with pytest.raises(ParameterError, match=r"gap_rtol must be in \(0, 1\) \(got 0.0\)"):
         e_optimal_relaxation(M, 2, gap_rtol=0.0)
@@ -229,8 +252,9 @@ def test_preconditioning_does_not_change_the_relaxation():
     M = rank_one_information(rng, 9, 3)
     w, t = cp.Variable(9), cp.Variable()
     A = sum(w[i] * M[i] for i in range(9))
-    cp.Problem(cp.Maximize(t), [0.5 * (A + A.T) - t * np.eye(3) >> 0, w >= 0, w <= 1,
-                                cp.sum(w) == 4]).solve(solver="CLARABEL")
+    cp.Problem(
+        cp.Maximize(t), [0.5 * (A + A.T) - t * np.eye(3) >> 0, w >= 0, w <= 1, cp.sum(w) == 4]
+    ).solve(solver="CLARABEL")
     r = e_optimal_relaxation(M, 4)
     assert r.success and r.value == pytest.approx(float(t.value), rel=1e-6)
 
@@ -241,15 +265,34 @@ def test_to_dict_keeps_every_json_key_strict_json(monkeypatch):
     import json
 
     _primary_solver_fails(monkeypatch)
-    r = place_sensors(rank_one_information(np.random.default_rng(5), 10, 3), 3,
-                      brute_force_limit=10)       # C(10, 3) = 120 > 10: no enumeration
+    r = place_sensors(
+        rank_one_information(np.random.default_rng(5), 10, 3), 3, brute_force_limit=10
+    )  # C(10, 3) = 120 > 10: no enumeration
     d = r.to_dict()
     assert set(d) == {
-        "k", "n_candidates", "lambda_min_relaxed", "relaxed_weights", "sdp_status",
-        "sdp_solver", "sdp_duality_gap", "sdp_attempts", "lambda_min_rounded", "rounded",
-        "lambda_min_swapped", "swapped", "n_swaps", "lambda_min_bruteforce", "bruteforce",
-        "n_subsets", "chosen_sensors", "gap_to_bound", "gap_to_bruteforce", "success",
-        "status", "message"}
+        "k",
+        "n_candidates",
+        "lambda_min_relaxed",
+        "relaxed_weights",
+        "sdp_status",
+        "sdp_solver",
+        "sdp_duality_gap",
+        "sdp_attempts",
+        "lambda_min_rounded",
+        "rounded",
+        "lambda_min_swapped",
+        "swapped",
+        "n_swaps",
+        "lambda_min_bruteforce",
+        "bruteforce",
+        "n_subsets",
+        "chosen_sensors",
+        "gap_to_bound",
+        "gap_to_bruteforce",
+        "success",
+        "status",
+        "message",
+    }
     json.dumps(d, allow_nan=False)
     assert d["k"] == 3 and d["n_candidates"] == 10 and d["n_subsets"] == 0
     assert d["bruteforce"] is None and d["lambda_min_bruteforce"] == "nan"
@@ -261,10 +304,20 @@ def test_to_dict_keeps_every_json_key_strict_json(monkeypatch):
     assert d["sdp_solver"] == "SCS" and d["sdp_status"] == r.relaxation.status
     assert d["sdp_duality_gap"] == r.relaxation.duality_gap
     assert d["sdp_attempts"] == [
-        {"success": False, "status": "solver_error", "message": "CLARABEL failed: forced",
-         "solver": "CLARABEL"},
-        {"success": True, "status": r.relaxation.attempts[1].status,
-         "message": r.relaxation.attempts[1].message, "solver": "SCS"}]
+        {
+            "success": False,
+            "status": "solver_error",
+            "message": "CLARABEL failed: forced",
+            "solver": "CLARABEL",
+        },
+        {
+            "success": True,
+            "status": r.relaxation.attempts[1].status,
+            "message": r.relaxation.attempts[1].message,
+            "solver": "SCS",
+        },
+    ]
     assert d["gap_to_bound"] == pytest.approx(
-        (r.relaxation.value - r.lambda_min_swapped) / abs(r.relaxation.value))
+        (r.relaxation.value - r.lambda_min_swapped) / abs(r.relaxation.value)
+    )
     assert d["success"] is True and d["status"] == "certified"

@@ -9,20 +9,32 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from workbench.params import ParameterError, from_mapping
-from workbench.pam.bluefish import (capture_statistics, intercept_angle, monte_carlo_capture,
-                                    simulate_dpp_capture, tc_median, time_to_capture)
-from workbench.pam.pursuit_angle import (optimal_mean_pursuit_angle,
-                                         optimal_pursuit_angle_deterministic,
-                                         truncated_expectation_function)
 from problems.bluefish_pursuit import BluefishParams
+from workbench.pam.bluefish import (
+    capture_statistics,
+    intercept_angle,
+    monte_carlo_capture,
+    simulate_dpp_capture,
+    tc_median,
+    time_to_capture,
+)
+from workbench.pam.pursuit_angle import (
+    optimal_mean_pursuit_angle,
+    optimal_pursuit_angle_deterministic,
+    truncated_expectation_function,
+)
+from workbench.params import ParameterError, from_mapping
 
 MODEL = BluefishParams().model()
 
 
 @settings(max_examples=12, derandomize=True, deadline=None)
-@given(v_p=st.floats(0.5, 2.0), ratio=st.floats(0.0, 0.9), delta=st.floats(-1.3, 1.3),
-       theta0=st.floats(-math.pi, math.pi))
+@given(
+    v_p=st.floats(0.5, 2.0),
+    ratio=st.floats(0.0, 0.9),
+    delta=st.floats(-1.3, 1.3),
+    theta0=st.floats(-math.pi, math.pi),
+)
 def test_eq_3_4_matches_planar_simulation(v_p, ratio, delta, theta0):
     v_t = ratio * v_p
     t_sim = simulate_dpp_capture(1.0, theta0, v_p, v_t, delta, t_end=200.0)
@@ -35,7 +47,7 @@ def test_no_capture_when_prey_faster_although_formula_is_positive():
     assert raw > 0
     assert math.isinf(time_to_capture(1.0, 2.5, 0.9, 1.3, 0.3))
     assert math.isinf(simulate_dpp_capture(1.0, 2.5, 0.9, 1.3, 0.3, t_end=50.0))
-    assert math.isinf(time_to_capture(1.0, 0.5, 1.3, 0.9, 2.0))      # cos δ < 0
+    assert math.isinf(time_to_capture(1.0, 0.5, 1.3, 0.9, 2.0))  # cos δ < 0
 
 
 def test_capture_probability_closed_form():
@@ -52,12 +64,12 @@ def test_quadrature_agrees_with_monte_carlo():
     assert abs(mc.p_within - st_.p_within) < 4 * mc.p_within_se
     assert abs(mc.p_capture - st_.p_capture) < 4 * mc.p_capture_se
     assert mc.median == pytest.approx(tc_median(MODEL), rel=5e-3)
-    assert mc.median_given_capture == pytest.approx(tc_median(MODEL, given_capture=True),
-                                                    rel=5e-3)
+    assert mc.median_given_capture == pytest.approx(tc_median(MODEL, given_capture=True), rel=5e-3)
 
 
 def test_quadrature_converged_to_1e_6():
     from workbench.pam.bluefish import CaptureQuadrature
+
     q = CaptureQuadrature()
     a, b = capture_statistics(MODEL, 10.0, q), capture_statistics(MODEL, 10.0, q.refined(4))
     assert a.expected == pytest.approx(b.expected, rel=1e-6)
@@ -72,14 +84,15 @@ def test_truncated_expectation_grows_with_horizon():
 
 def test_casadi_quadrature_matches_numpy_and_its_gradient_finite_differences():
     F = truncated_expectation_function(MODEL, 10.0)
-    assert float(F(0.072)[0]) == pytest.approx(capture_statistics(MODEL, 10.0).expected,
-                                               rel=1e-12)
+    assert float(F(0.072)[0]) == pytest.approx(capture_statistics(MODEL, 10.0).expected, rel=1e-12)
     mu = ca.MX.sym("mu")
     g = ca.Function("g", [mu], [ca.gradient(F(mu)[0], mu)])
     h = 1e-5
     for m in (0.072, 0.4):
-        fd = (capture_statistics(MODEL.with_mu_delta(m + h), 10.0).expected
-              - capture_statistics(MODEL.with_mu_delta(m - h), 10.0).expected) / (2 * h)
+        fd = (
+            capture_statistics(MODEL.with_mu_delta(m + h), 10.0).expected
+            - capture_statistics(MODEL.with_mu_delta(m - h), 10.0).expected
+        ) / (2 * h)
         assert float(g(m)) == pytest.approx(fd, rel=1e-6)
 
 
@@ -95,39 +108,58 @@ def test_probabilistic_optimum_is_a_stationary_minimum():
     assert r.success and abs(r.grad) < 1e-8
     f = lambda m: capture_statistics(MODEL.with_mu_delta(m), 10.0).expected  # noqa: E731
     assert f(r.x) < f(r.x - 0.05) and f(r.x) < f(r.x + 0.05)
-    assert f(r.x) < f(0.072)        # the bluefish's 4.13 deg is not time-optimal
+    assert f(r.x) < f(0.072)  # the bluefish's 4.13 deg is not time-optimal
 
 
-@pytest.mark.parametrize("d,match", [
-    ({"kappa_delta": -1.0}, r"kappa_delta must be >= 0.*-1\.0"),
-    ({"Sigma_v": [[0.28, 0.6], [0.6, 0.9]]}, r"Sigma_v"),
-    ({"Sigma_v": [[0.28, 0.1], [0.2, 0.9]]}, r"Sigma_v must be symmetric"),
-    ({"r0": 0.0}, r"r0 must be > 0"),
-    ({"t_max": -5.0}, r"t_max must be > 0"),
-    ({"mu_v": [0.1]}, r"mu_v"),
-    ({"n_monte_carlo": 1.5}, r"n_monte_carlo"),
-])
+@pytest.mark.parametrize(
+    "d,match",
+    [
+        ({"kappa_delta": -1.0}, r"kappa_delta must be >= 0.*-1\.0"),
+        ({"Sigma_v": [[0.28, 0.6], [0.6, 0.9]]}, r"Sigma_v"),
+        ({"Sigma_v": [[0.28, 0.1], [0.2, 0.9]]}, r"Sigma_v must be symmetric"),
+        ({"r0": 0.0}, r"r0 must be > 0"),
+        ({"t_max": -5.0}, r"t_max must be > 0"),
+        ({"mu_v": [0.1]}, r"mu_v"),
+        ({"n_monte_carlo": 1.5}, r"n_monte_carlo"),
+    ],
+)
 def test_bad_parameters_are_rejected(d, match):
     with pytest.raises(ParameterError, match=match):
         from_mapping(BluefishParams, d)
 
 
-bluefish_strategy = st.fixed_dictionaries({
-    "mu_delta": st.floats(-1.2, 1.2), "kappa_delta": st.floats(0.0, 500.0),
-    "m1": st.floats(-0.5, 0.8), "m2": st.floats(-1.0, 0.5),
-    "s1": st.floats(0.02, 1.0), "s2": st.floats(0.02, 1.0), "corr": st.floats(-0.95, 0.95),
-    "r0": st.floats(0.2, 3.0), "theta0": st.floats(-math.pi, math.pi),
-    "t_max": st.floats(2.0, 50.0)})
+bluefish_strategy = st.fixed_dictionaries(
+    {
+        "mu_delta": st.floats(-1.2, 1.2),
+        "kappa_delta": st.floats(0.0, 500.0),
+        "m1": st.floats(-0.5, 0.8),
+        "m2": st.floats(-1.0, 0.5),
+        "s1": st.floats(0.02, 1.0),
+        "s2": st.floats(0.02, 1.0),
+        "corr": st.floats(-0.95, 0.95),
+        "r0": st.floats(0.2, 3.0),
+        "theta0": st.floats(-math.pi, math.pi),
+        "t_max": st.floats(2.0, 50.0),
+    }
+)
 
 
 @settings(max_examples=25, derandomize=True, deadline=None)
 @given(bluefish_strategy)
 def test_quadrature_matches_monte_carlo_for_random_parameters(d):
     c = d["corr"] * math.sqrt(d["s1"] * d["s2"])
-    p = from_mapping(BluefishParams, {
-        "mu_delta": d["mu_delta"], "kappa_delta": d["kappa_delta"], "mu_v": [d["m1"], d["m2"]],
-        "Sigma_v": [[d["s1"], c], [c, d["s2"]]], "r0": d["r0"], "theta0": d["theta0"],
-        "t_max": d["t_max"]})
+    p = from_mapping(
+        BluefishParams,
+        {
+            "mu_delta": d["mu_delta"],
+            "kappa_delta": d["kappa_delta"],
+            "mu_v": [d["m1"], d["m2"]],
+            "Sigma_v": [[d["s1"], c], [c, d["s2"]]],
+            "r0": d["r0"],
+            "theta0": d["theta0"],
+            "t_max": d["t_max"],
+        },
+    )
     m = p.model()
     st_ = capture_statistics(m, p.t_max)
     mc = monte_carlo_capture(m, p.t_max, 300_000, np.random.default_rng(6))

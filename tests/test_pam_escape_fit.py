@@ -12,10 +12,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from workbench.pam import (
+    Lognormal,
+    StrikeSuccess,
+    Trial,
+    ZebrafishModel,
+    fit_escape_trial,
+    range_after_detection,
+    read_trials_csv,
+    simulate_escape_trial,
+    synthetic_escape_trials,
+    write_trials_csv,
+)
 from workbench.params import ParameterError
-from workbench.pam import (Lognormal, StrikeSuccess, Trial, ZebrafishModel, fit_escape_trial,
-                           range_after_detection, read_trials_csv, simulate_escape_trial,
-                           synthetic_escape_trials, write_trials_csv)
 
 
 def zebrafish(v_p, v_t, chi):
@@ -36,13 +45,20 @@ def test_recorded_range_is_the_piecewise_kinematics_of_fig_3_7(chi):
 
 
 @settings(max_examples=40, deadline=None)
-@given(l=st.floats(2e-3, 0.05), eta=st.floats(0.05, 1.0), chi=st.floats(0.05, 0.95),
-       v_t=st.floats(0.1, 1.0), v_p=st.floats(0.05, 0.5), phase=st.floats(0.0, 0.999))
+@given(
+    l=st.floats(2e-3, 0.05),
+    eta=st.floats(0.05, 1.0),
+    chi=st.floats(0.05, 0.95),
+    v_t=st.floats(0.1, 1.0),
+    v_p=st.floats(0.05, 0.5),
+    phase=st.floats(0.0, 0.999),
+)
 def test_fit_recovers_the_drawn_escape_exactly(l, eta, chi, v_t, v_p, phase):
     dt = 2e-3
     t0 = 0.05 + phase * dt
-    fit = fit_escape_trial(simulate_escape_trial("A", l=l, eta=eta, v_p=v_p, v_t=v_t, chi=chi,
-                                                 dt=dt, t_before=t0))
+    fit = fit_escape_trial(
+        simulate_escape_trial("A", l=l, eta=eta, v_p=v_p, v_t=v_t, chi=chi, dt=dt, t_before=t0)
+    )
     assert fit.success and fit.status == "converged", fit.message
     assert fit.l == pytest.approx(l, rel=1e-7)
     assert fit.eta == pytest.approx(eta, rel=1e-7)
@@ -61,8 +77,7 @@ def rigid(tr: Trial, angle, shift, t_shift) -> Trial:
 
 
 def test_fit_is_invariant_under_rotation_translation_and_clock_shift():
-    tr = simulate_escape_trial("A", l=0.01, eta=0.25, v_p=0.13, v_t=0.4, chi=0.2,
-                               t_before=0.0517)
+    tr = simulate_escape_trial("A", l=0.01, eta=0.25, v_p=0.13, v_t=0.4, chi=0.2, t_before=0.0517)
     a = fit_escape_trial(tr)
     b = fit_escape_trial(rigid(tr, 2.1, (0.3, -1.2), 7.0))
     for name in ("l", "eta", "chi", "v_t", "v_p"):
@@ -73,8 +88,7 @@ def test_fit_is_invariant_under_rotation_translation_and_clock_shift():
 
 @pytest.mark.parametrize("theta", [0.4, -1.1, 2.5])
 def test_escape_angle_is_measured_from_the_line_of_sight_away_from_the_predator(theta):
-    tr = simulate_escape_trial("A", l=0.015, eta=0.3, v_p=0.13, v_t=0.4, chi=0.3,
-                               t_before=0.0503)
+    tr = simulate_escape_trial("A", l=0.015, eta=0.3, v_p=0.13, v_t=0.4, chi=0.3, t_before=0.0503)
     # the prey flees at angle theta from +x (away from the predator closing along +x)
     turned = Trial("A", tr.t, tr.x_p, tr.y_p, tr.x_t * np.cos(theta), tr.x_t * np.sin(theta))
     fit = fit_escape_trial(turned)
@@ -86,8 +100,9 @@ def test_escape_angle_is_measured_from_the_line_of_sight_away_from_the_predator(
 
 def test_csv_round_trip_gives_the_same_fit(tmp_path):
     rng = np.random.default_rng(3)
-    trials, truth = synthetic_escape_trials(5, l=Lognormal(-4.5, 0.5), eta=Lognormal(-1.4, 0.5),
-                                            v_p=0.13, v_t=0.4, chi=0.2, rng=rng)
+    trials, truth = synthetic_escape_trials(
+        5, l=Lognormal(-4.5, 0.5), eta=Lognormal(-1.4, 0.5), v_p=0.13, v_t=0.4, chi=0.2, rng=rng
+    )
     back = read_trials_csv(write_trials_csv(tmp_path / "approaches.csv", trials))
     fits = [fit_escape_trial(t) for t in back]
     assert [f.trial_id for f in fits] == ["A001", "A002", "A003", "A004", "A005"]
@@ -97,26 +112,37 @@ def test_csv_round_trip_gives_the_same_fit(tmp_path):
 
 
 def test_noisy_records_unbiased_and_residual_at_the_noise_level():
-    noise, n = 2e-5, 40                      # 20 um tracking noise, 500 frames/s
+    noise, n = 2e-5, 40  # 20 um tracking noise, 500 frames/s
     rng = np.random.default_rng(7)
-    trials, truth = synthetic_escape_trials(n, l=Lognormal(-4.546, 0.587),
-                                            eta=Lognormal(-1.369, 0.552), v_p=0.13, v_t=0.4,
-                                            chi=0.2, rng=rng, noise=noise)
+    trials, truth = synthetic_escape_trials(
+        n,
+        l=Lognormal(-4.546, 0.587),
+        eta=Lognormal(-1.369, 0.552),
+        v_p=0.13,
+        v_t=0.4,
+        chi=0.2,
+        rng=rng,
+        noise=noise,
+    )
     fits = [fit_escape_trial(t) for t in trials]
     assert all(f.success for f in fits)
     # a correct fit leaves the noise: projected 2-D noise has std `noise` (5 of ~200 dof fitted)
     rms = np.sqrt(np.mean([f.rms**2 for f in fits]))
     assert rms == pytest.approx(noise, rel=0.05)
-    for name, true in (("l", truth["l"]), ("eta", truth["eta"]), ("v_t", 0.4), ("chi", 0.2),
-                       ("v_p", 0.13)):
+    for name, true in (
+        ("l", truth["l"]),
+        ("eta", truth["eta"]),
+        ("v_t", 0.4),
+        ("chi", 0.2),
+        ("v_p", 0.13),
+    ):
         rel = np.array([getattr(f, name) for f in fits]) / true - 1
-        assert abs(rel.mean()) <= 4 * rel.std(ddof=1) / np.sqrt(n), name   # unbiased
-        assert rel.std(ddof=1) < 0.01, name                               # and precise
+        assert abs(rel.mean()) <= 4 * rel.std(ddof=1) / np.sqrt(n), name  # unbiased
+        assert rel.std(ddof=1) < 0.01, name  # and precise
 
 
 def test_failures_are_reported_with_their_reason():
-    tr = simulate_escape_trial("A", l=0.01, eta=0.25, v_p=0.13, v_t=0.4, chi=0.2,
-                               t_before=0.05)
+    tr = simulate_escape_trial("A", l=0.01, eta=0.25, v_p=0.13, v_t=0.4, chi=0.2, t_before=0.05)
     resting = Trial("A", tr.t, tr.x_p, tr.y_p, np.zeros_like(tr.t), tr.y_t)
     cut = tr.t < 0.05 + 0.5 * 0.25
     late = tr.t > 0.05 + 0.2 * 0.25
@@ -124,8 +150,11 @@ def test_failures_are_reported_with_their_reason():
     def part(mask):
         return Trial("A", *(getattr(tr, c)[mask] for c in ("t", "x_p", "y_p", "x_t", "y_t")))
 
-    for trial, status in ((resting, "no-escape"), (part(cut), "escape-not-completed"),
-                          (part(late), "onset-not-recorded")):
+    for trial, status in (
+        (resting, "no-escape"),
+        (part(cut), "escape-not-completed"),
+        (part(late), "onset-not-recorded"),
+    ):
         fit = fit_escape_trial(trial)
         assert not fit.success and fit.status == status, (status, fit.message)
         assert np.isnan(fit.l) and np.isnan(fit.eta)

@@ -9,24 +9,37 @@ from hypothesis import strategies as st
 from scipy import integrate, optimize, stats
 
 from workbench.io import InputFileError
-from workbench.params import ParameterError
-from workbench.pam.densities import (BivariateLognormal, Lognormal, VonMises,
-                                     fit_bivariate_lognormal, fit_lognormal, fit_von_mises)
+from workbench.pam.densities import (
+    BivariateLognormal,
+    Lognormal,
+    VonMises,
+    fit_bivariate_lognormal,
+    fit_lognormal,
+    fit_von_mises,
+)
 from workbench.pam.dpp_fit import DPPFitSettings, fit_dpp_trial
 from workbench.pam.strike import fit_strike_success
-from workbench.pam.trials import (kinematics, read_trials_csv, simulate_dpp_trial,
-                                  synthetic_trials, write_trials_csv)
+from workbench.pam.trials import (
+    kinematics,
+    read_trials_csv,
+    simulate_dpp_trial,
+    synthetic_trials,
+    write_trials_csv,
+)
+from workbench.params import ParameterError
 
 
 @settings(max_examples=20, derandomize=True, deadline=None)
 @given(mu=st.floats(-3.0, 3.0), kappa=st.floats(0.0, 500.0))
 def test_von_mises_density_normalised(mu, kappa):
     d = VonMises(mu, kappa)
-    val, _ = integrate.quad(d.pdf, -math.pi, math.pi, points=[mu % (2 * math.pi) - math.pi],
-                            limit=200)
+    val, _ = integrate.quad(
+        d.pdf, -math.pi, math.pi, points=[mu % (2 * math.pi) - math.pi], limit=200
+    )
     assert val == pytest.approx(1.0, abs=1e-8)
-    assert float(d.pdf(0.3)) == pytest.approx(stats.vonmises(kappa, loc=mu).pdf(0.3)
-                                              if kappa > 0 else 1 / (2 * math.pi), rel=1e-9)
+    assert float(d.pdf(0.3)) == pytest.approx(
+        stats.vonmises(kappa, loc=mu).pdf(0.3) if kappa > 0 else 1 / (2 * math.pi), rel=1e-9
+    )
 
 
 def test_bivariate_lognormal_density_integrates_to_one_and_has_lognormal_means():
@@ -76,6 +89,7 @@ def test_strike_fit_recovers_sigmoid_and_matches_scipy():
     def nll(b):
         z = b[0] + b[1] * s
         return np.sum(np.logaddexp(0, z) - y * z)
+
     b = optimize.minimize(nll, [0.0, 0.0], method="BFGS", options={"gtol": 1e-8}).x
     assert fit.rho == pytest.approx(b[1], rel=1e-4)
     assert fit.rho0 == pytest.approx(-b[0] / b[1], rel=1e-4)
@@ -93,13 +107,14 @@ def test_strike_fit_reports_separable_data_as_failed():
 
 def test_csv_round_trip_and_kinematics(tmp_path):
     tr = simulate_dpp_trial("A", delta_star=0.3, k=5.0, v_p=1.3, v_t=0.9, gamma_p0=0.3)
-    path = write_trials_csv(tmp_path / "t.csv", [tr, simulate_dpp_trial(
-        "B", delta_star=0.0, k=5.0, v_p=1.2, v_t=0.5)])
+    path = write_trials_csv(
+        tmp_path / "t.csv", [tr, simulate_dpp_trial("B", delta_star=0.0, k=5.0, v_p=1.2, v_t=0.5)]
+    )
     back = read_trials_csv(path)
     assert [b.trial_id for b in back] == ["A", "B"]
     assert np.array_equal(back[0].x_p, tr.x_p)
     kin = kinematics(back[0])
-    assert np.allclose(kin.v_t, 0.9, atol=1e-9)            # straight prey: exact differences
+    assert np.allclose(kin.v_t, 0.9, atol=1e-9)  # straight prey: exact differences
     assert np.allclose(kin.v_p[1:-1], 1.3, atol=1e-3)
     assert np.allclose(kin.theta[0], math.pi / 2, atol=1e-9)
     # Eq. 3.1 in the data: γ̇_p = k (δ* − δ), so δ + γ̇_p / k = δ* (interior samples)
@@ -113,20 +128,29 @@ def _write(tmp_path, text):
     return p
 
 
-@pytest.mark.parametrize("text,match", [
-    ("trial_id,t,x_p,y_p,x_t\nA,0,0,0,1\n", r"line 1.*missing column\(s\) y_t"),
-    ("trial_id,t,x_p,y_p,x_t,y_t,z\n", r"unknown column 'z'"),
-    ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,abc,0,1,0\nA,0.2,0,0,1,0\n",
-     r"line 3, column 'x_p'.*number.*'abc'"),
-    ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,inf,1,0\nA,0.2,0,0,1,0\n",
-     r"line 3, column 'y_p'.*finite"),
-    ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.2,0,0,1,0\nA,0.1,0,0,1,0\n",
-     r"line 4, column 't'.*strictly increasing"),
-    ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,0,1\n", r"line 3.*expected 6 fields"),
-    ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,,1,0\n", r"line 3, column 'y_p'.*empty"),
-    ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,0,1,0\n", r"trial 'A' has 2 sample"),
-    ("", r"empty"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("trial_id,t,x_p,y_p,x_t\nA,0,0,0,1\n", r"line 1.*missing column\(s\) y_t"),
+        ("trial_id,t,x_p,y_p,x_t,y_t,z\n", r"unknown column 'z'"),
+        (
+            "trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,abc,0,1,0\nA,0.2,0,0,1,0\n",
+            r"line 3, column 'x_p'.*number.*'abc'",
+        ),
+        (
+            "trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,inf,1,0\nA,0.2,0,0,1,0\n",
+            r"line 3, column 'y_p'.*finite",
+        ),
+        (
+            "trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.2,0,0,1,0\nA,0.1,0,0,1,0\n",
+            r"line 4, column 't'.*strictly increasing",
+        ),
+        ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,0,1\n", r"line 3.*expected 6 fields"),
+        ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,,1,0\n", r"line 3, column 'y_p'.*empty"),
+        ("trial_id,t,x_p,y_p,x_t,y_t\nA,0,0,0,1,0\nA,0.1,0,0,1,0\n", r"trial 'A' has 2 sample"),
+        ("", r"empty"),
+    ],
+)
 def test_csv_errors_name_line_and_column(tmp_path, text, match):
     with pytest.raises(InputFileError, match=match):
         read_trials_csv(_write(tmp_path, text))
@@ -154,8 +178,11 @@ def test_fit_pipeline_recovers_table_3_1_density_from_synthetic_trials():
 
 
 @settings(max_examples=20, derandomize=True, deadline=None)
-@given(mu=st.floats(-6.0, 2.0), sigma=st.floats(0.05, 2.0),
-       x=st.lists(st.floats(-1.0, 50.0), min_size=1, max_size=5))
+@given(
+    mu=st.floats(-6.0, 2.0),
+    sigma=st.floats(0.05, 2.0),
+    x=st.lists(st.floats(-1.0, 50.0), min_size=1, max_size=5),
+)
 def test_lognormal_pdf_cdf_match_scipy(mu, sigma, x):
     d = Lognormal(mu, sigma, "x")
     ref = stats.lognorm(s=sigma, scale=math.exp(mu))

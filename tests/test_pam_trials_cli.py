@@ -14,21 +14,38 @@ def _solve(tmp_path, params):
     p = tmp_path / "p.json"
     p.write_text(json.dumps(params))
     out = tmp_path / "out.json"
-    r = subprocess.run([sys.executable, "-m", "workbench.cli", "solve", "bluefish-pursuit",
-                        "--params", str(p), "--json", str(out), "--quick"],
-                       capture_output=True, text=True, timeout=180)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "workbench.cli",
+            "solve",
+            "bluefish-pursuit",
+            "--params",
+            str(p),
+            "--json",
+            str(out),
+            "--quick",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     return r, out
 
 
 def test_trials_csv_is_fitted_end_to_end(tmp_path):
     rng = np.random.default_rng(21)
     trials, truth = synthetic_trials(
-        5, delta=VonMises(0.2, 50.0),
+        5,
+        delta=VonMises(0.2, 50.0),
         speeds=BivariateLognormal((0.1565, -0.5286), ((0.2849, 0.1070), (0.1070, 0.9147))),
-        k=5.0, rng=rng, noise=5e-4)
+        k=5.0,
+        rng=rng,
+        noise=5e-4,
+    )
     csv = write_trials_csv(tmp_path / "trials.csv", trials)
-    r, out = _solve(tmp_path, {"trials_csv": str(csv), "n_monte_carlo": 20000,
-                               "mc_batch": 10000})
+    r, out = _solve(tmp_path, {"trials_csv": str(csv), "n_monte_carlo": 20000, "mc_batch": 10000})
     assert r.returncode == 0, r.stderr
     dens = json.loads(out.read_text())["fitted_densities"]
     assert dens["n_trials"] == 5 and dens["n_converged"] == 5

@@ -1,15 +1,21 @@
 """The Fig. 4.5 boundary K1_max(a, K2): one solver (the fold curve), two cross-checks."""
+
 from __future__ import annotations
 
 import math
 
 import pytest
 
-from workbench.params import ParameterError
-from workbench.periodic import (K1_MAX_METHODS, BoundaryOptions, FoldCurveOptions, k1_max,
-                                k1_max_map, splitting_function)
-
 from tests.periodic_references import half_return
+from workbench.params import ParameterError
+from workbench.periodic import (
+    K1_MAX_METHODS,
+    BoundaryOptions,
+    FoldCurveOptions,
+    k1_max,
+    k1_max_map,
+    splitting_function,
+)
 
 
 def test_fold_curve_against_the_simulation_criterion_and_the_loop():
@@ -21,7 +27,7 @@ def test_fold_curve_against_the_simulation_criterion_and_the_loop():
     # the event-located map's own error near the saddle: ~1e-5 at a = 1 (fold 0.06 rad short
     # of theta = pi), ~1e-8 at a = 0.5 (CVODES 1e-10 amplified by the passage)
     for a, K2, fold, d_tol in ((1.0, 1.0, 1.4577022, 1e-4), (0.5, 0.5, 0.5453457, 1e-6)):
-        t_tol = 100 * d_tol         # the half period is the soft unknown next to the saddle
+        t_tol = 100 * d_tol  # the half period is the soft unknown next to the saddle
         r = k1_max(a, K2)
         assert r.success and r.method == "fold_curve", r.message
         assert r.K1_max == pytest.approx(fold, abs=1e-7)
@@ -75,7 +81,7 @@ def test_heteroclinic_crossing_settings_are_named_checked_and_used():
     BoundaryOptions (no literals): one step leaves the passage over theta = pi unrefined
     (omega off by ~1e-2 at a = 0.5, K1 = K2 = 1), a looser tolerance stays within it."""
     ref = splitting_function(0.5, 1.0, 1.0)
-    assert ref > 0                          # passes over the saddle: spinning
+    assert ref > 0  # passes over the saddle: spinning
     one_step = splitting_function(0.5, 1.0, 1.0, BoundaryOptions(crossing_max_iter=1))
     assert abs(one_step - ref) > 1e-3
     loose = splitting_function(0.5, 1.0, 1.0, BoundaryOptions(crossing_tol=1e-6))

@@ -1,4 +1,5 @@
 """The Fig. 4.5 map as one fold curve g(s), s = a sqrt(K2) (workbench.periodic.fold_curve)."""
+
 from __future__ import annotations
 
 import math
@@ -6,13 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from workbench.params import ParameterError
-from workbench.periodic.fold_curve import (MELNIKOV_SLOPE, FoldCurveOptions,
-                                           boundary_from_fold_curve, fold_by_quarter_orbits,
-                                           fold_curve, quarter_fold_function)
-from workbench.periodic.global_bifurcation import pendulum_flow
-
 from tests.periodic_references import fold_point, half_return
+from workbench.params import ParameterError
+from workbench.periodic.fold_curve import (
+    MELNIKOV_SLOPE,
+    FoldCurveOptions,
+    boundary_from_fold_curve,
+    fold_by_quarter_orbits,
+    fold_curve,
+    quarter_fold_function,
+)
+from workbench.periodic.global_bifurcation import pendulum_flow
 
 
 def _z(fp_s: float, opts=None):
@@ -31,11 +36,20 @@ def test_jacobian_and_parameter_derivative_match_finite_differences():
     out = fun(z=z, p=p)
     J, da = np.asarray(out["J"]), np.asarray(out["dr_da"]).ravel()
     h = 1e-6
-    J_fd = np.column_stack([
-        (np.asarray(fun(z=z + h * e, p=p)["r"]).ravel()
-         - np.asarray(fun(z=z - h * e, p=p)["r"]).ravel()) / (2 * h) for e in np.eye(4)])
-    da_fd = (np.asarray(fun(z=z, p=p + [h, 0])["r"]).ravel()
-             - np.asarray(fun(z=z, p=p - [h, 0])["r"]).ravel()) / (2 * h)
+    J_fd = np.column_stack(
+        [
+            (
+                np.asarray(fun(z=z + h * e, p=p)["r"]).ravel()
+                - np.asarray(fun(z=z - h * e, p=p)["r"]).ravel()
+            )
+            / (2 * h)
+            for e in np.eye(4)
+        ]
+    )
+    da_fd = (
+        np.asarray(fun(z=z, p=p + [h, 0])["r"]).ravel()
+        - np.asarray(fun(z=z, p=p - [h, 0])["r"]).ravel()
+    ) / (2 * h)
     assert np.max(np.abs(J - J_fd)) < 1e-6 * max(1.0, np.max(np.abs(J)))
     assert np.max(np.abs(da - da_fd)) < 1e-6 * max(1.0, np.max(np.abs(da)))
 
@@ -53,8 +67,9 @@ def test_fold_curve_cells_are_folds_of_the_unscaled_equation():
         # the event-located map runs at CVODES 1e-10, amplified ~1e3 by the saddle passage
         assert abs(D) < 1e-6 and abs(D_th) < 1e-3
         assert t_half == pytest.approx(r["t_half"], rel=1e-4)
-    assert [r["K1_fold"] for r in rows] == pytest.approx([0.5453457088, 0.9777808614,
-                                                           1.7068733334], abs=1e-8)
+    assert [r["K1_fold"] for r in rows] == pytest.approx(
+        [0.5453457088, 0.9777808614, 1.7068733334], abs=1e-8
+    )
 
 
 def test_monodromy_of_the_fold_cycle_has_a_double_multiplier_one():
@@ -84,8 +99,9 @@ def test_quarter_orbit_fold_equals_half_return_fold_newton():
     for key in ((0.1, 0.5), (0.5, 2.0)):
         r = cell[key]
         assert r["success"], r["message"]
-        K1, _, t_half, residual = fold_point(key[0], key[1], r["theta0_fold"],
-                                             r["K1_fold"] * (1 - 1e-7), r["t_half"])
+        K1, _, t_half, residual = fold_point(
+            key[0], key[1], r["theta0_fold"], r["K1_fold"] * (1 - 1e-7), r["t_half"]
+        )
         assert residual < 1e-7
         assert K1 == pytest.approx(r["K1_fold"], abs=1e-9)
         # the half period is the soft unknown of the half-return system (ends by a saddle)
@@ -99,8 +115,12 @@ def test_scaling_invariant_is_exact_for_the_fold():
     g = _z(s)
     q = math.sqrt(2.0)
     t_quarter = 0.5 * g.t_half / q
-    z0 = [math.log(math.pi - g.theta0), g.K1 * q * (1 - 1e-3), math.log(t_quarter),
-          math.log(t_quarter)]
+    z0 = [
+        math.log(math.pi - g.theta0),
+        g.K1 * q * (1 - 1e-3),
+        math.log(t_quarter),
+        math.log(t_quarter),
+    ]
     direct, _, _ = fold_by_quarter_orbits(0.25, 2.0, z0)
     assert direct.success, direct.message
     assert direct.K1 == pytest.approx(q * g.K1, rel=1e-9)
@@ -118,8 +138,9 @@ def test_small_s_limit_is_the_melnikov_slope():
 
 
 def test_failed_fold_is_reported():
-    fp, _, _ = fold_by_quarter_orbits(0.5, 1.0, [math.log(1.5), 0.05, 0.0, 0.0],
-                                      FoldCurveOptions(max_iter=1))
+    fp, _, _ = fold_by_quarter_orbits(
+        0.5, 1.0, [math.log(1.5), 0.05, 0.0, 0.0], FoldCurveOptions(max_iter=1)
+    )
     # one iteration from a start far off the fold: reported as not converged, with the
     # (finite) residual of the last iterate and the reason, not returned as a fold
     assert not fp.success and fp.status == "max_iteration_reached"
@@ -148,8 +169,9 @@ def test_whole_fig_4_5_map_is_one_certified_curve():
     rows = boundary_from_fold_curve([0.1, 0.5, 1.0], [0.5, 1.0, 2.0, 4.0])
     assert all(r["success"] for r in rows), [r["message"] for r in rows if not r["success"]]
     cell = {(r["a"], r["K2"]): r for r in rows}
-    assert cell[(0.5, 4.0)]["K1_fold"] / 2.0 == pytest.approx(cell[(1.0, 1.0)]["K1_fold"],
-                                                              rel=1e-12)
+    assert cell[(0.5, 4.0)]["K1_fold"] / 2.0 == pytest.approx(
+        cell[(1.0, 1.0)]["K1_fold"], rel=1e-12
+    )
     assert cell[(1.0, 1.0)]["K1_fold"] == pytest.approx(1.4577022, abs=1e-7)
     assert cell[(0.1, 0.5)]["K1_fold"] == pytest.approx(0.1317507891, abs=1e-8)
     assert cell[(1.0, 4.0)]["K1_fold"] == pytest.approx(4.0602762, abs=1e-6)
@@ -162,8 +184,7 @@ def test_adams_and_bdf_give_the_same_fold():
     """The CVODES method is a cost choice, not an accuracy one: at s = 0.5 and 2 the fold
     gain from Adams (functional iteration) and BDF (Newton iteration) agree to 1e-9."""
     fa = fold_curve([0.5, 2.0], FoldCurveOptions(multistep="adams"))
-    fb = fold_curve([0.5, 2.0], FoldCurveOptions(multistep="bdf", reltol=1e-12,
-                                                 newton_tol=1e-11))
+    fb = fold_curve([0.5, 2.0], FoldCurveOptions(multistep="bdf", reltol=1e-12, newton_tol=1e-11))
     for s in (0.5, 2.0):
         assert fa[s].success and fb[s].success, (fa[s].message, fb[s].message)
         assert fa[s].K1 == pytest.approx(fb[s].K1, abs=1e-9)

@@ -10,6 +10,7 @@
 * continuation through the fold of cycles of ``r' = mu r + r^3 - r^5`` (Strogatz §8.2)
   and through the period doubling of the Möbius oscillator at ``a = 0``.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,8 +25,13 @@ from scipy.optimize import brentq
 from workbench.io import to_jsonable
 from workbench.numeric import FlowMap, IntegratorOptions
 from workbench.params import ParameterError
-from workbench.periodic import (ContinuationOptions, ShootingOptions, continue_periodic_orbit,
-                                floquet_analysis, limit_cycle_by_shooting)
+from workbench.periodic import (
+    ContinuationOptions,
+    ShootingOptions,
+    continue_periodic_orbit,
+    floquet_analysis,
+    limit_cycle_by_shooting,
+)
 
 
 def _vdp_symbols(kind=ca.SX):
@@ -42,14 +48,23 @@ def _vdp_flow(reltol=1e-12) -> FlowMap:
 def _vdp_scipy(mu: float):
     """Period, a point on the cycle (x' = 0, x > 0) and oint div f dt, by DOP853 from (2, 0)
     with the crossings of x' = 0 (downwards) located by scipy's event root finder."""
+
     def f(_, y):
         return [y[1], mu * (1 - y[0] ** 2) * y[1] - y[0], mu * (1 - y[0] ** 2)]
 
     def crossing(_, y):
         return y[1]
+
     crossing.direction = -1
-    sol = solve_ivp(f, (0.0, 12 * mu + 30), [2.0, 0.0, 0.0], method="DOP853", rtol=1e-12,
-                    atol=1e-12, events=crossing)
+    sol = solve_ivp(
+        f,
+        (0.0, 12 * mu + 30),
+        [2.0, 0.0, 0.0],
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        events=crossing,
+    )
     te, ye = sol.t_events[0], sol.y_events[0]
     return te[-1] - te[-2], ye[-1][:2], ye[-1][2] - ye[-2][2]
 
@@ -76,7 +91,7 @@ def test_van_der_pol_period_and_multiplier_against_scipy(mu):
     raw = fl.eigenvalues[1].real
     if mu == 1.0:
         assert raw == pytest.approx(math.exp(log_ref), rel=1e-5)
-    else:       # the eigenvalue is rounding noise, 1e20 times the true value
+    else:  # the eigenvalue is rounding noise, 1e20 times the true value
         assert math.exp(log_ref) < 1e-37 and abs(raw) > 1e-20
         assert abs(raw) < 1e3 * fl.monodromy_error
 
@@ -92,20 +107,32 @@ def test_tiny_multiplier_without_liouville_is_a_bound_never_a_number():
     assert fl.resolved.tolist() == [True, False]
     assert math.isnan(fl.multipliers[1].real)
     assert math.exp(log_ref) <= fl.modulus_bounds[1] < 1e-3
-    assert fl.stable                                # the bound is below 1
+    assert fl.stable  # the bound is below 1
     entry = fl.to_dict()["multipliers"][1]
     assert set(entry) == {"modulus_at_most"} and entry["modulus_at_most"] == fl.modulus_bounds[1]
     assert "below the monodromy's resolution" in fl.message
     # in the shooting result itself the same multiplier is resolved by Liouville
-    assert res.floquet.to_dict()["multipliers"][1][0] == pytest.approx(math.exp(log_ref),
-                                                                      rel=1e-7)
+    assert res.floquet.to_dict()["multipliers"][1][0] == pytest.approx(math.exp(log_ref), rel=1e-7)
 
 
 #: The JSON keys of a FloquetResult, in order (a contract: problems and users read them).
-FLOQUET_KEYS = ["success", "status", "message", "multipliers", "trivial", "trivial_error",
-                "eigvec_residual", "max_nontrivial_modulus", "stable", "resolved",
-                "error_bounds", "modulus_bounds", "monodromy_error", "log_product",
-                "log_nontrivial"]
+FLOQUET_KEYS = [
+    "success",
+    "status",
+    "message",
+    "multipliers",
+    "trivial",
+    "trivial_error",
+    "eigvec_residual",
+    "max_nontrivial_modulus",
+    "stable",
+    "resolved",
+    "error_bounds",
+    "modulus_bounds",
+    "monodromy_error",
+    "log_product",
+    "log_nontrivial",
+]
 
 
 def _floquet_json_reference(fl) -> dict:
@@ -113,11 +140,14 @@ def _floquet_json_reference(fl) -> dict:
     ``to_dict``, written out here): every attribute encoded plainly except the multipliers
     (``[re, im]``, an unresolved one ``{"modulus_at_most": bound}``) and the trivial one
     (``[re, im]``); ``nontrivial`` and ``eigenvalues`` left out."""
-    entries = [{"modulus_at_most": float(b)} if not ok else [float(z.real), float(z.imag)]
-               for z, ok, b in zip(fl.multipliers, fl.resolved, fl.modulus_bounds)]
+    entries = [
+        {"modulus_at_most": float(b)} if not ok else [float(z.real), float(z.imag)]
+        for z, ok, b in zip(fl.multipliers, fl.resolved, fl.modulus_bounds)
+    ]
     plain = {k: to_jsonable(getattr(fl, k)) for k in FLOQUET_KEYS}
-    return to_jsonable({**plain, "multipliers": entries,
-                        "trivial": [fl.trivial.real, fl.trivial.imag]})
+    return to_jsonable(
+        {**plain, "multipliers": entries, "trivial": [fl.trivial.real, fl.trivial.imag]}
+    )
 
 
 def test_floquet_json_keeps_its_keys_and_values():
@@ -142,8 +172,7 @@ def test_floquet_json_keeps_its_keys_and_values():
     whole = json.loads(json.dumps(res.to_dict(), allow_nan=False))
     assert whole["floquet"] == d and whole["period"] == pytest.approx(T_ref, rel=1e-9)
     # the doctest's matrix without Liouville: multiplier 1e-30 unresolved, a bound in JSON
-    fl = floquet_analysis(np.array([[1.0, 0.3], [0.0, 1e-30]]), [1.0, 0.0],
-                          monodromy_error=1e-14)
+    fl = floquet_analysis(np.array([[1.0, 0.3], [0.0, 1e-30]]), [1.0, 0.0], monodromy_error=1e-14)
     d = fl.to_dict()
     assert list(d) == FLOQUET_KEYS and d == _floquet_json_reference(fl)
     assert d["multipliers"][1] == {"modulus_at_most": fl.modulus_bounds[1]}
@@ -163,11 +192,12 @@ def _mobius(kind=ca.SX) -> FlowMap:
     c, s = X[0] / r, X[1] / r
     rho, z = r - 1, X[2]
     m11, m12, m22 = -(a + b) / 2 - (a - b) / 2 * c, -(a - b) / 2 * s, -(a + b) / 2 + (a - b) / 2 * c
-    rho_dot = -z / 2 + m11 * rho + m12 * z - rho ** 2
+    rho_dot = -z / 2 + m11 * rho + m12 * z - rho**2
     z_dot = rho / 2 + m12 * rho + m22 * z
     th_dot = 1 + 0.5 * rho
-    return FlowMap(ca.vertcat(rho_dot * c - r * s * th_dot, rho_dot * s + r * c * th_dot, z_dot),
-                   x=X, p=q)
+    return FlowMap(
+        ca.vertcat(rho_dot * c - r * s * th_dot, rho_dot * s + r * c * th_dot, z_dot), x=X, p=q
+    )
 
 
 def _mobius_scipy_monodromy(a, b, x0, T, h=1e-5):
@@ -175,21 +205,29 @@ def _mobius_scipy_monodromy(a, b, x0, T, h=1e-5):
         r = math.hypot(X[0], X[1])
         c, s = X[0] / r, X[1] / r
         rho, z = r - 1, X[2]
-        m11, m12, m22 = (-(a + b) / 2 - (a - b) / 2 * c, -(a - b) / 2 * s,
-                         -(a + b) / 2 + (a - b) / 2 * c)
-        rd = -z / 2 + m11 * rho + m12 * z - rho ** 2
-        return [rd * c - r * s * (1 + rho / 2), rd * s + r * c * (1 + rho / 2),
-                rho / 2 + m12 * rho + m22 * z]
+        m11, m12, m22 = (
+            -(a + b) / 2 - (a - b) / 2 * c,
+            -(a - b) / 2 * s,
+            -(a + b) / 2 + (a - b) / 2 * c,
+        )
+        rd = -z / 2 + m11 * rho + m12 * z - rho**2
+        return [
+            rd * c - r * s * (1 + rho / 2),
+            rd * s + r * c * (1 + rho / 2),
+            rho / 2 + m12 * rho + m22 * z,
+        ]
 
     def end(y0):
         return solve_ivp(f, (0, T), y0, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+
     return np.column_stack([(end(x0 + h * e) - end(x0 - h * e)) / (2 * h) for e in np.eye(3)])
 
 
 def test_three_dimensional_orbit_with_negative_multipliers():
     a, b = 0.1, 0.5
-    res = limit_cycle_by_shooting(_mobius(), [a, b], [1.05, 0.0, 0.02], 6.0,
-                                  ShootingOptions(n_segments=3))
+    res = limit_cycle_by_shooting(
+        _mobius(), [a, b], [1.05, 0.0, 0.02], 6.0, ShootingOptions(n_segments=3)
+    )
     assert res.success, res.message
     assert res.period == pytest.approx(2 * math.pi, rel=1e-9)
     assert np.hypot(res.x0[0], res.x0[1]) == pytest.approx(1.0, abs=1e-9)
@@ -215,7 +253,7 @@ def test_equilibrium_trap_is_reported_not_certified():
     assert res.status == "equilibrium"
     assert "converged to an equilibrium" in res.message
     assert res.certificate is not None and res.certificate.diameter < 1e-12
-    assert abs(res.floquet.trivial) > 30          # the focus' exp(J T), not 1
+    assert abs(res.floquet.trivial) > 30  # the focus' exp(J T), not 1
     # a near-centre focus (r' = -r^3): slow spirals look periodic to an absolute residual;
     # the relative Newton test refuses them
     x = ca.SX.sym("x", 2)
@@ -228,8 +266,13 @@ def test_equilibrium_trap_is_reported_not_certified():
 def _vdp_forms():
     x, mu, rhs = _vdp_symbols()
     s, w = ca.SX.sym("state", 2), ca.SX.sym("damping")
-    odd = ca.Function("odd_names", [s, w], [ca.vertcat(s[1], w * (1 - s[0] ** 2) * s[1] - s[0])],
-                      ["state", "damping"], ["rate"])
+    odd = ca.Function(
+        "odd_names",
+        [s, w],
+        [ca.vertcat(s[1], w * (1 - s[0] ** 2) * s[1] - s[0])],
+        ["state", "damping"],
+        ["rate"],
+    )
     xm, mum, rhsm = _vdp_symbols(ca.MX)
     return {
         "named x/p/xdot": ca.Function("vdp", [x, mu], [rhs], ["x", "p"], ["xdot"]),
@@ -268,10 +311,13 @@ def test_shape_mismatches_are_parameter_errors():
         continue_periodic_orbit(flow, [1.0], 3, start)
 
 
-@pytest.mark.parametrize("mu,T_guess", [
-    (3.0, 0.95 * 8.8591),
-    pytest.param(10.0, 1.05 * 19.0784, marks=pytest.mark.slow),
-])
+@pytest.mark.parametrize(
+    "mu,T_guess",
+    [
+        (3.0, 0.95 * 8.8591),
+        pytest.param(10.0, 1.05 * 19.0784, marks=pytest.mark.slow),
+    ],
+)
 def test_multiple_shooting_is_as_robust_as_single(mu, T_guess):
     """From (2, 0) with the period 5 % off, single shooting converges; so must N = 2, 4, 8
     (plain multiple shooting failed here: the nodes' linear predictions across the
@@ -279,8 +325,9 @@ def test_multiple_shooting_is_as_robust_as_single(mu, T_guess):
     flow = _vdp_flow(1e-10)
     periods = []
     for N in (1, 2, 4, 8):
-        res = limit_cycle_by_shooting(flow, [mu], [2.0, 0.0], T_guess,
-                                      ShootingOptions(n_segments=N))
+        res = limit_cycle_by_shooting(
+            flow, [mu], [2.0, 0.0], T_guess, ShootingOptions(n_segments=N)
+        )
         assert res.success, (N, res.status, res.message)
         periods.append(res.period)
     assert max(periods) - min(periods) < 1e-8 * periods[0]
@@ -295,14 +342,18 @@ def _strogatz_flow() -> FlowMap:
 
 def _strogatz_scipy_radii(mu):
     """Both cycle radii at mu from the zeros of the return-map displacement (scipy)."""
+
     def disp(r0):
         def f(_, y):
             r2 = y[0] ** 2 + y[1] ** 2
-            g = mu + r2 - r2 ** 2
+            g = mu + r2 - r2**2
             return [g * y[0] - y[1], g * y[1] + y[0]]
-        y = solve_ivp(f, (0, 2 * math.pi), [r0, 0.0], method="DOP853", rtol=1e-12,
-                      atol=1e-12).y[:, -1]
+
+        y = solve_ivp(f, (0, 2 * math.pi), [r0, 0.0], method="DOP853", rtol=1e-12, atol=1e-12).y[
+            :, -1
+        ]
         return math.hypot(*y) - r0
+
     return brentq(disp, 0.3, 0.7, xtol=1e-13), brentq(disp, 0.75, 0.99, xtol=1e-13)
 
 
@@ -313,10 +364,15 @@ def test_continuation_through_the_fold_of_cycles_of_a_textbook_system():
     r0 = math.sqrt((1 + math.sqrt(1 - 0.4)) / 2)
     start = limit_cycle_by_shooting(flow, [-0.1], [r0, 0.0], 6.3)
     assert start.success, start.message
-    br = continue_periodic_orbit(flow, [-0.1], 0, start, ContinuationOptions(
-        h0=-0.05, h_max=0.1, lam_max=-0.05, n_segments=1, max_points=60))
+    br = continue_periodic_orbit(
+        flow,
+        [-0.1],
+        0,
+        start,
+        ContinuationOptions(h0=-0.05, h_max=0.1, lam_max=-0.05, n_segments=1, max_points=60),
+    )
     assert br.success and br.status == "lam_bound", br.message
-    assert br.lam.min() < -0.247 and br.lam[-1] > -0.05          # turned back
+    assert br.lam.min() < -0.247 and br.lam[-1] > -0.05  # turned back
     (fold,) = br.bifurcations
     assert fold.kind == "fold" and fold.success
     assert fold.lam == pytest.approx(-0.25, abs=1e-8)
@@ -324,15 +380,16 @@ def test_continuation_through_the_fold_of_cycles_of_a_textbook_system():
     assert fold.multiplier.real == pytest.approx(1.0, abs=1e-6)
     for pt in br.points:
         r = np.hypot(*pt.x0)
-        assert pt.lam == pytest.approx(r ** 4 - r ** 2, abs=1e-9)       # cycle radius
+        assert pt.lam == pytest.approx(r**4 - r**2, abs=1e-9)  # cycle radius
         assert pt.period == pytest.approx(2 * math.pi, rel=1e-9)
         assert pt.multipliers[1].real == pytest.approx(
-            math.exp(2 * math.pi * (pt.lam + 3 * r ** 2 - 5 * r ** 4)), rel=1e-6)
-        assert pt.stable == (r ** 2 > 0.5)
+            math.exp(2 * math.pi * (pt.lam + 3 * r**2 - 5 * r**4)), rel=1e-6
+        )
+        assert pt.stable == (r**2 > 0.5)
     # the closed form itself, checked by scipy's return map at mu = -0.2
     inner, outer = _strogatz_scipy_radii(-0.2)
-    assert inner ** 4 - inner ** 2 == pytest.approx(-0.2, abs=1e-10)
-    assert outer ** 4 - outer ** 2 == pytest.approx(-0.2, abs=1e-10)
+    assert inner**4 - inner**2 == pytest.approx(-0.2, abs=1e-10)
+    assert outer**4 - outer**2 == pytest.approx(-0.2, abs=1e-10)
 
 
 def test_period_doubling_detected_and_located():
@@ -340,8 +397,13 @@ def test_period_doubling_detected_and_located():
     flow = _mobius()
     start = limit_cycle_by_shooting(flow, [0.1, 0.5], [1.05, 0.0, 0.02], 6.0)
     assert start.success, start.message
-    br = continue_periodic_orbit(flow, [0.1, 0.5], 0, start, ContinuationOptions(
-        h0=-0.05, h_max=0.05, lam_min=-0.1, n_segments=1))
+    br = continue_periodic_orbit(
+        flow,
+        [0.1, 0.5],
+        0,
+        start,
+        ContinuationOptions(h0=-0.05, h_max=0.05, lam_min=-0.1, n_segments=1),
+    )
     assert br.success, br.message
     kinds = [b.kind for b in br.bifurcations]
     assert kinds == ["period_doubling"]
@@ -374,8 +436,13 @@ def test_natural_continuation_stops_before_a_fold_and_says_so():
     flow = _strogatz_flow()
     r0 = math.sqrt((1 + math.sqrt(1 - 0.4)) / 2)
     start = limit_cycle_by_shooting(flow, [-0.1], [r0, 0.0], 6.3)
-    br = continue_periodic_orbit(flow, [-0.1], 0, start, ContinuationOptions(
-        method="natural", h0=-0.04, h_max=0.04, h_min=1e-4, n_segments=1))
+    br = continue_periodic_orbit(
+        flow,
+        [-0.1],
+        0,
+        start,
+        ContinuationOptions(method="natural", h0=-0.04, h_max=0.04, h_min=1e-4, n_segments=1),
+    )
     assert not br.success and br.status == "step_too_small"
     assert -0.25 < br.lam[-1] < -0.24 and "likely a fold" in br.message
     ahead = float(br.message.split("lam ~ ")[1].split(":")[0])

@@ -1,4 +1,5 @@
 """Shooting, Floquet multipliers and the averaging identities of the sleigh cycle."""
+
 from __future__ import annotations
 
 import math
@@ -8,11 +9,14 @@ import numpy as np
 import pytest
 
 from workbench.models.sleigh import SleighParams
-from workbench.params import ParameterError
 from workbench.numeric import FlowMap
+from workbench.params import ParameterError
 from workbench.periodic.shooting import ShootingOptions, limit_cycle_by_shooting
-from workbench.periodic.sleigh_orbit import (cycle_by_long_simulation, forward_swimming_cycle,
-                                             sleigh_flow)
+from workbench.periodic.sleigh_orbit import (
+    cycle_by_long_simulation,
+    forward_swimming_cycle,
+    sleigh_flow,
+)
 
 
 def _hopf_normal_form() -> FlowMap:
@@ -28,8 +32,9 @@ def _hopf_normal_form() -> FlowMap:
 @pytest.mark.parametrize("n_segments", [1, 5])
 def test_shooting_recovers_closed_form_cycle(n_segments):
     mu = 0.3
-    res = limit_cycle_by_shooting(_hopf_normal_form(), [mu], [0.8, 0.1], 6.0,
-                                  ShootingOptions(n_segments=n_segments))
+    res = limit_cycle_by_shooting(
+        _hopf_normal_form(), [mu], [0.8, 0.1], 6.0, ShootingOptions(n_segments=n_segments)
+    )
     assert res.success, res.message
     assert res.residual_norm < 1e-10
     assert res.period == pytest.approx(2 * math.pi, abs=1e-9)
@@ -57,7 +62,7 @@ def test_sleigh_cycle_convergence_certificate(cycle):
 def test_trivial_floquet_multiplier_is_one(cycle):
     fl = cycle.shooting.floquet
     assert fl.trivial_error < 1e-8
-    assert fl.eigvec_residual < 1e-8   # M f(x0) = f(x0)
+    assert fl.eigvec_residual < 1e-8  # M f(x0) = f(x0)
     assert fl.stable and fl.max_nontrivial_modulus < 1.0
 
 
@@ -65,8 +70,9 @@ def test_multiple_shooting_agrees_with_single(cycle):
     ms = forward_swimming_cycle(SleighParams(), ShootingOptions(n_segments=6))
     assert ms.success
     assert ms.shooting.period == pytest.approx(cycle.shooting.period, rel=1e-9)
-    np.testing.assert_allclose(ms.shooting.floquet.multipliers,
-                               cycle.shooting.floquet.multipliers, atol=1e-7)
+    np.testing.assert_allclose(
+        ms.shooting.floquet.multipliers, cycle.shooting.floquet.multipliers, atol=1e-7
+    )
 
 
 def test_monodromy_matches_finite_differences(cycle):
@@ -93,11 +99,14 @@ def test_exact_averaging_identities(cycle):
     assert st.weighted_mean_speed == pytest.approx(prm.mean_speed_theory(), rel=1e-8)
 
 
-@pytest.mark.parametrize("kw,tol", [
-    # slow speed dynamics (d << sqrt(K2)): v is nearly constant, Eq. 4.20 is sharp
-    ({}, 0.01),
-    ({"d": 0.2, "K1": 0.5, "K2": 10.0}, 0.01),
-])
+@pytest.mark.parametrize(
+    "kw,tol",
+    [
+        # slow speed dynamics (d << sqrt(K2)): v is nearly constant, Eq. 4.20 is sharp
+        ({}, 0.01),
+        ({"d": 0.2, "K1": 0.5, "K2": 10.0}, 0.01),
+    ],
+)
 def test_averaging_predictions_eqs_4_20_4_21_4_31(kw, tol):
     prm = SleighParams(**kw)
     c = forward_swimming_cycle(prm)
@@ -105,8 +114,9 @@ def test_averaging_predictions_eqs_4_20_4_21_4_31(kw, tol):
     assert c.stats.mean_speed == pytest.approx(prm.mean_speed_theory(), rel=tol)
     assert c.stats.mean_omega_sq == pytest.approx(prm.mean_omega_sq_theory(), rel=tol)
     # Eq. 4.31 (small-angle pendulum) within 2 % at a 0.5 rad swing
-    assert c.stats.max_heading_deviation == pytest.approx(prm.max_heading_deviation_theory(),
-                                                          rel=0.02)
+    assert c.stats.max_heading_deviation == pytest.approx(
+        prm.max_heading_deviation_theory(), rel=0.02
+    )
 
 
 def test_eq_4_20_degrades_with_fast_speed_dynamics():
@@ -131,8 +141,9 @@ def test_long_simulation_finds_the_same_orbit(cycle):
 
 def test_failed_shooting_is_reported_not_returned():
     prm = SleighParams()
-    res = limit_cycle_by_shooting(sleigh_flow(), prm.closed_loop_vector(), [0.5, 2.5, 3.0],
-                                  0.3, ShootingOptions(max_iter=2))
+    res = limit_cycle_by_shooting(
+        sleigh_flow(), prm.closed_loop_vector(), [0.5, 2.5, 3.0], 0.3, ShootingOptions(max_iter=2)
+    )
     assert not res.success
     assert res.status in {"max_iter", "line_search", "nonpositive_period", "integrator"}
     assert res.monodromy is None and res.floquet is None
@@ -149,8 +160,9 @@ def test_bad_options():
     with pytest.raises(ParameterError, match="n_segments must be an integer >= 1"):
         ShootingOptions(n_segments=0)
     with pytest.raises(ParameterError, match="period_guess must be > 0"):
-        limit_cycle_by_shooting(sleigh_flow(), SleighParams().closed_loop_vector(),
-                                [0.1, 0.1, 0.1], -1.0)
+        limit_cycle_by_shooting(
+            sleigh_flow(), SleighParams().closed_loop_vector(), [0.1, 0.1, 0.1], -1.0
+        )
 
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
@@ -158,8 +170,9 @@ from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(l=st.floats(0.02, 0.1), d=st.floats(0.1, 2.0), K2=st.floats(2.0, 30.0),
-       q=st.floats(0.05, 0.6))
+@given(
+    l=st.floats(0.02, 0.1), d=st.floats(0.1, 2.0), K2=st.floats(2.0, 30.0), q=st.floats(0.05, 0.6)
+)
 def test_cycle_invariants_for_random_fish(l, d, K2, q):
     """Any fish inside the region (K1 = q a K2, swing ~ sqrt(2q) < 1.1 rad):
     converged, trivial multiplier 1, the exact averaging identities."""
@@ -171,14 +184,16 @@ def test_cycle_invariants_for_random_fish(l, d, K2, q):
     assert c.shooting.floquet.trivial_error < 1e-8
     assert c.stats.mean_omega_sq == pytest.approx(prm.d / prm.l * c.stats.mean_speed, rel=1e-7)
     assert c.stats.weighted_mean_speed == pytest.approx(prm.mean_speed_theory(), rel=1e-7)
-    assert c.stats.mean_speed <= prm.mean_speed_theory() * (1 + 1e-9)   # E4.5
+    assert c.stats.mean_speed <= prm.mean_speed_theory() * (1 + 1e-9)  # E4.5
 
 
 def test_liouville_formula_for_the_monodromy(cycle):
     """det M = exp(integral of div f over a period) (Liouville); for Eqs. 4.4, 4.5, 4.9
     div f = -d + K1 - (m l / b) v, so det M = exp(T (K1 - d - (m l / b) mean v))."""
     prm, s = cycle.params, cycle.shooting
-    expected = math.exp(s.period * (prm.K1 - prm.d - prm.m * prm.l / prm.b * cycle.stats.mean_speed))
+    expected = math.exp(
+        s.period * (prm.K1 - prm.d - prm.m * prm.l / prm.b * cycle.stats.mean_speed)
+    )
     assert np.linalg.det(s.monodromy) == pytest.approx(expected, rel=1e-7)
     assert np.prod(s.floquet.multipliers).real == pytest.approx(expected, rel=1e-7)
 

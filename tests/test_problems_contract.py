@@ -38,12 +38,16 @@ def test_params_round_trip(name):
 @pytest.mark.parametrize("name", list(PROBLEMS))
 def test_quick_run_meets_contract(name):
     problem = PROBLEMS[name]
-    record = run_problem(problem, problem.Params(),
-                         RunContext(quick=True, executor="processes:2", progress=False),
-                         make_figures=True)
+    record = run_problem(
+        problem,
+        problem.Params(),
+        RunContext(quick=True, executor="processes:2", progress=False),
+        make_figures=True,
+    )
     assert record.result.success, record.result.message
-    failing = [(r.quantity, r.method, r.value, r.reference_value) for r in record.rows
-               if r.passed is False]
+    failing = [
+        (r.quantity, r.method, r.value, r.reference_value) for r in record.rows if r.passed is False
+    ]
     assert not failing, failing
     assert record.rows, "a problem must compare something"
     cited = {c.published for c in record.result.comparisons if c.published}

@@ -211,5 +211,7 @@ def test_docs_check_passes_formulas_typeset_by_the_bundled_mathjax(tmp_path):
     script = (Path(spec.origin).parent / "static" / "mathjax" / "tex-chtml.js").as_uri()
     _math_page(tmp_path / "ok.html", script, MATH)
     assert docs_problems(tmp_path) == []
-    _math_page(tmp_path / "ok.html", script, MATH.replace("\\sqrt{\\mu}", "r^2^3"))  # double exponent
+    _math_page(
+        tmp_path / "ok.html", script, MATH.replace("\\sqrt{\\mu}", "r^2^3")
+    )  # double exponent
     assert docs_problems(tmp_path) == ["ok.html: MathJax reports an error in a formula"]

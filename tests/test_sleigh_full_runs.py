@@ -1,6 +1,7 @@
 """Full (non-quick) runs of the chapter-4 problems: every comparison row passes.
 
 Slow (about 30 s each on one core): kept out of the default run."""
+
 from __future__ import annotations
 
 import pytest
@@ -13,8 +14,9 @@ from workbench.runner import run_problem
 @pytest.mark.parametrize("name", ["sleigh-limit-cycle", "sleigh-bifurcation", "sleigh-pursuit"])
 def test_full_run_passes(name):
     problem = get_problem(name)
-    record = run_problem(problem, problem.Params(),
-                         RunContext(quick=False, executor="serial", progress=False))
+    record = run_problem(
+        problem, problem.Params(), RunContext(quick=False, executor="serial", progress=False)
+    )
     assert record.result.success, record.result.message
     failing = [(r.quantity, r.method, r.value) for r in record.rows if r.passed is False]
     assert not failing, failing

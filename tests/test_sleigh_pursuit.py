@@ -1,4 +1,5 @@
 """Range dynamics, tactics, the capture guarantee Eq. 4.32 and the DC motor."""
+
 from __future__ import annotations
 
 import math
@@ -15,13 +16,24 @@ from workbench.pursuit.capture import capture_guaranteed, simulate_case, validat
 from workbench.pursuit.geometry import closing_angle, range_rates
 from workbench.pursuit.motor_pursuit import MotorPursuitOptions, simulate_motor_pursuit
 from workbench.pursuit.simulate import PursuitOptions, simulate_pursuit
-from workbench.pursuit.tactics import (DeviatedPurePursuit, Intercept, ParallelNavigation, Prey,
-                                       PurePursuit)
+from workbench.pursuit.tactics import (
+    DeviatedPurePursuit,
+    Intercept,
+    ParallelNavigation,
+    Prey,
+    PurePursuit,
+)
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.floats(0.1, 5), st.floats(-3, 3), st.floats(0, 1), st.floats(-3, 3),
-       st.floats(0, 1), st.floats(-3, 3))
+@given(
+    st.floats(0.1, 5),
+    st.floats(-3, 3),
+    st.floats(0, 1),
+    st.floats(-3, 3),
+    st.floats(0, 1),
+    st.floats(-3, 3),
+)
 def test_range_rates_match_cartesian_derivative(r, theta, v1, g1, v2, g2):
     """Eqs. 4.1-4.2 against d/dt of the relative position."""
     rel = r * np.array([math.cos(theta), math.sin(theta)])
@@ -45,8 +57,9 @@ def test_closing_angle_impossible():
     assert math.isnan(closing_angle(1.2, 0.0))
 
 
-@pytest.mark.parametrize("tactic", [PurePursuit(), DeviatedPurePursuit(-0.3), Intercept(),
-                                    ParallelNavigation()])
+@pytest.mark.parametrize(
+    "tactic", [PurePursuit(), DeviatedPurePursuit(-0.3), Intercept(), ParallelNavigation()]
+)
 def test_each_tactic_captures_a_slow_prey(tactic):
     prm = SleighParams()
     res = simulate_pursuit(prm, tactic, Prey(0.05, 0.05, "weave", 1.5), 2.0, 0.3)
@@ -57,8 +70,9 @@ def test_each_tactic_captures_a_slow_prey(tactic):
 def test_deviated_pursuit_holds_its_angle():
     """Averaged over the strokes the heading sits delta* off the line of sight."""
     prm = SleighParams()
-    res = simulate_pursuit(prm, DeviatedPurePursuit(-0.3), Prey(0.02, 0.0, "straight", 1.5),
-                           3.0, 0.0)
+    res = simulate_pursuit(
+        prm, DeviatedPurePursuit(-0.3), Prey(0.02, 0.0, "straight", 1.5), 3.0, 0.0
+    )
     late = res.t > 10.0
     assert np.mean(res.delta1[late]) == pytest.approx(-0.3, abs=0.05)
 
@@ -88,7 +102,7 @@ def test_capture_guarantee_terms():
     gm = capture_guaranteed(prm, 0.05, 0.0, DeviatedPurePursuit(-0.3))
     assert gp.margin == gm.margin == pytest.approx(g.margin - 0.3)
     assert not capture_guaranteed(prm, 1.1 * prm.mean_speed_theory(), 0.0, PurePursuit()).guaranteed
-    assert not capture_guaranteed(prm, 0.05, 2.0, PurePursuit()).guaranteed   # fast turner
+    assert not capture_guaranteed(prm, 0.05, 2.0, PurePursuit()).guaranteed  # fast turner
 
 
 def test_no_false_guarantees_in_a_small_sweep():
@@ -101,8 +115,17 @@ def test_no_false_guarantees_in_a_small_sweep():
         for ratio in (0.3, 0.7):
             for w2 in (0.0, 0.5):
                 g = capture_guaranteed(prm, ratio * v_bar, w2, tactic)
-                cases = validation_cases(prm, tactic, [ratio * v_bar], [w2], ["evade", "weave"],
-                                         1, rng, 2.0, PursuitOptions(t_max=200.0, dt=0.1))
+                cases = validation_cases(
+                    prm,
+                    tactic,
+                    [ratio * v_bar],
+                    [w2],
+                    ["evade", "weave"],
+                    1,
+                    rng,
+                    2.0,
+                    PursuitOptions(t_max=200.0, dt=0.1),
+                )
                 for c in cases:
                     out = simulate_case(c)
                     if g.guaranteed:
@@ -131,8 +154,9 @@ def test_motor_pursuit_with_and_without_drift():
     motor = DCMotorParams()
     v2 = 0.3 * prm.mean_speed_theory()
     base = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0, v2=v2))
-    drift = simulate_motor_pursuit(prm, motor, MotorPursuitOptions(t_max=200.0, v2=v2,
-                                                                   drift_deg_per_min=10.0))
+    drift = simulate_motor_pursuit(
+        prm, motor, MotorPursuitOptions(t_max=200.0, v2=v2, drift_deg_per_min=10.0)
+    )
     assert base.captured and drift.captured
     assert drift.capture_time > base.capture_time
     assert base.saturation_fraction == 0.0
@@ -143,8 +167,9 @@ def test_strong_gains_saturate_the_driver():
     """K1 = 1: the stroke needs wheel rates beyond the back-EMF limit V_max/(K_e K_g);
     the PWM saturates a fifth of the time (a physical limit, reported)."""
     prm = SleighParams()
-    res = simulate_motor_pursuit(prm, DCMotorParams(), MotorPursuitOptions(
-        t_max=60.0, v2=0.3 * prm.mean_speed_theory()))
+    res = simulate_motor_pursuit(
+        prm, DCMotorParams(), MotorPursuitOptions(t_max=60.0, v2=0.3 * prm.mean_speed_theory())
+    )
     assert res.saturation_fraction > 0.1 and res.max_abs_pwm == 255
 
 
@@ -156,8 +181,9 @@ def test_step_response_through_the_motor():
     prm = SleighParams(K1=0.35, K2=10.0)
     clean = simulate_motor_step(prm, DCMotorParams(), control_rate=200.0, t_max=50.0)
     assert clean.settling_time < 5.0 and abs(clean.final_error) < math.radians(1.0)
-    drift = simulate_motor_step(prm, DCMotorParams(), control_rate=200.0, t_max=50.0,
-                                drift_deg_per_min=10.0)
+    drift = simulate_motor_step(
+        prm, DCMotorParams(), control_rate=200.0, t_max=50.0, drift_deg_per_min=10.0
+    )
     # by the end (t ~ 49 s) the IMU is ~8 deg ahead: the true mean heading lags by that
     expected = -math.radians(10.0 / 60.0) * (drift.t[-1] - 1.0)
     assert drift.final_error == pytest.approx(expected, abs=math.radians(1.5))
@@ -210,8 +236,7 @@ def _heading_error_residual(prm, res):
     delta = z[:, 3] - theta
     dd = np.gradient(np.gradient(delta, t), t)
     v, w = z[:, 2], z[:, 4]
-    rhs = (-(prm.m * prm.l / prm.b) * v * w + prm.K1 * w
-           - prm.K2 * np.sin(delta - res.delta_star))
+    rhs = -(prm.m * prm.l / prm.b) * v * w + prm.K1 * w - prm.K2 * np.sin(delta - res.delta_star)
     theta_dd = np.gradient(np.gradient(theta, t), t)
     sl = slice(5, -5)
     return np.max(np.abs((dd - rhs)[sl])), np.max(np.abs(theta_dd[sl]))
@@ -225,15 +250,16 @@ def test_mu_feedforward_cancels_the_line_of_sight_acceleration():
     prey = Prey(v2=0.06, omega2=0.3, behaviour="circle", heading=1.5)
     out = {}
     for ff in ("theta_ddot", "none"):
-        opts = PursuitOptions(t_max=8.0, dt=0.002, chunk_steps=4000, reltol=1e-10,
-                              r_capture=0.05, mu_feedforward=ff)
+        opts = PursuitOptions(
+            t_max=8.0, dt=0.002, chunk_steps=4000, reltol=1e-10, r_capture=0.05, mu_feedforward=ff
+        )
         res = simulate_pursuit(prm, PurePursuit(), prey, r0=1.0, options=opts)
         assert res.success
         out[ff] = _heading_error_residual(prm, res)
     resid_ff, th_dd = out["theta_ddot"]
     resid_none, th_dd_none = out["none"]
-    assert th_dd_none > 0.05                     # the forcing the feed-forward removes
-    assert resid_ff < 2e-3 * th_dd_none          # only the O(dt^2) differencing error left
+    assert th_dd_none > 0.05  # the forcing the feed-forward removes
+    assert resid_ff < 2e-3 * th_dd_none  # only the O(dt^2) differencing error left
     assert resid_none == pytest.approx(th_dd_none, rel=0.05)
 
 

@@ -99,8 +99,9 @@ def _load(path: Path) -> dict[str, PublishedValue]:
         missing = [k for k in _REQUIRED if k not in e]
         extra = [k for k in e if k not in _REQUIRED + _OPTIONAL]
         if missing or extra:
-            raise CatalogueError(f"{path}: entry {i} ({e.get('key', '?')}): "
-                                 f"missing {missing}, unknown {extra}")
+            raise CatalogueError(
+                f"{path}: entry {i} ({e.get('key', '?')}): missing {missing}, unknown {extra}"
+            )
         if e["tolerance_kind"] not in ("abs", "rel"):
             raise CatalogueError(f"{path}: entry {e['key']}: tolerance_kind must be 'abs' or 'rel'")
         if not isinstance(e["value"], (bool, int, float)):
@@ -108,10 +109,16 @@ def _load(path: Path) -> dict[str, PublishedValue]:
         if e["key"] in out:
             raise CatalogueError(f"{path}: duplicate key {e['key']!r}")
         value = e["value"] if isinstance(e["value"], bool) else float(e["value"])
-        out[e["key"]] = PublishedValue(key=e["key"], quantity=e["quantity"], value=value,
-                                       source=e["source"], tolerance=float(e["tolerance"]),
-                                       tolerance_kind=e["tolerance_kind"], why=e["why"],
-                                       unit=e.get("unit", ""))
+        out[e["key"]] = PublishedValue(
+            key=e["key"],
+            quantity=e["quantity"],
+            value=value,
+            source=e["source"],
+            tolerance=float(e["tolerance"]),
+            tolerance_kind=e["tolerance_kind"],
+            why=e["why"],
+            unit=e.get("unit", ""),
+        )
     return out
 
 
@@ -129,5 +136,7 @@ def published(problem_name: str, key: str, directory: Path | None = None) -> Pub
     try:
         return cat[key]
     except KeyError:
-        raise CatalogueError(f"validation/{problem_name}.toml has no key {key!r}; "
-                             f"keys are: {', '.join(cat) or '(none)'}") from None
+        raise CatalogueError(
+            f"validation/{problem_name}.toml has no key {key!r}; "
+            f"keys are: {', '.join(cat) or '(none)'}"
+        ) from None

@@ -59,8 +59,14 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from workbench.problem import UnknownProblemError
     from workbench.sweeps import ClusterUnreachableError, ExecutorSpecError
 
-    return (ParameterError, UnknownProblemError, InputFileError, OutputPathError,
-            ExecutorSpecError, ClusterUnreachableError)
+    return (
+        ParameterError,
+        UnknownProblemError,
+        InputFileError,
+        OutputPathError,
+        ExecutorSpecError,
+        ClusterUnreachableError,
+    )
 
 
 def load_params_file(path, Params: type):
@@ -79,8 +85,9 @@ def load_params_file(path, Params: type):
 
     data = load_json_file(path, what="parameter file")
     if not isinstance(data, dict):
-        raise InputFileError(path, "the parameter file must hold a JSON object of "
-                                   f"{Params.__name__} fields")
+        raise InputFileError(
+            path, f"the parameter file must hold a JSON object of {Params.__name__} fields"
+        )
     return from_mapping(Params, data)
 
 
@@ -117,15 +124,25 @@ def _add_run_options(p) -> None:
     import argparse
 
     p.add_argument("--quick", action="store_true", help="smoke-sized run (< ~30 s per problem)")
-    p.add_argument("--cluster", metavar="ADDRESS",
-                   help="run sweeps on a dask.distributed scheduler, e.g. tcp://HOST:8786 "
-                        "(default: $WORKBENCH_CLUSTER)")
-    p.add_argument("--executor", metavar="SPEC",
-                   help="'serial', 'processes', 'processes:N' or a dask address "
-                        "'tcp://HOST:PORT' (default: local processes)")
+    p.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run sweeps on a dask.distributed scheduler, e.g. tcp://HOST:8786 "
+        "(default: $WORKBENCH_CLUSTER)",
+    )
+    p.add_argument(
+        "--executor",
+        metavar="SPEC",
+        help="'serial', 'processes', 'processes:N' or a dask address "
+        "'tcp://HOST:PORT' (default: local processes)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                   help="show the traceback of an unexpected error")
+    p.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show the traceback of an unexpected error",
+    )
 
 
 def build_parser():
@@ -135,9 +152,11 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog="workbench",
         description="Bioinspired underwater pursuit workbench (Free 2019): "
-                    "solve-and-compare problems and the reproduction report.")
-    parser.add_argument("--debug", action="store_true",
-                        help="show the traceback of an unexpected error")
+        "solve-and-compare problems and the reproduction report.",
+    )
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an unexpected error"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="list every problem with its dissertation section")
 
@@ -146,14 +165,18 @@ def build_parser():
     solve.add_argument("--params", metavar="FILE.json", help="JSON object of parameter overrides")
     solve.add_argument("--json", metavar="OUT.json", help="write the results as JSON (atomically)")
     solve.add_argument("--plots", metavar="DIR", help="write the problem's figures as PNG into DIR")
-    solve.add_argument("--strict", action="store_true",
-                       help="exit with status 1 when any comparison row fails")
+    solve.add_argument(
+        "--strict", action="store_true", help="exit with status 1 when any comparison row fails"
+    )
     _add_run_options(solve)
 
     rep = sub.add_parser("reproduce", help="run every problem and write the report")
-    rep.add_argument("--out", metavar="DIR", default="report", help="report folder (default: report/)")
-    rep.add_argument("--only", metavar="NAME", action="append",
-                     help="restrict to these problems (repeatable)")
+    rep.add_argument(
+        "--out", metavar="DIR", default="report", help="report folder (default: report/)"
+    )
+    rep.add_argument(
+        "--only", metavar="NAME", action="append", help="restrict to these problems (repeatable)"
+    )
     _add_run_options(rep)
     return parser
 
@@ -254,8 +277,10 @@ def _cmd_solve(args, outputs) -> int:
     if not problem.is_published_case(params):
         print("note: parameters differ from the published case; published rows are n/a")
     n_fail = sum(r.passed is False for r in record.rows)
-    print(f"status: {'pass' if record.passed else 'fail'} "
-          f"({n_fail} failing rows; solve {record.timings['solve_s']:.2f} s)")
+    print(
+        f"status: {'pass' if record.passed else 'fail'} "
+        f"({n_fail} failing rows; solve {record.timings['solve_s']:.2f} s)"
+    )
     if not record.result.success:
         print(f"solve failed: {_one_line(record.result.message)}", file=sys.stderr)
     written, removed = [], []
@@ -292,17 +317,23 @@ def _cmd_reproduce(args, outputs) -> int:
             problems = {n: get_problem(n, problems) for n in args.only}
         outputs.armed = True  # the checks passed: from here on the run owns its report
         ctx = RunContext(quick=args.quick, executor=executor, progress=not args.no_progress)
-        for name, problem in tqdm(problems.items(), desc="problems", disable=args.no_progress,
-                                  dynamic_ncols=True):
+        for name, problem in tqdm(
+            problems.items(), desc="problems", disable=args.no_progress, dynamic_ncols=True
+        ):
             try:
                 record = run_problem(problem, problem.Params(), ctx, make_figures=True)
                 render_figures(record)
                 records.append(record)
             except Exception as exc:  # one broken problem must not lose the others' report
                 interrupts.check()  # ... but an interrupt it was turned into ends the run
-                failures.append(ProblemFailure(name, problem.section,
-                                               f"{type(exc).__name__}: {_one_line(exc)}",
-                                               _traceback_text()))
+                failures.append(
+                    ProblemFailure(
+                        name,
+                        problem.section,
+                        f"{type(exc).__name__}: {_one_line(exc)}",
+                        _traceback_text(),
+                    )
+                )
     # The whole report is written aside, then renamed into place with signals held.
     staging = outputs.staging(args.out)
     staged = write_report(records, failures, staging, quick=args.quick, versions=versions())
@@ -312,8 +343,10 @@ def _cmd_reproduce(args, outputs) -> int:
     _say_removed(removed, "an earlier run's report entry that this report does not have")
     for rec in records:
         n_fail = sum(r.passed is False for r in rec.rows)
-        print(f"{rec.problem.name:<28} {'pass' if rec.passed else 'FAIL'}  "
-              f"({len(rec.rows) - n_fail}/{len(rec.rows)} rows, {rec.timings['solve_s']:.1f} s)")
+        print(
+            f"{rec.problem.name:<28} {'pass' if rec.passed else 'FAIL'}  "
+            f"({len(rec.rows) - n_fail}/{len(rec.rows)} rows, {rec.timings['solve_s']:.1f} s)"
+        )
     for f in failures:
         print(f"{f.name:<28} ERROR {f.error}")
     print(f"report: {paths['index.html']}  {paths['report.md']}  {paths['results.json']}")
@@ -399,8 +432,11 @@ def _report(exc: BaseException, debug: bool) -> int:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         return 2
     if isinstance(exc, MemoryError):
-        print(f"error: out of memory ({_one_line(exc) or 'MemoryError'}); lower the work sizes "
-              "of the parameters or raise their memory budgets", file=sys.stderr)
+        print(
+            f"error: out of memory ({_one_line(exc) or 'MemoryError'}); lower the work sizes "
+            "of the parameters or raise their memory budgets",
+            file=sys.stderr,
+        )
         return 1
     hint = "" if debug else " (run with --debug for the traceback)"
     print(f"error: unexpected {type(exc).__name__}: {_one_line(exc)}{hint}", file=sys.stderr)

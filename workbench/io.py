@@ -81,8 +81,7 @@ class InputFileError(ValueError):
         Column or key name.
     """
 
-    def __init__(self, path, message: str, *, line: int | None = None,
-                 column: str | None = None):
+    def __init__(self, path, message: str, *, line: int | None = None, column: str | None = None):
         self.path = str(path)
         self.line = line
         self.column = column
@@ -135,15 +134,19 @@ def _check_writable_folder(name: str, given, folder: Path) -> None:
     """``folder`` (or the nearest folder above it that exists) accepts new files."""
     base = _nearest_existing(folder)
     if not base.is_dir():
-        raise OutputPathError(name, given, f"{base} is a file, not a folder; "
-                                           "choose a location that is not below a file")
+        raise OutputPathError(
+            name,
+            given,
+            f"{base} is a file, not a folder; choose a location that is not below a file",
+        )
     # The only reliable test (read-only mounts, /proc, ACLs, root) is to try: create a
     # uniquely named empty file and remove it at once; nothing is left behind.
     try:
         fd, probe = tempfile.mkstemp(prefix=".workbench-probe-", dir=base)
     except OSError as exc:
-        raise OutputPathError(name, given, f"cannot create files in {base} "
-                                           f"({exc.strerror}); choose a writable folder") from None
+        raise OutputPathError(
+            name, given, f"cannot create files in {base} ({exc.strerror}); choose a writable folder"
+        ) from None
     os.close(fd)
     os.unlink(probe)
 
@@ -203,8 +206,9 @@ def check_output_dir(path: str | os.PathLike, *, name: str = "output folder") ->
     return p
 
 
-def read_text_file(path: str | os.PathLike, *, what: str = "file",
-                   max_bytes: int = MAX_INPUT_BYTES) -> str:
+def read_text_file(
+    path: str | os.PathLike, *, what: str = "file", max_bytes: int = MAX_INPUT_BYTES
+) -> str:
     """Read a user input file as UTF-8 text.
 
     Raises
@@ -226,8 +230,12 @@ def read_text_file(path: str | os.PathLike, *, what: str = "file",
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
         col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
-        raise InputFileError(path, f"the {what} is not UTF-8 text (byte 0x{data[exc.start]:02x} "
-                                   f"at column {col}); save it as UTF-8", line=line) from None
+        raise InputFileError(
+            path,
+            f"the {what} is not UTF-8 text (byte 0x{data[exc.start]:02x} "
+            f"at column {col}); save it as UTF-8",
+            line=line,
+        ) from None
 
 
 def _json_depth_exceeds(obj: Any, limit: int) -> bool:
@@ -260,8 +268,9 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
-def load_json_file(path: str | os.PathLike, *, what: str = "JSON file",
-                   max_depth: int = MAX_JSON_DEPTH) -> Any:
+def load_json_file(
+    path: str | os.PathLike, *, what: str = "JSON file", max_depth: int = MAX_JSON_DEPTH
+) -> Any:
     """Parse a user JSON file (UTF-8, at most ``max_depth`` levels, no repeated keys).
 
     Raises
@@ -276,11 +285,13 @@ def load_json_file(path: str | os.PathLike, *, what: str = "JSON file",
     except json.JSONDecodeError as exc:
         raise InputFileError(path, f"not valid JSON: {exc.msg}", line=exc.lineno) from None
     except RecursionError:
-        raise InputFileError(path, f"nested deeper than {max_depth} levels of objects and "
-                                   "lists") from None
+        raise InputFileError(
+            path, f"nested deeper than {max_depth} levels of objects and lists"
+        ) from None
     except _RepeatedKey as exc:
-        raise InputFileError(path, f"the key {exc.args[0]!r} appears more than once in one "
-                                   "object; keep one") from None
+        raise InputFileError(
+            path, f"the key {exc.args[0]!r} appears more than once in one object; keep one"
+        ) from None
     except ValueError as exc:  # e.g. an integer literal beyond Python's 4300-digit limit
         raise InputFileError(path, f"not valid JSON: {_first_line(exc)}") from None
     if _json_depth_exceeds(data, max_depth):
@@ -322,8 +333,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
-                               dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -371,6 +381,7 @@ def to_jsonable(obj: Any) -> Any:
     numbers become ``{"re": ..., "im": ...}``.
     """
     import numpy as np  # here, not at the top: the CLI imports this module before numpy
+
     if obj is None or isinstance(obj, (bool, str)):
         return obj
     if isinstance(obj, (np.bool_,)):
@@ -386,8 +397,7 @@ def to_jsonable(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         if hasattr(obj, "to_dict"):
             return to_jsonable(obj.to_dict())
-        return {f.name: to_jsonable(getattr(obj, f.name))
-                for f in dataclasses.fields(obj)}
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, Mapping):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple, set, frozenset)):
@@ -421,8 +431,12 @@ _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def _png_chunk(kind: bytes, data: bytes) -> bytes:
-    return (struct.pack(">I", len(data)) + kind + data
-            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+    return (
+        struct.pack(">I", len(data))
+        + kind
+        + data
+        + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    )
 
 
 def png_with_text(data: bytes, key: str, value: str) -> bytes:
@@ -539,8 +553,7 @@ class RunOutputs:
     def _figures_of(self, folder: Path, source: str) -> list[Path]:
         if not folder.is_dir():
             return []
-        return sorted(p for p in folder.glob("*.png")
-                      if png_text(p).get(PNG_SOURCE_KEY) == source)
+        return sorted(p for p in folder.glob("*.png") if png_text(p).get(PNG_SOURCE_KEY) == source)
 
     def stale(self) -> list[Path]:
         """Claimed paths that exist now and were not written by this run."""
@@ -570,8 +583,9 @@ class RunOutputs:
             self._committed.add(path)
             return path
 
-    def write_figures(self, folder: str | os.PathLike, pngs: dict[str, bytes],
-                      source: str) -> tuple[list[Path], list[Path]]:
+    def write_figures(
+        self, folder: str | os.PathLike, pngs: dict[str, bytes], source: str
+    ) -> tuple[list[Path], list[Path]]:
         """Commit ``folder/NAME.png`` for each of ``pngs``, tagged with ``source``.
 
         Figures of ``source`` that an earlier run left in ``folder`` and this run
@@ -585,8 +599,11 @@ class RunOutputs:
         with self._lock:
             written = []
             for name, data in pngs.items():
-                written.append(atomic_write_bytes(folder / f"{name}.png",
-                                                  png_with_text(data, PNG_SOURCE_KEY, source)))
+                written.append(
+                    atomic_write_bytes(
+                        folder / f"{name}.png", png_with_text(data, PNG_SOURCE_KEY, source)
+                    )
+                )
                 self._committed.add(written[-1])
             removed = [p for p in self._figures_of(folder, source) if p not in self._committed]
             for path in removed:
@@ -602,8 +619,9 @@ class RunOutputs:
             self._scratch.append(path)
             return path
 
-    def swap_in(self, staging: str | os.PathLike, folder: str | os.PathLike,
-                names: tuple[str, ...]) -> list[Path]:
+    def swap_in(
+        self, staging: str | os.PathLike, folder: str | os.PathLike, names: tuple[str, ...]
+    ) -> list[Path]:
         """Move the set ``names`` from ``staging`` into ``folder``, replacing the old set.
 
         Each entry is one rename (a folder such as ``figures/`` moves whole), done

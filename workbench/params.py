@@ -373,8 +373,9 @@ def _amount(x: float, unit: str) -> str:
     return f"{x:.3g}{' ' + unit if unit else ''}"
 
 
-def check_size(name: str, need: float, limit: float, *, limit_name: str = "", unit: str = "",
-               what: str = "") -> float:
+def check_size(
+    name: str, need: float, limit: float, *, limit_name: str = "", unit: str = "", what: str = ""
+) -> float:
     """Raise unless an estimated work or memory size ``need`` is at most ``limit``.
 
     Compute ``need`` with Python integers or floats (``math.prod`` of ints
@@ -406,8 +407,10 @@ def check_size(name: str, need: float, limit: float, *, limit_name: str = "", un
     """
     if not need <= limit:
         key = name.split(" ")[0]
-        text = (f"{name} needs about {_amount(need, unit)}, above "
-                f"{limit_name + ' = ' if limit_name else 'the limit '}{_amount(limit, unit)}")
+        text = (
+            f"{name} needs about {_amount(need, unit)}, above "
+            f"{limit_name + ' = ' if limit_name else 'the limit '}{_amount(limit, unit)}"
+        )
         if what:
             text += f"; {what}"
         raise ParameterError(key, text, need)
@@ -497,8 +500,9 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
         try:
             x = float(value)
         except OverflowError:  # an int beyond the float range, e.g. 10**400
-            raise ParameterError(key, f"{key} must be a finite number (got {_fmt(value)})",
-                                 value) from None
+            raise ParameterError(
+                key, f"{key} must be a finite number (got {_fmt(value)})", value
+            ) from None
         if math.isnan(x):
             raise ParameterError(key, f"{key} must be a number, not NaN", value)
         return x

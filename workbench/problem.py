@@ -74,10 +74,15 @@ class Comparison:
             raise ValueError(f"comparison {self.quantity!r} needs `published` or `reference`")
         if self.published is None:
             if self.reference not in self.values:
-                raise ValueError(f"comparison {self.quantity!r}: reference {self.reference!r} "
-                                 f"is not one of {list(self.values)}")
-            if self.rtol is None and self.atol is None and not all(
-                    isinstance(v, bool) for v in self.values.values()):
+                raise ValueError(
+                    f"comparison {self.quantity!r}: reference {self.reference!r} "
+                    f"is not one of {list(self.values)}"
+                )
+            if (
+                self.rtol is None
+                and self.atol is None
+                and not all(isinstance(v, bool) for v in self.values.values())
+            ):
                 raise ValueError(f"comparison {self.quantity!r} needs rtol or atol")
 
 
@@ -127,21 +132,35 @@ class RunContext:
     executor: Any = None
     progress: bool = True
 
-    def sweep(self, fn: Callable, items: Iterable, *, desc: str | None = None,
-              chunksize: int = 1) -> list:
+    def sweep(
+        self, fn: Callable, items: Iterable, *, desc: str | None = None, chunksize: int = 1
+    ) -> list:
         """Map ``fn`` over ``items`` on this run's executor, in input order."""
         from workbench.sweeps import run_sweep
 
-        return run_sweep(fn, items, executor=self.executor, desc=desc,
-                         progress=self.progress, chunksize=chunksize)
+        return run_sweep(
+            fn,
+            items,
+            executor=self.executor,
+            desc=desc,
+            progress=self.progress,
+            chunksize=chunksize,
+        )
 
-    def progress_bar(self, iterable: Iterable, *, desc: str | None = None,
-                     total: int | None = None):
+    def progress_bar(
+        self, iterable: Iterable, *, desc: str | None = None, total: int | None = None
+    ):
         """Wrap ``iterable`` in a tqdm bar (disabled when ``progress`` is off)."""
         from tqdm.auto import tqdm
 
-        return tqdm(iterable, desc=desc, total=total, disable=not self.progress,
-                    leave=False, dynamic_ncols=True)
+        return tqdm(
+            iterable,
+            desc=desc,
+            total=total,
+            disable=not self.progress,
+            leave=False,
+            dynamic_ncols=True,
+        )
 
 
 @dataclass(frozen=True)
@@ -184,15 +203,19 @@ class Problem:
         names = {f.name for f in dataclasses.fields(self.Params)}
         unknown = [n for n in self.numerical_fields if n not in names]
         if unknown:
-            raise TypeError(f"problem {self.name!r}: numerical_fields {unknown} are not fields "
-                            f"of {self.Params.__name__}")
+            raise TypeError(
+                f"problem {self.name!r}: numerical_fields {unknown} are not fields "
+                f"of {self.Params.__name__}"
+            )
 
     def is_published_case(self, params: Any) -> bool:
         """True when ``params`` equals the defaults in every non-numerical field."""
         default = self.Params()
-        return all(getattr(params, f.name) == getattr(default, f.name)
-                   for f in dataclasses.fields(self.Params)
-                   if f.name not in self.numerical_fields)
+        return all(
+            getattr(params, f.name) == getattr(default, f.name)
+            for f in dataclasses.fields(self.Params)
+            if f.name not in self.numerical_fields
+        )
 
 
 def discover_problems(package: str = "problems") -> dict[str, Problem]:
@@ -227,4 +250,6 @@ def get_problem(name: str, problems: Mapping[str, Problem] | None = None) -> Pro
         return problems[name]
     except KeyError:
         valid = ", ".join(problems) or "(none)"
-        raise UnknownProblemError(f"unknown problem {name!r}; valid problems are: {valid}") from None
+        raise UnknownProblemError(
+            f"unknown problem {name!r}; valid problems are: {valid}"
+        ) from None

@@ -28,13 +28,31 @@ from workbench.sweeps import interrupts
 __all__ = ["EvaluatedRow", "RunRecord", "evaluate", "run_problem", "versions", "write_record"]
 
 #: Packages whose versions every result records.
-RECORDED_PACKAGES = ("casadi", "numpy", "scipy", "filterpy", "cvxpy", "matplotlib", "tqdm",
-                     "distributed")
+RECORDED_PACKAGES = (
+    "casadi",
+    "numpy",
+    "scipy",
+    "filterpy",
+    "cvxpy",
+    "matplotlib",
+    "tqdm",
+    "distributed",
+)
 
 #: Keys the runner itself writes at the top level of the JSON; problem values
 #: may not use them.
-RESERVED_KEYS = ("problem", "section", "params", "quick", "status", "success", "message",
-                 "comparisons", "timings", "versions")
+RESERVED_KEYS = (
+    "problem",
+    "section",
+    "params",
+    "quick",
+    "status",
+    "success",
+    "message",
+    "comparisons",
+    "timings",
+    "versions",
+)
 
 
 @dataclass(frozen=True)
@@ -64,8 +82,13 @@ def _is_bool(x) -> bool:
     return isinstance(x, (bool, np.bool_))
 
 
-def evaluate(comparison: Comparison, catalogue: dict[str, PublishedValue],
-             problem_name: str = "", *, published_applies: bool = True) -> list[EvaluatedRow]:
+def evaluate(
+    comparison: Comparison,
+    catalogue: dict[str, PublishedValue],
+    problem_name: str = "",
+    *,
+    published_applies: bool = True,
+) -> list[EvaluatedRow]:
     """Judge one comparison; one row per method (the reference itself is skipped).
 
     With ``published_applies=False`` (parameters differ from the published
@@ -76,9 +99,11 @@ def evaluate(comparison: Comparison, catalogue: dict[str, PublishedValue],
         try:
             pv = catalogue[comparison.published]
         except KeyError:
-            raise KeyError(f"problem {problem_name!r}: comparison {comparison.quantity!r} cites "
-                           f"published key {comparison.published!r}, not in "
-                           f"validation/{problem_name}.toml (keys: {', '.join(catalogue)})") from None
+            raise KeyError(
+                f"problem {problem_name!r}: comparison {comparison.quantity!r} cites "
+                f"published key {comparison.published!r}, not in "
+                f"validation/{problem_name}.toml (keys: {', '.join(catalogue)})"
+            ) from None
         for method, value in comparison.values.items():
             if isinstance(pv.value, bool):
                 dev, kind = None, "equal"
@@ -87,21 +112,43 @@ def evaluate(comparison: Comparison, catalogue: dict[str, PublishedValue],
                     dev, kind = pv.deviation(float(value)), pv.tolerance_kind
                 except (TypeError, ValueError):
                     dev, kind = None, pv.tolerance_kind
-            rows.append(EvaluatedRow(
-                quantity=comparison.quantity, method=method, value=value,
-                reference_label="published", reference_value=pv.value, deviation=dev,
-                deviation_kind=kind, tolerance=None if isinstance(pv.value, bool) else pv.tolerance,
-                passed=pv.within(value) if published_applies else None, source=pv.source,
-                why=comparison.note or pv.why, unit=comparison.unit or pv.unit))
+            rows.append(
+                EvaluatedRow(
+                    quantity=comparison.quantity,
+                    method=method,
+                    value=value,
+                    reference_label="published",
+                    reference_value=pv.value,
+                    deviation=dev,
+                    deviation_kind=kind,
+                    tolerance=None if isinstance(pv.value, bool) else pv.tolerance,
+                    passed=pv.within(value) if published_applies else None,
+                    source=pv.source,
+                    why=comparison.note or pv.why,
+                    unit=comparison.unit or pv.unit,
+                )
+            )
         return rows
     ref = comparison.values[comparison.reference]
     for method, value in comparison.values.items():
         if method == comparison.reference:
             continue
         if _is_bool(ref):
-            rows.append(EvaluatedRow(comparison.quantity, method, value, comparison.reference,
-                                     ref, None, "equal", None, bool(value) == bool(ref),
-                                     why=comparison.note, unit=comparison.unit))
+            rows.append(
+                EvaluatedRow(
+                    comparison.quantity,
+                    method,
+                    value,
+                    comparison.reference,
+                    ref,
+                    None,
+                    "equal",
+                    None,
+                    bool(value) == bool(ref),
+                    why=comparison.note,
+                    unit=comparison.unit,
+                )
+            )
             continue
         rtol = comparison.rtol or 0.0
         atol = comparison.atol or 0.0
@@ -114,9 +161,21 @@ def evaluate(comparison: Comparison, catalogue: dict[str, PublishedValue],
             tol = rtol if kind == "rel" else atol + rtol * abs(r)
         except (TypeError, ValueError):
             shown, passed, kind, tol = None, False, "abs", atol
-        rows.append(EvaluatedRow(comparison.quantity, method, value, comparison.reference, ref,
-                                 shown, kind, tol, passed, why=comparison.note,
-                                 unit=comparison.unit))
+        rows.append(
+            EvaluatedRow(
+                comparison.quantity,
+                method,
+                value,
+                comparison.reference,
+                ref,
+                shown,
+                kind,
+                tol,
+                passed,
+                why=comparison.note,
+                unit=comparison.unit,
+            )
+        )
     return rows
 
 
@@ -133,12 +192,18 @@ def versions() -> dict[str, str]:
 
         out["workbench"] = workbench.__version__
         repo = Path(workbench.__file__).resolve().parent.parent
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
-                                text=True, timeout=5)
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, timeout=5
+        )
         if commit.returncode == 0:
             out["git_commit"] = commit.stdout.strip()
-            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                                   cwd=repo, capture_output=True, text=True, timeout=5)
+            dirty = subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=repo,
+                capture_output=True,
+                text=True,
+                timeout=5,
+            )
             out["git_dirty"] = bool(dirty.stdout.strip())
     except (OSError, subprocess.SubprocessError):
         pass
@@ -168,14 +233,30 @@ class RunRecord(Result):
     figures: dict[str, Any] = data_field(default_factory=dict)
 
     @classmethod
-    def judged(cls, problem: Problem, params: Any, ctx: RunContext, result: ProblemResult,
-               rows: list[EvaluatedRow], timings: dict[str, float] | None = None,
-               figures: dict[str, Any] | None = None) -> RunRecord:
+    def judged(
+        cls,
+        problem: Problem,
+        params: Any,
+        ctx: RunContext,
+        result: ProblemResult,
+        rows: list[EvaluatedRow],
+        timings: dict[str, float] | None = None,
+        figures: dict[str, Any] | None = None,
+    ) -> RunRecord:
         """A run's record; success, status and message derived from ``result`` and ``rows``."""
         passed = bool(result.success) and all(r.passed is not False for r in rows)
-        return cls(problem, params, ctx, result, list(rows), dict(timings or {}),
-                   dict(figures or {}), success=bool(result.success),
-                   status="pass" if passed else "fail", message=result.message)
+        return cls(
+            problem,
+            params,
+            ctx,
+            result,
+            list(rows),
+            dict(timings or {}),
+            dict(figures or {}),
+            success=bool(result.success),
+            status="pass" if passed else "fail",
+            message=result.message,
+        )
 
     @property
     def passed(self) -> bool:
@@ -189,23 +270,26 @@ class RunRecord(Result):
             raise KeyError(f"problem {self.problem.name!r} uses reserved result keys {clash}")
         base = super().to_dict()  # success, status, message: every other field is data
         out: dict[str, Any] = dict(self.result.values)
-        out.update({
-            "problem": self.problem.name,
-            "section": self.problem.section,
-            "params": to_dict(self.params),
-            "quick": self.ctx.quick,
-            "success": base["success"],
-            "message": base["message"],
-            "status": base["status"],
-            "comparisons": [r.to_dict() for r in self.rows],
-            "timings": self.timings,
-            "versions": versions(),
-        })
+        out.update(
+            {
+                "problem": self.problem.name,
+                "section": self.problem.section,
+                "params": to_dict(self.params),
+                "quick": self.ctx.quick,
+                "success": base["success"],
+                "message": base["message"],
+                "status": base["status"],
+                "comparisons": [r.to_dict() for r in self.rows],
+                "timings": self.timings,
+                "versions": versions(),
+            }
+        )
         return out
 
 
-def run_problem(problem: Problem, params: Any, ctx: RunContext, *,
-                make_figures: bool = False) -> RunRecord:
+def run_problem(
+    problem: Problem, params: Any, ctx: RunContext, *, make_figures: bool = False
+) -> RunRecord:
     """Solve ``problem`` with ``params`` and judge its comparisons.
 
     Parameters
@@ -228,8 +312,11 @@ def run_problem(problem: Problem, params: Any, ctx: RunContext, *,
     interrupts.check()
     catalogue = load_catalogue(problem.name)
     applies = problem.is_published_case(params)
-    rows = [row for c in result.comparisons
-            for row in evaluate(c, catalogue, problem.name, published_applies=applies)]
+    rows = [
+        row
+        for c in result.comparisons
+        for row in evaluate(c, catalogue, problem.name, published_applies=applies)
+    ]
     timings = {"solve_s": t1 - t0}
     figures = {}
     if make_figures and problem.figures is not None:

@@ -8,9 +8,26 @@ controller in the loop of Fig. 5.1).
 
 from .controllers import ActiveSensingController, Controller, PathController, ReplanRecord
 from .loop import ControlLoopSettings, run_control_loop
-from .planner import (DEFAULT_IPOPT, ObservabilityPlanner, Plan, PlannedReference, PlannerSettings,
-                      constraint_scales)
+from .planner import (
+    DEFAULT_IPOPT,
+    ObservabilityPlanner,
+    Plan,
+    PlannedReference,
+    PlannerSettings,
+    constraint_scales,
+)
 
-__all__ = ["ActiveSensingController", "ControlLoopSettings", "Controller", "DEFAULT_IPOPT",
-           "ObservabilityPlanner", "PathController", "Plan", "PlannedReference", "PlannerSettings",
-           "ReplanRecord", "constraint_scales", "run_control_loop"]
+__all__ = [
+    "ActiveSensingController",
+    "ControlLoopSettings",
+    "Controller",
+    "DEFAULT_IPOPT",
+    "ObservabilityPlanner",
+    "PathController",
+    "Plan",
+    "PlannedReference",
+    "PlannerSettings",
+    "ReplanRecord",
+    "constraint_scales",
+    "run_control_loop",
+]

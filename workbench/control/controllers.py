@@ -24,7 +24,11 @@ from typing import Protocol
 
 import numpy as np
 
-from workbench.models.foil import FoilDynamicsParams, SinusoidalReference, feedback_linearising_alpha
+from workbench.models.foil import (
+    FoilDynamicsParams,
+    SinusoidalReference,
+    feedback_linearising_alpha,
+)
 from workbench.params import ParameterError, check_nonnegative, check_positive
 
 from .planner import ObservabilityPlanner, Plan
@@ -63,8 +67,11 @@ class PathController:
         return None
 
     def command(self, t: float, point: np.ndarray, ydot_v: float) -> float:
-        return float(feedback_linearising_alpha(float(point[0]), float(point[1]), float(ydot_v),
-                                                self.task, self.dynamics))
+        return float(
+            feedback_linearising_alpha(
+                float(point[0]), float(point[1]), float(ydot_v), self.task, self.dynamics
+            )
+        )
 
 
 @dataclass(frozen=True)
@@ -115,9 +122,12 @@ class ActiveSensingController:
         check_nonnegative("weight", self.weight, what="the weight of the observability term")
         check_positive("replan_period", self.replan_period, what="the time between re-plans in s")
         if self.replan_period > self.planner.settings.horizon + 1e-12:
-            raise ParameterError("replan_period", f"replan_period must be <= the planning horizon "
-                                 f"{self.planner.settings.horizon} s (got {self.replan_period!r})",
-                                 self.replan_period)
+            raise ParameterError(
+                "replan_period",
+                f"replan_period must be <= the planning horizon "
+                f"{self.planner.settings.horizon} s (got {self.replan_period!r})",
+                self.replan_period,
+            )
         self.task = self.planner.task
         self._plan: Plan | None = None
         self._t_plan = -math.inf
@@ -136,11 +146,26 @@ class ActiveSensingController:
         start = None
         if self.warm_start and self._plan is not None:
             start = self._plan.coefficients
-        plan = self.planner.plan(float(point[0]), float(point[1]), float(ydot_v), float(point[2]),
-                                 self.weight, start=start)
-        self.records.append(ReplanRecord(t, plan.success, plan.status, plan.solve_time,
-                                         plan.iterations, plan.log_det, plan.constraint_violation,
-                                         plan.tracking_rms))
+        plan = self.planner.plan(
+            float(point[0]),
+            float(point[1]),
+            float(ydot_v),
+            float(point[2]),
+            self.weight,
+            start=start,
+        )
+        self.records.append(
+            ReplanRecord(
+                t,
+                plan.success,
+                plan.status,
+                plan.solve_time,
+                plan.iterations,
+                plan.log_det,
+                plan.constraint_violation,
+                plan.tracking_rms,
+            )
+        )
         if plan.success:
             self._plan, self._t_plan = plan, t
             if self.check_dense:
@@ -152,11 +177,15 @@ class ActiveSensingController:
             self._replan(t, point, ydot_v)
         dyn = self.planner.dynamics
         if self._plan is None:  # no usable plan yet: the task path
-            return float(feedback_linearising_alpha(float(point[0]), float(point[1]), float(ydot_v),
-                                                    self.task, dyn))
+            return float(
+                feedback_linearising_alpha(
+                    float(point[0]), float(point[1]), float(ydot_v), self.task, dyn
+                )
+            )
         ref = self.planner.reference(self._plan, t - self._t_plan)
-        return float(feedback_linearising_alpha(float(point[0]), float(point[1]), float(ydot_v),
-                                                ref, dyn))
+        return float(
+            feedback_linearising_alpha(float(point[0]), float(point[1]), float(ydot_v), ref, dyn)
+        )
 
     # -- summaries -----------------------------------------------------------
     def replan_seconds(self) -> np.ndarray:

@@ -24,7 +24,13 @@ import numpy as np
 
 from workbench.estimation import FoilInput, LoopRun, StateSpaceModel, wrap_periodic
 from workbench.models.foil import FoilDynamicsParams, cross_stream_step, phase_rate
-from workbench.params import ParameterError, check_choice, check_int, check_nonnegative, check_positive
+from workbench.params import (
+    ParameterError,
+    check_choice,
+    check_int,
+    check_nonnegative,
+    check_positive,
+)
 
 from .controllers import Controller
 
@@ -55,13 +61,25 @@ class ControlLoopSettings:
     def __post_init__(self) -> None:
         check_int("n_steps", self.n_steps, minimum=2, what="closed-loop steps")
         check_positive("dt", self.dt, what="the time step in s")
-        check_nonnegative("control_start", self.control_start, what="the controller start time in s")
-        check_choice("feedback", self.feedback, ("map", "mean"), what="the posterior point fed back")
+        check_nonnegative(
+            "control_start", self.control_start, what="the controller start time in s"
+        )
+        check_choice(
+            "feedback", self.feedback, ("map", "mean"), what="the posterior point fed back"
+        )
 
 
-def run_control_loop(dynamics: FoilDynamicsParams, model: StateSpaceModel, flow, truth0,
-                     noise: np.ndarray, settings: ControlLoopSettings, estimator,
-                     controller: Controller, faults=None) -> LoopRun:
+def run_control_loop(
+    dynamics: FoilDynamicsParams,
+    model: StateSpaceModel,
+    flow,
+    truth0,
+    noise: np.ndarray,
+    settings: ControlLoopSettings,
+    estimator,
+    controller: Controller,
+    faults=None,
+) -> LoopRun:
     """Simulate estimator + controller once; returns a :class:`LoopRun`.
 
     Parameters
@@ -91,19 +109,32 @@ def run_control_loop(dynamics: FoilDynamicsParams, model: StateSpaceModel, flow,
     K, dt = settings.n_steps, settings.dt
     noise = np.asarray(noise, float)
     if noise.shape != (K, model.n_measurements):
-        raise ParameterError("noise", f"noise must have shape {(K, model.n_measurements)} "
-                             f"(got {noise.shape})", noise.shape)
+        raise ParameterError(
+            "noise",
+            f"noise must have shape {(K, model.n_measurements)} (got {noise.shape})",
+            noise.shape,
+        )
     x = wrap_periodic(np.asarray(truth0, float), model.periods)
     if x.shape != (3,):
         raise ParameterError("truth0", f"truth0 must be (phi, y_v, gamma) (got {truth0!r})", truth0)
     rate = phase_rate(dynamics)
     controller.reset()
     zeros = np.zeros
-    arr = {"t": np.arange(K) * dt, "truth": zeros((K, 3)), "ydot_v": zeros(K), "alpha": zeros(K),
-           "alpha_unsaturated": zeros(K), "y_ref": zeros(K), "estimate_mode": zeros((K, 3)),
-           "estimate_mean": zeros((K, 3)), "estimate_cov": zeros((K, 3, 3)),
-           "lower": zeros((K, 3)), "upper": zeros((K, 3)), "step_seconds": zeros(K),
-           "loop_seconds": zeros(K)}
+    arr = {
+        "t": np.arange(K) * dt,
+        "truth": zeros((K, 3)),
+        "ydot_v": zeros(K),
+        "alpha": zeros(K),
+        "alpha_unsaturated": zeros(K),
+        "y_ref": zeros(K),
+        "estimate_mode": zeros((K, 3)),
+        "estimate_mean": zeros((K, 3)),
+        "estimate_cov": zeros((K, 3, 3)),
+        "lower": zeros((K, 3)),
+        "upper": zeros((K, 3)),
+        "step_seconds": zeros(K),
+        "loop_seconds": zeros(K),
+    }
     control_seconds = zeros(K)
     failed, message = False, ""
     ydot, alpha = 0.0, 0.0
@@ -149,7 +180,12 @@ def run_control_loop(dynamics: FoilDynamicsParams, model: StateSpaceModel, flow,
         x = wrap_periodic(x + np.array([rate * dt, dy, 0.0]), model.periods)
         ydot, alpha = float(ydot_new), alpha_new
         arr["loop_seconds"][k] = time.perf_counter() - t_loop
-    return LoopRun(mode="estimate", **arr, display={"control_seconds": control_seconds},
-                   counters=estimator.counters.to_dict(), success=not failed,
-                   status="estimator-failed" if failed else "ok",
-                   message=message or "closed loop completed")
+    return LoopRun(
+        mode="estimate",
+        **arr,
+        display={"control_seconds": control_seconds},
+        counters=estimator.counters.to_dict(),
+        success=not failed,
+        status="estimator-failed" if failed else "ok",
+        message=message or "closed loop completed",
+    )

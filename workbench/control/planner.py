@@ -51,19 +51,43 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.models.foil import (FoilDynamicsParams, SinusoidalReference, cross_stream_step,
-                                   feedback_linearising_alpha, phase_rate)
+from workbench.models.foil import (
+    FoilDynamicsParams,
+    SinusoidalReference,
+    cross_stream_step,
+    feedback_linearising_alpha,
+    phase_rate,
+)
 from workbench.optimize.path_constraints import PathGeometry, node_constraints
-from workbench.params import ParameterError, check_choice, check_int, check_nonnegative, check_positive
+from workbench.params import (
+    ParameterError,
+    check_choice,
+    check_int,
+    check_nonnegative,
+    check_positive,
+)
 from workbench.results import Result, data_field
 
-__all__ = ["PlannerSettings", "ObservabilityPlanner", "Plan", "PlannedReference",
-           "constraint_scales", "DEFAULT_IPOPT"]
+__all__ = [
+    "PlannerSettings",
+    "ObservabilityPlanner",
+    "Plan",
+    "PlannedReference",
+    "constraint_scales",
+    "DEFAULT_IPOPT",
+]
 
 #: IPOPT options of a re-plan (named, documented): tolerance, iteration cap, quiet output,
 #: L-BFGS on CasADi's exact gradients and constraint Jacobians.
-DEFAULT_IPOPT = {"tol": 1e-4, "acceptable_tol": 1e-2, "acceptable_iter": 3, "max_iter": 40,
-                 "print_level": 0, "sb": "yes", "hessian_approximation": "gauss-newton"}
+DEFAULT_IPOPT = {
+    "tol": 1e-4,
+    "acceptable_tol": 1e-2,
+    "acceptable_iter": 3,
+    "max_iter": 40,
+    "print_level": 0,
+    "sb": "yes",
+    "hessian_approximation": "gauss-newton",
+}
 #: Constraint families affine in the plan's coefficients: kept one per node in the NLP.
 _AFFINE_FAMILIES = frozenset({"wall_upper", "wall_lower", "alpha_upper", "alpha_lower"})
 #: Street-frame distance (in spacings beyond the relevance window) of the padding vortices.
@@ -127,23 +151,49 @@ class PlannerSettings:
         check_positive("control_rate", self.control_rate, what="the sample-and-hold rate in Hz")
         n = self.horizon * self.control_rate
         if abs(n - round(n)) > 1e-9 or round(n) < 2:
-            raise ParameterError("horizon", f"horizon x control_rate must be an integer >= 2 "
-                                 f"(got {self.horizon!r} s x {self.control_rate!r} Hz)", self.horizon)
-        check_int("n_harmonics", self.n_harmonics, minimum=0, maximum=16,
-                  what="free sine terms of the planned deviation")
-        check_int("substeps", self.substeps, minimum=1, maximum=8, what="constraint points per hold")
-        check_positive("tracking_scale", self.tracking_scale, what="the tracking deviation scale in m")
+            raise ParameterError(
+                "horizon",
+                f"horizon x control_rate must be an integer >= 2 "
+                f"(got {self.horizon!r} s x {self.control_rate!r} Hz)",
+                self.horizon,
+            )
+        check_int(
+            "n_harmonics",
+            self.n_harmonics,
+            minimum=0,
+            maximum=16,
+            what="free sine terms of the planned deviation",
+        )
+        check_int(
+            "substeps", self.substeps, minimum=1, maximum=8, what="constraint points per hold"
+        )
+        check_positive(
+            "tracking_scale", self.tracking_scale, what="the tracking deviation scale in m"
+        )
         check_nonnegative("effort_weight", self.effort_weight, what="the weight of the effort term")
-        check_choice("gramian", self.gramian, ("explicit", "horizon"),
-                     what="how the planner evaluates the horizon gramian")
-        check_positive("ks_sharpness", self.ks_sharpness,
-                       what="the sharpness of the constraint envelope (scaled units)")
-        check_positive("information_floor", self.information_floor,
-                       what="the eigenvalue floor of the scaled gramian")
+        check_choice(
+            "gramian",
+            self.gramian,
+            ("explicit", "horizon"),
+            what="how the planner evaluates the horizon gramian",
+        )
+        check_positive(
+            "ks_sharpness",
+            self.ks_sharpness,
+            what="the sharpness of the constraint envelope (scaled units)",
+        )
+        check_positive(
+            "information_floor",
+            self.information_floor,
+            what="the eigenvalue floor of the scaled gramian",
+        )
         unknown = set(dict(self.ipopt)) - _IPOPT_KEYS
         if unknown:
-            raise ParameterError("ipopt", f"unknown IPOPT options {sorted(unknown)}; valid: "
-                                 f"{sorted(_IPOPT_KEYS)}", self.ipopt)
+            raise ParameterError(
+                "ipopt",
+                f"unknown IPOPT options {sorted(unknown)}; valid: {sorted(_IPOPT_KEYS)}",
+                self.ipopt,
+            )
 
     @property
     def n_holds(self) -> int:
@@ -154,18 +204,36 @@ class PlannerSettings:
         return 1.0 / self.control_rate
 
 
-_IPOPT_KEYS = frozenset({"tol", "acceptable_tol", "max_iter", "print_level", "sb",
-                         "hessian_approximation", "mu_init", "warm_start_init_point",
-                         "max_cpu_time", "acceptable_iter", "print_timing_statistics", "linear_solver", "mu_strategy"})
+_IPOPT_KEYS = frozenset(
+    {
+        "tol",
+        "acceptable_tol",
+        "max_iter",
+        "print_level",
+        "sb",
+        "hessian_approximation",
+        "mu_init",
+        "warm_start_init_point",
+        "max_cpu_time",
+        "acceptable_iter",
+        "print_timing_statistics",
+        "linear_solver",
+        "mu_strategy",
+    }
+)
 
 
 def constraint_scales(geo: PathGeometry) -> dict[str, float]:
     """Scale of each constraint family, so every scaled constraint is O(1)."""
-    return {"wall_upper": geo.wall_half_width, "wall_lower": geo.wall_half_width,
-            "alpha_upper": geo.alpha_max, "alpha_lower": geo.alpha_max,
-            "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
-            "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
-            "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2}
+    return {
+        "wall_upper": geo.wall_half_width,
+        "wall_lower": geo.wall_half_width,
+        "alpha_upper": geo.alpha_max,
+        "alpha_lower": geo.alpha_max,
+        "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
+        "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
+        "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2,
+    }
 
 
 class PlannedReference:
@@ -186,8 +254,8 @@ class PlannedReference:
             return 0.0
         c, K = self.c, _n_free(self.c)
         # Hermite bases h00 = 1 - 3s^2 + 2s^3, h10 = s - 2s^2 + s^3 and their s-derivatives
-        h00 = (1 - 3 * s * s + 2 * s ** 3, -6 * s + 6 * s * s, -6 + 12 * s)[order]
-        h10 = (s - 2 * s * s + s ** 3, 1 - 4 * s + 3 * s * s, -4 + 6 * s)[order]
+        h00 = (1 - 3 * s * s + 2 * s**3, -6 * s + 6 * s * s, -6 + 12 * s)[order]
+        h10 = (s - 2 * s * s + s**3, 1 - 4 * s + 3 * s * s, -4 + 6 * s)[order]
         val = c[0] * h00 + c[1] * T * h10
         for j in range(1, K + 1):
             w = j * math.pi
@@ -196,7 +264,7 @@ class PlannedReference:
             # b = q sin(w s), q = s (1 - s): zero value and slope at both ends of the horizon
             b = (q * sn, dq * sn + q * w * cs, -2 * sn + 2 * dq * w * cs - q * w * w * sn)[order]
             val = val + c[1 + j] * b
-        return val / T ** order
+        return val / T**order
 
     def value(self, phi):
         return _task_value(self.task, phi, 0) + self._delta(0)
@@ -205,7 +273,7 @@ class PlannedReference:
         return _task_value(self.task, phi, 1) * phi_dot + self._delta(1)
 
     def acceleration(self, phi, phi_dot):
-        return _task_value(self.task, phi, 2) * phi_dot ** 2 + self._delta(2)
+        return _task_value(self.task, phi, 2) * phi_dot**2 + self._delta(2)
 
 
 def _n_free(c) -> int:
@@ -218,8 +286,11 @@ def _task_value(task: SinusoidalReference, phi, order: int):
     cos = ca.cos if isinstance(phi, (ca.SX, ca.MX)) else math.cos
     sin = ca.sin if isinstance(phi, (ca.SX, ca.MX)) else math.sin
     a = phi + task.phase
-    return (task.amplitude * cos(a) + task.offset, -task.amplitude * sin(a),
-            -task.amplitude * cos(a))[order]
+    return (
+        task.amplitude * cos(a) + task.offset,
+        -task.amplitude * sin(a),
+        -task.amplitude * cos(a),
+    )[order]
 
 
 @dataclass(frozen=True)
@@ -232,19 +303,19 @@ class Plan(Result):
     """
 
     coefficients: np.ndarray
-    log_det: float                 #: log det of the scaled gramian of the horizon
-    nu: float                      #: 1 / lambda_min of it [s]
-    tracking_rms: float            #: planned RMS deviation from the task path [m]
-    constraint_violation: float    #: largest scaled violation at the NLP's nodes
+    log_det: float  #: log det of the scaled gramian of the horizon
+    nu: float  #: 1 / lambda_min of it [s]
+    tracking_rms: float  #: planned RMS deviation from the task path [m]
+    constraint_violation: float  #: largest scaled violation at the NLP's nodes
     iterations: int
-    solve_time: float              #: s
+    solve_time: float  #: s
     phi0: float
     y0: float
     ydot0: float
     gamma: float
     weight: float
-    alpha: np.ndarray = data_field(default=None)   #: planned commands, one per hold
-    y: np.ndarray = data_field(default=None)       #: predicted y_v at the holds (n_holds + 1)
+    alpha: np.ndarray = data_field(default=None)  #: planned commands, one per hold
+    y: np.ndarray = data_field(default=None)  #: predicted y_v at the holds (n_holds + 1)
 
 
 class ObservabilityPlanner:
@@ -263,11 +334,18 @@ class ObservabilityPlanner:
     settings : PlannerSettings
     """
 
-    def __init__(self, setup, dynamics: FoilDynamicsParams, geometry: PathGeometry,
-                 task: SinusoidalReference, settings: PlannerSettings = PlannerSettings()) -> None:
+    def __init__(
+        self,
+        setup,
+        dynamics: FoilDynamicsParams,
+        geometry: PathGeometry,
+        task: SinusoidalReference,
+        settings: PlannerSettings = PlannerSettings(),
+    ) -> None:
         if not isinstance(settings, PlannerSettings):
-            raise ParameterError("settings", f"settings must be PlannerSettings "
-                                 f"(got {type(settings).__name__})")
+            raise ParameterError(
+                "settings", f"settings must be PlannerSettings (got {type(settings).__name__})"
+            )
         self.setup, self.dynamics, self.geometry, self.task = setup, dynamics, geometry, task
         self.settings = settings
         self.omega = phase_rate(dynamics)
@@ -275,8 +353,11 @@ class ObservabilityPlanner:
         self.n_coefficients = settings.n_harmonics + 2
         # a window of width 2w holds at most floor(2w/a) + 1 vortices of a row
         self._slots = int((2 * geometry.relevance_window) // geometry.spacing) + 1  # per row
-        self._node_taus = [k * settings.hold + j * settings.hold / settings.substeps
-                           for k in range(settings.n_holds) for j in range(settings.substeps)]
+        self._node_taus = [
+            k * settings.hold + j * settings.hold / settings.substeps
+            for k in range(settings.n_holds)
+            for j in range(settings.substeps)
+        ]
         self._build()
 
     # ------------------------------------------------------------------ build
@@ -288,7 +369,9 @@ class ObservabilityPlanner:
         for k in range(st.n_holds):
             tau = k * st.hold
             phi = phi0 + self.omega * tau
-            a = feedback_linearising_alpha(phi, y, v, PlannedReference(self.task, c, st.horizon, tau), dyn)
+            a = feedback_linearising_alpha(
+                phi, y, v, PlannedReference(self.task, c, st.horizon, tau), dyn
+            )
             alphas.append(a)
             for j in range(st.substeps):
                 if j == 0:
@@ -314,7 +397,9 @@ class ObservabilityPlanner:
         # tank, and IPOPT's iterates cannot wander to the (infeasible) vortex cores, where
         # the information is unbounded
         self._xi_bound = 2.0 * self.geometry.wall_half_width / self._c_scale
-        phi0, y0, v0, gamma, weight = (ca.SX.sym(s) for s in ("phi0", "y0", "v0", "gamma", "weight"))
+        phi0, y0, v0, gamma, weight = (
+            ca.SX.sym(s) for s in ("phi0", "y0", "v0", "gamma", "weight")
+        )
         n_nodes = len(self._node_taus)
         n_slots = 2 * self._slots
         vx = ca.SX.sym("vortex_x", n_slots, n_nodes)
@@ -325,7 +410,7 @@ class ObservabilityPlanner:
         X = ca.vertcat(ca.horzcat(*phis), ca.horzcat(*ys[1:]), ca.repmat(gamma, 1, N))
         A = ca.horzcat(*alphas)
         if st.gramian == "explicit":
-            J = self._node_jacobian().map(N)(X, A)                # n_p x 3N
+            J = self._node_jacobian().map(N)(X, A)  # n_p x 3N
             D = ca.DM(np.diag(self.setup.state_scale))
             G = ca.vertcat(*ca.horzsplit(J, 3)) @ D
             Wg = (G.T @ G) / (st.control_rate * self.setup.R_p)
@@ -333,15 +418,24 @@ class ObservabilityPlanner:
             # the holds' starts with the hold's own alpha (its sampled rule's convention)
             from workbench.observability import foil_horizon_gramian
 
-            hg = foil_horizon_gramian(self.setup, self.dynamics, st.horizon,
-                                      control_rate=st.control_rate, sample_rate=st.control_rate)
+            hg = foil_horizon_gramian(
+                self.setup,
+                self.dynamics,
+                st.horizon,
+                control_rate=st.control_rate,
+                sample_rate=st.control_rate,
+            )
             Wg = hg.gramian_function(ca.vertcat(phi0, y0, v0, gamma), A.T)
         Wg = 0.5 * (Wg + Wg.T)
         log_det = ca.log(ca.det(Wg + st.information_floor * ca.DM.eye(3)))
-        dev = ca.horzcat(*[ys[k] - _task_value(self.task, phi0 + self.omega * k * st.hold, 0)
-                           for k in range(1, N + 1)])
-        track = ca.sumsqr(dev) / (N * st.tracking_scale ** 2)
-        effort = ca.sumsqr(A) / (N * self.dynamics.alpha_max ** 2)
+        dev = ca.horzcat(
+            *[
+                ys[k] - _task_value(self.task, phi0 + self.omega * k * st.hold, 0)
+                for k in range(1, N + 1)
+            ]
+        )
+        track = ca.sumsqr(dev) / (N * st.tracking_scale**2)
+        effort = ca.sumsqr(A) / (N * self.dynamics.alpha_max**2)
         f = -weight * log_det + track + st.effort_weight * effort
         g, fams = [], []
         h = self.geometry.h
@@ -349,7 +443,7 @@ class ObservabilityPlanner:
             vort = [(vx[s, i], 0.0 if s < self._slots else h) for s in range(n_slots)]
             for fam, expr in node_constraints(self.geometry, 0.0, y, a, vortices=vort):
                 if tau == 0.0 and fam not in ("alpha_upper", "alpha_lower"):
-                    continue   # the current state: no decision can change it
+                    continue  # the current state: no decision can change it
                 g.append(expr / self.scales[fam])
                 fams.append(fam)
         self.constraint_families = tuple(fams)
@@ -368,30 +462,40 @@ class ObservabilityPlanner:
             ks.append(m - ca.log(ca.sum1(ca.exp(-rho * (gi - m)))) / rho)
         self.n_nlp_constraints = len(ks)
         p = ca.vertcat(phi0, y0, v0, gamma, weight, ca.vec(vx))
-        opts = {"ipopt": {**DEFAULT_IPOPT, **dict(st.ipopt)}, "print_time": False,
-                "error_on_fail": False}
+        opts = {
+            "ipopt": {**DEFAULT_IPOPT, **dict(st.ipopt)},
+            "print_time": False,
+            "error_on_fail": False,
+        }
         if opts["ipopt"]["hessian_approximation"] == "gauss-newton" and st.gramian == "horizon":
             opts["ipopt"]["hessian_approximation"] = "exact"
-            opts["hess_lag"] = self._gauss_newton_hessian_ad(xi, p, Wg, track + st.effort_weight * effort,
-                                                             weight, ca.vertcat(*ks))
+            opts["hess_lag"] = self._gauss_newton_hessian_ad(
+                xi, p, Wg, track + st.effort_weight * effort, weight, ca.vertcat(*ks)
+            )
         elif opts["ipopt"]["hessian_approximation"] == "gauss-newton":
             opts["ipopt"]["hessian_approximation"] = "exact"
-            opts["hess_lag"] = self._gauss_newton_hessian(xi, p, X, A, ys, alphas,
-                                                          track + st.effort_weight * effort, weight,
-                                                          ca.vertcat(*ks))
-        self.solver = ca.nlpsol("observability_plan", "ipopt",
-                                {"x": xi, "p": p, "f": f, "g": ca.vertcat(*ks)}, opts)
+            opts["hess_lag"] = self._gauss_newton_hessian(
+                xi, p, X, A, ys, alphas, track + st.effort_weight * effort, weight, ca.vertcat(*ks)
+            )
+        self.solver = ca.nlpsol(
+            "observability_plan", "ipopt", {"x": xi, "p": p, "f": f, "g": ca.vertcat(*ks)}, opts
+        )
         self.n_constraints = len(g)
-        self._report = ca.Function("plan_report", [xi, p],
-                                   [log_det, Wg, g_all, A, ca.horzcat(*ys), dev],
-                                   ["c", "p"], ["log_det", "W", "g", "alpha", "y", "dev"])
+        self._report = ca.Function(
+            "plan_report",
+            [xi, p],
+            [log_det, Wg, g_all, A, ca.horzcat(*ys), dev],
+            ["c", "p"],
+            ["log_det", "W", "g", "alpha", "y", "dev"],
+        )
 
     def _gauss_newton_hessian_ad(self, xi, p, Wg, quadratic, weight, constraints) -> ca.Function:
         """The same Gauss--Newton model as :meth:`_gauss_newton_hessian`, with ``d vec(W) / d xi``
         by CasADi's AD through the gramian expression (for ``gramian="horizon"``)."""
         M = Wg + self.settings.information_floor * ca.DM.eye(3)
-        return self._hessian_function(xi, p, M, ca.jacobian(ca.vec(M), xi), quadratic, weight,
-                                      constraints)
+        return self._hessian_function(
+            xi, p, M, ca.jacobian(ca.vec(M), xi), quadratic, weight, constraints
+        )
 
     def _hessian_function(self, xi, p, M, J9, quadratic, weight, constraints) -> ca.Function:
         """IPOPT's ``hess_lag``: ``triu(lam_f (w J^T (M^-1 kron M^-1) J + H_q) + H_g)``."""
@@ -400,8 +504,13 @@ class ObservabilityPlanner:
         lam_f = ca.SX.sym("lam_f")
         lam_g = ca.SX.sym("lam_g", self.n_nlp_constraints)
         Hg = ca.hessian(ca.dot(lam_g, constraints), xi)[0]
-        return ca.Function("nlp_hess_l", [xi, p, lam_f, lam_g], [ca.triu(lam_f * H + Hg)],
-                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        return ca.Function(
+            "nlp_hess_l",
+            [xi, p, lam_f, lam_g],
+            [ca.triu(lam_f * H + Hg)],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        )
 
     def _node_jacobian(self) -> ca.Function:
         """``(x, alpha) -> H_x`` of the flow model, common subexpressions eliminated (the AD
@@ -411,8 +520,9 @@ class ObservabilityPlanner:
         Hx = self.setup.model().measurement_jacobian_function()(x=x, alpha=a)["dp_dx"]
         return ca.Function("H_x", [x, a], [ca.cse(Hx)], ["x", "alpha"], ["dp_dx"])
 
-    def _gauss_newton_hessian(self, xi, p, X, A, ys, alphas, quadratic, weight,
-                              constraints) -> ca.Function:
+    def _gauss_newton_hessian(
+        self, xi, p, X, A, ys, alphas, quadratic, weight, constraints
+    ) -> ca.Function:
         """``triu(lam_f (w H_GN + H_q))``: the exact Hessian of the tracking and effort terms
         (constant: the plan's ``y`` and ``alpha`` are affine in the coefficients) plus the
         positive semi-definite part of the Hessian of ``-log det M``,
@@ -433,7 +543,7 @@ class ObservabilityPlanner:
         M = st.information_floor * ca.DM.eye(3)
         J9 = ca.SX.zeros(9, xi.numel())
         for k in range(N):
-            Gk = Hx_all[:, 3 * k:3 * (k + 1)] @ D
+            Gk = Hx_all[:, 3 * k : 3 * (k + 1)] @ D
             M = M + scale * (Gk.T @ Gk)
             for col, expr in ((0, ys[k + 1]), (1, alphas[k])):
                 dG = ca.reshape(dH_all[:, 2 * k + col], n_p, 3) @ D
@@ -452,13 +562,14 @@ class ObservabilityPlanner:
             for x, dy in geo.relevant_vortices(phi0 + self.omega * tau):
                 rows[dy].append(x)
             for r, dy in enumerate((0.0, geo.h)):
-                xs = rows[dy][:self._slots]
-                out[r * self._slots:r * self._slots + len(xs), i] = xs
+                xs = rows[dy][: self._slots]
+                out[r * self._slots : r * self._slots + len(xs), i] = xs
         return out
 
     def parameters(self, phi0: float, y0: float, ydot0: float, gamma: float, weight: float):
-        return np.concatenate([[phi0, y0, ydot0, gamma, weight],
-                               self.vortex_positions(phi0).ravel(order="F")])
+        return np.concatenate(
+            [[phi0, y0, ydot0, gamma, weight], self.vortex_positions(phi0).ravel(order="F")]
+        )
 
     def start_on_foil(self, phi0: float, y0: float, ydot0: float) -> np.ndarray:
         """Coefficients of the reference that starts at the foil and returns to the task."""
@@ -468,8 +579,17 @@ class ObservabilityPlanner:
         return c
 
     # ------------------------------------------------------------------ solve
-    def plan(self, phi0: float, y0: float, ydot0: float, gamma: float, weight: float, *,
-             start=None, violation_tol: float = 1e-6) -> Plan:
+    def plan(
+        self,
+        phi0: float,
+        y0: float,
+        ydot0: float,
+        gamma: float,
+        weight: float,
+        *,
+        start=None,
+        violation_tol: float = 1e-6,
+    ) -> Plan:
         """Solve one re-plan from the estimate ``(phi0, y0, gamma)`` and the rate ``ydot0``.
 
         ``start`` (coefficients) defaults to :meth:`start_on_foil`.
@@ -489,14 +609,35 @@ class ObservabilityPlanner:
         ld, W, g, A, Y, dev = (np.asarray(v, float) for v in self._report(xi, p))
         viol = float(max(0.0, -np.min(g))) if g.size else 0.0
         lam = np.linalg.eigvalsh(0.5 * (W + W.T))
-        ok = (status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-              and np.all(np.isfinite(c)) and viol <= violation_tol)
-        msg = (f"{status}; scaled violation {viol:.2g}" if not ok else
-               f"{status} in {int(stats.get('iter_count', -1))} iterations")
-        return Plan(c, float(ld.squeeze()), float(1.0 / lam[0]) if lam[0] > 0 else math.inf,
-                    float(np.sqrt(np.mean(dev ** 2))), viol, int(stats.get("iter_count", -1)),
-                    elapsed, phi0, float(y0), float(ydot0), float(gamma), float(weight),
-                    alpha=A.ravel(), y=Y.ravel(), success=bool(ok), status=status, message=msg)
+        ok = (
+            status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+            and np.all(np.isfinite(c))
+            and viol <= violation_tol
+        )
+        msg = (
+            f"{status}; scaled violation {viol:.2g}"
+            if not ok
+            else f"{status} in {int(stats.get('iter_count', -1))} iterations"
+        )
+        return Plan(
+            c,
+            float(ld.squeeze()),
+            float(1.0 / lam[0]) if lam[0] > 0 else math.inf,
+            float(np.sqrt(np.mean(dev**2))),
+            viol,
+            int(stats.get("iter_count", -1)),
+            elapsed,
+            phi0,
+            float(y0),
+            float(ydot0),
+            float(gamma),
+            float(weight),
+            alpha=A.ravel(),
+            y=Y.ravel(),
+            success=bool(ok),
+            status=status,
+            message=msg,
+        )
 
     def gramian(self, plan: Plan) -> np.ndarray:
         """The scaled (phi, y_v, gamma) gramian of ``plan``'s horizon (3 x 3)."""
@@ -506,8 +647,9 @@ class ObservabilityPlanner:
 
     def reference(self, plan: Plan, tau: float) -> PlannedReference:
         """The plan's reference ``tau`` seconds after its re-plan (numbers)."""
-        return PlannedReference(self.task, np.asarray(plan.coefficients, float),
-                                self.settings.horizon, tau)
+        return PlannedReference(
+            self.task, np.asarray(plan.coefficients, float), self.settings.horizon, tau
+        )
 
     def violation_dense(self, plan: Plan, substeps: int = 4) -> float:
         """Largest scaled violation of ``plan`` on a ``substeps``-times denser grid, in floats.
@@ -522,11 +664,17 @@ class ObservabilityPlanner:
         for k in range(st.n_holds):
             tau = k * st.hold
             phi = plan.phi0 + self.omega * tau
-            a = float(feedback_linearising_alpha(phi, y, v, PlannedReference(self.task, c, st.horizon, tau), dyn))
+            a = float(
+                feedback_linearising_alpha(
+                    phi, y, v, PlannedReference(self.task, c, st.horizon, tau), dyn
+                )
+            )
             for j in range(substeps):
                 if k == 0 and j == 0:
                     fams = node_constraints(geo, phi, y, a)
-                    worst = max([worst] + [-g / self.scales[f] for f, g in fams if f.startswith("alpha")])
+                    worst = max(
+                        [worst] + [-g / self.scales[f] for f, g in fams if f.startswith("alpha")]
+                    )
                     continue
                 dt = j * st.hold / substeps
                 yj, _ = cross_stream_step(y, v, a, dt, dyn)

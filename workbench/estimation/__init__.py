@@ -13,26 +13,75 @@ consistency metrics and fault injection.
 """
 
 from .closed_loop import LoopRun, LoopSettings, run_closed_loop
-from .factory import EstimatorSettings, GridSize, PriorBox, default_grid_size, grid_axes, make_estimator
+from .factory import (
+    EstimatorSettings,
+    GridSize,
+    PriorBox,
+    default_grid_size,
+    grid_axes,
+    make_estimator,
+)
 from .faults import FaultPlan, FaultSpec, plan_faults
 from .grid import GridAxis, GridBayesFilter, GridFilterOptions, grid_memory_bytes
 from .linear_gaussian import LinearGaussianSystem, kalman_reference
 from .particle import ParticleFilter, ParticleOptions, resample_indices, uniform_particles
 from .priors import BoxPrior, GaussianPrior, LogDensityPrior, Prior
 from .protocol import Estimator, FilterCounters, StateEstimate, UpdateOutcome
-from .registry import (ESTIMATORS, EstimatorRequest, EstimatorSpec, estimator_names, estimator_spec,
-                       register_estimator)
+from .registry import (
+    ESTIMATORS,
+    EstimatorRequest,
+    EstimatorSpec,
+    estimator_names,
+    estimator_spec,
+    register_estimator,
+)
 from .statespace import StateSpaceModel, weighted_mean, wrap_periodic
 from .ukf import UKFOptions, UnscentedFilter
 from .vortex_street import FoilInput, FoilPlantAdapter, vortex_street_model
 
 __all__ = [
-    "BoxPrior", "ESTIMATORS", "Estimator", "EstimatorRequest", "EstimatorSettings", "EstimatorSpec",
-    "FaultPlan", "FaultSpec", "FilterCounters", "FoilInput", "FoilPlantAdapter", "GaussianPrior",
-    "GridAxis", "GridBayesFilter", "GridFilterOptions", "GridSize", "LinearGaussianSystem",
-    "LogDensityPrior", "LoopRun", "LoopSettings", "ParticleFilter", "ParticleOptions", "Prior",
-    "PriorBox", "StateEstimate", "StateSpaceModel", "UKFOptions", "UnscentedFilter", "UpdateOutcome",
-    "default_grid_size", "estimator_names", "estimator_spec", "grid_axes", "grid_memory_bytes",
-    "kalman_reference", "make_estimator", "plan_faults", "register_estimator", "resample_indices",
-    "run_closed_loop", "uniform_particles", "vortex_street_model", "weighted_mean", "wrap_periodic",
+    "BoxPrior",
+    "ESTIMATORS",
+    "Estimator",
+    "EstimatorRequest",
+    "EstimatorSettings",
+    "EstimatorSpec",
+    "FaultPlan",
+    "FaultSpec",
+    "FilterCounters",
+    "FoilInput",
+    "FoilPlantAdapter",
+    "GaussianPrior",
+    "GridAxis",
+    "GridBayesFilter",
+    "GridFilterOptions",
+    "GridSize",
+    "LinearGaussianSystem",
+    "LogDensityPrior",
+    "LoopRun",
+    "LoopSettings",
+    "ParticleFilter",
+    "ParticleOptions",
+    "Prior",
+    "PriorBox",
+    "StateEstimate",
+    "StateSpaceModel",
+    "UKFOptions",
+    "UnscentedFilter",
+    "UpdateOutcome",
+    "default_grid_size",
+    "estimator_names",
+    "estimator_spec",
+    "grid_axes",
+    "grid_memory_bytes",
+    "kalman_reference",
+    "make_estimator",
+    "plan_faults",
+    "register_estimator",
+    "resample_indices",
+    "run_closed_loop",
+    "uniform_particles",
+    "vortex_street_model",
+    "weighted_mean",
+    "wrap_periodic",
 ]

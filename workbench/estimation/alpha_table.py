@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 
 from workbench.params import ParameterError, check_int, check_positive
+
 from .grid_kernels import cubic_rows
 
 #: Default number of tabulated angles over ``[-alpha_max, alpha_max]``. Measured on the
@@ -54,10 +55,14 @@ DEFAULT_MAX_LEVELS = 3
 
 def cubic_lagrange_weights(t: float) -> np.ndarray:
     """Weights of the nodes ``-1, 0, 1, 2`` of the cubic through them, at ``t in [0, 1]``."""
-    return np.array([-t * (t - 1.0) * (t - 2.0) / 6.0,
-                     (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0,
-                     -(t + 1.0) * t * (t - 2.0) / 2.0,
-                     (t + 1.0) * t * (t - 1.0) / 6.0])
+    return np.array(
+        [
+            -t * (t - 1.0) * (t - 2.0) / 6.0,
+            (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0,
+            -(t + 1.0) * t * (t - 2.0) / 2.0,
+            (t + 1.0) * t * (t - 1.0) / 6.0,
+        ]
+    )
 
 
 def alpha_table_bytes(value_size: int, n_alpha: int) -> int:
@@ -92,12 +97,16 @@ class QuadraticAxisExpansion:
         for j in range(3):
             others = [g[k] for k in range(3) if k != j]
             L[j] = (x - others[0]) * (x - others[1]) / ((g[j] - others[0]) * (g[j] - others[1]))
-        object.__setattr__(self, "basis", L)  # L[j, i] = l_j(axis_nodes[i]), the quadratic Lagrange basis
+        object.__setattr__(
+            self, "basis", L
+        )  # L[j, i] = l_j(axis_nodes[i]), the quadratic Lagrange basis
 
     def __call__(self, values3: np.ndarray) -> np.ndarray:
         """Values on the full axis from ``values3`` (size 3 along ``axis``)."""
         v = np.moveaxis(values3, self.axis, -2)
-        return np.moveaxis(np.matmul(self.basis.T, v), -2, self.axis)  # (..., m, k) per trailing column
+        return np.moveaxis(
+            np.matmul(self.basis.T, v), -2, self.axis
+        )  # (..., m, k) per trailing column
 
 
 class AlphaTable:
@@ -141,13 +150,24 @@ class AlphaTable:
     (True, 0.0)
     """
 
-    def __init__(self, evaluate: Callable[[float], np.ndarray], alpha_max: float, n_alpha: int,
-                 max_bytes: float, *, atol: float, n_lead: int,
-                 evaluate_subset: Callable[[float, tuple], np.ndarray], refine: int = DEFAULT_REFINE,
-                 max_levels: int = DEFAULT_MAX_LEVELS,
-                 evaluate_subset_batch: Callable[[np.ndarray, tuple], np.ndarray] | None = None,
-                 expand: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
-        self.alpha_max = check_positive("alpha_max", alpha_max, what="table half-range of alpha, rad")
+    def __init__(
+        self,
+        evaluate: Callable[[float], np.ndarray],
+        alpha_max: float,
+        n_alpha: int,
+        max_bytes: float,
+        *,
+        atol: float,
+        n_lead: int,
+        evaluate_subset: Callable[[float, tuple], np.ndarray],
+        refine: int = DEFAULT_REFINE,
+        max_levels: int = DEFAULT_MAX_LEVELS,
+        evaluate_subset_batch: Callable[[np.ndarray, tuple], np.ndarray] | None = None,
+        expand: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
+        self.alpha_max = check_positive(
+            "alpha_max", alpha_max, what="table half-range of alpha, rad"
+        )
         self.n_alpha = check_int("n_alpha", n_alpha, minimum=4, what="tabulated angles of attack")
         check_positive("max_bytes", max_bytes, what="memory budget of the alpha table")
         self.h = 2.0 * self.alpha_max / (self.n_alpha - 1)
@@ -155,9 +175,12 @@ class AlphaTable:
         need = alpha_table_bytes(first.size, self.n_alpha)
         if need > max_bytes:
             raise ParameterError(
-                "n_alpha", f"an alpha table of {self.n_alpha} angles x {first.size} values needs "
+                "n_alpha",
+                f"an alpha table of {self.n_alpha} angles x {first.size} values needs "
                 f"{need / 1e6:.1f} MB > max_bytes = {max_bytes / 1e6:.1f} MB; lower n_alpha, "
-                "use a coarser grid or raise max_bytes", self.n_alpha)
+                "use a coarser grid or raise max_bytes",
+                self.n_alpha,
+            )
         self.alphas = -self.alpha_max + self.h * np.arange(-1, self.n_alpha + 1)
         table = np.empty((self.alphas.size,) + first.shape)
         table[0] = first
@@ -165,10 +188,16 @@ class AlphaTable:
             table[k] = evaluate(float(self.alphas[k]))
         self.table = table
         self.expand = expand
-        self.atol = check_positive("atol", atol, what="accepted interpolation error of the alpha table")
-        self.n_lead = check_int("n_lead", n_lead, minimum=1, what="leading axes flagged individually")
+        self.atol = check_positive(
+            "atol", atol, what="accepted interpolation error of the alpha table"
+        )
+        self.n_lead = check_int(
+            "n_lead", n_lead, minimum=1, what="leading axes flagged individually"
+        )
         self.evaluate_subset = evaluate_subset
-        self.refine = check_int("refine", refine, minimum=2, what="spacing ratio of the finer table")
+        self.refine = check_int(
+            "refine", refine, minimum=2, what="spacing ratio of the finer table"
+        )
         self.midpoint_error = self._midpoint_error(self.table, self.h, evaluate)
         self.flagged = tuple(np.nonzero(~(self.midpoint_error <= self.atol)))
         self.max_levels = check_int("max_levels", max_levels, minimum=0, what="refinement levels")
@@ -187,7 +216,9 @@ class AlphaTable:
             if evaluate_subset_batch is not None:  # all angles of the level in one call
                 fine = np.asarray(evaluate_subset_batch(nodes, idx), float)
                 at_mid = np.asarray(evaluate_subset_batch(mids, idx), float)
-                direct = lambda a, at_mid=at_mid, mids=mids: at_mid[int(np.argmin(np.abs(mids - a)))]
+                direct = lambda a, at_mid=at_mid, mids=mids: at_mid[
+                    int(np.argmin(np.abs(mids - a)))
+                ]
             else:
                 fine = np.stack([np.asarray(evaluate_subset(float(a), idx), float) for a in nodes])
                 direct = lambda a, idx=idx: evaluate_subset(float(a), idx)
@@ -196,8 +227,8 @@ class AlphaTable:
             todo = tuple(ix[~(err <= self.atol)] for ix in idx)
         self.direct = todo
         # per level: the flat positions in the interpolated value of its entries (for cubic_rows)
-        trail = int(np.prod(table.shape[1 + self.n_lead:], dtype=np.int64))
-        lead_shape = table.shape[1:1 + self.n_lead]
+        trail = int(np.prod(table.shape[1 + self.n_lead :], dtype=np.int64))
+        lead_shape = table.shape[1 : 1 + self.n_lead]
         self._level_rows = []
         for idx, h, fine in self.levels:
             lead = np.ravel_multi_index(idx, lead_shape)
@@ -207,14 +238,16 @@ class AlphaTable:
     def _midpoint_error(self, table, h, evaluate, lead_axes=None) -> np.ndarray:
         """Largest |table - direct| at the mid-points between angles, per leading entry."""
         n_lead = self.n_lead if lead_axes is None else lead_axes
-        lead = table.shape[1:1 + n_lead]
+        lead = table.shape[1 : 1 + n_lead]
         trail = tuple(range(n_lead, table.ndim - 1))
         err = np.zeros(lead)
         n = table.shape[0] - 2
         for a in -self.alpha_max + h * (np.arange(n - 1) + 0.5):
             with np.errstate(invalid="ignore"):
-                d = np.abs(_interpolate(table, -self.alpha_max - h, h, n, a)
-                           - np.asarray(evaluate(float(a)), float))
+                d = np.abs(
+                    _interpolate(table, -self.alpha_max - h, h, n, a)
+                    - np.asarray(evaluate(float(a)), float)
+                )
             d = np.where(np.isnan(d), np.inf, d)  # a NaN (vortex core) entry is always direct
             err = np.maximum(err, d.max(axis=trail) if trail else d)
         return err
@@ -238,8 +271,12 @@ class AlphaTable:
         """Interpolated value before ``expand``."""
         a = float(alpha)
         if not (abs(a) <= self.alpha_max * (1.0 + 1e-12)):
-            raise ParameterError("alpha", f"alpha = {a!r} is outside the tabulated range "
-                                 f"[-{self.alpha_max:.6g}, {self.alpha_max:.6g}] rad (alpha_max)", a)
+            raise ParameterError(
+                "alpha",
+                f"alpha = {a!r} is outside the tabulated range "
+                f"[-{self.alpha_max:.6g}, {self.alpha_max:.6g}] rad (alpha_max)",
+                a,
+            )
         v = _interpolate(self.table, self.alphas[0], self.h, self.n_alpha, a)
         flat = v.reshape(-1)
         for fine, h, rows in self._level_rows:  # one compiled call per refinement level
@@ -256,8 +293,15 @@ class AlphaTable:
 def _interpolate(table: np.ndarray, a0: float, h: float, n: int, a: float) -> np.ndarray:
     """Cubic Lagrange interpolation of ``table`` (nodes ``a0 + h k``, ``k = 0..n+1``) at ``a``."""
     out = np.empty(table.shape[1:])  # stencil k-1..k+2 kept inside the table (compiled)
-    cubic_rows(table.reshape(table.shape[0], -1), float(a0), float(h), int(n), float(a), out.reshape(-1),
-               _ALL_ROWS)
+    cubic_rows(
+        table.reshape(table.shape[0], -1),
+        float(a0),
+        float(h),
+        int(n),
+        float(a),
+        out.reshape(-1),
+        _ALL_ROWS,
+    )
     return out
 
 

@@ -87,8 +87,11 @@ class LoopSettings:
         check_int("n_steps", self.n_steps, minimum=2, what="closed-loop steps")
         check_positive("dt", self.dt, what="time step in s")
         if not (np.isfinite(self.control_start) and self.control_start >= 0):
-            raise ParameterError("control_start", f"control_start must be >= 0 s (got {self.control_start!r})",
-                                 self.control_start)
+            raise ParameterError(
+                "control_start",
+                f"control_start must be >= 0 s (got {self.control_start!r})",
+                self.control_start,
+            )
         check_positive("alpha_max", self.alpha_max, what="angle-of-attack saturation in rad")
         check_choice("path", self.path, (1, 2), what="reference path, Eq. 5.29 or 5.30")
         check_choice("feedback", self.feedback, ("map", "mean"), what="posterior point fed back")
@@ -104,12 +107,12 @@ class LoopRun(Result):
 
     mode: str
     t: np.ndarray = data_field()
-    truth: np.ndarray = data_field()            # (K, 3) at the measurement times
-    ydot_v: np.ndarray = data_field()           # (K,)
-    alpha: np.ndarray = data_field()            # (K,) commanded and applied (saturated)
+    truth: np.ndarray = data_field()  # (K, 3) at the measurement times
+    ydot_v: np.ndarray = data_field()  # (K,)
+    alpha: np.ndarray = data_field()  # (K,) commanded and applied (saturated)
     alpha_unsaturated: np.ndarray = data_field()
-    y_ref: np.ndarray = data_field()            # (K,) reference at the true phase
-    estimate_mode: np.ndarray | None = data_field(default=None)   # (K, 3)
+    y_ref: np.ndarray = data_field()  # (K,) reference at the true phase
+    estimate_mode: np.ndarray | None = data_field(default=None)  # (K, 3)
     estimate_mean: np.ndarray | None = data_field(default=None)
     estimate_cov: np.ndarray | None = data_field(default=None)
     lower: np.ndarray | None = data_field(default=None)
@@ -120,7 +123,9 @@ class LoopRun(Result):
     step_seconds: np.ndarray | None = data_field(default=None)
     #: the whole loop step (truth, H at the truth, faults, control too), s
     loop_seconds: np.ndarray | None = data_field(default=None)
-    display: dict | None = data_field(default=None)  # marginals re-binned on fixed axes (set by problems)
+    display: dict | None = data_field(
+        default=None
+    )  # marginals re-binned on fixed axes (set by problems)
     counters: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -149,11 +154,17 @@ class LoopRun(Result):
         return float(np.mean(np.abs(self.alpha_unsaturated[on]) > alpha_max))
 
 
-def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.ndarray,
-                    noise: np.ndarray, settings: LoopSettings,
-                    mode: Literal["estimate", "true", "idle"],
-                    estimator: Estimator | None = None,
-                    faults: FaultPlan | None = None) -> LoopRun:
+def run_closed_loop(
+    plant: FoilPlant,
+    model: StateSpaceModel,
+    flow,
+    truth0: np.ndarray,
+    noise: np.ndarray,
+    settings: LoopSettings,
+    mode: Literal["estimate", "true", "idle"],
+    estimator: Estimator | None = None,
+    faults: FaultPlan | None = None,
+) -> LoopRun:
     """Simulate the loop of Fig. 5.1 once.
 
     Parameters
@@ -182,20 +193,42 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
     K, dt = settings.n_steps, settings.dt
     noise = np.asarray(noise, float)
     if noise.shape != (K, model.n_measurements):
-        raise ParameterError("noise", f"noise must have shape {(K, model.n_measurements)} (got {noise.shape})")
+        raise ParameterError(
+            "noise", f"noise must have shape {(K, model.n_measurements)} (got {noise.shape})"
+        )
     rate = phase_rate(flow)
     x = wrap_periodic(np.asarray(truth0, float), model.periods)
     ydot, alpha = 0.0, 0.0
     # the histories are filled in place, then frozen into a LoopRun at the end
-    run = SimpleNamespace(mode=mode, t=np.arange(K) * dt, truth=np.zeros((K, 3)), ydot_v=np.zeros(K),
-                          alpha=np.zeros(K), alpha_unsaturated=np.zeros(K), y_ref=np.zeros(K),
-                          estimate_mode=None, estimate_mean=None, estimate_cov=None, lower=None, upper=None,
-                          marginals=None, marginal_nodes=None, step_seconds=None, loop_seconds=None,
-                          counters={}, failed=False, message="")
+    run = SimpleNamespace(
+        mode=mode,
+        t=np.arange(K) * dt,
+        truth=np.zeros((K, 3)),
+        ydot_v=np.zeros(K),
+        alpha=np.zeros(K),
+        alpha_unsaturated=np.zeros(K),
+        y_ref=np.zeros(K),
+        estimate_mode=None,
+        estimate_mean=None,
+        estimate_cov=None,
+        lower=None,
+        upper=None,
+        marginals=None,
+        marginal_nodes=None,
+        step_seconds=None,
+        loop_seconds=None,
+        counters={},
+        failed=False,
+        message="",
+    )
     with_est = mode == "estimate"
     if with_est:
         run.estimate_mode, run.estimate_mean = np.zeros((K, 3)), np.zeros((K, 3))
-        run.estimate_cov, run.lower, run.upper = np.zeros((K, 3, 3)), np.zeros((K, 3)), np.zeros((K, 3))
+        run.estimate_cov, run.lower, run.upper = (
+            np.zeros((K, 3, 3)),
+            np.zeros((K, 3)),
+            np.zeros((K, 3)),
+        )
         run.step_seconds = np.zeros(K)
         run.loop_seconds = np.zeros(K)
         grid = isinstance(estimator, GridBayesFilter)
@@ -212,7 +245,9 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
             z = model.measurement(x[None], u_meas)[0] + noise[k]
             if faults is not None:
                 p_s = None
-                if faults.dead_steps[k]:  # a dead sensor replaces its true pressure: needs all of them
+                if faults.dead_steps[
+                    k
+                ]:  # a dead sensor replaces its true pressure: needs all of them
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
                         p_s = flow.sensor_pressures(x[0], x[1], x[2], alpha)
@@ -228,7 +263,11 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
             t_est = time.perf_counter() - tic
             point = est.mode if settings.feedback == "map" else est.mean
             phi_c, y_c = point[0], point[1]
-            run.estimate_mode[k], run.estimate_mean[k], run.estimate_cov[k] = est.mode, est.mean, est.cov
+            run.estimate_mode[k], run.estimate_mean[k], run.estimate_cov[k] = (
+                est.mode,
+                est.mean,
+                est.cov,
+            )
             run.lower[k], run.upper[k] = est.lower, est.upper
             if run.marginals is not None:
                 for i in range(3):
@@ -259,5 +298,9 @@ def run_closed_loop(plant: FoilPlant, model: StateSpaceModel, flow, truth0: np.n
         run.counters = estimator.counters.to_dict()
     fields = vars(run)
     failed, message = fields.pop("failed"), fields.pop("message")
-    return LoopRun(**fields, success=not failed, status="estimator-failed" if failed else "ok",
-                   message=message or ("closed loop completed" if not failed else ""))
+    return LoopRun(
+        **fields,
+        success=not failed,
+        status="estimator-failed" if failed else "ok",
+        message=message or ("closed loop completed" if not failed else ""),
+    )

@@ -33,22 +33,35 @@ from typing import Any
 import numpy as np
 
 from workbench.params import ParameterError, check_int, check_positive
+
 from .grid import DEFAULT_MAX_BYTES, GridAxis, GridBayesFilter, GridFilterOptions
 from .particle import ParticleFilter, ParticleOptions
 from .priors import BoxPrior, as_prior
-from .registry import (ESTIMATORS, EstimatorRequest, EstimatorSpec, estimator_spec,
-                       register_estimator)
+from .registry import (
+    ESTIMATORS,
+    EstimatorRequest,
+    EstimatorSpec,
+    estimator_spec,
+    register_estimator,
+)
 from .statespace import StateSpaceModel
 from .ukf import UKFOptions, UnscentedFilter
 
-__all__ = ["ESTIMATORS", "EstimatorSettings", "GridSize", "PriorBox", "default_grid_size",
-           "grid_axes", "make_estimator"]
+__all__ = [
+    "ESTIMATORS",
+    "EstimatorSettings",
+    "GridSize",
+    "PriorBox",
+    "default_grid_size",
+    "grid_axes",
+    "make_estimator",
+]
 
 #: Cells of a grid when ``grid_size`` is not given: ``round(DEFAULT_GRID_CELLS ** (1/n))``
 #: nodes per axis (16384 in 1-D, 128 x 128 in 2-D, 25^3 in 3-D).
-DEFAULT_GRID_CELLS = 2 ** 14
+DEFAULT_GRID_CELLS = 2**14
 #: Cells of ``grid-fine`` when no size is given.
-DEFAULT_FINE_GRID_CELLS = 2 ** 18
+DEFAULT_FINE_GRID_CELLS = 2**18
 #: Particles when ``n_particles`` is not given.
 DEFAULT_N_PARTICLES = 2000
 #: ``R`` multiplier of ``grid-tempered``.
@@ -62,8 +75,8 @@ DEFAULT_LOCAL_PRIOR_SD = (0.3, 0.02, 0.01)
 class GridSize:
     """Grid sizes of the Bayesian filter, ``(m_phi, m_y, m_gamma)`` (30 x 30 x 15, §5.5.1)."""
 
-    m_phi: int = 30    #: nodes on the periodic phase axis
-    m_y: int = 30      #: nodes on the cross-stream axis
+    m_phi: int = 30  #: nodes on the periodic phase axis
+    m_y: int = 30  #: nodes on the cross-stream axis
     m_gamma: int = 15  #: nodes on the strength axis
 
     def __post_init__(self) -> None:
@@ -92,14 +105,24 @@ class PriorBox:
     def __post_init__(self) -> None:
         # Keys are the local field names (from_mapping prefixes a nested box's, "prior.").
         if not (self.y_v_min < self.y_v_max):
-            raise ParameterError("y_v_min", f"y_v_min must be < y_v_max "
-                                 f"(got {self.y_v_min!r} >= {self.y_v_max!r})", self.y_v_min)
+            raise ParameterError(
+                "y_v_min",
+                f"y_v_min must be < y_v_max (got {self.y_v_min!r} >= {self.y_v_max!r})",
+                self.y_v_min,
+            )
         if not (self.gamma_min > 0.0):
-            raise ParameterError("gamma_min", f"gamma_min must be > 0 (got {self.gamma_min!r}); "
-                                 "the vortex strength gamma is positive (§5.2.2)", self.gamma_min)
+            raise ParameterError(
+                "gamma_min",
+                f"gamma_min must be > 0 (got {self.gamma_min!r}); "
+                "the vortex strength gamma is positive (§5.2.2)",
+                self.gamma_min,
+            )
         if not (self.gamma_max > self.gamma_min):
-            raise ParameterError("gamma_max", f"gamma_max must be > gamma_min (got "
-                                 f"{self.gamma_max!r} <= {self.gamma_min!r})", self.gamma_max)
+            raise ParameterError(
+                "gamma_max",
+                f"gamma_max must be > gamma_min (got {self.gamma_max!r} <= {self.gamma_min!r})",
+                self.gamma_max,
+            )
 
     @property
     def lower(self) -> np.ndarray:
@@ -120,9 +143,11 @@ class PriorBox:
 
     def axes(self, sizes: tuple[int, int, int]) -> list[GridAxis]:
         """Grid axes of the box with ``sizes = (m_phi, m_y, m_gamma)``."""
-        return [GridAxis("phi", -np.pi, np.pi, sizes[0], periodic=True),
-                GridAxis("y_v", self.y_v_min, self.y_v_max, sizes[1]),
-                GridAxis("gamma", self.gamma_min, self.gamma_max, sizes[2])]
+        return [
+            GridAxis("phi", -np.pi, np.pi, sizes[0], periodic=True),
+            GridAxis("y_v", self.y_v_min, self.y_v_max, sizes[1]),
+            GridAxis("gamma", self.gamma_min, self.gamma_max, sizes[2]),
+        ]
 
 
 @dataclass(frozen=True)
@@ -183,11 +208,18 @@ def grid_axes(model: StateSpaceModel, size, bounds) -> list[GridAxis]:
             continue
         lo, hi = float(lower[i]), float(upper[i])
         if not (np.isfinite(lo) and np.isfinite(hi)):
-            raise ParameterError("grid_bounds", f"grid_bounds must be finite on the non-periodic "
-                                 f"component {name} (got lower={lo!r}, upper={hi!r})", bounds)
+            raise ParameterError(
+                "grid_bounds",
+                f"grid_bounds must be finite on the non-periodic "
+                f"component {name} (got lower={lo!r}, upper={hi!r})",
+                bounds,
+            )
         if not lo < hi:
-            raise ParameterError("grid_bounds", f"grid_bounds need lower < upper on {name} "
-                                 f"(got {lo!r} >= {hi!r})", bounds)
+            raise ParameterError(
+                "grid_bounds",
+                f"grid_bounds need lower < upper on {name} (got {lo!r} >= {hi!r})",
+                bounds,
+            )
         axes.append(GridAxis(name, lo, hi, int(size[i])))
     return axes
 
@@ -199,23 +231,47 @@ def _check_bounds(model: StateSpaceModel, grid_bounds) -> tuple[np.ndarray, np.n
     n = model.n_states
     try:
         lower, upper = grid_bounds
-        lo = np.array([np.nan if v is None else float(v) for v in np.atleast_1d(np.asarray(lower, object))])
-        hi = np.array([np.nan if v is None else float(v) for v in np.atleast_1d(np.asarray(upper, object))])
+        lo = np.array(
+            [np.nan if v is None else float(v) for v in np.atleast_1d(np.asarray(lower, object))]
+        )
+        hi = np.array(
+            [np.nan if v is None else float(v) for v in np.atleast_1d(np.asarray(upper, object))]
+        )
     except (TypeError, ValueError):
-        raise ParameterError("grid_bounds", f"grid_bounds must be a pair (lower, upper) of {n} numbers "
-                             f"each (got {grid_bounds!r})", grid_bounds) from None
+        raise ParameterError(
+            "grid_bounds",
+            f"grid_bounds must be a pair (lower, upper) of {n} numbers each (got {grid_bounds!r})",
+            grid_bounds,
+        ) from None
     if lo.size != n or hi.size != n:
-        raise ParameterError("grid_bounds", f"grid_bounds must give {n} lower and {n} upper bounds, one "
-                             f"per state {model.state_names} (got {lo.size} and {hi.size})", grid_bounds)
+        raise ParameterError(
+            "grid_bounds",
+            f"grid_bounds must give {n} lower and {n} upper bounds, one "
+            f"per state {model.state_names} (got {lo.size} and {hi.size})",
+            grid_bounds,
+        )
     for i, (name, p) in enumerate(zip(model.state_names, model.periods)):
         if p is None and not (np.isfinite(lo[i]) and np.isfinite(hi[i]) and lo[i] < hi[i]):
-            raise ParameterError("grid_bounds", f"grid_bounds on {name} must be finite with lower < upper "
-                                 f"(got lower={lo[i]!r}, upper={hi[i]!r})", grid_bounds)
+            raise ParameterError(
+                "grid_bounds",
+                f"grid_bounds on {name} must be finite with lower < upper "
+                f"(got lower={lo[i]!r}, upper={hi[i]!r})",
+                grid_bounds,
+            )
     return lo, hi
 
 
-def make_estimator(name: str, model: StateSpaceModel, prior: Any, *, rng=None, grid_size=None,
-                   grid_bounds=None, n_particles=None, **options):
+def make_estimator(
+    name: str,
+    model: StateSpaceModel,
+    prior: Any,
+    *,
+    rng=None,
+    grid_size=None,
+    grid_bounds=None,
+    n_particles=None,
+    **options,
+):
     """Build the estimator registered as ``name`` on ``model``, started from ``prior``.
 
     Parameters
@@ -258,14 +314,21 @@ def make_estimator(name: str, model: StateSpaceModel, prior: Any, *, rng=None, g
     """
     spec = estimator_spec(name)
     if not isinstance(model, StateSpaceModel):
-        raise ParameterError("model", f"model must be a StateSpaceModel (got {type(model).__name__})")
+        raise ParameterError(
+            "model", f"model must be a StateSpaceModel (got {type(model).__name__})"
+        )
     settings = options.pop("settings", None)
     if settings is not None and not isinstance(settings, EstimatorSettings):
-        raise ParameterError("settings", f"settings must be an EstimatorSettings (got {type(settings).__name__})")
+        raise ParameterError(
+            "settings", f"settings must be an EstimatorSettings (got {type(settings).__name__})"
+        )
     unknown = sorted(set(options) - set(spec.accepted_options))
     if unknown:
-        raise ParameterError(unknown[0], f"unknown option(s) {unknown} for estimator {name!r}; valid: "
-                             f"{sorted(spec.accepted_options)} (and rng, grid_size, grid_bounds, n_particles)")
+        raise ParameterError(
+            unknown[0],
+            f"unknown option(s) {unknown} for estimator {name!r}; valid: "
+            f"{sorted(spec.accepted_options)} (and rng, grid_size, grid_bounds, n_particles)",
+        )
     missing = [r for r in spec.requires if r not in options]
     if missing:
         raise ParameterError(missing[0], f"estimator {name!r} needs {missing}")
@@ -275,29 +338,46 @@ def make_estimator(name: str, model: StateSpaceModel, prior: Any, *, rng=None, g
     elif isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
         rng = np.random.default_rng(int(rng))
     elif not isinstance(rng, np.random.Generator):
-        raise ParameterError("rng", f"rng must be a numpy.random.Generator or an int seed (got {type(rng).__name__})")
+        raise ParameterError(
+            "rng", f"rng must be a numpy.random.Generator or an int seed (got {type(rng).__name__})"
+        )
     if settings is not None:  # the legacy bundle fills what was not given explicitly
         if grid_size is None:
             grid_size = settings.fine_grid if name == "grid-fine" else settings.grid
         n_particles = settings.n_particles if n_particles is None else n_particles
-        defaults = {"gate_sigma": settings.gate_sigma, "max_bytes": settings.max_bytes,
-                    "tempering": settings.tempering, "local_prior_sd": settings.local_prior_sd}
+        defaults = {
+            "gate_sigma": settings.gate_sigma,
+            "max_bytes": settings.max_bytes,
+            "tempering": settings.tempering,
+            "local_prior_sd": settings.local_prior_sd,
+        }
         for k, v in defaults.items():
             if k in spec.accepted_options:
                 options.setdefault(k, v)
     if grid_size is not None:
         gs = np.atleast_1d(np.asarray(grid_size, dtype=object))
         if gs.size != model.n_states:
-            raise ParameterError("grid_size", f"grid_size must have {model.n_states} entries, one per state "
-                                 f"{model.state_names} (got {list(gs)})", grid_size)
+            raise ParameterError(
+                "grid_size",
+                f"grid_size must have {model.n_states} entries, one per state "
+                f"{model.state_names} (got {list(gs)})",
+                grid_size,
+            )
         for s in gs:
             check_int("grid_size", s, minimum=2, what="grid nodes per axis")
         grid_size = tuple(int(s) for s in gs)
     if n_particles is not None:
         n_particles = check_int("n_particles", n_particles, minimum=2, what="number of particles")
-    req = EstimatorRequest(name=name, model=model, prior=p, rng=rng, grid_size=grid_size,
-                           grid_bounds=_check_bounds(model, grid_bounds), n_particles=n_particles,
-                           options=dict(options))
+    req = EstimatorRequest(
+        name=name,
+        model=model,
+        prior=p,
+        rng=rng,
+        grid_size=grid_size,
+        grid_bounds=_check_bounds(model, grid_bounds),
+        n_particles=n_particles,
+        options=dict(options),
+    )
     return spec.build(req)
 
 
@@ -305,7 +385,14 @@ def make_estimator(name: str, model: StateSpaceModel, prior: Any, *, rng=None, g
 _SCREEN = ("gate_sigma", "max_consecutive_rejections")
 _GRID_OPTIONS = ("tempering", "max_bytes", "blur_truncate", "credible_mass", "tabulate")
 _UKF_OPTIONS = ("alpha", "beta", "kappa", "jitter", "max_jitter_tries", "credible_mass")
-_PF_OPTIONS = ("resampling", "ess_threshold", "bandwidth_scale", "shrink", "max_stages", "credible_mass")
+_PF_OPTIONS = (
+    "resampling",
+    "ess_threshold",
+    "bandwidth_scale",
+    "shrink",
+    "max_stages",
+    "credible_mass",
+)
 
 
 def _screen(req: EstimatorRequest) -> dict:
@@ -317,16 +404,28 @@ def _grid_builder(forecast: str, likelihood: str, *, tempered: bool = False, fin
         model, prior = req.model, req.prior
         bounds = req.grid_bounds if req.grid_bounds is not None else prior.bounds()
         if bounds is None:
-            raise ParameterError("grid_bounds", f"estimator {req.name!r} needs a box: give grid_bounds="
-                                 f"(lower, upper) for a {type(prior).__name__}, which has none")
+            raise ParameterError(
+                "grid_bounds",
+                f"estimator {req.name!r} needs a box: give grid_bounds="
+                f"(lower, upper) for a {type(prior).__name__}, which has none",
+            )
         size = req.grid_size or default_grid_size(
-            model.n_states, DEFAULT_FINE_GRID_CELLS if fine else DEFAULT_GRID_CELLS)
+            model.n_states, DEFAULT_FINE_GRID_CELLS if fine else DEFAULT_GRID_CELLS
+        )
         opts = GridFilterOptions(
-            forecast=forecast, likelihood=likelihood,
+            forecast=forecast,
+            likelihood=likelihood,
             tempering=req.option("tempering", DEFAULT_TEMPERING) if tempered else 1.0,
-            **{k: req.options[k] for k in ("max_bytes", "blur_truncate", "credible_mass", "tabulate")
-               if k in req.options})
-        return GridBayesFilter(model, grid_axes(model, size, bounds), opts, prior=prior, **_screen(req))
+            **{
+                k: req.options[k]
+                for k in ("max_bytes", "blur_truncate", "credible_mass", "tabulate")
+                if k in req.options
+            },
+        )
+        return GridBayesFilter(
+            model, grid_axes(model, size, bounds), opts, prior=prior, **_screen(req)
+        )
+
     return build
 
 
@@ -340,49 +439,111 @@ def _build_ukf_local(req: EstimatorRequest) -> UnscentedFilter:
     model = req.model
     truth = np.asarray(req.options["truth"], float).reshape(-1)
     if truth.shape != (model.n_states,) or not np.all(np.isfinite(truth)):
-        raise ParameterError("truth", f"truth must be {model.n_states} finite numbers (got {truth.tolist()})")
+        raise ParameterError(
+            "truth", f"truth must be {model.n_states} finite numbers (got {truth.tolist()})"
+        )
     sd = np.asarray(req.option("local_prior_sd", DEFAULT_LOCAL_PRIOR_SD), float).reshape(-1)
     if sd.shape != (model.n_states,) or not np.all(sd > 0):
-        raise ParameterError("local_prior_sd", f"local_prior_sd must be {model.n_states} numbers > 0 "
-                             f"(got {sd.tolist()})")
+        raise ParameterError(
+            "local_prior_sd",
+            f"local_prior_sd must be {model.n_states} numbers > 0 (got {sd.tolist()})",
+        )
     mean = model.wrap(truth + sd * req.rng.standard_normal(model.n_states))
     opts = UKFOptions(**{k: req.options[k] for k in _UKF_OPTIONS if k in req.options})
-    return UnscentedFilter(model, mean, np.diag(sd ** 2), opts, **_screen(req))
+    return UnscentedFilter(model, mean, np.diag(sd**2), opts, **_screen(req))
 
 
 def _particle_builder(regularise: bool, progressive: bool):
     def build(req: EstimatorRequest) -> ParticleFilter:
         n = req.n_particles or DEFAULT_N_PARTICLES
-        opts = ParticleOptions(regularise=regularise, progressive=progressive,
-                               **{k: req.options[k] for k in _PF_OPTIONS if k in req.options})
+        opts = ParticleOptions(
+            regularise=regularise,
+            progressive=progressive,
+            **{k: req.options[k] for k in _PF_OPTIONS if k in req.options},
+        )
         return ParticleFilter.from_prior(req.model, req.prior, n, req.rng, opts, **_screen(req))
+
     return build
 
 
 for _spec in (
-    EstimatorSpec("grid", _grid_builder("interpolate", "point"), family="grid", options=_GRID_OPTIONS,
-                  summary="fixed grid, order-1 shift or semi-Lagrangian forecast, node likelihood"),
-    EstimatorSpec("grid-tempered", _grid_builder("interpolate", "point", tempered=True), family="grid",
-                  options=_GRID_OPTIONS, summary="fixed grid, R inflated by `tempering`"),
-    EstimatorSpec("grid-cell", _grid_builder("interpolate", "cell"), family="grid", options=_GRID_OPTIONS,
-                  summary="fixed grid, cell-averaged likelihood"),
-    EstimatorSpec("grid-moving", _grid_builder("moving", "point"), family="grid", options=_GRID_OPTIONS,
-                  summary="grid moving with the dynamics, node likelihood"),
-    EstimatorSpec("grid-moving-cell", _grid_builder("moving", "cell"), family="grid",
-                  options=_GRID_OPTIONS, summary="moving grid, cell-averaged likelihood"),
-    EstimatorSpec("grid-fine", _grid_builder("moving", "point", fine=True), family="grid",
-                  options=_GRID_OPTIONS, summary="moving grid on a fine grid"),
-    EstimatorSpec("ukf", _build_ukf, family="gaussian", options=_UKF_OPTIONS,
-                  summary="unscented Kalman filter from the prior's mean and covariance"),
-    EstimatorSpec("particle", _particle_builder(False, False), family="particle", options=_PF_OPTIONS,
-                  summary="bootstrap (SIR) particle filter"),
-    EstimatorSpec("particle-regularised", _particle_builder(True, False), family="particle",
-                  options=_PF_OPTIONS, summary="regularised particle filter (Liu-West kernel)"),
-    EstimatorSpec("particle-progressive", _particle_builder(True, True), family="particle",
-                  options=_PF_OPTIONS, summary="regularised particle filter with progressive correction"),
-    EstimatorSpec("ukf-local", _build_ukf_local, family="gaussian",
-                  options=_UKF_OPTIONS + ("truth", "local_prior_sd"), requires=("truth",),
-                  summary="UKF started near the truth (local performance; needs truth)"),
+    EstimatorSpec(
+        "grid",
+        _grid_builder("interpolate", "point"),
+        family="grid",
+        options=_GRID_OPTIONS,
+        summary="fixed grid, order-1 shift or semi-Lagrangian forecast, node likelihood",
+    ),
+    EstimatorSpec(
+        "grid-tempered",
+        _grid_builder("interpolate", "point", tempered=True),
+        family="grid",
+        options=_GRID_OPTIONS,
+        summary="fixed grid, R inflated by `tempering`",
+    ),
+    EstimatorSpec(
+        "grid-cell",
+        _grid_builder("interpolate", "cell"),
+        family="grid",
+        options=_GRID_OPTIONS,
+        summary="fixed grid, cell-averaged likelihood",
+    ),
+    EstimatorSpec(
+        "grid-moving",
+        _grid_builder("moving", "point"),
+        family="grid",
+        options=_GRID_OPTIONS,
+        summary="grid moving with the dynamics, node likelihood",
+    ),
+    EstimatorSpec(
+        "grid-moving-cell",
+        _grid_builder("moving", "cell"),
+        family="grid",
+        options=_GRID_OPTIONS,
+        summary="moving grid, cell-averaged likelihood",
+    ),
+    EstimatorSpec(
+        "grid-fine",
+        _grid_builder("moving", "point", fine=True),
+        family="grid",
+        options=_GRID_OPTIONS,
+        summary="moving grid on a fine grid",
+    ),
+    EstimatorSpec(
+        "ukf",
+        _build_ukf,
+        family="gaussian",
+        options=_UKF_OPTIONS,
+        summary="unscented Kalman filter from the prior's mean and covariance",
+    ),
+    EstimatorSpec(
+        "particle",
+        _particle_builder(False, False),
+        family="particle",
+        options=_PF_OPTIONS,
+        summary="bootstrap (SIR) particle filter",
+    ),
+    EstimatorSpec(
+        "particle-regularised",
+        _particle_builder(True, False),
+        family="particle",
+        options=_PF_OPTIONS,
+        summary="regularised particle filter (Liu-West kernel)",
+    ),
+    EstimatorSpec(
+        "particle-progressive",
+        _particle_builder(True, True),
+        family="particle",
+        options=_PF_OPTIONS,
+        summary="regularised particle filter with progressive correction",
+    ),
+    EstimatorSpec(
+        "ukf-local",
+        _build_ukf_local,
+        family="gaussian",
+        options=_UKF_OPTIONS + ("truth", "local_prior_sd"),
+        requires=("truth",),
+        summary="UKF started near the truth (local performance; needs truth)",
+    ),
 ):
     register_estimator(_spec, replace=True)
-

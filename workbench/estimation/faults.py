@@ -63,23 +63,41 @@ class FaultSpec:
         for name in ("nan_fraction", "drop_fraction", "outlier_fraction"):
             check_range(name, getattr(self, name), 0.0, 1.0, what="fraction of steps")
         if self.nan_fraction + self.drop_fraction > 1.0:
-            raise ParameterError("nan_fraction", "nan_fraction + drop_fraction must be <= 1 "
-                                 f"(got {self.nan_fraction} + {self.drop_fraction})")
+            raise ParameterError(
+                "nan_fraction",
+                "nan_fraction + drop_fraction must be <= 1 "
+                f"(got {self.nan_fraction} + {self.drop_fraction})",
+            )
         check_nonnegative("outlier_sigma", self.outlier_sigma, what="outlier size in sigma")
         check_int("dead_from", self.dead_from, minimum=0, what="first step of the dead sensor")
         if self.dead_sensor is not None:
-            check_int("dead_sensor", self.dead_sensor, minimum=0, what="index of the dead pressure sensor")
+            check_int(
+                "dead_sensor", self.dead_sensor, minimum=0, what="index of the dead pressure sensor"
+            )
         if not np.isfinite(self.dead_reading):
-            raise ParameterError("dead_reading", f"dead_reading must be finite (got {self.dead_reading!r}); "
-                                 "it is the stuck gauge reading in Pa", self.dead_reading)
+            raise ParameterError(
+                "dead_reading",
+                f"dead_reading must be finite (got {self.dead_reading!r}); "
+                "it is the stuck gauge reading in Pa",
+                self.dead_reading,
+            )
 
     @classmethod
-    def of_kind(cls, kind: str, *, fraction: float = 0.1, dead_sensor: int = 1,
-                dead_from: int = 0, dead_reading: float = 0.0) -> "FaultSpec":
+    def of_kind(
+        cls,
+        kind: str,
+        *,
+        fraction: float = 0.1,
+        dead_sensor: int = 1,
+        dead_from: int = 0,
+        dead_reading: float = 0.0,
+    ) -> "FaultSpec":
         """The spec of one named fault kind (``FAULT_KINDS``); ``gamma_out_of_prior``
         and ``none`` inject no measurement fault."""
         if kind not in FAULT_KINDS:
-            raise ParameterError("faults", f"fault kind must be one of {list(FAULT_KINDS)} (got {kind!r})", kind)
+            raise ParameterError(
+                "faults", f"fault kind must be one of {list(FAULT_KINDS)} (got {kind!r})", kind
+            )
         if kind == "nan":
             return cls(nan_fraction=fraction)
         if kind == "drop":
@@ -133,7 +151,9 @@ class FaultPlan:
         """Steps carrying an outlier."""
         return np.any(self.outlier_offset != 0.0, axis=1)
 
-    def apply(self, k: int, z: np.ndarray, p_sensors: np.ndarray | None = None) -> np.ndarray | None:
+    def apply(
+        self, k: int, z: np.ndarray, p_sensors: np.ndarray | None = None
+    ) -> np.ndarray | None:
         """The measurement delivered at step ``k`` (``None`` when dropped).
 
         Parameters
@@ -150,8 +170,11 @@ class FaultPlan:
         z = np.array(z, dtype=float, copy=True) + self.outlier_offset[k]
         if self.dead_steps[k]:
             if p_sensors is None or np.shape(p_sensors) != (z.size + 1,):
-                raise ParameterError("p_sensors", f"a dead-sensor plan needs the {z.size + 1} true sensor "
-                                     f"pressures of step {k} (got {None if p_sensors is None else np.shape(p_sensors)})")
+                raise ParameterError(
+                    "p_sensors",
+                    f"a dead-sensor plan needs the {z.size + 1} true sensor "
+                    f"pressures of step {k} (got {None if p_sensors is None else np.shape(p_sensors)})",
+                )
             s = self.dead_sensor
             e = float(p_sensors[s]) - self.dead_reading  # p_s replaced by the stuck reading
             if s - 1 >= 0:
@@ -162,7 +185,9 @@ class FaultPlan:
             z[:] = np.nan
         return z
 
-    def apply_all(self, z: np.ndarray, p_sensors: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def apply_all(
+        self, z: np.ndarray, p_sensors: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Corrupt a whole sequence ``z`` (K, m) (``p_sensors`` (K, m + 1) for a dead sensor);
         returns ``(z, delivered)`` (NaN rows where dropped)."""
         out = np.full(np.shape(z), np.nan)
@@ -173,13 +198,19 @@ class FaultPlan:
         return out, self.delivered.copy()
 
 
-def plan_faults(n_steps: int, R: np.ndarray, spec: FaultSpec, rng: np.random.Generator) -> FaultPlan:
+def plan_faults(
+    n_steps: int, R: np.ndarray, spec: FaultSpec, rng: np.random.Generator
+) -> FaultPlan:
     """Draw the fault plan of ``spec`` over ``n_steps`` for noise covariance ``R``."""
     R = np.asarray(R, float)
     K, m = check_int("n_steps", n_steps, minimum=1), R.shape[0]
     if spec.dead_sensor is not None and not 0 <= spec.dead_sensor <= m:
-        raise ParameterError("dead_sensor", f"dead_sensor must be in [0, {m}] for {m} difference channels "
-                             f"({m + 1} sensors) (got {spec.dead_sensor})", spec.dead_sensor)
+        raise ParameterError(
+            "dead_sensor",
+            f"dead_sensor must be in [0, {m}] for {m} difference channels "
+            f"({m + 1} sensors) (got {spec.dead_sensor})",
+            spec.dead_sensor,
+        )
     sd = np.sqrt(np.diag(R))
     r = rng.random(K)
     nan_steps = r < spec.nan_fraction
@@ -191,10 +222,15 @@ def plan_faults(n_steps: int, R: np.ndarray, spec: FaultSpec, rng: np.random.Gen
     offset[outlier, ch[outlier]] = sign[outlier] * spec.outlier_sigma * sd[ch[outlier]]
     dead_steps = np.zeros(K, bool)
     if spec.dead_sensor is not None:
-        dead_steps[spec.dead_from:] = True
-    return FaultPlan(delivered=~dropped, nan_steps=nan_steps, outlier_offset=offset,
-                     dead_steps=dead_steps, dead_sensor=spec.dead_sensor,
-                     dead_reading=float(spec.dead_reading))
+        dead_steps[spec.dead_from :] = True
+    return FaultPlan(
+        delivered=~dropped,
+        nan_steps=nan_steps,
+        outlier_offset=offset,
+        dead_steps=dead_steps,
+        dead_sensor=spec.dead_sensor,
+        dead_reading=float(spec.dead_reading),
+    )
 
 
 def suspect_sensors(channel_gated: np.ndarray, n_updates: int, threshold: float = 0.5) -> list[int]:

@@ -83,10 +83,12 @@ def deposit(p: np.ndarray, idx: np.ndarray, periodic) -> tuple[np.ndarray, float
     i0 = np.floor(idx).astype(np.int64)
     frac = idx - i0
     w_src = p.ravel()
-    added = np.array([w_src @ (frac[:, k] * (1.0 - frac[:, k])) for k in range(n)]) / max(w_src.sum(), 1e-300)
+    added = np.array([w_src @ (frac[:, k] * (1.0 - frac[:, k])) for k in range(n)]) / max(
+        w_src.sum(), 1e-300
+    )
     out = np.zeros(p.size)
     sizes = np.array(shape)
-    for corner in range(2 ** n):
+    for corner in range(2**n):
         bits = np.array([(corner >> k) & 1 for k in range(n)])
         ii = i0 + bits
         w = np.prod(np.where(bits, frac, 1.0 - frac), axis=1) * w_src
@@ -112,18 +114,29 @@ def semi_lagrangian(p: np.ndarray, idx: np.ndarray, periodic, jacobian) -> tuple
     """
     shape = np.array(p.shape, np.int64)
     jac = np.broadcast_to(np.asarray(jacobian, float), (idx.shape[0],)).copy()
-    vals = semi_lagrangian_points(np.ascontiguousarray(p).ravel(), shape, np.array(periodic, np.bool_),
-                                  np.ascontiguousarray(idx, float), jac)
+    vals = semi_lagrangian_points(
+        np.ascontiguousarray(p).ravel(),
+        shape,
+        np.array(periodic, np.bool_),
+        np.ascontiguousarray(idx, float),
+        jac,
+    )
     before = p.sum()
     return vals.reshape(p.shape), float(abs(before - vals.sum()) / before)
 
 
-def semi_lagrangian_affine(p: np.ndarray, M: np.ndarray, c: np.ndarray, periodic, jacobian: float
-                           ) -> tuple[np.ndarray, float]:
+def semi_lagrangian_affine(
+    p: np.ndarray, M: np.ndarray, c: np.ndarray, periodic, jacobian: float
+) -> tuple[np.ndarray, float]:
     """:func:`semi_lagrangian` for the affine pre-image ``M i + c`` of node index ``i``."""
     if p.ndim == 2:
-        vals = semi_lagrangian_affine_2d(np.ascontiguousarray(p), np.array(periodic, np.bool_),
-                                         np.asarray(M, float), np.asarray(c, float), float(jacobian))
+        vals = semi_lagrangian_affine_2d(
+            np.ascontiguousarray(p),
+            np.array(periodic, np.bool_),
+            np.asarray(M, float),
+            np.asarray(c, float),
+            float(jacobian),
+        )
         before = p.sum()
         return vals, float(abs(before - vals.sum()) / before)
     idx = np.indices(p.shape).reshape(p.ndim, -1).T @ np.asarray(M, float).T + np.asarray(c, float)

@@ -31,16 +31,22 @@ of a uniform distribution over the cell), so a coarse grid no longer snaps.
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from typing import Any, Literal, Sequence
 
 import numpy as np
 
 from workbench.params import ParameterError, check_choice, check_int, check_positive, check_range
+
 from .forecast import deposit, semi_lagrangian, semi_lagrangian_affine
-from .grid_kernels import (bayes_update, bayes_update_cell, bayes_update_expanded, grid_summary,
-                           predictive_pvalue, translate_and_blur)
+from .grid_kernels import (
+    bayes_update,
+    bayes_update_cell,
+    bayes_update_expanded,
+    grid_summary,
+    predictive_pvalue,
+    translate_and_blur,
+)
 from .kernels import FFT_MIN_EIGENVALUE, RHO_FLOOR, LatticeBlur, fft_gaussian_blur
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel
@@ -82,9 +88,11 @@ class GridAxis:
     def __post_init__(self) -> None:
         check_int(f"size of axis {self.name}", self.size, minimum=2, what="grid nodes on this axis")
         if not (np.isfinite(self.lower) and np.isfinite(self.upper) and self.upper > self.lower):
-            raise ParameterError("axes", 
+            raise ParameterError(
+                "axes",
                 f"axis {self.name} needs finite lower < upper (got lower={self.lower!r}, "
-                f"upper={self.upper!r})")
+                f"upper={self.upper!r})",
+            )
 
     @property
     def spacing(self) -> float:
@@ -146,14 +154,24 @@ class GridFilterOptions:
     tabulate: bool = True
 
     def __post_init__(self) -> None:
-        check_choice("forecast", self.forecast, ("interpolate", "moving"),
-                     what="how the grid filter moves the density")
-        check_choice("likelihood", self.likelihood, ("point", "cell"),
-                     what="node likelihood or cell-averaged (discretisation-inflated) likelihood")
+        check_choice(
+            "forecast",
+            self.forecast,
+            ("interpolate", "moving"),
+            what="how the grid filter moves the density",
+        )
+        check_choice(
+            "likelihood",
+            self.likelihood,
+            ("point", "cell"),
+            what="node likelihood or cell-averaged (discretisation-inflated) likelihood",
+        )
         check_range("tempering", self.tempering, 1.0, 1e12, what="factor inflating R")
         check_positive("max_bytes", self.max_bytes, what="memory budget of the grid filter")
         check_positive("blur_truncate", self.blur_truncate, what="kernel truncation in std")
-        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+        check_range(
+            "credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False
+        )
 
 
 def grid_memory_bytes(sizes: Sequence[int], n_measurements: int, likelihood: str = "point") -> int:
@@ -202,39 +220,59 @@ class GridBayesFilter(ScreenedFilter):
     0.524
     """
 
-    def __init__(self, model: StateSpaceModel, axes: Sequence[GridAxis],
-                 options: GridFilterOptions = GridFilterOptions(), *, prior=None,
-                 gate_sigma: float | None = None,
-                 max_consecutive_rejections: int = 10) -> None:
-        super().__init__(model, gate_sigma=gate_sigma,
-                         max_consecutive_rejections=max_consecutive_rejections)
+    def __init__(
+        self,
+        model: StateSpaceModel,
+        axes: Sequence[GridAxis],
+        options: GridFilterOptions = GridFilterOptions(),
+        *,
+        prior=None,
+        gate_sigma: float | None = None,
+        max_consecutive_rejections: int = 10,
+    ) -> None:
+        super().__init__(
+            model, gate_sigma=gate_sigma, max_consecutive_rejections=max_consecutive_rejections
+        )
         axes = tuple(axes)
         if tuple(a.name for a in axes) != model.state_names:
-            raise ParameterError("axes", 
+            raise ParameterError(
+                "axes",
                 f"grid axes must be {model.state_names} in this order "
-                f"(got {tuple(a.name for a in axes)})")
+                f"(got {tuple(a.name for a in axes)})",
+            )
         for a, p in zip(axes, model.periods):
             if a.periodic != (p is not None):
-                raise ParameterError("axes", 
-                    f"axis {a.name} periodic={a.periodic} but the model's period is {p!r}")
+                raise ParameterError(
+                    "axes", f"axis {a.name} periodic={a.periodic} but the model's period is {p!r}"
+                )
             if a.periodic and not np.isclose(a.upper - a.lower, p, rtol=1e-12):
-                raise ParameterError("axes", 
-                    f"periodic axis {a.name} must span one period {p} (got {a.upper - a.lower})")
+                raise ParameterError(
+                    "axes",
+                    f"periodic axis {a.name} must span one period {p} (got {a.upper - a.lower})",
+                )
         if options.likelihood == "cell" and np.count_nonzero(model.R - np.diag(np.diag(model.R))):
-            raise ParameterError("likelihood", "likelihood='cell' needs a diagonal R (got off-diagonal terms)")
+            raise ParameterError(
+                "likelihood", "likelihood='cell' needs a diagonal R (got off-diagonal terms)"
+            )
         self.axes = axes
         self.options = options
         self.shape = tuple(a.size for a in axes)
         need = grid_memory_bytes(self.shape, model.n_measurements, options.likelihood)
         if need > options.max_bytes:
-            raise ParameterError("grid", 
+            raise ParameterError(
+                "grid",
                 f"grid {'x'.join(map(str, self.shape))} needs about {need / 2**20:.0f} MiB, "
                 f"above max_bytes={options.max_bytes:.3g} B ({options.max_bytes / 2**20:.0f} MiB); "
-                f"use a coarser grid or raise max_bytes")
+                f"use a coarser grid or raise max_bytes",
+            )
         self.spacing = np.array([a.spacing for a in axes])
         self.offset = np.zeros(len(axes))  # displacement of the moving grid
         self.h_table = None
-        if options.tabulate and options.forecast == "interpolate" and model.measurement_table is not None:
+        if (
+            options.tabulate
+            and options.forecast == "interpolate"
+            and model.measurement_table is not None
+        ):
             self.h_table = model.measurement_table([a.nodes for a in axes], options.max_bytes)
         n_cells = int(np.prod(self.shape))
         self._p = np.full(self.shape, 1.0 / n_cells)  # uniform prior (§5.2.2); cell probabilities
@@ -243,8 +281,12 @@ class GridBayesFilter(ScreenedFilter):
         self.mass_lost = 0.0  # probability pushed out of bounded axes by forecasts
         self._h_key: tuple | None = None
         self._h: np.ndarray | None = None
-        self._lattice_blur = LatticeBlur(self.shape, [a.periodic for a in axes], options.blur_truncate)
-        self.deposit_excess_variance = np.zeros(len(axes))  # cells^2 a deposit added beyond Q (last step)
+        self._lattice_blur = LatticeBlur(
+            self.shape, [a.periodic for a in axes], options.blur_truncate
+        )
+        self.deposit_excess_variance = np.zeros(
+            len(axes)
+        )  # cells^2 a deposit added beyond Q (last step)
         self._fft_cache: dict = {}
         self._r_diagonal = not np.count_nonzero(model.R - np.diag(np.diag(model.R)))
         self._r_var = np.diag(model.R) * options.tempering  # the (tempered) channel variances
@@ -267,8 +309,11 @@ class GridBayesFilter(ScreenedFilter):
             p = p.resolve(self.model)
         lp = p.log_density(self.points()).reshape(self.shape)
         if not np.any(np.isfinite(lp)):
-            raise ParameterError("prior", "the prior has no mass on the grid's nodes: the grid box "
-                                 f"{[(a.lower, a.upper) for a in self.axes]} misses its support")
+            raise ParameterError(
+                "prior",
+                "the prior has no mass on the grid's nodes: the grid box "
+                f"{[(a.lower, a.upper) for a in self.axes]} misses its support",
+            )
         self.set_log_prior(lp)
 
     # -- grid geometry -------------------------------------------------------
@@ -312,7 +357,9 @@ class GridBayesFilter(ScreenedFilter):
         """
         lp = np.asarray(log_density, dtype=float).reshape(self.shape)
         if np.any(np.isnan(lp)) or not np.any(np.isfinite(lp)):
-            raise ParameterError("log_density", "log_density must be free of NaN with at least one finite value")
+            raise ParameterError(
+                "log_density", "log_density must be free of NaN with at least one finite value"
+            )
         self._set_log(lp)
         self._h_key = None
 
@@ -408,8 +455,14 @@ class GridBayesFilter(ScreenedFilter):
         """:func:`~workbench.estimation.grid_kernels.translate_and_blur`: shift by ``cells`` and
         blur with the 3-point weights ``w``, normalised; the mass shifted off bounded axes is counted."""
         k = np.floor(cells)
-        out, before, after = translate_and_blur(np.ascontiguousarray(p).reshape(-1), self._shape_arr,
-                                                k.astype(np.int64), cells - k, w, self._periodic_arr)
+        out, before, after = translate_and_blur(
+            np.ascontiguousarray(p).reshape(-1),
+            self._shape_arr,
+            k.astype(np.int64),
+            cells - k,
+            w,
+            self._periodic_arr,
+        )
         if not after > 0:
             raise FloatingPointError("grid forecast lost all probability mass")
         self.mass_lost += float(max(before - after, 0.0) / before)
@@ -477,8 +530,9 @@ class GridBayesFilter(ScreenedFilter):
             return total * self._translate(p, np.zeros(len(d)), w).reshape(self.shape)
         if np.linalg.eigvalsh(D).min() >= FFT_MIN_EIGENVALUE:
             before = p.sum()
-            p = fft_gaussian_blur(p, D, [a.periodic for a in self.axes], self.options.blur_truncate,
-                                  self._fft_cache)
+            p = fft_gaussian_blur(
+                p, D, [a.periodic for a in self.axes], self.options.blur_truncate, self._fft_cache
+            )
             self.mass_lost += float(max(before - p.sum(), 0.0) / before)
             return p
         return self._lattice_blur(p, D)
@@ -525,8 +579,9 @@ class GridBayesFilter(ScreenedFilter):
         if self.options.likelihood == "point":
             if np.count_nonzero(R - np.diag(np.diag(R))) == 0:
                 r = np.diag(R)
-                return (-0.5 * np.einsum("...i,i->...", d * d, 1.0 / r)
-                        - 0.5 * np.sum(np.log(2 * np.pi * r)))
+                return -0.5 * np.einsum("...i,i->...", d * d, 1.0 / r) - 0.5 * np.sum(
+                    np.log(2 * np.pi * r)
+                )
             return gaussian_loglik(d, R)
         var = np.diag(R) + self.cell_variance(u)[..., used]
         return -0.5 * np.sum(d * d / var + np.log(2 * np.pi * var), axis=-1)
@@ -583,9 +638,15 @@ class GridBayesFilter(ScreenedFilter):
         u = self._u_last if u is None else u
         m = self.model.n_measurements
         h = np.ascontiguousarray(self.predicted_measurements(u).reshape(-1, m))
-        return predictive_pvalue(self._p.reshape(-1), h, self._shape_arr, self._periodic_arr,
-                                 self._r_var, np.asarray(z, float),
-                                 PREDICTIVE_SUPPORT)
+        return predictive_pvalue(
+            self._p.reshape(-1),
+            h,
+            self._shape_arr,
+            self._periodic_arr,
+            self._r_var,
+            np.asarray(z, float),
+            PREDICTIVE_SUPPORT,
+        )
 
     def _predictive(self, u: Any) -> tuple[np.ndarray, np.ndarray]:
         """Predictive mean and variance of each channel (no R): the mixture's moments."""
@@ -607,7 +668,7 @@ class GridBayesFilter(ScreenedFilter):
                 span = (hi - lo).astype(float)
             jp, jm = ii.copy(), ii.copy()
             jp[k], jm[k] = hi, lo
-            dh = (h[np.ravel_multi_index(jp, self.shape)] - h[np.ravel_multi_index(jm, self.shape)])
+            dh = h[np.ravel_multi_index(jp, self.shape)] - h[np.ravel_multi_index(jm, self.shape)]
             dh = dh / np.reshape(span, (-1, 1)) if np.ndim(span) else dh / span
             var += dh * dh / 12.0
         return var
@@ -634,14 +695,24 @@ class GridBayesFilter(ScreenedFilter):
         p = self._p.reshape(-1)
         if self.options.likelihood == "cell":
             h = self.predicted_measurements(u).reshape(-1, self.model.n_measurements)
-            q, total, _ = bayes_update_cell(p, np.ascontiguousarray(h), self._shape_arr, self._periodic_arr,
-                                            z, self._r_var, channels)
-        elif factored is not None and not (self._h is not None and  # H formed (gate, estimate) for u
-                                         self._h_key == (self.model.input_key(u), tuple(self.offset))):
+            q, total, _ = bayes_update_cell(
+                p,
+                np.ascontiguousarray(h),
+                self._shape_arr,
+                self._periodic_arr,
+                z,
+                self._r_var,
+                channels,
+            )
+        elif factored is not None and not (
+            self._h is not None  # H formed (gate, estimate) for u
+            and self._h_key == (self.model.input_key(u), tuple(self.offset))
+        ):
             # H is never formed: the table's three gamma slices are expanded inside the kernel
             v, L = factored(u)
-            q, total, _ = bayes_update_expanded(p, v.reshape(-1, L.shape[0], v.shape[-1]), L, z,
-                                                self._inv_r, channels)
+            q, total, _ = bayes_update_expanded(
+                p, v.reshape(-1, L.shape[0], v.shape[-1]), L, z, self._inv_r, channels
+            )
         else:
             h = self.predicted_measurements(u).reshape(-1, self.model.n_measurements)
             q, total, _ = bayes_update(p, np.ascontiguousarray(h), z, self._inv_r, channels)
@@ -667,10 +738,17 @@ class GridBayesFilter(ScreenedFilter):
         """
         key = tuple(self.offset)
         if self._summary_nodes is None or self._summary_nodes[0] != key:
-            self._summary_nodes = (key, np.concatenate([self.nodes(i) for i in range(len(self.axes))]))
+            self._summary_nodes = (
+                key,
+                np.concatenate([self.nodes(i) for i in range(len(self.axes))]),
+            )
         nodes = self._summary_nodes[1]
-        mode, mean, cov, lower, upper = grid_summary(self._p.reshape(-1), self._shape_arr, nodes,
-                                                     self._periods_arr, self.spacing,
-                                                     float(self.options.credible_mass))
+        mode, mean, cov, lower, upper = grid_summary(
+            self._p.reshape(-1),
+            self._shape_arr,
+            nodes,
+            self._periods_arr,
+            self.spacing,
+            float(self.options.credible_mass),
+        )
         return StateEstimate(mean=mean, cov=cov, mode=mode, lower=lower, upper=upper)
-

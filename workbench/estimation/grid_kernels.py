@@ -37,10 +37,18 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["bayes_update", "bayes_update_cell", "bayes_update_expanded", "cubic_rows", "exp_into",
-           "grid_summary",
-           "predictive_pvalue",
-           "semi_lagrangian_affine_2d", "semi_lagrangian_points", "translate_and_blur"]
+__all__ = [
+    "bayes_update",
+    "bayes_update_cell",
+    "bayes_update_expanded",
+    "cubic_rows",
+    "exp_into",
+    "grid_summary",
+    "predictive_pvalue",
+    "semi_lagrangian_affine_2d",
+    "semi_lagrangian_points",
+    "translate_and_blur",
+]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 #: Below this, ``exp`` underflows to exactly 0 in float64 (``exp(-745.2) = 0``).
@@ -74,7 +82,7 @@ def semi_lagrangian_points(p, shape, periodic, coords, jac):  # pragma: no cover
     out = np.empty(N)
     base = np.empty(n, np.int64)
     w = np.empty((n, 4))
-    n_taps = 4 ** n
+    n_taps = 4**n
     for j in range(N):
         for k in range(n):
             x = coords[j, k]
@@ -146,8 +154,6 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
     return out
 
 
-
-
 # -- the fused step (update, forecast, summary): one call each ------------------------------
 
 
@@ -156,7 +162,7 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
 EXP_NORMAL = -708.0
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 in two parts for the Cody-Waite reduction (fdlibm)
 _LN2_LO = 1.90821492927058770002e-10
-_INV_LN2 = 1.44269504088896338700e+00
+_INV_LN2 = 1.44269504088896338700e00
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -429,8 +435,12 @@ def cubic_rows(table, a0, h, n, alpha, out, index):  # pragma: no cover - compil
     K = table.shape[1]
     direct = index.shape[0] == 0
     for j in range(K):
-        val = (w[0] * table[k - 1, j] + w[1] * table[k, j] + w[2] * table[k + 1, j]
-               + w[3] * table[k + 2, j])
+        val = (
+            w[0] * table[k - 1, j]
+            + w[1] * table[k, j]
+            + w[2] * table[k + 1, j]
+            + w[3] * table[k + 2, j]
+        )
         if direct:
             out[j] = val
         else:
@@ -477,7 +487,12 @@ def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no c
                 j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
                 w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
                 for b in range(post):
-                    v = w0 * s3[a, j0, b] + w1 * s3[a, j1, b] + w2 * s3[a, j2, b] + w3 * s3[a, j3, b]
+                    v = (
+                        w0 * s3[a, j0, b]
+                        + w1 * s3[a, j1, b]
+                        + w2 * s3[a, j2, b]
+                        + w3 * s3[a, j3, b]
+                    )
                     d3[a, i, b] = v
                     total += v
     else:  # the contiguous last axis: taps loaded once per node, fibres inner
@@ -520,11 +535,17 @@ def translate_and_blur(p, shape, k, f, w, periodic):  # pragma: no cover - compi
         for t in range(ax + 1, n):
             post *= shape[t]
         if passes == 0:
-            after = _shift_blur_pass(p, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(
+                p, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax]
+            )
         elif passes % 2 == 1:
-            after = _shift_blur_pass(buf_a, buf_b, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(
+                buf_a, buf_b, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax]
+            )
         else:
-            after = _shift_blur_pass(buf_b, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax])
+            after = _shift_blur_pass(
+                buf_b, buf_a, pre, shape[ax], post, k[ax], f[ax], w[ax], periodic[ax]
+            )
         passes += 1
     if passes == 0:
         for i in range(N):
@@ -622,7 +643,7 @@ def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover -
             for r in range(j + 1, n):
                 post *= shape[r]
             mi, mj = shape[i], shape[j]
-            blk = pairs[poff[t]:poff[t + 1]]
+            blk = pairs[poff[t] : poff[t + 1]]
             for x in range(pre):
                 for a in range(mi):
                     for y in range(mid):
@@ -658,8 +679,8 @@ def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover -
     upper = np.empty(n)
     dev = np.empty(off[n])
     for i in range(n):
-        x = nodes[off[i]:off[i + 1]]
-        w = marg[off[i]:off[i + 1]]
+        x = nodes[off[i] : off[i + 1]]
+        w = marg[off[i] : off[i + 1]]
         per = periods[i]
         if per <= 0.0:
             mu = 0.0

@@ -76,7 +76,9 @@ def lattice_decomposition(D: np.ndarray) -> list[tuple[float, np.ndarray]]:
     n = D.shape[0]
     off = D - np.diag(np.diag(D))
     if not np.any(off):
-        return [(float(D[i, i]), np.eye(n, dtype=np.int64)[i]) for i in range(n) if D[i, i] > RHO_FLOOR]
+        return [
+            (float(D[i, i]), np.eye(n, dtype=np.int64)[i]) for i in range(n) if D[i, i] > RHO_FLOOR
+        ]
     if n in (2, 3):
         scale = max(np.trace(D), 1e-300)
         # a singular D (noise-free direction) is reduced with a vanishing ridge, removed after
@@ -87,9 +89,11 @@ def lattice_decomposition(D: np.ndarray) -> list[tuple[float, np.ndarray]]:
     dominance = np.diag(D) - np.sum(np.abs(off), axis=1)
     if np.any(dominance < -1e-12 * np.abs(D).max()):
         raise ParameterError(
-            "process_noise", f"the grid filter applies a correlated Q on a {n}-D grid only when Q in "
+            "process_noise",
+            f"the grid filter applies a correlated Q on a {n}-D grid only when Q in "
             f"cell units is diagonally dominant (got diag - sum|off| = {dominance.tolist()}); refine the "
-            "coarse axes or use a UKF / particle filter")
+            "coarse axes or use a UKF / particle filter",
+        )
     terms = []
     eye = np.eye(n, dtype=np.int64)
     for i, j in itertools.combinations(range(n), 2):
@@ -106,8 +110,10 @@ def _selling(D: np.ndarray) -> list[tuple[float, np.ndarray]]:
     b.append(-np.sum(b, axis=0))
     tol = 1e-14 * np.trace(D)
     for _ in range(1000):
-        hit = next(((i, j) for i, j in itertools.combinations(range(n + 1), 2) if b[i] @ D @ b[j] > tol),
-                   None)
+        hit = next(
+            ((i, j) for i, j in itertools.combinations(range(n + 1), 2) if b[i] @ D @ b[j] > tol),
+            None,
+        )
         if hit is None:
             break
         i, j = hit
@@ -147,7 +153,7 @@ def directional_kernel(rho: float, truncate: float = 4.0) -> np.ndarray:
 
     def var(s):
         w = np.exp(-0.5 * (k / s) ** 2)
-        return float(w @ k ** 2 / w.sum())
+        return float(w @ k**2 / w.sum())
 
     lo, hi = 1e-3, 2.0 * np.sqrt(rho) + 1.0
     for _ in range(100):
@@ -182,7 +188,9 @@ class LatticeBlur:
         """``(v, kernel)`` passes for the cell-unit covariance ``D`` (cached for the last ``D``)."""
         key = tuple(np.asarray(D, float).ravel())
         if key != self._plan_key:
-            self._plan = [(v, directional_kernel(rho, self.truncate)) for rho, v in lattice_decomposition(D)]
+            self._plan = [
+                (v, directional_kernel(rho, self.truncate)) for rho, v in lattice_decomposition(D)
+            ]
             self._plan_key = key
         return self._plan
 
@@ -225,7 +233,9 @@ class LatticeBlur:
             m = p.shape[ax]
             if abs(si) >= m:
                 return res
-            src[ax], dst[ax] = (slice(0, m - si), slice(si, m)) if si > 0 else (slice(-si, m), slice(0, m + si))
+            src[ax], dst[ax] = (
+                (slice(0, m - si), slice(si, m)) if si > 0 else (slice(-si, m), slice(0, m + si))
+            )
         res[tuple(dst)] = out[tuple(src)]
         return res
 
@@ -242,8 +252,9 @@ class LatticeBlur:
         return out
 
 
-def fft_gaussian_blur(p: np.ndarray, D: np.ndarray, periodic, truncate: float = 4.0,
-                      cache: dict | None = None) -> np.ndarray:
+def fft_gaussian_blur(
+    p: np.ndarray, D: np.ndarray, periodic, truncate: float = 4.0, cache: dict | None = None
+) -> np.ndarray:
     """Convolution with the Gaussian of cell-unit covariance ``D`` by FFT (wide blurs).
 
     Periodic axes wrap; bounded axes are zero-padded by at least ``ceil(truncate sqrt(D_kk))``
@@ -269,9 +280,13 @@ def fft_gaussian_blur(p: np.ndarray, D: np.ndarray, periodic, truncate: float = 
     if cache is not None and cache.get("key") == key:
         mult = cache["multiplier"]
     else:
-        freqs = [2 * np.pi * np.fft.fftfreq(m) for m in shape[:-1]] + [2 * np.pi * np.fft.rfftfreq(shape[-1])]
+        freqs = [2 * np.pi * np.fft.fftfreq(m) for m in shape[:-1]] + [
+            2 * np.pi * np.fft.rfftfreq(shape[-1])
+        ]
         grids = np.meshgrid(*freqs, indexing="ij", sparse=True)
-        quad = sum(D[k, l] * grids[k] * grids[l] for k in range(len(shape)) for l in range(len(shape)))
+        quad = sum(
+            D[k, l] * grids[k] * grids[l] for k in range(len(shape)) for l in range(len(shape))
+        )
         mult = np.exp(-0.5 * quad)
         if cache is not None:
             cache.update(key=key, multiplier=mult)

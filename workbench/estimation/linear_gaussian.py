@@ -23,8 +23,8 @@ import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
 from workbench.params import ParameterError, check_spd
-from .statespace import check_covariance
-from .statespace import StateSpaceModel
+
+from .statespace import StateSpaceModel, check_covariance
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,20 +61,29 @@ class LinearGaussianSystem:
         H = np.atleast_2d(np.asarray(self.H, float))
         if H.shape[1] != n:
             raise ParameterError("H", f"H must have {n} columns (got shape {H.shape})")
-        R = check_spd("R", self.R, size=H.shape[0], diagonal=True, what="measurement-noise covariance")
+        R = check_spd(
+            "R", self.R, size=H.shape[0], diagonal=True, what="measurement-noise covariance"
+        )
         for name, v in (("A", A), ("B", B), ("H", H), ("R", R)):
             object.__setattr__(self, name, v)
         if (self.q is None) == (self.Qc is None):
-            raise ParameterError("q", "give exactly one of q (diffusion rates) and Qc (continuous "
-                                 "white-noise intensity)")
+            raise ParameterError(
+                "q",
+                "give exactly one of q (diffusion rates) and Qc (continuous white-noise intensity)",
+            )
         if self.q is not None:
             q = np.asarray(self.q, float).reshape(-1)
             if q.shape != (n,) or not np.all(np.isfinite(q)) or np.any(q < 0):
-                raise ParameterError("q", f"q must be {n} finite rates >= 0 (got {np.asarray(self.q).tolist()})")
+                raise ParameterError(
+                    "q", f"q must be {n} finite rates >= 0 (got {np.asarray(self.q).tolist()})"
+                )
             object.__setattr__(self, "q", q)
         else:
-            object.__setattr__(self, "Qc", check_covariance("Qc", self.Qc, n,
-                                                            what="continuous white-noise intensity"))
+            object.__setattr__(
+                self,
+                "Qc",
+                check_covariance("Qc", self.Qc, n, what="continuous white-noise intensity"),
+            )
         object.__setattr__(self, "_cache", {})
 
     @property
@@ -129,15 +138,28 @@ class LinearGaussianSystem:
 
         translation = None
         if self.is_translation():
+
             def translation(u, dt):
                 return self.B @ np.atleast_1d(u) * dt
-        noise = dict(diffusion=self.q) if self.q is not None else dict(process_noise=self.process_cov)
-        return StateSpaceModel(names, (None,) * self.n, transition, measurement, self.R, **noise,
-                               translation=translation, affine_transition=affine,
-                               measurement_key=lambda u: None)
 
-    def simulate(self, x0: np.ndarray, inputs: np.ndarray, dt: float,
-                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        noise = (
+            dict(diffusion=self.q) if self.q is not None else dict(process_noise=self.process_cov)
+        )
+        return StateSpaceModel(
+            names,
+            (None,) * self.n,
+            transition,
+            measurement,
+            self.R,
+            **noise,
+            translation=translation,
+            affine_transition=affine,
+            measurement_key=lambda u: None,
+        )
+
+    def simulate(
+        self, x0: np.ndarray, inputs: np.ndarray, dt: float, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Truth after each step and the measurement taken there.
 
         Returns ``x`` (K, n) and ``z`` (K, m) for the K rows of ``inputs``.
@@ -155,9 +177,14 @@ class LinearGaussianSystem:
         return np.array(xs), np.array(zs)
 
 
-def kalman_reference(system: LinearGaussianSystem, x0: np.ndarray, P0: np.ndarray,
-                     inputs: np.ndarray, measurements: np.ndarray,
-                     dt: float) -> tuple[np.ndarray, np.ndarray]:
+def kalman_reference(
+    system: LinearGaussianSystem,
+    x0: np.ndarray,
+    P0: np.ndarray,
+    inputs: np.ndarray,
+    measurements: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact posterior means (K, n) and covariances (K, n, n) by filterpy's Kalman filter."""
     F, G = system.discretise(dt)
     kf = KalmanFilter(dim_x=system.n, dim_z=system.H.shape[0], dim_u=system.B.shape[1])

@@ -47,13 +47,15 @@ def nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
     return out
 
 
-def coverage(truth: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-             periods: Sequence[float | None]) -> float:
+def coverage(
+    truth: np.ndarray, lower: np.ndarray, upper: np.ndarray, periods: Sequence[float | None]
+) -> float:
     """Fraction of (step, component) pairs with the truth inside the credible interval."""
     hits = []
     for k in range(len(truth)):
-        est = StateEstimate(mean=lower[k], cov=np.eye(len(periods)), mode=lower[k],
-                            lower=lower[k], upper=upper[k])
+        est = StateEstimate(
+            mean=lower[k], cov=np.eye(len(periods)), mode=lower[k], lower=lower[k], upper=upper[k]
+        )
         if np.all(np.isfinite(lower[k])):
             hits.append(est.contains(truth[k], periods))
     return float(np.mean(hits)) if hits else float("nan")
@@ -100,6 +102,8 @@ def snapping_chi2(model: StateSpaceModel, axes, truth: np.ndarray, z: np.ndarray
     nearest = np.stack([ax.nearest(truth[:, i]) for i, ax in enumerate(axes)], axis=1)
     c_true = np.array([chi2_at(model, truth[k], z[k], inputs[k])[0] for k in range(len(truth))])
     c_node = np.array([chi2_at(model, nearest[k], z[k], inputs[k])[0] for k in range(len(truth))])
-    return {"chi2_truth_median": float(np.median(c_true)),
-            "chi2_nearest_node_median": float(np.median(c_node)),
-            "fraction_nearest_node_chi2_above_100": float(np.mean(c_node > 100.0))}
+    return {
+        "chi2_truth_median": float(np.median(c_true)),
+        "chi2_nearest_node_median": float(np.median(c_node)),
+        "fraction_nearest_node_chi2_above_100": float(np.mean(c_node > 100.0)),
+    }

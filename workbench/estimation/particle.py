@@ -41,6 +41,7 @@ import numpy as np
 from filterpy.monte_carlo import resampling as _fp_resampling
 
 from workbench.params import ParameterError, check_choice, check_int, check_range
+
 from .protocol import ScreenedFilter, StateEstimate, gaussian_loglik
 from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
 
@@ -152,11 +153,26 @@ class ParticleOptions:
         if self.n_particles is not None:
             check_int("n_particles", self.n_particles, minimum=2, what="number of particles")
         check_choice("resampling", self.resampling, RESAMPLING_SCHEMES)
-        check_range("ess_threshold", self.ess_threshold, 0.0, 1.0, lo_inclusive=False,
-                    what="resample when ESS < ess_threshold * N")
-        check_range("bandwidth_scale", self.bandwidth_scale, 0.0, 1.0 / _optimal_bandwidth(1, 2),
-                    lo_inclusive=False, hi_inclusive=False, what="kernel bandwidth multiplier (h must stay < 1)")
-        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+        check_range(
+            "ess_threshold",
+            self.ess_threshold,
+            0.0,
+            1.0,
+            lo_inclusive=False,
+            what="resample when ESS < ess_threshold * N",
+        )
+        check_range(
+            "bandwidth_scale",
+            self.bandwidth_scale,
+            0.0,
+            1.0 / _optimal_bandwidth(1, 2),
+            lo_inclusive=False,
+            hi_inclusive=False,
+            what="kernel bandwidth multiplier (h must stay < 1)",
+        )
+        check_range(
+            "credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False
+        )
         check_int("max_stages", self.max_stages, minimum=1, what="stages of a progressive update")
 
 
@@ -171,8 +187,9 @@ def _optimal_bandwidth(n: int, N: int) -> float:
     return (4.0 / (n + 2)) ** (1.0 / (n + 4)) * N ** (-1.0 / (n + 4))
 
 
-def uniform_particles(lower: np.ndarray, upper: np.ndarray, n: int,
-                      rng: np.random.Generator) -> np.ndarray:
+def uniform_particles(
+    lower: np.ndarray, upper: np.ndarray, n: int, rng: np.random.Generator
+) -> np.ndarray:
     """``n`` particles uniform in the box ``[lower, upper]`` (the uniform prior)."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     return lower + (upper - lower) * rng.random((n, len(lower)))
@@ -195,24 +212,40 @@ class ParticleFilter(ScreenedFilter):
     See :meth:`from_prior` to draw the particles from a prior.
     """
 
-    def __init__(self, model: StateSpaceModel, particles: np.ndarray, rng: np.random.Generator,
-                 options: ParticleOptions = ParticleOptions(), *, log_weights: np.ndarray | None = None,
-                 gate_sigma: float | None = None,
-                 max_consecutive_rejections: int = 10) -> None:
-        super().__init__(model, gate_sigma=gate_sigma,
-                         max_consecutive_rejections=max_consecutive_rejections)
+    def __init__(
+        self,
+        model: StateSpaceModel,
+        particles: np.ndarray,
+        rng: np.random.Generator,
+        options: ParticleOptions = ParticleOptions(),
+        *,
+        log_weights: np.ndarray | None = None,
+        gate_sigma: float | None = None,
+        max_consecutive_rejections: int = 10,
+    ) -> None:
+        super().__init__(
+            model, gate_sigma=gate_sigma, max_consecutive_rejections=max_consecutive_rejections
+        )
         if not isinstance(rng, np.random.Generator):
-            raise ParameterError("rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
+            raise ParameterError(
+                "rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})"
+            )
         x = np.asarray(particles, dtype=float)
         if x.ndim != 2 or x.shape[1] != model.n_states or not np.all(np.isfinite(x)):
-            raise ParameterError("particles", 
-                f"particles must be a finite (N, {model.n_states}) array (got shape {x.shape})")
+            raise ParameterError(
+                "particles",
+                f"particles must be a finite (N, {model.n_states}) array (got shape {x.shape})",
+            )
         if options.n_particles is not None and x.shape[0] != options.n_particles:
-            raise ParameterError("n_particles",
+            raise ParameterError(
+                "n_particles",
                 f"n_particles={options.n_particles} but {x.shape[0]} particles were given "
-                "(leave ParticleOptions.n_particles unset: the count is len(particles))")
+                "(leave ParticleOptions.n_particles unset: the count is len(particles))",
+            )
         if x.shape[0] < 2:
-            raise ParameterError("particles", f"particles must hold at least 2 rows (got {x.shape[0]})")
+            raise ParameterError(
+                "particles", f"particles must hold at least 2 rows (got {x.shape[0]})"
+            )
         self.options = options
         self.rng = rng
         self.x = model.wrap(x)
@@ -221,20 +254,31 @@ class ParticleFilter(ScreenedFilter):
         else:
             lw = np.asarray(log_weights, float).reshape(-1)
             if lw.shape != (len(x),) or np.any(np.isnan(lw)) or not np.any(np.isfinite(lw)):
-                raise ParameterError("log_weights", f"log_weights must be {len(x)} numbers (no NaN, at "
-                                     "least one finite)")
+                raise ParameterError(
+                    "log_weights",
+                    f"log_weights must be {len(x)} numbers (no NaN, at least one finite)",
+                )
             self.log_w = lw - logsumexp(lw)
         self._noise_cache: tuple | None = None
 
     @classmethod
-    def from_prior(cls, model: StateSpaceModel, prior, n_particles: int, rng: np.random.Generator,
-                   options: ParticleOptions = ParticleOptions(), **kwargs) -> "ParticleFilter":
+    def from_prior(
+        cls,
+        model: StateSpaceModel,
+        prior,
+        n_particles: int,
+        rng: np.random.Generator,
+        options: ParticleOptions = ParticleOptions(),
+        **kwargs,
+    ) -> "ParticleFilter":
         """``n_particles`` drawn from ``prior`` (with its importance weights, if any)."""
         from .priors import as_prior
 
         n = check_int("n_particles", n_particles, minimum=2, what="number of particles")
         if not isinstance(rng, np.random.Generator):
-            raise ParameterError("rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
+            raise ParameterError(
+                "rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})"
+            )
         p = as_prior(prior)
         if p.periods is None:
             p = p.resolve(model)
@@ -340,8 +384,10 @@ class ParticleFilter(ScreenedFilter):
         self.log_w = np.full(len(self.x), -np.log(len(self.x)))
         self.counters.n_resampled += 1
         if self.options.regularise:
-            h = min(self.options.bandwidth_scale * _optimal_bandwidth(self.model.n_states, len(self.x)),
-                    0.99)
+            h = min(
+                self.options.bandwidth_scale * _optimal_bandwidth(self.model.n_states, len(self.x)),
+                0.99,
+            )
             evals, evecs = np.linalg.eigh(0.5 * (cov + cov.T))
             D = evecs * np.sqrt(np.clip(evals, 0.0, None))  # a square root of cov, PSD-safe
             kick = h * self.rng.standard_normal(self.x.shape) @ D.T
@@ -367,6 +413,10 @@ class ParticleFilter(ScreenedFilter):
             cdf = np.cumsum(w[order])
             lo[i] = xi[order][np.searchsorted(cdf, q)]
             hi[i] = xi[order][min(np.searchsorted(cdf, 1.0 - q), len(cdf) - 1)]
-        return StateEstimate(mean=mu, cov=cov, mode=mode,
-                             lower=wrap_periodic(lo, self.model.periods),
-                             upper=wrap_periodic(hi, self.model.periods))
+        return StateEstimate(
+            mean=mu,
+            cov=cov,
+            mode=mode,
+            lower=wrap_periodic(lo, self.model.periods),
+            upper=wrap_periodic(hi, self.model.periods),
+        )

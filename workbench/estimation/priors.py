@@ -28,13 +28,19 @@ import numpy as np
 from scipy.stats import qmc
 
 from workbench.params import ParameterError, check_int
-from .statespace import check_covariance
-from .statespace import StateSpaceModel, weighted_cov, weighted_mean, wrap_periodic
+
+from .statespace import (
+    StateSpaceModel,
+    check_covariance,
+    weighted_cov,
+    weighted_mean,
+    wrap_periodic,
+)
 
 __all__ = ["BoxPrior", "GaussianPrior", "LogDensityPrior", "Prior", "as_prior"]
 
 #: Quasi-random points used for the moments of a :class:`LogDensityPrior` (2^14).
-DEFAULT_MOMENT_POINTS = 2 ** 14
+DEFAULT_MOMENT_POINTS = 2**14
 
 
 def _vector(name: str, value: Any, n: int | None, *, allow_none: bool) -> np.ndarray:
@@ -52,7 +58,9 @@ def _vector(name: str, value: Any, n: int | None, *, allow_none: bool) -> np.nda
         except (TypeError, ValueError):
             raise ParameterError(name, f"{name}[{i}] must be a number (got {v!r})", value) from None
     if n is not None and out.size != n:
-        raise ParameterError(name, f"{name} must have {n} entries, one per state (got {out.size})", value)
+        raise ParameterError(
+            name, f"{name} must have {n} entries, one per state (got {out.size})", value
+        )
     return out
 
 
@@ -69,7 +77,9 @@ class Prior:
     def log_density(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    def sample(
+        self, n: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
 
     def moments(self) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - abstract
@@ -80,16 +90,23 @@ class Prior:
 
     def _check_model(self, model: StateSpaceModel) -> None:
         if not isinstance(model, StateSpaceModel):
-            raise ParameterError("model", f"model must be a StateSpaceModel (got {type(model).__name__})")
+            raise ParameterError(
+                "model", f"model must be a StateSpaceModel (got {type(model).__name__})"
+            )
         if self.n_states != model.n_states:
             raise ParameterError(
-                "prior", f"prior has {self.n_states} components but the model has {model.n_states} "
-                f"states {model.state_names}; give one prior entry per state")
+                "prior",
+                f"prior has {self.n_states} components but the model has {model.n_states} "
+                f"states {model.state_names}; give one prior entry per state",
+            )
 
     def _require_resolved(self) -> tuple[float | None, ...]:
         if self.periods is None:
-            raise ParameterError("prior", f"{type(self).__name__} is not resolved against a model; "
-                                 "call prior.resolve(model) first (make_estimator does)")
+            raise ParameterError(
+                "prior",
+                f"{type(self).__name__} is not resolved against a model; "
+                "call prior.resolve(model) first (make_estimator does)",
+            )
         return self.periods
 
 
@@ -123,20 +140,33 @@ class BoxPrior(Prior):
         for i in range(lo.size):
             a, b = lo[i], hi[i]
             if np.isnan(a) != np.isnan(b):
-                raise ParameterError("lower", f"component {i}: give both ends or neither "
-                                     f"(got lower={float(a)!r}, upper={float(b)!r})")
+                raise ParameterError(
+                    "lower",
+                    f"component {i}: give both ends or neither "
+                    f"(got lower={float(a)!r}, upper={float(b)!r})",
+                )
             if np.isnan(a):
                 if self.periods is not None and self.periods[i] is None:
-                    raise ParameterError("lower", f"component {i} is not periodic: its bounds must be "
-                                         "finite numbers (None is allowed on periodic components only)")
+                    raise ParameterError(
+                        "lower",
+                        f"component {i} is not periodic: its bounds must be "
+                        "finite numbers (None is allowed on periodic components only)",
+                    )
                 continue
             if not (np.isfinite(a) and np.isfinite(b)):
-                raise ParameterError("lower", f"box bounds must be finite (got lower[{i}]={float(a)!r}, "
-                                     f"upper[{i}]={float(b)!r})", self.lower)
+                raise ParameterError(
+                    "lower",
+                    f"box bounds must be finite (got lower[{i}]={float(a)!r}, "
+                    f"upper[{i}]={float(b)!r})",
+                    self.lower,
+                )
             # the order is checked once the model says which components are periodic (arcs may wrap)
             if self.periods is not None and self.periods[i] is None and not a < b:
-                raise ParameterError("lower", f"lower[{i}] must be < upper[{i}] (got {float(a)!r} >= "
-                                     f"{float(b)!r})", self.lower)
+                raise ParameterError(
+                    "lower",
+                    f"lower[{i}] must be < upper[{i}] (got {float(a)!r} >= {float(b)!r})",
+                    self.lower,
+                )
 
     def resolve(self, model: StateSpaceModel) -> "BoxPrior":
         self._check_model(model)
@@ -194,7 +224,7 @@ class BoxPrior(Prior):
         mean of an arc; a full circle has mean 0 and variance ``P^2 / 12``)."""
         start, width = self._arcs()
         mean = wrap_periodic(start + 0.5 * width, self.periods)
-        return mean, np.diag(width ** 2 / 12.0)
+        return mean, np.diag(width**2 / 12.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,8 +251,13 @@ class GaussianPrior(Prior):
             raise ParameterError("mean", f"mean must be finite (got {m.tolist()})", self.mean)
         object.__setattr__(self, "mean", m)
         object.__setattr__(self, "n_states", m.size)
-        object.__setattr__(self, "cov", check_covariance("cov", self.cov, m.size, semidefinite=False,
-                                                         what="the prior covariance"))
+        object.__setattr__(
+            self,
+            "cov",
+            check_covariance(
+                "cov", self.cov, m.size, semidefinite=False, what="the prior covariance"
+            ),
+        )
         object.__setattr__(self, "_chol", np.linalg.cholesky(self.cov))
 
     def resolve(self, model: StateSpaceModel) -> "GaussianPrior":
@@ -271,33 +306,47 @@ class LogDensityPrior(Prior):
 
     def __post_init__(self) -> None:
         if not callable(self.log_density_fn):
-            raise ParameterError("log_density", f"log_density must be callable (got {self.log_density_fn!r})")
+            raise ParameterError(
+                "log_density", f"log_density must be callable (got {self.log_density_fn!r})"
+            )
         box = BoxPrior(self.lower, self.upper, periods=self.periods)
         object.__setattr__(self, "_box", box)
         object.__setattr__(self, "n_states", box.n_states)
-        check_int("n_moment_points", self.n_moment_points, minimum=16,
-                  what="quasi-random points for the prior moments")
+        check_int(
+            "n_moment_points",
+            self.n_moment_points,
+            minimum=16,
+            what="quasi-random points for the prior moments",
+        )
 
     def resolve(self, model: StateSpaceModel) -> "LogDensityPrior":
         self._check_model(model)
-        return LogDensityPrior(self.log_density_fn, self.lower, self.upper, self.n_moment_points,
-                               periods=model.periods)
+        return LogDensityPrior(
+            self.log_density_fn, self.lower, self.upper, self.n_moment_points, periods=model.periods
+        )
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self._box.bounds()
 
     def log_density(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, float)
-        lp = np.asarray(self.log_density_fn(x.reshape(-1, self.n_states)), float).reshape(x.shape[:-1])
+        lp = np.asarray(self.log_density_fn(x.reshape(-1, self.n_states)), float).reshape(
+            x.shape[:-1]
+        )
         if np.any(np.isnan(lp)):
-            raise ParameterError("log_density", "log_density returned NaN (use -inf where the prior vanishes)")
+            raise ParameterError(
+                "log_density", "log_density returned NaN (use -inf where the prior vanishes)"
+            )
         return np.where(self._box.contains(x), lp, -np.inf)
 
     def _weighted(self, x: np.ndarray) -> np.ndarray:
         lw = self.log_density(x)
         if not np.any(np.isfinite(lw)):
-            raise ParameterError("log_density", "log_density is -inf at every point drawn in the box "
-                                 f"[{self.lower}, {self.upper}]: the box misses the prior")
+            raise ParameterError(
+                "log_density",
+                "log_density is -inf at every point drawn in the box "
+                f"[{self.lower}, {self.upper}]: the box misses the prior",
+            )
         return lw
 
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -324,6 +373,7 @@ def as_prior(prior: Any) -> Prior:
     to_box = getattr(prior, "to_box_prior", None)
     if callable(to_box):
         return to_box()
-    raise ParameterError("prior", "prior must be a BoxPrior, GaussianPrior or LogDensityPrior "
-                         f"(got {type(prior).__name__})")
-
+    raise ParameterError(
+        "prior",
+        f"prior must be a BoxPrior, GaussianPrior or LogDensityPrior (got {type(prior).__name__})",
+    )

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.special import erfc
 
 from workbench.params import ParameterError, check_int, check_positive
+
 from .statespace import StateSpaceModel
 
 logger = logging.getLogger("workbench.estimation")
@@ -108,7 +109,9 @@ class FilterCounters:
     n_gate_reopened: int = 0
     n_covariance_repairs: int = 0
     n_resampled: int = 0
-    channel_gated: list[int] = field(default_factory=list)  #: updates in which each channel was gated
+    channel_gated: list[int] = field(
+        default_factory=list
+    )  #: updates in which each channel was gated
 
     def to_dict(self) -> dict[str, int]:
         """Plain-dict copy (JSON-able)."""
@@ -169,23 +172,42 @@ class ScreenedFilter:
         Fully rejected updates in a row before the gate re-opens once.
     """
 
-    def __init__(self, model: StateSpaceModel, *, gate_sigma: float | None = None,
-                 max_consecutive_rejections: int = DEFAULT_MAX_CONSECUTIVE_REJECTIONS) -> None:
+    def __init__(
+        self,
+        model: StateSpaceModel,
+        *,
+        gate_sigma: float | None = None,
+        max_consecutive_rejections: int = DEFAULT_MAX_CONSECUTIVE_REJECTIONS,
+    ) -> None:
         if not isinstance(model, StateSpaceModel):
-            raise ParameterError("model", f"model must be a StateSpaceModel (got {type(model).__name__})")
+            raise ParameterError(
+                "model", f"model must be a StateSpaceModel (got {type(model).__name__})"
+            )
         self.model = model
-        self.gate_sigma = None if gate_sigma is None else check_positive(
-            "gate_sigma", gate_sigma, what="innovation gate in predictive standard deviations")
-        self._gate_level = None if gate_sigma is None else float(erfc(self.gate_sigma / np.sqrt(2.0)))
+        self.gate_sigma = (
+            None
+            if gate_sigma is None
+            else check_positive(
+                "gate_sigma", gate_sigma, what="innovation gate in predictive standard deviations"
+            )
+        )
+        self._gate_level = (
+            None if gate_sigma is None else float(erfc(self.gate_sigma / np.sqrt(2.0)))
+        )
         self.max_consecutive_rejections = check_int(
-            "max_consecutive_rejections", max_consecutive_rejections, minimum=1,
-            what="fully rejected updates before the gate re-opens")
+            "max_consecutive_rejections",
+            max_consecutive_rejections,
+            minimum=1,
+            what="fully rejected updates before the gate re-opens",
+        )
         self.counters = FilterCounters(channel_gated=[0] * model.n_measurements)
         self._u_last: Any = None
         self._rejected_in_a_row = 0
 
     # -- to be provided by subclasses -------------------------------------
-    def _predictive_mixture(self, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    def _predictive_mixture(
+        self, u: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
 
     def predictive_pvalue(self, z: np.ndarray, u: Any = None) -> np.ndarray:
@@ -208,9 +230,11 @@ class ScreenedFilter:
         m = self.model.n_measurements
         z = np.asarray(z, dtype=float)
         if z.shape != (m,):
-            raise ParameterError("z", 
+            raise ParameterError(
+                "z",
                 f"z must be a measurement vector of length {m} (got shape {z.shape}); "
-                f"the model has {m} channels")
+                f"the model has {m} channels",
+            )
         u = self._u_last if u is None else u
         self.counters.n_update += 1
         finite = np.isfinite(z)
@@ -228,8 +252,10 @@ class ScreenedFilter:
                     if self._rejected_in_a_row + 1 >= self.max_consecutive_rejections:
                         self.counters.n_gate_reopened += 1
                         self._rejected_in_a_row = 0
-                        logger.info("innovation gate re-opened after %d rejected updates",
-                                       self.max_consecutive_rejections)
+                        logger.info(
+                            "innovation gate re-opened after %d rejected updates",
+                            self.max_consecutive_rejections,
+                        )
                         self._assimilate(z, finite, u)
                         return UpdateOutcome(True, finite, "gate-reopened")
                     self._rejected_in_a_row += 1
@@ -242,7 +268,6 @@ class ScreenedFilter:
         self._rejected_in_a_row = 0
         self._assimilate(z, used, u)
         return UpdateOutcome(True, used, reason)
-
 
     def _count_gated(self, bad: np.ndarray) -> None:
         self.counters.n_channels_gated += int(bad.sum())
@@ -260,10 +285,13 @@ def gaussian_loglik(residual: np.ndarray, R: np.ndarray) -> np.ndarray:
     m = R.shape[0]
     if not np.count_nonzero(R - np.diag(np.diag(R))):  # diagonal R (the usual case): no solve
         r = np.diag(R)
-        return -0.5 * ((residual * residual) @ (1.0 / r) + np.sum(np.log(r)) + m * np.log(2 * np.pi))
+        return -0.5 * (
+            (residual * residual) @ (1.0 / r) + np.sum(np.log(r)) + m * np.log(2 * np.pi)
+        )
     L = np.linalg.cholesky(R)
     w = np.linalg.solve(L, np.moveaxis(residual, -1, 0).reshape(m, -1)).reshape(
-        (m,) + residual.shape[:-1])
+        (m,) + residual.shape[:-1]
+    )
     maha = np.sum(w * w, axis=0)
     logdet = 2.0 * np.sum(np.log(np.diag(L)))
     return -0.5 * (maha + logdet + m * np.log(2 * np.pi))

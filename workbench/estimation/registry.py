@@ -42,8 +42,15 @@ import numpy as np
 
 from workbench.params import ParameterError
 
-__all__ = ["ESTIMATORS", "EstimatorRequest", "EstimatorSpec", "PROVIDER_MODULES", "estimator_names",
-           "estimator_spec", "register_estimator"]
+__all__ = [
+    "ESTIMATORS",
+    "EstimatorRequest",
+    "EstimatorSpec",
+    "PROVIDER_MODULES",
+    "estimator_names",
+    "estimator_spec",
+    "register_estimator",
+]
 
 #: Modules imported on the first look-up of the registry; each registers its specs at import.
 #: ``workbench.estimation.mhe`` (issue 14) registers ``mhe`` and its cold-start variant.
@@ -121,15 +128,19 @@ class EstimatorSpec:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or self.name != self.name.strip():
-            raise ParameterError("name", f"an estimator name must be a non-empty string (got {self.name!r})")
+            raise ParameterError(
+                "name", f"an estimator name must be a non-empty string (got {self.name!r})"
+            )
         if not callable(self.build):
             raise ParameterError("build", f"build of estimator {self.name!r} must be callable")
         object.__setattr__(self, "options", tuple(self.options))
         object.__setattr__(self, "requires", tuple(self.requires))
         missing = [r for r in self.requires if r not in self.options]
         if missing:
-            raise ParameterError("requires", f"required options {missing} of {self.name!r} must also be "
-                                 "listed in options")
+            raise ParameterError(
+                "requires",
+                f"required options {missing} of {self.name!r} must also be listed in options",
+            )
 
     @property
     def accepted_options(self) -> tuple[str, ...]:
@@ -150,8 +161,11 @@ def register_estimator(spec: EstimatorSpec, *, replace: bool = False) -> Estimat
     if not isinstance(spec, EstimatorSpec):
         raise ParameterError("spec", f"spec must be an EstimatorSpec (got {type(spec).__name__})")
     if spec.name in _SPECS and not replace and _SPECS[spec.name] is not spec:
-        raise ParameterError("name", f"an estimator named {spec.name!r} is already registered; pass "
-                             "replace=True to replace it")
+        raise ParameterError(
+            "name",
+            f"an estimator named {spec.name!r} is already registered; pass "
+            "replace=True to replace it",
+        )
     _SPECS[spec.name] = spec
     return spec
 
@@ -208,7 +222,11 @@ class _Names(Sequence):
         return name in self._names()
 
     def __eq__(self, other: object) -> bool:
-        return tuple(self) == tuple(other) if isinstance(other, (tuple, list, _Names)) else NotImplemented
+        return (
+            tuple(self) == tuple(other)
+            if isinstance(other, (tuple, list, _Names))
+            else NotImplemented
+        )
 
     def __hash__(self) -> int:
         return hash(self._names())

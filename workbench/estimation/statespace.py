@@ -45,8 +45,9 @@ Translation = Callable[[Any, float], np.ndarray]
 AffineTransition = Callable[[Any, float], tuple[np.ndarray, np.ndarray]]
 
 
-def check_covariance(name: str, matrix: Any, size: int, what: str = "", *,
-                     semidefinite: bool = True) -> np.ndarray:
+def check_covariance(
+    name: str, matrix: Any, size: int, what: str = "", *, semidefinite: bool = True
+) -> np.ndarray:
     """Return ``matrix`` as a symmetric positive (semi-)definite ``size x size`` array, or raise.
 
     A scalar or 1-D array is read as a diagonal. With ``semidefinite=True`` (process
@@ -56,32 +57,55 @@ def check_covariance(name: str, matrix: Any, size: int, what: str = "", *,
     try:
         a = np.asarray(matrix, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(name, f"{name} must be a {size}x{size} matrix of numbers (got {matrix!r})"
-                             + (f"; {name} is {what}" if what else ""), matrix) from None
+        raise ParameterError(
+            name,
+            f"{name} must be a {size}x{size} matrix of numbers (got {matrix!r})"
+            + (f"; {name} is {what}" if what else ""),
+            matrix,
+        ) from None
     if a.ndim == 0:
         a = np.full(size, float(a)) if size == 1 else a
     if a.ndim == 0:
-        raise ParameterError(name, f"{name} must be a {size}x{size} matrix (got the scalar {float(a)!r})"
-                             + (f"; {name} is {what}" if what else ""), matrix)
+        raise ParameterError(
+            name,
+            f"{name} must be a {size}x{size} matrix (got the scalar {float(a)!r})"
+            + (f"; {name} is {what}" if what else ""),
+            matrix,
+        )
     if a.ndim == 1:
         a = np.diag(a)
     if a.shape != (size, size):
-        raise ParameterError(name, f"{name} must be {size}x{size}, one row and column per state "
-                             f"(got shape {a.shape})" + (f"; {name} is {what}" if what else ""), matrix)
+        raise ParameterError(
+            name,
+            f"{name} must be {size}x{size}, one row and column per state "
+            f"(got shape {a.shape})" + (f"; {name} is {what}" if what else ""),
+            matrix,
+        )
     if not np.all(np.isfinite(a)):
-        raise ParameterError(name, f"{name} must be finite (got {a.tolist()})"
-                             + (f"; {name} is {what}" if what else ""), matrix)
+        raise ParameterError(
+            name,
+            f"{name} must be finite (got {a.tolist()})" + (f"; {name} is {what}" if what else ""),
+            matrix,
+        )
     scale = max(float(np.abs(a).max()), 1e-300)
     if not np.allclose(a, a.T, rtol=1e-10, atol=1e-12 * scale):
-        raise ParameterError(name, f"{name} must be symmetric (got {a.tolist()})"
-                             + (f"; {name} is {what}" if what else ""), matrix)
+        raise ParameterError(
+            name,
+            f"{name} must be symmetric (got {a.tolist()})"
+            + (f"; {name} is {what}" if what else ""),
+            matrix,
+        )
     a = 0.5 * (a + a.T)
     lam = float(np.linalg.eigvalsh(a).min())
     floor = -1e-12 * scale if semidefinite else 0.0
     if lam < floor or (not semidefinite and lam <= 0):
         kind = "positive semi-definite" if semidefinite else "positive definite"
-        raise ParameterError(name, f"{name} must be {kind} (smallest eigenvalue {lam:.3g}; got "
-                             f"{a.tolist()})" + (f"; {name} is {what}" if what else ""), matrix)
+        raise ParameterError(
+            name,
+            f"{name} must be {kind} (smallest eigenvalue {lam:.3g}; got "
+            f"{a.tolist()})" + (f"; {name} is {what}" if what else ""),
+            matrix,
+        )
     return a
 
 
@@ -173,55 +197,84 @@ class StateSpaceModel:
     inverse_transition: Transition | None = None
     measurement_grid: Callable[[Sequence[np.ndarray], Any], np.ndarray] | None = None
     measurement_key: Callable[[Any], Hashable] | None = None
-    measurement_table: Callable[[Sequence[np.ndarray], float], Callable[[Any], np.ndarray]] | None = None
+    measurement_table: (
+        Callable[[Sequence[np.ndarray], float], Callable[[Any], np.ndarray]] | None
+    ) = None
     casadi_measurement: tuple[Any, Callable[[Any], Any]] | None = None
     n_measurements: int = field(init=False)
 
     def __post_init__(self) -> None:
-        names = tuple(self.state_names) if not isinstance(self.state_names, str) else (self.state_names,)
+        names = (
+            tuple(self.state_names)
+            if not isinstance(self.state_names, str)
+            else (self.state_names,)
+        )
         object.__setattr__(self, "state_names", names)
         n = len(names)
         if n < 1:
             raise ParameterError("state_names", "state_names must name at least one state (got ())")
         periods = tuple(self.periods) if isinstance(self.periods, (tuple, list)) else None
         if periods is None or len(periods) != n:
-            raise ParameterError("periods",
-                f"periods must have one entry per state ({n}: {names}) (got {self.periods!r})")
+            raise ParameterError(
+                "periods",
+                f"periods must have one entry per state ({n}: {names}) (got {self.periods!r})",
+            )
         for name, p in zip(names, periods):
-            if p is not None and not (isinstance(p, (int, float, np.number)) and np.isfinite(p) and p > 0):
+            if p is not None and not (
+                isinstance(p, (int, float, np.number)) and np.isfinite(p) and p > 0
+            ):
                 raise ParameterError("periods", f"period of {name} must be > 0 or None (got {p!r})")
         object.__setattr__(self, "periods", tuple(None if p is None else float(p) for p in periods))
         for fname in ("transition", "measurement"):
             if not callable(getattr(self, fname)):
-                raise ParameterError(fname, f"{fname} must be callable (got {getattr(self, fname)!r})")
-        for fname in ("translation", "affine_transition", "inverse_transition", "measurement_grid",
-                      "measurement_key", "measurement_table"):
+                raise ParameterError(
+                    fname, f"{fname} must be callable (got {getattr(self, fname)!r})"
+                )
+        for fname in (
+            "translation",
+            "affine_transition",
+            "inverse_transition",
+            "measurement_grid",
+            "measurement_key",
+            "measurement_table",
+        ):
             v = getattr(self, fname)
             if v is not None and not callable(v):
                 raise ParameterError(fname, f"{fname} must be callable or None (got {v!r})")
         if self.casadi_measurement is not None:
             cm = self.casadi_measurement
             if not (isinstance(cm, tuple) and len(cm) == 2 and callable(cm[0]) and callable(cm[1])):
-                raise ParameterError("casadi_measurement", "casadi_measurement must be a pair "
-                                     f"(casadi.Function (x, p) -> z, callable u -> p) (got {cm!r})")
+                raise ParameterError(
+                    "casadi_measurement",
+                    "casadi_measurement must be a pair "
+                    f"(casadi.Function (x, p) -> z, callable u -> p) (got {cm!r})",
+                )
         R = check_spd("R", self.R, diagonal=True, what="measurement-noise covariance, Eq. 5.21")
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "n_measurements", R.shape[0])
         if (self.diffusion is None) == (self.process_noise is None):
             raise ParameterError(
-                "process_noise", "give exactly one of diffusion (n variance rates, Q = diag(diffusion) dt) "
+                "process_noise",
+                "give exactly one of diffusion (n variance rates, Q = diag(diffusion) dt) "
                 f"and process_noise (an (n, n) covariance per step, or a callable dt -> (n, n)); got "
-                f"diffusion={self.diffusion!r}, process_noise={self.process_noise!r}")
+                f"diffusion={self.diffusion!r}, process_noise={self.process_noise!r}",
+            )
         if self.diffusion is not None:
             q = np.asarray(self.diffusion, dtype=float).reshape(-1)
             if q.shape != (n,) or not np.all(np.isfinite(q)) or np.any(q < 0):
-                raise ParameterError("diffusion",
+                raise ParameterError(
+                    "diffusion",
                     f"diffusion must be {n} finite rates >= 0, one per state {names} "
-                    f"(got {np.asarray(self.diffusion).tolist()}); it is the process-noise variance per second")
+                    f"(got {np.asarray(self.diffusion).tolist()}); it is the process-noise variance per second",
+                )
             object.__setattr__(self, "diffusion", q)
         elif not callable(self.process_noise):
-            Q = check_covariance("process_noise", self.process_noise, n,
-                                 what="the process-noise covariance added over one step")
+            Q = check_covariance(
+                "process_noise",
+                self.process_noise,
+                n,
+                what="the process-noise covariance added over one step",
+            )
             object.__setattr__(self, "process_noise", Q)
         object.__setattr__(self, "_q_cache", [None, None])
 
@@ -259,8 +312,12 @@ class StateSpaceModel:
         cache = self._q_cache
         if cache[0] == dt:
             return cache[1]
-        Q = check_covariance("process_noise", self.process_noise(dt), self.n_states,
-                             what=f"the process-noise covariance returned for dt = {dt!r}")
+        Q = check_covariance(
+            "process_noise",
+            self.process_noise(dt),
+            self.n_states,
+            what=f"the process-noise covariance returned for dt = {dt!r}",
+        )
         cache[0], cache[1] = dt, Q
         return Q
 
@@ -321,8 +378,9 @@ def wrap_periodic(x: np.ndarray, periods: Sequence[float | None]) -> np.ndarray:
     return x
 
 
-def weighted_mean(x: np.ndarray, weights: np.ndarray,
-                  periods: Sequence[float | None]) -> np.ndarray:
+def weighted_mean(
+    x: np.ndarray, weights: np.ndarray, periods: Sequence[float | None]
+) -> np.ndarray:
     """Weighted mean of rows of ``x``; the circular mean on periodic columns.
 
     The circular mean is ``atan2(sum w sin, sum w cos)`` scaled to the
@@ -339,8 +397,9 @@ def weighted_mean(x: np.ndarray, weights: np.ndarray,
     return out
 
 
-def weighted_cov(x: np.ndarray, weights: np.ndarray, mean: np.ndarray,
-                 periods: Sequence[float | None]) -> np.ndarray:
+def weighted_cov(
+    x: np.ndarray, weights: np.ndarray, mean: np.ndarray, periods: Sequence[float | None]
+) -> np.ndarray:
     """Weighted covariance of rows ``x`` about ``mean`` (angle-wrapped deviations)."""
     d = wrap_periodic(np.asarray(x, float) - mean, periods)
     return (d * np.asarray(weights, float)[:, None]).T @ d

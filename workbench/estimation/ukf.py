@@ -26,7 +26,14 @@ from typing import Any
 import numpy as np
 from scipy.stats import norm
 
-from workbench.params import ParameterError, check_nonnegative, check_positive, check_range, check_spd
+from workbench.params import (
+    ParameterError,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    check_spd,
+)
+
 from .protocol import ScreenedFilter, StateEstimate, logger
 from .statespace import StateSpaceModel, weighted_mean, wrap_periodic
 
@@ -63,17 +70,21 @@ class UKFOptions:
         check_nonnegative("beta", self.beta, what="prior-distribution term of the UT")
         check_range("kappa", self.kappa, -2.0, 100.0, what="secondary sigma-point scaling")
         check_positive("jitter", self.jitter, what="relative diagonal jitter")
-        check_range("credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False)
+        check_range(
+            "credible_mass", self.credible_mass, 0.0, 1.0, lo_inclusive=False, hi_inclusive=False
+        )
 
 
-def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[float, np.ndarray, np.ndarray]:
+def merwe_weights(
+    n: int, alpha: float, beta: float, kappa: float
+) -> tuple[float, np.ndarray, np.ndarray]:
     """``(lambda, Wm, Wc)`` of the scaled sigma points (filterpy's ``MerweScaledSigmaPoints``)."""
-    lam = alpha ** 2 * (n + kappa) - n
+    lam = alpha**2 * (n + kappa) - n
     c = 0.5 / (n + lam)
     Wm = np.full(2 * n + 1, c)
     Wc = np.full(2 * n + 1, c)
     Wm[0] = lam / (n + lam)
-    Wc[0] = lam / (n + lam) + (1.0 - alpha ** 2 + beta)
+    Wc[0] = lam / (n + lam) + (1.0 - alpha**2 + beta)
     return lam, Wm, Wc
 
 
@@ -92,12 +103,19 @@ class UnscentedFilter(ScreenedFilter):
         Measurement screening (see ScreenedFilter).
     """
 
-    def __init__(self, model: StateSpaceModel, x0: np.ndarray, P0: np.ndarray,
-                 options: UKFOptions = UKFOptions(), *,
-                 gate_sigma: float | None = None,
-                 max_consecutive_rejections: int = 10) -> None:
-        super().__init__(model, gate_sigma=gate_sigma,
-                         max_consecutive_rejections=max_consecutive_rejections)
+    def __init__(
+        self,
+        model: StateSpaceModel,
+        x0: np.ndarray,
+        P0: np.ndarray,
+        options: UKFOptions = UKFOptions(),
+        *,
+        gate_sigma: float | None = None,
+        max_consecutive_rejections: int = 10,
+    ) -> None:
+        super().__init__(
+            model, gate_sigma=gate_sigma, max_consecutive_rejections=max_consecutive_rejections
+        )
         n = model.n_states
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (n,) or not np.all(np.isfinite(x0)):
@@ -112,7 +130,9 @@ class UnscentedFilter(ScreenedFilter):
         self._sig_cache: tuple | None = None  # (x, P, sigma points), for update after predict
         self._chol: tuple | None = None  # (P, its upper Cholesky factor) from the last repair check
         self._q_cache: tuple | None = None  # (dt, Q(dt))
-        self._z_cache: tuple | None = None  # (sigma points, input key, their predicted measurements)
+        self._z_cache: tuple | None = (
+            None  # (sigma points, input key, their predicted measurements)
+        )
 
     # -- small helpers (no-ops without periodic components) --------------------
     def _wrap(self, x: np.ndarray) -> np.ndarray:
@@ -146,7 +166,8 @@ class UnscentedFilter(ScreenedFilter):
             return Aj, U
         raise np.linalg.LinAlgError(
             f"UKF covariance could not be repaired with jitter up to {eps:.3g}; "
-            f"eigenvalues {np.linalg.eigvalsh(A).tolist()}")
+            f"eigenvalues {np.linalg.eigvalsh(A).tolist()}"
+        )
 
     def _sigma_points(self) -> np.ndarray:
         """The ``2n + 1`` sigma points of the current mean and covariance (rows; wrapped)."""
@@ -161,8 +182,8 @@ class UnscentedFilter(ScreenedFilter):
             U = self._make_pd((n + self._lam) * self._P)[1]
         s = np.empty((2 * n + 1, n))
         s[0] = self._x
-        s[1:n + 1] = self._x + U
-        s[n + 1:] = self._x - U
+        s[1 : n + 1] = self._x + U
+        s[n + 1 :] = self._x - U
         s = self._wrap(s)
         self._sig_cache = (self._x, self._P, s)
         return s

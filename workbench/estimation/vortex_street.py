@@ -40,6 +40,7 @@ import numpy as np
 
 from workbench.flow.batched import BatchedMeasurement
 from workbench.params import check_nonnegative, check_positive
+
 from .alpha_table import DEFAULT_N_ALPHA, AlphaTable, QuadraticAxisExpansion
 from .statespace import StateSpaceModel
 
@@ -65,10 +66,16 @@ class FoilInput:
     ydot_v: float = 0.0
 
 
-def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
-                        diffusion: tuple[float, float, float], alpha_max: float | None = None,
-                        n_alpha: int = DEFAULT_N_ALPHA,
-                        table_atol_sigma: float = DEFAULT_TABLE_ATOL_SIGMA) -> StateSpaceModel:
+def vortex_street_model(
+    flow,
+    cross_stream_step: CrossStreamStep,
+    *,
+    R_p: float,
+    diffusion: tuple[float, float, float],
+    alpha_max: float | None = None,
+    n_alpha: int = DEFAULT_N_ALPHA,
+    table_atol_sigma: float = DEFAULT_TABLE_ATOL_SIGMA,
+) -> StateSpaceModel:
     """Build the §5.2 model on a flow model and the foil's cross-stream step.
 
     Parameters
@@ -99,8 +106,10 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
     ``H`` (:class:`~workbench.flow.batched.BatchedMeasurement`).
     """
     R_p = check_positive("R_p", R_p, what="pressure-difference noise variance in Pa^2 (49, §5.5.1)")
-    q = tuple(check_nonnegative(f"diffusion[{i}]", v, what="process-noise variance rate")
-              for i, v in enumerate(diffusion))
+    q = tuple(
+        check_nonnegative(f"diffusion[{i}]", v, what="process-noise variance rate")
+        for i, v in enumerate(diffusion)
+    )
     phase_rate = 2.0 * np.pi * flow.U / flow.spacing  # Eq. 5.26
 
     def translation(u: FoilInput, dt: float) -> np.ndarray:
@@ -121,38 +130,78 @@ def vortex_street_model(flow, cross_stream_step: CrossStreamStep, *, R_p: float,
 
     table = None
     if alpha_max is not None:
-        alpha_max = check_positive("alpha_max", alpha_max, what="angle-of-attack limit of the H table, rad")
-        table_atol_sigma = check_positive("table_atol_sigma", table_atol_sigma,
-                                          what="accepted H-table error in units of sqrt(R_p)")
-        table = _CachedTables(partial(_alpha_table, batched, alpha_max=alpha_max, n_alpha=n_alpha,
-                                      atol=table_atol_sigma * np.sqrt(R_p)))
+        alpha_max = check_positive(
+            "alpha_max", alpha_max, what="angle-of-attack limit of the H table, rad"
+        )
+        table_atol_sigma = check_positive(
+            "table_atol_sigma",
+            table_atol_sigma,
+            what="accepted H-table error in units of sqrt(R_p)",
+        )
+        table = _CachedTables(
+            partial(
+                _alpha_table,
+                batched,
+                alpha_max=alpha_max,
+                n_alpha=n_alpha,
+                atol=table_atol_sigma * np.sqrt(R_p),
+            )
+        )
 
-    return StateSpaceModel(STATE_NAMES, (2 * np.pi, None, None), transition, measurement,
-                           R_p * np.eye(flow.n_measurements), np.array(q),
-                           translation=translation, measurement_grid=measurement_grid,
-                           measurement_key=lambda u: float(u.alpha), measurement_table=table,
-                           casadi_measurement=(H, lambda u: [float(u.alpha)]))
+    return StateSpaceModel(
+        STATE_NAMES,
+        (2 * np.pi, None, None),
+        transition,
+        measurement,
+        R_p * np.eye(flow.n_measurements),
+        np.array(q),
+        translation=translation,
+        measurement_grid=measurement_grid,
+        measurement_key=lambda u: float(u.alpha),
+        measurement_table=table,
+        casadi_measurement=(H, lambda u: [float(u.alpha)]),
+    )
 
 
-def _alpha_table(batched: BatchedMeasurement, nodes, max_bytes: float, *, alpha_max: float,
-                 n_alpha: int, atol: float):
+def _alpha_table(
+    batched: BatchedMeasurement,
+    nodes,
+    max_bytes: float,
+    *,
+    alpha_max: float,
+    n_alpha: int,
+    atol: float,
+):
     """``u -> H`` on the fixed grid ``nodes`` from an :class:`AlphaTable` at three ``gamma`` values."""
     phi, y_v, gamma = (np.asarray(x, float) for x in nodes)
-    g3 = np.array([gamma[0], 0.5 * (gamma[0] + gamma[-1]), gamma[-1]])  # spans the axis: well conditioned
+    g3 = np.array(
+        [gamma[0], 0.5 * (gamma[0] + gamma[-1]), gamma[-1]]
+    )  # spans the axis: well conditioned
 
     def evaluate(alpha):
         return batched.on_grid(phi, y_v, g3, alpha)
 
     def evaluate_subset(alpha, index):
         i, j = index
-        x = np.column_stack([np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)])
+        x = np.column_stack(
+            [np.repeat(phi[i], g3.size), np.repeat(y_v[j], g3.size), np.tile(g3, i.size)]
+        )
         return batched(x, alpha).reshape(i.size, g3.size, -1)
 
     def evaluate_subset_batch(alphas, index):
         return np.stack([evaluate_subset(float(a), index) for a in np.asarray(alphas, float)])
 
-    tab = AlphaTable(evaluate, alpha_max, n_alpha, max_bytes, atol=atol, n_lead=2,
-                     evaluate_subset=evaluate_subset, evaluate_subset_batch=evaluate_subset_batch, expand=QuadraticAxisExpansion(g3, gamma, axis=2))
+    tab = AlphaTable(
+        evaluate,
+        alpha_max,
+        n_alpha,
+        max_bytes,
+        atol=atol,
+        n_lead=2,
+        evaluate_subset=evaluate_subset,
+        evaluate_subset_batch=evaluate_subset_batch,
+        expand=QuadraticAxisExpansion(g3, gamma, axis=2),
+    )
     return TabulatedMeasurement(tab)
 
 
@@ -211,18 +260,24 @@ class FoilPlantAdapter:
 
     def _ref(self, path: int):
         from workbench.models import foil
-        return (foil.optimal_observability_reference(self.params.h) if path == 1
-                else foil.karman_gait_reference(self.params.h))
+
+        return (
+            foil.optimal_observability_reference(self.params.h)
+            if path == 1
+            else foil.karman_gait_reference(self.params.h)
+        )
 
     def cross_stream_step(self, ydot_v: float, alpha: float, dt: float) -> tuple[float, float]:
         """Exact ``(dy_v, ydot_v_end)`` of Eq. 5.25 with ``alpha`` held over ``dt``."""
         from workbench.models.foil import cross_stream_step
+
         dy, v = cross_stream_step(0.0, ydot_v, alpha, dt, self.params)
         return float(dy), float(v)
 
     def control(self, phi: float, y_v: float, ydot_v: float, path: int) -> float:
         """Unsaturated Eq. 5.27 for reference ``path``."""
         from workbench.models.foil import feedback_linearising_alpha
+
         return float(feedback_linearising_alpha(phi, y_v, ydot_v, self._ref(path), self.params))
 
     def reference(self, phi: np.ndarray, path: int) -> np.ndarray:

@@ -25,5 +25,13 @@ from .model import FoilInStreet, VortexCoreWarning
 from .setup import H_ROW, StreetSetup
 from .street import VON_KARMAN_RATIO, KarmanStreet
 
-__all__ = ["FoilInStreet", "H_ROW", "JoukowskiFoil", "KarmanStreet", "ParameterError",
-           "StreetSetup", "VON_KARMAN_RATIO", "VortexCoreWarning"]
+__all__ = [
+    "FoilInStreet",
+    "H_ROW",
+    "JoukowskiFoil",
+    "KarmanStreet",
+    "ParameterError",
+    "StreetSetup",
+    "VON_KARMAN_RATIO",
+    "VortexCoreWarning",
+]

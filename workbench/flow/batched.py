@@ -76,7 +76,11 @@ class BatchedMeasurement:
         return self._kernel
 
     def __getstate__(self):
-        return {"flow": self.flow, "heave": self.heave, "_kernel": None}  # recompiled (cached) on use
+        return {
+            "flow": self.flow,
+            "heave": self.heave,
+            "_kernel": None,
+        }  # recompiled (cached) on use
 
     def _shared(self, alpha, y_v_dot):
         a = float(check_finite("alpha", alpha, what="the angle of attack in rad"))
@@ -88,7 +92,9 @@ class BatchedMeasurement:
         """``H`` at the states ``x`` (N, 3) = ``(phi, y_v, gamma)`` rows, one ``alpha``: (N, n_p)."""
         x = np.asarray(x, float)
         if x.ndim != 2 or x.shape[1] != 3:
-            raise ParameterError("x", f"x must be an (N, 3) array of (phi, y_v, gamma) rows (got shape {x.shape})")
+            raise ParameterError(
+                "x", f"x must be an (N, 3) array of (phi, y_v, gamma) rows (got shape {x.shape})"
+            )
         out = self.kernel(self._shared(alpha, y_v_dot), x[:, :2], x[:, 2:3, None])[:, 0, :]
         return _nan_where_nonfinite(out)
 

@@ -32,8 +32,9 @@ def reflect_in_circle(zeta: Complex, zeta0: complex, r0: float) -> Complex:
     return (r0 * r0) / (zeta - zeta0) + zeta0.conjugate()
 
 
-def bounded_conjugate_velocity(dfdzeta: Callable[[Complex], Complex], zeta: Complex,
-                               zeta0: complex, r0: float) -> Complex:
+def bounded_conjugate_velocity(
+    dfdzeta: Callable[[Complex], Complex], zeta: Complex, zeta0: complex, r0: float
+) -> Complex:
     """Conjugate velocity of ``f`` with the circle inserted (derivative of Eq. 5.5).
 
     Parameters
@@ -52,7 +53,8 @@ def bounded_conjugate_velocity(dfdzeta: Callable[[Complex], Complex], zeta: Comp
     return dfdzeta(zeta) + dfdzeta(image_point).conj() * chain
 
 
-def bounded_stream_function(psi: Callable[[Complex], object], zeta: Complex,
-                            zeta0: complex, r0: float):
+def bounded_stream_function(
+    psi: Callable[[Complex], object], zeta: Complex, zeta0: complex, r0: float
+):
     """Stream function of ``f`` with the circle inserted: ``psi(zeta) - psi(conj zeta*)``."""
     return psi(zeta) - psi(reflect_in_circle(zeta, zeta0, r0).conj())

@@ -17,8 +17,9 @@ from workbench.numeric import Complex
 __all__ = ["uniform_flow_past_cylinder", "bound_vortex", "lifting_cylinder_conjugate_velocity"]
 
 
-def uniform_flow_past_cylinder(zeta: Complex, zeta0: complex, r0: float, U: float, alpha,
-                               cross=0.0) -> Complex:
+def uniform_flow_past_cylinder(
+    zeta: Complex, zeta0: complex, r0: float, U: float, alpha, cross=0.0
+) -> Complex:
     """``w e^{-j alpha} - conj(w e^{-j alpha}) (r0/(zeta - zeta0))^2``, ``w = U - j cross``.
 
     Eq. 5.2 without circulation for ``cross = 0``.  ``cross`` is a cross-stream
@@ -35,8 +36,10 @@ def bound_vortex(zeta: Complex, zeta0: complex, circulation) -> Complex:
     return Complex(0.0, -1.0 / (2.0 * math.pi)) * circulation / (zeta - zeta0)
 
 
-def lifting_cylinder_conjugate_velocity(zeta: Complex, zeta0: complex, r0: float, U: float,
-                                        alpha, circulation, cross=0.0) -> Complex:
+def lifting_cylinder_conjugate_velocity(
+    zeta: Complex, zeta0: complex, r0: float, U: float, alpha, circulation, cross=0.0
+) -> Complex:
     """Conjugate velocity of the lifting cylinder, Eq. 5.2."""
-    return uniform_flow_past_cylinder(zeta, zeta0, r0, U, alpha, cross) \
-        + bound_vortex(zeta, zeta0, circulation)
+    return uniform_flow_past_cylinder(zeta, zeta0, r0, U, alpha, cross) + bound_vortex(
+        zeta, zeta0, circulation
+    )

@@ -36,7 +36,6 @@ import numpy as np
 
 from workbench.numeric import Complex
 from workbench.numeric import backend as bk
-
 from workbench.params import ParameterError, check_positive
 
 __all__ = ["JoukowskiFoil"]
@@ -73,11 +72,15 @@ class JoukowskiFoil:
 
     def __post_init__(self):
         chord = check_positive("chord", self.chord, what="the foil chord length in m (Eq. 5.10)")
-        t = check_positive("thickness", self.thickness,
-                           what="the foil maximum thickness in m (Eq. 5.12)")
+        t = check_positive(
+            "thickness", self.thickness, what="the foil maximum thickness in m (Eq. 5.12)"
+        )
         if not t < chord:
-            raise ParameterError("thickness", f"thickness must be < chord (got thickness={t!r}, chord={chord!r}); "
-                                 "thickness is the maximum foil thickness in m (Eq. 5.12)")
+            raise ParameterError(
+                "thickness",
+                f"thickness must be < chord (got thickness={t!r}, chord={chord!r}); "
+                "thickness is the maximum foil thickness in m (Eq. 5.12)",
+            )
         eps = t / _SQRT27
         object.__setattr__(self, "c", chord / 4.0)
         object.__setattr__(self, "zeta0", -eps)
@@ -103,16 +106,16 @@ class JoukowskiFoil:
     def z_le(self) -> float:
         """Foil-plane leading edge, image of ``zeta0 - r0``."""
         zl = self.zeta0 - self.r0
-        return zl + self.c ** 2 / zl
+        return zl + self.c**2 / zl
 
     # ---------------------------------------------------------------- the map
     def to_foil_plane(self, zeta: Complex) -> Complex:
         """Joukowski map ``z = zeta + c^2/zeta`` (Eq. 5.10)."""
-        return zeta + (self.c ** 2) / zeta
+        return zeta + (self.c**2) / zeta
 
     def dz_dzeta(self, zeta: Complex) -> Complex:
         """Derivative ``dz/dzeta = 1 - (c/zeta)^2`` (Eq. 5.13)."""
-        return 1.0 - (self.c ** 2) / (zeta * zeta)
+        return 1.0 - (self.c**2) / (zeta * zeta)
 
     def to_circle_plane(self, z: Complex) -> Complex:
         """Inverse map ``zeta(z) = (z + sqrt(z-2c) sqrt(z+2c))/2`` (Eq. 5.14 corrected)."""
@@ -146,8 +149,9 @@ class JoukowskiFoil:
         numpy.ndarray of complex, shape (n,)
         """
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
-            raise ParameterError("n", f"n must be an integer >= 3 (got {n!r}); n is the number "
-                                 "of surface points")
+            raise ParameterError(
+                "n", f"n must be an integer >= 3 (got {n!r}); n is the number of surface points"
+            )
         theta = 2.0 * np.pi * np.arange(n) / n
         return self.to_foil_plane(self.circle_point(theta)).to_numpy()
 
@@ -163,8 +167,11 @@ class JoukowskiFoil:
         from scipy.optimize import brentq
 
         if not 0.0 < float(fraction) < 1.0:
-            raise ParameterError("fraction", f"fraction must be in (0, 1) (got {fraction!r}); fraction is "
-                                 "the chordwise position from the leading edge")
+            raise ParameterError(
+                "fraction",
+                f"fraction must be in (0, 1) (got {fraction!r}); fraction is "
+                "the chordwise position from the leading edge",
+            )
         if side not in ("upper", "lower"):
             raise ParameterError("side", f"side must be one of ['upper', 'lower'] (got {side!r})")
         x_target = self.z_le + float(fraction) * (self.z_te - self.z_le)

@@ -40,9 +40,13 @@ class KuttaSolveResult(Result):
     iterations: int
 
 
-def solve_kutta_numerically(tangential_velocity, scale: float, xtol: float = 1e-14,
-                            rtol: float = 4.0 * 2.220446049250313e-16,
-                            max_bracket_doublings: int = 60) -> KuttaSolveResult:
+def solve_kutta_numerically(
+    tangential_velocity,
+    scale: float,
+    xtol: float = 1e-14,
+    rtol: float = 4.0 * 2.220446049250313e-16,
+    max_bracket_doublings: int = 60,
+) -> KuttaSolveResult:
     """Solve ``tangential_velocity(Gamma) = 0`` by Brent's method (scipy).
 
     Parameters
@@ -66,12 +70,21 @@ def solve_kutta_numerically(tangential_velocity, scale: float, xtol: float = 1e-
             break
         lo, hi = 2.0 * lo, 2.0 * hi
     else:
-        return KuttaSolveResult(math.nan, math.nan, 0, success=False, status="no_bracket",
-                                message=f"u_theta has no sign change in [{lo:g}, {hi:g}]")
-    root, info = brentq(tangential_velocity, lo, hi, xtol=xtol, rtol=rtol,
-                        full_output=True)
+        return KuttaSolveResult(
+            math.nan,
+            math.nan,
+            0,
+            success=False,
+            status="no_bracket",
+            message=f"u_theta has no sign change in [{lo:g}, {hi:g}]",
+        )
+    root, info = brentq(tangential_velocity, lo, hi, xtol=xtol, rtol=rtol, full_output=True)
     res = abs(tangential_velocity(root))
-    return KuttaSolveResult(float(root), float(res), int(info.iterations),
-                            success=bool(info.converged),
-                            status="converged" if info.converged else "not_converged",
-                            message=info.flag)
+    return KuttaSolveResult(
+        float(root),
+        float(res),
+        int(info.iterations),
+        success=bool(info.converged),
+        status="converged" if info.converged else "not_converged",
+        message=info.flag,
+    )

@@ -63,7 +63,6 @@ import casadi as ca
 import numpy as np
 
 from workbench.numeric import Complex
-
 from workbench.params import ParameterError, check_finite, check_positive
 
 from .circle_theorem import bounded_conjugate_velocity, bounded_stream_function
@@ -134,11 +133,20 @@ class FoilInStreet:
         off the surface.
     """
 
-    def __init__(self, chord: float = _SETUP.chord, thickness: float = _SETUP.thickness,
-                 U: float = _SETUP.U, spacing: float = _SETUP.spacing, rho: float = _SETUP.rho,
-                 sensors=None, *,
-                 sensor_tol: float = 1e-6, inside_tol: float = 1e-9, core_tol: float = 1e-9,
-                 trailing_edge_tol: float = 1e-7):
+    def __init__(
+        self,
+        chord: float = _SETUP.chord,
+        thickness: float = _SETUP.thickness,
+        U: float = _SETUP.U,
+        spacing: float = _SETUP.spacing,
+        rho: float = _SETUP.rho,
+        sensors=None,
+        *,
+        sensor_tol: float = 1e-6,
+        inside_tol: float = 1e-9,
+        core_tol: float = 1e-9,
+        trailing_edge_tol: float = 1e-7,
+    ):
         self.foil = JoukowskiFoil(chord=chord, thickness=thickness)
         self.street = KarmanStreet(spacing=spacing)
         self.U = check_positive("U", U, what="the freestream speed in m/s (§5.5.1)")
@@ -146,8 +154,9 @@ class FoilInStreet:
         self.sensor_tol = check_positive("sensor_tol", sensor_tol, what="a relative distance")
         self.inside_tol = check_positive("inside_tol", inside_tol, what="a relative distance")
         self.core_tol = check_positive("core_tol", core_tol, what="a relative distance")
-        self.trailing_edge_tol = check_positive("trailing_edge_tol", trailing_edge_tol,
-                                                what="a relative distance")
+        self.trailing_edge_tol = check_positive(
+            "trailing_edge_tol", trailing_edge_tol, what="a relative distance"
+        )
         if sensors is None:
             self.sensor_angles = default_sensor_angles(self.foil)
         else:
@@ -156,18 +165,27 @@ class FoilInStreet:
         gap = np.abs(np.exp(1j * self.sensor_angles) - np.exp(1j * self.foil.theta_te))
         if np.any(gap < self.trailing_edge_tol):
             i = int(np.argmin(gap))
-            raise ParameterError("sensors", f"sensors[{i}] is at the trailing-edge cusp (circle-plane "
-                                 f"distance {gap[i] * self.foil.r0:.3g} m < trailing_edge_tol * r0), where "
-                                 "the Joukowski map is singular; move the sensor off the trailing edge")
+            raise ParameterError(
+                "sensors",
+                f"sensors[{i}] is at the trailing-edge cusp (circle-plane "
+                f"distance {gap[i] * self.foil.r0:.3g} m < trailing_edge_tol * r0), where "
+                "the Joukowski map is singular; move the sensor off the trailing edge",
+            )
         zs = self.foil.circle_point(self.sensor_angles)
         self._zeta_sensors = zs.to_numpy()
         self._dzdzeta_sensors = self.foil.dz_dzeta(zs).to_numpy()
         self.sensors = self.foil.to_foil_plane(zs).to_numpy()
         self.sensors.setflags(write=False)
 
-    _CASADI_CACHE = ("_measurement", "_measurement_heave", "_measurement_jacobian",
-                     "_measurement_heave_jacobian", "_velocity", "_circulation_fn",
-                     "_dwt_dzeta_function")
+    _CASADI_CACHE = (
+        "_measurement",
+        "_measurement_heave",
+        "_measurement_jacobian",
+        "_measurement_heave_jacobian",
+        "_velocity",
+        "_circulation_fn",
+        "_dwt_dzeta_function",
+    )
 
     def __getstate__(self):
         """Pickle without the CasADi Functions (rebuilt on first use; keeps sweeps light)."""
@@ -189,8 +207,10 @@ class FoilInStreet:
         return self.n_sensors - 1
 
     def __repr__(self) -> str:
-        return (f"FoilInStreet(chord={self.chord!r}, thickness={self.thickness!r}, U={self.U!r}, "
-                f"spacing={self.spacing!r}, rho={self.rho!r}, n_sensors={self.n_sensors})")
+        return (
+            f"FoilInStreet(chord={self.chord!r}, thickness={self.thickness!r}, U={self.U!r}, "
+            f"spacing={self.spacing!r}, rho={self.rho!r}, n_sensors={self.n_sensors})"
+        )
 
     def surface(self, n: int) -> np.ndarray:
         """``n`` points on the foil contour, foil frame (see :meth:`JoukowskiFoil.surface`)."""
@@ -215,7 +235,9 @@ class FoilInStreet:
         z_v = self._primary(phi, y_v)
         zeta_te = Complex(f.zeta_te + 0.0 * z_v.re, 0.0 * z_v.re)
         uniform = uniform_flow_past_cylinder(zeta_te, f.zeta0, f.r0, self.U, alpha, y_v_dot)
-        g0 = kutta_circulation(uniform, f.r0, f.theta_te)  # = 4 pi r0 U sin(theta_TE - alpha) at rest
+        g0 = kutta_circulation(
+            uniform, f.r0, f.theta_te
+        )  # = 4 pi r0 U sin(theta_TE - alpha) at rest
         g1 = kutta_circulation(self._street_unit(zeta_te, z_v, alpha), f.r0, f.theta_te)
         return g0, g1
 
@@ -223,9 +245,12 @@ class FoilInStreet:
         """``W_T(zeta) = A + gamma B`` in the circle plane (Eqs. 5.2, 5.7, 5.9)."""
         f = self.foil
         g0, g1 = self._circulation_parts(phi, y_v, alpha, y_v_dot)
-        a_part = uniform_flow_past_cylinder(zeta, f.zeta0, f.r0, self.U, alpha, y_v_dot) \
-            + bound_vortex(zeta, f.zeta0, g0)
-        b_part = self._street_unit(zeta, self._primary(phi, y_v), alpha) + bound_vortex(zeta, f.zeta0, g1)
+        a_part = uniform_flow_past_cylinder(
+            zeta, f.zeta0, f.r0, self.U, alpha, y_v_dot
+        ) + bound_vortex(zeta, f.zeta0, g0)
+        b_part = self._street_unit(zeta, self._primary(phi, y_v), alpha) + bound_vortex(
+            zeta, f.zeta0, g1
+        )
         return a_part, b_part
 
     def _wt(self, zeta: Complex, phi, y_v, gamma, alpha, y_v_dot=0.0) -> Complex:
@@ -234,14 +259,16 @@ class FoilInStreet:
 
     def _speed_inf2(self, y_v_dot):
         """Squared speed of the oncoming flow relative to the foil, ``U^2 + y_v'^2``."""
-        return self.U ** 2 + np.asarray(y_v_dot, dtype=float) ** 2
+        return self.U**2 + np.asarray(y_v_dot, dtype=float) ** 2
 
     # ------------------------------------------------------------------ numpy API
     def _states(self, phi, y_v, gamma, alpha):
-        return (_finite_array("phi", phi, "the street phase in rad (Eq. 5.23)"),
-                _finite_array("y_v", y_v, "the cross-stream street position in m"),
-                _finite_array("gamma", gamma, "the vortex strength in m^2/s"),
-                _finite_array("alpha", alpha, "the angle of attack in rad"))
+        return (
+            _finite_array("phi", phi, "the street phase in rad (Eq. 5.23)"),
+            _finite_array("y_v", y_v, "the cross-stream street position in m"),
+            _finite_array("gamma", gamma, "the vortex strength in m^2/s"),
+            _finite_array("alpha", alpha, "the angle of attack in rad"),
+        )
 
     def circulation(self, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Kutta circulation ``Gamma_C`` (m^2/s, anticlockwise positive; Eq. 5.16 corrected).
@@ -256,30 +283,44 @@ class FoilInStreet:
 
     @staticmethod
     def _heave(y_v_dot):
-        return _finite_array("y_v_dot", y_v_dot, "the cross-stream rate of the street relative "
-                             "to the foil in m/s (minus the foil's heave velocity)")
+        return _finite_array(
+            "y_v_dot",
+            y_v_dot,
+            "the cross-stream rate of the street relative "
+            "to the foil in m/s (minus the foil's heave velocity)",
+        )
 
     def to_circle_plane(self, z):
         """Circle-plane image of foil-plane points ``z`` (complex ndarray), with the
         inside-the-foil check."""
         z = np.asarray(z, dtype=complex)
         if not np.all(np.isfinite(z)):
-            raise ParameterError("z", f"z must be finite (got {z!r}); z is a point in the foil plane, m")
+            raise ParameterError(
+                "z", f"z must be finite (got {z!r}); z is a point in the foil plane, m"
+            )
         zeta = self.foil.to_circle_plane(Complex.from_complex(z)).to_numpy()
         ratio = np.abs(zeta - self.foil.zeta0) / self.foil.r0
         inside = ratio < 1.0 - self.inside_tol
         if np.any(inside):
             i = np.unravel_index(int(np.flatnonzero(inside)[0]), inside.shape)
             raise ParameterError(
-                "z", f"z{[int(k) for k in i]} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
-                f"{float(ratio[i]):.6g}, valid range >= 1); evaluate the flow outside the foil")
+                "z",
+                f"z{[int(k) for k in i]} = {complex(z[i])!r} lies inside the foil (|zeta - zeta0|/r0 = "
+                f"{float(ratio[i]):.6g}, valid range >= 1); evaluate the flow outside the foil",
+            )
         return zeta
 
     def conjugate_velocity_circle_plane(self, zeta, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """``W_T(zeta) = u - j v`` in the circle plane (Eq. 5.9), complex ndarray."""
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
-        return self._wt(Complex.from_complex(np.asarray(zeta, dtype=complex)),
-                        phi, y_v, gamma, alpha, self._heave(y_v_dot)).to_numpy()
+        return self._wt(
+            Complex.from_complex(np.asarray(zeta, dtype=complex)),
+            phi,
+            y_v,
+            gamma,
+            alpha,
+            self._heave(y_v_dot),
+        ).to_numpy()
 
     def conjugate_velocity(self, z, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
         """Conjugate velocity ``u - j v`` at foil-plane points ``z`` (Eq. 5.13), m/s.
@@ -311,7 +352,9 @@ class FoilInStreet:
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
         y_v_dot = self._heave(y_v_dot)
         zeta = self.to_circle_plane(z)
-        zeta, phi, y_v, gamma, alpha, y_v_dot = np.broadcast_arrays(zeta, phi, y_v, gamma, alpha, y_v_dot)
+        zeta, phi, y_v, gamma, alpha, y_v_dot = np.broadcast_arrays(
+            zeta, phi, y_v, gamma, alpha, y_v_dot
+        )
         zc = Complex.from_complex(zeta)
         wt = self._wt(zc, phi, y_v, gamma, alpha, y_v_dot)
         dz = self.foil.dz_dzeta(zc)
@@ -320,8 +363,9 @@ class FoilInStreet:
         at_te = np.abs(zeta - self.foil.zeta_te) < self.trailing_edge_tol * self.foil.r0
         if np.any(at_te):
             w = np.array(w, dtype=complex)
-            w[at_te] = self._trailing_edge_limit(phi[at_te], y_v[at_te], gamma[at_te], alpha[at_te],
-                                                 y_v_dot[at_te])
+            w[at_te] = self._trailing_edge_limit(
+                phi[at_te], y_v[at_te], gamma[at_te], alpha[at_te], y_v_dot[at_te]
+            )
         return self._flag_cores(w, zeta, phi, y_v, alpha)
 
     def _flag_cores(self, w, zeta, phi, y_v, alpha):
@@ -332,16 +376,25 @@ class FoilInStreet:
         if np.any(bad):
             w = np.array(w, dtype=complex)
             w[bad] = complex(np.nan, np.nan)
-            warnings.warn(f"{int(np.count_nonzero(bad))} evaluation point(s) lie on a vortex core; "
-                          "their velocity is NaN", VortexCoreWarning, stacklevel=3)
+            warnings.warn(
+                f"{int(np.count_nonzero(bad))} evaluation point(s) lie on a vortex core; "
+                "their velocity is NaN",
+                VortexCoreWarning,
+                stacklevel=3,
+            )
         return w
 
     def _trailing_edge_limit(self, phi, y_v, gamma, alpha, y_v_dot):
         """``W(z_TE) = W_T'(c) / z''(c)``, ``z''(c) = 2/c`` (L'Hôpital; Kutta makes W_T(c) = 0)."""
-        out = self._dwt_dzeta_function(zeta_re=self.foil.zeta_te, zeta_im=0.0,
-                                       phi=phi.reshape(1, -1), y_v=y_v.reshape(1, -1),
-                                       gamma=gamma.reshape(1, -1), alpha=alpha.reshape(1, -1),
-                                       y_v_dot=y_v_dot.reshape(1, -1))
+        out = self._dwt_dzeta_function(
+            zeta_re=self.foil.zeta_te,
+            zeta_im=0.0,
+            phi=phi.reshape(1, -1),
+            y_v=y_v.reshape(1, -1),
+            gamma=gamma.reshape(1, -1),
+            alpha=alpha.reshape(1, -1),
+            y_v_dot=y_v_dot.reshape(1, -1),
+        )
         dw = np.asarray(out["dW_re"]).ravel() + 1j * np.asarray(out["dW_im"]).ravel()
         return dw * self.foil.c / 2.0
 
@@ -369,8 +422,9 @@ class FoilInStreet:
         Kutta circulation) makes the coefficients non-finite: they are set to
         NaN and a :class:`VortexCoreWarning` is issued.
         """
-        phi, y_v, alpha, y_v_dot = (np.asarray(x, dtype=float)[..., None]
-                                    for x in (phi, y_v, alpha, y_v_dot))
+        phi, y_v, alpha, y_v_dot = (
+            np.asarray(x, dtype=float)[..., None] for x in (phi, y_v, alpha, y_v_dot)
+        )
         zeta = Complex.from_complex(self._zeta_sensors)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             a_part, b_part = self._parts(zeta, phi, y_v, alpha, y_v_dot)
@@ -379,8 +433,12 @@ class FoilInStreet:
         finite = np.isfinite(coef[0]) & np.isfinite(coef[1]) & np.isfinite(coef[2])
         if not np.all(finite):
             coef = [np.where(finite, c, np.nan) for c in coef]
-            warnings.warn(f"{int(np.count_nonzero(~finite))} sensor evaluation(s) on a vortex core; "
-                          "their pressures are NaN", VortexCoreWarning, stacklevel=3)
+            warnings.warn(
+                f"{int(np.count_nonzero(~finite))} sensor evaluation(s) on a vortex core; "
+                "their pressures are NaN",
+                VortexCoreWarning,
+                stacklevel=3,
+            )
         return coef
 
     def pressure_differences(self, phi, y_v, gamma, alpha, *, y_v_dot=0.0):
@@ -417,13 +475,18 @@ class FoilInStreet:
         phi, y_v, gamma, alpha = self._states(phi, y_v, gamma, alpha)
         y_v_dot = self._heave(y_v_dot)
         if y_v_dot.ndim != 0:
-            raise ParameterError("y_v_dot", f"y_v_dot must be a scalar for a grid evaluation "
-                                 f"(got shape {y_v_dot.shape})", y_v_dot)
+            raise ParameterError(
+                "y_v_dot",
+                f"y_v_dot must be a scalar for a grid evaluation (got shape {y_v_dot.shape})",
+                y_v_dot,
+            )
         for name, ax in (("phi", phi), ("y_v", y_v), ("gamma", gamma)):
             if ax.ndim != 1:
                 raise ParameterError(name, f"{name} must be a 1-D grid axis (got shape {ax.shape})")
         if alpha.ndim != 0:
-            raise ParameterError("alpha", f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})")
+            raise ParameterError(
+                "alpha", f"alpha must be a scalar for a grid evaluation (got shape {alpha.shape})"
+            )
         c0, c1, c2 = self._sensor_coefficients(phi[:, None], y_v[None, :], alpha, y_v_dot)
         return differences_on_gamma_axis(c0, c1, c2, gamma, self.rho)
 
@@ -442,8 +505,9 @@ class FoilInStreet:
         w_inf = Complex(self.U, -y_v_dot) * rot
         gam_c = self.circulation(phi, y_v, gamma, alpha, y_v_dot=y_v_dot)
         z_v = self._primary(phi, y_v)
-        psi_cyl = (w_inf * rel + (f.r0 ** 2) * w_inf.conj() / rel).im \
-            - gam_c / (2.0 * math.pi) * np.log(rel.abs() / f.r0)
+        psi_cyl = (w_inf * rel + (f.r0**2) * w_inf.conj() / rel).im - gam_c / (
+            2.0 * math.pi
+        ) * np.log(rel.abs() / f.r0)
 
         def psi_street(q):
             return self.street.stream_function(q * rot, z_v, gamma)
@@ -467,7 +531,9 @@ class FoilInStreet:
         z_v = complex(self.street.x_v(float(phi)), float(y_v))
         s, sign = self.street.vortices(z_v, n_periods)
         zeta = s * np.exp(1j * float(alpha))
-        with np.errstate(divide="ignore", invalid="ignore"):  # a vortex at zeta = 0 is inside anyway
+        with np.errstate(
+            divide="ignore", invalid="ignore"
+        ):  # a vortex at zeta = 0 is inside anyway
             z = self.foil.to_foil_plane(Complex.from_complex(zeta)).to_numpy()
         z = np.where(np.abs(zeta - self.foil.zeta0) < self.foil.r0, complex(np.nan, np.nan), z)
         return zeta, z, sign
@@ -488,9 +554,13 @@ class FoilInStreet:
         zr, zi, phi, y_v, gamma, alpha, y_dot = (ca.SX.sym(n) for n in names)
         w = self._wt(Complex(zr, zi), phi, y_v, gamma, alpha, y_dot)
         # analytic in zeta: dW/dzeta = dW/d(Re zeta)
-        return ca.Function("dWT_dzeta", [zr, zi, phi, y_v, gamma, alpha, y_dot],
-                           [ca.jacobian(w.re, zr), ca.jacobian(w.im, zr)], list(names),
-                           ["dW_re", "dW_im"])
+        return ca.Function(
+            "dWT_dzeta",
+            [zr, zi, phi, y_v, gamma, alpha, y_dot],
+            [ca.jacobian(w.re, zr), ca.jacobian(w.im, zr)],
+            list(names),
+            ["dW_re", "dW_im"],
+        )
 
     def _build_measurement(self, heave: bool) -> ca.Function:
         x = ca.SX.sym("x", 3)
@@ -499,12 +569,17 @@ class FoilInStreet:
         phi, y_v, gamma = x[0], x[1], x[2]
         speeds2 = []
         for zeta_i, dz_i in zip(self._zeta_sensors, self._dzdzeta_sensors):
-            w = self._wt(Complex(float(zeta_i.real), float(zeta_i.imag)), phi, y_v, gamma, alpha, y_dot)
+            w = self._wt(
+                Complex(float(zeta_i.real), float(zeta_i.imag)), phi, y_v, gamma, alpha, y_dot
+            )
             speeds2.append(w.abs2() / abs(dz_i) ** 2)
-        dp = ca.vertcat(*[0.5 * self.rho * (speeds2[k + 1] - speeds2[k])
-                          for k in range(self.n_sensors - 1)])
+        dp = ca.vertcat(
+            *[0.5 * self.rho * (speeds2[k + 1] - speeds2[k]) for k in range(self.n_sensors - 1)]
+        )
         if heave:
-            return ca.Function("H_heave", [x, alpha, y_dot], [dp], ["x", "alpha", "y_v_dot"], ["dp"])
+            return ca.Function(
+                "H_heave", [x, alpha, y_dot], [dp], ["x", "alpha", "y_v_dot"], ["dp"]
+            )
         return ca.Function("H", [x, alpha], [dp], ["x", "alpha"], ["dp"])
 
     @cached_property
@@ -531,11 +606,17 @@ class FoilInStreet:
         if heave:
             y_dot = ca.SX.sym("y_v_dot")
             dp = self._measurement_heave(x=x, alpha=alpha, y_v_dot=y_dot)["dp"]
-            return ca.Function("H_heave_jac", [x, alpha, y_dot], [dp, ca.jacobian(dp, x)],
-                               ["x", "alpha", "y_v_dot"], ["dp", "dp_dx"])
+            return ca.Function(
+                "H_heave_jac",
+                [x, alpha, y_dot],
+                [dp, ca.jacobian(dp, x)],
+                ["x", "alpha", "y_v_dot"],
+                ["dp", "dp_dx"],
+            )
         dp = self._measurement(x=x, alpha=alpha)["dp"]
-        return ca.Function("H_jac", [x, alpha], [dp, ca.jacobian(dp, x)],
-                           ["x", "alpha"], ["dp", "dp_dx"])
+        return ca.Function(
+            "H_jac", [x, alpha], [dp, ca.jacobian(dp, x)], ["x", "alpha"], ["dp", "dp_dx"]
+        )
 
     @cached_property
     def _measurement_jacobian(self) -> ca.Function:
@@ -558,8 +639,9 @@ class FoilInStreet:
         zr, zi, phi, y_v, gamma, alpha = (ca.SX.sym(n) for n in names)
         zeta = self.foil.to_circle_plane(Complex(zr, zi))
         w = self._wt(zeta, phi, y_v, gamma, alpha) / self.foil.dz_dzeta(zeta)
-        return ca.Function("W", [zr, zi, phi, y_v, gamma, alpha], [w.re, -w.im],
-                           list(names), ["u", "v"])
+        return ca.Function(
+            "W", [zr, zi, phi, y_v, gamma, alpha], [w.re, -w.im], list(names), ["u", "v"]
+        )
 
     def conjugate_velocity_function(self) -> ca.Function:
         """CasADi ``W: (z_re, z_im, phi, y_v, gamma, alpha) -> (u, v)`` at a foil-plane point.

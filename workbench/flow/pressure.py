@@ -49,8 +49,8 @@ def differences_on_gamma_axis(c0, c1, c2, gamma: np.ndarray, rho: float) -> np.n
         differenced once, then expanded in ``gamma`` with one batched matrix
         product ``[1, g, g^2] @ D``.
     """
-    coef = np.stack(np.broadcast_arrays(c0, c1, c2), axis=-2)    # (..., 3, n_s)
-    diff = (0.5 * rho) * (coef[..., 1:] - coef[..., :-1])          # (..., 3, n_p)
+    coef = np.stack(np.broadcast_arrays(c0, c1, c2), axis=-2)  # (..., 3, n_s)
+    diff = (0.5 * rho) * (coef[..., 1:] - coef[..., :-1])  # (..., 3, n_p)
     powers = np.stack([np.ones_like(gamma), gamma, gamma * gamma], axis=1)  # (m_g, 3)
     lead = diff.shape[:-2]
     out = np.matmul(powers, diff.reshape((-1,) + diff.shape[-2:]))  # (N, m_g, n_p)

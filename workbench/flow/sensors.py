@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from workbench.params import ParameterError
+
 from .joukowski import JoukowskiFoil
 
 __all__ = ["DEFAULT_LAYOUT", "default_sensor_angles", "sensor_angles_from_positions"]
@@ -56,12 +57,17 @@ def sensor_angles_from_positions(foil: JoukowskiFoil, sensors, tol: float) -> np
     if arr.ndim == 2 and arr.shape[1] == 2 and not np.iscomplexobj(arr):
         arr = arr[:, 0] + 1j * arr[:, 1]
     if arr.ndim != 1 or arr.size < 2:
-        raise ParameterError("sensors", f"sensors must be a sequence of at least 2 complex positions or an "
-                             f"(n, 2) array of (x, y) in m (got shape {np.shape(sensors)})")
+        raise ParameterError(
+            "sensors",
+            f"sensors must be a sequence of at least 2 complex positions or an "
+            f"(n, 2) array of (x, y) in m (got shape {np.shape(sensors)})",
+        )
     try:
         z = arr.astype(complex)
     except (TypeError, ValueError):
-        raise ParameterError("sensors", f"sensors must be numeric positions in m (got {sensors!r})") from None
+        raise ParameterError(
+            "sensors", f"sensors must be numeric positions in m (got {sensors!r})"
+        ) from None
     if not np.all(np.isfinite(z)):
         raise ParameterError("sensors", f"sensors must be finite (got {z!r})")
     from workbench.numeric import Complex
@@ -72,7 +78,9 @@ def sensor_angles_from_positions(foil: JoukowskiFoil, sensors, tol: float) -> np
     if np.any(off):
         i = int(np.flatnonzero(off)[0])
         raise ParameterError(
-            "sensors", f"sensors[{i}] = {z[i]!r} is not on the foil surface (|zeta - zeta0|/r0 = {ratio[i]:.9g}, "
+            "sensors",
+            f"sensors[{i}] = {z[i]!r} is not on the foil surface (|zeta - zeta0|/r0 = {ratio[i]:.9g}, "
             f"valid range 1 ± {tol:g}); place sensors with FoilInStreet.surface() or "
-            "JoukowskiFoil.surface_angle_at_chord_fraction()")
+            "JoukowskiFoil.surface_angle_at_chord_fraction()",
+        )
     return np.angle(zeta - foil.zeta0)

@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.numeric import Complex
-
 from workbench.params import check_positive
 
 __all__ = ["KarmanStreet", "VON_KARMAN_RATIO"]
@@ -91,7 +90,11 @@ class KarmanStreet:
         """``Im F_A(s) = -gamma/(2 pi) [log|sin(pi q/a)| - log|sin(pi (q-d)/a)|]``."""
         k = math.pi / self.spacing
         q = s - z_v
-        return -gamma / (2.0 * math.pi) * ((q * k).log_abs_sin() - ((q - self.offset) * k).log_abs_sin())
+        return (
+            -gamma
+            / (2.0 * math.pi)
+            * ((q * k).log_abs_sin() - ((q - self.offset) * k).log_abs_sin())
+        )
 
     def vortices(self, z_v: complex, n_periods: int = 2):
         """Street-frame positions and circulations of the vortices with ``|N| <= n_periods``.

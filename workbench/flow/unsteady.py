@@ -32,8 +32,9 @@ from .model import FoilInStreet
 __all__ = ["sensor_potential_differences", "unsteady_pressure_differences"]
 
 
-def sensor_potential_differences(model: FoilInStreet, phi, y_v, gamma, alpha,
-                                 n_nodes: int = 64) -> np.ndarray:
+def sensor_potential_differences(
+    model: FoilInStreet, phi, y_v, gamma, alpha, n_nodes: int = 64
+) -> np.ndarray:
     """``Phi(z_k) - Phi(z_{k+1})`` along the surface, m^2/s, shape ``broadcast + (n_p,)``.
 
     Parameters
@@ -47,19 +48,31 @@ def sensor_potential_differences(model: FoilInStreet, phi, y_v, gamma, alpha,
     th = np.mod(np.asarray(model.sensor_angles), 2.0 * np.pi)  # arcs never cross theta_TE = 0
     lo, hi = th[:-1], th[1:]
     half = 0.5 * (hi - lo)
-    nodes = 0.5 * (hi + lo)[:, None] + half[:, None] * x[None, :]        # (n_p, n_nodes)
+    nodes = 0.5 * (hi + lo)[:, None] + half[:, None] * x[None, :]  # (n_p, n_nodes)
     f = model.foil
     zeta = f.zeta0 + f.r0 * np.exp(1j * nodes)
     dzeta = 1j * f.r0 * np.exp(1j * nodes)
-    phi, y_v, gamma, alpha = (np.asarray(v, dtype=float)[..., None, None] for v in (phi, y_v, gamma, alpha))
+    phi, y_v, gamma, alpha = (
+        np.asarray(v, dtype=float)[..., None, None] for v in (phi, y_v, gamma, alpha)
+    )
     w = model.conjugate_velocity_circle_plane(zeta, phi, y_v, gamma, alpha)
-    integral = np.sum((w * dzeta).real * wts, axis=-1) * half             # int_lo^hi Re(W dzeta)
+    integral = np.sum((w * dzeta).real * wts, axis=-1) * half  # int_lo^hi Re(W dzeta)
     return -integral
 
 
-def unsteady_pressure_differences(model: FoilInStreet, phi, y_v, gamma, alpha, *, phi_dot: float,
-                                  y_v_dot=0.0, n_nodes: int = 64, dphi: float = 1e-5,
-                                  dy: float = 1e-6) -> np.ndarray:
+def unsteady_pressure_differences(
+    model: FoilInStreet,
+    phi,
+    y_v,
+    gamma,
+    alpha,
+    *,
+    phi_dot: float,
+    y_v_dot=0.0,
+    n_nodes: int = 64,
+    dphi: float = 1e-5,
+    dy: float = 1e-6,
+) -> np.ndarray:
     """Neglected ``-rho d/dt [Phi(z_k) - Phi(z_{k+1})]``, Pa, shape ``broadcast + (n_p,)``.
 
     Parameters
@@ -73,9 +86,11 @@ def unsteady_pressure_differences(model: FoilInStreet, phi, y_v, gamma, alpha, *
     dphi, dy : float
         Central-difference steps in ``phi`` (rad) and ``y_v`` (m).
     """
+
     def dpot(dp_, dy_):
-        return sensor_potential_differences(model, np.asarray(phi) + dp_, np.asarray(y_v) + dy_,
-                                            gamma, alpha, n_nodes)
+        return sensor_potential_differences(
+            model, np.asarray(phi) + dp_, np.asarray(y_v) + dy_, gamma, alpha, n_nodes
+        )
 
     d_dphi = (dpot(dphi, 0.0) - dpot(-dphi, 0.0)) / (2.0 * dphi)
     d_dy = (dpot(0.0, dy) - dpot(0.0, -dy)) / (2.0 * dy)

@@ -15,6 +15,7 @@ Defaults: ``K_tau = 0.01 N m/A``, ``K_e = 0.01 V s``, ``K_g = 20.4`` (§4.3.1);
 reproduces the stated ``C1 = 0.05 N m/V`` and ``C2 = 0.01 N m s``;
 ``V_max = 11.1 V``, the LiPo battery of §4.3.2.
 """
+
 from __future__ import annotations
 
 import functools
@@ -78,8 +79,12 @@ class DCMotorParams:
 
     def pwm_from_torque(self, u, psi_dot):
         """Unsaturated, real-valued PWM for a desired torque (Eq. 4.43)."""
-        return (PWM_MAX * self.R / (self.K_tau * self.K_g * self.V_max)
-                * (np.asarray(u) + self.C2 * np.asarray(psi_dot)))
+        return (
+            PWM_MAX
+            * self.R
+            / (self.K_tau * self.K_g * self.V_max)
+            * (np.asarray(u) + self.C2 * np.asarray(psi_dot))
+        )
 
     def pwm_command(self, u, psi_dot) -> tuple[np.ndarray, np.ndarray]:
         """The integer command the driver receives and whether it saturated.
@@ -99,5 +104,10 @@ class DCMotorParams:
 def motor_torque_function() -> ca.Function:
     """``dc_motor_torque(V, psi_dot, C1, C2) -> (u)``: Eq. 4.41 for use inside ODEs."""
     V, psi_dot, C1, C2 = (ca.SX.sym(n) for n in ("V", "psi_dot", "C1", "C2"))
-    return ca.Function("dc_motor_torque", [V, psi_dot, C1, C2], [C1 * V - C2 * psi_dot],
-                       ["V", "psi_dot", "C1", "C2"], ["u"])
+    return ca.Function(
+        "dc_motor_torque",
+        [V, psi_dot, C1, C2],
+        [C1 * V - C2 * psi_dot],
+        ["V", "psi_dot", "C1", "C2"],
+        ["u"],
+    )

@@ -43,16 +43,26 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.params import ParameterError, check_nonnegative, check_positive, to_dict
-from workbench.results import Result, data_field
 from workbench.flow.setup import StreetSetup
 from workbench.flow.street import VON_KARMAN_RATIO
+from workbench.params import ParameterError, check_nonnegative, check_positive, to_dict
+from workbench.results import Result, data_field
 
 __all__ = [
-    "FoilDynamicsParams", "SinusoidalReference", "optimal_observability_reference",
-    "karman_gait_reference", "lift", "phase_rate", "cross_stream_acceleration",
-    "feedback_linearising_alpha", "dynamics_function", "ClosedLoopResult",
-    "simulate_closed_loop", "max_trackable_damping", "TRACKABLE_DAMPING", "cross_stream_step",
+    "FoilDynamicsParams",
+    "SinusoidalReference",
+    "optimal_observability_reference",
+    "karman_gait_reference",
+    "lift",
+    "phase_rate",
+    "cross_stream_acceleration",
+    "feedback_linearising_alpha",
+    "dynamics_function",
+    "ClosedLoopResult",
+    "simulate_closed_loop",
+    "max_trackable_damping",
+    "TRACKABLE_DAMPING",
+    "cross_stream_step",
     "SATURATION_RTOL",
 ]
 
@@ -120,8 +130,11 @@ class FoilDynamicsParams:
         check_positive("k_d", self.k_d, what="the derivative gain in 1/s (Eq. 5.27)")
         x = check_positive("alpha_max", self.alpha_max, what="the angle-of-attack limit in rad")
         if x > math.pi / 2:
-            raise ParameterError("alpha_max", f"alpha_max must be in (0, pi/2] (got {self.alpha_max!r}); "
-                                 "alpha_max is the angle-of-attack limit in rad")
+            raise ParameterError(
+                "alpha_max",
+                f"alpha_max must be in (0, pi/2] (got {self.alpha_max!r}); "
+                "alpha_max is the angle-of-attack limit in rad",
+            )
 
     @property
     def h(self) -> float:
@@ -131,7 +144,7 @@ class FoilDynamicsParams:
     @property
     def lift_slope(self) -> float:
         """``dL/dalpha = rho pi U^2 S``, N/rad (Eq. 5.24)."""
-        return self.rho * math.pi * self.U ** 2 * self.S
+        return self.rho * math.pi * self.U**2 * self.S
 
     def to_dict(self) -> dict:
         return to_dict(self)
@@ -160,7 +173,7 @@ class SinusoidalReference:
 
     def acceleration(self, phi, phi_dot):
         """``d^2 y_ref / dt^2`` for constant ``phi_dot``."""
-        return -self.amplitude * np.cos(phi + self.phase) * phi_dot ** 2
+        return -self.amplitude * np.cos(phi + self.phase) * phi_dot**2
 
 
 def optimal_observability_reference(h: float) -> SinusoidalReference:
@@ -193,8 +206,9 @@ def feedback_linearising_alpha(phi, y_v, y_dot, ref: SinusoidalReference, p: Foi
     w = phase_rate(p)
     e1 = y_v - ref.value(phi)
     e2 = y_dot - ref.rate(phi, w)
-    return -(p.m / p.lift_slope) * (ref.acceleration(phi, w) + (p.b / p.m) * y_dot
-                                    - p.k_p * e1 - p.k_d * e2)
+    return -(p.m / p.lift_slope) * (
+        ref.acceleration(phi, w) + (p.b / p.m) * y_dot - p.k_p * e1 - p.k_d * e2
+    )
 
 
 @lru_cache(maxsize=32)
@@ -226,11 +240,11 @@ class ClosedLoopResult(Result):
     """
 
     t: np.ndarray = data_field()
-    phi: np.ndarray = data_field()          # unwrapped phase, rad
+    phi: np.ndarray = data_field()  # unwrapped phase, rad
     y_v: np.ndarray = data_field()
     y_dot: np.ndarray = data_field()
     gamma: np.ndarray = data_field()
-    alpha: np.ndarray = data_field()        # applied (saturated) angle of attack, rad
+    alpha: np.ndarray = data_field()  # applied (saturated) angle of attack, rad
     alpha_command: np.ndarray = data_field()  # Eq. 5.27 before saturation, rad
     y_ref: np.ndarray = data_field()
     reference: SinusoidalReference = data_field()
@@ -266,8 +280,12 @@ class ClosedLoopResult(Result):
 
     def to_dict(self) -> dict:
         """The base summary plus the tail error, the reference's name and the parameters."""
-        return {**super().to_dict(), "tail_rms_error": self.tail_rms_error(),
-                "reference": self.reference.name, "params": self.params.to_dict()}
+        return {
+            **super().to_dict(),
+            "tail_rms_error": self.tail_rms_error(),
+            "reference": self.reference.name,
+            "params": self.params.to_dict(),
+        }
 
 
 def cross_stream_step(y, v, alpha, dt, p: FoilDynamicsParams):
@@ -290,10 +308,18 @@ def cross_stream_step(y, v, alpha, dt, p: FoilDynamicsParams):
 _zoh_step = cross_stream_step
 
 
-def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_final: float = 35.0,
-                         x0=(0.0, 0.0, 0.0, 0.0605), control_period: float = 0.05,
-                         control_start: float = 0.0, output_period: float = 0.05,
-                         rtol: float = 1e-10, atol: float = 1e-12) -> ClosedLoopResult:
+def simulate_closed_loop(
+    p: FoilDynamicsParams,
+    ref: SinusoidalReference,
+    *,
+    t_final: float = 35.0,
+    x0=(0.0, 0.0, 0.0, 0.0605),
+    control_period: float = 0.05,
+    control_start: float = 0.0,
+    output_period: float = 0.05,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+) -> ClosedLoopResult:
     """Track ``ref`` with Eq. 5.27 on the true state, ``|alpha| <= alpha_max``.
 
     Parameters
@@ -315,18 +341,28 @@ def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_f
         CVODES tolerances (continuous feedback only).
     """
     t_final = check_positive("t_final", t_final, what="the simulated duration in s")
-    control_period = check_nonnegative("control_period", control_period,
-                                       what="the controller period in s")
-    control_start = check_nonnegative("control_start", control_start,
-                                      what="the controller start time in s")
+    control_period = check_nonnegative(
+        "control_period", control_period, what="the controller period in s"
+    )
+    control_start = check_nonnegative(
+        "control_start", control_start, what="the controller start time in s"
+    )
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (4,) or not np.all(np.isfinite(x0)):
-        raise ParameterError("x0", f"x0 must be 4 finite numbers (phi, y_v, y_v_dot, gamma) (got {x0!r})")
+        raise ParameterError(
+            "x0", f"x0 must be 4 finite numbers (phi, y_v, y_v_dot, gamma) (got {x0!r})"
+        )
     if control_period == 0.0:
-        return _simulate_continuous(p, ref, t_final, x0, control_start,
-                                    check_positive("output_period", output_period,
-                                                   what="a sampling period in s"),
-                                    rtol, atol)
+        return _simulate_continuous(
+            p,
+            ref,
+            t_final,
+            x0,
+            control_start,
+            check_positive("output_period", output_period, what="a sampling period in s"),
+            rtol,
+            atol,
+        )
     n = int(math.ceil(t_final / control_period - 1e-12))
     t = control_period * np.arange(n + 1)
     w = phase_rate(p)
@@ -342,9 +378,20 @@ def simulate_closed_loop(p: FoilDynamicsParams, ref: SinusoidalReference, *, t_f
             a_k = min(max(cmd[k], -p.alpha_max), p.alpha_max)
             y[k + 1], v[k + 1] = cross_stream_step(y[k], v[k], a_k, control_period, p)
     applied = np.clip(cmd, -p.alpha_max, p.alpha_max)
-    return ClosedLoopResult(t, phi, y, v, np.full(n + 1, x0[3]), applied, cmd, ref.value(phi),
-                            ref, p, status="completed",
-                            message=f"{n} controller steps of {control_period:g} s")
+    return ClosedLoopResult(
+        t,
+        phi,
+        y,
+        v,
+        np.full(n + 1, x0[3]),
+        applied,
+        cmd,
+        ref.value(phi),
+        ref,
+        p,
+        status="completed",
+        message=f"{n} controller steps of {control_period:g} s",
+    )
 
 
 def _simulate_continuous(p, ref, t_final, x0, control_start, output_period, rtol, atol):
@@ -353,7 +400,7 @@ def _simulate_continuous(p, ref, t_final, x0, control_start, output_period, rtol
     w = phase_rate(p)
     e1 = x[1] - (ref.amplitude * ca.cos(x[0] + ref.phase) + ref.offset)
     e2 = x[2] + ref.amplitude * ca.sin(x[0] + ref.phase) * w
-    ydd_ref = -ref.amplitude * ca.cos(x[0] + ref.phase) * w ** 2
+    ydd_ref = -ref.amplitude * ca.cos(x[0] + ref.phase) * w**2
     cmd = -(p.m / p.lift_slope) * (ydd_ref + (p.b / p.m) * x[2] - p.k_p * e1 - p.k_d * e2)
     cmd = ca.if_else(tt >= control_start, cmd, 0.0)
     alpha = ca.fmin(ca.fmax(cmd, -p.alpha_max), p.alpha_max)
@@ -361,16 +408,46 @@ def _simulate_continuous(p, ref, t_final, x0, control_start, output_period, rtol
     n = int(math.ceil(t_final / output_period - 1e-12))
     grid = output_period * np.arange(n + 1)
     try:
-        F = ca.integrator("closed_loop", "cvodes", {"x": x, "t": tt, "ode": ode}, 0.0, grid[1:],
-                          {"abstol": atol, "reltol": rtol})
+        F = ca.integrator(
+            "closed_loop",
+            "cvodes",
+            {"x": x, "t": tt, "ode": ode},
+            0.0,
+            grid[1:],
+            {"abstol": atol, "reltol": rtol},
+        )
         xs = np.asarray(F(x0=x0)["xf"])
     except RuntimeError as exc:  # CVODES failure: report, do not return numbers
         nan = np.full(n + 1, np.nan)
-        return ClosedLoopResult(grid, nan, nan, nan, nan, nan, nan, nan, ref, p, success=False,
-                                status="integrator_failed", message=str(exc))
+        return ClosedLoopResult(
+            grid,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            nan,
+            ref,
+            p,
+            success=False,
+            status="integrator_failed",
+            message=str(exc),
+        )
     xs = np.column_stack([x0, xs])
     law = ca.Function("law", [x, tt], [cmd], ["x", "t"], ["alpha_command"])
     cmd_v = np.asarray(law(x=xs, t=grid[None, :])["alpha_command"]).ravel()
-    return ClosedLoopResult(grid, xs[0], xs[1], xs[2], xs[3],
-                            np.clip(cmd_v, -p.alpha_max, p.alpha_max), cmd_v, ref.value(xs[0]),
-                            ref, p, status="completed", message="CVODES, continuous feedback")
+    return ClosedLoopResult(
+        grid,
+        xs[0],
+        xs[1],
+        xs[2],
+        xs[3],
+        np.clip(cmd_v, -p.alpha_max, p.alpha_max),
+        cmd_v,
+        ref.value(xs[0]),
+        ref,
+        p,
+        status="completed",
+        message="CVODES, continuous feedback",
+    )

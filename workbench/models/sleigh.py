@@ -45,6 +45,7 @@ pendulum with nonlinear damping Eq. 4.12, ``theta'' = -a omega^3 + K1 omega
 All CasADi Functions are built once per process (``functools.lru_cache``),
 take numeric parameter vectors and are called by keyword.
 """
+
 from __future__ import annotations
 
 import functools
@@ -142,8 +143,11 @@ class SleighParams:
         check_nonnegative("zeta_r", self.zeta_r, what="the rotational drag in N m s, §4.1.1")
         check_nonnegative("zeta_m", self.zeta_m, what="the motor drag in N m s, §4.1.1")
         if not isinstance(self.lateral_drag, bool):
-            raise ParameterError("lateral_drag", f"lateral_drag must be true or false "
-                                 f"(got {self.lateral_drag!r})", self.lateral_drag)
+            raise ParameterError(
+                "lateral_drag",
+                f"lateral_drag must be true or false (got {self.lateral_drag!r})",
+                self.lateral_drag,
+            )
 
     # -- derived quantities -------------------------------------------------
     @property
@@ -163,13 +167,15 @@ class SleighParams:
 
     def closed_loop_vector(self) -> np.ndarray:
         """Parameter vector ``p`` in the order :data:`CLOSED_LOOP_PARAMS`."""
-        return np.array([self.m, self.J, self.l, self.d, self.K1, self.K2,
-                         self.zeta_r, self.zeta_lat])
+        return np.array(
+            [self.m, self.J, self.l, self.d, self.K1, self.K2, self.zeta_r, self.zeta_lat]
+        )
 
     def full_vector(self) -> np.ndarray:
         """Parameter vector ``p`` in the order :data:`FULL_PARAMS`."""
-        return np.array([self.m, self.J, self.J_d, self.l, self.d, self.zeta_r,
-                         self.zeta_m, self.zeta_lat])
+        return np.array(
+            [self.m, self.J, self.J_d, self.l, self.d, self.zeta_r, self.zeta_m, self.zeta_lat]
+        )
 
     def full_closed_loop_vector(self) -> np.ndarray:
         """Parameter vector in the order :data:`FULL_CLOSED_LOOP_PARAMS`."""
@@ -208,8 +214,7 @@ class SleighParams:
             return math.acos(1.0 - q) if q <= 2.0 else math.nan
         if form == "sqrt":
             return math.sqrt(2.0 * q)
-        raise ParameterError("form", f"form must be one of ['arccos', 'sqrt'] (got {form!r})",
-                             form)
+        raise ParameterError("form", f"form must be one of ['arccos', 'sqrt'] (got {form!r})", form)
 
     def theory_guess(self) -> np.ndarray:
         """A point near the cycle ``(v, gamma, omega) = (v_bar, max eps, 0)``."""
@@ -246,11 +251,20 @@ def closed_loop_function() -> ca.Function:
     b = q["J"] + q["m"] * q["l"] ** 2
     c_rot = (q["zeta_lat"] * q["l"] ** 2 + q["zeta_r"]) / b
     vdot = q["l"] * omega**2 - q["d"] * v
-    omegadot = (-(q["m"] * q["l"] / b) * v * omega + q["K1"] * omega
-                - q["K2"] * ca.sin(gamma - gamma_d) + mu - c_rot * omega)
-    return ca.Function("sleigh_closed_loop", [x, p, gamma_d, mu],
-                       [ca.vertcat(vdot, omega, omegadot)],
-                       ["x", "p", "gamma_d", "mu"], ["xdot"])
+    omegadot = (
+        -(q["m"] * q["l"] / b) * v * omega
+        + q["K1"] * omega
+        - q["K2"] * ca.sin(gamma - gamma_d)
+        + mu
+        - c_rot * omega
+    )
+    return ca.Function(
+        "sleigh_closed_loop",
+        [x, p, gamma_d, mu],
+        [ca.vertcat(vdot, omega, omegadot)],
+        ["x", "p", "gamma_d", "mu"],
+        ["xdot"],
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -284,12 +298,20 @@ def full_model_function() -> ca.Function:
     xdot = v * ca.cos(gamma) - q["l"] * omega * ca.sin(gamma)
     ydot = v * ca.sin(gamma) + q["l"] * omega * ca.cos(gamma)
     vdot = q["l"] * omega**2 - q["d"] * v
-    omegadot = (q["zeta_m"] * psi_dot - (q["zeta_lat"] * q["l"] ** 2 + q["zeta_r"]) * omega
-                - q["m"] * q["l"] * v * omega - tau) / b
+    omegadot = (
+        q["zeta_m"] * psi_dot
+        - (q["zeta_lat"] * q["l"] ** 2 + q["zeta_r"]) * omega
+        - q["m"] * q["l"] * v * omega
+        - tau
+    ) / b
     psi_ddot = -omegadot + (tau - q["zeta_m"] * psi_dot) / q["J_d"]
-    return ca.Function("sleigh_full", [s, p, tau],
-                       [ca.vertcat(xdot, ydot, omega, vdot, omegadot, psi_ddot)],
-                       ["x", "p", "tau"], ["xdot"])
+    return ca.Function(
+        "sleigh_full",
+        [s, p, tau],
+        [ca.vertcat(xdot, ydot, omega, vdot, omegadot, psi_ddot)],
+        ["x", "p", "tau"],
+        ["xdot"],
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -299,11 +321,17 @@ def control_torque_function() -> ca.Function:
     ``sleigh_control(omega, gamma, gamma_d, mu, b, K1, K2) -> (u)`` with
     ``u = b (-K1 omega + K2 sin(gamma - gamma_d) - mu)`` [N m].
     """
-    omega, gamma, gamma_d, mu, b, K1, K2 = (ca.SX.sym(n) for n in
-                                             ("omega", "gamma", "gamma_d", "mu", "b", "K1", "K2"))
+    omega, gamma, gamma_d, mu, b, K1, K2 = (
+        ca.SX.sym(n) for n in ("omega", "gamma", "gamma_d", "mu", "b", "K1", "K2")
+    )
     u = b * (-K1 * omega + K2 * ca.sin(gamma - gamma_d) - mu)
-    return ca.Function("sleigh_control", [omega, gamma, gamma_d, mu, b, K1, K2], [u],
-                       ["omega", "gamma", "gamma_d", "mu", "b", "K1", "K2"], ["u"])
+    return ca.Function(
+        "sleigh_control",
+        [omega, gamma, gamma_d, mu, b, K1, K2],
+        [u],
+        ["omega", "gamma", "gamma_d", "mu", "b", "K1", "K2"],
+        ["u"],
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -318,8 +346,9 @@ def pendulum_function() -> ca.Function:
     theta, omega = x[0], x[1]
     a, K1, K2 = p[0], p[1], p[2]
     omegadot = -a * omega**3 + K1 * omega - K2 * ca.sin(theta)
-    return ca.Function("sleigh_pendulum", [x, p], [ca.vertcat(omega, omegadot)],
-                       ["x", "p"], ["xdot"])
+    return ca.Function(
+        "sleigh_pendulum", [x, p], [ca.vertcat(omega, omegadot)], ["x", "p"], ["xdot"]
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -334,7 +363,8 @@ def full_closed_loop_function() -> ca.Function:
     p = ca.SX.sym("p", len(FULL_CLOSED_LOOP_PARAMS))
     q = _unpack(p, FULL_CLOSED_LOOP_PARAMS)
     b = q["J"] + q["m"] * q["l"] ** 2
-    u = control_torque_function()(omega=s[4], gamma=s[2], gamma_d=0, mu=0, b=b,
-                                  K1=q["K1"], K2=q["K2"])["u"]
-    xdot = full_model_function()(x=s, p=p[:len(FULL_PARAMS)], tau=u)["xdot"]
+    u = control_torque_function()(
+        omega=s[4], gamma=s[2], gamma_d=0, mu=0, b=b, K1=q["K1"], K2=q["K2"]
+    )["u"]
+    xdot = full_model_function()(x=s, p=p[: len(FULL_PARAMS)], tau=u)["xdot"]
     return ca.Function("sleigh_full_closed_loop", [s, p], [xdot], ["x", "p"], ["xdot"])

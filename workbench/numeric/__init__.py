@@ -13,9 +13,23 @@ flow map of an autonomous ODE with those sensitivities (shared by
 from . import backend
 from .complex import Complex, as_complex
 from .flow_map import FlowMap, IntegratorOptions
-from .sensitivity import (MULTISTEP_METHODS, SensitivityODE, cvodes_options, vector_field,
-                          with_sensitivities)
+from .sensitivity import (
+    MULTISTEP_METHODS,
+    SensitivityODE,
+    cvodes_options,
+    vector_field,
+    with_sensitivities,
+)
 
-__all__ = ["Complex", "as_complex", "backend", "FlowMap", "IntegratorOptions",
-           "MULTISTEP_METHODS", "SensitivityODE", "cvodes_options", "vector_field",
-           "with_sensitivities"]
+__all__ = [
+    "Complex",
+    "as_complex",
+    "backend",
+    "FlowMap",
+    "IntegratorOptions",
+    "MULTISTEP_METHODS",
+    "SensitivityODE",
+    "cvodes_options",
+    "vector_field",
+    "with_sensitivities",
+]

@@ -26,8 +26,21 @@ import casadi as ca
 import numpy as np
 
 __all__ = [
-    "is_symbolic", "sin", "cos", "exp", "log", "sqrt", "sinh", "cosh", "tanh",
-    "fabs", "atan2", "hypot", "where", "sech", "copysign",
+    "is_symbolic",
+    "sin",
+    "cos",
+    "exp",
+    "log",
+    "sqrt",
+    "sinh",
+    "cosh",
+    "tanh",
+    "fabs",
+    "atan2",
+    "hypot",
+    "where",
+    "sech",
+    "copysign",
 ]
 
 _CASADI_TYPES = (ca.SX, ca.MX, ca.DM)
@@ -44,6 +57,7 @@ def _unary(np_fn, ca_fn):
             return ca_fn(x)
         with np.errstate(over="ignore"):
             return np_fn(x)
+
     fn.__name__ = np_fn.__name__
     fn.__doc__ = f"``{np_fn.__name__}`` for floats, ndarrays and CasADi values."
     return fn

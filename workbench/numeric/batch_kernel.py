@@ -71,48 +71,136 @@ _CONST, _SHARED, _POINT, _INNER = -1, 0, 1, 2
 
 # CasADi op code -> (our name, arity)
 _OPS = {
-    ca.OP_ADD: ("add", 2), ca.OP_SUB: ("sub", 2), ca.OP_MUL: ("mul", 2), ca.OP_DIV: ("div", 2),
-    ca.OP_NEG: ("neg", 1), ca.OP_SQ: ("sq", 1), ca.OP_INV: ("inv", 1), ca.OP_TWICE: ("twice", 1),
-    ca.OP_SQRT: ("sqrt", 1), ca.OP_SIN: ("sin", 1), ca.OP_COS: ("cos", 1), ca.OP_TAN: ("tan", 1),
-    ca.OP_ASIN: ("asin", 1), ca.OP_ACOS: ("acos", 1), ca.OP_ATAN: ("atan", 1),
-    ca.OP_SINH: ("sinh", 1), ca.OP_COSH: ("cosh", 1), ca.OP_TANH: ("tanh", 1),
-    ca.OP_ASINH: ("asinh", 1), ca.OP_ACOSH: ("acosh", 1), ca.OP_ATANH: ("atanh", 1),
-    ca.OP_EXP: ("exp", 1), ca.OP_LOG: ("log", 1), ca.OP_EXPM1: ("expm1", 1),
-    ca.OP_LOG1P: ("log1p", 1), ca.OP_FABS: ("fabs", 1), ca.OP_SIGN: ("sign", 1),
-    ca.OP_FLOOR: ("floor", 1), ca.OP_CEIL: ("ceil", 1), ca.OP_ERF: ("erf", 1),
-    ca.OP_NOT: ("not", 1), ca.OP_POW: ("pow", 2), ca.OP_CONSTPOW: ("pow", 2),
-    ca.OP_ATAN2: ("atan2", 2), ca.OP_HYPOT: ("hypot", 2), ca.OP_FMIN: ("fmin", 2),
-    ca.OP_FMAX: ("fmax", 2), ca.OP_FMOD: ("fmod", 2), ca.OP_COPYSIGN: ("copysign", 2),
-    ca.OP_LT: ("lt", 2), ca.OP_LE: ("le", 2), ca.OP_EQ: ("eq", 2), ca.OP_NE: ("ne", 2),
-    ca.OP_AND: ("and", 2), ca.OP_OR: ("or", 2), ca.OP_IF_ELSE_ZERO: ("if_else_zero", 2),
+    ca.OP_ADD: ("add", 2),
+    ca.OP_SUB: ("sub", 2),
+    ca.OP_MUL: ("mul", 2),
+    ca.OP_DIV: ("div", 2),
+    ca.OP_NEG: ("neg", 1),
+    ca.OP_SQ: ("sq", 1),
+    ca.OP_INV: ("inv", 1),
+    ca.OP_TWICE: ("twice", 1),
+    ca.OP_SQRT: ("sqrt", 1),
+    ca.OP_SIN: ("sin", 1),
+    ca.OP_COS: ("cos", 1),
+    ca.OP_TAN: ("tan", 1),
+    ca.OP_ASIN: ("asin", 1),
+    ca.OP_ACOS: ("acos", 1),
+    ca.OP_ATAN: ("atan", 1),
+    ca.OP_SINH: ("sinh", 1),
+    ca.OP_COSH: ("cosh", 1),
+    ca.OP_TANH: ("tanh", 1),
+    ca.OP_ASINH: ("asinh", 1),
+    ca.OP_ACOSH: ("acosh", 1),
+    ca.OP_ATANH: ("atanh", 1),
+    ca.OP_EXP: ("exp", 1),
+    ca.OP_LOG: ("log", 1),
+    ca.OP_EXPM1: ("expm1", 1),
+    ca.OP_LOG1P: ("log1p", 1),
+    ca.OP_FABS: ("fabs", 1),
+    ca.OP_SIGN: ("sign", 1),
+    ca.OP_FLOOR: ("floor", 1),
+    ca.OP_CEIL: ("ceil", 1),
+    ca.OP_ERF: ("erf", 1),
+    ca.OP_NOT: ("not", 1),
+    ca.OP_POW: ("pow", 2),
+    ca.OP_CONSTPOW: ("pow", 2),
+    ca.OP_ATAN2: ("atan2", 2),
+    ca.OP_HYPOT: ("hypot", 2),
+    ca.OP_FMIN: ("fmin", 2),
+    ca.OP_FMAX: ("fmax", 2),
+    ca.OP_FMOD: ("fmod", 2),
+    ca.OP_COPYSIGN: ("copysign", 2),
+    ca.OP_LT: ("lt", 2),
+    ca.OP_LE: ("le", 2),
+    ca.OP_EQ: ("eq", 2),
+    ca.OP_NE: ("ne", 2),
+    ca.OP_AND: ("and", 2),
+    ca.OP_OR: ("or", 2),
+    ca.OP_IF_ELSE_ZERO: ("if_else_zero", 2),
 }
 # our op -> Numba source template; "select" is ours (tanh's overflow-free branch)
 _SOURCE = {
-    "add": "{0} + {1}", "sub": "{0} - {1}", "mul": "{0} * {1}", "div": "{0} / {1}",
-    "neg": "-{0}", "sq": "{0} * {0}", "inv": "1.0 / {0}", "twice": "{0} + {0}",
-    "sqrt": "math.sqrt({0})", "sin": "math.sin({0})", "cos": "math.cos({0})",
-    "tan": "math.tan({0})", "asin": "math.asin({0})", "acos": "math.acos({0})",
-    "atan": "math.atan({0})", "sinh": "math.sinh({0})", "cosh": "math.cosh({0})",
-    "tanh": "math.tanh({0})", "asinh": "math.asinh({0})", "acosh": "math.acosh({0})",
-    "atanh": "math.atanh({0})", "exp": "math.exp({0})", "log": "math.log({0})",
-    "expm1": "math.expm1({0})", "log1p": "math.log1p({0})", "fabs": "abs({0})",
-    "sign": "np.sign({0})", "floor": "np.floor({0})", "ceil": "np.ceil({0})",
-    "erf": "math.erf({0})", "not": "(1.0 if {0} == 0.0 else 0.0)", "pow": "{0} ** {1}",
-    "atan2": "math.atan2({0}, {1})", "hypot": "math.hypot({0}, {1})",
-    "fmin": "np.fmin({0}, {1})", "fmax": "np.fmax({0}, {1})", "fmod": "math.fmod({0}, {1})",
-    "copysign": "math.copysign({0}, {1})", "lt": "(1.0 if {0} < {1} else 0.0)",
-    "le": "(1.0 if {0} <= {1} else 0.0)", "eq": "(1.0 if {0} == {1} else 0.0)",
+    "add": "{0} + {1}",
+    "sub": "{0} - {1}",
+    "mul": "{0} * {1}",
+    "div": "{0} / {1}",
+    "neg": "-{0}",
+    "sq": "{0} * {0}",
+    "inv": "1.0 / {0}",
+    "twice": "{0} + {0}",
+    "sqrt": "math.sqrt({0})",
+    "sin": "math.sin({0})",
+    "cos": "math.cos({0})",
+    "tan": "math.tan({0})",
+    "asin": "math.asin({0})",
+    "acos": "math.acos({0})",
+    "atan": "math.atan({0})",
+    "sinh": "math.sinh({0})",
+    "cosh": "math.cosh({0})",
+    "tanh": "math.tanh({0})",
+    "asinh": "math.asinh({0})",
+    "acosh": "math.acosh({0})",
+    "atanh": "math.atanh({0})",
+    "exp": "math.exp({0})",
+    "log": "math.log({0})",
+    "expm1": "math.expm1({0})",
+    "log1p": "math.log1p({0})",
+    "fabs": "abs({0})",
+    "sign": "np.sign({0})",
+    "floor": "np.floor({0})",
+    "ceil": "np.ceil({0})",
+    "erf": "math.erf({0})",
+    "not": "(1.0 if {0} == 0.0 else 0.0)",
+    "pow": "{0} ** {1}",
+    "atan2": "math.atan2({0}, {1})",
+    "hypot": "math.hypot({0}, {1})",
+    "fmin": "np.fmin({0}, {1})",
+    "fmax": "np.fmax({0}, {1})",
+    "fmod": "math.fmod({0}, {1})",
+    "copysign": "math.copysign({0}, {1})",
+    "lt": "(1.0 if {0} < {1} else 0.0)",
+    "le": "(1.0 if {0} <= {1} else 0.0)",
+    "eq": "(1.0 if {0} == {1} else 0.0)",
     "ne": "(1.0 if {0} != {1} else 0.0)",
     "and": "(1.0 if {0} != 0.0 and {1} != 0.0 else 0.0)",
     "or": "(1.0 if {0} != 0.0 or {1} != 0.0 else 0.0)",
-    "if_else_zero": "({1} if {0} != 0.0 else 0.0)", "select": "({1} if {0} != 0.0 else {2})",
+    "if_else_zero": "({1} if {0} != 0.0 else 0.0)",
+    "select": "({1} if {0} != 0.0 else {2})",
 }
-_TRANSCENDENTAL = frozenset({"sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh",
-                             "asinh", "acosh", "atanh", "exp", "log", "expm1", "log1p", "pow",
-                             "atan2", "hypot", "erf", "sqrt"})
+_TRANSCENDENTAL = frozenset(
+    {
+        "sin",
+        "cos",
+        "tan",
+        "asin",
+        "acos",
+        "atan",
+        "sinh",
+        "cosh",
+        "tanh",
+        "asinh",
+        "acosh",
+        "atanh",
+        "exp",
+        "log",
+        "expm1",
+        "log1p",
+        "pow",
+        "atan2",
+        "hypot",
+        "erf",
+        "sqrt",
+    }
+)
 _SEPARABLE = frozenset({"sin", "cos", "exp", "sinh", "cosh", "tanh"})
-_FOLD = {"add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b,
-         "neg": lambda a: -a, "sq": lambda a: a * a, "twice": lambda a: a + a}
+_FOLD = {
+    "add": lambda a, b: a + b,
+    "sub": lambda a, b: a - b,
+    "mul": lambda a, b: a * b,
+    "neg": lambda a: -a,
+    "sq": lambda a: a * a,
+    "twice": lambda a: a + a,
+}
 
 
 def kernel_cache_dir() -> Path:
@@ -127,14 +215,20 @@ class _Graph:
     def __init__(self) -> None:
         self.ops: list[str] = []
         self.args: list[tuple[int, ...]] = []
-        self.value: list[float | None] = []   # constants
+        self.value: list[float | None] = []  # constants
         self.level: list[int] = []
-        self.column: list[int | None] = []    # inputs: column within their level
+        self.column: list[int | None] = []  # inputs: column within their level
         self._memo: dict = {}
         self._linear: dict[int, tuple[dict, float]] = {}
 
     def _add(self, op, args, value=None, level=_CONST, column=None) -> int:
-        key = (op, args, None if value is None else float(value).hex(), column, level if op == "in" else 0)
+        key = (
+            op,
+            args,
+            None if value is None else float(value).hex(),
+            column,
+            level if op == "in" else 0,
+        )
         hit = self._memo.get(key)
         if hit is not None:
             return hit
@@ -172,8 +266,14 @@ class _Graph:
         if op == "const":
             out = ({}, self.value[i])
         elif op in ("add", "sub", "neg", "twice", "mul", "div") and self.level[i] >= _SHARED:
-            parts = [self.linear(a) if self.level[a] == top else ({a: 1.0}, 0.0)
-                     if self.ops[a] != "const" else ({}, self.value[a]) for a in args]
+            parts = [
+                self.linear(a)
+                if self.level[a] == top
+                else ({a: 1.0}, 0.0)
+                if self.ops[a] != "const"
+                else ({}, self.value[a])
+                for a in args
+            ]
             consts = [self.value[a] if self.ops[a] == "const" else None for a in args]
             if op == "add":
                 out = _combine(parts[0], parts[1], 1.0)
@@ -235,16 +335,16 @@ def _separate(g: _Graph, name: str, arg: int) -> int:
             return g.op("add", g.op("mul", sL, cH), g.op("mul", cL, sH))
         return g.op("sub", g.op("mul", cL, cH), g.op("mul", sL, sH))
     eL, eH = g.op("exp", L), g.op("exp", H)
-    u = g.op("mul", eL, eH)                                         # e^{y}
+    u = g.op("mul", eL, eH)  # e^{y}
     if name == "exp":
         return u
-    v = g.op("mul", g.op("inv", eL), g.op("inv", eH))               # e^{-y}
+    v = g.op("mul", g.op("inv", eL), g.op("inv", eH))  # e^{-y}
     if name in ("cosh", "sinh"):
         return g.op("mul", g.const(0.5), g.op("add" if name == "cosh" else "sub", u, v))
     one = g.const(1.0)
     E, F = g.op("sq", u), g.op("sq", v)
-    t_lo = g.op("div", g.op("sub", E, one), g.op("add", E, one))   # y <= 0: E <= 1
-    t_hi = g.op("div", g.op("sub", one, F), g.op("add", one, F))   # y > 0: F < 1
+    t_lo = g.op("div", g.op("sub", E, one), g.op("add", E, one))  # y <= 0: E <= 1
+    t_hi = g.op("div", g.op("sub", one, F), g.op("add", one, F))  # y > 0: F < 1
     return g.op("select", g.op("le", E, one), t_lo, t_hi)
 
 
@@ -260,23 +360,31 @@ def _layout(f: ca.Function, levels: Mapping[str, str | Sequence[str]]) -> _Layou
     names = [f.name_in(i) for i in range(f.n_in())]
     unknown = sorted(set(levels) - set(names))
     if unknown:
-        raise ParameterError("levels", f"levels names inputs {unknown} that {f.name()} does not have "
-                             f"(its inputs: {names})")
+        raise ParameterError(
+            "levels",
+            f"levels names inputs {unknown} that {f.name()} does not have (its inputs: {names})",
+        )
     slots, count = {}, [0, 0, 0]
     for i, name in enumerate(names):
         nnz = f.nnz_in(i)
         spec = levels.get(name)
         if spec is None:
-            raise ParameterError("levels", f"levels must give a level for every input of {f.name()}; "
-                                 f"missing {name!r} (levels are {list(LEVELS)})")
+            raise ParameterError(
+                "levels",
+                f"levels must give a level for every input of {f.name()}; "
+                f"missing {name!r} (levels are {list(LEVELS)})",
+            )
         spec = [spec] * nnz if isinstance(spec, str) else list(spec)
         if len(spec) != nnz:
-            raise ParameterError("levels", f"levels[{name!r}] needs {nnz} entries, one per component "
-                                 f"(got {len(spec)})")
+            raise ParameterError(
+                "levels",
+                f"levels[{name!r}] needs {nnz} entries, one per component (got {len(spec)})",
+            )
         for k, s in enumerate(spec):
             if s not in LEVELS:
-                raise ParameterError("levels", f"levels[{name!r}] entries must be in {list(LEVELS)} "
-                                     f"(got {s!r})")
+                raise ParameterError(
+                    "levels", f"levels[{name!r}] entries must be in {list(LEVELS)} (got {s!r})"
+                )
             lv = LEVELS.index(s)
             slots[(i, k)] = (lv, count[lv])
             count[lv] += 1
@@ -285,8 +393,11 @@ def _layout(f: ca.Function, levels: Mapping[str, str | Sequence[str]]) -> _Layou
 
 def _build_graph(f: ca.Function, layout: _Layout, separate: bool) -> tuple[_Graph, list[int]]:
     if not f.is_a("SXFunction"):
-        raise ParameterError("function", f"batch_kernel needs an SX Function (got {f.class_name()} "
-                             f"{f.name()!r}); build it from casadi.SX symbols or call .expand()")
+        raise ParameterError(
+            "function",
+            f"batch_kernel needs an SX Function (got {f.class_name()} "
+            f"{f.name()!r}); build it from casadi.SX symbols or call .expand()",
+        )
     g = _Graph()
     work: dict[int, int] = {}
     outputs = [None] * f.nnz_out()
@@ -309,9 +420,12 @@ def _build_graph(f: ca.Function, layout: _Layout, separate: bool) -> tuple[_Grap
             else:
                 work[outs[0]] = g.op(name, *args)
         else:
-            raise ParameterError("function", f"batch_kernel cannot compile instruction {k} of "
-                                 f"{f.name()!r} (CasADi op code {code}); supported: the scalar "
-                                 "arithmetic, comparison and elementary functions")
+            raise ParameterError(
+                "function",
+                f"batch_kernel cannot compile instruction {k} of "
+                f"{f.name()!r} (CasADi op code {code}); supported: the scalar "
+                "arithmetic, comparison and elementary functions",
+            )
     for j, o in enumerate(outputs):
         if o is None:  # a structurally zero output entry
             outputs[j] = g.const(0.0)
@@ -332,7 +446,11 @@ def _live(g: _Graph, outputs: list[int]) -> list[int]:
 def _source(g: _Graph, outputs: list[int], live: list[int], fname: str) -> str:
     def ref(i):
         if g.ops[i] == "const":
-            return repr(float(g.value[i])) if math.isfinite(g.value[i]) else f"float({str(g.value[i])!r})"
+            return (
+                repr(float(g.value[i]))
+                if math.isfinite(g.value[i])
+                else f"float({str(g.value[i])!r})"
+            )
         return f"v{i}"
 
     blocks = {_SHARED: [], _POINT: [], _INNER: []}
@@ -347,10 +465,16 @@ def _source(g: _Graph, outputs: list[int], live: list[int], fname: str) -> str:
         else:
             rhs = _SOURCE[op].format(*[ref(a) for a in g.args[i]])
         blocks[lv].append(f"v{i} = {rhs}")
-    lines = ["import math", "import numba", "import numpy as np", "",
-             "", "@numba.njit(cache=True, nogil=True, error_model='numpy')",
-             f"def {fname}(s, p, q, out):",
-             "    n, m = q.shape[0], q.shape[1]"]
+    lines = [
+        "import math",
+        "import numba",
+        "import numpy as np",
+        "",
+        "",
+        "@numba.njit(cache=True, nogil=True, error_model='numpy')",
+        f"def {fname}(s, p, q, out):",
+        "    n, m = q.shape[0], q.shape[1]",
+    ]
     lines += ["    " + ln for ln in blocks[_SHARED]]
     lines += ["    for i in range(n):"]
     lines += ["        " + ln for ln in blocks[_POINT]]
@@ -415,8 +539,11 @@ class BatchKernel:
         for i in live:
             if graph.ops[i] in _TRANSCENDENTAL:
                 counts[LEVELS[max(graph.level[i], _SHARED)]] += 1
-        counts["casadi"] = sum(1 for k in range(function.n_instructions())
-                               if _OPS.get(function.instruction_id(k), ("",))[0] in _TRANSCENDENTAL)
+        counts["casadi"] = sum(
+            1
+            for k in range(function.n_instructions())
+            if _OPS.get(function.instruction_id(k), ("",))[0] in _TRANSCENDENTAL
+        )
         self.transcendentals = counts
         self.n_operations = len(live)
 
@@ -439,29 +566,44 @@ class BatchKernel:
         """
         s = np.ascontiguousarray(np.asarray(shared, float).reshape(-1))
         if s.size != self.n_shared:
-            raise ParameterError("shared", f"shared must have {self.n_shared} components (got {s.size})")
-        p = np.ascontiguousarray(np.asarray(points, float).reshape(-1, self.n_point)
-                                 if self.n_point else np.zeros((1 if points is None else len(points), 0)))
+            raise ParameterError(
+                "shared", f"shared must have {self.n_shared} components (got {s.size})"
+            )
+        p = np.ascontiguousarray(
+            np.asarray(points, float).reshape(-1, self.n_point)
+            if self.n_point
+            else np.zeros((1 if points is None else len(points), 0))
+        )
         n = p.shape[0]
         if inner is None:
             if self.n_inner:
-                raise ParameterError("inner", f"inner values are required ({self.n_inner} per point)")
+                raise ParameterError(
+                    "inner", f"inner values are required ({self.n_inner} per point)"
+                )
             q = np.zeros((n, 1, 0))
         else:
             q = np.asarray(inner, float)
             if q.ndim == 2:
                 q = np.broadcast_to(q, (n,) + q.shape)
             if q.ndim != 3 or q.shape[0] != n or q.shape[2] != self.n_inner:
-                raise ParameterError("inner", f"inner must be (M, {self.n_inner}) or (N={n}, M, "
-                                     f"{self.n_inner}) (got shape {np.shape(inner)})")
+                raise ParameterError(
+                    "inner",
+                    f"inner must be (M, {self.n_inner}) or (N={n}, M, "
+                    f"{self.n_inner}) (got shape {np.shape(inner)})",
+                )
             q = np.ascontiguousarray(q)
         out = np.empty((n, q.shape[1], self.n_out))
         self._kernel(s, p, q, out)
         return out if inner is not None else out[:, 0, :]
 
 
-def batch_kernel(function: ca.Function, levels: Mapping[str, str | Sequence[str]], *,
-                 separate: bool = True, cache_dir: str | os.PathLike | None = None) -> BatchKernel:
+def batch_kernel(
+    function: ca.Function,
+    levels: Mapping[str, str | Sequence[str]],
+    *,
+    separate: bool = True,
+    cache_dir: str | os.PathLike | None = None,
+) -> BatchKernel:
     """Compile ``function`` (an SX Function) for batched evaluation.
 
     Parameters

@@ -101,8 +101,10 @@ class Complex:
     def to_numpy(self):
         """Numeric value as numpy ``complex128`` (scalar or array)."""
         if bk.is_symbolic(self.re, self.im):
-            raise TypeError("to_numpy() needs numeric parts; evaluate the CasADi "
-                            "expression first (got a symbolic Complex)")
+            raise TypeError(
+                "to_numpy() needs numeric parts; evaluate the CasADi "
+                "expression first (got a symbolic Complex)"
+            )
         return np.asarray(self.re, dtype=float) + 1j * np.asarray(self.im, dtype=float)
 
     # ------------------------------------------------------------------ arithmetic
@@ -158,8 +160,10 @@ class Complex:
 
     def __pow__(self, n):
         if not isinstance(n, numbers.Integral) or isinstance(n, bool):
-            raise TypeError(f"Complex ** n needs an integer n (got {n!r}); use "
-                            "exp(n * log(z)) for a chosen branch")
+            raise TypeError(
+                f"Complex ** n needs an integer n (got {n!r}); use "
+                "exp(n * log(z)) for a chosen branch"
+            )
         if n < 0:
             return self.reciprocal() ** (-n)
         result = Complex(1.0, 0.0)

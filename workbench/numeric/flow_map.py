@@ -10,6 +10,7 @@ flow, and the flow with its sensitivities to the initial state, the duration
 Liouville's ``log det`` of the state transition matrix.  Shooting,
 continuation, pursuit simulations and long simulations share these Functions.
 """
+
 from __future__ import annotations
 
 import functools
@@ -18,8 +19,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.numeric.sensitivity import (MULTISTEP_METHODS, cvodes_options, vector_field,
-                                           with_sensitivities)
+from workbench.numeric.sensitivity import (
+    MULTISTEP_METHODS,
+    cvodes_options,
+    vector_field,
+    with_sensitivities,
+)
 from workbench.params import ParameterError, check_int, check_positive
 
 __all__ = ["IntegratorOptions", "FlowMap"]
@@ -52,14 +57,20 @@ class IntegratorOptions:
         check_positive("abstol", self.abstol, what="CVODES absolute tolerance")
         check_int("max_num_steps", self.max_num_steps, minimum=1, what="CVODES step limit")
         if self.multistep not in MULTISTEP_METHODS:
-            raise ParameterError("multistep", f"multistep must be one of "
-                                 f"{list(MULTISTEP_METHODS)} (got {self.multistep!r})",
-                                 self.multistep)
+            raise ParameterError(
+                "multistep",
+                f"multistep must be one of {list(MULTISTEP_METHODS)} (got {self.multistep!r})",
+                self.multistep,
+            )
 
     def casadi_options(self) -> dict:
         """The CasADi ``cvodes`` options dict."""
-        return cvodes_options(reltol=self.reltol, abstol=self.abstol,
-                              max_num_steps=self.max_num_steps, multistep=self.multistep)
+        return cvodes_options(
+            reltol=self.reltol,
+            abstol=self.abstol,
+            max_num_steps=self.max_num_steps,
+            multistep=self.multistep,
+        )
 
 
 class FlowMap:
@@ -110,8 +121,11 @@ class FlowMap:
     def __init__(self, rhs, options: IntegratorOptions | None = None, *, x=None, p=None):
         self.options = options or IntegratorOptions()
         if not isinstance(self.options, IntegratorOptions):
-            raise ParameterError("options", f"options must be an IntegratorOptions (got "
-                                 f"{type(self.options).__name__})", self.options)
+            raise ParameterError(
+                "options",
+                f"options must be an IntegratorOptions (got {type(self.options).__name__})",
+                self.options,
+            )
         self.vector_field = vector_field(rhs, x, p)
         self.n = self.vector_field.size1_in(0)
         self.n_p = self.vector_field.size1_in(1)
@@ -127,7 +141,7 @@ class FlowMap:
         f = self.vector_field
         sym = ca.SX if f.is_a("SXFunction") else ca.MX
         x, q = sym.sym("x", self.n), sym.sym("q", self.n_p + 1)
-        g = q[self.n_p] * f(x, q[:self.n_p])
+        g = q[self.n_p] * f(x, q[: self.n_p])
         return ca.Function(f"{f.name()}_scaled", [x, q], [g], ["x", "p"], ["xdot"])
 
     def _dae(self) -> dict:
@@ -138,8 +152,14 @@ class FlowMap:
 
     @functools.cached_property
     def flow(self) -> ca.Function:
-        integ = ca.integrator(f"{self.vector_field.name()}_cvodes", "cvodes", self._dae(),
-                              0.0, 1.0, self.options.casadi_options())
+        integ = ca.integrator(
+            f"{self.vector_field.name()}_cvodes",
+            "cvodes",
+            self._dae(),
+            0.0,
+            1.0,
+            self.options.casadi_options(),
+        )
         x0, p, tau = ca.MX.sym("x0", self.n), ca.MX.sym("p", self.n_p), ca.MX.sym("tau")
         xf = integ(x0=x0, p=ca.vertcat(p, tau))["xf"]
         return ca.Function("flow", [x0, p, tau], [xf], ["x0", "p", "tau"], ["xf"])
@@ -166,8 +186,13 @@ class FlowMap:
         if with_params:
             outs.append(P[:, 1:])
             names.append("dxf_dp")
-        return ca.Function("flow_sens_p" if with_params else "flow_sens", [x0, p, tau], outs,
-                           ["x0", "p", "tau"], names)
+        return ca.Function(
+            "flow_sens_p" if with_params else "flow_sens",
+            [x0, p, tau],
+            outs,
+            ["x0", "p", "tau"],
+            names,
+        )
 
     def with_options(self, options: IntegratorOptions) -> FlowMap:
         """The flow of the same vector field at other CVODES settings (built once, kept)."""
@@ -188,13 +213,16 @@ class FlowMap:
     # -- numeric I/O, validated ------------------------------------------------
     def state(self, x, name: str = "x0") -> np.ndarray:
         """``x`` as a finite float vector of length ``n`` (ParameterError otherwise)."""
-        return _vector(name, x, self.n, f"a state of the {self.n}-state vector field "
-                       f"{self.vector_field.name()!r}")
+        return _vector(
+            name,
+            x,
+            self.n,
+            f"a state of the {self.n}-state vector field {self.vector_field.name()!r}",
+        )
 
     def params(self, p, name: str = "p") -> np.ndarray:
         """``p`` as a finite float vector of length ``n_p`` (ParameterError otherwise)."""
-        return _vector(name, p, self.n_p, f"the parameter vector of "
-                       f"{self.vector_field.name()!r}")
+        return _vector(name, p, self.n_p, f"the parameter vector of {self.vector_field.name()!r}")
 
     def f(self, x, p) -> np.ndarray:
         """The vector field at ``x`` as a numpy array."""
@@ -209,8 +237,17 @@ class FlowMap:
         P = np.repeat(np.asarray(p, dtype=float).reshape(-1, 1), m, axis=1)
         return np.asarray(self._f_map[m](X.T, P)).T
 
-    def section_crossing(self, x_k, p, dt: float, *, index: int, level: float = 0.0,
-                         tol: float = 1e-15, max_iter: int = 50) -> tuple[np.ndarray, float]:
+    def section_crossing(
+        self,
+        x_k,
+        p,
+        dt: float,
+        *,
+        index: int,
+        level: float = 0.0,
+        tol: float = 1e-15,
+        max_iter: int = 50,
+    ) -> tuple[np.ndarray, float]:
         """Time in ``[0, dt]`` at which ``x[index]`` crosses ``level`` from ``x_k``.
 
         Safeguarded Newton in time: Newton steps on ``x[index](t) - level`` with
@@ -271,7 +308,7 @@ class FlowMap:
         if key not in self._grid_map:
             self._grid_map[key] = _grid_integrator(self, n_steps).map(m)
         q = np.repeat(np.concatenate([p, [float(duration)]]).reshape(-1, 1), m, axis=1)
-        xs = np.asarray(self._grid_map[key](x0=X0.T, p=q)["xf"])     # n x (n_steps m)
+        xs = np.asarray(self._grid_map[key](x0=X0.T, p=q)["xf"])  # n x (n_steps m)
         xs = xs.reshape(self.n, m, n_steps).transpose(1, 2, 0)
         return np.concatenate([X0[:, None, :], xs], axis=1)
 
@@ -280,8 +317,13 @@ def _grid_integrator(fm: FlowMap, n_steps: int) -> ca.Function:
     if n_steps not in fm._grid:
         grid = np.linspace(0.0, 1.0, n_steps + 1)[1:]
         fm._grid[n_steps] = ca.integrator(
-            f"{fm.vector_field.name()}_grid{n_steps}", "cvodes", fm._dae(), 0.0, grid,
-            fm.options.casadi_options())
+            f"{fm.vector_field.name()}_grid{n_steps}",
+            "cvodes",
+            fm._dae(),
+            0.0,
+            grid,
+            fm.options.casadi_options(),
+        )
     return fm._grid[n_steps]
 
 
@@ -289,13 +331,20 @@ def _vector(name: str, value, size: int, what: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(name, f"{name} must be a vector of {size} numbers (got "
-                             f"{value!r}); {name} is {what}", value) from None
+        raise ParameterError(
+            name,
+            f"{name} must be a vector of {size} numbers (got {value!r}); {name} is {what}",
+            value,
+        ) from None
     if arr.size != size or arr.ndim > 2 or (arr.ndim == 2 and 1 not in arr.shape):
-        raise ParameterError(name, f"{name} must have {size} entries (got shape "
-                             f"{arr.shape}); {name} is {what}", value)
+        raise ParameterError(
+            name,
+            f"{name} must have {size} entries (got shape {arr.shape}); {name} is {what}",
+            value,
+        )
     arr = arr.ravel()
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(name, f"{name} must be finite (got {arr.tolist()}); {name} is "
-                             f"{what}", value)
+        raise ParameterError(
+            name, f"{name} must be finite (got {arr.tolist()}); {name} is {what}", value
+        )
     return arr

@@ -41,6 +41,7 @@ per step on the fold system (measured), and the error control on them is wanted.
 
 :func:`cvodes_options` is the one place CVODES settings are spelled out.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -51,17 +52,27 @@ import numpy as np
 
 from workbench.params import ParameterError, check_int, check_positive
 
-__all__ = ["MULTISTEP_METHODS", "cvodes_options", "vector_field", "with_sensitivities",
-           "SensitivityODE"]
+__all__ = [
+    "MULTISTEP_METHODS",
+    "cvodes_options",
+    "vector_field",
+    "with_sensitivities",
+    "SensitivityODE",
+]
 
 #: Linear multistep methods of CVODES: BDF (stiff problems, Newton iteration) and
 #: Adams-Moulton (non-stiff problems, functional iteration).
 MULTISTEP_METHODS = ("bdf", "adams")
 
 
-def cvodes_options(*, reltol: float = 1e-10, abstol: float | None = None,
-                   max_num_steps: int = 100_000, multistep: str = "bdf",
-                   quiet: bool = False) -> dict:
+def cvodes_options(
+    *,
+    reltol: float = 1e-10,
+    abstol: float | None = None,
+    max_num_steps: int = 100_000,
+    multistep: str = "bdf",
+    quiet: bool = False,
+) -> dict:
     """Options dict of a CasADi ``cvodes`` integrator.
 
     Parameters
@@ -94,11 +105,18 @@ def cvodes_options(*, reltol: float = 1e-10, abstol: float | None = None,
     check_positive("abstol", abstol, what="the CVODES absolute tolerance")
     check_int("max_num_steps", max_num_steps, minimum=1, what="the CVODES step limit")
     if multistep not in MULTISTEP_METHODS:
-        raise ParameterError("multistep", f"multistep must be one of {list(MULTISTEP_METHODS)} "
-                             f"(got {multistep!r})", multistep)
-    opts = {"reltol": float(reltol), "abstol": float(abstol),
-            "max_num_steps": int(max_num_steps), "linear_multistep_method": multistep,
-            "nonlinear_solver_iteration": "newton" if multistep == "bdf" else "functional"}
+        raise ParameterError(
+            "multistep",
+            f"multistep must be one of {list(MULTISTEP_METHODS)} (got {multistep!r})",
+            multistep,
+        )
+    opts = {
+        "reltol": float(reltol),
+        "abstol": float(abstol),
+        "max_num_steps": int(max_num_steps),
+        "linear_multistep_method": multistep,
+        "nonlinear_solver_iteration": "newton" if multistep == "bdf" else "functional",
+    }
     if quiet:
         opts.update(disable_internal_warnings=True, show_eval_warnings=False)
     return opts
@@ -147,51 +165,81 @@ def vector_field(rhs, x=None, p=None, *, name: str | None = None) -> ca.Function
     """
     if isinstance(rhs, ca.Function):
         if x is not None or p is not None:
-            raise ParameterError("x", "x and p are the symbols of an expression right-hand "
-                                 "side; a casadi.Function brings its own inputs (pass rhs alone)")
+            raise ParameterError(
+                "x",
+                "x and p are the symbols of an expression right-hand "
+                "side; a casadi.Function brings its own inputs (pass rhs alone)",
+            )
         fname = name or rhs.name()
         if rhs.n_in() not in (1, 2) or rhs.n_out() < 1:
             raise ParameterError(
-                "rhs", f"rhs must take (x) or (x, p) by position and return xdot first (got "
+                "rhs",
+                f"rhs must take (x) or (x, p) by position and return xdot first (got "
                 f"{rhs.n_in()} inputs {rhs.name_in()} and {rhs.n_out()} outputs); fix extra "
-                f"inputs at numbers or append them to p", rhs.name())
+                f"inputs at numbers or append them to p",
+                rhs.name(),
+            )
         for k in range(rhs.n_in()):
             if rhs.size2_in(k) != 1 and rhs.numel_in(k) != 0:
-                raise ParameterError("rhs", f"rhs input {k} ({rhs.name_in(k)!r}) must be a column "
-                                     f"vector (got shape {rhs.size_in(k)})", rhs.name())
+                raise ParameterError(
+                    "rhs",
+                    f"rhs input {k} ({rhs.name_in(k)!r}) must be a column "
+                    f"vector (got shape {rhs.size_in(k)})",
+                    rhs.name(),
+                )
         n = rhs.size1_in(0)
         if rhs.size_out(0) != (n, 1):
             raise ParameterError(
-                "rhs", f"rhs output 0 ({rhs.name_out(0)!r}) must have the state's shape ({n}, 1) "
-                f"(got {rhs.size_out(0)})", rhs.name())
+                "rhs",
+                f"rhs output 0 ({rhs.name_out(0)!r}) must have the state's shape ({n}, 1) "
+                f"(got {rhs.size_out(0)})",
+                rhs.name(),
+            )
         n_p = rhs.size1_in(1) if rhs.n_in() == 2 else 0
         sym = ca.SX if rhs.is_a("SXFunction") else ca.MX
         xs, ps = sym.sym("x", n), sym.sym("p", n_p)
         xdot = rhs.call([xs, ps] if rhs.n_in() == 2 else [xs])[0]
         return ca.Function(fname, [xs, ps], [xdot], ["x", "p"], ["xdot"])
     if not isinstance(rhs, (ca.SX, ca.MX)):
-        raise ParameterError("rhs", f"rhs must be a casadi.Function or an SX/MX expression "
-                             f"(got {type(rhs).__name__})", rhs)
+        raise ParameterError(
+            "rhs",
+            f"rhs must be a casadi.Function or an SX/MX expression (got {type(rhs).__name__})",
+            rhs,
+        )
     if x is None:
-        raise ParameterError("x", "an expression right-hand side needs its state symbol x",
-                             None)
+        raise ParameterError("x", "an expression right-hand side needs its state symbol x", None)
     if p is None:
         p = type(rhs).sym("p", 0)
     for label, s in (("x", x), ("p", p)):
         if type(s) is not type(rhs):
-            raise ParameterError(label, f"{label} must be a {type(rhs).__name__} symbol like the "
-                                 f"expression (got {type(s).__name__})", s)
+            raise ParameterError(
+                label,
+                f"{label} must be a {type(rhs).__name__} symbol like the "
+                f"expression (got {type(s).__name__})",
+                s,
+            )
         if not (s.is_valid_input() and _is_column(s)):
-            raise ParameterError(label, f"{label} must be a column vector of purely symbolic "
-                                 f"entries (got shape {s.shape})", s)
+            raise ParameterError(
+                label,
+                f"{label} must be a column vector of purely symbolic entries (got shape {s.shape})",
+                s,
+            )
     if rhs.shape != (x.numel(), 1):
-        raise ParameterError("rhs", f"the derivative expression must have the state's shape "
-                             f"({x.numel()}, 1) (got {rhs.shape})", rhs.shape)
+        raise ParameterError(
+            "rhs",
+            f"the derivative expression must have the state's shape "
+            f"({x.numel()}, 1) (got {rhs.shape})",
+            rhs.shape,
+        )
     try:
         return ca.Function(name or "f", [x, p], [rhs], ["x", "p"], ["xdot"])
     except RuntimeError as exc:
-        raise ParameterError("rhs", "the derivative expression depends on symbols other than x "
-                             f"and p ({str(exc).splitlines()[-1][:160]})", None) from None
+        raise ParameterError(
+            "rhs",
+            "the derivative expression depends on symbols other than x "
+            f"and p ({str(exc).splitlines()[-1][:160]})",
+            None,
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -268,21 +316,32 @@ class SensitivityODE:
         n, k, m = self.n, self.n_directions, len(self.wrt_p)
         if S0 is None:
             if k != n:
-                raise ParameterError("S0", f"S0 (n x {k} seed directions) is required when "
-                                     f"n_directions != n = {n}", None)
+                raise ParameterError(
+                    "S0",
+                    f"S0 (n x {k} seed directions) is required when n_directions != n = {n}",
+                    None,
+                )
             S0 = ca.DM.eye(n)
         parts = [x0, S0, ca.DM.zeros(n, m) if P0 is None else P0]
         if any(isinstance(v, ca.MX) for v in parts):
-            return ca.vertcat(ca.vec(parts[0]), ca.vec(parts[1]), ca.vec(parts[2]),
-                              ca.DM.zeros(self.n_integrals))
+            return ca.vertcat(
+                ca.vec(parts[0]), ca.vec(parts[1]), ca.vec(parts[2]), ca.DM.zeros(self.n_integrals)
+            )
         arrs = [np.asarray(v, dtype=float) for v in parts]
         shapes = [(n,), (n, k), (n, m)]
         for label, a, shp in zip(("x0", "S0", "P0"), arrs, shapes):
             if a.size != int(np.prod(shp)):
-                raise ParameterError(label, f"{label} must have shape {shp} (got {a.shape})",
-                                     a.shape)
-        return np.concatenate([arrs[0].ravel(), arrs[1].reshape(n, k).ravel(order="F"),
-                               arrs[2].reshape(n, m).ravel(order="F"), np.zeros(self.n_integrals)])
+                raise ParameterError(
+                    label, f"{label} must have shape {shp} (got {a.shape})", a.shape
+                )
+        return np.concatenate(
+            [
+                arrs[0].ravel(),
+                arrs[1].reshape(n, k).ravel(order="F"),
+                arrs[2].reshape(n, m).ravel(order="F"),
+                np.zeros(self.n_integrals),
+            ]
+        )
 
     def split(self, z):
         """``(x, S, P)`` from an augmented state (numpy array, ``DM`` or ``MX``).
@@ -295,33 +354,38 @@ class SensitivityODE:
         n, k, m = self.n, self.n_directions, len(self.wrt_p)
         e = n * (1 + k + m)
         if isinstance(z, (ca.MX, ca.SX)):
-            return (z[:n], ca.reshape(z[n:n + n * k], n, k),
-                    ca.reshape(z[n + n * k:e], n, m))
+            return (z[:n], ca.reshape(z[n : n + n * k], n, k), ca.reshape(z[n + n * k : e], n, m))
         a = np.asarray(z, dtype=float)
         if a.ndim == 2 and a.shape[1] == 1:
             a = a[:, 0]
         if a.ndim == 1:
-            return (a[:n], a[n:n + n * k].reshape(k, n).T,
-                    a[n + n * k:e].reshape(m, n).T)
+            return (a[:n], a[n : n + n * k].reshape(k, n).T, a[n + n * k : e].reshape(m, n).T)
         N = a.shape[1]
-        S = a[n:n + n * k].reshape(k, n, N).transpose(2, 1, 0)
-        P = a[n + n * k:e].reshape(m, n, N).transpose(2, 1, 0)
+        S = a[n : n + n * k].reshape(k, n, N).transpose(2, 1, 0)
+        P = a[n + n * k : e].reshape(m, n, N).transpose(2, 1, 0)
         return a[:n], S, P
 
     def integrals(self, z):
         """The integral states (``log det`` first if carried, then the quadratures)."""
         if isinstance(z, (ca.MX, ca.SX)):
-            return z[self.n_z - self.n_integrals:]
+            return z[self.n_z - self.n_integrals :]
         a = np.asarray(z, dtype=float)
         if a.ndim == 2 and a.shape[1] == 1:
             a = a[:, 0]
-        return a[self.n_z - self.n_integrals:]
+        return a[self.n_z - self.n_integrals :]
 
 
-def with_sensitivities(rhs, x=None, p=None, *, n_directions: int | None = None,
-                       wrt_p: Sequence[int] | str = (), log_det: bool = False,
-                       quadrature: ca.Function | None = None,
-                       name: str | None = None) -> SensitivityODE:
+def with_sensitivities(
+    rhs,
+    x=None,
+    p=None,
+    *,
+    n_directions: int | None = None,
+    wrt_p: Sequence[int] | str = (),
+    log_det: bool = False,
+    quadrature: ca.Function | None = None,
+    name: str | None = None,
+) -> SensitivityODE:
     """Add first-order state and parameter sensitivities to an ODE right-hand side.
 
     Parameters
@@ -379,23 +443,29 @@ def with_sensitivities(rhs, x=None, p=None, *, n_directions: int | None = None,
     check_int("n_directions", k, minimum=0, maximum=n, what="the number of state seed directions")
     if isinstance(wrt_p, str):
         if wrt_p != "all":
-            raise ParameterError("wrt_p", f"wrt_p must be 'all' or a list of parameter indices "
-                                 f"(got {wrt_p!r})", wrt_p)
+            raise ParameterError(
+                "wrt_p",
+                f"wrt_p must be 'all' or a list of parameter indices (got {wrt_p!r})",
+                wrt_p,
+            )
         idx = tuple(range(n_p))
     else:
         idx = tuple(int(i) for i in wrt_p)
         for i in idx:
             if not 0 <= i < n_p:
-                raise ParameterError("wrt_p", f"parameter index {i} out of range [0, {n_p}) "
-                                     f"(got wrt_p={list(idx)})", i)
+                raise ParameterError(
+                    "wrt_p",
+                    f"parameter index {i} out of range [0, {n_p}) (got wrt_p={list(idx)})",
+                    i,
+                )
         if len(set(idx)) != len(idx):
             raise ParameterError("wrt_p", f"wrt_p has repeated indices (got {list(idx)})", idx)
     sym = ca.SX
     if not f.is_a("SXFunction"):
         try:
-            f = f.expand()          # SX graphs are faster to evaluate inside CVODES
+            f = f.expand()  # SX graphs are faster to evaluate inside CVODES
         except RuntimeError:
-            sym = ca.MX             # nodes without an SX form (e.g. external calls)
+            sym = ca.MX  # nodes without an SX form (e.g. external calls)
     m = len(idx)
     xs, ps = sym.sym("x", n), sym.sym("p", n_p)
     S, P = sym.sym("S", n, k), sym.sym("P", n, m)
@@ -410,17 +480,23 @@ def with_sensitivities(rhs, x=None, p=None, *, n_directions: int | None = None,
     quad = None
     integrands = [ca.trace(J)] if log_det else []
     if quadrature is not None:
-        if not isinstance(quadrature, ca.Function) or quadrature.n_in() != 2 \
-                or quadrature.size_in(0) != (n, 1) or quadrature.size_in(1) != (n_p, 1) \
-                or quadrature.size2_out(0) != 1:
-            raise ParameterError("quadrature", f"quadrature must be a casadi.Function q(x[{n}], "
-                                 f"p[{n_p}]) -> column vector (got {quadrature!r})", quadrature)
-        quad = ca.Function(f"{base}_quadrature", [xs, ps], [quadrature(xs, ps)], ["x", "p"],
-                           ["q"])
+        if (
+            not isinstance(quadrature, ca.Function)
+            or quadrature.n_in() != 2
+            or quadrature.size_in(0) != (n, 1)
+            or quadrature.size_in(1) != (n_p, 1)
+            or quadrature.size2_out(0) != 1
+        ):
+            raise ParameterError(
+                "quadrature",
+                f"quadrature must be a casadi.Function q(x[{n}], "
+                f"p[{n_p}]) -> column vector (got {quadrature!r})",
+                quadrature,
+            )
+        quad = ca.Function(f"{base}_quadrature", [xs, ps], [quadrature(xs, ps)], ["x", "p"], ["q"])
         integrands.append(quad(xs, ps))
     Q = ca.vertcat(*integrands) if integrands else sym(0, 1)
     Qs = sym.sym("Q", Q.numel())
     z = ca.vertcat(xs, ca.vec(S), ca.vec(P), Qs)
-    ode = ca.Function(f"{base}_variational", [z, ps], [ca.vertcat(*parts, Q)], ["z", "p"],
-                      ["zdot"])
+    ode = ca.Function(f"{base}_variational", [z, ps], [ca.vertcat(*parts, Q)], ["z", "p"], ["zdot"])
     return SensitivityODE(f, ode, n, n_p, k, idx, bool(log_det), div, quad, int(Q.numel()))

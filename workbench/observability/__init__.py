@@ -37,15 +37,35 @@ from workbench.observability.evaluator import EPS_RANGE, GramianError, GramianEv
 from workbench.observability.exact import exact_gramian
 from workbench.observability.foil_horizon import foil_horizon_gramian
 from workbench.observability.horizon import OBJECTIVES, HorizonGramian, objective_and_gradient
-from workbench.observability.indices import (ObservabilityIndices, observability_indices,
-                                             unobservability_index, unobservability_indices)
+from workbench.observability.indices import (
+    ObservabilityIndices,
+    observability_indices,
+    unobservability_index,
+    unobservability_indices,
+)
 from workbench.observability.lti import lti_gramian_lyapunov, lti_gramian_van_loan
 from workbench.observability.quadrature import TimeRule, gauss_legendre_rule, sampled_rule
 
 __all__ = [
-    "CompilationWarning", "CompiledFunction", "EPS_RANGE", "GramianError", "GramianEvaluator",
-    "HorizonGramian", "OBJECTIVES", "ObservabilityIndices", "TimeRule", "compile_function",
-    "empirical_gramian", "exact_gramian", "foil_horizon_gramian", "gauss_legendre_rule",
-    "objective_and_gradient", "lti_gramian_lyapunov", "lti_gramian_van_loan",
-    "observability_indices", "sampled_rule", "unobservability_index", "unobservability_indices",
+    "CompilationWarning",
+    "CompiledFunction",
+    "EPS_RANGE",
+    "GramianError",
+    "GramianEvaluator",
+    "HorizonGramian",
+    "OBJECTIVES",
+    "ObservabilityIndices",
+    "TimeRule",
+    "compile_function",
+    "empirical_gramian",
+    "exact_gramian",
+    "foil_horizon_gramian",
+    "gauss_legendre_rule",
+    "objective_and_gradient",
+    "lti_gramian_lyapunov",
+    "lti_gramian_van_loan",
+    "observability_indices",
+    "sampled_rule",
+    "unobservability_index",
+    "unobservability_indices",
 ]

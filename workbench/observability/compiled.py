@@ -52,8 +52,16 @@ import casadi as ca
 
 from workbench.params import ParameterError, check_choice, check_int
 
-__all__ = ["CompiledFunction", "CompilationWarning", "compile_function", "EVALUATIONS",
-           "DEFAULT_FLAGS", "DEFAULT_JACOBIAN_DIRECTIONS", "default_cache_dir", "find_compiler"]
+__all__ = [
+    "CompiledFunction",
+    "CompilationWarning",
+    "compile_function",
+    "EVALUATIONS",
+    "DEFAULT_FLAGS",
+    "DEFAULT_JACOBIAN_DIRECTIONS",
+    "default_cache_dir",
+    "find_compiler",
+]
 
 #: How a Function is evaluated: compiled C when a compiler exists ("auto"), always compiled
 #: ("compiled": no compiler is an error), or CasADi's virtual machine ("virtual-machine").
@@ -131,17 +139,23 @@ def find_compiler() -> str | None:
 def _with_directions(fn: ca.Function, directions: int) -> tuple[ca.Function, ca.Function]:
     """``fn`` re-wrapped (MX) so that its Jacobian uses ``directions`` seeds per call."""
     ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-    wrapped = ca.Function(fn.name(), ins, fn.call(ins), fn.name_in(), fn.name_out(),
-                          {"max_num_dir": directions})
+    wrapped = ca.Function(
+        fn.name(), ins, fn.call(ins), fn.name_in(), fn.name_out(), {"max_num_dir": directions}
+    )
     jac = wrapped.jacobian()
     jin = jac.mx_in()
     jac = ca.Function("jac_" + fn.name(), jin, jac.call(jin), jac.name_in(), jac.name_out())
     return wrapped, jac
 
 
-def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=None,
-                     flags=DEFAULT_FLAGS,
-                     jacobian_directions: int = DEFAULT_JACOBIAN_DIRECTIONS) -> CompiledFunction:
+def compile_function(
+    fn: ca.Function,
+    *,
+    evaluation: str = "auto",
+    cache_dir=None,
+    flags=DEFAULT_FLAGS,
+    jacobian_directions: int = DEFAULT_JACOBIAN_DIRECTIONS,
+) -> CompiledFunction:
     """``fn`` and its Jacobian compiled to C (cached by content), or ``fn`` itself.
 
     Parameters
@@ -189,22 +203,44 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
     ('virtual-machine', 0.958851077208406)
     """
     check_choice("evaluation", evaluation, EVALUATIONS)
-    directions = check_int("jacobian_directions", jacobian_directions, minimum=1,
-                           what="forward directions per call of the generated Jacobian")
+    directions = check_int(
+        "jacobian_directions",
+        jacobian_directions,
+        minimum=1,
+        what="forward directions per call of the generated Jacobian",
+    )
     if not isinstance(fn, ca.Function):
         raise ParameterError("fn", f"fn must be a casadi.Function (got {type(fn).__name__})")
     if evaluation == "virtual-machine":
-        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
-                                "CasADi virtual machine (evaluation='virtual-machine')")
+        return CompiledFunction(
+            fn,
+            "virtual-machine",
+            None,
+            False,
+            0.0,
+            0.0,
+            "CasADi virtual machine (evaluation='virtual-machine')",
+        )
     cc = find_compiler()
     if cc is None:
         if evaluation == "compiled":
-            raise ParameterError("evaluation", "evaluation='compiled' needs a C compiler: none "
-                                               f"found (CC={os.environ.get('CC')!r}; set CC or "
-                                               "install gcc), or pass evaluation='auto' or "
-                                               "'virtual-machine'", evaluation)
-        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
-                                "CasADi virtual machine (no C compiler found; set CC)")
+            raise ParameterError(
+                "evaluation",
+                "evaluation='compiled' needs a C compiler: none "
+                f"found (CC={os.environ.get('CC')!r}; set CC or "
+                "install gcc), or pass evaluation='auto' or "
+                "'virtual-machine'",
+                evaluation,
+            )
+        return CompiledFunction(
+            fn,
+            "virtual-machine",
+            None,
+            False,
+            0.0,
+            0.0,
+            "CasADi virtual machine (no C compiler found; set CC)",
+        )
     flags = tuple(str(f) for f in flags)
     t0 = time.perf_counter()
     wrapped, jac = _with_directions(fn, directions)
@@ -213,8 +249,9 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
     cg.add(wrapped)
     cg.add(jac)
     source = cg.dump()
-    key = hashlib.sha256("\0".join([source, cc, *flags, ca.__version__, sys.platform,
-                                    platform.machine()]).encode()).hexdigest()
+    key = hashlib.sha256(
+        "\0".join([source, cc, *flags, ca.__version__, sys.platform, platform.machine()]).encode()
+    ).hexdigest()
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -223,14 +260,29 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
         writable = False
     if not writable:
         if evaluation == "compiled":
-            raise ParameterError("cache_dir", f"cache_dir {str(folder)!r} cannot be created or "
-                                              "written; pass a writable folder (or set "
-                                              "WORKBENCH_CACHE_DIR)", str(folder))
-        warnings.warn(f"{fn.name()}: evaluated on CasADi's virtual machine (same numbers, "
-                      f"slower): cache folder {folder} cannot be written (set "
-                      "WORKBENCH_CACHE_DIR)", CompilationWarning, stacklevel=2)
-        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
-                                f"CasADi virtual machine (cache folder {folder} not writable)")
+            raise ParameterError(
+                "cache_dir",
+                f"cache_dir {str(folder)!r} cannot be created or "
+                "written; pass a writable folder (or set "
+                "WORKBENCH_CACHE_DIR)",
+                str(folder),
+            )
+        warnings.warn(
+            f"{fn.name()}: evaluated on CasADi's virtual machine (same numbers, "
+            f"slower): cache folder {folder} cannot be written (set "
+            "WORKBENCH_CACHE_DIR)",
+            CompilationWarning,
+            stacklevel=2,
+        )
+        return CompiledFunction(
+            fn,
+            "virtual-machine",
+            None,
+            False,
+            0.0,
+            0.0,
+            f"CasADi virtual machine (cache folder {folder} not writable)",
+        )
     library = folder / f"{name}-{key[:20]}.so"
     codegen_s = time.perf_counter() - t0
     compile_s, hit = 0.0, library.exists()
@@ -243,20 +295,38 @@ def compile_function(fn: ca.Function, *, evaluation: str = "auto", cache_dir=Non
             loaded = ca.external(name, str(library))
         except RuntimeError as exc:
             lines = str(exc).strip().splitlines() or [type(exc).__name__]
-            raise RuntimeError(f"the compiled library {library} of {name} did not load: "
-                               f"{lines[-1]}") from exc
+            raise RuntimeError(
+                f"the compiled library {library} of {name} did not load: {lines[-1]}"
+            ) from exc
     except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
         if evaluation == "compiled":
             raise
         why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        warnings.warn(f"{name}: evaluated on CasADi's virtual machine (same numbers, slower): "
-                      f"{why}", CompilationWarning, stacklevel=2)
-        return CompiledFunction(fn, "virtual-machine", None, False, 0.0, 0.0,
-                                f"CasADi virtual machine (compilation failed: {why})")
+        warnings.warn(
+            f"{name}: evaluated on CasADi's virtual machine (same numbers, slower): {why}",
+            CompilationWarning,
+            stacklevel=2,
+        )
+        return CompiledFunction(
+            fn,
+            "virtual-machine",
+            None,
+            False,
+            0.0,
+            0.0,
+            f"CasADi virtual machine (compilation failed: {why})",
+        )
     how = "cache hit" if hit else f"compiled in {compile_s:.1f} s"
-    return CompiledFunction(loaded, "compiled", str(library), hit, codegen_s, compile_s,
-                            f"C ({os.path.basename(shlex.split(cc)[0])} {' '.join(flags)}; "
-                            f"{how}; {directions} Jacobian directions per call)")
+    return CompiledFunction(
+        loaded,
+        "compiled",
+        str(library),
+        hit,
+        codegen_s,
+        compile_s,
+        f"C ({os.path.basename(shlex.split(cc)[0])} {' '.join(flags)}; "
+        f"{how}; {directions} Jacobian directions per call)",
+    )
 
 
 def _compile(cc: str, flags: tuple[str, ...], source: str, library: Path) -> None:
@@ -266,15 +336,22 @@ def _compile(cc: str, flags: tuple[str, ...], source: str, library: Path) -> Non
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(source)
-        proc = subprocess.run([*shlex.split(cc), *flags, "-fPIC", "-shared", c_path, "-o",
-                               so_path, "-lm"],
-                              capture_output=True, text=True, timeout=COMPILE_TIMEOUT)
+        proc = subprocess.run(
+            [*shlex.split(cc), *flags, "-fPIC", "-shared", c_path, "-o", so_path, "-lm"],
+            capture_output=True,
+            text=True,
+            timeout=COMPILE_TIMEOUT,
+        )
         if proc.returncode != 0:
-            first = next((ln for ln in proc.stderr.splitlines() if "error" in ln.lower()),
-                         proc.stderr.strip().splitlines()[0] if proc.stderr.strip() else "")
-            raise RuntimeError(f"{cc} failed to compile the generated code of "
-                               f"{library.stem} (exit {proc.returncode}): {first}\n"
-                               f"{proc.stderr[-2000:]}")
+            first = next(
+                (ln for ln in proc.stderr.splitlines() if "error" in ln.lower()),
+                proc.stderr.strip().splitlines()[0] if proc.stderr.strip() else "",
+            )
+            raise RuntimeError(
+                f"{cc} failed to compile the generated code of "
+                f"{library.stem} (exit {proc.returncode}): {first}\n"
+                f"{proc.stderr[-2000:]}"
+            )
         os.replace(so_path, library)
     finally:
         for path in (c_path, so_path):

@@ -18,13 +18,24 @@ from workbench.observability._api_common import DEFAULTS, build_evaluator
 __all__ = ["empirical_gramian"]
 
 
-def empirical_gramian(dynamics, output, x0, tau, *, eps, u=None,
-                      n_intervals=DEFAULTS["n_intervals"],
-                      quadrature_order=DEFAULTS["quadrature_order"],
-                      quadrature_panels=DEFAULTS["quadrature_panels"],
-                      sample_rate=DEFAULTS["sample_rate"], state_scale=None, output_scale=None,
-                      integrator=DEFAULTS["integrator"], abstol=DEFAULTS["abstol"],
-                      reltol=DEFAULTS["reltol"]) -> np.ndarray:
+def empirical_gramian(
+    dynamics,
+    output,
+    x0,
+    tau,
+    *,
+    eps,
+    u=None,
+    n_intervals=DEFAULTS["n_intervals"],
+    quadrature_order=DEFAULTS["quadrature_order"],
+    quadrature_panels=DEFAULTS["quadrature_panels"],
+    sample_rate=DEFAULTS["sample_rate"],
+    state_scale=None,
+    output_scale=None,
+    integrator=DEFAULTS["integrator"],
+    abstol=DEFAULTS["abstol"],
+    reltol=DEFAULTS["reltol"],
+) -> np.ndarray:
     """Empirical observability gramian from 2n perturbed simulations.
 
     Parameters
@@ -58,9 +69,17 @@ def empirical_gramian(dynamics, output, x0, tau, *, eps, u=None,
            [0.      , 1.570796]])
     """
     if n_intervals is None and u is not None and np.ndim(u) == 2:
-        n_intervals = int(np.shape(u)[0])        # one hold interval per row of u
-    ev = build_evaluator(dynamics, output, tau, n_intervals=n_intervals,
-                         quadrature_order=quadrature_order,
-                         quadrature_panels=quadrature_panels, sample_rate=sample_rate,
-                         integrator=integrator, abstol=abstol, reltol=reltol)
+        n_intervals = int(np.shape(u)[0])  # one hold interval per row of u
+    ev = build_evaluator(
+        dynamics,
+        output,
+        tau,
+        n_intervals=n_intervals,
+        quadrature_order=quadrature_order,
+        quadrature_panels=quadrature_panels,
+        sample_rate=sample_rate,
+        integrator=integrator,
+        abstol=abstol,
+        reltol=reltol,
+    )
     return ev.empirical(x0, u, eps=eps, state_scale=state_scale, output_scale=output_scale)

@@ -44,11 +44,17 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from workbench.params import ParameterError, check_range, check_vector
 from workbench.observability.quadrature import TimeRule
+from workbench.params import ParameterError, check_range, check_vector
 
-__all__ = ["GramianEvaluator", "GramianError", "EPS_RANGE", "DEFAULT_ABSTOL",
-           "DEFAULT_RELTOL", "INTEGRATORS"]
+__all__ = [
+    "GramianEvaluator",
+    "GramianError",
+    "EPS_RANGE",
+    "DEFAULT_ABSTOL",
+    "DEFAULT_RELTOL",
+    "INTEGRATORS",
+]
 
 #: Valid range of the dimensionless perturbation ε of the empirical gramian.
 #: Above 1 the perturbation is no longer local (in scaled states); below 1e-8
@@ -81,21 +87,29 @@ def _function_signature(name: str, fun) -> tuple[int, int]:
     """Return (first-input size, second-input size or 0) of a casadi.Function."""
     if not isinstance(fun, ca.Function):
         raise ParameterError(
-            name, f"{name} must be a casadi.Function (got {type(fun).__name__}); "
-            f"build it as casadi.Function('{name}', [x, u], [expr])")
+            name,
+            f"{name} must be a casadi.Function (got {type(fun).__name__}); "
+            f"build it as casadi.Function('{name}', [x, u], [expr])",
+        )
     if fun.n_in() not in (1, 2) or fun.n_out() < 1:
         raise ParameterError(
-            name, f"{name} must have inputs (x) or (x, u) and at least one output "
-            f"(got {fun.n_in()} inputs {fun.name_in()} and {fun.n_out()} outputs)")
+            name,
+            f"{name} must have inputs (x) or (x, u) and at least one output "
+            f"(got {fun.n_in()} inputs {fun.name_in()} and {fun.n_out()} outputs)",
+        )
     for k in range(fun.n_in()):
         if fun.size2_in(k) != 1:
             raise ParameterError(
-                name, f"{name} input {fun.name_in(k)!r} must be a column vector "
-                f"(got shape {fun.size_in(k)})")
+                name,
+                f"{name} input {fun.name_in(k)!r} must be a column vector "
+                f"(got shape {fun.size_in(k)})",
+            )
     if fun.size2_out(0) != 1:
         raise ParameterError(
-            name, f"{name} output {fun.name_out(0)!r} must be a column vector "
-            f"(got shape {fun.size_out(0)})")
+            name,
+            f"{name} output {fun.name_out(0)!r} must be a column vector "
+            f"(got shape {fun.size_out(0)})",
+        )
     return fun.size1_in(0), (fun.size1_in(1) if fun.n_in() == 2 else 0)
 
 
@@ -136,25 +150,42 @@ class GramianEvaluator:
            [0.      , 1.570796]])
     """
 
-    def __init__(self, dynamics, output, rule: TimeRule, *, integrator: str = "cvodes",
-                 abstol: float = DEFAULT_ABSTOL, reltol: float = DEFAULT_RELTOL,
-                 rk_steps: int = 20):
+    def __init__(
+        self,
+        dynamics,
+        output,
+        rule: TimeRule,
+        *,
+        integrator: str = "cvodes",
+        abstol: float = DEFAULT_ABSTOL,
+        reltol: float = DEFAULT_RELTOL,
+        rk_steps: int = 20,
+    ):
         if not isinstance(rule, TimeRule):
-            raise ParameterError("rule", f"rule must be a TimeRule (got {type(rule).__name__}); "
-                                 "use gauss_legendre_rule or sampled_rule")
+            raise ParameterError(
+                "rule",
+                f"rule must be a TimeRule (got {type(rule).__name__}); "
+                "use gauss_legendre_rule or sampled_rule",
+            )
         if integrator not in INTEGRATORS:
-            raise ParameterError("integrator", f"integrator must be one of {INTEGRATORS} (got {integrator!r})")
+            raise ParameterError(
+                "integrator", f"integrator must be one of {INTEGRATORS} (got {integrator!r})"
+            )
         abstol = check_range("abstol", abstol, 1e-14, 1e-2, what="integrator absolute tolerance")
         reltol = check_range("reltol", reltol, 1e-14, 1e-2, what="integrator relative tolerance")
         n, n_uf = _function_signature("dynamics", dynamics)
         n_h, n_uh = _function_signature("output", output)
         if dynamics.size1_out(0) != n:
-            raise ParameterError("dynamics", f"dynamics must return ẋ of size {n} (got {dynamics.size_out(0)})")
+            raise ParameterError(
+                "dynamics", f"dynamics must return ẋ of size {n} (got {dynamics.size_out(0)})"
+            )
         if n_h != n:
             raise ParameterError("output", f"output must take the state of size {n} (got {n_h})")
         if n_uh and n_uf and n_uh != n_uf:
             raise ParameterError(
-                "output", f"output's input u has size {n_uh} but dynamics' has {n_uf}; they must match")
+                "output",
+                f"output's input u has size {n_uh} but dynamics' has {n_uf}; they must match",
+            )
         # The known input u feeds whichever of the two Functions takes it.
         n_u = n_uf or n_uh
         self.rule = rule
@@ -174,16 +205,18 @@ class GramianEvaluator:
             opts.update(abstol=abstol, reltol=reltol)
         else:
             opts.update(number_of_finite_elements=int(rk_steps))
-        step = ca.integrator("hold_interval", integrator, {"x": x, "p": u, "ode": ode},
-                             0.0, tout, opts)
+        step = ca.integrator(
+            "hold_interval", integrator, {"x": x, "p": u, "ode": ode}, 0.0, tout, opts
+        )
         x0 = ca.MX.sym("x0", n)
         u0 = ca.MX.sym("u", n_u)
         X = step(x0=x0, p=u0)["xf"]
         nodes = X[:, :m]
         h_map = output.map(m)
         Y = h_map.call([nodes, ca.repmat(u0, 1, m)] if n_uh else [nodes])[0]
-        interval_fn = ca.Function("interval", [x0, u0], [X[:, m], ca.vec(Y)],
-                                  ["x0", "u"], ["xf", "y"])
+        interval_fn = ca.Function(
+            "interval", [x0, u0], [X[:, m], ca.vec(Y)], ["x0", "u"], ["xf", "y"]
+        )
         traj = interval_fn.mapaccum("trajectory_acc", rule.n_intervals)
         xs = ca.MX.sym("x0", n)
         us = ca.MX.sym("u", n_u, rule.n_intervals)
@@ -191,16 +224,19 @@ class GramianEvaluator:
         y_all = res["y"]
         #: ``trajectory(x0, u) -> (y, x)``: outputs at the nodes and the
         #: state at the end of every hold interval.
-        self.trajectory = ca.Function("trajectory", [xs, us], [y_all, res["xf"]],
-                                      ["x0", "u"], ["y", "x_end"])
+        self.trajectory = ca.Function(
+            "trajectory", [xs, us], [y_all, res["xf"]], ["x0", "u"], ["y", "x_end"]
+        )
         #: ``sensitivity(x0, u) -> (y, dy_dx0)``: forward sensitivities from the
         #: variational equations integrated alongside the state.
-        self.sensitivity = self._variational_sensitivity(dynamics, output, n, n_u, n_uf, n_uh,
-                                                         tout, integrator, opts)
+        self.sensitivity = self._variational_sensitivity(
+            dynamics, output, n, n_u, n_uf, n_uh, tout, integrator, opts
+        )
         self._perturbed = None
 
-    def _variational_sensitivity(self, dynamics, output, n, n_u, n_uf, n_uh, tout, integrator,
-                                 opts):
+    def _variational_sensitivity(
+        self, dynamics, output, n, n_u, n_uf, n_uh, tout, integrator, opts
+    ):
         """``(x0, u) -> (y, dy_dx0)`` from ``Ṡ = f_x S``, ``S(0) = I``, ``∂y/∂x0 = h_x S``.
 
         The sensitivity equations are integrated as ordinary states of one
@@ -220,20 +256,28 @@ class GramianEvaluator:
         z0 = ca.MX.sym("z0", n + n * n)
         u0 = ca.MX.sym("u", n_u)
         Z = step(x0=z0, p=u0)["xf"]
-        Y, Jn = h_and_jac.map(m)(Z[:n, :m], ca.repmat(u0, 1, m))       # n_y × m, n_y × (n m)
+        Y, Jn = h_and_jac.map(m)(Z[:n, :m], ca.repmat(u0, 1, m))  # n_y × m, n_y × (n m)
         # J at node j: h_x(x_j) S_j; S_j is column-major in rows n: of Z
-        blocks = [Jn[:, j * n:(j + 1) * n] @ ca.reshape(Z[n:, j], n, n) for j in range(m)]
-        Jall = ca.vertcat(*blocks)                                       # (n_y m) × n
-        interval = ca.Function("interval_sens", [z0, u0], [Z[:, m], ca.vec(Y), ca.vec(Jall)],
-                               ["z0", "u"], ["zf", "y", "J"])
+        blocks = [Jn[:, j * n : (j + 1) * n] @ ca.reshape(Z[n:, j], n, n) for j in range(m)]
+        Jall = ca.vertcat(*blocks)  # (n_y m) × n
+        interval = ca.Function(
+            "interval_sens",
+            [z0, u0],
+            [Z[:, m], ca.vec(Y), ca.vec(Jall)],
+            ["z0", "u"],
+            ["zf", "y", "J"],
+        )
         acc = interval.mapaccum("sensitivity_acc", self.rule.n_intervals)
         xs = ca.MX.sym("x0", n)
         us = ca.MX.sym("u", n_u, self.rule.n_intervals)
         res = acc(z0=sens.initial(xs), u=us)
         # J columns: interval k holds vec of (n_y m) × n, column-major
-        Jk = [ca.reshape(res["J"][:, k], self.n_outputs * m, n) for k in range(self.rule.n_intervals)]
-        return ca.Function("sensitivity", [xs, us], [res["y"], ca.vertcat(*Jk)],
-                           ["x0", "u"], ["y", "dy_dx0"])
+        Jk = [
+            ca.reshape(res["J"][:, k], self.n_outputs * m, n) for k in range(self.rule.n_intervals)
+        ]
+        return ca.Function(
+            "sensitivity", [xs, us], [res["y"], ca.vertcat(*Jk)], ["x0", "u"], ["y", "dy_dx0"]
+        )
 
     # ------------------------------------------------------------------ inputs
     def _inputs(self, x0, u) -> tuple[np.ndarray, np.ndarray]:
@@ -241,13 +285,17 @@ class GramianEvaluator:
         N = self.rule.n_intervals
         if self.n_inputs == 0:
             if u is not None and np.size(u) != 0:
-                raise ParameterError("u", f"u must be None: the dynamics take no input (got shape {np.shape(u)})")
+                raise ParameterError(
+                    "u", f"u must be None: the dynamics take no input (got shape {np.shape(u)})"
+                )
             return x0, np.zeros((0, N))
         if u is None:
             raise ParameterError(
-                "u", f"u is required: the dynamics take an input of size {self.n_inputs}; "
+                "u",
+                f"u is required: the dynamics take an input of size {self.n_inputs}; "
                 f"pass shape ({self.n_inputs},) for a constant input or "
-                f"({N}, {self.n_inputs}) for one value per hold interval")
+                f"({N}, {self.n_inputs}) for one value per hold interval",
+            )
         arr = np.asarray(u, dtype=float)
         if arr.ndim == 1 and arr.size == self.n_inputs:
             arr = np.tile(arr[:, None], (1, N))
@@ -255,26 +303,46 @@ class GramianEvaluator:
             arr = arr.T
         else:
             raise ParameterError(
-                "u", f"u must have shape ({self.n_inputs},) or ({N}, {self.n_inputs}) "
-                f"(one row per hold interval) (got shape {arr.shape})")
+                "u",
+                f"u must have shape ({self.n_inputs},) or ({N}, {self.n_inputs}) "
+                f"(one row per hold interval) (got shape {arr.shape})",
+            )
         if not np.all(np.isfinite(arr)):
             raise ParameterError("u", "u must be finite (got non-finite entries)")
         return x0, arr
 
     def _scales(self, state_scale, output_scale) -> tuple[np.ndarray, np.ndarray]:
-        D = (np.ones(self.n_states) if state_scale is None else
-             check_vector("state_scale", state_scale, size=self.n_states, positive=True,
-                                   what="per-state scale, gramian of x / state_scale"))
-        S = (np.ones(self.n_outputs) if output_scale is None else
-             check_vector("output_scale", output_scale, size=self.n_outputs, positive=True,
-                                   what="per-output scale, e.g. the noise standard deviation"))
+        D = (
+            np.ones(self.n_states)
+            if state_scale is None
+            else check_vector(
+                "state_scale",
+                state_scale,
+                size=self.n_states,
+                positive=True,
+                what="per-state scale, gramian of x / state_scale",
+            )
+        )
+        S = (
+            np.ones(self.n_outputs)
+            if output_scale is None
+            else check_vector(
+                "output_scale",
+                output_scale,
+                size=self.n_outputs,
+                positive=True,
+                what="per-output scale, e.g. the noise standard deviation",
+            )
+        )
         return D, S
 
     def _call(self, fun, *args):
         try:
             return fun(*args)
         except RuntimeError as err:
-            raise GramianError(f"simulation for the gramian failed: {str(err).splitlines()[-1]}") from err
+            raise GramianError(
+                f"simulation for the gramian failed: {str(err).splitlines()[-1]}"
+            ) from err
 
     def _node_array(self, flat: np.ndarray, n_cols: int) -> np.ndarray:
         """Reshape ``(n_y·m) × N`` (or Jacobian rows) to (N, m, n_y, n_cols)."""
@@ -311,20 +379,25 @@ class GramianEvaluator:
 
     def exact(self, x0, u=None, *, state_scale=None, output_scale=None) -> np.ndarray:
         """Exact local gramian ``∫₀^τ (∂y/∂x0)ᵀ(∂y/∂x0) dt`` (scaled), shape (n, n)."""
-        W = self.exact_per_output(x0, u, state_scale=state_scale,
-                                  output_scale=output_scale).sum(axis=0)
+        W = self.exact_per_output(x0, u, state_scale=state_scale, output_scale=output_scale).sum(
+            axis=0
+        )
         return 0.5 * (W + W.T)
 
-    def empirical(self, x0, u=None, *, eps: float, state_scale=None,
-                  output_scale=None) -> np.ndarray:
+    def empirical(
+        self, x0, u=None, *, eps: float, state_scale=None, output_scale=None
+    ) -> np.ndarray:
         """Empirical gramian, Eq. 5.28 with central differences (scaled), shape (n, n).
 
         ``W̃_ij = 1/(4ε²) ∫₀^τ (Y⁺ⁱ − Y⁻ⁱ)ᵀ(Y⁺ʲ − Y⁻ʲ) dt`` with ``Y^{±i}`` the
         output from ``x0 ± ε·D_i·e_i``.
         """
-        eps = check_range("eps", eps, *EPS_RANGE,
-                             what="dimensionless perturbation of the empirical gramian "
-                                  "(in units of state_scale)")
+        eps = check_range(
+            "eps",
+            eps,
+            *EPS_RANGE,
+            what="dimensionless perturbation of the empirical gramian (in units of state_scale)",
+        )
         D, S = self._scales(state_scale, output_scale)
         x0, U = self._inputs(x0, u)
         n = self.n_states
@@ -336,8 +409,7 @@ class GramianEvaluator:
         N = self.rule.n_intervals
         # Column s·N + k of y is interval k of simulation s; row j·n_y + i is
         # output i at node j.  Y[i, j, k, s] after the column-major reshape.
-        Y = np.asarray(y).reshape(self.n_outputs, self.rule.nodes_per_interval, N, 2 * n,
-                                  order="F")
+        Y = np.asarray(y).reshape(self.n_outputs, self.rule.nodes_per_interval, N, 2 * n, order="F")
         dY = (Y[..., :n] - Y[..., n:]) / (2.0 * eps * S[:, None, None, None])
         W = np.einsum("ijka,j,ijkb->ab", dY, self.rule.weights, dY)
         return 0.5 * (W + W.T)

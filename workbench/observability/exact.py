@@ -17,12 +17,23 @@ from workbench.observability._api_common import DEFAULTS, build_evaluator
 __all__ = ["exact_gramian"]
 
 
-def exact_gramian(dynamics, output, x0, tau, *, u=None, n_intervals=DEFAULTS["n_intervals"],
-                  quadrature_order=DEFAULTS["quadrature_order"],
-                  quadrature_panels=DEFAULTS["quadrature_panels"],
-                  sample_rate=DEFAULTS["sample_rate"], state_scale=None, output_scale=None,
-                  integrator=DEFAULTS["integrator"], abstol=DEFAULTS["abstol"],
-                  reltol=DEFAULTS["reltol"]) -> np.ndarray:
+def exact_gramian(
+    dynamics,
+    output,
+    x0,
+    tau,
+    *,
+    u=None,
+    n_intervals=DEFAULTS["n_intervals"],
+    quadrature_order=DEFAULTS["quadrature_order"],
+    quadrature_panels=DEFAULTS["quadrature_panels"],
+    sample_rate=DEFAULTS["sample_rate"],
+    state_scale=None,
+    output_scale=None,
+    integrator=DEFAULTS["integrator"],
+    abstol=DEFAULTS["abstol"],
+    reltol=DEFAULTS["reltol"],
+) -> np.ndarray:
     """Exact local observability gramian on ``[0, τ]``.
 
     Parameters
@@ -84,9 +95,17 @@ def exact_gramian(dynamics, output, x0, tau, *, u=None, n_intervals=DEFAULTS["n_
            [0.      , 1.570796]])
     """
     if n_intervals is None and u is not None and np.ndim(u) == 2:
-        n_intervals = int(np.shape(u)[0])        # one hold interval per row of u
-    ev = build_evaluator(dynamics, output, tau, n_intervals=n_intervals,
-                         quadrature_order=quadrature_order,
-                         quadrature_panels=quadrature_panels, sample_rate=sample_rate,
-                         integrator=integrator, abstol=abstol, reltol=reltol)
+        n_intervals = int(np.shape(u)[0])  # one hold interval per row of u
+    ev = build_evaluator(
+        dynamics,
+        output,
+        tau,
+        n_intervals=n_intervals,
+        quadrature_order=quadrature_order,
+        quadrature_panels=quadrature_panels,
+        sample_rate=sample_rate,
+        integrator=integrator,
+        abstol=abstol,
+        reltol=reltol,
+    )
     return ev.exact(x0, u, state_scale=state_scale, output_scale=output_scale)

@@ -33,8 +33,14 @@ from workbench.observability.horizon import DEFAULT_RK4_STEPS, HorizonGramian
 from workbench.observability.quadrature import gauss_legendre_rule, sampled_rule
 from workbench.params import ParameterError
 
-__all__ = ["plant_output", "sample_and_hold", "tracking_alpha_function", "foil_horizon_gramian",
-           "ESTIMATED", "plant_state_scale"]
+__all__ = [
+    "plant_output",
+    "sample_and_hold",
+    "tracking_alpha_function",
+    "foil_horizon_gramian",
+    "ESTIMATED",
+    "plant_state_scale",
+]
 
 #: Indices of the estimated (φ, y_v, γ) in the plant state (φ, y_v, ẏ_v, γ).
 ESTIMATED = (0, 1, 3)
@@ -45,9 +51,13 @@ def plant_output(setup) -> ca.Function:
     H = setup.model().measurement_function()
     x = ca.SX.sym("x", 4)
     alpha = ca.SX.sym("alpha", 1)
-    return ca.Function("H_of_plant_state", [x, alpha],
-                       [H(x=ca.vertcat(x[0], x[1], x[3]), alpha=alpha)["dp"]], ["x", "alpha"],
-                       ["dp"])
+    return ca.Function(
+        "H_of_plant_state",
+        [x, alpha],
+        [H(x=ca.vertcat(x[0], x[1], x[3]), alpha=alpha)["dp"]],
+        ["x", "alpha"],
+        ["dp"],
+    )
 
 
 def plant_state_scale(setup) -> np.ndarray:
@@ -59,9 +69,12 @@ def plant_state_scale(setup) -> np.ndarray:
 def _n_holds(tau: float, control_rate: float) -> int:
     n = tau * control_rate
     if not (math.isfinite(n) and n >= 1 - 1e-9 and abs(n - round(n)) <= 1e-9 * max(1.0, n)):
-        raise ParameterError("control_rate", f"tau * control_rate must be a positive integer "
-                                             f"number of holds (got {tau!r} s x {control_rate!r} Hz)",
-                             control_rate)
+        raise ParameterError(
+            "control_rate",
+            f"tau * control_rate must be a positive integer "
+            f"number of holds (got {tau!r} s x {control_rate!r} Hz)",
+            control_rate,
+        )
     return int(round(n))
 
 
@@ -113,8 +126,9 @@ def sample_and_hold(dynamics, reference, x0, n_holds: int, hold: float, *, subst
     return out
 
 
-def tracking_alpha_function(dynamics, path, n_holds: int, *, control_rate: float = 20.0
-                            ) -> ca.Function:
+def tracking_alpha_function(
+    dynamics, path, n_holds: int, *, control_rate: float = 20.0
+) -> ca.Function:
     """``alpha_of_path: (x0[4], c[n_c]) -> alpha[1 × N]``: the loop's commands along ``y_ref(φ; c)``.
 
     ``path`` has ``n_coefficients`` and ``derivative(c, phi, order)`` (e.g.
@@ -124,16 +138,27 @@ def tracking_alpha_function(dynamics, path, n_holds: int, *, control_rate: float
 
     x0 = ca.SX.sym("x0", 4)
     c = ca.SX.sym("c", path.n_coefficients)
-    run = sample_and_hold(dynamics, FourierReference(path, c), [x0[i] for i in range(4)],
-                          n_holds, 1.0 / control_rate)
-    return ca.Function("alpha_of_path", [x0, c], [ca.horzcat(*run["alpha_holds"])],
-                       ["x0", "c"], ["alpha"])
+    run = sample_and_hold(
+        dynamics, FourierReference(path, c), [x0[i] for i in range(4)], n_holds, 1.0 / control_rate
+    )
+    return ca.Function(
+        "alpha_of_path", [x0, c], [ca.horzcat(*run["alpha_holds"])], ["x0", "c"], ["alpha"]
+    )
 
 
-def foil_horizon_gramian(setup, dynamics, tau: float = 0.1, *, control_rate: float = 20.0,
-                         sample_rate: float | None = None, quadrature_order: int = 8,
-                         quadrature_panels: int = 1, path=None,
-                         rk4_steps: int = DEFAULT_RK4_STEPS, expand: bool = True) -> HorizonGramian:
+def foil_horizon_gramian(
+    setup,
+    dynamics,
+    tau: float = 0.1,
+    *,
+    control_rate: float = 20.0,
+    sample_rate: float | None = None,
+    quadrature_order: int = 8,
+    quadrature_panels: int = 1,
+    path=None,
+    rk4_steps: int = DEFAULT_RK4_STEPS,
+    expand: bool = True,
+) -> HorizonGramian:
     """The scaled (φ, y_v, γ) gramian of the foil over ``[0, τ]`` with exact ``∂W/∂p``.
 
     Parameters
@@ -177,17 +202,30 @@ def foil_horizon_gramian(setup, dynamics, tau: float = 0.1, *, control_rate: flo
     from workbench.models.foil import dynamics_function
 
     if abs(dynamics.U - setup.U) > 1e-12 or abs(dynamics.a - setup.spacing) > 1e-12:
-        raise ParameterError("dynamics", f"foil dynamics U, a = ({dynamics.U}, {dynamics.a}) must "
-                                         f"equal the flow model's ({setup.U}, {setup.spacing})")
+        raise ParameterError(
+            "dynamics",
+            f"foil dynamics U, a = ({dynamics.U}, {dynamics.a}) must "
+            f"equal the flow model's ({setup.U}, {setup.spacing})",
+        )
     n_holds = _n_holds(float(tau), float(control_rate))
     if sample_rate is None:
         rule = gauss_legendre_rule(tau, n_holds, order=quadrature_order, panels=quadrature_panels)
     else:
         rule = sampled_rule(tau, sample_rate, n_holds)
-    fn = None if path is None else tracking_alpha_function(dynamics, path, n_holds,
-                                                           control_rate=control_rate)
+    fn = (
+        None
+        if path is None
+        else tracking_alpha_function(dynamics, path, n_holds, control_rate=control_rate)
+    )
     out = plant_output(setup)
-    return HorizonGramian(dynamics_function(dynamics), out, rule, path=fn, states=ESTIMATED,
-                          state_scale=plant_state_scale(setup),
-                          output_scale=setup.output_scale(out.size1_out(0)), rk4_steps=rk4_steps,
-                          expand=expand)
+    return HorizonGramian(
+        dynamics_function(dynamics),
+        out,
+        rule,
+        path=fn,
+        states=ESTIMATED,
+        state_scale=plant_state_scale(setup),
+        output_scale=setup.output_scale(out.size1_out(0)),
+        rk4_steps=rk4_steps,
+        expand=expand,
+    )

@@ -52,9 +52,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from workbench.params import ParameterError, check_int, check_vector
 from workbench.observability.evaluator import _function_signature, variational_system
 from workbench.observability.quadrature import TimeRule
+from workbench.params import ParameterError, check_int, check_vector
 
 __all__ = ["HorizonGramian", "OBJECTIVES", "DEFAULT_RK4_STEPS", "objective_and_gradient"]
 
@@ -167,60 +167,99 @@ class HorizonGramian:
     ([[4.0, 2.0], [2.0, 1.333333333333]], [[4.0, 2.0], [2.0, 1.333333333333]])
     """
 
-    def __init__(self, dynamics, output, rule: TimeRule, *, path=None, states=None,
-                 state_scale=None, output_scale=None, rk4_steps: int = DEFAULT_RK4_STEPS,
-                 expand: bool = True):
+    def __init__(
+        self,
+        dynamics,
+        output,
+        rule: TimeRule,
+        *,
+        path=None,
+        states=None,
+        state_scale=None,
+        output_scale=None,
+        rk4_steps: int = DEFAULT_RK4_STEPS,
+        expand: bool = True,
+    ):
         if not isinstance(expand, bool):
             raise ParameterError("expand", f"expand must be True or False (got {expand!r})")
         self._expand = expand
         if not isinstance(rule, TimeRule):
-            raise ParameterError("rule", f"rule must be a TimeRule (got {type(rule).__name__}); "
-                                 "use gauss_legendre_rule or sampled_rule")
+            raise ParameterError(
+                "rule",
+                f"rule must be a TimeRule (got {type(rule).__name__}); "
+                "use gauss_legendre_rule or sampled_rule",
+            )
         n, n_uf = _function_signature("dynamics", dynamics)
         n_h, n_uh = _function_signature("output", output)
         if dynamics.size1_out(0) != n:
-            raise ParameterError("dynamics", f"dynamics must return ẋ of size {n} "
-                                             f"(got {dynamics.size_out(0)})")
+            raise ParameterError(
+                "dynamics", f"dynamics must return ẋ of size {n} (got {dynamics.size_out(0)})"
+            )
         if n_h != n:
             raise ParameterError("output", f"output must take the state of size {n} (got {n_h})")
         if n_uh and n_uf and n_uh != n_uf:
-            raise ParameterError("output", f"output's input u has size {n_uh} but dynamics' has "
-                                           f"{n_uf}; they must match")
+            raise ParameterError(
+                "output",
+                f"output's input u has size {n_uh} but dynamics' has {n_uf}; they must match",
+            )
         self.rule = rule
         self.n_states = n
         self.n_inputs = n_u = n_uf or n_uh
         self.n_outputs = n_y = output.size1_out(0)
-        self.rk4_steps = check_int("rk4_steps", rk4_steps, minimum=1,
-                                            what="RK4 steps between consecutive output nodes")
+        self.rk4_steps = check_int(
+            "rk4_steps", rk4_steps, minimum=1, what="RK4 steps between consecutive output nodes"
+        )
         if states is None:
             states = tuple(range(n))
         states = tuple(int(i) for i in states)
         if not states or len(set(states)) != len(states) or not all(0 <= i < n for i in states):
-            raise ParameterError("states", f"states must be distinct indices in [0, {n}) "
-                                           f"(got {list(states)})")
+            raise ParameterError(
+                "states", f"states must be distinct indices in [0, {n}) (got {list(states)})"
+            )
         self.states = states
-        self.state_scale = (np.ones(n) if state_scale is None else check_vector(
-            "state_scale", state_scale, size=n, positive=True,
-            what="per-state scale, gramian of x / state_scale"))
-        self.output_scale = (np.ones(n_y) if output_scale is None else check_vector(
-            "output_scale", output_scale, size=n_y, positive=True,
-            what="per-output scale, e.g. the noise standard deviation"))
+        self.state_scale = (
+            np.ones(n)
+            if state_scale is None
+            else check_vector(
+                "state_scale",
+                state_scale,
+                size=n,
+                positive=True,
+                what="per-state scale, gramian of x / state_scale",
+            )
+        )
+        self.output_scale = (
+            np.ones(n_y)
+            if output_scale is None
+            else check_vector(
+                "output_scale",
+                output_scale,
+                size=n_y,
+                positive=True,
+                what="per-output scale, e.g. the noise standard deviation",
+            )
+        )
         N = rule.n_intervals
         self._path_takes_x0 = False
         if path is None:
             self.n_parameters = n_u * N
         else:
             if not isinstance(path, ca.Function) or path.n_in() not in (1, 2) or path.n_out() < 1:
-                raise ParameterError("path", "path must be a casadi.Function path(p) -> U or "
-                                             "path(x0, p) -> U")
+                raise ParameterError(
+                    "path", "path must be a casadi.Function path(p) -> U or path(x0, p) -> U"
+                )
             if path.n_in() == 2:
                 if path.numel_in(0) != n:
-                    raise ParameterError("path", f"path's first input must be x0 of size {n} "
-                                                 f"(got {path.size_in(0)})")
+                    raise ParameterError(
+                        "path", f"path's first input must be x0 of size {n} (got {path.size_in(0)})"
+                    )
                 self._path_takes_x0 = True
             if path.numel_out(0) != n_u * N:
-                raise ParameterError("path", f"path must return n_u·N = {n_u}·{N} = {n_u * N} "
-                                             f"held inputs (got shape {path.size_out(0)})")
+                raise ParameterError(
+                    "path",
+                    f"path must return n_u·N = {n_u}·{N} = {n_u * N} "
+                    f"held inputs (got shape {path.size_out(0)})",
+                )
             self.n_parameters = path.numel_in(path.n_in() - 1)
         self._path = path
         self._build(dynamics, output, n_uf, n_uh)
@@ -237,8 +276,9 @@ class HorizonGramian:
         y = output.call([x, u] if n_uh else [x])[0]
         Dsub = ca.DM(np.diag(self.state_scale[list(self.states)]))
         Sinv = ca.DM(np.diag(1.0 / self.output_scale))
-        out_sens = ca.Function("scaled_output_sensitivity", [x, Phi, u],
-                               [Sinv @ ca.jacobian(y, x) @ Phi @ Dsub])
+        out_sens = ca.Function(
+            "scaled_output_sensitivity", [x, Phi, u], [Sinv @ ca.jacobian(y, x) @ Phi @ Dsub]
+        )
 
         zs, Ws, us = ca.SX.sym("z0", sens.n_z), ca.SX.sym("W0", r, r), ca.SX.sym("u", n_u)
         zk, Wk = zs, Ws
@@ -264,8 +304,9 @@ class HorizonGramian:
         # much of the model (foil pressures: 2717 -> 1232 operations per node)
         zk, Wk = ca.cse(zk), ca.cse(Wk)
         self._sensitivity_ode = sens
-        return ca.Function("hold_interval", [zs, Ws, us], [zk, Wk], ["z0", "W0", "u"],
-                           ["z_end", "W"])
+        return ca.Function(
+            "hold_interval", [zs, Ws, us], [zk, Wk], ["z0", "W0", "u"], ["z_end", "W"]
+        )
 
     def _build(self, dynamics, output, n_uf, n_uh) -> None:
         n, n_u, r, N = self.n_states, self.n_inputs, len(self.states), self.rule.n_intervals
@@ -282,7 +323,7 @@ class HorizonGramian:
             W = interval(z0, ca.DM.zeros(r, r), U)[1]
         else:
             acc = interval.mapaccum("horizon", N, 2)
-            W = acc(z0, ca.DM.zeros(r, r), U)[1][:, (N - 1) * r:]
+            W = acc(z0, ca.DM.zeros(r, r), U)[1][:, (N - 1) * r :]
         W = 0.5 * (W + W.T)
         gram = ca.Function("horizon_gramian", [x0, p], [W], ["x0", "p"], ["W"])
         # One SX graph evaluates ~2x faster than the MX graph of mapaccum calls; models
@@ -298,10 +339,15 @@ class HorizonGramian:
     def jacobian_function(self) -> ca.Function:
         """``(x0, p) -> (W, dW_dp[r² × n_p])``, built on first use."""
         g = self.gramian_function
-        x0, p = (g.sx_in() if g.is_a("SXFunction") else g.mx_in())
+        x0, p = g.sx_in() if g.is_a("SXFunction") else g.mx_in()
         W = g(x0, p)
-        return ca.Function("horizon_gramian_jacobian", [x0, p], [W, ca.jacobian(ca.vec(W), p)],
-                           ["x0", "p"], ["W", "dW_dp"])
+        return ca.Function(
+            "horizon_gramian_jacobian",
+            [x0, p],
+            [W, ca.jacobian(ca.vec(W), p)],
+            ["x0", "p"],
+            ["W", "dW_dp"],
+        )
 
     # ------------------------------------------------------------------ calls
     @property
@@ -313,8 +359,12 @@ class HorizonGramian:
         x0 = check_vector("x0", x0, size=self.n_states, what="initial state of the gramian")
         if p is None and self.n_parameters == 0:
             return x0, np.zeros(0)
-        p = check_vector("p", p, size=self.n_parameters,
-                      what="path parameters (the held inputs unless a path Function is given)")
+        p = check_vector(
+            "p",
+            p,
+            size=self.n_parameters,
+            what="path parameters (the held inputs unless a path Function is given)",
+        )
         return x0, p
 
     def gramian(self, x0, p=None) -> np.ndarray:
@@ -363,8 +413,11 @@ class HorizonGramian:
         """
         X0 = np.asarray(X0, dtype=float)
         if X0.ndim != 2 or X0.shape[1] != self.n_states or X0.shape[0] < 1:
-            raise ParameterError("X0", f"X0 must have shape (K, {self.n_states}), one initial "
-                                       f"state per row (got shape {X0.shape})")
+            raise ParameterError(
+                "X0",
+                f"X0 must have shape (K, {self.n_states}), one initial "
+                f"state per row (got shape {X0.shape})",
+            )
         K = X0.shape[0]
         n_p = self.n_parameters
         if P is None:
@@ -375,8 +428,9 @@ class HorizonGramian:
         if P.ndim == 1 and P.size == n_p:
             P = np.tile(P, (K, 1))
         if P.shape != (K, n_p):
-            raise ParameterError("P", f"P must have shape ({n_p},) or ({K}, {n_p}) "
-                                      f"(got shape {P.shape})")
+            raise ParameterError(
+                "P", f"P must have shape ({n_p},) or ({K}, {n_p}) (got shape {P.shape})"
+            )
         W = np.asarray(self._batch_function(K)(X0.T, P.T))
         r = self.size
         return W.reshape(r, r, K, order="F").transpose(2, 0, 1)
@@ -385,7 +439,9 @@ class HorizonGramian:
     def cost_estimate(self) -> dict:
         """Number of SX operations of the gramian and of its Jacobian (for reporting)."""
         try:
-            return {"gramian": self.gramian_function.expand().n_instructions(),
-                    "jacobian": self.jacobian_function.expand().n_instructions()}
+            return {
+                "gramian": self.gramian_function.expand().n_instructions(),
+                "jacobian": self.jacobian_function.expand().n_instructions(),
+            }
         except RuntimeError:
             return {}

@@ -21,8 +21,13 @@ from workbench.io import to_jsonable
 from workbench.params import ParameterError
 from workbench.results import Result
 
-__all__ = ["unobservability_indices", "ObservabilityIndices", "observability_indices",
-           "unobservability_index", "DEFAULT_RANK_RTOL"]
+__all__ = [
+    "unobservability_indices",
+    "ObservabilityIndices",
+    "observability_indices",
+    "unobservability_index",
+    "DEFAULT_RANK_RTOL",
+]
 
 #: Singular values below ``rank_rtol · σ_max`` count as zero (unobservable).
 #: Gramians from integrators carry relative errors ~1e-10, so directions
@@ -73,8 +78,10 @@ class ObservabilityIndices(Result):
     def to_dict(self) -> dict:
         """The fields as JSON data (:meth:`Result.to_dict`), the unobservable basis as a
         list of its direction vectors (one row per direction, not the matrix's columns)."""
-        return {**super().to_dict(),
-                "unobservable_directions": to_jsonable(self.unobservable_directions.T)}
+        return {
+            **super().to_dict(),
+            "unobservable_directions": to_jsonable(self.unobservable_directions.T),
+        }
 
 
 def _normalise_sign(v: np.ndarray) -> np.ndarray:
@@ -109,15 +116,26 @@ def observability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> Observa
     if W.ndim != 2 or W.shape[0] != W.shape[1] or W.shape[0] == 0:
         raise ParameterError("W", f"W must be a non-empty square matrix (got shape {W.shape})")
     if not (np.isfinite(rank_rtol) and 0.0 <= rank_rtol < 1.0):
-        raise ParameterError("rank_rtol", f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is the "
-                             "relative singular-value threshold for 'unobservable'")
+        raise ParameterError(
+            "rank_rtol",
+            f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is the "
+            "relative singular-value threshold for 'unobservable'",
+        )
     n = W.shape[0]
     if not np.all(np.isfinite(W)):
         nan_vec = np.full(n, np.nan)
-        return ObservabilityIndices(np.full(n, np.nan), np.nan, np.nan, nan_vec,
-                                    np.zeros((n, 0)), 0, success=False, status="non-finite",
-                                    message="gramian has non-finite entries (a simulation hit a "
-                                            "singularity, e.g. a vortex core); nothing is reported")
+        return ObservabilityIndices(
+            np.full(n, np.nan),
+            np.nan,
+            np.nan,
+            nan_vec,
+            np.zeros((n, 0)),
+            0,
+            success=False,
+            status="non-finite",
+            message="gramian has non-finite entries (a simulation hit a "
+            "singularity, e.g. a vortex core); nothing is reported",
+        )
     _, s, Vt = np.linalg.svd(W)
     s_max = s[0]
     threshold = rank_rtol * s_max
@@ -134,10 +152,13 @@ def observability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> Observa
     else:
         nu, cond = np.inf, np.inf
         status = "singular"
-        msg = (f"rank {rank} < {n}: {n - rank} unobservable direction(s) (nu = inf); "
-               f"weakest direction {np.round(weakest, 6).tolist()}")
-    return ObservabilityIndices(s, float(nu), float(cond), weakest, null, rank, status=status,
-                                message=msg)
+        msg = (
+            f"rank {rank} < {n}: {n - rank} unobservable direction(s) (nu = inf); "
+            f"weakest direction {np.round(weakest, 6).tolist()}"
+        )
+    return ObservabilityIndices(
+        s, float(nu), float(cond), weakest, null, rank, status=status, message=msg
+    )
 
 
 def unobservability_index(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> float:
@@ -175,11 +196,15 @@ def unobservability_indices(W, *, rank_rtol: float = DEFAULT_RANK_RTOL) -> np.nd
     """
     W = np.asarray(W, dtype=float)
     if W.ndim != 3 or W.shape[1] != W.shape[2] or W.shape[1] == 0:
-        raise ParameterError("W", f"W must be a stack of square matrices, shape (K, n, n) "
-                             f"(got shape {W.shape})")
+        raise ParameterError(
+            "W", f"W must be a stack of square matrices, shape (K, n, n) (got shape {W.shape})"
+        )
     if not (np.isfinite(rank_rtol) and 0.0 <= rank_rtol < 1.0):
-        raise ParameterError("rank_rtol", f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is "
-                             "the relative singular-value threshold for 'unobservable'")
+        raise ParameterError(
+            "rank_rtol",
+            f"rank_rtol must be in [0, 1) (got {rank_rtol!r}); it is "
+            "the relative singular-value threshold for 'unobservable'",
+        )
     finite = np.all(np.isfinite(W), axis=(1, 2))
     nu = np.full(W.shape[0], np.nan)
     if np.any(finite):

@@ -29,7 +29,9 @@ def _check(A, C, tau):
     if A.shape[0] != A.shape[1] or C.shape[1] != A.shape[0]:
         raise ParameterError("A", f"A must be n×n and C p×n (got A {A.shape}, C {C.shape})")
     if not (np.isfinite(tau) and tau > 0):
-        raise ParameterError("tau", f"tau must be > 0 (got {tau!r}); tau is the gramian horizon in s")
+        raise ParameterError(
+            "tau", f"tau must be > 0 (got {tau!r}); tau is the gramian horizon in s"
+        )
     return A, C, float(tau)
 
 
@@ -58,8 +60,11 @@ def lti_gramian_lyapunov(A, C, tau: float) -> np.ndarray:
     """Finite-horizon gramian ``W∞ − e^{Aᵀτ} W∞ e^{Aτ}`` for Hurwitz A."""
     A, C, tau = _check(A, C, tau)
     if np.max(np.linalg.eigvals(A).real) >= 0:
-        raise ParameterError("A", "A must be Hurwitz (all eigenvalues with negative real part) "
-                             f"for the Lyapunov form (got eigenvalues {np.linalg.eigvals(A)})")
+        raise ParameterError(
+            "A",
+            "A must be Hurwitz (all eigenvalues with negative real part) "
+            f"for the Lyapunov form (got eigenvalues {np.linalg.eigvals(A)})",
+        )
     W_inf = solve_continuous_lyapunov(A.T, -C.T @ C)
     E = expm(A * tau)
     W = W_inf - E.T @ W_inf @ E

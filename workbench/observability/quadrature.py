@@ -32,8 +32,14 @@ from scipy.special import roots_legendre
 
 from workbench.params import ParameterError, check_int, check_range
 
-__all__ = ["TimeRule", "gauss_legendre_rule", "sampled_rule",
-           "DEFAULT_QUADRATURE_ORDER", "DEFAULT_PANELS", "MAX_HORIZON"]
+__all__ = [
+    "TimeRule",
+    "gauss_legendre_rule",
+    "sampled_rule",
+    "DEFAULT_QUADRATURE_ORDER",
+    "DEFAULT_PANELS",
+    "MAX_HORIZON",
+]
 
 #: Gauss–Legendre nodes per panel (exact to degree 15 on each panel).
 DEFAULT_QUADRATURE_ORDER = 8
@@ -94,14 +100,20 @@ def _check_tau(tau: float) -> float:
     tau = float(tau) if np.isscalar(tau) else tau
     if not isinstance(tau, float) or not np.isfinite(tau) or tau <= 0 or tau > MAX_HORIZON:
         raise ParameterError(
-            "tau", f"tau must be a horizon in (0, {MAX_HORIZON:g}] s (got {tau!r}); "
-            "tau is the length of the gramian integral, Eq. 5.28")
+            "tau",
+            f"tau must be a horizon in (0, {MAX_HORIZON:g}] s (got {tau!r}); "
+            "tau is the length of the gramian integral, Eq. 5.28",
+        )
     return tau
 
 
-def gauss_legendre_rule(tau: float, n_intervals: int = 1, *,
-                        order: int = DEFAULT_QUADRATURE_ORDER,
-                        panels: int = DEFAULT_PANELS) -> TimeRule:
+def gauss_legendre_rule(
+    tau: float,
+    n_intervals: int = 1,
+    *,
+    order: int = DEFAULT_QUADRATURE_ORDER,
+    panels: int = DEFAULT_PANELS,
+) -> TimeRule:
     """Composite Gauss–Legendre rule for ``∫₀^τ g(t) dt``.
 
     Parameters
@@ -126,20 +138,25 @@ def gauss_legendre_rule(tau: float, n_intervals: int = 1, *,
     2.0
     """
     tau = _check_tau(tau)
-    n_intervals = check_int("n_intervals", n_intervals, minimum=1,
-                                     what="number of input hold intervals on [0, tau]")
+    n_intervals = check_int(
+        "n_intervals", n_intervals, minimum=1, what="number of input hold intervals on [0, tau]"
+    )
     order = check_int("order", order, minimum=1, what="Gauss-Legendre nodes per panel")
     panels = check_int("panels", panels, minimum=1, what="Gauss-Legendre panels per hold interval")
     if order > 64:
-        raise ParameterError("order", f"order must be in [1, 64] (got {order}); "
-                             "order is the number of Gauss-Legendre nodes per interval")
+        raise ParameterError(
+            "order",
+            f"order must be in [1, 64] (got {order}); "
+            "order is the number of Gauss-Legendre nodes per interval",
+        )
     xi, w = roots_legendre(order)
     hp = tau / n_intervals / panels
     starts = hp * np.arange(panels)
     offsets = (starts[:, None] + 0.5 * hp * (xi[None, :] + 1.0)).reshape(-1)
     weights = np.tile(0.5 * hp * w, panels)
-    return TimeRule(tau=tau, n_intervals=n_intervals, offsets=offsets, weights=weights,
-                    kind="gauss-legendre")
+    return TimeRule(
+        tau=tau, n_intervals=n_intervals, offsets=offsets, weights=weights, kind="gauss-legendre"
+    )
 
 
 def sampled_rule(tau: float, sample_rate: float, n_intervals: int | None = None) -> TimeRule:
@@ -162,23 +179,38 @@ def sampled_rule(tau: float, sample_rate: float, n_intervals: int | None = None)
     TimeRule
     """
     tau = _check_tau(tau)
-    fs = check_range("sample_rate", sample_rate, 1e-9, 1e6,
-                        what="measurement sampling rate in Hz (the experiment used 20 Hz)")
+    fs = check_range(
+        "sample_rate",
+        sample_rate,
+        1e-9,
+        1e6,
+        what="measurement sampling rate in Hz (the experiment used 20 Hz)",
+    )
     n_samples_f = tau * fs
     n_samples = int(round(n_samples_f))
     if n_samples < 1 or abs(n_samples_f - n_samples) > 1e-9 * max(1.0, n_samples_f):
         raise ParameterError(
-            "tau", f"tau * sample_rate must be a positive integer number of samples "
-            f"(got tau={tau!r} s, sample_rate={sample_rate!r} Hz, product {n_samples_f!r})")
+            "tau",
+            f"tau * sample_rate must be a positive integer number of samples "
+            f"(got tau={tau!r} s, sample_rate={sample_rate!r} Hz, product {n_samples_f!r})",
+        )
     if n_intervals is None:
         n_intervals = n_samples
-    n_intervals = check_int("n_intervals", n_intervals, minimum=1,
-                                     what="number of input hold intervals on [0, tau]")
+    n_intervals = check_int(
+        "n_intervals", n_intervals, minimum=1, what="number of input hold intervals on [0, tau]"
+    )
     if n_samples % n_intervals:
         raise ParameterError(
-            "n_intervals", f"n_intervals must divide the number of samples {n_samples} "
-            f"(got {n_intervals}); each hold interval must contain whole samples")
+            "n_intervals",
+            f"n_intervals must divide the number of samples {n_samples} "
+            f"(got {n_intervals}); each hold interval must contain whole samples",
+        )
     per = n_samples // n_intervals
     dt = 1.0 / fs
-    return TimeRule(tau=tau, n_intervals=n_intervals, offsets=dt * np.arange(per),
-                    weights=np.full(per, dt), kind="sampled")
+    return TimeRule(
+        tau=tau,
+        n_intervals=n_intervals,
+        offsets=dt * np.arange(per),
+        weights=np.full(per, dt),
+        kind="sampled",
+    )

@@ -48,12 +48,18 @@ class FourierPath:
     n_harmonics: int
 
     def __post_init__(self):
-        if (isinstance(self.n_harmonics, bool) or not isinstance(self.n_harmonics, (int, np.integer))
-                or not 1 <= self.n_harmonics <= 64):
-            raise ParameterError("n_harmonics", f"n_harmonics must be an integer in [1, 64] "
-                                                f"(got {self.n_harmonics!r}); it is the number K "
-                                                "of Fourier harmonics of y_ref(phi)",
-                                 self.n_harmonics)
+        if (
+            isinstance(self.n_harmonics, bool)
+            or not isinstance(self.n_harmonics, (int, np.integer))
+            or not 1 <= self.n_harmonics <= 64
+        ):
+            raise ParameterError(
+                "n_harmonics",
+                f"n_harmonics must be an integer in [1, 64] "
+                f"(got {self.n_harmonics!r}); it is the number K "
+                "of Fourier harmonics of y_ref(phi)",
+                self.n_harmonics,
+            )
 
     @property
     def n_coefficients(self) -> int:
@@ -62,7 +68,7 @@ class FourierPath:
 
     def _split(self, c):
         K = self.n_harmonics
-        return c[0], c[1:K + 1], c[K + 1:2 * K + 1]
+        return c[0], c[1 : K + 1], c[K + 1 : 2 * K + 1]
 
     def derivative(self, c, phi, order: int = 0):
         """``dᵒʳᵈᵉʳ y_ref / dφᵒʳᵈᵉʳ`` at phase ``phi`` (scalar phase; c and phi numpy or CasADi)."""
@@ -71,16 +77,16 @@ class FourierPath:
         k = np.arange(1, K + 1, dtype=float)
         # d^n/dφ^n cos(kφ) = k^n cos(kφ + nπ/2), likewise for sin
         shift = order * np.pi / 2
-        if _backend(phi) is ca:             # symbolic phase: CasADi trigonometry
+        if _backend(phi) is ca:  # symbolic phase: CasADi trigonometry
             arg = ca.DM(k) * phi + shift
-            cos_t = ca.DM(k ** order) * ca.cos(arg)
-            sin_t = ca.DM(k ** order) * ca.sin(arg)
+            cos_t = ca.DM(k**order) * ca.cos(arg)
+            sin_t = ca.DM(k**order) * ca.sin(arg)
             if _backend(c) is np:
                 a, b = ca.DM(np.asarray(a, dtype=float)), ca.DM(np.asarray(b, dtype=float))
             val = ca.dot(cos_t, a) + ca.dot(sin_t, b)
             return val + c0 if order == 0 else val
-        cos_t = (k ** order) * np.cos(k * phi + shift)
-        sin_t = (k ** order) * np.sin(k * phi + shift)
+        cos_t = (k**order) * np.cos(k * phi + shift)
+        sin_t = (k**order) * np.sin(k * phi + shift)
         if _backend(c) is ca:
             val = ca.dot(ca.DM(cos_t), a) + ca.dot(ca.DM(sin_t), b)
         else:
@@ -97,11 +103,12 @@ class FourierPath:
         K = self.n_harmonics
         k = np.arange(1, K + 1)
         ph = np.asarray(phi, dtype=float)[..., None]
-        return c[0] + (np.cos(k * ph) @ c[1:K + 1]) + (np.sin(k * ph) @ c[K + 1:])
+        return c[0] + (np.cos(k * ph) @ c[1 : K + 1]) + (np.sin(k * ph) @ c[K + 1 :])
 
 
-def sinusoid_coefficients(A0: float, phi0: float, *, offset: float, n_harmonics: int = 1
-                          ) -> np.ndarray:
+def sinusoid_coefficients(
+    A0: float, phi0: float, *, offset: float, n_harmonics: int = 1
+) -> np.ndarray:
     """Coefficients of ``A0 cos(φ + φ0) + offset`` in a K-harmonic series.
 
     Parameters
@@ -151,7 +158,7 @@ class FourierReference:
             k = np.arange(1, K + 1, dtype=float)
             shift = order * np.pi / 2
             arg = k * ph[..., None] + shift
-            val = (k ** order * np.cos(arg)) @ c[1:K + 1] + (k ** order * np.sin(arg)) @ c[K + 1:]
+            val = (k**order * np.cos(arg)) @ c[1 : K + 1] + (k**order * np.sin(arg)) @ c[K + 1 :]
             val = val + (c[0] if order == 0 else 0.0)
             return float(val) if np.ndim(val) == 0 else val
         return self.path.derivative(self.coefficients, float(phi), order)
@@ -166,4 +173,4 @@ class FourierReference:
 
     def acceleration(self, phi, phi_dot):
         """``d²y_ref/dt² = y_ref''(φ) φ̇²`` for constant φ̇ [m/s²]."""
-        return self._eval(phi, 2) * phi_dot ** 2
+        return self._eval(phi, 2) * phi_dot**2

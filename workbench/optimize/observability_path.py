@@ -64,8 +64,16 @@ from workbench.optimize.path_constraints import PathGeometry, node_constraints
 from workbench.params import ParameterError
 from workbench.results import Result
 
-__all__ = ["PathObservabilityModel", "PathSolve", "PathOptimizationResult", "optimize_path",
-           "SinusoidSearch", "best_admissible_sinusoid", "ACTIVE_TOL", "DEFAULT_IPOPT"]
+__all__ = [
+    "PathObservabilityModel",
+    "PathSolve",
+    "PathOptimizationResult",
+    "optimize_path",
+    "SinusoidSearch",
+    "best_admissible_sinusoid",
+    "ACTIVE_TOL",
+    "DEFAULT_IPOPT",
+]
 
 #: RK4 steps per 20 Hz hold of the objective's variational equations: the NLP's ν then
 #: equals the CVODES gramian of the same loop to ~3e-8 relative (4e-7 with 2 steps).
@@ -77,8 +85,13 @@ EPIGRAPH_T_LOWER = 0.0
 #: A scaled constraint with slack below this is reported as active.
 ACTIVE_TOL = 1e-4
 #: IPOPT options (named, documented): tolerance, iteration cap, quiet output.
-DEFAULT_IPOPT = {"tol": 1e-8, "max_iter": 300, "print_level": 0, "sb": "yes",
-                 "hessian_approximation": "limited-memory"}
+DEFAULT_IPOPT = {
+    "tol": 1e-8,
+    "max_iter": 300,
+    "print_level": 0,
+    "sb": "yes",
+    "hessian_approximation": "limited-memory",
+}
 
 
 class PathObservabilityModel:
@@ -132,17 +145,29 @@ class PathObservabilityModel:
         How ``nlp_gramian_fn`` was obtained (evaluation, cache hit, compile time).
     """
 
-    def __init__(self, setup, dynamics, geometry: PathGeometry, *, n_harmonics: int,
-                 n_periods: int = 1, sample_rate: float = 20.0, constraint_rate: float = 100.0,
-                 phi_start: float = 0.0, rk4_steps: int = PATH_RK4_STEPS,
-                 evaluation: str = "auto", cache_dir=None):
+    def __init__(
+        self,
+        setup,
+        dynamics,
+        geometry: PathGeometry,
+        *,
+        n_harmonics: int,
+        n_periods: int = 1,
+        sample_rate: float = 20.0,
+        constraint_rate: float = 100.0,
+        phi_start: float = 0.0,
+        rk4_steps: int = PATH_RK4_STEPS,
+        evaluation: str = "auto",
+        cache_dir=None,
+    ):
         from workbench.models.foil import phase_rate
 
         self.setup, self.dynamics, self.geometry = setup, dynamics, geometry
         self.path = FourierPath(n_harmonics)
         if isinstance(n_periods, bool) or not isinstance(n_periods, int) or n_periods < 1:
-            raise ParameterError("n_periods", f"n_periods must be an integer >= 1 (got {n_periods!r})",
-                                 n_periods)
+            raise ParameterError(
+                "n_periods", f"n_periods must be an integer >= 1 (got {n_periods!r})", n_periods
+            )
         self.n_periods = n_periods
         self.tau = n_periods * setup.period
         self.omega = phase_rate(dynamics)
@@ -152,9 +177,13 @@ class PathObservabilityModel:
         self.constraint_rate = float(constraint_rate)
         sub = self.constraint_rate / self.sample_rate
         if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
-            raise ParameterError("constraint_rate", f"constraint_rate must be an integer multiple "
-                                                    f"of sample_rate (got {constraint_rate!r} Hz and "
-                                                    f"{sample_rate!r} Hz)", constraint_rate)
+            raise ParameterError(
+                "constraint_rate",
+                f"constraint_rate must be an integer multiple "
+                f"of sample_rate (got {constraint_rate!r} Hz and "
+                f"{sample_rate!r} Hz)",
+                constraint_rate,
+            )
         self.substeps = int(round(sub))
         self.rk4_steps = rk4_steps
         nc = self.path.n_coefficients
@@ -165,8 +194,9 @@ class PathObservabilityModel:
         # trajectory at the constraint nodes the constraints
         self._run = self._loop(self._c, self.substeps)
         self.gramian_fn = self._gramian_function(self.sample_rate)
-        self.compiled = compile_function(self.gramian_fn, evaluation=evaluation,
-                                         cache_dir=cache_dir)
+        self.compiled = compile_function(
+            self.gramian_fn, evaluation=evaluation, cache_dir=cache_dir
+        )
         self.nlp_gramian_fn = self.compiled.function
         g, fam = self._constraint_expressions(self._c)
         self.constraint_families = fam
@@ -176,22 +206,35 @@ class PathObservabilityModel:
     def _count(self, rate: float, name: str) -> int:
         n = self.tau * rate
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
-            raise ParameterError(name, f"tau * rate must be a positive integer "
-                                       f"(got {self.tau!r} s x {rate!r} Hz)", rate)
+            raise ParameterError(
+                name,
+                f"tau * rate must be a positive integer (got {self.tau!r} s x {rate!r} Hz)",
+                rate,
+            )
         return int(round(n))
 
     def start_state(self, c):
         """``(φ_s, y_ref(φ_s), ẏ_ref(φ_s), γ)``: the loop starts on the reference (§5.4.1)."""
         ref = FourierReference(self.path, c)
-        return [self.phi_start, ref.value(self.phi_start), ref.rate(self.phi_start, self.omega),
-                self.setup.gamma]
+        return [
+            self.phi_start,
+            ref.value(self.phi_start),
+            ref.rate(self.phi_start, self.omega),
+            self.setup.gamma,
+        ]
 
     def _loop(self, c, substeps: int = 1) -> dict:
         """The sample-and-hold loop along ``y_ref(·; c)`` from the reference (symbols or numbers)."""
         from workbench.observability.foil_horizon import sample_and_hold
 
-        return sample_and_hold(self.dynamics, FourierReference(self.path, c), self.start_state(c),
-                               self.n_holds, 1.0 / self.sample_rate, substeps=substeps)
+        return sample_and_hold(
+            self.dynamics,
+            FourierReference(self.path, c),
+            self.start_state(c),
+            self.n_holds,
+            1.0 / self.sample_rate,
+            substeps=substeps,
+        )
 
     def _gramian_function(self, rate: float) -> ca.Function:
         """``W(c) -> W̃`` (3×3, scaled, MX) of the objective: pressures sampled at ``rate`` along the loop.
@@ -203,9 +246,15 @@ class PathObservabilityModel:
         from workbench.observability.foil_horizon import foil_horizon_gramian
 
         self._count(rate, "rate")
-        horizon = foil_horizon_gramian(self.setup, self.dynamics, self.tau,
-                                       control_rate=self.sample_rate, sample_rate=rate,
-                                       rk4_steps=self.rk4_steps, expand=False)
+        horizon = foil_horizon_gramian(
+            self.setup,
+            self.dynamics,
+            self.tau,
+            control_rate=self.sample_rate,
+            sample_rate=rate,
+            rk4_steps=self.rk4_steps,
+            expand=False,
+        )
         c = self._c
         start = _affine_function("start_state", c, ca.vertcat(*self.start_state(c)))
         holds = _affine_function("alpha_holds", c, ca.vertcat(*self._run["alpha_holds"]))
@@ -222,18 +271,28 @@ class PathObservabilityModel:
         if g is None:
             self._count(rate, "rate")
             g = self._rate_fns[rate] = foil_horizon_gramian(
-                self.setup, self.dynamics, self.tau, control_rate=self.sample_rate,
-                sample_rate=rate, rk4_steps=self.rk4_steps, expand=False)
+                self.setup,
+                self.dynamics,
+                self.tau,
+                control_rate=self.sample_rate,
+                sample_rate=rate,
+                rk4_steps=self.rk4_steps,
+                expand=False,
+            )
         return g
 
     def _scales(self) -> dict:
         """Scale of each constraint family (so that every scaled constraint is O(1))."""
         geo = self.geometry
-        return {"wall_upper": geo.wall_half_width, "wall_lower": geo.wall_half_width,
-                "alpha_upper": geo.alpha_max, "alpha_lower": geo.alpha_max,
-                "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
-                "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
-                "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2}
+        return {
+            "wall_upper": geo.wall_half_width,
+            "wall_lower": geo.wall_half_width,
+            "alpha_upper": geo.alpha_max,
+            "alpha_lower": geo.alpha_max,
+            "sensor_vortex": max(geo.min_sensor_vortex_distance, 1e-3) ** 2,
+            "vortex_body": (geo.r0 + geo.min_vortex_body_clearance) ** 2,
+            "vortex_trailing_edge": max(geo.min_vortex_trailing_edge_distance, 1e-3) ** 2,
+        }
 
     def _node_values(self, run):
         """(φ, y_v, α in force) at the constraint nodes ``t_j = j / constraint_rate``."""
@@ -246,8 +305,9 @@ class PathObservabilityModel:
         exprs, fams = [], []
         for j, (p, y, alpha) in enumerate(self._node_values(run)):
             # α is held over the hold: its limits once per hold
-            for fam, g in node_constraints(self.geometry, float(p), y, alpha,
-                                           alpha_limits=j % self.substeps == 0):
+            for fam, g in node_constraints(
+                self.geometry, float(p), y, alpha, alpha_limits=j % self.substeps == 0
+            ):
                 exprs.append(g / scale[fam])
                 fams.append(fam)
         return ca.vertcat(*exprs), tuple(fams)
@@ -260,8 +320,9 @@ class PathObservabilityModel:
         if rate == self.sample_rate:
             return np.asarray(self.nlp_gramian_fn(c))
         run = self._loop(c)
-        return self._check_horizon(rate).gramian([float(v) for v in self.start_state(c)],
-                                                 np.array(run["alpha_holds"], dtype=float))
+        return self._check_horizon(rate).gramian(
+            [float(v) for v in self.start_state(c)], np.array(run["alpha_holds"], dtype=float)
+        )
 
     def on_reference_gramian(self, c, rate: float) -> np.ndarray:
         """The ideal-tracking gramian at ``rate`` (the foil exactly on ``y_ref``, α of Eq. 5.27 on it).
@@ -278,11 +339,14 @@ class PathObservabilityModel:
         phis = self.phi_start + self.omega * np.arange(self._count(float(rate), "rate")) / rate
         ys = ref.value(phis)
         # Eq. 5.27 is arithmetic: one vectorised evaluation over all nodes
-        alphas = np.asarray(feedback_linearising_alpha(phis, ys, ref.rate(phis, self.omega), ref,
-                                                       self.dynamics), dtype=float)
+        alphas = np.asarray(
+            feedback_linearising_alpha(phis, ys, ref.rate(phis, self.omega), ref, self.dynamics),
+            dtype=float,
+        )
         X = np.vstack([phis, ys, np.full(phis.size, self.setup.gamma)])
-        J = np.asarray(self.setup.model().measurement_jacobian_function().map(phis.size)(
-            X, alphas[None, :])[1])                                  # n_p × 3K
+        J = np.asarray(
+            self.setup.model().measurement_jacobian_function().map(phis.size)(X, alphas[None, :])[1]
+        )  # n_p × 3K
         D = np.diag(self.setup.state_scale)
         G = np.vstack(np.hsplit(J, phis.size)) @ D
         W = (G.T @ G) / (rate * self.setup.R_p)
@@ -308,20 +372,27 @@ class PathObservabilityModel:
 
         sub = rate / self.sample_rate
         if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
-            raise ParameterError("rate", f"rate must be an integer multiple of sample_rate "
-                                         f"(got {rate!r} Hz)", rate)
+            raise ParameterError(
+                "rate", f"rate must be an integer multiple of sample_rate (got {rate!r} Hz)", rate
+            )
         sub = int(round(sub))
         c = np.asarray(c, dtype=float)
         x0 = [float(v) for v in self.start_state(c)]
         hold = 1.0 / self.sample_rate
-        run = simulate_closed_loop(self.dynamics, FourierReference(self.path, c), t_final=self.tau,
-                                   x0=x0, control_period=hold)
+        run = simulate_closed_loop(
+            self.dynamics,
+            FourierReference(self.path, c),
+            t_final=self.tau,
+            x0=x0,
+            control_period=hold,
+        )
         geo, scale = self.geometry, self._scales()
         worst = 0.0
         for k in range(self.n_holds):
             for j in range(sub):
-                y, _ = cross_stream_step(run.y_v[k], run.y_dot[k], run.alpha[k], j * hold / sub,
-                                         self.dynamics)
+                y, _ = cross_stream_step(
+                    run.y_v[k], run.y_dot[k], run.alpha[k], j * hold / sub, self.dynamics
+                )
                 phi = run.phi[k] + self.omega * j * hold / sub
                 # the motion follows the applied (saturated) α; the α limit judges the command
                 for fam, g in node_constraints(geo, float(phi), y, float(run.alpha_command[k])):
@@ -367,8 +438,8 @@ class SinusoidSearch(Result):
 
     A0: np.ndarray
     phi0: np.ndarray
-    nu: np.ndarray              # (nA, nP)
-    violation: np.ndarray       # (nA, nP), scaled
+    nu: np.ndarray  # (nA, nP)
+    violation: np.ndarray  # (nA, nP), scaled
     best: tuple[float, float] | None
     nu_best: float
     coefficients_best: np.ndarray | None
@@ -378,8 +449,15 @@ def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) 
     """Best ν among admissible sinusoids on the grid (``best=None`` if none is)."""
     A0_grid, phi0_grid = np.asarray(A0_grid, float), np.asarray(phi0_grid, float)
     K = model.path.n_harmonics
-    C = np.array([[sinusoid_coefficients(a, p, offset=-0.5 * model.geometry.h, n_harmonics=K)
-                   for p in phi0_grid] for a in A0_grid]).reshape(-1, 2 * K + 1)
+    C = np.array(
+        [
+            [
+                sinusoid_coefficients(a, p, offset=-0.5 * model.geometry.h, n_harmonics=K)
+                for p in phi0_grid
+            ]
+            for a in A0_grid
+        ]
+    ).reshape(-1, 2 * K + 1)
     Wm = model.nlp_gramian_fn.map(C.shape[0])
     Gm = model.constraint_fn.map(C.shape[0])
     # column block n of the mapped output is W of grid point n
@@ -389,14 +467,31 @@ def best_admissible_sinusoid(model: PathObservabilityModel, A0_grid, phi0_grid) 
     nu = np.array([observability_indices(w).nu for w in W]).reshape(viol.shape)
     ok = (viol == 0.0) & np.isfinite(nu)
     if not np.any(ok):
-        return SinusoidSearch(A0_grid, phi0_grid, nu, viol, None, math.inf, None, success=False,
-                              status="none-admissible",
-                              message=f"no admissible sinusoid among {nu.size} grid points")
+        return SinusoidSearch(
+            A0_grid,
+            phi0_grid,
+            nu,
+            viol,
+            None,
+            math.inf,
+            None,
+            success=False,
+            status="none-admissible",
+            message=f"no admissible sinusoid among {nu.size} grid points",
+        )
     i, j = np.unravel_index(np.argmin(np.where(ok, nu, np.inf)), nu.shape)
-    return SinusoidSearch(A0_grid, phi0_grid, nu, viol, (float(A0_grid[i]), float(phi0_grid[j])),
-                          float(nu[i, j]), C.reshape(A0_grid.size, phi0_grid.size, -1)[i, j],
-                          status="found", message=f"{int(np.count_nonzero(ok))} admissible of "
-                                                  f"{nu.size}; best nu = {float(nu[i, j]):.6g}")
+    return SinusoidSearch(
+        A0_grid,
+        phi0_grid,
+        nu,
+        viol,
+        (float(A0_grid[i]), float(phi0_grid[j])),
+        float(nu[i, j]),
+        C.reshape(A0_grid.size, phi0_grid.size, -1)[i, j],
+        status="found",
+        message=f"{int(np.count_nonzero(ok))} admissible of "
+        f"{nu.size}; best nu = {float(nu[i, j]):.6g}",
+    )
 
 
 @dataclass(frozen=True)
@@ -458,8 +553,11 @@ class _PathNLP:
         if s is None:
             ipopt = dict(self.ipopt_options, **({"warm_start_init_point": "yes"} if warm else {}))
             s = self.solvers[warm] = ca.nlpsol(
-                "observability_path", "ipopt", self.problem,
-                {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+                "observability_path",
+                "ipopt",
+                self.problem,
+                {"ipopt": ipopt, "print_time": False, "error_on_fail": False},
+            )
         return s
 
 
@@ -489,19 +587,29 @@ def _solve_once(model, nlp: _PathNLP, c0, objective, multipliers=None):
     sol = solver(**args)
     elapsed = time.perf_counter() - t_start
     stats = solver.stats()
-    c = np.asarray(sol["x"]).ravel()[:nlp.n_c]
+    c = np.asarray(sol["x"]).ravel()[: nlp.n_c]
     status = stats.get("return_status", "unknown")
     iterations = int(stats.get("iter_count", -1))
     warm = multipliers is not None
-    run = PathSolve(c, model.nu(c), status, iterations, elapsed, model.violation(c), warm,
-                    success=bool(stats.get("success", False)), status=status,
-                    message=f"IPOPT {status} after {iterations} iterations"
-                            + (" (multipliers warm-started)" if warm else ""))
+    run = PathSolve(
+        c,
+        model.nu(c),
+        status,
+        iterations,
+        elapsed,
+        model.violation(c),
+        warm,
+        success=bool(stats.get("success", False)),
+        status=status,
+        message=f"IPOPT {status} after {iterations} iterations"
+        + (" (multipliers warm-started)" if warm else ""),
+    )
     return run, (np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
 
 
-def _build_nlp(model: PathObservabilityModel, objective: str, lam_ref: float,
-               ipopt_options) -> _PathNLP:
+def _build_nlp(
+    model: PathObservabilityModel, objective: str, lam_ref: float, ipopt_options
+) -> _PathNLP:
     nc = model.path.n_coefficients
     c = ca.MX.sym("c", nc)
     W = model.nlp_gramian_fn(c) / lam_ref
@@ -511,8 +619,12 @@ def _build_nlp(model: PathObservabilityModel, objective: str, lam_ref: float,
         t = ca.MX.sym("t")
         Lv = ca.MX.sym("L", 6)
         idx = list(zip(*np.tril_indices(3)))
-        L = ca.vertcat(*[ca.horzcat(*[Lv[idx.index((i, j))] if j <= i else 0 for j in range(3)])
-                         for i in range(3)])
+        L = ca.vertcat(
+            *[
+                ca.horzcat(*[Lv[idx.index((i, j))] if j <= i else 0 for j in range(3)])
+                for i in range(3)
+            ]
+        )
         E = W - t * ca.MX.eye(3) - L @ L.T
         eq = ca.vertcat(*[E[i, j] for i, j in idx])
         z = ca.vertcat(c, t, Lv)
@@ -531,16 +643,27 @@ def _build_nlp(model: PathObservabilityModel, objective: str, lam_ref: float,
         lbg, ubg = np.zeros(n_g), np.full(n_g, np.inf)
         lbx, ubx = np.full(nc, -np.inf), np.full(nc, np.inf)
     else:
-        raise ParameterError("objective", f"objective must be one of ('lambda_min', 'log_det') "
-                                          f"(got {objective!r})", objective)
-    return _PathNLP({"x": z, "f": f, "g": g}, (lbx, ubx, lbg, ubg), nc, lam_ref,
-                    dict(ipopt_options))
+        raise ParameterError(
+            "objective",
+            f"objective must be one of ('lambda_min', 'log_det') (got {objective!r})",
+            objective,
+        )
+    return _PathNLP(
+        {"x": z, "f": f, "g": g}, (lbx, ubx, lbg, ubg), nc, lam_ref, dict(ipopt_options)
+    )
 
 
-def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
-                  start_spread: float = 0.01, rng: np.random.Generator,
-                  objective: str = "lambda_min", ipopt_options=None,
-                  warm_start_multipliers: bool = True) -> PathOptimizationResult:
+def optimize_path(
+    model: PathObservabilityModel,
+    start,
+    *,
+    n_starts: int = 4,
+    start_spread: float = 0.01,
+    rng: np.random.Generator,
+    objective: str = "lambda_min",
+    ipopt_options=None,
+    warm_start_multipliers: bool = True,
+) -> PathOptimizationResult:
     """Maximise λ_min of the path gramian from ``start`` and ``n_starts − 1`` perturbations.
 
     Parameters
@@ -570,23 +693,31 @@ def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
         if none succeeded; its coefficients are then not to be used).
     """
     if not isinstance(rng, np.random.Generator):
-        raise ParameterError("rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})")
+        raise ParameterError(
+            "rng", f"rng must be a numpy.random.Generator (got {type(rng).__name__})"
+        )
     if isinstance(n_starts, bool) or not isinstance(n_starts, int) or n_starts < 1:
-        raise ParameterError("n_starts", f"n_starts must be an integer >= 1 (got {n_starts!r})", n_starts)
+        raise ParameterError(
+            "n_starts", f"n_starts must be an integer >= 1 (got {n_starts!r})", n_starts
+        )
     if not (math.isfinite(start_spread) and start_spread >= 0):
-        raise ParameterError("start_spread", f"start_spread must be >= 0 (got {start_spread!r}) m",
-                             start_spread)
+        raise ParameterError(
+            "start_spread", f"start_spread must be >= 0 (got {start_spread!r}) m", start_spread
+        )
     if not isinstance(warm_start_multipliers, bool):
-        raise ParameterError("warm_start_multipliers", f"warm_start_multipliers must be True or "
-                                                       f"False (got {warm_start_multipliers!r})")
+        raise ParameterError(
+            "warm_start_multipliers",
+            f"warm_start_multipliers must be True or False (got {warm_start_multipliers!r})",
+        )
     start = np.asarray(start, dtype=float)
     opts = dict(DEFAULT_IPOPT, **(ipopt_options or {}))
     lam_ref = float(np.linalg.eigvalsh(model.gramian(start))[0])
     if not (math.isfinite(lam_ref) and lam_ref > 0):
         lam_ref = float(np.linalg.eigvalsh(model.gramian(start))[-1]) or 1.0
     nlp = _build_nlp(model, objective, lam_ref, opts)
-    starts = [start] + [start + rng.normal(0.0, start_spread, size=start.size)
-                        for _ in range(n_starts - 1)]
+    starts = [start] + [
+        start + rng.normal(0.0, start_spread, size=start.size) for _ in range(n_starts - 1)
+    ]
     solves, duals = [], None
     for s in starts:
         run, mult = _solve_once(model, nlp, s, objective, duals)
@@ -597,15 +728,29 @@ def optimize_path(model: PathObservabilityModel, start, *, n_starts: int = 4,
     if good:
         best = min(good, key=lambda s: s.nu)
         msg = f"{len(good)}/{len(solves)} starts converged; best nu = {best.nu:.6g}"
-        failed = [f"start {i}: {s.ipopt_status} after {s.iterations} iterations"
-                  for i, s in enumerate(solves) if not s.success]
+        failed = [
+            f"start {i}: {s.ipopt_status} after {s.iterations} iterations"
+            for i, s in enumerate(solves)
+            if not s.success
+        ]
         if failed:
             msg += " (" + "; ".join(failed) + ")"
     else:
         best = solves[0]
-        msg = (f"no start converged (statuses {[s.ipopt_status for s in solves]}); "
-               "the coefficients are the last iterate of the warm start and must not be used")
-    return PathOptimizationResult(best.coefficients, best.nu, best.ipopt_status, best.iterations,
-                                  best.solve_time, best.constraint_violation,
-                                  model.active_families(best.coefficients), solves,
-                                  success=bool(good), status=best.ipopt_status, message=msg)
+        msg = (
+            f"no start converged (statuses {[s.ipopt_status for s in solves]}); "
+            "the coefficients are the last iterate of the warm start and must not be used"
+        )
+    return PathOptimizationResult(
+        best.coefficients,
+        best.nu,
+        best.ipopt_status,
+        best.iterations,
+        best.solve_time,
+        best.constraint_violation,
+        model.active_families(best.coefficients),
+        solves,
+        success=bool(good),
+        status=best.ipopt_status,
+        message=msg,
+    )

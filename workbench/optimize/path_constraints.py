@@ -51,8 +51,15 @@ from workbench.params import ParameterError
 __all__ = ["PathGeometry", "node_constraints", "CONSTRAINT_FAMILIES", "RELEVANCE_WINDOW"]
 
 #: Families of constraints, in the order :func:`node_constraints` emits them.
-CONSTRAINT_FAMILIES = ("wall_upper", "wall_lower", "alpha_upper", "alpha_lower",
-                       "sensor_vortex", "vortex_body", "vortex_trailing_edge")
+CONSTRAINT_FAMILIES = (
+    "wall_upper",
+    "wall_lower",
+    "alpha_upper",
+    "alpha_lower",
+    "sensor_vortex",
+    "vortex_body",
+    "vortex_trailing_edge",
+)
 #: Vortices farther than this downstream (street frame) from the circle
 #: centre cannot violate any distance constraint: > r0 + every minimum distance
 #: + the rotation shift ``|y|`` sin α_max for ``|y|`` ≤ 0.5 m, α ≤ 30°.
@@ -98,20 +105,33 @@ class PathGeometry:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(name, f"{name} must be > 0 (got {v!r})", v)
-        for name in ("wall_margin", "min_sensor_vortex_distance", "min_vortex_body_clearance",
-                     "min_vortex_trailing_edge_distance"):
+        for name in (
+            "wall_margin",
+            "min_sensor_vortex_distance",
+            "min_vortex_body_clearance",
+            "min_vortex_trailing_edge_distance",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
-                raise ParameterError(name, f"{name} must be >= 0 and finite (got {v!r}); it is "
-                                           "a minimum distance in m", v)
+                raise ParameterError(
+                    name,
+                    f"{name} must be >= 0 and finite (got {v!r}); it is a minimum distance in m",
+                    v,
+                )
 
     @classmethod
     def from_model(cls, model, **limits) -> "PathGeometry":
         """Geometry of a ``workbench.flow.FoilInStreet`` plus the named limits."""
         f = model.foil
-        return cls(spacing=model.spacing, h=model.h,
-                   zeta_sensors=tuple(complex(z) for z in model.to_circle_plane(model.sensors)),
-                   zeta0=complex(f.zeta0), r0=float(f.r0), zeta_te=float(f.zeta_te), **limits)
+        return cls(
+            spacing=model.spacing,
+            h=model.h,
+            zeta_sensors=tuple(complex(z) for z in model.to_circle_plane(model.sensors)),
+            zeta0=complex(f.zeta0),
+            r0=float(f.r0),
+            zeta_te=float(f.zeta_te),
+            **limits,
+        )
 
     @property
     def relevance_window(self) -> float:
@@ -121,13 +141,16 @@ class PathGeometry:
         (module docstring), plus 1 mm so that round-off never drops a binding one.
         """
         z0 = complex(self.zeta0)
-        need = [self.r0 + self.min_vortex_body_clearance,
-                abs(self.zeta_te - z0) + self.min_vortex_trailing_edge_distance]
+        need = [
+            self.r0 + self.min_vortex_body_clearance,
+            abs(self.zeta_te - z0) + self.min_vortex_trailing_edge_distance,
+        ]
         need += [abs(zs - z0) + self.min_sensor_vortex_distance for zs in self.zeta_sensors]
         return abs(z0) + max(need) + 1e-3
 
-    def relevant_vortices(self, phi: float, window: float | None = None
-                          ) -> list[tuple[float, float]]:
+    def relevant_vortices(
+        self, phi: float, window: float | None = None
+    ) -> list[tuple[float, float]]:
         """Street-frame (x, y-offset) of the vortices near the foil at phase φ.
 
         Returns pairs ``(x_j, dy_j)``: the vortex is at ``x_j + j (y_v + dy_j)``.
@@ -154,8 +177,16 @@ def _sin(x):
     return ca.sin(x) if isinstance(x, (ca.SX, ca.MX)) else math.sin(x)
 
 
-def node_constraints(geom: PathGeometry, phi: float, y_v, alpha, *, window: float | None = None,
-                     alpha_limits: bool = True, vortices=None) -> list[tuple[str, object]]:
+def node_constraints(
+    geom: PathGeometry,
+    phi: float,
+    y_v,
+    alpha,
+    *,
+    window: float | None = None,
+    alpha_limits: bool = True,
+    vortices=None,
+) -> list[tuple[str, object]]:
     """All ``g ≥ 0`` constraints at one node, as ``(family, expression)`` pairs.
 
     Parameters
@@ -183,17 +214,19 @@ def node_constraints(geom: PathGeometry, phi: float, y_v, alpha, *, window: floa
     if alpha_limits:
         out += [("alpha_upper", geom.alpha_max - alpha), ("alpha_lower", geom.alpha_max + alpha)]
     ca_, sa = _cos(alpha), _sin(alpha)
-    d_sv2 = geom.min_sensor_vortex_distance ** 2
+    d_sv2 = geom.min_sensor_vortex_distance**2
     body2 = (geom.r0 + geom.min_vortex_body_clearance) ** 2
-    te2 = geom.min_vortex_trailing_edge_distance ** 2
-    for x_j, dy in (geom.relevant_vortices(phi, window) if vortices is None else vortices):
+    te2 = geom.min_vortex_trailing_edge_distance**2
+    for x_j, dy in geom.relevant_vortices(phi, window) if vortices is None else vortices:
         yj = y_v + dy
         # ζ_j = (x_j + i y_j) e^{iα}
         re = x_j * ca_ - yj * sa
         im = x_j * sa + yj * ca_
         for zs in geom.zeta_sensors:
             out.append(("sensor_vortex", (re - zs.real) ** 2 + (im - zs.imag) ** 2 - d_sv2))
-        out.append(("vortex_body", (re - geom.zeta0.real) ** 2 + (im - geom.zeta0.imag) ** 2 - body2))
+        out.append(
+            ("vortex_body", (re - geom.zeta0.real) ** 2 + (im - geom.zeta0.imag) ** 2 - body2)
+        )
         if te2 > 0:
-            out.append(("vortex_trailing_edge", (re - geom.zeta_te) ** 2 + im ** 2 - te2))
+            out.append(("vortex_trailing_edge", (re - geom.zeta_te) ** 2 + im**2 - te2))
     return out

@@ -42,10 +42,22 @@ import numpy as np
 from workbench.params import ParameterError
 from workbench.results import Result, data_field
 
-__all__ = ["RelaxationResult", "SensorPlacementResult", "SolverAttempt", "brute_force", "dual_bound",
-           "e_optimal_relaxation", "lambda_min_of_subsets", "place_sensors", "round_top_k",
-           "swap_search", "DEFAULT_BRUTE_FORCE_LIMIT", "DEFAULT_SDP_SOLVER",
-           "DEFAULT_FALLBACK_SOLVERS", "DEFAULT_GAP_RTOL"]
+__all__ = [
+    "RelaxationResult",
+    "SensorPlacementResult",
+    "SolverAttempt",
+    "brute_force",
+    "dual_bound",
+    "e_optimal_relaxation",
+    "lambda_min_of_subsets",
+    "place_sensors",
+    "round_top_k",
+    "swap_search",
+    "DEFAULT_BRUTE_FORCE_LIMIT",
+    "DEFAULT_SDP_SOLVER",
+    "DEFAULT_FALLBACK_SOLVERS",
+    "DEFAULT_GAP_RTOL",
+]
 
 #: Largest number of subsets :func:`place_sensors` enumerates by brute force.
 DEFAULT_BRUTE_FORCE_LIMIT = 200_000
@@ -64,37 +76,52 @@ INPUT_RTOL = 1e-9
 def _check_information(M, base=None) -> tuple[np.ndarray, np.ndarray]:
     M = np.asarray(M, dtype=float)
     if M.ndim != 3 or M.shape[1] != M.shape[2] or M.shape[0] < 1:
-        raise ParameterError("M", f"M must have shape (N, n, n), one information matrix per "
-                                  f"candidate sensor (got shape {M.shape})", M.shape)
+        raise ParameterError(
+            "M",
+            f"M must have shape (N, n, n), one information matrix per "
+            f"candidate sensor (got shape {M.shape})",
+            M.shape,
+        )
     if not np.all(np.isfinite(M)):
         raise ParameterError("M", "M must be finite (got non-finite entries)")
     scale = max(np.max(np.abs(M)), np.finfo(float).tiny)
     asym = np.max(np.abs(M - np.swapaxes(M, 1, 2)))
     if asym > INPUT_RTOL * scale:
-        raise ParameterError("M", f"M must be symmetric (got max |M - Mᵀ| = {asym:.3g}, "
-                                  f"{asym / scale:.3g} relative)")
+        raise ParameterError(
+            "M", f"M must be symmetric (got max |M - Mᵀ| = {asym:.3g}, {asym / scale:.3g} relative)"
+        )
     lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, 1, 2)))
     if np.min(lam) < -INPUT_RTOL * scale:
         i = int(np.argmin(lam.min(axis=1)))
-        raise ParameterError("M", f"M must be positive semi-definite (got eigenvalue "
-                                  f"{np.min(lam):.3g} for candidate {i})")
+        raise ParameterError(
+            "M",
+            f"M must be positive semi-definite (got eigenvalue "
+            f"{np.min(lam):.3g} for candidate {i})",
+        )
     n = M.shape[1]
     if base is None:
         B = np.zeros((n, n))
     else:
         B = np.asarray(base, dtype=float)
         if B.shape != (n, n) or not np.all(np.isfinite(B)):
-            raise ParameterError("base", f"base must be a finite {n}×{n} matrix "
-                                         f"(got shape {B.shape})", B.shape)
-        if np.min(np.linalg.eigvalsh(0.5 * (B + B.T))) < -INPUT_RTOL * max(scale, np.max(np.abs(B))):
+            raise ParameterError(
+                "base", f"base must be a finite {n}×{n} matrix (got shape {B.shape})", B.shape
+            )
+        if np.min(np.linalg.eigvalsh(0.5 * (B + B.T))) < -INPUT_RTOL * max(
+            scale, np.max(np.abs(B))
+        ):
             raise ParameterError("base", "base must be positive semi-definite")
     return 0.5 * (M + np.swapaxes(M, 1, 2)), 0.5 * (B + B.T)
 
 
 def _check_k(k, N: int) -> int:
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not (1 <= k <= N):
-        raise ParameterError("k", f"k must be an integer in [1, {N}] (got {k!r}); k is the "
-                                  f"number of sensors chosen from N = {N} candidates", k)
+        raise ParameterError(
+            "k",
+            f"k must be an integer in [1, {N}] (got {k!r}); k is the "
+            f"number of sensors chosen from N = {N} candidates",
+            k,
+        )
     return int(k)
 
 
@@ -235,22 +262,31 @@ def _solve_once(M, k, B, T, s, solver):
     try:
         problem.solve(solver=solver, **SOLVER_OPTIONS.get(solver, {}))
     except cp.error.SolverError as err:
-        return None, SolverAttempt(solver, status="solver_error", success=False,
-                                   message=f"{solver} failed: {err}")
+        return None, SolverAttempt(
+            solver, status="solver_error", success=False, message=f"{solver} failed: {err}"
+        )
     status = problem.status
     if w.value is None or tau.value is None or lmi.dual_value is None:
-        return None, SolverAttempt(solver, status=status, success=False,
-                                   message=f"{solver}: no solution (status {status})")
+        return None, SolverAttempt(
+            solver, status=status, success=False, message=f"{solver}: no solution (status {status})"
+        )
     if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-        return None, SolverAttempt(solver, status=status, success=False,
-                                   message=f"{solver}: status {status}")
-    Z = T @ np.asarray(lmi.dual_value, dtype=float) @ T    # dual of A(w) - t I >= 0
+        return None, SolverAttempt(
+            solver, status=status, success=False, message=f"{solver}: status {status}"
+        )
+    Z = T @ np.asarray(lmi.dual_value, dtype=float) @ T  # dual of A(w) - t I >= 0
     return (np.asarray(w.value, dtype=float), float(tau.value) * s, Z, status), None
 
 
-def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
-                         fallback_solvers=DEFAULT_FALLBACK_SOLVERS,
-                         gap_rtol: float = DEFAULT_GAP_RTOL) -> RelaxationResult:
+def e_optimal_relaxation(
+    M,
+    k: int,
+    *,
+    base=None,
+    solver: str = DEFAULT_SDP_SOLVER,
+    fallback_solvers=DEFAULT_FALLBACK_SOLVERS,
+    gap_rtol: float = DEFAULT_GAP_RTOL,
+) -> RelaxationResult:
     """Solve ``max λ_min(base + Σ w_i M_i)`` over ``0 ≤ w ≤ 1, Σ w = k`` (cvxpy SDP).
 
     The LMI is preconditioned by congruence with ``T = P^{-1/2}`` (P the uniform
@@ -277,11 +313,18 @@ def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLV
     for name in order:
         if name not in installed:
             label = "solver" if name == solver else "fallback_solvers"
-            raise ParameterError(label, f"{label} must be one of the installed cvxpy solvers "
-                                        f"{installed} (got {name!r})", name)
+            raise ParameterError(
+                label,
+                f"{label} must be one of the installed cvxpy solvers {installed} (got {name!r})",
+                name,
+            )
     if not (0.0 < gap_rtol < 1.0):
-        raise ParameterError("gap_rtol", f"gap_rtol must be in (0, 1) (got {gap_rtol!r}); it is "
-                                         "the largest accepted relative duality gap", gap_rtol)
+        raise ParameterError(
+            "gap_rtol",
+            f"gap_rtol must be in (0, 1) (got {gap_rtol!r}); it is "
+            "the largest accepted relative duality gap",
+            gap_rtol,
+        )
     s = data_scale(M, k, B)
     T = _preconditioner(M, k, B)
     attempts, last = [], None
@@ -293,31 +336,63 @@ def e_optimal_relaxation(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLV
         raw, t_value, Z, status = sol
         out_of_box = float(max(np.max(-raw), np.max(raw - 1.0), 0.0))
         if out_of_box > WEIGHT_TOL:
-            attempts.append(SolverAttempt(name, status=status, success=False,
-                                          message=f"{name}: weights leave [0, 1] by "
-                                                  f"{out_of_box:.3g} (> {WEIGHT_TOL:g}): rejected"))
+            attempts.append(
+                SolverAttempt(
+                    name,
+                    status=status,
+                    success=False,
+                    message=f"{name}: weights leave [0, 1] by "
+                    f"{out_of_box:.3g} (> {WEIGHT_TOL:g}): rejected",
+                )
+            )
             continue
-        weights = np.clip(raw, 0.0, 1.0)   # only solver round-off (<= WEIGHT_TOL) is removed
+        weights = np.clip(raw, 0.0, 1.0)  # only solver round-off (<= WEIGHT_TOL) is removed
         certificate = float(np.linalg.eigvalsh(B + np.tensordot(weights, M, axes=1))[0])
         bound = dual_bound(M, k, B, Z)
         gap = (bound - certificate) / max(abs(bound), np.finfo(float).tiny)
         ok = bool(np.isfinite(bound) and gap <= gap_rtol)
-        msg = (f"{name} {status}: dual bound {bound:.9g}, λ_min at the weights {certificate:.9g}, "
-               f"relative gap {gap:.2e} ({'<=' if ok else '>'} gap_rtol {gap_rtol:g})")
+        msg = (
+            f"{name} {status}: dual bound {bound:.9g}, λ_min at the weights {certificate:.9g}, "
+            f"relative gap {gap:.2e} ({'<=' if ok else '>'} gap_rtol {gap_rtol:g})"
+        )
         attempts.append(SolverAttempt(name, status=status, success=ok, message=msg))
-        last = RelaxationResult(weights, bound, certificate, name, t_value, gap, tuple(attempts),
-                                success=ok, status=status, message=msg)
+        last = RelaxationResult(
+            weights,
+            bound,
+            certificate,
+            name,
+            t_value,
+            gap,
+            tuple(attempts),
+            success=ok,
+            status=status,
+            message=msg,
+        )
         if ok:
             return last
-    if last is not None:   # a solution with too large a gap: reported, marked failed
-        return RelaxationResult(last.weights, last.value, last.certificate, last.solver,
-                                last.solver_value, last.duality_gap, tuple(attempts),
-                                success=False, status=last.status,
-                                message="; ".join(a.message for a in attempts))
-    return RelaxationResult(np.full(N, np.nan), np.nan, np.nan, attempts[-1].solver,
-                            attempts=tuple(attempts), success=False, status=attempts[-1].status,
-                            message="SDP relaxation failed: "
-                                    + "; ".join(a.message for a in attempts))
+    if last is not None:  # a solution with too large a gap: reported, marked failed
+        return RelaxationResult(
+            last.weights,
+            last.value,
+            last.certificate,
+            last.solver,
+            last.solver_value,
+            last.duality_gap,
+            tuple(attempts),
+            success=False,
+            status=last.status,
+            message="; ".join(a.message for a in attempts),
+        )
+    return RelaxationResult(
+        np.full(N, np.nan),
+        np.nan,
+        np.nan,
+        attempts[-1].solver,
+        attempts=tuple(attempts),
+        success=False,
+        status=attempts[-1].status,
+        message="SDP relaxation failed: " + "; ".join(a.message for a in attempts),
+    )
 
 
 def round_top_k(weights, k: int) -> tuple[int, ...]:
@@ -330,8 +405,9 @@ def round_top_k(weights, k: int) -> tuple[int, ...]:
     return tuple(sorted(int(i) for i in order[:k]))
 
 
-def swap_search(M, start, *, base=None, max_swaps: int = 1000,
-                rtol: float = DEFAULT_SWAP_RTOL) -> tuple[tuple[int, ...], float, int]:
+def swap_search(
+    M, start, *, base=None, max_swaps: int = 1000, rtol: float = DEFAULT_SWAP_RTOL
+) -> tuple[tuple[int, ...], float, int]:
     """Best-improvement one-in/one-out exchange from ``start``.
 
     Returns
@@ -348,8 +424,9 @@ def swap_search(M, start, *, base=None, max_swaps: int = 1000,
     N = M.shape[0]
     S = sorted(set(int(i) for i in start))
     if len(S) != len(start) or not all(0 <= i < N for i in S):
-        raise ParameterError("start", f"start must be distinct indices in [0, {N}) "
-                                      f"(got {list(start)})", start)
+        raise ParameterError(
+            "start", f"start must be distinct indices in [0, {N}) (got {list(start)})", start
+        )
     current = float(lambda_min_of_subsets(M, [S], B)[0])
     n_swaps = 0
     while n_swaps < max_swaps:
@@ -357,7 +434,7 @@ def swap_search(M, start, *, base=None, max_swaps: int = 1000,
         if not outside:
             break
         moves = [(a, j) for a in range(len(S)) for j in outside]
-        cand = np.array([S[:a] + S[a + 1:] + [j] for a, j in moves])
+        cand = np.array([S[:a] + S[a + 1 :] + [j] for a, j in moves])
         vals = lambda_min_of_subsets(M, cand, B)
         best = int(np.argmax(vals))
         if vals[best] <= current + rtol * max(abs(current), np.finfo(float).tiny):
@@ -368,9 +445,14 @@ def swap_search(M, start, *, base=None, max_swaps: int = 1000,
     return tuple(S), current, n_swaps
 
 
-def brute_force(M, k: int, *, base=None, chunk: int = DEFAULT_CHUNK,
-                max_subsets: int = DEFAULT_BRUTE_FORCE_LIMIT
-                ) -> tuple[tuple[int, ...], float, int]:
+def brute_force(
+    M,
+    k: int,
+    *,
+    base=None,
+    chunk: int = DEFAULT_CHUNK,
+    max_subsets: int = DEFAULT_BRUTE_FORCE_LIMIT,
+) -> tuple[tuple[int, ...], float, int]:
     """Best k-subset by enumeration of all ``C(N, k)`` subsets.
 
     Returns
@@ -382,9 +464,13 @@ def brute_force(M, k: int, *, base=None, chunk: int = DEFAULT_CHUNK,
     k = _check_k(k, N)
     total = math.comb(N, k)
     if total > max_subsets:
-        raise ParameterError("max_subsets", f"brute force over C({N}, {k}) = {total} subsets "
-                                            f"exceeds max_subsets = {max_subsets}; raise it or "
-                                            "rely on the SDP bound", total)
+        raise ParameterError(
+            "max_subsets",
+            f"brute force over C({N}, {k}) = {total} subsets "
+            f"exceeds max_subsets = {max_subsets}; raise it or "
+            "rely on the SDP bound",
+            total,
+        )
     best_val, best_set = -np.inf, None
     combos = itertools.combinations(range(N), k)
     while True:
@@ -421,9 +507,17 @@ class SensorPlacementResult(Result):
     lambda_min_bruteforce: float
     n_subsets: int
 
-    derived = ("lambda_min_relaxed", "relaxed_weights", "sdp_status", "sdp_solver",
-               "sdp_duality_gap", "sdp_attempts", "chosen_sensors", "gap_to_bound",
-               "gap_to_bruteforce")
+    derived = (
+        "lambda_min_relaxed",
+        "relaxed_weights",
+        "sdp_status",
+        "sdp_solver",
+        "sdp_duality_gap",
+        "sdp_attempts",
+        "chosen_sensors",
+        "gap_to_bound",
+        "gap_to_bruteforce",
+    )
 
     @property
     def chosen(self) -> tuple[int, ...]:
@@ -475,10 +569,17 @@ class SensorPlacementResult(Result):
         return self.chosen
 
 
-def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
-                  fallback_solvers=DEFAULT_FALLBACK_SOLVERS, gap_rtol: float = DEFAULT_GAP_RTOL,
-                  brute_force_limit: int = DEFAULT_BRUTE_FORCE_LIMIT,
-                  max_swaps: int = 1000) -> SensorPlacementResult:
+def place_sensors(
+    M,
+    k: int,
+    *,
+    base=None,
+    solver: str = DEFAULT_SDP_SOLVER,
+    fallback_solvers=DEFAULT_FALLBACK_SOLVERS,
+    gap_rtol: float = DEFAULT_GAP_RTOL,
+    brute_force_limit: int = DEFAULT_BRUTE_FORCE_LIMIT,
+    max_swaps: int = 1000,
+) -> SensorPlacementResult:
     """Relax, round, swap and (when ``C(N, k) ≤ brute_force_limit``) enumerate.
 
     Examples
@@ -493,8 +594,9 @@ def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
     M, B = _check_information(M, base)
     N = M.shape[0]
     k = _check_k(k, N)
-    relax = e_optimal_relaxation(M, k, base=B, solver=solver, fallback_solvers=fallback_solvers,
-                                 gap_rtol=gap_rtol)
+    relax = e_optimal_relaxation(
+        M, k, base=B, solver=solver, fallback_solvers=fallback_solvers, gap_rtol=gap_rtol
+    )
     if relax.success:
         rounded = round_top_k(relax.weights, k)
     else:  # still give a feasible set: the k individually most informative sensors
@@ -507,11 +609,24 @@ def place_sensors(M, k: int, *, base=None, solver: str = DEFAULT_SDP_SOLVER,
     else:
         bf, lam_bf, n_sub = None, np.nan, 0
     bound_tol = BOUND_RTOL * max(abs(relax.value), data_scale(M, k, B)) if relax.success else 0.0
-    bound_ok = (not relax.success or not np.isfinite(lam_bf) or lam_bf <= relax.value + bound_tol)
+    bound_ok = not relax.success or not np.isfinite(lam_bf) or lam_bf <= relax.value + bound_tol
     success = relax.success and bound_ok
     msg = relax.message
     if not bound_ok:
         msg += f"; brute force {lam_bf:.6g} exceeds the SDP bound: solver inaccurate"
-    return SensorPlacementResult(k, N, relax, rounded, lam_rounded, swapped, lam_swapped,
-                                 n_swaps, bf, float(lam_bf), n_sub, success=success,
-                                 status="certified" if success else "not-certified", message=msg)
+    return SensorPlacementResult(
+        k,
+        N,
+        relax,
+        rounded,
+        lam_rounded,
+        swapped,
+        lam_swapped,
+        n_swaps,
+        bf,
+        float(lam_bf),
+        n_sub,
+        success=success,
+        status="certified" if success else "not-certified",
+        message=msg,
+    )

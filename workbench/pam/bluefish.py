@@ -45,22 +45,33 @@ import casadi as ca
 import numpy as np
 from scipy import optimize, special, stats
 
-from workbench.params import ParameterError, check_finite, check_int, check_positive
 from workbench.pam.densities import BivariateLognormal, VonMises, wrap_angle
 from workbench.pam.quadrature import CompositeRule, legendre_nodes
+from workbench.params import ParameterError, check_finite, check_int, check_positive
 from workbench.results import Result
 
 __all__ = [
-    "BluefishModel", "CaptureQuadrature", "CaptureStatistics", "MonteCarloCapture",
-    "time_to_capture", "captures", "intercept_angle", "simulate_dpp_capture",
-    "capture_statistics", "capture_cdf", "tc_median", "monte_carlo_capture",
-    "sample_time_to_capture", "summarize_capture_times",
+    "BluefishModel",
+    "CaptureQuadrature",
+    "CaptureStatistics",
+    "MonteCarloCapture",
+    "time_to_capture",
+    "captures",
+    "intercept_angle",
+    "simulate_dpp_capture",
+    "capture_statistics",
+    "capture_cdf",
+    "tc_median",
+    "monte_carlo_capture",
+    "sample_time_to_capture",
+    "summarize_capture_times",
 ]
 
 
 # --------------------------------------------------------------------------
 # the deterministic model
 # --------------------------------------------------------------------------
+
 
 def captures(v_p, v_t, delta):
     """Whether DPP with constant δ captures: v_p > v_t and cos δ > 0."""
@@ -93,7 +104,8 @@ def time_to_capture(r0, theta0, v_p, v_t, delta):
     0.6666666666666666
     """
     r0, theta0, v_p, v_t, delta = np.broadcast_arrays(
-        *(np.asarray(a, dtype=float) for a in (r0, theta0, v_p, v_t, delta)))
+        *(np.asarray(a, dtype=float) for a in (r0, theta0, v_p, v_t, delta))
+    )
     ok = captures(v_p, v_t, delta)
     num = r0 * (v_p + v_t * np.cos(theta0 + delta))
     den = (v_p**2 - v_t**2) * np.cos(delta)
@@ -110,14 +122,24 @@ def intercept_angle(v_p: float, v_t: float, theta0: float) -> float:
     check_positive("v_p", v_p, what="predator speed in m/s")
     check_positive("v_t", v_t, what="prey speed in m/s")
     if v_p <= v_t:
-        raise ParameterError("v_p", f"v_p must be > v_t for an intercept course (got v_p="
-                             f"{v_p!r}, v_t={v_t!r})", v_p)
+        raise ParameterError(
+            "v_p", f"v_p must be > v_t for an intercept course (got v_p={v_p!r}, v_t={v_t!r})", v_p
+        )
     return float(np.arcsin(v_t * np.sin(theta0) / v_p))
 
 
-def simulate_dpp_capture(r0: float, theta0: float, v_p: float, v_t: float, delta: float,
-                         *, r_stop: float = 1e-6, t_end: float = 1e3,
-                         rtol: float = 1e-11, atol: float = 1e-13) -> float:
+def simulate_dpp_capture(
+    r0: float,
+    theta0: float,
+    v_p: float,
+    v_t: float,
+    delta: float,
+    *,
+    r_stop: float = 1e-6,
+    t_end: float = 1e3,
+    rtol: float = 1e-11,
+    atol: float = 1e-13,
+) -> float:
     """Capture time from a direct simulation of the planar kinematics (check of Eq. 3.4).
 
     Predator and prey move in the plane: the prey straight at speed v_t with
@@ -138,16 +160,22 @@ def simulate_dpp_capture(r0: float, theta0: float, v_p: float, v_t: float, delta
     def rhs(_t, z):
         xp, yp, xt, yt = z
         lam = np.arctan2(yt - yp, xt - xp)
-        return [v_p * np.cos(lam + delta), v_p * np.sin(lam + delta),
-                v_t * np.cos(gamma_t), v_t * np.sin(gamma_t)]
+        return [
+            v_p * np.cos(lam + delta),
+            v_p * np.sin(lam + delta),
+            v_t * np.cos(gamma_t),
+            v_t * np.sin(gamma_t),
+        ]
 
     def hit(_t, z):
         return np.hypot(z[2] - z[0], z[3] - z[1]) - r_stop
+
     hit.terminal = True
     hit.direction = -1
 
-    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0, r0, 0.0], method="DOP853",
-                    events=hit, rtol=rtol, atol=atol)
+    sol = solve_ivp(
+        rhs, (0.0, t_end), [0.0, 0.0, r0, 0.0], method="DOP853", events=hit, rtol=rtol, atol=atol
+    )
     if sol.status != 1 or not sol.t_events[0].size:
         return np.inf
     xp, yp, xt, yt = sol.y_events[0][0]
@@ -159,6 +187,7 @@ def simulate_dpp_capture(r0: float, theta0: float, v_p: float, v_t: float, delta
 # --------------------------------------------------------------------------
 # the probabilistic model
 # --------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class BluefishModel:
@@ -248,18 +277,25 @@ class CaptureQuadrature:
         check_positive("min_log_panel", self.min_log_panel)
         check_int("boundary_levels", self.boundary_levels, minimum=0)
         if not 0 < self.boundary_ratio < 1:
-            raise ParameterError("boundary_ratio", f"boundary_ratio must be in (0, 1) (got "
-                                 f"{self.boundary_ratio!r})", self.boundary_ratio)
+            raise ParameterError(
+                "boundary_ratio",
+                f"boundary_ratio must be in (0, 1) (got {self.boundary_ratio!r})",
+                self.boundary_ratio,
+            )
 
     def refined(self, factor: int = 2) -> "CaptureQuadrature":
         """The same windows with ``factor`` times as many panels."""
-        return CaptureQuadrature(CompositeRule(self.w_rule.panels * factor, self.w_rule.order),
-                                 CompositeRule(self.delta_rule.panels * factor,
-                                               self.delta_rule.order),
-                                 self.n_sigma, self.w_decades,
-                                 self.panel_sigma / factor, self.log_panel_sigma / factor,
-                                 self.min_log_panel / factor,
-                                 self.boundary_levels + 4 * factor, self.boundary_ratio)
+        return CaptureQuadrature(
+            CompositeRule(self.w_rule.panels * factor, self.w_rule.order),
+            CompositeRule(self.delta_rule.panels * factor, self.delta_rule.order),
+            self.n_sigma,
+            self.w_decades,
+            self.panel_sigma / factor,
+            self.log_panel_sigma / factor,
+            self.min_log_panel / factor,
+            self.boundary_levels + 4 * factor,
+            self.boundary_ratio,
+        )
 
 
 def _w_nodes(model: BluefishModel, quad: CaptureQuadrature):
@@ -273,7 +309,7 @@ def _w_nodes(model: BluefishModel, quad: CaptureQuadrature):
     mu_w, sig_w, _beta, _mx, s = model.conditional_log_speed()
     x0, w0 = legendre_nodes(quad.w_rule.order)
     hi = mu_w + quad.n_sigma * sig_w
-    if hi <= 0:                         # P(v_p > v_t) < Φ(−n_sigma): nothing to integrate
+    if hi <= 0:  # P(v_p > v_t) < Φ(−n_sigma): nothing to integrate
         return np.zeros((0, 1)), np.zeros((0, 1))
     lo = max(mu_w - quad.n_sigma * sig_w, 0.0)
     width = min((hi - lo) / quad.w_rule.panels, quad.panel_sigma * min(sig_w, max(s, 1e-3)))
@@ -306,10 +342,9 @@ def _delta_nodes(kappa: float, quad: CaptureQuadrature, window):
     if kappa > 0:
         width = min(width, quad.panel_sigma / np.sqrt(kappa))
     pieces = []
-    for j in ((0,) if window is None else (-1, 0, 1)):
+    for j in (0,) if window is None else (-1, 0, 1):
         b_lo, b_hi = -np.pi / 2 + 2 * np.pi * j, np.pi / 2 + 2 * np.pi * j
-        lo, hi = (b_lo, b_hi) if window is None else (max(window[0], b_lo),
-                                                      min(window[1], b_hi))
+        lo, hi = (b_lo, b_hi) if window is None else (max(window[0], b_lo), min(window[1], b_hi))
         if hi > lo:
             pieces.append((lo, hi, lo == b_lo, hi == b_hi))
     xs, ws = [], []
@@ -363,7 +398,7 @@ def _integrands(ops, delta, w, *, r0, theta0, t_max, cond):
     c0 = ops.cos(delta)
     c1 = ops.cos(theta0 + delta)
     feasible = c0 > 0
-    c0s = ops.where(feasible, c0, 1.0)                  # keep the dead branch finite
+    c0s = ops.where(feasible, c0, 1.0)  # keep the dead branch finite
     g = (1.0 + ops.exp(-w) * c1) / ((1.0 - ops.exp(-2.0 * w)) * c0s)
     a = ops.log(r0 * g / t_max)
     m = mu_x + beta * (w - mu_w)
@@ -397,12 +432,13 @@ class CaptureStatistics(Result):
     t_max: float
 
 
-
 def _circular_probability(kappa: float, a: float, b: float) -> float:
     """P(a < U < b) for U von Mises(0, κ) on the circle, with −2π < a < b ≤ a + 2π."""
     cdf = stats.vonmises(kappa).cdf
-    def piece(lo, hi):                      # lo, hi within [-π, π]
+
+    def piece(lo, hi):  # lo, hi within [-π, π]
         return float(cdf(hi) - cdf(lo)) if hi > lo else 0.0
+
     total = 0.0
     for shift in (-2 * np.pi, 0.0, 2 * np.pi):
         lo, hi = max(a + shift, -np.pi), min(b + shift, np.pi)
@@ -418,13 +454,14 @@ def _p_capture(model: BluefishModel) -> tuple[float, float]:
     if k == 0:
         p_dir = 0.5
     else:
-        mu = float(np.pi - np.mod(np.pi - model.delta.mu, 2 * np.pi))   # wrap to (-π, π]
+        mu = float(np.pi - np.mod(np.pi - model.delta.mu, 2 * np.pi))  # wrap to (-π, π]
         p_dir = _circular_probability(k, -np.pi / 2 - mu, np.pi / 2 - mu)
     return p_speed * p_dir, p_speed
 
 
-def capture_statistics(model: BluefishModel, t_max: float,
-                       quad: CaptureQuadrature = CaptureQuadrature()) -> CaptureStatistics:
+def capture_statistics(
+    model: BluefishModel, t_max: float, quad: CaptureQuadrature = CaptureQuadrature()
+) -> CaptureStatistics:
     """P(capture), P(capture, T_c ≤ t_max) and E[T_c | capture, T_c ≤ t_max].
 
     Parameters
@@ -446,9 +483,15 @@ def capture_statistics(model: BluefishModel, t_max: float,
     """
     check_positive("t_max", t_max, what="capture-time horizon in s")
     w, ww, u, wu = _nodes(model, quad)
-    moment, prob = _integrands(_NumpyOps, u, w, r0=model.r0,
-                               theta0=model.theta0, t_max=t_max,
-                               cond=model.conditional_log_speed())
+    moment, prob = _integrands(
+        _NumpyOps,
+        u,
+        w,
+        r0=model.r0,
+        theta0=model.theta0,
+        t_max=t_max,
+        cond=model.conditional_log_speed(),
+    )
     W = ww * wu
     num, den = float((W * moment).sum()), float((W * prob).sum())
     p_cap, p_speed = _p_capture(model)
@@ -462,14 +505,20 @@ def capture_cdf(model: BluefishModel, t, quad: CaptureQuadrature = CaptureQuadra
     cond = model.conditional_log_speed()
     out = np.empty_like(t)
     for i, ti in enumerate(t):
-        _, prob = _integrands(_NumpyOps, u, w, r0=model.r0,
-                              theta0=model.theta0, t_max=ti, cond=cond)
+        _, prob = _integrands(
+            _NumpyOps, u, w, r0=model.r0, theta0=model.theta0, t_max=ti, cond=cond
+        )
         out[i] = (ww * wu * prob).sum()
     return out
 
 
-def tc_median(model: BluefishModel, *, given_capture: bool = False,
-              quad: CaptureQuadrature = CaptureQuadrature(), xtol: float = 1e-12) -> float:
+def tc_median(
+    model: BluefishModel,
+    *,
+    given_capture: bool = False,
+    quad: CaptureQuadrature = CaptureQuadrature(),
+    xtol: float = 1e-12,
+) -> float:
     """Median of T_c (T_c = ∞ without capture), or the median given capture.
 
     Solves P(capture, T_c ≤ t) = q with q = 1/2 (or P(capture)/2) by Brent's
@@ -480,8 +529,10 @@ def tc_median(model: BluefishModel, *, given_capture: bool = False,
     q = 0.5 * p_cap if given_capture else 0.5
     if p_cap <= q or p_cap == 0:
         return np.inf
+
     def f(lt):
         return capture_cdf(model, np.exp(lt), quad)[0] - q
+
     lo, hi = np.log(1e-6 * model.r0), np.log(1e6 * model.r0)
     if f(hi) < 0:
         return np.inf
@@ -518,7 +569,6 @@ class MonteCarloCapture(Result):
     median_given_capture: float
 
 
-
 def sample_time_to_capture(model: BluefishModel, n: int, rng: np.random.Generator):
     """Draw n engagements and return their capture times (∞ for no capture)."""
     v_p, v_t = model.speeds.sample(rng, n)
@@ -526,9 +576,9 @@ def sample_time_to_capture(model: BluefishModel, n: int, rng: np.random.Generato
     return time_to_capture(model.r0, model.theta0, v_p, v_t, delta)
 
 
-def monte_carlo_capture(model: BluefishModel, t_max: float, n: int,
-                        rng: np.random.Generator, *, chunk: int = 1_000_000
-                        ) -> MonteCarloCapture:
+def monte_carlo_capture(
+    model: BluefishModel, t_max: float, n: int, rng: np.random.Generator, *, chunk: int = 1_000_000
+) -> MonteCarloCapture:
     """Monte Carlo of the capture-time statistics (vectorised, chunked).
 
     Parameters
@@ -564,7 +614,13 @@ def summarize_capture_times(tc: np.ndarray, t_max: float) -> MonteCarloCapture:
     mean = float(x.mean()) if x.size else np.nan
     se = float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else np.nan
     return MonteCarloCapture(
-        n=n, p_capture=float(p_cap), p_capture_se=float(np.sqrt(p_cap * (1 - p_cap) / n)),
-        p_within=float(p_in), p_within_se=float(np.sqrt(p_in * (1 - p_in) / n)),
-        expected=mean, expected_se=se, median=float(np.median(tc)),
-        median_given_capture=float(np.median(tc[cap])) if cap.any() else np.inf)
+        n=n,
+        p_capture=float(p_cap),
+        p_capture_se=float(np.sqrt(p_cap * (1 - p_cap) / n)),
+        p_within=float(p_in),
+        p_within_se=float(np.sqrt(p_in * (1 - p_in) / n)),
+        expected=mean,
+        expected_se=se,
+        median=float(np.median(tc)),
+        median_given_capture=float(np.median(tc[cap])) if cap.any() else np.inf,
+    )

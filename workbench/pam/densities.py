@@ -26,12 +26,21 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, special, stats
 
-from workbench.params import (ParameterError, check_finite, check_nonnegative,
-                              check_positive, check_spd)
+from workbench.params import (
+    ParameterError,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+    check_spd,
+)
 
 __all__ = [
-    "VonMises", "Lognormal", "BivariateLognormal",
-    "fit_von_mises", "fit_lognormal", "fit_bivariate_lognormal",
+    "VonMises",
+    "Lognormal",
+    "BivariateLognormal",
+    "fit_von_mises",
+    "fit_lognormal",
+    "fit_bivariate_lognormal",
     "wrap_angle",
 ]
 
@@ -56,13 +65,17 @@ def wrap_angle(x):
 def _samples(name: str, x, *, positive: bool = False, min_count: int = 2) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if arr.ndim != 1 or arr.size < min_count:
-        raise ParameterError(name, f"{name} must be a 1-D array of at least {min_count} "
-                             f"samples (got shape {arr.shape})", x)
+        raise ParameterError(
+            name,
+            f"{name} must be a 1-D array of at least {min_count} samples (got shape {arr.shape})",
+            x,
+        )
     check_finite(name, arr, what="samples to fit")
     if positive and np.any(arr <= 0):
         bad = float(arr[arr <= 0][0])
-        raise ParameterError(name, f"{name} must contain only values > 0 for a lognormal "
-                             f"fit (got {bad!r})", bad)
+        raise ParameterError(
+            name, f"{name} must contain only values > 0 for a lognormal fit (got {bad!r})", bad
+        )
     return arr
 
 
@@ -89,21 +102,22 @@ class VonMises:
 
     def __post_init__(self):
         check_finite("mu_delta", self.mu, what="mean pursuit angle in rad, Eq. (3.2)")
-        check_nonnegative("kappa_delta", self.kappa,
-                          what="von Mises concentration, Eq. (3.2)")
+        check_nonnegative("kappa_delta", self.kappa, what="von Mises concentration, Eq. (3.2)")
 
     def pdf(self, x):
         """Density on (-π, π] (2π-periodic), Eq. (3.2)."""
         # exp(k cos(x-mu)) / (2 pi I0(k)) written with i0e so large k cannot overflow
         x = np.asarray(x, dtype=float)
         return np.exp(self.kappa * (np.cos(x - self.mu) - 1.0)) / (
-            2.0 * np.pi * special.i0e(self.kappa))
+            2.0 * np.pi * special.i0e(self.kappa)
+        )
 
     def logpdf(self, x):
         """Natural log of :meth:`pdf`."""
         x = np.asarray(x, dtype=float)
-        return (self.kappa * (np.cos(x - self.mu) - 1.0)
-                - np.log(2.0 * np.pi * special.i0e(self.kappa)))
+        return self.kappa * (np.cos(x - self.mu) - 1.0) - np.log(
+            2.0 * np.pi * special.i0e(self.kappa)
+        )
 
     def sample(self, rng: np.random.Generator, size) -> np.ndarray:
         """Draw samples wrapped to (-π, π] from ``rng``."""
@@ -154,8 +168,9 @@ class Lognormal:
         """Distribution function F_X(x) (zero for x ≤ 0)."""
         x = np.asarray(x, dtype=float)
         pos = x > 0
-        return np.where(pos, special.ndtr((np.log(np.where(pos, x, 1.0)) - self.mu)
-                                          / self.sigma), 0.0)
+        return np.where(
+            pos, special.ndtr((np.log(np.where(pos, x, 1.0)) - self.mu) / self.sigma), 0.0
+        )
 
     def mean(self) -> float:
         """E[X] = exp(μ + σ²/2)."""
@@ -197,13 +212,20 @@ class BivariateLognormal:
     def __post_init__(self):
         mu = np.asarray(self.mu, dtype=float)
         if mu.shape != (2,):
-            raise ParameterError("mu_v", f"mu_v must have 2 entries (got {self.mu!r}); "
-                                 "mu_v is the mean of (ln v_p, ln v_t), Table 3.1", self.mu)
+            raise ParameterError(
+                "mu_v",
+                f"mu_v must have 2 entries (got {self.mu!r}); "
+                "mu_v is the mean of (ln v_p, ln v_t), Table 3.1",
+                self.mu,
+            )
         check_finite("mu_v", mu, what="mean of (ln v_p, ln v_t), Table 3.1")
         S = np.asarray(self.Sigma, dtype=float)
         if S.shape != (2, 2):
-            raise ParameterError("Sigma_v", f"Sigma_v must be a 2x2 matrix (got "
-                                 f"{self.Sigma!r}); Table 3.1", self.Sigma)
+            raise ParameterError(
+                "Sigma_v",
+                f"Sigma_v must be a 2x2 matrix (got {self.Sigma!r}); Table 3.1",
+                self.Sigma,
+            )
         check_spd("Sigma_v", S, what="covariance of (ln v_p, ln v_t), Table 3.1")
         object.__setattr__(self, "mu", tuple(float(m) for m in mu))
         object.__setattr__(self, "Sigma", tuple(tuple(float(v) for v in row) for row in S))
@@ -252,15 +274,20 @@ class BivariateLognormal:
 
 def _mean_resultant_inverse(rbar: float, kappa_max: float) -> float:
     """Solve A(κ) = I1(κ)/I0(κ) = r̄ for κ (the ML equation of the von Mises)."""
+
     def a_minus(k):
         return special.i1e(k) / special.i0e(k) - rbar
 
     if rbar <= 0.0:
         return 0.0
     if a_minus(kappa_max) < 0:
-        raise ParameterError("delta", f"the angles are too concentrated to fit a von Mises "
-                             f"(mean resultant length {rbar!r}); kappa would exceed "
-                             f"kappa_max={kappa_max:g}", rbar)
+        raise ParameterError(
+            "delta",
+            f"the angles are too concentrated to fit a von Mises "
+            f"(mean resultant length {rbar!r}); kappa would exceed "
+            f"kappa_max={kappa_max:g}",
+            rbar,
+        )
     return float(optimize.brentq(a_minus, 0.0, kappa_max, xtol=1e-12, rtol=1e-14))
 
 
@@ -292,8 +319,12 @@ def fit_lognormal(x, *, name: str = "x") -> Lognormal:
     lx = np.log(_samples(name, x, positive=True))
     sigma = float(lx.std())
     if sigma == 0.0:
-        raise ParameterError(name, f"{name} has no spread (all samples equal "
-                             f"{float(np.exp(lx[0]))!r}); a lognormal needs sigma > 0", x)
+        raise ParameterError(
+            name,
+            f"{name} has no spread (all samples equal "
+            f"{float(np.exp(lx[0]))!r}); a lognormal needs sigma > 0",
+            x,
+        )
     return Lognormal(float(lx.mean()), sigma, name)
 
 
@@ -306,7 +337,8 @@ def fit_bivariate_lognormal(v_p, v_t) -> BivariateLognormal:
     a = np.log(_samples("v_p", v_p, positive=True, min_count=3))
     b = np.log(_samples("v_t", v_t, positive=True, min_count=3))
     if a.shape != b.shape:
-        raise ParameterError("v_t", f"v_p and v_t must have the same length "
-                             f"(got {a.size} and {b.size})", b.size)
+        raise ParameterError(
+            "v_t", f"v_p and v_t must have the same length (got {a.size} and {b.size})", b.size
+        )
     z = np.stack([a, b])
     return BivariateLognormal(tuple(z.mean(axis=1)), tuple(map(tuple, np.cov(z, ddof=0))))

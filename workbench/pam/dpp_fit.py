@@ -21,10 +21,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.params import check_int, check_positive
-from workbench.results import Result
 from workbench.pam.densities import wrap_angle
 from workbench.pam.trials import Trial, kinematics
+from workbench.params import check_int, check_positive
+from workbench.results import Result
 
 __all__ = ["DPPFitSettings", "DPPFit", "fit_dpp_trial", "fit_dpp_trials"]
 
@@ -85,20 +85,21 @@ class DPPFit(Result):
 
 @lru_cache(maxsize=8)
 def _step_function(substeps: int) -> ca.Function:
-    x = ca.SX.sym("x", 3)            # x_p, y_p, gamma_p
-    th = ca.SX.sym("theta", 2)       # delta_star, k
-    v = ca.SX.sym("v", 2)            # v_p at both ends of the interval
-    q = ca.SX.sym("q", 4)            # prey x, y at both ends
+    x = ca.SX.sym("x", 3)  # x_p, y_p, gamma_p
+    th = ca.SX.sym("theta", 2)  # delta_star, k
+    v = ca.SX.sym("v", 2)  # v_p at both ends of the interval
+    q = ca.SX.sym("q", 4)  # prey x, y at both ends
     h = ca.SX.sym("h")
 
-    def f(z, s):                     # s in [0, 1] along the interval
+    def f(z, s):  # s in [0, 1] along the interval
         vp = v[0] + s * (v[1] - v[0])
         qx = q[0] + s * (q[2] - q[0])
         qy = q[1] + s * (q[3] - q[1])
         lam = ca.atan2(qy - z[1], qx - z[0])
         e = lam + th[0] - z[2]
-        return ca.vertcat(vp * ca.cos(z[2]), vp * ca.sin(z[2]),
-                          th[1] * ca.atan2(ca.sin(e), ca.cos(e)))
+        return ca.vertcat(
+            vp * ca.cos(z[2]), vp * ca.sin(z[2]), th[1] * ca.atan2(ca.sin(e), ca.cos(e))
+        )
 
     z = x
     dt = h / substeps
@@ -109,8 +110,9 @@ def _step_function(substeps: int) -> ca.Function:
         k3 = f(z + dt / 2 * k2, s0 + 0.5 / substeps)
         k4 = f(z + dt * k3, s0 + 1.0 / substeps)
         z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("dpp_interval", [x, th, v, q, h], [z],
-                       ["x", "theta", "v", "q", "h"], ["x_next"])
+    return ca.Function(
+        "dpp_interval", [x, th, v, q, h], [z], ["x", "theta", "v", "q", "h"], ["x_next"]
+    )
 
 
 @lru_cache(maxsize=64)
@@ -135,37 +137,59 @@ def fit_dpp_trial(trial: Trial, settings: DPPFitSettings = DPPFitSettings()) -> 
     ex = X[0, :] - trial.x_p[None, 1:]
     ey = X[1, :] - trial.y_p[None, 1:]
     obj = (ca.sumsqr(ex) + ca.sumsqr(ey)) / (n - 1)
-    parts = [dsym] + ([ksym] if settings.fit_gain else []) + ([gsym] if settings.fit_heading else [])
+    parts = (
+        [dsym] + ([ksym] if settings.fit_gain else []) + ([gsym] if settings.fit_heading else [])
+    )
     dec = ca.vertcat(*parts)
     g0 = float(kin.gamma_p[0])
-    lbx = [-np.pi] + ([settings.k_bounds[0]] if settings.fit_gain else []) \
+    lbx = (
+        [-np.pi]
+        + ([settings.k_bounds[0]] if settings.fit_gain else [])
         + ([g0 - np.pi] if settings.fit_heading else [])
-    ubx = [np.pi] + ([settings.k_bounds[1]] if settings.fit_gain else []) \
+    )
+    ubx = (
+        [np.pi]
+        + ([settings.k_bounds[1]] if settings.fit_gain else [])
         + ([g0 + np.pi] if settings.fit_heading else [])
+    )
     c, s = np.cos(kin.delta).mean(), np.sin(kin.delta).mean()
     d0 = float(np.arctan2(s, c))
     if settings.n_sweep:
         J = ca.Function("objective", [dec], [obj])
-        grid = np.linspace(-np.pi, np.pi, settings.n_sweep, endpoint=False) + np.pi / settings.n_sweep
+        grid = (
+            np.linspace(-np.pi, np.pi, settings.n_sweep, endpoint=False) + np.pi / settings.n_sweep
+        )
         tail = ([settings.k] if settings.fit_gain else []) + ([g0] if settings.fit_heading else [])
         vals = [float(J(np.r_[g, tail])) for g in grid]
         d0 = float(grid[int(np.argmin(vals))])
-    guess = [d0] + ([settings.k] if settings.fit_gain else []) + ([g0] if settings.fit_heading else [])
-    solver = ca.nlpsol("dpp_fit", "ipopt", {"x": dec, "f": obj},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                        "ipopt.tol": settings.tol})
+    guess = (
+        [d0] + ([settings.k] if settings.fit_gain else []) + ([g0] if settings.fit_heading else [])
+    )
+    solver = ca.nlpsol(
+        "dpp_fit",
+        "ipopt",
+        {"x": dec, "f": obj},
+        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": settings.tol},
+    )
     sol = solver(x0=guess, lbx=lbx, ubx=ubx)
     st = solver.stats()
     xs = np.atleast_1d(np.array(sol["x"]).ravel())
     status = st["return_status"]
     ok = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    return DPPFit(trial.trial_id, float(wrap_angle(xs[0])),
-                  float(xs[1]) if settings.fit_gain else settings.k,
-                  float(np.sqrt(float(sol["f"]))), int(st["iter_count"]),
-                  success=ok, status=status, message=f"IPOPT: {status}")
+    return DPPFit(
+        trial.trial_id,
+        float(wrap_angle(xs[0])),
+        float(xs[1]) if settings.fit_gain else settings.k,
+        float(np.sqrt(float(sol["f"]))),
+        int(st["iter_count"]),
+        success=ok,
+        status=status,
+        message=f"IPOPT: {status}",
+    )
 
 
-def fit_dpp_trials(trials: list[Trial], settings: DPPFitSettings = DPPFitSettings()
-                   ) -> list[DPPFit]:
+def fit_dpp_trials(
+    trials: list[Trial], settings: DPPFitSettings = DPPFitSettings()
+) -> list[DPPFit]:
     """:func:`fit_dpp_trial` for each trial (serial; use a sweep for many)."""
     return [fit_dpp_trial(tr, settings) for tr in trials]

@@ -37,11 +37,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from workbench.params import (ParameterError, check_int, check_nonnegative, check_positive,
-                              check_range)
-from workbench.results import Result
 from workbench.pam.densities import Lognormal, wrap_angle
 from workbench.pam.trials import Trial
+from workbench.params import (
+    ParameterError,
+    check_int,
+    check_nonnegative,
+    check_positive,
+    check_range,
+)
+from workbench.results import Result
 
 __all__ = ["EscapeFit", "fit_escape_trial", "simulate_escape_trial", "synthetic_escape_trials"]
 
@@ -108,13 +113,31 @@ class EscapeFit(Result):
 
 def _failed(trial_id: str, status: str, message: str) -> EscapeFit:
     nan = float("nan")
-    return EscapeFit(trial_id, nan, nan, nan, nan, nan, nan, nan, nan, 0, success=False,
-                     status=status, message=message)
+    return EscapeFit(
+        trial_id,
+        nan,
+        nan,
+        nan,
+        nan,
+        nan,
+        nan,
+        nan,
+        nan,
+        0,
+        success=False,
+        status=status,
+        message=message,
+    )
 
 
-def fit_escape_trial(trial: Trial, *, rest_fraction: float = REST_FRACTION,
-                     xtol: float = 1e-12, ftol: float = 1e-12, max_nfev: int = 200
-                     ) -> EscapeFit:
+def fit_escape_trial(
+    trial: Trial,
+    *,
+    rest_fraction: float = REST_FRACTION,
+    xtol: float = 1e-12,
+    ftol: float = 1e-12,
+    max_nfev: int = 200,
+) -> EscapeFit:
     """Fit the sawtooth escape of Fig. 3.6 to one recorded approach.
 
     Parameters
@@ -150,8 +173,15 @@ def fit_escape_trial(trial: Trial, *, rest_fraction: float = REST_FRACTION,
     >>> fit.status, round(fit.l, 6), round(fit.eta, 6), round(fit.chi, 6), round(fit.v_t, 6)
     ('converged', 0.01, 0.25, 0.2, 0.4)
     """
-    check_range("rest_fraction", rest_fraction, 0.0, 0.5, lo_inclusive=False,
-                hi_inclusive=False, what="fraction of the escape displacement")
+    check_range(
+        "rest_fraction",
+        rest_fraction,
+        0.0,
+        0.5,
+        lo_inclusive=False,
+        hi_inclusive=False,
+        what="fraction of the escape displacement",
+    )
     check_positive("xtol", xtol)
     check_positive("ftol", ftol)
     check_int("max_nfev", max_nfev, minimum=1)
@@ -161,15 +191,20 @@ def fit_escape_trial(trial: Trial, *, rest_fraction: float = REST_FRACTION,
     step = prey[-1] - prey[0]
     total = float(np.hypot(*step))
     if total == 0.0:
-        return _failed(trial.trial_id, "no-escape", "the prey ends where it starts: no escape "
-                       "to fit")
+        return _failed(
+            trial.trial_id, "no-escape", "the prey ends where it starts: no escape to fit"
+        )
     e = step / total
     x = (prey - prey[0]) @ e
     lo = np.flatnonzero(x > rest_fraction * total)
     hi = np.flatnonzero(x >= (1.0 - rest_fraction) * total)
     if lo.size == 0 or hi.size == 0 or lo[0] == 0:
-        return _failed(trial.trial_id, "onset-not-recorded", "the prey is already moving at "
-                       "the first sample: the record must start before the escape")
+        return _failed(
+            trial.trial_id,
+            "onset-not-recorded",
+            "the prey is already moving at "
+            "the first sample: the record must start before the escape",
+        )
     # initial guess from the bracketing samples (for a clean sawtooth with chi = 0.2 the
     # 2 % and 98 % points lie 0.06 eta after the onset and 0.13 eta before the end)
     t_lo, t_hi = t[lo[0]], t[hi[0]]
@@ -187,34 +222,72 @@ def fit_escape_trial(trial: Trial, *, rest_fraction: float = REST_FRACTION,
         x0, t0, eta, chi, v_t = z
         return x0 + _displacement(t - t0, eta, chi, v_t) - x
 
-    sol = least_squares(residual, z0, bounds=(lower, upper), method="trf", x_scale="jac",
-                        xtol=xtol, ftol=ftol, gtol=1e-15, max_nfev=max_nfev)
+    sol = least_squares(
+        residual,
+        z0,
+        bounds=(lower, upper),
+        method="trf",
+        x_scale="jac",
+        xtol=xtol,
+        ftol=ftol,
+        gtol=1e-15,
+        max_nfev=max_nfev,
+    )
     x0, t0, eta, chi, v_t = (float(v) for v in sol.x)
     rms = float(np.sqrt(np.mean(sol.fun**2)))
     if sol.status <= 0:
         return _failed(trial.trial_id, "not-converged", f"least squares: {sol.message}")
     if t0 <= t[0]:
-        return _failed(trial.trial_id, "onset-not-recorded", f"fitted onset t0 = {t0:.4g} s "
-                       f"is not after the first sample ({t[0]:.4g} s)")
+        return _failed(
+            trial.trial_id,
+            "onset-not-recorded",
+            f"fitted onset t0 = {t0:.4g} s is not after the first sample ({t[0]:.4g} s)",
+        )
     if t0 + eta >= t[-1]:
-        return _failed(trial.trial_id, "escape-not-completed", f"the fitted escape ends at "
-                       f"{t0 + eta:.4g} s, after the last sample ({t[-1]:.4g} s): the prey "
-                       "must come to rest inside the record")
+        return _failed(
+            trial.trial_id,
+            "escape-not-completed",
+            f"the fitted escape ends at "
+            f"{t0 + eta:.4g} s, after the last sample ({t[-1]:.4g} s): the prey "
+            "must come to rest inside the record",
+        )
     rest = prey[0] + x0 * e
     pred0 = np.array([np.interp(t0, t, pred[:, 0]), np.interp(t0, t, pred[:, 1])])
     los = rest - pred0
     l = float(np.hypot(*los))
     theta = float(wrap_angle(np.arctan2(los[0] * e[1] - los[1] * e[0], los @ e)))
-    velocity = np.polyfit(t - t[0], pred, 1)[0]          # (vx, vy) of the best straight line
+    velocity = np.polyfit(t - t[0], pred, 1)[0]  # (vx, vy) of the best straight line
     v_p = float(np.hypot(*velocity))
-    return EscapeFit(trial.trial_id, l, eta, chi, v_t, v_p, theta, t0, rms, int(sol.nfev),
-                     status="converged", message=f"least squares: {sol.message}")
+    return EscapeFit(
+        trial.trial_id,
+        l,
+        eta,
+        chi,
+        v_t,
+        v_p,
+        theta,
+        t0,
+        rms,
+        int(sol.nfev),
+        status="converged",
+        message=f"least squares: {sol.message}",
+    )
 
 
-def simulate_escape_trial(trial_id: str, *, l: float, eta: float, v_p: float, v_t: float,
-                          chi: float, dt: float = 2e-3, t_before: float = 0.05,
-                          t_after: float = 0.05, noise: float = 0.0,
-                          rng: np.random.Generator | None = None) -> Trial:
+def simulate_escape_trial(
+    trial_id: str,
+    *,
+    l: float,
+    eta: float,
+    v_p: float,
+    v_t: float,
+    chi: float,
+    dt: float = 2e-3,
+    t_before: float = 0.05,
+    t_after: float = 0.05,
+    noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> Trial:
     """A recorded approach from known parameters (Figs. 3.6–3.7, one approach).
 
     The prey rests at the origin; the predator starts on the negative x axis
@@ -239,8 +312,15 @@ def simulate_escape_trial(trial_id: str, *, l: float, eta: float, v_p: float, v_
         Position noise std, m (≥ 0; needs ``rng`` when > 0).
     rng : numpy.random.Generator, optional
     """
-    for name, val in (("l", l), ("eta", eta), ("v_p", v_p), ("v_t", v_t), ("dt", dt),
-                      ("t_before", t_before), ("t_after", t_after)):
+    for name, val in (
+        ("l", l),
+        ("eta", eta),
+        ("v_p", v_p),
+        ("v_t", v_t),
+        ("dt", dt),
+        ("t_before", t_before),
+        ("t_after", t_after),
+    ):
         check_positive(name, val)
     check_range("chi", chi, 0.0, 1.0, what="fraction of eta at which v_t is reached")
     check_nonnegative("noise", noise, what="position noise std in m")
@@ -256,10 +336,20 @@ def simulate_escape_trial(trial_id: str, *, l: float, eta: float, v_p: float, v_
     return Trial(trial_id, t, *pos)
 
 
-def synthetic_escape_trials(n_trials: int, *, l: Lognormal, eta: Lognormal, v_p: float,
-                            v_t: float, chi: float, rng: np.random.Generator,
-                            dt: float = 2e-3, t_before: float = 0.05, t_after: float = 0.05,
-                            noise: float = 0.0) -> tuple[list[Trial], dict]:
+def synthetic_escape_trials(
+    n_trials: int,
+    *,
+    l: Lognormal,
+    eta: Lognormal,
+    v_p: float,
+    v_t: float,
+    chi: float,
+    rng: np.random.Generator,
+    dt: float = 2e-3,
+    t_before: float = 0.05,
+    t_after: float = 0.05,
+    noise: float = 0.0,
+) -> tuple[list[Trial], dict]:
     """Approaches with l and η drawn from their lognormals (Table 3.2).
 
     Each onset falls at a uniformly random phase of the sampling grid
@@ -276,8 +366,20 @@ def synthetic_escape_trials(n_trials: int, *, l: Lognormal, eta: Lognormal, v_p:
     ls = l.sample(rng, n_trials)
     etas = eta.sample(rng, n_trials)
     t0s = t_before + dt * rng.random(n_trials)
-    trials = [simulate_escape_trial(f"A{i + 1:03d}", l=float(ls[i]), eta=float(etas[i]),
-                                    v_p=v_p, v_t=v_t, chi=chi, dt=dt, t_before=float(t0s[i]),
-                                    t_after=t_after, noise=noise, rng=rng)
-              for i in range(n_trials)]
+    trials = [
+        simulate_escape_trial(
+            f"A{i + 1:03d}",
+            l=float(ls[i]),
+            eta=float(etas[i]),
+            v_p=v_p,
+            v_t=v_t,
+            chi=chi,
+            dt=dt,
+            t_before=float(t0s[i]),
+            t_after=t_after,
+            noise=noise,
+            rng=rng,
+        )
+        for i in range(n_trials)
+    ]
     return trials, {"l": ls, "eta": etas, "t0": t0s}

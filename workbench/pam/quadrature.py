@@ -53,8 +53,9 @@ class CompositeRule:
         return composite_legendre(a, b, self.panels, self.order)
 
 
-def composite_legendre(a: float, b: float, panels: int, order: int
-                       ) -> tuple[np.ndarray, np.ndarray]:
+def composite_legendre(
+    a: float, b: float, panels: int, order: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Composite Gauss–Legendre nodes and weights on [a, b].
 
     Parameters

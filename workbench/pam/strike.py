@@ -51,8 +51,15 @@ class StrikeFit(Result):
     rho0_se: float = np.nan
 
 
-def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | None = None,
-                       solver: str = "CLARABEL", slope_bound: float = 1e3) -> StrikeFit:
+def fit_strike_success(
+    s,
+    success,
+    *,
+    l2_penalty: float = 0.0,
+    scale: float | None = None,
+    solver: str = "CLARABEL",
+    slope_bound: float = 1e3,
+) -> StrikeFit:
     """Fit C(s) from (distance, success) samples by convex logistic regression.
 
     Parameters
@@ -81,24 +88,36 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
     x = np.asarray(s, dtype=float)
     y = np.asarray(success)
     if x.ndim != 1 or x.size < 2:
-        raise ParameterError("s", f"s must be a 1-D array of at least 2 distances (got shape "
-                             f"{x.shape})", s)
+        raise ParameterError(
+            "s", f"s must be a 1-D array of at least 2 distances (got shape {x.shape})", s
+        )
     check_finite("s", x, what="strike distances")
     if y.shape != x.shape:
-        raise ParameterError("success", f"success must have the same length as s (got "
-                             f"{y.shape} vs {x.shape})", y.shape)
+        raise ParameterError(
+            "success",
+            f"success must have the same length as s (got {y.shape} vs {x.shape})",
+            y.shape,
+        )
     if not np.all((y == 0) | (y == 1)):
         bad = y[(y != 0) & (y != 1)][0]
-        raise ParameterError("success", f"success must contain only 0/1 or booleans (got "
-                             f"{bad!r})", bad)
+        raise ParameterError(
+            "success", f"success must contain only 0/1 or booleans (got {bad!r})", bad
+        )
     check_nonnegative("l2_penalty", l2_penalty, what="ridge penalty on the slope")
     y = y.astype(float)
-    if l2_penalty == 0 and (y.min() == y.max() or x[y == 0].max() < x[y == 1].min()
-                            or x[y == 1].max() < x[y == 0].min()):
-        return StrikeFit(np.nan, np.nan, np.nan, success=False, status="separable",
-                         message="successes and failures are separated by distance (or one "
-                         "class is empty): the maximum-likelihood C(s) does not exist; set "
-                         "l2_penalty > 0 or add samples")
+    if l2_penalty == 0 and (
+        y.min() == y.max() or x[y == 0].max() < x[y == 1].min() or x[y == 1].max() < x[y == 0].min()
+    ):
+        return StrikeFit(
+            np.nan,
+            np.nan,
+            np.nan,
+            success=False,
+            status="separable",
+            message="successes and failures are separated by distance (or one "
+            "class is empty): the maximum-likelihood C(s) does not exist; set "
+            "l2_penalty > 0 or add samples",
+        )
     sc = float(np.std(x)) if scale is None else float(scale)
     check_positive("scale", sc, what="distance scale (the distances must not all be equal)")
     xm = float(np.mean(x))
@@ -106,25 +125,41 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
     b = cp.Variable(2)
     logit = b[0] + b[1] * z
     ll = cp.sum(cp.multiply(y, logit) - cp.logistic(logit))
-    prob = cp.Problem(cp.Maximize(ll - l2_penalty * cp.square(b[1])),
-                      [cp.abs(b[1]) <= slope_bound, cp.abs(b[0]) <= slope_bound])
+    prob = cp.Problem(
+        cp.Maximize(ll - l2_penalty * cp.square(b[1])),
+        [cp.abs(b[1]) <= slope_bound, cp.abs(b[0]) <= slope_bound],
+    )
     try:
         prob.solve(solver=solver)
     except cp.error.SolverError as exc:
-        return StrikeFit(np.nan, np.nan, np.nan, success=False, status="solver_error",
-                         message=str(exc))
+        return StrikeFit(
+            np.nan, np.nan, np.nan, success=False, status="solver_error", message=str(exc)
+        )
     status = prob.status
     if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or b.value is None:
-        return StrikeFit(np.nan, np.nan, np.nan, success=False, status=status,
-                         message=f"cvxpy status {status}")
+        return StrikeFit(
+            np.nan, np.nan, np.nan, success=False, status=status, message=f"cvxpy status {status}"
+        )
     b0, b1 = (float(v) for v in b.value)
     if max(abs(b0), abs(b1)) >= 0.999 * slope_bound:
-        return StrikeFit(np.nan, np.nan, np.nan, success=False, status="unbounded",
-                         message="the samples are (nearly) separable: the maximum-likelihood "
-                         "C(s) does not exist without a penalty (set l2_penalty > 0)")
+        return StrikeFit(
+            np.nan,
+            np.nan,
+            np.nan,
+            success=False,
+            status="unbounded",
+            message="the samples are (nearly) separable: the maximum-likelihood "
+            "C(s) does not exist without a penalty (set l2_penalty > 0)",
+        )
     if b1 == 0.0:
-        return StrikeFit(0.0, np.nan, float(ll.value), success=False, status="flat",
-                         message="fitted slope is zero: rho0 undefined")
+        return StrikeFit(
+            0.0,
+            np.nan,
+            float(ll.value),
+            success=False,
+            status="flat",
+            message="fitted slope is zero: rho0 undefined",
+        )
     rho = b1 / sc
     rho0 = xm - b0 * sc / b1
     eta = b0 + b1 * z
@@ -134,9 +169,17 @@ def fit_strike_success(s, success, *, l2_penalty: float = 0.0, scale: float | No
         pr = special.expit(eta)
         X = np.stack([np.ones_like(x), x], axis=1)
         info = X.T @ (X * (pr * (1 - pr))[:, None])
-        cov = np.linalg.inv(info)                     # of (β0, β1) in the units of s
-        g = np.array([-1.0 / rho, -rho0 / rho])      # ∂ρ0/∂(β0, β1), ρ0 = −β0/β1
+        cov = np.linalg.inv(info)  # of (β0, β1) in the units of s
+        g = np.array([-1.0 / rho, -rho0 / rho])  # ∂ρ0/∂(β0, β1), ρ0 = −β0/β1
         rho_se = float(np.sqrt(cov[1, 1]))
         rho0_se = float(np.sqrt(g @ cov @ g))
-    return StrikeFit(rho, rho0, llv, rho_se, rho0_se, success=status == cp.OPTIMAL,
-                     status=status, message=f"cvxpy: {status}")
+    return StrikeFit(
+        rho,
+        rho0,
+        llv,
+        rho_se,
+        rho0_se,
+        success=status == cp.OPTIMAL,
+        status=status,
+        message=f"cvxpy: {status}",
+    )

@@ -25,12 +25,25 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from workbench.io import InputFileError, atomic_write_text, read_text_file
-from workbench.params import (ParameterError, check_finite, check_int, check_nonnegative,
-                              check_positive)
 from workbench.pam.densities import BivariateLognormal, VonMises, wrap_angle
+from workbench.params import (
+    ParameterError,
+    check_finite,
+    check_int,
+    check_nonnegative,
+    check_positive,
+)
 
-__all__ = ["COLUMNS", "Trial", "TrialKinematics", "read_trials_csv", "write_trials_csv",
-           "kinematics", "simulate_dpp_trial", "synthetic_trials"]
+__all__ = [
+    "COLUMNS",
+    "Trial",
+    "TrialKinematics",
+    "read_trials_csv",
+    "write_trials_csv",
+    "kinematics",
+    "simulate_dpp_trial",
+    "synthetic_trials",
+]
 
 #: Required CSV columns, in the canonical order.
 COLUMNS = ("trial_id", "t", "x_p", "y_p", "x_t", "y_t")
@@ -54,16 +67,22 @@ class Trial:
         for name in COLUMNS[1:]:
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != (n,):
-                raise ParameterError(name, f"{name} of trial {self.trial_id!r} must have "
-                                     f"{n} samples like t (got shape {arr.shape})", arr.shape)
+                raise ParameterError(
+                    name,
+                    f"{name} of trial {self.trial_id!r} must have "
+                    f"{n} samples like t (got shape {arr.shape})",
+                    arr.shape,
+                )
             check_finite(name, arr, what=f"trial {self.trial_id!r}")
             object.__setattr__(self, name, arr)
         if n < MIN_SAMPLES:
-            raise ParameterError("t", f"trial {self.trial_id!r} needs at least {MIN_SAMPLES} "
-                                 f"samples (got {n})", n)
+            raise ParameterError(
+                "t", f"trial {self.trial_id!r} needs at least {MIN_SAMPLES} samples (got {n})", n
+            )
         if np.any(np.diff(self.t) <= 0):
-            raise ParameterError("t", f"t of trial {self.trial_id!r} must be strictly "
-                                 "increasing", self.t)
+            raise ParameterError(
+                "t", f"t of trial {self.trial_id!r} must be strictly increasing", self.t
+            )
 
 
 @dataclass(frozen=True)
@@ -90,20 +109,31 @@ def kinematics(trial: Trial) -> TrialKinematics:
     dx, dy = trial.x_t - trial.x_p, trial.y_t - trial.y_p
     lam = np.arctan2(dy, dx)
     gp, gt = np.arctan2(vyp, vxp), np.arctan2(vyt, vxt)
-    return TrialKinematics(trial.trial_id, t, np.hypot(vxp, vyp), np.hypot(vxt, vyt),
-                           np.hypot(dx, dy), lam, gp, gt, wrap_angle(gp - lam),
-                           wrap_angle(gt - lam))
+    return TrialKinematics(
+        trial.trial_id,
+        t,
+        np.hypot(vxp, vyp),
+        np.hypot(vxt, vyt),
+        np.hypot(dx, dy),
+        lam,
+        gp,
+        gt,
+        wrap_angle(gp - lam),
+        wrap_angle(gt - lam),
+    )
 
 
 def _parse_float(path, line: int, column: str, text: str) -> float:
     try:
         x = float(text)
     except ValueError:
-        raise InputFileError(path, f"{column} must be a number (got {text!r})",
-                             line=line, column=column) from None
+        raise InputFileError(
+            path, f"{column} must be a number (got {text!r})", line=line, column=column
+        ) from None
     if not math.isfinite(x):
-        raise InputFileError(path, f"{column} must be finite (got {text!r})",
-                             line=line, column=column)
+        raise InputFileError(
+            path, f"{column} must be finite (got {text!r})", line=line, column=column
+        )
     return x
 
 
@@ -131,21 +161,30 @@ def read_trials_csv(path: str | Path) -> list[Trial]:
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
     if header is None:
-        raise InputFileError(path, f"the file is empty; expected a header "
-                             f"{','.join(COLUMNS)}", line=1)
+        raise InputFileError(
+            path, f"the file is empty; expected a header {','.join(COLUMNS)}", line=1
+        )
     header = [h.strip() for h in header]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
-        raise InputFileError(path, f"missing column(s) {', '.join(missing)}; the header must "
-                             f"contain exactly {','.join(COLUMNS)} (got {','.join(header)})",
-                             line=1, column=missing[0])
+        raise InputFileError(
+            path,
+            f"missing column(s) {', '.join(missing)}; the header must "
+            f"contain exactly {','.join(COLUMNS)} (got {','.join(header)})",
+            line=1,
+            column=missing[0],
+        )
     extra = [h for h in header if h not in COLUMNS]
     dup = [c for c in COLUMNS if header.count(c) > 1]
     if extra or dup:
         col = (extra or dup)[0]
-        raise InputFileError(path, f"{'unknown' if extra else 'duplicate'} column {col!r}; "
-                             f"the header must contain exactly {','.join(COLUMNS)}",
-                             line=1, column=col)
+        raise InputFileError(
+            path,
+            f"{'unknown' if extra else 'duplicate'} column {col!r}; "
+            f"the header must contain exactly {','.join(COLUMNS)}",
+            line=1,
+            column=col,
+        )
     idx = {c: header.index(c) for c in COLUMNS}
     data: dict[str, dict[str, list]] = {}
     first_line: dict[str, int] = {}
@@ -154,8 +193,7 @@ def read_trials_csv(path: str | Path) -> list[Trial]:
         if not row or all(not f.strip() for f in row):
             continue
         if len(row) != len(header):
-            raise InputFileError(path, f"expected {len(header)} fields, got {len(row)}",
-                                 line=line)
+            raise InputFileError(path, f"expected {len(header)} fields, got {len(row)}", line=line)
         tid = row[idx["trial_id"]].strip()
         if not tid:
             raise InputFileError(path, "trial_id is empty", line=line, column="trial_id")
@@ -168,9 +206,13 @@ def read_trials_csv(path: str | Path) -> list[Trial]:
                 raise InputFileError(path, f"{c} is empty", line=line, column=c)
             vals[c] = _parse_float(path, line, c, field)
         if rec["t"] and vals["t"] <= rec["t"][-1]:
-            raise InputFileError(path, f"t must be strictly increasing within trial {tid!r} "
-                                 f"(got {vals['t']!r} after {rec['t'][-1]!r})", line=line,
-                                 column="t")
+            raise InputFileError(
+                path,
+                f"t must be strictly increasing within trial {tid!r} "
+                f"(got {vals['t']!r} after {rec['t'][-1]!r})",
+                line=line,
+                column="t",
+            )
         for c in COLUMNS[1:]:
             rec[c].append(vals[c])
     if not data:
@@ -178,9 +220,12 @@ def read_trials_csv(path: str | Path) -> list[Trial]:
     trials = []
     for tid, rec in data.items():
         if len(rec["t"]) < MIN_SAMPLES:
-            raise InputFileError(path, f"trial {tid!r} has {len(rec['t'])} sample(s); at least "
-                                 f"{MIN_SAMPLES} are needed", line=first_line[tid],
-                                 column="trial_id")
+            raise InputFileError(
+                path,
+                f"trial {tid!r} has {len(rec['t'])} sample(s); at least {MIN_SAMPLES} are needed",
+                line=first_line[tid],
+                column="trial_id",
+            )
         trials.append(Trial(tid, *(np.array(rec[c]) for c in COLUMNS[1:])))
     return trials
 
@@ -196,12 +241,24 @@ def write_trials_csv(path: str | Path, trials: list[Trial]) -> Path:
     return atomic_write_text(path, buf.getvalue())
 
 
-def simulate_dpp_trial(trial_id: str, *, delta_star: float, k: float, v_p: float,
-                       v_t: float, r0: float = 1.0, theta0: float = np.pi / 2,
-                       gamma_p0: float = 0.0, dt: float = 0.01, t_end: float = 3.0,
-                       r_stop: float = 0.05, noise: float = 0.0,
-                       rng: np.random.Generator | None = None,
-                       rtol: float = 1e-10, atol: float = 1e-12) -> Trial:
+def simulate_dpp_trial(
+    trial_id: str,
+    *,
+    delta_star: float,
+    k: float,
+    v_p: float,
+    v_t: float,
+    r0: float = 1.0,
+    theta0: float = np.pi / 2,
+    gamma_p0: float = 0.0,
+    dt: float = 0.01,
+    t_end: float = 3.0,
+    r_stop: float = 0.05,
+    noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+) -> Trial:
     """A synthetic trial from the DPP steering law, Eq. (3.1).
 
     The predator starts at the origin with heading ``gamma_p0`` and speed
@@ -210,8 +267,15 @@ def simulate_dpp_trial(trial_id: str, *, delta_star: float, k: float, v_p: float
     and sampled every ``dt`` until r < ``r_stop`` or ``t_end``; Gaussian
     position noise of std ``noise`` (m) is added to every coordinate.
     """
-    for name, val in (("k", k), ("v_p", v_p), ("v_t", v_t), ("r0", r0), ("dt", dt),
-                      ("t_end", t_end), ("r_stop", r_stop)):
+    for name, val in (
+        ("k", k),
+        ("v_p", v_p),
+        ("v_t", v_t),
+        ("r0", r0),
+        ("dt", dt),
+        ("t_end", t_end),
+        ("r_stop", r_stop),
+    ):
         check_positive(name, val)
     check_nonnegative("noise", noise, what="position noise std in m")
     if noise > 0 and rng is None:
@@ -225,15 +289,28 @@ def simulate_dpp_trial(trial_id: str, *, delta_star: float, k: float, v_p: float
 
     def close(t, z):
         return np.hypot(r0 + v_t * np.cos(gt) * t - z[0], v_t * np.sin(gt) * t - z[1]) - r_stop
+
     close.terminal = True
 
-    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0, gamma_p0], method="DOP853",
-                    dense_output=True, events=close, rtol=rtol, atol=atol)
+    sol = solve_ivp(
+        rhs,
+        (0.0, t_end),
+        [0.0, 0.0, gamma_p0],
+        method="DOP853",
+        dense_output=True,
+        events=close,
+        rtol=rtol,
+        atol=atol,
+    )
     t_final = sol.t[-1]
     t = np.arange(0.0, t_final + 1e-12, dt)
     if t.size < MIN_SAMPLES:
-        raise ParameterError("dt", f"dt={dt!r} gives fewer than {MIN_SAMPLES} samples before "
-                             f"capture at t={t_final:.3g} s; use a smaller dt", dt)
+        raise ParameterError(
+            "dt",
+            f"dt={dt!r} gives fewer than {MIN_SAMPLES} samples before "
+            f"capture at t={t_final:.3g} s; use a smaller dt",
+            dt,
+        )
     xp, yp, _ = sol.sol(t)
     xt, yt = r0 + v_t * np.cos(gt) * t, v_t * np.sin(gt) * t
     pos = [xp, yp, xt, yt]
@@ -242,11 +319,21 @@ def simulate_dpp_trial(trial_id: str, *, delta_star: float, k: float, v_p: float
     return Trial(trial_id, t, *pos)
 
 
-def synthetic_trials(n_trials: int, *, delta: VonMises, speeds: BivariateLognormal,
-                     k: float, rng: np.random.Generator, r0: float = 1.0,
-                     theta0: float = np.pi / 2, dt: float = 0.01, t_end: float = 3.0,
-                     r_stop: float = 0.05, noise: float = 0.0,
-                     min_speed_ratio: float = 1.05) -> tuple[list[Trial], dict]:
+def synthetic_trials(
+    n_trials: int,
+    *,
+    delta: VonMises,
+    speeds: BivariateLognormal,
+    k: float,
+    rng: np.random.Generator,
+    r0: float = 1.0,
+    theta0: float = np.pi / 2,
+    dt: float = 0.01,
+    t_end: float = 3.0,
+    r_stop: float = 0.05,
+    noise: float = 0.0,
+    min_speed_ratio: float = 1.05,
+) -> tuple[list[Trial], dict]:
     """Draw trials from known densities (δ* von Mises, speeds bivariate lognormal).
 
     Engagements without capture (v_p < ``min_speed_ratio`` · v_t) are
@@ -268,10 +355,23 @@ def synthetic_trials(n_trials: int, *, delta: VonMises, speeds: BivariateLognorm
             continue
         d = float(delta.sample(rng, 1)[0])
         gamma_p0 = d + 0.1 * float(rng.standard_normal())
-        trials.append(simulate_dpp_trial(f"T{len(trials) + 1:03d}", delta_star=d, k=k,
-                                         v_p=vp, v_t=vt, r0=r0, theta0=theta0,
-                                         gamma_p0=gamma_p0, dt=dt, t_end=t_end,
-                                         r_stop=r_stop, noise=noise, rng=rng))
+        trials.append(
+            simulate_dpp_trial(
+                f"T{len(trials) + 1:03d}",
+                delta_star=d,
+                k=k,
+                v_p=vp,
+                v_t=vt,
+                r0=r0,
+                theta0=theta0,
+                gamma_p0=gamma_p0,
+                dt=dt,
+                t_end=t_end,
+                r_stop=r_stop,
+                noise=noise,
+                rng=rng,
+            )
+        )
         ds.append(d)
         vps.append(vp)
         vts.append(vt)

@@ -34,18 +34,29 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import integrate, special
 
-from workbench.params import check_finite, check_int, check_positive, check_range
-from workbench.results import Result, data_field
 from workbench.pam.densities import Lognormal
 from workbench.pam.quadrature import gauss_hermite_normal, legendre_nodes
+from workbench.params import check_finite, check_int, check_positive, check_range
+from workbench.results import Result, data_field
 
 __all__ = [
-    "StrikeSuccess", "ZebrafishModel", "ZebrafishQuadrature",
-    "p_capture_analytic", "p_capture_eq311", "Eq311Result", "strike_distance_nodes",
-    "range_after_detection", "min_range_kinematic",
-    "MonteCarloPCoA", "monte_carlo_p_capture",
-    "survival_analytic", "SurvivalSimulation", "simulate_repeated_approaches",
-    "HybridTrajectory", "simulate_hybrid_trajectory", "first_crossing",
+    "StrikeSuccess",
+    "ZebrafishModel",
+    "ZebrafishQuadrature",
+    "p_capture_analytic",
+    "p_capture_eq311",
+    "Eq311Result",
+    "strike_distance_nodes",
+    "range_after_detection",
+    "min_range_kinematic",
+    "MonteCarloPCoA",
+    "monte_carlo_p_capture",
+    "survival_analytic",
+    "SurvivalSimulation",
+    "simulate_repeated_approaches",
+    "HybridTrajectory",
+    "simulate_hybrid_trajectory",
+    "first_crossing",
 ]
 
 
@@ -71,13 +82,15 @@ class StrikeSuccess:
     def __post_init__(self):
         check_finite("rho", self.rho, what="slope of C(s), Table 3.2")
         check_finite("rho0", self.rho0, what="midpoint of C(s), Table 3.2")
-        check_positive("C_length_unit", self.length_unit,
-                       what="metres per unit of the argument of C(s)")
+        check_positive(
+            "C_length_unit", self.length_unit, what="metres per unit of the argument of C(s)"
+        )
 
     def __call__(self, s_m):
         """C at strike distance ``s_m`` in metres."""
-        return special.expit(self.rho * (np.asarray(s_m, dtype=float) / self.length_unit
-                                         - self.rho0))
+        return special.expit(
+            self.rho * (np.asarray(s_m, dtype=float) / self.length_unit - self.rho0)
+        )
 
 
 @dataclass(frozen=True)
@@ -112,8 +125,13 @@ class ZebrafishModel:
     def __post_init__(self):
         check_positive("v_p", self.v_p, what="predator speed in m/s, Table 3.2")
         check_positive("v_t", self.v_t, what="maximum prey speed in m/s, Table 3.2")
-        check_range("chi", self.chi, 0.0, 1.0,
-                    what="fraction of eta at which the prey reaches v_t, Table 3.2")
+        check_range(
+            "chi",
+            self.chi,
+            0.0,
+            1.0,
+            what="fraction of eta at which the prey reaches v_t, Table 3.2",
+        )
         check_finite("escape_angle", self.escape_angle, what="escape angle in rad")
 
     @property
@@ -175,13 +193,19 @@ class ZebrafishQuadrature:
 
     def refined(self, factor: int = 2) -> "ZebrafishQuadrature":
         """A finer rule (reference for convergence checks)."""
-        return ZebrafishQuadrature(self.z_max + 1.0, self.panel_width / factor, self.order,
-                                   self.sigmoid_halfwidth * 1.5, self.sigmoid_panels * factor,
-                                   self.order_eta * factor)
+        return ZebrafishQuadrature(
+            self.z_max + 1.0,
+            self.panel_width / factor,
+            self.order,
+            self.sigmoid_halfwidth * 1.5,
+            self.sigmoid_panels * factor,
+            self.order_eta * factor,
+        )
 
 
-def strike_distance_nodes(model: ZebrafishModel, quad: ZebrafishQuadrature
-                          ) -> tuple[np.ndarray, np.ndarray]:
+def strike_distance_nodes(
+    model: ZebrafishModel, quad: ZebrafishQuadrature
+) -> tuple[np.ndarray, np.ndarray]:
     """Nodes s (m) and weights w with Σ w g(s) ≈ E[g(S)] (graded composite Gauss–Legendre)."""
     Z = quad.z_max
     edges = [np.linspace(-Z, Z, int(np.ceil(2 * Z / quad.panel_width)) + 1)]
@@ -189,7 +213,7 @@ def strike_distance_nodes(model: ZebrafishModel, quad: ZebrafishQuadrature
     s_c = c.rho0 * c.length_unit
     if s_c > 0 and c.rho != 0:
         z_c = (np.log(s_c) - model.s.mu) / model.s.sigma
-        width = 1.0 / (abs(c.rho) * c.rho0 * model.s.sigma)   # logistic width in z_s
+        width = 1.0 / (abs(c.rho) * c.rho0 * model.s.sigma)  # logistic width in z_s
         h = quad.sigmoid_halfwidth * width
         if z_c + h > -Z and z_c - h < Z:
             edges.append(np.linspace(z_c - h, z_c + h, quad.sigmoid_panels + 1))
@@ -201,8 +225,9 @@ def strike_distance_nodes(model: ZebrafishModel, quad: ZebrafishQuadrature
     return np.exp(model.s.mu + model.s.sigma * z), w
 
 
-def p_capture_analytic(model: ZebrafishModel,
-                       quad: ZebrafishQuadrature = ZebrafishQuadrature()) -> float:
+def p_capture_analytic(
+    model: ZebrafishModel, quad: ZebrafishQuadrature = ZebrafishQuadrature()
+) -> float:
     """P_CoA = E_{s,η}[C(s) F_L(s + κη)] by a tensor quadrature.
 
     Parameters
@@ -222,8 +247,9 @@ def p_capture_analytic(model: ZebrafishModel,
     eta = np.exp(model.eta.mu + model.eta.sigma * ze)[None, :]
     x = s + model.kappa * eta
     pos = x > 0
-    F_L = np.where(pos, special.ndtr((np.log(np.where(pos, x, 1.0)) - model.l.mu)
-                                     / model.l.sigma), 0.0)
+    F_L = np.where(
+        pos, special.ndtr((np.log(np.where(pos, x, 1.0)) - model.l.mu) / model.l.sigma), 0.0
+    )
     p = float(ws @ (model.strike(s) * F_L) @ we)
     # a probability: only rounding (< 1e-12) can carry it outside [0, 1]
     return min(max(p, 0.0), 1.0) if -1e-12 < p < 1.0 + 1e-12 else p
@@ -260,10 +286,16 @@ class Eq311Result(Result):
 EQ311_S_RULE = ZebrafishQuadrature(panel_width=1.0, sigmoid_panels=16)
 
 
-def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_RULE,
-                    *, order_panel: int = 8,
-                    tail_decades: float = 14.0, epsabs: float = 1e-12, epsrel: float = 1e-10,
-                    limit: int = 1000) -> Eq311Result:
+def p_capture_eq311(
+    model: ZebrafishModel,
+    quad: ZebrafishQuadrature = EQ311_S_RULE,
+    *,
+    order_panel: int = 8,
+    tail_decades: float = 14.0,
+    epsabs: float = 1e-12,
+    epsrel: float = 1e-10,
+    limit: int = 1000,
+) -> Eq311Result:
     """P_CoA through the joint density of (r1, r2), Eqs. (3.9)–(3.11).
 
     f_{R1R2}(r1, r2) = f_H((d r1 − b r2)/D) f_L((−c r1 + a r2)/D) / ``|D|`` with
@@ -282,21 +314,35 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_R
     """
     v_e = model.v_eff
     if not (0.0 < model.v_p < v_e):
-        return Eq311Result(np.nan, False, np.nan, np.nan, success=False, status="not-applicable",
-                           message="Eqs. 3.9-3.11 need 0 < v_p < v_eff (r1 of Eq. 3.7 is attained "
-                           "only then); use p_capture_analytic")
-    a, b = -model.v_p**2 * model.chi / (2.0 * v_e), 1.0
+        return Eq311Result(
+            np.nan,
+            False,
+            np.nan,
+            np.nan,
+            success=False,
+            status="not-applicable",
+            message="Eqs. 3.9-3.11 need 0 < v_p < v_eff (r1 of Eq. 3.7 is attained "
+            "only then); use p_capture_analytic",
+        )
+    a, b = -(model.v_p**2) * model.chi / (2.0 * v_e), 1.0
     c, d = 0.5 * v_e - model.v_p, 1.0
     D = a * d - b * c
     if D == 0:
-        return Eq311Result(np.nan, False, 0.0, np.nan, success=False, status="not-applicable",
-                           message="ad - bc = 0: r1 and r2 coincide; use p_capture_analytic")
+        return Eq311Result(
+            np.nan,
+            False,
+            0.0,
+            np.nan,
+            success=False,
+            status="not-applicable",
+            message="ad - bc = 0: r1 and r2 coincide; use p_capture_analytic",
+        )
     fH, fL = model.eta.pdf, model.l.pdf
 
-    def f12(r1, r2):                                   # Eq. (3.9) with |ad - bc|
+    def f12(r1, r2):  # Eq. (3.9) with |ad - bc|
         return fH((d * r1 - b * r2) / D) * fL((-c * r1 + a * r2) / D) / abs(D)
 
-    s, ws = strike_distance_nodes(model, quad)          # increasing
+    s, ws = strike_distance_nodes(model, quad)  # increasing
     xg, wg = special.roots_legendre(order_panel)
     lo, hi = s[:-1], s[1:]
     r_pan = (0.5 * (lo + hi))[:, None] + (0.5 * (hi - lo))[:, None] * xg[None, :]
@@ -324,24 +370,47 @@ def p_capture_eq311(model: ZebrafishModel, quad: ZebrafishQuadrature = EQ311_S_R
 
     v_lo = model.eta.mu - 12.0 * model.eta.sigma
     v_hi = model.eta.mu + 12.0 * model.eta.sigma
-    f_R, err, info = integrate.quad_vec(integrand, v_lo, v_hi, epsabs=epsabs, epsrel=epsrel,
-                                        norm="max", limit=limit, full_output=True)
+    f_R, err, info = integrate.quad_vec(
+        integrand,
+        v_lo,
+        v_hi,
+        epsabs=epsabs,
+        epsrel=epsrel,
+        norm="max",
+        limit=limit,
+        full_output=True,
+    )
     if info.status != 0:
-        return Eq311Result(np.nan, True, float(D), float(err), success=False,
-                           status="not-converged", message=f"Eqs. 3.9-3.11: adaptive inner integral stopped after {limit} "
-                           f"subintervals (status {info.status}, error {err:.1e}); not converged")
+        return Eq311Result(
+            np.nan,
+            True,
+            float(D),
+            float(err),
+            success=False,
+            status="not-converged",
+            message=f"Eqs. 3.9-3.11: adaptive inner integral stopped after {limit} "
+            f"subintervals (status {info.status}, error {err:.1e}); not converged",
+        )
     n_pan = r_pan.size
     F0 = float(w_tail @ f_R[n_pan:])
-    F_R = np.concatenate([[F0], F0 + np.cumsum((w_pan * f_R[:n_pan].reshape(r_pan.shape))
-                                               .sum(axis=1))])
+    F_R = np.concatenate(
+        [[F0], F0 + np.cumsum((w_pan * f_R[:n_pan].reshape(r_pan.shape)).sum(axis=1))]
+    )
     value = float(ws @ (model.strike(s) * F_R))
-    return Eq311Result(value, True, float(D), float(err), status="converged",
-                       message="Eqs. 3.9-3.11 with |ad - bc|")
+    return Eq311Result(
+        value,
+        True,
+        float(D),
+        float(err),
+        status="converged",
+        message="Eqs. 3.9-3.11 with |ad - bc|",
+    )
 
 
 # --------------------------------------------------------------------------
 # exact piecewise kinematics
 # --------------------------------------------------------------------------
+
 
 def range_after_detection(model: ZebrafishModel, r_e, eta, tau):
     """Exact range r(τ) after detection at range ``r_e`` (τ ≥ 0, in s).
@@ -369,8 +438,11 @@ def min_range_kinematic(model: ZebrafishModel, r_e, eta):
     Independent of the κ formula: it evaluates :func:`range_after_detection`.
     """
     r_e, eta = np.broadcast_arrays(np.asarray(r_e, float), np.asarray(eta, float))
-    cands = [r_e, range_after_detection(model, r_e, eta, model.chi * eta),
-             range_after_detection(model, r_e, eta, eta)]
+    cands = [
+        r_e,
+        range_after_detection(model, r_e, eta, model.chi * eta),
+        range_after_detection(model, r_e, eta, eta),
+    ]
     if model.v_eff > 0:
         t_star = model.v_p * model.chi * eta / model.v_eff
         inside = t_star <= model.chi * eta
@@ -408,8 +480,14 @@ def sample_captures(model: ZebrafishModel, n: int, rng: np.random.Generator) -> 
     return strike & (rng.random(n) < model.strike(s))
 
 
-def monte_carlo_p_capture(model: ZebrafishModel, n: int, rng: np.random.Generator, *,
-                          chunk: int = 1_000_000, curve_points: int = 60) -> MonteCarloPCoA:
+def monte_carlo_p_capture(
+    model: ZebrafishModel,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    chunk: int = 1_000_000,
+    curve_points: int = 60,
+) -> MonteCarloPCoA:
     """Vectorised Monte Carlo of P_CoA over ``n`` simulated approaches.
 
     Parameters
@@ -439,13 +517,15 @@ def monte_carlo_p_capture(model: ZebrafishModel, n: int, rng: np.random.Generato
         done += m
     p = total / n
     cp = counts / marks
-    return MonteCarloPCoA(p, float(np.sqrt(p * (1 - p) / n)), n, marks, cp,
-                          np.sqrt(cp * (1 - cp) / marks))
+    return MonteCarloPCoA(
+        p, float(np.sqrt(p * (1 - p) / n)), n, marks, cp, np.sqrt(cp * (1 - cp) / marks)
+    )
 
 
 # --------------------------------------------------------------------------
 # repeated approaches (Eq. 3.12)
 # --------------------------------------------------------------------------
+
 
 def survival_analytic(p_coa: float, n_max: int = 20) -> np.ndarray:
     """P_SnA(n) = (1 − P_CoA)^n for n = 1 … n_max, Eq. (3.12)."""
@@ -475,9 +555,14 @@ class SurvivalSimulation(Result):
     carry_range: bool
 
 
-def simulate_repeated_approaches(model: ZebrafishModel, n_prey: int, n_max: int,
-                                 rng: np.random.Generator, *, carry_range: bool = False
-                                 ) -> SurvivalSimulation:
+def simulate_repeated_approaches(
+    model: ZebrafishModel,
+    n_prey: int,
+    n_max: int,
+    rng: np.random.Generator,
+    *,
+    carry_range: bool = False,
+) -> SurvivalSimulation:
     """Simulate the hybrid system of Fig. 3.7 for ``n_max`` approaches per prey.
 
     On every approach s, l and η are redrawn. With ``carry_range=False``
@@ -502,13 +587,15 @@ def simulate_repeated_approaches(model: ZebrafishModel, n_prey: int, n_max: int,
         alive &= ~caught
         r_prev = range_after_detection(model, r_e, eta, eta)
         surv[k] = alive.mean()
-    return SurvivalSimulation(np.arange(1, n_max + 1), surv,
-                              np.sqrt(surv * (1 - surv) / n_prey), n_prey, carry_range)
+    return SurvivalSimulation(
+        np.arange(1, n_max + 1), surv, np.sqrt(surv * (1 - surv) / n_prey), n_prey, carry_range
+    )
 
 
 # --------------------------------------------------------------------------
 # one prey through repeated approaches, in time (Fig. 3.8)
 # --------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class HybridTrajectory(Result):
@@ -543,8 +630,9 @@ def _prey_speed(model: ZebrafishModel, eta, tau):
     return np.where(tau <= t1, rise, np.where(tau <= eta, fall, 0.0))
 
 
-def first_crossing(model: ZebrafishModel, r_e: float, eta: float, s: float,
-                    n_scan: int) -> float | None:
+def first_crossing(
+    model: ZebrafishModel, r_e: float, eta: float, s: float, n_scan: int
+) -> float | None:
     """First τ in [0, η] with r(τ) ≤ s (bracketed on a scan, refined by Brent).
 
     ``r_e`` is the range at detection, m; ``eta`` the pursuit duration, s;
@@ -564,13 +652,25 @@ def first_crossing(model: ZebrafishModel, r_e: float, eta: float, s: float,
     if idx.size == 0:
         return None
     k = idx[0]
-    return float(brentq(lambda x: float(range_after_detection(model, r_e, eta, x)) - s,
-                        tau[k - 1], tau[k], xtol=1e-15))
+    return float(
+        brentq(
+            lambda x: float(range_after_detection(model, r_e, eta, x)) - s,
+            tau[k - 1],
+            tau[k],
+            xtol=1e-15,
+        )
+    )
 
 
-def simulate_hybrid_trajectory(model: ZebrafishModel, rng: np.random.Generator, *,
-                               r_start: float = 0.05, n_max: int = 20, dt: float = 1e-3,
-                               n_scan: int = 2000) -> HybridTrajectory:
+def simulate_hybrid_trajectory(
+    model: ZebrafishModel,
+    rng: np.random.Generator,
+    *,
+    r_start: float = 0.05,
+    n_max: int = 20,
+    dt: float = 1e-3,
+    n_scan: int = 2000,
+) -> HybridTrajectory:
     """Simulate one prey through up to ``n_max`` approaches (Figs. 3.7–3.8).
 
     Each approach redraws s, l, η. The predator closes at v_p from the
@@ -604,38 +704,44 @@ def simulate_hybrid_trajectory(model: ZebrafishModel, rng: np.random.Generator, 
     for n in range(1, n_max + 1):
         s, l, eta = (float(d.sample(rng, 1)[0]) for d in (model.s, model.l, model.eta))
         trigger = max(l, s)
-        if r_a > trigger:                                   # frozen approach
+        if r_a > trigger:  # frozen approach
             T = (r_a - trigger) / model.v_p
             tt = np.arange(0.0, T, dt)
-            ts.append(t0 + tt); rs.append(r_a - model.v_p * tt)
-            vs.append(np.zeros_like(tt)); ns.append(np.full(tt.size, n))
+            ts.append(t0 + tt)
+            rs.append(r_a - model.v_p * tt)
+            vs.append(np.zeros_like(tt))
+            ns.append(np.full(tt.size, n))
             t0, r_a = t0 + T, trigger
-        struck = False                                      # one strike per approach
-        if s >= r_a and s > l:                              # strike before detection
+        struck = False  # one strike per approach
+        if s >= r_a and s > l:  # strike before detection
             ok = bool(rng.random() < model.strike(s))
             strikes.append((t0, r_a, ok))
             struck = True
             if ok:
                 captured = True
                 break
-        esc.append(t0)                                      # escape from r_e = r_a
+        esc.append(t0)  # escape from r_e = r_a
         r_e = r_a
         tau_s = None if struck else first_crossing(model, r_e, eta, s, n_scan)
         tt = np.arange(0.0, eta, dt)
         if tau_s is not None:
             ok = bool(rng.random() < model.strike(s))
-            strikes.append((t0 + tau_s, float(range_after_detection(model, r_e, eta, tau_s)),
-                            ok))
+            strikes.append((t0 + tau_s, float(range_after_detection(model, r_e, eta, tau_s)), ok))
             if ok:
                 tt = tt[tt < tau_s]
-                ts.append(t0 + tt); rs.append(range_after_detection(model, r_e, eta, tt))
-                vs.append(_prey_speed(model, eta, tt)); ns.append(np.full(tt.size, n))
+                ts.append(t0 + tt)
+                rs.append(range_after_detection(model, r_e, eta, tt))
+                vs.append(_prey_speed(model, eta, tt))
+                ns.append(np.full(tt.size, n))
                 t0 += tau_s
                 captured = True
                 break
-        ts.append(t0 + tt); rs.append(range_after_detection(model, r_e, eta, tt))
-        vs.append(_prey_speed(model, eta, tt)); ns.append(np.full(tt.size, n))
+        ts.append(t0 + tt)
+        rs.append(range_after_detection(model, r_e, eta, tt))
+        vs.append(_prey_speed(model, eta, tt))
+        ns.append(np.full(tt.size, n))
         t0, r_a = t0 + eta, float(range_after_detection(model, r_e, eta, eta))
-    cat = (lambda xs: np.concatenate(xs) if xs else np.zeros(0))
-    return HybridTrajectory(cat(ts), cat(rs), cat(vs), cat(ns).astype(int), np.array(esc),
-                            strikes, captured)
+    cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)
+    return HybridTrajectory(
+        cat(ts), cat(rs), cat(vs), cat(ns).astype(int), np.array(esc), strikes, captured
+    )

@@ -21,6 +21,7 @@ and cross-checked by
 A point that fails is reported as failed (``success`` false, ``K1_max`` nan,
 the reason in ``message``); nothing falls back to another method.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,12 +29,22 @@ from dataclasses import dataclass
 
 from workbench.params import ParameterError, check_positive
 from workbench.periodic.fold_curve import FoldCurveOptions, boundary_from_fold_curve
-from workbench.periodic.global_bifurcation import (BoundaryOptions, boundary_by_continuation,
-                                                   k1_max_by_connection, k1_max_by_simulation)
+from workbench.periodic.global_bifurcation import (
+    BoundaryOptions,
+    boundary_by_continuation,
+    k1_max_by_connection,
+    k1_max_by_simulation,
+)
 from workbench.results import Result
 
-__all__ = ["K1_MAX_METHODS", "K1MaxResult", "k1_max", "k1_max_map", "k1_max_by_cycle_family",
-           "fold_boundary_by_continuation"]
+__all__ = [
+    "K1_MAX_METHODS",
+    "K1MaxResult",
+    "k1_max",
+    "k1_max_map",
+    "k1_max_by_cycle_family",
+    "fold_boundary_by_continuation",
+]
 
 #: Methods of :func:`k1_max`: the solver first, then the cross-checks.
 K1_MAX_METHODS = ("fold_curve", "simulation", "heteroclinic")
@@ -78,14 +89,18 @@ class K1MaxResult(Result):
 
 def _check_method(method: str, options):
     if method not in K1_MAX_METHODS:
-        raise ParameterError("method", f"method must be one of {list(K1_MAX_METHODS)} "
-                             f"(got {method!r})", method)
+        raise ParameterError(
+            "method", f"method must be one of {list(K1_MAX_METHODS)} (got {method!r})", method
+        )
     want = FoldCurveOptions if method == "fold_curve" else BoundaryOptions
     if options is None:
         return want()
     if not isinstance(options, want):
-        raise ParameterError("options", f"method {method!r} takes {want.__name__} options (got "
-                             f"{type(options).__name__})", options)
+        raise ParameterError(
+            "options",
+            f"method {method!r} takes {want.__name__} options (got {type(options).__name__})",
+            options,
+        )
     return options
 
 
@@ -117,8 +132,7 @@ def k1_max(a: float, K2: float, method: str = "fold_curve", options=None) -> K1M
     return k1_max_map([a], [K2], method, options)[0]
 
 
-def k1_max_map(a_values, K2_values, method: str = "fold_curve", options=None
-               ) -> list[K1MaxResult]:
+def k1_max_map(a_values, K2_values, method: str = "fold_curve", options=None) -> list[K1MaxResult]:
     """``K1_max`` on the grid ``a_values x K2_values`` (row-major), by one method.
 
     The fold curve computes the whole map as points of one curve ``g(s)``; the
@@ -126,26 +140,48 @@ def k1_max_map(a_values, K2_values, method: str = "fold_curve", options=None
     criterion bisects every cell.
     """
     options = _check_method(method, options)
-    a_values = [check_positive("a_values", a, what="cubic damping m l^2/(b d) in s, Eq. 4.12")
-                for a in a_values]
-    K2_values = [check_positive("K2_values", k, what="heading gain in 1/s^2, Eq. 4.12")
-                 for k in K2_values]
+    a_values = [
+        check_positive("a_values", a, what="cubic damping m l^2/(b d) in s, Eq. 4.12")
+        for a in a_values
+    ]
+    K2_values = [
+        check_positive("K2_values", k, what="heading gain in 1/s^2, Eq. 4.12") for k in K2_values
+    ]
     if method == "fold_curve":
-        return [K1MaxResult(c["a"], c["K2"], c["K1_fold"] if c["success"] else math.nan,
-                            method, c["theta0_fold"], c["t_half"], c["residual"],
-                            c["iterations"], success=c["success"],
-                            status="certified" if c["success"] else "failed",
-                            message=c["message"])
-                for c in boundary_from_fold_curve(a_values, K2_values, options)]
+        return [
+            K1MaxResult(
+                c["a"],
+                c["K2"],
+                c["K1_fold"] if c["success"] else math.nan,
+                method,
+                c["theta0_fold"],
+                c["t_half"],
+                c["residual"],
+                c["iterations"],
+                success=c["success"],
+                status="certified" if c["success"] else "failed",
+                message=c["message"],
+            )
+            for c in boundary_from_fold_curve(a_values, K2_values, options)
+        ]
     out = []
     for a in a_values:
         if method == "heteroclinic":
             try:
                 row = [float(k) for k in boundary_by_continuation(a, K2_values, options)]
-                out += [K1MaxResult(a, K2, k, method, k1_tol=options.k1_tol, status="converged",
-                                    message=f"heteroclinic loop at K1 = {k:.8g} (a lower bound "
-                                            "of the fold, errata E4.8)")
-                        for K2, k in zip(K2_values, row)]
+                out += [
+                    K1MaxResult(
+                        a,
+                        K2,
+                        k,
+                        method,
+                        k1_tol=options.k1_tol,
+                        status="converged",
+                        message=f"heteroclinic loop at K1 = {k:.8g} (a lower bound "
+                        "of the fold, errata E4.8)",
+                    )
+                    for K2, k in zip(K2_values, row)
+                ]
             except RuntimeError as exc:
                 out += [_failed(a, K2, method, exc) for K2 in K2_values]
             continue
@@ -155,20 +191,37 @@ def k1_max_map(a_values, K2_values, method: str = "fold_curve", options=None
             except RuntimeError as exc:
                 out.append(_failed(a, K2, method, exc))
                 continue
-            out.append(K1MaxResult(a, K2, k, method, k1_tol=options.k1_tol, status="converged",
-                                   message=f"bisection on the simulation criterion to k1_tol "
-                                           f"{options.k1_tol:g}: K1 = {k:.8g}"))
+            out.append(
+                K1MaxResult(
+                    a,
+                    K2,
+                    k,
+                    method,
+                    k1_tol=options.k1_tol,
+                    status="converged",
+                    message=f"bisection on the simulation criterion to k1_tol "
+                    f"{options.k1_tol:g}: K1 = {k:.8g}",
+                )
+            )
     return out
 
 
 def _failed(a: float, K2: float, method: str, exc: Exception) -> K1MaxResult:
-    return K1MaxResult(a, K2, math.nan, method, success=False, status="failed",
-                       message=f"{method} failed at a={a:g}, K2={K2:g}: {exc}")
+    return K1MaxResult(
+        a,
+        K2,
+        math.nan,
+        method,
+        success=False,
+        status="failed",
+        message=f"{method} failed at a={a:g}, K2={K2:g}: {exc}",
+    )
 
 
 # -- names kept for existing callers: both are the fold curve ------------------------------
-def k1_max_by_cycle_family(a: float, K2: float, options: BoundaryOptions | None = None,
-                           k1_het: float | None = None) -> dict:
+def k1_max_by_cycle_family(
+    a: float, K2: float, options: BoundaryOptions | None = None, k1_het: float | None = None
+) -> dict:
     """The largest ``K1`` along the family of cycles (the fold), as a dict.
 
     Kept for existing callers; computed by the fold curve (:func:`k1_max`).
@@ -189,12 +242,17 @@ def k1_max_by_cycle_family(a: float, K2: float, options: BoundaryOptions | None 
         raise RuntimeError(r.message)
     if k1_het is None:
         k1_het = k1_max_by_connection(a, K2, options)
-    return {"K1_max": r.K1_max, "K1_fold": r.K1_max, "theta0_fold": r.theta0,
-            "K1_heteroclinic": float(k1_het)}
+    return {
+        "K1_max": r.K1_max,
+        "K1_fold": r.K1_max,
+        "theta0_fold": r.theta0,
+        "K1_heteroclinic": float(k1_het),
+    }
 
 
-def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None
-                                  ) -> list[dict]:
+def fold_boundary_by_continuation(
+    a: float, K2_values, options: BoundaryOptions | None = None
+) -> list[dict]:
     """``K1_max(K2; a)`` along ``K2_values`` as dicts, the heteroclinic value alongside.
 
     Kept for existing callers; the fold is the fold curve (:func:`k1_max_map`), a
@@ -209,9 +267,18 @@ def fold_boundary_by_continuation(a: float, K2_values, options: BoundaryOptions 
     K2_values = [float(k) for k in K2_values]
     folds = k1_max_map([a], K2_values)
     het = boundary_by_continuation(a, K2_values, options)
-    return [{"K1_max": r.K1_max, "K1_fold": r.K1_max, "theta0_fold": r.theta0,
-             "K1_heteroclinic": float(h),
-             "method": (f"fold curve g(a sqrt(K2)), quarter orbits (residual {r.residual:.1e}, "
-                        f"{r.iterations} Newton iterations)") if r.success
-             else f"fold curve FAILED: {r.message}"}
-            for r, h in zip(folds, het)]
+    return [
+        {
+            "K1_max": r.K1_max,
+            "K1_fold": r.K1_max,
+            "theta0_fold": r.theta0,
+            "K1_heteroclinic": float(h),
+            "method": (
+                f"fold curve g(a sqrt(K2)), quarter orbits (residual {r.residual:.1e}, "
+                f"{r.iterations} Newton iterations)"
+            )
+            if r.success
+            else f"fold curve FAILED: {r.message}",
+        }
+        for r, h in zip(folds, het)
+    ]

@@ -4,6 +4,7 @@ See :mod:`workbench.periodic.shooting` (module docstring) for the tests and why
 each is needed; :func:`certify_orbit` runs them on a converged solution and
 returns an :class:`OrbitCertificate` saying which failed.
 """
+
 from __future__ import annotations
 
 import math
@@ -57,10 +58,17 @@ def sample_orbit(system: ShootingSystem, z: np.ndarray, p: np.ndarray, m: int):
     return segs, samples, diameter
 
 
-def certify_orbit(system: ShootingSystem, z: np.ndarray, p: np.ndarray, fl: FloquetResult,
-                  seg_jac: np.ndarray, scale: float, options: ShootingOptions,
-                  period_scale: float | None = None,
-                  check_isolation: bool = False) -> OrbitCertificate:
+def certify_orbit(
+    system: ShootingSystem,
+    z: np.ndarray,
+    p: np.ndarray,
+    fl: FloquetResult,
+    seg_jac: np.ndarray,
+    scale: float,
+    options: ShootingOptions,
+    period_scale: float | None = None,
+    check_isolation: bool = False,
+) -> OrbitCertificate:
     """The certificate of a converged shooting solution (module docstring).
 
     Parameters
@@ -88,9 +96,16 @@ def certify_orbit(system: ShootingSystem, z: np.ndarray, p: np.ndarray, fl: Floq
     try:
         segs, samples, diameter = sample_orbit(system, z, p, options.check_points)
     except RuntimeError as exc:
-        return OrbitCertificate(fl.trivial_error, math.nan, scale, math.nan, math.inf,
-                                success=False, status="integrator",
-                                message=f"certificate integration failed: {exc}")
+        return OrbitCertificate(
+            fl.trivial_error,
+            math.nan,
+            scale,
+            math.nan,
+            math.inf,
+            success=False,
+            status="integrator",
+            message=f"certificate integration failed: {exc}",
+        )
     samples = np.vstack([s[:-1] for s in segs])
     size = max(1.0, float(np.max(np.abs(samples))))
     gaps = np.array([np.max(np.abs(segs[i][-1] - nodes[(i + 1) % N])) for i in range(N)])
@@ -106,40 +121,59 @@ def certify_orbit(system: ShootingSystem, z: np.ndarray, p: np.ndarray, fl: Floq
     status, msg = "certified", ""
     if not diameter > options.equilibrium_tol * ref:
         status = "equilibrium"
-        what = ("the period collapsed to 0" if period_scale is not None
-                and T < options.equilibrium_tol * period_scale else "converged to an equilibrium")
-        msg = (f"{what}: the orbit's diameter {diameter:.2e} is below equilibrium_tol = "
-               f"{options.equilibrium_tol:g} times its scale {ref:.2e} (x0 = "
-               f"{np.array2string(nodes[0], precision=6)}, T = {T:.6g}, |f| <= "
-               f"{float(np.max(speeds)):.1e})")
+        what = (
+            "the period collapsed to 0"
+            if period_scale is not None and T < options.equilibrium_tol * period_scale
+            else "converged to an equilibrium"
+        )
+        msg = (
+            f"{what}: the orbit's diameter {diameter:.2e} is below equilibrium_tol = "
+            f"{options.equilibrium_tol:g} times its scale {ref:.2e} (x0 = "
+            f"{np.array2string(nodes[0], precision=6)}, T = {T:.6g}, |f| <= "
+            f"{float(np.max(speeds)):.1e})"
+        )
     elif not fl.eigvec_residual <= options.trivial_tol * m_norm:
         status = "trivial_multiplier"
-        msg = (f"trivial multiplier {fl.trivial:.6g}, not 1 (|M f - f|/|f| = "
-               f"{fl.eigvec_residual:.1e} > trivial_tol {options.trivial_tol:g} x max(1, ||M||)"
-               f" = {options.trivial_tol * m_norm:.1e}): the monodromy is not that of an orbit "
-               "through x0, or is inaccurate (tighten the CVODES tolerances)")
+        msg = (
+            f"trivial multiplier {fl.trivial:.6g}, not 1 (|M f - f|/|f| = "
+            f"{fl.eigvec_residual:.1e} > trivial_tol {options.trivial_tol:g} x max(1, ||M||)"
+            f" = {options.trivial_tol * m_norm:.1e}): the monodromy is not that of an orbit "
+            "through x0, or is inaccurate (tighten the CVODES tolerances)"
+        )
     elif not ratio >= options.stall_tol:
         status = "stalls"
-        msg = (f"the speed |f| falls to {ratio:.1e} of its mean along the orbit (stall_tol "
-               f"{options.stall_tol:g}): it passes (through) an equilibrium")
-    elif check_isolation and _near_one(fl) is not None and \
-            abs(_near_one(fl) - 1.0) <= options.isolation_tol:
+        msg = (
+            f"the speed |f| falls to {ratio:.1e} of its mean along the orbit (stall_tol "
+            f"{options.stall_tol:g}): it passes (through) an equilibrium"
+        )
+    elif (
+        check_isolation
+        and _near_one(fl) is not None
+        and abs(_near_one(fl) - 1.0) <= options.isolation_tol
+    ):
         status = "not_isolated"
-        msg = (f"a nontrivial multiplier {_near_one(fl):.10g} equals 1 within isolation_tol "
-               f"{options.isolation_tol:g}: the orbit is not isolated (a fold of cycles or a "
-               "centre), so this zero of the shooting equations is not unique")
+        msg = (
+            f"a nontrivial multiplier {_near_one(fl):.10g} equals 1 within isolation_tol "
+            f"{options.isolation_tol:g}: the orbit is not isolated (a fold of cycles or a "
+            "centre), so this zero of the shooting equations is not unique"
+        )
     elif not np.all(gaps <= allowed):
         status = "periodicity"
-        msg = (f"segment {worst} re-integrated without sensitivities misses the next node by "
-               f"{gaps[worst]:.1e} > {allowed[worst]:.1e} (tol + periodicity_factor x reltol x "
-               f"growth {growth[worst]:.3g} x size {size:.3g}): the Newton solution is not "
-               "an orbit of the plain flow")
+        msg = (
+            f"segment {worst} re-integrated without sensitivities misses the next node by "
+            f"{gaps[worst]:.1e} > {allowed[worst]:.1e} (tol + periodicity_factor x reltol x "
+            f"growth {growth[worst]:.3g} x size {size:.3g}): the Newton solution is not "
+            "an orbit of the plain flow"
+        )
     ok = status == "certified"
     if ok:
-        msg = (f"trivial multiplier error {fl.trivial_error:.1e}, diameter {diameter:.3g}, "
-               f"min/mean speed {ratio:.1e}, periodicity {per_err:.1e}")
-    return OrbitCertificate(fl.trivial_error, diameter, ref, ratio, per_err, success=ok,
-                            status=status, message=msg)
+        msg = (
+            f"trivial multiplier error {fl.trivial_error:.1e}, diameter {diameter:.3g}, "
+            f"min/mean speed {ratio:.1e}, periodicity {per_err:.1e}"
+        )
+    return OrbitCertificate(
+        fl.trivial_error, diameter, ref, ratio, per_err, success=ok, status=status, message=msg
+    )
 
 
 def _near_one(fl: FloquetResult) -> complex | None:

@@ -58,6 +58,7 @@ The fold of cycles of ``r' = mu r + r^3 - r^5`` (Strogatz §8.2) at
 >>> fold.kind, round(fold.lam, 6)
 ('fold', -0.25)
 """
+
 from __future__ import annotations
 
 import math
@@ -68,12 +69,23 @@ import numpy as np
 
 from workbench.params import ParameterError, check_finite, check_int, check_positive
 from workbench.periodic.floquet import FloquetResult
-from workbench.periodic.shooting import (ShootingOptions, ShootingResult, ShootingSystem,
-                                         as_flow_map, certify_orbit)
+from workbench.periodic.shooting import (
+    ShootingOptions,
+    ShootingResult,
+    ShootingSystem,
+    as_flow_map,
+    certify_orbit,
+)
 from workbench.results import Result, data_field
 
-__all__ = ["ContinuationOptions", "BranchPoint", "Bifurcation", "Branch",
-           "continue_periodic_orbit", "BIFURCATION_KINDS"]
+__all__ = [
+    "ContinuationOptions",
+    "BranchPoint",
+    "Bifurcation",
+    "Branch",
+    "continue_periodic_orbit",
+    "BIFURCATION_KINDS",
+]
 
 #: Kinds of detected bifurcations (module docstring).
 BIFURCATION_KINDS = ("fold", "branch_point", "period_doubling", "torus")
@@ -134,23 +146,34 @@ class ContinuationOptions:
 
     def __post_init__(self) -> None:
         if self.method not in ("pseudo-arclength", "natural"):
-            raise ParameterError("method", f"method must be one of ['pseudo-arclength', 'natural'] "
-                                 f"(got {self.method!r})", self.method)
+            raise ParameterError(
+                "method",
+                f"method must be one of ['pseudo-arclength', 'natural'] (got {self.method!r})",
+                self.method,
+            )
         for name in ("h_min", "h_max", "tol", "locate_tol"):
             check_positive(name, getattr(self, name), what="a continuation setting")
         check_finite("h0", self.h0, what="the signed initial step")
         if not self.h_min <= abs(self.h0) <= self.h_max:
-            raise ParameterError("h0", f"h0 must satisfy h_min <= |h0| <= h_max (got h0={self.h0}, "
-                                 f"h_min={self.h_min}, h_max={self.h_max})", self.h0)
+            raise ParameterError(
+                "h0",
+                f"h0 must satisfy h_min <= |h0| <= h_max (got h0={self.h0}, "
+                f"h_min={self.h_min}, h_max={self.h_max})",
+                self.h0,
+            )
         for name in ("max_points", "max_newton", "n_segments", "max_locate"):
             check_int(name, getattr(self, name), minimum=1, what="a continuation setting")
         if self.certificate is not None and not isinstance(self.certificate, ShootingOptions):
-            raise ParameterError("certificate", f"certificate must be a ShootingOptions (got "
-                                 f"{type(self.certificate).__name__})", self.certificate)
+            raise ParameterError(
+                "certificate",
+                f"certificate must be a ShootingOptions (got {type(self.certificate).__name__})",
+                self.certificate,
+            )
 
     def shooting(self) -> ShootingOptions:
-        return replace(self.certificate or ShootingOptions(), n_segments=self.n_segments,
-                       tol=self.tol)
+        return replace(
+            self.certificate or ShootingOptions(), n_segments=self.n_segments, tol=self.tol
+        )
 
 
 @dataclass(frozen=True)
@@ -242,8 +265,12 @@ class Branch(Result):
 
     @property
     def max_nontrivial_modulus(self) -> list[float]:
-        return [pt.floquet.max_nontrivial_modulus if pt.floquet is not None
-                else float(np.max(np.abs(pt.multipliers[1:]))) for pt in self.points]
+        return [
+            pt.floquet.max_nontrivial_modulus
+            if pt.floquet is not None
+            else float(np.max(np.abs(pt.multipliers[1:])))
+            for pt in self.points
+        ]
 
     @property
     def max_residual(self) -> float:
@@ -253,11 +280,17 @@ class Branch(Result):
 class _Context:
     """What every corrector call needs: the system, the parameter vector and index."""
 
-    def __init__(self, system: ShootingSystem, p: np.ndarray, index: int,
-                 options: ContinuationOptions, scale: float):
+    def __init__(
+        self,
+        system: ShootingSystem,
+        p: np.ndarray,
+        index: int,
+        options: ContinuationOptions,
+        scale: float,
+    ):
         self.system, self.p, self.index, self.options = system, p, index, options
         self.shoot = options.shooting()
-        self.scale = scale           # diameter of the start orbit (equilibrium test)
+        self.scale = scale  # diameter of the start orbit (equilibrium test)
         self.last_failure = ""
 
     def params(self, lam: float) -> np.ndarray:
@@ -274,13 +307,26 @@ class _Context:
             self.last_failure = f"lam={lam:.10g}: {cert.message}"
             return None
         nodes, T = system.unpack(z)
-        return BranchPoint(float(lam), T, nodes[0].copy(), rnorm, iters, fl.multipliers,
-                           fl.trivial_error, fl.stable, float(tangent_lam), floquet=fl,
-                           nodes=nodes.copy(), status="certified", message=cert.message)
+        return BranchPoint(
+            float(lam),
+            T,
+            nodes[0].copy(),
+            rnorm,
+            iters,
+            fl.multipliers,
+            fl.trivial_error,
+            fl.stable,
+            float(tangent_lam),
+            floquet=fl,
+            nodes=nodes.copy(),
+            status="certified",
+            message=cert.message,
+        )
 
 
-def continue_periodic_orbit(flow, p, index: int, start: ShootingResult,
-                            options: ContinuationOptions | None = None) -> Branch:
+def continue_periodic_orbit(
+    flow, p, index: int, start: ShootingResult, options: ContinuationOptions | None = None
+) -> Branch:
     """Continue a converged orbit in the parameter ``p[index]``, detecting bifurcations.
 
     Parameters
@@ -306,12 +352,21 @@ def continue_periodic_orbit(flow, p, index: int, start: ShootingResult,
     options = options or ContinuationOptions()
     flow = as_flow_map(flow)
     if not isinstance(start, ShootingResult) or not start.success:
-        raise ParameterError("start", "start must be a certified orbit (a successful "
-                             "ShootingResult; got "
-                             f"{getattr(start, 'status', type(start).__name__)!r})", start)
+        raise ParameterError(
+            "start",
+            "start must be a certified orbit (a successful "
+            "ShootingResult; got "
+            f"{getattr(start, 'status', type(start).__name__)!r})",
+            start,
+        )
     p = flow.params(p)
-    check_int("index", index, minimum=0, maximum=flow.n_p - 1,
-              what="the index of the continuation parameter in p")
+    check_int(
+        "index",
+        index,
+        minimum=0,
+        maximum=flow.n_p - 1,
+        what="the index of the continuation parameter in p",
+    )
     system = ShootingSystem(flow, options.n_segments)
     scale = start.certificate.diameter if start.certificate is not None else 0.0
     ctx = _Context(system, p, index, options, scale)
@@ -319,8 +374,12 @@ def continue_periodic_orbit(flow, p, index: int, start: ShootingResult,
     lam = float(p[index])
     ok, point, z, _ = _correct_fixed(ctx, z, lam)
     if not ok:
-        return Branch([], success=False, status="start_failed",
-                      message=f"the start orbit did not re-converge ({ctx.last_failure})")
+        return Branch(
+            [],
+            success=False,
+            status="start_failed",
+            message=f"the start orbit did not re-converge ({ctx.last_failure})",
+        )
     points = [point]
     direction = 1.0 if options.h0 > 0 else -1.0
     h = abs(options.h0)
@@ -336,19 +395,22 @@ def continue_periodic_orbit(flow, p, index: int, start: ShootingResult,
             if tangent is None:
                 tangent = _tangent(ctx, z, lam, direction)
             y_pred = np.concatenate([z, [lam]]) + h * tangent
-            ok, point, z_new, lam_new, iters, new_tangent = _correct_arclength(
-                ctx, y_pred, tangent)
+            ok, point, z_new, lam_new, iters, new_tangent = _correct_arclength(ctx, y_pred, tangent)
         if not ok:
             h *= 0.5
             if h < options.h_min:
                 status = "step_too_small"
-                message = (f"corrector failed with step below h_min={options.h_min:g} at "
-                           f"lam={lam:.10g}: {ctx.last_failure}")
+                message = (
+                    f"corrector failed with step below h_min={options.h_min:g} at "
+                    f"lam={lam:.10g}: {ctx.last_failure}"
+                )
                 ahead = _fold_ahead(points)
                 if ahead is not None:
-                    message += (f"; the multiplier nearest 1 extrapolates to 1 at lam ~ "
-                                f"{ahead:.6g}: likely a fold of cycles (pseudo-arclength "
-                                "continuation passes it)")
+                    message += (
+                        f"; the multiplier nearest 1 extrapolates to 1 at lam ~ "
+                        f"{ahead:.6g}: likely a fold of cycles (pseudo-arclength "
+                        "continuation passes it)"
+                    )
                 break
             continue
         if options.method != "natural":
@@ -360,8 +422,10 @@ def continue_periodic_orbit(flow, p, index: int, start: ShootingResult,
             status, message = "lam_bound", f"parameter left bounds at {lam:.10g}"
             break
         if point.period > options.period_max:
-            status, message = "period_bound", (f"period {point.period:.4g} > period_max at "
-                                               f"lam={lam:.10g}")
+            status, message = (
+                "period_bound",
+                (f"period {point.period:.4g} > period_max at lam={lam:.10g}"),
+            )
             break
         if iters <= 3:
             h = min(2.0 * h, options.h_max)
@@ -422,8 +486,10 @@ def _correct_fixed(ctx: _Context, z, lam):
         if z[-1] <= 0:
             ctx.last_failure = f"lam={lam:.10g}: Newton drove the period to <= 0"
             return False, None, z, it
-    ctx.last_failure = (f"lam={lam:.10g}: no convergence in {options.max_newton} Newton "
-                        f"iterations (residual {rnorm:.1e})")
+    ctx.last_failure = (
+        f"lam={lam:.10g}: no convergence in {options.max_newton} Newton "
+        f"iterations (residual {rnorm:.1e})"
+    )
     return False, None, z, options.max_newton
 
 
@@ -476,8 +542,10 @@ def _correct_arclength(ctx: _Context, y_pred, tangent):
         if y[-2] <= 0:
             ctx.last_failure = f"lam={y[-1]:.10g}: Newton drove the period to <= 0"
             return False, None, y[:-1], y[-1], it, None
-    ctx.last_failure = (f"lam={y[-1]:.10g}: no convergence in {options.max_newton} Newton "
-                        f"iterations (residual {rnorm:.1e})")
+    ctx.last_failure = (
+        f"lam={y[-1]:.10g}: no convergence in {options.max_newton} Newton "
+        f"iterations (residual {rnorm:.1e})"
+    )
     return False, None, y[:-1], y[-1], options.max_newton, None
 
 
@@ -494,8 +562,10 @@ def _nontrivial(pt: BranchPoint) -> np.ndarray:
 def _tests(pt: BranchPoint) -> dict[str, float]:
     """Test functions at a point: each changes sign at its bifurcation."""
     lam = _nontrivial(pt)
-    out = {"branch_point": float(np.real(np.prod(lam - 1.0))),
-           "period_doubling": float(np.real(np.prod(lam + 1.0)))}
+    out = {
+        "branch_point": float(np.real(np.prod(lam - 1.0))),
+        "period_doubling": float(np.real(np.prod(lam + 1.0))),
+    }
     if lam.size >= 2:
         # product over pairs i < j of (lam_i lam_j - 1): continuous through collisions of
         # real multipliers; |lam|^2 - 1 for a complex pair (Kuznetsov §10.3); its zeros at
@@ -528,16 +598,17 @@ def _detect(ctx: _Context, points: list[BranchPoint]) -> list[Bifurcation]:
             if kind not in ta or kind not in tb or not ta[kind] * tb[kind] < 0:
                 continue
             if kind == "branch_point" and turned:
-                continue        # the multiplier through 1 of a fold, not a branch point
+                continue  # the multiplier through 1 of a fold, not a branch point
             bif = _locate(ctx, kind, i, a, b, ta[kind], tb[kind])
             if kind == "torus" and bif.success and abs(bif.multiplier.imag) <= 1e-9:
-                continue        # a neutral saddle (real pair with product 1), not a torus
+                continue  # a neutral saddle (real pair with product 1), not a torus
             found.append(bif)
     return found
 
 
-def _locate(ctx: _Context, kind: str, i: int, a: BranchPoint, b: BranchPoint,
-            ta: float, tb: float) -> Bifurcation:
+def _locate(
+    ctx: _Context, kind: str, i: int, a: BranchPoint, b: BranchPoint, ta: float, tb: float
+) -> Bifurcation:
     """Secant (Illinois) on the step from ``a`` towards ``b`` until the test function's
     sign change is bracketed to ``locate_tol`` of the step."""
     system, options = ctx.system, ctx.options
@@ -581,11 +652,27 @@ def _locate(ctx: _Context, kind: str, i: int, a: BranchPoint, b: BranchPoint,
     located = best is not None and hi - lo <= options.locate_tol * length
     if best is None:
         w = ta / (ta - tb)
-        return Bifurcation(kind, a.lam + w * (b.lam - a.lam), a.period + w * (b.period - a.period),
-                           a.x0 + w * (b.x0 - a.x0), _critical(kind, a), i, success=False,
-                           status="bracketed", message=f"{kind} between lam={a.lam:.8g} and "
-                           f"{b.lam:.8g} (locating failed: {ctx.last_failure})")
-    return Bifurcation(kind, best.lam, best.period, best.x0, _critical(kind, best), i,
-                       success=located, status="located" if located else "bracketed",
-                       message=f"{kind} at lam={best.lam:.10g}, T={best.period:.8g}, multiplier "
-                               f"{_critical(kind, best):.6g}")
+        return Bifurcation(
+            kind,
+            a.lam + w * (b.lam - a.lam),
+            a.period + w * (b.period - a.period),
+            a.x0 + w * (b.x0 - a.x0),
+            _critical(kind, a),
+            i,
+            success=False,
+            status="bracketed",
+            message=f"{kind} between lam={a.lam:.8g} and "
+            f"{b.lam:.8g} (locating failed: {ctx.last_failure})",
+        )
+    return Bifurcation(
+        kind,
+        best.lam,
+        best.period,
+        best.x0,
+        _critical(kind, best),
+        i,
+        success=located,
+        status="located" if located else "bracketed",
+        message=f"{kind} at lam={best.lam:.10g}, T={best.period:.8g}, multiplier "
+        f"{_critical(kind, best):.6g}",
+    )

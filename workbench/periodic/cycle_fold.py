@@ -6,6 +6,7 @@ names below are kept for existing callers and live in
 The half-return map and the 3x3 fold system it replaced are reference methods
 in ``tests/periodic_references.py``.
 """
+
 from workbench.periodic.boundary import fold_boundary_by_continuation, k1_max_by_cycle_family
 
 __all__ = ["fold_boundary_by_continuation", "k1_max_by_cycle_family"]

@@ -26,6 +26,7 @@ References
 Seydel, *Practical Bifurcation and Stability Analysis* (2010), §7.4;
 Golub & Van Loan, *Matrix Computations* (2013), §7.2.2 (eigenvalue condition).
 """
+
 from __future__ import annotations
 
 import math
@@ -119,10 +120,15 @@ def multiplier_entries(fl: FloquetResult, pairs: bool = False) -> list:
     return out
 
 
-def floquet_analysis(monodromy: np.ndarray, f0: np.ndarray, *,
-                     monodromy_error: float | None = None, log_product: float | None = None,
-                     log_product_error: float = 0.0,
-                     resolution_rtol: float = DEFAULT_RESOLUTION_RTOL) -> FloquetResult:
+def floquet_analysis(
+    monodromy: np.ndarray,
+    f0: np.ndarray,
+    *,
+    monodromy_error: float | None = None,
+    log_product: float | None = None,
+    log_product_error: float = 0.0,
+    resolution_rtol: float = DEFAULT_RESOLUTION_RTOL,
+) -> FloquetResult:
     """Multipliers of ``monodromy`` with the trivial one identified and their resolution.
 
     Parameters
@@ -161,13 +167,15 @@ def floquet_analysis(monodromy: np.ndarray, f0: np.ndarray, *,
     """
     M = np.asarray(monodromy, dtype=float)
     if M.ndim != 2 or M.shape[0] != M.shape[1]:
-        raise ParameterError("monodromy", f"monodromy must be a square matrix (got shape "
-                             f"{M.shape})", M.shape)
+        raise ParameterError(
+            "monodromy", f"monodromy must be a square matrix (got shape {M.shape})", M.shape
+        )
     n = M.shape[0]
     f0 = np.asarray(f0, dtype=float).ravel()
     if f0.shape != (n,):
-        raise ParameterError("f0", f"f0 must have {n} entries like the monodromy (got "
-                             f"{f0.shape})", f0.shape)
+        raise ParameterError(
+            "f0", f"f0 must have {n} entries like the monodromy (got {f0.shape})", f0.shape
+        )
     check_positive("resolution_rtol", resolution_rtol, what="the resolution threshold")
     lam, vl, vr = scipy.linalg.eig(M, left=True, right=True)
     f_norm = float(np.linalg.norm(f0))
@@ -176,37 +184,57 @@ def floquet_analysis(monodromy: np.ndarray, f0: np.ndarray, *,
         # the flow direction's eigenvector; ties (near-Jordan blocks) go to the value near 1
         k = int(np.argmax(align - 1e-9 * np.abs(lam - 1.0)))
         res = float(np.linalg.norm(M @ f0 - f0) / f_norm)
-    else:                       # f0 = 0: an equilibrium, no trivial eigenvector
+    else:  # f0 = 0: an equilibrium, no trivial eigenvector
         k = int(np.argmin(np.abs(lam - 1.0)))
         res = math.inf
     order = [k] + sorted((i for i in range(n) if i != k), key=lambda i: -abs(lam[i]))
     lam, vl, vr = lam[order], vl[:, order], vr[:, order]
     floor = n * np.finfo(float).eps * max(float(np.linalg.norm(M, 2)), 1.0)
-    E = max(floor, res if math.isfinite(res) else 0.0,
-            float(monodromy_error) if monodromy_error is not None else 0.0)
+    E = max(
+        floor,
+        res if math.isfinite(res) else 0.0,
+        float(monodromy_error) if monodromy_error is not None else 0.0,
+    )
     denom = np.abs(np.sum(vl.conj() * vr, axis=0))
-    kappa = np.where(denom > 0, np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0)
-                     / np.maximum(denom, 1e-300), np.inf)
+    kappa = np.where(
+        denom > 0,
+        np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0) / np.maximum(denom, 1e-300),
+        np.inf,
+    )
     err = kappa * E
     values = lam.astype(complex)
     resolved = err <= resolution_rtol * np.abs(lam)
     log_p = math.nan if log_product is None else float(log_product)
     log_nontrivial = None
     if math.isfinite(log_p) and n >= 2:
-        values, err, resolved = _liouville(values, err, resolved, log_p,
-                                           float(log_product_error), resolution_rtol)
+        values, err, resolved = _liouville(
+            values, err, resolved, log_p, float(log_product_error), resolution_rtol
+        )
         if n == 2:
             log_nontrivial = log_p
-    resolved[0] = True          # the trivial multiplier is judged by trivial_error
+    resolved[0] = True  # the trivial multiplier is judged by trivial_error
     mod_bounds = np.abs(np.where(resolved, values, lam)) + err
     shown = np.where(resolved, values, complex(math.nan, math.nan))
     nontrivial_mod = np.where(resolved[1:], np.abs(values[1:]), mod_bounds[1:])
     max_mod = float(np.max(nontrivial_mod)) if n > 1 else 0.0
-    return FloquetResult(shown, complex(lam[0]), float(abs(lam[0] - 1.0)), res, shown[1:],
-                         max_mod, bool(max_mod < 1.0), resolved, err, mod_bounds, E, log_p,
-                         log_nontrivial, eigenvalues=lam,
-                         status="resolved" if resolved.all() else "partly_resolved",
-                         message=_message(lam, resolved, err, E))
+    return FloquetResult(
+        shown,
+        complex(lam[0]),
+        float(abs(lam[0] - 1.0)),
+        res,
+        shown[1:],
+        max_mod,
+        bool(max_mod < 1.0),
+        resolved,
+        err,
+        mod_bounds,
+        E,
+        log_p,
+        log_nontrivial,
+        eigenvalues=lam,
+        status="resolved" if resolved.all() else "partly_resolved",
+        message=_message(lam, resolved, err, E),
+    )
 
 
 def _liouville(values, err, resolved, log_p, log_err, rtol):
@@ -226,8 +254,11 @@ def _liouville(values, err, resolved, log_p, log_err, rtol):
     mag = math.exp(log_p - math.log(abs(prod.real)))
     # relative error: the others', the trivial multiplier's distance from 1 (the orbit's
     # own accuracy) and the quadrature's (exp of an absolute error)
-    rel = sum(err[j] / abs(values[j]) for j in others) + abs(values[0] - 1.0) + \
-        math.expm1(abs(log_err))
+    rel = (
+        sum(err[j] / abs(values[j]) for j in others)
+        + abs(values[0] - 1.0)
+        + math.expm1(abs(log_err))
+    )
     values, err, resolved = values.copy(), err.copy(), resolved.copy()
     values[i] = sign * mag
     err[i] = rel * mag
@@ -239,5 +270,7 @@ def _message(lam, resolved, err, E) -> str:
     bad = [i for i in range(1, len(lam)) if not resolved[i]]
     if not bad:
         return f"all multipliers resolved (monodromy error estimate {E:.1e})"
-    return (f"{len(bad)} multiplier(s) below the monodromy's resolution (error estimate "
-            f"{E:.1e}): |lambda| <= " + ", ".join(f"{abs(lam[i]) + err[i]:.1e}" for i in bad))
+    return (
+        f"{len(bad)} multiplier(s) below the monodromy's resolution (error estimate "
+        f"{E:.1e}): |lambda| <= " + ", ".join(f"{abs(lam[i]) + err[i]:.1e}" for i in bad)
+    )

@@ -54,6 +54,7 @@ Jacobian's condition number grows from 40-200 (``s <= 2``) to ~2e6 (``s = 16``, 
 0.032 rad short of the saddle) and beyond ``s ~ 19`` the corrector fails, which is
 reported as a failed point (the Fig. 4.5 grid has ``s <= 2``).
 """
+
 from __future__ import annotations
 
 import functools
@@ -69,8 +70,15 @@ from workbench.numeric.sensitivity import MULTISTEP_METHODS, cvodes_options, wit
 from workbench.params import ParameterError, check_int, check_positive
 from workbench.results import Result
 
-__all__ = ["FoldCurveOptions", "FoldPoint", "quarter_fold_function", "fold_by_quarter_orbits",
-           "fold_curve", "boundary_from_fold_curve", "MELNIKOV_SLOPE"]
+__all__ = [
+    "FoldCurveOptions",
+    "FoldPoint",
+    "quarter_fold_function",
+    "fold_by_quarter_orbits",
+    "fold_curve",
+    "boundary_from_fold_curve",
+    "MELNIKOV_SLOPE",
+]
 
 #: ``g(s) / s`` as ``s -> 0``: ``oint omega^4 dt / oint omega^2 dt`` on the separatrix
 #: ``omega = 2 cos(theta/2)`` of the scaled pendulum, ``(64/3) / 8``.
@@ -133,24 +141,38 @@ class FoldCurveOptions:
     check_grid: int = 200
 
     def __post_init__(self) -> None:
-        for name in ("reltol", "newton_tol", "log_time_max", "h_max", "h_min", "seed_s",
-                     "seed_gap"):
+        for name in (
+            "reltol",
+            "newton_tol",
+            "log_time_max",
+            "h_max",
+            "h_min",
+            "seed_s",
+            "seed_gap",
+        ):
             check_positive(name, getattr(self, name), what="a fold-curve setting")
         for name in ("max_num_steps", "max_iter", "max_backtracks"):
             check_int(name, getattr(self, name), minimum=1, what="a fold-curve setting")
         check_int("seed_retries", self.seed_retries, minimum=0, what="a fold-curve setting")
         check_int("check_grid", self.check_grid, minimum=16, what="the certificate grid")
         if self.multistep not in MULTISTEP_METHODS:
-            raise ParameterError("multistep", f"multistep must be one of {list(MULTISTEP_METHODS)} "
-                                 f"(got {self.multistep!r})", self.multistep)
+            raise ParameterError(
+                "multistep",
+                f"multistep must be one of {list(MULTISTEP_METHODS)} (got {self.multistep!r})",
+                self.multistep,
+            )
         if not self.grow >= 1.0:
             raise ParameterError("grow", f"grow must be >= 1 (got {self.grow!r})", self.grow)
         if not self.h_min <= self.h_max:
-            raise ParameterError("h_min", f"need h_min <= h_max (got h_min={self.h_min!r}, "
-                                 f"h_max={self.h_max!r})", self.h_min)
+            raise ParameterError(
+                "h_min",
+                f"need h_min <= h_max (got h_min={self.h_min!r}, h_max={self.h_max!r})",
+                self.h_min,
+            )
         if not self.seed_gap < math.pi:
-            raise ParameterError("seed_gap", f"seed_gap must be in (0, pi) (got "
-                                 f"{self.seed_gap!r})", self.seed_gap)
+            raise ParameterError(
+                "seed_gap", f"seed_gap must be in (0, pi) (got {self.seed_gap!r})", self.seed_gap
+            )
 
 
 @dataclass(frozen=True)
@@ -213,13 +235,15 @@ def _quarter_sensitivities():
 def _quarter_cvodes_options(reltol: float, multistep: str, max_num_steps: int) -> dict:
     """CVODES options of both quarter-orbit integrators: a rejected Newton trial may fail
     to integrate, so the step limit is low and CVODES' own warnings are off."""
-    return cvodes_options(reltol=reltol, multistep=multistep, max_num_steps=max_num_steps,
-                          quiet=True)
+    return cvodes_options(
+        reltol=reltol, multistep=multistep, max_num_steps=max_num_steps, quiet=True
+    )
 
 
 @functools.lru_cache(maxsize=None)
-def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
-                          max_num_steps: int = 5000) -> ca.Function:
+def quarter_fold_function(
+    reltol: float = 1e-10, multistep: str = "adams", max_num_steps: int = 5000
+) -> ca.Function:
     """``quarter_fold(z, p) -> (r, J, dr_da, t_half)``, built once per setting.
 
     ``z = (log(pi - theta_0), K1, log T_f, log T_b)``, ``p = (a, K2)``; ``r`` the four
@@ -228,30 +252,33 @@ def quarter_fold_function(reltol: float = 1e-10, multistep: str = "adams",
     integrated in one CVODES run), ``t_half`` the physical half period ``T_f + tau_b``.
     """
     sens = _quarter_sensitivities()
-    integ = sens.integrator("quarter_fold_cvodes", 1.0,
-                            _quarter_cvodes_options(reltol, multistep, max_num_steps))
+    integ = sens.integrator(
+        "quarter_fold_cvodes", 1.0, _quarter_cvodes_options(reltol, multistep, max_num_steps)
+    )
     z, p = ca.MX.sym("z", 4), ca.MX.sym("p", 2)
     gap = ca.exp(z[0])
     th0, k1, tf, tb = ca.pi - gap, z[1], ca.exp(z[2]), ca.exp(z[3])
     q = ca.vertcat(p[0], k1, p[1], tf, tb)
     seed = ca.DM([1, 0, 0, 1, 0, 0])
     zf = integ(x0=sens.initial(ca.vertcat(th0, 0, 0, th0, 0, 0), seed), p=q)["xf"]
-    y, S, P = sens.split(zf)                        # S: d/dtheta_0; P: d/dK1, d/da
+    y, S, P = sens.split(zf)  # S: d/dtheta_0; P: d/dK1, d/da
     tau_b = sens.integrals(zf)[0]
     # d(end state)/d(log T) is the normalised field at the end (autonomous flow)
     d_logT = sens.rhs(y, q)
-    D = ca.horzcat(-gap * S, P[:, 0])               # d y / d(log gap, K1)
+    D = ca.horzcat(-gap * S, P[:, 0])  # d y / d(log gap, K1)
     D_f = ca.horzcat(D[0:3, :], d_logT[0:3], ca.DM.zeros(3, 1))
     D_b = ca.horzcat(D[3:6, :], ca.DM.zeros(3, 1), d_logT[3:6])
     qsum = y[2] + y[5]
     r = ca.vertcat(y[0], y[3], y[1] + y[4], qsum / k1)
     dq = D_f[2, :] + D_b[2, :]
-    J = ca.vertcat(D_f[0, :], D_b[0, :], D_f[1, :] + D_b[1, :],
-                   dq / k1 - ca.horzcat(0, qsum / k1**2, 0, 0))
+    J = ca.vertcat(
+        D_f[0, :], D_b[0, :], D_f[1, :] + D_b[1, :], dq / k1 - ca.horzcat(0, qsum / k1**2, 0, 0)
+    )
     da = P[:, 1]
     dr_da = ca.vertcat(da[0], da[3], da[1] + da[4], (da[2] + da[5]) / k1)
-    return ca.Function("quarter_fold", [z, p], [r, J, dr_da, tf + tau_b],
-                       ["z", "p"], ["r", "J", "dr_da", "t_half"])
+    return ca.Function(
+        "quarter_fold", [z, p], [r, J, dr_da, tf + tau_b], ["z", "p"], ["r", "J", "dr_da", "t_half"]
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -260,13 +287,24 @@ def _quarter_grid(reltol: float, multistep: str, n: int, max_num_steps: int) -> 
     field = _quarter_field()
     y, q = ca.SX.sym("y", 6), ca.SX.sym("q", 5)
     grid = list(np.linspace(0.0, 1.0, n + 1)[1:-1])
-    return ca.integrator("quarter_check", "cvodes", {"x": y, "p": q, "ode": field(y, q)}, 0.0,
-                         grid, _quarter_cvodes_options(reltol, multistep, max_num_steps))
+    return ca.integrator(
+        "quarter_check",
+        "cvodes",
+        {"x": y, "p": q, "ode": field(y, q)},
+        0.0,
+        grid,
+        _quarter_cvodes_options(reltol, multistep, max_num_steps),
+    )
 
 
 def _admissible(z: np.ndarray, options: FoldCurveOptions) -> bool:
-    return bool(np.all(np.isfinite(z)) and z[0] < math.log(math.pi) and z[1] > 0
-                and z[2] < options.log_time_max and z[3] < options.log_time_max)
+    return bool(
+        np.all(np.isfinite(z))
+        and z[0] < math.log(math.pi)
+        and z[1] > 0
+        and z[2] < options.log_time_max
+        and z[3] < options.log_time_max
+    )
 
 
 def _evaluate(z, p, options):
@@ -276,7 +314,7 @@ def _evaluate(z, p, options):
     fun = quarter_fold_function(options.reltol, options.multistep, options.max_num_steps)
     try:
         out = fun(z=z, p=p)
-    except RuntimeError:            # CVODES failure (a trial far off the cycle)
+    except RuntimeError:  # CVODES failure (a trial far off the cycle)
         return None
     r = np.asarray(out["r"]).ravel()
     J = np.asarray(out["J"])
@@ -288,18 +326,24 @@ def _evaluate(z, p, options):
 def _certify(z, p, options) -> str | None:
     """None if both quarters are first crossings of a librating cycle, else the reason."""
     th0 = math.pi - math.exp(z[0])
-    grid = _quarter_grid(options.reltol, options.multistep, options.check_grid,
-                         options.max_num_steps)
+    grid = _quarter_grid(
+        options.reltol, options.multistep, options.check_grid, options.max_num_steps
+    )
     try:
-        traj = np.asarray(grid(x0=[th0, 0, 0, th0, 0, 0],
-                               p=[p[0], z[1], p[1], math.exp(z[2]), math.exp(z[3])])["xf"])
+        traj = np.asarray(
+            grid(x0=[th0, 0, 0, th0, 0, 0], p=[p[0], z[1], p[1], math.exp(z[2]), math.exp(z[3])])[
+                "xf"
+            ]
+        )
     except RuntimeError as exc:
         return f"certificate integration failed ({str(exc).splitlines()[-1][:120]})"
     fwd_ok = np.all(traj[0] > 0) and np.all(traj[1] < 0)
     bwd_ok = np.all(traj[3] > 0) and np.all(traj[4] > 0)
     if not (fwd_ok and bwd_ok):
-        return ("not a first crossing (a quarter orbit reaches theta = 0 or turns before "
-                "its end: the zero belongs to another orbit)")
+        return (
+            "not a first crossing (a quarter orbit reaches theta = 0 or turns before "
+            "its end: the zero belongs to another orbit)"
+        )
     return None
 
 
@@ -330,9 +374,9 @@ def _newton(z, p, options):
     return z, ev, options.max_iter, "max_iteration_reached"
 
 
-def fold_by_quarter_orbits(a: float, K2: float, z0,
-                           options: FoldCurveOptions | None = None
-                           ) -> tuple[FoldPoint, np.ndarray, tuple | None]:
+def fold_by_quarter_orbits(
+    a: float, K2: float, z0, options: FoldCurveOptions | None = None
+) -> tuple[FoldPoint, np.ndarray, tuple | None]:
     """The fold of the symmetric cycles of Eq. 4.12 at ``(a, K2)`` from the start ``z0``.
 
     Parameters
@@ -356,25 +400,40 @@ def fold_by_quarter_orbits(a: float, K2: float, z0,
     check_positive("K2", K2, what="heading gain in 1/s^2, Eq. 4.12")
     z = np.asarray(z0, dtype=float).copy()
     if z.shape != (4,) or not _admissible(z, options):
-        return (FoldPoint(math.nan, math.nan, math.nan, math.inf, 0, success=False,
-                          status="bad_start",
-                          message=f"the start z0={np.ravel(z).tolist()} is not admissible "
-                          "(need shape (4,), log(pi - theta_0) < log(pi), K1 > 0, "
-                          f"log T < log_time_max={options.log_time_max:g})"), z, None)
+        return (
+            FoldPoint(
+                math.nan,
+                math.nan,
+                math.nan,
+                math.inf,
+                0,
+                success=False,
+                status="bad_start",
+                message=f"the start z0={np.ravel(z).tolist()} is not admissible "
+                "(need shape (4,), log(pi - theta_0) < log(pi), K1 > 0, "
+                f"log T < log_time_max={options.log_time_max:g})",
+            ),
+            z,
+            None,
+        )
     p = np.array([a, K2], dtype=float)
     z, ev, it, status = _newton(z, p, options)
     res = float(np.max(np.abs(ev[0]))) if ev is not None else math.inf
     why = None
     if status != "converged":
-        why = (f"residual {res:.2e} > newton_tol {options.newton_tol:.1e} ({status} after "
-               f"{it} damped Newton iterations)")
+        why = (
+            f"residual {res:.2e} > newton_tol {options.newton_tol:.1e} ({status} after "
+            f"{it} damped Newton iterations)"
+        )
     else:
         why = _certify(z, p, options)
     th0, K1 = math.pi - math.exp(z[0]), float(z[1])
     t_half = ev[3] if ev is not None else math.nan
     if why is None:
-        msg = (f"fold K1={K1:.10g} at theta0={th0:.8g}, t*={t_half:.6g} s; residual "
-               f"{res:.1e} after {it} damped Newton iterations")
+        msg = (
+            f"fold K1={K1:.10g} at theta0={th0:.8g}, t*={t_half:.6g} s; residual "
+            f"{res:.1e} after {it} damped Newton iterations"
+        )
         return FoldPoint(K1, th0, t_half, res, it, status=status, message=msg), z, ev
     return FoldPoint(K1, th0, t_half, res, it, success=False, status=status, message=why), z, ev
 
@@ -382,8 +441,7 @@ def fold_by_quarter_orbits(a: float, K2: float, z0,
 def _seed_start(s: float, options: FoldCurveOptions) -> np.ndarray:
     gap = options.seed_gap
     t_quarter = float(ellipk(math.sin(0.5 * (math.pi - gap)) ** 2))
-    return np.array([math.log(gap), MELNIKOV_SLOPE * s, math.log(t_quarter),
-                     math.log(t_quarter)])
+    return np.array([math.log(gap), MELNIKOV_SLOPE * s, math.log(t_quarter), math.log(t_quarter)])
 
 
 def _tangent(s: float, ev) -> np.ndarray | None:
@@ -396,8 +454,16 @@ def _tangent(s: float, ev) -> np.ndarray | None:
 
 
 def _failed(msg: str) -> FoldPoint:
-    return FoldPoint(math.nan, math.nan, math.nan, math.inf, 0, success=False,
-                     status="continuation_failed", message=msg)
+    return FoldPoint(
+        math.nan,
+        math.nan,
+        math.nan,
+        math.inf,
+        0,
+        success=False,
+        status="continuation_failed",
+        message=msg,
+    )
 
 
 def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float, FoldPoint]:
@@ -460,19 +526,22 @@ def fold_curve(s_values, options: FoldCurveOptions | None = None) -> dict[float,
                 continue
             h = 0.5 * step
             if h < options.h_min:
-                fp = _failed(f"s={s_t:g}: step in log s fell below h_min={options.h_min:g} "
-                             f"from s={math.exp(sig):g} ({trial.message})")
+                fp = _failed(
+                    f"s={s_t:g}: step in log s fell below h_min={options.h_min:g} "
+                    f"from s={math.exp(sig):g} ({trial.message})"
+                )
                 break
         out[s_t] = fp
         if not fp.success:
-            for s in targets[k + 1:]:
+            for s in targets[k + 1 :]:
                 out[s] = _failed(fp.message)
             break
     return out
 
 
-def boundary_from_fold_curve(a_values, K2_values, options: FoldCurveOptions | None = None,
-                             rel_merge: float = 1e-12) -> list[dict]:
+def boundary_from_fold_curve(
+    a_values, K2_values, options: FoldCurveOptions | None = None, rel_merge: float = 1e-12
+) -> list[dict]:
     """The Fig. 4.5 map ``K1_max(a, K2) = sqrt(K2) g(a sqrt(K2))`` from one fold curve.
 
     Parameters
@@ -508,7 +577,18 @@ def boundary_from_fold_curve(a_values, K2_values, options: FoldCurveOptions | No
         s = a * math.sqrt(K2)
         fp = curve[rep(s)]
         q = math.sqrt(K2)
-        out.append({"a": a, "K2": K2, "s": s, "K1_fold": fp.K1 * q, "theta0_fold": fp.theta0,
-                    "t_half": fp.t_half / q, "residual": fp.residual,
-                    "iterations": fp.iterations, "success": fp.success, "message": fp.message})
+        out.append(
+            {
+                "a": a,
+                "K2": K2,
+                "s": s,
+                "K1_fold": fp.K1 * q,
+                "theta0_fold": fp.theta0,
+                "t_half": fp.t_half / q,
+                "residual": fp.residual,
+                "iterations": fp.iterations,
+                "success": fp.success,
+                "message": fp.message,
+            }
+        )
     return out

@@ -21,6 +21,7 @@ Two independent ways to find ``K1_max(K2; a)``:
 
 Both integrate with CVODES through :class:`~workbench.numeric.flow_map.FlowMap`.
 """
+
 from __future__ import annotations
 
 import functools
@@ -29,13 +30,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.params import ParameterError, check_int, check_positive
 from workbench.models.sleigh import pendulum_function
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
+from workbench.params import ParameterError, check_int, check_positive
 
-__all__ = ["BoundaryOptions", "splitting_function", "spins_from_origin", "eq_4_15_flow",
-           "k1_max_by_simulation", "k1_max_by_connection", "boundary_by_continuation",
-           "a_star", "pendulum_flow"]
+__all__ = [
+    "BoundaryOptions",
+    "splitting_function",
+    "spins_from_origin",
+    "eq_4_15_flow",
+    "k1_max_by_simulation",
+    "k1_max_by_connection",
+    "boundary_by_continuation",
+    "a_star",
+    "pendulum_flow",
+]
 
 
 @dataclass(frozen=True)
@@ -88,14 +97,25 @@ class BoundaryOptions:
     manifold_restarts: int = 40
 
     def __post_init__(self) -> None:
-        for name in ("k1_tol", "manifold_offset", "start_offset", "sim_periods",
-                     "sim_growth", "sim_reltol", "bracket_rel", "crossing_tol"):
+        for name in (
+            "k1_tol",
+            "manifold_offset",
+            "start_offset",
+            "sim_periods",
+            "sim_growth",
+            "sim_reltol",
+            "bracket_rel",
+            "crossing_tol",
+        ):
             check_positive(name, getattr(self, name), what="boundary-method setting")
         for name in ("crossing_max_iter", "manifold_restarts"):
             check_int(name, getattr(self, name), minimum=1, what="boundary-method setting")
         if not isinstance(self.manifold_grid, int) or self.manifold_grid < 16:
-            raise ParameterError("manifold_grid", f"manifold_grid must be an integer >= 16 "
-                                 f"(got {self.manifold_grid!r})", self.manifold_grid)
+            raise ParameterError(
+                "manifold_grid",
+                f"manifold_grid must be an integer >= 16 (got {self.manifold_grid!r})",
+                self.manifold_grid,
+            )
 
 
 @functools.lru_cache(maxsize=None)
@@ -110,8 +130,9 @@ def _check_apk(a: float, K1: float, K2: float) -> None:
     check_positive("K2", K2, what="heading gain in 1/s^2, Eq. 4.12")
 
 
-def splitting_function(a: float, K1: float, K2: float,
-                       options: BoundaryOptions | None = None) -> float:
+def splitting_function(
+    a: float, K1: float, K2: float, options: BoundaryOptions | None = None
+) -> float:
     """Signed miss of the saddle's unstable manifold at the opposite saddle.
 
     The upper branch of the unstable manifold of ``(-pi, 0)`` is integrated
@@ -131,7 +152,7 @@ def splitting_function(a: float, K1: float, K2: float,
     _check_apk(a, K1, K2)
     flow = pendulum_flow()
     p = np.array([a, K1, K2])
-    lam_u = 0.5 * K1 + math.sqrt(0.25 * K1**2 + K2)   # saddle Jacobian [[0,1],[K2,K1]]
+    lam_u = 0.5 * K1 + math.sqrt(0.25 * K1**2 + K2)  # saddle Jacobian [[0,1],[K2,K1]]
     u = np.array([1.0, lam_u]) / math.hypot(1.0, lam_u)
     x = np.array([-math.pi, 0.0]) + options.manifold_offset * u
     period = 2.0 * math.pi / math.sqrt(K2)
@@ -146,24 +167,38 @@ def splitting_function(a: float, K1: float, K2: float,
         k_pass = passed[0] if passed.size else steps
         if k_turn < steps or k_pass < steps:
             dt = horizon / steps
-            if k_turn <= k_pass:   # omega crosses 0 in (t_k, t_k+1)
-                xc, _ = flow.section_crossing(traj[k_turn], p, dt, index=1,
-                                              tol=options.crossing_tol,
-                                              max_iter=options.crossing_max_iter)
+            if k_turn <= k_pass:  # omega crosses 0 in (t_k, t_k+1)
+                xc, _ = flow.section_crossing(
+                    traj[k_turn],
+                    p,
+                    dt,
+                    index=1,
+                    tol=options.crossing_tol,
+                    max_iter=options.crossing_max_iter,
+                )
                 if xc[0] < math.pi:
                     return float(xc[0] - math.pi)
-            xc, _ = flow.section_crossing(traj[k_pass], p, dt, index=0, level=math.pi,
-                                          tol=options.crossing_tol,
-                                          max_iter=options.crossing_max_iter)
+            xc, _ = flow.section_crossing(
+                traj[k_pass],
+                p,
+                dt,
+                index=0,
+                level=math.pi,
+                tol=options.crossing_tol,
+                max_iter=options.crossing_max_iter,
+            )
             return float(xc[1])
-        x = traj[-1]       # still near the saddle: continue from the end point
-    raise RuntimeError(f"splitting function: no event after {options.manifold_restarts} "
-                       "horizons (BoundaryOptions.manifold_restarts); the manifold stays near "
-                       "the saddle")
+        x = traj[-1]  # still near the saddle: continue from the end point
+    raise RuntimeError(
+        f"splitting function: no event after {options.manifold_restarts} "
+        "horizons (BoundaryOptions.manifold_restarts); the manifold stays near "
+        "the saddle"
+    )
 
 
-def _root_one_sided_secant(fun, lo: float, hi: float, f_lo: float, f_hi: float,
-                           xtol: float, max_eval: int = 60) -> tuple[float, int]:
+def _root_one_sided_secant(
+    fun, lo: float, hi: float, f_lo: float, f_hi: float, xtol: float, max_eval: int = 60
+) -> tuple[float, int]:
     """Root of a continuous function that is smooth on each side of its root.
 
     Secant steps through the two latest points on one side converge
@@ -225,8 +260,9 @@ def _root_one_sided_secant(fun, lo: float, hi: float, f_lo: float, f_hi: float,
     return 0.5 * (lo + hi), n_eval
 
 
-def spins_from_origin(a: float, K1: float, K2: float,
-                      options: BoundaryOptions | None = None) -> bool:
+def spins_from_origin(
+    a: float, K1: float, K2: float, options: BoundaryOptions | None = None
+) -> bool:
     """The dissertation's criterion: ``|theta| > pi`` after a long simulation.
 
     Parameters
@@ -243,10 +279,12 @@ def spins_from_origin(a: float, K1: float, K2: float,
     options = options or BoundaryOptions()
     _check_apk(a, K1, K2)
     flow = pendulum_flow(options.sim_reltol)
-    t_end = (options.sim_periods * 2.0 * math.pi / math.sqrt(K2)
-             + options.sim_growth * (2.0 / K1) * math.log(1.0 / options.start_offset))
-    x_end = np.asarray(flow.flow(x0=[options.start_offset, 0.0], p=[a, K1, K2],
-                                 tau=t_end)["xf"]).ravel()
+    t_end = options.sim_periods * 2.0 * math.pi / math.sqrt(K2) + options.sim_growth * (
+        2.0 / K1
+    ) * math.log(1.0 / options.start_offset)
+    x_end = np.asarray(
+        flow.flow(x0=[options.start_offset, 0.0], p=[a, K1, K2], tau=t_end)["xf"]
+    ).ravel()
     return bool(abs(x_end[0]) > math.pi)
 
 
@@ -270,8 +308,9 @@ def _expand_bracket(pred, lo, hi, k1_guess, grow=2.0, max_expand=40):
     raise RuntimeError(f"no spinning found up to K1 = {k:.3g}")
 
 
-def k1_max_by_simulation(a: float, K2: float, options: BoundaryOptions | None = None,
-                         k1_guess: float | None = None) -> float:
+def k1_max_by_simulation(
+    a: float, K2: float, options: BoundaryOptions | None = None, k1_guess: float | None = None
+) -> float:
     """``K1_max(K2; a)`` by bisection on the simulation criterion (§4.1.3).
 
     Returns
@@ -295,13 +334,15 @@ def _spins_k1(K1, a, K2, options):
     return spins_from_origin(a, K1, K2, options)
 
 
-def k1_max_by_connection(a: float, K2: float, options: BoundaryOptions | None = None,
-                         k1_guess: float | None = None) -> float:
+def k1_max_by_connection(
+    a: float, K2: float, options: BoundaryOptions | None = None, k1_guess: float | None = None
+) -> float:
     """``K1_max(K2; a)`` as the root of the splitting function (Brent)."""
     options = options or BoundaryOptions()
     split = functools.partial(_split_k1, a=a, K2=K2, options=options)
-    lo, hi, f_lo, f_hi = _bracket_around(split, k1_guess or a * math.sqrt(K2),
-                                         options.bracket_rel if k1_guess else 0.3)
+    lo, hi, f_lo, f_hi = _bracket_around(
+        split, k1_guess or a * math.sqrt(K2), options.bracket_rel if k1_guess else 0.3
+    )
     root, _ = _root_one_sided_secant(split, lo, hi, f_lo, f_hi, options.k1_tol)
     return float(root)
 
@@ -343,8 +384,9 @@ def _split_k1(K1, a, K2, options):
     return _linearised_split(a, K1, K2, options)
 
 
-def boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | None = None
-                             ) -> np.ndarray:
+def boundary_by_continuation(
+    a: float, K2_values, options: BoundaryOptions | None = None
+) -> np.ndarray:
     """Trace ``K1_max(K2; a)`` along ``K2_values`` by natural continuation.
 
     The secant through the last two boundary points predicts the next one and
@@ -372,8 +414,11 @@ def boundary_by_continuation(a: float, K2_values, options: BoundaryOptions | Non
     return np.array(out)
 
 
-def a_star(K2: float = 1.0, options: BoundaryOptions | None = None,
-           bracket: tuple[float, float] | None = None) -> float:
+def a_star(
+    K2: float = 1.0,
+    options: BoundaryOptions | None = None,
+    bracket: tuple[float, float] | None = None,
+) -> float:
     """The global bifurcation ``a*`` of Eq. 4.15 (``K1 = a``), §4.1.3.
 
     Returns

@@ -50,6 +50,7 @@ References
 Seydel, *Practical Bifurcation and Stability Analysis* (2010), §7.3;
 Free (2019), §4.1.2–4.1.3 for the orbit this is applied to.
 """
+
 from __future__ import annotations
 
 import math
@@ -60,6 +61,7 @@ import numpy as np
 
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
 from workbench.params import ParameterError, check_int, check_positive
+from workbench.periodic.certificate import OrbitCertificate, certify_orbit, sample_orbit
 from workbench.periodic.floquet import DEFAULT_RESOLUTION_RTOL, FloquetResult, floquet_analysis
 from workbench.results import Result, data_field
 
@@ -67,11 +69,15 @@ from workbench.results import Result, data_field
 #: globalised phase of :func:`_newton` (the iteration is then in Newton's quadratic regime).
 LOCAL_CONTRACTION = 0.25
 
-__all__ = ["ShootingOptions", "ShootingResult", "ShootingSystem", "OrbitCertificate",
-           "limit_cycle_by_shooting", "as_flow_map", "certify_orbit"]
-
-from workbench.periodic.certificate import (OrbitCertificate, certify_orbit,  # noqa: E402
-                                            sample_orbit)
+__all__ = [
+    "ShootingOptions",
+    "ShootingResult",
+    "ShootingSystem",
+    "OrbitCertificate",
+    "limit_cycle_by_shooting",
+    "as_flow_map",
+    "certify_orbit",
+]
 
 
 @dataclass(frozen=True)
@@ -142,26 +148,48 @@ class ShootingOptions:
     resolution_rtol: float = DEFAULT_RESOLUTION_RTOL
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n_segments, (int, np.integer)) or isinstance(self.n_segments, bool) \
-                or self.n_segments < 1:
+        if (
+            not isinstance(self.n_segments, (int, np.integer))
+            or isinstance(self.n_segments, bool)
+            or self.n_segments < 1
+        ):
             raise ParameterError(
-                "n_segments", f"n_segments must be an integer >= 1 (got {self.n_segments!r}); "
-                "1 is single shooting, N > 1 multiple shooting", self.n_segments)
+                "n_segments",
+                f"n_segments must be an integer >= 1 (got {self.n_segments!r}); "
+                "1 is single shooting, N > 1 multiple shooting",
+                self.n_segments,
+            )
         check_positive("tol", self.tol, what="Newton residual tolerance")
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ParameterError("max_iter", f"max_iter must be an integer >= 1 "
-                                 f"(got {self.max_iter!r})", self.max_iter)
+            raise ParameterError(
+                "max_iter",
+                f"max_iter must be an integer >= 1 (got {self.max_iter!r})",
+                self.max_iter,
+            )
         check_int("max_halvings", self.max_halvings, minimum=0, what="line-search halvings")
-        for name in ("trivial_tol", "periodicity_factor", "equilibrium_tol", "stall_tol",
-                     "isolation_tol", "resolution_rtol"):
+        for name in (
+            "trivial_tol",
+            "periodicity_factor",
+            "equilibrium_tol",
+            "stall_tol",
+            "isolation_tol",
+            "resolution_rtol",
+        ):
             check_positive(name, getattr(self, name), what="a shooting certificate tolerance")
-        check_int("check_points", self.check_points, minimum=4,
-                  what="the certificate samples per segment")
-        check_positive("error_tol_ratio", self.error_tol_ratio,
-                       what="the tolerance ratio of the monodromy error estimate")
+        check_int(
+            "check_points", self.check_points, minimum=4, what="the certificate samples per segment"
+        )
+        check_positive(
+            "error_tol_ratio",
+            self.error_tol_ratio,
+            what="the tolerance ratio of the monodromy error estimate",
+        )
         if not self.error_tol_ratio > 1.0:
-            raise ParameterError("error_tol_ratio", f"error_tol_ratio must be > 1 (got "
-                                 f"{self.error_tol_ratio!r})", self.error_tol_ratio)
+            raise ParameterError(
+                "error_tol_ratio",
+                f"error_tol_ratio must be > 1 (got {self.error_tol_ratio!r})",
+                self.error_tol_ratio,
+            )
 
 
 @dataclass(frozen=True)
@@ -207,9 +235,13 @@ def as_flow_map(flow) -> FlowMap:
         return flow
     if isinstance(flow, ca.Function):
         return FlowMap(flow)
-    raise ParameterError("flow", f"flow must be a FlowMap or a casadi.Function f(x, p) -> xdot "
-                         f"(got {type(flow).__name__}); for SX/MX expressions build "
-                         "FlowMap(xdot, x=x, p=p)", flow)
+    raise ParameterError(
+        "flow",
+        f"flow must be a FlowMap or a casadi.Function f(x, p) -> xdot "
+        f"(got {type(flow).__name__}); for SX/MX expressions build "
+        "FlowMap(xdot, x=x, p=p)",
+        flow,
+    )
 
 
 class ShootingSystem:
@@ -248,8 +280,14 @@ class ShootingSystem:
         nodes, T = self.unpack(z)
         return self.pack(self.initial_nodes(nodes[0], T, p), T)
 
-    def evaluate(self, z: np.ndarray, p: np.ndarray, x_ref: np.ndarray,
-                 f_ref: np.ndarray, with_param_jac: bool = False):
+    def evaluate(
+        self,
+        z: np.ndarray,
+        p: np.ndarray,
+        x_ref: np.ndarray,
+        f_ref: np.ndarray,
+        with_param_jac: bool = False,
+    ):
         """Residual ``R(z)``, Jacobian ``dR/dz`` and segment data.
 
         Returns
@@ -267,9 +305,9 @@ class ShootingSystem:
         nodes, T = self.unpack(z)
         N, n = self.N, self.n
         out = self.flow.sens_map(N, with_param_jac)(x0=nodes.T, p=np.asarray(p), tau=T / N)
-        xf = np.asarray(out["xf"]).T                                   # (N, n)
+        xf = np.asarray(out["xf"]).T  # (N, n)
         jx = np.asarray(out["dxf_dx0"]).reshape(n, N, n).transpose(1, 0, 2)
-        jt = np.asarray(out["dxf_dtau"]).T                             # (N, n)
+        jt = np.asarray(out["dxf_dtau"]).T  # (N, n)
         log_det = float(np.sum(np.asarray(out["log_det"])))
         nxt = np.roll(np.arange(N), -1)
         R = np.empty(N * n + 1)
@@ -277,8 +315,8 @@ class ShootingSystem:
         for i in range(N):
             rows = slice(i * n, (i + 1) * n)
             R[rows] = xf[i] - nodes[nxt[i]]
-            DR[rows, i * n:(i + 1) * n] += jx[i]
-            DR[rows, nxt[i] * n:(nxt[i] + 1) * n] -= np.eye(n)
+            DR[rows, i * n : (i + 1) * n] += jx[i]
+            DR[rows, nxt[i] * n : (nxt[i] + 1) * n] -= np.eye(n)
             DR[rows, -1] = jt[i] / N
         R[-1] = (nodes[0] - x_ref) @ f_ref
         DR[-1, :n] = f_ref
@@ -288,7 +326,7 @@ class ShootingSystem:
             jp = np.asarray(out["dxf_dp"]).reshape(n, N, n_p).transpose(1, 0, 2)
             DRp = np.zeros((N * n + 1, n_p))
             for i in range(N):
-                DRp[i * n:(i + 1) * n] = jp[i]
+                DRp[i * n : (i + 1) * n] = jp[i]
         return R, DR, jx, DRp, log_det
 
     def monodromy(self, seg_jac: np.ndarray) -> np.ndarray:
@@ -298,8 +336,15 @@ class ShootingSystem:
             M = Ji @ M
         return M
 
-    def floquet(self, z: np.ndarray, p: np.ndarray, seg_jac: np.ndarray, log_det: float,
-                options: ShootingOptions, estimate_error: bool = True) -> FloquetResult:
+    def floquet(
+        self,
+        z: np.ndarray,
+        p: np.ndarray,
+        seg_jac: np.ndarray,
+        log_det: float,
+        options: ShootingOptions,
+        estimate_error: bool = True,
+    ) -> FloquetResult:
         """Multipliers at a converged ``z`` with the monodromy's error estimate.
 
         ``estimate_error`` re-integrates the segments at ``error_tol_ratio`` looser
@@ -311,21 +356,31 @@ class ShootingSystem:
         if estimate_error:
             o = self.flow.options
             r = options.error_tol_ratio
-            loose = self.flow.with_options(IntegratorOptions(
-                reltol=o.reltol * r, abstol=o.abstol * r, max_num_steps=o.max_num_steps,
-                multistep=o.multistep))
+            loose = self.flow.with_options(
+                IntegratorOptions(
+                    reltol=o.reltol * r,
+                    abstol=o.abstol * r,
+                    max_num_steps=o.max_num_steps,
+                    multistep=o.multistep,
+                )
+            )
             out = loose.sens_map(self.N)(x0=nodes.T, p=np.asarray(p), tau=T / self.N)
             jl = np.asarray(out["dxf_dx0"]).reshape(self.n, self.N, self.n).transpose(1, 0, 2)
             E = float(np.linalg.norm(M - self.monodromy(jl), 2))
             log_err = abs(float(np.sum(np.asarray(out["log_det"]))) - log_det)
-        return floquet_analysis(M, self.flow.f(nodes[0], p), monodromy_error=E,
-                                log_product=log_det, log_product_error=log_err,
-                                resolution_rtol=options.resolution_rtol)
+        return floquet_analysis(
+            M,
+            self.flow.f(nodes[0], p),
+            monodromy_error=E,
+            log_product=log_det,
+            log_product_error=log_err,
+            resolution_rtol=options.resolution_rtol,
+        )
 
 
-def limit_cycle_by_shooting(flow, p, x0_guess, period_guess: float,
-                            options: ShootingOptions | None = None,
-                            x_ref=None) -> ShootingResult:
+def limit_cycle_by_shooting(
+    flow, p, x0_guess, period_guess: float, options: ShootingOptions | None = None, x_ref=None
+) -> ShootingResult:
     """Find and certify a periodic orbit of ``x' = f(x, p)`` by damped Newton shooting.
 
     Parameters
@@ -379,17 +434,29 @@ def limit_cycle_by_shooting(flow, p, x0_guess, period_guess: float,
     x_ref = x0_guess if x_ref is None else flow.state(x_ref, "x_ref")
     f_ref = flow.f(x_ref, p)
     if not np.linalg.norm(f_ref) > 0:
-        raise ParameterError("x_ref", "x_ref is an equilibrium (f(x_ref) = 0); the phase "
-                             "condition needs a point where the flow is nonzero (got "
-                             f"x_ref={x_ref.tolist()})", x_ref)
+        raise ParameterError(
+            "x_ref",
+            "x_ref is an equilibrium (f(x_ref) = 0); the phase "
+            "condition needs a point where the flow is nonzero (got "
+            f"x_ref={x_ref.tolist()})",
+            x_ref,
+        )
     f_ref = f_ref / np.linalg.norm(f_ref)
     system = ShootingSystem(flow, options.n_segments)
     try:
         z = system.pack(system.initial_nodes(x0_guess, period_guess, p), period_guess)
-    except RuntimeError as exc:   # CVODES failure inside CasADi
-        return ShootingResult(x0_guess, float(period_guess), 0, math.inf, math.inf,
-                              nodes=np.atleast_2d(x0_guess), success=False, status="integrator",
-                              message=f"CVODES failed simulating the guess: {exc}")
+    except RuntimeError as exc:  # CVODES failure inside CasADi
+        return ShootingResult(
+            x0_guess,
+            float(period_guess),
+            0,
+            math.inf,
+            math.inf,
+            nodes=np.atleast_2d(x0_guess),
+            success=False,
+            status="integrator",
+            message=f"CVODES failed simulating the guess: {exc}",
+        )
     newton = _newton(system, z, p, x_ref, f_ref, options, x0_guess)
     if not newton.success:
         return newton
@@ -398,24 +465,50 @@ def limit_cycle_by_shooting(flow, p, x0_guess, period_guess: float,
     return _certified(system, z, p, newton, scale, options, float(period_guess))
 
 
-def _certified(system, z, p, newton: ShootingResult, scale: float,
-               options: ShootingOptions, period_scale: float | None) -> ShootingResult:
+def _certified(
+    system,
+    z,
+    p,
+    newton: ShootingResult,
+    scale: float,
+    options: ShootingOptions,
+    period_scale: float | None,
+) -> ShootingResult:
     R, DR, jx, _, log_det = system._evaluate(z, p, newton.x0, system.flow.f(newton.x0, p))
     fl = system.floquet(z, p, jx, log_det, options)
-    cert = certify_orbit(system, z, p, fl, jx, scale, options, period_scale,
-                         check_isolation=True)
+    cert = certify_orbit(system, z, p, fl, jx, scale, options, period_scale, check_isolation=True)
     ok = cert.success
-    msg = (f"{newton.message}; certified: {cert.message}" if ok
-           else f"Newton converged but the result is not an orbit: {cert.message}")
-    return ShootingResult(newton.x0, newton.period, newton.iterations, newton.residual_norm,
-                          cert.periodicity_error, nodes=newton.nodes,
-                          monodromy=system.monodromy(jx), floquet=fl, certificate=cert,
-                          residual_history=newton.residual_history, success=ok,
-                          status="converged" if ok else cert.status, message=msg)
+    msg = (
+        f"{newton.message}; certified: {cert.message}"
+        if ok
+        else f"Newton converged but the result is not an orbit: {cert.message}"
+    )
+    return ShootingResult(
+        newton.x0,
+        newton.period,
+        newton.iterations,
+        newton.residual_norm,
+        cert.periodicity_error,
+        nodes=newton.nodes,
+        monodromy=system.monodromy(jx),
+        floquet=fl,
+        certificate=cert,
+        residual_history=newton.residual_history,
+        success=ok,
+        status="converged" if ok else cert.status,
+        message=msg,
+    )
 
 
-def _newton(system: ShootingSystem, z: np.ndarray, p: np.ndarray, x_ref: np.ndarray,
-            f_ref: np.ndarray, options: ShootingOptions, x0_guess: np.ndarray) -> ShootingResult:
+def _newton(
+    system: ShootingSystem,
+    z: np.ndarray,
+    p: np.ndarray,
+    x_ref: np.ndarray,
+    f_ref: np.ndarray,
+    options: ShootingOptions,
+    x0_guess: np.ndarray,
+) -> ShootingResult:
     """Damped Newton, globalised on one trajectory (module docstring); ``success`` = converged.
 
     Global phase (nodes on one simulated trajectory): the trial points of the line
@@ -427,14 +520,23 @@ def _newton(system: ShootingSystem, z: np.ndarray, p: np.ndarray, x_ref: np.ndar
     current iterate and returns to the global phase.
     """
     history: list[float] = []
-    local = system.N == 1       # single shooting has nothing to project
+    local = system.N == 1  # single shooting has nothing to project
     it = 0
 
     def result(ok: bool, status: str, message: str, rnorm: float) -> ShootingResult:
         nodes, T = system.unpack(z)
-        return ShootingResult(nodes[0].copy(), T, it, rnorm, math.inf, nodes=nodes.copy(),
-                              residual_history=list(history), success=ok, status=status,
-                              message=message)
+        return ShootingResult(
+            nodes[0].copy(),
+            T,
+            it,
+            rnorm,
+            math.inf,
+            nodes=nodes.copy(),
+            residual_history=list(history),
+            success=ok,
+            status=status,
+            message=message,
+        )
 
     def merit(trial, project: bool):
         if trial[-1] <= 0:
@@ -443,7 +545,7 @@ def _newton(system: ShootingSystem, z: np.ndarray, p: np.ndarray, x_ref: np.ndar
             if project:
                 trial = system.project(trial, p)
             R_t, DR_t, _, _ = system.evaluate(trial, p, x_ref, f_ref)
-        except RuntimeError:        # CVODES failure at a wild trial
+        except RuntimeError:  # CVODES failure at a wild trial
             return None
         r_t = float(np.max(np.abs(R_t)))
         return (trial, r_t, R_t, DR_t) if np.isfinite(r_t) else None
@@ -465,21 +567,30 @@ def _newton(system: ShootingSystem, z: np.ndarray, p: np.ndarray, x_ref: np.ndar
             return False
         scale = float(np.max(np.abs(system.unpack(z)[0][0] - x0_guess)))
         if D <= options.equilibrium_tol * max(scale, D):
-            return True             # collapsed: the certificate says so
+            return True  # collapsed: the certificate says so
         return rnorm < options.tol * min(1.0, D)
 
     while not converged():
         if it == options.max_iter:
-            return result(False, "max_iter", f"no convergence in {options.max_iter} Newton "
-                          f"iterations (residual {rnorm:.3e} > tol {options.tol:.1e})", rnorm)
+            return result(
+                False,
+                "max_iter",
+                f"no convergence in {options.max_iter} Newton "
+                f"iterations (residual {rnorm:.3e} > tol {options.tol:.1e})",
+                rnorm,
+            )
         try:
             step = np.linalg.solve(DR, -R)
         except np.linalg.LinAlgError:
-            return result(False, "singular", "singular shooting Jacobian (orbit not isolated "
-                          f"or phase condition degenerate); residual {rnorm:.3e}", rnorm)
+            return result(
+                False,
+                "singular",
+                "singular shooting Jacobian (orbit not isolated "
+                f"or phase condition degenerate); residual {rnorm:.3e}",
+                rnorm,
+            )
         if not np.all(np.isfinite(step)):
-            return result(False, "singular", f"non-finite Newton step; residual {rnorm:.3e}",
-                          rnorm)
+            return result(False, "singular", f"non-finite Newton step; residual {rnorm:.3e}", rnorm)
         accepted = None
         if not local:
             full = merit(z + step, project=False)
@@ -496,7 +607,7 @@ def _newton(system: ShootingSystem, z: np.ndarray, p: np.ndarray, x_ref: np.ndar
                     break
                 lam *= 0.5
         if accepted is None and local and system.N > 1:
-            back = merit(z, project=True)     # leave the local phase from the projected iterate
+            back = merit(z, project=True)  # leave the local phase from the projected iterate
             if back is not None:
                 z, rnorm, R, DR = back
                 local = False
@@ -505,12 +616,25 @@ def _newton(system: ShootingSystem, z: np.ndarray, p: np.ndarray, x_ref: np.ndar
                 continue
         if accepted is None:
             if not saw_positive:
-                return result(False, "nonpositive_period", "Newton steps drive the period to "
-                              f"<= 0; residual {rnorm:.3e}", rnorm)
-            return result(False, "line_search", "damped Newton could not reduce the residual "
-                          f"{rnorm:.3e}; the guess is outside the basin", rnorm)
+                return result(
+                    False,
+                    "nonpositive_period",
+                    f"Newton steps drive the period to <= 0; residual {rnorm:.3e}",
+                    rnorm,
+                )
+            return result(
+                False,
+                "line_search",
+                "damped Newton could not reduce the residual "
+                f"{rnorm:.3e}; the guess is outside the basin",
+                rnorm,
+            )
         z, rnorm, R, DR = accepted
         it += 1
         history.append(rnorm)
-    return result(True, "newton_converged", f"converged in {it} Newton iterations "
-                  f"(residual {rnorm:.2e})", rnorm)
+    return result(
+        True,
+        "newton_converged",
+        f"converged in {it} Newton iterations (residual {rnorm:.2e})",
+        rnorm,
+    )

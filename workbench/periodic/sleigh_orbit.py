@@ -13,6 +13,7 @@ Averaging ``v' = l omega^2 - d v`` over a period gives ``mean(omega^2) =
 holds exactly for the ``omega^2``-weighted mean speed, and for the plain mean
 only as far as ``v`` is constant over the stroke (``d << sqrt(K2)``).
 """
+
 from __future__ import annotations
 
 import functools
@@ -22,15 +23,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench.models.sleigh import SleighParams, autonomous_function
-from workbench.params import ParameterError, check_int, check_positive
-from workbench.results import Result, data_field
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
+from workbench.params import ParameterError, check_int, check_positive
 from workbench.periodic.boundary import k1_max
-from workbench.periodic.shooting import (ShootingOptions, ShootingResult,
-                                         limit_cycle_by_shooting)
+from workbench.periodic.shooting import ShootingOptions, ShootingResult, limit_cycle_by_shooting
+from workbench.results import Result, data_field
 
-__all__ = ["OrbitStatistics", "SleighCycle", "sleigh_flow", "orbit_statistics",
-           "forward_swimming_cycle", "LongSimulationResult", "cycle_by_long_simulation"]
+__all__ = [
+    "OrbitStatistics",
+    "SleighCycle",
+    "sleigh_flow",
+    "orbit_statistics",
+    "forward_swimming_cycle",
+    "LongSimulationResult",
+    "cycle_by_long_simulation",
+]
 
 
 @functools.lru_cache(maxsize=None)
@@ -50,8 +57,9 @@ class OrbitStatistics:
     speed_range: tuple[float, float]
 
 
-def orbit_statistics(flow: FlowMap, p: np.ndarray, x0: np.ndarray, period: float,
-                     n_grid: int = 2048) -> tuple[OrbitStatistics, np.ndarray]:
+def orbit_statistics(
+    flow: FlowMap, p: np.ndarray, x0: np.ndarray, period: float, n_grid: int = 2048
+) -> tuple[OrbitStatistics, np.ndarray]:
     """Averages over one period and the sampled orbit.
 
     Returns
@@ -63,8 +71,13 @@ def orbit_statistics(flow: FlowMap, p: np.ndarray, x0: np.ndarray, period: float
     traj = flow.trajectory(x0, p, period, n_grid)
     v, omega = traj[:-1, 0], traj[:-1, 2]
     w2 = float(np.mean(omega**2))
-    stats = OrbitStatistics(float(np.mean(v)), w2, float(np.mean(v * omega**2)) / w2,
-                            float(np.max(np.abs(traj[:, 1]))), (float(v.min()), float(v.max())))
+    stats = OrbitStatistics(
+        float(np.mean(v)),
+        w2,
+        float(np.mean(v * omega**2)) / w2,
+        float(np.max(np.abs(traj[:, 1]))),
+        (float(v.min()), float(v.max())),
+    )
     return stats, traj
 
 
@@ -83,10 +96,14 @@ class SleighCycle(Result):
     params: SleighParams | None = None
 
 
-def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = None,
-                           warmup_periods: float = 20.0, n_grid: int = 2048,
-                           reltol: float = 1e-12, warmup_steps_per_period: int = 16
-                           ) -> SleighCycle:
+def forward_swimming_cycle(
+    prm: SleighParams,
+    options: ShootingOptions | None = None,
+    warmup_periods: float = 20.0,
+    n_grid: int = 2048,
+    reltol: float = 1e-12,
+    warmup_steps_per_period: int = 16,
+) -> SleighCycle:
     """The forward-swimming limit cycle by Newton shooting.
 
     The guess is the averaging prediction ``(v_bar, max eps, 0)`` carried
@@ -125,34 +142,45 @@ def forward_swimming_cycle(prm: SleighParams, options: ShootingOptions | None = 
     flow = sleigh_flow(reltol)
     p = prm.closed_loop_vector()
     T0 = prm.natural_period()
-    check_int("warmup_steps_per_period", warmup_steps_per_period, minimum=4,
-              what="the warm-up output points per period")
+    check_int(
+        "warmup_steps_per_period",
+        warmup_steps_per_period,
+        minimum=4,
+        what="the warm-up output points per period",
+    )
     n_warm = max(int(warmup_steps_per_period * warmup_periods), warmup_steps_per_period)
     warm = flow.trajectory(prm.theory_guess(), p, warmup_periods * T0, n_warm)
     if np.max(np.abs(warm[:, 1])) > math.pi:
         raise _spinning_error(prm)
     res = limit_cycle_by_shooting(flow, p, warm[-1], T0, options)
     if not res.success:
-        return SleighCycle(res, None, orbit=None, params=prm, success=False, status=res.status,
-                           message=res.message)
+        return SleighCycle(
+            res, None, orbit=None, params=prm, success=False, status=res.status, message=res.message
+        )
     stats, orbit = orbit_statistics(flow, p, res.x0, res.period, n_grid)
     if stats.max_heading_deviation > math.pi:
         raise _spinning_error(prm)
-    return SleighCycle(res, stats, orbit=orbit, params=prm, success=True, status=res.status,
-                       message=res.message)
+    return SleighCycle(
+        res, stats, orbit=orbit, params=prm, success=True, status=res.status, message=res.message
+    )
 
 
 def _spinning_error(prm: SleighParams) -> ParameterError:
     r = k1_max(prm.a, prm.K2)
     if r.success:
-        bound = (f"the reduced pendulum Eq. 4.12 (fast-speed limit, Fig. 4.5; a = "
-                 f"{prm.a:.4g}) has its boundary at K1_max = {r.K1_max:.6g} for K2 = "
-                 f"{prm.K2:g} (the full closed loop can exceed it when d < sqrt(K2))")
+        bound = (
+            f"the reduced pendulum Eq. 4.12 (fast-speed limit, Fig. 4.5; a = "
+            f"{prm.a:.4g}) has its boundary at K1_max = {r.K1_max:.6g} for K2 = "
+            f"{prm.K2:g} (the full closed loop can exceed it when d < sqrt(K2))"
+        )
     else:
         bound = f"the Fig. 4.5 boundary could not be computed ({r.message})"
     return ParameterError(
-        "K1", f"K1 = {prm.K1!r}, K2 = {prm.K2!r} are outside the forward-swimming region: "
-        f"the closed loop spins (|gamma| > pi); {bound}; lower K1 or raise K2", prm.K1)
+        "K1",
+        f"K1 = {prm.K1!r}, K2 = {prm.K2!r} are outside the forward-swimming region: "
+        f"the closed loop spins (|gamma| > pi); {bound}; lower K1 or raise K2",
+        prm.K1,
+    )
 
 
 @dataclass(frozen=True)
@@ -166,9 +194,13 @@ class LongSimulationResult(Result):
     periods_simulated: int
 
 
-def cycle_by_long_simulation(prm: SleighParams, tol: float = 1e-8,
-                             max_periods: int = 2000, reltol: float = 1e-12,
-                             steps_per_period: int = 64) -> LongSimulationResult:
+def cycle_by_long_simulation(
+    prm: SleighParams,
+    tol: float = 1e-8,
+    max_periods: int = 2000,
+    reltol: float = 1e-12,
+    steps_per_period: int = 64,
+) -> LongSimulationResult:
     """Brute force: simulate period after period until the return map settles.
 
     Successive upward crossings of the section ``gamma = 0`` (``omega > 0``)
@@ -200,13 +232,26 @@ def cycle_by_long_simulation(prm: SleighParams, tol: float = 1e-8,
             if prev_x is not None:
                 err = float(np.max(np.abs(xc - prev_x)))
                 if err < tol:
-                    return LongSimulationResult(xc, t_cross - prev_t, err, t_cross, k + 1,
-                                                status="settled",
-                                                message=f"settled after {k + 1} periods")
+                    return LongSimulationResult(
+                        xc,
+                        t_cross - prev_t,
+                        err,
+                        t_cross,
+                        k + 1,
+                        status="settled",
+                        message=f"settled after {k + 1} periods",
+                    )
             prev_x, prev_t = xc, t_cross
         x = traj[-1]
         t += T0
-    return LongSimulationResult(prev_x if prev_x is not None else x, math.nan, err, t,
-                                max_periods, success=False, status="not_settled",
-                                message=f"return map did not settle below tol={tol:g} in "
-                                        f"{max_periods} periods (last change {err:.3e})")
+    return LongSimulationResult(
+        prev_x if prev_x is not None else x,
+        math.nan,
+        err,
+        t,
+        max_periods,
+        success=False,
+        status="not_settled",
+        message=f"return map did not settle below tol={tol:g} in "
+        f"{max_periods} periods (last change {err:.3e})",
+    )

@@ -15,6 +15,7 @@ amplitude ``rho / sqrt(K2)`` about it (linearised Eq. 4.26 with a ramp input),
 so ``omega2_max / sqrt(K2)`` is added to the left-hand side, and the
 condition is only claimed when ``omega2_max <= slow_ratio * sqrt(K2)``.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,8 +30,13 @@ from workbench.pursuit.simulate import PursuitOptions, simulate_pursuit
 from workbench.pursuit.tactics import Prey, Tactic
 from workbench.results import Result
 
-__all__ = ["CaptureAssessment", "capture_guaranteed", "ValidationCase", "validation_cases",
-           "simulate_case"]
+__all__ = [
+    "CaptureAssessment",
+    "capture_guaranteed",
+    "ValidationCase",
+    "validation_cases",
+    "simulate_case",
+]
 
 
 @dataclass(frozen=True)
@@ -47,8 +53,15 @@ class CaptureAssessment(Result):
     reason: str
 
 
-def capture_guaranteed(prm: SleighParams, v2_max: float, omega2_max: float, tactic: Tactic,
-                       *, slow_ratio: float = 0.25, cycle=None) -> CaptureAssessment:
+def capture_guaranteed(
+    prm: SleighParams,
+    v2_max: float,
+    omega2_max: float,
+    tactic: Tactic,
+    *,
+    slow_ratio: float = 0.25,
+    cycle=None,
+) -> CaptureAssessment:
     """Is capture guaranteed?  Eq. 4.32 from gains, physics and the prey's limits.
 
     Parameters
@@ -98,18 +111,36 @@ def capture_guaranteed(prm: SleighParams, v2_max: float, omega2_max: float, tact
     turn = omega2_max / math.sqrt(prm.K2)
     slow = omega2_max <= slow_ratio * math.sqrt(prm.K2)
     if not math.isfinite(alpha):
-        return CaptureAssessment(False, -math.inf, alpha, max_eps, dstar, turn, slow,
-                                 f"prey faster than the mean speed v_bar = {v_bar:.4g} m/s")
+        return CaptureAssessment(
+            False,
+            -math.inf,
+            alpha,
+            max_eps,
+            dstar,
+            turn,
+            slow,
+            f"prey faster than the mean speed v_bar = {v_bar:.4g} m/s",
+        )
     if not math.isfinite(max_eps):
-        return CaptureAssessment(False, -math.inf, alpha, max_eps, dstar, turn, slow,
-                                 "Eq. 4.31 has no solution (K1/(a K2) > 2)")
+        return CaptureAssessment(
+            False,
+            -math.inf,
+            alpha,
+            max_eps,
+            dstar,
+            turn,
+            slow,
+            "Eq. 4.31 has no solution (K1/(a K2) > 2)",
+        )
     margin = alpha - max_eps - dstar - turn
     ok = bool(margin > 0 and slow)
     if ok:
         reason = f"margin {margin:.3f} rad > 0"
     elif not slow:
-        reason = (f"prey turns too fast for the slow-manoeuvre assumption "
-                  f"(omega2_max > {slow_ratio} sqrt(K2) = {slow_ratio * math.sqrt(prm.K2):.3g})")
+        reason = (
+            f"prey turns too fast for the slow-manoeuvre assumption "
+            f"(omega2_max > {slow_ratio} sqrt(K2) = {slow_ratio * math.sqrt(prm.K2):.3g})"
+        )
     else:
         reason = f"margin {margin:.3f} rad <= 0"
     return CaptureAssessment(ok, float(margin), alpha, max_eps, dstar, turn, slow, reason)
@@ -127,9 +158,17 @@ class ValidationCase:
     options: PursuitOptions
 
 
-def validation_cases(prm: SleighParams, tactic: Tactic, v2_values, omega2_values,
-                     behaviours, n_geometries: int, rng: np.random.Generator,
-                     r0: float, options: PursuitOptions) -> list[ValidationCase]:
+def validation_cases(
+    prm: SleighParams,
+    tactic: Tactic,
+    v2_values,
+    omega2_values,
+    behaviours,
+    n_geometries: int,
+    rng: np.random.Generator,
+    r0: float,
+    options: PursuitOptions,
+) -> list[ValidationCase]:
     """Engagements over prey speeds, turning rates, behaviours and random geometries.
 
     Each geometry draws the line-of-sight angle and the prey's initial
@@ -142,14 +181,21 @@ def validation_cases(prm: SleighParams, tactic: Tactic, v2_values, omega2_values
                 for _ in range(n_geometries):
                     th0 = float(rng.uniform(-math.pi, math.pi))
                     heading = th0 + float(rng.uniform(-math.pi, math.pi))
-                    cases.append(ValidationCase(prm, tactic, Prey(v2, w2, beh, heading),
-                                                r0, th0, options))
+                    cases.append(
+                        ValidationCase(prm, tactic, Prey(v2, w2, beh, heading), r0, th0, options)
+                    )
     return cases
 
 
 def simulate_case(case: ValidationCase) -> dict:
     """Top-level (picklable) sweep worker: simulate one engagement."""
     res = simulate_pursuit(case.prm, case.tactic, case.prey, case.r0, case.theta0, case.options)
-    return {"v2": case.prey.v2, "omega2": case.prey.omega2, "behaviour": case.prey.behaviour,
-            "captured": res.captured, "capture_time": res.capture_time,
-            "min_range": res.min_range, "status": res.status}
+    return {
+        "v2": case.prey.v2,
+        "omega2": case.prey.omega2,
+        "behaviour": case.prey.behaviour,
+        "captured": res.captured,
+        "capture_time": res.capture_time,
+        "min_range": res.min_range,
+        "status": res.status,
+    }

@@ -9,6 +9,7 @@ the angle of agent ``i``'s velocity from the line of sight,
 so ``r' < 0`` whenever ``|delta1| < arccos((v2 / v1) cos(delta2))`` (4.3, 4.22).
 Works on floats, numpy arrays and CasADi symbols alike.
 """
+
 from __future__ import annotations
 
 import math

@@ -19,6 +19,7 @@ deliver Eq. 4.8 (at 20 Hz the stroke period stretches by ~50 %).
 One sample of the loop (controller, PWM, zero-order hold, CVODES over the
 sample) is a CasADi Function; runs are its ``mapaccum`` in chunks.
 """
+
 from __future__ import annotations
 
 import functools
@@ -30,16 +31,35 @@ import numpy as np
 
 from workbench.models.dc_motor import PWM_MAX, DCMotorParams, motor_torque_function
 from workbench.models.sleigh import FULL_PARAMS, SleighParams, full_model_function
-from workbench.params import ParameterError, check_finite, check_int, check_positive
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
+from workbench.params import ParameterError, check_finite, check_int, check_positive
 from workbench.results import Result, data_field
 
-__all__ = ["MotorPursuitOptions", "MotorPursuitResult", "simulate_motor_pursuit",
-           "StepResponseResult", "simulate_motor_step"]
+__all__ = [
+    "MotorPursuitOptions",
+    "MotorPursuitResult",
+    "simulate_motor_pursuit",
+    "StepResponseResult",
+    "simulate_motor_step",
+]
 
 #: Loop parameters after FULL_PARAMS, in the order of the sample Function's ``q``.
-_LOOP = ("K1", "K2", "C1", "C2", "pwm_gain", "V_max", "drift", "mode", "step", "t_step",
-         "prey_x0", "prey_y0", "prey_vx", "prey_vy")
+_LOOP = (
+    "K1",
+    "K2",
+    "C1",
+    "C2",
+    "pwm_gain",
+    "V_max",
+    "drift",
+    "mode",
+    "step",
+    "t_step",
+    "prey_x0",
+    "prey_y0",
+    "prey_vx",
+    "prey_vy",
+)
 
 
 @dataclass(frozen=True)
@@ -113,7 +133,7 @@ def _motor_flow(reltol: float) -> FlowMap:
     p = ca.SX.sym("p", len(FULL_PARAMS) + 3)
     C1, C2, V = p[len(FULL_PARAMS)], p[len(FULL_PARAMS) + 1], p[len(FULL_PARAMS) + 2]
     tau = motor_torque_function()(V=V, psi_dot=x[5], C1=C1, C2=C2)["u"]
-    xdot = full_model_function()(x=x, p=p[:len(FULL_PARAMS)], tau=tau)["xdot"]
+    xdot = full_model_function()(x=x, p=p[: len(FULL_PARAMS)], tau=tau)["xdot"]
     f = ca.Function("sleigh_with_motor", [x, p], [xdot], ["x", "p"], ["xdot"])
     return FlowMap(f, IntegratorOptions(reltol=reltol, abstol=reltol * 1e-2))
 
@@ -129,7 +149,7 @@ def _sample_function(reltol: float) -> ca.Function:
     q = ca.MX.sym("q", len(FULL_PARAMS) + len(_LOOP))
     dt = ca.MX.sym("dt")
     c = {n: q[len(FULL_PARAMS) + i] for i, n in enumerate(_LOOP)}
-    pfull = q[:len(FULL_PARAMS)]
+    pfull = q[: len(FULL_PARAMS)]
     m, J, l = pfull[0], pfull[1], pfull[3]
     b = J + m * l**2
     t = z[6]
@@ -138,14 +158,17 @@ def _sample_function(reltol: float) -> ca.Function:
     los = ca.atan2(prey[1] - z[1], prey[0] - z[0])
     g_d = ca.if_else(c["mode"] > 0.5, los, ca.if_else(t >= c["t_step"], c["step"], 0.0))
     u = b * (-c["K1"] * z[4] + c["K2"] * ca.sin(g_hat - g_d))
-    raw = c["pwm_gain"] * (u + c["C2"] * z[5])                     # Eq. 4.43
+    raw = c["pwm_gain"] * (u + c["C2"] * z[5])  # Eq. 4.43
     pwm = ca.fmin(ca.fmax(ca.floor(raw + 0.5), -PWM_MAX), PWM_MAX)  # 8-bit driver
-    V = c["V_max"] * pwm / PWM_MAX                                  # Eq. 4.42
-    xf = _motor_flow(reltol).flow(x0=z[:6], p=ca.vertcat(pfull, c["C1"], c["C2"], V),
-                                  tau=dt)["xf"]
-    return ca.Function("motor_sample", [z, q, dt],
-                       [ca.vertcat(xf, t + dt), pwm, ca.fabs(raw) > PWM_MAX, g_hat, g_d],
-                       ["z", "q", "dt"], ["z_next", "pwm", "saturated", "g_hat", "g_d"])
+    V = c["V_max"] * pwm / PWM_MAX  # Eq. 4.42
+    xf = _motor_flow(reltol).flow(x0=z[:6], p=ca.vertcat(pfull, c["C1"], c["C2"], V), tau=dt)["xf"]
+    return ca.Function(
+        "motor_sample",
+        [z, q, dt],
+        [ca.vertcat(xf, t + dt), pwm, ca.fabs(raw) > PWM_MAX, g_hat, g_d],
+        ["z", "q", "dt"],
+        ["z_next", "pwm", "saturated", "g_hat", "g_d"],
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -153,13 +176,38 @@ def _sample_chain(reltol: float, n: int) -> ca.Function:
     return _sample_function(reltol).mapaccum("motor_chain", n, ["z"], ["z_next"])
 
 
-def _loop_vector(prm: SleighParams, motor: DCMotorParams, drift: float, mode: int,
-                 step: float = 0.0, t_step: float = 0.0, prey0=(0.0, 0.0),
-                 prey_vel=(0.0, 0.0)) -> np.ndarray:
+def _loop_vector(
+    prm: SleighParams,
+    motor: DCMotorParams,
+    drift: float,
+    mode: int,
+    step: float = 0.0,
+    t_step: float = 0.0,
+    prey0=(0.0, 0.0),
+    prey_vel=(0.0, 0.0),
+) -> np.ndarray:
     pwm_gain = PWM_MAX * motor.R / (motor.K_tau * motor.K_g * motor.V_max)
-    return np.concatenate([prm.full_vector(),
-                           [prm.K1, prm.K2, motor.C1, motor.C2, pwm_gain, motor.V_max, drift,
-                            mode, step, t_step, prey0[0], prey0[1], prey_vel[0], prey_vel[1]]])
+    return np.concatenate(
+        [
+            prm.full_vector(),
+            [
+                prm.K1,
+                prm.K2,
+                motor.C1,
+                motor.C2,
+                pwm_gain,
+                motor.V_max,
+                drift,
+                mode,
+                step,
+                t_step,
+                prey0[0],
+                prey0[1],
+                prey_vel[0],
+                prey_vel[1],
+            ],
+        ]
+    )
 
 
 def _start_on_cycle(prm: SleighParams, heading: float) -> np.ndarray:
@@ -178,8 +226,9 @@ def _start_on_cycle(prm: SleighParams, heading: float) -> np.ndarray:
     return np.array([0.0, 0.0, heading + gamma, v, omega, 0.0])
 
 
-def _run(q: np.ndarray, z0: np.ndarray, dt: float, n_total: int, chunk: int, reltol: float,
-         stop=None):
+def _run(
+    q: np.ndarray, z0: np.ndarray, dt: float, n_total: int, chunk: int, reltol: float, stop=None
+):
     """Samples in chunks of ``chunk``; ``stop(states)`` ends the run early."""
     chain = _sample_chain(reltol, chunk)
     zs, pwm, sat, gh, gd = [z0[None, :]], [], [], [], []
@@ -194,12 +243,18 @@ def _run(q: np.ndarray, z0: np.ndarray, dt: float, n_total: int, chunk: int, rel
         done += chunk
         if stop is not None and stop(zs[-1]):
             break
-    return (np.vstack(zs), np.concatenate(pwm), np.concatenate(sat), np.concatenate(gh),
-            np.concatenate(gd))
+    return (
+        np.vstack(zs),
+        np.concatenate(pwm),
+        np.concatenate(sat),
+        np.concatenate(gh),
+        np.concatenate(gd),
+    )
 
 
-def simulate_motor_pursuit(prm: SleighParams, motor: DCMotorParams,
-                           options: MotorPursuitOptions | None = None) -> MotorPursuitResult:
+def simulate_motor_pursuit(
+    prm: SleighParams, motor: DCMotorParams, options: MotorPursuitOptions | None = None
+) -> MotorPursuitResult:
     """Pure pursuit of a straight-moving virtual prey through the DC motor (Fig. 4.13).
 
     Returns
@@ -220,8 +275,15 @@ def simulate_motor_pursuit(prm: SleighParams, motor: DCMotorParams,
         prey = prey0[None, :] + z[:, 6:7] * vel[None, :]
         return np.hypot(prey[:, 0] - z[:, 0], prey[:, 1] - z[:, 1])
 
-    zs, pwm, sat, gh, gd = _run(q, z0, dt, n, options.chunk_steps, options.reltol,
-                                stop=lambda z: bool(np.any(ranges(z) <= options.r_capture)))
+    zs, pwm, sat, gh, gd = _run(
+        q,
+        z0,
+        dt,
+        n,
+        options.chunk_steps,
+        options.reltol,
+        stop=lambda z: bool(np.any(ranges(z) <= options.r_capture)),
+    )
     zs = zs[zs[:, 6] <= n * dt * (1 + 1e-12)]
     r = ranges(zs)
     inside = np.nonzero(r <= options.r_capture)[0]
@@ -232,8 +294,18 @@ def simulate_motor_pursuit(prm: SleighParams, motor: DCMotorParams,
     k = max(cut - 1, 1)
     pwm, sat, gh, gd = pwm[:k], sat[:k], gh[:k], gd[:k]
     prey = prey0[None, :] + zs[:, 6:7] * vel[None, :]
-    return MotorPursuitResult(captured, t_cap, float(np.mean(sat)), float(np.max(np.abs(pwm))),
-                              zs[:, 6], zs[:, :6], prey, pwm, gh, gd)
+    return MotorPursuitResult(
+        captured,
+        t_cap,
+        float(np.mean(sat)),
+        float(np.max(np.abs(pwm))),
+        zs[:, 6],
+        zs[:, :6],
+        prey,
+        pwm,
+        gh,
+        gd,
+    )
 
 
 @dataclass(frozen=True)
@@ -249,10 +321,17 @@ class StepResponseResult(Result):
     saturation_fraction: float
 
 
-def simulate_motor_step(prm: SleighParams, motor: DCMotorParams, step_deg: float = 20.0,
-                        t_step: float = 10.0, t_max: float = 60.0, control_rate: float = 100.0,
-                        drift_deg_per_min: float = 0.0, band_deg: float = 2.0,
-                        reltol: float = 1e-8) -> StepResponseResult:
+def simulate_motor_step(
+    prm: SleighParams,
+    motor: DCMotorParams,
+    step_deg: float = 20.0,
+    t_step: float = 10.0,
+    t_max: float = 60.0,
+    control_rate: float = 100.0,
+    drift_deg_per_min: float = 0.0,
+    band_deg: float = 2.0,
+    reltol: float = 1e-8,
+) -> StepResponseResult:
     """Step of the desired heading from 0 to ``step_deg`` at ``t_step`` (Fig. 4.12).
 
     The heading swings about its mean by the stroke amplitude Eq. 4.31, so the
@@ -266,14 +345,18 @@ def simulate_motor_step(prm: SleighParams, motor: DCMotorParams, step_deg: float
     -------
     StepResponseResult
     """
-    for name, value in (("t_step", t_step), ("t_max", t_max), ("control_rate", control_rate),
-                        ("band_deg", band_deg), ("reltol", reltol)):
+    for name, value in (
+        ("t_step", t_step),
+        ("t_max", t_max),
+        ("control_rate", control_rate),
+        ("band_deg", band_deg),
+        ("reltol", reltol),
+    ):
         check_positive(name, value, what="a step-response setting")
     check_finite("step_deg", step_deg, what="the heading step in deg")
     check_finite("drift_deg_per_min", drift_deg_per_min, what="the IMU drift in deg/min")
     if t_step >= t_max:
-        raise ParameterError("t_step", f"t_step must be < t_max = {t_max} (got {t_step!r})",
-                             t_step)
+        raise ParameterError("t_step", f"t_step must be < t_max = {t_max} (got {t_step!r})", t_step)
     from workbench.periodic.sleigh_orbit import forward_swimming_cycle
 
     stroke = forward_swimming_cycle(prm).shooting.period
@@ -297,5 +380,6 @@ def simulate_motor_step(prm: SleighParams, motor: DCMotorParams, step_deg: float
     else:
         settle = 0.0
     final = float(mean[valid][-1] - step) if np.any(valid) else math.nan
-    return StepResponseResult(t, g, np.concatenate([[g[0]], gh]), mean, float(settle), final,
-                              float(np.mean(sat)))
+    return StepResponseResult(
+        t, g, np.concatenate([[g[0]], gh]), mean, float(settle), final, float(np.mean(sat))
+    )

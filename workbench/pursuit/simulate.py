@@ -16,6 +16,7 @@ so there is no algebraic loop).  ``mu_feedforward="none"`` gives ``mu = 0``.
 One CasADi Function per (tactic, prey behaviour, feed-forward), integrated by
 CVODES on an output grid.
 """
+
 from __future__ import annotations
 
 import functools
@@ -26,8 +27,8 @@ import casadi as ca
 import numpy as np
 
 from workbench.models.sleigh import CLOSED_LOOP_PARAMS, SleighParams, closed_loop_function
-from workbench.params import ParameterError, check_int, check_positive
 from workbench.numeric.flow_map import FlowMap, IntegratorOptions
+from workbench.params import ParameterError, check_int, check_positive
 from workbench.pursuit.geometry import wrap_angle
 from workbench.pursuit.tactics import Intercept, ParallelNavigation, Prey, Tactic
 from workbench.results import Result, data_field
@@ -80,17 +81,26 @@ class PursuitOptions:
 
     def __post_init__(self) -> None:
         if self.mu_feedforward not in MU_FEEDFORWARD:
-            raise ParameterError("mu_feedforward", f"mu_feedforward must be one of "
-                                 f"{list(MU_FEEDFORWARD)} (got {self.mu_feedforward!r})",
-                                 self.mu_feedforward)
+            raise ParameterError(
+                "mu_feedforward",
+                f"mu_feedforward must be one of "
+                f"{list(MU_FEEDFORWARD)} (got {self.mu_feedforward!r})",
+                self.mu_feedforward,
+            )
         for name in ("r_capture", "t_max", "dt", "reltol", "evade_width"):
             check_positive(name, getattr(self, name), what="a pursuit-simulation setting")
-        check_int("n_steps", self.n_steps, minimum=1, maximum=10_000_000,
-                  what="t_max / dt, the output grid size")
+        check_int(
+            "n_steps",
+            self.n_steps,
+            minimum=1,
+            maximum=10_000_000,
+            what="t_max / dt, the output grid size",
+        )
         check_int("chunk_steps", self.chunk_steps, minimum=1, what="grid steps per chunk")
         if not 0.0 < self.arg_max < 1.0:
-            raise ParameterError("arg_max", f"arg_max must be in (0, 1) (got {self.arg_max!r})",
-                                 self.arg_max)
+            raise ParameterError(
+                "arg_max", f"arg_max must be in (0, 1) (got {self.arg_max!r})", self.arg_max
+            )
 
     @property
     def n_steps(self) -> int:
@@ -119,12 +129,15 @@ class PursuitResult(Result):
 
     @property
     def range(self) -> np.ndarray:
-        return np.hypot(self.states[:, 5] - self.states[:, 0], self.states[:, 6] - self.states[:, 1])
+        return np.hypot(
+            self.states[:, 5] - self.states[:, 0], self.states[:, 6] - self.states[:, 1]
+        )
 
 
 @functools.lru_cache(maxsize=None)
-def _closed_loop(tactic_kind: str, behaviour: str, mu_feedforward: str = "theta_ddot"
-                 ) -> ca.Function:
+def _closed_loop(
+    tactic_kind: str, behaviour: str, mu_feedforward: str = "theta_ddot"
+) -> ca.Function:
     z = ca.SX.sym("z", 9)
     p = ca.SX.sym("p", len(CLOSED_LOOP_PARAMS) + len(_EXTRA))
     q = {n: p[i] for i, n in enumerate(CLOSED_LOOP_PARAMS + _EXTRA)}
@@ -136,7 +149,7 @@ def _closed_loop(tactic_kind: str, behaviour: str, mu_feedforward: str = "theta_
         arg = q["m"] * q["l"] / (b * q["K1"]) * q["v2"] * ca.sin(delta2)
         # |arg| > 1: no intercept course; steer at the limit (asin' stays finite)
         delta_star = ca.asin(ca.fmin(ca.fmax(arg, -q["arg_max"]), q["arg_max"]))
-    else:   # pure pursuit (delta_c = 0), deviated pure pursuit, intercept: constant
+    else:  # pure pursuit (delta_c = 0), deviated pure pursuit, intercept: constant
         delta_star = q["delta_c"]
     gamma_d = theta + delta_star
     if behaviour == "straight":
@@ -150,11 +163,20 @@ def _closed_loop(tactic_kind: str, behaviour: str, mu_feedforward: str = "theta_
         turn = q["omega2"] * ca.tanh(err / q["evade_width"])
     else:
         raise ValueError(f"unknown behaviour {behaviour!r}")
-    sleigh_p = p[:len(CLOSED_LOOP_PARAMS)]
+    sleigh_p = p[: len(CLOSED_LOOP_PARAMS)]
     x3 = ca.vertcat(v, gamma, omega)
     xdot0 = closed_loop_function()(x=x3, p=sleigh_p, gamma_d=gamma_d, mu=0)["xdot"]
-    zdot0 = ca.vertcat(v * ca.cos(gamma), v * ca.sin(gamma), xdot0[0], xdot0[1], xdot0[2],
-                       q["v2"] * ca.cos(gamma2), q["v2"] * ca.sin(gamma2), turn, 1)
+    zdot0 = ca.vertcat(
+        v * ca.cos(gamma),
+        v * ca.sin(gamma),
+        xdot0[0],
+        xdot0[1],
+        xdot0[2],
+        q["v2"] * ca.cos(gamma2),
+        q["v2"] * ca.sin(gamma2),
+        turn,
+        1,
+    )
     if mu_feedforward == "theta_ddot":
         # theta' from the relative velocity; theta'' = grad(theta') . z', where theta'
         # does not depend on omega (the tail point moves along the heading), so the
@@ -170,21 +192,32 @@ def _closed_loop(tactic_kind: str, behaviour: str, mu_feedforward: str = "theta_
         raise ValueError(f"unknown mu_feedforward {mu_feedforward!r}")
     xdot = closed_loop_function()(x=x3, p=sleigh_p, gamma_d=gamma_d, mu=mu)["xdot"]
     zdot = ca.vertcat(zdot0[:4], xdot[2], zdot0[5:])
-    return ca.Function(f"pursuit_{tactic_kind}_{behaviour}_{mu_feedforward}", [z, p], [zdot], ["x", "p"], ["xdot"])
+    return ca.Function(
+        f"pursuit_{tactic_kind}_{behaviour}_{mu_feedforward}", [z, p], [zdot], ["x", "p"], ["xdot"]
+    )
 
 
 @functools.lru_cache(maxsize=None)
-def pursuit_flow(tactic_kind: str, behaviour: str, reltol: float = 1e-8,
-                 mu_feedforward: str = "theta_ddot") -> FlowMap:
+def pursuit_flow(
+    tactic_kind: str, behaviour: str, reltol: float = 1e-8, mu_feedforward: str = "theta_ddot"
+) -> FlowMap:
     """Flow map of the pursuit closed loop (built once per tactic, behaviour, tolerance,
     feed-forward)."""
-    return FlowMap(_closed_loop(tactic_kind, behaviour, mu_feedforward),
-                   IntegratorOptions(reltol=reltol, abstol=reltol * 1e-2))
+    return FlowMap(
+        _closed_loop(tactic_kind, behaviour, mu_feedforward),
+        IntegratorOptions(reltol=reltol, abstol=reltol * 1e-2),
+    )
 
 
-def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
-                     theta0: float = 0.0, options: PursuitOptions | None = None,
-                     predator_state: tuple[float, float, float] | None = None) -> PursuitResult:
+def simulate_pursuit(
+    prm: SleighParams,
+    tactic: Tactic,
+    prey: Prey,
+    r0: float,
+    theta0: float = 0.0,
+    options: PursuitOptions | None = None,
+    predator_state: tuple[float, float, float] | None = None,
+) -> PursuitResult:
     """Simulate one pursuit until capture or the horizon.
 
     Parameters
@@ -211,8 +244,7 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
     options = options or PursuitOptions()
     check_positive("r0", r0, what="the initial range in m")
     if r0 <= options.r_capture:
-        raise ParameterError("r0", f"r0 must be > r_capture = {options.r_capture} (got {r0!r})",
-                             r0)
+        raise ParameterError("r0", f"r0 must be > r_capture = {options.r_capture} (got {r0!r})", r0)
     ml_bk1 = prm.m * prm.l / (prm.b * prm.K1)
     delta2_0 = prey.heading - theta0
     if isinstance(tactic, Intercept):
@@ -225,11 +257,23 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
         delta_c = float(getattr(tactic, "delta_star", 0.0))
         infeasible0 = False
     v0, g0, w0 = predator_state or (prm.mean_speed_theory(), theta0 + delta_c, 0.0)
-    z0 = np.array([0.0, 0.0, v0, g0, w0, r0 * math.cos(theta0), r0 * math.sin(theta0),
-                   prey.heading, 0.0])
-    p = np.concatenate([prm.closed_loop_vector(),
-                        [delta_c, prey.v2, prey.omega2, prey.weave_period, options.evade_width,
-                         options.arg_max, options.r_capture]])
+    z0 = np.array(
+        [0.0, 0.0, v0, g0, w0, r0 * math.cos(theta0), r0 * math.sin(theta0), prey.heading, 0.0]
+    )
+    p = np.concatenate(
+        [
+            prm.closed_loop_vector(),
+            [
+                delta_c,
+                prey.v2,
+                prey.omega2,
+                prey.weave_period,
+                options.evade_width,
+                options.arg_max,
+                options.r_capture,
+            ],
+        ]
+    )
     flow = pursuit_flow(tactic.kind, prey.behaviour, options.reltol, options.mu_feedforward)
     # integrate in chunks and stop at capture: past it the line of sight is
     # meaningless (and singular when the agents' paths cross)
@@ -262,7 +306,7 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
         captured = True
     else:
         t_cap, cut, captured = math.inf, len(t), False
-        if status == "captured":     # the capture fell in the last chunk's excess
+        if status == "captured":  # the capture fell in the last chunk's excess
             status, message = "horizon", f"no capture within t_max = {options.t_max:g} s"
     traj, t, rng = traj[:cut], t[:cut], rng[:cut]
     theta = np.arctan2(traj[:, 6] - traj[:, 1], traj[:, 5] - traj[:, 0])
@@ -274,6 +318,18 @@ def simulate_pursuit(prm: SleighParams, tactic: Tactic, prey: Prey, r0: float,
     else:
         dstar = np.full_like(t, delta_c)
         infeasible = 1.0 if infeasible0 else 0.0
-    return PursuitResult(captured, t_cap, float(rng.min()), t, traj, delta1, dstar,
-                         infeasible, tactic.kind, prey, success=status != "integrator",
-                         status=status, message=message)
+    return PursuitResult(
+        captured,
+        t_cap,
+        float(rng.min()),
+        t,
+        traj,
+        delta1,
+        dstar,
+        infeasible,
+        tactic.kind,
+        prey,
+        success=status != "integrator",
+        status=status,
+        message=message,
+    )

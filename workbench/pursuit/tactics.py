@@ -15,6 +15,7 @@ across the line of sight exceeds the pursuer's mean speed: no intercept
 course exists.  The simulation then steers at ``+-pi/2`` (the limit) and the
 result reports the fraction of time this happened; nothing is hidden.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,11 +25,23 @@ from typing import ClassVar
 import casadi as ca
 
 from workbench.models.sleigh import SleighParams
-from workbench.params import (ParameterError, check_choice, check_finite, check_nonnegative,
-                              check_positive)
+from workbench.params import (
+    ParameterError,
+    check_choice,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+)
 
-__all__ = ["PurePursuit", "DeviatedPurePursuit", "Intercept", "ParallelNavigation",
-           "Tactic", "Prey", "TACTICS"]
+__all__ = [
+    "PurePursuit",
+    "DeviatedPurePursuit",
+    "Intercept",
+    "ParallelNavigation",
+    "Tactic",
+    "Prey",
+    "TACTICS",
+]
 
 
 @dataclass(frozen=True)
@@ -52,9 +65,12 @@ class DeviatedPurePursuit:
     def __post_init__(self) -> None:
         check_finite("delta_star", self.delta_star, what="the constant pursuit angle in rad")
         if abs(self.delta_star) >= math.pi / 2:
-            raise ParameterError("delta_star", f"delta_star must satisfy |delta_star| < pi/2 "
-                                 f"(got {self.delta_star!r}); beyond it the pursuer recedes",
-                                 self.delta_star)
+            raise ParameterError(
+                "delta_star",
+                f"delta_star must satisfy |delta_star| < pi/2 "
+                f"(got {self.delta_star!r}); beyond it the pursuer recedes",
+                self.delta_star,
+            )
 
     def delta_star_bound(self, prm: SleighParams, v2_max: float) -> float:
         return abs(self.delta_star)
@@ -86,8 +102,9 @@ class ParallelNavigation:
 
 
 Tactic = PurePursuit | DeviatedPurePursuit | Intercept | ParallelNavigation
-TACTICS = {cls.kind: cls for cls in (PurePursuit, DeviatedPurePursuit, Intercept,
-                                     ParallelNavigation)}
+TACTICS = {
+    cls.kind: cls for cls in (PurePursuit, DeviatedPurePursuit, Intercept, ParallelNavigation)
+}
 
 
 def intercept_argument(prm_ml_over_bK1, v2, delta2, *, sin=ca.sin):

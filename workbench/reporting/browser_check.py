@@ -300,8 +300,10 @@ def main(argv: list[str] | None = None) -> int:
         problems = offline_problems(target)
         for p in problems:
             print(p)
-        print("browser check: no Chromium, rendering skipped (apt-get install chromium); "
-              + ("no page needs the network" if not problems else f"{len(problems)} problem(s)"))
+        print(
+            "browser check: no Chromium, rendering skipped (apt-get install chromium); "
+            + ("no page needs the network" if not problems else f"{len(problems)} problem(s)")
+        )
         return 1 if problems else 0
     try:
         if args.docs:

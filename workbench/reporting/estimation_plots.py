@@ -22,8 +22,13 @@ def marginals_over_time(display: dict, *, path: int, ax=None):
     fig, axes = new_axes(ax, nrows=3, ncols=1, figsize=(7.0, 7.5), sharex=True)
     d = display
     if not d or "marginals" not in d:
-        axes[0].text(0.5, 0.5, "no grid marginals for this estimator", ha="center",
-                     transform=axes[0].transAxes)
+        axes[0].text(
+            0.5,
+            0.5,
+            "no grid marginals for this estimator",
+            ha="center",
+            transform=axes[0].transAxes,
+        )
         return fig
     for i, a in enumerate(axes):
         a.pcolormesh(d["t"], d["nodes"][i], d["marginals"][i].T, shading="nearest", cmap="viridis")
@@ -36,14 +41,18 @@ def marginals_over_time(display: dict, *, path: int, ax=None):
     return fig
 
 
-def tracking_errors(est_run, true_run, idle_run, *, path: int, display: dict | None = None,
-                    ax=None):
+def tracking_errors(
+    est_run, true_run, idle_run, *, path: int, display: dict | None = None, ax=None
+):
     """Fig. 5.9: (a) tracking error y_v - y_ref with estimate, true-state and idle feedback;
     (b) the MAP estimate's errors in x_v (= a phi / 2 pi) and y_v (``display``)."""
     fig, axes = new_axes(ax, nrows=2, ncols=1, figsize=(7.0, 5.6), sharex=True)
     a = axes[0]
-    for run, label in ((est_run, "estimate feedback"), (true_run, "true-state feedback"),
-                       (idle_run, "idle foil")):
+    for run, label in (
+        (est_run, "estimate feedback"),
+        (true_run, "true-state feedback"),
+        (idle_run, "idle foil"),
+    ):
         a.plot(run.t, run.tracking_error(), label=label, lw=1.0)
     a.set_ylabel(r"$y_v - y_{v,\mathrm{ref}}$ (m)")
     a.set_title(f"Tracking and estimation errors, path {path}")
@@ -61,9 +70,16 @@ def tracking_errors(est_run, true_run, idle_run, *, path: int, display: dict | N
     return fig
 
 
-def benchmark_bars(table: dict, metric: str, *, ax=None, log: bool = False,
-                   reference: float | None = None, reference_label: str = "",
-                   ylabel: str | None = None):
+def benchmark_bars(
+    table: dict,
+    metric: str,
+    *,
+    ax=None,
+    log: bool = False,
+    reference: float | None = None,
+    reference_label: str = "",
+    ylabel: str | None = None,
+):
     """Bar chart of one metric across estimators (``table[name][metric]``), values on the bars.
 
     Parameters
@@ -129,8 +145,7 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
         estimator benchmark's ``estimators``).
     ax : pair of Axes, optional
     """
-    fig, axes = new_axes(ax, ncols=2, figsize=(11.0, 5.4),
-                         gridspec_kw={"width_ratios": [1.6, 1.0]})
+    fig, axes = new_axes(ax, ncols=2, figsize=(11.0, 5.4), gridspec_kw={"width_ratios": [1.6, 1.0]})
     a, b = axes[0], axes[1]
     names = list(table)
     loops = sorted({n.rsplit("/", 1)[-1] for n in names})
@@ -142,12 +157,27 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
         cost = np.array([float(table[n]["ms_per_step"]) for n in sel])
         err = np.array([float(table[n]["rmse_phi"]) for n in sel])
         for n, c, r in zip(sel, cost, err):
-            a.scatter(c, r, marker=markers.get(loop, "^"), s=46, color=colors[n.rsplit("/", 1)[0]],
-                      edgecolor="k", linewidth=0.5, zorder=3)
+            a.scatter(
+                c,
+                r,
+                marker=markers.get(loop, "^"),
+                s=46,
+                color=colors[n.rsplit("/", 1)[0]],
+                edgecolor="k",
+                linewidth=0.5,
+                zorder=3,
+            )
         front = _pareto(cost, err)
         if front.size:
-            a.plot(cost[front], err[front], "--" if loop == "open-loop" else "-", color="0.4",
-                   drawstyle="steps-post", zorder=2, label=f"Pareto front, {loop}")
+            a.plot(
+                cost[front],
+                err[front],
+                "--" if loop == "open-loop" else "-",
+                color="0.4",
+                drawstyle="steps-post",
+                zorder=2,
+                label=f"Pareto front, {loop}",
+            )
         a.scatter([], [], marker=markers.get(loop, "^"), color="w", edgecolor="k", label=loop)
     a.set_xscale("log")
     a.set_yscale("log")
@@ -159,10 +189,27 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
     # Colour names the estimator (one legend below both panels, no labels to collide on
     # the points); marker and line style name the loop.
     fig.legend(
-        handles=[Line2D([], [], ls="", marker="o", markersize=7, color=colors[bn],
-                        markeredgecolor="k", markeredgewidth=0.5, label=bn) for bn in base_names],
-        fontsize=8, loc="lower center", ncol=min(6, len(base_names)), frameon=False,
-        title="estimator (colour of its points)", title_fontsize=8)
+        handles=[
+            Line2D(
+                [],
+                [],
+                ls="",
+                marker="o",
+                markersize=7,
+                color=colors[bn],
+                markeredgecolor="k",
+                markeredgewidth=0.5,
+                label=bn,
+            )
+            for bn in base_names
+        ],
+        fontsize=8,
+        loc="lower center",
+        ncol=min(6, len(base_names)),
+        frameon=False,
+        title="estimator (colour of its points)",
+        title_fontsize=8,
+    )
     a.legend(fontsize=8, loc="best")
     a.grid(True, which="both", alpha=0.25)
     y = np.arange(len(names))
@@ -179,31 +226,50 @@ def benchmark_accuracy_cost(table: dict, *, ax=None):
     return fig
 
 
-_BENCH_COLS = ("rmse_phi", "rmse_y_v", "rmse_gamma", "coverage95", "nees_mean", "wrong_mode_rate",
-               "failure_rate", "converge_time_median", "ms_per_step")
+_BENCH_COLS = (
+    "rmse_phi",
+    "rmse_y_v",
+    "rmse_gamma",
+    "coverage95",
+    "nees_mean",
+    "wrong_mode_rate",
+    "failure_rate",
+    "converge_time_median",
+    "ms_per_step",
+)
 
 
 def benchmark_tables_markdown(estimators: dict, faults: list[dict]) -> str:
     """The estimator table and the fault table as Markdown (formatting only)."""
-    lines = ["| estimator | " + " | ".join(_BENCH_COLS) + " |", "|---" * (len(_BENCH_COLS) + 1) + "|"]
+    lines = [
+        "| estimator | " + " | ".join(_BENCH_COLS) + " |",
+        "|---" * (len(_BENCH_COLS) + 1) + "|",
+    ]
     for name, m in estimators.items():
         lines.append(f"| {name} | " + " | ".join(f"{m[c]:.4g}" for c in _BENCH_COLS) + " |")
-    lines += ["", "| fault | estimator | completed | injected | flagged: non-finite updates / gated channels "
-              "/ gated updates | gated per channel | suspect sensors | RMSE (phi, y_v, gamma) | clean RMSE | "
-              "recovered | warning |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "| fault | estimator | completed | injected | flagged: non-finite updates / gated channels "
+        "/ gated updates | gated per channel | suspect sensors | RMSE (phi, y_v, gamma) | clean RMSE | "
+        "recovered | warning |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for f in faults:
         rm = ", ".join(f"{x:.3g}" for x in f["rmse"])
         rc = ", ".join(f"{x:.3g}" for x in f["rmse_clean"]) if f.get("rmse_clean") else "—"
         inj = ", ".join(f"{k} {v}" for k, v in f["injected"].items() if v) or "—"
-        lines.append(f"| {f['fault']} | {f['estimator']} | {f['completed']} | {inj} | "
-                     f"{f['flagged_nonfinite_updates']} / {f['flagged_channels_gated']} / "
-                     f"{f['flagged_updates_gated']} | {f.get('gated_per_channel', '—')} | "
-                     f"{f.get('suspect_sensors') or '—'} | {rm} | {rc} | {f['recovered']} | {f['warning']} |")
+        lines.append(
+            f"| {f['fault']} | {f['estimator']} | {f['completed']} | {inj} | "
+            f"{f['flagged_nonfinite_updates']} / {f['flagged_channels_gated']} / "
+            f"{f['flagged_updates_gated']} | {f.get('gated_per_channel', '—')} | "
+            f"{f.get('suspect_sensors') or '—'} | {rm} | {rc} | {f['recovered']} | {f['warning']} |"
+        )
     return "\n".join(lines)
 
 
-def write_benchmark_report(values: dict, figures: dict, out_dir, *, title: str = "Estimator benchmark"):
+def write_benchmark_report(
+    values: dict, figures: dict, out_dir, *, title: str = "Estimator benchmark"
+):
     """Write ``estimator-benchmark.md`` and ``.html`` (tables and PNG figures) into ``out_dir``.
 
     Returns the two paths.
@@ -221,21 +287,32 @@ def write_benchmark_report(values: dict, figures: dict, out_dir, *, title: str =
     pngs = {name: png_bytes(fig) for name, fig in figures.items()}
     for name, data in pngs.items():
         atomic_write_bytes(out / f"estimator-benchmark__{name}.png", data)
-    intro = (f"{values['n_seeds']} seeds x {values['n_steps']} steps per estimator and loop; RMSE over the "
-             "second half; coverage of the 95% credible intervals; NEES (3 for a consistent filter).")
+    intro = (
+        f"{values['n_seeds']} seeds x {values['n_steps']} steps per estimator and loop; RMSE over the "
+        "second half; coverage of the 95% credible intervals; NEES (3 for a consistent filter)."
+    )
     md = [f"# {title}", "", intro, "", md_table, ""]
     md += [f"![{n}](estimator-benchmark__{n}.png)" for n in pngs]
     md_path = out / "estimator-benchmark.md"
     atomic_write_text(md_path, "\n".join(md) + "\n")
-    rows = "".join("<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in line.strip("|").split("|"))
-                   + "</tr>" for line in md_table.splitlines() if line.startswith("|") and "---" not in line)
-    imgs = "".join(f"<figure><img src='data:image/png;base64,{base64.b64encode(d).decode()}' "
-                   f"alt='{html.escape(n)}'><figcaption>{html.escape(n)}</figcaption></figure>"
-                   for n, d in pngs.items())
-    page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            "<style>table{border-collapse:collapse;font-size:0.85em}td{border:1px solid #ccc;padding:2px 6px}"
-            "img{max-width:100%}</style></head><body>"
-            f"<h1>{html.escape(title)}</h1><p>{html.escape(intro)}</p><table>{rows}</table>{imgs}</body></html>")
+    rows = "".join(
+        "<tr>"
+        + "".join(f"<td>{html.escape(c.strip())}</td>" for c in line.strip("|").split("|"))
+        + "</tr>"
+        for line in md_table.splitlines()
+        if line.startswith("|") and "---" not in line
+    )
+    imgs = "".join(
+        f"<figure><img src='data:image/png;base64,{base64.b64encode(d).decode()}' "
+        f"alt='{html.escape(n)}'><figcaption>{html.escape(n)}</figcaption></figure>"
+        for n, d in pngs.items()
+    )
+    page = (
+        f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        "<style>table{border-collapse:collapse;font-size:0.85em}td{border:1px solid #ccc;padding:2px 6px}"
+        "img{max-width:100%}</style></head><body>"
+        f"<h1>{html.escape(title)}</h1><p>{html.escape(intro)}</p><table>{rows}</table>{imgs}</body></html>"
+    )
     html_path = out / "estimator-benchmark.html"
     atomic_write_text(html_path, page)
     return md_path, html_path

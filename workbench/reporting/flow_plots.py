@@ -35,12 +35,22 @@ def flow_planes(d: dict, ax=None):
     q = d["dynamic_pressure"]
     x, y = d["x"], d["y"]
     for axi, psi, p, body, vort, title in (
-            (axes[0], d["psi_circle"], d["p_circle"], d["circle"], d["vortices_circle"],
-             r"(a) $\zeta$-plane"),
-            (axes[1], d["psi_foil"], d["p_foil"], d["foil"], d["vortices_foil"], r"(b) $z$-plane")):
-        cs = axi.contourf(x, y, np.clip(p, -2 * q, q), levels=_pressure_levels(q),
-                          cmap="RdBu_r", extend="both")
-        axi.contour(x, y, psi, levels=_stream_levels(psi), colors="w", linewidths=0.6, linestyles="solid")
+        (
+            axes[0],
+            d["psi_circle"],
+            d["p_circle"],
+            d["circle"],
+            d["vortices_circle"],
+            r"(a) $\zeta$-plane",
+        ),
+        (axes[1], d["psi_foil"], d["p_foil"], d["foil"], d["vortices_foil"], r"(b) $z$-plane"),
+    ):
+        cs = axi.contourf(
+            x, y, np.clip(p, -2 * q, q), levels=_pressure_levels(q), cmap="RdBu_r", extend="both"
+        )
+        axi.contour(
+            x, y, psi, levels=_stream_levels(psi), colors="w", linewidths=0.6, linestyles="solid"
+        )
         axi.fill(body.real, body.imag, color="0.3")
         _vortex_marks(axi, vort, d["vortex_sign"])
         if axi is axes[1]:
@@ -52,8 +62,10 @@ def flow_planes(d: dict, ax=None):
         axi.set_xlabel("x (m)")
     axes[0].set_ylabel("y (m)")
     phi, y_v, gamma, alpha = d["state"]
-    fig.suptitle(rf"$\phi$={phi:.2f} rad, $y_v$={y_v:.3f} m, $\gamma$={gamma:.4f} m$^2$/s, "
-                 rf"$\alpha$={alpha:.2f} rad (foil frame)")
+    fig.suptitle(
+        rf"$\phi$={phi:.2f} rad, $y_v$={y_v:.3f} m, $\gamma$={gamma:.4f} m$^2$/s, "
+        rf"$\alpha$={alpha:.2f} rad (foil frame)"
+    )
     fig.colorbar(cs, ax=axes, label=r"$p - p_\infty$ (Pa)", shrink=0.85)
     return fig
 
@@ -61,15 +73,29 @@ def flow_planes(d: dict, ax=None):
 def street(d: dict, ax=None):
     """Fig. 1.2 style: (a) Kármán and (b) reverse Kármán street, frame moving with the vortices."""
     fig, axes = new_axes(ax, ncols=2, figsize=(11.0, 4.0), constrained_layout=True)
-    for axi, key, title in ((axes[0], "karman", "(a) Kármán street"),
-                            (axes[1], "reverse", "(b) reverse Kármán street")):
+    for axi, key, title in (
+        (axes[0], "karman", "(a) Kármán street"),
+        (axes[1], "reverse", "(b) reverse Kármán street"),
+    ):
         e = d[key]
         p = e["p"]
         lim = np.nanpercentile(np.abs(p), 95)
-        axi.contourf(d["x"], d["y"], np.clip(p, -lim, lim), levels=np.linspace(-lim, 0, 21),
-                     cmap="Blues_r", extend="min")
-        axi.contour(d["x"], d["y"], e["psi"], levels=_stream_levels(e["psi"], 31), colors="w",
-                    linewidths=0.6)
+        axi.contourf(
+            d["x"],
+            d["y"],
+            np.clip(p, -lim, lim),
+            levels=np.linspace(-lim, 0, 21),
+            cmap="Blues_r",
+            extend="min",
+        )
+        axi.contour(
+            d["x"],
+            d["y"],
+            e["psi"],
+            levels=_stream_levels(e["psi"], 31),
+            colors="w",
+            linewidths=0.6,
+        )
         sign = d["vortex_sign"] * np.sign(e["gamma"])
         _vortex_marks(axi, d["vortices"], sign)
         axi.set_xlim(d["x"][0], d["x"][-1])
@@ -86,14 +112,21 @@ def pressure_traces(traces: dict, ax=None):
 
     Dotted: with the foil's heave in the oncoming flow (``y_v_dot`` of the path).
     """
-    fig, axes = new_axes(ax, ncols=len(traces), figsize=(11.0, 3.8), sharey=False,
-                         constrained_layout=True)
+    fig, axes = new_axes(
+        ax, ncols=len(traces), figsize=(11.0, 3.8), sharey=False, constrained_layout=True
+    )
     for axi, (name, tr) in zip(np.atleast_1d(axes), traces.items()):
         for k in range(tr["dp"].shape[-1]):
-            line, = axi.plot(tr["phi"], tr["dp"][:, k], label=rf"$\Delta p_{k + 1}$")
+            (line,) = axi.plot(tr["phi"], tr["dp"][:, k], label=rf"$\Delta p_{k + 1}$")
             if "dp_heave" in tr:
-                axi.plot(tr["phi"], tr["dp_heave"][:, k], color=line.get_color(), ls=":", lw=0.9,
-                         label=rf"$\Delta p_{k + 1}$ with heave" if k == 0 else None)
+                axi.plot(
+                    tr["phi"],
+                    tr["dp_heave"][:, k],
+                    color=line.get_color(),
+                    ls=":",
+                    lw=0.9,
+                    label=rf"$\Delta p_{k + 1}$ with heave" if k == 0 else None,
+                )
         axi.set_title(name)
         axi.set_xlabel(r"$\phi$ (rad)")
     np.atleast_1d(axes)[0].set_ylabel("pressure difference (Pa)")
@@ -106,15 +139,20 @@ def closed_loop(loops: dict, ax=None):
 
     ``loops[reference][damping_label]`` are :class:`~workbench.models.foil.ClosedLoopResult`.
     """
-    fig, axes = new_axes(ax, nrows=2, ncols=len(loops), figsize=(11.0, 5.5), sharex=True,
-                         constrained_layout=True)
+    fig, axes = new_axes(
+        ax, nrows=2, ncols=len(loops), figsize=(11.0, 5.5), sharex=True, constrained_layout=True
+    )
     axes = np.asarray(axes).reshape(2, -1)
     for j, runs in enumerate(loops.values()):
         first = next(iter(runs.values()))
         axes[0, j].plot(first.t, first.y_ref, "k--", label=r"$y_{v,ref}$")
         for label, res in runs.items():
-            line, = axes[0, j].plot(res.t, res.y_v, label=rf"$y_v$, b = {res.params.b:g} kg/s ({label})")
-            axes[1, j].plot(res.t, res.alpha, color=line.get_color(), label=f"applied, b = {res.params.b:g}")
+            (line,) = axes[0, j].plot(
+                res.t, res.y_v, label=rf"$y_v$, b = {res.params.b:g} kg/s ({label})"
+            )
+            axes[1, j].plot(
+                res.t, res.alpha, color=line.get_color(), label=f"applied, b = {res.params.b:g}"
+            )
             axes[1, j].plot(res.t, res.alpha_command, color=line.get_color(), alpha=0.35, lw=0.8)
         axes[1, j].axhline(first.params.alpha_max, color="0.5", lw=0.6, ls=":")
         axes[1, j].axhline(-first.params.alpha_max, color="0.5", lw=0.6, ls=":")

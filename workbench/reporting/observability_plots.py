@@ -40,9 +40,12 @@ def long_term_map(A0, phi0, nu, *, minima=(), chosen=None, scaling_note="", ax=N
         The experiment's path, Eq. 5.29 (black circle).
     """
     fig, ax = new_axes(ax)
-    mesh = ax.pcolormesh(np.asarray(phi0), 100 * np.asarray(A0), _log_nu(nu), shading="auto",
-                         cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=r"$\log_{10}\nu$" + (f" ({scaling_note})" if scaling_note else ""))
+    mesh = ax.pcolormesh(
+        np.asarray(phi0), 100 * np.asarray(A0), _log_nu(nu), shading="auto", cmap="viridis"
+    )
+    fig.colorbar(
+        mesh, ax=ax, label=r"$\log_{10}\nu$" + (f" ({scaling_note})" if scaling_note else "")
+    )
     for a, p in minima:
         ax.plot(p, 100 * a, "o", mfc="none", mec="white", ms=10, mew=2)
     if chosen is not None:
@@ -68,9 +71,12 @@ def short_term_map(phi, y_v, nu, *, walls=None, paths=None, scaling_note="", ax=
         Reference paths to overlay, e.g. Eqs. 5.29 and 5.30.
     """
     fig, ax = new_axes(ax)
-    mesh = ax.pcolormesh(np.asarray(phi), 100 * np.asarray(y_v), _log_nu(nu).T, shading="auto",
-                         cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=r"$\log_{10}\nu$" + (f" ({scaling_note})" if scaling_note else ""))
+    mesh = ax.pcolormesh(
+        np.asarray(phi), 100 * np.asarray(y_v), _log_nu(nu).T, shading="auto", cmap="viridis"
+    )
+    fig.colorbar(
+        mesh, ax=ax, label=r"$\log_{10}\nu$" + (f" ({scaling_note})" if scaling_note else "")
+    )
     if walls is not None:
         for w in walls:
             ax.axhline(100 * w, color="black", ls="--", lw=1.2)
@@ -105,8 +111,9 @@ def path_comparison(phi, paths, *, walls=None, ax=None):
     return fig
 
 
-def sensor_layout(surface, candidates, chosen, *, reference=None, dissertation=None,
-                  weights=None, ax=None):
+def sensor_layout(
+    surface, candidates, chosen, *, reference=None, dissertation=None, weights=None, ax=None
+):
     """Foil contour, candidate ports (coloured by relaxed weight), chosen set.
 
     Parameters
@@ -128,19 +135,38 @@ def sensor_layout(surface, candidates, chosen, *, reference=None, dissertation=N
     s = np.asarray(surface)
     ax.plot(100 * s.real, 100 * s.imag, "k-", lw=1)
     c = np.asarray(candidates)
-    sc = ax.scatter(100 * c.real, 100 * c.imag, c=weights if weights is not None else "0.6",
-                    cmap="magma_r", vmin=0, vmax=1, s=30, zorder=3, label="candidates")
+    sc = ax.scatter(
+        100 * c.real,
+        100 * c.imag,
+        c=weights if weights is not None else "0.6",
+        cmap="magma_r",
+        vmin=0,
+        vmax=1,
+        s=30,
+        zorder=3,
+        label="candidates",
+    )
     if weights is not None:
         fig.colorbar(sc, ax=ax, label="SDP weight")
     ch = c[list(chosen)]
-    ax.plot(100 * ch.real, 100 * ch.imag, "o", mfc="none", mec="tab:red", ms=11, mew=2,
-            label="chosen")
+    ax.plot(
+        100 * ch.real, 100 * ch.imag, "o", mfc="none", mec="tab:red", ms=11, mew=2, label="chosen"
+    )
     if dissertation is not None:
         d = np.asarray(dissertation)
-        ax.plot(100 * d.real, 100 * d.imag, "s", mfc="none", mec="tab:blue", ms=9,
-                label="dissertation layout")
+        ax.plot(
+            100 * d.real,
+            100 * d.imag,
+            "s",
+            mfc="none",
+            mec="tab:blue",
+            ms=9,
+            label="dissertation layout",
+        )
     if reference is not None:
-        ax.plot(100 * np.real(reference), 100 * np.imag(reference), "k*", ms=12, label="reference port")
+        ax.plot(
+            100 * np.real(reference), 100 * np.imag(reference), "k*", ms=12, label="reference port"
+        )
     ax.set_aspect("equal")
     ax.set_xlabel("x [cm]")
     ax.set_ylabel("y [cm]")

@@ -10,12 +10,25 @@ import numpy as np
 
 from workbench.reporting.figures import new_axes
 
-__all__ = ["mc_convergence", "zebrafish_perturbation", "survival", "hybrid_trajectory",
-           "bluefish_perturbation", "pursuit_angle_sweep"]
+__all__ = [
+    "mc_convergence",
+    "zebrafish_perturbation",
+    "survival",
+    "hybrid_trajectory",
+    "bluefish_perturbation",
+    "pursuit_angle_sweep",
+]
 
-_LABELS = {"s": "strike distance s", "l": "sensing range l", "eta": r"escape duration $\eta$",
-           "v_t": r"escape speed $v_t$", "chi": r"$\chi$", "theta": r"escape angle $\theta$",
-           "v_p": r"predator speed $v_p$", "delta": r"pursuit angle $\delta$"}
+_LABELS = {
+    "s": "strike distance s",
+    "l": "sensing range l",
+    "eta": r"escape duration $\eta$",
+    "v_t": r"escape speed $v_t$",
+    "chi": r"$\chi$",
+    "theta": r"escape angle $\theta$",
+    "v_p": r"predator speed $v_p$",
+    "delta": r"pursuit angle $\delta$",
+}
 
 
 def mc_convergence(n, p, se, p_analytic, ax=None):
@@ -46,8 +59,14 @@ def survival(sim, sim_carry, eq312, ax=None):
     fig, ax = new_axes(ax)
     ax.plot(sim.n, eq312, "k--", label="Eq. (3.12)")
     ax.errorbar(sim.n, sim.survival, yerr=2 * sim.stderr, fmt="o", ms=3, label="simulated")
-    ax.plot(sim_carry.n, sim_carry.survival, "s", ms=3, mfc="none",
-            label="simulated, range carried over")
+    ax.plot(
+        sim_carry.n,
+        sim_carry.survival,
+        "s",
+        ms=3,
+        mfc="none",
+        label="simulated, range carried over",
+    )
     ax.set_xlabel("approach n")
     ax.set_ylabel(r"$P_{\mathrm{SnA}}(n)$")
     ax.legend()
@@ -64,8 +83,10 @@ def bluefish_perturbation(fractions, probabilistic, deterministic, ax=None):
         ax.plot(x, deterministic[name], color=f"C{i}", ls="--")
     ax.set_xlabel("change of the parameter mean (%)")
     ax.set_ylabel(r"time to capture (s)")
-    ax.set_title(r"solid: $E[T_c \mid$ capture, $T_c \leq t_{max}]$; dashed: Eq. (3.4) at the means",
-                 fontsize="small")
+    ax.set_title(
+        r"solid: $E[T_c \mid$ capture, $T_c \leq t_{max}]$; dashed: Eq. (3.4) at the means",
+        fontsize="small",
+    )
     ax.legend()
     return fig
 

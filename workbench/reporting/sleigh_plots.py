@@ -1,17 +1,31 @@
 """Figures of chapter 4 (the Chaplygin fish).  Plot only: every function takes
 arrays computed elsewhere and an optional ``ax``, and returns the figure."""
+
 from __future__ import annotations
 
 import numpy as np
 
 from workbench.reporting.figures import new_axes
 
-__all__ = ["step_response", "sleigh_paths", "limit_cycle_plane", "boundary_map", "continuation_branch", "pursuit_trajectories",
-           "deviation_bounds", "motor_pursuit"]
+__all__ = [
+    "step_response",
+    "sleigh_paths",
+    "limit_cycle_plane",
+    "boundary_map",
+    "continuation_branch",
+    "pursuit_trajectories",
+    "deviation_bounds",
+    "motor_pursuit",
+]
 
 
-def limit_cycle_plane(orbit: np.ndarray, mean_speed: float, mean_speed_theory: float,
-                      transient: np.ndarray | None = None, ax=None):
+def limit_cycle_plane(
+    orbit: np.ndarray,
+    mean_speed: float,
+    mean_speed_theory: float,
+    transient: np.ndarray | None = None,
+    ax=None,
+):
     """Fig. 4.2: the cycle in the (v, omega) plane with the mean speed dashed."""
     fig, ax = new_axes(ax)
     if transient is not None:
@@ -31,18 +45,30 @@ def boundary_map(rows: list[dict], ax=None):
     for i, a in enumerate(sorted({r["a"] for r in rows})):
         sel = sorted((r for r in rows if r["a"] == a), key=lambda r: r["K2"])
         k2 = [r["K2"] for r in sel]
-        ax.plot([r["K1_max_continuation"] for r in sel], k2, "-", color=f"C{i}",
-                label=f"a = {a:g} (continuation)")
-        ax.plot([r["K1_max_simulation"] for r in sel], k2, "o", mfc="none", color=f"C{i}",
-                label=f"a = {a:g} (simulation)")
+        ax.plot(
+            [r["K1_max_continuation"] for r in sel],
+            k2,
+            "-",
+            color=f"C{i}",
+            label=f"a = {a:g} (continuation)",
+        )
+        ax.plot(
+            [r["K1_max_simulation"] for r in sel],
+            k2,
+            "o",
+            mfc="none",
+            color=f"C{i}",
+            label=f"a = {a:g} (simulation)",
+        )
     ax.set_xlabel(r"$K_1$ [1/s]")
     ax.set_ylabel(r"$K_2$ [1/s$^2$]")
     ax.legend(fontsize=7)
     return fig
 
 
-def continuation_branch(lam: np.ndarray, period: np.ndarray, max_modulus: np.ndarray,
-                        lam_label: str, ax=None):
+def continuation_branch(
+    lam: np.ndarray, period: np.ndarray, max_modulus: np.ndarray, lam_label: str, ax=None
+):
     """Period and largest nontrivial Floquet modulus along a continued branch."""
     fig, axes = new_axes(ax, nrows=2, ncols=1, figsize=(6.4, 5.5), sharex=True)
     stable = max_modulus < 1
@@ -75,8 +101,9 @@ def pursuit_trajectories(runs: list[dict], ax=None):
     return fig
 
 
-def deviation_bounds(t: np.ndarray, delta1: np.ndarray, delta_star: np.ndarray,
-                     max_eps: float, ax=None):
+def deviation_bounds(
+    t: np.ndarray, delta1: np.ndarray, delta_star: np.ndarray, max_eps: float, ax=None
+):
     """Fig. 4.6: deviation angle against delta* +- max eps (Eq. 4.31)."""
     fig, ax = new_axes(ax)
     ax.plot(t, delta1, color="C0", lw=0.8, label=r"$\delta_1$")
@@ -110,11 +137,14 @@ def motor_pursuit(runs: list[dict], ax=None):
     axes[1].legend(fontsize=8)
     return fig
 
+
 def sleigh_paths(forward: np.ndarray, spinning: np.ndarray, K1_spinning: float, ax=None):
     """Fig. 4.3: (a) forward swimming and (b) spinning paths of the centre of mass."""
     fig, axes = new_axes(ax, nrows=1, ncols=2, figsize=(9.0, 3.8))
-    for a, path, title in ((axes[0], forward, "(a) forward swimming"),
-                           (axes[1], spinning, f"(b) spinning, K1 = {K1_spinning:.3g}")):
+    for a, path, title in (
+        (axes[0], forward, "(a) forward swimming"),
+        (axes[1], spinning, f"(b) spinning, K1 = {K1_spinning:.3g}"),
+    ):
         a.plot(path[:, 0], path[:, 1], color="C0")
         a.set_title(title, fontsize=9)
         a.set_aspect("equal", adjustable="datalim")
@@ -128,11 +158,22 @@ def step_response(runs: list[dict], ax=None):
     IMU estimate and the stroke-averaged true heading."""
     fig, ax = new_axes(ax)
     for i, run in enumerate(runs):
-        ax.plot(run["t"], np.degrees(run["heading"]), color=f"C{i}", lw=0.7,
-                label=f"true heading, {run['label']}")
+        ax.plot(
+            run["t"],
+            np.degrees(run["heading"]),
+            color=f"C{i}",
+            lw=0.7,
+            label=f"true heading, {run['label']}",
+        )
         ax.plot(run["t"], np.degrees(run["mean_heading"]), color=f"C{i}", lw=2)
-        ax.plot(run["t"], np.degrees(run["heading_estimate"]), "--", color=f"C{i}", lw=0.7,
-                label=f"IMU heading, {run['label']}")
+        ax.plot(
+            run["t"],
+            np.degrees(run["heading_estimate"]),
+            "--",
+            color=f"C{i}",
+            lw=0.7,
+            label=f"IMU heading, {run['label']}",
+        )
     ax.set_xlabel("t [s]")
     ax.set_ylabel("heading [deg]")
     ax.legend(fontsize=7)

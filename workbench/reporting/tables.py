@@ -55,10 +55,16 @@ def _tolerance(row) -> str:
 
 
 def _cells(row) -> list[str]:
-    return [row.quantity, row.method, format_value(row.value) + (f" {row.unit}" if row.unit else ""),
-            row.reference_label, format_value(row.reference_value),
-            format_deviation(row.deviation, row.deviation_kind), _tolerance(row),
-            status_word(row.passed)]
+    return [
+        row.quantity,
+        row.method,
+        format_value(row.value) + (f" {row.unit}" if row.unit else ""),
+        row.reference_label,
+        format_value(row.reference_value),
+        format_deviation(row.deviation, row.deviation_kind),
+        _tolerance(row),
+        status_word(row.passed),
+    ]
 
 
 def status_word(passed: bool | None) -> str:
@@ -69,8 +75,9 @@ def status_word(passed: bool | None) -> str:
 def comparison_table(rows: Sequence, *, title: str = "") -> str:
     """Fixed-width text table of evaluated rows for the terminal."""
     body = [_cells(r) for r in rows]
-    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h)
-              for i, h in enumerate(HEADERS)]
+    widths = [
+        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(HEADERS)
+    ]
     line = "  ".join(h.ljust(w) for h, w in zip(HEADERS, widths))
     out = []
     if title:

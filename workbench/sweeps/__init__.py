@@ -44,9 +44,19 @@ if TYPE_CHECKING:  # pragma: no cover
     from workbench.sweeps.executors import ExecutorSpec
 
 #: Names re-exported from :mod:`workbench.sweeps.executors`, imported on first access.
-_EXECUTOR_NAMES = ("ENV_CLUSTER", "DASK_SCHEMES", "CONNECT_TIMEOUT_S", "ClusterUnreachableError",
-                   "ExecutorSpec", "ExecutorSpecError", "SerialExecutor", "WorkerPool",
-                   "ClusterExecutor", "make_executor", "parse_executor_spec")
+_EXECUTOR_NAMES = (
+    "ENV_CLUSTER",
+    "DASK_SCHEMES",
+    "CONNECT_TIMEOUT_S",
+    "ClusterUnreachableError",
+    "ExecutorSpec",
+    "ExecutorSpecError",
+    "SerialExecutor",
+    "WorkerPool",
+    "ClusterExecutor",
+    "make_executor",
+    "parse_executor_spec",
+)
 
 __all__ = [*_EXECUTOR_NAMES, "run_sweep"]
 
@@ -63,9 +73,15 @@ def __dir__() -> list[str]:
     return sorted({*globals(), *__all__})
 
 
-def run_sweep(fn: Callable[[Any], Any], items: Iterable[Any], *,
-              executor: str | ExecutorSpec | Executor | None = None, desc: str | None = None,
-              progress: bool = True, chunksize: int = 1) -> list:
+def run_sweep(
+    fn: Callable[[Any], Any],
+    items: Iterable[Any],
+    *,
+    executor: str | ExecutorSpec | Executor | None = None,
+    desc: str | None = None,
+    progress: bool = True,
+    chunksize: int = 1,
+) -> list:
     """Map ``fn`` over ``items`` on an executor; results in input order.
 
     Parameters
@@ -105,15 +121,16 @@ def run_sweep(fn: Callable[[Any], Any], items: Iterable[Any], *,
     interrupts.check()
     if not items:
         return []
-    chunks = [items[i:i + chunksize] for i in range(0, len(items), chunksize)]
+    chunks = [items[i : i + chunksize] for i in range(0, len(items), chunksize)]
     results: list = [None] * len(chunks)
     with make_executor(executor) as ex:
         futures = {}
         try:
             for k, chunk in enumerate(chunks):
                 futures[ex.submit(_apply_chunk, fn, chunk)] = k
-            with tqdm(total=len(items), desc=desc, disable=not progress, leave=False,
-                      dynamic_ncols=True) as bar:
+            with tqdm(
+                total=len(items), desc=desc, disable=not progress, leave=False, dynamic_ncols=True
+            ) as bar:
                 for fut in as_completed(futures):
                     interrupts.check()
                     k = futures[fut]

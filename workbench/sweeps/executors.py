@@ -34,10 +34,22 @@ from typing import Any, Literal
 from workbench.sweeps import interrupts
 from workbench.sweeps.workers import init_worker
 
-__all__ = ["ENV_CLUSTER", "DASK_SCHEMES", "CONNECT_TIMEOUT_S", "MAX_WORKERS", "VALID_FORMS",
-           "ExecutorSpecError", "ClusterUnreachableError", "ExecutorSpec", "SerialExecutor",
-           "WorkerPool", "ClusterExecutor", "parse_executor_spec", "make_executor",
-           "cancel_futures"]
+__all__ = [
+    "ENV_CLUSTER",
+    "DASK_SCHEMES",
+    "CONNECT_TIMEOUT_S",
+    "MAX_WORKERS",
+    "VALID_FORMS",
+    "ExecutorSpecError",
+    "ClusterUnreachableError",
+    "ExecutorSpec",
+    "SerialExecutor",
+    "WorkerPool",
+    "ClusterExecutor",
+    "parse_executor_spec",
+    "make_executor",
+    "cancel_futures",
+]
 
 #: Environment variable naming the default executor (usually a dask scheduler address).
 ENV_CLUSTER = "WORKBENCH_CLUSTER"
@@ -52,10 +64,11 @@ CONNECT_TIMEOUT_S = 1.5
 MAX_WORKERS = max(64, 4 * (os.cpu_count() or 1))
 
 #: The accepted forms, quoted in every spec error.
-VALID_FORMS = ("'serial', 'processes', 'processes:N' (1 <= N <= {max_workers}) or a dask "
-               "scheduler address 'SCHEME://HOST:PORT' (SCHEME one of {schemes}), e.g. "
-               "'tcp://127.0.0.1:8786'").format(max_workers=MAX_WORKERS,
-                                                 schemes=", ".join(DASK_SCHEMES))
+VALID_FORMS = (
+    "'serial', 'processes', 'processes:N' (1 <= N <= {max_workers}) or a dask "
+    "scheduler address 'SCHEME://HOST:PORT' (SCHEME one of {schemes}), e.g. "
+    "'tcp://127.0.0.1:8786'"
+).format(max_workers=MAX_WORKERS, schemes=", ".join(DASK_SCHEMES))
 
 #: Seconds a killed local worker gets to be reaped.
 KILL_JOIN_S = 1.0
@@ -110,8 +123,9 @@ def parse_executor_spec(spec: str | ExecutorSpec, *, source: str = "executor") -
     if isinstance(spec, ExecutorSpec):
         return spec
     if not isinstance(spec, str):
-        raise ExecutorSpecError(f"{source} must be a string or an Executor (got {spec!r}); "
-                                f"valid forms: {VALID_FORMS}")
+        raise ExecutorSpecError(
+            f"{source} must be a string or an Executor (got {spec!r}); valid forms: {VALID_FORMS}"
+        )
     if spec == "serial":
         return ExecutorSpec("serial", source=source)
     if spec == "processes":
@@ -119,19 +133,23 @@ def parse_executor_spec(spec: str | ExecutorSpec, *, source: str = "executor") -
     if spec.startswith("processes:"):
         n = spec.partition(":")[2]
         if not re.fullmatch(r"[0-9]+", n) or not 1 <= int(n) <= MAX_WORKERS:
-            raise ExecutorSpecError(f"{source} {spec!r}: N of 'processes:N' must be an integer in "
-                                    f"[1, {MAX_WORKERS}]")
+            raise ExecutorSpecError(
+                f"{source} {spec!r}: N of 'processes:N' must be an integer in [1, {MAX_WORKERS}]"
+            )
         return ExecutorSpec("processes", workers=int(n), source=source)
     scheme, sep, rest = spec.partition("://")
     if sep:
         if scheme not in DASK_SCHEMES:
-            raise ExecutorSpecError(f"{source} {spec!r}: unknown scheme {scheme!r}; "
-                                    f"valid forms: {VALID_FORMS}")
+            raise ExecutorSpecError(
+                f"{source} {spec!r}: unknown scheme {scheme!r}; valid forms: {VALID_FORMS}"
+            )
         m = _HOST_PORT.match(rest)
-        if scheme != "inproc" and (m is None or (m.group(2) is not None
-                                                 and not 1 <= int(m.group(2)) <= 65535)):
-            raise ExecutorSpecError(f"{source} {spec!r}: expected {scheme}://HOST:PORT with a "
-                                    f"port in [1, 65535]")
+        if scheme != "inproc" and (
+            m is None or (m.group(2) is not None and not 1 <= int(m.group(2)) <= 65535)
+        ):
+            raise ExecutorSpecError(
+                f"{source} {spec!r}: expected {scheme}://HOST:PORT with a port in [1, 65535]"
+            )
         return ExecutorSpec("dask", address=spec, source=source)
     hint = ""
     if _HOST_PORT.match(spec) and ":" in spec:
@@ -164,8 +182,7 @@ class WorkerPool(ProcessPoolExecutor):
     """
 
     def __init__(self, max_workers: int | None = None):
-        super().__init__(max_workers=max_workers, initializer=init_worker,
-                         initargs=(os.getpid(),))
+        super().__init__(max_workers=max_workers, initializer=init_worker, initargs=(os.getpid(),))
         _LIVE_POOLS.add(self)
 
     def kill(self) -> None:
@@ -340,10 +357,12 @@ def _probe(spec: ExecutorSpec) -> None:
             raise ClusterUnreachableError(
                 f"{spec.source} {spec.address}: no dask scheduler answered within "
                 f"{CONNECT_TIMEOUT_S:g} s; start one (dask scheduler) or run locally with "
-                "--executor processes") from None
+                "--executor processes"
+            ) from None
         raise ClusterUnreachableError(
             f"{spec.source} {spec.address}: cannot reach a dask scheduler ({reason}); start "
-            "one (dask scheduler) or run locally with --executor processes") from None
+            "one (dask scheduler) or run locally with --executor processes"
+        ) from None
 
 
 def _connect(spec: ExecutorSpec):
@@ -357,8 +376,9 @@ def _connect(spec: ExecutorSpec):
     try:
         from distributed import Client
     except ImportError:  # pragma: no cover - depends on the install
-        raise ExecutorSpecError(f"{spec.source} {spec.address!r} needs dask.distributed: "
-                                "pip install '.[cluster]'") from None
+        raise ExecutorSpecError(
+            f"{spec.source} {spec.address!r} needs dask.distributed: pip install '.[cluster]'"
+        ) from None
     outcome: dict = {}
     abandoned = threading.Event()
 
@@ -382,12 +402,16 @@ def _connect(spec: ExecutorSpec):
     if "client" in outcome:  # it answered just now
         return outcome["client"]
     exc = outcome.get("error")
-    reason = (f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}" if exc is not None
-              else "the handshake did not complete")
+    reason = (
+        f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
+        if exc is not None
+        else "the handshake did not complete"
+    )
     raise ClusterUnreachableError(
         f"{spec.source} {spec.address}: no dask scheduler answered within "
         f"{CONNECT_TIMEOUT_S:g} s ({reason}); start one (dask scheduler) or run locally "
-        "with --executor processes")
+        "with --executor processes"
+    )
 
 
 @contextlib.contextmanager

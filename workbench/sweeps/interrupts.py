@@ -35,8 +35,18 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 
-__all__ = ["GRACE_S", "Interrupted", "signals_handled", "check", "deferred", "held", "hold",
-           "adopt", "received", "add_cleanup"]
+__all__ = [
+    "GRACE_S",
+    "Interrupted",
+    "signals_handled",
+    "check",
+    "deferred",
+    "held",
+    "hold",
+    "adopt",
+    "received",
+    "add_cleanup",
+]
 
 #: Seconds a run gets to unwind after the first SIGINT/SIGTERM before it is ended hard
 #: (workers killed, ``os._exit``); the whole stop stays within 2 s.
@@ -92,6 +102,7 @@ def add_cleanup(fn: Callable[[], None]) -> Callable[[], None]:
     def remove():
         with contextlib.suppress(ValueError):
             _state.cleanups.remove(fn)
+
     return remove
 
 
@@ -150,8 +161,9 @@ def _hard_exit(signum: int) -> None:
 def _record(signum: int) -> None:
     if _state.received is None:
         _state.received = signum
-        threading.Thread(target=_hard_exit, args=(signum,), name="workbench-deadline",
-                         daemon=True).start()
+        threading.Thread(
+            target=_hard_exit, args=(signum,), name="workbench-deadline", daemon=True
+        ).start()
 
 
 def _handler(signum, frame):  # noqa: ARG001 - signal API

@@ -60,5 +60,6 @@ def init_worker(parent_pid: int) -> None:
         os._exit(1)
     except PermissionError:
         pass
-    threading.Thread(target=_watch_parent, args=(ppid,), name="workbench-parent-watch",
-                     daemon=True).start()
+    threading.Thread(
+        target=_watch_parent, args=(ppid,), name="workbench-parent-watch", daemon=True
+    ).start()

@@ -63,15 +63,30 @@ from .estimator import GridStartedMHE, MHECounters, MovingHorizonEstimator
 from .model import SymbolicModel, vortex_street_symbolic
 from .window import DEFAULT_HORIZON, SOLVERS, MHEOptions
 
-__all__ = ["MHEOptions", "SymbolicModel", "MHECounters", "MovingHorizonEstimator",
-           "GridStartedMHE", "vortex_street_symbolic", "SOLVERS", "DEFAULT_HORIZON",
-           "DEFAULT_HANDOVER_FRACTION"]
+__all__ = [
+    "MHEOptions",
+    "SymbolicModel",
+    "MHECounters",
+    "MovingHorizonEstimator",
+    "GridStartedMHE",
+    "vortex_street_symbolic",
+    "SOLVERS",
+    "DEFAULT_HORIZON",
+    "DEFAULT_HANDOVER_FRACTION",
+]
 
 
 # --------------------------------------------------------------------------- registry
 #: Options of the two registered specs besides the screening ones (``gate_sigma``, ...).
-_MHE_OPTIONS = ("horizon", "solver", "max_iter", "tol", "decrement_tol", "max_consecutive_failures",
-                "symbolic")
+_MHE_OPTIONS = (
+    "horizon",
+    "solver",
+    "max_iter",
+    "tol",
+    "decrement_tol",
+    "max_consecutive_failures",
+    "symbolic",
+)
 #: ``mhe`` hands over when every posterior sd is below this fraction of the prior's.
 DEFAULT_HANDOVER_FRACTION = 0.2
 
@@ -90,8 +105,9 @@ def _build_cold(req) -> MovingHorizonEstimator:
     mean, cov = req.prior.moments()
     box = req.prior.bounds()
     lower, upper = (None, None) if box is None else box
-    return MovingHorizonEstimator(req.model, mean, cov, sym, lower=lower, upper=upper,
-                                  options=opts, **screen)
+    return MovingHorizonEstimator(
+        req.model, mean, cov, sym, lower=lower, upper=upper, options=opts, **screen
+    )
 
 
 def _build_grid_started(req) -> GridStartedMHE:
@@ -100,9 +116,17 @@ def _build_grid_started(req) -> GridStartedMHE:
 
     opts, sym, screen = _mhe_options(req)
     o = req.options
-    init = make_estimator(o.get("initialiser", "grid-moving-cell"), req.model, req.prior, rng=req.rng,
-                          grid_size=req.grid_size, grid_bounds=req.grid_bounds,
-                          n_particles=req.n_particles, **screen, **dict(o.get("initialiser_options", {})))
+    init = make_estimator(
+        o.get("initialiser", "grid-moving-cell"),
+        req.model,
+        req.prior,
+        rng=req.rng,
+        grid_size=req.grid_size,
+        grid_bounds=req.grid_bounds,
+        n_particles=req.n_particles,
+        **screen,
+        **dict(o.get("initialiser_options", {})),
+    )
     _, cov = req.prior.moments()
     sd = o.get("handover_sd")
     if sd is None:
@@ -111,8 +135,9 @@ def _build_grid_started(req) -> GridStartedMHE:
     lower, upper = (None, None) if box is None else box
 
     def make(x0, P0):
-        return MovingHorizonEstimator(req.model, x0, P0, sym, lower=lower, upper=upper,
-                                      options=opts, **screen)
+        return MovingHorizonEstimator(
+            req.model, x0, P0, sym, lower=lower, upper=upper, options=opts, **screen
+        )
 
     return GridStartedMHE(init, make, sd)
 
@@ -120,17 +145,29 @@ def _build_grid_started(req) -> GridStartedMHE:
 def _register() -> None:
     from ..registry import EstimatorSpec, register_estimator
 
-    register_estimator(EstimatorSpec(
-        "mhe", _build_grid_started, family="optimisation",
-        summary="moving-horizon estimation (CasADi SQP, Gauss-Newton) started from a grid filter's "
-                "mode and covariance once its posterior is concentrated",
-        options=_MHE_OPTIONS + ("initialiser", "initialiser_options", "handover_sd",
-                                "handover_fraction")), replace=True)
-    register_estimator(EstimatorSpec(
-        "mhe-cold", _build_cold, family="optimisation",
-        summary="moving-horizon estimation from the prior's centre and covariance (local: may "
-                "settle on a wrong mode of a multimodal posterior)",
-        options=_MHE_OPTIONS), replace=True)
+    register_estimator(
+        EstimatorSpec(
+            "mhe",
+            _build_grid_started,
+            family="optimisation",
+            summary="moving-horizon estimation (CasADi SQP, Gauss-Newton) started from a grid filter's "
+            "mode and covariance once its posterior is concentrated",
+            options=_MHE_OPTIONS
+            + ("initialiser", "initialiser_options", "handover_sd", "handover_fraction"),
+        ),
+        replace=True,
+    )
+    register_estimator(
+        EstimatorSpec(
+            "mhe-cold",
+            _build_cold,
+            family="optimisation",
+            summary="moving-horizon estimation from the prior's centre and covariance (local: may "
+            "settle on a wrong mode of a multimodal posterior)",
+            options=_MHE_OPTIONS,
+        ),
+        replace=True,
+    )
 
 
 _register()

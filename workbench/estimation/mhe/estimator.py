@@ -36,8 +36,10 @@ class MHECounters(FilterCounters):
     n_solves: int = 0
     n_solver_success: int = 0
     n_iterations: int = 0
-    solver_status: dict[str, int] = field(default_factory=dict)  #: every status seen, with its count
-    fallbacks: dict[str, int] = field(default_factory=dict)      #: fallback taken on each failure
+    solver_status: dict[str, int] = field(
+        default_factory=dict
+    )  #: every status seen, with its count
+    fallbacks: dict[str, int] = field(default_factory=dict)  #: fallback taken on each failure
     solve_seconds: float = 0.0
 
 
@@ -45,16 +47,16 @@ class MHECounters(FilterCounters):
 class _Node:
     """One time of the window: the estimate there and the data attached to it."""
 
-    x: np.ndarray                     # current estimate (solution or prediction), unwrapped
-    z: np.ndarray | None = None       # measurement (NaN where unused)
-    used: np.ndarray | None = None    # channels assimilated
-    ph: np.ndarray | None = None      # measurement parameter
+    x: np.ndarray  # current estimate (solution or prediction), unwrapped
+    z: np.ndarray | None = None  # measurement (NaN where unused)
+    used: np.ndarray | None = None  # channels assimilated
+    ph: np.ndarray | None = None  # measurement parameter
     # link to the next node (set by the predict that created it)
-    s: np.ndarray | None = None       # translation, or None
-    pf: np.ndarray | None = None      # transition parameter, or None
+    s: np.ndarray | None = None  # translation, or None
+    pf: np.ndarray | None = None  # transition parameter, or None
     Q: np.ndarray | None = None
-    LQi: np.ndarray | None = None     # inverse Cholesky factor of Q
-    M: np.ndarray | None = None       # whitening of the used channels (zero rows/columns elsewhere)
+    LQi: np.ndarray | None = None  # inverse Cholesky factor of Q
+    M: np.ndarray | None = None  # whitening of the used channels (zero rows/columns elsewhere)
 
 
 class MovingHorizonEstimator(ScreenedFilter):
@@ -95,26 +97,46 @@ class MovingHorizonEstimator(ScreenedFilter):
     0.454955
     """
 
-    def __init__(self, model: StateSpaceModel, x0, P0, symbolic: SymbolicModel | None = None, *,
-                 lower=None, upper=None, options: MHEOptions = MHEOptions(),
-                 gate_sigma: float | None = None, max_consecutive_rejections: int = 10) -> None:
-        super().__init__(model, gate_sigma=gate_sigma,
-                         max_consecutive_rejections=max_consecutive_rejections)
+    def __init__(
+        self,
+        model: StateSpaceModel,
+        x0,
+        P0,
+        symbolic: SymbolicModel | None = None,
+        *,
+        lower=None,
+        upper=None,
+        options: MHEOptions = MHEOptions(),
+        gate_sigma: float | None = None,
+        max_consecutive_rejections: int = 10,
+    ) -> None:
+        super().__init__(
+            model, gate_sigma=gate_sigma, max_consecutive_rejections=max_consecutive_rejections
+        )
         if symbolic is None:
             symbolic = SymbolicModel.of_model(model)
         if not isinstance(symbolic, SymbolicModel):
-            raise ParameterError("symbolic", f"symbolic must be a SymbolicModel "
-                                 f"(got {type(symbolic).__name__})")
+            raise ParameterError(
+                "symbolic", f"symbolic must be a SymbolicModel (got {type(symbolic).__name__})"
+            )
         if not isinstance(options, MHEOptions):
-            raise ParameterError("options", f"options must be MHEOptions (got {type(options).__name__})")
+            raise ParameterError(
+                "options", f"options must be MHEOptions (got {type(options).__name__})"
+            )
         n, m = model.n_states, model.n_measurements
         if symbolic.n_states != n or symbolic.measurement.size1_out(0) != m:
-            raise ParameterError("symbolic", f"symbolic measurement must map {n} states to {m} "
-                                 f"channels (got {symbolic.n_states} -> "
-                                 f"{symbolic.measurement.size1_out(0)})")
+            raise ParameterError(
+                "symbolic",
+                f"symbolic measurement must map {n} states to {m} "
+                f"channels (got {symbolic.n_states} -> "
+                f"{symbolic.measurement.size1_out(0)})",
+            )
         if model.translation is None and symbolic.transition is None:
-            raise ParameterError("symbolic", "the model has no translation; give the MHE a CasADi "
-                                 "transition in SymbolicModel(transition=...)")
+            raise ParameterError(
+                "symbolic",
+                "the model has no translation; give the MHE a CasADi "
+                "transition in SymbolicModel(transition=...)",
+            )
         x0 = np.asarray(x0, float).reshape(-1)
         if x0.shape != (n,) or not np.all(np.isfinite(x0)):
             raise ParameterError("x0", f"x0 must be {n} finite numbers (got {x0.tolist()})")
@@ -125,8 +147,11 @@ class MovingHorizonEstimator(ScreenedFilter):
         self.lower = self._bound("lower", lower, -np.inf)
         self.upper = self._bound("upper", upper, np.inf)
         if np.any(self.lower >= self.upper):
-            raise ParameterError("lower", f"lower must be < upper on every state "
-                                 f"(got {self.lower.tolist()} and {self.upper.tolist()})")
+            raise ParameterError(
+                "lower",
+                f"lower must be < upper on every state "
+                f"(got {self.lower.tolist()} and {self.upper.tolist()})",
+            )
         self.symbolic = symbolic
         self.options = options
         self.counters = MHECounters(channel_gated=[0] * m)
@@ -207,7 +232,7 @@ class MovingHorizonEstimator(ScreenedFilter):
             K = np.linalg.solve(S, Hx @ P).T
             xbar = xbar + K @ (node.z[u] - zhat)
             IKH = np.eye(len(xbar)) - K @ Hx
-            P = IKH @ P @ IKH.T + K @ self.model.R[np.ix_(u, u)] @ K.T   # Joseph form
+            P = IKH @ P @ IKH.T + K @ self.model.R[np.ix_(u, u)] @ K.T  # Joseph form
         F = self._step_jacobian(node.x, node)
         # the EKF prediction f(x+), x+ taken on the branch of phi of the smoothed x_0
         self._xbar = self._step(node.x + self.model.residual(xbar, node.x), node)
@@ -217,10 +242,13 @@ class MovingHorizonEstimator(ScreenedFilter):
         """Refuse a model whose traced part (``u = None``) differs from its callable at ``u``."""
         direct = np.asarray(direct, float).reshape(-1)
         if not np.allclose(traced, direct, rtol=TRACE_RTOL, atol=TRACE_RTOL):
-            raise ParameterError("symbolic", f"the model's {what} at this input differs from its "
-                                 f"trace with u=None (max difference "
-                                 f"{np.max(np.abs(traced - direct)):.3g}): it depends on u; give "
-                                 f"the MHE symbolic=SymbolicModel(...) with the parameter of u")
+            raise ParameterError(
+                "symbolic",
+                f"the model's {what} at this input differs from its "
+                f"trace with u=None (max difference "
+                f"{np.max(np.abs(traced - direct)):.3g}): it depends on u; give "
+                f"the MHE symbolic=SymbolicModel(...) with the parameter of u",
+            )
 
     def _h_and_jacobian(self, x: np.ndarray, ph) -> tuple[np.ndarray, np.ndarray]:
         fn = _h_jacobian(self.symbolic)
@@ -237,8 +265,11 @@ class MovingHorizonEstimator(ScreenedFilter):
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
         node = self._nodes[-1]
         if "measurement" in self.symbolic.traced:
-            self._check_traced("measurement", self._h_and_jacobian(node.x, None)[0],
-                               self.model.measurement(node.x[None], u))
+            self._check_traced(
+                "measurement",
+                self._h_and_jacobian(node.x, None)[0],
+                self.model.measurement(node.x[None], u),
+            )
         node.z = np.where(used, z, 0.0)
         node.used = used.copy()
         node.ph = self.symbolic.h_parameters(u)
@@ -268,7 +299,7 @@ class MovingHorizonEstimator(ScreenedFilter):
             if nd.z is not None and nd.used.any():
                 W[j] = 1.0
                 Z[:, j] = nd.z
-                M[:, j * m:(j + 1) * m] = nd.M
+                M[:, j * m : (j + 1) * m] = nd.M
                 Ph[:, j] = nd.ph
         arrival, pin = np.zeros(N), np.zeros(N)
         arrival[off] = 1.0
@@ -276,21 +307,41 @@ class MovingHorizonEstimator(ScreenedFilter):
         X0 = np.vstack([np.tile(nodes[0].x, (off, 1)), [nd.x for nd in nodes]]) / self._scale
         link = np.zeros(max(N - 1, 0))
         link[off:] = 1.0
-        parts = [self._scale, xbar, _inv_chol(self._Pbar).ravel(order="F"), Z.ravel(order="F"),
-                 M.ravel(order="F"), Ph.ravel(order="F"), W, arrival, pin, X0.T.ravel(order="F"),
-                 link]
+        parts = [
+            self._scale,
+            xbar,
+            _inv_chol(self._Pbar).ravel(order="F"),
+            Z.ravel(order="F"),
+            M.ravel(order="F"),
+            Ph.ravel(order="F"),
+            W,
+            arrival,
+            pin,
+            X0.T.ravel(order="F"),
+            link,
+        ]
         if N > 1:
             links = [None] * off + nodes[:-1]
             if self._translation:
-                parts.append(np.column_stack([np.zeros(n) if nd is None else nd.s
-                                              for nd in links]).ravel(order="F"))
+                parts.append(
+                    np.column_stack([np.zeros(n) if nd is None else nd.s for nd in links]).ravel(
+                        order="F"
+                    )
+                )
             else:
                 kf = self.symbolic.n_transition_parameters
-                parts.append(np.column_stack([np.zeros(kf) if nd is None else nd.pf
-                                              for nd in links]).ravel(order="F")
-                             if kf else np.zeros(0))
-            parts.append(np.hstack([np.zeros((n, n)) if nd is None else nd.LQi
-                                    for nd in links]).ravel(order="F"))
+                parts.append(
+                    np.column_stack([np.zeros(kf) if nd is None else nd.pf for nd in links]).ravel(
+                        order="F"
+                    )
+                    if kf
+                    else np.zeros(0)
+                )
+            parts.append(
+                np.hstack([np.zeros((n, n)) if nd is None else nd.LQi for nd in links]).ravel(
+                    order="F"
+                )
+            )
         p = np.concatenate(parts)
         x0 = X0.ravel()
         lb = np.tile(self.lower / self._scale, N)
@@ -299,8 +350,14 @@ class MovingHorizonEstimator(ScreenedFilter):
 
     def _solve(self) -> None:
         L, N = len(self._nodes), self.options.horizon
-        prob = _window_problem(self.symbolic, self._periods, self.model.n_measurements, N,
-                               self._translation, self.options)
+        prob = _window_problem(
+            self.symbolic,
+            self._periods,
+            self.model.n_measurements,
+            N,
+            self._translation,
+            self.options,
+        )
         # scaled variables in units of the predicted posterior sd: the Gauss-Newton
         # Hessian is then near unit diagonal and the solver's tolerances mean the same
         # for a sharp and a vague posterior
@@ -335,7 +392,7 @@ class MovingHorizonEstimator(ScreenedFilter):
             self._count("fallbacks", "certified")
         self.counters.n_solver_success += status == "Solve_Succeeded"
         self._failures_in_a_row = 0
-        X = xi.reshape(N, -1)[N - L:] * self._scale
+        X = xi.reshape(N, -1)[N - L :] * self._scale
         for nd, x in zip(self._nodes, X):
             nd.x = x
         self._cov_last = cov
@@ -386,8 +443,11 @@ class MovingHorizonEstimator(ScreenedFilter):
         """The last node: MAP of the window (mean = mode) and its Laplace covariance."""
         x = self.model.wrap(self._nodes[-1].x)
         P = 0.5 * (self._cov_last + self._cov_last.T)
-        k = _Z95 if self.options.credible_mass == 0.95 else float(
-            norm.ppf(0.5 + 0.5 * self.options.credible_mass))
+        k = (
+            _Z95
+            if self.options.credible_mass == 0.95
+            else float(norm.ppf(0.5 + 0.5 * self.options.credible_mass))
+        )
         s = np.sqrt(np.clip(np.diag(P), 0.0, None))
         lo = wrap_periodic(x - k * s, self.model.periods)
         hi = wrap_periodic(x + k * s, self.model.periods)
@@ -415,15 +475,22 @@ class GridStartedMHE:
         Standard deviations below which the posterior counts as one mode.
     """
 
-    def __init__(self, initialiser, make_mhe: Callable[[np.ndarray, np.ndarray], MovingHorizonEstimator],
-                 handover_sd) -> None:
+    def __init__(
+        self,
+        initialiser,
+        make_mhe: Callable[[np.ndarray, np.ndarray], MovingHorizonEstimator],
+        handover_sd,
+    ) -> None:
         self.model = initialiser.model
         self.initialiser = initialiser
         self._make_mhe = make_mhe
         sd = np.asarray(handover_sd, float).reshape(-1)
         if sd.shape != (self.model.n_states,) or not np.all(sd > 0):
-            raise ParameterError("handover_sd", f"handover_sd must be {self.model.n_states} "
-                                 f"positive standard deviations (got {handover_sd!r})")
+            raise ParameterError(
+                "handover_sd",
+                f"handover_sd must be {self.model.n_states} "
+                f"positive standard deviations (got {handover_sd!r})",
+            )
         self.handover_sd = sd
         self.mhe: MovingHorizonEstimator | None = None
         self.handover_step: int | None = None

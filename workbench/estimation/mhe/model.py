@@ -51,24 +51,31 @@ class SymbolicModel:
     def __post_init__(self) -> None:
         h = self.measurement
         if not isinstance(h, ca.Function) or h.n_in() not in (1, 2) or h.n_out() < 1:
-            raise ParameterError("measurement", "measurement must be a casadi.Function "
-                                 "h(x) -> z or h(x, p) -> z")
+            raise ParameterError(
+                "measurement", "measurement must be a casadi.Function h(x) -> z or h(x, p) -> z"
+            )
         if h.n_in() == 2 and self.measurement_parameters is None:
-            raise ParameterError("measurement_parameters", "measurement takes a parameter p; "
-                                 "give measurement_parameters: u -> p")
+            raise ParameterError(
+                "measurement_parameters",
+                "measurement takes a parameter p; give measurement_parameters: u -> p",
+            )
         f = self.transition
         if f is not None:
             if not isinstance(f, ca.Function) or f.n_in() not in (1, 2):
-                raise ParameterError("transition", "transition must be a casadi.Function "
-                                     "f(x) -> x' or f(x, q) -> x'")
+                raise ParameterError(
+                    "transition", "transition must be a casadi.Function f(x) -> x' or f(x, q) -> x'"
+                )
             if f.n_in() == 2 and self.transition_parameters is None:
-                raise ParameterError("transition_parameters", "transition takes a parameter q; "
-                                     "give transition_parameters: (u, dt) -> q")
+                raise ParameterError(
+                    "transition_parameters",
+                    "transition takes a parameter q; give transition_parameters: (u, dt) -> q",
+                )
         object.__setattr__(self, "traced", tuple(self.traced))
         unknown = [t for t in self.traced if t not in ("measurement", "transition")]
         if unknown:
-            raise ParameterError("traced", f"traced entries must be 'measurement' or 'transition' "
-                                 f"(got {unknown})")
+            raise ParameterError(
+                "traced", f"traced entries must be 'measurement' or 'transition' (got {unknown})"
+            )
 
     @classmethod
     def of_model(cls, model: StateSpaceModel) -> "SymbolicModel":
@@ -146,8 +153,14 @@ def _alpha_of(u) -> np.ndarray:
 
 #: Probe point of the trace check: ``x_i = TRACE_PROBE * i`` (and ``dt = TRACE_PROBE``).
 TRACE_PROBE = 0.1
-_TRACE_ERRORS = (TypeError, ValueError, IndexError, AttributeError, NotImplementedError,
-                 RuntimeError)
+_TRACE_ERRORS = (
+    TypeError,
+    ValueError,
+    IndexError,
+    AttributeError,
+    NotImplementedError,
+    RuntimeError,
+)
 
 
 def _as_column(out, size: int, what: str) -> ca.SX:
@@ -156,8 +169,9 @@ def _as_column(out, size: int, what: str) -> ca.SX:
         out = ca.vertcat(*[ca.SX(e) for e in out.ravel()])
     out = ca.SX(out) if not isinstance(out, ca.SX) else out
     if out.numel() != size:
-        raise ParameterError("symbolic", f"the model's {what} traced to {out.numel()} outputs, "
-                             f"expected {size}")
+        raise ParameterError(
+            "symbolic", f"the model's {what} traced to {out.numel()} outputs, expected {size}"
+        )
     return ca.reshape(out, size, 1)
 
 
@@ -178,14 +192,20 @@ def _trace(fn, symbols: list, extra: tuple, size: int, what: str, name: str) -> 
         direct = np.asarray(fn(probe[0][None], *extra[:1], *probe[1:]), float).reshape(-1)
         value = np.asarray(traced(*probe), float).reshape(-1)
     except _TRACE_ERRORS as exc:
-        raise ParameterError("symbolic", f"the model's {what} cannot be traced with CasADi "
-                             f"symbols ({type(exc).__name__}: {exc}); give the MHE "
-                             f"symbolic=SymbolicModel(...) with CasADi Functions") from None
+        raise ParameterError(
+            "symbolic",
+            f"the model's {what} cannot be traced with CasADi "
+            f"symbols ({type(exc).__name__}: {exc}); give the MHE "
+            f"symbolic=SymbolicModel(...) with CasADi Functions",
+        ) from None
     if not (np.all(np.isfinite(value)) and np.allclose(value, direct, rtol=1e-9, atol=1e-12)):
-        raise ParameterError("symbolic", f"the model's {what} cannot be traced with CasADi "
-                             f"symbols (the trace gives {value.tolist()} at the probe point, the "
-                             f"callable {direct.tolist()}); give the MHE "
-                             f"symbolic=SymbolicModel(...) with CasADi Functions")
+        raise ParameterError(
+            "symbolic",
+            f"the model's {what} cannot be traced with CasADi "
+            f"symbols (the trace gives {value.tolist()} at the probe point, the "
+            f"callable {direct.tolist()}); give the MHE "
+            f"symbolic=SymbolicModel(...) with CasADi Functions",
+        )
     return traced
 
 
@@ -209,7 +229,7 @@ def _affine_function(n: int) -> ca.Function:
     x = ca.SX.sym("x", n)
     q = ca.SX.sym("q", n * n + n)
     F = ca.reshape(q[: n * n], n, n)
-    return ca.Function("f_affine", [x, q], [F @ x + q[n * n:]], ["x", "q"], ["x_next"])
+    return ca.Function("f_affine", [x, q], [F @ x + q[n * n :]], ["x", "q"], ["x_next"])
 
 
 def _affine_parameters(model: StateSpaceModel, u, dt: float) -> np.ndarray:
@@ -246,7 +266,9 @@ def _with_jacobian(fn: ca.Function, n: int, k: int, name: str, value: bool) -> c
 @lru_cache(maxsize=8)
 def _h_jacobian(sym: SymbolicModel) -> ca.Function:
     """``(x[, p]) -> (h, d h / d x)`` of the CasADi measurement."""
-    return _with_jacobian(sym.measurement, sym.n_states, sym.n_measurement_parameters, "h_jac", True)
+    return _with_jacobian(
+        sym.measurement, sym.n_states, sym.n_measurement_parameters, "h_jac", True
+    )
 
 
 @lru_cache(maxsize=8)

@@ -70,13 +70,23 @@ class MHEOptions:
         check_choice("solver", self.solver, SOLVERS, what="the MHE's NLP solver")
         check_int("max_iter", self.max_iter, minimum=1, what="iterations per MHE solve")
         check_positive("tol", self.tol, what="stationarity tolerance of the MHE solve")
-        check_positive("decrement_tol", self.decrement_tol,
-                       what="Gauss-Newton decrement that certifies an MHE solve")
-        check_int("max_consecutive_failures", self.max_consecutive_failures, minimum=1,
-                  what="failed solves before the window is re-initialised")
+        check_positive(
+            "decrement_tol",
+            self.decrement_tol,
+            what="Gauss-Newton decrement that certifies an MHE solve",
+        )
+        check_int(
+            "max_consecutive_failures",
+            self.max_consecutive_failures,
+            minimum=1,
+            what="failed solves before the window is re-initialised",
+        )
         if not 0.0 < self.credible_mass < 1.0:
-            raise ParameterError("credible_mass", f"credible_mass must be in (0, 1) "
-                                 f"(got {self.credible_mass!r})", self.credible_mass)
+            raise ParameterError(
+                "credible_mass",
+                f"credible_mass must be in (0, 1) (got {self.credible_mass!r})",
+                self.credible_mass,
+            )
 
 
 # --------------------------------------------------------------------------- the window NLP
@@ -85,7 +95,7 @@ class _WindowProblem:
     """The window NLP, built once per (model parts, horizon, options)."""
 
     solver: ca.Function
-    gn: ca.Function          # (xi, p) -> (J^T J, J^T r)  (scaled variables)
+    gn: ca.Function  # (xi, p) -> (J^T J, J^T r)  (scaled variables)
     n_params: int
 
 
@@ -97,8 +107,9 @@ def _wrap_residual(d, periods):
 
 
 @lru_cache(maxsize=64)
-def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translation: bool,
-                    options: MHEOptions) -> _WindowProblem:
+def _window_problem(
+    sym: SymbolicModel, periods: tuple, m: int, N: int, translation: bool, options: MHEOptions
+) -> _WindowProblem:
     """The window NLP for up to ``N`` nodes, built once.
 
     A window of ``L < N`` nodes (while it fills) occupies the last ``L`` slots;
@@ -117,9 +128,9 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translat
     Z = ca.SX.sym("z", m, N)
     M = ca.SX.sym("M", m, m * N)
     Ph = ca.SX.sym("ph", kh, N)
-    Wm = ca.SX.sym("w", N)          # 1 at nodes with a measurement (h is not evaluated elsewhere)
-    arrival = ca.SX.sym("a", N)     # one-hot: the first active slot
-    pin = ca.SX.sym("pin", N)       # 1 at inactive slots
+    Wm = ca.SX.sym("w", N)  # 1 at nodes with a measurement (h is not evaluated elsewhere)
+    arrival = ca.SX.sym("a", N)  # one-hot: the first active slot
+    pin = ca.SX.sym("pin", N)  # 1 at inactive slots
     xi_pin = ca.SX.sym("xi_pin", n, N)
     link = ca.SX.sym("link", N - 1) if N > 1 else ca.SX.sym("link", 0)
     X = ca.diag(scale) @ xi
@@ -127,11 +138,23 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translat
     H = h(X, Ph) if kh else h(X)
     res = []
     for j in range(N):
-        res.append(ca.if_else(arrival[j], LPi @ _wrap_residual(X[:, j] - xbar, periods),
-                              ca.SX.zeros(n)))
+        res.append(
+            ca.if_else(arrival[j], LPi @ _wrap_residual(X[:, j] - xbar, periods), ca.SX.zeros(n))
+        )
         res.append(pin[j] * (xi[:, j] - xi_pin[:, j]))
-    params = [scale, xbar, ca.vec(LPi), ca.vec(Z), ca.vec(M), ca.vec(Ph), Wm, arrival, pin,
-              ca.vec(xi_pin), link]
+    params = [
+        scale,
+        xbar,
+        ca.vec(LPi),
+        ca.vec(Z),
+        ca.vec(M),
+        ca.vec(Ph),
+        Wm,
+        arrival,
+        pin,
+        ca.vec(xi_pin),
+        link,
+    ]
     if N > 1:
         LQi = ca.SX.sym("LQi", n, n * (N - 1))
         if translation:
@@ -145,10 +168,12 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translat
             params += [ca.vec(Pf)]
         params += [ca.vec(LQi)]
         for j in range(N - 1):
-            r_w = LQi[:, j * n:(j + 1) * n] @ _wrap_residual(X[:, j + 1] - pred[:, j], periods)
+            r_w = LQi[:, j * n : (j + 1) * n] @ _wrap_residual(X[:, j + 1] - pred[:, j], periods)
             res.append(ca.if_else(link[j], r_w, ca.SX.zeros(n)))
     for j in range(N):
-        res.append(ca.if_else(Wm[j], M[:, j * m:(j + 1) * m] @ (Z[:, j] - H[:, j]), ca.SX.zeros(m)))
+        res.append(
+            ca.if_else(Wm[j], M[:, j * m : (j + 1) * m] @ (Z[:, j] - H[:, j]), ca.SX.zeros(m))
+        )
     r = ca.vertcat(*res)
     x = ca.vec(xi)
     p = ca.vertcat(*params)
@@ -159,22 +184,50 @@ def _window_problem(sym: SymbolicModel, periods: tuple, m: int, N: int, translat
     hess = lam_f * JtJ
     nlp = {"x": x, "p": p, "f": 0.5 * ca.sumsqr(r)}
     if options.solver == "sqpmethod":
-        hess_fn = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
-                              ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-        opts = {"expand": True, "hess_lag": hess_fn, "qpsol": "qrqp",
-                "qpsol_options": {"print_iter": False, "print_header": False,
-                                  "error_on_fail": False},
-                "print_header": False, "print_iteration": False, "print_status": False,
-                "print_time": False, "max_iter": options.max_iter,
-                "tol_du": options.tol, "tol_pr": options.tol, "error_on_fail": False}
+        hess_fn = ca.Function(
+            "nlp_hess_l",
+            [x, p, lam_f, lam_g],
+            [hess],
+            ["x", "p", "lam_f", "lam_g"],
+            ["hess_gamma_x_x"],
+        )
+        opts = {
+            "expand": True,
+            "hess_lag": hess_fn,
+            "qpsol": "qrqp",
+            "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "max_iter": options.max_iter,
+            "tol_du": options.tol,
+            "tol_pr": options.tol,
+            "error_on_fail": False,
+        }
         solver = ca.nlpsol(f"mhe_{N}", "sqpmethod", nlp, opts)
     else:
-        hess_fn = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess)],
-                              ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        opts = {"expand": True, "hess_lag": hess_fn, "print_time": False, "error_on_fail": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "tol": options.tol,
-                          "max_iter": options.max_iter, "warm_start_init_point": "yes",
-                          "mu_init": 1e-4}}
+        hess_fn = ca.Function(
+            "nlp_hess_l",
+            [x, p, lam_f, lam_g],
+            [ca.triu(hess)],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        )
+        opts = {
+            "expand": True,
+            "hess_lag": hess_fn,
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "tol": options.tol,
+                "max_iter": options.max_iter,
+                "warm_start_init_point": "yes",
+                "mu_init": 1e-4,
+            },
+        }
         solver = ca.nlpsol(f"mhe_{N}", "ipopt", nlp, opts)
     gn = ca.Function("gauss_newton", [x, p], [JtJ, J.T @ r], ["xi", "p"], ["JtJ", "g"])
     return _WindowProblem(solver, gn, int(p.numel()))
