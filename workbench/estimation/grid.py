@@ -255,6 +255,7 @@ class GridBayesFilter(ScreenedFilter):
                 "likelihood", "likelihood='cell' needs a diagonal R (got off-diagonal terms)"
             )
         self.axes = axes
+        self._axis_nodes = tuple(a.nodes for a in axes)  # the fixed nodes, built once
         self.options = options
         self.shape = tuple(a.size for a in axes)
         need = grid_memory_bytes(self.shape, model.n_measurements, options.likelihood)
@@ -319,7 +320,7 @@ class GridBayesFilter(ScreenedFilter):
     # -- grid geometry -------------------------------------------------------
     def nodes(self, i: int) -> np.ndarray:
         """Current node coordinates of axis ``i`` (moving-grid offset applied)."""
-        x = self.axes[i].nodes + self.offset[i]
+        x = self._axis_nodes[i] + self.offset[i]
         p = self.model.periods[i]
         return x if p is None else (x + 0.5 * p) % p - 0.5 * p
 

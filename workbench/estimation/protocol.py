@@ -238,12 +238,14 @@ class ScreenedFilter:
         u = self._u_last if u is None else u
         self.counters.n_update += 1
         finite = np.isfinite(z)
-        self.counters.n_channels_nonfinite += int(m - finite.sum())
-        if not finite.any():
-            self.counters.n_skipped_nonfinite += 1
-            return UpdateOutcome(False, finite, "nonfinite")
-        used = finite.copy()
-        reason = "ok" if finite.all() else "partial"
+        if finite.all():  # the usual case: one reduction instead of three
+            used, reason = finite, "ok"
+        else:
+            self.counters.n_channels_nonfinite += int(m - finite.sum())
+            if not finite.any():
+                self.counters.n_skipped_nonfinite += 1
+                return UpdateOutcome(False, finite, "nonfinite")
+            used, reason = finite.copy(), "partial"
         if self.gate_sigma is not None:
             pval = self.predictive_pvalue(np.where(finite, z, 0.0), u)
             bad = finite & (pval < self._gate_level)

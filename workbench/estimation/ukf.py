@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.linalg import lapack
 from scipy.stats import norm
 
 from workbench.params import (
@@ -35,7 +36,17 @@ from workbench.params import (
 )
 
 from .protocol import ScreenedFilter, StateEstimate, logger
-from .statespace import StateSpaceModel, weighted_mean, wrap_periodic
+from .statespace import StateSpaceModel
+
+
+def _cholesky_upper(A: np.ndarray) -> np.ndarray | None:
+    """Upper Cholesky factor of the symmetric ``A`` (``None`` if it is not positive definite).
+
+    LAPACK's ``potrf`` called directly: the same factor as ``np.linalg.cholesky(A).T``
+    (same routine, lower triangle), without numpy's ~8 us of wrapping per call.
+    """
+    L, info = lapack.dpotrf(A, lower=1, clean=1)
+    return L.T if info == 0 else None
 
 
 @dataclass(frozen=True)
@@ -123,8 +134,15 @@ class UnscentedFilter(ScreenedFilter):
         P0 = check_spd("P0", P0, size=n, diagonal=True, what="initial UKF covariance")
         self.options = options
         self._lam, self.Wm, self.Wc = merwe_weights(n, options.alpha, options.beta, options.kappa)
-        self._periodic = any(p is not None for p in model.periods)
-        self._x = self._wrap(x0)
+        # per periodic column: (index, period, half period, 2 pi / period, period / 2 pi)
+        self._per = tuple(
+            (i, p, 0.5 * p, 2 * np.pi / p, p / (2 * np.pi))
+            for i, p in enumerate(model.periods)
+            if p is not None
+        )
+        self._sqrt_c = float(np.sqrt(n + self._lam)) if n + self._lam > 0 else None
+        self._R_diag = np.diag(model.R).copy()
+        self._x = self._wrap(x0.copy())
         self._P = P0.copy()
         self._k_cred = float(norm.ppf(0.5 + 0.5 * options.credible_mass))
         self._sig_cache: tuple | None = None  # (x, P, sigma points), for update after predict
@@ -136,10 +154,21 @@ class UnscentedFilter(ScreenedFilter):
 
     # -- small helpers (no-ops without periodic components) --------------------
     def _wrap(self, x: np.ndarray) -> np.ndarray:
-        return wrap_periodic(x, self.model.periods) if self._periodic else x
+        """Wrap the periodic columns of ``x`` *in place* (a temporary of this filter's own)
+        into ``[-P/2, P/2)``: the arithmetic of :func:`wrap_periodic`, without its copy."""
+        for i, p, h, _, _ in self._per:
+            x[..., i] = (x[..., i] + h) % p - h
+        return x
 
     def _mean(self, s: np.ndarray) -> np.ndarray:
-        return weighted_mean(s, self.Wm, self.model.periods) if self._periodic else self.Wm @ s
+        """Weighted mean of the sigma-point rows ``s``, circular on the periodic columns
+        (the arithmetic of :func:`weighted_mean`, constants precomputed)."""
+        w = self.Wm
+        out = w @ s
+        for i, _, _, to_ang, from_ang in self._per:
+            ang = s[:, i] * to_ang
+            out[i] = np.arctan2(w @ np.sin(ang), w @ np.cos(ang)) * from_ang
+        return out
 
     def _make_pd(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Symmetrise ``A``; add growing diagonal jitter until Cholesky succeeds.
@@ -148,17 +177,15 @@ class UnscentedFilter(ScreenedFilter):
         A repair is logged and counted.
         """
         A = 0.5 * (A + A.T)
-        try:  # numpy's LAPACK wrappers: a few microseconds, scipy's checks cost ~10x more here
-            return A, np.linalg.cholesky(A).T
-        except np.linalg.LinAlgError:
-            pass
+        U = _cholesky_upper(A)
+        if U is not None:
+            return A, U
         scale = max(1.0, float(np.mean(np.abs(np.diag(A)))))
         eps = self.options.jitter * scale
         for _ in range(self.options.max_jitter_tries):
             Aj = A + eps * np.eye(len(A))
-            try:
-                U = np.linalg.cholesky(Aj).T
-            except np.linalg.LinAlgError:
+            U = _cholesky_upper(Aj)
+            if U is None:
                 eps *= 10.0
                 continue
             self.counters.n_covariance_repairs += 1
@@ -176,15 +203,15 @@ class UnscentedFilter(ScreenedFilter):
             return c[2]
         n = self.model.n_states
         c = self._chol
-        if c is not None and c[0] is self._P and n + self._lam > 0:
-            U = np.sqrt(n + self._lam) * c[1]  # chol((n + lam) P), P's factor already at hand
+        if c is not None and c[0] is self._P and self._sqrt_c is not None:
+            U = self._sqrt_c * c[1]  # chol((n + lam) P), P's factor already at hand
         else:
             U = self._make_pd((n + self._lam) * self._P)[1]
         s = np.empty((2 * n + 1, n))
         s[0] = self._x
         s[1 : n + 1] = self._x + U
         s[n + 1 :] = self._x - U
-        s = self._wrap(s)
+        self._wrap(s)
         self._sig_cache = (self._x, self._P, s)
         return s
 
@@ -205,7 +232,7 @@ class UnscentedFilter(ScreenedFilter):
         self.counters.n_predict += 1
         sf = np.asarray(self.model.transition(self._sigma_points(), u, dt), dtype=float)
         x = self._mean(sf)
-        d = self._wrap(sf - x) if self._periodic else sf - x
+        d = self._wrap(sf - x)
         if self._q_cache is None or self._q_cache[0] != dt:
             self._q_cache = (dt, self.model.process_cov(dt))
         P = (d.T * self.Wc) @ d + self._q_cache[1]
@@ -228,7 +255,7 @@ class UnscentedFilter(ScreenedFilter):
 
     def _predictive_mixture(self, u: Any):
         _, _, zhat, dz = self._predicted(u)
-        S = self.Wc @ (dz * dz) + np.diag(self.model.R)
+        S = self.Wc @ (dz * dz) + self._R_diag
         return np.ones(1), zhat[None, :], S[None, :]
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
@@ -236,13 +263,16 @@ class UnscentedFilter(ScreenedFilter):
         if used.all():
             R = self.model.R
         else:
-            dz, zhat = dz[:, used], zhat[used]
+            dz, zhat, z = dz[:, used], zhat[used], z[used]
             R = self.model.R[np.ix_(used, used)]
         S = (dz.T * self.Wc) @ dz + R
-        dx = self._wrap(sig - self._x) if self._periodic else sig - self._x
+        dx = self._wrap(sig - self._x)
         Pxz = (dx.T * self.Wc) @ dz
-        K = np.linalg.solve(S, Pxz.T).T
-        x = self._x + K @ ((z if used.all() else z[used]) - zhat)
+        _, _, Kt, info = lapack.dgesv(S, Pxz.T)  # LAPACK's gesv, as np.linalg.solve
+        if info != 0:
+            raise np.linalg.LinAlgError(f"UKF innovation covariance is singular: {S.tolist()}")
+        K = Kt.T
+        x = self._x + K @ (z - zhat)
         P = self._P - K @ S @ K.T
         self._x = self._wrap(x)
         self._P, U = self._make_pd(P)
@@ -252,10 +282,9 @@ class UnscentedFilter(ScreenedFilter):
         """Mean (= mode), covariance and Gaussian credible intervals."""
         x, P = self._x.copy(), 0.5 * (self._P + self._P.T)
         k = self._k_cred
-        s = np.sqrt(np.clip(np.diag(P), 0.0, None))
-        lo, hi = x - k * s, x + k * s
-        lo_w, hi_w = wrap_periodic(np.stack([lo, hi]), self.model.periods)
-        for i, p in enumerate(self.model.periods):
-            if p is not None and 2 * k * s[i] >= p:  # interval covers the whole circle
-                lo_w[i], hi_w[i] = -0.5 * p, 0.5 * p - 1e-12
+        s = np.sqrt(np.maximum(P.diagonal(), 0.0))
+        lo_w, hi_w = self._wrap(x - k * s), self._wrap(x + k * s)
+        for i, p, h, _, _ in self._per:
+            if 2 * k * s[i] >= p:  # interval covers the whole circle
+                lo_w[i], hi_w[i] = -h, h - 1e-12
         return StateEstimate(mean=x, cov=P, mode=x.copy(), lower=lo_w, upper=hi_w)
