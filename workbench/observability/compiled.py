@@ -109,6 +109,11 @@ class CompiledFunction:
     compile_s: float
     message: str
 
+    @classmethod
+    def on_virtual_machine(cls, fn: ca.Function, why: str) -> CompiledFunction:
+        """``fn`` itself, evaluated by CasADi's virtual machine; ``why`` ends the message."""
+        return cls(fn, "virtual-machine", None, False, 0.0, 0.0, f"CasADi virtual machine ({why})")
+
 
 def default_cache_dir() -> Path:
     """``$WORKBENCH_CACHE_DIR``, else ``$XDG_CACHE_HOME/pursuit-workbench/casadi``."""
@@ -212,15 +217,7 @@ def compile_function(
     if not isinstance(fn, ca.Function):
         raise ParameterError("fn", f"fn must be a casadi.Function (got {type(fn).__name__})")
     if evaluation == "virtual-machine":
-        return CompiledFunction(
-            fn,
-            "virtual-machine",
-            None,
-            False,
-            0.0,
-            0.0,
-            "CasADi virtual machine (evaluation='virtual-machine')",
-        )
+        return CompiledFunction.on_virtual_machine(fn, "evaluation='virtual-machine'")
     cc = find_compiler()
     if cc is None:
         if evaluation == "compiled":
@@ -232,15 +229,7 @@ def compile_function(
                 "'virtual-machine'",
                 evaluation,
             )
-        return CompiledFunction(
-            fn,
-            "virtual-machine",
-            None,
-            False,
-            0.0,
-            0.0,
-            "CasADi virtual machine (no C compiler found; set CC)",
-        )
+        return CompiledFunction.on_virtual_machine(fn, "no C compiler found; set CC")
     flags = tuple(str(f) for f in flags)
     t0 = time.perf_counter()
     wrapped, jac = _with_directions(fn, directions)
@@ -274,15 +263,7 @@ def compile_function(
             CompilationWarning,
             stacklevel=2,
         )
-        return CompiledFunction(
-            fn,
-            "virtual-machine",
-            None,
-            False,
-            0.0,
-            0.0,
-            f"CasADi virtual machine (cache folder {folder} not writable)",
-        )
+        return CompiledFunction.on_virtual_machine(fn, f"cache folder {folder} not writable")
     library = folder / f"{name}-{key[:20]}.so"
     codegen_s = time.perf_counter() - t0
     compile_s, hit = 0.0, library.exists()
@@ -307,15 +288,7 @@ def compile_function(
             CompilationWarning,
             stacklevel=2,
         )
-        return CompiledFunction(
-            fn,
-            "virtual-machine",
-            None,
-            False,
-            0.0,
-            0.0,
-            f"CasADi virtual machine (compilation failed: {why})",
-        )
+        return CompiledFunction.on_virtual_machine(fn, f"compilation failed: {why}")
     how = "cache hit" if hit else f"compiled in {compile_s:.1f} s"
     return CompiledFunction(
         loaded,
