@@ -352,16 +352,18 @@ def _reference_estimate(f):
     return mode, mean, cov, lower, upper
 
 
-@pytest.mark.parametrize("dims", [1, 2, 3])
+@pytest.mark.parametrize("dims", [1, 2, 3, 4])
 def test_compiled_summary_equals_the_numpy_summary(dims):
-    """``estimate`` (one compiled pass) against the numpy summary on random posteriors of 1-3
-    axes, periodic and bounded, a moving-grid offset and a mode across the periodic cut."""
-    names = ("phi", "y", "g")[:dims]
-    periods = (TWO_PI, None, None)[:dims]
+    """``estimate`` (one compiled pass) against the numpy summary on random posteriors of 1-4
+    axes, periodic and bounded, a moving-grid offset and a mode across the periodic cut (three
+    axes take the one-pass pairwise marginals, the others the per-pair views)."""
+    names = ("phi", "y", "g", "w")[:dims]
+    periods = (TWO_PI, None, None, None)[:dims]
     axes = [
         GridAxis("phi", -np.pi, np.pi, 24, True),
         GridAxis("y", -1.0, 1.0, 17),
         GridAxis("g", 0.0, 2.0, 9),
+        GridAxis("w", -0.5, 0.5, 5),
     ][:dims]
     model = StateSpaceModel(
         names,

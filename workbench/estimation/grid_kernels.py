@@ -165,6 +165,36 @@ _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e00
 
 
+#: ``2^52 + 2^51``: adding it to a float of magnitude below ``2^51`` rounds it to an integer held
+#: in the low bits of the mantissa (round to nearest even), so ``k`` needs no float-to-int
+#: conversion, which has no vector instruction before AVX-512.
+_ROUND_MAGIC = 6755399441055744.0
+_ROUND_MAGIC_BITS = np.int64(np.float64(_ROUND_MAGIC).view(np.int64))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def _exp_reduced(xi):  # pragma: no cover - compiled
+    """``(exp(r), t)`` for ``xi`` in ``[EXP_NORMAL, 0]``: ``r`` the Cody-Waite remainder and ``t``
+    the float whose low mantissa bits hold ``k`` (:func:`exp_into`: ``exp(xi) = exp(r) 2^k``)."""
+    t = xi * _INV_LN2 + _ROUND_MAGIC  # k = round(x / ln 2), in the low mantissa bits of t
+    kf = t - _ROUND_MAGIC
+    r = (xi - kf * _LN2_HI) - kf * _LN2_LO
+    e = 1.0 / 6227020800.0
+    e = e * r + 1.0 / 479001600.0
+    e = e * r + 1.0 / 39916800.0
+    e = e * r + 1.0 / 3628800.0
+    e = e * r + 1.0 / 362880.0
+    e = e * r + 1.0 / 40320.0
+    e = e * r + 1.0 / 5040.0
+    e = e * r + 1.0 / 720.0
+    e = e * r + 1.0 / 120.0
+    e = e * r + 1.0 / 24.0
+    e = e * r + 1.0 / 6.0
+    e = e * r + 0.5
+    e = e * r + 1.0
+    return e * r + 1.0, t
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def exp_into(x, out, bits):  # pragma: no cover - compiled
     """``out = exp(max(x, EXP_NORMAL))`` for ``x <= 0`` in loops the compiler vectorises.
@@ -173,61 +203,85 @@ def exp_into(x, out, bits):  # pragma: no cover - compiled
     30 x 30 x 15 update); here ``x = k ln 2 + r`` with ``|r| <= ln 2 / 2`` (Cody-Waite, ln 2 in
     two parts), ``exp(r)`` is its Taylor series to ``r^13`` (remainder < 1e-17 relative, Horner
     with fused multiply-adds) and ``2^k`` is written into the exponent bits of ``bits`` (an int64
-    work array of ``x``'s length). Within 1 ulp of ``math.exp`` on ``[EXP_NORMAL, 0]``
+    work array of ``x``'s length). ``k`` is rounded by the magic-number addition
+    (:data:`_ROUND_MAGIC`) and read back as an integer from the float's bits, so every loop is
+    vector code. Within 1 ulp of ``math.exp`` on ``[EXP_NORMAL, 0]``
     (tests/test_estimation_grid.py); ``x`` must not be NaN."""
     n = x.shape[0]
+    kb = bits.view(np.float64)
     for i in range(n):
-        xi = max(x[i], EXP_NORMAL)
-        kf = math.floor(xi * _INV_LN2 + 0.5)
-        r = (xi - kf * _LN2_HI) - kf * _LN2_LO
-        e = 1.0 / 6227020800.0
-        e = e * r + 1.0 / 479001600.0
-        e = e * r + 1.0 / 39916800.0
-        e = e * r + 1.0 / 3628800.0
-        e = e * r + 1.0 / 362880.0
-        e = e * r + 1.0 / 40320.0
-        e = e * r + 1.0 / 5040.0
-        e = e * r + 1.0 / 720.0
-        e = e * r + 1.0 / 120.0
-        e = e * r + 1.0 / 24.0
-        e = e * r + 1.0 / 6.0
-        e = e * r + 0.5
-        e = e * r + 1.0
-        out[i] = e * r + 1.0
-        bits[i] = (np.int64(kf) + 1023) << 52
+        out[i], kb[i] = _exp_reduced(max(x[i], EXP_NORMAL))
+    for i in range(n):  # the bits of t less those of the magic number are k; 2^k's exponent
+        bits[i] = (bits[i] - _ROUND_MAGIC_BITS + 1023) << 52
     scale = bits.view(np.float64)
     for i in range(n):
         out[i] *= scale[i]
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
+def _sum(x):  # pragma: no cover - compiled
+    """``sum(x)`` with the additions reassociated into vector lanes (a sequential sum waits on
+    each addition's latency; the lanes' result differs from it by rounding only)."""
+    total = 0.0
+    for i in range(x.shape[0]):
+        total += x[i]
+    return total
+
+
 @numba.njit(**_JIT)
 def _scale_into(p, ll, c, q):  # pragma: no cover - compiled
     """``q = p exp(ll - c)`` on the support (``p > 0``), normalised in place when the sum is
-    representable; returns the sum before normalisation. ``ll`` may be ``q`` itself. The
-    exponentials are one vectorised pass (:func:`exp_into`); the rare subnormal results
-    (``ll - c`` in ``(EXP_UNDERFLOW, EXP_NORMAL)``) are redone by ``math.exp``."""
+    representable; returns the sum before normalisation. ``ll`` may be ``q`` itself (a NaN in
+    ``ll`` gives 0). The exponentials are one vectorised pass (:func:`exp_into`) and so are the
+    product and the sum; the rare subnormal results (``ll - c`` in
+    ``(EXP_UNDERFLOW, EXP_NORMAL)``) are redone by ``math.exp`` in a pass of their own. (Fusing
+    the masking into :func:`exp_into`'s loop measured 1.7x slower: it no longer vectorised.)"""
     n = p.shape[0]
     e = np.empty(n)
     bits = np.empty(n, np.int64)
     for i in range(n):  # off the support (or no finite value anywhere): -inf, nothing
         d = ll[i] - c
-        e[i] = d if (p[i] > 0.0 and d > EXP_UNDERFLOW) else -np.inf
+        e[i] = d if (p[i] > 0.0) & (d > EXP_UNDERFLOW) else -np.inf
     exp_into(e, q, bits)  # ll is read in full above: q may be overwritten now
-    total = 0.0
+    subnormal = 0
     for i in range(n):
-        x = 0.0
         d = e[i]
-        if d >= EXP_NORMAL:
-            x = p[i] * q[i]
-        elif d > EXP_UNDERFLOW:
-            x = p[i] * math.exp(d)
-        q[i] = x
-        total += x
+        q[i] = p[i] * q[i] if d >= EXP_NORMAL else 0.0
+        subnormal += (d < EXP_NORMAL) & (d > EXP_UNDERFLOW)
+    if subnormal:
+        for i in range(n):
+            d = e[i]
+            if d < EXP_NORMAL and d > EXP_UNDERFLOW:
+                q[i] = p[i] * math.exp(d)
+    total = _sum(q)
     if total > 1e-250:
         inv = 1.0 / total
         for i in range(n):
             q[i] *= inv
     return total
+
+
+@numba.njit(**_JIT)
+def _support_max(p, ll):  # pragma: no cover - compiled
+    """``max(ll[p > 0])`` (``-inf`` if none; a NaN, a sensor on a vortex core, is never the
+    maximum) in four independent running maxima: one running maximum waits on the previous
+    comparison every element."""
+    n = p.shape[0]
+    c0 = c1 = c2 = c3 = -np.inf
+    n4 = n - n % 4
+    for i in range(0, n4, 4):
+        if p[i] > 0.0 and ll[i] > c0:
+            c0 = ll[i]
+        if p[i + 1] > 0.0 and ll[i + 1] > c1:
+            c1 = ll[i + 1]
+        if p[i + 2] > 0.0 and ll[i + 2] > c2:
+            c2 = ll[i + 2]
+        if p[i + 3] > 0.0 and ll[i + 3] > c3:
+            c3 = ll[i + 3]
+    for i in range(n4, n):
+        if p[i] > 0.0 and ll[i] > c0:
+            c0 = ll[i]
+    return max(max(c0, c1), max(c2, c3))
 
 
 @numba.njit(**_JIT)
@@ -264,46 +318,51 @@ def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
 @numba.njit(**_JIT)
 def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - compiled
     """:func:`bayes_update` with ``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` formed on the fly
-    (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``),
-    only for the rows ``a`` that hold mass (a concentrated posterior costs its support)."""
+    (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``).
+
+    The rows ``a`` are the inner, contiguous loop (a channel-major copy of ``v``, ``n_t * n_c *
+    n_a`` values): per last-axis node ``g`` and channel, the predictions of all rows are a few
+    vector multiply-adds, where rows innermost-by-``g`` loops of ``n_g`` (15) vectorised badly.
+    Rows without mass cost the same (vector arithmetic is cheaper than testing them); their
+    likelihood is never used (``p = 0`` stays 0)."""
     n_a, n_t, m = v.shape
     n_g = L.shape[1]
+    n_c = channels.shape[0]
     N = p.shape[0]
+    vt = np.empty((n_t, n_c, n_a))
+    for a in range(n_a):
+        for t in range(n_t):
+            for j in range(n_c):
+                vt[t, j, a] = v[a, t, channels[j]]
     q = np.empty(N)
     ll = q  # as in bayes_update: the output holds the log-likelihood first
-    acc = np.empty(n_g)
-    h = np.empty(n_g)
-    c = -np.inf
-    for a in range(n_a):
-        alive = False  # a row without mass stays without: its predictions are not needed
-        for g in range(n_g):
-            if p[a * n_g + g] > 0.0:
-                alive = True
-                break
-        if not alive:
-            continue
-        for g in range(n_g):
-            acc[g] = 0.0
-        for t in range(channels.shape[0]):  # the gamma loop innermost: contiguous, vectorised
-            k = channels[t]
+    acc = np.empty(n_a)
+    h = np.empty(n_a)
+    for g in range(n_g):
+        for a in range(n_a):
+            acc[a] = 0.0
+        for j in range(n_c):
+            k = channels[j]
             zk, rk = z[k], inv_r[k]
-            for g in range(n_g):
-                h[g] = 0.0
-            for r in range(n_t):
-                vr = v[a, r, k]
-                for g in range(n_g):
-                    h[g] += L[r, g] * vr
-            for g in range(n_g):
-                d = zk - h[g]
-                acc[g] += d * d * rk
-        for g in range(n_g):
-            i = a * n_g + g
-            val = -0.5 * acc[g]
-            if math.isnan(val):
-                val = -np.inf
-            ll[i] = val
-            if p[i] > 0.0 and val > c:
-                c = val
+            if n_t == 3:  # the quadratic basis (three tabulated values): one pass in registers
+                l0, l1, l2 = L[0, g], L[1, g], L[2, g]
+                for a in range(n_a):
+                    d = zk - (l0 * vt[0, j, a] + l1 * vt[1, j, a] + l2 * vt[2, j, a])
+                    acc[a] += d * d * rk
+                continue
+            lt = L[0, g]
+            for a in range(n_a):
+                h[a] = lt * vt[0, j, a]
+            for t in range(1, n_t):
+                lt = L[t, g]
+                for a in range(n_a):
+                    h[a] += lt * vt[t, j, a]
+            for a in range(n_a):
+                d = zk - h[a]
+                acc[a] += d * d * rk
+        for a in range(n_a):
+            ll[a * n_g + g] = -0.5 * acc[a]
+    c = _support_max(p, ll)
     return q, _scale_into(p, ll, c, q), c
 
 
@@ -476,35 +535,53 @@ def _axis_operator(m, k, f, w, periodic):  # pragma: no cover - compiled
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc", "contract"})
 def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no cover - compiled
     """One axis of the forecast (:func:`_axis_operator`) over the ``(pre, m, post)`` view;
-    returns the sum of ``dst`` (the last pass's sum is the normalisation, no extra pass)."""
+    returns the sum of ``dst`` (the last pass's sum is the normalisation, no extra pass).
+
+    The interior nodes ``i`` (taps ``i - k - 2 .. i - k + 1`` inside the axis, the interior's
+    weights) read their four sources at fixed flat offsets ``(t - k - 2) post``, so one
+    contiguous vector loop over the whole array computes them, across the ``pre`` blocks (loops
+    of one block's length -- 15 on the last axis -- vectorised badly). It also writes the other
+    nodes from wrong sources; those rows (wrapped taps, a bounded edge's blocked moves: a few
+    nodes per block) are then recomputed from :func:`_axis_operator`'s taps."""
     idx, wt = _axis_operator(m, k, f, w, periodic)
-    total = 0.0
-    if post > 1:
-        s3 = src.reshape((pre, m, post))
-        d3 = dst.reshape((pre, m, post))
-        for a in range(pre):
-            for i in range(m):
-                j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
-                w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
-                for b in range(post):
-                    v = (
-                        w0 * s3[a, j0, b]
-                        + w1 * s3[a, j1, b]
-                        + w2 * s3[a, j2, b]
-                        + w3 * s3[a, j3, b]
-                    )
-                    d3[a, i, b] = v
-                    total += v
-    else:  # the contiguous last axis: taps loaded once per node, fibres inner
-        s2 = src.reshape((pre, m))
-        d2 = dst.reshape((pre, m))
-        for i in range(m):
+    N = pre * m * post
+    i_lo = max(k + 2, 0)  # interior: i - k - 2 >= 0 and i - k + 1 <= m - 1
+    i_hi = min(m + k - 2, m - 1)
+    edge = np.ones(m, np.bool_)
+    if i_lo <= i_hi:
+        g0, g1, g2, g3 = wt[i_lo, 0], wt[i_lo, 1], wt[i_lo, 2], wt[i_lo, 3]
+        for i in range(i_lo, i_hi + 1):
+            edge[i] = not (wt[i, 0] == g0 and wt[i, 1] == g1 and wt[i, 2] == g2 and wt[i, 3] == g3)
+        o0 = (-k - 2) * post  # flat offsets of the four taps
+        x0 = max(0, -o0)
+        x1 = min(N, N - (1 - k) * post)
+        n_x = x1 - x0
+        if n_x > 0:
+            s0 = src[x0 + o0 : x1 + o0]
+            s1 = src[x0 + o0 + post : x1 + o0 + post]
+            s2 = src[x0 + o0 + 2 * post : x1 + o0 + 2 * post]
+            s3 = src[x0 + o0 + 3 * post : x1 + o0 + 3 * post]
+            d = dst[x0:x1]
+            for x in range(n_x):
+                d[x] = g0 * s0[x] + g1 * s1[x] + g2 * s2[x] + g3 * s3[x]
+    src3 = src.reshape((pre, m, post))
+    dst3 = dst.reshape((pre, m, post))
+    edges = np.flatnonzero(edge)
+    for a in range(pre):  # block by block: a block's sources are one contiguous stretch
+        for e in range(edges.shape[0]):
+            i = edges[e]
             j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
             w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
-            for a in range(pre):
-                v = w0 * s2[a, j0] + w1 * s2[a, j1] + w2 * s2[a, j2] + w3 * s2[a, j3]
-                d2[a, i] = v
-                total += v
+            for b in range(post):
+                dst3[a, i, b] = (
+                    w0 * src3[a, j0, b]
+                    + w1 * src3[a, j1, b]
+                    + w2 * src3[a, j2, b]
+                    + w3 * src3[a, j3, b]
+                )
+    total = 0.0
+    for x in range(N):
+        total += dst[x]
     return total
 
 
@@ -520,9 +597,7 @@ def translate_and_blur(p, shape, k, f, w, periodic):  # pragma: no cover - compi
     N = p.shape[0]
     buf_a = np.empty(N)
     buf_b = np.empty(N)
-    before = 0.0
-    for i in range(N):
-        before += p[i]
+    before = _sum(p)
     after = before
     passes = 0
     for ax in range(n):
@@ -601,7 +676,62 @@ def _equal_tailed_interval(x, w, d, period, centre, mass):  # pragma: no cover -
     return lo, hi
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
+def _pairwise_marginals(p, shape, poff, pairs):  # pragma: no cover - compiled
+    """Every pairwise marginal of ``p`` (flat, C order, ``n >= 2`` axes) into
+    ``pairs[poff[t] : poff[t + 1]]``, pair ``t`` in the order ``(0, 1), (0, 2), ..., (n-2, n-1)``,
+    C order ``(m_i, m_j)``. Three axes (the common case) take one pass: each last-axis row adds
+    into pairs ``(0, 2)`` and ``(1, 2)`` and its sum is pair ``(0, 1)``'s entry; other dimensions
+    sum each pair over its ``(pre, m_i, mid, m_j, post)`` view. Multi-dimensional views (not
+    flat offsets) let the compiler prove the indices in range and vectorise."""
+    n = shape.shape[0]
+    if n == 3:
+        m0, m1, m2 = shape[0], shape[1], shape[2]
+        p3 = p.reshape((m0, m1, m2))
+        p01 = pairs[poff[0] : poff[1]].reshape((m0, m1))
+        p02 = pairs[poff[1] : poff[2]].reshape((m0, m2))
+        p12 = pairs[poff[2] : poff[3]].reshape((m1, m2))
+        for x in range(m0):
+            for y in range(m1):
+                s = 0.0
+                for z in range(m2):
+                    v = p3[x, y, z]
+                    s += v
+                    p02[x, z] += v
+                    p12[y, z] += v
+                p01[x, y] = s
+        return
+    t = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            pre = 1
+            for r in range(i):
+                pre *= shape[r]
+            mid = 1
+            for r in range(i + 1, j):
+                mid *= shape[r]
+            post = 1
+            for r in range(j + 1, n):
+                post *= shape[r]
+            mi, mj = shape[i], shape[j]
+            p5 = p.reshape((pre, mi, mid, mj, post))
+            blk = pairs[poff[t] : poff[t + 1]].reshape((mi, mj))
+            for x in range(pre):
+                for a in range(mi):
+                    for y in range(mid):
+                        if post == 1:  # contiguous in b: vectorised
+                            for b in range(mj):
+                                blk[a, b] += p5[x, a, y, b, 0]
+                        else:
+                            for b in range(mj):
+                                sb = 0.0
+                                for z in range(post):
+                                    sb += p5[x, a, y, b, z]
+                                blk[a, b] += sb
+            t += 1
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
 def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover - compiled
     """MAP node, mean (circular on periodic axes), covariance (plus ``d^2/12``) and equal-tailed
     intervals of the cell probabilities ``p`` (flat, C order, sum 1) in one pass over the grid:
@@ -630,36 +760,14 @@ def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover -
     if n == 1:
         for a in range(N):
             marg[a] = p[a]
+    if n >= 2:
+        _pairwise_marginals(p, shape, poff, pairs)
     t = 0
-    for i in range(n):  # pairwise marginal (i, j) of the (pre, m_i, mid, m_j, post) view
+    for i in range(n):  # the 1-D marginals from the first pair and the first row of pairs
         for j in range(i + 1, n):
-            pre = 1
-            for r in range(i):
-                pre *= shape[r]
-            mid = 1
-            for r in range(i + 1, j):
-                mid *= shape[r]
-            post = 1
-            for r in range(j + 1, n):
-                post *= shape[r]
             mi, mj = shape[i], shape[j]
             blk = pairs[poff[t] : poff[t + 1]]
-            for x in range(pre):
-                for a in range(mi):
-                    for y in range(mid):
-                        base = (((x * mi + a) * mid + y) * mj) * post
-                        ob = a * mj
-                        if post == 1:  # contiguous in b: vectorised
-                            for b in range(mj):
-                                blk[ob + b] += p[base + b]
-                        else:
-                            for b in range(mj):
-                                sb = 0.0
-                                o = base + b * post
-                                for z in range(post):
-                                    sb += p[o + z]
-                                blk[ob + b] += sb
-            if t == 0:  # the 1-D marginals from the first pair and the first row of pairs
+            if t == 0:
                 for a in range(mi):
                     for b in range(mj):
                         marg[off[i] + a] += blk[a * mj + b]
