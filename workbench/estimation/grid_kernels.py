@@ -564,20 +564,22 @@ def _shift_blur_pass(src, dst, pre, m, post, k, f, w, periodic):  # pragma: no c
             d = dst[x0:x1]
             for x in range(n_x):
                 d[x] = g0 * s0[x] + g1 * s1[x] + g2 * s2[x] + g3 * s3[x]
-    src3 = src.reshape((pre, m, post))
-    dst3 = dst.reshape((pre, m, post))
-    edges = np.flatnonzero(edge)
-    for a in range(pre):  # block by block: a block's sources are one contiguous stretch
-        for e in range(edges.shape[0]):
-            i = edges[e]
-            j0, j1, j2, j3 = idx[i, 0], idx[i, 1], idx[i, 2], idx[i, 3]
-            w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
+    blk = m * post
+    for i in range(m):  # each edge node across the blocks, its taps at flat offsets
+        if not edge[i]:
+            continue
+        o0, o1 = (idx[i, 0] - i) * post, (idx[i, 1] - i) * post
+        o2, o3 = (idx[i, 2] - i) * post, (idx[i, 3] - i) * post
+        w0, w1, w2, w3 = wt[i, 0], wt[i, 1], wt[i, 2], wt[i, 3]
+        for a in range(pre):
             for b in range(post):
-                dst3[a, i, b] = (
-                    w0 * src3[a, j0, b]
-                    + w1 * src3[a, j1, b]
-                    + w2 * src3[a, j2, b]
-                    + w3 * src3[a, j3, b]
+                # unsigned: the flat indices are in range, and no negative-index wrap is emitted
+                y = np.uint64(a * blk + i * post + b)
+                dst[y] = (
+                    w0 * src[np.uint64(y + o0)]
+                    + w1 * src[np.uint64(y + o1)]
+                    + w2 * src[np.uint64(y + o2)]
+                    + w3 * src[np.uint64(y + o3)]
                 )
     total = 0.0
     for x in range(N):
