@@ -8,7 +8,7 @@ import pytest
 
 from workbench.flow import FoilInStreet
 from workbench.flow.batched import BatchedMeasurement
-from workbench.numeric.batch_kernel import batch_kernel
+from workbench.numeric.batch_kernel import batch_kernel, tensor_kernel
 from workbench.params import ParameterError
 
 
@@ -135,3 +135,181 @@ def test_kernel_refuses_bad_levels_and_mx():
         batch_kernel(ca.Function("g", [xm], [ca.sin(xm)], ["x"], ["y"]), {"x": "point"})
     with pytest.raises(ParameterError, match="N, 3"):
         BatchedMeasurement(FoilInStreet())(np.zeros((4, 2)), 0.0)
+
+
+# -- the tensor-grid kernel (BatchedMeasurement.on_grid, numeric.batch_kernel.tensor_kernel) ----
+
+
+def _moved_axes(rng, far=False):
+    """Axes of a moved grid: a shifted, wrapped phase axis (so not sorted) and shifted y_v and
+    gamma axes; ``far``: a street tens of metres away."""
+    phi = (np.linspace(-np.pi, np.pi, 30, endpoint=False) + rng.uniform(-9, 9) + np.pi) % (
+        2 * np.pi
+    ) - np.pi
+    y0 = rng.uniform(-40, 40) if far else rng.uniform(-0.3, 0.1)
+    y_v = y0 + np.linspace(0.0, 0.4, 17) + rng.uniform(-1e-3, 1e-3, 17)  # irregular spacing
+    gamma = rng.uniform(0.0, 0.06) + np.linspace(0.01, 0.09, 11)
+    return phi, y_v, gamma
+
+
+@pytest.mark.parametrize("far", [False, True])
+def test_on_grid_equals_casadi_h_on_random_moved_grids(flow, batched, far):
+    """The tensor kernel against CasADi's evaluation of the one Function at every node of a
+    moved grid: 1e-12 of each node's largest difference (the contract of the point kernel)."""
+    rng = np.random.default_rng(7 + far)
+    H = flow.measurement_function()
+    for alpha in (-0.3, 0.0, 0.17):
+        axes = _moved_axes(rng, far)
+        X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        ref = np.asarray(H.map(len(X))(X.T, alpha), float).T
+        got = batched.on_grid(*axes, alpha)
+        assert got.shape == (30, 17, 11, 3)
+        assert _row_relative(got.reshape(-1, 3), ref) < 1e-12
+
+
+def test_on_grid_equals_the_point_kernel(flow, batched):
+    """Tensor kernel (terms per axis, H expanded in gamma) and point kernel (terms per state)
+    evaluate one formula in two orders: equal to rounding."""
+    rng = np.random.default_rng(8)
+    axes = _moved_axes(rng)
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    got = batched.on_grid(*axes, 0.05).reshape(-1, 3)
+    assert _row_relative(got, batched(X, 0.05)) < 1e-13
+
+
+def test_on_grid_writes_into_out_and_refuses_a_wrong_buffer(batched):
+    axes = _moved_axes(np.random.default_rng(9))
+    out = np.full((30, 17, 11, 3), -1.0)
+    res = batched.on_grid(*axes, 0.1, out=out)
+    assert res is out
+    np.testing.assert_array_equal(out, batched.on_grid(*axes, 0.1))
+    for bad in (np.empty((30, 17, 11, 2)), np.empty((30, 17, 11, 3), np.float32)):
+        with pytest.raises(ParameterError, match="out must be a C-contiguous float64"):
+            batched.on_grid(*axes, 0.1, out=bad)
+    with pytest.raises(ParameterError, match="out must be"):
+        batched.on_grid(*axes, 0.1, out=np.empty((3, 11, 17, 30)).T)
+
+
+def test_on_grid_heave_variant_equals_casadi(flow):
+    hb = BatchedMeasurement(flow, heave=True)
+    H = flow.measurement_function(heave=True)
+    axes = _moved_axes(np.random.default_rng(10))
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    ref = np.asarray(H.map(len(X))(X.T, 0.1, -0.04), float).T
+    assert _row_relative(hb.on_grid(*axes, 0.1, y_v_dot=-0.04).reshape(-1, 3), ref) < 1e-12
+
+
+def test_on_grid_is_nan_exactly_where_a_sensor_sits_on_a_vortex_core(flow, batched):
+    """Nodes whose street puts a vortex on a sensor are NaN (in every gamma, where the point
+    kernel says so too); every other node is finite."""
+    zeta = complex(flow._zeta_sensors[1])  # circle-plane sensor = street frame at alpha = 0
+    phi_core = 2 * np.pi * zeta.real / flow.spacing
+    phi = np.array([phi_core - 0.4, phi_core, phi_core + 0.3])
+    y_v = np.array([zeta.imag - 0.05, zeta.imag, zeta.imag + 0.02])
+    gamma = np.array([0.03, 0.06])
+    got = batched.on_grid(phi, y_v, gamma, 0.0)
+    bad = np.isnan(got).any(axis=-1)
+    assert bad[1, 1].all() and np.count_nonzero(bad) == 2  # the core node, both gammas
+    assert np.all(np.isfinite(got[~bad]))
+    X = np.stack(np.meshgrid(phi, y_v, gamma, indexing="ij"), -1).reshape(-1, 3)
+    np.testing.assert_array_equal(np.isnan(batched(X, 0.0)), np.isnan(got.reshape(-1, 3)))
+
+
+def test_on_grid_refuses_bad_axes_and_angles(batched):
+    phi, y_v, gamma = _moved_axes(np.random.default_rng(11))
+    with pytest.raises(ParameterError, match="y_v must be a 1-D grid axis"):
+        batched.on_grid(phi, y_v[:, None], gamma, 0.1)
+    for bad in (np.nan, np.inf, "x"):
+        with pytest.raises(ParameterError, match="alpha"):
+            batched.on_grid(phi, y_v, gamma, bad)
+        with pytest.raises(ParameterError, match="alpha"):
+            batched(np.zeros((2, 3)), bad)
+    # a numpy scalar angle is a valid angle
+    np.testing.assert_array_equal(
+        batched.on_grid(phi, y_v, gamma, np.float64(0.1)), batched.on_grid(phi, y_v, gamma, 0.1)
+    )
+
+
+def test_tensor_kernel_hoists_per_axis_and_expands_gamma(batched):
+    """H's three transcendental functions per state become two per phi node and one per y_v
+    node; being quadratic in gamma, each output is 2 products and 2 sums per node (Horner)."""
+    k = batched.grid_kernel
+    assert k.transcendentals == {(): 38, (0,): 2, (1,): 1, "casadi": 156}
+    assert k.polynomial_degree == 2 and k.operations[(0, 1, 2)] == 3 * 4
+    assert (0, 2) not in k.operations and (1, 2) not in k.operations
+    assert k.operation_count((30, 30, 15)) == sum(
+        n * int(np.prod([(30, 30, 15)[a] for a in key])) for key, n in k.operations.items()
+    )
+
+
+def _generic_function():
+    """Shared, three axes; per-axis and mixed separable arguments, a cubic in the last axis."""
+    a, x, y, t = (ca.SX.sym(n) for n in ("a", "x", "y", "t"))
+    out = ca.vertcat(
+        ca.sin(a + 2.0 * x) * ca.cos(y - a) / 3.0,  # per-axis separation, division by constant
+        ca.exp(x - y + a) + ca.tanh(0.5 * y - a),  # an argument mixing two axes
+        (x * y + ca.sin(y)) * t**3 - t / (1.0 + x * x) + ca.exp(a),  # cubic in t
+        1.0 / (x - y),  # infinite where x = y
+        a * 2.0,  # a shared output
+    )
+    return ca.Function("f", [a, ca.vertcat(x, y, t)], [out], ["a", "xyt"], ["out"])
+
+
+@pytest.mark.parametrize("expand", [True, False])
+def test_tensor_kernel_of_a_generic_function_matches_casadi(expand):
+    f = _generic_function()
+    k = tensor_kernel(f, {"a": "shared", "xyt": "axis"}, expand_polynomial=expand)
+    rng = np.random.default_rng(12)
+    axes = [rng.normal(size=5), rng.normal(size=4) + 3.0, rng.normal(size=6)]
+    got = k([0.4], axes)
+    assert got.shape == (5, 4, 6, 5)
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    ref = np.asarray(f.map(len(X))(0.4, X.T), float).T.reshape(got.shape)
+    np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
+    # expanded, t enters only the Horner nest; direct, t**3 is computed on the t axis
+    assert k.polynomial_degree == (3 if expand else None)
+    assert ((2,) in k.operations) is not expand
+
+
+def test_tensor_kernel_expansion_falls_back_when_not_a_low_polynomial():
+    """sin(t), t/x... fine, but x/t or a degree above MAX_POLYNOMIAL_DEGREE in an output: no
+    expansion (the direct formula on the grid), still exact; a quartic is expanded."""
+    x, t = ca.SX.sym("x"), ca.SX.sym("t")
+    t4 = t * t * (t * t)
+    cases = [(x * ca.sin(t), None), (x * t4 * t + t, None), (x / t, None), (x * t4 + t / x, 4)]
+    u, v = np.array([0.5, -1.5, 2.0]), np.array([0.3, 1.1, -0.7])
+    X = np.stack(np.meshgrid(u, v, indexing="ij"), -1).reshape(-1, 2)
+    for expr, degree in cases:
+        f = ca.Function("g", [ca.vertcat(x, t)], [expr], ["xt"], ["y"])
+        k = tensor_kernel(f, {"xt": "axis"})
+        ref = np.asarray(f.map(len(X))(X.T), float).reshape(3, 3)
+        np.testing.assert_allclose(k((), [u, v])[..., 0], ref, rtol=1e-14)
+        assert k.polynomial_degree == degree
+
+
+def test_tensor_kernel_nonfinite_to_nan():
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("h", [x, y], [1.0 / (x - y), 0.0 * x + 1.0], ["x", "y"], ["r", "one"])
+    u = np.array([0.0, 1.0, 2.0])
+    keep = tensor_kernel(f, {"x": "axis", "y": "axis"})(axes=[u, u])
+    nan = tensor_kernel(f, {"x": "axis", "y": "axis"}, nonfinite_to_nan=True)(axes=[u, u])
+    diag = np.eye(3, dtype=bool)
+    assert np.all(np.isinf(keep[..., 0][diag])) and np.all(np.isnan(nan[..., 0][diag]))
+    np.testing.assert_array_equal(keep[..., 0][~diag], nan[..., 0][~diag])
+    np.testing.assert_array_equal(nan[..., 1], 1.0)
+
+
+def test_tensor_kernel_refuses_bad_levels_and_inputs():
+    f = _generic_function()
+    with pytest.raises(ParameterError, match=r"entries must be in \['shared', 'axis'\]"):
+        tensor_kernel(f, {"a": "shared", "xyt": "point"})
+    with pytest.raises(ParameterError, match="at least one 'axis'"):
+        tensor_kernel(f, {"a": "shared", "xyt": "shared"})
+    k = tensor_kernel(f, {"a": "shared", "xyt": "axis"})
+    u = np.linspace(0.0, 1.0, 3)
+    with pytest.raises(ParameterError, match="shared must have 1 components"):
+        k([0.1, 0.2], [u, u, u])
+    with pytest.raises(ParameterError, match="axes must be 3 1-D arrays"):
+        k([0.1], [u, u])
+    with pytest.raises(ParameterError, match=r"axes\[1\] must be a 1-D array"):
+        k([0.1], [u, u[:, None], u])

@@ -34,9 +34,11 @@ True
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from workbench.numeric.batch_kernel import batch_kernel
+from workbench.numeric.batch_kernel import batch_kernel, tensor_kernel
 from workbench.params import ParameterError, check_finite
 
 from .model import FoilInStreet
@@ -64,29 +66,58 @@ class BatchedMeasurement:
         self.flow = flow
         self.heave = bool(heave)
         self._kernel = None
+        self._grid_kernel = None
+
+    def _levels(self, x_level: str) -> dict:
+        levels = {"x": x_level, "alpha": "shared"}
+        if self.heave:
+            levels["y_v_dot"] = "shared"
+        return levels
 
     @property
     def kernel(self):
-        """The :class:`~workbench.numeric.batch_kernel.BatchKernel` (built on first use)."""
+        """The :class:`~workbench.numeric.batch_kernel.BatchKernel` of :meth:`__call__` (built on
+        first use)."""
         if self._kernel is None:
-            levels = {"x": ("point", "point", "inner"), "alpha": "shared"}
-            if self.heave:
-                levels["y_v_dot"] = "shared"
-            self._kernel = batch_kernel(self.flow.measurement_function(heave=self.heave), levels)
+            self._kernel = batch_kernel(
+                self.flow.measurement_function(heave=self.heave),
+                self._levels(("point", "point", "inner")),
+                nonfinite_to_nan=True,
+            )
         return self._kernel
+
+    @property
+    def grid_kernel(self):
+        """The :class:`~workbench.numeric.batch_kernel.TensorKernel` of :meth:`on_grid` (built on
+        first use): each term computed once per ``phi`` node, ``y_v`` node or ``(phi, y_v)`` pair
+        it depends on, ``H`` a quadratic in ``gamma`` by Horner's rule."""
+        if self._grid_kernel is None:
+            self._grid_kernel = tensor_kernel(
+                self.flow.measurement_function(heave=self.heave),
+                self._levels("axis"),
+                nonfinite_to_nan=True,
+            )
+        return self._grid_kernel
 
     def __getstate__(self):
         return {
             "flow": self.flow,
             "heave": self.heave,
             "_kernel": None,
+            "_grid_kernel": None,
         }  # recompiled (cached) on use
 
-    def _shared(self, alpha, y_v_dot):
-        a = float(check_finite("alpha", alpha, what="the angle of attack in rad"))
+    def _shared(self, alpha, y_v_dot) -> np.ndarray:
+        # the common case (a finite Python float) without check_finite's array round trip
+        a = alpha if type(alpha) is float and math.isfinite(alpha) else None
+        if a is None:
+            a = float(check_finite("alpha", alpha, what="the angle of attack in rad"))
         if not self.heave:
-            return [a]
-        return [a, float(check_finite("y_v_dot", y_v_dot, what="the cross-stream rate in m/s"))]
+            return np.array([a])
+        v = y_v_dot if type(y_v_dot) is float and math.isfinite(y_v_dot) else None
+        if v is None:
+            v = float(check_finite("y_v_dot", y_v_dot, what="the cross-stream rate in m/s"))
+        return np.array([a, v])
 
     def __call__(self, x, alpha: float, *, y_v_dot: float = 0.0) -> np.ndarray:
         """``H`` at the states ``x`` (N, 3) = ``(phi, y_v, gamma)`` rows, one ``alpha``: (N, n_p)."""
@@ -95,23 +126,21 @@ class BatchedMeasurement:
             raise ParameterError(
                 "x", f"x must be an (N, 3) array of (phi, y_v, gamma) rows (got shape {x.shape})"
             )
-        out = self.kernel(self._shared(alpha, y_v_dot), x[:, :2], x[:, 2:3, None])[:, 0, :]
-        return _nan_where_nonfinite(out)
+        return self.kernel(self._shared(alpha, y_v_dot), x[:, :2], x[:, 2:3, None])[:, 0, :]
 
-    def on_grid(self, phi, y_v, gamma, alpha: float, *, y_v_dot: float = 0.0) -> np.ndarray:
+    def on_grid(
+        self, phi, y_v, gamma, alpha: float, *, y_v_dot: float = 0.0, out=None
+    ) -> np.ndarray:
         """``H`` on the tensor grid ``phi x y_v x gamma``: (m_phi, m_y, m_gamma, n_p), as
-        :meth:`FoilInStreet.pressure_differences_on_grid`."""
-        axes = [np.asarray(a, float) for a in (phi, y_v, gamma)]
-        for name, a in zip(("phi", "y_v", "gamma"), axes):
+        :meth:`FoilInStreet.pressure_differences_on_grid`.
+
+        The axes may be any nodes (a moved grid, an irregular one).  ``out``: a C-contiguous
+        float64 array of that shape to write into (a preallocated buffer), else a new one.
+        """
+        axes = []
+        for name, a in (("phi", phi), ("y_v", y_v), ("gamma", gamma)):
+            a = np.asarray(a, float)
             if a.ndim != 1:
                 raise ParameterError(name, f"{name} must be a 1-D grid axis (got shape {a.shape})")
-        P = np.stack(np.meshgrid(axes[0], axes[1], indexing="ij"), axis=-1).reshape(-1, 2)
-        out = self.kernel(self._shared(alpha, y_v_dot), P, axes[2][:, None])
-        return _nan_where_nonfinite(out).reshape(axes[0].size, axes[1].size, axes[2].size, -1)
-
-
-def _nan_where_nonfinite(a: np.ndarray) -> np.ndarray:
-    bad = ~np.isfinite(a)
-    if bad.any():
-        a[bad] = np.nan
-    return a
+            axes.append(a)
+        return self.grid_kernel(self._shared(alpha, y_v_dot), axes, out)

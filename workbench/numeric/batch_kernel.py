@@ -48,9 +48,11 @@ True
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import math
+import operator
 import os
 import sys
 import tempfile
@@ -63,11 +65,26 @@ import numpy as np
 
 from workbench.params import ParameterError
 
-__all__ = ["BatchKernel", "batch_kernel", "LEVELS", "kernel_cache_dir"]
+__all__ = [
+    "BatchKernel",
+    "LEVELS",
+    "TENSOR_LEVELS",
+    "TensorKernel",
+    "batch_kernel",
+    "kernel_cache_dir",
+    "tensor_kernel",
+]
 
-#: Input levels, outermost first.
+#: Input levels of :func:`batch_kernel`, outermost first.
 LEVELS = ("shared", "point", "inner")
-_CONST, _SHARED, _POINT, _INNER = -1, 0, 1, 2
+#: Input levels of :func:`tensor_kernel`.
+TENSOR_LEVELS = ("shared", "axis")
+# A node's level is the set of loop indices it depends on, as a bit mask (constants: -1).
+# batch_kernel: a point value depends on the point index i, an inner value on i and j;
+# tensor_kernel: axis k is bit k.
+_CONST, _SHARED, _POINT, _INNER = -1, 0, 0b01, 0b11
+_LEVEL_MASK = {"shared": _SHARED, "point": _POINT, "inner": _INNER}
+_LEVEL_NAME = {m: name for name, m in _LEVEL_MASK.items()}
 
 # CasADi op code -> (our name, arity)
 _OPS = {
@@ -251,7 +268,8 @@ class _Graph:
         vals = [self.value[a] if self.ops[a] == "const" else None for a in args]
         if all(v is not None for v in vals) and name in _FOLD:
             return self.const(_FOLD[name](*vals))
-        level = max([self.level[a] for a in args] + [_CONST])
+        masks = [self.level[a] for a in args if self.level[a] != _CONST]
+        level = _CONST if not masks else functools.reduce(operator.or_, masks)
         return self._add(name, tuple(args), None, level)
 
     # -- affine decomposition ------------------------------------------------
@@ -324,8 +342,11 @@ def _separate(g: _Graph, name: str, arg: int) -> int:
     if name not in _SEPARABLE or top <= _SHARED:
         return g.op(name, arg)
     terms, c0 = g.linear(arg)
-    high = {a: c for a, c in terms.items() if g.level[a] == top}
-    low = {a: c for a, c in terms.items() if g.level[a] < top}
+    if not terms:
+        return g.op(name, arg)
+    hi = max(g.level[a] for a in terms)  # = top for nested levels; a tensor axis may not reach it
+    high = {a: c for a, c in terms.items() if g.level[a] == hi}
+    low = {a: c for a, c in terms.items() if g.level[a] != hi}
     if not high or (not low and c0 == 0.0):
         return g.op(name, arg)
     L, H = g.combination(low, c0), g.combination(high, 0.0)
@@ -350,13 +371,19 @@ def _separate(g: _Graph, name: str, arg: int) -> int:
 
 @dataclass(frozen=True)
 class _Layout:
-    """Where each input component goes: ``(level, column)`` per (input index, nonzero)."""
+    """Where each input component goes: ``(level mask, column)`` per (input index, nonzero);
+    ``n``: components per level (batch_kernel) or ``(n_shared, n_axes)`` (tensor_kernel)."""
 
     slots: dict
-    n: tuple[int, int, int]
+    n: tuple[int, ...]
 
 
-def _layout(f: ca.Function, levels: Mapping[str, str | Sequence[str]]) -> _Layout:
+def _layout(
+    f: ca.Function, levels: Mapping[str, str | Sequence[str]], names_of_levels=LEVELS
+) -> _Layout:
+    """Level masks and columns of every input component: ``names_of_levels`` is
+    :data:`LEVELS` (batch_kernel) or :data:`TENSOR_LEVELS` (each ``"axis"`` component is the
+    next tensor axis, bit ``k`` of the mask)."""
     names = [f.name_in(i) for i in range(f.n_in())]
     unknown = sorted(set(levels) - set(names))
     if unknown:
@@ -364,7 +391,7 @@ def _layout(f: ca.Function, levels: Mapping[str, str | Sequence[str]]) -> _Layou
             "levels",
             f"levels names inputs {unknown} that {f.name()} does not have (its inputs: {names})",
         )
-    slots, count = {}, [0, 0, 0]
+    slots, count = {}, [0] * len(names_of_levels)
     for i, name in enumerate(names):
         nnz = f.nnz_in(i)
         spec = levels.get(name)
@@ -372,7 +399,7 @@ def _layout(f: ca.Function, levels: Mapping[str, str | Sequence[str]]) -> _Layou
             raise ParameterError(
                 "levels",
                 f"levels must give a level for every input of {f.name()}; "
-                f"missing {name!r} (levels are {list(LEVELS)})",
+                f"missing {name!r} (levels are {list(names_of_levels)})",
             )
         spec = [spec] * nnz if isinstance(spec, str) else list(spec)
         if len(spec) != nnz:
@@ -381,12 +408,14 @@ def _layout(f: ca.Function, levels: Mapping[str, str | Sequence[str]]) -> _Layou
                 f"levels[{name!r}] needs {nnz} entries, one per component (got {len(spec)})",
             )
         for k, s in enumerate(spec):
-            if s not in LEVELS:
+            if s not in names_of_levels:
                 raise ParameterError(
-                    "levels", f"levels[{name!r}] entries must be in {list(LEVELS)} (got {s!r})"
+                    "levels",
+                    f"levels[{name!r}] entries must be in {list(names_of_levels)} (got {s!r})",
                 )
-            lv = LEVELS.index(s)
-            slots[(i, k)] = (lv, count[lv])
+            lv = names_of_levels.index(s)
+            mask = 1 << count[lv] if s == "axis" else _LEVEL_MASK[s]
+            slots[(i, k)] = (mask, count[lv])
             count[lv] += 1
     return _Layout(slots, tuple(count))
 
@@ -432,6 +461,129 @@ def _build_graph(f: ca.Function, layout: _Layout, separate: bool) -> tuple[_Grap
     return g, outputs
 
 
+def _strength_reduced(g: _Graph, outputs: list[int]) -> tuple[_Graph, list[int]]:
+    """A copy of the live graph with the divisions made cheaper (a division costs ~10x a
+    product): ``x / c`` by a constant becomes ``x * (1/c)``, and the divisions by one value
+    used as a divisor more than once share its reciprocal, ``x / d, y / d -> r = 1/d; x r, y r``
+    (each rewrite moves a result by at most an ulp)."""
+    live = _live(g, outputs)
+    divisor_uses: dict[int, int] = {}
+    for i in live:
+        if g.ops[i] == "div":
+            divisor_uses[g.args[i][1]] = divisor_uses.get(g.args[i][1], 0) + 1
+        elif g.ops[i] == "inv":
+            divisor_uses[g.args[i][0]] = divisor_uses.get(g.args[i][0], 0) + 1
+    h = _Graph()
+    new: dict[int, int] = {}
+    for i in live:
+        op, args = g.ops[i], [new[a] for a in g.args[i]]
+        if op == "const":
+            new[i] = h.const(g.value[i])
+        elif op == "in":
+            new[i] = h.input(g.level[i], g.column[i])
+        elif op == "div" and g.ops[g.args[i][1]] == "const":
+            c = g.value[g.args[i][1]]
+            r = 1.0 / c if c != 0.0 else math.inf
+            if math.isfinite(r) and r != 0.0 and math.isfinite(c):
+                new[i] = h.op("mul", args[0], h.const(r))
+            else:  # 1/0, 1/inf, a subnormal's overflowing reciprocal: keep the division
+                new[i] = h.op("div", *args)
+        elif op == "div" and divisor_uses[g.args[i][1]] > 1:
+            new[i] = h.op("mul", args[0], h.op("inv", args[1]))
+        else:
+            new[i] = h.op(op, *args)
+    return h, [new[o] for o in outputs]
+
+
+#: Highest degree in the last tensor axis that :func:`tensor_kernel` evaluates by Horner's rule.
+MAX_POLYNOMIAL_DEGREE = 4
+
+
+def _polynomial_in_last_axis(
+    g: _Graph, outputs: list[int], n_axes: int
+) -> tuple[list[int], int] | None:
+    """The outputs rewritten as polynomials in the last axis ``t``, ``sum_k c_k t^k`` by Horner's
+    rule with coefficients that do not depend on ``t`` (computed on the other axes), and the
+    highest degree; None when an output depending on ``t`` is not a polynomial of degree
+    <= MAX_POLYNOMIAL_DEGREE in it.
+
+    Exact in exact arithmetic; the expanded form rounds differently (as the flow model's own
+    ``[1, g, g^2] @ D`` grid path does)."""
+    bit = 1 << (n_axes - 1)
+    memo: dict[int, list | None] = {}
+
+    def coeffs(i):  # list of coefficient nodes (None: exact zero), or None if not polynomial
+        if i in memo:
+            return memo[i]
+        op, args = g.ops[i], g.args[i]
+        out = None
+        if g.level[i] < 0 or not g.level[i] & bit:
+            out = [i]
+        elif op == "in":
+            out = [None, g.const(1.0)]
+        elif op in ("add", "sub", "mul", "neg", "twice", "sq", "div"):
+            ps = [coeffs(a) for a in args]
+            if all(p is not None for p in ps):
+                if op == "add":
+                    out = _padd(g, ps[0], ps[1], 1.0)
+                elif op == "sub":
+                    out = _padd(g, ps[0], ps[1], -1.0)
+                elif op == "neg":
+                    out = [None if c is None else g.op("neg", c) for c in ps[0]]
+                elif op == "twice":
+                    out = [None if c is None else g.op("twice", c) for c in ps[0]]
+                elif op in ("mul", "sq"):
+                    out = _pmul(g, ps[0], ps[-1])
+                elif len(ps[1]) == 1 and ps[1][0] is not None:  # div by a t-free value
+                    out = [None if c is None else g.op("div", c, ps[1][0]) for c in ps[0]]
+        if out is not None and len(out) - 1 > MAX_POLYNOMIAL_DEGREE:
+            out = None
+        memo[i] = out
+        return out
+
+    if not any(g.level[o] >= 0 and g.level[o] & bit for o in outputs):
+        return None  # no output depends on t
+    polys = [coeffs(o) for o in outputs]
+    if any(p is None for p in polys):
+        return None
+    t = next(i for i in range(len(g.ops)) if g.ops[i] == "in" and g.level[i] == bit)
+    result = []
+    for p in polys:
+        acc = None  # Horner: ((c_D t + c_{D-1}) t + ...) t + c_0
+        for c in reversed(p):
+            if acc is not None:
+                acc = g.op("mul", acc, t)
+            if c is not None:
+                acc = c if acc is None else g.op("add", acc, c)
+        result.append(g.const(0.0) if acc is None else acc)
+    return result, max(len(p) - 1 for p in polys)
+
+
+def _padd(g: _Graph, p: list, q: list, sign: float) -> list:
+    out = []
+    for k in range(max(len(p), len(q))):
+        a = p[k] if k < len(p) else None
+        b = q[k] if k < len(q) else None
+        if b is None:
+            out.append(a)
+        elif a is None:
+            out.append(b if sign > 0 else g.op("neg", b))
+        else:
+            out.append(g.op("add" if sign > 0 else "sub", a, b))
+    return out
+
+
+def _pmul(g: _Graph, p: list, q: list) -> list:
+    out: list = [None] * (len(p) + len(q) - 1)
+    for i, a in enumerate(p):
+        for j, b in enumerate(q):
+            if a is None or b is None:
+                continue
+            t = g.op("mul", a, b)
+            out[i + j] = t if out[i + j] is None else g.op("add", out[i + j], t)
+    return out
+
+
 def _live(g: _Graph, outputs: list[int]) -> list[int]:
     seen, stack = set(), list(outputs)
     while stack:
@@ -443,16 +595,41 @@ def _live(g: _Graph, outputs: list[int]) -> list[int]:
     return sorted(seen)
 
 
-def _source(g: _Graph, outputs: list[int], live: list[int], fname: str) -> str:
-    def ref(i):
-        if g.ops[i] == "const":
-            return (
-                repr(float(g.value[i]))
-                if math.isfinite(g.value[i])
-                else f"float({str(g.value[i])!r})"
-            )
-        return f"v{i}"
+def _ref(g: _Graph, i: int) -> str:
+    if g.ops[i] == "const":
+        v = g.value[i]
+        return repr(float(v)) if math.isfinite(v) else f"float({str(v)!r})"
+    return f"v{i}"
 
+
+def _rhs(g: _Graph, i: int) -> str:
+    return _SOURCE[g.ops[i]].format(*[_ref(g, a) for a in g.args[i]])
+
+
+def _stores(targets: list[str], values: list[str], nonfinite_to_nan: bool) -> list[str]:
+    """Output assignments; ``nonfinite_to_nan``: +-inf written as NaN (``w - w`` is 0 only for
+    a finite ``w``: one subtraction and a select, vectorisable)."""
+    if not nonfinite_to_nan:
+        return [f"{t} = {v}" for t, v in zip(targets, values)]
+    lines = []
+    for k, (t, v) in enumerate(zip(targets, values)):
+        lines += [f"w{k} = {v}", f"{t} = w{k} if w{k} - w{k} == 0.0 else np.nan"]
+    return lines
+
+
+_HEADER = [
+    "import math",
+    "import numba",
+    "import numpy as np",
+    "",
+    "",
+    "@numba.njit(cache=True, nogil=True, error_model='numpy')",
+]
+
+
+def _source(
+    g: _Graph, outputs: list[int], live: list[int], fname: str, nonfinite_to_nan: bool = False
+) -> str:
     blocks = {_SHARED: [], _POINT: [], _INNER: []}
     arrays = {_SHARED: "s[{}]", _POINT: "p[i, {}]", _INNER: "q[i, j, {}]"}
     for i in live:
@@ -460,27 +637,109 @@ def _source(g: _Graph, outputs: list[int], live: list[int], fname: str) -> str:
         if op == "const":
             continue
         lv = max(g.level[i], _SHARED)
-        if op == "in":
-            rhs = arrays[g.level[i]].format(g.column[i])
-        else:
-            rhs = _SOURCE[op].format(*[ref(a) for a in g.args[i]])
+        rhs = arrays[g.level[i]].format(g.column[i]) if op == "in" else _rhs(g, i)
         blocks[lv].append(f"v{i} = {rhs}")
-    lines = [
-        "import math",
-        "import numba",
-        "import numpy as np",
-        "",
-        "",
-        "@numba.njit(cache=True, nogil=True, error_model='numpy')",
-        f"def {fname}(s, p, q, out):",
-        "    n, m = q.shape[0], q.shape[1]",
-    ]
+    lines = _HEADER + [f"def {fname}(s, p, q, out):", "    n, m = q.shape[0], q.shape[1]"]
     lines += ["    " + ln for ln in blocks[_SHARED]]
     lines += ["    for i in range(n):"]
     lines += ["        " + ln for ln in blocks[_POINT]]
     lines += ["        for j in range(m):"]
     lines += ["            " + ln for ln in blocks[_INNER]]
-    lines += [f"            out[i, j, {k}] = {ref(o)}" for k, o in enumerate(outputs)]
+    stores = _stores(
+        [f"out[i, j, {k}]" for k in range(len(outputs))],
+        [_ref(g, o) for o in outputs],
+        nonfinite_to_nan,
+    )
+    lines += ["            " + ln for ln in stores]
+    return "\n".join(lines) + "\n"
+
+
+def _axes_of(mask: int) -> list[int]:
+    return [k for k in range(mask.bit_length()) if mask >> k & 1]
+
+
+def _tensor_plan(g: _Graph, outputs: list[int], live: list[int], n_axes: int):
+    """Group the live nodes by level mask; which nodes each group hands on (its table rows)."""
+    full = (1 << n_axes) - 1
+    groups: dict[int, list[int]] = {}
+    for i in live:
+        if g.ops[i] != "const" and g.level[i] > _SHARED:
+            groups.setdefault(g.level[i], []).append(i)
+    groups.setdefault(full, [])
+    exported: dict[int, dict[int, int]] = {m: {} for m in groups}  # mask -> node -> table row
+
+    def export(a: int) -> None:
+        m = g.level[a]
+        if g.ops[a] != "const" and m > _SHARED and m != full:
+            exported[m].setdefault(a, len(exported[m]))
+
+    for m, nodes in groups.items():
+        for i in nodes:
+            for a in g.args[i]:
+                if g.level[a] != m:
+                    export(a)
+    for o in outputs:
+        export(o)
+    order = sorted(groups, key=lambda m: (bin(m).count("1"), m))  # subsets before supersets
+    return full, groups, exported, order
+
+
+def _tensor_source(
+    g: _Graph,
+    outputs: list[int],
+    live: list[int],
+    n_axes: int,
+    fname: str,
+    nonfinite_to_nan: bool,
+) -> str:
+    """One loop nest per level mask over its axes (each value computed once per combination of
+    the axes it depends on), tables ``t<mask>[row, i_a, ...]`` (last axis contiguous) between
+    them; the nest over every axis writes ``out[i_0, ..., i_K-1, k]``."""
+    full, groups, exported, order = _tensor_plan(g, outputs, live, n_axes)
+    axis_args = ", ".join(f"a{k}" for k in range(n_axes))
+    lines = _HEADER + [f"def {fname}(s, {axis_args}, out):"]
+    lines += [f"    n{k} = a{k}.shape[0]" for k in range(n_axes)]
+    for i in live:  # shared values: once per call
+        if g.ops[i] != "const" and g.level[i] <= _SHARED:
+            rhs = f"s[{g.column[i]}]" if g.ops[i] == "in" else _rhs(g, i)
+            lines.append(f"    v{i} = {rhs}")
+    for m in order:
+        if m != full and exported[m]:
+            dims = ", ".join(f"n{k}" for k in _axes_of(m))
+            lines.append(f"    t{m} = np.empty(({len(exported[m])}, {dims}))")
+    for m in order:
+        if m != full and not exported[m]:
+            continue
+        axes = _axes_of(m)
+        nodes = groups[m]
+        foreign = {}  # value of another group -> the loop depth at which it is loaded
+        used = [a for i in nodes for a in g.args[i]]
+        if m == full:
+            used += outputs
+        for a in used:
+            ma = g.level[a]
+            if g.ops[a] != "const" and ma > _SHARED and ma != m:
+                foreign[a] = max(axes.index(k) for k in _axes_of(ma))
+        for d, k in enumerate(axes):
+            pad = "    " * (d + 1)
+            lines.append(f"{pad}for i{k} in range(n{k}):")
+            pad += "    "
+            for a, depth in foreign.items():
+                if depth == d:
+                    idx = ", ".join(f"i{j}" for j in _axes_of(g.level[a]))
+                    lines.append(f"{pad}v{a} = t{g.level[a]}[{exported[g.level[a]][a]}, {idx}]")
+        pad = "    " * (len(axes) + 1)
+        for i in nodes:
+            rhs = f"a{_axes_of(m)[0]}[i{_axes_of(m)[0]}]" if g.ops[i] == "in" else _rhs(g, i)
+            lines.append(f"{pad}v{i} = {rhs}")
+        idx = ", ".join(f"i{k}" for k in axes)
+        if m == full:
+            targets = [f"out[{idx}, {k}]" for k in range(len(outputs))]
+            lines += [
+                pad + ln for ln in _stores(targets, [_ref(g, o) for o in outputs], nonfinite_to_nan)
+            ]
+        else:
+            lines += [f"{pad}t{m}[{row}, {idx}] = v{a}" for a, row in exported[m].items()]
     return "\n".join(lines) + "\n"
 
 
@@ -538,7 +797,7 @@ class BatchKernel:
         counts = {"shared": 0, "point": 0, "inner": 0}
         for i in live:
             if graph.ops[i] in _TRANSCENDENTAL:
-                counts[LEVELS[max(graph.level[i], _SHARED)]] += 1
+                counts[_LEVEL_NAME[max(graph.level[i], _SHARED)]] += 1
         counts["casadi"] = sum(
             1
             for k in range(function.n_instructions())
@@ -602,6 +861,7 @@ def batch_kernel(
     levels: Mapping[str, str | Sequence[str]],
     *,
     separate: bool = True,
+    nonfinite_to_nan: bool = False,
     cache_dir: str | os.PathLike | None = None,
 ) -> BatchKernel:
     """Compile ``function`` (an SX Function) for batched evaluation.
@@ -615,6 +875,8 @@ def batch_kernel(
     separate : bool
         Split transcendental functions of affine arguments by their addition theorems
         (module notes); ``False`` keeps CasADi's operations (hoisting and merging only).
+    nonfinite_to_nan : bool
+        Write an infinite output as NaN (inside the kernel: a measurement model's "undefined").
     cache_dir : path, optional
         Where the generated source and Numba's cache go (default :func:`kernel_cache_dir`).
 
@@ -629,8 +891,174 @@ def batch_kernel(
     """
     layout = _layout(function, levels)
     graph, outputs = _build_graph(function, layout, separate)
+    graph, outputs = _strength_reduced(graph, outputs)
     live = _live(graph, outputs)
     fname = "evaluate"
-    source = _source(graph, outputs, live, fname)
+    source = _source(graph, outputs, live, fname, bool(nonfinite_to_nan))
     kernel = _load(source, fname, cache_dir)
     return BatchKernel(function, layout, graph, outputs, source, kernel)
+
+
+class TensorKernel:
+    """A compiled evaluator of an SX Function on a tensor grid (build with :func:`tensor_kernel`).
+
+    Attributes
+    ----------
+    function : casadi.Function
+    n_shared, n_axes, n_out : int
+        Shared input components, tensor axes (one per ``"axis"`` component, in input order)
+        and output entries (all outputs' nonzeros, concatenated).
+    source : str
+        The generated Numba source.
+    operations, transcendentals : dict
+        Operations (all, and transcendental ones) per evaluation of each loop nest, keyed by
+        the axes it runs over (``()``: once per call); ``transcendentals["casadi"]`` is the
+        Function's own count per evaluation.
+    polynomial_degree : int or None
+        Degree in the last axis when the outputs are evaluated by Horner's rule (see
+        ``expand_polynomial``), else None.
+    """
+
+    def __init__(self, function, layout, graph, outputs, source, kernel, degree=None) -> None:
+        self.function = function
+        self.polynomial_degree = degree
+        self.n_shared, self.n_axes = layout.n
+        self.n_out = len(outputs)
+        self.source = source
+        self._kernel = kernel
+        ops: dict[tuple[int, ...], int] = {}
+        trans: dict = {}
+        for i in _live(graph, outputs):
+            if graph.ops[i] in ("const", "in"):
+                continue
+            key = tuple(_axes_of(max(graph.level[i], _SHARED)))
+            ops[key] = ops.get(key, 0) + 1
+            if graph.ops[i] in _TRANSCENDENTAL:
+                trans[key] = trans.get(key, 0) + 1
+        trans["casadi"] = sum(
+            1
+            for k in range(function.n_instructions())
+            if _OPS.get(function.instruction_id(k), ("",))[0] in _TRANSCENDENTAL
+        )
+        self.operations = dict(sorted(ops.items(), key=lambda kv: (len(kv[0]), kv[0])))
+        self.transcendentals = trans
+
+    def operation_count(self, shape: Sequence[int]) -> int:
+        """Scalar operations of one call on a grid of ``shape`` (one size per axis)."""
+        return sum(n * int(np.prod([shape[k] for k in key])) for key, n in self.operations.items())
+
+    def __call__(self, shared=(), axes=(), out: np.ndarray | None = None) -> np.ndarray:
+        """Evaluate on the tensor grid ``axes[0] x ... x axes[K-1]``.
+
+        Parameters
+        ----------
+        shared : array (n_shared,)
+        axes : sequence of K 1-D arrays
+            The grid's nodes along each axis (any values: a moved or irregular grid).
+        out : array (n_0, ..., n_K-1, n_out), optional
+            Float64 C-contiguous array to write into (else a new one).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(n_0, ..., n_K-1, n_out)``: entry ``[i_0, ..., i_K-1, k]`` is output ``k`` at
+            ``(axes[0][i_0], ..., axes[K-1][i_K-1])``.
+        """
+        s = np.ascontiguousarray(shared, dtype=float).reshape(-1)
+        if s.size != self.n_shared:
+            raise ParameterError(
+                "shared", f"shared must have {self.n_shared} components (got {s.size})"
+            )
+        if len(axes) != self.n_axes:
+            raise ParameterError(
+                "axes", f"axes must be {self.n_axes} 1-D arrays, one per axis (got {len(axes)})"
+            )
+        arrays = []
+        for k, a in enumerate(axes):
+            a = np.ascontiguousarray(a, dtype=float)
+            if a.ndim != 1:
+                raise ParameterError(
+                    "axes", f"axes[{k}] must be a 1-D array of nodes (got shape {a.shape})"
+                )
+            arrays.append(a)
+        shape = tuple(a.size for a in arrays) + (self.n_out,)
+        if out is None:
+            out = np.empty(shape)
+        elif (
+            not isinstance(out, np.ndarray)
+            or out.shape != shape
+            or out.dtype != np.float64
+            or not out.flags.c_contiguous
+        ):
+            raise ParameterError(
+                "out",
+                f"out must be a C-contiguous float64 array of shape {shape} "
+                f"(got {type(out).__name__} {getattr(out, 'shape', '')})",
+            )
+        self._kernel(s, *arrays, out)
+        return out
+
+
+def tensor_kernel(
+    function: ca.Function,
+    levels: Mapping[str, str | Sequence[str]],
+    *,
+    separate: bool = True,
+    expand_polynomial: bool = True,
+    nonfinite_to_nan: bool = False,
+    cache_dir: str | os.PathLike | None = None,
+) -> TensorKernel:
+    """Compile ``function`` (an SX Function) for evaluation on tensor grids.
+
+    Every input component is ``"shared"`` (one value per call) or an ``"axis"`` (the next
+    tensor axis, in input order).  Each operation is computed once per combination of the
+    axes it depends on -- a value of ``phi`` alone once per ``phi`` node, not once per grid
+    node -- in one loop nest per combination, with tables between the nests; the separation
+    of transcendental functions (module notes) puts ``sin(c + phi)``'s sine and cosine of
+    ``phi`` on the ``phi`` axis.  The nests without transcendental functions are straight
+    loops over contiguous tables, which the compiler vectorises.  The operations are those of
+    :func:`batch_kernel` with the same splitting, so the two agree to rounding (tested).
+
+    Parameters
+    ----------
+    function : casadi.Function
+        An SX Function of scalar operations.
+    levels : mapping input name -> ``"shared"`` / ``"axis"`` or one per component
+    separate, nonfinite_to_nan, cache_dir
+        As :func:`batch_kernel`.
+    expand_polynomial : bool
+        When every output is a polynomial of degree at most :data:`MAX_POLYNOMIAL_DEGREE` in
+        the last axis ``t`` (the flow's ``H`` is quadratic in ``gamma``), compute its
+        coefficients on the other axes and evaluate it by Horner's rule on the grid (the
+        expanded form rounds differently from the Function's own order, as a matrix product
+        ``[1, t, t^2] @ C`` does).
+
+    Returns
+    -------
+    TensorKernel
+
+    Examples
+    --------
+    >>> import casadi as ca, numpy as np
+    >>> x, a = ca.SX.sym("x", 2), ca.SX.sym("a")
+    >>> f = ca.Function("f", [x, a], [ca.sin(x[0] + a) * x[1]], ["x", "a"], ["y"])
+    >>> k = tensor_kernel(f, {"x": "axis", "a": "shared"})
+    >>> u, v = np.array([0.1, 0.2, 0.3]), np.array([2.0, -1.0])
+    >>> ref = np.sin(u[:, None] + 0.5) * v[None, :]
+    >>> bool(np.allclose(k([0.5], [u, v])[..., 0], ref, rtol=1e-14))
+    True
+    """
+    layout = _layout(function, levels, TENSOR_LEVELS)
+    if layout.n[1] == 0:
+        raise ParameterError("levels", "tensor_kernel needs at least one 'axis' input component")
+    graph, outputs = _build_graph(function, layout, separate)
+    expanded = _polynomial_in_last_axis(graph, outputs, layout.n[1]) if expand_polynomial else None
+    degree = None
+    if expanded is not None:
+        outputs, degree = expanded
+    graph, outputs = _strength_reduced(graph, outputs)
+    live = _live(graph, outputs)
+    fname = "evaluate_tensor"
+    source = _tensor_source(graph, outputs, live, layout.n[1], fname, bool(nonfinite_to_nan))
+    kernel = _load(source, fname, cache_dir)
+    return TensorKernel(function, layout, graph, outputs, source, kernel, degree)
