@@ -17,8 +17,17 @@ subgraphs).  Measured (benchmarks/bench_estimation.py): ~0.2 us per state,
 18x the vectorised numpy path and 50x CasADi's own evaluation; agreement with
 the CasADi Function ~1e-13 relative (tests/test_flow_batched.py).
 
-A state that puts a sensor on a vortex core gives a non-finite value, set to
-NaN (as :meth:`FoilInStreet.pressure_differences` does).
+On a tensor grid (:meth:`BatchedMeasurement.on_grid`: the nodes of a fixed or
+a moved grid) the same Function is compiled by
+:func:`workbench.numeric.batch_kernel.tensor_kernel`: terms of ``phi`` alone
+are computed once per ``phi`` node, of ``y_v`` alone once per ``y_v`` node,
+and ``H``, quadratic in ``gamma``, is evaluated by Horner's rule from
+coefficients per ``(phi, y_v)`` pair: 392,000 operations on a 30 x 30 x 15
+grid instead of 948,000, 2.4-3x faster than the point kernel at its nodes
+(docs/numerics.md, "The moving grid's H").
+
+A state that puts a sensor on a vortex core gives a non-finite value, written
+as NaN inside the kernel (as :meth:`FoilInStreet.pressure_differences` does).
 
 Examples
 --------

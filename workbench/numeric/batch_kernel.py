@@ -28,12 +28,22 @@ compiled (Numba) loop nest mechanically from it:
   agrees with CasADi's own evaluation to ~1e-13 relative away from
   singularities (tested on the flow model's measurement function).
 
+:func:`tensor_kernel` compiles the same graph for a *tensor grid* (every
+non-shared input component is an axis): an operation depends on a set of
+axes (a bit mask) and is computed once per combination of them, one loop
+nest per combination with tables in between, so a term of ``phi`` alone
+costs one evaluation per ``phi`` node, not one per grid node.  Outputs that
+are polynomials of low degree in the last axis are evaluated by Horner's
+rule from coefficients computed on the other axes.  Both compilers replace
+a division by a constant by a product with its reciprocal and share one
+reciprocal among the divisions by the same value (each within an ulp).
+
 The generated Python source is written once (atomically) into a cache
 folder, ``$WORKBENCH_CACHE_DIR`` or ``~/.cache/workbench/kernels``, keyed by
 its own hash, and compiled with ``numba.njit(cache=True)``, so a process
 that finds it compiled loads it in milliseconds.  See docs/numerics.md
-("Batched measurement kernels") for why this beats CasADi's C code
-generation on this problem.
+("The moving grid's H: a tensor-grid kernel") for the operation counts,
+timings and the floor.
 
 Examples
 --------
