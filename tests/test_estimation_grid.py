@@ -554,3 +554,30 @@ def test_expanded_update_equals_the_numpy_update_with_h_formed():
         assert np.all(q.reshape(n_a, n_g)[p == 0.0] == 0.0)
         if 0 in channels:
             assert np.all(q.reshape(n_a, n_g)[7] == 0.0)
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, False), (False, True), (True, True)])
+def test_affine_2d_push_forward_equals_the_general_kernel(periodic):
+    """``semi_lagrangian_affine_2d`` (interior stencils read directly, the shear's one-axis path,
+    edge stencils wrapped or cut) equals the n-dimensional ``semi_lagrangian_points`` at the
+    same pre-images, for a general affine map and for the constant-velocity tracker's shear
+    (pre-images on the second axis's nodes), with stencils across every edge."""
+    from workbench.estimation.grid_kernels import semi_lagrangian_affine_2d, semi_lagrangian_points
+
+    rng = np.random.default_rng(21)
+    m0, m1 = 37, 23
+    p = rng.random((m0, m1))
+    per = np.array(periodic, np.bool_)
+    ii, jj = np.indices((m0, m1)).reshape(2, -1)
+    for M, c in (
+        (np.array([[1.03, 0.31], [-0.17, 0.96]]), np.array([-2.6, 1.7])),
+        (np.array([[1.0, -0.8], [0.0, 1.0]]), np.array([0.35, 0.0])),  # shear: y on the nodes
+    ):
+        coords = np.stack(
+            [c[0] + M[0, 0] * ii + M[0, 1] * jj, c[1] + M[1, 0] * ii + M[1, 1] * jj], 1
+        )
+        ref = semi_lagrangian_points(
+            p.ravel(), np.array([m0, m1], np.int64), per, coords, np.full(ii.size, 0.9)
+        ).reshape(m0, m1)
+        got = semi_lagrangian_affine_2d(p, per, M, c, 0.9)
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-15)

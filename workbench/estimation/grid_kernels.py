@@ -115,9 +115,25 @@ def semi_lagrangian_points(p, shape, periodic, coords, jac):  # pragma: no cover
 
 
 @numba.njit(**_JIT)
+def _cubic_weights4(t):  # pragma: no cover - compiled
+    """:func:`_cubic_weights` as four scalars (kept in registers in the hot loops)."""
+    return (
+        -t * (t - 1.0) * (t - 2.0) / 6.0,
+        (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0,
+        -(t + 1.0) * t * (t - 2.0) / 2.0,
+        (t + 1.0) * t * (t - 1.0) / 6.0,
+    )
+
+
+@numba.njit(**_JIT)
 def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - compiled
     """:func:`semi_lagrangian_points` for an affine pre-image ``M i + c`` (index space) on a 2-D grid,
-    the coordinates computed on the fly and the taps unrolled by dimension (the fast case)."""
+    the coordinates computed on the fly and the taps unrolled by dimension (the fast case).
+
+    A node whose 4 x 4 stencil lies inside the grid (most of them) reads its sixteen taps
+    directly, the weights in registers; a stencil across an edge wraps (periodic) or drops
+    the taps outside (bounded) as :func:`semi_lagrangian_points`. Same sums in the same order
+    either way."""
     m0, m1 = p2.shape
     out = np.empty_like(p2)
     wa = np.empty(4)
@@ -129,26 +145,50 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
             y = c[1] + M[1, 0] * i + M[1, 1] * j
             fx = math.floor(x)
             fy = math.floor(y)
-            _cubic_weights(x - fx, wa)
-            _cubic_weights(y - fy, wb)
             bx = np.int64(fx) - 1
             by = np.int64(fy) - 1
-            acc = 0.0
-            for a in range(4):
-                ia = bx + a
-                if per0:
-                    ia %= m0
-                elif ia < 0 or ia >= m0:
-                    continue
-                row = 0.0
-                for b in range(4):
-                    jb = by + b
-                    if per1:
-                        jb %= m1
-                    elif jb < 0 or jb >= m1:
+            tx = x - fx
+            ty = y - fy
+            if bx >= 0 and bx + 3 < m0 and by >= 0 and by + 3 < m1 and ty == 0.0:
+                # on a node of the second axis (a shear, e.g. the constant-velocity tracker): the
+                # weights there are (0, 1, 0, 0), so the sixteen taps are four (same value)
+                a0, a1, a2, a3 = _cubic_weights4(tx)
+                acc = 0.0
+                acc += a0 * p2[bx, by + 1]
+                acc += a1 * p2[bx + 1, by + 1]
+                acc += a2 * p2[bx + 2, by + 1]
+                acc += a3 * p2[bx + 3, by + 1]
+            elif bx >= 0 and bx + 3 < m0 and by >= 0 and by + 3 < m1:
+                a0, a1, a2, a3 = _cubic_weights4(tx)
+                b0, b1, b2, b3 = _cubic_weights4(ty)
+                r0 = p2[bx, by : by + 4]
+                r1 = p2[bx + 1, by : by + 4]
+                r2 = p2[bx + 2, by : by + 4]
+                r3 = p2[bx + 3, by : by + 4]
+                acc = 0.0
+                acc += a0 * (((0.0 + b0 * r0[0]) + b1 * r0[1]) + b2 * r0[2] + b3 * r0[3])
+                acc += a1 * (((0.0 + b0 * r1[0]) + b1 * r1[1]) + b2 * r1[2] + b3 * r1[3])
+                acc += a2 * (((0.0 + b0 * r2[0]) + b1 * r2[1]) + b2 * r2[2] + b3 * r2[3])
+                acc += a3 * (((0.0 + b0 * r3[0]) + b1 * r3[1]) + b2 * r3[2] + b3 * r3[3])
+            else:
+                _cubic_weights(tx, wa)
+                _cubic_weights(ty, wb)
+                acc = 0.0
+                for a in range(4):
+                    ia = bx + a
+                    if per0:
+                        ia %= m0
+                    elif ia < 0 or ia >= m0:
                         continue
-                    row += wb[b] * p2[ia, jb]
-                acc += wa[a] * row
+                    row = 0.0
+                    for b in range(4):
+                        jb = by + b
+                        if per1:
+                            jb %= m1
+                        elif jb < 0 or jb >= m1:
+                            continue
+                        row += wb[b] * p2[ia, jb]
+                    acc += wa[a] * row
             v = acc * jac
             out[i, j] = v if v > 0.0 else 0.0
     return out
