@@ -581,3 +581,15 @@ def test_affine_2d_push_forward_equals_the_general_kernel(periodic):
         ).reshape(m0, m1)
         got = semi_lagrangian_affine_2d(p, per, M, c, 0.9)
         np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-15)
+
+
+def test_four_lane_argmax_keeps_the_first_maximum():
+    """The summary's MAP index (four running maxima) is numpy's ``argmax``: the first of tied
+    maxima, any length (the remainder past a multiple of four included)."""
+    from workbench.estimation.grid_kernels import _argmax
+
+    rng = np.random.default_rng(5)
+    for n in (1, 3, 4, 5, 17, 1001):
+        for _ in range(40):
+            p = rng.integers(0, 4, n).astype(float)  # many ties
+            assert _argmax(p) == int(np.argmax(p))

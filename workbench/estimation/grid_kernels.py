@@ -718,6 +718,33 @@ def _equal_tailed_interval(x, w, d, period, centre, mass):  # pragma: no cover -
     return lo, hi
 
 
+@numba.njit(**_JIT)
+def _argmax(p):  # pragma: no cover - compiled
+    """The first index of the largest of ``p`` (``p >= 0``; 0 when all are 0 or ``p`` is empty),
+    in four independent running maxima (as :func:`_support_max`); ties go to the lowest index."""
+    n = p.shape[0]
+    b0 = b1 = b2 = b3 = -1.0
+    i0 = i1 = i2 = i3 = 0
+    n4 = n - n % 4
+    for i in range(0, n4, 4):
+        if p[i] > b0:
+            b0, i0 = p[i], i
+        if p[i + 1] > b1:
+            b1, i1 = p[i + 1], i + 1
+        if p[i + 2] > b2:
+            b2, i2 = p[i + 2], i + 2
+        if p[i + 3] > b3:
+            b3, i3 = p[i + 3], i + 3
+    for i in range(n4, n):
+        if p[i] > b0:
+            b0, i0 = p[i], i
+    best, idx = b0, i0
+    for b, j in ((b1, i1), (b2, i2), (b3, i3)):
+        if b > best or (b == best and j < idx):
+            best, idx = b, j
+    return idx
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
 def _pairwise_marginals(p, shape, poff, pairs):  # pragma: no cover - compiled
     """Every pairwise marginal of ``p`` (flat, C order, ``n >= 2`` axes) into
@@ -792,13 +819,8 @@ def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover -
             t += 1
     marg = np.zeros(off[n])
     pairs = np.zeros(poff[n_pairs])
-    best = -1.0
-    best_flat = 0
     N = p.shape[0]
-    for flat in range(N):
-        if p[flat] > best:
-            best = p[flat]
-            best_flat = flat
+    best_flat = _argmax(p)
     if n == 1:
         for a in range(N):
             marg[a] = p[a]
