@@ -268,32 +268,44 @@ def _sum(x):  # pragma: no cover - compiled
     return total
 
 
+#: Cells :func:`_scale_into` exponentiates at a time: its two work arrays (16 kB each) stay in
+#: the first-level cache instead of streaming through memory (a 100 x 100 x 50 grid is 4 MB).
+SCALE_CHUNK = 2048
+
+
 @numba.njit(**_JIT)
 def _scale_into(p, ll, c, q):  # pragma: no cover - compiled
     """``q = p exp(ll - c)`` on the support (``p > 0``), normalised in place when the sum is
     representable; returns the sum before normalisation. ``ll`` may be ``q`` itself (a NaN in
-    ``ll`` gives 0). The exponentials are one vectorised pass (:func:`exp_into`) and so are the
-    product and the sum; the rare subnormal results (``ll - c`` in
-    ``(EXP_UNDERFLOW, EXP_NORMAL)``) are redone by ``math.exp`` in a pass of their own. (Fusing
-    the masking into :func:`exp_into`'s loop measured 1.7x slower: it no longer vectorised.)"""
+    ``ll`` gives 0). Chunk by chunk (:data:`SCALE_CHUNK`): the masked exponents, one vectorised
+    :func:`exp_into`, the product and the chunk's sum; the rare subnormal results (``ll - c`` in
+    ``(EXP_UNDERFLOW, EXP_NORMAL)``) are redone by ``math.exp``. (Fusing the masking into
+    :func:`exp_into`'s loop measured 1.7x slower: it no longer vectorised.)"""
     n = p.shape[0]
-    e = np.empty(n)
-    bits = np.empty(n, np.int64)
-    for i in range(n):  # off the support (or no finite value anywhere): -inf, nothing
-        d = ll[i] - c
-        e[i] = d if (p[i] > 0.0) & (d > EXP_UNDERFLOW) else -np.inf
-    exp_into(e, q, bits)  # ll is read in full above: q may be overwritten now
-    subnormal = 0
-    for i in range(n):
-        d = e[i]
-        q[i] = p[i] * q[i] if d >= EXP_NORMAL else 0.0
-        subnormal += (d < EXP_NORMAL) & (d > EXP_UNDERFLOW)
-    if subnormal:
-        for i in range(n):
-            d = e[i]
-            if d < EXP_NORMAL and d > EXP_UNDERFLOW:
-                q[i] = p[i] * math.exp(d)
-    total = _sum(q)
+    C = min(SCALE_CHUNK, n)
+    e = np.empty(C)
+    x = np.empty(C)
+    bits = np.empty(C, np.int64)
+    total = 0.0
+    for s0 in range(0, n, C):
+        nc = min(C, n - s0)
+        ec, xc = e[:nc], x[:nc]
+        lc, pc, qc = ll[s0 : s0 + nc], p[s0 : s0 + nc], q[s0 : s0 + nc]  # range-indexed views
+        for i in range(nc):  # off the support (or no finite value anywhere): -inf, nothing
+            d = lc[i] - c
+            ec[i] = d if (pc[i] > 0.0) & (d > EXP_UNDERFLOW) else -np.inf
+        exp_into(ec, xc, bits[:nc])  # the chunk of ll is read in full: q may be written now
+        subnormal = 0
+        for i in range(nc):
+            d = ec[i]
+            qc[i] = pc[i] * xc[i] if d >= EXP_NORMAL else 0.0
+            subnormal += (d < EXP_NORMAL) & (d > EXP_UNDERFLOW)
+        if subnormal:
+            for i in range(nc):
+                d = ec[i]
+                if d < EXP_NORMAL and d > EXP_UNDERFLOW:
+                    qc[i] = pc[i] * math.exp(d)
+        total += _sum(qc)
     if total > 1e-250:
         inv = 1.0 / total
         for i in range(n):
@@ -328,31 +340,36 @@ def _support_max(p, ll):  # pragma: no cover - compiled
 def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
     """Bayes update with a diagonal ``R`` in one call: ``q = p exp(ll - c) / sum``.
 
-    ``ll = -1/2 sum_{c in channels} inv_r_c (z_c - h_c)^2`` is formed only on the support
-    (``p > 0``: a cell without mass stays without), ``c`` its largest value there, so the
-    largest factor is one and hundreds of sharp likelihoods never underflow. A NaN
-    prediction (a sensor on a vortex core) has zero likelihood. Returns ``(q, total, c)``:
-    ``total`` is the sum before normalising (``<= 1e-250``: the support moved beyond float
-    range; ``q`` is then unnormalised and the caller redoes the update in the log domain).
+    ``ll = -1/2 sum_{c in channels} inv_r_c (z_c - h_c)^2``, accumulated channel by channel
+    over all cells (vector loops; a cell without mass stays without: its ``ll`` is never
+    used), ``c`` its largest value on the support (``p > 0``), so the largest factor is one and
+    hundreds of sharp likelihoods never underflow. A NaN prediction (a sensor on a vortex core)
+    has zero likelihood. Returns ``(q, total, c)``: ``total`` is the sum before normalising
+    (``<= 1e-250``: the support moved beyond float range; ``q`` is then unnormalised and the
+    caller redoes the update in the log domain).
     """
     n = p.shape[0]
     q = np.empty(n)
-    ll = q  # the log-likelihood is held in the output, each cell read before it is written
-    c = -np.inf
+    ll = q  # the log-likelihood is held in the output until the scaling overwrites it
     for i in range(n):
-        if p[i] > 0.0:
-            s = 0.0
-            for t in range(channels.shape[0]):
-                k = channels[t]
-                d = z[k] - h[i, k]
-                s += d * d * inv_r[k]
-            v = -0.5 * s
-            if math.isnan(v):
-                v = -np.inf
-            ll[i] = v
-            if v > c:
-                c = v
+        ll[i] = 0.0
+    for t in range(channels.shape[0]):
+        k = channels[t]
+        zk, rk = z[k], inv_r[k]
+        hk = h[:, k]
+        for i in range(n):
+            d = zk - hk[i]
+            ll[i] += d * d * rk
+    for i in range(n):
+        ll[i] = -0.5 * ll[i]
+    c = _support_max(p, ll)
     return q, _scale_into(p, ll, c, q), c
+
+
+#: Rows of :func:`bayes_update_expanded` formed together: their work arrays (``L.shape[1]`` x
+#: this many values) stay in the first-level cache while the block's log-likelihoods are
+#: written out row by row (contiguously).
+EXPAND_BLOCK_ROWS = 128
 
 
 @numba.njit(**_JIT)
@@ -360,48 +377,55 @@ def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - co
     """:func:`bayes_update` with ``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` formed on the fly
     (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``).
 
-    The rows ``a`` are the inner, contiguous loop (a channel-major copy of ``v``, ``n_t * n_c *
-    n_a`` values): per last-axis node ``g`` and channel, the predictions of all rows are a few
-    vector multiply-adds, where rows innermost-by-``g`` loops of ``n_g`` (15) vectorised badly.
+    The rows ``a`` are taken in blocks of :data:`EXPAND_BLOCK_ROWS`; within a block they are
+    the inner, contiguous loop (a channel-major copy of the block's ``v``): per last-axis node
+    ``g`` and channel the block's predictions are a few vector multiply-adds (loops over the
+    ``n_g`` = 15 nodes of a row vectorised badly), then the block is written out row by row.
     Rows without mass cost the same (vector arithmetic is cheaper than testing them); their
     likelihood is never used (``p = 0`` stays 0)."""
     n_a, n_t, m = v.shape
     n_g = L.shape[1]
     n_c = channels.shape[0]
     N = p.shape[0]
-    vt = np.empty((n_t, n_c, n_a))
-    for a in range(n_a):
-        for t in range(n_t):
-            for j in range(n_c):
-                vt[t, j, a] = v[a, t, channels[j]]
+    B = EXPAND_BLOCK_ROWS
     q = np.empty(N)
     ll = q  # as in bayes_update: the output holds the log-likelihood first
-    acc = np.empty(n_a)
-    h = np.empty(n_a)
-    for g in range(n_g):
-        for a in range(n_a):
-            acc[a] = 0.0
-        for j in range(n_c):
-            k = channels[j]
-            zk, rk = z[k], inv_r[k]
-            if n_t == 3:  # the quadratic basis (three tabulated values): one pass in registers
-                l0, l1, l2 = L[0, g], L[1, g], L[2, g]
-                for a in range(n_a):
-                    d = zk - (l0 * vt[0, j, a] + l1 * vt[1, j, a] + l2 * vt[2, j, a])
-                    acc[a] += d * d * rk
-                continue
-            lt = L[0, g]
-            for a in range(n_a):
-                h[a] = lt * vt[0, j, a]
-            for t in range(1, n_t):
-                lt = L[t, g]
-                for a in range(n_a):
-                    h[a] += lt * vt[t, j, a]
-            for a in range(n_a):
-                d = zk - h[a]
-                acc[a] += d * d * rk
-        for a in range(n_a):
-            ll[a * n_g + g] = -0.5 * acc[a]
+    vb = np.empty((n_t, n_c, B))
+    acc = np.empty((n_g, B))
+    h = np.empty(B)
+    for a0 in range(0, n_a, B):
+        nb = min(B, n_a - a0)
+        for t in range(n_t):
+            for j in range(n_c):
+                k = channels[j]
+                for ai in range(nb):
+                    vb[t, j, ai] = v[a0 + ai, t, k]
+        for g in range(n_g):
+            for ai in range(nb):
+                acc[g, ai] = 0.0
+            for j in range(n_c):
+                k = channels[j]
+                zk, rk = z[k], inv_r[k]
+                if n_t == 3:  # the quadratic basis (three tabulated values): one pass in registers
+                    l0, l1, l2 = L[0, g], L[1, g], L[2, g]
+                    for ai in range(nb):
+                        d = zk - (l0 * vb[0, j, ai] + l1 * vb[1, j, ai] + l2 * vb[2, j, ai])
+                        acc[g, ai] += d * d * rk
+                    continue
+                lt = L[0, g]
+                for ai in range(nb):
+                    h[ai] = lt * vb[0, j, ai]
+                for t in range(1, n_t):
+                    lt = L[t, g]
+                    for ai in range(nb):
+                        h[ai] += lt * vb[t, j, ai]
+                for ai in range(nb):
+                    d = zk - h[ai]
+                    acc[g, ai] += d * d * rk
+        for ai in range(nb):
+            base = (a0 + ai) * n_g
+            for g in range(n_g):
+                ll[base + g] = -0.5 * acc[g, ai]
     c = _support_max(p, ll)
     return q, _scale_into(p, ll, c, q), c
 
