@@ -56,12 +56,21 @@ EXP_UNDERFLOW = -745.2
 
 
 @numba.njit(**_JIT)
+def _cubic_weights4(t):  # pragma: no cover - compiled
+    """4-point cubic Lagrange weights of the nodes -1, 0, 1, 2 at ``t`` in [0, 1) (reproduces cubics),
+    as four scalars (kept in registers in the hot loops)."""
+    return (
+        -t * (t - 1.0) * (t - 2.0) / 6.0,
+        (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0,
+        -(t + 1.0) * t * (t - 2.0) / 2.0,
+        (t + 1.0) * t * (t - 1.0) / 6.0,
+    )
+
+
+@numba.njit(**_JIT)
 def _cubic_weights(t, w):  # pragma: no cover - compiled
-    """4-point cubic Lagrange weights of the nodes -1, 0, 1, 2 at ``t`` in [0, 1) (reproduces cubics)."""
-    w[0] = -t * (t - 1.0) * (t - 2.0) / 6.0
-    w[1] = (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0
-    w[2] = -(t + 1.0) * t * (t - 2.0) / 2.0
-    w[3] = (t + 1.0) * t * (t - 1.0) / 6.0
+    """:func:`_cubic_weights4` into the array ``w`` (4,)."""
+    w[0], w[1], w[2], w[3] = _cubic_weights4(t)
 
 
 @numba.njit(**_JIT)
@@ -112,17 +121,6 @@ def semi_lagrangian_points(p, shape, periodic, coords, jac):  # pragma: no cover
         v = acc * jac[j]
         out[j] = v if v > 0.0 else 0.0
     return out
-
-
-@numba.njit(**_JIT)
-def _cubic_weights4(t):  # pragma: no cover - compiled
-    """:func:`_cubic_weights` as four scalars (kept in registers in the hot loops)."""
-    return (
-        -t * (t - 1.0) * (t - 2.0) / 6.0,
-        (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0,
-        -(t + 1.0) * t * (t - 2.0) / 2.0,
-        (t + 1.0) * t * (t - 1.0) / 6.0,
-    )
 
 
 @numba.njit(**_JIT)
