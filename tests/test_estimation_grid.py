@@ -583,13 +583,19 @@ def test_affine_2d_push_forward_equals_the_general_kernel(periodic):
         np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-15)
 
 
-def test_four_lane_argmax_keeps_the_first_maximum():
-    """The summary's MAP index (four running maxima) is numpy's ``argmax``: the first of tied
-    maxima, any length (the remainder past a multiple of four included)."""
-    from workbench.estimation.grid_kernels import _argmax
+def test_summary_mode_is_the_first_of_tied_maxima():
+    """The summary's MAP node (four running maxima inside ``grid_summary``) is numpy's
+    ``argmax``: the first of tied maxima, for any length (the remainder past a multiple of
+    four included)."""
+    from workbench.estimation.grid_kernels import grid_summary
 
     rng = np.random.default_rng(5)
-    for n in (1, 3, 4, 5, 17, 1001):
+    for n in (2, 3, 4, 5, 17, 1001):
+        nodes = np.linspace(0.0, 1.0, n)
         for _ in range(40):
-            p = rng.integers(0, 4, n).astype(float)  # many ties
-            assert _argmax(p) == int(np.argmax(p))
+            p = rng.integers(0, 4, n).astype(float) + 1e-3  # many ties
+            p /= p.sum()
+            mode = grid_summary(
+                p, np.array([n], np.int64), nodes, np.array([-1.0]), np.array([1.0 / n]), 0.95
+            )[0]
+            assert mode[0] == nodes[int(np.argmax(p))]
