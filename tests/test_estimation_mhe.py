@@ -20,6 +20,7 @@ from workbench.estimation.mhe import (
     MovingHorizonEstimator,
     SymbolicModel,
 )
+from workbench.observability.compiled import find_compiler
 from workbench.params import ParameterError
 
 DT = 0.1
@@ -381,3 +382,114 @@ def test_traced_transition_is_checked_and_untraceable_callables_are_refused():
         MovingHorizonEstimator(
             StateSpaceModel(("x",), (None,), drifting, opaque, [[0.01]], [1e-4]), [0.0], [[1.0]]
         )
+
+
+# --------------------------------------------------------------------------- the vortex street
+def _street():
+    """The benchmark's vortex-street model (§5.5.1): the foil's H with its alpha parameter."""
+    from workbench.estimation.vortex_street import (
+        FoilInput,
+        FoilPlantAdapter,
+        vortex_street_model,
+    )
+    from workbench.flow import FoilInStreet
+    from workbench.models.foil import FoilDynamicsParams
+
+    plant = FoilPlantAdapter(FoilDynamicsParams(m=0.5, b=1.5, alpha_max=np.radians(15.0)))
+    model = vortex_street_model(
+        FoilInStreet(), plant.cross_stream_step, R_p=49.0, diffusion=(1e-4, 1e-6, 1e-9)
+    )
+    return model, FoilInput
+
+
+def _street_data(model, FoilInput, K_run, seed=5):
+    rng = np.random.default_rng(seed)
+    truth = np.array([0.6, -0.09, 0.065])
+    us, zs, xs = [], [], []
+    for k in range(K_run):
+        u = FoilInput(alpha=0.12 * np.sin(0.4 * k), ydot_v=0.01 * np.cos(0.3 * k))
+        truth = truth + model.translation(u, 0.05)
+        us.append(u)
+        xs.append(truth.copy())
+        zs.append(model.measurement(truth[None], u)[0] + 7.0 * rng.standard_normal(3))
+    return us, zs, np.array(xs)
+
+
+STREET_P0 = np.diag([0.4**2, 0.02**2, 0.01**2])
+
+
+def test_full_information_mhe_on_the_vortex_street_is_the_map_of_the_trajectory():
+    """Horizon longer than the run: the MHE's last window is the full-information problem.
+    Reference written here: the same negative log-posterior (prior, wrapped process and
+    measurement residuals, whitened) minimised by scipy's least_squares from the truth.
+    The MHE's trajectory is its minimiser to its certificate (sqrt(decrement_tol) = 0.01
+    sd), and its covariance the last block of (J^T J)^-1 there."""
+    from scipy.optimize import least_squares
+
+    model, FoilInput = _street()
+    K_run, dt = 12, 0.05
+    us, zs, xs = _street_data(model, FoilInput, K_run)
+    x0 = np.array([0.75, -0.08, 0.06])  # prior mean, off the truth [0.6, -0.09, 0.065]
+    mhe = MovingHorizonEstimator(
+        model, x0, STREET_P0, options=MHEOptions(horizon=K_run + 5), gate_sigma=None
+    )
+    for u, z in zip(us, zs):
+        mhe.predict(u, dt)
+        mhe.update(z)
+    assert mhe.counters.fallbacks == {} and mhe.counters.n_solver_success == K_run
+    traj = mhe.trajectory()  # nodes 0 .. K_run, phi unwrapped along the window
+
+    LP = np.linalg.inv(np.linalg.cholesky(STREET_P0))
+    LQ = np.linalg.inv(np.linalg.cholesky(model.process_cov(dt)))
+    LR = np.linalg.inv(np.linalg.cholesky(model.R))
+
+    def wrap(d):  # rho(d) on phi (period 2 pi): 2 sin(d / 2)
+        return np.array([2.0 * np.sin(0.5 * d[0]), d[1], d[2]])
+
+    def residuals(v):
+        X = v.reshape(K_run + 1, 3)
+        r = [LP @ wrap(X[0] - x0)]
+        for k, u in enumerate(us):
+            r.append(LQ @ wrap(X[k + 1] - X[k] - model.translation(u, dt)))
+            r.append(LR @ (zs[k] - model.measurement(X[k + 1][None], u)[0]))
+        return np.concatenate(r)
+
+    start = np.vstack([xs[0] - model.translation(us[0], dt), xs])  # the truth
+    ref = least_squares(residuals, start.ravel(), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    X_ref = ref.x.reshape(K_run + 1, 3)
+    sd = np.sqrt(np.diag(STREET_P0))
+    assert np.all(np.abs(traj - X_ref) < 0.02 * sd), np.abs(traj - X_ref) / sd
+    # covariance: the last node's block of (J^T J)^-1 (the reference's J, at its minimiser)
+    cov_ref = np.linalg.inv(ref.jac.T @ ref.jac)[-3:, -3:]
+    np.testing.assert_allclose(mhe.estimate().cov, cov_ref, rtol=2e-2)
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_compiled_window_equals_the_virtual_machine():
+    """``evaluation="compiled"`` runs the same operations in the same order as CasADi's
+    virtual machine: the same estimates, statuses and iteration counts on the vortex street
+    (a sliding 6-node window, so arrival-cost carries and bounds are exercised)."""
+    model, FoilInput = _street()
+    us, zs, _ = _street_data(model, FoilInput, 15, seed=8)
+    runs = {}
+    for evaluation in ("compiled", "virtual-machine"):
+        mhe = MovingHorizonEstimator(
+            model,
+            [0.75, -0.08, 0.06],
+            STREET_P0,
+            lower=[-np.pi, -0.25, 0.02],
+            upper=[np.pi, 0.15, 0.10],
+            options=MHEOptions(horizon=6, evaluation=evaluation),
+            gate_sigma=None,
+        )
+        est = []
+        for u, z in zip(us, zs):
+            mhe.predict(u, 0.05)
+            mhe.update(z)
+            e = mhe.estimate()
+            est.append(np.concatenate([e.mean, e.cov.ravel()]))
+        runs[evaluation] = (np.array(est), mhe.counters)
+    (a, ca_), (b, cb) = runs["compiled"], runs["virtual-machine"]
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+    assert ca_.solver_status == cb.solver_status and ca_.n_iterations == cb.n_iterations
+    assert ca_.n_solves == 15 and ca_.fallbacks == cb.fallbacks

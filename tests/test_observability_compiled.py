@@ -1,5 +1,6 @@
 """Compiled CasADi Functions: same numbers as the virtual machine, exact Jacobian, disk cache."""
 
+import ctypes
 import os
 
 import casadi as ca
@@ -9,6 +10,7 @@ import pytest
 from workbench.observability.compiled import (
     CompilationWarning,
     compile_function,
+    compile_functions,
     default_cache_dir,
     find_compiler,
 )
@@ -158,3 +160,27 @@ def test_unwritable_cache_folder(tmp_path):
     with pytest.warns(CompilationWarning, match="cannot be written"):
         auto = compile_function(_example(), cache_dir=blocker / "cache")
     assert auto.evaluation == "virtual-machine" and "not writable" in auto.message
+
+
+@needs_cc
+def test_several_functions_in_one_library_without_derivatives(tmp_path):
+    """``compile_functions``: each Function loaded by its name from one cached library,
+    equal to the virtual machine; no Jacobian is generated; a second call is a cache hit."""
+    f, g = _example("lib_f"), _example("lib_g", k=-0.5)
+    lib = compile_functions([f, g], "example_library", cache_dir=tmp_path)
+    assert lib.evaluation == "compiled" and not lib.cache_hit and lib.reason == ""
+    assert [h.name() for h in lib.functions] == ["lib_f", "lib_g"]
+    assert os.listdir(tmp_path) == [os.path.basename(lib.library)]  # no lock file left
+    x = np.array([0.3, -0.7, 0.2])
+    symbols = ctypes.CDLL(lib.library)
+    for src, h in zip((f, g), lib.functions):
+        assert np.array_equal(np.asarray(h(x)), np.asarray(src(x)))
+        assert hasattr(symbols, src.name()) and not hasattr(symbols, "jac_" + src.name())
+    again = compile_functions([f, g], "example_library", cache_dir=tmp_path)
+    assert again.cache_hit and again.library == lib.library and "cache hit" in again.message
+    vm = compile_functions([f, g], "example_library", evaluation="virtual-machine")
+    assert vm.evaluation == "virtual-machine" and vm.functions == (f, g)
+    with pytest.raises(ParameterError, match="unique"):
+        compile_functions([f, f], "example_library", cache_dir=tmp_path)
+    with pytest.raises(ParameterError, match="functions"):
+        compile_functions([], "example_library", cache_dir=tmp_path)

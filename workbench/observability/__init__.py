@@ -21,7 +21,8 @@ Public API (stable)
     A Function and its exact Jacobian compiled to C once, cached on disk by
     content (:mod:`workbench.observability.compiled`); ``CompiledFunction``
     says how it was obtained, ``CompilationWarning`` when ``"auto"`` had to
-    fall back to CasADi's virtual machine.
+    fall back to CasADi's virtual machine.  ``compile_functions(fns, name, ...)``:
+    several Functions in one cached library, no derivatives (``CompiledLibrary``).
 ``gauss_legendre_rule``, ``sampled_rule``
     Continuous-time quadrature or sampled-measurement time rules.
 ``observability_indices``, ``unobservability_index``, ``unobservability_indices``
@@ -31,7 +32,13 @@ Public API (stable)
     Analytic finite-horizon gramians of LTI systems (references).
 """
 
-from workbench.observability.compiled import CompilationWarning, CompiledFunction, compile_function
+from workbench.observability.compiled import (
+    CompilationWarning,
+    CompiledFunction,
+    CompiledLibrary,
+    compile_function,
+    compile_functions,
+)
 from workbench.observability.empirical import empirical_gramian
 from workbench.observability.evaluator import EPS_RANGE, GramianError, GramianEvaluator
 from workbench.observability.exact import exact_gramian
@@ -49,6 +56,7 @@ from workbench.observability.quadrature import TimeRule, gauss_legendre_rule, sa
 __all__ = [
     "CompilationWarning",
     "CompiledFunction",
+    "CompiledLibrary",
     "EPS_RANGE",
     "GramianError",
     "GramianEvaluator",
@@ -57,6 +65,7 @@ __all__ = [
     "ObservabilityIndices",
     "TimeRule",
     "compile_function",
+    "compile_functions",
     "empirical_gramian",
     "exact_gramian",
     "foil_horizon_gramian",

@@ -35,6 +35,8 @@ the speed differs.  ``evaluation="compiled"`` makes each of these an error.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import platform
@@ -54,8 +56,10 @@ from workbench.params import ParameterError, check_choice, check_int
 
 __all__ = [
     "CompiledFunction",
+    "CompiledLibrary",
     "CompilationWarning",
     "compile_function",
+    "compile_functions",
     "EVALUATIONS",
     "DEFAULT_FLAGS",
     "DEFAULT_JACOBIAN_DIRECTIONS",
@@ -233,10 +237,170 @@ def compile_function(
     flags = tuple(str(f) for f in flags)
     t0 = time.perf_counter()
     wrapped, jac = _with_directions(fn, directions)
-    name = fn.name()
+    lib = _compiled_library(
+        [wrapped, jac], fn.name(), (fn.name(),), evaluation, cc, flags, cache_dir, t0
+    )
+    if lib.evaluation != "compiled":
+        return CompiledFunction.on_virtual_machine(fn, lib.reason)
+    return CompiledFunction(
+        lib.functions[0],
+        "compiled",
+        lib.library,
+        lib.cache_hit,
+        lib.codegen_s,
+        lib.compile_s,
+        f"{lib.message}; {directions} Jacobian directions per call)",
+    )
+
+
+@dataclass(frozen=True)
+class CompiledLibrary:
+    """Several Functions compiled into one shared library (or left on the virtual machine).
+
+    Attributes
+    ----------
+    functions : tuple of casadi.Function
+        The Functions, in the order given, with their inputs and outputs
+        (loaded from the library when compiled, else the Functions themselves).
+    evaluation : str
+        ``"compiled"`` or ``"virtual-machine"``.
+    library : str or None
+        Path of the shared library (compiled only).
+    cache_hit : bool
+        The library was found in the cache (nothing was compiled).
+    codegen_s, compile_s : float
+        Wall time of the C generation and of the compiler [s] (0 on a cache hit).
+    message : str
+        One line for reports: compiler, flags, cache, or why not compiled.
+    reason : str
+        Why the virtual machine is used (empty when compiled).
+    """
+
+    functions: tuple
+    evaluation: str
+    library: str | None
+    cache_hit: bool
+    codegen_s: float
+    compile_s: float
+    message: str
+    reason: str = ""
+
+
+def compile_functions(
+    functions,
+    name: str,
+    *,
+    evaluation: str = "auto",
+    cache_dir=None,
+    flags=DEFAULT_FLAGS,
+    external_options: dict | None = None,
+) -> CompiledLibrary:
+    """Several Functions compiled to C in one library (cached by content), or themselves.
+
+    Like :func:`compile_function`, without generating any derivative: for
+    Functions whose derivatives are never asked for (a solver given its
+    Jacobian and Hessian as Functions of their own).  The library is named
+    ``<name>-<hash>.so``; each Function is loaded under its own name, which
+    must be a valid C identifier and unique among ``functions``.  Concurrent
+    processes asking for the same library compile it once (the others wait
+    for it on a lock of the cache folder).
+
+    Parameters
+    ----------
+    functions : sequence of casadi.Function
+    name : str
+        Stem of the library's file name (a valid C identifier).
+    evaluation, cache_dir, flags
+        As in :func:`compile_function`.
+    external_options : dict, optional
+        Options of each loaded ``casadi.external`` (e.g. ``{"enable_fd": True}`` for
+        a solver that builds, but never calls, a derivative of a Function).
+
+    Returns
+    -------
+    CompiledLibrary
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x")
+    >>> f = ca.Function("f_twice", [x], [2 * x])
+    >>> lib = compile_functions([f], "example_lib", evaluation="virtual-machine")
+    >>> lib.evaluation, float(lib.functions[0](1.5))
+    ('virtual-machine', 3.0)
+    """
+    check_choice("evaluation", evaluation, EVALUATIONS)
+    functions = tuple(functions)
+    if not functions or not all(isinstance(f, ca.Function) for f in functions):
+        raise ParameterError("functions", "functions must be one or more casadi.Function")
+    names = [f.name() for f in functions]
+    if len(set(names)) != len(names):
+        raise ParameterError("functions", f"function names must be unique (got {names})")
+    if evaluation == "virtual-machine":
+        return _on_virtual_machine(functions, "evaluation='virtual-machine'")
+    cc = find_compiler()
+    if cc is None:
+        if evaluation == "compiled":
+            raise ParameterError(
+                "evaluation",
+                "evaluation='compiled' needs a C compiler: none "
+                f"found (CC={os.environ.get('CC')!r}; set CC or "
+                "install gcc), or pass evaluation='auto' or "
+                "'virtual-machine'",
+                evaluation,
+            )
+        return _on_virtual_machine(functions, "no C compiler found; set CC")
+    flags = tuple(str(f) for f in flags)
+    lib = _compiled_library(
+        functions,
+        name,
+        tuple(names),
+        evaluation,
+        cc,
+        flags,
+        cache_dir,
+        time.perf_counter(),
+        external_options or {},
+    )
+    if lib.evaluation != "compiled":
+        return _on_virtual_machine(functions, lib.reason)
+    return CompiledLibrary(
+        lib.functions,
+        "compiled",
+        lib.library,
+        lib.cache_hit,
+        lib.codegen_s,
+        lib.compile_s,
+        f"{lib.message})",
+    )
+
+
+def _on_virtual_machine(functions: tuple, why: str) -> CompiledLibrary:
+    return CompiledLibrary(
+        functions, "virtual-machine", None, False, 0.0, 0.0, f"CasADi virtual machine ({why})", why
+    )
+
+
+def _compiled_library(
+    functions,
+    name: str,
+    load: tuple,
+    evaluation: str,
+    cc: str,
+    flags: tuple,
+    cache_dir,
+    t0: float,
+    external_options: dict | None = None,
+) -> CompiledLibrary:
+    """Generate, compile (unless cached) and load ``load`` from one library of ``functions``.
+
+    Failures are errors for ``evaluation="compiled"``; for ``"auto"`` they warn
+    (:class:`CompilationWarning`) and return ``evaluation="virtual-machine"``
+    with the reason (the caller then uses its own Functions).
+    """
     cg = ca.CodeGenerator(f"{name}.c")
-    cg.add(wrapped)
-    cg.add(jac)
+    for f in functions:
+        cg.add(f)
     source = cg.dump()
     key = hashlib.sha256(
         "\0".join([source, cc, *flags, ca.__version__, sys.platform, platform.machine()]).encode()
@@ -257,23 +421,27 @@ def compile_function(
                 str(folder),
             )
         warnings.warn(
-            f"{fn.name()}: evaluated on CasADi's virtual machine (same numbers, "
+            f"{name}: evaluated on CasADi's virtual machine (same numbers, "
             f"slower): cache folder {folder} cannot be written (set "
             "WORKBENCH_CACHE_DIR)",
             CompilationWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-        return CompiledFunction.on_virtual_machine(fn, f"cache folder {folder} not writable")
+        return _on_virtual_machine((), f"cache folder {folder} not writable")
     library = folder / f"{name}-{key[:20]}.so"
     codegen_s = time.perf_counter() - t0
     compile_s, hit = 0.0, library.exists()
     try:
         if not hit:
-            t1 = time.perf_counter()
-            _compile(cc, flags, source, library)
-            compile_s = time.perf_counter() - t1
+            with _folder_lock(folder):  # another process may be compiling the same library
+                hit = library.exists()
+                if not hit:
+                    t1 = time.perf_counter()
+                    _compile(cc, flags, source, library)
+                    compile_s = time.perf_counter() - t1
         try:
-            loaded = ca.external(name, str(library))
+            extra = (external_options,) if external_options else ()
+            loaded = tuple(ca.external(n, str(library), *extra) for n in load)
         except RuntimeError as exc:
             lines = str(exc).strip().splitlines() or [type(exc).__name__]
             raise RuntimeError(
@@ -286,20 +454,30 @@ def compile_function(
         warnings.warn(
             f"{name}: evaluated on CasADi's virtual machine (same numbers, slower): {why}",
             CompilationWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-        return CompiledFunction.on_virtual_machine(fn, f"compilation failed: {why}")
+        return _on_virtual_machine((), f"compilation failed: {why}")
     how = "cache hit" if hit else f"compiled in {compile_s:.1f} s"
-    return CompiledFunction(
+    return CompiledLibrary(
         loaded,
         "compiled",
         str(library),
         hit,
         codegen_s,
         compile_s,
-        f"C ({os.path.basename(shlex.split(cc)[0])} {' '.join(flags)}; "
-        f"{how}; {directions} Jacobian directions per call)",
+        f"C ({os.path.basename(shlex.split(cc)[0])} {' '.join(flags)}; {how}",
     )
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path):
+    """An exclusive ``flock`` of the cache folder itself (no lock file is left behind)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
 
 
 def _compile(cc: str, flags: tuple[str, ...], source: str, library: Path) -> None:

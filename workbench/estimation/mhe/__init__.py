@@ -85,6 +85,7 @@ _MHE_OPTIONS = (
     "tol",
     "decrement_tol",
     "max_consecutive_failures",
+    "evaluation",
     "symbolic",
 )
 #: ``mhe`` hands over when every posterior sd is below this fraction of the prior's.

@@ -245,16 +245,6 @@ def _symbolic_of(h, parameters) -> SymbolicModel:
     return SymbolicModel(h, parameters if h.n_in() == 2 else None)
 
 
-def _cse_measurement(sym: SymbolicModel) -> ca.Function:
-    """The measurement with common subexpressions eliminated (``casadi.cse``)."""
-    h = sym.measurement
-    x = ca.SX.sym("x", sym.n_states)
-    if sym.n_measurement_parameters:
-        p = ca.SX.sym("p", sym.n_measurement_parameters)
-        return ca.Function("h_cse", [x, p], [ca.cse(h(x, p))])
-    return ca.Function("h_cse", [x], [ca.cse(h(x))])
-
-
 def _with_jacobian(fn: ca.Function, n: int, k: int, name: str, value: bool) -> ca.Function:
     """``(x[, p]) -> ([fn,] d fn / d x)`` for a Function of ``x[n]`` and an optional ``p[k]``."""
     x = ca.SX.sym("x", n)
