@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import casadi as ca
 import numpy as np
 from scipy.stats import norm
 
@@ -56,7 +57,9 @@ class _Node:
     pf: np.ndarray | None = None  # transition parameter, or None
     Q: np.ndarray | None = None
     LQi: np.ndarray | None = None  # inverse Cholesky factor of Q
+    LQi_vec: np.ndarray | None = None  # LQi column-major (its piece of the NLP parameters)
     M: np.ndarray | None = None  # whitening of the used channels (zero rows/columns elsewhere)
+    M_vec: np.ndarray | None = None  # M column-major
 
 
 class MovingHorizonEstimator(ScreenedFilter):
@@ -159,11 +162,14 @@ class MovingHorizonEstimator(ScreenedFilter):
         self._periods = tuple(model.periods)
         self._scale = np.sqrt(np.diag(P0))
         self._Mfull = _inv_chol(model.R)
+        self._Mfull_vec = self._Mfull.ravel(order="F")
         self._xbar = model.wrap(x0)
         self._Pbar = 0.5 * (P0 + P0.T)
         self._nodes: list[_Node] = [_Node(self._xbar.copy())]
         self._cov_last = self._Pbar.copy()
         self._failures_in_a_row = 0
+        self._noise_cache: tuple | None = None
+        self._problem = None  # the window NLP (built on the first solve, shared by lru_cache)
         self.last_status = "none"
         self.last_decrement = math.nan
 
@@ -190,6 +196,24 @@ class MovingHorizonEstimator(ScreenedFilter):
         out = f(x, node.pf) if self.symbolic.n_transition_parameters else f(x)
         return np.asarray(out, float).reshape(-1)
 
+    def _process_noise(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``Q(dt)``, its inverse Cholesky factor and that factor column-major (Q depends on
+        ``dt`` only: cached per dt)."""
+        c = self._noise_cache
+        if c is None or c[0] != dt:
+            Q = np.asarray(self.model.process_cov(dt), float)
+            LQi = _inv_chol(Q)
+            c = self._noise_cache = (dt, Q, LQi, LQi.ravel(order="F"))
+        return c[1:]
+
+    def _propagate(self, P: np.ndarray, node: _Node) -> np.ndarray:
+        """``F P F^T + Q`` over the link leaving ``node`` (``F = I`` for a translation: the
+        products are skipped, which is exact for a finite ``P``)."""
+        if node.s is not None:
+            return P + node.Q
+        F = self._step_jacobian(node.x, node)
+        return F @ P @ F.T + node.Q
+
     def _step_jacobian(self, x: np.ndarray, node: _Node) -> np.ndarray:
         n = self.model.n_states
         if node.s is not None:
@@ -208,14 +232,12 @@ class MovingHorizonEstimator(ScreenedFilter):
             last.s = np.asarray(self.model.translation(u, dt), float).reshape(-1)
         else:
             last.pf = self.symbolic.f_parameters(u, dt)
-        last.Q = np.asarray(self.model.process_cov(dt), float)
-        last.LQi = _inv_chol(last.Q)
-        F = self._step_jacobian(last.x, last)
+        last.Q, last.LQi, last.LQi_vec = self._process_noise(dt)
         x_next = self._step(last.x, last)
         if "transition" in self.symbolic.traced:
             self._check_traced("transition", x_next, self.model.transition(last.x[None], u, dt))
         self._nodes.append(_Node(x_next))
-        self._cov_last = F @ self._cov_last @ F.T + last.Q
+        self._cov_last = self._propagate(self._cov_last, last)
         while len(self._nodes) > self.options.horizon:
             self._drop_first()
 
@@ -233,10 +255,10 @@ class MovingHorizonEstimator(ScreenedFilter):
             xbar = xbar + K @ (node.z[u] - zhat)
             IKH = np.eye(len(xbar)) - K @ Hx
             P = IKH @ P @ IKH.T + K @ self.model.R[np.ix_(u, u)] @ K.T  # Joseph form
-        F = self._step_jacobian(node.x, node)
         # the EKF prediction f(x+), x+ taken on the branch of phi of the smoothed x_0
         self._xbar = self._step(node.x + self.model.residual(xbar, node.x), node)
-        self._Pbar = 0.5 * ((F @ P @ F.T + node.Q) + (F @ P @ F.T + node.Q).T)
+        P = self._propagate(P, node)
+        self._Pbar = 0.5 * (P + P.T)
 
     def _check_traced(self, what: str, traced: np.ndarray, direct) -> None:
         """Refuse a model whose traced part (``u = None``) differs from its callable at ``u``."""
@@ -274,10 +296,11 @@ class MovingHorizonEstimator(ScreenedFilter):
         node.used = used.copy()
         node.ph = self.symbolic.h_parameters(u)
         if used.all():
-            node.M = self._Mfull
+            node.M, node.M_vec = self._Mfull, self._Mfull_vec
         else:
             node.M = np.zeros_like(self._Mfull)
             node.M[np.ix_(used, used)] = _inv_chol(self.model.R[np.ix_(used, used)])
+            node.M_vec = node.M.ravel(order="F")
         self._solve()
 
     # -- the window solve ----------------------------------------------------
@@ -289,100 +312,94 @@ class MovingHorizonEstimator(ScreenedFilter):
         off = N - L
         # keep the arrival mean on the branch of phi of the window's first node
         xbar = nodes[0].x + self.model.residual(self._xbar, nodes[0].x)
-        Z = np.zeros((m, N))
-        M = np.zeros((m, m * N))
+        # every matrix enters p column-major (vec), block j of a window-wide matrix being
+        # slot j's column(s): p is one concatenation of the slots' stored pieces
         kh = self.symbolic.n_measurement_parameters
-        Ph = np.zeros((kh, N))
+        zero_z, zero_M, zero_ph = np.zeros(m), np.zeros(m * m), np.zeros(kh)
+        Zs, Ms, Phs = [zero_z] * off, [zero_M] * off, [zero_ph] * off
         W = np.zeros(N)
         for i, nd in enumerate(nodes):
-            j = off + i
             if nd.z is not None and nd.used.any():
-                W[j] = 1.0
-                Z[:, j] = nd.z
-                M[:, j * m : (j + 1) * m] = nd.M
-                Ph[:, j] = nd.ph
+                W[off + i] = 1.0
+                Zs.append(nd.z)
+                Ms.append(nd.M_vec)
+                Phs.append(nd.ph)
+            else:
+                Zs.append(zero_z)
+                Ms.append(zero_M)
+                Phs.append(zero_ph)
         arrival, pin = np.zeros(N), np.zeros(N)
         arrival[off] = 1.0
         pin[:off] = 1.0
         X0 = np.vstack([np.tile(nodes[0].x, (off, 1)), [nd.x for nd in nodes]]) / self._scale
+        x0 = X0.ravel()  # = vec(xi), xi (n, N) with the nodes as columns
         link = np.zeros(max(N - 1, 0))
         link[off:] = 1.0
         parts = [
             self._scale,
             xbar,
             _inv_chol(self._Pbar).ravel(order="F"),
-            Z.ravel(order="F"),
-            M.ravel(order="F"),
-            Ph.ravel(order="F"),
+            *Zs,
+            *Ms,
+            *Phs,
             W,
             arrival,
             pin,
-            X0.T.ravel(order="F"),
+            x0,
             link,
         ]
         if N > 1:
-            links = [None] * off + nodes[:-1]
+            links = nodes[:-1]
             if self._translation:
-                parts.append(
-                    np.column_stack([np.zeros(n) if nd is None else nd.s for nd in links]).ravel(
-                        order="F"
-                    )
-                )
+                parts += [np.zeros(n)] * off + [nd.s for nd in links]
             else:
                 kf = self.symbolic.n_transition_parameters
-                parts.append(
-                    np.column_stack([np.zeros(kf) if nd is None else nd.pf for nd in links]).ravel(
-                        order="F"
-                    )
-                    if kf
-                    else np.zeros(0)
-                )
-            parts.append(
-                np.hstack([np.zeros((n, n)) if nd is None else nd.LQi for nd in links]).ravel(
-                    order="F"
-                )
-            )
+                parts += [np.zeros(kf)] * off + [nd.pf for nd in links]
+            parts += [np.zeros(n * n)] * off + [nd.LQi_vec for nd in links]
         p = np.concatenate(parts)
-        x0 = X0.ravel()
         lb = np.tile(self.lower / self._scale, N)
         ub = np.tile(self.upper / self._scale, N)
         return p, x0, lb, ub
 
     def _solve(self) -> None:
         L, N = len(self._nodes), self.options.horizon
-        prob = _window_problem(
-            self.symbolic,
-            self._periods,
-            self.model.n_measurements,
-            N,
-            self._translation,
-            self.options,
-        )
+        prob = self._problem
+        if prob is None:
+            prob = self._problem = _window_problem(
+                self.symbolic,
+                self._periods,
+                self.model.n_measurements,
+                N,
+                self._translation,
+                self.options,
+            )
         # scaled variables in units of the predicted posterior sd: the Gauss-Newton
         # Hessian is then near unit diagonal and the solver's tolerances mean the same
         # for a sharp and a vague posterior
         self._scale = np.sqrt(np.maximum(np.diag(self._cov_last), _SCALE_FLOOR))
         p, x0, lb, ub = self._parameters()
+        p = ca.DM(p)  # converted once for the solver and the certificate (exact)
         tic = time.perf_counter()
         try:
             sol = prob.solver(x0=x0, p=p, lbx=lb, ubx=ub)
             stats = prob.solver.stats()
             status = str(stats.get("return_status", "unknown"))
-            xi = np.asarray(sol["x"], float).reshape(-1)
+            x_dm = sol["x"]
             self.counters.n_iterations += int(stats.get("iter_count", 0))
         except RuntimeError as exc:  # an evaluation error the solver did not absorb
-            status, xi = f"error: {str(exc).splitlines()[-1][:80]}", x0
+            status, x_dm = f"error: {str(exc).splitlines()[-1][:80]}", ca.DM(x0)
+        xi = x_dm.full().reshape(-1)
         self.counters.solve_seconds += time.perf_counter() - tic
         self.counters.n_solves += 1
         self.counters.solver_status[status] = self.counters.solver_status.get(status, 0) + 1
         self.last_status = status
         cov = None
         if np.all(np.isfinite(xi)):
-            A, g = (np.asarray(v, float) for v in prob.gn(xi, p))
+            A, g = (v.full() for v in prob.gn(x_dm, p))
             free = (xi > lb + _BOUND_MARGIN) & (xi < ub - _BOUND_MARGIN)
-            self.last_decrement = _gauss_newton_decrement(A, g.ravel(), free)
+            self.last_decrement, C = _gauss_newton_decrement(A, g.ravel(), free)
             if self.last_decrement <= self.options.decrement_tol:
-                cov = self._last_block_inverse(A)
+                cov = self._last_block_inverse(A, C)
         else:
             self.last_decrement = math.inf
         if cov is None:
@@ -401,13 +418,15 @@ class MovingHorizonEstimator(ScreenedFilter):
         d = getattr(self.counters, field_name)
         d[key] = d.get(key, 0) + 1
 
-    def _last_block_inverse(self, A: np.ndarray) -> np.ndarray | None:
-        """Last node's block of ``D (J^T J)^-1 D`` or None if ``J^T J`` is singular."""
+    def _last_block_inverse(self, A: np.ndarray, C: np.ndarray | None = None) -> np.ndarray | None:
+        """Last node's block of ``D (J^T J)^-1 D`` or None if ``J^T J`` is singular
+        (``C``: the Cholesky factor of ``(A + A^T) / 2`` if already known)."""
         n = self.model.n_states
-        try:
-            C = np.linalg.cholesky(0.5 * (A + A.T))
-        except np.linalg.LinAlgError:
-            return None
+        if C is None:
+            try:
+                C = np.linalg.cholesky(0.5 * (A + A.T))
+            except np.linalg.LinAlgError:
+                return None
         # last block of A^-1 = (C C^T)^-1: solve with the last n unit vectors
         E = np.zeros((A.shape[0], n))
         E[-n:] = np.eye(n)
@@ -425,9 +444,8 @@ class MovingHorizonEstimator(ScreenedFilter):
             self._nodes[0].x = x
             P = self._Pbar
             for a, b in zip(self._nodes[:-1], self._nodes[1:]):
-                F = self._step_jacobian(a.x, a)
                 b.x = self._step(a.x, a)
-                P = F @ P @ F.T + a.Q
+                P = self._propagate(P, a)
             self._cov_last = P
             self._failures_in_a_row = 0
         else:

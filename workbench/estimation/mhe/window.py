@@ -323,14 +323,19 @@ def _inv_chol(A: np.ndarray) -> np.ndarray:
     return np.linalg.inv(np.linalg.cholesky(0.5 * (A + A.T)))
 
 
-def _gauss_newton_decrement(A: np.ndarray, g: np.ndarray, free: np.ndarray) -> float:
-    """``g_F^T A_FF^-1 g_F`` (inf if ``A_FF`` is not positive definite)."""
+def _gauss_newton_decrement(
+    A: np.ndarray, g: np.ndarray, free: np.ndarray
+) -> tuple[float, np.ndarray | None]:
+    """``g_F^T A_FF^-1 g_F`` (inf if ``A_FF`` is not positive definite), and the Cholesky
+    factor of ``(A + A^T) / 2`` when every variable is free (``A_FF = A``: reused for the
+    covariance), else None."""
     if not free.any():
-        return 0.0
-    Af, gf = A[np.ix_(free, free)], g[free]
+        return 0.0, None
+    every = bool(free.all())
+    Af, gf = (A, g) if every else (A[np.ix_(free, free)], g[free])
     try:
         C = np.linalg.cholesky(0.5 * (Af + Af.T))
     except np.linalg.LinAlgError:
-        return math.inf
+        return math.inf, None
     w = np.linalg.solve(C, gf)
-    return float(w @ w)
+    return float(w @ w), (C if every else None)
