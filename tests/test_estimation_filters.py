@@ -199,6 +199,34 @@ def test_particle_filters_are_reproducible_from_the_seed():
     assert abs(model.residual(out[0], np.array([0.95, 0.3]))[0]) < 0.1
 
 
+def test_particle_weights_follow_every_change_of_the_log_weights():
+    """The normalised weights are computed once per change of ``log_w`` (rebinding and
+    in-place ``-=`` alike) and handed out read-only, so a stale or mutated copy cannot be
+    used: each equals exp(log_w - logsumexp(log_w)) formed afresh, bit for bit."""
+    model = _angle_model()
+    rng = np.random.default_rng(3)
+    pf = ParticleFilter(model, rng.uniform([-np.pi, -1], [np.pi, 1], (200, 2)), rng)
+
+    def fresh():
+        a = pf.log_w
+        return np.exp(a - (a.max() + np.log(np.sum(np.exp(a - a.max())))))
+
+    for k in range(6):
+        pf.predict(None, 0.05)
+        pf.update(np.array([np.cos(0.1 * k), np.sin(0.1 * k), 0.3]))
+        w = pf.weights
+        assert pf.weights is w  # cached until log_w changes
+        np.testing.assert_array_equal(w, fresh())
+        assert pf.ess == pytest.approx(1.0 / np.sum(fresh() ** 2), rel=1e-12)
+    with pytest.raises(ValueError, match="read-only"):
+        pf.weights[0] = 1.0
+    pf.log_w -= np.linspace(0.0, 3.0, len(pf.log_w))  # in place: the cache follows
+    assert pf.weights is not w
+    np.testing.assert_array_equal(pf.weights, fresh())
+    pf.log_w = np.zeros(len(pf.log_w))  # rebound: uniform
+    np.testing.assert_allclose(pf.weights, 1.0 / len(pf.log_w), rtol=1e-15)
+
+
 def test_likelihood_normaliser_uses_the_measurement_dimension():
     """Eq. 5.21 with (2 pi)^m, m = number of measurements, integrates to one over z
     (the text's (2 pi)^n, n = state dimension, would give (2 pi)^((n - m)/2))."""

@@ -300,9 +300,25 @@ class ParticleFilter(ScreenedFilter):
         return L
 
     @property
+    def log_w(self) -> np.ndarray:
+        """Log-weights of the particles (unnormalised in general)."""
+        return self._log_w
+
+    @log_w.setter
+    def log_w(self, value: np.ndarray) -> None:
+        # every change of the log-weights goes through here (``self.log_w -= c`` included),
+        # so the normalised weights are computed once per change, not once per use
+        self._log_w = value
+        self._weights = None
+
+    @property
     def weights(self) -> np.ndarray:
-        """Normalised weights."""
-        return np.exp(self.log_w - logsumexp(self.log_w))
+        """Normalised weights (read-only; computed once per change of ``log_w``)."""
+        if self._weights is None:
+            w = np.exp(self._log_w - logsumexp(self._log_w))
+            w.flags.writeable = False
+            self._weights = w
+        return self._weights
 
     @property
     def ess(self) -> float:
@@ -333,7 +349,10 @@ class ParticleFilter(ScreenedFilter):
         w = self.weights
         h = self._measure(u)
         ok = np.all(np.isfinite(h), axis=1)
-        w, h = w[ok] / max(w[ok].sum(), 1e-300), h[ok]
+        if ok.all():  # the usual case: no masked copies (the same numbers)
+            w = w / max(w.sum(), 1e-300)
+        else:
+            w, h = w[ok] / max(w[ok].sum(), 1e-300), h[ok]
         return w, h, np.broadcast_to(np.diag(self.model.R), h.shape)
 
     def _assimilate(self, z: np.ndarray, used: np.ndarray, u: Any) -> None:
