@@ -313,3 +313,37 @@ def test_tensor_kernel_refuses_bad_levels_and_inputs():
         k([0.1], [u, u])
     with pytest.raises(ParameterError, match=r"axes\[1\] must be a 1-D array"):
         k([0.1], [u, u[:, None], u])
+
+
+def test_tensor_kernel_blocks_long_axes_and_any_axis_subset():
+    """Four axes of lengths around TABLE_BLOCK (one node, a partial block, several blocks) and
+    terms on every kind of axis subset (0-2, 1-3, 0-1-3 ...: tables read at outer depths and
+    in the blocked inner loop), against CasADi at every node."""
+    from workbench.numeric.batch_kernel import TABLE_BLOCK
+
+    a = ca.SX.sym("a")
+    x = ca.SX.sym("x", 4)
+    out = ca.vertcat(
+        ca.sin(x[0] + a) * ca.cos(x[2]) + ca.exp(0.1 * x[1]) * x[3],
+        ca.tanh(x[0] * x[2] - a) / (2.0 + ca.cos(x[1] - x[3])),
+        x[0] * x[1] * x[3] + ca.sqrt(1.0 + x[2] * x[2]) * x[3] ** 2,
+    )
+    f = ca.Function("f4", [a, x], [out], ["a", "x"], ["y"])
+    k = tensor_kernel(f, {"a": "shared", "x": "axis"})
+    assert {(0, 2), (1, 3)} <= set(k.operations)
+    rng = np.random.default_rng(13)
+    sizes = (1, TABLE_BLOCK + 5, 2 * TABLE_BLOCK + 1, 3)
+    axes = [rng.normal(size=n) for n in sizes]
+    got = k([0.3], axes)
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 4)
+    ref = np.asarray(f.map(len(X))(0.3, X.T), float).T.reshape(got.shape)
+    np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13)
+    assert k([0.3], [axes[0], axes[1][:0], axes[2], axes[3]]).shape == (1, 0, 65, 3, 3)
+
+
+def test_on_grid_of_a_large_irregular_grid_equals_the_point_kernel(batched):
+    rng = np.random.default_rng(14)
+    axes = (rng.uniform(-4, 4, 70), np.sort(rng.uniform(-0.3, 0.2, 45)), rng.uniform(0, 0.1, 3))
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    got = batched.on_grid(*axes, -0.12).reshape(-1, 3)
+    assert _row_relative(got, batched(X, -0.12)) < 1e-13

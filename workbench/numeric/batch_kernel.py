@@ -694,6 +694,22 @@ def _tensor_plan(g: _Graph, outputs: list[int], live: list[int], n_axes: int):
     return full, groups, exported, order
 
 
+#: Tables between the nests of :func:`tensor_kernel` are blocked along their last axis in runs of
+#: this many values: rows of a block sit at compile-time distances, so LLVM's vectoriser checks
+#: one address range per table rather than one per row (it gives up beyond ~128 checks).
+TABLE_BLOCK = 32
+
+
+def _linear_index(axes: list[int]) -> str:
+    """C-order linear index of the loop variables of ``axes`` (``"0"`` for none)."""
+    if not axes:
+        return "0"
+    expr = f"i{axes[0]}"
+    for k in axes[1:]:
+        expr = f"({expr}) * n{k} + i{k}"
+    return expr
+
+
 def _tensor_source(
     g: _Graph,
     outputs: list[int],
@@ -703,24 +719,35 @@ def _tensor_source(
     nonfinite_to_nan: bool,
 ) -> str:
     """One loop nest per level mask over its axes (each value computed once per combination of
-    the axes it depends on), tables ``t<mask>[row, i_a, ...]`` (last axis contiguous) between
-    them; the nest over every axis writes ``out[i_0, ..., i_K-1, k]``."""
+    the axes it depends on), flat tables between them; the nest over every axis writes
+    ``out[i_0, ..., i_K-1, k]``.
+
+    The table of mask ``m`` (axes ``a_1 < ... < a_d``, ``R`` rows) holds row ``r`` at
+    ``((lin(i_a1..i_a(d-1)) * nb_ad + i_ad // B) * R + r) * B + i_ad % B`` with ``B`` =
+    :data:`TABLE_BLOCK`; each nest runs its last axis in blocks of ``B``, so the loads of the
+    tables sharing that axis and its own stores are unit-stride at constant row offsets."""
+    B = TABLE_BLOCK
     full, groups, exported, order = _tensor_plan(g, outputs, live, n_axes)
     axis_args = ", ".join(f"a{k}" for k in range(n_axes))
     lines = _HEADER + [f"def {fname}(s, {axis_args}, out):"]
     lines += [f"    n{k} = a{k}.shape[0]" for k in range(n_axes)]
+    lines += [f"    nb{k} = (n{k} + {B - 1}) // {B}" for k in range(n_axes)]
     for i in live:  # shared values: once per call
         if g.ops[i] != "const" and g.level[i] <= _SHARED:
             rhs = f"s[{g.column[i]}]" if g.ops[i] == "in" else _rhs(g, i)
             lines.append(f"    v{i} = {rhs}")
     for m in order:
         if m != full and exported[m]:
-            dims = ", ".join(f"n{k}" for k in _axes_of(m))
-            lines.append(f"    t{m} = np.empty(({len(exported[m])}, {dims}))")
+            ax = _axes_of(m)
+            size = " * ".join(
+                [f"n{k}" for k in ax[:-1]] + [f"nb{ax[-1]}", str(len(exported[m]) * B)]
+            )
+            lines.append(f"    t{m} = np.empty({size})")
     for m in order:
         if m != full and not exported[m]:
             continue
         axes = _axes_of(m)
+        h = axes[-1]
         nodes = groups[m]
         foreign = {}  # value of another group -> the loop depth at which it is loaded
         used = [a for i in nodes for a in g.args[i]]
@@ -730,26 +757,50 @@ def _tensor_source(
             ma = g.level[a]
             if g.ops[a] != "const" and ma > _SHARED and ma != m:
                 foreign[a] = max(axes.index(k) for k in _axes_of(ma))
-        for d, k in enumerate(axes):
+        inner_tables = sorted({g.level[a] for a, d in foreign.items() if d == len(axes) - 1})
+        if m != full:
+            inner_tables.append(m)  # its own stores
+        for d, k in enumerate(axes[:-1]):
             pad = "    " * (d + 1)
             lines.append(f"{pad}for i{k} in range(n{k}):")
-            pad += "    "
             for a, depth in foreign.items():
-                if depth == d:
-                    idx = ", ".join(f"i{j}" for j in _axes_of(g.level[a]))
-                    lines.append(f"{pad}v{a} = t{g.level[a]}[{exported[g.level[a]][a]}, {idx}]")
-        pad = "    " * (len(axes) + 1)
+                if depth == d:  # a table of outer axes only: one scalar load per outer index
+                    ax = _axes_of(g.level[a])
+                    rows = len(exported[g.level[a]])
+                    idx = (
+                        f"(({_linear_index(ax[:-1])}) * nb{ax[-1]} + i{ax[-1]} // {B}) * {rows * B}"
+                        f" + {exported[g.level[a]][a] * B} + i{ax[-1]} % {B}"
+                    )
+                    lines.append(f"{pad}    v{a} = t{g.level[a]}[{idx}]")
+        pad = "    " * len(axes)
+        lines.append(f"{pad}for ib{h} in range(nb{h}):")
+        lines.append(f"{pad}    lo{h} = ib{h} * {B}")
+        for t in inner_tables:  # block offsets of the tables read or written per value of h
+            ax = _axes_of(t)
+            lines.append(
+                f"{pad}    o{t} = (({_linear_index(ax[:-1])}) * nb{h} + ib{h}) * "
+                f"{len(exported[t]) * B}"
+            )
+        lines.append(f"{pad}    for j{h} in range(min({B}, n{h} - lo{h})):")
+        pad += "        "
+        lines.append(f"{pad}i{h} = lo{h} + j{h}")
+        for a, depth in foreign.items():
+            if depth == len(axes) - 1:
+                t = g.level[a]
+                lines.append(f"{pad}v{a} = t{t}[o{t} + {exported[t][a] * B} + j{h}]")
         for i in nodes:
-            rhs = f"a{_axes_of(m)[0]}[i{_axes_of(m)[0]}]" if g.ops[i] == "in" else _rhs(g, i)
+            rhs = f"a{axes[0]}[i{axes[0]}]" if g.ops[i] == "in" else _rhs(g, i)
             lines.append(f"{pad}v{i} = {rhs}")
-        idx = ", ".join(f"i{k}" for k in axes)
         if m == full:
+            idx = ", ".join(f"i{k}" for k in axes)
             targets = [f"out[{idx}, {k}]" for k in range(len(outputs))]
             lines += [
                 pad + ln for ln in _stores(targets, [_ref(g, o) for o in outputs], nonfinite_to_nan)
             ]
         else:
-            lines += [f"{pad}t{m}[{row}, {idx}] = v{a}" for a, row in exported[m].items()]
+            lines += [
+                f"{pad}t{m}[o{m} + {row * B} + j{h}] = v{a}" for a, row in exported[m].items()
+            ]
     return "\n".join(lines) + "\n"
 
 
