@@ -8,7 +8,8 @@ import pytest
 
 from workbench.flow import FoilInStreet
 from workbench.flow.batched import BatchedMeasurement
-from workbench.numeric.batch_kernel import batch_kernel, tensor_kernel
+from workbench.numeric.batch_kernel import batch_kernel
+from workbench.numeric.tensor_kernel import tensor_kernel
 from workbench.params import ParameterError
 
 
@@ -319,7 +320,7 @@ def test_tensor_kernel_blocks_long_axes_and_any_axis_subset():
     """Four axes of lengths around TABLE_BLOCK (one node, a partial block, several blocks) and
     terms on every kind of axis subset (0-2, 1-3, 0-1-3 ...: tables read at outer depths and
     in the blocked inner loop), against CasADi at every node."""
-    from workbench.numeric.batch_kernel import TABLE_BLOCK
+    from workbench.numeric.tensor_kernel import TABLE_BLOCK
 
     a = ca.SX.sym("a")
     x = ca.SX.sym("x", 4)

@@ -47,7 +47,8 @@ import math
 
 import numpy as np
 
-from workbench.numeric.batch_kernel import batch_kernel, tensor_kernel
+from workbench.numeric.batch_kernel import batch_kernel
+from workbench.numeric.tensor_kernel import tensor_kernel
 from workbench.params import ParameterError, check_finite
 
 from .model import FoilInStreet
