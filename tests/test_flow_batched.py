@@ -220,6 +220,13 @@ def test_on_grid_refuses_bad_axes_and_angles(batched):
     phi, y_v, gamma = _moved_axes(np.random.default_rng(11))
     with pytest.raises(ParameterError, match="y_v must be a 1-D grid axis"):
         batched.on_grid(phi, y_v[:, None], gamma, 0.1)
+    with pytest.raises(ParameterError, match=r"gamma must be a 1-D grid axis \(got shape \(\)\)"):
+        batched.on_grid(phi, y_v, 0.06, 0.1)
+    # a strided (non-contiguous) axis is a valid axis
+    np.testing.assert_array_equal(
+        batched.on_grid(phi[::2], y_v, gamma, 0.1),
+        batched.on_grid(phi[::2].copy(), y_v, gamma, 0.1),
+    )
     for bad in (np.nan, np.inf, "x"):
         with pytest.raises(ParameterError, match="alpha"):
             batched.on_grid(phi, y_v, gamma, bad)
@@ -314,6 +321,8 @@ def test_tensor_kernel_refuses_bad_levels_and_inputs():
         k([0.1], [u, u])
     with pytest.raises(ParameterError, match=r"axes\[1\] must be a 1-D array"):
         k([0.1], [u, u[:, None], u])
+    with pytest.raises(ParameterError, match=r"axes\[2\] must be a 1-D array"):
+        k([0.1], [u, u, 0.5])
 
 
 def test_tensor_kernel_blocks_long_axes_and_any_axis_subset():

@@ -149,8 +149,8 @@ class BatchedMeasurement:
         """
         axes = []
         for name, a in (("phi", phi), ("y_v", y_v), ("gamma", gamma)):
-            a = np.asarray(a, float)
+            a = np.asarray(a, dtype=float)
             if a.ndim != 1:
                 raise ParameterError(name, f"{name} must be a 1-D grid axis (got shape {a.shape})")
-            axes.append(a)
-        return self.grid_kernel(self._shared(alpha, y_v_dot), axes, out)
+            axes.append(a if a.flags.c_contiguous else np.ascontiguousarray(a))
+        return self.grid_kernel._evaluate(self._shared(alpha, y_v_dot), axes, out)

@@ -373,12 +373,17 @@ class TensorKernel:
             )
         arrays = []
         for k, a in enumerate(axes):
-            a = np.ascontiguousarray(a, dtype=float)
+            a = np.asarray(a, dtype=float)
             if a.ndim != 1:
                 raise ParameterError(
                     "axes", f"axes[{k}] must be a 1-D array of nodes (got shape {a.shape})"
                 )
-            arrays.append(a)
+            arrays.append(a if a.flags.c_contiguous else np.ascontiguousarray(a))
+        return self._evaluate(s, arrays, out)
+
+    def _evaluate(self, s: np.ndarray, arrays: list, out: np.ndarray | None) -> np.ndarray:
+        """:meth:`__call__` after its checks of ``shared`` and ``axes`` (float64, C-contiguous,
+        1-D, one per axis): for a caller that has made them so itself."""
         shape = tuple(a.size for a in arrays) + (self.n_out,)
         if out is None:
             out = np.empty(shape)
