@@ -256,6 +256,17 @@ class GridBayesFilter(ScreenedFilter):
             )
         self.axes = axes
         self._axis_nodes = tuple(a.nodes for a in axes)  # the fixed nodes, built once
+        # all axes' nodes concatenated, for the current offset in one vectorised pass (cached)
+        sizes = [a.size for a in axes]
+        self._node_stops = np.cumsum([0] + sizes)
+        self._node_axis = np.repeat(np.arange(len(axes)), sizes)
+        self._node_base = np.concatenate(self._axis_nodes)
+        self._node_wrap = [  # (slice of the concatenation, period) of each periodic axis
+            (slice(self._node_stops[i], self._node_stops[i + 1]), float(p))
+            for i, p in enumerate(model.periods)
+            if p is not None
+        ]
+        self._nodes_cache: tuple[bytes, np.ndarray] | None = None
         self.options = options
         self.shape = tuple(a.size for a in axes)
         need = grid_memory_bytes(self.shape, model.n_measurements, options.likelihood)
@@ -297,7 +308,6 @@ class GridBayesFilter(ScreenedFilter):
         self._periods_arr = np.array([-1.0 if p is None else float(p) for p in model.periods])
         self._channels: dict[bytes, np.ndarray] = {}
         self._noise_plans: dict[float, tuple] = {}
-        self._summary_nodes: tuple | None = None
         if prior is not None:
             self.set_prior(prior)
 
@@ -320,9 +330,23 @@ class GridBayesFilter(ScreenedFilter):
     # -- grid geometry -------------------------------------------------------
     def nodes(self, i: int) -> np.ndarray:
         """Current node coordinates of axis ``i`` (moving-grid offset applied)."""
-        x = self._axis_nodes[i] + self.offset[i]
-        p = self.model.periods[i]
-        return x if p is None else (x + 0.5 * p) % p - 0.5 * p
+        return self._all_nodes()[self._node_stops[i] : self._node_stops[i + 1]].copy()
+
+    def _all_nodes(self) -> np.ndarray:
+        """Every axis's current nodes, concatenated in axis order (periodic axes wrapped to
+        ``[-P/2, P/2)``), computed once per offset (the moving grid's ``H`` and the summary
+        both need them every step). Read-only: :meth:`nodes` hands out copies."""
+        key = self.offset.tobytes()
+        if self._nodes_cache is None or self._nodes_cache[0] != key:
+            x = self._node_base + self.offset[self._node_axis]
+            for sl, per in self._node_wrap:  # in place: (x + P/2) % P - P/2
+                seg = x[sl]
+                seg += 0.5 * per
+                np.remainder(seg, per, out=seg)
+                seg -= 0.5 * per
+            x.flags.writeable = False
+            self._nodes_cache = (key, x)
+        return self._nodes_cache[1]
 
     def points(self) -> np.ndarray:
         """All node coordinates as rows (N, n), in C order of the grid."""
@@ -737,13 +761,7 @@ class GridBayesFilter(ScreenedFilter):
         equal-tailed (the circle cut opposite the circular mean). One compiled pass
         (:func:`~workbench.estimation.grid_kernels.grid_summary`).
         """
-        key = tuple(self.offset)
-        if self._summary_nodes is None or self._summary_nodes[0] != key:
-            self._summary_nodes = (
-                key,
-                np.concatenate([self.nodes(i) for i in range(len(self.axes))]),
-            )
-        nodes = self._summary_nodes[1]
+        nodes = self._all_nodes()
         mode, mean, cov, lower, upper = grid_summary(
             self._p.reshape(-1),
             self._shape_arr,
