@@ -501,42 +501,88 @@ def _add_cell_variance(h, i, idx, up, down, inv_span, channels, var):  # pragma:
 
 
 @numba.njit(**_JIT)
+def _slope_along(hc, dv, pre, m, post, periodic):  # pragma: no cover - compiled
+    """``dv`` = the slope term ``(h[hi] - h[lo]) / (hi - lo)`` of ``hc`` along one axis of the
+    ``(pre, m, post)`` view, the neighbours as :func:`_neighbour_tables` (wrapped on a periodic
+    axis, one-sided at a bounded edge; 0 where the two coincide). The interior nodes are one
+    contiguous loop across all blocks (the neighbours at flat offsets ``+- post``); the two
+    edge rows of each block are then recomputed."""
+    N = pre * m * post
+    for x in range(N):
+        dv[x] = 0.0
+    if m < 2:
+        return
+    lo_x, hi_x = post, N - post
+    if hi_x > lo_x:
+        up = hc[lo_x + post : hi_x + post]
+        down = hc[lo_x - post : hi_x - post]
+        d = dv[lo_x:hi_x]
+        for x in range(hi_x - lo_x):
+            d[x] = (up[x] - down[x]) * 0.5
+    blk = m * post
+    for e in range(2):
+        ik = 0 if e == 0 else m - 1
+        if periodic:
+            hi, lo, w = (ik + 1) % m, (ik - 1) % m, 0.5
+        else:
+            hi, lo = min(ik + 1, m - 1), max(ik - 1, 0)
+            w = 1.0 / (hi - lo) if hi != lo else 0.0
+        for a in range(pre):
+            for b in range(post):
+                x = a * blk + b
+                dv[x + ik * post] = (hc[x + hi * post] - hc[x + lo * post]) * w if hi != lo else 0.0
+
+
+@numba.njit(**_JIT)
 def bayes_update_cell(p, h, shape, periodic, z, r_var, channels):  # pragma: no cover - compiled
     """:func:`bayes_update` with the cell likelihood: channel ``c`` of node ``i`` has variance
-    ``S_ic = r_var_c + in-cell variance of h_c`` (:func:`_add_cell_variance`) and
+    ``S_ic = r_var_c + in-cell variance of h_c`` (``sum_axes (dh_c)^2 / 12``, the slope from the
+    neighbouring nodes as :func:`_neighbour_tables`) and
     ``ll_i = -1/2 sum_c ((z_c - h_ic)^2 / S_ic + log(2 pi S_ic))`` (NaN, e.g. a neighbour on a
-    vortex core: zero likelihood). ``p``, ``h`` flat in C order over the grid of ``shape``."""
+    vortex core: zero likelihood). ``p``, ``h`` flat in C order over the grid of ``shape``.
+
+    Channel by channel over all cells, each axis's slopes by :func:`_slope_along` (vector
+    loops; a per-cell loop gathering six neighbours was four times the point update); one
+    logarithm per cell for the log-determinant (the product of the channels' ``2 pi S``,
+    folded into the sum whenever it leaves ``(1e-250, 1e250)``)."""
     N = p.shape[0]
-    m = h.shape[1]
-    up, down, inv_span = _neighbour_tables(shape, periodic)
-    idx = np.zeros(shape.shape[0], np.int64)
+    n = shape.shape[0]
+    s = np.zeros(N)
+    prod = np.ones(N)
+    hc = np.empty(N)
+    var = np.empty(N)
+    dv = np.empty(N)
+    for t in range(channels.shape[0]):
+        c = channels[t]
+        rc, zc = r_var[c], z[c]
+        for i in range(N):
+            hc[i] = h[i, c]
+            var[i] = rc
+        pre = 1
+        post = N
+        for k in range(n):
+            m = shape[k]
+            post //= m
+            _slope_along(hc, dv, pre, m, post, periodic[k])
+            for i in range(N):
+                var[i] += dv[i] * dv[i] / 12.0
+            pre *= m
+        out_of_range = 0
+        for i in range(N):
+            d = zc - hc[i]
+            s[i] += d * d / var[i]
+            prod[i] *= 2.0 * math.pi * var[i]
+            out_of_range += not (1e-250 < prod[i] < 1e250)
+        if out_of_range:  # keep the product representable (many channels)
+            for i in range(N):
+                if not 1e-250 < prod[i] < 1e250:
+                    s[i] += math.log(prod[i])
+                    prod[i] = 1.0
     q = np.empty(N)
     ll = q
-    var = np.empty(m)
-    c = -np.inf
     for i in range(N):
-        if i > 0:
-            _advance(idx, shape)
-        if p[i] > 0.0:
-            for t in range(channels.shape[0]):
-                var[channels[t]] = r_var[channels[t]]
-            _add_cell_variance(h, i, idx, up, down, inv_span, channels, var)
-            s = 0.0
-            prod = 1.0  # one logarithm per node for the log-determinant
-            for t in range(channels.shape[0]):
-                k = channels[t]
-                d = z[k] - h[i, k]
-                s += d * d / var[k]
-                prod *= 2.0 * math.pi * var[k]
-                if not 1e-250 < prod < 1e250:  # keep the product representable (many channels)
-                    s += math.log(prod)
-                    prod = 1.0
-            v = -0.5 * (s + math.log(prod))
-            if math.isnan(v):
-                v = -np.inf
-            ll[i] = v
-            if v > c:
-                c = v
+        ll[i] = -0.5 * (s[i] + math.log(prod[i]))
+    c = _support_max(p, ll)
     return q, _scale_into(p, ll, c, q), c
 
 
