@@ -599,3 +599,50 @@ def test_summary_mode_is_the_first_of_tied_maxima():
                 p, np.array([n], np.int64), nodes, np.array([-1.0]), np.array([1.0 / n]), 0.95
             )[0]
             assert mode[0] == nodes[int(np.argmax(p))]
+
+
+@pytest.mark.parametrize(
+    "sizes, periodic",
+    [
+        ((2, 5, 3), (True, False, False)),
+        ((6, 2, 4), (False, True, False)),
+        ((3, 4, 2), (True, False, False)),
+    ],
+)
+def test_cell_update_on_short_axes_equals_the_numpy_update(sizes, periodic):
+    """The compiled cell-likelihood update (per-axis slopes as contiguous loops plus the edge
+    rows) on grids with two- and three-node axes, periodic and bounded -- where every node is
+    an edge, and a two-node periodic axis has no slope -- equals the log-domain update through
+    the numpy ``log_likelihood`` (``np.roll`` / ``np.gradient`` differences)."""
+    names = ("a", "b", "c")
+    periods = tuple(TWO_PI if p else None for p in periodic)
+    axes = [
+        GridAxis(n, -np.pi, np.pi, m, True) if p else GridAxis(n, -1.0, 1.5, m)
+        for n, m, p in zip(names, sizes, periodic)
+    ]
+
+    def h(x, u):
+        return np.stack(
+            [np.sin(x[:, 0]) + x[:, 1] * x[:, 2], np.cos(x[:, 1]) * x[:, 0], x[:, 2] ** 2], axis=1
+        )
+
+    model = StateSpaceModel(
+        names,
+        periods,
+        lambda x, u, dt: x,
+        h,
+        np.diag([0.3, 0.5, 0.2]),
+        np.zeros(3),
+        translation=lambda u, dt: np.zeros(3),
+    )
+    f = GridBayesFilter(model, axes, GridFilterOptions(likelihood="cell"))
+    rng = np.random.default_rng(sum(sizes))
+    f.set_log_prior(np.log(rng.random(f.shape)))
+    for z in (np.array([0.4, -0.3, 1.1]), np.array([np.nan, 0.2, -0.5])):
+        used = np.isfinite(z)
+        ll = f.log_likelihood(np.where(used, z, 0.0), None, used)
+        expected = np.exp(f.log_p + ll - np.max(f.log_p + ll))
+        f.update(z)
+        np.testing.assert_allclose(
+            f.posterior(), expected / expected.sum(), rtol=1e-12, atol=1e-300
+        )
