@@ -357,3 +357,26 @@ def test_on_grid_of_a_large_irregular_grid_equals_the_point_kernel(batched):
     X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     got = batched.on_grid(*axes, -0.12).reshape(-1, 3)
     assert _row_relative(got, batched(X, -0.12)) < 1e-13
+
+
+def test_point_kernel_phases_and_blocks_match_casadi():
+    """Chained transcendental functions (several call phases), point values used as outputs and
+    by the inner level, point counts of 1, a partial block and several blocks."""
+    from workbench.numeric.batch_kernel import POINT_BLOCK
+
+    a, x, g = ca.SX.sym("a"), ca.SX.sym("x", 2), ca.SX.sym("g")
+    e = ca.exp(-x[0] * x[0])
+    y = ca.vertcat(
+        ca.sin(e + x[1]) * ca.cos(ca.sqrt(1.0 + e)) / 3.0,  # call -> arithmetic -> call -> ...
+        x[0] * x[1] + a,  # a point value as an output
+        ca.atan2(x[1], 2.0 + e) * g + g * g,  # the inner level reads point values
+    )
+    f = ca.Function("fp", [a, x, g], [y], ["a", "x", "g"], ["y"])
+    k = batch_kernel(f, {"a": "shared", "x": ("point", "point"), "g": "inner"})
+    rng = np.random.default_rng(15)
+    for n in (1, POINT_BLOCK + 3, 3 * POINT_BLOCK):
+        P, G = rng.normal(size=(n, 2)), rng.normal(size=(2, 1))
+        out = k([0.7], P, G)
+        for j in range(2):
+            ref = np.asarray(f.map(n)(0.7, P.T, G[j, 0]), float).T
+            np.testing.assert_allclose(out[:, j, :], ref, rtol=1e-13, atol=1e-14)

@@ -13,9 +13,11 @@ grid evaluates its ``gamma`` axis without repeating the rest), and the
 street's complex cotangents are split by their addition theorems so that one
 sine/cosine of the phase and one exponential of ``y_v`` per point replace the
 48 transcendental functions CasADi evaluates per state (156 with its repeated
-subgraphs).  Measured (benchmarks/bench_estimation.py): ~0.2 us per state,
-18x the vectorised numpy path and 50x CasADi's own evaluation; agreement with
-the CasADi Function ~1e-13 relative (tests/test_flow_batched.py).
+subgraphs); the arithmetic between them runs vectorised over blocks of
+points.  Measured: ~0.07 us per state at 1000-3000 states (0.13-0.2 us before
+the vectorised phases; the first version was 18x the vectorised numpy path and
+50x CasADi's own evaluation); agreement with the CasADi Function ~1e-13
+relative (tests/test_flow_batched.py).
 
 On a tensor grid (:meth:`BatchedMeasurement.on_grid`: the nodes of a fixed or
 a moved grid) the same Function is compiled by

@@ -26,7 +26,14 @@ compiled (Numba) loop nest mechanically from it:
   forming the argument ``L + H`` itself (absolute ``~eps max(|L|, |H|)`` in
   the phase of a sine, ``~eps`` in a hyperbolic tangent), so the kernel
   agrees with CasADi's own evaluation to ~1e-13 relative away from
-  singularities (tested on the flow model's measurement function).
+  singularities (tested on the flow model's measurement function);
+* the points are processed in blocks of :data:`POINT_BLOCK`, the
+  point-level instructions in phases -- arithmetic, then the library calls
+  it feeds (``sin``, ``exp``, ...), then the arithmetic after them -- one
+  loop over the block each, with a small block table between phases: the
+  arithmetic phases are straight unit-stride loops the compiler vectorises
+  (AVX2), which a loop with a libm call inside never is (the flow's ``H``:
+  3 calls and ~480 arithmetic operations a point, 2x faster so).
 
 :func:`workbench.numeric.tensor_kernel.tensor_kernel` compiles the same
 graph (:mod:`workbench.numeric.kernel_graph`) for a *tensor grid* (every
@@ -88,33 +95,94 @@ from .kernel_graph import (
     kernel_cache_dir,
 )
 
-__all__ = ["BatchKernel", "LEVELS", "batch_kernel", "kernel_cache_dir"]
+__all__ = ["BatchKernel", "LEVELS", "POINT_BLOCK", "batch_kernel", "kernel_cache_dir"]
+
+
+#: Points are processed in blocks of this many: the point-level operations run in one loop per
+#: phase over a block, the values crossing phases in a block table at compile-time row distances.
+POINT_BLOCK = 32
+
+
+#: Operations evaluated by a library call that the compiler does not vectorise (``sqrt`` is an
+#: instruction).
+_CALLS = _TRANSCENDENTAL - {"sqrt"}
+
+
+def _phases(g: _Graph, live: list[int]) -> dict[int, int]:
+    """Phase of each point-level node: ``2 k`` for arithmetic after ``k`` transcendental calls
+    on its longest path, ``2 k - 1`` for the ``k``-th call.  A phase of arithmetic only is a
+    straight loop over the block that the compiler vectorises; the calls (libm, not vectorised)
+    get loops of their own."""
+    phase: dict[int, int] = {}
+    for i in live:
+        if g.level[i] != _POINT or g.ops[i] == "const":
+            continue
+        d = max([phase[a] for a in g.args[i] if a in phase] + [0])
+        if g.ops[i] in _CALLS:
+            phase[i] = d + 1 if d % 2 == 0 else d + 2  # the next call phase
+        else:
+            phase[i] = d if d % 2 == 0 else d + 1  # the arithmetic phase after it
+    return phase
 
 
 def _source(
     g: _Graph, outputs: list[int], live: list[int], fname: str, nonfinite_to_nan: bool = False
 ) -> str:
-    blocks = {_SHARED: [], _POINT: [], _INNER: []}
-    arrays = {_SHARED: "s[{}]", _POINT: "p[i, {}]", _INNER: "q[i, j, {}]"}
+    """Shared values once; the point-level nodes in blocks of :data:`POINT_BLOCK` points, one
+    loop per phase (:func:`_phases`) with a block table ``t[row * B + jj]`` between phases;
+    then per point the inner loop, which writes ``out[i, j, k]``."""
+    B = POINT_BLOCK
+    phase = _phases(g, live)
+    n_phases = max(phase.values(), default=-1) + 1
+    exported: dict[int, int] = {}  # point node read by a later phase or the inner level -> row
     for i in live:
-        op = g.ops[i]
-        if op == "const":
+        if g.ops[i] == "const":
             continue
-        lv = max(g.level[i], _SHARED)
-        rhs = arrays[g.level[i]].format(g.column[i]) if op == "in" else _rhs(g, i)
-        blocks[lv].append(f"v{i} = {rhs}")
+        for a in g.args[i]:
+            if a in phase and (i not in phase or phase[i] != phase[a]):
+                exported.setdefault(a, len(exported))
+    for o in outputs:
+        if o in phase:
+            exported.setdefault(o, len(exported))
     lines = _HEADER + [f"def {fname}(s, p, q, out):", "    n, m = q.shape[0], q.shape[1]"]
-    lines += ["    " + ln for ln in blocks[_SHARED]]
-    lines += ["    for i in range(n):"]
-    lines += ["        " + ln for ln in blocks[_POINT]]
-    lines += ["        for j in range(m):"]
-    lines += ["            " + ln for ln in blocks[_INNER]]
+    for i in live:
+        if g.ops[i] != "const" and g.level[i] <= _SHARED:
+            rhs = f"s[{g.column[i]}]" if g.ops[i] == "in" else _rhs(g, i)
+            lines.append(f"    v{i} = {rhs}")
+    lines.append(f"    t = np.empty({max(len(exported), 1) * B})")
+    lines.append(f"    for ib in range((n + {B - 1}) // {B}):")
+    lines.append(f"        lo = ib * {B}")
+    lines.append(f"        nb = min({B}, n - lo)")
+    for ph in range(n_phases):
+        nodes = [i for i in live if phase.get(i) == ph]
+        if not nodes:
+            continue
+        lines.append("        for jj in range(nb):")
+        body = ["i = lo + jj"]
+        reads = sorted({a for i in nodes for a in g.args[i] if a in phase and phase[a] != ph})
+        body += [f"v{a} = t[{exported[a] * B} + jj]" for a in reads]
+        for i in nodes:
+            rhs = f"p[i, {g.column[i]}]" if g.ops[i] == "in" else _rhs(g, i)
+            body.append(f"v{i} = {rhs}")
+        body += [f"t[{exported[i] * B} + jj] = v{i}" for i in nodes if i in exported]
+        lines += ["            " + ln for ln in body]
+    inner = [i for i in live if g.ops[i] != "const" and g.level[i] == _INNER]
+    reads = sorted(
+        {a for i in inner for a in g.args[i] if a in phase} | {o for o in outputs if o in phase}
+    )
+    lines.append("        for jj in range(nb):")
+    lines.append("            i = lo + jj")
+    lines += [f"            v{a} = t[{exported[a] * B} + jj]" for a in reads]
+    lines.append("            for j in range(m):")
+    for i in inner:
+        rhs = f"q[i, j, {g.column[i]}]" if g.ops[i] == "in" else _rhs(g, i)
+        lines.append(f"                v{i} = {rhs}")
     stores = _stores(
         [f"out[i, j, {k}]" for k in range(len(outputs))],
         [_ref(g, o) for o in outputs],
         nonfinite_to_nan,
     )
-    lines += ["            " + ln for ln in stores]
+    lines += ["                " + ln for ln in stores]
     return "\n".join(lines) + "\n"
 
 
