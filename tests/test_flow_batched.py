@@ -2,6 +2,9 @@
 (workbench.numeric.batch_kernel), against CasADi's own evaluation of the same Function
 and against the flow model's independent numpy path."""
 
+import inspect
+import sys
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -380,3 +383,25 @@ def test_point_kernel_phases_and_blocks_match_casadi():
         for j in range(2):
             ref = np.asarray(f.map(n)(0.7, P.T, G[j, 0]), float).T
             np.testing.assert_allclose(out[:, j, :], ref, rtol=1e-13, atol=1e-14)
+
+
+def test_tensor_kernel_expands_a_deep_chain_without_recursion():
+    """A t-dependent chain deeper than the recursion limit allows is expanded (degree 2) and
+    evaluated exactly (the graph passes are loops, not recursions)."""
+
+    x, t = ca.SX.sym("x"), ca.SX.sym("t")
+    e = t
+    for _ in range(400):
+        e = e * 0.999 + x * 1e-3
+    f = ca.Function("deep", [ca.vertcat(x, t)], [e * t], ["xt"], ["y"])
+    limit = sys.getrecursionlimit()
+    sys.setrecursionlimit(len(inspect.stack()) + 150)  # well below the chain's depth
+    try:
+        k = tensor_kernel(f, {"xt": "axis"})
+    finally:
+        sys.setrecursionlimit(limit)
+    assert k.polynomial_degree == 2
+    u, v = np.array([0.5, -2.0]), np.array([0.3, 1.1, -0.7])
+    X = np.stack(np.meshgrid(u, v, indexing="ij"), -1).reshape(-1, 2)
+    ref = np.asarray(f.map(len(X))(X.T), float).reshape(2, 3)
+    np.testing.assert_allclose(k((), [u, v])[..., 0], ref, rtol=1e-12)

@@ -87,19 +87,21 @@ def _polynomial_in_last_axis(
     Exact in exact arithmetic; the expanded form rounds differently (as the flow model's own
     ``[1, g, g^2] @ D`` grid path does)."""
     bit = 1 << (n_axes - 1)
-    memo: dict[int, list | None] = {}
+    if not any(g.level[o] >= 0 and g.level[o] & bit for o in outputs):
+        return None  # no output depends on t
+    memo: dict[int, list | None] = {}  # coefficient nodes (None: exact zero), None: not polynomial
 
-    def coeffs(i):  # list of coefficient nodes (None: exact zero), or None if not polynomial
-        if i in memo:
-            return memo[i]
-        op, args = g.ops[i], g.args[i]
-        out = None
+    def coeffs(i):
+        return [i] if g.level[i] < 0 or not g.level[i] & bit else memo[i]
+
+    for i in _live(g, outputs):  # in index order: arguments before their users, no recursion
         if g.level[i] < 0 or not g.level[i] & bit:
-            out = [i]
-        elif op == "in":
+            continue
+        op, out = g.ops[i], None
+        if op == "in":
             out = [None, g.const(1.0)]
         elif op in ("add", "sub", "mul", "neg", "twice", "sq", "div"):
-            ps = [coeffs(a) for a in args]
+            ps = [coeffs(a) for a in g.args[i]]
             if all(p is not None for p in ps):
                 if op == "add":
                     out = _padd(g, ps[0], ps[1], 1.0)
@@ -116,10 +118,6 @@ def _polynomial_in_last_axis(
         if out is not None and len(out) - 1 > MAX_POLYNOMIAL_DEGREE:
             out = None
         memo[i] = out
-        return out
-
-    if not any(g.level[o] >= 0 and g.level[o] & bit for o in outputs):
-        return None  # no output depends on t
     polys = [coeffs(o) for o in outputs]
     if any(p is None for p in polys):
         return None
