@@ -15,7 +15,7 @@ from workbench.params import ParameterError, check_spd
 
 from ..protocol import FilterCounters, ScreenedFilter, StateEstimate
 from ..statespace import StateSpaceModel, wrap_periodic
-from .model import SymbolicModel, _f_jacobian, _h_jacobian
+from .model import SymbolicModel, _BufferedFunction, _f_jacobian, _h_jacobian
 from .window import MHEOptions, _gauss_newton_decrement, _inv_chol, _window_problem
 
 __all__ = ["MHECounters", "MovingHorizonEstimator", "GridStartedMHE"]
@@ -169,6 +169,8 @@ class MovingHorizonEstimator(ScreenedFilter):
         self._cov_last = self._Pbar.copy()
         self._failures_in_a_row = 0
         self._noise_cache: tuple | None = None
+        self._hj_call: _BufferedFunction | None = None  # (h, dh/dx) of one node
+        self._gn_call: _BufferedFunction | None = None  # the window's (J^T J, J^T r)
         self._problem = None  # the window NLP (built on the first solve, shared by lru_cache)
         self.last_status = "none"
         self.last_decrement = math.nan
@@ -273,9 +275,11 @@ class MovingHorizonEstimator(ScreenedFilter):
             )
 
     def _h_and_jacobian(self, x: np.ndarray, ph) -> tuple[np.ndarray, np.ndarray]:
-        fn = _h_jacobian(self.symbolic)
+        fn = self._hj_call
+        if fn is None:
+            fn = self._hj_call = _BufferedFunction(_h_jacobian(self.symbolic))
         out = fn(x, ph) if self.symbolic.n_measurement_parameters else fn(x)
-        return np.asarray(out[0], float).reshape(-1), np.asarray(out[1], float)
+        return out[0].reshape(-1), out[1]
 
     # -- measurement screening hooks -----------------------------------------
     def _predictive_mixture(self, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -378,7 +382,7 @@ class MovingHorizonEstimator(ScreenedFilter):
         # for a sharp and a vague posterior
         self._scale = np.sqrt(np.maximum(np.diag(self._cov_last), _SCALE_FLOOR))
         p, x0, lb, ub = self._parameters()
-        p = ca.DM(p)  # converted once for the solver and the certificate (exact)
+        p_np, p = p, ca.DM(p)
         tic = time.perf_counter()
         try:
             sol = prob.solver(x0=x0, p=p, lbx=lb, ubx=ub)
@@ -395,7 +399,9 @@ class MovingHorizonEstimator(ScreenedFilter):
         self.last_status = status
         cov = None
         if np.all(np.isfinite(xi)):
-            A, g = (v.full() for v in prob.gn(x_dm, p))
+            if self._gn_call is None:
+                self._gn_call = _BufferedFunction(prob.gn)
+            A, g = self._gn_call(xi, p_np)
             free = (xi > lb + _BOUND_MARGIN) & (xi < ub - _BOUND_MARGIN)
             self.last_decrement, C = _gauss_newton_decrement(A, g.ravel(), free)
             if self.last_decrement <= self.options.decrement_tol:

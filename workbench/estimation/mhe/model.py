@@ -265,3 +265,44 @@ def _h_jacobian(sym: SymbolicModel) -> ca.Function:
 def _f_jacobian(sym: SymbolicModel) -> ca.Function:
     """``(x[, q]) -> d f / d x`` of the CasADi transition."""
     return _with_jacobian(sym.transition, sym.n_states, sym.n_transition_parameters, "f_jac", False)
+
+
+class _BufferedFunction:
+    """A numeric Function evaluated through preallocated numpy buffers.
+
+    ``casadi.Function.buffer`` skips the DM conversions of a Python call
+    (~70 us of the ~90 us of an (h, dh/dx) call; the evaluation itself is the
+    same).  Inputs are dense; outputs come back as dense arrays (a structural
+    zero is 0.0, as in ``DM.full()``) of the Function's output shapes.  One
+    object per user: its buffers are overwritten by every call.
+    """
+
+    def __init__(self, fn: ca.Function) -> None:
+        if not all(fn.sparsity_in(i).is_dense() for i in range(fn.n_in())):
+            raise ValueError(f"{fn.name()}: buffered evaluation needs dense inputs")
+        self._buffer, self._evaluate = fn.buffer()
+        self._inputs = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._outputs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self._inputs):
+            self._buffer.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._outputs):
+            self._buffer.set_res(i, memoryview(a))
+        self._layout = []
+        for i in range(fn.n_out()):
+            sp = fn.sparsity_out(i)
+            rows, cols = sp.get_triplet()
+            self._layout.append((sp.shape, None if sp.is_dense() else (rows, cols)))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for a, v in zip(self._inputs, args):
+            a[:] = np.asarray(v, float).reshape(-1, order="F")
+        self._evaluate()
+        out = []
+        for a, (shape, where) in zip(self._outputs, self._layout):
+            if where is None:
+                out.append(a.reshape(shape, order="F").copy())
+            else:
+                full = np.zeros(shape)
+                full[where] = a
+                out.append(full)
+        return out
