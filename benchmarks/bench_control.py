@@ -104,7 +104,7 @@ def _mhe_rows(quick: bool) -> list[BenchRow]:
     sym = vortex_street_symbolic(flow)
     P0 = np.diag([0.05, 0.005, 0.002]) ** 2
 
-    def mhe(solver):
+    def mhe(solver, evaluation="auto"):
         return lambda: MovingHorizonEstimator(
             model,
             truth[0],
@@ -112,12 +112,14 @@ def _mhe_rows(quick: bool) -> list[BenchRow]:
             sym,
             lower=prior.lower,
             upper=prior.upper,
-            options=MHEOptions(horizon=N, solver=solver),
+            options=MHEOptions(horizon=N, solver=solver, evaluation=evaluation),
         )
 
     t_sqp, est, e_mhe = _per_step(mhe("sqpmethod"), data, N, repeat)
     c = est.counters
     it = c.n_iterations / max(1, c.n_solves)
+    t_vm, est_vm, e_vm = _per_step(mhe("sqpmethod", "virtual-machine"), data, N, repeat)
+    same = bool(np.array_equal(e_vm, e_mhe)) and est_vm.counters.n_iterations == c.n_iterations
     t_ipopt, _, _ = _per_step(mhe("ipopt"), data, N, repeat)
     t_grid, _, e_grid = _per_step(
         lambda: make_estimator("grid-moving-cell", model, prior, rng=0, grid_size=(30, 30, 15)),
@@ -154,6 +156,15 @@ def _mhe_rows(quick: bool) -> list[BenchRow]:
             "UKF (filterpy)",
             t_ukf,
             note=f"the UKF is local and started at the truth too; {_load()}",
+        ),
+        BenchRow(
+            "MHE step, N = 20: compiled window",
+            f"MHE, window {est.evaluation}",
+            t_sqp,
+            "CasADi virtual machine",
+            t_vm,
+            note=f"{est.evaluation_message}; the same operations in the same order "
+            f"(estimates bit-equal: {same}); {_load()}",
         ),
         BenchRow(
             "MHE window solver",

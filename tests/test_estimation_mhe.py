@@ -488,6 +488,9 @@ def test_compiled_window_equals_the_virtual_machine():
             mhe.update(z)
             e = mhe.estimate()
             est.append(np.concatenate([e.mean, e.cov.ravel()]))
+        assert mhe.evaluation == evaluation
+        expected = "C (" if evaluation == "compiled" else "CasADi virtual machine ("
+        assert mhe.evaluation_message.startswith(expected), mhe.evaluation_message
         runs[evaluation] = (np.array(est), mhe.counters)
     (a, ca_), (b, cb) = runs["compiled"], runs["virtual-machine"]
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)

@@ -222,17 +222,8 @@ def compile_function(
         raise ParameterError("fn", f"fn must be a casadi.Function (got {type(fn).__name__})")
     if evaluation == "virtual-machine":
         return CompiledFunction.on_virtual_machine(fn, "evaluation='virtual-machine'")
-    cc = find_compiler()
+    cc = _compiler_for(evaluation)
     if cc is None:
-        if evaluation == "compiled":
-            raise ParameterError(
-                "evaluation",
-                "evaluation='compiled' needs a C compiler: none "
-                f"found (CC={os.environ.get('CC')!r}; set CC or "
-                "install gcc), or pass evaluation='auto' or "
-                "'virtual-machine'",
-                evaluation,
-            )
         return CompiledFunction.on_virtual_machine(fn, "no C compiler found; set CC")
     flags = tuple(str(f) for f in flags)
     t0 = time.perf_counter()
@@ -338,17 +329,8 @@ def compile_functions(
         raise ParameterError("functions", f"function names must be unique (got {names})")
     if evaluation == "virtual-machine":
         return _on_virtual_machine(functions, "evaluation='virtual-machine'")
-    cc = find_compiler()
+    cc = _compiler_for(evaluation)
     if cc is None:
-        if evaluation == "compiled":
-            raise ParameterError(
-                "evaluation",
-                "evaluation='compiled' needs a C compiler: none "
-                f"found (CC={os.environ.get('CC')!r}; set CC or "
-                "install gcc), or pass evaluation='auto' or "
-                "'virtual-machine'",
-                evaluation,
-            )
         return _on_virtual_machine(functions, "no C compiler found; set CC")
     flags = tuple(str(f) for f in flags)
     lib = _compiled_library(
@@ -373,6 +355,21 @@ def compile_functions(
         lib.compile_s,
         f"{lib.message})",
     )
+
+
+def _compiler_for(evaluation: str) -> str | None:
+    """The C compiler (:func:`find_compiler`); None without one, an error if ``"compiled"``."""
+    cc = find_compiler()
+    if cc is None and evaluation == "compiled":
+        raise ParameterError(
+            "evaluation",
+            "evaluation='compiled' needs a C compiler: none "
+            f"found (CC={os.environ.get('CC')!r}; set CC or "
+            "install gcc), or pass evaluation='auto' or "
+            "'virtual-machine'",
+            evaluation,
+        )
+    return cc
 
 
 def _on_virtual_machine(functions: tuple, why: str) -> CompiledLibrary:

@@ -365,18 +365,33 @@ class MovingHorizonEstimator(ScreenedFilter):
         ub = np.tile(self.upper / self._scale, N)
         return p, x0, lb, ub
 
-    def _solve(self) -> None:
-        L, N = len(self._nodes), self.options.horizon
-        prob = self._problem
-        if prob is None:
-            prob = self._problem = _window_problem(
+    def _window(self):
+        """The window NLP (built on first use; shared between estimators by ``lru_cache``)."""
+        if self._problem is None:
+            self._problem = _window_problem(
                 self.symbolic,
                 self._periods,
                 self.model.n_measurements,
-                N,
+                self.options.horizon,
                 self._translation,
                 self.options,
             )
+        return self._problem
+
+    @property
+    def evaluation(self) -> str:
+        """How the window's Functions run: ``"compiled"`` (C) or ``"virtual-machine"``
+        (``options.evaluation="auto"`` without a working C compiler; same numbers)."""
+        return self._window().evaluation
+
+    @property
+    def evaluation_message(self) -> str:
+        """One line: the compiler, its flags and the cache, or why the window is not compiled."""
+        return self._window().message
+
+    def _solve(self) -> None:
+        L, N = len(self._nodes), self.options.horizon
+        prob = self._window()
         # scaled variables in units of the predicted posterior sd: the Gauss-Newton
         # Hessian is then near unit diagonal and the solver's tolerances mean the same
         # for a sharp and a vague posterior
