@@ -405,3 +405,24 @@ def test_tensor_kernel_expands_a_deep_chain_without_recursion():
     X = np.stack(np.meshgrid(u, v, indexing="ij"), -1).reshape(-1, 2)
     ref = np.asarray(f.map(len(X))(X.T), float).reshape(2, 3)
     np.testing.assert_allclose(k((), [u, v])[..., 0], ref, rtol=1e-12)
+
+
+def test_separation_of_a_deep_affine_argument_without_recursion():
+    """``sin(a + c_1 x + ... + c_400 x)``: the affine decomposition behind the separation walks a
+    chain deeper than the recursion limit allows; split into ``sin a``, ``cos a`` (shared) and
+    one sine and cosine of the summed point term, it matches CasADi."""
+    a, x = ca.SX.sym("a"), ca.SX.sym("x")
+    arg = a
+    for k in range(400):
+        arg = arg + (1.0 + 1e-3 * k) * x
+    f = ca.Function("deep_sin", [a, x], [ca.sin(arg)], ["a", "x"], ["y"])
+    limit = sys.getrecursionlimit()
+    sys.setrecursionlimit(len(inspect.stack()) + 150)
+    try:
+        k = batch_kernel(f, {"a": "shared", "x": "point"})
+    finally:
+        sys.setrecursionlimit(limit)
+    assert k.transcendentals["point"] == 2
+    X = np.linspace(-0.01, 0.01, 5)[:, None]
+    ref = np.asarray(f.map(5)(0.3, X.T), float).T
+    np.testing.assert_allclose(k([0.3], X), ref, rtol=1e-12, atol=1e-12)

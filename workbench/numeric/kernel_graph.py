@@ -225,46 +225,63 @@ class _Graph:
         return self._add(name, tuple(args), None, level)
 
     # -- affine decomposition ------------------------------------------------
+    _AFFINE = ("add", "sub", "neg", "twice", "mul", "div")
+
+    def _linear_args(self, i: int) -> list[int]:
+        """The arguments :meth:`linear` descends into (same level, through an affine operation)."""
+        if self.ops[i] not in self._AFFINE or self.level[i] < _SHARED:
+            return []
+        return [a for a in self.args[i] if self.level[a] == self.level[i]]
+
     def linear(self, i: int) -> tuple[dict[int, float], float]:
         """``i = c0 + sum_j c_j atom_j``, descending only through nodes of ``i``'s own level
-        (a lower-level node is an atom: its value is computed once at that level)."""
-        hit = self._linear.get(i)
-        if hit is not None:
-            return hit
+        (a lower-level node is an atom: its value is computed once at that level).  A loop over
+        an explicit stack (an affine chain may be deeper than Python's recursion limit)."""
+        stack = [i]
+        while stack:
+            j = stack[-1]
+            if j in self._linear:
+                stack.pop()
+                continue
+            pending = [a for a in self._linear_args(j) if a not in self._linear]
+            if pending:
+                stack.extend(pending)
+                continue
+            self._linear[j] = self._linear_of(j)
+            stack.pop()
+        return self._linear[i]
+
+    def _linear_of(self, i: int) -> tuple[dict[int, float], float]:
+        """One step of :meth:`linear`, its arguments' decompositions already known."""
         op, args, top = self.ops[i], self.args[i], self.level[i]
-        out: tuple[dict, float]
         if op == "const":
-            out = ({}, self.value[i])
-        elif op in ("add", "sub", "neg", "twice", "mul", "div") and self.level[i] >= _SHARED:
-            parts = [
-                self.linear(a)
-                if self.level[a] == top
-                else ({a: 1.0}, 0.0)
-                if self.ops[a] != "const"
-                else ({}, self.value[a])
-                for a in args
-            ]
-            consts = [self.value[a] if self.ops[a] == "const" else None for a in args]
-            if op == "add":
-                out = _combine(parts[0], parts[1], 1.0)
-            elif op == "sub":
-                out = _combine(parts[0], parts[1], -1.0)
-            elif op == "neg":
-                out = _scale(parts[0], -1.0)
-            elif op == "twice":
-                out = _scale(parts[0], 2.0)
-            elif op == "mul" and consts[0] is not None:
-                out = _scale(parts[1], consts[0])
-            elif op == "mul" and consts[1] is not None:
-                out = _scale(parts[0], consts[1])
-            elif op == "div" and consts[1] is not None:
-                out = _scale(parts[0], 1.0 / consts[1])
-            else:
-                out = ({i: 1.0}, 0.0)
-        else:
-            out = ({i: 1.0}, 0.0)
-        self._linear[i] = out
-        return out
+            return ({}, self.value[i])
+        if op not in self._AFFINE or top < _SHARED:
+            return ({i: 1.0}, 0.0)
+        parts = [
+            self._linear[a]
+            if self.level[a] == top
+            else ({a: 1.0}, 0.0)
+            if self.ops[a] != "const"
+            else ({}, self.value[a])
+            for a in args
+        ]
+        consts = [self.value[a] if self.ops[a] == "const" else None for a in args]
+        if op == "add":
+            return _combine(parts[0], parts[1], 1.0)
+        if op == "sub":
+            return _combine(parts[0], parts[1], -1.0)
+        if op == "neg":
+            return _scale(parts[0], -1.0)
+        if op == "twice":
+            return _scale(parts[0], 2.0)
+        if op == "mul" and consts[0] is not None:
+            return _scale(parts[1], consts[0])
+        if op == "mul" and consts[1] is not None:
+            return _scale(parts[0], consts[1])
+        if op == "div" and consts[1] is not None:
+            return _scale(parts[0], 1.0 / consts[1])
+        return ({i: 1.0}, 0.0)
 
     def combination(self, terms: dict[int, float], c0: float) -> int:
         """A node for ``c0 + sum c_j atom_j`` (atoms in a canonical order, so equal sums share a node)."""
