@@ -56,12 +56,21 @@ EXP_UNDERFLOW = -745.2
 
 
 @numba.njit(**_JIT)
+def _cubic_weights4(t):  # pragma: no cover - compiled
+    """4-point cubic Lagrange weights of the nodes -1, 0, 1, 2 at ``t`` in [0, 1) (reproduces cubics),
+    as four scalars (kept in registers in the hot loops)."""
+    return (
+        -t * (t - 1.0) * (t - 2.0) / 6.0,
+        (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0,
+        -(t + 1.0) * t * (t - 2.0) / 2.0,
+        (t + 1.0) * t * (t - 1.0) / 6.0,
+    )
+
+
+@numba.njit(**_JIT)
 def _cubic_weights(t, w):  # pragma: no cover - compiled
-    """4-point cubic Lagrange weights of the nodes -1, 0, 1, 2 at ``t`` in [0, 1) (reproduces cubics)."""
-    w[0] = -t * (t - 1.0) * (t - 2.0) / 6.0
-    w[1] = (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0
-    w[2] = -(t + 1.0) * t * (t - 2.0) / 2.0
-    w[3] = (t + 1.0) * t * (t - 1.0) / 6.0
+    """:func:`_cubic_weights4` into the array ``w`` (4,)."""
+    w[0], w[1], w[2], w[3] = _cubic_weights4(t)
 
 
 @numba.njit(**_JIT)
@@ -117,7 +126,12 @@ def semi_lagrangian_points(p, shape, periodic, coords, jac):  # pragma: no cover
 @numba.njit(**_JIT)
 def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - compiled
     """:func:`semi_lagrangian_points` for an affine pre-image ``M i + c`` (index space) on a 2-D grid,
-    the coordinates computed on the fly and the taps unrolled by dimension (the fast case)."""
+    the coordinates computed on the fly and the taps unrolled by dimension (the fast case).
+
+    A node whose 4 x 4 stencil lies inside the grid (most of them) reads its sixteen taps
+    directly, the weights in registers; a stencil across an edge wraps (periodic) or drops
+    the taps outside (bounded) as :func:`semi_lagrangian_points`. Same sums in the same order
+    either way."""
     m0, m1 = p2.shape
     out = np.empty_like(p2)
     wa = np.empty(4)
@@ -129,26 +143,50 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
             y = c[1] + M[1, 0] * i + M[1, 1] * j
             fx = math.floor(x)
             fy = math.floor(y)
-            _cubic_weights(x - fx, wa)
-            _cubic_weights(y - fy, wb)
             bx = np.int64(fx) - 1
             by = np.int64(fy) - 1
-            acc = 0.0
-            for a in range(4):
-                ia = bx + a
-                if per0:
-                    ia %= m0
-                elif ia < 0 or ia >= m0:
-                    continue
-                row = 0.0
-                for b in range(4):
-                    jb = by + b
-                    if per1:
-                        jb %= m1
-                    elif jb < 0 or jb >= m1:
+            tx = x - fx
+            ty = y - fy
+            if bx >= 0 and bx + 3 < m0 and by >= 0 and by + 3 < m1 and ty == 0.0:
+                # on a node of the second axis (a shear, e.g. the constant-velocity tracker): the
+                # weights there are (0, 1, 0, 0), so the sixteen taps are four (same value)
+                a0, a1, a2, a3 = _cubic_weights4(tx)
+                acc = 0.0
+                acc += a0 * p2[bx, by + 1]
+                acc += a1 * p2[bx + 1, by + 1]
+                acc += a2 * p2[bx + 2, by + 1]
+                acc += a3 * p2[bx + 3, by + 1]
+            elif bx >= 0 and bx + 3 < m0 and by >= 0 and by + 3 < m1:
+                a0, a1, a2, a3 = _cubic_weights4(tx)
+                b0, b1, b2, b3 = _cubic_weights4(ty)
+                r0 = p2[bx, by : by + 4]
+                r1 = p2[bx + 1, by : by + 4]
+                r2 = p2[bx + 2, by : by + 4]
+                r3 = p2[bx + 3, by : by + 4]
+                acc = 0.0
+                acc += a0 * (((0.0 + b0 * r0[0]) + b1 * r0[1]) + b2 * r0[2] + b3 * r0[3])
+                acc += a1 * (((0.0 + b0 * r1[0]) + b1 * r1[1]) + b2 * r1[2] + b3 * r1[3])
+                acc += a2 * (((0.0 + b0 * r2[0]) + b1 * r2[1]) + b2 * r2[2] + b3 * r2[3])
+                acc += a3 * (((0.0 + b0 * r3[0]) + b1 * r3[1]) + b2 * r3[2] + b3 * r3[3])
+            else:
+                _cubic_weights(tx, wa)
+                _cubic_weights(ty, wb)
+                acc = 0.0
+                for a in range(4):
+                    ia = bx + a
+                    if per0:
+                        ia %= m0
+                    elif ia < 0 or ia >= m0:
                         continue
-                    row += wb[b] * p2[ia, jb]
-                acc += wa[a] * row
+                    row = 0.0
+                    for b in range(4):
+                        jb = by + b
+                        if per1:
+                            jb %= m1
+                        elif jb < 0 or jb >= m1:
+                            continue
+                        row += wb[b] * p2[ia, jb]
+                    acc += wa[a] * row
             v = acc * jac
             out[i, j] = v if v > 0.0 else 0.0
     return out
@@ -228,32 +266,44 @@ def _sum(x):  # pragma: no cover - compiled
     return total
 
 
+#: Cells :func:`_scale_into` exponentiates at a time: its two work arrays (16 kB each) stay in
+#: the first-level cache instead of streaming through memory (a 100 x 100 x 50 grid is 4 MB).
+SCALE_CHUNK = 2048
+
+
 @numba.njit(**_JIT)
 def _scale_into(p, ll, c, q):  # pragma: no cover - compiled
     """``q = p exp(ll - c)`` on the support (``p > 0``), normalised in place when the sum is
     representable; returns the sum before normalisation. ``ll`` may be ``q`` itself (a NaN in
-    ``ll`` gives 0). The exponentials are one vectorised pass (:func:`exp_into`) and so are the
-    product and the sum; the rare subnormal results (``ll - c`` in
-    ``(EXP_UNDERFLOW, EXP_NORMAL)``) are redone by ``math.exp`` in a pass of their own. (Fusing
-    the masking into :func:`exp_into`'s loop measured 1.7x slower: it no longer vectorised.)"""
+    ``ll`` gives 0). Chunk by chunk (:data:`SCALE_CHUNK`): the masked exponents, one vectorised
+    :func:`exp_into`, the product and the chunk's sum; the rare subnormal results (``ll - c`` in
+    ``(EXP_UNDERFLOW, EXP_NORMAL)``) are redone by ``math.exp``. (Fusing the masking into
+    :func:`exp_into`'s loop measured 1.7x slower: it no longer vectorised.)"""
     n = p.shape[0]
-    e = np.empty(n)
-    bits = np.empty(n, np.int64)
-    for i in range(n):  # off the support (or no finite value anywhere): -inf, nothing
-        d = ll[i] - c
-        e[i] = d if (p[i] > 0.0) & (d > EXP_UNDERFLOW) else -np.inf
-    exp_into(e, q, bits)  # ll is read in full above: q may be overwritten now
-    subnormal = 0
-    for i in range(n):
-        d = e[i]
-        q[i] = p[i] * q[i] if d >= EXP_NORMAL else 0.0
-        subnormal += (d < EXP_NORMAL) & (d > EXP_UNDERFLOW)
-    if subnormal:
-        for i in range(n):
-            d = e[i]
-            if d < EXP_NORMAL and d > EXP_UNDERFLOW:
-                q[i] = p[i] * math.exp(d)
-    total = _sum(q)
+    C = min(SCALE_CHUNK, n)
+    e = np.empty(C)
+    x = np.empty(C)
+    bits = np.empty(C, np.int64)
+    total = 0.0
+    for s0 in range(0, n, C):
+        nc = min(C, n - s0)
+        ec, xc = e[:nc], x[:nc]
+        lc, pc, qc = ll[s0 : s0 + nc], p[s0 : s0 + nc], q[s0 : s0 + nc]  # range-indexed views
+        for i in range(nc):  # off the support (or no finite value anywhere): -inf, nothing
+            d = lc[i] - c
+            ec[i] = d if (pc[i] > 0.0) & (d > EXP_UNDERFLOW) else -np.inf
+        exp_into(ec, xc, bits[:nc])  # the chunk of ll is read in full: q may be written now
+        subnormal = 0
+        for i in range(nc):
+            d = ec[i]
+            qc[i] = pc[i] * xc[i] if d >= EXP_NORMAL else 0.0
+            subnormal += (d < EXP_NORMAL) & (d > EXP_UNDERFLOW)
+        if subnormal:
+            for i in range(nc):
+                d = ec[i]
+                if d < EXP_NORMAL and d > EXP_UNDERFLOW:
+                    qc[i] = pc[i] * math.exp(d)
+        total += _sum(qc)
     if total > 1e-250:
         inv = 1.0 / total
         for i in range(n):
@@ -288,31 +338,36 @@ def _support_max(p, ll):  # pragma: no cover - compiled
 def bayes_update(p, h, z, inv_r, channels):  # pragma: no cover - compiled
     """Bayes update with a diagonal ``R`` in one call: ``q = p exp(ll - c) / sum``.
 
-    ``ll = -1/2 sum_{c in channels} inv_r_c (z_c - h_c)^2`` is formed only on the support
-    (``p > 0``: a cell without mass stays without), ``c`` its largest value there, so the
-    largest factor is one and hundreds of sharp likelihoods never underflow. A NaN
-    prediction (a sensor on a vortex core) has zero likelihood. Returns ``(q, total, c)``:
-    ``total`` is the sum before normalising (``<= 1e-250``: the support moved beyond float
-    range; ``q`` is then unnormalised and the caller redoes the update in the log domain).
+    ``ll = -1/2 sum_{c in channels} inv_r_c (z_c - h_c)^2``, accumulated channel by channel
+    over all cells (vector loops; a cell without mass stays without: its ``ll`` is never
+    used), ``c`` its largest value on the support (``p > 0``), so the largest factor is one and
+    hundreds of sharp likelihoods never underflow. A NaN prediction (a sensor on a vortex core)
+    has zero likelihood. Returns ``(q, total, c)``: ``total`` is the sum before normalising
+    (``<= 1e-250``: the support moved beyond float range; ``q`` is then unnormalised and the
+    caller redoes the update in the log domain).
     """
     n = p.shape[0]
     q = np.empty(n)
-    ll = q  # the log-likelihood is held in the output, each cell read before it is written
-    c = -np.inf
+    ll = q  # the log-likelihood is held in the output until the scaling overwrites it
     for i in range(n):
-        if p[i] > 0.0:
-            s = 0.0
-            for t in range(channels.shape[0]):
-                k = channels[t]
-                d = z[k] - h[i, k]
-                s += d * d * inv_r[k]
-            v = -0.5 * s
-            if math.isnan(v):
-                v = -np.inf
-            ll[i] = v
-            if v > c:
-                c = v
+        ll[i] = 0.0
+    for t in range(channels.shape[0]):
+        k = channels[t]
+        zk, rk = z[k], inv_r[k]
+        hk = h[:, k]
+        for i in range(n):
+            d = zk - hk[i]
+            ll[i] += d * d * rk
+    for i in range(n):
+        ll[i] = -0.5 * ll[i]
+    c = _support_max(p, ll)
     return q, _scale_into(p, ll, c, q), c
+
+
+#: Rows of :func:`bayes_update_expanded` formed together: their work arrays (``L.shape[1]`` x
+#: this many values) stay in the first-level cache while the block's log-likelihoods are
+#: written out row by row (contiguously).
+EXPAND_BLOCK_ROWS = 128
 
 
 @numba.njit(**_JIT)
@@ -320,48 +375,55 @@ def bayes_update_expanded(p, v, L, z, inv_r, channels):  # pragma: no cover - co
     """:func:`bayes_update` with ``h[a, g, c] = sum_t L[t, g] v[a, t, c]`` formed on the fly
     (the last grid axis expanded from ``L.shape[0]`` tabulated values; ``p`` flat over ``(a, g)``).
 
-    The rows ``a`` are the inner, contiguous loop (a channel-major copy of ``v``, ``n_t * n_c *
-    n_a`` values): per last-axis node ``g`` and channel, the predictions of all rows are a few
-    vector multiply-adds, where rows innermost-by-``g`` loops of ``n_g`` (15) vectorised badly.
+    The rows ``a`` are taken in blocks of :data:`EXPAND_BLOCK_ROWS`; within a block they are
+    the inner, contiguous loop (a channel-major copy of the block's ``v``): per last-axis node
+    ``g`` and channel the block's predictions are a few vector multiply-adds (loops over the
+    ``n_g`` = 15 nodes of a row vectorised badly), then the block is written out row by row.
     Rows without mass cost the same (vector arithmetic is cheaper than testing them); their
     likelihood is never used (``p = 0`` stays 0)."""
     n_a, n_t, m = v.shape
     n_g = L.shape[1]
     n_c = channels.shape[0]
     N = p.shape[0]
-    vt = np.empty((n_t, n_c, n_a))
-    for a in range(n_a):
-        for t in range(n_t):
-            for j in range(n_c):
-                vt[t, j, a] = v[a, t, channels[j]]
+    B = EXPAND_BLOCK_ROWS
     q = np.empty(N)
     ll = q  # as in bayes_update: the output holds the log-likelihood first
-    acc = np.empty(n_a)
-    h = np.empty(n_a)
-    for g in range(n_g):
-        for a in range(n_a):
-            acc[a] = 0.0
-        for j in range(n_c):
-            k = channels[j]
-            zk, rk = z[k], inv_r[k]
-            if n_t == 3:  # the quadratic basis (three tabulated values): one pass in registers
-                l0, l1, l2 = L[0, g], L[1, g], L[2, g]
-                for a in range(n_a):
-                    d = zk - (l0 * vt[0, j, a] + l1 * vt[1, j, a] + l2 * vt[2, j, a])
-                    acc[a] += d * d * rk
-                continue
-            lt = L[0, g]
-            for a in range(n_a):
-                h[a] = lt * vt[0, j, a]
-            for t in range(1, n_t):
-                lt = L[t, g]
-                for a in range(n_a):
-                    h[a] += lt * vt[t, j, a]
-            for a in range(n_a):
-                d = zk - h[a]
-                acc[a] += d * d * rk
-        for a in range(n_a):
-            ll[a * n_g + g] = -0.5 * acc[a]
+    vb = np.empty((n_t, n_c, B))
+    acc = np.empty((n_g, B))
+    h = np.empty(B)
+    for a0 in range(0, n_a, B):
+        nb = min(B, n_a - a0)
+        for t in range(n_t):
+            for j in range(n_c):
+                k = channels[j]
+                for ai in range(nb):
+                    vb[t, j, ai] = v[a0 + ai, t, k]
+        for g in range(n_g):
+            for ai in range(nb):
+                acc[g, ai] = 0.0
+            for j in range(n_c):
+                k = channels[j]
+                zk, rk = z[k], inv_r[k]
+                if n_t == 3:  # the quadratic basis (three tabulated values): one pass in registers
+                    l0, l1, l2 = L[0, g], L[1, g], L[2, g]
+                    for ai in range(nb):
+                        d = zk - (l0 * vb[0, j, ai] + l1 * vb[1, j, ai] + l2 * vb[2, j, ai])
+                        acc[g, ai] += d * d * rk
+                    continue
+                lt = L[0, g]
+                for ai in range(nb):
+                    h[ai] = lt * vb[0, j, ai]
+                for t in range(1, n_t):
+                    lt = L[t, g]
+                    for ai in range(nb):
+                        h[ai] += lt * vb[t, j, ai]
+                for ai in range(nb):
+                    d = zk - h[ai]
+                    acc[g, ai] += d * d * rk
+        for ai in range(nb):
+            base = (a0 + ai) * n_g
+            for g in range(n_g):
+                ll[base + g] = -0.5 * acc[g, ai]
     c = _support_max(p, ll)
     return q, _scale_into(p, ll, c, q), c
 
@@ -678,6 +740,33 @@ def _equal_tailed_interval(x, w, d, period, centre, mass):  # pragma: no cover -
     return lo, hi
 
 
+@numba.njit(**_JIT)
+def _argmax(p):  # pragma: no cover - compiled
+    """The first index of the largest of ``p`` (``p >= 0``; 0 when all are 0 or ``p`` is empty),
+    in four independent running maxima (as :func:`_support_max`); ties go to the lowest index."""
+    n = p.shape[0]
+    b0 = b1 = b2 = b3 = -1.0
+    i0 = i1 = i2 = i3 = 0
+    n4 = n - n % 4
+    for i in range(0, n4, 4):
+        if p[i] > b0:
+            b0, i0 = p[i], i
+        if p[i + 1] > b1:
+            b1, i1 = p[i + 1], i + 1
+        if p[i + 2] > b2:
+            b2, i2 = p[i + 2], i + 2
+        if p[i + 3] > b3:
+            b3, i3 = p[i + 3], i + 3
+    for i in range(n4, n):
+        if p[i] > b0:
+            b0, i0 = p[i], i
+    best, idx = b0, i0
+    for b, j in ((b1, i1), (b2, i2), (b3, i3)):
+        if b > best or (b == best and j < idx):
+            best, idx = b, j
+    return idx
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
 def _pairwise_marginals(p, shape, poff, pairs):  # pragma: no cover - compiled
     """Every pairwise marginal of ``p`` (flat, C order, ``n >= 2`` axes) into
@@ -752,13 +841,8 @@ def grid_summary(p, shape, nodes, periods, spacing, mass):  # pragma: no cover -
             t += 1
     marg = np.zeros(off[n])
     pairs = np.zeros(poff[n_pairs])
-    best = -1.0
-    best_flat = 0
     N = p.shape[0]
-    for flat in range(N):
-        if p[flat] > best:
-            best = p[flat]
-            best_flat = flat
+    best_flat = _argmax(p)
     if n == 1:
         for a in range(N):
             marg[a] = p[a]
