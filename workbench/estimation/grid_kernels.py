@@ -195,7 +195,7 @@ def semi_lagrangian_affine_2d(p2, periodic, M, c, jac):  # pragma: no cover - co
 # -- the fused step (update, forecast, summary): one call each ------------------------------
 
 
-#: :func:`_exp_into` is exact to 1 ulp down to here; below it (to :data:`EXP_UNDERFLOW`) the
+#: :func:`exp_into` is exact to 1 ulp down to here; below it (to :data:`EXP_UNDERFLOW`) the
 #: result is subnormal and :func:`_scale_into` calls ``math.exp`` for those few cells.
 EXP_NORMAL = -708.0
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 in two parts for the Cody-Waite reduction (fdlibm)
@@ -501,43 +501,40 @@ def _add_cell_variance(h, i, idx, up, down, inv_span, channels, var):  # pragma:
 
 
 @numba.njit(**_JIT)
-def _slope_along(hc, dv, pre, m, post, periodic):  # pragma: no cover - compiled
+def _slope_along(hc, dv, pre, m, post, up, down, inv_span):  # pragma: no cover - compiled
     """``dv`` = the slope term ``(h[hi] - h[lo]) / (hi - lo)`` of ``hc`` along one axis of the
-    ``(pre, m, post)`` view, the neighbours as :func:`_neighbour_tables` (wrapped on a periodic
-    axis, one-sided at a bounded edge; 0 where the two coincide). The interior nodes are one
-    contiguous loop across all blocks (the neighbours at flat offsets ``+- post``); the two
-    edge rows of each block are then recomputed."""
+    ``(pre, m, post)`` view, the neighbours ``up`` / ``down`` (flat offsets) and ``inv_span`` of
+    that axis from :func:`_neighbour_tables` (0 where there is no slope). The interior nodes
+    (all with ``inv_span`` 1/2) are one contiguous loop across all blocks, the neighbours at
+    flat offsets ``+- post``; the two edge rows of each block are then recomputed."""
     N = pre * m * post
     for x in range(N):
         dv[x] = 0.0
     if m < 2:
         return
     lo_x, hi_x = post, N - post
-    if hi_x > lo_x:
-        up = hc[lo_x + post : hi_x + post]
-        down = hc[lo_x - post : hi_x - post]
+    if m > 2 and hi_x > lo_x:
+        w = inv_span[1]
+        above = hc[lo_x + post : hi_x + post]
+        below = hc[lo_x - post : hi_x - post]
         d = dv[lo_x:hi_x]
         for x in range(hi_x - lo_x):
-            d[x] = (up[x] - down[x]) * 0.5
+            d[x] = (above[x] - below[x]) * w
     blk = m * post
     for e in range(2):
         ik = 0 if e == 0 else m - 1
-        if periodic:
-            hi, lo, w = (ik + 1) % m, (ik - 1) % m, 0.5
-        else:
-            hi, lo = min(ik + 1, m - 1), max(ik - 1, 0)
-            w = 1.0 / (hi - lo) if hi != lo else 0.0
+        w = inv_span[ik]
         for a in range(pre):
             for b in range(post):
-                x = a * blk + b
-                dv[x + ik * post] = (hc[x + hi * post] - hc[x + lo * post]) * w if hi != lo else 0.0
+                x = a * blk + ik * post + b
+                dv[x] = (hc[x + up[ik]] - hc[x + down[ik]]) * w if w != 0.0 else 0.0
 
 
 @numba.njit(**_JIT)
 def bayes_update_cell(p, h, shape, periodic, z, r_var, channels):  # pragma: no cover - compiled
     """:func:`bayes_update` with the cell likelihood: channel ``c`` of node ``i`` has variance
     ``S_ic = r_var_c + in-cell variance of h_c`` (``sum_axes (dh_c)^2 / 12``, the slope from the
-    neighbouring nodes as :func:`_neighbour_tables`) and
+    neighbouring nodes from :func:`_neighbour_tables`) and
     ``ll_i = -1/2 sum_c ((z_c - h_ic)^2 / S_ic + log(2 pi S_ic))`` (NaN, e.g. a neighbour on a
     vortex core: zero likelihood). ``p``, ``h`` flat in C order over the grid of ``shape``.
 
@@ -552,6 +549,7 @@ def bayes_update_cell(p, h, shape, periodic, z, r_var, channels):  # pragma: no 
     hc = np.empty(N)
     var = np.empty(N)
     dv = np.empty(N)
+    up, down, inv_span = _neighbour_tables(shape, periodic)
     for t in range(channels.shape[0]):
         c = channels[t]
         rc, zc = r_var[c], z[c]
@@ -563,7 +561,7 @@ def bayes_update_cell(p, h, shape, periodic, z, r_var, channels):  # pragma: no 
         for k in range(n):
             m = shape[k]
             post //= m
-            _slope_along(hc, dv, pre, m, post, periodic[k])
+            _slope_along(hc, dv, pre, m, post, up[k], down[k], inv_span[k])
             for i in range(N):
                 var[i] += dv[i] * dv[i] / 12.0
             pre *= m
